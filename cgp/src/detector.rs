@@ -1,0 +1,102 @@
+//! The file an evolved detector is saved as: versioned JSON that names functions rather than
+//! numbering them, so a file stays readable (and loadable) when the function set grows.
+
+use crate::evolve::{GenerationRecord, Settings, StopReason};
+use crate::functions::INPUT_NAMES;
+use crate::genome::Genome;
+use crate::metrics::Scores;
+use serde::{Deserialize, Serialize};
+
+pub const DETECTOR_FORMAT: &str = "evovis-detector";
+pub const DETECTOR_VERSION: u32 = 1;
+
+/// An evolved detector with how it was made and how well it did.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct EvolvedDetector {
+    pub format: String,
+    pub version: u32,
+    /// Input channel names in address order.
+    pub inputs: Vec<String>,
+    /// The last node's image is the mask where it exceeds this.
+    pub output_threshold: u8,
+    pub genome: Genome,
+    pub seed: u64,
+    pub settings: Settings,
+    pub generations: u64,
+    pub stop_reason: StopReason,
+    pub train: Scores,
+    pub test: Option<Scores>,
+    pub history: Vec<GenerationRecord>,
+}
+
+/// Why a detector file cannot be used.
+#[derive(Debug, thiserror::Error)]
+pub enum DetectorError {
+    #[error("not a detector file: {0}")]
+    Json(#[from] serde_json::Error),
+    #[error("field `format` is `{0}`, expected `{DETECTOR_FORMAT}`")]
+    Format(String),
+    #[error("field `version` is {0}; this build reads version {DETECTOR_VERSION}")]
+    Version(u32),
+    #[error("field `inputs` is {0:?}; this build's inputs are {INPUT_NAMES:?}")]
+    Inputs(Vec<String>),
+    #[error("field `output_threshold` is {0}; this build thresholds at 127")]
+    Threshold(u8),
+    #[error("genome: {0}")]
+    Gene(#[from] crate::genome::GeneError),
+}
+
+impl EvolvedDetector {
+    pub fn new(
+        genome: Genome,
+        seed: u64,
+        settings: Settings,
+        generations: u64,
+        stop_reason: StopReason,
+        train: Scores,
+        test: Option<Scores>,
+        history: Vec<GenerationRecord>,
+    ) -> Self {
+        EvolvedDetector {
+            format: DETECTOR_FORMAT.into(),
+            version: DETECTOR_VERSION,
+            inputs: INPUT_NAMES.iter().map(|s| s.to_string()).collect(),
+            output_threshold: 127,
+            genome,
+            seed,
+            settings,
+            generations,
+            stop_reason,
+            train,
+            test,
+            history,
+        }
+    }
+
+    pub fn to_json(&self) -> String {
+        serde_json::to_string_pretty(self).expect("a detector always serialises")
+    }
+
+    /// Parses and checks a detector file's text.
+    pub fn from_json(text: &str) -> Result<Self, DetectorError> {
+        let d: EvolvedDetector = serde_json::from_str(text)?;
+        if d.format != DETECTOR_FORMAT {
+            return Err(DetectorError::Format(d.format));
+        }
+        if d.version != DETECTOR_VERSION {
+            return Err(DetectorError::Version(d.version));
+        }
+        if d.inputs
+            .iter()
+            .map(String::as_str)
+            .ne(INPUT_NAMES.iter().copied())
+        {
+            return Err(DetectorError::Inputs(d.inputs));
+        }
+        if d.output_threshold != 127 {
+            return Err(DetectorError::Threshold(d.output_threshold));
+        }
+        d.genome.validate()?;
+        Ok(d)
+    }
+}

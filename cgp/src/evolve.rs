@@ -1,0 +1,466 @@
+//! The (1+λ) evolution strategy with neutral drift, and its checkpoints.
+//!
+//! Each generation draws λ mutants of the parent (sequentially, from one seeded ChaCha stream),
+//! evaluates them in parallel over (offspring, image) pairs, and lets the best replace the parent
+//! if it is at least as fit. Fitness is the MCC over the summed pixel counts of all training
+//! images. Counts are integers, so the result does not depend on how rayon splits the work: the
+//! same seed gives the same run on any number of threads.
+//!
+//! Speed comes from not computing what is known: a mutant whose active graph equals the parent's
+//! is not evaluated at all, and a mutant's step whose function, parameters and sources equal the
+//! parent's step takes the parent's image (see [`crate::program`]).
+
+use crate::genome::{Genome, Shape};
+use crate::metrics::Confusion;
+use crate::program::{NodeImages, Program};
+use crate::sample::Sample;
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+use std::time::Instant;
+
+/// Settings of one evolution run.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Settings {
+    #[serde(flatten)]
+    pub shape: Shape,
+    /// Offspring per generation.
+    pub lambda: usize,
+    /// Probability that any one gene of an offspring is redrawn.
+    pub mutation_rate: f64,
+    /// Stop after this many generations in all (a resumed run counts the earlier ones).
+    pub generations: u64,
+    /// Stop once the parent's fitness reaches this.
+    pub target_fitness: f64,
+    /// Stop after this much evolution time in all, in seconds (not reproducible: a run stopped
+    /// by time records the generation it reached).
+    pub time_budget_secs: Option<f64>,
+}
+
+impl Default for Settings {
+    fn default() -> Self {
+        Settings {
+            shape: Shape::default(),
+            lambda: 4,
+            mutation_rate: 0.1,
+            generations: 500,
+            target_fitness: 1.0,
+            time_budget_secs: None,
+        }
+    }
+}
+
+/// Settings or data that cannot start a run.
+#[derive(Debug, thiserror::Error, PartialEq)]
+pub enum SettingsError {
+    #[error("no training images")]
+    NoSamples,
+    #[error("`{field}` is {value}: {why}")]
+    Invalid {
+        field: &'static str,
+        value: String,
+        why: &'static str,
+    },
+    #[error("the starting genome has {found} nodes but the settings say {expected}")]
+    ShapeMismatch { expected: usize, found: usize },
+    #[error("the starting genome: {0}")]
+    Genome(#[from] crate::genome::GeneError),
+    #[error("checkpoint format `{0}` version {1} is not one this evolver reads")]
+    Checkpoint(String, u32),
+}
+
+impl Settings {
+    pub fn validate(&self) -> Result<(), SettingsError> {
+        let invalid = |field, value: String, why| Err(SettingsError::Invalid { field, value, why });
+        if self.shape.nodes == 0 {
+            return invalid(
+                "nodes",
+                self.shape.nodes.to_string(),
+                "a genome needs at least one node",
+            );
+        }
+        if self.shape.levels_back == 0 {
+            return invalid(
+                "levels_back",
+                "0".into(),
+                "a node must be able to read something before it",
+            );
+        }
+        if self.lambda == 0 {
+            return invalid(
+                "lambda",
+                "0".into(),
+                "a generation needs at least one offspring",
+            );
+        }
+        if !(self.mutation_rate > 0.0 && self.mutation_rate <= 1.0) {
+            return invalid(
+                "mutation_rate",
+                self.mutation_rate.to_string(),
+                "it must lie in (0, 1]",
+            );
+        }
+        if self.target_fitness.is_nan() {
+            return invalid("target_fitness", "NaN".into(), "it must be a number");
+        }
+        if let Some(t) = self.time_budget_secs {
+            if !(t > 0.0) {
+                return invalid("time_budget_secs", t.to_string(), "it must be positive");
+            }
+        }
+        Ok(())
+    }
+}
+
+/// What one generation left behind.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct GenerationRecord {
+    pub generation: u64,
+    /// The parent's fitness after selection.
+    pub fitness: f64,
+    /// The best offspring's fitness this generation.
+    pub best_offspring: f64,
+    /// Pixel steps in the parent's active graph.
+    pub active_steps: usize,
+    /// Individual×image evaluations so far (skipped identical offspring are not counted).
+    pub evaluations: u64,
+}
+
+/// Why a run stopped.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum StopReason {
+    TargetReached,
+    Generations,
+    TimeBudget,
+    Interrupted,
+}
+
+/// Everything needed to continue a run exactly where it stopped.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Checkpoint {
+    pub format: String,
+    pub version: u32,
+    pub settings: Settings,
+    pub seed: u64,
+    pub generation: u64,
+    pub parent: Genome,
+    pub fitness: f64,
+    /// Position in the seed's ChaCha8 stream, as a decimal string (it is a u128).
+    pub rng_word_pos: String,
+    pub evaluations: u64,
+    pub elapsed_secs: f64,
+    pub history: Vec<GenerationRecord>,
+}
+
+const CHECKPOINT_FORMAT: &str = "evovis-checkpoint";
+const CHECKPOINT_VERSION: u32 = 1;
+
+/// A run of the (1+λ) strategy over a set of training samples.
+pub struct Evolution<'s> {
+    samples: &'s [Sample],
+    settings: Settings,
+    seed: u64,
+    rng: ChaCha8Rng,
+    parent: Genome,
+    program: Program,
+    confusion: Confusion,
+    /// The parent's node images, per sample: what offspring reuse.
+    images: Vec<NodeImages>,
+    generation: u64,
+    evaluations: u64,
+    elapsed_secs: f64,
+    history: Vec<GenerationRecord>,
+}
+
+impl<'s> Evolution<'s> {
+    /// Starts a run from a random genome drawn from `seed`.
+    pub fn new(
+        samples: &'s [Sample],
+        settings: Settings,
+        seed: u64,
+    ) -> Result<Self, SettingsError> {
+        settings.validate()?;
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let parent = Genome::random(settings.shape, &mut rng);
+        Self::start(samples, settings, seed, rng, parent)
+    }
+
+    /// Starts a run from a given genome (for retraining a detector on new data).
+    pub fn from_parent(
+        samples: &'s [Sample],
+        settings: Settings,
+        seed: u64,
+        parent: Genome,
+    ) -> Result<Self, SettingsError> {
+        settings.validate()?;
+        parent.validate()?;
+        if parent.nodes.len() != settings.shape.nodes {
+            return Err(SettingsError::ShapeMismatch {
+                expected: settings.shape.nodes,
+                found: parent.nodes.len(),
+            });
+        }
+        Self::start(
+            samples,
+            settings,
+            seed,
+            ChaCha8Rng::seed_from_u64(seed),
+            parent,
+        )
+    }
+
+    /// Continues a run from its checkpoint; the samples must be the ones it was trained on.
+    pub fn resume(samples: &'s [Sample], checkpoint: Checkpoint) -> Result<Self, SettingsError> {
+        if checkpoint.format != CHECKPOINT_FORMAT || checkpoint.version != CHECKPOINT_VERSION {
+            return Err(SettingsError::Checkpoint(
+                checkpoint.format,
+                checkpoint.version,
+            ));
+        }
+        let word_pos: u128 =
+            checkpoint
+                .rng_word_pos
+                .parse()
+                .map_err(|_| SettingsError::Invalid {
+                    field: "rng_word_pos",
+                    value: checkpoint.rng_word_pos.clone(),
+                    why: "it must be a whole number",
+                })?;
+        let mut rng = ChaCha8Rng::seed_from_u64(checkpoint.seed);
+        rng.set_word_pos(word_pos);
+        checkpoint.settings.validate()?;
+        checkpoint.parent.validate()?;
+        let mut run = Self::start(
+            samples,
+            checkpoint.settings,
+            checkpoint.seed,
+            rng,
+            checkpoint.parent,
+        )?;
+        run.generation = checkpoint.generation;
+        run.evaluations = checkpoint.evaluations;
+        run.elapsed_secs = checkpoint.elapsed_secs;
+        run.history = checkpoint.history;
+        Ok(run)
+    }
+
+    fn start(
+        samples: &'s [Sample],
+        settings: Settings,
+        seed: u64,
+        rng: ChaCha8Rng,
+        parent: Genome,
+    ) -> Result<Self, SettingsError> {
+        if samples.is_empty() {
+            return Err(SettingsError::NoSamples);
+        }
+        // We parallelise over offspring and images ourselves; OpenCV's own pool would fight it.
+        let _ = opencv::core::set_num_threads(0);
+        let program = Program::compile(&parent);
+        let evaluated: Vec<(Confusion, NodeImages)> = samples
+            .par_iter()
+            .map(|s| {
+                let images = program.run(&s.inputs, None);
+                (
+                    s.confusion(program.output_image(&s.inputs, &images)),
+                    images,
+                )
+            })
+            .collect();
+        let confusion = evaluated.iter().map(|(c, _)| *c).sum();
+        let images = evaluated.into_iter().map(|(_, i)| i).collect();
+        Ok(Evolution {
+            samples,
+            settings,
+            seed,
+            rng,
+            parent,
+            program,
+            confusion,
+            images,
+            generation: 0,
+            evaluations: samples.len() as u64,
+            elapsed_secs: 0.0,
+            history: Vec::new(),
+        })
+    }
+
+    /// One generation: mutate, evaluate, select.
+    pub fn step(&mut self) -> &GenerationRecord {
+        let started = Instant::now();
+        let lambda = self.settings.lambda;
+        let offspring: Vec<Genome> = (0..lambda)
+            .map(|_| {
+                self.parent.mutated(
+                    self.settings.shape,
+                    self.settings.mutation_rate,
+                    &mut self.rng,
+                )
+            })
+            .collect();
+        let programs: Vec<Program> = offspring.iter().map(Program::compile).collect();
+        let reuse: Vec<Vec<bool>> = programs
+            .iter()
+            .map(|p| p.reuse_from(&self.program))
+            .collect();
+        let identical: Vec<bool> = programs
+            .iter()
+            .zip(&reuse)
+            .map(|(p, r)| p.same_as(&self.program, r))
+            .collect();
+
+        let n = self.samples.len();
+        let tasks: Vec<(usize, usize)> = (0..lambda)
+            .filter(|&k| !identical[k])
+            .flat_map(|k| (0..n).map(move |j| (k, j)))
+            .collect();
+        let (samples, parent_images) = (self.samples, &self.images);
+        let mut results: Vec<Option<(Confusion, NodeImages)>> = tasks
+            .par_iter()
+            .map(|&(k, j)| {
+                let sample = &samples[j];
+                let images = programs[k].run(&sample.inputs, Some((&reuse[k], &parent_images[j])));
+                let confusion = sample.confusion(programs[k].output_image(&sample.inputs, &images));
+                Some((confusion, images))
+            })
+            .collect();
+
+        // Fitness per offspring; an identical one has its parent's.
+        let mut confusions: Vec<Confusion> = identical
+            .iter()
+            .map(|&same| {
+                if same {
+                    self.confusion
+                } else {
+                    Confusion::default()
+                }
+            })
+            .collect();
+        for (&(k, _), result) in tasks.iter().zip(&results) {
+            confusions[k] = confusions[k] + result.as_ref().expect("just computed").0;
+        }
+        let fitness: Vec<f64> = confusions.iter().map(Confusion::mcc).collect();
+        let best = (0..lambda).fold(0, |b, k| if fitness[k] > fitness[b] { k } else { b });
+        let best_fitness = fitness[best];
+
+        // Neutral drift: an offspring as fit as the parent replaces it.
+        if best_fitness >= self.confusion.mcc() {
+            if !identical[best] {
+                self.images = tasks
+                    .iter()
+                    .enumerate()
+                    .filter(|(_, &(k, _))| k == best)
+                    .map(|(t, _)| results[t].take().expect("each task is taken once").1)
+                    .collect();
+            }
+            self.confusion = confusions[best];
+            self.program = programs.into_iter().nth(best).expect("best < lambda");
+            self.parent = offspring.into_iter().nth(best).expect("best < lambda");
+        }
+        self.generation += 1;
+        self.evaluations += tasks.len() as u64;
+        self.elapsed_secs += started.elapsed().as_secs_f64();
+        self.history.push(GenerationRecord {
+            generation: self.generation,
+            fitness: self.confusion.mcc(),
+            best_offspring: best_fitness,
+            active_steps: self.program.len(),
+            evaluations: self.evaluations,
+        });
+        self.history.last().expect("just pushed")
+    }
+
+    /// Runs generations until a budget or the target stops it, or `keep_going` returns false
+    /// (called after every generation; the CLI uses it for Ctrl-C and its progress bar).
+    pub fn run(&mut self, mut keep_going: impl FnMut(&Evolution) -> bool) -> StopReason {
+        loop {
+            if let Some(reason) = self.finished() {
+                return reason;
+            }
+            self.step();
+            if !keep_going(self) {
+                return self.finished().unwrap_or(StopReason::Interrupted);
+            }
+        }
+    }
+
+    /// Why the run is over, if it is.
+    pub fn finished(&self) -> Option<StopReason> {
+        if self.fitness() >= self.settings.target_fitness {
+            Some(StopReason::TargetReached)
+        } else if self.generation >= self.settings.generations {
+            Some(StopReason::Generations)
+        } else if self
+            .settings
+            .time_budget_secs
+            .is_some_and(|t| self.elapsed_secs >= t)
+        {
+            Some(StopReason::TimeBudget)
+        } else {
+            None
+        }
+    }
+
+    pub fn checkpoint(&self) -> Checkpoint {
+        Checkpoint {
+            format: CHECKPOINT_FORMAT.into(),
+            version: CHECKPOINT_VERSION,
+            settings: self.settings.clone(),
+            seed: self.seed,
+            generation: self.generation,
+            parent: self.parent.clone(),
+            fitness: self.fitness(),
+            rng_word_pos: self.rng.get_word_pos().to_string(),
+            evaluations: self.evaluations,
+            elapsed_secs: self.elapsed_secs,
+            history: self.history.clone(),
+        }
+    }
+
+    pub fn best(&self) -> &Genome {
+        &self.parent
+    }
+    pub fn best_program(&self) -> &Program {
+        &self.program
+    }
+    pub fn fitness(&self) -> f64 {
+        self.confusion.mcc()
+    }
+    /// The best genome's pixel counts over all training images.
+    pub fn confusion(&self) -> Confusion {
+        self.confusion
+    }
+    pub fn generation(&self) -> u64 {
+        self.generation
+    }
+    pub fn evaluations(&self) -> u64 {
+        self.evaluations
+    }
+    pub fn elapsed_secs(&self) -> f64 {
+        self.elapsed_secs
+    }
+    pub fn history(&self) -> &[GenerationRecord] {
+        &self.history
+    }
+    pub fn settings(&self) -> &Settings {
+        &self.settings
+    }
+    pub fn seed(&self) -> u64 {
+        self.seed
+    }
+}
+
+/// Confusion count of a genome over a set of samples (for reporting train and test scores).
+pub fn evaluate(genome: &Genome, samples: &[Sample]) -> Confusion {
+    let program = Program::compile(genome);
+    samples
+        .par_iter()
+        .map(|s| {
+            let images = program.run(&s.inputs, None);
+            s.confusion(program.output_image(&s.inputs, &images))
+        })
+        .sum()
+}

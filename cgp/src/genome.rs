@@ -1,0 +1,203 @@
+//! Genomes: fixed-length lists of nodes, their random creation, mutation and validation.
+//!
+//! Addresses: `0..INPUTS` are the input channels (R, G, B, H, S, V, grey), `INPUTS + i` is node
+//! `i`. A node may read the inputs directly or any of the `levels_back` addresses before it, and
+//! additionally the pointer functions (`inp`, `inpp`, `skip`) reach the inputs as in the original
+//! CGP-IP. The last node is the output.
+
+use crate::functions::{Function, Params, INPUTS};
+use rand::Rng;
+use serde::{Deserialize, Serialize};
+
+/// Integer genes lie in `0..INT_GENES`.
+pub const INT_GENES: i32 = 16;
+
+/// One node: a function, two connections and its parameters.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Node {
+    pub function: Function,
+    /// Addresses of the images it reads (only the first `arity` are used).
+    pub inputs: [usize; 2],
+    /// The real parameter, in -1..=1.
+    pub real: f64,
+    /// The integer parameters (kernel sizes, shifts, choices), in `0..INT_GENES`.
+    pub ints: [i32; 2],
+    /// Gabor frequency and orientation, in 0..=1.
+    pub gabor: [f64; 2],
+}
+
+impl Node {
+    /// The node's genes as the function bodies see them.
+    pub fn params(&self) -> Params {
+        Params {
+            real: self.real,
+            i0: self.ints[0],
+            i1: self.ints[1],
+            freq: self.gabor[0],
+            orient: self.gabor[1],
+        }
+    }
+}
+
+/// The shape every genome of a run shares.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Shape {
+    /// Number of nodes (the last is the output).
+    pub nodes: usize,
+    /// How far back a connection may reach, counted in addresses.
+    pub levels_back: usize,
+}
+
+impl Default for Shape {
+    fn default() -> Self {
+        Shape {
+            nodes: 50,
+            levels_back: 50,
+        }
+    }
+}
+
+impl Shape {
+    /// The addresses node `i` may connect to.
+    fn connections(&self, i: usize) -> std::ops::Range<usize> {
+        let hi = INPUTS + i;
+        hi.saturating_sub(self.levels_back.max(1))..hi
+    }
+}
+
+/// A CGP-IP program: nodes in order; the last one's image, thresholded, is the mask.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Genome {
+    pub nodes: Vec<Node>,
+}
+
+/// A genome gene that is out of its range, named by node and field.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("node {node}: field `{field}`: {problem}")]
+pub struct GeneError {
+    pub node: usize,
+    pub field: &'static str,
+    pub problem: String,
+}
+
+const GENES_PER_NODE: usize = 8;
+
+impl Genome {
+    /// A genome with every gene drawn uniformly.
+    pub fn random(shape: Shape, rng: &mut impl Rng) -> Genome {
+        let nodes = (0..shape.nodes.max(1))
+            .map(|i| {
+                let mut node = Node {
+                    function: Function::Inp,
+                    inputs: [0, 0],
+                    real: 0.0,
+                    ints: [0, 0],
+                    gabor: [0.0, 0.0],
+                };
+                for gene in 0..GENES_PER_NODE {
+                    mutate_gene(&mut node, gene, shape.connections(i), rng);
+                }
+                node
+            })
+            .collect();
+        Genome { nodes }
+    }
+
+    /// A copy in which every gene is redrawn with probability `rate`.
+    pub fn mutated(&self, shape: Shape, rate: f64, rng: &mut impl Rng) -> Genome {
+        let mut child = self.clone();
+        let rate = rate.clamp(0.0, 1.0);
+        for (i, node) in child.nodes.iter_mut().enumerate() {
+            for gene in 0..GENES_PER_NODE {
+                if rng.random_bool(rate) {
+                    mutate_gene(node, gene, shape.connections(i), rng);
+                }
+            }
+        }
+        child
+    }
+
+    /// Which nodes the output depends on.
+    pub fn active(&self) -> Vec<bool> {
+        let mut active = vec![false; self.nodes.len()];
+        if let Some(last) = active.last_mut() {
+            *last = true;
+        }
+        for i in (0..self.nodes.len()).rev() {
+            if !active[i] {
+                continue;
+            }
+            let node = &self.nodes[i];
+            for &address in &node.inputs[..node.function.arity()] {
+                if address >= INPUTS {
+                    active[address - INPUTS] = true;
+                }
+            }
+        }
+        active
+    }
+
+    /// Checks every gene against its range; a genome read from a file must pass before it runs.
+    pub fn validate(&self) -> Result<(), GeneError> {
+        if self.nodes.is_empty() {
+            return Err(GeneError {
+                node: 0,
+                field: "nodes",
+                problem: "a genome needs at least one node".into(),
+            });
+        }
+        for (i, node) in self.nodes.iter().enumerate() {
+            let err = |field, problem: String| GeneError {
+                node: i,
+                field,
+                problem,
+            };
+            for (k, &address) in node.inputs.iter().enumerate() {
+                if address >= INPUTS + i {
+                    return Err(err(
+                        if k == 0 { "inputs[0]" } else { "inputs[1]" },
+                        format!(
+                            "address {address} does not point back (node {i} may read addresses 0..{})",
+                            INPUTS + i
+                        ),
+                    ));
+                }
+            }
+            if !(node.real.is_finite() && (-1.0..=1.0).contains(&node.real)) {
+                return Err(err("real", format!("{} is outside -1..=1", node.real)));
+            }
+            for (k, &v) in node.ints.iter().enumerate() {
+                if !(0..INT_GENES).contains(&v) {
+                    return Err(err(
+                        if k == 0 { "ints[0]" } else { "ints[1]" },
+                        format!("{v} is outside 0..{INT_GENES}"),
+                    ));
+                }
+            }
+            for (k, &v) in node.gabor.iter().enumerate() {
+                if !(v.is_finite() && (0.0..=1.0).contains(&v)) {
+                    return Err(err(
+                        if k == 0 { "gabor[0]" } else { "gabor[1]" },
+                        format!("{v} is outside 0..=1"),
+                    ));
+                }
+            }
+        }
+        Ok(())
+    }
+}
+
+fn mutate_gene(
+    node: &mut Node,
+    gene: usize,
+    connections: std::ops::Range<usize>,
+    rng: &mut impl Rng,
+) {
+    match gene {
+        0 => node.function = Function::ALL[rng.random_range(0..Function::ALL.len())],
+        1 | 2 => node.inputs[gene - 1] = rng.random_range(connections),
+        3 => node.real = rng.random_range(-1.0..=1.0),
+        4 | 5 => node.ints[gene - 4] = rng.random_range(0..INT_GENES),
+        _ => node.gabor[gene - 6] = rng.random_range(0.0..=1.0),
+    }
+}

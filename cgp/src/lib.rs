@@ -1,0 +1,30 @@
+//! CGP-IP, Cartesian Genetic Programming for Image Processing (Harding, Leitner, Schmidhuber
+//! 2013): detectors as small programs of OpenCV operations over an image's channels, evolved by a
+//! (1+λ) strategy to turn images into binary masks.
+//!
+//! - [`functions`]: the function set, each function defined once for interpreter and exporter.
+//! - [`genome`]: nodes, random genomes, mutation, validation of genomes read from files.
+//! - [`program`]: a genome's active graph compiled into pixel steps; evaluation with reuse.
+//! - [`sample`]: images prepared as input channels beside their true masks.
+//! - [`metrics`]: MCC, F1, IoU, precision, recall from confusion counts.
+//! - [`evolve`]: the evolution strategy, its settings and checkpoints.
+//! - [`detector`]: the versioned file an evolved detector is saved as.
+//!
+//! This crate does no I/O: callers read images and write files. Evaluating a genome never fails:
+//! every function is total on 8-bit images of any size.
+
+pub mod detector;
+pub mod evolve;
+pub mod functions;
+pub mod genome;
+pub mod metrics;
+pub mod program;
+pub mod sample;
+
+pub use detector::EvolvedDetector;
+pub use evolve::{evaluate, Checkpoint, Evolution, GenerationRecord, Settings, StopReason};
+pub use functions::{Function, Params, INPUTS, INPUT_NAMES};
+pub use genome::{Genome, Node, Shape};
+pub use metrics::{Confusion, Scores};
+pub use program::{Plane, Program, Source};
+pub use sample::{prepare_inputs, Sample, SampleError};

@@ -1,0 +1,98 @@
+//! Training and test samples: an image's input channels beside its true mask.
+
+use crate::functions::{input_channels, output_mask, INPUTS};
+use crate::metrics::Confusion;
+use crate::program::Plane;
+use opencv::core::{self, Mat};
+use opencv::prelude::*;
+
+/// Why an image and mask cannot form a sample.
+#[derive(Debug, thiserror::Error)]
+pub enum SampleError {
+    #[error("the image is empty")]
+    EmptyImage,
+    #[error("the image has {0} channels; a colour (BGR) image with 3 is needed")]
+    Channels(i32),
+    #[error("the image is {image_w}x{image_h} but the mask is {mask_w}x{mask_h}")]
+    SizeMismatch {
+        image_w: i32,
+        image_h: i32,
+        mask_w: i32,
+        mask_h: i32,
+    },
+    #[error("the mask must be single-channel 8-bit, found OpenCV type {0}")]
+    MaskType(i32),
+    #[error("OpenCV: {0}")]
+    OpenCv(#[from] opencv::Error),
+}
+
+/// One image prepared for evaluation: its seven input channels and, for training and testing,
+/// the true mask (255 on the object, 0 elsewhere).
+pub struct Sample {
+    pub inputs: Vec<Plane>,
+    pub truth: Plane,
+    /// Pixels of the object in `truth`.
+    pub positives: u64,
+}
+
+/// The seven input planes of a BGR image, checked.
+pub fn prepare_inputs(bgr: &Mat) -> Result<Vec<Plane>, SampleError> {
+    if bgr.empty() {
+        return Err(SampleError::EmptyImage);
+    }
+    if bgr.channels() != 3 || bgr.depth() != core::CV_8U {
+        return Err(SampleError::Channels(bgr.channels()));
+    }
+    let planes = input_channels(bgr)?;
+    debug_assert_eq!(planes.len(), INPUTS);
+    Ok(planes.into_iter().map(Plane::new).collect())
+}
+
+impl Sample {
+    /// `mask` is any 8-bit single-channel image: non-zero marks the object.
+    pub fn new(bgr: &Mat, mask: &Mat) -> Result<Sample, SampleError> {
+        let inputs = prepare_inputs(bgr)?;
+        if mask.typ() != core::CV_8UC1 {
+            return Err(SampleError::MaskType(mask.typ()));
+        }
+        if mask.size()? != bgr.size()? {
+            return Err(SampleError::SizeMismatch {
+                image_w: bgr.cols(),
+                image_h: bgr.rows(),
+                mask_w: mask.cols(),
+                mask_h: mask.rows(),
+            });
+        }
+        let mut truth = Mat::default();
+        opencv::imgproc::threshold(mask, &mut truth, 0.0, 255.0, opencv::imgproc::THRESH_BINARY)?;
+        let positives = core::count_non_zero(&truth)? as u64;
+        Ok(Sample {
+            inputs,
+            truth: Plane::new(truth),
+            positives,
+        })
+    }
+
+    pub fn pixels(&self) -> u64 {
+        self.truth.mat().total() as u64
+    }
+
+    /// Confusion count of the image `output` (thresholded into a mask) against the truth.
+    pub fn confusion(&self, output: &Mat) -> Confusion {
+        let mask = output_mask(output).expect("thresholding an 8-bit image is total");
+        self.confusion_of_mask(&mask)
+    }
+
+    /// Confusion count of a binary mask (non-zero = object) against the truth.
+    pub fn confusion_of_mask(&self, mask: &Mat) -> Confusion {
+        let mut both = Mat::default();
+        core::bitwise_and(mask, self.truth.mat(), &mut both, &core::no_array())
+            .expect("same-size 8-bit masks");
+        let tp = core::count_non_zero(&both).expect("8-bit mask") as u64;
+        let predicted = core::count_non_zero(mask).expect("8-bit mask") as u64;
+        let fp = predicted - tp;
+        let fn_ = self.positives - tp;
+        let tn = self.pixels() - tp - fp - fn_;
+        Confusion { tp, fp, tn, fn_ }
+    }
+}

@@ -1,0 +1,83 @@
+//! Images the tests make themselves.
+#![allow(dead_code)]
+
+use opencv::core::{self, Mat, Scalar};
+use opencv::prelude::*;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+/// An image of uniform noise with `channels` channels.
+pub fn noise(w: i32, h: i32, channels: i32, seed: u64) -> Mat {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let mut m = Mat::new_rows_cols_with_default(
+        h,
+        w,
+        core::CV_MAKETYPE(core::CV_8U, channels),
+        Scalar::all(0.0),
+    )
+    .unwrap();
+    for b in m.data_bytes_mut().unwrap() {
+        *b = rng.random();
+    }
+    m
+}
+
+/// A noisy table under varying light with a red disc (the object) and two distractors: a yellow
+/// disc, as bright as the object in the red channel, and a blue square. Image (BGR) and mask.
+pub fn disc_scene(w: i32, h: i32, seed: u64) -> (Mat, Mat) {
+    use opencv::imgproc::{circle, rectangle, LINE_8};
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let light = rng.random_range(0.6..1.2);
+    let mut image = Mat::default();
+    noise(w, h, 3, seed)
+        .convert_to(&mut image, -1, 0.5 * light, 60.0 * light)
+        .unwrap();
+    let mut mask = Mat::new_rows_cols_with_default(h, w, core::CV_8UC1, Scalar::all(0.0)).unwrap();
+    let place = |rng: &mut ChaCha8Rng| {
+        core::Point::new(rng.random_range(0..w.max(1)), rng.random_range(0..h.max(1)))
+    };
+    let r = (h / 6).max(2);
+    let colour = |b: f64, g: f64, r: f64| Scalar::new(b * light, g * light, r * light, 0.0);
+    let yellow = place(&mut rng);
+    circle(
+        &mut image,
+        yellow,
+        r,
+        colour(40.0, 200.0, 210.0),
+        -1,
+        LINE_8,
+        0,
+    )
+    .unwrap();
+    let blue = place(&mut rng);
+    rectangle(
+        &mut image,
+        core::Rect::new(blue.x - r, blue.y - r, 2 * r, 2 * r),
+        colour(200.0, 70.0, 40.0),
+        -1,
+        LINE_8,
+        0,
+    )
+    .unwrap();
+    let target = place(&mut rng);
+    circle(
+        &mut image,
+        target,
+        r,
+        colour(40.0, 50.0, 210.0),
+        -1,
+        LINE_8,
+        0,
+    )
+    .unwrap();
+    circle(&mut mask, target, r, Scalar::all(255.0), -1, LINE_8, 0).unwrap();
+    // Sensor noise over everything, the object included.
+    let mut noisy = Mat::default();
+    let grain = noise(w, h, 3, seed ^ 0x5eed);
+    core::add_weighted(&image, 1.0, &grain, 0.12, -15.0, &mut noisy, -1).unwrap();
+    (noisy, mask)
+}
+
+pub fn is_binary(m: &Mat) -> bool {
+    m.data_bytes().unwrap().iter().all(|&v| v == 0 || v == 255)
+}

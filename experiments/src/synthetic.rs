@@ -1,0 +1,194 @@
+//! A generated tabletop scene: a red mug (the target) among distractors on a wooden table.
+//!
+//! It exists so that the README's command and the tests run on a fresh clone with no data
+//! files. It is built to be learnable but not by one threshold: an orange ball shares the mug's
+//! red channel and a pink box its hue neighbourhood; the wood grain is textured; the light's
+//! strength and direction vary. As in the rendered datasets, `train/` has one lighting and
+//! `test/` other lightings and placements.
+
+use crate::dataset::{Dataset, LabelledImage, Split};
+use opencv::core::{self, Mat, Point, Rect, Scalar, Size};
+use opencv::imgproc::{self, LINE_8};
+use opencv::prelude::*;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+/// How the scene is lit: overall strength and the direction the brightness grows towards.
+#[derive(Clone, Copy, Debug)]
+pub struct Light {
+    pub intensity: f64,
+    pub angle: f64,
+}
+
+/// Image size and split sizes of a generated dataset.
+#[derive(Clone, Copy, Debug)]
+pub struct Recipe {
+    pub width: i32,
+    pub height: i32,
+    pub train: usize,
+    pub test: usize,
+}
+
+impl Default for Recipe {
+    fn default() -> Self {
+        Recipe {
+            width: 160,
+            height: 120,
+            train: 8,
+            test: 12,
+        }
+    }
+}
+
+/// A dataset of generated scenes; every random choice flows from `seed`.
+pub fn dataset(recipe: Recipe, seed: u64) -> opencv::Result<Dataset> {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let train_light = Light {
+        intensity: 1.0,
+        angle: 0.3,
+    };
+    let train = (0..recipe.train)
+        .map(|i| scene(&mut rng, recipe.width, recipe.height, train_light, i))
+        .collect::<opencv::Result<Vec<_>>>()?;
+    let test = (0..recipe.test)
+        .map(|i| {
+            let light = Light {
+                intensity: rng.random_range(0.65..1.25),
+                angle: rng.random_range(0.0..std::f64::consts::TAU),
+            };
+            scene(&mut rng, recipe.width, recipe.height, light, i)
+        })
+        .collect::<opencv::Result<Vec<_>>>()?;
+    Ok(Dataset {
+        name: format!("synthetic-mug-{seed}"),
+        train: Split { images: train },
+        test: Split { images: test },
+        warnings: Vec::new(),
+    })
+}
+
+fn bgr(b: f64, g: f64, r: f64) -> Scalar {
+    Scalar::new(b, g, r, 0.0)
+}
+
+/// One scene: the table, three distractors, the mug, then light and sensor noise.
+pub fn scene(
+    rng: &mut ChaCha8Rng,
+    w: i32,
+    h: i32,
+    light: Light,
+    index: usize,
+) -> opencv::Result<LabelledImage> {
+    let mut image = table(rng, w, h)?;
+    let unit = (h as f64 / 120.0).max(0.1);
+    let size = |rng: &mut ChaCha8Rng, lo: f64, hi: f64| {
+        ((rng.random_range(lo..hi) * unit).round() as i32).max(1)
+    };
+    let place = |rng: &mut ChaCha8Rng| {
+        Point::new(
+            rng.random_range(w / 8..(7 * w / 8).max(w / 8 + 1)),
+            rng.random_range(h / 8..(7 * h / 8).max(h / 8 + 1)),
+        )
+    };
+
+    // Distractors: an orange ball (red channel like the mug), a pink box (near its hue), a green can.
+    let ball = place(rng);
+    let r = size(rng, 9.0, 14.0);
+    imgproc::circle(&mut image, ball, r, bgr(30.0, 120.0, 230.0), -1, LINE_8, 0)?;
+    let bx = place(rng);
+    let (bw, bh) = (size(rng, 14.0, 24.0), size(rng, 10.0, 18.0));
+    imgproc::rectangle(
+        &mut image,
+        Rect::new(bx.x - bw / 2, bx.y - bh / 2, bw, bh),
+        bgr(150.0, 90.0, 210.0),
+        -1,
+        LINE_8,
+        0,
+    )?;
+    let can = place(rng);
+    let (cw, ch) = (size(rng, 7.0, 10.0), size(rng, 12.0, 18.0));
+    imgproc::ellipse(
+        &mut image,
+        can,
+        Size::new(cw, ch),
+        0.0,
+        0.0,
+        360.0,
+        bgr(60.0, 150.0, 50.0),
+        -1,
+        LINE_8,
+        0,
+    )?;
+
+    // The mug: a body and a handle, drawn last so that its mask is exactly what is visible.
+    let mut mask = Mat::new_rows_cols_with_default(h, w, core::CV_8UC1, Scalar::all(0.0))?;
+    let mug = place(rng);
+    let (mw, mh) = (size(rng, 9.0, 14.0), size(rng, 11.0, 16.0));
+    let side = if rng.random_bool(0.5) { 1 } else { -1 };
+    let handle = Point::new(mug.x + side * mw, mug.y);
+    let handle_r = (mh / 2).max(1);
+    let thickness = ((3.0 * unit).round() as i32).max(1);
+    for (target, colour) in [
+        (&mut image, bgr(40.0, 35.0, 200.0)),
+        (&mut mask, Scalar::all(255.0)),
+    ] {
+        imgproc::circle(target, handle, handle_r, colour, thickness, LINE_8, 0)?;
+        imgproc::ellipse(
+            target,
+            mug,
+            Size::new(mw, mh),
+            0.0,
+            0.0,
+            360.0,
+            colour,
+            -1,
+            LINE_8,
+            0,
+        )?;
+    }
+    shade(&mut image, rng, light)?;
+    Ok(LabelledImage {
+        name: format!("{index:03}.png"),
+        image,
+        mask,
+    })
+}
+
+/// Wood: a brown base with grain stripes of random frequency and phase, and fine noise.
+fn table(rng: &mut ChaCha8Rng, w: i32, h: i32) -> opencv::Result<Mat> {
+    let mut m = Mat::new_rows_cols_with_default(h, w, core::CV_8UC3, Scalar::all(0.0))?;
+    let freq = rng.random_range(0.15..0.35);
+    let phase = rng.random_range(0.0..std::f64::consts::TAU);
+    let wobble = rng.random_range(0.02..0.06);
+    let bytes = m.data_bytes_mut()?;
+    for y in 0..h {
+        for x in 0..w {
+            let grain = ((y as f64 + 6.0 * (x as f64 * wobble).sin()) * freq + phase).sin();
+            let v = 0.75 + 0.2 * grain + rng.random_range(-0.08..0.08);
+            let i = 3 * (y * w + x) as usize;
+            bytes[i] = (70.0 * v) as u8;
+            bytes[i + 1] = (110.0 * v) as u8;
+            bytes[i + 2] = (150.0 * v) as u8;
+        }
+    }
+    Ok(m)
+}
+
+/// Light falling off along a direction, then sensor noise.
+fn shade(m: &mut Mat, rng: &mut ChaCha8Rng, light: Light) -> opencv::Result<()> {
+    let (w, h) = (m.cols(), m.rows());
+    let (c, s) = (light.angle.cos(), light.angle.sin());
+    let bytes = m.data_bytes_mut()?;
+    for y in 0..h {
+        for x in 0..w {
+            let along = ((x - w / 2) as f64 * c + (y - h / 2) as f64 * s) / w.max(1) as f64;
+            let gain = light.intensity * (1.0 + 0.5 * along);
+            let i = 3 * (y * w + x) as usize;
+            for b in &mut bytes[i..i + 3] {
+                let v = *b as f64 * gain + rng.random_range(-6.0..6.0);
+                *b = v.round().clamp(0.0, 255.0) as u8;
+            }
+        }
+    }
+    Ok(())
+}
