@@ -130,8 +130,8 @@ pub enum Kind {
 
 macro_rules! define_functions {
     (
-        pointer { $( $pvariant:ident $pname:literal $pdoc:literal => |$pp:ident| $pstep:expr ; )* }
-        pixel { $( $variant:ident $name:literal $arity:literal $doc:literal => |$a:ident, $b:ident, $out:ident, $p:ident| $body:block )* }
+        pointer { $( $pvariant:ident $pname:literal [$($puse:ident),*] $pdoc:literal => |$pp:ident| $pstep:expr ; )* }
+        pixel { $( $variant:ident $name:literal $arity:literal [$($use:ident),*] $doc:literal => |$a:ident, $b:ident, $out:ident, $p:ident| $body:block )* }
     ) => {
         /// One operation of the function set. Serialised by name.
         #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord)]
@@ -154,6 +154,19 @@ macro_rules! define_functions {
             /// What the function does and how it maps its genes to arguments.
             pub fn doc(self) -> &'static str {
                 match self { $(Function::$pvariant => $pdoc,)* $(Function::$variant => $doc,)* }
+            }
+
+            /// The genes the function reads; the others are set to zero, so that two nodes that
+            /// compute the same image have equal parameters (which is what lets an offspring
+            /// reuse its parent's images, and skip evaluation when only unread genes changed).
+            pub fn canonical(self, p: Params) -> Params {
+                #[allow(unused_mut)]
+                let mut q = Params { real: 0.0, i0: 0, i1: 0, freq: 0.0, orient: 0.0 };
+                match self {
+                    $(Function::$pvariant => { $(q.$puse = p.$puse;)* })*
+                    $(Function::$variant => { $(q.$use = p.$use;)* })*
+                }
+                q
             }
 
             /// Whether the function moves the input pointer or computes pixels.
@@ -199,92 +212,98 @@ macro_rules! define_functions {
 
 define_functions! {
     pointer {
-        Inp "inp" "the input channel under the pointer; then the pointer moves forward one" => |p| (0, 1);
-        Inpp "inpp" "the pointer moves back one; then the input channel under it" => |p| (-1, 0);
-        Skip "skip" "the pointer moves forward 1 + i0 mod 6; then the input channel under it" => |p| (1 + p.i0.rem_euclid(6), 0);
+        Inp "inp" [] "the input channel under the pointer; then the pointer moves forward one" => |p| (0, 1);
+        Inpp "inpp" [] "the pointer moves back one; then the input channel under it" => |p| (-1, 0);
+        Skip "skip" [i0] "the pointer moves forward 1 + i0 mod 6; then the input channel under it" => |p| (1 + p.i0.rem_euclid(6), 0);
     }
     pixel {
         // Arithmetic. Saturating 8-bit arithmetic is total.
-        Add "add" 2 "a + b, saturated" => |a, b, out, p| { core::add(a, b, out, &core::no_array(), -1)?; }
-        Subtract "subtract" 2 "a - b, saturated at 0" => |a, b, out, p| { core::subtract(a, b, out, &core::no_array(), -1)?; }
-        AbsDiff "absdiff" 2 "|a - b|" => |a, b, out, p| { core::absdiff(a, b, out)?; }
-        Multiply "multiply" 2 "a * b / 255" => |a, b, out, p| { core::multiply(a, b, out, 1.0 / 255.0, -1)?; }
-        AddConst "add_const" 1 "a + 255 * real (real in -1..1), saturated" => |a, b, out, p| { a.convert_to(out, -1, 1.0, (255.0 * p.real.clamp(-1.0, 1.0)).round())?; }
-        MulConst "mul_const" 1 "a * gain, gain = 2^(2 real) in 0.25..4, saturated" => |a, b, out, p| { a.convert_to(out, -1, p.gain(), 0.0)?; }
-        Min "min" 2 "per-pixel minimum" => |a, b, out, p| { core::min(a, b, out)?; }
-        Max "max" 2 "per-pixel maximum" => |a, b, out, p| { core::max(a, b, out)?; }
-        Average "average" 2 "(a + b) / 2" => |a, b, out, p| { core::add_weighted(a, 0.5, b, 0.5, 0.0, out, -1)?; }
-        Log "log" 1 "255 ln(1 + 255 x) / ln 256 with x = a / 255 (a lookup table)" => |a, b, out, p| { lut_map(a, out, |x| (1.0 + 255.0 * x).ln() / 256.0f64.ln())?; }
-        Exp "exp" 1 "255 (e^x - 1) / (e - 1) with x = a / 255" => |a, b, out, p| { lut_map(a, out, |x| (x.exp() - 1.0) / (1.0f64.exp() - 1.0))?; }
-        Sqrt "sqrt" 1 "255 sqrt(a / 255)" => |a, b, out, p| { lut_map(a, out, |x| x.sqrt())?; }
-        Pow "pow" 1 "255 (a / 255)^gamma, gamma = 2^(2 real) in 0.25..4" => |a, b, out, p| { let gamma = p.gain(); lut_map(a, out, |x| x.powf(gamma))?; }
-        Invert "invert" 1 "255 - a" => |a, b, out, p| { core::bitwise_not(a, out, &core::no_array())?; }
-        BitAnd "and" 2 "bitwise a AND b (the intersection of two masks)" => |a, b, out, p| { core::bitwise_and(a, b, out, &core::no_array())?; }
-        BitOr "or" 2 "bitwise a OR b (the union of two masks)" => |a, b, out, p| { core::bitwise_or(a, b, out, &core::no_array())?; }
+        Add "add" 2 [] "a + b, saturated" => |a, b, out, p| { core::add(a, b, out, &core::no_array(), -1)?; }
+        Subtract "subtract" 2 [] "a - b, saturated at 0" => |a, b, out, p| { core::subtract(a, b, out, &core::no_array(), -1)?; }
+        AbsDiff "absdiff" 2 [] "|a - b|" => |a, b, out, p| { core::absdiff(a, b, out)?; }
+        Multiply "multiply" 2 [] "a * b / 255" => |a, b, out, p| { core::multiply(a, b, out, 1.0 / 255.0, -1)?; }
+        AddConst "add_const" 1 [real] "a + 255 * real (real in -1..1), saturated" => |a, b, out, p| { a.convert_to(out, -1, 1.0, (255.0 * p.real.clamp(-1.0, 1.0)).round())?; }
+        MulConst "mul_const" 1 [real] "a * gain, gain = 2^(2 real) in 0.25..4, saturated" => |a, b, out, p| { a.convert_to(out, -1, p.gain(), 0.0)?; }
+        Min "min" 2 [] "per-pixel minimum" => |a, b, out, p| { core::min(a, b, out)?; }
+        Max "max" 2 [] "per-pixel maximum" => |a, b, out, p| { core::max(a, b, out)?; }
+        Average "average" 2 [] "(a + b) / 2" => |a, b, out, p| { core::add_weighted(a, 0.5, b, 0.5, 0.0, out, -1)?; }
+        Log "log" 1 [] "255 ln(1 + 255 x) / ln 256 with x = a / 255 (a lookup table)" => |a, b, out, p| { lut_map(a, out, |x| (1.0 + 255.0 * x).ln() / 256.0f64.ln())?; }
+        Exp "exp" 1 [] "255 (e^x - 1) / (e - 1) with x = a / 255" => |a, b, out, p| { lut_map(a, out, |x| (x.exp() - 1.0) / (1.0f64.exp() - 1.0))?; }
+        Sqrt "sqrt" 1 [] "255 sqrt(a / 255)" => |a, b, out, p| { lut_map(a, out, |x| x.sqrt())?; }
+        Pow "pow" 1 [real] "255 (a / 255)^gamma, gamma = 2^(2 real) in 0.25..4" => |a, b, out, p| { let gamma = p.gain(); lut_map(a, out, |x| x.powf(gamma))?; }
+        Invert "invert" 1 [] "255 - a" => |a, b, out, p| { core::bitwise_not(a, out, &core::no_array())?; }
+        BitAnd "and" 2 [] "bitwise a AND b (the intersection of two masks)" => |a, b, out, p| { core::bitwise_and(a, b, out, &core::no_array())?; }
+        BitOr "or" 2 [] "bitwise a OR b (the union of two masks)" => |a, b, out, p| { core::bitwise_or(a, b, out, &core::no_array())?; }
         // Filters. Kernel sizes come from i0 and are always odd and at least 3.
-        Gaussian "gaussian" 1 "Gaussian blur, kernel 3 + 2 (i0 mod 7), sigma from the kernel" => |a, b, out, p| { let k = p.ksize(7); imgproc::gaussian_blur(a, out, core::Size::new(k, k), 0.0, 0.0, core::BORDER_REPLICATE)?; }
-        Median "median" 1 "median blur, kernel 3 + 2 (i0 mod 4)" => |a, b, out, p| { imgproc::median_blur(a, out, p.ksize(4))?; }
-        BoxBlur "box" 1 "box (mean) blur, kernel 3 + 2 (i0 mod 7)" => |a, b, out, p| { let k = p.ksize(7); imgproc::blur(a, out, core::Size::new(k, k), core::Point::new(-1, -1), core::BORDER_REPLICATE)?; }
-        Bilateral "bilateral" 1 "bilateral filter, diameter 3 + 2 (i0 mod 3), sigma colour 5 + 150 unit, sigma space 1 + i1" => |a, b, out, p| { imgproc::bilateral_filter(a, out, p.ksize(3), 5.0 + 150.0 * p.unit(), 1.0 + p.i1.rem_euclid(16) as f64, core::BORDER_REPLICATE)?; }
-        Unsharpen "unsharpen" 1 "a + amount (a - gaussian(a)), amount = 2 unit, kernel 3 + 2 (i0 mod 7)" => |a, b, out, p| {
+        Gaussian "gaussian" 1 [i0] "Gaussian blur, kernel 3 + 2 (i0 mod 7), sigma from the kernel (separable float kernel: twice as fast as OpenCV's fixed-point GaussianBlur here)" => |a, b, out, p| {
+            let kernel = imgproc::get_gaussian_kernel(p.ksize(7), 0.0, core::CV_32F)?;
+            imgproc::sep_filter_2d(a, out, -1, &kernel, &kernel, core::Point::new(-1, -1), 0.0, core::BORDER_REPLICATE)?;
+        }
+        Median "median" 1 [i0] "median blur, kernel 3 or 5 by i0 mod 2 (larger medians cost 10x more and add little)" => |a, b, out, p| { imgproc::median_blur(a, out, p.ksize(2))?; }
+        BoxBlur "box" 1 [i0] "box (mean) blur, kernel 3 + 2 (i0 mod 7)" => |a, b, out, p| { let k = p.ksize(7); imgproc::blur(a, out, core::Size::new(k, k), core::Point::new(-1, -1), core::BORDER_REPLICATE)?; }
+        Bilateral "bilateral" 1 [real, i0, i1] "bilateral filter, diameter 3 + 2 (i0 mod 2), sigma colour 5 + 150 unit, sigma space 1 + i1" => |a, b, out, p| { imgproc::bilateral_filter(a, out, p.ksize(2), 5.0 + 150.0 * p.unit(), 1.0 + p.i1.rem_euclid(16) as f64, core::BORDER_REPLICATE)?; }
+        Unsharpen "unsharpen" 1 [real, i0] "a + amount (a - gaussian(a)), amount = 2 unit, kernel 3 + 2 (i0 mod 7)" => |a, b, out, p| {
             let k = p.ksize(7);
             let mut blurred = core::Mat::default();
-            imgproc::gaussian_blur(a, &mut blurred, core::Size::new(k, k), 0.0, 0.0, core::BORDER_REPLICATE)?;
+            let kernel = imgproc::get_gaussian_kernel(k, 0.0, core::CV_32F)?;
+            imgproc::sep_filter_2d(a, &mut blurred, -1, &kernel, &kernel, core::Point::new(-1, -1), 0.0, core::BORDER_REPLICATE)?;
             let amount = 2.0 * p.unit();
             core::add_weighted(a, 1.0 + amount, &blurred, -amount, 0.0, out, -1)?;
         }
-        Laplacian "laplacian" 1 "|Laplacian| * gain / 4, aperture 1 + 2 (i0 mod 3)" => |a, b, out, p| {
+        Laplacian "laplacian" 1 [real, i0] "|Laplacian| * gain / 4, aperture 1 + 2 (i0 mod 3)" => |a, b, out, p| {
             let mut wide = core::Mat::default();
-            imgproc::laplacian(a, &mut wide, core::CV_16S, 1 + 2 * p.i0.rem_euclid(3), 1.0, 0.0, core::BORDER_REPLICATE)?;
+            imgproc::laplacian(a, &mut wide, core::CV_32F, 1 + 2 * p.i0.rem_euclid(3), 1.0, 0.0, core::BORDER_REPLICATE)?;
             core::convert_scale_abs(&wide, out, p.gain() / 4.0, 0.0)?;
         }
-        SobelX "sobel_x" 1 "|d/dx| * gain / 4, aperture 3 + 2 (i0 mod 3)" => |a, b, out, p| {
+        SobelX "sobel_x" 1 [real, i0] "|d/dx| * gain / 4, aperture 3 + 2 (i0 mod 3)" => |a, b, out, p| {
             let mut wide = core::Mat::default();
-            imgproc::sobel(a, &mut wide, core::CV_16S, 1, 0, p.ksize(3), 1.0, 0.0, core::BORDER_REPLICATE)?;
+            imgproc::sobel(a, &mut wide, core::CV_32F, 1, 0, p.ksize(3), 1.0, 0.0, core::BORDER_REPLICATE)?;
             core::convert_scale_abs(&wide, out, p.gain() / 4.0, 0.0)?;
         }
-        SobelY "sobel_y" 1 "|d/dy| * gain / 4, aperture 3 + 2 (i0 mod 3)" => |a, b, out, p| {
+        SobelY "sobel_y" 1 [real, i0] "|d/dy| * gain / 4, aperture 3 + 2 (i0 mod 3)" => |a, b, out, p| {
             let mut wide = core::Mat::default();
-            imgproc::sobel(a, &mut wide, core::CV_16S, 0, 1, p.ksize(3), 1.0, 0.0, core::BORDER_REPLICATE)?;
+            imgproc::sobel(a, &mut wide, core::CV_32F, 0, 1, p.ksize(3), 1.0, 0.0, core::BORDER_REPLICATE)?;
             core::convert_scale_abs(&wide, out, p.gain() / 4.0, 0.0)?;
         }
-        SobelMagnitude "sobel_mag" 1 "gradient magnitude * gain / 4, 3x3 Sobel" => |a, b, out, p| {
+        SobelMagnitude "sobel_mag" 1 [real] "gradient magnitude * gain / 4, 3x3 Sobel" => |a, b, out, p| {
             let (mut dx, mut dy, mut magnitude) = (core::Mat::default(), core::Mat::default(), core::Mat::default());
             imgproc::sobel(a, &mut dx, core::CV_32F, 1, 0, 3, 1.0, 0.0, core::BORDER_REPLICATE)?;
             imgproc::sobel(a, &mut dy, core::CV_32F, 0, 1, 3, 1.0, 0.0, core::BORDER_REPLICATE)?;
             core::magnitude(&dx, &dy, &mut magnitude)?;
             magnitude.convert_to(out, core::CV_8U, p.gain() / 4.0, 0.0)?;
         }
-        Canny "canny" 1 "Canny edges, low threshold = level, high = low + 16 (1 + i1 mod 16)" => |a, b, out, p| {
+        Canny "canny" 1 [real, i1] "Canny edges, low threshold = level, high = low + 16 (1 + i1 mod 16)" => |a, b, out, p| {
             let low = p.level();
             imgproc::canny(a, out, low, low + 16.0 * (1 + p.i1.rem_euclid(16)) as f64, 3, false)?;
         }
-        Gabor "gabor" 1 "|Gabor response|: kernel 3 + 2 (i0 mod 7), wavelength 2 + 14 freq, orientation pi orient, L1-normalised kernel, gain 2 gain" => |a, b, out, p| {
+        Gabor "gabor" 1 [real, i0, freq, orient] "|Gabor response|: kernel 3 + 2 (i0 mod 7), wavelength 2 + 14 freq, orientation pi orient, L1-normalised kernel, gain 2 gain" => |a, b, out, p| {
             let k = p.ksize(7);
             let kernel = imgproc::get_gabor_kernel(core::Size::new(k, k), k as f64 / 4.0, std::f64::consts::PI * p.orient.clamp(0.0, 1.0), 2.0 + 14.0 * p.freq.clamp(0.0, 1.0), 0.5, 0.0, core::CV_32F)?;
             let l1 = core::norm(&kernel, core::NORM_L1, &core::no_array())?;
             let mut normalised = core::Mat::default();
             kernel.convert_to(&mut normalised, -1, 1.0 / l1.max(1e-6), 0.0)?;
-            let mut response = core::Mat::default();
-            imgproc::filter_2d(a, &mut response, core::CV_32F, &normalised, core::Point::new(-1, -1), 0.0, core::BORDER_REPLICATE)?;
+            // Filtering a float copy is four times faster than filtering 8-bit into float.
+            let (mut x, mut response) = (core::Mat::default(), core::Mat::default());
+            a.convert_to(&mut x, core::CV_32F, 1.0, 0.0)?;
+            imgproc::filter_2d(&x, &mut response, core::CV_32F, &normalised, core::Point::new(-1, -1), 0.0, core::BORDER_REPLICATE)?;
             core::convert_scale_abs(&response, out, 2.0 * p.gain(), 0.0)?;
         }
         // Morphology. Structuring element: size 3 + 2 (i0 mod 5), shape rect/ellipse/cross by i1 mod 3.
-        Erode "erode" 1 "erosion" => |a, b, out, p| { morphology(a, out, imgproc::MORPH_ERODE, &structuring_element(p, 5)?)?; }
-        Dilate "dilate" 1 "dilation" => |a, b, out, p| { morphology(a, out, imgproc::MORPH_DILATE, &structuring_element(p, 5)?)?; }
-        Open "open" 1 "opening" => |a, b, out, p| { morphology(a, out, imgproc::MORPH_OPEN, &structuring_element(p, 5)?)?; }
-        Close "close" 1 "closing" => |a, b, out, p| { morphology(a, out, imgproc::MORPH_CLOSE, &structuring_element(p, 5)?)?; }
-        MorphGradient "morph_gradient" 1 "dilation - erosion" => |a, b, out, p| { morphology(a, out, imgproc::MORPH_GRADIENT, &structuring_element(p, 5)?)?; }
-        TopHat "top_hat" 1 "a - opening" => |a, b, out, p| { morphology(a, out, imgproc::MORPH_TOPHAT, &structuring_element(p, 5)?)?; }
-        BlackHat "black_hat" 1 "closing - a" => |a, b, out, p| { morphology(a, out, imgproc::MORPH_BLACKHAT, &structuring_element(p, 5)?)?; }
+        Erode "erode" 1 [i0, i1] "erosion" => |a, b, out, p| { morphology(a, out, imgproc::MORPH_ERODE, &structuring_element(p, 5)?)?; }
+        Dilate "dilate" 1 [i0, i1] "dilation" => |a, b, out, p| { morphology(a, out, imgproc::MORPH_DILATE, &structuring_element(p, 5)?)?; }
+        Open "open" 1 [i0, i1] "opening" => |a, b, out, p| { morphology(a, out, imgproc::MORPH_OPEN, &structuring_element(p, 5)?)?; }
+        Close "close" 1 [i0, i1] "closing" => |a, b, out, p| { morphology(a, out, imgproc::MORPH_CLOSE, &structuring_element(p, 5)?)?; }
+        MorphGradient "morph_gradient" 1 [i0, i1] "dilation - erosion" => |a, b, out, p| { morphology(a, out, imgproc::MORPH_GRADIENT, &structuring_element(p, 5)?)?; }
+        TopHat "top_hat" 1 [i0, i1] "a - opening" => |a, b, out, p| { morphology(a, out, imgproc::MORPH_TOPHAT, &structuring_element(p, 5)?)?; }
+        BlackHat "black_hat" 1 [i0, i1] "closing - a" => |a, b, out, p| { morphology(a, out, imgproc::MORPH_BLACKHAT, &structuring_element(p, 5)?)?; }
         // Thresholds: 255 where the test holds, else 0.
-        Threshold "threshold" 1 "a > level" => |a, b, out, p| { imgproc::threshold(a, out, p.level(), 255.0, imgproc::THRESH_BINARY)?; }
-        ThresholdInv "threshold_inv" 1 "a <= level" => |a, b, out, p| { imgproc::threshold(a, out, p.level(), 255.0, imgproc::THRESH_BINARY_INV)?; }
-        AdaptiveThreshold "adaptive_threshold" 1 "a > local mean (i1 even) or Gaussian mean (odd) - 32 real, block 3 + 2 (i0 mod 15)" => |a, b, out, p| {
+        Threshold "threshold" 1 [real] "a > level" => |a, b, out, p| { imgproc::threshold(a, out, p.level(), 255.0, imgproc::THRESH_BINARY)?; }
+        ThresholdInv "threshold_inv" 1 [real] "a <= level" => |a, b, out, p| { imgproc::threshold(a, out, p.level(), 255.0, imgproc::THRESH_BINARY_INV)?; }
+        AdaptiveThreshold "adaptive_threshold" 1 [real, i0, i1] "a > local mean (i1 even) or Gaussian mean (odd) - 32 real, block 3 + 2 (i0 mod 15)" => |a, b, out, p| {
             let method = [imgproc::ADAPTIVE_THRESH_MEAN_C, imgproc::ADAPTIVE_THRESH_GAUSSIAN_C][p.pick(2) as usize];
             imgproc::adaptive_threshold(a, out, 255.0, method, imgproc::THRESH_BINARY, p.ksize(15), 32.0 * p.real.clamp(-1.0, 1.0))?;
         }
-        InRange "in_range" 1 "level < a <= level + 16 (1 + i1 mod 16): a band of values" => |a, b, out, p| {
+        InRange "in_range" 1 [real, i1] "level < a <= level + 16 (1 + i1 mod 16): a band of values" => |a, b, out, p| {
             let low = p.level();
             let (mut above, mut below) = (core::Mat::default(), core::Mat::default());
             imgproc::threshold(a, &mut above, low, 255.0, imgproc::THRESH_BINARY)?;
@@ -292,9 +311,9 @@ define_functions! {
             core::bitwise_and(&above, &below, out, &core::no_array())?;
         }
         // Normalisation.
-        Normalize "normalize" 1 "stretch min..max to 0..255 (a constant image gives 0)" => |a, b, out, p| { core::normalize(a, out, 0.0, 255.0, core::NORM_MINMAX, -1, &core::no_array())?; }
-        EqualizeHist "equalize_hist" 1 "histogram equalisation" => |a, b, out, p| { imgproc::equalize_hist(a, out)?; }
-        LocalNormalize "local_normalize" 1 "128 + 32 (a - local mean) / (local std + 1), window 5 + 4 (i0 mod 8)" => |a, b, out, p| {
+        Normalize "normalize" 1 [] "stretch min..max to 0..255 (a constant image gives 0)" => |a, b, out, p| { core::normalize(a, out, 0.0, 255.0, core::NORM_MINMAX, -1, &core::no_array())?; }
+        EqualizeHist "equalize_hist" 1 [] "histogram equalisation" => |a, b, out, p| { imgproc::equalize_hist(a, out)?; }
+        LocalNormalize "local_normalize" 1 [i0] "128 + 32 (a - local mean) / (local std + 1), window 5 + 4 (i0 mod 8)" => |a, b, out, p| {
             let k = 5 + 4 * p.i0.rem_euclid(8);
             let size = core::Size::new(k, k);
             let anchor = core::Point::new(-1, -1);
@@ -316,11 +335,11 @@ define_functions! {
             z.convert_to(out, core::CV_8U, 1.0, 128.0)?;
         }
         // Shifts by 1 + i0 pixels (at most the image's extent less one), edges replicated.
-        ShiftUp "shift_up" 1 "move the image up by 1 + i0 pixels" => |a, b, out, p| { shift(a, out, 0, -(1 + p.i0.rem_euclid(16)))?; }
-        ShiftDown "shift_down" 1 "move the image down by 1 + i0 pixels" => |a, b, out, p| { shift(a, out, 0, 1 + p.i0.rem_euclid(16))?; }
-        ShiftLeft "shift_left" 1 "move the image left by 1 + i0 pixels" => |a, b, out, p| { shift(a, out, -(1 + p.i0.rem_euclid(16)), 0)?; }
-        ShiftRight "shift_right" 1 "move the image right by 1 + i0 pixels" => |a, b, out, p| { shift(a, out, 1 + p.i0.rem_euclid(16), 0)?; }
-        Rescale "rescale" 1 "shrink by 2 + i0 mod 7 (area), grow back (nearest if i1 even, else linear)" => |a, b, out, p| {
+        ShiftUp "shift_up" 1 [i0] "move the image up by 1 + i0 pixels" => |a, b, out, p| { shift(a, out, 0, -(1 + p.i0.rem_euclid(16)))?; }
+        ShiftDown "shift_down" 1 [i0] "move the image down by 1 + i0 pixels" => |a, b, out, p| { shift(a, out, 0, 1 + p.i0.rem_euclid(16))?; }
+        ShiftLeft "shift_left" 1 [i0] "move the image left by 1 + i0 pixels" => |a, b, out, p| { shift(a, out, -(1 + p.i0.rem_euclid(16)), 0)?; }
+        ShiftRight "shift_right" 1 [i0] "move the image right by 1 + i0 pixels" => |a, b, out, p| { shift(a, out, 1 + p.i0.rem_euclid(16), 0)?; }
+        Rescale "rescale" 1 [i0, i1] "shrink by 2 + i0 mod 7 (area), grow back (nearest if i1 even, else linear)" => |a, b, out, p| {
             let factor = 2 + p.i0.rem_euclid(7);
             let small_size = core::Size::new((a.cols() / factor).max(1), (a.rows() / factor).max(1));
             let mut small = core::Mat::default();
@@ -329,10 +348,10 @@ define_functions! {
             imgproc::resize(&small, out, a.size()?, 0.0, 0.0, grow)?;
         }
         // Local statistics over square windows 3 + 2 (i0 mod 15), up to 31x31.
-        LocalMin "local_min" 1 "minimum over a square window" => |a, b, out, p| { let k = p.ksize(15); let kernel = imgproc::get_structuring_element(imgproc::MORPH_RECT, core::Size::new(k, k), core::Point::new(-1, -1))?; morphology(a, out, imgproc::MORPH_ERODE, &kernel)?; }
-        LocalMax "local_max" 1 "maximum over a square window" => |a, b, out, p| { let k = p.ksize(15); let kernel = imgproc::get_structuring_element(imgproc::MORPH_RECT, core::Size::new(k, k), core::Point::new(-1, -1))?; morphology(a, out, imgproc::MORPH_DILATE, &kernel)?; }
-        LocalAverage "local_avg" 1 "mean over a square window" => |a, b, out, p| { let k = p.ksize(15); imgproc::blur(a, out, core::Size::new(k, k), core::Point::new(-1, -1), core::BORDER_REPLICATE)?; }
-        Constant "const" 1 "an image of a's size filled with level" => |a, b, out, p| { *out = core::Mat::new_size_with_default(a.size()?, core::CV_8UC1, core::Scalar::all(p.level()))?; }
+        LocalMin "local_min" 1 [i0] "minimum over a square window" => |a, b, out, p| { let k = p.ksize(15); let kernel = imgproc::get_structuring_element(imgproc::MORPH_RECT, core::Size::new(k, k), core::Point::new(-1, -1))?; morphology(a, out, imgproc::MORPH_ERODE, &kernel)?; }
+        LocalMax "local_max" 1 [i0] "maximum over a square window" => |a, b, out, p| { let k = p.ksize(15); let kernel = imgproc::get_structuring_element(imgproc::MORPH_RECT, core::Size::new(k, k), core::Point::new(-1, -1))?; morphology(a, out, imgproc::MORPH_DILATE, &kernel)?; }
+        LocalAverage "local_avg" 1 [i0] "mean over a square window" => |a, b, out, p| { let k = p.ksize(15); imgproc::blur(a, out, core::Size::new(k, k), core::Point::new(-1, -1), core::BORDER_REPLICATE)?; }
+        Constant "const" 1 [real] "an image of a's size filled with level" => |a, b, out, p| { *out = core::Mat::new_size_with_default(a.size()?, core::CV_8UC1, core::Scalar::all(p.level()))?; }
     }
 }
 

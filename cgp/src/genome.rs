@@ -27,15 +27,15 @@ pub struct Node {
 }
 
 impl Node {
-    /// The node's genes as the function bodies see them.
+    /// The genes its function reads, as the function bodies see them (unread genes are 0).
     pub fn params(&self) -> Params {
-        Params {
+        self.function.canonical(Params {
             real: self.real,
             i0: self.ints[0],
             i1: self.ints[1],
             freq: self.gabor[0],
             orient: self.gabor[1],
-        }
+        })
     }
 }
 

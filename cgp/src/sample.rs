@@ -1,6 +1,8 @@
 //! Training and test samples: an image's input channels beside its true mask.
 
-use crate::functions::{input_channels, output_mask, INPUTS};
+#[cfg(doc)]
+use crate::functions::output_mask;
+use crate::functions::{input_channels, INPUTS};
 use crate::metrics::Confusion;
 use crate::program::Plane;
 use opencv::core::{self, Mat};
@@ -77,10 +79,21 @@ impl Sample {
         self.truth.mat().total() as u64
     }
 
-    /// Confusion count of the image `output` (thresholded into a mask) against the truth.
+    /// Confusion count of the image `output`, thresholded as [`output_mask`] does (> 127),
+    /// against the truth: one pass over the bytes, with no intermediate images (this runs once per
+    /// offspring per image, so it is on the evolver's hot path).
     pub fn confusion(&self, output: &Mat) -> Confusion {
-        let mask = output_mask(output).expect("thresholding an 8-bit image is total");
-        self.confusion_of_mask(&mask)
+        let (out, truth) = (continuous_bytes(output), continuous_bytes(self.truth.mat()));
+        let (mut tp, mut predicted) = (0u64, 0u64);
+        for (&o, &t) in out.iter().zip(truth.iter()) {
+            let hit = (o > 127) as u64;
+            predicted += hit;
+            tp += hit & (t != 0) as u64;
+        }
+        let fp = predicted - tp;
+        let fn_ = self.positives - tp;
+        let tn = self.pixels() - tp - fp - fn_;
+        Confusion { tp, fp, tn, fn_ }
     }
 
     /// Confusion count of a binary mask (non-zero = object) against the truth.
@@ -94,5 +107,16 @@ impl Sample {
         let fn_ = self.positives - tp;
         let tn = self.pixels() - tp - fp - fn_;
         Confusion { tp, fp, tn, fn_ }
+    }
+}
+
+/// The bytes of an 8-bit single-channel image, copied only if it is not stored contiguously.
+fn continuous_bytes(m: &Mat) -> std::borrow::Cow<'_, [u8]> {
+    match m.data_bytes() {
+        Ok(bytes) if m.is_continuous() => std::borrow::Cow::Borrowed(bytes),
+        _ => {
+            let copy = m.try_clone().expect("cloning an image");
+            std::borrow::Cow::Owned(copy.data_bytes().expect("a clone is continuous").to_vec())
+        }
     }
 }

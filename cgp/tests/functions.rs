@@ -192,3 +192,59 @@ fn local_normalise_of_a_flat_image_is_mid_grey() {
     );
     assert_eq!(first_pixel(&out), 128);
 }
+
+/// A function reads exactly the genes it declares: changing an undeclared gene never changes its
+/// image (`canonical` zeroes it), and each declared gene changes it for some value.
+#[test]
+fn declared_genes_are_the_ones_that_matter() {
+    let a = common::noise(40, 30, 1, 1);
+    let b = common::noise(40, 30, 1, 2);
+    let base = Params {
+        real: 0.1,
+        i0: 3,
+        i1: 5,
+        freq: 0.4,
+        orient: 0.3,
+    };
+    let variants: [(&str, fn(Params) -> Params); 5] = [
+        ("real", |p| Params { real: -0.7, ..p }),
+        ("i0", |p| Params { i0: 10, ..p }),
+        ("i1", |p| Params { i1: 12, ..p }),
+        ("freq", |p| Params { freq: 0.9, ..p }),
+        ("orient", |p| Params { orient: 0.8, ..p }),
+    ];
+    for &f in Function::ALL {
+        if matches!(f.kind(&base), Kind::Pointer { .. }) {
+            continue;
+        }
+        // Raw genes, not canonical ones: the body itself must ignore what it does not declare.
+        let reference = run(f, &a, &b, base);
+        for (gene, change) in variants {
+            let declared = f.canonical(change(base)) != f.canonical(base);
+            let changed = run(f, &a, &b, change(base));
+            let same = changed.data_bytes().unwrap() == reference.data_bytes().unwrap();
+            if !declared {
+                assert!(
+                    same,
+                    "{} changed when undeclared gene {gene} changed",
+                    f.name()
+                );
+            } else {
+                // Declared genes must matter for some value (a few values are tried).
+                let matters = !same
+                    || [0.9, -0.2].iter().any(|&r| {
+                        let mut p = change(base);
+                        match gene {
+                            "real" => p.real = r,
+                            "i0" => p.i0 = 1,
+                            "i1" => p.i1 = 1,
+                            "freq" => p.freq = 0.05,
+                            _ => p.orient = 0.55,
+                        }
+                        run(f, &a, &b, p).data_bytes().unwrap() != reference.data_bytes().unwrap()
+                    });
+                assert!(matters, "{} declares gene {gene} but ignores it", f.name());
+            }
+        }
+    }
+}

@@ -7,6 +7,7 @@
 //! The MuJoCo scene, the robot's actions and the label sources will live here too; this is the
 //! only crate that will know Python and MuJoCo.
 
+pub mod augment;
 pub mod dataset;
 pub mod synthetic;
 

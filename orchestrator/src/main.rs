@@ -1,1 +1,81 @@
-fn main() {}
+//! `evovis`: the command line of the evovis system.
+//!
+//! Only this crate knows the command line. Each subcommand lives in its own module and calls
+//! the library crates; files are written atomically (a temporary file, then a rename), so an
+//! interrupted command never leaves a half-written result where a good one stood.
+
+mod evolve;
+mod files;
+
+use clap::{Parser, Subcommand};
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+#[derive(Parser)]
+#[command(
+    name = "evovis",
+    version,
+    about = "A simulated robot that learns to see by acting: CGP-IP object detectors evolved from images."
+)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Evolve a CGP-IP detector on a dataset's train/ split and score it on test/.
+    Evolve(evolve::EvolveArgs),
+    /// Write a generated tabletop dataset (a red mug among distractors) in the dataset layout.
+    Generate {
+        /// Folder to write (train/ and test/, each images/ and masks/).
+        out: PathBuf,
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        #[arg(long, default_value_t = 160)]
+        width: i32,
+        #[arg(long, default_value_t = 120)]
+        height: i32,
+    },
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    let result = match cli.command {
+        Command::Evolve(args) => evolve::run(args),
+        Command::Generate {
+            out,
+            seed,
+            width,
+            height,
+        } => generate(out, seed, width, height),
+    };
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
+}
+
+fn generate(out: PathBuf, seed: u64, width: i32, height: i32) -> anyhow::Result<()> {
+    anyhow::ensure!(
+        (16..=4096).contains(&width) && (16..=4096).contains(&height),
+        "--width and --height must lie in 16..=4096 (got {width}x{height})"
+    );
+    let recipe = experiments::synthetic::Recipe {
+        width,
+        height,
+        ..Default::default()
+    };
+    let dataset = experiments::synthetic::dataset(recipe, seed)?;
+    dataset.write(&out)?;
+    println!(
+        "wrote {} ({} train, {} test images of {width}x{height}, seed {seed})",
+        out.display(),
+        dataset.train.len(),
+        dataset.test.len()
+    );
+    Ok(())
+}

@@ -1,0 +1,235 @@
+//! Pictures: masks overlaid on images, contact sheets of many, and fitness curves.
+
+use cgp::Confusion;
+use opencv::core::{self, Mat, Point, Rect, Scalar, Vector};
+use opencv::imgproc;
+use opencv::prelude::*;
+
+/// Overlay colours (BGR): true positives green, false positives red, misses magenta.
+pub const HIT: [u8; 3] = [60, 200, 60];
+pub const FALSE_ALARM: [u8; 3] = [40, 40, 230];
+pub const MISS: [u8; 3] = [230, 40, 230];
+
+/// The image with the prediction against the truth painted over it, half transparent.
+pub fn overlay(image: &Mat, predicted: &Mat, truth: &Mat) -> opencv::Result<Mat> {
+    let mut out = image.try_clone()?;
+    let (p, t) = (predicted.data_bytes()?, truth.data_bytes()?);
+    let px = out.data_bytes_mut()?;
+    for i in 0..p.len() {
+        let colour = match (p[i] != 0, t[i] != 0) {
+            (true, true) => HIT,
+            (true, false) => FALSE_ALARM,
+            (false, true) => MISS,
+            (false, false) => continue,
+        };
+        for c in 0..3 {
+            px[3 * i + c] = ((px[3 * i + c] as u16 + colour[c] as u16) / 2) as u8;
+        }
+    }
+    Ok(out)
+}
+
+fn label(img: &mut Mat, text: &str, at: Point, scale: f64) -> opencv::Result<()> {
+    // A dark outline under light text stays readable on any image.
+    for (colour, thickness) in [(Scalar::all(0.0), 3), (Scalar::all(255.0), 1)] {
+        imgproc::put_text(
+            img,
+            text,
+            at,
+            imgproc::FONT_HERSHEY_SIMPLEX,
+            scale,
+            colour,
+            thickness,
+            imgproc::LINE_AA,
+            false,
+        )?;
+    }
+    Ok(())
+}
+
+/// One tile of a contact sheet: what the camera saw beside the coloured overlay.
+pub struct Tile<'a> {
+    pub name: &'a str,
+    pub image: &'a Mat,
+    pub predicted: &'a Mat,
+    pub truth: &'a Mat,
+    pub confusion: Confusion,
+}
+
+/// A grid of tiles (image | overlay), each captioned with its name and MCC, under a title and
+/// a colour key.
+pub fn contact_sheet(title: &str, tiles: &[Tile], columns: usize) -> opencv::Result<Mat> {
+    let Some(first) = tiles.first() else {
+        return Mat::new_rows_cols_with_default(40, 400, core::CV_8UC3, Scalar::all(30.0));
+    };
+    let (w, h) = (first.image.cols(), first.image.rows());
+    let (pad, header) = (6, 44);
+    let columns = columns.clamp(1, tiles.len());
+    let rows = tiles.len().div_ceil(columns);
+    let tile_w = 2 * w + pad;
+    let sheet_w = columns as i32 * (tile_w + pad) + pad;
+    let sheet_h = header + rows as i32 * (h + pad) + pad;
+    let mut sheet = Mat::new_rows_cols_with_default(
+        sheet_h,
+        sheet_w.max(420),
+        core::CV_8UC3,
+        Scalar::all(30.0),
+    )?;
+    label(&mut sheet, title, Point::new(pad, 18), 0.5)?;
+    let key = [("hit", HIT), ("false alarm", FALSE_ALARM), ("miss", MISS)];
+    let mut x = pad;
+    for (name, c) in key {
+        imgproc::rectangle(
+            &mut sheet,
+            Rect::new(x, 26, 12, 12),
+            Scalar::new(c[0] as f64, c[1] as f64, c[2] as f64, 0.0),
+            -1,
+            imgproc::LINE_8,
+            0,
+        )?;
+        label(&mut sheet, name, Point::new(x + 16, 37), 0.4)?;
+        x += 24 + 9 * name.len() as i32;
+    }
+    for (i, tile) in tiles.iter().enumerate() {
+        let (col, row) = ((i % columns) as i32, (i / columns) as i32);
+        let (x0, y0) = (pad + col * (tile_w + pad), header + pad + row * (h + pad));
+        let over = overlay(tile.image, tile.predicted, tile.truth)?;
+        for (k, part) in [tile.image, &over].into_iter().enumerate() {
+            if part.cols() != w || part.rows() != h {
+                continue; // tiles of another size are left out rather than distorted
+            }
+            let mut dst = sheet.roi_mut(Rect::new(x0 + k as i32 * (w + pad), y0, w, h))?;
+            part.copy_to(&mut dst)?;
+        }
+        let caption = format!("{}  MCC {:.2}", tile.name, tile.confusion.mcc());
+        label(
+            &mut sheet,
+            &caption,
+            Point::new(x0 + w + pad + 3, y0 + 14),
+            0.4,
+        )?;
+    }
+    Ok(sheet)
+}
+
+/// A line chart of one or more series over generations, with axes and a legend.
+pub fn curve_chart(
+    title: &str,
+    x_label: &str,
+    series: &[(&str, &[(f64, f64)])],
+) -> opencv::Result<Mat> {
+    let (w, h, left, right, top, bottom) = (640, 360, 56, 16, 34, 40);
+    let mut img = Mat::new_rows_cols_with_default(h, w, core::CV_8UC3, Scalar::all(255.0))?;
+    let points: Vec<(f64, f64)> = series.iter().flat_map(|(_, s)| s.iter().copied()).collect();
+    let x_max = points.iter().map(|p| p.0).fold(1.0f64, f64::max);
+    let y_min = points.iter().map(|p| p.1).fold(0.0f64, f64::min).max(-1.0);
+    let y_max = 1.0;
+    let to_px = |x: f64, y: f64| {
+        Point::new(
+            left + ((x / x_max) * (w - left - right) as f64) as i32,
+            h - bottom - (((y - y_min) / (y_max - y_min)) * (h - top - bottom) as f64) as i32,
+        )
+    };
+    let grey = Scalar::all(200.0);
+    let black = Scalar::all(0.0);
+    for k in 0..=4 {
+        let y = y_min + (y_max - y_min) * k as f64 / 4.0;
+        let p = to_px(0.0, y);
+        imgproc::line(
+            &mut img,
+            p,
+            Point::new(w - right, p.y),
+            grey,
+            1,
+            imgproc::LINE_8,
+            0,
+        )?;
+        imgproc::put_text(
+            &mut img,
+            &format!("{y:.2}"),
+            Point::new(6, p.y + 4),
+            imgproc::FONT_HERSHEY_SIMPLEX,
+            0.4,
+            black,
+            1,
+            imgproc::LINE_AA,
+            false,
+        )?;
+    }
+    imgproc::line(
+        &mut img,
+        to_px(0.0, y_min),
+        to_px(x_max, y_min),
+        black,
+        1,
+        imgproc::LINE_8,
+        0,
+    )?;
+    imgproc::line(
+        &mut img,
+        to_px(0.0, y_min),
+        to_px(0.0, y_max),
+        black,
+        1,
+        imgproc::LINE_8,
+        0,
+    )?;
+    imgproc::put_text(
+        &mut img,
+        &format!("{x_label} (0..{x_max:.0})"),
+        Point::new(w / 2 - 60, h - 12),
+        imgproc::FONT_HERSHEY_SIMPLEX,
+        0.45,
+        black,
+        1,
+        imgproc::LINE_AA,
+        false,
+    )?;
+    imgproc::put_text(
+        &mut img,
+        title,
+        Point::new(left, 22),
+        imgproc::FONT_HERSHEY_SIMPLEX,
+        0.55,
+        black,
+        1,
+        imgproc::LINE_AA,
+        false,
+    )?;
+    let palette = [
+        Scalar::new(200.0, 80.0, 20.0, 0.0),
+        Scalar::new(30.0, 30.0, 220.0, 0.0),
+        Scalar::new(40.0, 160.0, 40.0, 0.0),
+        Scalar::new(160.0, 40.0, 160.0, 0.0),
+    ];
+    for (k, (name, s)) in series.iter().enumerate() {
+        let colour = palette[k % palette.len()];
+        let pts: Vector<Point> = s.iter().map(|&(x, y)| to_px(x, y)).collect();
+        let mut lines = Vector::<Vector<Point>>::new();
+        lines.push(pts);
+        imgproc::polylines(&mut img, &lines, false, colour, 2, imgproc::LINE_AA, 0)?;
+        // The legend sits in the lower right, where rising curves rarely are.
+        let ly = h - bottom - 12 - 16 * (series.len() - 1 - k) as i32;
+        imgproc::line(
+            &mut img,
+            Point::new(w - 190, ly - 4),
+            Point::new(w - 170, ly - 4),
+            colour,
+            2,
+            imgproc::LINE_8,
+            0,
+        )?;
+        imgproc::put_text(
+            &mut img,
+            name,
+            Point::new(w - 165, ly),
+            imgproc::FONT_HERSHEY_SIMPLEX,
+            0.4,
+            black,
+            1,
+            imgproc::LINE_AA,
+            false,
+        )?;
+    }
+    Ok(img)
+}
