@@ -5,10 +5,10 @@ use opencv::core::{self, Mat, Point, Rect, Scalar, Vector};
 use opencv::imgproc;
 use opencv::prelude::*;
 
-/// Overlay colours (BGR): true positives green, false positives red, misses magenta.
+/// Overlay colours (BGR): true positives green, false positives red, misses cyan (a colour none of the scenes uses).
 pub const HIT: [u8; 3] = [60, 200, 60];
 pub const FALSE_ALARM: [u8; 3] = [40, 40, 230];
-pub const MISS: [u8; 3] = [230, 40, 230];
+pub const MISS: [u8; 3] = [255, 255, 0];
 
 /// The image with the prediction against the truth painted over it, half transparent.
 pub fn overlay(image: &Mat, predicted: &Mat, truth: &Mat) -> opencv::Result<Mat> {

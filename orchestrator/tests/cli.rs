@@ -1,0 +1,195 @@
+//! The `evovis` binary as a user runs it.
+
+use std::path::Path;
+use std::process::Command;
+
+fn evovis(args: &[&str]) -> std::process::Output {
+    Command::new(env!("CARGO_BIN_EXE_evovis"))
+        .args(args)
+        .output()
+        .expect("evovis runs")
+}
+
+fn text(out: &std::process::Output) -> String {
+    format!(
+        "{}{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    )
+}
+
+fn detector(dir: &Path) -> serde_json::Value {
+    serde_json::from_str(&std::fs::read_to_string(dir.join("detector.json")).unwrap()).unwrap()
+}
+
+#[test]
+fn evolve_writes_a_detector_pictures_and_a_checkpoint() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("run");
+    let o = evovis(&[
+        "evolve",
+        "--synthetic",
+        "--generations",
+        "40",
+        "--seed",
+        "3",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", text(&o));
+    let printed = text(&o);
+    assert!(
+        printed.contains("train  MCC") && printed.contains("test   MCC"),
+        "{printed}"
+    );
+    for f in [
+        "detector.json",
+        "checkpoint.json",
+        "contact_sheet.png",
+        "fitness.png",
+    ] {
+        assert!(out.join(f).is_file(), "{f} missing");
+    }
+    let d = detector(&out);
+    assert_eq!(d["format"], "evovis-detector");
+    assert_eq!(d["seed"], 3);
+    assert_eq!(d["history"].as_array().unwrap().len(), 40);
+    // Functions are stored by name.
+    assert!(d["genome"]["nodes"][0]["function"].is_string());
+    let png = std::fs::read(out.join("contact_sheet.png")).unwrap();
+    assert_eq!(&png[1..4], b"PNG");
+}
+
+#[test]
+fn a_resumed_run_ends_where_an_uninterrupted_one_does() {
+    let dir = tempfile::tempdir().unwrap();
+    let (whole, split) = (dir.path().join("whole"), dir.path().join("split"));
+    let base = [
+        "evolve",
+        "--synthetic",
+        "--seed",
+        "5",
+        "--checkpoint-every",
+        "10",
+    ];
+    let run = |out: &Path, gens: &str, resume: bool| {
+        let mut args: Vec<&str> = base.to_vec();
+        args.extend(["--generations", gens, "--out", out.to_str().unwrap()]);
+        if resume {
+            args.push("--resume");
+        }
+        let o = evovis(&args);
+        assert!(o.status.success(), "{}", text(&o));
+    };
+    run(&whole, "50", false);
+    run(&split, "20", false);
+    run(&split, "50", true);
+    assert_eq!(detector(&whole)["genome"], detector(&split)["genome"]);
+    assert_eq!(detector(&whole)["history"], detector(&split)["history"]);
+}
+
+#[test]
+fn generate_then_evolve_on_the_folder() {
+    let dir = tempfile::tempdir().unwrap();
+    let data = dir.path().join("data");
+    let o = evovis(&[
+        "generate",
+        data.to_str().unwrap(),
+        "--width",
+        "64",
+        "--height",
+        "48",
+    ]);
+    assert!(o.status.success(), "{}", text(&o));
+    assert!(
+        data.join("train/images/000.png").is_file() && data.join("test/masks/011.png").is_file()
+    );
+    let out = dir.path().join("run");
+    let o = evovis(&[
+        "evolve",
+        data.to_str().unwrap(),
+        "--generations",
+        "10",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", text(&o));
+}
+
+#[test]
+fn bad_input_is_named_and_nothing_panics() {
+    let dir = tempfile::tempdir().unwrap();
+    let missing = dir.path().join("nope");
+    let o = evovis(&[
+        "evolve",
+        missing.to_str().unwrap(),
+        "--out",
+        dir.path().join("o").to_str().unwrap(),
+    ]);
+    assert!(!o.status.success());
+    let t = text(&o);
+    assert!(
+        t.contains("nope") && t.contains("no such dataset folder") && !t.contains("panicked"),
+        "{t}"
+    );
+
+    let o = evovis(&[
+        "evolve",
+        "--synthetic",
+        "--mutation-rate",
+        "2",
+        "--out",
+        dir.path().join("o").to_str().unwrap(),
+    ]);
+    assert!(!o.status.success());
+    assert!(text(&o).contains("mutation_rate"), "{}", text(&o));
+
+    // Resuming without a checkpoint names the file it looked for.
+    let o = evovis(&[
+        "evolve",
+        "--synthetic",
+        "--resume",
+        "--out",
+        dir.path().join("empty").to_str().unwrap(),
+    ]);
+    assert!(!o.status.success());
+    assert!(text(&o).contains("checkpoint.json"), "{}", text(&o));
+}
+
+#[test]
+fn ctrl_c_stops_cleanly_and_writes_the_best_so_far() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("run");
+    let mut child = Command::new(env!("CARGO_BIN_EXE_evovis"))
+        .args([
+            "evolve",
+            "--synthetic",
+            "--generations",
+            "100000000",
+            "--out",
+            out.to_str().unwrap(),
+        ])
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    // Wait until evolution has started (the first checkpoint exists), then interrupt.
+    let deadline = std::time::Instant::now() + std::time::Duration::from_secs(120);
+    while !out.join("checkpoint.json").exists() {
+        assert!(
+            std::time::Instant::now() < deadline,
+            "evolution never started"
+        );
+        std::thread::sleep(std::time::Duration::from_millis(50));
+    }
+    let killed = Command::new("kill")
+        .args(["-INT", &child.id().to_string()])
+        .status()
+        .unwrap();
+    assert!(killed.success());
+    let o = child.wait_with_output().unwrap();
+    assert!(o.status.success(), "{}", text(&o));
+    let d = detector(&out);
+    assert_eq!(d["stop_reason"], "interrupted");
+    assert!(d["generations"].as_u64().unwrap() >= 25);
+}
