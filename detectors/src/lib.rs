@@ -1,9 +1,10 @@
 //! Running detectors and showing what they see.
 //!
+//! - [`export`]: an evolved detector as a self-contained Rust module that needs only `opencv`.
 //! - [`picture`]: mask overlays, contact sheets and fitness curves, drawn with OpenCV so that a
 //!   researcher can look at masks rather than read numbers.
 //!
-//! Baselines, the `Detector` trait, Rust export and localisation will live here. Pictures are
-//! built in memory; writing them is the caller's job.
+//! Pictures and code are built in memory; writing them is the caller's job.
 
+pub mod export;
 pub mod picture;
