@@ -303,12 +303,10 @@ define_functions! {
             let method = [imgproc::ADAPTIVE_THRESH_MEAN_C, imgproc::ADAPTIVE_THRESH_GAUSSIAN_C][p.pick(2) as usize];
             imgproc::adaptive_threshold(a, out, 255.0, method, imgproc::THRESH_BINARY, p.ksize(15), 32.0 * p.real.clamp(-1.0, 1.0))?;
         }
-        InRange "in_range" 1 [real, i1] "level < a <= level + 16 (1 + i1 mod 16): a band of values" => |a, b, out, p| {
+        InRange "in_range" 1 [real, i0, i1] "level <= a <= level + width - 1, width = 1 + 16 i0 + i1 (1..=256): a band of values, both edges exact" => |a, b, out, p| {
             let low = p.level();
-            let (mut above, mut below) = (core::Mat::default(), core::Mat::default());
-            imgproc::threshold(a, &mut above, low, 255.0, imgproc::THRESH_BINARY)?;
-            imgproc::threshold(a, &mut below, low + 16.0 * (1 + p.pick(16)) as f64, 255.0, imgproc::THRESH_BINARY_INV)?;
-            core::bitwise_and(&above, &below, out, &core::no_array())?;
+            let high = low + (16 * p.i0.rem_euclid(16) + p.i1.rem_euclid(16)) as f64;
+            core::in_range(a, &core::Mat::from_slice(&[low.min(255.0) as u8])?, &core::Mat::from_slice(&[high.min(255.0) as u8])?, out)?;
         }
         // Normalisation.
         Normalize "normalize" 1 [] "stretch min..max to 0..255 (a constant image gives 0)" => |a, b, out, p| { core::normalize(a, out, 0.0, 255.0, core::NORM_MINMAX, -1, &core::no_array())?; }

@@ -4,6 +4,7 @@
 //! the library crates; files are written atomically (a temporary file, then a rename), so an
 //! interrupted command never leaves a half-written result where a good one stood.
 
+mod evaluate;
 mod evolve;
 mod files;
 
@@ -26,6 +27,8 @@ struct Cli {
 enum Command {
     /// Evolve a CGP-IP detector on a dataset's train/ split and score it on test/.
     Evolve(evolve::EvolveArgs),
+    /// Score detectors (evolved ones and baselines trained here) on a dataset's test/ split.
+    Evaluate(evaluate::EvaluateArgs),
     /// Write a generated tabletop dataset (a red mug among distractors) in the dataset layout.
     Generate {
         /// Folder to write (train/ and test/, each images/ and masks/).
@@ -43,6 +46,7 @@ fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Evolve(args) => evolve::run(args),
+        Command::Evaluate(args) => evaluate::run(args),
         Command::Generate {
             out,
             seed,

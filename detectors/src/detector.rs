@@ -1,0 +1,78 @@
+//! The `Detector` trait: an image in, a mask out, and where the object is in that mask.
+
+use opencv::core::{Mat, Rect};
+use opencv::imgproc;
+use opencv::prelude::*;
+
+/// Why a detector could not run or be made.
+#[derive(Debug, thiserror::Error)]
+pub enum DetectorError {
+    #[error("{path}: {problem}")]
+    File { path: String, problem: String },
+    #[error("{0}")]
+    Input(String),
+    #[error("training: {0}")]
+    Training(String),
+    #[error("OpenCV: {0}")]
+    OpenCv(#[from] opencv::Error),
+}
+
+/// Where a mask says the object is.
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
+pub struct MaskSummary {
+    /// Object pixels.
+    pub area: u64,
+    /// Mean (u, v) of the object pixels, in pixels; `None` for an empty mask.
+    pub centroid: Option<(f64, f64)>,
+    /// Bounding box (x, y, width, height); `None` for an empty mask.
+    pub bbox: Option<(i32, i32, i32, i32)>,
+}
+
+/// Area, centroid and bounding box of a binary mask (non-zero = object).
+pub fn summarise(mask: &Mat) -> Result<MaskSummary, DetectorError> {
+    let m = imgproc::moments(mask, true)?;
+    if m.m00 <= 0.0 {
+        return Ok(MaskSummary {
+            area: 0,
+            centroid: None,
+            bbox: None,
+        });
+    }
+    let Rect {
+        x,
+        y,
+        width,
+        height,
+    } = imgproc::bounding_rect(mask)?;
+    Ok(MaskSummary {
+        area: m.m00.round() as u64,
+        centroid: Some((m.m10 / m.m00, m.m01 / m.m00)),
+        bbox: Some((x, y, width, height)),
+    })
+}
+
+/// Anything that turns a BGR image into a binary mask (0 or 255) of one object.
+pub trait Detector: Send + Sync {
+    /// A short name for tables and file names.
+    fn name(&self) -> String;
+    /// The mask of a BGR 8-bit image, of the image's size.
+    fn mask(&self, bgr: &Mat) -> Result<Mat, DetectorError>;
+    /// The mask and where it places the object.
+    fn detect(&self, bgr: &Mat) -> Result<(Mat, MaskSummary), DetectorError> {
+        let mask = self.mask(bgr)?;
+        let summary = summarise(&mask)?;
+        Ok((mask, summary))
+    }
+}
+
+pub(crate) fn check_image(bgr: &Mat) -> Result<(), DetectorError> {
+    if bgr.empty() || bgr.typ() != opencv::core::CV_8UC3 {
+        return Err(DetectorError::Input(format!(
+            "a detector needs a non-empty 8-bit BGR image, got {}x{} of OpenCV type {}",
+            bgr.cols(),
+            bgr.rows(),
+            bgr.typ()
+        )));
+    }
+    Ok(())
+}
