@@ -1,6 +1,11 @@
 //! The (1+λ) evolution strategy with neutral drift, and its checkpoints.
 //!
-//! Each generation draws λ mutants of the parent (sequentially, from one seeded ChaCha stream),
+//! Several islands may evolve side by side, each its own (1+λ) lineage; every
+//! `migration_interval` generations the best island's parent replaces the worst one's, so a
+//! lineage stuck on a poor local optimum is restarted from the best found so far. A single run of
+//! (1+λ) with one parent is prone to such optima; islands make results steadier across seeds.
+//!
+//! Each generation draws λ mutants of each parent (sequentially, from one seeded ChaCha stream),
 //! evaluates them in parallel over (offspring, image) pairs, and lets the best replace the parent
 //! if it is at least as fit. Fitness is the MCC over the summed pixel counts of all training
 //! images. Counts are integers, so the result does not depend on how rayon splits the work: the
@@ -26,7 +31,11 @@ use std::time::Instant;
 pub struct Settings {
     #[serde(flatten)]
     pub shape: Shape,
-    /// Offspring per generation.
+    /// Independent (1+λ) lineages evolved side by side.
+    pub islands: usize,
+    /// Every this many generations the best island's parent replaces the worst island's.
+    pub migration_interval: u64,
+    /// Offspring per island per generation.
     pub lambda: usize,
     /// Probability that any one gene of an offspring is redrawn.
     pub mutation_rate: f64,
@@ -43,6 +52,8 @@ impl Default for Settings {
     fn default() -> Self {
         Settings {
             shape: Shape::default(),
+            islands: 1,
+            migration_interval: 500,
             lambda: 4,
             mutation_rate: 0.1,
             generations: 500,
@@ -86,6 +97,16 @@ impl Settings {
                 "levels_back",
                 "0".into(),
                 "a node must be able to read something before it",
+            );
+        }
+        if self.islands == 0 {
+            return invalid("islands", "0".into(), "a run needs at least one island");
+        }
+        if self.migration_interval == 0 {
+            return invalid(
+                "migration_interval",
+                "0".into(),
+                "it must be at least one generation",
             );
         }
         if self.lambda == 0 {
@@ -146,7 +167,8 @@ pub struct Checkpoint {
     pub settings: Settings,
     pub seed: u64,
     pub generation: u64,
-    pub parent: Genome,
+    /// One parent per island.
+    pub parents: Vec<Genome>,
     pub fitness: f64,
     /// Position in the seed's ChaCha8 stream, as a decimal string (it is a u128).
     pub rng_word_pos: String,
@@ -158,17 +180,51 @@ pub struct Checkpoint {
 const CHECKPOINT_FORMAT: &str = "evovis-checkpoint";
 const CHECKPOINT_VERSION: u32 = 1;
 
-/// A run of the (1+λ) strategy over a set of training samples.
-pub struct Evolution<'s> {
-    samples: &'s [Sample],
-    settings: Settings,
-    seed: u64,
-    rng: ChaCha8Rng,
+/// One (1+λ) lineage: a parent with its fitness and the images its nodes compute.
+#[derive(Clone)]
+struct Lineage {
     parent: Genome,
     program: Program,
     confusion: Confusion,
     /// The parent's node images, per sample: what offspring reuse.
     images: Vec<NodeImages>,
+}
+
+impl Lineage {
+    fn new(parent: Genome, samples: &[Sample]) -> Lineage {
+        let program = Program::compile(&parent);
+        let evaluated: Vec<(Confusion, NodeImages)> = samples
+            .par_iter()
+            .map(|s| {
+                let images = program.run(&s.inputs, None);
+                (
+                    s.confusion(program.output_image(&s.inputs, &images)),
+                    images,
+                )
+            })
+            .collect();
+        let confusion = evaluated.iter().map(|(c, _)| *c).sum();
+        let images = evaluated.into_iter().map(|(_, i)| i).collect();
+        Lineage {
+            parent,
+            program,
+            confusion,
+            images,
+        }
+    }
+
+    fn fitness(&self) -> f64 {
+        self.confusion.mcc()
+    }
+}
+
+/// A run of the (1+λ) strategy over a set of training samples: one lineage per island.
+pub struct Evolution<'s> {
+    samples: &'s [Sample],
+    settings: Settings,
+    seed: u64,
+    rng: ChaCha8Rng,
+    islands: Vec<Lineage>,
     generation: u64,
     evaluations: u64,
     elapsed_secs: f64,
@@ -176,7 +232,7 @@ pub struct Evolution<'s> {
 }
 
 impl<'s> Evolution<'s> {
-    /// Starts a run from a random genome drawn from `seed`.
+    /// Starts a run from random genomes (one per island) drawn from `seed`.
     pub fn new(
         samples: &'s [Sample],
         settings: Settings,
@@ -184,11 +240,13 @@ impl<'s> Evolution<'s> {
     ) -> Result<Self, SettingsError> {
         settings.validate()?;
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
-        let parent = Genome::random(settings.shape, &mut rng);
-        Self::start(samples, settings, seed, rng, parent)
+        let parents = (0..settings.islands)
+            .map(|_| Genome::random(settings.shape, &mut rng))
+            .collect();
+        Self::start(samples, settings, seed, rng, parents)
     }
 
-    /// Starts a run from a given genome (for retraining a detector on new data).
+    /// Starts a run from a given genome on every island (for retraining a detector on new data).
     pub fn from_parent(
         samples: &'s [Sample],
         settings: Settings,
@@ -203,12 +261,13 @@ impl<'s> Evolution<'s> {
                 found: parent.nodes.len(),
             });
         }
+        let parents = vec![parent; settings.islands];
         Self::start(
             samples,
             settings,
             seed,
             ChaCha8Rng::seed_from_u64(seed),
-            parent,
+            parents,
         )
     }
 
@@ -232,13 +291,22 @@ impl<'s> Evolution<'s> {
         let mut rng = ChaCha8Rng::seed_from_u64(checkpoint.seed);
         rng.set_word_pos(word_pos);
         checkpoint.settings.validate()?;
-        checkpoint.parent.validate()?;
+        if checkpoint.parents.len() != checkpoint.settings.islands {
+            return Err(SettingsError::Invalid {
+                field: "parents",
+                value: checkpoint.parents.len().to_string(),
+                why: "a checkpoint holds one parent per island",
+            });
+        }
+        for parent in &checkpoint.parents {
+            parent.validate()?;
+        }
         let mut run = Self::start(
             samples,
             checkpoint.settings,
             checkpoint.seed,
             rng,
-            checkpoint.parent,
+            checkpoint.parents,
         )?;
         run.generation = checkpoint.generation;
         run.evaluations = checkpoint.evaluations;
@@ -252,49 +320,50 @@ impl<'s> Evolution<'s> {
         settings: Settings,
         seed: u64,
         rng: ChaCha8Rng,
-        parent: Genome,
+        parents: Vec<Genome>,
     ) -> Result<Self, SettingsError> {
         if samples.is_empty() {
             return Err(SettingsError::NoSamples);
         }
         // We parallelise over offspring and images ourselves; OpenCV's own pool would fight it.
         let _ = opencv::core::set_num_threads(0);
-        let program = Program::compile(&parent);
-        let evaluated: Vec<(Confusion, NodeImages)> = samples
-            .par_iter()
-            .map(|s| {
-                let images = program.run(&s.inputs, None);
-                (
-                    s.confusion(program.output_image(&s.inputs, &images)),
-                    images,
-                )
-            })
+        let islands: Vec<Lineage> = parents
+            .into_iter()
+            .map(|p| Lineage::new(p, samples))
             .collect();
-        let confusion = evaluated.iter().map(|(c, _)| *c).sum();
-        let images = evaluated.into_iter().map(|(_, i)| i).collect();
         Ok(Evolution {
             samples,
-            settings,
             seed,
             rng,
-            parent,
-            program,
-            confusion,
-            images,
             generation: 0,
-            evaluations: samples.len() as u64,
+            evaluations: (samples.len() * islands.len()) as u64,
+            islands,
+            settings,
             elapsed_secs: 0.0,
             history: Vec::new(),
         })
     }
 
-    /// One generation: mutate, evaluate, select.
+    /// The island holding the fittest parent (the first of equals).
+    fn best_island(&self) -> usize {
+        (0..self.islands.len()).fold(0, |b, i| {
+            if self.islands[i].fitness() > self.islands[b].fitness() {
+                i
+            } else {
+                b
+            }
+        })
+    }
+
+    /// One generation: mutate, evaluate, select on every island; then, every
+    /// `migration_interval` generations, the best parent replaces the worst island's.
     pub fn step(&mut self) -> &GenerationRecord {
         let started = Instant::now();
-        let lambda = self.settings.lambda;
-        let offspring: Vec<Genome> = (0..lambda)
-            .map(|_| {
-                self.parent.mutated(
+        let (lambda, n) = (self.settings.lambda, self.samples.len());
+        // Offspring are drawn island by island, in order, from the one stream.
+        let offspring: Vec<Genome> = (0..self.islands.len() * lambda)
+            .map(|o| {
+                self.islands[o / lambda].parent.mutated(
                     self.settings.shape,
                     self.settings.mutation_rate,
                     &mut self.rng,
@@ -304,70 +373,91 @@ impl<'s> Evolution<'s> {
         let programs: Vec<Program> = offspring.iter().map(Program::compile).collect();
         let reuse: Vec<Vec<bool>> = programs
             .iter()
-            .map(|p| p.reuse_from(&self.program))
+            .enumerate()
+            .map(|(o, p)| p.reuse_from(&self.islands[o / lambda].program))
             .collect();
-        let identical: Vec<bool> = programs
-            .iter()
-            .zip(&reuse)
-            .map(|(p, r)| p.same_as(&self.program, r))
+        let identical: Vec<bool> = (0..programs.len())
+            .map(|o| programs[o].same_as(&self.islands[o / lambda].program, &reuse[o]))
             .collect();
 
-        let n = self.samples.len();
-        let tasks: Vec<(usize, usize)> = (0..lambda)
-            .filter(|&k| !identical[k])
-            .flat_map(|k| (0..n).map(move |j| (k, j)))
+        let tasks: Vec<(usize, usize)> = (0..programs.len())
+            .filter(|&o| !identical[o])
+            .flat_map(|o| (0..n).map(move |j| (o, j)))
             .collect();
-        let (samples, parent_images) = (self.samples, &self.images);
+        let (samples, islands) = (self.samples, &self.islands);
         let mut results: Vec<Option<(Confusion, NodeImages)>> = tasks
             .par_iter()
-            .map(|&(k, j)| {
+            .map(|&(o, j)| {
                 let sample = &samples[j];
-                let images = programs[k].run(&sample.inputs, Some((&reuse[k], &parent_images[j])));
-                let confusion = sample.confusion(programs[k].output_image(&sample.inputs, &images));
+                let images = programs[o].run(
+                    &sample.inputs,
+                    Some((&reuse[o], &islands[o / lambda].images[j])),
+                );
+                let confusion = sample.confusion(programs[o].output_image(&sample.inputs, &images));
                 Some((confusion, images))
             })
             .collect();
 
         // Fitness per offspring; an identical one has its parent's.
-        let mut confusions: Vec<Confusion> = identical
-            .iter()
-            .map(|&same| {
-                if same {
-                    self.confusion
+        let mut confusions: Vec<Confusion> = (0..programs.len())
+            .map(|o| {
+                if identical[o] {
+                    self.islands[o / lambda].confusion
                 } else {
                     Confusion::default()
                 }
             })
             .collect();
-        for (&(k, _), result) in tasks.iter().zip(&results) {
-            confusions[k] = confusions[k] + result.as_ref().expect("just computed").0;
+        for (&(o, _), result) in tasks.iter().zip(&results) {
+            confusions[o] = confusions[o] + result.as_ref().expect("just computed").0;
         }
         let fitness: Vec<f64> = confusions.iter().map(Confusion::mcc).collect();
-        let best = (0..lambda).fold(0, |b, k| if fitness[k] > fitness[b] { k } else { b });
-        let best_fitness = fitness[best];
+        let best_offspring = fitness.iter().copied().fold(f64::NEG_INFINITY, f64::max);
 
-        // Neutral drift: an offspring as fit as the parent replaces it.
-        if best_fitness >= self.confusion.mcc() {
-            if !identical[best] {
-                self.images = tasks
-                    .iter()
-                    .enumerate()
-                    .filter(|(_, &(k, _))| k == best)
-                    .map(|(t, _)| results[t].take().expect("each task is taken once").1)
-                    .collect();
+        let mut offspring: Vec<Option<Genome>> = offspring.into_iter().map(Some).collect();
+        let mut programs: Vec<Option<Program>> = programs.into_iter().map(Some).collect();
+        for (i, island) in self.islands.iter_mut().enumerate() {
+            let range = i * lambda..(i + 1) * lambda;
+            let best = range.clone().fold(
+                range.start,
+                |b, o| if fitness[o] > fitness[b] { o } else { b },
+            );
+            // Neutral drift: an offspring as fit as the parent replaces it.
+            if fitness[best] >= island.fitness() {
+                if !identical[best] {
+                    island.images = tasks
+                        .iter()
+                        .enumerate()
+                        .filter(|(_, &(o, _))| o == best)
+                        .map(|(t, _)| results[t].take().expect("each task is taken once").1)
+                        .collect();
+                }
+                island.confusion = confusions[best];
+                island.program = programs[best].take().expect("one winner per island");
+                island.parent = offspring[best].take().expect("one winner per island");
             }
-            self.confusion = confusions[best];
-            self.program = programs.into_iter().nth(best).expect("best < lambda");
-            self.parent = offspring.into_iter().nth(best).expect("best < lambda");
         }
         self.generation += 1;
+        let interval = self.settings.migration_interval.max(1);
+        if self.islands.len() > 1 && self.generation % interval == 0 {
+            let best = self.best_island();
+            let worst = (0..self.islands.len()).fold(if best == 0 { 1 } else { 0 }, |w, i| {
+                if i != best && self.islands[i].fitness() < self.islands[w].fitness() {
+                    i
+                } else {
+                    w
+                }
+            });
+            self.islands[worst] = self.islands[best].clone();
+        }
         self.evaluations += tasks.len() as u64;
         self.elapsed_secs += started.elapsed().as_secs_f64();
+        let best = &self.islands[self.best_island()];
         self.history.push(GenerationRecord {
             generation: self.generation,
-            fitness: self.confusion.mcc(),
-            best_offspring: best_fitness,
-            active_steps: self.program.len(),
+            fitness: best.fitness(),
+            best_offspring,
+            active_steps: best.program.len(),
             evaluations: self.evaluations,
         });
         self.history.last().expect("just pushed")
@@ -411,7 +501,7 @@ impl<'s> Evolution<'s> {
             settings: self.settings.clone(),
             seed: self.seed,
             generation: self.generation,
-            parent: self.parent.clone(),
+            parents: self.islands.iter().map(|l| l.parent.clone()).collect(),
             fitness: self.fitness(),
             rng_word_pos: self.rng.get_word_pos().to_string(),
             evaluations: self.evaluations,
@@ -420,18 +510,24 @@ impl<'s> Evolution<'s> {
         }
     }
 
+    /// The fittest parent over all islands.
     pub fn best(&self) -> &Genome {
-        &self.parent
+        &self.islands[self.best_island()].parent
     }
     pub fn best_program(&self) -> &Program {
-        &self.program
+        &self.islands[self.best_island()].program
     }
+    /// The best parent's training MCC.
     pub fn fitness(&self) -> f64 {
-        self.confusion.mcc()
+        self.islands[self.best_island()].fitness()
     }
     /// The best genome's pixel counts over all training images.
     pub fn confusion(&self) -> Confusion {
-        self.confusion
+        self.islands[self.best_island()].confusion
+    }
+    /// Every island's parent fitness.
+    pub fn island_fitness(&self) -> Vec<f64> {
+        self.islands.iter().map(Lineage::fitness).collect()
     }
     pub fn generation(&self) -> u64 {
         self.generation

@@ -19,8 +19,11 @@ fn scenes(n: usize, seed: u64, w: i32, h: i32) -> Vec<Sample> {
 }
 
 fn settings(generations: u64) -> Settings {
+    // Three islands that migrate often, so that tests cover lineages and migration.
     Settings {
         generations,
+        islands: 3,
+        migration_interval: 10,
         ..Settings::default()
     }
 }
@@ -139,21 +142,34 @@ fn fitness_never_decreases_and_is_the_training_mcc() {
     assert_eq!(evaluate(run.best(), &samples).mcc(), run.fitness());
 }
 
-/// The learning test: a red disc on a noisy table. Train on 6 scenes, test on 12 others.
+/// The learning test: a red disc on a noisy table under varying light, with a yellow disc as
+/// bright in red and a blue square. Train on 6 scenes, test on 12 others, 4 islands × 300
+/// generations (well under a second).
 #[test]
 fn learns_a_detector_that_generalises_to_unseen_scenes() {
     let train = scenes(6, 10, 64, 48);
     let test = scenes(12, 20, 64, 48);
-    let mut run = Evolution::new(&train, settings(150), 1).unwrap();
-    run.run(|_| true);
-    let test_mcc = evaluate(run.best(), &test).mcc();
-    println!(
-        "train MCC {:.3}, test MCC {:.3} after {} generations",
-        run.fitness(),
-        test_mcc,
-        run.generation()
-    );
-    assert!(test_mcc >= 0.9, "test MCC {test_mcc:.3} on unseen scenes");
+    let budget = Settings {
+        generations: 300,
+        islands: 4,
+        migration_interval: 50,
+        ..Settings::default()
+    };
+    for seed in [1, 2, 3] {
+        let mut run = Evolution::new(&train, budget.clone(), seed).unwrap();
+        run.run(|_| true);
+        let test_mcc = evaluate(run.best(), &test).mcc();
+        println!(
+            "seed {seed}: train MCC {:.3}, test MCC {:.3} after {} generations",
+            run.fitness(),
+            test_mcc,
+            run.generation()
+        );
+        assert!(
+            test_mcc >= 0.9,
+            "seed {seed}: test MCC {test_mcc:.3} on unseen scenes"
+        );
+    }
 }
 
 #[test]

@@ -6,6 +6,7 @@
 //! - [`baseline`]: colour band, Otsu and random-forest detectors trained on the same split.
 //! - [`export`]: an evolved detector as a self-contained Rust module that needs only `opencv`.
 //! - [`localise`]: pinhole cameras with `nalgebra`: projection and two-view triangulation.
+//! - [`show`]: an evolved detector's active graph as DOT and a strip of its intermediate images.
 //! - [`picture`]: mask overlays, contact sheets and fitness curves, drawn with OpenCV so that a
 //!   researcher can look at masks rather than read numbers.
 //!
@@ -17,6 +18,7 @@ pub mod evolved;
 pub mod export;
 pub mod localise;
 pub mod picture;
+pub mod show;
 
 pub use detector::{summarise, Detector, DetectorError, MaskSummary};
 pub use evolved::EvolvedCgp;

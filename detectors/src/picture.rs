@@ -29,7 +29,7 @@ pub fn overlay(image: &Mat, predicted: &Mat, truth: &Mat) -> opencv::Result<Mat>
     Ok(out)
 }
 
-fn label(img: &mut Mat, text: &str, at: Point, scale: f64) -> opencv::Result<()> {
+pub(crate) fn label(img: &mut Mat, text: &str, at: Point, scale: f64) -> opencv::Result<()> {
     // A dark outline under light text stays readable on any image.
     for (colour, thickness) in [(Scalar::all(0.0), 3), (Scalar::all(255.0), 1)] {
         imgproc::put_text(

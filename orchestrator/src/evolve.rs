@@ -36,7 +36,13 @@ pub struct EvolveArgs {
     /// How far back a connection may reach.
     #[arg(long, default_value_t = 50)]
     levels_back: usize,
-    /// Offspring per generation.
+    /// Independent (1+λ) lineages evolved side by side (islands).
+    #[arg(long, default_value_t = 1)]
+    islands: usize,
+    /// Every this many generations the best island's parent replaces the worst island's.
+    #[arg(long, default_value_t = 500)]
+    migration_interval: u64,
+    /// Offspring per island per generation.
     #[arg(long, default_value_t = 4)]
     lambda: usize,
     /// Probability that a gene is redrawn in an offspring.
@@ -104,6 +110,8 @@ pub fn run(args: EvolveArgs) -> anyhow::Result<()> {
                 nodes: args.nodes,
                 levels_back: args.levels_back,
             },
+            islands: args.islands,
+            migration_interval: args.migration_interval,
             lambda: args.lambda,
             mutation_rate: args.mutation_rate,
             generations: args.generations,

@@ -4,9 +4,11 @@
 //! the library crates; files are written atomically (a temporary file, then a rename), so an
 //! interrupted command never leaves a half-written result where a good one stood.
 
+mod detect;
 mod evaluate;
 mod evolve;
 mod files;
+mod inspect;
 
 use clap::{Parser, Subcommand};
 use std::path::PathBuf;
@@ -29,6 +31,12 @@ enum Command {
     Evolve(evolve::EvolveArgs),
     /// Score detectors (evolved ones and baselines trained here) on a dataset's test/ split.
     Evaluate(evaluate::EvaluateArgs),
+    /// Run evolved detectors over a folder of frames in parallel: masks, areas, centroids, boxes.
+    Detect(detect::DetectArgs),
+    /// Write an evolved detector as a self-contained Rust module (needs only the opencv crate).
+    Export(inspect::ExportArgs),
+    /// Draw an evolved detector's program: its graph (DOT) and every step's image on an input.
+    Show(inspect::ShowArgs),
     /// Write a generated tabletop dataset (a red mug among distractors) in the dataset layout.
     Generate {
         /// Folder to write (train/ and test/, each images/ and masks/).
@@ -47,6 +55,9 @@ fn main() -> ExitCode {
     let result = match cli.command {
         Command::Evolve(args) => evolve::run(args),
         Command::Evaluate(args) => evaluate::run(args),
+        Command::Detect(args) => detect::run(args),
+        Command::Export(args) => inspect::export(args),
+        Command::Show(args) => inspect::show(args),
         Command::Generate {
             out,
             seed,

@@ -7239,16 +7239,13 @@ pub fn cgp_in_range(
     use opencv::{core, imgproc, prelude::*};
     {
         let low = p.level();
-        let (mut above, mut below) = (core::Mat::default(), core::Mat::default());
-        imgproc::threshold(a, &mut above, low, 255.0, imgproc::THRESH_BINARY)?;
-        imgproc::threshold(
+        let high = low + (16 * p.i0.rem_euclid(16) + p.i1.rem_euclid(16)) as f64;
+        core::in_range(
             a,
-            &mut below,
-            low + 16.0 * (1 + p.pick(16)) as f64,
-            255.0,
-            imgproc::THRESH_BINARY_INV,
+            &core::Mat::from_slice(&[low.min(255.0) as u8])?,
+            &core::Mat::from_slice(&[high.min(255.0) as u8])?,
+            out,
         )?;
-        core::bitwise_and(&above, &below, out, &core::no_array())?;
     };
     Ok(())
 }
@@ -7262,7 +7259,7 @@ pub fn detect(bgr: &opencv::core::Mat) -> opencv::Result<opencv::core::Mat> {
     // node 0: morph_gradient(in_h) (i0 = 13, i1 = 3) — dilation - erosion
     let mut n0_morph_gradient = opencv::core::Mat::default();
     cgp_morph_gradient(&in_h, &in_h, &mut n0_morph_gradient, &Params { real: 0.0, i0: 13, i1: 3, freq: 0.0, orient: 0.0 })?;
-    // node 10: in_range(n0_morph_gradient) (real = -0.38491025695933256, i1 = 8) — level < a <= level + 16 (1 + i1 mod 16): a band of values
+    // node 10: in_range(n0_morph_gradient) (real = -0.38491025695933256, i0 = 0, i1 = 8) — level <= a <= level + width - 1, width = 1 + 16 i0 + i1 (1..=256): a band of values, both edges exact
     let mut n10_in_range = opencv::core::Mat::default();
     cgp_in_range(&n0_morph_gradient, &n0_morph_gradient, &mut n10_in_range, &Params { real: -0.38491025695933256, i0: 0, i1: 8, freq: 0.0, orient: 0.0 })?;
     // node 18: and(n10_in_range, in_g) — bitwise a AND b (the intersection of two masks)
@@ -7504,7 +7501,7 @@ pub fn detect(bgr: &opencv::core::Mat) -> opencv::Result<opencv::core::Mat> {
 pub mod g35 {
 //! CGP-IP detector exported by evovis from test genome 35 (seed 2).
 //!
-//! Seed 2, 0 generations, 5 active steps. Train: MCC 0.000, F1 0.000, IoU 0.000.
+//! Seed 2, 0 generations, 3 active steps. Train: MCC 0.000, F1 0.000, IoU 0.000.
 //!
 //! Generated code that needs only the `opencv` crate; it computes the same masks as the
 //! evolver's interpreter, bit for bit. Change the detector, not this file.
@@ -7641,7 +7638,7 @@ pub fn output_mask(last: &opencv::core::Mat) -> opencv::Result<opencv::core::Mat
     Ok(mask)
 }
 #[allow(unused_variables)]
-pub fn cgp_add(
+pub fn cgp_invert(
     a: &opencv::core::Mat,
     b: &opencv::core::Mat,
     out: &mut opencv::core::Mat,
@@ -7650,12 +7647,12 @@ pub fn cgp_add(
     #[allow(unused_imports)]
     use opencv::{core, imgproc, prelude::*};
     {
-        core::add(a, b, out, &core::no_array(), -1)?;
+        core::bitwise_not(a, out, &core::no_array())?;
     };
     Ok(())
 }
 #[allow(unused_variables)]
-pub fn cgp_max(
+pub fn cgp_erode(
     a: &opencv::core::Mat,
     b: &opencv::core::Mat,
     out: &mut opencv::core::Mat,
@@ -7664,12 +7661,12 @@ pub fn cgp_max(
     #[allow(unused_imports)]
     use opencv::{core, imgproc, prelude::*};
     {
-        core::max(a, b, out)?;
+        morphology(a, out, imgproc::MORPH_ERODE, &structuring_element(p, 5)?)?;
     };
     Ok(())
 }
 #[allow(unused_variables)]
-pub fn cgp_gabor(
+pub fn cgp_in_range(
     a: &opencv::core::Mat,
     b: &opencv::core::Mat,
     out: &mut opencv::core::Mat,
@@ -7678,59 +7675,14 @@ pub fn cgp_gabor(
     #[allow(unused_imports)]
     use opencv::{core, imgproc, prelude::*};
     {
-        let k = p.ksize(7);
-        let kernel = imgproc::get_gabor_kernel(
-            core::Size::new(k, k),
-            k as f64 / 4.0,
-            std::f64::consts::PI * p.orient.clamp(0.0, 1.0),
-            2.0 + 14.0 * p.freq.clamp(0.0, 1.0),
-            0.5,
-            0.0,
-            core::CV_32F,
+        let low = p.level();
+        let high = low + (16 * p.i0.rem_euclid(16) + p.i1.rem_euclid(16)) as f64;
+        core::in_range(
+            a,
+            &core::Mat::from_slice(&[low.min(255.0) as u8])?,
+            &core::Mat::from_slice(&[high.min(255.0) as u8])?,
+            out,
         )?;
-        let l1 = core::norm(&kernel, core::NORM_L1, &core::no_array())?;
-        let mut normalised = core::Mat::default();
-        kernel.convert_to(&mut normalised, -1, 1.0 / l1.max(1e-6), 0.0)?;
-        let (mut x, mut response) = (core::Mat::default(), core::Mat::default());
-        a.convert_to(&mut x, core::CV_32F, 1.0, 0.0)?;
-        imgproc::filter_2d(
-            &x,
-            &mut response,
-            core::CV_32F,
-            &normalised,
-            core::Point::new(-1, -1),
-            0.0,
-            core::BORDER_REPLICATE,
-        )?;
-        core::convert_scale_abs(&response, out, 2.0 * p.gain(), 0.0)?;
-    };
-    Ok(())
-}
-#[allow(unused_variables)]
-pub fn cgp_open(
-    a: &opencv::core::Mat,
-    b: &opencv::core::Mat,
-    out: &mut opencv::core::Mat,
-    p: &Params,
-) -> opencv::Result<()> {
-    #[allow(unused_imports)]
-    use opencv::{core, imgproc, prelude::*};
-    {
-        morphology(a, out, imgproc::MORPH_OPEN, &structuring_element(p, 5)?)?;
-    };
-    Ok(())
-}
-#[allow(unused_variables)]
-pub fn cgp_threshold_inv(
-    a: &opencv::core::Mat,
-    b: &opencv::core::Mat,
-    out: &mut opencv::core::Mat,
-    p: &Params,
-) -> opencv::Result<()> {
-    #[allow(unused_imports)]
-    use opencv::{core, imgproc, prelude::*};
-    {
-        imgproc::threshold(a, out, p.level(), 255.0, imgproc::THRESH_BINARY_INV)?;
     };
     Ok(())
 }
@@ -7741,23 +7693,17 @@ pub fn detect(bgr: &opencv::core::Mat) -> opencv::Result<opencv::core::Mat> {
     let [in_r, in_g, in_b, in_h, in_s, in_v, in_grey]: [opencv::core::Mat; 7] = input_channels(bgr)?
         .try_into()
         .expect("input_channels gives 7 planes");
-    // node 1: gabor(in_r) (real = -0.0018160487741916143, i0 = 11, freq = 0.5197213422180973, orient = 0.23362676519978276) — |Gabor response|: kernel 3 + 2 (i0 mod 7), wavelength 2 + 14 freq, orientation pi orient, L1-normalised kernel, gain 2 gain
-    let mut n1_gabor = opencv::core::Mat::default();
-    cgp_gabor(&in_r, &in_r, &mut n1_gabor, &Params { real: -0.0018160487741916143, i0: 11, i1: 0, freq: 0.5197213422180973, orient: 0.23362676519978276 })?;
-    // node 3: add(in_g, in_r) — a + b, saturated
-    let mut n3_add = opencv::core::Mat::default();
-    cgp_add(&in_g, &in_r, &mut n3_add, &Params { real: 0.0, i0: 0, i1: 0, freq: 0.0, orient: 0.0 })?;
-    // node 6: threshold_inv(n3_add) (real = -0.19803303504209513) — a <= level
-    let mut n6_threshold_inv = opencv::core::Mat::default();
-    cgp_threshold_inv(&n3_add, &n3_add, &mut n6_threshold_inv, &Params { real: -0.19803303504209513, i0: 0, i1: 0, freq: 0.0, orient: 0.0 })?;
-    // node 26: max(n6_threshold_inv, n1_gabor) — per-pixel maximum
-    let mut n26_max = opencv::core::Mat::default();
-    cgp_max(&n6_threshold_inv, &n1_gabor, &mut n26_max, &Params { real: 0.0, i0: 0, i1: 0, freq: 0.0, orient: 0.0 })?;
-    // node 49: open(n26_max) (i0 = 6, i1 = 14) — opening
-    let mut n49_open = opencv::core::Mat::default();
-    cgp_open(&n26_max, &n26_max, &mut n49_open, &Params { real: 0.0, i0: 6, i1: 14, freq: 0.0, orient: 0.0 })?;
+    // node 0: in_range(in_h) (real = 0.6778078955397495, i0 = 7, i1 = 4) — level <= a <= level + width - 1, width = 1 + 16 i0 + i1 (1..=256): a band of values, both edges exact
+    let mut n0_in_range = opencv::core::Mat::default();
+    cgp_in_range(&in_h, &in_h, &mut n0_in_range, &Params { real: 0.6778078955397495, i0: 7, i1: 4, freq: 0.0, orient: 0.0 })?;
+    // node 26: invert(n0_in_range) — 255 - a
+    let mut n26_invert = opencv::core::Mat::default();
+    cgp_invert(&n0_in_range, &n0_in_range, &mut n26_invert, &Params { real: 0.0, i0: 0, i1: 0, freq: 0.0, orient: 0.0 })?;
+    // node 49: erode(n26_invert) (i0 = 7, i1 = 13) — erosion
+    let mut n49_erode = opencv::core::Mat::default();
+    cgp_erode(&n26_invert, &n26_invert, &mut n49_erode, &Params { real: 0.0, i0: 7, i1: 13, freq: 0.0, orient: 0.0 })?;
     // The mask: the output image where it exceeds 127.
-    output_mask(&n49_open)
+    output_mask(&n49_erode)
 }
 }
 pub mod g36 {

@@ -1,0 +1,106 @@
+//! `evovis export` and `evovis show`: an evolved detector as Rust code, and as pictures of its
+//! program.
+
+use crate::files::{write_atomic, write_png};
+use anyhow::Context;
+use detectors::export::{export_rust, ExportOptions};
+use detectors::show::{graph_dot, node_strip};
+use detectors::EvolvedCgp;
+use std::path::PathBuf;
+
+#[derive(clap::Args)]
+pub struct ExportArgs {
+    /// A detector.json written by `evovis evolve`.
+    detector: PathBuf,
+    /// The Rust file to write.
+    #[arg(long)]
+    out: PathBuf,
+    /// Name of the public function (BGR `Mat` in, mask out).
+    #[arg(long, default_value = "detect")]
+    function: String,
+}
+
+pub fn export(args: ExportArgs) -> anyhow::Result<()> {
+    let detector = EvolvedCgp::load(&args.detector)?;
+    let valid_name = !args.function.is_empty()
+        && args
+            .function
+            .chars()
+            .all(|c| c.is_ascii_alphanumeric() || c == '_')
+        && !args.function.starts_with(|c: char| c.is_ascii_digit());
+    anyhow::ensure!(
+        valid_name,
+        "--function {:?} is not a Rust identifier",
+        args.function
+    );
+    let origin = args.detector.display().to_string();
+    let code = export_rust(
+        &detector.file,
+        &ExportOptions {
+            origin: &origin,
+            function_name: &args.function,
+        },
+    );
+    write_atomic(&args.out, code.as_bytes())?;
+    println!(
+        "wrote {} ({} active steps; needs only the opencv crate)",
+        args.out.display(),
+        detector.program().len()
+    );
+    Ok(())
+}
+
+#[derive(clap::Args)]
+pub struct ShowArgs {
+    /// A detector.json written by `evovis evolve`.
+    detector: PathBuf,
+    /// An image to run it on (its intermediate images are drawn).
+    image: PathBuf,
+    /// Folder for graph.dot (graph.svg and graph.png when Graphviz is installed) and nodes.png.
+    #[arg(long)]
+    out: PathBuf,
+}
+
+pub fn show(args: ShowArgs) -> anyhow::Result<()> {
+    let detector = EvolvedCgp::load(&args.detector)?;
+    let image = opencv::imgcodecs::imread(&args.image, opencv::imgcodecs::IMREAD_COLOR)
+        .ok()
+        .filter(|m| !opencv::prelude::MatTraitConst::empty(m))
+        .with_context(|| format!("{}: cannot be read as an image", args.image.display()))?;
+    let inputs = cgp::prepare_inputs(&image).with_context(|| args.image.display().to_string())?;
+    std::fs::create_dir_all(&args.out)
+        .with_context(|| format!("{}: cannot create", args.out.display()))?;
+    let title = format!(
+        "{} (seed {}, {} generations)",
+        detector.name, detector.file.seed, detector.file.generations
+    );
+    let dot_path = args.out.join("graph.dot");
+    write_atomic(
+        &dot_path,
+        graph_dot(&detector.file.genome, &title).as_bytes(),
+    )?;
+    write_png(
+        &args.out.join("nodes.png"),
+        &node_strip(&detector.file.genome, &image, &inputs)?,
+    )?;
+    let mut wrote = vec!["graph.dot".to_string(), "nodes.png".into()];
+    for format in ["svg", "png"] {
+        let target = args.out.join(format!("graph.{format}"));
+        match std::process::Command::new("dot")
+            .arg(format!("-T{format}"))
+            .arg(&dot_path)
+            .arg("-o")
+            .arg(&target)
+            .status()
+        {
+            Ok(status) if status.success() => wrote.push(format!("graph.{format}")),
+            Ok(status) => eprintln!("warning: dot failed ({status}); graph.{format} not written"),
+            Err(_) => {
+                eprintln!("note: Graphviz `dot` is not installed; only graph.dot is written (apt-get install graphviz)");
+                break;
+            }
+        }
+    }
+    println!("wrote {} in {}", wrote.join(", "), args.out.display());
+    Ok(())
+}
