@@ -32,8 +32,10 @@ pub struct EvolvedDetector {
 /// Why a detector file cannot be used.
 #[derive(Debug, thiserror::Error)]
 pub enum DetectorError {
-    #[error("not a detector file: {0}")]
+    #[error("not JSON: {0}")]
     Json(#[from] serde_json::Error),
+    #[error("field `{path}`: {problem}")]
+    Field { path: String, problem: String },
     #[error("field `format` is `{0}`, expected `{DETECTOR_FORMAT}`")]
     Format(String),
     #[error("field `version` is {0}; this build reads version {DETECTOR_VERSION}")]
@@ -77,15 +79,32 @@ impl EvolvedDetector {
         serde_json::to_string_pretty(self).expect("a detector always serialises")
     }
 
-    /// Parses and checks a detector file's text.
+    /// Parses and checks a detector file's text. Errors name the field at fault, with the node's
+    /// index for genome fields (`genome.nodes[3].function: unknown function ...`).
     pub fn from_json(text: &str) -> Result<Self, DetectorError> {
-        let d: EvolvedDetector = serde_json::from_str(text)?;
-        if d.format != DETECTOR_FORMAT {
-            return Err(DetectorError::Format(d.format));
+        // Format and version first: a file of another version may differ in every other field.
+        let value: serde_json::Value = serde_json::from_str(text)?;
+        match value.get("format").and_then(|f| f.as_str()) {
+            Some(DETECTOR_FORMAT) => {}
+            other => {
+                return Err(DetectorError::Format(
+                    other.unwrap_or("(missing)").to_string(),
+                ))
+            }
         }
-        if d.version != DETECTOR_VERSION {
-            return Err(DetectorError::Version(d.version));
+        match value.get("version").and_then(|v| v.as_u64()) {
+            Some(v) if v == DETECTOR_VERSION as u64 => {}
+            other => {
+                return Err(DetectorError::Version(
+                    other.unwrap_or(0).min(u32::MAX as u64) as u32,
+                ))
+            }
         }
+        let d: EvolvedDetector =
+            serde_path_to_error::deserialize(value).map_err(|e| DetectorError::Field {
+                path: e.path().to_string(),
+                problem: e.inner().to_string(),
+            })?;
         if d.inputs
             .iter()
             .map(String::as_str)

@@ -9,55 +9,18 @@
 use cgp::evolve::StopReason;
 use cgp::{Evolution, EvolvedDetector, Function, Genome, Program, Sample, Scores, Settings, Shape};
 use detectors::export::{export_rust, ExportOptions};
-use opencv::core::{self, Mat, Point, Scalar};
+use opencv::core::Mat;
 use opencv::prelude::*;
-use rand::{Rng, SeedableRng};
+use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use std::collections::BTreeSet;
+
+mod common;
+use common::{noise, scene};
 
 #[allow(clippy::all, unused)]
 mod generated {
     include!("exported/generated.rs");
-}
-
-fn noise(w: i32, h: i32, seed: u64) -> Mat {
-    let mut rng = ChaCha8Rng::seed_from_u64(seed);
-    let mut m = Mat::new_rows_cols_with_default(h, w, core::CV_8UC3, Scalar::all(0.0)).unwrap();
-    for b in m.data_bytes_mut().unwrap() {
-        *b = rng.random();
-    }
-    m
-}
-
-fn scene(w: i32, h: i32, seed: u64) -> (Mat, Mat) {
-    let mut rng = ChaCha8Rng::seed_from_u64(seed);
-    let mut img = Mat::default();
-    noise(w, h, seed)
-        .convert_to(&mut img, -1, 0.4, 50.0)
-        .unwrap();
-    let mut mask = Mat::new_rows_cols_with_default(h, w, core::CV_8UC1, Scalar::all(0.0)).unwrap();
-    let c = Point::new(rng.random_range(0..w), rng.random_range(0..h));
-    opencv::imgproc::circle(
-        &mut img,
-        c,
-        h / 5,
-        Scalar::new(200.0, 60.0, 40.0, 0.0),
-        -1,
-        opencv::imgproc::LINE_8,
-        0,
-    )
-    .unwrap();
-    opencv::imgproc::circle(
-        &mut mask,
-        c,
-        h / 5,
-        Scalar::all(255.0),
-        -1,
-        opencv::imgproc::LINE_8,
-        0,
-    )
-    .unwrap();
-    (img, mask)
 }
 
 fn fixture(genome: Genome, seed: u64) -> EvolvedDetector {
@@ -145,6 +108,11 @@ fn generated_source() -> String {
         );
         text.push_str(&format!("pub mod g{k:02} {{\n{code}}}\n"));
     }
+    let genomes: Vec<String> = all
+        .iter()
+        .map(|d| format!("{:?}", serde_json::to_string(&d.genome).unwrap()))
+        .collect();
+    text.push_str(&format!("/// The genomes the modules were exported from, as JSON.\npub const GENOMES: &[&str] = &[{}];\n", genomes.join(", ")));
     let list: Vec<String> = (0..all.len()).map(|k| format!("g{k:02}::detect")).collect();
     text.push_str(&format!(
         "pub const DETECTORS: &[fn(&opencv::core::Mat) -> opencv::Result<opencv::core::Mat>] = &[{}];\n",

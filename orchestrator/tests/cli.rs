@@ -193,3 +193,139 @@ fn ctrl_c_stops_cleanly_and_writes_the_best_so_far() {
     assert_eq!(d["stop_reason"], "interrupted");
     assert!(d["generations"].as_u64().unwrap() >= 25);
 }
+
+/// A generated dataset and a detector evolved on it, for the commands that use detectors.
+fn dataset_and_detector(dir: &Path) -> (std::path::PathBuf, std::path::PathBuf) {
+    let data = dir.join("data");
+    let o = evovis(&[
+        "generate",
+        data.to_str().unwrap(),
+        "--width",
+        "80",
+        "--height",
+        "60",
+        "--seed",
+        "2",
+    ]);
+    assert!(o.status.success(), "{}", text(&o));
+    let run = dir.join("run");
+    let o = evovis(&[
+        "evolve",
+        data.to_str().unwrap(),
+        "--generations",
+        "60",
+        "--out",
+        run.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", text(&o));
+    (data, run.join("detector.json"))
+}
+
+#[test]
+fn evaluate_scores_evolved_and_baseline_detectors_on_one_table() {
+    let dir = tempfile::tempdir().unwrap();
+    let (data, detector) = dataset_and_detector(dir.path());
+    let o = evovis(&[
+        "evaluate",
+        data.to_str().unwrap(),
+        "--detector",
+        detector.to_str().unwrap(),
+        "--detector",
+        "colour-band",
+        "--detector",
+        "otsu",
+    ]);
+    assert!(o.status.success(), "{}", text(&o));
+    let t = text(&o);
+    assert!(
+        t.contains("run ")
+            && t.contains("colour band")
+            && t.contains("Otsu")
+            && t.contains("ms/frame"),
+        "{t}"
+    );
+    let o = evovis(&["evaluate", data.to_str().unwrap(), "--detector", "magic"]);
+    assert!(
+        !o.status.success() && text(&o).contains("magic"),
+        "{}",
+        text(&o)
+    );
+}
+
+#[test]
+fn detect_runs_several_detectors_over_a_folder() {
+    let dir = tempfile::tempdir().unwrap();
+    let (data, detector) = dataset_and_detector(dir.path());
+    let out = dir.path().join("detections");
+    let d = detector.to_str().unwrap();
+    let o = evovis(&[
+        "detect",
+        data.join("test/images").to_str().unwrap(),
+        "--detector",
+        d,
+        "--detector",
+        d,
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", text(&o));
+    assert!(text(&o).contains("frames/s"));
+    let csv = std::fs::read_to_string(out.join("detections.csv")).unwrap();
+    assert_eq!(csv.lines().count(), 1 + 12 * 2, "{csv}");
+    assert!(out.join("run/000.png").is_file() && out.join("run-2/011.png").is_file());
+    let json: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("detections.json")).unwrap())
+            .unwrap();
+    assert_eq!(json.as_array().unwrap().len(), 24);
+}
+
+#[test]
+fn export_and_show_an_evolved_detector() {
+    let dir = tempfile::tempdir().unwrap();
+    let (data, detector) = dataset_and_detector(dir.path());
+    let rs = dir.path().join("mug.rs");
+    let o = evovis(&[
+        "export",
+        detector.to_str().unwrap(),
+        "--out",
+        rs.to_str().unwrap(),
+        "--function",
+        "find_mug",
+    ]);
+    assert!(o.status.success(), "{}", text(&o));
+    let code = std::fs::read_to_string(&rs).unwrap();
+    assert!(
+        code.contains("pub fn find_mug(bgr: &opencv::core::Mat)") && code.contains("// node "),
+        "{code}"
+    );
+    let o = evovis(&[
+        "export",
+        detector.to_str().unwrap(),
+        "--out",
+        rs.to_str().unwrap(),
+        "--function",
+        "not valid",
+    ]);
+    assert!(!o.status.success() && text(&o).contains("not a Rust identifier"));
+
+    let shown = dir.path().join("show");
+    let image = data.join("test/images/000.png");
+    let o = evovis(&[
+        "show",
+        detector.to_str().unwrap(),
+        image.to_str().unwrap(),
+        "--out",
+        shown.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", text(&o));
+    let dot = std::fs::read_to_string(shown.join("graph.dot")).unwrap();
+    assert!(
+        dot.starts_with("digraph detector") && dot.contains("-> mask"),
+        "{dot}"
+    );
+    assert!(shown.join("nodes.png").is_file());
+    // Graphviz is installed by ./setup; where it is on the PATH, the rendered graph must exist.
+    if Command::new("dot").arg("-V").output().is_ok() {
+        assert!(shown.join("graph.svg").is_file() && shown.join("graph.png").is_file());
+    }
+}
