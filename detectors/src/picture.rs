@@ -29,6 +29,21 @@ pub fn overlay(image: &Mat, predicted: &Mat, truth: &Mat) -> opencv::Result<Mat>
     Ok(out)
 }
 
+/// Plain text in one colour.
+fn put(img: &mut Mat, text: &str, at: Point, scale: f64, colour: Scalar) -> opencv::Result<()> {
+    imgproc::put_text(
+        img,
+        text,
+        at,
+        imgproc::FONT_HERSHEY_SIMPLEX,
+        scale,
+        colour,
+        1,
+        imgproc::LINE_AA,
+        false,
+    )
+}
+
 pub(crate) fn label(img: &mut Mat, text: &str, at: Point, scale: f64) -> opencv::Result<()> {
     // A dark outline under light text stays readable on any image.
     for (colour, thickness) in [(Scalar::all(0.0), 3), (Scalar::all(255.0), 1)] {
@@ -144,16 +159,12 @@ pub fn curve_chart(
             imgproc::LINE_8,
             0,
         )?;
-        imgproc::put_text(
+        put(
             &mut img,
             &format!("{y:.2}"),
             Point::new(6, p.y + 4),
-            imgproc::FONT_HERSHEY_SIMPLEX,
             0.4,
             black,
-            1,
-            imgproc::LINE_AA,
-            false,
         )?;
     }
     imgproc::line(
@@ -174,28 +185,14 @@ pub fn curve_chart(
         imgproc::LINE_8,
         0,
     )?;
-    imgproc::put_text(
+    put(
         &mut img,
         &format!("{x_label} (0..{x_max:.0})"),
         Point::new(w / 2 - 60, h - 12),
-        imgproc::FONT_HERSHEY_SIMPLEX,
         0.45,
         black,
-        1,
-        imgproc::LINE_AA,
-        false,
     )?;
-    imgproc::put_text(
-        &mut img,
-        title,
-        Point::new(left, 22),
-        imgproc::FONT_HERSHEY_SIMPLEX,
-        0.55,
-        black,
-        1,
-        imgproc::LINE_AA,
-        false,
-    )?;
+    put(&mut img, title, Point::new(left, 22), 0.55, black)?;
     let palette = [
         Scalar::new(200.0, 80.0, 20.0, 0.0),
         Scalar::new(30.0, 30.0, 220.0, 0.0),
@@ -219,17 +216,7 @@ pub fn curve_chart(
             imgproc::LINE_8,
             0,
         )?;
-        imgproc::put_text(
-            &mut img,
-            name,
-            Point::new(w - 165, ly),
-            imgproc::FONT_HERSHEY_SIMPLEX,
-            0.4,
-            black,
-            1,
-            imgproc::LINE_AA,
-            false,
-        )?;
+        put(&mut img, name, Point::new(w - 165, ly), 0.4, black)?;
     }
     Ok(img)
 }

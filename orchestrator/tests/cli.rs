@@ -89,34 +89,6 @@ fn a_resumed_run_ends_where_an_uninterrupted_one_does() {
 }
 
 #[test]
-fn generate_then_evolve_on_the_folder() {
-    let dir = tempfile::tempdir().unwrap();
-    let data = dir.path().join("data");
-    let o = evovis(&[
-        "generate",
-        data.to_str().unwrap(),
-        "--width",
-        "64",
-        "--height",
-        "48",
-    ]);
-    assert!(o.status.success(), "{}", text(&o));
-    assert!(
-        data.join("train/images/000.png").is_file() && data.join("test/masks/011.png").is_file()
-    );
-    let out = dir.path().join("run");
-    let o = evovis(&[
-        "evolve",
-        data.to_str().unwrap(),
-        "--generations",
-        "10",
-        "--out",
-        out.to_str().unwrap(),
-    ]);
-    assert!(o.status.success(), "{}", text(&o));
-}
-
-#[test]
 fn bad_input_is_named_and_nothing_panics() {
     let dir = tempfile::tempdir().unwrap();
     let missing = dir.path().join("nope");
@@ -219,6 +191,16 @@ fn dataset_and_detector(dir: &Path) -> (std::path::PathBuf, std::path::PathBuf) 
     ]);
     assert!(o.status.success(), "{}", text(&o));
     (data, run.join("detector.json"))
+}
+
+#[test]
+fn generate_then_evolve_on_the_folder() {
+    let dir = tempfile::tempdir().unwrap();
+    let (data, detector) = dataset_and_detector(dir.path());
+    assert!(
+        data.join("train/images/000.png").is_file() && data.join("test/masks/011.png").is_file()
+    );
+    assert_eq!(detector(detector.parent().unwrap())["generations"], 60);
 }
 
 #[test]
