@@ -196,11 +196,11 @@ fn dataset_and_detector(dir: &Path) -> (std::path::PathBuf, std::path::PathBuf) 
 #[test]
 fn generate_then_evolve_on_the_folder() {
     let dir = tempfile::tempdir().unwrap();
-    let (data, detector) = dataset_and_detector(dir.path());
+    let (data, detector_file) = dataset_and_detector(dir.path());
     assert!(
         data.join("train/images/000.png").is_file() && data.join("test/masks/011.png").is_file()
     );
-    assert_eq!(detector(detector.parent().unwrap())["generations"], 60);
+    assert_eq!(detector(detector_file.parent().unwrap())["generations"], 60);
 }
 
 #[test]
