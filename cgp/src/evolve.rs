@@ -37,8 +37,8 @@ pub struct Settings {
     pub migration_interval: u64,
     /// Offspring per island per generation.
     pub lambda: usize,
-    /// Probability that any one gene of an offspring is redrawn.
-    pub mutation_rate: f64,
+    /// How offspring are made from a parent.
+    pub mutation: Mutation,
     /// Stop after this many generations in all (a resumed run counts the earlier ones).
     pub generations: u64,
     /// Stop once the parent's fitness reaches this.
@@ -55,7 +55,7 @@ impl Default for Settings {
             islands: 1,
             migration_interval: 500,
             lambda: 4,
-            mutation_rate: 0.1,
+            mutation: Mutation::Point { rate: 0.1 },
             generations: 500,
             target_fitness: 1.0,
             time_budget_secs: None,
@@ -116,12 +116,10 @@ impl Settings {
                 "a generation needs at least one offspring",
             );
         }
-        if !(self.mutation_rate > 0.0 && self.mutation_rate <= 1.0) {
-            return invalid(
-                "mutation_rate",
-                self.mutation_rate.to_string(),
-                "it must lie in (0, 1]",
-            );
+        if let Mutation::Point { rate } = self.mutation {
+            if !(rate > 0.0 && rate <= 1.0) {
+                return invalid("mutation_rate", rate.to_string(), "it must lie in (0, 1]");
+            }
         }
         if self.target_fitness.is_nan() {
             return invalid("target_fitness", "NaN".into(), "it must be a number");
@@ -133,6 +131,16 @@ impl Settings {
         }
         Ok(())
     }
+}
+
+/// How an offspring is made from its parent.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Mutation {
+    /// Every gene is redrawn with probability `rate`.
+    Point { rate: f64 },
+    /// Genes are redrawn one at a time until one the output depends on has changed.
+    SingleActive,
 }
 
 /// What one generation left behind.
@@ -363,11 +371,15 @@ impl<'s> Evolution<'s> {
         // Offspring are drawn island by island, in order, from the one stream.
         let offspring: Vec<Genome> = (0..self.islands.len() * lambda)
             .map(|o| {
-                self.islands[o / lambda].parent.mutated(
-                    self.settings.shape,
-                    self.settings.mutation_rate,
-                    &mut self.rng,
-                )
+                let parent = &self.islands[o / lambda].parent;
+                match self.settings.mutation {
+                    Mutation::Point { rate } => {
+                        parent.mutated(self.settings.shape, rate, &mut self.rng)
+                    }
+                    Mutation::SingleActive => {
+                        parent.mutated_single_active(self.settings.shape, &mut self.rng)
+                    }
+                }
             })
             .collect();
         let programs: Vec<Program> = offspring.iter().map(Program::compile).collect();

@@ -117,6 +117,25 @@ impl Genome {
         child
     }
 
+    /// A copy in which genes are redrawn one at a time, at random, until the compiled active
+    /// graph differs from this one's: single active mutation (Goldman & Punch 2013). Every
+    /// offspring then computes something new, and the inactive genes changed on the way drift
+    /// neutrally. (The check is on the compiled program, not the genes: two pointer functions, or
+    /// two connections, can resolve to the same input.)
+    pub fn mutated_single_active(&self, shape: Shape, rng: &mut impl Rng) -> Genome {
+        let mut child = self.clone();
+        let active = self.active();
+        let program = crate::program::Program::compile(self);
+        loop {
+            let i = rng.random_range(0..child.nodes.len());
+            let gene = rng.random_range(0..GENES_PER_NODE);
+            mutate_gene(&mut child.nodes[i], gene, shape.connections(i), rng);
+            if active[i] && crate::program::Program::compile(&child) != program {
+                return child;
+            }
+        }
+    }
+
     /// Which nodes the output depends on.
     pub fn active(&self) -> Vec<bool> {
         let mut active = vec![false; self.nodes.len()];

@@ -22,7 +22,9 @@ pub mod program;
 pub mod sample;
 
 pub use detector::EvolvedDetector;
-pub use evolve::{evaluate, Checkpoint, Evolution, GenerationRecord, Settings, StopReason};
+pub use evolve::{
+    evaluate, Checkpoint, Evolution, GenerationRecord, Mutation, Settings, StopReason,
+};
 pub use functions::{Function, Params, INPUTS, INPUT_NAMES};
 pub use genome::{Genome, Node, Shape};
 pub use metrics::{Confusion, Scores};

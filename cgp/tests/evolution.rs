@@ -113,6 +113,23 @@ fn same_seed_same_result_on_one_or_two_threads() {
 }
 
 #[test]
+fn single_active_mutation_always_changes_the_output_graph() {
+    let shape = Shape::default();
+    let mut rng = ChaCha8Rng::seed_from_u64(8);
+    let mut parent = Genome::random(shape, &mut rng);
+    for _ in 0..300 {
+        let child = parent.mutated_single_active(shape, &mut rng);
+        let (pp, cp) = (Program::compile(&parent), Program::compile(&child));
+        assert!(
+            !cp.same_as(&pp, &cp.reuse_from(&pp)),
+            "an offspring computes what its parent does"
+        );
+        assert!(child.validate().is_ok());
+        parent = child;
+    }
+}
+
+#[test]
 fn a_resumed_run_equals_an_uninterrupted_one() {
     let samples = scenes(3, 2, 48, 36);
     let mut whole = Evolution::new(&samples, settings(60), 3).unwrap();
@@ -176,7 +193,7 @@ fn learns_a_detector_that_generalises_to_unseen_scenes() {
 fn bad_settings_are_named() {
     let samples = scenes(1, 1, 8, 8);
     let bad = Settings {
-        mutation_rate: 0.0,
+        mutation: cgp::Mutation::Point { rate: 0.0 },
         ..Settings::default()
     };
     let err = Evolution::new(&samples, bad, 0).err().unwrap();

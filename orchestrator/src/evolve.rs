@@ -45,7 +45,11 @@ pub struct EvolveArgs {
     /// Offspring per island per generation.
     #[arg(long, default_value_t = 4)]
     lambda: usize,
-    /// Probability that a gene is redrawn in an offspring.
+    /// How offspring are made: `point` (every gene redrawn with --mutation-rate) or
+    /// `single-active` (genes redrawn one at a time until one the output depends on changes).
+    #[arg(long, default_value = "point", value_parser = ["point", "single-active"])]
+    mutation: String,
+    /// Probability that a gene is redrawn in an offspring (with --mutation point).
     #[arg(long, default_value_t = 0.1)]
     mutation_rate: f64,
     /// Stop once training MCC reaches this.
@@ -113,7 +117,13 @@ pub fn run(args: EvolveArgs) -> anyhow::Result<()> {
             islands: args.islands,
             migration_interval: args.migration_interval,
             lambda: args.lambda,
-            mutation_rate: args.mutation_rate,
+            mutation: if args.mutation == "single-active" {
+                cgp::Mutation::SingleActive
+            } else {
+                cgp::Mutation::Point {
+                    rate: args.mutation_rate,
+                }
+            },
             generations: args.generations,
             target_fitness: args.target_fitness,
             time_budget_secs: args.time_budget,
