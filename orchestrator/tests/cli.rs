@@ -132,7 +132,7 @@ fn bad_input_is_named_and_nothing_panics() {
 fn ctrl_c_stops_cleanly_and_writes_the_best_so_far() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("run");
-    let mut child = Command::new(env!("CARGO_BIN_EXE_evovis"))
+    let child = Command::new(env!("CARGO_BIN_EXE_evovis"))
         .args([
             "evolve",
             "--synthetic",
