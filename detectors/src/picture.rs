@@ -74,25 +74,27 @@ pub struct Tile<'a> {
 /// A grid of tiles (image | overlay), each captioned with its name and MCC, under a title and
 /// a colour key.
 pub fn contact_sheet(title: &str, tiles: &[Tile], columns: usize) -> opencv::Result<Mat> {
-    let Some(first) = tiles.first() else {
-        return Mat::new_rows_cols_with_default(40, 400, core::CV_8UC3, Scalar::all(30.0));
-    };
-    let (w, h) = (first.image.cols(), first.image.rows());
-    let (pad, header) = (6, 44);
-    let columns = columns.clamp(1, tiles.len());
-    let rows = tiles.len().div_ceil(columns);
-    let tile_w = 2 * w + pad;
-    let sheet_w = columns as i32 * (tile_w + pad) + pad;
-    let sheet_h = header + rows as i32 * (h + pad) + pad;
-    let mut sheet = Mat::new_rows_cols_with_default(
-        sheet_h,
-        sheet_w.max(420),
-        core::CV_8UC3,
-        Scalar::all(30.0),
-    )?;
-    label(&mut sheet, title, Point::new(pad, 18), 0.5)?;
+    let mut pairs = Vec::with_capacity(tiles.len());
+    for tile in tiles {
+        let over = overlay(tile.image, tile.predicted, tile.truth)?;
+        let gap = Mat::new_rows_cols_with_default(
+            tile.image.rows(),
+            6,
+            core::CV_8UC3,
+            Scalar::all(30.0),
+        )?;
+        let parts: Vector<Mat> = [tile.image.try_clone()?, gap, over].into_iter().collect();
+        let mut pair = Mat::default();
+        core::hconcat(&parts, &mut pair)?;
+        pairs.push((
+            format!("{}  MCC {:.2}", tile.name, tile.confusion.mcc()),
+            pair,
+        ));
+    }
+    let captioned: Vec<(&str, &Mat)> = pairs.iter().map(|(c, m)| (c.as_str(), m)).collect();
+    let mut sheet = image_grid(title, &captioned, columns)?;
     let key = [("hit", HIT), ("false alarm", FALSE_ALARM), ("miss", MISS)];
-    let mut x = pad;
+    let mut x = 6;
     for (name, c) in key {
         imgproc::rectangle(
             &mut sheet,
@@ -105,24 +107,38 @@ pub fn contact_sheet(title: &str, tiles: &[Tile], columns: usize) -> opencv::Res
         label(&mut sheet, name, Point::new(x + 16, 37), 0.4)?;
         x += 24 + 9 * name.len() as i32;
     }
-    for (i, tile) in tiles.iter().enumerate() {
-        let (col, row) = ((i % columns) as i32, (i / columns) as i32);
-        let (x0, y0) = (pad + col * (tile_w + pad), header + pad + row * (h + pad));
-        let over = overlay(tile.image, tile.predicted, tile.truth)?;
-        for (k, part) in [tile.image, &over].into_iter().enumerate() {
-            if part.cols() != w || part.rows() != h {
-                continue; // tiles of another size are left out rather than distorted
-            }
-            let mut dst = sheet.roi_mut(Rect::new(x0 + k as i32 * (w + pad), y0, w, h))?;
-            part.copy_to(&mut dst)?;
+    Ok(sheet)
+}
+
+/// Images in a grid under a title, each captioned at its top left. Images of another size than
+/// the first are left out rather than distorted.
+pub fn image_grid(title: &str, tiles: &[(&str, &Mat)], columns: usize) -> opencv::Result<Mat> {
+    let Some((_, first)) = tiles.first() else {
+        return Mat::new_rows_cols_with_default(40, 420, core::CV_8UC3, Scalar::all(30.0));
+    };
+    let (w, h) = (first.cols(), first.rows());
+    let (pad, header) = (6, 44);
+    let columns = columns.clamp(1, tiles.len());
+    let rows = tiles.len().div_ceil(columns) as i32;
+    let sheet_w = (columns as i32 * (w + pad) + pad)
+        .max(420)
+        .max(12 + 10 * title.len() as i32);
+    let mut sheet = Mat::new_rows_cols_with_default(
+        header + rows * (h + pad) + pad,
+        sheet_w,
+        core::CV_8UC3,
+        Scalar::all(30.0),
+    )?;
+    label(&mut sheet, title, Point::new(pad, 18), 0.5)?;
+    for (i, (caption, image)) in tiles.iter().enumerate() {
+        if image.cols() != w || image.rows() != h || image.typ() != core::CV_8UC3 {
+            continue;
         }
-        let caption = format!("{}  MCC {:.2}", tile.name, tile.confusion.mcc());
-        label(
-            &mut sheet,
-            &caption,
-            Point::new(x0 + w + pad + 3, y0 + 14),
-            0.4,
-        )?;
+        let (col, row) = ((i % columns) as i32, (i / columns) as i32);
+        let (x0, y0) = (pad + col * (w + pad), header + pad + row * (h + pad));
+        let mut dst = sheet.roi_mut(Rect::new(x0, y0, w, h))?;
+        image.copy_to(&mut dst)?;
+        label(&mut sheet, caption, Point::new(x0 + 3, y0 + 14), 0.4)?;
     }
     Ok(sheet)
 }

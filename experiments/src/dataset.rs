@@ -176,9 +176,12 @@ impl Dataset {
         })
     }
 
-    /// Writes the dataset in the layout [`Dataset::load`] reads.
+    /// Writes the dataset in the layout [`Dataset::load`] reads (an empty split is not written).
     pub fn write(&self, dir: &Path) -> Result<(), DatasetError> {
         for (split, folder) in [(&self.train, "train"), (&self.test, "test")] {
+            if split.is_empty() {
+                continue;
+            }
             for sub in ["images", "masks"] {
                 let d = dir.join(folder).join(sub);
                 std::fs::create_dir_all(&d).map_err(|e| DatasetError::Io(d.clone(), e))?;

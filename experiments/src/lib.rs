@@ -4,11 +4,15 @@
 //!   (`NAME/{train,test}/{images,masks}/*.png`), with errors that name the file at fault.
 //! - [`synthetic`]: a generated tabletop scene, so that the tools and tests need no files.
 //!
-//! The MuJoCo scene, the robot's actions and the label sources will live here too; this is the
-//! only crate that will know Python and MuJoCo.
+//! - [`sim`]: MuJoCo through its official Python bindings (pyo3), scenes from TOML specs.
+//! - [`collect`]: episodes of actions and the labelled frames both eyes capture.
+//!
+//! This is the only crate that knows Python and MuJoCo.
 
 pub mod augment;
+pub mod collect;
 pub mod dataset;
+pub mod sim;
 pub mod synthetic;
 
 pub use dataset::{Dataset, DatasetError, LabelledImage, Split};

@@ -9,6 +9,7 @@ mod evaluate;
 mod evolve;
 mod files;
 mod inspect;
+mod simulate;
 
 use clap::{Parser, Subcommand};
 use std::path::PathBuf;
@@ -37,6 +38,8 @@ enum Command {
     Export(inspect::ExportArgs),
     /// Draw an evolved detector's program: its graph (DOT) and every step's image on an input.
     Show(inspect::ShowArgs),
+    /// Run an episode of actions in the MuJoCo scene and keep both eyes' frames with exact labels.
+    Simulate(simulate::SimulateArgs),
     /// Write a generated tabletop dataset (a red mug among distractors) in the dataset layout.
     Generate {
         /// Folder to write (train/ and test/, each images/ and masks/).
@@ -58,6 +61,7 @@ fn main() -> ExitCode {
         Command::Detect(args) => detect::run(args),
         Command::Export(args) => inspect::export(args),
         Command::Show(args) => inspect::show(args),
+        Command::Simulate(args) => simulate::run(args),
         Command::Generate {
             out,
             seed,

@@ -311,3 +311,64 @@ fn export_and_show_an_evolved_detector() {
         assert!(shown.join("graph.svg").is_file() && shown.join("graph.png").is_file());
     }
 }
+
+#[test]
+fn simulate_writes_a_labelled_dataset_of_both_eyes() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("sim");
+    let scene = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../experiments/scenes/three_objects.toml"
+    );
+    let o = evovis(&[
+        "simulate",
+        scene,
+        "--actions",
+        "static,lean_left",
+        "--seed",
+        "3",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", text(&o));
+    let images: Vec<_> = std::fs::read_dir(out.join("dataset/train/images"))
+        .unwrap()
+        .collect();
+    assert_eq!(images.len(), 4, "two actions, two eyes");
+    assert!(out
+        .join("dataset/train/masks/001_lean_left_right_eye.png")
+        .is_file());
+    assert!(out.join("contact_sheet.png").is_file());
+    let frames: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("frames.json")).unwrap()).unwrap();
+    assert!(frames
+        .as_array()
+        .unwrap()
+        .iter()
+        .all(|f| f["target_pixels"].as_u64().unwrap() > 50));
+    // The dataset trains a detector as any other does.
+    let o = evovis(&[
+        "evolve",
+        out.join("dataset").to_str().unwrap(),
+        "--generations",
+        "20",
+        "--out",
+        dir.path().join("run").to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", text(&o));
+
+    let o = evovis(&[
+        "simulate",
+        scene,
+        "--actions",
+        "static,juggle",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(!o.status.success());
+    assert!(
+        text(&o).contains("action `juggle` is not in the repertoire"),
+        "{}",
+        text(&o)
+    );
+}

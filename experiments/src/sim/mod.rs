@@ -1,0 +1,218 @@
+//! The MuJoCo simulator, driven from Rust through MuJoCo's official Python bindings.
+//!
+//! Only this module (and `bridge.py` beside it) knows Python. The interpreter is embedded with
+//! pyo3; the project's venv (made by `./setup`, or named by `EVOVIS_VENV`) is put on `sys.path`,
+//! and a missing or broken install is an error that names the set-up command. Rendering is
+//! headless: `MUJOCO_GL` defaults to `egl`, and `osmesa` is the fallback.
+
+pub mod scene;
+
+use opencv::core::Mat;
+use opencv::prelude::*;
+use pyo3::prelude::*;
+use pyo3::sync::PyOnceLock;
+use pyo3::types::{PyBytes, PyModule};
+use std::ffi::CString;
+use std::path::PathBuf;
+
+pub use scene::{SceneError, SceneSpec};
+
+/// What went wrong in the simulator.
+#[derive(Debug, thiserror::Error)]
+pub enum SimError {
+    #[error("MuJoCo is not available: {0}. Run ./setup (it installs MuJoCo into the project's .venv), or point EVOVIS_VENV at a venv that has it")]
+    Setup(String),
+    #[error("MuJoCo: {0}")]
+    Python(String),
+    #[error("OpenCV: {0}")]
+    OpenCv(#[from] opencv::Error),
+}
+
+fn python_error(py: Python<'_>, e: PyErr) -> SimError {
+    let _ = py;
+    SimError::Python(e.to_string())
+}
+
+/// The venv whose site-packages hold `mujoco`.
+pub fn venv() -> PathBuf {
+    std::env::var_os("EVOVIS_VENV")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/../.venv")))
+}
+
+const BRIDGE: &str = include_str!("bridge.py");
+
+/// Imports the bridge module, with the venv on `sys.path` and a headless GL chosen.
+fn bridge(py: Python<'_>) -> Result<Bound<'_, PyModule>, SimError> {
+    let sys = py
+        .import("sys")
+        .map_err(|e| SimError::Setup(e.to_string()))?;
+    let version: (u32, u32) = sys
+        .getattr("version_info")
+        .and_then(|v| Ok((v.get_item(0)?.extract()?, v.get_item(1)?.extract()?)))
+        .map_err(|e| SimError::Setup(e.to_string()))?;
+    let site = venv().join(format!(
+        "lib/python{}.{}/site-packages",
+        version.0, version.1
+    ));
+    if !site.is_dir() {
+        return Err(SimError::Setup(format!(
+            "{} does not exist",
+            site.display()
+        )));
+    }
+    let path = sys
+        .getattr("path")
+        .map_err(|e| SimError::Setup(e.to_string()))?;
+    let site_text = site.to_string_lossy().into_owned();
+    if !path.contains(&site_text).unwrap_or(false) {
+        path.call_method1("insert", (0, &site_text))
+            .map_err(|e| SimError::Setup(e.to_string()))?;
+    }
+    // Loaded once per process: threads that ask while it loads wait for it (importing mujoco
+    // releases the interpreter lock, so a half-loaded module must never be visible).
+    static MODULE: PyOnceLock<Py<PyModule>> = PyOnceLock::new();
+    let module = MODULE.get_or_try_init(py, || {
+        Python::attach(|py| {
+            let code = CString::new(BRIDGE).expect("no NUL in bridge.py");
+            PyModule::from_code(py, &code, c"evovis_bridge.py", c"evovis_bridge")
+                .map(Bound::unbind)
+                .map_err(|e| {
+                    let text = e.to_string();
+                    if text.contains("No module named") {
+                        SimError::Setup(text)
+                    } else {
+                        SimError::Python(text)
+                    }
+                })
+        })
+    })?;
+    Ok(module.bind(py).clone())
+}
+
+/// A MuJoCo model and its state, with a renderer for its cameras.
+pub struct Simulator {
+    sim: Py<PyAny>,
+    pub width: u32,
+    pub height: u32,
+}
+
+impl Simulator {
+    /// Loads an MJCF model. `labelled_bodies` are the bodies label images distinguish, in order
+    /// (label k + 1 for body k; child bodies take their parent's label; 0 is everything else).
+    pub fn new(
+        mjcf: &str,
+        width: u32,
+        height: u32,
+        labelled_bodies: &[String],
+    ) -> Result<Simulator, SimError> {
+        if std::env::var_os("MUJOCO_GL").is_none() {
+            // SAFETY: set before Python (or any other thread) reads the environment.
+            unsafe { std::env::set_var("MUJOCO_GL", "egl") };
+        }
+        Python::attach(|py| {
+            let module = bridge(py)?;
+            let sim = module
+                .getattr("Sim")
+                .and_then(|c| c.call1((mjcf, width, height, labelled_bodies.to_vec())))
+                .map_err(|e| python_error(py, e))?;
+            Ok(Simulator {
+                sim: sim.unbind(),
+                width,
+                height,
+            })
+        })
+    }
+
+    fn call<T>(
+        &self,
+        f: impl for<'py> FnOnce(&Bound<'py, PyAny>) -> PyResult<T>,
+    ) -> Result<T, SimError> {
+        Python::attach(|py| f(self.sim.bind(py)).map_err(|e| python_error(py, e)))
+    }
+
+    /// Advances the physics by `steps` timesteps.
+    pub fn step(&self, steps: u32) -> Result<(), SimError> {
+        self.call(|s| s.call_method1("step", (steps,)).map(|_| ()))
+    }
+
+    /// Simulated time, seconds.
+    pub fn time(&self) -> Result<f64, SimError> {
+        self.call(|s| s.call_method0("time")?.extract())
+    }
+
+    pub fn set_control(&self, actuator: &str, value: f64) -> Result<(), SimError> {
+        self.call(|s| s.call_method1("set_control", (actuator, value)).map(|_| ()))
+    }
+
+    fn image(&self, method: &str, camera: &str, channels: i32) -> Result<Mat, SimError> {
+        let bytes: Vec<u8> = self.call(|s| {
+            let b = s.call_method1(method, (camera,))?;
+            Ok(b.downcast::<PyBytes>()?.as_bytes().to_vec())
+        })?;
+        let expected = (self.width * self.height) as usize * channels as usize;
+        if bytes.len() != expected {
+            return Err(SimError::Python(format!(
+                "{method}({camera}) gave {} bytes, expected {expected}",
+                bytes.len()
+            )));
+        }
+        let flat = Mat::from_slice(&bytes)?;
+        Ok(flat.reshape(channels, self.height as i32)?.try_clone()?)
+    }
+
+    /// What a camera sees, as an 8-bit BGR image.
+    pub fn rgb(&self, camera: &str) -> Result<Mat, SimError> {
+        let rgb = self.image("rgb", camera, 3)?;
+        let mut bgr = Mat::default();
+        opencv::imgproc::cvt_color(&rgb, &mut bgr, opencv::imgproc::COLOR_RGB2BGR, 0)?;
+        Ok(bgr)
+    }
+
+    /// Exact per-pixel labels from segmentation rendering (see [`Simulator::new`]).
+    pub fn labels(&self, camera: &str) -> Result<Mat, SimError> {
+        self.image("labels", camera, 1)
+    }
+
+    /// Position (x, y, z) and orientation (w, x, y, z) of a body.
+    pub fn body_pose(&self, body: &str) -> Result<[f64; 7], SimError> {
+        let v: Vec<f64> = self.call(|s| s.call_method1("body_pose", (body,))?.extract())?;
+        v.try_into()
+            .map_err(|_| SimError::Python("body_pose gave the wrong length".into()))
+    }
+
+    /// A camera's position, its 3×3 orientation (row-major, MuJoCo's axes: x right, y up, looking
+    /// along −z) and its vertical field of view in degrees.
+    pub fn camera_pose(&self, camera: &str) -> Result<([f64; 3], [f64; 9], f64), SimError> {
+        let v: Vec<f64> = self.call(|s| s.call_method1("camera_pose", (camera,))?.extract())?;
+        if v.len() != 13 {
+            return Err(SimError::Python("camera_pose gave the wrong length".into()));
+        }
+        Ok((
+            [v[0], v[1], v[2]],
+            v[3..12].try_into().expect("nine"),
+            v[12],
+        ))
+    }
+
+    /// A digest of the physics state (positions, velocities, activations, time): equal digests
+    /// mean equal simulations, without resting on rendered pixels.
+    pub fn state_hash(&self) -> Result<String, SimError> {
+        self.call(|s| s.call_method0("state_hash")?.extract())
+    }
+}
+
+impl Drop for Simulator {
+    fn drop(&mut self) {
+        // Free the GL context while Python is still there to do it.
+        let _ = self.call(|s| s.call_method0("close").map(|_| ()));
+    }
+}
+
+/// Whether a camera frame is non-trivial: not a single colour (a cheap check that rendering works).
+pub fn has_content(image: &Mat) -> bool {
+    let mut mean = opencv::core::Scalar::default();
+    let mut std = opencv::core::Scalar::default();
+    opencv::core::mean_std_dev(image, &mut mean, &mut std, &opencv::core::no_array()).is_ok()
+        && std[0] + std[1] + std[2] > 1.0
+}

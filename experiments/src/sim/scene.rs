@@ -1,0 +1,326 @@
+//! Scenes: a TOML spec (table, lights, objects, the robot's head with two eyes) turned into
+//! MuJoCo's MJCF.
+//!
+//! Every field is checked when the spec is read: an unknown field, an object without a size, or a
+//! target that is not among the objects is an error that names it. Objects get a free joint, so
+//! they move only through contact and physics; the seed only jitters where they start.
+
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use serde::Deserialize;
+use std::fmt::Write;
+
+/// A scene as written in a spec file.
+#[derive(Clone, Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SceneSpec {
+    pub name: String,
+    /// The object the detectors learn (one of `object`).
+    pub target: String,
+    #[serde(default)]
+    pub view: ViewSpec,
+    #[serde(default)]
+    pub table: TableSpec,
+    #[serde(default = "default_lights")]
+    pub light: Vec<LightSpec>,
+    pub object: Vec<ObjectSpec>,
+}
+
+/// The head: two eyes `baseline` apart at `position`, looking at `look_at`, on a waist joint
+/// that leans the head left and right by up to `lean_degrees`.
+#[derive(Clone, Debug, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ViewSpec {
+    pub width: u32,
+    pub height: u32,
+    pub fovy: f64,
+    pub position: [f64; 3],
+    pub look_at: [f64; 3],
+    pub baseline: f64,
+    pub lean_degrees: f64,
+}
+
+impl Default for ViewSpec {
+    fn default() -> Self {
+        ViewSpec {
+            width: 160,
+            height: 120,
+            fovy: 45.0,
+            position: [0.0, -0.55, 0.5],
+            look_at: [0.0, 0.0, 0.05],
+            baseline: 0.06,
+            lean_degrees: 12.0,
+        }
+    }
+}
+
+#[derive(Clone, Debug, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct TableSpec {
+    /// Half extents (x, y) of the top, metres.
+    pub size: [f64; 2],
+    /// `checker` or `flat`.
+    pub texture: String,
+    pub rgb1: [f64; 3],
+    pub rgb2: [f64; 3],
+}
+
+impl Default for TableSpec {
+    fn default() -> Self {
+        TableSpec {
+            size: [0.4, 0.3],
+            texture: "checker".into(),
+            rgb1: [0.55, 0.5, 0.45],
+            rgb2: [0.75, 0.72, 0.68],
+        }
+    }
+}
+
+/// A directional light.
+#[derive(Clone, Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LightSpec {
+    pub direction: [f64; 3],
+    pub intensity: f64,
+}
+
+fn default_lights() -> Vec<LightSpec> {
+    vec![LightSpec {
+        direction: [0.3, 0.4, -1.0],
+        intensity: 0.8,
+    }]
+}
+
+/// An object on the table: a primitive with MuJoCo's size convention for its shape.
+#[derive(Clone, Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ObjectSpec {
+    pub name: String,
+    /// `box`, `sphere`, `cylinder`, `capsule` or `ellipsoid`.
+    pub shape: String,
+    /// Half sizes as MuJoCo reads them (box: 3, sphere: 1, cylinder and capsule: radius and half
+    /// length, ellipsoid: 3).
+    pub size: Vec<f64>,
+    pub rgba: [f64; 4],
+    /// Where it stands on the table (x, y), metres.
+    pub position: [f64; 2],
+    #[serde(default = "default_mass")]
+    pub mass: f64,
+}
+
+fn default_mass() -> f64 {
+    0.2
+}
+
+/// A spec that cannot be built, naming what is wrong.
+#[derive(Debug, thiserror::Error)]
+pub enum SceneError {
+    #[error("{file}: {message}")]
+    Parse { file: String, message: String },
+    #[error("{file}: {message}")]
+    Invalid { file: String, message: String },
+}
+
+const SHAPES: [(&str, usize); 5] = [
+    ("box", 3),
+    ("sphere", 1),
+    ("cylinder", 2),
+    ("capsule", 2),
+    ("ellipsoid", 3),
+];
+
+impl SceneSpec {
+    /// Parses and checks a spec; `file` names it in errors.
+    pub fn from_toml(text: &str, file: &str) -> Result<SceneSpec, SceneError> {
+        let spec: SceneSpec = toml::from_str(text).map_err(|e| SceneError::Parse {
+            file: file.into(),
+            message: e.to_string(),
+        })?;
+        let invalid = |message: String| {
+            Err(SceneError::Invalid {
+                file: file.into(),
+                message,
+            })
+        };
+        if spec.object.is_empty() {
+            return invalid("a scene needs at least one [[object]]".into());
+        }
+        for (i, o) in spec.object.iter().enumerate() {
+            let Some(&(_, n)) = SHAPES.iter().find(|(s, _)| *s == o.shape) else {
+                return invalid(format!("object[{i}] `{}`: shape `{}` is not one of box, sphere, cylinder, capsule, ellipsoid", o.name, o.shape));
+            };
+            if o.size.len() != n || o.size.iter().any(|&s| !(s > 0.0)) {
+                return invalid(format!(
+                    "object[{i}] `{}`: a {} needs `size` with {n} positive values, got {:?}",
+                    o.name, o.shape, o.size
+                ));
+            }
+            if spec.object[..i].iter().any(|p| p.name == o.name) {
+                return invalid(format!("object[{i}]: the name `{}` is used twice", o.name));
+            }
+            if !(o.mass > 0.0) {
+                return invalid(format!("object[{i}] `{}`: `mass` must be positive", o.name));
+            }
+        }
+        if !spec.object.iter().any(|o| o.name == spec.target) {
+            let names: Vec<&str> = spec.object.iter().map(|o| o.name.as_str()).collect();
+            return invalid(format!(
+                "target `{}` is not in the scene (objects: {})",
+                spec.target,
+                names.join(", ")
+            ));
+        }
+        if !["checker", "flat"].contains(&spec.table.texture.as_str()) {
+            return invalid(format!(
+                "table.texture `{}` is not one of checker, flat",
+                spec.table.texture
+            ));
+        }
+        let v = &spec.view;
+        if !(16..=4096).contains(&v.width)
+            || !(16..=4096).contains(&v.height)
+            || !(1.0..179.0).contains(&v.fovy)
+        {
+            return invalid(format!(
+                "view: width and height must lie in 16..=4096 and fovy in 1..179 (got {}x{}, {})",
+                v.width, v.height, v.fovy
+            ));
+        }
+        Ok(spec)
+    }
+
+    /// Index (1-based, as in label images) of the target among the objects.
+    pub fn target_label(&self) -> u8 {
+        1 + self
+            .object
+            .iter()
+            .position(|o| o.name == self.target)
+            .expect("checked when read") as u8
+    }
+
+    /// Body names that the segmentation labels, in label order: the objects, then the head.
+    pub fn labelled_bodies(&self) -> Vec<String> {
+        let mut bodies: Vec<String> = self
+            .object
+            .iter()
+            .map(|o| format!("object:{}", o.name))
+            .collect();
+        bodies.push("robot".into());
+        bodies
+    }
+
+    /// The MJCF model; `seed` jitters where objects start (±2 cm, any yaw).
+    pub fn to_mjcf(&self, seed: u64) -> String {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let v = &self.view;
+        let t = &self.table;
+        let mut x = String::new();
+        let f = |a: &[f64]| {
+            a.iter()
+                .map(|v| format!("{v:.6}"))
+                .collect::<Vec<_>>()
+                .join(" ")
+        };
+        writeln!(x, "<mujoco model=\"{}\">", self.name).unwrap();
+        writeln!(
+            x,
+            "  <option timestep=\"0.002\" cone=\"elliptic\" impratio=\"10\"/>"
+        )
+        .unwrap();
+        writeln!(x, "  <visual><global offwidth=\"{}\" offheight=\"{}\"/><quality shadowsize=\"4096\"/><map znear=\"0.01\"/><headlight ambient=\"0.25 0.25 0.25\" diffuse=\"0.1 0.1 0.1\"/></visual>", v.width.max(640), v.height.max(480)).unwrap();
+        writeln!(x, "  <asset>").unwrap();
+        writeln!(x, "    <texture name=\"table\" type=\"2d\" builtin=\"{}\" rgb1=\"{}\" rgb2=\"{}\" width=\"256\" height=\"256\"/>", t.texture, f(&t.rgb1), f(&t.rgb2)).unwrap();
+        writeln!(
+            x,
+            "    <material name=\"table\" texture=\"table\" texrepeat=\"4 3\"/>"
+        )
+        .unwrap();
+        writeln!(x, "  </asset>").unwrap();
+        writeln!(x, "  <worldbody>").unwrap();
+        for l in &self.light {
+            let i = l.intensity;
+            writeln!(x, "    <light directional=\"true\" pos=\"0 0 2\" dir=\"{}\" diffuse=\"{i} {i} {i}\" specular=\"0.1 0.1 0.1\"/>", f(&l.direction)).unwrap();
+        }
+        writeln!(x, "    <geom name=\"floor\" type=\"plane\" pos=\"0 0 -0.7\" size=\"3 3 0.1\" rgba=\"0.2 0.2 0.22 1\"/>").unwrap();
+        writeln!(x, "    <geom name=\"table\" type=\"box\" pos=\"0 0 -0.02\" size=\"{} {} 0.02\" material=\"table\"/>", t.size[0], t.size[1]).unwrap();
+        for o in &self.object {
+            let half_height = match o.shape.as_str() {
+                "box" | "ellipsoid" => o.size[2],
+                "sphere" => o.size[0],
+                "capsule" => o.size[1] + o.size[0],
+                _ => o.size[1],
+            };
+            let (dx, dy) = (rng.random_range(-0.02..0.02), rng.random_range(-0.02..0.02));
+            let yaw: f64 = rng.random_range(0.0..std::f64::consts::TAU);
+            writeln!(
+                x,
+                "    <body name=\"object:{}\" pos=\"{:.6} {:.6} {:.6}\" euler=\"0 0 {yaw:.6}\"><freejoint/><geom type=\"{}\" size=\"{}\" rgba=\"{}\" mass=\"{}\" friction=\"1 0.01 0.001\"/></body>",
+                o.name,
+                o.position[0] + dx,
+                o.position[1] + dy,
+                half_height + 0.0005,
+                o.shape,
+                f(&o.size),
+                f(&o.rgba),
+                o.mass
+            )
+            .unwrap();
+        }
+        // The head rides on a waist hinge below it, whose axis points along the view: leaning
+        // moves the eyes sideways and rolls them, for a new viewpoint.
+        let p = v.position;
+        let forward = normalise([
+            v.look_at[0] - p[0],
+            v.look_at[1] - p[1],
+            v.look_at[2] - p[2],
+        ]);
+        let right = normalise(cross(forward, [0.0, 0.0, 1.0]));
+        let up = cross(right, forward);
+        let axis = normalise([forward[0], forward[1], 0.0]);
+        writeln!(
+            x,
+            "    <body name=\"robot\" pos=\"{} {} 0\">",
+            f(&p[..1]),
+            f(&p[1..2])
+        )
+        .unwrap();
+        writeln!(x, "      <joint name=\"lean\" type=\"hinge\" axis=\"{}\" range=\"-{l} {l}\" damping=\"5\"/>", f(&axis), l = v.lean_degrees.abs().max(0.1)).unwrap();
+        writeln!(x, "      <geom type=\"capsule\" fromto=\"0 0 0 0 0 {:.6}\" size=\"0.015\" rgba=\"0.3 0.3 0.3 1\" contype=\"0\" conaffinity=\"0\" mass=\"1\"/>", p[2] - 0.08).unwrap();
+        writeln!(x, "      <body name=\"head\" pos=\"0 0 {:.6}\">", p[2]).unwrap();
+        for (name, side) in [("left_eye", -0.5), ("right_eye", 0.5)] {
+            let offset = [
+                right[0] * side * v.baseline,
+                right[1] * side * v.baseline,
+                right[2] * side * v.baseline,
+            ];
+            writeln!(
+                x,
+                "        <camera name=\"{name}\" pos=\"{}\" xyaxes=\"{} {}\" fovy=\"{}\"/>",
+                f(&offset),
+                f(&right),
+                f(&up),
+                v.fovy
+            )
+            .unwrap();
+        }
+        writeln!(x, "      </body>").unwrap();
+        writeln!(x, "    </body>").unwrap();
+        writeln!(x, "  </worldbody>").unwrap();
+        writeln!(x, "  <actuator><position name=\"lean\" joint=\"lean\" kp=\"200\" ctrlrange=\"-{l:.6} {l:.6}\"/></actuator>", l = v.lean_degrees.abs().to_radians()).unwrap();
+        writeln!(x, "</mujoco>").unwrap();
+        x
+    }
+}
+
+fn cross(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
+    [
+        a[1] * b[2] - a[2] * b[1],
+        a[2] * b[0] - a[0] * b[2],
+        a[0] * b[1] - a[1] * b[0],
+    ]
+}
+
+fn normalise(a: [f64; 3]) -> [f64; 3] {
+    let n = (a[0] * a[0] + a[1] * a[1] + a[2] * a[2]).sqrt().max(1e-12);
+    [a[0] / n, a[1] / n, a[2] / n]
+}

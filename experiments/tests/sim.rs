@@ -1,0 +1,123 @@
+//! The MuJoCo bridge: scenes build, both eyes render, segmentation labels the target, and the
+//! physics is reproducible from the seed. Needs `./setup` (MuJoCo in .venv).
+
+use experiments::sim::{has_content, SceneSpec, Simulator};
+use opencv::prelude::*;
+
+fn preset(name: &str) -> SceneSpec {
+    let path = format!("{}/scenes/{name}.toml", env!("CARGO_MANIFEST_DIR"));
+    SceneSpec::from_toml(&std::fs::read_to_string(&path).unwrap(), &path).unwrap()
+}
+
+fn simulator(spec: &SceneSpec, seed: u64) -> Simulator {
+    Simulator::new(
+        &spec.to_mjcf(seed),
+        spec.view.width,
+        spec.view.height,
+        &spec.labelled_bodies(),
+    )
+    .unwrap()
+}
+
+#[test]
+fn every_preset_renders_both_eyes_with_the_target_labelled() {
+    for name in ["one_object", "three_objects", "five_objects"] {
+        let spec = preset(name);
+        let sim = simulator(&spec, 1);
+        sim.step(50).unwrap();
+        for eye in ["left_eye", "right_eye"] {
+            let image = sim.rgb(eye).unwrap();
+            assert_eq!(
+                (image.cols(), image.rows(), image.channels()),
+                (160, 120, 3)
+            );
+            assert!(has_content(&image), "{name} {eye}: a blank frame");
+            let labels = sim.labels(eye).unwrap();
+            let target = labels
+                .data_bytes()
+                .unwrap()
+                .iter()
+                .filter(|&&l| l == spec.target_label())
+                .count();
+            assert!(
+                target > 50,
+                "{name} {eye}: the target covers only {target} pixels"
+            );
+            for k in 1..=spec.object.len() as u8 {
+                assert!(
+                    labels.data_bytes().unwrap().contains(&k),
+                    "{name} {eye}: object {k} not seen"
+                );
+            }
+        }
+    }
+}
+
+#[test]
+fn the_eyes_see_from_two_places_and_leaning_moves_them() {
+    let spec = preset("three_objects");
+    let sim = simulator(&spec, 2);
+    let (left, _, fovy) = sim.camera_pose("left_eye").unwrap();
+    let (right, _, _) = sim.camera_pose("right_eye").unwrap();
+    let baseline = ((left[0] - right[0]).powi(2)
+        + (left[1] - right[1]).powi(2)
+        + (left[2] - right[2]).powi(2))
+    .sqrt();
+    assert!((baseline - spec.view.baseline).abs() < 1e-6, "{baseline}");
+    assert_eq!(fovy, spec.view.fovy);
+    sim.set_control("lean", spec.view.lean_degrees.to_radians())
+        .unwrap();
+    sim.step(1000).unwrap();
+    let (leaned, _, _) = sim.camera_pose("left_eye").unwrap();
+    let moved = ((leaned[0] - left[0]).powi(2) + (leaned[2] - left[2]).powi(2)).sqrt();
+    assert!(moved > 0.05, "leaning moved the eye only {moved} m");
+}
+
+#[test]
+fn the_same_seed_gives_the_same_physics() {
+    let spec = preset("five_objects");
+    let run = |seed| {
+        let sim = simulator(&spec, seed);
+        let mut hashes = Vec::new();
+        for _ in 0..5 {
+            sim.step(100).unwrap();
+            hashes.push(sim.state_hash().unwrap());
+        }
+        hashes
+    };
+    assert_eq!(run(7), run(7));
+    assert_ne!(run(7), run(8), "the seed should move the objects' start");
+}
+
+#[test]
+fn bad_specs_name_the_field() {
+    let base = std::fs::read_to_string(format!(
+        "{}/scenes/one_object.toml",
+        env!("CARGO_MANIFEST_DIR")
+    ))
+    .unwrap();
+    let error = |text: &str| {
+        SceneSpec::from_toml(text, "bad.toml")
+            .err()
+            .expect("rejected")
+            .to_string()
+    };
+
+    let e = error(&base.replace("rgba =", "colour = [1.0]\nrgba ="));
+    assert!(
+        e.contains("bad.toml") && e.contains("unknown field") && e.contains("colour"),
+        "{e}"
+    );
+
+    let e = error(&base.replace("size = [0.03, 0.045]\n", ""));
+    assert!(e.contains("missing field") && e.contains("size"), "{e}");
+
+    let e = error(&base.replace("target = \"mug\"", "target = \"cup\""));
+    assert!(e.contains("target `cup` is not in the scene"), "{e}");
+
+    let e = error(&base.replace("size = [0.03, 0.045]", "size = [0.03]"));
+    assert!(e.contains("cylinder needs `size` with 2"), "{e}");
+
+    let e = error(&base.replace("shape = \"cylinder\"", "shape = \"torus\""));
+    assert!(e.contains("torus"), "{e}");
+}

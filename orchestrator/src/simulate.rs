@@ -1,0 +1,97 @@
+//! `evovis simulate`: run an episode in MuJoCo and keep what the eyes saw, with exact labels.
+
+use crate::files::{write_atomic, write_png};
+use anyhow::Context;
+use detectors::picture::image_grid;
+use experiments::collect::{check_actions, run_episode};
+use experiments::sim::SceneSpec;
+use experiments::Dataset;
+use indicatif::{ProgressBar, ProgressStyle};
+use std::path::PathBuf;
+
+#[derive(clap::Args)]
+pub struct SimulateArgs {
+    /// A scene spec (TOML), e.g. experiments/scenes/three_objects.toml.
+    scene: PathBuf,
+    /// Actions in order, comma-separated (static, lean_left, lean_right).
+    #[arg(
+        long,
+        default_value = "static,lean_left,lean_right",
+        value_delimiter = ','
+    )]
+    actions: Vec<String>,
+    /// Seed of the objects' starting poses.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Folder for dataset/ (oracle labels of the target), frames.json and contact_sheet.png.
+    #[arg(long, default_value = "runs/simulate")]
+    out: PathBuf,
+}
+
+pub fn run(args: SimulateArgs) -> anyhow::Result<()> {
+    let text = std::fs::read_to_string(&args.scene)
+        .with_context(|| format!("{}: cannot read the scene", args.scene.display()))?;
+    let spec = SceneSpec::from_toml(&text, &args.scene.display().to_string())?;
+    check_actions(&args.actions)?;
+    let bar = ProgressBar::new(args.actions.len() as u64);
+    bar.set_style(
+        ProgressStyle::with_template("{elapsed_precise} [{bar:30}] {pos}/{len} actions {msg}")
+            .expect("a valid template")
+            .progress_chars("=> "),
+    );
+    let started = std::time::Instant::now();
+    let episode = run_episode(&spec, &args.actions, args.seed, |action| {
+        bar.set_message(action.to_string());
+        bar.inc(1);
+    })?;
+    bar.finish_and_clear();
+    let secs = started.elapsed().as_secs_f64();
+
+    std::fs::create_dir_all(&args.out)
+        .with_context(|| format!("{}: cannot create", args.out.display()))?;
+    let dataset = Dataset {
+        name: spec.name.clone(),
+        train: episode.oracle_split()?,
+        test: Default::default(),
+        warnings: vec![],
+    };
+    dataset.write(&args.out.join("dataset"))?;
+    let infos: Vec<_> = episode.frames.iter().map(|(info, _, _)| info).collect();
+    write_atomic(
+        &args.out.join("frames.json"),
+        serde_json::to_string_pretty(&infos)?.as_bytes(),
+    )?;
+    let tiles: Vec<(String, &opencv::core::Mat)> = episode
+        .frames
+        .iter()
+        .map(|(info, image, _)| (format!("{} {}", info.action, info.eye), image))
+        .collect();
+    let captioned: Vec<(&str, &opencv::core::Mat)> =
+        tiles.iter().map(|(c, m)| (c.as_str(), *m)).collect();
+    let title = format!(
+        "{}: {} (seed {}), target `{}`",
+        spec.name,
+        args.actions.join(", "),
+        args.seed,
+        spec.target
+    );
+    write_png(
+        &args.out.join("contact_sheet.png"),
+        &image_grid(&title, &captioned, 2)?,
+    )?;
+    println!(
+        "{}: {} actions, {} frames in {:.1} s ({:.1} frames/s with labels); state {}",
+        spec.name,
+        args.actions.len(),
+        episode.frames.len(),
+        secs,
+        episode.frames.len() as f64 / secs,
+        &episode.state_hash[..16]
+    );
+    println!(
+        "wrote {}/dataset (oracle labels of `{}`), frames.json, contact_sheet.png",
+        args.out.display(),
+        spec.target
+    );
+    Ok(())
+}
