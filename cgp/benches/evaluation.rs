@@ -328,6 +328,7 @@ fn main() {
                 &set,
                 Settings {
                     generations: 300,
+                    islands: 1,
                     target_fitness: 2.0,
                     ..Settings::default()
                 },

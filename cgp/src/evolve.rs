@@ -52,11 +52,11 @@ impl Default for Settings {
     fn default() -> Self {
         Settings {
             shape: Shape::default(),
-            islands: 1,
-            migration_interval: 500,
+            islands: 4,
+            migration_interval: 200,
             lambda: 4,
-            mutation: Mutation::Point { rate: 0.1 },
-            generations: 500,
+            mutation: Mutation::Point { rate: 0.05 },
+            generations: 2000,
             target_fitness: 1.0,
             time_budget_secs: None,
         }

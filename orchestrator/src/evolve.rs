@@ -28,7 +28,7 @@ pub struct EvolveArgs {
     #[arg(long, default_value_t = 1)]
     seed: u64,
     /// Generation budget (in all, when resuming).
-    #[arg(long, default_value_t = 500)]
+    #[arg(long, default_value_t = 2000)]
     generations: u64,
     /// Nodes per genome.
     #[arg(long, default_value_t = 50)]
@@ -37,10 +37,10 @@ pub struct EvolveArgs {
     #[arg(long, default_value_t = 50)]
     levels_back: usize,
     /// Independent (1+λ) lineages evolved side by side (islands).
-    #[arg(long, default_value_t = 1)]
+    #[arg(long, default_value_t = 4)]
     islands: usize,
     /// Every this many generations the best island's parent replaces the worst island's.
-    #[arg(long, default_value_t = 500)]
+    #[arg(long, default_value_t = 200)]
     migration_interval: u64,
     /// Offspring per island per generation.
     #[arg(long, default_value_t = 4)]
@@ -50,7 +50,7 @@ pub struct EvolveArgs {
     #[arg(long, default_value = "point", value_parser = ["point", "single-active"])]
     mutation: String,
     /// Probability that a gene is redrawn in an offspring (with --mutation point).
-    #[arg(long, default_value_t = 0.1)]
+    #[arg(long, default_value_t = 0.05)]
     mutation_rate: f64,
     /// Stop once training MCC reaches this.
     #[arg(long, default_value_t = 1.0)]
@@ -62,7 +62,7 @@ pub struct EvolveArgs {
     #[arg(long, default_value_t = 25)]
     checkpoint_every: u64,
     /// Relit copies of every training image to add (photometric augmentation; 0 for none).
-    #[arg(long, default_value_t = 0)]
+    #[arg(long, default_value_t = 3)]
     augment: usize,
     /// Continue from OUT/checkpoint.json; --generations may raise the budget.
     #[arg(long)]
