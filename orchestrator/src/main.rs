@@ -10,6 +10,7 @@ mod evolve;
 mod files;
 mod inspect;
 mod simulate;
+mod stereo;
 
 use clap::{Parser, Subcommand};
 use std::path::PathBuf;

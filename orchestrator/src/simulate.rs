@@ -1,6 +1,7 @@
 //! `evovis simulate`: run an episode in MuJoCo and keep what the eyes saw, with exact labels.
 
 use crate::files::{write_atomic, write_png};
+use crate::stereo;
 use anyhow::Context;
 use detectors::picture::image_grid;
 use experiments::collect::{check_actions, run_episode};
@@ -56,6 +57,45 @@ pub fn run(args: SimulateArgs) -> anyhow::Result<()> {
         warnings: vec![],
     };
     dataset.write(&args.out.join("dataset"))?;
+    // Stereo check: the target's mask centroids in both eyes, triangulated, against its true place.
+    println!(
+        "{:<12} {:>28} {:>28} {:>9}",
+        "action", "located (m)", "true (m)", "error mm"
+    );
+    for pair in episode.frames.chunks(2) {
+        let views: Vec<_> = pair
+            .iter()
+            .map(|(info, _, mask)| {
+                let camera = stereo::camera_from_mujoco(
+                    info.camera_position,
+                    info.camera_orientation,
+                    info.fovy,
+                    spec.view.width,
+                    spec.view.height,
+                );
+                (
+                    camera,
+                    detectors::summarise(mask).ok().and_then(|s| s.centroid),
+                )
+            })
+            .collect();
+        let truth = pair[0]
+            .0
+            .objects
+            .iter()
+            .find(|(name, _)| *name == spec.target)
+            .map(|(_, pose)| nalgebra::Point3::new(pose[0], pose[1], pose[2]));
+        match (stereo::locate(&views), truth) {
+            (Some(p), Some(t)) => println!(
+                "{:<12} {:>28} {:>28} {:>9.1}",
+                pair[0].0.action,
+                format!("({:.3}, {:.3}, {:.3})", p.x, p.y, p.z),
+                format!("({:.3}, {:.3}, {:.3})", t.x, t.y, t.z),
+                (p - t).norm() * 1e3
+            ),
+            _ => println!("{:<12} target not seen by both eyes", pair[0].0.action),
+        }
+    }
     let infos: Vec<_> = episode.frames.iter().map(|(info, _, _)| info).collect();
     write_atomic(
         &args.out.join("frames.json"),
