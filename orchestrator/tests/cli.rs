@@ -331,6 +331,19 @@ fn simulate_writes_a_labelled_dataset_of_both_eyes() {
         out.to_str().unwrap(),
     ]);
     assert!(o.status.success(), "{}", text(&o));
+    // The stereo check: each action's target, triangulated from both eyes' masks, lies within
+    // 2 cm of the body's true position (the mask's centroid is the visible surface's, not the
+    // body's centre).
+    let errors: Vec<f64> = text(&o)
+        .lines()
+        .filter(|l| l.starts_with("static") || l.starts_with("lean_left"))
+        .map(|l| l.split_whitespace().last().unwrap().parse().unwrap())
+        .collect();
+    assert_eq!(errors.len(), 2, "{}", text(&o));
+    assert!(
+        errors.iter().all(|&e| e < 20.0),
+        "localisation errors {errors:?} mm"
+    );
     let images: Vec<_> = std::fs::read_dir(out.join("dataset/train/images"))
         .unwrap()
         .collect();
