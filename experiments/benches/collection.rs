@@ -1,0 +1,73 @@
+//! Frames per second of collection against a bare loop of the Python bindings alone.
+//!
+//! `cargo bench -p experiments` loads the three-object preset and, at 160×120 and 320×240,
+//! times (a) evovis' path — 10 physics steps, then an RGB frame into an OpenCV `Mat` and an exact
+//! label image — and (b) a loop written in Python with `mujoco` alone doing the same steps and
+//! renders, in the same process. It prints both rates and our overhead.
+
+use experiments::sim::{SceneSpec, Simulator};
+use pyo3::prelude::*;
+use std::ffi::CString;
+use std::time::Instant;
+
+const FRAMES: usize = 60;
+
+fn main() {
+    let path = concat!(env!("CARGO_MANIFEST_DIR"), "/scenes/three_objects.toml");
+    let mut spec = SceneSpec::from_toml(&std::fs::read_to_string(path).unwrap(), path).unwrap();
+    println!("collection of {FRAMES} frames (10 steps + RGB + labels each), three_objects preset");
+    println!(
+        "{:>9}  {:>12}  {:>14}  {:>9}",
+        "size", "evovis fps", "bare loop fps", "overhead"
+    );
+    for (w, h) in [(160u32, 120u32), (320, 240)] {
+        spec.view.width = w;
+        spec.view.height = h;
+        let mjcf = spec.to_mjcf(0);
+        let sim = Simulator::new(&mjcf, w, h, &spec.labelled_bodies()).unwrap();
+        let ours = || {
+            let t = Instant::now();
+            for _ in 0..FRAMES {
+                sim.step(10).unwrap();
+                std::hint::black_box(sim.rgb("left_eye").unwrap());
+                std::hint::black_box(sim.labels("left_eye").unwrap());
+            }
+            FRAMES as f64 / t.elapsed().as_secs_f64()
+        };
+        ours(); // warm-up
+        let our_fps = ours();
+        // The same work with the bindings alone: step, render RGB, render segmentation.
+        let code = format!(
+            r#"
+import time, mujoco
+m = mujoco.MjModel.from_xml_string(MJCF)
+d = mujoco.MjData(m)
+r = mujoco.Renderer(m, {h}, {w})
+def loop():
+    t = time.time()
+    for _ in range({FRAMES}):
+        mujoco.mj_step(m, d, nstep=10)
+        r.disable_segmentation_rendering(); r.update_scene(d, "left_eye"); r.render()
+        r.enable_segmentation_rendering(); r.update_scene(d, "left_eye"); r.render()
+    return {FRAMES} / (time.time() - t)
+loop()
+FPS = loop()
+r.close()
+"#
+        );
+        let bare_fps: f64 = Python::attach(|py| {
+            let globals = pyo3::types::PyDict::new(py);
+            globals.set_item("MJCF", &mjcf).unwrap();
+            py.run(&CString::new(code).unwrap(), Some(&globals), None)
+                .unwrap();
+            globals.get_item("FPS").unwrap().unwrap().extract().unwrap()
+        });
+        println!(
+            "{:>9}  {:>12.1}  {:>14.1}  {:>8.1}%",
+            format!("{w}x{h}"),
+            our_fps,
+            bare_fps,
+            100.0 * (bare_fps / our_fps - 1.0)
+        );
+    }
+}
