@@ -31,10 +31,20 @@ pub struct FrameInfo {
     pub target_pixels: usize,
 }
 
-/// The frames of one episode with their exact labels.
+/// The frames of one episode: what each eye saw (BGR) and its exact segmentation labels (0
+/// nothing, k the scene's object k, one more for the robot).
 pub struct Episode {
     pub frames: Vec<(FrameInfo, Mat, Mat)>,
+    /// The target's label value.
+    pub target_label: u8,
     pub state_hash: String,
+}
+
+/// The mask (255 where `labels` equals `label`).
+pub fn mask_of(labels: &Mat, label: u8) -> opencv::Result<Mat> {
+    let mut mask = Mat::default();
+    core::compare(labels, &Mat::from_slice(&[label])?, &mut mask, core::CMP_EQ)?;
+    Ok(mask)
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -86,13 +96,7 @@ pub fn run_episode(
         for eye in ["left_eye", "right_eye"] {
             let image = sim.rgb(eye)?;
             let labels = sim.labels(eye)?;
-            let mut mask = Mat::default();
-            core::compare(
-                &labels,
-                &Mat::from_slice(&[spec.target_label()])?,
-                &mut mask,
-                core::CMP_EQ,
-            )?;
+            let mask = mask_of(&labels, spec.target_label())?;
             let (camera_position, camera_orientation, fovy) = sim.camera_pose(eye)?;
             let objects = spec
                 .object
@@ -115,7 +119,7 @@ pub fn run_episode(
                 objects,
                 target_pixels: core::count_non_zero(&mask)? as usize,
             };
-            frames.push((info, image, mask));
+            frames.push((info, image, labels));
         }
         // Come back upright, so that each action starts from the same pose.
         sim.set_control("lean", 0.0)?;
@@ -123,6 +127,7 @@ pub fn run_episode(
     }
     Ok(Episode {
         frames,
+        target_label: spec.target_label(),
         state_hash: sim.state_hash()?,
     })
 }
@@ -133,11 +138,11 @@ impl Episode {
         let images = self
             .frames
             .iter()
-            .map(|(info, image, mask)| {
+            .map(|(info, image, labels)| {
                 Ok(LabelledImage {
                     name: info.name.clone(),
                     image: image.try_clone()?,
-                    mask: mask.try_clone()?,
+                    mask: mask_of(labels, self.target_label)?,
                 })
             })
             .collect::<Result<_, opencv::Error>>()?;

@@ -6,12 +6,14 @@
 //!
 //! - [`sim`]: MuJoCo through its official Python bindings (pyo3), scenes from TOML specs.
 //! - [`collect`]: episodes of actions and the labelled frames both eyes capture.
+//! - [`recording`]: episodes as MCAP with Foxglove schemas, and datasets rebuilt from them.
 //!
 //! This is the only crate that knows Python and MuJoCo.
 
 pub mod augment;
 pub mod collect;
 pub mod dataset;
+pub mod recording;
 pub mod sim;
 pub mod synthetic;
 

@@ -41,6 +41,8 @@ enum Command {
     Show(inspect::ShowArgs),
     /// Run an episode of actions in the MuJoCo scene and keep both eyes' frames with exact labels.
     Simulate(simulate::SimulateArgs),
+    /// Rebuild a dataset from an episode recording (MCAP), without simulating.
+    Dataset(simulate::DatasetArgs),
     /// Write a generated tabletop dataset (a red mug among distractors) in the dataset layout.
     Generate {
         /// Folder to write (train/ and test/, each images/ and masks/).
@@ -63,6 +65,7 @@ fn main() -> ExitCode {
         Command::Export(args) => inspect::export(args),
         Command::Show(args) => inspect::show(args),
         Command::Simulate(args) => simulate::run(args),
+        Command::Dataset(args) => simulate::dataset(args),
         Command::Generate {
             out,
             seed,

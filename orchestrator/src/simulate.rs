@@ -24,7 +24,8 @@ pub struct SimulateArgs {
     /// Seed of the objects' starting poses.
     #[arg(long, default_value_t = 0)]
     seed: u64,
-    /// Folder for dataset/ (oracle labels of the target), frames.json and contact_sheet.png.
+    /// Folder for episode.mcap, dataset/ (oracle labels of the target), frames.json and
+    /// contact_sheet.png.
     #[arg(long, default_value = "runs/simulate")]
     out: PathBuf,
 }
@@ -65,7 +66,9 @@ pub fn run(args: SimulateArgs) -> anyhow::Result<()> {
     for pair in episode.frames.chunks(2) {
         let views: Vec<_> = pair
             .iter()
-            .map(|(info, _, mask)| {
+            .map(|(info, _, labels)| {
+                let mask = experiments::collect::mask_of(labels, episode.target_label)
+                    .expect("labels are 8-bit");
                 let camera = stereo::camera_from_mujoco(
                     info.camera_position,
                     info.camera_orientation,
@@ -75,7 +78,7 @@ pub fn run(args: SimulateArgs) -> anyhow::Result<()> {
                 );
                 (
                     camera,
-                    detectors::summarise(mask).ok().and_then(|s| s.centroid),
+                    detectors::summarise(&mask).ok().and_then(|s| s.centroid),
                 )
             })
             .collect();
@@ -96,6 +99,13 @@ pub fn run(args: SimulateArgs) -> anyhow::Result<()> {
             _ => println!("{:<12} target not seen by both eyes", pair[0].0.action),
         }
     }
+    let objects: Vec<String> = spec.object.iter().map(|o| o.name.clone()).collect();
+    experiments::recording::write_episode(
+        &args.out.join("episode.mcap"),
+        &episode,
+        &objects,
+        &spec.target,
+    )?;
     let infos: Vec<_> = episode.frames.iter().map(|(info, _, _)| info).collect();
     write_atomic(
         &args.out.join("frames.json"),
@@ -132,6 +142,40 @@ pub fn run(args: SimulateArgs) -> anyhow::Result<()> {
         "wrote {}/dataset (oracle labels of `{}`), frames.json, contact_sheet.png",
         args.out.display(),
         spec.target
+    );
+    Ok(())
+}
+
+#[derive(clap::Args)]
+pub struct DatasetArgs {
+    /// An episode.mcap written by `evovis simulate`.
+    recording: PathBuf,
+    /// Where the masks come from: `oracle` (the recording's exact segmentation labels).
+    #[arg(long, default_value = "oracle", value_parser = ["oracle"])]
+    labels: String,
+    /// Dataset folder to write (train/images, train/masks).
+    #[arg(long)]
+    out: PathBuf,
+}
+
+/// `evovis dataset`: a dataset rebuilt from a recording, without simulating.
+pub fn dataset(args: DatasetArgs) -> anyhow::Result<()> {
+    let recording = experiments::recording::read_episode(&args.recording)?;
+    let split = recording.oracle_split()?;
+    let n = split.len();
+    Dataset {
+        name: recording.target.clone(),
+        train: split,
+        test: Default::default(),
+        warnings: vec![],
+    }
+    .write(&args.out)?;
+    println!(
+        "wrote {} ({n} frames, {} labels of `{}`) from {}",
+        args.out.display(),
+        args.labels,
+        recording.target,
+        args.recording.display()
     );
     Ok(())
 }

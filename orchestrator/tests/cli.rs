@@ -385,3 +385,107 @@ fn simulate_writes_a_labelled_dataset_of_both_eyes() {
         text(&o)
     );
 }
+
+/// The recording opens with an independent reader (the Python `mcap` package in the venv) with
+/// the channels, Foxglove schemas and message counts it should have, and a dataset rebuilt from
+/// it equals the one written while simulating.
+#[test]
+fn recordings_read_back_independently_and_rebuild_the_dataset() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("sim");
+    let scene = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../experiments/scenes/one_object.toml"
+    );
+    let o = evovis(&[
+        "simulate",
+        scene,
+        "--actions",
+        "static,lean_right,static",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", text(&o));
+    let mcap = out.join("episode.mcap");
+    let python = concat!(env!("CARGO_MANIFEST_DIR"), "/../.venv/bin/python");
+    let script = r#"
+import json, sys
+from mcap.reader import make_reader
+with open(sys.argv[1], "rb") as f:
+    reader = make_reader(f)
+    summary = reader.get_summary()
+    channels = {c.topic: [summary.schemas[c.schema_id].name, summary.schemas[c.schema_id].encoding, c.message_encoding, summary.statistics.channel_message_counts[c.id]] for c in summary.channels.values()}
+print(json.dumps(channels))
+"#;
+    let o = Command::new(python)
+        .args(["-c", script, mcap.to_str().unwrap()])
+        .output()
+        .expect("the venv's python runs");
+    assert!(o.status.success(), "{}", text(&o));
+    let channels: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    let frames = 3; // per eye
+    for eye in ["left_eye", "right_eye"] {
+        assert_eq!(
+            channels[format!("/{eye}/image")],
+            serde_json::json!(["foxglove.RawImage", "protobuf", "protobuf", frames])
+        );
+        assert_eq!(
+            channels[format!("/{eye}/labels")],
+            serde_json::json!(["foxglove.RawImage", "protobuf", "protobuf", frames])
+        );
+        assert_eq!(
+            channels[format!("/{eye}/calibration")],
+            serde_json::json!(["foxglove.CameraCalibration", "protobuf", "protobuf", frames])
+        );
+    }
+    assert_eq!(
+        channels["/tf"],
+        serde_json::json!([
+            "foxglove.FrameTransforms",
+            "protobuf",
+            "protobuf",
+            2 * frames
+        ])
+    );
+    assert_eq!(
+        channels["/action"],
+        serde_json::json!(["evovis.Action", "jsonschema", "json", 2 * frames])
+    );
+
+    let rebuilt = dir.path().join("rebuilt");
+    let o = evovis(&[
+        "dataset",
+        mcap.to_str().unwrap(),
+        "--labels",
+        "oracle",
+        "--out",
+        rebuilt.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", text(&o));
+    for sub in ["images", "masks"] {
+        let mut names: Vec<_> = std::fs::read_dir(out.join("dataset/train").join(sub))
+            .unwrap()
+            .map(|e| e.unwrap().file_name())
+            .collect();
+        names.sort();
+        assert_eq!(names.len(), 2 * frames);
+        for name in names {
+            let a = std::fs::read(out.join("dataset/train").join(sub).join(&name)).unwrap();
+            let b = std::fs::read(rebuilt.join("train").join(sub).join(&name)).unwrap();
+            assert!(a == b, "{sub}/{name:?} differs after the round trip");
+        }
+    }
+    let o = evovis(&[
+        "dataset",
+        out.join("frames.json").to_str().unwrap(),
+        "--out",
+        rebuilt.to_str().unwrap(),
+    ]);
+    assert!(
+        !o.status.success()
+            && text(&o).contains("frames.json")
+            && text(&o).contains("not an MCAP file"),
+        "{}",
+        text(&o)
+    );
+}

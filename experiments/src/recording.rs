@@ -1,0 +1,461 @@
+//! Episodes as MCAP recordings with Foxglove schemas, and datasets rebuilt from them.
+//!
+//! Written with the `mcap` crate; messages are Foxglove's protobuf schemas (from the `foxglove`
+//! crate), so Foxglove opens a recording as it is:
+//!
+//! | topic | schema | what |
+//! |---|---|---|
+//! | `/{eye}/image` | `foxglove.RawImage` (`rgb8`) | what the eye saw |
+//! | `/{eye}/labels` | `foxglove.RawImage` (`mono8`) | segmentation labels: 0 nothing, k object k |
+//! | `/{eye}/calibration` | `foxglove.CameraCalibration` | intrinsics of the eye |
+//! | `/tf` | `foxglove.FrameTransforms` | world → each eye and each object |
+//! | `/action` | `evovis.Action` (JSON Schema) | the action and phase of each capture |
+//!
+//! Log times are simulated time in nanoseconds. The labels channels carry the scene's object
+//! names and target in their metadata, so a recording can be turned into a dataset alone.
+
+use crate::collect::{mask_of, Episode, FrameInfo};
+use crate::dataset::{LabelledImage, Split};
+use foxglove::messages::{
+    CameraCalibration, FrameTransform, FrameTransforms, Quaternion, RawImage, Timestamp, Vector3,
+};
+use foxglove::{Decode, Encode};
+use opencv::core::Mat;
+use opencv::prelude::*;
+use std::collections::{BTreeMap, HashMap};
+use std::path::Path;
+
+#[derive(Debug, thiserror::Error)]
+pub enum RecordingError {
+    #[error("{path}: {problem}")]
+    File { path: String, problem: String },
+    #[error("OpenCV: {0}")]
+    OpenCv(#[from] opencv::Error),
+}
+
+const ACTION_SCHEMA: &str = r#"{"title":"evovis.Action","type":"object","properties":{"action":{"type":"string"},"phase":{"type":"string"},"eye":{"type":"string"},"frame":{"type":"string"}}}"#;
+
+fn timestamp(t: f64) -> Timestamp {
+    let nanos = (t.max(0.0) * 1e9).round() as u64;
+    Timestamp::new(
+        (nanos / 1_000_000_000) as u32,
+        (nanos % 1_000_000_000) as u32,
+    )
+}
+
+struct Writer<'a> {
+    mcap: mcap::Writer<std::io::BufWriter<std::fs::File>>,
+    schemas: HashMap<String, u16>,
+    channels: HashMap<String, u16>,
+    sequence: u32,
+    path: &'a Path,
+}
+
+impl Writer<'_> {
+    fn err(&self, e: impl std::fmt::Display) -> RecordingError {
+        RecordingError::File {
+            path: self.path.display().to_string(),
+            problem: e.to_string(),
+        }
+    }
+
+    fn channel(
+        &mut self,
+        topic: &str,
+        schema: (String, String, Vec<u8>),
+        encoding: &str,
+        metadata: BTreeMap<String, String>,
+    ) -> Result<u16, RecordingError> {
+        if let Some(&id) = self.channels.get(topic) {
+            return Ok(id);
+        }
+        let schema_id = match self.schemas.get(&schema.0) {
+            Some(&id) => id,
+            None => {
+                let id = self
+                    .mcap
+                    .add_schema(&schema.0, &schema.1, &schema.2)
+                    .map_err(|e| self.err(e))?;
+                self.schemas.insert(schema.0.clone(), id);
+                id
+            }
+        };
+        let id = self
+            .mcap
+            .add_channel(schema_id, topic, encoding, &metadata)
+            .map_err(|e| self.err(e))?;
+        self.channels.insert(topic.to_string(), id);
+        Ok(id)
+    }
+
+    fn write_bytes(
+        &mut self,
+        channel_id: u16,
+        time: f64,
+        data: &[u8],
+    ) -> Result<(), RecordingError> {
+        let nanos = (time.max(0.0) * 1e9).round() as u64;
+        self.sequence += 1;
+        let header = mcap::records::MessageHeader {
+            channel_id,
+            sequence: self.sequence,
+            log_time: nanos,
+            publish_time: nanos,
+        };
+        self.mcap
+            .write_to_known_channel(&header, data)
+            .map_err(|e| self.err(e))
+    }
+
+    fn log<T: Encode>(
+        &mut self,
+        topic: &str,
+        time: f64,
+        message: &T,
+        metadata: BTreeMap<String, String>,
+    ) -> Result<(), RecordingError> {
+        let schema = T::get_schema().expect("Foxglove schemas have a schema");
+        let id = self.channel(
+            topic,
+            (schema.name, schema.encoding, schema.data.into_owned()),
+            &T::get_message_encoding(),
+            metadata,
+        )?;
+        let mut buf = Vec::new();
+        message.encode(&mut buf).map_err(|e| self.err(e))?;
+        self.write_bytes(id, time, &buf)
+    }
+}
+
+fn raw_image(
+    info: &FrameInfo,
+    image: &Mat,
+    encoding: &str,
+    channels: usize,
+) -> Result<RawImage, RecordingError> {
+    let data = image.data_bytes()?.to_vec();
+    Ok(RawImage {
+        timestamp: Some(timestamp(info.time)),
+        frame_id: info.eye.clone(),
+        width: image.cols() as u32,
+        height: image.rows() as u32,
+        encoding: encoding.into(),
+        step: image.cols() as u32 * channels as u32,
+        data: data.into(),
+    })
+}
+
+/// MuJoCo's camera axes (x right, y up, looking along −z) as the optical frame Foxglove expects
+/// (x right, y down, z forward): the rotation's second and third columns change sign.
+fn optical_quaternion(xmat: &[f64; 9]) -> Quaternion {
+    let m = |r: usize, c: usize| xmat[3 * r + c] * if c == 0 { 1.0 } else { -1.0 };
+    // Shepperd's method, from the rotation matrix to a unit quaternion.
+    let trace = m(0, 0) + m(1, 1) + m(2, 2);
+    let (w, x, y, z) = if trace > 0.0 {
+        let s = (trace + 1.0).sqrt() * 2.0;
+        (
+            0.25 * s,
+            (m(2, 1) - m(1, 2)) / s,
+            (m(0, 2) - m(2, 0)) / s,
+            (m(1, 0) - m(0, 1)) / s,
+        )
+    } else if m(0, 0) > m(1, 1) && m(0, 0) > m(2, 2) {
+        let s = (1.0 + m(0, 0) - m(1, 1) - m(2, 2)).sqrt() * 2.0;
+        (
+            (m(2, 1) - m(1, 2)) / s,
+            0.25 * s,
+            (m(0, 1) + m(1, 0)) / s,
+            (m(0, 2) + m(2, 0)) / s,
+        )
+    } else if m(1, 1) > m(2, 2) {
+        let s = (1.0 + m(1, 1) - m(0, 0) - m(2, 2)).sqrt() * 2.0;
+        (
+            (m(0, 2) - m(2, 0)) / s,
+            (m(0, 1) + m(1, 0)) / s,
+            0.25 * s,
+            (m(1, 2) + m(2, 1)) / s,
+        )
+    } else {
+        let s = (1.0 + m(2, 2) - m(0, 0) - m(1, 1)).sqrt() * 2.0;
+        (
+            (m(1, 0) - m(0, 1)) / s,
+            (m(0, 2) + m(2, 0)) / s,
+            (m(1, 2) + m(2, 1)) / s,
+            0.25 * s,
+        )
+    };
+    Quaternion { x, y, z, w }
+}
+
+/// Writes an episode; `objects` are the scene's object names in label order, `target` the target's.
+pub fn write_episode(
+    path: &Path,
+    episode: &Episode,
+    objects: &[String],
+    target: &str,
+) -> Result<(), RecordingError> {
+    let file = std::fs::File::create(path).map_err(|e| RecordingError::File {
+        path: path.display().to_string(),
+        problem: e.to_string(),
+    })?;
+    let mcap =
+        mcap::Writer::new(std::io::BufWriter::new(file)).map_err(|e| RecordingError::File {
+            path: path.display().to_string(),
+            problem: e.to_string(),
+        })?;
+    let mut w = Writer {
+        mcap,
+        schemas: HashMap::new(),
+        channels: HashMap::new(),
+        sequence: 0,
+        path,
+    };
+    let label_metadata: BTreeMap<String, String> = [
+        ("objects".to_string(), objects.join(",")),
+        ("target".to_string(), target.to_string()),
+    ]
+    .into_iter()
+    .collect();
+    for (info, image, labels) in &episode.frames {
+        let mut rgb = Mat::default();
+        opencv::imgproc::cvt_color(image, &mut rgb, opencv::imgproc::COLOR_BGR2RGB, 0)?;
+        w.log(
+            &format!("/{}/image", info.eye),
+            info.time,
+            &raw_image(info, &rgb, "rgb8", 3)?,
+            BTreeMap::new(),
+        )?;
+        w.log(
+            &format!("/{}/labels", info.eye),
+            info.time,
+            &raw_image(info, labels, "mono8", 1)?,
+            label_metadata.clone(),
+        )?;
+        let (width, height) = (image.cols() as u32, image.rows() as u32);
+        let f = 0.5 * height as f64 / (0.5 * info.fovy.to_radians()).tan();
+        let (cx, cy) = (0.5 * width as f64, 0.5 * height as f64);
+        let calibration = CameraCalibration {
+            timestamp: Some(timestamp(info.time)),
+            frame_id: info.eye.clone(),
+            width,
+            height,
+            distortion_model: "plumb_bob".into(),
+            d: vec![0.0; 5],
+            k: vec![f, 0.0, cx, 0.0, f, cy, 0.0, 0.0, 1.0],
+            r: vec![1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0],
+            p: vec![f, 0.0, cx, 0.0, 0.0, f, cy, 0.0, 0.0, 0.0, 1.0, 0.0],
+        };
+        w.log(
+            &format!("/{}/calibration", info.eye),
+            info.time,
+            &calibration,
+            BTreeMap::new(),
+        )?;
+        let mut transforms = vec![FrameTransform {
+            timestamp: Some(timestamp(info.time)),
+            parent_frame_id: "world".into(),
+            child_frame_id: info.eye.clone(),
+            translation: Some(Vector3 {
+                x: info.camera_position[0],
+                y: info.camera_position[1],
+                z: info.camera_position[2],
+            }),
+            rotation: Some(optical_quaternion(&info.camera_orientation)),
+        }];
+        for (name, pose) in &info.objects {
+            transforms.push(FrameTransform {
+                timestamp: Some(timestamp(info.time)),
+                parent_frame_id: "world".into(),
+                child_frame_id: name.clone(),
+                translation: Some(Vector3 {
+                    x: pose[0],
+                    y: pose[1],
+                    z: pose[2],
+                }),
+                rotation: Some(Quaternion {
+                    w: pose[3],
+                    x: pose[4],
+                    y: pose[5],
+                    z: pose[6],
+                }),
+            });
+        }
+        w.log(
+            "/tf",
+            info.time,
+            &FrameTransforms { transforms },
+            BTreeMap::new(),
+        )?;
+        let action = format!(
+            r#"{{"action":"{}","phase":"after","eye":"{}","frame":"{}"}}"#,
+            info.action, info.eye, info.name
+        );
+        let id = w.channel(
+            "/action",
+            (
+                "evovis.Action".into(),
+                "jsonschema".into(),
+                ACTION_SCHEMA.as_bytes().to_vec(),
+            ),
+            "json",
+            BTreeMap::new(),
+        )?;
+        w.write_bytes(id, info.time, action.as_bytes())?;
+    }
+    w.mcap.finish().map_err(|e| w.err(e))?;
+    Ok(())
+}
+
+/// One frame read back from a recording.
+pub struct RecordedFrame {
+    pub name: String,
+    pub eye: String,
+    pub time_ns: u64,
+    pub image: Mat,
+    pub labels: Mat,
+}
+
+/// The frames of a recording and the scene's target label.
+pub struct Recording {
+    pub frames: Vec<RecordedFrame>,
+    pub objects: Vec<String>,
+    pub target: String,
+}
+
+fn decode_image(data: &[u8], path: &Path) -> Result<Mat, RecordingError> {
+    let bad = |problem: String| RecordingError::File {
+        path: path.display().to_string(),
+        problem,
+    };
+    let raw =
+        RawImage::decode(data).map_err(|e| bad(format!("a RawImage does not decode: {e}")))?;
+    let channels = match raw.encoding.as_str() {
+        "rgb8" => 3,
+        "mono8" => 1,
+        other => {
+            return Err(bad(format!(
+                "image encoding `{other}` is not rgb8 or mono8"
+            )))
+        }
+    };
+    if raw.step != raw.width * channels || raw.data.len() != (raw.step * raw.height) as usize {
+        return Err(bad(format!(
+            "a {}x{} {} image has {} bytes",
+            raw.width,
+            raw.height,
+            raw.encoding,
+            raw.data.len()
+        )));
+    }
+    let flat = Mat::from_slice(&raw.data)?;
+    let image = flat
+        .reshape(channels as i32, raw.height as i32)?
+        .try_clone()?;
+    if channels == 3 {
+        let mut bgr = Mat::default();
+        opencv::imgproc::cvt_color(&image, &mut bgr, opencv::imgproc::COLOR_RGB2BGR, 0)?;
+        return Ok(bgr);
+    }
+    Ok(image)
+}
+
+/// Reads a recording written by [`write_episode`].
+pub fn read_episode(path: &Path) -> Result<Recording, RecordingError> {
+    let bad = |problem: String| RecordingError::File {
+        path: path.display().to_string(),
+        problem,
+    };
+    let bytes = std::fs::read(path).map_err(|e| bad(e.to_string()))?;
+    if !bytes.starts_with(b"\x89MCAP") {
+        return Err(bad(
+            "not an MCAP file (it does not start with MCAP's magic bytes)".into(),
+        ));
+    }
+    let mut images: BTreeMap<(u64, String), Mat> = BTreeMap::new();
+    let mut labels: BTreeMap<(u64, String), Mat> = BTreeMap::new();
+    let mut names: BTreeMap<(u64, String), String> = BTreeMap::new();
+    let (mut objects, mut target) = (Vec::new(), None);
+    for message in
+        mcap::MessageStream::new(&bytes).map_err(|e| bad(format!("not an MCAP file: {e}")))?
+    {
+        let message = message.map_err(|e| bad(format!("a damaged record: {e}")))?;
+        let topic = message.channel.topic.as_str();
+        let eye = topic
+            .trim_start_matches('/')
+            .split('/')
+            .next()
+            .unwrap_or_default()
+            .to_string();
+        let key = (message.log_time, eye);
+        if topic.ends_with("/image") {
+            images.insert(key, decode_image(&message.data, path)?);
+        } else if topic.ends_with("/labels") {
+            objects = message
+                .channel
+                .metadata
+                .get("objects")
+                .map(|o| o.split(',').map(String::from).collect())
+                .unwrap_or_default();
+            target = message.channel.metadata.get("target").cloned();
+            labels.insert(key, decode_image(&message.data, path)?);
+        } else if topic == "/action" {
+            let text = String::from_utf8_lossy(&message.data);
+            let value: serde_json::Value = serde_json::from_str(&text)
+                .map_err(|e| bad(format!("an /action message is not JSON: {e}")))?;
+            if let (Some(frame), Some(eye)) = (value["frame"].as_str(), value["eye"].as_str()) {
+                names.insert((message.log_time, eye.to_string()), frame.to_string());
+            }
+        }
+    }
+    let target =
+        target.ok_or_else(|| bad("no labels channel with a target in its metadata".into()))?;
+    let mut frames = Vec::new();
+    for (key, image) in images {
+        let labels = labels
+            .remove(&key)
+            .ok_or_else(|| bad(format!("no labels for {} at {} ns", key.1, key.0)))?;
+        let name = names
+            .get(&key)
+            .cloned()
+            .unwrap_or_else(|| format!("{}_{}.png", key.0, key.1));
+        frames.push(RecordedFrame {
+            name,
+            eye: key.1,
+            time_ns: key.0,
+            image,
+            labels,
+        });
+    }
+    Ok(Recording {
+        frames,
+        objects,
+        target,
+    })
+}
+
+impl Recording {
+    /// The target's label value (1-based index among the objects).
+    pub fn target_label(&self) -> Option<u8> {
+        self.objects
+            .iter()
+            .position(|o| *o == self.target)
+            .map(|i| i as u8 + 1)
+    }
+
+    /// A dataset split whose masks come from the exact segmentation labels.
+    pub fn oracle_split(&self) -> Result<Split, RecordingError> {
+        let label = self.target_label().ok_or_else(|| RecordingError::File {
+            path: "recording".into(),
+            problem: format!("target `{}` is not among the objects", self.target),
+        })?;
+        let mut images = Vec::new();
+        for f in &self.frames {
+            images.push(LabelledImage {
+                name: f.name.clone(),
+                image: f.image.try_clone()?,
+                mask: mask_of(&f.labels, label)?,
+            });
+        }
+        Ok(Split { images })
+    }
+}
