@@ -15,6 +15,8 @@ const FRAMES: usize = 60;
 fn main() {
     let path = concat!(env!("CARGO_MANIFEST_DIR"), "/scenes/three_objects.toml");
     let mut spec = SceneSpec::from_toml(&std::fs::read_to_string(path).unwrap(), path).unwrap();
+    // The bare loop loads plain MJCF, so the comparison uses the scene without the arm.
+    spec.robot = None;
     println!("collection of {FRAMES} frames (10 steps + RGB + labels each), three_objects preset");
     println!(
         "{:>9}  {:>12}  {:>14}  {:>9}",
@@ -24,7 +26,7 @@ fn main() {
         spec.view.width = w;
         spec.view.height = h;
         let mjcf = spec.to_mjcf(0);
-        let sim = Simulator::new(&mjcf, w, h, &spec.labelled_bodies()).unwrap();
+        let sim = Simulator::new(&mjcf, w, h, &spec.labelled_bodies(), spec.robot_home()).unwrap();
         let ours = || {
             let t = Instant::now();
             for _ in 0..FRAMES {

@@ -1,17 +1,18 @@
-//! Collecting frames: a scene, a list of actions, and what both eyes see after each.
+//! Collecting frames: a scene, a list of actions from the repertoire, and what both eyes see
+//! after each, with whether the action succeeded.
 //!
-//! The repertoire here is the head's: `static` (look again), `lean_left` and `lean_right` (lean
-//! the head on its waist joint for a new viewpoint, then come back upright). The arm's actions
-//! (poke, push, rotate in hand, lift and drop) need the robot model and are not in it yet.
+//! Actions come from the repertoire file (see `experiments/actions.toml`): looking again,
+//! leaning the head on its waist joint for a new viewpoint, and arm actions (push, poke) that move
+//! the gripper through waypoints around the target with inverse kinematics. Objects move only
+//! through contact and physics.
 
 use crate::dataset::{LabelledImage, Split};
-use crate::sim::{SceneSpec, SimError, Simulator};
+use crate::repertoire::{Action, ActionKind, Repertoire, RepertoireError};
+use crate::sim::{arm, SceneSpec, SimError, Simulator};
+use nalgebra::Vector3;
 use opencv::core::{self, Mat};
 use opencv::prelude::*;
 use serde::Serialize;
-
-/// The actions this build can perform.
-pub const ACTIONS: [&str; 3] = ["static", "lean_left", "lean_right"];
 
 /// One captured view.
 #[derive(Clone, Debug, Serialize)]
@@ -35,6 +36,8 @@ pub struct FrameInfo {
 /// nothing, k the scene's object k, one more for the robot).
 pub struct Episode {
     pub frames: Vec<(FrameInfo, Mat, Mat)>,
+    /// What became of each action, in order.
+    pub outcomes: Vec<ActionOutcome>,
     /// The target's label value.
     pub target_label: u8,
     pub state_hash: String,
@@ -49,50 +52,155 @@ pub fn mask_of(labels: &Mat, label: u8) -> opencv::Result<Mat> {
 
 #[derive(Debug, thiserror::Error)]
 pub enum CollectError {
-    #[error("action `{0}` is not in the repertoire (available: {actions})", actions = ACTIONS.join(", "))]
-    UnknownAction(String),
+    #[error(transparent)]
+    Repertoire(#[from] RepertoireError),
+    #[error("action `{0}` moves the arm, but scene `{1}` has no [robot]")]
+    NoArm(String, String),
     #[error(transparent)]
     Sim(#[from] SimError),
     #[error("OpenCV: {0}")]
     OpenCv(#[from] opencv::Error),
 }
 
-/// Checks action names before anything is simulated.
-pub fn check_actions(actions: &[String]) -> Result<(), CollectError> {
-    match actions.iter().find(|a| !ACTIONS.contains(&a.as_str())) {
-        Some(a) => Err(CollectError::UnknownAction(a.clone())),
-        None => Ok(()),
+const SETTLE_STEPS: u32 = 300; // 0.6 s at 2 ms: objects come to rest, the head reaches its lean
+
+/// What became of one action.
+#[derive(Clone, Debug, Serialize)]
+pub struct ActionOutcome {
+    pub action: String,
+    pub succeeded: bool,
+    /// Why not, or what it did.
+    pub detail: String,
+    /// How far the target moved, metres.
+    pub target_moved: f64,
+}
+
+fn position(sim: &Simulator, body: &str) -> Result<Vector3<f64>, SimError> {
+    let p = sim.body_pose(body)?;
+    Ok(Vector3::new(p[0], p[1], p[2]))
+}
+
+/// Performs one action; returns its outcome (a failure is an outcome, not an error).
+fn perform(
+    sim: &Simulator,
+    spec: &SceneSpec,
+    action: &Action,
+) -> Result<ActionOutcome, CollectError> {
+    let target_body = format!("object:{}", spec.target);
+    let before = position(sim, &target_body)?;
+    let outcome = |succeeded: bool, detail: String, moved: f64| ActionOutcome {
+        action: action.name.clone(),
+        succeeded,
+        detail,
+        target_moved: moved,
+    };
+    match &action.kind {
+        ActionKind::Look => {
+            sim.step(SETTLE_STEPS)?;
+            Ok(outcome(true, "looked again".into(), 0.0))
+        }
+        ActionKind::Lean { lean } => {
+            sim.set_control("lean", lean * spec.view.lean_degrees.to_radians())?;
+            sim.step(SETTLE_STEPS)?;
+            Ok(outcome(
+                true,
+                format!("leaned {:.0} degrees", lean * spec.view.lean_degrees),
+                0.0,
+            ))
+        }
+        ActionKind::Arm {
+            toward,
+            speed,
+            moved_at_least,
+            waypoint,
+        } => {
+            if spec.robot.is_none() {
+                return Err(CollectError::NoArm(action.name.clone(), spec.name.clone()));
+            }
+            // The action frame: x from the target towards `toward`, z up.
+            let direction = Vector3::new(toward[0] - before.x, toward[1] - before.y, 0.0);
+            if direction.norm() < 1e-6 {
+                return Ok(outcome(
+                    false,
+                    "the target already stands at the point it would be pushed towards".into(),
+                    0.0,
+                ));
+            }
+            let x = direction.normalize();
+            let y = Vector3::z().cross(&x);
+            let radius = spec.half_width(&spec.target);
+            let base = Vector3::new(before.x, before.y, 0.0);
+            let mut worst: f64 = 0.0;
+            let mut control = arm::ArmControl::new(sim)?;
+            for w in waypoint {
+                let along = w.position[0] + w.radius * radius;
+                let goal = base + x * along + y * w.position[1] + Vector3::z() * w.position[2];
+                sim.set_gripper(w.gripper)?;
+                worst = worst.max(control.move_to(sim, goal, *speed)?);
+            }
+            sim.step(SETTLE_STEPS)?;
+            let moved = (position(sim, &target_body)? - before).norm();
+            if worst > 0.03 {
+                return Ok(outcome(
+                    false,
+                    format!(
+                        "the gripper could not reach a waypoint (off by {:.0} mm): out of reach?",
+                        worst * 1e3
+                    ),
+                    moved,
+                ));
+            }
+            if moved < *moved_at_least {
+                return Ok(outcome(
+                    false,
+                    format!(
+                        "the target moved {:.1} cm, less than {:.1} cm",
+                        moved * 100.0,
+                        moved_at_least * 100.0
+                    ),
+                    moved,
+                ));
+            }
+            Ok(outcome(
+                true,
+                format!("the target moved {:.1} cm", moved * 100.0),
+                moved,
+            ))
+        }
     }
 }
 
-const SETTLE_STEPS: u32 = 300; // 0.6 s at 2 ms: objects come to rest, the head reaches its lean
-
-/// Runs the actions in order, capturing both eyes after each; `progress` is told each action.
+/// Runs the named actions of `repertoire` in order, capturing both eyes after each; `progress`
+/// is told each action as it starts.
 pub fn run_episode(
     spec: &SceneSpec,
-    actions: &[String],
+    repertoire: &Repertoire,
+    names: &[String],
     seed: u64,
     mut progress: impl FnMut(&str),
 ) -> Result<Episode, CollectError> {
-    check_actions(actions)?;
+    let actions = repertoire.select(names, "the repertoire")?;
+    if spec.robot.is_none() {
+        if let Some(a) = actions
+            .iter()
+            .find(|a| matches!(a.kind, ActionKind::Arm { .. }))
+        {
+            return Err(CollectError::NoArm(a.name.clone(), spec.name.clone()));
+        }
+    }
     let sim = Simulator::new(
         &spec.to_mjcf(seed),
         spec.view.width,
         spec.view.height,
         &spec.labelled_bodies(),
+        spec.robot_home(),
     )?;
     sim.step(SETTLE_STEPS)?;
-    let lean = spec.view.lean_degrees.to_radians();
     let mut frames = Vec::new();
+    let mut outcomes = Vec::new();
     for (k, action) in actions.iter().enumerate() {
-        progress(action);
-        let target = match action.as_str() {
-            "lean_left" => lean,
-            "lean_right" => -lean,
-            _ => 0.0,
-        };
-        sim.set_control("lean", target)?;
-        sim.step(SETTLE_STEPS)?;
+        progress(&action.name);
+        outcomes.push(perform(&sim, spec, action)?);
         for eye in ["left_eye", "right_eye"] {
             let image = sim.rgb(eye)?;
             let labels = sim.labels(eye)?;
@@ -109,8 +217,8 @@ pub fn run_episode(
                 })
                 .collect::<Result<Vec<_>, SimError>>()?;
             let info = FrameInfo {
-                name: format!("{k:03}_{action}_{eye}.png"),
-                action: action.clone(),
+                name: format!("{k:03}_{}_{eye}.png", action.name),
+                action: action.name.clone(),
                 eye: eye.into(),
                 time: sim.time()?,
                 camera_position,
@@ -121,12 +229,20 @@ pub fn run_episode(
             };
             frames.push((info, image, labels));
         }
-        // Come back upright, so that each action starts from the same pose.
+        // Back to the start pose (head upright, arm home), so that each action starts alike.
         sim.set_control("lean", 0.0)?;
+        if let Some(home) = spec.robot_home() {
+            sim.set_gripper(0.0)?;
+            let (p, _) = sim.grip_pose()?;
+            let mut control = arm::ArmControl::new(&sim)?;
+            control.move_to(&sim, Vector3::new(p[0], p[1], p[2].max(0.2)), 0.3)?;
+            control.return_home(&sim, &home, 1.5)?;
+        }
         sim.step(SETTLE_STEPS)?;
     }
     Ok(Episode {
         frames,
+        outcomes,
         target_label: spec.target_label(),
         state_hash: sim.state_hash()?,
     })

@@ -14,6 +14,7 @@ pub mod augment;
 pub mod collect;
 pub mod dataset;
 pub mod recording;
+pub mod repertoire;
 pub mod sim;
 pub mod synthetic;
 

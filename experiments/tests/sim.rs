@@ -15,6 +15,7 @@ fn simulator(spec: &SceneSpec, seed: u64) -> Simulator {
         spec.view.width,
         spec.view.height,
         &spec.labelled_bodies(),
+        spec.robot_home(),
     )
     .unwrap()
 }

@@ -4,7 +4,8 @@ use crate::files::{write_atomic, write_png};
 use crate::stereo;
 use anyhow::Context;
 use detectors::picture::image_grid;
-use experiments::collect::{check_actions, run_episode};
+use experiments::collect::run_episode;
+use experiments::repertoire::Repertoire;
 use experiments::sim::SceneSpec;
 use experiments::Dataset;
 use indicatif::{ProgressBar, ProgressStyle};
@@ -14,13 +15,17 @@ use std::path::PathBuf;
 pub struct SimulateArgs {
     /// A scene spec (TOML), e.g. experiments/scenes/three_objects.toml.
     scene: PathBuf,
-    /// Actions in order, comma-separated (static, lean_left, lean_right).
+    /// Actions in order, comma-separated, from the repertoire (static, lean_left, lean_right, and
+    /// push and poke in scenes with a [robot]).
     #[arg(
         long,
         default_value = "static,lean_left,lean_right",
         value_delimiter = ','
     )]
     actions: Vec<String>,
+    /// An action repertoire (TOML); the built-in one is experiments/actions.toml.
+    #[arg(long)]
+    repertoire: Option<PathBuf>,
     /// Seed of the objects' starting poses.
     #[arg(long, default_value_t = 0)]
     seed: u64,
@@ -34,7 +39,22 @@ pub fn run(args: SimulateArgs) -> anyhow::Result<()> {
     let text = std::fs::read_to_string(&args.scene)
         .with_context(|| format!("{}: cannot read the scene", args.scene.display()))?;
     let spec = SceneSpec::from_toml(&text, &args.scene.display().to_string())?;
-    check_actions(&args.actions)?;
+    let (repertoire, repertoire_name) = match &args.repertoire {
+        Some(path) => {
+            let text = std::fs::read_to_string(path)
+                .with_context(|| format!("{}: cannot read the repertoire", path.display()))?;
+            (
+                Repertoire::from_toml(&text, &path.display().to_string())?,
+                path.display().to_string(),
+            )
+        }
+        None => (
+            Repertoire::builtin(),
+            "the built-in repertoire (experiments/actions.toml)".to_string(),
+        ),
+    };
+    // Unknown actions are reported before anything is simulated.
+    repertoire.select(&args.actions, &repertoire_name)?;
     let bar = ProgressBar::new(args.actions.len() as u64);
     bar.set_style(
         ProgressStyle::with_template("{elapsed_precise} [{bar:30}] {pos}/{len} actions {msg}")
@@ -42,7 +62,7 @@ pub fn run(args: SimulateArgs) -> anyhow::Result<()> {
             .progress_chars("=> "),
     );
     let started = std::time::Instant::now();
-    let episode = run_episode(&spec, &args.actions, args.seed, |action| {
+    let episode = run_episode(&spec, &repertoire, &args.actions, args.seed, |action| {
         bar.set_message(action.to_string());
         bar.inc(1);
     })?;
@@ -58,6 +78,19 @@ pub fn run(args: SimulateArgs) -> anyhow::Result<()> {
         warnings: vec![],
     };
     dataset.write(&args.out.join("dataset"))?;
+    println!(
+        "{:<12} {:<9} {:>10}  detail",
+        "action", "success", "moved cm"
+    );
+    for o in &episode.outcomes {
+        println!(
+            "{:<12} {:<9} {:>10.1}  {}",
+            o.action,
+            if o.succeeded { "yes" } else { "no" },
+            o.target_moved * 100.0,
+            o.detail
+        );
+    }
     // Stereo check: the target's mask centroids in both eyes, triangulated, against its true place.
     println!(
         "{:<12} {:>28} {:>28} {:>9}",

@@ -336,10 +336,21 @@ fn simulate_writes_a_labelled_dataset_of_both_eyes() {
     // body's centre).
     let errors: Vec<f64> = text(&o)
         .lines()
-        .filter(|l| l.starts_with("static") || l.starts_with("lean_left"))
+        .filter(|l| (l.starts_with("static") || l.starts_with("lean_left")) && l.contains(") ("))
         .map(|l| l.split_whitespace().last().unwrap().parse().unwrap())
         .collect();
     assert_eq!(errors.len(), 2, "{}", text(&o));
+    // Both actions are reported as done, and the outcomes are written.
+    let outcomes: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("actions.json")).unwrap()).unwrap();
+    assert!(
+        outcomes
+            .as_array()
+            .unwrap()
+            .iter()
+            .all(|a| a["succeeded"] == true),
+        "{outcomes}"
+    );
     assert!(
         errors.iter().all(|&e| e < 20.0),
         "localisation errors {errors:?} mm"

@@ -13,16 +13,75 @@ import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
 
 
+ARM_JOINTS = [f"arm/joint{i}" for i in range(1, 8)]
+GRIP_SITE = "arm/hand/grip_site"
+
+
+def robosuite_assets():
+    """Where `pip install --no-deps robosuite` put its models, found without importing it."""
+    import importlib.util
+
+    spec = importlib.util.find_spec("robosuite")
+    if spec is None or not spec.submodule_search_locations:
+        raise ModuleNotFoundError("No module named 'robosuite' (the robot models)")
+    return os.path.join(list(spec.submodule_search_locations)[0], "models", "assets")
+
+
+def compose_panda(scene_xml, home):
+    """The scene with robosuite's Franka Panda and its gripper attached at the `arm_mount`
+    frame, composed with MjSpec. The arm's torque motors are replaced by joint position servos
+    and its bodies are gravity-compensated, so that inverse kinematics can command joint targets."""
+    assets = robosuite_assets()
+    scene = mujoco.MjSpec.from_string(scene_xml)
+    arm = mujoco.MjSpec.from_file(os.path.join(assets, "robots", "panda", "robot.xml"))
+    hand = mujoco.MjSpec.from_file(os.path.join(assets, "grippers", "panda_gripper.xml"))
+    for actuator in list(arm.actuators):
+        arm.delete(actuator)
+    for i in range(1, 8):
+        kp, kv = 800.0, 80.0
+        arm.add_actuator(name=f"joint{i}", target=f"joint{i}", trntype=mujoco.mjtTrn.mjTRN_JOINT,
+                         gaintype=mujoco.mjtGain.mjGAIN_FIXED, biastype=mujoco.mjtBias.mjBIAS_AFFINE,
+                         gainprm=[kp] + [0] * 9, biasprm=[0, -kp, -kv] + [0] * 7,
+                         ctrlrange=[-3.1, 3.1], ctrllimited=True)
+    for body in arm.bodies:
+        body.gravcomp = 1.0
+    for body in hand.bodies:
+        body.gravcomp = 1.0
+    # robosuite's visualisation sites (a 10 m long line among them) would show in the eyes.
+    for site in hand.sites:
+        site.rgba = [0, 0, 0, 0]
+    arm.body("right_hand").add_frame().attach_body(hand.body("right_gripper"), "hand/", "")
+    scene.frame("arm_mount").attach_body(arm.body("base"), "arm/", "")
+    model = scene.compile()
+    for i, q in zip(range(7), home):
+        model.qpos0[model.jnt_qposadr[mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, ARM_JOINTS[i])]] = q
+    return model
+
+
 class Sim:
-    def __init__(self, xml, width, height, labelled_bodies):
-        self.model = mujoco.MjModel.from_xml_string(xml)
+    def __init__(self, xml, width, height, labelled_bodies, robot_home=None):
+        if robot_home is None:
+            self.model = mujoco.MjModel.from_xml_string(xml)
+        else:
+            self.model = compose_panda(xml, robot_home)
         self.data = mujoco.MjData(self.model)
+        self.arm_qpos = [self.model.jnt_qposadr[mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_JOINT, j)] for j in ARM_JOINTS] if robot_home is not None else []
+        self.arm_dof = [self.model.jnt_dofadr[mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_JOINT, j)] for j in ARM_JOINTS] if robot_home is not None else []
+        if robot_home is not None:
+            for i, adr in enumerate(self.arm_qpos):
+                self.data.qpos[adr] = robot_home[i]
+                self.data.ctrl[mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_ACTUATOR, f"arm/joint{i + 1}")] = robot_home[i]
         self.renderer = mujoco.Renderer(self.model, height, width)
         # Label of every geom: the index (1-based) of the labelled body it belongs to, or of the
         # nearest labelled ancestor, so that a multi-geom object (or the robot) is one label.
         body_label = np.zeros(self.model.nbody, dtype=np.uint8)
         for label, name in enumerate(labelled_bodies, start=1):
             body_label[mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_BODY, name)] = label
+            if name == "robot":
+                # The arm is the robot too: one label for all of the robot's own pixels.
+                for b in range(self.model.nbody):
+                    if mujoco.mj_id2name(self.model, mujoco.mjtObj.mjOBJ_BODY, b).startswith("arm/"):
+                        body_label[b] = label
         for b in range(1, self.model.nbody):
             if body_label[b] == 0:
                 body_label[b] = body_label[self.model.body_parentid[b]]
@@ -66,6 +125,30 @@ class Sim:
         if i < 0:
             raise KeyError(f"no camera named {camera!r}")
         return list(self.data.cam_xpos[i]) + list(self.data.cam_xmat[i]) + [float(self.model.cam_fovy[i])]
+
+    def arm_joints(self):
+        return [float(self.data.qpos[a]) for a in self.arm_qpos]
+
+    def set_arm_targets(self, q):
+        for i, v in enumerate(q):
+            self.data.ctrl[mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_ACTUATOR, f"arm/joint{i + 1}")] = v
+
+    def set_gripper(self, opening):
+        """Finger opening per finger, metres (0 closed, 0.04 open)."""
+        self.set_control("arm/hand/gripper_finger_joint1", opening)
+        self.set_control("arm/hand/gripper_finger_joint2", -opening)
+
+    def grip_pose(self):
+        i = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_SITE, GRIP_SITE)
+        return list(self.data.site_xpos[i]) + list(self.data.site_xmat[i])
+
+    def grip_jacobian(self):
+        """The gripper site's 6×7 Jacobian (translation rows, then rotation) over the arm's joints."""
+        i = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_SITE, GRIP_SITE)
+        jacp = np.zeros((3, self.model.nv))
+        jacr = np.zeros((3, self.model.nv))
+        mujoco.mj_jacSite(self.model, self.data, jacp, jacr, i)
+        return np.vstack([jacp, jacr])[:, self.arm_dof].ravel().tolist()
 
     def state_hash(self):
         h = hashlib.sha256()

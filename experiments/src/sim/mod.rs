@@ -5,6 +5,7 @@
 //! and a missing or broken install is an error that names the set-up command. Rendering is
 //! headless: `MUJOCO_GL` defaults to `egl`, and `osmesa` is the fallback.
 
+pub mod arm;
 pub mod scene;
 
 use opencv::core::Mat;
@@ -100,11 +101,16 @@ pub struct Simulator {
 impl Simulator {
     /// Loads an MJCF model. `labelled_bodies` are the bodies label images distinguish, in order
     /// (label k + 1 for body k; child bodies take their parent's label; 0 is everything else).
+    ///
+    /// With `robot_home` (seven joint angles), robosuite's Franka Panda with its gripper is
+    /// composed into the scene at its `arm_mount` frame, starting at those angles; a body named
+    /// `robot` then labels the arm too.
     pub fn new(
         mjcf: &str,
         width: u32,
         height: u32,
         labelled_bodies: &[String],
+        robot_home: Option<[f64; 7]>,
     ) -> Result<Simulator, SimError> {
         if std::env::var_os("MUJOCO_GL").is_none() {
             // SAFETY: set before Python (or any other thread) reads the environment.
@@ -114,8 +120,23 @@ impl Simulator {
             let module = bridge(py)?;
             let sim = module
                 .getattr("Sim")
-                .and_then(|c| c.call1((mjcf, width, height, labelled_bodies.to_vec())))
-                .map_err(|e| python_error(py, e))?;
+                .and_then(|c| {
+                    c.call1((
+                        mjcf,
+                        width,
+                        height,
+                        labelled_bodies.to_vec(),
+                        robot_home.map(|h| h.to_vec()),
+                    ))
+                })
+                .map_err(|e| {
+                    let text = e.to_string();
+                    if text.contains("No module named") {
+                        SimError::Setup(text)
+                    } else {
+                        python_error(py, e)
+                    }
+                })?;
             Ok(Simulator {
                 sim: sim.unbind(),
                 width,
@@ -193,6 +214,43 @@ impl Simulator {
             v[3..12].try_into().expect("nine"),
             v[12],
         ))
+    }
+
+    /// The arm's seven joint angles.
+    pub fn arm_joints(&self) -> Result<[f64; 7], SimError> {
+        let v: Vec<f64> = self.call(|s| s.call_method0("arm_joints")?.extract())?;
+        v.try_into()
+            .map_err(|_| SimError::Python("the scene has no arm".into()))
+    }
+
+    /// Joint position targets of the arm's servos.
+    pub fn set_arm_targets(&self, q: &[f64; 7]) -> Result<(), SimError> {
+        self.call(|s| s.call_method1("set_arm_targets", (q.to_vec(),)).map(|_| ()))
+    }
+
+    /// Finger opening per finger, metres (0 closed, 0.04 open).
+    pub fn set_gripper(&self, opening: f64) -> Result<(), SimError> {
+        self.call(|s| s.call_method1("set_gripper", (opening,)).map(|_| ()))
+    }
+
+    /// The gripper site's position and orientation (row-major 3×3).
+    pub fn grip_pose(&self) -> Result<([f64; 3], [f64; 9]), SimError> {
+        let v: Vec<f64> = self.call(|s| s.call_method0("grip_pose")?.extract())?;
+        if v.len() != 12 {
+            return Err(SimError::Python("grip_pose gave the wrong length".into()));
+        }
+        Ok(([v[0], v[1], v[2]], v[3..12].try_into().expect("nine")))
+    }
+
+    /// The gripper site's 6×7 Jacobian over the arm's joints, row-major (translation rows first).
+    pub fn grip_jacobian(&self) -> Result<Vec<f64>, SimError> {
+        let v: Vec<f64> = self.call(|s| s.call_method0("grip_jacobian")?.extract())?;
+        if v.len() != 42 {
+            return Err(SimError::Python(
+                "grip_jacobian gave the wrong length".into(),
+            ));
+        }
+        Ok(v)
     }
 
     /// A digest of the physics state (positions, velocities, activations, time): equal digests

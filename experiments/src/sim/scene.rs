@@ -24,6 +24,24 @@ pub struct SceneSpec {
     #[serde(default = "default_lights")]
     pub light: Vec<LightSpec>,
     pub object: Vec<ObjectSpec>,
+    /// The arm, if the scene has one.
+    pub robot: Option<RobotSpec>,
+}
+
+/// robosuite's Franka Panda with its gripper, standing at `mount` facing +x.
+#[derive(Clone, Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RobotSpec {
+    /// `panda` (the one model composed so far).
+    pub model: String,
+    pub mount: [f64; 3],
+    /// Joint angles at the start, radians.
+    #[serde(default = "default_home")]
+    pub home: [f64; 7],
+}
+
+fn default_home() -> [f64; 7] {
+    [0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785]
 }
 
 /// The head: two eyes `baseline` apart at `position`, looking at `look_at`, on a waist joint
@@ -170,6 +188,11 @@ impl SceneSpec {
                 names.join(", ")
             ));
         }
+        if let Some(r) = &spec.robot {
+            if r.model != "panda" {
+                return invalid(format!("robot.model `{}` is not one of panda", r.model));
+            }
+        }
         if !["checker", "flat"].contains(&spec.table.texture.as_str()) {
             return invalid(format!(
                 "table.texture `{}` is not one of checker, flat",
@@ -187,6 +210,23 @@ impl SceneSpec {
             ));
         }
         Ok(spec)
+    }
+
+    /// The arm's starting joint angles, if the scene has an arm.
+    pub fn robot_home(&self) -> Option<[f64; 7]> {
+        self.robot.as_ref().map(|r| r.home)
+    }
+
+    /// The horizontal half size of an object (its radius, or its larger half extent).
+    pub fn half_width(&self, name: &str) -> f64 {
+        self.object
+            .iter()
+            .find(|o| o.name == name)
+            .map(|o| match o.shape.as_str() {
+                "box" | "ellipsoid" => o.size[0].max(o.size[1]),
+                _ => o.size[0],
+            })
+            .unwrap_or(0.0)
     }
 
     /// Index (1-based, as in label images) of the target among the objects.
@@ -305,6 +345,9 @@ impl SceneSpec {
         }
         writeln!(x, "      </body>").unwrap();
         writeln!(x, "    </body>").unwrap();
+        if let Some(r) = &self.robot {
+            writeln!(x, "    <frame name=\"arm_mount\" pos=\"{}\"/>", f(&r.mount)).unwrap();
+        }
         writeln!(x, "  </worldbody>").unwrap();
         writeln!(x, "  <actuator><position name=\"lean\" joint=\"lean\" kp=\"200\" ctrlrange=\"-{l:.6} {l:.6}\"/></actuator>", l = v.lean_degrees.abs().to_radians()).unwrap();
         writeln!(x, "</mujoco>").unwrap();
