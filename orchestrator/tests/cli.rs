@@ -336,7 +336,9 @@ fn simulate_writes_a_labelled_dataset_of_both_eyes() {
     // body's centre).
     let errors: Vec<f64> = text(&o)
         .lines()
-        .filter(|l| (l.starts_with("static") || l.starts_with("lean_left")) && l.contains(") ("))
+        .filter(|l| {
+            (l.starts_with("static") || l.starts_with("lean_left")) && l.matches('(').count() == 2
+        })
         .map(|l| l.split_whitespace().last().unwrap().parse().unwrap())
         .collect();
     assert_eq!(errors.len(), 2, "{}", text(&o));
