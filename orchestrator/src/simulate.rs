@@ -144,6 +144,10 @@ pub fn run(args: SimulateArgs) -> anyhow::Result<()> {
         &args.out.join("frames.json"),
         serde_json::to_string_pretty(&infos)?.as_bytes(),
     )?;
+    write_atomic(
+        &args.out.join("actions.json"),
+        serde_json::to_string_pretty(&episode.outcomes)?.as_bytes(),
+    )?;
     let tiles: Vec<(String, &opencv::core::Mat)> = episode
         .frames
         .iter()
@@ -172,7 +176,7 @@ pub fn run(args: SimulateArgs) -> anyhow::Result<()> {
         &episode.state_hash[..16]
     );
     println!(
-        "wrote {}/dataset (oracle labels of `{}`), frames.json, contact_sheet.png",
+        "wrote {}/episode.mcap, dataset (oracle labels of `{}`), frames.json, actions.json, contact_sheet.png",
         args.out.display(),
         spec.target
     );
