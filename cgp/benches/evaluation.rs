@@ -209,26 +209,36 @@ fn main() {
         "the fixed genome must have 20 active steps"
     );
     let python_best = 1200.0;
-    println!("Evaluation of a fixed 20-step genome over 10 images, one core (median of 15 runs)");
+    println!("Evaluation of a fixed 20-step genome over 10 images, one core (best of 3 interleaved medians of 15 runs)");
     println!(
         "{:>9}  {:>12}  {:>14}  {:>10}  {:>16}",
         "size", "evals/s", "direct evals/s", "overhead", "vs Python 1,200/s"
     );
     for (w, h) in [(128, 128), (320, 240)] {
         let set = samples(w, h, 10);
-        let evaluator = median_secs(15, || {
-            for s in &set {
-                let images = program.run(&s.inputs, None);
-                std::hint::black_box(s.confusion(program.output_image(&s.inputs, &images)));
-            }
-        });
-        let direct = median_secs(15, || {
-            for s in &set {
-                let mut out: [Mat; 20] = Default::default();
-                direct_calls(&s.inputs, &mut out).unwrap();
-                std::hint::black_box(s.confusion(&out[19]));
-            }
-        });
+        let run_evaluator = || {
+            median_secs(15, || {
+                for s in &set {
+                    let images = program.run(&s.inputs, None);
+                    std::hint::black_box(s.confusion(program.output_image(&s.inputs, &images)));
+                }
+            })
+        };
+        let run_direct = || {
+            median_secs(15, || {
+                for s in &set {
+                    let mut out: [Mat; 20] = Default::default();
+                    direct_calls(&s.inputs, &mut out).unwrap();
+                    std::hint::black_box(s.confusion(&out[19]));
+                }
+            })
+        };
+        // Interleaved rounds, best of each: this machine's speed drifts between runs.
+        let (mut evaluator, mut direct) = (f64::INFINITY, f64::INFINITY);
+        for _ in 0..3 {
+            evaluator = evaluator.min(run_evaluator());
+            direct = direct.min(run_direct());
+        }
         let rate = set.len() as f64 / evaluator;
         println!(
             "{:>9}  {:>12.0}  {:>14.0}  {:>9.3}x  {:>15.1}x",

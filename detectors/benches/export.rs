@@ -55,21 +55,31 @@ fn main() {
             .iter()
             .map(|j| Program::compile(&serde_json::from_str::<Genome>(j).unwrap()))
             .collect();
-        let exported = median_secs(11, || {
-            for detect in generated::DETECTORS {
-                for img in &images {
-                    std::hint::black_box(detect(img).unwrap());
+        let run_exported = || {
+            median_secs(11, || {
+                for detect in generated::DETECTORS {
+                    for img in &images {
+                        std::hint::black_box(detect(img).unwrap());
+                    }
                 }
-            }
-        });
-        let interpreted = median_secs(11, || {
-            for p in &programs {
-                for img in &images {
-                    let inputs = cgp::prepare_inputs(img).unwrap();
-                    std::hint::black_box(p.mask(&inputs));
+            })
+        };
+        let run_interpreted = || {
+            median_secs(11, || {
+                for p in &programs {
+                    for img in &images {
+                        let inputs = cgp::prepare_inputs(img).unwrap();
+                        std::hint::black_box(p.mask(&inputs));
+                    }
                 }
-            }
-        });
+            })
+        };
+        // Interleaved rounds, best of each: this machine's speed drifts between runs.
+        let (mut exported, mut interpreted) = (f64::INFINITY, f64::INFINITY);
+        for _ in 0..3 {
+            exported = exported.min(run_exported());
+            interpreted = interpreted.min(run_interpreted());
+        }
         let n = (generated::GENOMES.len() * images.len()) as f64;
         println!(
             "{:>9}  {:>14.3}  {:>14.3}  {:>21.3}x",

@@ -37,8 +37,7 @@ fn main() {
             FRAMES as f64 / t.elapsed().as_secs_f64()
         };
         ours(); // warm-up
-        let our_fps = ours();
-        // The same work with the bindings alone: step, render RGB, render segmentation.
+                // The same work with the bindings alone: step, render RGB, render segmentation.
         let code = format!(
             r#"
 import time, mujoco
@@ -57,13 +56,21 @@ FPS = loop()
 r.close()
 "#
         );
-        let bare_fps: f64 = Python::attach(|py| {
-            let globals = pyo3::types::PyDict::new(py);
-            globals.set_item("MJCF", &mjcf).unwrap();
-            py.run(&CString::new(code).unwrap(), Some(&globals), None)
-                .unwrap();
-            globals.get_item("FPS").unwrap().unwrap().extract().unwrap()
-        });
+        let bare = || -> f64 {
+            Python::attach(|py| {
+                let globals = pyo3::types::PyDict::new(py);
+                globals.set_item("MJCF", &mjcf).unwrap();
+                py.run(&CString::new(code.clone()).unwrap(), Some(&globals), None)
+                    .unwrap();
+                globals.get_item("FPS").unwrap().unwrap().extract().unwrap()
+            })
+        };
+        // Interleaved rounds, best of each: this machine's speed drifts between runs.
+        let (mut our_fps, mut bare_fps) = (0.0f64, 0.0f64);
+        for _ in 0..3 {
+            our_fps = our_fps.max(ours());
+            bare_fps = bare_fps.max(bare());
+        }
         println!(
             "{:>9}  {:>12.1}  {:>14.1}  {:>8.1}%",
             format!("{w}x{h}"),
