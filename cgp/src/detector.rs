@@ -26,6 +26,9 @@ pub struct EvolvedDetector {
     pub stop_reason: StopReason,
     pub train: Scores,
     pub test: Option<Scores>,
+    /// Seconds of evolution that made it (summed over resumed runs).
+    #[serde(default)]
+    pub evolution_secs: f64,
     pub history: Vec<GenerationRecord>,
 }
 
@@ -71,6 +74,7 @@ impl EvolvedDetector {
             stop_reason,
             train,
             test,
+            evolution_secs: 0.0,
             history,
         }
     }

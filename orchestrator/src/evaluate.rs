@@ -41,7 +41,12 @@ pub fn make_detector(
         "colour-band" => Box::new(ColourBand::train(train)?),
         "otsu" => Box::new(OtsuThreshold::train(train)?),
         "forest" => Box::new(PixelForest::train(train, ForestSettings { seed, ..Default::default() })?),
-        path if path.ends_with(".json") => Box::new(EvolvedCgp::load(std::path::Path::new(path))?),
+        path if path.ends_with(".json") => {
+            // An evolved detector's training time is the evolution recorded in its file.
+            let evolved = EvolvedCgp::load(std::path::Path::new(path))?;
+            let secs = evolved.file.evolution_secs;
+            return Ok((Box::new(evolved), secs));
+        }
         other => bail!("--detector {other:?}: not a detector file (*.json) nor one of colour-band, otsu, forest"),
     };
     Ok((detector, started.elapsed().as_secs_f64()))

@@ -191,6 +191,10 @@ pub fn run(args: EvolveArgs) -> anyhow::Result<()> {
         test_confusion.map(|c| c.scores()),
         evolution.history().to_vec(),
     );
+    let detector = EvolvedDetector {
+        evolution_secs: evolution.elapsed_secs(),
+        ..detector
+    };
     write_atomic(
         &args.out.join("detector.json"),
         detector.to_json().as_bytes(),
