@@ -1,6 +1,6 @@
-//! Lets the binaries find libpython at run time: pyo3 links against the interpreter it finds at
-//! build time but records no run-time path, and a pyenv or venv Python is not on the loader's
-//! default path.
+// Lets the binaries find libpython at run time: pyo3 links against the interpreter it finds at
+// build time but records no run-time path, and a pyenv or venv Python is not on the loader's
+// default path.
 fn main() {
     println!("cargo:rerun-if-env-changed=PYO3_PYTHON");
     let python = std::env::var("PYO3_PYTHON").unwrap_or_else(|_| "python3".into());
