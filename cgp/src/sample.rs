@@ -83,26 +83,28 @@ impl Sample {
     /// against the truth: one pass over the bytes, with no intermediate images (this runs once per
     /// offspring per image, so it is on the evolver's hot path).
     pub fn confusion(&self, output: &Mat) -> Confusion {
-        let (out, truth) = (continuous_bytes(output), continuous_bytes(self.truth.mat()));
-        let (mut tp, mut predicted) = (0u64, 0u64);
-        for (&o, &t) in out.iter().zip(truth.iter()) {
-            let hit = (o > 127) as u64;
-            predicted += hit;
-            tp += hit & (t != 0) as u64;
-        }
-        let fp = predicted - tp;
-        let fn_ = self.positives - tp;
-        let tn = self.pixels() - tp - fp - fn_;
-        Confusion { tp, fp, tn, fn_ }
+        self.confusion_above(output, 127)
     }
 
     /// Confusion count of a binary mask (non-zero = object) against the truth.
     pub fn confusion_of_mask(&self, mask: &Mat) -> Confusion {
-        let mut both = Mat::default();
-        core::bitwise_and(mask, self.truth.mat(), &mut both, &core::no_array())
-            .expect("same-size 8-bit masks");
-        let tp = core::count_non_zero(&both).expect("8-bit mask") as u64;
-        let predicted = core::count_non_zero(mask).expect("8-bit mask") as u64;
+        self.confusion_above(mask, 0)
+    }
+
+    /// Pixels of `image` above `threshold` counted as predicted object.
+    fn confusion_above(&self, image: &Mat, threshold: u8) -> Confusion {
+        let (out, truth) = (continuous_bytes(image), continuous_bytes(self.truth.mat()));
+        assert_eq!(
+            out.len(),
+            truth.len(),
+            "a prediction of another size than its image"
+        );
+        let (mut tp, mut predicted) = (0u64, 0u64);
+        for (&o, &t) in out.iter().zip(truth.iter()) {
+            let hit = (o > threshold) as u64;
+            predicted += hit;
+            tp += hit & (t != 0) as u64;
+        }
         let fp = predicted - tp;
         let fn_ = self.positives - tp;
         let tn = self.pixels() - tp - fp - fn_;
