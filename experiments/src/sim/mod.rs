@@ -29,9 +29,14 @@ pub enum SimError {
     OpenCv(#[from] opencv::Error),
 }
 
-fn python_error(py: Python<'_>, e: PyErr) -> SimError {
-    let _ = py;
-    SimError::Python(e.to_string())
+/// A Python exception as our error: a missing module means the set-up is missing.
+fn python_error(e: PyErr) -> SimError {
+    let text = e.to_string();
+    if text.contains("No module named") {
+        SimError::Setup(text)
+    } else {
+        SimError::Python(text)
+    }
 }
 
 /// The venv whose site-packages hold `mujoco`.
@@ -78,14 +83,7 @@ fn bridge(py: Python<'_>) -> Result<Bound<'_, PyModule>, SimError> {
             let code = CString::new(BRIDGE).expect("no NUL in bridge.py");
             PyModule::from_code(py, &code, c"evovis_bridge.py", c"evovis_bridge")
                 .map(Bound::unbind)
-                .map_err(|e| {
-                    let text = e.to_string();
-                    if text.contains("No module named") {
-                        SimError::Setup(text)
-                    } else {
-                        SimError::Python(text)
-                    }
-                })
+                .map_err(python_error)
         })
     })?;
     Ok(module.bind(py).clone())
@@ -129,14 +127,7 @@ impl Simulator {
                         robot_home.map(|h| h.to_vec()),
                     ))
                 })
-                .map_err(|e| {
-                    let text = e.to_string();
-                    if text.contains("No module named") {
-                        SimError::Setup(text)
-                    } else {
-                        python_error(py, e)
-                    }
-                })?;
+                .map_err(python_error)?;
             Ok(Simulator {
                 sim: sim.unbind(),
                 width,
@@ -149,7 +140,7 @@ impl Simulator {
         &self,
         f: impl for<'py> FnOnce(&Bound<'py, PyAny>) -> PyResult<T>,
     ) -> Result<T, SimError> {
-        Python::attach(|py| f(self.sim.bind(py)).map_err(|e| python_error(py, e)))
+        Python::attach(|py| f(self.sim.bind(py)).map_err(python_error))
     }
 
     /// Advances the physics by `steps` timesteps.
