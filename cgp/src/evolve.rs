@@ -537,10 +537,6 @@ impl<'s> Evolution<'s> {
     pub fn confusion(&self) -> Confusion {
         self.islands[self.best_island()].confusion
     }
-    /// Every island's parent fitness.
-    pub fn island_fitness(&self) -> Vec<f64> {
-        self.islands.iter().map(Lineage::fitness).collect()
-    }
     pub fn generation(&self) -> u64 {
         self.generation
     }

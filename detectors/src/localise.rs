@@ -58,11 +58,6 @@ impl Camera {
             self.fy * c.y / c.z + self.cy,
         ))
     }
-
-    /// Whether a pixel position lies inside the image.
-    pub fn sees(&self, pixel: &Point2<f64>) -> bool {
-        (0.0..self.width as f64).contains(&pixel.x) && (0.0..self.height as f64).contains(&pixel.y)
-    }
 }
 
 /// The world point whose projections best match the given pixels, by the linear (DLT) least
