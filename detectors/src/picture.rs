@@ -31,6 +31,17 @@ pub fn overlay(image: &Mat, predicted: &Mat, truth: &Mat) -> opencv::Result<Mat>
 
 /// Plain text in one colour.
 fn put(img: &mut Mat, text: &str, at: Point, scale: f64, colour: Scalar) -> opencv::Result<()> {
+    put_thick(img, text, at, scale, colour, 1)
+}
+
+fn put_thick(
+    img: &mut Mat,
+    text: &str,
+    at: Point,
+    scale: f64,
+    colour: Scalar,
+    thickness: i32,
+) -> opencv::Result<()> {
     imgproc::put_text(
         img,
         text,
@@ -38,7 +49,7 @@ fn put(img: &mut Mat, text: &str, at: Point, scale: f64, colour: Scalar) -> open
         imgproc::FONT_HERSHEY_SIMPLEX,
         scale,
         colour,
-        1,
+        thickness,
         imgproc::LINE_AA,
         false,
     )
@@ -46,20 +57,8 @@ fn put(img: &mut Mat, text: &str, at: Point, scale: f64, colour: Scalar) -> open
 
 pub(crate) fn label(img: &mut Mat, text: &str, at: Point, scale: f64) -> opencv::Result<()> {
     // A dark outline under light text stays readable on any image.
-    for (colour, thickness) in [(Scalar::all(0.0), 3), (Scalar::all(255.0), 1)] {
-        imgproc::put_text(
-            img,
-            text,
-            at,
-            imgproc::FONT_HERSHEY_SIMPLEX,
-            scale,
-            colour,
-            thickness,
-            imgproc::LINE_AA,
-            false,
-        )?;
-    }
-    Ok(())
+    put_thick(img, text, at, scale, Scalar::all(0.0), 3)?;
+    put_thick(img, text, at, scale, Scalar::all(255.0), 1)
 }
 
 /// One tile of a contact sheet: what the camera saw beside the coloured overlay.
