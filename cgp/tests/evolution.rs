@@ -203,3 +203,25 @@ fn bad_settings_are_named() {
         Err(cgp::evolve::SettingsError::NoSamples)
     ));
 }
+
+/// Retraining starts every island from the given genome, and refuses one of another shape.
+#[test]
+fn a_run_can_start_from_a_given_genome() {
+    let samples = scenes(2, 6, 40, 30);
+    let settings = settings(10);
+    let parent = Genome::random(settings.shape, &mut ChaCha8Rng::seed_from_u64(9));
+    let run = Evolution::from_parent(&samples, settings.clone(), 1, parent.clone()).unwrap();
+    assert_eq!(run.best(), &parent);
+    assert_eq!(run.fitness(), evaluate(&parent, &samples).mcc());
+    let small = Genome::random(
+        Shape {
+            nodes: 5,
+            levels_back: 5,
+        },
+        &mut ChaCha8Rng::seed_from_u64(9),
+    );
+    let err = Evolution::from_parent(&samples, settings, 1, small)
+        .err()
+        .unwrap();
+    assert!(err.to_string().contains("5 nodes"), "{err}");
+}
