@@ -1,0 +1,172 @@
+//! The queue's rules on both backends: claims, fencing, takeover after a lease expires,
+//! cancellation, retries, idempotent step records, and read-only queries.
+
+use db::{ActionRecord, Database, DbError, Metric, NewJob, Outcome, StepRecord};
+
+fn job(label: &str, priority: i64) -> NewJob {
+    NewJob {
+        label: label.into(),
+        scene: "one_object".into(),
+        strategy: "random".into(),
+        label_source: "oracle".into(),
+        seed: 7,
+        spec: "{}".into(),
+        priority,
+        max_attempts: 2,
+    }
+}
+
+fn step(n: i64) -> StepRecord {
+    StepRecord {
+        step: n,
+        metrics: vec![Metric {
+            target: "mug".into(),
+            eval_set: "validation".into(),
+            name: "mcc".into(),
+            value: 0.5 + n as f64 / 10.0,
+        }],
+        detectors: vec![],
+        fitness: vec![("mug".into(), n, 0.5)],
+        progress: format!("{{\"step\": {n}}}"),
+    }
+}
+
+fn action(n: i64) -> ActionRecord {
+    ActionRecord {
+        step: n,
+        name: "lean_left".into(),
+        kind: "lean".into(),
+        parameters: "{}".into(),
+        succeeded: true,
+        detail: String::new(),
+        target_moved: 0.0,
+        frames: 2,
+        recording: None,
+    }
+}
+
+fn count(db: &Database, job: i64, table: &str) -> i64 {
+    db.row_counts(job)
+        .unwrap()
+        .into_iter()
+        .find(|(t, _)| t == table)
+        .unwrap()
+        .1
+}
+
+fn on_each_backend(name: &str, test: impl Fn(&Database)) {
+    let dir = tempfile::tempdir().unwrap();
+    for url in db::test_databases(dir.path(), name) {
+        eprintln!("{name} on {url}");
+        test(&Database::open(&url).unwrap());
+    }
+}
+
+#[test]
+fn claims_follow_priority_and_fence_out_a_lost_lease() {
+    on_each_backend("fence", |db| {
+        let (_, ids) = db
+            .submit("e", "spec", &[job("low", 0), job("high", 5)])
+            .unwrap();
+        let a = db.claim("worker-a", 0.2).unwrap().expect("a job");
+        assert_eq!(a.job.id, ids[1], "the higher priority first");
+        db.record_action(&a, &action(0), &[]).unwrap();
+        // a stops renewing; once its lease expires b takes the job over.
+        std::thread::sleep(std::time::Duration::from_millis(400));
+        let b = db.claim("worker-b", 30.0).unwrap().expect("a takeover");
+        assert_eq!(b.job.id, ids[1], "the expired lease is taken over first");
+        assert_eq!(b.epoch, a.epoch + 1);
+        // a's writes are refused from now on, and nothing of them lands.
+        assert!(matches!(
+            db.record_step(&a, &step(0)),
+            Err(DbError::LeaseLost { .. })
+        ));
+        assert!(matches!(db.heartbeat(&a), Err(DbError::LeaseLost { .. })));
+        assert_eq!(count(db, ids[1], "metrics"), 0);
+        db.record_step(&b, &step(0)).unwrap();
+        // A retried step writes nothing twice.
+        db.record_step(&b, &step(0)).unwrap();
+        assert_eq!(count(db, ids[1], "metrics"), 1);
+        assert_eq!(count(db, ids[1], "fitness"), 1);
+        db.finish(&b, &Outcome::Succeeded).unwrap();
+        let done = db.job(ids[1]).unwrap();
+        assert_eq!(done.state, "succeeded");
+        assert_eq!(done.attempts, 2);
+        assert_eq!(done.progress.as_deref(), Some("{\"step\": 0}"));
+        let c = db.claim("worker-c", 30.0).unwrap().expect("the other job");
+        assert_eq!(c.job.id, ids[0]);
+        assert!(
+            db.claim("worker-c", 30.0).unwrap().is_none(),
+            "nothing left"
+        );
+    });
+}
+
+#[test]
+fn cancelling_revokes_the_lease_and_failures_retry_with_backoff() {
+    on_each_backend("cancel", |db| {
+        let (_, ids) = db.submit("e", "spec", &[job("a", 0), job("b", 0)]).unwrap();
+        let lease = db.claim("w", 30.0).unwrap().unwrap();
+        assert_eq!(db.cancel(lease.job.id).unwrap(), "running");
+        assert!(matches!(
+            db.heartbeat(&lease),
+            Err(DbError::LeaseLost { .. })
+        ));
+        assert_eq!(db.job(lease.job.id).unwrap().state, "cancelled");
+        assert!(matches!(db.cancel(999_999), Err(DbError::NoJob(999_999))));
+
+        let lease = db.claim("w", 30.0).unwrap().unwrap();
+        assert_eq!(lease.job.id, ids[1]);
+        let failed = Outcome::Failed {
+            error: "boom".into(),
+            backoff_secs: 0.3,
+        };
+        db.finish(&lease, &failed).unwrap();
+        assert_eq!(db.job(ids[1]).unwrap().state, "queued");
+        assert!(db.claim("w", 30.0).unwrap().is_none(), "still backing off");
+        std::thread::sleep(std::time::Duration::from_millis(400));
+        let again = db
+            .claim("w", 30.0)
+            .unwrap()
+            .expect("retried after the backoff");
+        db.finish(&again, &failed).unwrap();
+        let gone = db.job(ids[1]).unwrap();
+        assert_eq!((gone.state.as_str(), gone.attempts), ("failed", 2));
+        assert_eq!(gone.error.as_deref(), Some("boom"));
+    });
+}
+
+#[test]
+fn queries_are_read_only() {
+    let dir = tempfile::tempdir().unwrap();
+    for url in db::test_databases(dir.path(), "query") {
+        let db = Database::open(&url).unwrap();
+        db.submit("e", "spec", &[job("a", 0)]).unwrap();
+        let reader = Database::open_read_only(&url).unwrap();
+        let table = reader
+            .query("SELECT label, priority, not_before > 0 AS later FROM jobs")
+            .unwrap();
+        assert_eq!(table.columns, ["label", "priority", "later"]);
+        assert_eq!(table.rows.len(), 1);
+        assert_eq!(table.rows[0][0], db::Value::Text("a".into()));
+        for write in [
+            "DELETE FROM jobs",
+            "  update jobs set priority = 1",
+            "DROP TABLE jobs",
+        ] {
+            assert!(
+                matches!(reader.query(write), Err(DbError::ReadOnly(_))),
+                "{write}"
+            );
+        }
+        // Past the first word too: the connection itself refuses.
+        let sneaky = reader.query("WITH x AS (SELECT 1) DELETE FROM jobs");
+        assert!(sneaky.is_err(), "a write inside WITH must fail");
+        assert_eq!(db.jobs().unwrap().len(), 1, "nothing was deleted");
+        let error = reader
+            .query("SELECT nope FROM jobs")
+            .unwrap_err()
+            .to_string();
+        assert!(error.contains("nope"), "{error}");
+    }
+}
