@@ -558,22 +558,17 @@ impl Database {
                 .bind(&action.recording)
                 .execute(&mut *c)
                 .await?;
-                for f in &frames {
-                    sqlx::query(
-                        "INSERT INTO frames (job_id, step, name, image, labels, info) \
-                         VALUES ($1, $2, $3, $4, $5, $6)",
-                    )
-                    .bind(job)
-                    .bind(f.step)
-                    .bind(&f.name)
-                    .bind(&f.image_png)
-                    .bind(&f.labels_png)
-                    .bind(&f.info)
-                    .execute(&mut *c)
-                    .await?;
-                }
-                Ok(())
+                insert_frames(c, job, &frames).await
             })
+        })
+    }
+
+    /// Stores frames that no action row accounts for (the validation views).
+    pub fn record_frames(&self, lease: &Lease, frames: &[FrameRecord]) -> Result<()> {
+        let job = lease.job.id;
+        let frames = frames.to_vec();
+        self.fenced(lease, move |c| {
+            Box::pin(async move { insert_frames(c, job, &frames).await })
         })
     }
 
@@ -974,6 +969,28 @@ impl Database {
             rows.iter().map(f).collect()
         })
     }
+}
+
+async fn insert_frames(
+    c: &mut sqlx::AnyConnection,
+    job: i64,
+    frames: &[FrameRecord],
+) -> std::result::Result<(), sqlx::Error> {
+    for f in frames {
+        sqlx::query(
+            "INSERT INTO frames (job_id, step, name, image, labels, info) \
+             VALUES ($1, $2, $3, $4, $5, $6)",
+        )
+        .bind(job)
+        .bind(f.step)
+        .bind(&f.name)
+        .bind(&f.image_png)
+        .bind(&f.labels_png)
+        .bind(&f.info)
+        .execute(&mut *c)
+        .await?;
+    }
+    Ok(())
 }
 
 const JOB_COLUMNS: &str = "SELECT id, experiment_id, label, scene, strategy, label_source, seed, \

@@ -12,10 +12,10 @@ use crate::sim::{arm, SceneSpec, SimError, Simulator};
 use nalgebra::Vector3;
 use opencv::core::{self, Mat};
 use opencv::prelude::*;
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 /// One captured view.
-#[derive(Clone, Debug, Serialize)]
+#[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct FrameInfo {
     pub name: String,
     pub action: String,
@@ -170,6 +170,98 @@ fn perform(
     }
 }
 
+/// One captured view: what it is, the image (BGR) and its labels.
+pub type Frame = (FrameInfo, Mat, Mat);
+
+/// A live scene the robot acts in, one action at a time (the interaction loop's view of the
+/// simulator). Every action starts from the same robot pose: the head upright, the arm home.
+pub struct Session {
+    sim: Simulator,
+    spec: SceneSpec,
+}
+
+impl Session {
+    /// Builds the scene (objects jittered by `seed`) and lets it settle.
+    pub fn new(spec: &SceneSpec, seed: u64) -> Result<Session, CollectError> {
+        let sim = Simulator::new(
+            &spec.to_mjcf(seed),
+            spec.view.width,
+            spec.view.height,
+            &spec.labelled_bodies(),
+            spec.robot_home(),
+        )?;
+        sim.step(SETTLE_STEPS)?;
+        Ok(Session {
+            sim,
+            spec: spec.clone(),
+        })
+    }
+
+    /// Performs `action` as the `step`th of the episode and, if `capture`, returns what both
+    /// eyes saw after it (frames named `{step:03}_{action}_{eye}.png`). Replaying the same
+    /// actions without capturing reaches the same physical state (rendering does not touch it).
+    pub fn act(
+        &mut self,
+        action: &Action,
+        step: usize,
+        capture: bool,
+    ) -> Result<(ActionOutcome, Vec<Frame>), CollectError> {
+        if self.spec.robot.is_none() && matches!(action.kind, ActionKind::Arm { .. }) {
+            return Err(CollectError::NoArm(
+                action.name.clone(),
+                self.spec.name.clone(),
+            ));
+        }
+        let (sim, spec) = (&self.sim, &self.spec);
+        let outcome = perform(sim, spec, action)?;
+        let mut frames = Vec::new();
+        for eye in ["left_eye", "right_eye"].into_iter().filter(|_| capture) {
+            let image = sim.rgb(eye)?;
+            let labels = sim.labels(eye)?;
+            let mask = mask_of(&labels, spec.target_label())?;
+            let (camera_position, camera_orientation, fovy) = sim.camera_pose(eye)?;
+            let objects = spec
+                .object
+                .iter()
+                .map(|o| {
+                    Ok((
+                        o.name.clone(),
+                        sim.body_pose(&format!("object:{}", o.name))?,
+                    ))
+                })
+                .collect::<Result<Vec<_>, SimError>>()?;
+            let info = FrameInfo {
+                name: format!("{step:03}_{}_{eye}.png", action.name),
+                action: action.name.clone(),
+                eye: eye.into(),
+                time: sim.time()?,
+                camera_position,
+                camera_orientation,
+                fovy,
+                objects,
+                target_pixels: core::count_non_zero(&mask)? as usize,
+            };
+            frames.push((info, image, labels));
+        }
+        // Back to the start pose (head upright, arm home), so that each action starts alike.
+        sim.set_control("lean", 0.0)?;
+        if let Some(home) = spec.robot_home() {
+            sim.set_gripper(0.0)?;
+            let (p, _) = sim.grip_pose()?;
+            let mut control = arm::ArmControl::new(sim)?;
+            control.move_to(sim, Vector3::new(p[0], p[1], p[2].max(0.2)), 0.3)?;
+            control.return_home(sim, &home, 1.5)?;
+        }
+        sim.step(SETTLE_STEPS)?;
+        Ok((outcome, frames))
+    }
+
+    /// A hash of the physics state (positions, velocities, time).
+    pub fn state_hash(&self) -> Result<String, CollectError> {
+        Ok(self.sim.state_hash()?)
+    }
+}
+
 /// Runs the named actions of `repertoire` in order, capturing both eyes after each; `progress`
 /// is told each action as it starts.
 pub fn run_episode(
@@ -188,65 +280,59 @@ pub fn run_episode(
             return Err(CollectError::NoArm(a.name.clone(), spec.name.clone()));
         }
     }
-    let sim = Simulator::new(
-        &spec.to_mjcf(seed),
-        spec.view.width,
-        spec.view.height,
-        &spec.labelled_bodies(),
-        spec.robot_home(),
-    )?;
-    sim.step(SETTLE_STEPS)?;
+    let mut session = Session::new(spec, seed)?;
     let mut frames = Vec::new();
     let mut outcomes = Vec::new();
     for (k, action) in actions.iter().enumerate() {
         progress(&action.name);
-        outcomes.push(perform(&sim, spec, action)?);
-        for eye in ["left_eye", "right_eye"] {
-            let image = sim.rgb(eye)?;
-            let labels = sim.labels(eye)?;
-            let mask = mask_of(&labels, spec.target_label())?;
-            let (camera_position, camera_orientation, fovy) = sim.camera_pose(eye)?;
-            let objects = spec
-                .object
-                .iter()
-                .map(|o| {
-                    Ok((
-                        o.name.clone(),
-                        sim.body_pose(&format!("object:{}", o.name))?,
-                    ))
-                })
-                .collect::<Result<Vec<_>, SimError>>()?;
-            let info = FrameInfo {
-                name: format!("{k:03}_{}_{eye}.png", action.name),
-                action: action.name.clone(),
-                eye: eye.into(),
-                time: sim.time()?,
-                camera_position,
-                camera_orientation,
-                fovy,
-                objects,
-                target_pixels: core::count_non_zero(&mask)? as usize,
-            };
-            frames.push((info, image, labels));
-        }
-        // Back to the start pose (head upright, arm home), so that each action starts alike.
-        sim.set_control("lean", 0.0)?;
-        if let Some(home) = spec.robot_home() {
-            sim.set_gripper(0.0)?;
-            let (p, _) = sim.grip_pose()?;
-            let mut control = arm::ArmControl::new(&sim)?;
-            control.move_to(&sim, Vector3::new(p[0], p[1], p[2].max(0.2)), 0.3)?;
-            control.return_home(&sim, &home, 1.5)?;
-        }
-        sim.step(SETTLE_STEPS)?;
+        let (outcome, seen) = session.act(action, k, true)?;
+        outcomes.push(outcome);
+        frames.extend(seen);
     }
     Ok(Episode {
         frames,
         outcomes,
         target_label: spec.target_label(),
-        state_hash: sim.state_hash()?,
+        state_hash: session.state_hash()?,
     })
 }
+
+/// The validation views of a scene, which detectors never train on: the lights dimmed to 60%
+/// and swung to the other side, the objects re-jittered (`seed` + 1), and the head leaning
+/// half and three quarters of its range either way (training sees upright and full leans).
+pub fn validation_episode(spec: &SceneSpec, seed: u64) -> Result<Episode, CollectError> {
+    let mut other = spec.clone();
+    for light in &mut other.light {
+        light.direction[0] = -light.direction[0];
+        light.direction[1] = -light.direction[1];
+        light.intensity *= 0.6;
+    }
+    let views = Repertoire::from_toml(VALIDATION_VIEWS, "the validation views")?;
+    let names: Vec<String> = views.action.iter().map(|a| a.name.clone()).collect();
+    run_episode(&other, &views, &names, seed.wrapping_add(1), |_| {})
+}
+
+const VALIDATION_VIEWS: &str = r#"
+[[action]]
+name = "val_left_half"
+kind = "lean"
+lean = 0.5
+
+[[action]]
+name = "val_right_half"
+kind = "lean"
+lean = -0.5
+
+[[action]]
+name = "val_left_most"
+kind = "lean"
+lean = 0.75
+
+[[action]]
+name = "val_right_most"
+kind = "lean"
+lean = -0.75
+"#;
 
 impl Episode {
     /// The frames as a dataset split with oracle (segmentation) labels.

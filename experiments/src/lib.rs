@@ -6,6 +6,7 @@
 //!
 //! - [`sim`]: MuJoCo through its official Python bindings (pyo3), scenes from TOML specs.
 //! - [`collect`]: episodes of actions and the labelled frames both eyes capture.
+//! - [`labels`]: a frame's training mask from the oracle, a projected box, or motion.
 //! - [`recording`]: episodes as MCAP with Foxglove schemas, and datasets rebuilt from them.
 //!
 //! This is the only crate that knows Python and MuJoCo.
@@ -13,6 +14,7 @@
 pub mod augment;
 pub mod collect;
 pub mod dataset;
+pub mod labels;
 pub mod recording;
 pub mod repertoire;
 pub mod sim;

@@ -1,9 +1,9 @@
 //! The action repertoire, read from a TOML file (`experiments/actions.toml` by default).
 
-use serde::Deserialize;
+use serde::{Deserialize, Serialize};
 
 /// A gripper waypoint in the target's action frame (see `actions.toml`).
-#[derive(Clone, Debug, Deserialize)]
+#[derive(Clone, Debug, Deserialize, Serialize)]
 #[serde(deny_unknown_fields)]
 pub struct Waypoint {
     pub position: [f64; 3],
@@ -14,7 +14,7 @@ pub struct Waypoint {
 }
 
 /// One action as the repertoire defines it.
-#[derive(Clone, Debug, Deserialize)]
+#[derive(Clone, Debug, Deserialize, Serialize)]
 #[serde(deny_unknown_fields, tag = "kind", rename_all = "snake_case")]
 pub enum ActionKind {
     Look,
@@ -29,7 +29,7 @@ pub enum ActionKind {
     },
 }
 
-#[derive(Clone, Debug, Deserialize)]
+#[derive(Clone, Debug, Deserialize, Serialize)]
 pub struct Action {
     pub name: String,
     #[serde(flatten)]

@@ -10,8 +10,10 @@ use std::path::PathBuf;
 
 #[derive(clap::Args)]
 pub struct ExportArgs {
-    /// A detector.json written by `evovis evolve`.
+    /// A detector.json written by `evovis evolve`, or a detector's id in the results database.
     detector: PathBuf,
+    #[command(flatten)]
+    db: crate::queue::DbArg,
     /// The Rust file to write.
     #[arg(long)]
     out: PathBuf,
@@ -21,7 +23,7 @@ pub struct ExportArgs {
 }
 
 pub fn export(args: ExportArgs) -> anyhow::Result<()> {
-    let detector = EvolvedCgp::load(&args.detector)?;
+    let (detector, origin) = load(&args.detector, &args.db)?;
     let valid_name = !args.function.is_empty()
         && args
             .function
@@ -33,7 +35,6 @@ pub fn export(args: ExportArgs) -> anyhow::Result<()> {
         "--function {:?} is not a Rust identifier",
         args.function
     );
-    let origin = args.detector.display().to_string();
     let code = export_rust(
         &detector.file,
         &ExportOptions {
@@ -52,8 +53,10 @@ pub fn export(args: ExportArgs) -> anyhow::Result<()> {
 
 #[derive(clap::Args)]
 pub struct ShowArgs {
-    /// A detector.json written by `evovis evolve`.
+    /// A detector.json written by `evovis evolve`, or a detector's id in the results database.
     detector: PathBuf,
+    #[command(flatten)]
+    db: crate::queue::DbArg,
     /// An image to run it on (its intermediate images are drawn).
     image: PathBuf,
     /// Folder for graph.dot (graph.svg and graph.png when Graphviz is installed) and nodes.png.
@@ -62,7 +65,7 @@ pub struct ShowArgs {
 }
 
 pub fn show(args: ShowArgs) -> anyhow::Result<()> {
-    let detector = EvolvedCgp::load(&args.detector)?;
+    let (detector, _) = load(&args.detector, &args.db)?;
     let image = opencv::imgcodecs::imread(&args.image, opencv::imgcodecs::IMREAD_COLOR)
         .ok()
         .filter(|m| !opencv::prelude::MatTraitConst::empty(m))
@@ -103,4 +106,28 @@ pub fn show(args: ShowArgs) -> anyhow::Result<()> {
     }
     println!("wrote {} in {}", wrote.join(", "), args.out.display());
     Ok(())
+}
+
+/// A detector from a file, or (when no such file exists and the argument is a number) from the
+/// results database by id; with where it came from.
+fn load(
+    detector: &std::path::Path,
+    db: &crate::queue::DbArg,
+) -> anyhow::Result<(EvolvedCgp, String)> {
+    let stored_id = (!detector.exists())
+        .then(|| detector.to_str().and_then(|s| s.parse::<i64>().ok()))
+        .flatten();
+    Ok(match stored_id {
+        Some(id) => {
+            let stored = db.open()?.detector(id)?;
+            let file = cgp::EvolvedDetector::from_json(&stored.genome)
+                .with_context(|| format!("detector {id} in the database"))?;
+            let origin = format!(
+                "detector {id} (job {}, target {}, step {}) of {}",
+                stored.job_id, stored.target, stored.step, db.location
+            );
+            (EvolvedCgp::new(stored.target, file), origin)
+        }
+        None => (EvolvedCgp::load(&detector)?, detector.display().to_string()),
+    })
 }

@@ -1,6 +1,8 @@
 //! `evovis`: the command line of the evovis system.
 //!
-//! Only this crate knows the command line. Each subcommand lives in its own module and calls
+//! Only this crate knows the command line. It also holds the job queue's workers and the
+//! interaction-learning loop (`interaction`, `strategy`, `spec`), which tie the other crates
+//! together. Each subcommand lives in its own module and calls
 //! the library crates; files are written atomically (a temporary file, then a rename), so an
 //! interrupted command never leaves a half-written result where a good one stood.
 
@@ -9,8 +11,13 @@ mod evaluate;
 mod evolve;
 mod files;
 mod inspect;
+mod interaction;
+mod queue;
+mod report;
 mod simulate;
+mod spec;
 mod stereo;
+mod strategy;
 
 use clap::{Parser, Subcommand};
 use std::path::PathBuf;
@@ -43,6 +50,20 @@ enum Command {
     Simulate(simulate::SimulateArgs),
     /// Rebuild a dataset from an episode recording (MCAP), without simulating.
     Dataset(simulate::DatasetArgs),
+    /// Queue an experiment spec's jobs (one per sweep combination) in the results database.
+    Submit(queue::SubmitArgs),
+    /// Claim queued jobs and run the interaction loop on them (several with --concurrency).
+    Worker(queue::WorkerArgs),
+    /// Show the queue, or one job's actions and scores.
+    Status(queue::StatusArgs),
+    /// Cancel a job: queued ones never start, running ones stop at their next write.
+    Cancel(queue::CancelArgs),
+    /// Submit a spec, work until its jobs are done, and print the report.
+    Run(queue::RunArgs),
+    /// Run read-only SQL on the results database (views: job_results, action_gains).
+    Query(queue::QueryArgs),
+    /// Per-action and per-strategy tables of an experiment, with plots.
+    Report(report::ReportArgs),
     /// Write a generated tabletop dataset (a red mug among distractors) in the dataset layout.
     Generate {
         /// Folder to write (train/ and test/, each images/ and masks/).
@@ -66,6 +87,13 @@ fn main() -> ExitCode {
         Command::Show(args) => inspect::show(args),
         Command::Simulate(args) => simulate::run(args),
         Command::Dataset(args) => simulate::dataset(args),
+        Command::Submit(args) => queue::submit(args),
+        Command::Worker(args) => queue::worker(args),
+        Command::Status(args) => queue::status(args),
+        Command::Cancel(args) => queue::cancel(args),
+        Command::Run(args) => queue::run(args),
+        Command::Query(args) => queue::query(args),
+        Command::Report(args) => report::run(args),
         Command::Generate {
             out,
             seed,

@@ -130,6 +130,28 @@ fn default_mass() -> f64 {
     0.2
 }
 
+/// The scene presets shipped in `experiments/scenes/`, by name.
+pub const PRESETS: &[(&str, &str)] = &[
+    ("one_object", include_str!("../../scenes/one_object.toml")),
+    (
+        "three_objects",
+        include_str!("../../scenes/three_objects.toml"),
+    ),
+    (
+        "five_objects",
+        include_str!("../../scenes/five_objects.toml"),
+    ),
+    (
+        "three_objects_with_arm",
+        include_str!("../../scenes/three_objects_with_arm.toml"),
+    ),
+];
+
+/// The text of a preset scene.
+pub fn preset(name: &str) -> Option<&'static str> {
+    PRESETS.iter().find(|(n, _)| *n == name).map(|(_, t)| *t)
+}
+
 /// A spec that cannot be built, naming what is wrong.
 #[derive(Debug, thiserror::Error)]
 pub enum SceneError {
@@ -227,6 +249,14 @@ impl SceneSpec {
                 _ => o.size[0],
             })
             .unwrap_or(0.0)
+    }
+
+    /// The label value (1-based index, as in label images) of the object called `name`.
+    pub fn label_of(&self, name: &str) -> Option<u8> {
+        self.object
+            .iter()
+            .position(|o| o.name == name)
+            .map(|i| 1 + i as u8)
     }
 
     /// Index (1-based, as in label images) of the target among the objects.

@@ -1,0 +1,331 @@
+//! Experiment specs (TOML) and the jobs they expand into.
+//!
+//! A spec names a scene (a preset or a scene file), the targets, the actions the strategy may
+//! choose from, the label source, the strategy, the action budget, the evolver's settings and a
+//! seed; `[sweep]` (or `--sweep key=a,b`) lists values of seed, strategy, scene or labels, and
+//! every combination becomes one job. Everything is checked at submit, so a job that reaches a
+//! worker can run: an error names the spec file and the field.
+
+use crate::strategy::Strategy;
+use anyhow::{bail, Context};
+use experiments::labels::LabelSource;
+use experiments::repertoire::Repertoire;
+use experiments::sim::SceneSpec;
+use serde::{Deserialize, Serialize};
+use std::path::Path;
+
+#[derive(Clone, Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ExperimentSpec {
+    pub name: String,
+    /// A preset (one_object, three_objects, five_objects, three_objects_with_arm) or a scene
+    /// file, relative to the spec.
+    pub scene: String,
+    /// Objects to learn detectors for; the scene's target if empty.
+    #[serde(default)]
+    pub targets: Vec<String>,
+    /// What the strategy may choose from, after the static baseline.
+    #[serde(default = "default_actions")]
+    pub actions: Vec<String>,
+    /// A repertoire file (relative to the spec); the built-in one if absent.
+    pub repertoire: Option<String>,
+    #[serde(default = "default_labels")]
+    pub labels: String,
+    #[serde(default = "default_strategy")]
+    pub strategy: String,
+    #[serde(default)]
+    pub seed: u64,
+    /// Actions after the baseline.
+    #[serde(default = "default_budget")]
+    pub budget: usize,
+    #[serde(default)]
+    pub priority: i64,
+    #[serde(default = "default_attempts")]
+    pub max_attempts: i64,
+    #[serde(default)]
+    pub evolution: EvolutionSpec,
+    #[serde(default)]
+    pub sweep: Sweep,
+}
+
+/// The evolver's settings for the loop.
+#[derive(Clone, Debug, Deserialize, Serialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct EvolutionSpec {
+    /// Generations on the static baseline.
+    pub baseline_generations: u64,
+    /// Generations of retraining after each action, from the current best genome.
+    pub generations_per_action: u64,
+    pub nodes: usize,
+    pub islands: usize,
+    pub lambda: usize,
+    pub mutation_rate: f64,
+    /// Relit copies of each training frame.
+    pub augment: usize,
+    /// Keep the evolver's checkpoint every this many generations.
+    pub checkpoint_every: u64,
+    /// UCB's exploration weight, in validation-MCC units.
+    pub ucb_exploration: f64,
+}
+
+impl Default for EvolutionSpec {
+    fn default() -> Self {
+        EvolutionSpec {
+            baseline_generations: 300,
+            generations_per_action: 150,
+            nodes: 30,
+            islands: 2,
+            lambda: 4,
+            mutation_rate: 0.05,
+            augment: 2,
+            checkpoint_every: 25,
+            ucb_exploration: 0.05,
+        }
+    }
+}
+
+impl EvolutionSpec {
+    /// The evolver's settings for a run of `generations`.
+    pub fn settings(&self, generations: u64) -> cgp::Settings {
+        cgp::Settings {
+            shape: cgp::Shape {
+                nodes: self.nodes,
+                levels_back: self.nodes,
+            },
+            islands: self.islands,
+            migration_interval: 100,
+            lambda: self.lambda,
+            mutation: cgp::Mutation::Point {
+                rate: self.mutation_rate,
+            },
+            generations,
+            target_fitness: 1.0,
+            time_budget_secs: None,
+        }
+    }
+}
+
+#[derive(Clone, Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Sweep {
+    #[serde(default)]
+    pub seed: Vec<u64>,
+    #[serde(default)]
+    pub strategy: Vec<String>,
+    #[serde(default)]
+    pub scene: Vec<String>,
+    #[serde(default)]
+    pub labels: Vec<String>,
+}
+
+fn default_actions() -> Vec<String> {
+    ["static", "lean_left", "lean_right"]
+        .map(String::from)
+        .to_vec()
+}
+fn default_labels() -> String {
+    "oracle".into()
+}
+fn default_strategy() -> String {
+    "round_robin".into()
+}
+fn default_budget() -> usize {
+    4
+}
+fn default_attempts() -> i64 {
+    3
+}
+
+/// One job: everything a worker needs, with the scene and repertoire texts inlined so that it
+/// needs no files.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct JobSpec {
+    pub experiment: String,
+    pub scene_name: String,
+    pub scene_toml: String,
+    pub repertoire_toml: String,
+    pub targets: Vec<String>,
+    pub actions: Vec<String>,
+    pub labels: LabelSource,
+    pub strategy: String,
+    pub seed: u64,
+    pub budget: usize,
+    pub evolution: EvolutionSpec,
+}
+
+impl JobSpec {
+    pub fn scene(&self) -> anyhow::Result<SceneSpec> {
+        Ok(SceneSpec::from_toml(&self.scene_toml, &self.scene_name)?)
+    }
+    pub fn repertoire(&self) -> anyhow::Result<Repertoire> {
+        Ok(Repertoire::from_toml(
+            &self.repertoire_toml,
+            "the job's repertoire",
+        )?)
+    }
+    pub fn strategy(&self) -> Strategy {
+        Strategy::parse(&self.strategy, self.evolution.ucb_exploration).expect("checked at submit")
+    }
+}
+
+/// Reads a spec and expands it (with `--sweep key=a,b` overrides) into checked jobs.
+pub fn load(
+    path: &Path,
+    sweeps: &[String],
+) -> anyhow::Result<(ExperimentSpec, String, Vec<JobSpec>)> {
+    let file = path.display().to_string();
+    let text =
+        std::fs::read_to_string(path).with_context(|| format!("{file}: cannot read the spec"))?;
+    let mut spec: ExperimentSpec =
+        toml::from_str(&text).map_err(|e| anyhow::anyhow!("{file}: {}", e.to_string().trim()))?;
+    for s in sweeps {
+        let (key, values) = s.split_once('=').with_context(|| {
+            format!("--sweep `{s}`: write KEY=V1,V2 (KEY one of seed, strategy, scene, labels)")
+        })?;
+        let values: Vec<String> = values.split(',').map(|v| v.trim().to_string()).collect();
+        match key.trim() {
+            "seed" => {
+                spec.sweep.seed = values
+                    .iter()
+                    .map(|v| {
+                        v.parse()
+                            .with_context(|| format!("--sweep seed: `{v}` is not a whole number"))
+                    })
+                    .collect::<anyhow::Result<_>>()?
+            }
+            "strategy" => spec.sweep.strategy = values,
+            "scene" => spec.sweep.scene = values,
+            "labels" => spec.sweep.labels = values,
+            other => bail!("--sweep `{other}`: not one of seed, strategy, scene, labels"),
+        }
+    }
+    let base = path.parent().unwrap_or(Path::new("."));
+    let jobs = expand(&spec, &file, base)?;
+    Ok((spec, text, jobs))
+}
+
+fn or_one<T: Clone>(values: &[T], default: T) -> Vec<T> {
+    if values.is_empty() {
+        vec![default]
+    } else {
+        values.to_vec()
+    }
+}
+
+fn expand(spec: &ExperimentSpec, file: &str, base: &Path) -> anyhow::Result<Vec<JobSpec>> {
+    if spec.name.trim().is_empty() {
+        bail!("{file}: field `name` is empty");
+    }
+    if spec.budget > 1000 {
+        bail!(
+            "{file}: field `budget` is {}; at most 1000 actions",
+            spec.budget
+        );
+    }
+    if spec.max_attempts < 1 {
+        bail!("{file}: field `max_attempts` must be at least 1");
+    }
+    let e = &spec.evolution;
+    if e.checkpoint_every == 0 {
+        bail!("{file}: field `evolution.checkpoint_every` must be at least 1");
+    }
+    if !(e.ucb_exploration >= 0.0) {
+        bail!("{file}: field `evolution.ucb_exploration` must be 0 or more");
+    }
+    e.settings(e.baseline_generations.max(1))
+        .validate()
+        .map_err(|err| anyhow::anyhow!("{file}: field `evolution`: {err}"))?;
+    let repertoire_toml = match &spec.repertoire {
+        Some(p) => {
+            let path = base.join(p);
+            std::fs::read_to_string(&path).with_context(|| {
+                format!("{file}: field `repertoire`: cannot read {}", path.display())
+            })?
+        }
+        None => experiments::repertoire::DEFAULT_REPERTOIRE.to_string(),
+    };
+    let repertoire = Repertoire::from_toml(&repertoire_toml, "the repertoire")
+        .map_err(|err| anyhow::anyhow!("{file}: field `repertoire`: {err}"))?;
+    if spec.actions.is_empty() {
+        bail!("{file}: field `actions` is empty");
+    }
+    repertoire
+        .select(&spec.actions, "the repertoire")
+        .map_err(|err| anyhow::anyhow!("{file}: field `actions`: {err}"))?;
+    let mut jobs = Vec::new();
+    for scene_name in or_one(&spec.sweep.scene, spec.scene.clone()) {
+        let scene_toml = match experiments::sim::scene::preset(&scene_name) {
+            Some(text) => text.to_string(),
+            None => {
+                let path = base.join(&scene_name);
+                std::fs::read_to_string(&path).with_context(|| {
+                    let presets: Vec<&str> =
+                        experiments::sim::scene::PRESETS.iter().map(|(n, _)| *n).collect();
+                    format!(
+                        "{file}: field `scene`: `{scene_name}` is neither a preset ({}) nor a readable file ({})",
+                        presets.join(", "),
+                        path.display()
+                    )
+                })?
+            }
+        };
+        let scene = SceneSpec::from_toml(&scene_toml, &scene_name)
+            .map_err(|err| anyhow::anyhow!("{file}: field `scene`: {err}"))?;
+        let targets = if spec.targets.is_empty() {
+            vec![scene.target.clone()]
+        } else {
+            spec.targets.clone()
+        };
+        for t in &targets {
+            if scene.label_of(t).is_none() {
+                let names: Vec<&str> = scene.object.iter().map(|o| o.name.as_str()).collect();
+                bail!(
+                    "{file}: field `targets`: `{t}` is not in scene `{}` (objects: {})",
+                    scene.name,
+                    names.join(", ")
+                );
+            }
+        }
+        for labels in or_one(&spec.sweep.labels, spec.labels.clone()) {
+            let source: LabelSource = labels
+                .parse()
+                .map_err(|err| anyhow::anyhow!("{file}: field `labels`: {err}"))?;
+            source
+                .check_available()
+                .map_err(|err| anyhow::anyhow!("{file}: field `labels`: {err}"))?;
+            for strategy in or_one(&spec.sweep.strategy, spec.strategy.clone()) {
+                Strategy::parse(&strategy, e.ucb_exploration)
+                    .map_err(|err| anyhow::anyhow!("{file}: field `strategy`: {err}"))?;
+                for seed in or_one(&spec.sweep.seed, spec.seed) {
+                    jobs.push(JobSpec {
+                        experiment: spec.name.clone(),
+                        scene_name: scene_name.clone(),
+                        scene_toml: scene_toml.clone(),
+                        repertoire_toml: repertoire_toml.clone(),
+                        targets: targets.clone(),
+                        actions: spec.actions.clone(),
+                        labels: source,
+                        strategy: strategy.clone(),
+                        seed,
+                        budget: spec.budget,
+                        evolution: spec.evolution.clone(),
+                    });
+                }
+            }
+        }
+    }
+    Ok(jobs)
+}
+
+impl JobSpec {
+    /// What distinguishes this job within its experiment.
+    pub fn label(&self) -> String {
+        format!(
+            "scene={} labels={} strategy={} seed={}",
+            self.scene_name,
+            self.labels.name(),
+            self.strategy,
+            self.seed
+        )
+    }
+}
