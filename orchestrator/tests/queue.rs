@@ -1,0 +1,449 @@
+//! The job queue and the interaction loop as users run them: `evovis run`, `submit`, `worker`,
+//! `status`, `cancel`, `query`, `report`, `export`, on SQLite and (when EVOVIS_TEST_POSTGRES_URL
+//! names a server) on PostgreSQL.
+
+use db::Database;
+use std::path::{Path, PathBuf};
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
+
+fn evovis(args: &[&str]) -> std::process::Output {
+    Command::new(env!("CARGO_BIN_EXE_evovis"))
+        .args(args)
+        .output()
+        .expect("evovis runs")
+}
+
+fn text(out: &std::process::Output) -> String {
+    format!(
+        "{}{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    )
+}
+
+/// A one-object scene at 80×60, so that a job takes seconds.
+fn small_scene(dir: &Path, width: u32, height: u32) -> PathBuf {
+    let text = format!(
+        "{}\n[view]\nwidth = {width}\nheight = {height}\n",
+        experiments::sim::scene::preset("one_object").unwrap()
+    );
+    let path = dir.join("small_scene.toml");
+    std::fs::write(&path, text).unwrap();
+    path
+}
+
+fn write_spec(dir: &Path, name: &str, body: &str) -> PathBuf {
+    let path = dir.join(format!("{name}.toml"));
+    std::fs::write(
+        &path,
+        format!("name = \"{name}\"\nscene = \"small_scene.toml\"\n{body}"),
+    )
+    .unwrap();
+    path
+}
+
+fn count(db: &Database, sql: &str) -> i64 {
+    match &db.query(sql).unwrap().rows[0][0] {
+        db::Value::Integer(n) => *n,
+        other => panic!("{sql}: {other:?}"),
+    }
+}
+
+fn strings(db: &Database, sql: &str) -> Vec<String> {
+    db.query(sql)
+        .unwrap()
+        .rows
+        .iter()
+        .map(|r| r[0].to_string())
+        .collect()
+}
+
+#[test]
+fn every_strategy_runs_the_loop_end_to_end() {
+    let dir = tempfile::tempdir().unwrap();
+    small_scene(dir.path(), 80, 60);
+    let spec = write_spec(
+        dir.path(),
+        "strategies",
+        "budget = 4\nseed = 5\n[evolution]\nbaseline_generations = 60\ngenerations_per_action = 20\n",
+    );
+    for url in db::test_databases(dir.path(), "strategies") {
+        let report = dir.path().join("report");
+        let runs = dir.path().join("jobs");
+        let o = evovis(&[
+            "run",
+            spec.to_str().unwrap(),
+            "--sweep",
+            "strategy=round_robin,random,greedy,ucb,uncertainty",
+            "--db",
+            &url,
+            "--runs",
+            runs.to_str().unwrap(),
+            "--report",
+            report.to_str().unwrap(),
+        ]);
+        let printed = text(&o);
+        assert!(o.status.success(), "{printed}");
+        assert!(
+            printed.contains("validation MCC change per action"),
+            "{printed}"
+        );
+        assert!(
+            printed.contains("validation MCC after k actions"),
+            "{printed}"
+        );
+        for png in ["validation_mcc.png", "fitness.png"] {
+            assert_eq!(&std::fs::read(report.join(png)).unwrap()[1..4], b"PNG");
+        }
+        let db = Database::open_read_only(&url).unwrap();
+        assert_eq!(
+            count(&db, "SELECT COUNT(*) FROM jobs WHERE state = 'succeeded'"),
+            5
+        );
+        for job in 1..=5 {
+            // Step 0 (the baseline) and four actions; per step 5 scores on 2 sets; a detector
+            // per step; 8 validation frames and 2 per action.
+            let counts = db::Database::open(&url).unwrap().row_counts(job).unwrap();
+            let get = |t: &str| counts.iter().find(|(n, _)| n == t).unwrap().1;
+            assert_eq!(
+                (
+                    get("actions"),
+                    get("metrics"),
+                    get("detectors"),
+                    get("frames")
+                ),
+                (5, 50, 5, 18),
+                "job {job}"
+            );
+        }
+        let sequence = |strategy: &str| {
+            strings(
+                &db,
+                &format!(
+                    "SELECT a.name FROM actions a JOIN jobs j ON j.id = a.job_id \
+                     WHERE j.strategy = '{strategy}' AND a.step > 0 ORDER BY a.step"
+                ),
+            )
+        };
+        assert_eq!(
+            sequence("round_robin"),
+            ["static", "lean_left", "lean_right", "static"]
+        );
+        // Greedy and UCB try each action once first; greedy then repeats the best of those.
+        for s in ["greedy", "ucb", "uncertainty"] {
+            assert_eq!(
+                sequence(s)[..3],
+                ["static", "lean_left", "lean_right"],
+                "{s}"
+            );
+        }
+        let best = strings(
+            &db,
+            "SELECT g.action FROM action_gains g JOIN jobs j ON j.id = g.job_id \
+             WHERE j.strategy = 'greedy' AND g.step <= 3 ORDER BY g.improvement DESC, g.step LIMIT 1",
+        );
+        assert_eq!(sequence("greedy")[3], best[0]);
+        // What it learns holds on views it never trained on (other light, other leans).
+        let finals = db
+            .query("SELECT final_mcc FROM job_results ORDER BY job_id")
+            .unwrap();
+        for row in &finals.rows {
+            let db::Value::Real(mcc) = row[0] else {
+                panic!("{row:?}")
+            };
+            assert!(mcc > 0.6, "validation MCC {mcc}");
+        }
+
+        // The best detector of the run exports as Rust, by its id.
+        let id = strings(&db, "SELECT id FROM detectors ORDER BY id DESC LIMIT 1");
+        let rust = dir.path().join("detector.rs");
+        let o = evovis(&[
+            "export",
+            &id[0],
+            "--db",
+            &url,
+            "--out",
+            rust.to_str().unwrap(),
+        ]);
+        assert!(o.status.success(), "{}", text(&o));
+        assert!(std::fs::read_to_string(&rust)
+            .unwrap()
+            .contains("pub fn detect("));
+
+        // Queries are read-only and print as asked.
+        let o = evovis(&[
+            "query",
+            "SELECT job_id, strategy, final_mcc FROM job_results",
+            "--db",
+            &url,
+            "--format",
+            "csv",
+        ]);
+        assert!(o.status.success(), "{}", text(&o));
+        let csv = String::from_utf8_lossy(&o.stdout).to_string();
+        assert!(
+            csv.starts_with("job_id,strategy,final_mcc\n") && csv.lines().count() == 6,
+            "{csv}"
+        );
+        let o = evovis(&["query", "DELETE FROM metrics", "--db", &url]);
+        assert!(!o.status.success());
+        assert!(text(&o).contains("read-only"), "{}", text(&o));
+        assert_eq!(count(&db, "SELECT COUNT(*) FROM metrics"), 250);
+    }
+}
+
+#[test]
+fn a_malformed_spec_is_rejected_at_submit_with_the_field_named() {
+    let dir = tempfile::tempdir().unwrap();
+    small_scene(dir.path(), 80, 60);
+    let db_path = dir.path().join("e.db");
+    let cases = [
+        ("budgett = 3\n", "budgett"),
+        ("strategy = \"bandit\"\n", "strategy"),
+        ("targets = [\"teapot\"]\n", "teapot"),
+        ("labels = \"motion\"\n", "motion"),
+        ("labels = \"crayon\"\n", "labels"),
+        ("actions = [\"static\", \"juggle\"]\n", "juggle"),
+        ("budget = -1\n", "budget"),
+        ("[evolution]\nnodes = 0\n", "evolution"),
+    ];
+    for (body, named) in cases {
+        let spec = write_spec(dir.path(), "bad", body);
+        let o = evovis(&[
+            "submit",
+            spec.to_str().unwrap(),
+            "--db",
+            db_path.to_str().unwrap(),
+        ]);
+        let printed = text(&o);
+        assert!(!o.status.success(), "{body}: accepted");
+        assert!(
+            printed.contains(named) && printed.contains("bad.toml"),
+            "{body}: {printed}"
+        );
+        assert!(!printed.contains("panicked"), "{printed}");
+    }
+    let spec = write_spec(dir.path(), "good", "");
+    let o = evovis(&[
+        "submit",
+        spec.to_str().unwrap(),
+        "--sweep",
+        "colour=red",
+        "--db",
+        db_path.to_str().unwrap(),
+    ]);
+    assert!(
+        !o.status.success() && text(&o).contains("colour"),
+        "{}",
+        text(&o)
+    );
+    // Nothing was queued by any of them.
+    let o = evovis(&["status", "--db", db_path.to_str().unwrap()]);
+    assert!(text(&o).contains("jobs: none"), "{}", text(&o));
+}
+
+#[test]
+fn cancelled_jobs_do_not_run() {
+    let dir = tempfile::tempdir().unwrap();
+    small_scene(dir.path(), 48, 36);
+    let spec = write_spec(
+        dir.path(),
+        "cancel",
+        "budget = 0\n[evolution]\nbaseline_generations = 2\n",
+    );
+    let db_path = dir.path().join("e.db");
+    let db_arg = db_path.to_str().unwrap();
+    let o = evovis(&[
+        "submit",
+        spec.to_str().unwrap(),
+        "--sweep",
+        "seed=1,2,3",
+        "--db",
+        db_arg,
+    ]);
+    assert!(o.status.success(), "{}", text(&o));
+    let o = evovis(&["cancel", "2", "--db", db_arg]);
+    assert!(
+        text(&o).contains("cancelled (it was queued)"),
+        "{}",
+        text(&o)
+    );
+    let o = evovis(&["cancel", "99", "--db", db_arg]);
+    assert!(!o.status.success() && text(&o).contains("job 99 does not exist"));
+    let runs = dir.path().join("jobs");
+    let o = evovis(&[
+        "worker",
+        "--until-idle",
+        "--db",
+        db_arg,
+        "--runs",
+        runs.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", text(&o));
+    let db = Database::open_read_only(db_arg).unwrap();
+    assert_eq!(
+        strings(&db, "SELECT state FROM jobs ORDER BY id"),
+        ["succeeded", "cancelled", "succeeded"]
+    );
+    assert_eq!(
+        count(&db, "SELECT COUNT(*) FROM actions WHERE job_id = 2"),
+        0
+    );
+    let o = evovis(&["status", "1", "--db", db_arg]);
+    assert!(text(&o).contains("validation MCC"), "{}", text(&o));
+}
+
+fn wait_for(what: &str, limit: Duration, mut done: impl FnMut() -> bool) {
+    let start = Instant::now();
+    while !done() {
+        assert!(start.elapsed() < limit, "timed out waiting for {what}");
+        std::thread::sleep(Duration::from_millis(100));
+    }
+}
+
+#[test]
+fn a_worker_killed_mid_evolution_is_taken_over_and_nothing_is_lost_or_doubled() {
+    let dir = tempfile::tempdir().unwrap();
+    small_scene(dir.path(), 80, 60);
+    let spec = write_spec(
+        dir.path(),
+        "kill",
+        "budget = 2\nseed = 3\nstrategy = \"round_robin\"\n[evolution]\nbaseline_generations = 100\n\
+         generations_per_action = 400\ncheckpoint_every = 10\n",
+    );
+    for url in db::test_databases(dir.path(), "kill") {
+        let runs = dir.path().join("jobs");
+        let o = evovis(&["submit", spec.to_str().unwrap(), "--db", &url]);
+        assert!(o.status.success(), "{}", text(&o));
+        let db = Database::open(&url).unwrap();
+        let job = db.jobs().unwrap()[0].id;
+        let worker = |lease: &str| {
+            Command::new(env!("CARGO_BIN_EXE_evovis"))
+                .args([
+                    "worker",
+                    "--until-idle",
+                    "--lease-secs",
+                    lease,
+                    "--poll-secs",
+                    "0.2",
+                ])
+                .args(["--db", &url, "--runs", runs.to_str().unwrap()])
+                .stdout(Stdio::null())
+                .stderr(Stdio::piped())
+                .spawn()
+                .unwrap()
+        };
+        let mut first = worker("2");
+        // Kill it in the middle of retraining after the first action: a checkpoint of step 1
+        // is kept, step 1 is not finished.
+        wait_for("a checkpoint in step 1", Duration::from_secs(300), || {
+            db.checkpoints(job)
+                .unwrap()
+                .iter()
+                .any(|(_, step, _)| *step == 1)
+        });
+        first.kill().unwrap(); // SIGKILL: no clean-up of any kind
+        first.wait().unwrap();
+        let at_kill = db.job(job).unwrap();
+        assert_eq!(at_kill.state, "running");
+        let steps_at_kill = db.actions(job).unwrap().len();
+        assert_eq!(
+            steps_at_kill, 2,
+            "the baseline and the first action were recorded"
+        );
+
+        let second = worker("2").wait_with_output().unwrap();
+        let log = String::from_utf8_lossy(&second.stderr).to_string();
+        assert!(second.status.success(), "{log}");
+        assert!(log.contains("resuming after step 0"), "{log}");
+        let done = db.job(job).unwrap();
+        assert_eq!(
+            (done.state.as_str(), done.attempts),
+            ("succeeded", 2),
+            "{log}"
+        );
+        let counts = db.row_counts(job).unwrap();
+        let get = |t: &str| counts.iter().find(|(n, _)| n == t).unwrap().1;
+        // Three steps, each once: nothing lost, nothing written twice.
+        assert_eq!(get("actions"), 3);
+        assert_eq!(get("frames"), 8 + 3 * 2);
+        assert_eq!(get("metrics"), 3 * 2 * 5);
+        assert_eq!(get("detectors"), 3);
+        let progress: serde_json::Value =
+            serde_json::from_str(done.progress.as_deref().unwrap()).unwrap();
+        let generations = progress["generations"]["mug"].as_i64().unwrap();
+        assert_eq!(
+            get("fitness"),
+            generations,
+            "one fitness row per generation evolved"
+        );
+        let reader = Database::open_read_only(&url).unwrap();
+        assert_eq!(
+            strings(
+                &reader,
+                &format!("SELECT outcome FROM attempts WHERE job_id = {job} ORDER BY id")
+            ),
+            ["lost", "succeeded"]
+        );
+        assert_eq!(
+            count(
+                &reader,
+                &format!("SELECT COUNT(*) FROM checkpoints WHERE job_id = {job}")
+            ),
+            0
+        );
+    }
+}
+
+#[test]
+fn four_workers_share_one_database_through_200_short_jobs() {
+    let dir = tempfile::tempdir().unwrap();
+    small_scene(dir.path(), 32, 24);
+    let spec = write_spec(
+        dir.path(),
+        "many",
+        "budget = 0\n[evolution]\nbaseline_generations = 1\naugment = 0\nislands = 1\nnodes = 5\n",
+    );
+    let seeds: Vec<String> = (0..200).map(|s| s.to_string()).collect();
+    // One SQLite file (the case that must never say "database is locked"), then PostgreSQL.
+    for url in db::test_databases(dir.path(), "many") {
+        let o = evovis(&[
+            "submit",
+            spec.to_str().unwrap(),
+            "--sweep",
+            &format!("seed={}", seeds.join(",")),
+            "--db",
+            &url,
+        ]);
+        assert!(o.status.success(), "{}", text(&o));
+        let runs = dir.path().join("jobs");
+        let o = evovis(&[
+            "worker",
+            "--concurrency",
+            "4",
+            "--until-idle",
+            "--poll-secs",
+            "0.1",
+            "--db",
+            &url,
+            "--runs",
+            runs.to_str().unwrap(),
+        ]);
+        let log = text(&o);
+        assert!(o.status.success(), "{log}");
+        assert!(!log.contains("locked") && !log.contains("failed"), "{log}");
+        let db = Database::open_read_only(&url).unwrap();
+        assert_eq!(
+            count(&db, "SELECT COUNT(*) FROM jobs WHERE state = 'succeeded'"),
+            200
+        );
+        assert_eq!(
+            count(&db, "SELECT COUNT(*) FROM attempts"),
+            200,
+            "each job ran once"
+        );
+        assert_eq!(count(&db, "SELECT COUNT(DISTINCT worker) FROM attempts"), 4);
+        assert_eq!(count(&db, "SELECT COUNT(*) FROM metrics"), 200 * 2 * 5);
+    }
+}
