@@ -57,6 +57,37 @@ fn inverse_kinematics_reaches_free_space_targets() {
 }
 
 #[test]
+fn inverse_kinematics_reaches_targets_just_above_the_table() {
+    // Where pushes and pokes happen: a few centimetres above the top, around the objects.
+    let spec = arm_scene();
+    let sim = Simulator::new(
+        &spec.to_mjcf(1),
+        160,
+        120,
+        &spec.labelled_bodies(),
+        spec.robot_home(),
+    )
+    .unwrap();
+    sim.step(300).unwrap();
+    let mut control = ArmControl::new(&sim).unwrap();
+    // Well clear of the objects (the mug at x -0.05, the ball at -0.13, y 0.08; the box at 0.08).
+    for target in [
+        Vector3::new(-0.2, -0.1, 0.15),
+        Vector3::new(-0.2, -0.1, 0.06),
+        Vector3::new(-0.05, -0.12, 0.06),
+        Vector3::new(0.1, -0.15, 0.08),
+    ] {
+        let error = control.move_to(&sim, target, 0.15).unwrap();
+        println!("target {target:?}: {:.1} mm off", error * 1e3);
+        assert!(
+            error < 0.01,
+            "the gripper stopped {:.1} mm from {target:?}",
+            error * 1e3
+        );
+    }
+}
+
+#[test]
 fn an_arm_action_in_a_scene_without_an_arm_is_refused_by_name() {
     let path = concat!(env!("CARGO_MANIFEST_DIR"), "/scenes/one_object.toml");
     let spec = SceneSpec::from_toml(&std::fs::read_to_string(path).unwrap(), path).unwrap();

@@ -1,92 +1,145 @@
 //! Moving the gripper to Cartesian targets: inverse kinematics by damped least squares on
 //! MuJoCo's Jacobians, with `nalgebra`.
 //!
-//! Each control tick reads the gripper site's pose and its 6×7 Jacobian, and asks the joint
-//! servos for q + Δq with Δq = Jᵀ (J Jᵀ + λ² I)⁻¹ e, where e stacks the position error and the
-//! orientation error to "fingers pointing down", weighted down so that position wins. Straight-line motions are followed by moving the
-//! target along the segment at the requested speed.
+//! IK is solved on the model's kinematics alone (a scratch state: trial joint angles, their
+//! gripper pose and Jacobian), iterating Δq = Jᵀ (J Jᵀ + λ² I)⁻¹ e within the joint limits, where
+//! e stacks the position error and the orientation error to "fingers pointing down". The
+//! solution is then handed to the joint servos. Solving on the live, moving arm instead (one
+//! step per control tick) mixes the servos' lag and contact forces into the IK's error, and
+//! near the table that drove the gripper centimetres off. Straight-line motions are followed by
+//! solving for points along the segment at the requested speed, each from the previous answer.
 
 use super::{SimError, Simulator};
-use nalgebra::{Matrix3, Matrix6, SMatrix, Vector3, Vector6};
+use nalgebra::{Matrix3, Matrix6, SMatrix, SVector, Vector3, Vector6};
 
 /// Damping of the least-squares step (larger: slower but steadier near singularities).
-const LAMBDA: f64 = 0.05;
+const LAMBDA: f64 = 0.03;
 /// Physics steps per control tick (10 × 2 ms).
 const TICK: u32 = 10;
 /// Weight of the orientation error against the position error (metres against radians).
-const ORIENTATION_WEIGHT: f64 = 0.1;
-/// Largest joint change per tick, radians.
-const MAX_STEP: f64 = 0.15;
+const ORIENTATION_WEIGHT: f64 = 0.3;
+/// Largest joint change per IK iteration, radians.
+const MAX_STEP: f64 = 0.2;
+/// Pull towards the resting posture per IK iteration, in the task's null space.
+const POSTURE_GAIN: f64 = 0.1;
+/// Largest change of a commanded joint per control tick while following a path, radians.
+const MAX_TICK_STEP: f64 = 0.04;
+/// Kept between the solution and a joint's limit, radians.
+const LIMIT_MARGIN: f64 = 0.02;
 
 /// Orientation of a gripper pointing straight down (its z axis along −z of the world).
 fn down() -> Matrix3<f64> {
     Matrix3::new(1.0, 0.0, 0.0, 0.0, -1.0, 0.0, 0.0, 0.0, -1.0)
 }
 
-/// The arm's commanded joint targets (the measured joints plus the latest IK step).
+/// The arm's commanded joint targets.
 pub struct ArmControl {
     command: [f64; 7],
+    limits: [[f64; 2]; 7],
+    /// The posture the solver prefers: where the arm was when control began (its home).
+    rest: [f64; 7],
 }
 
 impl ArmControl {
     /// Starts from where the arm is.
     pub fn new(sim: &Simulator) -> Result<ArmControl, SimError> {
+        let q = sim.arm_joints()?;
         Ok(ArmControl {
-            command: sim.arm_joints()?,
+            command: q,
+            limits: sim.arm_limits()?,
+            rest: q,
         })
     }
 
-    /// One damped-least-squares step towards `target`; returns the position error before it.
-    pub fn ik_step(&mut self, sim: &Simulator, target: &Vector3<f64>) -> Result<f64, SimError> {
-        self.step_towards(sim, target, false)
-    }
-
-    /// One step; with `integrate`, the step adds to the previous command (kept within 0.05 rad
-    /// of the measured joints), which removes the servos' steady-state lag when holding a target.
-    fn step_towards(
-        &mut self,
+    /// Joint angles that put the gripper at `target` pointing down, searched from `seed`;
+    /// with the position error left, metres.
+    pub fn solve(
+        &self,
         sim: &Simulator,
         target: &Vector3<f64>,
-        integrate: bool,
-    ) -> Result<f64, SimError> {
-        let (p, r) = sim.grip_pose()?;
-        let position = Vector3::from(p);
-        let rotation = Matrix3::from_row_slice(&r);
-        let e_pos = target - position;
-        // Orientation error to "pointing down" (half the sum of crossed columns, a small-angle
-        // axis-angle), weighted well below position: the position is what actions need.
-        let desired = down();
-        let mut e_rot = Vector3::zeros();
-        for c in 0..3 {
-            e_rot += rotation.column(c).cross(&desired.column(c));
-        }
-        e_rot *= 0.5 * ORIENTATION_WEIGHT;
-        let e = Vector6::new(e_pos.x, e_pos.y, e_pos.z, e_rot.x, e_rot.y, e_rot.z);
-        let j = SMatrix::<f64, 6, 7>::from_row_slice(&sim.grip_jacobian()?);
-        let jjt = j * j.transpose() + Matrix6::identity() * LAMBDA * LAMBDA;
-        let inverse = jjt
-            .try_inverse()
-            .ok_or_else(|| SimError::Python("singular IK system".into()))?;
-        let dq = j.transpose() * inverse * e;
-        let largest = dq.amax();
-        let dq = if largest > MAX_STEP {
-            dq * (MAX_STEP / largest)
-        } else {
-            dq
-        };
-        // The servos are asked for the measured joints plus the step (or, holding a target, the
-        // previous command plus the step).
-        let q = sim.arm_joints()?;
-        for i in 0..7 {
-            self.command[i] = if integrate {
-                (self.command[i] + dq[i]).clamp(q[i] - 0.05, q[i] + 0.05)
+        seed: [f64; 7],
+        iterations: usize,
+    ) -> Result<([f64; 7], f64), SimError> {
+        let mut q = seed;
+        let mut error = f64::INFINITY;
+        for _ in 0..iterations {
+            let (p, r, jac) = sim.kinematics(&q)?;
+            let e_pos = target - Vector3::from(p);
+            error = e_pos.norm();
+            // Only the gripper's pointing direction is asked for (its z axis down); the turn
+            // about it is left free. Asking for a full orientation made the solver swing the
+            // base joint round to fix the hand's yaw.
+            let rotation = Matrix3::from_row_slice(&r);
+            let e_rot = rotation.column(2).cross(&down().column(2));
+            if error < 2e-4 && e_rot.norm() < 0.01 {
+                break;
+            }
+            let e_rot = e_rot * ORIENTATION_WEIGHT;
+            let e = Vector6::new(e_pos.x, e_pos.y, e_pos.z, e_rot.x, e_rot.y, e_rot.z);
+            let mut j = SMatrix::<f64, 6, 7>::from_row_slice(&jac);
+            for row in 3..6 {
+                for col in 0..7 {
+                    j[(row, col)] *= ORIENTATION_WEIGHT;
+                }
+            }
+            // A joint held at a limit that the step would push further is taken out of the
+            // problem (its column zeroed) and the step solved again, so the other joints make up
+            // for it instead of the step being lost to the clamp.
+            let mut locked = [false; 7];
+            let dq =
+                loop {
+                    let mut jl = j;
+                    for (col, &l) in locked.iter().enumerate() {
+                        if l {
+                            jl.column_mut(col).fill(0.0);
+                        }
+                    }
+                    let jjt = jl * jl.transpose() + Matrix6::identity() * LAMBDA * LAMBDA;
+                    let inverse = jjt
+                        .try_inverse()
+                        .ok_or_else(|| SimError::Python("singular IK system".into()))?;
+                    let pseudo_inverse = jl.transpose() * inverse;
+                    // Within what the task leaves free, drift back towards the resting posture, so
+                    // the solution stays a natural one (elbow up, wrist unwound).
+                    let rest = SVector::<f64, 7>::from_fn(|i, _| {
+                        if locked[i] {
+                            0.0
+                        } else {
+                            self.rest[i] - q[i]
+                        }
+                    });
+                    let null = (SMatrix::<f64, 7, 7>::identity() - pseudo_inverse * jl)
+                        * rest
+                        * POSTURE_GAIN;
+                    let mut dq = pseudo_inverse * e + null;
+                    for (i, &l) in locked.iter().enumerate() {
+                        if l {
+                            dq[i] = 0.0;
+                        }
+                    }
+                    let newly = (0..7).find(|&i| {
+                        let [lo, hi] = self.limits[i];
+                        !locked[i]
+                            && ((q[i] <= lo + LIMIT_MARGIN + 1e-9 && dq[i] < 0.0)
+                                || (q[i] >= hi - LIMIT_MARGIN - 1e-9 && dq[i] > 0.0))
+                    });
+                    match newly {
+                        Some(i) => locked[i] = true,
+                        None => break dq,
+                    }
+                };
+            let largest = dq.amax();
+            let dq = if largest > MAX_STEP {
+                dq * (MAX_STEP / largest)
             } else {
-                q[i] + dq[i]
+                dq
             };
+            for i in 0..7 {
+                let [lo, hi] = self.limits[i];
+                q[i] = (q[i] + dq[i]).clamp(lo + LIMIT_MARGIN, hi - LIMIT_MARGIN);
+            }
         }
-        sim.set_arm_targets(&self.command)?;
-        sim.step(TICK)?;
-        Ok(e_pos.norm())
+        Ok((q, error))
     }
 
     /// Brings the arm back to joint angles `home` smoothly (joint-space interpolation over
@@ -110,8 +163,8 @@ impl ArmControl {
         Ok(())
     }
 
-    /// Moves the gripper in a straight line to `target` at `speed` (m/s), then settles; returns
-    /// the remaining position error in metres.
+    /// Moves the gripper in a straight line to `target` at `speed` (m/s), then lets the servos
+    /// settle; returns the remaining position error of the real gripper, metres.
     pub fn move_to(
         &mut self,
         sim: &Simulator,
@@ -125,11 +178,23 @@ impl ArmControl {
         let ticks = ((distance / speed.max(1e-3)) / tick_secs).ceil().max(1.0) as usize;
         for k in 1..=ticks {
             let along = start + (target - start) * (k as f64 / ticks as f64);
-            self.ik_step(sim, &along)?;
+            let (q, _) = self.solve(sim, &along, self.command, 15)?;
+            for i in 0..7 {
+                self.command[i] += (q[i] - self.command[i]).clamp(-MAX_TICK_STEP, MAX_TICK_STEP);
+            }
+            sim.set_arm_targets(&self.command)?;
+            sim.step(TICK)?;
         }
+        let (goal, _) = self.solve(sim, &target, self.command, 200)?;
         let mut error = f64::INFINITY;
         for _ in 0..150 {
-            error = self.step_towards(sim, &target, true)?;
+            for i in 0..7 {
+                self.command[i] += (goal[i] - self.command[i]).clamp(-MAX_TICK_STEP, MAX_TICK_STEP);
+            }
+            sim.set_arm_targets(&self.command)?;
+            sim.step(TICK)?;
+            let (p, _) = sim.grip_pose()?;
+            error = (target - Vector3::from(p)).norm();
             if error < 0.004 {
                 break;
             }

@@ -52,6 +52,12 @@ def compose_panda(scene_xml, home):
         site.rgba = [0, 0, 0, 0]
     arm.body("right_hand").add_frame().attach_body(hand.body("right_gripper"), "hand/", "")
     scene.frame("arm_mount").attach_body(arm.body("base"), "arm/", "")
+    # The robot's own links do not collide with each other (the inverse kinematics keeps the
+    # posture natural; robosuite relies on its controllers for that), only with the world.
+    robot = [b.name for b in scene.bodies if b.name.startswith("arm/")]
+    for i, a in enumerate(robot):
+        for b in robot[i + 1:]:
+            scene.add_exclude(bodyname1=a, bodyname2=b)
     model = scene.compile()
     for i, q in zip(range(7), home):
         model.qpos0[model.jnt_qposadr[mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, ARM_JOINTS[i])]] = q
@@ -87,6 +93,9 @@ class Sim:
                 body_label[b] = body_label[self.model.body_parentid[b]]
         self.geom_label = np.concatenate([body_label[self.model.geom_bodyid], [0]]).astype(np.uint8)
         mujoco.mj_forward(self.model, self.data)
+        # A scratch state for inverse kinematics: poses and Jacobians of trial joint angles
+        # without touching the simulation.
+        self.scratch = mujoco.MjData(self.model)
 
     def step(self, n):
         mujoco.mj_step(self.model, self.data, nstep=n)
@@ -142,13 +151,31 @@ class Sim:
         i = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_SITE, GRIP_SITE)
         return list(self.data.site_xpos[i]) + list(self.data.site_xmat[i])
 
-    def grip_jacobian(self):
-        """The gripper site's 6×7 Jacobian (translation rows, then rotation) over the arm's joints."""
+    def arm_limits(self):
+        """(low, high) of each arm joint, radians."""
+        return [[float(v) for v in self.model.jnt_range[mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_JOINT, j)]] for j in ARM_JOINTS]
+
+    def kinematics(self, q):
+        """The gripper site's position (3), orientation (9) and 6×7 Jacobian (42) with the arm at
+        joint angles `q` and everything else where it is, computed on the scratch state."""
+        d = self.scratch
+        d.qpos[:] = self.data.qpos
+        for adr, v in zip(self.arm_qpos, q):
+            d.qpos[adr] = v
+        mujoco.mj_kinematics(self.model, d)
+        mujoco.mj_comPos(self.model, d)
         i = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_SITE, GRIP_SITE)
         jacp = np.zeros((3, self.model.nv))
         jacr = np.zeros((3, self.model.nv))
-        mujoco.mj_jacSite(self.model, self.data, jacp, jacr, i)
-        return np.vstack([jacp, jacr])[:, self.arm_dof].ravel().tolist()
+        mujoco.mj_jacSite(self.model, d, jacp, jacr, i)
+        jac = np.vstack([jacp, jacr])[:, self.arm_dof]
+        return list(d.site_xpos[i]) + list(d.site_xmat[i]) + jac.ravel().tolist()
+
+    def contacts(self):
+        """The bodies in contact now, as (body, body) name pairs."""
+        m, d = self.model, self.data
+        name = lambda g: mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_BODY, int(m.geom_bodyid[g])) or "world"
+        return [(name(c.geom1), name(c.geom2)) for c in d.contact[: d.ncon]]
 
     def state_hash(self):
         h = hashlib.sha256()

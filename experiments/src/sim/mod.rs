@@ -233,15 +233,31 @@ impl Simulator {
         Ok(([v[0], v[1], v[2]], v[3..12].try_into().expect("nine")))
     }
 
-    /// The gripper site's 6×7 Jacobian over the arm's joints, row-major (translation rows first).
-    pub fn grip_jacobian(&self) -> Result<Vec<f64>, SimError> {
-        let v: Vec<f64> = self.call(|s| s.call_method0("grip_jacobian")?.extract())?;
-        if v.len() != 42 {
-            return Err(SimError::Python(
-                "grip_jacobian gave the wrong length".into(),
-            ));
+    /// The gripper site's position, orientation (row-major 3×3) and 6×7 Jacobian (row-major,
+    /// translation rows first) with the arm at joint angles `q`, from MuJoCo's kinematics on a
+    /// scratch state: the simulation itself is untouched.
+    pub fn kinematics(&self, q: &[f64; 7]) -> Result<([f64; 3], [f64; 9], Vec<f64>), SimError> {
+        let v: Vec<f64> = self.call(|s| s.call_method1("kinematics", (q.to_vec(),))?.extract())?;
+        if v.len() != 54 {
+            return Err(SimError::Python("kinematics gave the wrong length".into()));
         }
-        Ok(v)
+        Ok((
+            [v[0], v[1], v[2]],
+            v[3..12].try_into().expect("nine"),
+            v[12..].to_vec(),
+        ))
+    }
+
+    /// The bodies in contact now, as pairs of body names.
+    pub fn contacts(&self) -> Result<Vec<(String, String)>, SimError> {
+        self.call(|s| s.call_method0("contacts")?.extract())
+    }
+
+    /// Each arm joint's (low, high) limits, radians.
+    pub fn arm_limits(&self) -> Result<[[f64; 2]; 7], SimError> {
+        let v: Vec<[f64; 2]> = self.call(|s| s.call_method0("arm_limits")?.extract())?;
+        v.try_into()
+            .map_err(|_| SimError::Python("the scene has no arm".into()))
     }
 
     /// A digest of the physics state (positions, velocities, activations, time): equal digests
