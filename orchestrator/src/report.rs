@@ -179,7 +179,7 @@ pub fn print(db: &Database, experiment: &str, out: &Path) -> anyhow::Result<()> 
     write_png(
         &out.join("validation_mcc.png"),
         &curve_chart(
-            &format!("{name}: validation MCC (mean over seeds) against actions taken"),
+            &format!("{name}: validation MCC, mean over seeds"),
             "actions taken",
             &refs,
         )?,
@@ -203,7 +203,7 @@ pub fn print(db: &Database, experiment: &str, out: &Path) -> anyhow::Result<()> 
     write_png(
         &out.join("fitness.png"),
         &curve_chart(
-            &format!("{name}: training MCC over generations (retrained after each action)"),
+            &format!("{name}: training MCC per generation"),
             "generation",
             &refs,
         )?,

@@ -5,6 +5,7 @@ use crate::stereo;
 use anyhow::Context;
 use detectors::picture::image_grid;
 use experiments::collect::run_episode;
+use experiments::labels::LabelSource;
 use experiments::repertoire::Repertoire;
 use experiments::sim::SceneSpec;
 use experiments::Dataset;
@@ -89,6 +90,23 @@ pub fn run(args: SimulateArgs) -> anyhow::Result<()> {
             if o.succeeded { "yes" } else { "no" },
             o.target_moved * 100.0,
             o.detail
+        );
+    }
+    // Label quality: each label source's mask of the target against the oracle's, per frame.
+    println!(
+        "{:<12} {:<10} {:>10} {:>10}  (label MCC against oracle; motion needs an action that moves objects)",
+        "action", "eye", "oracle", "bbox"
+    );
+    for (info, image, labels) in &episode.frames {
+        let oracle = experiments::collect::mask_of(labels, episode.target_label)?;
+        let truth = cgp::Sample::new(image, &oracle)?;
+        let bbox = LabelSource::Bbox.mask(&spec, &spec.target, info, labels)?;
+        println!(
+            "{:<12} {:<10} {:>10.3} {:>10.3}",
+            info.action,
+            info.eye,
+            truth.confusion_of_mask(&oracle).mcc(),
+            truth.confusion_of_mask(&bbox).mcc()
         );
     }
     // Stereo check: the target's mask centroids in both eyes, triangulated, against its true place.
