@@ -38,6 +38,9 @@ pub struct Episode {
     pub frames: Vec<(FrameInfo, Mat, Mat)>,
     /// What became of each action, in order.
     pub outcomes: Vec<ActionOutcome>,
+    /// What both eyes saw just before each arm action (named `…_before_{eye}.png`): with the
+    /// frames after it, what motion labels are made from.
+    pub before: Vec<Frame>,
     /// The target's label value.
     pub target_label: u8,
     pub state_hash: String,
@@ -132,6 +135,8 @@ fn perform(
             let base = Vector3::new(before.x, before.y, 0.0);
             let mut worst: f64 = 0.0;
             let mut control = arm::ArmControl::new(sim)?;
+            // The hand's thin side leads: its fingers open across the direction of motion.
+            control.set_across(Some(y));
             for w in waypoint {
                 let along = w.position[0] + w.radius * radius;
                 let goal = base + x * along + y * w.position[1] + Vector3::z() * w.position[2];
@@ -173,6 +178,15 @@ fn perform(
 /// One captured view: what it is, the image (BGR) and its labels.
 pub type Frame = (FrameInfo, Mat, Mat);
 
+/// What one action did and what the eyes saw.
+pub struct Acted {
+    pub outcome: ActionOutcome,
+    /// Both eyes after the action.
+    pub frames: Vec<Frame>,
+    /// Both eyes just before it (arm actions only, which move things).
+    pub before: Vec<Frame>,
+}
+
 /// A live scene the robot acts in, one action at a time (the interaction loop's view of the
 /// simulator). Every action starts from the same robot pose: the head upright, the arm home.
 pub struct Session {
@@ -205,17 +219,48 @@ impl Session {
         action: &Action,
         step: usize,
         capture: bool,
-    ) -> Result<(ActionOutcome, Vec<Frame>), CollectError> {
+    ) -> Result<Acted, CollectError> {
         if self.spec.robot.is_none() && matches!(action.kind, ActionKind::Arm { .. }) {
             return Err(CollectError::NoArm(
                 action.name.clone(),
                 self.spec.name.clone(),
             ));
         }
+        let moves = matches!(action.kind, ActionKind::Arm { .. });
+        let before = if capture && moves {
+            self.capture(&format!("{step:03}_{}_before", action.name), &action.name)?
+        } else {
+            Vec::new()
+        };
+        let outcome = perform(&self.sim, &self.spec, action)?;
+        let frames = if capture {
+            self.capture(&format!("{step:03}_{}", action.name), &action.name)?
+        } else {
+            Vec::new()
+        };
         let (sim, spec) = (&self.sim, &self.spec);
-        let outcome = perform(sim, spec, action)?;
+        // Back to the start pose (head upright, arm home), so that each action starts alike.
+        sim.set_control("lean", 0.0)?;
+        if let Some(home) = spec.robot_home() {
+            sim.set_gripper(0.0)?;
+            let (p, _) = sim.grip_pose()?;
+            let mut control = arm::ArmControl::new(sim)?;
+            control.move_to(sim, Vector3::new(p[0], p[1], p[2].max(0.2)), 0.3)?;
+            control.return_home(sim, &home, 1.5)?;
+        }
+        sim.step(SETTLE_STEPS)?;
+        Ok(Acted {
+            outcome,
+            frames,
+            before,
+        })
+    }
+
+    /// Both eyes now, named `{stem}_{eye}.png`.
+    fn capture(&self, stem: &str, action: &str) -> Result<Vec<Frame>, CollectError> {
+        let (sim, spec) = (&self.sim, &self.spec);
         let mut frames = Vec::new();
-        for eye in ["left_eye", "right_eye"].into_iter().filter(|_| capture) {
+        for eye in ["left_eye", "right_eye"] {
             let image = sim.rgb(eye)?;
             let labels = sim.labels(eye)?;
             let mask = mask_of(&labels, spec.target_label())?;
@@ -231,8 +276,8 @@ impl Session {
                 })
                 .collect::<Result<Vec<_>, SimError>>()?;
             let info = FrameInfo {
-                name: format!("{step:03}_{}_{eye}.png", action.name),
-                action: action.name.clone(),
+                name: format!("{stem}_{eye}.png"),
+                action: action.to_string(),
                 eye: eye.into(),
                 time: sim.time()?,
                 camera_position,
@@ -243,17 +288,7 @@ impl Session {
             };
             frames.push((info, image, labels));
         }
-        // Back to the start pose (head upright, arm home), so that each action starts alike.
-        sim.set_control("lean", 0.0)?;
-        if let Some(home) = spec.robot_home() {
-            sim.set_gripper(0.0)?;
-            let (p, _) = sim.grip_pose()?;
-            let mut control = arm::ArmControl::new(sim)?;
-            control.move_to(sim, Vector3::new(p[0], p[1], p[2].max(0.2)), 0.3)?;
-            control.return_home(sim, &home, 1.5)?;
-        }
-        sim.step(SETTLE_STEPS)?;
-        Ok((outcome, frames))
+        Ok(frames)
     }
 
     /// A hash of the physics state (positions, velocities, time).
@@ -283,15 +318,18 @@ pub fn run_episode(
     let mut session = Session::new(spec, seed)?;
     let mut frames = Vec::new();
     let mut outcomes = Vec::new();
+    let mut before = Vec::new();
     for (k, action) in actions.iter().enumerate() {
         progress(&action.name);
-        let (outcome, seen) = session.act(action, k, true)?;
-        outcomes.push(outcome);
-        frames.extend(seen);
+        let acted = session.act(action, k, true)?;
+        outcomes.push(acted.outcome);
+        frames.extend(acted.frames);
+        before.extend(acted.before);
     }
     Ok(Episode {
         frames,
         outcomes,
+        before,
         target_label: spec.target_label(),
         state_hash: session.state_hash()?,
     })

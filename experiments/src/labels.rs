@@ -4,13 +4,18 @@
 //! - `bbox`: what the original framework had: the object's known 3-D position projected into
 //!   the eye, with a box of fixed world size (the object's width and height) drawn around it.
 //!   It is right about where the object is and wrong about its outline.
-//! - `motion`: the region a push moves. It needs an action that moves objects, which the
-//!   repertoire does not have yet, so asking for it is an error, not a silent fallback.
+//! - `motion`: the region an arm action moved, from the difference of the frames just before and
+//!   just after it, minus the robot's own pixels (it knows its body: they are its label), on the
+//!   side of the change that looks least like the unchanged background: where the object is
+//!   now, not where it was. It labels only frames of actions that move things, so the loop does
+//!   not offer it yet (its validation and baseline frames have none); `evovis simulate`
+//!   reports its quality.
 
-use crate::collect::{mask_of, FrameInfo};
+use crate::collect::{mask_of, Frame, FrameInfo};
 use crate::sim::SceneSpec;
 use nalgebra::{Matrix3, Vector3};
-use opencv::core::{self, Mat, Rect, Scalar};
+use opencv::core::{self, Mat, Point, Rect, Scalar};
+use opencv::imgproc;
 use opencv::prelude::*;
 use serde::{Deserialize, Serialize};
 
@@ -26,7 +31,7 @@ pub enum LabelSource {
 pub enum LabelError {
     #[error("`{0}` is not a label source (oracle, bbox, motion)")]
     Unknown(String),
-    #[error("motion labels need an action that moves objects (push, poke), and the repertoire has none yet; use oracle or bbox")]
+    #[error("motion labels exist only for frames of arm actions (push, poke), and the loop's baseline and validation views have none; the loop takes oracle or bbox for now")]
     MotionUnavailable,
     #[error("object `{0}` is not in the scene")]
     NoObject(String),
@@ -126,4 +131,93 @@ fn bbox_mask(
         roi.set_to(&Scalar::all(255.0), &core::no_array())?;
     }
     Ok(mask)
+}
+
+/// Smallest change of a channel (0..255) that counts as motion.
+const MOTION_THRESHOLD: u8 = 40;
+/// Smallest change of a channel's share of the brightness that counts as motion.
+const MOTION_CHROMA: f32 = 0.05;
+
+/// The motion label of the frame `after` an action, from the frame `before` it (same eye):
+/// changed pixels that are not the robot's (`robot_label` in either frame, widened by 3 pixels),
+/// on the side where the after frame is less like the unchanged background (a coarse colour
+/// histogram of the pixels that did not change) than the before frame was.
+pub fn motion_mask(before: &Frame, after: &Frame, robot_label: u8) -> Result<Mat, LabelError> {
+    let (_, b_image, b_labels) = before;
+    let (_, a_image, a_labels) = after;
+    let mut robot = Mat::default();
+    core::bitwise_or(
+        &mask_of(b_labels, robot_label)?,
+        &mask_of(a_labels, robot_label)?,
+        &mut robot,
+        &core::no_array(),
+    )?;
+    let mut robot_wide = Mat::default();
+    let kernel = imgproc::get_structuring_element(
+        imgproc::MORPH_ELLIPSE,
+        core::Size::new(7, 7),
+        Point::new(-1, -1),
+    )?;
+    imgproc::dilate(
+        &robot,
+        &mut robot_wide,
+        &kernel,
+        Point::new(-1, -1),
+        1,
+        core::BORDER_CONSTANT,
+        imgproc::morphology_default_border_value()?,
+    )?;
+    let (b, a, r) = (
+        b_image.data_bytes()?,
+        a_image.data_bytes()?,
+        robot_wide.data_bytes()?,
+    );
+    let n = r.len();
+    let bin = |px: &[u8]| {
+        ((px[0] >> 5) as usize) << 6 | ((px[1] >> 5) as usize) << 3 | (px[2] >> 5) as usize
+    };
+    // A change of brightness alone (the arm's moving shadow, which the body model does not
+    // cover) is not motion: the colour's proportions must change too.
+    let chroma = |px: &[u8]| {
+        let sum = (px[0] as f32 + px[1] as f32 + px[2] as f32).max(1.0);
+        [px[0] as f32 / sum, px[1] as f32 / sum, px[2] as f32 / sum]
+    };
+    let changed: Vec<bool> = (0..n)
+        .map(|i| {
+            let (pa, pb) = (&a[3 * i..3 * i + 3], &b[3 * i..3 * i + 3]);
+            let (ca, cb) = (chroma(pa), chroma(pb));
+            r[i] == 0
+                && (0..3).any(|c| pa[c].abs_diff(pb[c]) > MOTION_THRESHOLD)
+                && (0..3).any(|c| (ca[c] - cb[c]).abs() > MOTION_CHROMA)
+        })
+        .collect();
+    let mut background = [0u32; 512];
+    for i in (0..n).filter(|&i| !changed[i] && r[i] == 0) {
+        background[bin(&a[3 * i..3 * i + 3])] += 1;
+    }
+    let mut mask = Mat::new_size_with_default(a_labels.size()?, core::CV_8UC1, Scalar::all(0.0))?;
+    let out = mask.data_bytes_mut()?;
+    for i in (0..n).filter(|&i| changed[i]) {
+        if background[bin(&a[3 * i..3 * i + 3])] < background[bin(&b[3 * i..3 * i + 3])] {
+            out[i] = 255;
+        }
+    }
+    // Specks of rendering noise out, the object's body kept.
+    let small = imgproc::get_structuring_element(
+        imgproc::MORPH_RECT,
+        core::Size::new(3, 3),
+        Point::new(-1, -1),
+    )?;
+    let mut opened = Mat::default();
+    imgproc::morphology_ex(
+        &mask,
+        &mut opened,
+        imgproc::MORPH_OPEN,
+        &small,
+        Point::new(-1, -1),
+        1,
+        core::BORDER_CONSTANT,
+        imgproc::morphology_default_border_value()?,
+    )?;
+    Ok(opened)
 }

@@ -112,3 +112,50 @@ fn an_arm_action_in_a_scene_without_an_arm_is_refused_by_name() {
         "{err}"
     );
 }
+
+#[test]
+fn a_push_moves_the_target_about_10_cm_and_motion_labels_find_it() {
+    let spec = arm_scene();
+    let names: Vec<String> = ["static", "push", "poke"].map(String::from).to_vec();
+    let episode = run_episode(&spec, &Repertoire::builtin(), &names, 2, |_| {}).unwrap();
+    let push = &episode.outcomes[1];
+    println!(
+        "push: {} ({:.1} cm)",
+        push.detail,
+        push.target_moved * 100.0
+    );
+    assert!(push.succeeded, "{}", push.detail);
+    assert!(
+        (0.06..0.14).contains(&push.target_moved),
+        "the push moved the target {:.1} cm",
+        push.target_moved * 100.0
+    );
+    // Still standing: its axis within 10 degrees of vertical.
+    let pose = &episode.frames[2].0.objects[0].1;
+    let (x, y) = (pose[4], pose[5]); // the quaternion's x and y: its tilt away from vertical
+    let tilt = (1.0 - 2.0 * (x * x + y * y))
+        .clamp(-1.0, 1.0)
+        .acos()
+        .to_degrees();
+    assert!(tilt < 10.0, "the mug tilted {tilt:.0} degrees");
+    assert!(episode.outcomes[2].target_moved < 0.03, "a poke is small");
+    // Motion labels of the push frames against the oracle: what they reach here.
+    let robot = spec.labelled_bodies().len() as u8;
+    assert_eq!(
+        episode.before.len(),
+        4,
+        "both eyes before the push and before the poke"
+    );
+    for eye in 0..2 {
+        let after = &episode.frames[2 + eye];
+        let before = &episode.before[eye];
+        let mask = experiments::labels::motion_mask(before, after, robot).unwrap();
+        let oracle = experiments::collect::mask_of(&after.2, episode.target_label).unwrap();
+        let mcc = cgp::Sample::new(&after.1, &oracle)
+            .unwrap()
+            .confusion_of_mask(&mask)
+            .mcc();
+        println!("{}: motion label MCC {mcc:.3}", after.0.name);
+        assert!(mcc > 0.5, "{}: motion label MCC {mcc:.3}", after.0.name);
+    }
+}

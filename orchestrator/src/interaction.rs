@@ -312,9 +312,10 @@ pub fn run(cx: &JobContext) -> Result<(), JobError> {
                     );
                     actions[i].clone()
                 };
-                let (outcome, frames) = session
+                let acted = session
                     .act(&action, step, true)
                     .map_err(anyhow::Error::from)?;
+                let (outcome, frames) = (acted.outcome, acted.frames);
                 let dir = cx.runs.join(format!("job_{}", job.id));
                 std::fs::create_dir_all(&dir)
                     .with_context(|| format!("{}: cannot create", dir.display()))?;
@@ -323,6 +324,7 @@ pub fn run(cx: &JobContext) -> Result<(), JobError> {
                 let episode = Episode {
                     frames,
                     outcomes: vec![outcome.clone()],
+                    before: acted.before,
                     target_label: scene.target_label(),
                     state_hash: session.state_hash().map_err(anyhow::Error::from)?,
                 };

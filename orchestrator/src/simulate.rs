@@ -94,19 +94,45 @@ pub fn run(args: SimulateArgs) -> anyhow::Result<()> {
     }
     // Label quality: each label source's mask of the target against the oracle's, per frame.
     println!(
-        "{:<12} {:<10} {:>10} {:>10}  (label MCC against oracle; motion needs an action that moves objects)",
-        "action", "eye", "oracle", "bbox"
+        "{:<12} {:<10} {:>8} {:>8} {:>8}  (label MCC against oracle; motion only after arm actions)",
+        "action", "eye", "oracle", "bbox", "motion"
     );
-    for (info, image, labels) in &episode.frames {
+    let robot_label = spec.labelled_bodies().len() as u8;
+    let mut label_tiles: Vec<(String, opencv::core::Mat)> = Vec::new();
+    for frame in &episode.frames {
+        let (info, image, labels) = frame;
         let oracle = experiments::collect::mask_of(labels, episode.target_label)?;
         let truth = cgp::Sample::new(image, &oracle)?;
         let bbox = LabelSource::Bbox.mask(&spec, &spec.target, info, labels)?;
+        let before_name = info
+            .name
+            .replacen(&info.action, &format!("{}_before", info.action), 1);
+        label_tiles.push((
+            format!("{} {} bbox", info.action, info.eye),
+            detectors::picture::overlay(image, &bbox, &oracle)?,
+        ));
+        let motion = match episode
+            .before
+            .iter()
+            .find(|(b, _, _)| b.name == before_name)
+        {
+            Some(before) => {
+                let mask = experiments::labels::motion_mask(before, frame, robot_label)?;
+                label_tiles.push((
+                    format!("{} {} motion", info.action, info.eye),
+                    detectors::picture::overlay(image, &mask, &oracle)?,
+                ));
+                format!("{:.3}", truth.confusion_of_mask(&mask).mcc())
+            }
+            None => "-".into(),
+        };
         println!(
-            "{:<12} {:<10} {:>10.3} {:>10.3}",
+            "{:<12} {:<10} {:>8.3} {:>8.3} {:>8}",
             info.action,
             info.eye,
             truth.confusion_of_mask(&oracle).mcc(),
-            truth.confusion_of_mask(&bbox).mcc()
+            truth.confusion_of_mask(&bbox).mcc(),
+            motion
         );
     }
     // Stereo check: the target's mask centroids in both eyes, triangulated, against its true place.
@@ -150,6 +176,16 @@ pub fn run(args: SimulateArgs) -> anyhow::Result<()> {
             _ => println!("{:<12} target not seen by both eyes", pair[0].0.action),
         }
     }
+    let captioned: Vec<(&str, &opencv::core::Mat)> =
+        label_tiles.iter().map(|(c, m)| (c.as_str(), m)).collect();
+    write_png(
+        &args.out.join("labels.png"),
+        &image_grid(
+            "labels against the oracle: hits green, false alarms red, misses cyan",
+            &captioned,
+            4,
+        )?,
+    )?;
     let objects: Vec<String> = spec.object.iter().map(|o| o.name.clone()).collect();
     experiments::recording::write_episode(
         &args.out.join("episode.mcap"),
@@ -194,7 +230,7 @@ pub fn run(args: SimulateArgs) -> anyhow::Result<()> {
         &episode.state_hash[..16]
     );
     println!(
-        "wrote {}/episode.mcap, dataset (oracle labels of `{}`), frames.json, actions.json, contact_sheet.png",
+        "wrote {}/episode.mcap, dataset (oracle labels of `{}`), frames.json, actions.json, contact_sheet.png, labels.png",
         args.out.display(),
         spec.target
     );

@@ -38,6 +38,8 @@ pub struct ArmControl {
     limits: [[f64; 2]; 7],
     /// The posture the solver prefers: where the arm was when control began (its home).
     rest: [f64; 7],
+    /// A horizontal direction for the fingers' opening axis, when the hand's turn matters.
+    across: Option<Vector3<f64>>,
 }
 
 impl ArmControl {
@@ -48,7 +50,15 @@ impl ArmControl {
             command: q,
             limits: sim.arm_limits()?,
             rest: q,
+            across: None,
         })
+    }
+
+    /// Turns the hand so that its fingers open along `direction` (horizontal; either sign), or
+    /// leaves the turn free with `None`. The Panda hand is 20 cm wide along that axis and 6 cm
+    /// thin across it: pushing along its thin side keeps the rest of the hand off the objects.
+    pub fn set_across(&mut self, direction: Option<Vector3<f64>>) {
+        self.across = direction.map(|d| Vector3::new(d.x, d.y, 0.0).normalize());
     }
 
     /// Joint angles that put the gripper at `target` pointing down, searched from `seed`;
@@ -66,11 +76,19 @@ impl ArmControl {
             let (p, r, jac) = sim.kinematics(&q)?;
             let e_pos = target - Vector3::from(p);
             error = e_pos.norm();
-            // Only the gripper's pointing direction is asked for (its z axis down); the turn
-            // about it is left free. Asking for a full orientation made the solver swing the
-            // base joint round to fix the hand's yaw.
+            // The gripper points down (its z axis); its turn about that axis is free unless an
+            // action asks for one (`across`: the opening axis, the site's x).
             let rotation = Matrix3::from_row_slice(&r);
-            let e_rot = rotation.column(2).cross(&down().column(2));
+            let mut e_rot = rotation.column(2).cross(&down().column(2));
+            if let Some(across) = self.across {
+                let y = rotation.column(0).into_owned();
+                let wanted = if y.dot(&across) < 0.0 {
+                    -across
+                } else {
+                    across
+                };
+                e_rot += y.cross(&wanted);
+            }
             if error < 2e-4 && e_rot.norm() < 0.01 {
                 break;
             }
