@@ -65,7 +65,11 @@ pub enum CollectError {
     OpenCv(#[from] opencv::Error),
 }
 
-const SETTLE_STEPS: u32 = 300; // 0.6 s at 2 ms: objects come to rest, the head reaches its lean
+const SETTLE_STEPS: u32 = 300;
+/// Control ticks (20 ms) the fingers get to close on a target before the grasp is judged.
+const GRASP_TICKS: usize = 50;
+/// MuJoCo no-slip iterations while an object is held.
+const GRASP_NOSLIP: u32 = 5; // 0.6 s at 2 ms: objects come to rest, the head reaches its lean
 
 /// What became of one action.
 #[derive(Clone, Debug, Serialize)]
@@ -135,13 +139,77 @@ fn perform(
             let base = Vector3::new(before.x, before.y, 0.0);
             let mut worst: f64 = 0.0;
             let mut control = arm::ArmControl::new(sim)?;
-            // The hand's thin side leads: its fingers open across the direction of motion.
-            control.set_across(Some(y));
+            // While the target is held: its offset from the gripper when grasped, and the most
+            // it has slipped from there since.
+            let mut held: Option<Vector3<f64>> = None;
+            let mut slip: f64 = 0.0;
+            let mut grasped = false;
+            // The target's position in the gripper's frame (slip is a change of it).
+            let in_hand = |sim: &Simulator| -> Result<Vector3<f64>, SimError> {
+                let (p, r) = sim.grip_pose()?;
+                let r = nalgebra::Matrix3::from_row_slice(&r);
+                Ok(r.transpose() * (position(sim, &target_body)? - Vector3::from(p)))
+            };
             for w in waypoint {
+                // The hand's thin side leads: its fingers open across the direction of motion,
+                // turned by the waypoint's `turn`.
+                let turn =
+                    nalgebra::Rotation3::from_axis_angle(&Vector3::z_axis(), w.turn.to_radians());
+                control.set_across(Some(turn * y));
                 let along = w.position[0] + w.radius * radius;
                 let goal = base + x * along + y * w.position[1] + Vector3::z() * w.position[2];
-                sim.set_gripper(w.gripper)?;
+                if held.is_none() {
+                    sim.set_gripper(w.gripper)?;
+                }
                 worst = worst.max(control.move_to(sim, goal, *speed)?);
+                if let Some(offset) = held {
+                    slip = slip.max((in_hand(sim)? - offset).norm());
+                }
+                match w.grasp {
+                    Some(true) => {
+                        sim.set_gripper(0.0)?;
+                        let mut touching = (false, false);
+                        for _ in 0..GRASP_TICKS {
+                            sim.step(10)?;
+                            touching = sim.touching(&target_body)?;
+                            if touching.0 && touching.1 {
+                                break;
+                            }
+                        }
+                        if !sim.grasp(&target_body)? {
+                            let which = match touching {
+                                (true, false) => "only the left finger",
+                                (false, true) => "only the right finger",
+                                _ => "neither finger",
+                            };
+                            sim.set_gripper(0.04)?;
+                            control.move_to(sim, goal + Vector3::z() * 0.1, *speed)?;
+                            let moved = (position(sim, &target_body)? - before).norm();
+                            return Ok(outcome(
+                                false,
+                                format!("the grasp failed: {which} touched the target"),
+                                moved,
+                            ));
+                        }
+                        // No-slip iterations while the target is held.
+                        sim.set_noslip(GRASP_NOSLIP)?;
+                        held = Some(in_hand(sim)?);
+                        grasped = true;
+                    }
+                    Some(false) => {
+                        sim.release()?;
+                        sim.set_noslip(0)?;
+                        sim.set_gripper(0.04)?;
+                        sim.step(100)?;
+                        held = None;
+                    }
+                    None => {}
+                }
+            }
+            if held.is_some() {
+                sim.release()?;
+                sim.set_noslip(0)?;
+                sim.set_gripper(0.04)?;
             }
             sim.step(SETTLE_STEPS)?;
             let moved = (position(sim, &target_body)? - before).norm();
@@ -166,9 +234,17 @@ fn perform(
                     moved,
                 ));
             }
+            let held_note = if grasped {
+                format!(
+                    ", grasped (slipped at most {:.1} mm while held)",
+                    slip * 1e3
+                )
+            } else {
+                String::new()
+            };
             Ok(outcome(
                 true,
-                format!("the target moved {:.1} cm", moved * 100.0),
+                format!("the target moved {:.1} cm{held_note}", moved * 100.0),
                 moved,
             ))
         }

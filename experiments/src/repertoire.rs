@@ -11,6 +11,12 @@ pub struct Waypoint {
     pub radius: f64,
     #[serde(default)]
     pub gripper: f64,
+    /// At this waypoint: `true` closes the fingers on the target and makes the grasp firm once
+    /// both touch it; `false` lets go.
+    pub grasp: Option<bool>,
+    /// Turn of the hand about the vertical, degrees, from its start (rotating a held object).
+    #[serde(default)]
+    pub turn: f64,
 }
 
 /// One action as the repertoire defines it.

@@ -159,3 +159,34 @@ fn a_push_moves_the_target_about_10_cm_and_motion_labels_find_it() {
         assert!(mcc > 0.5, "{}: motion label MCC {mcc:.3}", after.0.name);
     }
 }
+
+#[test]
+fn lift_and_drop_and_rotate_grasp_the_target_firmly() {
+    let spec = arm_scene();
+    let names: Vec<String> = ["lift_and_drop", "rotate"].map(String::from).to_vec();
+    let episode = run_episode(&spec, &Repertoire::builtin(), &names, 2, |_| {}).unwrap();
+    for o in &episode.outcomes {
+        println!("{}: {}", o.action, o.detail);
+        assert!(
+            o.succeeded && o.detail.contains("grasped"),
+            "{}: {}",
+            o.action,
+            o.detail
+        );
+    }
+    let drop = &episode.outcomes[0];
+    assert!(
+        (0.03..0.2).contains(&drop.target_moved),
+        "dropped {:.1} cm away",
+        drop.target_moved * 100.0
+    );
+    // The weld holds: the target keeps its place in the hand to a few millimetres.
+    let slip: f64 = drop
+        .detail
+        .split("slipped at most ")
+        .nth(1)
+        .and_then(|t| t.split(' ').next())
+        .and_then(|v| v.parse().ok())
+        .expect("the slip is reported");
+    assert!(slip < 5.0, "slipped {slip} mm");
+}

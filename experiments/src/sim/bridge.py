@@ -15,6 +15,9 @@ import numpy as np  # noqa: E402
 
 ARM_JOINTS = [f"arm/joint{i}" for i in range(1, 8)]
 GRIP_SITE = "arm/hand/grip_site"
+HAND = "arm/hand/right_gripper"
+LEFT_FINGER = ("arm/hand/leftfinger", "arm/hand/finger_joint1_tip")
+RIGHT_FINGER = ("arm/hand/rightfinger", "arm/hand/finger_joint2_tip")
 
 
 def robosuite_assets():
@@ -58,6 +61,16 @@ def compose_panda(scene_xml, home):
     for i, a in enumerate(robot):
         for b in robot[i + 1:]:
             scene.add_exclude(bodyname1=a, bodyname2=b)
+    # Grasping, as MuJoCo's known pitfalls advise: elliptic friction cones with a raised
+    # impratio (the fingertips' pads are boxes already), and per object a weld to the hand,
+    # inactive until both fingers touch it (`Sim.grasp`), which makes a grasp firm.
+    scene.option.cone = mujoco.mjtCone.mjCONE_ELLIPTIC
+    scene.option.impratio = 10.0
+    for body in scene.bodies:
+        if body.name.startswith("object:"):
+            scene.add_equality(name=f"grasp:{body.name}", type=mujoco.mjtEq.mjEQ_WELD,
+                               objtype=mujoco.mjtObj.mjOBJ_BODY, name1=HAND, name2=body.name,
+                               active=False)
     model = scene.compile()
     for i, q in zip(range(7), home):
         model.qpos0[model.jnt_qposadr[mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, ARM_JOINTS[i])]] = q
@@ -176,6 +189,45 @@ class Sim:
         m, d = self.model, self.data
         name = lambda g: mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_BODY, int(m.geom_bodyid[g])) or "world"
         return [(name(c.geom1), name(c.geom2)) for c in d.contact[: d.ncon]]
+
+    def touching(self, body):
+        """Which fingers touch `body` now: (left, right)."""
+        pairs = self.contacts()
+        touches = lambda fingers: any((a in fingers and b == body) or (b in fingers and a == body) for a, b in pairs)
+        return touches(LEFT_FINGER), touches(RIGHT_FINGER)
+
+    def grasp(self, body):
+        """Welds `body` to the hand where it is now, if both fingers touch it; whether it did."""
+        if not all(self.touching(body)):
+            return False
+        m, d = self.model, self.data
+        i = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_EQUALITY, f"grasp:{body}")
+        h = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, HAND)
+        b = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, body)
+        # The weld holds body1's pose relative to body2 (relpose: position, then quaternion).
+        hq_inv = np.zeros(4)
+        mujoco.mju_negQuat(hq_inv, d.xquat[b])
+        rel_pos = np.zeros(3)
+        mujoco.mju_rotVecQuat(rel_pos, d.xpos[h] - d.xpos[b], hq_inv)
+        rel_quat = np.zeros(4)
+        mujoco.mju_mulQuat(rel_quat, hq_inv, d.xquat[h])
+        m.eq_data[i][0:3] = 0.0
+        m.eq_data[i][3:6] = rel_pos
+        m.eq_data[i][6:10] = rel_quat
+        m.eq_data[i][10] = 1.0
+        d.eq_active[i] = 1
+        return True
+
+    def release(self):
+        """Lets go of whatever is welded to the hand."""
+        for i in range(self.model.neq):
+            name = mujoco.mj_id2name(self.model, mujoco.mjtObj.mjOBJ_EQUALITY, i) or ""
+            if name.startswith("grasp:"):
+                self.data.eq_active[i] = 0
+
+    def set_noslip(self, iterations):
+        """No-slip solver iterations (raised while lifting, 0 otherwise)."""
+        self.model.opt.noslip_iterations = int(iterations)
 
     def state_hash(self):
         h = hashlib.sha256()

@@ -253,6 +253,26 @@ impl Simulator {
         self.call(|s| s.call_method0("contacts")?.extract())
     }
 
+    /// Welds `body` to the hand where it is, if both fingers touch it; whether it did.
+    pub fn grasp(&self, body: &str) -> Result<bool, SimError> {
+        self.call(|s| s.call_method1("grasp", (body,))?.extract())
+    }
+
+    /// Which fingers (left, right) touch `body`.
+    pub fn touching(&self, body: &str) -> Result<(bool, bool), SimError> {
+        self.call(|s| s.call_method1("touching", (body,))?.extract())
+    }
+
+    /// Lets go of whatever is welded to the hand.
+    pub fn release(&self) -> Result<(), SimError> {
+        self.call(|s| s.call_method0("release").map(|_| ()))
+    }
+
+    /// MuJoCo's no-slip iterations (raised while an object is lifted).
+    pub fn set_noslip(&self, iterations: u32) -> Result<(), SimError> {
+        self.call(|s| s.call_method1("set_noslip", (iterations,)).map(|_| ()))
+    }
+
     /// Each arm joint's (low, high) limits, radians.
     pub fn arm_limits(&self) -> Result<[[f64; 2]; 7], SimError> {
         let v: Vec<[f64; 2]> = self.call(|s| s.call_method0("arm_limits")?.extract())?;
