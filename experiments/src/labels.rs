@@ -7,9 +7,7 @@
 //! - `motion`: the region an arm action moved, from the difference of the frames just before and
 //!   just after it, minus the robot's own pixels (it knows its body: they are its label), on the
 //!   side of the change that looks least like the unchanged background: where the object is
-//!   now, not where it was. It labels only frames of actions that move things, so the loop does
-//!   not offer it yet (its validation and baseline frames have none); `evovis simulate`
-//!   reports its quality.
+//!   now, not where it was. Only frames of actions that move things get one.
 
 use crate::collect::{mask_of, Frame, FrameInfo};
 use crate::sim::SceneSpec;
@@ -31,8 +29,8 @@ pub enum LabelSource {
 pub enum LabelError {
     #[error("`{0}` is not a label source (oracle, bbox, motion)")]
     Unknown(String),
-    #[error("motion labels exist only for frames of arm actions (push, poke), and the loop's baseline and validation views have none; the loop takes oracle or bbox for now")]
-    MotionUnavailable,
+    #[error("a motion label needs the frame before the action as well (see `motion_mask`)")]
+    MotionNeedsBefore,
     #[error("object `{0}` is not in the scene")]
     NoObject(String),
     #[error("OpenCV: {0}")]
@@ -60,14 +58,6 @@ impl LabelSource {
         }
     }
 
-    /// Whether frames can be labelled this way with the actions there are.
-    pub fn check_available(self) -> Result<(), LabelError> {
-        match self {
-            LabelSource::Motion => Err(LabelError::MotionUnavailable),
-            _ => Ok(()),
-        }
-    }
-
     /// The mask (0/255) of `object` in one frame.
     pub fn mask(
         self,
@@ -82,7 +72,7 @@ impl LabelSource {
         match self {
             LabelSource::Oracle => Ok(mask_of(labels, label)?),
             LabelSource::Bbox => bbox_mask(spec, object, info, labels.size()?),
-            LabelSource::Motion => Err(LabelError::MotionUnavailable),
+            LabelSource::Motion => Err(LabelError::MotionNeedsBefore),
         }
     }
 }

@@ -20,6 +20,7 @@ use anyhow::Context;
 use cgp::{Checkpoint, EvolvedDetector, Genome, Sample};
 use db::{ActionRecord, Database, DbError, DetectorRecord, FrameRecord, Lease, Metric, StepRecord};
 use experiments::collect::{validation_episode, Episode, Frame, FrameInfo, Session};
+use experiments::labels::LabelSource;
 use experiments::repertoire::{Action, ActionKind};
 use experiments::sim::SceneSpec;
 use experiments::{LabelledImage, Split};
@@ -185,22 +186,41 @@ pub fn uncertainty(genomes: &[&Genome], views: &[&Mat]) -> anyhow::Result<f64> {
     Ok(total / genomes.len().max(1) as f64)
 }
 
+/// Whether a stored frame is one taken just before an action (kept for motion labels).
+fn is_before(info: &FrameInfo) -> bool {
+    info.name.contains("_before_")
+}
+
+/// The training split of one target: every frame with its label; with motion labels only the
+/// frames of actions that moved something (those with a frame from just before).
 fn split_of(
     spec: &JobSpec,
     scene: &SceneSpec,
     target: &str,
     frames: &[&Frame],
+    befores: &[&Frame],
 ) -> anyhow::Result<Split> {
-    let images = frames
-        .iter()
-        .map(|(info, image, labels)| {
-            Ok(LabelledImage {
-                name: info.name.clone(),
-                image: image.try_clone()?,
-                mask: spec.labels.mask(scene, target, info, labels)?,
-            })
-        })
-        .collect::<anyhow::Result<_>>()?;
+    let robot = scene.labelled_bodies().len() as u8;
+    let mut images = Vec::new();
+    for frame in frames {
+        let (info, image, labels) = frame;
+        let mask = if spec.labels == LabelSource::Motion {
+            let wanted = info
+                .name
+                .replacen(&info.action, &format!("{}_before", info.action), 1);
+            match befores.iter().find(|(b, _, _)| b.name == wanted) {
+                Some(before) => experiments::labels::motion_mask(before, frame, robot)?,
+                None => continue,
+            }
+        } else {
+            spec.labels.mask(scene, target, info, labels)?
+        };
+        images.push(LabelledImage {
+            name: info.name.clone(),
+            image: image.try_clone()?,
+            mask,
+        });
+    }
     Ok(Split { images })
 }
 
@@ -261,12 +281,21 @@ pub fn run(cx: &JobContext) -> Result<(), JobError> {
 
     // The training scene, brought to where the job left it by replaying its recorded actions.
     let mut session = Session::new(&scene, spec.seed).map_err(anyhow::Error::from)?;
-    let baseline = Action {
-        name: "static".into(),
-        kind: ActionKind::Look,
+    // The baseline: a static look, or with motion labels the first action that moves things
+    // (a look yields no motion label to learn from).
+    let baseline = match spec.labels {
+        LabelSource::Motion => actions
+            .iter()
+            .find(|a| matches!(a.kind, ActionKind::Arm { .. }))
+            .cloned()
+            .context("a motion job needs an arm action (checked at submit)")?,
+        _ => Action {
+            name: "static".into(),
+            kind: ActionKind::Look,
+        },
     };
     let action_named = |name: &str| -> anyhow::Result<Action> {
-        if name == "static" && !actions.iter().any(|a| a.name == "static") {
+        if name == baseline.name && !actions.iter().any(|a| a.name == name) {
             return Ok(baseline.clone());
         }
         actions
@@ -351,22 +380,21 @@ pub fn run(cx: &JobContext) -> Result<(), JobError> {
                     frames: episode.frames.len() as i64,
                     recording: Some(recording.display().to_string()),
                 };
-                cx.db.record_action(
-                    cx.lease,
-                    &record,
-                    &frame_records(step as i64, &episode.frames)?,
-                )?;
+                let mut records = frame_records(step as i64, &episode.frames)?;
+                records.extend(frame_records(step as i64, &episode.before)?);
+                cx.db.record_action(cx.lease, &record, &records)?;
                 stored.extend(episode.frames.into_iter().map(|f| (step as i64, f)));
+                stored.extend(episode.before.into_iter().map(|f| (step as i64, f)));
                 action.name
             }
         };
 
         // 2. Retrain every target on all frames so far.
-        let training: Vec<&Frame> = stored
+        let (befores, training): (Vec<&Frame>, Vec<&Frame>) = stored
             .iter()
             .filter(|(s, _)| (0..=step as i64).contains(s))
             .map(|(_, f)| f)
-            .collect();
+            .partition(|f| is_before(&f.0));
         let mut next = previous.clone();
         next.step = step;
         let mut record = StepRecord {
@@ -374,7 +402,14 @@ pub fn run(cx: &JobContext) -> Result<(), JobError> {
             ..Default::default()
         };
         for (ti, target) in spec.targets.iter().enumerate() {
-            let split = split_of(&spec, &scene, target, &training)?;
+            let split = split_of(&spec, &scene, target, &training, &befores)?;
+            if split.is_empty() {
+                return Err(anyhow::anyhow!(
+                    "target `{target}`: no labelled frames by step {step} ({} labels)",
+                    spec.labels.name()
+                )
+                .into());
+            }
             let seed = evolution_seed(spec.seed, ti, step);
             let relit = experiments::augment::relit(&split, spec.evolution.augment, seed)?;
             let train = split.samples()?;
@@ -522,7 +557,7 @@ pub fn run(cx: &JobContext) -> Result<(), JobError> {
         for (name, s) in latest.iter().filter(|(n, _)| !n.is_empty()) {
             let views: Vec<&Mat> = stored
                 .iter()
-                .filter(|(st, _)| st == s)
+                .filter(|(st, (info, _, _))| st == s && !is_before(info))
                 .map(|(_, (_, image, _))| image)
                 .collect();
             next.uncertainty

@@ -156,7 +156,7 @@ pub fn print(db: &Database, experiment: &str, out: &Path) -> anyhow::Result<()> 
             row
         })
         .collect();
-    println!("\nvalidation MCC after k actions (mean±sd over seeds; k=0 is the static baseline)");
+    println!("\nvalidation MCC after k actions (mean±sd over seeds; k=0 is the baseline)");
     print!("{}", table(&columns, &rows));
 
     std::fs::create_dir_all(out).with_context(|| format!("{}: cannot create", out.display()))?;

@@ -290,9 +290,27 @@ fn expand(spec: &ExperimentSpec, file: &str, base: &Path) -> anyhow::Result<Vec<
             let source: LabelSource = labels
                 .parse()
                 .map_err(|err| anyhow::anyhow!("{file}: field `labels`: {err}"))?;
-            source
-                .check_available()
-                .map_err(|err| anyhow::anyhow!("{file}: field `labels`: {err}"))?;
+            if source == LabelSource::Motion {
+                // Motion labels come only from actions that move the target, so a motion job
+                // needs one (it is also its baseline) and learns that one target.
+                let moving = repertoire
+                    .select(&spec.actions, "the repertoire")
+                    .map_err(|err| anyhow::anyhow!("{file}: field `actions`: {err}"))?
+                    .iter()
+                    .any(|a| matches!(a.kind, experiments::repertoire::ActionKind::Arm { .. }));
+                if !moving || scene.robot.is_none() {
+                    bail!(
+                        "{file}: field `labels`: motion labels need an arm action (push, poke, lift_and_drop, rotate) among `actions` and a scene with a [robot] (scene `{}`)",
+                        scene.name
+                    );
+                }
+                if targets != [scene.target.clone()] {
+                    bail!(
+                        "{file}: field `targets`: with motion labels the target is the object the arm moves, the scene's target `{}`",
+                        scene.target
+                    );
+                }
+            }
             for strategy in or_one(&spec.sweep.strategy, spec.strategy.clone()) {
                 Strategy::parse(&strategy, e.ucb_exploration)
                     .map_err(|err| anyhow::anyhow!("{file}: field `strategy`: {err}"))?;

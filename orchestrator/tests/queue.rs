@@ -447,3 +447,57 @@ fn four_workers_share_one_database_through_200_short_jobs() {
         assert_eq!(count(&db, "SELECT COUNT(*) FROM metrics"), 200 * 2 * 5);
     }
 }
+
+#[test]
+fn a_robot_learns_from_the_motion_its_pushes_make() {
+    // No oracle at all in training: the masks are what moved when the arm pushed the mug.
+    let dir = tempfile::tempdir().unwrap();
+    let spec = dir.path().join("motion.toml");
+    std::fs::write(
+        &spec,
+        "name = \"motion\"\nscene = \"three_objects_with_arm\"\nactions = [\"lean_left\", \"push\"]\n\
+         labels = \"motion\"\nstrategy = \"round_robin\"\nbudget = 2\nseed = 1\n\
+         [evolution]\nbaseline_generations = 150\ngenerations_per_action = 50\n",
+    )
+    .unwrap();
+    let db_path = dir.path().join("e.db");
+    let db_arg = db_path.to_str().unwrap();
+    let runs = dir.path().join("jobs");
+    let o = evovis(&[
+        "run",
+        spec.to_str().unwrap(),
+        "--db",
+        db_arg,
+        "--runs",
+        runs.to_str().unwrap(),
+        "--report",
+        dir.path().join("r").to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", text(&o));
+    let db = Database::open_read_only(db_arg).unwrap();
+    // The baseline is a push (a look gives no motion to learn from), then lean_left, push.
+    assert_eq!(
+        strings(&db, "SELECT name FROM actions ORDER BY step"),
+        ["push", "lean_left", "push"]
+    );
+    // 8 validation views; 2 frames after each action and 2 before each push.
+    assert_eq!(count(&db, "SELECT COUNT(*) FROM frames"), 8 + 3 * 2 + 2 * 2);
+    let finals = db.query("SELECT final_mcc FROM job_results").unwrap();
+    let db::Value::Real(mcc) = finals.rows[0][0] else {
+        panic!("{:?}", finals.rows)
+    };
+    println!("validation MCC from motion labels: {mcc:.3}");
+    assert!(mcc > 0.6, "validation MCC {mcc} from motion labels");
+    // Motion labels need an arm action and a robot: refused by name otherwise.
+    std::fs::write(
+        &spec,
+        "name = \"m\"\nscene = \"three_objects\"\nlabels = \"motion\"\n",
+    )
+    .unwrap();
+    let o = evovis(&["submit", spec.to_str().unwrap(), "--db", db_arg]);
+    assert!(
+        !o.status.success() && text(&o).contains("motion labels need an arm action"),
+        "{}",
+        text(&o)
+    );
+}
