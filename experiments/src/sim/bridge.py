@@ -204,13 +204,13 @@ class Sim:
         i = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_EQUALITY, f"grasp:{body}")
         h = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, HAND)
         b = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, body)
-        # The weld holds body1's pose relative to body2 (relpose: position, then quaternion).
+        # The weld holds body2's pose in body1's frame (relpose: position, then quaternion).
         hq_inv = np.zeros(4)
-        mujoco.mju_negQuat(hq_inv, d.xquat[b])
+        mujoco.mju_negQuat(hq_inv, d.xquat[h])
         rel_pos = np.zeros(3)
-        mujoco.mju_rotVecQuat(rel_pos, d.xpos[h] - d.xpos[b], hq_inv)
+        mujoco.mju_rotVecQuat(rel_pos, d.xpos[b] - d.xpos[h], hq_inv)
         rel_quat = np.zeros(4)
-        mujoco.mju_mulQuat(rel_quat, hq_inv, d.xquat[h])
+        mujoco.mju_mulQuat(rel_quat, hq_inv, d.xquat[b])
         m.eq_data[i][0:3] = 0.0
         m.eq_data[i][3:6] = rel_pos
         m.eq_data[i][6:10] = rel_quat
