@@ -15,9 +15,8 @@ fn arm_scene() -> SceneSpec {
     SceneSpec::from_toml(&std::fs::read_to_string(path).unwrap(), path).unwrap()
 }
 
-#[test]
-fn inverse_kinematics_reaches_free_space_targets() {
-    let spec = arm_scene();
+/// The arm scene (seed 1), settled for 0.6 s.
+fn settled(spec: &SceneSpec) -> Simulator {
     let sim = Simulator::new(
         &spec.to_mjcf(1),
         160,
@@ -27,6 +26,13 @@ fn inverse_kinematics_reaches_free_space_targets() {
     )
     .unwrap();
     sim.step(300).unwrap();
+    sim
+}
+
+#[test]
+fn inverse_kinematics_reaches_free_space_targets() {
+    let spec = arm_scene();
+    let sim = settled(&spec);
     let mut control = ArmControl::new(&sim).unwrap();
     for target in [
         Vector3::new(-0.2, 0.1, 0.3),
@@ -60,15 +66,7 @@ fn inverse_kinematics_reaches_free_space_targets() {
 fn inverse_kinematics_reaches_targets_just_above_the_table() {
     // Where pushes and pokes happen: a few centimetres above the top, around the objects.
     let spec = arm_scene();
-    let sim = Simulator::new(
-        &spec.to_mjcf(1),
-        160,
-        120,
-        &spec.labelled_bodies(),
-        spec.robot_home(),
-    )
-    .unwrap();
-    sim.step(300).unwrap();
+    let sim = settled(&spec);
     let mut control = ArmControl::new(&sim).unwrap();
     // Well clear of the objects (the mug at x -0.05, the ball at -0.13, y 0.08; the box at 0.08).
     for target in [

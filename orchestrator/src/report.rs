@@ -172,17 +172,11 @@ pub fn print(db: &Database, experiment: &str, out: &Path) -> anyhow::Result<()> 
             )
         })
         .collect();
-    let refs: Vec<(&str, &[(f64, f64)])> = series
-        .iter()
-        .map(|(n, s)| (n.as_str(), s.as_slice()))
-        .collect();
-    write_png(
+    write_chart(
         &out.join("validation_mcc.png"),
-        &curve_chart(
-            &format!("{name}: validation MCC, mean over seeds"),
-            "actions taken",
-            &refs,
-        )?,
+        &format!("{name}: validation MCC, mean over seeds"),
+        "actions taken",
+        &series,
     )?;
     let mut fitness: BTreeMap<(i64, String), Vec<(f64, f64)>> = BTreeMap::new();
     for (job, target, generation, f) in db.fitness_curves(id)? {
@@ -196,21 +190,29 @@ pub fn print(db: &Database, experiment: &str, out: &Path) -> anyhow::Result<()> 
         .take(12)
         .map(|((job, target), s)| (format!("job {job} {target}"), s))
         .collect();
-    let refs: Vec<(&str, &[(f64, f64)])> = series
-        .iter()
-        .map(|(n, s)| (n.as_str(), s.as_slice()))
-        .collect();
-    write_png(
+    write_chart(
         &out.join("fitness.png"),
-        &curve_chart(
-            &format!("{name}: training MCC per generation"),
-            "generation",
-            &refs,
-        )?,
+        &format!("{name}: training MCC per generation"),
+        "generation",
+        &series,
     )?;
     println!(
         "\nwrote {0}/validation_mcc.png and {0}/fitness.png",
         out.display()
     );
     Ok(())
+}
+
+/// A line chart of named series, as a PNG.
+fn write_chart(
+    path: &Path,
+    title: &str,
+    x_label: &str,
+    series: &[(String, Vec<(f64, f64)>)],
+) -> anyhow::Result<()> {
+    let refs: Vec<(&str, &[(f64, f64)])> = series
+        .iter()
+        .map(|(n, s)| (n.as_str(), s.as_slice()))
+        .collect();
+    write_png(path, &curve_chart(title, x_label, &refs)?)
 }

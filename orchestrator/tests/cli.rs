@@ -3,20 +3,8 @@
 use std::path::Path;
 use std::process::Command;
 
-fn evovis(args: &[&str]) -> std::process::Output {
-    Command::new(env!("CARGO_BIN_EXE_evovis"))
-        .args(args)
-        .output()
-        .expect("evovis runs")
-}
-
-fn text(out: &std::process::Output) -> String {
-    format!(
-        "{}{}",
-        String::from_utf8_lossy(&out.stdout),
-        String::from_utf8_lossy(&out.stderr)
-    )
-}
+mod common;
+use common::{evovis, text};
 
 fn detector(dir: &Path) -> serde_json::Value {
     serde_json::from_str(&std::fs::read_to_string(dir.join("detector.json")).unwrap()).unwrap()

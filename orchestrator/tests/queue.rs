@@ -7,20 +7,8 @@ use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
-fn evovis(args: &[&str]) -> std::process::Output {
-    Command::new(env!("CARGO_BIN_EXE_evovis"))
-        .args(args)
-        .output()
-        .expect("evovis runs")
-}
-
-fn text(out: &std::process::Output) -> String {
-    format!(
-        "{}{}",
-        String::from_utf8_lossy(&out.stdout),
-        String::from_utf8_lossy(&out.stderr)
-    )
-}
+mod common;
+use common::{evovis, text};
 
 /// A one-object scene at 80×60, so that a job takes seconds.
 fn small_scene(dir: &Path, width: u32, height: u32) -> PathBuf {
