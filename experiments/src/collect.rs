@@ -19,7 +19,13 @@ use serde::{Deserialize, Serialize};
 pub struct FrameInfo {
     pub name: String,
     pub action: String,
+    /// `after` the action (what it yields) or just `before` it (for motion labels).
+    #[serde(default = "after")]
+    pub phase: String,
     pub eye: String,
+    /// (name, position) of every joint: the head's lean, the arm's joints and fingers.
+    #[serde(default)]
+    pub joints: Vec<(String, f64)>,
     /// Simulated time of the capture, seconds.
     pub time: f64,
     /// Camera position and orientation (MuJoCo axes) and vertical field of view.
@@ -30,6 +36,10 @@ pub struct FrameInfo {
     pub objects: Vec<(String, [f64; 7])>,
     /// Pixels of the target in this view.
     pub target_pixels: usize,
+}
+
+fn after() -> String {
+    "after".into()
 }
 
 /// The frames of one episode: what each eye saw (BGR) and its exact segmentation labels (0
@@ -304,13 +314,17 @@ impl Session {
         }
         let moves = matches!(action.kind, ActionKind::Arm { .. });
         let before = if capture && moves {
-            self.capture(&format!("{step:03}_{}_before", action.name), &action.name)?
+            self.capture(
+                &format!("{step:03}_{}_before", action.name),
+                &action.name,
+                "before",
+            )?
         } else {
             Vec::new()
         };
         let outcome = perform(&self.sim, &self.spec, action)?;
         let frames = if capture {
-            self.capture(&format!("{step:03}_{}", action.name), &action.name)?
+            self.capture(&format!("{step:03}_{}", action.name), &action.name, "after")?
         } else {
             Vec::new()
         };
@@ -333,7 +347,7 @@ impl Session {
     }
 
     /// Both eyes now, named `{stem}_{eye}.png`.
-    fn capture(&self, stem: &str, action: &str) -> Result<Vec<Frame>, CollectError> {
+    fn capture(&self, stem: &str, action: &str, phase: &str) -> Result<Vec<Frame>, CollectError> {
         let (sim, spec) = (&self.sim, &self.spec);
         let mut frames = Vec::new();
         for eye in ["left_eye", "right_eye"] {
@@ -354,7 +368,9 @@ impl Session {
             let info = FrameInfo {
                 name: format!("{stem}_{eye}.png"),
                 action: action.to_string(),
+                phase: phase.into(),
                 eye: eye.into(),
+                joints: sim.joint_positions()?,
                 time: sim.time()?,
                 camera_position,
                 camera_orientation,

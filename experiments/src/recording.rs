@@ -9,13 +9,17 @@
 //! | `/{eye}/labels` | `foxglove.RawImage` (`mono8`) | segmentation labels: 0 nothing, k object k |
 //! | `/{eye}/calibration` | `foxglove.CameraCalibration` | intrinsics of the eye |
 //! | `/tf` | `foxglove.FrameTransforms` | world → each eye and each object |
-//! | `/action` | `evovis.Action` (JSON Schema) | the action and phase of each capture |
+//! | `/action` | `evovis.Action` (JSON Schema) | the action and phase of each capture, and its `info`: joints, poses, time |
 //!
-//! Log times are simulated time in nanoseconds. The labels channels carry the scene's object
-//! names and target in their metadata, so a recording can be turned into a dataset alone.
+//! Log times are simulated time in nanoseconds. Arm actions are recorded twice per eye: just
+//! `before` and `after` (the phase says which). The labels channels carry the scene's object
+//! names, target and spec in their metadata, so a recording can be turned into a dataset alone,
+//! with any label source.
 
-use crate::collect::{mask_of, Episode, FrameInfo};
+use crate::collect::{mask_of, Episode, Frame, FrameInfo};
 use crate::dataset::{LabelledImage, Split};
+use crate::labels::LabelSource;
+use crate::sim::SceneSpec;
 use foxglove::messages::{
     CameraCalibration, FrameTransform, FrameTransforms, Quaternion, RawImage, Timestamp, Vector3,
 };
@@ -33,7 +37,7 @@ pub enum RecordingError {
     OpenCv(#[from] opencv::Error),
 }
 
-const ACTION_SCHEMA: &str = r#"{"title":"evovis.Action","type":"object","properties":{"action":{"type":"string"},"phase":{"type":"string"},"eye":{"type":"string"},"frame":{"type":"string"}}}"#;
+const ACTION_SCHEMA: &str = r#"{"title":"evovis.Action","type":"object","properties":{"action":{"type":"string"},"phase":{"type":"string"},"eye":{"type":"string"},"frame":{"type":"string"},"info":{"type":"object"}}}"#;
 
 fn timestamp(t: f64) -> Timestamp {
     let nanos = (t.max(0.0) * 1e9).round() as u64;
@@ -187,13 +191,15 @@ fn optical_quaternion(xmat: &[f64; 9]) -> Quaternion {
     Quaternion { x, y, z, w }
 }
 
-/// Writes an episode; `objects` are the scene's object names in label order, `target` the target's.
+/// Writes an episode of `scene` (its spec's text kept in the recording).
 pub fn write_episode(
     path: &Path,
     episode: &Episode,
-    objects: &[String],
-    target: &str,
+    scene: &SceneSpec,
+    scene_toml: &str,
 ) -> Result<(), RecordingError> {
+    let objects: Vec<String> = scene.object.iter().map(|o| o.name.clone()).collect();
+    let target = scene.target.as_str();
     let file = std::fs::File::create(path).map_err(|e| RecordingError::File {
         path: path.display().to_string(),
         problem: e.to_string(),
@@ -213,10 +219,13 @@ pub fn write_episode(
     let label_metadata: BTreeMap<String, String> = [
         ("objects".to_string(), objects.join(",")),
         ("target".to_string(), target.to_string()),
+        ("scene".to_string(), scene_toml.to_string()),
     ]
     .into_iter()
     .collect();
-    for (info, image, labels) in &episode.frames {
+    let mut captures: Vec<&Frame> = episode.frames.iter().chain(&episode.before).collect();
+    captures.sort_by(|a, b| a.0.time.total_cmp(&b.0.time));
+    for (info, image, labels) in captures {
         let mut rgb = Mat::default();
         opencv::imgproc::cvt_color(image, &mut rgb, opencv::imgproc::COLOR_BGR2RGB, 0)?;
         w.log(
@@ -286,10 +295,14 @@ pub fn write_episode(
             &FrameTransforms { transforms },
             BTreeMap::new(),
         )?;
-        let action = format!(
-            r#"{{"action":"{}","phase":"after","eye":"{}","frame":"{}"}}"#,
-            info.action, info.eye, info.name
-        );
+        let action = serde_json::json!({
+            "action": info.action,
+            "phase": info.phase,
+            "eye": info.eye,
+            "frame": info.name,
+            "info": info,
+        })
+        .to_string();
         let id = w.channel(
             "/action",
             (
@@ -313,6 +326,8 @@ pub struct RecordedFrame {
     pub time_ns: u64,
     pub image: Mat,
     pub labels: Mat,
+    /// What the recording says of the capture (absent in recordings of older versions).
+    pub info: Option<FrameInfo>,
 }
 
 /// The frames of a recording and the scene's target label.
@@ -320,6 +335,8 @@ pub struct Recording {
     pub frames: Vec<RecordedFrame>,
     pub objects: Vec<String>,
     pub target: String,
+    /// The scene spec's text, if the recording keeps it.
+    pub scene: Option<String>,
 }
 
 fn decode_image(data: &[u8], path: &Path) -> Result<Mat, RecordingError> {
@@ -374,7 +391,8 @@ pub fn read_episode(path: &Path) -> Result<Recording, RecordingError> {
     let mut images: BTreeMap<(u64, String), Mat> = BTreeMap::new();
     let mut labels: BTreeMap<(u64, String), Mat> = BTreeMap::new();
     let mut names: BTreeMap<(u64, String), String> = BTreeMap::new();
-    let (mut objects, mut target) = (Vec::new(), None);
+    let mut infos: BTreeMap<(u64, String), FrameInfo> = BTreeMap::new();
+    let (mut objects, mut target, mut scene) = (Vec::new(), None, None);
     for message in
         mcap::MessageStream::new(&bytes).map_err(|e| bad(format!("not an MCAP file: {e}")))?
     {
@@ -397,6 +415,7 @@ pub fn read_episode(path: &Path) -> Result<Recording, RecordingError> {
                 .map(|o| o.split(',').map(String::from).collect())
                 .unwrap_or_default();
             target = message.channel.metadata.get("target").cloned();
+            scene = message.channel.metadata.get("scene").cloned();
             labels.insert(key, decode_image(&message.data, path)?);
         } else if topic == "/action" {
             let text = String::from_utf8_lossy(&message.data);
@@ -404,6 +423,9 @@ pub fn read_episode(path: &Path) -> Result<Recording, RecordingError> {
                 .map_err(|e| bad(format!("an /action message is not JSON: {e}")))?;
             if let (Some(frame), Some(eye)) = (value["frame"].as_str(), value["eye"].as_str()) {
                 names.insert((message.log_time, eye.to_string()), frame.to_string());
+                if let Ok(info) = serde_json::from_value::<FrameInfo>(value["info"].clone()) {
+                    infos.insert((message.log_time, eye.to_string()), info);
+                }
             }
         }
     }
@@ -418,18 +440,21 @@ pub fn read_episode(path: &Path) -> Result<Recording, RecordingError> {
             .get(&key)
             .cloned()
             .unwrap_or_else(|| format!("{}_{}.png", key.0, key.1));
+        let info = infos.remove(&key);
         frames.push(RecordedFrame {
             name,
             eye: key.1,
             time_ns: key.0,
             image,
             labels,
+            info,
         });
     }
     Ok(Recording {
         frames,
         objects,
         target,
+        scene,
     })
 }
 
@@ -449,12 +474,77 @@ impl Recording {
             problem: format!("target `{}` is not among the objects", self.target),
         })?;
         let mut images = Vec::new();
-        for f in &self.frames {
+        for f in self.frames.iter().filter(|f| !is_before(f)) {
             images.push(LabelledImage {
                 name: f.name.clone(),
                 image: f.image.try_clone()?,
                 mask: mask_of(&f.labels, label)?,
             });
+        }
+        Ok(Split { images })
+    }
+}
+
+fn is_before(f: &RecordedFrame) -> bool {
+    f.info.as_ref().is_some_and(|i| i.phase == "before")
+}
+
+impl Recording {
+    /// A dataset split with masks from `source`: the oracle's; boxes around the target's
+    /// recorded position (needs the recording's scene spec); or what moved in arm actions
+    /// (frames of other actions have no motion label and are left out).
+    pub fn split(&self, source: LabelSource, path: &Path) -> Result<Split, RecordingError> {
+        let bad = |problem: String| RecordingError::File {
+            path: path.display().to_string(),
+            problem,
+        };
+        if source == LabelSource::Oracle {
+            return self.oracle_split();
+        }
+        let text = self
+            .scene
+            .as_deref()
+            .ok_or_else(|| bad("the recording keeps no scene spec (written by an older evovis): only oracle labels".into()))?;
+        let scene =
+            SceneSpec::from_toml(text, "the recording's scene").map_err(|e| bad(e.to_string()))?;
+        let robot = scene.labelled_bodies().len() as u8;
+        let frame_of = |f: &RecordedFrame| -> Result<Frame, RecordingError> {
+            let info = f
+                .info
+                .clone()
+                .ok_or_else(|| bad(format!("{}: no capture info recorded", f.name)))?;
+            Ok((info, f.image.try_clone()?, f.labels.try_clone()?))
+        };
+        let mut images = Vec::new();
+        for f in self.frames.iter().filter(|f| !is_before(f)) {
+            let after = frame_of(f)?;
+            let mask = match source {
+                LabelSource::Motion => {
+                    let info = &after.0;
+                    let wanted =
+                        info.name
+                            .replacen(&info.action, &format!("{}_before", info.action), 1);
+                    let Some(before) = self.frames.iter().find(|b| b.name == wanted) else {
+                        continue;
+                    };
+                    crate::labels::motion_mask(&frame_of(before)?, &after, robot)
+                        .map_err(|e| bad(e.to_string()))?
+                }
+                _ => source
+                    .mask(&scene, &self.target, &after.0, &after.2)
+                    .map_err(|e| bad(e.to_string()))?,
+            };
+            images.push(LabelledImage {
+                name: f.name.clone(),
+                image: f.image.try_clone()?,
+                mask,
+            });
+        }
+        if images.is_empty() {
+            return Err(bad(format!(
+                "no frame of the recording has a {} label (motion labels come from arm actions)",
+                source.name()
+            )));
         }
         Ok(Split { images })
     }

@@ -188,7 +188,7 @@ pub fn uncertainty(genomes: &[&Genome], views: &[&Mat]) -> anyhow::Result<f64> {
 
 /// Whether a stored frame is one taken just before an action (kept for motion labels).
 fn is_before(info: &FrameInfo) -> bool {
-    info.name.contains("_before_")
+    info.phase == "before"
 }
 
 /// The training split of one target: every frame with its label; with motion labels only the
@@ -349,7 +349,6 @@ pub fn run(cx: &JobContext) -> Result<(), JobError> {
                 std::fs::create_dir_all(&dir)
                     .with_context(|| format!("{}: cannot create", dir.display()))?;
                 let recording = dir.join(format!("step_{step:03}.mcap"));
-                let objects: Vec<String> = scene.object.iter().map(|o| o.name.clone()).collect();
                 let episode = Episode {
                     frames,
                     outcomes: vec![outcome.clone()],
@@ -360,8 +359,8 @@ pub fn run(cx: &JobContext) -> Result<(), JobError> {
                 experiments::recording::write_episode(
                     &recording,
                     &episode,
-                    &objects,
-                    &scene.target,
+                    &scene,
+                    &spec.scene_toml,
                 )
                 .map_err(anyhow::Error::from)?;
                 let record = ActionRecord {

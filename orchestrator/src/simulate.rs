@@ -186,13 +186,7 @@ pub fn run(args: SimulateArgs) -> anyhow::Result<()> {
             4,
         )?,
     )?;
-    let objects: Vec<String> = spec.object.iter().map(|o| o.name.clone()).collect();
-    experiments::recording::write_episode(
-        &args.out.join("episode.mcap"),
-        &episode,
-        &objects,
-        &spec.target,
-    )?;
+    experiments::recording::write_episode(&args.out.join("episode.mcap"), &episode, &spec, &text)?;
     let infos: Vec<_> = episode.frames.iter().map(|(info, _, _)| info).collect();
     write_atomic(
         &args.out.join("frames.json"),
@@ -241,8 +235,10 @@ pub fn run(args: SimulateArgs) -> anyhow::Result<()> {
 pub struct DatasetArgs {
     /// An episode.mcap written by `evovis simulate`.
     recording: PathBuf,
-    /// Where the masks come from: `oracle` (the recording's exact segmentation labels).
-    #[arg(long, default_value = "oracle", value_parser = ["oracle"])]
+    /// Where the masks come from: `oracle` (the recording's exact segmentation labels), `bbox`
+    /// (a box of the target's size around its recorded position) or `motion` (what moved in
+    /// the arm actions; other frames are left out).
+    #[arg(long, default_value = "oracle", value_parser = ["oracle", "bbox", "motion"])]
     labels: String,
     /// Dataset folder to write (train/images, train/masks).
     #[arg(long)]
@@ -252,7 +248,8 @@ pub struct DatasetArgs {
 /// `evovis dataset`: a dataset rebuilt from a recording, without simulating.
 pub fn dataset(args: DatasetArgs) -> anyhow::Result<()> {
     let recording = experiments::recording::read_episode(&args.recording)?;
-    let split = recording.oracle_split()?;
+    let source: experiments::labels::LabelSource = args.labels.parse()?;
+    let split = recording.split(source, &args.recording)?;
     let n = split.len();
     Dataset {
         name: recording.target.clone(),

@@ -490,3 +490,60 @@ print(json.dumps(channels))
         text(&o)
     );
 }
+
+#[test]
+fn a_recording_of_a_push_rebuilds_datasets_with_every_label_source() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("sim");
+    let scene = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../experiments/scenes/three_objects_with_arm.toml"
+    );
+    let o = evovis(&[
+        "simulate",
+        scene,
+        "--actions",
+        "static,push",
+        "--seed",
+        "2",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    let printed = text(&o);
+    assert!(o.status.success(), "{printed}");
+    assert!(
+        printed.contains("motion") && out.join("labels.png").is_file(),
+        "{printed}"
+    );
+    let mcap = out.join("episode.mcap");
+    let rebuilt = |labels: &str| {
+        let ds = dir.path().join(labels);
+        let o = evovis(&[
+            "dataset",
+            mcap.to_str().unwrap(),
+            "--labels",
+            labels,
+            "--out",
+            ds.to_str().unwrap(),
+        ]);
+        assert!(o.status.success(), "{labels}: {}", text(&o));
+        experiments::Dataset::load(&ds).unwrap().train
+    };
+    let oracle = rebuilt("oracle");
+    let bbox = rebuilt("bbox");
+    let motion = rebuilt("motion");
+    // Both eyes after each action; motion labels only after the push (its before-frames are in
+    // the recording, not in the datasets).
+    assert_eq!((oracle.len(), bbox.len(), motion.len()), (4, 4, 2));
+    for (kind, split) in [("bbox", &bbox), ("motion", &motion)] {
+        for image in &split.images {
+            let truth = oracle.images.iter().find(|o| o.name == image.name).unwrap();
+            let mcc = cgp::Sample::new(&truth.image, &truth.mask)
+                .unwrap()
+                .confusion_of_mask(&image.mask)
+                .mcc();
+            println!("{kind} {}: MCC {mcc:.3} against oracle", image.name);
+            assert!(mcc > 0.5, "{kind} {}: MCC {mcc:.3}", image.name);
+        }
+    }
+}

@@ -164,6 +164,15 @@ class Sim:
         i = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_SITE, GRIP_SITE)
         return list(self.data.site_xpos[i]) + list(self.data.site_xmat[i])
 
+    def joint_positions(self):
+        """(name, position) of every hinge and slide joint: the head's lean, the arm, the fingers."""
+        m = self.model
+        out = []
+        for j in range(m.njnt):
+            if m.jnt_type[j] in (mujoco.mjtJoint.mjJNT_HINGE, mujoco.mjtJoint.mjJNT_SLIDE):
+                out.append((mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_JOINT, j) or f"joint{j}", float(self.data.qpos[m.jnt_qposadr[j]])))
+        return out
+
     def arm_limits(self):
         """(low, high) of each arm joint, radians."""
         return [[float(v) for v in self.model.jnt_range[mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_JOINT, j)]] for j in ARM_JOINTS]

@@ -253,6 +253,12 @@ impl Simulator {
         self.call(|s| s.call_method0("contacts")?.extract())
     }
 
+    /// (name, position) of every hinge and slide joint: the head's lean, the arm's joints, the
+    /// fingers.
+    pub fn joint_positions(&self) -> Result<Vec<(String, f64)>, SimError> {
+        self.call(|s| s.call_method0("joint_positions")?.extract())
+    }
+
     /// Welds `body` to the hand where it is, if both fingers touch it; whether it did.
     pub fn grasp(&self, body: &str) -> Result<bool, SimError> {
         self.call(|s| s.call_method1("grasp", (body,))?.extract())
