@@ -93,7 +93,7 @@ fn bbox_mask(
         return Err(LabelError::NoObject(object.to_string()));
     };
     let half_height = match o.shape.as_str() {
-        "box" | "ellipsoid" => o.size[2],
+        "box" | "ellipsoid" | "mesh" => o.size[2],
         "sphere" => o.size[0],
         "capsule" => o.size[1] + o.size[0],
         _ => o.size[1],

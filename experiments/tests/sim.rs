@@ -122,3 +122,33 @@ fn bad_specs_name_the_field() {
     let e = error(&base.replace("shape = \"cylinder\"", "shape = \"torus\""));
     assert!(e.contains("torus"), "{e}");
 }
+
+#[test]
+fn household_meshes_from_robosuite_are_each_one_label() {
+    // Each object is several geoms once attached (robosuite's mesh body inside ours), yet one
+    // label; all four are seen.
+    let spec = preset("household");
+    let sim = simulator(&spec, 1);
+    sim.step(300).unwrap();
+    let labels = sim.labels("left_eye").unwrap();
+    let bytes = labels.data_bytes().unwrap();
+    for (i, o) in spec.object.iter().enumerate() {
+        let pixels = bytes.iter().filter(|&&v| v == 1 + i as u8).count();
+        println!("{}: {pixels} pixels", o.name);
+        assert!(pixels > 30, "{}: {pixels} pixels labelled", o.name);
+        // It stands where the spec put it (within the seed's 2 cm jitter and its settling).
+        let p = sim.body_pose(&format!("object:{}", o.name)).unwrap();
+        let (dx, dy) = (p[0] - o.position[0], p[1] - o.position[1]);
+        assert!(
+            dx.hypot(dy) < 0.04,
+            "{} settled {:.3} m away",
+            o.name,
+            dx.hypot(dy)
+        );
+    }
+    let bad = "name = \"x\"\ntarget = \"t\"\n[[object]]\nname = \"t\"\nshape = \"mesh\"\nmodel = \"teapot\"\nsize = [0.1, 0.1, 0.1]\nposition = [0.0, 0.0]\n";
+    let err = SceneSpec::from_toml(bad, "bad.toml")
+        .unwrap_err()
+        .to_string();
+    assert!(err.contains("teapot") && err.contains("can"), "{err}");
+}

@@ -30,12 +30,24 @@ def robosuite_assets():
     return os.path.join(list(spec.submodule_search_locations)[0], "models", "assets")
 
 
-def compose_panda(scene_xml, home):
+def attach_meshes(scene):
+    """Each `mesh:NAME:MODEL` frame of the scene gets robosuite's household object MODEL (its
+    textured mesh) attached, so the object body around the frame carries it."""
+    frames = [f for f in scene.frames if (f.name or "").startswith("mesh:")]
+    if not frames:
+        return
+    assets = robosuite_assets()
+    for frame in frames:
+        _, name, model = frame.name.split(":")
+        obj = mujoco.MjSpec.from_file(os.path.join(assets, "objects", f"{model}.xml"))
+        frame.attach_body(obj.body("object"), f"object:{name}/", "")
+
+
+def compose_panda(scene, home):
     """The scene with robosuite's Franka Panda and its gripper attached at the `arm_mount`
     frame, composed with MjSpec. The arm's torque motors are replaced by joint position servos
     and its bodies are gravity-compensated, so that inverse kinematics can command joint targets."""
     assets = robosuite_assets()
-    scene = mujoco.MjSpec.from_string(scene_xml)
     arm = mujoco.MjSpec.from_file(os.path.join(assets, "robots", "panda", "robot.xml"))
     hand = mujoco.MjSpec.from_file(os.path.join(assets, "grippers", "panda_gripper.xml"))
     for actuator in list(arm.actuators):
@@ -79,10 +91,12 @@ def compose_panda(scene_xml, home):
 
 class Sim:
     def __init__(self, xml, width, height, labelled_bodies, robot_home=None):
+        scene = mujoco.MjSpec.from_string(xml)
+        attach_meshes(scene)
         if robot_home is None:
-            self.model = mujoco.MjModel.from_xml_string(xml)
+            self.model = scene.compile()
         else:
-            self.model = compose_panda(xml, robot_home)
+            self.model = compose_panda(scene, robot_home)
         self.data = mujoco.MjData(self.model)
         self.arm_qpos = [self.model.jnt_qposadr[mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_JOINT, j)] for j in ARM_JOINTS] if robot_home is not None else []
         self.arm_dof = [self.model.jnt_dofadr[mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_JOINT, j)] for j in ARM_JOINTS] if robot_home is not None else []

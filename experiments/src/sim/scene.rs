@@ -109,22 +109,34 @@ fn default_lights() -> Vec<LightSpec> {
     }]
 }
 
-/// An object on the table: a primitive with MuJoCo's size convention for its shape.
+/// An object on the table: a primitive with MuJoCo's size convention for its shape, or one of
+/// robosuite's textured household meshes.
 #[derive(Clone, Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct ObjectSpec {
     pub name: String,
-    /// `box`, `sphere`, `cylinder`, `capsule` or `ellipsoid`.
+    /// `box`, `sphere`, `cylinder`, `capsule`, `ellipsoid`, or `mesh` (with `model`).
     pub shape: String,
+    /// For `mesh`: one of robosuite's objects (can, milk, bread, lemon, bottle, cereal).
+    pub model: Option<String>,
     /// Half sizes as MuJoCo reads them (box: 3, sphere: 1, cylinder and capsule: radius and half
-    /// length, ellipsoid: 3).
+    /// length, ellipsoid: 3; mesh: its half extents x, y, z, roughly, for placing and boxes).
     pub size: Vec<f64>,
+    /// Colour of a primitive (a mesh has its own texture).
+    #[serde(default = "default_rgba")]
     pub rgba: [f64; 4],
     /// Where it stands on the table (x, y), metres.
     pub position: [f64; 2],
     #[serde(default = "default_mass")]
     pub mass: f64,
 }
+
+fn default_rgba() -> [f64; 4] {
+    [0.5, 0.5, 0.5, 1.0]
+}
+
+/// robosuite's household objects (`models/assets/objects/NAME.xml`).
+pub const MESH_MODELS: [&str; 6] = ["can", "milk", "bread", "lemon", "bottle", "cereal"];
 
 fn default_mass() -> f64 {
     0.2
@@ -145,6 +157,7 @@ pub const PRESETS: &[(&str, &str)] = &[
         "three_objects_with_arm",
         include_str!("../../scenes/three_objects_with_arm.toml"),
     ),
+    ("household", include_str!("../../scenes/household.toml")),
 ];
 
 /// The text of a preset scene.
@@ -161,12 +174,13 @@ pub enum SceneError {
     Invalid { file: String, message: String },
 }
 
-const SHAPES: [(&str, usize); 5] = [
+const SHAPES: [(&str, usize); 6] = [
     ("box", 3),
     ("sphere", 1),
     ("cylinder", 2),
     ("capsule", 2),
     ("ellipsoid", 3),
+    ("mesh", 3),
 ];
 
 impl SceneSpec {
@@ -187,8 +201,32 @@ impl SceneSpec {
         }
         for (i, o) in spec.object.iter().enumerate() {
             let Some(&(_, n)) = SHAPES.iter().find(|(s, _)| *s == o.shape) else {
-                return invalid(format!("object[{i}] `{}`: shape `{}` is not one of box, sphere, cylinder, capsule, ellipsoid", o.name, o.shape));
+                return invalid(format!("object[{i}] `{}`: shape `{}` is not one of box, sphere, cylinder, capsule, ellipsoid, mesh", o.name, o.shape));
             };
+            match (o.shape.as_str(), o.model.as_deref()) {
+                ("mesh", Some(m)) if MESH_MODELS.contains(&m) => {}
+                ("mesh", Some(m)) => {
+                    return invalid(format!(
+                        "object[{i}] `{}`: model `{m}` is not one of {}",
+                        o.name,
+                        MESH_MODELS.join(", ")
+                    ))
+                }
+                ("mesh", None) => {
+                    return invalid(format!(
+                        "object[{i}] `{}`: a mesh needs `model` (one of {})",
+                        o.name,
+                        MESH_MODELS.join(", ")
+                    ))
+                }
+                (_, Some(_)) => {
+                    return invalid(format!(
+                        "object[{i}] `{}`: `model` is for shape = \"mesh\" only",
+                        o.name
+                    ))
+                }
+                _ => {}
+            }
             if o.size.len() != n || o.size.iter().any(|&s| !(s > 0.0)) {
                 return invalid(format!(
                     "object[{i}] `{}`: a {} needs `size` with {n} positive values, got {:?}",
@@ -245,7 +283,7 @@ impl SceneSpec {
             .iter()
             .find(|o| o.name == name)
             .map(|o| match o.shape.as_str() {
-                "box" | "ellipsoid" => o.size[0].max(o.size[1]),
+                "box" | "ellipsoid" | "mesh" => o.size[0].max(o.size[1]),
                 _ => o.size[0],
             })
             .unwrap_or(0.0)
@@ -315,13 +353,29 @@ impl SceneSpec {
         writeln!(x, "    <geom name=\"table\" type=\"box\" pos=\"0 0 -0.02\" size=\"{} {} 0.02\" material=\"table\"/>", t.size[0], t.size[1]).unwrap();
         for o in &self.object {
             let half_height = match o.shape.as_str() {
-                "box" | "ellipsoid" => o.size[2],
+                "box" | "ellipsoid" | "mesh" => o.size[2],
                 "sphere" => o.size[0],
                 "capsule" => o.size[1] + o.size[0],
                 _ => o.size[1],
             };
             let (dx, dy) = (rng.random_range(-0.02..0.02), rng.random_range(-0.02..0.02));
             let yaw: f64 = rng.random_range(0.0..std::f64::consts::TAU);
+            if let Some(model) = &o.model {
+                // The mesh is attached into the frame by the bridge (MjSpec), from robosuite.
+                let inertia = o.mass * o.size[0] * o.size[0] / 4.0;
+                writeln!(
+                    x,
+                    "    <body name=\"object:{}\" pos=\"{:.6} {:.6} {:.6}\" euler=\"0 0 {yaw:.6}\"><freejoint/><inertial pos=\"0 0 0\" mass=\"{}\" diaginertia=\"{inertia:.8} {inertia:.8} {inertia:.8}\"/><frame name=\"mesh:{}:{model}\"/></body>",
+                    o.name,
+                    o.position[0] + dx,
+                    o.position[1] + dy,
+                    half_height + 0.002,
+                    o.mass,
+                    o.name,
+                )
+                .unwrap();
+                continue;
+            }
             writeln!(
                 x,
                 "    <body name=\"object:{}\" pos=\"{:.6} {:.6} {:.6}\" euler=\"0 0 {yaw:.6}\"><freejoint/><geom type=\"{}\" size=\"{}\" rgba=\"{}\" mass=\"{}\" friction=\"1 0.01 0.001\"/></body>",
