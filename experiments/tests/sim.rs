@@ -152,3 +152,38 @@ fn household_meshes_from_robosuite_are_each_one_label() {
         .to_string();
     assert!(err.contains("teapot") && err.contains("can"), "{err}");
 }
+
+#[test]
+fn a_users_own_mjcf_is_a_scene_and_what_it_lacks_is_named() {
+    let dir = tempfile::tempdir().unwrap();
+    // The user's model: here the generated one-object scene, saved as a file.
+    let generated = preset("one_object").to_mjcf(3);
+    std::fs::write(dir.path().join("mine.xml"), &generated).unwrap();
+    let spec_text = "name = \"mine\"\ntarget = \"mug\"\nmjcf = \"mine.xml\"\n[[object]]\nname = \"mug\"\nshape = \"cylinder\"\nsize = [0.03, 0.045]\nrgba = [0.15, 0.25, 0.85, 1.0]\nposition = [0.0, 0.0]\n";
+    let spec_path = dir.path().join("mine.toml");
+    let spec = SceneSpec::from_toml(spec_text, spec_path.to_str().unwrap()).unwrap();
+    assert_eq!(
+        spec.to_mjcf(99),
+        generated,
+        "the file is the model, whatever the seed"
+    );
+    let sim = simulator(&spec, 0);
+    sim.step(50).unwrap();
+    let labels = sim.labels("left_eye").unwrap();
+    assert!(
+        labels.data_bytes().unwrap().contains(&1),
+        "the mug is labelled"
+    );
+    std::fs::write(
+        dir.path().join("mine.xml"),
+        generated.replace("name=\"left_eye\"", "name=\"eye\""),
+    )
+    .unwrap();
+    let err = SceneSpec::from_toml(spec_text, spec_path.to_str().unwrap())
+        .unwrap_err()
+        .to_string();
+    assert!(
+        err.contains("left_eye") && err.contains("mine.xml"),
+        "{err}"
+    );
+}

@@ -26,6 +26,15 @@ pub struct SceneSpec {
     pub object: Vec<ObjectSpec>,
     /// The arm, if the scene has one.
     pub robot: Option<RobotSpec>,
+    /// A model of your own (an MJCF file, relative to the spec) instead of the generated one.
+    /// It must hold a body `object:NAME` with a free joint for each `[[object]]` (whose `size`
+    /// still serves placing boxes and actions), cameras `left_eye` and `right_eye`, a position
+    /// actuator `lean` for lean actions, and a frame `arm_mount` if there is a `[robot]`.
+    /// Objects start where the file puts them: the seed does not move them.
+    pub mjcf: Option<String>,
+    /// The text of `mjcf`, read with the spec.
+    #[serde(skip)]
+    pub mjcf_text: Option<String>,
 }
 
 /// robosuite's Franka Panda with its gripper, standing at `mount` facing +x.
@@ -186,7 +195,7 @@ const SHAPES: [(&str, usize); 6] = [
 impl SceneSpec {
     /// Parses and checks a spec; `file` names it in errors.
     pub fn from_toml(text: &str, file: &str) -> Result<SceneSpec, SceneError> {
-        let spec: SceneSpec = toml::from_str(text).map_err(|e| SceneError::Parse {
+        let mut spec: SceneSpec = toml::from_str(text).map_err(|e| SceneError::Parse {
             file: file.into(),
             message: e.to_string(),
         })?;
@@ -247,6 +256,36 @@ impl SceneSpec {
                 spec.target,
                 names.join(", ")
             ));
+        }
+        if let Some(path) = &spec.mjcf {
+            let full = std::path::Path::new(file)
+                .parent()
+                .unwrap_or(std::path::Path::new("."))
+                .join(path);
+            let xml = match std::fs::read_to_string(&full) {
+                Ok(xml) => xml,
+                Err(e) => {
+                    return invalid(format!("mjcf `{}`: cannot read it: {e}", full.display()))
+                }
+            };
+            let mut needed: Vec<String> = spec
+                .object
+                .iter()
+                .map(|o| format!("object:{}", o.name))
+                .collect();
+            needed.extend(["left_eye", "right_eye"].map(String::from));
+            if spec.robot.is_some() {
+                needed.push("arm_mount".into());
+            }
+            for name in needed {
+                if !xml.contains(&format!("name=\"{name}\"")) {
+                    return invalid(format!(
+                        "mjcf `{}`: nothing is named `{name}` (see the `mjcf` field's documentation)",
+                        full.display()
+                    ));
+                }
+            }
+            spec.mjcf_text = Some(xml);
         }
         if let Some(r) = &spec.robot {
             if r.model != "panda" {
@@ -319,6 +358,9 @@ impl SceneSpec {
 
     /// The MJCF model; `seed` jitters where objects start (±2 cm, any yaw).
     pub fn to_mjcf(&self, seed: u64) -> String {
+        if let Some(xml) = &self.mjcf_text {
+            return xml.clone();
+        }
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
         let v = &self.view;
         let t = &self.table;
