@@ -152,8 +152,15 @@ pub fn curve_chart(
     let mut img = Mat::new_rows_cols_with_default(h, w, core::CV_8UC3, Scalar::all(255.0))?;
     let points: Vec<(f64, f64)> = series.iter().flat_map(|(_, s)| s.iter().copied()).collect();
     let x_max = points.iter().map(|p| p.0).fold(1.0f64, f64::max);
-    let y_min = points.iter().map(|p| p.1).fold(0.0f64, f64::min).max(-1.0);
-    let y_max = 1.0;
+    // The axis spans the data (to the next 0.05, within -1..1), so that a change of a few
+    // hundredths in MCC is visible rather than flattened against a 0..1 axis.
+    let lo = points.iter().map(|p| p.1).fold(f64::INFINITY, f64::min);
+    let hi = points.iter().map(|p| p.1).fold(f64::NEG_INFINITY, f64::max);
+    let (lo, hi) = if lo.is_finite() { (lo, hi) } else { (0.0, 1.0) };
+    let y_max = (((hi + 0.02) * 20.0).ceil() / 20.0).clamp(-0.9, 1.0);
+    let y_min = (((lo - 0.02) * 20.0).floor() / 20.0)
+        .max(-1.0)
+        .min(y_max - 0.1);
     let to_px = |x: f64, y: f64| {
         Point::new(
             left + ((x / x_max) * (w - left - right) as f64) as i32,
@@ -176,7 +183,7 @@ pub fn curve_chart(
         )?;
         put(
             &mut img,
-            &format!("{y:.2}"),
+            &format!("{y:.3}"),
             Point::new(6, p.y + 4),
             0.4,
             black,
@@ -213,6 +220,10 @@ pub fn curve_chart(
         Scalar::new(30.0, 30.0, 220.0, 0.0),
         Scalar::new(40.0, 160.0, 40.0, 0.0),
         Scalar::new(160.0, 40.0, 160.0, 0.0),
+        Scalar::new(0.0, 140.0, 230.0, 0.0),
+        Scalar::new(120.0, 120.0, 0.0, 0.0),
+        Scalar::new(90.0, 90.0, 90.0, 0.0),
+        Scalar::new(180.0, 150.0, 255.0, 0.0),
     ];
     for (k, (name, s)) in series.iter().enumerate() {
         let colour = palette[k % palette.len()];
