@@ -110,10 +110,9 @@ impl Simulator {
         labelled_bodies: &[String],
         robot_home: Option<[f64; 7]>,
     ) -> Result<Simulator, SimError> {
-        if std::env::var_os("MUJOCO_GL").is_none() {
-            // SAFETY: set before Python (or any other thread) reads the environment.
-            unsafe { std::env::set_var("MUJOCO_GL", "egl") };
-        }
+        // (MUJOCO_GL defaults to egl in the bridge itself: setting the environment from Rust
+        // here raced with other threads reading it, and crashed parallel tests.)
+        let _one_at_a_time = gl_lock();
         Python::attach(|py| {
             let module = bridge(py)?;
             let sim = module
@@ -140,6 +139,7 @@ impl Simulator {
         &self,
         f: impl for<'py> FnOnce(&Bound<'py, PyAny>) -> PyResult<T>,
     ) -> Result<T, SimError> {
+        let _one_at_a_time = gl_lock();
         Python::attach(|py| f(self.sim.bind(py)).map_err(python_error))
     }
 
@@ -298,6 +298,14 @@ impl Drop for Simulator {
         // Free the GL context while Python is still there to do it.
         let _ = self.call(|s| s.call_method0("close").map(|_| ()));
     }
+}
+
+/// Simulators in one process take turns: MuJoCo's bindings let go of Python's lock while they
+/// render, and two renderers' GL work at once is not something to rely on. The lock is taken
+/// before Python's, never after, so the two cannot deadlock.
+fn gl_lock() -> std::sync::MutexGuard<'static, ()> {
+    static LOCK: std::sync::Mutex<()> = std::sync::Mutex::new(());
+    LOCK.lock().unwrap_or_else(|poisoned| poisoned.into_inner())
 }
 
 /// Whether a camera frame is non-trivial: not a single colour (a cheap check that rendering works).
