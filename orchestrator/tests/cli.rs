@@ -6,6 +6,25 @@ use std::process::Command;
 mod common;
 use common::{evovis, text};
 
+/// `evovis simulate` on a preset scene.
+fn simulate(preset: &str, actions: &str, seed: u64, out: &Path) -> std::process::Output {
+    let scene = format!(
+        "{}/../experiments/scenes/{preset}.toml",
+        env!("CARGO_MANIFEST_DIR")
+    );
+    let seed = seed.to_string();
+    evovis(&[
+        "simulate",
+        &scene,
+        "--actions",
+        actions,
+        "--seed",
+        &seed,
+        "--out",
+        out.to_str().unwrap(),
+    ])
+}
+
 fn detector(dir: &Path) -> serde_json::Value {
     serde_json::from_str(&std::fs::read_to_string(dir.join("detector.json")).unwrap()).unwrap()
 }
@@ -394,18 +413,7 @@ fn simulate_writes_a_labelled_dataset_of_both_eyes() {
 fn recordings_read_back_independently_and_rebuild_the_dataset() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("sim");
-    let scene = concat!(
-        env!("CARGO_MANIFEST_DIR"),
-        "/../experiments/scenes/one_object.toml"
-    );
-    let o = evovis(&[
-        "simulate",
-        scene,
-        "--actions",
-        "static,lean_right,static",
-        "--out",
-        out.to_str().unwrap(),
-    ]);
+    let o = simulate("one_object", "static,lean_right,static", 0, &out);
     assert!(o.status.success(), "{}", text(&o));
     let mcap = out.join("episode.mcap");
     let python = concat!(env!("CARGO_MANIFEST_DIR"), "/../.venv/bin/python");
@@ -495,20 +503,7 @@ print(json.dumps(channels))
 fn a_recording_of_a_push_rebuilds_datasets_with_every_label_source() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("sim");
-    let scene = concat!(
-        env!("CARGO_MANIFEST_DIR"),
-        "/../experiments/scenes/three_objects_with_arm.toml"
-    );
-    let o = evovis(&[
-        "simulate",
-        scene,
-        "--actions",
-        "static,push",
-        "--seed",
-        "2",
-        "--out",
-        out.to_str().unwrap(),
-    ]);
+    let o = simulate("three_objects_with_arm", "static,push", 2, &out);
     let printed = text(&o);
     assert!(o.status.success(), "{printed}");
     assert!(
