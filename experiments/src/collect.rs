@@ -42,6 +42,28 @@ fn after() -> String {
     "after".into()
 }
 
+impl FrameInfo {
+    /// Whether this capture was taken just before its action (for motion labels) rather than
+    /// after it (what the action yields).
+    pub fn is_before(&self) -> bool {
+        self.phase == "before"
+    }
+}
+
+/// Among `frames`, the capture taken just before the action that yielded `after`, by the same
+/// eye (see [`Session::act`] for the names).
+pub fn before_of<'a>(
+    after: &FrameInfo,
+    frames: impl IntoIterator<Item = &'a Frame>,
+) -> Option<&'a Frame> {
+    let name = after
+        .name
+        .replacen(&after.action, &format!("{}_before", after.action), 1);
+    frames
+        .into_iter()
+        .find(|(info, _, _)| info.is_before() && info.name == name)
+}
+
 /// The frames of one episode: what each eye saw (BGR) and its exact segmentation labels (0
 /// nothing, k the scene's object k, one more for the robot).
 pub struct Episode {
@@ -131,9 +153,7 @@ fn perform(
             moved_at_least,
             waypoint,
         } => {
-            if spec.robot.is_none() {
-                return Err(CollectError::NoArm(action.name.clone(), spec.name.clone()));
-            }
+            // (`Session::act` has refused an arm action in a scene without an arm.)
             // The action frame: x from the target towards `toward`, z up.
             let direction = Vector3::new(toward[0] - before.x, toward[1] - before.y, 0.0);
             if direction.norm() < 1e-6 {
@@ -306,13 +326,13 @@ impl Session {
         step: usize,
         capture: bool,
     ) -> Result<Acted, CollectError> {
-        if self.spec.robot.is_none() && matches!(action.kind, ActionKind::Arm { .. }) {
+        let moves = matches!(action.kind, ActionKind::Arm { .. });
+        if moves && self.spec.robot.is_none() {
             return Err(CollectError::NoArm(
                 action.name.clone(),
                 self.spec.name.clone(),
             ));
         }
-        let moves = matches!(action.kind, ActionKind::Arm { .. });
         let before = if capture && moves {
             self.capture(
                 &format!("{step:03}_{}_before", action.name),

@@ -29,8 +29,6 @@ pub enum LabelSource {
 pub enum LabelError {
     #[error("`{0}` is not a label source (oracle, bbox, motion)")]
     Unknown(String),
-    #[error("a motion label needs the frame before the action as well (see `motion_mask`)")]
-    MotionNeedsBefore,
     #[error("object `{0}` is not in the scene")]
     NoObject(String),
     #[error("OpenCV: {0}")]
@@ -58,22 +56,32 @@ impl LabelSource {
         }
     }
 
-    /// The mask (0/255) of `object` in one frame.
+    /// The mask (0/255) of `object` in the frame `after` an action, or `None` when this source
+    /// has no label for it: a motion label needs the frame `before` the action, which only
+    /// actions that move things have.
     pub fn mask(
         self,
         spec: &SceneSpec,
         object: &str,
-        info: &FrameInfo,
-        labels: &Mat,
-    ) -> Result<Mat, LabelError> {
+        after: &Frame,
+        before: Option<&Frame>,
+    ) -> Result<Option<Mat>, LabelError> {
         let label = spec
             .label_of(object)
             .ok_or_else(|| LabelError::NoObject(object.to_string()))?;
-        match self {
-            LabelSource::Oracle => Ok(mask_of(labels, label)?),
-            LabelSource::Bbox => bbox_mask(spec, object, info, labels.size()?),
-            LabelSource::Motion => Err(LabelError::MotionNeedsBefore),
-        }
+        let (info, _, labels) = after;
+        Ok(match self {
+            LabelSource::Oracle => Some(mask_of(labels, label)?),
+            LabelSource::Bbox => Some(bbox_mask(spec, object, info, labels.size()?)?),
+            LabelSource::Motion => match before {
+                Some(before) => Some(motion_mask(
+                    before,
+                    after,
+                    spec.labelled_bodies().len() as u8,
+                )?),
+                None => None,
+            },
+        })
     }
 }
 
@@ -86,18 +94,10 @@ fn bbox_mask(
     size: core::Size,
 ) -> Result<Mat, LabelError> {
     let mut mask = Mat::new_size_with_default(size, core::CV_8UC1, Scalar::all(0.0))?;
-    let (Some((_, pose)), Some(o)) = (
-        info.objects.iter().find(|(n, _)| n == object),
-        spec.object.iter().find(|o| o.name == object),
-    ) else {
+    let Some((_, pose)) = info.objects.iter().find(|(n, _)| n == object) else {
         return Err(LabelError::NoObject(object.to_string()));
     };
-    let half_height = match o.shape.as_str() {
-        "box" | "ellipsoid" | "mesh" => o.size[2],
-        "sphere" => o.size[0],
-        "capsule" => o.size[1] + o.size[0],
-        _ => o.size[1],
-    };
+    let half_height = spec.half_height(object);
     // MuJoCo's camera frame: columns of cam_xmat are x right, y up, z backward.
     let r = Matrix3::from_row_slice(&info.camera_orientation);
     let offset = Vector3::new(pose[0], pose[1], pose[2]) - Vector3::from(info.camera_position);

@@ -16,7 +16,7 @@
 //! names, target and spec in their metadata, so a recording can be turned into a dataset alone,
 //! with any label source.
 
-use crate::collect::{mask_of, Episode, Frame, FrameInfo};
+use crate::collect::{before_of, mask_of, Episode, Frame, FrameInfo};
 use crate::dataset::{LabelledImage, Split};
 use crate::labels::LabelSource;
 use crate::sim::SceneSpec;
@@ -486,7 +486,7 @@ impl Recording {
 }
 
 fn is_before(f: &RecordedFrame) -> bool {
-    f.info.as_ref().is_some_and(|i| i.phase == "before")
+    f.info.as_ref().is_some_and(FrameInfo::is_before)
 }
 
 impl Recording {
@@ -507,38 +507,30 @@ impl Recording {
             .ok_or_else(|| bad("the recording keeps no scene spec (written by an older evovis): only oracle labels".into()))?;
         let scene =
             SceneSpec::from_toml(text, "the recording's scene").map_err(|e| bad(e.to_string()))?;
-        let robot = scene.labelled_bodies().len() as u8;
-        let frame_of = |f: &RecordedFrame| -> Result<Frame, RecordingError> {
-            let info = f
-                .info
-                .clone()
-                .ok_or_else(|| bad(format!("{}: no capture info recorded", f.name)))?;
-            Ok((info, f.image.try_clone()?, f.labels.try_clone()?))
-        };
+        let frames = self
+            .frames
+            .iter()
+            .map(|f| {
+                let info = f
+                    .info
+                    .clone()
+                    .ok_or_else(|| bad(format!("{}: no capture info recorded", f.name)))?;
+                Ok((info, f.image.try_clone()?, f.labels.try_clone()?))
+            })
+            .collect::<Result<Vec<Frame>, RecordingError>>()?;
         let mut images = Vec::new();
-        for f in self.frames.iter().filter(|f| !is_before(f)) {
-            let after = frame_of(f)?;
-            let mask = match source {
-                LabelSource::Motion => {
-                    let info = &after.0;
-                    let wanted =
-                        info.name
-                            .replacen(&info.action, &format!("{}_before", info.action), 1);
-                    let Some(before) = self.frames.iter().find(|b| b.name == wanted) else {
-                        continue;
-                    };
-                    crate::labels::motion_mask(&frame_of(before)?, &after, robot)
-                        .map_err(|e| bad(e.to_string()))?
-                }
-                _ => source
-                    .mask(&scene, &self.target, &after.0, &after.2)
-                    .map_err(|e| bad(e.to_string()))?,
-            };
-            images.push(LabelledImage {
-                name: f.name.clone(),
-                image: f.image.try_clone()?,
-                mask,
-            });
+        for after in frames.iter().filter(|f| !f.0.is_before()) {
+            let before = before_of(&after.0, &frames);
+            let mask = source
+                .mask(&scene, &self.target, after, before)
+                .map_err(|e| bad(e.to_string()))?;
+            if let Some(mask) = mask {
+                images.push(LabelledImage {
+                    name: after.0.name.clone(),
+                    image: after.1.try_clone()?,
+                    mask,
+                });
+            }
         }
         if images.is_empty() {
             return Err(bad(format!(

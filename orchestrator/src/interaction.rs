@@ -19,7 +19,7 @@ use crate::spec::JobSpec;
 use anyhow::Context;
 use cgp::{Checkpoint, EvolvedDetector, Genome, Sample};
 use db::{ActionRecord, Database, DbError, DetectorRecord, FrameRecord, Lease, Metric, StepRecord};
-use experiments::collect::{validation_episode, Episode, Frame, FrameInfo, Session};
+use experiments::collect::{before_of, validation_episode, Episode, Frame, FrameInfo, Session};
 use experiments::labels::LabelSource;
 use experiments::repertoire::{Action, ActionKind};
 use experiments::sim::SceneSpec;
@@ -186,13 +186,8 @@ pub fn uncertainty(genomes: &[&Genome], views: &[&Mat]) -> anyhow::Result<f64> {
     Ok(total / genomes.len().max(1) as f64)
 }
 
-/// Whether a stored frame is one taken just before an action (kept for motion labels).
-fn is_before(info: &FrameInfo) -> bool {
-    info.phase == "before"
-}
-
-/// The training split of one target: every frame with its label; with motion labels only the
-/// frames of actions that moved something (those with a frame from just before).
+/// The training split of one target: every frame with its label (with motion labels, only the
+/// frames of actions that moved something: those with a frame from just before).
 fn split_of(
     spec: &JobSpec,
     scene: &SceneSpec,
@@ -200,26 +195,16 @@ fn split_of(
     frames: &[&Frame],
     befores: &[&Frame],
 ) -> anyhow::Result<Split> {
-    let robot = scene.labelled_bodies().len() as u8;
     let mut images = Vec::new();
     for frame in frames {
-        let (info, image, labels) = frame;
-        let mask = if spec.labels == LabelSource::Motion {
-            let wanted = info
-                .name
-                .replacen(&info.action, &format!("{}_before", info.action), 1);
-            match befores.iter().find(|(b, _, _)| b.name == wanted) {
-                Some(before) => experiments::labels::motion_mask(before, frame, robot)?,
-                None => continue,
-            }
-        } else {
-            spec.labels.mask(scene, target, info, labels)?
-        };
-        images.push(LabelledImage {
-            name: info.name.clone(),
-            image: image.try_clone()?,
-            mask,
-        });
+        let before = before_of(&frame.0, befores.iter().copied());
+        if let Some(mask) = spec.labels.mask(scene, target, frame, before)? {
+            images.push(LabelledImage {
+                name: frame.0.name.clone(),
+                image: frame.1.try_clone()?,
+                mask,
+            });
+        }
     }
     Ok(Split { images })
 }
@@ -393,7 +378,7 @@ pub fn run(cx: &JobContext) -> Result<(), JobError> {
             .iter()
             .filter(|(s, _)| (0..=step as i64).contains(s))
             .map(|(_, f)| f)
-            .partition(|f| is_before(&f.0));
+            .partition(|f| f.0.is_before());
         let mut next = previous.clone();
         next.step = step;
         let mut record = StepRecord {
@@ -542,25 +527,23 @@ pub fn run(cx: &JobContext) -> Result<(), JobError> {
             next.history.push((action_name.clone(), gain));
         }
         let genomes: Vec<&Genome> = spec.targets.iter().map(|t| &next.best[t]).collect();
-        let mut latest: BTreeMap<&str, i64> = BTreeMap::new();
-        for r in cx.db.actions(job.id)?.iter().filter(|r| r.step >= 1) {
-            latest.insert(
-                actions
-                    .iter()
-                    .find(|a| a.name == r.name)
-                    .map_or("", |a| a.name.as_str()),
-                r.step,
-            );
+        // Each action's latest views (steps after the baseline; later steps overwrite).
+        let mut latest: BTreeMap<&str, (i64, Vec<&Mat>)> = BTreeMap::new();
+        for (s, (info, image, _)) in stored.iter().filter(|(s, f)| *s >= 1 && !f.0.is_before()) {
+            let entry = latest
+                .entry(info.action.as_str())
+                .or_insert((*s, Vec::new()));
+            if *s > entry.0 {
+                *entry = (*s, Vec::new());
+            }
+            if *s == entry.0 {
+                entry.1.push(image);
+            }
         }
         next.uncertainty.clear();
-        for (name, s) in latest.iter().filter(|(n, _)| !n.is_empty()) {
-            let views: Vec<&Mat> = stored
-                .iter()
-                .filter(|(st, (info, _, _))| st == s && !is_before(info))
-                .map(|(_, (_, image, _))| image)
-                .collect();
+        for (name, (_, views)) in &latest {
             next.uncertainty
-                .insert(name.to_string(), uncertainty(&genomes, &views)?);
+                .insert(name.to_string(), uncertainty(&genomes, views)?);
         }
         record.progress = serde_json::to_string(&next).context("progress serialises")?;
         cx.db.record_step(cx.lease, &record)?;

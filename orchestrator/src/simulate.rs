@@ -97,42 +97,30 @@ pub fn run(args: SimulateArgs) -> anyhow::Result<()> {
         "{:<12} {:<10} {:>8} {:>8} {:>8}  (label MCC against oracle; motion only after arm actions)",
         "action", "eye", "oracle", "bbox", "motion"
     );
-    let robot_label = spec.labelled_bodies().len() as u8;
     let mut label_tiles: Vec<(String, opencv::core::Mat)> = Vec::new();
     for frame in &episode.frames {
         let (info, image, labels) = frame;
+        let before = experiments::collect::before_of(info, &episode.before);
         let oracle = experiments::collect::mask_of(labels, episode.target_label)?;
         let truth = cgp::Sample::new(image, &oracle)?;
-        let bbox = LabelSource::Bbox.mask(&spec, &spec.target, info, labels)?;
-        let before_name = info
-            .name
-            .replacen(&info.action, &format!("{}_before", info.action), 1);
-        label_tiles.push((
-            format!("{} {} bbox", info.action, info.eye),
-            detectors::picture::overlay(image, &bbox, &oracle)?,
-        ));
-        let motion = match episode
-            .before
-            .iter()
-            .find(|(b, _, _)| b.name == before_name)
-        {
-            Some(before) => {
-                let mask = experiments::labels::motion_mask(before, frame, robot_label)?;
-                label_tiles.push((
-                    format!("{} {} motion", info.action, info.eye),
-                    detectors::picture::overlay(image, &mask, &oracle)?,
-                ));
-                format!("{:.3}", truth.confusion_of_mask(&mask).mcc())
+        let mut scores = Vec::new();
+        for source in [LabelSource::Oracle, LabelSource::Bbox, LabelSource::Motion] {
+            match source.mask(&spec, &spec.target, frame, before)? {
+                Some(mask) => {
+                    if source != LabelSource::Oracle {
+                        label_tiles.push((
+                            format!("{} {} {}", info.action, info.eye, source.name()),
+                            detectors::picture::overlay(image, &mask, &oracle)?,
+                        ));
+                    }
+                    scores.push(format!("{:.3}", truth.confusion_of_mask(&mask).mcc()));
+                }
+                None => scores.push("-".into()),
             }
-            None => "-".into(),
-        };
+        }
         println!(
-            "{:<12} {:<10} {:>8.3} {:>8.3} {:>8}",
-            info.action,
-            info.eye,
-            truth.confusion_of_mask(&oracle).mcc(),
-            truth.confusion_of_mask(&bbox).mcc(),
-            motion
+            "{:<12} {:<10} {:>8} {:>8} {:>8}",
+            info.action, info.eye, scores[0], scores[1], scores[2]
         );
     }
     // Stereo check: the target's mask centroids in both eyes, triangulated, against its true place.

@@ -249,9 +249,11 @@ fn expand(spec: &ExperimentSpec, file: &str, base: &Path) -> anyhow::Result<Vec<
     if spec.actions.is_empty() {
         bail!("{file}: field `actions` is empty");
     }
-    repertoire
+    let moving = repertoire
         .select(&spec.actions, "the repertoire")
-        .map_err(|err| anyhow::anyhow!("{file}: field `actions`: {err}"))?;
+        .map_err(|err| anyhow::anyhow!("{file}: field `actions`: {err}"))?
+        .iter()
+        .any(|a| matches!(a.kind, experiments::repertoire::ActionKind::Arm { .. }));
     let mut jobs = Vec::new();
     for scene_name in or_one(&spec.sweep.scene, spec.scene.clone()) {
         let scene_toml = match experiments::sim::scene::preset(&scene_name) {
@@ -293,11 +295,6 @@ fn expand(spec: &ExperimentSpec, file: &str, base: &Path) -> anyhow::Result<Vec<
             if source == LabelSource::Motion {
                 // Motion labels come only from actions that move the target, so a motion job
                 // needs one (it is also its baseline) and learns that one target.
-                let moving = repertoire
-                    .select(&spec.actions, "the repertoire")
-                    .map_err(|err| anyhow::anyhow!("{file}: field `actions`: {err}"))?
-                    .iter()
-                    .any(|a| matches!(a.kind, experiments::repertoire::ActionKind::Arm { .. }));
                 if !moving || scene.robot.is_none() {
                     bail!(
                         "{file}: field `labels`: motion labels need an arm action (push, poke, lift_and_drop, rotate) among `actions` and a scene with a [robot] (scene `{}`)",

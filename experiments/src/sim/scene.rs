@@ -336,6 +336,20 @@ impl SceneSpec {
             .map(|i| 1 + i as u8)
     }
 
+    /// The vertical half size of an object (from its centre to the table when it stands).
+    pub fn half_height(&self, name: &str) -> f64 {
+        self.object
+            .iter()
+            .find(|o| o.name == name)
+            .map(|o| match o.shape.as_str() {
+                "box" | "ellipsoid" | "mesh" => o.size[2],
+                "sphere" => o.size[0],
+                "capsule" => o.size[1] + o.size[0],
+                _ => o.size[1],
+            })
+            .unwrap_or(0.0)
+    }
+
     /// Index (1-based, as in label images) of the target among the objects.
     pub fn target_label(&self) -> u8 {
         1 + self
@@ -394,41 +408,31 @@ impl SceneSpec {
         writeln!(x, "    <geom name=\"floor\" type=\"plane\" pos=\"0 0 -0.7\" size=\"3 3 0.1\" rgba=\"0.2 0.2 0.22 1\"/>").unwrap();
         writeln!(x, "    <geom name=\"table\" type=\"box\" pos=\"0 0 -0.02\" size=\"{} {} 0.02\" material=\"table\"/>", t.size[0], t.size[1]).unwrap();
         for o in &self.object {
-            let half_height = match o.shape.as_str() {
-                "box" | "ellipsoid" | "mesh" => o.size[2],
-                "sphere" => o.size[0],
-                "capsule" => o.size[1] + o.size[0],
-                _ => o.size[1],
-            };
             let (dx, dy) = (rng.random_range(-0.02..0.02), rng.random_range(-0.02..0.02));
             let yaw: f64 = rng.random_range(0.0..std::f64::consts::TAU);
-            if let Some(model) = &o.model {
+            // What the body carries, and how far above the table it starts (a mesh's size is
+            // only roughly its extent, so it gets more room to drop into place).
+            let (content, clearance) = match &o.model {
                 // The mesh is attached into the frame by the bridge (MjSpec), from robosuite.
-                let inertia = o.mass * o.size[0] * o.size[0] / 4.0;
-                writeln!(
-                    x,
-                    "    <body name=\"object:{}\" pos=\"{:.6} {:.6} {:.6}\" euler=\"0 0 {yaw:.6}\"><freejoint/><inertial pos=\"0 0 0\" mass=\"{}\" diaginertia=\"{inertia:.8} {inertia:.8} {inertia:.8}\"/><frame name=\"mesh:{}:{model}\"/></body>",
-                    o.name,
-                    o.position[0] + dx,
-                    o.position[1] + dy,
-                    half_height + 0.002,
-                    o.mass,
-                    o.name,
-                )
-                .unwrap();
-                continue;
-            }
+                Some(model) => {
+                    let inertia = o.mass * o.size[0] * o.size[0] / 4.0;
+                    (
+                        format!("<inertial pos=\"0 0 0\" mass=\"{}\" diaginertia=\"{inertia:.8} {inertia:.8} {inertia:.8}\"/><frame name=\"mesh:{}:{model}\"/>", o.mass, o.name),
+                        0.002,
+                    )
+                }
+                None => (
+                    format!("<geom type=\"{}\" size=\"{}\" rgba=\"{}\" mass=\"{}\" friction=\"1 0.01 0.001\"/>", o.shape, f(&o.size), f(&o.rgba), o.mass),
+                    0.0005,
+                ),
+            };
             writeln!(
                 x,
-                "    <body name=\"object:{}\" pos=\"{:.6} {:.6} {:.6}\" euler=\"0 0 {yaw:.6}\"><freejoint/><geom type=\"{}\" size=\"{}\" rgba=\"{}\" mass=\"{}\" friction=\"1 0.01 0.001\"/></body>",
+                "    <body name=\"object:{}\" pos=\"{:.6} {:.6} {:.6}\" euler=\"0 0 {yaw:.6}\"><freejoint/>{content}</body>",
                 o.name,
                 o.position[0] + dx,
                 o.position[1] + dy,
-                half_height + 0.0005,
-                o.shape,
-                f(&o.size),
-                f(&o.rgba),
-                o.mass
+                self.half_height(&o.name) + clearance,
             )
             .unwrap();
         }
