@@ -143,6 +143,25 @@ pub enum Mutation {
     SingleActive,
 }
 
+impl Mutation {
+    /// An offspring of `parent`, drawn from `rng`.
+    pub fn offspring(&self, parent: &Genome, shape: Shape, rng: &mut impl rand::Rng) -> Genome {
+        match *self {
+            Mutation::Point { rate } => parent.mutated(shape, rate, rng),
+            // Single active mutation (Goldman & Punch 2013): every offspring computes something
+            // new. The check is on the compiled program, not the genes: two pointer functions,
+            // or two connections, can resolve to the same input.
+            Mutation::SingleActive => {
+                let active = parent.active();
+                let program = Program::compile(parent);
+                parent.mutated_until(shape, rng, |child, i| {
+                    active[i] && Program::compile(child) != program
+                })
+            }
+        }
+    }
+}
+
 /// What one generation left behind.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct GenerationRecord {
@@ -372,14 +391,9 @@ impl<'s> Evolution<'s> {
         let offspring: Vec<Genome> = (0..self.islands.len() * lambda)
             .map(|o| {
                 let parent = &self.islands[o / lambda].parent;
-                match self.settings.mutation {
-                    Mutation::Point { rate } => {
-                        parent.mutated(self.settings.shape, rate, &mut self.rng)
-                    }
-                    Mutation::SingleActive => {
-                        parent.mutated_single_active(self.settings.shape, &mut self.rng)
-                    }
-                }
+                self.settings
+                    .mutation
+                    .offspring(parent, self.settings.shape, &mut self.rng)
             })
             .collect();
         let programs: Vec<Program> = offspring.iter().map(Program::compile).collect();
@@ -451,7 +465,7 @@ impl<'s> Evolution<'s> {
         }
         self.generation += 1;
         let interval = self.settings.migration_interval.max(1);
-        if self.islands.len() > 1 && self.generation % interval == 0 {
+        if self.islands.len() > 1 && self.generation.is_multiple_of(interval) {
             let best = self.best_island();
             let worst = (0..self.islands.len()).fold(if best == 0 { 1 } else { 0 }, |w, i| {
                 if i != best && self.islands[i].fitness() < self.islands[w].fitness() {

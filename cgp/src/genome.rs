@@ -117,20 +117,22 @@ impl Genome {
         child
     }
 
-    /// A copy in which genes are redrawn one at a time, at random, until the compiled active
-    /// graph differs from this one's: single active mutation (Goldman & Punch 2013). Every
-    /// offspring then computes something new, and the inactive genes changed on the way drift
-    /// neutrally. (The check is on the compiled program, not the genes: two pointer functions, or
-    /// two connections, can resolve to the same input.)
-    pub fn mutated_single_active(&self, shape: Shape, rng: &mut impl Rng) -> Genome {
+    /// A copy in which genes are redrawn one at a time, at random, until `accept` (shown the
+    /// copy and the index of the node just changed) takes it. The inactive genes changed on
+    /// the way drift neutrally. See `Mutation::SingleActive`, whose test compares compiled
+    /// programs (which this module knows nothing of).
+    pub fn mutated_until(
+        &self,
+        shape: Shape,
+        rng: &mut impl Rng,
+        mut accept: impl FnMut(&Genome, usize) -> bool,
+    ) -> Genome {
         let mut child = self.clone();
-        let active = self.active();
-        let program = crate::program::Program::compile(self);
         loop {
             let i = rng.random_range(0..child.nodes.len());
             let gene = rng.random_range(0..GENES_PER_NODE);
             mutate_gene(&mut child.nodes[i], gene, shape.connections(i), rng);
-            if active[i] && crate::program::Program::compile(&child) != program {
+            if accept(&child, i) {
                 return child;
             }
         }

@@ -21,7 +21,7 @@ pub mod metrics;
 pub mod program;
 pub mod sample;
 
-pub use detector::EvolvedDetector;
+pub use detector::{DetectorError, EvolvedDetector};
 pub use evolve::{
     evaluate, Checkpoint, Evolution, GenerationRecord, Mutation, Settings, StopReason,
 };

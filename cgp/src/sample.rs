@@ -24,7 +24,7 @@ pub enum SampleError {
     },
     #[error("the mask must be single-channel 8-bit, found OpenCV type {0}")]
     MaskType(i32),
-    #[error("OpenCV: {0}")]
+    #[error("OpenCV")]
     OpenCv(#[from] opencv::Error),
 }
 

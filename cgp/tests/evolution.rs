@@ -118,7 +118,7 @@ fn single_active_mutation_always_changes_the_output_graph() {
     let mut rng = ChaCha8Rng::seed_from_u64(8);
     let mut parent = Genome::random(shape, &mut rng);
     for _ in 0..300 {
-        let child = parent.mutated_single_active(shape, &mut rng);
+        let child = cgp::Mutation::SingleActive.offspring(&parent, shape, &mut rng);
         let (pp, cp) = (Program::compile(&parent), Program::compile(&child));
         assert!(
             !cp.same_as(&pp, &cp.reuse_from(&pp)),
