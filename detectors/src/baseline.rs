@@ -22,7 +22,7 @@ use smartcore::linalg::basic::matrix::DenseMatrix;
 
 fn inputs_of(bgr: &Mat) -> Result<Vec<Plane>, DetectorError> {
     check_image(bgr)?;
-    cgp::prepare_inputs(bgr).map_err(|e| DetectorError::Input(e.to_string()))
+    Ok(cgp::prepare_inputs(bgr)?)
 }
 
 fn require_samples(samples: &[Sample]) -> Result<(), DetectorError> {
@@ -332,13 +332,13 @@ impl PixelForest {
         }
         let n = y.len();
         let matrix = DenseMatrix::new(n, FOREST_FEATURES, x, false)
-            .map_err(|e| DetectorError::Training(e.to_string()))?;
+            .map_err(|e| DetectorError::Forest(e.to_string()))?;
         let params = RandomForestClassifierParameters::default()
             .with_n_trees(settings.trees)
             .with_max_depth(settings.max_depth)
             .with_seed(settings.seed);
         let forest =
-            Forest::fit(&matrix, &y, params).map_err(|e| DetectorError::Training(e.to_string()))?;
+            Forest::fit(&matrix, &y, params).map_err(|e| DetectorError::Forest(e.to_string()))?;
         Ok(PixelForest {
             forest,
             settings,
@@ -361,10 +361,10 @@ impl Detector for PixelForest {
             .par_chunks(4096)
             .map(|chunk| -> Result<Vec<u32>, DetectorError> {
                 let x = DenseMatrix::new(chunk.len(), FOREST_FEATURES, rows(&maps, chunk)?, false)
-                    .map_err(|e| DetectorError::Training(e.to_string()))?;
+                    .map_err(|e| DetectorError::Forest(e.to_string()))?;
                 self.forest
                     .predict(&x)
-                    .map_err(|e| DetectorError::Training(e.to_string()))
+                    .map_err(|e| DetectorError::Forest(e.to_string()))
             })
             .collect::<Result<_, _>>()?;
         let bytes: Vec<u8> = labels

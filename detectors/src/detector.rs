@@ -7,13 +7,30 @@ use opencv::prelude::*;
 /// Why a detector could not run or be made.
 #[derive(Debug, thiserror::Error)]
 pub enum DetectorError {
-    #[error("{path}: {problem}")]
-    File { path: String, problem: String },
+    #[error("{path}: cannot read it")]
+    Read {
+        path: String,
+        #[source]
+        source: std::io::Error,
+    },
+    #[error("{path}: not a usable detector file")]
+    File {
+        path: String,
+        #[source]
+        source: cgp::DetectorError,
+    },
+    /// An image a detector cannot run on (what is wrong with it, in the message).
     #[error("{0}")]
     Input(String),
+    #[error("the image's input channels")]
+    Channels(#[from] cgp::SampleError),
     #[error("training: {0}")]
     Training(String),
-    #[error("OpenCV: {0}")]
+    /// The random forest library refused (its error, as its text: smartcore's error type
+    /// is not a `std::error::Error`).
+    #[error("the random forest: {0}")]
+    Forest(String),
+    #[error("OpenCV")]
     OpenCv(#[from] opencv::Error),
 }
 

@@ -24,12 +24,15 @@ impl EvolvedCgp {
 
     /// Reads and checks a detector file; errors name the file, and the node and field at fault.
     pub fn load(path: &Path) -> Result<Self, DetectorError> {
-        let err = |problem: String| DetectorError::File {
-            path: path.display().to_string(),
-            problem,
-        };
-        let text = std::fs::read_to_string(path).map_err(|e| err(e.to_string()))?;
-        let file = EvolvedDetector::from_json(&text).map_err(|e| err(e.to_string()))?;
+        let name_of = || path.display().to_string();
+        let text = std::fs::read_to_string(path).map_err(|source| DetectorError::Read {
+            path: name_of(),
+            source,
+        })?;
+        let file = EvolvedDetector::from_json(&text).map_err(|source| DetectorError::File {
+            path: name_of(),
+            source,
+        })?;
         let name = path
             .file_stem()
             .map(|s| s.to_string_lossy().into_owned())
@@ -53,7 +56,7 @@ impl Detector for EvolvedCgp {
     }
     fn mask(&self, bgr: &Mat) -> Result<Mat, DetectorError> {
         check_image(bgr)?;
-        let inputs = cgp::prepare_inputs(bgr).map_err(|e| DetectorError::Input(e.to_string()))?;
+        let inputs = cgp::prepare_inputs(bgr)?;
         Ok(self.program.mask(&inputs))
     }
 }

@@ -5,7 +5,6 @@
 //! - [`evolved`]: the evolved CGP-IP detector, loaded from the evolver's JSON.
 //! - [`baseline`]: colour band, Otsu and random-forest detectors trained on the same split.
 //! - [`export`]: an evolved detector as a self-contained Rust module that needs only `opencv`.
-//! - [`localise`]: pinhole cameras with `nalgebra`: projection and two-view triangulation.
 //! - [`show`]: an evolved detector's active graph as DOT and a strip of its intermediate images.
 //! - [`picture`]: mask overlays, contact sheets and fitness curves, drawn with OpenCV so that a
 //!   researcher can look at masks rather than read numbers.
@@ -16,7 +15,6 @@ pub mod baseline;
 pub mod detector;
 pub mod evolved;
 pub mod export;
-pub mod localise;
 pub mod picture;
 pub mod show;
 

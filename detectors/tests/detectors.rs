@@ -155,7 +155,14 @@ fn load_error(value: &serde_json::Value) -> String {
     match EvolvedCgp::load(&path) {
         Ok(_) => panic!("loaded {value}"),
         Err(e) => {
-            let e = e.to_string();
+            // The whole chain, as the CLI prints it (`{:#}`): the file, then what is wrong.
+            let mut text = e.to_string();
+            let mut source = std::error::Error::source(&e);
+            while let Some(s) = source {
+                text = format!("{text}: {s}");
+                source = s.source();
+            }
+            let e = text;
             assert!(
                 e.contains("broken.json"),
                 "error does not name the file: {e}"

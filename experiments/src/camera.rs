@@ -1,12 +1,22 @@
-//! Where an object is in 3-D, from where detectors see it in calibrated cameras.
+//! The robot's eyes as calibrated cameras, the one camera model of evovis: what a box label
+//! projects with, what a recording's calibration and transform messages say, and what stereo
+//! localisation triangulates with.
 //!
 //! Cameras follow the computer-vision convention: in the camera's frame x points right, y down
-//! and z forward (the viewing direction), and pixel (0, 0) is the top-left corner. A camera is its
-//! intrinsics (focal lengths and principal point, in pixels) and its pose: the transform from the
-//! camera's frame to the world's. The simulator converts MuJoCo's cameras (which look along −z
-//! with y up) into this convention.
+//! and z forward (the viewing direction), and pixel (0, 0) is the top-left corner. That is also
+//! the optical frame Foxglove expects. A camera is its intrinsics (focal lengths and principal
+//! point, in pixels) and its pose: the transform from the camera's frame to the world's.
+//! MuJoCo's cameras look along −z with y up; [`Camera::from_mujoco`] is the only place that
+//! convention is turned into this one.
+//!
+//! It lives here, with the frames it describes, rather than in `detectors`: the labels and
+//! recordings of this crate need it, and this crate does not depend on `detectors`. A detector
+//! gives a mask's centroid (`detectors::summarise`); [`triangulate`] turns centroids seen by
+//! two or more eyes into a point in the world.
 
-use nalgebra::{Isometry3, Matrix3, Matrix3x4, Matrix4, Point2, Point3};
+use nalgebra::{
+    Isometry3, Matrix3, Matrix3x4, Matrix4, Point2, Point3, Rotation3, Translation3, UnitQuaternion,
+};
 
 /// A pinhole camera.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -37,6 +47,35 @@ impl Camera {
         }
     }
 
+    /// A MuJoCo camera: its world position, its orientation as MuJoCo's row-major `cam_xmat`
+    /// (whose columns are the camera's x right, y up and z backward axes in the world), its
+    /// vertical field of view in degrees, and the image size.
+    pub fn from_mujoco(
+        position: [f64; 3],
+        xmat: [f64; 9],
+        fovy_degrees: f64,
+        width: u32,
+        height: u32,
+    ) -> Camera {
+        let m = Matrix3::from_row_slice(&xmat);
+        // Computer-vision axes: x right (the same), y down (−y), z forward (−z).
+        let cv = Matrix3::from_columns(&[
+            m.column(0).into_owned(),
+            -m.column(1).into_owned(),
+            -m.column(2).into_owned(),
+        ]);
+        let rotation = UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(cv));
+        Camera::from_fovy(
+            width,
+            height,
+            fovy_degrees,
+            Isometry3::from_parts(
+                Translation3::new(position[0], position[1], position[2]),
+                rotation,
+            ),
+        )
+    }
+
     pub fn intrinsics(&self) -> Matrix3<f64> {
         Matrix3::new(self.fx, 0.0, self.cx, 0.0, self.fy, self.cy, 0.0, 0.0, 1.0)
     }
@@ -49,14 +88,30 @@ impl Camera {
 
     /// The pixel a world point falls on; `None` if it is not in front of the camera.
     pub fn project(&self, world: &Point3<f64>) -> Option<Point2<f64>> {
+        self.project_with_depth(world).map(|(pixel, _)| pixel)
+    }
+
+    /// The pixel a world point falls on and its depth along the viewing direction (metres);
+    /// `None` if it is not in front of the camera.
+    pub fn project_with_depth(&self, world: &Point3<f64>) -> Option<(Point2<f64>, f64)> {
         let c = self.pose.inverse_transform_point(world);
         if c.z <= 1e-9 {
             return None;
         }
-        Some(Point2::new(
-            self.fx * c.x / c.z + self.cx,
-            self.fy * c.y / c.z + self.cy,
+        Some((
+            Point2::new(self.fx * c.x / c.z + self.cx, self.fy * c.y / c.z + self.cy),
+            c.z,
         ))
+    }
+
+    /// The target's 3-D position from where it is seen (a mask centroid, say) in this and
+    /// other calibrated views; views that do not see it are left out.
+    pub fn locate(views: &[(Camera, Option<Point2<f64>>)]) -> Option<Point3<f64>> {
+        let seen: Vec<(&Camera, Point2<f64>)> = views
+            .iter()
+            .filter_map(|(c, p)| p.map(|p| (c, p)))
+            .collect();
+        triangulate(&seen)
     }
 }
 
@@ -175,6 +230,27 @@ mod tests {
                 "median error {median} m for {sigma} px (bound {bound} m)"
             );
         }
+    }
+
+    #[test]
+    fn a_mujoco_camera_looks_along_its_minus_z_with_y_up() {
+        // A MuJoCo camera at (0, -1, 0.5) looking along +y (world): its x is world +x, its y
+        // (up) world +z, its z (backward) world −y. cam_xmat is row-major with those columns.
+        let xmat = [1.0, 0.0, 0.0, 0.0, 0.0, -1.0, 0.0, 1.0, 0.0];
+        let camera = Camera::from_mujoco([0.0, -1.0, 0.5], xmat, 45.0, 160, 120);
+        let ahead = camera.project(&Point3::new(0.0, 0.0, 0.5)).unwrap();
+        assert!(
+            (ahead.x - 80.0).abs() < 1e-9 && (ahead.y - 60.0).abs() < 1e-9,
+            "{ahead}"
+        );
+        // Higher in the world is higher in the image (smaller row), right is right.
+        let above = camera.project(&Point3::new(0.0, 0.0, 0.6)).unwrap();
+        let right = camera.project(&Point3::new(0.1, 0.0, 0.5)).unwrap();
+        assert!(above.y < 60.0 && right.x > 80.0, "{above} {right}");
+        assert!(
+            camera.project(&Point3::new(0.0, -2.0, 0.5)).is_none(),
+            "behind it"
+        );
     }
 
     #[test]

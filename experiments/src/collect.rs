@@ -6,68 +6,18 @@
 //! the gripper through waypoints around the target with inverse kinematics. Objects move only
 //! through contact and physics.
 
-use crate::dataset::{LabelledImage, Split};
+use crate::dataset::Split;
+pub use crate::frame::{before_of, mask_of, Eye, Frame, FrameInfo, Phase};
 use crate::repertoire::{Action, ActionKind, Repertoire, RepertoireError};
 use crate::sim::{arm, SceneSpec, SimError, Simulator};
 use nalgebra::Vector3;
-use opencv::core::{self, Mat};
-use opencv::prelude::*;
-use serde::{Deserialize, Serialize};
-
-/// One captured view.
-#[derive(Clone, Debug, Serialize, Deserialize)]
-pub struct FrameInfo {
-    pub name: String,
-    pub action: String,
-    /// `after` the action (what it yields) or just `before` it (for motion labels).
-    #[serde(default = "after")]
-    pub phase: String,
-    pub eye: String,
-    /// (name, position) of every joint: the head's lean, the arm's joints and fingers.
-    #[serde(default)]
-    pub joints: Vec<(String, f64)>,
-    /// Simulated time of the capture, seconds.
-    pub time: f64,
-    /// Camera position and orientation (MuJoCo axes) and vertical field of view.
-    pub camera_position: [f64; 3],
-    pub camera_orientation: [f64; 9],
-    pub fovy: f64,
-    /// Every object's position (x, y, z) and orientation (w, x, y, z).
-    pub objects: Vec<(String, [f64; 7])>,
-    /// Pixels of the target in this view.
-    pub target_pixels: usize,
-}
-
-fn after() -> String {
-    "after".into()
-}
-
-impl FrameInfo {
-    /// Whether this capture was taken just before its action (for motion labels) rather than
-    /// after it (what the action yields).
-    pub fn is_before(&self) -> bool {
-        self.phase == "before"
-    }
-}
-
-/// Among `frames`, the capture taken just before the action that yielded `after`, by the same
-/// eye (see [`Session::act`] for the names).
-pub fn before_of<'a>(
-    after: &FrameInfo,
-    frames: impl IntoIterator<Item = &'a Frame>,
-) -> Option<&'a Frame> {
-    let name = after
-        .name
-        .replacen(&after.action, &format!("{}_before", after.action), 1);
-    frames
-        .into_iter()
-        .find(|(info, _, _)| info.is_before() && info.name == name)
-}
+use opencv::core;
+use serde::Serialize;
 
 /// The frames of one episode: what each eye saw (BGR) and its exact segmentation labels (0
 /// nothing, k the scene's object k, one more for the robot).
 pub struct Episode {
-    pub frames: Vec<(FrameInfo, Mat, Mat)>,
+    pub frames: Vec<Frame>,
     /// What became of each action, in order.
     pub outcomes: Vec<ActionOutcome>,
     /// What both eyes saw just before each arm action (named `…_before_{eye}.png`): with the
@@ -78,13 +28,6 @@ pub struct Episode {
     pub state_hash: String,
 }
 
-/// The mask (255 where `labels` equals `label`).
-pub fn mask_of(labels: &Mat, label: u8) -> opencv::Result<Mat> {
-    let mut mask = Mat::default();
-    core::compare(labels, &Mat::from_slice(&[label])?, &mut mask, core::CMP_EQ)?;
-    Ok(mask)
-}
-
 #[derive(Debug, thiserror::Error)]
 pub enum CollectError {
     #[error(transparent)]
@@ -93,7 +36,9 @@ pub enum CollectError {
     NoArm(String, String),
     #[error(transparent)]
     Sim(#[from] SimError),
-    #[error("OpenCV: {0}")]
+    #[error("labels")]
+    Labels(#[from] crate::labels::LabelError),
+    #[error("OpenCV")]
     OpenCv(#[from] opencv::Error),
 }
 
@@ -281,9 +226,6 @@ fn perform(
     }
 }
 
-/// One captured view: what it is, the image (BGR) and its labels.
-pub type Frame = (FrameInfo, Mat, Mat);
-
 /// What one action did and what the eyes saw.
 pub struct Acted {
     pub outcome: ActionOutcome,
@@ -337,14 +279,18 @@ impl Session {
             self.capture(
                 &format!("{step:03}_{}_before", action.name),
                 &action.name,
-                "before",
+                Phase::Before,
             )?
         } else {
             Vec::new()
         };
         let outcome = perform(&self.sim, &self.spec, action)?;
         let frames = if capture {
-            self.capture(&format!("{step:03}_{}", action.name), &action.name, "after")?
+            self.capture(
+                &format!("{step:03}_{}", action.name),
+                &action.name,
+                Phase::After,
+            )?
         } else {
             Vec::new()
         };
@@ -367,14 +313,14 @@ impl Session {
     }
 
     /// Both eyes now, named `{stem}_{eye}.png`.
-    fn capture(&self, stem: &str, action: &str, phase: &str) -> Result<Vec<Frame>, CollectError> {
+    fn capture(&self, stem: &str, action: &str, phase: Phase) -> Result<Vec<Frame>, CollectError> {
         let (sim, spec) = (&self.sim, &self.spec);
         let mut frames = Vec::new();
-        for eye in ["left_eye", "right_eye"] {
-            let image = sim.rgb(eye)?;
-            let labels = sim.labels(eye)?;
+        for eye in Eye::BOTH {
+            let image = sim.rgb(eye.camera())?;
+            let labels = sim.labels(eye.camera())?;
             let mask = mask_of(&labels, spec.target_label())?;
-            let (camera_position, camera_orientation, fovy) = sim.camera_pose(eye)?;
+            let (camera_position, camera_orientation, fovy) = sim.camera_pose(eye.camera())?;
             let objects = spec
                 .object
                 .iter()
@@ -386,10 +332,10 @@ impl Session {
                 })
                 .collect::<Result<Vec<_>, SimError>>()?;
             let info = FrameInfo {
-                name: format!("{stem}_{eye}.png"),
+                name: format!("{stem}_{}.png", eye.camera()),
                 action: action.to_string(),
-                phase: phase.into(),
-                eye: eye.into(),
+                phase,
+                eye,
                 joints: sim.joint_positions()?,
                 time: sim.time()?,
                 camera_position,
@@ -398,7 +344,11 @@ impl Session {
                 objects,
                 target_pixels: core::count_non_zero(&mask)? as usize,
             };
-            frames.push((info, image, labels));
+            frames.push(Frame {
+                info,
+                image,
+                labels,
+            });
         }
         Ok(frames)
     }
@@ -485,19 +435,11 @@ lean = -0.75
 "#;
 
 impl Episode {
-    /// The frames as a dataset split with oracle (segmentation) labels.
+    /// The frames as a dataset split with oracle (segmentation) labels of the target.
     pub fn oracle_split(&self) -> Result<Split, CollectError> {
-        let images = self
-            .frames
-            .iter()
-            .map(|(info, image, labels)| {
-                Ok(LabelledImage {
-                    name: info.name.clone(),
-                    image: image.try_clone()?,
-                    mask: mask_of(labels, self.target_label)?,
-                })
-            })
-            .collect::<Result<_, opencv::Error>>()?;
-        Ok(Split { images })
+        let frames: Vec<&Frame> = self.frames.iter().collect();
+        Ok(crate::labels::split_with(&frames, |after, _| {
+            Ok(Some(mask_of(&after.labels, self.target_label)?))
+        })?)
     }
 }

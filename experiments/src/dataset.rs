@@ -79,7 +79,7 @@ pub enum DatasetError {
     Sample { name: String, problem: String },
     #[error("{0}: cannot be written")]
     Unwritable(PathBuf),
-    #[error("OpenCV: {0}")]
+    #[error("OpenCV")]
     OpenCv(#[from] opencv::Error),
 }
 

@@ -9,16 +9,30 @@
 //!   side of the change that looks least like the unchanged background: where the object is
 //!   now, not where it was. Only frames of actions that move things get one.
 
-use crate::collect::{mask_of, Frame, FrameInfo};
+use crate::dataset::{LabelledImage, Split};
+use crate::frame::{before_of, mask_of, Frame};
 use crate::sim::SceneSpec;
-use nalgebra::{Matrix3, Vector3};
 use opencv::core::{self, Mat, Point, Rect, Scalar};
 use opencv::imgproc;
 use opencv::prelude::*;
 use serde::{Deserialize, Serialize};
+use strum::VariantNames;
 
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(
+    Clone,
+    Copy,
+    Debug,
+    PartialEq,
+    Eq,
+    Hash,
+    Serialize,
+    Deserialize,
+    strum::IntoStaticStr,
+    strum::VariantNames,
+    strum::VariantArray,
+)]
 #[serde(rename_all = "snake_case")]
+#[strum(serialize_all = "snake_case")]
 pub enum LabelSource {
     Oracle,
     Bbox,
@@ -27,33 +41,48 @@ pub enum LabelSource {
 
 #[derive(Debug, thiserror::Error)]
 pub enum LabelError {
-    #[error("`{0}` is not a label source (oracle, bbox, motion)")]
+    #[error("`{0}` is not a label source ({names})", names = LabelSource::VARIANTS.join(", "))]
     Unknown(String),
     #[error("object `{0}` is not in the scene")]
     NoObject(String),
-    #[error("OpenCV: {0}")]
+    #[error("OpenCV")]
     OpenCv(#[from] opencv::Error),
 }
 
 impl std::str::FromStr for LabelSource {
     type Err = LabelError;
     fn from_str(s: &str) -> Result<Self, LabelError> {
-        match s {
-            "oracle" => Ok(LabelSource::Oracle),
-            "bbox" => Ok(LabelSource::Bbox),
-            "motion" => Ok(LabelSource::Motion),
-            _ => Err(LabelError::Unknown(s.to_string())),
-        }
+        <LabelSource as strum::VariantArray>::VARIANTS
+            .iter()
+            .copied()
+            .find(|v| v.name() == s)
+            .ok_or_else(|| LabelError::Unknown(s.to_string()))
+    }
+}
+
+impl std::fmt::Display for LabelSource {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
     }
 }
 
 impl LabelSource {
     pub fn name(self) -> &'static str {
-        match self {
-            LabelSource::Oracle => "oracle",
-            LabelSource::Bbox => "bbox",
-            LabelSource::Motion => "motion",
-        }
+        self.into()
+    }
+
+    /// The training split of `object` from `frames` (captures after actions and just before
+    /// them, in any order): every after-capture with this source's mask, leaving out those it
+    /// has none for.
+    pub fn split(
+        self,
+        spec: &SceneSpec,
+        object: &str,
+        frames: &[&Frame],
+    ) -> Result<Split, LabelError> {
+        split_with(frames, |after, before| {
+            self.mask(spec, object, after, before)
+        })
     }
 
     /// The mask (0/255) of `object` in the frame `after` an action, or `None` when this source
@@ -69,10 +98,9 @@ impl LabelSource {
         let label = spec
             .label_of(object)
             .ok_or_else(|| LabelError::NoObject(object.to_string()))?;
-        let (info, _, labels) = after;
         Ok(match self {
-            LabelSource::Oracle => Some(mask_of(labels, label)?),
-            LabelSource::Bbox => Some(bbox_mask(spec, object, info, labels.size()?)?),
+            LabelSource::Oracle => Some(mask_of(&after.labels, label)?),
+            LabelSource::Bbox => Some(bbox_mask(spec, object, after)?),
             LabelSource::Motion => match before {
                 Some(before) => Some(motion_mask(
                     before,
@@ -85,33 +113,45 @@ impl LabelSource {
     }
 }
 
+/// Every after-capture among `frames` with the mask `label` gives it (given the capture just
+/// before its action, if there is one), leaving out those it gives none: the one way labelled
+/// frames become a training split.
+pub fn split_with(
+    frames: &[&Frame],
+    mut label: impl FnMut(&Frame, Option<&Frame>) -> Result<Option<Mat>, LabelError>,
+) -> Result<Split, LabelError> {
+    let mut images = Vec::new();
+    for after in frames.iter().filter(|f| !f.info.is_before()) {
+        let before = before_of(&after.info, frames.iter().copied());
+        if let Some(mask) = label(after, before)? {
+            images.push(LabelledImage {
+                name: after.info.name.clone(),
+                image: after.image.try_clone()?,
+                mask,
+            });
+        }
+    }
+    Ok(Split { images })
+}
+
 /// The object's centre projected into the eye, with a box of the object's world width and
 /// height around it.
-fn bbox_mask(
-    spec: &SceneSpec,
-    object: &str,
-    info: &FrameInfo,
-    size: core::Size,
-) -> Result<Mat, LabelError> {
+fn bbox_mask(spec: &SceneSpec, object: &str, frame: &Frame) -> Result<Mat, LabelError> {
+    let size = frame.labels.size()?;
     let mut mask = Mat::new_size_with_default(size, core::CV_8UC1, Scalar::all(0.0))?;
-    let Some((_, pose)) = info.objects.iter().find(|(n, _)| n == object) else {
-        return Err(LabelError::NoObject(object.to_string()));
-    };
-    let half_height = spec.half_height(object);
-    // MuJoCo's camera frame: columns of cam_xmat are x right, y up, z backward.
-    let r = Matrix3::from_row_slice(&info.camera_orientation);
-    let offset = Vector3::new(pose[0], pose[1], pose[2]) - Vector3::from(info.camera_position);
-    let c = r.transpose() * offset;
-    let depth = -c.z;
-    if depth <= 1e-6 {
+    let centre = frame
+        .info
+        .object_position(object)
+        .ok_or_else(|| LabelError::NoObject(object.to_string()))?;
+    let Some((pixel, depth)) = frame.camera()?.project_with_depth(&centre) else {
         return Ok(mask); // behind the eye: nothing to label
-    }
-    let f = size.height as f64 / 2.0 / (info.fovy.to_radians() / 2.0).tan();
-    let (u, v) = (
-        size.width as f64 / 2.0 + f * c.x / depth,
-        size.height as f64 / 2.0 - f * c.y / depth,
+    };
+    let f = frame.camera()?.fy;
+    let (u, v) = (pixel.x, pixel.y);
+    let (hw, hh) = (
+        f * spec.half_width(object) / depth,
+        f * spec.half_height(object) / depth,
     );
-    let (hw, hh) = (f * spec.half_width(object) / depth, f * half_height / depth);
     let x0 = ((u - hw).round() as i32).clamp(0, size.width);
     let y0 = ((v - hh).round() as i32).clamp(0, size.height);
     let x1 = ((u + hw).round() as i32).clamp(0, size.width);
@@ -133,8 +173,8 @@ const MOTION_CHROMA: f32 = 0.05;
 /// on the side where the after frame is less like the unchanged background (a coarse colour
 /// histogram of the pixels that did not change) than the before frame was.
 pub fn motion_mask(before: &Frame, after: &Frame, robot_label: u8) -> Result<Mat, LabelError> {
-    let (_, b_image, b_labels) = before;
-    let (_, a_image, a_labels) = after;
+    let (b_image, b_labels) = (&before.image, &before.labels);
+    let (a_image, a_labels) = (&after.image, &after.labels);
     let mut robot = Mat::default();
     core::bitwise_or(
         &mask_of(b_labels, robot_label)?,

@@ -3,17 +3,25 @@
 //! - [`dataset`]: the on-disk layout every source writes and every tool reads
 //!   (`NAME/{train,test}/{images,masks}/*.png`), with errors that name the file at fault.
 //! - [`synthetic`]: a generated tabletop scene, so that the tools and tests need no files.
-//!
-//! - [`sim`]: MuJoCo through its official Python bindings (pyo3), scenes from TOML specs.
+//! - [`augment`]: relit copies of training images.
+//! - [`sim`]: MuJoCo through its official Python bindings (pyo3), scenes from TOML specs, the
+//!   arm's inverse kinematics.
+//! - [`repertoire`]: the actions the robot can perform, as data.
+//! - [`frame`]: one captured view (eye, phase, camera, object poses) with its image and labels.
+//! - [`camera`]: the eyes as calibrated pinhole cameras (MuJoCo's conventions turned into
+//!   computer vision's, once), projection and triangulation.
 //! - [`collect`]: episodes of actions and the labelled frames both eyes capture.
-//! - [`labels`]: a frame's training mask from the oracle, a projected box, or motion.
+//! - [`labels`]: a frame's training mask from the oracle, a projected box, or motion, and the
+//!   one way labelled frames become a training split.
 //! - [`recording`]: episodes as MCAP with Foxglove schemas, and datasets rebuilt from them.
 //!
-//! This is the only crate that knows Python and MuJoCo.
+//! This is the only crate that knows Python and MuJoCo, and within it only [`sim`].
 
 pub mod augment;
+pub mod camera;
 pub mod collect;
 pub mod dataset;
+pub mod frame;
 pub mod labels;
 pub mod recording;
 pub mod repertoire;

@@ -16,8 +16,10 @@
 //! names, target and spec in their metadata, so a recording can be turned into a dataset alone,
 //! with any label source.
 
-use crate::collect::{before_of, mask_of, Episode, Frame, FrameInfo};
+use crate::camera::Camera;
+use crate::collect::Episode;
 use crate::dataset::{LabelledImage, Split};
+use crate::frame::{mask_of, Frame, FrameInfo};
 use crate::labels::LabelSource;
 use crate::sim::SceneSpec;
 use foxglove::messages::{
@@ -33,7 +35,13 @@ use std::path::Path;
 pub enum RecordingError {
     #[error("{path}: {problem}")]
     File { path: String, problem: String },
-    #[error("OpenCV: {0}")]
+    #[error("{path}: cannot make its labels")]
+    Labels {
+        path: String,
+        #[source]
+        source: crate::labels::LabelError,
+    },
+    #[error("OpenCV")]
     OpenCv(#[from] opencv::Error),
 }
 
@@ -140,7 +148,7 @@ fn raw_image(
     let data = image.data_bytes()?.to_vec();
     Ok(RawImage {
         timestamp: Some(timestamp(info.time)),
-        frame_id: info.eye.clone(),
+        frame_id: info.eye.camera().into(),
         width: image.cols() as u32,
         height: image.rows() as u32,
         encoding: encoding.into(),
@@ -149,46 +157,15 @@ fn raw_image(
     })
 }
 
-/// MuJoCo's camera axes (x right, y up, looking along −z) as the optical frame Foxglove expects
-/// (x right, y down, z forward): the rotation's second and third columns change sign.
-fn optical_quaternion(xmat: &[f64; 9]) -> Quaternion {
-    let m = |r: usize, c: usize| xmat[3 * r + c] * if c == 0 { 1.0 } else { -1.0 };
-    // Shepperd's method, from the rotation matrix to a unit quaternion.
-    let trace = m(0, 0) + m(1, 1) + m(2, 2);
-    let (w, x, y, z) = if trace > 0.0 {
-        let s = (trace + 1.0).sqrt() * 2.0;
-        (
-            0.25 * s,
-            (m(2, 1) - m(1, 2)) / s,
-            (m(0, 2) - m(2, 0)) / s,
-            (m(1, 0) - m(0, 1)) / s,
-        )
-    } else if m(0, 0) > m(1, 1) && m(0, 0) > m(2, 2) {
-        let s = (1.0 + m(0, 0) - m(1, 1) - m(2, 2)).sqrt() * 2.0;
-        (
-            (m(2, 1) - m(1, 2)) / s,
-            0.25 * s,
-            (m(0, 1) + m(1, 0)) / s,
-            (m(0, 2) + m(2, 0)) / s,
-        )
-    } else if m(1, 1) > m(2, 2) {
-        let s = (1.0 + m(1, 1) - m(0, 0) - m(2, 2)).sqrt() * 2.0;
-        (
-            (m(0, 2) - m(2, 0)) / s,
-            (m(0, 1) + m(1, 0)) / s,
-            0.25 * s,
-            (m(1, 2) + m(2, 1)) / s,
-        )
-    } else {
-        let s = (1.0 + m(2, 2) - m(0, 0) - m(1, 1)).sqrt() * 2.0;
-        (
-            (m(1, 0) - m(0, 1)) / s,
-            (m(0, 2) + m(2, 0)) / s,
-            (m(1, 2) + m(2, 1)) / s,
-            0.25 * s,
-        )
-    };
-    Quaternion { x, y, z, w }
+/// A camera's orientation (computer-vision axes, which are Foxglove's optical frame).
+fn optical_quaternion(camera: &Camera) -> Quaternion {
+    let q = camera.pose.rotation;
+    Quaternion {
+        x: q.i,
+        y: q.j,
+        z: q.k,
+        w: q.w,
+    }
 }
 
 /// Writes an episode of `scene` (its spec's text kept in the recording).
@@ -224,38 +201,39 @@ pub fn write_episode(
     .into_iter()
     .collect();
     let mut captures: Vec<&Frame> = episode.frames.iter().chain(&episode.before).collect();
-    captures.sort_by(|a, b| a.0.time.total_cmp(&b.0.time));
-    for (info, image, labels) in captures {
+    captures.sort_by(|a, b| a.info.time.total_cmp(&b.info.time));
+    for frame in captures {
+        let (info, image, labels) = (&frame.info, &frame.image, &frame.labels);
+        let eye = info.eye.camera();
         let mut rgb = Mat::default();
         opencv::imgproc::cvt_color(image, &mut rgb, opencv::imgproc::COLOR_BGR2RGB, 0)?;
         w.log(
-            &format!("/{}/image", info.eye),
+            &format!("/{eye}/image"),
             info.time,
             &raw_image(info, &rgb, "rgb8", 3)?,
             BTreeMap::new(),
         )?;
         w.log(
-            &format!("/{}/labels", info.eye),
+            &format!("/{eye}/labels"),
             info.time,
             &raw_image(info, labels, "mono8", 1)?,
             label_metadata.clone(),
         )?;
-        let (width, height) = (image.cols() as u32, image.rows() as u32);
-        let f = 0.5 * height as f64 / (0.5 * info.fovy.to_radians()).tan();
-        let (cx, cy) = (0.5 * width as f64, 0.5 * height as f64);
+        let camera = frame.camera()?;
+        let (fx, fy, cx, cy) = (camera.fx, camera.fy, camera.cx, camera.cy);
         let calibration = CameraCalibration {
             timestamp: Some(timestamp(info.time)),
-            frame_id: info.eye.clone(),
-            width,
-            height,
+            frame_id: eye.into(),
+            width: camera.width,
+            height: camera.height,
             distortion_model: "plumb_bob".into(),
             d: vec![0.0; 5],
-            k: vec![f, 0.0, cx, 0.0, f, cy, 0.0, 0.0, 1.0],
+            k: vec![fx, 0.0, cx, 0.0, fy, cy, 0.0, 0.0, 1.0],
             r: vec![1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0],
-            p: vec![f, 0.0, cx, 0.0, 0.0, f, cy, 0.0, 0.0, 0.0, 1.0, 0.0],
+            p: vec![fx, 0.0, cx, 0.0, 0.0, fy, cy, 0.0, 0.0, 0.0, 1.0, 0.0],
         };
         w.log(
-            &format!("/{}/calibration", info.eye),
+            &format!("/{eye}/calibration"),
             info.time,
             &calibration,
             BTreeMap::new(),
@@ -263,13 +241,13 @@ pub fn write_episode(
         let mut transforms = vec![FrameTransform {
             timestamp: Some(timestamp(info.time)),
             parent_frame_id: "world".into(),
-            child_frame_id: info.eye.clone(),
+            child_frame_id: eye.into(),
             translation: Some(Vector3 {
-                x: info.camera_position[0],
-                y: info.camera_position[1],
-                z: info.camera_position[2],
+                x: camera.pose.translation.x,
+                y: camera.pose.translation.y,
+                z: camera.pose.translation.z,
             }),
-            rotation: Some(optical_quaternion(&info.camera_orientation)),
+            rotation: Some(optical_quaternion(&camera)),
         }];
         for (name, pose) in &info.objects {
             transforms.push(FrameTransform {
@@ -515,29 +493,26 @@ impl Recording {
                     .info
                     .clone()
                     .ok_or_else(|| bad(format!("{}: no capture info recorded", f.name)))?;
-                Ok((info, f.image.try_clone()?, f.labels.try_clone()?))
+                Ok(Frame {
+                    info,
+                    image: f.image.try_clone()?,
+                    labels: f.labels.try_clone()?,
+                })
             })
             .collect::<Result<Vec<Frame>, RecordingError>>()?;
-        let mut images = Vec::new();
-        for after in frames.iter().filter(|f| !f.0.is_before()) {
-            let before = before_of(&after.0, &frames);
-            let mask = source
-                .mask(&scene, &self.target, after, before)
-                .map_err(|e| bad(e.to_string()))?;
-            if let Some(mask) = mask {
-                images.push(LabelledImage {
-                    name: after.0.name.clone(),
-                    image: after.1.try_clone()?,
-                    mask,
-                });
-            }
-        }
-        if images.is_empty() {
+        let frames: Vec<&Frame> = frames.iter().collect();
+        let split = source
+            .split(&scene, &self.target, &frames)
+            .map_err(|source| RecordingError::Labels {
+                path: path.display().to_string(),
+                source,
+            })?;
+        if split.is_empty() {
             return Err(bad(format!(
                 "no frame of the recording has a {} label (motion labels come from arm actions)",
                 source.name()
             )));
         }
-        Ok(Split { images })
+        Ok(split)
     }
 }

@@ -35,6 +35,17 @@ pub enum ActionKind {
     },
 }
 
+impl ActionKind {
+    /// The kind's name, as the repertoire file and the results database spell it.
+    pub fn name(&self) -> &'static str {
+        match self {
+            ActionKind::Look => "look",
+            ActionKind::Lean { .. } => "lean",
+            ActionKind::Arm { .. } => "arm",
+        }
+    }
+}
+
 #[derive(Clone, Debug, Deserialize, Serialize)]
 pub struct Action {
     pub name: String,
@@ -52,7 +63,7 @@ pub struct Repertoire {
 pub enum RepertoireError {
     #[error("{file}: {message}")]
     Parse { file: String, message: String },
-    #[error("action `{name}` is not in the repertoire {file} (available: {available})")]
+    #[error("action `{name}` is not in {file} (available: {available})")]
     Unknown {
         name: String,
         file: String,

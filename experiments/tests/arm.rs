@@ -129,7 +129,7 @@ fn a_push_moves_the_target_about_10_cm_and_motion_labels_find_it() {
         push.target_moved * 100.0
     );
     // Still standing: its axis within 10 degrees of vertical.
-    let pose = &episode.frames[2].0.objects[0].1;
+    let pose = &episode.frames[2].info.objects[0].1;
     let (x, y) = (pose[4], pose[5]); // the quaternion's x and y: its tilt away from vertical
     let tilt = (1.0 - 2.0 * (x * x + y * y))
         .clamp(-1.0, 1.0)
@@ -148,13 +148,13 @@ fn a_push_moves_the_target_about_10_cm_and_motion_labels_find_it() {
         let after = &episode.frames[2 + eye];
         let before = &episode.before[eye];
         let mask = experiments::labels::motion_mask(before, after, robot).unwrap();
-        let oracle = experiments::collect::mask_of(&after.2, episode.target_label).unwrap();
-        let mcc = cgp::Sample::new(&after.1, &oracle)
+        let oracle = experiments::collect::mask_of(&after.labels, episode.target_label).unwrap();
+        let mcc = cgp::Sample::new(&after.image, &oracle)
             .unwrap()
             .confusion_of_mask(&mask)
             .mcc();
-        println!("{}: motion label MCC {mcc:.3}", after.0.name);
-        assert!(mcc > 0.5, "{}: motion label MCC {mcc:.3}", after.0.name);
+        println!("{}: motion label MCC {mcc:.3}", after.info.name);
+        assert!(mcc > 0.5, "{}: motion label MCC {mcc:.3}", after.info.name);
     }
 }
 

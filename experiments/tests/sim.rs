@@ -99,8 +99,7 @@ fn bad_specs_name_the_field() {
     .unwrap();
     let error = |text: &str| {
         SceneSpec::from_toml(text, "bad.toml")
-            .err()
-            .expect("rejected")
+            .expect_err("rejected")
             .to_string()
     };
 

@@ -11,7 +11,7 @@ fn a_missing_venv_names_the_setup_command() {
         Err(e) => e,
         Ok(_) => panic!("a simulator without MuJoCo"),
     };
-    assert!(matches!(err, SimError::Setup(_)), "{err}");
+    assert!(matches!(err, SimError::Setup { .. }), "{err}");
     let text = err.to_string();
     assert!(
         text.contains("./setup") && text.contains("/nonexistent/venv"),

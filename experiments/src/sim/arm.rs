@@ -115,7 +115,7 @@ impl ArmControl {
                     let jjt = jl * jl.transpose() + Matrix6::identity() * LAMBDA * LAMBDA;
                     let inverse = jjt
                         .try_inverse()
-                        .ok_or_else(|| SimError::Python("singular IK system".into()))?;
+                        .ok_or_else(|| SimError::Bridge("singular IK system".into()))?;
                     let pseudo_inverse = jl.transpose() * inverse;
                     // Within what the task leaves free, drift back towards the resting posture, so
                     // the solution stays a natural one (elbow up, wrist unwound).
@@ -197,8 +197,8 @@ impl ArmControl {
         for k in 1..=ticks {
             let along = start + (target - start) * (k as f64 / ticks as f64);
             let (q, _) = self.solve(sim, &along, self.command, 15)?;
-            for i in 0..7 {
-                self.command[i] += (q[i] - self.command[i]).clamp(-MAX_TICK_STEP, MAX_TICK_STEP);
+            for (c, q) in self.command.iter_mut().zip(q.iter()) {
+                *c += (q - *c).clamp(-MAX_TICK_STEP, MAX_TICK_STEP);
             }
             sim.set_arm_targets(&self.command)?;
             sim.step(TICK)?;
@@ -206,8 +206,8 @@ impl ArmControl {
         let (goal, _) = self.solve(sim, &target, self.command, 200)?;
         let mut error = f64::INFINITY;
         for _ in 0..150 {
-            for i in 0..7 {
-                self.command[i] += (goal[i] - self.command[i]).clamp(-MAX_TICK_STEP, MAX_TICK_STEP);
+            for (c, g) in self.command.iter_mut().zip(goal.iter()) {
+                *c += (g - *c).clamp(-MAX_TICK_STEP, MAX_TICK_STEP);
             }
             sim.set_arm_targets(&self.command)?;
             sim.step(TICK)?;

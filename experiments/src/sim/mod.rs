@@ -3,7 +3,9 @@
 //! Only this module (and `bridge.py` beside it) knows Python. The interpreter is embedded with
 //! pyo3; the project's venv (made by `./setup`, or named by `EVOVIS_VENV`) is put on `sys.path`,
 //! and a missing or broken install is an error that names the set-up command. Rendering is
-//! headless: `MUJOCO_GL` defaults to `egl`, and `osmesa` is the fallback.
+//! headless: the bridge sets `MUJOCO_GL` to `egl` unless it is already set, and there is no
+//! automatic fallback. Set `MUJOCO_GL=osmesa` yourself to render with OSMesa (both are Mesa's
+//! software renderers, installed by `./setup`).
 
 pub mod arm;
 pub mod scene;
@@ -21,21 +23,35 @@ pub use scene::{SceneError, SceneSpec};
 /// What went wrong in the simulator.
 #[derive(Debug, thiserror::Error)]
 pub enum SimError {
-    #[error("MuJoCo is not available: {0}. Run ./setup (it installs MuJoCo into the project's .venv), or point EVOVIS_VENV at a venv that has it")]
-    Setup(String),
-    #[error("MuJoCo: {0}")]
-    Python(String),
-    #[error("OpenCV: {0}")]
+    #[error("MuJoCo is not available ({problem}). Run ./setup (it installs MuJoCo into the project's .venv), or point EVOVIS_VENV at a venv that has it")]
+    Setup {
+        problem: String,
+        #[source]
+        source: Option<PyErr>,
+    },
+    #[error("MuJoCo")]
+    Python(#[source] PyErr),
+    /// The bridge answered something the Rust side did not expect.
+    #[error("MuJoCo's bridge: {0}")]
+    Bridge(String),
+    #[error("OpenCV")]
     OpenCv(#[from] opencv::Error),
+}
+
+/// Python could not give what the set-up should have installed.
+fn setup(source: PyErr) -> SimError {
+    SimError::Setup {
+        problem: "Python cannot load it".into(),
+        source: Some(source),
+    }
 }
 
 /// A Python exception as our error: a missing module means the set-up is missing.
 fn python_error(e: PyErr) -> SimError {
-    let text = e.to_string();
-    if text.contains("No module named") {
-        SimError::Setup(text)
+    if e.to_string().contains("No module named") {
+        setup(e)
     } else {
-        SimError::Python(text)
+        SimError::Python(e)
     }
 }
 
@@ -50,30 +66,26 @@ const BRIDGE: &str = include_str!("bridge.py");
 
 /// Imports the bridge module, with the venv on `sys.path` and a headless GL chosen.
 fn bridge(py: Python<'_>) -> Result<Bound<'_, PyModule>, SimError> {
-    let sys = py
-        .import("sys")
-        .map_err(|e| SimError::Setup(e.to_string()))?;
+    let sys = py.import("sys").map_err(setup)?;
     let version: (u32, u32) = sys
         .getattr("version_info")
         .and_then(|v| Ok((v.get_item(0)?.extract()?, v.get_item(1)?.extract()?)))
-        .map_err(|e| SimError::Setup(e.to_string()))?;
+        .map_err(setup)?;
     let site = venv().join(format!(
         "lib/python{}.{}/site-packages",
         version.0, version.1
     ));
     if !site.is_dir() {
-        return Err(SimError::Setup(format!(
-            "{} does not exist",
-            site.display()
-        )));
+        return Err(SimError::Setup {
+            problem: format!("{} does not exist", site.display()),
+            source: None,
+        });
     }
-    let path = sys
-        .getattr("path")
-        .map_err(|e| SimError::Setup(e.to_string()))?;
+    let path = sys.getattr("path").map_err(setup)?;
     let site_text = site.to_string_lossy().into_owned();
     if !path.contains(&site_text).unwrap_or(false) {
         path.call_method1("insert", (0, &site_text))
-            .map_err(|e| SimError::Setup(e.to_string()))?;
+            .map_err(setup)?;
     }
     // Loaded once per process: threads that ask while it loads wait for it (importing mujoco
     // releases the interpreter lock, so a half-loaded module must never be visible).
@@ -164,7 +176,7 @@ impl Simulator {
         })?;
         let expected = (self.width * self.height) as usize * channels as usize;
         if bytes.len() != expected {
-            return Err(SimError::Python(format!(
+            return Err(SimError::Bridge(format!(
                 "{method}({camera}) gave {} bytes, expected {expected}",
                 bytes.len()
             )));
@@ -190,7 +202,7 @@ impl Simulator {
     pub fn body_pose(&self, body: &str) -> Result<[f64; 7], SimError> {
         let v: Vec<f64> = self.call(|s| s.call_method1("body_pose", (body,))?.extract())?;
         v.try_into()
-            .map_err(|_| SimError::Python("body_pose gave the wrong length".into()))
+            .map_err(|_| SimError::Bridge("body_pose gave the wrong length".into()))
     }
 
     /// A camera's position, its 3×3 orientation (row-major, MuJoCo's axes: x right, y up, looking
@@ -198,7 +210,7 @@ impl Simulator {
     pub fn camera_pose(&self, camera: &str) -> Result<([f64; 3], [f64; 9], f64), SimError> {
         let v: Vec<f64> = self.call(|s| s.call_method1("camera_pose", (camera,))?.extract())?;
         if v.len() != 13 {
-            return Err(SimError::Python("camera_pose gave the wrong length".into()));
+            return Err(SimError::Bridge("camera_pose gave the wrong length".into()));
         }
         Ok((
             [v[0], v[1], v[2]],
@@ -211,7 +223,7 @@ impl Simulator {
     pub fn arm_joints(&self) -> Result<[f64; 7], SimError> {
         let v: Vec<f64> = self.call(|s| s.call_method0("arm_joints")?.extract())?;
         v.try_into()
-            .map_err(|_| SimError::Python("the scene has no arm".into()))
+            .map_err(|_| SimError::Bridge("the scene has no arm".into()))
     }
 
     /// Joint position targets of the arm's servos.
@@ -228,7 +240,7 @@ impl Simulator {
     pub fn grip_pose(&self) -> Result<([f64; 3], [f64; 9]), SimError> {
         let v: Vec<f64> = self.call(|s| s.call_method0("grip_pose")?.extract())?;
         if v.len() != 12 {
-            return Err(SimError::Python("grip_pose gave the wrong length".into()));
+            return Err(SimError::Bridge("grip_pose gave the wrong length".into()));
         }
         Ok(([v[0], v[1], v[2]], v[3..12].try_into().expect("nine")))
     }
@@ -239,7 +251,7 @@ impl Simulator {
     pub fn kinematics(&self, q: &[f64; 7]) -> Result<([f64; 3], [f64; 9], Vec<f64>), SimError> {
         let v: Vec<f64> = self.call(|s| s.call_method1("kinematics", (q.to_vec(),))?.extract())?;
         if v.len() != 54 {
-            return Err(SimError::Python("kinematics gave the wrong length".into()));
+            return Err(SimError::Bridge("kinematics gave the wrong length".into()));
         }
         Ok((
             [v[0], v[1], v[2]],
@@ -283,7 +295,7 @@ impl Simulator {
     pub fn arm_limits(&self) -> Result<[[f64; 2]; 7], SimError> {
         let v: Vec<[f64; 2]> = self.call(|s| s.call_method0("arm_limits")?.extract())?;
         v.try_into()
-            .map_err(|_| SimError::Python("the scene has no arm".into()))
+            .map_err(|_| SimError::Bridge("the scene has no arm".into()))
     }
 
     /// A digest of the physics state (positions, velocities, activations, time): equal digests

@@ -7,7 +7,7 @@
 
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use serde::Deserialize;
+use serde::{Deserialize, Serialize};
 use std::fmt::Write;
 
 /// A scene as written in a spec file.
@@ -37,12 +37,20 @@ pub struct SceneSpec {
     pub mjcf_text: Option<String>,
 }
 
+/// The robots a scene can have.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Deserialize, Serialize, strum::IntoStaticStr)]
+#[serde(rename_all = "snake_case")]
+#[strum(serialize_all = "snake_case")]
+pub enum RobotModel {
+    /// robosuite's Franka Panda with its gripper (the one model composed so far).
+    Panda,
+}
+
 /// robosuite's Franka Panda with its gripper, standing at `mount` facing +x.
 #[derive(Clone, Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct RobotSpec {
-    /// `panda` (the one model composed so far).
-    pub model: String,
+    pub model: RobotModel,
     pub mount: [f64; 3],
     /// Joint angles at the start, radians.
     #[serde(default = "default_home")]
@@ -86,8 +94,7 @@ impl Default for ViewSpec {
 pub struct TableSpec {
     /// Half extents (x, y) of the top, metres.
     pub size: [f64; 2],
-    /// `checker` or `flat`.
-    pub texture: String,
+    pub texture: TableTexture,
     pub rgb1: [f64; 3],
     pub rgb2: [f64; 3],
 }
@@ -96,11 +103,20 @@ impl Default for TableSpec {
     fn default() -> Self {
         TableSpec {
             size: [0.4, 0.3],
-            texture: "checker".into(),
+            texture: TableTexture::Checker,
             rgb1: [0.55, 0.5, 0.45],
             rgb2: [0.75, 0.72, 0.68],
         }
     }
+}
+
+/// The table top's pattern (MuJoCo's builtin 2-D textures).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Deserialize, Serialize, strum::IntoStaticStr)]
+#[serde(rename_all = "snake_case")]
+#[strum(serialize_all = "snake_case")]
+pub enum TableTexture {
+    Checker,
+    Flat,
 }
 
 /// A directional light.
@@ -124,10 +140,9 @@ fn default_lights() -> Vec<LightSpec> {
 #[serde(deny_unknown_fields)]
 pub struct ObjectSpec {
     pub name: String,
-    /// `box`, `sphere`, `cylinder`, `capsule`, `ellipsoid`, or `mesh` (with `model`).
-    pub shape: String,
-    /// For `mesh`: one of robosuite's objects (can, milk, bread, lemon, bottle, cereal).
-    pub model: Option<String>,
+    pub shape: Shape,
+    /// For `mesh`: which of robosuite's objects.
+    pub model: Option<MeshModel>,
     /// Half sizes as MuJoCo reads them (box: 3, sphere: 1, cylinder and capsule: radius and half
     /// length, ellipsoid: 3; mesh: its half extents x, y, z, roughly, for placing and boxes).
     pub size: Vec<f64>,
@@ -144,8 +159,62 @@ fn default_rgba() -> [f64; 4] {
     [0.5, 0.5, 0.5, 1.0]
 }
 
+/// An object's shape: one of MuJoCo's primitives (named as MJCF names them), or a mesh.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Deserialize, Serialize, strum::IntoStaticStr)]
+#[serde(rename_all = "snake_case")]
+#[strum(serialize_all = "snake_case")]
+pub enum Shape {
+    Box,
+    Sphere,
+    Cylinder,
+    Capsule,
+    Ellipsoid,
+    /// One of robosuite's household objects (the object's `model`).
+    Mesh,
+}
+
+impl Shape {
+    pub fn as_str(self) -> &'static str {
+        self.into()
+    }
+    /// How many half sizes `size` holds for this shape.
+    pub fn sizes(self) -> usize {
+        match self {
+            Shape::Sphere => 1,
+            Shape::Cylinder | Shape::Capsule => 2,
+            Shape::Box | Shape::Ellipsoid | Shape::Mesh => 3,
+        }
+    }
+}
+
 /// robosuite's household objects (`models/assets/objects/NAME.xml`).
-pub const MESH_MODELS: [&str; 6] = ["can", "milk", "bread", "lemon", "bottle", "cereal"];
+#[derive(
+    Clone,
+    Copy,
+    Debug,
+    PartialEq,
+    Eq,
+    Deserialize,
+    Serialize,
+    strum::IntoStaticStr,
+    strum::VariantNames,
+)]
+#[serde(rename_all = "snake_case")]
+#[strum(serialize_all = "snake_case")]
+pub enum MeshModel {
+    Can,
+    Milk,
+    Bread,
+    Lemon,
+    Bottle,
+    Cereal,
+}
+
+impl MeshModel {
+    pub fn as_str(self) -> &'static str {
+        self.into()
+    }
+}
 
 fn default_mass() -> f64 {
     0.2
@@ -183,15 +252,6 @@ pub enum SceneError {
     Invalid { file: String, message: String },
 }
 
-const SHAPES: [(&str, usize); 6] = [
-    ("box", 3),
-    ("sphere", 1),
-    ("cylinder", 2),
-    ("capsule", 2),
-    ("ellipsoid", 3),
-    ("mesh", 3),
-];
-
 impl SceneSpec {
     /// Parses and checks a spec; `file` names it in errors.
     pub fn from_toml(text: &str, file: &str) -> Result<SceneSpec, SceneError> {
@@ -209,23 +269,14 @@ impl SceneSpec {
             return invalid("a scene needs at least one [[object]]".into());
         }
         for (i, o) in spec.object.iter().enumerate() {
-            let Some(&(_, n)) = SHAPES.iter().find(|(s, _)| *s == o.shape) else {
-                return invalid(format!("object[{i}] `{}`: shape `{}` is not one of box, sphere, cylinder, capsule, ellipsoid, mesh", o.name, o.shape));
-            };
-            match (o.shape.as_str(), o.model.as_deref()) {
-                ("mesh", Some(m)) if MESH_MODELS.contains(&m) => {}
-                ("mesh", Some(m)) => {
-                    return invalid(format!(
-                        "object[{i}] `{}`: model `{m}` is not one of {}",
-                        o.name,
-                        MESH_MODELS.join(", ")
-                    ))
-                }
-                ("mesh", None) => {
+            let n = o.shape.sizes();
+            match (o.shape, o.model) {
+                (Shape::Mesh, Some(_)) => {}
+                (Shape::Mesh, None) => {
                     return invalid(format!(
                         "object[{i}] `{}`: a mesh needs `model` (one of {})",
                         o.name,
-                        MESH_MODELS.join(", ")
+                        <MeshModel as strum::VariantNames>::VARIANTS.join(", ")
                     ))
                 }
                 (_, Some(_)) => {
@@ -239,7 +290,9 @@ impl SceneSpec {
             if o.size.len() != n || o.size.iter().any(|&s| !(s > 0.0)) {
                 return invalid(format!(
                     "object[{i}] `{}`: a {} needs `size` with {n} positive values, got {:?}",
-                    o.name, o.shape, o.size
+                    o.name,
+                    o.shape.as_str(),
+                    o.size
                 ));
             }
             if spec.object[..i].iter().any(|p| p.name == o.name) {
@@ -287,17 +340,6 @@ impl SceneSpec {
             }
             spec.mjcf_text = Some(xml);
         }
-        if let Some(r) = &spec.robot {
-            if r.model != "panda" {
-                return invalid(format!("robot.model `{}` is not one of panda", r.model));
-            }
-        }
-        if !["checker", "flat"].contains(&spec.table.texture.as_str()) {
-            return invalid(format!(
-                "table.texture `{}` is not one of checker, flat",
-                spec.table.texture
-            ));
-        }
         let v = &spec.view;
         if !(16..=4096).contains(&v.width)
             || !(16..=4096).contains(&v.height)
@@ -321,9 +363,9 @@ impl SceneSpec {
         self.object
             .iter()
             .find(|o| o.name == name)
-            .map(|o| match o.shape.as_str() {
-                "box" | "ellipsoid" | "mesh" => o.size[0].max(o.size[1]),
-                _ => o.size[0],
+            .map(|o| match o.shape {
+                Shape::Box | Shape::Ellipsoid | Shape::Mesh => o.size[0].max(o.size[1]),
+                Shape::Sphere | Shape::Cylinder | Shape::Capsule => o.size[0],
             })
             .unwrap_or(0.0)
     }
@@ -341,11 +383,11 @@ impl SceneSpec {
         self.object
             .iter()
             .find(|o| o.name == name)
-            .map(|o| match o.shape.as_str() {
-                "box" | "ellipsoid" | "mesh" => o.size[2],
-                "sphere" => o.size[0],
-                "capsule" => o.size[1] + o.size[0],
-                _ => o.size[1],
+            .map(|o| match o.shape {
+                Shape::Box | Shape::Ellipsoid | Shape::Mesh => o.size[2],
+                Shape::Sphere => o.size[0],
+                Shape::Capsule => o.size[1] + o.size[0],
+                Shape::Cylinder => o.size[1],
             })
             .unwrap_or(0.0)
     }
@@ -393,7 +435,7 @@ impl SceneSpec {
         .unwrap();
         writeln!(x, "  <visual><global offwidth=\"{}\" offheight=\"{}\"/><quality shadowsize=\"4096\"/><map znear=\"0.01\"/><headlight ambient=\"0.25 0.25 0.25\" diffuse=\"0.1 0.1 0.1\"/></visual>", v.width.max(640), v.height.max(480)).unwrap();
         writeln!(x, "  <asset>").unwrap();
-        writeln!(x, "    <texture name=\"table\" type=\"2d\" builtin=\"{}\" rgb1=\"{}\" rgb2=\"{}\" width=\"256\" height=\"256\"/>", t.texture, f(&t.rgb1), f(&t.rgb2)).unwrap();
+        writeln!(x, "    <texture name=\"table\" type=\"2d\" builtin=\"{}\" rgb1=\"{}\" rgb2=\"{}\" width=\"256\" height=\"256\"/>", <&str>::from(t.texture), f(&t.rgb1), f(&t.rgb2)).unwrap();
         writeln!(
             x,
             "    <material name=\"table\" texture=\"table\" texrepeat=\"4 3\"/>"
@@ -417,12 +459,12 @@ impl SceneSpec {
                 Some(model) => {
                     let inertia = o.mass * o.size[0] * o.size[0] / 4.0;
                     (
-                        format!("<inertial pos=\"0 0 0\" mass=\"{}\" diaginertia=\"{inertia:.8} {inertia:.8} {inertia:.8}\"/><frame name=\"mesh:{}:{model}\"/>", o.mass, o.name),
+                        format!("<inertial pos=\"0 0 0\" mass=\"{}\" diaginertia=\"{inertia:.8} {inertia:.8} {inertia:.8}\"/><frame name=\"mesh:{}:{}\"/>", o.mass, o.name, model.as_str()),
                         0.002,
                     )
                 }
                 None => (
-                    format!("<geom type=\"{}\" size=\"{}\" rgba=\"{}\" mass=\"{}\" friction=\"1 0.01 0.001\"/>", o.shape, f(&o.size), f(&o.rgba), o.mass),
+                    format!("<geom type=\"{}\" size=\"{}\" rgba=\"{}\" mass=\"{}\" friction=\"1 0.01 0.001\"/>", o.shape.as_str(), f(&o.size), f(&o.rgba), o.mass),
                     0.0005,
                 ),
             };

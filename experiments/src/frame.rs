@@ -1,0 +1,138 @@
+//! One captured view: which eye, when (before or after which action), the camera and every
+//! object's pose at that moment, the image and its exact segmentation labels.
+
+use crate::camera::Camera;
+use opencv::core::{self, Mat};
+use opencv::prelude::*;
+use serde::{Deserialize, Serialize};
+
+/// Whether a capture was taken just before its action (for motion labels) or after it (what
+/// the action yields). Stored as `before` / `after`.
+#[derive(
+    Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize, strum::IntoStaticStr,
+)]
+#[serde(rename_all = "snake_case")]
+#[strum(serialize_all = "snake_case")]
+pub enum Phase {
+    Before,
+    #[default]
+    After,
+}
+
+/// One of the robot's two eyes; its name is the MuJoCo camera's (`left_eye`, `right_eye`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize, strum::IntoStaticStr)]
+#[serde(rename_all = "snake_case")]
+#[strum(serialize_all = "snake_case")]
+pub enum Eye {
+    LeftEye,
+    RightEye,
+}
+
+impl Eye {
+    pub const BOTH: [Eye; 2] = [Eye::LeftEye, Eye::RightEye];
+    /// The MuJoCo camera's name, which is also the eye's name in files and recordings.
+    pub fn camera(self) -> &'static str {
+        self.into()
+    }
+}
+
+impl std::fmt::Display for Eye {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.camera())
+    }
+}
+
+/// What a capture is: everything about it but its pixels.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct FrameInfo {
+    pub name: String,
+    pub action: String,
+    #[serde(default)]
+    pub phase: Phase,
+    pub eye: Eye,
+    /// (name, position) of every joint: the head's lean, the arm's joints and fingers.
+    #[serde(default)]
+    pub joints: Vec<(String, f64)>,
+    /// Simulated time of the capture, seconds.
+    pub time: f64,
+    /// Camera position and orientation (MuJoCo's `cam_xmat`, MuJoCo axes) and vertical field
+    /// of view, degrees: see [`Camera::from_mujoco`].
+    pub camera_position: [f64; 3],
+    pub camera_orientation: [f64; 9],
+    pub fovy: f64,
+    /// Every object's position (x, y, z) and orientation (w, x, y, z).
+    pub objects: Vec<(String, [f64; 7])>,
+    /// Pixels of the target in this view.
+    pub target_pixels: usize,
+}
+
+impl FrameInfo {
+    /// Whether this capture was taken just before its action rather than after it.
+    pub fn is_before(&self) -> bool {
+        self.phase == Phase::Before
+    }
+
+    /// The eye as a calibrated camera, for an image of `width` × `height`.
+    pub fn camera(&self, width: u32, height: u32) -> Camera {
+        Camera::from_mujoco(
+            self.camera_position,
+            self.camera_orientation,
+            self.fovy,
+            width,
+            height,
+        )
+    }
+
+    /// Where `object` was (x, y, z) when this was captured.
+    pub fn object_position(&self, object: &str) -> Option<nalgebra::Point3<f64>> {
+        self.objects
+            .iter()
+            .find(|(n, _)| n == object)
+            .map(|(_, p)| nalgebra::Point3::new(p[0], p[1], p[2]))
+    }
+}
+
+/// One captured view: what it is, the image (BGR) and its labels (0 nothing, k the scene's
+/// object k, one more for the robot).
+pub struct Frame {
+    pub info: FrameInfo,
+    pub image: Mat,
+    pub labels: Mat,
+}
+
+impl Frame {
+    /// The eye that captured this, as a calibrated camera.
+    pub fn camera(&self) -> opencv::Result<Camera> {
+        let size = self.image.size()?;
+        Ok(self.info.camera(size.width as u32, size.height as u32))
+    }
+
+    pub fn try_clone(&self) -> opencv::Result<Frame> {
+        Ok(Frame {
+            info: self.info.clone(),
+            image: self.image.try_clone()?,
+            labels: self.labels.try_clone()?,
+        })
+    }
+}
+
+/// The mask (255 where `labels` equals `label`).
+pub fn mask_of(labels: &Mat, label: u8) -> opencv::Result<Mat> {
+    let mut mask = Mat::default();
+    core::compare(labels, &Mat::from_slice(&[label])?, &mut mask, core::CMP_EQ)?;
+    Ok(mask)
+}
+
+/// Among `frames`, the capture taken just before the action that yielded `after`, by the same
+/// eye (see `Session::act` for the names).
+pub fn before_of<'a>(
+    after: &FrameInfo,
+    frames: impl IntoIterator<Item = &'a Frame>,
+) -> Option<&'a Frame> {
+    let name = after
+        .name
+        .replacen(&after.action, &format!("{}_before", after.action), 1);
+    frames
+        .into_iter()
+        .find(|f| f.info.is_before() && f.info.name == name)
+}
