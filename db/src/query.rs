@@ -1,6 +1,6 @@
 //! Read-only SQL from users (`evovis query`): any SELECT, its result as a table of values.
 
-use crate::{Database, DbError, Result};
+use crate::{AsyncDatabase, DbError, Result};
 use serde::Serialize;
 use sqlx::{Column, Row, TypeInfo, ValueRef};
 
@@ -46,19 +46,19 @@ fn writes(sql: &str) -> bool {
     !matches!(first.as_str(), "SELECT" | "WITH" | "EXPLAIN" | "VALUES")
 }
 
-impl Database {
+impl AsyncDatabase {
     /// Runs one read-only statement.
-    pub fn query(&self, sql: &str) -> Result<Table> {
+    pub async fn query(&self, sql: &str) -> Result<Table> {
         if writes(sql) {
             return Err(DbError::ReadOnly(sql.trim().chars().take(60).collect()));
         }
-        self.runtime.block_on(async {
+        {
             let rows = sqlx::query(sql).fetch_all(&self.pool).await.map_err(|e| {
                 let text = e.to_string();
                 if text.contains("readonly") || text.contains("read-only") {
                     DbError::ReadOnly(sql.trim().chars().take(60).collect())
                 } else {
-                    DbError::Sql(e)
+                    DbError::from(e)
                 }
             })?;
             let columns = rows
@@ -70,7 +70,7 @@ impl Database {
                 .map(|r| (0..r.len()).map(|i| cell(r, i)).collect::<Result<Vec<_>>>())
                 .collect::<Result<Vec<_>>>()?;
             Ok(Table { columns, rows })
-        })
+        }
     }
 }
 

@@ -1,7 +1,12 @@
 //! The queue's rules on both backends: claims, fencing, takeover after a lease expires,
 //! cancellation, retries, idempotent step records, and read-only queries.
 
-use db::{ActionRecord, Database, DbError, Metric, NewJob, Outcome, StepRecord};
+use db::testing::test_databases;
+use db::{
+    ActionRecord, AsyncDatabase, Database, DbError, EvalSet, JobState, Metric, MetricName, NewJob,
+    Outcome, StepRecord,
+};
+use std::error::Error as _;
 
 fn job(label: &str, priority: i64) -> NewJob {
     NewJob {
@@ -21,8 +26,8 @@ fn step(n: i64) -> StepRecord {
         step: n,
         metrics: vec![Metric {
             target: "mug".into(),
-            eval_set: "validation".into(),
-            name: "mcc".into(),
+            eval_set: EvalSet::Validation,
+            name: MetricName::Mcc,
             value: 0.5 + n as f64 / 10.0,
         }],
         detectors: vec![],
@@ -56,7 +61,7 @@ fn count(db: &Database, job: i64, table: &str) -> i64 {
 
 fn on_each_backend(name: &str, test: impl Fn(&Database)) {
     let dir = tempfile::tempdir().unwrap();
-    for url in db::test_databases(dir.path(), name) {
+    for url in test_databases(dir.path(), name) {
         eprintln!("{name} on {url}");
         test(&Database::open(&url).unwrap());
     }
@@ -90,7 +95,7 @@ fn claims_follow_priority_and_fence_out_a_lost_lease() {
         assert_eq!(count(db, ids[1], "fitness"), 1);
         db.finish(&b, &Outcome::Succeeded).unwrap();
         let done = db.job(ids[1]).unwrap();
-        assert_eq!(done.state, "succeeded");
+        assert_eq!(done.state, JobState::Succeeded);
         assert_eq!(done.attempts, 2);
         assert_eq!(done.progress.as_deref(), Some("{\"step\": 0}"));
         let c = db.claim("worker-c", 30.0).unwrap().expect("the other job");
@@ -107,12 +112,12 @@ fn cancelling_revokes_the_lease_and_failures_retry_with_backoff() {
     on_each_backend("cancel", |db| {
         let (_, ids) = db.submit("e", "spec", &[job("a", 0), job("b", 0)]).unwrap();
         let lease = db.claim("w", 30.0).unwrap().unwrap();
-        assert_eq!(db.cancel(lease.job.id).unwrap(), "running");
+        assert_eq!(db.cancel(lease.job.id).unwrap(), JobState::Running);
         assert!(matches!(
             db.heartbeat(&lease),
             Err(DbError::LeaseLost { .. })
         ));
-        assert_eq!(db.job(lease.job.id).unwrap().state, "cancelled");
+        assert_eq!(db.job(lease.job.id).unwrap().state, JobState::Cancelled);
         assert!(matches!(db.cancel(999_999), Err(DbError::NoJob(999_999))));
 
         let lease = db.claim("w", 30.0).unwrap().unwrap();
@@ -122,7 +127,7 @@ fn cancelling_revokes_the_lease_and_failures_retry_with_backoff() {
             backoff_secs: 0.3,
         };
         db.finish(&lease, &failed).unwrap();
-        assert_eq!(db.job(ids[1]).unwrap().state, "queued");
+        assert_eq!(db.job(ids[1]).unwrap().state, JobState::Queued);
         assert!(db.claim("w", 30.0).unwrap().is_none(), "still backing off");
         std::thread::sleep(std::time::Duration::from_millis(400));
         let again = db
@@ -133,13 +138,35 @@ fn cancelling_revokes_the_lease_and_failures_retry_with_backoff() {
         let gone = db.job(ids[1]).unwrap();
         assert_eq!((gone.state.as_str(), gone.attempts), ("failed", 2));
         assert_eq!(gone.error.as_deref(), Some("boom"));
+
+        // A job that cannot run as stored fails at once, with attempts left.
+        let (_, ids) = db.submit("e", "spec", &[job("c", 0)]).unwrap();
+        let lease = db.claim("w", 30.0).unwrap().unwrap();
+        db.finish(
+            &lease,
+            &Outcome::Unrunnable {
+                error: "its spec does not read".into(),
+            },
+        )
+        .unwrap();
+        let dead = db.job(ids[0]).unwrap();
+        assert_eq!((dead.state, dead.attempts), (JobState::Failed, 1));
+        assert_eq!(
+            db.counts()
+                .unwrap()
+                .iter()
+                .find(|c| c.state == JobState::Failed)
+                .unwrap()
+                .jobs,
+            2
+        );
     });
 }
 
 #[test]
 fn queries_are_read_only() {
     let dir = tempfile::tempdir().unwrap();
-    for url in db::test_databases(dir.path(), "query") {
+    for url in test_databases(dir.path(), "query") {
         let db = Database::open(&url).unwrap();
         db.submit("e", "spec", &[job("a", 0)]).unwrap();
         let reader = Database::open_read_only(&url).unwrap();
@@ -163,10 +190,85 @@ fn queries_are_read_only() {
         let sneaky = reader.query("WITH x AS (SELECT 1) DELETE FROM jobs");
         assert!(sneaky.is_err(), "a write inside WITH must fail");
         assert_eq!(db.jobs().unwrap().len(), 1, "nothing was deleted");
-        let error = reader
-            .query("SELECT nope FROM jobs")
-            .unwrap_err()
-            .to_string();
+        let error = chain(&reader.query("SELECT nope FROM jobs").unwrap_err());
         assert!(error.contains("nope"), "{error}");
+    }
+}
+
+/// Every cause of an error, joined as `anyhow`'s `{:#}` would print it.
+fn chain(e: &DbError) -> String {
+    let mut text = e.to_string();
+    let mut source = e.source();
+    while let Some(s) = source {
+        text.push_str(": ");
+        text.push_str(&s.to_string());
+        source = s.source();
+    }
+    text
+}
+
+#[test]
+fn errors_say_each_thing_once_and_a_file_that_is_not_a_database_says_so() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("notes.db");
+    std::fs::write(&path, "these are my notes, not a database\n").unwrap();
+    let started = std::time::Instant::now();
+    let err = Database::open(path.to_str().unwrap())
+        .err()
+        .expect("not a database");
+    assert!(
+        matches!(err, DbError::NotADatabase { .. }),
+        "{}",
+        chain(&err)
+    );
+    assert!(
+        chain(&err).contains("notes.db: not a SQLite database"),
+        "{}",
+        chain(&err)
+    );
+    assert!(
+        started.elapsed().as_secs() < 30,
+        "it said so at once, not after the pool timed out"
+    );
+    assert_eq!(
+        std::fs::read_to_string(&path).unwrap(),
+        "these are my notes, not a database\n"
+    );
+
+    let db = Database::open(dir.path().join("ok.db").to_str().unwrap()).unwrap();
+    let err = db.query("SELECT nope FROM jobs").unwrap_err();
+    let text = chain(&err);
+    assert_eq!(text.matches("no such column").count(), 1, "{text}");
+    assert!(!text.contains("error returned from database"), "{text}");
+}
+
+#[test]
+fn the_async_core_runs_inside_a_runtime_where_blocking_would_panic() {
+    let dir = tempfile::tempdir().unwrap();
+    for url in test_databases(dir.path(), "async_core") {
+        let runtime = tokio::runtime::Builder::new_multi_thread()
+            .worker_threads(2)
+            .enable_all()
+            .build()
+            .unwrap();
+        runtime.block_on(async {
+            let db = AsyncDatabase::open(&url).await.unwrap();
+            let (_, ids) = db.submit("e", "spec", &[job("a", 0)]).await.unwrap();
+            let lease = db.claim("w", 30.0).await.unwrap().expect("a job");
+            db.record_action(&lease, &action(0), &[]).await.unwrap();
+            db.record_step(&lease, &step(0)).await.unwrap();
+            db.finish(&lease, &Outcome::Succeeded).await.unwrap();
+            let done = db.job(ids[0]).await.unwrap();
+            assert_eq!(done.state, JobState::Succeeded);
+            assert_eq!(db.actions(ids[0]).await.unwrap().len(), 1);
+            // Handlers run concurrently on one pool.
+            let reads = (0..8).map(|_| {
+                let db = db.clone();
+                tokio::spawn(async move { db.jobs().await.unwrap().len() })
+            });
+            for r in reads {
+                assert_eq!(r.await.unwrap(), 1);
+            }
+        });
     }
 }

@@ -1,0 +1,345 @@
+//! What a job records as it runs (its actions and their frames, the validation frames, the
+//! evolver's checkpoints, each finished step's metrics, detectors and fitness) and reads back
+//! when it resumes. Every write here is fenced by the job's lease.
+
+use crate::{AsyncDatabase, DbError, Lease, Result};
+use serde::{Deserialize, Serialize};
+use sqlx::any::AnyRow;
+use sqlx::{FromRow, Row};
+
+/// One action performed, as recorded.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct ActionRecord {
+    pub step: i64,
+    pub name: String,
+    /// `look`, `lean` or `arm`.
+    pub kind: String,
+    /// The repertoire entry (JSON).
+    pub parameters: String,
+    pub succeeded: bool,
+    pub detail: String,
+    pub target_moved: f64,
+    pub frames: i64,
+    pub recording: Option<String>,
+}
+
+// By hand for one column: `succeeded` is stored as 0/1 (BIGINT on both backends), which the
+// `Any` driver does not decode as a bool.
+impl FromRow<'_, AnyRow> for ActionRecord {
+    fn from_row(r: &AnyRow) -> sqlx::Result<Self> {
+        Ok(ActionRecord {
+            step: r.try_get("step")?,
+            name: r.try_get("name")?,
+            kind: r.try_get("kind")?,
+            parameters: r.try_get("parameters")?,
+            succeeded: r.try_get::<i64, _>("succeeded")? != 0,
+            detail: r.try_get("detail")?,
+            target_moved: r.try_get("target_moved")?,
+            frames: r.try_get("frames")?,
+            recording: r.try_get("recording")?,
+        })
+    }
+}
+
+/// One collected frame: PNG bytes of the image and of its labels.
+#[derive(Clone, Debug, FromRow)]
+pub struct FrameRecord {
+    pub step: i64,
+    pub name: String,
+    #[sqlx(rename = "image")]
+    pub image_png: Vec<u8>,
+    #[sqlx(rename = "labels")]
+    pub labels_png: Vec<u8>,
+    /// The capture's description (JSON).
+    pub info: String,
+}
+
+/// Which frames a detector is scored on. Stored as `train` / `validation`.
+#[derive(
+    Clone,
+    Copy,
+    Debug,
+    PartialEq,
+    Eq,
+    Serialize,
+    Deserialize,
+    strum::IntoStaticStr,
+    strum::VariantArray,
+)]
+#[serde(rename_all = "snake_case")]
+#[strum(serialize_all = "snake_case")]
+pub enum EvalSet {
+    /// The frames it was trained on.
+    Train,
+    /// Views it never trains on, scored against oracle masks.
+    Validation,
+}
+
+/// A segmentation score. Stored as its snake_case name (`mcc`, `f1`, …).
+#[derive(
+    Clone,
+    Copy,
+    Debug,
+    PartialEq,
+    Eq,
+    Serialize,
+    Deserialize,
+    strum::IntoStaticStr,
+    strum::VariantArray,
+)]
+#[serde(rename_all = "snake_case")]
+#[strum(serialize_all = "snake_case")]
+pub enum MetricName {
+    Mcc,
+    F1,
+    Iou,
+    Precision,
+    Recall,
+}
+
+/// One score.
+#[derive(Clone, Debug)]
+pub struct Metric {
+    pub target: String,
+    pub eval_set: EvalSet,
+    pub name: MetricName,
+    pub value: f64,
+}
+
+/// A detector kept after a step.
+#[derive(Clone, Debug)]
+pub struct DetectorRecord {
+    pub target: String,
+    pub genome_hash: String,
+    pub genome: String,
+    pub rust: String,
+}
+
+/// Everything one finished step writes, in one transaction.
+#[derive(Clone, Debug, Default)]
+pub struct StepRecord {
+    pub step: i64,
+    pub metrics: Vec<Metric>,
+    pub detectors: Vec<DetectorRecord>,
+    /// (target, generation, fitness) of the step's evolution.
+    pub fitness: Vec<(String, i64, f64)>,
+    /// The loop's resume point after this step.
+    pub progress: String,
+}
+
+/// The evolver's latest checkpoint for one target in the step in progress.
+#[derive(Clone, Debug, FromRow)]
+pub struct StoredCheckpoint {
+    pub target: String,
+    pub step: i64,
+    pub generation: i64,
+    /// The checkpoint (JSON).
+    pub checkpoint: String,
+}
+
+/// A stored detector.
+#[derive(Clone, Debug, FromRow)]
+pub struct StoredDetector {
+    pub id: i64,
+    pub job_id: i64,
+    pub target: String,
+    pub step: i64,
+    pub genome: String,
+    pub rust: String,
+}
+
+async fn insert_frames(
+    c: &mut sqlx::AnyConnection,
+    job: i64,
+    frames: &[FrameRecord],
+) -> Result<()> {
+    for f in frames {
+        sqlx::query(
+            "INSERT INTO frames (job_id, step, name, image, labels, info) \
+             VALUES ($1, $2, $3, $4, $5, $6)",
+        )
+        .bind(job)
+        .bind(f.step)
+        .bind(&f.name)
+        .bind(&f.image_png)
+        .bind(&f.labels_png)
+        .bind(&f.info)
+        .execute(&mut *c)
+        .await?;
+    }
+    Ok(())
+}
+
+impl AsyncDatabase {
+    /// Records an action and the frames it yielded.
+    pub async fn record_action(
+        &self,
+        lease: &Lease,
+        action: &ActionRecord,
+        frames: &[FrameRecord],
+    ) -> Result<()> {
+        let mut tx = self.fence(lease).await?;
+        sqlx::query(
+            "INSERT INTO actions (job_id, step, attempt_id, name, kind, parameters, \
+             succeeded, detail, target_moved, frames, recording) \
+             VALUES ($1, $2, $3, $4, $5, $6, $7, $8, $9, $10, $11)",
+        )
+        .bind(lease.job.id)
+        .bind(action.step)
+        .bind(lease.attempt_id)
+        .bind(&action.name)
+        .bind(&action.kind)
+        .bind(&action.parameters)
+        .bind(action.succeeded as i64)
+        .bind(&action.detail)
+        .bind(action.target_moved)
+        .bind(action.frames)
+        .bind(&action.recording)
+        .execute(&mut *tx)
+        .await?;
+        insert_frames(&mut tx, lease.job.id, frames).await?;
+        tx.commit().await?;
+        Ok(())
+    }
+
+    /// Stores frames that no action row accounts for (the validation views).
+    pub async fn record_frames(&self, lease: &Lease, frames: &[FrameRecord]) -> Result<()> {
+        let mut tx = self.fence(lease).await?;
+        insert_frames(&mut tx, lease.job.id, frames).await?;
+        tx.commit().await?;
+        Ok(())
+    }
+
+    /// Keeps the evolver's checkpoint for one target in the step in progress (replacing the
+    /// one before).
+    pub async fn save_checkpoint(
+        &self,
+        lease: &Lease,
+        checkpoint: &StoredCheckpoint,
+    ) -> Result<()> {
+        let mut tx = self.fence(lease).await?;
+        sqlx::query("DELETE FROM checkpoints WHERE job_id = $1 AND target = $2")
+            .bind(lease.job.id)
+            .bind(&checkpoint.target)
+            .execute(&mut *tx)
+            .await?;
+        sqlx::query(
+            "INSERT INTO checkpoints (job_id, target, step, generation, checkpoint) \
+             VALUES ($1, $2, $3, $4, $5)",
+        )
+        .bind(lease.job.id)
+        .bind(&checkpoint.target)
+        .bind(checkpoint.step)
+        .bind(checkpoint.generation)
+        .bind(&checkpoint.checkpoint)
+        .execute(&mut *tx)
+        .await?;
+        tx.commit().await?;
+        Ok(())
+    }
+
+    /// Records a finished step: its metrics, detectors, fitness history and the new resume
+    /// point. Rows already there for this step are left as they are (a retried step writes
+    /// nothing twice).
+    pub async fn record_step(&self, lease: &Lease, record: &StepRecord) -> Result<()> {
+        let (job, attempt) = (lease.job.id, lease.attempt_id);
+        let mut tx = self.fence(lease).await?;
+        for m in &record.metrics {
+            sqlx::query(
+                "INSERT INTO metrics (job_id, target, eval_set, step, name, value, attempt_id) \
+                 VALUES ($1, $2, $3, $4, $5, $6, $7) ON CONFLICT DO NOTHING",
+            )
+            .bind(job)
+            .bind(&m.target)
+            .bind(<&str>::from(m.eval_set))
+            .bind(record.step)
+            .bind(<&str>::from(m.name))
+            .bind(m.value)
+            .bind(attempt)
+            .execute(&mut *tx)
+            .await?;
+        }
+        for d in &record.detectors {
+            sqlx::query(
+                "INSERT INTO detectors (job_id, attempt_id, target, step, genome_hash, genome, \
+                 rust) VALUES ($1, $2, $3, $4, $5, $6, $7) ON CONFLICT DO NOTHING",
+            )
+            .bind(job)
+            .bind(attempt)
+            .bind(&d.target)
+            .bind(record.step)
+            .bind(&d.genome_hash)
+            .bind(&d.genome)
+            .bind(&d.rust)
+            .execute(&mut *tx)
+            .await?;
+        }
+        for (target, generation, fitness) in &record.fitness {
+            sqlx::query(
+                "INSERT INTO fitness (job_id, target, step, generation, fitness) \
+                 VALUES ($1, $2, $3, $4, $5) ON CONFLICT DO NOTHING",
+            )
+            .bind(job)
+            .bind(target)
+            .bind(record.step)
+            .bind(generation)
+            .bind(fitness)
+            .execute(&mut *tx)
+            .await?;
+        }
+        sqlx::query("DELETE FROM checkpoints WHERE job_id = $1")
+            .bind(job)
+            .execute(&mut *tx)
+            .await?;
+        sqlx::query("UPDATE jobs SET progress = $1 WHERE id = $2")
+            .bind(&record.progress)
+            .bind(job)
+            .execute(&mut *tx)
+            .await?;
+        tx.commit().await?;
+        Ok(())
+    }
+
+    /// The actions a job performed, in order.
+    pub async fn actions(&self, job: i64) -> Result<Vec<ActionRecord>> {
+        Ok(sqlx::query_as::<_, ActionRecord>(
+            "SELECT step, name, kind, parameters, succeeded, detail, target_moved, frames, \
+             recording FROM actions WHERE job_id = $1 ORDER BY step",
+        )
+        .bind(job)
+        .fetch_all(&self.pool)
+        .await?)
+    }
+
+    /// The frames a job collected, in step order.
+    pub async fn frames(&self, job: i64) -> Result<Vec<FrameRecord>> {
+        Ok(sqlx::query_as::<_, FrameRecord>(
+            "SELECT step, name, image, labels, info FROM frames WHERE job_id = $1 \
+             ORDER BY step, name",
+        )
+        .bind(job)
+        .fetch_all(&self.pool)
+        .await?)
+    }
+
+    /// The checkpoints kept for a job's step in progress.
+    pub async fn checkpoints(&self, job: i64) -> Result<Vec<StoredCheckpoint>> {
+        Ok(sqlx::query_as::<_, StoredCheckpoint>(
+            "SELECT target, step, generation, checkpoint FROM checkpoints WHERE job_id = $1 \
+             ORDER BY target",
+        )
+        .bind(job)
+        .fetch_all(&self.pool)
+        .await?)
+    }
+
+    pub async fn detector(&self, id: i64) -> Result<StoredDetector> {
+        sqlx::query_as::<_, StoredDetector>(
+            "SELECT id, job_id, target, step, genome, rust FROM detectors WHERE id = $1",
+        )
+        .bind(id)
+        .fetch_optional(&self.pool)
+        .await?
+        .ok_or(DbError::NoDetector(id))
+    }
+}
