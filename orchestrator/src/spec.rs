@@ -30,9 +30,9 @@ pub struct ExperimentSpec {
     /// A repertoire file (relative to the spec); the built-in one if absent.
     pub repertoire: Option<String>,
     #[serde(default = "default_labels")]
-    pub labels: String,
+    pub labels: LabelSource,
     #[serde(default = "default_strategy")]
-    pub strategy: String,
+    pub strategy: Strategy,
     #[serde(default)]
     pub seed: u64,
     /// Actions after the baseline.
@@ -111,11 +111,11 @@ pub struct Sweep {
     #[serde(default)]
     pub seed: Vec<u64>,
     #[serde(default)]
-    pub strategy: Vec<String>,
+    pub strategy: Vec<Strategy>,
     #[serde(default)]
     pub scene: Vec<String>,
     #[serde(default)]
-    pub labels: Vec<String>,
+    pub labels: Vec<LabelSource>,
 }
 
 fn default_actions() -> Vec<String> {
@@ -123,11 +123,11 @@ fn default_actions() -> Vec<String> {
         .map(String::from)
         .to_vec()
 }
-fn default_labels() -> String {
-    "oracle".into()
+fn default_labels() -> LabelSource {
+    LabelSource::Oracle
 }
-fn default_strategy() -> String {
-    "round_robin".into()
+fn default_strategy() -> Strategy {
+    Strategy::RoundRobin
 }
 fn default_budget() -> usize {
     4
@@ -147,7 +147,7 @@ pub struct JobSpec {
     pub targets: Vec<String>,
     pub actions: Vec<String>,
     pub labels: LabelSource,
-    pub strategy: String,
+    pub strategy: Strategy,
     pub seed: u64,
     pub budget: usize,
     pub evolution: EvolutionSpec,
@@ -163,9 +163,35 @@ impl JobSpec {
             "the job's repertoire",
         )?)
     }
-    pub fn strategy(&self) -> Strategy {
-        Strategy::parse(&self.strategy, self.evolution.ucb_exploration).expect("checked at submit")
+
+    /// A job's spec as the queue stores it (JSON); an error names the field that does not read.
+    pub fn from_stored(json: &str) -> Result<JobSpec, StoredSpecError> {
+        let mut de = serde_json::Deserializer::from_str(json);
+        serde_path_to_error::deserialize(&mut de).map_err(|e| StoredSpecError {
+            field: e.path().to_string(),
+            source: e.into_inner(),
+        })
     }
+
+    /// The spec as the queue stores it.
+    pub fn to_stored(&self) -> String {
+        serde_json::to_string(self).expect("a job spec serialises")
+    }
+}
+
+/// A stored job spec that does not read (written by another version, or damaged).
+#[derive(Debug, thiserror::Error)]
+#[error("its stored spec does not read at field `{field}`")]
+pub struct StoredSpecError {
+    pub field: String,
+    #[source]
+    pub source: serde_json::Error,
+}
+
+/// A spec's value for one of the enums, parsed as the spec file would spell it.
+fn named<T: serde::de::DeserializeOwned>(text: &str) -> Result<T, String> {
+    T::deserialize(serde::de::value::StrDeserializer::<serde::de::value::Error>::new(text))
+        .map_err(|e| e.to_string())
 }
 
 /// Reads a spec and expands it (with `--sweep key=a,b` overrides) into checked jobs.
@@ -193,9 +219,19 @@ pub fn load(
                     })
                     .collect::<anyhow::Result<_>>()?
             }
-            "strategy" => spec.sweep.strategy = values,
+            "strategy" => {
+                spec.sweep.strategy = values
+                    .iter()
+                    .map(|v| named(v).map_err(|e| anyhow::anyhow!("--sweep strategy: {e}")))
+                    .collect::<anyhow::Result<_>>()?
+            }
             "scene" => spec.sweep.scene = values,
-            "labels" => spec.sweep.labels = values,
+            "labels" => {
+                spec.sweep.labels = values
+                    .iter()
+                    .map(|v| named(v).map_err(|e| anyhow::anyhow!("--sweep labels: {e}")))
+                    .collect::<anyhow::Result<_>>()?
+            }
             other => bail!("--sweep `{other}`: not one of seed, strategy, scene, labels"),
         }
     }
@@ -288,10 +324,7 @@ fn expand(spec: &ExperimentSpec, file: &str, base: &Path) -> anyhow::Result<Vec<
                 );
             }
         }
-        for labels in or_one(&spec.sweep.labels, spec.labels.clone()) {
-            let source: LabelSource = labels
-                .parse()
-                .map_err(|err| anyhow::anyhow!("{file}: field `labels`: {err}"))?;
+        for source in or_one(&spec.sweep.labels, spec.labels) {
             if source == LabelSource::Motion {
                 // Motion labels come only from actions that move the target, so a motion job
                 // needs one (it is also its baseline) and learns that one target.
@@ -308,9 +341,7 @@ fn expand(spec: &ExperimentSpec, file: &str, base: &Path) -> anyhow::Result<Vec<
                     );
                 }
             }
-            for strategy in or_one(&spec.sweep.strategy, spec.strategy.clone()) {
-                Strategy::parse(&strategy, e.ucb_exploration)
-                    .map_err(|err| anyhow::anyhow!("{file}: field `strategy`: {err}"))?;
+            for strategy in or_one(&spec.sweep.strategy, spec.strategy) {
                 for seed in or_one(&spec.sweep.seed, spec.seed) {
                     jobs.push(JobSpec {
                         experiment: spec.name.clone(),
@@ -320,7 +351,7 @@ fn expand(spec: &ExperimentSpec, file: &str, base: &Path) -> anyhow::Result<Vec<
                         targets: targets.clone(),
                         actions: spec.actions.clone(),
                         labels: source,
-                        strategy: strategy.clone(),
+                        strategy,
                         seed,
                         budget: spec.budget,
                         evolution: spec.evolution.clone(),
@@ -337,10 +368,7 @@ impl JobSpec {
     pub fn label(&self) -> String {
         format!(
             "scene={} labels={} strategy={} seed={}",
-            self.scene_name,
-            self.labels.name(),
-            self.strategy,
-            self.seed
+            self.scene_name, self.labels, self.strategy, self.seed
         )
     }
 }

@@ -7,9 +7,27 @@
 
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 
-#[derive(Clone, Debug, PartialEq)]
+/// Stored and written as its snake_case name (`round_robin`, `ucb`, …).
+#[derive(
+    Clone,
+    Copy,
+    Debug,
+    PartialEq,
+    Eq,
+    Hash,
+    PartialOrd,
+    Ord,
+    Serialize,
+    Deserialize,
+    strum::IntoStaticStr,
+    strum::VariantNames,
+    strum::VariantArray,
+)]
+#[serde(rename_all = "snake_case")]
+#[strum(serialize_all = "snake_case")]
 pub enum Strategy {
     /// The actions in turn.
     RoundRobin,
@@ -17,38 +35,50 @@ pub enum Strategy {
     Random,
     /// Each action once, then always the one with the largest mean improvement so far.
     Greedy,
-    /// UCB1 over actions, rewarded by the improvement each brought; `exploration` weighs the
-    /// bonus in MCC units.
-    Ucb { exploration: f64 },
+    /// UCB1 over actions, rewarded by the improvement each brought; the spec's
+    /// `ucb_exploration` weighs the bonus in MCC units.
+    Ucb,
     /// Each action once, then the one whose latest views the current detectors are least sure
     /// of (see [`crate::interaction::uncertainty`]): act where segmentation is most uncertain.
     Uncertainty,
 }
 
-pub const NAMES: &str = "round_robin, random, greedy, ucb, uncertainty";
+impl std::fmt::Display for Strategy {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+/// Everything a strategy may look at when it chooses the next action.
+pub struct Situation<'a> {
+    /// The actions to choose from, by name.
+    pub actions: &'a [String],
+    /// (action, change in validation MCC) of steps 1..step.
+    pub history: &'a [(String, f64)],
+    /// The current detectors' uncertainty on each action's latest views.
+    pub uncertainty: &'a BTreeMap<String, f64>,
+    /// The step to choose for (1-based: step 0 is the baseline).
+    pub step: usize,
+    pub seed: u64,
+    /// UCB's exploration weight, in validation-MCC units.
+    pub ucb_exploration: f64,
+}
 
 impl Strategy {
-    pub fn parse(name: &str, exploration: f64) -> Result<Strategy, String> {
-        Ok(match name {
-            "round_robin" => Strategy::RoundRobin,
-            "random" => Strategy::Random,
-            "greedy" => Strategy::Greedy,
-            "ucb" => Strategy::Ucb { exploration },
-            "uncertainty" => Strategy::Uncertainty,
-            _ => return Err(format!("`{name}` is not a strategy ({NAMES})")),
-        })
+    pub fn name(self) -> &'static str {
+        self.into()
     }
 
-    /// The index into `actions` to perform at `step` (1-based: step 0 is the baseline).
-    /// `history` holds (action, improvement) of steps 1..step.
-    pub fn choose(
-        &self,
-        actions: &[String],
-        history: &[(String, f64)],
-        uncertainty: &BTreeMap<String, f64>,
-        step: usize,
-        seed: u64,
-    ) -> usize {
+    /// The index into `situation.actions` to perform at `situation.step`.
+    pub fn choose(self, situation: &Situation) -> usize {
+        let Situation {
+            actions,
+            history,
+            uncertainty,
+            step,
+            seed,
+            ucb_exploration: exploration,
+        } = *situation;
         let n = actions.len();
         let tried = |a: &str| history.iter().filter(|(h, _)| h == a).count();
         let mean = |a: &str| {
@@ -79,7 +109,7 @@ impl Strategy {
                 rng.random_range(0..n)
             }
             Strategy::Greedy => untried.unwrap_or_else(|| best(&mean)),
-            Strategy::Ucb { exploration } => untried.unwrap_or_else(|| {
+            Strategy::Ucb => untried.unwrap_or_else(|| {
                 let t = history.len().max(1) as f64;
                 best(&|a| mean(a) + exploration * (2.0 * t.ln() / tried(a) as f64).sqrt())
             }),
@@ -104,17 +134,37 @@ mod tests {
         pairs.iter().map(|(a, g)| (a.to_string(), *g)).collect()
     }
 
+    /// What `strategy` picks at `step`, given the history and uncertainty (seed 0 unless said).
+    fn pick(
+        strategy: Strategy,
+        actions: &[String],
+        history: &[(String, f64)],
+        uncertainty: &BTreeMap<String, f64>,
+        step: usize,
+        seed: u64,
+        ucb_exploration: f64,
+    ) -> usize {
+        strategy.choose(&Situation {
+            actions,
+            history,
+            uncertainty,
+            step,
+            seed,
+            ucb_exploration,
+        })
+    }
+
     #[test]
     fn round_robin_cycles_and_random_is_seeded() {
         let a = names();
         let none = BTreeMap::new();
         let picks: Vec<usize> = (1..=5)
-            .map(|s| Strategy::RoundRobin.choose(&a, &[], &none, s, 0))
+            .map(|s| pick(Strategy::RoundRobin, &a, &[], &none, s, 0, 0.05))
             .collect();
         assert_eq!(picks, [0, 1, 2, 0, 1]);
         let draw = |seed| -> Vec<usize> {
             (1..=12)
-                .map(|s| Strategy::Random.choose(&a, &[], &none, s, seed))
+                .map(|s| pick(Strategy::Random, &a, &[], &none, s, seed, 0.05))
                 .collect()
         };
         assert_eq!(draw(3), draw(3));
@@ -127,13 +177,13 @@ mod tests {
         let a = names();
         let none = BTreeMap::new();
         let g = Strategy::Greedy;
-        assert_eq!(g.choose(&a, &h(&[("static", 0.0)]), &none, 2, 0), 1);
+        assert_eq!(pick(g, &a, &h(&[("static", 0.0)]), &none, 2, 0, 0.05), 1);
         let all = h(&[("static", 0.0), ("lean_left", 0.05), ("lean_right", 0.02)]);
-        assert_eq!(g.choose(&a, &all, &none, 4, 0), 1);
+        assert_eq!(pick(g, &a, &all, &none, 4, 0, 0.05), 1);
         // Once it stops helping, its mean falls below the runner-up's.
         let mut more = all.clone();
         more.push(("lean_left".into(), -0.02));
-        assert_eq!(g.choose(&a, &more, &none, 5, 0), 2);
+        assert_eq!(pick(g, &a, &more, &none, 5, 0, 0.05), 2);
     }
 
     #[test]
@@ -144,8 +194,8 @@ mod tests {
         for _ in 0..20 {
             history.push(("lean_left".into(), 0.03));
         }
-        let greedy_pick = Strategy::Greedy.choose(&a, &history, &none, 24, 0);
-        let ucb_pick = Strategy::Ucb { exploration: 0.05 }.choose(&a, &history, &none, 24, 0);
+        let greedy_pick = pick(Strategy::Greedy, &a, &history, &none, 24, 0, 0.05);
+        let ucb_pick = pick(Strategy::Ucb, &a, &history, &none, 24, 0, 0.05);
         assert_eq!(greedy_pick, 1);
         assert_eq!(
             ucb_pick, 2,
@@ -156,9 +206,17 @@ mod tests {
                 .map(|(a, s)| (a.to_string(), s))
                 .into();
         assert_eq!(
-            Strategy::Uncertainty.choose(&a, &history, &scores, 24, 0),
+            pick(Strategy::Uncertainty, &a, &history, &scores, 24, 0, 0.05),
             1
         );
-        assert!(Strategy::parse("bandit", 0.1).unwrap_err().contains("ucb"));
+        // Stored as the names specs use.
+        assert_eq!(
+            serde_json::to_string(&Strategy::RoundRobin).unwrap(),
+            "\"round_robin\""
+        );
+        let bad = serde_json::from_str::<Strategy>("\"bandit\"")
+            .unwrap_err()
+            .to_string();
+        assert!(bad.contains("bandit") && bad.contains("ucb"), "{bad}");
     }
 }

@@ -2,9 +2,9 @@
 //! places its object in every frame.
 
 use crate::evaluate::make_detector;
-use crate::files::{write_atomic, write_png};
 use anyhow::{bail, Context};
 use detectors::{Detector, MaskSummary};
+use orchestrator::files::{write_atomic, write_png};
 use rayon::prelude::*;
 use std::path::PathBuf;
 use std::time::Instant;

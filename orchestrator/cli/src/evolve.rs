@@ -1,14 +1,21 @@
 //! `evovis evolve`: evolve a detector with a progress bar, checkpoints and a clean Ctrl-C.
 
-use crate::files::{write_atomic, write_png};
 use anyhow::{bail, Context};
 use cgp::{Checkpoint, Evolution, EvolvedDetector, Sample, Settings, Shape};
 use detectors::picture::{contact_sheet, curve_chart, Tile};
 use experiments::Dataset;
 use indicatif::{ProgressBar, ProgressStyle};
+use orchestrator::files::{write_atomic, write_png};
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
+
+/// `--mutation`: which of the evolver's operators (its rate is a flag of its own).
+#[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
+pub enum MutationArg {
+    Point,
+    SingleActive,
+}
 
 #[derive(clap::Args)]
 pub struct EvolveArgs {
@@ -47,8 +54,8 @@ pub struct EvolveArgs {
     lambda: usize,
     /// How offspring are made: `point` (every gene redrawn with --mutation-rate) or
     /// `single-active` (genes redrawn one at a time until one the output depends on changes).
-    #[arg(long, default_value = "point", value_parser = ["point", "single-active"])]
-    mutation: String,
+    #[arg(long, value_enum, default_value_t = MutationArg::Point)]
+    mutation: MutationArg,
     /// Probability that a gene is redrawn in an offspring (with --mutation point).
     #[arg(long, default_value_t = 0.05)]
     mutation_rate: f64,
@@ -117,12 +124,11 @@ pub fn run(args: EvolveArgs) -> anyhow::Result<()> {
             islands: args.islands,
             migration_interval: args.migration_interval,
             lambda: args.lambda,
-            mutation: if args.mutation == "single-active" {
-                cgp::Mutation::SingleActive
-            } else {
-                cgp::Mutation::Point {
+            mutation: match args.mutation {
+                MutationArg::SingleActive => cgp::Mutation::SingleActive,
+                MutationArg::Point => cgp::Mutation::Point {
                     rate: args.mutation_rate,
-                }
+                },
             },
             generations: args.generations,
             target_fitness: args.target_fitness,

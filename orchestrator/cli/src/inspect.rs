@@ -1,11 +1,11 @@
 //! `evovis export` and `evovis show`: an evolved detector as Rust code, and as pictures of its
 //! program.
 
-use crate::files::{write_atomic, write_png};
 use anyhow::Context;
 use detectors::export::{export_rust, ExportOptions};
 use detectors::show::{graph_dot, node_strip};
 use detectors::EvolvedCgp;
+use orchestrator::files::{write_atomic, write_png};
 use std::path::PathBuf;
 
 #[derive(clap::Args)]
@@ -128,6 +128,6 @@ fn load(
             );
             (EvolvedCgp::new(stored.target, file), origin)
         }
-        None => (EvolvedCgp::load(&detector)?, detector.display().to_string()),
+        None => (EvolvedCgp::load(detector)?, detector.display().to_string()),
     })
 }

@@ -1,23 +1,19 @@
 //! `evovis`: the command line of the evovis system.
 //!
-//! Only this crate knows the command line. It also holds the job queue's workers and the
-//! interaction-learning loop (`interaction`, `strategy`, `spec`), which tie the other crates
-//! together. Each subcommand lives in its own module and calls
-//! the library crates; files are written atomically (a temporary file, then a rename), so an
-//! interrupted command never leaves a half-written result where a good one stood.
+//! Only this crate knows the command line: it holds clap, printing (tables, progress bars) and
+//! process spawning (`worker --concurrency N`), and nothing depends on it. What the commands
+//! do is the library crates': the product (specs, strategies, the loop, the queue, reports) is
+//! `orchestrator`'s. Each subcommand lives in its own module; files are written atomically (a
+//! temporary file, then a rename), so an interrupted command never leaves a half-written
+//! result where a good one stood.
 
 mod detect;
 mod evaluate;
 mod evolve;
-mod files;
 mod inspect;
-mod interaction;
 mod queue;
 mod report;
 mod simulate;
-mod spec;
-mod stereo;
-mod strategy;
 
 use clap::{Parser, Subcommand};
 use std::path::PathBuf;
@@ -108,6 +104,25 @@ fn main() -> ExitCode {
             ExitCode::FAILURE
         }
     }
+}
+
+/// A clap parser for one of the library crates' closed sets, by the names their files use (the
+/// libraries know no clap; their enums name themselves through `strum`).
+pub fn names<T>() -> impl clap::builder::TypedValueParser<Value = T>
+where
+    T: strum::VariantArray + Copy + Into<&'static str> + Send + Sync + 'static,
+{
+    use clap::builder::TypedValueParser;
+    let name = |v: T| -> &'static str { v.into() };
+    clap::builder::PossibleValuesParser::new(T::VARIANTS.iter().map(|v| name(*v))).map(
+        move |given| {
+            T::VARIANTS
+                .iter()
+                .copied()
+                .find(|v| name(*v) == given)
+                .expect("clap accepts only the possible values")
+        },
+    )
 }
 
 fn generate(out: PathBuf, seed: u64, width: i32, height: i32) -> anyhow::Result<()> {

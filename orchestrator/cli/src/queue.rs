@@ -1,17 +1,17 @@
-//! `evovis submit | worker | status | cancel | run | query`: the job queue from the command line.
+//! `evovis submit | worker | status | cancel | run | query`: the job queue from the command line,
+//! over `orchestrator::{queue, worker}`.
 //!
-//! A worker claims one job at a time, renews its lease from a heartbeat thread, and runs the
-//! interaction loop. `--concurrency N` starts N worker processes (each with its own simulator
-//! and Python), which share the database like workers on other machines would.
+//! `--concurrency N` starts N worker processes (each with its own simulator and Python), which
+//! share the database like workers on other machines would.
 
-use crate::interaction::{self, JobContext, JobError, Reporter};
-use crate::spec;
 use anyhow::Context as _;
-use db::{Database, Outcome};
+use db::{Database, Lease};
 use indicatif::{ProgressBar, ProgressStyle};
+use orchestrator::interaction::{Progress, Reporter};
+use orchestrator::queue::{self, Cancelled};
+use orchestrator::report::table;
+use orchestrator::worker::{self, WorkerReporter, WorkerSettings};
 use std::path::{Path, PathBuf};
-use std::sync::atomic::{AtomicBool, Ordering};
-use std::time::Duration;
 
 /// Where the results database is.
 #[derive(clap::Args, Clone)]
@@ -48,8 +48,12 @@ pub struct SubmitArgs {
 }
 
 pub fn submit(args: SubmitArgs) -> anyhow::Result<()> {
-    let (experiment, jobs) = submit_spec(&args.spec, &args.sweep, &args.db)?;
-    println!("experiment {experiment}: queued jobs {}", ids(&jobs));
+    let submitted = queue::submit(&args.db.open()?, &args.spec, &args.sweep)?;
+    println!(
+        "experiment {}: queued jobs {}",
+        submitted.experiment,
+        ids(&submitted.jobs)
+    );
     Ok(())
 }
 
@@ -59,26 +63,6 @@ fn ids(jobs: &[i64]) -> String {
         (Some(a), _) => a.to_string(),
         _ => "none".into(),
     }
-}
-
-fn submit_spec(path: &Path, sweep: &[String], db: &DbArg) -> anyhow::Result<(i64, Vec<i64>)> {
-    let (experiment, text, jobs) = spec::load(path, sweep)?;
-    let new_jobs: Vec<db::NewJob> = jobs
-        .iter()
-        .map(|j| {
-            Ok(db::NewJob {
-                label: j.label(),
-                scene: j.scene_name.clone(),
-                strategy: j.strategy.clone(),
-                label_source: j.labels.name().into(),
-                seed: j.seed,
-                spec: serde_json::to_string(j)?,
-                priority: experiment.priority,
-                max_attempts: experiment.max_attempts,
-            })
-        })
-        .collect::<anyhow::Result<_>>()?;
-    Ok(db.open()?.submit(&experiment.name, &text, &new_jobs)?)
 }
 
 #[derive(clap::Args, Clone)]
@@ -102,6 +86,7 @@ pub struct WorkerArgs {
     db: DbArg,
 }
 
+/// A job's lines above a progress bar of its steps.
 struct Lines(ProgressBar);
 
 impl Reporter for Lines {
@@ -117,6 +102,15 @@ impl Reporter for Lines {
     }
 }
 
+impl WorkerReporter for Lines {
+    fn job_started(&self, lease: &Lease, steps: u64) {
+        self.0.set_length(steps);
+        self.0.set_position(0);
+        self.0
+            .set_message(format!("job {} {}", lease.job.id, lease.job.label));
+    }
+}
+
 pub fn worker(args: WorkerArgs) -> anyhow::Result<()> {
     anyhow::ensure!(
         args.lease_secs >= 1.0,
@@ -128,105 +122,21 @@ pub fn worker(args: WorkerArgs) -> anyhow::Result<()> {
     }
     opencv::core::set_num_threads(1)?;
     let db = args.db.open()?;
-    let host = std::env::var("HOSTNAME").unwrap_or_else(|_| "localhost".into());
-    let name = format!("{host}:{}", std::process::id());
     let bar = ProgressBar::new(0);
     bar.set_style(
         ProgressStyle::with_template("{elapsed_precise} [{bar:30}] {pos}/{len} steps {msg}")
             .expect("a valid template")
             .progress_chars("=> "),
     );
-    let reporter = Lines(bar.clone());
-    loop {
-        let Some(lease) = db.claim(&name, args.lease_secs)? else {
-            if args.until_idle && idle(&db)? {
-                break;
-            }
-            std::thread::sleep(Duration::from_secs_f64(args.poll_secs.max(0.05)));
-            continue;
-        };
-        let budget = serde_json::from_str::<spec::JobSpec>(&lease.job.spec)
-            .map(|s| s.budget as u64 + 1)
-            .unwrap_or(1);
-        bar.set_length(budget);
-        bar.set_position(0);
-        bar.set_message(format!("job {} {}", lease.job.id, lease.job.label));
-        reporter.line(format!(
-            "{name}: job {} ({}) attempt {}",
-            lease.job.id, lease.job.label, lease.job.attempts
-        ));
-        let lost = AtomicBool::new(false);
-        let done = AtomicBool::new(false);
-        let result = std::thread::scope(|scope| {
-            scope.spawn(|| heartbeat(&db, &lease, &lost, &done));
-            let result = interaction::run(&JobContext {
-                db: &db,
-                lease: &lease,
-                runs: &args.runs,
-                lost: &lost,
-                reporter: &reporter,
-            });
-            done.store(true, Ordering::SeqCst);
-            result
-        });
-        let finished = match result {
-            Ok(()) => db.finish(&lease, &Outcome::Succeeded),
-            Err(JobError::LeaseLost) => {
-                reporter.line(format!(
-                    "{name}: job {}: lease lost (taken over or cancelled); stopped",
-                    lease.job.id
-                ));
-                continue;
-            }
-            Err(JobError::Failed(e)) => {
-                reporter.line(format!("{name}: job {} failed: {e:#}", lease.job.id));
-                db.finish(
-                    &lease,
-                    &Outcome::Failed {
-                        error: format!("{e:#}"),
-                        backoff_secs: 5.0,
-                    },
-                )
-            }
-        };
-        match finished {
-            Ok(()) | Err(db::DbError::LeaseLost { .. }) => {}
-            Err(e) => return Err(e.into()),
-        }
-    }
+    let settings = WorkerSettings {
+        lease_secs: args.lease_secs,
+        poll_secs: args.poll_secs,
+        until_idle: args.until_idle,
+        ..WorkerSettings::new(worker::default_name(), &args.runs)
+    };
+    worker::work(&db, &settings, &Lines(bar.clone()))?;
     bar.finish_and_clear();
     Ok(())
-}
-
-/// Renews the lease every third of its length until the job is done or the lease is lost.
-fn heartbeat(db: &Database, lease: &db::Lease, lost: &AtomicBool, done: &AtomicBool) {
-    let period = Duration::from_secs_f64(lease.secs / 3.0);
-    let tick = Duration::from_millis(100);
-    let mut waited = Duration::ZERO;
-    while !done.load(Ordering::SeqCst) {
-        std::thread::sleep(tick);
-        waited += tick;
-        if waited < period {
-            continue;
-        }
-        waited = Duration::ZERO;
-        match db.heartbeat(lease) {
-            Ok(()) => {}
-            Err(db::DbError::LeaseLost { .. }) => {
-                lost.store(true, Ordering::SeqCst);
-                return;
-            }
-            // A transient error: the next beat tries again; the lease has slack for it.
-            Err(e) => eprintln!("heartbeat of job {}: {e}", lease.job.id),
-        }
-    }
-}
-
-fn idle(db: &Database) -> anyhow::Result<bool> {
-    Ok(db
-        .counts()?
-        .iter()
-        .all(|(state, n)| *n == 0 || !(state == "queued" || state == "running")))
 }
 
 fn spawn_workers(args: &WorkerArgs) -> anyhow::Result<()> {
@@ -270,77 +180,75 @@ pub struct StatusArgs {
 
 pub fn status(args: StatusArgs) -> anyhow::Result<()> {
     let db = args.db.open()?;
-    match args.job {
-        None => {
-            let counts: Vec<String> = db
-                .counts()?
-                .iter()
-                .map(|(s, n)| format!("{n} {s}"))
-                .collect();
-            println!(
-                "jobs: {}",
-                if counts.is_empty() {
-                    "none".into()
-                } else {
-                    counts.join(", ")
-                }
-            );
-            println!(
-                "{:>5} {:>4}  {:<10} {:>8} {:>6}  label",
-                "job", "exp", "state", "attempts", "step"
-            );
-            for j in db.jobs()? {
-                let step = j
-                    .progress
-                    .as_deref()
-                    .and_then(|p| serde_json::from_str::<interaction::Progress>(p).ok())
-                    .map_or("-".to_string(), |p| p.step.to_string());
-                println!(
-                    "{:>5} {:>4}  {:<10} {:>8} {:>6}  {}",
-                    j.id, j.experiment_id, j.state, j.attempts, step, j.label
-                );
+    let Some(id) = args.job else {
+        let counts: Vec<String> = db
+            .counts()?
+            .iter()
+            .map(|c| format!("{} {}", c.jobs, c.state))
+            .collect();
+        println!(
+            "jobs: {}",
+            if counts.is_empty() {
+                "none".into()
+            } else {
+                counts.join(", ")
             }
+        );
+        println!(
+            "{:>5} {:>4}  {:<10} {:>8} {:>6}  label",
+            "job", "exp", "state", "attempts", "step"
+        );
+        for j in db.jobs()? {
+            let step = Progress::of(&j)
+                .ok()
+                .flatten()
+                .map_or("-".to_string(), |p| p.step.to_string());
+            println!(
+                "{:>5} {:>4}  {:<10} {:>8} {:>6}  {}",
+                j.id,
+                j.experiment_id,
+                j.state.as_str(),
+                j.attempts,
+                step,
+                j.label
+            );
         }
-        Some(id) => {
-            let j = db.job(id)?;
-            println!(
-                "job {} (experiment {}): {}  attempts {}/{}  {}",
-                j.id, j.experiment_id, j.state, j.attempts, j.max_attempts, j.label
-            );
-            if let Some(owner) = &j.lease_owner {
-                println!("held by {owner}");
-            }
-            if let Some(e) = &j.error {
-                println!("error: {e}");
-            }
-            let progress: Option<interaction::Progress> = j
-                .progress
-                .as_deref()
-                .and_then(|p| serde_json::from_str(p).ok());
-            println!(
-                "{:>4}  {:<12} {:<8} {:>10}  detail",
-                "step", "action", "success", "gain"
-            );
-            for a in db.actions(id)? {
-                let gain = progress
-                    .as_ref()
-                    .and_then(|p| p.history.get((a.step as usize).wrapping_sub(1)))
-                    .filter(|_| a.step > 0)
-                    .map_or(String::new(), |(_, g)| format!("{g:+.4}"));
-                println!(
-                    "{:>4}  {:<12} {:<8} {:>10}  {}",
-                    a.step,
-                    a.name,
-                    if a.succeeded { "yes" } else { "no" },
-                    gain,
-                    a.detail
-                );
-            }
-            if let Some(p) = progress {
-                for (t, m) in &p.validation_mcc {
-                    println!("{t}: validation MCC {m:.4} after step {}", p.step);
-                }
-            }
+        return Ok(());
+    };
+    let j = db.job(id)?;
+    println!(
+        "job {} (experiment {}): {}  attempts {}/{}  {}",
+        j.id, j.experiment_id, j.state, j.attempts, j.max_attempts, j.label
+    );
+    if let Some(owner) = &j.lease_owner {
+        println!("held by {owner}");
+    }
+    if let Some(e) = &j.error {
+        println!("error: {e}");
+    }
+    let progress = Progress::of(&j).ok().flatten();
+    println!(
+        "{:>4}  {:<12} {:<8} {:>10}  detail",
+        "step", "action", "success", "gain"
+    );
+    for a in db.actions(id)? {
+        let gain = progress
+            .as_ref()
+            .and_then(|p| p.history.get((a.step as usize).wrapping_sub(1)))
+            .filter(|_| a.step > 0)
+            .map_or(String::new(), |(_, g)| format!("{g:+.4}"));
+        println!(
+            "{:>4}  {:<12} {:<8} {:>10}  {}",
+            a.step,
+            a.name,
+            if a.succeeded { "yes" } else { "no" },
+            gain,
+            a.detail
+        );
+    }
+    if let Some(p) = progress {
+        for (t, m) in &p.validation_mcc {
+            println!("{t}: validation MCC {m:.4} after step {}", p.step);
         }
     }
     Ok(())
@@ -354,10 +262,11 @@ pub struct CancelArgs {
 }
 
 pub fn cancel(args: CancelArgs) -> anyhow::Result<()> {
-    let was = args.db.open()?.cancel(args.job)?;
-    match was.as_str() {
-        "queued" | "running" => println!("job {}: cancelled (it was {was})", args.job),
-        _ => println!("job {}: already {was}; nothing to cancel", args.job),
+    match queue::cancel(&args.db.open()?, args.job)? {
+        Cancelled::Now(was) => println!("job {}: cancelled (it was {was})", args.job),
+        Cancelled::AlreadyEnded(was) => {
+            println!("job {}: already {was}; nothing to cancel", args.job)
+        }
     }
     Ok(())
 }
@@ -376,17 +285,31 @@ pub struct RunArgs {
 
 /// Submit, work until the queue is empty, and report.
 pub fn run(args: RunArgs) -> anyhow::Result<()> {
-    let (experiment, jobs) = submit_spec(&args.spec, &args.sweep, &args.worker.db)?;
-    println!("experiment {experiment}: queued jobs {}", ids(&jobs));
+    let submitted = queue::submit(&args.worker.db.open()?, &args.spec, &args.sweep)?;
+    println!(
+        "experiment {}: queued jobs {}",
+        submitted.experiment,
+        ids(&submitted.jobs)
+    );
     worker(WorkerArgs {
         until_idle: true,
         ..args.worker.clone()
     })?;
     crate::report::print(
         &args.worker.db.open()?,
-        &experiment.to_string(),
+        &submitted.experiment.to_string(),
         &args.report,
     )
+}
+
+/// How `query` prints its result.
+#[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Format {
+    /// Columns padded to their widest cell.
+    Table,
+    Csv,
+    /// An array of objects, one per row.
+    Json,
 }
 
 #[derive(clap::Args)]
@@ -394,8 +317,8 @@ pub struct QueryArgs {
     /// One read-only SQL statement, e.g. "SELECT * FROM job_results".
     sql: String,
     /// How to print the result.
-    #[arg(long, default_value = "table", value_parser = ["table", "csv", "json"])]
-    format: String,
+    #[arg(long, value_enum, default_value_t = Format::Table)]
+    format: Format,
     #[command(flatten)]
     db: DbArg,
 }
@@ -405,14 +328,15 @@ pub fn query(args: QueryArgs) -> anyhow::Result<()> {
     if !location.contains("://") && !Path::new(location).exists() {
         anyhow::bail!("{location}: no results database here (run `evovis submit` or `evovis run` first, or pass --db)");
     }
-    let table = Database::open_read_only(location)?.query(&args.sql)?;
-    match args.format.as_str() {
-        "json" => {
-            let rows: Vec<serde_json::Map<String, serde_json::Value>> = table
+    let table_ = Database::open_read_only(location)?.query(&args.sql)?;
+    let cells = |r: &[db::Value]| r.iter().map(|v| v.to_string()).collect::<Vec<_>>();
+    match args.format {
+        Format::Json => {
+            let rows: Vec<serde_json::Map<String, serde_json::Value>> = table_
                 .rows
                 .iter()
                 .map(|r| {
-                    table
+                    table_
                         .columns
                         .iter()
                         .cloned()
@@ -425,26 +349,17 @@ pub fn query(args: QueryArgs) -> anyhow::Result<()> {
                 .collect();
             println!("{}", serde_json::to_string_pretty(&rows)?);
         }
-        "csv" => {
-            let mut out = csv_line(&table.columns);
-            for r in &table.rows {
-                out.push_str(&csv_line(
-                    &r.iter().map(|v| v.to_string()).collect::<Vec<_>>(),
-                ));
+        Format::Csv => {
+            let mut out = csv_line(&table_.columns);
+            for r in &table_.rows {
+                out.push_str(&csv_line(&cells(r)));
             }
             print!("{out}");
         }
-        _ => print!(
-            "{}",
-            crate::report::table(
-                &table.columns,
-                &table
-                    .rows
-                    .iter()
-                    .map(|r| r.iter().map(|v| v.to_string()).collect())
-                    .collect::<Vec<Vec<String>>>()
-            )
-        ),
+        Format::Table => {
+            let rows: Vec<Vec<String>> = table_.rows.iter().map(|r| cells(r)).collect();
+            print!("{}", table(&table_.columns, &rows))
+        }
     }
     Ok(())
 }

@@ -1,15 +1,15 @@
 //! `evovis simulate`: run an episode in MuJoCo and keep what the eyes saw, with exact labels.
 
-use crate::files::{write_atomic, write_png};
-use crate::stereo;
 use anyhow::Context;
 use detectors::picture::image_grid;
+use experiments::camera::Camera;
 use experiments::collect::run_episode;
 use experiments::labels::LabelSource;
 use experiments::repertoire::Repertoire;
 use experiments::sim::SceneSpec;
 use experiments::Dataset;
 use indicatif::{ProgressBar, ProgressStyle};
+use orchestrator::files::{write_atomic, write_png};
 use std::path::PathBuf;
 
 #[derive(clap::Args)]
@@ -99,9 +99,9 @@ pub fn run(args: SimulateArgs) -> anyhow::Result<()> {
     );
     let mut label_tiles: Vec<(String, opencv::core::Mat)> = Vec::new();
     for frame in &episode.frames {
-        let (info, image, labels) = frame;
+        let (info, image) = (&frame.info, &frame.image);
         let before = experiments::collect::before_of(info, &episode.before);
-        let oracle = experiments::collect::mask_of(labels, episode.target_label)?;
+        let oracle = experiments::collect::mask_of(&frame.labels, episode.target_label)?;
         let truth = cgp::Sample::new(image, &oracle)?;
         let mut scores = Vec::new();
         for source in [LabelSource::Oracle, LabelSource::Bbox, LabelSource::Motion] {
@@ -129,39 +129,26 @@ pub fn run(args: SimulateArgs) -> anyhow::Result<()> {
         "action", "located (m)", "true (m)", "error mm"
     );
     for pair in episode.frames.chunks(2) {
-        let views: Vec<_> = pair
+        let views = pair
             .iter()
-            .map(|(info, _, labels)| {
-                let mask = experiments::collect::mask_of(labels, episode.target_label)
-                    .expect("labels are 8-bit");
-                let camera = stereo::camera_from_mujoco(
-                    info.camera_position,
-                    info.camera_orientation,
-                    info.fovy,
-                    spec.view.width,
-                    spec.view.height,
-                );
-                (
-                    camera,
-                    detectors::summarise(&mask).ok().and_then(|s| s.centroid),
-                )
+            .map(|f| {
+                let mask = experiments::collect::mask_of(&f.labels, episode.target_label)?;
+                let centroid = detectors::summarise(&mask)?
+                    .centroid
+                    .map(|(u, v)| nalgebra::Point2::new(u, v));
+                Ok((f.camera()?, centroid))
             })
-            .collect();
-        let truth = pair[0]
-            .0
-            .objects
-            .iter()
-            .find(|(name, _)| *name == spec.target)
-            .map(|(_, pose)| nalgebra::Point3::new(pose[0], pose[1], pose[2]));
-        match (stereo::locate(&views), truth) {
+            .collect::<anyhow::Result<Vec<_>>>()?;
+        let truth = pair[0].info.object_position(&spec.target);
+        match (Camera::locate(&views), truth) {
             (Some(p), Some(t)) => println!(
                 "{:<12} {:>28} {:>28} {:>9.1}",
-                pair[0].0.action,
+                pair[0].info.action,
                 format!("({:.3}, {:.3}, {:.3})", p.x, p.y, p.z),
                 format!("({:.3}, {:.3}, {:.3})", t.x, t.y, t.z),
                 (p - t).norm() * 1e3
             ),
-            _ => println!("{:<12} target not seen by both eyes", pair[0].0.action),
+            _ => println!("{:<12} target not seen by both eyes", pair[0].info.action),
         }
     }
     let captioned: Vec<(&str, &opencv::core::Mat)> =
@@ -175,7 +162,7 @@ pub fn run(args: SimulateArgs) -> anyhow::Result<()> {
         )?,
     )?;
     experiments::recording::write_episode(&args.out.join("episode.mcap"), &episode, &spec, &text)?;
-    let infos: Vec<_> = episode.frames.iter().map(|(info, _, _)| info).collect();
+    let infos: Vec<_> = episode.frames.iter().map(|f| &f.info).collect();
     write_atomic(
         &args.out.join("frames.json"),
         serde_json::to_string_pretty(&infos)?.as_bytes(),
@@ -187,7 +174,7 @@ pub fn run(args: SimulateArgs) -> anyhow::Result<()> {
     let tiles: Vec<(String, &opencv::core::Mat)> = episode
         .frames
         .iter()
-        .map(|(info, image, _)| (format!("{} {}", info.action, info.eye), image))
+        .map(|f| (format!("{} {}", f.info.action, f.info.eye), &f.image))
         .collect();
     let captioned: Vec<(&str, &opencv::core::Mat)> =
         tiles.iter().map(|(c, m)| (c.as_str(), *m)).collect();
@@ -226,8 +213,8 @@ pub struct DatasetArgs {
     /// Where the masks come from: `oracle` (the recording's exact segmentation labels), `bbox`
     /// (a box of the target's size around its recorded position) or `motion` (what moved in
     /// the arm actions; other frames are left out).
-    #[arg(long, default_value = "oracle", value_parser = ["oracle", "bbox", "motion"])]
-    labels: String,
+    #[arg(long, default_value = "oracle", value_parser = crate::names::<LabelSource>())]
+    labels: LabelSource,
     /// Dataset folder to write (train/images, train/masks).
     #[arg(long)]
     out: PathBuf,
@@ -236,8 +223,7 @@ pub struct DatasetArgs {
 /// `evovis dataset`: a dataset rebuilt from a recording, without simulating.
 pub fn dataset(args: DatasetArgs) -> anyhow::Result<()> {
     let recording = experiments::recording::read_episode(&args.recording)?;
-    let source: experiments::labels::LabelSource = args.labels.parse()?;
-    let split = recording.split(source, &args.recording)?;
+    let split = recording.split(args.labels, &args.recording)?;
     let n = split.len();
     Dataset {
         name: recording.target.clone(),

@@ -9,7 +9,7 @@ use common::{evovis, text};
 /// `evovis simulate` on a preset scene.
 fn simulate(preset: &str, actions: &str, seed: u64, out: &Path) -> std::process::Output {
     let scene = format!(
-        "{}/../experiments/scenes/{preset}.toml",
+        "{}/../../experiments/scenes/{preset}.toml",
         env!("CARGO_MANIFEST_DIR")
     );
     let seed = seed.to_string();
@@ -325,7 +325,7 @@ fn simulate_writes_a_labelled_dataset_of_both_eyes() {
     let out = dir.path().join("sim");
     let scene = concat!(
         env!("CARGO_MANIFEST_DIR"),
-        "/../experiments/scenes/three_objects.toml"
+        "/../../experiments/scenes/three_objects.toml"
     );
     let o = evovis(&[
         "simulate",
@@ -416,7 +416,7 @@ fn recordings_read_back_independently_and_rebuild_the_dataset() {
     let o = simulate("one_object", "static,lean_right,static", 0, &out);
     assert!(o.status.success(), "{}", text(&o));
     let mcap = out.join("episode.mcap");
-    let python = concat!(env!("CARGO_MANIFEST_DIR"), "/../.venv/bin/python");
+    let python = concat!(env!("CARGO_MANIFEST_DIR"), "/../../.venv/bin/python");
     let script = r#"
 import json, sys
 from mcap.reader import make_reader

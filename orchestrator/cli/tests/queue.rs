@@ -56,7 +56,7 @@ fn every_strategy_runs_the_loop_end_to_end() {
         "strategies",
         "budget = 4\nseed = 5\n[evolution]\nbaseline_generations = 60\ngenerations_per_action = 20\n",
     );
-    for url in db::test_databases(dir.path(), "strategies") {
+    for url in db::testing::test_databases(dir.path(), "strategies") {
         let report = dir.path().join("report");
         let runs = dir.path().join("jobs");
         let o = evovis(&[
@@ -300,7 +300,7 @@ fn a_worker_killed_mid_evolution_is_taken_over_and_nothing_is_lost_or_doubled() 
         "budget = 2\nseed = 3\nstrategy = \"round_robin\"\n[evolution]\nbaseline_generations = 100\n\
          generations_per_action = 400\ncheckpoint_every = 10\n",
     );
-    for url in db::test_databases(dir.path(), "kill") {
+    for url in db::testing::test_databases(dir.path(), "kill") {
         let runs = dir.path().join("jobs");
         let o = evovis(&["submit", spec.to_str().unwrap(), "--db", &url]);
         assert!(o.status.success(), "{}", text(&o));
@@ -326,15 +326,12 @@ fn a_worker_killed_mid_evolution_is_taken_over_and_nothing_is_lost_or_doubled() 
         // Kill it in the middle of retraining after the first action: a checkpoint of step 1
         // is kept, step 1 is not finished.
         wait_for("a checkpoint in step 1", Duration::from_secs(300), || {
-            db.checkpoints(job)
-                .unwrap()
-                .iter()
-                .any(|(_, step, _)| *step == 1)
+            db.checkpoints(job).unwrap().iter().any(|c| c.step == 1)
         });
         first.kill().unwrap(); // SIGKILL: no clean-up of any kind
         first.wait().unwrap();
         let at_kill = db.job(job).unwrap();
-        assert_eq!(at_kill.state, "running");
+        assert_eq!(at_kill.state, db::JobState::Running);
         let steps_at_kill = db.actions(job).unwrap().len();
         assert_eq!(
             steps_at_kill, 2,
@@ -395,7 +392,7 @@ fn four_workers_share_one_database_through_200_short_jobs() {
     );
     let seeds: Vec<String> = (0..200).map(|s| s.to_string()).collect();
     // One SQLite file (the case that must never say "database is locked"), then PostgreSQL.
-    for url in db::test_databases(dir.path(), "many") {
+    for url in db::testing::test_databases(dir.path(), "many") {
         let o = evovis(&[
             "submit",
             spec.to_str().unwrap(),

@@ -1,0 +1,249 @@
+//! The architecture, checked (after rust-analyzer's tidy test): what ARCHITECTURE.md says of
+//! the crates' boundaries, read off `cargo metadata` and the sources, so that it stays true.
+
+use serde_json::Value;
+use std::collections::{BTreeMap, BTreeSet};
+use std::path::{Path, PathBuf};
+
+/// The workspace's packages as `cargo metadata` describes them.
+fn metadata() -> Value {
+    let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
+    let out = std::process::Command::new(cargo)
+        .args([
+            "metadata",
+            "--format-version",
+            "1",
+            "--no-deps",
+            "--offline",
+        ])
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .output()
+        .expect("cargo metadata runs");
+    assert!(
+        out.status.success(),
+        "cargo metadata: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    serde_json::from_slice(&out.stdout).expect("cargo metadata prints JSON")
+}
+
+struct Package {
+    name: String,
+    dir: PathBuf,
+    /// (dependency, kind: "normal", "dev" or "build").
+    deps: Vec<(String, String)>,
+    target_kinds: BTreeSet<String>,
+}
+
+fn packages() -> Vec<Package> {
+    let m = metadata();
+    m["packages"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|p| Package {
+            name: p["name"].as_str().unwrap().to_string(),
+            dir: Path::new(p["manifest_path"].as_str().unwrap())
+                .parent()
+                .unwrap()
+                .to_path_buf(),
+            deps: p["dependencies"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .map(|d| {
+                    (
+                        d["name"].as_str().unwrap().to_string(),
+                        d["kind"].as_str().unwrap_or("normal").to_string(),
+                    )
+                })
+                .collect(),
+            target_kinds: p["targets"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .flat_map(|t| t["kind"].as_array().unwrap().clone())
+                .map(|k| k.as_str().unwrap().to_string())
+                .collect(),
+        })
+        .collect()
+}
+
+/// The code of a file, without its comments' lines (docs may name what the code may not use).
+fn code_of(file: &Path) -> String {
+    std::fs::read_to_string(file)
+        .unwrap()
+        .lines()
+        .filter(|l| !l.trim_start().starts_with("//"))
+        .collect::<Vec<_>>()
+        .join("\n")
+}
+
+/// Every `.rs` file below `dir`.
+fn rust_files(dir: &Path) -> Vec<PathBuf> {
+    let mut out = Vec::new();
+    let Ok(entries) = std::fs::read_dir(dir) else {
+        return out;
+    };
+    for e in entries.flatten() {
+        let path = e.path();
+        if path.is_dir() {
+            out.extend(rust_files(&path));
+        } else if path.extension().is_some_and(|x| x == "rs") {
+            out.push(path);
+        }
+    }
+    out.sort();
+    out
+}
+
+fn workspace_root() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../..")
+        .canonicalize()
+        .unwrap()
+}
+
+#[test]
+fn each_outside_crate_is_known_to_one_crate_only() {
+    // (crate from outside, the one workspace package that may depend on it)
+    let owners = [("pyo3", "experiments"), ("sqlx", "db"), ("clap", "evovis")];
+    let packages = packages();
+    assert!(packages.len() >= 6, "the whole workspace is read");
+    for p in &packages {
+        for (dep, kind) in &p.deps {
+            for (outside, owner) in owners {
+                assert!(
+                    dep != outside || p.name == owner,
+                    "{} depends on {outside} ({kind}); only {owner} may",
+                    p.name
+                );
+            }
+        }
+    }
+}
+
+#[test]
+fn dependencies_between_the_crates_point_one_way() {
+    // What each crate may depend on: orchestrator → experiments, detectors, db → cgp, and the
+    // binary over all of them. Nothing depends on the binary.
+    let allowed: BTreeMap<&str, &[&str]> = [
+        ("cgp", &[][..]),
+        ("detectors", &["cgp"][..]),
+        ("experiments", &["cgp"][..]),
+        ("db", &[][..]),
+        (
+            "orchestrator",
+            &["cgp", "detectors", "experiments", "db"][..],
+        ),
+        (
+            "evovis",
+            &["orchestrator", "cgp", "detectors", "experiments", "db"][..],
+        ),
+    ]
+    .into();
+    let packages = packages();
+    let names: BTreeSet<&str> = packages.iter().map(|p| p.name.as_str()).collect();
+    assert_eq!(
+        names,
+        allowed.keys().copied().collect(),
+        "a new crate needs a place in ARCHITECTURE.md and in this table"
+    );
+    for p in &packages {
+        for (dep, kind) in &p.deps {
+            if !names.contains(dep.as_str()) || (kind == "dev" && *dep == p.name) {
+                continue; // outside crates, and a crate's own test features
+            }
+            assert!(
+                allowed[p.name.as_str()].contains(&dep.as_str()),
+                "{} depends on {dep} ({kind}): that arrow points the wrong way",
+                p.name
+            );
+        }
+    }
+    let binary = packages.iter().find(|p| p.name == "evovis").unwrap();
+    assert_eq!(
+        binary.target_kinds,
+        ["bin", "custom-build", "test"].map(String::from).into(),
+        "the binary package has no library for others to depend on"
+    );
+}
+
+#[test]
+fn every_source_file_says_why_it_exists_and_stays_short() {
+    let mut checked = 0;
+    for p in packages() {
+        for file in rust_files(&p.dir.join("src")) {
+            let text = std::fs::read_to_string(&file).unwrap();
+            let first = text.lines().find(|l| !l.trim().is_empty()).unwrap_or("");
+            assert!(
+                first.starts_with("//!"),
+                "{}: starts without a `//!` module doc",
+                file.display()
+            );
+            let lines = text.lines().count();
+            assert!(
+                lines <= 600,
+                "{}: {lines} lines; split it by purpose (at most about 600)",
+                file.display()
+            );
+            checked += 1;
+        }
+    }
+    assert!(checked > 40, "only {checked} files were read");
+}
+
+#[test]
+fn python_stays_in_the_simulator_and_the_evolver_does_no_io() {
+    let root = workspace_root();
+    for file in rust_files(&root.join("experiments/src")) {
+        let text = code_of(&file);
+        let in_sim = file.starts_with(root.join("experiments/src/sim"));
+        assert!(
+            in_sim || !text.contains("pyo3"),
+            "{}: only experiments/src/sim knows Python",
+            file.display()
+        );
+    }
+    for file in rust_files(&root.join("cgp/src")) {
+        let text = code_of(&file);
+        for io in [
+            "std::fs",
+            "std::io",
+            "println!",
+            "eprintln!",
+            "std::env",
+            "std::net",
+        ] {
+            assert!(
+                !text.contains(io),
+                "{}: uses {io}, but cgp does no I/O",
+                file.display()
+            );
+        }
+    }
+}
+
+#[test]
+fn the_code_map_names_every_module() {
+    let root = workspace_root();
+    let map = std::fs::read_to_string(root.join("ARCHITECTURE.md")).unwrap();
+    for p in packages() {
+        let src = p.dir.join("src");
+        for file in rust_files(&src) {
+            let relative = file
+                .strip_prefix(&src)
+                .unwrap()
+                .to_string_lossy()
+                .into_owned();
+            if relative == "lib.rs" || relative == "main.rs" {
+                continue;
+            }
+            assert!(
+                map.contains(&format!("`{relative}`")),
+                "ARCHITECTURE.md's code map does not name `{relative}` (of {})",
+                p.name
+            );
+        }
+    }
+}

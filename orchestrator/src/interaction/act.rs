@@ -1,0 +1,162 @@
+//! Steps 1 to 3 of the loop: resume what is stored, replay the recorded actions, act.
+
+use super::stored::{frame_records, StoredFrames, VALIDATION_STEP};
+use super::{JobContext, JobError, Progress, Run};
+use crate::strategy::Situation;
+use anyhow::Context;
+use cgp::Sample;
+use db::ActionRecord;
+use experiments::collect::{mask_of, validation_episode, Episode, Frame, Session};
+use experiments::labels::LabelSource;
+use experiments::repertoire::{Action, ActionKind};
+use experiments::sim::SceneSpec;
+
+/// The oracle masks of the validation views: always exact, whatever the training labels.
+fn validation_samples(
+    scene: &SceneSpec,
+    target: &str,
+    frames: &[&Frame],
+) -> Result<Vec<Sample>, JobError> {
+    let label = scene.label_of(target).context("target checked at submit")?;
+    frames
+        .iter()
+        .map(|f| Ok(Sample::new(&f.image, &mask_of(&f.labels, label)?)?))
+        .collect()
+}
+
+impl<'a> Run<'a> {
+    /// Step 1: what the job has stored, with the validation views collected if they are not yet.
+    pub(super) fn resume(cx: &'a JobContext<'a>) -> Result<Run<'a>, JobError> {
+        let (job, spec) = (&cx.lease.job, cx.spec);
+        let scene = spec.scene()?;
+        let actions = spec
+            .repertoire()?
+            .select(&spec.actions, "the job's repertoire")?;
+        // The baseline: a static look, or with motion labels the first action that moves
+        // things (a look yields no motion label to learn from).
+        let baseline = match spec.labels {
+            LabelSource::Motion => actions
+                .iter()
+                .find(|a| matches!(a.kind, ActionKind::Arm { .. }))
+                .cloned()
+                .context("a motion job needs an arm action (checked at submit)")?,
+            LabelSource::Oracle | LabelSource::Bbox => Action {
+                name: "static".into(),
+                kind: ActionKind::Look,
+            },
+        };
+        let progress = Progress::of(job)?;
+        let recorded = cx.db.actions(job.id)?;
+        let mut stored = StoredFrames::from_records(&cx.db.frames(job.id)?)?;
+        let checkpoints = cx.db.checkpoints(job.id)?;
+        if !stored.has_step(VALIDATION_STEP) {
+            let episode = validation_episode(&scene, spec.seed)?;
+            cx.db
+                .record_frames(cx.lease, &frame_records(VALIDATION_STEP, &episode.frames)?)?;
+            stored.extend(VALIDATION_STEP, episode.frames);
+        }
+        let views = stored.of_steps(VALIDATION_STEP..=VALIDATION_STEP);
+        let validation = spec
+            .targets
+            .iter()
+            .map(|t| validation_samples(&scene, t, &views))
+            .collect::<Result<_, JobError>>()?;
+        let session = Session::new(&scene, spec.seed)?;
+        Ok(Run {
+            cx,
+            scene,
+            actions,
+            baseline,
+            progress,
+            recorded,
+            stored,
+            checkpoints,
+            validation,
+            session,
+        })
+    }
+
+    /// Step 2: the training scene brought to where the job left it.
+    pub(super) fn replay(&mut self) -> Result<(), JobError> {
+        if self.recorded.is_empty() {
+            return Ok(());
+        }
+        self.cx.reporter.line(format!(
+            "job {}: resuming after step {} (replaying {} actions)",
+            self.cx.lease.job.id,
+            self.progress.as_ref().map_or(-1, |p| p.step as i64),
+            self.recorded.len()
+        ));
+        for r in &self.recorded {
+            let action = self.action_named(&r.name)?;
+            self.session.act(&action, r.step as usize, false)?;
+        }
+        Ok(())
+    }
+
+    /// A recorded action, by name.
+    fn action_named(&self, name: &str) -> anyhow::Result<Action> {
+        if name == self.baseline.name && !self.actions.iter().any(|a| a.name == name) {
+            return Ok(self.baseline.clone());
+        }
+        self.actions
+            .iter()
+            .find(|a| a.name == name)
+            .cloned()
+            .with_context(|| format!("recorded action `{name}` is not in the job's repertoire"))
+    }
+
+    /// Step 3: the step's action: already recorded before a takeover, or chosen and performed now.
+    /// Returns its name.
+    pub(super) fn act(&mut self, step: usize, previous: &Progress) -> Result<String, JobError> {
+        if let Some(r) = self.recorded.iter().find(|r| r.step == step as i64) {
+            return Ok(r.name.clone());
+        }
+        let spec = self.cx.spec;
+        let action = if step == 0 {
+            self.baseline.clone()
+        } else {
+            let names: Vec<String> = self.actions.iter().map(|a| a.name.clone()).collect();
+            let i = spec.strategy.choose(&Situation {
+                actions: &names,
+                history: &previous.history,
+                uncertainty: &previous.uncertainty,
+                step,
+                seed: spec.seed,
+                ucb_exploration: spec.evolution.ucb_exploration,
+            });
+            self.actions[i].clone()
+        };
+        let acted = self.session.act(&action, step, true)?;
+        let dir = self.cx.runs.join(format!("job_{}", self.cx.lease.job.id));
+        std::fs::create_dir_all(&dir)
+            .with_context(|| format!("{}: cannot create", dir.display()))?;
+        let recording = dir.join(format!("step_{step:03}.mcap"));
+        let episode = Episode {
+            frames: acted.frames,
+            outcomes: vec![acted.outcome.clone()],
+            before: acted.before,
+            target_label: self.scene.target_label(),
+            state_hash: self.session.state_hash()?,
+        };
+        experiments::recording::write_episode(&recording, &episode, &self.scene, &spec.scene_toml)?;
+        let outcome = acted.outcome;
+        let record = ActionRecord {
+            step: step as i64,
+            name: action.name.clone(),
+            kind: action.kind.name().into(),
+            parameters: serde_json::to_string(&action)?,
+            succeeded: outcome.succeeded,
+            detail: outcome.detail,
+            target_moved: outcome.target_moved,
+            frames: episode.frames.len() as i64,
+            recording: Some(recording.display().to_string()),
+        };
+        let mut records = frame_records(step as i64, &episode.frames)?;
+        records.extend(frame_records(step as i64, &episode.before)?);
+        self.cx.db.record_action(self.cx.lease, &record, &records)?;
+        self.stored.extend(step as i64, episode.frames);
+        self.stored.extend(step as i64, episode.before);
+        Ok(action.name)
+    }
+}

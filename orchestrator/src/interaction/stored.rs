@@ -1,0 +1,99 @@
+//! A job's collected frames as the database keeps them (PNG bytes and JSON info per frame) and
+//! back, and the other small encodings the loop writes.
+
+use anyhow::Context;
+use cgp::Genome;
+use db::FrameRecord;
+use experiments::frame::{Frame, FrameInfo};
+use opencv::core::{Mat, Vector};
+use opencv::imgcodecs;
+use opencv::prelude::*;
+
+/// The step the validation views are stored under (they belong to no action).
+pub const VALIDATION_STEP: i64 = -1;
+
+/// Every frame a job has collected, with the step it belongs to.
+#[derive(Default)]
+pub struct StoredFrames(pub Vec<(i64, Frame)>);
+
+impl StoredFrames {
+    /// Frames as read back from the database.
+    pub fn from_records(records: &[FrameRecord]) -> anyhow::Result<StoredFrames> {
+        records
+            .iter()
+            .map(|r| {
+                let info: FrameInfo = serde_json::from_str(&r.info)
+                    .with_context(|| format!("frame {}: its info is not readable", r.name))?;
+                Ok((
+                    r.step,
+                    Frame {
+                        info,
+                        image: unpng(&r.image_png, imgcodecs::IMREAD_COLOR, &r.name)?,
+                        labels: unpng(&r.labels_png, imgcodecs::IMREAD_UNCHANGED, &r.name)?,
+                    },
+                ))
+            })
+            .collect::<anyhow::Result<_>>()
+            .map(StoredFrames)
+    }
+
+    pub fn extend(&mut self, step: i64, frames: impl IntoIterator<Item = Frame>) {
+        self.0.extend(frames.into_iter().map(|f| (step, f)));
+    }
+
+    /// The frames of steps in `steps`.
+    pub fn of_steps(&self, steps: std::ops::RangeInclusive<i64>) -> Vec<&Frame> {
+        self.0
+            .iter()
+            .filter(|(s, _)| steps.contains(s))
+            .map(|(_, f)| f)
+            .collect()
+    }
+
+    pub fn has_step(&self, step: i64) -> bool {
+        self.0.iter().any(|(s, _)| *s == step)
+    }
+
+    pub fn iter(&self) -> impl Iterator<Item = &(i64, Frame)> {
+        self.0.iter()
+    }
+}
+
+/// Frames as the database keeps them.
+pub fn frame_records(step: i64, frames: &[Frame]) -> anyhow::Result<Vec<FrameRecord>> {
+    frames
+        .iter()
+        .map(|f| {
+            Ok(FrameRecord {
+                step,
+                name: f.info.name.clone(),
+                image_png: png(&f.image)?,
+                labels_png: png(&f.labels)?,
+                info: serde_json::to_string(&f.info)?,
+            })
+        })
+        .collect()
+}
+
+fn png(image: &Mat) -> anyhow::Result<Vec<u8>> {
+    let mut buf = Vector::<u8>::new();
+    imgcodecs::imencode(".png", image, &mut buf, &Vector::new())?;
+    Ok(buf.to_vec())
+}
+
+fn unpng(bytes: &[u8], flags: i32, what: &str) -> anyhow::Result<Mat> {
+    let m = imgcodecs::imdecode(&Vector::<u8>::from_slice(bytes), flags)
+        .with_context(|| format!("{what}: not a PNG"))?;
+    anyhow::ensure!(!m.empty(), "{what}: not a PNG");
+    Ok(m)
+}
+
+/// A stable 64-bit FNV-1a hash, hex: names a genome in the database.
+pub fn genome_hash(genome: &Genome) -> String {
+    let text = serde_json::to_string(genome).expect("a genome serialises");
+    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    for b in text.bytes() {
+        h = (h ^ b as u64).wrapping_mul(0x0100_0000_01b3);
+    }
+    format!("{h:016x}")
+}

@@ -1,0 +1,23 @@
+//! The product as a library: what `evovis` does, callable in process (by the CLI, by tests, by
+//! a service).
+//!
+//! - [`spec`]: experiment specs (TOML) and sweeps → checked [`spec::JobSpec`]s, with the scene
+//!   and repertoire texts inlined so that a worker needs no files.
+//! - [`strategy`]: which action the robot performs next, a pure function of what was measured.
+//! - [`interaction`]: the loop of one job (resume, replay, act, retrain, measure).
+//! - [`worker`]: claiming jobs, the heartbeat, and a job's failure or panic ending only its
+//!   attempt.
+//! - [`queue`]: submitting a spec's jobs, cancelling, whether the queue is idle.
+//! - [`report`]: an experiment's tables and charts.
+//! - [`files`]: atomic writes, so an interrupted command never leaves a half-written file.
+//!
+//! It prints nothing: what a job says goes through [`interaction::Reporter`], and the binary
+//! (`orchestrator/cli`, the `evovis` command) decides how to show it.
+
+pub mod files;
+pub mod interaction;
+pub mod queue;
+pub mod report;
+pub mod spec;
+pub mod strategy;
+pub mod worker;

@@ -1,0 +1,283 @@
+//! An experiment's report: which actions helped, which strategies got furthest, as tables
+//! (text) and charts (PNG). Computed here, printed by whoever asks.
+
+use crate::files::write_png;
+use anyhow::Context;
+use db::{Database, Job, JobState};
+use detectors::picture::curve_chart;
+use std::collections::BTreeMap;
+use std::path::Path;
+
+/// Mean and sample standard deviation.
+fn mean_sd(values: &[f64]) -> (f64, f64) {
+    let n = values.len().max(1) as f64;
+    let mean = values.iter().sum::<f64>() / n;
+    let var = values.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / (n - 1.0).max(1.0);
+    (mean, var.sqrt())
+}
+
+/// What one action brought, over every time an experiment's jobs took it.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ActionRow {
+    pub action: String,
+    pub taken: usize,
+    pub mean_change: f64,
+    pub sd: f64,
+    /// How often validation MCC rose.
+    pub helped: usize,
+}
+
+/// Validation MCC after k actions of one strategy: (mean, sd, jobs) per k, over seeds.
+#[derive(Clone, Debug, PartialEq)]
+pub struct StrategyRow {
+    pub strategy: String,
+    pub jobs: usize,
+    /// Indexed by k (0 is the baseline); `None` where no job got that far.
+    pub after: Vec<Option<(f64, f64, usize)>>,
+}
+
+/// An experiment's report.
+#[derive(Clone, Debug)]
+pub struct Report {
+    pub id: i64,
+    pub name: String,
+    pub jobs: usize,
+    pub states: BTreeMap<JobState, usize>,
+    pub actions: Vec<ActionRow>,
+    pub strategies: Vec<StrategyRow>,
+    /// (strategy, (k, mean validation MCC)) for the chart.
+    pub validation_series: Vec<(String, Vec<(f64, f64)>)>,
+    /// (job and target, (generation, training MCC)) for the chart, the first twelve runs.
+    pub fitness_series: Vec<(String, Vec<(f64, f64)>)>,
+}
+
+impl Report {
+    /// The report of an experiment, by id or name.
+    pub fn of(db: &Database, experiment: &str) -> anyhow::Result<Report> {
+        let (id, name) = db.experiment(experiment)?;
+        let jobs: Vec<Job> = db
+            .jobs()?
+            .into_iter()
+            .filter(|j| j.experiment_id == id)
+            .collect();
+        let mut states = BTreeMap::new();
+        for j in &jobs {
+            *states.entry(j.state).or_default() += 1;
+        }
+        let mut by_action: BTreeMap<String, Vec<f64>> = BTreeMap::new();
+        for g in db.action_gains(id)? {
+            by_action.entry(g.action).or_default().push(g.improvement);
+        }
+        let actions = by_action
+            .into_iter()
+            .map(|(action, g)| {
+                let (mean_change, sd) = mean_sd(&g);
+                ActionRow {
+                    action,
+                    taken: g.len(),
+                    mean_change,
+                    sd,
+                    helped: g.iter().filter(|&&x| x > 0.0).count(),
+                }
+            })
+            .collect();
+        let strategy_of: BTreeMap<i64, &str> =
+            jobs.iter().map(|j| (j.id, j.strategy.as_str())).collect();
+        let curves = db.validation_curves(id)?;
+        let mut by_strategy: BTreeMap<&str, BTreeMap<i64, Vec<f64>>> = BTreeMap::new();
+        for c in &curves {
+            if let Some(s) = strategy_of.get(&c.job_id) {
+                by_strategy
+                    .entry(s)
+                    .or_default()
+                    .entry(c.step)
+                    .or_default()
+                    .push(c.mcc);
+            }
+        }
+        let max_step = curves.iter().map(|c| c.step).max().unwrap_or(0);
+        let strategies = by_strategy
+            .iter()
+            .map(|(s, steps)| StrategyRow {
+                strategy: s.to_string(),
+                jobs: steps.get(&0).map_or(0, |v| v.len()),
+                after: (0..=max_step)
+                    .map(|k| {
+                        steps.get(&k).map(|v| {
+                            let (m, sd) = mean_sd(v);
+                            (m, sd, v.len())
+                        })
+                    })
+                    .collect(),
+            })
+            .collect();
+        let validation_series = by_strategy
+            .iter()
+            .map(|(s, steps)| {
+                (
+                    s.to_string(),
+                    steps
+                        .iter()
+                        .map(|(k, v)| (*k as f64, mean_sd(v).0))
+                        .collect(),
+                )
+            })
+            .collect();
+        let mut fitness: BTreeMap<(i64, String), Vec<(f64, f64)>> = BTreeMap::new();
+        for p in db.fitness_curves(id)? {
+            fitness
+                .entry((p.job_id, p.target))
+                .or_default()
+                .push((p.generation as f64, p.fitness));
+        }
+        let fitness_series = fitness
+            .into_iter()
+            .take(12)
+            .map(|((job, target), s)| (format!("job {job} {target}"), s))
+            .collect();
+        Ok(Report {
+            id,
+            name,
+            jobs: jobs.len(),
+            states,
+            actions,
+            strategies,
+            validation_series,
+            fitness_series,
+        })
+    }
+
+    /// The report as text: the jobs' states, the per-action and the per-strategy tables.
+    pub fn text(&self) -> String {
+        let states: Vec<String> = self
+            .states
+            .iter()
+            .map(|(s, n)| format!("{n} {s}"))
+            .collect();
+        let mut out = format!(
+            "\nexperiment {} `{}`: {} jobs ({})\n",
+            self.id,
+            self.name,
+            self.jobs,
+            states.join(", ")
+        );
+        out.push_str(
+            "\nvalidation MCC change per action (mean and sd over every time it was taken, all seeds)\n",
+        );
+        let rows: Vec<Vec<String>> = self
+            .actions
+            .iter()
+            .map(|a| {
+                vec![
+                    a.action.clone(),
+                    a.taken.to_string(),
+                    format!("{:+.4}", a.mean_change),
+                    format!("{:.4}", a.sd),
+                    format!("{}/{}", a.helped, a.taken),
+                ]
+            })
+            .collect();
+        out.push_str(&table(
+            &strings(&["action", "n", "mean change", "sd", "helped"]),
+            &rows,
+        ));
+        let steps = self
+            .strategies
+            .iter()
+            .map(|s| s.after.len())
+            .max()
+            .unwrap_or(1);
+        let mut columns = strings(&["strategy", "jobs"]);
+        columns.extend((0..steps).map(|k| format!("k={k}")));
+        let rows: Vec<Vec<String>> = self
+            .strategies
+            .iter()
+            .map(|s| {
+                let mut row = vec![s.strategy.clone(), s.jobs.to_string()];
+                row.extend(s.after.iter().map(|cell| match cell {
+                    Some((m, sd, n)) if *n > 1 => format!("{m:.3}±{sd:.3}"),
+                    Some((m, _, _)) => format!("{m:.3}"),
+                    None => "-".into(),
+                }));
+                row
+            })
+            .collect();
+        out.push_str(
+            "\nvalidation MCC after k actions (mean±sd over seeds; k=0 is the baseline)\n",
+        );
+        out.push_str(&table(&columns, &rows));
+        out
+    }
+
+    /// Writes `validation_mcc.png` and `fitness.png` into `dir`.
+    pub fn write_charts(&self, dir: &Path) -> anyhow::Result<()> {
+        std::fs::create_dir_all(dir)
+            .with_context(|| format!("{}: cannot create", dir.display()))?;
+        write_chart(
+            &dir.join("validation_mcc.png"),
+            &format!("{}: validation MCC, mean over seeds", self.name),
+            "actions taken",
+            &self.validation_series,
+        )?;
+        write_chart(
+            &dir.join("fitness.png"),
+            &format!("{}: training MCC per generation", self.name),
+            "generation",
+            &self.fitness_series,
+        )
+    }
+}
+
+fn strings(cells: &[&str]) -> Vec<String> {
+    cells.iter().map(|s| s.to_string()).collect()
+}
+
+/// Text columns padded to their widest cell; numbers right-aligned.
+pub fn table(columns: &[String], rows: &[Vec<String>]) -> String {
+    let widths: Vec<usize> = (0..columns.len())
+        .map(|i| {
+            rows.iter()
+                .map(|r| r.get(i).map_or(0, |c| c.chars().count()))
+                .chain([columns[i].chars().count()])
+                .max()
+                .unwrap_or(0)
+        })
+        .collect();
+    let numeric = |c: &str| c.parse::<f64>().is_ok() || c.starts_with(['+', '-']);
+    let line = |cells: &[String]| -> String {
+        let parts: Vec<String> = cells
+            .iter()
+            .zip(&widths)
+            .map(|(c, &w)| {
+                if numeric(c) {
+                    format!("{c:>w$}")
+                } else {
+                    format!("{c:<w$}")
+                }
+            })
+            .collect();
+        format!("{}\n", parts.join("  ").trim_end())
+    };
+    let mut out = line(columns);
+    out.push_str(&line(
+        &widths.iter().map(|&w| "-".repeat(w)).collect::<Vec<_>>(),
+    ));
+    for r in rows {
+        out.push_str(&line(r));
+    }
+    out
+}
+
+/// A line chart of named series, as a PNG.
+fn write_chart(
+    path: &Path,
+    title: &str,
+    x_label: &str,
+    series: &[(String, Vec<(f64, f64)>)],
+) -> anyhow::Result<()> {
+    let refs: Vec<(&str, &[(f64, f64)])> = series
+        .iter()
+        .map(|(n, s)| (n.as_str(), s.as_slice()))
+        .collect();
+    write_png(path, &curve_chart(title, x_label, &refs)?)
+}

@@ -1,0 +1,215 @@
+//! The product called in process, as a service or a notebook would: specs, strategies, the
+//! loop and the worker, with no `evovis` process and no parsing of what it prints.
+
+use db::testing::test_databases;
+use db::{Database, JobState};
+use orchestrator::interaction::{self, JobContext, JobError, Progress, Reporter};
+use orchestrator::queue;
+use orchestrator::report::Report;
+use orchestrator::spec::{self, JobSpec};
+use orchestrator::strategy::Strategy;
+use orchestrator::worker::{self, WorkerReporter, WorkerSettings};
+use std::path::{Path, PathBuf};
+use std::sync::Mutex;
+
+/// A one-object scene at 80×60, so that a job takes seconds.
+fn small_scene(dir: &Path) -> PathBuf {
+    let text = format!(
+        "{}\n[view]\nwidth = 80\nheight = 60\n",
+        experiments::sim::scene::preset("one_object").unwrap()
+    );
+    let path = dir.join("small_scene.toml");
+    std::fs::write(&path, text).unwrap();
+    path
+}
+
+fn write_spec(dir: &Path, name: &str, body: &str) -> PathBuf {
+    small_scene(dir);
+    let path = dir.join(format!("{name}.toml"));
+    std::fs::write(
+        &path,
+        format!("name = \"{name}\"\nscene = \"small_scene.toml\"\n{body}"),
+    )
+    .unwrap();
+    path
+}
+
+/// Keeps every line a worker says, for the assertions.
+#[derive(Default)]
+struct Said(Mutex<Vec<String>>);
+
+impl Reporter for Said {
+    fn line(&self, text: String) {
+        self.0.lock().unwrap().push(text);
+    }
+}
+impl WorkerReporter for Said {}
+
+impl Said {
+    fn text(&self) -> String {
+        self.0.lock().unwrap().join("\n")
+    }
+}
+
+const QUICK: &str = "[evolution]\nbaseline_generations = 40\ngenerations_per_action = 15\n";
+
+#[test]
+fn specs_expand_their_sweeps_into_checked_jobs() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = write_spec(
+        dir.path(),
+        "sweep",
+        "strategy = \"greedy\"\n[sweep]\nseed = [1, 2]\n",
+    );
+    let (experiment, text, jobs) = spec::load(&path, &["strategy=random,ucb".to_string()]).unwrap();
+    assert_eq!(experiment.name, "sweep");
+    assert!(text.contains("[sweep]"));
+    let combos: Vec<(Strategy, u64)> = jobs.iter().map(|j| (j.strategy, j.seed)).collect();
+    assert_eq!(
+        combos,
+        [
+            (Strategy::Random, 1),
+            (Strategy::Random, 2),
+            (Strategy::Ucb, 1),
+            (Strategy::Ucb, 2)
+        ]
+    );
+    // A job's stored form reads back as it was, and names the strategy as the spec does.
+    let stored = jobs[2].to_stored();
+    assert!(stored.contains("\"strategy\":\"ucb\""), "{stored}");
+    let back = JobSpec::from_stored(&stored).unwrap();
+    assert_eq!(
+        (back.strategy, back.seed, back.budget),
+        (Strategy::Ucb, 1, 4)
+    );
+    assert!(
+        back.scene_toml.contains("width = 80"),
+        "the scene is inlined"
+    );
+
+    // Bad values are refused with what was given and what would do.
+    let err = spec::load(&path, &["strategy=bandit".to_string()]).unwrap_err();
+    let err = format!("{err:#}");
+    assert!(
+        err.contains("bandit") && err.contains("round_robin"),
+        "{err}"
+    );
+    let err = format!(
+        "{:#}",
+        spec::load(&path, &["labels=crayon".to_string()]).unwrap_err()
+    );
+    assert!(err.contains("crayon") && err.contains("motion"), "{err}");
+}
+
+#[test]
+fn the_loop_runs_in_process_and_learns_what_it_did_not_train_on() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = write_spec(
+        dir.path(),
+        "loop",
+        &format!("budget = 3\nseed = 4\nstrategy = \"round_robin\"\n{QUICK}"),
+    );
+    for url in test_databases(dir.path(), "in_process_loop") {
+        let db = Database::open(&url).unwrap();
+        let submitted = queue::submit(&db, &path, &[]).unwrap();
+        assert_eq!(submitted.jobs.len(), 1);
+        let said = Said::default();
+        let settings = WorkerSettings::new("test", dir.path().join("runs"));
+        let summary = worker::work(&db, &settings, &said).unwrap();
+        assert_eq!(summary.succeeded, 1, "{}", said.text());
+        let job = db.job(submitted.jobs[0]).unwrap();
+        assert_eq!(job.state, JobState::Succeeded, "{:?}", job.error);
+        let progress = Progress::of(&job).unwrap().expect("a resume point");
+        assert_eq!(progress.step, 3);
+        let actions: Vec<String> = progress.history.iter().map(|(a, _)| a.clone()).collect();
+        assert_eq!(actions, ["static", "lean_left", "lean_right"]);
+        // Validation views are other lighting and viewpoints, never trained on.
+        let mcc = progress.validation_mcc["mug"];
+        println!("{url}: validation MCC after 3 actions {mcc:.3}");
+        assert!(mcc > 0.6, "validation MCC {mcc}");
+        let counts: Vec<(String, i64)> = db.row_counts(job.id).unwrap();
+        let get = |t: &str| counts.iter().find(|(n, _)| n == t).unwrap().1;
+        assert_eq!(
+            (get("actions"), get("metrics"), get("detectors")),
+            (4, 40, 4)
+        );
+
+        let report = Report::of(&db, "loop").unwrap();
+        assert_eq!(report.jobs, 1);
+        assert_eq!(report.actions.len(), 3);
+        assert!(report.actions.iter().all(|a| a.taken == 1));
+        let row = &report.strategies[0];
+        assert_eq!((row.strategy.as_str(), row.after.len()), ("round_robin", 4));
+        assert!(report.text().contains("lean_left"));
+        report.write_charts(&dir.path().join("report")).unwrap();
+        assert!(dir.path().join("report/validation_mcc.png").is_file());
+    }
+}
+
+#[test]
+fn a_panicking_job_and_an_unreadable_spec_fail_and_the_worker_goes_on() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = write_spec(
+        dir.path(),
+        "three",
+        &format!("budget = 1\nmax_attempts = 1\n[sweep]\nseed = [1, 2, 3]\n{QUICK}"),
+    );
+    for url in test_databases(dir.path(), "in_process_panic") {
+        let db = Database::open(&url).unwrap();
+        let submitted = queue::submit(&db, &path, &[]).unwrap();
+        let [panics, corrupt, healthy] = submitted.jobs[..] else {
+            panic!("three jobs: {:?}", submitted.jobs)
+        };
+        // A stored spec that no longer reads: `strategy` is not one of the strategies.
+        let changed = db
+            .execute_unchecked(&format!(
+                "UPDATE jobs SET spec = REPLACE(spec, '\"round_robin\"', '\"telepathy\"') \
+                 WHERE id = {corrupt}"
+            ))
+            .unwrap();
+        assert_eq!(changed, 1);
+        let said = Said::default();
+        let settings = WorkerSettings {
+            lease_secs: 2.0,
+            poll_secs: 0.1,
+            ..WorkerSettings::new("test", dir.path().join("runs"))
+        };
+        // The first job panics part-way (after its heartbeat has started); the rest run as
+        // usual.
+        let run = |cx: &JobContext| -> Result<(), JobError> {
+            if cx.lease.job.id == panics {
+                std::thread::sleep(std::time::Duration::from_millis(900));
+                panic!("a bug in job {}", cx.lease.job.id);
+            }
+            interaction::run(cx)
+        };
+        let summary = worker::work_with(&db, &settings, &said, &run).unwrap();
+        assert_eq!(
+            (summary.succeeded, summary.failed),
+            (1, 2),
+            "{}",
+            said.text()
+        );
+
+        let job = db.job(panics).unwrap();
+        assert_eq!(job.state, JobState::Failed);
+        let error = job.error.unwrap();
+        assert!(
+            error.contains("panicked") && error.contains("a bug in job"),
+            "{error}"
+        );
+        assert!(job.lease_owner.is_none(), "the lease is released");
+
+        let job = db.job(corrupt).unwrap();
+        assert_eq!((job.state, job.attempts), (JobState::Failed, 1));
+        let error = job.error.unwrap();
+        assert!(
+            error.contains("`strategy`") && error.contains("telepathy"),
+            "{error}"
+        );
+
+        let job = db.job(healthy).unwrap();
+        assert_eq!(job.state, JobState::Succeeded, "{:?}", job.error);
+        assert!(queue::idle(&db).unwrap());
+    }
+}
