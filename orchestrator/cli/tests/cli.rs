@@ -400,7 +400,8 @@ fn simulate_writes_a_labelled_dataset_of_both_eyes() {
     ]);
     assert!(!o.status.success());
     assert!(
-        text(&o).contains("action `juggle` is not in the repertoire"),
+        text(&o).contains("action `juggle` is not in the built-in repertoire")
+            && !text(&o).contains("repertoire the repertoire"),
         "{}",
         text(&o)
     );
