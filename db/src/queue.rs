@@ -20,7 +20,6 @@ use sqlx::Row;
     strum::EnumString,
     strum::IntoStaticStr,
     strum::Display,
-    strum::VariantArray,
 )]
 #[serde(rename_all = "snake_case")]
 #[strum(serialize_all = "snake_case")]

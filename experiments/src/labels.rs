@@ -16,7 +16,6 @@ use opencv::core::{self, Mat, Point, Rect, Scalar};
 use opencv::imgproc;
 use opencv::prelude::*;
 use serde::{Deserialize, Serialize};
-use strum::VariantNames;
 
 #[derive(
     Clone,
@@ -28,7 +27,6 @@ use strum::VariantNames;
     Serialize,
     Deserialize,
     strum::IntoStaticStr,
-    strum::VariantNames,
     strum::VariantArray,
 )]
 #[serde(rename_all = "snake_case")]
@@ -41,23 +39,10 @@ pub enum LabelSource {
 
 #[derive(Debug, thiserror::Error)]
 pub enum LabelError {
-    #[error("`{0}` is not a label source ({names})", names = LabelSource::VARIANTS.join(", "))]
-    Unknown(String),
     #[error("object `{0}` is not in the scene")]
     NoObject(String),
     #[error("OpenCV")]
     OpenCv(#[from] opencv::Error),
-}
-
-impl std::str::FromStr for LabelSource {
-    type Err = LabelError;
-    fn from_str(s: &str) -> Result<Self, LabelError> {
-        <LabelSource as strum::VariantArray>::VARIANTS
-            .iter()
-            .copied()
-            .find(|v| v.name() == s)
-            .ok_or_else(|| LabelError::Unknown(s.to_string()))
-    }
 }
 
 impl std::fmt::Display for LabelSource {

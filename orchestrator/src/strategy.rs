@@ -23,7 +23,6 @@ use std::collections::BTreeMap;
     Serialize,
     Deserialize,
     strum::IntoStaticStr,
-    strum::VariantNames,
     strum::VariantArray,
 )]
 #[serde(rename_all = "snake_case")]
