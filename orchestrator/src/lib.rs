@@ -8,7 +8,7 @@
 //! - [`worker`]: claiming jobs, the heartbeat, and a job's failure or panic ending only its
 //!   attempt.
 //! - [`queue`]: submitting a spec's jobs, cancelling, whether the queue is idle.
-//! - [`report`]: an experiment's tables and charts.
+//! - [`report`]: an experiment's tables and charts; [`stats`]: their bootstrap intervals.
 //! - [`files`]: atomic writes, so an interrupted command never leaves a half-written file.
 //!
 //! It prints nothing: what a job says goes through [`interaction::Reporter`], and the binary
@@ -19,5 +19,6 @@ pub mod interaction;
 pub mod queue;
 pub mod report;
 pub mod spec;
+pub mod stats;
 pub mod strategy;
 pub mod worker;

@@ -2,6 +2,7 @@
 //! (text) and charts (PNG). Computed here, printed by whoever asks.
 
 use crate::files::write_png;
+use crate::stats::{bootstrap_mean, paired_differences, Interval};
 use anyhow::Context;
 use db::{Database, Job, JobState};
 use detectors::picture::curve_chart;
@@ -25,7 +26,24 @@ pub struct ActionRow {
     pub sd: f64,
     /// How often validation MCC rose.
     pub helped: usize,
+    /// The mean change's 95% bootstrap interval.
+    pub interval: Option<Interval>,
 }
+
+/// One strategy's final validation MCC, and its paired differences from the control and from
+/// `random` (jobs paired by scene, label source and seed).
+#[derive(Clone, Debug, PartialEq)]
+pub struct Comparison {
+    pub strategy: String,
+    /// Mean final validation MCC over its finished jobs.
+    pub final_mcc: f64,
+    pub jobs: usize,
+    pub vs_control: Option<Interval>,
+    pub vs_random: Option<Interval>,
+}
+
+/// The control every strategy is compared with.
+pub const CONTROL: &str = "static_only";
 
 /// Validation MCC after k actions of one strategy: (mean, sd, jobs) per k, over seeds.
 #[derive(Clone, Debug, PartialEq)]
@@ -45,6 +63,8 @@ pub struct Report {
     pub states: BTreeMap<JobState, usize>,
     pub actions: Vec<ActionRow>,
     pub strategies: Vec<StrategyRow>,
+    /// Final validation MCC per strategy, paired against the control and `random`.
+    pub comparisons: Vec<Comparison>,
     /// (strategy, (k, mean validation MCC)) for the chart.
     pub validation_series: Vec<(String, Vec<(f64, f64)>)>,
     /// (job and target, (generation, training MCC)) for the chart, the first twelve runs.
@@ -78,6 +98,7 @@ impl Report {
                     mean_change,
                     sd,
                     helped: g.iter().filter(|&&x| x > 0.0).count(),
+                    interval: bootstrap_mean(&g, 0.95),
                 }
             })
             .collect();
@@ -130,6 +151,7 @@ impl Report {
                 .or_default()
                 .push((p.generation as f64, p.fitness));
         }
+        let comparisons = compare(&jobs, &curves);
         let fitness_series = fitness
             .into_iter()
             .take(12)
@@ -142,6 +164,7 @@ impl Report {
             states,
             actions,
             strategies,
+            comparisons,
             validation_series,
             fitness_series,
         })
@@ -174,11 +197,13 @@ impl Report {
                     format!("{:+.4}", a.mean_change),
                     format!("{:.4}", a.sd),
                     format!("{}/{}", a.helped, a.taken),
+                    a.interval
+                        .map_or("-".into(), |i| format!("[{:+.4}, {:+.4}]", i.lo, i.hi)),
                 ]
             })
             .collect();
         out.push_str(&table(
-            &strings(&["action", "n", "mean change", "sd", "helped"]),
+            &strings(&["action", "n", "mean change", "sd", "helped", "95% interval"]),
             &rows,
         ));
         let steps = self
@@ -206,6 +231,36 @@ impl Report {
             "\nvalidation MCC after k actions (mean±sd over seeds; k=0 is the baseline)\n",
         );
         out.push_str(&table(&columns, &rows));
+        if !self.comparisons.is_empty() {
+            out.push_str(&format!(
+                "\nfinal validation MCC, paired by seed: mean difference from the control \
+                 ({CONTROL}) and from random, 95% bootstrap interval, pairs\n"
+            ));
+            let cell = |i: &Option<Interval>| i.map_or("-".to_string(), |i| i.to_string());
+            let rows: Vec<Vec<String>> = self
+                .comparisons
+                .iter()
+                .map(|c| {
+                    vec![
+                        c.strategy.clone(),
+                        c.jobs.to_string(),
+                        format!("{:.3}", c.final_mcc),
+                        cell(&c.vs_control),
+                        cell(&c.vs_random),
+                    ]
+                })
+                .collect();
+            out.push_str(&table(
+                &strings(&[
+                    "strategy",
+                    "jobs",
+                    "final",
+                    &format!("vs {CONTROL}"),
+                    "vs random",
+                ]),
+                &rows,
+            ));
+        }
         out
     }
 
@@ -226,6 +281,48 @@ impl Report {
             &self.fitness_series,
         )
     }
+}
+
+/// Each strategy's final validation MCC (the last step of its succeeded jobs), paired with the
+/// control's and random's on the same scene, label source and seed.
+fn compare(jobs: &[Job], curves: &[db::ValidationPoint]) -> Vec<Comparison> {
+    let mut last: BTreeMap<i64, (i64, f64)> = BTreeMap::new();
+    for c in curves {
+        let entry = last.entry(c.job_id).or_insert((c.step, c.mcc));
+        if c.step >= entry.0 {
+            *entry = (c.step, c.mcc);
+        }
+    }
+    // strategy → (scene, label source, seed) → final MCC
+    type Pairing = BTreeMap<(String, String, i64), f64>;
+    let mut finals: BTreeMap<&str, Pairing> = BTreeMap::new();
+    for j in jobs.iter().filter(|j| j.state == JobState::Succeeded) {
+        if let Some(&(_, mcc)) = last.get(&j.id) {
+            finals
+                .entry(j.strategy.as_str())
+                .or_default()
+                .insert((j.scene.clone(), j.label_source.clone(), j.seed), mcc);
+        }
+    }
+    let against = |mine: &Pairing, other: &str| {
+        finals
+            .get(other)
+            .and_then(|theirs| bootstrap_mean(&paired_differences(mine, theirs), 0.95))
+    };
+    finals
+        .iter()
+        .map(|(strategy, mine)| Comparison {
+            strategy: strategy.to_string(),
+            final_mcc: mine.values().sum::<f64>() / mine.len().max(1) as f64,
+            jobs: mine.len(),
+            vs_control: (*strategy != CONTROL)
+                .then(|| against(mine, CONTROL))
+                .flatten(),
+            vs_random: (*strategy != "random")
+                .then(|| against(mine, "random"))
+                .flatten(),
+        })
+        .collect()
 }
 
 fn strings(cells: &[&str]) -> Vec<String> {

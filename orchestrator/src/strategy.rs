@@ -28,6 +28,9 @@ use std::collections::BTreeMap;
 #[serde(rename_all = "snake_case")]
 #[strum(serialize_all = "snake_case")]
 pub enum Strategy {
+    /// The control: the same budget spent looking again (the static view, whatever actions the
+    /// spec lists), so that what acting brings is measured against more of the same data.
+    StaticOnly,
     /// The actions in turn.
     RoundRobin,
     /// Uniformly at random (seeded).
@@ -63,13 +66,31 @@ pub struct Situation<'a> {
     pub ucb_exploration: f64,
 }
 
+/// What a strategy picked.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Pick {
+    /// The action at this index of `Situation::actions`.
+    Action(usize),
+    /// Look again at the static view (the control's only move).
+    LookAgain,
+}
+
 impl Strategy {
     pub fn name(self) -> &'static str {
         self.into()
     }
 
-    /// The index into `situation.actions` to perform at `situation.step`.
-    pub fn choose(self, situation: &Situation) -> usize {
+    /// What to do at `situation.step`.
+    pub fn choose(self, situation: &Situation) -> Pick {
+        match self {
+            Strategy::StaticOnly => Pick::LookAgain,
+            _ => Pick::Action(self.choose_action(situation)),
+        }
+    }
+
+    /// The index into `situation.actions` to perform at `situation.step` (every strategy but
+    /// the control).
+    fn choose_action(self, situation: &Situation) -> usize {
         let Situation {
             actions,
             history,
@@ -100,7 +121,7 @@ impl Strategy {
             })
         };
         match self {
-            Strategy::RoundRobin => (step.max(1) - 1) % n,
+            Strategy::StaticOnly | Strategy::RoundRobin => (step.max(1) - 1) % n,
             Strategy::Random => {
                 let mut rng = ChaCha8Rng::seed_from_u64(
                     seed ^ (step as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15),
@@ -143,14 +164,43 @@ mod tests {
         seed: u64,
         ucb_exploration: f64,
     ) -> usize {
-        strategy.choose(&Situation {
+        match strategy.choose(&Situation {
             actions,
             history,
             uncertainty,
             step,
             seed,
             ucb_exploration,
-        })
+        }) {
+            Pick::Action(i) => i,
+            Pick::LookAgain => panic!("{strategy:?} looked again"),
+        }
+    }
+
+    #[test]
+    fn the_control_only_ever_looks_again() {
+        let a = names();
+        let none = BTreeMap::new();
+        let history = h(&[("lean_left", 0.3)]);
+        for step in 1..=10 {
+            let situation = Situation {
+                actions: &a,
+                history: &history,
+                uncertainty: &none,
+                step,
+                seed: 9,
+                ucb_exploration: 0.05,
+            };
+            assert_eq!(Strategy::StaticOnly.choose(&situation), Pick::LookAgain);
+            assert!(matches!(
+                Strategy::Greedy.choose(&situation),
+                Pick::Action(_)
+            ));
+        }
+        assert_eq!(
+            serde_json::to_string(&Strategy::StaticOnly).unwrap(),
+            "\"static_only\""
+        );
     }
 
     #[test]

@@ -213,3 +213,64 @@ fn a_panicking_job_and_an_unreadable_spec_fail_and_the_worker_goes_on() {
         assert!(queue::idle(&db).unwrap());
     }
 }
+
+#[test]
+fn the_control_only_looks_and_the_report_pairs_strategies_by_seed() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = write_spec(
+        dir.path(),
+        "paired",
+        &format!(
+            "budget = 2\nactions = [\"lean_left\", \"lean_right\"]\n\
+             [sweep]\nstrategy = [\"static_only\", \"round_robin\", \"random\"]\nseed = [1, 2]\n{QUICK}"
+        ),
+    );
+    let db = Database::open(dir.path().join("paired.db").to_str().unwrap()).unwrap();
+    let submitted = queue::submit(&db, &path, &[]).unwrap();
+    assert_eq!(submitted.jobs.len(), 6);
+    let said = Said::default();
+    let summary = worker::work(
+        &db,
+        &WorkerSettings::new("test", dir.path().join("runs")),
+        &said,
+    )
+    .unwrap();
+    assert_eq!(summary.succeeded, 6, "{}", said.text());
+    for id in &submitted.jobs {
+        let job = db.job(*id).unwrap();
+        let names: Vec<String> = db
+            .actions(*id)
+            .unwrap()
+            .into_iter()
+            .map(|a| a.name)
+            .collect();
+        if job.strategy == "static_only" {
+            // The control looks again, although `static` is not among the spec's actions.
+            assert_eq!(names, ["static", "static", "static"], "job {id}");
+        } else {
+            assert!(
+                names[1..].iter().all(|n| n.starts_with("lean_")),
+                "job {id}: {names:?}"
+            );
+        }
+    }
+    let report = Report::of(&db, "paired").unwrap();
+    let row = |s: &str| report.comparisons.iter().find(|c| c.strategy == s).unwrap();
+    assert!(row("static_only").vs_control.is_none());
+    assert!(row("random").vs_random.is_none());
+    // Two seeds, so two pairs; the paired mean is the mean of the two differences.
+    let rr = row("round_robin")
+        .vs_control
+        .expect("paired with the control");
+    assert_eq!(rr.n, 2);
+    let final_of = |s: &str| row(s).final_mcc;
+    assert!((rr.mean - (final_of("round_robin") - final_of("static_only"))).abs() < 1e-9);
+    assert!(rr.lo <= rr.mean && rr.mean <= rr.hi);
+    assert_eq!(row("round_robin").vs_random.unwrap().n, 2);
+    let text = report.text();
+    println!("{text}");
+    assert!(
+        text.contains("vs static_only") && text.contains("95% interval"),
+        "{text}"
+    );
+}

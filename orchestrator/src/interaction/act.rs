@@ -2,7 +2,7 @@
 
 use super::stored::{frame_records, StoredFrames, VALIDATION_STEP};
 use super::{JobContext, JobError, Progress, Run};
-use crate::strategy::Situation;
+use crate::strategy::{Pick, Situation};
 use anyhow::Context;
 use cgp::Sample;
 use db::ActionRecord;
@@ -24,6 +24,17 @@ fn validation_samples(
         .collect()
 }
 
+/// The name of looking again at the static view.
+const LOOK: &str = "static";
+
+/// Looking again at the static view: the baseline, and the control's every move.
+fn look() -> Action {
+    Action {
+        name: LOOK.into(),
+        kind: ActionKind::Look,
+    }
+}
+
 impl<'a> Run<'a> {
     /// Step 1: what the job has stored, with the validation views collected if they are not yet.
     pub(super) fn resume(cx: &'a JobContext<'a>) -> Result<Run<'a>, JobError> {
@@ -40,10 +51,7 @@ impl<'a> Run<'a> {
                 .find(|a| matches!(a.kind, ActionKind::Arm { .. }))
                 .cloned()
                 .context("a motion job needs an arm action (checked at submit)")?,
-            LabelSource::Oracle | LabelSource::Bbox => Action {
-                name: "static".into(),
-                kind: ActionKind::Look,
-            },
+            LabelSource::Oracle | LabelSource::Bbox => look(),
         };
         let progress = Progress::of(job)?;
         let recorded = cx.db.actions(job.id)?;
@@ -99,6 +107,9 @@ impl<'a> Run<'a> {
         if name == self.baseline.name && !self.actions.iter().any(|a| a.name == name) {
             return Ok(self.baseline.clone());
         }
+        if name == LOOK && !self.actions.iter().any(|a| a.name == name) {
+            return Ok(look()); // the control's
+        }
         self.actions
             .iter()
             .find(|a| a.name == name)
@@ -117,7 +128,7 @@ impl<'a> Run<'a> {
             self.baseline.clone()
         } else {
             let names: Vec<String> = self.actions.iter().map(|a| a.name.clone()).collect();
-            let i = spec.strategy.choose(&Situation {
+            let pick = spec.strategy.choose(&Situation {
                 actions: &names,
                 history: &previous.history,
                 uncertainty: &previous.uncertainty,
@@ -125,7 +136,10 @@ impl<'a> Run<'a> {
                 seed: spec.seed,
                 ucb_exploration: spec.evolution.ucb_exploration,
             });
-            self.actions[i].clone()
+            match pick {
+                Pick::Action(i) => self.actions[i].clone(),
+                Pick::LookAgain => look(),
+            }
         };
         let acted = self.session.act(&action, step, true)?;
         let dir = self.cx.runs.join(format!("job_{}", self.cx.lease.job.id));
