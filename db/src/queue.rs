@@ -170,6 +170,12 @@ struct Candidate {
     state: JobState,
 }
 
+#[derive(sqlx::FromRow)]
+struct StateOf {
+    #[sqlx(try_from = "String")]
+    state: JobState,
+}
+
 pub(crate) async fn job_in(c: &mut sqlx::AnyConnection, id: i64) -> Result<Job> {
     sqlx::query_as::<_, Job>(&format!("{JOB_COLUMNS} WHERE id = $1"))
         .bind(id)
@@ -393,17 +399,12 @@ impl AsyncDatabase {
     /// stops at its next write). Returns the state it was in.
     pub async fn cancel(&self, job: i64) -> Result<JobState> {
         let mut tx = self.begin_write().await?;
-        let state: Option<String> = sqlx::query("SELECT state FROM jobs WHERE id = $1")
+        let state = sqlx::query_as::<_, StateOf>("SELECT state FROM jobs WHERE id = $1")
             .bind(job)
             .fetch_optional(&mut *tx)
             .await?
-            .map(|r| r.try_get("state"))
-            .transpose()?;
-        let Some(state) = state else {
-            return Err(DbError::NoJob(job));
-        };
-        let state =
-            JobState::try_from(state).map_err(|e| DbError::Sql(sqlx::Error::Decode(e.into())))?;
+            .ok_or(DbError::NoJob(job))?
+            .state;
         if state.is_open() {
             let now = now();
             sqlx::query(

@@ -106,14 +106,6 @@ impl Frame {
         let size = self.image.size()?;
         Ok(self.info.camera(size.width as u32, size.height as u32))
     }
-
-    pub fn try_clone(&self) -> opencv::Result<Frame> {
-        Ok(Frame {
-            info: self.info.clone(),
-            image: self.image.try_clone()?,
-            labels: self.labels.try_clone()?,
-        })
-    }
 }
 
 /// The mask (255 where `labels` equals `label`).

@@ -108,9 +108,7 @@ failed_from!(
     experiments::labels::LabelError,
     experiments::recording::RecordingError,
     experiments::repertoire::RepertoireError,
-    experiments::sim::SceneError,
     cgp::SampleError,
-    std::io::Error,
     serde_json::Error,
 );
 
