@@ -9,7 +9,7 @@
 use crate::dataset::Split;
 pub use crate::frame::{before_of, mask_of, Eye, Frame, FrameInfo, Phase};
 use crate::repertoire::{Action, ActionKind, Repertoire, RepertoireError};
-use crate::sim::{arm, SceneSpec, SimError, Simulator};
+use crate::sim::{arm, Placement, SceneSpec, SimError, Simulator};
 use nalgebra::Vector3;
 use opencv::core;
 use serde::Serialize;
@@ -243,10 +243,19 @@ pub struct Session {
 }
 
 impl Session {
-    /// Builds the scene (objects jittered by `seed`) and lets it settle.
+    /// Builds the training scene (objects jittered by `seed`) and lets it settle.
     pub fn new(spec: &SceneSpec, seed: u64) -> Result<Session, CollectError> {
+        Session::placed(spec, seed, Placement::Training)
+    }
+
+    /// Builds the scene with its objects placed as `placement` says and lets it settle.
+    pub fn placed(
+        spec: &SceneSpec,
+        seed: u64,
+        placement: Placement,
+    ) -> Result<Session, CollectError> {
         let sim = Simulator::new(
-            &spec.to_mjcf(seed),
+            &spec.to_mjcf_placed(seed, placement),
             spec.view.width,
             spec.view.height,
             &spec.labelled_bodies(),
@@ -366,7 +375,7 @@ pub fn run_episode(
     repertoire: &Repertoire,
     names: &[String],
     seed: u64,
-    mut progress: impl FnMut(&str),
+    progress: impl FnMut(&str),
 ) -> Result<Episode, CollectError> {
     let actions = repertoire.select(names, "the repertoire")?;
     if spec.robot.is_none() {
@@ -378,28 +387,43 @@ pub fn run_episode(
         }
     }
     let mut session = Session::new(spec, seed)?;
-    let mut frames = Vec::new();
-    let mut outcomes = Vec::new();
-    let mut before = Vec::new();
-    for (k, action) in actions.iter().enumerate() {
-        progress(&action.name);
-        let acted = session.act(action, k, true)?;
-        outcomes.push(acted.outcome);
-        frames.extend(acted.frames);
-        before.extend(acted.before);
-    }
-    Ok(Episode {
-        frames,
-        outcomes,
-        before,
+    let mut episode = Episode {
+        frames: Vec::new(),
+        outcomes: Vec::new(),
+        before: Vec::new(),
         target_label: spec.target_label(),
-        state_hash: session.state_hash()?,
-    })
+        state_hash: String::new(),
+    };
+    session.run(&actions, 0, &mut episode, progress)?;
+    Ok(episode)
+}
+
+impl Session {
+    /// Performs `actions` as steps `first..`, capturing both eyes after each, into `episode`.
+    fn run(
+        &mut self,
+        actions: &[Action],
+        first: usize,
+        episode: &mut Episode,
+        mut progress: impl FnMut(&str),
+    ) -> Result<(), CollectError> {
+        for (k, action) in actions.iter().enumerate() {
+            progress(&action.name);
+            let acted = self.act(action, first + k, true)?;
+            episode.outcomes.push(acted.outcome);
+            episode.frames.extend(acted.frames);
+            episode.before.extend(acted.before);
+        }
+        episode.state_hash = self.state_hash()?;
+        Ok(())
+    }
 }
 
 /// The validation views of a scene, which detectors never train on: the lights dimmed to 60%
-/// and swung to the other side, the objects re-jittered (`seed` + 1), and the head leaning
-/// half and three quarters of its range either way (training sees upright and full leans).
+/// and swung to the other side, and the head leaning half and three quarters of its range
+/// either way (training sees upright and full leans). The objects are re-jittered (`seed` + 1)
+/// or, if the scene has a `[validation]`, placed anew that many times (`seed` + 1 + k for the
+/// kth placement, views named `val{k}_…`) as a deployed robot might meet them.
 pub fn validation_episode(spec: &SceneSpec, seed: u64) -> Result<Episode, CollectError> {
     let mut other = spec.clone();
     for light in &mut other.light {
@@ -408,8 +432,35 @@ pub fn validation_episode(spec: &SceneSpec, seed: u64) -> Result<Episode, Collec
         light.intensity *= 0.6;
     }
     let views = Repertoire::from_toml(VALIDATION_VIEWS, "the validation views")?;
-    let names: Vec<String> = views.action.iter().map(|a| a.name.clone()).collect();
-    run_episode(&other, &views, &names, seed.wrapping_add(1), |_| {})
+    let Some(deployment) = spec.validation else {
+        let names: Vec<String> = views.action.iter().map(|a| a.name.clone()).collect();
+        return run_episode(&other, &views, &names, seed.wrapping_add(1), |_| {});
+    };
+    let mut episode = Episode {
+        frames: Vec::new(),
+        outcomes: Vec::new(),
+        before: Vec::new(),
+        target_label: spec.target_label(),
+        state_hash: String::new(),
+    };
+    for k in 0..deployment.placements {
+        let mut session = Session::placed(
+            &other,
+            seed.wrapping_add(1 + k as u64),
+            Placement::Deployment(deployment),
+        )?;
+        let actions: Vec<Action> = views
+            .action
+            .iter()
+            .map(|a| Action {
+                name: a.name.replacen("val", &format!("val{k}"), 1),
+                kind: a.kind.clone(),
+            })
+            .collect();
+        let first = k * actions.len();
+        session.run(&actions, first, &mut episode, |_| {})?;
+    }
+    Ok(episode)
 }
 
 const VALIDATION_VIEWS: &str = r#"

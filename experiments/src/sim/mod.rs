@@ -8,6 +8,7 @@
 //! software renderers, installed by `./setup`).
 
 pub mod arm;
+pub mod mjcf;
 pub mod scene;
 
 use opencv::core::Mat;
@@ -18,6 +19,7 @@ use pyo3::types::{PyBytes, PyModule};
 use std::ffi::CString;
 use std::path::PathBuf;
 
+pub use mjcf::Placement;
 pub use scene::{SceneError, SceneSpec};
 
 /// What went wrong in the simulator.

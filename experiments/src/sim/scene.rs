@@ -5,10 +5,7 @@
 //! target that is not among the objects is an error that names it. Objects get a free joint, so
 //! they move only through contact and physics; the seed only jitters where they start.
 
-use rand::{Rng, SeedableRng};
-use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
-use std::fmt::Write;
 
 /// A scene as written in a spec file.
 #[derive(Clone, Debug, Deserialize)]
@@ -26,6 +23,9 @@ pub struct SceneSpec {
     pub object: Vec<ObjectSpec>,
     /// The arm, if the scene has one.
     pub robot: Option<RobotSpec>,
+    /// Where the validation views come from. Without it: the objects jittered anew in their
+    /// places, seen once from four head angles.
+    pub validation: Option<ValidationSpec>,
     /// A model of your own (an MJCF file, relative to the spec) instead of the generated one.
     /// It must hold a body `object:NAME` with a free joint for each `[[object]]` (whose `size`
     /// still serves placing boxes and actions), cameras `left_eye` and `right_eye`, a position
@@ -35,6 +35,20 @@ pub struct SceneSpec {
     /// The text of `mjcf`, read with the spec.
     #[serde(skip)]
     pub mjcf_text: Option<String>,
+}
+
+/// Validation views drawn from what a deployed robot meets: the objects placed anew
+/// `placements` times, each somewhere within `spread` of its place in the spec, at any yaw, and
+/// lying on a side with probability `lying_down`; every placement seen from four head angles
+/// under the other lights.
+#[derive(Clone, Copy, Debug, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ValidationSpec {
+    pub placements: usize,
+    /// Metres.
+    pub spread: f64,
+    #[serde(default)]
+    pub lying_down: f64,
 }
 
 /// The robots a scene can have.
@@ -149,6 +163,12 @@ pub struct ObjectSpec {
     /// Colour of a primitive (a mesh has its own texture).
     #[serde(default = "default_rgba")]
     pub rgba: [f64; 4],
+    /// A box only: a colour per face, in the order +x, -x, +y, -y, +z (top), -z, so that its
+    /// sides look different. At yaw 0 the camera (at -y) sees the -y face and the top.
+    pub faces: Option<[[f64; 4]; 6]>,
+    /// Which way it faces at the start, degrees about the vertical (±10 degrees of jitter);
+    /// without it, any way.
+    pub yaw: Option<f64>,
     /// Where it stands on the table (x, y), metres.
     pub position: [f64; 2],
     #[serde(default = "default_mass")]
@@ -236,6 +256,7 @@ pub const PRESETS: &[(&str, &str)] = &[
         include_str!("../../scenes/three_objects_with_arm.toml"),
     ),
     ("household", include_str!("../../scenes/household.toml")),
+    ("sided_block", include_str!("../../scenes/sided_block.toml")),
 ];
 
 /// The text of a preset scene.
@@ -295,6 +316,12 @@ impl SceneSpec {
                     o.size
                 ));
             }
+            if o.faces.is_some() && o.shape != Shape::Box {
+                return invalid(format!(
+                    "object[{i}] `{}`: `faces` is for shape = \"box\" only",
+                    o.name
+                ));
+            }
             if spec.object[..i].iter().any(|p| p.name == o.name) {
                 return invalid(format!("object[{i}]: the name `{}` is used twice", o.name));
             }
@@ -339,6 +366,17 @@ impl SceneSpec {
                 }
             }
             spec.mjcf_text = Some(xml);
+        }
+        if let Some(v) = &spec.validation {
+            if !(1..=32).contains(&v.placements)
+                || !(0.0..=0.5).contains(&v.spread)
+                || !(0.0..=1.0).contains(&v.lying_down)
+            {
+                return invalid(format!(
+                    "validation: placements must lie in 1..=32, spread in 0..=0.5 metres and lying_down in 0..=1 (got {}, {}, {})",
+                    v.placements, v.spread, v.lying_down
+                ));
+            }
         }
         let v = &spec.view;
         if !(16..=4096).contains(&v.width)
@@ -411,131 +449,4 @@ impl SceneSpec {
         bodies.push("robot".into());
         bodies
     }
-
-    /// The MJCF model; `seed` jitters where objects start (±2 cm, any yaw).
-    pub fn to_mjcf(&self, seed: u64) -> String {
-        if let Some(xml) = &self.mjcf_text {
-            return xml.clone();
-        }
-        let mut rng = ChaCha8Rng::seed_from_u64(seed);
-        let v = &self.view;
-        let t = &self.table;
-        let mut x = String::new();
-        let f = |a: &[f64]| {
-            a.iter()
-                .map(|v| format!("{v:.6}"))
-                .collect::<Vec<_>>()
-                .join(" ")
-        };
-        writeln!(x, "<mujoco model=\"{}\">", self.name).unwrap();
-        writeln!(
-            x,
-            "  <option timestep=\"0.002\" cone=\"elliptic\" impratio=\"10\"/>"
-        )
-        .unwrap();
-        writeln!(x, "  <visual><global offwidth=\"{}\" offheight=\"{}\"/><quality shadowsize=\"4096\"/><map znear=\"0.01\"/><headlight ambient=\"0.25 0.25 0.25\" diffuse=\"0.1 0.1 0.1\"/></visual>", v.width.max(640), v.height.max(480)).unwrap();
-        writeln!(x, "  <asset>").unwrap();
-        writeln!(x, "    <texture name=\"table\" type=\"2d\" builtin=\"{}\" rgb1=\"{}\" rgb2=\"{}\" width=\"256\" height=\"256\"/>", <&str>::from(t.texture), f(&t.rgb1), f(&t.rgb2)).unwrap();
-        writeln!(
-            x,
-            "    <material name=\"table\" texture=\"table\" texrepeat=\"4 3\"/>"
-        )
-        .unwrap();
-        writeln!(x, "  </asset>").unwrap();
-        writeln!(x, "  <worldbody>").unwrap();
-        for l in &self.light {
-            let i = l.intensity;
-            writeln!(x, "    <light directional=\"true\" pos=\"0 0 2\" dir=\"{}\" diffuse=\"{i} {i} {i}\" specular=\"0.1 0.1 0.1\"/>", f(&l.direction)).unwrap();
-        }
-        writeln!(x, "    <geom name=\"floor\" type=\"plane\" pos=\"0 0 -0.7\" size=\"3 3 0.1\" rgba=\"0.2 0.2 0.22 1\"/>").unwrap();
-        writeln!(x, "    <geom name=\"table\" type=\"box\" pos=\"0 0 -0.02\" size=\"{} {} 0.02\" material=\"table\"/>", t.size[0], t.size[1]).unwrap();
-        for o in &self.object {
-            let (dx, dy) = (rng.random_range(-0.02..0.02), rng.random_range(-0.02..0.02));
-            let yaw: f64 = rng.random_range(0.0..std::f64::consts::TAU);
-            // What the body carries, and how far above the table it starts (a mesh's size is
-            // only roughly its extent, so it gets more room to drop into place).
-            let (content, clearance) = match &o.model {
-                // The mesh is attached into the frame by the bridge (MjSpec), from robosuite.
-                Some(model) => {
-                    let inertia = o.mass * o.size[0] * o.size[0] / 4.0;
-                    (
-                        format!("<inertial pos=\"0 0 0\" mass=\"{}\" diaginertia=\"{inertia:.8} {inertia:.8} {inertia:.8}\"/><frame name=\"mesh:{}:{}\"/>", o.mass, o.name, model.as_str()),
-                        0.002,
-                    )
-                }
-                None => (
-                    format!("<geom type=\"{}\" size=\"{}\" rgba=\"{}\" mass=\"{}\" friction=\"1 0.01 0.001\"/>", o.shape.as_str(), f(&o.size), f(&o.rgba), o.mass),
-                    0.0005,
-                ),
-            };
-            writeln!(
-                x,
-                "    <body name=\"object:{}\" pos=\"{:.6} {:.6} {:.6}\" euler=\"0 0 {yaw:.6}\"><freejoint/>{content}</body>",
-                o.name,
-                o.position[0] + dx,
-                o.position[1] + dy,
-                self.half_height(&o.name) + clearance,
-            )
-            .unwrap();
-        }
-        // The head rides on a waist hinge below it, whose axis points along the view: leaning
-        // moves the eyes sideways and rolls them, for a new viewpoint.
-        let p = v.position;
-        let forward = normalise([
-            v.look_at[0] - p[0],
-            v.look_at[1] - p[1],
-            v.look_at[2] - p[2],
-        ]);
-        let right = normalise(cross(forward, [0.0, 0.0, 1.0]));
-        let up = cross(right, forward);
-        let axis = normalise([forward[0], forward[1], 0.0]);
-        writeln!(
-            x,
-            "    <body name=\"robot\" pos=\"{} {} 0\">",
-            f(&p[..1]),
-            f(&p[1..2])
-        )
-        .unwrap();
-        writeln!(x, "      <joint name=\"lean\" type=\"hinge\" axis=\"{}\" range=\"-{l} {l}\" damping=\"5\"/>", f(&axis), l = v.lean_degrees.abs().max(0.1)).unwrap();
-        writeln!(x, "      <geom type=\"capsule\" fromto=\"0 0 0 0 0 {:.6}\" size=\"0.015\" rgba=\"0.3 0.3 0.3 1\" contype=\"0\" conaffinity=\"0\" mass=\"1\"/>", p[2] - 0.08).unwrap();
-        writeln!(x, "      <body name=\"head\" pos=\"0 0 {:.6}\">", p[2]).unwrap();
-        for (name, side) in [("left_eye", -0.5), ("right_eye", 0.5)] {
-            let offset = [
-                right[0] * side * v.baseline,
-                right[1] * side * v.baseline,
-                right[2] * side * v.baseline,
-            ];
-            writeln!(
-                x,
-                "        <camera name=\"{name}\" pos=\"{}\" xyaxes=\"{} {}\" fovy=\"{}\"/>",
-                f(&offset),
-                f(&right),
-                f(&up),
-                v.fovy
-            )
-            .unwrap();
-        }
-        writeln!(x, "      </body>").unwrap();
-        writeln!(x, "    </body>").unwrap();
-        if let Some(r) = &self.robot {
-            writeln!(x, "    <frame name=\"arm_mount\" pos=\"{}\"/>", f(&r.mount)).unwrap();
-        }
-        writeln!(x, "  </worldbody>").unwrap();
-        writeln!(x, "  <actuator><position name=\"lean\" joint=\"lean\" kp=\"200\" ctrlrange=\"-{l:.6} {l:.6}\"/></actuator>", l = v.lean_degrees.abs().to_radians()).unwrap();
-        writeln!(x, "</mujoco>").unwrap();
-        x
-    }
-}
-
-fn cross(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
-    [
-        a[1] * b[2] - a[2] * b[1],
-        a[2] * b[0] - a[0] * b[2],
-        a[0] * b[1] - a[1] * b[0],
-    ]
-}
-
-fn normalise(a: [f64; 3]) -> [f64; 3] {
-    let n = (a[0] * a[0] + a[1] * a[1] + a[2] * a[2]).sqrt().max(1e-12);
-    [a[0] / n, a[1] / n, a[2] / n]
 }

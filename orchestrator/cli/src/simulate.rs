@@ -189,6 +189,23 @@ pub fn run(args: SimulateArgs) -> anyhow::Result<()> {
         &args.out.join("contact_sheet.png"),
         &image_grid(&title, &captioned, 2)?,
     )?;
+    // What the detectors are scored on: the scene's validation views, never trained on.
+    let validation = experiments::collect::validation_episode(&spec, args.seed)?;
+    let tiles: Vec<(String, &opencv::core::Mat)> = validation
+        .frames
+        .iter()
+        .map(|f| (format!("{} {}", f.info.action, f.info.eye), &f.image))
+        .collect();
+    let captioned: Vec<(&str, &opencv::core::Mat)> =
+        tiles.iter().map(|(c, m)| (c.as_str(), *m)).collect();
+    write_png(
+        &args.out.join("validation.png"),
+        &image_grid(
+            &format!("{}: the validation views (seed {})", spec.name, args.seed),
+            &captioned,
+            4,
+        )?,
+    )?;
     println!(
         "{}: {} actions, {} frames in {:.1} s ({:.1} frames/s with labels); state {}",
         spec.name,
@@ -199,7 +216,7 @@ pub fn run(args: SimulateArgs) -> anyhow::Result<()> {
         &episode.state_hash[..16]
     );
     println!(
-        "wrote {}/episode.mcap, dataset (oracle labels of `{}`), frames.json, actions.json, contact_sheet.png, labels.png",
+        "wrote {}/episode.mcap, dataset (oracle labels of `{}`), frames.json, actions.json, contact_sheet.png, labels.png, validation.png",
         args.out.display(),
         spec.target
     );
