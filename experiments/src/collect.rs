@@ -94,6 +94,7 @@ fn perform(
         }
         ActionKind::Arm {
             toward,
+            heading,
             speed,
             moved_at_least,
             waypoint,
@@ -108,7 +109,8 @@ fn perform(
                     0.0,
                 ));
             }
-            let x = direction.normalize();
+            let x = nalgebra::Rotation3::from_axis_angle(&Vector3::z_axis(), heading.to_radians())
+                * direction.normalize();
             let y = Vector3::z().cross(&x);
             let radius = spec.half_width(&spec.target);
             let base = Vector3::new(before.x, before.y, 0.0);

@@ -29,6 +29,10 @@ pub enum ActionKind {
     },
     Arm {
         toward: [f64; 2],
+        /// Degrees the action frame is turned about the vertical from the direction towards
+        /// `toward` (a repeat's new push direction).
+        #[serde(default)]
+        heading: f64,
         speed: f64,
         moved_at_least: f64,
         waypoint: Vec<Waypoint>,
@@ -51,6 +55,63 @@ pub struct Action {
     pub name: String,
     #[serde(flatten)]
     pub kind: ActionKind,
+}
+
+/// How far a repeat's parameters may stray from the repertoire's: a lean keeps 55–100% of its
+/// angle; an arm action turns its frame up to `HEADING` degrees either way, stretches its
+/// waypoints along the push by `REACH` (push distance, approach), moves them across by a factor
+/// in `SIDE` of either sign (drop point), and scales its hand turn by `TURN` of either sign
+/// (rotation angle and direction).
+const LEAN: std::ops::Range<f64> = 0.55..1.0;
+const HEADING: f64 = 35.0;
+const REACH: std::ops::Range<f64> = 0.75..1.3;
+const SIDE: std::ops::Range<f64> = 0.5..1.5;
+const TURN: std::ops::Range<f64> = 0.6..1.4;
+
+impl Action {
+    /// The same action with its parameters drawn anew from `rng` (a repeat that is a new
+    /// push, a new lean, a new turn), within the ranges above. Looking has no parameters.
+    pub fn varied(&self, rng: &mut impl rand::Rng) -> Action {
+        let sign = |either: bool| if either { 1.0 } else { -1.0 };
+        let kind = match &self.kind {
+            ActionKind::Look => ActionKind::Look,
+            ActionKind::Lean { lean } => ActionKind::Lean {
+                lean: lean * rng.random_range(LEAN),
+            },
+            ActionKind::Arm {
+                toward,
+                heading,
+                speed,
+                moved_at_least,
+                waypoint,
+            } => {
+                let heading = heading + rng.random_range(-HEADING..HEADING);
+                let reach = rng.random_range(REACH);
+                let side = sign(rng.random_bool(0.5)) * rng.random_range(SIDE);
+                let turn = sign(rng.random_bool(0.5)) * rng.random_range(TURN);
+                ActionKind::Arm {
+                    toward: *toward,
+                    heading,
+                    speed: *speed,
+                    moved_at_least: *moved_at_least,
+                    waypoint: waypoint
+                        .iter()
+                        .map(|w| Waypoint {
+                            position: [w.position[0] * reach, w.position[1] * side, w.position[2]],
+                            radius: w.radius,
+                            gripper: w.gripper,
+                            grasp: w.grasp,
+                            turn: w.turn * turn,
+                        })
+                        .collect(),
+                }
+            }
+        };
+        Action {
+            name: self.name.clone(),
+            kind,
+        }
+    }
 }
 
 #[derive(Clone, Debug, Deserialize)]

@@ -188,3 +188,67 @@ fn lift_and_drop_and_rotate_grasp_the_target_firmly() {
         .expect("the slip is reported");
     assert!(slip < 5.0, "slipped {slip} mm");
 }
+
+#[test]
+fn a_repeated_push_is_a_new_push_and_its_recorded_parameters_replay_it() {
+    use rand::SeedableRng;
+    use rand_chacha::ChaCha8Rng;
+    let spec = arm_scene();
+    let push = Repertoire::builtin()
+        .select(&["push".to_string()], "the built-in repertoire")
+        .unwrap()
+        .remove(0);
+    let drawn = |seed: u64| push.varied(&mut ChaCha8Rng::seed_from_u64(seed));
+    let json = |a: &experiments::repertoire::Action| serde_json::to_string(a).unwrap();
+    let again = drawn(7);
+    assert_ne!(
+        json(&again),
+        json(&push),
+        "a repeat's parameters are drawn anew"
+    );
+    assert_ne!(json(&again), json(&drawn(8)), "and differ with the seed");
+    assert_eq!(
+        json(&again),
+        json(&drawn(7)),
+        "the same seed draws the same"
+    );
+
+    // Pushing twice as the repertoire says, and once more with the drawn parameters: the
+    // second push sends the target somewhere else.
+    let target_after = |actions: &[&experiments::repertoire::Action]| {
+        let mut session = experiments::collect::Session::new(&spec, 2).unwrap();
+        let mut last = None;
+        for (step, a) in actions.iter().enumerate() {
+            last = Some(session.act(a, step, true).unwrap());
+        }
+        let acted = last.unwrap();
+        let pose = acted.frames[0].info.objects[0].1;
+        (
+            session,
+            Vector3::new(pose[0], pose[1], pose[2]),
+            acted.outcome,
+        )
+    };
+    let (_, nominal, _) = target_after(&[&push, &push]);
+    let (varied_session, varied, outcome) = target_after(&[&push, &again]);
+    println!(
+        "second push as listed ends at {nominal:?}, drawn anew at {varied:?} ({}); {}",
+        json(&again),
+        outcome.detail
+    );
+    assert!(
+        (nominal - varied).norm() > 0.01,
+        "the repeat moved the target to within {:.1} mm of where the listed push does",
+        (nominal - varied).norm() * 1e3
+    );
+    // A replay (no capture) of the recorded parameters reaches the same physical state.
+    let mut replay = experiments::collect::Session::new(&spec, 2).unwrap();
+    for (step, recorded) in [json(&push), json(&again)].iter().enumerate() {
+        let action: experiments::repertoire::Action = serde_json::from_str(recorded).unwrap();
+        replay.act(&action, step, false).unwrap();
+    }
+    assert_eq!(
+        replay.state_hash().unwrap(),
+        varied_session.state_hash().unwrap()
+    );
+}

@@ -10,6 +10,8 @@ use experiments::collect::{mask_of, validation_episode, Episode, Frame, Session}
 use experiments::labels::LabelSource;
 use experiments::repertoire::{Action, ActionKind};
 use experiments::sim::SceneSpec;
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
 
 /// The oracle masks of the validation views: always exact, whatever the training labels.
 fn validation_samples(
@@ -22,6 +24,13 @@ fn validation_samples(
         .iter()
         .map(|f| Ok(Sample::new(&f.image, &mask_of(&f.labels, label)?)?))
         .collect()
+}
+
+/// The seed of a repeated action's parameters at `step`.
+fn variation_seed(seed: u64, step: usize) -> u64 {
+    (seed ^ 0x5EED_AC75)
+        .wrapping_mul(0x9E37_79B9_7F4A_7C15)
+        .wrapping_add(step as u64)
 }
 
 /// The name of looking again at the static view.
@@ -96,25 +105,16 @@ impl<'a> Run<'a> {
             self.recorded.len()
         ));
         for r in &self.recorded {
-            let action = self.action_named(&r.name)?;
+            // As performed: a repeat's drawn parameters are in the record, not the repertoire.
+            let action: Action = serde_json::from_str(&r.parameters).with_context(|| {
+                format!(
+                    "job {}: the recorded parameters of step {} (`{}`) do not read",
+                    self.cx.lease.job.id, r.step, r.name
+                )
+            })?;
             self.session.act(&action, r.step as usize, false)?;
         }
         Ok(())
-    }
-
-    /// A recorded action, by name.
-    fn action_named(&self, name: &str) -> anyhow::Result<Action> {
-        if name == self.baseline.name && !self.actions.iter().any(|a| a.name == name) {
-            return Ok(self.baseline.clone());
-        }
-        if name == LOOK && !self.actions.iter().any(|a| a.name == name) {
-            return Ok(look()); // the control's
-        }
-        self.actions
-            .iter()
-            .find(|a| a.name == name)
-            .cloned()
-            .with_context(|| format!("recorded action `{name}` is not in the job's repertoire"))
     }
 
     /// Step 3: the step's action: already recorded before a takeover, or chosen and performed now.
@@ -136,9 +136,20 @@ impl<'a> Run<'a> {
                 seed: spec.seed,
                 ucb_exploration: spec.evolution.ucb_exploration,
             });
-            match pick {
-                Pick::Action(i) => self.actions[i].clone(),
-                Pick::LookAgain => look(),
+            let chosen = match pick {
+                Pick::Action(i) => &self.actions[i],
+                Pick::LookAgain => &look(),
+            };
+            // A repeat is a new push (lean, turn): its parameters drawn from the seed and step.
+            let taken = std::iter::once(self.baseline.name.as_str())
+                .chain(previous.history.iter().map(|(name, _)| name.as_str()))
+                .any(|name| name == chosen.name);
+            if taken {
+                chosen.varied(&mut ChaCha8Rng::seed_from_u64(variation_seed(
+                    spec.seed, step,
+                )))
+            } else {
+                chosen.clone()
             }
         };
         let acted = self.session.act(&action, step, true)?;
