@@ -18,8 +18,8 @@ use std::path::Path;
 #[serde(deny_unknown_fields)]
 pub struct ExperimentSpec {
     pub name: String,
-    /// A preset (one_object, three_objects, five_objects, three_objects_with_arm) or a scene
-    /// file, relative to the spec.
+    /// A preset (one_object, three_objects, five_objects, three_objects_with_arm, household,
+    /// sided_block) or a scene file, relative to the spec.
     pub scene: String,
     /// Objects to learn detectors for; the scene's target if empty.
     #[serde(default)]
@@ -66,6 +66,9 @@ pub struct EvolutionSpec {
     pub checkpoint_every: u64,
     /// UCB's exploration weight, in validation-MCC units.
     pub ucb_exploration: f64,
+    /// How much better (training MCC on the frames so far) a retrained detector must fit than
+    /// the one it was retrained from to replace it; 0 takes every retrained detector.
+    pub min_improvement: f64,
 }
 
 impl Default for EvolutionSpec {
@@ -80,6 +83,7 @@ impl Default for EvolutionSpec {
             augment: 2,
             checkpoint_every: 25,
             ucb_exploration: 0.05,
+            min_improvement: 0.01,
         }
     }
 }
@@ -264,6 +268,12 @@ fn expand(spec: &ExperimentSpec, file: &str, base: &Path) -> anyhow::Result<Vec<
     let e = &spec.evolution;
     if e.checkpoint_every == 0 {
         bail!("{file}: field `evolution.checkpoint_every` must be at least 1");
+    }
+    if !(0.0..=1.0).contains(&e.min_improvement) {
+        bail!(
+            "{file}: field `evolution.min_improvement` must lie in 0..=1 (got {})",
+            e.min_improvement
+        );
     }
     if !(e.ucb_exploration >= 0.0) {
         bail!("{file}: field `evolution.ucb_exploration` must be 0 or more");

@@ -134,7 +134,18 @@ impl Run<'_> {
         }));
         next.generations
             .insert(target.to_string(), offset + evolution.generation());
-        let best = evolution.best().clone();
+        // Retraining that does not forget: the child replaces its parent only if it fits the
+        // frames so far clearly better. On the same data, neutral drift among genomes of equal
+        // training fitness would otherwise swing validation MCC widely.
+        let best = match previous.best.get(target) {
+            Some(parent)
+                if evolution.fitness()
+                    < cgp::evaluate(parent, fit).mcc() + spec.evolution.min_improvement =>
+            {
+                parent.clone()
+            }
+            _ => evolution.best().clone(),
+        };
         let train_scores = cgp::evaluate(&best, &train).scores();
         let validation_scores = cgp::evaluate(&best, &self.validation[ti]).scores();
         record
