@@ -274,3 +274,112 @@ fn the_control_only_looks_and_the_report_pairs_strategies_by_seed() {
         "{text}"
     );
 }
+
+/// The preset built so that one view is not enough (`sided_block`: red only where the static
+/// view looks), at 120×90 so that a job takes about a minute.
+fn sided_scene(dir: &Path) {
+    let text = format!(
+        "{}\n[view]\nwidth = 120\nheight = 90\n",
+        experiments::sim::scene::preset("sided_block").unwrap()
+    );
+    std::fs::write(dir.join("sided_scene.toml"), text).unwrap();
+}
+
+#[test]
+fn acting_beats_looking_again_where_one_view_is_not_enough() {
+    let dir = tempfile::tempdir().unwrap();
+    sided_scene(dir.path());
+    let path = dir.path().join("acting.toml");
+    std::fs::write(
+        &path,
+        "name = \"acting\"\nscene = \"sided_scene.toml\"\nactions = [\"rotate\", \"push\"]\n\
+         labels = \"oracle\"\nbudget = 3\n\
+         [evolution]\nbaseline_generations = 200\ngenerations_per_action = 120\n\
+         [sweep]\nstrategy = [\"static_only\", \"round_robin\"]\nseed = [1, 2]\n",
+    )
+    .unwrap();
+    let db = Database::open(dir.path().join("acting.db").to_str().unwrap()).unwrap();
+    let submitted = queue::submit(&db, &path, &[]).unwrap();
+    let said = Said::default();
+    let summary = worker::work(
+        &db,
+        &WorkerSettings::new("test", dir.path().join("runs")),
+        &said,
+    )
+    .unwrap();
+    assert_eq!(summary.succeeded, 4, "{}", said.text());
+
+    // The repeated rotation (step 3) is a new one: its recorded parameters differ from the
+    // first's, and they read back as the action performed.
+    for id in &submitted.jobs {
+        if db.job(*id).unwrap().strategy != "round_robin" {
+            continue;
+        }
+        let actions = db.actions(*id).unwrap();
+        let names: Vec<&str> = actions.iter().map(|a| a.name.as_str()).collect();
+        assert_eq!(names, ["static", "rotate", "push", "rotate"], "job {id}");
+        assert_ne!(actions[1].parameters, actions[3].parameters, "job {id}");
+        let again: experiments::repertoire::Action =
+            serde_json::from_str(&actions[3].parameters).unwrap();
+        assert_eq!(again.name, "rotate");
+    }
+
+    // Validation views (the block elsewhere, turned any way, some lying down, other lights)
+    // were never trained on: acting reaches a better detector of them than looking again.
+    let report = Report::of(&db, "acting").unwrap();
+    println!("{}", report.text());
+    let row = |s: &str| report.comparisons.iter().find(|c| c.strategy == s).unwrap();
+    let gain = row("round_robin")
+        .vs_control
+        .expect("paired with the control");
+    println!(
+        "final validation MCC: static_only {:.3}, round_robin {:.3}; paired difference {:+.3} over {} seeds",
+        row("static_only").final_mcc,
+        row("round_robin").final_mcc,
+        gain.mean,
+        gain.n
+    );
+    assert_eq!(gain.n, 2);
+    assert!(
+        gain.mean > 0.05,
+        "acting lifted final validation MCC by only {:+.3} over looking again",
+        gain.mean
+    );
+}
+
+#[test]
+fn the_shipped_specs_load_and_the_acting_experiment_is_a_fair_comparison() {
+    let specs = Path::new(env!("CARGO_MANIFEST_DIR")).join("../experiments/specs");
+    let mut names = Vec::new();
+    for entry in std::fs::read_dir(&specs).unwrap() {
+        let path = entry.unwrap().path();
+        let (experiment, _, jobs) =
+            spec::load(&path, &[]).unwrap_or_else(|e| panic!("{}: {e:#}", path.display()));
+        assert!(!jobs.is_empty(), "{}", path.display());
+        names.push(experiment.name);
+    }
+    assert!(names.iter().any(|n| n == "demo"), "{names:?}");
+    let (_, _, jobs) = spec::load(&specs.join("acting_matters.toml"), &[]).unwrap();
+    let seeds: std::collections::BTreeSet<u64> = jobs.iter().map(|j| j.seed).collect();
+    let strategies: std::collections::BTreeSet<Strategy> =
+        jobs.iter().map(|j| j.strategy).collect();
+    assert!(seeds.len() >= 10, "{seeds:?}");
+    assert_eq!(
+        strategies.len(),
+        <Strategy as strum::VariantArray>::VARIANTS.len(),
+        "the control and every strategy"
+    );
+    for j in &jobs {
+        assert!(
+            j.budget >= 3 * j.actions.len(),
+            "budget {} for {:?}",
+            j.budget,
+            j.actions
+        );
+        assert_eq!(j.labels, experiments::labels::LabelSource::Bbox);
+    }
+    // The demo pairs the control with an acting strategy on one seed.
+    let (_, _, demo) = spec::load(&specs.join("demo.toml"), &[]).unwrap();
+    let demo: Vec<(Strategy, u64)> = demo.iter().map(|j| (j.strategy, j.seed)).collect();
+    assert_eq!(demo, [(Strategy::StaticOnly, 1), (Strategy::RoundRobin, 1)]);
+}

@@ -2,19 +2,23 @@
 //!
 //! 1. [`resume`](Run::resume): read what the job has stored (its resume point, the recorded
 //!    actions, the collected frames, the evolver's checkpoints), and collect the validation
-//!    views if none are stored yet: other lighting, other viewpoints, objects re-jittered,
-//!    which the detectors never train on and which are always scored against oracle masks.
+//!    views if none are stored yet: other lighting, other viewpoints, objects re-jittered (or
+//!    placed as the scene's `[validation]` says), which the detectors never train on and which
+//!    are always scored against oracle masks.
 //! 2. [`replay`](Run::replay): bring a fresh simulator (same seed, same physics) to where the
-//!    job left off by performing its recorded actions again, without capturing.
+//!    job left off by performing its recorded actions again (their recorded parameters),
+//!    without capturing.
 //! 3. [`act`](Run::act), for each step from the resume point to the budget: step 0 is the
 //!    baseline (a static look, or with motion labels the first arm action); later steps perform
-//!    the action the strategy picks from the measured history. The action, its frames and its
-//!    MCAP recording are stored in one transaction. An action recorded before a takeover is
-//!    not performed again.
+//!    the action the strategy picks from the measured history; an action taken before is
+//!    performed with parameters drawn anew from the seed and step. The action as performed,
+//!    its frames and its MCAP recording are stored in one transaction. An action recorded
+//!    before a takeover is not performed again.
 //! 4. [`retrain`](Run::retrain): every target's detector evolves again on all labelled frames
 //!    so far (labelled by the job's label source), from its current best genome or the stored
-//!    checkpoint, checkpointing every few generations; it is scored on its training frames and
-//!    on the validation views.
+//!    checkpoint, checkpointing every few generations. The retrained detector replaces its
+//!    parent only if it fits the frames so far better by `min_improvement`; the step's detector
+//!    is scored on its training frames and on the validation views.
 //! 5. [`measure`](Run::measure): the change in validation MCC the action brought (averaged
 //!    over targets) and the new detectors' uncertainty on each action's latest views; then the
 //!    step's metrics, detectors, fitness and new resume point, in one transaction.
