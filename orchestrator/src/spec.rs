@@ -66,6 +66,9 @@ pub struct EvolutionSpec {
     pub checkpoint_every: u64,
     /// UCB's exploration weight, in validation-MCC units.
     pub ucb_exploration: f64,
+    /// The adaptive strategies (greedy, ucb, uncertainty) try the actions once in an order drawn
+    /// from the seed, instead of the order `actions` lists them in.
+    pub random_first_pass: bool,
     /// How much better (training MCC on the frames so far) a retrained detector must fit than
     /// the one it was retrained from to replace it; 0 takes every retrained detector.
     pub min_improvement: f64,
@@ -83,6 +86,7 @@ impl Default for EvolutionSpec {
             augment: 2,
             checkpoint_every: 25,
             ucb_exploration: 0.05,
+            random_first_pass: false,
             min_improvement: 0.01,
         }
     }

@@ -5,6 +5,7 @@
 //! detectors' uncertainty on each action's latest views), so a resumed job chooses exactly what
 //! the uninterrupted one would have.
 
+use rand::seq::SliceRandom;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
@@ -64,6 +65,9 @@ pub struct Situation<'a> {
     pub seed: u64,
     /// UCB's exploration weight, in validation-MCC units.
     pub ucb_exploration: f64,
+    /// Try the actions once in an order drawn from the seed, not in list order (greedy, ucb,
+    /// uncertainty).
+    pub random_first_pass: bool,
 }
 
 /// What a strategy picked.
@@ -98,6 +102,7 @@ impl Strategy {
             step,
             seed,
             ucb_exploration: exploration,
+            random_first_pass,
         } = *situation;
         let n = actions.len();
         let tried = |a: &str| history.iter().filter(|(h, _)| h == a).count();
@@ -109,7 +114,12 @@ impl Strategy {
                 .collect();
             gains.iter().sum::<f64>() / gains.len().max(1) as f64
         };
-        let untried = actions.iter().position(|a| tried(a) == 0);
+        // The first pass: list order, or a permutation drawn from the seed.
+        let mut order: Vec<usize> = (0..n).collect();
+        if random_first_pass {
+            order.shuffle(&mut ChaCha8Rng::seed_from_u64(seed ^ 0xF1F5_7FA5));
+        }
+        let untried = order.into_iter().find(|&i| tried(&actions[i]) == 0);
         // The first index with the largest score (ties go to the earlier action).
         let best = |score: &dyn Fn(&str) -> f64| {
             (0..n).fold(0, |b, i| {
@@ -171,6 +181,7 @@ mod tests {
             step,
             seed,
             ucb_exploration,
+            random_first_pass: false,
         }) {
             Pick::Action(i) => i,
             Pick::LookAgain => panic!("{strategy:?} looked again"),
@@ -190,6 +201,7 @@ mod tests {
                 step,
                 seed: 9,
                 ucb_exploration: 0.05,
+                random_first_pass: false,
             };
             assert_eq!(Strategy::StaticOnly.choose(&situation), Pick::LookAgain);
             assert!(matches!(
@@ -267,5 +279,50 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(bad.contains("bandit") && bad.contains("ucb"), "{bad}");
+    }
+
+    #[test]
+    fn a_random_first_pass_tries_every_action_once_in_a_seeded_order() {
+        let a: Vec<String> = ["rotate", "push", "lean_left", "lift_and_drop"]
+            .map(String::from)
+            .to_vec();
+        let none = BTreeMap::new();
+        let first_pass = |strategy: Strategy, seed: u64| -> Vec<usize> {
+            let mut history: Vec<(String, f64)> = Vec::new();
+            for step in 1..=a.len() {
+                let i = match strategy.choose(&Situation {
+                    actions: &a,
+                    history: &history,
+                    uncertainty: &none,
+                    step,
+                    seed,
+                    ucb_exploration: 0.05,
+                    random_first_pass: true,
+                }) {
+                    Pick::Action(i) => i,
+                    Pick::LookAgain => panic!("looked again"),
+                };
+                history.push((a[i].clone(), 0.0));
+            }
+            history
+                .iter()
+                .map(|(n, _)| a.iter().position(|x| x == n).unwrap())
+                .collect()
+        };
+        for strategy in [Strategy::Greedy, Strategy::Ucb, Strategy::Uncertainty] {
+            let order = first_pass(strategy, 5);
+            let mut sorted = order.clone();
+            sorted.sort();
+            assert_eq!(sorted, [0, 1, 2, 3], "{strategy:?}: each once, {order:?}");
+            assert_eq!(order, first_pass(strategy, 5), "seeded");
+        }
+        let orders: std::collections::BTreeSet<Vec<usize>> = (0..8)
+            .map(|seed| first_pass(Strategy::Greedy, seed))
+            .collect();
+        assert!(
+            orders.len() > 1,
+            "the order depends on the seed: {orders:?}"
+        );
+        assert!(!orders.iter().all(|o| o == &[0, 1, 2, 3]));
     }
 }

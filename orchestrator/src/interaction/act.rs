@@ -135,6 +135,7 @@ impl<'a> Run<'a> {
                 step,
                 seed: spec.seed,
                 ucb_exploration: spec.evolution.ucb_exploration,
+                random_first_pass: spec.evolution.random_first_pass,
             });
             let chosen = match pick {
                 Pick::Action(i) => &self.actions[i],
