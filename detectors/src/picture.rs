@@ -148,9 +148,28 @@ pub fn curve_chart(
     x_label: &str,
     series: &[(&str, &[(f64, f64)])],
 ) -> opencv::Result<Mat> {
+    let banded: Vec<(&str, &[(f64, f64)], &[(f64, f64, f64)])> =
+        series.iter().map(|(n, s)| (*n, *s, &[][..])).collect();
+    banded_chart(title, x_label, &banded)
+}
+
+/// A line chart whose series may each carry a band, (x, low, high) per point (an interval
+/// around the line), drawn translucent in the line's colour beneath it.
+pub fn banded_chart(
+    title: &str,
+    x_label: &str,
+    series: &[(&str, &[(f64, f64)], &[(f64, f64, f64)])],
+) -> opencv::Result<Mat> {
     let (w, h, left, right, top, bottom) = (640, 360, 56, 16, 34, 40);
     let mut img = Mat::new_rows_cols_with_default(h, w, core::CV_8UC3, Scalar::all(255.0))?;
-    let points: Vec<(f64, f64)> = series.iter().flat_map(|(_, s)| s.iter().copied()).collect();
+    let points: Vec<(f64, f64)> = series
+        .iter()
+        .flat_map(|(_, s, band)| {
+            s.iter()
+                .copied()
+                .chain(band.iter().flat_map(|&(x, lo, hi)| [(x, lo), (x, hi)]))
+        })
+        .collect();
     let x_max = points.iter().map(|p| p.0).fold(1.0f64, f64::max);
     // The axis spans the data (to the next 0.05, within -1..1), so that a change of a few
     // hundredths in MCC is visible rather than flattened against a 0..1 axis.
@@ -225,7 +244,31 @@ pub fn curve_chart(
         Scalar::new(90.0, 90.0, 90.0, 0.0),
         Scalar::new(180.0, 150.0, 255.0, 0.0),
     ];
-    for (k, (name, s)) in series.iter().enumerate() {
+    // Bands first, each blended at a fifth of its colour, so that every line stays visible.
+    for (k, (_, _, band)) in series.iter().enumerate() {
+        if band.len() < 2 {
+            continue;
+        }
+        let colour = palette[k % palette.len()];
+        let outline: Vector<Point> = band
+            .iter()
+            .map(|&(x, lo, _)| to_px(x, lo))
+            .chain(band.iter().rev().map(|&(x, _, hi)| to_px(x, hi)))
+            .collect();
+        let mut filled = img.try_clone()?;
+        imgproc::fill_poly(
+            &mut filled,
+            &Vector::<Vector<Point>>::from_iter([outline]),
+            colour,
+            imgproc::LINE_AA,
+            0,
+            Point::new(0, 0),
+        )?;
+        let mut blended = Mat::default();
+        core::add_weighted(&filled, 0.2, &img, 0.8, 0.0, &mut blended, -1)?;
+        img = blended;
+    }
+    for (k, (name, s, _)) in series.iter().enumerate() {
         let colour = palette[k % palette.len()];
         let pts: Vector<Point> = s.iter().map(|&(x, y)| to_px(x, y)).collect();
         let mut lines = Vector::<Vector<Point>>::new();
@@ -245,4 +288,34 @@ pub fn curve_chart(
         put(&mut img, name, Point::new(w - 165, ly), 0.4, black)?;
     }
     Ok(img)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_band_is_tinted_beneath_its_line_and_widens_the_axis() {
+        let line = [(0.0, 0.5), (1.0, 0.6), (2.0, 0.7)];
+        let band = [(0.0, 0.3, 0.7), (1.0, 0.4, 0.8), (2.0, 0.5, 0.9)];
+        let plain = curve_chart("t", "x", &[("a", &line[..])]).unwrap();
+        let banded = banded_chart("t", "x", &[("a", &line[..], &band[..])]).unwrap();
+        // Somewhere between the line and the band's edge: white without the band, tinted with it
+        // (the axis also spans the band, so the line moves: compare a column's whitespace).
+        let non_white = |m: &Mat| -> usize {
+            let mut n = 0;
+            for y in 40..320 {
+                let p = m.at_2d::<core::Vec3b>(y, 400).unwrap();
+                if p[0] < 250 || p[1] < 250 || p[2] < 250 {
+                    n += 1;
+                }
+            }
+            n
+        };
+        let (without, with) = (non_white(&plain), non_white(&banded));
+        assert!(
+            with > without + 40,
+            "a column crosses {without} non-white pixels without the band, {with} with it"
+        );
+    }
 }

@@ -5,7 +5,7 @@ use crate::files::write_png;
 use crate::stats::{bootstrap_mean, paired_differences, Interval};
 use anyhow::Context;
 use db::{Database, Job, JobState};
-use detectors::picture::curve_chart;
+use detectors::picture::{banded_chart, curve_chart};
 use std::collections::BTreeMap;
 use std::path::Path;
 
@@ -67,6 +67,8 @@ pub struct Report {
     pub comparisons: Vec<Comparison>,
     /// (strategy, (k, mean validation MCC)) for the chart.
     pub validation_series: Vec<(String, Vec<(f64, f64)>)>,
+    /// (strategy, (k, low, high)): the 95% bootstrap interval of each mean, the chart's bands.
+    pub validation_bands: Vec<(String, Vec<(f64, f64, f64)>)>,
     /// (job and target, (generation, training MCC)) for the chart, the first twelve runs.
     pub fitness_series: Vec<(String, Vec<(f64, f64)>)>,
 }
@@ -144,6 +146,16 @@ impl Report {
                 )
             })
             .collect();
+        let validation_bands = by_strategy
+            .iter()
+            .map(|(s, steps)| {
+                let band = steps
+                    .iter()
+                    .filter_map(|(k, v)| bootstrap_mean(v, 0.95).map(|i| (*k as f64, i.lo, i.hi)))
+                    .collect();
+                (s.to_string(), band)
+            })
+            .collect();
         let mut fitness: BTreeMap<(i64, String), Vec<(f64, f64)>> = BTreeMap::new();
         for p in db.fitness_curves(id)? {
             fitness
@@ -166,6 +178,7 @@ impl Report {
             strategies,
             comparisons,
             validation_series,
+            validation_bands,
             fitness_series,
         })
     }
@@ -268,11 +281,28 @@ impl Report {
     pub fn write_charts(&self, dir: &Path) -> anyhow::Result<()> {
         std::fs::create_dir_all(dir)
             .with_context(|| format!("{}: cannot create", dir.display()))?;
-        write_chart(
+        let banded: Vec<(&str, &[(f64, f64)], &[(f64, f64, f64)])> = self
+            .validation_series
+            .iter()
+            .map(|(name, line)| {
+                let band = self
+                    .validation_bands
+                    .iter()
+                    .find(|(n, _)| n == name)
+                    .map_or(&[][..], |(_, b)| b.as_slice());
+                (name.as_str(), line.as_slice(), band)
+            })
+            .collect();
+        write_png(
             &dir.join("validation_mcc.png"),
-            &format!("{}: validation MCC, mean over seeds", self.name),
-            "actions taken",
-            &self.validation_series,
+            &banded_chart(
+                &format!(
+                    "{}: validation MCC, mean and 95% band over seeds",
+                    self.name
+                ),
+                "actions taken",
+                &banded,
+            )?,
         )?;
         write_chart(
             &dir.join("fitness.png"),
