@@ -72,7 +72,7 @@ impl LabelSource {
 
     /// The mask (0/255) of `object` in the frame `after` an action, or `None` when this source
     /// has no label for it: a motion label needs the frame `before` the action, which only
-    /// actions that move things have.
+    /// actions that move things have, and something seen to move.
     pub fn mask(
         self,
         spec: &SceneSpec,
@@ -86,12 +86,12 @@ impl LabelSource {
         Ok(match self {
             LabelSource::Oracle => Some(mask_of(&after.labels, label)?),
             LabelSource::Bbox => Some(bbox_mask(spec, object, after)?),
+            // Nothing seen to move is no label (not a frame of background to learn from).
             LabelSource::Motion => match before {
-                Some(before) => Some(motion_mask(
-                    before,
-                    after,
-                    spec.labelled_bodies().len() as u8,
-                )?),
+                Some(before) => {
+                    let mask = motion_mask(before, after, spec.labelled_bodies().len() as u8)?;
+                    (core::count_non_zero(&mask)? > 0).then_some(mask)
+                }
                 None => None,
             },
         })
@@ -152,6 +152,8 @@ fn bbox_mask(spec: &SceneSpec, object: &str, frame: &Frame) -> Result<Mat, Label
 const MOTION_THRESHOLD: u8 = 40;
 /// Smallest change of a channel's share of the brightness that counts as motion.
 const MOTION_CHROMA: f32 = 0.05;
+/// A colour held by at most 1/MOTION_RARE of the unchanged pixels is not the background's.
+const MOTION_RARE: u32 = 400;
 
 /// The motion label of the frame `after` an action, from the frame `before` it (same eye):
 /// changed pixels that are not the robot's (`robot_label` in either frame, widened by 3 pixels),
@@ -207,13 +209,23 @@ pub fn motion_mask(before: &Frame, after: &Frame, robot_label: u8) -> Result<Mat
         })
         .collect();
     let mut background = [0u32; 512];
+    let mut unchanged = 0u32;
     for i in (0..n).filter(|&i| !changed[i] && r[i] == 0) {
         background[bin(&a[3 * i..3 * i + 3])] += 1;
+        unchanged += 1;
     }
+    // A colour this rare among the unchanged pixels is no part of the background: where the
+    // colour before and after are both that rare, an object changed in place (a turn shows
+    // another face), and it is there after.
+    let rare = unchanged / MOTION_RARE;
     let mut mask = Mat::new_size_with_default(a_labels.size()?, core::CV_8UC1, Scalar::all(0.0))?;
     let out = mask.data_bytes_mut()?;
     for i in (0..n).filter(|&i| changed[i]) {
-        if background[bin(&a[3 * i..3 * i + 3])] < background[bin(&b[3 * i..3 * i + 3])] {
+        let (after, before) = (
+            background[bin(&a[3 * i..3 * i + 3])],
+            background[bin(&b[3 * i..3 * i + 3])],
+        );
+        if after < before || (after <= rare && before <= rare) {
             out[i] = 255;
         }
     }
