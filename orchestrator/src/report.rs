@@ -34,6 +34,8 @@ pub struct ActionRow {
 /// `random` (jobs paired by scene, label source and seed).
 #[derive(Clone, Debug, PartialEq)]
 pub struct Comparison {
+    /// `all`, or one scene and label source (`clutter_5 bbox`) when the experiment has several.
+    pub condition: String,
     pub strategy: String,
     /// Mean final validation MCC over its finished jobs.
     pub final_mcc: f64,
@@ -255,6 +257,7 @@ impl Report {
                 .iter()
                 .map(|c| {
                     vec![
+                        c.condition.clone(),
                         c.strategy.clone(),
                         c.jobs.to_string(),
                         format!("{:.3}", c.final_mcc),
@@ -265,6 +268,7 @@ impl Report {
                 .collect();
             out.push_str(&table(
                 &strings(&[
+                    "condition",
                     "strategy",
                     "jobs",
                     "final",
@@ -315,6 +319,7 @@ impl Report {
 
 /// Each strategy's final validation MCC (the last step of its succeeded jobs), paired with the
 /// control's and random's on the same scene, label source and seed.
+/// With several scenes or label sources, over all of them first, then within each.
 fn compare(jobs: &[Job], curves: &[db::ValidationPoint]) -> Vec<Comparison> {
     let mut last: BTreeMap<i64, (i64, f64)> = BTreeMap::new();
     for c in curves {
@@ -323,6 +328,29 @@ fn compare(jobs: &[Job], curves: &[db::ValidationPoint]) -> Vec<Comparison> {
             *entry = (c.step, c.mcc);
         }
     }
+    let conditions: std::collections::BTreeSet<(&str, &str)> = jobs
+        .iter()
+        .map(|j| (j.scene.as_str(), j.label_source.as_str()))
+        .collect();
+    let mut out = compare_within(jobs.iter(), &last, "all");
+    if conditions.len() > 1 {
+        for (scene, labels) in conditions {
+            let within = jobs
+                .iter()
+                .filter(|j| j.scene == scene && j.label_source == labels);
+            out.extend(compare_within(within, &last, &format!("{scene} {labels}")));
+        }
+    }
+    out
+}
+
+/// The comparisons among `jobs`, from each job's last validation MCC.
+fn compare_within<'a>(
+    jobs: impl Iterator<Item = &'a Job>,
+    last: &BTreeMap<i64, (i64, f64)>,
+    condition: &str,
+) -> Vec<Comparison> {
+    let jobs: Vec<&Job> = jobs.collect();
     // strategy → (scene, label source, seed) → final MCC
     type Pairing = BTreeMap<(String, String, i64), f64>;
     let mut finals: BTreeMap<&str, Pairing> = BTreeMap::new();
@@ -342,6 +370,7 @@ fn compare(jobs: &[Job], curves: &[db::ValidationPoint]) -> Vec<Comparison> {
     finals
         .iter()
         .map(|(strategy, mine)| Comparison {
+            condition: condition.to_string(),
             strategy: strategy.to_string(),
             final_mcc: mine.values().sum::<f64>() / mine.len().max(1) as f64,
             jobs: mine.len(),
@@ -407,4 +436,75 @@ fn write_chart(
         .map(|(n, s)| (n.as_str(), s.as_slice()))
         .collect();
     write_png(path, &curve_chart(title, x_label, &refs)?)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn job(id: i64, scene: &str, labels: &str, strategy: &str, seed: i64) -> Job {
+        Job {
+            id,
+            experiment_id: 1,
+            label: String::new(),
+            scene: scene.into(),
+            strategy: strategy.into(),
+            label_source: labels.into(),
+            seed,
+            spec: String::new(),
+            priority: 0,
+            state: JobState::Succeeded,
+            attempts: 1,
+            max_attempts: 3,
+            epoch: 1,
+            lease_owner: None,
+            lease_expires: None,
+            progress: None,
+            error: None,
+            created_at: 0.0,
+            finished_at: None,
+        }
+    }
+
+    #[test]
+    fn several_scenes_are_compared_over_all_and_within_each() {
+        // Two scenes, two seeds each: acting gains 0.1 in `a` and 0.3 in `b`.
+        let mut jobs = Vec::new();
+        let mut curves = Vec::new();
+        let mut id = 0;
+        for (scene, gain) in [("a", 0.1), ("b", 0.3)] {
+            for seed in [1, 2] {
+                for (strategy, mcc) in [("static_only", 0.5), ("round_robin", 0.5 + gain)] {
+                    id += 1;
+                    jobs.push(job(id, scene, "bbox", strategy, seed));
+                    for (step, m) in [(0, 0.4), (3, mcc)] {
+                        curves.push(db::ValidationPoint {
+                            job_id: id,
+                            strategy: strategy.into(),
+                            seed,
+                            step,
+                            mcc: m,
+                        });
+                    }
+                }
+            }
+        }
+        let c = compare(&jobs, &curves);
+        let gain = |condition: &str| {
+            c.iter()
+                .find(|c| c.condition == condition && c.strategy == "round_robin")
+                .and_then(|c| c.vs_control)
+                .map(|i| (i.mean, i.n))
+                .unwrap()
+        };
+        let close = |(m, n): (f64, usize), (want, pairs): (f64, usize)| {
+            (m - want).abs() < 1e-9 && n == pairs
+        };
+        assert!(close(gain("all"), (0.2, 4)), "{:?}", gain("all"));
+        assert!(close(gain("a bbox"), (0.1, 2)), "{:?}", gain("a bbox"));
+        assert!(close(gain("b bbox"), (0.3, 2)), "{:?}", gain("b bbox"));
+        // One scene and label source: only `all`.
+        let one: Vec<Job> = jobs.iter().filter(|j| j.scene == "a").cloned().collect();
+        assert!(compare(&one, &curves).iter().all(|c| c.condition == "all"));
+    }
 }

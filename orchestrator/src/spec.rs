@@ -19,7 +19,7 @@ use std::path::Path;
 pub struct ExperimentSpec {
     pub name: String,
     /// A preset (one_object, three_objects, five_objects, three_objects_with_arm, household,
-    /// sided_block) or a scene file, relative to the spec.
+    /// sided_block, clutter_2, clutter_3, clutter_5) or a scene file, relative to the spec.
     pub scene: String,
     /// Objects to learn detectors for; the scene's target if empty.
     #[serde(default)]

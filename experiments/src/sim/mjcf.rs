@@ -14,7 +14,7 @@ use std::fmt::Write;
 /// How a scene's objects are placed.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub enum Placement {
-    /// Where the spec puts them, ±2 cm.
+    /// Where the spec puts them, within each object's `jitter` (2 cm unless it says).
     Training,
     /// Where a deployed robot might meet them (see `ValidationSpec`).
     Deployment(ValidationSpec),
@@ -41,7 +41,12 @@ impl SceneSpec {
             };
             let pose = match placement {
                 Placement::Training => {
-                    let (dx, dy) = (rng.random_range(-0.02..0.02), rng.random_range(-0.02..0.02));
+                    let j = o.jitter;
+                    let (dx, dy) = if j > 0.0 {
+                        (rng.random_range(-j..j), rng.random_range(-j..j))
+                    } else {
+                        (0.0, 0.0)
+                    };
                     Pose {
                         position: [o.position[0] + dx, o.position[1] + dy],
                         height: self.half_height(&o.name),

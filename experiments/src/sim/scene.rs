@@ -169,6 +169,10 @@ pub struct ObjectSpec {
     /// Which way it faces at the start, degrees about the vertical (±10 degrees of jitter);
     /// without it, any way.
     pub yaw: Option<f64>,
+    /// How far (metres, either way in x and y) a seed moves it from `position` in training
+    /// scenes; touching clutter needs little, or objects would start inside each other.
+    #[serde(default = "default_jitter")]
+    pub jitter: f64,
     /// Where it stands on the table (x, y), metres.
     pub position: [f64; 2],
     #[serde(default = "default_mass")]
@@ -236,6 +240,10 @@ impl MeshModel {
     }
 }
 
+fn default_jitter() -> f64 {
+    0.02
+}
+
 fn default_mass() -> f64 {
     0.2
 }
@@ -257,6 +265,9 @@ pub const PRESETS: &[(&str, &str)] = &[
     ),
     ("household", include_str!("../../scenes/household.toml")),
     ("sided_block", include_str!("../../scenes/sided_block.toml")),
+    ("clutter_2", include_str!("../../scenes/clutter_2.toml")),
+    ("clutter_3", include_str!("../../scenes/clutter_3.toml")),
+    ("clutter_5", include_str!("../../scenes/clutter_5.toml")),
 ];
 
 /// The text of a preset scene.
@@ -324,6 +335,12 @@ impl SceneSpec {
             }
             if spec.object[..i].iter().any(|p| p.name == o.name) {
                 return invalid(format!("object[{i}]: the name `{}` is used twice", o.name));
+            }
+            if !(0.0..=0.2).contains(&o.jitter) {
+                return invalid(format!(
+                    "object[{i}] `{}`: `jitter` must lie in 0..=0.2 metres, got {}",
+                    o.name, o.jitter
+                ));
             }
             if !(o.mass > 0.0) {
                 return invalid(format!("object[{i}] `{}`: `mass` must be positive", o.name));
