@@ -100,6 +100,20 @@ fn perform(
             waypoint,
         } => {
             // (`Session::act` has refused an arm action in a scene without an arm.)
+            // A target pushed off the table (onto the floor, out of reach) is not reached for:
+            // the gripper would crawl towards it at `speed` for as long as the distance takes.
+            let table = &spec.table;
+            if before.z < -0.02 || before.x.abs() > table.size[0] || before.y.abs() > table.size[1]
+            {
+                return Ok(outcome(
+                    false,
+                    format!(
+                        "the target is off the table, at ({:.2}, {:.2}, {:.2}) m",
+                        before.x, before.y, before.z
+                    ),
+                    0.0,
+                ));
+            }
             // The action frame: x from the target towards `toward`, z up.
             let direction = Vector3::new(toward[0] - before.x, toward[1] - before.y, 0.0);
             if direction.norm() < 1e-6 {

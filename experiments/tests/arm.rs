@@ -252,3 +252,15 @@ fn a_repeated_push_is_a_new_push_and_its_recorded_parameters_replay_it() {
         varied_session.state_hash().unwrap()
     );
 }
+
+#[test]
+fn an_arm_action_on_a_target_off_the_table_fails_at_once() {
+    let mut spec = arm_scene();
+    spec.object[0].position = [0.3, 0.45]; // beyond the table's edge: it falls to the floor
+    let names: Vec<String> = ["push"].map(String::from).to_vec();
+    let episode = run_episode(&spec, &Repertoire::builtin(), &names, 1, |_| {}).unwrap();
+    let push = &episode.outcomes[0];
+    println!("push: {}", push.detail);
+    assert!(!push.succeeded);
+    assert!(push.detail.contains("off the table"), "{}", push.detail);
+}
