@@ -120,6 +120,19 @@ fn bad_specs_name_the_field() {
 
     let e = error(&base.replace("shape = \"cylinder\"", "shape = \"torus\""));
     assert!(e.contains("torus"), "{e}");
+
+    let faces = "faces = [[1.0, 0.0, 0.0, 1.0], [1.0, 0.0, 0.0, 1.0], [1.0, 0.0, 0.0, 1.0], \
+                 [1.0, 0.0, 0.0, 1.0], [1.0, 0.0, 0.0, 1.0], [1.0, 0.0, 0.0, 1.0]]\nrgba =";
+    let e = error(&base.replace("rgba =", faces));
+    assert!(e.contains("`faces` is for shape = \"box\" only"), "{e}");
+
+    let e = error(&format!(
+        "{base}\n[validation]\nplacements = 0\nspread = 0.1\n"
+    ));
+    assert!(
+        e.contains("validation: placements must lie in 1..=32"),
+        "{e}"
+    );
 }
 
 #[test]
@@ -173,6 +186,14 @@ fn a_users_own_mjcf_is_a_scene_and_what_it_lacks_is_named() {
         labels.data_bytes().unwrap().contains(&1),
         "the mug is labelled"
     );
+    // Its objects start where the file puts them, so they cannot be placed anew for validation.
+    let err = SceneSpec::from_toml(
+        &format!("{spec_text}[validation]\nplacements = 2\nspread = 0.1\n"),
+        spec_path.to_str().unwrap(),
+    )
+    .unwrap_err()
+    .to_string();
+    assert!(err.contains("cannot be placed anew"), "{err}");
     std::fs::write(
         dir.path().join("mine.xml"),
         generated.replace("name=\"left_eye\"", "name=\"eye\""),

@@ -385,6 +385,13 @@ impl SceneSpec {
             spec.mjcf_text = Some(xml);
         }
         if let Some(v) = &spec.validation {
+            if spec.mjcf.is_some() {
+                return invalid(
+                    "validation: a scene from your own `mjcf` cannot be placed anew (objects \
+                     start where the file puts them); leave out [validation]"
+                        .into(),
+                );
+            }
             if !(1..=32).contains(&v.placements)
                 || !(0.0..=0.5).contains(&v.spread)
                 || !(0.0..=1.0).contains(&v.lying_down)
