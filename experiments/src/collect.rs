@@ -378,6 +378,25 @@ impl Session {
         Ok(frames)
     }
 
+    /// Performs `actions` as steps `first..`, capturing both eyes after each, into `episode`.
+    fn run(
+        &mut self,
+        actions: &[Action],
+        first: usize,
+        episode: &mut Episode,
+        mut progress: impl FnMut(&str),
+    ) -> Result<(), CollectError> {
+        for (k, action) in actions.iter().enumerate() {
+            progress(&action.name);
+            let acted = self.act(action, first + k, true)?;
+            episode.outcomes.push(acted.outcome);
+            episode.frames.extend(acted.frames);
+            episode.before.extend(acted.before);
+        }
+        episode.state_hash = self.state_hash()?;
+        Ok(())
+    }
+
     /// A hash of the physics state (positions, velocities, time).
     pub fn state_hash(&self) -> Result<String, CollectError> {
         Ok(self.sim.state_hash()?)
@@ -403,36 +422,9 @@ pub fn run_episode(
         }
     }
     let mut session = Session::new(spec, seed)?;
-    let mut episode = Episode {
-        frames: Vec::new(),
-        outcomes: Vec::new(),
-        before: Vec::new(),
-        target_label: spec.target_label(),
-        state_hash: String::new(),
-    };
+    let mut episode = Episode::empty(spec.target_label());
     session.run(&actions, 0, &mut episode, progress)?;
     Ok(episode)
-}
-
-impl Session {
-    /// Performs `actions` as steps `first..`, capturing both eyes after each, into `episode`.
-    fn run(
-        &mut self,
-        actions: &[Action],
-        first: usize,
-        episode: &mut Episode,
-        mut progress: impl FnMut(&str),
-    ) -> Result<(), CollectError> {
-        for (k, action) in actions.iter().enumerate() {
-            progress(&action.name);
-            let acted = self.act(action, first + k, true)?;
-            episode.outcomes.push(acted.outcome);
-            episode.frames.extend(acted.frames);
-            episode.before.extend(acted.before);
-        }
-        episode.state_hash = self.state_hash()?;
-        Ok(())
-    }
 }
 
 /// The validation views of a scene, which detectors never train on: the lights dimmed to 60%
@@ -452,13 +444,7 @@ pub fn validation_episode(spec: &SceneSpec, seed: u64) -> Result<Episode, Collec
         let names: Vec<String> = views.action.iter().map(|a| a.name.clone()).collect();
         return run_episode(&other, &views, &names, seed.wrapping_add(1), |_| {});
     };
-    let mut episode = Episode {
-        frames: Vec::new(),
-        outcomes: Vec::new(),
-        before: Vec::new(),
-        target_label: spec.target_label(),
-        state_hash: String::new(),
-    };
+    let mut episode = Episode::empty(spec.target_label());
     for k in 0..deployment.placements {
         let mut session = Session::placed(
             &other,
@@ -502,6 +488,17 @@ lean = -0.75
 "#;
 
 impl Episode {
+    /// No frames yet, of the object labelled `target_label`.
+    fn empty(target_label: u8) -> Episode {
+        Episode {
+            frames: Vec::new(),
+            outcomes: Vec::new(),
+            before: Vec::new(),
+            target_label,
+            state_hash: String::new(),
+        }
+    }
+
     /// The frames as a dataset split with oracle (segmentation) labels of the target.
     pub fn oracle_split(&self) -> Result<Split, CollectError> {
         let frames: Vec<&Frame> = self.frames.iter().collect();

@@ -35,10 +35,6 @@ impl SceneSpec {
     fn poses(&self, rng: &mut ChaCha8Rng, placement: Placement) -> Vec<Pose> {
         let mut poses: Vec<Pose> = Vec::new();
         for o in &self.object {
-            let yaw = |rng: &mut ChaCha8Rng| match o.yaw {
-                Some(y) => (y + rng.random_range(-10.0..10.0)).to_radians(),
-                None => rng.random_range(0.0..std::f64::consts::TAU),
-            };
             let pose = match placement {
                 Placement::Training => {
                     let j = o.jitter;
@@ -47,10 +43,14 @@ impl SceneSpec {
                     } else {
                         (0.0, 0.0)
                     };
+                    let yaw = match o.yaw {
+                        Some(y) => (y + rng.random_range(-10.0..10.0)).to_radians(),
+                        None => rng.random_range(0.0..std::f64::consts::TAU),
+                    };
                     Pose {
                         position: [o.position[0] + dx, o.position[1] + dy],
                         height: self.half_height(&o.name),
-                        yaw: yaw(rng),
+                        yaw,
                         tilt: None,
                     }
                 }
@@ -78,13 +78,14 @@ impl SceneSpec {
                     } else {
                         (None, self.half_height(&o.name))
                     };
-                    let reach = self.half_width(&o.name);
+                    let radius = self.half_width(&o.name);
+                    // On the table and 1 cm clear of every object placed before it.
                     let free = |p: [f64; 2]| {
                         poses.iter().zip(&self.object).all(|(q, other)| {
-                            let gap = reach + self.half_width(&other.name) + 0.01;
+                            let gap = radius + self.half_width(&other.name) + 0.01;
                             (p[0] - q.position[0]).hypot(p[1] - q.position[1]) > gap
-                        }) && p[0].abs() < self.table.size[0] - reach
-                            && p[1].abs() < self.table.size[1] - reach
+                        }) && p[0].abs() < self.table.size[0] - radius
+                            && p[1].abs() < self.table.size[1] - radius
                     };
                     // Somewhere free within `spread` of its place (after 200 tries, its place).
                     let mut position = o.position;

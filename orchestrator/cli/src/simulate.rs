@@ -171,13 +171,6 @@ pub fn run(args: SimulateArgs) -> anyhow::Result<()> {
         &args.out.join("actions.json"),
         serde_json::to_string_pretty(&episode.outcomes)?.as_bytes(),
     )?;
-    let tiles: Vec<(String, &opencv::core::Mat)> = episode
-        .frames
-        .iter()
-        .map(|f| (format!("{} {}", f.info.action, f.info.eye), &f.image))
-        .collect();
-    let captioned: Vec<(&str, &opencv::core::Mat)> =
-        tiles.iter().map(|(c, m)| (c.as_str(), *m)).collect();
     let title = format!(
         "{}: {} (seed {}), target `{}`",
         spec.name,
@@ -187,22 +180,15 @@ pub fn run(args: SimulateArgs) -> anyhow::Result<()> {
     );
     write_png(
         &args.out.join("contact_sheet.png"),
-        &image_grid(&title, &captioned, 2)?,
+        &frame_grid(&title, &episode.frames, 2)?,
     )?;
     // What the detectors are scored on: the scene's validation views, never trained on.
     let validation = experiments::collect::validation_episode(&spec, args.seed)?;
-    let tiles: Vec<(String, &opencv::core::Mat)> = validation
-        .frames
-        .iter()
-        .map(|f| (format!("{} {}", f.info.action, f.info.eye), &f.image))
-        .collect();
-    let captioned: Vec<(&str, &opencv::core::Mat)> =
-        tiles.iter().map(|(c, m)| (c.as_str(), *m)).collect();
     write_png(
         &args.out.join("validation.png"),
-        &image_grid(
+        &frame_grid(
             &format!("{}: the validation views (seed {})", spec.name, args.seed),
-            &captioned,
+            &validation.frames,
             4,
         )?,
     )?;
@@ -238,6 +224,24 @@ pub struct DatasetArgs {
 }
 
 /// `evovis dataset`: a dataset rebuilt from a recording, without simulating.
+/// The frames' images in a grid, each captioned with its action and eye.
+fn frame_grid(
+    title: &str,
+    frames: &[experiments::collect::Frame],
+    columns: usize,
+) -> opencv::Result<opencv::core::Mat> {
+    let captions: Vec<String> = frames
+        .iter()
+        .map(|f| format!("{} {}", f.info.action, f.info.eye))
+        .collect();
+    let tiles: Vec<(&str, &opencv::core::Mat)> = captions
+        .iter()
+        .zip(frames)
+        .map(|(c, f)| (c.as_str(), &f.image))
+        .collect();
+    image_grid(title, &tiles, columns)
+}
+
 pub fn dataset(args: DatasetArgs) -> anyhow::Result<()> {
     let recording = experiments::recording::read_episode(&args.recording)?;
     let split = recording.split(args.labels, &args.recording)?;
