@@ -44,6 +44,15 @@ pub struct Comparison {
     pub vs_random: Option<Interval>,
 }
 
+/// One strategy's validation MCC after k actions, over seeds: (k, mean) and (k, low, high), the
+/// 95% bootstrap interval of the mean.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ValidationCurve {
+    pub strategy: String,
+    pub mean: Vec<(f64, f64)>,
+    pub band: Vec<(f64, f64, f64)>,
+}
+
 /// The control every strategy is compared with.
 pub const CONTROL: &str = "static_only";
 
@@ -67,10 +76,8 @@ pub struct Report {
     pub strategies: Vec<StrategyRow>,
     /// Final validation MCC per strategy, paired against the control and `random`.
     pub comparisons: Vec<Comparison>,
-    /// (strategy, (k, mean validation MCC)) for the chart.
-    pub validation_series: Vec<(String, Vec<(f64, f64)>)>,
-    /// (strategy, (k, low, high)): the 95% bootstrap interval of each mean, the chart's bands.
-    pub validation_bands: Vec<(String, Vec<(f64, f64, f64)>)>,
+    /// Validation MCC over the actions taken, per strategy, for the chart.
+    pub validation_curves: Vec<ValidationCurve>,
     /// (job and target, (generation, training MCC)) for the chart, the first twelve runs.
     pub fitness_series: Vec<(String, Vec<(f64, f64)>)>,
 }
@@ -136,26 +143,21 @@ impl Report {
                     .collect(),
             })
             .collect();
-        let validation_series = by_strategy
+        let validation_curves = by_strategy
             .iter()
             .map(|(s, steps)| {
-                (
-                    s.to_string(),
-                    steps
-                        .iter()
-                        .map(|(k, v)| (*k as f64, mean_sd(v).0))
-                        .collect(),
-                )
-            })
-            .collect();
-        let validation_bands = by_strategy
-            .iter()
-            .map(|(s, steps)| {
-                let band = steps
-                    .iter()
-                    .filter_map(|(k, v)| bootstrap_mean(v, 0.95).map(|i| (*k as f64, i.lo, i.hi)))
-                    .collect();
-                (s.to_string(), band)
+                let mut curve = ValidationCurve {
+                    strategy: s.to_string(),
+                    mean: Vec::new(),
+                    band: Vec::new(),
+                };
+                for (k, v) in steps {
+                    if let Some(i) = bootstrap_mean(v, 0.95) {
+                        curve.mean.push((*k as f64, i.mean));
+                        curve.band.push((*k as f64, i.lo, i.hi));
+                    }
+                }
+                curve
             })
             .collect();
         let mut fitness: BTreeMap<(i64, String), Vec<(f64, f64)>> = BTreeMap::new();
@@ -179,8 +181,7 @@ impl Report {
             actions,
             strategies,
             comparisons,
-            validation_series,
-            validation_bands,
+            validation_curves,
             fitness_series,
         })
     }
@@ -286,16 +287,9 @@ impl Report {
         std::fs::create_dir_all(dir)
             .with_context(|| format!("{}: cannot create", dir.display()))?;
         let banded: Vec<(&str, &[(f64, f64)], &[(f64, f64, f64)])> = self
-            .validation_series
+            .validation_curves
             .iter()
-            .map(|(name, line)| {
-                let band = self
-                    .validation_bands
-                    .iter()
-                    .find(|(n, _)| n == name)
-                    .map_or(&[][..], |(_, b)| b.as_slice());
-                (name.as_str(), line.as_slice(), band)
-            })
+            .map(|c| (c.strategy.as_str(), c.mean.as_slice(), c.band.as_slice()))
             .collect();
         write_png(
             &dir.join("validation_mcc.png"),
