@@ -166,6 +166,27 @@ fn household_meshes_from_robosuite_are_each_one_label() {
 }
 
 #[test]
+fn an_object_turned_in_the_spec_is_turned_in_the_world() {
+    // The spec's yaw is degrees; MuJoCo must receive the same turn (±10 degrees of jitter), not
+    // that number read in other units.
+    for yaw in [0.0, 90.0, -60.0] {
+        let mut spec = preset("sided_block");
+        let block = spec.object.iter_mut().find(|o| o.name == "block").unwrap();
+        block.yaw = Some(yaw);
+        let sim = simulator(&spec, 3);
+        let q = sim.body_pose("object:block").unwrap();
+        let turned = (2.0 * (q[3] * q[6] + q[4] * q[5]))
+            .atan2(1.0 - 2.0 * (q[5] * q[5] + q[6] * q[6]))
+            .to_degrees();
+        let off = (turned - yaw + 540.0).rem_euclid(360.0) - 180.0;
+        assert!(
+            off.abs() <= 10.5,
+            "asked for {yaw}, got {turned:.1} degrees"
+        );
+    }
+}
+
+#[test]
 fn a_users_own_mjcf_is_a_scene_and_what_it_lacks_is_named() {
     let dir = tempfile::tempdir().unwrap();
     // The user's model: here the generated one-object scene, saved as a file.

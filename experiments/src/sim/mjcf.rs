@@ -175,13 +175,14 @@ impl SceneSpec {
                     (geoms, 0.0005)
                 }
             };
-            let orientation = match pose.tilt {
-                None => format!("euler=\"0 0 {:.6}\"", pose.yaw),
-                Some(tilt) => {
-                    let q = UnitQuaternion::from_axis_angle(&Vector3::z_axis(), pose.yaw) * tilt;
-                    format!("quat=\"{:.8} {:.8} {:.8} {:.8}\"", q.w, q.i, q.j, q.k)
-                }
+            // A quaternion, not `euler`: MJCF reads angles in degrees unless told otherwise,
+            // and the yaw here is in radians.
+            let yaw = UnitQuaternion::from_axis_angle(&Vector3::z_axis(), pose.yaw);
+            let q = match pose.tilt {
+                None => yaw,
+                Some(tilt) => yaw * tilt,
             };
+            let orientation = format!("quat=\"{:.8} {:.8} {:.8} {:.8}\"", q.w, q.i, q.j, q.k);
             writeln!(
                 x,
                 "    <body name=\"object:{}\" pos=\"{:.6} {:.6} {:.6}\" {orientation}><freejoint/>{content}</body>",
