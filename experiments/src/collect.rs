@@ -9,8 +9,8 @@
 use crate::dataset::Split;
 pub use crate::frame::{before_of, mask_of, Eye, Frame, FrameInfo, Phase};
 use crate::repertoire::{Action, ActionKind, Repertoire, RepertoireError};
-use crate::sim::{arm, Placement, SceneSpec, SimError, Simulator};
-use nalgebra::Vector3;
+use crate::sim::{arm, Placement, SceneSpec, Shape, SimError, Simulator};
+use nalgebra::{Quaternion, UnitQuaternion, Vector3};
 use opencv::core;
 use serde::Serialize;
 
@@ -62,6 +62,36 @@ pub struct ActionOutcome {
 fn position(sim: &Simulator, body: &str) -> Result<Vector3<f64>, SimError> {
     let p = sim.body_pose(body)?;
     Ok(Vector3::new(p[0], p[1], p[2]))
+}
+
+/// Which way the fingers open for a grasp: across the narrowest of the target's sides that lie
+/// level, when one is clearly narrower (a cereal box on its end is held across its 3 cm, not its
+/// 10 cm); otherwise across the direction of motion, `fallback` (a cube, a cylinder).
+fn grasp_across(
+    sim: &Simulator,
+    spec: &SceneSpec,
+    body: &str,
+    fallback: Vector3<f64>,
+) -> Result<Vector3<f64>, SimError> {
+    let Some(object) = spec.object.iter().find(|o| o.name == spec.target) else {
+        return Ok(fallback);
+    };
+    if !matches!(object.shape, Shape::Box | Shape::Ellipsoid | Shape::Mesh) {
+        return Ok(fallback);
+    }
+    let p = sim.body_pose(body)?;
+    let q = UnitQuaternion::from_quaternion(Quaternion::new(p[3], p[4], p[5], p[6]));
+    let axes = q.to_rotation_matrix();
+    // The object's axes that lie roughly level, with its half size along each.
+    let mut level: Vec<(f64, Vector3<f64>)> = (0..3)
+        .map(|i| (object.size[i], axes.matrix().column(i).into_owned()))
+        .filter(|(_, a)| a.z.abs() < 0.5)
+        .collect();
+    level.sort_by(|a, b| a.0.total_cmp(&b.0));
+    Ok(match level.as_slice() {
+        [(narrow, axis), (wide, _), ..] if wide - narrow > 0.005 => *axis,
+        _ => fallback,
+    })
 }
 
 /// Performs one action; returns its outcome (a failure is an outcome, not an error).
@@ -141,14 +171,21 @@ fn perform(
                 let r = nalgebra::Matrix3::from_row_slice(&r);
                 Ok(r.transpose() * (position(sim, &target_body)? - Vector3::from(p)))
             };
+            // The hand's thin side leads: its fingers open across the direction of motion, or,
+            // in an action that grasps, across the target's narrow side; turned by each
+            // waypoint's `turn`.
+            let across = if waypoint.iter().any(|w| w.grasp == Some(true)) {
+                grasp_across(sim, spec, &target_body, y)?
+            } else {
+                y
+            };
             for w in waypoint {
-                // The hand's thin side leads: its fingers open across the direction of motion,
-                // turned by the waypoint's `turn`.
                 let turn =
                     nalgebra::Rotation3::from_axis_angle(&Vector3::z_axis(), w.turn.to_radians());
-                control.set_across(Some(turn * y));
+                control.set_across(Some(turn * across));
                 let along = w.position[0] + w.radius * radius;
-                let goal = base + x * along + y * w.position[1] + Vector3::z() * w.position[2];
+                let rise = w.position[2] + w.height * before.z;
+                let goal = base + x * along + y * w.position[1] + Vector3::z() * rise;
                 if held.is_none() {
                     sim.set_gripper(w.gripper)?;
                 }

@@ -9,6 +9,11 @@ pub struct Waypoint {
     pub position: [f64; 3],
     #[serde(default)]
     pub radius: f64,
+    /// Times the height of the target's centre above the table when the action starts, added
+    /// to `position` on z (2 is its top, so that a grasp just below the top, where the fingers
+    /// reach, works for a cube, a tall box or a box lying down).
+    #[serde(default)]
+    pub height: f64,
     #[serde(default)]
     pub gripper: f64,
     /// At this waypoint: `true` closes the fingers on the target and makes the grasp firm once
@@ -99,6 +104,7 @@ impl Action {
                         .map(|w| Waypoint {
                             position: [w.position[0] * reach, w.position[1] * side, w.position[2]],
                             radius: w.radius,
+                            height: w.height,
                             gripper: w.gripper,
                             grasp: w.grasp,
                             turn: w.turn * turn,

@@ -1,7 +1,7 @@
 //! The arm: robosuite's Panda composed into a scene with MjSpec, moved to Cartesian targets by
 //! damped-least-squares inverse kinematics on MuJoCo's Jacobians.
 
-use experiments::collect::run_episode;
+use experiments::collect::{run_episode, Eye};
 use experiments::repertoire::Repertoire;
 use experiments::sim::arm::ArmControl;
 use experiments::sim::{SceneSpec, Simulator};
@@ -187,6 +187,39 @@ fn lift_and_drop_and_rotate_grasp_the_target_firmly() {
         .and_then(|v| v.parse().ok())
         .expect("the slip is reported");
     assert!(slip < 5.0, "slipped {slip} mm");
+}
+
+#[test]
+fn a_tall_box_on_end_is_grasped_across_its_narrow_side_and_rotating_turns_its_print_to_the_eyes() {
+    // robosuite's cereal box stands on end with a 3 cm side to the camera; the fingers (8 cm
+    // open) cannot span its 10 cm, so they must close across its 3 cm, 2.5 cm below its 15 cm
+    // top, and the grasp must count the mesh's own body as the target.
+    let path = concat!(env!("CARGO_MANIFEST_DIR"), "/scenes/cereal_box.toml");
+    let spec = SceneSpec::from_toml(&std::fs::read_to_string(path).unwrap(), path).unwrap();
+    let names: Vec<String> = ["static", "rotate"].map(String::from).to_vec();
+    let episode = run_episode(&spec, &Repertoire::builtin(), &names, 1, |_| {}).unwrap();
+    let rotate = &episode.outcomes[1];
+    println!("rotate: {}", rotate.detail);
+    assert!(
+        rotate.succeeded && rotate.detail.contains("grasped"),
+        "{}",
+        rotate.detail
+    );
+    // The print shows: the target covers far more of the view than its narrow side did.
+    let pixels = |action: &str| {
+        episode
+            .frames
+            .iter()
+            .find(|f| f.info.action == action && f.info.eye == Eye::LeftEye)
+            .map(|f| f.info.target_pixels)
+            .unwrap()
+    };
+    let (side, print) = (pixels("static"), pixels("rotate"));
+    println!("target pixels: {side} from the side, {print} after rotating");
+    assert!(
+        print > 2 * side,
+        "{side} pixels from the side, {print} after rotating"
+    );
 }
 
 #[test]

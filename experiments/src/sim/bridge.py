@@ -216,7 +216,9 @@ class Sim:
     def touching(self, body):
         """Which fingers touch `body` now: (left, right)."""
         pairs = self.contacts()
-        touches = lambda fingers: any((a in fingers and b == body) or (b in fingers and a == body) for a, b in pairs)
+        # A mesh object's geoms sit in robosuite's body inside ours (`object:NAME/object`).
+        ours = lambda name: name == body or name.startswith(body + "/")
+        touches = lambda fingers: any((a in fingers and ours(b)) or (b in fingers and ours(a)) for a, b in pairs)
         return touches(LEFT_FINGER), touches(RIGHT_FINGER)
 
     def grasp(self, body):

@@ -20,7 +20,7 @@ use std::ffi::CString;
 use std::path::PathBuf;
 
 pub use mjcf::Placement;
-pub use scene::{SceneError, SceneSpec};
+pub use scene::{SceneError, SceneSpec, Shape};
 
 /// What went wrong in the simulator.
 #[derive(Debug, thiserror::Error)]

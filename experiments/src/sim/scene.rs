@@ -265,6 +265,7 @@ pub const PRESETS: &[(&str, &str)] = &[
     ),
     ("household", include_str!("../../scenes/household.toml")),
     ("sided_block", include_str!("../../scenes/sided_block.toml")),
+    ("cereal_box", include_str!("../../scenes/cereal_box.toml")),
     ("clutter_2", include_str!("../../scenes/clutter_2.toml")),
     ("clutter_3", include_str!("../../scenes/clutter_3.toml")),
     ("clutter_5", include_str!("../../scenes/clutter_5.toml")),
