@@ -167,21 +167,34 @@ fn household_meshes_from_robosuite_are_each_one_label() {
 
 #[test]
 fn an_object_turned_in_the_spec_is_turned_in_the_world() {
-    // The spec's yaw is degrees; MuJoCo must receive the same turn (±10 degrees of jitter), not
-    // that number read in other units.
+    // Degrees about the vertical of a body standing upright.
+    let yaw_of = |sim: &Simulator, body: &str| {
+        let q = sim.body_pose(body).unwrap();
+        (2.0 * (q[3] * q[6] + q[4] * q[5]))
+            .atan2(1.0 - 2.0 * (q[5] * q[5] + q[6] * q[6]))
+            .to_degrees()
+    };
+    // The spec's yaw is degrees; MuJoCo must receive the same turn (±10 degrees of jitter at
+    // the block's default 2 cm), not that number read in other units.
     for yaw in [0.0, 90.0, -60.0] {
         let mut spec = preset("sided_block");
         let block = spec.object.iter_mut().find(|o| o.name == "block").unwrap();
         block.yaw = Some(yaw);
-        let sim = simulator(&spec, 3);
-        let q = sim.body_pose("object:block").unwrap();
-        let turned = (2.0 * (q[3] * q[6] + q[4] * q[5]))
-            .atan2(1.0 - 2.0 * (q[5] * q[5] + q[6] * q[6]))
-            .to_degrees();
+        let turned = yaw_of(&simulator(&spec, 3), "object:block");
         let off = (turned - yaw + 540.0).rem_euclid(360.0) - 180.0;
         assert!(
             off.abs() <= 10.5,
             "asked for {yaw}, got {turned:.1} degrees"
+        );
+    }
+    // Touching clutter (3 mm of jitter) turns by 1.5 degrees at most, or its boxes would start
+    // inside the mug they touch.
+    let spec = preset("clutter_5");
+    for seed in 1..=5 {
+        let turned = yaw_of(&simulator(&spec, seed), "object:front");
+        assert!(
+            turned.abs() <= 1.55,
+            "seed {seed}: turned {turned:.2} degrees"
         );
     }
 }

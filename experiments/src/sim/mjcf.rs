@@ -20,6 +20,9 @@ pub enum Placement {
     Deployment(ValidationSpec),
 }
 
+/// Degrees of training yaw jitter per metre of an object's `jitter`.
+const YAW_JITTER_PER_METRE: f64 = 500.0;
+
 /// Where one object starts: on the table at `position`, its centre `height` above it.
 struct Pose {
     position: [f64; 2],
@@ -43,8 +46,12 @@ impl SceneSpec {
                     } else {
                         (0.0, 0.0)
                     };
+                    // A turn in proportion to the object's jitter (±10 degrees at the default
+                    // 2 cm), so that touching clutter, which barely moves, barely turns.
+                    let turn = YAW_JITTER_PER_METRE * j;
                     let yaw = match o.yaw {
-                        Some(y) => (y + rng.random_range(-10.0..10.0)).to_radians(),
+                        Some(y) if turn > 0.0 => (y + rng.random_range(-turn..turn)).to_radians(),
+                        Some(y) => y.to_radians(),
                         None => rng.random_range(0.0..std::f64::consts::TAU),
                     };
                     Pose {
@@ -111,8 +118,8 @@ impl SceneSpec {
         poses
     }
 
-    /// The MJCF model of the training scene; `seed` jitters where objects start (±2 cm, any
-    /// yaw or the object's own ±10 degrees).
+    /// The MJCF model of the training scene; `seed` jitters where objects start (each within
+    /// its `jitter`, any yaw or its own turned by up to 500 degrees per metre of `jitter`).
     pub fn to_mjcf(&self, seed: u64) -> String {
         self.to_mjcf_placed(seed, Placement::Training)
     }

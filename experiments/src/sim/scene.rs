@@ -166,11 +166,12 @@ pub struct ObjectSpec {
     /// A box only: a colour per face, in the order +x, -x, +y, -y, +z (top), -z, so that its
     /// sides look different. At yaw 0 the camera (at -y) sees the -y face and the top.
     pub faces: Option<[[f64; 4]; 6]>,
-    /// Which way it faces at the start, degrees about the vertical (±10 degrees of jitter);
-    /// without it, any way.
+    /// Which way it faces at the start, degrees about the vertical (turned by up to ±10 degrees
+    /// at the default `jitter`, in proportion to it); without it, any way.
     pub yaw: Option<f64>,
     /// How far (metres, either way in x and y) a seed moves it from `position` in training
-    /// scenes; touching clutter needs little, or objects would start inside each other.
+    /// scenes, and, with a `yaw`, how far it turns it (±10 degrees at 2 cm); touching clutter
+    /// needs little, or objects would start inside each other.
     #[serde(default = "default_jitter")]
     pub jitter: f64,
     /// Where it stands on the table (x, y), metres.
