@@ -472,9 +472,7 @@ fn a_robot_learns_from_the_motion_its_pushes_make() {
         panic!("{:?}", finals.rows)
     };
     println!("validation MCC from motion labels: {mcc:.3}");
-    // Seeds 1, 2, 3 reach 0.595, 0.605, 0.585 (since training layouts turn the box as far as
-    // the spec says); chance is 0.
-    assert!(mcc > 0.5, "validation MCC {mcc} from motion labels");
+    assert!(mcc > 0.6, "validation MCC {mcc} from motion labels");
     // Motion labels need an arm action and a robot: refused by name otherwise.
     std::fs::write(
         &spec,
