@@ -223,7 +223,6 @@ pub struct DatasetArgs {
     out: PathBuf,
 }
 
-/// `evovis dataset`: a dataset rebuilt from a recording, without simulating.
 /// The frames' images in a grid, each captioned with its action and eye.
 fn frame_grid(
     title: &str,
@@ -242,6 +241,7 @@ fn frame_grid(
     image_grid(title, &tiles, columns)
 }
 
+/// `evovis dataset`: a dataset rebuilt from a recording, without simulating.
 pub fn dataset(args: DatasetArgs) -> anyhow::Result<()> {
     let recording = experiments::recording::read_episode(&args.recording)?;
     let split = recording.split(args.labels, &args.recording)?;
