@@ -23,6 +23,7 @@
 //! - [`results`]: what a job records (actions, frames, checkpoints, steps) and reads back.
 //! - [`reports`]: experiments, job listings and the aggregates reports are drawn from.
 //! - [`query`]: users' read-only SQL.
+//! - [`service`]: what the HTTP service reads: pages, one job's parts, workers, the event log.
 //! - `testing` (feature `testing`): scratch databases for test suites.
 
 pub mod connection;
@@ -31,6 +32,7 @@ pub mod queue;
 pub mod reports;
 pub mod results;
 mod schema;
+pub mod service;
 #[cfg(feature = "testing")]
 pub mod testing;
 
@@ -67,6 +69,10 @@ pub enum DbError {
     NoJob(i64),
     #[error("detector {0} does not exist")]
     NoDetector(i64),
+    #[error("job {job} has no frame `{name}` at step {step}")]
+    NoFrame { job: i64, step: i64, name: String },
+    #[error("the query ran past its time limit of {0} s")]
+    TimeLimit(f64),
     #[error("experiment `{0}` does not exist (give its id or name)")]
     NoExperiment(String),
     #[error("job {job}: this worker's lease (epoch {epoch}) was lost: the job was taken over or cancelled")]
@@ -176,6 +182,8 @@ blocking! {
     fn job(&self, id: i64) -> Job;
     /// See [`AsyncDatabase::jobs`].
     fn jobs(&self) -> Vec<Job>;
+    /// See [`AsyncDatabase::jobs_of`].
+    fn jobs_of(&self, experiment: i64) -> Vec<Job>;
     /// See [`AsyncDatabase::record_action`].
     fn record_action(&self, lease: &Lease, action: &ActionRecord, frames: &[FrameRecord]) -> ();
     /// See [`AsyncDatabase::record_frames`].

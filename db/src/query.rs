@@ -7,6 +7,7 @@ use sqlx::{Column, Row, TypeInfo, ValueRef};
 /// One cell.
 #[derive(Clone, Debug, PartialEq, Serialize)]
 #[serde(untagged)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 pub enum Value {
     Null,
     Integer(i64),
@@ -29,6 +30,7 @@ impl std::fmt::Display for Value {
 
 /// A query's result.
 #[derive(Clone, Debug, Serialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 pub struct Table {
     pub columns: Vec<String>,
     pub rows: Vec<Vec<Value>>,
@@ -49,28 +51,69 @@ fn writes(sql: &str) -> bool {
 impl AsyncDatabase {
     /// Runs one read-only statement.
     pub async fn query(&self, sql: &str) -> Result<Table> {
+        Ok(self
+            .query_rows(sql, usize::MAX, std::time::Duration::ZERO)
+            .await?
+            .0)
+    }
+
+    /// The rows of read-only SQL, at most `max_rows` (and whether there were more); on
+    /// PostgreSQL the server ends the statement after `time_limit` (none if zero).
+    pub(crate) async fn query_rows(
+        &self,
+        sql: &str,
+        max_rows: usize,
+        time_limit: std::time::Duration,
+    ) -> Result<(Table, bool)> {
+        use futures_util::TryStreamExt;
         if writes(sql) {
             return Err(DbError::ReadOnly(sql.trim().chars().take(60).collect()));
         }
-        {
-            let rows = sqlx::query(sql).fetch_all(&self.pool).await.map_err(|e| {
-                let text = e.to_string();
-                if text.contains("readonly") || text.contains("read-only") {
-                    DbError::ReadOnly(sql.trim().chars().take(60).collect())
-                } else {
-                    DbError::from(e)
-                }
-            })?;
-            let columns = rows
-                .first()
-                .map(|r| r.columns().iter().map(|c| c.name().to_string()).collect())
-                .unwrap_or_default();
-            let rows = rows
-                .iter()
-                .map(|r| (0..r.len()).map(|i| cell(r, i)).collect::<Result<Vec<_>>>())
-                .collect::<Result<Vec<_>>>()?;
-            Ok(Table { columns, rows })
+        let read_only = |e: sqlx::Error| {
+            let text = e.to_string();
+            if text.contains("readonly") || text.contains("read-only") {
+                DbError::ReadOnly(sql.trim().chars().take(60).collect())
+            } else {
+                DbError::from(e)
+            }
+        };
+        let mut tx = self.pool.begin().await?;
+        if self.backend() == crate::Backend::Postgres {
+            // Users' SQL never writes, whatever it is: the transaction is read-only.
+            sqlx::query("SET TRANSACTION READ ONLY")
+                .execute(&mut *tx)
+                .await?;
+            if !time_limit.is_zero() {
+                sqlx::query(&format!(
+                    "SET LOCAL statement_timeout = {}",
+                    time_limit.as_millis().max(1)
+                ))
+                .execute(&mut *tx)
+                .await?;
+            }
         }
+        let mut rows = Vec::new();
+        let mut truncated = false;
+        {
+            let mut stream = sqlx::query(sql).fetch(&mut *tx);
+            while let Some(row) = stream.try_next().await.map_err(read_only)? {
+                if rows.len() == max_rows {
+                    truncated = true;
+                    break;
+                }
+                rows.push(row);
+            }
+        }
+        tx.rollback().await?;
+        let columns = rows
+            .first()
+            .map(|r| r.columns().iter().map(|c| c.name().to_string()).collect())
+            .unwrap_or_default();
+        let rows = rows
+            .iter()
+            .map(|r| (0..r.len()).map(|i| cell(r, i)).collect::<Result<Vec<_>>>())
+            .collect::<Result<Vec<_>>>()?;
+        Ok((Table { columns, rows }, truncated))
     }
 }
 

@@ -23,6 +23,7 @@ use sqlx::Row;
 )]
 #[serde(rename_all = "snake_case")]
 #[strum(serialize_all = "snake_case")]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 pub enum JobState {
     Queued,
     Running,
@@ -184,6 +185,47 @@ pub(crate) async fn job_in(c: &mut sqlx::AnyConnection, id: i64) -> Result<Job> 
         .ok_or(DbError::NoJob(id))
 }
 
+/// Appends to the event log, in the transaction that changed the job: the job's state as that
+/// transaction leaves it (`step` for a finished step). On PostgreSQL the same transaction
+/// notifies listeners, so the notification arrives only once the event can be read.
+pub(crate) async fn log_event(
+    c: &mut sqlx::AnyConnection,
+    backend: crate::Backend,
+    job: i64,
+    step: Option<i64>,
+) -> Result<()> {
+    let at = now();
+    match step {
+        None => {
+            sqlx::query(
+                "INSERT INTO events (job_id, experiment_id, kind, state, at) \
+                 SELECT id, experiment_id, 'state', state, $2 FROM jobs WHERE id = $1",
+            )
+            .bind(job)
+            .bind(at)
+            .execute(&mut *c)
+            .await?;
+        }
+        Some(step) => {
+            sqlx::query(
+                "INSERT INTO events (job_id, experiment_id, kind, state, step, at) \
+                 SELECT id, experiment_id, 'step', state, $2, $3 FROM jobs WHERE id = $1",
+            )
+            .bind(job)
+            .bind(step)
+            .bind(at)
+            .execute(&mut *c)
+            .await?;
+        }
+    }
+    if backend == crate::Backend::Postgres {
+        sqlx::query(&format!("NOTIFY {}", crate::service::CHANNEL))
+            .execute(&mut *c)
+            .await?;
+    }
+    Ok(())
+}
+
 impl AsyncDatabase {
     /// Records an experiment and its jobs (queued), in one transaction.
     pub async fn submit(&self, name: &str, spec: &str, jobs: &[NewJob]) -> Result<(i64, Vec<i64>)> {
@@ -219,6 +261,7 @@ impl AsyncDatabase {
             .fetch_one(&mut *tx)
             .await?
             .try_get("id")?;
+            log_event(&mut tx, self.backend(), id, None).await?;
             ids.push(id);
         }
         tx.commit().await?;
@@ -269,19 +312,22 @@ impl AsyncDatabase {
                     .bind(c.epoch)
                     .execute(&mut *tx)
                     .await?;
+                    log_event(&mut tx, self.backend(), c.id, None).await?;
                     tx.commit().await?;
                     continue;
                 }
             }
             let updated = sqlx::query(
                 "UPDATE jobs SET state = $1, epoch = epoch + 1, attempts = attempts + 1, \
-                 lease_owner = $2, lease_expires = $3 WHERE id = $4 AND epoch = $5",
+                 lease_owner = $2, lease_expires = $3, heartbeat_at = $6 \
+                 WHERE id = $4 AND epoch = $5",
             )
             .bind(JobState::Running.as_str())
             .bind(worker)
             .bind(now + lease_secs)
             .bind(c.id)
             .bind(c.epoch)
+            .bind(now)
             .execute(&mut *tx)
             .await?;
             if updated.rows_affected() != 1 {
@@ -300,6 +346,7 @@ impl AsyncDatabase {
             .fetch_one(&mut *tx)
             .await?
             .try_get("id")?;
+            log_event(&mut tx, self.backend(), c.id, None).await?;
             let job = job_in(&mut tx, c.id).await?;
             tx.commit().await?;
             return Ok(Some(Lease {
@@ -326,12 +373,13 @@ impl AsyncDatabase {
     ) -> Result<sqlx::Transaction<'static, sqlx::Any>> {
         let mut tx = self.begin_write().await?;
         let fence = sqlx::query(
-            "UPDATE jobs SET lease_expires = $1 \
+            "UPDATE jobs SET lease_expires = $1, heartbeat_at = $4 \
              WHERE id = $2 AND epoch = $3 AND state = 'running'",
         )
         .bind(now() + lease.secs)
         .bind(lease.job.id)
         .bind(lease.epoch)
+        .bind(now())
         .execute(&mut *tx)
         .await?;
         if fence.rows_affected() != 1 {
@@ -391,6 +439,7 @@ impl AsyncDatabase {
             .bind(lease.attempt_id)
             .execute(&mut *tx)
             .await?;
+        log_event(&mut tx, self.backend(), lease.job.id, None).await?;
         tx.commit().await?;
         Ok(())
     }
@@ -425,6 +474,7 @@ impl AsyncDatabase {
             .bind(job)
             .execute(&mut *tx)
             .await?;
+            log_event(&mut tx, self.backend(), job, None).await?;
         }
         tx.commit().await?;
         Ok(state)
@@ -433,6 +483,16 @@ impl AsyncDatabase {
     pub async fn job(&self, id: i64) -> Result<Job> {
         let mut c = self.pool.acquire().await?;
         job_in(&mut c, id).await
+    }
+
+    /// An experiment's jobs, in the order they were submitted.
+    pub async fn jobs_of(&self, experiment: i64) -> Result<Vec<Job>> {
+        Ok(sqlx::query_as::<_, Job>(&format!(
+            "{JOB_COLUMNS} WHERE experiment_id = $1 ORDER BY id"
+        ))
+        .bind(experiment)
+        .fetch_all(&self.pool)
+        .await?)
     }
 
     /// All jobs, in the order they were submitted.

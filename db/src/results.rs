@@ -9,6 +9,7 @@ use sqlx::{FromRow, Row};
 
 /// One action performed, as recorded.
 #[derive(Clone, Debug, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 pub struct ActionRecord {
     pub step: i64,
     pub name: String,
@@ -276,6 +277,7 @@ impl AsyncDatabase {
             .bind(job)
             .execute(&mut *tx)
             .await?;
+        crate::queue::log_event(&mut tx, self.backend(), job, Some(record.step)).await?;
         tx.commit().await?;
         Ok(())
     }

@@ -6,8 +6,10 @@ use std::borrow::Cow;
 
 /// Versioned schema texts, oldest first. A released one is never edited (its checksum is
 /// recorded in every database it created); a change is a new entry.
-const MIGRATIONS: &[(i64, &str, &str)] =
-    &[(1, "results", include_str!("../migrations/0001_results.sql"))];
+const MIGRATIONS: &[(i64, &str, &str)] = &[
+    (1, "results", include_str!("../migrations/0001_results.sql")),
+    (2, "service", include_str!("../migrations/0002_service.sql")),
+];
 
 /// The two spellings that differ between the backends.
 fn render(sql: &str, backend: Backend) -> String {

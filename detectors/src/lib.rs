@@ -6,12 +6,14 @@
 //! - [`baseline`]: colour band, Otsu and random-forest detectors trained on the same split.
 //! - [`export`]: an evolved detector as a self-contained Rust module that needs only `opencv`.
 //! - [`show`]: an evolved detector's active graph as DOT and a strip of its intermediate images.
-//! - [`picture`]: mask overlays, contact sheets and fitness curves, drawn with OpenCV so that a
-//!   researcher can look at masks rather than read numbers.
+//! - [`picture`]: mask overlays and contact sheets, drawn with OpenCV so that a researcher can
+//!   look at masks rather than read numbers.
+//! - [`chart`]: line charts with interval bands (plotters).
 //!
 //! Pictures and code are built in memory; writing them is the caller's job.
 
 pub mod baseline;
+pub mod chart;
 pub mod detector;
 pub mod evolved;
 pub mod export;

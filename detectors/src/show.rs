@@ -46,6 +46,38 @@ fn source_id(s: Source) -> String {
     }
 }
 
+/// The active program step by step, in evaluation order: `node 4 = gauss(G) i0=3`, and last
+/// which image becomes the mask.
+pub fn program_listing(genome: &Genome) -> Vec<String> {
+    let program = Program::compile(genome);
+    let name = |s: Source| match s {
+        Source::Input(c) => INPUT_NAMES[c].to_string(),
+        Source::Node(j) => format!("node {j}"),
+    };
+    let mut lines: Vec<String> = program
+        .steps
+        .iter()
+        .enumerate()
+        .map(|(k, step)| {
+            let args: Vec<String> = step.sources[..step.function.arity()]
+                .iter()
+                .map(|s| name(*s))
+                .collect();
+            format!(
+                "node {} = {}({}) {}",
+                step.node,
+                step.function.name(),
+                args.join(", "),
+                params_text(&program, k)
+            )
+            .trim_end()
+            .to_string()
+        })
+        .collect();
+    lines.push(format!("mask = {} > 127", name(program.output)));
+    lines
+}
+
 /// The active graph in DOT: inputs as ellipses, steps as boxes with their parameters, the output
 /// as a double box feeding the mask.
 pub fn graph_dot(genome: &Genome, title: &str) -> String {

@@ -9,6 +9,8 @@
 //!   attempt.
 //! - [`queue`]: submitting a spec's jobs, cancelling, whether the queue is idle.
 //! - [`report`]: an experiment's tables and charts; [`stats`]: their bootstrap intervals.
+//! - [`views`]: pictures of what a job stored (frames with their training labels, a
+//!   detector's masks, its program), for people to look at.
 //! - [`files`]: atomic writes, so an interrupted command never leaves a half-written file.
 //!
 //! It prints nothing: what a job says goes through [`interaction::Reporter`], and the binary
@@ -21,4 +23,5 @@ pub mod report;
 pub mod spec;
 pub mod stats;
 pub mod strategy;
+pub mod views;
 pub mod worker;

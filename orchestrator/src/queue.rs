@@ -26,6 +26,24 @@ pub fn submit(db: &Database, path: &Path, sweeps: &[String]) -> anyhow::Result<S
     })
 }
 
+/// Checks a spec sent to the service (with the files sent with it) exactly as [`submit`]
+/// checks a spec file, and queues its jobs, all or nothing; nothing is queued on error. It
+/// reads no file on this machine. For callers on an async runtime.
+pub async fn submit_sent(
+    db: &db::AsyncDatabase,
+    text: &str,
+    files: &std::collections::BTreeMap<String, String>,
+) -> anyhow::Result<Submitted> {
+    let (experiment, jobs) = spec::load_sent(text, "the spec", files, &[])?;
+    let new_jobs: Vec<db::NewJob> = jobs.iter().map(|j| new_job(&experiment, j)).collect();
+    let (id, ids) = db.submit(&experiment.name, text, &new_jobs).await?;
+    Ok(Submitted {
+        experiment: id,
+        jobs: ids,
+        spec: experiment,
+    })
+}
+
 fn new_job(experiment: &ExperimentSpec, j: &JobSpec) -> db::NewJob {
     db::NewJob {
         label: j.label(),

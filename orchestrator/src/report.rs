@@ -5,7 +5,7 @@ use crate::files::write_png;
 use crate::stats::{bootstrap_mean, paired_differences, Interval};
 use anyhow::Context;
 use db::{Database, Job, JobState};
-use detectors::picture::{banded_chart, curve_chart};
+use detectors::chart::{banded_chart, curve_chart};
 use std::collections::BTreeMap;
 use std::path::Path;
 
@@ -65,6 +65,16 @@ pub struct StrategyRow {
     pub after: Vec<Option<(f64, f64, usize)>>,
 }
 
+/// What a report is computed from.
+struct ReportData {
+    id: i64,
+    name: String,
+    jobs: Vec<Job>,
+    gains: Vec<db::ActionGain>,
+    curves: Vec<db::ValidationPoint>,
+    fitness: Vec<db::FitnessPoint>,
+}
+
 /// An experiment's report.
 #[derive(Clone, Debug)]
 pub struct Report {
@@ -86,17 +96,45 @@ impl Report {
     /// The report of an experiment, by id or name.
     pub fn of(db: &Database, experiment: &str) -> anyhow::Result<Report> {
         let (id, name) = db.experiment(experiment)?;
-        let jobs: Vec<Job> = db
-            .jobs()?
-            .into_iter()
-            .filter(|j| j.experiment_id == id)
-            .collect();
+        Ok(Report::from_data(ReportData {
+            id,
+            name,
+            jobs: db.jobs_of(id)?,
+            gains: db.action_gains(id)?,
+            curves: db.validation_curves(id)?,
+            fitness: db.fitness_curves(id)?,
+        }))
+    }
+
+    /// The same, for callers on an async runtime (the service), without the fitness curves
+    /// (a page draws those per job).
+    pub async fn of_async(db: &db::AsyncDatabase, experiment: &str) -> anyhow::Result<Report> {
+        let (id, name) = db.experiment(experiment).await?;
+        Ok(Report::from_data(ReportData {
+            id,
+            name,
+            jobs: db.jobs_of(id).await?,
+            gains: db.action_gains(id).await?,
+            curves: db.validation_curves(id).await?,
+            fitness: Vec::new(),
+        }))
+    }
+
+    fn from_data(data: ReportData) -> Report {
+        let ReportData {
+            id,
+            name,
+            jobs,
+            gains,
+            curves,
+            fitness: fitness_points,
+        } = data;
         let mut states = BTreeMap::new();
         for j in &jobs {
             *states.entry(j.state).or_default() += 1;
         }
         let mut by_action: BTreeMap<String, Vec<f64>> = BTreeMap::new();
-        for g in db.action_gains(id)? {
+        for g in gains {
             by_action.entry(g.action).or_default().push(g.improvement);
         }
         let actions = by_action
@@ -115,7 +153,6 @@ impl Report {
             .collect();
         let strategy_of: BTreeMap<i64, &str> =
             jobs.iter().map(|j| (j.id, j.strategy.as_str())).collect();
-        let curves = db.validation_curves(id)?;
         let mut by_strategy: BTreeMap<&str, BTreeMap<i64, Vec<f64>>> = BTreeMap::new();
         for c in &curves {
             if let Some(s) = strategy_of.get(&c.job_id) {
@@ -161,7 +198,7 @@ impl Report {
             })
             .collect();
         let mut fitness: BTreeMap<(i64, String), Vec<(f64, f64)>> = BTreeMap::new();
-        for p in db.fitness_curves(id)? {
+        for p in fitness_points {
             fitness
                 .entry((p.job_id, p.target))
                 .or_default()
@@ -173,7 +210,7 @@ impl Report {
             .take(12)
             .map(|((job, target), s)| (format!("job {job} {target}"), s))
             .collect();
-        Ok(Report {
+        Report {
             id,
             name,
             jobs: jobs.len(),
@@ -183,7 +220,7 @@ impl Report {
             comparisons,
             validation_curves,
             fitness_series,
-        })
+        }
     }
 
     /// The report as text: the jobs' states, the per-action and the per-strategy tables.
@@ -299,6 +336,7 @@ impl Report {
                     self.name
                 ),
                 "actions taken",
+                "validation MCC",
                 &banded,
             )?,
         )?;
@@ -306,6 +344,7 @@ impl Report {
             &dir.join("fitness.png"),
             &format!("{}: training MCC per generation", self.name),
             "generation",
+            "training MCC",
             &self.fitness_series,
         )
     }
@@ -423,13 +462,14 @@ fn write_chart(
     path: &Path,
     title: &str,
     x_label: &str,
+    y_label: &str,
     series: &[(String, Vec<(f64, f64)>)],
 ) -> anyhow::Result<()> {
     let refs: Vec<(&str, &[(f64, f64)])> = series
         .iter()
         .map(|(n, s)| (n.as_str(), s.as_slice()))
         .collect();
-    write_png(path, &curve_chart(title, x_label, &refs)?)
+    write_png(path, &curve_chart(title, x_label, y_label, &refs)?)
 }
 
 #[cfg(test)]

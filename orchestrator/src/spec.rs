@@ -10,9 +10,42 @@ use crate::strategy::Strategy;
 use anyhow::{bail, Context};
 use experiments::labels::LabelSource;
 use experiments::repertoire::Repertoire;
+use experiments::sim::scene::{names_of, SceneFiles};
 use experiments::sim::SceneSpec;
 use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
 use std::path::Path;
+
+/// Where a spec's `scene`, `repertoire` and a scene's `mjcf` are read from.
+#[derive(Clone, Copy, Debug)]
+pub enum SpecFiles<'a> {
+    /// Files on disk, relative to this folder (a spec file's own, on the command line).
+    Disk(&'a Path),
+    /// Only the texts sent with the spec, by name (the HTTP service): no path on the server
+    /// is ever opened, so no error can show a server file's content.
+    Sent(&'a BTreeMap<String, String>),
+}
+
+impl SpecFiles<'_> {
+    /// The text of the file a field names.
+    fn read(&self, file: &str, field: &str, name: &str) -> anyhow::Result<String> {
+        match self {
+            SpecFiles::Disk(base) => {
+                let path = base.join(name);
+                std::fs::read_to_string(&path).with_context(|| {
+                    format!("{file}: field `{field}`: cannot read {}", path.display())
+                })
+            }
+            SpecFiles::Sent(sent) => sent.get(name).cloned().with_context(|| {
+                format!(
+                    "{file}: field `{field}`: `{name}` is not among the files sent with the spec \
+                     ({}); a spec sent to the service names no file on the server",
+                    names_of(sent)
+                )
+            }),
+        }
+    }
+}
 
 #[derive(Clone, Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -159,11 +192,23 @@ pub struct JobSpec {
     pub seed: u64,
     pub budget: usize,
     pub evolution: EvolutionSpec,
+    /// The files sent with a spec that came over HTTP (its scene's `mjcf`): the job reads
+    /// these and never the worker's disk. `None` for a spec submitted from a file.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub files: Option<BTreeMap<String, String>>,
 }
 
 impl JobSpec {
     pub fn scene(&self) -> anyhow::Result<SceneSpec> {
-        Ok(SceneSpec::from_toml(&self.scene_toml, &self.scene_name)?)
+        let files = match &self.files {
+            Some(sent) => SceneFiles::Sent(sent),
+            None => SceneFiles::Disk,
+        };
+        Ok(SceneSpec::from_toml_in(
+            &self.scene_toml,
+            &self.scene_name,
+            files,
+        )?)
     }
     pub fn repertoire(&self) -> anyhow::Result<Repertoire> {
         Ok(Repertoire::from_toml(
@@ -210,8 +255,35 @@ pub fn load(
     let file = path.display().to_string();
     let text =
         std::fs::read_to_string(path).with_context(|| format!("{file}: cannot read the spec"))?;
+    let base = path.parent().unwrap_or(Path::new("."));
+    let (spec, jobs) = parse(&text, &file, sweeps, SpecFiles::Disk(base))?;
+    Ok((spec, text, jobs))
+}
+
+/// Checks a spec sent to the service (TOML text) with the files sent with it, exactly as
+/// [`load`] checks a spec file, but reading nothing from disk: its scene is a preset or one of
+/// `files`, and so are its repertoire and its scene's `mjcf`.
+pub fn load_sent(
+    text: &str,
+    name: &str,
+    files: &BTreeMap<String, String>,
+    sweeps: &[String],
+) -> anyhow::Result<(ExperimentSpec, Vec<JobSpec>)> {
+    let (spec, mut jobs) = parse(text, name, sweeps, SpecFiles::Sent(files))?;
+    for j in &mut jobs {
+        j.files = Some(files.clone());
+    }
+    Ok((spec, jobs))
+}
+
+fn parse(
+    text: &str,
+    file: &str,
+    sweeps: &[String],
+    files: SpecFiles,
+) -> anyhow::Result<(ExperimentSpec, Vec<JobSpec>)> {
     let mut spec: ExperimentSpec =
-        toml::from_str(&text).map_err(|e| anyhow::anyhow!("{file}: {}", e.to_string().trim()))?;
+        toml::from_str(text).map_err(|e| anyhow::anyhow!("{file}: {}", e.to_string().trim()))?;
     for s in sweeps {
         let (key, values) = s.split_once('=').with_context(|| {
             format!("--sweep `{s}`: write KEY=V1,V2 (KEY one of seed, strategy, scene, labels)")
@@ -243,9 +315,8 @@ pub fn load(
             other => bail!("--sweep `{other}`: not one of seed, strategy, scene, labels"),
         }
     }
-    let base = path.parent().unwrap_or(Path::new("."));
-    let jobs = expand(&spec, &file, base)?;
-    Ok((spec, text, jobs))
+    let jobs = expand(&spec, file, files)?;
+    Ok((spec, jobs))
 }
 
 fn or_one<T: Clone>(values: &[T], default: T) -> Vec<T> {
@@ -256,7 +327,7 @@ fn or_one<T: Clone>(values: &[T], default: T) -> Vec<T> {
     }
 }
 
-fn expand(spec: &ExperimentSpec, file: &str, base: &Path) -> anyhow::Result<Vec<JobSpec>> {
+fn expand(spec: &ExperimentSpec, file: &str, files: SpecFiles) -> anyhow::Result<Vec<JobSpec>> {
     if spec.name.trim().is_empty() {
         bail!("{file}: field `name` is empty");
     }
@@ -286,12 +357,7 @@ fn expand(spec: &ExperimentSpec, file: &str, base: &Path) -> anyhow::Result<Vec<
         .validate()
         .map_err(|err| anyhow::anyhow!("{file}: field `evolution`: {err}"))?;
     let repertoire_toml = match &spec.repertoire {
-        Some(p) => {
-            let path = base.join(p);
-            std::fs::read_to_string(&path).with_context(|| {
-                format!("{file}: field `repertoire`: cannot read {}", path.display())
-            })?
-        }
+        Some(p) => files.read(file, "repertoire", p)?,
         None => experiments::repertoire::DEFAULT_REPERTOIRE.to_string(),
     };
     let repertoire = Repertoire::from_toml(&repertoire_toml, "the repertoire")
@@ -309,19 +375,36 @@ fn expand(spec: &ExperimentSpec, file: &str, base: &Path) -> anyhow::Result<Vec<
         let scene_toml = match experiments::sim::scene::preset(&scene_name) {
             Some(text) => text.to_string(),
             None => {
-                let path = base.join(&scene_name);
-                std::fs::read_to_string(&path).with_context(|| {
-                    let presets: Vec<&str> =
-                        experiments::sim::scene::PRESETS.iter().map(|(n, _)| *n).collect();
-                    format!(
-                        "{file}: field `scene`: `{scene_name}` is neither a preset ({}) nor a readable file ({})",
-                        presets.join(", "),
-                        path.display()
-                    )
-                })?
+                let presets: Vec<&str> = experiments::sim::scene::PRESETS
+                    .iter()
+                    .map(|(n, _)| *n)
+                    .collect();
+                match files {
+                    SpecFiles::Disk(base) => {
+                        let path = base.join(&scene_name);
+                        std::fs::read_to_string(&path).with_context(|| {
+                            format!(
+                                "{file}: field `scene`: `{scene_name}` is neither a preset ({}) nor a readable file ({})",
+                                presets.join(", "),
+                                path.display()
+                            )
+                        })?
+                    }
+                    SpecFiles::Sent(sent) => sent.get(&scene_name).cloned().with_context(|| {
+                        format!(
+                            "{file}: field `scene`: `{scene_name}` is neither a preset ({}) nor a file sent with the spec ({}); a spec sent to the service names no file on the server",
+                            presets.join(", "),
+                            names_of(sent)
+                        )
+                    })?,
+                }
             }
         };
-        let scene = SceneSpec::from_toml(&scene_toml, &scene_name)
+        let scene_files = match files {
+            SpecFiles::Disk(_) => SceneFiles::Disk,
+            SpecFiles::Sent(sent) => SceneFiles::Sent(sent),
+        };
+        let scene = SceneSpec::from_toml_in(&scene_toml, &scene_name, scene_files)
             .map_err(|err| anyhow::anyhow!("{file}: field `scene`: {err}"))?;
         let targets = if spec.targets.is_empty() {
             vec![scene.target.clone()]
@@ -369,6 +452,7 @@ fn expand(spec: &ExperimentSpec, file: &str, base: &Path) -> anyhow::Result<Vec<
                         seed,
                         budget: spec.budget,
                         evolution: spec.evolution.clone(),
+                        files: None,
                     });
                 }
             }

@@ -272,6 +272,18 @@ pub const PRESETS: &[(&str, &str)] = &[
     ("clutter_5", include_str!("../../scenes/clutter_5.toml")),
 ];
 
+/// The names of the files sent with a spec, for an error.
+pub fn names_of(sent: &std::collections::BTreeMap<String, String>) -> String {
+    if sent.is_empty() {
+        "none were sent".into()
+    } else {
+        sent.keys()
+            .map(|k| format!("`{k}`"))
+            .collect::<Vec<_>>()
+            .join(", ")
+    }
+}
+
 /// The text of a preset scene.
 pub fn preset(name: &str) -> Option<&'static str> {
     PRESETS.iter().find(|(n, _)| *n == name).map(|(_, t)| *t)
@@ -286,9 +298,28 @@ pub enum SceneError {
     Invalid { file: String, message: String },
 }
 
+/// Where a scene's `mjcf` file is read from.
+#[derive(Clone, Copy, Debug)]
+pub enum SceneFiles<'a> {
+    /// From disk, relative to the scene file.
+    Disk,
+    /// Only from the texts sent with the spec, by name: no path on this machine is opened
+    /// (a spec that came over HTTP).
+    Sent(&'a std::collections::BTreeMap<String, String>),
+}
+
 impl SceneSpec {
     /// Parses and checks a spec; `file` names it in errors.
     pub fn from_toml(text: &str, file: &str) -> Result<SceneSpec, SceneError> {
+        Self::from_toml_in(text, file, SceneFiles::Disk)
+    }
+
+    /// Parses and checks a spec whose `mjcf` comes from `files`.
+    pub fn from_toml_in(
+        text: &str,
+        file: &str,
+        files: SceneFiles,
+    ) -> Result<SceneSpec, SceneError> {
         let mut spec: SceneSpec = toml::from_str(text).map_err(|e| SceneError::Parse {
             file: file.into(),
             message: e.to_string(),
@@ -357,15 +388,32 @@ impl SceneSpec {
             ));
         }
         if let Some(path) = &spec.mjcf {
-            let full = std::path::Path::new(file)
-                .parent()
-                .unwrap_or(std::path::Path::new("."))
-                .join(path);
-            let xml = match std::fs::read_to_string(&full) {
-                Ok(xml) => xml,
-                Err(e) => {
-                    return invalid(format!("mjcf `{}`: cannot read it: {e}", full.display()))
+            let (full, xml) = match files {
+                SceneFiles::Disk => {
+                    let full = std::path::Path::new(file)
+                        .parent()
+                        .unwrap_or(std::path::Path::new("."))
+                        .join(path);
+                    match std::fs::read_to_string(&full) {
+                        Ok(xml) => (full, xml),
+                        Err(e) => {
+                            return invalid(format!(
+                                "mjcf `{}`: cannot read it: {e}",
+                                full.display()
+                            ))
+                        }
+                    }
                 }
+                SceneFiles::Sent(sent) => match sent.get(path) {
+                    Some(xml) => (std::path::PathBuf::from(path), xml.clone()),
+                    None => {
+                        return invalid(format!(
+                            "mjcf `{path}`: not among the files sent with the spec ({}); a spec \
+                             sent to the service names no file on the server",
+                            names_of(sent)
+                        ))
+                    }
+                },
             };
             let mut needed: Vec<String> = spec
                 .object

@@ -2,7 +2,8 @@
 
 use anyhow::{bail, Context};
 use cgp::{Checkpoint, Evolution, EvolvedDetector, Sample, Settings, Shape};
-use detectors::picture::{contact_sheet, curve_chart, Tile};
+use detectors::chart::curve_chart;
+use detectors::picture::{contact_sheet, Tile};
 use experiments::Dataset;
 use indicatif::{ProgressBar, ProgressStyle};
 use orchestrator::files::{write_atomic, write_png};
@@ -307,6 +308,7 @@ fn write_pictures(
     let chart = curve_chart(
         &format!("{dataset}: MCC over generations, seed {}", evolution.seed()),
         "generation",
+        "MCC",
         &series,
     )?;
     write_png(&out.join("fitness.png"), &chart)

@@ -13,6 +13,7 @@ mod evolve;
 mod inspect;
 mod queue;
 mod report;
+mod serve;
 mod simulate;
 
 use clap::{Parser, Subcommand};
@@ -60,6 +61,8 @@ enum Command {
     Query(queue::QueryArgs),
     /// Per-action and per-strategy tables of an experiment, with plots.
     Report(report::ReportArgs),
+    /// Serve the HTTP API (/api/v1) and the live dashboard over the results database.
+    Serve(serve::ServeArgs),
     /// Write a generated tabletop dataset (a red mug among distractors) in the dataset layout.
     Generate {
         /// Folder to write (train/ and test/, each images/ and masks/).
@@ -90,6 +93,7 @@ fn main() -> ExitCode {
         Command::Run(args) => queue::run(args),
         Command::Query(args) => queue::query(args),
         Command::Report(args) => report::run(args),
+        Command::Serve(args) => serve::run(args),
         Command::Generate {
             out,
             seed,

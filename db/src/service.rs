@@ -1,0 +1,383 @@
+//! What the HTTP service reads: pages of experiments and jobs, one job's attempts, metrics and
+//! detectors, single frames, the workers' leases, the event log and how to wait for it, and
+//! users' SQL with a row limit and a time limit.
+//!
+//! Every listing is a page found through an index (`migrations/0002_service.sql`), keyed by id
+//! (`after`), never by offset: a page costs the same with ten jobs or ten thousand.
+
+use crate::{AsyncDatabase, Backend, DbError, Job, JobState, Result, Table};
+use serde::Serialize;
+use sqlx::FromRow;
+use std::time::Duration;
+
+/// The PostgreSQL channel every event is announced on.
+pub const CHANNEL: &str = "evovis_events";
+
+/// An experiment with its jobs counted by state.
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+#[derive(Clone, Debug, Serialize, FromRow)]
+pub struct ExperimentSummary {
+    pub id: i64,
+    pub name: String,
+    pub created_at: f64,
+    pub queued: i64,
+    pub running: i64,
+    pub succeeded: i64,
+    pub failed: i64,
+    pub cancelled: i64,
+}
+
+/// A job as a listing shows it: no spec, no progress.
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+#[derive(Clone, Debug, Serialize, FromRow)]
+pub struct JobRow {
+    pub id: i64,
+    pub experiment_id: i64,
+    pub label: String,
+    pub scene: String,
+    pub strategy: String,
+    pub label_source: String,
+    pub seed: i64,
+    #[sqlx(try_from = "String")]
+    pub state: JobState,
+    pub attempts: i64,
+    pub max_attempts: i64,
+    pub lease_owner: Option<String>,
+    pub error: Option<String>,
+    pub created_at: f64,
+    pub finished_at: Option<f64>,
+    /// Steps with recorded metrics (0 for a job that finished without any).
+    pub steps_measured: i64,
+}
+
+/// One attempt at a job.
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+#[derive(Clone, Debug, Serialize, FromRow)]
+pub struct AttemptRow {
+    pub id: i64,
+    pub epoch: i64,
+    pub worker: String,
+    pub started_at: f64,
+    pub ended_at: Option<f64>,
+    pub outcome: Option<String>,
+    pub error: Option<String>,
+}
+
+/// One stored score.
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+#[derive(Clone, Debug, Serialize, FromRow)]
+pub struct MetricRow {
+    pub target: String,
+    pub eval_set: String,
+    pub step: i64,
+    pub name: String,
+    pub value: f64,
+}
+
+/// A detector as a listing shows it (the file itself is [`crate::StoredDetector`]).
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+#[derive(Clone, Debug, Serialize, FromRow)]
+pub struct DetectorRow {
+    pub id: i64,
+    pub job_id: i64,
+    pub target: String,
+    pub step: i64,
+    pub genome_hash: String,
+}
+
+/// A frame's name and step, without its pictures.
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+#[derive(Clone, Debug, Serialize, FromRow)]
+pub struct FrameName {
+    pub step: i64,
+    pub name: String,
+}
+
+/// A lease a worker holds.
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+#[derive(Clone, Debug, Serialize, FromRow)]
+pub struct WorkerLease {
+    pub worker: String,
+    pub job_id: i64,
+    pub experiment_id: i64,
+    pub label: String,
+    pub heartbeat_at: Option<f64>,
+    pub lease_expires: Option<f64>,
+}
+
+/// One entry of the event log.
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+#[derive(Clone, Debug, Serialize, FromRow)]
+pub struct Event {
+    pub id: i64,
+    pub job_id: i64,
+    pub experiment_id: i64,
+    /// `state` (the job's state changed) or `step` (a step's results were recorded).
+    pub kind: String,
+    pub state: String,
+    pub step: Option<i64>,
+    pub at: f64,
+}
+
+const JOB_ROW: &str = "SELECT j.id, j.experiment_id, j.label, j.scene, j.strategy, \
+    j.label_source, j.seed, j.state, j.attempts, j.max_attempts, j.lease_owner, j.error, \
+    j.created_at, j.finished_at, \
+    (SELECT COUNT(DISTINCT m.step) FROM metrics m WHERE m.job_id = j.id \
+       AND m.eval_set = 'validation' AND m.name = 'mcc') AS steps_measured FROM jobs j";
+
+/// Wakes a waiting event stream: PostgreSQL's notifications, or on SQLite a short sleep (it
+/// has no notifications; the stream then reads the log by id).
+pub enum EventWaiter {
+    Postgres(Box<sqlx::postgres::PgListener>),
+    Poll(Duration),
+}
+
+impl EventWaiter {
+    /// Waits until an event may have arrived, or `at_most` has passed.
+    pub async fn wait(&mut self, at_most: Duration) -> Result<()> {
+        match self {
+            EventWaiter::Postgres(listener) => {
+                match tokio::time::timeout(at_most, listener.recv()).await {
+                    Ok(Ok(_)) | Err(_) => Ok(()),
+                    Ok(Err(e)) => Err(e.into()),
+                }
+            }
+            EventWaiter::Poll(every) => {
+                tokio::time::sleep((*every).min(at_most)).await;
+                Ok(())
+            }
+        }
+    }
+}
+
+impl AsyncDatabase {
+    /// Experiments, newest first, `limit` of them with ids below `before` (all if `None`).
+    pub async fn experiments_page(
+        &self,
+        before: Option<i64>,
+        limit: i64,
+    ) -> Result<Vec<ExperimentSummary>> {
+        let count = |s: &str| {
+            format!(
+                "(SELECT COUNT(*) FROM jobs j WHERE j.experiment_id = e.id AND j.state = '{s}') AS {s}"
+            )
+        };
+        let sql = format!(
+            "SELECT e.id, e.name, e.created_at, {}, {}, {}, {}, {} FROM experiments e \
+             WHERE e.id < $1 ORDER BY e.id DESC LIMIT $2",
+            count("queued"),
+            count("running"),
+            count("succeeded"),
+            count("failed"),
+            count("cancelled")
+        );
+        Ok(sqlx::query_as::<_, ExperimentSummary>(&sql)
+            .bind(before.unwrap_or(i64::MAX))
+            .bind(limit)
+            .fetch_all(&self.pool)
+            .await?)
+    }
+
+    /// One experiment with its counts and its spec as submitted.
+    pub async fn experiment_summary(&self, id: i64) -> Result<(ExperimentSummary, String)> {
+        let page = self.experiments_page(Some(id + 1), 1).await?;
+        let summary = page
+            .into_iter()
+            .find(|e| e.id == id)
+            .ok_or_else(|| DbError::NoExperiment(id.to_string()))?;
+        let (spec,): (String,) = sqlx::query_as("SELECT spec FROM experiments WHERE id = $1")
+            .bind(id)
+            .fetch_one(&self.pool)
+            .await?;
+        Ok((summary, spec))
+    }
+
+    /// Jobs in id order after `after`, at most `limit`, of one experiment and in one state
+    /// when given.
+    pub async fn jobs_page(
+        &self,
+        experiment: Option<i64>,
+        state: Option<JobState>,
+        after: i64,
+        limit: i64,
+    ) -> Result<Vec<JobRow>> {
+        let mut sql = format!("{JOB_ROW} WHERE j.id > $1");
+        if experiment.is_some() {
+            sql.push_str(" AND j.experiment_id = $3");
+        }
+        if state.is_some() {
+            sql.push_str(if experiment.is_some() {
+                " AND j.state = $4"
+            } else {
+                " AND j.state = $3"
+            });
+        }
+        sql.push_str(" ORDER BY j.id LIMIT $2");
+        let mut q = sqlx::query_as::<_, JobRow>(&sql).bind(after).bind(limit);
+        if let Some(e) = experiment {
+            q = q.bind(e);
+        }
+        if let Some(s) = state {
+            q = q.bind(s.as_str());
+        }
+        Ok(q.fetch_all(&self.pool).await?)
+    }
+
+    /// One job as a listing shows it.
+    pub async fn job_row(&self, id: i64) -> Result<JobRow> {
+        sqlx::query_as::<_, JobRow>(&format!("{JOB_ROW} WHERE j.id = $1"))
+            .bind(id)
+            .fetch_optional(&self.pool)
+            .await?
+            .ok_or(DbError::NoJob(id))
+    }
+
+    /// A job, whole (spec and progress too).
+    pub async fn job_whole(&self, id: i64) -> Result<Job> {
+        self.job(id).await
+    }
+
+    pub async fn attempts(&self, job: i64) -> Result<Vec<AttemptRow>> {
+        Ok(sqlx::query_as::<_, AttemptRow>(
+            "SELECT id, epoch, worker, started_at, ended_at, outcome, error FROM attempts \
+             WHERE job_id = $1 ORDER BY id",
+        )
+        .bind(job)
+        .fetch_all(&self.pool)
+        .await?)
+    }
+
+    pub async fn metrics(&self, job: i64) -> Result<Vec<MetricRow>> {
+        Ok(sqlx::query_as::<_, MetricRow>(
+            "SELECT target, eval_set, step, name, value FROM metrics WHERE job_id = $1 \
+             ORDER BY target, eval_set, step, name",
+        )
+        .bind(job)
+        .fetch_all(&self.pool)
+        .await?)
+    }
+
+    pub async fn detectors_of(&self, job: i64) -> Result<Vec<DetectorRow>> {
+        Ok(sqlx::query_as::<_, DetectorRow>(
+            "SELECT id, job_id, target, step, genome_hash FROM detectors WHERE job_id = $1 \
+             ORDER BY step, target",
+        )
+        .bind(job)
+        .fetch_all(&self.pool)
+        .await?)
+    }
+
+    pub async fn frame_names(&self, job: i64) -> Result<Vec<FrameName>> {
+        Ok(sqlx::query_as::<_, FrameName>(
+            "SELECT step, name FROM frames WHERE job_id = $1 ORDER BY step, name",
+        )
+        .bind(job)
+        .fetch_all(&self.pool)
+        .await?)
+    }
+
+    /// One frame, with its pictures.
+    pub async fn frame(&self, job: i64, step: i64, name: &str) -> Result<crate::FrameRecord> {
+        sqlx::query_as::<_, crate::FrameRecord>(
+            "SELECT step, name, image, labels, info FROM frames \
+             WHERE job_id = $1 AND step = $2 AND name = $3",
+        )
+        .bind(job)
+        .bind(step)
+        .bind(name)
+        .fetch_optional(&self.pool)
+        .await?
+        .ok_or_else(|| DbError::NoFrame {
+            job,
+            step,
+            name: name.to_string(),
+        })
+    }
+
+    /// The frames of one step of a job (step -1: its validation views), with their pictures.
+    pub async fn frames_of_step(&self, job: i64, step: i64) -> Result<Vec<crate::FrameRecord>> {
+        Ok(sqlx::query_as::<_, crate::FrameRecord>(
+            "SELECT step, name, image, labels, info FROM frames WHERE job_id = $1 AND step = $2 \
+             ORDER BY name",
+        )
+        .bind(job)
+        .bind(step)
+        .fetch_all(&self.pool)
+        .await?)
+    }
+
+    /// The recording of a job's step, if one was written.
+    pub async fn recording(&self, job: i64, step: i64) -> Result<Option<String>> {
+        let row: Option<(Option<String>,)> =
+            sqlx::query_as("SELECT recording FROM actions WHERE job_id = $1 AND step = $2")
+                .bind(job)
+                .bind(step)
+                .fetch_optional(&self.pool)
+                .await?;
+        Ok(row.and_then(|(r,)| r))
+    }
+
+    /// The leases held now: who works on which job, and when it last renewed.
+    pub async fn workers(&self) -> Result<Vec<WorkerLease>> {
+        Ok(sqlx::query_as::<_, WorkerLease>(
+            "SELECT lease_owner AS worker, id AS job_id, experiment_id, label, heartbeat_at, \
+             lease_expires FROM jobs WHERE state = 'running' AND lease_owner IS NOT NULL \
+             ORDER BY lease_owner, id",
+        )
+        .fetch_all(&self.pool)
+        .await?)
+    }
+
+    /// Events after `after`, oldest first, at most `limit`.
+    pub async fn events_after(&self, after: i64, limit: i64) -> Result<Vec<Event>> {
+        Ok(sqlx::query_as::<_, Event>(
+            "SELECT id, job_id, experiment_id, kind, state, step, at FROM events \
+             WHERE id > $1 ORDER BY id LIMIT $2",
+        )
+        .bind(after)
+        .bind(limit)
+        .fetch_all(&self.pool)
+        .await?)
+    }
+
+    /// The id of the newest event (0 if none).
+    pub async fn last_event(&self) -> Result<i64> {
+        let (id,): (Option<i64>,) = sqlx::query_as("SELECT MAX(id) FROM events")
+            .fetch_one(&self.pool)
+            .await?;
+        Ok(id.unwrap_or(0))
+    }
+
+    /// What an event stream waits on: a PostgreSQL listener on [`CHANNEL`], or polling.
+    pub async fn event_waiter(&self) -> Result<EventWaiter> {
+        match self.backend() {
+            Backend::Postgres => {
+                let mut listener = sqlx::postgres::PgListener::connect(self.url())
+                    .await
+                    .map_err(|source| DbError::Connect {
+                        url: self.url().to_string(),
+                        source,
+                    })?;
+                listener.listen(CHANNEL).await?;
+                Ok(EventWaiter::Postgres(Box::new(listener)))
+            }
+            Backend::Sqlite => Ok(EventWaiter::Poll(Duration::from_millis(250))),
+        }
+    }
+
+    /// Read-only SQL as [`AsyncDatabase::query`] runs it, stopping after `max_rows` rows
+    /// (`truncated` says so) and failing after `time_limit`. On PostgreSQL the server ends the
+    /// statement (`statement_timeout`); on SQLite the query stops being waited for.
+    pub async fn query_limited(
+        &self,
+        sql: &str,
+        max_rows: usize,
+        time_limit: Duration,
+    ) -> Result<(Table, bool)> {
+        let run = self.query_rows(sql, max_rows, time_limit);
+        match tokio::time::timeout(time_limit, run).await {
+            Ok(result) => result,
+            Err(_) => Err(DbError::TimeLimit(time_limit.as_secs_f64())),
+        }
+    }
+}

@@ -1,0 +1,55 @@
+//! `evovis serve`: the HTTP API and dashboard over the results database, until Ctrl-C.
+
+use crate::queue::DbArg;
+use std::net::SocketAddr;
+use std::path::PathBuf;
+
+#[derive(clap::Args)]
+pub struct ServeArgs {
+    /// Where to listen. A non-loopback address needs --token-file.
+    #[arg(long, default_value = "127.0.0.1:8080")]
+    bind: SocketAddr,
+    #[command(flatten)]
+    db: DbArg,
+    /// A file holding the token writes need (16 or more characters). Without it a fresh token
+    /// is made and printed.
+    #[arg(long)]
+    token_file: Option<PathBuf>,
+}
+
+pub fn run(args: ServeArgs) -> anyhow::Result<()> {
+    // Creates the SQLite file's folder and the schema, as every other command does.
+    drop(args.db.open()?);
+    let config = service::Config {
+        bind: args.bind,
+        db: args.db.location.clone(),
+        token_file: args.token_file,
+    };
+    let runtime = tokio::runtime::Builder::new_multi_thread()
+        .enable_all()
+        .build()?;
+    runtime.block_on(async move {
+        let server = service::Server::bind(&config).await?;
+        let base = format!("http://{}", server.address);
+        println!("evovis serve: {base}/ over {}", config.db);
+        println!("  API: {base}/api/v1 (OpenAPI: {base}/api/v1/openapi.json)");
+        if server.token_generated {
+            println!("  writes need this token (Authorization: Bearer …); in a browser, open");
+            println!("  {base}/login?token={}", server.token);
+        } else {
+            println!(
+                "  writes need the token in {}",
+                config
+                    .token_file
+                    .as_ref()
+                    .map(|p| p.display().to_string())
+                    .unwrap_or_default()
+            );
+        }
+        server
+            .serve(async {
+                let _ = tokio::signal::ctrl_c().await;
+            })
+            .await
+    })
+}
