@@ -13,6 +13,9 @@ CREATE TABLE events (
     at DOUBLE PRECISION NOT NULL
 );
 
+CREATE INDEX events_by_experiment ON events (experiment_id, id);
+CREATE INDEX events_by_job ON events (job_id, id);
+
 ALTER TABLE jobs ADD COLUMN heartbeat_at DOUBLE PRECISION;
 
 CREATE INDEX jobs_by_experiment ON jobs (experiment_id, state, id);

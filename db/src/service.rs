@@ -348,6 +348,17 @@ impl AsyncDatabase {
         Ok(id.unwrap_or(0))
     }
 
+    /// The id of the newest event of an experiment (0 if none): what changes whenever
+    /// anything a report of it is drawn from changes.
+    pub async fn last_event_of(&self, experiment: i64) -> Result<i64> {
+        let (id,): (Option<i64>,) =
+            sqlx::query_as("SELECT MAX(id) FROM events WHERE experiment_id = $1")
+                .bind(experiment)
+                .fetch_one(&self.pool)
+                .await?;
+        Ok(id.unwrap_or(0))
+    }
+
     /// What an event stream waits on: a PostgreSQL listener on [`CHANNEL`], or polling.
     pub async fn event_waiter(&self) -> Result<EventWaiter> {
         match self.backend() {

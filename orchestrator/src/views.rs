@@ -80,11 +80,7 @@ pub fn detector_overlay(
     let frames = StoredFrames::from_records(std::slice::from_ref(frame))?;
     let f = find(&frames, &frame.name)?;
     let predicted = detector.mask(&f.image)?;
-    Ok(png(&overlay(
-        &f.image,
-        &predicted,
-        &truth(spec, f, target)?,
-    )?)?)
+    png(&overlay(&f.image, &predicted, &truth(spec, f, target)?)?)
 }
 
 /// A stored detector on every validation view of its job: a contact sheet with each view's MCC.
@@ -127,7 +123,7 @@ pub fn detector_sheet(
             confusion: *confusion,
         })
         .collect();
-    Ok(png(&contact_sheet(title, &tiles, 4)?)?)
+    png(&contact_sheet(title, &tiles, 4)?)
 }
 
 /// A stored detector's active program, step by step, and its graph (DOT).

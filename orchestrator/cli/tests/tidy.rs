@@ -107,7 +107,14 @@ fn workspace_root() -> PathBuf {
 #[test]
 fn each_outside_crate_is_known_to_one_crate_only() {
     // (crate from outside, the one workspace package that may depend on it)
-    let owners = [("pyo3", "experiments"), ("sqlx", "db"), ("clap", "evovis")];
+    let owners = [
+        ("pyo3", "experiments"),
+        ("sqlx", "db"),
+        ("clap", "evovis"),
+        ("axum", "evovis-service"),
+        ("askama", "evovis-service"),
+        ("tower-http", "evovis-service"),
+    ];
     let packages = packages();
     assert!(packages.len() >= 6, "the whole workspace is read");
     for p in &packages {
@@ -125,8 +132,9 @@ fn each_outside_crate_is_known_to_one_crate_only() {
 
 #[test]
 fn dependencies_between_the_crates_point_one_way() {
-    // What each crate may depend on: orchestrator → experiments, detectors, db → cgp, and the
-    // binary over all of them. Nothing depends on the binary.
+    // What each crate may depend on: orchestrator → experiments, detectors, db → cgp, the
+    // service over the libraries, and the binary over all of them. Nothing depends on the
+    // binary, and no library on the service.
     let allowed: BTreeMap<&str, &[&str]> = [
         ("cgp", &[][..]),
         ("detectors", &["cgp"][..]),
@@ -137,8 +145,19 @@ fn dependencies_between_the_crates_point_one_way() {
             &["cgp", "detectors", "experiments", "db"][..],
         ),
         (
-            "evovis",
+            "evovis-service",
             &["orchestrator", "cgp", "detectors", "experiments", "db"][..],
+        ),
+        (
+            "evovis",
+            &[
+                "evovis-service",
+                "orchestrator",
+                "cgp",
+                "detectors",
+                "experiments",
+                "db",
+            ][..],
         ),
     ]
     .into();

@@ -65,6 +65,15 @@
       try { e = JSON.parse(msg.data); } catch (_) { return; }
       if (jobPage) { replaceJobPage(e.job_id); return; }
       if (jobsTable) {
+        const counts = "counts-" + e.experiment_id;
+        if (e.kind === "state" && document.getElementById(counts)) {
+          refresh("/fragments/experiments/" + e.experiment_id + "/counts", (html) => {
+            const box = document.createElement("div");
+            box.innerHTML = html.trim();
+            const old = document.getElementById(counts);
+            if (box.firstElementChild && old) old.replaceWith(box.firstElementChild);
+          });
+        }
         if (document.getElementById("job-" + e.job_id)) replaceRow("job-" + e.job_id, "/fragments/jobs/" + e.job_id);
         else if (e.kind === "state" && e.state === "queued") location.reload();
       }
@@ -84,7 +93,8 @@
       width: Math.min(el.clientWidth || 760, 900),
       height: 320,
       scales: { x: { time: false } },
-      axes: [{ label: xLabel }, { label: yLabel, values: (u, v) => v.map((n) => n.toFixed(2)) }],
+      // Steps and actions are whole numbers: ticks at whole steps only.
+      axes: [{ label: xLabel, incrs: [1, 2, 5, 10, 20, 50, 100] }, { label: yLabel, values: (u, v) => v.map((n) => n.toFixed(2)) }],
       series: [{ label: xLabel }],
       bands: [],
     };

@@ -250,7 +250,7 @@ pub async fn check_spec(headers: HeaderMap, body: axum::body::Bytes) -> ApiResul
 }
 
 /// One action's gains over an experiment's jobs.
-#[derive(Serialize, ToSchema)]
+#[derive(Clone, Serialize, ToSchema)]
 pub struct ActionGainRow {
     pub action: String,
     pub taken: usize,
@@ -263,7 +263,7 @@ pub struct ActionGainRow {
 }
 
 /// One strategy's validation MCC after k actions: mean and 95% interval per k.
-#[derive(Serialize, ToSchema)]
+#[derive(Clone, Serialize, ToSchema)]
 pub struct CurveRow {
     pub strategy: String,
     pub steps: Vec<f64>,
@@ -272,7 +272,7 @@ pub struct CurveRow {
     pub high: Vec<f64>,
 }
 
-#[derive(Serialize, ToSchema)]
+#[derive(Clone, Serialize, ToSchema)]
 pub struct ExperimentDetail {
     pub experiment: ExperimentSummary,
     /// The spec as submitted (TOML).
@@ -281,8 +281,35 @@ pub struct ExperimentDetail {
     pub curves: Vec<CurveRow>,
 }
 
-/// The data of an experiment's page: its report's per-action gains and curves.
+/// The data of an experiment's page: its report's per-action gains and curves. The report's
+/// bootstrap intervals cost time in proportion to the experiment's size, so a report is
+/// computed once per change: it is kept with the id of the experiment's newest event, and
+/// computed anew only when a newer one exists.
 pub async fn experiment_detail(app: &Shared, id: i64) -> ApiResult<ExperimentDetail> {
+    let version = app.db.last_event_of(id).await?;
+    if let Some((v, detail)) = app
+        .reports
+        .lock()
+        .map_err(|_| anyhow::anyhow!("the report cache"))?
+        .get(&id)
+    {
+        if *v == version {
+            return Ok(detail.clone());
+        }
+    }
+    let detail = compute_detail(app, id).await?;
+    let mut cache = app
+        .reports
+        .lock()
+        .map_err(|_| anyhow::anyhow!("the report cache"))?;
+    if cache.len() > 256 {
+        cache.clear();
+    }
+    cache.insert(id, (version, detail.clone()));
+    Ok(detail)
+}
+
+async fn compute_detail(app: &Shared, id: i64) -> ApiResult<ExperimentDetail> {
     let (experiment, spec) = app.db.experiment_summary(id).await?;
     let report = orchestrator::report::Report::of_async(&app.db, &id.to_string()).await?;
     Ok(ExperimentDetail {

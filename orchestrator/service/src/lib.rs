@@ -55,6 +55,8 @@ pub struct AppState {
     /// Opened read-only, for users' SQL.
     pub reader: db::AsyncDatabase,
     pub auth: auth::Auth,
+    /// Experiments' reports, each with the id of the newest event it reflects.
+    pub reports: std::sync::Mutex<std::collections::HashMap<i64, (i64, api::ExperimentDetail)>>,
 }
 
 pub type Shared = Arc<AppState>;
@@ -75,7 +77,34 @@ pub fn router(state: Shared) -> Router {
 pub async fn state(db_location: &str, auth: auth::Auth) -> anyhow::Result<Shared> {
     let db = db::AsyncDatabase::open(db_location).await?;
     let reader = db::AsyncDatabase::open_read_only(db_location).await?;
-    Ok(Arc::new(AppState { db, reader, auth }))
+    Ok(Arc::new(AppState {
+        db,
+        reader,
+        auth,
+        reports: Default::default(),
+    }))
+}
+
+/// Serves `state` on `address` (port 0: a free one) in a task of the current runtime, until
+/// `shutdown` completes; returns the address bound (tests, benchmarks, embedders).
+pub async fn spawn(
+    state: Shared,
+    address: SocketAddr,
+    shutdown: impl std::future::Future<Output = ()> + Send + 'static,
+) -> anyhow::Result<SocketAddr> {
+    let listener = tokio::net::TcpListener::bind(address)
+        .await
+        .with_context(|| format!("cannot listen on {address}"))?;
+    let bound = listener.local_addr()?;
+    tokio::spawn(async move {
+        if let Err(e) = axum::serve(listener, router(state))
+            .with_graceful_shutdown(shutdown)
+            .await
+        {
+            eprintln!("evovis serve: {e}");
+        }
+    });
+    Ok(bound)
 }
 
 /// A bound server, not yet serving: its address (the port when 0 was asked for) and the

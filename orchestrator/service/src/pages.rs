@@ -31,6 +31,10 @@ pub fn routes() -> Router<Shared> {
         .route("/login", get(login_page).post(login_form))
         .route("/fragments/jobs/{id}", get(job_row_fragment))
         .route("/fragments/experiments/{id}", get(experiment_row_fragment))
+        .route(
+            "/fragments/experiments/{id}/counts",
+            get(experiment_counts_fragment),
+        )
         .route("/fragments/check", axum::routing::post(check_fragment))
         .route("/assets/{*file}", get(asset))
 }
@@ -128,6 +132,20 @@ async fn experiment_row_fragment(
 ) -> ApiResult<Response> {
     let (e, _) = app.db.experiment_summary(id).await?;
     render(&ExperimentRow { e })
+}
+
+#[derive(Template)]
+#[template(path = "experiment_counts.html")]
+struct ExperimentCounts {
+    e: db::service::ExperimentSummary,
+}
+
+async fn experiment_counts_fragment(
+    State(app): State<Shared>,
+    Path(id): Path<i64>,
+) -> ApiResult<Response> {
+    let (e, _) = app.db.experiment_summary(id).await?;
+    render(&ExperimentCounts { e })
 }
 
 #[derive(Template)]

@@ -53,17 +53,12 @@ pub fn serve(db_url: &str) -> Running {
         let state = service::state(&url, service::auth::Auth::with_token(TOKEN))
             .await
             .unwrap();
-        let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
-        let address = listener.local_addr().unwrap();
-        tokio::spawn(async move {
-            axum::serve(listener, service::router(state))
-                .with_graceful_shutdown(async {
-                    let _ = stopped.await;
-                })
-                .await
-                .unwrap();
-        });
-        address
+        let shutdown = async {
+            let _ = stopped.await;
+        };
+        service::spawn(state, "127.0.0.1:0".parse().unwrap(), shutdown)
+            .await
+            .unwrap()
     });
     Running {
         base: format!("http://{address}"),
