@@ -194,6 +194,17 @@ pub(crate) async fn log_event(
     job: i64,
     step: Option<i64>,
 ) -> Result<()> {
+    if backend == crate::Backend::Postgres {
+        // A reader follows the log by id, so ids must become visible in the order they are
+        // given: concurrent transactions on PostgreSQL could commit id 11 before id 10, and a
+        // reader past 11 would never see 10. This lock, held to the commit, makes the event
+        // writers take turns from here on (nothing after it waits on another lock). SQLite's
+        // writers take turns already (BEGIN IMMEDIATE).
+        sqlx::query("SELECT 1 FROM (SELECT pg_advisory_xact_lock($1)) AS turn")
+            .bind(crate::service::EVENT_LOCK)
+            .execute(&mut *c)
+            .await?;
+    }
     let at = now();
     match step {
         None => {

@@ -12,6 +12,8 @@ use std::time::Duration;
 
 /// The PostgreSQL channel every event is announced on.
 pub const CHANNEL: &str = "evovis_events";
+/// The PostgreSQL advisory lock event writers take turns under (so ids commit in order).
+pub const EVENT_LOCK: i64 = 0x0e0e_0715;
 
 /// An experiment with its jobs counted by state.
 #[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
