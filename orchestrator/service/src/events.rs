@@ -4,8 +4,10 @@
 //! change they report, so an event is never sent for a change that did not commit, nor a
 //! change left without one. Each SSE message carries the row's id: a client that reconnects
 //! (browsers do it by themselves, sending `Last-Event-ID`) gets everything after the last one
-//! it saw. On PostgreSQL the stream waits on LISTEN (the notification is sent inside the
-//! writing transaction, so it arrives once the row can be read); on SQLite it polls by id.
+//! it saw. One task per server follows the log ([`follow`]): on PostgreSQL it waits on LISTEN
+//! (the notification is sent inside the writing transaction, so it arrives once the row can be
+//! read), on SQLite it polls; every stream waits on the newest id it publishes, so a hundred
+//! open dashboards cost one listener, not a hundred.
 
 use crate::error::ApiResult;
 use crate::Shared;
@@ -35,9 +37,41 @@ pub struct EventsQuery {
     pub job: Option<i64>,
 }
 
+/// Starts the task that follows the event log, and returns the newest id it has seen.
+pub async fn follow(db: db::AsyncDatabase) -> db::Result<tokio::sync::watch::Receiver<i64>> {
+    let (publish, newest) = tokio::sync::watch::channel(db.last_event().await?);
+    let mut waiter = db.event_waiter().await?;
+    tokio::spawn(async move {
+        while !publish.is_closed() {
+            if let Err(e) = waiter.wait(Duration::from_secs(5)).await {
+                eprintln!("evovis serve: waiting for events: {e:#}");
+                tokio::time::sleep(Duration::from_secs(1)).await;
+                // The listener's connection may be gone: make a new one.
+                match db.event_waiter().await {
+                    Ok(w) => waiter = w,
+                    Err(e) => eprintln!("evovis serve: listening for events: {e:#}"),
+                }
+            }
+            match db.last_event().await {
+                Ok(id) => {
+                    publish.send_if_modified(|known| {
+                        let newer = id > *known;
+                        if newer {
+                            *known = id;
+                        }
+                        newer
+                    });
+                }
+                Err(e) => eprintln!("evovis serve: reading events: {e:#}"),
+            }
+        }
+    });
+    Ok(newest)
+}
+
 struct Cursor {
     app: Shared,
-    waiter: db::service::EventWaiter,
+    newest: tokio::sync::watch::Receiver<i64>,
     after: i64,
     pending: VecDeque<db::service::Event>,
     experiment: Option<i64>,
@@ -57,15 +91,14 @@ pub async fn events(
         .get("last-event-id")
         .and_then(|v| v.to_str().ok())
         .and_then(|v| v.trim().parse::<i64>().ok());
-    // Listen before reading, so nothing committed between the read and the wait is missed.
-    let waiter = app.db.event_waiter().await?;
+    let newest = app.newest_event.clone();
     let after = match resumed.or(q.after) {
         Some(id) => id,
         None => app.db.last_event().await?,
     };
     let cursor = Cursor {
         app,
-        waiter,
+        newest,
         after,
         pending: VecDeque::new(),
         experiment: q.experiment,
@@ -81,6 +114,9 @@ pub async fn events(
                     .data(data);
                 return Some((Ok(event), c));
             }
+            // Marked seen before reading, so an event committed between the read and the
+            // wait still wakes the wait.
+            c.newest.borrow_and_update();
             match c.app.db.events_after(c.after, 200).await {
                 Ok(batch) if !batch.is_empty() => {
                     c.after = batch.last().map_or(c.after, |e| e.id);
@@ -90,9 +126,11 @@ pub async fn events(
                     }));
                 }
                 Ok(_) => {
-                    if let Err(e) = c.waiter.wait(Duration::from_secs(15)).await {
-                        eprintln!("evovis serve: waiting for events: {e:#}");
-                        tokio::time::sleep(Duration::from_secs(1)).await;
+                    if let Ok(Err(_)) =
+                        tokio::time::timeout(Duration::from_secs(15), c.newest.changed()).await
+                    {
+                        // The follower is gone (the server is stopping).
+                        return None;
                     }
                 }
                 Err(e) => {

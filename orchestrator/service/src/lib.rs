@@ -55,6 +55,9 @@ pub struct AppState {
     /// Opened read-only, for users' SQL.
     pub reader: db::AsyncDatabase,
     pub auth: auth::Auth,
+    /// The newest event id, kept by one task for every event stream: a stream waits on this
+    /// rather than on a PostgreSQL connection (or a poll) of its own.
+    pub newest_event: tokio::sync::watch::Receiver<i64>,
     /// Experiments' reports, each with the id of the newest event it reflects.
     pub reports: std::sync::Mutex<std::collections::HashMap<i64, (i64, api::ExperimentDetail)>>,
 }
@@ -77,10 +80,12 @@ pub fn router(state: Shared) -> Router {
 pub async fn state(db_location: &str, auth: auth::Auth) -> anyhow::Result<Shared> {
     let db = db::AsyncDatabase::open(db_location).await?;
     let reader = db::AsyncDatabase::open_read_only(db_location).await?;
+    let newest_event = events::follow(db.clone()).await?;
     Ok(Arc::new(AppState {
         db,
         reader,
         auth,
+        newest_event,
         reports: Default::default(),
     }))
 }
