@@ -5,7 +5,7 @@
 //! Every listing is a page found through an index (`migrations/0002_service.sql`), keyed by id
 //! (`after`), never by offset: a page costs the same with ten jobs or ten thousand.
 
-use crate::{AsyncDatabase, Backend, DbError, Job, JobState, Result, Table};
+use crate::{AsyncDatabase, Backend, DbError, JobState, Result, Table};
 use serde::Serialize;
 use sqlx::FromRow;
 use std::time::Duration;
@@ -232,11 +232,6 @@ impl AsyncDatabase {
             .fetch_optional(&self.pool)
             .await?
             .ok_or(DbError::NoJob(id))
-    }
-
-    /// A job, whole (spec and progress too).
-    pub async fn job_whole(&self, id: i64) -> Result<Job> {
-        self.job(id).await
     }
 
     pub async fn attempts(&self, job: i64) -> Result<Vec<AttemptRow>> {

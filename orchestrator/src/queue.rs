@@ -26,6 +26,16 @@ pub fn submit(db: &Database, path: &Path, sweeps: &[String]) -> anyhow::Result<S
     })
 }
 
+/// Why a spec sent to the service was not queued: the spec (the client's to mend, naming the
+/// field) or the database.
+#[derive(Debug, thiserror::Error)]
+pub enum SubmitError {
+    #[error(transparent)]
+    Spec(anyhow::Error),
+    #[error(transparent)]
+    Database(#[from] db::DbError),
+}
+
 /// Checks a spec sent to the service (with the files sent with it) exactly as [`submit`]
 /// checks a spec file, and queues its jobs, all or nothing; nothing is queued on error. It
 /// reads no file on this machine. For callers on an async runtime.
@@ -33,8 +43,9 @@ pub async fn submit_sent(
     db: &db::AsyncDatabase,
     text: &str,
     files: &std::collections::BTreeMap<String, String>,
-) -> anyhow::Result<Submitted> {
-    let (experiment, jobs) = spec::load_sent(text, "the spec", files, &[])?;
+) -> Result<Submitted, SubmitError> {
+    let (experiment, jobs) =
+        spec::load_sent(text, "the spec", files, &[]).map_err(SubmitError::Spec)?;
     let new_jobs: Vec<db::NewJob> = jobs.iter().map(|j| new_job(&experiment, j)).collect();
     let (id, ids) = db.submit(&experiment.name, text, &new_jobs).await?;
     Ok(Submitted {

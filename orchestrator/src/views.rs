@@ -13,6 +13,7 @@ use cgp::EvolvedDetector;
 use detectors::picture::{contact_sheet, overlay, Tile};
 use detectors::{Detector, EvolvedCgp};
 use experiments::frame::{before_of, mask_of, Frame};
+use experiments::sim::SceneSpec;
 use opencv::core::{Mat, Vector};
 use opencv::imgcodecs;
 use opencv::prelude::*;
@@ -24,8 +25,7 @@ fn png(image: &Mat) -> anyhow::Result<Vec<u8>> {
 }
 
 /// The oracle mask of `target` in a frame (what validation scores against).
-fn truth(spec: &JobSpec, frame: &Frame, target: &str) -> anyhow::Result<Mat> {
-    let scene = spec.scene()?;
+fn truth(scene: &SceneSpec, frame: &Frame, target: &str) -> anyhow::Result<Mat> {
     let label = scene
         .label_of(target)
         .with_context(|| format!("`{target}` is not an object of the job's scene"))?;
@@ -62,7 +62,7 @@ pub fn label_overlay(
     let Some(label) = spec.labels.mask(&scene, target, after, before)? else {
         return Ok(None);
     };
-    let exact = truth(spec, after, target)?;
+    let exact = truth(&scene, after, target)?;
     Ok(Some(png(&overlay(&after.image, &label, &exact)?)?))
 }
 
@@ -80,7 +80,11 @@ pub fn detector_overlay(
     let frames = StoredFrames::from_records(std::slice::from_ref(frame))?;
     let f = find(&frames, &frame.name)?;
     let predicted = detector.mask(&f.image)?;
-    png(&overlay(&f.image, &predicted, &truth(spec, f, target)?)?)
+    png(&overlay(
+        &f.image,
+        &predicted,
+        &truth(&spec.scene()?, f, target)?,
+    )?)
 }
 
 /// A stored detector on every validation view of its job: a contact sheet with each view's MCC.
@@ -100,10 +104,11 @@ pub fn detector_sheet(
         .cloned()
         .collect();
     let stored = StoredFrames::from_records(&validation)?;
+    let scene = spec.scene()?;
     let mut owned = Vec::new();
     for (_, f) in stored.iter().take(12) {
         let predicted = detector.mask(&f.image)?;
-        let exact = truth(spec, f, target)?;
+        let exact = truth(&scene, f, target)?;
         let confusion = cgp::Sample::new(&f.image, &exact)?.confusion_of_mask(&predicted);
         owned.push((
             f.info.name.clone(),

@@ -202,25 +202,24 @@ pub async fn create_experiment(
     Ok((StatusCode::CREATED, Json(submitted)).into_response())
 }
 
-/// Submits checked text and files; a spec error is the client's.
+/// Checks and queues a spec with its files; a spec error is the client's.
 pub async fn submit(
     app: &Shared,
     text: &str,
     files: &BTreeMap<String, String>,
 ) -> ApiResult<Submitted> {
-    match orchestrator::spec::load_sent(text, "the spec", files, &[]) {
-        Err(e) => Err(ApiError::BadRequest(format!("{e:#}"))),
-        Ok(_) => {
-            let s = orchestrator::queue::submit_sent(&app.db, text, files)
-                .await
-                .map_err(ApiError::Internal)?;
-            Ok(Submitted {
-                experiment: s.experiment,
-                name: s.spec.name,
-                jobs: s.jobs,
-            })
-        }
-    }
+    use orchestrator::queue::SubmitError;
+    let s = orchestrator::queue::submit_sent(&app.db, text, files)
+        .await
+        .map_err(|e| match e {
+            SubmitError::Spec(e) => ApiError::BadRequest(format!("{e:#}")),
+            SubmitError::Database(e) => ApiError::from(e),
+        })?;
+    Ok(Submitted {
+        experiment: s.experiment,
+        name: s.spec.name,
+        jobs: s.jobs,
+    })
 }
 
 /// What a spec would queue.
@@ -414,7 +413,7 @@ pub struct JobDetail {
 }
 
 pub async fn job_detail(app: &Shared, id: i64) -> ApiResult<JobDetail> {
-    let whole = app.db.job_whole(id).await?;
+    let whole = app.db.job(id).await?;
     let job = app.db.job_row(id).await?;
     let metrics = app.db.metrics(id).await?;
     let note = (!job.state.is_open() && metrics.is_empty()).then(|| {

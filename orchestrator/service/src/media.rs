@@ -68,7 +68,7 @@ fn download(content_type: &'static str, file_name: String, text: String) -> Resp
 }
 
 async fn spec_of(app: &Shared, job: i64) -> ApiResult<JobSpec> {
-    let j = app.db.job_whole(job).await?;
+    let j = app.db.job(job).await?;
     JobSpec::from_stored(&j.spec).map_err(|e| ApiError::Conflict(format!("job {job}: {e}")))
 }
 
@@ -178,7 +178,7 @@ pub struct TargetQuery {
     pub target: Option<String>,
 }
 
-async fn target_of(spec: &JobSpec, q: &TargetQuery) -> ApiResult<String> {
+fn target_of(spec: &JobSpec, q: &TargetQuery) -> ApiResult<String> {
     match &q.target {
         Some(t) if spec.targets.contains(t) => Ok(t.clone()),
         Some(t) => Err(ApiError::BadRequest(format!(
@@ -203,7 +203,7 @@ pub async fn label_png(
     Query(q): Query<TargetQuery>,
 ) -> ApiResult<Response> {
     let spec = spec_of(&app, id).await?;
-    let target = target_of(&spec, &q).await?;
+    let target = target_of(&spec, &q)?;
     let frames = app.db.frames_of_step(id, step).await?;
     let name = frame_name(&name).to_string();
     if !frames.iter().any(|f| f.name == name) {
