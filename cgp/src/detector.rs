@@ -5,6 +5,7 @@ use crate::evolve::{GenerationRecord, Settings, StopReason};
 use crate::functions::INPUT_NAMES;
 use crate::genome::Genome;
 use crate::metrics::Scores;
+use crate::select::Selection;
 use serde::{Deserialize, Serialize};
 
 pub const DETECTOR_FORMAT: &str = "evovis-detector";
@@ -30,6 +31,10 @@ pub struct EvolvedDetector {
     #[serde(default)]
     pub evolution_secs: f64,
     pub history: Vec<GenerationRecord>,
+    /// How it was chosen among candidates, and on what evidence (absent when it was simply
+    /// the fittest genome of its run).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub selection: Option<Selection>,
 }
 
 /// Why a detector file cannot be used.
@@ -76,6 +81,7 @@ impl EvolvedDetector {
             test,
             evolution_secs: 0.0,
             history,
+            selection: None,
         }
     }
 

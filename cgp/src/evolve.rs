@@ -15,152 +15,17 @@
 //! is not evaluated at all, and a mutant's step whose function, parameters and sources equal the
 //! parent's step takes the parent's image (see [`crate::program`]).
 
-use crate::genome::{Genome, Shape};
+use crate::genome::Genome;
 use crate::metrics::Confusion;
+pub use crate::program::evaluate;
 use crate::program::{NodeImages, Program};
 use crate::sample::Sample;
+pub use crate::settings::{Mutation, Settings, SettingsError};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use std::time::Instant;
-
-/// Settings of one evolution run.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct Settings {
-    #[serde(flatten)]
-    pub shape: Shape,
-    /// Independent (1+λ) lineages evolved side by side.
-    pub islands: usize,
-    /// Every this many generations the best island's parent replaces the worst island's.
-    pub migration_interval: u64,
-    /// Offspring per island per generation.
-    pub lambda: usize,
-    /// How offspring are made from a parent.
-    pub mutation: Mutation,
-    /// Stop after this many generations in all (a resumed run counts the earlier ones).
-    pub generations: u64,
-    /// Stop once the parent's fitness reaches this.
-    pub target_fitness: f64,
-    /// Stop after this much evolution time in all, in seconds (not reproducible: a run stopped
-    /// by time records the generation it reached).
-    pub time_budget_secs: Option<f64>,
-}
-
-impl Default for Settings {
-    fn default() -> Self {
-        Settings {
-            shape: Shape::default(),
-            islands: 4,
-            migration_interval: 200,
-            lambda: 4,
-            mutation: Mutation::Point { rate: 0.05 },
-            generations: 2000,
-            target_fitness: 1.0,
-            time_budget_secs: None,
-        }
-    }
-}
-
-/// Settings or data that cannot start a run.
-#[derive(Debug, thiserror::Error, PartialEq)]
-pub enum SettingsError {
-    #[error("no training images")]
-    NoSamples,
-    #[error("`{field}` is {value}: {why}")]
-    Invalid {
-        field: &'static str,
-        value: String,
-        why: &'static str,
-    },
-    #[error("the starting genome has {found} nodes but the settings say {expected}")]
-    ShapeMismatch { expected: usize, found: usize },
-    #[error("the starting genome: {0}")]
-    Genome(#[from] crate::genome::GeneError),
-    #[error("checkpoint format `{0}` version {1} is not one this evolver reads")]
-    Checkpoint(String, u32),
-}
-
-impl Settings {
-    pub fn validate(&self) -> Result<(), SettingsError> {
-        let invalid = |field, value: String, why| Err(SettingsError::Invalid { field, value, why });
-        if self.shape.nodes == 0 {
-            return invalid(
-                "nodes",
-                self.shape.nodes.to_string(),
-                "a genome needs at least one node",
-            );
-        }
-        if self.shape.levels_back == 0 {
-            return invalid(
-                "levels_back",
-                "0".into(),
-                "a node must be able to read something before it",
-            );
-        }
-        if self.islands == 0 {
-            return invalid("islands", "0".into(), "a run needs at least one island");
-        }
-        if self.migration_interval == 0 {
-            return invalid(
-                "migration_interval",
-                "0".into(),
-                "it must be at least one generation",
-            );
-        }
-        if self.lambda == 0 {
-            return invalid(
-                "lambda",
-                "0".into(),
-                "a generation needs at least one offspring",
-            );
-        }
-        if let Mutation::Point { rate } = self.mutation {
-            if !(rate > 0.0 && rate <= 1.0) {
-                return invalid("mutation_rate", rate.to_string(), "it must lie in (0, 1]");
-            }
-        }
-        if self.target_fitness.is_nan() {
-            return invalid("target_fitness", "NaN".into(), "it must be a number");
-        }
-        if let Some(t) = self.time_budget_secs {
-            if !(t > 0.0) {
-                return invalid("time_budget_secs", t.to_string(), "it must be positive");
-            }
-        }
-        Ok(())
-    }
-}
-
-/// How an offspring is made from its parent.
-#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum Mutation {
-    /// Every gene is redrawn with probability `rate`.
-    Point { rate: f64 },
-    /// Genes are redrawn one at a time until one the output depends on has changed.
-    SingleActive,
-}
-
-impl Mutation {
-    /// An offspring of `parent`, drawn from `rng`.
-    pub fn offspring(&self, parent: &Genome, shape: Shape, rng: &mut impl rand::Rng) -> Genome {
-        match *self {
-            Mutation::Point { rate } => parent.mutated(shape, rate, rng),
-            // Single active mutation (Goldman & Punch 2013): every offspring computes something
-            // new. The check is on the compiled program, not the genes: two pointer functions,
-            // or two connections, can resolve to the same input.
-            Mutation::SingleActive => {
-                let active = parent.active();
-                let program = Program::compile(parent);
-                parent.mutated_until(shape, rng, |child, i| {
-                    active[i] && Program::compile(child) != program
-                })
-            }
-        }
-    }
-}
 
 /// What one generation left behind.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -168,12 +33,24 @@ pub struct GenerationRecord {
     pub generation: u64,
     /// The parent's fitness after selection.
     pub fitness: f64,
-    /// The best offspring's fitness this generation.
-    pub best_offspring: f64,
+    /// The best offspring's fitness this generation, among those evaluated to the end (`None`
+    /// when early rejection stopped every one: each is then known only to be below its parent).
+    pub best_offspring: Option<f64>,
     /// Pixel steps in the parent's active graph.
     pub active_steps: usize,
     /// Individual×image evaluations so far (skipped identical offspring are not counted).
     pub evaluations: u64,
+}
+
+/// Individual×image evaluations a run did not have to do, by why.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Spared {
+    /// Offspring whose program equals their parent's: they have its fitness.
+    pub identical: u64,
+    /// Images left unevaluated by early rejection.
+    pub rejected: u64,
+    /// Offspring rejected early (each counted once).
+    pub rejected_offspring: u64,
 }
 
 /// Why a run stopped.
@@ -200,6 +77,8 @@ pub struct Checkpoint {
     /// Position in the seed's ChaCha8 stream, as a decimal string (it is a u128).
     pub rng_word_pos: String,
     pub evaluations: u64,
+    #[serde(default)]
+    pub spared: Spared,
     pub elapsed_secs: f64,
     pub history: Vec<GenerationRecord>,
 }
@@ -213,6 +92,8 @@ struct Lineage {
     parent: Genome,
     program: Program,
     confusion: Confusion,
+    /// The parent's pixel counts per sample.
+    per_image: Vec<Confusion>,
     /// The parent's node images, per sample: what offspring reuse.
     images: Vec<NodeImages>,
 }
@@ -230,12 +111,13 @@ impl Lineage {
                 )
             })
             .collect();
-        let confusion = evaluated.iter().map(|(c, _)| *c).sum();
+        let per_image: Vec<Confusion> = evaluated.iter().map(|(c, _)| *c).collect();
         let images = evaluated.into_iter().map(|(_, i)| i).collect();
         Lineage {
             parent,
             program,
-            confusion,
+            confusion: per_image.iter().copied().sum(),
+            per_image,
             images,
         }
     }
@@ -243,6 +125,48 @@ impl Lineage {
     fn fitness(&self) -> f64 {
         self.confusion.mcc()
     }
+
+    /// The order offspring evaluate images in: the parent's worst first (most wrong pixels),
+    /// since an offspring tends to fail where its parent does, and early rejection needs
+    /// errors early. Ties keep the samples' order, so the order is a function of the parent.
+    fn evaluation_order(&self) -> Vec<usize> {
+        let mut order: Vec<usize> = (0..self.per_image.len()).collect();
+        order.sort_by_key(|&j| std::cmp::Reverse(self.per_image[j].fp + self.per_image[j].fn_));
+        order
+    }
+}
+
+/// The highest MCC an offspring can still reach after `so_far` over some images, with every
+/// pixel of the remaining images counted correct. With the class totals fixed, MCC does not
+/// decrease as a false negative becomes a true positive or a false positive a true negative,
+/// so no completion of the count scores higher.
+pub fn best_reachable(so_far: Confusion, total: Confusion) -> f64 {
+    let (positives, negatives) = (total.tp + total.fn_, total.tn + total.fp);
+    Confusion {
+        tp: positives - so_far.fn_,
+        fn_: so_far.fn_,
+        tn: negatives - so_far.fp,
+        fp: so_far.fp,
+    }
+    .mcc()
+}
+
+/// How far below the parent's fitness the bound must fall before an offspring is rejected:
+/// far more than the rounding of an MCC, far less than one pixel's difference in it.
+const REJECTION_MARGIN: f64 = 1e-12;
+
+/// Offspring×image evaluations per round of an early-rejecting generation: enough parallel
+/// work per round for a few cores. A constant, so rejections do not depend on the thread count.
+const TASKS_PER_ROUND: usize = 4;
+
+/// One generation's offspring as evaluated, by offspring index.
+struct Evaluated {
+    /// Pixel counts over all images (an identical offspring has its parent's); `None` for an
+    /// offspring rejected early.
+    confusion: Vec<Option<Confusion>>,
+    /// Counts and node images per sample, for offspring that were evaluated.
+    per_image: Vec<Vec<Option<Confusion>>>,
+    images: Vec<Vec<Option<NodeImages>>>,
 }
 
 /// A run of the (1+λ) strategy over a set of training samples: one lineage per island.
@@ -254,6 +178,7 @@ pub struct Evolution<'s> {
     islands: Vec<Lineage>,
     generation: u64,
     evaluations: u64,
+    spared: Spared,
     elapsed_secs: f64,
     history: Vec<GenerationRecord>,
 }
@@ -265,11 +190,34 @@ impl<'s> Evolution<'s> {
         settings: Settings,
         seed: u64,
     ) -> Result<Self, SettingsError> {
+        Self::with_starts(samples, settings, seed, Vec::new())
+    }
+
+    /// Starts a run as [`Evolution::new`] does, except that island `i` starts from `starts[i]`
+    /// (a baseline written as a genome, say) for as many islands as `starts` has genomes. The
+    /// random genomes are drawn for every island all the same, so the other islands start as
+    /// they would in `new`.
+    pub fn with_starts(
+        samples: &'s [Sample],
+        settings: Settings,
+        seed: u64,
+        starts: Vec<Genome>,
+    ) -> Result<Self, SettingsError> {
         settings.validate()?;
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
-        let parents = (0..settings.islands)
+        let mut parents: Vec<Genome> = (0..settings.islands)
             .map(|_| Genome::random(settings.shape, &mut rng))
             .collect();
+        for (parent, start) in parents.iter_mut().zip(starts) {
+            start.validate()?;
+            if start.nodes.len() != settings.shape.nodes {
+                return Err(SettingsError::ShapeMismatch {
+                    expected: settings.shape.nodes,
+                    found: start.nodes.len(),
+                });
+            }
+            *parent = start;
+        }
         Self::start(samples, settings, seed, rng, parents)
     }
 
@@ -337,6 +285,7 @@ impl<'s> Evolution<'s> {
         )?;
         run.generation = checkpoint.generation;
         run.evaluations = checkpoint.evaluations;
+        run.spared = checkpoint.spared;
         run.elapsed_secs = checkpoint.elapsed_secs;
         run.history = checkpoint.history;
         Ok(run)
@@ -364,6 +313,7 @@ impl<'s> Evolution<'s> {
             rng,
             generation: 0,
             evaluations: (samples.len() * islands.len()) as u64,
+            spared: Spared::default(),
             islands,
             settings,
             elapsed_secs: 0.0,
@@ -386,7 +336,7 @@ impl<'s> Evolution<'s> {
     /// `migration_interval` generations, the best parent replaces the worst island's.
     pub fn step(&mut self) -> &GenerationRecord {
         let started = Instant::now();
-        let (lambda, n) = (self.settings.lambda, self.samples.len());
+        let lambda = self.settings.lambda;
         // Offspring are drawn island by island, in order, from the one stream.
         let offspring: Vec<Genome> = (0..self.islands.len() * lambda)
             .map(|o| {
@@ -406,59 +356,37 @@ impl<'s> Evolution<'s> {
             .map(|o| programs[o].same_as(&self.islands[o / lambda].program, &reuse[o]))
             .collect();
 
-        let tasks: Vec<(usize, usize)> = (0..programs.len())
-            .filter(|&o| !identical[o])
-            .flat_map(|o| (0..n).map(move |j| (o, j)))
+        let mut evaluated = self.evaluate_offspring(&programs, &reuse, &identical);
+        let fitness: Vec<Option<f64>> = evaluated
+            .confusion
+            .iter()
+            .map(|c| c.map(|c| c.mcc()))
             .collect();
-        let (samples, islands) = (self.samples, &self.islands);
-        let mut results: Vec<Option<(Confusion, NodeImages)>> = tasks
-            .par_iter()
-            .map(|&(o, j)| {
-                let sample = &samples[j];
-                let images = programs[o].run(
-                    &sample.inputs,
-                    Some((&reuse[o], &islands[o / lambda].images[j])),
-                );
-                let confusion = sample.confusion(programs[o].output_image(&sample.inputs, &images));
-                Some((confusion, images))
-            })
-            .collect();
-
-        // Fitness per offspring; an identical one has its parent's.
-        let mut confusions: Vec<Confusion> = (0..programs.len())
-            .map(|o| {
-                if identical[o] {
-                    self.islands[o / lambda].confusion
-                } else {
-                    Confusion::default()
-                }
-            })
-            .collect();
-        for (&(o, _), result) in tasks.iter().zip(&results) {
-            confusions[o] = confusions[o] + result.as_ref().expect("just computed").0;
-        }
-        let fitness: Vec<f64> = confusions.iter().map(Confusion::mcc).collect();
-        let best_offspring = fitness.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+        let best_offspring = fitness.iter().flatten().copied().reduce(f64::max);
 
         let mut offspring: Vec<Option<Genome>> = offspring.into_iter().map(Some).collect();
         let mut programs: Vec<Option<Program>> = programs.into_iter().map(Some).collect();
         for (i, island) in self.islands.iter_mut().enumerate() {
             let range = i * lambda..(i + 1) * lambda;
-            let best = range.clone().fold(
-                range.start,
-                |b, o| if fitness[o] > fitness[b] { o } else { b },
-            );
+            // An offspring rejected early has no fitness: it is known to be below its parent.
+            let fit = |o: usize| fitness[o].unwrap_or(f64::NEG_INFINITY);
+            let best = range
+                .clone()
+                .fold(range.start, |b, o| if fit(o) > fit(b) { o } else { b });
             // Neutral drift: an offspring as fit as the parent replaces it.
-            if fitness[best] >= island.fitness() {
+            if fitness[best].is_some_and(|f| f >= island.fitness()) {
                 if !identical[best] {
-                    island.images = tasks
+                    let whole = "a winner was evaluated on every image";
+                    island.images = evaluated.images[best]
+                        .iter_mut()
+                        .map(|i| i.take().expect(whole))
+                        .collect();
+                    island.per_image = evaluated.per_image[best]
                         .iter()
-                        .enumerate()
-                        .filter(|(_, &(o, _))| o == best)
-                        .map(|(t, _)| results[t].take().expect("each task is taken once").1)
+                        .map(|c| c.expect(whole))
                         .collect();
                 }
-                island.confusion = confusions[best];
+                island.confusion = evaluated.confusion[best].expect("checked");
                 island.program = programs[best].take().expect("one winner per island");
                 island.parent = offspring[best].take().expect("one winner per island");
             }
@@ -476,7 +404,6 @@ impl<'s> Evolution<'s> {
             });
             self.islands[worst] = self.islands[best].clone();
         }
-        self.evaluations += tasks.len() as u64;
         self.elapsed_secs += started.elapsed().as_secs_f64();
         let best = &self.islands[self.best_island()];
         self.history.push(GenerationRecord {
@@ -487,6 +414,91 @@ impl<'s> Evolution<'s> {
             evaluations: self.evaluations,
         });
         self.history.last().expect("just pushed")
+    }
+
+    /// Evaluates the offspring that differ from their parents, image by image in rounds, each
+    /// in its parent's evaluation order. After every round an offspring whose best reachable
+    /// MCC has fallen below its parent's fitness is dropped (with early rejection on); it could
+    /// not have replaced the parent, so the run is the same as with every image evaluated.
+    /// Rounds have a fixed size, so what is evaluated does not depend on the thread count.
+    fn evaluate_offspring(
+        &mut self,
+        programs: &[Program],
+        reuse: &[Vec<bool>],
+        identical: &[bool],
+    ) -> Evaluated {
+        let (lambda, n) = (self.settings.lambda, self.samples.len());
+        let count = programs.len();
+        let mut out = Evaluated {
+            confusion: (0..count)
+                .map(|o| {
+                    Some(if identical[o] {
+                        self.islands[o / lambda].confusion
+                    } else {
+                        Confusion::default()
+                    })
+                })
+                .collect(),
+            per_image: vec![vec![None; n]; count],
+            images: (0..count).map(|_| vec![None; n]).collect(),
+        };
+        let orders: Vec<Vec<usize>> = self.islands.iter().map(Lineage::evaluation_order).collect();
+        let mut live: Vec<usize> = (0..count).filter(|&o| !identical[o]).collect();
+        self.spared.identical += ((count - live.len()) * n) as u64;
+        let per_round = if self.settings.early_rejection {
+            TASKS_PER_ROUND.div_ceil(live.len().max(1)).max(1)
+        } else {
+            n
+        };
+        let (samples, islands) = (self.samples, &self.islands);
+        let mut done = 0;
+        while done < n && !live.is_empty() {
+            let round = done..(done + per_round).min(n);
+            let orders = &orders;
+            let tasks: Vec<(usize, usize)> = live
+                .iter()
+                .flat_map(|&o| round.clone().map(move |k| (o, orders[o / lambda][k])))
+                .collect();
+            let results: Vec<(Confusion, NodeImages)> = tasks
+                .par_iter()
+                .map(|&(o, j)| {
+                    let sample = &samples[j];
+                    let images = programs[o].run(
+                        &sample.inputs,
+                        Some((&reuse[o], &islands[o / lambda].images[j])),
+                    );
+                    let confusion =
+                        sample.confusion(programs[o].output_image(&sample.inputs, &images));
+                    (confusion, images)
+                })
+                .collect();
+            self.evaluations += tasks.len() as u64;
+            for (&(o, j), (confusion, images)) in tasks.iter().zip(results) {
+                let total = out.confusion[o]
+                    .as_mut()
+                    .expect("live offspring have counts");
+                *total = *total + confusion;
+                out.per_image[o][j] = Some(confusion);
+                out.images[o][j] = Some(images);
+            }
+            done = round.end;
+            if self.settings.early_rejection && done < n {
+                live.retain(|&o| {
+                    let parent = &islands[o / lambda];
+                    let so_far = out.confusion[o].expect("live offspring have counts");
+                    let hopeless = best_reachable(so_far, parent.confusion)
+                        < parent.fitness() - REJECTION_MARGIN;
+                    if hopeless {
+                        out.confusion[o] = None;
+                        out.images[o].clear();
+                        self.spared.rejected += (n - done) as u64;
+                        self.spared.rejected_offspring += 1;
+                    }
+                    !hopeless
+                });
+            }
+        }
+        out
     }
 
     /// Runs generations until a budget or the target stops it, or `keep_going` returns false
@@ -531,6 +543,7 @@ impl<'s> Evolution<'s> {
             fitness: self.fitness(),
             rng_word_pos: self.rng.get_word_pos().to_string(),
             evaluations: self.evaluations,
+            spared: self.spared,
             elapsed_secs: self.elapsed_secs,
             history: self.history.clone(),
         }
@@ -542,6 +555,10 @@ impl<'s> Evolution<'s> {
     }
     pub fn best_program(&self) -> &Program {
         &self.islands[self.best_island()].program
+    }
+    /// Every island's parent with its training MCC, island by island.
+    pub fn parents(&self) -> impl Iterator<Item = (&Genome, f64)> {
+        self.islands.iter().map(|l| (&l.parent, l.fitness()))
     }
     /// The best parent's training MCC.
     pub fn fitness(&self) -> f64 {
@@ -557,6 +574,10 @@ impl<'s> Evolution<'s> {
     pub fn evaluations(&self) -> u64 {
         self.evaluations
     }
+    /// Evaluations the run did not do: identical offspring, and images early rejection spared.
+    pub fn spared(&self) -> Spared {
+        self.spared
+    }
     pub fn elapsed_secs(&self) -> f64 {
         self.elapsed_secs
     }
@@ -569,16 +590,4 @@ impl<'s> Evolution<'s> {
     pub fn seed(&self) -> u64 {
         self.seed
     }
-}
-
-/// Confusion count of a genome over a set of samples (for reporting train and test scores).
-pub fn evaluate(genome: &Genome, samples: &[Sample]) -> Confusion {
-    let program = Program::compile(genome);
-    samples
-        .par_iter()
-        .map(|s| {
-            let images = program.run(&s.inputs, None);
-            s.confusion(program.output_image(&s.inputs, &images))
-        })
-        .sum()
 }

@@ -299,6 +299,8 @@ define_functions! {
         // Thresholds: 255 where the test holds, else 0.
         Threshold "threshold" 1 [real] "a > level" => |a, b, out, p| { imgproc::threshold(a, out, p.level(), 255.0, imgproc::THRESH_BINARY)?; }
         ThresholdInv "threshold_inv" 1 [real] "a <= level" => |a, b, out, p| { imgproc::threshold(a, out, p.level(), 255.0, imgproc::THRESH_BINARY_INV)?; }
+        Otsu "otsu" 1 [] "a > Otsu's level of a (the level that best splits this image's histogram in two)" => |a, b, out, p| { imgproc::threshold(a, out, 0.0, 255.0, imgproc::THRESH_BINARY | imgproc::THRESH_OTSU)?; }
+        OtsuInv "otsu_inv" 1 [] "a <= Otsu's level of a" => |a, b, out, p| { imgproc::threshold(a, out, 0.0, 255.0, imgproc::THRESH_BINARY_INV | imgproc::THRESH_OTSU)?; }
         AdaptiveThreshold "adaptive_threshold" 1 [real, i0, i1] "a > local mean (i1 even) or Gaussian mean (odd) - 32 real, block 3 + 2 (i0 mod 15)" => |a, b, out, p| {
             let method = [imgproc::ADAPTIVE_THRESH_MEAN_C, imgproc::ADAPTIVE_THRESH_GAUSSIAN_C][p.pick(2) as usize];
             imgproc::adaptive_threshold(a, out, 255.0, method, imgproc::THRESH_BINARY, p.ksize(15), 32.0 * p.real.clamp(-1.0, 1.0))?;

@@ -138,6 +138,41 @@ impl Genome {
         }
     }
 
+    /// A copy whose output is `step` applied to input channel `channel`, and nothing else:
+    /// the last node becomes `step` (its inputs set), the one before it a pointer function that
+    /// reads the channel, and every other node is left as it was, inactive, as material for
+    /// mutation. This is how a one-channel baseline (a band, Otsu) is written as a genome; a
+    /// pointer reaches any channel whatever `levels_back` is. `None` for a genome of one node
+    /// (or a channel that is not an input).
+    pub fn with_one_step(&self, channel: usize, step: Node) -> Option<Genome> {
+        let n = self.nodes.len();
+        if n < 2 || channel >= INPUTS {
+            return None;
+        }
+        let mut genome = self.clone();
+        // The first active pointer starts at channel 0: `inp` reads it, `skip` by i0 reads
+        // channel 1 + i0 (i0 < 6).
+        let (function, i0) = match channel {
+            0 => (Function::Inp, 0),
+            c => (Function::Skip, c as i32 - 1),
+        };
+        // Its connection genes are unread; the address just before it is within any reach.
+        let before = INPUTS + n - 3;
+        genome.nodes[n - 2] = Node {
+            function,
+            inputs: [before, before],
+            real: 0.0,
+            ints: [i0, 0],
+            gabor: [0.0, 0.0],
+        };
+        let pointer = INPUTS + n - 2;
+        genome.nodes[n - 1] = Node {
+            inputs: [pointer, pointer],
+            ..step
+        };
+        Some(genome)
+    }
+
     /// Which nodes the output depends on.
     pub fn active(&self) -> Vec<bool> {
         let mut active = vec![false; self.nodes.len()];

@@ -7,7 +7,9 @@
 //! - [`program`]: a genome's active graph compiled into pixel steps; evaluation with reuse.
 //! - [`sample`]: images prepared as input channels beside their true masks.
 //! - [`metrics`]: MCC, F1, IoU, precision, recall from confusion counts.
-//! - [`evolve`]: the evolution strategy, its settings and checkpoints.
+//! - [`settings`]: a run's settings and the mutation operators.
+//! - [`evolve`]: the evolution strategy, its checkpoints and early rejection.
+//! - [`select`]: training that holds out images and chooses its detector on them.
 //! - [`detector`]: the versioned file an evolved detector is saved as.
 //!
 //! This crate does no I/O: callers read images and write files. Evaluating a genome never fails:
@@ -20,13 +22,16 @@ pub mod genome;
 pub mod metrics;
 pub mod program;
 pub mod sample;
+pub mod select;
+pub mod settings;
 
 pub use detector::{DetectorError, EvolvedDetector};
 pub use evolve::{
-    evaluate, Checkpoint, Evolution, GenerationRecord, Mutation, Settings, StopReason,
+    evaluate, Checkpoint, Evolution, GenerationRecord, Mutation, Settings, Spared, StopReason,
 };
 pub use functions::{Function, Params, INPUTS, INPUT_NAMES};
 pub use genome::{Genome, Node, Shape};
 pub use metrics::{Confusion, Scores};
 pub use program::{Plane, Program, Source};
 pub use sample::{prepare_inputs, Sample, SampleError};
+pub use select::{Arm, Candidate, Selection, Training, TrainingCheckpoint, TrainingData};

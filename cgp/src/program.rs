@@ -8,7 +8,10 @@
 
 use crate::functions::{output_mask, Function, Kind, Params, INPUTS};
 use crate::genome::Genome;
+use crate::metrics::Confusion;
+use crate::sample::Sample;
 use opencv::core::Mat;
+use rayon::prelude::*;
 use std::sync::Arc;
 
 /// A single-channel image that is shared, read-only, between threads.
@@ -214,4 +217,16 @@ impl Program {
         output_mask(self.output_image(inputs, &images))
             .expect("thresholding an 8-bit image is total")
     }
+}
+
+/// Confusion count of a genome over a set of samples (for reporting train and test scores).
+pub fn evaluate(genome: &Genome, samples: &[Sample]) -> Confusion {
+    let program = Program::compile(genome);
+    samples
+        .par_iter()
+        .map(|s| {
+            let images = program.run(&s.inputs, None);
+            s.confusion(program.output_image(&s.inputs, &images))
+        })
+        .sum()
 }

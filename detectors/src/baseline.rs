@@ -8,7 +8,7 @@
 
 use crate::detector::{check_image, Detector, DetectorError};
 use cgp::functions::INPUT_NAMES;
-use cgp::{Confusion, Plane, Sample};
+use cgp::{Confusion, Function, Genome, Node, Plane, Sample};
 use opencv::core::{self, Mat, Size};
 use opencv::imgproc;
 use opencv::prelude::*;
@@ -105,6 +105,29 @@ impl ColourBand {
     }
 }
 
+impl ColourBand {
+    /// This band as a CGP program: `base` whose output is `in_range` on the band's channel
+    /// (the level gene set to `low`, the width genes to `high - low`), so it computes exactly
+    /// this detector's masks. `None` if `base` has a single node.
+    pub fn genome(&self, base: &Genome) -> Option<Genome> {
+        if self.high < self.low {
+            return None;
+        }
+        let width = (self.high - self.low) as i32;
+        base.with_one_step(
+            self.channel,
+            Node {
+                function: Function::InRange,
+                inputs: [0, 0],
+                // `level` is round(255 (real + 1) / 2): this real gives back `low` exactly.
+                real: self.low as f64 / 127.5 - 1.0,
+                ints: [width / 16, width % 16],
+                gabor: [0.0, 0.0],
+            },
+        )
+    }
+}
+
 impl Detector for ColourBand {
     fn name(&self) -> String {
         format!(
@@ -164,6 +187,60 @@ impl OtsuThreshold {
         }
         Ok(best)
     }
+}
+
+impl OtsuThreshold {
+    /// This threshold as a CGP program: `base` whose output is `otsu` (or `otsu_inv`) on the
+    /// channel, computing exactly this detector's masks. `None` if `base` has a single node.
+    pub fn genome(&self, base: &Genome) -> Option<Genome> {
+        base.with_one_step(
+            self.channel,
+            Node {
+                function: if self.object_above {
+                    Function::Otsu
+                } else {
+                    Function::OtsuInv
+                },
+                inputs: [0, 0],
+                real: 0.0,
+                ints: [0, 0],
+                gabor: [0.0, 0.0],
+            },
+        )
+    }
+}
+
+/// A simple baseline written as a genome, to start evolution from.
+#[derive(Clone, Debug, PartialEq)]
+pub struct BaselineStart {
+    /// The baseline's name (`colour band G 30..=80`).
+    pub name: String,
+    /// Its MCC on the samples it was trained on.
+    pub train_mcc: f64,
+    pub genome: Genome,
+}
+
+/// The better of the colour band and Otsu on `samples`, written into `base` (see
+/// [`ColourBand::genome`]): a starting parent from which evolution can only improve on the
+/// baseline's training fit. `None` if `base` has a single node.
+///
+/// The pixel forest is not a candidate: it is no CGP program.
+pub fn best_start(
+    samples: &[Sample],
+    base: &Genome,
+) -> Result<Option<BaselineStart>, DetectorError> {
+    let band = ColourBand::train(samples)?;
+    let otsu = OtsuThreshold::train(samples)?;
+    let (name, train_mcc, genome) = if otsu.train_mcc > band.train_mcc {
+        (otsu.name(), otsu.train_mcc, otsu.genome(base))
+    } else {
+        (band.name(), band.train_mcc, band.genome(base))
+    };
+    Ok(genome.map(|genome| BaselineStart {
+        name,
+        train_mcc,
+        genome,
+    }))
 }
 
 impl Detector for OtsuThreshold {

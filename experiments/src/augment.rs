@@ -16,11 +16,7 @@ pub fn relit(split: &Split, copies: usize, seed: u64) -> opencv::Result<Split> {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let mut images = Vec::with_capacity(split.len() * (copies + 1));
     for li in &split.images {
-        images.push(LabelledImage {
-            name: li.name.clone(),
-            image: li.image.try_clone()?,
-            mask: li.mask.try_clone()?,
-        });
+        images.push(li.try_clone()?);
     }
     for k in 0..copies {
         for li in &split.images {

@@ -17,6 +17,17 @@ pub struct LabelledImage {
     pub mask: Mat,
 }
 
+impl LabelledImage {
+    /// A deep copy (a `Mat` clone shares pixels).
+    pub fn try_clone(&self) -> opencv::Result<LabelledImage> {
+        Ok(LabelledImage {
+            name: self.name.clone(),
+            image: self.image.try_clone()?,
+            mask: self.mask.try_clone()?,
+        })
+    }
+}
+
 /// The images of one split, in file-name order.
 #[derive(Default)]
 pub struct Split {
@@ -24,6 +35,18 @@ pub struct Split {
 }
 
 impl Split {
+    /// The split without the images at `indices` (say, those held out to choose a detector).
+    pub fn without(&self, indices: &[usize]) -> opencv::Result<Split> {
+        let images = self
+            .images
+            .iter()
+            .enumerate()
+            .filter(|(i, _)| !indices.contains(i))
+            .map(|(_, li)| li.try_clone())
+            .collect::<opencv::Result<_>>()?;
+        Ok(Split { images })
+    }
+
     pub fn len(&self) -> usize {
         self.images.len()
     }

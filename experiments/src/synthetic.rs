@@ -20,13 +20,49 @@ pub struct Light {
     pub angle: f64,
 }
 
-/// Image size and split sizes of a generated dataset.
+/// The colours of a generated scene.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum Palette {
+    /// A red mug on wood among an orange ball, a pink box and a green can.
+    #[default]
+    RedMug,
+    /// Low contrast: a grey-blue mug on a grey table among grey things, darker and lighter.
+    /// Brightness does not tell it apart; one channel (saturation) does, which is what makes
+    /// a simple band hard to beat and easy for evolution to lose.
+    GreyOnGrey,
+}
+
+impl Palette {
+    /// BGR of the table's base (its mean is three quarters of it), the ball, the box, the can
+    /// and the mug.
+    fn colours(self) -> [[f64; 3]; 5] {
+        match self {
+            Palette::RedMug => [
+                [70.0, 110.0, 150.0],
+                [30.0, 120.0, 230.0],
+                [150.0, 90.0, 210.0],
+                [60.0, 150.0, 50.0],
+                [40.0, 35.0, 200.0],
+            ],
+            Palette::GreyOnGrey => [
+                [167.0, 167.0, 167.0],
+                [95.0, 95.0, 95.0],
+                [160.0, 160.0, 160.0],
+                [120.0, 120.0, 120.0],
+                [140.0, 126.0, 116.0],
+            ],
+        }
+    }
+}
+
+/// Image size, split sizes and colours of a generated dataset.
 #[derive(Clone, Copy, Debug)]
 pub struct Recipe {
     pub width: i32,
     pub height: i32,
     pub train: usize,
     pub test: usize,
+    pub palette: Palette,
 }
 
 impl Default for Recipe {
@@ -36,6 +72,7 @@ impl Default for Recipe {
             height: 120,
             train: 8,
             test: 12,
+            palette: Palette::RedMug,
         }
     }
 }
@@ -48,7 +85,7 @@ pub fn dataset(recipe: Recipe, seed: u64) -> opencv::Result<Dataset> {
         angle: 0.3,
     };
     let train = (0..recipe.train)
-        .map(|i| scene(&mut rng, recipe.width, recipe.height, train_light, i))
+        .map(|i| scene(&mut rng, &recipe, train_light, i))
         .collect::<opencv::Result<Vec<_>>>()?;
     let test = (0..recipe.test)
         .map(|i| {
@@ -56,30 +93,35 @@ pub fn dataset(recipe: Recipe, seed: u64) -> opencv::Result<Dataset> {
                 intensity: rng.random_range(0.65..1.25),
                 angle: rng.random_range(0.0..std::f64::consts::TAU),
             };
-            scene(&mut rng, recipe.width, recipe.height, light, i)
+            scene(&mut rng, &recipe, light, i)
         })
         .collect::<opencv::Result<Vec<_>>>()?;
+    let name = match recipe.palette {
+        Palette::RedMug => format!("synthetic-mug-{seed}"),
+        Palette::GreyOnGrey => format!("synthetic-grey-{seed}"),
+    };
     Ok(Dataset {
-        name: format!("synthetic-mug-{seed}"),
+        name,
         train: Split { images: train },
         test: Split { images: test },
         warnings: Vec::new(),
     })
 }
 
-fn bgr(b: f64, g: f64, r: f64) -> Scalar {
+fn bgr([b, g, r]: [f64; 3]) -> Scalar {
     Scalar::new(b, g, r, 0.0)
 }
 
 /// One scene: the table, three distractors, the mug, then light and sensor noise.
 pub fn scene(
     rng: &mut ChaCha8Rng,
-    w: i32,
-    h: i32,
+    recipe: &Recipe,
     light: Light,
     index: usize,
 ) -> opencv::Result<LabelledImage> {
-    let mut image = table(rng, w, h)?;
+    let (w, h) = (recipe.width, recipe.height);
+    let [wood, ball_colour, box_colour, can_colour, mug_colour] = recipe.palette.colours();
+    let mut image = table(rng, w, h, wood)?;
     let unit = (h as f64 / 120.0).max(0.1);
     let size = |rng: &mut ChaCha8Rng, lo: f64, hi: f64| {
         ((rng.random_range(lo..hi) * unit).round() as i32).max(1)
@@ -94,13 +136,13 @@ pub fn scene(
     // Distractors: an orange ball (red channel like the mug), a pink box (near its hue), a green can.
     let ball = place(rng);
     let r = size(rng, 9.0, 14.0);
-    imgproc::circle(&mut image, ball, r, bgr(30.0, 120.0, 230.0), -1, LINE_8, 0)?;
+    imgproc::circle(&mut image, ball, r, bgr(ball_colour), -1, LINE_8, 0)?;
     let bx = place(rng);
     let (bw, bh) = (size(rng, 14.0, 24.0), size(rng, 10.0, 18.0));
     imgproc::rectangle(
         &mut image,
         Rect::new(bx.x - bw / 2, bx.y - bh / 2, bw, bh),
-        bgr(150.0, 90.0, 210.0),
+        bgr(box_colour),
         -1,
         LINE_8,
         0,
@@ -114,7 +156,7 @@ pub fn scene(
         0.0,
         0.0,
         360.0,
-        bgr(60.0, 150.0, 50.0),
+        bgr(can_colour),
         -1,
         LINE_8,
         0,
@@ -129,7 +171,7 @@ pub fn scene(
     let handle_r = (mh / 2).max(1);
     let thickness = ((3.0 * unit).round() as i32).max(1);
     for (target, colour) in [
-        (&mut image, bgr(40.0, 35.0, 200.0)),
+        (&mut image, bgr(mug_colour)),
         (&mut mask, Scalar::all(255.0)),
     ] {
         imgproc::circle(target, handle, handle_r, colour, thickness, LINE_8, 0)?;
@@ -154,8 +196,8 @@ pub fn scene(
     })
 }
 
-/// Wood: a brown base with grain stripes of random frequency and phase, and fine noise.
-fn table(rng: &mut ChaCha8Rng, w: i32, h: i32) -> opencv::Result<Mat> {
+/// Wood: a base colour with grain stripes of random frequency and phase, and fine noise.
+fn table(rng: &mut ChaCha8Rng, w: i32, h: i32, [b, g, r]: [f64; 3]) -> opencv::Result<Mat> {
     let mut m = Mat::new_rows_cols_with_default(h, w, core::CV_8UC3, Scalar::all(0.0))?;
     let freq = rng.random_range(0.15..0.35);
     let phase = rng.random_range(0.0..std::f64::consts::TAU);
@@ -166,9 +208,9 @@ fn table(rng: &mut ChaCha8Rng, w: i32, h: i32) -> opencv::Result<Mat> {
             let grain = ((y as f64 + 6.0 * (x as f64 * wobble).sin()) * freq + phase).sin();
             let v = 0.75 + 0.2 * grain + rng.random_range(-0.08..0.08);
             let i = 3 * (y * w + x) as usize;
-            bytes[i] = (70.0 * v) as u8;
-            bytes[i + 1] = (110.0 * v) as u8;
-            bytes[i + 2] = (150.0 * v) as u8;
+            bytes[i] = (b * v) as u8;
+            bytes[i + 1] = (g * v) as u8;
+            bytes[i + 2] = (r * v) as u8;
         }
     }
     Ok(m)

@@ -11,6 +11,7 @@ fn small() -> Dataset {
             height: 60,
             train: 3,
             test: 2,
+            ..Default::default()
         },
         7,
     )
@@ -51,6 +52,7 @@ fn generation_is_reproducible_from_the_seed() {
             height: 60,
             train: 3,
             test: 2,
+            ..Default::default()
         },
         8,
     )

@@ -142,6 +142,7 @@ impl EvolutionSpec {
             generations,
             target_fitness: 1.0,
             time_budget_secs: None,
+            early_rejection: true,
         }
     }
 }

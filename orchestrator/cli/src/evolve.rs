@@ -1,7 +1,7 @@
 //! `evovis evolve`: evolve a detector with a progress bar, checkpoints and a clean Ctrl-C.
 
 use anyhow::{bail, Context};
-use cgp::{Checkpoint, Evolution, EvolvedDetector, Sample, Settings, Shape};
+use cgp::{EvolvedDetector, Sample, Settings, Shape, Training, TrainingCheckpoint, TrainingData};
 use detectors::chart::curve_chart;
 use detectors::picture::{contact_sheet, Tile};
 use experiments::Dataset;
@@ -18,6 +18,24 @@ pub enum MutationArg {
     SingleActive,
 }
 
+/// `--palette`: the colours of a generated dataset.
+#[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
+pub enum PaletteArg {
+    /// A red mug on wood among coloured distractors.
+    RedMug,
+    /// Low contrast: a grey-blue mug on a grey table among grey things.
+    GreyOnGrey,
+}
+
+impl From<PaletteArg> for experiments::synthetic::Palette {
+    fn from(p: PaletteArg) -> Self {
+        match p {
+            PaletteArg::RedMug => experiments::synthetic::Palette::RedMug,
+            PaletteArg::GreyOnGrey => experiments::synthetic::Palette::GreyOnGrey,
+        }
+    }
+}
+
 #[derive(clap::Args)]
 pub struct EvolveArgs {
     /// Dataset folder (train/ and test/, each images/ and masks/). Omit it with --synthetic.
@@ -29,6 +47,9 @@ pub struct EvolveArgs {
     /// Seed of the generated dataset (with --synthetic).
     #[arg(long, default_value_t = 0)]
     data_seed: u64,
+    /// Colours of the generated dataset (with --synthetic).
+    #[arg(long, value_enum, default_value_t = PaletteArg::RedMug, requires = "synthetic")]
+    palette: PaletteArg,
     /// Folder for detector.json, checkpoint.json, contact_sheet.png and fitness.png.
     #[arg(long, default_value = "runs/evolve")]
     out: PathBuf,
@@ -75,47 +96,96 @@ pub struct EvolveArgs {
     /// Continue from OUT/checkpoint.json; --generations may raise the budget.
     #[arg(long)]
     resume: bool,
+    /// Fit every training image and take the fittest program, instead of holding a quarter of
+    /// them out to choose the detector (and whether relit copies help) on.
+    #[arg(long)]
+    no_holdout: bool,
+    /// Score every island's parent on the held-out images every this many generations.
+    #[arg(long, default_value_t = 50)]
+    check_every: u64,
+    /// Start every island from a random genome, not island 0 from the best simple baseline
+    /// (colour band or Otsu) written as a genome.
+    #[arg(long)]
+    no_baseline_start: bool,
+    /// Evaluate every offspring on every image (early rejection is exact; this is for
+    /// measuring it).
+    #[arg(long)]
+    no_early_rejection: bool,
 }
 
 pub fn run(args: EvolveArgs) -> anyhow::Result<()> {
     let dataset = match (&args.dataset, args.synthetic) {
         (Some(dir), false) => Dataset::load(dir)?,
-        (None, true) => experiments::synthetic::dataset(Default::default(), args.data_seed)?,
+        (None, true) => experiments::synthetic::dataset(
+            experiments::synthetic::Recipe {
+                palette: args.palette.into(),
+                ..Default::default()
+            },
+            args.data_seed,
+        )?,
         _ => bail!("give a dataset folder or --synthetic"),
     };
     for w in &dataset.warnings {
         eprintln!("warning: {w}");
     }
     let train = dataset.train.samples()?;
-    // Evolution sees the training images plus their relit copies; scores are reported on the
-    // training images as they are.
-    let relit = experiments::augment::relit(&dataset.train, args.augment, args.seed)?;
-    let fit = if args.augment == 0 {
+    // A quarter of the training images are held out to choose the detector with; evolution
+    // fits the rest, as they are and (in a second arm) with relit copies.
+    let held_out = if args.no_holdout {
         Vec::new()
     } else {
-        relit.samples()?
+        cgp::select::held_out(train.len())
     };
-    let fit: &[Sample] = if args.augment == 0 { &train } else { &fit };
+    let fit_split = dataset.train.without(&held_out)?;
+    let fit = fit_split.samples()?;
+    let holdout: Vec<Sample> = held_out
+        .iter()
+        .map(|&i| {
+            Sample::new(
+                &dataset.train.images[i].image,
+                &dataset.train.images[i].mask,
+            )
+        })
+        .collect::<Result<_, _>>()?;
+    let relit = if args.augment == 0 {
+        None
+    } else {
+        Some(experiments::augment::relit(&fit_split, args.augment, args.seed)?.samples()?)
+    };
+    let data = TrainingData {
+        fit: &fit,
+        relit: relit.as_deref(),
+        holdout: &holdout,
+    };
     let test = dataset.test.samples()?;
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("{}: cannot create", args.out.display()))?;
     let checkpoint_path = args.out.join("checkpoint.json");
 
-    let mut evolution = if args.resume {
+    let mut training = if args.resume {
         let text = std::fs::read_to_string(&checkpoint_path).with_context(|| {
             format!(
                 "{}: cannot read the checkpoint to resume",
                 checkpoint_path.display()
             )
         })?;
-        let mut checkpoint: Checkpoint = serde_json::from_str(&text)
+        let mut checkpoint: TrainingCheckpoint = serde_json::from_str(&text)
             .with_context(|| format!("{}: not a checkpoint", checkpoint_path.display()))?;
+        if checkpoint.held_out != held_out {
+            bail!(
+                "{}: the checkpoint held out images {:?}, this run would hold out {:?} (same dataset and --no-holdout?)",
+                checkpoint_path.display(),
+                checkpoint.held_out,
+                held_out
+            );
+        }
         checkpoint.settings.generations = checkpoint.settings.generations.max(args.generations);
         eprintln!(
             "resuming at generation {} (seed {})",
-            checkpoint.generation, checkpoint.seed
+            checkpoint.arms.first().map_or(0, |(_, c)| c.generation),
+            checkpoint.seed
         );
-        Evolution::resume(fit, checkpoint).with_context(|| checkpoint_path.display().to_string())?
+        Training::resume(data, checkpoint).with_context(|| checkpoint_path.display().to_string())?
     } else {
         let settings = Settings {
             shape: Shape {
@@ -134,8 +204,24 @@ pub fn run(args: EvolveArgs) -> anyhow::Result<()> {
             generations: args.generations,
             target_fitness: args.target_fitness,
             time_budget_secs: args.time_budget,
+            early_rejection: !args.no_early_rejection,
         };
-        Evolution::new(fit, settings, args.seed)?
+        settings.validate()?;
+        let start = if args.no_baseline_start {
+            None
+        } else {
+            let base = Training::first_genome(&settings, args.seed);
+            detectors::baseline::best_start(&fit, &base)?
+                .map(|s| (format!("{} (fit MCC {:.3})", s.name, s.train_mcc), s.genome))
+        };
+        Training::new(
+            data,
+            settings,
+            args.seed,
+            start,
+            held_out.clone(),
+            args.check_every,
+        )?
     };
 
     let interrupted = Arc::new(AtomicBool::new(false));
@@ -144,62 +230,102 @@ pub fn run(args: EvolveArgs) -> anyhow::Result<()> {
         ctrlc::set_handler(move || flag.store(true, Ordering::SeqCst))
             .context("cannot install the Ctrl-C handler")?;
     }
-    let bar = ProgressBar::new(evolution.settings().generations);
+    let bar = ProgressBar::new(training.settings().generations);
     bar.set_style(
         ProgressStyle::with_template("{elapsed_precise} [{bar:30}] gen {pos}/{len} {msg}")
             .expect("a valid template")
             .progress_chars("=> "),
     );
-    bar.set_position(evolution.generation());
+    bar.set_position(training.generation());
     let started = std::time::Instant::now();
-    let start_evaluations = evolution.evaluations();
+    let start_evaluations = training.evaluations();
     let mut checkpoint_error = None;
-    // Test MCC whenever the parent improves: for the fitness chart only, never for selection.
+    // Test MCC whenever the chosen detector changes: for the chart only, never for choosing.
     let mut test_curve: Vec<(f64, f64)> = Vec::new();
-    let mut last_fitness = f64::NAN;
-    let stop = evolution.run(|e| {
-        if !test.is_empty() && e.fitness() != last_fitness {
-            last_fitness = e.fitness();
-            test_curve.push((e.generation() as f64, cgp::evaluate(e.best(), &test).mcc()));
+    let mut holdout_curve: Vec<(f64, f64)> = Vec::new();
+    let mut last_chosen: Option<cgp::Candidate> = None;
+    let mut follow = |t: &Training| {
+        let (genome, candidate) = t.chosen();
+        if last_chosen.as_ref() != Some(candidate) {
+            last_chosen = Some(candidate.clone());
+            let g = t.generation() as f64;
+            if let Some(h) = candidate.holdout_mcc {
+                holdout_curve.push((g, h));
+            }
+            if !test.is_empty() {
+                test_curve.push((g, cgp::evaluate(genome, &test).mcc()));
+            }
         }
-        let rate = (e.evaluations() - start_evaluations) as f64
+    };
+    follow(&training);
+    let stop = training.run(|t| {
+        follow(t);
+        let rate = (t.evaluations() - start_evaluations) as f64
             / started.elapsed().as_secs_f64().max(1e-9);
-        bar.set_position(e.generation());
+        let (_, chosen) = t.chosen();
+        bar.set_position(t.generation());
         bar.set_message(format!(
-            "best MCC {:.4}  {:.0} evals/s  {} active",
-            e.fitness(),
+            "fit MCC {}  chosen: {}  {:.0} evals/s",
+            t.arms()
+                .map(|(arm, e)| format!("{:.4} ({arm:?})", e.fitness()))
+                .collect::<Vec<_>>()
+                .join(" "),
+            match chosen.holdout_mcc {
+                Some(h) => format!("holdout {h:.4}"),
+                None => format!("fit {:.4}", chosen.fit_mcc),
+            },
             rate,
-            e.best_program().len()
         ));
-        if e.generation() % args.checkpoint_every.max(1) == 0 {
-            if let Err(err) = save_checkpoint(&checkpoint_path, &e.checkpoint()) {
+        if t.generation() % args.checkpoint_every.max(1) == 0 {
+            if let Err(err) = save_checkpoint(&checkpoint_path, &t.checkpoint()) {
                 checkpoint_error = Some(err);
                 return false;
             }
         }
         !interrupted.load(Ordering::SeqCst)
     });
+    follow(&training);
     bar.finish_and_clear();
     if let Some(err) = checkpoint_error {
         return Err(err);
     }
     let wall = started.elapsed().as_secs_f64();
-    save_checkpoint(&checkpoint_path, &evolution.checkpoint())?;
+    save_checkpoint(&checkpoint_path, &training.checkpoint())?;
 
-    let train_scores = cgp::evaluate(evolution.best(), &train).scores();
-    let test_confusion = (!test.is_empty()).then(|| cgp::evaluate(evolution.best(), &test));
+    let (best, chosen) = training.chosen();
+    let mut selection = training.selection();
+    // The holdout chose the baseline over every evolved program: the detector is that
+    // baseline fitted on every training image, as a user fitting a threshold would.
+    let refitted = if selection.chose_start() {
+        let base = Training::first_genome(training.settings(), training.seed());
+        detectors::baseline::best_start(&train, &base)?.map(|s| {
+            selection.refit = Some(format!(
+                "{} (MCC {:.3} on all {} training images)",
+                s.name,
+                s.train_mcc,
+                train.len()
+            ));
+            s.genome
+        })
+    } else {
+        None
+    };
+    let best = refitted.as_ref().unwrap_or(best);
+    let train_scores = cgp::evaluate(best, &train).scores();
+    let test_confusion = (!test.is_empty()).then(|| cgp::evaluate(best, &test));
     let detector = EvolvedDetector::new(
-        evolution.best().clone(),
-        evolution.seed(),
-        evolution.settings().clone(),
-        evolution.generation(),
+        best.clone(),
+        training.seed(),
+        training.settings().clone(),
+        training.generation(),
         stop,
         train_scores,
         test_confusion.map(|c| c.scores()),
-        evolution.history().to_vec(),
+        training.history().to_vec(),
     );
     let detector = EvolvedDetector {
-        evolution_secs: evolution.elapsed_secs(),
+        evolution_secs: training.elapsed_secs(),
+        selection: Some(selection.clone()),
         ..detector
     };
     write_atomic(
@@ -211,8 +337,10 @@ pub fn run(args: EvolveArgs) -> anyhow::Result<()> {
     } else {
         (&dataset.test, &test, "test")
     };
-    if let Some(last) = test_curve.last().copied() {
-        test_curve.push((evolution.generation() as f64, last.1));
+    for curve in [&mut test_curve, &mut holdout_curve] {
+        if let Some(last) = curve.last().copied() {
+            curve.push((training.generation() as f64, last.1));
+        }
     }
     write_pictures(
         &args.out,
@@ -220,26 +348,52 @@ pub fn run(args: EvolveArgs) -> anyhow::Result<()> {
         sheet_name,
         sheet_split,
         sheet_samples,
-        &evolution,
-        &test_curve,
+        &training,
+        best,
+        &[
+            ("holdout MCC (chosen)", &holdout_curve),
+            ("test MCC (chosen)", &test_curve),
+        ],
     )?;
 
     println!(
-        "dataset {} ({} train, {} test images), seed {}",
+        "dataset {} ({} train: {} fitted, {} held out; {} test images), seed {}",
         dataset.name,
         train.len(),
+        fit.len(),
+        holdout.len(),
         test.len(),
-        evolution.seed()
+        training.seed()
     );
+    let spared = training.spared();
     println!(
-        "stopped: {:?} after {} generations, {} evaluations in {:.1} s ({:.0} evaluations/s), {} active steps",
+        "stopped: {:?} after {} generations, {} evaluations in {:.1} s ({:.0} evaluations/s; {} spared by early rejection, {} by identical offspring)",
         stop,
-        evolution.generation(),
-        evolution.evaluations(),
+        training.generation(),
+        training.evaluations(),
         wall,
-        (evolution.evaluations() - start_evaluations) as f64 / wall.max(1e-9),
-        evolution.best_program().len()
+        (training.evaluations() - start_evaluations) as f64 / wall.max(1e-9),
+        spared.rejected,
+        spared.identical,
     );
+    if let Some(start) = &selection.start {
+        println!("island 0 started from {start}");
+    }
+    println!(
+        "chosen: {:?} arm, island {}, generation {}: fit MCC {:.4}{}, {} active steps",
+        chosen.arm,
+        chosen.island,
+        chosen.generation,
+        chosen.fit_mcc,
+        chosen
+            .holdout_mcc
+            .map(|h| format!(", holdout MCC {h:.4}"))
+            .unwrap_or_default(),
+        cgp::Program::compile(best).len()
+    );
+    if let Some(refit) = &selection.refit {
+        println!("the baseline was chosen; refitted on every training image: {refit}");
+    }
     println!("train  {train_scores}");
     match test_confusion {
         Some(c) => println!("test   {}", c.scores()),
@@ -252,7 +406,7 @@ pub fn run(args: EvolveArgs) -> anyhow::Result<()> {
     Ok(())
 }
 
-fn save_checkpoint(path: &Path, checkpoint: &Checkpoint) -> anyhow::Result<()> {
+fn save_checkpoint(path: &Path, checkpoint: &TrainingCheckpoint) -> anyhow::Result<()> {
     write_atomic(
         path,
         serde_json::to_string(checkpoint)
@@ -267,10 +421,11 @@ fn write_pictures(
     split_name: &str,
     split: &experiments::Split,
     samples: &[Sample],
-    evolution: &Evolution,
-    test_curve: &[(f64, f64)],
+    training: &Training,
+    detector: &cgp::Genome,
+    curves: &[(&str, &[(f64, f64)])],
 ) -> anyhow::Result<()> {
-    let program = evolution.best_program();
+    let program = cgp::Program::compile(detector);
     let masks: Vec<_> = samples.iter().map(|s| program.mask(&s.inputs)).collect();
     let tiles: Vec<Tile> = split
         .images
@@ -289,24 +444,31 @@ fn write_pictures(
     let title = format!(
         "{dataset} {split_name}: MCC {:.3} (seed {}, {} generations)",
         total.mcc(),
-        evolution.seed(),
-        evolution.generation()
+        training.seed(),
+        training.generation()
     );
     write_png(
         &out.join("contact_sheet.png"),
         &contact_sheet(&title, &tiles, 3)?,
     )?;
-    let fitness: Vec<(f64, f64)> = evolution
-        .history()
-        .iter()
-        .map(|r| (r.generation as f64, r.fitness))
+    let fitness: Vec<(String, Vec<(f64, f64)>)> = training
+        .arms()
+        .map(|(arm, e)| {
+            let curve = e
+                .history()
+                .iter()
+                .map(|r| (r.generation as f64, r.fitness))
+                .collect();
+            (format!("fit MCC ({arm:?} arm)"), curve)
+        })
         .collect();
-    let mut series: Vec<(&str, &[(f64, f64)])> = vec![("fitness (train MCC)", &fitness)];
-    if !test_curve.is_empty() {
-        series.push(("test MCC", test_curve));
-    }
+    let mut series: Vec<(&str, &[(f64, f64)])> = fitness
+        .iter()
+        .map(|(name, curve)| (name.as_str(), curve.as_slice()))
+        .collect();
+    series.extend(curves.iter().filter(|(_, c)| !c.is_empty()).copied());
     let chart = curve_chart(
-        &format!("{dataset}: MCC over generations, seed {}", evolution.seed()),
+        &format!("{dataset}: MCC over generations, seed {}", training.seed()),
         "generation",
         "MCC",
         &series,

@@ -63,7 +63,7 @@ enum Command {
     Report(report::ReportArgs),
     /// Serve the HTTP API (/api/v1) and the live dashboard over the results database.
     Serve(serve::ServeArgs),
-    /// Write a generated tabletop dataset (a red mug among distractors) in the dataset layout.
+    /// Write a generated tabletop dataset (a mug among distractors) in the dataset layout.
     Generate {
         /// Folder to write (train/ and test/, each images/ and masks/).
         out: PathBuf,
@@ -73,6 +73,9 @@ enum Command {
         width: i32,
         #[arg(long, default_value_t = 120)]
         height: i32,
+        /// The scene's colours.
+        #[arg(long, value_enum, default_value_t = evolve::PaletteArg::RedMug)]
+        palette: evolve::PaletteArg,
     },
 }
 
@@ -99,7 +102,8 @@ fn main() -> ExitCode {
             seed,
             width,
             height,
-        } => generate(out, seed, width, height),
+            palette,
+        } => generate(out, seed, width, height, palette.into()),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
@@ -129,7 +133,13 @@ where
     )
 }
 
-fn generate(out: PathBuf, seed: u64, width: i32, height: i32) -> anyhow::Result<()> {
+fn generate(
+    out: PathBuf,
+    seed: u64,
+    width: i32,
+    height: i32,
+    palette: experiments::synthetic::Palette,
+) -> anyhow::Result<()> {
     anyhow::ensure!(
         (16..=4096).contains(&width) && (16..=4096).contains(&height),
         "--width and --height must lie in 16..=4096 (got {width}x{height})"
@@ -137,6 +147,7 @@ fn generate(out: PathBuf, seed: u64, width: i32, height: i32) -> anyhow::Result<
     let recipe = experiments::synthetic::Recipe {
         width,
         height,
+        palette,
         ..Default::default()
     };
     let dataset = experiments::synthetic::dataset(recipe, seed)?;

@@ -183,7 +183,9 @@ fn dependencies_between_the_crates_point_one_way() {
     let binary = packages.iter().find(|p| p.name == "evovis").unwrap();
     assert_eq!(
         binary.target_kinds,
-        ["bin", "custom-build", "test"].map(String::from).into(),
+        ["bench", "bin", "custom-build", "test"]
+            .map(String::from)
+            .into(),
         "the binary package has no library for others to depend on"
     );
 }

@@ -96,7 +96,15 @@ impl Run<'_> {
             (None, Some(parent)) => {
                 cgp::Evolution::from_parent(fit, settings, seed, parent.clone())
             }
-            (None, None) => cgp::Evolution::new(fit, settings, seed),
+            // A first detector starts island 0 from the best simple baseline written as a
+            // genome, so it fits its frames at least as well as a colour band or Otsu does.
+            (None, None) => {
+                let base = cgp::Training::first_genome(&settings, seed);
+                let start = detectors::baseline::best_start(&train, &base)
+                    .with_context(|| format!("target `{target}`: the baseline start"))?;
+                let starts = start.into_iter().map(|s| s.genome).collect();
+                cgp::Evolution::with_starts(fit, settings, seed, starts)
+            }
         }
         .with_context(|| format!("target `{target}`"))?;
         let mut write_error = None;
