@@ -6,14 +6,17 @@
 //! (1+λ) with one parent is prone to such optima; islands make results steadier across seeds.
 //!
 //! Each generation draws λ mutants of each parent (sequentially, from one seeded ChaCha stream),
-//! evaluates them in parallel over (offspring, image) pairs, and lets the best replace the parent
+//! evaluates them over (offspring, image) pairs, and lets the best replace the parent
 //! if it is at least as fit. Fitness is the MCC over the summed pixel counts of all training
 //! images. Counts are integers, so the result does not depend on how rayon splits the work: the
 //! same seed gives the same run on any number of threads.
 //!
 //! Speed comes from not computing what is known: a mutant whose active graph equals the parent's
-//! is not evaluated at all, and a mutant's step whose function, parameters and sources equal the
-//! parent's step takes the parent's image (see [`crate::program`]).
+//! is not evaluated at all, a mutant's step whose function, parameters and sources equal the
+//! parent's step takes the parent's image (see [`crate::program`]), and a mutant stops being
+//! evaluated once it cannot reach its parent's fitness (early rejection: an offspring only
+//! replaces a parent it equals or beats, so one that cannot is no loss). Evaluation runs in
+//! rounds of a fixed number of (offspring, image) pairs, in parallel within a round.
 
 use crate::genome::Genome;
 use crate::metrics::Confusion;

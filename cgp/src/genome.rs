@@ -9,6 +9,15 @@ use crate::functions::{Function, Params, INPUTS};
 use rand::Rng;
 use serde::{Deserialize, Serialize};
 
+/// What a step of [`Genome::with_channel_program`] reads.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Read {
+    /// The program's input channel.
+    Channel,
+    /// The image of an earlier step (by its index among the steps).
+    Step(usize),
+}
+
 /// Integer genes lie in `0..INT_GENES`.
 pub const INT_GENES: i32 = 16;
 
@@ -138,17 +147,25 @@ impl Genome {
         }
     }
 
-    /// A copy whose output is `step` applied to input channel `channel`, and nothing else:
-    /// the last node becomes `step` (its inputs set), the one before it a pointer function that
-    /// reads the channel, and every other node is left as it was, inactive, as material for
-    /// mutation. This is how a one-channel baseline (a band, Otsu) is written as a genome; a
-    /// pointer reaches any channel whatever `levels_back` is. `None` for a genome of one node
-    /// (or a channel that is not an input).
-    pub fn with_one_step(&self, channel: usize, step: Node) -> Option<Genome> {
+    /// A copy whose last nodes compute `steps` on input channel `channel`, and nothing else:
+    /// a pointer function that reads the channel, then the steps in order, the last of them
+    /// the output. A step reads the channel or an earlier step ([`Read`]); every other node is
+    /// left as it was, inactive, as material for mutation. This is how a one-channel baseline
+    /// (a band, Otsu) is written as a genome; the pointer reaches any channel whatever
+    /// `levels_back` is. `None` when the genome is too short to hold them, or a step would
+    /// read further back than `levels_back` allows (or `channel` is not an input).
+    pub fn with_channel_program(
+        &self,
+        shape: Shape,
+        channel: usize,
+        steps: &[(Node, [Read; 2])],
+    ) -> Option<Genome> {
         let n = self.nodes.len();
-        if n < 2 || channel >= INPUTS {
+        if n < steps.len() + 1 || steps.is_empty() || channel >= INPUTS {
             return None;
         }
+        let first = n - steps.len();
+        let pointer = first - 1;
         let mut genome = self.clone();
         // The first active pointer starts at channel 0: `inp` reads it, `skip` by i0 reads
         // channel 1 + i0 (i0 < 6).
@@ -156,20 +173,30 @@ impl Genome {
             0 => (Function::Inp, 0),
             c => (Function::Skip, c as i32 - 1),
         };
-        // Its connection genes are unread; the address just before it is within any reach.
-        let before = INPUTS + n - 3;
-        genome.nodes[n - 2] = Node {
+        // A pointer's connection genes are unread: any address within reach will do.
+        let before = shape.connections(pointer).start;
+        genome.nodes[pointer] = Node {
             function,
             inputs: [before, before],
             real: 0.0,
             ints: [i0, 0],
             gabor: [0.0, 0.0],
         };
-        let pointer = INPUTS + n - 2;
-        genome.nodes[n - 1] = Node {
-            inputs: [pointer, pointer],
-            ..step
-        };
+        for (k, (node, reads)) in steps.iter().enumerate() {
+            let i = first + k;
+            let address = |r: Read| match r {
+                Read::Channel => Some(INPUTS + pointer),
+                Read::Step(j) => (j < k).then_some(INPUTS + first + j),
+            };
+            let inputs = [address(reads[0])?, address(reads[1])?];
+            if inputs.iter().any(|a| !shape.connections(i).contains(a)) {
+                return None;
+            }
+            genome.nodes[i] = Node {
+                inputs,
+                ..node.clone()
+            };
+        }
         Some(genome)
     }
 

@@ -34,4 +34,4 @@ pub use genome::{Genome, Node, Shape};
 pub use metrics::{Confusion, Scores};
 pub use program::{Plane, Program, Source};
 pub use sample::{prepare_inputs, Sample, SampleError};
-pub use select::{Arm, Candidate, Selection, Training, TrainingCheckpoint, TrainingData};
+pub use select::{Arm, Candidate, Checks, Selection, Training, TrainingCheckpoint, TrainingData};

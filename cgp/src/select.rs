@@ -5,16 +5,18 @@
 //! So a few of the training images (folds of the train split, never its test split) are held
 //! out: evolution runs on the rest in one or two *arms* side by side — the fit images as they
 //! are, and (when relit copies are given) the fit images with their relit copies — and every
-//! `check_every` generations each island's parent is scored on the held-out images. The
-//! detector is the candidate that scored best there; ties go to the better fit on the plain fit
-//! images, then to the earlier candidate. A start genome (a baseline written as a genome) is a
-//! candidate from generation 0, so no arm can lose it from the choice.
+//! `Checks::every` generations each island's parent is scored on the held-out images. The
+//! detector is the simplest candidate (fewest pixel steps) whose holdout MCC is within
+//! `Checks::tolerance` of the best (among equals, the better fit, then the earlier). A start
+//! genome (a baseline written as a genome) is a candidate from generation 0, so relit copies
+//! that make it look bad in training cannot take it out of the choice.
 //!
 //! With fewer than [`MIN_IMAGES_FOR_HOLDOUT`] training images nothing is held out and the
 //! candidates are ranked by their fit on the plain images.
 
 use crate::evolve::{Checkpoint, Evolution, Settings, SettingsError, Spared, StopReason};
 use crate::genome::Genome;
+use crate::program::Program;
 use crate::sample::Sample;
 use crate::{evaluate, GenerationRecord};
 use serde::{Deserialize, Serialize};
@@ -63,13 +65,40 @@ pub struct Candidate {
     pub fit_mcc: f64,
     /// MCC over the held-out images (`None` when nothing was held out).
     pub holdout_mcc: Option<f64>,
+    /// Pixel steps of its program: how complex it is.
+    pub active_steps: usize,
 }
 
 impl Candidate {
-    /// Whether this candidate is chosen over `other`: better on the holdout, then on the fit.
+    /// What candidates are ranked by: the holdout MCC, or the fit without a holdout.
+    pub fn score(&self) -> f64 {
+        self.holdout_mcc.unwrap_or(self.fit_mcc)
+    }
+
+    /// Whether this candidate is better than `other`: on the score, then on the fit.
     fn beats(&self, other: &Candidate) -> bool {
-        let key = |c: &Candidate| (c.holdout_mcc.unwrap_or(0.0), c.fit_mcc);
-        key(self) > key(other)
+        (self.score(), self.fit_mcc) > (other.score(), other.fit_mcc)
+    }
+}
+
+/// How candidates are checked and chosen.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Checks {
+    /// Every island's parent is scored every this many generations (and at the end).
+    pub every: u64,
+    /// Candidates whose score is within this much of the best are as good as the best, and
+    /// the simplest of them (fewest pixel steps) is chosen: Breiman's one-standard-error rule
+    /// with a fixed tolerance, since a handful of held-out views cannot tell a small
+    /// difference from chance and a simpler program generalises more often.
+    pub tolerance: f64,
+}
+
+impl Default for Checks {
+    fn default() -> Self {
+        Checks {
+            every: 50,
+            tolerance: 0.005,
+        }
     }
 }
 
@@ -82,7 +111,7 @@ pub struct Selection {
     pub fit_images: usize,
     /// What island 0 of each arm started from, if not a random genome.
     pub start: Option<String>,
-    pub check_every: u64,
+    pub checks: Checks,
     /// Every candidate scored, check by check.
     pub candidates: Vec<Candidate>,
     pub chosen: Candidate,
@@ -111,12 +140,12 @@ pub struct TrainingCheckpoint {
     /// The run's settings as given (each arm's are in its checkpoint).
     pub settings: Settings,
     pub seed: u64,
-    pub check_every: u64,
+    pub checks: Checks,
     pub start: Option<String>,
     pub held_out: Vec<usize>,
     pub arms: Vec<(Arm, Checkpoint)>,
     pub candidates: Vec<Candidate>,
-    pub chosen: Option<(Candidate, Genome)>,
+    pub frontier: Vec<(Candidate, Genome)>,
 }
 
 const TRAINING_FORMAT: &str = "evovis-training";
@@ -127,17 +156,19 @@ pub struct Training<'s> {
     data: TrainingData<'s>,
     settings: Settings,
     seed: u64,
-    check_every: u64,
+    checks: Checks,
     start: Option<String>,
     held_out: Vec<usize>,
     arms: Vec<(Arm, Evolution<'s>)>,
     candidates: Vec<Candidate>,
-    chosen: Option<(Candidate, Genome)>,
+    /// The best candidate (with its genome) of each program size met so far: all a choice
+    /// by score and simplicity needs.
+    frontier: Vec<(Candidate, Genome)>,
 }
 
 impl<'s> Training<'s> {
     /// The random genome island 0 of the first arm would start from: a start written into it
-    /// (see `Genome::with_one_step`) keeps its other nodes, so the run stays a function of
+    /// (see `Genome::with_channel_program`) keeps its other nodes, so the run stays a function of
     /// the seed.
     pub fn first_genome(settings: &Settings, seed: u64) -> Genome {
         use rand::SeedableRng;
@@ -156,14 +187,21 @@ impl<'s> Training<'s> {
         seed: u64,
         start: Option<(String, Genome)>,
         held_out: Vec<usize>,
-        check_every: u64,
+        checks: Checks,
     ) -> Result<Self, SettingsError> {
         settings.validate()?;
-        if check_every == 0 {
+        if checks.every == 0 {
             return Err(SettingsError::Invalid {
                 field: "check_every",
                 value: "0".into(),
                 why: "candidates are checked every so many generations, at least one",
+            });
+        }
+        if !(checks.tolerance >= 0.0 && checks.tolerance <= 2.0) {
+            return Err(SettingsError::Invalid {
+                field: "holdout_tolerance",
+                value: checks.tolerance.to_string(),
+                why: "it is an MCC difference, in 0..=2",
             });
         }
         let (start_name, start_genome) = match start {
@@ -197,12 +235,12 @@ impl<'s> Training<'s> {
             data,
             settings,
             seed,
-            check_every,
+            checks,
             start: start_name,
             held_out,
             arms,
             candidates: Vec::new(),
-            chosen: None,
+            frontier: Vec::new(),
         };
         training.check();
         Ok(training)
@@ -241,12 +279,12 @@ impl<'s> Training<'s> {
             data,
             settings: checkpoint.settings,
             seed: checkpoint.seed,
-            check_every: checkpoint.check_every,
+            checks: checkpoint.checks,
             start: checkpoint.start,
             held_out: checkpoint.held_out,
             arms,
             candidates: checkpoint.candidates,
-            chosen: checkpoint.chosen,
+            frontier: checkpoint.frontier,
         })
     }
 
@@ -261,9 +299,18 @@ impl<'s> Training<'s> {
                     fit_mcc: evaluate(genome, self.data.fit).mcc(),
                     holdout_mcc: (!self.data.holdout.is_empty())
                         .then(|| evaluate(genome, self.data.holdout).mcc()),
+                    active_steps: Program::compile(genome).len(),
                 };
-                if self.chosen.as_ref().is_none_or(|(c, _)| candidate.beats(c)) {
-                    self.chosen = Some((candidate.clone(), genome.clone()));
+                let same_size = self
+                    .frontier
+                    .iter_mut()
+                    .find(|(c, _)| c.active_steps == candidate.active_steps);
+                match same_size {
+                    Some(entry) if candidate.beats(&entry.0) => {
+                        *entry = (candidate.clone(), genome.clone())
+                    }
+                    Some(_) => {}
+                    None => self.frontier.push((candidate.clone(), genome.clone())),
                 }
                 self.candidates.push(candidate);
             }
@@ -275,7 +322,7 @@ impl<'s> Training<'s> {
         for (_, evolution) in &mut self.arms {
             evolution.step();
         }
-        if self.generation().is_multiple_of(self.check_every) {
+        if self.generation().is_multiple_of(self.checks.every) {
             self.check();
         }
     }
@@ -328,9 +375,20 @@ impl<'s> Training<'s> {
         }
     }
 
-    /// The chosen detector's genome and why it was chosen.
+    /// The chosen detector's genome and its candidate record: the simplest candidate whose
+    /// score is within the tolerance of the best (see [`Checks`]).
     pub fn chosen(&self) -> (&Genome, &Candidate) {
-        let (candidate, genome) = self.chosen.as_ref().expect("a run checks when it starts");
+        let best = self
+            .frontier
+            .iter()
+            .map(|(c, _)| c.score())
+            .fold(f64::NEG_INFINITY, f64::max);
+        let (candidate, genome) = self
+            .frontier
+            .iter()
+            .filter(|(c, _)| c.score() >= best - self.checks.tolerance)
+            .min_by_key(|(c, _)| c.active_steps)
+            .expect("a run checks when it starts");
         (genome, candidate)
     }
 
@@ -349,7 +407,7 @@ impl<'s> Training<'s> {
             held_out: self.held_out.clone(),
             fit_images: self.data.fit.len(),
             start: self.start.clone(),
-            check_every: self.check_every,
+            checks: self.checks,
             candidates: self.candidates.clone(),
             chosen: self.chosen().1.clone(),
             best_of_arms: if self.arms.len() > 1 {
@@ -370,7 +428,7 @@ impl<'s> Training<'s> {
             version: TRAINING_VERSION,
             settings: self.settings.clone(),
             seed: self.seed,
-            check_every: self.check_every,
+            checks: self.checks,
             start: self.start.clone(),
             held_out: self.held_out.clone(),
             arms: self
@@ -379,7 +437,7 @@ impl<'s> Training<'s> {
                 .map(|(arm, e)| (*arm, e.checkpoint()))
                 .collect(),
             candidates: self.candidates.clone(),
-            chosen: self.chosen.clone(),
+            frontier: self.frontier.clone(),
         }
     }
 

@@ -3,8 +3,17 @@
 
 mod common;
 
+use cgp::genome::Read;
 use cgp::select::held_out;
-use cgp::{Function, Genome, Node, Sample, Settings, Training, TrainingData};
+use cgp::{Checks, Function, Genome, Node, Sample, Settings, Training, TrainingData};
+
+/// Checks that choose the best score, however complex.
+fn exact(every: u64) -> Checks {
+    Checks {
+        every,
+        tolerance: 0.0,
+    }
+}
 
 fn scenes(n: usize, seed: u64) -> Vec<Sample> {
     (0..n)
@@ -34,7 +43,7 @@ fn start(settings: &Settings, seed: u64) -> (String, Genome) {
         gabor: [0.0, 0.0],
     };
     let genome = Training::first_genome(settings, seed)
-        .with_one_step(0, step)
+        .with_channel_program(settings.shape, 0, &[(step, [Read::Channel; 2])])
         .unwrap();
     ("R > 128".into(), genome)
 }
@@ -61,7 +70,7 @@ fn the_choice_is_the_best_candidate_on_the_holdout() {
         4,
         Some(start(&settings(), 4)),
         vec![5, 6],
-        20,
+        exact(20),
     )
     .unwrap();
     training.run(|_| true);
@@ -99,9 +108,11 @@ fn a_resumed_training_equals_an_uninterrupted_one() {
         relit: Some(&relit),
         holdout: &holdout,
     };
-    let mut whole = Training::new(data, settings(), 9, None, vec![4, 5], 15).unwrap();
+    let mut whole =
+        Training::new(data, settings(), 9, None, vec![4, 5], Checks::default()).unwrap();
     whole.run(|_| true);
-    let mut first = Training::new(data, settings(), 9, None, vec![4, 5], 15).unwrap();
+    let mut first =
+        Training::new(data, settings(), 9, None, vec![4, 5], Checks::default()).unwrap();
     first.run(|t| t.generation() < 25);
     let text = serde_json::to_string(&first.checkpoint()).unwrap();
     drop(first);
@@ -119,7 +130,7 @@ fn without_a_holdout_one_arm_is_ranked_by_its_fit() {
         relit: Some(&relit),
         holdout: &[],
     };
-    let mut training = Training::new(data, settings(), 2, None, vec![], 30).unwrap();
+    let mut training = Training::new(data, settings(), 2, None, vec![], exact(30)).unwrap();
     training.run(|_| true);
     assert_eq!(
         training.arms().map(|(arm, _)| arm).collect::<Vec<_>>(),
@@ -134,4 +145,39 @@ fn without_a_holdout_one_arm_is_ranked_by_its_fit() {
         .map(|c| c.fit_mcc)
         .fold(f64::NEG_INFINITY, f64::max);
     assert_eq!(chosen.fit_mcc, best_fit);
+}
+
+#[test]
+fn within_the_tolerance_the_simplest_candidate_is_chosen() {
+    let (fit, holdout) = (scenes(5, 11), scenes(2, 12));
+    let data = TrainingData {
+        fit: &fit,
+        relit: None,
+        holdout: &holdout,
+    };
+    let choose = |tolerance| {
+        let checks = Checks {
+            every: 10,
+            tolerance,
+        };
+        let mut training = Training::new(data, settings(), 5, None, vec![5, 6], checks).unwrap();
+        training.run(|_| true);
+        let (genome, chosen) = training.chosen();
+        assert_eq!(cgp::Program::compile(genome).len(), chosen.active_steps);
+        (chosen.clone(), training.selection().candidates)
+    };
+    let (best, candidates) = choose(0.0);
+    let top = candidates
+        .iter()
+        .map(|c| c.score())
+        .fold(f64::NEG_INFINITY, f64::max);
+    assert_eq!(best.score(), top);
+    // A tolerance as wide as MCC's range makes every candidate as good: the simplest wins.
+    let (simplest, candidates) = choose(2.0);
+    let fewest = candidates.iter().map(|c| c.active_steps).min().unwrap();
+    assert_eq!(simplest.active_steps, fewest);
+    // And a middling one takes nothing scoring worse than the best less the tolerance.
+    let (middle, _) = choose(0.05);
+    assert!(middle.score() >= top - 0.05);
+    assert!(middle.active_steps <= best.active_steps);
 }

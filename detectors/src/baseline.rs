@@ -8,7 +8,8 @@
 
 use crate::detector::{check_image, Detector, DetectorError};
 use cgp::functions::INPUT_NAMES;
-use cgp::{Confusion, Function, Genome, Node, Plane, Sample};
+use cgp::genome::Read;
+use cgp::{Confusion, Function, Genome, Node, Plane, Sample, Shape};
 use opencv::core::{self, Mat, Size};
 use opencv::imgproc;
 use opencv::prelude::*;
@@ -105,25 +106,43 @@ impl ColourBand {
     }
 }
 
+/// A node of `function` with its real gene set to give `level` exactly (`level` is
+/// round(255 (real + 1) / 2)); its inputs are set by `Genome::with_channel_program`.
+fn at_level(function: Function, level: u8) -> Node {
+    Node {
+        function,
+        inputs: [0, 0],
+        real: level as f64 / 127.5 - 1.0,
+        ints: [0, 0],
+        gabor: [0.0, 0.0],
+    }
+}
+
 impl ColourBand {
-    /// This band as a CGP program: `base` whose output is `in_range` on the band's channel
-    /// (the level gene set to `low`, the width genes to `high - low`), so it computes exactly
-    /// this detector's masks. `None` if `base` has a single node.
-    pub fn genome(&self, base: &Genome) -> Option<Genome> {
+    /// This band as a CGP program, written into `base` (of `shape`): the channel, two
+    /// thresholds (`value > low - 1`, `value <= high`) and their `min`, so it computes exactly
+    /// this detector's masks, and mutation can move each edge or combine the band with more.
+    /// `None` if `base` is too short (under four nodes) or `levels_back` under 2.
+    pub fn genome(&self, base: &Genome, shape: Shape) -> Option<Genome> {
         if self.high < self.low {
             return None;
         }
-        let width = (self.high - self.low) as i32;
-        base.with_one_step(
+        let above_low = match self.low {
+            // Every value is at least 0: `value <= 255` holds everywhere.
+            0 => at_level(Function::ThresholdInv, 255),
+            low => at_level(Function::Threshold, low - 1),
+        };
+        base.with_channel_program(
+            shape,
             self.channel,
-            Node {
-                function: Function::InRange,
-                inputs: [0, 0],
-                // `level` is round(255 (real + 1) / 2): this real gives back `low` exactly.
-                real: self.low as f64 / 127.5 - 1.0,
-                ints: [width / 16, width % 16],
-                gabor: [0.0, 0.0],
-            },
+            &[
+                (above_low, [Read::Channel; 2]),
+                (
+                    at_level(Function::ThresholdInv, self.high),
+                    [Read::Channel; 2],
+                ),
+                (at_level(Function::Min, 0), [Read::Step(0), Read::Step(1)]),
+            ],
         )
     }
 }
@@ -190,22 +209,23 @@ impl OtsuThreshold {
 }
 
 impl OtsuThreshold {
-    /// This threshold as a CGP program: `base` whose output is `otsu` (or `otsu_inv`) on the
-    /// channel, computing exactly this detector's masks. `None` if `base` has a single node.
-    pub fn genome(&self, base: &Genome) -> Option<Genome> {
-        base.with_one_step(
+    /// This threshold as a CGP program, written into `base` (of `shape`): the channel, `otsu`
+    /// (or `otsu_inv`) and a `min` of it with itself, which mutation can turn into a min with
+    /// something else. It computes exactly this detector's masks. `None` if `base` is too
+    /// short (under three nodes).
+    pub fn genome(&self, base: &Genome, shape: Shape) -> Option<Genome> {
+        let otsu = if self.object_above {
+            Function::Otsu
+        } else {
+            Function::OtsuInv
+        };
+        base.with_channel_program(
+            shape,
             self.channel,
-            Node {
-                function: if self.object_above {
-                    Function::Otsu
-                } else {
-                    Function::OtsuInv
-                },
-                inputs: [0, 0],
-                real: 0.0,
-                ints: [0, 0],
-                gabor: [0.0, 0.0],
-            },
+            &[
+                (at_level(otsu, 0), [Read::Channel; 2]),
+                (at_level(Function::Min, 0), [Read::Step(0); 2]),
+            ],
         )
     }
 }
@@ -222,19 +242,20 @@ pub struct BaselineStart {
 
 /// The better of the colour band and Otsu on `samples`, written into `base` (see
 /// [`ColourBand::genome`]): a starting parent from which evolution can only improve on the
-/// baseline's training fit. `None` if `base` has a single node.
+/// baseline's training fit. `None` if `base` is too short to hold it.
 ///
 /// The pixel forest is not a candidate: it is no CGP program.
 pub fn best_start(
     samples: &[Sample],
     base: &Genome,
+    shape: Shape,
 ) -> Result<Option<BaselineStart>, DetectorError> {
     let band = ColourBand::train(samples)?;
     let otsu = OtsuThreshold::train(samples)?;
     let (name, train_mcc, genome) = if otsu.train_mcc > band.train_mcc {
-        (otsu.name(), otsu.train_mcc, otsu.genome(base))
+        (otsu.name(), otsu.train_mcc, otsu.genome(base, shape))
     } else {
-        (band.name(), band.train_mcc, band.genome(base))
+        (band.name(), band.train_mcc, band.genome(base, shape))
     };
     Ok(genome.map(|genome| BaselineStart {
         name,

@@ -39,11 +39,12 @@ fn every_value() -> Mat {
 #[test]
 fn every_band_as_a_genome_is_the_band() {
     let image = every_value();
-    // Short genomes and long ones, near and far reach: the pointer reaches any channel.
+    // The shortest genome and reach that hold a band, long ones, and a short reach in a long
+    // genome: the pointer reaches any channel.
     let shapes = [
         Shape {
-            nodes: 2,
-            levels_back: 1,
+            nodes: 4,
+            levels_back: 2,
         },
         Shape {
             nodes: 30,
@@ -65,7 +66,7 @@ fn every_band_as_a_genome_is_the_band() {
                         high,
                         train_mcc: 0.0,
                     };
-                    let genome = band.genome(&base(shape, k as u64)).unwrap();
+                    let genome = band.genome(&base(shape, k as u64), shape).unwrap();
                     genome.validate().unwrap();
                     assert!(
                         same(&genome_mask(&genome, &image), &band.mask(&image).unwrap()),
@@ -78,20 +79,17 @@ fn every_band_as_a_genome_is_the_band() {
         }
     }
     assert_eq!(compared, 3 * 7 * 256 * 4);
-    assert!(ColourBand {
+    // Too short a genome, or too short a reach, holds no band.
+    let band = ColourBand {
         channel: 0,
         low: 0,
         high: 9,
-        train_mcc: 0.0
+        train_mcc: 0.0,
+    };
+    for (nodes, levels_back) in [(3, 3), (10, 1)] {
+        let shape = Shape { nodes, levels_back };
+        assert!(band.genome(&base(shape, 0), shape).is_none(), "{shape:?}");
     }
-    .genome(&base(
-        Shape {
-            nodes: 1,
-            levels_back: 1
-        },
-        0
-    ))
-    .is_none());
 }
 
 #[test]
@@ -113,7 +111,7 @@ fn trained_baselines_as_genomes_give_their_masks_on_unseen_images() {
             object_above,
             ..otsu.clone()
         };
-        let genome = otsu.genome(&base(shape, 3)).unwrap();
+        let genome = otsu.genome(&base(shape, 3), shape).unwrap();
         for seed in 200..206 {
             let (image, _) = common::scene(64, 48, seed);
             assert!(
@@ -129,7 +127,7 @@ fn trained_baselines_as_genomes_give_their_masks_on_unseen_images() {
             );
         }
     }
-    let genome = band.genome(&base(shape, 4)).unwrap();
+    let genome = band.genome(&base(shape, 4), shape).unwrap();
     for seed in 200..206 {
         let (image, _) = common::scene(64, 48, seed);
         assert!(same(
@@ -138,7 +136,7 @@ fn trained_baselines_as_genomes_give_their_masks_on_unseen_images() {
         ));
     }
     // The start is the better of the two, and its genome scores what the baseline scored.
-    let start = best_start(&train, &base(shape, 5)).unwrap().unwrap();
+    let start = best_start(&train, &base(shape, 5), shape).unwrap().unwrap();
     assert_eq!(start.train_mcc, band.train_mcc.max(otsu.train_mcc));
     assert_eq!(cgp::evaluate(&start.genome, &train).mcc(), start.train_mcc);
 }

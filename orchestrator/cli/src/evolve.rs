@@ -101,8 +101,12 @@ pub struct EvolveArgs {
     #[arg(long)]
     no_holdout: bool,
     /// Score every island's parent on the held-out images every this many generations.
-    #[arg(long, default_value_t = 50)]
+    #[arg(long, default_value_t = cgp::Checks::default().every)]
     check_every: u64,
+    /// Candidates within this much holdout MCC of the best count as equally good, and the
+    /// simplest of them is the detector (0 takes the best, however complex).
+    #[arg(long, default_value_t = cgp::Checks::default().tolerance)]
+    holdout_tolerance: f64,
     /// Start every island from a random genome, not island 0 from the best simple baseline
     /// (colour band or Otsu) written as a genome.
     #[arg(long)]
@@ -211,7 +215,7 @@ pub fn run(args: EvolveArgs) -> anyhow::Result<()> {
             None
         } else {
             let base = Training::first_genome(&settings, args.seed);
-            detectors::baseline::best_start(&fit, &base)?
+            detectors::baseline::best_start(&fit, &base, settings.shape)?
                 .map(|s| (format!("{} (fit MCC {:.3})", s.name, s.train_mcc), s.genome))
         };
         Training::new(
@@ -220,7 +224,10 @@ pub fn run(args: EvolveArgs) -> anyhow::Result<()> {
             args.seed,
             start,
             held_out.clone(),
-            args.check_every,
+            cgp::Checks {
+                every: args.check_every,
+                tolerance: args.holdout_tolerance,
+            },
         )?
     };
 
@@ -298,7 +305,7 @@ pub fn run(args: EvolveArgs) -> anyhow::Result<()> {
     // baseline fitted on every training image, as a user fitting a threshold would.
     let refitted = if selection.chose_start() {
         let base = Training::first_genome(training.settings(), training.seed());
-        detectors::baseline::best_start(&train, &base)?.map(|s| {
+        detectors::baseline::best_start(&train, &base, training.settings().shape)?.map(|s| {
             selection.refit = Some(format!(
                 "{} (MCC {:.3} on all {} training images)",
                 s.name,

@@ -100,7 +100,7 @@ impl Run<'_> {
             // genome, so it fits its frames at least as well as a colour band or Otsu does.
             (None, None) => {
                 let base = cgp::Training::first_genome(&settings, seed);
-                let start = detectors::baseline::best_start(&train, &base)
+                let start = detectors::baseline::best_start(&train, &base, settings.shape)
                     .with_context(|| format!("target `{target}`: the baseline start"))?;
                 let starts = start.into_iter().map(|s| s.genome).collect();
                 cgp::Evolution::with_starts(fit, settings, seed, starts)
