@@ -10,12 +10,7 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
 fn scenes(n: usize, seed: u64, w: i32, h: i32) -> Vec<Sample> {
-    (0..n)
-        .map(|i| {
-            let (image, mask) = common::disc_scene(w, h, seed * 1000 + i as u64);
-            Sample::new(&image, &mask).unwrap()
-        })
-        .collect()
+    common::disc_samples(n, seed, w, h)
 }
 
 fn settings(generations: u64) -> Settings {

@@ -8,12 +8,7 @@ use cgp::{Checkpoint, Confusion, Evolution, Sample, Settings, Shape};
 use proptest::prelude::*;
 
 fn scenes(n: usize, seed: u64) -> Vec<Sample> {
-    (0..n)
-        .map(|i| {
-            let (image, mask) = common::disc_scene(48, 36, seed * 1000 + i as u64);
-            Sample::new(&image, &mask).unwrap()
-        })
-        .collect()
+    common::disc_samples(n, seed, 48, 36)
 }
 
 fn run(samples: &[Sample], settings: &Settings, seed: u64, on: bool, threads: usize) -> Checkpoint {

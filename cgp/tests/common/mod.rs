@@ -22,6 +22,16 @@ pub fn noise(w: i32, h: i32, channels: i32, seed: u64) -> Mat {
     m
 }
 
+/// `n` disc scenes of `w`×`h` as samples, the `i`-th drawn from `seed * 1000 + i`.
+pub fn disc_samples(n: usize, seed: u64, w: i32, h: i32) -> Vec<cgp::Sample> {
+    (0..n)
+        .map(|i| {
+            let (image, mask) = disc_scene(w, h, seed * 1000 + i as u64);
+            cgp::Sample::new(&image, &mask).unwrap()
+        })
+        .collect()
+}
+
 /// A noisy table under varying light with a red disc (the object) and two distractors: a yellow
 /// disc, as bright as the object in the red channel, and a blue square. Image (BGR) and mask.
 pub fn disc_scene(w: i32, h: i32, seed: u64) -> (Mat, Mat) {
