@@ -45,8 +45,6 @@ pub use results::{
     StoredCheckpoint, StoredDetector,
 };
 
-use std::time::{SystemTime, UNIX_EPOCH};
-
 #[derive(Debug, thiserror::Error)]
 pub enum DbError {
     #[error("database {url}")]
@@ -100,14 +98,6 @@ impl From<sqlx::Error> for DbError {
 }
 
 pub type Result<T> = std::result::Result<T, DbError>;
-
-/// Seconds since the Unix epoch.
-pub fn now() -> f64 {
-    SystemTime::now()
-        .duration_since(UNIX_EPOCH)
-        .map(|d| d.as_secs_f64())
-        .unwrap_or(0.0)
-}
 
 /// The blocking facade over [`AsyncDatabase`], for the CLI and workers (never call it from
 /// inside an async runtime: use [`Database::core`] there).

@@ -1,7 +1,7 @@
 //! The job queue: submitting jobs, claiming them under a lease, renewing it, the fence every
 //! write of a job passes, and how an attempt ends.
 
-use crate::{now, AsyncDatabase, DbError, Result};
+use crate::{AsyncDatabase, Backend, DbError, Result};
 use serde::{Deserialize, Serialize};
 use sqlx::Row;
 
@@ -188,6 +188,19 @@ pub(crate) async fn job_in(c: &mut sqlx::AnyConnection, id: i64) -> Result<Job> 
 /// Appends to the event log, in the transaction that changed the job: the job's state as that
 /// transaction leaves it (`step` for a finished step). On PostgreSQL the same transaction
 /// notifies listeners, so the notification arrives only once the event can be read.
+/// The database server's clock, in seconds since the Unix epoch. Every lease, heartbeat,
+/// expiry and backoff time is on it, never on a worker's clock: two machines whose clocks
+/// differ by more than a lease still agree on who holds a job.
+pub(crate) async fn clock(c: &mut sqlx::AnyConnection, backend: Backend) -> Result<f64> {
+    let sql = match backend {
+        Backend::Sqlite => "SELECT CAST((julianday('now') - 2440587.5) * 86400.0 AS REAL) AS t",
+        Backend::Postgres => {
+            "SELECT CAST(EXTRACT(EPOCH FROM clock_timestamp()) AS DOUBLE PRECISION) AS t"
+        }
+    };
+    Ok(sqlx::query(sql).fetch_one(c).await?.try_get("t")?)
+}
+
 pub(crate) async fn log_event(
     c: &mut sqlx::AnyConnection,
     backend: crate::Backend,
@@ -205,7 +218,7 @@ pub(crate) async fn log_event(
             .execute(&mut *c)
             .await?;
     }
-    let at = now();
+    let at = clock(c, backend).await?;
     match step {
         None => {
             sqlx::query(
@@ -238,10 +251,16 @@ pub(crate) async fn log_event(
 }
 
 impl AsyncDatabase {
+    /// The database server's clock (seconds since the Unix epoch), which leases are on.
+    pub async fn clock(&self) -> Result<f64> {
+        let mut c = self.pool.acquire().await?;
+        clock(&mut c, self.backend()).await
+    }
+
     /// Records an experiment and its jobs (queued), in one transaction.
     pub async fn submit(&self, name: &str, spec: &str, jobs: &[NewJob]) -> Result<(i64, Vec<i64>)> {
         let mut tx = self.begin_write().await?;
-        let now = now();
+        let now = clock(&mut tx, self.backend()).await?;
         let experiment: i64 = sqlx::query(
             "INSERT INTO experiments (name, spec, created_at) VALUES ($1, $2, $3) RETURNING id",
         )
@@ -284,13 +303,19 @@ impl AsyncDatabase {
     pub async fn claim(&self, worker: &str, lease_secs: f64) -> Result<Option<Lease>> {
         loop {
             let mut tx = self.begin_write().await?;
-            let now = now();
-            let candidate = sqlx::query_as::<_, Candidate>(
+            let now = clock(&mut tx, self.backend()).await?;
+            // On PostgreSQL a row another claim has locked is skipped, not waited for, so
+            // many workers claiming at once each take a different job.
+            let skip_locked = match self.backend() {
+                Backend::Postgres => " FOR UPDATE SKIP LOCKED",
+                Backend::Sqlite => "",
+            };
+            let candidate = sqlx::query_as::<_, Candidate>(&format!(
                 "SELECT id, epoch, attempts, max_attempts, state FROM jobs \
                  WHERE (state = 'queued' AND not_before <= $1) \
                     OR (state = 'running' AND lease_expires < $1) \
-                 ORDER BY priority DESC, id LIMIT 1",
-            )
+                 ORDER BY priority DESC, id LIMIT 1{skip_locked}"
+            ))
             .bind(now)
             .fetch_optional(&mut *tx)
             .await?;
@@ -383,14 +408,15 @@ impl AsyncDatabase {
         lease: &Lease,
     ) -> Result<sqlx::Transaction<'static, sqlx::Any>> {
         let mut tx = self.begin_write().await?;
+        let now = clock(&mut tx, self.backend()).await?;
         let fence = sqlx::query(
             "UPDATE jobs SET lease_expires = $1, heartbeat_at = $4 \
              WHERE id = $2 AND epoch = $3 AND state = 'running'",
         )
-        .bind(now() + lease.secs)
+        .bind(now + lease.secs)
         .bind(lease.job.id)
         .bind(lease.epoch)
-        .bind(now())
+        .bind(now)
         .execute(&mut *tx)
         .await?;
         if fence.rows_affected() != 1 {
@@ -407,7 +433,8 @@ impl AsyncDatabase {
     pub async fn finish(&self, lease: &Lease, outcome: &Outcome) -> Result<()> {
         let tried = lease.job.attempts;
         let attempts_left = tried < lease.job.max_attempts;
-        let now = now();
+        let mut tx = self.fence(lease).await?;
+        let now = clock(&mut tx, self.backend()).await?;
         let (state, attempt_outcome, error, not_before) = match outcome {
             Outcome::Succeeded => (JobState::Succeeded, AttemptOutcome::Succeeded, None, now),
             Outcome::Failed {
@@ -429,7 +456,6 @@ impl AsyncDatabase {
                 now,
             ),
         };
-        let mut tx = self.fence(lease).await?;
         // (No NULL float is bound: sqlx's Any driver sends PostgreSQL a wrong type.)
         sqlx::query(
             "UPDATE jobs SET state = $1, error = $2, not_before = $3, \
@@ -466,7 +492,7 @@ impl AsyncDatabase {
             .ok_or(DbError::NoJob(job))?
             .state;
         if state.is_open() {
-            let now = now();
+            let now = clock(&mut tx, self.backend()).await?;
             sqlx::query(
                 "UPDATE attempts SET ended_at = $1, outcome = $2 \
                  WHERE job_id = $3 AND ended_at IS NULL",

@@ -443,7 +443,8 @@ struct LeaseView {
 }
 
 async fn workers_page(State(app): State<Shared>, headers: HeaderMap) -> ApiResult<Response> {
-    let now = db::now();
+    // Expiry is judged on the database's clock, as the workers' leases are.
+    let now = app.db.clock().await?;
     let leases = app
         .db
         .workers()
