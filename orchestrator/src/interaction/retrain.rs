@@ -96,8 +96,8 @@ impl Run<'_> {
             (None, Some(parent)) => {
                 cgp::Evolution::from_parent(fit, settings, seed, parent.clone())
             }
-            // A first detector starts island 0 from the best simple baseline written as a
-            // genome, so it fits its frames at least as well as a colour band or Otsu does.
+            // A first detector starts island 0 from the best simple baseline on its frames
+            // (a colour band or Otsu) written as a genome, so evolution starts from it.
             (None, None) => {
                 let base = cgp::Training::first_genome(&settings, seed);
                 let start = detectors::baseline::best_start(&train, &base, settings.shape)
