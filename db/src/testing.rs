@@ -1,7 +1,21 @@
 //! Databases for test suites (feature `testing`): a SQLite file in a folder, a scratch
 //! PostgreSQL database when a server is named, and raw statements to damage one on purpose.
 
-use crate::{AsyncDatabase, DbError, Result};
+use crate::{AsyncDatabase, DbError, NewJob, Result};
+
+/// A job for queue tests: only its label and priority matter to them.
+pub fn job(label: &str, priority: i64) -> NewJob {
+    NewJob {
+        label: label.into(),
+        scene: "one_object".into(),
+        strategy: "random".into(),
+        label_source: "oracle".into(),
+        seed: 7,
+        spec: "{}".into(),
+        priority,
+        max_attempts: 2,
+    }
+}
 
 /// A fresh, empty PostgreSQL database beside the one `base_url` names; returns its URL.
 pub fn scratch_postgres(base_url: &str, name: &str) -> Result<String> {

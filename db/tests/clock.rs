@@ -1,23 +1,10 @@
 //! Leases are kept on the database's clock, and on PostgreSQL a claim skips a job that
 //! another claim has locked instead of waiting for it.
 
-use db::testing::test_databases;
-use db::{AsyncDatabase, Backend, NewJob};
+use db::testing::{job, test_databases};
+use db::{AsyncDatabase, Backend};
 use sqlx::Connection;
 use std::time::Duration;
-
-fn job(label: &str, priority: i64) -> NewJob {
-    NewJob {
-        label: label.into(),
-        scene: "one_object".into(),
-        strategy: "random".into(),
-        label_source: "oracle".into(),
-        seed: 7,
-        spec: "{}".into(),
-        priority,
-        max_attempts: 2,
-    }
-}
 
 fn runtime() -> tokio::runtime::Runtime {
     tokio::runtime::Builder::new_multi_thread()

@@ -1,25 +1,12 @@
 //! The queue's rules on both backends: claims, fencing, takeover after a lease expires,
 //! cancellation, retries, idempotent step records, and read-only queries.
 
-use db::testing::test_databases;
+use db::testing::{job, test_databases};
 use db::{
-    ActionRecord, AsyncDatabase, Database, DbError, EvalSet, JobState, Metric, MetricName, NewJob,
-    Outcome, StepRecord,
+    ActionRecord, AsyncDatabase, Database, DbError, EvalSet, JobState, Metric, MetricName, Outcome,
+    StepRecord,
 };
 use std::error::Error as _;
-
-fn job(label: &str, priority: i64) -> NewJob {
-    NewJob {
-        label: label.into(),
-        scene: "one_object".into(),
-        strategy: "random".into(),
-        label_source: "oracle".into(),
-        seed: 7,
-        spec: "{}".into(),
-        priority,
-        max_attempts: 2,
-    }
-}
 
 fn step(n: i64) -> StepRecord {
     StepRecord {
