@@ -95,8 +95,8 @@ struct Lineage {
     parent: Genome,
     program: Program,
     confusion: Confusion,
-    /// The parent's pixel counts per sample.
-    per_image: Vec<Confusion>,
+    /// The order its offspring evaluate the samples in (see [`worst_first`]).
+    order: Vec<usize>,
     /// The parent's node images, per sample: what offspring reuse.
     images: Vec<NodeImages>,
 }
@@ -120,7 +120,7 @@ impl Lineage {
             parent,
             program,
             confusion: per_image.iter().copied().sum(),
-            per_image,
+            order: worst_first(&per_image),
             images,
         }
     }
@@ -128,15 +128,16 @@ impl Lineage {
     fn fitness(&self) -> f64 {
         self.confusion.mcc()
     }
+}
 
-    /// The order offspring evaluate images in: the parent's worst first (most wrong pixels),
-    /// since an offspring tends to fail where its parent does, and early rejection needs
-    /// errors early. Ties keep the samples' order, so the order is a function of the parent.
-    fn evaluation_order(&self) -> Vec<usize> {
-        let mut order: Vec<usize> = (0..self.per_image.len()).collect();
-        order.sort_by_key(|&j| std::cmp::Reverse(self.per_image[j].fp + self.per_image[j].fn_));
-        order
-    }
+/// The order a parent's offspring evaluate images in: the parent's worst first (most wrong
+/// pixels), since an offspring tends to fail where its parent does, and early rejection needs
+/// errors early. Ties keep the samples' order, so the order is a function of the parent; it
+/// is computed when a parent takes its place, not every generation.
+fn worst_first(per_image: &[Confusion]) -> Vec<usize> {
+    let mut order: Vec<usize> = (0..per_image.len()).collect();
+    order.sort_by_key(|&j| std::cmp::Reverse(per_image[j].fp + per_image[j].fn_));
+    order
 }
 
 /// The highest MCC an offspring can still reach after `so_far` over some images, with every
@@ -384,10 +385,11 @@ impl<'s> Evolution<'s> {
                         .iter_mut()
                         .map(|i| i.take().expect(whole))
                         .collect();
-                    island.per_image = evaluated.per_image[best]
+                    let per_image: Vec<Confusion> = evaluated.per_image[best]
                         .iter()
                         .map(|c| c.expect(whole))
                         .collect();
+                    island.order = worst_first(&per_image);
                 }
                 island.confusion = evaluated.confusion[best].expect("checked");
                 island.program = programs[best].take().expect("one winner per island");
@@ -445,7 +447,6 @@ impl<'s> Evolution<'s> {
             per_image: vec![vec![None; n]; count],
             images: (0..count).map(|_| vec![None; n]).collect(),
         };
-        let orders: Vec<Vec<usize>> = self.islands.iter().map(Lineage::evaluation_order).collect();
         let mut live: Vec<usize> = (0..count).filter(|&o| !identical[o]).collect();
         self.spared.identical += ((count - live.len()) * n) as u64;
         let per_round = if self.settings.early_rejection {
@@ -457,10 +458,13 @@ impl<'s> Evolution<'s> {
         let mut done = 0;
         while done < n && !live.is_empty() {
             let round = done..(done + per_round).min(n);
-            let orders = &orders;
             let tasks: Vec<(usize, usize)> = live
                 .iter()
-                .flat_map(|&o| round.clone().map(move |k| (o, orders[o / lambda][k])))
+                .flat_map(|&o| {
+                    round
+                        .clone()
+                        .map(move |k| (o, islands[o / lambda].order[k]))
+                })
                 .collect();
             let results: Vec<(Confusion, NodeImages)> = tasks
                 .par_iter()
