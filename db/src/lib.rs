@@ -41,7 +41,7 @@ pub use query::{Table, Value};
 pub use queue::{AttemptOutcome, Job, JobState, Lease, NewJob, Outcome};
 pub use reports::{ActionGain, FitnessPoint, StateCount, ValidationPoint};
 pub use results::{
-    ActionRecord, DetectorRecord, EvalSet, FrameRecord, Metric, MetricName, StepRecord,
+    ActionRecord, Artifact, DetectorRecord, EvalSet, FrameRecord, Metric, MetricName, StepRecord,
     StoredCheckpoint, StoredDetector,
 };
 
@@ -166,6 +166,8 @@ blocking! {
     fn heartbeat(&self, lease: &Lease) -> ();
     /// See [`AsyncDatabase::finish`].
     fn finish(&self, lease: &Lease, outcome: &Outcome) -> ();
+    /// See [`AsyncDatabase::release`].
+    fn release(&self, lease: &Lease) -> ();
     /// See [`AsyncDatabase::cancel`].
     fn cancel(&self, job: i64) -> JobState;
     /// See [`AsyncDatabase::job`].
@@ -175,7 +177,7 @@ blocking! {
     /// See [`AsyncDatabase::jobs_of`].
     fn jobs_of(&self, experiment: i64) -> Vec<Job>;
     /// See [`AsyncDatabase::record_action`].
-    fn record_action(&self, lease: &Lease, action: &ActionRecord, frames: &[FrameRecord]) -> ();
+    fn record_action(&self, lease: &Lease, action: &ActionRecord, frames: &[FrameRecord], artifacts: &[Artifact]) -> ();
     /// See [`AsyncDatabase::record_frames`].
     fn record_frames(&self, lease: &Lease, frames: &[FrameRecord]) -> ();
     /// See [`AsyncDatabase::save_checkpoint`].
@@ -204,6 +206,8 @@ blocking! {
     fn row_counts(&self, job: i64) -> Vec<(String, i64)>;
     /// See [`AsyncDatabase::query`].
     fn query(&self, sql: &str) -> Table;
+    /// See [`AsyncDatabase::named_artifacts`].
+    fn named_artifacts(&self) -> Vec<service::NamedArtifact>;
 }
 
 #[cfg(feature = "testing")]

@@ -65,6 +65,8 @@ pub enum AttemptOutcome {
     /// Its worker stopped renewing the lease, and another took the job over.
     Lost,
     Cancelled,
+    /// Its worker was asked to stop and handed the job back; the attempt does not count.
+    Released,
 }
 
 impl AttemptOutcome {
@@ -473,6 +475,32 @@ impl AsyncDatabase {
             .bind(now)
             .bind(attempt_outcome.as_str())
             .bind(&error)
+            .bind(lease.attempt_id)
+            .execute(&mut *tx)
+            .await?;
+        log_event(&mut tx, self.backend(), lease.job.id, None).await?;
+        tx.commit().await?;
+        Ok(())
+    }
+
+    /// Hands a running job back unfinished (its worker is stopping): it is queued again at once,
+    /// the attempt ends as `released` and does not count against the job's attempts, and the
+    /// epoch is raised, so anything the old holder still tries to write is refused.
+    pub async fn release(&self, lease: &Lease) -> Result<()> {
+        let mut tx = self.fence(lease).await?;
+        let now = clock(&mut tx, self.backend()).await?;
+        sqlx::query(
+            "UPDATE jobs SET state = $1, epoch = epoch + 1, attempts = attempts - 1, \
+             not_before = $2, lease_owner = NULL, lease_expires = NULL WHERE id = $3",
+        )
+        .bind(JobState::Queued.as_str())
+        .bind(now)
+        .bind(lease.job.id)
+        .execute(&mut *tx)
+        .await?;
+        sqlx::query("UPDATE attempts SET ended_at = $1, outcome = $2 WHERE id = $3")
+            .bind(now)
+            .bind(AttemptOutcome::Released.as_str())
             .bind(lease.attempt_id)
             .execute(&mut *tx)
             .await?;

@@ -21,7 +21,20 @@ pub struct ActionRecord {
     pub detail: String,
     pub target_moved: f64,
     pub frames: i64,
+    /// The step's MCAP recording: its key in the artifact store (a file's path in databases
+    /// written before the store).
     pub recording: Option<String>,
+}
+
+/// An object in the artifact store, as the database records it.
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize, FromRow)]
+pub struct Artifact {
+    /// Its key in the store (content-addressed: `KIND/ab/SHA256.EXT`).
+    pub key: String,
+    /// The SHA-256 of its bytes, lowercase hex.
+    pub sha256: String,
+    pub bytes: i64,
+    pub media_type: String,
 }
 
 // By hand for one column: `succeeded` is stored as 0/1 (BIGINT on both backends), which the
@@ -152,14 +165,28 @@ async fn insert_frames(
 }
 
 impl AsyncDatabase {
-    /// Records an action and the frames it yielded.
+    /// Records an action, the frames it yielded and the store's objects it names (already
+    /// put in the store: the database never names a missing object).
     pub async fn record_action(
         &self,
         lease: &Lease,
         action: &ActionRecord,
         frames: &[FrameRecord],
+        artifacts: &[Artifact],
     ) -> Result<()> {
         let mut tx = self.fence(lease).await?;
+        for a in artifacts {
+            sqlx::query(
+                "INSERT INTO artifacts (key, sha256, bytes, media_type) VALUES ($1, $2, $3, $4) \
+                 ON CONFLICT (key) DO NOTHING",
+            )
+            .bind(&a.key)
+            .bind(&a.sha256)
+            .bind(a.bytes)
+            .bind(&a.media_type)
+            .execute(&mut *tx)
+            .await?;
+        }
         sqlx::query(
             "INSERT INTO actions (job_id, step, attempt_id, name, kind, parameters, \
              succeeded, detail, target_moved, frames, recording) \

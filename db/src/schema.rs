@@ -9,6 +9,11 @@ use std::borrow::Cow;
 const MIGRATIONS: &[(i64, &str, &str)] = &[
     (1, "results", include_str!("../migrations/0001_results.sql")),
     (2, "service", include_str!("../migrations/0002_service.sql")),
+    (
+        3,
+        "artifacts",
+        include_str!("../migrations/0003_artifacts.sql"),
+    ),
 ];
 
 /// The two spellings that differ between the backends.

@@ -303,15 +303,44 @@ impl AsyncDatabase {
         .await?)
     }
 
-    /// The recording of a job's step, if one was written.
-    pub async fn recording(&self, job: i64, step: i64) -> Result<Option<String>> {
-        let row: Option<(Option<String>,)> =
-            sqlx::query_as("SELECT recording FROM actions WHERE job_id = $1 AND step = $2")
-                .bind(job)
-                .bind(step)
-                .fetch_optional(&self.pool)
-                .await?;
-        Ok(row.and_then(|(r,)| r))
+    /// The recording of a job's step, if one was written: an object in the store, or (in a
+    /// database written before the store) a file on the disk of the worker that wrote it.
+    pub async fn recording(&self, job: i64, step: i64) -> Result<Option<StoredRecording>> {
+        let row: Option<(Option<String>, Option<String>, Option<i64>, Option<String>)> =
+            sqlx::query_as(
+                "SELECT actions.recording, artifacts.sha256, artifacts.bytes, \
+                 artifacts.media_type FROM actions \
+                 LEFT JOIN artifacts ON artifacts.key = actions.recording \
+                 WHERE actions.job_id = $1 AND actions.step = $2",
+            )
+            .bind(job)
+            .bind(step)
+            .fetch_optional(&self.pool)
+            .await?;
+        Ok(match row {
+            Some((Some(key), Some(sha256), Some(bytes), Some(media_type))) => {
+                Some(StoredRecording::Stored(crate::Artifact {
+                    key,
+                    sha256,
+                    bytes,
+                    media_type,
+                }))
+            }
+            Some((Some(path), ..)) => Some(StoredRecording::File(path)),
+            _ => None,
+        })
+    }
+
+    /// Every object a row names, with what the artifacts table records of it (nothing, for a
+    /// name that predates the store): what a check of the store against the database reads.
+    pub async fn named_artifacts(&self) -> Result<Vec<NamedArtifact>> {
+        Ok(sqlx::query_as::<_, NamedArtifact>(
+            "SELECT actions.job_id, actions.step, actions.recording AS key, artifacts.sha256, \
+             artifacts.bytes FROM actions LEFT JOIN artifacts ON artifacts.key = actions.recording \
+             WHERE actions.recording IS NOT NULL ORDER BY actions.job_id, actions.step",
+        )
+        .fetch_all(&self.pool)
+        .await?)
     }
 
     /// The leases held now: who works on which job, and when it last renewed.
@@ -388,4 +417,24 @@ impl AsyncDatabase {
             Err(_) => Err(DbError::TimeLimit(time_limit.as_secs_f64())),
         }
     }
+}
+
+/// Where a step's recording is.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub enum StoredRecording {
+    /// An object in the artifact store.
+    Stored(crate::Artifact),
+    /// A file on the disk of the worker that wrote it (databases from before the store).
+    File(String),
+}
+
+/// An object an action names, and what the artifacts table records of it.
+#[derive(Clone, Debug, PartialEq, Eq, sqlx::FromRow)]
+pub struct NamedArtifact {
+    pub job_id: i64,
+    pub step: i64,
+    pub key: String,
+    /// `None` when the artifacts table has no row for the key.
+    pub sha256: Option<String>,
+    pub bytes: Option<i64>,
 }

@@ -38,32 +38,103 @@ pub fn scratch_postgres(base_url: &str, name: &str) -> Result<String> {
     Ok(url)
 }
 
-/// The databases a test suite should run against: a SQLite file in `dir`, and a scratch
-/// PostgreSQL database when `EVOVIS_TEST_POSTGRES_URL` names a server. Without it the
-/// PostgreSQL half says loudly that it did not run, and fails under CI (`CI` set), where it
-/// must run.
-pub fn test_databases(dir: &std::path::Path, name: &str) -> Vec<String> {
-    let mut urls = vec![format!(
-        "sqlite://{}",
-        dir.join(format!("{name}.db")).display()
-    )];
-    match std::env::var("EVOVIS_TEST_POSTGRES_URL") {
-        Ok(base) => {
-            let scratch = format!("evovis_{name}_{}", std::process::id());
-            urls.push(scratch_postgres(&base, &scratch).expect("a scratch PostgreSQL database"));
+/// A scratch PostgreSQL database that is dropped (its connections closed by force) when this
+/// is dropped, so a test run leaves none behind.
+pub struct ScratchPostgres {
+    pub url: String,
+}
+
+impl ScratchPostgres {
+    /// A fresh, empty database named `name` beside the one `base_url` names.
+    pub fn new(base_url: &str, name: &str) -> Result<ScratchPostgres> {
+        Ok(ScratchPostgres {
+            url: scratch_postgres(base_url, name)?,
+        })
+    }
+}
+
+impl Drop for ScratchPostgres {
+    fn drop(&mut self) {
+        use sqlx::migrate::MigrateDatabase;
+        let Ok(runtime) = tokio::runtime::Builder::new_current_thread()
+            .enable_all()
+            .build()
+        else {
+            return;
+        };
+        if let Err(e) = runtime.block_on(sqlx::Any::force_drop_database(&self.url)) {
+            eprintln!("could not drop the scratch database {}: {e}", self.url);
         }
+    }
+}
+
+/// The databases a test suite should run against (see [`test_databases`]); iterating over it
+/// keeps the scratch PostgreSQL database until the loop ends, then drops it.
+pub struct TestDatabases {
+    urls: Vec<String>,
+    scratch: Vec<ScratchPostgres>,
+}
+
+/// [`TestDatabases`]' iterator: the URLs, and the scratch databases to drop with it.
+pub struct TestDatabasesIter {
+    urls: std::vec::IntoIter<String>,
+    _scratch: Vec<ScratchPostgres>,
+}
+
+impl Iterator for TestDatabasesIter {
+    type Item = String;
+    fn next(&mut self) -> Option<String> {
+        self.urls.next()
+    }
+}
+
+impl IntoIterator for TestDatabases {
+    type Item = String;
+    type IntoIter = TestDatabasesIter;
+    fn into_iter(self) -> TestDatabasesIter {
+        TestDatabasesIter {
+            urls: self.urls.into_iter(),
+            _scratch: self.scratch,
+        }
+    }
+}
+
+/// Whether the PostgreSQL tests can run: the base URL from `EVOVIS_TEST_POSTGRES_URL`. Without
+/// it, says loudly that `what` did not run, and fails under CI (`CI` set), where it must run.
+pub fn postgres_base(what: &str) -> Option<String> {
+    match std::env::var("EVOVIS_TEST_POSTGRES_URL") {
+        Ok(base) => Some(base),
         Err(_) => {
             eprintln!(
-                "NOTE: the PostgreSQL half of `{name}` did NOT run: set EVOVIS_TEST_POSTGRES_URL \
+                "NOTE: {what} did NOT run: set EVOVIS_TEST_POSTGRES_URL \
                  (e.g. postgres://postgres@127.0.0.1:5432/test) to run it"
             );
             assert!(
                 std::env::var_os("CI").is_none(),
                 "under CI the PostgreSQL tests must run: EVOVIS_TEST_POSTGRES_URL is not set"
             );
+            None
         }
     }
-    urls
+}
+
+/// The databases a test suite should run against: a SQLite file in `dir`, and a scratch
+/// PostgreSQL database when `EVOVIS_TEST_POSTGRES_URL` names a server (dropped when the loop
+/// over them ends). Without it the PostgreSQL half says loudly that it did not run, and fails
+/// under CI (`CI` set), where it must run.
+pub fn test_databases(dir: &std::path::Path, name: &str) -> TestDatabases {
+    let mut urls = vec![format!(
+        "sqlite://{}",
+        dir.join(format!("{name}.db")).display()
+    )];
+    let mut scratch = Vec::new();
+    if let Some(base) = postgres_base(&format!("the PostgreSQL half of `{name}`")) {
+        let name = format!("evovis_{name}_{}", std::process::id());
+        let db = ScratchPostgres::new(&base, &name).expect("a scratch PostgreSQL database");
+        urls.push(db.url.clone());
+        scratch.push(db);
+    }
+    TestDatabases { urls, scratch }
 }
 
 impl AsyncDatabase {

@@ -62,7 +62,7 @@ fn claims_follow_priority_and_fence_out_a_lost_lease() {
             .unwrap();
         let a = db.claim("worker-a", 0.2).unwrap().expect("a job");
         assert_eq!(a.job.id, ids[1], "the higher priority first");
-        db.record_action(&a, &action(0), &[]).unwrap();
+        db.record_action(&a, &action(0), &[], &[]).unwrap();
         // a stops renewing; once its lease expires b takes the job over.
         std::thread::sleep(std::time::Duration::from_millis(400));
         let b = db.claim("worker-b", 30.0).unwrap().expect("a takeover");
@@ -242,7 +242,9 @@ fn the_async_core_runs_inside_a_runtime_where_blocking_would_panic() {
             let db = AsyncDatabase::open(&url).await.unwrap();
             let (_, ids) = db.submit("e", "spec", &[job("a", 0)]).await.unwrap();
             let lease = db.claim("w", 30.0).await.unwrap().expect("a job");
-            db.record_action(&lease, &action(0), &[]).await.unwrap();
+            db.record_action(&lease, &action(0), &[], &[])
+                .await
+                .unwrap();
             db.record_step(&lease, &step(0)).await.unwrap();
             db.finish(&lease, &Outcome::Succeeded).await.unwrap();
             let done = db.job(ids[0]).await.unwrap();

@@ -55,18 +55,19 @@ fn timestamp(t: f64) -> Timestamp {
     )
 }
 
-struct Writer<'a> {
-    mcap: mcap::Writer<std::io::BufWriter<std::fs::File>>,
+struct Writer<'a, W: std::io::Write + std::io::Seek> {
+    mcap: mcap::Writer<W>,
     schemas: HashMap<String, u16>,
     channels: HashMap<String, u16>,
     sequence: u32,
-    path: &'a Path,
+    /// What errors name: the file, or what the bytes are for.
+    name: &'a str,
 }
 
-impl Writer<'_> {
+impl<W: std::io::Write + std::io::Seek> Writer<'_, W> {
     fn err(&self, e: impl std::fmt::Display) -> RecordingError {
         RecordingError::File {
-            path: self.path.display().to_string(),
+            path: self.name.to_string(),
             problem: e.to_string(),
         }
     }
@@ -168,30 +169,58 @@ fn optical_quaternion(camera: &Camera) -> Quaternion {
     }
 }
 
-/// Writes an episode of `scene` (its spec's text kept in the recording).
+/// Writes an episode of `scene` (its spec's text kept in the recording) to a file.
 pub fn write_episode(
     path: &Path,
     episode: &Episode,
     scene: &SceneSpec,
     scene_toml: &str,
 ) -> Result<(), RecordingError> {
-    let objects: Vec<String> = scene.object.iter().map(|o| o.name.clone()).collect();
-    let target = scene.target.as_str();
+    let name = path.display().to_string();
     let file = std::fs::File::create(path).map_err(|e| RecordingError::File {
-        path: path.display().to_string(),
+        path: name.clone(),
         problem: e.to_string(),
     })?;
-    let mcap =
-        mcap::Writer::new(std::io::BufWriter::new(file)).map_err(|e| RecordingError::File {
-            path: path.display().to_string(),
-            problem: e.to_string(),
-        })?;
+    let mut file = std::io::BufWriter::new(file);
+    write_episode_to(&mut file, &name, episode, scene, scene_toml)?;
+    std::io::Write::flush(&mut file).map_err(|e| RecordingError::File {
+        path: name,
+        problem: e.to_string(),
+    })
+}
+
+/// An episode's recording as bytes (what a job puts in the artifact store); `name` is what an
+/// error calls it.
+pub fn episode_bytes(
+    name: &str,
+    episode: &Episode,
+    scene: &SceneSpec,
+    scene_toml: &str,
+) -> Result<Vec<u8>, RecordingError> {
+    let mut bytes = std::io::Cursor::new(Vec::new());
+    write_episode_to(&mut bytes, name, episode, scene, scene_toml)?;
+    Ok(bytes.into_inner())
+}
+
+fn write_episode_to<W: std::io::Write + std::io::Seek>(
+    out: W,
+    name: &str,
+    episode: &Episode,
+    scene: &SceneSpec,
+    scene_toml: &str,
+) -> Result<(), RecordingError> {
+    let objects: Vec<String> = scene.object.iter().map(|o| o.name.clone()).collect();
+    let target = scene.target.as_str();
+    let mcap = mcap::Writer::new(out).map_err(|e| RecordingError::File {
+        path: name.to_string(),
+        problem: e.to_string(),
+    })?;
     let mut w = Writer {
         mcap,
         schemas: HashMap::new(),
         channels: HashMap::new(),
         sequence: 0,
-        path,
+        name,
     };
     let label_metadata: BTreeMap<String, String> = [
         ("objects".to_string(), objects.join(",")),

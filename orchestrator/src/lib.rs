@@ -7,6 +7,8 @@
 //! - [`interaction`]: the loop of one job (resume, replay, act, retrain, measure).
 //! - [`worker`]: claiming jobs, the heartbeat, and a job's failure or panic ending only its
 //!   attempt.
+//! - [`store`]: the artifact store (a folder, or S3) where recordings go under
+//!   content-addressed keys, so workers on many machines share only it and the database.
 //! - [`queue`]: submitting a spec's jobs, cancelling, whether the queue is idle.
 //! - [`report`]: an experiment's tables and charts; [`stats`]: their bootstrap intervals.
 //! - [`views`]: pictures of what a job stored (frames with their training labels, a
@@ -22,6 +24,7 @@ pub mod queue;
 pub mod report;
 pub mod spec;
 pub mod stats;
+pub mod store;
 pub mod strategy;
 pub mod views;
 pub mod worker;

@@ -193,8 +193,9 @@ pub struct JobSpec {
     pub seed: u64,
     pub budget: usize,
     pub evolution: EvolutionSpec,
-    /// The files sent with a spec that came over HTTP (its scene's `mjcf`): the job reads
-    /// these and never the worker's disk. `None` for a spec submitted from a file.
+    /// The files the job's scene reads (its `mjcf`), sent with a spec that came over HTTP or
+    /// read from the submitter's disk at submit: the job reads these and never the worker's
+    /// disk. `None` when the scene needs none.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub files: Option<BTreeMap<String, String>>,
 }
@@ -401,12 +402,24 @@ fn expand(spec: &ExperimentSpec, file: &str, files: SpecFiles) -> anyhow::Result
                 }
             }
         };
-        let scene_files = match files {
-            SpecFiles::Disk(_) => SceneFiles::Disk,
-            SpecFiles::Sent(sent) => SceneFiles::Sent(sent),
+        // On disk, a scene's `mjcf` is relative to the scene file (not to where evovis runs).
+        let (scene_files, scene_file) = match files {
+            SpecFiles::Disk(base) => (
+                SceneFiles::Disk,
+                base.join(&scene_name).display().to_string(),
+            ),
+            SpecFiles::Sent(sent) => (SceneFiles::Sent(sent), scene_name.clone()),
         };
-        let scene = SceneSpec::from_toml_in(&scene_toml, &scene_name, scene_files)
+        let scene = SceneSpec::from_toml_in(&scene_toml, &scene_file, scene_files)
             .map_err(|err| anyhow::anyhow!("{file}: field `scene`: {err}"))?;
+        // A scene's own MJCF from the submitter's disk goes into the job, so that a worker on
+        // another machine needs no file of the submitter's.
+        let inlined = match (&files, &scene.mjcf, &scene.mjcf_text) {
+            (SpecFiles::Disk(_), Some(path), Some(xml)) => {
+                Some(BTreeMap::from([(path.clone(), xml.clone())]))
+            }
+            _ => None,
+        };
         let targets = if spec.targets.is_empty() {
             vec![scene.target.clone()]
         } else {
@@ -453,7 +466,7 @@ fn expand(spec: &ExperimentSpec, file: &str, files: SpecFiles) -> anyhow::Result
                         seed,
                         budget: spec.budget,
                         evolution: spec.evolution.clone(),
-                        files: None,
+                        files: inlined.clone(),
                     });
                 }
             }

@@ -7,14 +7,23 @@
 //! stored spec does not read fails for good at once, with the field named. Several workers
 //! (threads, processes or machines) can share one database: the queue's fencing keeps them
 //! apart.
+//!
+//! A worker keeps nothing of its own between jobs: what a job makes goes to the database and the
+//! artifact store ([`Store`]), so workers on many machines share only those two. Asked to stop
+//! (`WorkerSettings::stop`, set on SIGTERM by the binary), a worker claims nothing more; the job
+//! in hand stops at its next step boundary (or evolution's next generation) and is handed back
+//! (`release`: queued again, the attempt not counted against it). If it has not stopped within
+//! `stop_within`, the lease is released anyway, so the next worker need not wait for it to
+//! expire, and the fence refuses whatever the stopping job still tries to write.
 
 use crate::interaction::{self, JobContext, JobError, Reporter};
 use crate::spec::JobSpec;
+use crate::store::Store;
 use db::{Database, DbError, Lease, Outcome};
 use std::panic::{catch_unwind, AssertUnwindSafe};
-use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, Ordering};
-use std::time::Duration;
+use std::sync::Arc;
+use std::time::{Duration, Instant};
 
 /// How a worker works.
 #[derive(Clone, Debug)]
@@ -27,22 +36,30 @@ pub struct WorkerSettings {
     pub poll_secs: f64,
     /// Return once no job is queued or running, instead of waiting for more.
     pub until_idle: bool,
-    /// Where the jobs' MCAP recordings go.
-    pub runs: PathBuf,
     /// Seconds before a failed job is retried (doubled with every attempt).
     pub backoff_secs: f64,
+    /// Set to ask the worker to stop: it claims no more jobs and hands back the one in hand.
+    pub stop: Arc<AtomicBool>,
+    /// How long the job in hand has, once `stop` is set, to reach a point where it can stop
+    /// before its lease is released regardless.
+    pub stop_within: Duration,
 }
 
 impl WorkerSettings {
-    pub fn new(name: impl Into<String>, runs: impl Into<PathBuf>) -> WorkerSettings {
+    pub fn new(name: impl Into<String>) -> WorkerSettings {
         WorkerSettings {
             name: name.into(),
             lease_secs: 30.0,
             poll_secs: 2.0,
             until_idle: true,
-            runs: runs.into(),
             backoff_secs: 5.0,
+            stop: Arc::new(AtomicBool::new(false)),
+            stop_within: Duration::from_secs(20),
         }
+    }
+
+    fn stopping(&self) -> bool {
+        self.stop.load(Ordering::SeqCst)
     }
 }
 
@@ -65,6 +82,8 @@ pub struct WorkSummary {
     pub failed: usize,
     /// Attempts that lost their lease (taken over or cancelled).
     pub lost: usize,
+    /// Jobs handed back unfinished because the worker was asked to stop.
+    pub released: usize,
 }
 
 /// What runs a claimed job: [`interaction::run`], or in tests anything else.
@@ -73,15 +92,17 @@ pub type JobRunner<'a> = dyn Fn(&JobContext) -> Result<(), JobError> + Sync + 'a
 /// Works on the queue until it is idle (with `until_idle`) or for ever.
 pub fn work(
     db: &Database,
+    store: &Store,
     settings: &WorkerSettings,
     reporter: &dyn WorkerReporter,
 ) -> anyhow::Result<WorkSummary> {
-    work_with(db, settings, reporter, &interaction::run)
+    work_with(db, store, settings, reporter, &interaction::run)
 }
 
 /// [`work`], with `run` doing each job.
 pub fn work_with(
     db: &Database,
+    store: &Store,
     settings: &WorkerSettings,
     reporter: &dyn WorkerReporter,
     run: &JobRunner,
@@ -92,21 +113,63 @@ pub fn work_with(
         settings.lease_secs
     );
     let mut summary = WorkSummary::default();
+    let mut unreachable = 0;
     loop {
-        let Some(lease) = db.claim(&settings.name, settings.lease_secs)? else {
-            if settings.until_idle && crate::queue::idle(db)? {
+        if settings.stopping() {
+            return Ok(summary);
+        }
+        // The database out of reach (a restart, a cut link) is waited out, with backoff; only
+        // a long outage ends the worker.
+        let claimed = (|| -> anyhow::Result<(Option<Lease>, bool)> {
+            let lease = db.claim(&settings.name, settings.lease_secs)?;
+            let idle = lease.is_none() && settings.until_idle && crate::queue::idle(db)?;
+            Ok((lease, idle))
+        })();
+        let (lease, idle) = match claimed {
+            Ok(claimed) => {
+                unreachable = 0;
+                claimed
+            }
+            Err(e) if unreachable < MAX_UNREACHABLE => {
+                unreachable += 1;
+                reporter.line(format!(
+                    "{}: the database is out of reach ({e:#}); trying again",
+                    settings.name
+                ));
+                sleep_unless_stopped(settings, Duration::from_secs(1 << unreachable.min(4)));
+                continue;
+            }
+            Err(e) => return Err(e),
+        };
+        let Some(lease) = lease else {
+            if idle {
                 return Ok(summary);
             }
-            std::thread::sleep(Duration::from_secs_f64(settings.poll_secs.max(0.05)));
+            sleep_unless_stopped(
+                settings,
+                Duration::from_secs_f64(settings.poll_secs.max(0.05)),
+            );
             continue;
         };
-        let outcome = attempt(db, settings, &lease, reporter, run);
+        let outcome = attempt(db, store, settings, &lease, reporter, run);
         let name = &settings.name;
         let id = lease.job.id;
         let outcome = match outcome {
-            Ok(()) => {
-                summary.succeeded += 1;
-                Outcome::Succeeded
+            Ok(()) => Outcome::Succeeded,
+            Err(Ended::Stopped) => {
+                summary.released += 1;
+                match db.release(&lease) {
+                    Ok(()) => reporter.line(format!("{name}: job {id}: handed back (stopping)")),
+                    // The stop deadline released it already, or it was taken over.
+                    Err(DbError::LeaseLost { .. }) => {}
+                    Err(e) => return Err(e.into()),
+                }
+                return Ok(summary);
+            }
+            Err(Ended::Lost) if settings.stopping() => {
+                // Released at the stop deadline while the job was still running.
+                summary.released += 1;
+                return Ok(summary);
             }
             Err(Ended::Lost) => {
                 summary.lost += 1;
@@ -116,7 +179,6 @@ pub fn work_with(
                 continue;
             }
             Err(Ended::Failed(error)) => {
-                summary.failed += 1;
                 reporter.line(format!("{name}: job {id} failed: {error}"));
                 Outcome::Failed {
                     error,
@@ -124,32 +186,48 @@ pub fn work_with(
                 }
             }
             Err(Ended::Unrunnable(error)) => {
-                summary.failed += 1;
                 reporter.line(format!("{name}: job {id} cannot run: {error}"));
                 Outcome::Unrunnable { error }
             }
         };
         match db.finish(&lease, &outcome) {
-            Ok(()) | Err(DbError::LeaseLost { .. }) => {}
-            Err(e) => return Err(e.into()),
+            Ok(()) if matches!(outcome, Outcome::Succeeded) => summary.succeeded += 1,
+            Ok(()) => summary.failed += 1,
+            // The attempt's end came too late: another worker has the job (the fence refused
+            // this one's write), or it was cancelled.
+            Err(DbError::LeaseLost { .. }) => {
+                summary.lost += 1;
+                reporter.line(format!(
+                    "{name}: job {id}: its end was refused (the lease was lost)"
+                ));
+            }
+            // Unrecorded: the lease runs out and the job is claimed again.
+            Err(e) => {
+                summary.lost += 1;
+                reporter.line(format!("{name}: job {id}: its end was not recorded ({e})"));
+            }
         }
+    }
+}
+
+/// Consecutive failed claims (about a minute of backoff) after which a worker gives up.
+const MAX_UNREACHABLE: u32 = 8;
+
+/// Sleeps for `total`, or until the worker is asked to stop.
+fn sleep_unless_stopped(settings: &WorkerSettings, total: Duration) {
+    let until = Instant::now() + total;
+    while !settings.stopping() && Instant::now() < until {
+        std::thread::sleep(Duration::from_millis(50).min(until - Instant::now()));
     }
 }
 
 /// How an attempt ended, other than in success.
 enum Ended {
+    /// The worker is stopping and the job stopped at a boundary: hand it back.
+    Stopped,
     Lost,
     Failed(String),
     Unrunnable(String),
-}
-
-/// Sets its flag when dropped, even while unwinding.
-struct SetOnDrop<'a>(&'a AtomicBool);
-
-impl Drop for SetOnDrop<'_> {
-    fn drop(&mut self) {
-        self.0.store(true, Ordering::SeqCst);
-    }
 }
 
 /// The text of a panic's payload.
@@ -164,6 +242,7 @@ fn panic_message(payload: &(dyn std::any::Any + Send)) -> String {
 /// One attempt at a claimed job, with its heartbeat beside it.
 fn attempt(
     db: &Database,
+    store: &Store,
     settings: &WorkerSettings,
     lease: &Lease,
     reporter: &dyn WorkerReporter,
@@ -178,22 +257,26 @@ fn attempt(
         settings.name, job.id, job.label, job.attempts
     ));
     let lost = AtomicBool::new(false);
-    let done = AtomicBool::new(false);
+    // Dropped when the job ends (even while unwinding), which wakes the heartbeat at once.
+    let (job_running, job_ended) = std::sync::mpsc::channel::<()>();
     let result = std::thread::scope(|scope| {
-        scope.spawn(|| heartbeat(db, lease, &lost, &done));
-        let _stop_heartbeat = SetOnDrop(&done);
+        let lost = &lost;
+        scope.spawn(move || heartbeat(db, settings, lease, lost, job_ended));
+        let _stop_heartbeat = job_running;
         let cx = JobContext {
             db,
             lease,
             spec: &spec,
-            runs: &settings.runs,
-            lost: &lost,
+            store,
+            lost,
+            stop: &settings.stop,
             reporter,
         };
         catch_unwind(AssertUnwindSafe(|| run(&cx)))
     });
     match result {
         Ok(Ok(())) => Ok(()),
+        Ok(Err(JobError::Stopped)) => Err(Ended::Stopped),
         Ok(Err(JobError::LeaseLost)) => Err(Ended::Lost),
         Ok(Err(JobError::Failed(e))) => Err(Ended::Failed(format!("{e:#}"))),
         Err(payload) => Err(Ended::Failed(format!(
@@ -203,14 +286,30 @@ fn attempt(
     }
 }
 
-/// Renews the lease every third of its length until the job is done or the lease is lost.
-fn heartbeat(db: &Database, lease: &Lease, lost: &AtomicBool, done: &AtomicBool) {
+/// Renews the lease every third of its length until the job is done or the lease is lost; once
+/// the worker is stopping and `stop_within` has passed, releases it.
+fn heartbeat(
+    db: &Database,
+    settings: &WorkerSettings,
+    lease: &Lease,
+    lost: &AtomicBool,
+    job_ended: std::sync::mpsc::Receiver<()>,
+) {
     let period = Duration::from_secs_f64(lease.secs / 3.0);
     let tick = Duration::from_millis(100);
     let mut waited = Duration::ZERO;
-    while !done.load(Ordering::SeqCst) {
-        std::thread::sleep(tick);
+    let mut stop_asked: Option<Instant> = None;
+    while let Err(std::sync::mpsc::RecvTimeoutError::Timeout) = job_ended.recv_timeout(tick) {
         waited += tick;
+        if settings.stopping() {
+            let asked = *stop_asked.get_or_insert_with(Instant::now);
+            if asked.elapsed() >= settings.stop_within {
+                // Whatever the job still writes is refused by the fence from now on.
+                let _ = db.release(lease);
+                lost.store(true, Ordering::SeqCst);
+                return;
+            }
+        }
         if waited < period {
             continue;
         }

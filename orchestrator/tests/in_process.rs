@@ -7,6 +7,7 @@ use orchestrator::interaction::{self, JobContext, JobError, Progress, Reporter};
 use orchestrator::queue;
 use orchestrator::report::Report;
 use orchestrator::spec::{self, JobSpec};
+use orchestrator::store::Store;
 use orchestrator::strategy::Strategy;
 use orchestrator::worker::{self, WorkerReporter, WorkerSettings};
 use std::path::{Path, PathBuf};
@@ -102,6 +103,36 @@ fn specs_expand_their_sweeps_into_checked_jobs() {
 }
 
 #[test]
+fn a_scenes_own_mjcf_is_inlined_at_submit_so_a_worker_needs_no_file_of_the_submitters() {
+    let dir = tempfile::tempdir().unwrap();
+    let one = experiments::sim::SceneSpec::from_toml(
+        experiments::sim::scene::preset("one_object").unwrap(),
+        "one_object",
+    )
+    .unwrap();
+    let xml = one.to_mjcf(3);
+    std::fs::write(dir.path().join("mine.xml"), &xml).unwrap();
+    std::fs::write(
+        dir.path().join("mine.toml"),
+        "name = \"mine\"\ntarget = \"mug\"\nmjcf = \"mine.xml\"\n[[object]]\nname = \"mug\"\n\
+         shape = \"cylinder\"\nsize = [0.03, 0.045]\nrgba = [0.15, 0.25, 0.85, 1.0]\n\
+         position = [0.0, 0.0]\n",
+    )
+    .unwrap();
+    let path = dir.path().join("own.toml");
+    std::fs::write(&path, "name = \"own\"\nscene = \"mine.toml\"\nbudget = 1\n").unwrap();
+    let (_, _, jobs) = spec::load(&path, &[]).unwrap();
+    let stored = serde_json::to_string(&jobs[0]).unwrap();
+    // The submitter's files are gone; the worker (another machine) reads the job alone.
+    std::fs::remove_file(dir.path().join("mine.xml")).unwrap();
+    std::fs::remove_file(dir.path().join("mine.toml")).unwrap();
+    let job = JobSpec::from_stored(&stored).unwrap();
+    let scene = job.scene().unwrap();
+    assert_eq!(scene.mjcf_text.as_deref(), Some(xml.as_str()));
+    assert_eq!(scene.to_mjcf(99), xml);
+}
+
+#[test]
 fn the_loop_runs_in_process_and_learns_what_it_did_not_train_on() {
     let dir = tempfile::tempdir().unwrap();
     let path = write_spec(
@@ -114,9 +145,28 @@ fn the_loop_runs_in_process_and_learns_what_it_did_not_train_on() {
         let submitted = queue::submit(&db, &path, &[]).unwrap();
         assert_eq!(submitted.jobs.len(), 1);
         let said = Said::default();
-        let settings = WorkerSettings::new("test", dir.path().join("runs"));
-        let summary = worker::work(&db, &settings, &said).unwrap();
+        let settings = WorkerSettings::new("test");
+        let store = Store::open(dir.path().join("store").to_str().unwrap()).unwrap();
+        let summary = worker::work(&db, &store, &settings, &said).unwrap();
         assert_eq!(summary.succeeded, 1, "{}", said.text());
+        // Every step's recording is in the store, with the hash and size the database records.
+        let named = db.named_artifacts().unwrap();
+        let job_named: Vec<_> = named
+            .iter()
+            .filter(|n| n.job_id == submitted.jobs[0])
+            .collect();
+        assert_eq!(job_named.len(), 4, "{named:?}");
+        for n in job_named {
+            let artifact = db::Artifact {
+                key: n.key.clone(),
+                sha256: n.sha256.clone().expect("an artifacts row"),
+                bytes: n.bytes.expect("an artifacts row"),
+                media_type: String::new(),
+            };
+            let bytes = store.get(&artifact).unwrap();
+            assert_eq!(bytes.len() as i64, artifact.bytes);
+            assert!(bytes.starts_with(b"\x89MCAP"), "{}", n.key);
+        }
         let job = db.job(submitted.jobs[0]).unwrap();
         assert_eq!(job.state, JobState::Succeeded, "{:?}", job.error);
         let progress = Progress::of(&job).unwrap().expect("a resume point");
@@ -172,8 +222,9 @@ fn a_panicking_job_and_an_unreadable_spec_fail_and_the_worker_goes_on() {
         let settings = WorkerSettings {
             lease_secs: 2.0,
             poll_secs: 0.1,
-            ..WorkerSettings::new("test", dir.path().join("runs"))
+            ..WorkerSettings::new("test")
         };
+        let store = Store::open("memory://").unwrap();
         // The first job panics part-way (after its heartbeat has started); the rest run as
         // usual.
         let run = |cx: &JobContext| -> Result<(), JobError> {
@@ -183,7 +234,7 @@ fn a_panicking_job_and_an_unreadable_spec_fail_and_the_worker_goes_on() {
             }
             interaction::run(cx)
         };
-        let summary = worker::work_with(&db, &settings, &said, &run).unwrap();
+        let summary = worker::work_with(&db, &store, &settings, &said, &run).unwrap();
         assert_eq!(
             (summary.succeeded, summary.failed),
             (1, 2),
@@ -229,12 +280,8 @@ fn the_control_only_looks_and_the_report_pairs_strategies_by_seed() {
     let submitted = queue::submit(&db, &path, &[]).unwrap();
     assert_eq!(submitted.jobs.len(), 6);
     let said = Said::default();
-    let summary = worker::work(
-        &db,
-        &WorkerSettings::new("test", dir.path().join("runs")),
-        &said,
-    )
-    .unwrap();
+    let store = Store::open("memory://").unwrap();
+    let summary = worker::work(&db, &store, &WorkerSettings::new("test"), &said).unwrap();
     assert_eq!(summary.succeeded, 6, "{}", said.text());
     for id in &submitted.jobs {
         let job = db.job(*id).unwrap();
@@ -301,12 +348,8 @@ fn acting_beats_looking_again_where_one_view_is_not_enough() {
     let db = Database::open(dir.path().join("acting.db").to_str().unwrap()).unwrap();
     let submitted = queue::submit(&db, &path, &[]).unwrap();
     let said = Said::default();
-    let summary = worker::work(
-        &db,
-        &WorkerSettings::new("test", dir.path().join("runs")),
-        &said,
-    )
-    .unwrap();
+    let store = Store::open("memory://").unwrap();
+    let summary = worker::work(&db, &store, &WorkerSettings::new("test"), &said).unwrap();
     assert_eq!(summary.succeeded, 4, "{}", said.text());
 
     // The repeated rotation (step 3) is a new one: its recorded parameters differ from the

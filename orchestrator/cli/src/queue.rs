@@ -10,6 +10,7 @@ use indicatif::{ProgressBar, ProgressStyle};
 use orchestrator::interaction::{Progress, Reporter};
 use orchestrator::queue::{self, Cancelled};
 use orchestrator::report::table;
+use orchestrator::store::Store;
 use orchestrator::worker::{self, WorkerReporter, WorkerSettings};
 use std::path::{Path, PathBuf};
 
@@ -32,6 +33,27 @@ impl DbArg {
             }
         }
         Ok(Database::open(&self.location)?)
+    }
+}
+
+/// Where the artifacts (the jobs' MCAP recordings) are.
+#[derive(clap::Args, Clone)]
+pub struct StoreArg {
+    /// The artifact store: a folder, or s3://BUCKET/PREFIX (AWS_* variables, AWS_ENDPOINT_URL
+    /// for an S3 API other than Amazon's), or set EVOVIS_STORE. Every machine's workers and
+    /// the service must name the same one.
+    #[arg(
+        id = "store",
+        long = "store",
+        env = "EVOVIS_STORE",
+        default_value = "runs"
+    )]
+    pub location: String,
+}
+
+impl StoreArg {
+    pub fn open(&self) -> anyhow::Result<Store> {
+        Ok(Store::open(&self.location)?)
     }
 }
 
@@ -79,9 +101,12 @@ pub struct WorkerArgs {
     /// Exit once no job is queued or running, instead of waiting for more.
     #[arg(long)]
     until_idle: bool,
-    /// Folder for the jobs' MCAP recordings.
-    #[arg(long, default_value = "runs/jobs")]
-    runs: PathBuf,
+    /// Seconds a stopping worker (SIGTERM, Ctrl-C) gives its job to reach a step or
+    /// generation where it can be handed back, before it releases the lease regardless.
+    #[arg(long, default_value_t = 20.0)]
+    stop_within: f64,
+    #[command(flatten)]
+    store: StoreArg,
     #[command(flatten)]
     db: DbArg,
 }
@@ -120,8 +145,14 @@ pub fn worker(args: WorkerArgs) -> anyhow::Result<()> {
     if args.concurrency > 1 {
         return spawn_workers(&args);
     }
+    anyhow::ensure!(
+        args.stop_within >= 0.0 && args.stop_within.is_finite(),
+        "--stop-within must be a number of seconds (got {})",
+        args.stop_within
+    );
     opencv::core::set_num_threads(1)?;
     let db = args.db.open()?;
+    let store = args.store.open()?;
     let bar = ProgressBar::new(0);
     bar.set_style(
         ProgressStyle::with_template("{elapsed_precise} [{bar:30}] {pos}/{len} steps {msg}")
@@ -132,10 +163,26 @@ pub fn worker(args: WorkerArgs) -> anyhow::Result<()> {
         lease_secs: args.lease_secs,
         poll_secs: args.poll_secs,
         until_idle: args.until_idle,
-        ..WorkerSettings::new(worker::default_name(), &args.runs)
+        stop_within: std::time::Duration::from_secs_f64(args.stop_within),
+        ..WorkerSettings::new(worker::default_name())
     };
-    worker::work(&db, &settings, &Lines(bar.clone()))?;
+    // SIGTERM (what systemd, Kubernetes and Slurm send) or Ctrl-C: claim nothing more and hand
+    // the job in hand back; a second signal exits at once (the lease then expires).
+    let stop = settings.stop.clone();
+    ctrlc::set_handler(move || {
+        if stop.swap(true, std::sync::atomic::Ordering::SeqCst) {
+            std::process::exit(130);
+        }
+    })
+    .context("cannot install the SIGTERM handler")?;
+    let summary = worker::work(&db, &store, &settings, &Lines(bar.clone()))?;
     bar.finish_and_clear();
+    if summary.released > 0 {
+        eprintln!(
+            "{}: stopped; handed back {} job(s)",
+            settings.name, summary.released
+        );
+    }
     Ok(())
 }
 
@@ -148,19 +195,40 @@ fn spawn_workers(args: &WorkerArgs) -> anyhow::Result<()> {
             .args(["--concurrency", "1"])
             .args(["--lease-secs", &args.lease_secs.to_string()])
             .args(["--poll-secs", &args.poll_secs.to_string()])
-            .arg("--runs")
-            .arg(&args.runs)
+            .args(["--stop-within", &args.stop_within.to_string()])
+            .args(["--store", &args.store.location])
             .args(["--db", &args.db.location]);
         if args.until_idle {
             cmd.arg("--until-idle");
         }
         children.push(cmd.spawn().context("cannot start a worker process")?);
     }
+    // A launcher's SIGTERM reaches this process alone (in a container it is PID 1): pass it on,
+    // so each worker hands its job back.
+    let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let flag = stop.clone();
+    ctrlc::set_handler(move || flag.store(true, std::sync::atomic::Ordering::SeqCst))
+        .context("cannot install the SIGTERM handler")?;
     let mut failed = 0;
-    for mut c in children {
-        if !c.wait().map(|s| s.success()).unwrap_or(false) {
-            failed += 1;
+    let mut forwarded = false;
+    while !children.is_empty() {
+        if stop.load(std::sync::atomic::Ordering::SeqCst) && !forwarded {
+            forwarded = true;
+            for c in &children {
+                let pid = nix::unistd::Pid::from_raw(c.id() as i32);
+                let _ = nix::sys::signal::kill(pid, nix::sys::signal::Signal::SIGTERM);
+            }
         }
+        let mut running = Vec::new();
+        for mut c in children {
+            match c.try_wait() {
+                Ok(Some(status)) => failed += usize::from(!status.success()),
+                Ok(None) => running.push(c),
+                Err(_) => failed += 1,
+            }
+        }
+        children = running;
+        std::thread::sleep(std::time::Duration::from_millis(100));
     }
     anyhow::ensure!(
         failed == 0,

@@ -1,6 +1,6 @@
 //! `evovis serve`: the HTTP API and dashboard over the results database, until Ctrl-C.
 
-use crate::queue::DbArg;
+use crate::queue::{DbArg, StoreArg};
 use std::net::SocketAddr;
 use std::path::PathBuf;
 
@@ -11,6 +11,8 @@ pub struct ServeArgs {
     bind: SocketAddr,
     #[command(flatten)]
     db: DbArg,
+    #[command(flatten)]
+    store: StoreArg,
     /// A file holding the token writes need (16 or more characters). Without it a fresh token
     /// is made and printed.
     #[arg(long)]
@@ -23,6 +25,7 @@ pub fn run(args: ServeArgs) -> anyhow::Result<()> {
     let config = service::Config {
         bind: args.bind,
         db: args.db.location.clone(),
+        store: args.store.location.clone(),
         token_file: args.token_file,
     };
     let runtime = tokio::runtime::Builder::new_multi_thread()
@@ -31,7 +34,10 @@ pub fn run(args: ServeArgs) -> anyhow::Result<()> {
     runtime.block_on(async move {
         let server = service::Server::bind(&config).await?;
         let base = format!("http://{}", server.address);
-        println!("evovis serve: {base}/ over {}", config.db);
+        println!(
+            "evovis serve: {base}/ over {}, artifacts in {}",
+            config.db, config.store
+        );
         println!("  API: {base}/api/v1 (OpenAPI: {base}/api/v1/openapi.json)");
         if server.token_generated {
             println!("  writes need this token (Authorization: Bearer …); in a browser, open");

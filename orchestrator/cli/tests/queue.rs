@@ -58,7 +58,7 @@ fn every_strategy_runs_the_loop_end_to_end() {
     );
     for url in db::testing::test_databases(dir.path(), "strategies") {
         let report = dir.path().join("report");
-        let runs = dir.path().join("jobs");
+        let store = dir.path().join("store");
         let o = evovis(&[
             "run",
             spec.to_str().unwrap(),
@@ -66,8 +66,8 @@ fn every_strategy_runs_the_loop_end_to_end() {
             "strategy=round_robin,random,greedy,ucb,uncertainty",
             "--db",
             &url,
-            "--runs",
-            runs.to_str().unwrap(),
+            "--store",
+            store.to_str().unwrap(),
             "--report",
             report.to_str().unwrap(),
         ]);
@@ -259,14 +259,14 @@ fn cancelled_jobs_do_not_run() {
     );
     let o = evovis(&["cancel", "99", "--db", db_arg]);
     assert!(!o.status.success() && text(&o).contains("job 99 does not exist"));
-    let runs = dir.path().join("jobs");
+    let store = dir.path().join("store");
     let o = evovis(&[
         "worker",
         "--until-idle",
         "--db",
         db_arg,
-        "--runs",
-        runs.to_str().unwrap(),
+        "--store",
+        store.to_str().unwrap(),
     ]);
     assert!(o.status.success(), "{}", text(&o));
     let db = Database::open_read_only(db_arg).unwrap();
@@ -301,7 +301,7 @@ fn a_worker_killed_mid_evolution_is_taken_over_and_nothing_is_lost_or_doubled() 
          generations_per_action = 400\ncheckpoint_every = 10\n",
     );
     for url in db::testing::test_databases(dir.path(), "kill") {
-        let runs = dir.path().join("jobs");
+        let store = dir.path().join("store");
         let o = evovis(&["submit", spec.to_str().unwrap(), "--db", &url]);
         assert!(o.status.success(), "{}", text(&o));
         let db = Database::open(&url).unwrap();
@@ -316,7 +316,7 @@ fn a_worker_killed_mid_evolution_is_taken_over_and_nothing_is_lost_or_doubled() 
                     "--poll-secs",
                     "0.2",
                 ])
-                .args(["--db", &url, "--runs", runs.to_str().unwrap()])
+                .args(["--db", &url, "--store", store.to_str().unwrap()])
                 .stdout(Stdio::null())
                 .stderr(Stdio::piped())
                 .spawn()
@@ -382,6 +382,80 @@ fn a_worker_killed_mid_evolution_is_taken_over_and_nothing_is_lost_or_doubled() 
 }
 
 #[test]
+fn a_worker_sent_sigterm_hands_its_job_back_at_once_and_the_next_resumes_it() {
+    let dir = tempfile::tempdir().unwrap();
+    small_scene(dir.path(), 80, 60);
+    let spec = write_spec(
+        dir.path(),
+        "term",
+        "budget = 1\nseed = 5\n[evolution]\nbaseline_generations = 60\n\
+         generations_per_action = 4000\ncheckpoint_every = 10\n",
+    );
+    let url = format!("sqlite://{}", dir.path().join("term.db").display());
+    let store = dir.path().join("store");
+    let o = evovis(&["submit", spec.to_str().unwrap(), "--db", &url]);
+    assert!(o.status.success(), "{}", text(&o));
+    let db = Database::open(&url).unwrap();
+    let job = db.jobs().unwrap()[0].id;
+    let worker = || {
+        Command::new(env!("CARGO_BIN_EXE_evovis"))
+            // A long lease: only a release lets the next worker in before it runs out.
+            .args([
+                "worker",
+                "--until-idle",
+                "--lease-secs",
+                "600",
+                "--stop-within",
+                "30",
+            ])
+            .args(["--db", &url, "--store", store.to_str().unwrap()])
+            .stdout(Stdio::null())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap()
+    };
+    let first = worker();
+    wait_for("a checkpoint in step 1", Duration::from_secs(300), || {
+        db.checkpoints(job).unwrap().iter().any(|c| c.step == 1)
+    });
+    let pid = nix::unistd::Pid::from_raw(first.id() as i32);
+    nix::sys::signal::kill(pid, nix::sys::signal::Signal::SIGTERM).unwrap();
+    let out = first.wait_with_output().unwrap();
+    let log = String::from_utf8_lossy(&out.stderr).to_string();
+    assert!(out.status.success(), "{log}");
+    assert!(log.contains("handed back"), "{log}");
+    // Queued again at once, its lease gone, the attempt not counted.
+    let released = db.job(job).unwrap();
+    assert_eq!(
+        (
+            released.state,
+            released.attempts,
+            released.lease_owner.clone()
+        ),
+        (db::JobState::Queued, 0, None),
+        "{log}"
+    );
+    let second = worker().wait_with_output().unwrap();
+    let log = String::from_utf8_lossy(&second.stderr).to_string();
+    assert!(second.status.success(), "{log}");
+    assert!(log.contains("resuming after step 0"), "{log}");
+    let done = db.job(job).unwrap();
+    assert_eq!(
+        (done.state, done.attempts),
+        (db::JobState::Succeeded, 1),
+        "{log}"
+    );
+    assert_eq!(
+        strings(
+            &db,
+            &format!("SELECT outcome FROM attempts WHERE job_id = {job} ORDER BY id")
+        ),
+        ["released", "succeeded"]
+    );
+    assert_eq!(db.actions(job).unwrap().len(), 2, "each step once");
+}
+
+#[test]
 fn four_workers_share_one_database_through_200_short_jobs() {
     let dir = tempfile::tempdir().unwrap();
     small_scene(dir.path(), 32, 24);
@@ -402,7 +476,7 @@ fn four_workers_share_one_database_through_200_short_jobs() {
             &url,
         ]);
         assert!(o.status.success(), "{}", text(&o));
-        let runs = dir.path().join("jobs");
+        let store = dir.path().join("store");
         let o = evovis(&[
             "worker",
             "--concurrency",
@@ -412,8 +486,8 @@ fn four_workers_share_one_database_through_200_short_jobs() {
             "0.1",
             "--db",
             &url,
-            "--runs",
-            runs.to_str().unwrap(),
+            "--store",
+            store.to_str().unwrap(),
         ]);
         let log = text(&o);
         assert!(o.status.success(), "{log}");
@@ -447,14 +521,14 @@ fn a_robot_learns_from_the_motion_its_pushes_make() {
     .unwrap();
     let db_path = dir.path().join("e.db");
     let db_arg = db_path.to_str().unwrap();
-    let runs = dir.path().join("jobs");
+    let store = dir.path().join("store");
     let o = evovis(&[
         "run",
         spec.to_str().unwrap(),
         "--db",
         db_arg,
-        "--runs",
-        runs.to_str().unwrap(),
+        "--store",
+        store.to_str().unwrap(),
         "--report",
         dir.path().join("r").to_str().unwrap(),
     ]);

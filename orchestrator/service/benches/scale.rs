@@ -117,7 +117,8 @@ fn main() {
             db.backend(),
             started.elapsed().as_secs_f64()
         );
-        let state = service::state(&url, service::auth::Auth::with_token(token)).await.unwrap();
+        let store = orchestrator::store::Store::open("memory://").unwrap();
+        let state = service::state(&url, store, service::auth::Auth::with_token(token)).await.unwrap();
         let address = service::spawn(state, "127.0.0.1:0".parse().unwrap(), std::future::pending())
             .await
             .unwrap();

@@ -225,6 +225,7 @@ mod tests {
         let config = Config {
             bind: "0.0.0.0:8080".parse().unwrap(),
             db: "unused.db".into(),
+            store: "memory://".into(),
             token_file: None,
         };
         let err = Auth::from_config(&config).err().unwrap().to_string();

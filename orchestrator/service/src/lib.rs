@@ -44,6 +44,9 @@ pub struct Config {
     pub bind: SocketAddr,
     /// The results database (a SQLite file or URL, or a PostgreSQL URL).
     pub db: String,
+    /// The artifact store the workers write to (a folder or `s3://…`), where recordings are
+    /// read from.
+    pub store: String,
     /// A file holding the token that writes need. Without one, a fresh token is made and
     /// printed, and only a loopback address may be bound.
     pub token_file: Option<PathBuf>,
@@ -54,6 +57,8 @@ pub struct AppState {
     pub db: db::AsyncDatabase,
     /// Opened read-only, for users' SQL.
     pub reader: db::AsyncDatabase,
+    /// The artifact store recordings are read from.
+    pub store: orchestrator::store::Store,
     pub auth: auth::Auth,
     /// The newest event id, kept by one task for every event stream: a stream waits on this
     /// rather than on a PostgreSQL connection (or a poll) of its own.
@@ -76,14 +81,20 @@ pub fn router(state: Shared) -> Router {
         .with_state(state)
 }
 
-/// Opens the database (both connections) and makes the state a router serves.
-pub async fn state(db_location: &str, auth: auth::Auth) -> anyhow::Result<Shared> {
+/// Opens the database (both connections) and makes the state a router serves, with the
+/// artifact store the workers write to.
+pub async fn state(
+    db_location: &str,
+    store: orchestrator::store::Store,
+    auth: auth::Auth,
+) -> anyhow::Result<Shared> {
     let db = db::AsyncDatabase::open(db_location).await?;
     let reader = db::AsyncDatabase::open_read_only(db_location).await?;
     let newest_event = events::follow(db.clone()).await?;
     Ok(Arc::new(AppState {
         db,
         reader,
+        store,
         auth,
         newest_event,
         reports: Default::default(),
@@ -128,7 +139,8 @@ impl Server {
     pub async fn bind(config: &Config) -> anyhow::Result<Server> {
         let (auth, generated) = auth::Auth::from_config(config)?;
         let token = auth.token().to_string();
-        let state = state(&config.db, auth).await?;
+        let store = orchestrator::store::Store::open(&config.store)?;
+        let state = state(&config.db, store, auth).await?;
         let listener = tokio::net::TcpListener::bind(config.bind)
             .await
             .with_context(|| format!("--bind {}: cannot listen there", config.bind))?;

@@ -2,9 +2,9 @@
 //! charts, a detector's graph, and MCAP recordings.
 //!
 //! Pictures are computed by `orchestrator::views` on the blocking pool (OpenCV is not async).
-//! A recording is served with HTTP Range (`tower_http::services::ServeFile`) and CORS, so
-//! Foxglove can open it by URL and seek in it; the client names a job and a step, never a
-//! path.
+//! A recording is read from the artifact store (whole, checked against the hash the database
+//! recorded, or the one range an HTTP Range header asks for) and served with CORS, so Foxglove
+//! can open it by URL and seek in it; the client names a job and a step, never a key or path.
 
 use crate::error::{ApiError, ApiResult};
 use crate::Shared;
@@ -279,23 +279,32 @@ pub async fn recording(
         .unwrap_or(&step)
         .parse()
         .map_err(|_| ApiError::BadRequest("the step is not a whole number".into()))?;
-    let path =
+    let recording =
         app.db.recording(id, step).await?.ok_or_else(|| {
             ApiError::NotFound(format!("job {id} has no recording of step {step}"))
         })?;
-    let not_there = || {
-        ApiError::NotFound(format!(
-            "the recording of job {id}'s step {step} is not on this server"
-        ))
+    let mut response = match recording {
+        db::service::StoredRecording::Stored(artifact) => {
+            let range = request.headers().get(header::RANGE).cloned();
+            ranged(&app.store, &artifact, range, id, step).await?
+        }
+        // A database from before the store names a file on the worker's disk.
+        db::service::StoredRecording::File(path) => {
+            let not_there = || {
+                ApiError::NotFound(format!(
+                    "the recording of job {id}'s step {step} is not on this server"
+                ))
+            };
+            if !std::path::Path::new(&path).is_file() {
+                return Err(not_there());
+            }
+            tower_http::services::ServeFile::new(&path)
+                .oneshot(request)
+                .await
+                .map_err(|_| not_there())?
+                .map(Body::new)
+        }
     };
-    if !std::path::Path::new(&path).is_file() {
-        return Err(not_there());
-    }
-    let mut response = tower_http::services::ServeFile::new(&path)
-        .oneshot(request)
-        .await
-        .map_err(|_| not_there())?
-        .map(Body::new);
     if response.status() == StatusCode::OK || response.status() == StatusCode::PARTIAL_CONTENT {
         response.headers_mut().insert(
             header::CONTENT_TYPE,
@@ -309,5 +318,68 @@ pub async fn recording(
                 .insert(header::CONTENT_DISPOSITION, v);
         }
     }
+    Ok(response)
+}
+
+/// An object of the store, whole or the one range a `Range` header asks for.
+async fn ranged(
+    store: &orchestrator::store::Store,
+    artifact: &db::Artifact,
+    range: Option<HeaderValue>,
+    id: i64,
+    step: i64,
+) -> ApiResult<Response> {
+    use orchestrator::store::StoreError;
+    let missing = |e: StoreError| match e {
+        StoreError::Missing { .. } => ApiError::NotFound(format!(
+            "the recording of job {id}'s step {step} is not in the store"
+        )),
+        other => ApiError::Internal(other.into()),
+    };
+    let size = artifact.bytes as u64;
+    let range = match range {
+        None => None,
+        Some(value) => {
+            let ranges = value
+                .to_str()
+                .ok()
+                .and_then(|v| http_range_header::parse_range_header(v).ok())
+                .and_then(|r| r.validate(size).ok())
+                .filter(|r| r.len() == 1);
+            match ranges {
+                Some(r) => Some(r[0].clone()),
+                None => {
+                    let mut response = Response::new(Body::empty());
+                    *response.status_mut() = StatusCode::RANGE_NOT_SATISFIABLE;
+                    if let Ok(v) = HeaderValue::from_str(&format!("bytes */{size}")) {
+                        response.headers_mut().insert(header::CONTENT_RANGE, v);
+                    }
+                    return Ok(response);
+                }
+            }
+        }
+    };
+    let mut response = match range {
+        None => {
+            let bytes = store.get_async(artifact).await.map_err(missing)?;
+            Response::new(Body::from(bytes))
+        }
+        Some(r) => {
+            let bytes = store
+                .range_async(&artifact.key, *r.start()..*r.end() + 1)
+                .await
+                .map_err(missing)?;
+            let mut response = Response::new(Body::from(bytes));
+            *response.status_mut() = StatusCode::PARTIAL_CONTENT;
+            if let Ok(v) = HeaderValue::from_str(&format!("bytes {}-{}/{size}", r.start(), r.end()))
+            {
+                response.headers_mut().insert(header::CONTENT_RANGE, v);
+            }
+            response
+        }
+    };
+    response
+        .headers_mut()
+        .insert(header::ACCEPT_RANGES, HeaderValue::from_static("bytes"));
     Ok(response)
 }

@@ -25,7 +25,7 @@ fn jobs_of(c: &reqwest::blocking::Client, base: &str, query: &str) -> Value {
 fn the_api_checks_submits_pages_cancels_and_refuses_what_it_must() {
     let dir = tempfile::tempdir().unwrap();
     for url in test_databases(dir.path(), "service_api") {
-        let server = serve(&url);
+        let server = serve(&url, &dir.path().join("store"));
         let (c, base) = (client(), server.base.clone());
         let post = |path: &str, body: Value| {
             c.post(format!("{base}{path}"))
@@ -274,7 +274,7 @@ fn next_event(lines: &mut impl BufRead) -> Option<(i64, String, Value)> {
 fn the_event_stream_delivers_a_step_a_worker_finished_and_resumes_by_id() {
     let dir = tempfile::tempdir().unwrap();
     for url in test_databases(dir.path(), "service_events") {
-        let server = serve(&url);
+        let server = serve(&url, &dir.path().join("store"));
         let (c, base) = (client(), server.base.clone());
         let stream = c.get(format!("{base}/api/v1/events")).send().unwrap();
         assert_eq!(stream.status(), 200);
@@ -289,7 +289,7 @@ fn the_event_stream_delivers_a_step_a_worker_finished_and_resumes_by_id() {
             .json()
             .unwrap();
         let job = made["jobs"][0].as_i64().unwrap();
-        let work = worker(&url, &dir.path().join("runs"));
+        let work = worker(&url, &dir.path().join("store"));
         let mut seen = Vec::new();
         while let Some((id, event, data)) = next_event(&mut lines) {
             assert_eq!(data["job_id"].as_i64(), Some(job));

@@ -79,7 +79,7 @@ fn a_spec_submitted_in_the_browser_is_seen_running_and_finishing_live() {
     std::fs::create_dir_all(&shots).unwrap();
     let db_url = format!("sqlite://{}", dir.path().join("browser.db").display());
     db::Database::open(&db_url).unwrap();
-    let server = common::serve(&db_url);
+    let server = common::serve(&db_url, &dir.path().join("store"));
     let scene_file = dir.path().join("small_scene.toml");
     std::fs::write(&scene_file, common::small_scene()).unwrap();
 
@@ -171,7 +171,7 @@ fn a_spec_submitted_in_the_browser_is_seen_running_and_finishing_live() {
 
         // A worker runs it; the row changes without a reload (the marker survives).
         js(&c, "window.__same_page = 42; return 0").await;
-        let work = common::worker(&db_url, &dir.path().join("runs"));
+        let work = common::worker(&db_url, &dir.path().join("store"));
         let mut seen = vec![state];
         wait_for("the job to succeed", 240, async || {
             let s = c.find(Locator::Css(badge)).await.ok()?.text().await.ok()?;

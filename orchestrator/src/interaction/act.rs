@@ -2,6 +2,7 @@
 
 use super::stored::{frame_records, StoredFrames, VALIDATION_STEP};
 use super::{JobContext, JobError, Progress, Run};
+use crate::store::ArtifactKind;
 use crate::strategy::{Pick, Situation};
 use anyhow::Context;
 use cgp::Sample;
@@ -154,10 +155,6 @@ impl<'a> Run<'a> {
             }
         };
         let acted = self.session.act(&action, step, true)?;
-        let dir = self.cx.runs.join(format!("job_{}", self.cx.lease.job.id));
-        std::fs::create_dir_all(&dir)
-            .with_context(|| format!("{}: cannot create", dir.display()))?;
-        let recording = dir.join(format!("step_{step:03}.mcap"));
         let episode = Episode {
             frames: acted.frames,
             outcomes: vec![acted.outcome.clone()],
@@ -165,7 +162,15 @@ impl<'a> Run<'a> {
             target_label: self.scene.target_label(),
             state_hash: self.session.state_hash()?,
         };
-        experiments::recording::write_episode(&recording, &episode, &self.scene, &spec.scene_toml)?;
+        let job = self.cx.lease.job.id;
+        let bytes = experiments::recording::episode_bytes(
+            &format!("job {job}'s step {step} recording"),
+            &episode,
+            &self.scene,
+            &spec.scene_toml,
+        )?;
+        // In the store before the row that names it commits.
+        let recording = self.cx.store.put(ArtifactKind::Recording, bytes)?;
         let outcome = acted.outcome;
         let record = ActionRecord {
             step: step as i64,
@@ -176,11 +181,13 @@ impl<'a> Run<'a> {
             detail: outcome.detail,
             target_moved: outcome.target_moved,
             frames: episode.frames.len() as i64,
-            recording: Some(recording.display().to_string()),
+            recording: Some(recording.key.clone()),
         };
         let mut records = frame_records(step as i64, &episode.frames)?;
         records.extend(frame_records(step as i64, &episode.before)?);
-        self.cx.db.record_action(self.cx.lease, &record, &records)?;
+        self.cx
+            .db
+            .record_action(self.cx.lease, &record, &records, &[recording])?;
         self.stored.extend(step as i64, episode.frames);
         self.stored.extend(step as i64, episode.before);
         Ok(action.name)

@@ -35,6 +35,7 @@ pub mod stored;
 pub use measure::uncertainty;
 
 use crate::spec::JobSpec;
+use crate::store::Store;
 use cgp::{Genome, Sample};
 use db::{ActionRecord, Database, DbError, Lease, StoredCheckpoint};
 use experiments::collect::Session;
@@ -42,7 +43,6 @@ use experiments::repertoire::Action;
 use experiments::sim::SceneSpec;
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
-use std::path::Path;
 use std::sync::atomic::{AtomicBool, Ordering};
 use stored::StoredFrames;
 
@@ -79,6 +79,8 @@ impl Progress {
 /// Why a job stopped early.
 #[derive(Debug, thiserror::Error)]
 pub enum JobError {
+    #[error("the worker is stopping: the job is handed back")]
+    Stopped,
     #[error("the lease was lost (taken over or cancelled)")]
     LeaseLost,
     #[error(transparent)]
@@ -111,6 +113,7 @@ failed_from!(
     experiments::collect::CollectError,
     experiments::labels::LabelError,
     experiments::recording::RecordingError,
+    crate::store::StoreError,
     experiments::repertoire::RepertoireError,
     cgp::SampleError,
     serde_json::Error,
@@ -123,23 +126,31 @@ pub trait Reporter: Sync {
     fn step_done(&self) {}
 }
 
-/// What a job runs with: the database and its lease, the job's spec (already read), where its
-/// recordings go, and a flag the heartbeat sets when the lease is lost.
+/// What a job runs with: the database and its lease, the job's spec (already read), the store
+/// its recordings go to, a flag the heartbeat sets when the lease is lost, and one the worker
+/// sets when it is asked to stop.
 pub struct JobContext<'a> {
     pub db: &'a Database,
     pub lease: &'a Lease,
     pub spec: &'a JobSpec,
-    /// Where MCAP recordings go (`DIR/job_ID/step_NNN.mcap`).
-    pub runs: &'a Path,
+    /// Where MCAP recordings go (under content-addressed keys the actions record).
+    pub store: &'a Store,
     /// Set by the heartbeat when the lease is lost: stop at once.
     pub lost: &'a AtomicBool,
+    /// Set when the worker is asked to stop: stop at the next step or generation, to be
+    /// handed back.
+    pub stop: &'a AtomicBool,
     pub reporter: &'a dyn Reporter,
 }
 
 impl JobContext<'_> {
-    fn check_lease(&self) -> Result<(), JobError> {
+    /// Whether the job may go on: not when its lease is lost or its worker is stopping.
+    pub fn check_lease(&self) -> Result<(), JobError> {
         if self.lost.load(Ordering::SeqCst) {
             return Err(JobError::LeaseLost);
+        }
+        if self.stop.load(Ordering::SeqCst) {
+            return Err(JobError::Stopped);
         }
         Ok(())
     }

@@ -41,7 +41,8 @@ impl Drop for Running {
     }
 }
 
-pub fn serve(db_url: &str) -> Running {
+/// The service over `db_url`, reading artifacts from the store folder `store`.
+pub fn serve(db_url: &str, store: &Path) -> Running {
     let runtime = tokio::runtime::Builder::new_multi_thread()
         .worker_threads(2)
         .enable_all()
@@ -49,8 +50,9 @@ pub fn serve(db_url: &str) -> Running {
         .unwrap();
     let (stop, stopped) = tokio::sync::oneshot::channel::<()>();
     let url = db_url.to_string();
+    let store = orchestrator::store::Store::open(store.to_str().unwrap()).unwrap();
     let address = runtime.block_on(async move {
-        let state = service::state(&url, service::auth::Auth::with_token(TOKEN))
+        let state = service::state(&url, store, service::auth::Auth::with_token(TOKEN))
             .await
             .unwrap();
         let shutdown = async {
@@ -68,19 +70,21 @@ pub fn serve(db_url: &str) -> Running {
     }
 }
 
-/// Runs the queue's jobs on a thread until none is left; returns when it is done.
+/// Runs the queue's jobs on a thread until none is left, with the store folder `store`;
+/// returns when it is done.
 pub fn worker(
     db_url: &str,
-    runs: &Path,
+    store: &Path,
 ) -> std::thread::JoinHandle<orchestrator::worker::WorkSummary> {
     let url = db_url.to_string();
-    let runs = runs.to_path_buf();
+    let store = store.to_str().unwrap().to_string();
     std::thread::spawn(move || {
         let db = db::Database::open(&url).unwrap();
-        let mut settings = orchestrator::worker::WorkerSettings::new("test-worker", runs);
+        let store = orchestrator::store::Store::open(&store).unwrap();
+        let mut settings = orchestrator::worker::WorkerSettings::new("test-worker");
         settings.until_idle = true;
         settings.poll_secs = 0.2;
-        orchestrator::worker::work(&db, &settings, &Quiet).unwrap()
+        orchestrator::worker::work(&db, &store, &settings, &Quiet).unwrap()
     })
 }
 

@@ -1,0 +1,505 @@
+//! Several machines on one: three "hosts" (each a folder of its own, sharing no disk) run two
+//! worker processes each against one PostgreSQL and one S3 store (s3s-fs on loopback), on 300
+//! short jobs, while the test SIGKILLs random workers (and starts replacements, as a host's
+//! launcher would), cuts one worker's database connection (through a TCP proxy it controls)
+//! for longer than the lease and then restores it, restarts the S3 server once, and runs one
+//! worker with its clock ten minutes ahead (faketime; 300 leases, and still within the 15
+//! minutes S3's signatures allow). Afterwards every job succeeded exactly once,
+//! no step was written twice, the cut-off worker's late writes were refused by the fence, and
+//! every object the database names is in the store with the hash it records.
+//!
+//! One binary, two roles (`harness = false`): run plainly it is the test; with
+//! `EVOVIS_FLEET_WORKER` set it is one worker process.
+
+mod common;
+
+use common::{short_job, step_bytes, S3Server, BUCKET};
+use db::testing::{postgres_base, ScratchPostgres};
+use db::Database;
+use orchestrator::interaction::Reporter;
+use orchestrator::store::Store;
+use orchestrator::worker::{self, WorkerReporter, WorkerSettings};
+use std::io::{BufRead, BufReader};
+use std::net::{TcpListener, TcpStream};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+const JOBS: usize = 300;
+const LEASE_SECS: f64 = 2.0;
+const STEP_PAUSE: Duration = Duration::from_millis(60);
+const STORE_PREFIX: &str = "fleet";
+/// How far ahead one worker's clock is.
+const SKEW: &str = "+10m";
+
+fn main() {
+    if std::env::var_os("EVOVIS_FLEET_WORKER").is_some() {
+        worker_process();
+        return;
+    }
+    println!(
+        "\nrunning 1 test\ntest fleet_of_three_hosts_survives_kills_a_cut_and_a_store_restart ..."
+    );
+    fleet();
+    println!("test fleet_of_three_hosts_survives_kills_a_cut_and_a_store_restart ... ok\n");
+}
+
+struct Quiet;
+impl Reporter for Quiet {
+    fn line(&self, text: String) {
+        eprintln!("{text}");
+    }
+}
+impl WorkerReporter for Quiet {}
+
+/// One worker: the database and store from the environment, short jobs until the queue is
+/// idle; prints its summary.
+fn worker_process() {
+    let name = std::env::var("EVOVIS_FLEET_WORKER").unwrap();
+    let db = Database::open(&std::env::var("EVOVIS_DB").unwrap()).unwrap();
+    let store = Store::open(&std::env::var("EVOVIS_STORE").unwrap()).unwrap();
+    let settings = WorkerSettings {
+        lease_secs: LEASE_SECS,
+        poll_secs: 0.1,
+        backoff_secs: 0.2,
+        ..WorkerSettings::new(name)
+    };
+    let summary = worker::work_with(&db, &store, &settings, &Quiet, &|cx| {
+        short_job(cx, STEP_PAUSE)
+    })
+    .unwrap();
+    println!(
+        "summary {} {} {} {}",
+        summary.succeeded, summary.failed, summary.lost, summary.released
+    );
+}
+
+/// A TCP proxy to PostgreSQL that the test can cut (every connection closed, new ones
+/// refused) and restore.
+struct Proxy {
+    port: u16,
+    cut: Arc<AtomicBool>,
+    open: Arc<Mutex<Vec<TcpStream>>>,
+}
+
+impl Drop for Worker {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+impl Proxy {
+    fn start(upstream: u16) -> Proxy {
+        let listener = TcpListener::bind("127.0.0.1:0").unwrap();
+        let port = listener.local_addr().unwrap().port();
+        let cut = Arc::new(AtomicBool::new(false));
+        let open: Arc<Mutex<Vec<TcpStream>>> = Arc::default();
+        let (c, o) = (cut.clone(), open.clone());
+        std::thread::spawn(move || {
+            for client in listener.incoming() {
+                let Ok(client) = client else { continue };
+                if c.load(Ordering::SeqCst) {
+                    drop(client);
+                    continue;
+                }
+                let Ok(server) = TcpStream::connect(("127.0.0.1", upstream)) else {
+                    continue;
+                };
+                let mut open = o.lock().unwrap();
+                open.push(client.try_clone().unwrap());
+                open.push(server.try_clone().unwrap());
+                for (mut from, mut to) in [
+                    (client.try_clone().unwrap(), server.try_clone().unwrap()),
+                    (server, client),
+                ] {
+                    std::thread::spawn(move || {
+                        let _ = std::io::copy(&mut from, &mut to);
+                        let _ = to.shutdown(std::net::Shutdown::Both);
+                    });
+                }
+            }
+        });
+        Proxy { port, cut, open }
+    }
+
+    fn cut(&self) {
+        self.cut.store(true, Ordering::SeqCst);
+        for s in self.open.lock().unwrap().drain(..) {
+            let _ = s.shutdown(std::net::Shutdown::Both);
+        }
+    }
+
+    fn restore(&self) {
+        self.cut.store(false, Ordering::SeqCst);
+    }
+}
+
+/// A worker process of a host, and what it printed.
+struct Worker {
+    name: String,
+    child: Child,
+    summary: Arc<Mutex<Option<[usize; 4]>>>,
+}
+
+fn spawn_worker(
+    name: &str,
+    folder: &Path,
+    logs: &Path,
+    db_url: &str,
+    s3: &S3Server,
+    skewed: bool,
+) -> Worker {
+    std::fs::create_dir_all(folder).unwrap();
+    let mut cmd = Command::new(std::env::current_exe().unwrap());
+    if skewed {
+        // libfaketime in the worker's own process (not the `faketime` wrapper, whose child a
+        // kill would miss).
+        cmd.env("LD_PRELOAD", faketime_library().unwrap())
+            .env("FAKETIME", SKEW);
+    }
+    cmd.current_dir(folder)
+        .env("EVOVIS_FLEET_WORKER", name)
+        .env("EVOVIS_DB", db_url)
+        .env("EVOVIS_STORE", format!("s3://{BUCKET}/{STORE_PREFIX}"))
+        .envs(s3.env())
+        .stdout(Stdio::piped())
+        .stderr(std::fs::File::create(logs.join(format!("{name}.log"))).unwrap());
+    let mut child = cmd.spawn().expect("a worker process starts");
+    let summary: Arc<Mutex<Option<[usize; 4]>>> = Arc::default();
+    let out = child.stdout.take().unwrap();
+    let s = summary.clone();
+    std::thread::spawn(move || {
+        for line in BufReader::new(out).lines().map_while(Result::ok) {
+            if let Some(rest) = line.strip_prefix("summary ") {
+                let n: Vec<usize> = rest.split(' ').map(|x| x.parse().unwrap()).collect();
+                *s.lock().unwrap() = Some([n[0], n[1], n[2], n[3]]);
+            }
+        }
+    });
+    Worker {
+        name: name.to_string(),
+        child,
+        summary,
+    }
+}
+
+fn rows(db: &Database, sql: &str) -> Vec<Vec<String>> {
+    db.query(sql)
+        .unwrap()
+        .rows
+        .iter()
+        .map(|r| r.iter().map(|v| v.to_string()).collect())
+        .collect()
+}
+
+fn count(db: &Database, sql: &str) -> i64 {
+    rows(db, sql)[0][0].parse().unwrap()
+}
+
+/// A small deterministic stream for which worker to kill.
+fn next(state: &mut u64) -> u64 {
+    *state = state
+        .wrapping_mul(6364136223846793005)
+        .wrapping_add(1442695040888963407);
+    *state >> 33
+}
+
+fn fleet() {
+    let Some(base) = postgres_base("the fleet test") else {
+        return;
+    };
+    if faketime_library().is_none() {
+        eprintln!("NOTE: the fleet test did NOT run: faketime is missing (./setup installs it)");
+        assert!(
+            std::env::var_os("CI").is_none(),
+            "under CI faketime must be installed"
+        );
+        return;
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let Some(mut s3) = S3Server::start(&dir.path().join("s3"), "the fleet test") else {
+        return;
+    };
+    let scratch =
+        ScratchPostgres::new(&base, &format!("evovis_fleet_{}", std::process::id())).unwrap();
+    let db = Database::open(&scratch.url).unwrap();
+
+    // 300 jobs of two steps each.
+    let spec_dir = dir.path().join("submitter");
+    std::fs::create_dir_all(&spec_dir).unwrap();
+    std::fs::write(
+        spec_dir.join("scene.toml"),
+        experiments::sim::scene::preset("one_object").unwrap(),
+    )
+    .unwrap();
+    std::fs::write(
+        spec_dir.join("fleet.toml"),
+        "name = \"fleet\"\nscene = \"scene.toml\"\nbudget = 1\nmax_attempts = 20\n",
+    )
+    .unwrap();
+    let seeds: Vec<String> = (1..=JOBS).map(|s| s.to_string()).collect();
+    let submitted = orchestrator::queue::submit(
+        &db,
+        &spec_dir.join("fleet.toml"),
+        &[format!("seed={}", seeds.join(","))],
+    )
+    .unwrap();
+    assert_eq!(submitted.jobs.len(), JOBS);
+
+    let upstream: u16 = url_port(&base);
+    let proxy = Proxy::start(upstream);
+    let via_proxy = scratch
+        .url
+        .replacen(&format!(":{upstream}/"), &format!(":{}/", proxy.port), 1);
+    assert_ne!(via_proxy, scratch.url, "the proxy's URL");
+    let host = |h: usize| dir.path().join(format!("host{h}"));
+    let logs = dir.path().join("logs");
+    std::fs::create_dir_all(&logs).unwrap();
+    // h0w0 reaches the database through the proxy (it is cut, never killed); h2w1 runs ten
+    // minutes ahead (never killed); the others may be killed.
+    let mut workers = Vec::new();
+    for h in 0..3 {
+        for w in 0..2 {
+            let name = format!("h{h}w{w}");
+            let url = if name == "h0w0" {
+                &via_proxy
+            } else {
+                &scratch.url
+            };
+            workers.push(spawn_worker(
+                &name,
+                &host(h).join(&name),
+                &logs,
+                url,
+                &s3,
+                name == "h2w1",
+            ));
+        }
+    }
+    let killable = ["h0w1", "h1w0", "h1w1", "h2w0"];
+    let started = Instant::now();
+    let (mut kills, mut cuts, mut store_restarts) = (0, 0, 0);
+    let mut rng = 7u64;
+    let mut next_kill = Duration::from_millis(1200);
+    let mut cut_at: Option<Instant> = None;
+    let mut finished = Vec::new();
+    let mut killed: Vec<String> = Vec::new();
+    loop {
+        let done = count(&db, "SELECT COUNT(*) FROM jobs WHERE state = 'succeeded'") as usize;
+        // Cut h0w0's link while it holds a lease, once a quarter of the jobs are done.
+        if cuts == 0 && done >= JOBS / 4 {
+            let holds = count(
+                &db,
+                "SELECT COUNT(*) FROM jobs WHERE state = 'running' AND lease_owner = 'h0w0'",
+            );
+            if holds > 0 {
+                proxy.cut();
+                cuts += 1;
+                cut_at = Some(Instant::now());
+            }
+        }
+        if let Some(at) = cut_at {
+            if at.elapsed() > Duration::from_secs_f64(LEASE_SECS * 2.5) {
+                proxy.restore();
+                cut_at = None;
+            }
+        }
+        if store_restarts == 0 && done >= JOBS / 2 {
+            s3.stop();
+            std::thread::sleep(Duration::from_millis(800));
+            s3.restart();
+            store_restarts += 1;
+        }
+        if kills < 6 && started.elapsed() >= next_kill && done < JOBS * 9 / 10 {
+            let target = killable[(next(&mut rng) % killable.len() as u64) as usize];
+            if let Some(i) = workers.iter().position(|w| w.name.starts_with(target)) {
+                let mut w = workers.remove(i);
+                let _ = w.child.kill();
+                let _ = w.child.wait();
+                kills += 1;
+                killed.push(w.name.clone());
+                let name = format!("{target}-r{kills}");
+                let h: usize = target[1..2].parse().unwrap();
+                workers.push(spawn_worker(
+                    &name,
+                    &host(h).join(&name),
+                    &logs,
+                    &scratch.url,
+                    &s3,
+                    false,
+                ));
+            }
+            next_kill += Duration::from_millis(1200);
+        }
+        // Reap the workers that finished (the queue went idle for them).
+        let mut running = Vec::new();
+        for mut w in workers {
+            match w.child.try_wait().unwrap() {
+                Some(status) => {
+                    assert!(status.success(), "worker {} exited with {status}", w.name);
+                    finished.push(w);
+                }
+                None => running.push(w),
+            }
+        }
+        workers = running;
+        if workers.is_empty() {
+            break;
+        }
+        if started.elapsed() > Duration::from_secs(300) {
+            let states = rows(&db, "SELECT state, COUNT(*) FROM jobs GROUP BY state");
+            let tails: Vec<String> = workers
+                .iter()
+                .map(|w| {
+                    let log = std::fs::read_to_string(logs.join(format!("{}.log", w.name)))
+                        .unwrap_or_default();
+                    let last: Vec<&str> = log.lines().rev().take(3).collect();
+                    format!("{}: {last:?}", w.name)
+                })
+                .collect();
+            panic!(
+                "the fleet did not finish in 5 minutes: {states:?}\n{}",
+                tails.join("\n")
+            );
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    std::thread::sleep(Duration::from_millis(200));
+    let elapsed = started.elapsed().as_secs_f64();
+
+    // Every job succeeded exactly once.
+    let states = rows(&db, "SELECT state, COUNT(*) FROM jobs GROUP BY state");
+    assert_eq!(
+        states,
+        [vec!["succeeded".to_string(), JOBS.to_string()]],
+        "{states:?}"
+    );
+    let once = rows(
+        &db,
+        "SELECT job_id, COUNT(*) FROM attempts WHERE outcome = 'succeeded' GROUP BY job_id \
+         HAVING COUNT(*) <> 1",
+    );
+    assert!(once.is_empty(), "jobs not succeeded exactly once: {once:?}");
+    // No step written twice (the key forbids it; an attempt that tried would have failed on
+    // it), and every job has its two.
+    let steps = count(&db, "SELECT COUNT(*) FROM actions");
+    assert_eq!(steps, 2 * JOBS as i64);
+    let per_job = rows(
+        &db,
+        "SELECT job_id FROM actions GROUP BY job_id HAVING COUNT(*) <> 2",
+    );
+    assert!(per_job.is_empty(), "{per_job:?}");
+    let duplicate = count(
+        &db,
+        "SELECT COUNT(*) FROM attempts WHERE error LIKE '%duplicate%' OR error LIKE '%UNIQUE%'",
+    );
+    assert_eq!(duplicate, 0);
+    // The cut-off worker's late writes were refused by the fence: its attempt at the cut
+    // was taken over (ended `lost`), and it counted the refusals.
+    let summaries: Vec<(String, [usize; 4])> = finished
+        .iter()
+        .map(|w| {
+            (
+                w.name.clone(),
+                w.summary.lock().unwrap().expect("a summary"),
+            )
+        })
+        .collect();
+    let of = |name: &str| summaries.iter().find(|(n, _)| n == name).unwrap().1;
+    let [_, _, refused, _] = of("h0w0");
+    assert!(refused >= 1, "h0w0's late writes: {summaries:?}");
+    let taken_over = count(
+        &db,
+        "SELECT COUNT(*) FROM attempts WHERE worker = 'h0w0' AND outcome = 'lost'",
+    );
+    assert!(taken_over >= 1, "h0w0's attempt at the cut was taken over");
+    // The worker ten minutes ahead worked, and neither stole a live lease nor lost its own.
+    let [skewed_ok, _, skewed_lost, _] = of("h2w1");
+    assert!(skewed_ok > 0 && skewed_lost == 0, "h2w1: {summaries:?}");
+    // Only killed workers and the cut one lost an attempt: none alive lost its lease to a
+    // worker whose clock said it had expired.
+    let losers: Vec<String> = rows(
+        &db,
+        "SELECT DISTINCT worker FROM attempts WHERE outcome = 'lost'",
+    )
+    .into_iter()
+    .map(|r| r[0].clone())
+    .collect();
+    for loser in &losers {
+        assert!(
+            loser == "h0w0" || killed.contains(loser),
+            "{loser} lost a lease it held alive (killed: {killed:?})"
+        );
+    }
+    // Every object the database names is in the store with the hash it records.
+    let options = s3.options(Duration::from_secs(10));
+    let store = Store::open_with(&format!("s3://{BUCKET}/{STORE_PREFIX}"), &options).unwrap();
+    let named = db.named_artifacts().unwrap();
+    assert_eq!(named.len(), 2 * JOBS);
+    for n in &named {
+        let artifact = db::Artifact {
+            key: n.key.clone(),
+            sha256: n
+                .sha256
+                .clone()
+                .expect("an artifacts row for every named key"),
+            bytes: n.bytes.unwrap(),
+            media_type: String::new(),
+        };
+        let bytes = store.get(&artifact).unwrap();
+        assert_eq!(&bytes[..], &step_bytes(n.job_id, n.step)[..]);
+    }
+    let lost_attempts = count(&db, "SELECT COUNT(*) FROM attempts WHERE outcome = 'lost'");
+    let retried = count(&db, "SELECT COUNT(*) FROM attempts WHERE outcome = 'retry'");
+    let no_disk: Vec<PathBuf> = (0..3).map(host).collect();
+    for h in &no_disk {
+        // The hosts' folders hold nothing: a worker keeps nothing of its own.
+        let files = walk(h);
+        assert!(files.is_empty(), "{}: {files:?}", h.display());
+    }
+    println!(
+        "fleet: {JOBS} jobs on 3 hosts x 2 workers in {elapsed:.1} s: {kills} SIGKILLs, {cuts} cut \
+         of {:.1} s (lease {LEASE_SECS} s), {store_restarts} store restart; {taken_over} of h0w0's \
+         attempts taken over, {refused} of its late writes refused by the fence; attempts lost \
+         {lost_attempts}, retried {retried}; {} objects checked against their hashes",
+        LEASE_SECS * 2.5,
+        named.len()
+    );
+    drop(db);
+    drop(scratch);
+}
+
+/// libfaketime (multi-threaded), as Debian's `faketime` package installs it.
+fn faketime_library() -> Option<PathBuf> {
+    std::fs::read_dir("/usr/lib")
+        .ok()?
+        .flatten()
+        .map(|e| e.path().join("faketime/libfaketimeMT.so.1"))
+        .find(|p| p.is_file())
+}
+
+fn url_port(url: &str) -> u16 {
+    let after = url.rsplit_once('@').map_or(url, |(_, a)| a);
+    let host_port = after.split('/').next().unwrap();
+    host_port
+        .rsplit_once(':')
+        .map_or(5432, |(_, p)| p.parse().unwrap())
+}
+
+fn walk(dir: &Path) -> Vec<PathBuf> {
+    let mut found = Vec::new();
+    if let Ok(entries) = std::fs::read_dir(dir) {
+        for e in entries.flatten() {
+            let p = e.path();
+            if p.is_dir() {
+                found.extend(walk(&p));
+            } else {
+                found.push(p);
+            }
+        }
+    }
+    found
+}
