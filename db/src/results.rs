@@ -164,7 +164,93 @@ async fn insert_frames(
     Ok(())
 }
 
+/// Records an object of the store (already put there); the same key again is the same object.
+async fn insert_artifact(
+    tx: &mut sqlx::Transaction<'static, sqlx::Any>,
+    a: &Artifact,
+) -> Result<()> {
+    sqlx::query(
+        "INSERT INTO artifacts (key, sha256, bytes, media_type) VALUES ($1, $2, $3, $4) \
+         ON CONFLICT (key) DO NOTHING",
+    )
+    .bind(&a.key)
+    .bind(&a.sha256)
+    .bind(a.bytes)
+    .bind(&a.media_type)
+    .execute(&mut **tx)
+    .await?;
+    Ok(())
+}
+
+/// What an experiment's or a detector's named object belongs to.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum ArtifactOwner {
+    /// A report's chart.
+    Experiment(i64),
+    /// A detector's export.
+    Detector(i64),
+}
+
+impl ArtifactOwner {
+    fn table(self) -> (&'static str, &'static str, i64) {
+        match self {
+            ArtifactOwner::Experiment(id) => ("experiment_artifacts", "experiment_id", id),
+            ArtifactOwner::Detector(id) => ("detector_artifacts", "detector_id", id),
+        }
+    }
+}
+
 impl AsyncDatabase {
+    /// Names `artifact` (already put in the store) as `name` of `owner`, replacing what had
+    /// that name before.
+    pub async fn record_artifact(
+        &self,
+        owner: ArtifactOwner,
+        name: &str,
+        artifact: &Artifact,
+    ) -> Result<()> {
+        let (table, column, id) = owner.table();
+        let mut tx = self.begin_write().await?;
+        insert_artifact(&mut tx, artifact).await?;
+        sqlx::query(&format!(
+            "INSERT INTO {table} ({column}, name, key) VALUES ($1, $2, $3) \
+             ON CONFLICT ({column}, name) DO UPDATE SET key = excluded.key"
+        ))
+        .bind(id)
+        .bind(name)
+        .bind(&artifact.key)
+        .execute(&mut *tx)
+        .await?;
+        tx.commit().await?;
+        Ok(())
+    }
+
+    /// The objects named for `owner`, by name.
+    pub async fn artifacts_of(&self, owner: ArtifactOwner) -> Result<Vec<(String, Artifact)>> {
+        let (table, column, id) = owner.table();
+        let rows: Vec<(String, String, String, i64, String)> = sqlx::query_as(&format!(
+            "SELECT t.name, a.key, a.sha256, a.bytes, a.media_type FROM {table} t \
+             JOIN artifacts a ON a.key = t.key WHERE t.{column} = $1 ORDER BY t.name"
+        ))
+        .bind(id)
+        .fetch_all(&self.pool)
+        .await?;
+        Ok(rows
+            .into_iter()
+            .map(|(name, key, sha256, bytes, media_type)| {
+                (
+                    name,
+                    Artifact {
+                        key,
+                        sha256,
+                        bytes,
+                        media_type,
+                    },
+                )
+            })
+            .collect())
+    }
+
     /// Records an action, the frames it yielded and the store's objects it names (already
     /// put in the store: the database never names a missing object).
     pub async fn record_action(
@@ -176,16 +262,7 @@ impl AsyncDatabase {
     ) -> Result<()> {
         let mut tx = self.fence(lease).await?;
         for a in artifacts {
-            sqlx::query(
-                "INSERT INTO artifacts (key, sha256, bytes, media_type) VALUES ($1, $2, $3, $4) \
-                 ON CONFLICT (key) DO NOTHING",
-            )
-            .bind(&a.key)
-            .bind(&a.sha256)
-            .bind(a.bytes)
-            .bind(&a.media_type)
-            .execute(&mut *tx)
-            .await?;
+            insert_artifact(&mut tx, a).await?;
         }
         sqlx::query(
             "INSERT INTO actions (job_id, step, attempt_id, name, kind, parameters, \

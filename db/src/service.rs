@@ -331,8 +331,9 @@ impl AsyncDatabase {
         })
     }
 
-    /// Every object a row names, with what the artifacts table records of it (nothing, for a
-    /// name that predates the store): what a check of the store against the database reads.
+    /// Every object an action names (its recording), with what the artifacts table records of
+    /// it (nothing, for a name that predates the store): what a check of the store against
+    /// the database reads.
     pub async fn named_artifacts(&self) -> Result<Vec<NamedArtifact>> {
         Ok(sqlx::query_as::<_, NamedArtifact>(
             "SELECT actions.job_id, actions.step, actions.recording AS key, artifacts.sha256, \

@@ -261,3 +261,49 @@ fn the_async_core_runs_inside_a_runtime_where_blocking_would_panic() {
         });
     }
 }
+
+#[test]
+fn named_objects_are_recorded_once_and_a_name_points_at_its_newest_object() {
+    on_each_backend("artifacts", |db| {
+        let (exp, ids) = db.submit("e", "{}", &[job("a", 0)]).unwrap();
+        let object = |n: u8| db::Artifact {
+            key: format!("charts/0{n}/0{n}.png"),
+            sha256: format!("0{n}"),
+            bytes: n as i64,
+            media_type: "image/png".into(),
+        };
+        let owner = db::ArtifactOwner::Experiment(exp);
+        db.record_artifact(owner, "fitness.png", &object(1))
+            .unwrap();
+        db.record_artifact(owner, "fitness.png", &object(2))
+            .unwrap();
+        db.record_artifact(owner, "validation_mcc.png", &object(1))
+            .unwrap();
+        assert_eq!(
+            db.artifacts_of(owner).unwrap(),
+            [
+                ("fitness.png".to_string(), object(2)),
+                ("validation_mcc.png".to_string(), object(1))
+            ]
+        );
+        // An action naming an object records it with the action, once however often it is named.
+        let lease = db.claim("w", 30.0).unwrap().unwrap();
+        assert_eq!(lease.job.id, ids[0]);
+        let mut recorded = action(0);
+        recorded.recording = Some(object(1).key);
+        db.record_action(&lease, &recorded, &[], &[object(1)])
+            .unwrap();
+        let named = db.named_artifacts().unwrap();
+        assert_eq!(named.len(), 1);
+        assert_eq!(
+            (named[0].sha256.as_deref(), named[0].bytes),
+            (Some("01"), Some(1))
+        );
+        let rows = db.query("SELECT COUNT(*) FROM artifacts").unwrap().rows;
+        assert_eq!(rows[0][0].to_string(), "2");
+        assert!(db
+            .artifacts_of(db::ArtifactOwner::Detector(99))
+            .unwrap()
+            .is_empty());
+    });
+}

@@ -12,7 +12,7 @@
 mod common;
 
 use db::testing::ScratchPostgres;
-use db::{ActionRecord, Database};
+use db::Database;
 use orchestrator::interaction::{JobContext, JobError, Reporter};
 use orchestrator::store::{ArtifactKind, Store};
 use orchestrator::worker::{self, WorkerReporter, WorkerSettings};
@@ -88,17 +88,7 @@ fn one_step(cx: &JobContext, with_object: bool) -> Result<(), JobError> {
     } else {
         Vec::new()
     };
-    let record = ActionRecord {
-        step: 0,
-        name: "bench".into(),
-        kind: "look".into(),
-        parameters: "{}".into(),
-        succeeded: true,
-        detail: String::new(),
-        target_moved: 0.0,
-        frames: 0,
-        recording: artifacts.first().map(|a| a.key.clone()),
-    };
+    let record = common::short_action(0, artifacts.first().map(|a| a.key.clone()));
     cx.db.record_action(cx.lease, &record, &[], &artifacts)?;
     Ok(())
 }

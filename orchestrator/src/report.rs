@@ -76,6 +76,9 @@ struct ReportData {
 }
 
 /// An experiment's report.
+/// The charts a report draws, by file name.
+pub const CHARTS: [&str; 2] = ["validation_mcc.png", "fitness.png"];
+
 #[derive(Clone, Debug)]
 pub struct Report {
     pub id: i64,
@@ -320,6 +323,27 @@ impl Report {
     }
 
     /// Writes `validation_mcc.png` and `fitness.png` into `dir`.
+    /// Puts the charts [`Report::write_charts`] wrote in `dir` into the store and names them in
+    /// the database as the experiment's (the newest of each name); returns them.
+    pub fn store_charts(
+        &self,
+        dir: &Path,
+        db: &db::Database,
+        store: &crate::store::Store,
+    ) -> anyhow::Result<Vec<(String, db::Artifact)>> {
+        let mut stored = Vec::new();
+        for name in CHARTS {
+            let path = dir.join(name);
+            let bytes =
+                std::fs::read(&path).with_context(|| format!("{}: cannot read", path.display()))?;
+            let artifact = store.put(crate::store::ArtifactKind::Chart, bytes)?;
+            db.record_artifact(db::ArtifactOwner::Experiment(self.id), name, &artifact)?;
+            stored.push((name.to_string(), artifact));
+        }
+        Ok(stored)
+    }
+
+    /// Writes [`CHARTS`] into `dir`.
     pub fn write_charts(&self, dir: &Path) -> anyhow::Result<()> {
         std::fs::create_dir_all(dir)
             .with_context(|| format!("{}: cannot create", dir.display()))?;
@@ -329,7 +353,7 @@ impl Report {
             .map(|c| (c.strategy.as_str(), c.mean.as_slice(), c.band.as_slice()))
             .collect();
         write_png(
-            &dir.join("validation_mcc.png"),
+            &dir.join(CHARTS[0]),
             &banded_chart(
                 &format!(
                     "{}: validation MCC, mean and 95% band over seeds",
@@ -341,7 +365,7 @@ impl Report {
             )?,
         )?;
         write_chart(
-            &dir.join("fitness.png"),
+            &dir.join(CHARTS[1]),
             &format!("{}: training MCC per generation", self.name),
             "generation",
             "training MCC",

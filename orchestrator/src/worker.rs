@@ -162,7 +162,8 @@ pub fn work_with(
                     Ok(()) => reporter.line(format!("{name}: job {id}: handed back (stopping)")),
                     // The stop deadline released it already, or it was taken over.
                     Err(DbError::LeaseLost { .. }) => {}
-                    Err(e) => return Err(e.into()),
+                    // Not handed back: its lease runs out and another worker takes it.
+                    Err(e) => reporter.line(format!("{name}: job {id}: not handed back ({e})")),
                 }
                 return Ok(summary);
             }
@@ -210,7 +211,8 @@ pub fn work_with(
     }
 }
 
-/// Consecutive failed claims (about a minute of backoff) after which a worker gives up.
+/// Consecutive failed claims (about a minute and a half of backoff) after which a worker gives
+/// up.
 const MAX_UNREACHABLE: u32 = 8;
 
 /// Sleeps for `total`, or until the worker is asked to stop.

@@ -6,6 +6,7 @@ use detectors::export::{export_rust, ExportOptions};
 use detectors::show::{graph_dot, node_strip};
 use detectors::EvolvedCgp;
 use orchestrator::files::{write_atomic, write_png};
+use orchestrator::store::ArtifactKind;
 use std::path::PathBuf;
 
 #[derive(clap::Args)]
@@ -20,6 +21,10 @@ pub struct ExportArgs {
     /// Name of the public function (BGR `Mat` in, mask out).
     #[arg(long, default_value = "detect")]
     function: String,
+    /// An export of a detector in the database also goes to the artifact store, named in the
+    /// database as the detector's.
+    #[command(flatten)]
+    store: crate::queue::StoreArg,
 }
 
 pub fn export(args: ExportArgs) -> anyhow::Result<()> {
@@ -48,6 +53,19 @@ pub fn export(args: ExportArgs) -> anyhow::Result<()> {
         args.out.display(),
         detector.program().len()
     );
+    if let Some(id) = stored_id(&args.detector) {
+        let store = args.store.open()?;
+        let artifact = store.put(ArtifactKind::Export, code.into_bytes())?;
+        let name = format!("{}.rs", args.function);
+        args.db
+            .open()?
+            .record_artifact(db::ArtifactOwner::Detector(id), &name, &artifact)?;
+        println!(
+            "kept in {} as {} (detector {id}'s {name})",
+            store.location(),
+            artifact.key
+        );
+    }
     Ok(())
 }
 
@@ -110,14 +128,18 @@ pub fn show(args: ShowArgs) -> anyhow::Result<()> {
 
 /// A detector from a file, or (when no such file exists and the argument is a number) from the
 /// results database by id; with where it came from.
+/// The detector's id in the database, when that is what names it (not a file).
+fn stored_id(detector: &std::path::Path) -> Option<i64> {
+    (!detector.exists())
+        .then(|| detector.to_str().and_then(|s| s.parse::<i64>().ok()))
+        .flatten()
+}
+
 fn load(
     detector: &std::path::Path,
     db: &crate::queue::DbArg,
 ) -> anyhow::Result<(EvolvedCgp, String)> {
-    let stored_id = (!detector.exists())
-        .then(|| detector.to_str().and_then(|s| s.parse::<i64>().ok()))
-        .flatten();
-    Ok(match stored_id {
+    Ok(match stored_id(detector) {
         Some(id) => {
             let stored = db.open()?.detector(id)?;
             let file = cgp::EvolvedDetector::from_json(&stored.genome)

@@ -367,6 +367,7 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
         &args.worker.db.open()?,
         &submitted.experiment.to_string(),
         &args.report,
+        &args.worker.store.open()?,
     )
 }
 

@@ -2,6 +2,7 @@
 
 use db::Database;
 use orchestrator::report::Report;
+use orchestrator::store::Store;
 use std::path::{Path, PathBuf};
 
 #[derive(clap::Args)]
@@ -13,20 +14,36 @@ pub struct ReportArgs {
     out: PathBuf,
     #[command(flatten)]
     db: crate::queue::DbArg,
+    /// The charts also go to the artifact store, named in the database as the experiment's.
+    #[command(flatten)]
+    store: crate::queue::StoreArg,
 }
 
 pub fn run(args: ReportArgs) -> anyhow::Result<()> {
-    print(&args.db.open()?, &args.experiment, &args.out)
+    print(
+        &args.db.open()?,
+        &args.experiment,
+        &args.out,
+        &args.store.open()?,
+    )
 }
 
-/// Prints the per-action and per-strategy tables and writes the charts.
-pub fn print(db: &Database, experiment: &str, out: &Path) -> anyhow::Result<()> {
+/// Prints the per-action and per-strategy tables, writes the charts and keeps them in the
+/// store.
+pub fn print(db: &Database, experiment: &str, out: &Path, store: &Store) -> anyhow::Result<()> {
     let report = Report::of(db, experiment)?;
     print!("{}", report.text());
     report.write_charts(out)?;
+    let stored = report.store_charts(out, db, store)?;
     println!(
-        "\nwrote {0}/validation_mcc.png and {0}/fitness.png",
-        out.display()
+        "\nwrote {0}/validation_mcc.png and {0}/fitness.png (in {1} as {2})",
+        out.display(),
+        store.location(),
+        stored
+            .iter()
+            .map(|(_, a)| a.key.as_str())
+            .collect::<Vec<_>>()
+            .join(", ")
     );
     Ok(())
 }

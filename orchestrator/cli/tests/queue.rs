@@ -84,6 +84,20 @@ fn every_strategy_runs_the_loop_end_to_end() {
         for png in ["validation_mcc.png", "fitness.png"] {
             assert_eq!(&std::fs::read(report.join(png)).unwrap()[1..4], b"PNG");
         }
+        // The charts are in the store too, named in the database as the experiment's.
+        let charts = Database::open(&url)
+            .unwrap()
+            .artifacts_of(db::ArtifactOwner::Experiment(1))
+            .unwrap();
+        let names: Vec<&str> = charts.iter().map(|(n, _)| n.as_str()).collect();
+        assert_eq!(names, ["fitness.png", "validation_mcc.png"]);
+        let kept = orchestrator::store::Store::open(store.to_str().unwrap()).unwrap();
+        for (name, artifact) in &charts {
+            assert_eq!(
+                kept.get(artifact).unwrap(),
+                std::fs::read(report.join(name)).unwrap()
+            );
+        }
         let db = Database::open_read_only(&url).unwrap();
         assert_eq!(
             count(&db, "SELECT COUNT(*) FROM jobs WHERE state = 'succeeded'"),
@@ -153,11 +167,24 @@ fn every_strategy_runs_the_loop_end_to_end() {
             &url,
             "--out",
             rust.to_str().unwrap(),
+            "--store",
+            store.to_str().unwrap(),
         ]);
         assert!(o.status.success(), "{}", text(&o));
         assert!(std::fs::read_to_string(&rust)
             .unwrap()
             .contains("pub fn detect("));
+        // And in the store, as the detector's.
+        let exports = Database::open(&url)
+            .unwrap()
+            .artifacts_of(db::ArtifactOwner::Detector(id[0].parse().unwrap()))
+            .unwrap();
+        assert_eq!(exports.len(), 1);
+        assert_eq!(exports[0].0, "detect.rs");
+        assert_eq!(
+            kept.get(&exports[0].1).unwrap(),
+            std::fs::read(&rust).unwrap()
+        );
 
         // Queries are read-only and print as asked.
         let o = evovis(&[

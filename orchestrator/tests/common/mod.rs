@@ -143,18 +143,23 @@ pub fn write_steps(cx: &JobContext, end: i64, pause: Duration) -> Result<(), Job
             .store
             .put(ArtifactKind::Recording, step_bytes(job, step))
             .map_err(anyhow::Error::from)?;
-        let record = ActionRecord {
-            step,
-            name: "short".into(),
-            kind: "look".into(),
-            parameters: "{}".into(),
-            succeeded: true,
-            detail: String::new(),
-            target_moved: 0.0,
-            frames: 0,
-            recording: Some(artifact.key.clone()),
-        };
+        let record = short_action(step, Some(artifact.key.clone()));
         cx.db.record_action(cx.lease, &record, &[], &[artifact])?;
     }
     Ok(())
+}
+
+/// The action row a short job records for a step.
+pub fn short_action(step: i64, recording: Option<String>) -> ActionRecord {
+    ActionRecord {
+        step,
+        name: "short".into(),
+        kind: "look".into(),
+        parameters: "{}".into(),
+        succeeded: true,
+        detail: String::new(),
+        target_moved: 0.0,
+        frames: 0,
+        recording,
+    }
 }
