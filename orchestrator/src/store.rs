@@ -233,9 +233,11 @@ impl Store {
                     .map_err(|e| bad(format!("cannot create the folder: {e}")))?;
                 let folder = std::fs::canonicalize(folder)
                     .map_err(|e| bad(format!("cannot find the folder: {e}")))?;
+                // fsync'd before `put` returns, as S3's put is durable: the row naming the
+                // object commits only after it, so a crash cannot leave a row without its file.
                 let local = object_store::local::LocalFileSystem::new_with_prefix(folder)
                     .map_err(opened)?
-                    .with_automatic_cleanup(true);
+                    .with_fsync(true);
                 (Arc::new(local), String::new())
             };
         Ok(Store {
