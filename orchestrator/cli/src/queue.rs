@@ -201,19 +201,25 @@ fn spawn_workers(args: &WorkerArgs) -> anyhow::Result<()> {
         if args.until_idle {
             cmd.arg("--until-idle");
         }
+        // Its own process group, so a terminal's Ctrl-C reaches this process alone, which
+        // passes each signal on once.
+        std::os::unix::process::CommandExt::process_group(&mut cmd, 0);
         children.push(cmd.spawn().context("cannot start a worker process")?);
     }
     // A launcher's SIGTERM reaches this process alone (in a container it is PID 1): pass it on,
-    // so each worker hands its job back.
-    let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
-    let flag = stop.clone();
-    ctrlc::set_handler(move || flag.store(true, std::sync::atomic::Ordering::SeqCst))
-        .context("cannot install the SIGTERM handler")?;
+    // so each worker hands its job back; a second signal, passed on too, makes them exit.
+    let signals = std::sync::Arc::new(std::sync::atomic::AtomicUsize::new(0));
+    let seen = signals.clone();
+    ctrlc::set_handler(move || {
+        seen.fetch_add(1, std::sync::atomic::Ordering::SeqCst);
+    })
+    .context("cannot install the SIGTERM handler")?;
     let mut failed = 0;
-    let mut forwarded = false;
+    let mut forwarded = 0;
     while !children.is_empty() {
-        if stop.load(std::sync::atomic::Ordering::SeqCst) && !forwarded {
-            forwarded = true;
+        let now = signals.load(std::sync::atomic::Ordering::SeqCst);
+        while forwarded < now {
+            forwarded += 1;
             for c in &children {
                 let pid = nix::unistd::Pid::from_raw(c.id() as i32);
                 let _ = nix::sys::signal::kill(pid, nix::sys::signal::Signal::SIGTERM);

@@ -410,21 +410,42 @@ fn a_worker_killed_mid_evolution_is_taken_over_and_nothing_is_lost_or_doubled() 
 
 #[test]
 fn a_worker_sent_sigterm_hands_its_job_back_at_once_and_the_next_resumes_it() {
+    handed_back_on_sigterm(1);
+}
+
+#[test]
+fn sigterm_to_a_concurrency_parent_reaches_every_worker() {
+    handed_back_on_sigterm(2);
+}
+
+/// `evovis worker --concurrency N` on N jobs, sent SIGTERM mid-evolution: every job is queued
+/// again at once (its attempt not counted), and the next worker resumes each.
+fn handed_back_on_sigterm(concurrency: usize) {
     let dir = tempfile::tempdir().unwrap();
     small_scene(dir.path(), 80, 60);
     let spec = write_spec(
         dir.path(),
         "term",
-        "budget = 1\nseed = 5\n[evolution]\nbaseline_generations = 60\n\
+        "budget = 1\n[evolution]\nbaseline_generations = 60\n\
          generations_per_action = 4000\ncheckpoint_every = 10\n",
     );
     let url = format!("sqlite://{}", dir.path().join("term.db").display());
     let store = dir.path().join("store");
-    let o = evovis(&["submit", spec.to_str().unwrap(), "--db", &url]);
+    let seeds: Vec<String> = (0..concurrency).map(|s| (5 + s).to_string()).collect();
+    let sweep = format!("seed={}", seeds.join(","));
+    let o = evovis(&[
+        "submit",
+        spec.to_str().unwrap(),
+        "--sweep",
+        &sweep,
+        "--db",
+        &url,
+    ]);
     assert!(o.status.success(), "{}", text(&o));
     let db = Database::open(&url).unwrap();
-    let job = db.jobs().unwrap()[0].id;
-    let worker = || {
+    let jobs: Vec<i64> = db.jobs().unwrap().iter().map(|j| j.id).collect();
+    assert_eq!(jobs.len(), concurrency);
+    let worker = |concurrency: usize| {
         Command::new(env!("CARGO_BIN_EXE_evovis"))
             // A long lease: only a release lets the next worker in before it runs out.
             .args([
@@ -435,51 +456,72 @@ fn a_worker_sent_sigterm_hands_its_job_back_at_once_and_the_next_resumes_it() {
                 "--stop-within",
                 "30",
             ])
+            .args(["--concurrency", &concurrency.to_string()])
             .args(["--db", &url, "--store", store.to_str().unwrap()])
             .stdout(Stdio::null())
             .stderr(Stdio::piped())
             .spawn()
             .unwrap()
     };
-    let first = worker();
-    wait_for("a checkpoint in step 1", Duration::from_secs(300), || {
-        db.checkpoints(job).unwrap().iter().any(|c| c.step == 1)
-    });
+    let first = worker(concurrency);
+    wait_for(
+        "a checkpoint in step 1 of every job",
+        Duration::from_secs(300),
+        || {
+            let checkpoints = jobs.iter().map(|&j| db.checkpoints(j).unwrap());
+            checkpoints
+                .filter(|c| c.iter().any(|c| c.step == 1))
+                .count()
+                == jobs.len()
+        },
+    );
     let pid = nix::unistd::Pid::from_raw(first.id() as i32);
     nix::sys::signal::kill(pid, nix::sys::signal::Signal::SIGTERM).unwrap();
     let out = first.wait_with_output().unwrap();
     let log = String::from_utf8_lossy(&out.stderr).to_string();
     assert!(out.status.success(), "{log}");
-    assert!(log.contains("handed back"), "{log}");
-    // Queued again at once, its lease gone, the attempt not counted.
-    let released = db.job(job).unwrap();
     assert_eq!(
-        (
-            released.state,
-            released.attempts,
-            released.lease_owner.clone()
-        ),
-        (db::JobState::Queued, 0, None),
+        log.matches("handed back (stopping)").count(),
+        jobs.len(),
         "{log}"
     );
-    let second = worker().wait_with_output().unwrap();
+    // Queued again at once, their leases gone, the attempts not counted.
+    for &job in &jobs {
+        let released = db.job(job).unwrap();
+        assert_eq!(
+            (
+                released.state,
+                released.attempts,
+                released.lease_owner.clone()
+            ),
+            (db::JobState::Queued, 0, None),
+            "{log}"
+        );
+    }
+    let second = worker(1).wait_with_output().unwrap();
     let log = String::from_utf8_lossy(&second.stderr).to_string();
     assert!(second.status.success(), "{log}");
-    assert!(log.contains("resuming after step 0"), "{log}");
-    let done = db.job(job).unwrap();
     assert_eq!(
-        (done.state, done.attempts),
-        (db::JobState::Succeeded, 1),
+        log.matches("resuming after step 0").count(),
+        jobs.len(),
         "{log}"
     );
-    assert_eq!(
-        strings(
-            &db,
-            &format!("SELECT outcome FROM attempts WHERE job_id = {job} ORDER BY id")
-        ),
-        ["released", "succeeded"]
-    );
-    assert_eq!(db.actions(job).unwrap().len(), 2, "each step once");
+    for &job in &jobs {
+        let done = db.job(job).unwrap();
+        assert_eq!(
+            (done.state, done.attempts),
+            (db::JobState::Succeeded, 1),
+            "{log}"
+        );
+        assert_eq!(
+            strings(
+                &db,
+                &format!("SELECT outcome FROM attempts WHERE job_id = {job} ORDER BY id")
+            ),
+            ["released", "succeeded"]
+        );
+        assert_eq!(db.actions(job).unwrap().len(), 2, "each step once");
+    }
 }
 
 #[test]
