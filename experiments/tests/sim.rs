@@ -204,14 +204,43 @@ fn a_users_own_mjcf_is_a_scene_and_what_it_lacks_is_named() {
     let dir = tempfile::tempdir().unwrap();
     // The user's model: here the generated one-object scene, saved as a file.
     let generated = preset("one_object").to_mjcf(3);
-    std::fs::write(dir.path().join("mine.xml"), &generated).unwrap();
+    // Its assets in a file of their own, included (and nested once more), as users write them.
+    let (start, end) = (
+        generated.find("  <asset>").unwrap(),
+        generated.find("</asset>\n").unwrap() + "</asset>\n".len(),
+    );
+    let block = &generated[start..end];
+    let cut = start + block[..block.len() / 2].rfind('\n').unwrap() + 1;
+    let (first, second) = (&generated[start..cut], &generated[cut..end]);
+    std::fs::create_dir_all(dir.path().join("parts")).unwrap();
+    std::fs::write(
+        dir.path().join("parts/assets.xml"),
+        format!(
+            "<?xml version=\"1.0\"?>\n<mujoco>{first}<include file=\"parts/more.xml\"/></mujoco>"
+        ),
+    )
+    .unwrap();
+    std::fs::write(
+        dir.path().join("parts/more.xml"),
+        format!("<mujoco model=\"more\">{second}</mujoco>"),
+    )
+    .unwrap();
+    std::fs::write(
+        dir.path().join("mine.xml"),
+        format!(
+            "{}<include file=\"parts/assets.xml\" />{}",
+            &generated[..start],
+            &generated[end..]
+        ),
+    )
+    .unwrap();
     let spec_text = "name = \"mine\"\ntarget = \"mug\"\nmjcf = \"mine.xml\"\n[[object]]\nname = \"mug\"\nshape = \"cylinder\"\nsize = [0.03, 0.045]\nrgba = [0.15, 0.25, 0.85, 1.0]\nposition = [0.0, 0.0]\n";
     let spec_path = dir.path().join("mine.toml");
     let spec = SceneSpec::from_toml(spec_text, spec_path.to_str().unwrap()).unwrap();
     assert_eq!(
         spec.to_mjcf(99),
         generated,
-        "the file is the model, whatever the seed"
+        "the file, its includes expanded, is the model, whatever the seed"
     );
     let sim = simulator(&spec, 0);
     sim.step(50).unwrap();
@@ -240,4 +269,22 @@ fn a_users_own_mjcf_is_a_scene_and_what_it_lacks_is_named() {
         err.contains("left_eye") && err.contains("mine.xml"),
         "{err}"
     );
+    // An include that is not there, and one that includes itself, are named.
+    for (body, says) in [
+        (
+            "<include file=\"gone.xml\"/>",
+            "include `gone.xml`: cannot read",
+        ),
+        ("<include file=\"mine.xml\"/>", "nest deeper than"),
+    ] {
+        std::fs::write(
+            dir.path().join("mine.xml"),
+            generated.replace("<worldbody>", &format!("{body}<worldbody>")),
+        )
+        .unwrap();
+        let err = SceneSpec::from_toml(spec_text, spec_path.to_str().unwrap())
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains(says) && err.contains("mine.xml"), "{err}");
+    }
 }

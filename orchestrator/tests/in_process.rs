@@ -103,7 +103,8 @@ fn specs_expand_their_sweeps_into_checked_jobs() {
 }
 
 #[test]
-fn a_scenes_own_mjcf_is_inlined_at_submit_so_a_worker_needs_no_file_of_the_submitters() {
+fn a_scenes_own_mjcf_and_its_includes_are_inlined_at_submit_so_a_worker_needs_no_file_of_the_submitters(
+) {
     let dir = tempfile::tempdir().unwrap();
     let one = experiments::sim::SceneSpec::from_toml(
         experiments::sim::scene::preset("one_object").unwrap(),
@@ -111,7 +112,25 @@ fn a_scenes_own_mjcf_is_inlined_at_submit_so_a_worker_needs_no_file_of_the_submi
     )
     .unwrap();
     let xml = one.to_mjcf(3);
-    std::fs::write(dir.path().join("mine.xml"), &xml).unwrap();
+    // Its assets in a file it includes.
+    let (start, end) = (
+        xml.find("  <asset>").unwrap(),
+        xml.find("</asset>\n").unwrap() + "</asset>\n".len(),
+    );
+    std::fs::write(
+        dir.path().join("assets.xml"),
+        format!("<mujoco>{}</mujoco>", &xml[start..end]),
+    )
+    .unwrap();
+    std::fs::write(
+        dir.path().join("mine.xml"),
+        format!(
+            "{}<include file=\"assets.xml\"/>{}",
+            &xml[..start],
+            &xml[end..]
+        ),
+    )
+    .unwrap();
     std::fs::write(
         dir.path().join("mine.toml"),
         "name = \"mine\"\ntarget = \"mug\"\nmjcf = \"mine.xml\"\n[[object]]\nname = \"mug\"\n\
@@ -125,6 +144,7 @@ fn a_scenes_own_mjcf_is_inlined_at_submit_so_a_worker_needs_no_file_of_the_submi
     let stored = serde_json::to_string(&jobs[0]).unwrap();
     // The submitter's files are gone; the worker (another machine) reads the job alone.
     std::fs::remove_file(dir.path().join("mine.xml")).unwrap();
+    std::fs::remove_file(dir.path().join("assets.xml")).unwrap();
     std::fs::remove_file(dir.path().join("mine.toml")).unwrap();
     let job = JobSpec::from_stored(&stored).unwrap();
     let scene = job.scene().unwrap();

@@ -4,6 +4,9 @@
 //! to the camera stays turned to it); deployment placements, which validation views are drawn
 //! from, move objects further, turn them any way and may lay them on a side, so that a detector
 //! is scored on views it could not have trained on.
+//!
+//! A user's own MJCF is used as it is, with its `<include>`s expanded into one text
+//! (`expand_includes`), so a job can carry it to a worker on another machine.
 
 use super::scene::{SceneSpec, Shape, ValidationSpec};
 use nalgebra::{UnitQuaternion, Vector3};
@@ -286,4 +289,92 @@ fn cross(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
 fn normalise(a: [f64; 3]) -> [f64; 3] {
     let n = (a[0] * a[0] + a[1] * a[1] + a[2] * a[2]).sqrt().max(1e-12);
     [a[0] / n, a[1] / n, a[2] / n]
+}
+
+/// How deep `<include>`s may nest (a file that includes itself stops here, named).
+const INCLUDE_DEPTH: usize = 8;
+
+/// A user's MJCF with every `<include file="…"/>` replaced by the included file's elements
+/// (what MuJoCo does when it loads the file), so the model is one self-contained text that a
+/// job carries and a worker on another machine loads from a string. `read` gives a file's text
+/// by the name the include uses.
+pub fn expand_includes(
+    xml: &str,
+    read: &mut dyn FnMut(&str) -> Result<String, String>,
+) -> Result<String, String> {
+    expand(xml, read, 0)
+}
+
+fn expand(
+    xml: &str,
+    read: &mut dyn FnMut(&str) -> Result<String, String>,
+    depth: usize,
+) -> Result<String, String> {
+    let mut out = String::with_capacity(xml.len());
+    let mut rest = xml;
+    while let Some(at) = rest.find('<') {
+        out.push_str(&rest[..at]);
+        rest = &rest[at..];
+        if rest.starts_with("<!--") {
+            // A comment is kept as it is, includes and all.
+            let end = rest.find("-->").map_or(rest.len(), |e| e + 3);
+            out.push_str(&rest[..end]);
+            rest = &rest[end..];
+            continue;
+        }
+        let is_include = rest.starts_with("<include")
+            && rest[8..].starts_with(|c: char| c.is_whitespace() || c == '/' || c == '>');
+        let end = rest.find('>').map_or(rest.len(), |e| e + 1);
+        if !is_include {
+            out.push_str(&rest[..end]);
+            rest = &rest[end..];
+            continue;
+        }
+        let tag = &rest[..end];
+        let name = attribute(tag, "file").ok_or_else(|| format!("`{tag}` names no file"))?;
+        if depth >= INCLUDE_DEPTH {
+            return Err(format!(
+                "include `{name}`: includes nest deeper than {INCLUDE_DEPTH} (a file that includes itself?)"
+            ));
+        }
+        let text = read(&name).map_err(|e| format!("include `{name}`: {e}"))?;
+        let inner = children_of_root(&text)
+            .ok_or_else(|| format!("include `{name}`: not an MJCF file (no <mujoco> element)"))?;
+        out.push_str(&expand(inner, read, depth + 1)?);
+        rest = &rest[end..];
+    }
+    out.push_str(rest);
+    Ok(out)
+}
+
+/// The value of `name="…"` (or `'…'`) in a start tag.
+fn attribute(tag: &str, name: &str) -> Option<String> {
+    let mut search = tag;
+    while let Some(at) = search.find(name) {
+        let before = search[..at].chars().last();
+        let after = search[at + name.len()..].trim_start();
+        if before.is_some_and(char::is_whitespace) {
+            if let Some(value) = after.strip_prefix('=') {
+                let value = value.trim_start();
+                let quote = value.chars().next()?;
+                if quote == '"' || quote == '\'' {
+                    let value = &value[1..];
+                    return value.find(quote).map(|e| value[..e].to_string());
+                }
+            }
+        }
+        search = &search[at + name.len()..];
+    }
+    None
+}
+
+/// What is inside an included file's `<mujoco>` element.
+fn children_of_root(text: &str) -> Option<&str> {
+    let start = text.find("<mujoco")?;
+    let open_end = start + text[start..].find('>')?;
+    if text[..open_end].ends_with('/') {
+        return Some("");
+    }
+    let close = text.rfind("</mujoco>")?;
+    (close > open_end).then(|| &text[open_end + 1..close])
 }

@@ -30,9 +30,10 @@ pub struct SceneSpec {
     /// It must hold a body `object:NAME` with a free joint for each `[[object]]` (whose `size`
     /// still serves placing boxes and actions), cameras `left_eye` and `right_eye`, a position
     /// actuator `lean` for lean actions, and a frame `arm_mount` if there is a `[robot]`.
-    /// Objects start where the file puts them: the seed does not move them.
+    /// Objects start where the file puts them: the seed does not move them. Its `<include>`s
+    /// (relative to it) are expanded into its text as it is read.
     pub mjcf: Option<String>,
-    /// The text of `mjcf`, read with the spec.
+    /// The text of `mjcf`, its includes expanded, read with the spec.
     #[serde(skip)]
     pub mjcf_text: Option<String>,
 }
@@ -414,6 +415,27 @@ impl SceneSpec {
                         ))
                     }
                 },
+            };
+            // Its includes become part of the text, from beside it (or from the files sent).
+            let folder = full
+                .parent()
+                .map(std::path::Path::to_path_buf)
+                .unwrap_or_default();
+            let mut read = |name: &str| -> Result<String, String> {
+                match files {
+                    SceneFiles::Disk => std::fs::read_to_string(folder.join(name))
+                        .map_err(|e| format!("cannot read {}: {e}", folder.join(name).display())),
+                    SceneFiles::Sent(sent) => sent.get(name).cloned().ok_or_else(|| {
+                        format!(
+                            "not among the files sent with the spec ({})",
+                            names_of(sent)
+                        )
+                    }),
+                }
+            };
+            let xml = match super::mjcf::expand_includes(&xml, &mut read) {
+                Ok(xml) => xml,
+                Err(e) => return invalid(format!("mjcf `{}`: {e}", full.display())),
             };
             let mut needed: Vec<String> = spec
                 .object
