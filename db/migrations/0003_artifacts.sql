@@ -12,17 +12,10 @@ CREATE TABLE artifacts (
 
 -- (attempts.outcome may now also be 'released': the worker was stopping and handed the job back.)
 
--- A report's charts (the newest of each name) and a detector's exports, by key.
+-- A report's charts (the newest of each name), by key.
 CREATE TABLE experiment_artifacts (
     experiment_id BIGINT NOT NULL REFERENCES experiments(id),
     name TEXT NOT NULL,              -- validation_mcc.png, fitness.png
     key TEXT NOT NULL REFERENCES artifacts(key),
     PRIMARY KEY (experiment_id, name)
-);
-
-CREATE TABLE detector_artifacts (
-    detector_id BIGINT NOT NULL REFERENCES detectors(id),
-    name TEXT NOT NULL,              -- the exported file's name, e.g. detect.rs
-    key TEXT NOT NULL REFERENCES artifacts(key),
-    PRIMARY KEY (detector_id, name)
 );

@@ -182,20 +182,17 @@ async fn insert_artifact(
     Ok(())
 }
 
-/// What an experiment's or a detector's named object belongs to.
+/// What a named object (not a job's recording) belongs to.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum ArtifactOwner {
     /// A report's chart.
     Experiment(i64),
-    /// A detector's export.
-    Detector(i64),
 }
 
 impl ArtifactOwner {
     fn table(self) -> (&'static str, &'static str, i64) {
         match self {
             ArtifactOwner::Experiment(id) => ("experiment_artifacts", "experiment_id", id),
-            ArtifactOwner::Detector(id) => ("detector_artifacts", "detector_id", id),
         }
     }
 }

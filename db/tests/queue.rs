@@ -302,7 +302,7 @@ fn named_objects_are_recorded_once_and_a_name_points_at_its_newest_object() {
         let rows = db.query("SELECT COUNT(*) FROM artifacts").unwrap().rows;
         assert_eq!(rows[0][0].to_string(), "2");
         assert!(db
-            .artifacts_of(db::ArtifactOwner::Detector(99))
+            .artifacts_of(db::ArtifactOwner::Experiment(exp + 1))
             .unwrap()
             .is_empty());
     });

@@ -6,7 +6,6 @@ use detectors::export::{export_rust, ExportOptions};
 use detectors::show::{graph_dot, node_strip};
 use detectors::EvolvedCgp;
 use orchestrator::files::{write_atomic, write_png};
-use orchestrator::store::ArtifactKind;
 use std::path::PathBuf;
 
 #[derive(clap::Args)]
@@ -21,10 +20,6 @@ pub struct ExportArgs {
     /// Name of the public function (BGR `Mat` in, mask out).
     #[arg(long, default_value = "detect")]
     function: String,
-    /// An export of a detector in the database also goes to the artifact store, named in the
-    /// database as the detector's.
-    #[command(flatten)]
-    store: crate::queue::StoreArg,
 }
 
 pub fn export(args: ExportArgs) -> anyhow::Result<()> {
@@ -53,19 +48,6 @@ pub fn export(args: ExportArgs) -> anyhow::Result<()> {
         args.out.display(),
         detector.program().len()
     );
-    if let Some(id) = stored_id(&args.detector) {
-        let store = args.store.open()?;
-        let artifact = store.put(ArtifactKind::Export, code.into_bytes())?;
-        let name = format!("{}.rs", args.function);
-        args.db
-            .open()?
-            .record_artifact(db::ArtifactOwner::Detector(id), &name, &artifact)?;
-        println!(
-            "kept in {} as {} (detector {id}'s {name})",
-            store.location(),
-            artifact.key
-        );
-    }
     Ok(())
 }
 

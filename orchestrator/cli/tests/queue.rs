@@ -167,24 +167,11 @@ fn every_strategy_runs_the_loop_end_to_end() {
             &url,
             "--out",
             rust.to_str().unwrap(),
-            "--store",
-            store.to_str().unwrap(),
         ]);
         assert!(o.status.success(), "{}", text(&o));
         assert!(std::fs::read_to_string(&rust)
             .unwrap()
             .contains("pub fn detect("));
-        // And in the store, as the detector's.
-        let exports = Database::open(&url)
-            .unwrap()
-            .artifacts_of(db::ArtifactOwner::Detector(id[0].parse().unwrap()))
-            .unwrap();
-        assert_eq!(exports.len(), 1);
-        assert_eq!(exports[0].0, "detect.rs");
-        assert_eq!(
-            kept.get(&exports[0].1).unwrap(),
-            std::fs::read(&rust).unwrap()
-        );
 
         // Queries are read-only and print as asked.
         let o = evovis(&[
