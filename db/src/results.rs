@@ -27,7 +27,7 @@ pub struct ActionRecord {
 }
 
 /// An object in the artifact store, as the database records it.
-#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize, FromRow)]
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
 pub struct Artifact {
     /// Its key in the store (content-addressed: `KIND/ab/SHA256.EXT`).
     pub key: String,
@@ -182,38 +182,22 @@ async fn insert_artifact(
     Ok(())
 }
 
-/// What a named object (not a job's recording) belongs to.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum ArtifactOwner {
-    /// A report's chart.
-    Experiment(i64),
-}
-
-impl ArtifactOwner {
-    fn table(self) -> (&'static str, &'static str, i64) {
-        match self {
-            ArtifactOwner::Experiment(id) => ("experiment_artifacts", "experiment_id", id),
-        }
-    }
-}
-
 impl AsyncDatabase {
-    /// Names `artifact` (already put in the store) as `name` of `owner`, replacing what had
-    /// that name before.
-    pub async fn record_artifact(
+    /// Names `artifact` (already put in the store) as the experiment's `name` (a report's
+    /// chart), replacing what had that name before.
+    pub async fn record_experiment_artifact(
         &self,
-        owner: ArtifactOwner,
+        experiment: i64,
         name: &str,
         artifact: &Artifact,
     ) -> Result<()> {
-        let (table, column, id) = owner.table();
         let mut tx = self.begin_write().await?;
         insert_artifact(&mut tx, artifact).await?;
-        sqlx::query(&format!(
-            "INSERT INTO {table} ({column}, name, key) VALUES ($1, $2, $3) \
-             ON CONFLICT ({column}, name) DO UPDATE SET key = excluded.key"
-        ))
-        .bind(id)
+        sqlx::query(
+            "INSERT INTO experiment_artifacts (experiment_id, name, key) VALUES ($1, $2, $3) \
+             ON CONFLICT (experiment_id, name) DO UPDATE SET key = excluded.key",
+        )
+        .bind(experiment)
         .bind(name)
         .bind(&artifact.key)
         .execute(&mut *tx)
@@ -222,14 +206,13 @@ impl AsyncDatabase {
         Ok(())
     }
 
-    /// The objects named for `owner`, by name.
-    pub async fn artifacts_of(&self, owner: ArtifactOwner) -> Result<Vec<(String, Artifact)>> {
-        let (table, column, id) = owner.table();
-        let rows: Vec<(String, String, String, i64, String)> = sqlx::query_as(&format!(
-            "SELECT t.name, a.key, a.sha256, a.bytes, a.media_type FROM {table} t \
-             JOIN artifacts a ON a.key = t.key WHERE t.{column} = $1 ORDER BY t.name"
-        ))
-        .bind(id)
+    /// The objects named as the experiment's, by name.
+    pub async fn experiment_artifacts(&self, experiment: i64) -> Result<Vec<(String, Artifact)>> {
+        let rows: Vec<(String, String, String, i64, String)> = sqlx::query_as(
+            "SELECT t.name, a.key, a.sha256, a.bytes, a.media_type FROM experiment_artifacts t \
+             JOIN artifacts a ON a.key = t.key WHERE t.experiment_id = $1 ORDER BY t.name",
+        )
+        .bind(experiment)
         .fetch_all(&self.pool)
         .await?;
         Ok(rows

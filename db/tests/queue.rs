@@ -272,15 +272,14 @@ fn named_objects_are_recorded_once_and_a_name_points_at_its_newest_object() {
             bytes: n as i64,
             media_type: "image/png".into(),
         };
-        let owner = db::ArtifactOwner::Experiment(exp);
-        db.record_artifact(owner, "fitness.png", &object(1))
+        db.record_experiment_artifact(exp, "fitness.png", &object(1))
             .unwrap();
-        db.record_artifact(owner, "fitness.png", &object(2))
+        db.record_experiment_artifact(exp, "fitness.png", &object(2))
             .unwrap();
-        db.record_artifact(owner, "validation_mcc.png", &object(1))
+        db.record_experiment_artifact(exp, "validation_mcc.png", &object(1))
             .unwrap();
         assert_eq!(
-            db.artifacts_of(owner).unwrap(),
+            db.experiment_artifacts(exp).unwrap(),
             [
                 ("fitness.png".to_string(), object(2)),
                 ("validation_mcc.png".to_string(), object(1))
@@ -301,9 +300,6 @@ fn named_objects_are_recorded_once_and_a_name_points_at_its_newest_object() {
         );
         let rows = db.query("SELECT COUNT(*) FROM artifacts").unwrap().rows;
         assert_eq!(rows[0][0].to_string(), "2");
-        assert!(db
-            .artifacts_of(db::ArtifactOwner::Experiment(exp + 1))
-            .unwrap()
-            .is_empty());
+        assert!(db.experiment_artifacts(exp + 1).unwrap().is_empty());
     });
 }

@@ -10,10 +10,16 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> anyhow::Result<()> {
     std::fs::rename(&tmp, path).with_context(|| format!("{}: cannot replace", path.display()))
 }
 
-/// Encodes an image as PNG and writes it atomically.
-pub fn write_png(path: &Path, image: &opencv::core::Mat) -> anyhow::Result<()> {
+/// An image as PNG bytes.
+pub fn png(image: &opencv::core::Mat) -> anyhow::Result<Vec<u8>> {
     let mut buf = opencv::core::Vector::<u8>::new();
     opencv::imgcodecs::imencode(".png", image, &mut buf, &opencv::core::Vector::new())
-        .with_context(|| format!("{}: cannot encode PNG", path.display()))?;
-    write_atomic(path, buf.as_slice())
+        .context("cannot encode PNG")?;
+    Ok(buf.as_slice().to_vec())
+}
+
+/// Encodes an image as PNG and writes it atomically.
+pub fn write_png(path: &Path, image: &opencv::core::Mat) -> anyhow::Result<()> {
+    let bytes = png(image).with_context(|| path.display().to_string())?;
+    write_atomic(path, &bytes)
 }

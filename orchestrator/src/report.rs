@@ -1,7 +1,7 @@
 //! An experiment's report: which actions helped, which strategies got furthest, as tables
 //! (text) and charts (PNG). Computed here, printed by whoever asks.
 
-use crate::files::write_png;
+use crate::files::{png, write_atomic};
 use crate::stats::{bootstrap_mean, paired_differences, Interval};
 use anyhow::Context;
 use db::{Database, Job, JobState};
@@ -76,9 +76,6 @@ struct ReportData {
 }
 
 /// An experiment's report.
-/// The charts a report draws, by file name.
-pub const CHARTS: [&str; 2] = ["validation_mcc.png", "fitness.png"];
-
 #[derive(Clone, Debug)]
 pub struct Report {
     pub id: i64,
@@ -322,55 +319,66 @@ impl Report {
         out
     }
 
-    /// Writes `validation_mcc.png` and `fitness.png` into `dir`.
-    /// Puts the charts [`Report::write_charts`] wrote in `dir` into the store and names them in
-    /// the database as the experiment's (the newest of each name); returns them.
-    pub fn store_charts(
-        &self,
-        dir: &Path,
-        db: &db::Database,
-        store: &crate::store::Store,
-    ) -> anyhow::Result<Vec<(String, db::Artifact)>> {
-        let mut stored = Vec::new();
-        for name in CHARTS {
-            let path = dir.join(name);
-            let bytes =
-                std::fs::read(&path).with_context(|| format!("{}: cannot read", path.display()))?;
-            let artifact = store.put(crate::store::ArtifactKind::Chart, bytes)?;
-            db.record_artifact(db::ArtifactOwner::Experiment(self.id), name, &artifact)?;
-            stored.push((name.to_string(), artifact));
-        }
-        Ok(stored)
-    }
-
-    /// Writes [`CHARTS`] into `dir`.
-    pub fn write_charts(&self, dir: &Path) -> anyhow::Result<()> {
-        std::fs::create_dir_all(dir)
-            .with_context(|| format!("{}: cannot create", dir.display()))?;
+    /// The charts as PNG files by name: `validation_mcc.png` (mean and band per strategy) and
+    /// `fitness.png`.
+    pub fn charts(&self) -> anyhow::Result<Vec<(&'static str, Vec<u8>)>> {
         let banded: Vec<(&str, &[(f64, f64)], &[(f64, f64, f64)])> = self
             .validation_curves
             .iter()
             .map(|c| (c.strategy.as_str(), c.mean.as_slice(), c.band.as_slice()))
             .collect();
-        write_png(
-            &dir.join(CHARTS[0]),
-            &banded_chart(
-                &format!(
-                    "{}: validation MCC, mean and 95% band over seeds",
-                    self.name
-                ),
-                "actions taken",
-                "validation MCC",
-                &banded,
-            )?,
+        let validation = banded_chart(
+            &format!(
+                "{}: validation MCC, mean and 95% band over seeds",
+                self.name
+            ),
+            "actions taken",
+            "validation MCC",
+            &banded,
         )?;
-        write_chart(
-            &dir.join(CHARTS[1]),
+        let fitness: Vec<(&str, &[(f64, f64)])> = self
+            .fitness_series
+            .iter()
+            .map(|(n, s)| (n.as_str(), s.as_slice()))
+            .collect();
+        let fitness = curve_chart(
             &format!("{}: training MCC per generation", self.name),
             "generation",
             "training MCC",
-            &self.fitness_series,
-        )
+            &fitness,
+        )?;
+        Ok(vec![
+            ("validation_mcc.png", png(&validation)?),
+            ("fitness.png", png(&fitness)?),
+        ])
+    }
+
+    /// Writes [`Report::charts`] into `dir`; returns them.
+    pub fn write_charts(&self, dir: &Path) -> anyhow::Result<Vec<(&'static str, Vec<u8>)>> {
+        std::fs::create_dir_all(dir)
+            .with_context(|| format!("{}: cannot create", dir.display()))?;
+        let charts = self.charts()?;
+        for (name, bytes) in &charts {
+            write_atomic(&dir.join(name), bytes)?;
+        }
+        Ok(charts)
+    }
+
+    /// Puts `charts` into the store and names them in the database as this experiment's (the
+    /// newest of each name replaces the one before); returns what was recorded.
+    pub fn store_charts(
+        &self,
+        charts: Vec<(&'static str, Vec<u8>)>,
+        db: &db::Database,
+        store: &crate::store::Store,
+    ) -> anyhow::Result<Vec<(String, db::Artifact)>> {
+        let mut stored = Vec::new();
+        for (name, bytes) in charts {
+            let artifact = store.put(crate::store::ArtifactKind::Chart, bytes)?;
+            db.record_experiment_artifact(self.id, name, &artifact)?;
+            stored.push((name.to_string(), artifact));
+        }
+        Ok(stored)
     }
 }
 
@@ -479,21 +487,6 @@ pub fn table(columns: &[String], rows: &[Vec<String>]) -> String {
         out.push_str(&line(r));
     }
     out
-}
-
-/// A line chart of named series, as a PNG.
-fn write_chart(
-    path: &Path,
-    title: &str,
-    x_label: &str,
-    y_label: &str,
-    series: &[(String, Vec<(f64, f64)>)],
-) -> anyhow::Result<()> {
-    let refs: Vec<(&str, &[(f64, f64)])> = series
-        .iter()
-        .map(|(n, s)| (n.as_str(), s.as_slice()))
-        .collect();
-    write_png(path, &curve_chart(title, x_label, y_label, &refs)?)
 }
 
 #[cfg(test)]

@@ -6,6 +6,7 @@
 //! Everything here is computed from database records and returns PNG bytes or text; it
 //! performs no I/O of its own.
 
+use crate::files::png;
 use crate::interaction::stored::{StoredFrames, VALIDATION_STEP};
 use crate::spec::JobSpec;
 use anyhow::Context;
@@ -14,15 +15,8 @@ use detectors::picture::{contact_sheet, overlay, Tile};
 use detectors::{Detector, EvolvedCgp};
 use experiments::frame::{before_of, mask_of, Frame};
 use experiments::sim::SceneSpec;
-use opencv::core::{Mat, Vector};
-use opencv::imgcodecs;
+use opencv::core::Mat;
 use opencv::prelude::*;
-
-fn png(image: &Mat) -> anyhow::Result<Vec<u8>> {
-    let mut buf = Vector::<u8>::new();
-    imgcodecs::imencode(".png", image, &mut buf, &Vector::new())?;
-    Ok(buf.to_vec())
-}
 
 /// The oracle mask of `target` in a frame (what validation scores against).
 fn truth(scene: &SceneSpec, frame: &Frame, target: &str) -> anyhow::Result<Mat> {

@@ -110,18 +110,14 @@ pub fn show(args: ShowArgs) -> anyhow::Result<()> {
 
 /// A detector from a file, or (when no such file exists and the argument is a number) from the
 /// results database by id; with where it came from.
-/// The detector's id in the database, when that is what names it (not a file).
-fn stored_id(detector: &std::path::Path) -> Option<i64> {
-    (!detector.exists())
-        .then(|| detector.to_str().and_then(|s| s.parse::<i64>().ok()))
-        .flatten()
-}
-
 fn load(
     detector: &std::path::Path,
     db: &crate::queue::DbArg,
 ) -> anyhow::Result<(EvolvedCgp, String)> {
-    Ok(match stored_id(detector) {
+    let stored_id = (!detector.exists())
+        .then(|| detector.to_str().and_then(|s| s.parse::<i64>().ok()))
+        .flatten();
+    Ok(match stored_id {
         Some(id) => {
             let stored = db.open()?.detector(id)?;
             let file = cgp::EvolvedDetector::from_json(&stored.genome)

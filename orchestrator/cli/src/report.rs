@@ -33,8 +33,8 @@ pub fn run(args: ReportArgs) -> anyhow::Result<()> {
 pub fn print(db: &Database, experiment: &str, out: &Path, store: &Store) -> anyhow::Result<()> {
     let report = Report::of(db, experiment)?;
     print!("{}", report.text());
-    report.write_charts(out)?;
-    let stored = report.store_charts(out, db, store)?;
+    let charts = report.write_charts(out)?;
+    let stored = report.store_charts(charts, db, store)?;
     println!(
         "\nwrote {0}/validation_mcc.png and {0}/fitness.png (in {1} as {2})",
         out.display(),

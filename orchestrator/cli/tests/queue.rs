@@ -87,7 +87,7 @@ fn every_strategy_runs_the_loop_end_to_end() {
         // The charts are in the store too, named in the database as the experiment's.
         let charts = Database::open(&url)
             .unwrap()
-            .artifacts_of(db::ArtifactOwner::Experiment(1))
+            .experiment_artifacts(1)
             .unwrap();
         let names: Vec<&str> = charts.iter().map(|(n, _)| n.as_str()).collect();
         assert_eq!(names, ["fitness.png", "validation_mcc.png"]);
