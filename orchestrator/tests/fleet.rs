@@ -46,13 +46,14 @@ fn main() {
     println!("test fleet_of_three_hosts_survives_kills_a_cut_and_a_store_restart ... ok\n");
 }
 
-struct Quiet;
-impl Reporter for Quiet {
+/// A worker's lines, to its log file (its stderr).
+struct ToLog;
+impl Reporter for ToLog {
     fn line(&self, text: String) {
         eprintln!("{text}");
     }
 }
-impl WorkerReporter for Quiet {}
+impl WorkerReporter for ToLog {}
 
 /// One worker: the database and store from the environment, short jobs until the queue is
 /// idle; prints its summary.
@@ -66,7 +67,7 @@ fn worker_process() {
         backoff_secs: 0.2,
         ..WorkerSettings::new(name)
     };
-    let summary = worker::work_with(&db, &store, &settings, &Quiet, &|cx| {
+    let summary = worker::work_with(&db, &store, &settings, &ToLog, &|cx| {
         short_job(cx, STEP_PAUSE)
     })
     .unwrap();
@@ -454,10 +455,9 @@ fn fleet() {
     }
     let lost_attempts = count(&db, "SELECT COUNT(*) FROM attempts WHERE outcome = 'lost'");
     let retried = count(&db, "SELECT COUNT(*) FROM attempts WHERE outcome = 'retry'");
-    let no_disk: Vec<PathBuf> = (0..3).map(host).collect();
-    for h in &no_disk {
+    for h in (0..3).map(host) {
         // The hosts' folders hold nothing: a worker keeps nothing of its own.
-        let files = walk(h);
+        let files = walk(&h);
         assert!(files.is_empty(), "{}: {files:?}", h.display());
     }
     println!(
