@@ -14,6 +14,8 @@
 //! - [`labels`]: a frame's training mask from the oracle, a projected box, or motion, and the
 //!   one way labelled frames become a training split.
 //! - [`recording`]: episodes as MCAP with Foxglove schemas, and datasets rebuilt from them.
+//! - [`discovery`]: finding objects by acting on them (hypotheses from shapes, verification
+//!   by rigid motion, Patten's segmentation graph and its score), with no object list.
 //!
 //! This is the only crate that knows Python and MuJoCo, and within it only [`sim`].
 
@@ -21,6 +23,7 @@ pub mod augment;
 pub mod camera;
 pub mod collect;
 pub mod dataset;
+pub mod discovery;
 pub mod frame;
 pub mod labels;
 pub mod recording;

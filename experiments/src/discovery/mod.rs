@@ -1,0 +1,74 @@
+//! Finding objects by acting on them, with no object list and no oracle: the methods of the
+//! papers evovis descends from, over 3-D points in the world's frame (z up, metres).
+//!
+//! - [`shapes`] (Schiebener et al.): object hypotheses from the points the two eyes see.
+//!   RANSAC finds planes, spheres and cylinders; the table's plane is removed first. The
+//!   largest shape is kept and its points removed, again and again while a shape has at least
+//!   12 points. x-means splits each shape's points into clusters, and compact clusters of what
+//!   is left are hypotheses too.
+//! - [`rigid`] (Schiebener): the rigid motion a hypothesis underwent in a push, fitted with
+//!   RANSAC to its features' positions before and after. A hypothesis is an object when the
+//!   motion is large enough (3 cm or 15°, weighted). Features that did not follow are dropped,
+//!   and features that moved with it are added.
+//! - [`graph`] (Patten et al.): a segmentation graph of voxels whose edges carry a probability
+//!   of "same object". It starts from geometry mixed with a static segmentation, is updated by
+//!   Bayes' rule after every push, and is cut at 0.5. It also gives the edges' entropy (where a
+//!   push would teach most) and the paper's rules for ending a push early.
+//! - [`score`]: Patten's F1 of a segmentation against the true objects.
+//!
+//! Everything here is deterministic given its inputs and, where RANSAC draws, a seed. The
+//! settings are the papers' parameters under the names they use, documented where they are
+//! defined, so an experiment can vary them and record them with its results.
+
+pub mod clusters;
+pub mod graph;
+pub mod rigid;
+pub mod score;
+pub mod shapes;
+
+use nalgebra::{Matrix3, Point3, SymmetricEigen, Vector3};
+
+/// A point's centroid, its surface normal (unit, the direction of least spread) and its
+/// curvature (the smallest eigenvalue's share of the spread, 0 on a plane, 1/3 at most).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct LocalShape {
+    pub centroid: Point3<f64>,
+    pub normal: Vector3<f64>,
+    pub curvature: f64,
+}
+
+/// The principal components of a set of points: `None` for fewer than 3 points.
+pub fn local_shape(points: &[Point3<f64>]) -> Option<LocalShape> {
+    if points.len() < 3 {
+        return None;
+    }
+    let n = points.len() as f64;
+    let centroid = Point3::from(points.iter().map(|p| p.coords).sum::<Vector3<f64>>() / n);
+    let mut covariance = Matrix3::zeros();
+    for p in points {
+        let d = p - centroid;
+        covariance += d * d.transpose();
+    }
+    covariance /= n;
+    let eigen = SymmetricEigen::new(covariance);
+    let (smallest, _) = eigen
+        .eigenvalues
+        .iter()
+        .enumerate()
+        .min_by(|a, b| a.1.total_cmp(b.1))?;
+    let total = eigen.eigenvalues.sum();
+    let normal = eigen.eigenvectors.column(smallest).into_owned();
+    let norm = normal.norm();
+    if !(norm > 0.0) {
+        return None;
+    }
+    Some(LocalShape {
+        centroid,
+        normal: normal / norm,
+        curvature: if total > 0.0 {
+            eigen.eigenvalues[smallest] / total
+        } else {
+            0.0
+        },
+    })
+}
