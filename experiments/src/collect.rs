@@ -434,6 +434,19 @@ impl Session {
         Ok(())
     }
 
+    pub(crate) fn simulator(&self) -> &Simulator {
+        &self.sim
+    }
+
+    pub fn spec(&self) -> &SceneSpec {
+        &self.spec
+    }
+
+    /// Lets objects come to rest.
+    pub(crate) fn settle(&self) -> Result<(), CollectError> {
+        Ok(self.sim.step(SETTLE_STEPS)?)
+    }
+
     /// A hash of the physics state (positions, velocities, time).
     pub fn state_hash(&self) -> Result<String, CollectError> {
         Ok(self.sim.state_hash()?)

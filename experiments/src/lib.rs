@@ -14,6 +14,8 @@
 //! - [`labels`]: a frame's training mask from the oracle, a projected box, or motion, and the
 //!   one way labelled frames become a training split.
 //! - [`recording`]: episodes as MCAP with Foxglove schemas, and datasets rebuilt from them.
+//! - [`pushing`]: a view in colour and depth as world points, a push where the robot chose,
+//!   and how points moved between views (dense optical flow).
 //! - [`discovery`]: finding objects by acting on them (hypotheses from shapes, verification
 //!   by rigid motion, Patten's segmentation graph and its score), with no object list.
 //!
@@ -26,6 +28,7 @@ pub mod dataset;
 pub mod discovery;
 pub mod frame;
 pub mod labels;
+pub mod pushing;
 pub mod recording;
 pub mod repertoire;
 pub mod sim;

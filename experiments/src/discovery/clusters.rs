@@ -3,25 +3,76 @@
 //! and connected components by a distance gap, the alternative [`super::shapes::Clustering`]
 //! names.
 
+use kiddo::immutable::float::kdtree::ImmutableKdTree;
+use kiddo::SquaredEuclidean;
 use nalgebra::{Point3, Vector3};
+use std::num::NonZero;
+
+/// A k-d tree (kiddo's) over some of the points, for the neighbour queries that would
+/// otherwise compare every point with every other.
+pub struct Neighbours {
+    tree: Option<ImmutableKdTree<f64, u32, 3, 32>>,
+    /// The tree's items are positions in this list of indices into the points.
+    indices: Vec<usize>,
+}
+
+impl Neighbours {
+    pub fn new(points: &[Point3<f64>], indices: &[usize]) -> Neighbours {
+        let coordinates: Vec<[f64; 3]> = indices
+            .iter()
+            .map(|&i| [points[i].x, points[i].y, points[i].z])
+            .collect();
+        let tree = (!coordinates.is_empty()).then(|| ImmutableKdTree::new_from_slice(&coordinates));
+        Neighbours {
+            tree,
+            indices: indices.to_vec(),
+        }
+    }
+
+    /// The `k` nearest of the points to `p` (itself included when it is one), nearest first.
+    pub fn nearest(&self, p: &Point3<f64>, k: usize) -> Vec<usize> {
+        let (Some(tree), Some(k)) = (&self.tree, NonZero::new(k)) else {
+            return Vec::new();
+        };
+        let mut found = tree.nearest_n::<SquaredEuclidean>(&[p.x, p.y, p.z], k);
+        found.sort_by(|a, b| a.distance.total_cmp(&b.distance).then(a.item.cmp(&b.item)));
+        found
+            .into_iter()
+            .map(|n| self.indices[n.item as usize])
+            .collect()
+    }
+
+    /// The points within `radius` of `p`, in increasing order of index.
+    pub fn within(&self, p: &Point3<f64>, radius: f64) -> Vec<usize> {
+        let Some(tree) = &self.tree else {
+            return Vec::new();
+        };
+        let mut found: Vec<usize> = tree
+            .within_unsorted::<SquaredEuclidean>(&[p.x, p.y, p.z], radius * radius)
+            .into_iter()
+            .map(|n| self.indices[n.item as usize])
+            .collect();
+        found.sort_unstable();
+        found
+    }
+}
 
 /// The connected components of `indices` with an edge between points closer than `gap`, each
 /// sorted, in order of their first point.
 pub fn components(points: &[Point3<f64>], indices: &[usize], gap: f64) -> Vec<Vec<usize>> {
-    let mut seen = vec![false; indices.len()];
+    let neighbours = Neighbours::new(points, indices);
+    let mut seen: std::collections::HashSet<usize> = std::collections::HashSet::new();
     let mut found = Vec::new();
-    for start in 0..indices.len() {
-        if seen[start] {
+    for &start in indices {
+        if !seen.insert(start) {
             continue;
         }
-        seen[start] = true;
-        let mut component = vec![indices[start]];
+        let mut component = vec![start];
         let mut stack = vec![start];
         while let Some(a) = stack.pop() {
-            for b in 0..indices.len() {
-                if !seen[b] && (points[indices[a]] - points[indices[b]]).norm() < gap {
-                    seen[b] = true;
-                    component.push(indices[b]);
+            for b in neighbours.within(&points[a], gap) {
+                if (points[a] - points[b]).norm() < gap && seen.insert(b) {
+                    component.push(b);
                     stack.push(b);
                 }
             }
@@ -42,7 +93,7 @@ pub fn xmeans(points: &[Point3<f64>], indices: &[usize], min_points: usize) -> V
     let mut done = Vec::new();
     let mut open = vec![indices.to_vec()];
     while let Some(cluster) = open.pop() {
-        match split(points, &cluster) {
+        match two_means(points, &cluster) {
             Some((left, right))
                 if left.len().max(right.len()) >= min_points
                     && bic(points, &[&left, &right]) > bic(points, &[&cluster]) =>
@@ -62,7 +113,10 @@ pub fn xmeans(points: &[Point3<f64>], indices: &[usize], min_points: usize) -> V
 }
 
 /// 2-means on a cluster (Lloyd's iterations from two far-apart points).
-fn split(points: &[Point3<f64>], cluster: &[usize]) -> Option<(Vec<usize>, Vec<usize>)> {
+pub(super) fn two_means(
+    points: &[Point3<f64>],
+    cluster: &[usize],
+) -> Option<(Vec<usize>, Vec<usize>)> {
     if cluster.len() < 2 {
         return None;
     }

@@ -14,6 +14,10 @@
 //!   of "same object". It starts from geometry mixed with a static segmentation, is updated by
 //!   Bayes' rule after every push, and is cut at 0.5. It also gives the edges' entropy (where a
 //!   push would teach most) and the paper's rules for ending a push early.
+//! - [`interactive`]: one view's points as a graph (the table removed, connected components
+//!   as the static segmentation), and the graph after each push.
+//! - [`strategy`]: where to push: Patten's uncertainty, and the concavity, splitting-plane and
+//!   random strategies it was compared with.
 //! - [`score`]: Patten's F1 of a segmentation against the true objects.
 //!
 //! Everything here is deterministic given its inputs and, where RANSAC draws, a seed. The
@@ -22,9 +26,11 @@
 
 pub mod clusters;
 pub mod graph;
+pub mod interactive;
 pub mod rigid;
 pub mod score;
 pub mod shapes;
+pub mod strategy;
 
 use nalgebra::{Matrix3, Point3, SymmetricEigen, Vector3};
 

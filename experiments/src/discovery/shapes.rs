@@ -16,7 +16,7 @@
 //! surface's there (as PCL's RANSAC with normals does); the paper defers these details to its
 //! references, so the tolerances are ours, named in [`ShapeSettings`].
 
-use super::clusters::{centroid, components, xmeans};
+use super::clusters::{centroid, components, xmeans, Neighbours};
 use super::local_shape;
 use nalgebra::{Matrix4, Point3, Vector3, Vector4};
 use rand::{Rng, SeedableRng};
@@ -176,34 +176,7 @@ pub struct Hypotheses {
 pub fn hypotheses(points: &[Point3<f64>], settings: &ShapeSettings, seed: u64) -> Hypotheses {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let normals = estimate_normals(points, settings.normal_neighbours);
-    let mut remaining: Vec<usize> = (0..points.len()).collect();
-
-    let cos_tilt = settings.table_tilt_degrees.to_radians().cos();
-    let table = fit(
-        SurfaceKind::Plane,
-        points,
-        &normals,
-        &remaining,
-        settings,
-        &mut rng,
-        |s| matches!(s, Surface::Plane { normal, .. } if normal.z.abs() >= cos_tilt),
-    );
-    let mut table_points = Vec::new();
-    let table = table
-        .filter(|(_, inliers)| inliers.len() >= settings.min_points)
-        .map(|(surface, inliers)| {
-            let Surface::Plane { point, normal } = surface else {
-                unreachable!("the table is a plane")
-            };
-            let up = if normal.z < 0.0 { -normal } else { normal };
-            let on: std::collections::HashSet<usize> = inliers.into_iter().collect();
-            let (gone, kept): (Vec<usize>, Vec<usize>) = remaining.iter().partition(|&&i| {
-                on.contains(&i) || (points[i] - point).dot(&up) < settings.inlier_distance
-            });
-            table_points = gone;
-            remaining = kept;
-            Surface::Plane { point, normal: up }
-        });
+    let (table, table_points, mut remaining) = find_table(points, &normals, settings, &mut rng);
 
     let mut found = Vec::new();
     loop {
@@ -271,6 +244,52 @@ fn clusters(
     }
 }
 
+/// The table alone: its plane and the points removed with it (on it or below), as
+/// [`hypotheses`] finds it first, with the same draws for the same seed.
+pub fn table(
+    points: &[Point3<f64>],
+    settings: &ShapeSettings,
+    seed: u64,
+) -> (Option<Surface>, Vec<usize>) {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let normals = estimate_normals(points, settings.normal_neighbours);
+    let (surface, removed, _) = find_table(points, &normals, settings, &mut rng);
+    (surface, removed)
+}
+
+/// The largest level plane (its normal turned up), the points removed with it, and the rest.
+fn find_table(
+    points: &[Point3<f64>],
+    normals: &[Option<Vector3<f64>>],
+    settings: &ShapeSettings,
+    rng: &mut ChaCha8Rng,
+) -> (Option<Surface>, Vec<usize>, Vec<usize>) {
+    let all: Vec<usize> = (0..points.len()).collect();
+    let cos_tilt = settings.table_tilt_degrees.to_radians().cos();
+    let level =
+        |s: &Surface| matches!(s, Surface::Plane { normal, .. } if normal.z.abs() >= cos_tilt);
+    let found = fit(
+        SurfaceKind::Plane,
+        points,
+        normals,
+        &all,
+        settings,
+        rng,
+        level,
+    );
+    let Some((Surface::Plane { point, normal }, inliers)) =
+        found.filter(|(_, inliers)| inliers.len() >= settings.min_points)
+    else {
+        return (None, Vec::new(), all);
+    };
+    let up = if normal.z < 0.0 { -normal } else { normal };
+    let on: std::collections::HashSet<usize> = inliers.into_iter().collect();
+    let (gone, kept): (Vec<usize>, Vec<usize>) = all.iter().partition(|&&i| {
+        on.contains(&i) || (points[i] - point).dot(&up) < settings.inlier_distance
+    });
+    (Some(Surface::Plane { point, normal: up }), gone, kept)
+}
+
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 enum SurfaceKind {
     Plane,
@@ -281,21 +300,20 @@ enum SurfaceKind {
 /// Each point's normal from its `k` nearest neighbours (itself included); `None` where they
 /// are too few or collinear.
 pub fn estimate_normals(points: &[Point3<f64>], k: usize) -> Vec<Option<Vector3<f64>>> {
+    let all: Vec<usize> = (0..points.len()).collect();
+    let neighbours = Neighbours::new(points, &all);
     let k = k.max(3);
     points
         .iter()
         .map(|p| {
-            let mut by_distance: Vec<(f64, usize)> = points
-                .iter()
-                .enumerate()
-                .map(|(j, q)| ((q - p).norm_squared(), j))
+            let near: Vec<Point3<f64>> = neighbours
+                .nearest(p, k)
+                .into_iter()
+                .map(|j| points[j])
                 .collect();
-            let k = k.min(by_distance.len());
-            if k < 3 {
+            if near.len() < 3 {
                 return None;
             }
-            by_distance.select_nth_unstable_by(k - 1, |a, b| a.0.total_cmp(&b.0));
-            let near: Vec<Point3<f64>> = by_distance[..k].iter().map(|&(_, j)| points[j]).collect();
             local_shape(&near).map(|s| s.normal)
         })
         .collect()

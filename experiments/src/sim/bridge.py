@@ -141,6 +141,15 @@ class Sim:
         self.renderer.update_scene(self.data, camera)
         return self.renderer.render().tobytes()
 
+    def depth(self, camera):
+        # Distance along the camera's viewing axis, in metres, per pixel (float32, row-major):
+        # what a depth camera beside the eye would measure.
+        self.renderer.enable_depth_rendering()
+        self.renderer.update_scene(self.data, camera)
+        d = self.renderer.render()
+        self.renderer.disable_depth_rendering()
+        return np.ascontiguousarray(d, dtype=np.float32).tobytes()
+
     def labels(self, camera):
         self.renderer.enable_segmentation_rendering()
         self.renderer.update_scene(self.data, camera)

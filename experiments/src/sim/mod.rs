@@ -195,6 +195,26 @@ impl Simulator {
         Ok(bgr)
     }
 
+    /// Each pixel's depth along the camera's viewing axis, in metres, row by row: what a depth
+    /// camera at the eye would measure (Patten et al.'s robot had one).
+    pub fn depth(&self, camera: &str) -> Result<Vec<f32>, SimError> {
+        let bytes: Vec<u8> = self.call(|s| {
+            let b = s.call_method1("depth", (camera,))?;
+            Ok(b.downcast::<PyBytes>()?.as_bytes().to_vec())
+        })?;
+        let expected = (self.width * self.height) as usize * 4;
+        if bytes.len() != expected {
+            return Err(SimError::Bridge(format!(
+                "depth({camera}) gave {} bytes, expected {expected}",
+                bytes.len()
+            )));
+        }
+        Ok(bytes
+            .chunks_exact(4)
+            .map(|b| f32::from_ne_bytes([b[0], b[1], b[2], b[3]]))
+            .collect())
+    }
+
     /// Exact per-pixel labels from segmentation rendering (see [`Simulator::new`]).
     pub fn labels(&self, camera: &str) -> Result<Mat, SimError> {
         self.image("labels", camera, 1)

@@ -1,0 +1,151 @@
+//! Interactive segmentation of one view's points (Patten et al., section IV as a whole): the
+//! table is removed, what is left is cut into a static segmentation (connected components:
+//! touching objects come out as one, the failure pushing is for), and that is the prior of a
+//! [`SegmentationGraph`] that each push then updates.
+
+use super::clusters::components;
+use super::graph::{GraphSettings, SegmentationGraph};
+use super::shapes::{table, ShapeSettings, Surface};
+use nalgebra::{Point3, Vector3};
+
+/// The settings of interactive segmentation.
+#[derive(Clone, Debug, PartialEq)]
+pub struct InteractiveSettings {
+    pub graph: GraphSettings,
+    /// How the table is found (its RANSAC): only the table's part of hypothesis generation is
+    /// used here.
+    pub shapes: ShapeSettings,
+    /// Points nearer than this (metres) are one static patch.
+    pub static_gap: f64,
+}
+
+impl Default for InteractiveSettings {
+    fn default() -> InteractiveSettings {
+        InteractiveSettings {
+            graph: GraphSettings::default(),
+            shapes: ShapeSettings {
+                iterations: 300,
+                ..ShapeSettings::default()
+            },
+            static_gap: 0.012,
+        }
+    }
+}
+
+/// A view's points, which of them are the table, and the graph over the rest.
+#[derive(Clone, Debug)]
+pub struct Segmentation {
+    pub settings: InteractiveSettings,
+    /// The view's points (all of them, the table's too).
+    pub points: Vec<Point3<f64>>,
+    /// The indices of the points that are not the table: the graph's points, in its order.
+    pub objects: Vec<usize>,
+    pub graph: SegmentationGraph,
+    /// The table's plane, where found.
+    pub table: Option<Surface>,
+}
+
+impl Segmentation {
+    /// The first look: no history, every edge from its weight.
+    pub fn first_look(
+        points: Vec<Point3<f64>>,
+        settings: InteractiveSettings,
+        seed: u64,
+    ) -> Segmentation {
+        let (table, objects, kept, patches) = prepare(&points, &settings, seed);
+        let graph = SegmentationGraph::new(&kept, &patches, settings.graph.clone());
+        Segmentation {
+            settings,
+            points,
+            objects,
+            graph,
+            table,
+        }
+    }
+
+    /// The view after a push: `displacement[k]` is how point k of *this* view moved (from the
+    /// flow; none where it was lost), `points` the new view's.
+    pub fn after_push(
+        &self,
+        displacement: &[Option<Vector3<f64>>],
+        points: Vec<Point3<f64>>,
+        seed: u64,
+    ) -> Segmentation {
+        let (table, objects, kept, patches) = prepare(&points, &self.settings, seed);
+        let moved: Vec<Option<Vector3<f64>>> = self
+            .objects
+            .iter()
+            .map(|&k| displacement.get(k).copied().flatten())
+            .collect();
+        let graph = self.graph.after_push(&moved, &kept, &patches);
+        Segmentation {
+            settings: self.settings.clone(),
+            points,
+            objects,
+            graph,
+            table,
+        }
+    }
+
+    /// Each of the view's points' segment (none for the table and for points in no node).
+    pub fn point_segments(&self) -> Vec<Option<usize>> {
+        let mut out = vec![None; self.points.len()];
+        for (&k, s) in self.objects.iter().zip(self.graph.point_segments()) {
+            out[k] = s;
+        }
+        out
+    }
+
+    /// The points of the graph's node `n`, as world points.
+    pub fn node_points(&self, n: usize) -> impl Iterator<Item = Point3<f64>> + '_ {
+        self.graph.nodes[n]
+            .points
+            .iter()
+            .map(|&k| self.points[self.objects[k]])
+    }
+
+    /// The points that are not the table.
+    pub fn object_points(&self) -> impl Iterator<Item = Point3<f64>> + '_ {
+        self.objects.iter().map(|&k| self.points[k])
+    }
+
+    /// The table's height where found (the lowest object point's otherwise).
+    pub fn table_height(&self) -> f64 {
+        match self.table {
+            Some(Surface::Plane { point, .. }) => point.z,
+            _ => self
+                .object_points()
+                .map(|p| p.z)
+                .fold(f64::INFINITY, f64::min),
+        }
+    }
+}
+
+/// The table found and removed: its plane, the indices of the rest, their points, and their
+/// static patches.
+fn prepare(
+    points: &[Point3<f64>],
+    settings: &InteractiveSettings,
+    seed: u64,
+) -> (
+    Option<Surface>,
+    Vec<usize>,
+    Vec<Point3<f64>>,
+    Vec<Option<usize>>,
+) {
+    let (surface, removed) = table(points, &settings.shapes, seed);
+    let removed: std::collections::HashSet<usize> = removed.into_iter().collect();
+    let objects: Vec<usize> = (0..points.len()).filter(|k| !removed.contains(k)).collect();
+    let kept: Vec<Point3<f64>> = objects.iter().map(|&k| points[k]).collect();
+    let all: Vec<usize> = (0..kept.len()).collect();
+    let mut patches = vec![None; kept.len()];
+    for (p, component) in components(&kept, &all, settings.static_gap)
+        .into_iter()
+        .enumerate()
+    {
+        for k in component {
+            patches[k] = Some(p);
+        }
+    }
+    (surface, objects, kept, patches)
+}

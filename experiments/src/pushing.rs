@@ -1,0 +1,212 @@
+//! What discovery needs from the simulated robot: a view in colour and depth as a cloud of
+//! world points, a push at a point and in a direction the robot chose itself (not at a named
+//! target), and how the points moved between two views (dense optical flow).
+//!
+//! A view's segmentation labels come along only to *score* what discovery found; nothing in
+//! [`crate::discovery`] reads them. The depth is what a depth camera at the eye would measure
+//! (Patten et al.'s robot had one); Schiebener et al.'s stereo features are another source of
+//! points for the same methods.
+
+use crate::camera::Camera;
+use crate::collect::{CollectError, Session};
+pub use crate::discovery::strategy::Push;
+use crate::frame::Eye;
+use crate::sim::arm;
+use nalgebra::{Point3, Vector3};
+use opencv::core::{Mat, Vec2f};
+use opencv::prelude::*;
+
+/// One eye's view: colour, depth, the calibrated camera, and (for scoring only) the labels.
+pub struct View {
+    pub eye: Eye,
+    pub camera: Camera,
+    /// 8-bit BGR.
+    pub image: Mat,
+    /// Metres along the viewing axis, row by row.
+    pub depth: Vec<f32>,
+    /// The simulator's labels (0 nothing, k object k, one more the robot): never an input.
+    pub labels: Mat,
+}
+
+/// A view's pixels as world points.
+#[derive(Clone, Debug, Default)]
+pub struct Cloud {
+    pub points: Vec<Point3<f64>>,
+    /// The pixel (column, row) each point was seen at.
+    pub pixels: Vec<(i32, i32)>,
+}
+
+impl View {
+    /// The world point pixel (column, row) sees (its centre, at its depth); `None` outside
+    /// the image or at the far plane.
+    pub fn point_at(&self, column: i32, row: i32) -> Option<Point3<f64>> {
+        let (w, h) = (self.camera.width as i32, self.camera.height as i32);
+        if column < 0 || row < 0 || column >= w || row >= h {
+            return None;
+        }
+        let d = self.depth[(row * w + column) as usize] as f64;
+        if !(d > 0.0 && d < FAR) {
+            return None;
+        }
+        let c = &self.camera;
+        let local = Point3::new(
+            (column as f64 + 0.5 - c.cx) / c.fx * d,
+            (row as f64 + 0.5 - c.cy) / c.fy * d,
+            d,
+        );
+        Some(c.pose * local)
+    }
+
+    /// Every `stride`-th pixel of every `stride`-th row as a world point.
+    pub fn cloud(&self, stride: i32) -> Cloud {
+        let stride = stride.max(1);
+        let mut cloud = Cloud::default();
+        for row in (0..self.camera.height as i32).step_by(stride as usize) {
+            for column in (0..self.camera.width as i32).step_by(stride as usize) {
+                if let Some(p) = self.point_at(column, row) {
+                    cloud.points.push(p);
+                    cloud.pixels.push((column, row));
+                }
+            }
+        }
+        cloud
+    }
+
+    /// The label under each of `cloud`'s pixels (for scoring).
+    pub fn labels_at(&self, cloud: &Cloud) -> Result<Vec<u8>, opencv::Error> {
+        cloud
+            .pixels
+            .iter()
+            .map(|&(c, r)| self.labels.at_2d::<u8>(r, c).copied())
+            .collect()
+    }
+}
+
+/// Depth at or past this (metres) is the renderer's far plane: nothing there.
+const FAR: f64 = 5.0;
+
+/// What became of a push.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Pushed {
+    /// The farthest the gripper was from a waypoint it was sent to (metres): large when the
+    /// push was out of reach.
+    pub worst_error: f64,
+}
+
+/// How high above the table the gripper pushes (its fingertips are about 1 cm below its
+/// reference point).
+const PUSH_HEIGHT: (f64, f64) = (0.02, 0.05);
+const PUSH_SPEED: f64 = 0.1;
+
+impl Session {
+    /// What `eye` sees now.
+    pub fn view(&self, eye: Eye) -> Result<View, CollectError> {
+        let sim = self.simulator();
+        let image = sim.rgb(eye.camera())?;
+        let labels = sim.labels(eye.camera())?;
+        let depth = sim.depth(eye.camera())?;
+        let (position, orientation, fovy) = sim.camera_pose(eye.camera())?;
+        let camera = Camera::from_mujoco(position, orientation, fovy, sim.width, sim.height);
+        Ok(View {
+            eye,
+            camera,
+            image,
+            depth,
+            labels,
+        })
+    }
+
+    /// Performs `push` and brings the arm home again, so the next view is unoccluded.
+    pub fn push(&mut self, push: &Push) -> Result<Pushed, CollectError> {
+        let Some(home) = self.spec().robot_home() else {
+            return Err(CollectError::NoArm("push".into(), self.spec().name.clone()));
+        };
+        let sim = self.simulator();
+        let direction = Vector3::new(push.direction.x, push.direction.y, 0.0)
+            .try_normalize(1e-9)
+            .unwrap_or_else(Vector3::x);
+        let height = push.contact.z.clamp(PUSH_HEIGHT.0, PUSH_HEIGHT.1);
+        let at = Vector3::new(push.contact.x, push.contact.y, height);
+        let start = at - direction * push.approach;
+        let end = at + direction * push.length;
+        let mut control = arm::ArmControl::new(sim)?;
+        // The hand's thin side leads.
+        control.set_across(Some(Vector3::z().cross(&direction)));
+        sim.set_gripper(0.0)?;
+        let mut worst: f64 = 0.0;
+        for goal in [
+            start + Vector3::z() * 0.12,
+            start,
+            end,
+            end + Vector3::z() * 0.12,
+        ] {
+            worst = worst.max(control.move_to(sim, goal, PUSH_SPEED)?);
+        }
+        let (p, _) = sim.grip_pose()?;
+        control.move_to(sim, Vector3::new(p[0], p[1], p[2].max(0.2)), 0.3)?;
+        control.return_home(sim, &home, 1.5)?;
+        self.settle()?;
+        Ok(Pushed { worst_error: worst })
+    }
+}
+
+/// Dense optical flow (Farneback) from `before` to `after`, checked forwards and backwards:
+/// each pixel's displacement in pixels (dx, dy), `None` where the two directions disagree by
+/// more than a pixel (occluded, or lost).
+pub fn flow(before: &Mat, after: &Mat) -> Result<Vec<Option<(f32, f32)>>, opencv::Error> {
+    let grey = |m: &Mat| -> Result<Mat, opencv::Error> {
+        let mut g = Mat::default();
+        opencv::imgproc::cvt_color(m, &mut g, opencv::imgproc::COLOR_BGR2GRAY, 0)?;
+        Ok(g)
+    };
+    let (a, b) = (grey(before)?, grey(after)?);
+    let farneback = |from: &Mat, to: &Mat| -> Result<Mat, opencv::Error> {
+        let mut f = Mat::default();
+        // Pyramid of 4 levels halving each time (motions of tens of pixels), windows of 15.
+        opencv::video::calc_optical_flow_farneback(from, to, &mut f, 0.5, 4, 15, 5, 5, 1.1, 0)?;
+        Ok(f)
+    };
+    let (forward, backward) = (farneback(&a, &b)?, farneback(&b, &a)?);
+    let (w, h) = (a.cols(), a.rows());
+    let mut out = Vec::with_capacity((w * h) as usize);
+    for row in 0..h {
+        for column in 0..w {
+            let f = forward.at_2d::<Vec2f>(row, column)?;
+            let (tc, tr) = (
+                (column as f32 + f[0]).round() as i32,
+                (row as f32 + f[1]).round() as i32,
+            );
+            let consistent = tc >= 0 && tr >= 0 && tc < w && tr < h && {
+                let g = backward.at_2d::<Vec2f>(tr, tc)?;
+                (f[0] + g[0]).hypot(f[1] + g[1]) <= 1.0
+            };
+            out.push(consistent.then_some((f[0], f[1])));
+        }
+    }
+    Ok(out)
+}
+
+/// Each cloud point's 3-D motion between two views of one eye: where the flow takes its pixel,
+/// the after view's point there, minus the point. `None` where the flow lost the pixel or the
+/// after view sees nothing there.
+pub fn displacements(
+    cloud: &Cloud,
+    before: &View,
+    after: &View,
+    flow: &[Option<(f32, f32)>],
+) -> Vec<Option<Vector3<f64>>> {
+    let w = before.camera.width as i32;
+    cloud
+        .points
+        .iter()
+        .zip(&cloud.pixels)
+        .map(|(p, &(c, r))| {
+            let (dx, dy) = flow.get((r * w + c) as usize).copied().flatten()?;
+            let q = after.point_at(
+                (c as f32 + dx).round() as i32,
+                (r as f32 + dy).round() as i32,
+            )?;
+            Some(q - p)
+        })
+        .collect()
+}

@@ -1,0 +1,121 @@
+//! Discovery in MuJoCo: two touching boxes that one look cannot tell apart, one push chosen by
+//! Patten's uncertainty strategy from the robot's own view (no object list, no target), and
+//! the segmentation afterwards scored against the simulator's labels. Needs `./setup`.
+
+use experiments::collect::Session;
+use experiments::discovery::interactive::{InteractiveSettings, Segmentation};
+use experiments::discovery::score::f1_score;
+use experiments::discovery::strategy::{choose, PushSettings, PushStrategy};
+use experiments::frame::Eye;
+use experiments::pushing::{displacements, flow, Cloud, View};
+use experiments::sim::SceneSpec;
+use opencv::prelude::*;
+
+const TWO_BOXES: &str = r#"
+name = "two_touching_boxes"
+target = "left"
+
+[view]
+width = 320
+height = 240
+
+[[light]]
+direction = [0.3, 0.4, -1.0]
+intensity = 0.7
+
+[[object]]
+name = "left"
+shape = "box"
+size = [0.025, 0.025, 0.03]
+rgba = [0.8, 0.3, 0.2, 1.0]
+position = [-0.025, 0.0]
+yaw = 0.0
+jitter = 0.0
+
+[[object]]
+name = "right"
+shape = "box"
+size = [0.025, 0.025, 0.02]
+rgba = [0.8, 0.3, 0.2, 1.0]
+position = [0.025, 0.0]
+yaw = 0.0
+jitter = 0.0
+
+[robot]
+model = "panda"
+mount = [-0.6, 0.0, 0.0]
+"#;
+
+/// Each cloud point's true object (labels 1 and 2), none for the table and the robot.
+fn truth(view: &View, cloud: &Cloud) -> Vec<Option<u32>> {
+    view.labels_at(cloud)
+        .unwrap()
+        .into_iter()
+        .map(|l| (l == 1 || l == 2).then_some(l as u32))
+        .collect()
+}
+
+#[test]
+fn one_uncertainty_push_separates_two_touching_boxes() {
+    let spec = SceneSpec::from_toml(TWO_BOXES, "two_touching_boxes.toml").unwrap();
+    let mut session = Session::new(&spec, 1).unwrap();
+    let before = session.view(Eye::RightEye).unwrap();
+    let cloud = before.cloud(1);
+    let first = Segmentation::first_look(cloud.points.clone(), InteractiveSettings::default(), 1);
+    let f1_before = f1_score(&truth(&before, &cloud), &first.point_segments());
+    assert!(
+        f1_before.f1 < 0.8,
+        "one look should not separate touching boxes: F1 {:.3}",
+        f1_before.f1
+    );
+
+    let viewpoint = before.camera.pose.translation.vector.into();
+    let push = choose(
+        PushStrategy::Uncertainty,
+        &first,
+        &viewpoint,
+        &PushSettings::default(),
+        1,
+    )
+    .expect("the uncertainty strategy finds a push");
+    // The push is at one of the boxes, from the robot's own view.
+    let (column, row) = before
+        .camera
+        .project(&push.contact)
+        .map(|p| (p.x as i32, p.y as i32))
+        .unwrap();
+    let near = (-3..=3).flat_map(|dy| (-3..=3).map(move |dx| (column + dx, row + dy)));
+    let on_a_box = near
+        .filter_map(|(c, r)| before.labels.at_2d::<u8>(r, c).ok().copied())
+        .any(|l| l == 1 || l == 2);
+    assert!(on_a_box, "the push at {:?} is not at a box", push.contact);
+
+    session.push(&push).unwrap();
+    let after = session.view(Eye::RightEye).unwrap();
+    let moved = displacements(
+        &cloud,
+        &before,
+        &after,
+        &flow(&before.image, &after.image).unwrap(),
+    );
+    let after_cloud = after.cloud(1);
+    let second = first.after_push(&moved, after_cloud.points.clone(), 2);
+    let after_truth = truth(&after, &after_cloud);
+    let f1_after = f1_score(&after_truth, &second.point_segments());
+    let f1_static = f1_score(
+        &after_truth,
+        &Segmentation::first_look(after_cloud.points, InteractiveSettings::default(), 2)
+            .point_segments(),
+    );
+    eprintln!(
+        "two touching boxes, one uncertainty push at {:?} along {:?}: F1 {:.3} before, {:.3} after \
+         (a first look at the scene after: {:.3})",
+        push.contact, push.direction, f1_before.f1, f1_after.f1, f1_static.f1
+    );
+    assert!(
+        f1_after.f1 > 0.9,
+        "after one push: F1 {:.3} ({:?})",
+        f1_after.f1,
+        f1_after.objects
+    );
+}
