@@ -94,8 +94,12 @@ pub fn banded_chart(
             .y_label_area_size(56)
             .build_cartesian_2d(x_min..x_max, y_min..y_max)
             .map_err(chart_error)?;
+        // Whole-number ticks: a short x axis (a few pushes or steps) would otherwise get ticks
+        // at halves, each printed as a whole number, twice.
+        let x_ticks = ((x_max - x_min).ceil() as usize + 1).clamp(2, 10);
         chart
             .configure_mesh()
+            .x_labels(x_ticks)
             .x_desc(x_label)
             .y_desc(y_label)
             .x_label_formatter(&|x| format!("{x:.0}"))

@@ -16,6 +16,8 @@
 //! - [`recording`]: episodes as MCAP with Foxglove schemas, and datasets rebuilt from them.
 //! - [`pushing`]: a view in colour and depth as world points, a push where the robot chose,
 //!   and how points moved between views (dense optical flow).
+//! - [`trials`]: Patten's experiment in MuJoCo: generated piles of touching objects, pushes
+//!   chosen by a strategy, F1 after each.
 //! - [`discovery`]: finding objects by acting on them (hypotheses from shapes, verification
 //!   by rigid motion, Patten's segmentation graph and its score), with no object list.
 //!
@@ -33,5 +35,6 @@ pub mod recording;
 pub mod repertoire;
 pub mod sim;
 pub mod synthetic;
+pub mod trials;
 
 pub use dataset::{Dataset, DatasetError, LabelledImage, Split};

@@ -17,6 +17,7 @@ use opencv::core::{Mat, Vec2f};
 use opencv::prelude::*;
 
 /// One eye's view: colour, depth, the calibrated camera, and (for scoring only) the labels.
+#[derive(Clone)]
 pub struct View {
     pub eye: Eye,
     pub camera: Camera,
@@ -85,6 +86,13 @@ impl View {
 /// Depth at or past this (metres) is the renderer's far plane: nothing there.
 const FAR: f64 = 5.0;
 
+/// A push filmed: frames (BGR) at `fps` and, for each, whether the robot touched an object.
+pub struct Film {
+    pub frames: Vec<Mat>,
+    pub touching: Vec<bool>,
+    pub fps: f64,
+}
+
 /// What became of a push.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Pushed {
@@ -118,6 +126,43 @@ impl Session {
 
     /// Performs `push` and brings the arm home again, so the next view is unoccluded.
     pub fn push(&mut self, push: &Push) -> Result<Pushed, CollectError> {
+        self.push_watched(push, &mut |_| Ok(()))
+    }
+
+    /// Performs `push` filmed by `eye`: a frame every second control tick (25 a second of
+    /// simulated time) from when the gripper starts down beside the contact until it has
+    /// lifted away, each with whether MuJoCo has the robot touching an object (the truth the
+    /// events seen in the frames are checked against).
+    pub fn film_push(&mut self, push: &Push, eye: Eye) -> Result<Film, CollectError> {
+        let mut film = Film {
+            frames: Vec::new(),
+            touching: Vec::new(),
+            fps: 25.0,
+        };
+        let mut tick = 0usize;
+        self.push_watched(push, &mut |sim| {
+            tick += 1;
+            if tick.is_multiple_of(2) {
+                film.frames.push(sim.rgb(eye.camera())?);
+                let contacts = sim.contacts()?;
+                let robot = |b: &str| b.starts_with("arm/") || b == "robot";
+                let object = |b: &str| b.starts_with("object:");
+                film.touching.push(
+                    contacts
+                        .iter()
+                        .any(|(a, b)| (robot(a) && object(b)) || (robot(b) && object(a))),
+                );
+            }
+            Ok(())
+        })?;
+        Ok(film)
+    }
+
+    fn push_watched(
+        &mut self,
+        push: &Push,
+        watch: &mut dyn FnMut(&crate::sim::Simulator) -> Result<(), crate::sim::SimError>,
+    ) -> Result<Pushed, CollectError> {
         let Some(home) = self.spec().robot_home() else {
             return Err(CollectError::NoArm("push".into(), self.spec().name.clone()));
         };
@@ -133,14 +178,9 @@ impl Session {
         // The hand's thin side leads.
         control.set_across(Some(Vector3::z().cross(&direction)));
         sim.set_gripper(0.0)?;
-        let mut worst: f64 = 0.0;
-        for goal in [
-            start + Vector3::z() * 0.12,
-            start,
-            end,
-            end + Vector3::z() * 0.12,
-        ] {
-            worst = worst.max(control.move_to(sim, goal, PUSH_SPEED)?);
+        let mut worst: f64 = control.move_to(sim, start + Vector3::z() * 0.12, PUSH_SPEED)?;
+        for goal in [start, end, end + Vector3::z() * 0.12] {
+            worst = worst.max(control.move_to_watched(sim, goal, PUSH_SPEED, watch)?);
         }
         let (p, _) = sim.grip_pose()?;
         control.move_to(sim, Vector3::new(p[0], p[1], p[2].max(0.2)), 0.3)?;

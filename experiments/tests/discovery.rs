@@ -705,3 +705,139 @@ fn f1_assigns_each_object_its_most_overlapping_segment() {
     let unseen = f1_score(&[Some(3), Some(3)], &[None, None]);
     assert_eq!(unseen.f1, 0.0);
 }
+
+/// A scripted poke on 96×64 frames at 25 frames a second: a bright actor square slides right
+/// 2 px a frame, reaches a grey object square after 15 frames (more than the 0.5 s of
+/// history) and pushes it for 8 frames, then rises away and the object stays. Contact is at
+/// frame 16 (the object's first move), release at frame 24.
+fn scripted_poke() -> (Vec<opencv::core::Mat>, opencv::core::Rect) {
+    use opencv::core::{Mat, Rect, Scalar, CV_8UC3};
+    use opencv::imgproc;
+    let mut frames = Vec::new();
+    let (mut actor_x, mut actor_y, mut object_x) = (-6, 24, 36);
+    for t in 0..36 {
+        let mut frame =
+            Mat::new_rows_cols_with_default(64, 96, CV_8UC3, Scalar::all(40.0)).unwrap();
+        imgproc::rectangle(
+            &mut frame,
+            Rect::new(object_x, 22, 14, 18),
+            Scalar::new(60.0, 160.0, 200.0, 0.0),
+            -1,
+            imgproc::LINE_8,
+            0,
+        )
+        .unwrap();
+        imgproc::rectangle(
+            &mut frame,
+            Rect::new(actor_x, actor_y, 12, 12),
+            Scalar::all(230.0),
+            -1,
+            imgproc::LINE_8,
+            0,
+        )
+        .unwrap();
+        frames.push(frame);
+        if t < 15 {
+            actor_x += 2; // reaches the object (x = 36 − 12 = 24) in frame 15
+        } else if t < 23 {
+            actor_x += 2;
+            object_x += 2; // moves in frames 16 to 23
+        } else {
+            actor_y -= 2; // rises away; the object stays
+        }
+    }
+    (frames, Rect::new(object_x, 22, 14, 18))
+}
+
+#[test]
+fn contact_and_release_are_found_in_a_scripted_poke_and_the_object_is_segmented() {
+    use experiments::discovery::events::{
+        area, events, motion_masks, poke_mask, Event, EventSettings,
+    };
+    use opencv::prelude::*;
+    let settings = EventSettings::default();
+    let (frames, object_end) = scripted_poke();
+    let masks = motion_masks(&frames, &settings).unwrap();
+    let areas: Vec<usize> = masks.iter().map(|m| area(m).unwrap()).collect();
+    let found = events(&masks, &settings).unwrap();
+    assert_eq!(
+        found,
+        vec![Event::Contact { frame: 16 }, Event::Release { frame: 24 }],
+        "areas {areas:?}"
+    );
+    let mask = poke_mask(&masks, 16, 24, &settings).unwrap();
+    // The object swept x = 36..50 to 52..66 over the poke (rows 22..40); its mask should lie
+    // over that sweep, give or take the blur's 3 px, not over the actor's path before it.
+    let mut inside = 0;
+    let mut outside = 0;
+    for r in 0..mask.rows() {
+        for c in 0..mask.cols() {
+            if *mask.at_2d::<u8>(r, c).unwrap() > 0 {
+                let on_sweep =
+                    (33..object_end.x + object_end.width + 3).contains(&c) && (19..43).contains(&r);
+                if on_sweep {
+                    inside += 1
+                } else {
+                    outside += 1
+                }
+            }
+        }
+    }
+    assert!(inside > 200, "{inside} mask pixels on the object's sweep");
+    assert!(
+        outside * 10 < inside,
+        "{outside} mask pixels off it (against {inside} on it)"
+    );
+    // A still sequence has no events.
+    let still: Vec<opencv::core::Mat> = (0..30).map(|_| frames[0].clone()).collect();
+    assert!(events(&motion_masks(&still, &settings).unwrap(), &settings)
+        .unwrap()
+        .is_empty());
+}
+
+#[test]
+fn a_generated_pile_touches_and_nothing_overlaps() {
+    use experiments::trials::pile;
+    for (objects, seed) in [(2, 1), (3, 2), (5, 3), (5, 4)] {
+        let spec = pile(objects, seed).unwrap();
+        assert_eq!(spec.object.len(), objects);
+        // Footprints (x, y half extents) from the sizes: a box's first two, a cylinder's radius.
+        let foot: Vec<([f64; 2], [f64; 2])> = spec
+            .object
+            .iter()
+            .map(|o| {
+                (
+                    o.position,
+                    if o.size.len() == 3 {
+                        [o.size[0], o.size[1]]
+                    } else {
+                        [o.size[0], o.size[0]]
+                    },
+                )
+            })
+            .collect();
+        let mut touching = vec![false; objects];
+        for i in 0..objects {
+            for j in 0..objects {
+                if i == j {
+                    continue;
+                }
+                let gap =
+                    |a: usize| (foot[i].0[a] - foot[j].0[a]).abs() - foot[i].1[a] - foot[j].1[a];
+                let (gx, gy) = (gap(0), gap(1));
+                assert!(
+                    gx > -1e-3 || gy > -1e-3,
+                    "pile {objects}/{seed}: objects {i} and {j} overlap"
+                );
+                if gx.max(gy) < 1e-3 {
+                    touching[i] = true;
+                }
+            }
+        }
+        assert!(
+            objects == 1 || touching.iter().all(|&t| t),
+            "pile {objects}/{seed}: one stands apart"
+        );
+    }
+    assert_eq!(pile(4, 9).unwrap().object.len(), 4);
+}

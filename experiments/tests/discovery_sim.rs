@@ -119,3 +119,68 @@ fn one_uncertainty_push_separates_two_touching_boxes() {
         f1_after.objects
     );
 }
+
+const ONE_BOX: &str = r#"
+name = "one_box"
+target = "box"
+
+[view]
+width = 320
+height = 240
+
+[[object]]
+name = "box"
+shape = "box"
+size = [0.025, 0.025, 0.03]
+rgba = [0.2, 0.5, 0.8, 1.0]
+position = [0.0, 0.0]
+yaw = 0.0
+jitter = 0.0
+
+[robot]
+model = "panda"
+mount = [-0.6, 0.0, 0.0]
+"#;
+
+/// Filming a push: frames at 25 a second and MuJoCo's contacts, the truth Arsenio's events
+/// are to be checked against. What the events make of this film is printed, not asserted:
+/// the arm's own rendered motion gives many onsets a contact would (see the README).
+#[test]
+fn a_filmed_push_touches_the_box_in_its_middle_frames() {
+    use experiments::discovery::events::{events, motion_masks, EventSettings};
+    use experiments::discovery::strategy::Push;
+    use nalgebra::{Point3, Vector3};
+    let spec = SceneSpec::from_toml(ONE_BOX, "one_box.toml").unwrap();
+    let mut session = Session::new(&spec, 1).unwrap();
+    // At the box's -x face, coming down 3 cm before it and pushing 8 cm on.
+    let push = Push {
+        contact: Point3::new(-0.025, 0.0, 0.03),
+        direction: Vector3::x(),
+        length: 0.08,
+        approach: 0.03,
+    };
+    let film = session.film_push(&push, Eye::RightEye).unwrap();
+    assert_eq!(film.frames.len(), film.touching.len());
+    let first = film
+        .touching
+        .iter()
+        .position(|&t| t)
+        .expect("MuJoCo has the gripper touch the box");
+    let last = film.touching.iter().rposition(|&t| t).unwrap();
+    // Coming down 12 cm and 3 cm along at 10 cm/s is about 1.5 s before the touch; lifting
+    // away 12 cm is about 1.2 s after it.
+    let (fps, n) = (film.fps, film.frames.len());
+    assert!(
+        first as f64 > 1.0 * fps && (n - last) as f64 > 0.8 * fps,
+        "touching frames {first}..={last} of {n}"
+    );
+    let settings = EventSettings {
+        fps,
+        ..EventSettings::default()
+    };
+    let seen = events(&motion_masks(&film.frames, &settings).unwrap(), &settings).unwrap();
+    eprintln!(
+        "filmed push: {n} frames, MuJoCo touching {first}..={last}; events seen {}: {seen:?}",
+        seen.len()
+    );
+}

@@ -13,11 +13,14 @@
 //! - [`report`]: an experiment's tables and charts; [`stats`]: their bootstrap intervals.
 //! - [`views`]: pictures of what a job stored (frames with their training labels, a
 //!   detector's masks, its program), for people to look at.
+//! - [`discovered`]: detectors learned from a discovery trial's `discovered` labels, against
+//!   the oracle's.
 //! - [`files`]: atomic writes, so an interrupted command never leaves a half-written file.
 //!
 //! It prints nothing: what a job says goes through [`interaction::Reporter`], and the binary
 //! (`orchestrator/cli`, the `evovis` command) decides how to show it.
 
+pub mod discovered;
 pub mod files;
 pub mod interaction;
 pub mod queue;

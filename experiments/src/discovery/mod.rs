@@ -18,6 +18,8 @@
 //!   as the static segmentation), and the graph after each push.
 //! - [`strategy`]: where to push: Patten's uncertainty, and the concavity, splitting-plane and
 //!   random strategies it was compared with.
+//! - [`events`] (Arsenio): contact and release from image motion alone, and the poked
+//!   object's mask from the motion that starts at contact.
 //! - [`score`]: Patten's F1 of a segmentation against the true objects.
 //!
 //! Everything here is deterministic given its inputs and, where RANSAC draws, a seed. The
@@ -25,6 +27,7 @@
 //! defined, so an experiment can vary them and record them with its results.
 
 pub mod clusters;
+pub mod events;
 pub mod graph;
 pub mod interactive;
 pub mod rigid;

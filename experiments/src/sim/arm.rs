@@ -189,6 +189,18 @@ impl ArmControl {
         target: Vector3<f64>,
         speed: f64,
     ) -> Result<f64, SimError> {
+        self.move_to_watched(sim, target, speed, &mut |_| Ok(()))
+    }
+
+    /// [`ArmControl::move_to`], calling `watch` after every control tick (20 ms of simulated
+    /// time): what a camera filming the motion needs.
+    pub fn move_to_watched(
+        &mut self,
+        sim: &Simulator,
+        target: Vector3<f64>,
+        speed: f64,
+        watch: &mut dyn FnMut(&Simulator) -> Result<(), SimError>,
+    ) -> Result<f64, SimError> {
         let (p, _) = sim.grip_pose()?;
         let start = Vector3::from(p);
         let distance = (target - start).norm();
@@ -202,6 +214,7 @@ impl ArmControl {
             }
             sim.set_arm_targets(&self.command)?;
             sim.step(TICK)?;
+            watch(sim)?;
         }
         let (goal, _) = self.solve(sim, &target, self.command, 200)?;
         let mut error = f64::INFINITY;
@@ -211,6 +224,7 @@ impl ArmControl {
             }
             sim.set_arm_targets(&self.command)?;
             sim.step(TICK)?;
+            watch(sim)?;
             let (p, _) = sim.grip_pose()?;
             error = (target - Vector3::from(p)).norm();
             if error < 0.004 {

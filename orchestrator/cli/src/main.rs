@@ -8,6 +8,7 @@
 //! result where a good one stood.
 
 mod detect;
+mod discover;
 mod evaluate;
 mod evolve;
 mod inspect;
@@ -45,6 +46,8 @@ enum Command {
     Show(inspect::ShowArgs),
     /// Run an episode of actions in the MuJoCo scene and keep both eyes' frames with exact labels.
     Simulate(simulate::SimulateArgs),
+    /// Discover objects by pushing them: Patten's F1 per clutter level and push strategy.
+    Discover(discover::DiscoverArgs),
     /// Rebuild a dataset from an episode recording (MCAP), without simulating.
     Dataset(simulate::DatasetArgs),
     /// Queue an experiment spec's jobs (one per sweep combination) in the results database.
@@ -88,6 +91,7 @@ fn main() -> ExitCode {
         Command::Export(args) => inspect::export(args),
         Command::Show(args) => inspect::show(args),
         Command::Simulate(args) => simulate::run(args),
+        Command::Discover(args) => discover::run(args),
         Command::Dataset(args) => simulate::dataset(args),
         Command::Submit(args) => queue::submit(args),
         Command::Worker(args) => queue::worker(args),

@@ -1,0 +1,415 @@
+//! Discovery trials, Patten et al.'s experiment (section VI-B) in MuJoCo: a generated pile of
+//! touching objects, a push strategy choosing pushes from the robot's own view, and Patten's F1
+//! after 0, 1, … pushes. A [`DiscoverySpec`] (TOML, `experiments/specs/discovery.toml`) names
+//! the clutter levels, strategies and seeds; `evovis discover` runs it and prints the table.
+//!
+//! The simulator's labels score each view and count objects lost from it; the strategy and
+//! the segmentation never see them.
+
+use crate::collect::{CollectError, Session};
+use crate::discovery::interactive::{InteractiveSettings, Segmentation};
+use crate::discovery::score::f1_score;
+use crate::discovery::strategy::{choose, Push, PushSettings, PushStrategy};
+use crate::frame::Eye;
+use crate::pushing::{displacements, flow, Cloud, View};
+use crate::sim::{SceneError, SceneSpec};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use serde::Deserialize;
+
+/// An experiment of discovery trials, as its file says.
+#[derive(Clone, Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct DiscoverySpec {
+    pub name: String,
+    /// The clutter levels: how many touching objects a pile has (1 to 8 each).
+    pub objects: Vec<usize>,
+    pub strategies: Vec<PushStrategy>,
+    /// Trials per level and strategy; trial k's pile and draws come from seed `first_seed + k`.
+    pub seeds: u64,
+    #[serde(default = "one")]
+    pub first_seed: u64,
+    /// Pushes per trial (the paper: 3).
+    #[serde(default = "three")]
+    pub pushes: usize,
+}
+
+fn one() -> u64 {
+    1
+}
+fn three() -> usize {
+    3
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum TrialError {
+    #[error("{file}: {message}")]
+    Spec { file: String, message: String },
+    #[error("the generated pile")]
+    Scene(#[from] SceneError),
+    #[error(transparent)]
+    Collect(#[from] CollectError),
+    #[error("OpenCV")]
+    OpenCv(#[from] opencv::Error),
+}
+
+impl DiscoverySpec {
+    /// Reads and checks a spec; errors name the file and the field.
+    pub fn from_toml(text: &str, file: &str) -> Result<DiscoverySpec, TrialError> {
+        let bad = |message: String| TrialError::Spec {
+            file: file.into(),
+            message,
+        };
+        let spec: DiscoverySpec = toml::from_str(text).map_err(|e| bad(e.to_string()))?;
+        if spec.objects.is_empty() || spec.objects.iter().any(|&n| !(1..=8).contains(&n)) {
+            return Err(bad(format!(
+                "`objects` must list clutter levels of 1 to 8 objects, not {:?}",
+                spec.objects
+            )));
+        }
+        if spec.strategies.is_empty() {
+            return Err(bad("`strategies` is empty".into()));
+        }
+        if spec.seeds == 0 {
+            return Err(bad("`seeds` must be at least 1".into()));
+        }
+        if spec.pushes > 10 {
+            return Err(bad(format!("`pushes` = {} is more than 10", spec.pushes)));
+        }
+        Ok(spec)
+    }
+}
+
+/// A pile of `objects` touching objects from `seed`: boxes (square to the table's axes) and
+/// upright cylinders of 4–6 cm across, each set flush against one placed before it.
+pub fn pile(objects: usize, seed: u64) -> Result<SceneSpec, SceneError> {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    // (centre x, y, half extent x, y, half height, is a cylinder)
+    let mut placed: Vec<([f64; 2], [f64; 2], f64, bool)> = Vec::new();
+    for _ in 0..objects {
+        let cylinder = rng.random_bool(0.3);
+        let half = if cylinder {
+            let r = rng.random_range(0.02..0.03);
+            [r, r]
+        } else {
+            [rng.random_range(0.02..0.03), rng.random_range(0.02..0.03)]
+        };
+        let height = rng.random_range(0.015..0.035);
+        let mut centre = [0.0, 0.0];
+        if !placed.is_empty() {
+            for _ in 0..200 {
+                let (c, h, _, _) = placed[rng.random_range(0..placed.len())];
+                let side = rng.random_range(0..4);
+                let along = rng.random_range(-0.5..0.5);
+                let candidate = match side {
+                    0 => [c[0] + h[0] + half[0], c[1] + along * h[1]],
+                    1 => [c[0] - h[0] - half[0], c[1] + along * h[1]],
+                    2 => [c[0] + along * h[0], c[1] + h[1] + half[1]],
+                    _ => [c[0] + along * h[0], c[1] - h[1] - half[1]],
+                };
+                let clear = placed.iter().all(|(o, oh, _, _)| {
+                    (candidate[0] - o[0]).abs() >= half[0] + oh[0] - 1e-4
+                        || (candidate[1] - o[1]).abs() >= half[1] + oh[1] - 1e-4
+                });
+                if clear && candidate[0].abs() < 0.15 && candidate[1].abs() < 0.12 {
+                    centre = candidate;
+                    break;
+                }
+            }
+        }
+        placed.push((centre, half, height, cylinder));
+    }
+    let mut text = format!(
+        "name = \"pile_{objects}_{seed}\"\ntarget = \"o0\"\n\n[view]\nwidth = 320\nheight = 240\n\n\
+         [[light]]\ndirection = [0.3, 0.4, -1.0]\nintensity = 0.7\n\n[[light]]\ndirection = [-0.5, -0.2, -1.0]\n\
+         intensity = 0.3\n\n[robot]\nmodel = \"panda\"\nmount = [-0.6, 0.0, 0.0]\n"
+    );
+    for (k, (centre, half, height, cylinder)) in placed.iter().enumerate() {
+        let colour = [
+            rng.random_range(0.2..0.9),
+            rng.random_range(0.2..0.9),
+            rng.random_range(0.2..0.9),
+        ];
+        let (shape, size) = if *cylinder {
+            ("cylinder", format!("[{:.4}, {:.4}]", half[0], height))
+        } else {
+            (
+                "box",
+                format!("[{:.4}, {:.4}, {height:.4}]", half[0], half[1]),
+            )
+        };
+        text += &format!(
+            "\n[[object]]\nname = \"o{k}\"\nshape = \"{shape}\"\nsize = {size}\nrgba = [{:.3}, {:.3}, {:.3}, 1.0]\n\
+             position = [{:.4}, {:.4}]\nyaw = 0.0\njitter = 0.0\n",
+            colour[0], colour[1], colour[2], centre[0], centre[1]
+        );
+    }
+    SceneSpec::from_toml(&text, &format!("pile_{objects}_{seed}.toml"))
+}
+
+/// Which discovered object a trial labels in its views: a property a user can state, not a
+/// name the simulator knows.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum TargetChoice {
+    /// The discovered object nearest this point on the table (x, y, metres), followed from
+    /// view to view as the one nearest where it was last seen.
+    NearestTo([f64; 2]),
+    /// The discovered object with the most points (within `reach` of the pile's centre, so
+    /// that the robot's own arm at rest is not one).
+    Largest,
+}
+
+/// How a trial sees and pushes.
+#[derive(Clone, Debug)]
+pub struct TrialSettings {
+    /// The object whose masks the trial's views carry (`discovered` labels).
+    pub target: TargetChoice,
+    pub pushes: usize,
+    pub eye: Eye,
+    /// Every how many pixels a view's point is taken.
+    pub stride: i32,
+    pub segmentation: InteractiveSettings,
+    pub push: PushSettings,
+}
+
+impl Default for TrialSettings {
+    fn default() -> TrialSettings {
+        TrialSettings {
+            target: TargetChoice::NearestTo([0.0, 0.0]),
+            pushes: 3,
+            eye: Eye::RightEye,
+            stride: 1,
+            segmentation: InteractiveSettings::default(),
+            push: PushSettings::default(),
+        }
+    }
+}
+
+/// What one trial measured.
+pub struct Trial {
+    pub objects: usize,
+    pub strategy: PushStrategy,
+    pub seed: u64,
+    /// Patten's F1 after 0, 1, … pushes, over all the pile's objects (one the eye no longer
+    /// sees scores 0; a trial whose strategy found no push keeps its last).
+    pub f1: Vec<f64>,
+    /// Each push made (none where the strategy found none).
+    pub pushes: Vec<Option<Push>>,
+    /// After each push, how many objects the eye no longer sees at all.
+    pub lost: Vec<usize>,
+    /// Every view (before the pushes, then after each) with the target's discovered mask.
+    pub views: Vec<DiscoveredView>,
+}
+
+/// A view with the mask discovery gives the target in it: a `discovered` label, made from
+/// nothing but what the robot saw and did.
+#[derive(Clone)]
+pub struct DiscoveredView {
+    pub view: View,
+    /// 0/255; empty (all 0) when no discovered object qualifies.
+    pub mask: opencv::core::Mat,
+    /// The true object under most of the mask (for scoring: 0 for none).
+    pub true_object: u8,
+}
+
+/// Where each segment's points are, on the table (x, y) and how many.
+fn segment_centres(
+    segmentation: &Segmentation,
+) -> std::collections::BTreeMap<usize, (f64, f64, usize)> {
+    let mut sums: std::collections::BTreeMap<usize, (f64, f64, usize)> =
+        std::collections::BTreeMap::new();
+    for (p, s) in segmentation
+        .points
+        .iter()
+        .zip(segmentation.point_segments())
+    {
+        if let Some(s) = s {
+            let e = sums.entry(s).or_default();
+            e.0 += p.x;
+            e.1 += p.y;
+            e.2 += 1;
+        }
+    }
+    sums.into_iter()
+        .map(|(s, (x, y, n))| (s, (x / n as f64, y / n as f64, n)))
+        .collect()
+}
+
+/// The target's segment in a segmentation and where it is; `None` when no segment qualifies.
+fn target_segment(
+    segmentation: &Segmentation,
+    choice: TargetChoice,
+    last: Option<[f64; 2]>,
+) -> Option<(usize, [f64; 2])> {
+    let centres = segment_centres(segmentation);
+    let distance = |c: &(f64, f64, usize), p: [f64; 2]| (c.0 - p[0]).hypot(c.1 - p[1]);
+    let found = match (choice, last) {
+        (TargetChoice::NearestTo(p), None) | (TargetChoice::NearestTo(_), Some(p)) => centres
+            .iter()
+            .filter(|(_, c)| c.2 >= 20)
+            .min_by(|a, b| distance(a.1, p).total_cmp(&distance(b.1, p))),
+        (TargetChoice::Largest, _) => {
+            let (cx, cy, _) = centres.values().fold((0.0, 0.0, 0usize), |a, c| {
+                (a.0 + c.0 * c.2 as f64, a.1 + c.1 * c.2 as f64, a.2 + c.2)
+            });
+            let all: usize = centres.values().map(|c| c.2).sum();
+            let centre = [cx / all.max(1) as f64, cy / all.max(1) as f64];
+            centres
+                .iter()
+                .filter(|(_, c)| distance(c, centre) < 0.2)
+                .max_by_key(|(_, c)| c.2)
+        }
+    };
+    found.map(|(&s, c)| (s, [c.0, c.1]))
+}
+
+/// The mask of `segment`'s pixels in the view (closed by a 3×3 step, as the points of one
+/// pixel stride leave no gaps but the graph's dropped voxels do).
+fn segment_mask(
+    view: &View,
+    cloud: &Cloud,
+    segments: &[Option<usize>],
+    segment: Option<usize>,
+) -> Result<opencv::core::Mat, opencv::Error> {
+    use opencv::prelude::*;
+    let mut mask = opencv::core::Mat::zeros(
+        view.camera.height as i32,
+        view.camera.width as i32,
+        opencv::core::CV_8UC1,
+    )?
+    .to_mat()?;
+    if let Some(segment) = segment {
+        for (&(c, r), s) in cloud.pixels.iter().zip(segments) {
+            if *s == Some(segment) {
+                *mask.at_2d_mut::<u8>(r, c)? = 255;
+            }
+        }
+        let kernel = opencv::imgproc::get_structuring_element(
+            opencv::imgproc::MORPH_RECT,
+            opencv::core::Size::new(3, 3),
+            opencv::core::Point::new(-1, -1),
+        )?;
+        let mut closed = opencv::core::Mat::default();
+        opencv::imgproc::morphology_ex(
+            &mask,
+            &mut closed,
+            opencv::imgproc::MORPH_CLOSE,
+            &kernel,
+            opencv::core::Point::new(-1, -1),
+            1,
+            opencv::core::BORDER_CONSTANT,
+            opencv::imgproc::morphology_default_border_value()?,
+        )?;
+        mask = closed;
+    }
+    Ok(mask)
+}
+
+/// The label under most of a mask's pixels (0 for an empty mask).
+fn majority_label(view: &View, mask: &opencv::core::Mat) -> Result<u8, opencv::Error> {
+    use opencv::prelude::*;
+    let mut counts = [0usize; 256];
+    for r in 0..mask.rows() {
+        for c in 0..mask.cols() {
+            if *mask.at_2d::<u8>(r, c)? > 0 {
+                counts[*view.labels.at_2d::<u8>(r, c)? as usize] += 1;
+            }
+        }
+    }
+    Ok(counts
+        .iter()
+        .enumerate()
+        .max_by_key(|&(l, &n)| (n, std::cmp::Reverse(l)))
+        .filter(|(_, &n)| n > 0)
+        .map_or(0, |(l, _)| l as u8))
+}
+
+/// Each cloud point's true object (labels 1..=objects), none for the table and the robot.
+fn truth(view: &View, cloud: &Cloud, objects: usize) -> Result<Vec<Option<u32>>, opencv::Error> {
+    Ok(view
+        .labels_at(cloud)?
+        .into_iter()
+        .map(|l| (l >= 1 && (l as usize) <= objects).then_some(l as u32))
+        .collect())
+}
+
+/// Runs one trial on the pile of `objects` from `seed`.
+pub fn run_trial(
+    objects: usize,
+    strategy: PushStrategy,
+    seed: u64,
+    settings: &TrialSettings,
+) -> Result<Trial, TrialError> {
+    let spec = pile(objects, seed)?;
+    let mut session = Session::new(&spec, seed)?;
+    let mut view = session.view(settings.eye)?;
+    let mut cloud = view.cloud(settings.stride);
+    let mut segmentation =
+        Segmentation::first_look(cloud.points.clone(), settings.segmentation.clone(), seed);
+    let mut trial = Trial {
+        objects,
+        strategy,
+        seed,
+        f1: Vec::new(),
+        pushes: Vec::new(),
+        lost: Vec::new(),
+        views: Vec::new(),
+    };
+    // Over all the pile's objects: one the eye no longer sees scores 0.
+    let scene_f1 = |truth: &[Option<u32>], segments: &[Option<usize>]| {
+        f1_score(truth, segments)
+            .objects
+            .iter()
+            .map(|o| o.f1)
+            .sum::<f64>()
+            / objects as f64
+    };
+    let mut last = None;
+    let mut record = |trial: &mut Trial,
+                      view: &View,
+                      cloud: &Cloud,
+                      segmentation: &Segmentation|
+     -> Result<(), TrialError> {
+        let segments = segmentation.point_segments();
+        trial
+            .f1
+            .push(scene_f1(&truth(view, cloud, objects)?, &segments));
+        let target = target_segment(segmentation, settings.target, last);
+        last = target.map(|t| t.1).or(last);
+        let mask = segment_mask(view, cloud, &segments, target.map(|t| t.0))?;
+        let true_object = majority_label(view, &mask)?;
+        trial.views.push(DiscoveredView {
+            view: view.clone(),
+            mask,
+            true_object,
+        });
+        Ok(())
+    };
+    record(&mut trial, &view, &cloud, &segmentation)?;
+    for k in 0..settings.pushes {
+        let viewpoint = view.camera.pose.translation.vector.into();
+        let draw = seed.wrapping_mul(1000).wrapping_add(k as u64);
+        let Some(push) = choose(strategy, &segmentation, &viewpoint, &settings.push, draw) else {
+            // Nothing to push: the scene stays as it is.
+            trial.pushes.push(None);
+            trial.lost.push(*trial.lost.last().unwrap_or(&0));
+            trial.f1.push(*trial.f1.last().unwrap_or(&0.0));
+            continue;
+        };
+        session.push(&push)?;
+        let after = session.view(settings.eye)?;
+        let moved = displacements(&cloud, &view, &after, &flow(&view.image, &after.image)?);
+        let after_cloud = after.cloud(settings.stride);
+        segmentation = segmentation.after_push(&moved, after_cloud.points.clone(), draw);
+        let seen: std::collections::BTreeSet<u32> = truth(&after, &after_cloud, objects)?
+            .into_iter()
+            .flatten()
+            .collect();
+        trial.lost.push(objects - seen.len());
+        trial.pushes.push(Some(push));
+        record(&mut trial, &after, &after_cloud, &segmentation)?;
+        view = after;
+        cloud = after_cloud;
+    }
+    Ok(trial)
+}
