@@ -18,6 +18,8 @@
 //!   and how points moved between views (dense optical flow).
 //! - [`trials`]: Patten's experiment in MuJoCo: generated piles of touching objects, pushes
 //!   chosen by a strategy, F1 after each.
+//! - [`verification`]: Schiebener's discovery in MuJoCo: hypotheses pushed towards a central
+//!   point and verified by rigid motion.
 //! - [`discovery`]: finding objects by acting on them (hypotheses from shapes, verification
 //!   by rigid motion, Patten's segmentation graph and its score), with no object list.
 //!
@@ -36,5 +38,6 @@ pub mod repertoire;
 pub mod sim;
 pub mod synthetic;
 pub mod trials;
+pub mod verification;
 
 pub use dataset::{Dataset, DatasetError, LabelledImage, Split};

@@ -164,7 +164,7 @@ fn pile(segmentation: &Segmentation) -> Option<(Point3<f64>, f64)> {
 /// The push from `contact` along `direction` if it is possible: in reach, with a place before
 /// the contact where the gripper can come down clear of every object (the nearest such place,
 /// searched in 5 mm steps up to 15 cm back).
-fn placed(
+pub fn placed(
     segmentation: &Segmentation,
     contact: Point3<f64>,
     direction: Vector3<f64>,

@@ -37,6 +37,14 @@ pub struct DiscoverArgs {
     /// Generations of each of those evolutions.
     #[arg(long, default_value_t = 500)]
     learn_generations: u64,
+    /// Print the table and draw the charts from the trials files already in --out, running
+    /// nothing.
+    #[arg(long)]
+    report: bool,
+    /// Instead of the strategies' trials: Schiebener's verification by rigid motion, one trial
+    /// per level and seed (`pushes` pushes each), and its table.
+    #[arg(long)]
+    verify: bool,
 }
 
 /// What learning from a trial's discovered labels gave.
@@ -69,6 +77,32 @@ pub fn run(args: DiscoverArgs) -> anyhow::Result<()> {
     let spec = DiscoverySpec::from_toml(&text, &args.spec.display().to_string())?;
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("{}: cannot create", args.out.display()))?;
+    if args.verify {
+        return verify(&spec);
+    }
+    if args.report {
+        let mut trials = Vec::new();
+        let mut entries: Vec<PathBuf> = std::fs::read_dir(&args.out)
+            .with_context(|| format!("{}: cannot read", args.out.display()))?
+            .flatten()
+            .map(|e| e.path())
+            .filter(|p| {
+                p.file_name()
+                    .and_then(|n| n.to_str())
+                    .is_some_and(|n| n.starts_with("trials_") && n.ends_with(".jsonl"))
+            })
+            .collect();
+        entries.sort();
+        anyhow::ensure!(
+            !entries.is_empty(),
+            "{}: no trials_*.jsonl to report",
+            args.out.display()
+        );
+        for f in &entries {
+            trials.extend(read_trials(f)?);
+        }
+        return report(&spec, &trials, &args.out);
+    }
     let mut all = Vec::new();
     for &objects in &spec.objects {
         for &strategy in &spec.strategies {
@@ -182,6 +216,31 @@ fn run_trials(
                 strategy.name()
             )
         })?;
+        if args.learn {
+            // What the discovered labels look like: each view's mask over the oracle's mask
+            // of the object it mostly is (hits green, false alarms red, misses cyan).
+            let mut tiles = Vec::new();
+            for (k, v) in trial.views.iter().enumerate() {
+                let truth = experiments::collect::mask_of(&v.view.labels, v.true_object)?;
+                tiles.push((
+                    format!("after {k} pushes"),
+                    detectors::picture::overlay(&v.view.image, &v.mask, &truth)?,
+                ));
+            }
+            let refs: Vec<(&str, &opencv::core::Mat)> =
+                tiles.iter().map(|(n, m)| (n.as_str(), m)).collect();
+            let title = format!(
+                "discovered labels: {objects} objects, {}, seed {seed}",
+                strategy.name()
+            );
+            let sheet = detectors::picture::image_grid(&title, &refs, 4)?;
+            write_png(
+                &args
+                    .out
+                    .join(format!("labels_{objects}_{}_{seed}.png", strategy.name())),
+                &sheet,
+            )?;
+        }
         let learned = if args.learn {
             let evolution = cgp::settings::Settings {
                 generations: args.learn_generations,
@@ -367,4 +426,63 @@ fn learned_table(spec: &DiscoverySpec, trials: &[TrialRecord]) {
             );
         }
     }
+}
+
+/// Schiebener's verification trials, one per level and seed, and their table.
+fn verify(spec: &DiscoverySpec) -> anyhow::Result<()> {
+    let bar = ProgressBar::new(spec.objects.len() as u64 * spec.seeds);
+    let mut rows = Vec::new();
+    for &objects in &spec.objects {
+        let mut trials = Vec::new();
+        for k in 0..spec.seeds {
+            let seed = spec.first_seed + k;
+            bar.set_message(format!("{objects} objects, seed {seed}"));
+            trials.push(
+                experiments::verification::run_verification(objects, seed, spec.pushes)
+                    .with_context(|| {
+                        format!("the verification trial of {objects} objects, seed {seed}")
+                    })?,
+            );
+            bar.inc(1);
+        }
+        rows.push((objects, trials));
+    }
+    bar.finish_and_clear();
+    println!(
+        "{}: Schiebener's verification, up to {} pushes a trial, {} seeds a level",
+        spec.name, spec.pushes, spec.seeds
+    );
+    println!(
+        "{:>7}  {:>10}  {:>6}  {:>22}  {:>22}  {:>14}",
+        "objects", "hypotheses", "pushes", "objects verified", "pushes losing one", "false objects"
+    );
+    for (objects, trials) in rows {
+        let share = |f: &dyn Fn(&experiments::verification::Verification) -> f64| {
+            let values: Vec<f64> = trials.iter().map(f).collect();
+            bootstrap_mean(&values, 0.95).map_or("-".into(), |i| {
+                format!("{:.2} [{:.2}, {:.2}]", i.mean, i.lo, i.hi)
+            })
+        };
+        let pushes: usize = trials.iter().map(|t| t.pushes).sum();
+        let losing: usize = trials.iter().map(|t| t.pushes_losing_an_object).sum();
+        println!(
+            "{objects:>7}  {:>10.1}  {:>6}  {:>22}  {:>22}  {:>14}",
+            trials.iter().map(|t| t.hypotheses as f64).sum::<f64>() / trials.len() as f64,
+            pushes,
+            share(&|t| t.verified_objects as f64 / t.objects as f64),
+            if pushes == 0 {
+                "-".to_string()
+            } else {
+                format!(
+                    "{:.2} ({losing} of {pushes})",
+                    losing as f64 / pushes as f64
+                )
+            },
+            format!(
+                "{:.2} a trial",
+                trials.iter().map(|t| t.false_objects as f64).sum::<f64>() / trials.len() as f64
+            ),
+        );
+    }
+    Ok(())
 }
