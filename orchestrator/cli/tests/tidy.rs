@@ -226,6 +226,18 @@ fn python_stays_in_the_simulator_and_the_evolver_does_no_io() {
             file.display()
         );
     }
+    // Discovery finds objects from what the robot sees and does: nothing of it reads the
+    // simulator's labels or knows the scene's objects (trials read labels only to score).
+    for file in rust_files(&root.join("experiments/src/discovery")) {
+        let text = code_of(&file);
+        for oracle in ["labels", "mask_of", "SceneSpec", "Session", "sim::"] {
+            assert!(
+                !text.contains(oracle),
+                "{}: uses {oracle}, but discovery never sees the simulator's truth",
+                file.display()
+            );
+        }
+    }
     for file in rust_files(&root.join("cgp/src")) {
         let text = code_of(&file);
         for io in [
