@@ -301,28 +301,12 @@ impl SegmentationGraph {
     /// Each node's segment: components of the edges above the cut, numbered from 0 in order of
     /// their first node.
     pub fn segments(&self) -> Vec<usize> {
-        let mut parent: Vec<usize> = (0..self.nodes.len()).collect();
-        fn root(parent: &mut [usize], mut i: usize) -> usize {
-            while parent[i] != i {
-                parent[i] = parent[parent[i]];
-                i = parent[i];
-            }
-            i
-        }
-        for (&(i, j), &p) in &self.edges {
-            if p > self.settings.cut {
-                let (ri, rj) = (root(&mut parent, i), root(&mut parent, j));
-                parent[ri.max(rj)] = ri.min(rj);
-            }
-        }
-        let mut number = HashMap::new();
-        (0..self.nodes.len())
-            .map(|i| {
-                let r = root(&mut parent, i);
-                let next = number.len();
-                *number.entry(r).or_insert(next)
-            })
-            .collect()
+        let joined = self
+            .edges
+            .iter()
+            .filter(|(_, &p)| p > self.settings.cut)
+            .map(|(&e, _)| e);
+        join(self.nodes.len(), joined)
     }
 
     /// Each point's segment (none for a point in no node).
@@ -365,6 +349,31 @@ impl SegmentationGraph {
             crossing.iter().sum::<f64>() / crossing.len() as f64
         }
     }
+}
+
+/// The components of `n` nodes joined by `pairs`: each node's component, numbered from 0 in
+/// order of their first node (union-find).
+pub fn join(n: usize, pairs: impl Iterator<Item = (usize, usize)>) -> Vec<usize> {
+    let mut parent: Vec<usize> = (0..n).collect();
+    fn root(parent: &mut [usize], mut i: usize) -> usize {
+        while parent[i] != i {
+            parent[i] = parent[parent[i]];
+            i = parent[i];
+        }
+        i
+    }
+    for (i, j) in pairs {
+        let (ri, rj) = (root(&mut parent, i), root(&mut parent, j));
+        parent[ri.max(rj)] = ri.min(rj);
+    }
+    let mut number = HashMap::new();
+    (0..n)
+        .map(|i| {
+            let r = root(&mut parent, i);
+            let next = number.len();
+            *number.entry(r).or_insert(next)
+        })
+        .collect()
 }
 
 /// The posterior of "same object" from a prior and a likelihood, normalised over both states.

@@ -18,7 +18,7 @@
 //! through the farthest of them (seen from above); its cost terms mix metres and a count, as
 //! eq. 12 does.
 
-use super::graph::entropy;
+use super::graph::{entropy, join};
 use super::interactive::Segmentation;
 use nalgebra::{Point3, Vector3};
 use rand::{Rng, SeedableRng};
@@ -241,32 +241,23 @@ pub fn candidates(
 ) -> Vec<Candidate> {
     let graph = &segmentation.graph;
     let cos = settings.cluster_normal_degrees.to_radians().cos();
-    let mut parent: Vec<usize> = (0..graph.nodes.len()).collect();
-    fn root(parent: &mut [usize], mut i: usize) -> usize {
-        while parent[i] != i {
-            parent[i] = parent[parent[i]];
-            i = parent[i];
-        }
-        i
-    }
-    for (&(i, j), &p) in &graph.edges {
-        if p > graph.settings.cut
-            && graph.nodes[i]
-                .shape
-                .normal
-                .dot(&graph.nodes[j].shape.normal)
-                .abs()
-                >= cos
-        {
-            let (a, b) = (root(&mut parent, i), root(&mut parent, j));
-            parent[a.max(b)] = a.min(b);
-        }
-    }
+    let alike = |i: usize, j: usize| {
+        graph.nodes[i]
+            .shape
+            .normal
+            .dot(&graph.nodes[j].shape.normal)
+            .abs()
+            >= cos
+    };
+    let joined = graph
+        .edges
+        .iter()
+        .filter(|(&(i, j), &p)| p > graph.settings.cut && alike(i, j))
+        .map(|(&e, _)| e);
     let mut clusters: std::collections::BTreeMap<usize, Vec<usize>> =
         std::collections::BTreeMap::new();
-    for n in 0..graph.nodes.len() {
-        let r = root(&mut parent, n);
-        clusters.entry(r).or_default().push(n);
+    for (n, c) in join(graph.nodes.len(), joined).into_iter().enumerate() {
+        clusters.entry(c).or_default().push(n);
     }
     let mut out = Vec::new();
     for cluster in clusters.values().filter(|c| c.len() >= 3) {
