@@ -4,8 +4,8 @@
 //!
 //! A view's segmentation labels come along only to *score* what discovery found; nothing in
 //! [`crate::discovery`] reads them. The depth is what a depth camera at the eye would measure
-//! (Patten et al.'s robot had one); Schiebener et al.'s stereo features are another source of
-//! points for the same methods.
+//! (Patten et al.'s robot had one). Schiebener et al.'s robot triangulated matched features of
+//! its two eyes instead; here its methods run on the depth camera's points too.
 
 use crate::camera::Camera;
 use crate::collect::{CollectError, Session};

@@ -210,6 +210,8 @@ pub struct DiscoveredView {
     pub mask: opencv::core::Mat,
     /// The true object under most of the mask (for scoring: 0 for none).
     pub true_object: u8,
+    /// The mask's pixels (0: no discovered object qualified).
+    pub mask_pixels: usize,
 }
 
 /// Where each segment's points are, on the table (x, y) and how many.
@@ -378,10 +380,12 @@ pub fn run_trial(
         last = target.map(|t| t.1).or(last);
         let mask = segment_mask(view, cloud, &segments, target.map(|t| t.0))?;
         let true_object = majority_label(view, &mask)?;
+        let mask_pixels = opencv::core::count_non_zero(&mask)? as usize;
         trial.views.push(DiscoveredView {
             view: view.clone(),
             mask,
             true_object,
+            mask_pixels,
         });
         Ok(())
     };

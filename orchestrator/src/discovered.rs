@@ -4,8 +4,9 @@
 //! pile placed anew (oracle masks; they never train).
 //!
 //! The target is whatever object the trial's [`TargetChoice`] picked by a property (nearest a
-//! point, or largest); which true object that is only the scoring needs to know: the label
-//! under most of the target's discovered masks.
+//! point, or largest), view by view; all its masks train, even those that are mostly another
+//! object or two at once. Which true object it is only the scoring needs to know: the label
+//! under most of its masks, whose oracle masks train the other detector and score both.
 //!
 //! [`TargetChoice`]: experiments::trials::TargetChoice
 
@@ -22,8 +23,10 @@ use experiments::trials::Trial;
 pub struct LearnedFromDiscovery {
     /// The true object the discovered target is (its label).
     pub true_object: u8,
-    /// Views that trained (those after a push whose discovered mask is mostly that object).
+    /// Views that trained: every view after a push with a discovered mask.
     pub training_views: usize,
+    /// How many of them were mostly that object.
+    pub on_target: usize,
     /// The discovered masks against the oracle's on those views (MCC over all their pixels).
     pub label_mcc: f64,
     /// Validation MCC of the detector evolved on discovered masks, and on the oracle's.
@@ -44,37 +47,37 @@ pub enum LearnError {
 }
 
 /// Evolves both detectors on `trial`'s views of `spec` (its pile) and scores them; `None` when
-/// no view after a push has a discovered mask of one object.
+/// no view after a push has a discovered mask on an object.
 pub fn learn_from_trial(
     trial: &Trial,
     spec: &SceneSpec,
     settings: &Settings,
     seed: u64,
 ) -> Result<Option<LearnedFromDiscovery>, LearnError> {
-    // The first view, before any push, sees the pile unsegmented: only views after pushes.
-    let after: Vec<_> = trial
+    // The first view, before any push, sees the pile unsegmented: the views after pushes
+    // train, every one with a discovered mask (which object each is, no one checks: the labels
+    // choose nothing).
+    let views: Vec<_> = trial
         .views
         .iter()
         .skip(1)
-        .filter(|v| v.true_object != 0)
+        .filter(|v| v.mask_pixels > 0)
         .collect();
+    // For the oracle's detector and the validation views: the true object most of them are.
     let mut votes = [0usize; 256];
-    for v in &after {
+    for v in &views {
         votes[v.true_object as usize] += 1;
     }
     let Some((target, _)) = votes
         .iter()
         .enumerate()
+        .skip(1)
         .filter(|(_, &n)| n > 0)
         .max_by_key(|&(l, &n)| (n, std::cmp::Reverse(l)))
     else {
         return Ok(None);
     };
     let target = target as u8;
-    let views: Vec<_> = after
-        .into_iter()
-        .filter(|v| v.true_object == target)
-        .collect();
     let mut discovered = Vec::new();
     let mut oracle = Vec::new();
     let mut labels = cgp::Confusion::default();
@@ -97,6 +100,7 @@ pub fn learn_from_trial(
     Ok(Some(LearnedFromDiscovery {
         true_object: target,
         training_views: views.len(),
+        on_target: votes[target as usize],
         label_mcc: labels.mcc(),
         discovered_mcc: evolve(&discovered)?,
         oracle_mcc: evolve(&oracle)?,

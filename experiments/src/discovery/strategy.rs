@@ -4,11 +4,11 @@
 //!   normals are clustered; each cluster proposes pushes at the median of its points in the
 //!   directions orthogonal to its surface's normal (its points' main axis within the surface
 //!   and the axis across it, each both ways: the paper's "two potential push vectors in the
-//!   orthogonal directions to the normal"); pushes into the table or up from it (a side
-//!   face's vertical axis), out of reach, or whose approach starts inside the pile are dropped; each is scored by the mean entropy of the
-//!   edges leaving the cluster divided by the sum of its costs (eq. 12): the distance to the
-//!   pile's edge, the chord along the push to it, the distance to the hand, and the points in
-//!   the push's way. The best scores wins.
+//!   orthogonal directions to the normal"). Pushes into the table or up from it (a side
+//!   face's vertical axis), out of reach, or with nowhere clear to come down are dropped. Each
+//!   is scored by the mean entropy of the edges leaving its cluster divided by the sum of its
+//!   costs (eq. 12): the distance to the pile's edge, the chord along the push to it, the
+//!   distance to the hand, and the points in the push's way. The best score wins.
 //! - [`PushStrategy::Concavity`]: into the most concave corner between neighbouring nodes.
 //! - [`PushStrategy::SplittingPlane`]: the largest segment split in two (2-means), one half
 //!   pushed along the plane between them.

@@ -52,6 +52,8 @@ pub struct DiscoverArgs {
 struct LearnedRecord {
     true_object: u8,
     training_views: usize,
+    /// Of them, how many were mostly the true object.
+    on_target: usize,
     label_mcc: f64,
     discovered_mcc: f64,
     oracle_mcc: f64,
@@ -254,6 +256,7 @@ fn run_trials(
                 .map(|l| LearnedRecord {
                     true_object: l.true_object,
                     training_views: l.training_views,
+                    on_target: l.on_target,
                     label_mcc: l.label_mcc,
                     discovered_mcc: l.discovered_mcc,
                     oracle_mcc: l.oracle_mcc,
@@ -390,12 +393,20 @@ fn learned_table(spec: &DiscoverySpec, trials: &[TrialRecord]) {
         return;
     }
     println!(
-        "detectors of the discovered target: validation MCC, mean [95% interval] \
-         (label MCC: the discovered masks against the oracle's on the training views)"
+        "detectors of the discovered target: validation MCC, mean [95% interval] (on target: \
+         training views whose discovered mask is mostly the target's true object; label MCC: \
+         the discovered masks against that object's oracle masks)"
     );
     println!(
-        "{:>7}  {:<16} {:>3}  {:>22}  {:>22}  {:>22}  {:>6}",
-        "objects", "strategy", "n", "label MCC", "from discovered", "from oracle", "ratio"
+        "{:>7}  {:<16} {:>3}  {:>10}  {:>22}  {:>22}  {:>22}  {:>6}",
+        "objects",
+        "strategy",
+        "n",
+        "on target",
+        "label MCC",
+        "from discovered",
+        "from oracle",
+        "ratio"
     );
     for &objects in &spec.objects {
         for &strategy in &spec.strategies {
@@ -415,10 +426,13 @@ fn learned_table(spec: &DiscoverySpec, trials: &[TrialRecord]) {
             };
             let discovered: f64 = these.iter().map(|l| l.discovered_mcc).sum();
             let oracle: f64 = these.iter().map(|l| l.oracle_mcc).sum();
+            let views: usize = these.iter().map(|l| l.training_views).sum();
+            let on_target: usize = these.iter().map(|l| l.on_target).sum();
             println!(
-                "{objects:>7}  {:<16} {:>3}  {:>22}  {:>22}  {:>22}  {:>6.3}",
+                "{objects:>7}  {:<16} {:>3}  {:>10}  {:>22}  {:>22}  {:>22}  {:>6.3}",
                 strategy.name(),
                 these.len(),
+                format!("{on_target} of {views}"),
                 interval(|l| l.label_mcc),
                 interval(|l| l.discovered_mcc),
                 interval(|l| l.oracle_mcc),
