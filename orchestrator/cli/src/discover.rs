@@ -103,6 +103,7 @@ pub fn run(args: DiscoverArgs) -> anyhow::Result<()> {
         for f in &entries {
             trials.extend(read_trials(f)?);
         }
+        in_seed_order(&mut trials);
         return report(&spec, &trials, &args.out);
     }
     let mut all = Vec::new();
@@ -186,7 +187,14 @@ pub fn run(args: DiscoverArgs) -> anyhow::Result<()> {
     for f in &files {
         trials.extend(read_trials(f)?);
     }
+    in_seed_order(&mut trials);
     report(&spec, &trials, &args.out)
+}
+
+/// Trials in seed order, whichever process ran which: the bootstrap resamples by position, so
+/// the intervals come out the same for any --concurrency.
+fn in_seed_order(trials: &mut [TrialRecord]) {
+    trials.sort_by_key(|t| (t.objects, t.strategy.name(), t.seed));
 }
 
 fn run_trials(
