@@ -414,14 +414,27 @@ fn acting_beats_looking_again_where_one_view_is_not_enough() {
 fn the_shipped_specs_load_and_the_acting_experiment_is_a_fair_comparison() {
     let specs = Path::new(env!("CARGO_MANIFEST_DIR")).join("../experiments/specs");
     let mut names = Vec::new();
+    let mut discovery = Vec::new();
     for entry in std::fs::read_dir(&specs).unwrap() {
         let path = entry.unwrap().path();
-        let (experiment, _, jobs) =
-            spec::load(&path, &[]).unwrap_or_else(|e| panic!("{}: {e:#}", path.display()));
-        assert!(!jobs.is_empty(), "{}", path.display());
-        names.push(experiment.name);
+        match spec::load(&path, &[]) {
+            Ok((experiment, _, jobs)) => {
+                assert!(!jobs.is_empty(), "{}", path.display());
+                names.push(experiment.name);
+            }
+            // A discovery spec (`evovis discover`) is not a loop experiment; it must read as one.
+            Err(e) => {
+                let text = std::fs::read_to_string(&path).unwrap();
+                let name = path.display().to_string();
+                match experiments::trials::DiscoverySpec::from_toml(&text, &name) {
+                    Ok(d) => discovery.push(d.name),
+                    Err(_) => panic!("{name}: {e:#}"),
+                }
+            }
+        }
     }
     assert!(names.iter().any(|n| n == "demo"), "{names:?}");
+    assert!(discovery.iter().any(|n| n == "discovery"), "{discovery:?}");
     let (_, _, jobs) = spec::load(&specs.join("acting_matters.toml"), &[]).unwrap();
     let seeds: std::collections::BTreeSet<u64> = jobs.iter().map(|j| j.seed).collect();
     let strategies: std::collections::BTreeSet<Strategy> =
