@@ -147,23 +147,14 @@ pub fn pile(objects: usize, seed: u64) -> Result<SceneSpec, SceneError> {
     SceneSpec::from_toml(&text, &format!("pile_{objects}_{seed}.toml"))
 }
 
-/// Which discovered object a trial labels in its views: a property a user can state, not a
-/// name the simulator knows.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub enum TargetChoice {
-    /// The discovered object nearest this point on the table (x, y, metres), followed from
-    /// view to view as the one nearest where it was last seen.
-    NearestTo([f64; 2]),
-    /// The discovered object with the most points (within `reach` of the pile's centre, so
-    /// that the robot's own arm at rest is not one).
-    Largest,
-}
-
 /// How a trial sees and pushes.
 #[derive(Clone, Debug)]
 pub struct TrialSettings {
-    /// The object whose masks the trial's views carry (`discovered` labels).
-    pub target: TargetChoice,
+    /// Which discovered object the trial's views carry masks of (`discovered` labels): the
+    /// one nearest this point on the table (x, y, metres) in the first view, then the one
+    /// nearest where it was last seen. A property a user can state, not a name the simulator
+    /// knows.
+    pub target_near: [f64; 2],
     pub pushes: usize,
     pub eye: Eye,
     /// Every how many pixels a view's point is taken.
@@ -175,7 +166,7 @@ pub struct TrialSettings {
 impl Default for TrialSettings {
     fn default() -> TrialSettings {
         TrialSettings {
-            target: TargetChoice::NearestTo([0.0, 0.0]),
+            target_near: [0.0, 0.0],
             pushes: 3,
             eye: Eye::RightEye,
             stride: 1,
@@ -237,32 +228,15 @@ fn segment_centres(
         .collect()
 }
 
-/// The target's segment in a segmentation and where it is; `None` when no segment qualifies.
-fn target_segment(
-    segmentation: &Segmentation,
-    choice: TargetChoice,
-    last: Option<[f64; 2]>,
-) -> Option<(usize, [f64; 2])> {
-    let centres = segment_centres(segmentation);
-    let distance = |c: &(f64, f64, usize), p: [f64; 2]| (c.0 - p[0]).hypot(c.1 - p[1]);
-    let found = match (choice, last) {
-        (TargetChoice::NearestTo(p), None) | (TargetChoice::NearestTo(_), Some(p)) => centres
-            .iter()
-            .filter(|(_, c)| c.2 >= 20)
-            .min_by(|a, b| distance(a.1, p).total_cmp(&distance(b.1, p))),
-        (TargetChoice::Largest, _) => {
-            let (cx, cy, _) = centres.values().fold((0.0, 0.0, 0usize), |a, c| {
-                (a.0 + c.0 * c.2 as f64, a.1 + c.1 * c.2 as f64, a.2 + c.2)
-            });
-            let all: usize = centres.values().map(|c| c.2).sum();
-            let centre = [cx / all.max(1) as f64, cy / all.max(1) as f64];
-            centres
-                .iter()
-                .filter(|(_, c)| distance(c, centre) < 0.2)
-                .max_by_key(|(_, c)| c.2)
-        }
-    };
-    found.map(|(&s, c)| (s, [c.0, c.1]))
+/// The segment (of at least 20 points) whose centre is nearest `near` on the table, and that
+/// centre; `None` when no segment qualifies.
+fn target_segment(segmentation: &Segmentation, near: [f64; 2]) -> Option<(usize, [f64; 2])> {
+    let distance = |c: &(f64, f64, usize)| (c.0 - near[0]).hypot(c.1 - near[1]);
+    segment_centres(segmentation)
+        .into_iter()
+        .filter(|(_, c)| c.2 >= 20)
+        .min_by(|a, b| distance(&a.1).total_cmp(&distance(&b.1)))
+        .map(|(s, c)| (s, [c.0, c.1]))
 }
 
 /// The mask of `segment`'s pixels in the view (closed by a 3×3 step, as the points of one
@@ -366,7 +340,7 @@ pub fn run_trial(
             .sum::<f64>()
             / objects as f64
     };
-    let mut last = None;
+    let mut last = settings.target_near;
     let mut record = |trial: &mut Trial,
                       view: &View,
                       cloud: &Cloud,
@@ -376,8 +350,10 @@ pub fn run_trial(
         trial
             .f1
             .push(scene_f1(&truth(view, cloud, objects)?, &segments));
-        let target = target_segment(segmentation, settings.target, last);
-        last = target.map(|t| t.1).or(last);
+        let target = target_segment(segmentation, last);
+        if let Some((_, centre)) = target {
+            last = centre;
+        }
         let mask = segment_mask(view, cloud, &segments, target.map(|t| t.0))?;
         let true_object = majority_label(view, &mask)?;
         let mask_pixels = opencv::core::count_non_zero(&mask)? as usize;

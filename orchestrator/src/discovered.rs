@@ -3,12 +3,11 @@
 //! learned from the oracle's masks of the same views, both scored on validation views of the
 //! pile placed anew (oracle masks; they never train).
 //!
-//! The target is whatever object the trial's [`TargetChoice`] picked by a property (nearest a
-//! point, or largest), view by view; all its masks train, even those that are mostly another
-//! object or two at once. Which true object it is only the scoring needs to know: the label
-//! under most of its masks, whose oracle masks train the other detector and score both.
-//!
-//! [`TargetChoice`]: experiments::trials::TargetChoice
+//! The target is whatever object the trial picked by a property (the discovered object
+//! nearest a point, `TrialSettings::target_near`), view by view; all its masks train, even
+//! those that are mostly another object or two at once. Which true object it is only the
+//! scoring needs to know: the label under most of its masks, whose oracle masks train the
+//! other detector and score both.
 
 use cgp::evolve::Evolution;
 use cgp::program::evaluate;

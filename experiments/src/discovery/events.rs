@@ -192,7 +192,7 @@ pub fn poke_mask(
     settings: &EventSettings,
 ) -> opencv::Result<Mat> {
     let (rows, cols) = (masks[0].rows(), masks[0].cols());
-    let mut votes = Mat::zeros(rows, cols, core::CV_32FC1)?.to_mat()?;
+    let mut swept = Mat::zeros(rows, cols, core::CV_8UC1)?.to_mat()?;
     if contact == 0 || contact >= release || release > masks.len() {
         return Mat::zeros(rows, cols, core::CV_8UC1)?.to_mat();
     }
@@ -248,18 +248,16 @@ pub fn poke_mask(
         core::bitwise_not(&predicted, &mut not_actor, &core::no_array())?;
         let mut object = Mat::default();
         core::bitwise_and(mask, &not_actor, &mut object, &core::no_array())?;
-        let frame_mask = hull_union(&object, settings)?;
-        let mut as_float = Mat::default();
-        frame_mask.convert_to(&mut as_float, core::CV_32FC1, 1.0 / 255.0, 0.0)?;
-        let mut sum = Mat::default();
-        core::add(&votes, &as_float, &mut sum, &core::no_array(), -1)?;
-        votes = sum;
+        let mut union = Mat::default();
+        core::bitwise_or(
+            &swept,
+            &hull_union(&object, settings)?,
+            &mut union,
+            &core::no_array(),
+        )?;
+        swept = union;
     }
-    let mut mask = Mat::default();
-    imgproc::threshold(&votes, &mut mask, 0.5, 255.0, imgproc::THRESH_BINARY)?;
-    let mut out = Mat::default();
-    mask.convert_to(&mut out, core::CV_8UC1, 1.0, 0.0)?;
-    Ok(out)
+    Ok(swept)
 }
 
 /// Arsenio's cover of moving points: overlapping windows, each window's moving points wrapped

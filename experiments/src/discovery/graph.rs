@@ -318,21 +318,6 @@ impl SegmentationGraph {
             .collect()
     }
 
-    /// A node's uncertainty: the mean entropy of its edges (0 for a node without edges).
-    pub fn node_entropy(&self, i: usize) -> f64 {
-        let of_node: Vec<f64> = self
-            .edges
-            .iter()
-            .filter(|((a, b), _)| *a == i || *b == i)
-            .map(|(_, &p)| entropy(p))
-            .collect();
-        if of_node.is_empty() {
-            0.0
-        } else {
-            of_node.iter().sum::<f64>() / of_node.len() as f64
-        }
-    }
-
     /// H̄ of a cluster of nodes (eq. 12): the mean entropy of the edges from its nodes to nodes
     /// outside it (0 when it has none).
     pub fn boundary_entropy(&self, cluster: &[usize]) -> f64 {

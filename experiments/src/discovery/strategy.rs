@@ -18,7 +18,7 @@
 //! through the farthest of them (seen from above); its cost terms mix metres and a count, as
 //! eq. 12 does.
 
-use super::graph::{entropy, join};
+use super::graph::join;
 use super::interactive::Segmentation;
 use nalgebra::{Point3, Vector3};
 use rand::{Rng, SeedableRng};
@@ -37,18 +37,7 @@ pub struct Push {
 }
 
 /// How a push is chosen (stored by these names).
-#[derive(
-    Clone,
-    Copy,
-    Debug,
-    PartialEq,
-    Eq,
-    Hash,
-    Serialize,
-    Deserialize,
-    strum::EnumIter,
-    strum::IntoStaticStr,
-)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize, strum::IntoStaticStr)]
 #[serde(rename_all = "snake_case")]
 #[strum(serialize_all = "snake_case")]
 pub enum PushStrategy {
@@ -386,13 +375,4 @@ pub fn splitting_plane(segmentation: &Segmentation, settings: &PushSettings) -> 
             settings,
         )
     })
-}
-
-/// The mean entropy over all edges: how uncertain the whole segmentation is.
-pub fn mean_entropy(segmentation: &Segmentation) -> f64 {
-    let edges = &segmentation.graph.edges;
-    if edges.is_empty() {
-        return 0.0;
-    }
-    edges.values().map(|&p| entropy(p)).sum::<f64>() / edges.len() as f64
 }
