@@ -11,10 +11,11 @@ use crate::camera::Camera;
 use crate::collect::{CollectError, Session};
 pub use crate::discovery::strategy::Push;
 use crate::frame::Eye;
-use crate::sim::arm;
+use crate::sim::{arm, SimError, Simulator};
 use nalgebra::{Point3, Vector3};
 use opencv::core::{Mat, Vec2f};
 use opencv::prelude::*;
+use std::ops::ControlFlow;
 
 /// One eye's view: colour, depth, the calibrated camera, and (for scoring only) the labels.
 #[derive(Clone)]
@@ -99,6 +100,10 @@ pub struct Pushed {
     /// The farthest the gripper was from a waypoint it was sent to (metres): large when the
     /// push was out of reach.
     pub worst_error: f64,
+    /// A monitor ended it before its full length.
+    pub ended_early: bool,
+    /// How far past the contact point the hand went (metres).
+    pub travelled: f64,
 }
 
 /// How high above the table the gripper pushes (its fingertips are about 1 cm below its
@@ -126,7 +131,42 @@ impl Session {
 
     /// Performs `push` and brings the arm home again, so the next view is unoccluded.
     pub fn push(&mut self, push: &Push) -> Result<Pushed, CollectError> {
-        self.push_watched(push, &mut |_| Ok(()))
+        self.push_watched(push, &mut |_| Ok(()), None)
+    }
+
+    /// Performs `push` while `eye` watches, every `every` seconds of simulated time along the
+    /// push itself (from the contact's approach on); `monitor` sees each view, with where the
+    /// hand is (the robot's own sense of its body), and may end the push there (`Break`), as Patten et al.'s robot did when its rules said the push had
+    /// taught what it could. The views carry no labels (an empty `Mat`): nothing to score.
+    pub fn push_monitored(
+        &mut self,
+        push: &Push,
+        eye: Eye,
+        every: f64,
+        monitor: &mut dyn FnMut(&View, Point3<f64>) -> ControlFlow<()>,
+    ) -> Result<Pushed, CollectError> {
+        let ticks = ((every / 0.02).round() as usize).max(1);
+        let mut tick = 0usize;
+        self.push_watched(
+            push,
+            &mut |_| Ok(()),
+            Some(&mut |sim| {
+                tick += 1;
+                if !tick.is_multiple_of(ticks) {
+                    return Ok(ControlFlow::Continue(()));
+                }
+                let (position, orientation, fovy) = sim.camera_pose(eye.camera())?;
+                let view = View {
+                    eye,
+                    camera: Camera::from_mujoco(position, orientation, fovy, sim.width, sim.height),
+                    image: sim.rgb(eye.camera())?,
+                    depth: sim.depth(eye.camera())?,
+                    labels: Mat::default(),
+                };
+                let hand = Point3::from(sim.grip_pose()?.0);
+                Ok(monitor(&view, hand))
+            }),
+        )
     }
 
     /// Performs `push` filmed by `eye`: a frame every second control tick (25 a second of
@@ -140,28 +180,35 @@ impl Session {
             fps: 25.0,
         };
         let mut tick = 0usize;
-        self.push_watched(push, &mut |sim| {
-            tick += 1;
-            if tick.is_multiple_of(2) {
-                film.frames.push(sim.rgb(eye.camera())?);
-                let contacts = sim.contacts()?;
-                let robot = |b: &str| b.starts_with("arm/") || b == "robot";
-                let object = |b: &str| b.starts_with("object:");
-                film.touching.push(
-                    contacts
-                        .iter()
-                        .any(|(a, b)| (robot(a) && object(b)) || (robot(b) && object(a))),
-                );
-            }
-            Ok(())
-        })?;
+        self.push_watched(
+            push,
+            &mut |sim| {
+                tick += 1;
+                if tick.is_multiple_of(2) {
+                    film.frames.push(sim.rgb(eye.camera())?);
+                    let contacts = sim.contacts()?;
+                    let robot = |b: &str| b.starts_with("arm/") || b == "robot";
+                    let object = |b: &str| b.starts_with("object:");
+                    film.touching.push(
+                        contacts
+                            .iter()
+                            .any(|(a, b)| (robot(a) && object(b)) || (robot(b) && object(a))),
+                    );
+                }
+                Ok(())
+            },
+            None,
+        )?;
         Ok(film)
     }
 
+    /// A push with `watch` called after every control tick, and `monitor` along the push
+    /// itself (start to end), which may end it early.
     fn push_watched(
         &mut self,
         push: &Push,
-        watch: &mut dyn FnMut(&crate::sim::Simulator) -> Result<(), crate::sim::SimError>,
+        watch: &mut dyn FnMut(&Simulator) -> Result<(), SimError>,
+        mut monitor: Option<&mut dyn FnMut(&Simulator) -> Result<ControlFlow<()>, SimError>>,
     ) -> Result<Pushed, CollectError> {
         let Some(home) = self.spec().robot_home() else {
             return Err(CollectError::NoArm("push".into(), self.spec().name.clone()));
@@ -179,14 +226,50 @@ impl Session {
         control.set_across(Some(Vector3::z().cross(&direction)));
         sim.set_gripper(0.0)?;
         let mut worst: f64 = control.move_to(sim, start + Vector3::z() * 0.12, PUSH_SPEED)?;
-        for goal in [start, end, end + Vector3::z() * 0.12] {
-            worst = worst.max(control.move_to_watched(sim, goal, PUSH_SPEED, watch)?);
-        }
+        let mut watched = |sim: &Simulator| watch(sim).map(|()| ControlFlow::Continue(()));
+        worst = worst.max(
+            control
+                .move_to_watched(sim, start, PUSH_SPEED, &mut watched)?
+                .0,
+        );
+        let (error, along) = control.move_to_watched(sim, end, PUSH_SPEED, &mut |sim| {
+            watch(sim)?;
+            match monitor.as_mut() {
+                Some(m) => m(sim),
+                None => Ok(ControlFlow::Continue(())),
+            }
+        })?;
+        // Ended early: lifted from where the hand is, and its error is no miss.
+        let (lift_from, ended_early) = match along {
+            ControlFlow::Break(()) => (Vector3::from(sim.grip_pose()?.0), true),
+            ControlFlow::Continue(()) => {
+                worst = worst.max(error);
+                (end, false)
+            }
+        };
+        let travelled = (Vector3::from(sim.grip_pose()?.0) - at)
+            .dot(&direction)
+            .max(0.0);
+        let mut watched = |sim: &Simulator| watch(sim).map(|()| ControlFlow::Continue(()));
+        worst = worst.max(
+            control
+                .move_to_watched(
+                    sim,
+                    lift_from + Vector3::z() * 0.12,
+                    PUSH_SPEED,
+                    &mut watched,
+                )?
+                .0,
+        );
         let (p, _) = sim.grip_pose()?;
         control.move_to(sim, Vector3::new(p[0], p[1], p[2].max(0.2)), 0.3)?;
         control.return_home(sim, &home, 1.5)?;
         self.settle()?;
-        Ok(Pushed { worst_error: worst })
+        Ok(Pushed {
+            worst_error: worst,
+            ended_early,
+            travelled,
+        })
     }
 }
 

@@ -7,6 +7,7 @@
 //! the segmentation never see them.
 
 use crate::collect::{CollectError, Session};
+use crate::discovery::graph::PushEnd;
 use crate::discovery::interactive::{InteractiveSettings, Segmentation};
 use crate::discovery::score::f1_score;
 use crate::discovery::strategy::{choose, Push, PushSettings, PushStrategy};
@@ -16,6 +17,7 @@ use crate::sim::{SceneError, SceneSpec};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::Deserialize;
+use std::ops::ControlFlow;
 
 /// An experiment of discovery trials, as its file says.
 #[derive(Clone, Debug, Deserialize)]
@@ -32,6 +34,10 @@ pub struct DiscoverySpec {
     /// Pushes per trial (the paper: 3).
     #[serde(default = "three")]
     pub pushes: usize,
+    /// Watch each push every this many seconds and end it when Patten et al.'s rules say so
+    /// (`discovery::graph::push_end`); without it every push goes its full length.
+    #[serde(default)]
+    pub end_early: Option<f64>,
 }
 
 fn one() -> u64 {
@@ -73,6 +79,13 @@ impl DiscoverySpec {
         if spec.seeds == 0 {
             return Err(bad("`seeds` must be at least 1".into()));
         }
+        if let Some(every) = spec.end_early {
+            if !(0.02..=1.0).contains(&every) {
+                return Err(bad(format!(
+                    "`end_early` = {every}: the seconds between a push's checks must lie in 0.02..=1"
+                )));
+            }
+        }
         if spec.pushes > 10 {
             return Err(bad(format!("`pushes` = {} is more than 10", spec.pushes)));
         }
@@ -83,6 +96,17 @@ impl DiscoverySpec {
 /// A pile of `objects` touching objects from `seed`: boxes (square to the table's axes) and
 /// upright cylinders of 4–6 cm across, each set flush against one placed before it.
 pub fn pile(objects: usize, seed: u64) -> Result<SceneSpec, SceneError> {
+    pile_scene(objects, seed, None)
+}
+
+/// The same pile as [`pile`] (the same objects in the same places) with speckled surfaces and
+/// 640×480 eyes of a 25° field of view, for Schiebener et al.'s features matched between the
+/// eyes and over time.
+pub fn speckled_pile(objects: usize, seed: u64) -> Result<SceneSpec, SceneError> {
+    pile_scene(objects, seed, Some(0.35))
+}
+
+fn pile_scene(objects: usize, seed: u64, speckle: Option<f64>) -> Result<SceneSpec, SceneError> {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     // (centre x, y, half extent x, y, half height, is a cylinder)
     let mut placed: Vec<([f64; 2], [f64; 2], f64, bool)> = Vec::new();
@@ -119,8 +143,14 @@ pub fn pile(objects: usize, seed: u64) -> Result<SceneSpec, SceneError> {
         }
         placed.push((centre, half, height, cylinder));
     }
+    // Features need the objects large in the eyes: a closer look (25° for 45°) at 640×480.
+    let (width, height, fovy) = if speckle.is_some() {
+        (640, 480, 25.0)
+    } else {
+        (320, 240, 45.0)
+    };
     let mut text = format!(
-        "name = \"pile_{objects}_{seed}\"\ntarget = \"o0\"\n\n[view]\nwidth = 320\nheight = 240\n\n\
+        "name = \"pile_{objects}_{seed}\"\ntarget = \"o0\"\n\n[view]\nwidth = {width}\nheight = {height}\nfovy = {fovy}\n\n\
          [[light]]\ndirection = [0.3, 0.4, -1.0]\nintensity = 0.7\n\n[[light]]\ndirection = [-0.5, -0.2, -1.0]\n\
          intensity = 0.3\n\n[robot]\nmodel = \"panda\"\nmount = [-0.6, 0.0, 0.0]\n"
     );
@@ -143,6 +173,9 @@ pub fn pile(objects: usize, seed: u64) -> Result<SceneSpec, SceneError> {
              position = [{:.4}, {:.4}]\nyaw = 0.0\njitter = 0.0\n",
             colour[0], colour[1], colour[2], centre[0], centre[1]
         );
+        if let Some(share) = speckle {
+            text += &format!("speckle = {share}\n");
+        }
     }
     SceneSpec::from_toml(&text, &format!("pile_{objects}_{seed}.toml"))
 }
@@ -161,6 +194,8 @@ pub struct TrialSettings {
     pub stride: i32,
     pub segmentation: InteractiveSettings,
     pub push: PushSettings,
+    /// See [`DiscoverySpec::end_early`].
+    pub end_early: Option<f64>,
 }
 
 impl Default for TrialSettings {
@@ -172,6 +207,7 @@ impl Default for TrialSettings {
             stride: 1,
             segmentation: InteractiveSettings::default(),
             push: PushSettings::default(),
+            end_early: None,
         }
     }
 }
@@ -188,6 +224,10 @@ pub struct Trial {
     pub pushes: Vec<Option<Push>>,
     /// After each push, how many objects the eye no longer sees at all.
     pub lost: Vec<usize>,
+    /// Each push: how far past its contact the hand went (metres; 0 where none was made), and
+    /// which rule ended it early, if one did.
+    pub travelled: Vec<f64>,
+    pub ended: Vec<Option<PushEnd>>,
     /// Every view (before the pushes, then after each) with the target's discovered mask.
     pub views: Vec<DiscoveredView>,
 }
@@ -329,6 +369,8 @@ pub fn run_trial(
         f1: Vec::new(),
         pushes: Vec::new(),
         lost: Vec::new(),
+        travelled: Vec::new(),
+        ended: Vec::new(),
         views: Vec::new(),
     };
     // Over all the pile's objects: one the eye no longer sees scores 0.
@@ -372,11 +414,52 @@ pub fn run_trial(
         let Some(push) = choose(strategy, &segmentation, &viewpoint, &settings.push, draw) else {
             // Nothing to push: the scene stays as it is.
             trial.pushes.push(None);
+            trial.travelled.push(0.0);
+            trial.ended.push(None);
             trial.lost.push(*trial.lost.last().unwrap_or(&0));
             trial.f1.push(*trial.f1.last().unwrap_or(&0.0));
             continue;
         };
-        session.push(&push)?;
+        let pushed = match (settings.end_early, segmentation.push_watch(&push.contact)) {
+            (Some(every), Some(watch)) => {
+                let mut ended = None;
+                let mut failed = None;
+                let pushed =
+                    session.push_monitored(&push, settings.eye, every, &mut |now, hand| {
+                        let moved = flow(&view.image, &now.image)
+                            .map(|f| displacements(&cloud, &view, now, &f));
+                        match moved {
+                            Ok(moved) => {
+                                ended = watch.end(
+                                    &cloud.points,
+                                    &moved,
+                                    &hand,
+                                    &settings.segmentation.graph,
+                                );
+                                if ended.is_some() {
+                                    ControlFlow::Break(())
+                                } else {
+                                    ControlFlow::Continue(())
+                                }
+                            }
+                            Err(e) => {
+                                failed = Some(e);
+                                ControlFlow::Break(())
+                            }
+                        }
+                    })?;
+                if let Some(e) = failed {
+                    return Err(e.into());
+                }
+                trial.ended.push(ended);
+                pushed
+            }
+            _ => {
+                trial.ended.push(None);
+                session.push(&push)?
+            }
+        };
+        trial.travelled.push(pushed.travelled);
         let after = session.view(settings.eye)?;
         let moved = displacements(&cloud, &view, &after, &flow(&view.image, &after.image)?);
         let after_cloud = after.cloud(settings.stride);

@@ -1,29 +1,37 @@
-//! Schiebener et al.'s discovery in MuJoCo: hypotheses from one view's points, the largest
-//! unverified one pushed 10 cm towards a central point in front of the robot, and every
-//! hypothesis then checked for rigid motion; up to three pushes a trial.
+//! Schiebener et al.'s discovery in MuJoCo, as the paper did it: SIFT features matched
+//! between the two eyes and triangulated (`discovery::stereo`), object hypotheses fitted to
+//! those points (`discovery::shapes`), the largest unverified hypothesis pushed 10 cm towards
+//! a central point in front of the robot, the features matched again between the views before
+//! and after, and every hypothesis checked for rigid motion (`discovery::rigid`). A hypothesis
+//! that moved rigidly is an object; its features that did not follow are dropped and those
+//! that moved with it added, after every push. Each hypothesis gets up to `max_pushes` (3)
+//! pushes of its own; one that cannot be pushed (out of reach, or no clear place to come
+//! down) is set aside without using a push.
 //!
-//! Correspondences before and after a push are the points the dense optical flow carries
-//! from one view to the next (`pushing::displacements`) where the paper matched SIFT and
-//! colour-region descriptors; the rigid fit and the verdict are the paper's
-//! (`discovery::rigid`). The simulator's labels only score: which true object a hypothesis
-//! is, and which objects the eye lost.
+//! The objects are speckled (`ObjectSpec::speckle`): the paper's household objects had print
+//! on them, and SIFT finds nothing on a flat colour but its edges. The simulator's labels only
+//! score: which true object a hypothesis mostly is, and which objects the eye lost.
 
 use crate::collect::Session;
 use crate::discovery::interactive::{InteractiveSettings, Segmentation};
 use crate::discovery::rigid::{verify, RigidSettings};
-use crate::discovery::shapes::{hypotheses, Hypothesis, ShapeSettings};
+use crate::discovery::shapes::{hypotheses, ShapeSettings};
+use crate::discovery::stereo::{correspondences, stereo_features, Features, StereoSettings};
 use crate::discovery::strategy::{placed, PushSettings};
 use crate::frame::Eye;
-use crate::pushing::{displacements, flow, Cloud};
-use crate::trials::{pile, TrialError};
+use crate::pushing::View;
+use crate::trials::{speckled_pile, TrialError};
 use nalgebra::{Point3, Vector3};
-use std::collections::BTreeSet;
+use opencv::prelude::MatTraitConst;
+use std::collections::{BTreeSet, HashMap};
 
 /// What one verification trial found.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Verification {
     pub objects: usize,
     pub seed: u64,
+    /// Features both eyes matched in the first look.
+    pub features: usize,
     pub hypotheses: usize,
     pub pushes: usize,
     /// Pushes after which the eye saw fewer of the objects than before.
@@ -32,60 +40,81 @@ pub struct Verification {
     pub verified_objects: usize,
     /// Verified hypotheses that are mostly no object (the table, the robot).
     pub false_objects: usize,
+    /// Hypotheses set aside because no push at them was possible.
+    pub unpushable: usize,
 }
 
 /// The central point objects are pushed towards (x, y), in front of the robot.
 const CENTRE: [f64; 2] = [0.0, 0.0];
 
-/// One trial on the pile of `objects` from `seed`.
+/// A hypothesis through the trial.
+struct Tracked {
+    /// Its features, as indices into the current look's features.
+    members: Vec<usize>,
+    /// The true object it mostly is at the first look (0: none), for scoring only.
+    label: u8,
+    pushes: usize,
+    verified: bool,
+    unpushable: bool,
+}
+
+/// Both eyes' view now, and the features they match.
+fn look(session: &Session, stereo: &StereoSettings) -> Result<(View, Features), TrialError> {
+    let left = session.view(Eye::LeftEye)?;
+    let right = session.view(Eye::RightEye)?;
+    let features = stereo_features(
+        (&left.image, &left.camera),
+        (&right.image, &right.camera),
+        stereo,
+    )?;
+    Ok((left, features))
+}
+
+/// The simulator's label under each feature (scoring only).
+fn labels_of(view: &View, features: &Features) -> Result<Vec<u8>, TrialError> {
+    Ok(features
+        .pixels
+        .iter()
+        .map(|p| {
+            view.labels
+                .at_2d::<u8>(p.y.floor() as i32, p.x.floor() as i32)
+                .copied()
+        })
+        .collect::<Result<_, _>>()?)
+}
+
+/// The label most of `members` carry, or 0 when none has a majority.
+fn majority(members: &[usize], labels: &[u8]) -> u8 {
+    let mut counts = [0usize; 256];
+    for &k in members {
+        counts[labels[k] as usize] += 1;
+    }
+    let (l, n) = counts
+        .iter()
+        .enumerate()
+        .max_by_key(|&(l, &n)| (n, std::cmp::Reverse(l)))
+        .unwrap_or((0, &0));
+    if *n * 2 > members.len() {
+        l as u8
+    } else {
+        0
+    }
+}
+
+/// One trial on the speckled pile of `objects` from `seed`, with at most `pushes` pushes.
 pub fn run_verification(
     objects: usize,
     seed: u64,
     pushes: usize,
 ) -> Result<Verification, TrialError> {
-    let spec = pile(objects, seed)?;
+    let spec = speckled_pile(objects, seed)?;
     let mut session = Session::new(&spec, seed)?;
-    let eye = Eye::RightEye;
-    let mut view = session.view(eye)?;
-    let cloud = view.cloud(2);
-    let found = hypotheses(&cloud.points, &ShapeSettings::default(), seed).hypotheses;
-    let labels = view.labels_at(&cloud)?;
-    let label_of = |h: &Hypothesis| -> u8 {
-        let mut counts = [0usize; 256];
-        for &k in &h.points {
-            counts[labels[k] as usize] += 1;
-        }
-        let (l, n) = counts
-            .iter()
-            .enumerate()
-            .max_by_key(|&(l, &n)| (n, std::cmp::Reverse(l)))
-            .unwrap_or((0, &0));
-        if *n * 2 > h.points.len() {
-            l as u8
-        } else {
-            0
-        }
-    };
-    let is_object = |l: u8| l >= 1 && (l as usize) <= objects;
-    // Where the objects stand now, for a push's clearance (renewed after every push).
-    let mut segmentation =
-        Segmentation::first_look(cloud.points.clone(), InteractiveSettings::default(), seed);
-    let settings = PushSettings::default();
+    let stereo = StereoSettings::default();
     let rigid = RigidSettings::default();
-    // Each hypothesis's points where they are now (moved on with every push's flow).
-    let mut at: Vec<Option<Point3<f64>>> = cloud.points.iter().copied().map(Some).collect();
-    let mut verified = vec![false; found.len()];
-    // Hypotheses given their pushes, lost, or that cannot be pushed.
-    let mut settled = vec![false; found.len()];
-    let mut trial = Verification {
-        objects,
-        seed,
-        hypotheses: found.len(),
-        pushes: 0,
-        pushes_losing_an_object: 0,
-        verified_objects: 0,
-        false_objects: 0,
-    };
+    let settings = PushSettings::default();
+    let (view, mut features) = look(&session, &stereo)?;
+    let labels = labels_of(&view, &features)?;
+    let is_object = |l: u8| l >= 1 && (l as usize) <= objects;
     let seen = |labels: &[u8]| {
         labels
             .iter()
@@ -94,22 +123,46 @@ pub fn run_verification(
             .collect::<BTreeSet<u8>>()
             .len()
     };
+    let found = hypotheses(&features.points, &ShapeSettings::stereo(), seed).hypotheses;
+    let mut tracked: Vec<Tracked> = found
+        .iter()
+        .map(|h| Tracked {
+            members: h.points.clone(),
+            label: majority(&h.points, &labels),
+            pushes: 0,
+            verified: false,
+            unpushable: false,
+        })
+        .collect();
+    let mut trial = Verification {
+        objects,
+        seed,
+        features: features.len(),
+        hypotheses: found.len(),
+        pushes: 0,
+        pushes_losing_an_object: 0,
+        verified_objects: 0,
+        false_objects: 0,
+        unpushable: 0,
+    };
     let mut visible = seen(&labels);
-    for k in 0..pushes {
-        // The largest hypothesis not verified yet, pushed from its far side towards the centre.
-        let Some((h, target)) = found
-            .iter()
-            .enumerate()
-            .filter(|(i, _)| !verified[*i] && !settled[*i])
-            .max_by_key(|(_, h)| h.points.len())
+    while trial.pushes < pushes {
+        // The largest hypothesis not verified yet with pushes left, pushed from its far side
+        // towards the centre.
+        let Some(i) = (0..tracked.len())
+            .filter(|&i| {
+                let t = &tracked[i];
+                !t.verified && !t.unpushable && t.pushes < rigid.max_pushes && t.members.len() >= 3
+            })
+            .max_by_key(|&i| (tracked[i].members.len(), std::cmp::Reverse(i)))
         else {
             break;
         };
-        settled[h] = true;
-        let now: Vec<Point3<f64>> = target.points.iter().filter_map(|&p| at[p]).collect();
-        if now.len() < 3 {
-            continue; // lost from view
-        }
+        let now: Vec<Point3<f64>> = tracked[i]
+            .members
+            .iter()
+            .map(|&k| features.points[k])
+            .collect();
         let centroid =
             Point3::from(now.iter().map(|p| p.coords).sum::<Vector3<f64>>() / now.len() as f64);
         let towards = Vector3::new(CENTRE[0] - centroid.x, CENTRE[1] - centroid.y, 0.0);
@@ -118,99 +171,72 @@ pub fn run_verification(
             .iter()
             .map(|p| (centroid - p).dot(&direction))
             .fold(0.0, f64::max);
-        let contact = Point3::new(centroid.x, centroid.y, centroid.z) - direction * behind;
-        let Some(push) = placed(
-            &segmentation,
-            contact,
-            direction,
-            &PushSettings {
-                length: 0.1,
-                ..settings.clone()
-            },
-        ) else {
-            continue; // no way to push it
+        let contact = centroid - direction * behind;
+        // Where the objects stand now, for the push's clearance.
+        let segmentation = Segmentation::first_look(
+            features.points.clone(),
+            InteractiveSettings::default(),
+            seed,
+        );
+        let Some(push) = placed(&segmentation, contact, direction, &settings) else {
+            tracked[i].unpushable = true;
+            trial.unpushable += 1;
+            continue;
         };
         session.push(&push)?;
+        tracked[i].pushes += 1;
         trial.pushes += 1;
-        let after = session.view(eye)?;
-        // Every tracked point where the current view sees it (a point hidden behind another
-        // surface, or out of the image, is lost).
-        let tracked: Vec<usize> = (0..at.len()).filter(|&p| at[p].is_some()).collect();
-        let mut current = Cloud::default();
-        let mut visible_points = Vec::new();
-        for &p in &tracked {
-            let point = at[p].unwrap_or_else(Point3::origin);
-            let pixel = view
-                .camera
-                .project_with_depth(&point)
-                .and_then(|(px, depth)| {
-                    let (c, r) = (px.x.floor() as i32, px.y.floor() as i32);
-                    let seen = view.point_at(c, r)?;
-                    let seen_depth = view.camera.project_with_depth(&seen)?.1;
-                    ((seen_depth - depth).abs() < 0.01).then_some((c, r))
-                });
-            if let Some(pixel) = pixel {
-                current.points.push(point);
-                current.pixels.push(pixel);
-                visible_points.push(p);
-            }
-        }
-        let moved = displacements(&current, &view, &after, &flow(&view.image, &after.image)?);
-        let after_cloud = after.cloud(2);
-        let after_labels = after.labels_at(&after_cloud)?;
-        segmentation =
-            Segmentation::first_look(after_cloud.points, InteractiveSettings::default(), seed);
-        let now_visible = seen(&after_labels);
+        let (after_view, after_features) = look(&session, &stereo)?;
+        let now_visible = seen(&labels_of(&after_view, &after_features)?);
         if now_visible < visible {
             trial.pushes_losing_an_object += 1;
         }
         visible = now_visible;
-        // Correspondences: the points the flow carried, before and after.
-        let mut before_points = Vec::new();
-        let mut after_points = Vec::new();
-        let mut position = std::collections::HashMap::new();
-        let mut carried = vec![None; at.len()];
-        for (j, &p) in visible_points.iter().enumerate() {
-            if let Some(d) = moved[j] {
-                position.insert(p, before_points.len());
-                before_points.push(current.points[j]);
-                after_points.push(current.points[j] + d);
-                carried[p] = Some(current.points[j] + d);
-            }
-        }
-        for (i, hypothesis) in found.iter().enumerate() {
-            if verified[i] {
-                continue;
-            }
-            let members: Vec<usize> = hypothesis
-                .points
+        // The features matched before → after, and every hypothesis checked against them.
+        let pairs = correspondences(&features, &after_features, &stereo)?;
+        let before: Vec<Point3<f64>> = pairs.iter().map(|&(a, _)| features.points[a]).collect();
+        let after: Vec<Point3<f64>> = pairs
+            .iter()
+            .map(|&(_, b)| after_features.points[b])
+            .collect();
+        let pair_of: HashMap<usize, usize> = pairs
+            .iter()
+            .enumerate()
+            .map(|(c, &(a, _))| (a, c))
+            .collect();
+        for (h, t) in tracked.iter_mut().enumerate() {
+            let members: Vec<usize> = t
+                .members
                 .iter()
-                .filter_map(|p| position.get(p).copied())
+                .filter_map(|m| pair_of.get(m).copied())
                 .collect();
             let verdict = verify(
                 &members,
-                &before_points,
-                &after_points,
+                &before,
+                &after,
                 &rigid,
-                seed.wrapping_add(k as u64),
+                seed ^ ((trial.pushes as u64) << 32) ^ h as u64,
             );
-            if verdict.object {
-                verified[i] = true;
-                if !is_object(label_of(hypothesis)) {
+            let carried: BTreeSet<usize> = if verdict.object {
+                verdict.kept.iter().chain(&verdict.added).copied().collect()
+            } else {
+                members.into_iter().collect()
+            };
+            t.members = carried.into_iter().map(|c| pairs[c].1).collect();
+            if verdict.object && !t.verified {
+                t.verified = true;
+                if !is_object(t.label) {
                     trial.false_objects += 1;
                 }
             }
         }
-        at = carried;
-        view = after;
+        features = after_features;
     }
-    let objects_verified: BTreeSet<u8> = found
+    trial.verified_objects = tracked
         .iter()
-        .zip(&verified)
-        .filter(|(_, &v)| v)
-        .map(|(h, _)| label_of(h))
-        .filter(|&l| is_object(l))
-        .collect();
-    trial.verified_objects = objects_verified.len();
+        .filter(|t| t.verified && is_object(t.label))
+        .map(|t| t.label)
+        .collect::<BTreeSet<u8>>()
+        .len();
     Ok(trial)
 }

@@ -841,3 +841,154 @@ fn a_generated_pile_touches_and_nothing_overlaps() {
     }
     assert_eq!(pile(4, 9).unwrap().object.len(), 4);
 }
+
+/// Two eyes 6 cm apart looking along +y at a textured wall 0.5 m away, square to them: the
+/// right eye's image is the left's shifted by the disparity f·b/Z, exactly, for whole pixels.
+#[test]
+fn stereo_features_triangulate_a_textured_wall_at_its_depth_and_match_it_after_a_shift() {
+    use experiments::camera::Camera;
+    use experiments::discovery::stereo::{
+        correspondences, fundamental, stereo_features, StereoSettings,
+    };
+    use nalgebra::{Matrix3, Point2, Rotation3};
+    use opencv::core::{Mat, Rect, Scalar, CV_8UC3};
+    use opencv::prelude::*;
+    let (w, h) = (320, 240);
+    // Camera x right = world x, y down = world −z, z forward = world +y.
+    let axes = Matrix3::from_columns(&[Vector3::x(), -Vector3::z(), Vector3::y()]);
+    let rotation = UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(axes));
+    let at = |x: f64| {
+        Camera::from_fovy(
+            w,
+            h,
+            60.0,
+            Isometry3::from_parts(Translation3::new(x, 0.0, 0.0), rotation),
+        )
+    };
+    let (left, right) = (at(-0.03), at(0.03));
+    let depth = 0.5;
+    let disparity = left.fx * 0.06 / depth;
+    // A wall point is on its epipolar line in the other eye, and a point off it is not.
+    let f = fundamental(&left, &right);
+    let wall = Point3::new(0.05, depth, 0.02);
+    let (p, q) = (left.project(&wall).unwrap(), right.project(&wall).unwrap());
+    let line = f * Vector3::new(p.x, p.y, 1.0);
+    let distance =
+        |q: Point2<f64>| (line.x * q.x + line.y * q.y + line.z).abs() / line.x.hypot(line.y);
+    assert!(distance(q) < 1e-6, "{}", distance(q));
+    assert!(distance(q + nalgebra::Vector2::new(0.0, 3.0)) > 2.9);
+    // Blobs of random colour, 3 to 6 pixels, on a grey wall wider than the view.
+    let mut rng = ChaCha8Rng::seed_from_u64(5);
+    let shift = disparity.round() as i32;
+    let mut texture = Mat::new_rows_cols_with_default(
+        h as i32,
+        w as i32 + shift + 40,
+        CV_8UC3,
+        Scalar::all(128.0),
+    )
+    .unwrap();
+    for _ in 0..2500 {
+        let (x, y, s) = (
+            rng.random_range(0..texture.cols() - 6),
+            rng.random_range(0..h as i32 - 6),
+            rng.random_range(3..7),
+        );
+        let colour = Scalar::new(
+            rng.random_range(0.0..255.0),
+            rng.random_range(0.0..255.0),
+            rng.random_range(0.0..255.0),
+            0.0,
+        );
+        opencv::imgproc::rectangle(&mut texture, Rect::new(x, y, s, s), colour, -1, 8, 0).unwrap();
+    }
+    let crop = |x: i32| {
+        Mat::roi(&texture, Rect::new(x, 0, w as i32, h as i32))
+            .unwrap()
+            .try_clone()
+            .unwrap()
+    };
+    // The right eye, 6 cm to the right, sees the wall `shift` pixels to the left.
+    let (left_image, right_image) = (crop(0), crop(shift));
+    let exact = left.fx * 0.06 / shift as f64;
+    let settings = StereoSettings::default();
+    let features =
+        stereo_features((&left_image, &left), (&right_image, &right), &settings).unwrap();
+    assert!(features.len() > 200, "{} features", features.len());
+    let off: Vec<f64> = features
+        .points
+        .iter()
+        .map(|p| (p.y - exact).abs())
+        .collect();
+    let within = off.iter().filter(|&&d| d < 0.005).count();
+    assert!(
+        within as f64 >= 0.95 * features.len() as f64,
+        "{within} of {} within 5 mm of the wall",
+        features.len()
+    );
+    // The wall a moment later, 8 pixels to the left in both eyes: the features match up
+    // again, nearly all to themselves.
+    let later = stereo_features((&crop(8), &left), (&crop(shift + 8), &right), &settings).unwrap();
+    let pairs = correspondences(&features, &later, &settings).unwrap();
+    assert!(
+        pairs.len() as f64 > 0.5 * features.len() as f64,
+        "{} pairs",
+        pairs.len()
+    );
+    let right_shift = pairs
+        .iter()
+        .filter(|&&(a, b)| {
+            let d = later.pixels[b] - features.pixels[a];
+            (d.x + 8.0).abs() < 1.0 && d.y.abs() < 1.0
+        })
+        .count();
+    assert!(
+        right_shift as f64 >= 0.95 * pairs.len() as f64,
+        "{right_shift} of {}",
+        pairs.len()
+    );
+}
+
+/// What a push's ending rules watch: pushing at the touching cubes (one segment on the first
+/// look) watches both; the push ends when one cube moves and the other does not (the segment
+/// splits), and goes on while nothing has moved far.
+#[test]
+fn a_push_at_one_of_two_touching_cubes_ends_when_the_segment_splits() {
+    use experiments::discovery::interactive::{InteractiveSettings, Segmentation};
+    let mut rng = ChaCha8Rng::seed_from_u64(22);
+    let mut scene = touching_cubes(&mut rng, Vector3::zeros());
+    scene.table(&mut rng, 1500, &[(0.02, 0.0, 0.05)]);
+    let segmentation =
+        Segmentation::first_look(scene.points.clone(), InteractiveSettings::default(), 22);
+    let watch = segmentation
+        .push_watch(&Point3::new(-0.02, 0.0, 0.02))
+        .expect("the view has nodes");
+    let of = |k: usize| scene.object[k];
+    let cubes = |o: u32| watch.cluster.iter().filter(|&&k| of(k) == o).count();
+    assert!(
+        cubes(1) > 100 && cubes(2) > 100 && cubes(0) == 0,
+        "the pushed segment holds both cubes and no table: {} / {} / {} points",
+        cubes(1),
+        cubes(2),
+        cubes(0)
+    );
+    let moved = |shift: f64| -> Vec<Option<Vector3<f64>>> {
+        (0..scene.points.len())
+            .map(|k| {
+                Some(if of(k) == 1 {
+                    Vector3::new(shift, 0.0, 0.0)
+                } else {
+                    Vector3::zeros()
+                })
+            })
+            .collect()
+    };
+    let settings = &segmentation.settings.graph;
+    let end =
+        |shift: f64, hand: Point3<f64>| watch.end(&scene.points, &moved(shift), &hand, settings);
+    let away = Point3::new(-0.3, 0.0, 0.3);
+    assert_eq!(end(0.0, away), None);
+    assert_eq!(end(0.01, away), None, "1 cm is less than δ₁");
+    assert_eq!(end(0.1, away), Some(PushEnd::ClusterSplits));
+    // Cube 1's points moved onto the hand: it is in front of them, they did not move.
+    assert_eq!(end(0.1, Point3::new(0.08, 0.0, 0.02)), None);
+}

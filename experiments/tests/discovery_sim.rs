@@ -184,3 +184,46 @@ fn a_filmed_push_touches_the_box_in_its_middle_frames() {
         seen.len()
     );
 }
+
+/// Schiebener's points from the two eyes on a speckled pile: the features both eyes match lie
+/// where the depth camera sees the same pixels, and the verification by pushing finds both
+/// objects of a two-object pile with no false one.
+#[test]
+fn stereo_features_agree_with_depth_and_pushes_verify_both_objects_of_a_pair() {
+    use experiments::discovery::stereo::{stereo_features, StereoSettings};
+    use experiments::trials::speckled_pile;
+    use experiments::verification::run_verification;
+    let spec = speckled_pile(2, 1).unwrap();
+    let session = Session::new(&spec, 1).unwrap();
+    let (left, right) = (
+        session.view(Eye::LeftEye).unwrap(),
+        session.view(Eye::RightEye).unwrap(),
+    );
+    let features = stereo_features(
+        (&left.image, &left.camera),
+        (&right.image, &right.camera),
+        &StereoSettings::default(),
+    )
+    .unwrap();
+    let mut off: Vec<f64> = features
+        .points
+        .iter()
+        .zip(&features.pixels)
+        .filter_map(|(p, px)| Some((p - left.point_at(px.x as i32, px.y as i32)?).norm()))
+        .collect();
+    off.sort_by(f64::total_cmp);
+    assert!(features.len() > 150, "{} features", features.len());
+    let (median, p90) = (off[off.len() / 2], off[off.len() * 9 / 10]);
+    assert!(
+        median < 0.003 && p90 < 0.015,
+        "error from depth: median {median:.4} m, 90th percentile {p90:.4} m"
+    );
+    drop(session);
+    let trial = run_verification(2, 1, 6).unwrap();
+    assert!(trial.hypotheses >= 2, "{trial:?}");
+    assert_eq!(
+        (trial.verified_objects, trial.false_objects),
+        (2, 0),
+        "{trial:?}"
+    );
+}

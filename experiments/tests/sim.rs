@@ -126,6 +126,12 @@ fn bad_specs_name_the_field() {
     let e = error(&base.replace("rgba =", faces));
     assert!(e.contains("`faces` is for shape = \"box\" only"), "{e}");
 
+    let e = error(&base.replace("rgba =", "speckle = 1.5\nrgba ="));
+    assert!(
+        e.contains("`mug`: `speckle` is a share in 0..=1") && e.contains("1.5"),
+        "{e}"
+    );
+
     let e = error(&format!(
         "{base}\n[validation]\nplacements = 0\nspread = 0.1\n"
     ));

@@ -379,7 +379,8 @@ pub fn entropy(p: f64) -> f64 {
 }
 
 /// Why a push may end early (eq. 16–18).
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
 pub enum PushEnd {
     /// The cluster moved δ₁ and every neighbour moved with it.
     MovedTogether,

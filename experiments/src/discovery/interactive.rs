@@ -4,7 +4,7 @@
 //! [`SegmentationGraph`] that each push then updates.
 
 use super::clusters::components;
-use super::graph::{GraphSettings, SegmentationGraph};
+use super::graph::{push_end, GraphSettings, PushEnd, SegmentationGraph};
 use super::shapes::{table, ShapeSettings, Surface};
 use nalgebra::{Point3, Vector3};
 
@@ -109,6 +109,41 @@ impl Segmentation {
         self.objects.iter().map(|&k| self.points[k])
     }
 
+    /// What Patten's rules for ending a push watch when the push is at `contact`: the segment
+    /// of the node nearest it (the pushed cluster) and the nodes that border it. `None` when
+    /// the view has no nodes.
+    pub fn push_watch(&self, contact: &Point3<f64>) -> Option<PushWatch> {
+        let nodes = &self.graph.nodes;
+        let nearest = (0..nodes.len()).min_by(|&a, &b| {
+            let d = |n: usize| (nodes[n].shape.centroid - contact).norm();
+            d(a).total_cmp(&d(b))
+        })?;
+        let segments = self.graph.segments();
+        let inside = |n: usize| segments[n] == segments[nearest];
+        let points =
+            |n: usize| -> Vec<usize> { nodes[n].points.iter().map(|&k| self.objects[k]).collect() };
+        let cluster = (0..nodes.len())
+            .filter(|&n| inside(n))
+            .flat_map(points)
+            .collect();
+        let bordering: std::collections::BTreeSet<usize> = self
+            .graph
+            .edges
+            .keys()
+            .filter_map(|&(i, j)| match (inside(i), inside(j)) {
+                (true, false) => Some(j),
+                (false, true) => Some(i),
+                _ => None,
+            })
+            .collect();
+        Some(PushWatch {
+            cluster,
+            neighbours: bordering.into_iter().map(points).collect(),
+            max_rise: 0.015,
+            hand_radius: 0.06,
+        })
+    }
+
     /// The table's height where found (the lowest object point's otherwise).
     pub fn table_height(&self) -> f64 {
         match self.table {
@@ -148,4 +183,43 @@ fn prepare(
         }
     }
     (surface, objects, kept, patches)
+}
+
+/// The points a push's ending rules watch (indices of the view's points).
+#[derive(Clone, Debug, PartialEq)]
+pub struct PushWatch {
+    pub cluster: Vec<usize>,
+    /// Each bordering node's points.
+    pub neighbours: Vec<Vec<usize>>,
+    /// A point whose height changed by more than this (metres) was hidden, not moved...
+    pub max_rise: f64,
+    /// ...as was one whose flow ends this near the hand (metres).
+    pub hand_radius: f64,
+}
+
+impl PushWatch {
+    /// Whether the push should end now, given the view's `points` as the push began, how far
+    /// each has moved since (`None` where the flow lost it), and where the hand is.
+    pub fn end(
+        &self,
+        points: &[Point3<f64>],
+        displacement: &[Option<Vector3<f64>>],
+        hand: &Point3<f64>,
+        settings: &GraphSettings,
+    ) -> Option<PushEnd> {
+        // A point whose flow ends on the hand, or that rose or sank (a pushed object slides on
+        // the table), is the hand passing between it and the eye, not the point moving.
+        let distances = |watched: &[usize]| -> Vec<f64> {
+            watched
+                .iter()
+                .filter_map(|&k| Some((points.get(k)?, displacement.get(k).copied().flatten()?)))
+                .filter(|(p, d)| {
+                    d.z.abs() <= self.max_rise && (*p + d - hand).norm() > self.hand_radius
+                })
+                .map(|(_, d)| d.norm())
+                .collect()
+        };
+        let neighbours: Vec<Vec<f64>> = self.neighbours.iter().map(|n| distances(n)).collect();
+        push_end(&distances(&self.cluster), &neighbours, settings)
+    }
 }

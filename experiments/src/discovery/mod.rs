@@ -33,6 +33,7 @@ pub mod interactive;
 pub mod rigid;
 pub mod score;
 pub mod shapes;
+pub mod stereo;
 pub mod strategy;
 
 use nalgebra::{Matrix3, Point3, SymmetricEigen, Vector3};

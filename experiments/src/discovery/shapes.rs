@@ -41,8 +41,16 @@ pub struct ShapeSettings {
     /// sampling): an object's points are near each other, so a small surface among many
     /// points is drawn often, where uniform draws of three would rarely land on it.
     pub sample_radius: f64,
-    /// The table is the largest plane within this angle of horizontal.
+    /// The same for the table's plane. Sparse points (stereo features, which find the table's
+    /// texture only at its pattern's corners, 10 cm apart) need it unbounded, or the densest
+    /// level plane, the objects' tops, is taken for the table.
+    pub table_sample_radius: f64,
+    /// The table is the largest plane within this angle of horizontal...
     pub table_tilt_degrees: f64,
+    /// ...with at most this share of the points more than `inlier_distance` below it (a
+    /// table has nothing under it). Where objects are large in view, their tops can hold more
+    /// points than the table does, and only this tells them apart; 1 turns the test off.
+    pub table_max_below: f64,
     /// Neighbours a point's normal is estimated from.
     pub normal_neighbours: usize,
     /// Spheres and cylinders outside this range of radii (metres) are not objects.
@@ -77,12 +85,29 @@ impl Default for ShapeSettings {
             plane_normal_tolerance_degrees: 50.0,
             iterations: 400,
             sample_radius: 0.05,
+            table_sample_radius: 0.05,
             table_tilt_degrees: 10.0,
+            table_max_below: 1.0,
             normal_neighbours: 10,
             radius_range: (0.01, 0.15),
             compact_radius: 0.05,
             min_arc_degrees: 40.0,
             clustering: Clustering::XMeans,
+        }
+    }
+}
+
+impl ShapeSettings {
+    /// For points triangulated from the two eyes' features: sparser and noisier than a depth
+    /// camera's (a few millimetres at half a metre, more where a match is slightly off), so
+    /// inliers may be farther from a surface, and the table's samples are drawn from anywhere.
+    pub fn stereo() -> ShapeSettings {
+        ShapeSettings {
+            inlier_distance: 0.008,
+            table_sample_radius: f64::INFINITY,
+            table_tilt_degrees: 3.0,
+            table_max_below: 0.05,
+            ..ShapeSettings::default()
         }
     }
 }
@@ -266,14 +291,26 @@ fn find_table(
 ) -> (Option<Surface>, Vec<usize>, Vec<usize>) {
     let all: Vec<usize> = (0..points.len()).collect();
     let cos_tilt = settings.table_tilt_degrees.to_radians().cos();
-    let level =
-        |s: &Surface| matches!(s, Surface::Plane { normal, .. } if normal.z.abs() >= cos_tilt);
+    let level = |s: &Surface| match s {
+        Surface::Plane { point, normal } if normal.z.abs() >= cos_tilt => {
+            let up = if normal.z < 0.0 { -normal } else { *normal };
+            let below = points
+                .iter()
+                .filter(|p| (*p - point).dot(&up) < -settings.inlier_distance)
+                .count();
+            below as f64 <= settings.table_max_below * points.len() as f64
+        }
+        _ => false,
+    };
     let found = fit(
         SurfaceKind::Plane,
         points,
         normals,
         &all,
-        settings,
+        &ShapeSettings {
+            sample_radius: settings.table_sample_radius,
+            ..settings.clone()
+        },
         rng,
         level,
     );

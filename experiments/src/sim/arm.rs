@@ -11,6 +11,7 @@
 
 use super::{SimError, Simulator};
 use nalgebra::{Matrix3, Matrix6, SMatrix, SVector, Vector3, Vector6};
+use std::ops::ControlFlow;
 
 /// Damping of the least-squares step (larger: slower but steadier near singularities).
 const LAMBDA: f64 = 0.03;
@@ -189,18 +190,20 @@ impl ArmControl {
         target: Vector3<f64>,
         speed: f64,
     ) -> Result<f64, SimError> {
-        self.move_to_watched(sim, target, speed, &mut |_| Ok(()))
+        self.move_to_watched(sim, target, speed, &mut |_| Ok(ControlFlow::Continue(())))
+            .map(|(error, _)| error)
     }
 
     /// [`ArmControl::move_to`], calling `watch` after every control tick (20 ms of simulated
-    /// time): what a camera filming the motion needs.
+    /// time): what a camera filming the motion needs. `watch` may stop the motion where it is
+    /// (`Break`, returned with the error from the target then).
     pub fn move_to_watched(
         &mut self,
         sim: &Simulator,
         target: Vector3<f64>,
         speed: f64,
-        watch: &mut dyn FnMut(&Simulator) -> Result<(), SimError>,
-    ) -> Result<f64, SimError> {
+        watch: &mut dyn FnMut(&Simulator) -> Result<ControlFlow<()>, SimError>,
+    ) -> Result<(f64, ControlFlow<()>), SimError> {
         let (p, _) = sim.grip_pose()?;
         let start = Vector3::from(p);
         let distance = (target - start).norm();
@@ -214,7 +217,10 @@ impl ArmControl {
             }
             sim.set_arm_targets(&self.command)?;
             sim.step(TICK)?;
-            watch(sim)?;
+            if watch(sim)?.is_break() {
+                let (p, _) = sim.grip_pose()?;
+                return Ok(((target - Vector3::from(p)).norm(), ControlFlow::Break(())));
+            }
         }
         let (goal, _) = self.solve(sim, &target, self.command, 200)?;
         let mut error = f64::INFINITY;
@@ -224,13 +230,16 @@ impl ArmControl {
             }
             sim.set_arm_targets(&self.command)?;
             sim.step(TICK)?;
-            watch(sim)?;
+            let stop = watch(sim)?;
             let (p, _) = sim.grip_pose()?;
             error = (target - Vector3::from(p)).norm();
+            if stop.is_break() {
+                return Ok((error, stop));
+            }
             if error < 0.004 {
                 break;
             }
         }
-        Ok(error)
+        Ok((error, ControlFlow::Continue(())))
     }
 }

@@ -156,6 +156,19 @@ impl SceneSpec {
             "    <material name=\"table\" texture=\"table\" texrepeat=\"4 3\"/>"
         )
         .unwrap();
+        for o in &self.object {
+            if let Some(share) = o.speckle {
+                let dark = [o.rgba[0] * 0.45, o.rgba[1] * 0.45, o.rgba[2] * 0.45];
+                // 16 texels a face: about 3 mm on these objects, a few pixels in the eyes.
+                writeln!(x, "    <texture name=\"speckle:{n}\" type=\"cube\" builtin=\"flat\" mark=\"random\" random=\"{share}\" rgb1=\"{}\" markrgb=\"{}\" width=\"16\" height=\"16\"/>", f(&o.rgba[..3]), f(&dark), n = o.name).unwrap();
+                writeln!(
+                    x,
+                    "    <material name=\"speckle:{n}\" texture=\"speckle:{n}\"/>",
+                    n = o.name
+                )
+                .unwrap();
+            }
+        }
         writeln!(x, "  </asset>").unwrap();
         writeln!(x, "  <worldbody>").unwrap();
         for l in &self.light {
@@ -178,7 +191,12 @@ impl SceneSpec {
                     )
                 }
                 None => {
-                    let mut geoms = format!("<geom type=\"{}\" size=\"{}\" rgba=\"{}\" mass=\"{}\" friction=\"1 0.01 0.001\"/>", o.shape.as_str(), f(&o.size), f(&o.rgba), o.mass);
+                    // A speckled object's colour is its texture's (a geom's rgba would tint it).
+                    let look = match o.speckle {
+                        Some(_) => format!("material=\"speckle:{}\"", o.name),
+                        None => format!("rgba=\"{}\"", f(&o.rgba)),
+                    };
+                    let mut geoms = format!("<geom type=\"{}\" size=\"{}\" {look} mass=\"{}\" friction=\"1 0.01 0.001\"/>", o.shape.as_str(), f(&o.size), o.mass);
                     if let Some(faces) = &o.faces {
                         geoms.push_str(&face_plates(&o.size, faces));
                     }

@@ -167,6 +167,10 @@ pub struct ObjectSpec {
     /// A box only: a colour per face, in the order +x, -x, +y, -y, +z (top), -z, so that its
     /// sides look different. At yaw 0 the camera (at -y) sees the -y face and the top.
     pub faces: Option<[[f64; 4]; 6]>,
+    /// A primitive only: the share (0 to 1) of its surface's texels, about 3 mm across, drawn
+    /// at random in a darker shade of `rgba`. Feature matching needs texture (Schiebener et
+    /// al.'s household objects had print on them); a flat colour gives it nothing but edges.
+    pub speckle: Option<f64>,
     /// Which way it faces at the start, degrees about the vertical (turned by up to ±10 degrees
     /// at the default `jitter`, in proportion to it); without it, any way.
     pub yaw: Option<f64>,
@@ -366,6 +370,15 @@ impl SceneSpec {
                     "object[{i}] `{}`: `faces` is for shape = \"box\" only",
                     o.name
                 ));
+            }
+            if let Some(share) = o.speckle {
+                if o.shape == Shape::Mesh || !(0.0..=1.0).contains(&share) {
+                    return invalid(format!(
+                        "object[{i}] `{}`: `speckle` is a share in 0..=1 for a primitive, got {share} on a {}",
+                        o.name,
+                        o.shape.as_str()
+                    ));
+                }
             }
             if spec.object[..i].iter().any(|p| p.name == o.name) {
                 return invalid(format!("object[{i}]: the name `{}` is used twice", o.name));

@@ -8,6 +8,7 @@
 //! of its own, and the parent reads them all.
 
 use anyhow::Context;
+use experiments::discovery::graph::PushEnd;
 use experiments::discovery::strategy::PushStrategy;
 use experiments::trials::{run_trial, DiscoverySpec, TrialSettings};
 use indicatif::{ProgressBar, ProgressStyle};
@@ -41,10 +42,13 @@ pub struct DiscoverArgs {
     /// nothing.
     #[arg(long)]
     report: bool,
-    /// Instead of the strategies' trials: Schiebener's verification by rigid motion, one trial
-    /// per level and seed (`pushes` pushes each), and its table.
+    /// Instead of the strategies' trials: Schiebener's verification by rigid motion (stereo
+    /// features on speckled piles), one trial per level and seed, and its table.
     #[arg(long)]
     verify: bool,
+    /// The most pushes a verification trial makes (each hypothesis gets up to 3 of its own).
+    #[arg(long, default_value_t = 12)]
+    verify_pushes: usize,
 }
 
 /// What learning from a trial's discovered labels gave.
@@ -71,6 +75,12 @@ struct TrialRecord {
     pushes: Vec<Option<([f64; 3], [f64; 2])>>,
     #[serde(default)]
     learned: Option<LearnedRecord>,
+    /// Each push: how far past its contact the hand went (metres), and the rule that ended it
+    /// early, if one did (with the spec's `end_early`).
+    #[serde(default)]
+    travelled: Vec<f64>,
+    #[serde(default)]
+    ended: Vec<Option<PushEnd>>,
 }
 
 pub fn run(args: DiscoverArgs) -> anyhow::Result<()> {
@@ -80,7 +90,7 @@ pub fn run(args: DiscoverArgs) -> anyhow::Result<()> {
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("{}: cannot create", args.out.display()))?;
     if args.verify {
-        return verify(&spec);
+        return verify(&spec, args.verify_pushes);
     }
     if args.report {
         let mut trials = Vec::new();
@@ -206,6 +216,7 @@ fn run_trials(
 ) -> anyhow::Result<()> {
     let settings = TrialSettings {
         pushes: spec.pushes,
+        end_early: spec.end_early,
         ..TrialSettings::default()
     };
     let mut out = std::fs::OpenOptions::new()
@@ -279,6 +290,8 @@ fn run_trials(
             seed,
             f1: trial.f1,
             lost: trial.lost,
+            travelled: trial.travelled,
+            ended: trial.ended,
             pushes: trial
                 .pushes
                 .iter()
@@ -323,7 +336,7 @@ fn report(spec: &DiscoverySpec, trials: &[TrialRecord], out: &Path) -> anyhow::R
     for k in 0..=spec.pushes {
         header += &format!("  {:>22}", format!("after {k}"));
     }
-    println!("{header}  {:>10}", "lost/push");
+    println!("{header}  {:>10}  {:>14}", "lost/push", "ended early");
     for &objects in &spec.objects {
         let mut series: Vec<(String, Vec<(f64, f64)>, Vec<(f64, f64, f64)>)> = Vec::new();
         for &strategy in &spec.strategies {
@@ -361,12 +374,31 @@ fn report(spec: &DiscoverySpec, trials: &[TrialRecord], out: &Path) -> anyhow::R
                         + usize::from(t.lost.first() > Some(&0))
                 })
                 .sum();
+            // Pushes a rule ended, and the mean length of all pushes made (cm).
+            let ended = these
+                .iter()
+                .map(|t| t.ended.iter().flatten().count())
+                .sum::<usize>();
+            let lengths: Vec<f64> = these
+                .iter()
+                .flat_map(|t| t.pushes.iter().zip(&t.travelled))
+                .filter(|(p, _)| p.is_some())
+                .map(|(_, &d)| d)
+                .collect();
             println!(
-                "{line}  {:>10}",
+                "{line}  {:>10}  {:>14}",
                 if pushes == 0 {
                     "-".into()
                 } else {
                     format!("{:.2}", losing as f64 / pushes as f64)
+                },
+                if lengths.is_empty() {
+                    "-".into()
+                } else {
+                    format!(
+                        "{ended} ({:.1} cm)",
+                        100.0 * lengths.iter().sum::<f64>() / lengths.len() as f64
+                    )
                 }
             );
             series.push((strategy.name().to_string(), means, band));
@@ -451,7 +483,7 @@ fn learned_table(spec: &DiscoverySpec, trials: &[TrialRecord]) {
 }
 
 /// Schiebener's verification trials, one per level and seed, and their table.
-fn verify(spec: &DiscoverySpec) -> anyhow::Result<()> {
+fn verify(spec: &DiscoverySpec, pushes: usize) -> anyhow::Result<()> {
     let bar = ProgressBar::new(spec.objects.len() as u64 * spec.seeds);
     let mut rows = Vec::new();
     for &objects in &spec.objects {
@@ -460,10 +492,9 @@ fn verify(spec: &DiscoverySpec) -> anyhow::Result<()> {
             let seed = spec.first_seed + k;
             bar.set_message(format!("{objects} objects, seed {seed}"));
             trials.push(
-                experiments::verification::run_verification(objects, seed, spec.pushes)
-                    .with_context(|| {
-                        format!("the verification trial of {objects} objects, seed {seed}")
-                    })?,
+                experiments::verification::run_verification(objects, seed, pushes).with_context(
+                    || format!("the verification trial of {objects} objects, seed {seed}"),
+                )?,
             );
             bar.inc(1);
         }
@@ -471,12 +502,19 @@ fn verify(spec: &DiscoverySpec) -> anyhow::Result<()> {
     }
     bar.finish_and_clear();
     println!(
-        "{}: Schiebener's verification, up to {} pushes a trial, {} seeds a level",
-        spec.name, spec.pushes, spec.seeds
+        "{}: Schiebener's verification, up to {pushes} pushes a trial (3 a hypothesis), {} seeds a level",
+        spec.name, spec.seeds
     );
     println!(
-        "{:>7}  {:>10}  {:>6}  {:>22}  {:>22}  {:>14}",
-        "objects", "hypotheses", "pushes", "objects verified", "pushes losing one", "false objects"
+        "{:>7}  {:>8}  {:>10}  {:>6}  {:>10}  {:>22}  {:>22}  {:>14}",
+        "objects",
+        "features",
+        "hypotheses",
+        "pushes",
+        "unpushable",
+        "objects verified",
+        "pushes losing one",
+        "false objects"
     );
     for (objects, trials) in rows {
         let share = |f: &dyn Fn(&experiments::verification::Verification) -> f64| {
@@ -487,10 +525,15 @@ fn verify(spec: &DiscoverySpec) -> anyhow::Result<()> {
         };
         let pushes: usize = trials.iter().map(|t| t.pushes).sum();
         let losing: usize = trials.iter().map(|t| t.pushes_losing_an_object).sum();
+        let mean = |f: &dyn Fn(&experiments::verification::Verification) -> usize| {
+            trials.iter().map(|t| f(t) as f64).sum::<f64>() / trials.len() as f64
+        };
         println!(
-            "{objects:>7}  {:>10.1}  {:>6}  {:>22}  {:>22}  {:>14}",
-            trials.iter().map(|t| t.hypotheses as f64).sum::<f64>() / trials.len() as f64,
+            "{objects:>7}  {:>8.0}  {:>10.1}  {:>6}  {:>10.1}  {:>22}  {:>22}  {:>14}",
+            mean(&|t| t.features),
+            mean(&|t| t.hypotheses),
             pushes,
+            mean(&|t| t.unpushable),
             share(&|t| t.verified_objects as f64 / t.objects as f64),
             if pushes == 0 {
                 "-".to_string()
