@@ -18,8 +18,10 @@
 //!   and how points moved between views (dense optical flow).
 //! - [`trials`]: Patten's experiment in MuJoCo: generated piles of touching objects, pushes
 //!   chosen by a strategy, F1 after each.
-//! - [`verification`]: Schiebener's discovery in MuJoCo: hypotheses pushed towards a central
-//!   point and verified by rigid motion.
+//! - [`verification`]: Schiebener's discovery in MuJoCo: hypotheses from the two eyes'
+//!   matched features, pushed towards a central point and verified by rigid motion.
+//! - [`touches`]: Arsenio's contact and release events on filmed pushes, against MuJoCo's
+//!   contacts.
 //! - [`discovery`]: finding objects by acting on them (hypotheses from shapes, verification
 //!   by rigid motion, Patten's segmentation graph and its score), with no object list.
 //!
@@ -37,6 +39,7 @@ pub mod recording;
 pub mod repertoire;
 pub mod sim;
 pub mod synthetic;
+pub mod touches;
 pub mod trials;
 pub mod verification;
 

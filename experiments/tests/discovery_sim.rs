@@ -143,8 +143,8 @@ mount = [-0.6, 0.0, 0.0]
 "#;
 
 /// Filming a push: frames at 25 a second and MuJoCo's contacts, the truth Arsenio's events
-/// are to be checked against. What the events make of this film is printed, not asserted:
-/// the arm's own rendered motion gives many onsets a contact would (see the README).
+/// are checked against. What the events make of this one film is printed, not asserted: their
+/// timing over many pushes is `evovis discover SPEC --events`'s table (see the README).
 #[test]
 fn a_filmed_push_touches_the_box_in_its_middle_frames() {
     use experiments::discovery::events::{events, motion_masks, EventSettings};

@@ -3,7 +3,7 @@
 //! A motion mask per frame: the difference of successive Gaussian-blurred frames above a
 //! threshold. An *implicit contact* is the moment a stationary object starts moving with the
 //! actor that touched it, "a sudden expansion of the optical flow": motion appears at once
-//! away from all motion before it, while the actor has been moving through the last 0.5 s of
+//! away from all motion of the last 0.5 s (what was stationary starts to move), while the actor has been moving through the last 0.5 s of
 //! history, and goes on in the next frame (2 consecutive frames). A *release* is the actor
 //! losing the object: after a contact, motion stops at once somewhere, and stays stopped in
 //! the next frame. Both are stamped at the first frame of their run. (A whole-image area rule
@@ -109,8 +109,9 @@ pub fn motion_masks(frames: &[Mat], settings: &EventSettings) -> opencv::Result<
 
 /// Contacts and releases in a sequence of motion masks ([`motion_masks`]).
 ///
-/// A contact is motion that starts at once away from all motion of the frames before (farther
-/// than [`EventSettings::reach`]: not the actor's edge advancing), while the actor has been
+/// A contact is motion that starts at once away from all motion of the history's frames
+/// (farther than [`EventSettings::reach`]: not the actor's edge advancing, nor anything that
+/// moved in the last 0.5 s: a stationary object), while the actor has been
 /// moving all through the history, and that goes on in the next frame. A release, after a
 /// contact, is motion that stops at once: pixels that moved in the frame before with nothing
 /// moving near them now nor in the next frame.
@@ -126,7 +127,8 @@ pub fn events(masks: &[Mat], settings: &EventSettings) -> opencv::Result<Vec<Eve
                 .iter()
                 .all(|&a| a as i32 >= settings.min_area);
             if moving {
-                let onset = far_from(&masks[k], &[&masks[k - 1], &masks[k - 2]], settings.reach)?;
+                let before: Vec<&Mat> = masks[k - history..k].iter().collect();
+                let onset = far_from(&masks[k], &before, settings.reach)?;
                 let goes_on = near_to(&masks[k + 1], &onset, settings.reach)?;
                 if area(&onset)? as i32 >= settings.min_area && goes_on as i32 >= settings.min_area
                 {

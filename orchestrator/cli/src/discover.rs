@@ -46,6 +46,11 @@ pub struct DiscoverArgs {
     /// features on speckled piles), one trial per level and seed, and its table.
     #[arg(long)]
     verify: bool,
+    /// Instead of the strategies' trials: each level and seed's first uncertainty push filmed,
+    /// Arsenio's contact and release events detected in the frames, and their timing against
+    /// MuJoCo's contacts.
+    #[arg(long, conflicts_with = "verify")]
+    events: bool,
     /// The most pushes a verification trial makes (each hypothesis gets up to 3 of its own).
     #[arg(long, default_value_t = 12)]
     verify_pushes: usize,
@@ -91,6 +96,9 @@ pub fn run(args: DiscoverArgs) -> anyhow::Result<()> {
         .with_context(|| format!("{}: cannot create", args.out.display()))?;
     if args.verify {
         return verify(&spec, args.verify_pushes);
+    }
+    if args.events {
+        return touches(&spec);
     }
     if args.report {
         let mut trials = Vec::new();
@@ -549,5 +557,74 @@ fn verify(spec: &DiscoverySpec, pushes: usize) -> anyhow::Result<()> {
             ),
         );
     }
+    Ok(())
+}
+
+/// Arsenio's events on filmed pushes, one per level and seed, against MuJoCo's contacts.
+fn touches(spec: &DiscoverySpec) -> anyhow::Result<()> {
+    use experiments::touches::{run_touch_trial, TouchTrial};
+    let bar = ProgressBar::new(spec.objects.len() as u64 * spec.seeds);
+    println!(
+        "{}: Arsenio's events on the first uncertainty push, filmed at 25 fps, {} seeds a level",
+        spec.name, spec.seeds
+    );
+    println!(
+        "{:>7}  {:>7}  {:>7}  {:>14}  {:>14}  {:>14}  {:>14}  {:>12}",
+        "objects",
+        "pushes",
+        "touched",
+        "contact found",
+        "|error| frames",
+        "release found",
+        "|error| frames",
+        "events/push"
+    );
+    for &objects in &spec.objects {
+        let mut trials: Vec<TouchTrial> = Vec::new();
+        for k in 0..spec.seeds {
+            let seed = spec.first_seed + k;
+            bar.set_message(format!("{objects} objects, seed {seed}"));
+            trials.push(
+                run_touch_trial(objects, seed).with_context(|| {
+                    format!("the filmed push of {objects} objects, seed {seed}")
+                })?,
+            );
+            bar.inc(1);
+        }
+        let filmed: Vec<&TouchTrial> = trials.iter().filter(|t| t.frames > 0).collect();
+        let touched: Vec<&TouchTrial> = filmed
+            .iter()
+            .copied()
+            .filter(|t| t.touching.is_some())
+            .collect();
+        // Found: an event within 3 frames (0.12 s) of MuJoCo's; the error is the median
+        // distance of the nearest one, found or not.
+        let summary = |errors: Vec<i64>| -> (String, String) {
+            let found = errors.iter().filter(|e| e.abs() <= 3).count();
+            let mut abs: Vec<i64> = errors.iter().map(|e| e.abs()).collect();
+            abs.sort_unstable();
+            (
+                format!("{found} of {}", touched.len()),
+                abs.get(abs.len() / 2)
+                    .map_or("-".into(), |m| format!("{m} (median)")),
+            )
+        };
+        let (contacts, contact_error) =
+            summary(touched.iter().filter_map(|t| t.contact_error()).collect());
+        let (releases, release_error) =
+            summary(touched.iter().filter_map(|t| t.release_error()).collect());
+        let events: usize = filmed.iter().map(|t| t.events.len()).sum();
+        println!(
+            "{objects:>7}  {:>7}  {:>7}  {contacts:>14}  {contact_error:>14}  {releases:>14}  {release_error:>14}  {:>12}",
+            filmed.len(),
+            touched.len(),
+            if filmed.is_empty() {
+                "-".to_string()
+            } else {
+                format!("{:.1}", events as f64 / filmed.len() as f64)
+            }
+        );
+    }
+    bar.finish_and_clear();
     Ok(())
 }

@@ -86,4 +86,14 @@ fn a_bad_discovery_spec_is_named() {
         "{printed}"
     );
     assert!(!printed.contains("panicked"), "{printed}");
+    std::fs::write(
+        &spec,
+        "name = \"bad\"\nobjects = [2]\nstrategies = [\"uncertainty\"]\nseeds = 1\nend_early = 5.0\n",
+    )
+    .unwrap();
+    let printed = text(&evovis(&["discover", spec.to_str().unwrap()]));
+    assert!(
+        printed.contains("bad.toml") && printed.contains("`end_early` = 5"),
+        "{printed}"
+    );
 }

@@ -1,0 +1,95 @@
+//! Arsenio's contact and release events checked against MuJoCo: a push chosen as Patten's
+//! uncertainty strategy would (at the generated pile's first look) is filmed at 25 frames a
+//! second (`Session::film_push`), the events are detected from the frames alone
+//! (`discovery::events`), and their frames are compared with those in which MuJoCo has the
+//! robot touching an object. MuJoCo's contact list only scores; the events never see it.
+
+use crate::collect::Session;
+use crate::discovery::events::{events, motion_masks, Event, EventSettings};
+use crate::discovery::interactive::Segmentation;
+use crate::discovery::strategy::{choose, PushStrategy};
+use crate::trials::{pile, TrialError, TrialSettings};
+
+/// One filmed push and what the events made of it.
+#[derive(Clone, Debug, PartialEq)]
+pub struct TouchTrial {
+    pub objects: usize,
+    pub seed: u64,
+    pub frames: usize,
+    /// The first and last frames in which MuJoCo has the robot touching an object (none: the
+    /// push touched nothing, or no push was found).
+    pub touching: Option<(usize, usize)>,
+    /// Every event detected, in order.
+    pub events: Vec<Event>,
+}
+
+impl TouchTrial {
+    /// The detected contact nearest the first touch, and its error in frames (detected −
+    /// true).
+    pub fn contact_error(&self) -> Option<i64> {
+        let (first, _) = self.touching?;
+        self.events
+            .iter()
+            .filter_map(|e| match e {
+                Event::Contact { frame } => Some(*frame as i64 - first as i64),
+                Event::Release { .. } => None,
+            })
+            .min_by_key(|d| d.abs())
+    }
+
+    /// The detected release nearest the last touch, and its error in frames.
+    pub fn release_error(&self) -> Option<i64> {
+        let (_, last) = self.touching?;
+        self.events
+            .iter()
+            .filter_map(|e| match e {
+                Event::Release { frame } => Some(*frame as i64 - last as i64),
+                Event::Contact { .. } => None,
+            })
+            .min_by_key(|d| d.abs())
+    }
+}
+
+/// Films the first push of a trial on the pile of `objects` from `seed`.
+pub fn run_touch_trial(objects: usize, seed: u64) -> Result<TouchTrial, TrialError> {
+    let settings = TrialSettings::default();
+    let spec = pile(objects, seed)?;
+    let mut session = Session::new(&spec, seed)?;
+    let view = session.view(settings.eye)?;
+    let cloud = view.cloud(settings.stride);
+    let segmentation = Segmentation::first_look(cloud.points, settings.segmentation, seed);
+    let viewpoint = view.camera.pose.translation.vector.into();
+    let mut trial = TouchTrial {
+        objects,
+        seed,
+        frames: 0,
+        touching: None,
+        events: Vec::new(),
+    };
+    let draw = seed.wrapping_mul(1000);
+    let Some(push) = choose(
+        PushStrategy::Uncertainty,
+        &segmentation,
+        &viewpoint,
+        &settings.push,
+        draw,
+    ) else {
+        return Ok(trial);
+    };
+    let film = session.film_push(&push, settings.eye)?;
+    let event_settings = EventSettings {
+        fps: film.fps,
+        ..EventSettings::default()
+    };
+    trial.frames = film.frames.len();
+    trial.touching = film
+        .touching
+        .iter()
+        .position(|&t| t)
+        .zip(film.touching.iter().rposition(|&t| t));
+    trial.events = events(
+        &motion_masks(&film.frames, &event_settings)?,
+        &event_settings,
+    )?;
+    Ok(trial)
+}
