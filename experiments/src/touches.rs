@@ -27,25 +27,26 @@ impl TouchTrial {
     /// The detected contact nearest the first touch, and its error in frames (detected −
     /// true).
     pub fn contact_error(&self) -> Option<i64> {
-        let (first, _) = self.touching?;
-        self.events
-            .iter()
-            .filter_map(|e| match e {
-                Event::Contact { frame } => Some(*frame as i64 - first as i64),
-                Event::Release { .. } => None,
-            })
-            .min_by_key(|d| d.abs())
+        self.nearest(self.touching?.0, |e| match e {
+            Event::Contact { frame } => Some(frame),
+            Event::Release { .. } => None,
+        })
     }
 
     /// The detected release nearest the last touch, and its error in frames.
     pub fn release_error(&self) -> Option<i64> {
-        let (_, last) = self.touching?;
+        self.nearest(self.touching?.1, |e| match e {
+            Event::Release { frame } => Some(frame),
+            Event::Contact { .. } => None,
+        })
+    }
+
+    /// The error of the event `frame_of` picks that is nearest frame `at`.
+    fn nearest(&self, at: usize, frame_of: impl Fn(Event) -> Option<usize>) -> Option<i64> {
         self.events
             .iter()
-            .filter_map(|e| match e {
-                Event::Release { frame } => Some(*frame as i64 - last as i64),
-                Event::Contact { .. } => None,
-            })
+            .filter_map(|&e| frame_of(e))
+            .map(|frame| frame as i64 - at as i64)
             .min_by_key(|d| d.abs())
     }
 }

@@ -118,6 +118,28 @@ fn line_distance(line: &Vector3<f64>, q: &Point2<f64>) -> f64 {
     (line.x * q.x + line.y * q.y + line.z).abs() / norm
 }
 
+/// A matcher's mask: 1 where query `i` may match train `j`.
+fn allowed(
+    queries: usize,
+    trains: usize,
+    may: impl Fn(usize, usize) -> bool,
+) -> opencv::Result<Mat> {
+    let mut mask = Mat::new_rows_cols_with_default(
+        queries as i32,
+        trains as i32,
+        core::CV_8UC1,
+        Scalar::all(0.0),
+    )?;
+    for i in 0..queries {
+        for j in 0..trains {
+            if may(i, j) {
+                *mask.at_2d_mut::<u8>(i as i32, j as i32)? = 1;
+            }
+        }
+    }
+    Ok(mask)
+}
+
 /// The k best matches of each query descriptor among the train descriptors the mask allows.
 fn knn(query: &Mat, train: &Mat, mask: &Mat) -> opencv::Result<Vector<Vector<DMatch>>> {
     let matcher = BFMatcher::new(core::NORM_L2, false)?;
@@ -163,21 +185,16 @@ pub fn stereo_features(
     let f = fundamental(first.1, second.1);
     let second_pixels: Vec<Point2<f64>> = ks.iter().map(|k| pixel_of(&k)).collect();
     // Which pairs the epipolar constraint allows.
-    let mut mask = Mat::new_rows_cols_with_default(
-        kf.len() as i32,
-        ks.len() as i32,
-        core::CV_8UC1,
-        Scalar::all(0.0),
-    )?;
-    for (i, k) in kf.iter().enumerate() {
-        let p = pixel_of(&k);
-        let line = f * Vector3::new(p.x, p.y, 1.0);
-        for (j, q) in second_pixels.iter().enumerate() {
-            if line_distance(&line, q) <= settings.epipolar_pixels {
-                *mask.at_2d_mut::<u8>(i as i32, j as i32)? = 1;
-            }
-        }
-    }
+    let lines: Vec<Vector3<f64>> = kf
+        .iter()
+        .map(|k| {
+            let p = pixel_of(&k);
+            f * Vector3::new(p.x, p.y, 1.0)
+        })
+        .collect();
+    let mask = allowed(kf.len(), ks.len(), |i, j| {
+        line_distance(&lines[i], &second_pixels[j]) <= settings.epipolar_pixels
+    })?;
     let matches = unique_matches(&knn(&df, &ds, &mask)?, settings.ratio, ks.len());
     let mut rows = Vector::<Mat>::new();
     for m in matches {
@@ -218,19 +235,9 @@ pub fn correspondences(
         return Ok(Vec::new());
     }
     // Only pairs a push could have made: fewer look-alikes for the ratio test to weigh.
-    let mut mask = Mat::new_rows_cols_with_default(
-        before.len() as i32,
-        after.len() as i32,
-        core::CV_8UC1,
-        Scalar::all(0.0),
-    )?;
-    for (i, p) in before.points.iter().enumerate() {
-        for (j, q) in after.points.iter().enumerate() {
-            if (q - p).norm() <= settings.max_motion {
-                *mask.at_2d_mut::<u8>(i as i32, j as i32)? = 1;
-            }
-        }
-    }
+    let mask = allowed(before.len(), after.len(), |i, j| {
+        (after.points[j] - before.points[i]).norm() <= settings.max_motion
+    })?;
     let matches = unique_matches(
         &knn(&before.descriptors, &after.descriptors, &mask)?,
         settings.ratio,
