@@ -24,30 +24,27 @@ pub struct TouchTrial {
 }
 
 impl TouchTrial {
-    /// The detected contact nearest the first touch, and its error in frames (detected −
-    /// true).
+    /// The first detected contact's error in frames (detected − MuJoCo's first touch).
     pub fn contact_error(&self) -> Option<i64> {
-        self.nearest(self.touching?.0, |e| match e {
+        Some(self.first_contact()? as i64 - self.touching?.0 as i64)
+    }
+
+    /// The error of the first release after the first contact (detected − MuJoCo's last
+    /// touch).
+    pub fn release_error(&self) -> Option<i64> {
+        let contact = self.first_contact()?;
+        let release = self.events.iter().find_map(|e| match *e {
+            Event::Release { frame } if frame > contact => Some(frame),
+            _ => None,
+        })?;
+        Some(release as i64 - self.touching?.1 as i64)
+    }
+
+    fn first_contact(&self) -> Option<usize> {
+        self.events.iter().find_map(|e| match *e {
             Event::Contact { frame } => Some(frame),
             Event::Release { .. } => None,
         })
-    }
-
-    /// The detected release nearest the last touch, and its error in frames.
-    pub fn release_error(&self) -> Option<i64> {
-        self.nearest(self.touching?.1, |e| match e {
-            Event::Release { frame } => Some(frame),
-            Event::Contact { .. } => None,
-        })
-    }
-
-    /// The error of the event `frame_of` picks that is nearest frame `at`.
-    fn nearest(&self, at: usize, frame_of: impl Fn(Event) -> Option<usize>) -> Option<i64> {
-        self.events
-            .iter()
-            .filter_map(|&e| frame_of(e))
-            .map(|frame| frame as i64 - at as i64)
-            .min_by_key(|d| d.abs())
     }
 }
 

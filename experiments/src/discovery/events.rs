@@ -5,8 +5,8 @@
 //! actor that touched it, "a sudden expansion of the optical flow": motion appears at once
 //! away from all motion of the last 0.5 s (what was stationary starts to move), while the actor has been moving through the last 0.5 s of
 //! history, and goes on in the next frame (2 consecutive frames). A *release* is the actor
-//! losing the object: after a contact, motion stops at once somewhere, and stays stopped in
-//! the next frame. Both are stamped at the first frame of their run. (A whole-image area rule
+//! losing the object: after a contact, the motion that started there (followed from frame to
+//! frame) stops, and stays stopped in the next frame. Both are stamped at the first frame of their run. (A whole-image area rule
 //! fails in MuJoCo: the arm's own motion is ten times the pushed box's.)
 //!
 //! The object's mask from one poke ([`poke_mask`]): in each frame from contact to release, the
@@ -113,13 +113,15 @@ pub fn motion_masks(frames: &[Mat], settings: &EventSettings) -> opencv::Result<
 /// (farther than [`EventSettings::reach`]: not the actor's edge advancing, nor anything that
 /// moved in the last 0.5 s: a stationary object), while the actor has been
 /// moving all through the history, and that goes on in the next frame. A release, after a
-/// contact, is motion that stops at once: pixels that moved in the frame before with nothing
-/// moving near them now nor in the next frame.
+/// contact, is the touched object's motion stopping: the motion that started at contact,
+/// followed from frame to frame (what moves within `reach` of where it last moved), has
+/// nothing moving near it, now and in the next frame.
 pub fn events(masks: &[Mat], settings: &EventSettings) -> opencv::Result<Vec<Event>> {
     let history = ((settings.history_seconds * settings.fps).round() as usize).max(1);
     let areas: Vec<usize> = masks.iter().map(area).collect::<opencv::Result<_>>()?;
     let mut found = Vec::new();
     let mut open = false;
+    let mut object = Mat::default();
     let mut k = history + 1;
     while k + 1 < masks.len() {
         if !open {
@@ -133,15 +135,20 @@ pub fn events(masks: &[Mat], settings: &EventSettings) -> opencv::Result<Vec<Eve
                 if area(&onset)? as i32 >= settings.min_area && goes_on as i32 >= settings.min_area
                 {
                     found.push(Event::Contact { frame: k });
+                    object = onset;
                     open = true;
-                    k += 2;
+                    k += 1;
                     continue;
                 }
             }
         } else {
-            let stopped = far_from(&masks[k - 1], &[&masks[k]], settings.reach)?;
-            let still = far_from(&stopped, &[&masks[k + 1]], settings.reach)?;
-            if area(&still)? as i32 >= settings.min_area {
+            // The touched object's motion, followed from frame to frame; a release is that
+            // motion stopping (nothing moving near where it last moved, now and next frame).
+            let following = near(&masks[k], &object, settings.reach)?;
+            if area(&following)? as i32 >= settings.min_area {
+                object = following;
+            } else if (near_to(&masks[k + 1], &object, settings.reach)? as i32) < settings.min_area
+            {
                 found.push(Event::Release { frame: k });
                 open = false;
                 k += 2;
@@ -171,6 +178,14 @@ fn far_from(mask: &Mat, others: &[&Mat], reach: f64) -> opencv::Result<Mat> {
     far.convert_to(&mut far8, core::CV_8UC1, 1.0, 0.0)?;
     let mut out = Mat::default();
     core::bitwise_and(mask, &far8, &mut out, &core::no_array())?;
+    Ok(out)
+}
+
+/// The pixels of `mask` within `reach` of a pixel of `of`.
+fn near(mask: &Mat, of: &Mat, reach: f64) -> opencv::Result<Mat> {
+    let far = far_from(mask, &[of], reach)?;
+    let mut out = Mat::default();
+    core::bitwise_xor(mask, &far, &mut out, &core::no_array())?;
     Ok(out)
 }
 

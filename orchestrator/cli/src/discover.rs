@@ -569,14 +569,14 @@ fn touches(spec: &DiscoverySpec) -> anyhow::Result<()> {
         spec.name, spec.seeds
     );
     println!(
-        "{:>7}  {:>7}  {:>7}  {:>14}  {:>14}  {:>14}  {:>14}  {:>12}",
+        "{:>7}  {:>7}  {:>7}  {:>14}  {:>20}  {:>14}  {:>20}  {:>12}",
         "objects",
         "pushes",
         "touched",
         "contact found",
-        "|error| frames",
+        "contact error",
         "release found",
-        "|error| frames",
+        "release error",
         "events/push"
     );
     for &objects in &spec.objects {
@@ -597,16 +597,18 @@ fn touches(spec: &DiscoverySpec) -> anyhow::Result<()> {
             .copied()
             .filter(|t| t.touching.is_some())
             .collect();
-        // Found: an event within 3 frames (0.12 s) of MuJoCo's; the error is the median
-        // distance of the nearest one, found or not.
+        // Found: the first contact (and the release after it) within 3 frames (0.12 s) of
+        // MuJoCo's first (last) touch; the error is the median over all, found or not.
+        // The error as the median of the signed errors (negative: too early), in frames.
         let summary = |errors: Vec<i64>| -> (String, String) {
             let found = errors.iter().filter(|e| e.abs() <= 3).count();
-            let mut abs: Vec<i64> = errors.iter().map(|e| e.abs()).collect();
-            abs.sort_unstable();
+            let mut sorted = errors.clone();
+            sorted.sort_unstable();
             (
                 format!("{found} of {}", touched.len()),
-                abs.get(abs.len() / 2)
-                    .map_or("-".into(), |m| format!("{m} (median)")),
+                sorted
+                    .get(sorted.len() / 2)
+                    .map_or("-".into(), |m| format!("{m:+} median, of {}", errors.len())),
             )
         };
         let (contacts, contact_error) =
@@ -615,7 +617,7 @@ fn touches(spec: &DiscoverySpec) -> anyhow::Result<()> {
             summary(touched.iter().filter_map(|t| t.release_error()).collect());
         let events: usize = filmed.iter().map(|t| t.events.len()).sum();
         println!(
-            "{objects:>7}  {:>7}  {:>7}  {contacts:>14}  {contact_error:>14}  {releases:>14}  {release_error:>14}  {:>12}",
+            "{objects:>7}  {:>7}  {:>7}  {contacts:>14}  {contact_error:>20}  {releases:>14}  {release_error:>20}  {:>12}",
             filmed.len(),
             touched.len(),
             if filmed.is_empty() {
