@@ -135,9 +135,10 @@ impl Session {
     }
 
     /// Performs `push` while `eye` watches, every `every` seconds of simulated time along the
-    /// push itself (from the contact's approach on); `monitor` sees each view, with where the
-    /// hand is (the robot's own sense of its body), and may end the push there (`Break`), as Patten et al.'s robot did when its rules said the push had
-    /// taught what it could. The views carry no labels (an empty `Mat`): nothing to score.
+    /// push itself (from the contact's approach on). `monitor` sees each view, with where the
+    /// hand is (the robot's own sense of its body), and may end the push there (`Break`), as
+    /// Patten et al.'s robot did when its rules said the push had taught what it could. The
+    /// views carry no labels (an empty `Mat`): nothing to score.
     pub fn push_monitored(
         &mut self,
         push: &Push,

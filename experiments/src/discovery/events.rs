@@ -3,10 +3,11 @@
 //! A motion mask per frame: the difference of successive Gaussian-blurred frames above a
 //! threshold. An *implicit contact* is the moment a stationary object starts moving with the
 //! actor that touched it, "a sudden expansion of the optical flow": motion appears at once
-//! away from all motion of the last 0.5 s (what was stationary starts to move), while the actor has been moving through the last 0.5 s of
-//! history, and goes on in the next frame (2 consecutive frames). A *release* is the actor
-//! losing the object: after a contact, the motion that started there (followed from frame to
-//! frame) stops, and stays stopped in the next frame. Both are stamped at the first frame of their run. (A whole-image area rule
+//! away from all motion of the last 0.5 s (what was stationary starts to move), while the
+//! actor has been moving all through that history, and goes on in the next frame (2
+//! consecutive frames). A *release* is the actor losing the object: after a contact, the
+//! motion that started there (followed from frame to frame) stops, and stays stopped in the
+//! next frame. Both are stamped at the first frame of their run. (A whole-image area rule
 //! fails in MuJoCo: the arm's own motion is ten times the pushed box's.)
 //!
 //! The object's mask from one poke ([`poke_mask`]): in each frame from contact to release, the

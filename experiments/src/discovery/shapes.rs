@@ -100,7 +100,9 @@ impl Default for ShapeSettings {
 impl ShapeSettings {
     /// For points triangulated from the two eyes' features: sparser and noisier than a depth
     /// camera's (a few millimetres at half a metre, more where a match is slightly off), so
-    /// inliers may be farther from a surface, and the table's samples are drawn from anywhere.
+    /// inliers may be farther from a surface; the table's samples are drawn from anywhere, it
+    /// must be within 3° of level (else a plane tilted through the noise and the objects' feet
+    /// wins), and nothing may stand under it.
     pub fn stereo() -> ShapeSettings {
         ShapeSettings {
             inlier_distance: 0.008,
