@@ -9,6 +9,7 @@
 
 mod detect;
 mod discover;
+mod discover_checks;
 mod evaluate;
 mod evolve;
 mod inspect;
