@@ -55,7 +55,7 @@ impl FromRow<'_, AnyRow> for ActionRecord {
     }
 }
 
-/// One collected frame: PNG bytes of the image and of its labels.
+/// One collected frame: PNG bytes of the image, of its labels and of its depth.
 #[derive(Clone, Debug, FromRow)]
 pub struct FrameRecord {
     pub step: i64,
@@ -64,6 +64,9 @@ pub struct FrameRecord {
     pub image_png: Vec<u8>,
     #[sqlx(rename = "labels")]
     pub labels_png: Vec<u8>,
+    /// 16-bit millimetres; none in frames collected before depth was kept.
+    #[sqlx(rename = "depth")]
+    pub depth_png: Option<Vec<u8>>,
     /// The capture's description (JSON).
     pub info: String,
 }
@@ -149,14 +152,15 @@ async fn insert_frames(
 ) -> Result<()> {
     for f in frames {
         sqlx::query(
-            "INSERT INTO frames (job_id, step, name, image, labels, info) \
-             VALUES ($1, $2, $3, $4, $5, $6)",
+            "INSERT INTO frames (job_id, step, name, image, labels, depth, info) \
+             VALUES ($1, $2, $3, $4, $5, $6, $7)",
         )
         .bind(job)
         .bind(f.step)
         .bind(&f.name)
         .bind(&f.image_png)
         .bind(&f.labels_png)
+        .bind(&f.depth_png)
         .bind(&f.info)
         .execute(&mut *c)
         .await?;
@@ -380,7 +384,7 @@ impl AsyncDatabase {
     /// The frames a job collected, in step order.
     pub async fn frames(&self, job: i64) -> Result<Vec<FrameRecord>> {
         Ok(sqlx::query_as::<_, FrameRecord>(
-            "SELECT step, name, image, labels, info FROM frames WHERE job_id = $1 \
+            "SELECT step, name, image, labels, depth, info FROM frames WHERE job_id = $1 \
              ORDER BY step, name",
         )
         .bind(job)

@@ -14,6 +14,7 @@ const MIGRATIONS: &[(i64, &str, &str)] = &[
         "artifacts",
         include_str!("../migrations/0003_artifacts.sql"),
     ),
+    (4, "depth", include_str!("../migrations/0004_depth.sql")),
 ];
 
 /// The two spellings that differ between the backends.

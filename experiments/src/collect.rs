@@ -7,6 +7,7 @@
 //! through contact and physics.
 
 use crate::dataset::Split;
+use crate::frame::depth_millimetres;
 pub use crate::frame::{before_of, mask_of, Eye, Frame, FrameInfo, Phase};
 use crate::repertoire::{Action, ActionKind, Repertoire, RepertoireError};
 use crate::sim::{arm, Placement, SceneSpec, Shape, SimError, Simulator};
@@ -381,6 +382,11 @@ impl Session {
         for eye in Eye::BOTH {
             let image = sim.rgb(eye.camera())?;
             let labels = sim.labels(eye.camera())?;
+            let depth = depth_millimetres(
+                &sim.depth(eye.camera())?,
+                sim.width as i32,
+                sim.height as i32,
+            )?;
             let mask = mask_of(&labels, spec.target_label())?;
             let (camera_position, camera_orientation, fovy) = sim.camera_pose(eye.camera())?;
             let objects = spec
@@ -410,6 +416,7 @@ impl Session {
                 info,
                 image,
                 labels,
+                depth: Some(depth),
             });
         }
         Ok(frames)

@@ -1,7 +1,8 @@
 //! One captured view: which eye, when (before or after which action), the camera and every
-//! object's pose at that moment, the image and its exact segmentation labels.
+//! object's pose at that moment, the image, its depth and its exact segmentation labels.
 
 use crate::camera::Camera;
+use crate::pushing::{View, FAR};
 use opencv::core::{self, Mat};
 use opencv::prelude::*;
 use serde::{Deserialize, Serialize};
@@ -92,12 +93,17 @@ impl FrameInfo {
     }
 }
 
-/// One captured view: what it is, the image (BGR) and its labels (0 nothing, k the scene's
-/// object k, one more for the robot).
+/// One captured view: what it is, the image (BGR), its depth and its labels (0 nothing, k the
+/// scene's object k, one more for the robot).
 pub struct Frame {
     pub info: FrameInfo,
     pub image: Mat,
     pub labels: Mat,
+    /// What a depth camera at the eye measures: millimetres along the viewing axis, 16-bit,
+    /// 0 where nothing is seen (see [`depth_millimetres`]). Kept in whole millimetres from the
+    /// capture on, so that a frame read back from the database or a recording is the frame
+    /// the job labelled. `None` in frames stored before depth was kept.
+    pub depth: Option<Mat>,
 }
 
 impl Frame {
@@ -106,6 +112,48 @@ impl Frame {
         let size = self.image.size()?;
         Ok(self.info.camera(size.width as u32, size.height as u32))
     }
+
+    /// The frame as a view in colour and depth (metres), for discovery; `None` without depth.
+    pub fn view(&self) -> opencv::Result<Option<View>> {
+        let Some(depth) = &self.depth else {
+            return Ok(None);
+        };
+        let metres = depth
+            .data_typed::<u16>()?
+            .iter()
+            .map(|&mm| mm as f32 / 1000.0)
+            .collect();
+        Ok(Some(View {
+            eye: self.info.eye,
+            camera: self.camera()?,
+            image: self.image.try_clone()?,
+            depth: metres,
+            labels: self.labels.try_clone()?,
+        }))
+    }
+}
+
+/// A depth rendering (metres, row by row) as whole millimetres (16-bit; 0 where nothing is
+/// seen: at the far plane, past 65 m, or not a depth).
+pub fn depth_millimetres(depth: &[f32], width: i32, height: i32) -> opencv::Result<Mat> {
+    if depth.len() != (width.max(0) * height.max(0)) as usize {
+        return Err(opencv::Error::new(
+            core::StsBadSize,
+            format!("a depth of {} values is not {width}x{height}", depth.len()),
+        ));
+    }
+    let mm: Vec<u16> = depth
+        .iter()
+        .map(|&d| {
+            let mm = (d as f64 * 1000.0).round();
+            if (d as f64) < FAR && (1.0..=u16::MAX as f64).contains(&mm) {
+                mm as u16
+            } else {
+                0
+            }
+        })
+        .collect();
+    Mat::from_slice(&mm)?.reshape(1, height)?.try_clone()
 }
 
 /// The mask (255 where `labels` equals `label`).

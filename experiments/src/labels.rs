@@ -8,8 +8,13 @@
 //!   just after it, minus the robot's own pixels (it knows its body: they are its label), on the
 //!   side of the change that looks least like the unchanged background: where the object is
 //!   now, not where it was. Only frames of actions that move things get one.
+//! - `discovered`: what the robot found by acting, knowing neither the objects nor where they
+//!   are: the segment of Patten's graph, after the action as a push, nearest a point the user
+//!   states at the first action and then nearest where it was last found (`crate::discovered`).
+//!   Also only frames of actions that move things, and only frames with depth.
 
 use crate::dataset::{LabelledImage, Split};
+use crate::discovery::interactive::InteractiveSettings;
 use crate::frame::{before_of, mask_of, Frame};
 use crate::sim::SceneSpec;
 use opencv::core::{self, Mat, Point, Rect, Scalar};
@@ -35,12 +40,17 @@ pub enum LabelSource {
     Oracle,
     Bbox,
     Motion,
+    Discovered,
 }
 
 #[derive(Debug, thiserror::Error)]
 pub enum LabelError {
     #[error("object `{0}` is not in the scene")]
     NoObject(String),
+    #[error("discovered labels need the point (x, y on the table) the target is nearest")]
+    NoPoint,
+    #[error(transparent)]
+    Discovered(#[from] crate::discovered::DiscoveredError),
     #[error("OpenCV")]
     OpenCv(#[from] opencv::Error),
 }
@@ -56,27 +66,47 @@ impl LabelSource {
         self.into()
     }
 
+    /// Whether this source labels only the frames of actions that move things (it needs the
+    /// capture just before the action).
+    pub fn needs_motion(self) -> bool {
+        matches!(self, LabelSource::Motion | LabelSource::Discovered)
+    }
+
     /// The training split of `object` from `frames` (captures after actions and just before
     /// them, in any order): every after-capture with this source's mask, leaving out those it
-    /// has none for.
+    /// has none for. `near` is where a discovered label's object is said to be at the first
+    /// action; the split follows it from there ([`crate::discovered::follow`]).
     pub fn split(
         self,
         spec: &SceneSpec,
         object: &str,
+        near: Option<[f64; 2]>,
         frames: &[&Frame],
     ) -> Result<Split, LabelError> {
+        if self == LabelSource::Discovered {
+            spec.label_of(object)
+                .ok_or_else(|| LabelError::NoObject(object.to_string()))?;
+            let near = near.ok_or(LabelError::NoPoint)?;
+            let mut masks =
+                crate::discovered::follow(frames, near, &InteractiveSettings::default())?;
+            return split_with(frames, |after, _| Ok(masks.remove(&after.info.name)));
+        }
         split_with(frames, |after, before| {
-            self.mask(spec, object, after, before)
+            self.mask(spec, object, near, after, before)
         })
     }
 
     /// The mask (0/255) of `object` in the frame `after` an action, or `None` when this source
-    /// has no label for it: a motion label needs the frame `before` the action, which only
-    /// actions that move things have, and something seen to move.
+    /// has no label for it: a motion or discovered label needs the frame `before` the action,
+    /// which only actions that move things have; a motion label needs something seen to move,
+    /// a discovered one an object found near `near` (x, y on the table, metres: where the
+    /// object is now, which [`LabelSource::split`] follows from action to action), which it
+    /// needs instead of `object` (the name is only checked to be the scene's).
     pub fn mask(
         self,
         spec: &SceneSpec,
         object: &str,
+        near: Option<[f64; 2]>,
         after: &Frame,
         before: Option<&Frame>,
     ) -> Result<Option<Mat>, LabelError> {
@@ -92,6 +122,16 @@ impl LabelSource {
                     let mask = motion_mask(before, after, spec.labelled_bodies().len() as u8)?;
                     (core::count_non_zero(&mask)? > 0).then_some(mask)
                 }
+                None => None,
+            },
+            LabelSource::Discovered => match before {
+                Some(before) => crate::discovered::discovered_mask(
+                    before,
+                    after,
+                    near.ok_or(LabelError::NoPoint)?,
+                    &InteractiveSettings::default(),
+                )?
+                .map(|(mask, _)| mask),
                 None => None,
             },
         })

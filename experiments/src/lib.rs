@@ -11,8 +11,10 @@
 //! - [`camera`]: the eyes as calibrated pinhole cameras (MuJoCo's conventions turned into
 //!   computer vision's, once), projection and triangulation.
 //! - [`collect`]: episodes of actions and the labelled frames both eyes capture.
-//! - [`labels`]: a frame's training mask from the oracle, a projected box, or motion, and the
-//!   one way labelled frames become a training split.
+//! - [`labels`]: a frame's training mask from the oracle, a projected box, motion, or
+//!   discovery, and the one way labelled frames become a training split.
+//! - [`discovered`]: the `discovered` label: the segment of Patten's graph, after the action
+//!   as a push, nearest a point the user states.
 //! - [`recording`]: episodes as MCAP with Foxglove schemas, and datasets rebuilt from them.
 //! - [`pushing`]: a view in colour and depth as world points, a push where the robot chose,
 //!   and how points moved between views (dense optical flow).
@@ -31,6 +33,7 @@ pub mod augment;
 pub mod camera;
 pub mod collect;
 pub mod dataset;
+pub mod discovered;
 pub mod discovery;
 pub mod frame;
 pub mod labels;

@@ -85,7 +85,7 @@ impl View {
 }
 
 /// Depth at or past this (metres) is the renderer's far plane: nothing there.
-const FAR: f64 = 5.0;
+pub(crate) const FAR: f64 = 5.0;
 
 /// A push filmed: frames (BGR) at `fps` and, for each, whether the robot touched an object.
 pub struct Film {

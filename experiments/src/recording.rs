@@ -7,6 +7,7 @@
 //! |---|---|---|
 //! | `/{eye}/image` | `foxglove.RawImage` (`rgb8`) | what the eye saw |
 //! | `/{eye}/labels` | `foxglove.RawImage` (`mono8`) | segmentation labels: 0 nothing, k object k |
+//! | `/{eye}/depth` | `foxglove.RawImage` (`16UC1`, little-endian) | depth, millimetres (0 nothing) |
 //! | `/{eye}/calibration` | `foxglove.CameraCalibration` | intrinsics of the eye |
 //! | `/tf` | `foxglove.FrameTransforms` | world → each eye and each object |
 //! | `/action` | `evovis.Action` (JSON Schema) | the action and phase of each capture, and its `info`: joints, poses, time |
@@ -144,7 +145,7 @@ fn raw_image(
     info: &FrameInfo,
     image: &Mat,
     encoding: &str,
-    channels: usize,
+    bytes_per_pixel: usize,
 ) -> Result<RawImage, RecordingError> {
     let data = image.data_bytes()?.to_vec();
     Ok(RawImage {
@@ -153,7 +154,7 @@ fn raw_image(
         width: image.cols() as u32,
         height: image.rows() as u32,
         encoding: encoding.into(),
-        step: image.cols() as u32 * channels as u32,
+        step: image.cols() as u32 * bytes_per_pixel as u32,
         data: data.into(),
     })
 }
@@ -248,6 +249,15 @@ fn write_episode_to<W: std::io::Write + std::io::Seek>(
             &raw_image(info, labels, "mono8", 1)?,
             label_metadata.clone(),
         )?;
+        if let Some(depth) = &frame.depth {
+            // x86 and ARM alike are little-endian, as the raw image says it is.
+            w.log(
+                &format!("/{eye}/depth"),
+                info.time,
+                &raw_image(info, depth, "16UC1", 2)?,
+                BTreeMap::new(),
+            )?;
+        }
         let camera = frame.camera()?;
         let (fx, fy, cx, cy) = (camera.fx, camera.fy, camera.cx, camera.cy);
         let calibration = CameraCalibration {
@@ -333,6 +343,8 @@ pub struct RecordedFrame {
     pub time_ns: u64,
     pub image: Mat,
     pub labels: Mat,
+    /// Millimetres, 16-bit (absent in recordings of older versions).
+    pub depth: Option<Mat>,
     /// What the recording says of the capture (absent in recordings of older versions).
     pub info: Option<FrameInfo>,
 }
@@ -353,16 +365,17 @@ fn decode_image(data: &[u8], path: &Path) -> Result<Mat, RecordingError> {
     };
     let raw =
         RawImage::decode(data).map_err(|e| bad(format!("a RawImage does not decode: {e}")))?;
-    let channels = match raw.encoding.as_str() {
-        "rgb8" => 3,
-        "mono8" => 1,
+    let (channels, bytes) = match raw.encoding.as_str() {
+        "rgb8" => (3, 3),
+        "mono8" => (1, 1),
+        "16UC1" => (1, 2),
         other => {
             return Err(bad(format!(
-                "image encoding `{other}` is not rgb8 or mono8"
+                "image encoding `{other}` is not rgb8, mono8 or 16UC1"
             )))
         }
     };
-    if raw.step != raw.width * channels || raw.data.len() != (raw.step * raw.height) as usize {
+    if raw.step != raw.width * bytes || raw.data.len() != (raw.step * raw.height) as usize {
         return Err(bad(format!(
             "a {}x{} {} image has {} bytes",
             raw.width,
@@ -371,10 +384,18 @@ fn decode_image(data: &[u8], path: &Path) -> Result<Mat, RecordingError> {
             raw.data.len()
         )));
     }
+    if bytes == 2 {
+        let mm: Vec<u16> = raw
+            .data
+            .chunks_exact(2)
+            .map(|b| u16::from_le_bytes([b[0], b[1]]))
+            .collect();
+        return Ok(Mat::from_slice(&mm)?
+            .reshape(1, raw.height as i32)?
+            .try_clone()?);
+    }
     let flat = Mat::from_slice(&raw.data)?;
-    let image = flat
-        .reshape(channels as i32, raw.height as i32)?
-        .try_clone()?;
+    let image = flat.reshape(channels, raw.height as i32)?.try_clone()?;
     if channels == 3 {
         let mut bgr = Mat::default();
         opencv::imgproc::cvt_color(&image, &mut bgr, opencv::imgproc::COLOR_RGB2BGR, 0)?;
@@ -397,6 +418,7 @@ pub fn read_episode(path: &Path) -> Result<Recording, RecordingError> {
     }
     let mut images: BTreeMap<(u64, String), Mat> = BTreeMap::new();
     let mut labels: BTreeMap<(u64, String), Mat> = BTreeMap::new();
+    let mut depths: BTreeMap<(u64, String), Mat> = BTreeMap::new();
     let mut names: BTreeMap<(u64, String), String> = BTreeMap::new();
     let mut infos: BTreeMap<(u64, String), FrameInfo> = BTreeMap::new();
     let (mut objects, mut target, mut scene) = (Vec::new(), None, None);
@@ -424,6 +446,8 @@ pub fn read_episode(path: &Path) -> Result<Recording, RecordingError> {
             target = message.channel.metadata.get("target").cloned();
             scene = message.channel.metadata.get("scene").cloned();
             labels.insert(key, decode_image(&message.data, path)?);
+        } else if topic.ends_with("/depth") {
+            depths.insert(key, decode_image(&message.data, path)?);
         } else if topic == "/action" {
             let text = String::from_utf8_lossy(&message.data);
             let value: serde_json::Value = serde_json::from_str(&text)
@@ -448,12 +472,14 @@ pub fn read_episode(path: &Path) -> Result<Recording, RecordingError> {
             .cloned()
             .unwrap_or_else(|| format!("{}_{}.png", key.0, key.1));
         let info = infos.remove(&key);
+        let depth = depths.remove(&key);
         frames.push(RecordedFrame {
             name,
             eye: key.1,
             time_ns: key.0,
             image,
             labels,
+            depth,
             info,
         });
     }
@@ -499,8 +525,14 @@ fn is_before(f: &RecordedFrame) -> bool {
 impl Recording {
     /// A dataset split with masks from `source`: the oracle's; boxes around the target's
     /// recorded position (needs the recording's scene spec); or what moved in arm actions
-    /// (frames of other actions have no motion label and are left out).
-    pub fn split(&self, source: LabelSource, path: &Path) -> Result<Split, RecordingError> {
+    /// (frames of other actions have no motion label and are left out), or the object discovery
+    /// finds nearest `near` after each of them.
+    pub fn split(
+        &self,
+        source: LabelSource,
+        near: Option<[f64; 2]>,
+        path: &Path,
+    ) -> Result<Split, RecordingError> {
         let bad = |problem: String| RecordingError::File {
             path: path.display().to_string(),
             problem,
@@ -526,19 +558,20 @@ impl Recording {
                     info,
                     image: f.image.try_clone()?,
                     labels: f.labels.try_clone()?,
+                    depth: f.depth.as_ref().map(Mat::try_clone).transpose()?,
                 })
             })
             .collect::<Result<Vec<Frame>, RecordingError>>()?;
         let frames: Vec<&Frame> = frames.iter().collect();
         let split = source
-            .split(&scene, &self.target, &frames)
+            .split(&scene, &self.target, near, &frames)
             .map_err(|source| RecordingError::Labels {
                 path: path.display().to_string(),
                 source,
             })?;
         if split.is_empty() {
             return Err(bad(format!(
-                "no frame of the recording has a {} label (motion labels come from arm actions)",
+                "no frame of the recording has a {} label (motion and discovered labels come from arm actions)",
                 source.name()
             )));
         }

@@ -4,11 +4,9 @@
 //! (`discovery::events`), and their frames are compared with those in which MuJoCo has the
 //! robot touching an object. MuJoCo's contact list only scores; the events never see it.
 
-use crate::collect::Session;
 use crate::discovery::events::{events, motion_masks, Event, EventSettings};
-use crate::discovery::interactive::Segmentation;
 use crate::discovery::strategy::{choose, PushStrategy};
-use crate::trials::{pile, TrialError, TrialSettings};
+use crate::trials::{first_look, FirstLook, TrialError, TrialSettings};
 
 /// One filmed push and what the events made of it.
 #[derive(Clone, Debug, PartialEq)]
@@ -51,11 +49,12 @@ impl TouchTrial {
 /// Films the first push of a trial on the pile of `objects` from `seed`.
 pub fn run_touch_trial(objects: usize, seed: u64) -> Result<TouchTrial, TrialError> {
     let settings = TrialSettings::default();
-    let spec = pile(objects, seed)?;
-    let mut session = Session::new(&spec, seed)?;
-    let view = session.view(settings.eye)?;
-    let cloud = view.cloud(settings.stride);
-    let segmentation = Segmentation::first_look(cloud.points, settings.segmentation, seed);
+    let FirstLook {
+        mut session,
+        view,
+        segmentation,
+        ..
+    } = first_look(objects, seed, &settings)?;
     let viewpoint = view.camera.pose.translation.vector.into();
     let mut trial = TouchTrial {
         objects,

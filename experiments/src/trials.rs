@@ -7,6 +7,7 @@
 //! the segmentation never see them.
 
 use crate::collect::{CollectError, Session};
+use crate::discovered::{segment_mask, target_segment};
 use crate::discovery::graph::PushEnd;
 use crate::discovery::interactive::{InteractiveSettings, Segmentation};
 use crate::discovery::score::f1_score;
@@ -245,82 +246,6 @@ pub struct DiscoveredView {
     pub mask_pixels: usize,
 }
 
-/// Where each segment's points are, on the table (x, y) and how many.
-fn segment_centres(
-    segmentation: &Segmentation,
-) -> std::collections::BTreeMap<usize, (f64, f64, usize)> {
-    let mut sums: std::collections::BTreeMap<usize, (f64, f64, usize)> =
-        std::collections::BTreeMap::new();
-    for (p, s) in segmentation
-        .points
-        .iter()
-        .zip(segmentation.point_segments())
-    {
-        if let Some(s) = s {
-            let e = sums.entry(s).or_default();
-            e.0 += p.x;
-            e.1 += p.y;
-            e.2 += 1;
-        }
-    }
-    sums.into_iter()
-        .map(|(s, (x, y, n))| (s, (x / n as f64, y / n as f64, n)))
-        .collect()
-}
-
-/// The segment (of at least 20 points) whose centre is nearest `near` on the table, and that
-/// centre; `None` when no segment qualifies.
-fn target_segment(segmentation: &Segmentation, near: [f64; 2]) -> Option<(usize, [f64; 2])> {
-    let distance = |c: &(f64, f64, usize)| (c.0 - near[0]).hypot(c.1 - near[1]);
-    segment_centres(segmentation)
-        .into_iter()
-        .filter(|(_, c)| c.2 >= 20)
-        .min_by(|a, b| distance(&a.1).total_cmp(&distance(&b.1)))
-        .map(|(s, c)| (s, [c.0, c.1]))
-}
-
-/// The mask of `segment`'s pixels in the view (closed by a 3×3 step, as the points of one
-/// pixel stride leave no gaps but the graph's dropped voxels do).
-fn segment_mask(
-    view: &View,
-    cloud: &Cloud,
-    segments: &[Option<usize>],
-    segment: Option<usize>,
-) -> Result<opencv::core::Mat, opencv::Error> {
-    use opencv::prelude::*;
-    let mut mask = opencv::core::Mat::zeros(
-        view.camera.height as i32,
-        view.camera.width as i32,
-        opencv::core::CV_8UC1,
-    )?
-    .to_mat()?;
-    if let Some(segment) = segment {
-        for (&(c, r), s) in cloud.pixels.iter().zip(segments) {
-            if *s == Some(segment) {
-                *mask.at_2d_mut::<u8>(r, c)? = 255;
-            }
-        }
-        let kernel = opencv::imgproc::get_structuring_element(
-            opencv::imgproc::MORPH_RECT,
-            opencv::core::Size::new(3, 3),
-            opencv::core::Point::new(-1, -1),
-        )?;
-        let mut closed = opencv::core::Mat::default();
-        opencv::imgproc::morphology_ex(
-            &mask,
-            &mut closed,
-            opencv::imgproc::MORPH_CLOSE,
-            &kernel,
-            opencv::core::Point::new(-1, -1),
-            1,
-            opencv::core::BORDER_CONSTANT,
-            opencv::imgproc::morphology_default_border_value()?,
-        )?;
-        mask = closed;
-    }
-    Ok(mask)
-}
-
 /// The label under most of a mask's pixels (0 for an empty mask).
 fn majority_label(view: &View, mask: &opencv::core::Mat) -> Result<u8, opencv::Error> {
     use opencv::prelude::*;
@@ -349,6 +274,34 @@ fn truth(view: &View, cloud: &Cloud, objects: usize) -> Result<Vec<Option<u32>>,
         .collect())
 }
 
+/// A trial's start: the pile of `objects` from `seed` in a live scene, the eye's first view,
+/// its points, and their first-look segmentation.
+pub(crate) struct FirstLook {
+    pub session: Session,
+    pub view: View,
+    pub cloud: Cloud,
+    pub segmentation: Segmentation,
+}
+
+pub(crate) fn first_look(
+    objects: usize,
+    seed: u64,
+    settings: &TrialSettings,
+) -> Result<FirstLook, TrialError> {
+    let spec = pile(objects, seed)?;
+    let session = Session::new(&spec, seed)?;
+    let view = session.view(settings.eye)?;
+    let cloud = view.cloud(settings.stride);
+    let segmentation =
+        Segmentation::first_look(cloud.points.clone(), settings.segmentation.clone(), seed);
+    Ok(FirstLook {
+        session,
+        view,
+        cloud,
+        segmentation,
+    })
+}
+
 /// Runs one trial on the pile of `objects` from `seed`.
 pub fn run_trial(
     objects: usize,
@@ -356,12 +309,12 @@ pub fn run_trial(
     seed: u64,
     settings: &TrialSettings,
 ) -> Result<Trial, TrialError> {
-    let spec = pile(objects, seed)?;
-    let mut session = Session::new(&spec, seed)?;
-    let mut view = session.view(settings.eye)?;
-    let mut cloud = view.cloud(settings.stride);
-    let mut segmentation =
-        Segmentation::first_look(cloud.points.clone(), settings.segmentation.clone(), seed);
+    let FirstLook {
+        mut session,
+        mut view,
+        mut cloud,
+        mut segmentation,
+    } = first_look(objects, seed, settings)?;
     let mut trial = Trial {
         objects,
         strategy,

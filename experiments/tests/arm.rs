@@ -2,6 +2,7 @@
 //! damped-least-squares inverse kinematics on MuJoCo's Jacobians.
 
 use experiments::collect::{run_episode, Eye};
+use experiments::labels::LabelSource;
 use experiments::repertoire::Repertoire;
 use experiments::sim::arm::ArmControl;
 use experiments::sim::{SceneSpec, Simulator};
@@ -112,7 +113,7 @@ fn an_arm_action_in_a_scene_without_an_arm_is_refused_by_name() {
 }
 
 #[test]
-fn a_push_moves_the_target_about_10_cm_and_motion_labels_find_it() {
+fn a_push_moves_the_target_about_10_cm_and_motion_and_discovered_labels_find_it() {
     let spec = arm_scene();
     let names: Vec<String> = ["static", "push", "poke"].map(String::from).to_vec();
     let episode = run_episode(&spec, &Repertoire::builtin(), &names, 2, |_| {}).unwrap();
@@ -155,6 +156,22 @@ fn a_push_moves_the_target_about_10_cm_and_motion_labels_find_it() {
             .mcc();
         println!("{}: motion label MCC {mcc:.3}", after.info.name);
         assert!(mcc > 0.5, "{}: motion label MCC {mcc:.3}", after.info.name);
+        // The discovered label: the object discovery finds nearest where the scene file says
+        // the mug stands, from colour, depth and the push's motion alone.
+        let mask = LabelSource::Discovered
+            .mask(&spec, "mug", Some([-0.05, 0.02]), after, Some(before))
+            .unwrap()
+            .expect("an object discovered near the mug");
+        let mcc = cgp::Sample::new(&after.image, &oracle)
+            .unwrap()
+            .confusion_of_mask(&mask)
+            .mcc();
+        println!("{}: discovered label MCC {mcc:.3}", after.info.name);
+        assert!(
+            mcc > 0.6,
+            "{}: discovered label MCC {mcc:.3}",
+            after.info.name
+        );
     }
 }
 

@@ -294,3 +294,45 @@ fn a_users_own_mjcf_is_a_scene_and_what_it_lacks_is_named() {
         assert!(err.contains(says) && err.contains("mine.xml"), "{err}");
     }
 }
+
+#[test]
+fn a_frame_keeps_its_depth_in_millimetres_and_sees_the_objects_where_they_are() {
+    use experiments::collect::run_episode;
+    use experiments::frame::depth_millimetres;
+    use experiments::repertoire::Repertoire;
+    // The conversion: whole millimetres; nothing at the far plane, past 65 m, or not a depth.
+    let mm = depth_millimetres(&[0.5004, 1.2346, 5.0, f32::NAN, 0.0, 0.0001], 3, 2).unwrap();
+    assert_eq!(mm.data_typed::<u16>().unwrap(), [500, 1235, 0, 0, 0, 0]);
+    let err = depth_millimetres(&[0.5; 5], 3, 2).unwrap_err().to_string();
+    assert!(err.contains("5 values is not 3x2"), "{err}");
+    // A captured frame's depth puts the target's pixels where the target is.
+    let spec = preset("one_object");
+    let names = ["static".to_string()];
+    let episode = run_episode(&spec, &Repertoire::builtin(), &names, 1, |_| {}).unwrap();
+    for frame in &episode.frames {
+        let view = frame.view().unwrap().expect("a captured frame has depth");
+        let centre = frame.info.object_position(&spec.target).unwrap();
+        let cloud = view.cloud(1);
+        let on_target: Vec<_> = cloud
+            .points
+            .iter()
+            .zip(view.labels_at(&cloud).unwrap())
+            .filter(|(_, l)| *l == spec.target_label())
+            .map(|(p, _)| p)
+            .collect();
+        assert!(on_target.len() > 50, "{}", frame.info.name);
+        let half = spec
+            .half_width(&spec.target)
+            .max(spec.half_height(&spec.target));
+        let far = on_target
+            .iter()
+            .filter(|p| (**p - centre).norm() > half * 1.8 + 0.005)
+            .count();
+        assert!(
+            far * 50 < on_target.len(),
+            "{}: {far} of the target's {} points lie off it",
+            frame.info.name,
+            on_target.len()
+        );
+    }
+}

@@ -64,6 +64,10 @@ pub struct ExperimentSpec {
     pub repertoire: Option<String>,
     #[serde(default = "default_labels")]
     pub labels: LabelSource,
+    /// Where the object that `discovered` labels learn is said to be (x, y on the table,
+    /// metres): the discovered object nearest this point is the target. Needed with
+    /// discovered labels; the `targets` name is then only what validation scores against.
+    pub target_near: Option<[f64; 2]>,
     #[serde(default = "default_strategy")]
     pub strategy: Strategy,
     #[serde(default)]
@@ -189,6 +193,9 @@ pub struct JobSpec {
     pub targets: Vec<String>,
     pub actions: Vec<String>,
     pub labels: LabelSource,
+    /// See [`ExperimentSpec::target_near`].
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub target_near: Option<[f64; 2]>,
     pub strategy: Strategy,
     pub seed: u64,
     pub budget: usize,
@@ -436,20 +443,32 @@ fn expand(spec: &ExperimentSpec, file: &str, files: SpecFiles) -> anyhow::Result
             }
         }
         for source in or_one(&spec.sweep.labels, spec.labels) {
-            if source == LabelSource::Motion {
-                // Motion labels come only from actions that move the target, so a motion job
-                // needs one (it is also its baseline) and learns that one target.
+            if source.needs_motion() {
+                // Motion and discovered labels come only from actions that move things, so
+                // such a job needs one (it is also its baseline) and learns one target.
                 if !moving || scene.robot.is_none() {
                     bail!(
-                        "{file}: field `labels`: motion labels need an arm action (push, poke, lift_and_drop, rotate) among `actions` and a scene with a [robot] (scene `{}`)",
+                        "{file}: field `labels`: {source} labels need an arm action (push, poke, lift_and_drop, rotate) among `actions` and a scene with a [robot] (scene `{}`)",
                         scene.name
                     );
                 }
                 if targets != [scene.target.clone()] {
                     bail!(
-                        "{file}: field `targets`: with motion labels the target is the object the arm moves, the scene's target `{}`",
+                        "{file}: field `targets`: with {source} labels the target is the object the arm moves, the scene's target `{}`",
                         scene.target
                     );
+                }
+            }
+            if source == LabelSource::Discovered {
+                match spec.target_near {
+                    None => bail!(
+                        "{file}: field `target_near`: discovered labels learn the discovered object nearest a point you state: write target_near = [x, y] (metres on the table)"
+                    ),
+                    Some(p) if !p.iter().all(|v| v.is_finite() && v.abs() <= 10.0) => bail!(
+                        "{file}: field `target_near`: [{}, {}] is not a point on the table (metres, each within 10 of the origin)",
+                        p[0], p[1]
+                    ),
+                    Some(_) => {}
                 }
             }
             for strategy in or_one(&spec.sweep.strategy, spec.strategy) {
@@ -462,6 +481,7 @@ fn expand(spec: &ExperimentSpec, file: &str, files: SpecFiles) -> anyhow::Result
                         targets: targets.clone(),
                         actions: spec.actions.clone(),
                         labels: source,
+                        target_near: spec.target_near,
                         strategy,
                         seed,
                         budget: spec.budget,

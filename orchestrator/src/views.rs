@@ -14,6 +14,7 @@ use cgp::EvolvedDetector;
 use detectors::picture::{contact_sheet, overlay, Tile};
 use detectors::{Detector, EvolvedCgp};
 use experiments::frame::{before_of, mask_of, Frame};
+use experiments::labels::LabelSource;
 use experiments::sim::SceneSpec;
 use opencv::core::Mat;
 use opencv::prelude::*;
@@ -35,25 +36,37 @@ fn find<'a>(frames: &'a StoredFrames, name: &str) -> anyhow::Result<&'a Frame> {
 }
 
 /// A frame with the training label of `target` painted over it, as the job's label source
-/// gives it (the frame before the action, when the step has one, is among `step_frames`): the
-/// label green where it is right, red where it claims background, cyan where it misses the
-/// object. `None` when the source gives this frame no label (a capture before an action, or a
-/// motion label where nothing moved).
+/// gives it: the label green where it is right, red where it claims background, cyan where it
+/// misses the object. `frames` are the step's (the frame before the action, when the step has
+/// one, is among them), or for discovered labels, which follow their object from the first
+/// action on, every step's up to this one. `None` when the source gives this frame no label (a
+/// capture before an action, or a motion label where nothing moved).
 pub fn label_overlay(
     spec: &JobSpec,
-    step_frames: &[db::FrameRecord],
+    frames: &[db::FrameRecord],
     name: &str,
     target: &str,
 ) -> anyhow::Result<Option<Vec<u8>>> {
-    let frames = StoredFrames::from_records(step_frames)?;
+    let frames = StoredFrames::from_records(frames)?;
     let after = find(&frames, name)?;
     if after.info.is_before() {
         return Ok(None);
     }
     let scene = spec.scene()?;
     let all: Vec<&Frame> = frames.iter().map(|(_, f)| f).collect();
-    let before = before_of(&after.info, all.iter().copied());
-    let Some(label) = spec.labels.mask(&scene, target, after, before)? else {
+    let label = if spec.labels == LabelSource::Discovered {
+        let split = spec.labels.split(&scene, target, spec.target_near, &all)?;
+        split
+            .images
+            .into_iter()
+            .find(|i| i.name == name)
+            .map(|i| i.mask)
+    } else {
+        let before = before_of(&after.info, all.iter().copied());
+        spec.labels
+            .mask(&scene, target, spec.target_near, after, before)?
+    };
+    let Some(label) = label else {
         return Ok(None);
     };
     let exact = truth(&scene, after, target)?;

@@ -17,6 +17,12 @@ pub struct InteractiveSettings {
     pub shapes: ShapeSettings,
     /// Points nearer than this (metres) are one static patch.
     pub static_gap: f64,
+    /// While a push is watched ([`PushWatch`]), a point whose height changed by more than
+    /// this (metres) was hidden, not moved: a pushed object slides on the table...
+    pub watch_max_rise: f64,
+    /// ...as was one whose flow ends this near the hand (metres): the hand passing between
+    /// the point and the eye.
+    pub watch_hand_radius: f64,
 }
 
 impl Default for InteractiveSettings {
@@ -28,6 +34,8 @@ impl Default for InteractiveSettings {
                 ..ShapeSettings::default()
             },
             static_gap: 0.012,
+            watch_max_rise: 0.015,
+            watch_hand_radius: 0.06,
         }
     }
 }
@@ -139,8 +147,8 @@ impl Segmentation {
         Some(PushWatch {
             cluster,
             neighbours: bordering.into_iter().map(points).collect(),
-            max_rise: 0.015,
-            hand_radius: 0.06,
+            max_rise: self.settings.watch_max_rise,
+            hand_radius: self.settings.watch_hand_radius,
         })
     }
 
@@ -191,9 +199,8 @@ pub struct PushWatch {
     pub cluster: Vec<usize>,
     /// Each bordering node's points.
     pub neighbours: Vec<Vec<usize>>,
-    /// A point whose height changed by more than this (metres) was hidden, not moved...
+    /// [`InteractiveSettings::watch_max_rise`] and [`InteractiveSettings::watch_hand_radius`].
     pub max_rise: f64,
-    /// ...as was one whose flow ends this near the hand (metres).
     pub hand_radius: f64,
 }
 

@@ -134,16 +134,19 @@ pub fn touches(spec: &DiscoverySpec) -> anyhow::Result<()> {
         let (releases, release_error) =
             summary(touched.iter().filter_map(|t| t.release_error()).collect());
         let events: usize = filmed.iter().map(|t| t.events.len()).sum();
-        println!(
-            "{objects:>7}  {:>7}  {:>7}  {contacts:>14}  {contact_error:>20}  {releases:>14}  {release_error:>20}  {:>12}",
-            filmed.len(),
-            touched.len(),
-            if filmed.is_empty() {
-                "-".to_string()
-            } else {
-                format!("{:.1}", events as f64 / filmed.len() as f64)
-            }
-        );
+        // Above the live bar, which redraws below the row.
+        bar.suspend(|| {
+            println!(
+                "{objects:>7}  {:>7}  {:>7}  {contacts:>14}  {contact_error:>20}  {releases:>14}  {release_error:>20}  {:>12}",
+                filmed.len(),
+                touched.len(),
+                if filmed.is_empty() {
+                    "-".to_string()
+                } else {
+                    format!("{:.1}", events as f64 / filmed.len() as f64)
+                }
+            )
+        });
     }
     bar.finish_and_clear();
     Ok(())

@@ -34,6 +34,22 @@ pub struct SimulateArgs {
     /// contact_sheet.png.
     #[arg(long, default_value = "runs/simulate")]
     out: PathBuf,
+    /// Also score `discovered` labels: the discovered object nearest this point (X,Y on the
+    /// table, metres).
+    #[arg(long, value_parser = parse_point, allow_hyphen_values = true)]
+    target_near: Option<[f64; 2]>,
+}
+
+/// `X,Y` as a point on the table.
+pub fn parse_point(text: &str) -> Result<[f64; 2], String> {
+    let values: Vec<&str> = text.split(',').map(str::trim).collect();
+    match values[..] {
+        [x, y] => match (x.parse::<f64>(), y.parse::<f64>()) {
+            (Ok(x), Ok(y)) if x.is_finite() && y.is_finite() => Ok([x, y]),
+            _ => Err(format!("`{text}`: X and Y must be numbers (metres)")),
+        },
+        _ => Err(format!("`{text}`: write X,Y (metres on the table)")),
+    }
 }
 
 pub fn run(args: SimulateArgs) -> anyhow::Result<()> {
@@ -94,18 +110,36 @@ pub fn run(args: SimulateArgs) -> anyhow::Result<()> {
     }
     // Label quality: each label source's mask of the target against the oracle's, per frame.
     println!(
-        "{:<12} {:<10} {:>8} {:>8} {:>8}  (label MCC against oracle; motion only after arm actions)",
-        "action", "eye", "oracle", "bbox", "motion"
+        "{:<12} {:<10} {:>8} {:>8} {:>8} {:>10}  (label MCC against oracle; motion and discovered only after arm actions)",
+        "action", "eye", "oracle", "bbox", "motion", "discovered"
     );
     let mut label_tiles: Vec<(String, opencv::core::Mat)> = Vec::new();
+    // Discovered labels follow their object from action to action: made for the whole episode.
+    let mut discovered = std::collections::BTreeMap::new();
+    if let Some(near) = args.target_near {
+        let all: Vec<&experiments::collect::Frame> =
+            episode.frames.iter().chain(&episode.before).collect();
+        for i in LabelSource::Discovered
+            .split(&spec, &spec.target, Some(near), &all)?
+            .images
+        {
+            discovered.insert(i.name, i.mask);
+        }
+    }
     for frame in &episode.frames {
         let (info, image) = (&frame.info, &frame.image);
         let before = experiments::collect::before_of(info, &episode.before);
         let oracle = experiments::collect::mask_of(&frame.labels, episode.target_label)?;
         let truth = cgp::Sample::new(image, &oracle)?;
         let mut scores = Vec::new();
-        for source in [LabelSource::Oracle, LabelSource::Bbox, LabelSource::Motion] {
-            match source.mask(&spec, &spec.target, frame, before)? {
+        for source in <LabelSource as strum::VariantArray>::VARIANTS {
+            let source = *source;
+            let mask = if source == LabelSource::Discovered {
+                discovered.remove(&info.name)
+            } else {
+                source.mask(&spec, &spec.target, None, frame, before)?
+            };
+            match mask {
                 Some(mask) => {
                     if source != LabelSource::Oracle {
                         label_tiles.push((
@@ -119,8 +153,8 @@ pub fn run(args: SimulateArgs) -> anyhow::Result<()> {
             }
         }
         println!(
-            "{:<12} {:<10} {:>8} {:>8} {:>8}",
-            info.action, info.eye, scores[0], scores[1], scores[2]
+            "{:<12} {:<10} {:>8} {:>8} {:>8} {:>10}",
+            info.action, info.eye, scores[0], scores[1], scores[2], scores[3]
         );
     }
     // Stereo check: the target's mask centroids in both eyes, triangulated, against its true place.
@@ -215,9 +249,13 @@ pub struct DatasetArgs {
     recording: PathBuf,
     /// Where the masks come from: `oracle` (the recording's exact segmentation labels), `bbox`
     /// (a box of the target's size around its recorded position) or `motion` (what moved in
-    /// the arm actions; other frames are left out).
+    /// the arm actions; other frames are left out) or `discovered` (the object discovery
+    /// finds nearest `--target-near` after each arm action).
     #[arg(long, default_value = "oracle", value_parser = crate::names::<LabelSource>())]
     labels: LabelSource,
+    /// Where the object of `discovered` labels is (X,Y on the table, metres).
+    #[arg(long, value_parser = parse_point, allow_hyphen_values = true)]
+    target_near: Option<[f64; 2]>,
     /// Dataset folder to write (train/images, train/masks).
     #[arg(long)]
     out: PathBuf,
@@ -244,7 +282,12 @@ fn frame_grid(
 /// `evovis dataset`: a dataset rebuilt from a recording, without simulating.
 pub fn dataset(args: DatasetArgs) -> anyhow::Result<()> {
     let recording = experiments::recording::read_episode(&args.recording)?;
-    let split = recording.split(args.labels, &args.recording)?;
+    if args.labels == LabelSource::Discovered && args.target_near.is_none() {
+        anyhow::bail!(
+            "--labels discovered: say where the object is with --target-near X,Y (metres on the table)"
+        );
+    }
+    let split = recording.split(args.labels, args.target_near, &args.recording)?;
     let n = split.len();
     Dataset {
         name: recording.target.clone(),

@@ -444,6 +444,10 @@ print(json.dumps(channels))
             serde_json::json!(["foxglove.RawImage", "protobuf", "protobuf", frames])
         );
         assert_eq!(
+            channels[format!("/{eye}/depth")],
+            serde_json::json!(["foxglove.RawImage", "protobuf", "protobuf", frames])
+        );
+        assert_eq!(
             channels[format!("/{eye}/calibration")],
             serde_json::json!(["foxglove.CameraCalibration", "protobuf", "protobuf", frames])
         );
@@ -512,6 +516,11 @@ fn a_recording_of_a_push_rebuilds_datasets_with_every_label_source() {
         "{printed}"
     );
     let mcap = out.join("episode.mcap");
+    // Where the target stood at the first look: what a user would state for discovered labels.
+    let infos: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(out.join("frames.json")).unwrap()).unwrap();
+    let start = &infos[0]["objects"][0][1];
+    let near = format!("{},{}", start[0], start[1]);
     let rebuilt = |labels: &str| {
         let ds = dir.path().join(labels);
         let o = evovis(&[
@@ -519,6 +528,8 @@ fn a_recording_of_a_push_rebuilds_datasets_with_every_label_source() {
             mcap.to_str().unwrap(),
             "--labels",
             labels,
+            "--target-near",
+            &near,
             "--out",
             ds.to_str().unwrap(),
         ]);
@@ -528,10 +539,32 @@ fn a_recording_of_a_push_rebuilds_datasets_with_every_label_source() {
     let oracle = rebuilt("oracle");
     let bbox = rebuilt("bbox");
     let motion = rebuilt("motion");
-    // Both eyes after each action; motion labels only after the push (its before-frames are in
-    // the recording, not in the datasets).
-    assert_eq!((oracle.len(), bbox.len(), motion.len()), (4, 4, 2));
-    for (kind, split) in [("bbox", &bbox), ("motion", &motion)] {
+    let discovered = rebuilt("discovered");
+    // Both eyes after each action; motion and discovered labels only after the push (its
+    // before-frames are in the recording, not in the datasets).
+    assert_eq!(
+        (oracle.len(), bbox.len(), motion.len(), discovered.len()),
+        (4, 4, 2, 2)
+    );
+    let ds = dir.path().join("unsaid");
+    let o = evovis(&[
+        "dataset",
+        mcap.to_str().unwrap(),
+        "--labels",
+        "discovered",
+        "--out",
+        ds.to_str().unwrap(),
+    ]);
+    assert!(
+        !o.status.success() && text(&o).contains("--target-near") && !ds.exists(),
+        "{}",
+        text(&o)
+    );
+    for (kind, split) in [
+        ("bbox", &bbox),
+        ("motion", &motion),
+        ("discovered", &discovered),
+    ] {
         for image in &split.images {
             let truth = oracle.images.iter().find(|o| o.name == image.name).unwrap();
             let mcc = cgp::Sample::new(&truth.image, &truth.mask)

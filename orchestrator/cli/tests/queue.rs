@@ -616,3 +616,57 @@ fn a_robot_learns_from_the_motion_its_pushes_make() {
         text(&o)
     );
 }
+
+#[test]
+fn a_robot_learns_the_object_it_discovers_nearest_a_point() {
+    // No oracle, no object list, no known position in training: the masks are the segment
+    // discovery finds, after each push, nearest where the scene file says the mug stands.
+    let dir = tempfile::tempdir().unwrap();
+    let spec = dir.path().join("discovered.toml");
+    let written = "name = \"discovered\"\nscene = \"three_objects_with_arm\"\nactions = [\"lean_left\", \"push\"]\n\
+         labels = \"discovered\"\ntarget_near = [-0.05, 0.02]\nstrategy = \"round_robin\"\nbudget = 2\nseed = 1\n\
+         [evolution]\nbaseline_generations = 150\ngenerations_per_action = 50\n";
+    std::fs::write(&spec, written).unwrap();
+    let db_path = dir.path().join("e.db");
+    let db_arg = db_path.to_str().unwrap();
+    let store = dir.path().join("store");
+    let o = evovis(&[
+        "run",
+        spec.to_str().unwrap(),
+        "--db",
+        db_arg,
+        "--store",
+        store.to_str().unwrap(),
+        "--report",
+        dir.path().join("r").to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", text(&o));
+    let db = Database::open_read_only(db_arg).unwrap();
+    assert_eq!(
+        strings(&db, "SELECT name FROM actions ORDER BY step"),
+        ["push", "lean_left", "push"]
+    );
+    // Every frame keeps its depth: what a resumed job's discovered labels are made from.
+    assert_eq!(count(&db, "SELECT COUNT(*) FROM frames"), 8 + 3 * 2 + 2 * 2);
+    assert_eq!(
+        count(&db, "SELECT COUNT(*) FROM frames WHERE depth IS NULL"),
+        0
+    );
+    let finals = db.query("SELECT final_mcc FROM job_results").unwrap();
+    let db::Value::Real(mcc) = finals.rows[0][0] else {
+        panic!("{:?}", finals.rows)
+    };
+    println!("validation MCC from discovered labels: {mcc:.3}");
+    assert!(mcc > 0.6, "validation MCC {mcc} from discovered labels");
+    // Discovered labels need the point: refused by field otherwise, and nothing queued.
+    std::fs::write(&spec, written.replace("target_near = [-0.05, 0.02]\n", "")).unwrap();
+    let o = evovis(&["submit", spec.to_str().unwrap(), "--db", db_arg]);
+    assert!(
+        !o.status.success()
+            && text(&o).contains("discovered.toml: field `target_near`")
+            && text(&o).contains("target_near = [x, y]"),
+        "{}",
+        text(&o)
+    );
+    assert_eq!(count(&db, "SELECT COUNT(*) FROM jobs"), 1);
+}

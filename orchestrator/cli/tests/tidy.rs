@@ -227,8 +227,11 @@ fn python_stays_in_the_simulator_and_the_evolver_does_no_io() {
         );
     }
     // Discovery finds objects from what the robot sees and does: nothing of it reads the
-    // simulator's labels or knows the scene's objects (trials read labels only to score).
-    for file in rust_files(&root.join("experiments/src/discovery")) {
+    // simulator's labels or knows the scene's objects (trials read labels only to score), and
+    // neither does the `discovered` label source made from it.
+    let mut discovery = rust_files(&root.join("experiments/src/discovery"));
+    discovery.push(root.join("experiments/src/discovered.rs"));
+    for file in discovery {
         let text = code_of(&file);
         for oracle in ["labels", "mask_of", "SceneSpec", "Session", "sim::"] {
             assert!(

@@ -204,12 +204,17 @@ pub async fn label_png(
 ) -> ApiResult<Response> {
     let spec = spec_of(&app, id).await?;
     let target = target_of(&spec, &q)?;
-    let frames = app.db.frames_of_step(id, step).await?;
+    let mut frames = app.db.frames_of_step(id, step).await?;
     let name = frame_name(&name).to_string();
     if !frames.iter().any(|f| f.name == name) {
         return Err(ApiError::NotFound(format!(
             "job {id} has no frame `{name}` at step {step}"
         )));
+    }
+    if spec.labels == experiments::labels::LabelSource::Discovered && step >= 0 {
+        // A discovered label follows its object from the first action on.
+        frames = app.db.frames(id).await?;
+        frames.retain(|f| (0..=step).contains(&f.step));
     }
     let shown = name.clone();
     let bytes = tokio::task::spawn_blocking(move || {

@@ -8,7 +8,6 @@ use anyhow::Context;
 use cgp::Sample;
 use db::ActionRecord;
 use experiments::collect::{mask_of, validation_episode, Episode, Frame, Session};
-use experiments::labels::LabelSource;
 use experiments::repertoire::{Action, ActionKind};
 use experiments::sim::SceneSpec;
 use rand::SeedableRng;
@@ -53,15 +52,16 @@ impl<'a> Run<'a> {
         let actions = spec
             .repertoire()?
             .select(&spec.actions, "the job's repertoire")?;
-        // The baseline: a static look, or with motion labels the first action that moves
-        // things (a look yields no motion label to learn from).
-        let baseline = match spec.labels {
-            LabelSource::Motion => actions
+        // The baseline: a static look, or with motion or discovered labels the first action
+        // that moves things (a look yields neither label to learn from).
+        let baseline = if spec.labels.needs_motion() {
+            actions
                 .iter()
                 .find(|a| matches!(a.kind, ActionKind::Arm { .. }))
                 .cloned()
-                .context("a motion job needs an arm action (checked at submit)")?,
-            LabelSource::Oracle | LabelSource::Bbox => look(),
+                .context("a motion or discovered job needs an arm action (checked at submit)")?
+        } else {
+            look()
         };
         let progress = Progress::of(job)?;
         let recorded = cx.db.actions(job.id)?;

@@ -9,7 +9,7 @@
 //!    job left off by performing its recorded actions again (their recorded parameters),
 //!    without capturing.
 //! 3. [`act`](Run::act), for each step from the resume point to the budget: step 0 is the
-//!    baseline (a static look, or with motion labels the first arm action); later steps perform
+//!    baseline (a static look, or with motion or discovered labels the first arm action); later steps perform
 //!    the action the strategy picks from the measured history; an action taken before is
 //!    performed with parameters drawn anew from the seed and step. The action as performed,
 //!    its frames and its MCAP recording are stored in one transaction. An action recorded

@@ -60,7 +60,9 @@ impl Run<'_> {
         record: &mut StepRecord,
     ) -> Result<(), JobError> {
         let (cx, spec) = (self.cx, self.cx.spec);
-        let split = spec.labels.split(&self.scene, target, frames)?;
+        let split = spec
+            .labels
+            .split(&self.scene, target, spec.target_near, frames)?;
         if split.is_empty() {
             return Err(anyhow::anyhow!(
                 "target `{target}`: no labelled frames by step {step} ({} labels)",

@@ -1,5 +1,6 @@
-//! A job's collected frames as the database keeps them (PNG bytes and JSON info per frame) and
-//! back, and the other small encodings the loop writes.
+//! A job's collected frames as the database keeps them (PNG bytes of the image, labels and
+//! 16-bit depth, and JSON info per frame) and back, and the other small encodings the loop
+//! writes.
 
 use anyhow::Context;
 use cgp::Genome;
@@ -30,6 +31,11 @@ impl StoredFrames {
                         info,
                         image: unpng(&r.image_png, imgcodecs::IMREAD_COLOR, &r.name)?,
                         labels: unpng(&r.labels_png, imgcodecs::IMREAD_UNCHANGED, &r.name)?,
+                        depth: r
+                            .depth_png
+                            .as_ref()
+                            .map(|d| unpng(d, imgcodecs::IMREAD_UNCHANGED, &r.name))
+                            .transpose()?,
                     },
                 ))
             })
@@ -69,6 +75,7 @@ pub fn frame_records(step: i64, frames: &[Frame]) -> anyhow::Result<Vec<FrameRec
                 name: f.info.name.clone(),
                 image_png: png(&f.image)?,
                 labels_png: png(&f.labels)?,
+                depth_png: f.depth.as_ref().map(png).transpose()?,
                 info: serde_json::to_string(&f.info)?,
             })
         })
