@@ -118,6 +118,20 @@ impl Frame {
         let Some(depth) = &self.depth else {
             return Ok(None);
         };
+        // A damaged record or recording must not index past the depth.
+        if depth.size()? != self.image.size()? {
+            return Err(opencv::Error::new(
+                core::StsBadSize,
+                format!(
+                    "{}: its depth is {}x{} but its image {}x{}",
+                    self.info.name,
+                    depth.cols(),
+                    depth.rows(),
+                    self.image.cols(),
+                    self.image.rows()
+                ),
+            ));
+        }
         let metres = depth
             .data_typed::<u16>()?
             .iter()

@@ -335,4 +335,20 @@ fn a_frame_keeps_its_depth_in_millimetres_and_sees_the_objects_where_they_are() 
             on_target.len()
         );
     }
+    // A depth of another size than its image (a damaged record) is refused by name.
+    let frame = &episode.frames[0];
+    let damaged = experiments::frame::Frame {
+        info: frame.info.clone(),
+        image: frame.image.try_clone().unwrap(),
+        labels: frame.labels.try_clone().unwrap(),
+        depth: Some(depth_millimetres(&[0.5; 6], 3, 2).unwrap()),
+    };
+    let err = match damaged.view() {
+        Err(e) => e.to_string(),
+        Ok(_) => panic!("a 3x2 depth of a 160x120 image was read"),
+    };
+    assert!(
+        err.contains(&frame.info.name) && err.contains("depth is 3x2 but its image 160x120"),
+        "{err}"
+    );
 }
