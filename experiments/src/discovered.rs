@@ -31,7 +31,7 @@ pub enum DiscoveredError {
 /// is now; `None` when no discovered object qualifies (whole in view, on the table, within
 /// `REACH` of `near`). The table's RANSAC draws from a seed
 /// made of the frame's name, so the label is a function of the two frames alone.
-pub fn discovered_mask(
+fn discovered_mask(
     before: &Frame,
     after: &Frame,
     near: [f64; 2],
@@ -50,8 +50,9 @@ pub fn discovered_mask(
     let segmentation = segmentation.after_push(&moved, then_cloud.points.clone(), seed);
     let segments = segmentation.point_segments();
     let whole = whole_objects(&segmentation, &segments, &then_cloud, &then);
-    let Some((segment, centre)) = target_segment_among(&segmentation, near, |s| whole.contains(&s))
-        .filter(|(_, c)| (c[0] - near[0]).hypot(c[1] - near[1]) <= REACH)
+    let Some((segment, centre)) =
+        target_segment_among(&segmentation, &segments, near, |s| whole.contains(&s))
+            .filter(|(_, c)| (c[0] - near[0]).hypot(c[1] - near[1]) <= REACH)
     else {
         return Ok(None);
     };
@@ -126,8 +127,8 @@ fn whole_objects(
 }
 
 /// How far (metres) from where it was last found the object may be now: what one action moves
-/// an object (a push is 10 cm), and more. Without it, an object hidden behind the arm hands
-/// the label to whatever else is nearest, and the label then follows that object.
+/// an object (a push is 10 cm), and more. Without it, a view in which the object is not found
+/// whole hands the label to whatever else is nearest, and the label then follows that.
 const REACH: f64 = 0.12;
 
 /// How far above the table (metres) an object's lowest point may be seen: a resting object's
@@ -141,18 +142,15 @@ fn name_seed(name: &str) -> u64 {
     })
 }
 
-/// Where each segment's points are, on the table (x, y) and how many.
+/// Where each segment's points are, on the table (x, y) and how many; `segments` are the
+/// segmentation's `point_segments`.
 fn segment_centres(
     segmentation: &Segmentation,
-) -> std::collections::BTreeMap<usize, (f64, f64, usize)> {
-    let mut sums: std::collections::BTreeMap<usize, (f64, f64, usize)> =
-        std::collections::BTreeMap::new();
-    for (p, s) in segmentation
-        .points
-        .iter()
-        .zip(segmentation.point_segments())
-    {
-        if let Some(s) = s {
+    segments: &[Option<usize>],
+) -> BTreeMap<usize, (f64, f64, usize)> {
+    let mut sums: BTreeMap<usize, (f64, f64, usize)> = BTreeMap::new();
+    for (p, s) in segmentation.points.iter().zip(segments) {
+        if let Some(s) = *s {
             let e = sums.entry(s).or_default();
             e.0 += p.x;
             e.1 += p.y;
@@ -165,22 +163,25 @@ fn segment_centres(
 }
 
 /// The segment (of at least 20 points) whose centre is nearest `near` on the table, and that
-/// centre; `None` when no segment qualifies.
+/// centre; `None` when no segment qualifies. `segments` are the segmentation's
+/// `point_segments`.
 pub(crate) fn target_segment(
     segmentation: &Segmentation,
+    segments: &[Option<usize>],
     near: [f64; 2],
 ) -> Option<(usize, [f64; 2])> {
-    target_segment_among(segmentation, near, |_| true)
+    target_segment_among(segmentation, segments, near, |_| true)
 }
 
 /// [`target_segment`] among the segments `admit` lets through.
 fn target_segment_among(
     segmentation: &Segmentation,
+    segments: &[Option<usize>],
     near: [f64; 2],
     admit: impl Fn(usize) -> bool,
 ) -> Option<(usize, [f64; 2])> {
     let distance = |c: &(f64, f64, usize)| (c.0 - near[0]).hypot(c.1 - near[1]);
-    segment_centres(segmentation)
+    segment_centres(segmentation, segments)
         .into_iter()
         .filter(|(s, c)| c.2 >= 20 && admit(*s))
         .min_by(|a, b| distance(&a.1).total_cmp(&distance(&b.1)))

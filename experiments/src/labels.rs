@@ -74,8 +74,12 @@ impl LabelSource {
 
     /// The training split of `object` from `frames` (captures after actions and just before
     /// them, in any order): every after-capture with this source's mask, leaving out those it
-    /// has none for. `near` is where a discovered label's object is said to be at the first
-    /// action; the split follows it from there ([`crate::discovered::follow`]).
+    /// has none for. A motion or discovered label needs the capture just before its action,
+    /// which only actions that move things have; a motion label needs something seen to move.
+    /// A discovered label needs `near` (x, y on the table, metres), where its object is said to
+    /// be at the first action, and follows it from there ([`crate::discovered::follow`]);
+    /// `object` is then only checked to be the scene's. This is how every caller gets labels:
+    /// a discovered label depends on the frames before it, not on one pair.
     pub fn split(
         self,
         spec: &SceneSpec,
@@ -83,58 +87,31 @@ impl LabelSource {
         near: Option<[f64; 2]>,
         frames: &[&Frame],
     ) -> Result<Split, LabelError> {
-        if self == LabelSource::Discovered {
-            spec.label_of(object)
-                .ok_or_else(|| LabelError::NoObject(object.to_string()))?;
-            let near = near.ok_or(LabelError::NoPoint)?;
-            let mut masks =
-                crate::discovered::follow(frames, near, &InteractiveSettings::default())?;
-            return split_with(frames, |after, _| Ok(masks.remove(&after.info.name)));
-        }
-        split_with(frames, |after, before| {
-            self.mask(spec, object, near, after, before)
-        })
-    }
-
-    /// The mask (0/255) of `object` in the frame `after` an action, or `None` when this source
-    /// has no label for it: a motion or discovered label needs the frame `before` the action,
-    /// which only actions that move things have; a motion label needs something seen to move,
-    /// a discovered one an object found near `near` (x, y on the table, metres: where the
-    /// object is now, which [`LabelSource::split`] follows from action to action), which it
-    /// needs instead of `object` (the name is only checked to be the scene's).
-    pub fn mask(
-        self,
-        spec: &SceneSpec,
-        object: &str,
-        near: Option<[f64; 2]>,
-        after: &Frame,
-        before: Option<&Frame>,
-    ) -> Result<Option<Mat>, LabelError> {
         let label = spec
             .label_of(object)
             .ok_or_else(|| LabelError::NoObject(object.to_string()))?;
-        Ok(match self {
-            LabelSource::Oracle => Some(mask_of(&after.labels, label)?),
-            LabelSource::Bbox => Some(bbox_mask(spec, object, after)?),
+        match self {
+            LabelSource::Oracle => {
+                split_with(frames, |after, _| Ok(Some(mask_of(&after.labels, label)?)))
+            }
+            LabelSource::Bbox => {
+                split_with(frames, |after, _| Ok(Some(bbox_mask(spec, object, after)?)))
+            }
             // Nothing seen to move is no label (not a frame of background to learn from).
-            LabelSource::Motion => match before {
-                Some(before) => {
-                    let mask = motion_mask(before, after, spec.labelled_bodies().len() as u8)?;
-                    (core::count_non_zero(&mask)? > 0).then_some(mask)
-                }
-                None => None,
-            },
-            LabelSource::Discovered => match before {
-                Some(before) => crate::discovered::discovered_mask(
-                    before,
-                    after,
-                    near.ok_or(LabelError::NoPoint)?,
-                    &InteractiveSettings::default(),
-                )?
-                .map(|(mask, _)| mask),
-                None => None,
-            },
-        })
+            LabelSource::Motion => split_with(frames, |after, before| {
+                let Some(before) = before else {
+                    return Ok(None);
+                };
+                let mask = motion_mask(before, after, spec.labelled_bodies().len() as u8)?;
+                Ok((core::count_non_zero(&mask)? > 0).then_some(mask))
+            }),
+            LabelSource::Discovered => {
+                let near = near.ok_or(LabelError::NoPoint)?;
+                let mut masks =
+                    crate::discovered::follow(frames, near, &InteractiveSettings::default())?;
+                split_with(frames, |after, _| Ok(masks.remove(&after.info.name)))
+            }
+        }
     }
 }
 

@@ -345,7 +345,7 @@ pub fn run_trial(
         trial
             .f1
             .push(scene_f1(&truth(view, cloud, objects)?, &segments));
-        let target = target_segment(segmentation, last);
+        let target = target_segment(segmentation, &segments, last);
         if let Some((_, centre)) = target {
             last = centre;
         }

@@ -158,13 +158,14 @@ fn a_push_moves_the_target_about_10_cm_and_motion_and_discovered_labels_find_it(
         assert!(mcc > 0.5, "{}: motion label MCC {mcc:.3}", after.info.name);
         // The discovered label: the object discovery finds nearest where the scene file says
         // the mug stands, from colour, depth and the push's motion alone.
-        let mask = LabelSource::Discovered
-            .mask(&spec, "mug", Some([-0.05, 0.02]), after, Some(before))
-            .unwrap()
-            .expect("an object discovered near the mug");
+        let split = LabelSource::Discovered
+            .split(&spec, "mug", Some([-0.05, 0.02]), &[before, after])
+            .unwrap();
+        assert_eq!(split.len(), 1, "an object discovered near the mug");
+        let mask = &split.images[0].mask;
         let mcc = cgp::Sample::new(&after.image, &oracle)
             .unwrap()
-            .confusion_of_mask(&mask)
+            .confusion_of_mask(mask)
             .mcc();
         println!("{}: discovered label MCC {mcc:.3}", after.info.name);
         assert!(

@@ -13,8 +13,7 @@ use anyhow::Context;
 use cgp::EvolvedDetector;
 use detectors::picture::{contact_sheet, overlay, Tile};
 use detectors::{Detector, EvolvedCgp};
-use experiments::frame::{before_of, mask_of, Frame};
-use experiments::labels::LabelSource;
+use experiments::frame::{mask_of, Frame};
 use experiments::sim::SceneSpec;
 use opencv::core::Mat;
 use opencv::prelude::*;
@@ -54,18 +53,13 @@ pub fn label_overlay(
     }
     let scene = spec.scene()?;
     let all: Vec<&Frame> = frames.iter().map(|(_, f)| f).collect();
-    let label = if spec.labels == LabelSource::Discovered {
-        let split = spec.labels.split(&scene, target, spec.target_near, &all)?;
-        split
-            .images
-            .into_iter()
-            .find(|i| i.name == name)
-            .map(|i| i.mask)
-    } else {
-        let before = before_of(&after.info, all.iter().copied());
-        spec.labels
-            .mask(&scene, target, spec.target_near, after, before)?
-    };
+    let label = spec
+        .labels
+        .split(&scene, target, spec.target_near, &all)?
+        .images
+        .into_iter()
+        .find(|i| i.name == name)
+        .map(|i| i.mask);
     let Some(label) = label else {
         return Ok(None);
     };

@@ -114,32 +114,29 @@ pub fn run(args: SimulateArgs) -> anyhow::Result<()> {
         "action", "eye", "oracle", "bbox", "motion", "discovered"
     );
     let mut label_tiles: Vec<(String, opencv::core::Mat)> = Vec::new();
-    // Discovered labels follow their object from action to action: made for the whole episode.
-    let mut discovered = std::collections::BTreeMap::new();
-    if let Some(near) = args.target_near {
-        let all: Vec<&experiments::collect::Frame> =
-            episode.frames.iter().chain(&episode.before).collect();
-        for i in LabelSource::Discovered
-            .split(&spec, &spec.target, Some(near), &all)?
+    // Every source's labels of the whole episode (a discovered one follows its object from
+    // action to action), by frame.
+    let all: Vec<&experiments::collect::Frame> =
+        episode.frames.iter().chain(&episode.before).collect();
+    let mut labelled = std::collections::HashMap::new();
+    for &source in <LabelSource as strum::VariantArray>::VARIANTS {
+        if source == LabelSource::Discovered && args.target_near.is_none() {
+            continue;
+        }
+        for i in source
+            .split(&spec, &spec.target, args.target_near, &all)?
             .images
         {
-            discovered.insert(i.name, i.mask);
+            labelled.insert((source, i.name), i.mask);
         }
     }
     for frame in &episode.frames {
         let (info, image) = (&frame.info, &frame.image);
-        let before = experiments::collect::before_of(info, &episode.before);
         let oracle = experiments::collect::mask_of(&frame.labels, episode.target_label)?;
         let truth = cgp::Sample::new(image, &oracle)?;
         let mut scores = Vec::new();
-        for source in <LabelSource as strum::VariantArray>::VARIANTS {
-            let source = *source;
-            let mask = if source == LabelSource::Discovered {
-                discovered.remove(&info.name)
-            } else {
-                source.mask(&spec, &spec.target, None, frame, before)?
-            };
-            match mask {
+        for &source in <LabelSource as strum::VariantArray>::VARIANTS {
+            match labelled.remove(&(source, info.name.clone())) {
                 Some(mask) => {
                     if source != LabelSource::Oracle {
                         label_tiles.push((

@@ -563,45 +563,57 @@ fn four_workers_share_one_database_through_200_short_jobs() {
     }
 }
 
-#[test]
-fn a_robot_learns_from_the_motion_its_pushes_make() {
-    // No oracle at all in training: the masks are what moved when the arm pushed the mug.
+/// A short loop on `three_objects_with_arm` (a push as baseline, then lean_left and push) with
+/// labels the robot makes itself (`labels`, and any `extra` spec lines), run to the end: its
+/// folder, spec file and database, and the final validation MCC. The baseline is a push, as a
+/// look gives neither motion nor discovered labels; 8 validation views, 2 frames after each
+/// action and 2 before each push are stored.
+fn learn_from_own_labels(
+    labels: &str,
+    extra: &str,
+) -> (tempfile::TempDir, std::path::PathBuf, String, Database, f64) {
     let dir = tempfile::tempdir().unwrap();
-    let spec = dir.path().join("motion.toml");
+    let spec = dir.path().join(format!("{labels}.toml"));
     std::fs::write(
         &spec,
-        "name = \"motion\"\nscene = \"three_objects_with_arm\"\nactions = [\"lean_left\", \"push\"]\n\
-         labels = \"motion\"\nstrategy = \"round_robin\"\nbudget = 2\nseed = 1\n\
-         [evolution]\nbaseline_generations = 150\ngenerations_per_action = 50\n",
+        format!(
+            "name = \"{labels}\"\nscene = \"three_objects_with_arm\"\nactions = [\"lean_left\", \"push\"]\n\
+             labels = \"{labels}\"\n{extra}strategy = \"round_robin\"\nbudget = 2\nseed = 1\n\
+             [evolution]\nbaseline_generations = 150\ngenerations_per_action = 50\n"
+        ),
     )
     .unwrap();
-    let db_path = dir.path().join("e.db");
-    let db_arg = db_path.to_str().unwrap();
-    let store = dir.path().join("store");
+    let db_arg = dir.path().join("e.db").to_str().unwrap().to_string();
     let o = evovis(&[
         "run",
         spec.to_str().unwrap(),
         "--db",
-        db_arg,
+        &db_arg,
         "--store",
-        store.to_str().unwrap(),
+        dir.path().join("store").to_str().unwrap(),
         "--report",
         dir.path().join("r").to_str().unwrap(),
     ]);
     assert!(o.status.success(), "{}", text(&o));
-    let db = Database::open_read_only(db_arg).unwrap();
-    // The baseline is a push (a look gives no motion to learn from), then lean_left, push.
+    let db = Database::open_read_only(&db_arg).unwrap();
     assert_eq!(
         strings(&db, "SELECT name FROM actions ORDER BY step"),
         ["push", "lean_left", "push"]
     );
-    // 8 validation views; 2 frames after each action and 2 before each push.
     assert_eq!(count(&db, "SELECT COUNT(*) FROM frames"), 8 + 3 * 2 + 2 * 2);
     let finals = db.query("SELECT final_mcc FROM job_results").unwrap();
     let db::Value::Real(mcc) = finals.rows[0][0] else {
         panic!("{:?}", finals.rows)
     };
-    println!("validation MCC from motion labels: {mcc:.3}");
+    println!("validation MCC from {labels} labels: {mcc:.3}");
+    (dir, spec, db_arg, db, mcc)
+}
+
+#[test]
+fn a_robot_learns_from_the_motion_its_pushes_make() {
+    // No oracle at all in training: the masks are what moved when the arm pushed the mug.
+    let (_dir, spec, db_arg, _db, mcc) = learn_from_own_labels("motion", "");
+    let db_arg = db_arg.as_str();
     assert!(mcc > 0.6, "validation MCC {mcc} from motion labels");
     // Motion labels need an arm action and a robot: refused by name otherwise.
     std::fs::write(
@@ -621,45 +633,18 @@ fn a_robot_learns_from_the_motion_its_pushes_make() {
 fn a_robot_learns_the_object_it_discovers_nearest_a_point() {
     // No oracle, no object list, no known position in training: the masks are the segment
     // discovery finds, after each push, nearest where the scene file says the mug stands.
-    let dir = tempfile::tempdir().unwrap();
-    let spec = dir.path().join("discovered.toml");
-    let written = "name = \"discovered\"\nscene = \"three_objects_with_arm\"\nactions = [\"lean_left\", \"push\"]\n\
-         labels = \"discovered\"\ntarget_near = [-0.05, 0.02]\nstrategy = \"round_robin\"\nbudget = 2\nseed = 1\n\
-         [evolution]\nbaseline_generations = 150\ngenerations_per_action = 50\n";
-    std::fs::write(&spec, written).unwrap();
-    let db_path = dir.path().join("e.db");
-    let db_arg = db_path.to_str().unwrap();
-    let store = dir.path().join("store");
-    let o = evovis(&[
-        "run",
-        spec.to_str().unwrap(),
-        "--db",
-        db_arg,
-        "--store",
-        store.to_str().unwrap(),
-        "--report",
-        dir.path().join("r").to_str().unwrap(),
-    ]);
-    assert!(o.status.success(), "{}", text(&o));
-    let db = Database::open_read_only(db_arg).unwrap();
-    assert_eq!(
-        strings(&db, "SELECT name FROM actions ORDER BY step"),
-        ["push", "lean_left", "push"]
-    );
+    let near = "target_near = [-0.05, 0.02]\n";
+    let (_dir, spec, db_arg, db, mcc) = learn_from_own_labels("discovered", near);
+    let db_arg = db_arg.as_str();
     // Every frame keeps its depth: what a resumed job's discovered labels are made from.
-    assert_eq!(count(&db, "SELECT COUNT(*) FROM frames"), 8 + 3 * 2 + 2 * 2);
     assert_eq!(
         count(&db, "SELECT COUNT(*) FROM frames WHERE depth IS NULL"),
         0
     );
-    let finals = db.query("SELECT final_mcc FROM job_results").unwrap();
-    let db::Value::Real(mcc) = finals.rows[0][0] else {
-        panic!("{:?}", finals.rows)
-    };
-    println!("validation MCC from discovered labels: {mcc:.3}");
     assert!(mcc > 0.6, "validation MCC {mcc} from discovered labels");
     // Discovered labels need the point: refused by field otherwise, and nothing queued.
-    std::fs::write(&spec, written.replace("target_near = [-0.05, 0.02]\n", "")).unwrap();
+    let written = std::fs::read_to_string(&spec).unwrap();
+    std::fs::write(&spec, written.replace(near, "")).unwrap();
     let o = evovis(&["submit", spec.to_str().unwrap(), "--db", db_arg]);
     assert!(
         !o.status.success()
