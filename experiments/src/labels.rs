@@ -102,7 +102,7 @@ impl LabelSource {
                 let Some(before) = before else {
                     return Ok(None);
                 };
-                let mask = motion_mask(before, after, spec.labelled_bodies().len() as u8)?;
+                let mask = motion_mask(before, after, spec.robot_label())?;
                 Ok((core::count_non_zero(&mask)? > 0).then_some(mask))
             }),
             LabelSource::Discovered => {

@@ -24,12 +24,17 @@
 //!   matched features, pushed towards a central point and verified by rigid motion.
 //! - [`touches`]: Arsenio's contact and release events on filmed pushes, against MuJoCo's
 //!   contacts.
+//! - [`self_identification`]: which moving things are the robot's own body, from the images
+//!   and its joint angles (Lyubova's mutual information), and what the others are.
+//! - [`babbling`]: self-identification in MuJoCo: the arm babbling, another agent wandering,
+//!   filmed and scored against the simulator's labels.
 //! - [`discovery`]: finding objects by acting on them (hypotheses from shapes, verification
 //!   by rigid motion, Patten's segmentation graph and its score), with no object list.
 //!
 //! This is the only crate that knows Python and MuJoCo, and within it only [`sim`].
 
 pub mod augment;
+pub mod babbling;
 pub mod camera;
 pub mod collect;
 pub mod dataset;
@@ -40,6 +45,7 @@ pub mod labels;
 pub mod pushing;
 pub mod recording;
 pub mod repertoire;
+pub mod self_identification;
 pub mod sim;
 pub mod synthetic;
 pub mod touches;

@@ -259,6 +259,23 @@ class Sim:
             if name.startswith("grasp:"):
                 self.data.eq_active[i] = 0
 
+    def set_mocap(self, body, position):
+        """Puts the mocap body `body` (another agent's hand) at `position` (x, y, z)."""
+        i = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_BODY, body)
+        if i < 0 or self.model.body_mocapid[i] < 0:
+            raise KeyError(f"no mocap body named {body!r}")
+        self.data.mocap_pos[self.model.body_mocapid[i]] = position
+
+    def recolour(self, prefix, rgba):
+        """Paints every geom of the bodies whose names start with `prefix` in `rgba`, dropping
+        their materials (a glove on the robot's hand): what the eyes see changes, nothing else."""
+        m = self.model
+        for g in range(m.ngeom):
+            name = mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_BODY, int(m.geom_bodyid[g])) or ""
+            if name.startswith(prefix) and m.geom_rgba[g][3] > 0:
+                m.geom_matid[g] = -1
+                m.geom_rgba[g] = rgba
+
     def set_noslip(self, iterations):
         """No-slip solver iterations (raised while lifting, 0 otherwise)."""
         self.model.opt.noslip_iterations = int(iterations)

@@ -263,6 +263,10 @@ impl SceneSpec {
         if let Some(r) = &self.robot {
             writeln!(x, "    <frame name=\"arm_mount\" pos=\"{}\"/>", f(&r.mount)).unwrap();
         }
+        if let Some(a) = &self.agent {
+            // Its lowest point just above the table, so that it pushes what it passes through.
+            writeln!(x, "    <body name=\"agent\" mocap=\"true\" pos=\"{} {} {:.6}\"><geom type=\"capsule\" fromto=\"0 0 0 0 0 0.5\" size=\"{}\" rgba=\"{}\"/></body>", a.start[0], a.start[1], a.radius + 0.004, a.radius, f(&a.rgba)).unwrap();
+        }
         writeln!(x, "  </worldbody>").unwrap();
         writeln!(x, "  <actuator><position name=\"lean\" joint=\"lean\" kp=\"200\" ctrlrange=\"-{l:.6} {l:.6}\"/></actuator>", l = v.lean_degrees.abs().to_radians()).unwrap();
         writeln!(x, "</mujoco>").unwrap();

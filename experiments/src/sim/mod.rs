@@ -7,6 +7,7 @@
 //! automatic fallback. Set `MUJOCO_GL=osmesa` yourself to render with OSMesa (both are Mesa's
 //! software renderers, installed by `./setup`).
 
+pub mod actors;
 pub mod arm;
 pub mod mjcf;
 pub mod scene;
@@ -306,6 +307,24 @@ impl Simulator {
     /// Lets go of whatever is welded to the hand.
     pub fn release(&self) -> Result<(), SimError> {
         self.call(|s| s.call_method0("release").map(|_| ()))
+    }
+
+    /// Puts the mocap body `body` (the scene's other agent) at `position` (x, y, z, metres);
+    /// it pushes what it meets on the next steps.
+    pub fn set_mocap(&self, body: &str, position: [f64; 3]) -> Result<(), SimError> {
+        self.call(|s| {
+            s.call_method1("set_mocap", (body, position.to_vec()))
+                .map(|_| ())
+        })
+    }
+
+    /// Paints the bodies whose names start with `prefix` in `rgba` (a glove on the robot's
+    /// hand: `arm/hand`); only what the eyes see changes.
+    pub fn recolour(&self, prefix: &str, rgba: [f64; 4]) -> Result<(), SimError> {
+        self.call(|s| {
+            s.call_method1("recolour", (prefix, rgba.to_vec()))
+                .map(|_| ())
+        })
     }
 
     /// MuJoCo's no-slip iterations (raised while an object is lifted).

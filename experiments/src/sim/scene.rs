@@ -7,6 +7,8 @@
 
 use serde::{Deserialize, Serialize};
 
+pub use super::actors::{AgentSpec, RobotModel, RobotSpec};
+
 /// A scene as written in a spec file.
 #[derive(Clone, Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -23,6 +25,8 @@ pub struct SceneSpec {
     pub object: Vec<ObjectSpec>,
     /// The arm, if the scene has one.
     pub robot: Option<RobotSpec>,
+    /// Another agent, if the scene has one: something that moves on its own.
+    pub agent: Option<AgentSpec>,
     /// Where the validation views come from. Without it: the objects jittered anew in their
     /// places, seen once from four head angles.
     pub validation: Option<ValidationSpec>,
@@ -50,30 +54,6 @@ pub struct ValidationSpec {
     pub spread: f64,
     #[serde(default)]
     pub lying_down: f64,
-}
-
-/// The robots a scene can have.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Deserialize, Serialize, strum::IntoStaticStr)]
-#[serde(rename_all = "snake_case")]
-#[strum(serialize_all = "snake_case")]
-pub enum RobotModel {
-    /// robosuite's Franka Panda with its gripper (the one model composed so far).
-    Panda,
-}
-
-/// robosuite's Franka Panda with its gripper, standing at `mount` facing +x.
-#[derive(Clone, Debug, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct RobotSpec {
-    pub model: RobotModel,
-    pub mount: [f64; 3],
-    /// Joint angles at the start, radians.
-    #[serde(default = "default_home")]
-    pub home: [f64; 7],
-}
-
-fn default_home() -> [f64; 7] {
-    [0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785]
 }
 
 /// The head: two eyes `baseline` apart at `position`, looking at `look_at`, on a waist joint
@@ -270,6 +250,10 @@ pub const PRESETS: &[(&str, &str)] = &[
         include_str!("../../scenes/three_objects_with_arm.toml"),
     ),
     ("household", include_str!("../../scenes/household.toml")),
+    (
+        "arm_and_agent",
+        include_str!("../../scenes/arm_and_agent.toml"),
+    ),
     ("sided_block", include_str!("../../scenes/sided_block.toml")),
     ("cereal_box", include_str!("../../scenes/cereal_box.toml")),
     ("clutter_2", include_str!("../../scenes/clutter_2.toml")),
@@ -393,6 +377,21 @@ impl SceneSpec {
                 return invalid(format!("object[{i}] `{}`: `mass` must be positive", o.name));
             }
         }
+        if let Some(a) = &spec.agent {
+            let [hx, hy] = spec.table.size;
+            if !(a.radius > 0.0 && a.radius <= 0.1) {
+                return invalid(format!(
+                    "agent: `radius` must lie in (0, 0.1] metres, got {}",
+                    a.radius
+                ));
+            }
+            if a.start[0].abs() > hx || a.start[1].abs() > hy {
+                return invalid(format!(
+                    "agent: `start` {:?} is off the table (half extents {hx} × {hy} m)",
+                    a.start
+                ));
+            }
+        }
         if !spec.object.iter().any(|o| o.name == spec.target) {
             let names: Vec<&str> = spec.object.iter().map(|o| o.name.as_str()).collect();
             return invalid(format!(
@@ -458,6 +457,9 @@ impl SceneSpec {
             needed.extend(["left_eye", "right_eye"].map(String::from));
             if spec.robot.is_some() {
                 needed.push("arm_mount".into());
+            }
+            if spec.agent.is_some() {
+                needed.push("agent".into());
             }
             for name in needed {
                 if !xml.contains(&format!("name=\"{name}\"")) {
@@ -548,14 +550,28 @@ impl SceneSpec {
             .expect("checked when read") as u8
     }
 
-    /// Body names that the segmentation labels, in label order: the objects, then the head.
+    /// Body names that the segmentation labels, in label order: the objects, the other agent
+    /// if there is one, then the robot (its head and arm) last.
     pub fn labelled_bodies(&self) -> Vec<String> {
         let mut bodies: Vec<String> = self
             .object
             .iter()
             .map(|o| format!("object:{}", o.name))
             .collect();
+        if self.agent.is_some() {
+            bodies.push("agent".into());
+        }
         bodies.push("robot".into());
         bodies
+    }
+
+    /// The robot's label in label images (the last).
+    pub fn robot_label(&self) -> u8 {
+        self.labelled_bodies().len() as u8
+    }
+
+    /// The other agent's label in label images, if the scene has one.
+    pub fn agent_label(&self) -> Option<u8> {
+        self.agent.as_ref().map(|_| self.object.len() as u8 + 1)
     }
 }

@@ -15,6 +15,7 @@ mod evolve;
 mod inspect;
 mod queue;
 mod report;
+mod self_identify;
 mod serve;
 mod simulate;
 
@@ -49,6 +50,8 @@ enum Command {
     Simulate(simulate::SimulateArgs),
     /// Discover objects by pushing them: Patten's F1 per clutter level and push strategy.
     Discover(discover::DiscoverArgs),
+    /// Tell the robot's own body from other moving things by its joint angles (Lyubova).
+    SelfIdentify(self_identify::SelfIdentifyArgs),
     /// Rebuild a dataset from an episode recording (MCAP), without simulating.
     Dataset(simulate::DatasetArgs),
     /// Queue an experiment spec's jobs (one per sweep combination) in the results database.
@@ -94,6 +97,7 @@ fn main() -> ExitCode {
         Command::Simulate(args) => simulate::run(args),
         Command::Discover(args) => discover::run(args),
         Command::Dataset(args) => simulate::dataset(args),
+        Command::SelfIdentify(args) => self_identify::run(args),
         Command::Submit(args) => queue::submit(args),
         Command::Worker(args) => queue::worker(args),
         Command::Status(args) => queue::status(args),

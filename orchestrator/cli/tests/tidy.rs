@@ -228,9 +228,11 @@ fn python_stays_in_the_simulator_and_the_evolver_does_no_io() {
     }
     // Discovery finds objects from what the robot sees and does: nothing of it reads the
     // simulator's labels or knows the scene's objects (trials read labels only to score), and
-    // neither does the `discovered` label source made from it.
+    // neither does the `discovered` label source made from it, nor self-identification (the
+    // robot's body from its images and joint angles; `babbling` scores it).
     let mut discovery = rust_files(&root.join("experiments/src/discovery"));
     discovery.push(root.join("experiments/src/discovered.rs"));
+    discovery.push(root.join("experiments/src/self_identification.rs"));
     for file in discovery {
         let text = code_of(&file);
         for oracle in ["labels", "mask_of", "SceneSpec", "Session", "sim::"] {

@@ -1,0 +1,212 @@
+//! `evovis self-identify`: the arm babbles while another agent wanders; which moving things the
+//! robot takes for its own body (Lyubova's mutual information with its joint angles), scored
+//! against the simulator's labels, in its own colours and with gloves on its hand.
+
+use anyhow::Context;
+use detectors::picture::image_grid;
+use experiments::babbling::{film_babbling, identify, BabbleSettings, SelfScores};
+use experiments::self_identification::SelfSettings;
+use experiments::sim::SceneSpec;
+use indicatif::{ProgressBar, ProgressStyle};
+use orchestrator::files::{write_atomic, write_png};
+use std::path::PathBuf;
+
+/// The robot's hand colours, as the paper's gloves.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum, strum::IntoStaticStr)]
+#[strum(serialize_all = "snake_case")]
+pub enum Glove {
+    /// The robot's own colours.
+    Own,
+    Blue,
+    Pink,
+}
+
+impl Glove {
+    fn rgba(self) -> Option<[f64; 4]> {
+        match self {
+            Glove::Own => None,
+            Glove::Blue => Some([0.1, 0.2, 0.9, 1.0]),
+            Glove::Pink => Some([1.0, 0.45, 0.7, 1.0]),
+        }
+    }
+}
+
+#[derive(clap::Args)]
+pub struct SelfIdentifyArgs {
+    /// A scene spec with a [robot] (and an [agent], for something else that moves), e.g.
+    /// experiments/scenes/arm_and_agent.toml.
+    scene: PathBuf,
+    /// Seeds to film (comma-separated): the arm's postures, the agent's walk, the objects.
+    #[arg(long, default_value = "1", value_delimiter = ',')]
+    seeds: Vec<u64>,
+    /// Arm moves per film.
+    #[arg(long, default_value_t = 30)]
+    moves: usize,
+    /// Postures the arm moves between, drawn at the start of each film.
+    #[arg(long, default_value_t = BabbleSettings::default().postures)]
+    postures: usize,
+    /// A new configuration word when the nearest is farther than this (radians, L2 over the
+    /// arm's seven joints).
+    #[arg(long, default_value_t = SelfSettings::default().word_distance)]
+    word_distance: f64,
+    /// The hand's colours (comma-separated): own, blue, pink.
+    #[arg(long, value_enum, default_value = "own", value_delimiter = ',')]
+    gloves: Vec<Glove>,
+    /// Folder for scores.json and self.png (frames of the first film: green the pixels rightly
+    /// taken for the robot's, red wrongly, cyan the robot's that were missed).
+    #[arg(long, default_value = "runs/self-identify")]
+    out: PathBuf,
+}
+
+pub fn run(args: SelfIdentifyArgs) -> anyhow::Result<()> {
+    let text = std::fs::read_to_string(&args.scene)
+        .with_context(|| format!("{}: cannot read the scene", args.scene.display()))?;
+    let spec = SceneSpec::from_toml(&text, &args.scene.display().to_string())?;
+    if spec.robot.is_none() {
+        anyhow::bail!(
+            "{}: self-identification needs a robot that moves: the scene has no [robot]",
+            args.scene.display()
+        );
+    }
+    anyhow::ensure!(!args.seeds.is_empty(), "--seeds: give at least one seed");
+    anyhow::ensure!(
+        args.moves >= 2,
+        "--moves must be at least 2, got {}",
+        args.moves
+    );
+    std::fs::create_dir_all(&args.out)
+        .with_context(|| format!("{}: cannot create the folder", args.out.display()))?;
+    let bar = ProgressBar::new((args.seeds.len() * args.gloves.len()) as u64);
+    bar.set_style(
+        ProgressStyle::with_template("{bar:30} {pos}/{len} films {msg} ({elapsed})")
+            .expect("a valid template"),
+    );
+    anyhow::ensure!(
+        args.word_distance > 0.0 && args.postures >= 2,
+        "--word-distance must be positive and --postures at least 2"
+    );
+    let settings = SelfSettings {
+        word_distance: args.word_distance,
+        ..SelfSettings::default()
+    };
+    let mut all: Vec<serde_json::Value> = Vec::new();
+    let mut tiles: Vec<(String, opencv::core::Mat)> = Vec::new();
+    println!(
+        "{:<6} {:>5} {:>8} {:>10} {:>10} {:>10} {:>10} {:>7} {:>7} {:>7} {:>8}",
+        "glove",
+        "seeds",
+        "found s",
+        "robot ok",
+        "agent=self",
+        "agent ok",
+        "object ok",
+        "prec",
+        "recall",
+        "IoU",
+        "≥90% px"
+    );
+    for &glove in &args.gloves {
+        let mut runs: Vec<SelfScores> = Vec::new();
+        for &seed in &args.seeds {
+            bar.set_message(format!("{} seed {seed}", <&str>::from(glove)));
+            let babble = BabbleSettings {
+                moves: args.moves,
+                postures: args.postures,
+                glove: glove.rgba(),
+                ..BabbleSettings::default()
+            };
+            let frames = film_babbling(&spec, &babble, seed)?;
+            let (scores, mine) = identify(&spec, &frames, &settings)?;
+            if tiles.is_empty() {
+                // Eight frames spread over the film, from the robot's identification on.
+                let robot = spec.robot_label();
+                let step = (frames.len() / 8).max(1);
+                for (f, m) in frames.iter().zip(&mine).step_by(step).skip(1).take(8) {
+                    let truth = experiments::frame::mask_of(&f.labels, robot)?;
+                    let over = detectors::picture::overlay(&f.image, m, &truth)?;
+                    tiles.push((format!("{:.1} s", f.time), over));
+                }
+            }
+            all.push(serde_json::json!({
+                "glove": <&str>::from(glove),
+                "seed": seed,
+                "moves": args.moves,
+                "postures": args.postures,
+                "word_distance": args.word_distance,
+                "scores": scores_json(&scores),
+            }));
+            runs.push(scores);
+            bar.inc(1);
+        }
+        bar.suspend(|| print_row(glove, &runs));
+    }
+    bar.finish_and_clear();
+    write_atomic(
+        &args.out.join("scores.json"),
+        serde_json::to_string_pretty(&all)?.as_bytes(),
+    )?;
+    if !tiles.is_empty() {
+        let refs: Vec<(&str, &opencv::core::Mat)> =
+            tiles.iter().map(|(n, m)| (n.as_str(), m)).collect();
+        let sheet = image_grid(
+            "pixels taken for the robot's: green right, red wrong, cyan missed",
+            &refs,
+            4,
+        )?;
+        write_png(&args.out.join("self.png"), &sheet)?;
+    }
+    println!(
+        "wrote {} and {}",
+        args.out.join("scores.json").display(),
+        args.out.join("self.png").display()
+    );
+    Ok(())
+}
+
+fn scores_json(s: &SelfScores) -> serde_json::Value {
+    serde_json::json!({
+        "frames": s.frames,
+        "seconds": s.seconds,
+        "entities": s.entities,
+        "configuration_words": s.words,
+        "identified_after_seconds": s.identified_after,
+        "robot_regions": s.robot_regions,
+        "robot_recognised": s.robot_recognised,
+        "agent_regions": s.agent_regions,
+        "agent_taken_for_robot": s.agent_as_robot,
+        "agent_taken_for_agent": s.agent_as_agent,
+        "object_regions": s.object_regions,
+        "object_taken_for_object": s.object_as_object,
+        "scored_frames": s.scored_frames,
+        "precision": s.precision,
+        "recall": s.recall,
+        "iou": s.iou,
+        "frames_at_least_90_percent_robot": s.frames_precise,
+        "entities_at_the_end": s.summaries,
+    })
+}
+
+fn print_row(glove: Glove, runs: &[SelfScores]) {
+    let mean =
+        |f: &dyn Fn(&SelfScores) -> f64| runs.iter().map(f).sum::<f64>() / runs.len().max(1) as f64;
+    let found: Vec<f64> = runs.iter().filter_map(|s| s.identified_after).collect();
+    let found = if found.len() == runs.len() {
+        format!("{:.1}", found.iter().sum::<f64>() / found.len() as f64)
+    } else {
+        format!("{}/{} no", runs.len() - found.len(), runs.len())
+    };
+    println!(
+        "{:<6} {:>5} {:>8} {:>10.3} {:>10.3} {:>10.3} {:>10.3} {:>7.3} {:>7.3} {:>7.3} {:>8.3}",
+        <&str>::from(glove),
+        runs.len(),
+        found,
+        mean(&|s| s.robot_recognised),
+        mean(&|s| s.agent_as_robot),
+        mean(&|s| s.agent_as_agent),
+        mean(&|s| s.object_as_object),
+        mean(&|s| s.precision),
+        mean(&|s| s.recall),
+        mean(&|s| s.iou),
+        mean(&|s| s.frames_precise),
+    );
+}
