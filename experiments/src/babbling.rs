@@ -344,9 +344,10 @@ pub fn identify(
     scores.agent_as_agent = share(agent_agent, scores.agent_regions);
     scores.object_as_object = share(object_object, scores.object_regions);
     let n = scores.scored_frames;
-    scores.precision = share(1, n) * precision;
-    scores.recall = share(1, n) * recall;
-    scores.iou = share(1, n) * iou;
+    let mean = |sum: f64| if n > 0 { sum / n as f64 } else { 0.0 };
+    scores.precision = mean(precision);
+    scores.recall = mean(recall);
+    scores.iou = mean(iou);
     scores.frames_precise = share(precise, n);
     scores.entities = model.entities.len();
     let bodies = spec.labelled_bodies();

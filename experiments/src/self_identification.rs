@@ -195,8 +195,6 @@ pub struct Entity {
     pub observations: Vec<(usize, usize)>,
     /// Frames it moved in touching no other moving entity.
     pub alone: usize,
-    /// Simulated time it first moved, seconds.
-    pub first_moved: f64,
     /// Since when (simulated seconds) it has been taken for the robot, without a break.
     pub robot_since: Option<f64>,
     /// Its pixels in the last frame it moved in (0/255).
@@ -272,27 +270,17 @@ impl SelfModel {
         time: f64,
     ) -> Result<Vec<Seen>, SelfError> {
         let (w, h) = (image.cols(), image.rows());
-        let size = (w, h, joints.len());
-        match self.size {
-            None => self.size = Some(size),
-            Some((sw, sh, _)) if (sw, sh) != (w, h) || depth.len() != (w * h) as usize => {
-                return Err(SelfError::Size {
-                    got: format!("{w}×{h} with {} depths", depth.len()),
-                    wanted: format!("{sw}×{sh} with {} depths", sw * sh),
-                })
-            }
-            Some((_, _, n)) if n != joints.len() => {
-                return Err(SelfError::Joints {
-                    got: joints.len(),
-                    wanted: n,
-                })
-            }
-            _ => {}
-        }
-        if depth.len() != (w * h) as usize {
+        let (sw, sh, n) = *self.size.get_or_insert((w, h, joints.len()));
+        if (sw, sh) != (w, h) || depth.len() != (w * h) as usize {
             return Err(SelfError::Size {
                 got: format!("{w}×{h} with {} depths", depth.len()),
-                wanted: format!("{w}×{h} with {} depths", w * h),
+                wanted: format!("{sw}×{sh} with {} depths", sw * sh),
+            });
+        }
+        if n != joints.len() {
+            return Err(SelfError::Joints {
+                got: joints.len(),
+                wanted: n,
             });
         }
         let mut grey = Mat::default();
@@ -341,7 +329,6 @@ impl SelfModel {
                         id: self.entities.len(),
                         observations: Vec::new(),
                         alone: 0,
-                        first_moved: time,
                         robot_since: None,
                         last: region.try_clone()?,
                         colour,
@@ -373,17 +360,7 @@ impl SelfModel {
         )?;
         let mut widened: BTreeMap<usize, Mat> = BTreeMap::new();
         for (&i, mask) in &found {
-            let mut wide = Mat::default();
-            imgproc::dilate(
-                mask,
-                &mut wide,
-                &kernel,
-                core::Point::new(-1, -1),
-                1,
-                core::BORDER_CONSTANT,
-                imgproc::morphology_default_border_value()?,
-            )?;
-            widened.insert(i, wide);
+            widened.insert(i, widen(mask, &kernel)?);
         }
         let [gx, gy] = self.settings.grid;
         let mut seen = Vec::new();
@@ -510,16 +487,7 @@ impl SelfModel {
                 .map(|&i| if i as usize == id { 255 } else { 0 })
                 .collect();
             let mask = Mat::from_slice(&pixels)?.reshape(1, h)?.try_clone()?;
-            let mut wide = Mat::default();
-            imgproc::dilate(
-                &mask,
-                &mut wide,
-                &square,
-                core::Point::new(-1, -1),
-                1,
-                core::BORDER_CONSTANT,
-                imgproc::morphology_default_border_value()?,
-            )?;
+            let wide = widen(&mask, &square)?;
             let mut moved_here = Mat::default();
             core::bitwise_and(&wide, &changed, &mut moved_here, &core::no_array())?;
             if (core::count_non_zero(&moved_here)? as f64) >= s.moved_share * a as f64 {
@@ -528,4 +496,19 @@ impl SelfModel {
         }
         Ok(regions)
     }
+}
+
+/// `mask` dilated once by `kernel`.
+fn widen(mask: &Mat, kernel: &Mat) -> Result<Mat, opencv::Error> {
+    let mut wide = Mat::default();
+    imgproc::dilate(
+        mask,
+        &mut wide,
+        kernel,
+        core::Point::new(-1, -1),
+        1,
+        core::BORDER_CONSTANT,
+        imgproc::morphology_default_border_value()?,
+    )?;
+    Ok(wide)
 }

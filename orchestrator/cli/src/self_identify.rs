@@ -78,7 +78,7 @@ pub fn run(args: SelfIdentifyArgs) -> anyhow::Result<()> {
         .with_context(|| format!("{}: cannot create the folder", args.out.display()))?;
     let bar = ProgressBar::new((args.seeds.len() * args.gloves.len()) as u64);
     bar.set_style(
-        ProgressStyle::with_template("{bar:30} {pos}/{len} films {msg} ({elapsed})")
+        ProgressStyle::with_template("{elapsed_precise} [{bar:30}] {pos}/{len} films {msg}")
             .expect("a valid template"),
     );
     anyhow::ensure!(
