@@ -33,9 +33,10 @@ pub struct SceneSpec {
     /// A model of your own (an MJCF file, relative to the spec) instead of the generated one.
     /// It must hold a body `object:NAME` with a free joint for each `[[object]]` (whose `size`
     /// still serves placing boxes and actions), cameras `left_eye` and `right_eye`, a position
-    /// actuator `lean` for lean actions, and a frame `arm_mount` if there is a `[robot]`.
-    /// Objects start where the file puts them: the seed does not move them. Its `<include>`s
-    /// (relative to it) are expanded into its text as it is read.
+    /// actuator `lean` for lean actions, a frame `arm_mount` if there is a `[robot]`, and a
+    /// mocap body `agent` if there is an `[agent]`. Objects start where the file puts them:
+    /// the seed does not move them. Its `<include>`s (relative to it) are expanded into its
+    /// text as it is read.
     pub mjcf: Option<String>,
     /// The text of `mjcf`, its includes expanded, read with the spec.
     #[serde(skip)]
