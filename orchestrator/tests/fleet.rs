@@ -298,8 +298,19 @@ fn fleet() {
             );
             if holds > 0 {
                 proxy.cut();
-                cuts += 1;
-                cut_at = Some(Instant::now());
+                // The lease may have ended between the look and the cut (a job takes tens of
+                // milliseconds): only a lease still held once the link is cut is one the cut
+                // takes away. Otherwise the link comes back and the cut waits for another.
+                let still = count(
+                    &db,
+                    "SELECT COUNT(*) FROM jobs WHERE state = 'running' AND lease_owner = 'h0w0'",
+                );
+                if still > 0 {
+                    cuts += 1;
+                    cut_at = Some(Instant::now());
+                } else {
+                    proxy.restore();
+                }
             }
         }
         if let Some(at) = cut_at {
