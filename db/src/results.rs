@@ -24,6 +24,9 @@ pub struct ActionRecord {
     /// The step's MCAP recording: its key in the artifact store (a file's path in databases
     /// written before the store).
     pub recording: Option<String>,
+    /// The grasp it made (JSON: its corrections and outcome), if it made one.
+    #[serde(default)]
+    pub grasp: Option<String>,
 }
 
 /// An object in the artifact store, as the database records it.
@@ -51,6 +54,7 @@ impl FromRow<'_, AnyRow> for ActionRecord {
             target_moved: r.try_get("target_moved")?,
             frames: r.try_get("frames")?,
             recording: r.try_get("recording")?,
+            grasp: r.try_get("grasp")?,
         })
     }
 }
@@ -250,8 +254,8 @@ impl AsyncDatabase {
         }
         sqlx::query(
             "INSERT INTO actions (job_id, step, attempt_id, name, kind, parameters, \
-             succeeded, detail, target_moved, frames, recording) \
-             VALUES ($1, $2, $3, $4, $5, $6, $7, $8, $9, $10, $11)",
+             succeeded, detail, target_moved, frames, recording, grasp) \
+             VALUES ($1, $2, $3, $4, $5, $6, $7, $8, $9, $10, $11, $12)",
         )
         .bind(lease.job.id)
         .bind(action.step)
@@ -264,6 +268,7 @@ impl AsyncDatabase {
         .bind(action.target_moved)
         .bind(action.frames)
         .bind(&action.recording)
+        .bind(&action.grasp)
         .execute(&mut *tx)
         .await?;
         insert_frames(&mut tx, lease.job.id, frames).await?;
@@ -374,7 +379,7 @@ impl AsyncDatabase {
     pub async fn actions(&self, job: i64) -> Result<Vec<ActionRecord>> {
         Ok(sqlx::query_as::<_, ActionRecord>(
             "SELECT step, name, kind, parameters, succeeded, detail, target_moved, frames, \
-             recording FROM actions WHERE job_id = $1 ORDER BY step",
+             recording, grasp FROM actions WHERE job_id = $1 ORDER BY step",
         )
         .bind(job)
         .fetch_all(&self.pool)

@@ -15,6 +15,7 @@ const MIGRATIONS: &[(i64, &str, &str)] = &[
         include_str!("../migrations/0003_artifacts.sql"),
     ),
     (4, "depth", include_str!("../migrations/0004_depth.sql")),
+    (5, "grasp", include_str!("../migrations/0005_grasp.sql")),
 ];
 
 /// The two spellings that differ between the backends.

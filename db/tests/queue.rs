@@ -34,6 +34,7 @@ fn action(n: i64) -> ActionRecord {
         target_moved: 0.0,
         frames: 2,
         recording: None,
+        grasp: None,
     }
 }
 
@@ -290,8 +291,12 @@ fn named_objects_are_recorded_once_and_a_name_points_at_its_newest_object() {
         assert_eq!(lease.job.id, ids[0]);
         let mut recorded = action(0);
         recorded.recording = Some(object(1).key);
+        recorded.grasp = Some(r#"{"outcome":"held","corrections":[]}"#.into());
         db.record_action(&lease, &recorded, &[], &[object(1)])
             .unwrap();
+        // The grasp comes back with the action.
+        let read = db.actions(lease.job.id).unwrap();
+        assert_eq!(read[0].grasp, recorded.grasp);
         let named = db.named_artifacts().unwrap();
         assert_eq!(named.len(), 1);
         assert_eq!(

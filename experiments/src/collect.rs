@@ -9,9 +9,10 @@
 use crate::dataset::Split;
 use crate::frame::depth_millimetres;
 pub use crate::frame::{before_of, mask_of, Eye, Frame, FrameInfo, Phase};
+use crate::grasping::{self, GraspOutcome, GraspRecord, GraspSettings, GraspTarget, Sight};
 use crate::repertoire::{Action, ActionKind, Repertoire, RepertoireError};
-use crate::sim::{arm, Placement, SceneSpec, Shape, SimError, Simulator};
-use nalgebra::{Quaternion, UnitQuaternion, Vector3};
+use crate::sim::{arm, Placement, SceneSpec, SimError, Simulator};
+use nalgebra::Vector3;
 use opencv::core;
 use serde::Serialize;
 
@@ -43,11 +44,7 @@ pub enum CollectError {
     OpenCv(#[from] opencv::Error),
 }
 
-const SETTLE_STEPS: u32 = 300;
-/// Control ticks (20 ms) the fingers get to close on a target before the grasp is judged.
-const GRASP_TICKS: usize = 50;
-/// MuJoCo no-slip iterations while an object is held.
-const GRASP_NOSLIP: u32 = 5; // 0.6 s at 2 ms: objects come to rest, the head reaches its lean
+const SETTLE_STEPS: u32 = 300; // 0.6 s at 2 ms: objects come to rest, the head reaches its lean
 
 /// What became of one action.
 #[derive(Clone, Debug, Serialize)]
@@ -58,6 +55,8 @@ pub struct ActionOutcome {
     pub detail: String,
     /// How far the target moved, metres.
     pub target_moved: f64,
+    /// The action's grasp, if it made one: its corrections and outcome.
+    pub grasp: Option<GraspRecord>,
 }
 
 fn position(sim: &Simulator, body: &str) -> Result<Vector3<f64>, SimError> {
@@ -65,41 +64,12 @@ fn position(sim: &Simulator, body: &str) -> Result<Vector3<f64>, SimError> {
     Ok(Vector3::new(p[0], p[1], p[2]))
 }
 
-/// Which way the fingers open for a grasp: across the narrowest of the target's sides that lie
-/// level, when one is clearly narrower (a cereal box on its end is held across its 3 cm, not its
-/// 10 cm); otherwise across the direction of motion, `fallback` (a cube, a cylinder).
-fn grasp_across(
-    sim: &Simulator,
-    spec: &SceneSpec,
-    body: &str,
-    fallback: Vector3<f64>,
-) -> Result<Vector3<f64>, SimError> {
-    let Some(object) = spec.object.iter().find(|o| o.name == spec.target) else {
-        return Ok(fallback);
-    };
-    if !matches!(object.shape, Shape::Box | Shape::Ellipsoid | Shape::Mesh) {
-        return Ok(fallback);
-    }
-    let p = sim.body_pose(body)?;
-    let q = UnitQuaternion::from_quaternion(Quaternion::new(p[3], p[4], p[5], p[6]));
-    let axes = q.to_rotation_matrix();
-    // The object's axes that lie roughly level, with its half size along each.
-    let mut level: Vec<(f64, Vector3<f64>)> = (0..3)
-        .map(|i| (object.size[i], axes.matrix().column(i).into_owned()))
-        .filter(|(_, a)| a.z.abs() < 0.5)
-        .collect();
-    level.sort_by(|a, b| a.0.total_cmp(&b.0));
-    Ok(match level.as_slice() {
-        [(narrow, axis), (wide, _), ..] if wide - narrow > 0.005 => *axis,
-        _ => fallback,
-    })
-}
-
 /// Performs one action; returns its outcome (a failure is an outcome, not an error).
 fn perform(
     sim: &Simulator,
     spec: &SceneSpec,
     action: &Action,
+    grasp_settings: &GraspSettings,
 ) -> Result<ActionOutcome, CollectError> {
     let target_body = format!("object:{}", spec.target);
     let before = position(sim, &target_body)?;
@@ -108,6 +78,7 @@ fn perform(
         succeeded,
         detail,
         target_moved: moved,
+        grasp: None,
     };
     match &action.kind {
         ActionKind::Look => {
@@ -158,14 +129,36 @@ fn perform(
                 * direction.normalize();
             let y = Vector3::z().cross(&x);
             let radius = spec.half_width(&spec.target);
-            let base = Vector3::new(before.x, before.y, 0.0);
+            // An action that grasps works from what the eyes see of the target (its centre and
+            // top, and the axis to close across), as the reactive grasp does; the others from
+            // where the target is.
+            let grasps = waypoint.iter().any(|w| w.grasp == Some(true));
+            let mut sight = Sight::new(spec.target_label(), grasp_settings);
+            let plan = if grasps {
+                match sight.look(sim)? {
+                    Some(plan) => Some(plan),
+                    None => {
+                        return Ok(outcome(
+                            false,
+                            "the eyes see too little of the target to grasp it".into(),
+                            0.0,
+                        ))
+                    }
+                }
+            } else {
+                None
+            };
+            let (base, centre_height) = match &plan {
+                Some(plan) => (plan.centre, plan.top / 2.0),
+                None => (Vector3::new(before.x, before.y, 0.0), before.z),
+            };
             let mut worst: f64 = 0.0;
             let mut control = arm::ArmControl::new(sim)?;
             // While the target is held: its offset from the gripper when grasped, and the most
             // it has slipped from there since.
             let mut held: Option<Vector3<f64>> = None;
             let mut slip: f64 = 0.0;
-            let mut grasped = false;
+            let mut grasp_record: Option<GraspRecord> = None;
             // The target's position in the gripper's frame (slip is a change of it).
             let in_hand = |sim: &Simulator| -> Result<Vector3<f64>, SimError> {
                 let (p, r) = sim.grip_pose()?;
@@ -175,18 +168,57 @@ fn perform(
             // The hand's thin side leads: its fingers open across the direction of motion, or,
             // in an action that grasps, across the target's narrow side; turned by each
             // waypoint's `turn`.
-            let across = if waypoint.iter().any(|w| w.grasp == Some(true)) {
-                grasp_across(sim, spec, &target_body, y)?
-            } else {
-                y
-            };
+            let across = plan.as_ref().map_or(y, |p| p.across);
             for w in waypoint {
                 let turn =
                     nalgebra::Rotation3::from_axis_angle(&Vector3::z_axis(), w.turn.to_radians());
                 control.set_across(Some(turn * across));
                 let along = w.position[0] + w.radius * radius;
-                let rise = w.position[2] + w.height * before.z;
+                let rise = match (w.grasp_height, &grasp_record) {
+                    (
+                        true,
+                        Some(GraspRecord {
+                            grip_height: Some(z),
+                            ..
+                        }),
+                    ) => z + w.position[2],
+                    _ => w.position[2] + w.height * centre_height,
+                };
                 let goal = base + x * along + y * w.position[1] + Vector3::z() * rise;
+                if let (Some(true), Some(plan)) = (w.grasp, &plan) {
+                    // The reactive grasp makes its own way down, from above the target to no
+                    // lower than this waypoint.
+                    let mut target = GraspTarget {
+                        body: &target_body,
+                        sight,
+                        watch: None,
+                    };
+                    let record = grasping::grasp(
+                        sim,
+                        &mut control,
+                        &mut target,
+                        plan.clone(),
+                        goal.z,
+                        *speed,
+                        grasp_settings,
+                    )?;
+                    sight = target.sight;
+                    if record.outcome == GraspOutcome::Failed {
+                        let moved = (position(sim, &target_body)? - before).norm();
+                        let detail = format!(
+                            "the grasp failed after {} corrections: {}",
+                            record.corrections.len(),
+                            record.detail
+                        );
+                        return Ok(ActionOutcome {
+                            grasp: Some(record),
+                            ..outcome(false, detail, moved)
+                        });
+                    }
+                    held = Some(in_hand(sim)?);
+                    grasp_record = Some(record);
+                    continue;
+                }
                 if held.is_none() {
                     sim.set_gripper(w.gripper)?;
                 }
@@ -195,36 +227,7 @@ fn perform(
                     slip = slip.max((in_hand(sim)? - offset).norm());
                 }
                 match w.grasp {
-                    Some(true) => {
-                        sim.set_gripper(0.0)?;
-                        let mut touching = (false, false);
-                        for _ in 0..GRASP_TICKS {
-                            sim.step(10)?;
-                            touching = sim.touching(&target_body)?;
-                            if touching.0 && touching.1 {
-                                break;
-                            }
-                        }
-                        if !sim.grasp(&target_body)? {
-                            let which = match touching {
-                                (true, false) => "only the left finger",
-                                (false, true) => "only the right finger",
-                                _ => "neither finger",
-                            };
-                            sim.set_gripper(0.04)?;
-                            control.move_to(sim, goal + Vector3::z() * 0.1, *speed)?;
-                            let moved = (position(sim, &target_body)? - before).norm();
-                            return Ok(outcome(
-                                false,
-                                format!("the grasp failed: {which} touched the target"),
-                                moved,
-                            ));
-                        }
-                        // No-slip iterations while the target is held.
-                        sim.set_noslip(GRASP_NOSLIP)?;
-                        held = Some(in_hand(sim)?);
-                        grasped = true;
-                    }
+                    Some(true) => {}
                     Some(false) => {
                         sim.release()?;
                         sim.set_noslip(0)?;
@@ -242,40 +245,41 @@ fn perform(
             }
             sim.step(SETTLE_STEPS)?;
             let moved = (position(sim, &target_body)? - before).norm();
-            if worst > 0.03 {
-                return Ok(outcome(
+            let (succeeded, detail) = if worst > 0.03 {
+                (
                     false,
                     format!(
                         "the gripper could not reach a waypoint (off by {:.0} mm): out of reach?",
                         worst * 1e3
                     ),
-                    moved,
-                ));
-            }
-            if moved < *moved_at_least {
-                return Ok(outcome(
+                )
+            } else if moved < *moved_at_least {
+                (
                     false,
                     format!(
                         "the target moved {:.1} cm, less than {:.1} cm",
                         moved * 100.0,
                         moved_at_least * 100.0
                     ),
-                    moved,
-                ));
-            }
-            let held_note = if grasped {
-                format!(
-                    ", grasped (slipped at most {:.1} mm while held)",
-                    slip * 1e3
                 )
             } else {
-                String::new()
+                let held_note = match &grasp_record {
+                    Some(record) => format!(
+                        ", grasped after {} corrections (slipped at most {:.1} mm while held)",
+                        record.corrections.len(),
+                        slip * 1e3
+                    ),
+                    None => String::new(),
+                };
+                (
+                    true,
+                    format!("the target moved {:.1} cm{held_note}", moved * 100.0),
+                )
             };
-            Ok(outcome(
-                true,
-                format!("the target moved {:.1} cm{held_note}", moved * 100.0),
-                moved,
-            ))
+            Ok(ActionOutcome {
+                grasp: grasp_record,
+                ..outcome(succeeded, detail, moved)
+            })
         }
     }
 }
@@ -294,6 +298,8 @@ pub struct Acted {
 pub struct Session {
     sim: Simulator,
     spec: SceneSpec,
+    /// How actions that grasp grasp.
+    grasping: GraspSettings,
 }
 
 impl Session {
@@ -319,7 +325,13 @@ impl Session {
         Ok(Session {
             sim,
             spec: spec.clone(),
+            grasping: GraspSettings::default(),
         })
+    }
+
+    /// How the actions that grasp will grasp from now on.
+    pub fn set_grasping(&mut self, settings: GraspSettings) {
+        self.grasping = settings;
     }
 
     /// Performs `action` as the `step`th of the episode and, if `capture`, returns what both
@@ -347,7 +359,7 @@ impl Session {
         } else {
             Vec::new()
         };
-        let outcome = perform(&self.sim, &self.spec, action)?;
+        let outcome = perform(&self.sim, &self.spec, action, &self.grasping)?;
         let frames = if capture {
             self.capture(
                 &format!("{step:03}_{}", action.name),

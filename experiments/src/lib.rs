@@ -41,6 +41,7 @@ pub mod dataset;
 pub mod discovered;
 pub mod discovery;
 pub mod frame;
+pub mod grasping;
 pub mod labels;
 pub mod pushing;
 pub mod recording;

@@ -84,6 +84,18 @@ impl View {
     }
 }
 
+/// What `eye` sees in `sim` now, labels included.
+pub(crate) fn view_of(sim: &Simulator, eye: Eye) -> Result<View, SimError> {
+    let (position, orientation, fovy) = sim.camera_pose(eye.camera())?;
+    Ok(View {
+        eye,
+        camera: Camera::from_mujoco(position, orientation, fovy, sim.width, sim.height),
+        image: sim.rgb(eye.camera())?,
+        depth: sim.depth(eye.camera())?,
+        labels: sim.labels(eye.camera())?,
+    })
+}
+
 /// Depth at or past this (metres) is the renderer's far plane: nothing there.
 pub(crate) const FAR: f64 = 5.0;
 
@@ -114,19 +126,7 @@ const PUSH_SPEED: f64 = 0.1;
 impl Session {
     /// What `eye` sees now.
     pub fn view(&self, eye: Eye) -> Result<View, CollectError> {
-        let sim = self.simulator();
-        let image = sim.rgb(eye.camera())?;
-        let labels = sim.labels(eye.camera())?;
-        let depth = sim.depth(eye.camera())?;
-        let (position, orientation, fovy) = sim.camera_pose(eye.camera())?;
-        let camera = Camera::from_mujoco(position, orientation, fovy, sim.width, sim.height);
-        Ok(View {
-            eye,
-            camera,
-            image,
-            depth,
-            labels,
-        })
+        Ok(view_of(self.simulator(), eye)?)
     }
 
     /// Performs `push` and brings the arm home again, so the next view is unoccluded.

@@ -22,6 +22,10 @@ pub struct Waypoint {
     /// Turn of the hand about the vertical, degrees, from its start (rotating a held object).
     #[serde(default)]
     pub turn: f64,
+    /// `position` on z is measured from the grip's height when the target was grasped, not
+    /// from the table (putting it back down where it was held, whatever the grasp's depth).
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub grasp_height: bool,
 }
 
 /// One action as the repertoire defines it.
@@ -108,6 +112,7 @@ impl Action {
                             gripper: w.gripper,
                             grasp: w.grasp,
                             turn: w.turn * turn,
+                            grasp_height: w.grasp_height,
                         })
                         .collect(),
                 }

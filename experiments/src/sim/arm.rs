@@ -55,6 +55,11 @@ impl ArmControl {
         })
     }
 
+    /// The posture control began in (the arm's home, as actions start there).
+    pub fn home(&self) -> [f64; 7] {
+        self.rest
+    }
+
     /// Turns the hand so that its fingers open along `direction` (horizontal; either sign), or
     /// leaves the turn free with `None`. The Panda hand is 20 cm wide along that axis and 6 cm
     /// thin across it: pushing along its thin side keeps the rest of the hand off the objects.

@@ -18,6 +18,8 @@ GRIP_SITE = "arm/hand/grip_site"
 HAND = "arm/hand/right_gripper"
 LEFT_FINGER = ("arm/hand/leftfinger", "arm/hand/finger_joint1_tip")
 RIGHT_FINGER = ("arm/hand/rightfinger", "arm/hand/finger_joint2_tip")
+# The hand's touch sensors, in the order `Sim.touch` reports them.
+TOUCH_SITES = ["arm/hand/touch_leftfinger", "arm/hand/touch_rightfinger", "arm/hand/touch_palm"]
 
 
 def robosuite_assets():
@@ -65,8 +67,21 @@ def compose_panda(scene, home):
     # robosuite's visualisation sites (a 10 m long line among them) would show in the eyes.
     for site in hand.sites:
         site.rgba = [0, 0, 0, 0]
+    # Touch sensors where Schiebener et al.'s hand had them: the end of each finger (the last
+    # 4 mm of the finger's mesh, not its inner pad) and the palm between the fingers (the
+    # bottom of the hand's collision hull). A touch sensor sums the normal forces of its body's
+    # contacts that fall inside its site.
+    box = mujoco.mjtGeom.mjGEOM_BOX
+    for finger, side in (("leftfinger", 1.0), ("rightfinger", -1.0)):
+        hand.body(finger).add_site(name=f"touch_{finger}", type=box, pos=[0, side * 0.007, 0.0535],
+                                   size=[0.011, 0.010, 0.004], rgba=[0, 0, 0, 0])
+    hand.body("right_gripper").add_site(name="touch_palm", type=box, pos=[0, 0, 0.066],
+                                        size=[0.035, 0.025, 0.005], rgba=[0, 0, 0, 0])
     arm.body("right_hand").add_frame().attach_body(hand.body("right_gripper"), "hand/", "")
     scene.frame("arm_mount").attach_body(arm.body("base"), "arm/", "")
+    for name in TOUCH_SITES:
+        scene.add_sensor(name=name, type=mujoco.mjtSensor.mjSENS_TOUCH,
+                         objtype=mujoco.mjtObj.mjOBJ_SITE, objname=name)
     # The robot's own links do not collide with each other (the inverse kinematics keeps the
     # posture natural; robosuite relies on its controllers for that), only with the world.
     robot = [b.name for b in scene.bodies if b.name.startswith("arm/")]
@@ -251,6 +266,22 @@ class Sim:
         m.eq_data[i][10] = 1.0
         d.eq_active[i] = 1
         return True
+
+    def touch(self):
+        """The touch sensors' readings, newtons: left fingertip, right fingertip, palm."""
+        m = self.model
+        out = []
+        for name in TOUCH_SITES:
+            i = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SENSOR, name)
+            if i < 0:
+                raise KeyError("the scene has no arm (no touch sensors)")
+            out.append(float(self.data.sensordata[m.sensor_adr[i]]))
+        return out
+
+    def finger_positions(self):
+        """Where the two fingers are (left, right), as world positions of their bodies."""
+        ids = [mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_BODY, f[0]) for f in (LEFT_FINGER, RIGHT_FINGER)]
+        return [list(self.data.xpos[i]) for i in ids]
 
     def release(self):
         """Lets go of whatever is welded to the hand."""

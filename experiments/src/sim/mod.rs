@@ -304,6 +304,27 @@ impl Simulator {
         self.call(|s| s.call_method1("touching", (body,))?.extract())
     }
 
+    /// The hand's touch sensors now: the normal force on each fingertip's end and on the palm
+    /// between the fingers.
+    pub fn touch(&self) -> Result<Touch, SimError> {
+        let v: Vec<f64> = self.call(|s| s.call_method0("touch")?.extract())?;
+        match v.as_slice() {
+            &[left_tip, right_tip, palm] => Ok(Touch {
+                left_tip,
+                right_tip,
+                palm,
+            }),
+            _ => Err(SimError::Bridge("touch gave the wrong length".into())),
+        }
+    }
+
+    /// Where the left and right fingers are (their bodies' world positions).
+    pub fn finger_positions(&self) -> Result<[[f64; 3]; 2], SimError> {
+        let v: Vec<[f64; 3]> = self.call(|s| s.call_method0("finger_positions")?.extract())?;
+        v.try_into()
+            .map_err(|_| SimError::Bridge("finger_positions gave the wrong length".into()))
+    }
+
     /// Lets go of whatever is welded to the hand.
     pub fn release(&self) -> Result<(), SimError> {
         self.call(|s| s.call_method0("release").map(|_| ()))
@@ -351,6 +372,14 @@ impl Drop for Simulator {
         // Free the GL context while Python is still there to do it.
         let _ = self.call(|s| s.call_method0("close").map(|_| ()));
     }
+}
+
+/// What the hand's touch sensors read, newtons.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct Touch {
+    pub left_tip: f64,
+    pub right_tip: f64,
+    pub palm: f64,
 }
 
 /// Simulators in one process take turns: MuJoCo's bindings let go of Python's lock while they

@@ -243,6 +243,17 @@ fn python_stays_in_the_simulator_and_the_evolver_does_no_io() {
             );
         }
     }
+    // The reactive grasp sees and feels the target; it never reads where an object truly is
+    // or how big it is.
+    let grasping = root.join("experiments/src/grasping.rs");
+    let text = code_of(&grasping);
+    for oracle in ["body_pose", "SceneSpec", "half_width", "Session"] {
+        assert!(
+            !text.contains(oracle),
+            "{}: uses {oracle}, but the grasp works from what the robot sees and feels",
+            grasping.display()
+        );
+    }
     for file in rust_files(&root.join("cgp/src")) {
         let text = code_of(&file);
         for io in [

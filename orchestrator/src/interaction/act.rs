@@ -182,6 +182,11 @@ impl<'a> Run<'a> {
             target_moved: outcome.target_moved,
             frames: episode.frames.len() as i64,
             recording: Some(recording.key.clone()),
+            grasp: outcome
+                .grasp
+                .as_ref()
+                .map(serde_json::to_string)
+                .transpose()?,
         };
         let mut records = frame_records(step as i64, &episode.frames)?;
         records.extend(frame_records(step as i64, &episode.before)?);

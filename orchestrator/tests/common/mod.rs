@@ -161,5 +161,6 @@ pub fn short_action(step: i64, recording: Option<String>) -> ActionRecord {
         target_moved: 0.0,
         frames: 0,
         recording,
+        grasp: None,
     }
 }
