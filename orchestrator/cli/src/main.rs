@@ -12,6 +12,7 @@ mod discover;
 mod discover_checks;
 mod evaluate;
 mod evolve;
+mod grasp;
 mod inspect;
 mod queue;
 mod report;
@@ -52,6 +53,8 @@ enum Command {
     Discover(discover::DiscoverArgs),
     /// Tell the robot's own body from other moving things by its joint angles (Lyubova).
     SelfIdentify(self_identify::SelfIdentifyArgs),
+    /// Grasp every object of some scenes reactively, by touch (Schiebener): corrections and failures.
+    Grasp(grasp::GraspArgs),
     /// Rebuild a dataset from an episode recording (MCAP), without simulating.
     Dataset(simulate::DatasetArgs),
     /// Queue an experiment spec's jobs (one per sweep combination) in the results database.
@@ -98,6 +101,7 @@ fn main() -> ExitCode {
         Command::Discover(args) => discover::run(args),
         Command::Dataset(args) => simulate::dataset(args),
         Command::SelfIdentify(args) => self_identify::run(args),
+        Command::Grasp(args) => grasp::run(args),
         Command::Submit(args) => queue::submit(args),
         Command::Worker(args) => queue::worker(args),
         Command::Status(args) => queue::status(args),
