@@ -160,30 +160,25 @@ impl GraspPlan {
             .filter(|p| p.z >= top - TOP_BAND)
             .map(|p| Vector2::new(p.x, p.y))
             .collect();
-        let footprint: Vec<Vector2<f64>> = if upper.len() >= MIN_POINTS / 2 {
-            upper
+        let all: Vec<Vector2<f64>> = points.iter().map(|p| Vector2::new(p.x, p.y)).collect();
+        let footprint: &[Vector2<f64>] = if upper.len() >= MIN_POINTS / 2 {
+            &upper
         } else {
-            points.iter().map(|p| Vector2::new(p.x, p.y)).collect()
+            &all
         };
         let centre = footprint.iter().sum::<Vector2<f64>>() / footprint.len() as f64;
-        let all: Vec<Vector2<f64>> = points.iter().map(|p| Vector2::new(p.x, p.y)).collect();
         let mean = all.iter().sum::<Vector2<f64>>() / all.len() as f64;
         let covariance = all.iter().fold(Matrix2::zeros(), |c, p| {
             let d = p - mean;
             c + d * d.transpose()
         }) / all.len() as f64;
         let eigen = SymmetricEigen::new(covariance);
-        let (minor, major) = if eigen.eigenvalues[0] <= eigen.eigenvalues[1] {
-            (0, 1)
-        } else {
-            (1, 0)
-        };
+        let (minor, major) = (eigen.eigenvalues.imin(), eigen.eigenvalues.imax());
         let spread = |i: usize| eigen.eigenvalues[i].max(0.0).sqrt();
         let across = if spread(major) >= ELONGATED * spread(minor) {
             eigen.eigenvectors.column(minor).into_owned()
         } else {
-            shorter_side(&footprint)
-                .unwrap_or_else(|| eigen.eigenvectors.column(minor).into_owned())
+            shorter_side(footprint).unwrap_or_else(|| eigen.eigenvectors.column(minor).into_owned())
         };
         let across = Vector2::new(across.x, across.y).normalize();
         let along = Vector2::new(-across.y, across.x);
@@ -469,34 +464,27 @@ pub fn grasp(
                 break;
             }
         }
-        if !(touching.0 && touching.1) {
-            record.corrections.push(Correction::Missed);
+        // Missed (the fingers closed without both on the target), unstable in the check, or
+        // (should the check pass with a finger off it) not weldable: start over.
+        let failed = if !(touching.0 && touching.1) {
+            Some(Correction::Missed)
+        } else {
+            // Let the grip settle before the check measures it.
+            sim.step(50)?;
+            target.tell(sim, GraspStep::Closed)?;
+            match stability_check(sim, control, target, &plan, settings)? {
+                Some(narrowed_mm) => Some(Correction::Unstable { narrowed_mm }),
+                None if !sim.grasp(target.body)? => Some(Correction::Unstable { narrowed_mm: 0.0 }),
+                None => None,
+            }
+        };
+        if let Some(correction) = failed {
+            record.corrections.push(correction);
             let Some(seen) = start_over(sim, control, target, above.z, speed)? else {
                 record.detail = "lost sight of the target".into();
                 return Ok(record);
             };
             plan = seen;
-            continue;
-        }
-        // Let the grip settle before the check measures it.
-        sim.step(50)?;
-        target.tell(sim, GraspStep::Closed)?;
-        let narrowed = stability_check(sim, control, target, &plan, settings)?;
-        if let Some(narrowed_mm) = narrowed {
-            record
-                .corrections
-                .push(Correction::Unstable { narrowed_mm });
-            let Some(seen) = start_over(sim, control, target, above.z, speed)? else {
-                record.detail = "lost sight of the target".into();
-                return Ok(record);
-            };
-            plan = seen;
-            continue;
-        }
-        if !sim.grasp(target.body)? {
-            record
-                .corrections
-                .push(Correction::Unstable { narrowed_mm: 0.0 });
             continue;
         }
         sim.set_noslip(HELD_NOSLIP)?;
