@@ -314,13 +314,7 @@ impl Session {
         seed: u64,
         placement: Placement,
     ) -> Result<Session, CollectError> {
-        let sim = Simulator::new(
-            &spec.to_mjcf_placed(seed, placement),
-            spec.view.width,
-            spec.view.height,
-            &spec.labelled_bodies(),
-            spec.robot_home(),
-        )?;
+        let sim = Simulator::of_scene(spec, seed, placement)?;
         sim.step(SETTLE_STEPS)?;
         Ok(Session {
             sim,

@@ -5,7 +5,7 @@ use experiments::grasping::{
     self, Correction, GraspOutcome, GraspPlan, GraspSettings, GraspStep, GraspTarget, Sight,
 };
 use experiments::sim::arm::ArmControl;
-use experiments::sim::{SceneSpec, Simulator};
+use experiments::sim::{Placement, SceneSpec, Simulator};
 use nalgebra::{Point3, Rotation3, Vector3};
 
 #[test]
@@ -47,14 +47,7 @@ fn a_first_touch_on_a_fingertip_is_corrected_and_the_grasp_then_holds() {
     );
     let mut spec = SceneSpec::from_toml(&std::fs::read_to_string(path).unwrap(), path).unwrap();
     spec.target = "box".into();
-    let sim = Simulator::new(
-        &spec.to_mjcf(1),
-        spec.view.width,
-        spec.view.height,
-        &spec.labelled_bodies(),
-        spec.robot_home(),
-    )
-    .unwrap();
+    let sim = Simulator::of_scene(&spec, 1, Placement::Training).unwrap();
     sim.step(300).unwrap();
     let plan = grasping::look(&sim, spec.target_label())
         .unwrap()

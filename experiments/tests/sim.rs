@@ -1,7 +1,7 @@
 //! The MuJoCo bridge: scenes build, both eyes render, segmentation labels the target, and the
 //! physics is reproducible from the seed. Needs `./setup` (MuJoCo in .venv).
 
-use experiments::sim::{has_content, SceneSpec, Simulator};
+use experiments::sim::{has_content, Placement, SceneSpec, Simulator};
 use opencv::prelude::*;
 
 fn preset(name: &str) -> SceneSpec {
@@ -10,14 +10,7 @@ fn preset(name: &str) -> SceneSpec {
 }
 
 fn simulator(spec: &SceneSpec, seed: u64) -> Simulator {
-    Simulator::new(
-        &spec.to_mjcf(seed),
-        spec.view.width,
-        spec.view.height,
-        &spec.labelled_bodies(),
-        spec.robot_home(),
-    )
-    .unwrap()
+    Simulator::of_scene(spec, seed, Placement::Training).unwrap()
 }
 
 #[test]

@@ -150,6 +150,22 @@ impl Simulator {
         })
     }
 
+    /// The scene `spec` as its spec says (its eyes' image size, its labelled bodies, its robot
+    /// at home), with the objects placed as `placement` says from `seed`; not yet settled.
+    pub fn of_scene(
+        spec: &SceneSpec,
+        seed: u64,
+        placement: Placement,
+    ) -> Result<Simulator, SimError> {
+        Simulator::new(
+            &spec.to_mjcf_placed(seed, placement),
+            spec.view.width,
+            spec.view.height,
+            &spec.labelled_bodies(),
+            spec.robot_home(),
+        )
+    }
+
     fn call<T>(
         &self,
         f: impl for<'py> FnOnce(&Bound<'py, PyAny>) -> PyResult<T>,

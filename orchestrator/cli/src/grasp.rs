@@ -10,8 +10,7 @@ use experiments::grasping::{
 };
 use experiments::repertoire::Repertoire;
 use experiments::sim::arm::ArmControl;
-use experiments::sim::SceneSpec;
-use experiments::sim::Simulator;
+use experiments::sim::{Placement, SceneSpec, Simulator};
 use indicatif::{ProgressBar, ProgressStyle};
 use nalgebra::Vector3;
 use opencv::core::Mat;
@@ -166,13 +165,7 @@ pub fn run(args: GraspArgs) -> anyhow::Result<()> {
 
 /// A grasp of `spec`'s target aimed 3 cm off, as the left eye saw each of its steps.
 fn picture(spec: &SceneSpec) -> anyhow::Result<Mat> {
-    let sim = Simulator::new(
-        &spec.to_mjcf(1),
-        spec.view.width,
-        spec.view.height,
-        &spec.labelled_bodies(),
-        spec.robot_home(),
-    )?;
+    let sim = Simulator::of_scene(spec, 1, Placement::Training)?;
     sim.step(300)?;
     let settings = GraspSettings::default();
     let plan = grasping::look(&sim, spec.target_label())?
