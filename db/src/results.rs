@@ -71,6 +71,10 @@ pub struct FrameRecord {
     /// 16-bit millimetres; none in frames collected before depth was kept.
     #[sqlx(rename = "depth")]
     pub depth_png: Option<Vec<u8>>,
+    /// 0/255: the pixels the robot's self-model took for its own body; none where the job's
+    /// session did not watch itself.
+    #[sqlx(rename = "own_body")]
+    pub own_body_png: Option<Vec<u8>>,
     /// The capture's description (JSON).
     pub info: String,
 }
@@ -156,8 +160,8 @@ async fn insert_frames(
 ) -> Result<()> {
     for f in frames {
         sqlx::query(
-            "INSERT INTO frames (job_id, step, name, image, labels, depth, info) \
-             VALUES ($1, $2, $3, $4, $5, $6, $7)",
+            "INSERT INTO frames (job_id, step, name, image, labels, depth, own_body, info) \
+             VALUES ($1, $2, $3, $4, $5, $6, $7, $8)",
         )
         .bind(job)
         .bind(f.step)
@@ -165,6 +169,7 @@ async fn insert_frames(
         .bind(&f.image_png)
         .bind(&f.labels_png)
         .bind(&f.depth_png)
+        .bind(&f.own_body_png)
         .bind(&f.info)
         .execute(&mut *c)
         .await?;
@@ -389,7 +394,7 @@ impl AsyncDatabase {
     /// The frames a job collected, in step order.
     pub async fn frames(&self, job: i64) -> Result<Vec<FrameRecord>> {
         Ok(sqlx::query_as::<_, FrameRecord>(
-            "SELECT step, name, image, labels, depth, info FROM frames WHERE job_id = $1 \
+            "SELECT step, name, image, labels, depth, own_body, info FROM frames WHERE job_id = $1 \
              ORDER BY step, name",
         )
         .bind(job)

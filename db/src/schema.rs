@@ -16,6 +16,11 @@ const MIGRATIONS: &[(i64, &str, &str)] = &[
     ),
     (4, "depth", include_str!("../migrations/0004_depth.sql")),
     (5, "grasp", include_str!("../migrations/0005_grasp.sql")),
+    (
+        6,
+        "own_body",
+        include_str!("../migrations/0006_own_body.sql"),
+    ),
 ];
 
 /// The two spellings that differ between the backends.

@@ -276,7 +276,7 @@ impl AsyncDatabase {
     /// One frame, with its pictures.
     pub async fn frame(&self, job: i64, step: i64, name: &str) -> Result<crate::FrameRecord> {
         sqlx::query_as::<_, crate::FrameRecord>(
-            "SELECT step, name, image, labels, depth, info FROM frames \
+            "SELECT step, name, image, labels, depth, own_body, info FROM frames \
              WHERE job_id = $1 AND step = $2 AND name = $3",
         )
         .bind(job)
@@ -294,7 +294,7 @@ impl AsyncDatabase {
     /// The frames of one step of a job (step -1: its validation views), with their pictures.
     pub async fn frames_of_step(&self, job: i64, step: i64) -> Result<Vec<crate::FrameRecord>> {
         Ok(sqlx::query_as::<_, crate::FrameRecord>(
-            "SELECT step, name, image, labels, depth, info FROM frames WHERE job_id = $1 AND step = $2 \
+            "SELECT step, name, image, labels, depth, own_body, info FROM frames WHERE job_id = $1 AND step = $2 \
              ORDER BY name",
         )
         .bind(job)

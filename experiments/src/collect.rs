@@ -11,7 +11,10 @@ use crate::frame::depth_millimetres;
 pub use crate::frame::{before_of, mask_of, Eye, Frame, FrameInfo, Phase};
 use crate::grasping::{self, GraspOutcome, GraspRecord, GraspSettings, GraspTarget, Sight};
 use crate::repertoire::{Action, ActionKind, Repertoire, RepertoireError};
+use crate::self_identification::SelfSettings;
 use crate::sim::{arm, Placement, SceneSpec, SimError, Simulator};
+pub use crate::validation::validation_episode;
+use crate::watching::Watch;
 use nalgebra::Vector3;
 use opencv::core;
 use serde::Serialize;
@@ -40,6 +43,8 @@ pub enum CollectError {
     Sim(#[from] SimError),
     #[error("labels")]
     Labels(#[from] crate::labels::LabelError),
+    #[error(transparent)]
+    Watch(#[from] crate::watching::WatchError),
     #[error("OpenCV")]
     OpenCv(#[from] opencv::Error),
 }
@@ -300,6 +305,8 @@ pub struct Session {
     spec: SceneSpec,
     /// How actions that grasp grasp.
     grasping: GraspSettings,
+    /// The robot's self-model, when the session watches itself.
+    watch: Option<Watch>,
 }
 
 impl Session {
@@ -320,7 +327,15 @@ impl Session {
             sim,
             spec: spec.clone(),
             grasping: GraspSettings::default(),
+            watch: None,
         })
+    }
+
+    /// From now on, the robot watches itself act (a self-model per eye, filmed through every
+    /// action whether captured or not), and each capture keeps the pixels it takes for its own
+    /// body ([`Frame::own_body`]).
+    pub fn watch_self(&mut self, settings: SelfSettings) {
+        self.watch = Some(Watch::start(&self.sim, settings));
     }
 
     /// How the actions that grasp will grasp from now on.
@@ -418,18 +433,23 @@ impl Session {
                 objects,
                 target_pixels: core::count_non_zero(&mask)? as usize,
             };
+            let own_body = match &self.watch {
+                Some(watch) => Some(watch.own_body(eye, &image)?),
+                None => None,
+            };
             frames.push(Frame {
                 info,
                 image,
                 labels,
                 depth: Some(depth),
+                own_body,
             });
         }
         Ok(frames)
     }
 
     /// Performs `actions` as steps `first..`, capturing both eyes after each, into `episode`.
-    fn run(
+    pub(crate) fn run(
         &mut self,
         actions: &[Action],
         first: usize,
@@ -466,13 +486,15 @@ impl Session {
     }
 }
 
-/// Runs the named actions of `repertoire` in order, capturing both eyes after each; `progress`
-/// is told each action as it starts.
+/// Runs the named actions of `repertoire` in order, capturing both eyes after each, the robot
+/// watching itself if `watch` says how ([`Session::watch_self`]); `progress` is told each
+/// action as it starts.
 pub fn run_episode(
     spec: &SceneSpec,
     repertoire: &Repertoire,
     names: &[String],
     seed: u64,
+    watch: Option<SelfSettings>,
     progress: impl FnMut(&str),
 ) -> Result<Episode, CollectError> {
     let actions = repertoire.select(names, "the repertoire")?;
@@ -485,74 +507,17 @@ pub fn run_episode(
         }
     }
     let mut session = Session::new(spec, seed)?;
+    if let Some(settings) = watch {
+        session.watch_self(settings);
+    }
     let mut episode = Episode::empty(spec.target_label());
     session.run(&actions, 0, &mut episode, progress)?;
     Ok(episode)
 }
 
-/// The validation views of a scene, which detectors never train on: the lights dimmed to 60%
-/// and swung to the other side, and the head leaning half and three quarters of its range
-/// either way (training sees upright and full leans). The objects are re-jittered (`seed` + 1)
-/// or, if the scene has a `[validation]`, placed anew that many times (`seed` + 1 + k for the
-/// kth placement, views named `val{k}_…`) as a deployed robot might meet them.
-pub fn validation_episode(spec: &SceneSpec, seed: u64) -> Result<Episode, CollectError> {
-    let mut other = spec.clone();
-    for light in &mut other.light {
-        light.direction[0] = -light.direction[0];
-        light.direction[1] = -light.direction[1];
-        light.intensity *= 0.6;
-    }
-    let views = Repertoire::from_toml(VALIDATION_VIEWS, "the validation views")?;
-    let Some(deployment) = spec.validation else {
-        let names: Vec<String> = views.action.iter().map(|a| a.name.clone()).collect();
-        return run_episode(&other, &views, &names, seed.wrapping_add(1), |_| {});
-    };
-    let mut episode = Episode::empty(spec.target_label());
-    for k in 0..deployment.placements {
-        let mut session = Session::placed(
-            &other,
-            seed.wrapping_add(1 + k as u64),
-            Placement::Deployment(deployment),
-        )?;
-        let actions: Vec<Action> = views
-            .action
-            .iter()
-            .map(|a| Action {
-                name: a.name.replacen("val", &format!("val{k}"), 1),
-                kind: a.kind.clone(),
-            })
-            .collect();
-        let first = k * actions.len();
-        session.run(&actions, first, &mut episode, |_| {})?;
-    }
-    Ok(episode)
-}
-
-const VALIDATION_VIEWS: &str = r#"
-[[action]]
-name = "val_left_half"
-kind = "lean"
-lean = 0.5
-
-[[action]]
-name = "val_right_half"
-kind = "lean"
-lean = -0.5
-
-[[action]]
-name = "val_left_most"
-kind = "lean"
-lean = 0.75
-
-[[action]]
-name = "val_right_most"
-kind = "lean"
-lean = -0.75
-"#;
-
 impl Episode {
     /// No frames yet, of the object labelled `target_label`.
-    fn empty(target_label: u8) -> Episode {
+    pub(crate) fn empty(target_label: u8) -> Episode {
         Episode {
             frames: Vec::new(),
             outcomes: Vec::new(),

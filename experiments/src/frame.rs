@@ -104,6 +104,9 @@ pub struct Frame {
     /// capture on, so that a frame read back from the database or a recording is the frame
     /// the job labelled. `None` in frames stored before depth was kept.
     pub depth: Option<Mat>,
+    /// The pixels the robot's self-model took for its own body at this capture (0/255), when
+    /// the session watched itself ([`crate::watching`]); what `self_motion` labels remove.
+    pub own_body: Option<Mat>,
 }
 
 impl Frame {

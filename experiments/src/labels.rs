@@ -8,6 +8,10 @@
 //!   just after it, minus the robot's own pixels (it knows its body: they are its label), on the
 //!   side of the change that looks least like the unchanged background: where the object is
 //!   now, not where it was. Only frames of actions that move things get one.
+//! - `self_motion`: the same, but the robot's pixels are those its self-model takes for its
+//!   own body ([`crate::watching`], Lyubova's mutual information between what moves and its
+//!   joints), not its label: the robot knows its body only as it learned it. Only frames of
+//!   sessions that watched themselves get one.
 //! - `discovered`: what the robot found by acting, knowing neither the objects nor where they
 //!   are: the segment of Patten's graph, after the action as a push, nearest a point the user
 //!   states at the first action and then nearest where it was last found (`crate::discovered`).
@@ -40,6 +44,7 @@ pub enum LabelSource {
     Oracle,
     Bbox,
     Motion,
+    SelfMotion,
     Discovered,
 }
 
@@ -51,6 +56,8 @@ pub enum LabelError {
     NoPoint,
     #[error(transparent)]
     Discovered(#[from] crate::discovered::DiscoveredError),
+    #[error("frame {0} keeps no pixels of the robot's self-model: self_motion labels need frames of a session that watched itself (not recorded, nor collected without it)")]
+    NoOwnBody(String),
     #[error("OpenCV")]
     OpenCv(#[from] opencv::Error),
 }
@@ -69,7 +76,16 @@ impl LabelSource {
     /// Whether this source labels only the frames of actions that move things (it needs the
     /// capture just before the action).
     pub fn needs_motion(self) -> bool {
-        matches!(self, LabelSource::Motion | LabelSource::Discovered)
+        matches!(
+            self,
+            LabelSource::Motion | LabelSource::SelfMotion | LabelSource::Discovered
+        )
+    }
+
+    /// Whether this source needs the robot to watch itself as it acts
+    /// ([`crate::collect::Session::watch_self`]).
+    pub fn needs_self_model(self) -> bool {
+        self == LabelSource::SelfMotion
     }
 
     /// The training split of `object` from `frames` (captures after actions and just before
@@ -103,6 +119,20 @@ impl LabelSource {
                     return Ok(None);
                 };
                 let mask = motion_mask(before, after, spec.robot_label())?;
+                Ok((core::count_non_zero(&mask)? > 0).then_some(mask))
+            }),
+            LabelSource::SelfMotion => split_with(frames, |after, before| {
+                let Some(before) = before else {
+                    return Ok(None);
+                };
+                fn own(f: &Frame) -> Result<&Mat, LabelError> {
+                    f.own_body
+                        .as_ref()
+                        .ok_or_else(|| LabelError::NoOwnBody(f.info.name.clone()))
+                }
+                let mut robot = Mat::default();
+                core::bitwise_or(own(before)?, own(after)?, &mut robot, &core::no_array())?;
+                let mask = motion_mask_without(before, after, &robot)?;
                 Ok((core::count_non_zero(&mask)? > 0).then_some(mask))
             }),
             LabelSource::Discovered => {
@@ -177,15 +207,20 @@ const MOTION_RARE: u32 = 400;
 /// on the side where the after frame is less like the unchanged background (a coarse colour
 /// histogram of the pixels that did not change) than the before frame was.
 pub fn motion_mask(before: &Frame, after: &Frame, robot_label: u8) -> Result<Mat, LabelError> {
-    let (b_image, b_labels) = (&before.image, &before.labels);
-    let (a_image, a_labels) = (&after.image, &after.labels);
     let mut robot = Mat::default();
     core::bitwise_or(
-        &mask_of(b_labels, robot_label)?,
-        &mask_of(a_labels, robot_label)?,
+        &mask_of(&before.labels, robot_label)?,
+        &mask_of(&after.labels, robot_label)?,
         &mut robot,
         &core::no_array(),
     )?;
+    motion_mask_without(before, after, &robot)
+}
+
+/// [`motion_mask`] with the robot's pixels (in either frame, 0/255) given: the label's, or
+/// what the self-model takes for its own body.
+pub fn motion_mask_without(before: &Frame, after: &Frame, robot: &Mat) -> Result<Mat, LabelError> {
+    let (b_image, a_image) = (&before.image, &after.image);
     let mut robot_wide = Mat::default();
     let kernel = imgproc::get_structuring_element(
         imgproc::MORPH_ELLIPSE,
@@ -193,7 +228,7 @@ pub fn motion_mask(before: &Frame, after: &Frame, robot_label: u8) -> Result<Mat
         Point::new(-1, -1),
     )?;
     imgproc::dilate(
-        &robot,
+        robot,
         &mut robot_wide,
         &kernel,
         Point::new(-1, -1),
@@ -235,7 +270,7 @@ pub fn motion_mask(before: &Frame, after: &Frame, robot_label: u8) -> Result<Mat
     // colour before and after are both that rare, an object changed in place (a turn shows
     // another face), and it is there after.
     let rare = unchanged / MOTION_RARE;
-    let mut mask = Mat::new_size_with_default(a_labels.size()?, core::CV_8UC1, Scalar::all(0.0))?;
+    let mut mask = Mat::new_size_with_default(a_image.size()?, core::CV_8UC1, Scalar::all(0.0))?;
     let out = mask.data_bytes_mut()?;
     for i in (0..n).filter(|&i| changed[i]) {
         let (after, before) = (

@@ -11,6 +11,7 @@
 //! - [`camera`]: the eyes as calibrated pinhole cameras (MuJoCo's conventions turned into
 //!   computer vision's, once), projection and triangulation.
 //! - [`collect`]: episodes of actions and the labelled frames both eyes capture.
+//! - [`validation`]: the views detectors are scored on, under other lights and leans.
 //! - [`labels`]: a frame's training mask from the oracle, a projected box, motion, or
 //!   discovery, and the one way labelled frames become a training split.
 //! - [`discovered`]: the `discovered` label: the segment of Patten's graph, after the action
@@ -28,6 +29,8 @@
 //!   and its joint angles (Lyubova's mutual information), and what the others are.
 //! - [`babbling`]: self-identification in MuJoCo: the arm babbling, another agent wandering,
 //!   filmed and scored against the simulator's labels.
+//! - [`watching`]: the robot watching itself act: a self-model per eye, filmed through every
+//!   action, and the pixels it takes for the robot's at each capture.
 //! - [`discovery`]: finding objects by acting on them (hypotheses from shapes, verification
 //!   by rigid motion, Patten's segmentation graph and its score), with no object list.
 //!
@@ -51,6 +54,8 @@ pub mod sim;
 pub mod synthetic;
 pub mod touches;
 pub mod trials;
+pub mod validation;
 pub mod verification;
+pub mod watching;
 
 pub use dataset::{Dataset, DatasetError, LabelledImage, Split};

@@ -559,6 +559,8 @@ impl Recording {
                     image: f.image.try_clone()?,
                     labels: f.labels.try_clone()?,
                     depth: f.depth.as_ref().map(Mat::try_clone).transpose()?,
+                    // (A recording keeps no self-model: its frames have no `self_motion` label.)
+                    own_body: None,
                 })
             })
             .collect::<Result<Vec<Frame>, RecordingError>>()?;

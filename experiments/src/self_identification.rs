@@ -53,6 +53,9 @@ pub struct SelfSettings {
     /// colour (BGR) is nearest, when it is nearer than this (tracking lost, the entity
     /// recognised by its appearance); otherwise it is a new entity.
     pub colour_match: f64,
+    /// The robot's own body now is where its parts were seen moving within this many seconds
+    /// of its latest motion.
+    pub last_motion: f64,
 }
 
 impl Default for SelfSettings {
@@ -70,6 +73,7 @@ impl Default for SelfSettings {
             max_area_share: 0.3,
             moved_share: 0.08,
             colour_match: 30.0,
+            last_motion: 0.5,
         }
     }
 }
@@ -197,8 +201,9 @@ pub struct Entity {
     pub alone: usize,
     /// Since when (simulated seconds) it has been taken for the robot, without a break.
     pub robot_since: Option<f64>,
-    /// Its pixels in the last frame it moved in (0/255).
+    /// Its pixels in the last frame it moved in (0/255), and that frame's simulated time.
     last: Mat,
+    last_time: f64,
     /// Its mean colour (BGR) over the frames it moved in.
     pub colour: [f64; 3],
 }
@@ -331,6 +336,7 @@ impl SelfModel {
                         alone: 0,
                         robot_since: None,
                         last: region.try_clone()?,
+                        last_time: time,
                         colour,
                     });
                     self.entities.len() - 1
@@ -383,6 +389,7 @@ impl SelfModel {
                 e.alone += 1;
             }
             e.last = mask.try_clone()?;
+            e.last_time = time;
             let kind = e.kind(&self.settings);
             e.robot_since = match (kind, e.robot_since) {
                 (EntityKind::Robot, None) => Some(time),
@@ -396,6 +403,32 @@ impl SelfModel {
             });
         }
         Ok(seen)
+    }
+
+    /// The pixels the model now takes for the robot's own body (0/255, the frames' size):
+    /// where each entity it takes for the robot was last seen moving, in the body's last
+    /// motion (within [`SelfSettings::last_motion`] of the latest; a body at rest stays where
+    /// it stopped, and a part seen moving long before is no longer where it was). `None`
+    /// before the first frame.
+    pub fn own_body(&self) -> Result<Option<Mat>, SelfError> {
+        let Some((w, h, _)) = self.size else {
+            return Ok(None);
+        };
+        let robot: Vec<&Entity> = self
+            .entities
+            .iter()
+            .filter(|e| e.kind(&self.settings) == EntityKind::Robot)
+            .collect();
+        let latest = robot.iter().map(|e| e.last_time).fold(f64::MIN, f64::max);
+        let mut out = Mat::zeros(h, w, core::CV_8UC1)?.to_mat()?;
+        for e in robot {
+            if e.last_time >= latest - self.settings.last_motion {
+                let mut union = Mat::default();
+                core::bitwise_or(&out, &e.last, &mut union, &core::no_array())?;
+                out = union;
+            }
+        }
+        Ok(Some(out))
     }
 
     /// The pixels of `seen` taken for the robot's own (0/255), of `like`'s size.

@@ -95,14 +95,14 @@ fn an_arm_action_in_a_scene_without_an_arm_is_refused_by_name() {
         "test.toml",
     )
     .unwrap();
-    let err = run_episode(&spec, &repertoire, &["nudge".to_string()], 0, |_| {})
+    let err = run_episode(&spec, &repertoire, &["nudge".to_string()], 0, None, |_| {})
         .err()
         .expect("refused");
     assert!(
         err.to_string().contains("nudge") && err.to_string().contains("no [robot]"),
         "{err}"
     );
-    let err = run_episode(&spec, &repertoire, &["jump".to_string()], 0, |_| {})
+    let err = run_episode(&spec, &repertoire, &["jump".to_string()], 0, None, |_| {})
         .err()
         .expect("refused");
     assert!(
@@ -116,7 +116,7 @@ fn an_arm_action_in_a_scene_without_an_arm_is_refused_by_name() {
 fn a_push_moves_the_target_about_10_cm_and_motion_and_discovered_labels_find_it() {
     let spec = arm_scene();
     let names: Vec<String> = ["static", "push", "poke"].map(String::from).to_vec();
-    let episode = run_episode(&spec, &Repertoire::builtin(), &names, 2, |_| {}).unwrap();
+    let episode = run_episode(&spec, &Repertoire::builtin(), &names, 2, None, |_| {}).unwrap();
     let push = &episode.outcomes[1];
     println!(
         "push: {} ({:.1} cm)",
@@ -180,7 +180,7 @@ fn a_push_moves_the_target_about_10_cm_and_motion_and_discovered_labels_find_it(
 fn lift_and_drop_and_rotate_grasp_the_target_firmly() {
     let spec = arm_scene();
     let names: Vec<String> = ["lift_and_drop", "rotate"].map(String::from).to_vec();
-    let episode = run_episode(&spec, &Repertoire::builtin(), &names, 2, |_| {}).unwrap();
+    let episode = run_episode(&spec, &Repertoire::builtin(), &names, 2, None, |_| {}).unwrap();
     for o in &episode.outcomes {
         println!("{}: {}", o.action, o.detail);
         assert!(
@@ -215,7 +215,7 @@ fn a_tall_box_on_end_is_grasped_across_its_narrow_side_and_rotating_turns_its_pr
     let path = concat!(env!("CARGO_MANIFEST_DIR"), "/scenes/cereal_box.toml");
     let spec = SceneSpec::from_toml(&std::fs::read_to_string(path).unwrap(), path).unwrap();
     let names: Vec<String> = ["static", "rotate"].map(String::from).to_vec();
-    let episode = run_episode(&spec, &Repertoire::builtin(), &names, 1, |_| {}).unwrap();
+    let episode = run_episode(&spec, &Repertoire::builtin(), &names, 1, None, |_| {}).unwrap();
     let rotate = &episode.outcomes[1];
     println!("rotate: {}", rotate.detail);
     assert!(
@@ -309,7 +309,7 @@ fn an_arm_action_on_a_target_off_the_table_fails_at_once() {
     let mut spec = arm_scene();
     spec.object[0].position = [0.3, 0.45]; // beyond the table's edge: it falls to the floor
     let names: Vec<String> = ["push"].map(String::from).to_vec();
-    let episode = run_episode(&spec, &Repertoire::builtin(), &names, 1, |_| {}).unwrap();
+    let episode = run_episode(&spec, &Repertoire::builtin(), &names, 1, None, |_| {}).unwrap();
     let push = &episode.outcomes[0];
     println!("push: {}", push.detail);
     assert!(!push.succeeded);

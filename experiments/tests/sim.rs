@@ -301,7 +301,7 @@ fn a_frame_keeps_its_depth_in_millimetres_and_sees_the_objects_where_they_are() 
     // A captured frame's depth puts the target's pixels where the target is.
     let spec = preset("one_object");
     let names = ["static".to_string()];
-    let episode = run_episode(&spec, &Repertoire::builtin(), &names, 1, |_| {}).unwrap();
+    let episode = run_episode(&spec, &Repertoire::builtin(), &names, 1, None, |_| {}).unwrap();
     for frame in &episode.frames {
         let view = frame.view().unwrap().expect("a captured frame has depth");
         let centre = frame.info.object_position(&spec.target).unwrap();
@@ -335,6 +335,7 @@ fn a_frame_keeps_its_depth_in_millimetres_and_sees_the_objects_where_they_are() 
         image: frame.image.try_clone().unwrap(),
         labels: frame.labels.try_clone().unwrap(),
         depth: Some(depth_millimetres(&[0.5; 6], 3, 2).unwrap()),
+        own_body: None,
     };
     let err = match damaged.view() {
         Err(e) => e.to_string(),

@@ -156,6 +156,23 @@ class Sim:
         self.renderer.update_scene(self.data, camera)
         return self.renderer.render().tobytes()
 
+    def quick_rgb(self, camera):
+        # Colour without shadows or reflections: the software renderer spends most of a frame
+        # on the lights' 4096-texel shadow maps, and a film of the robot watching itself needs
+        # where things are, not how they are lit.
+        self.renderer.disable_segmentation_rendering()
+        self.renderer.update_scene(self.data, camera)
+        flags = self.renderer.scene.flags
+        off = (mujoco.mjtRndFlag.mjRND_SHADOW, mujoco.mjtRndFlag.mjRND_REFLECTION)
+        saved = [flags[f] for f in off]
+        for f in off:
+            flags[f] = 0
+        try:
+            return self.renderer.render().tobytes()
+        finally:
+            for f, v in zip(off, saved):
+                flags[f] = v
+
     def depth(self, camera):
         # Distance along the camera's viewing axis, in metres, per pixel (float32, row-major):
         # what a depth camera beside the eye would measure.

@@ -19,6 +19,7 @@ use pyo3::sync::PyOnceLock;
 use pyo3::types::{PyBytes, PyModule};
 use std::ffi::CString;
 use std::path::PathBuf;
+use std::sync::Mutex;
 
 pub use mjcf::Placement;
 pub use scene::{SceneError, SceneSpec, Shape};
@@ -109,6 +110,18 @@ pub struct Simulator {
     sim: Py<PyAny>,
     pub width: u32,
     pub height: u32,
+    /// What is called as simulated time passes, if anything ([`Simulator::film`]).
+    film: Mutex<Option<Film>>,
+}
+
+/// Called with the simulator every so many timesteps, whatever advanced the physics.
+pub type Watcher = Box<dyn FnMut(&Simulator) -> Result<(), SimError> + Send>;
+
+struct Film {
+    every: u32,
+    /// Timesteps since it was last called.
+    since: u32,
+    watcher: Watcher,
 }
 
 impl Simulator {
@@ -146,6 +159,7 @@ impl Simulator {
                 sim: sim.unbind(),
                 width,
                 height,
+                film: Mutex::new(None),
             })
         })
     }
@@ -174,9 +188,49 @@ impl Simulator {
         Python::attach(|py| f(self.sim.bind(py)).map_err(python_error))
     }
 
-    /// Advances the physics by `steps` timesteps.
+    /// Advances the physics by `steps` timesteps (calling the film's watcher on the way, if
+    /// one is set: the same physics, in pieces).
     pub fn step(&self, steps: u32) -> Result<(), SimError> {
+        // Taken out while it runs: a watcher that steps the physics itself films nothing.
+        let taken = self.film.lock().unwrap_or_else(|e| e.into_inner()).take();
+        let Some(mut film) = taken else {
+            return self.step_physics(steps);
+        };
+        let mut run = || {
+            let mut left = steps;
+            while left > 0 {
+                let n = left.min(film.every - film.since);
+                self.step_physics(n)?;
+                left -= n;
+                film.since += n;
+                if film.since == film.every {
+                    film.since = 0;
+                    (film.watcher)(self)?;
+                }
+            }
+            Ok(())
+        };
+        let done = run();
+        let mut slot = self.film.lock().unwrap_or_else(|e| e.into_inner());
+        if slot.is_none() {
+            *slot = Some(film);
+        }
+        done
+    }
+
+    fn step_physics(&self, steps: u32) -> Result<(), SimError> {
         self.call(|s| s.call_method1("step", (steps,)).map(|_| ()))
+    }
+
+    /// Calls `watcher` every `every` timesteps of simulated time from now on (counted across
+    /// calls of [`Simulator::step`], so whatever moves the robot is filmed alike), instead of
+    /// any watcher set before. Rendering in it does not touch the physics.
+    pub fn film(&self, every: u32, watcher: Watcher) {
+        *self.film.lock().unwrap_or_else(|e| e.into_inner()) = Some(Film {
+            every: every.max(1),
+            since: 0,
+            watcher,
+        });
     }
 
     /// Simulated time, seconds.
@@ -206,7 +260,17 @@ impl Simulator {
 
     /// What a camera sees, as an 8-bit BGR image.
     pub fn rgb(&self, camera: &str) -> Result<Mat, SimError> {
-        let rgb = self.image("rgb", camera, 3)?;
+        self.bgr("rgb", camera)
+    }
+
+    /// [`Simulator::rgb`] without shadows or reflections: several times faster in software,
+    /// for a film that needs where things are rather than how they are lit.
+    pub fn quick_rgb(&self, camera: &str) -> Result<Mat, SimError> {
+        self.bgr("quick_rgb", camera)
+    }
+
+    fn bgr(&self, method: &str, camera: &str) -> Result<Mat, SimError> {
+        let rgb = self.image(method, camera, 3)?;
         let mut bgr = Mat::default();
         opencv::imgproc::cvt_color(&rgb, &mut bgr, opencv::imgproc::COLOR_RGB2BGR, 0)?;
         Ok(bgr)

@@ -6,6 +6,7 @@ use experiments::camera::Camera;
 use experiments::collect::run_episode;
 use experiments::labels::LabelSource;
 use experiments::repertoire::Repertoire;
+use experiments::self_identification::SelfSettings;
 use experiments::sim::SceneSpec;
 use experiments::Dataset;
 use indicatif::{ProgressBar, ProgressStyle};
@@ -38,6 +39,10 @@ pub struct SimulateArgs {
     /// table, metres).
     #[arg(long, value_parser = parse_point, allow_hyphen_values = true)]
     target_near: Option<[f64; 2]>,
+    /// The robot watches itself act (a self-model per eye, Lyubova's), and `self_motion`
+    /// labels are scored too: motion labels without the pixels it takes for its own body.
+    #[arg(long)]
+    watch_self: bool,
 }
 
 /// `X,Y` as a point on the table.
@@ -79,10 +84,18 @@ pub fn run(args: SimulateArgs) -> anyhow::Result<()> {
             .progress_chars("=> "),
     );
     let started = std::time::Instant::now();
-    let episode = run_episode(&spec, &repertoire, &args.actions, args.seed, |action| {
-        bar.set_message(action.to_string());
-        bar.inc(1);
-    })?;
+    let watch = args.watch_self.then(SelfSettings::default);
+    let episode = run_episode(
+        &spec,
+        &repertoire,
+        &args.actions,
+        args.seed,
+        watch,
+        |action| {
+            bar.set_message(action.to_string());
+            bar.inc(1);
+        },
+    )?;
     bar.finish_and_clear();
     let secs = started.elapsed().as_secs_f64();
 
@@ -110,8 +123,8 @@ pub fn run(args: SimulateArgs) -> anyhow::Result<()> {
     }
     // Label quality: each label source's mask of the target against the oracle's, per frame.
     println!(
-        "{:<12} {:<10} {:>8} {:>8} {:>8} {:>10}  (label MCC against oracle; motion and discovered only after arm actions)",
-        "action", "eye", "oracle", "bbox", "motion", "discovered"
+        "{:<12} {:<10} {:>8} {:>8} {:>8} {:>11} {:>10}  (label MCC against oracle; motion, self_motion and discovered only after arm actions)",
+        "action", "eye", "oracle", "bbox", "motion", "self_motion", "discovered"
     );
     let mut label_tiles: Vec<(String, opencv::core::Mat)> = Vec::new();
     // Every source's labels of the whole episode (a discovered one follows its object from
@@ -120,7 +133,9 @@ pub fn run(args: SimulateArgs) -> anyhow::Result<()> {
         episode.frames.iter().chain(&episode.before).collect();
     let mut labelled = std::collections::HashMap::new();
     for &source in <LabelSource as strum::VariantArray>::VARIANTS {
-        if source == LabelSource::Discovered && args.target_near.is_none() {
+        if (source == LabelSource::Discovered && args.target_near.is_none())
+            || (source == LabelSource::SelfMotion && !args.watch_self)
+        {
             continue;
         }
         for i in source
@@ -134,6 +149,13 @@ pub fn run(args: SimulateArgs) -> anyhow::Result<()> {
         let (info, image) = (&frame.info, &frame.image);
         let oracle = experiments::collect::mask_of(&frame.labels, episode.target_label)?;
         let truth = cgp::Sample::new(image, &oracle)?;
+        if let Some(own) = &frame.own_body {
+            let robot = experiments::collect::mask_of(&frame.labels, spec.robot_label())?;
+            label_tiles.push((
+                format!("{} {} own body", info.action, info.eye),
+                detectors::picture::overlay(image, own, &robot)?,
+            ));
+        }
         let mut scores = Vec::new();
         for &source in <LabelSource as strum::VariantArray>::VARIANTS {
             match labelled.remove(&(source, info.name.clone())) {
@@ -150,8 +172,8 @@ pub fn run(args: SimulateArgs) -> anyhow::Result<()> {
             }
         }
         println!(
-            "{:<12} {:<10} {:>8} {:>8} {:>8} {:>10}",
-            info.action, info.eye, scores[0], scores[1], scores[2], scores[3]
+            "{:<12} {:<10} {:>8} {:>8} {:>8} {:>11} {:>10}",
+            info.action, info.eye, scores[0], scores[1], scores[2], scores[3], scores[4]
         );
     }
     // Stereo check: the target's mask centroids in both eyes, triangulated, against its true place.

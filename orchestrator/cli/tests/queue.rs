@@ -610,6 +610,31 @@ fn learn_from_own_labels(
 }
 
 #[test]
+fn a_robot_learns_from_motion_without_what_it_takes_for_its_own_body() {
+    // No oracle and no robot label: the masks are what moved when the arm pushed the mug,
+    // minus the pixels the robot's self-model (filmed through every action, the replay of a
+    // resumed job included) takes for its own body.
+    let (_dir, _spec, _db_arg, db, mcc) = learn_from_own_labels("self_motion", "");
+    assert!(mcc > 0.6, "validation MCC {mcc} from self-motion labels");
+    // Every training frame keeps the self-model's own body; the validation views, taken by
+    // a session of their own, do not.
+    assert_eq!(
+        count(
+            &db,
+            "SELECT COUNT(*) FROM frames WHERE step >= 0 AND own_body IS NULL"
+        ),
+        0
+    );
+    assert_eq!(
+        count(
+            &db,
+            "SELECT COUNT(*) FROM frames WHERE step < 0 AND own_body IS NOT NULL"
+        ),
+        0
+    );
+}
+
+#[test]
 fn a_robot_learns_from_the_motion_its_pushes_make() {
     // No oracle at all in training: the masks are what moved when the arm pushed the mug.
     let (_dir, spec, db_arg, _db, mcc) = learn_from_own_labels("motion", "");

@@ -254,6 +254,23 @@ fn python_stays_in_the_simulator_and_the_evolver_does_no_io() {
             grasping.display()
         );
     }
+    // The robot watching itself feeds its self-model what its eyes and joints give (images,
+    // depth, joint angles, time), never the simulator's labels or poses.
+    let watching = root.join("experiments/src/watching.rs");
+    let text = code_of(&watching);
+    for oracle in [
+        ".labels(",
+        "mask_of",
+        "body_pose",
+        "SceneSpec",
+        "robot_label",
+    ] {
+        assert!(
+            !text.contains(oracle),
+            "{}: uses {oracle}, but the self-model learns the body from what the robot senses",
+            watching.display()
+        );
+    }
     for file in rust_files(&root.join("cgp/src")) {
         let text = code_of(&file);
         for io in [

@@ -9,6 +9,7 @@ use cgp::Sample;
 use db::ActionRecord;
 use experiments::collect::{mask_of, validation_episode, Episode, Frame, Session};
 use experiments::repertoire::{Action, ActionKind};
+use experiments::self_identification::SelfSettings;
 use experiments::sim::SceneSpec;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
@@ -79,7 +80,12 @@ impl<'a> Run<'a> {
             .iter()
             .map(|t| validation_samples(&scene, t, &views))
             .collect::<Result<_, JobError>>()?;
-        let session = Session::new(&scene, spec.seed)?;
+        let mut session = Session::new(&scene, spec.seed)?;
+        // Self-motion labels remove what the robot takes for its own body: it watches itself
+        // from the start, the replay included, so a resumed job's self-model is the one it had.
+        if spec.labels.needs_self_model() {
+            session.watch_self(SelfSettings::default());
+        }
         Ok(Run {
             cx,
             scene,

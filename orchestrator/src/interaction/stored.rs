@@ -1,6 +1,6 @@
-//! A job's collected frames as the database keeps them (PNG bytes of the image, labels and
-//! 16-bit depth, and JSON info per frame) and back, and the other small encodings the loop
-//! writes.
+//! A job's collected frames as the database keeps them (PNG bytes of the image, labels,
+//! 16-bit depth and the self-model's own body, and JSON info per frame) and back, and the
+//! other small encodings the loop writes.
 
 use anyhow::Context;
 use cgp::Genome;
@@ -35,6 +35,11 @@ impl StoredFrames {
                             .depth_png
                             .as_ref()
                             .map(|d| unpng(d, imgcodecs::IMREAD_UNCHANGED, &r.name))
+                            .transpose()?,
+                        own_body: r
+                            .own_body_png
+                            .as_ref()
+                            .map(|m| unpng(m, imgcodecs::IMREAD_GRAYSCALE, &r.name))
                             .transpose()?,
                     },
                 ))
@@ -76,6 +81,7 @@ pub fn frame_records(step: i64, frames: &[Frame]) -> anyhow::Result<Vec<FrameRec
                 image_png: png(&f.image)?,
                 labels_png: png(&f.labels)?,
                 depth_png: f.depth.as_ref().map(png).transpose()?,
+                own_body_png: f.own_body.as_ref().map(png).transpose()?,
                 info: serde_json::to_string(&f.info)?,
             })
         })
