@@ -69,12 +69,14 @@ fn position(sim: &Simulator, body: &str) -> Result<Vector3<f64>, SimError> {
     Ok(Vector3::new(p[0], p[1], p[2]))
 }
 
-/// Performs one action; returns its outcome (a failure is an outcome, not an error).
+/// Performs one action; returns its outcome (a failure is an outcome, not an error). `view` is
+/// called at each waypoint that captures, the hand still there.
 fn perform(
     sim: &Simulator,
     spec: &SceneSpec,
     action: &Action,
     grasp_settings: &GraspSettings,
+    view: &mut dyn FnMut() -> Result<(), CollectError>,
 ) -> Result<ActionOutcome, CollectError> {
     let target_body = format!("object:{}", spec.target);
     let before = position(sim, &target_body)?;
@@ -231,6 +233,9 @@ fn perform(
                 if let Some(offset) = held {
                     slip = slip.max((in_hand(sim)? - offset).norm());
                 }
+                if w.capture {
+                    view()?;
+                }
                 match w.grasp {
                     Some(true) => {}
                     Some(false) => {
@@ -368,16 +373,38 @@ impl Session {
         } else {
             Vec::new()
         };
-        let outcome = perform(&self.sim, &self.spec, action, &self.grasping)?;
-        let frames = if capture {
-            self.capture(
+        // Views the action captures on its way (TakeObserve's): each after the first has the
+        // one before it as its before frame.
+        let (mut views, mut views_before): (Vec<Frame>, Vec<Frame>) = (Vec::new(), Vec::new());
+        let mut view = || {
+            if !capture {
+                return Ok(());
+            }
+            let k = views.len() / Eye::BOTH.len();
+            let stem = format!("{step:03}_{}_view{k}", action.name);
+            if k > 0 {
+                for last in &views[views.len() - Eye::BOTH.len()..] {
+                    let name = format!(
+                        "{step:03}_{}_before_view{k}_{}.png",
+                        action.name, last.info.eye
+                    );
+                    views_before.push(last.renamed(name, Phase::Before)?);
+                }
+            }
+            views.extend(self.capture(&stem, &action.name, Phase::After)?);
+            Ok(())
+        };
+        let outcome = perform(&self.sim, &self.spec, action, &self.grasping, &mut view)?;
+        let mut frames = views;
+        if capture {
+            frames.extend(self.capture(
                 &format!("{step:03}_{}", action.name),
                 &action.name,
                 Phase::After,
-            )?
-        } else {
-            Vec::new()
-        };
+            )?);
+        }
+        let mut before = before;
+        before.extend(views_before);
         let (sim, spec) = (&self.sim, &self.spec);
         // Back to the start pose (head upright, arm home), so that each action starts alike.
         sim.set_control("lean", 0.0)?;

@@ -110,6 +110,23 @@ pub struct Frame {
 }
 
 impl Frame {
+    /// The same capture under another name and phase (a view that is also the next one's
+    /// before frame).
+    pub fn renamed(&self, name: String, phase: Phase) -> opencv::Result<Frame> {
+        let copy = |m: &Option<Mat>| m.as_ref().map(Mat::try_clone).transpose();
+        Ok(Frame {
+            info: FrameInfo {
+                name,
+                phase,
+                ..self.info.clone()
+            },
+            image: self.image.try_clone()?,
+            labels: self.labels.try_clone()?,
+            depth: copy(&self.depth)?,
+            own_body: copy(&self.own_body)?,
+        })
+    }
+
     /// The eye that captured this, as a calibrated camera.
     pub fn camera(&self) -> opencv::Result<Camera> {
         let size = self.image.size()?;

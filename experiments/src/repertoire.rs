@@ -26,6 +26,11 @@ pub struct Waypoint {
     /// from the table (putting it back down where it was held, whatever the grasp's depth).
     #[serde(default, skip_serializing_if = "std::ops::Not::not")]
     pub grasp_height: bool,
+    /// Both eyes capture here, the hand still: a view of what it holds (Lyubova's
+    /// TakeObserve). Each such view after the first has the one before it as its before frame,
+    /// for motion labels.
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub capture: bool,
 }
 
 /// One action as the repertoire defines it.
@@ -113,6 +118,7 @@ impl Action {
                             grasp: w.grasp,
                             turn: w.turn * turn,
                             grasp_height: w.grasp_height,
+                            capture: w.capture,
                         })
                         .collect(),
                 }

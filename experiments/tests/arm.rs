@@ -315,3 +315,63 @@ fn an_arm_action_on_a_target_off_the_table_fails_at_once() {
     assert!(!push.succeeded);
     assert!(push.detail.contains("off the table"), "{}", push.detail);
 }
+
+#[test]
+fn take_observe_brings_the_mug_before_the_eyes_turns_it_and_puts_it_back() {
+    // Lyubova's TakeObserve: grasp, up in front of the eyes, four views 45 degrees apart
+    // (8 cm apart, so that each shows where it is now), back down where it was.
+    let spec = arm_scene();
+    let names: Vec<String> = ["take_observe"].map(String::from).to_vec();
+    let episode = run_episode(&spec, &Repertoire::builtin(), &names, 1, None, |_| {}).unwrap();
+    let outcome = &episode.outcomes[0];
+    println!("take_observe: {}", outcome.detail);
+    assert!(outcome.succeeded, "{}", outcome.detail);
+    assert!(outcome.grasp.is_some());
+    assert!(outcome.target_moved < 0.03, "put back where it was");
+    let views: Vec<_> = episode
+        .frames
+        .iter()
+        .filter(|f| f.info.name.contains("_view"))
+        .collect();
+    // Four views in both eyes, then both eyes after it is put back; a before frame for each
+    // view after the first (the one before it), and for the action.
+    assert_eq!(views.len(), 8);
+    assert_eq!(episode.frames.len(), 10);
+    assert_eq!(episode.before.len(), 8);
+    let last = &episode.frames[8];
+    for view in &views {
+        println!(
+            "{}: {} target pixels",
+            view.info.name, view.info.target_pixels
+        );
+    }
+    // Held before the eyes, the mug fills more of the view than on the table (the hand hides
+    // some of it in some views).
+    let mean = views.iter().map(|v| v.info.target_pixels).sum::<usize>() as f64 / 8.0;
+    assert!(
+        mean > 1.3 * last.info.target_pixels as f64,
+        "{mean:.0} target pixels a view, {} on the table",
+        last.info.target_pixels
+    );
+    // The views after the first are labelled by motion (the hand removed), near the oracle.
+    let frames: Vec<_> = episode.frames.iter().chain(&episode.before).collect();
+    let split = LabelSource::Motion
+        .split(&spec, &spec.target, None, &frames)
+        .unwrap();
+    let labelled: Vec<_> = split
+        .images
+        .iter()
+        .filter(|i| i.name.contains("_view"))
+        .collect();
+    assert_eq!(labelled.len(), 6, "views 1-3 in both eyes");
+    for image in labelled {
+        let frame = views.iter().find(|f| f.info.name == image.name).unwrap();
+        let oracle = experiments::collect::mask_of(&frame.labels, episode.target_label).unwrap();
+        let mcc = cgp::Sample::new(&frame.image, &oracle)
+            .unwrap()
+            .confusion_of_mask(&image.mask)
+            .mcc();
+        println!("{}: motion label MCC {mcc:.3}", image.name);
+        assert!(mcc > 0.6, "{}: motion label MCC {mcc:.3}", image.name);
+    }
+}
