@@ -364,7 +364,7 @@ impl Session {
                 self.spec.name.clone(),
             ));
         }
-        let before = if capture && moves {
+        let mut before = if capture && moves {
             self.capture(
                 &format!("{step:03}_{}_before", action.name),
                 &action.name,
@@ -403,7 +403,6 @@ impl Session {
                 Phase::After,
             )?);
         }
-        let mut before = before;
         before.extend(views_before);
         let (sim, spec) = (&self.sim, &self.spec);
         // Back to the start pose (head upright, arm home), so that each action starts alike.

@@ -113,26 +113,28 @@ impl LabelSource {
             LabelSource::Bbox => {
                 split_with(frames, |after, _| Ok(Some(bbox_mask(spec, object, after)?)))
             }
-            // Nothing seen to move is no label (not a frame of background to learn from).
-            LabelSource::Motion => split_with(frames, |after, before| {
+            // The two differ only in whose idea of the robot's pixels they remove. Nothing seen
+            // to move is no label (not a frame of background to learn from).
+            LabelSource::Motion | LabelSource::SelfMotion => split_with(frames, |after, before| {
                 let Some(before) = before else {
                     return Ok(None);
                 };
-                let mask = motion_mask(before, after, spec.robot_label())?;
-                Ok((core::count_non_zero(&mask)? > 0).then_some(mask))
-            }),
-            LabelSource::SelfMotion => split_with(frames, |after, before| {
-                let Some(before) = before else {
-                    return Ok(None);
-                };
-                fn own(f: &Frame) -> Result<&Mat, LabelError> {
-                    f.own_body
+                let robot = |f: &Frame| match self {
+                    LabelSource::SelfMotion => f
+                        .own_body
                         .as_ref()
                         .ok_or_else(|| LabelError::NoOwnBody(f.info.name.clone()))
-                }
-                let mut robot = Mat::default();
-                core::bitwise_or(own(before)?, own(after)?, &mut robot, &core::no_array())?;
-                let mask = motion_mask_without(before, after, &robot)?;
+                        .and_then(|m| Ok(m.try_clone()?)),
+                    _ => Ok(mask_of(&f.labels, spec.robot_label())?),
+                };
+                let mut either = Mat::default();
+                core::bitwise_or(
+                    &robot(before)?,
+                    &robot(after)?,
+                    &mut either,
+                    &core::no_array(),
+                )?;
+                let mask = motion_mask_without(before, after, &either)?;
                 Ok((core::count_non_zero(&mask)? > 0).then_some(mask))
             }),
             LabelSource::Discovered => {

@@ -420,26 +420,17 @@ impl SelfModel {
             .filter(|e| e.kind(&self.settings) == EntityKind::Robot)
             .collect();
         let latest = robot.iter().map(|e| e.last_time).fold(f64::MIN, f64::max);
-        let mut out = Mat::zeros(h, w, core::CV_8UC1)?.to_mat()?;
-        for e in robot {
-            if e.last_time >= latest - self.settings.last_motion {
-                let mut union = Mat::default();
-                core::bitwise_or(&out, &e.last, &mut union, &core::no_array())?;
-                out = union;
-            }
-        }
-        Ok(Some(out))
+        let recent = robot
+            .iter()
+            .filter(|e| e.last_time >= latest - self.settings.last_motion)
+            .map(|e| &e.last);
+        Ok(Some(union(recent, h, w)?))
     }
 
     /// The pixels of `seen` taken for the robot's own (0/255), of `like`'s size.
     pub fn robot_pixels(seen: &[Seen], like: &Mat) -> Result<Mat, SelfError> {
-        let mut out = Mat::zeros(like.rows(), like.cols(), core::CV_8UC1)?.to_mat()?;
-        for s in seen.iter().filter(|s| s.kind == EntityKind::Robot) {
-            let mut union = Mat::default();
-            core::bitwise_or(&out, &s.mask, &mut union, &core::no_array())?;
-            out = union;
-        }
-        Ok(out)
+        let robot = seen.iter().filter(|s| s.kind == EntityKind::Robot);
+        Ok(union(robot.map(|s| &s.mask), like.rows(), like.cols())?)
     }
 
     /// The regions of `now` that moved since `before`: connected pixels without a depth jump
@@ -529,6 +520,21 @@ impl SelfModel {
         }
         Ok(regions)
     }
+}
+
+/// The union of 0/255 `masks` (none: an empty mask of `rows` × `cols`).
+fn union<'a>(
+    masks: impl Iterator<Item = &'a Mat>,
+    rows: i32,
+    cols: i32,
+) -> Result<Mat, opencv::Error> {
+    let mut out = Mat::zeros(rows, cols, core::CV_8UC1)?.to_mat()?;
+    for mask in masks {
+        let mut both = Mat::default();
+        core::bitwise_or(&out, mask, &mut both, &core::no_array())?;
+        out = both;
+    }
+    Ok(out)
 }
 
 /// `mask` dilated once by `kernel`.

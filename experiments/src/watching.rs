@@ -70,15 +70,6 @@ impl Watch {
             None => Ok(Mat::zeros(like.rows(), like.cols(), core::CV_8UC1)?.to_mat()?),
         }
     }
-
-    /// Configuration words and entities, per eye (for a report).
-    pub fn counts(&self) -> Vec<(Eye, usize, usize)> {
-        let w = self.0.lock().unwrap_or_else(|e| e.into_inner());
-        w.models
-            .iter()
-            .map(|(eye, m)| (*eye, m.vocabulary.words.len(), m.entities.len()))
-            .collect()
-    }
 }
 
 impl Watching {
