@@ -1,6 +1,8 @@
 //! The product as a library: what `evovis` does, callable in process (by the CLI, by tests, by
 //! a service).
 //!
+//! - [`evolving`]: a detector evolved from labelled images (the holdout, relit copies, a
+//!   baseline start, the chosen detector's file), as `evovis evolve` and the Python package do.
 //! - [`spec`]: experiment specs (TOML) and sweeps → checked [`spec::JobSpec`]s, with the scene
 //!   and repertoire texts inlined so that a worker needs no files.
 //! - [`strategy`]: which action the robot performs next, a pure function of what was measured.
@@ -21,6 +23,7 @@
 //! (`orchestrator/cli`, the `evovis` command) decides how to show it.
 
 pub mod discovered;
+pub mod evolving;
 pub mod files;
 pub mod interaction;
 pub mod queue;

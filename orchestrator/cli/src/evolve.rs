@@ -1,11 +1,12 @@
 //! `evovis evolve`: evolve a detector with a progress bar, checkpoints and a clean Ctrl-C.
 
 use anyhow::{bail, Context};
-use cgp::{EvolvedDetector, Sample, Settings, Shape, Training, TrainingCheckpoint, TrainingData};
+use cgp::{Sample, Training, TrainingCheckpoint};
 use detectors::chart::curve_chart;
 use detectors::picture::{contact_sheet, Tile};
 use experiments::Dataset;
 use indicatif::{ProgressBar, ProgressStyle};
+use orchestrator::evolving::{EvolveSettings, TrainingImages, DEFAULT_MUTATION_RATE};
 use orchestrator::files::{write_atomic, write_png};
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -54,35 +55,35 @@ pub struct EvolveArgs {
     #[arg(long, default_value = "runs/evolve")]
     out: PathBuf,
     /// Seed of every random choice of the run.
-    #[arg(long, default_value_t = 1)]
+    #[arg(long, default_value_t = defaults().seed)]
     seed: u64,
     /// Generation budget (in all, when resuming).
-    #[arg(long, default_value_t = 2000)]
+    #[arg(long, default_value_t = defaults().generations)]
     generations: u64,
     /// Nodes per genome.
-    #[arg(long, default_value_t = 50)]
+    #[arg(long, default_value_t = defaults().nodes)]
     nodes: usize,
     /// How far back a connection may reach.
-    #[arg(long, default_value_t = 50)]
+    #[arg(long, default_value_t = defaults().levels_back)]
     levels_back: usize,
     /// Independent (1+λ) lineages evolved side by side (islands).
-    #[arg(long, default_value_t = 4)]
+    #[arg(long, default_value_t = defaults().islands)]
     islands: usize,
     /// Every this many generations the best island's parent replaces the worst island's.
-    #[arg(long, default_value_t = 200)]
+    #[arg(long, default_value_t = defaults().migration_interval)]
     migration_interval: u64,
     /// Offspring per island per generation.
-    #[arg(long, default_value_t = 4)]
+    #[arg(long, default_value_t = defaults().lambda)]
     lambda: usize,
     /// How offspring are made: `point` (every gene redrawn with --mutation-rate) or
     /// `single-active` (genes redrawn one at a time until one the output depends on changes).
     #[arg(long, value_enum, default_value_t = MutationArg::Point)]
     mutation: MutationArg,
     /// Probability that a gene is redrawn in an offspring (with --mutation point).
-    #[arg(long, default_value_t = 0.05)]
+    #[arg(long, default_value_t = DEFAULT_MUTATION_RATE)]
     mutation_rate: f64,
     /// Stop once training MCC reaches this.
-    #[arg(long, default_value_t = 1.0)]
+    #[arg(long, default_value_t = defaults().target_fitness)]
     target_fitness: f64,
     /// Stop after this many seconds of evolution.
     #[arg(long)]
@@ -91,7 +92,7 @@ pub struct EvolveArgs {
     #[arg(long, default_value_t = 25)]
     checkpoint_every: u64,
     /// Relit copies of every training image to add (photometric augmentation; 0 for none).
-    #[arg(long, default_value_t = 3)]
+    #[arg(long, default_value_t = defaults().augment)]
     augment: usize,
     /// Continue from OUT/checkpoint.json; --generations may raise the budget.
     #[arg(long)]
@@ -101,11 +102,11 @@ pub struct EvolveArgs {
     #[arg(long)]
     no_holdout: bool,
     /// Score every island's parent on the held-out images every this many generations.
-    #[arg(long, default_value_t = cgp::Checks::default().every)]
+    #[arg(long, default_value_t = defaults().checks.every)]
     check_every: u64,
     /// Candidates within this much holdout MCC of the best count as equally good, and the
     /// simplest of them is the detector (0 takes the best, however complex).
-    #[arg(long, default_value_t = cgp::Checks::default().tolerance)]
+    #[arg(long, default_value_t = defaults().checks.tolerance)]
     holdout_tolerance: f64,
     /// Start every island from a random genome, not island 0 from the best simple baseline
     /// (colour band or Otsu) written as a genome.
@@ -115,6 +116,41 @@ pub struct EvolveArgs {
     /// measuring it).
     #[arg(long)]
     no_early_rejection: bool,
+}
+
+/// The library's defaults are the command's (and the Python package's).
+fn defaults() -> EvolveSettings {
+    EvolveSettings::default()
+}
+
+impl EvolveArgs {
+    fn settings(&self) -> EvolveSettings {
+        EvolveSettings {
+            seed: self.seed,
+            generations: self.generations,
+            nodes: self.nodes,
+            levels_back: self.levels_back,
+            islands: self.islands,
+            migration_interval: self.migration_interval,
+            lambda: self.lambda,
+            mutation: match self.mutation {
+                MutationArg::SingleActive => cgp::Mutation::SingleActive,
+                MutationArg::Point => cgp::Mutation::Point {
+                    rate: self.mutation_rate,
+                },
+            },
+            target_fitness: self.target_fitness,
+            time_budget_secs: self.time_budget,
+            augment: self.augment,
+            holdout: !self.no_holdout,
+            checks: cgp::Checks {
+                every: self.check_every,
+                tolerance: self.holdout_tolerance,
+            },
+            baseline_start: !self.no_baseline_start,
+            early_rejection: !self.no_early_rejection,
+        }
+    }
 }
 
 pub fn run(args: EvolveArgs) -> anyhow::Result<()> {
@@ -132,35 +168,8 @@ pub fn run(args: EvolveArgs) -> anyhow::Result<()> {
     for w in &dataset.warnings {
         eprintln!("warning: {w}");
     }
-    let train = dataset.train.samples()?;
-    // A quarter of the training images are held out to choose the detector with; evolution
-    // fits the rest, as they are and (in a second arm) with relit copies.
-    let held_out = if args.no_holdout {
-        Vec::new()
-    } else {
-        cgp::select::held_out(train.len())
-    };
-    let fit_split = dataset.train.without(&held_out)?;
-    let fit = fit_split.samples()?;
-    let holdout: Vec<Sample> = held_out
-        .iter()
-        .map(|&i| {
-            Sample::new(
-                &dataset.train.images[i].image,
-                &dataset.train.images[i].mask,
-            )
-        })
-        .collect::<Result<_, _>>()?;
-    let relit = if args.augment == 0 {
-        None
-    } else {
-        Some(experiments::augment::relit(&fit_split, args.augment, args.seed)?.samples()?)
-    };
-    let data = TrainingData {
-        fit: &fit,
-        relit: relit.as_deref(),
-        holdout: &holdout,
-    };
+    let settings = args.settings();
+    let images = TrainingImages::new(&dataset.train, &settings)?;
     let test = dataset.test.samples()?;
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("{}: cannot create", args.out.display()))?;
@@ -175,12 +184,12 @@ pub fn run(args: EvolveArgs) -> anyhow::Result<()> {
         })?;
         let mut checkpoint: TrainingCheckpoint = serde_json::from_str(&text)
             .with_context(|| format!("{}: not a checkpoint", checkpoint_path.display()))?;
-        if checkpoint.held_out != held_out {
+        if checkpoint.held_out != images.held_out {
             bail!(
                 "{}: the checkpoint held out images {:?}, this run would hold out {:?} (same dataset and --no-holdout?)",
                 checkpoint_path.display(),
                 checkpoint.held_out,
-                held_out
+                images.held_out
             );
         }
         checkpoint.settings.generations = checkpoint.settings.generations.max(args.generations);
@@ -189,46 +198,10 @@ pub fn run(args: EvolveArgs) -> anyhow::Result<()> {
             checkpoint.arms.first().map_or(0, |(_, c)| c.generation),
             checkpoint.seed
         );
-        Training::resume(data, checkpoint).with_context(|| checkpoint_path.display().to_string())?
+        Training::resume(images.data(), checkpoint)
+            .with_context(|| checkpoint_path.display().to_string())?
     } else {
-        let settings = Settings {
-            shape: Shape {
-                nodes: args.nodes,
-                levels_back: args.levels_back,
-            },
-            islands: args.islands,
-            migration_interval: args.migration_interval,
-            lambda: args.lambda,
-            mutation: match args.mutation {
-                MutationArg::SingleActive => cgp::Mutation::SingleActive,
-                MutationArg::Point => cgp::Mutation::Point {
-                    rate: args.mutation_rate,
-                },
-            },
-            generations: args.generations,
-            target_fitness: args.target_fitness,
-            time_budget_secs: args.time_budget,
-            early_rejection: !args.no_early_rejection,
-        };
-        settings.validate()?;
-        let start = if args.no_baseline_start {
-            None
-        } else {
-            let base = Training::first_genome(&settings, args.seed);
-            detectors::baseline::best_start(&fit, &base, settings.shape)?
-                .map(|s| (format!("{} (fit MCC {:.3})", s.name, s.train_mcc), s.genome))
-        };
-        Training::new(
-            data,
-            settings,
-            args.seed,
-            start,
-            held_out.clone(),
-            cgp::Checks {
-                every: args.check_every,
-                tolerance: args.holdout_tolerance,
-            },
-        )?
+        images.start(&settings)?
     };
 
     let interrupted = Arc::new(AtomicBool::new(false));
@@ -299,48 +272,16 @@ pub fn run(args: EvolveArgs) -> anyhow::Result<()> {
     let wall = started.elapsed().as_secs_f64();
     save_checkpoint(&checkpoint_path, &training.checkpoint())?;
 
-    let (best, chosen) = training.chosen();
-    let mut selection = training.selection();
-    // The holdout chose the baseline over every evolved program: the detector is that
-    // baseline fitted on every training image, as a user fitting a threshold would.
-    let refitted = if selection.chose_start() {
-        let base = Training::first_genome(training.settings(), training.seed());
-        detectors::baseline::best_start(&train, &base, training.settings().shape)?.map(|s| {
-            selection.refit = Some(format!(
-                "{} (MCC {:.3} on all {} training images)",
-                s.name,
-                s.train_mcc,
-                train.len()
-            ));
-            s.genome
-        })
-    } else {
-        None
-    };
-    let best = refitted.as_ref().unwrap_or(best);
-    let train_scores = cgp::evaluate(best, &train).scores();
-    let test_confusion = (!test.is_empty()).then(|| cgp::evaluate(best, &test));
-    let detector = EvolvedDetector::new(
-        best.clone(),
-        training.seed(),
-        training.settings().clone(),
-        training.generation(),
-        stop,
-        train_scores,
-        test_confusion.map(|c| c.scores()),
-        training.history().to_vec(),
-    );
-    let detector = EvolvedDetector {
-        evolution_secs: training.elapsed_secs(),
-        selection: Some(selection.clone()),
-        ..detector
-    };
+    let (_, chosen) = training.chosen();
+    let chosen = chosen.clone();
+    let detector = images.detector(&training, stop, &test)?;
+    let best = &detector.genome;
     write_atomic(
         &args.out.join("detector.json"),
         detector.to_json().as_bytes(),
     )?;
     let (sheet_split, sheet_samples, sheet_name) = if test.is_empty() {
-        (&dataset.train, &train, "train")
+        (&dataset.train, &images.train, "train")
     } else {
         (&dataset.test, &test, "test")
     };
@@ -366,9 +307,9 @@ pub fn run(args: EvolveArgs) -> anyhow::Result<()> {
     println!(
         "dataset {} ({} train: {} fitted, {} held out; {} test images), seed {}",
         dataset.name,
-        train.len(),
-        fit.len(),
-        holdout.len(),
+        images.train.len(),
+        images.fit.len(),
+        images.holdout.len(),
         test.len(),
         training.seed()
     );
@@ -383,6 +324,10 @@ pub fn run(args: EvolveArgs) -> anyhow::Result<()> {
         spared.rejected,
         spared.identical,
     );
+    let selection = detector
+        .selection
+        .as_ref()
+        .expect("an evolved run records its selection");
     if let Some(start) = &selection.start {
         println!("island 0 started from {start}");
     }
@@ -401,9 +346,9 @@ pub fn run(args: EvolveArgs) -> anyhow::Result<()> {
     if let Some(refit) = &selection.refit {
         println!("the baseline was chosen; refitted on every training image: {refit}");
     }
-    println!("train  {train_scores}");
-    match test_confusion {
-        Some(c) => println!("test   {}", c.scores()),
+    println!("train  {}", detector.train);
+    match &detector.test {
+        Some(s) => println!("test   {s}"),
         None => println!("test   (no test split)"),
     }
     println!(
