@@ -57,6 +57,7 @@ r.close()
 "#
         );
         let bare = || -> f64 {
+            Python::initialize();
             Python::attach(|py| {
                 let globals = pyo3::types::PyDict::new(py);
                 globals.set_item("MJCF", &mjcf).unwrap();

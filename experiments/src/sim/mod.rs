@@ -141,6 +141,9 @@ impl Simulator {
         // (MUJOCO_GL defaults to egl in the bridge itself: setting the environment from Rust
         // here raced with other threads reading it, and crashed parallel tests.)
         let _one_at_a_time = gl_lock();
+        // The interpreter is started here, the first time (inside a Python process, such as
+        // the evovis Python package's, it is already running and this does nothing).
+        Python::initialize();
         Python::attach(|py| {
             let module = bridge(py)?;
             let sim = module
