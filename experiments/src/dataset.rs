@@ -129,6 +129,26 @@ fn read(path: &Path, flags: i32) -> Result<Mat, DatasetError> {
     Ok(mat)
 }
 
+/// Checks that a mask (at `mask_at`, for messages: a path, or `masks[3]` from Python) fits its
+/// image; an empty mask is a warning, returned.
+pub fn check_pair(mask_at: &Path, image: &Mat, mask: &Mat) -> Result<Option<String>, DatasetError> {
+    if image.size()? != mask.size()? {
+        return Err(DatasetError::SizeMismatch {
+            mask: mask_at.to_path_buf(),
+            mask_w: mask.cols(),
+            mask_h: mask.rows(),
+            image_w: image.cols(),
+            image_h: image.rows(),
+        });
+    }
+    Ok((opencv::core::count_non_zero(mask)? == 0).then(|| {
+        format!(
+            "{}: the mask is empty (no object pixels)",
+            mask_at.display()
+        )
+    }))
+}
+
 /// Reads one split folder (`train/` or `test/`).
 pub fn load_split(dir: &Path, warnings: &mut Vec<String>) -> Result<Split, DatasetError> {
     let (images_dir, masks_dir) = (dir.join("images"), dir.join("masks"));
@@ -150,20 +170,8 @@ pub fn load_split(dir: &Path, warnings: &mut Vec<String>) -> Result<Split, Datas
         }
         let image = read(&image_path, imgcodecs::IMREAD_COLOR)?;
         let mask = read(&mask_path, imgcodecs::IMREAD_GRAYSCALE)?;
-        if image.size()? != mask.size()? {
-            return Err(DatasetError::SizeMismatch {
-                mask: mask_path,
-                mask_w: mask.cols(),
-                mask_h: mask.rows(),
-                image_w: image.cols(),
-                image_h: image.rows(),
-            });
-        }
-        if opencv::core::count_non_zero(&mask)? == 0 {
-            warnings.push(format!(
-                "{}: the mask is empty (no object pixels)",
-                mask_path.display()
-            ));
+        if let Some(warning) = check_pair(&mask_path, &image, &mask)? {
+            warnings.push(warning);
         }
         images.push(LabelledImage { name, image, mask });
     }

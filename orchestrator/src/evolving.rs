@@ -216,3 +216,21 @@ impl TrainingImages {
         })
     }
 }
+
+/// Where a run stands, for a progress line: each arm's fitness and the chosen candidate's
+/// score (`fit MCC 0.9812 (Plain) 0.9790 (Relit)  chosen: holdout 0.9850`).
+pub fn progress(training: &Training) -> String {
+    let (_, chosen) = training.chosen();
+    format!(
+        "fit MCC {}  chosen: {}",
+        training
+            .arms()
+            .map(|(arm, e)| format!("{:.4} ({arm:?})", e.fitness()))
+            .collect::<Vec<_>>()
+            .join(" "),
+        match chosen.holdout_mcc {
+            Some(h) => format!("holdout {h:.4}"),
+            None => format!("fit {:.4}", chosen.fit_mcc),
+        },
+    )
+}

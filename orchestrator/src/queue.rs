@@ -26,6 +26,25 @@ pub fn submit(db: &Database, path: &Path, sweeps: &[String]) -> anyhow::Result<S
     })
 }
 
+/// Queues the jobs of a spec given as TOML text (`name` for messages, say `the spec`), its
+/// scene and repertoire files read relative to `base`; nothing is queued on error.
+pub fn submit_text(
+    db: &Database,
+    text: &str,
+    name: &str,
+    base: &Path,
+    sweeps: &[String],
+) -> anyhow::Result<Submitted> {
+    let (experiment, jobs) = spec::load_text(text, name, base, sweeps)?;
+    let new_jobs: Vec<db::NewJob> = jobs.iter().map(|j| new_job(&experiment, j)).collect();
+    let (id, ids) = db.submit(&experiment.name, text, &new_jobs)?;
+    Ok(Submitted {
+        experiment: id,
+        jobs: ids,
+        spec: experiment,
+    })
+}
+
 /// Why a spec sent to the service was not queued: the spec (the client's to mend, naming the
 /// field) or the database.
 #[derive(Debug, thiserror::Error)]

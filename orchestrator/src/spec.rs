@@ -269,6 +269,17 @@ pub fn load(
     Ok((spec, text, jobs))
 }
 
+/// Expands a spec given as TOML text (`name` for messages), reading the files it names
+/// relative to `base`, as [`load`] does for a spec file in that folder.
+pub fn load_text(
+    text: &str,
+    name: &str,
+    base: &Path,
+    sweeps: &[String],
+) -> anyhow::Result<(ExperimentSpec, Vec<JobSpec>)> {
+    parse(text, name, sweeps, SpecFiles::Disk(base))
+}
+
 /// Checks a spec sent to the service (TOML text) with the files sent with it, exactly as
 /// [`load`] checks a spec file, but reading nothing from disk: its scene is a preset or one of
 /// `files`, and so are its repertoire and its scene's `mjcf`.

@@ -6,7 +6,7 @@ use detectors::chart::curve_chart;
 use detectors::picture::{contact_sheet, Tile};
 use experiments::Dataset;
 use indicatif::{ProgressBar, ProgressStyle};
-use orchestrator::evolving::{EvolveSettings, TrainingImages, DEFAULT_MUTATION_RATE};
+use orchestrator::evolving::{self, EvolveSettings, TrainingImages, DEFAULT_MUTATION_RATE};
 use orchestrator::files::{write_atomic, write_png};
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -242,20 +242,8 @@ pub fn run(args: EvolveArgs) -> anyhow::Result<()> {
         follow(t);
         let rate = (t.evaluations() - start_evaluations) as f64
             / started.elapsed().as_secs_f64().max(1e-9);
-        let (_, chosen) = t.chosen();
         bar.set_position(t.generation());
-        bar.set_message(format!(
-            "fit MCC {}  chosen: {}  {:.0} evals/s",
-            t.arms()
-                .map(|(arm, e)| format!("{:.4} ({arm:?})", e.fitness()))
-                .collect::<Vec<_>>()
-                .join(" "),
-            match chosen.holdout_mcc {
-                Some(h) => format!("holdout {h:.4}"),
-                None => format!("fit {:.4}", chosen.fit_mcc),
-            },
-            rate,
-        ));
+        bar.set_message(format!("{}  {rate:.0} evals/s", evolving::progress(t)));
         if t.generation() % args.checkpoint_every.max(1) == 0 {
             if let Err(err) = save_checkpoint(&checkpoint_path, &t.checkpoint()) {
                 checkpoint_error = Some(err);

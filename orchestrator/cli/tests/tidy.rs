@@ -106,14 +106,17 @@ fn workspace_root() -> PathBuf {
 
 #[test]
 fn each_outside_crate_is_known_to_one_crate_only() {
-    // (crate from outside, the one workspace package that may depend on it)
-    let owners = [
-        ("pyo3", "experiments"),
-        ("sqlx", "db"),
-        ("clap", "evovis"),
-        ("axum", "evovis-service"),
-        ("askama", "evovis-service"),
-        ("tower-http", "evovis-service"),
+    // (crate from outside, the workspace packages that may depend on it): pyo3 in the
+    // simulator (Rust driving Python) and in the Python package (Python driving Rust).
+    let owners: [(&str, &[&str]); 8] = [
+        ("pyo3", &["experiments", "evovis-python"]),
+        ("numpy", &["evovis-python"]),
+        ("pythonize", &["evovis-python"]),
+        ("sqlx", &["db"]),
+        ("clap", &["evovis"]),
+        ("axum", &["evovis-service"]),
+        ("askama", &["evovis-service"]),
+        ("tower-http", &["evovis-service"]),
     ];
     let packages = packages();
     assert!(packages.len() >= 6, "the whole workspace is read");
@@ -121,8 +124,8 @@ fn each_outside_crate_is_known_to_one_crate_only() {
         for (dep, kind) in &p.deps {
             for (outside, owner) in owners {
                 assert!(
-                    dep != outside || p.name == owner,
-                    "{} depends on {outside} ({kind}); only {owner} may",
+                    dep != outside || owner.contains(&p.name.as_str()),
+                    "{} depends on {outside} ({kind}); only {owner:?} may",
                     p.name
                 );
             }
@@ -133,8 +136,9 @@ fn each_outside_crate_is_known_to_one_crate_only() {
 #[test]
 fn dependencies_between_the_crates_point_one_way() {
     // What each crate may depend on: orchestrator → experiments, detectors, db → cgp, the
-    // service over the libraries, and the binary over all of them. Nothing depends on the
-    // binary, and no library on the service.
+    // service over the libraries, and the binary over all of them; the Python package over
+    // the libraries too. Nothing depends on the binary or the Python package, and no library
+    // on the service.
     let allowed: BTreeMap<&str, &[&str]> = [
         ("cgp", &[][..]),
         ("detectors", &["cgp"][..]),
@@ -158,6 +162,10 @@ fn dependencies_between_the_crates_point_one_way() {
                 "experiments",
                 "db",
             ][..],
+        ),
+        (
+            "evovis-python",
+            &["orchestrator", "cgp", "detectors", "experiments", "db"][..],
         ),
     ]
     .into();
@@ -188,6 +196,12 @@ fn dependencies_between_the_crates_point_one_way() {
             .into(),
         "the binary package has no library for others to depend on"
     );
+    let python = packages.iter().find(|p| p.name == "evovis-python").unwrap();
+    assert_eq!(
+        python.target_kinds,
+        ["cdylib"].map(String::from).into(),
+        "the Python package is an extension module only, for Python to import"
+    );
 }
 
 #[test]
@@ -212,6 +226,33 @@ fn every_source_file_says_why_it_exists_and_stays_short() {
         }
     }
     assert!(checked > 40, "only {checked} files were read");
+}
+
+#[test]
+fn the_cli_and_the_python_package_evolve_one_way() {
+    // `evovis evolve` and `evovis.evolve` give the same detector for the same seed because
+    // both call `orchestrator::evolving`; neither splits, augments or starts a run itself.
+    let root = workspace_root();
+    let mut checked = 0;
+    for dir in ["orchestrator/cli/src", "python/src"] {
+        for file in rust_files(&root.join(dir)) {
+            let text = code_of(&file);
+            for own in [
+                "Training::new",
+                "held_out(",
+                "best_start(",
+                "augment::relit",
+            ] {
+                assert!(
+                    !text.contains(own),
+                    "{}: uses {own}; evolve through orchestrator::evolving",
+                    file.display()
+                );
+            }
+            checked += 1;
+        }
+    }
+    assert!(checked > 10, "only {checked} files were read");
 }
 
 #[test]
