@@ -11,6 +11,12 @@ use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyList};
 use std::path::{Path, PathBuf};
 
+/// What `submit` was given.
+enum Spec {
+    File(PathBuf),
+    Text(String),
+}
+
 /// A results database, named as the CLI's `--db` names it.
 #[pyclass(module = "evovis", name = "Results", frozen)]
 pub struct Results {
@@ -210,30 +216,29 @@ impl Results {
         spec: &Bound<'py, PyAny>,
         sweep: Vec<String>,
     ) -> PyResult<Bound<'py, PyDict>> {
-        let path: Option<PathBuf> = if spec.is_instance_of::<pyo3::types::PyString>() {
+        let spec = if spec.is_instance_of::<pyo3::types::PyString>() {
             let text: String = spec.extract()?;
             // TOML text has a line break or an `=`; a path to a spec has neither.
-            (!text.contains('\n') && !text.contains('=')).then(|| PathBuf::from(text))
+            if text.contains('\n') || text.contains('=') {
+                Spec::Text(text)
+            } else {
+                Spec::File(PathBuf::from(text))
+            }
         } else {
-            Some(spec.extract::<PathBuf>()?)
-        };
-        let text: Option<String> = match path {
-            Some(_) => None,
-            None => Some(spec.extract()?),
+            Spec::File(spec.extract::<PathBuf>()?)
         };
         let submitted = py
             .detach(|| -> anyhow::Result<_> {
                 let database = Database::open(&self.location)?;
-                match (&path, &text) {
-                    (Some(p), _) => orchestrator::queue::submit(&database, p, &sweep),
-                    (None, Some(t)) => orchestrator::queue::submit_text(
+                match &spec {
+                    Spec::File(path) => orchestrator::queue::submit(&database, path, &sweep),
+                    Spec::Text(text) => orchestrator::queue::submit_text(
                         &database,
-                        t,
+                        text,
                         "the spec",
                         Path::new("."),
                         &sweep,
                     ),
-                    (None, None) => unreachable!("a spec is a path or a text"),
                 }
             })
             .map_err(error)?;
