@@ -17,8 +17,18 @@ pub struct Submitted {
 /// combination, all or nothing.
 pub fn submit(db: &Database, path: &Path, sweeps: &[String]) -> anyhow::Result<Submitted> {
     let (experiment, text, jobs) = spec::load(path, sweeps)?;
+    queue(db, experiment, &text, &jobs)
+}
+
+/// Queues checked jobs, all or nothing, under their experiment.
+fn queue(
+    db: &Database,
+    experiment: ExperimentSpec,
+    text: &str,
+    jobs: &[JobSpec],
+) -> anyhow::Result<Submitted> {
     let new_jobs: Vec<db::NewJob> = jobs.iter().map(|j| new_job(&experiment, j)).collect();
-    let (id, ids) = db.submit(&experiment.name, &text, &new_jobs)?;
+    let (id, ids) = db.submit(&experiment.name, text, &new_jobs)?;
     Ok(Submitted {
         experiment: id,
         jobs: ids,
@@ -36,13 +46,7 @@ pub fn submit_text(
     sweeps: &[String],
 ) -> anyhow::Result<Submitted> {
     let (experiment, jobs) = spec::load_text(text, name, base, sweeps)?;
-    let new_jobs: Vec<db::NewJob> = jobs.iter().map(|j| new_job(&experiment, j)).collect();
-    let (id, ids) = db.submit(&experiment.name, text, &new_jobs)?;
-    Ok(Submitted {
-        experiment: id,
-        jobs: ids,
-        spec: experiment,
-    })
+    queue(db, experiment, text, &jobs)
 }
 
 /// Why a spec sent to the service was not queued: the spec (the client's to mend, naming the

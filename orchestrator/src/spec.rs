@@ -264,8 +264,12 @@ pub fn load(
     let file = path.display().to_string();
     let text =
         std::fs::read_to_string(path).with_context(|| format!("{file}: cannot read the spec"))?;
-    let base = path.parent().unwrap_or(Path::new("."));
-    let (spec, jobs) = parse(&text, &file, sweeps, SpecFiles::Disk(base))?;
+    let (spec, jobs) = load_text(
+        &text,
+        &file,
+        path.parent().unwrap_or(Path::new(".")),
+        sweeps,
+    )?;
     Ok((spec, text, jobs))
 }
 
