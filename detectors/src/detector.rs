@@ -82,6 +82,27 @@ pub trait Detector: Send + Sync {
     }
 }
 
+/// What a detector's masks of `images` get right against `samples` (image k's truth is sample
+/// k's), summed over every pixel in image order; the images run in parallel. An image it cannot
+/// run on is given back by its index, with why.
+pub fn confusion_over(
+    detector: &dyn Detector,
+    images: &[&Mat],
+    samples: &[cgp::Sample],
+) -> Result<cgp::Confusion, (usize, DetectorError)> {
+    use rayon::prelude::*;
+    let confusions = images
+        .par_iter()
+        .zip(samples)
+        .enumerate()
+        .map(|(i, (image, sample))| {
+            let mask = detector.mask(image).map_err(|e| (i, e))?;
+            Ok(sample.confusion_of_mask(&mask))
+        })
+        .collect::<Result<Vec<cgp::Confusion>, _>>()?;
+    Ok(confusions.into_iter().sum())
+}
+
 pub(crate) fn check_image(bgr: &Mat) -> Result<(), DetectorError> {
     if bgr.empty() || bgr.typ() != opencv::core::CV_8UC3 {
         return Err(DetectorError::Input(format!(

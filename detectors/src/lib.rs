@@ -20,5 +20,5 @@ pub mod export;
 pub mod picture;
 pub mod show;
 
-pub use detector::{summarise, Detector, DetectorError, MaskSummary};
+pub use detector::{confusion_over, summarise, Detector, DetectorError, MaskSummary};
 pub use evolved::EvolvedCgp;

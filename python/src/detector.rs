@@ -80,19 +80,9 @@ fn scores_of<'py>(
     let confusion: Confusion = py
         .detach(|| -> anyhow::Result<Confusion> {
             let samples = split.samples()?;
-            let confusions = split
-                .images
-                .par_iter()
-                .zip(&samples)
-                .enumerate()
-                .map(|(i, (li, s)): (usize, (_, &Sample))| {
-                    let mask = detector
-                        .mask(&li.image)
-                        .map_err(|e| anyhow::Error::new(e).context(format!("images[{i}]")))?;
-                    Ok(s.confusion_of_mask(&mask))
-                })
-                .collect::<anyhow::Result<Vec<Confusion>>>()?;
-            Ok(confusions.into_iter().sum())
+            let frames: Vec<&Mat> = split.images.iter().map(|li| &li.image).collect();
+            detectors::confusion_over(detector, &frames, &samples)
+                .map_err(|(i, e)| anyhow::Error::new(e).context(format!("images[{i}]")))
         })
         .map_err(error)?;
     scores_dict(py, &confusion)

@@ -1,11 +1,10 @@
 //! `evovis evaluate`: every detector scored on the same test split, in one table.
 
-use anyhow::{bail, Context};
+use anyhow::bail;
 use cgp::{Confusion, Sample};
 use detectors::baseline::{ColourBand, ForestSettings, OtsuThreshold, PixelForest};
 use detectors::{Detector, EvolvedCgp};
 use experiments::Dataset;
-use rayon::prelude::*;
 use std::path::PathBuf;
 use std::time::Instant;
 
@@ -59,17 +58,11 @@ pub fn score(
     samples: &[Sample],
 ) -> anyhow::Result<(Confusion, f64)> {
     let started = Instant::now();
-    let confusions: Vec<Confusion> = images
-        .images
-        .par_iter()
-        .zip(samples)
-        .map(|(li, s)| -> anyhow::Result<Confusion> {
-            let mask = detector.mask(&li.image).with_context(|| li.name.clone())?;
-            Ok(s.confusion_of_mask(&mask))
-        })
-        .collect::<anyhow::Result<_>>()?;
+    let frames: Vec<&opencv::core::Mat> = images.images.iter().map(|li| &li.image).collect();
+    let confusion = detectors::confusion_over(detector, &frames, samples)
+        .map_err(|(i, e)| anyhow::Error::new(e).context(images.images[i].name.clone()))?;
     let ms = 1e3 * started.elapsed().as_secs_f64() / images.len().max(1) as f64;
-    Ok((confusions.into_iter().sum(), ms))
+    Ok((confusion, ms))
 }
 
 pub fn run(args: EvaluateArgs) -> anyhow::Result<()> {
