@@ -79,13 +79,16 @@ pub struct FrameRecord {
     pub info: String,
 }
 
-/// Which frames a detector is scored on. Stored as `train` / `validation`.
+/// Which frames a detector is scored on. Stored as `train` / `holdout` / `validation`.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, strum::IntoStaticStr)]
 #[serde(rename_all = "snake_case")]
 #[strum(serialize_all = "snake_case")]
 pub enum EvalSet {
     /// The frames it was trained on.
     Train,
+    /// The robot's own held-out frames (one eye of each action's captures), scored against the
+    /// job's own labels: what the loop chooses by.
+    Holdout,
     /// Views it never trains on, scored against oracle masks.
     Validation,
 }

@@ -106,8 +106,9 @@ pub struct EvolutionSpec {
     /// The adaptive strategies (greedy, ucb, uncertainty) try the actions once in an order drawn
     /// from the seed, instead of the order `actions` lists them in.
     pub random_first_pass: bool,
-    /// How much better (training MCC on the frames so far) a retrained detector must fit than
-    /// the one it was retrained from to replace it; 0 takes every retrained detector.
+    /// How much better (MCC on the robot's own held-out frames, see
+    /// [`crate::interaction::holdout`]) a retrained detector must score than the one it was
+    /// retrained from to replace it; 0 takes every retrained detector that is not worse there.
     pub min_improvement: f64,
 }
 

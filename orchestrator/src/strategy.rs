@@ -1,9 +1,11 @@
 //! Which action the robot performs next.
 //!
-//! Every strategy is a pure function of the job's seed, the step and what the job has measured
-//! so far (the history of actions and the validation-MCC change each brought, and the current
-//! detectors' uncertainty on each action's latest views), so a resumed job chooses exactly what
-//! the uninterrupted one would have.
+//! Every strategy is a pure function of the job's seed, the step and what the robot itself has
+//! measured so far (the history of actions and the change each brought on the robot's own
+//! held-out frames, and the current detectors' uncertainty on each action's latest views), so a
+//! resumed job chooses exactly what the uninterrupted one would have. No strategy sees the
+//! validation views: they score the choices, and a real robot has no oracle masks of views it
+//! has not met.
 
 use rand::seq::SliceRandom;
 use rand::{Rng, SeedableRng};
@@ -56,14 +58,14 @@ impl std::fmt::Display for Strategy {
 pub struct Situation<'a> {
     /// The actions to choose from, by name.
     pub actions: &'a [String],
-    /// (action, change in validation MCC) of steps 1..step.
+    /// (action, the change it brought on the robot's held-out frames) of steps 1..step.
     pub history: &'a [(String, f64)],
     /// The current detectors' uncertainty on each action's latest views.
     pub uncertainty: &'a BTreeMap<String, f64>,
     /// The step to choose for (1-based: step 0 is the baseline).
     pub step: usize,
     pub seed: u64,
-    /// UCB's exploration weight, in validation-MCC units.
+    /// UCB's exploration weight, in MCC units.
     pub ucb_exploration: f64,
     /// Try the actions once in an order drawn from the seed, not in list order (greedy, ucb,
     /// uncertainty).

@@ -1,58 +1,19 @@
 //! The product called in process, as a service or a notebook would: specs, strategies, the
 //! loop and the worker, with no `evovis` process and no parsing of what it prints.
 
+mod common;
+
+use common::jobs::{write_spec, Said, QUICK};
 use db::testing::test_databases;
 use db::{Database, JobState};
-use orchestrator::interaction::{self, JobContext, JobError, Progress, Reporter};
+use orchestrator::interaction::{self, JobContext, JobError, Progress};
 use orchestrator::queue;
 use orchestrator::report::Report;
 use orchestrator::spec::{self, JobSpec};
 use orchestrator::store::Store;
 use orchestrator::strategy::Strategy;
-use orchestrator::worker::{self, WorkerReporter, WorkerSettings};
-use std::path::{Path, PathBuf};
-use std::sync::Mutex;
-
-/// A one-object scene at 80×60, so that a job takes seconds.
-fn small_scene(dir: &Path) -> PathBuf {
-    let text = format!(
-        "{}\n[view]\nwidth = 80\nheight = 60\n",
-        experiments::sim::scene::preset("one_object").unwrap()
-    );
-    let path = dir.join("small_scene.toml");
-    std::fs::write(&path, text).unwrap();
-    path
-}
-
-fn write_spec(dir: &Path, name: &str, body: &str) -> PathBuf {
-    small_scene(dir);
-    let path = dir.join(format!("{name}.toml"));
-    std::fs::write(
-        &path,
-        format!("name = \"{name}\"\nscene = \"small_scene.toml\"\n{body}"),
-    )
-    .unwrap();
-    path
-}
-
-/// Keeps every line a worker says, for the assertions.
-#[derive(Default)]
-struct Said(Mutex<Vec<String>>);
-
-impl Reporter for Said {
-    fn line(&self, text: String) {
-        self.0.lock().unwrap().push(text);
-    }
-}
-impl WorkerReporter for Said {}
-
-impl Said {
-    fn text(&self) -> String {
-        self.0.lock().unwrap().join("\n")
-    }
-}
-
-const QUICK: &str = "[evolution]\nbaseline_generations = 40\ngenerations_per_action = 15\n";
+use orchestrator::worker::{self, WorkerSettings};
+use std::path::Path;
 
 #[test]
 fn specs_expand_their_sweeps_into_checked_jobs() {
@@ -199,9 +160,11 @@ fn the_loop_runs_in_process_and_learns_what_it_did_not_train_on() {
         assert!(mcc > 0.6, "validation MCC {mcc}");
         let counts: Vec<(String, i64)> = db.row_counts(job.id).unwrap();
         let get = |t: &str| counts.iter().find(|(n, _)| n == t).unwrap().1;
+        // Five scores on the training frames and on the validation views at every step, and
+        // on the robot's held-out frames after the baseline.
         assert_eq!(
             (get("actions"), get("metrics"), get("detectors")),
-            (4, 40, 4)
+            (4, 4 * 10 + 3 * 5, 4)
         );
 
         let report = Report::of(&db, "loop").unwrap();

@@ -27,11 +27,17 @@ fn validation_samples(
         .collect()
 }
 
-/// The seed of a repeated action's parameters at `step`.
-fn variation_seed(seed: u64, step: usize) -> u64 {
+/// The seed of the parameters of `action` taken for the `times`th time (1 for its first
+/// repeat): common random numbers, so that two strategies that push a second time get the same
+/// push, whichever step they take it at.
+fn variation_seed(seed: u64, action: &str, times: usize) -> u64 {
+    let name = action.bytes().fold(0xcbf2_9ce4_8422_2325u64, |h, b| {
+        (h ^ b as u64).wrapping_mul(0x0100_0000_01b3)
+    });
     (seed ^ 0x5EED_AC75)
         .wrapping_mul(0x9E37_79B9_7F4A_7C15)
-        .wrapping_add(step as u64)
+        .wrapping_add(name)
+        .wrapping_add(times as u64)
 }
 
 /// The name of looking again at the static view.
@@ -148,13 +154,17 @@ impl<'a> Run<'a> {
                 Pick::Action(i) => &self.actions[i],
                 Pick::LookAgain => &look(),
             };
-            // A repeat is a new push (lean, turn): its parameters drawn from the seed and step.
+            // A repeat is a new push (lean, turn): its parameters drawn from the seed, the
+            // action and how often it was taken before.
             let taken = std::iter::once(self.baseline.name.as_str())
                 .chain(previous.history.iter().map(|(name, _)| name.as_str()))
-                .any(|name| name == chosen.name);
-            if taken {
+                .filter(|name| *name == chosen.name)
+                .count();
+            if taken > 0 {
                 chosen.varied(&mut ChaCha8Rng::seed_from_u64(variation_seed(
-                    spec.seed, step,
+                    spec.seed,
+                    &chosen.name,
+                    taken,
                 )))
             } else {
                 chosen.clone()

@@ -68,8 +68,10 @@ impl Run<'_> {
         previous: &Progress,
         mut next: Progress,
         mut record: StepRecord,
+        reward: f64,
     ) -> Result<(), JobError> {
         let (cx, spec) = (self.cx, self.cx.spec);
+        // Scored for the person watching; the strategies learn from `reward` only.
         let gain = spec
             .targets
             .iter()
@@ -79,7 +81,7 @@ impl Run<'_> {
             .sum::<f64>()
             / spec.targets.len() as f64;
         if step > 0 {
-            next.history.push((action.to_string(), gain));
+            next.history.push((action.to_string(), reward));
         }
         let genomes: Vec<&Genome> = spec.targets.iter().map(|t| &next.best[t]).collect();
         let mut unsure = BTreeMap::new();
@@ -100,7 +102,7 @@ impl Run<'_> {
             spec.budget,
             mccs.join(", "),
             if step > 0 {
-                format!(" ({gain:+.3})")
+                format!(" ({gain:+.3}; on its own held-out frames {reward:+.3})")
             } else {
                 String::new()
             }

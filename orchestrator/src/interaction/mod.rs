@@ -11,23 +11,29 @@
 //! 3. [`act`](Run::act), for each step from the resume point to the budget: step 0 is the
 //!    baseline (a static look, or with motion or discovered labels the first arm action); later steps perform
 //!    the action the strategy picks from the measured history; an action taken before is
-//!    performed with parameters drawn anew from the seed and step. The action as performed,
+//!    performed with parameters drawn anew from the seed, the action and how often it was
+//!    taken (common random numbers across strategies). The action as performed,
 //!    its frames and its MCAP recording are stored in one transaction. An action recorded
 //!    before a takeover is not performed again.
-//! 4. [`retrain`](Run::retrain): every target's detector evolves again on all labelled frames
-//!    so far (labelled by the job's label source), from its current best genome or the stored
-//!    checkpoint, checkpointing every few generations. The retrained detector replaces its
-//!    parent only if it fits the frames so far better by `min_improvement`; the step's detector
-//!    is scored on its training frames and on the validation views.
-//! 5. [`measure`](Run::measure): the change in validation MCC the action brought (averaged
-//!    over targets) and the new detectors' uncertainty on each action's latest views; then the
-//!    step's metrics, detectors, fitness and new resume point, in one transaction.
+//! 4. [`retrain`](Run::retrain): every target's detector evolves again on the labelled frames
+//!    so far (labelled by the job's label source) that the robot does not hold out (one eye of
+//!    each step after the baseline, see [`holdout`]), from its current best genome or the
+//!    stored checkpoint, checkpointing every few generations. The held-out frames choose among
+//!    the islands' detectors, and the choice replaces its parent only if it is better there by
+//!    `min_improvement`; a step whose frames repeat earlier ones retrains nothing. The step's
+//!    detector is scored on its training frames, the held-out frames and the validation views.
+//! 5. [`measure`](Run::measure): the action's reward (the change it brought on the held-out
+//!    frames, averaged over targets: what the strategies learn from) and the new detectors'
+//!    uncertainty on each action's latest views; then the step's metrics, detectors, fitness
+//!    and new resume point, in one transaction. The validation views only score: no choice of
+//!    the loop reads them.
 //!
 //! Crash safety: every write is fenced by the lease's epoch, and each step's writes are one
 //! transaction (the action's) plus one (the step's), with checkpoints in between. A job taken
 //! over by another worker therefore does no step twice and writes no row twice.
 
 mod act;
+pub mod holdout;
 mod measure;
 mod retrain;
 pub mod stored;
@@ -54,9 +60,14 @@ pub struct Progress {
     pub best: BTreeMap<String, Genome>,
     /// Generations evolved so far, per target.
     pub generations: BTreeMap<String, u64>,
-    /// Validation MCC per target after the last step.
+    /// Validation MCC per target after the last step (it scores; nothing chooses by it).
     pub validation_mcc: BTreeMap<String, f64>,
-    /// (action, change in validation MCC averaged over targets) of steps 1..=step.
+    /// MCC per target on the robot's own held-out frames after the last step (see
+    /// [`holdout`]); none before the first action.
+    #[serde(default)]
+    pub holdout_mcc: BTreeMap<String, f64>,
+    /// (action, the change it brought on the robot's held-out frames, averaged over targets) of
+    /// steps 1..=step: the reward strategies learn from.
     pub history: Vec<(String, f64)>,
     /// The detectors' uncertainty on each action's latest views.
     pub uncertainty: BTreeMap<String, f64>,
@@ -189,8 +200,8 @@ pub fn run(cx: &JobContext) -> Result<(), JobError> {
         cx.check_lease()?;
         let previous = job.progress.clone().unwrap_or_default();
         let action = job.act(step, &previous)?;
-        let (next, record) = job.retrain(step, &previous)?;
-        job.measure(step, &action, &previous, next, record)?;
+        let (next, record, reward) = job.retrain(step, &previous)?;
+        job.measure(step, &action, &previous, next, record, reward)?;
     }
     Ok(())
 }

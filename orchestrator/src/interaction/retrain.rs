@@ -1,10 +1,14 @@
-//! Step 4 of the loop: every target's detector evolves again on all labelled frames so far.
+//! Step 4 of the loop: every target's detector evolves again on the labelled frames so far that
+//! the robot does not hold out, and its held-out frames choose what to keep.
 
+use super::holdout;
 use super::stored::genome_hash;
 use super::{evolution_seed, JobError, Progress, Run};
 use anyhow::Context;
-use cgp::{Checkpoint, EvolvedDetector, Sample, Scores};
+use cgp::{Checkpoint, EvolvedDetector, Genome, Sample, Scores};
 use db::{DetectorRecord, EvalSet, Metric, MetricName, StepRecord, StoredCheckpoint};
+use experiments::frame::Eye;
+use std::collections::BTreeMap;
 
 /// Every score of `scores` on `set`, as metric rows of `target`.
 fn metrics<'a>(
@@ -30,12 +34,14 @@ fn metrics<'a>(
 
 impl Run<'_> {
     /// Step 4: retrains every target; returns the new resume point (step, genomes, generations and
-    /// validation MCC updated) and the step's record so far (metrics, detectors, fitness).
+    /// validation MCC updated), the step's record so far (metrics, detectors, fitness), and the
+    /// action's reward: the change it brought on the robot's held-out frames, averaged over
+    /// targets (see [`holdout`]).
     pub(super) fn retrain(
         &self,
         step: usize,
         previous: &Progress,
-    ) -> Result<(Progress, StepRecord), JobError> {
+    ) -> Result<(Progress, StepRecord, f64), JobError> {
         let mut next = previous.clone();
         next.step = step;
         let mut record = StepRecord {
@@ -43,10 +49,24 @@ impl Run<'_> {
             ..Default::default()
         };
         let frames = self.stored.of_steps(0..=step as i64);
+        let mut gain = 0.0;
         for (ti, target) in self.cx.spec.targets.iter().enumerate() {
-            self.retrain_target(ti, target, step, &frames, previous, &mut next, &mut record)?;
+            gain +=
+                self.retrain_target(ti, target, step, &frames, previous, &mut next, &mut record)?;
         }
-        Ok((next, record))
+        Ok((
+            next,
+            record,
+            gain / self.cx.spec.targets.len().max(1) as f64,
+        ))
+    }
+
+    /// Each labelled frame's step and eye, by name.
+    fn steps_by_name(&self) -> BTreeMap<String, (i64, Eye)> {
+        self.stored
+            .iter()
+            .map(|(s, f)| (f.info.name.clone(), (*s, f.info.eye)))
+            .collect()
     }
 
     fn retrain_target(
@@ -58,8 +78,8 @@ impl Run<'_> {
         previous: &Progress,
         next: &mut Progress,
         record: &mut StepRecord,
-    ) -> Result<(), JobError> {
-        let (cx, spec) = (self.cx, self.cx.spec);
+    ) -> Result<f64, JobError> {
+        let spec = self.cx.spec;
         let split = spec
             .labels
             .split(&self.scene, target, spec.target_near, frames)?;
@@ -70,22 +90,122 @@ impl Run<'_> {
             )
             .into());
         }
+        let robot = holdout::divide(split, step as i64, &self.steps_by_name())?;
         let seed = evolution_seed(spec.seed, ti, step);
-        let train = split.samples()?;
+        let train = robot.fit.samples()?;
+        let held = robot.holdout.samples()?;
+        let parent = previous.best.get(target);
+        let offset = previous.generations.get(target).copied().unwrap_or(0);
+        let choice = match parent {
+            // Nothing new to learn from: the detector stays as it was.
+            Some(parent) if robot.repeats_earlier => {
+                next.generations.insert(target.to_string(), offset);
+                (holdout::Choice::keep(parent, &held), None)
+            }
+            _ => {
+                let (choice, evolved) =
+                    self.evolve_target(target, step, seed, &robot, &train, &held, parent)?;
+                record.fitness.extend(evolved.history.iter().map(|g| {
+                    (
+                        target.to_string(),
+                        (offset + g.generation) as i64,
+                        g.fitness,
+                    )
+                }));
+                next.generations
+                    .insert(target.to_string(), offset + evolved.generations);
+                (choice, Some(evolved))
+            }
+        };
+        let (choice, evolved) = choice;
+        let best = choice.genome.clone();
+        let train_scores = cgp::evaluate(&best, &train).scores();
+        let validation_scores = cgp::evaluate(&best, &self.validation[ti]).scores();
+        record
+            .metrics
+            .extend(metrics(target, EvalSet::Train, &train_scores));
+        if !held.is_empty() {
+            let scores = cgp::evaluate(&best, &held).scores();
+            record
+                .metrics
+                .extend(metrics(target, EvalSet::Holdout, &scores));
+        }
+        record
+            .metrics
+            .extend(metrics(target, EvalSet::Validation, &validation_scores));
+        let settings = spec.evolution.settings(self.generations_of(step).max(1));
+        let detector = EvolvedDetector {
+            evolution_secs: evolved.as_ref().map_or(0.0, |e| e.secs),
+            ..EvolvedDetector::new(
+                best.clone(),
+                seed,
+                evolved.as_ref().map_or(settings, |e| e.settings.clone()),
+                offset + evolved.as_ref().map_or(0, |e| e.generations),
+                evolved
+                    .as_ref()
+                    .map_or(cgp::StopReason::Generations, |e| e.stop),
+                train_scores,
+                Some(validation_scores),
+                evolved.map(|e| e.history).unwrap_or_default(),
+            )
+        };
+        let origin = format!("job {} target {target} step {step}", self.cx.lease.job.id);
+        record.detectors.push(DetectorRecord {
+            target: target.to_string(),
+            genome_hash: genome_hash(&best),
+            genome: detector.to_json(),
+            rust: detectors::export::export_rust(
+                &detector,
+                &detectors::export::ExportOptions {
+                    origin: &origin,
+                    function_name: "detect",
+                },
+            ),
+        });
+        next.validation_mcc
+            .insert(target.to_string(), validation_scores.mcc);
+        match choice.holdout_mcc {
+            Some(m) => next.holdout_mcc.insert(target.to_string(), m),
+            None => next.holdout_mcc.remove(target),
+        };
+        next.best.insert(target.to_string(), best);
+        Ok(choice.gain())
+    }
+
+    /// The generations a retraining at `step` may use.
+    fn generations_of(&self, step: usize) -> u64 {
+        let e = &self.cx.spec.evolution;
+        if step == 0 {
+            e.baseline_generations
+        } else {
+            e.generations_per_action
+        }
+    }
+
+    /// Evolves a target's detector at `step` on the robot's fit frames (from its parent, a
+    /// stored checkpoint, or at the baseline the best simple baseline), checkpointing as it
+    /// goes, and chooses on the held-out frames.
+    #[allow(clippy::too_many_arguments)]
+    fn evolve_target(
+        &self,
+        target: &str,
+        step: usize,
+        seed: u64,
+        robot: &holdout::RobotSplit,
+        train: &[Sample],
+        held: &[Sample],
+        parent: Option<&Genome>,
+    ) -> Result<(holdout::Choice, Evolved), JobError> {
+        let (cx, spec) = (self.cx, self.cx.spec);
         let relit_samples;
         let fit: &[Sample] = if spec.evolution.augment == 0 {
-            &train
+            train
         } else {
-            let relit = experiments::augment::relit(&split, spec.evolution.augment, seed)?;
+            let relit = experiments::augment::relit(&robot.fit, spec.evolution.augment, seed)?;
             relit_samples = relit.samples()?;
             &relit_samples
         };
-        let generations = if step == 0 {
-            spec.evolution.baseline_generations
-        } else {
-            spec.evolution.generations_per_action
-        };
-        let settings = spec.evolution.settings(generations.max(1));
+        let settings = spec.evolution.settings(self.generations_of(step).max(1));
         let resumed = self
             .checkpoints
             .iter()
@@ -93,7 +213,7 @@ impl Run<'_> {
             .map(|c| serde_json::from_str::<Checkpoint>(&c.checkpoint))
             .transpose()
             .context("a stored checkpoint is not readable")?;
-        let mut evolution = match (resumed, previous.best.get(target)) {
+        let mut evolution = match (resumed, parent) {
             (Some(c), _) => cgp::Evolution::resume(fit, c),
             (None, Some(parent)) => {
                 cgp::Evolution::from_parent(fit, settings, seed, parent.clone())
@@ -102,7 +222,7 @@ impl Run<'_> {
             // (a colour band or Otsu) written as a genome, so evolution starts from it.
             (None, None) => {
                 let base = cgp::Training::first_genome(&settings, seed);
-                let start = detectors::baseline::best_start(&train, &base, settings.shape)
+                let start = detectors::baseline::best_start(train, &base, settings.shape)
                     .with_context(|| format!("target `{target}`: the baseline start"))?;
                 let starts = start.into_iter().map(|s| s.genome).collect();
                 cgp::Evolution::with_starts(fit, settings, seed, starts)
@@ -134,65 +254,38 @@ impl Run<'_> {
             return Err(err.into());
         }
         cx.check_lease()?;
-        let offset = previous.generations.get(target).copied().unwrap_or(0);
-        record.fitness.extend(evolution.history().iter().map(|g| {
-            (
-                target.to_string(),
-                (offset + g.generation) as i64,
-                g.fitness,
-            )
-        }));
-        next.generations
-            .insert(target.to_string(), offset + evolution.generation());
-        // Retraining that does not forget: the child replaces its parent only if it fits the
-        // frames so far clearly better. On the same data, neutral drift among genomes of equal
-        // training fitness would otherwise swing validation MCC widely.
-        let best = match previous.best.get(target) {
-            Some(parent)
-                if evolution.fitness()
-                    < cgp::evaluate(parent, fit).mcc() + spec.evolution.min_improvement =>
-            {
-                parent.clone()
-            }
-            _ => evolution.best().clone(),
-        };
-        let train_scores = cgp::evaluate(&best, &train).scores();
-        let validation_scores = cgp::evaluate(&best, &self.validation[ti]).scores();
-        record
-            .metrics
-            .extend(metrics(target, EvalSet::Train, &train_scores));
-        record
-            .metrics
-            .extend(metrics(target, EvalSet::Validation, &validation_scores));
-        let detector = EvolvedDetector {
-            evolution_secs: evolution.elapsed_secs(),
-            ..EvolvedDetector::new(
-                best.clone(),
-                seed,
-                evolution.settings().clone(),
-                offset + evolution.generation(),
-                evolution.finished().unwrap_or(cgp::StopReason::Generations),
-                train_scores,
-                Some(validation_scores),
-                evolution.history().to_vec(),
-            )
-        };
-        let origin = format!("job {} target {target} step {step}", cx.lease.job.id);
-        record.detectors.push(DetectorRecord {
-            target: target.to_string(),
-            genome_hash: genome_hash(&best),
-            genome: detector.to_json(),
-            rust: detectors::export::export_rust(
-                &detector,
-                &detectors::export::ExportOptions {
-                    origin: &origin,
-                    function_name: "detect",
-                },
-            ),
-        });
-        next.validation_mcc
-            .insert(target.to_string(), validation_scores.mcc);
-        next.best.insert(target.to_string(), best);
-        Ok(())
+        // Every island's final parent is a candidate, the fittest first; the robot's held-out
+        // frames choose among them and decide whether the choice replaces the parent (on the
+        // same data, neutral drift among genomes of equal fit would otherwise swing the
+        // detector widely, and relit copies can reward one that generalises worse).
+        let mut candidates: Vec<(&Genome, f64)> = evolution.parents().collect();
+        candidates.sort_by(|a, b| b.1.total_cmp(&a.1));
+        let candidates: Vec<&Genome> = candidates.into_iter().map(|(g, _)| g).collect();
+        let choice = holdout::choose(
+            &candidates,
+            parent,
+            train,
+            held,
+            spec.evolution.min_improvement,
+        );
+        Ok((
+            choice,
+            Evolved {
+                history: evolution.history().to_vec(),
+                generations: evolution.generation(),
+                secs: evolution.elapsed_secs(),
+                settings: evolution.settings().clone(),
+                stop: evolution.finished().unwrap_or(cgp::StopReason::Generations),
+            },
+        ))
     }
+}
+
+/// What a retraining's evolution did, for the record.
+struct Evolved {
+    history: Vec<cgp::GenerationRecord>,
+    generations: u64,
+    secs: f64,
+    settings: cgp::Settings,
+    stop: cgp::StopReason,
 }

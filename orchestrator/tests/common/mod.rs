@@ -4,6 +4,8 @@
 
 #![allow(dead_code)]
 
+pub mod jobs;
+
 use db::ActionRecord;
 use orchestrator::interaction::{JobContext, JobError};
 use orchestrator::store::{ArtifactKind, StoreOptions};

@@ -1,0 +1,149 @@
+//! The learner inside the loop, judged only by what the robot has: looking again at a scene
+//! that did not move keeps the baseline's detector, and no choice of a job (its actions, its
+//! detectors, its rewards) reads the validation views, which only score.
+
+mod common;
+
+use common::jobs::{write_spec, Said, QUICK};
+use db::{Database, FrameRecord};
+use orchestrator::interaction::Progress;
+use orchestrator::queue;
+use orchestrator::store::Store;
+use orchestrator::worker::{self, WorkerSettings};
+
+/// Validation MCC per step of a job (its one target).
+fn validation_curve(db: &Database, job: i64) -> Vec<f64> {
+    db.validation_curves(db.job(job).unwrap().experiment_id)
+        .unwrap()
+        .into_iter()
+        .filter(|p| p.job_id == job)
+        .map(|p| p.mcc)
+        .collect()
+}
+
+#[test]
+fn a_job_that_only_looks_again_keeps_its_baseline() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = write_spec(
+        dir.path(),
+        "looks",
+        &format!("budget = 4\nseed = 5\nstrategy = \"static_only\"\n{QUICK}"),
+    );
+    let db = Database::open(dir.path().join("looks.db").to_str().unwrap()).unwrap();
+    let submitted = queue::submit(&db, &path, &[]).unwrap();
+    let said = Said::default();
+    let store = Store::open("memory://").unwrap();
+    let summary = worker::work(&db, &store, &WorkerSettings::new("test"), &said).unwrap();
+    assert_eq!(summary.succeeded, 1, "{}", said.text());
+    let job = submitted.jobs[0];
+    let curve = validation_curve(&db, job);
+    println!("validation MCC per step of a job that only looks again: {curve:?}");
+    assert_eq!(curve.len(), 5);
+    for (k, mcc) in curve.iter().enumerate() {
+        assert!(
+            (mcc - curve[0]).abs() <= 0.02,
+            "step {k}: validation MCC {mcc:.3}, its baseline {:.3}",
+            curve[0]
+        );
+    }
+    // The same view again is nothing new: the baseline's genome stays, and no generation is
+    // spent after the baseline.
+    let progress = Progress::of(&db.job(job).unwrap()).unwrap().unwrap();
+    assert_eq!(progress.generations["mug"], 40, "{progress:?}");
+    assert!(progress.history.iter().all(|(_, reward)| *reward == 0.0));
+    let hashes = db
+        .query(&format!(
+            "SELECT DISTINCT genome_hash FROM detectors WHERE job_id = {job}"
+        ))
+        .unwrap();
+    assert_eq!(hashes.rows.len(), 1, "{:?}", hashes.rows);
+}
+
+/// The job's validation views with their masks moved on by one view (the first view's labels
+/// on the second, and so on): the same images, scored against the wrong masks.
+fn permuted(views: Vec<FrameRecord>) -> Vec<FrameRecord> {
+    let labels: Vec<Vec<u8>> = views.iter().map(|f| f.labels_png.clone()).collect();
+    let n = labels.len();
+    views
+        .into_iter()
+        .enumerate()
+        .map(|(i, f)| FrameRecord {
+            labels_png: labels[(i + 1) % n].clone(),
+            ..f
+        })
+        .collect()
+}
+
+#[test]
+fn no_choice_of_a_job_reads_the_validation_views() {
+    let dir = tempfile::tempdir().unwrap();
+    // greedy and its rewards: the strategy that used to be rewarded by validation MCC.
+    let path = write_spec(
+        dir.path(),
+        "honest",
+        &format!(
+            "budget = 4\nseed = 3\nstrategy = \"greedy\"\nactions = [\"lean_left\", \"lean_right\"]\n{QUICK}"
+        ),
+    );
+    let db = Database::open(dir.path().join("honest.db").to_str().unwrap()).unwrap();
+    let store = Store::open("memory://").unwrap();
+    let settings = WorkerSettings::new("test");
+    let said = Said::default();
+    let first = queue::submit(&db, &path, &[]).unwrap().jobs[0];
+    assert_eq!(
+        worker::work(&db, &store, &settings, &said)
+            .unwrap()
+            .succeeded,
+        1
+    );
+    // The same job again, its validation views stored before it starts with every mask moved
+    // to another view.
+    let second = queue::submit(&db, &path, &[]).unwrap().jobs[0];
+    let lease = db.claim("test", 30.0).unwrap().expect("the second job");
+    assert_eq!(lease.job.id, second);
+    let views: Vec<FrameRecord> = db
+        .frames(first)
+        .unwrap()
+        .into_iter()
+        .filter(|f| f.step == -1)
+        .collect();
+    assert!(views.len() >= 2, "{} validation views", views.len());
+    db.record_frames(&lease, &permuted(views)).unwrap();
+    db.release(&lease).unwrap();
+    assert_eq!(
+        worker::work(&db, &store, &settings, &said)
+            .unwrap()
+            .succeeded,
+        1
+    );
+
+    let (a, b) = (db.actions(first).unwrap(), db.actions(second).unwrap());
+    let taken = |r: &[db::ActionRecord]| -> Vec<(String, String)> {
+        r.iter()
+            .map(|a| (a.name.clone(), a.parameters.clone()))
+            .collect()
+    };
+    assert_eq!(taken(&a), taken(&b), "the actions chosen");
+    let (pa, pb) = (
+        Progress::of(&db.job(first).unwrap()).unwrap().unwrap(),
+        Progress::of(&db.job(second).unwrap()).unwrap().unwrap(),
+    );
+    assert_eq!(pa.history, pb.history, "the rewards");
+    assert_eq!(pa.best, pb.best, "the detectors");
+    assert_eq!(pa.holdout_mcc, pb.holdout_mcc);
+    let hashes = |job: i64| {
+        db.query(&format!(
+            "SELECT step, genome_hash FROM detectors WHERE job_id = {job} ORDER BY step"
+        ))
+        .unwrap()
+        .rows
+    };
+    assert_eq!(hashes(first), hashes(second), "every step's detector");
+    // The permutation was real: the same detectors score differently against the moved masks.
+    let (va, vb) = (validation_curve(&db, first), validation_curve(&db, second));
+    println!("validation MCC: right masks {va:?}, moved masks {vb:?}");
+    assert!(
+        va.iter().zip(&vb).all(|(x, y)| (x - y).abs() > 1e-6),
+        "{va:?} vs {vb:?}"
+    );
+}
