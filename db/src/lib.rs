@@ -39,7 +39,7 @@ pub mod testing;
 pub use connection::{url_of, AsyncDatabase, Backend};
 pub use query::{Table, Value};
 pub use queue::{AttemptOutcome, Job, JobState, Lease, NewJob, Outcome};
-pub use reports::{ActionGain, FitnessPoint, StateCount, ValidationPoint};
+pub use reports::{ActionGain, ActionOutcomeRow, FitnessPoint, StateCount, ValidationPoint};
 pub use results::{
     ActionRecord, Artifact, DetectorRecord, EvalSet, FrameRecord, Metric, MetricName, StepRecord,
     StoredCheckpoint, StoredDetector,
@@ -200,6 +200,8 @@ blocking! {
     fn action_gains(&self, experiment: i64) -> Vec<ActionGain>;
     /// See [`AsyncDatabase::validation_curves`].
     fn validation_curves(&self, experiment: i64) -> Vec<ValidationPoint>;
+    /// See [`AsyncDatabase::action_outcomes`].
+    fn action_outcomes(&self, experiment: i64) -> Vec<ActionOutcomeRow>;
     /// See [`AsyncDatabase::fitness_curves`].
     fn fitness_curves(&self, experiment: i64) -> Vec<FitnessPoint>;
     /// See [`AsyncDatabase::row_counts`].

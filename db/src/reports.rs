@@ -32,6 +32,14 @@ pub struct ValidationPoint {
     pub mcc: f64,
 }
 
+/// Whether one action of a job (after its baseline) did what it was asked.
+#[derive(Clone, Debug, Serialize, FromRow)]
+pub struct ActionOutcomeRow {
+    pub job_id: i64,
+    pub step: i64,
+    pub succeeded: bool,
+}
+
 /// Training fitness of one target's evolution at one generation (counted over the whole job).
 #[derive(Clone, Debug, Serialize, FromRow)]
 pub struct FitnessPoint {
@@ -102,6 +110,26 @@ impl AsyncDatabase {
         .bind(experiment)
         .fetch_all(&self.pool)
         .await?)
+    }
+
+    /// Whether each action after the baseline of an experiment's jobs succeeded, in job and step
+    /// order.
+    pub async fn action_outcomes(&self, experiment: i64) -> Result<Vec<ActionOutcomeRow>> {
+        let rows: Vec<(i64, i64, i64)> = sqlx::query_as(
+            "SELECT a.job_id, a.step, a.succeeded FROM actions a JOIN jobs j ON j.id = a.job_id \
+             WHERE j.experiment_id = $1 AND a.step > 0 ORDER BY a.job_id, a.step",
+        )
+        .bind(experiment)
+        .fetch_all(&self.pool)
+        .await?;
+        Ok(rows
+            .into_iter()
+            .map(|(job_id, step, succeeded)| ActionOutcomeRow {
+                job_id,
+                step,
+                succeeded: succeeded != 0,
+            })
+            .collect())
     }
 
     /// The fitness histories of an experiment's evolution runs.

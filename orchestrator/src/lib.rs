@@ -12,7 +12,9 @@
 //! - [`store`]: the artifact store (a folder, or S3) where recordings go under
 //!   content-addressed keys, so workers on many machines share only it and the database.
 //! - [`queue`]: submitting a spec's jobs, cancelling, whether the queue is idle.
-//! - [`report`]: an experiment's tables and charts; [`stats`]: their bootstrap intervals.
+//! - [`report`]: an experiment's tables and charts; [`stats`]: their bootstrap intervals, the
+//!   interquartile mean, the probability of improvement, Holm and the power formula;
+//!   [`verdicts`]: the learner's stability, failed actions, and which differences are results.
 //! - [`views`]: pictures of what a job stored (frames with their training labels, a
 //!   detector's masks, its program), for people to look at.
 //! - [`discovered`]: detectors learned from a discovery trial's `discovered` labels, against
@@ -32,5 +34,6 @@ pub mod spec;
 pub mod stats;
 pub mod store;
 pub mod strategy;
+pub mod verdicts;
 pub mod views;
 pub mod worker;

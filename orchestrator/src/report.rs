@@ -3,6 +3,7 @@
 
 use crate::files::{png, write_atomic};
 use crate::stats::{bootstrap_mean, paired_differences, Interval};
+use crate::verdicts::Verdicts;
 use anyhow::Context;
 use db::{Database, Job, JobState};
 use detectors::chart::{banded_chart, curve_chart};
@@ -72,6 +73,7 @@ struct ReportData {
     jobs: Vec<Job>,
     gains: Vec<db::ActionGain>,
     curves: Vec<db::ValidationPoint>,
+    outcomes: Vec<db::ActionOutcomeRow>,
     fitness: Vec<db::FitnessPoint>,
 }
 
@@ -90,6 +92,8 @@ pub struct Report {
     pub validation_curves: Vec<ValidationCurve>,
     /// (job and target, (generation, training MCC)) for the chart, the first twelve runs.
     pub fitness_series: Vec<(String, Vec<(f64, f64)>)>,
+    /// The learner's stability, failed actions, and the reviewer's statistics.
+    pub verdicts: Verdicts,
 }
 
 impl Report {
@@ -102,6 +106,7 @@ impl Report {
             jobs: db.jobs_of(id)?,
             gains: db.action_gains(id)?,
             curves: db.validation_curves(id)?,
+            outcomes: db.action_outcomes(id)?,
             fitness: db.fitness_curves(id)?,
         }))
     }
@@ -116,6 +121,7 @@ impl Report {
             jobs: db.jobs_of(id).await?,
             gains: db.action_gains(id).await?,
             curves: db.validation_curves(id).await?,
+            outcomes: db.action_outcomes(id).await?,
             fitness: Vec::new(),
         }))
     }
@@ -127,6 +133,7 @@ impl Report {
             jobs,
             gains,
             curves,
+            outcomes,
             fitness: fitness_points,
         } = data;
         let mut states = BTreeMap::new();
@@ -205,6 +212,7 @@ impl Report {
                 .push((p.generation as f64, p.fitness));
         }
         let comparisons = compare(&jobs, &curves);
+        let verdicts = Verdicts::of(&jobs, &curves, &outcomes);
         let fitness_series = fitness
             .into_iter()
             .take(12)
@@ -220,6 +228,7 @@ impl Report {
             comparisons,
             validation_curves,
             fitness_series,
+            verdicts,
         }
     }
 
@@ -316,6 +325,7 @@ impl Report {
                 &rows,
             ));
         }
+        out.push_str(&self.verdicts.text());
         out
     }
 

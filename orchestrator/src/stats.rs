@@ -70,6 +70,112 @@ pub fn paired_differences<K: Ord>(a: &BTreeMap<K, f64>, b: &BTreeMap<K, f64>) ->
         .collect()
 }
 
+/// The interquartile mean: the mean of the middle half of `values` (a quarter, rounded down,
+/// cut from each end, as `scipy.stats.trim_mean(values, 0.25)`). Robust to a few runs that
+/// went wrong, and far less noisy than the median at small n (Agarwal et al., 2021).
+pub fn iqm(values: &[f64]) -> Option<f64> {
+    if values.is_empty() {
+        return None;
+    }
+    let mut sorted = values.to_vec();
+    sorted.sort_by(f64::total_cmp);
+    let cut = sorted.len() / 4;
+    let middle = &sorted[cut..sorted.len() - cut];
+    Some(middle.iter().sum::<f64>() / middle.len() as f64)
+}
+
+/// The probability that a run of one strategy beats the paired run of the other: the share of
+/// paired differences above zero, a tie counting half.
+pub fn probability_of_improvement(differences: &[f64]) -> Option<f64> {
+    if differences.is_empty() {
+        return None;
+    }
+    let wins: f64 = differences
+        .iter()
+        .map(|&d| match d.partial_cmp(&0.0) {
+            Some(std::cmp::Ordering::Greater) => 1.0,
+            Some(std::cmp::Ordering::Equal) => 0.5,
+            _ => 0.0,
+        })
+        .sum();
+    Some(wins / differences.len() as f64)
+}
+
+/// A statistic of paired differences with its stratified percentile-bootstrap interval and a
+/// two-sided bootstrap p-value for "the mean difference is zero".
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Estimate {
+    pub value: f64,
+    pub lo: f64,
+    pub hi: f64,
+    /// Twice the share of resampled means on the far side of zero (at most 1).
+    pub p: f64,
+    pub n: usize,
+}
+
+/// `statistic` of the differences in every stratum pooled, with its `level` interval from
+/// resampling each stratum's differences within the stratum (a condition's seeds are
+/// resampled only among themselves, so conditions keep their weight), seeded.
+pub fn stratified_bootstrap(
+    strata: &[Vec<f64>],
+    statistic: impl Fn(&[f64]) -> Option<f64>,
+    level: f64,
+) -> Option<Estimate> {
+    let pooled: Vec<f64> = strata.iter().flatten().copied().collect();
+    let value = statistic(&pooled)?;
+    let mean_of = |v: &[f64]| v.iter().sum::<f64>() / v.len().max(1) as f64;
+    let mut rng = ChaCha8Rng::seed_from_u64(SEED ^ 0x57A7);
+    let mut stats = Vec::with_capacity(RESAMPLES);
+    let (mut below, mut above) = (0usize, 0usize);
+    let mut sample = Vec::with_capacity(pooled.len());
+    for _ in 0..RESAMPLES {
+        sample.clear();
+        for stratum in strata.iter().filter(|s| !s.is_empty()) {
+            let n = stratum.len();
+            sample.extend((0..n).map(|_| stratum[rng.random_range(0..n)]));
+        }
+        let m = mean_of(&sample);
+        below += usize::from(m <= 0.0);
+        above += usize::from(m >= 0.0);
+        if let Some(x) = statistic(&sample) {
+            stats.push(x);
+        }
+    }
+    stats.sort_by(f64::total_cmp);
+    let k = stats.len();
+    let at = |q: f64| stats[((q * (k - 1) as f64).round() as usize).min(k - 1)];
+    let tail = (1.0 - level.clamp(0.0, 1.0)) / 2.0;
+    Some(Estimate {
+        value,
+        lo: at(tail),
+        hi: at(1.0 - tail),
+        p: (2.0 * below.min(above) as f64 / RESAMPLES as f64).min(1.0),
+        n: pooled.len(),
+    })
+}
+
+/// Holm's step-down adjustment of `p` (in the given order): the i-th smallest of m is
+/// multiplied by m − i, and the adjusted values never fall as the raw ones rise. A comparison
+/// is a result at level α when its adjusted p is below α, whatever the number compared.
+pub fn holm(p: &[f64]) -> Vec<f64> {
+    let m = p.len();
+    let mut order: Vec<usize> = (0..m).collect();
+    order.sort_by(|&a, &b| p[a].total_cmp(&p[b]));
+    let mut adjusted = vec![0.0; m];
+    let mut running = 0.0f64;
+    for (rank, &i) in order.iter().enumerate() {
+        running = running.max(((m - rank) as f64 * p[i]).min(1.0));
+        adjusted[i] = running;
+    }
+    adjusted
+}
+
+/// Paired seeds needed to detect a mean difference `delta` at 5% (two-sided) with 80% power
+/// when paired differences have standard deviation `sd`: n ≈ 7.85 (sd/δ)² + 2.
+pub fn seeds_needed(sd: f64, delta: f64) -> usize {
+    (7.85 * (sd / delta).powi(2) + 2.0).ceil() as usize
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -121,5 +227,63 @@ mod tests {
             (d[0] - 0.05).abs() < 1e-12 && (d[1] + 0.05).abs() < 1e-12,
             "{d:?}"
         );
+    }
+
+    #[test]
+    fn the_interquartile_mean_drops_a_quarter_from_each_end() {
+        assert_eq!(iqm(&[]), None);
+        assert_eq!(iqm(&[0.4]), Some(0.4));
+        // 8 values: two cut from each end, the mean of the middle four.
+        let v = [0.9, -5.0, 0.5, 0.6, 9.0, 0.7, 0.8, -1.0];
+        assert!((iqm(&v).unwrap() - 0.65).abs() < 1e-12, "{:?}", iqm(&v));
+        // 7 values: one from each end.
+        let w = [1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 100.0];
+        assert!((iqm(&w).unwrap() - 4.0).abs() < 1e-12);
+    }
+
+    #[test]
+    fn improvement_counts_wins_and_half_the_ties() {
+        assert_eq!(probability_of_improvement(&[]), None);
+        assert_eq!(
+            probability_of_improvement(&[0.1, -0.2, 0.0, 0.3]),
+            Some(0.625)
+        );
+    }
+
+    #[test]
+    fn holm_multiplies_in_steps_and_never_falls() {
+        let adjusted = holm(&[0.01, 0.04, 0.03, 0.2]);
+        // Sorted 0.01, 0.03, 0.04, 0.2 times 4, 3, 2, 1: 0.04, 0.09, 0.08 -> 0.09, 0.2.
+        let expected = [0.04, 0.09, 0.09, 0.2];
+        for (a, e) in adjusted.iter().zip(expected) {
+            assert!((a - e).abs() < 1e-12, "{adjusted:?}");
+        }
+        assert_eq!(holm(&[0.6, 0.9]), vec![1.0, 1.0]);
+        assert!(holm(&[]).is_empty());
+    }
+
+    #[test]
+    fn a_clear_difference_has_a_small_p_and_noise_does_not() {
+        let clear: Vec<f64> = (0..30)
+            .map(|i| 0.05 + 0.02 * ((i % 5) as f64 - 2.0))
+            .collect();
+        let e =
+            stratified_bootstrap(&[clear[..15].to_vec(), clear[15..].to_vec()], iqm, 0.95).unwrap();
+        assert!(
+            e.p < 0.01 && e.lo > 0.0 && e.lo <= e.value && e.value <= e.hi,
+            "{e:?}"
+        );
+        assert_eq!(e.n, 30);
+        let noise = [0.02, -0.03, 0.01, -0.01, 0.015, -0.02, 0.005, -0.005];
+        let e = stratified_bootstrap(&[noise.to_vec()], iqm, 0.95).unwrap();
+        assert!(e.p > 0.2 && e.lo < 0.0 && e.hi > 0.0, "{e:?}");
+        assert_eq!(stratified_bootstrap(&[vec![]], iqm, 0.95), None);
+    }
+
+    #[test]
+    fn seeds_needed_follows_the_power_formula() {
+        // The figures: sd 0.05 and 0.10 for a difference of 0.03.
+        assert_eq!(seeds_needed(0.05, 0.03), 24);
+        assert_eq!(seeds_needed(0.10, 0.03), 90);
     }
 }

@@ -278,6 +278,9 @@ pub struct ExperimentDetail {
     pub spec: String,
     pub actions: Vec<ActionGainRow>,
     pub curves: Vec<CurveRow>,
+    /// The report's tables of the learner's stability, failed actions and the reviewer's
+    /// statistics (interquartile mean, probability of improvement, Holm, power), as text.
+    pub verdicts: String,
 }
 
 /// The data of an experiment's page: its report's per-action gains and curves. The report's
@@ -314,6 +317,7 @@ async fn compute_detail(app: &Shared, id: i64) -> ApiResult<ExperimentDetail> {
     Ok(ExperimentDetail {
         experiment,
         spec,
+        verdicts: report.verdicts.text(),
         actions: report
             .actions
             .iter()

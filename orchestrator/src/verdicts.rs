@@ -1,0 +1,323 @@
+//! What an experiment's numbers allow one to say: whether the learner kept what it learned,
+//! how often the robot's actions failed, and which strategy differences are results.
+//!
+//! A difference between strategies is only worth reporting when the learner is stable (a
+//! control that forgets makes any acting look good) and when enough paired seeds back it. So the
+//! report prints, per strategy, the share of steps after which validation MCC fell by more than
+//! [`FALL`] and the mean change from the job's own baseline; the share of failed actions; and,
+//! as a reviewer of the field asks (Agarwal et al., 2021), the interquartile mean of the final
+//! MCC and the probability of improvement over `random` and over the control, with stratified
+//! bootstrap intervals (seeds resampled within each scene and label source), Holm-corrected
+//! over the strategies compared, and the number of seeds a difference of [`DELTA`] needs with
+//! the spread measured.
+
+use crate::report::{table, CONTROL};
+use crate::stats::Estimate;
+use crate::stats::{holm, iqm, probability_of_improvement, seeds_needed, stratified_bootstrap};
+use db::{ActionOutcomeRow, Job, JobState, ValidationPoint};
+use std::collections::BTreeMap;
+
+/// A fall of validation MCC from one step to the next larger than this counts as forgetting.
+pub const FALL: f64 = 0.02;
+/// The difference the power line is stated for.
+pub const DELTA: f64 = 0.03;
+/// The level of every interval and of Holm's test.
+const LEVEL: f64 = 0.95;
+
+/// How one strategy's learner behaved over its jobs.
+#[derive(Clone, Debug, PartialEq)]
+pub struct LearnerRow {
+    pub strategy: String,
+    pub jobs: usize,
+    /// Steps after the baseline that were measured, and how many of them lowered validation
+    /// MCC by more than [`FALL`].
+    pub steps: usize,
+    pub fell: usize,
+    /// Mean over jobs of (last validation MCC − the job's baseline).
+    pub from_baseline: f64,
+    /// Actions after the baseline, and how many failed.
+    pub actions: usize,
+    pub failed: usize,
+}
+
+/// One strategy against a reference (`random` or the control), paired by seed.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Versus {
+    /// The probability of improvement with its interval; its `p` is the mean difference's.
+    pub improvement: Estimate,
+    /// `p` adjusted by Holm over every strategy compared with the same reference.
+    pub holm_p: f64,
+    /// The paired differences' standard deviation.
+    pub sd: f64,
+}
+
+/// One strategy's final validation MCC, as a reviewer reads it.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Verdict {
+    pub strategy: String,
+    /// The interquartile mean of its jobs' final validation MCC.
+    pub iqm: Option<Estimate>,
+    pub vs_random: Option<Versus>,
+    pub vs_control: Option<Versus>,
+}
+
+/// The spread of paired differences measured, and what it asks for.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Power {
+    /// The largest standard deviation of paired differences among the comparisons.
+    pub sd: f64,
+    pub seeds_needed: usize,
+    /// The fewest pairs any comparison rests on.
+    pub pairs: usize,
+}
+
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct Verdicts {
+    pub learner: Vec<LearnerRow>,
+    pub verdicts: Vec<Verdict>,
+    pub power: Option<Power>,
+}
+
+/// A job's (scene, label source) and seed: what pairs it with other strategies' jobs.
+type Key = ((String, String), i64);
+
+impl Verdicts {
+    pub fn of(jobs: &[Job], curves: &[ValidationPoint], outcomes: &[ActionOutcomeRow]) -> Verdicts {
+        let mut by_job: BTreeMap<i64, Vec<(i64, f64)>> = BTreeMap::new();
+        for c in curves {
+            by_job.entry(c.job_id).or_default().push((c.step, c.mcc));
+        }
+        for v in by_job.values_mut() {
+            v.sort_by_key(|(s, _)| *s);
+        }
+        let learner = learner_rows(jobs, &by_job, outcomes);
+        // strategy → key → final MCC, of succeeded jobs.
+        let mut finals: BTreeMap<&str, BTreeMap<Key, f64>> = BTreeMap::new();
+        for j in jobs.iter().filter(|j| j.state == JobState::Succeeded) {
+            if let Some(&(_, last)) = by_job.get(&j.id).and_then(|v| v.last()) {
+                let key = ((j.scene.clone(), j.label_source.clone()), j.seed);
+                finals
+                    .entry(j.strategy.as_str())
+                    .or_default()
+                    .insert(key, last);
+            }
+        }
+        let strata = |values: &BTreeMap<Key, f64>| -> Vec<Vec<f64>> {
+            let mut by: BTreeMap<&(String, String), Vec<f64>> = BTreeMap::new();
+            for ((condition, _), v) in values {
+                by.entry(condition).or_default().push(*v);
+            }
+            by.into_values().collect()
+        };
+        let versus = |mine: &BTreeMap<Key, f64>, reference: &str| {
+            let theirs = finals.get(reference)?;
+            let differences: BTreeMap<Key, f64> = mine
+                .iter()
+                .filter_map(|(k, x)| theirs.get(k).map(|y| (k.clone(), x - y)))
+                .collect();
+            let all: Vec<f64> = differences.values().copied().collect();
+            let improvement =
+                stratified_bootstrap(&strata(&differences), probability_of_improvement, LEVEL)?;
+            Some(Versus {
+                improvement,
+                holm_p: improvement.p,
+                sd: sample_sd(&all),
+            })
+        };
+        let mut verdicts: Vec<Verdict> = finals
+            .iter()
+            .map(|(strategy, mine)| Verdict {
+                strategy: strategy.to_string(),
+                iqm: stratified_bootstrap(&strata(mine), iqm, LEVEL),
+                vs_random: (*strategy != "random")
+                    .then(|| versus(mine, "random"))
+                    .flatten(),
+                vs_control: (*strategy != CONTROL)
+                    .then(|| versus(mine, CONTROL))
+                    .flatten(),
+            })
+            .collect();
+        for pick in [
+            (|v: &mut Verdict| v.vs_random.as_mut()) as fn(&mut Verdict) -> Option<&mut Versus>,
+            |v: &mut Verdict| v.vs_control.as_mut(),
+        ] {
+            let raw: Vec<f64> = verdicts
+                .iter_mut()
+                .filter_map(|v| pick(v).map(|x| x.improvement.p))
+                .collect();
+            let adjusted = holm(&raw);
+            for (x, p) in verdicts.iter_mut().filter_map(pick).zip(adjusted) {
+                x.holm_p = p;
+            }
+        }
+        let compared: Vec<&Versus> = verdicts
+            .iter()
+            .flat_map(|v| v.vs_random.iter().chain(v.vs_control.iter()))
+            .filter(|x| x.improvement.n > 1)
+            .collect();
+        let power = (!compared.is_empty()).then(|| {
+            let sd = compared.iter().map(|x| x.sd).fold(0.0, f64::max);
+            Power {
+                sd,
+                seeds_needed: seeds_needed(sd, DELTA),
+                pairs: compared.iter().map(|x| x.improvement.n).min().unwrap_or(0),
+            }
+        });
+        Verdicts {
+            learner,
+            verdicts,
+            power,
+        }
+    }
+
+    /// The tables and the power line.
+    pub fn text(&self) -> String {
+        let mut out = String::new();
+        if !self.learner.is_empty() {
+            out.push_str(&format!(
+                "\nthe learner: steps after which validation MCC fell by more than {FALL}, the mean \
+                 change from each job's own baseline, and failed actions\n"
+            ));
+            let share = |a: usize, n: usize| {
+                format!("{a}/{n} ({:.0}%)", 100.0 * a as f64 / n.max(1) as f64)
+            };
+            let rows: Vec<Vec<String>> = self
+                .learner
+                .iter()
+                .map(|r| {
+                    vec![
+                        r.strategy.clone(),
+                        r.jobs.to_string(),
+                        share(r.fell, r.steps),
+                        format!("{:+.3}", r.from_baseline),
+                        share(r.failed, r.actions),
+                    ]
+                })
+                .collect();
+            let columns = [
+                "strategy",
+                "jobs",
+                "steps that fell",
+                "from baseline",
+                "failed actions",
+            ];
+            out.push_str(&table(&columns.map(String::from), &rows));
+        }
+        if self.verdicts.is_empty() {
+            return out;
+        }
+        out.push_str(&format!(
+            "\nfinal validation MCC as a reviewer reads it: interquartile mean, and the probability \
+             of improvement over random and over the control ({CONTROL}) paired by seed, {:.0}% \
+             stratified bootstrap intervals, p of the mean difference Holm-corrected over the \
+             strategies compared\n",
+            100.0 * LEVEL
+        ));
+        let estimate = |e: &Option<Estimate>| {
+            e.map_or("-".to_string(), |e| {
+                format!("{:.3} [{:.3}, {:.3}]", e.value, e.lo, e.hi)
+            })
+        };
+        let versus = |x: &Option<Versus>| match x {
+            Some(x) => vec![
+                estimate(&Some(x.improvement)),
+                format!("{:.3}", x.holm_p),
+                x.improvement.n.to_string(),
+            ],
+            None => vec!["-".into(), "-".into(), "-".into()],
+        };
+        let rows: Vec<Vec<String>> = self
+            .verdicts
+            .iter()
+            .map(|v| {
+                let mut row = vec![v.strategy.clone(), estimate(&v.iqm)];
+                row.extend(versus(&v.vs_random));
+                row.extend(versus(&v.vs_control));
+                row
+            })
+            .collect();
+        let columns = [
+            "strategy",
+            "IQM",
+            "P(> random)",
+            "Holm p",
+            "pairs",
+            &format!("P(> {CONTROL})"),
+            "Holm p",
+            "pairs",
+        ];
+        out.push_str(&table(&columns.map(String::from), &rows));
+        if let Some(p) = self.power {
+            out.push_str(&format!(
+                "power: with the spread measured here (sd of a paired difference up to {:.3}), a \
+                 difference of {DELTA} needs {} paired seeds for 80% power at 5%; the fewest pairs \
+                 compared here are {}{}\n",
+                p.sd,
+                p.seeds_needed,
+                p.pairs,
+                if p.pairs >= p.seeds_needed {
+                    " (enough)"
+                } else {
+                    " (too few to show such a difference)"
+                }
+            ));
+        }
+        out
+    }
+}
+
+/// The learner's rows, per strategy, over every job with measured steps.
+fn learner_rows(
+    jobs: &[Job],
+    by_job: &BTreeMap<i64, Vec<(i64, f64)>>,
+    outcomes: &[ActionOutcomeRow],
+) -> Vec<LearnerRow> {
+    let mut rows: BTreeMap<&str, LearnerRow> = BTreeMap::new();
+    let mut changes: BTreeMap<&str, Vec<f64>> = BTreeMap::new();
+    let strategy_of: BTreeMap<i64, &str> =
+        jobs.iter().map(|j| (j.id, j.strategy.as_str())).collect();
+    for j in jobs {
+        let Some(points) = by_job.get(&j.id).filter(|p| !p.is_empty()) else {
+            continue;
+        };
+        let row = rows
+            .entry(j.strategy.as_str())
+            .or_insert_with(|| LearnerRow {
+                strategy: j.strategy.clone(),
+                jobs: 0,
+                steps: 0,
+                fell: 0,
+                from_baseline: 0.0,
+                actions: 0,
+                failed: 0,
+            });
+        row.jobs += 1;
+        row.steps += points.len() - 1;
+        row.fell += points.windows(2).filter(|w| w[1].1 < w[0].1 - FALL).count();
+        changes
+            .entry(j.strategy.as_str())
+            .or_default()
+            .push(points[points.len() - 1].1 - points[0].1);
+    }
+    for o in outcomes {
+        if let Some(row) = strategy_of.get(&o.job_id).and_then(|s| rows.get_mut(s)) {
+            row.actions += 1;
+            row.failed += usize::from(!o.succeeded);
+        }
+    }
+    for (s, c) in changes {
+        if let Some(row) = rows.get_mut(s) {
+            row.from_baseline = c.iter().sum::<f64>() / c.len().max(1) as f64;
+        }
+    }
+    rows.into_values().collect()
+}
+
+fn sample_sd(values: &[f64]) -> f64 {
+    let n = values.len();
+    if n < 2 {
+        return 0.0;
+    }
+    let mean = values.iter().sum::<f64>() / n as f64;
+    (values.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / (n - 1) as f64).sqrt()
+}
