@@ -49,18 +49,20 @@ pub fn bootstrap_mean(values: &[f64], level: f64) -> Option<Interval> {
     }
     let mean = values.iter().sum::<f64>() / n as f64;
     let mut rng = ChaCha8Rng::seed_from_u64(SEED);
-    let mut means: Vec<f64> = (0..RESAMPLES)
+    let means: Vec<f64> = (0..RESAMPLES)
         .map(|_| (0..n).map(|_| values[rng.random_range(0..n)]).sum::<f64>() / n as f64)
         .collect();
-    means.sort_by(f64::total_cmp);
-    let at = |q: f64| means[((q * (RESAMPLES - 1) as f64).round() as usize).min(RESAMPLES - 1)];
+    let (lo, hi) = percentile_interval(means, level);
+    Some(Interval { mean, lo, hi, n })
+}
+
+/// The central `level` interval of resampled statistics (sorted here), by the nearest rank.
+fn percentile_interval(mut stats: Vec<f64>, level: f64) -> (f64, f64) {
+    stats.sort_by(f64::total_cmp);
+    let k = stats.len();
+    let at = |q: f64| stats[((q * (k - 1) as f64).round() as usize).min(k - 1)];
     let tail = (1.0 - level.clamp(0.0, 1.0)) / 2.0;
-    Some(Interval {
-        mean,
-        lo: at(tail),
-        hi: at(1.0 - tail),
-        n,
-    })
+    (at(tail), at(1.0 - tail))
 }
 
 /// `a − b` for every key both have (the pairs), in key order.
@@ -141,14 +143,11 @@ pub fn stratified_bootstrap(
             stats.push(x);
         }
     }
-    stats.sort_by(f64::total_cmp);
-    let k = stats.len();
-    let at = |q: f64| stats[((q * (k - 1) as f64).round() as usize).min(k - 1)];
-    let tail = (1.0 - level.clamp(0.0, 1.0)) / 2.0;
+    let (lo, hi) = percentile_interval(stats, level);
     Some(Estimate {
         value,
-        lo: at(tail),
-        hi: at(1.0 - tail),
+        lo,
+        hi,
         p: (2.0 * below.min(above) as f64 / RESAMPLES as f64).min(1.0),
         n: pooled.len(),
     })

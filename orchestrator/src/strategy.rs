@@ -11,7 +11,7 @@ use rand::seq::SliceRandom;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
-use std::collections::BTreeMap;
+use std::collections::{BTreeMap, BTreeSet};
 
 /// Stored and written as its snake_case name (`round_robin`, `ucb`, …).
 #[derive(
@@ -62,6 +62,9 @@ pub struct Situation<'a> {
     pub history: &'a [(String, f64)],
     /// The current detectors' uncertainty on each action's latest views.
     pub uncertainty: &'a BTreeMap<String, f64>,
+    /// Actions the robot knows it cannot perform from here: they failed since the target last
+    /// moved (a grasp that gave up, a push that did not move it). No strategy chooses them.
+    pub infeasible: &'a BTreeSet<String>,
     /// The step to choose for (1-based: step 0 is the baseline).
     pub step: usize,
     pub seed: u64,
@@ -86,10 +89,16 @@ impl Strategy {
         self.into()
     }
 
-    /// What to do at `situation.step`.
+    /// What to do at `situation.step`: among the feasible actions only, and looking again when
+    /// none is.
     pub fn choose(self, situation: &Situation) -> Pick {
+        let any_feasible = situation
+            .actions
+            .iter()
+            .any(|a| !situation.infeasible.contains(a));
         match self {
             Strategy::StaticOnly => Pick::LookAgain,
+            _ if !any_feasible => Pick::LookAgain,
             _ => Pick::Action(self.choose_action(situation)),
         }
     }
@@ -105,8 +114,11 @@ impl Strategy {
             seed,
             ucb_exploration: exploration,
             random_first_pass,
+            infeasible,
         } = *situation;
         let n = actions.len();
+        let feasible = |i: usize| !infeasible.contains(&actions[i]);
+        let ok: Vec<usize> = (0..n).filter(|&i| feasible(i)).collect();
         let tried = |a: &str| history.iter().filter(|(h, _)| h == a).count();
         let mean = |a: &str| {
             let gains: Vec<f64> = history
@@ -121,10 +133,12 @@ impl Strategy {
         if random_first_pass {
             order.shuffle(&mut ChaCha8Rng::seed_from_u64(seed ^ 0xF1F5_7FA5));
         }
-        let untried = order.into_iter().find(|&i| tried(&actions[i]) == 0);
-        // The first index with the largest score (ties go to the earlier action).
+        let untried = order
+            .into_iter()
+            .find(|&i| feasible(i) && tried(&actions[i]) == 0);
+        // The first feasible index with the largest score (ties go to the earlier action).
         let best = |score: &dyn Fn(&str) -> f64| {
-            (0..n).fold(0, |b, i| {
+            ok.iter().copied().fold(ok[0], |b, i| {
                 if score(&actions[i]) > score(&actions[b]) {
                     i
                 } else {
@@ -133,12 +147,19 @@ impl Strategy {
             })
         };
         match self {
-            Strategy::StaticOnly | Strategy::RoundRobin => (step.max(1) - 1) % n,
+            // In turn, skipping what cannot be done from here.
+            Strategy::StaticOnly | Strategy::RoundRobin => {
+                let start = (step.max(1) - 1) % n;
+                (0..n)
+                    .map(|k| (start + k) % n)
+                    .find(|&i| feasible(i))
+                    .unwrap_or(start)
+            }
             Strategy::Random => {
                 let mut rng = ChaCha8Rng::seed_from_u64(
                     seed ^ (step as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15),
                 );
-                rng.random_range(0..n)
+                ok[rng.random_range(0..ok.len())]
             }
             Strategy::Greedy => untried.unwrap_or_else(|| best(&mean)),
             Strategy::Ucb => untried.unwrap_or_else(|| {
@@ -180,6 +201,7 @@ mod tests {
             actions,
             history,
             uncertainty,
+            infeasible: &BTreeSet::new(),
             step,
             seed,
             ucb_exploration,
@@ -200,6 +222,7 @@ mod tests {
                 actions: &a,
                 history: &history,
                 uncertainty: &none,
+                infeasible: &BTreeSet::new(),
                 step,
                 seed: 9,
                 ucb_exploration: 0.05,
@@ -296,6 +319,7 @@ mod tests {
                     actions: &a,
                     history: &history,
                     uncertainty: &none,
+                    infeasible: &BTreeSet::new(),
                     step,
                     seed,
                     ucb_exploration: 0.05,
@@ -326,5 +350,61 @@ mod tests {
             "the order depends on the seed: {orders:?}"
         );
         assert!(!orders.iter().all(|o| o == &[0, 1, 2, 3]));
+    }
+
+    #[test]
+    fn no_strategy_chooses_what_it_cannot_do_and_none_left_means_looking_again() {
+        let a = ["push", "lean_left", "rotate"].map(String::from).to_vec();
+        let history = h(&[("push", 0.3), ("lean_left", 0.0), ("rotate", 0.1)]);
+        let unsure: BTreeMap<String, f64> = [("push".to_string(), 0.9)].into();
+        let failed: BTreeSet<String> = ["push".to_string()].into();
+        for strategy in [
+            Strategy::RoundRobin,
+            Strategy::Random,
+            Strategy::Greedy,
+            Strategy::Ucb,
+            Strategy::Uncertainty,
+        ] {
+            for step in 1..=12 {
+                let pick = strategy.choose(&Situation {
+                    actions: &a,
+                    history: &history,
+                    uncertainty: &unsure,
+                    infeasible: &failed,
+                    step,
+                    seed: step as u64,
+                    ucb_exploration: 0.05,
+                    random_first_pass: false,
+                });
+                assert!(
+                    matches!(pick, Pick::Action(i) if a[i] != "push"),
+                    "{strategy:?} at step {step}: {pick:?}"
+                );
+            }
+            let all: BTreeSet<String> = a.iter().cloned().collect();
+            let pick = strategy.choose(&Situation {
+                actions: &a,
+                history: &history,
+                uncertainty: &unsure,
+                infeasible: &all,
+                step: 4,
+                seed: 1,
+                ucb_exploration: 0.05,
+                random_first_pass: false,
+            });
+            assert_eq!(pick, Pick::LookAgain, "{strategy:?}");
+        }
+        // Greedy's best (push, +0.3) is out of reach: the next best, rotate.
+        let pick = Strategy::Greedy.choose(&Situation {
+            actions: &a,
+            history: &history,
+            uncertainty: &unsure,
+            infeasible: &failed,
+            step: 4,
+            seed: 1,
+            ucb_exploration: 0.05,
+            random_first_pass: false,
+        });
+        assert_eq!(pick, Pick::Action(2));
     }
 }

@@ -131,10 +131,14 @@ impl<'a> Run<'a> {
     }
 
     /// Step 3: the step's action: already recorded before a takeover, or chosen and performed now.
-    /// Returns its name.
-    pub(super) fn act(&mut self, step: usize, previous: &Progress) -> Result<String, JobError> {
+    /// Returns what was done.
+    pub(super) fn act(&mut self, step: usize, previous: &Progress) -> Result<Done, JobError> {
         if let Some(r) = self.recorded.iter().find(|r| r.step == step as i64) {
-            return Ok(r.name.clone());
+            return Ok(Done {
+                name: r.name.clone(),
+                succeeded: r.succeeded,
+                target_moved: r.target_moved,
+            });
         }
         let spec = self.cx.spec;
         let action = if step == 0 {
@@ -145,6 +149,7 @@ impl<'a> Run<'a> {
                 actions: &names,
                 history: &previous.history,
                 uncertainty: &previous.uncertainty,
+                infeasible: &previous.infeasible,
                 step,
                 seed: spec.seed,
                 ucb_exploration: spec.evolution.ucb_exploration,
@@ -211,6 +216,35 @@ impl<'a> Run<'a> {
             .record_action(self.cx.lease, &record, &records, &[recording])?;
         self.stored.extend(step as i64, episode.frames);
         self.stored.extend(step as i64, episode.before);
-        Ok(action.name)
+        Ok(Done {
+            name: action.name,
+            succeeded: record.succeeded,
+            target_moved: record.target_moved,
+        })
     }
 }
+
+/// What a step's action did, as the robot knows it (its own sensing of success and of the
+/// target's motion).
+pub(super) struct Done {
+    pub name: String,
+    pub succeeded: bool,
+    /// How far the target moved, metres.
+    pub target_moved: f64,
+}
+
+impl Done {
+    /// Updates what the robot knows it cannot do from here: an action that failed stays out of
+    /// the choice until the target moves (then the situation is new, and every action may be
+    /// tried again).
+    pub fn update(&self, infeasible: &mut std::collections::BTreeSet<String>) {
+        if !self.succeeded {
+            infeasible.insert(self.name.clone());
+        } else if self.target_moved >= MOVED {
+            infeasible.clear();
+        }
+    }
+}
+
+/// How far the target must move for the robot to call its situation new (metres).
+const MOVED: f64 = 0.01;

@@ -10,7 +10,8 @@
 //!    without capturing.
 //! 3. [`act`](Run::act), for each step from the resume point to the budget: step 0 is the
 //!    baseline (a static look, or with motion or discovered labels the first arm action); later steps perform
-//!    the action the strategy picks from the measured history; an action taken before is
+//!    the action the strategy picks from the measured history, among the actions that have
+//!    not failed since the target last moved (none left: it looks again); an action taken before is
 //!    performed with parameters drawn anew from the seed, the action and how often it was
 //!    taken (common random numbers across strategies). The action as performed,
 //!    its frames and its MCAP recording are stored in one transaction. An action recorded
@@ -48,7 +49,7 @@ use experiments::collect::Session;
 use experiments::repertoire::Action;
 use experiments::sim::SceneSpec;
 use serde::{Deserialize, Serialize};
-use std::collections::BTreeMap;
+use std::collections::{BTreeMap, BTreeSet};
 use std::sync::atomic::{AtomicBool, Ordering};
 use stored::StoredFrames;
 
@@ -71,6 +72,9 @@ pub struct Progress {
     pub history: Vec<(String, f64)>,
     /// The detectors' uncertainty on each action's latest views.
     pub uncertainty: BTreeMap<String, f64>,
+    /// Actions that failed since the target last moved, which no strategy chooses.
+    #[serde(default)]
+    pub infeasible: BTreeSet<String>,
 }
 
 impl Progress {
@@ -199,9 +203,12 @@ pub fn run(cx: &JobContext) -> Result<(), JobError> {
     for step in first..=cx.spec.budget {
         cx.check_lease()?;
         let previous = job.progress.clone().unwrap_or_default();
-        let action = job.act(step, &previous)?;
-        let (next, record, reward) = job.retrain(step, &previous)?;
-        job.measure(step, &action, &previous, next, record, reward)?;
+        let done = job.act(step, &previous)?;
+        let (mut next, record, reward) = job.retrain(step, &previous)?;
+        if step > 0 {
+            done.update(&mut next.infeasible);
+        }
+        job.measure(step, &done.name, &previous, next, record, reward)?;
     }
     Ok(())
 }
