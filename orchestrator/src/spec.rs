@@ -108,7 +108,7 @@ pub struct EvolutionSpec {
     pub random_first_pass: bool,
     /// How much better (MCC on the robot's own held-out frames, see
     /// [`crate::interaction::holdout`]) a retrained detector must score than the one it was
-    /// retrained from to replace it; 0 takes every retrained detector that is not worse there.
+    /// retrained from to replace it; 0 takes every retrained detector that is better there at all.
     pub min_improvement: f64,
 }
 

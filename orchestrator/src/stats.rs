@@ -103,21 +103,18 @@ pub fn probability_of_improvement(differences: &[f64]) -> Option<f64> {
     Some(wins / differences.len() as f64)
 }
 
-/// A statistic of paired differences with its stratified percentile-bootstrap interval and a
-/// two-sided bootstrap p-value for "the mean difference is zero".
+/// A statistic with its stratified percentile-bootstrap interval.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Estimate {
     pub value: f64,
     pub lo: f64,
     pub hi: f64,
-    /// Twice the share of resampled means on the far side of zero (at most 1).
-    pub p: f64,
     pub n: usize,
 }
 
-/// `statistic` of the differences in every stratum pooled, with its `level` interval from
-/// resampling each stratum's differences within the stratum (a condition's seeds are
-/// resampled only among themselves, so conditions keep their weight), seeded.
+/// `statistic` of the values in every stratum pooled, with its `level` interval from
+/// resampling each stratum's values within the stratum (a condition's seeds are resampled only
+/// among themselves, so conditions keep their weight), seeded.
 pub fn stratified_bootstrap(
     strata: &[Vec<f64>],
     statistic: impl Fn(&[f64]) -> Option<f64>,
@@ -125,10 +122,8 @@ pub fn stratified_bootstrap(
 ) -> Option<Estimate> {
     let pooled: Vec<f64> = strata.iter().flatten().copied().collect();
     let value = statistic(&pooled)?;
-    let mean_of = |v: &[f64]| v.iter().sum::<f64>() / v.len().max(1) as f64;
     let mut rng = ChaCha8Rng::seed_from_u64(SEED ^ 0x57A7);
     let mut stats = Vec::with_capacity(RESAMPLES);
-    let (mut below, mut above) = (0usize, 0usize);
     let mut sample = Vec::with_capacity(pooled.len());
     for _ in 0..RESAMPLES {
         sample.clear();
@@ -136,9 +131,6 @@ pub fn stratified_bootstrap(
             let n = stratum.len();
             sample.extend((0..n).map(|_| stratum[rng.random_range(0..n)]));
         }
-        let m = mean_of(&sample);
-        below += usize::from(m <= 0.0);
-        above += usize::from(m >= 0.0);
         if let Some(x) = statistic(&sample) {
             stats.push(x);
         }
@@ -148,9 +140,42 @@ pub fn stratified_bootstrap(
         value,
         lo,
         hi,
-        p: (2.0 * below.min(above) as f64 / RESAMPLES as f64).min(1.0),
         n: pooled.len(),
     })
+}
+
+/// The two-sided p of "the paired differences' mean is zero" by the sign-flip randomisation
+/// test: the share of sign assignments whose mean is at least as far from zero as the observed
+/// one. Exact (every assignment) up to 16 pairs, else seeded random flips. Honest at small n:
+/// three differences of one sign give 0.25, not the 0 a bootstrap gives.
+pub fn sign_flip_p(differences: &[f64]) -> f64 {
+    let n = differences.len();
+    if n == 0 {
+        return 1.0;
+    }
+    let observed = differences.iter().sum::<f64>().abs() - 1e-12;
+    let far = |signs: &mut dyn FnMut(usize) -> bool| {
+        let sum: f64 = (0..n)
+            .map(|i| {
+                if signs(i) {
+                    -differences[i]
+                } else {
+                    differences[i]
+                }
+            })
+            .sum();
+        sum.abs() >= observed
+    };
+    if n <= 16 {
+        let all = 1u32 << n;
+        let count = (0..all).filter(|m| far(&mut |i| m & (1 << i) != 0)).count();
+        return count as f64 / all as f64;
+    }
+    let mut rng = ChaCha8Rng::seed_from_u64(SEED ^ 0xF11F);
+    let count = (0..RESAMPLES)
+        .filter(|_| far(&mut |_| rng.random_bool(0.5)))
+        .count();
+    (count + 1) as f64 / (RESAMPLES + 1) as f64
 }
 
 /// Holm's step-down adjustment of `p` (in the given order): the i-th smallest of m is
@@ -268,14 +293,16 @@ mod tests {
             .collect();
         let e =
             stratified_bootstrap(&[clear[..15].to_vec(), clear[15..].to_vec()], iqm, 0.95).unwrap();
-        assert!(
-            e.p < 0.01 && e.lo > 0.0 && e.lo <= e.value && e.value <= e.hi,
-            "{e:?}"
-        );
+        assert!(e.lo > 0.0 && e.lo <= e.value && e.value <= e.hi, "{e:?}");
         assert_eq!(e.n, 30);
+        assert!(sign_flip_p(&clear) < 0.001, "{}", sign_flip_p(&clear));
         let noise = [0.02, -0.03, 0.01, -0.01, 0.015, -0.02, 0.005, -0.005];
         let e = stratified_bootstrap(&[noise.to_vec()], iqm, 0.95).unwrap();
-        assert!(e.p > 0.2 && e.lo < 0.0 && e.hi > 0.0, "{e:?}");
+        assert!(e.lo < 0.0 && e.hi > 0.0, "{e:?}");
+        assert!(sign_flip_p(&noise) > 0.5, "{}", sign_flip_p(&noise));
+        // Three differences of one sign: 2 of the 8 sign assignments are as far from zero.
+        assert!((sign_flip_p(&[0.1, 0.2, 0.3]) - 0.25).abs() < 1e-12);
+        assert_eq!(sign_flip_p(&[]), 1.0);
         assert_eq!(stratified_bootstrap(&[vec![]], iqm, 0.95), None);
     }
 

@@ -7,13 +7,16 @@
 //! [`FALL`] and the mean change from the job's own baseline; the share of failed actions; and,
 //! as a reviewer of the field asks (Agarwal et al., 2021), the interquartile mean of the final
 //! MCC and the probability of improvement over `random` and over the control, with stratified
-//! bootstrap intervals (seeds resampled within each scene and label source), Holm-corrected
-//! over the strategies compared, and the number of seeds a difference of [`DELTA`] needs with
-//! the spread measured.
+//! bootstrap intervals (seeds resampled within each scene and label source), the p of the mean
+//! paired difference by the sign-flip randomisation test (exact, so honest at a handful of
+//! seeds) Holm-corrected over the strategies compared, and the number of seeds a difference of
+//! [`DELTA`] needs with the spread measured.
 
 use crate::report::{table, CONTROL};
-use crate::stats::Estimate;
-use crate::stats::{holm, iqm, probability_of_improvement, seeds_needed, stratified_bootstrap};
+use crate::stats::{
+    holm, iqm, probability_of_improvement, seeds_needed, sign_flip_p, stratified_bootstrap,
+    Estimate,
+};
 use db::{ActionOutcomeRow, Job, JobState, ValidationPoint};
 use std::collections::BTreeMap;
 
@@ -43,8 +46,10 @@ pub struct LearnerRow {
 /// One strategy against a reference (`random` or the control), paired by seed.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Versus {
-    /// The probability of improvement with its interval; its `p` is the mean difference's.
+    /// The probability of improvement with its interval.
     pub improvement: Estimate,
+    /// The two-sided p of the mean paired difference (sign-flip randomisation test).
+    pub p: f64,
     /// `p` adjusted by Holm over every strategy compared with the same reference.
     pub holm_p: f64,
     /// The paired differences' standard deviation.
@@ -118,9 +123,11 @@ impl Verdicts {
             let all: Vec<f64> = differences.values().copied().collect();
             let improvement =
                 stratified_bootstrap(&strata(&differences), probability_of_improvement, LEVEL)?;
+            let p = sign_flip_p(&all);
             Some(Versus {
                 improvement,
-                holm_p: improvement.p,
+                p,
+                holm_p: p,
                 sd: sample_sd(&all),
             })
         };
@@ -143,7 +150,7 @@ impl Verdicts {
         ] {
             let raw: Vec<f64> = verdicts
                 .iter_mut()
-                .filter_map(|v| pick(v).map(|x| x.improvement.p))
+                .filter_map(|v| pick(v).map(|x| x.p))
                 .collect();
             let adjusted = holm(&raw);
             for (x, p) in verdicts.iter_mut().filter_map(pick).zip(adjusted) {
@@ -209,8 +216,8 @@ impl Verdicts {
         out.push_str(&format!(
             "\nfinal validation MCC as a reviewer reads it: interquartile mean, and the probability \
              of improvement over random and over the control ({CONTROL}) paired by seed, {:.0}% \
-             stratified bootstrap intervals, p of the mean difference Holm-corrected over the \
-             strategies compared\n",
+             stratified bootstrap intervals, p of the mean difference (sign-flip test) \
+             Holm-corrected over the strategies compared\n",
             100.0 * LEVEL
         ));
         let estimate = |e: &Option<Estimate>| {
