@@ -46,6 +46,61 @@ pub enum Strategy {
     /// Each action once, then the one whose latest views the current detectors are least sure
     /// of (see [`crate::interaction::uncertainty`]): act where segmentation is most uncertain.
     Uncertainty,
+    /// Each action once, then LinUCB (Li et al., 2010), a contextual bandit: one ridge regression
+    /// of the reward on what the robot knows of each action when it chooses ([`context`]: how
+    /// unsure the detectors are of its latest views, how new it is, its mean reward so far),
+    /// and the action with the largest estimate plus `ucb_exploration` times its standard error.
+    #[serde(rename = "linucb")]
+    #[strum(serialize = "linucb")]
+    LinUcb,
+}
+
+/// What the robot knows of an action when it chooses: [1, the detectors' uncertainty on its
+/// latest views (0 before it was taken), how new it is (1 / (1 + times taken)), its mean reward
+/// so far (0 before it was taken)]. LinUCB learns how these predict the reward.
+pub fn context(situation: &Situation, action: &str) -> Vec<f64> {
+    let rewards: Vec<f64> = situation
+        .history
+        .iter()
+        .filter(|(h, _)| h == action)
+        .map(|(_, r)| *r)
+        .collect();
+    let mean = rewards.iter().sum::<f64>() / rewards.len().max(1) as f64;
+    vec![
+        1.0,
+        situation.uncertainty.get(action).copied().unwrap_or(0.0),
+        1.0 / (1.0 + rewards.len() as f64),
+        mean,
+    ]
+}
+
+/// The ridge penalty of LinUCB's regression (in reward² units): a prior that every weight is
+/// near zero, which also keeps the design matrix invertible from the first step.
+const RIDGE: f64 = 1.0;
+
+/// LinUCB's score of each of `candidates`, from the contexts of the actions taken and the
+/// rewards they brought.
+fn lin_ucb(taken: &[(&[f64], f64)], candidates: &[Vec<f64>], exploration: f64) -> Vec<f64> {
+    use nalgebra::{DMatrix, DVector};
+    let d = candidates.first().map_or(0, |c| c.len());
+    let mut a = DMatrix::<f64>::identity(d, d) * RIDGE;
+    let mut b = DVector::<f64>::zeros(d);
+    for (x, r) in taken.iter().filter(|(x, _)| x.len() == d) {
+        let x = DVector::from_column_slice(x);
+        a += &x * x.transpose();
+        b += &x * *r;
+    }
+    let inverse = a
+        .try_inverse()
+        .expect("a ridge-regularised design matrix is invertible");
+    let theta = &inverse * b;
+    candidates
+        .iter()
+        .map(|c| {
+            let x = DVector::from_column_slice(c);
+            theta.dot(&x) + exploration * x.dot(&(&inverse * &x)).max(0.0).sqrt()
+        })
+        .collect()
 }
 
 impl std::fmt::Display for Strategy {
@@ -62,6 +117,8 @@ pub struct Situation<'a> {
     pub history: &'a [(String, f64)],
     /// The current detectors' uncertainty on each action's latest views.
     pub uncertainty: &'a BTreeMap<String, f64>,
+    /// The [`context`] of the action taken at each step of `history`, as it was when chosen.
+    pub contexts: &'a [Vec<f64>],
     /// Actions the robot knows it cannot perform from here: they failed since the target last
     /// moved (a grasp that gave up, a push that did not move it). No strategy chooses them.
     pub infeasible: &'a BTreeSet<String>,
@@ -115,6 +172,7 @@ impl Strategy {
             ucb_exploration: exploration,
             random_first_pass,
             infeasible,
+            contexts,
         } = *situation;
         let n = actions.len();
         let feasible = |i: usize| !infeasible.contains(&actions[i]);
@@ -169,6 +227,22 @@ impl Strategy {
             Strategy::Uncertainty => {
                 untried.unwrap_or_else(|| best(&|a| uncertainty.get(a).copied().unwrap_or(0.0)))
             }
+            Strategy::LinUcb => untried.unwrap_or_else(|| {
+                // The steps whose context is known, aligned at the latest.
+                let k = contexts.len().min(history.len());
+                let taken: Vec<(&[f64], f64)> = contexts[contexts.len() - k..]
+                    .iter()
+                    .zip(&history[history.len() - k..])
+                    .map(|(x, (_, r))| (x.as_slice(), *r))
+                    .collect();
+                let candidates: Vec<Vec<f64>> =
+                    actions.iter().map(|a| context(situation, a)).collect();
+                let scores = lin_ucb(&taken, &candidates, exploration);
+                best(&|a| {
+                    let i = actions.iter().position(|x| x == a).expect("an action");
+                    scores[i]
+                })
+            }),
         }
     }
 }
@@ -202,6 +276,7 @@ mod tests {
             history,
             uncertainty,
             infeasible: &BTreeSet::new(),
+            contexts: &[],
             step,
             seed,
             ucb_exploration,
@@ -223,6 +298,7 @@ mod tests {
                 history: &history,
                 uncertainty: &none,
                 infeasible: &BTreeSet::new(),
+                contexts: &[],
                 step,
                 seed: 9,
                 ucb_exploration: 0.05,
@@ -320,6 +396,7 @@ mod tests {
                     history: &history,
                     uncertainty: &none,
                     infeasible: &BTreeSet::new(),
+                    contexts: &[],
                     step,
                     seed,
                     ucb_exploration: 0.05,
@@ -364,6 +441,7 @@ mod tests {
             Strategy::Greedy,
             Strategy::Ucb,
             Strategy::Uncertainty,
+            Strategy::LinUcb,
         ] {
             for step in 1..=12 {
                 let pick = strategy.choose(&Situation {
@@ -371,6 +449,7 @@ mod tests {
                     history: &history,
                     uncertainty: &unsure,
                     infeasible: &failed,
+                    contexts: &[],
                     step,
                     seed: step as u64,
                     ucb_exploration: 0.05,
@@ -387,6 +466,7 @@ mod tests {
                 history: &history,
                 uncertainty: &unsure,
                 infeasible: &all,
+                contexts: &[],
                 step: 4,
                 seed: 1,
                 ucb_exploration: 0.05,
@@ -400,11 +480,70 @@ mod tests {
             history: &history,
             uncertainty: &unsure,
             infeasible: &failed,
+            contexts: &[],
             step: 4,
             seed: 1,
             ucb_exploration: 0.05,
             random_first_pass: false,
         });
         assert_eq!(pick, Pick::Action(2));
+    }
+
+    #[test]
+    fn linucb_learns_which_context_predicts_the_reward_and_explores_the_unsure() {
+        // Rewards have followed the uncertainty of the action's views: the unsure action wins,
+        // though its own mean reward so far is lower.
+        let a = ["push", "lean_left"].map(String::from).to_vec();
+        let history = h(&[
+            ("push", 0.10),
+            ("lean_left", 0.02),
+            ("push", 0.01),
+            ("lean_left", 0.12),
+        ]);
+        let contexts = vec![
+            vec![1.0, 0.9, 1.0, 0.0],
+            vec![1.0, 0.1, 1.0, 0.0],
+            vec![1.0, 0.1, 0.5, 0.1],
+            vec![1.0, 0.9, 0.5, 0.02],
+        ];
+        let choose = |unsure_push: f64, exploration: f64| {
+            let uncertainty: BTreeMap<String, f64> = [
+                ("push".to_string(), unsure_push),
+                ("lean_left".to_string(), 1.0 - unsure_push),
+            ]
+            .into();
+            Strategy::LinUcb.choose(&Situation {
+                actions: &a,
+                history: &history,
+                uncertainty: &uncertainty,
+                infeasible: &BTreeSet::new(),
+                contexts: &contexts,
+                step: 5,
+                seed: 1,
+                ucb_exploration: exploration,
+                random_first_pass: false,
+            })
+        };
+        assert_eq!(Strategy::LinUcb.name(), "linucb");
+        assert_eq!(
+            serde_json::from_str::<Strategy>("\"linucb\"").unwrap(),
+            Strategy::LinUcb
+        );
+        assert_eq!(choose(0.9, 0.0), Pick::Action(0));
+        assert_eq!(choose(0.1, 0.0), Pick::Action(1));
+        // The scores are those of the ridge regression: with no history every estimate is 0
+        // and the bonus is the context's norm under the prior.
+        let s = lin_ucb(
+            &[],
+            &[vec![1.0, 0.0, 0.0, 0.0], vec![2.0, 0.0, 0.0, 0.0]],
+            0.5,
+        );
+        assert!(
+            (s[0] - 0.5).abs() < 1e-12 && (s[1] - 1.0).abs() < 1e-12,
+            "{s:?}"
+        );
+        // One observation x = (1) with reward r: theta = r / (1 + 1).
+        let s = lin_ucb(&[(&[1.0], 0.4)], &[vec![1.0]], 0.0);
+        assert!((s[0] - 0.2).abs() < 1e-12, "{s:?}");
     }
 }

@@ -147,3 +147,47 @@ fn no_choice_of_a_job_reads_the_validation_views() {
         "{va:?} vs {vb:?}"
     );
 }
+
+#[test]
+fn two_strategies_that_take_the_same_actions_learn_the_same_detectors() {
+    let dir = tempfile::tempdir().unwrap();
+    // With one action every strategy but the control takes it at every step: the evolution's
+    // stream (seed, target, step) and a repeat's parameters (seed, action, times taken) are the
+    // same whichever strategy chose it.
+    let path = write_spec(
+        dir.path(),
+        "same",
+        &format!(
+            "budget = 3\nseed = 6\nactions = [\"lean_left\"]\n\
+             [sweep]\nstrategy = [\"round_robin\", \"random\", \"linucb\"]\n{QUICK}"
+        ),
+    );
+    let db = Database::open(dir.path().join("same.db").to_str().unwrap()).unwrap();
+    let jobs = queue::submit(&db, &path, &[]).unwrap().jobs;
+    let said = Said::default();
+    let store = Store::open("memory://").unwrap();
+    let summary = worker::work(&db, &store, &WorkerSettings::new("test"), &said).unwrap();
+    assert_eq!(summary.succeeded, 3, "{}", said.text());
+    let of = |job: i64| {
+        let actions: Vec<String> = db
+            .actions(job)
+            .unwrap()
+            .into_iter()
+            .map(|a| a.parameters)
+            .collect();
+        let hashes = db
+            .query(&format!(
+                "SELECT step, genome_hash FROM detectors WHERE job_id = {job} ORDER BY step"
+            ))
+            .unwrap()
+            .rows;
+        (actions, hashes)
+    };
+    let first = of(jobs[0]);
+    assert_eq!(first.0.len(), 4);
+    // The repeats are new leans (their parameters differ from the first's).
+    assert_ne!(first.0[1], first.0[2]);
+    for job in &jobs[1..] {
+        assert_eq!(of(*job), first, "job {job}");
+    }
+}

@@ -104,8 +104,9 @@ fn every_strategy_runs_the_loop_end_to_end() {
             5
         );
         for job in 1..=5 {
-            // Step 0 (the baseline) and four actions; per step 5 scores on 2 sets; a detector
-            // per step; 8 validation frames and 2 per action.
+            // Step 0 (the baseline) and four actions; per step 5 scores on the training frames
+            // and the validation views, and after the baseline on the robot's held-out frames;
+            // a detector per step; 8 validation frames and 2 per action.
             let counts = db::Database::open(&url).unwrap().row_counts(job).unwrap();
             let get = |t: &str| counts.iter().find(|(n, _)| n == t).unwrap().1;
             assert_eq!(
@@ -115,7 +116,7 @@ fn every_strategy_runs_the_loop_end_to_end() {
                     get("detectors"),
                     get("frames")
                 ),
-                (5, 50, 5, 18),
+                (5, 5 * 10 + 4 * 5, 5, 18),
                 "job {job}"
             );
         }
@@ -140,12 +141,18 @@ fn every_strategy_runs_the_loop_end_to_end() {
                 "{s}"
             );
         }
-        let best = strings(
-            &db,
-            "SELECT g.action FROM action_gains g JOIN jobs j ON j.id = g.job_id \
-             WHERE j.strategy = 'greedy' AND g.step <= 3 ORDER BY g.improvement DESC, g.step LIMIT 1",
-        );
-        assert_eq!(sequence("greedy")[3], best[0]);
+        // Its reward is what the action brought on the robot's own held-out frames (never the
+        // validation views'): the first of the best of the first three.
+        let progress = strings(&db, "SELECT progress FROM jobs WHERE strategy = 'greedy'");
+        let progress: serde_json::Value = serde_json::from_str(&progress[0]).unwrap();
+        let first: Vec<(String, f64)> = progress["history"].as_array().unwrap()[..3]
+            .iter()
+            .map(|h| (h[0].as_str().unwrap().to_string(), h[1].as_f64().unwrap()))
+            .collect();
+        let best = first
+            .iter()
+            .fold(&first[0], |b, h| if h.1 > b.1 { h } else { b });
+        assert_eq!(sequence("greedy")[3], best.0, "{first:?}");
         // What it learns holds on views it never trained on (other light, other leans).
         let finals = db
             .query("SELECT final_mcc FROM job_results ORDER BY job_id")
@@ -311,7 +318,10 @@ fn a_worker_killed_mid_evolution_is_taken_over_and_nothing_is_lost_or_doubled() 
     let spec = write_spec(
         dir.path(),
         "kill",
-        "budget = 2\nseed = 3\nstrategy = \"round_robin\"\n[evolution]\nbaseline_generations = 100\n\
+        // Leans, not the default first action (looking again), which repeats the baseline's
+        // view and retrains nothing.
+        "budget = 2\nseed = 3\nstrategy = \"round_robin\"\nactions = [\"lean_left\", \"lean_right\"]\n\
+         [evolution]\nbaseline_generations = 100\n\
          generations_per_action = 400\ncheckpoint_every = 10\n",
     );
     for url in db::testing::test_databases(dir.path(), "kill") {
@@ -367,7 +377,7 @@ fn a_worker_killed_mid_evolution_is_taken_over_and_nothing_is_lost_or_doubled() 
         // Three steps, each once: nothing lost, nothing written twice.
         assert_eq!(get("actions"), 3);
         assert_eq!(get("frames"), 8 + 3 * 2);
-        assert_eq!(get("metrics"), 3 * 2 * 5);
+        assert_eq!(get("metrics"), 3 * 2 * 5 + 2 * 5);
         assert_eq!(get("detectors"), 3);
         let progress: serde_json::Value =
             serde_json::from_str(done.progress.as_deref().unwrap()).unwrap();
@@ -413,7 +423,8 @@ fn handed_back_on_sigterm(concurrency: usize) {
     let spec = write_spec(
         dir.path(),
         "term",
-        "budget = 1\n[evolution]\nbaseline_generations = 60\n\
+        // A lean, since looking again repeats the baseline's view and retrains nothing.
+        "budget = 1\nactions = [\"lean_left\"]\n[evolution]\nbaseline_generations = 60\n\
          generations_per_action = 4000\ncheckpoint_every = 10\n",
     );
     let url = format!("sqlite://{}", dir.path().join("term.db").display());

@@ -133,28 +133,31 @@ impl<'a> Run<'a> {
     /// Step 3: the step's action: already recorded before a takeover, or chosen and performed now.
     /// Returns what was done.
     pub(super) fn act(&mut self, step: usize, previous: &Progress) -> Result<Done, JobError> {
+        let spec = self.cx.spec;
+        let names: Vec<String> = self.actions.iter().map(|a| a.name.clone()).collect();
+        let situation = Situation {
+            actions: &names,
+            history: &previous.history,
+            uncertainty: &previous.uncertainty,
+            infeasible: &previous.infeasible,
+            contexts: &previous.contexts,
+            step,
+            seed: spec.seed,
+            ucb_exploration: spec.evolution.ucb_exploration,
+            random_first_pass: spec.evolution.random_first_pass,
+        };
         if let Some(r) = self.recorded.iter().find(|r| r.step == step as i64) {
             return Ok(Done {
                 name: r.name.clone(),
                 succeeded: r.succeeded,
                 target_moved: r.target_moved,
+                context: crate::strategy::context(&situation, &r.name),
             });
         }
-        let spec = self.cx.spec;
         let action = if step == 0 {
             self.baseline.clone()
         } else {
-            let names: Vec<String> = self.actions.iter().map(|a| a.name.clone()).collect();
-            let pick = spec.strategy.choose(&Situation {
-                actions: &names,
-                history: &previous.history,
-                uncertainty: &previous.uncertainty,
-                infeasible: &previous.infeasible,
-                step,
-                seed: spec.seed,
-                ucb_exploration: spec.evolution.ucb_exploration,
-                random_first_pass: spec.evolution.random_first_pass,
-            });
+            let pick = spec.strategy.choose(&situation);
             let chosen = match pick {
                 Pick::Action(i) => &self.actions[i],
                 Pick::LookAgain => &look(),
@@ -217,6 +220,7 @@ impl<'a> Run<'a> {
         self.stored.extend(step as i64, episode.frames);
         self.stored.extend(step as i64, episode.before);
         Ok(Done {
+            context: crate::strategy::context(&situation, &action.name),
             name: action.name,
             succeeded: record.succeeded,
             target_moved: record.target_moved,
@@ -231,6 +235,8 @@ pub(super) struct Done {
     pub succeeded: bool,
     /// How far the target moved, metres.
     pub target_moved: f64,
+    /// What the robot knew of the action when it chose it ([`crate::strategy::context`]).
+    pub context: Vec<f64>,
 }
 
 impl Done {

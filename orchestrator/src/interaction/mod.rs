@@ -75,6 +75,10 @@ pub struct Progress {
     /// Actions that failed since the target last moved, which no strategy chooses.
     #[serde(default)]
     pub infeasible: BTreeSet<String>,
+    /// The context ([`crate::strategy::context`]) of the action taken at each step of
+    /// `history`, as it was when chosen: what LinUCB learns from.
+    #[serde(default)]
+    pub contexts: Vec<Vec<f64>>,
 }
 
 impl Progress {
@@ -207,6 +211,7 @@ pub fn run(cx: &JobContext) -> Result<(), JobError> {
         let (mut next, record, reward) = job.retrain(step, &previous)?;
         if step > 0 {
             done.update(&mut next.infeasible);
+            next.contexts.push(done.context.clone());
         }
         job.measure(step, &done.name, &previous, next, record, reward)?;
     }
