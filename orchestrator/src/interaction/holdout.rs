@@ -150,9 +150,10 @@ impl Choice {
 }
 
 /// Chooses among `candidates` (each island's final parent, fittest first) and `parent`: the
-/// candidate with the best held-out MCC (then the better fit) replaces the parent only if it is
-/// better on the held-out frames by more than `margin`. Without held-out frames the fittest
-/// candidate replaces it if it fits better by more than `margin`.
+/// candidate with the best held-out MCC (then the better fit on `fit`, the samples evolution
+/// fitted) replaces the parent only if it is better on the held-out frames by more than
+/// `margin`. Without held-out frames the fittest candidate (the first) replaces it if it fits
+/// better by more than `margin`, as the loop chose before it held frames out.
 pub fn choose(
     candidates: &[&Genome],
     parent: Option<&Genome>,
@@ -163,7 +164,7 @@ pub fn choose(
     let score = |g: &Genome, samples: &[Sample]| cgp::evaluate(g, samples).mcc();
     let fits: Vec<f64> = candidates.iter().map(|g| score(g, fit)).collect();
     if holdout.is_empty() {
-        let best = (0..candidates.len()).fold(0, |b, i| if fits[i] > fits[b] { i } else { b });
+        let best = 0;
         let replaced = parent.is_none_or(|p| fits[best] >= score(p, fit) + margin);
         return Choice {
             genome: if replaced {

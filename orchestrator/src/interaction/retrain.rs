@@ -264,7 +264,7 @@ impl Run<'_> {
         let choice = holdout::choose(
             &candidates,
             parent,
-            train,
+            fit,
             held,
             spec.evolution.min_improvement,
         );
