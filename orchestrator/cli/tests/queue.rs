@@ -198,7 +198,8 @@ fn every_strategy_runs_the_loop_end_to_end() {
         let o = evovis(&["query", "DELETE FROM metrics", "--db", &url]);
         assert!(!o.status.success());
         assert!(text(&o).contains("read-only"), "{}", text(&o));
-        assert_eq!(count(&db, "SELECT COUNT(*) FROM metrics"), 250);
+        // Nothing was deleted: five jobs' rows, as counted above.
+        assert_eq!(count(&db, "SELECT COUNT(*) FROM metrics"), 5 * (5 * 10 + 4 * 5));
     }
 }
 
