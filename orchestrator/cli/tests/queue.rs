@@ -199,7 +199,10 @@ fn every_strategy_runs_the_loop_end_to_end() {
         assert!(!o.status.success());
         assert!(text(&o).contains("read-only"), "{}", text(&o));
         // Nothing was deleted: five jobs' rows, as counted above.
-        assert_eq!(count(&db, "SELECT COUNT(*) FROM metrics"), 5 * (5 * 10 + 4 * 5));
+        assert_eq!(
+            count(&db, "SELECT COUNT(*) FROM metrics"),
+            5 * (5 * 10 + 4 * 5)
+        );
     }
 }
 
