@@ -2,21 +2,13 @@
 //! (text) and charts (PNG). Computed here, printed by whoever asks.
 
 use crate::files::{png, write_atomic};
-use crate::stats::{bootstrap_mean, paired_differences, Interval};
+use crate::stats::{bootstrap_mean, mean_sd, paired_differences, Interval};
 use crate::verdicts::Verdicts;
 use anyhow::Context;
 use db::{Database, Job, JobState};
 use detectors::chart::{banded_chart, curve_chart};
 use std::collections::BTreeMap;
 use std::path::Path;
-
-/// Mean and sample standard deviation.
-fn mean_sd(values: &[f64]) -> (f64, f64) {
-    let n = values.len().max(1) as f64;
-    let mean = values.iter().sum::<f64>() / n;
-    let var = values.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / (n - 1.0).max(1.0);
-    (mean, var.sqrt())
-}
 
 /// What one action brought, over every time an experiment's jobs took it.
 #[derive(Clone, Debug, PartialEq)]

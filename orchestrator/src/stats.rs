@@ -36,6 +36,14 @@ impl std::fmt::Display for Interval {
     }
 }
 
+/// Mean and sample standard deviation (0 for fewer than two values).
+pub fn mean_sd(values: &[f64]) -> (f64, f64) {
+    let n = values.len().max(1) as f64;
+    let mean = values.iter().sum::<f64>() / n;
+    let var = values.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / (n - 1.0).max(1.0);
+    (mean, var.sqrt())
+}
+
 /// Resamples per interval: enough that the 2.5% and 97.5% points move by well under 0.001 MCC.
 pub const RESAMPLES: usize = 4000;
 const SEED: u64 = 0x000b_0075_77a7;

@@ -59,19 +59,22 @@ pub enum Strategy {
 /// latest views (0 before it was taken), how new it is (1 / (1 + times taken)), its mean reward
 /// so far (0 before it was taken)]. LinUCB learns how these predict the reward.
 pub fn context(situation: &Situation, action: &str) -> Vec<f64> {
-    let rewards: Vec<f64> = situation
-        .history
-        .iter()
-        .filter(|(h, _)| h == action)
-        .map(|(_, r)| *r)
-        .collect();
-    let mean = rewards.iter().sum::<f64>() / rewards.len().max(1) as f64;
+    let (taken, mean) = taken_and_mean(situation.history, action);
     vec![
         1.0,
         situation.uncertainty.get(action).copied().unwrap_or(0.0),
-        1.0 / (1.0 + rewards.len() as f64),
+        1.0 / (1.0 + taken as f64),
         mean,
     ]
+}
+
+/// How often `action` was taken in `history`, and its mean reward (0 if never).
+fn taken_and_mean(history: &[(String, f64)], action: &str) -> (usize, f64) {
+    let (n, sum) = history
+        .iter()
+        .filter(|(h, _)| h == action)
+        .fold((0, 0.0), |(n, sum), (_, r)| (n + 1, sum + r));
+    (n, sum / n.max(1) as f64)
 }
 
 /// The ridge penalty of LinUCB's regression (in reward² units): a prior that every weight is
@@ -177,15 +180,8 @@ impl Strategy {
         let n = actions.len();
         let feasible = |i: usize| !infeasible.contains(&actions[i]);
         let ok: Vec<usize> = (0..n).filter(|&i| feasible(i)).collect();
-        let tried = |a: &str| history.iter().filter(|(h, _)| h == a).count();
-        let mean = |a: &str| {
-            let gains: Vec<f64> = history
-                .iter()
-                .filter(|(h, _)| h == a)
-                .map(|(_, g)| *g)
-                .collect();
-            gains.iter().sum::<f64>() / gains.len().max(1) as f64
-        };
+        let tried = |a: &str| taken_and_mean(history, a).0;
+        let mean = |a: &str| taken_and_mean(history, a).1;
         // The first pass: list order, or a permutation drawn from the seed.
         let mut order: Vec<usize> = (0..n).collect();
         if random_first_pass {

@@ -14,8 +14,8 @@
 
 use crate::report::{table, CONTROL};
 use crate::stats::{
-    holm, iqm, probability_of_improvement, seeds_needed, sign_flip_p, stratified_bootstrap,
-    Estimate,
+    holm, iqm, mean_sd, probability_of_improvement, seeds_needed, sign_flip_p,
+    stratified_bootstrap, Estimate,
 };
 use db::{ActionOutcomeRow, Job, JobState, ValidationPoint};
 use std::collections::BTreeMap;
@@ -128,7 +128,7 @@ impl Verdicts {
                 improvement,
                 p,
                 holm_p: p,
-                sd: sample_sd(&all),
+                sd: mean_sd(&all).1,
             })
         };
         let mut verdicts: Vec<Verdict> = finals
@@ -318,13 +318,4 @@ fn learner_rows(
         }
     }
     rows.into_values().collect()
-}
-
-fn sample_sd(values: &[f64]) -> f64 {
-    let n = values.len();
-    if n < 2 {
-        return 0.0;
-    }
-    let mean = values.iter().sum::<f64>() / n as f64;
-    (values.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / (n - 1) as f64).sqrt()
 }

@@ -1,6 +1,6 @@
 //! Steps 1 to 3 of the loop: resume what is stored, replay the recorded actions, act.
 
-use super::stored::{frame_records, StoredFrames, VALIDATION_STEP};
+use super::stored::{fnv1a, frame_records, StoredFrames, VALIDATION_STEP};
 use super::{JobContext, JobError, Progress, Run};
 use crate::store::ArtifactKind;
 use crate::strategy::{Pick, Situation};
@@ -31,12 +31,9 @@ fn validation_samples(
 /// repeat): common random numbers, so that two strategies that push a second time get the same
 /// push, whichever step they take it at.
 fn variation_seed(seed: u64, action: &str, times: usize) -> u64 {
-    let name = action.bytes().fold(0xcbf2_9ce4_8422_2325u64, |h, b| {
-        (h ^ b as u64).wrapping_mul(0x0100_0000_01b3)
-    });
     (seed ^ 0x5EED_AC75)
         .wrapping_mul(0x9E37_79B9_7F4A_7C15)
-        .wrapping_add(name)
+        .wrapping_add(fnv1a(action.as_bytes()))
         .wrapping_add(times as u64)
 }
 

@@ -19,7 +19,6 @@ use experiments::dataset::{LabelledImage, Split};
 use experiments::frame::Eye;
 use opencv::core::{self, Mat};
 use opencv::prelude::*;
-use std::collections::BTreeMap;
 
 /// The eye whose captures at `step` are held out of training (none at the baseline, step 0,
 /// which trains on both: it has no parent to be compared with).
@@ -52,13 +51,12 @@ pub struct RobotSplit {
 pub fn divide(
     split: Split,
     step: i64,
-    step_of: &BTreeMap<String, (i64, Eye)>,
+    step_of: impl Fn(&str) -> Option<(i64, Eye)>,
 ) -> anyhow::Result<RobotSplit> {
     let mut fit = Vec::new();
     let mut holdout = Vec::new();
     for image in split.images {
-        let (s, eye) = *step_of
-            .get(&image.name)
+        let (s, eye) = step_of(&image.name)
             .with_context(|| format!("labelled frame {} is not among the job's", image.name))?;
         if held_out_eye(s) == Some(eye) {
             holdout.push((s, image));
@@ -162,44 +160,34 @@ pub fn choose(
     margin: f64,
 ) -> Choice {
     let score = |g: &Genome, samples: &[Sample]| cgp::evaluate(g, samples).mcc();
-    let fits: Vec<f64> = candidates.iter().map(|g| score(g, fit)).collect();
-    if holdout.is_empty() {
-        let best = 0;
-        let replaced = parent.is_none_or(|p| fits[best] >= score(p, fit) + margin);
-        return Choice {
-            genome: if replaced {
-                candidates[best].clone()
-            } else {
-                parent.expect("kept a parent").clone()
-            },
-            replaced,
-            holdout_mcc: None,
-            parent_holdout_mcc: None,
-        };
-    }
-    let held: Vec<f64> = candidates.iter().map(|g| score(g, holdout)).collect();
-    let best = (0..candidates.len()).fold(0, |b, i| {
-        if (held[i], fits[i]) > (held[b], fits[b]) {
-            i
-        } else {
-            b
-        }
-    });
-    let parent_held = parent.map(|p| score(p, holdout));
-    let replaced = parent_held.is_none_or(|p| held[best] > p + margin);
+    let judged = !holdout.is_empty();
+    let judge = if judged { holdout } else { fit };
+    // The best candidate and its score on the judging frames.
+    let (best, best_score) = if judged {
+        candidates
+            .iter()
+            .enumerate()
+            .map(|(i, g)| (i, score(g, holdout), score(g, fit)))
+            .fold(None, |b: Option<(usize, f64, f64)>, c| match b {
+                Some(b) if (c.1, c.2) <= (b.1, b.2) => Some(b),
+                _ => Some(c),
+            })
+            .map(|(i, held, _)| (i, held))
+            .expect("at least one candidate")
+    } else {
+        (0, score(candidates[0], fit))
+    };
+    let parent_score = parent.map(|p| score(p, judge));
+    let replaced = parent_score.is_none_or(|p| best_score > p + margin);
+    let (genome, score) = match (parent, parent_score) {
+        (Some(p), Some(s)) if !replaced => (p.clone(), s),
+        _ => (candidates[best].clone(), best_score),
+    };
     Choice {
-        genome: if replaced {
-            candidates[best].clone()
-        } else {
-            parent.expect("kept a parent").clone()
-        },
+        genome,
         replaced,
-        holdout_mcc: Some(if replaced {
-            held[best]
-        } else {
-            parent_held.expect("kept a parent")
-        }),
-        parent_holdout_mcc: parent_held,
+        holdout_mcc: judged.then_some(score),
+        parent_holdout_mcc: parent_score.filter(|_| judged),
     }
 }
 
@@ -208,6 +196,7 @@ mod tests {
     use super::*;
     use opencv::core::{Rect, Scalar, CV_8UC1, CV_8UC3};
     use rand::SeedableRng;
+    use std::collections::BTreeMap;
 
     /// A 24×16 view: a red square at `x` on grey, and its mask.
     fn view(x: i32) -> (Mat, Mat) {
@@ -322,13 +311,14 @@ mod tests {
             ],
         };
         // Step 1 holds out its right eye; its left eye is step 0's left view again.
-        let again = divide(split(2), 1, &steps).unwrap();
+        let step_of = |name: &str| steps.get(name).copied();
+        let again = divide(split(2), 1, step_of).unwrap();
         assert!(again.repeats_earlier);
         let names = |s: &Split| s.images.iter().map(|i| i.name.clone()).collect::<Vec<_>>();
         assert_eq!(names(&again.fit), ["a_l", "a_r", "b_l"]);
         assert_eq!(names(&again.holdout), ["b_r"]);
         // A view the robot had not seen: the training set changed.
-        let moved = divide(split(12), 1, &steps).unwrap();
+        let moved = divide(split(12), 1, step_of).unwrap();
         assert!(!moved.repeats_earlier);
         // The baseline trains on both eyes and repeats nothing.
         let base = divide(
@@ -336,7 +326,7 @@ mod tests {
                 images: vec![labelled("a_l", 2), labelled("a_r", 3)],
             },
             0,
-            &steps,
+            step_of,
         )
         .unwrap();
         assert!(!base.repeats_earlier && base.holdout.is_empty() && base.fit.len() == 2);
@@ -346,7 +336,7 @@ mod tests {
                 images: vec![labelled("stray", 2)],
             },
             0,
-            &steps,
+            step_of,
         )
         .err()
         .unwrap();

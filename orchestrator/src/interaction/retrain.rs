@@ -7,8 +7,6 @@ use super::{evolution_seed, JobError, Progress, Run};
 use anyhow::Context;
 use cgp::{Checkpoint, EvolvedDetector, Genome, Sample, Scores};
 use db::{DetectorRecord, EvalSet, Metric, MetricName, StepRecord, StoredCheckpoint};
-use experiments::frame::Eye;
-use std::collections::BTreeMap;
 
 /// Every score of `scores` on `set`, as metric rows of `target`.
 fn metrics<'a>(
@@ -61,14 +59,6 @@ impl Run<'_> {
         ))
     }
 
-    /// Each labelled frame's step and eye, by name.
-    fn steps_by_name(&self) -> BTreeMap<String, (i64, Eye)> {
-        self.stored
-            .iter()
-            .map(|(s, f)| (f.info.name.clone(), (*s, f.info.eye)))
-            .collect()
-    }
-
     fn retrain_target(
         &self,
         ti: usize,
@@ -90,13 +80,13 @@ impl Run<'_> {
             )
             .into());
         }
-        let robot = holdout::divide(split, step as i64, &self.steps_by_name())?;
+        let robot = holdout::divide(split, step as i64, |name| self.stored.step_of(name))?;
         let seed = evolution_seed(spec.seed, ti, step);
         let train = robot.fit.samples()?;
         let held = robot.holdout.samples()?;
         let parent = previous.best.get(target);
         let offset = previous.generations.get(target).copied().unwrap_or(0);
-        let choice = match parent {
+        let (choice, evolved) = match parent {
             // Nothing new to learn from: the detector stays as it was.
             Some(parent) if robot.repeats_earlier => {
                 next.generations.insert(target.to_string(), offset);
@@ -117,7 +107,6 @@ impl Run<'_> {
                 (choice, Some(evolved))
             }
         };
-        let (choice, evolved) = choice;
         let best = choice.genome.clone();
         let train_scores = cgp::evaluate(&best, &train).scores();
         let validation_scores = cgp::evaluate(&best, &self.validation[ti]).scores();
@@ -185,7 +174,6 @@ impl Run<'_> {
     /// Evolves a target's detector at `step` on the robot's fit frames (from its parent, a
     /// stored checkpoint, or at the baseline the best simple baseline), checkpointing as it
     /// goes, and chooses on the held-out frames.
-    #[allow(clippy::too_many_arguments)]
     fn evolve_target(
         &self,
         target: &str,

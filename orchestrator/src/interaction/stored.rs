@@ -5,7 +5,7 @@
 use anyhow::Context;
 use cgp::Genome;
 use db::FrameRecord;
-use experiments::frame::{Frame, FrameInfo};
+use experiments::frame::{Eye, Frame, FrameInfo};
 use opencv::core::{Mat, Vector};
 use opencv::imgcodecs;
 use opencv::prelude::*;
@@ -61,6 +61,14 @@ impl StoredFrames {
             .collect()
     }
 
+    /// The step and eye of the frame named `name`.
+    pub fn step_of(&self, name: &str) -> Option<(i64, Eye)> {
+        self.0
+            .iter()
+            .find(|(_, f)| f.info.name == name)
+            .map(|(s, f)| (*s, f.info.eye))
+    }
+
     pub fn has_step(&self, step: i64) -> bool {
         self.0.iter().any(|(s, _)| *s == step)
     }
@@ -104,9 +112,12 @@ fn unpng(bytes: &[u8], flags: i32, what: &str) -> anyhow::Result<Mat> {
 /// A stable 64-bit FNV-1a hash, hex: names a genome in the database.
 pub fn genome_hash(genome: &Genome) -> String {
     let text = serde_json::to_string(genome).expect("a genome serialises");
-    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
-    for b in text.bytes() {
-        h = (h ^ b as u64).wrapping_mul(0x0100_0000_01b3);
-    }
-    format!("{h:016x}")
+    format!("{:016x}", fnv1a(text.as_bytes()))
+}
+
+/// The 64-bit FNV-1a hash of `bytes`: stable across runs and platforms.
+pub fn fnv1a(bytes: &[u8]) -> u64 {
+    bytes.iter().fold(0xcbf2_9ce4_8422_2325, |h, &b| {
+        (h ^ b as u64).wrapping_mul(0x0100_0000_01b3)
+    })
 }
