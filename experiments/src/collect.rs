@@ -12,7 +12,7 @@ pub use crate::frame::{before_of, mask_of, Eye, Frame, FrameInfo, Phase};
 use crate::grasping::{self, GraspOutcome, GraspRecord, GraspSettings, GraspTarget, Sight};
 use crate::repertoire::{Action, ActionKind, Repertoire, RepertoireError};
 use crate::self_identification::SelfSettings;
-use crate::sim::{arm, Placement, SceneSpec, SimError, Simulator};
+use crate::sim::{arm, Placement, SceneSpec, SimError, Simulator, Snapshot};
 pub use crate::validation::validation_episode;
 use crate::watching::Watch;
 use nalgebra::Vector3;
@@ -47,6 +47,8 @@ pub enum CollectError {
     Watch(#[from] crate::watching::WatchError),
     #[error("OpenCV")]
     OpenCv(#[from] opencv::Error),
+    #[error("a session that watches itself cannot be snapshot: its self-model's history is not in the physics")]
+    Watched,
 }
 
 const SETTLE_STEPS: u32 = 300; // 0.6 s at 2 ms: objects come to rest, the head reaches its lean
@@ -504,6 +506,20 @@ impl Session {
     /// Lets objects come to rest.
     pub(crate) fn settle(&self) -> Result<(), CollectError> {
         Ok(self.sim.step(SETTLE_STEPS)?)
+    }
+
+    /// Where the session is now, to try something from and come back: only without a
+    /// self-model (whose history a snapshot does not hold).
+    pub fn snapshot(&self) -> Result<Snapshot, CollectError> {
+        if self.watch.is_some() {
+            return Err(CollectError::Watched);
+        }
+        Ok(self.sim.snapshot()?)
+    }
+
+    /// Back to `snapshot`, taken of this session by [`Session::snapshot`].
+    pub fn restore(&mut self, snapshot: &Snapshot) -> Result<(), CollectError> {
+        Ok(self.sim.restore(snapshot)?)
     }
 
     /// A hash of the physics state (positions, velocities, time).

@@ -492,10 +492,11 @@ pub fn table(columns: &[String], rows: &[Vec<String>]) -> String {
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
 
-    fn job(id: i64, scene: &str, labels: &str, strategy: &str, seed: i64) -> Job {
+    /// A succeeded job of `strategy` on `scene` with `labels` and `seed`, for tables' tests.
+    pub(crate) fn job(id: i64, scene: &str, labels: &str, strategy: &str, seed: i64) -> Job {
         Job {
             id,
             experiment_id: 1,

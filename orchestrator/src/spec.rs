@@ -488,6 +488,11 @@ fn expand(spec: &ExperimentSpec, file: &str, files: SpecFiles) -> anyhow::Result
                 }
             }
             for strategy in or_one(&spec.sweep.strategy, spec.strategy) {
+                if strategy.is_ceiling() && source.needs_self_model() {
+                    bail!(
+                        "{file}: field `strategy`: {strategy} tries every action from the same simulator state, which a robot watching itself (with {source} labels) cannot return to; use another label source for the ceiling"
+                    );
+                }
                 for seed in or_one(&spec.sweep.seed, spec.seed) {
                     jobs.push(JobSpec {
                         experiment: spec.name.clone(),

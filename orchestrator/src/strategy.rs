@@ -53,6 +53,11 @@ pub enum Strategy {
     #[serde(rename = "linucb")]
     #[strum(serialize = "linucb")]
     LinUcb,
+    /// The ceiling, not a strategy: at each step it tries every feasible action from the same
+    /// simulator state, retrains for each, and takes the one whose validation MCC is highest
+    /// ([`Situation::tried`]). It reads the test on purpose; the report shows it as the headroom
+    /// over `random`, never among the strategies compared.
+    Hindsight,
 }
 
 /// What the robot knows of an action when it chooses: [1, the detectors' uncertainty on its
@@ -125,6 +130,9 @@ pub struct Situation<'a> {
     /// Actions the robot knows it cannot perform from here: they failed since the target last
     /// moved (a grasp that gave up, a push that did not move it). No strategy chooses them.
     pub infeasible: &'a BTreeSet<String>,
+    /// The validation MCC (mean over targets) each action reached when tried from here: the
+    /// test, read by `hindsight` only, and empty for every other strategy.
+    pub tried: &'a BTreeMap<String, f64>,
     /// The step to choose for (1-based: step 0 is the baseline).
     pub step: usize,
     pub seed: u64,
@@ -147,6 +155,12 @@ pub enum Pick {
 impl Strategy {
     pub fn name(self) -> &'static str {
         self.into()
+    }
+
+    /// Whether it reads the validation views (`hindsight`, the ceiling): reported as the
+    /// headroom, never compared as a strategy.
+    pub fn is_ceiling(self) -> bool {
+        self == Strategy::Hindsight
     }
 
     /// What to do at `situation.step`: among the feasible actions only, and looking again when
@@ -176,6 +190,7 @@ impl Strategy {
             random_first_pass,
             infeasible,
             contexts,
+            tried: tries,
         } = *situation;
         let n = actions.len();
         let feasible = |i: usize| !infeasible.contains(&actions[i]);
@@ -223,6 +238,7 @@ impl Strategy {
             Strategy::Uncertainty => {
                 untried.unwrap_or_else(|| best(&|a| uncertainty.get(a).copied().unwrap_or(0.0)))
             }
+            Strategy::Hindsight => best(&|a| tries.get(a).copied().unwrap_or(f64::NEG_INFINITY)),
             Strategy::LinUcb => untried.unwrap_or_else(|| {
                 // The steps whose context is known, aligned at the latest.
                 let k = contexts.len().min(history.len());
@@ -273,6 +289,7 @@ mod tests {
             uncertainty,
             infeasible: &BTreeSet::new(),
             contexts: &[],
+            tried: &BTreeMap::new(),
             step,
             seed,
             ucb_exploration,
@@ -295,6 +312,7 @@ mod tests {
                 uncertainty: &none,
                 infeasible: &BTreeSet::new(),
                 contexts: &[],
+                tried: &BTreeMap::new(),
                 step,
                 seed: 9,
                 ucb_exploration: 0.05,
@@ -393,6 +411,7 @@ mod tests {
                     uncertainty: &none,
                     infeasible: &BTreeSet::new(),
                     contexts: &[],
+                    tried: &BTreeMap::new(),
                     step,
                     seed,
                     ucb_exploration: 0.05,
@@ -446,6 +465,7 @@ mod tests {
                     uncertainty: &unsure,
                     infeasible: &failed,
                     contexts: &[],
+                    tried: &BTreeMap::new(),
                     step,
                     seed: step as u64,
                     ucb_exploration: 0.05,
@@ -463,6 +483,7 @@ mod tests {
                 uncertainty: &unsure,
                 infeasible: &all,
                 contexts: &[],
+                tried: &BTreeMap::new(),
                 step: 4,
                 seed: 1,
                 ucb_exploration: 0.05,
@@ -477,6 +498,7 @@ mod tests {
             uncertainty: &unsure,
             infeasible: &failed,
             contexts: &[],
+            tried: &BTreeMap::new(),
             step: 4,
             seed: 1,
             ucb_exploration: 0.05,
@@ -514,6 +536,7 @@ mod tests {
                 uncertainty: &uncertainty,
                 infeasible: &BTreeSet::new(),
                 contexts: &contexts,
+                tried: &BTreeMap::new(),
                 step: 5,
                 seed: 1,
                 ucb_exploration: exploration,
@@ -541,5 +564,35 @@ mod tests {
         // One observation x = (1) with reward r: theta = r / (1 + 1).
         let s = lin_ucb(&[(&[1.0], 0.4)], &[vec![1.0]], 0.0);
         assert!((s[0] - 0.2).abs() < 1e-12, "{s:?}");
+    }
+
+    #[test]
+    fn hindsight_takes_the_best_feasible_try_and_is_the_only_ceiling() {
+        let a = ["push", "lean_left", "rotate"].map(String::from).to_vec();
+        let tried: BTreeMap<String, f64> = [("push", 0.9), ("lean_left", 0.4), ("rotate", 0.7)]
+            .map(|(k, v)| (k.to_string(), v))
+            .into();
+        let choose = |infeasible: &BTreeSet<String>| {
+            Strategy::Hindsight.choose(&Situation {
+                actions: &a,
+                history: &[],
+                uncertainty: &BTreeMap::new(),
+                infeasible,
+                contexts: &[],
+                tried: &tried,
+                step: 1,
+                seed: 1,
+                ucb_exploration: 0.05,
+                random_first_pass: false,
+            })
+        };
+        assert_eq!(choose(&BTreeSet::new()), Pick::Action(0));
+        assert_eq!(choose(&["push".to_string()].into()), Pick::Action(2));
+        let ceilings: Vec<Strategy> = <Strategy as strum::VariantArray>::VARIANTS
+            .iter()
+            .copied()
+            .filter(|s| s.is_ceiling())
+            .collect();
+        assert_eq!(ceilings, [Strategy::Hindsight]);
     }
 }

@@ -17,6 +17,7 @@ use crate::stats::{
     holm, iqm, mean_sd, probability_of_improvement, seeds_needed, sign_flip_p,
     stratified_bootstrap, Estimate,
 };
+use crate::strategy::Strategy;
 use db::{ActionOutcomeRow, Job, JobState, ValidationPoint};
 use std::collections::BTreeMap;
 
@@ -76,11 +77,28 @@ pub struct Power {
     pub pairs: usize,
 }
 
+/// What choosing could gain at most: the ceiling (`hindsight`, which reads the validation
+/// views) over `random`, and how much of it each strategy takes.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Headroom {
+    /// The mean paired difference (hindsight − random) of final validation MCC, with its
+    /// stratified bootstrap interval.
+    pub over_random: Estimate,
+    /// Per strategy, its mean paired difference over `random` divided by the headroom, on the
+    /// seeds where the strategy, `random` and the ceiling all finished.
+    pub shares: Vec<(String, f64)>,
+}
+
+/// Under this headroom no strategy can show a win of [`DELTA`] over `random`.
+pub const ROOM: f64 = 0.05;
+
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct Verdicts {
     pub learner: Vec<LearnerRow>,
+    /// The strategies compared (never the ceiling).
     pub verdicts: Vec<Verdict>,
     pub power: Option<Power>,
+    pub headroom: Option<Headroom>,
 }
 
 /// A job's (scene, label source) and seed: what pairs it with other strategies' jobs.
@@ -107,6 +125,8 @@ impl Verdicts {
                     .insert(key, last);
             }
         }
+        // The ceiling is no strategy: it is measured against random, never compared.
+        let ceiling = finals.remove(Strategy::Hindsight.name());
         let strata = |values: &BTreeMap<Key, f64>| -> Vec<Vec<f64>> {
             let mut by: BTreeMap<&(String, String), Vec<f64>> = BTreeMap::new();
             for ((condition, _), v) in values {
@@ -170,10 +190,14 @@ impl Verdicts {
                 pairs: compared.iter().map(|x| x.improvement.n).min().unwrap_or(0),
             }
         });
+        let headroom = ceiling
+            .zip(finals.get("random"))
+            .and_then(|(ceiling, random)| headroom(&ceiling, random, &finals, &strata));
         Verdicts {
             learner,
             verdicts,
             power,
+            headroom,
         }
     }
 
@@ -254,6 +278,36 @@ impl Verdicts {
             "pairs",
         ];
         out.push_str(&table(&columns.map(String::from), &rows));
+        if let Some(h) = &self.headroom {
+            let e = h.over_random;
+            out.push_str(&format!(
+                "the ceiling (hindsight, which tries every action and reads the validation views): \
+                 headroom over random {:+.3} [{:+.3}, {:+.3}] over {} seeds{}\n",
+                e.value,
+                e.lo,
+                e.hi,
+                e.n,
+                if e.value < ROOM {
+                    format!(
+                        "; under {ROOM}, no strategy can show a win here: change the world or \
+                         the repertoire until choosing has room"
+                    )
+                } else {
+                    String::new()
+                }
+            ));
+            if !h.shares.is_empty() {
+                let shares: Vec<String> = h
+                    .shares
+                    .iter()
+                    .map(|(s, x)| format!("{s} {:.0}%", 100.0 * x))
+                    .collect();
+                out.push_str(&format!(
+                    "each strategy's share of it: {}\n",
+                    shares.join(", ")
+                ));
+            }
+        }
         if let Some(p) = self.power {
             out.push_str(&format!(
                 "power: with the spread measured here (sd of a paired difference up to {:.3}), a \
@@ -271,6 +325,38 @@ impl Verdicts {
         }
         out
     }
+}
+
+/// The ceiling's headroom over `random` and each strategy's share of it, paired by seed.
+fn headroom(
+    ceiling: &BTreeMap<Key, f64>,
+    random: &BTreeMap<Key, f64>,
+    finals: &BTreeMap<&str, BTreeMap<Key, f64>>,
+    strata: &dyn Fn(&BTreeMap<Key, f64>) -> Vec<Vec<f64>>,
+) -> Option<Headroom> {
+    let room: BTreeMap<Key, f64> = ceiling
+        .iter()
+        .filter_map(|(k, c)| random.get(k).map(|r| (k.clone(), c - r)))
+        .collect();
+    let mean = |v: &[f64]| (!v.is_empty()).then(|| mean_sd(v).0);
+    let over_random = stratified_bootstrap(&strata(&room), mean, LEVEL)?;
+    let shares = finals
+        .iter()
+        .filter(|(s, _)| **s != "random" && **s != CONTROL)
+        .filter_map(|(s, mine)| {
+            let (gain, room): (Vec<f64>, Vec<f64>) = mine
+                .iter()
+                .filter_map(|(k, x)| Some((x - random.get(k)?, *room.get(k)?)))
+                .unzip();
+            let room = mean(&room)?;
+            let gain = mean(&gain)?;
+            (room.abs() > 1e-9).then(|| (s.to_string(), gain / room))
+        })
+        .collect();
+    Some(Headroom {
+        over_random,
+        shares,
+    })
 }
 
 /// The learner's rows, per strategy, over every job with measured steps.
@@ -318,4 +404,65 @@ fn learner_rows(
         }
     }
     rows.into_values().collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::report::tests::job;
+
+    #[test]
+    fn the_ceiling_is_the_headroom_over_random_and_never_a_strategy_compared() {
+        let (mut jobs, mut curves) = (Vec::new(), Vec::new());
+        for seed in 1..=4 {
+            let finals = [
+                ("static_only", 0.5),
+                ("random", 0.6),
+                ("uncertainty", 0.65 + 0.01 * seed as f64),
+                ("hindsight", 0.8 + 0.01 * seed as f64),
+            ];
+            for (strategy, mcc) in finals {
+                let id = jobs.len() as i64 + 1;
+                jobs.push(job(id, "a", "bbox", strategy, seed));
+                for (step, m) in [(0, 0.5), (3, mcc)] {
+                    curves.push(ValidationPoint {
+                        job_id: id,
+                        strategy: strategy.into(),
+                        seed,
+                        step,
+                        mcc: m,
+                    });
+                }
+            }
+        }
+        let v = Verdicts::of(&jobs, &curves, &[]);
+        let compared: Vec<&str> = v.verdicts.iter().map(|v| v.strategy.as_str()).collect();
+        assert_eq!(compared, ["random", "static_only", "uncertainty"]);
+        let h = v.headroom.clone().expect("a headroom");
+        // hindsight − random: 0.21 .. 0.24, mean 0.225; uncertainty − random: 0.06 .. 0.09.
+        assert!((h.over_random.value - 0.225).abs() < 1e-9, "{h:?}");
+        assert_eq!(h.over_random.n, 4);
+        assert!(h.over_random.lo <= 0.225 && h.over_random.hi >= 0.225);
+        assert_eq!(h.shares.len(), 1);
+        let (name, share) = &h.shares[0];
+        assert_eq!(name, "uncertainty");
+        assert!((share - 0.075 / 0.225).abs() < 1e-9, "{share}");
+        let text = v.text();
+        assert!(text.contains("headroom over random +0.225"), "{text}");
+        assert!(!text.contains("no strategy can show a win"), "{text}");
+        // Without room, the report says so.
+        let flat: Vec<ValidationPoint> = curves
+            .iter()
+            .map(|p| ValidationPoint {
+                mcc: if p.strategy == "hindsight" && p.step == 3 {
+                    0.61
+                } else {
+                    p.mcc
+                },
+                ..p.clone()
+            })
+            .collect();
+        let text = Verdicts::of(&jobs, &flat, &[]).text();
+        assert!(text.contains("no strategy can show a win here"), "{text}");
+    }
 }

@@ -191,3 +191,57 @@ fn two_strategies_that_take_the_same_actions_learn_the_same_detectors() {
         assert_eq!(of(*job), first, "job {job}");
     }
 }
+
+#[test]
+fn hindsight_takes_the_best_of_its_tries_and_the_step_reproduces_it() {
+    let dir = tempfile::tempdir().unwrap();
+    // A weak baseline (4 generations), so that what an action adds can matter: on seed 6 the
+    // leans' views take validation MCC from 0.51 to 0.57 and then 0.95, looking again does not.
+    let path = write_spec(
+        dir.path(),
+        "ceiling",
+        "budget = 2\nseed = 6\nstrategy = \"hindsight\"\n\
+         actions = [\"static\", \"lean_left\", \"lean_right\"]\n\
+         [evolution]\nbaseline_generations = 4\ngenerations_per_action = 15\n",
+    );
+    let db = Database::open(dir.path().join("ceiling.db").to_str().unwrap()).unwrap();
+    let job = queue::submit(&db, &path, &[]).unwrap().jobs[0];
+    let said = Said::default();
+    let store = Store::open("memory://").unwrap();
+    let summary = worker::work(&db, &store, &WorkerSettings::new("test"), &said).unwrap();
+    assert_eq!(summary.succeeded, 1, "{}", said.text());
+    let progress = Progress::of(&db.job(job).unwrap()).unwrap().unwrap();
+    let curve = validation_curve(&db, job);
+    let actions = db.actions(job).unwrap();
+    println!(
+        "hindsight's tries: {:?}; validation MCC per step {curve:?}",
+        progress.tried
+    );
+    assert_eq!(progress.tried.keys().copied().collect::<Vec<_>>(), [1, 2]);
+    let mut chose = 0;
+    for (step, tries) in &progress.tried {
+        assert_eq!(tries.len(), 3, "step {step}: {tries:?}");
+        // The best try (the first in the repertoire's order on a tie) is what the step
+        // performed ...
+        let best = ["static", "lean_left", "lean_right"]
+            .into_iter()
+            .fold(None, |b: Option<&str>, a| match b {
+                Some(b) if tries[b] >= tries[a] => Some(b),
+                _ => Some(a),
+            })
+            .unwrap();
+        assert_eq!(actions[*step].name, best, "step {step}: {tries:?}");
+        // ... and performing it again from the restored state gave the very same detector:
+        // the try's validation MCC is the step's.
+        assert_eq!(tries[best], curve[*step], "step {step}");
+        let worst = tries.values().copied().fold(f64::INFINITY, f64::min);
+        if tries[best] > worst + 0.01 {
+            chose += 1;
+        }
+    }
+    assert!(
+        chose >= 1,
+        "no step where the tries differed: {:?}",
+        progress.tried
+    );
+}

@@ -403,10 +403,14 @@ fn the_shipped_specs_load_and_the_acting_experiment_is_a_fair_comparison() {
     let strategies: std::collections::BTreeSet<Strategy> =
         jobs.iter().map(|j| j.strategy).collect();
     assert!(seeds.len() >= 10, "{seeds:?}");
+    let every: std::collections::BTreeSet<Strategy> = <Strategy as strum::VariantArray>::VARIANTS
+        .iter()
+        .copied()
+        .filter(|s| !s.is_ceiling())
+        .collect();
     assert_eq!(
-        strategies.len(),
-        <Strategy as strum::VariantArray>::VARIANTS.len(),
-        "the control and every strategy"
+        strategies, every,
+        "the control and every strategy (the ceiling has its own spec)"
     );
     for j in &jobs {
         assert!(

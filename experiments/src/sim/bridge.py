@@ -4,6 +4,7 @@ Rust drives it through pyo3. Images leave as bytes of numpy arrays (no per-pixel
 segmentation is mapped from MuJoCo's (object id, object type) pairs to scene labels with one
 numpy lookup.
 """
+import copy
 import hashlib
 import os
 
@@ -327,6 +328,19 @@ class Sim:
     def set_noslip(self, iterations):
         """No-slip solver iterations (raised while lifting, 0 otherwise)."""
         self.model.opt.noslip_iterations = int(iterations)
+
+    def snapshot(self):
+        """Everything the physics goes on from: a copy of the data (the state, the solver's warm
+        start and the quantities derived from them, so that what is read next is read alike),
+        the grasp welds' poses and the no-slip setting, both of which actions change in the model."""
+        return (copy.copy(self.data), self.model.eq_data.copy(), int(self.model.opt.noslip_iterations))
+
+    def restore(self, snapshot):
+        """Back to `snapshot`: the simulation goes on exactly as it did from there."""
+        data, eq_data, noslip = snapshot
+        self.data = copy.copy(data)
+        self.model.eq_data[:] = eq_data
+        self.model.opt.noslip_iterations = noslip
 
     def state_hash(self):
         h = hashlib.sha256()

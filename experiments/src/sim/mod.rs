@@ -443,6 +443,20 @@ impl Simulator {
             .map_err(|_| SimError::Bridge("the scene has no arm".into()))
     }
 
+    /// Where the simulation is now, to come back to with [`Simulator::restore`].
+    pub fn snapshot(&self) -> Result<Snapshot, SimError> {
+        self.call(|s| s.call_method0("snapshot").map(|o| Snapshot(o.unbind())))
+    }
+
+    /// Back to `snapshot` (of this simulator): what follows is what followed it the first time,
+    /// bit for bit.
+    pub fn restore(&self, snapshot: &Snapshot) -> Result<(), SimError> {
+        self.call(|s| {
+            s.call_method1("restore", (snapshot.0.bind(s.py()),))
+                .map(|_| ())
+        })
+    }
+
     /// A digest of the physics state (positions, velocities, activations, time): equal digests
     /// mean equal simulations, without resting on rendered pixels.
     pub fn state_hash(&self) -> Result<String, SimError> {
@@ -456,6 +470,9 @@ impl Drop for Simulator {
         let _ = self.call(|s| s.call_method0("close").map(|_| ()));
     }
 }
+
+/// A simulator's state at one moment ([`Simulator::snapshot`]), held by Python.
+pub struct Snapshot(Py<PyAny>);
 
 /// What the hand's touch sensors read, newtons.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]

@@ -1,5 +1,6 @@
 //! Steps 1 to 3 of the loop: resume what is stored, replay the recorded actions, act.
 
+use super::retrain::Retraining;
 use super::stored::{fnv1a, frame_records, StoredFrames, VALIDATION_STEP};
 use super::{JobContext, JobError, Progress, Run};
 use crate::store::ArtifactKind;
@@ -13,6 +14,7 @@ use experiments::self_identification::SelfSettings;
 use experiments::sim::SceneSpec;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
+use std::collections::BTreeMap;
 
 /// The oracle masks of the validation views: always exact, whatever the training labels.
 fn validation_samples(
@@ -132,47 +134,44 @@ impl<'a> Run<'a> {
     pub(super) fn act(&mut self, step: usize, previous: &Progress) -> Result<Done, JobError> {
         let spec = self.cx.spec;
         let names: Vec<String> = self.actions.iter().map(|a| a.name.clone()).collect();
+        let recorded = self
+            .recorded
+            .iter()
+            .find(|r| r.step == step as i64)
+            .cloned();
+        let tried = if spec.strategy.is_ceiling() && step > 0 && recorded.is_none() {
+            self.try_each(step, previous)?
+        } else {
+            BTreeMap::new()
+        };
         let situation = Situation {
             actions: &names,
             history: &previous.history,
             uncertainty: &previous.uncertainty,
             infeasible: &previous.infeasible,
             contexts: &previous.contexts,
+            tried: &tried,
             step,
             seed: spec.seed,
             ucb_exploration: spec.evolution.ucb_exploration,
             random_first_pass: spec.evolution.random_first_pass,
         };
-        if let Some(r) = self.recorded.iter().find(|r| r.step == step as i64) {
+        if let Some(r) = recorded {
             return Ok(Done {
                 name: r.name.clone(),
                 succeeded: r.succeeded,
                 target_moved: r.target_moved,
                 context: crate::strategy::context(&situation, &r.name),
+                tried: BTreeMap::new(),
             });
         }
         let action = if step == 0 {
             self.baseline.clone()
         } else {
             let pick = spec.strategy.choose(&situation);
-            let chosen = match pick {
-                Pick::Action(i) => &self.actions[i],
-                Pick::LookAgain => &look(),
-            };
-            // A repeat is a new push (lean, turn): its parameters drawn from the seed, the
-            // action and how often it was taken before.
-            let taken = std::iter::once(self.baseline.name.as_str())
-                .chain(previous.history.iter().map(|(name, _)| name.as_str()))
-                .filter(|name| *name == chosen.name)
-                .count();
-            if taken > 0 {
-                chosen.varied(&mut ChaCha8Rng::seed_from_u64(variation_seed(
-                    spec.seed,
-                    &chosen.name,
-                    taken,
-                )))
-            } else {
-                chosen.clone()
+            match pick {
+                Pick::Action(i) => self.as_performed(&self.actions[i], previous),
+                Pick::LookAgain => self.as_performed(&look(), previous),
             }
         };
         let acted = self.session.act(&action, step, true)?;
@@ -221,7 +220,57 @@ impl<'a> Run<'a> {
             name: action.name,
             succeeded: record.succeeded,
             target_moved: record.target_moved,
+            tried,
         })
+    }
+
+    /// `chosen` as the robot performs it now: a repeat is a new push (lean, turn), its
+    /// parameters drawn from the seed, the action and how often it was taken before.
+    fn as_performed(&self, chosen: &Action, previous: &Progress) -> Action {
+        let taken = std::iter::once(self.baseline.name.as_str())
+            .chain(previous.history.iter().map(|(name, _)| name.as_str()))
+            .filter(|name| *name == chosen.name)
+            .count();
+        if taken > 0 {
+            chosen.varied(&mut ChaCha8Rng::seed_from_u64(variation_seed(
+                self.cx.spec.seed,
+                &chosen.name,
+                taken,
+            )))
+        } else {
+            chosen.clone()
+        }
+    }
+
+    /// `hindsight`'s tries: every feasible action performed from the same simulator state,
+    /// every target retrained on what it would add, and the validation MCC (mean over targets)
+    /// each reached; the scene is back where it was after each. Nothing is written.
+    fn try_each(
+        &mut self,
+        step: usize,
+        previous: &Progress,
+    ) -> Result<BTreeMap<String, f64>, JobError> {
+        let mut tried = BTreeMap::new();
+        let here = self.session.snapshot()?;
+        for chosen in self.actions.clone() {
+            if previous.infeasible.contains(&chosen.name) {
+                continue;
+            }
+            self.cx.check_lease()?;
+            let action = self.as_performed(&chosen, previous);
+            let acted = self.session.act(&action, step, true);
+            self.session.restore(&here)?;
+            let acted = acted?;
+            let kept = self.stored.0.len();
+            self.stored.extend(step as i64, acted.frames);
+            self.stored.extend(step as i64, acted.before);
+            let retrained = self.retrain(step, previous, Retraining::Try);
+            self.stored.0.truncate(kept);
+            let (next, _, _) = retrained?;
+            let n = next.validation_mcc.len().max(1) as f64;
+            tried.insert(chosen.name, next.validation_mcc.values().sum::<f64>() / n);
+        }
+        Ok(tried)
     }
 }
 
@@ -234,6 +283,8 @@ pub(super) struct Done {
     pub target_moved: f64,
     /// What the robot knew of the action when it chose it ([`crate::strategy::context`]).
     pub context: Vec<f64>,
+    /// `hindsight`'s tries at this step (validation MCC per action), empty for the others.
+    pub tried: BTreeMap<String, f64>,
 }
 
 impl Done {

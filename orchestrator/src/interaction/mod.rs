@@ -79,6 +79,10 @@ pub struct Progress {
     /// `history`, as it was when chosen: what LinUCB learns from.
     #[serde(default)]
     pub contexts: Vec<Vec<f64>>,
+    /// `hindsight`'s tries: per step, the validation MCC each action reached when tried from
+    /// the state the step started in (the ceiling reads the test on purpose).
+    #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
+    pub tried: BTreeMap<usize, BTreeMap<String, f64>>,
 }
 
 impl Progress {
@@ -208,10 +212,13 @@ pub fn run(cx: &JobContext) -> Result<(), JobError> {
         cx.check_lease()?;
         let previous = job.progress.clone().unwrap_or_default();
         let done = job.act(step, &previous)?;
-        let (mut next, record, reward) = job.retrain(step, &previous)?;
+        let (mut next, record, reward) = job.retrain(step, &previous, retrain::Retraining::Step)?;
         if step > 0 {
             done.update(&mut next.infeasible);
             next.contexts.push(done.context.clone());
+        }
+        if !done.tried.is_empty() {
+            next.tried.insert(step, done.tried.clone());
         }
         job.measure(step, &done.name, &previous, next, record, reward)?;
     }

@@ -39,6 +39,7 @@ impl Run<'_> {
         &self,
         step: usize,
         previous: &Progress,
+        mode: Retraining,
     ) -> Result<(Progress, StepRecord, f64), JobError> {
         let mut next = previous.clone();
         next.step = step;
@@ -49,8 +50,15 @@ impl Run<'_> {
         let frames = self.stored.of_steps(0..=step as i64);
         let mut gain = 0.0;
         for (ti, target) in self.cx.spec.targets.iter().enumerate() {
-            gain +=
-                self.retrain_target(ti, target, step, &frames, previous, &mut next, &mut record)?;
+            gain += self.retrain_target(
+                ti,
+                target,
+                (step, mode),
+                &frames,
+                previous,
+                &mut next,
+                &mut record,
+            )?;
         }
         Ok((
             next,
@@ -63,7 +71,7 @@ impl Run<'_> {
         &self,
         ti: usize,
         target: &str,
-        step: usize,
+        (step, mode): (usize, Retraining),
         frames: &[&experiments::collect::Frame],
         previous: &Progress,
         next: &mut Progress,
@@ -94,7 +102,7 @@ impl Run<'_> {
             }
             _ => {
                 let (choice, evolved) =
-                    self.evolve_target(target, step, seed, &robot, &train, &held, parent)?;
+                    self.evolve_target(target, (step, mode), seed, &robot, &train, &held, parent)?;
                 record.fitness.extend(evolved.history.iter().map(|g| {
                     (
                         target.to_string(),
@@ -143,13 +151,17 @@ impl Run<'_> {
             target: target.to_string(),
             genome_hash: genome_hash(&best),
             genome: detector.to_json(),
-            rust: detectors::export::export_rust(
-                &detector,
-                &detectors::export::ExportOptions {
-                    origin: &origin,
-                    function_name: "detect",
-                },
-            ),
+            // A try is never stored: no one will read its source.
+            rust: match mode {
+                Retraining::Step => detectors::export::export_rust(
+                    &detector,
+                    &detectors::export::ExportOptions {
+                        origin: &origin,
+                        function_name: "detect",
+                    },
+                ),
+                Retraining::Try => String::new(),
+            },
         });
         next.validation_mcc
             .insert(target.to_string(), validation_scores.mcc);
@@ -177,7 +189,7 @@ impl Run<'_> {
     fn evolve_target(
         &self,
         target: &str,
-        step: usize,
+        (step, mode): (usize, Retraining),
         seed: u64,
         robot: &holdout::RobotSplit,
         train: &[Sample],
@@ -197,6 +209,7 @@ impl Run<'_> {
         let resumed = self
             .checkpoints
             .iter()
+            .filter(|_| mode == Retraining::Step)
             .find(|c| c.target == target && c.step == step as i64)
             .map(|c| serde_json::from_str::<Checkpoint>(&c.checkpoint))
             .transpose()
@@ -223,7 +236,7 @@ impl Run<'_> {
             if cx.check_lease().is_err() {
                 return false;
             }
-            if e.generation() % every == 0 && e.finished().is_none() {
+            if mode == Retraining::Step && e.generation() % every == 0 && e.finished().is_none() {
                 let checkpoint = StoredCheckpoint {
                     target: target.to_string(),
                     step: step as i64,
@@ -267,6 +280,14 @@ impl Run<'_> {
             },
         ))
     }
+}
+
+/// A retraining is the step's own (checkpointed as it goes, resumed from its checkpoints, its
+/// detectors exported), or one of `hindsight`'s tries of an action, which writes nothing.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub(super) enum Retraining {
+    Step,
+    Try,
 }
 
 /// What a retraining's evolution did, for the record.
