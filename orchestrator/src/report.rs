@@ -297,7 +297,12 @@ impl Report {
                 .map(|c| {
                     vec![
                         c.condition.clone(),
-                        c.strategy.clone(),
+                        // The ceiling reads the test: its row is no strategy's.
+                        if c.strategy == crate::strategy::Strategy::Hindsight.name() {
+                            format!("{} (ceiling)", c.strategy)
+                        } else {
+                            c.strategy.clone()
+                        },
                         c.jobs.to_string(),
                         format!("{:.3}", c.final_mcc),
                         cell(&c.vs_control),

@@ -421,6 +421,27 @@ fn the_shipped_specs_load_and_the_acting_experiment_is_a_fair_comparison() {
         );
         assert_eq!(j.labels, experiments::labels::LabelSource::Bbox);
     }
+    // The experiment that shows whether choosing matters: the control, random, the ceiling and
+    // every adaptive strategy, on the 30 seeds or more a paired difference needs.
+    let (_, _, jobs) = spec::load(&specs.join("choosing_matters.toml"), &[]).unwrap();
+    let seeds: std::collections::BTreeSet<u64> = jobs.iter().map(|j| j.seed).collect();
+    let strategies: std::collections::BTreeSet<Strategy> =
+        jobs.iter().map(|j| j.strategy).collect();
+    assert!(seeds.len() >= 30, "{seeds:?}");
+    let all: std::collections::BTreeSet<Strategy> = <Strategy as strum::VariantArray>::VARIANTS
+        .iter()
+        .copied()
+        .filter(|s| *s != Strategy::RoundRobin)
+        .collect();
+    assert_eq!(
+        strategies, all,
+        "the control, random, the ceiling and the adaptive ones"
+    );
+    assert_eq!(
+        jobs.len(),
+        seeds.len() * strategies.len(),
+        "every strategy on every seed"
+    );
     // The demo pairs the control with an acting strategy on one seed.
     let (_, _, demo) = spec::load(&specs.join("demo.toml"), &[]).unwrap();
     let demo: Vec<(Strategy, u64)> = demo.iter().map(|j| (j.strategy, j.seed)).collect();
