@@ -22,11 +22,13 @@
 //! - [`queue`]: submit, claim, heartbeat, the fence, finish, cancel.
 //! - [`results`]: what a job records (actions, frames, checkpoints, steps) and reads back.
 //! - [`reports`]: experiments, job listings and the aggregates reports are drawn from.
+//! - [`profile`]: where each step's time went, phase by phase.
 //! - [`query`]: users' read-only SQL.
 //! - [`service`]: what the HTTP service reads: pages, one job's parts, workers, the event log.
 //! - `testing` (feature `testing`): scratch databases for test suites.
 
 pub mod connection;
+pub mod profile;
 pub mod query;
 pub mod queue;
 pub mod reports;
@@ -37,6 +39,7 @@ pub mod service;
 pub mod testing;
 
 pub use connection::{url_of, AsyncDatabase, Backend};
+pub use profile::{Phase, PhaseTime};
 pub use query::{Table, Value};
 pub use queue::{AttemptOutcome, Job, JobState, Lease, NewJob, Outcome};
 pub use reports::{ActionGain, ActionOutcomeRow, FitnessPoint, StateCount, ValidationPoint};
@@ -184,6 +187,12 @@ blocking! {
     fn save_checkpoint(&self, lease: &Lease, checkpoint: &StoredCheckpoint) -> ();
     /// See [`AsyncDatabase::record_step`].
     fn record_step(&self, lease: &Lease, record: &StepRecord) -> ();
+    /// See [`AsyncDatabase::record_phases`].
+    fn record_phases(&self, lease: &Lease, step: i64, phases: &[(Phase, f64)]) -> ();
+    /// See [`AsyncDatabase::phases`].
+    fn phases(&self, job: i64) -> Vec<PhaseTime>;
+    /// See [`AsyncDatabase::experiment_phases`].
+    fn experiment_phases(&self, experiment: i64) -> Vec<(Phase, f64)>;
     /// See [`AsyncDatabase::actions`].
     fn actions(&self, job: i64) -> Vec<ActionRecord>;
     /// See [`AsyncDatabase::frames`].

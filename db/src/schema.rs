@@ -21,6 +21,7 @@ const MIGRATIONS: &[(i64, &str, &str)] = &[
         "own_body",
         include_str!("../migrations/0006_own_body.sql"),
     ),
+    (7, "phases", include_str!("../migrations/0007_phases.sql")),
 ];
 
 /// The two spellings that differ between the backends.

@@ -15,6 +15,8 @@
 //! - [`report`]: an experiment's tables and charts; [`stats`]: their bootstrap intervals, the
 //!   interquartile mean, the probability of improvement, Holm and the power formula;
 //!   [`verdicts`]: the learner's stability, failed actions, and which differences are results.
+//! - [`profile`]: where a job's time went, phase by phase, as the report and `evovis status`
+//!   print it.
 //! - [`views`]: pictures of what a job stored (frames with their training labels, a
 //!   detector's masks, its program), for people to look at.
 //! - [`discovered`]: detectors learned from a discovery trial's `discovered` labels, against
@@ -28,6 +30,7 @@ pub mod discovered;
 pub mod evolving;
 pub mod files;
 pub mod interaction;
+pub mod profile;
 pub mod queue;
 pub mod report;
 pub mod spec;

@@ -67,6 +67,7 @@ struct ReportData {
     curves: Vec<db::ValidationPoint>,
     outcomes: Vec<db::ActionOutcomeRow>,
     fitness: Vec<db::FitnessPoint>,
+    phases: Vec<(db::Phase, f64)>,
 }
 
 /// An experiment's report.
@@ -86,6 +87,8 @@ pub struct Report {
     pub fitness_series: Vec<(String, Vec<(f64, f64)>)>,
     /// The learner's stability, failed actions, and the reviewer's statistics.
     pub verdicts: Verdicts,
+    /// Seconds spent in each phase over the experiment's jobs ([`crate::profile`]).
+    pub phases: Vec<(db::Phase, f64)>,
 }
 
 impl Report {
@@ -100,6 +103,7 @@ impl Report {
             curves: db.validation_curves(id)?,
             outcomes: db.action_outcomes(id)?,
             fitness: db.fitness_curves(id)?,
+            phases: db.experiment_phases(id)?,
         }))
     }
 
@@ -115,6 +119,7 @@ impl Report {
             curves: db.validation_curves(id).await?,
             outcomes: db.action_outcomes(id).await?,
             fitness: Vec::new(),
+            phases: db.experiment_phases(id).await?,
         }))
     }
 
@@ -127,6 +132,7 @@ impl Report {
             curves,
             outcomes,
             fitness: fitness_points,
+            phases,
         } = data;
         let mut states = BTreeMap::new();
         for j in &jobs {
@@ -221,6 +227,7 @@ impl Report {
             validation_curves,
             fitness_series,
             verdicts,
+            phases,
         }
     }
 
@@ -323,6 +330,10 @@ impl Report {
             ));
         }
         out.push_str(&self.verdicts.text());
+        out.push_str(&format!(
+            "\nwhere the jobs' time went: {}\n",
+            crate::profile::shares(&self.phases)
+        ));
         out
     }
 

@@ -176,6 +176,42 @@ fn the_loop_runs_in_process_and_learns_what_it_did_not_train_on() {
         assert!(report.text().contains("lean_left"));
         report.write_charts(&dir.path().join("report")).unwrap();
         assert!(dir.path().join("report/validation_mcc.png").is_file());
+
+        // Every step's profile is kept, and the phases account for the attempt's wall time.
+        let phases = db.phases(job.id).unwrap();
+        let steps: std::collections::BTreeSet<i64> = phases.iter().map(|p| p.step).collect();
+        assert_eq!(steps, (0..=3).collect(), "{phases:?}");
+        for (step, phase) in [(0, "setup"), (0, "evolve"), (1, "act"), (3, "write")] {
+            assert!(
+                phases.iter().any(|p| p.step == step && p.phase == phase),
+                "step {step} has no `{phase}`: {phases:?}"
+            );
+        }
+        let timed: f64 = phases.iter().map(|p| p.secs).sum();
+        let attempt = match &db
+            .query(&format!(
+                "SELECT ended_at - started_at FROM attempts WHERE job_id = {}",
+                job.id
+            ))
+            .unwrap()
+            .rows[..]
+        {
+            [row] => match row[0] {
+                db::Value::Real(secs) => secs,
+                ref v => panic!("an attempt's time {v:?}"),
+            },
+            rows => panic!("one attempt, not {rows:?}"),
+        };
+        println!("{url}: the phases account for {timed:.2} s of the attempt's {attempt:.2} s");
+        assert!(
+            timed <= attempt && timed >= 0.95 * attempt,
+            "phases {timed:.3} s, the attempt {attempt:.3} s"
+        );
+        let shares = report.text();
+        assert!(
+            shares.contains("where the jobs' time went: setup"),
+            "{shares}"
+        );
     }
 }
 

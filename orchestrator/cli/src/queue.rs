@@ -325,6 +325,11 @@ pub fn status(args: StatusArgs) -> anyhow::Result<()> {
             println!("{t}: validation MCC {m:.4} after step {}", p.step);
         }
     }
+    let phases = db.phases(id)?;
+    if !phases.is_empty() {
+        println!("\nwhere each step's time went (seconds)");
+        print!("{}", orchestrator::profile::table(&phases));
+    }
     Ok(())
 }
 

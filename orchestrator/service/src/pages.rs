@@ -204,6 +204,8 @@ struct JobPage {
     validation_frames: Vec<String>,
     target: String,
     metrics_json: String,
+    /// Where each step's time went, as `evovis status` prints it; empty before a step ends.
+    profile: String,
 }
 
 async fn job_page(
@@ -226,7 +228,14 @@ async fn job_page(
         .collect();
     let target = detail.spec["targets"][0].as_str().unwrap_or("").to_string();
     let metrics_json = serde_json::to_string(&detail.metrics).map_err(anyhow::Error::from)?;
+    let phases = app.db.phases(id).await?;
+    let profile = if phases.is_empty() {
+        String::new()
+    } else {
+        orchestrator::profile::table(&phases)
+    };
     render(&JobPage {
+        profile,
         session: session(&app, &headers),
         validation_frames: by_step.get(&-1).cloned().unwrap_or_default(),
         steps,

@@ -102,6 +102,7 @@ impl<'a> Run<'a> {
             checkpoints,
             validation,
             session,
+            clock: Default::default(),
         })
     }
 
@@ -251,6 +252,20 @@ impl<'a> Run<'a> {
         previous: &Progress,
     ) -> Result<BTreeMap<String, f64>, JobError> {
         let mut tried = BTreeMap::new();
+        // The tries' own phases (acting, labels, evolving, scoring) count as `tries` only.
+        let (clock, start) = (self.clock.get(), std::time::Instant::now());
+        let result = self.try_each_action(step, previous, &mut tried);
+        self.clock.set(clock);
+        self.spent(db::Phase::Tries, start);
+        result.map(|()| tried)
+    }
+
+    fn try_each_action(
+        &mut self,
+        step: usize,
+        previous: &Progress,
+        tried: &mut BTreeMap<String, f64>,
+    ) -> Result<(), JobError> {
         let here = self.session.snapshot()?;
         for chosen in self.actions.clone() {
             if previous.infeasible.contains(&chosen.name) {
@@ -270,7 +285,7 @@ impl<'a> Run<'a> {
             let n = next.validation_mcc.len().max(1) as f64;
             tried.insert(chosen.name, next.validation_mcc.values().sum::<f64>() / n);
         }
-        Ok(tried)
+        Ok(())
     }
 }
 

@@ -49,8 +49,10 @@ use experiments::collect::Session;
 use experiments::repertoire::Action;
 use experiments::sim::SceneSpec;
 use serde::{Deserialize, Serialize};
+use std::cell::Cell;
 use std::collections::{BTreeMap, BTreeSet};
 use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::Instant;
 use stored::StoredFrames;
 
 /// Where a job stands after its last finished step (stored as the job's `progress`).
@@ -201,17 +203,55 @@ struct Run<'a> {
     /// The validation views' samples, per target (in the spec's order).
     validation: Vec<Vec<Sample>>,
     session: Session,
+    /// Where the current step's time is going.
+    clock: Cell<Clock>,
+}
+
+/// Seconds spent in each phase of one step ([`db::Phase`]), kept as the step goes and written
+/// after its results. A `Cell` because the phases are timed inside `&self` methods; `hindsight`'s
+/// tries put back what they read so that their retraining counts as `tries` only.
+#[derive(Clone, Copy, Debug, Default)]
+struct Clock([f64; PHASES]);
+
+const PHASES: usize = <db::Phase as strum::VariantArray>::VARIANTS.len();
+
+impl Clock {
+    /// The phases that took time, in their order.
+    fn phases(&self) -> Vec<(db::Phase, f64)> {
+        <db::Phase as strum::VariantArray>::VARIANTS
+            .iter()
+            .map(|&p| (p, self.0[p as usize]))
+            .filter(|(_, secs)| *secs > 0.0)
+            .collect()
+    }
+}
+
+impl Run<'_> {
+    /// Adds the time since `start` to `phase` of the current step.
+    fn spent(&self, phase: db::Phase, start: Instant) {
+        let mut clock = self.clock.get();
+        clock.0[phase as usize] += start.elapsed().as_secs_f64();
+        self.clock.set(clock);
+    }
 }
 
 /// Runs (or resumes) one job to its end.
 pub fn run(cx: &JobContext) -> Result<(), JobError> {
+    let start = Instant::now();
     let mut job = Run::resume(cx)?;
     job.replay()?;
+    // The setup (scene, validation views, simulator, replay) counts with the first step this
+    // attempt runs.
+    job.spent(db::Phase::Setup, start);
     let first = job.progress.as_ref().map_or(0, |p| p.step + 1);
     for step in first..=cx.spec.budget {
         cx.check_lease()?;
         let previous = job.progress.clone().unwrap_or_default();
+        let start = Instant::now();
         let done = job.act(step, &previous)?;
+        // `act` includes the tries, which count on their own.
+        let act = start.elapsed().as_secs_f64() - job.clock.get().0[db::Phase::Tries as usize];
+        job.clock.get_mut().0[db::Phase::Act as usize] += act;
         let (mut next, record, reward) = job.retrain(step, &previous, retrain::Retraining::Step)?;
         if step > 0 {
             done.update(&mut next.infeasible);
@@ -221,6 +261,8 @@ pub fn run(cx: &JobContext) -> Result<(), JobError> {
             next.tried.insert(step, done.tried.clone());
         }
         job.measure(step, &done.name, &previous, next, record, reward)?;
+        cx.db
+            .record_phases(cx.lease, step as i64, &job.clock.take().phases())?;
     }
     Ok(())
 }
