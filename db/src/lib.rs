@@ -197,6 +197,8 @@ blocking! {
     fn actions(&self, job: i64) -> Vec<ActionRecord>;
     /// See [`AsyncDatabase::frames`].
     fn frames(&self, job: i64) -> Vec<FrameRecord>;
+    /// See [`AsyncDatabase::step_frames`].
+    fn step_frames(&self, job: i64, step: i64) -> Vec<FrameRecord>;
     /// See [`AsyncDatabase::checkpoints`].
     fn checkpoints(&self, job: i64) -> Vec<StoredCheckpoint>;
     /// See [`AsyncDatabase::detector`].

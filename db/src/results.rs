@@ -405,6 +405,18 @@ impl AsyncDatabase {
         .await?)
     }
 
+    /// A job's frames of one step (the validation views are step -1), by name.
+    pub async fn step_frames(&self, job: i64, step: i64) -> Result<Vec<FrameRecord>> {
+        Ok(sqlx::query_as::<_, FrameRecord>(
+            "SELECT step, name, image, labels, depth, own_body, info FROM frames \
+             WHERE job_id = $1 AND step = $2 ORDER BY name",
+        )
+        .bind(job)
+        .bind(step)
+        .fetch_all(&self.pool)
+        .await?)
+    }
+
     /// The checkpoints kept for a job's step in progress.
     pub async fn checkpoints(&self, job: i64) -> Result<Vec<StoredCheckpoint>> {
         Ok(sqlx::query_as::<_, StoredCheckpoint>(

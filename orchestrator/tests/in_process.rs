@@ -339,6 +339,60 @@ fn the_control_only_looks_and_the_report_pairs_strategies_by_seed() {
         text.contains("vs static_only") && text.contains("95% interval"),
         "{text}"
     );
+
+    // The validation views of a seed are rendered once, by its first job, and the others copy
+    // them: the same frames, and the same baseline (step 0 is every strategy's static look, so
+    // its detector and scores are the same whichever job rendered the views it is scored on).
+    let said = said.text();
+    let jobs: Vec<db::Job> = submitted
+        .jobs
+        .iter()
+        .map(|&id| db.job(id).unwrap())
+        .collect();
+    for seed in [1, 2] {
+        let of_seed: Vec<&db::Job> = jobs.iter().filter(|j| j.seed == seed).collect();
+        assert_eq!(of_seed.len(), 3);
+        let views = |j: &db::Job| -> Vec<_> {
+            db.step_frames(j.id, -1)
+                .unwrap()
+                .into_iter()
+                .map(|f| (f.name, f.image_png, f.labels_png, f.depth_png, f.info))
+                .collect()
+        };
+        let baseline = |j: &db::Job| {
+            let step0 = |sql: &str| {
+                db.query(&format!("{sql} WHERE job_id = {} AND step = 0", j.id))
+                    .unwrap()
+                    .rows
+            };
+            (
+                step0("SELECT genome_hash FROM detectors"),
+                step0("SELECT eval_set, name, value FROM metrics"),
+            )
+        };
+        let first = views(of_seed[0]);
+        assert!(!first.is_empty());
+        for other in &of_seed[1..] {
+            assert!(
+                said.contains(&format!(
+                    "job {}: the validation views rendered by job {}",
+                    other.id, of_seed[0].id
+                )),
+                "{said}"
+            );
+            assert_eq!(views(other), first, "job {}'s validation views", other.id);
+            assert_eq!(
+                baseline(other),
+                baseline(of_seed[0]),
+                "job {}'s baseline",
+                other.id
+            );
+        }
+    }
+    assert!(
+        !said.contains(&format!("job {}: the validation views", jobs[0].id)),
+        "{said}"
+    );
 }
 
 /// The preset built so that one view is not enough (`sided_block`: red only where the static

@@ -29,6 +29,32 @@ fn validation_samples(
         .collect()
 }
 
+/// The validation views another job of the experiment already rendered for the same scene and
+/// seed, with the job's id: `validation_episode` is a function of the two, so every strategy's
+/// job of a seed would render the same views (a third of a `sided_block` job's time).
+fn shared_validation(cx: &JobContext) -> Result<Option<(i64, Vec<db::FrameRecord>)>, JobError> {
+    let (job, spec) = (&cx.lease.job, cx.spec);
+    for other in cx.db.jobs_of(job.experiment_id)? {
+        if other.id == job.id {
+            continue;
+        }
+        // A job whose spec no longer reads fails on its own; it shares nothing.
+        let Ok(o) = crate::spec::JobSpec::from_stored(&other.spec) else {
+            continue;
+        };
+        if (o.seed, &o.scene_name, &o.scene_toml, &o.files)
+            != (spec.seed, &spec.scene_name, &spec.scene_toml, &spec.files)
+        {
+            continue;
+        }
+        let records = cx.db.step_frames(other.id, VALIDATION_STEP)?;
+        if !records.is_empty() {
+            return Ok(Some((other.id, records)));
+        }
+    }
+    Ok(None)
+}
+
 /// The seed of the parameters of `action` taken for the `times`th time (1 for its first
 /// repeat): common random numbers, so that two strategies that push a second time get the same
 /// push, whichever step they take it at.
@@ -74,10 +100,23 @@ impl<'a> Run<'a> {
         let mut stored = StoredFrames::from_records(&cx.db.frames(job.id)?)?;
         let checkpoints = cx.db.checkpoints(job.id)?;
         if !stored.has_step(VALIDATION_STEP) {
-            let episode = validation_episode(&scene, spec.seed)?;
-            cx.db
-                .record_frames(cx.lease, &frame_records(VALIDATION_STEP, &episode.frames)?)?;
-            stored.extend(VALIDATION_STEP, episode.frames);
+            let records = match shared_validation(cx)? {
+                Some((other, records)) => {
+                    cx.reporter.line(format!(
+                        "job {}: the validation views rendered by job {other} (same scene and seed)",
+                        job.id
+                    ));
+                    records
+                }
+                None => frame_records(
+                    VALIDATION_STEP,
+                    &validation_episode(&scene, spec.seed)?.frames,
+                )?,
+            };
+            cx.db.record_frames(cx.lease, &records)?;
+            // Read back as stored whoever rendered them, so that a job scores on the same
+            // pixels whether it rendered its views, copied them or resumed.
+            stored.0.extend(StoredFrames::from_records(&records)?.0);
         }
         let views = stored.of_steps(VALIDATION_STEP..=VALIDATION_STEP);
         let validation = spec
