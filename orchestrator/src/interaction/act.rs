@@ -2,7 +2,7 @@
 
 use super::retrain::Retraining;
 use super::stored::{fnv1a, frame_records, StoredFrames, VALIDATION_STEP};
-use super::{JobContext, JobError, Progress, Run};
+use super::{Clock, JobContext, JobError, Progress, Run};
 use crate::store::ArtifactKind;
 use crate::strategy::{Pick, Situation};
 use anyhow::Context;
@@ -14,6 +14,7 @@ use experiments::self_identification::SelfSettings;
 use experiments::sim::SceneSpec;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
+use std::cell::Cell;
 use std::collections::BTreeMap;
 
 /// The oracle masks of the validation views: always exact, whatever the training labels.
@@ -79,6 +80,7 @@ fn look() -> Action {
 impl<'a> Run<'a> {
     /// Step 1: what the job has stored, with the validation views collected if they are not yet.
     pub(super) fn resume(cx: &'a JobContext<'a>) -> Result<Run<'a>, JobError> {
+        let start = std::time::Instant::now();
         let (job, spec) = (&cx.lease.job, cx.spec);
         let scene = spec.scene()?;
         let actions = spec
@@ -141,7 +143,7 @@ impl<'a> Run<'a> {
             checkpoints,
             validation,
             session,
-            clock: Default::default(),
+            clock: Cell::new(Clock::since(start)),
         })
     }
 
@@ -291,11 +293,13 @@ impl<'a> Run<'a> {
         previous: &Progress,
     ) -> Result<BTreeMap<String, f64>, JobError> {
         let mut tried = BTreeMap::new();
-        // The tries' own phases (acting, labels, evolving, scoring) count as `tries` only.
-        let (clock, start) = (self.clock.get(), std::time::Instant::now());
+        // The tries' own phases (acting, labels, evolving, scoring) count as `tries` only: the
+        // clock goes back to where it was before them, and their whole span is one lap.
+        self.lap(db::Phase::Act);
+        let clock = self.clock.get();
         let result = self.try_each_action(step, previous, &mut tried);
         self.clock.set(clock);
-        self.spent(db::Phase::Tries, start);
+        self.lap(db::Phase::Tries);
         result.map(|()| tried)
     }
 

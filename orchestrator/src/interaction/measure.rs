@@ -8,7 +8,6 @@ use db::StepRecord;
 use opencv::core::Mat;
 use opencv::prelude::*;
 use std::collections::BTreeMap;
-use std::time::Instant;
 
 /// The detectors' uncertainty on one action's views: the share of pixels whose output lies near
 /// the threshold, plus how much the two eyes disagree about the target's area (they stand 6 cm
@@ -84,18 +83,16 @@ impl Run<'_> {
         if step > 0 {
             next.history.push((action.to_string(), reward));
         }
-        let start = Instant::now();
         let genomes: Vec<&Genome> = spec.targets.iter().map(|t| &next.best[t]).collect();
         let mut unsure = BTreeMap::new();
         for (name, views) in self.latest_views() {
             unsure.insert(name.to_string(), uncertainty(&genomes, &views)?);
         }
         next.uncertainty = unsure;
-        self.spent(db::Phase::Measure, start);
-        let start = Instant::now();
+        self.lap(db::Phase::Measure);
         record.progress = serde_json::to_string(&next).context("progress serialises")?;
         cx.db.record_step(cx.lease, &record)?;
-        self.spent(db::Phase::Write, start);
+        self.lap(db::Phase::Write);
         let mccs: Vec<String> = spec
             .targets
             .iter()

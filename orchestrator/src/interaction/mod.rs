@@ -208,50 +208,68 @@ struct Run<'a> {
 }
 
 /// Seconds spent in each phase of one step ([`db::Phase`]), kept as the step goes and written
-/// after its results. A `Cell` because the phases are timed inside `&self` methods; `hindsight`'s
-/// tries put back what they read so that their retraining counts as `tries` only.
-#[derive(Clone, Copy, Debug, Default)]
-struct Clock([f64; PHASES]);
+/// after its results. A lap clock: each lap charges the time since the previous lap to one
+/// phase, so no stretch of the attempt between its first lap and its last goes uncounted, and
+/// none counts twice. A `Cell` because the phases are timed inside `&self` methods;
+/// `hindsight`'s tries put the clock back as it was before them and charge their whole span to
+/// `tries`.
+#[derive(Clone, Copy, Debug)]
+struct Clock {
+    secs: [f64; PHASES],
+    /// When the last lap ended.
+    since: Instant,
+}
 
 const PHASES: usize = <db::Phase as strum::VariantArray>::VARIANTS.len();
 
 impl Clock {
-    /// The phases that took time, in their order.
-    fn phases(&self) -> Vec<(db::Phase, f64)> {
-        <db::Phase as strum::VariantArray>::VARIANTS
+    fn since(start: Instant) -> Clock {
+        Clock {
+            secs: [0.0; PHASES],
+            since: start,
+        }
+    }
+
+    /// Charges the time from the previous lap to `now` to `phase`.
+    fn lap(&mut self, phase: db::Phase, now: Instant) {
+        self.secs[phase as usize] += now.saturating_duration_since(self.since).as_secs_f64();
+        self.since = self.since.max(now);
+    }
+
+    /// The phases that took time, in their order; the next step starts with none.
+    fn take(&mut self) -> Vec<(db::Phase, f64)> {
+        let phases = <db::Phase as strum::VariantArray>::VARIANTS
             .iter()
-            .map(|&p| (p, self.0[p as usize]))
+            .map(|&p| (p, self.secs[p as usize]))
             .filter(|(_, secs)| *secs > 0.0)
-            .collect()
+            .collect();
+        self.secs = [0.0; PHASES];
+        phases
     }
 }
 
 impl Run<'_> {
-    /// Adds the time since `start` to `phase` of the current step.
-    fn spent(&self, phase: db::Phase, start: Instant) {
+    /// Charges the time since the previous lap to `phase` of the current step.
+    fn lap(&self, phase: db::Phase) {
         let mut clock = self.clock.get();
-        clock.0[phase as usize] += start.elapsed().as_secs_f64();
+        clock.lap(phase, Instant::now());
         self.clock.set(clock);
     }
 }
 
 /// Runs (or resumes) one job to its end.
 pub fn run(cx: &JobContext) -> Result<(), JobError> {
-    let start = Instant::now();
     let mut job = Run::resume(cx)?;
     job.replay()?;
     // The setup (scene, validation views, simulator, replay) counts with the first step this
     // attempt runs.
-    job.spent(db::Phase::Setup, start);
+    job.lap(db::Phase::Setup);
     let first = job.progress.as_ref().map_or(0, |p| p.step + 1);
     for step in first..=cx.spec.budget {
         cx.check_lease()?;
         let previous = job.progress.clone().unwrap_or_default();
-        let start = Instant::now();
         let done = job.act(step, &previous)?;
-        // `act` includes the tries, which count on their own.
-        let act = start.elapsed().as_secs_f64() - job.clock.get().0[db::Phase::Tries as usize];
-        job.clock.get_mut().0[db::Phase::Act as usize] += act;
+        job.lap(db::Phase::Act);
         let (mut next, record, reward) = job.retrain(step, &previous, retrain::Retraining::Step)?;
         if step > 0 {
             done.update(&mut next.infeasible);
@@ -261,8 +279,49 @@ pub fn run(cx: &JobContext) -> Result<(), JobError> {
             next.tried.insert(step, done.tried.clone());
         }
         job.measure(step, &done.name, &previous, next, record, reward)?;
-        cx.db
-            .record_phases(cx.lease, step as i64, &job.clock.take().phases())?;
+        // This write counts with the next step's `act` (the last step's, with nothing).
+        let phases = job.clock.get_mut().take();
+        cx.db.record_phases(cx.lease, step as i64, &phases)?;
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::Clock;
+    use db::Phase;
+    use std::time::{Duration, Instant};
+
+    #[test]
+    fn the_laps_cover_the_span_from_the_start_to_the_last_lap_once() {
+        let t0 = Instant::now();
+        let at = |ms: u64| t0 + Duration::from_millis(ms);
+        let mut clock = Clock::since(t0);
+        clock.lap(Phase::Setup, at(1500));
+        clock.lap(Phase::Act, at(4000));
+        // The tries: the clock as it was before them, their whole span one lap.
+        let before = clock;
+        clock.lap(Phase::Evolve, at(5000));
+        clock = before;
+        clock.lap(Phase::Tries, at(7000));
+        clock.lap(Phase::Act, at(7250));
+        // A lap that reads an earlier time charges nothing and does not move the clock back.
+        clock.lap(Phase::Score, at(7000));
+        clock.lap(Phase::Write, at(8000));
+        let phases = clock.take();
+        assert_eq!(
+            phases,
+            [
+                (Phase::Setup, 1.5),
+                (Phase::Act, 2.75),
+                (Phase::Tries, 3.0),
+                (Phase::Write, 0.75)
+            ]
+        );
+        let total: f64 = phases.iter().map(|(_, s)| s).sum();
+        assert_eq!(total, 8.0);
+        // The next step starts with nothing charged, from the last lap.
+        clock.lap(Phase::Act, at(8500));
+        assert_eq!(clock.take(), [(Phase::Act, 0.5)]);
+    }
 }

@@ -7,7 +7,6 @@ use super::{evolution_seed, JobError, Progress, Run};
 use anyhow::Context;
 use cgp::{Checkpoint, EvolvedDetector, Genome, Sample, Scores};
 use db::{DetectorRecord, EvalSet, Metric, MetricName, Phase, StepRecord, StoredCheckpoint};
-use std::time::Instant;
 
 /// Every score of `scores` on `set`, as metric rows of `target`.
 fn metrics<'a>(
@@ -79,7 +78,6 @@ impl Run<'_> {
         record: &mut StepRecord,
     ) -> Result<f64, JobError> {
         let spec = self.cx.spec;
-        let start = Instant::now();
         let split = spec
             .labels
             .split(&self.scene, target, spec.target_near, frames)?;
@@ -94,8 +92,7 @@ impl Run<'_> {
         let seed = evolution_seed(spec.seed, ti, step);
         let train = robot.fit.samples()?;
         let held = robot.holdout.samples()?;
-        self.spent(Phase::Labels, start);
-        let start = Instant::now();
+        self.lap(Phase::Labels);
         let parent = previous.best.get(target);
         let offset = previous.generations.get(target).copied().unwrap_or(0);
         let (choice, evolved) = match parent {
@@ -119,8 +116,7 @@ impl Run<'_> {
                 (choice, Some(evolved))
             }
         };
-        self.spent(Phase::Evolve, start);
-        let start = Instant::now();
+        self.lap(Phase::Evolve);
         let best = choice.genome.clone();
         let train_scores = cgp::evaluate(&best, &train).scores();
         let validation_scores = cgp::evaluate(&best, &self.validation[ti]).scores();
@@ -176,7 +172,7 @@ impl Run<'_> {
             None => next.holdout_mcc.remove(target),
         };
         next.best.insert(target.to_string(), best);
-        self.spent(Phase::Score, start);
+        self.lap(Phase::Score);
         Ok(choice.gain())
     }
 
