@@ -72,8 +72,12 @@ pub enum DbError {
     NoDetector(i64),
     #[error("job {job} has no frame `{name}` at step {step}")]
     NoFrame { job: i64, step: i64, name: String },
-    #[error("the query ran past its time limit of {0} s")]
+    /// The database ended the statement at its time limit.
+    #[error("the query ran past its time limit of {0} s and the database ended it")]
     TimeLimit(f64),
+    /// The database did not answer a while after the limit: the statement may still run.
+    #[error("the database did not end the query within 5 s of its time limit of {0} s")]
+    NoAnswer(f64),
     #[error("experiment `{0}` does not exist (give its id or name)")]
     NoExperiment(String),
     #[error("job {job}: this worker's lease (epoch {epoch}) was lost: the job was taken over or cancelled")]
@@ -219,6 +223,8 @@ blocking! {
     fn row_counts(&self, job: i64) -> Vec<(String, i64)>;
     /// See [`AsyncDatabase::query`].
     fn query(&self, sql: &str) -> Table;
+    /// See [`AsyncDatabase::query_limited`].
+    fn query_limited(&self, sql: &str, max_rows: usize, time_limit: std::time::Duration) -> (Table, bool);
     /// See [`AsyncDatabase::record_experiment_artifact`].
     fn record_experiment_artifact(&self, experiment: i64, name: &str, artifact: &Artifact) -> ();
     /// See [`AsyncDatabase::experiment_artifacts`].

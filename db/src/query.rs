@@ -2,7 +2,10 @@
 
 use crate::{AsyncDatabase, DbError, Result};
 use serde::Serialize;
-use sqlx::{Column, Row, TypeInfo, ValueRef};
+use sqlx::sqlite::SqliteConnectOptions;
+use sqlx::{Column, ConnectOptions, Connection, Decode, Row, Type, TypeInfo, ValueRef};
+use std::str::FromStr;
+use std::time::{Duration, Instant};
 
 /// One cell.
 #[derive(Clone, Debug, PartialEq, Serialize)]
@@ -57,67 +60,138 @@ impl AsyncDatabase {
             .0)
     }
 
-    /// The rows of read-only SQL, at most `max_rows` (and whether there were more); on
-    /// PostgreSQL the server ends the statement after `time_limit` (none if zero).
+    /// The rows of read-only SQL, at most `max_rows` (and whether there were more), ended by
+    /// the database after `time_limit` (none if zero): on PostgreSQL by `statement_timeout`,
+    /// on SQLite by a progress handler on a connection of the query's own, which interrupts
+    /// the statement inside SQLite. Dropping a future does not stop a statement that SQLite's
+    /// worker thread is running, so only the database's own limit holds.
     pub(crate) async fn query_rows(
         &self,
         sql: &str,
         max_rows: usize,
-        time_limit: std::time::Duration,
+        time_limit: Duration,
     ) -> Result<(Table, bool)> {
-        use futures_util::TryStreamExt;
         if writes(sql) {
             return Err(DbError::ReadOnly(sql.trim().chars().take(60).collect()));
         }
-        let read_only = |e: sqlx::Error| {
+        let deadline = (!time_limit.is_zero()).then(|| Instant::now() + time_limit);
+        let ended = |e: sqlx::Error| {
             let text = e.to_string();
+            let code = match &e {
+                sqlx::Error::Database(d) => d.code().map(|c| c.into_owned()),
+                _ => None,
+            };
             if text.contains("readonly") || text.contains("read-only") {
                 DbError::ReadOnly(sql.trim().chars().take(60).collect())
+            } else if deadline.is_some_and(|d| Instant::now() >= d)
+                // SQLITE_INTERRUPT, PostgreSQL's query_canceled.
+                && matches!(code.as_deref(), Some("9" | "57014"))
+            {
+                DbError::TimeLimit(time_limit.as_secs_f64())
             } else {
                 DbError::from(e)
             }
         };
-        let mut tx = self.pool.begin().await?;
-        if self.backend() == crate::Backend::Postgres {
-            // Users' SQL never writes, whatever it is: the transaction is read-only.
-            sqlx::query("SET TRANSACTION READ ONLY")
-                .execute(&mut *tx)
-                .await?;
-            if !time_limit.is_zero() {
-                sqlx::query(&format!(
-                    "SET LOCAL statement_timeout = {}",
-                    time_limit.as_millis().max(1)
-                ))
-                .execute(&mut *tx)
-                .await?;
-            }
-        }
-        let mut rows = Vec::new();
-        let mut truncated = false;
-        {
-            let mut stream = sqlx::query(sql).fetch(&mut *tx);
-            while let Some(row) = stream.try_next().await.map_err(read_only)? {
-                if rows.len() == max_rows {
-                    truncated = true;
-                    break;
+        match self.backend() {
+            crate::Backend::Postgres => {
+                let mut tx = self.pool.begin().await?;
+                // Users' SQL never writes, whatever it is: the transaction is read-only.
+                sqlx::query("SET TRANSACTION READ ONLY")
+                    .execute(&mut *tx)
+                    .await?;
+                if !time_limit.is_zero() {
+                    sqlx::query(&format!(
+                        "SET LOCAL statement_timeout = {}",
+                        time_limit.as_millis().max(1)
+                    ))
+                    .execute(&mut *tx)
+                    .await?;
                 }
-                rows.push(row);
+                let rows = fetch(sql, &mut *tx, max_rows).await.map_err(ended)?;
+                tx.rollback().await?;
+                table(rows)
+            }
+            crate::Backend::Sqlite => {
+                let options = SqliteConnectOptions::from_str(self.url())
+                    .map_err(|source| DbError::Connect {
+                        url: self.url().to_string(),
+                        source,
+                    })?
+                    .read_only(true)
+                    .busy_timeout(Duration::from_secs(60));
+                let mut conn = options.connect().await.map_err(|source| DbError::Connect {
+                    url: self.url().to_string(),
+                    source,
+                })?;
+                if let Some(deadline) = deadline {
+                    // Checked every few thousand virtual-machine instructions: a few
+                    // microseconds, so the statement ends within a millisecond of its limit.
+                    conn.lock_handle()
+                        .await?
+                        .set_progress_handler(4096, move || Instant::now() < deadline);
+                }
+                let rows = fetch(sql, &mut conn, max_rows).await.map_err(ended);
+                // Closing waits for the connection's worker, so no statement outlives the call.
+                conn.close().await?;
+                table(rows?)
             }
         }
-        tx.rollback().await?;
-        let columns = rows
-            .first()
-            .map(|r| r.columns().iter().map(|c| c.name().to_string()).collect())
-            .unwrap_or_default();
-        let rows = rows
-            .iter()
-            .map(|r| (0..r.len()).map(|i| cell(r, i)).collect::<Result<Vec<_>>>())
-            .collect::<Result<Vec<_>>>()?;
-        Ok((Table { columns, rows }, truncated))
     }
 }
 
-fn cell(row: &sqlx::any::AnyRow, i: usize) -> Result<Value> {
+/// At most `max_rows` rows of `sql`, and whether there were more.
+async fn fetch<'c, DB, E>(
+    sql: &str,
+    executor: E,
+    max_rows: usize,
+) -> sqlx::Result<(Vec<DB::Row>, bool)>
+where
+    DB: sqlx::Database,
+    E: sqlx::Executor<'c, Database = DB>,
+    for<'q> DB::Arguments<'q>: sqlx::IntoArguments<'q, DB>,
+{
+    use futures_util::TryStreamExt;
+    let mut rows = Vec::new();
+    let mut stream = sqlx::query::<DB>(sql).fetch(executor);
+    while let Some(row) = stream.try_next().await? {
+        if rows.len() == max_rows {
+            return Ok((rows, true));
+        }
+        rows.push(row);
+    }
+    Ok((rows, false))
+}
+
+/// Rows as a table of values.
+fn table<R: Row>((rows, truncated): (Vec<R>, bool)) -> Result<(Table, bool)>
+where
+    usize: sqlx::ColumnIndex<R>,
+    for<'r> i64: Decode<'r, R::Database> + Type<R::Database>,
+    for<'r> bool: Decode<'r, R::Database> + Type<R::Database>,
+    for<'r> f64: Decode<'r, R::Database> + Type<R::Database>,
+    for<'r> Vec<u8>: Decode<'r, R::Database> + Type<R::Database>,
+    for<'r> String: Decode<'r, R::Database> + Type<R::Database>,
+{
+    let columns = rows
+        .first()
+        .map(|r| r.columns().iter().map(|c| c.name().to_string()).collect())
+        .unwrap_or_default();
+    let rows = rows
+        .iter()
+        .map(|r| (0..r.len()).map(|i| cell(r, i)).collect::<Result<Vec<_>>>())
+        .collect::<Result<Vec<_>>>()?;
+    Ok((Table { columns, rows }, truncated))
+}
+
+fn cell<R: Row>(row: &R, i: usize) -> Result<Value>
+where
+    usize: sqlx::ColumnIndex<R>,
+    for<'r> i64: Decode<'r, R::Database> + Type<R::Database>,
+    for<'r> bool: Decode<'r, R::Database> + Type<R::Database>,
+    for<'r> f64: Decode<'r, R::Database> + Type<R::Database>,
+    for<'r> Vec<u8>: Decode<'r, R::Database> + Type<R::Database>,
+    for<'r> String: Decode<'r, R::Database> + Type<R::Database>,
+{
     let raw = row.try_get_raw(i)?;
     if raw.is_null() {
         return Ok(Value::Null);

@@ -404,8 +404,10 @@ impl AsyncDatabase {
     }
 
     /// Read-only SQL as [`AsyncDatabase::query`] runs it, stopping after `max_rows` rows
-    /// (`truncated` says so) and failing after `time_limit`. On PostgreSQL the server ends the
-    /// statement (`statement_timeout`); on SQLite the query stops being waited for.
+    /// (`truncated` says so) and failing after `time_limit`, ended by the database itself
+    /// (`statement_timeout` on PostgreSQL, a progress handler on SQLite): the statement stops,
+    /// not only the wait for it. The wait has a fence of its own a little later, for a
+    /// PostgreSQL server that does not answer.
     pub async fn query_limited(
         &self,
         sql: &str,
@@ -413,9 +415,12 @@ impl AsyncDatabase {
         time_limit: Duration,
     ) -> Result<(Table, bool)> {
         let run = self.query_rows(sql, max_rows, time_limit);
-        match tokio::time::timeout(time_limit, run).await {
+        if time_limit.is_zero() {
+            return run.await;
+        }
+        match tokio::time::timeout(time_limit + Duration::from_secs(5), run).await {
             Ok(result) => result,
-            Err(_) => Err(DbError::TimeLimit(time_limit.as_secs_f64())),
+            Err(_) => Err(DbError::NoAnswer(time_limit.as_secs_f64())),
         }
     }
 }

@@ -183,6 +183,51 @@ fn queries_are_read_only() {
     }
 }
 
+#[test]
+fn a_query_past_its_time_limit_is_ended_by_the_database_and_the_reader_goes_on() {
+    let dir = tempfile::tempdir().unwrap();
+    // Never ends by itself: only an interrupt inside the database stops it.
+    let runaway = "WITH RECURSIVE c(x) AS (SELECT 1 UNION ALL SELECT x + 1 FROM c) \
+                   SELECT count(*) FROM c";
+    for url in test_databases(dir.path(), "query_limit") {
+        let db = Database::open(&url).unwrap();
+        db.submit("e", "spec", &[job("a", 0)]).unwrap();
+        let reader = Database::open_read_only(&url).unwrap();
+        let limit = std::time::Duration::from_millis(500);
+        // `TimeLimit` is the database's own error: had the statement gone on, the wait's
+        // fence would have said `NoAnswer` five seconds later.
+        for _ in 0..3 {
+            match reader.query_limited(runaway, 10, limit) {
+                Err(DbError::TimeLimit(secs)) => assert_eq!(secs, 0.5),
+                other => panic!("{url}: {other:?}"),
+            }
+        }
+        // The reader is healthy: a query within its limit answers, truncated at its row limit.
+        let many = "WITH RECURSIVE n(i) AS (SELECT 1 UNION ALL SELECT i + 1 FROM n WHERE i < 50) \
+                    SELECT i FROM n";
+        let (table, truncated) = reader
+            .query_limited(many, 20, std::time::Duration::from_secs(30))
+            .unwrap();
+        assert_eq!((table.rows.len(), truncated), (20, true));
+        assert_eq!(table.rows[19][0], db::Value::Integer(20));
+        let (table, truncated) = reader
+            .query_limited("SELECT label FROM jobs", 20, std::time::Duration::ZERO)
+            .unwrap();
+        assert_eq!(
+            (table.rows, truncated),
+            (vec![vec![db::Value::Text("a".into())]], false)
+        );
+        // And a write is still refused on the query's own connection.
+        let sneaky = reader.query_limited(
+            "WITH x AS (SELECT 1) DELETE FROM jobs",
+            20,
+            std::time::Duration::from_secs(30),
+        );
+        assert!(sneaky.is_err(), "{url}: a write inside WITH must fail");
+        assert_eq!(db.jobs().unwrap().len(), 1, "nothing was deleted");
+    }
+}
+
 /// Every cause of an error, joined as `anyhow`'s `{:#}` would print it.
 fn chain(e: &DbError) -> String {
     let mut text = e.to_string();

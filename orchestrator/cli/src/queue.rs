@@ -399,6 +399,9 @@ pub struct QueryArgs {
     /// How to print the result.
     #[arg(long, value_enum, default_value_t = Format::Table)]
     format: Format,
+    /// Seconds after which the database ends the statement (0: no limit); the service's is 10.
+    #[arg(long, value_name = "SECS", default_value_t = 60.0)]
+    time_limit: f64,
     #[command(flatten)]
     db: DbArg,
 }
@@ -408,7 +411,14 @@ pub fn query(args: QueryArgs) -> anyhow::Result<()> {
     if !location.contains("://") && !Path::new(location).exists() {
         anyhow::bail!("{location}: no results database here (run `evovis submit` or `evovis run` first, or pass --db)");
     }
-    let table_ = Database::open_read_only(location)?.query(&args.sql)?;
+    let time_limit = std::time::Duration::try_from_secs_f64(args.time_limit).map_err(|_| {
+        anyhow::anyhow!(
+            "--time-limit {}: give seconds, 0 or more (0: no limit)",
+            args.time_limit
+        )
+    })?;
+    let (table_, _) =
+        Database::open_read_only(location)?.query_limited(&args.sql, usize::MAX, time_limit)?;
     let cells = |r: &[db::Value]| r.iter().map(|v| v.to_string()).collect::<Vec<_>>();
     match args.format {
         Format::Json => {

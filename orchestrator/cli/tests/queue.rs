@@ -198,6 +198,19 @@ fn every_strategy_runs_the_loop_end_to_end() {
         let o = evovis(&["query", "DELETE FROM metrics", "--db", &url]);
         assert!(!o.status.success());
         assert!(text(&o).contains("read-only"), "{}", text(&o));
+        // A runaway query is ended at its limit, and a limit that is not seconds is refused.
+        let runaway = "WITH RECURSIVE c(x) AS (SELECT 1 UNION ALL SELECT x + 1 FROM c) \
+                       SELECT count(*) FROM c";
+        let o = evovis(&["query", runaway, "--db", &url, "--time-limit", "0.5"]);
+        assert!(!o.status.success());
+        assert!(
+            text(&o).contains("time limit of 0.5 s and the database ended it"),
+            "{}",
+            text(&o)
+        );
+        let o = evovis(&["query", "SELECT 1", "--db", &url, "--time-limit=-1"]);
+        assert!(!o.status.success());
+        assert!(text(&o).contains("--time-limit -1"), "{}", text(&o));
         // Nothing was deleted: five jobs' rows, as counted above.
         assert_eq!(
             count(&db, "SELECT COUNT(*) FROM metrics"),

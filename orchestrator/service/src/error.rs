@@ -37,7 +37,7 @@ impl From<db::DbError> for ApiError {
                 ApiError::NotFound(e.to_string())
             }
             E::ReadOnly(_) => ApiError::BadRequest(e.to_string()),
-            E::TimeLimit(_) => ApiError::Timeout(e.to_string()),
+            E::TimeLimit(_) | E::NoAnswer(_) => ApiError::Timeout(e.to_string()),
             // The database's own refusal of a user's statement (a syntax error, say) is about
             // the request; anything else is ours.
             E::Refused(ref inner) => ApiError::BadRequest(format!("the database: {inner}")),

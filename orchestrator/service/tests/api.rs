@@ -197,6 +197,22 @@ fn the_api_checks_submits_pages_cancels_and_refuses_what_it_must() {
             service::QUERY_ROW_LIMIT
         );
         assert_eq!(r["truncated"].as_bool(), Some(true));
+        // A query that never ends by itself is ended by the database at the time limit (408),
+        // and the next query is answered.
+        let runaway = "WITH RECURSIVE c(x) AS (SELECT 1 UNION ALL SELECT x + 1 FROM c) SELECT count(*) FROM c";
+        let r = post("/api/v1/query", json!({ "sql": runaway }))
+            .send()
+            .unwrap();
+        assert_eq!(r.status(), 408);
+        let said = r.text().unwrap();
+        assert!(said.contains("the database ended it"), "{said}");
+        let r = post(
+            "/api/v1/query",
+            json!({"sql": "SELECT count(*) AS n FROM jobs"}),
+        )
+        .send()
+        .unwrap();
+        assert_eq!(r.status(), 200);
         let r = post(
             "/api/v1/query",
             json!({"sql": "SELECT nothing FROM nowhere"}),
