@@ -171,6 +171,8 @@ blocking! {
     fn claim(&self, worker: &str, lease_secs: f64) -> Option<Lease>;
     /// See [`AsyncDatabase::heartbeat`].
     fn heartbeat(&self, lease: &Lease) -> ();
+    /// See [`AsyncDatabase::holds`].
+    fn holds(&self, lease: &Lease) -> bool;
     /// See [`AsyncDatabase::finish`].
     fn finish(&self, lease: &Lease, outcome: &Outcome) -> ();
     /// See [`AsyncDatabase::release`].

@@ -397,6 +397,20 @@ impl AsyncDatabase {
         }
     }
 
+    /// Whether the lease still holds (the job running under its epoch): a read, so a worker
+    /// can ask often and learn of a cancel or a takeover within a second, writing nothing.
+    pub async fn holds(&self, lease: &Lease) -> Result<bool> {
+        let mut c = self.pool.acquire().await?;
+        let (n,): (i64,) = sqlx::query_as(
+            "SELECT COUNT(*) FROM jobs WHERE id = $1 AND epoch = $2 AND state = 'running'",
+        )
+        .bind(lease.job.id)
+        .bind(lease.epoch)
+        .fetch_one(&mut *c)
+        .await?;
+        Ok(n == 1)
+    }
+
     /// Renews the lease; `LeaseLost` if the job was taken over or cancelled.
     pub async fn heartbeat(&self, lease: &Lease) -> Result<()> {
         self.fence(lease).await?.commit().await?;

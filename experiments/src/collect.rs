@@ -338,6 +338,12 @@ impl Session {
         })
     }
 
+    /// From now on the physics stops, failing with [`SimError::Halted`], once `flag` is raised
+    /// (a cancelled job's motion ends there, not at its last waypoint).
+    pub fn halt_when(&self, flag: std::sync::Arc<std::sync::atomic::AtomicBool>) {
+        self.sim.halt_when(flag);
+    }
+
     /// From now on, the robot watches itself act (a self-model per eye, filmed through every
     /// action whether captured or not), and each capture keeps the pixels it takes for its own
     /// body ([`Frame::own_body`]).

@@ -258,7 +258,8 @@ fn attempt(
         "{}: job {} ({}) attempt {}",
         settings.name, job.id, job.label, job.attempts
     ));
-    let lost = AtomicBool::new(false);
+    // Shared with the simulator, which looks at it between physics steps.
+    let lost = Arc::new(AtomicBool::new(false));
     // Dropped when the job ends (even while unwinding), which wakes the heartbeat at once.
     let (job_running, job_ended) = std::sync::mpsc::channel::<()>();
     let result = std::thread::scope(|scope| {
@@ -288,8 +289,10 @@ fn attempt(
     }
 }
 
-/// Renews the lease every third of its length until the job is done or the lease is lost; once
-/// the worker is stopping and `stop_within` has passed, releases it.
+/// Renews the lease every third of its length until the job is done or the lease is lost, and
+/// between renewals asks every second whether it still holds (a read), so that a cancel stops
+/// the job within about a second (the job looks at `lost` between generations and physics
+/// steps); once the worker is stopping and `stop_within` has passed, releases it.
 fn heartbeat(
     db: &Database,
     settings: &WorkerSettings,
@@ -298,8 +301,8 @@ fn heartbeat(
     job_ended: std::sync::mpsc::Receiver<()>,
 ) {
     let period = Duration::from_secs_f64(lease.secs / 3.0);
-    let tick = Duration::from_millis(100);
-    let mut waited = Duration::ZERO;
+    let (tick, ask_every) = (Duration::from_millis(100), Duration::from_secs(1));
+    let (mut waited, mut unasked) = (Duration::ZERO, Duration::ZERO);
     let mut stop_asked: Option<Instant> = None;
     while let Err(std::sync::mpsc::RecvTimeoutError::Timeout) = job_ended.recv_timeout(tick) {
         waited += tick;
@@ -313,6 +316,15 @@ fn heartbeat(
             }
         }
         if waited < period {
+            unasked += tick;
+            if unasked >= ask_every {
+                unasked = Duration::ZERO;
+                // A transient error is the renewal's to meet.
+                if let Ok(false) = db.holds(lease) {
+                    lost.store(true, Ordering::SeqCst);
+                    return;
+                }
+            }
             continue;
         }
         waited = Duration::ZERO;

@@ -218,6 +218,100 @@ fn the_loop_runs_in_process_and_learns_what_it_did_not_train_on() {
 }
 
 #[test]
+fn a_job_cancelled_mid_motion_stops_there_and_keeps_nothing_of_the_step() {
+    let dir = tempfile::tempdir().unwrap();
+    // An arm motion that would take hours of wall time: a hundred slow legs through the air.
+    let legs: Vec<String> = (0..100)
+        .map(|i| {
+            let x = if i % 2 == 0 { -0.05 } else { 0.09 };
+            format!("  {{ position = [{x}, 0.0, 0.15], radius = -1.0, gripper = 0.0 }},")
+        })
+        .collect();
+    std::fs::write(
+        dir.path().join("slow.toml"),
+        format!(
+            "[[action]]\nname = \"static\"\nkind = \"look\"\n\n[[action]]\nname = \"crawl\"\n\
+             kind = \"arm\"\ntoward = [-0.3, 0.0]\nspeed = 0.001\nmoved_at_least = 0.0\n\
+             waypoint = [\n{}\n]\n",
+            legs.join("\n")
+        ),
+    )
+    .unwrap();
+    std::fs::write(
+        dir.path().join("arm_scene.toml"),
+        format!(
+            "{}\n[view]\nwidth = 80\nheight = 60\n",
+            experiments::sim::scene::preset("three_objects_with_arm").unwrap()
+        ),
+    )
+    .unwrap();
+    let path = dir.path().join("cancel.toml");
+    std::fs::write(
+        &path,
+        format!(
+            "name = \"cancel\"\nscene = \"arm_scene.toml\"\nrepertoire = \"slow.toml\"\n\
+             actions = [\"crawl\"]\nstrategy = \"round_robin\"\nbudget = 1\nseed = 2\n{QUICK}"
+        ),
+    )
+    .unwrap();
+    for url in test_databases(dir.path(), "in_process_cancel") {
+        let db = Database::open(&url).unwrap();
+        let job = queue::submit(&db, &path, &[]).unwrap().jobs[0];
+        let (done, finished) = std::sync::mpsc::channel();
+        let (worker_url, store_dir) = (url.clone(), dir.path().join("store"));
+        std::thread::spawn(move || {
+            let db = Database::open(&worker_url).unwrap();
+            let store = Store::open(store_dir.to_str().unwrap()).unwrap();
+            let said = Said::default();
+            let summary = worker::work(&db, &store, &WorkerSettings::new("test"), &said);
+            let _ = done.send((summary.map_err(|e| format!("{e:#}")), said.text()));
+        });
+        // Step 0 (the look) is stored: the worker is now in the crawl.
+        let waited = std::time::Instant::now();
+        while db.actions(job).unwrap().is_empty() {
+            assert!(
+                waited.elapsed() < std::time::Duration::from_secs(600),
+                "{url}: step 0 was never stored"
+            );
+            std::thread::sleep(std::time::Duration::from_millis(50));
+        }
+        std::thread::sleep(std::time::Duration::from_millis(500));
+        let cancelled = std::time::Instant::now();
+        assert_eq!(db.cancel(job).unwrap(), JobState::Running);
+        // Far sooner than the motion's end: it stopped between physics steps.
+        let (summary, said) = finished
+            .recv_timeout(std::time::Duration::from_secs(120))
+            .unwrap_or_else(|_| panic!("{url}: the worker went on for 120 s after the cancel"));
+        println!(
+            "{url}: the worker stopped {:.2} s after the cancel",
+            cancelled.elapsed().as_secs_f64()
+        );
+        let summary = summary.unwrap();
+        assert_eq!((summary.lost, summary.succeeded), (1, 0), "{said}");
+        assert!(said.contains("lease lost"), "{said}");
+        assert_eq!(db.job(job).unwrap().state, JobState::Cancelled);
+        // The attempt is cancelled, and nothing of the crawl's step is stored.
+        let attempts = db
+            .query(&format!(
+                "SELECT outcome FROM attempts WHERE job_id = {job}"
+            ))
+            .unwrap()
+            .rows;
+        assert_eq!(attempts, [[db::Value::Text("cancelled".into())]]);
+        let steps = |table: &str| {
+            db.query(&format!(
+                "SELECT DISTINCT step FROM {table} WHERE job_id = {job} AND step >= 0"
+            ))
+            .unwrap()
+            .rows
+        };
+        for table in ["actions", "metrics", "detectors", "phases"] {
+            assert_eq!(steps(table), [[db::Value::Integer(0)]], "{url}: {table}");
+        }
+    }
+}
+
+#[test]
 fn a_panicking_job_and_an_unreadable_spec_fail_and_the_worker_goes_on() {
     let dir = tempfile::tempdir().unwrap();
     let path = write_spec(

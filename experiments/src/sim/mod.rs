@@ -19,7 +19,8 @@ use pyo3::sync::PyOnceLock;
 use pyo3::types::{PyBytes, PyModule};
 use std::ffi::CString;
 use std::path::PathBuf;
-use std::sync::Mutex;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, Mutex};
 
 pub use mjcf::Placement;
 pub use scene::{SceneError, SceneSpec, Shape};
@@ -40,6 +41,9 @@ pub enum SimError {
     Bridge(String),
     #[error("OpenCV")]
     OpenCv(#[from] opencv::Error),
+    /// The flag given to [`Simulator::halt_when`] was raised: the physics stopped where it was.
+    #[error("the simulation was halted (its job was cancelled or taken over)")]
+    Halted,
 }
 
 /// Python could not give what the set-up should have installed.
@@ -112,6 +116,8 @@ pub struct Simulator {
     pub height: u32,
     /// What is called as simulated time passes, if anything ([`Simulator::film`]).
     film: Mutex<Option<Film>>,
+    /// Raised by someone else to stop the physics ([`Simulator::halt_when`]).
+    halt: Mutex<Option<Arc<AtomicBool>>>,
 }
 
 /// Called with the simulator every so many timesteps, whatever advanced the physics.
@@ -163,6 +169,7 @@ impl Simulator {
                 width,
                 height,
                 film: Mutex::new(None),
+                halt: Mutex::new(None),
             })
         })
     }
@@ -222,7 +229,19 @@ impl Simulator {
     }
 
     fn step_physics(&self, steps: u32) -> Result<(), SimError> {
+        let halted = self.halt.lock().unwrap_or_else(|e| e.into_inner());
+        if halted.as_ref().is_some_and(|h| h.load(Ordering::SeqCst)) {
+            return Err(SimError::Halted);
+        }
+        drop(halted);
         self.call(|s| s.call_method1("step", (steps,)).map(|_| ()))
+    }
+
+    /// From now on every advance of the physics first looks at `flag`, and fails with
+    /// [`SimError::Halted`] once it is raised: a motion of thousands of control ticks ends
+    /// within one (20 ms of simulated time) of it.
+    pub fn halt_when(&self, flag: Arc<AtomicBool>) {
+        *self.halt.lock().unwrap_or_else(|e| e.into_inner()) = Some(flag);
     }
 
     /// Calls `watcher` every `every` timesteps of simulated time from now on (counted across

@@ -127,6 +127,8 @@ impl<'a> Run<'a> {
             .map(|t| validation_samples(&scene, t, &views))
             .collect::<Result<_, JobError>>()?;
         let mut session = Session::new(&scene, spec.seed)?;
+        // A cancel stops a motion between physics steps, not at its last waypoint.
+        session.halt_when(std::sync::Arc::clone(cx.lost));
         // Self-motion labels remove what the robot takes for its own body: it watches itself
         // from the start, the replay included, so a resumed job's self-model is the one it had.
         if spec.labels.needs_self_model() {

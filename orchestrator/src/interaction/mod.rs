@@ -52,6 +52,7 @@ use serde::{Deserialize, Serialize};
 use std::cell::Cell;
 use std::collections::{BTreeMap, BTreeSet};
 use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
 use std::time::Instant;
 use stored::StoredFrames;
 
@@ -160,8 +161,9 @@ pub struct JobContext<'a> {
     pub spec: &'a JobSpec,
     /// Where MCAP recordings go (under content-addressed keys the actions record).
     pub store: &'a Store,
-    /// Set by the heartbeat when the lease is lost: stop at once.
-    pub lost: &'a AtomicBool,
+    /// Set by the heartbeat when the lease is lost (cancelled, taken over): stop at once. An
+    /// `Arc` because the simulator holds it too, to stop a motion between physics steps.
+    pub lost: &'a Arc<AtomicBool>,
     /// Set when the worker is asked to stop: stop at the next step or generation, to be
     /// handed back.
     pub stop: &'a AtomicBool,
@@ -257,8 +259,17 @@ impl Run<'_> {
     }
 }
 
-/// Runs (or resumes) one job to its end.
+/// Runs (or resumes) one job to its end. Whatever fails once the lease is lost (a motion the
+/// simulator halted, a write the fence refused) ends as `LeaseLost`: the job was cancelled or
+/// taken over, and nothing of its unfinished step is stored.
 pub fn run(cx: &JobContext) -> Result<(), JobError> {
+    run_steps(cx).map_err(|e| match cx.check_lease() {
+        Err(JobError::LeaseLost) => JobError::LeaseLost,
+        _ => e,
+    })
+}
+
+fn run_steps(cx: &JobContext) -> Result<(), JobError> {
     let mut job = Run::resume(cx)?;
     job.replay()?;
     // The setup (scene, validation views, simulator, replay) counts with the first step this
