@@ -266,9 +266,9 @@ fn a_job_cancelled_mid_motion_stops_there_and_keeps_nothing_of_the_step() {
             let summary = worker::work(&db, &store, &WorkerSettings::new("test"), &said);
             let _ = done.send((summary.map_err(|e| format!("{e:#}")), said.text()));
         });
-        // Step 0 (the look) is stored: the worker is now in the crawl.
+        // Step 0 (the look) is stored, its profile last: the worker is now in the crawl.
         let waited = std::time::Instant::now();
-        while db.actions(job).unwrap().is_empty() {
+        while db.phases(job).unwrap().is_empty() {
             assert!(
                 waited.elapsed() < std::time::Duration::from_secs(600),
                 "{url}: step 0 was never stored"
