@@ -5,7 +5,9 @@ use serde::Serialize;
 use sqlx::sqlite::SqliteConnectOptions;
 use sqlx::{Column, ConnectOptions, Connection, Decode, Row, Type, TypeInfo, ValueRef};
 use std::str::FromStr;
-use std::time::{Duration, Instant};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+use std::time::Duration;
 
 /// One cell.
 #[derive(Clone, Debug, PartialEq, Serialize)]
@@ -74,7 +76,6 @@ impl AsyncDatabase {
         if writes(sql) {
             return Err(DbError::ReadOnly(sql.trim().chars().take(60).collect()));
         }
-        let deadline = (!time_limit.is_zero()).then(|| Instant::now() + time_limit);
         let ended = |e: sqlx::Error| {
             let text = e.to_string();
             let code = match &e {
@@ -83,8 +84,9 @@ impl AsyncDatabase {
             };
             if text.contains("readonly") || text.contains("read-only") {
                 DbError::ReadOnly(sql.trim().chars().take(60).collect())
-            } else if deadline.is_some_and(|d| Instant::now() >= d)
-                // SQLITE_INTERRUPT, PostgreSQL's query_canceled.
+            } else if !time_limit.is_zero()
+                // SQLITE_INTERRUPT (only the progress handler below raises it), PostgreSQL's
+                // query_canceled.
                 && matches!(code.as_deref(), Some("9" | "57014"))
             {
                 DbError::TimeLimit(time_limit.as_secs_f64())
@@ -123,12 +125,22 @@ impl AsyncDatabase {
                     url: self.url().to_string(),
                     source,
                 })?;
-                if let Some(deadline) = deadline {
-                    // Checked every few thousand virtual-machine instructions: a few
-                    // microseconds, so the statement ends within a millisecond of its limit.
+                // The runtime's timer raises the flag (this crate reads no clock itself); the
+                // handler looks at it every few thousand virtual-machine instructions, a few
+                // microseconds, so the statement ends within a millisecond of its limit.
+                let expired = Arc::new(AtomicBool::new(false));
+                let _timer = (!time_limit.is_zero()).then(|| {
+                    let expired = Arc::clone(&expired);
+                    Timer(tokio::spawn(async move {
+                        tokio::time::sleep(time_limit).await;
+                        expired.store(true, Ordering::SeqCst);
+                    }))
+                });
+                if !time_limit.is_zero() {
+                    let expired = Arc::clone(&expired);
                     conn.lock_handle()
                         .await?
-                        .set_progress_handler(4096, move || Instant::now() < deadline);
+                        .set_progress_handler(4096, move || !expired.load(Ordering::SeqCst));
                 }
                 let rows = fetch(sql, &mut conn, max_rows).await.map_err(ended);
                 // Closing waits for the connection's worker, so no statement outlives the call.
@@ -136,6 +148,15 @@ impl AsyncDatabase {
                 table(rows?)
             }
         }
+    }
+}
+
+/// A timer task, stopped when the query it limits is done.
+struct Timer(tokio::task::JoinHandle<()>);
+
+impl Drop for Timer {
+    fn drop(&mut self) {
+        self.0.abort();
     }
 }
 
