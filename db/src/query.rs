@@ -197,37 +197,28 @@ where
         .first()
         .map(|r| r.columns().iter().map(|c| c.name().to_string()).collect())
         .unwrap_or_default();
+    let cell = |row: &R, i: usize| -> Result<Value> {
+        let raw = row.try_get_raw(i)?;
+        if raw.is_null() {
+            return Ok(Value::Null);
+        }
+        let kind = raw.type_info().name().to_ascii_uppercase();
+        Ok(if kind.contains("INT") || kind == "BOOLEAN" {
+            match row.try_get::<i64, _>(i) {
+                Ok(v) => Value::Integer(v),
+                Err(_) => Value::Integer(row.try_get::<bool, _>(i)? as i64),
+            }
+        } else if kind.contains("REAL") || kind.contains("DOUBLE") || kind.contains("FLOAT") {
+            Value::Real(row.try_get(i)?)
+        } else if kind.contains("BLOB") || kind.contains("BYTEA") {
+            Value::Bytes(row.try_get(i)?)
+        } else {
+            Value::Text(row.try_get(i)?)
+        })
+    };
     let rows = rows
         .iter()
         .map(|r| (0..r.len()).map(|i| cell(r, i)).collect::<Result<Vec<_>>>())
         .collect::<Result<Vec<_>>>()?;
     Ok((Table { columns, rows }, truncated))
-}
-
-fn cell<R: Row>(row: &R, i: usize) -> Result<Value>
-where
-    usize: sqlx::ColumnIndex<R>,
-    for<'r> i64: Decode<'r, R::Database> + Type<R::Database>,
-    for<'r> bool: Decode<'r, R::Database> + Type<R::Database>,
-    for<'r> f64: Decode<'r, R::Database> + Type<R::Database>,
-    for<'r> Vec<u8>: Decode<'r, R::Database> + Type<R::Database>,
-    for<'r> String: Decode<'r, R::Database> + Type<R::Database>,
-{
-    let raw = row.try_get_raw(i)?;
-    if raw.is_null() {
-        return Ok(Value::Null);
-    }
-    let kind = raw.type_info().name().to_ascii_uppercase();
-    Ok(if kind.contains("INT") || kind == "BOOLEAN" {
-        match row.try_get::<i64, _>(i) {
-            Ok(v) => Value::Integer(v),
-            Err(_) => Value::Integer(row.try_get::<bool, _>(i)? as i64),
-        }
-    } else if kind.contains("REAL") || kind.contains("DOUBLE") || kind.contains("FLOAT") {
-        Value::Real(row.try_get(i)?)
-    } else if kind.contains("BLOB") || kind.contains("BYTEA") {
-        Value::Bytes(row.try_get(i)?)
-    } else {
-        Value::Text(row.try_get(i)?)
-    })
 }
