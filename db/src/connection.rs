@@ -44,21 +44,50 @@ fn sqlite_path(url: &str) -> &str {
     path.split('?').next().unwrap_or(path)
 }
 
-/// A file that exists, is not empty and does not start with SQLite's header is not ours to open:
-/// say so, rather than letting every pooled connection fail until the pool times out.
-fn check_sqlite_file(url: &str) -> Result<()> {
-    use std::io::Read;
+/// A file that exists and is not a SQLite database is not ours to open: say so, rather than
+/// letting every pooled connection fail until the pool times out.
+///
+/// SQLite itself reads the header, on a connection of its own. Reading it with a file handle of
+/// ours was a data-loss bug: closing *any* descriptor of a file drops every POSIX lock the
+/// process holds on it, so each open of the database in a process that already had it open
+/// (a second `Database`, the CLI's export after its read) silently dropped the locks of that
+/// process's live SQLite connections. Another process closing the file then took itself for
+/// the last connection, checkpointed and deleted the WAL under them: their next reads came up
+/// short (SQLITE_IOERR_SHORT_READ) and a commit made into the deleted WAL was gone, after the
+/// command had said it was stored (`export --store`'s missing row). SQLite's own descriptors
+/// are closed only once none of its connections to the file holds a lock.
+async fn check_sqlite_file(url: &str) -> Result<()> {
+    use sqlx::sqlite::SqliteConnectOptions;
+    use sqlx::{ConnectOptions, Connection};
+    use std::str::FromStr;
     let path = sqlite_path(url);
-    let Ok(mut file) = std::fs::File::open(path) else {
+    if !std::path::Path::new(path).exists() {
         return Ok(()); // not there yet: SQLite creates it (or says why it cannot)
+    }
+    let connect = |source| DbError::Connect {
+        url: url.to_string(),
+        source,
     };
-    let mut header = [0u8; 16];
-    match file.read(&mut header) {
-        Ok(0) => Ok(()),
-        Ok(n) if n == 16 && &header == b"SQLite format 3\0" => Ok(()),
-        _ => Err(DbError::NotADatabase {
-            path: path.to_string(),
-        }),
+    let mut conn = SqliteConnectOptions::from_str(url)
+        .map_err(connect)?
+        .read_only(true)
+        .busy_timeout(Duration::from_secs(60))
+        .connect()
+        .await
+        .map_err(connect)?;
+    let read = sqlx::query("SELECT count(*) FROM sqlite_schema")
+        .fetch_one(&mut conn)
+        .await;
+    conn.close().await.map_err(connect)?;
+    match read {
+        Ok(_) => Ok(()),
+        // SQLITE_NOTADB: the header is not SQLite's.
+        Err(sqlx::Error::Database(e)) if e.code().as_deref() == Some("26") => {
+            Err(DbError::NotADatabase {
+                path: path.to_string(),
+            })
+        }
+        Err(source) => Err(connect(source)),
     }
 }
 
@@ -103,7 +132,7 @@ impl AsyncDatabase {
     ) -> Result<AsyncDatabase> {
         sqlx::any::install_default_drivers();
         if backend == Backend::Sqlite {
-            check_sqlite_file(url)?;
+            check_sqlite_file(url).await?;
         }
         let pool = AnyPoolOptions::new()
             .max_connections(4)

@@ -44,8 +44,8 @@ pub use query::{Table, Value};
 pub use queue::{AttemptOutcome, Job, JobState, Lease, NewJob, Outcome};
 pub use reports::{ActionGain, ActionOutcomeRow, FitnessPoint, StateCount, ValidationPoint};
 pub use results::{
-    ActionRecord, Artifact, DetectorRecord, EvalSet, FrameRecord, Metric, MetricName, StepRecord,
-    StoredCheckpoint, StoredDetector,
+    ActionRecord, Artifact, ArtifactOwner, DetectorRecord, EvalSet, FrameRecord, Metric,
+    MetricName, StepRecord, StoredCheckpoint, StoredDetector,
 };
 
 #[derive(Debug, thiserror::Error)]
@@ -227,10 +227,10 @@ blocking! {
     fn query(&self, sql: &str) -> Table;
     /// See [`AsyncDatabase::query_limited`].
     fn query_limited(&self, sql: &str, max_rows: usize, time_limit: std::time::Duration) -> (Table, bool);
-    /// See [`AsyncDatabase::record_experiment_artifact`].
-    fn record_experiment_artifact(&self, experiment: i64, name: &str, artifact: &Artifact) -> ();
-    /// See [`AsyncDatabase::experiment_artifacts`].
-    fn experiment_artifacts(&self, experiment: i64) -> Vec<(String, Artifact)>;
+    /// See [`AsyncDatabase::record_artifact`].
+    fn record_artifact(&self, owner: ArtifactOwner, name: &str, artifact: &Artifact) -> ();
+    /// See [`AsyncDatabase::artifacts_of`].
+    fn artifacts_of(&self, owner: ArtifactOwner) -> Vec<(String, Artifact)>;
     /// See [`AsyncDatabase::named_artifacts`].
     fn named_artifacts(&self) -> Vec<service::NamedArtifact>;
 }

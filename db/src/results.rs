@@ -198,22 +198,42 @@ async fn insert_artifact(
     Ok(())
 }
 
+/// What a named object of the store (anything but a step's recording) belongs to.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum ArtifactOwner {
+    /// A report's charts (`validation_mcc.png`, `fitness.png`).
+    Experiment(i64),
+    /// A detector's exports (`detect.rs`).
+    Detector(i64),
+}
+
+impl ArtifactOwner {
+    /// The table that names the owner's objects, its owner column and the owner's id.
+    fn table(self) -> (&'static str, &'static str, i64) {
+        match self {
+            ArtifactOwner::Experiment(id) => ("experiment_artifacts", "experiment_id", id),
+            ArtifactOwner::Detector(id) => ("detector_artifacts", "detector_id", id),
+        }
+    }
+}
+
 impl AsyncDatabase {
-    /// Names `artifact` (already put in the store) as the experiment's `name` (a report's
-    /// chart), replacing what had that name before.
-    pub async fn record_experiment_artifact(
+    /// Names `artifact` (already put in the store) as `owner`'s `name`, replacing what had
+    /// that name before.
+    pub async fn record_artifact(
         &self,
-        experiment: i64,
+        owner: ArtifactOwner,
         name: &str,
         artifact: &Artifact,
     ) -> Result<()> {
+        let (table, column, id) = owner.table();
         let mut tx = self.begin_write().await?;
         insert_artifact(&mut tx, artifact).await?;
-        sqlx::query(
-            "INSERT INTO experiment_artifacts (experiment_id, name, key) VALUES ($1, $2, $3) \
-             ON CONFLICT (experiment_id, name) DO UPDATE SET key = excluded.key",
-        )
-        .bind(experiment)
+        sqlx::query(&format!(
+            "INSERT INTO {table} ({column}, name, key) VALUES ($1, $2, $3) \
+             ON CONFLICT ({column}, name) DO UPDATE SET key = excluded.key"
+        ))
+        .bind(id)
         .bind(name)
         .bind(&artifact.key)
         .execute(&mut *tx)
@@ -222,13 +242,14 @@ impl AsyncDatabase {
         Ok(())
     }
 
-    /// The objects named as the experiment's, by name.
-    pub async fn experiment_artifacts(&self, experiment: i64) -> Result<Vec<(String, Artifact)>> {
-        let rows: Vec<(String, String, String, i64, String)> = sqlx::query_as(
-            "SELECT t.name, a.key, a.sha256, a.bytes, a.media_type FROM experiment_artifacts t \
-             JOIN artifacts a ON a.key = t.key WHERE t.experiment_id = $1 ORDER BY t.name",
-        )
-        .bind(experiment)
+    /// The objects named as `owner`'s, by name.
+    pub async fn artifacts_of(&self, owner: ArtifactOwner) -> Result<Vec<(String, Artifact)>> {
+        let (table, column, id) = owner.table();
+        let rows: Vec<(String, String, String, i64, String)> = sqlx::query_as(&format!(
+            "SELECT t.name, a.key, a.sha256, a.bytes, a.media_type FROM {table} t \
+             JOIN artifacts a ON a.key = t.key WHERE t.{column} = $1 ORDER BY t.name"
+        ))
+        .bind(id)
         .fetch_all(&self.pool)
         .await?;
         Ok(rows

@@ -22,6 +22,11 @@ const MIGRATIONS: &[(i64, &str, &str)] = &[
         include_str!("../migrations/0006_own_body.sql"),
     ),
     (7, "phases", include_str!("../migrations/0007_phases.sql")),
+    (
+        8,
+        "detector_artifacts",
+        include_str!("../migrations/0008_detector_artifacts.sql"),
+    ),
 ];
 
 /// The two spellings that differ between the backends.

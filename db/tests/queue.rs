@@ -318,14 +318,26 @@ fn named_objects_are_recorded_once_and_a_name_points_at_its_newest_object() {
             bytes: n as i64,
             media_type: "image/png".into(),
         };
-        db.record_experiment_artifact(exp, "fitness.png", &object(1))
-            .unwrap();
-        db.record_experiment_artifact(exp, "fitness.png", &object(2))
-            .unwrap();
-        db.record_experiment_artifact(exp, "validation_mcc.png", &object(1))
-            .unwrap();
+        db.record_artifact(
+            db::ArtifactOwner::Experiment(exp),
+            "fitness.png",
+            &object(1),
+        )
+        .unwrap();
+        db.record_artifact(
+            db::ArtifactOwner::Experiment(exp),
+            "fitness.png",
+            &object(2),
+        )
+        .unwrap();
+        db.record_artifact(
+            db::ArtifactOwner::Experiment(exp),
+            "validation_mcc.png",
+            &object(1),
+        )
+        .unwrap();
         assert_eq!(
-            db.experiment_artifacts(exp).unwrap(),
+            db.artifacts_of(db::ArtifactOwner::Experiment(exp)).unwrap(),
             [
                 ("fitness.png".to_string(), object(2)),
                 ("validation_mcc.png".to_string(), object(1))
@@ -350,6 +362,40 @@ fn named_objects_are_recorded_once_and_a_name_points_at_its_newest_object() {
         );
         let rows = db.query("SELECT COUNT(*) FROM artifacts").unwrap().rows;
         assert_eq!(rows[0][0].to_string(), "2");
-        assert!(db.experiment_artifacts(exp + 1).unwrap().is_empty());
+        assert!(db
+            .artifacts_of(db::ArtifactOwner::Experiment(exp + 1))
+            .unwrap()
+            .is_empty());
     });
+}
+
+#[test]
+fn the_database_file_is_opened_by_sqlite_alone() {
+    // A descriptor of our own on the database file, once closed, drops every POSIX lock this
+    // process holds on it, those of its live SQLite connections too; another process then
+    // deletes the WAL under them (committed rows lost: see `check_sqlite_file`). Only SQLite
+    // opens it.
+    let src = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("src");
+    for entry in std::fs::read_dir(&src).unwrap() {
+        let path = entry.unwrap().path();
+        let text = std::fs::read_to_string(&path).unwrap();
+        let code: String = text
+            .lines()
+            .filter(|l| !l.trim_start().starts_with("//"))
+            .collect::<Vec<_>>()
+            .join("\n");
+        for opens in [
+            "File::open",
+            "File::create",
+            "OpenOptions",
+            "fs::read",
+            "fs::write",
+        ] {
+            assert!(
+                !code.contains(opens),
+                "{} opens a file itself ({opens}): only SQLite may open the database file",
+                path.display()
+            );
+        }
+    }
 }

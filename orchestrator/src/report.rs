@@ -393,7 +393,7 @@ impl Report {
         let mut stored = Vec::new();
         for (name, bytes) in charts {
             let artifact = store.put(crate::store::ArtifactKind::Chart, bytes)?;
-            db.record_experiment_artifact(self.id, name, &artifact)?;
+            db.record_artifact(db::ArtifactOwner::Experiment(self.id), name, &artifact)?;
             stored.push((name.to_string(), artifact));
         }
         Ok(stored)

@@ -1,6 +1,6 @@
 //! The artifact store: where the files a job makes (its steps' MCAP recordings) go, so that
-//! workers on many machines share nothing but the database and this store; reports' charts go
-//! there too, named in the database, for everyone who shares it.
+//! workers on many machines share nothing but the database and this store; reports' charts and
+//! detectors' Rust exports go there too, named in the database, for everyone who shares it.
 //!
 //! A store is named by a location: a folder (`runs`, the default, or `file:///abs/path`),
 //! `memory://` (one process, for tests), or `s3://bucket/prefix` (the usual `AWS_*`
@@ -53,6 +53,8 @@ pub enum ArtifactKind {
     Recording,
     /// A report's chart (PNG).
     Chart,
+    /// A detector exported as Rust.
+    Export,
 }
 
 impl ArtifactKind {
@@ -60,18 +62,21 @@ impl ArtifactKind {
         match self {
             ArtifactKind::Recording => "recordings",
             ArtifactKind::Chart => "charts",
+            ArtifactKind::Export => "exports",
         }
     }
     fn extension(self) -> &'static str {
         match self {
             ArtifactKind::Recording => "mcap",
             ArtifactKind::Chart => "png",
+            ArtifactKind::Export => "rs",
         }
     }
     pub fn media_type(self) -> &'static str {
         match self {
             ArtifactKind::Recording => "application/octet-stream",
             ArtifactKind::Chart => "image/png",
+            ArtifactKind::Export => "text/x-rust",
         }
     }
 }

@@ -6,6 +6,7 @@ use detectors::export::{export_rust, ExportOptions};
 use detectors::show::{graph_dot, node_strip};
 use detectors::EvolvedCgp;
 use orchestrator::files::{write_atomic, write_png};
+use orchestrator::store::ArtifactKind;
 use std::path::PathBuf;
 
 #[derive(clap::Args)]
@@ -20,10 +21,23 @@ pub struct ExportArgs {
     /// Name of the public function (BGR `Mat` in, mask out).
     #[arg(long, default_value = "detect")]
     function: String,
+    /// Also put the export into this artifact store (a folder or s3://BUCKET/PREFIX), named in
+    /// the database as the detector's FUNCTION.rs, for everyone who shares the two (only for a
+    /// detector of the database).
+    #[arg(long)]
+    store: Option<String>,
 }
 
 pub fn export(args: ExportArgs) -> anyhow::Result<()> {
-    let (detector, origin) = load(&args.detector, &args.db)?;
+    let (detector, origin, id) = load(&args.detector, &args.db)?;
+    if let (Some(_), None) = (&args.store, id) {
+        anyhow::bail!(
+            "--store keeps a stored detector's export, named as the detector's in the database; \
+             {} is a file, not a detector id of {}",
+            args.detector.display(),
+            args.db.location
+        );
+    }
     let valid_name = !args.function.is_empty()
         && args
             .function
@@ -48,6 +62,19 @@ pub fn export(args: ExportArgs) -> anyhow::Result<()> {
         args.out.display(),
         detector.program().len()
     );
+    if let (Some(location), Some(id)) = (&args.store, id) {
+        let store = orchestrator::store::Store::open(location)?;
+        let artifact = store.put(ArtifactKind::Export, code.into_bytes())?;
+        let name = format!("{}.rs", args.function);
+        args.db
+            .open()?
+            .record_artifact(db::ArtifactOwner::Detector(id), &name, &artifact)?;
+        println!(
+            "kept in {} as {} (detector {id}'s {name})",
+            store.location(),
+            artifact.key
+        );
+    }
     Ok(())
 }
 
@@ -65,7 +92,7 @@ pub struct ShowArgs {
 }
 
 pub fn show(args: ShowArgs) -> anyhow::Result<()> {
-    let (detector, _) = load(&args.detector, &args.db)?;
+    let (detector, _, _) = load(&args.detector, &args.db)?;
     let image = opencv::imgcodecs::imread(&args.image, opencv::imgcodecs::IMREAD_COLOR)
         .ok()
         .filter(|m| !opencv::prelude::MatTraitConst::empty(m))
@@ -110,10 +137,12 @@ pub fn show(args: ShowArgs) -> anyhow::Result<()> {
 
 /// A detector from a file, or (when no such file exists and the argument is a number) from the
 /// results database by id; with where it came from.
+/// The detector a command names (a file, or a detector's id in the database), where it came
+/// from, and its id if it is stored.
 fn load(
     detector: &std::path::Path,
     db: &crate::queue::DbArg,
-) -> anyhow::Result<(EvolvedCgp, String)> {
+) -> anyhow::Result<(EvolvedCgp, String, Option<i64>)> {
     let stored_id = (!detector.exists())
         .then(|| detector.to_str().and_then(|s| s.parse::<i64>().ok()))
         .flatten();
@@ -126,8 +155,12 @@ fn load(
                 "detector {id} (job {}, target {}, step {}) of {}",
                 stored.job_id, stored.target, stored.step, db.location
             );
-            (EvolvedCgp::new(stored.target, file), origin)
+            (EvolvedCgp::new(stored.target, file), origin, Some(id))
         }
-        None => (EvolvedCgp::load(detector)?, detector.display().to_string()),
+        None => (
+            EvolvedCgp::load(detector)?,
+            detector.display().to_string(),
+            None,
+        ),
     })
 }

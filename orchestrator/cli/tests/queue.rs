@@ -47,6 +47,96 @@ fn strings(db: &Database, sql: &str) -> Vec<String> {
         .collect()
 }
 
+/// `evovis export ID --store` keeps the export in the store, named in the database as the
+/// detector's, and every name recorded is there when read back: 200 times in this process
+/// (put, record, read on another connection) and 200 times across processes, four at a time
+/// (the row was once missing after a command said it had stored it: a file handle of ours on
+/// the database dropped SQLite's locks, see `check_sqlite_file` in `db`; with that handle back,
+/// the processes here fail with SQLITE_IOERR_SHORT_READ, the WAL deleted under them).
+fn exports_are_kept(url: &str, dir: &Path, store: &Path, id: i64) {
+    use db::ArtifactOwner::Detector;
+    use orchestrator::store::{ArtifactKind, Store};
+    let rust = dir.join("detector.rs");
+    let export = |function: &str, out: &Path| {
+        evovis(&[
+            "export",
+            &id.to_string(),
+            "--db",
+            url,
+            "--out",
+            out.to_str().unwrap(),
+            "--function",
+            function,
+            "--store",
+            store.to_str().unwrap(),
+        ])
+    };
+    let o = export("detect", &rust);
+    assert!(o.status.success(), "{}", text(&o));
+    assert!(
+        text(&o).contains(&format!("(detector {id}'s detect.rs)")),
+        "{}",
+        text(&o)
+    );
+    let code = std::fs::read(&rust).unwrap();
+    assert!(String::from_utf8_lossy(&code).contains("pub fn detect("));
+    let kept = Store::open(store.to_str().unwrap()).unwrap();
+    let reader = Database::open(url).unwrap();
+    let exports = reader.artifacts_of(Detector(id)).unwrap();
+    assert_eq!(exports.len(), 1, "{exports:?}");
+    assert_eq!(exports[0].0, "detect.rs");
+    assert_eq!(kept.get(&exports[0].1).unwrap(), code);
+
+    // In one process: each object put and named, then read back on another connection.
+    let writer = Database::open(url).unwrap();
+    for i in 0..200 {
+        let artifact = kept
+            .put(ArtifactKind::Export, format!("// {i}\n").into_bytes())
+            .unwrap();
+        let name = format!("in_process_{i:03}.rs");
+        writer
+            .record_artifact(Detector(id), &name, &artifact)
+            .unwrap();
+        let read = reader.artifacts_of(Detector(id)).unwrap();
+        assert!(
+            read.contains(&(name.clone(), artifact)),
+            "{name} missing: {read:?}"
+        );
+    }
+
+    // Across processes: 200 exports under other function names, four at a time.
+    let outs = dir.join("exports");
+    std::fs::create_dir_all(&outs).unwrap();
+    let names: Vec<String> = (0..200).map(|i| format!("detect_{i:03}")).collect();
+    for chunk in names.chunks(4) {
+        std::thread::scope(|s| {
+            for name in chunk {
+                let out = outs.join(format!("{name}.rs"));
+                s.spawn(move || {
+                    let o = export(name, &out);
+                    assert!(o.status.success(), "{name}: {}", text(&o));
+                });
+            }
+        });
+    }
+    let read = Database::open(url)
+        .unwrap()
+        .artifacts_of(Detector(id))
+        .unwrap();
+    assert_eq!(read.len(), 1 + 200 + 200);
+    for name in &names {
+        let file = format!("{name}.rs");
+        let (_, artifact) = read
+            .iter()
+            .find(|(n, _)| *n == file)
+            .unwrap_or_else(|| panic!("{file} missing"));
+        assert_eq!(
+            kept.get(artifact).unwrap(),
+            std::fs::read(outs.join(&file)).unwrap()
+        );
+    }
+}
+
 #[test]
 fn every_strategy_runs_the_loop_end_to_end() {
     let dir = tempfile::tempdir().unwrap();
@@ -87,7 +177,7 @@ fn every_strategy_runs_the_loop_end_to_end() {
         // The charts are in the store too, named in the database as the experiment's.
         let charts = Database::open(&url)
             .unwrap()
-            .experiment_artifacts(1)
+            .artifacts_of(db::ArtifactOwner::Experiment(1))
             .unwrap();
         let names: Vec<&str> = charts.iter().map(|(n, _)| n.as_str()).collect();
         assert_eq!(names, ["fitness.png", "validation_mcc.png"]);
@@ -164,21 +254,9 @@ fn every_strategy_runs_the_loop_end_to_end() {
             assert!(mcc > 0.6, "validation MCC {mcc}");
         }
 
-        // The best detector of the run exports as Rust, by its id.
+        // The best detector of the run exports as Rust, by its id, and is kept in the store.
         let id = strings(&db, "SELECT id FROM detectors ORDER BY id DESC LIMIT 1");
-        let rust = dir.path().join("detector.rs");
-        let o = evovis(&[
-            "export",
-            &id[0],
-            "--db",
-            &url,
-            "--out",
-            rust.to_str().unwrap(),
-        ]);
-        assert!(o.status.success(), "{}", text(&o));
-        assert!(std::fs::read_to_string(&rust)
-            .unwrap()
-            .contains("pub fn detect("));
+        exports_are_kept(&url, dir.path(), &store, id[0].parse().unwrap());
 
         // Queries are read-only and print as asked.
         let o = evovis(&[
