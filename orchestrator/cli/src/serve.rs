@@ -17,6 +17,10 @@ pub struct ServeArgs {
     /// is made and printed.
     #[arg(long)]
     token_file: Option<PathBuf>,
+    /// Reads need the token or a login too: pages, the API, pictures and events (by default
+    /// anyone who reaches --bind may read).
+    #[arg(long)]
+    private: bool,
 }
 
 pub fn run(args: ServeArgs) -> anyhow::Result<()> {
@@ -27,6 +31,7 @@ pub fn run(args: ServeArgs) -> anyhow::Result<()> {
         db: args.db.location.clone(),
         store: args.store.location.clone(),
         token_file: args.token_file,
+        private: args.private,
     };
     let runtime = tokio::runtime::Builder::new_multi_thread()
         .enable_all()
@@ -40,8 +45,10 @@ pub fn run(args: ServeArgs) -> anyhow::Result<()> {
         );
         println!("  API: {base}/api/v1 (OpenAPI: {base}/api/v1/openapi.json)");
         if server.token_generated {
-            println!("  writes need this token (Authorization: Bearer …); in a browser, open");
-            println!("  {base}/login?token={}", server.token);
+            println!(
+                "  writes need this token (Authorization: Bearer …): {}",
+                server.token
+            );
         } else {
             println!(
                 "  writes need the token in {}",
@@ -52,6 +59,11 @@ pub fn run(args: ServeArgs) -> anyhow::Result<()> {
                     .unwrap_or_default()
             );
         }
+        if config.private {
+            println!("  private: reads need the token or a login too");
+        }
+        println!("  in a browser, log in once with this link (it works one time only):");
+        println!("  {base}/login?code={}", server.login_code);
         server
             .serve(async {
                 let _ = tokio::signal::ctrl_c().await;

@@ -6,8 +6,9 @@
 //! may do: submit a spec (checked whole, exactly as `evovis submit` checks one), cancel a job,
 //! query. Work that needs OpenCV (overlays, charts) runs on the blocking pool.
 //!
-//! - [`auth`]: the token, the dashboard's session cookie and its cross-site-request check,
-//!   and the rule that a non-loopback address needs a token file.
+//! - [`auth`]: the token, the dashboard's sessions, one-time login links and the
+//!   cross-site-request check, private reads, and the rule that a non-loopback address needs a
+//!   token file.
 //! - [`api`]: the JSON API under `/api/v1`, and its OpenAPI document.
 //! - [`media`]: frames and mask overlays as PNG, charts, detector files, MCAP recordings (HTTP
 //!   Range and CORS, so Foxglove can open them by URL).
@@ -50,6 +51,8 @@ pub struct Config {
     /// A file holding the token that writes need. Without one, a fresh token is made and
     /// printed, and only a loopback address may be bound.
     pub token_file: Option<PathBuf>,
+    /// Reads need the token or a session too (else they are open to whoever reaches `bind`).
+    pub private: bool,
 }
 
 /// What every handler shares.
@@ -76,9 +79,32 @@ pub fn router(state: Shared) -> Router {
         .merge(media::routes())
         .merge(events::routes())
         .merge(pages::routes())
+        .layer(axum::middleware::from_fn_with_state(
+            Arc::clone(&state),
+            reads_need_login,
+        ))
         .layer(axum::extract::DefaultBodyLimit::max(BODY_LIMIT))
         .layer(tower_http::limit::RequestBodyLimitLayer::new(BODY_LIMIT))
         .with_state(state)
+}
+
+/// On a private server, a request without the token or a session gets no further than the
+/// login page and the pages' assets: the API answers 401, a page sends the browser to log in.
+async fn reads_need_login(
+    axum::extract::State(app): axum::extract::State<Shared>,
+    request: axum::extract::Request,
+    next: axum::middleware::Next,
+) -> axum::response::Response {
+    use axum::response::IntoResponse;
+    let path = request.uri().path();
+    if app.auth.may_read(request.headers()) || path == "/login" || path.starts_with("/assets/") {
+        return next.run(request).await;
+    }
+    if path.starts_with("/api/") || path.starts_with("/fragments/") {
+        error::ApiError::Unauthorized.into_response()
+    } else {
+        axum::response::Redirect::to("/login").into_response()
+    }
 }
 
 /// Opens the database (both connections) and makes the state a router serves, with the
@@ -132,6 +158,8 @@ pub struct Server {
     pub token: String,
     /// Whether the token was made here (and so must be shown to the user).
     pub token_generated: bool,
+    /// A one-time login link's code (`/login?code=…`) to print.
+    pub login_code: String,
 }
 
 impl Server {
@@ -139,6 +167,7 @@ impl Server {
     pub async fn bind(config: &Config) -> anyhow::Result<Server> {
         let (auth, generated) = auth::Auth::from_config(config)?;
         let token = auth.token().to_string();
+        let login_code = auth.login_code();
         let store = orchestrator::store::Store::open(&config.store)?;
         let state = state(&config.db, store, auth).await?;
         let listener = tokio::net::TcpListener::bind(config.bind)
@@ -151,6 +180,7 @@ impl Server {
             address,
             token,
             token_generated: generated,
+            login_code,
         })
     }
 

@@ -493,15 +493,33 @@ struct LoginPage {
 
 #[derive(Deserialize)]
 struct LoginQuery {
+    code: Option<String>,
+    /// Refused: a token in a URL stays in the browser's history and in proxies' logs.
     token: Option<String>,
 }
 
-fn logged_in(app: &Shared) -> Response {
+/// Logged in: a new session's cookie, and the browser sent to the experiments (the URL it
+/// keeps in its history carries nothing).
+fn logged_in(cookie: String) -> Response {
     let mut r = Redirect::to("/").into_response();
-    if let Ok(v) = app.auth.session_cookie().parse() {
+    if let Ok(v) = cookie.parse() {
         r.headers_mut().insert(header::SET_COOKIE, v);
     }
     r
+}
+
+fn login_refused(
+    app: &Shared,
+    headers: &HeaderMap,
+    status: StatusCode,
+    why: &str,
+) -> ApiResult<Response> {
+    let mut r = render(&LoginPage {
+        session: session(app, headers),
+        error: Some(why.to_string()),
+    })?;
+    *r.status_mut() = status;
+    Ok(r)
 }
 
 async fn login_page(
@@ -509,19 +527,28 @@ async fn login_page(
     headers: HeaderMap,
     Query(q): Query<LoginQuery>,
 ) -> ApiResult<Response> {
-    match q.token {
-        Some(t) if crate::auth::same(&t, app.auth.token()) => Ok(logged_in(&app)),
-        given => {
-            let wrong = given.is_some();
-            let mut r = render(&LoginPage {
-                session: session(&app, &headers),
-                error: wrong.then(|| "that is not the server's token".to_string()),
-            })?;
-            if wrong {
-                *r.status_mut() = StatusCode::UNAUTHORIZED;
-            }
-            Ok(r)
-        }
+    if q.token.is_some() {
+        return login_refused(
+            &app,
+            &headers,
+            StatusCode::BAD_REQUEST,
+            "a token is not taken in a link (it would stay in the browser's history): type it here, or open the one-time link evovis serve printed",
+        );
+    }
+    match q.code {
+        Some(code) => match app.auth.redeem(&code) {
+            Some(cookie) => Ok(logged_in(cookie)),
+            None => login_refused(
+                &app,
+                &headers,
+                StatusCode::UNAUTHORIZED,
+                "that login link was used already or is not this server's: type the token here",
+            ),
+        },
+        None => render(&LoginPage {
+            session: session(&app, &headers),
+            error: None,
+        }),
     }
 }
 
@@ -536,14 +563,14 @@ async fn login_form(
     Form(form): Form<LoginForm>,
 ) -> ApiResult<Response> {
     if crate::auth::same(form.token.trim(), app.auth.token()) {
-        return Ok(logged_in(&app));
+        return Ok(logged_in(app.auth.new_session()));
     }
-    let mut r = render(&LoginPage {
-        session: session(&app, &headers),
-        error: Some("that is not the server's token".into()),
-    })?;
-    *r.status_mut() = StatusCode::UNAUTHORIZED;
-    Ok(r)
+    login_refused(
+        &app,
+        &headers,
+        StatusCode::UNAUTHORIZED,
+        "that is not the server's token",
+    )
 }
 
 /// The files under `assets/`, compiled in.

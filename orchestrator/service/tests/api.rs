@@ -427,3 +427,82 @@ fn the_event_stream_delivers_a_step_a_worker_finished_and_resumes_by_id() {
         assert_eq!(e["curves"][0]["strategy"].as_str(), Some("round_robin"));
     }
 }
+
+#[test]
+fn a_private_server_reads_only_for_callers_and_a_login_link_works_once() {
+    let dir = tempfile::tempdir().unwrap();
+    let url = format!("sqlite://{}", dir.path().join("private.db").display());
+    let auth = service::auth::Auth::with_token(common::TOKEN).private(true);
+    let server = common::serve_with(&url, &dir.path().join("store"), auth);
+    let base = server.base.clone();
+    let c = reqwest::blocking::Client::builder()
+        .redirect(reqwest::redirect::Policy::none())
+        .build()
+        .unwrap();
+    let get = |path: &str| c.get(format!("{base}{path}")).send().unwrap();
+
+    // Without the token or a session: the API says 401, a page sends the browser to log in,
+    // and only the login page and the assets are open.
+    for path in [
+        "/api/v1/jobs",
+        "/api/v1/experiments",
+        "/api/v1/events",
+        "/fragments/jobs/1",
+    ] {
+        assert_eq!(get(path).status(), 401, "{path}");
+    }
+    for path in ["/", "/jobs/1", "/query"] {
+        let r = get(path);
+        assert_eq!(r.status(), 303, "{path}");
+        assert_eq!(r.headers()["location"], "/login", "{path}");
+    }
+    assert_eq!(get("/login").status(), 200);
+    assert_eq!(get("/assets/style.css").status(), 200);
+    let r = c
+        .get(format!("{base}/api/v1/jobs"))
+        .header("authorization", common::bearer())
+        .send()
+        .unwrap();
+    assert_eq!(r.status(), 200);
+
+    // A token in a link is refused and starts no session.
+    let r = get(&format!("/login?token={}", common::TOKEN));
+    assert_eq!(r.status(), 400);
+    assert!(r.headers().get("set-cookie").is_none());
+
+    // A one-time link starts a session once; the cookie is not the token.
+    let code = server.auth.login_code();
+    let r = get(&format!("/login?code={code}"));
+    assert_eq!(r.status(), 303);
+    assert_eq!(r.headers()["location"], "/");
+    let cookie = r.headers()["set-cookie"].to_str().unwrap().to_string();
+    let cookie = cookie.split(';').next().unwrap().to_string();
+    assert!(!cookie.contains(common::TOKEN), "{cookie}");
+    let with_cookie = |path: &str| {
+        c.get(format!("{base}{path}"))
+            .header("cookie", &cookie)
+            .send()
+            .unwrap()
+    };
+    assert_eq!(with_cookie("/").status(), 200);
+    assert_eq!(with_cookie("/api/v1/jobs").status(), 200);
+    let again = get(&format!("/login?code={code}"));
+    assert_eq!(again.status(), 401);
+    assert!(again.headers().get("set-cookie").is_none());
+    assert!(again.text().unwrap().contains("used already"));
+
+    // The form takes the token in its body.
+    let r = c
+        .post(format!("{base}/login"))
+        .form(&[("token", common::TOKEN)])
+        .send()
+        .unwrap();
+    assert_eq!(r.status(), 303);
+    assert!(r.headers().get("set-cookie").is_some());
+    let r = c
+        .post(format!("{base}/login"))
+        .form(&[("token", "not-the-token-at-all")])
+        .send()
+        .unwrap();
+    assert_eq!(r.status(), 401);
+}

@@ -119,9 +119,11 @@ fn a_spec_submitted_in_the_browser_is_seen_running_and_finishing_live() {
         .await;
         let base = server.base.clone();
 
-        // Log in with the token, as the link `evovis serve` prints.
-        c.goto(&format!("{base}/login?token={}", common::TOKEN)).await.unwrap();
-        assert_eq!(c.current_url().await.unwrap().path(), "/");
+        // Log in with a one-time link, as `evovis serve` prints; the URL the browser is left
+        // on carries nothing.
+        c.goto(&format!("{base}/login?code={}", server.auth.login_code())).await.unwrap();
+        let landed = c.current_url().await.unwrap();
+        assert_eq!((landed.path(), landed.query()), ("/", None));
 
         // The submit form: check first (errors inline), then queue.
         c.goto(&format!("{base}/submit")).await.unwrap();

@@ -26,6 +26,8 @@ pub fn spec(name: &str, extra: &str) -> String {
 pub struct Running {
     pub base: String,
     pub db_url: String,
+    /// The server's tokens and sessions (shared with it): a test asks it for a login code.
+    pub auth: service::auth::Auth,
     runtime: Option<tokio::runtime::Runtime>,
     stop: Option<tokio::sync::oneshot::Sender<()>>,
 }
@@ -43,6 +45,11 @@ impl Drop for Running {
 
 /// The service over `db_url`, reading artifacts from the store folder `store`.
 pub fn serve(db_url: &str, store: &Path) -> Running {
+    serve_with(db_url, store, service::auth::Auth::with_token(TOKEN))
+}
+
+/// The same with `auth` (a private server, say).
+pub fn serve_with(db_url: &str, store: &Path, auth: service::auth::Auth) -> Running {
     let runtime = tokio::runtime::Builder::new_multi_thread()
         .worker_threads(2)
         .enable_all()
@@ -51,10 +58,9 @@ pub fn serve(db_url: &str, store: &Path) -> Running {
     let (stop, stopped) = tokio::sync::oneshot::channel::<()>();
     let url = db_url.to_string();
     let store = orchestrator::store::Store::open(store.to_str().unwrap()).unwrap();
+    let served = auth.clone();
     let address = runtime.block_on(async move {
-        let state = service::state(&url, store, service::auth::Auth::with_token(TOKEN))
-            .await
-            .unwrap();
+        let state = service::state(&url, store, served).await.unwrap();
         let shutdown = async {
             let _ = stopped.await;
         };
@@ -65,6 +71,7 @@ pub fn serve(db_url: &str, store: &Path) -> Running {
     Running {
         base: format!("http://{address}"),
         db_url: db_url.to_string(),
+        auth,
         runtime: Some(runtime),
         stop: Some(stop),
     }
