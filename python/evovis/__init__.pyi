@@ -222,10 +222,11 @@ class Results:
         """Opens it; a SQLite file that does not exist is an error unless ``create=True``."""
     @property
     def location(self) -> str: ...
-    def query(self, sql: str) -> List[Dict[str, Any]]:
+    def query(self, sql: str, *, time_limit: Optional[float] = 60.0) -> List[Dict[str, Any]]:
         """One read-only SQL statement (``evovis query``; views job_results, action_gains):
-        rows as dicts by column name."""
-    def columns(self, sql: str) -> Dict[str, npt.NDArray[Any]]:
+        rows as dicts by column name. The database ends it after ``time_limit`` seconds
+        (None or 0: no limit)."""
+    def columns(self, sql: str, *, time_limit: Optional[float] = 60.0) -> Dict[str, npt.NDArray[Any]]:
         """The same by column: int64 arrays where every value is an integer, float64 where
         every value is a number (NULL as NaN), object arrays otherwise."""
     @overload

@@ -32,7 +32,28 @@ impl Results {
     fn writable(&self) -> PyResult<Database> {
         Database::open(&self.location).map_err(error)
     }
+
+    /// A user's statement, ended by the database after `time_limit` seconds (`None` or 0:
+    /// none), with the GIL released.
+    fn run(&self, py: Python<'_>, sql: &str, time_limit: Option<f64>) -> PyResult<db::Table> {
+        let secs = time_limit.unwrap_or(0.0);
+        let limit = std::time::Duration::try_from_secs_f64(secs).map_err(|_| {
+            pyo3::exceptions::PyValueError::new_err(format!(
+                "time_limit={secs}: give seconds, 0 or more (0 or None: no limit)"
+            ))
+        })?;
+        py.detach(|| {
+            self.read_only().and_then(|d| {
+                d.query_limited(sql, usize::MAX, limit)
+                    .map(|(table, _)| table)
+                    .map_err(error)
+            })
+        })
+    }
 }
+
+/// Seconds after which a query is ended unless told otherwise (as `evovis query`'s).
+const DEFAULT_TIME_LIMIT: f64 = 60.0;
 
 fn value<'py>(py: Python<'py>, v: &Value) -> PyResult<Bound<'py, PyAny>> {
     Ok(match v {
@@ -104,9 +125,16 @@ impl Results {
     }
 
     /// One read-only SQL statement (as `evovis query`; views `job_results`, `action_gains`),
-    /// its rows as dicts by column name.
-    fn query<'py>(&self, py: Python<'py>, sql: &str) -> PyResult<Bound<'py, PyList>> {
-        let table = py.detach(|| self.read_only().and_then(|d| d.query(sql).map_err(error)))?;
+    /// its rows as dicts by column name. The database ends it after `time_limit` seconds
+    /// (`None` or 0: no limit), as `evovis query --time-limit` does.
+    #[pyo3(signature = (sql, *, time_limit = Some(DEFAULT_TIME_LIMIT)))]
+    fn query<'py>(
+        &self,
+        py: Python<'py>,
+        sql: &str,
+        time_limit: Option<f64>,
+    ) -> PyResult<Bound<'py, PyList>> {
+        let table = self.run(py, sql, time_limit)?;
         let rows = PyList::empty(py);
         for r in &table.rows {
             let d = PyDict::new(py);
@@ -121,8 +149,14 @@ impl Results {
     /// The same as `query`, by column: a dict of NumPy arrays, `int64` where every value is
     /// an integer, `float64` where every value is a number (NULL as NaN), otherwise an
     /// `object` array of the values.
-    fn columns<'py>(&self, py: Python<'py>, sql: &str) -> PyResult<Bound<'py, PyDict>> {
-        let table = py.detach(|| self.read_only().and_then(|d| d.query(sql).map_err(error)))?;
+    #[pyo3(signature = (sql, *, time_limit = Some(DEFAULT_TIME_LIMIT)))]
+    fn columns<'py>(
+        &self,
+        py: Python<'py>,
+        sql: &str,
+        time_limit: Option<f64>,
+    ) -> PyResult<Bound<'py, PyDict>> {
+        let table = self.run(py, sql, time_limit)?;
         let out = PyDict::new(py);
         let numpy = py.import("numpy")?;
         for (k, c) in table.columns.iter().enumerate() {

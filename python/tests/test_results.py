@@ -54,6 +54,18 @@ def test_queries_read_the_rows_the_cli_reads(ran, run_cli):
     assert len(results.query("SELECT id FROM jobs")) == 1, "nothing was deleted"
 
 
+def test_a_query_past_its_time_limit_is_ended_and_the_next_one_answers(ran):
+    results = evovis.Results(str(ran))
+    endless = "WITH RECURSIVE c(x) AS (SELECT 1 UNION ALL SELECT x + 1 FROM c) SELECT count(*) FROM c"
+    with pytest.raises(evovis.EvovisError, match="the database ended it"):
+        results.query(endless, time_limit=0.5)
+    with pytest.raises(evovis.EvovisError, match="the database ended it"):
+        results.columns(endless, time_limit=0.5)
+    with pytest.raises(ValueError, match="time_limit=-1"):
+        results.query("SELECT 1", time_limit=-1)
+    assert results.query("SELECT 1 AS one", time_limit=None) == [{"one": 1}]
+
+
 def test_status_is_the_cli_s(ran, run_cli):
     results = evovis.Results(str(ran))
     (job,) = results.status()
