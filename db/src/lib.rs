@@ -177,6 +177,10 @@ blocking! {
     fn finish(&self, lease: &Lease, outcome: &Outcome) -> ();
     /// See [`AsyncDatabase::release`].
     fn release(&self, lease: &Lease) -> ();
+    /// See [`AsyncDatabase::clock`].
+    fn clock(&self) -> f64;
+    /// See [`AsyncDatabase::hand_back`].
+    fn hand_back(&self, lease: &Lease, why: Option<&str>) -> ();
     /// See [`AsyncDatabase::cancel`].
     fn cancel(&self, job: i64) -> JobState;
     /// See [`AsyncDatabase::job`].

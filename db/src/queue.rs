@@ -501,20 +501,29 @@ impl AsyncDatabase {
     /// the attempt ends as `released` and does not count against the job's attempts, and the
     /// epoch is raised, so anything the old holder still tries to write is refused.
     pub async fn release(&self, lease: &Lease) -> Result<()> {
+        self.hand_back(lease, None).await
+    }
+
+    /// [`release`](Self::release), saying why in the job's and the attempt's error (a worker
+    /// that cannot do the job, for a fault of its own machine, gives it to another).
+    pub async fn hand_back(&self, lease: &Lease, why: Option<&str>) -> Result<()> {
         let mut tx = self.fence(lease).await?;
         let now = clock(&mut tx, self.backend()).await?;
         sqlx::query(
             "UPDATE jobs SET state = $1, epoch = epoch + 1, attempts = attempts - 1, \
-             not_before = $2, lease_owner = NULL, lease_expires = NULL WHERE id = $3",
+             not_before = $2, lease_owner = NULL, lease_expires = NULL, \
+             error = COALESCE($3, error) WHERE id = $4",
         )
         .bind(JobState::Queued.as_str())
         .bind(now)
+        .bind(why)
         .bind(lease.job.id)
         .execute(&mut *tx)
         .await?;
-        sqlx::query("UPDATE attempts SET ended_at = $1, outcome = $2 WHERE id = $3")
+        sqlx::query("UPDATE attempts SET ended_at = $1, outcome = $2, error = $3 WHERE id = $4")
             .bind(now)
             .bind(AttemptOutcome::Released.as_str())
+            .bind(why)
             .bind(lease.attempt_id)
             .execute(&mut *tx)
             .await?;

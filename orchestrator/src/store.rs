@@ -107,6 +107,13 @@ pub enum StoreError {
     },
     #[error("store `{location}` has no object `{key}`")]
     Missing { location: String, key: String },
+    /// The S3 API refused the request for its time (`RequestTimeTooSkewed`): this machine's
+    /// clock is off, and every request it signs will be refused until the clock is set right.
+    #[error(
+        "store `{location}` refused `{key}` for this machine's clock: S3 refuses a request \
+         signed more than 15 minutes off its own time, so set this machine's clock right (NTP)"
+    )]
+    ClockSkew { location: String, key: String },
     #[error(
         "store `{location}`: `{key}` has SHA-256 {found}, but the database recorded {expected}"
     )]
@@ -116,6 +123,19 @@ pub enum StoreError {
         expected: String,
         found: String,
     },
+}
+
+/// Whether the store refused a request for the time it was signed at (the S3 error code is in
+/// the response's body, which `object_store` keeps in its message).
+fn refused_for_clock(e: &object_store::Error) -> bool {
+    let mut source: Option<&dyn std::error::Error> = Some(e);
+    while let Some(s) = source {
+        if s.to_string().contains("RequestTimeTooSkewed") {
+            return true;
+        }
+        source = s.source();
+    }
+    false
 }
 
 /// The SHA-256 of some bytes, as lowercase hex.
@@ -285,10 +305,19 @@ impl Store {
         self.objects
             .put(&self.path(&key), Bytes::from(bytes).into())
             .await
-            .map_err(|source| StoreError::Put {
-                location: self.location.clone(),
-                key: key.clone(),
-                source,
+            .map_err(|source| {
+                if refused_for_clock(&source) {
+                    StoreError::ClockSkew {
+                        location: self.location.clone(),
+                        key: key.clone(),
+                    }
+                } else {
+                    StoreError::Put {
+                        location: self.location.clone(),
+                        key: key.clone(),
+                        source,
+                    }
+                }
             })?;
         Ok(Artifact {
             key,
@@ -306,6 +335,10 @@ impl Store {
     fn get_error(&self, key: &str, source: object_store::Error) -> StoreError {
         match source {
             object_store::Error::NotFound { .. } => StoreError::Missing {
+                location: self.location.clone(),
+                key: key.to_string(),
+            },
+            source if refused_for_clock(&source) => StoreError::ClockSkew {
                 location: self.location.clone(),
                 key: key.to_string(),
             },

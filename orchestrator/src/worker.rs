@@ -112,6 +112,11 @@ pub fn work_with(
         "the lease must last at least 1 s (got {})",
         settings.lease_secs
     );
+    if let Ok(database) = db.clock() {
+        if let Some(warning) = clock_warning(local_clock(), database) {
+            reporter.line(format!("{}: {warning}", settings.name));
+        }
+    }
     let mut summary = WorkSummary::default();
     let mut unreachable = 0;
     loop {
@@ -190,6 +195,26 @@ pub fn work_with(
                 reporter.line(format!("{name}: job {id} cannot run: {error}"));
                 Outcome::Unrunnable { error }
             }
+            Err(Ended::ClockSkew(error)) => {
+                // Every job would fail here the same way: give this one to another worker (its
+                // attempt not counted) and stop, saying why, rather than back off for ever.
+                let skew = db
+                    .clock()
+                    .map(|database| {
+                        format!(
+                            " (it is {:+.0} s off the database's)",
+                            local_clock() - database
+                        )
+                    })
+                    .unwrap_or_default();
+                let why = format!("{error}{skew}; worker {name} handed the job back");
+                let handed = match db.hand_back(&lease, Some(&why)) {
+                    Ok(()) => "handed back",
+                    Err(_) => "left for its lease to run out",
+                };
+                reporter.line(format!("{name}: job {id}: {why}"));
+                anyhow::bail!("{name}: {error}{skew}: job {id} {handed}, and this worker stops");
+            }
         };
         match db.finish(&lease, &outcome) {
             Ok(()) if matches!(outcome, Outcome::Succeeded) => summary.succeeded += 1,
@@ -230,6 +255,33 @@ enum Ended {
     Lost,
     Failed(String),
     Unrunnable(String),
+    /// The store refused this machine's clock: no job can succeed here until it is set right.
+    ClockSkew(String),
+}
+
+/// Past this many seconds between this machine's clock and the database's, a worker says so at
+/// start (an S3 store refuses requests signed 15 minutes off; leases are on the database's
+/// clock and do not mind).
+pub const CLOCK_WARN_SECS: f64 = 60.0;
+
+/// This machine's clock, in seconds since the Unix epoch.
+fn local_clock() -> f64 {
+    std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map(|d| d.as_secs_f64())
+        .unwrap_or(0.0)
+}
+
+/// What a worker says at start when its clock (`local`) is more than [`CLOCK_WARN_SECS`] off
+/// the database's (`database`), both in seconds since the Unix epoch.
+pub fn clock_warning(local: f64, database: f64) -> Option<String> {
+    let skew = local - database;
+    (skew.abs() > CLOCK_WARN_SECS).then(|| {
+        format!(
+            "this machine's clock is {skew:+.0} s off the database's; an S3 store refuses \
+             requests signed more than 15 minutes off, so set the clock right (NTP)"
+        )
+    })
 }
 
 /// The text of a panic's payload.
@@ -281,6 +333,16 @@ fn attempt(
         Ok(Ok(())) => Ok(()),
         Ok(Err(JobError::Stopped)) => Err(Ended::Stopped),
         Ok(Err(JobError::LeaseLost)) => Err(Ended::Lost),
+        Ok(Err(JobError::Failed(e)))
+            if e.chain().any(|c| {
+                matches!(
+                    c.downcast_ref::<crate::store::StoreError>(),
+                    Some(crate::store::StoreError::ClockSkew { .. })
+                )
+            }) =>
+        {
+            Err(Ended::ClockSkew(format!("{e:#}")))
+        }
         Ok(Err(JobError::Failed(e))) => Err(Ended::Failed(format!("{e:#}"))),
         Err(payload) => Err(Ended::Failed(format!(
             "the job panicked: {}",
@@ -337,5 +399,23 @@ fn heartbeat(
             // A transient error: the next beat tries again; the lease has slack for it.
             Err(e) => eprintln!("heartbeat of job {}: {e}", lease.job.id),
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_clock_more_than_a_minute_off_the_database_s_is_named_with_its_skew() {
+        assert_eq!(clock_warning(1_000.0, 1_000.0), None);
+        assert_eq!(clock_warning(1_000.0 + CLOCK_WARN_SECS, 1_000.0), None);
+        let ahead = clock_warning(1_000.0 + 1_200.0, 1_000.0).unwrap();
+        assert!(ahead.contains("+1200 s off the database's"), "{ahead}");
+        let behind = clock_warning(1_000.0, 1_000.0 + 90.5).unwrap();
+        assert!(
+            behind.contains("-90 s") || behind.contains("-91 s"),
+            "{behind}"
+        );
     }
 }

@@ -264,3 +264,61 @@ fn an_s3_restart_mid_job_loses_nothing_and_a_store_that_stays_down_fails_the_att
         assert_eq!(&bytes[..], &step_bytes(n.job_id, n.step)[..]);
     }
 }
+
+#[test]
+fn a_store_that_refuses_this_machine_s_clock_gets_the_job_handed_back_with_the_cause() {
+    let dir = tempfile::tempdir().unwrap();
+    // The server 20 minutes behind: every request this machine signs is 20 minutes ahead.
+    let Some(server) =
+        S3Server::start_with_clock(&dir.path().join("s3"), "the clock-skew test", Some("-20m"))
+    else {
+        return;
+    };
+    let store = Store::open_with(
+        &format!("s3://{BUCKET}/jobs"),
+        &server.options(Duration::from_secs(3)),
+    )
+    .unwrap();
+    let db = Database::open(dir.path().join("skew.db").to_str().unwrap()).unwrap();
+    let id = orchestrator::queue::submit(&db, &spec(dir.path(), "skewed"), &[])
+        .unwrap()
+        .jobs[0];
+    let settings = WorkerSettings {
+        backoff_secs: 0.2,
+        poll_secs: 0.1,
+        until_idle: true,
+        ..WorkerSettings::new("skewed-worker")
+    };
+    let said = common::jobs::Said::default();
+    let run = |cx: &JobContext| short_job(cx, Duration::ZERO);
+    let err = worker::work_with(&db, &store, &settings, &said, &run).unwrap_err();
+    let err = format!("{err:#}");
+    assert!(
+        err.contains("for this machine's clock")
+            && err.contains(&format!("job {id} handed back"))
+            && err.contains("this worker stops"),
+        "{err}"
+    );
+    assert!(said.text().contains("NTP"), "{}", said.text());
+    // Given back, its attempt not counted, the cause in the job's error and its attempt's.
+    let job = db.job(id).unwrap();
+    assert_eq!((job.state, job.attempts), (db::JobState::Queued, 0));
+    let error = job.error.unwrap_or_default();
+    assert!(
+        error.contains("for this machine's clock") && error.contains("skewed-worker"),
+        "{error}"
+    );
+    let attempts = text(
+        &db,
+        &format!("SELECT outcome, error FROM attempts WHERE job_id = {id}"),
+    );
+    assert_eq!(attempts.len(), 1, "{attempts:?}");
+    assert!(
+        attempts[0].starts_with("released|store `s3://"),
+        "{attempts:?}"
+    );
+    assert!(
+        db.actions(id).unwrap().is_empty(),
+        "nothing of the step is stored"
+    );
+}

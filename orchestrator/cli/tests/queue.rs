@@ -786,3 +786,43 @@ fn a_robot_learns_the_object_it_discovers_nearest_a_point() {
     );
     assert_eq!(count(&db, "SELECT COUNT(*) FROM jobs"), 1);
 }
+
+#[test]
+fn a_worker_whose_clock_is_off_the_database_s_says_so_at_start() {
+    // On PostgreSQL, whose server keeps the clock leases are on (a SQLite file's clock is the
+    // worker's own); this machine's clock moved 20 minutes ahead by libfaketime.
+    let Some(base) = db::testing::postgres_base("the worker's clock check") else {
+        return;
+    };
+    let scratch = db::testing::ScratchPostgres::new(
+        &base,
+        &format!("evovis_clock_check_{}", std::process::id()),
+    )
+    .unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let store = dir.path().join("store");
+    let worker = |faked: Option<&str>| {
+        let mut command = match faked {
+            Some(offset) => {
+                let mut c = Command::new("faketime");
+                c.args(["-f", offset, env!("CARGO_BIN_EXE_evovis")]);
+                c
+            }
+            None => Command::new(env!("CARGO_BIN_EXE_evovis")),
+        };
+        let o = command
+            .args(["worker", "--until-idle", "--db", &scratch.url])
+            .args(["--store", store.to_str().unwrap()])
+            .output()
+            .expect("faketime runs (./setup installs it)");
+        assert!(o.status.success(), "{}", text(&o));
+        text(&o)
+    };
+    let skewed = worker(Some("+20m"));
+    assert!(
+        skewed.contains("clock is +1200 s off the database's") && skewed.contains("NTP"),
+        "{skewed}"
+    );
+    let right = worker(None);
+    assert!(!right.contains("off the database's"), "{right}");
+}

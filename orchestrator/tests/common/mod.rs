@@ -31,12 +31,20 @@ pub struct S3Server {
     child: Option<Child>,
     root: PathBuf,
     pub port: u16,
+    /// The server's clock offset from this machine's, for `faketime -f` (`-20m`), if any.
+    clock: Option<String>,
 }
 
 impl S3Server {
     /// Starts one over `root` with the bucket [`BUCKET`]. Without s3s-fs, says loudly that
     /// `what` did not run (and fails under CI, where `./setup` has built it).
     pub fn start(root: &Path, what: &str) -> Option<S3Server> {
+        S3Server::start_with_clock(root, what, None)
+    }
+
+    /// [`S3Server::start`], its clock `offset` from this machine's (`faketime -f`, e.g.
+    /// `-20m`), so that this machine's clock is off the store's.
+    pub fn start_with_clock(root: &Path, what: &str, offset: Option<&str>) -> Option<S3Server> {
         let Some(_) = s3s_fs() else {
             eprintln!("NOTE: {what} did NOT run: s3s-fs is not built (run ./setup)");
             assert!(
@@ -55,6 +63,7 @@ impl S3Server {
             child: None,
             root: root.to_path_buf(),
             port,
+            clock: offset.map(str::to_string),
         };
         server.restart();
         Some(server)
@@ -100,14 +109,23 @@ impl S3Server {
     /// (Re)starts the server on the same port and folder, and waits until it accepts.
     pub fn restart(&mut self) {
         self.stop();
-        let child = Command::new(s3s_fs().unwrap())
+        let mut command = match &self.clock {
+            // libfaketime, which ./setup installs.
+            Some(offset) => {
+                let mut c = Command::new("faketime");
+                c.args(["-f", offset]).arg(s3s_fs().unwrap());
+                c
+            }
+            None => Command::new(s3s_fs().unwrap()),
+        };
+        let child = command
             .args(["--host", "127.0.0.1", "--port", &self.port.to_string()])
             .args(["--access-key", ACCESS_KEY, "--secret-key", SECRET_KEY])
             .arg(&self.root)
             .stdout(Stdio::null())
             .stderr(Stdio::null())
             .spawn()
-            .expect("s3s-fs starts");
+            .expect("s3s-fs starts (under faketime, which ./setup installs, for a clock offset)");
         self.child = Some(child);
         let until = Instant::now() + Duration::from_secs(20);
         while TcpStream::connect(("127.0.0.1", self.port)).is_err() {
