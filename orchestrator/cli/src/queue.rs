@@ -370,16 +370,35 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
         submitted.experiment,
         ids(&submitted.jobs)
     );
-    worker(WorkerArgs {
+    let worked = worker(WorkerArgs {
         until_idle: true,
         ..args.worker.clone()
-    })?;
-    crate::report::print(
-        &args.worker.db.open()?,
+    });
+    let db = args.worker.db.open()?;
+    if let Err(e) = &worked {
+        // The workers died or stopped (killed, a clock the store refuses): what there is, then
+        // their error.
+        eprintln!("evovis run: the workers stopped before the queue was done: {e:#}");
+        let open: Vec<String> = db
+            .jobs_of(submitted.experiment)?
+            .iter()
+            .filter(|j| j.state.is_open())
+            .map(|j| format!("job {} ({})", j.id, j.state.as_str()))
+            .collect();
+        println!(
+            "not finished: {} (`evovis worker` finishes them; then `evovis report {}`)",
+            open.join(", "),
+            submitted.experiment
+        );
+    }
+    let printed = crate::report::print(
+        &db,
         &submitted.experiment.to_string(),
         &args.report,
         &args.worker.store.open()?,
-    )
+    );
+    worked?;
+    printed
 }
 
 /// How `query` prints its result.

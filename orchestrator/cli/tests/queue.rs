@@ -826,3 +826,68 @@ fn a_worker_whose_clock_is_off_the_database_s_says_so_at_start() {
     let right = worker(None);
     assert!(!right.contains("off the database's"), "{right}");
 }
+
+/// The processes `parent` started (from /proc).
+fn children_of(parent: u32) -> Vec<i32> {
+    std::fs::read_to_string(format!("/proc/{parent}/task/{parent}/children"))
+        .unwrap_or_default()
+        .split_whitespace()
+        .filter_map(|p| p.parse().ok())
+        .collect()
+}
+
+#[test]
+fn evovis_run_prints_what_it_has_when_its_workers_are_killed() {
+    let dir = tempfile::tempdir().unwrap();
+    small_scene(dir.path(), 80, 60);
+    let spec = write_spec(
+        dir.path(),
+        "killed",
+        "budget = 2\nstrategy = \"round_robin\"\nactions = [\"lean_left\"]\n\
+         [evolution]\nbaseline_generations = 400\ngenerations_per_action = 400\n",
+    );
+    let url = format!("sqlite://{}", dir.path().join("killed.db").display());
+    let run = Command::new(env!("CARGO_BIN_EXE_evovis"))
+        .args(["run", spec.to_str().unwrap(), "--sweep", "seed=1,2"])
+        .args(["--concurrency", "2", "--lease-secs", "2", "--db", &url])
+        .args(["--store", dir.path().join("store").to_str().unwrap()])
+        .args(["--report", dir.path().join("report").to_str().unwrap()])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    // Once both workers have started and a job runs, both are killed (SIGKILL: no clean-up).
+    let started = Instant::now();
+    let workers = loop {
+        let workers = children_of(run.id());
+        let running = Database::open_read_only(&url)
+            .ok()
+            .and_then(|db| db.jobs().ok())
+            .is_some_and(|jobs| jobs.iter().any(|j| j.state == db::JobState::Running));
+        if workers.len() == 2 && running {
+            break workers;
+        }
+        assert!(
+            started.elapsed() < Duration::from_secs(120),
+            "no job started"
+        );
+        std::thread::sleep(Duration::from_millis(100));
+    };
+    for pid in workers {
+        let _ = nix::sys::signal::kill(
+            nix::unistd::Pid::from_raw(pid),
+            nix::sys::signal::Signal::SIGKILL,
+        );
+    }
+    let o = run.wait_with_output().unwrap();
+    let printed = text(&o);
+    assert!(!o.status.success(), "{printed}");
+    assert!(printed.contains("2 of 2 workers failed"), "{printed}");
+    assert!(printed.contains("not finished: job "), "{printed}");
+    // The report of what there is: the jobs' states.
+    assert!(
+        printed.contains("experiment 1 `killed`: 2 jobs ("),
+        "{printed}"
+    );
+    assert!(printed.contains("running"), "{printed}");
+}
