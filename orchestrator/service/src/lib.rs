@@ -13,7 +13,8 @@
 //! - [`media`]: frames and mask overlays as PNG, charts, detector files, MCAP recordings (HTTP
 //!   Range and CORS, so Foxglove can open them by URL).
 //! - [`events`]: Server-Sent Events from the database's event log, by id.
-//! - [`pages`]: the server-rendered dashboard (askama) with its vendored scripts.
+//! - [`pages`]: the server-rendered dashboard (askama) with its vendored scripts; [`login`]
+//!   its login page.
 //! - [`error`]: what a failed request answers: a status and a message that names the field,
 //!   never a stack trace, a server path or the content of a file the request did not send.
 
@@ -21,6 +22,7 @@ pub mod api;
 pub mod auth;
 pub mod error;
 pub mod events;
+pub mod login;
 pub mod media;
 pub mod pages;
 
@@ -79,6 +81,7 @@ pub fn router(state: Shared) -> Router {
         .merge(media::routes())
         .merge(events::routes())
         .merge(pages::routes())
+        .merge(login::routes())
         .layer(axum::middleware::from_fn_with_state(
             Arc::clone(&state),
             reads_need_login,

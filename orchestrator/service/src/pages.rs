@@ -28,7 +28,6 @@ pub fn routes() -> Router<Shared> {
         .route("/submit", get(submit_page).post(submit_form))
         .route("/query", get(query_page).post(query_form))
         .route("/workers", get(workers_page))
-        .route("/login", get(login_page).post(login_form))
         .route("/fragments/jobs/{id}", get(job_row_fragment))
         .route("/fragments/experiments/{id}", get(experiment_row_fragment))
         .route(
@@ -45,7 +44,7 @@ pub struct Session {
     pub csrf: String,
 }
 
-fn session(app: &Shared, headers: &HeaderMap) -> Session {
+pub(crate) fn session(app: &Shared, headers: &HeaderMap) -> Session {
     let logged_in = app.auth.caller(headers) != Caller::Anonymous;
     Session {
         logged_in,
@@ -57,7 +56,7 @@ fn session(app: &Shared, headers: &HeaderMap) -> Session {
     }
 }
 
-fn render(t: &impl Template) -> ApiResult<Response> {
+pub(crate) fn render(t: &impl Template) -> ApiResult<Response> {
     let html = t
         .render()
         .map_err(|e| ApiError::Internal(anyhow::anyhow!("a template: {e}")))?;
@@ -482,95 +481,6 @@ async fn workers_page(State(app): State<Shared>, headers: HeaderMap) -> ApiResul
         session: session(&app, &headers),
         leases,
     })
-}
-
-#[derive(Template)]
-#[template(path = "login.html")]
-struct LoginPage {
-    session: Session,
-    error: Option<String>,
-}
-
-#[derive(Deserialize)]
-struct LoginQuery {
-    code: Option<String>,
-    /// Refused: a token in a URL stays in the browser's history and in proxies' logs.
-    token: Option<String>,
-}
-
-/// Logged in: a new session's cookie, and the browser sent to the experiments (the URL it
-/// keeps in its history carries nothing).
-fn logged_in(cookie: String) -> Response {
-    let mut r = Redirect::to("/").into_response();
-    if let Ok(v) = cookie.parse() {
-        r.headers_mut().insert(header::SET_COOKIE, v);
-    }
-    r
-}
-
-fn login_refused(
-    app: &Shared,
-    headers: &HeaderMap,
-    status: StatusCode,
-    why: &str,
-) -> ApiResult<Response> {
-    let mut r = render(&LoginPage {
-        session: session(app, headers),
-        error: Some(why.to_string()),
-    })?;
-    *r.status_mut() = status;
-    Ok(r)
-}
-
-async fn login_page(
-    State(app): State<Shared>,
-    headers: HeaderMap,
-    Query(q): Query<LoginQuery>,
-) -> ApiResult<Response> {
-    if q.token.is_some() {
-        return login_refused(
-            &app,
-            &headers,
-            StatusCode::BAD_REQUEST,
-            "a token is not taken in a link (it would stay in the browser's history): type it here, or open the one-time link evovis serve printed",
-        );
-    }
-    match q.code {
-        Some(code) => match app.auth.redeem(&code) {
-            Some(cookie) => Ok(logged_in(cookie)),
-            None => login_refused(
-                &app,
-                &headers,
-                StatusCode::UNAUTHORIZED,
-                "that login link was used already or is not this server's: type the token here",
-            ),
-        },
-        None => render(&LoginPage {
-            session: session(&app, &headers),
-            error: None,
-        }),
-    }
-}
-
-#[derive(Deserialize)]
-struct LoginForm {
-    token: String,
-}
-
-async fn login_form(
-    State(app): State<Shared>,
-    headers: HeaderMap,
-    Form(form): Form<LoginForm>,
-) -> ApiResult<Response> {
-    if crate::auth::same(form.token.trim(), app.auth.token()) {
-        return Ok(logged_in(app.auth.new_session()));
-    }
-    login_refused(
-        &app,
-        &headers,
-        StatusCode::UNAUTHORIZED,
-        "that is not the server's token",
-    )
 }
 
 /// The files under `assets/`, compiled in.
