@@ -198,15 +198,16 @@ pub fn work_with(
             Err(Ended::ClockSkew(error)) => {
                 // Every job would fail here the same way: give this one to another worker (its
                 // attempt not counted) and stop, saying why, rather than back off for ever.
-                let skew = db
-                    .clock()
-                    .map(|database| {
-                        format!(
-                            " (it is {:+.0} s off the database's)",
-                            local_clock() - database
-                        )
-                    })
-                    .unwrap_or_default();
+                let skew = match db.clock().map(|database| local_clock() - database) {
+                    Ok(skew) if skew.abs() > CLOCK_WARN_SECS => {
+                        format!(" (it is {skew:+.0} s off the database's)")
+                    }
+                    // Then it is likely the store's clock that is off.
+                    Ok(_) => " (it agrees with the database's within a minute: the store's \
+                               clock may be the one that is off)"
+                        .to_string(),
+                    Err(_) => String::new(),
+                };
                 let why = format!("{error}{skew}; worker {name} handed the job back");
                 let handed = match db.hand_back(&lease, Some(&why)) {
                     Ok(()) => "handed back",

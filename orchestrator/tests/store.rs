@@ -300,6 +300,11 @@ fn a_store_that_refuses_this_machine_s_clock_gets_the_job_handed_back_with_the_c
         "{err}"
     );
     assert!(said.text().contains("NTP"), "{}", said.text());
+    // Here the store's clock is the one that is off, and the worker can tell.
+    assert!(
+        err.contains("the store's clock may be the one that is off"),
+        "{err}"
+    );
     // Given back, its attempt not counted, the cause in the job's error and its attempt's.
     let job = db.job(id).unwrap();
     assert_eq!((job.state, job.attempts), (db::JobState::Queued, 0));
