@@ -96,6 +96,41 @@ fn claims_follow_priority_and_fence_out_a_lost_lease() {
 }
 
 #[test]
+fn a_job_handed_back_is_queued_uncounted_with_the_cause_and_a_release_keeps_it() {
+    on_each_backend("hand_back", |db| {
+        let (_, ids) = db.submit("e", "spec", &[job("a", 0)]).unwrap();
+        let lease = db.claim("w", 30.0).unwrap().unwrap();
+        db.hand_back(&lease, Some("the store refused this clock"))
+            .unwrap();
+        let back = db.job(ids[0]).unwrap();
+        assert_eq!((back.state, back.attempts), (JobState::Queued, 0));
+        assert_eq!(back.error.as_deref(), Some("the store refused this clock"));
+        // A plain release (a stopping worker) says nothing new and leaves the cause standing.
+        let lease = db.claim("w", 30.0).unwrap().unwrap();
+        db.release(&lease).unwrap();
+        let back = db.job(ids[0]).unwrap();
+        assert_eq!((back.state, back.attempts), (JobState::Queued, 0));
+        assert_eq!(back.error.as_deref(), Some("the store refused this clock"));
+        let attempts = db
+            .query(&format!(
+                "SELECT outcome, error FROM attempts WHERE job_id = {} ORDER BY id",
+                ids[0]
+            ))
+            .unwrap()
+            .rows;
+        let cells: Vec<Vec<String>> = attempts
+            .iter()
+            .map(|r| r.iter().map(|v| v.to_string()).collect())
+            .collect();
+        assert_eq!(cells.len(), 2);
+        assert_eq!(cells[0][0], "released");
+        assert_eq!(cells[0][1], "the store refused this clock");
+        assert_eq!(cells[1][0], "released");
+        assert_eq!(attempts[1][1], db::Value::Null);
+    });
+}
+
+#[test]
 fn cancelling_revokes_the_lease_and_failures_retry_with_backoff() {
     on_each_backend("cancel", |db| {
         let (_, ids) = db.submit("e", "spec", &[job("a", 0), job("b", 0)]).unwrap();

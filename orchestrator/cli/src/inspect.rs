@@ -136,9 +136,7 @@ pub fn show(args: ShowArgs) -> anyhow::Result<()> {
 }
 
 /// A detector from a file, or (when no such file exists and the argument is a number) from the
-/// results database by id; with where it came from.
-/// The detector a command names (a file, or a detector's id in the database), where it came
-/// from, and its id if it is stored.
+/// results database by id; with where it came from, and its id if it is stored.
 fn load(
     detector: &std::path::Path,
     db: &crate::queue::DbArg,

@@ -96,11 +96,6 @@ impl Auth {
         Auth { private, ..self }
     }
 
-    /// Whether reads need the token or a session.
-    pub fn is_private(&self) -> bool {
-        self.private
-    }
-
     /// A new one-time login link's code: `/login?code=CODE` logs a browser in once.
     pub fn login_code(&self) -> String {
         let code = random_hex(24);
