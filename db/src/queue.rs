@@ -187,22 +187,27 @@ pub(crate) async fn job_in(c: &mut sqlx::AnyConnection, id: i64) -> Result<Job> 
         .ok_or(DbError::NoJob(id))
 }
 
-/// Appends to the event log, in the transaction that changed the job: the job's state as that
-/// transaction leaves it (`step` for a finished step). On PostgreSQL the same transaction
-/// notifies listeners, so the notification arrives only once the event can be read.
 /// The database server's clock, in seconds since the Unix epoch. Every lease, heartbeat,
 /// expiry and backoff time is on it, never on a worker's clock: two machines whose clocks
 /// differ by more than a lease still agree on who holds a job.
 pub(crate) async fn clock(c: &mut sqlx::AnyConnection, backend: Backend) -> Result<f64> {
-    let sql = match backend {
-        Backend::Sqlite => "SELECT CAST((julianday('now') - 2440587.5) * 86400.0 AS REAL) AS t",
-        Backend::Postgres => {
-            "SELECT CAST(EXTRACT(EPOCH FROM clock_timestamp()) AS DOUBLE PRECISION) AS t"
-        }
-    };
-    Ok(sqlx::query(sql).fetch_one(c).await?.try_get("t")?)
+    let sql = format!("SELECT {} AS t", now_sql(backend));
+    Ok(sqlx::query(&sql).fetch_one(c).await?.try_get("t")?)
 }
 
+/// The database server's clock as an SQL expression (seconds since the Unix epoch).
+fn now_sql(backend: Backend) -> &'static str {
+    match backend {
+        Backend::Sqlite => "CAST((julianday('now') - 2440587.5) * 86400.0 AS REAL)",
+        Backend::Postgres => "CAST(EXTRACT(EPOCH FROM clock_timestamp()) AS DOUBLE PRECISION)",
+    }
+}
+
+/// Appends to the event log, in the transaction that changed the job: the job's state as that
+/// transaction leaves it (`step` for a finished step), at the database's time. On PostgreSQL
+/// the same transaction notifies listeners, so the notification arrives only once the event
+/// can be read. Two statements at most: a claim writes one, and every round trip counts when
+/// many workers claim.
 pub(crate) async fn log_event(
     c: &mut sqlx::AnyConnection,
     backend: crate::Backend,
@@ -210,45 +215,32 @@ pub(crate) async fn log_event(
     step: Option<i64>,
 ) -> Result<()> {
     if backend == crate::Backend::Postgres {
-        // A reader follows the log by id, so ids must become visible in the order they are
-        // given: concurrent transactions on PostgreSQL could commit id 11 before id 10, and a
-        // reader past 11 would never see 10. This lock, held to the commit, makes the event
-        // writers take turns from here on (nothing after it waits on another lock). SQLite's
-        // writers take turns already (BEGIN IMMEDIATE).
-        sqlx::query("SELECT 1 FROM (SELECT pg_advisory_xact_lock($1)) AS turn")
-            .bind(crate::service::EVENT_LOCK)
+        // A reader follows the log by id, and concurrent transactions on PostgreSQL can commit
+        // id 11 before id 10. Writers do not take turns for it (one lock for every event made
+        // claims stop scaling past a few workers); instead the writer has a transaction id
+        // before it takes an event id, so a reader can tell which ids may still commit
+        // (`AsyncDatabase::events_after`). The notification is sent at the commit.
+        sqlx::query("SELECT pg_current_xact_id()::text AS x, pg_notify($1, '') AS n")
+            .bind(crate::service::CHANNEL)
             .execute(&mut *c)
             .await?;
     }
-    let at = clock(c, backend).await?;
-    match step {
-        None => {
-            sqlx::query(
-                "INSERT INTO events (job_id, experiment_id, kind, state, at) \
-                 SELECT id, experiment_id, 'state', state, $2 FROM jobs WHERE id = $1",
-            )
-            .bind(job)
-            .bind(at)
-            .execute(&mut *c)
-            .await?;
-        }
-        Some(step) => {
-            sqlx::query(
-                "INSERT INTO events (job_id, experiment_id, kind, state, step, at) \
-                 SELECT id, experiment_id, 'step', state, $2, $3 FROM jobs WHERE id = $1",
-            )
-            .bind(job)
-            .bind(step)
-            .bind(at)
-            .execute(&mut *c)
-            .await?;
-        }
+    let now = now_sql(backend);
+    let insert = match step {
+        None => format!(
+            "INSERT INTO events (job_id, experiment_id, kind, state, at) \
+             SELECT id, experiment_id, 'state', state, {now} FROM jobs WHERE id = $1"
+        ),
+        Some(_) => format!(
+            "INSERT INTO events (job_id, experiment_id, kind, state, step, at) \
+             SELECT id, experiment_id, 'step', state, $2, {now} FROM jobs WHERE id = $1"
+        ),
+    };
+    let mut q = sqlx::query(&insert).bind(job);
+    if let Some(step) = step {
+        q = q.bind(step);
     }
-    if backend == crate::Backend::Postgres {
-        sqlx::query(&format!("NOTIFY {}", crate::service::CHANNEL))
-            .execute(&mut *c)
-            .await?;
-    }
+    q.execute(&mut *c).await?;
     Ok(())
 }
 

@@ -12,8 +12,11 @@ use std::time::Duration;
 
 /// The PostgreSQL channel every event is announced on.
 pub const CHANNEL: &str = "evovis_events";
-/// The PostgreSQL advisory lock event writers take turns under (so ids commit in order).
-pub const EVENT_LOCK: i64 = 0x0e0e_0715;
+/// How many times a reader of the event log on PostgreSQL looks again for the writers in
+/// flight it waits on (1, 2, 4 … at most `HORIZON_PAUSE_MS` milliseconds apart: about twelve
+/// seconds in all) before it answers with no event (`AsyncDatabase::events_after`).
+const HORIZON_LOOKS: u32 = 600;
+const HORIZON_PAUSE_MS: u64 = 20;
 
 /// An experiment with its jobs counted by state.
 #[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
@@ -355,13 +358,30 @@ impl AsyncDatabase {
         .await?)
     }
 
-    /// Events after `after`, oldest first, at most `limit`.
+    /// Events after `after`, oldest first, at most `limit`, up to the event horizon: every
+    /// event at or below the last one returned that will ever commit has committed, so a
+    /// reader that asks again after the last id it got misses none.
+    ///
+    /// SQLite's writers take turns, so its newest event is final. On PostgreSQL concurrent
+    /// writers commit in any order (id 11 before id 10), and they do not take turns: one lock
+    /// for every event made claims stop scaling past a few workers. Instead every writer has a
+    /// transaction id before it takes an event id (`log_event`), and the reader reads the
+    /// newest id given (`h`, from the sequence) and then a snapshot: an event at or below `h`
+    /// that has not committed belongs to a transaction in flight in that snapshot, below its
+    /// `xmax`. Once the oldest transaction in flight is at or past that `xmax`, all of them
+    /// have ended and `h` is final. The wait is as long as the longest transaction then in
+    /// flight (milliseconds for the queue's); if one stays open for about ten seconds, this
+    /// answers with no event, and the next call looks again.
     pub async fn events_after(&self, after: i64, limit: i64) -> Result<Vec<Event>> {
+        let Some(horizon) = self.event_horizon().await? else {
+            return Ok(Vec::new());
+        };
         Ok(sqlx::query_as::<_, Event>(
             "SELECT id, job_id, experiment_id, kind, state, step, at FROM events \
-             WHERE id > $1 ORDER BY id LIMIT $2",
+             WHERE id > $1 AND id <= $2 ORDER BY id LIMIT $3",
         )
         .bind(after)
+        .bind(horizon)
         .bind(limit)
         .fetch_all(&self.pool)
         .await?)
@@ -373,6 +393,42 @@ impl AsyncDatabase {
             .fetch_one(&self.pool)
             .await?;
         Ok(id.unwrap_or(0))
+    }
+
+    /// The newest event id up to which the log is final (see [`Self::events_after`]), or
+    /// `None` when a transaction in flight stayed open past the wait.
+    async fn event_horizon(&self) -> Result<Option<i64>> {
+        if self.backend() == Backend::Sqlite {
+            return Ok(Some(self.last_event().await?));
+        }
+        let mut c = self.pool.acquire().await?;
+        // The sequence first, then the snapshot: a writer that took an id the sequence
+        // reports had its transaction id before, so the snapshot counts it if it is in flight.
+        let (newest,): (Option<i64>,) = sqlx::query_as(
+            "SELECT pg_sequence_last_value(pg_get_serial_sequence('events', 'id')::regclass)",
+        )
+        .fetch_one(&mut *c)
+        .await?;
+        let (oldest, next): (i64, i64) = sqlx::query_as(
+            "SELECT pg_snapshot_xmin(s)::text::bigint, pg_snapshot_xmax(s)::text::bigint \
+             FROM pg_current_snapshot() AS s",
+        )
+        .fetch_one(&mut *c)
+        .await?;
+        let mut oldest = oldest;
+        let mut pause = 1;
+        for _ in 0..HORIZON_LOOKS {
+            if oldest >= next {
+                return Ok(Some(newest.unwrap_or(0)));
+            }
+            tokio::time::sleep(Duration::from_millis(pause)).await;
+            pause = (pause * 2).min(HORIZON_PAUSE_MS);
+            (oldest,) =
+                sqlx::query_as("SELECT pg_snapshot_xmin(pg_current_snapshot())::text::bigint")
+                    .fetch_one(&mut *c)
+                    .await?;
+        }
+        Ok((oldest >= next).then_some(newest.unwrap_or(0)))
     }
 
     /// The id of the newest event of an experiment (0 if none): what changes whenever

@@ -1,4 +1,4 @@
-//! Figures for many machines: claim throughput (jobs/s with empty jobs) for 1, 4 and 16 workers
+//! Figures for many machines: claim throughput (jobs/s with empty jobs) for 1, 4, 8 and 16 workers
 //! on PostgreSQL and 4 on SQLite, as ratios to one worker in the same run; and what the artifact
 //! store adds to a job (seconds and bytes per job) in a local folder and on S3 on loopback
 //! (s3s-fs), against the same jobs writing no object.
@@ -42,14 +42,21 @@ fn submit(db: &Database, dir: &Path, jobs: usize) {
 }
 
 /// Jobs per second for `workers` threads (each with its own connection pool, as processes
-/// would have) running `run` on every job until the queue is idle.
+/// would have) running `run` on every job until the queue is idle. The pools are opened
+/// before the clock starts: a worker connects once and claims for hours.
 fn throughput(url: &str, store: &Store, workers: usize, run: &worker::JobRunner) -> f64 {
     let jobs = Database::open(url).unwrap().jobs().unwrap().len();
+    let pools: Vec<Database> = (0..workers)
+        .map(|_| {
+            let db = Database::open(url).unwrap();
+            db.clock().unwrap();
+            db
+        })
+        .collect();
     let started = Instant::now();
     std::thread::scope(|s| {
-        for w in 0..workers {
+        for (w, db) in pools.into_iter().enumerate() {
             s.spawn(move || {
-                let db = Database::open(url).unwrap();
                 let settings = WorkerSettings {
                     poll_secs: 0.05,
                     ..WorkerSettings::new(format!("bench-{w}"))
@@ -97,7 +104,7 @@ fn main() {
     let dir = tempfile::tempdir().unwrap();
     let memory = Store::open("memory://").unwrap();
     let empty = |_: &JobContext| -> Result<(), JobError> { Ok(()) };
-    const CLAIMS: usize = 400;
+    const CLAIMS: usize = 1200;
 
     println!("claim throughput, empty jobs ({CLAIMS} per run):");
     let base = std::env::var("EVOVIS_BENCH_POSTGRES_URL")
@@ -106,7 +113,7 @@ fn main() {
     match &base {
         Some(base) => {
             let mut one = None;
-            for workers in [1, 4, 16] {
+            for workers in [1, 4, 8, 16] {
                 let scratch =
                     ScratchPostgres::new(base, &format!("evovis_bench_claims_{workers}")).unwrap();
                 submit(&Database::open(&scratch.url).unwrap(), dir.path(), CLAIMS);
