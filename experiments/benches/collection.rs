@@ -26,7 +26,15 @@ fn main() {
         spec.view.width = w;
         spec.view.height = h;
         let mjcf = spec.to_mjcf(0);
-        let sim = Simulator::new(&mjcf, w, h, &spec.labelled_bodies(), spec.robot_home()).unwrap();
+        let sim = Simulator::new(
+            &mjcf,
+            &spec.mjcf_assets,
+            w,
+            h,
+            &spec.labelled_bodies(),
+            spec.robot_home(),
+        )
+        .unwrap();
         let ours = || {
             let t = Instant::now();
             for _ in 0..FRAMES {

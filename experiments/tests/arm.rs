@@ -20,6 +20,7 @@ fn arm_scene() -> SceneSpec {
 fn settled(spec: &SceneSpec) -> Simulator {
     let sim = Simulator::new(
         &spec.to_mjcf(1),
+        &spec.mjcf_assets,
         160,
         120,
         &spec.labelled_bodies(),

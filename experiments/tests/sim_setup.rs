@@ -7,7 +7,7 @@ use experiments::sim::{SimError, Simulator};
 fn a_missing_venv_names_the_setup_command() {
     // SAFETY: the only test in this process; no other thread reads the environment.
     unsafe { std::env::set_var("EVOVIS_VENV", "/nonexistent/venv") };
-    let err = match Simulator::new("<mujoco/>", 16, 16, &[], None) {
+    let err = match Simulator::new("<mujoco/>", &Default::default(), 16, 16, &[], None) {
         Err(e) => e,
         Ok(_) => panic!("a simulator without MuJoCo"),
     };

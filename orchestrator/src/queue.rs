@@ -2,6 +2,7 @@
 //! what stands in the queue, cancelling.
 
 use crate::spec::{self, ExperimentSpec, JobSpec};
+use crate::store::{ArtifactKind, Store};
 use db::{Database, JobState};
 use std::path::Path;
 
@@ -14,10 +15,62 @@ pub struct Submitted {
 }
 
 /// Reads and checks a spec (with `--sweep KEY=A,B` overrides) and queues one job per
-/// combination, all or nothing.
+/// combination, all or nothing. A scene whose own MJCF reads files (meshes, textures) needs a
+/// store to send them to: [`submit_with_store`].
 pub fn submit(db: &Database, path: &Path, sweeps: &[String]) -> anyhow::Result<Submitted> {
-    let (experiment, text, jobs) = spec::load(path, sweeps)?;
+    submit_into(db, None, path, sweeps)
+}
+
+/// [`submit`], the files the scene's MJCF reads put into `store` first (content-hashed), so
+/// that workers fetch them from there and need no file of this machine's.
+pub fn submit_with_store(
+    db: &Database,
+    store: &Store,
+    path: &Path,
+    sweeps: &[String],
+) -> anyhow::Result<Submitted> {
+    submit_into(db, Some(store), path, sweeps)
+}
+
+fn submit_into(
+    db: &Database,
+    store: Option<&Store>,
+    path: &Path,
+    sweeps: &[String],
+) -> anyhow::Result<Submitted> {
+    let (experiment, text, mut jobs) = spec::load(path, sweeps)?;
+    send_scene_files(&mut jobs, store, &path.display().to_string())?;
     queue(db, experiment, &text, &jobs)
+}
+
+/// Puts every job's scene files into the store, each distinct file once, and names them in
+/// the jobs. Before anything is queued: a file the store refuses queues nothing.
+fn send_scene_files(jobs: &mut [JobSpec], store: Option<&Store>, spec: &str) -> anyhow::Result<()> {
+    let mut sent: Vec<(String, Vec<u8>, db::Artifact)> = Vec::new();
+    for job in jobs {
+        for (name, bytes) in &job.scene_file_bytes {
+            let artifact = match sent.iter().find(|(n, b, _)| n == name && b == bytes) {
+                Some((_, _, a)) => a.clone(),
+                None => {
+                    let Some(store) = store else {
+                        anyhow::bail!(
+                            "{spec}: field `scene`: its mjcf reads `{name}`, which workers on \
+                             other machines cannot read: submit with a store for it \
+                             (evovis submit --store, or EVOVIS_STORE)"
+                        );
+                    };
+                    let a = store
+                        .put(ArtifactKind::SceneFile, bytes.clone())
+                        .map_err(anyhow::Error::from)
+                        .map_err(|e| e.context(format!("{spec}: the scene's file `{name}`")))?;
+                    sent.push((name.clone(), bytes.clone(), a.clone()));
+                    a
+                }
+            };
+            job.scene_files.insert(name.clone(), artifact);
+        }
+    }
+    Ok(())
 }
 
 /// Queues checked jobs, all or nothing, under their experiment.
@@ -40,12 +93,14 @@ fn queue(
 /// scene and repertoire files read relative to `base`; nothing is queued on error.
 pub fn submit_text(
     db: &Database,
+    store: Option<&Store>,
     text: &str,
     name: &str,
     base: &Path,
     sweeps: &[String],
 ) -> anyhow::Result<Submitted> {
-    let (experiment, jobs) = spec::load_text(text, name, base, sweeps)?;
+    let (experiment, mut jobs) = spec::load_text(text, name, base, sweeps)?;
+    send_scene_files(&mut jobs, store, name)?;
     queue(db, experiment, text, &jobs)
 }
 

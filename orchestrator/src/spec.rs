@@ -206,6 +206,16 @@ pub struct JobSpec {
     /// disk. `None` when the scene needs none.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub files: Option<BTreeMap<String, String>>,
+    /// The files the scene's own MJCF reads for its assets (meshes, textures), by the name it
+    /// gives them, put into the artifact store at submit (content-hashed) unless they came as
+    /// texts sent with the spec: a worker fetches them, and needs nothing of the submitter's
+    /// disk.
+    #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
+    pub scene_files: BTreeMap<String, db::Artifact>,
+    /// Their bytes: read with the spec at submit, or fetched from the store when the job starts
+    /// ([`JobSpec::fetch_scene_files`]).
+    #[serde(skip)]
+    pub scene_file_bytes: BTreeMap<String, Vec<u8>>,
 }
 
 impl JobSpec {
@@ -214,11 +224,30 @@ impl JobSpec {
             Some(sent) => SceneFiles::Sent(sent),
             None => SceneFiles::Disk,
         };
-        Ok(SceneSpec::from_toml_in(
-            &self.scene_toml,
-            &self.scene_name,
-            files,
-        )?)
+        let mut scene = SceneSpec::from_toml_in(&self.scene_toml, &self.scene_name, files)?;
+        scene.mjcf_assets.extend(self.scene_file_bytes.clone());
+        let missing = scene.missing_assets();
+        if !missing.is_empty() {
+            bail!(
+                "the job's scene reads asset files it does not carry: {} (a job's own come from \
+                 the artifact store when it starts)",
+                missing.join(", ")
+            );
+        }
+        Ok(scene)
+    }
+
+    /// Fetches the scene files the job names from `store`, each checked against its hash.
+    pub fn fetch_scene_files(&mut self, store: &crate::store::Store) -> anyhow::Result<()> {
+        for (name, artifact) in &self.scene_files {
+            if !self.scene_file_bytes.contains_key(name) {
+                let bytes = store
+                    .get(artifact)
+                    .with_context(|| format!("the scene's file `{name}`"))?;
+                self.scene_file_bytes.insert(name.clone(), bytes.to_vec());
+            }
+        }
+        Ok(())
     }
     pub fn repertoire(&self) -> anyhow::Result<Repertoire> {
         Ok(Repertoire::from_toml(
@@ -435,6 +464,23 @@ fn expand(spec: &ExperimentSpec, file: &str, files: SpecFiles) -> anyhow::Result
         };
         let scene = SceneSpec::from_toml_in(&scene_toml, &scene_file, scene_files)
             .map_err(|err| anyhow::anyhow!("{file}: field `scene`: {err}"))?;
+        // Asset files from disk go to the store at submit; sent ones must have been sent.
+        let missing = scene.missing_assets();
+        if !missing.is_empty() {
+            bail!(
+                "{file}: field `scene`: its mjcf reads {}, not among the files sent with the spec \
+                 ({}); send each by the name the mjcf gives it",
+                missing.join(", "),
+                match files {
+                    SpecFiles::Sent(sent) => names_of(sent),
+                    SpecFiles::Disk(_) => String::new(),
+                }
+            );
+        }
+        let scene_file_bytes = match files {
+            SpecFiles::Disk(_) => scene.mjcf_assets.clone(),
+            SpecFiles::Sent(_) => BTreeMap::new(),
+        };
         // A scene's own MJCF from the submitter's disk goes into the job, so that a worker on
         // another machine needs no file of the submitter's.
         let inlined = match (&files, &scene.mjcf, &scene.mjcf_text) {
@@ -508,6 +554,8 @@ fn expand(spec: &ExperimentSpec, file: &str, files: SpecFiles) -> anyhow::Result
                         budget: spec.budget,
                         evolution: spec.evolution.clone(),
                         files: inlined.clone(),
+                        scene_files: BTreeMap::new(),
+                        scene_file_bytes: scene_file_bytes.clone(),
                     });
                 }
             }

@@ -55,6 +55,8 @@ pub enum ArtifactKind {
     Chart,
     /// A detector exported as Rust.
     Export,
+    /// A file a scene's own MJCF reads (a mesh, a texture), put in at submit.
+    SceneFile,
 }
 
 impl ArtifactKind {
@@ -63,6 +65,7 @@ impl ArtifactKind {
             ArtifactKind::Recording => "recordings",
             ArtifactKind::Chart => "charts",
             ArtifactKind::Export => "exports",
+            ArtifactKind::SceneFile => "scene-files",
         }
     }
     fn extension(self) -> &'static str {
@@ -70,6 +73,7 @@ impl ArtifactKind {
             ArtifactKind::Recording => "mcap",
             ArtifactKind::Chart => "png",
             ArtifactKind::Export => "rs",
+            ArtifactKind::SceneFile => "bin",
         }
     }
     pub fn media_type(self) -> &'static str {
@@ -77,6 +81,7 @@ impl ArtifactKind {
             ArtifactKind::Recording => "application/octet-stream",
             ArtifactKind::Chart => "image/png",
             ArtifactKind::Export => "text/x-rust",
+            ArtifactKind::SceneFile => "application/octet-stream",
         }
     }
 }

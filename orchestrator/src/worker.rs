@@ -304,7 +304,7 @@ fn attempt(
     run: &JobRunner,
 ) -> Result<(), Ended> {
     let job = &lease.job;
-    let spec = JobSpec::from_stored(&job.spec)
+    let mut spec = JobSpec::from_stored(&job.spec)
         .map_err(|e| Ended::Unrunnable(format!("{:#}", anyhow::Error::from(e))))?;
     reporter.job_started(lease, spec.budget as u64 + 1);
     reporter.line(format!(
@@ -319,6 +319,10 @@ fn attempt(
         let lost = &lost;
         scope.spawn(move || heartbeat(db, settings, lease, lost, job_ended));
         let _stop_heartbeat = job_running;
+        // The files its scene reads, from the store (under the lease: they may be large).
+        if let Err(e) = spec.fetch_scene_files(store) {
+            return Ok(Err(JobError::Failed(e)));
+        }
         let cx = JobContext {
             db,
             lease,

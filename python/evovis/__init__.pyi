@@ -235,10 +235,13 @@ class Results:
     def status(self, job: int) -> Dict[str, Any]: ...
     def status(self, job: Optional[int] = None) -> Any:
         """Every job (``evovis status``), or one job with its ``actions``."""
-    def submit(self, spec: Union[StrPath, str], *, sweep: Sequence[str] = ...) -> Dict[str, Any]:
+    def submit(
+        self, spec: Union[StrPath, str], *, sweep: Sequence[str] = ..., store: Optional[str] = ...
+    ) -> Dict[str, Any]:
         """Queues a spec's jobs (``evovis submit``): a spec file's path or the spec's TOML text;
         ``sweep`` as ``--sweep`` (``["seed=1,2,3"]``). Returns ``experiment`` and ``jobs`` ids.
-        Workers (``evovis worker``) run them."""
+        Workers (``evovis worker``) run them. A scene whose own MJCF reads files (meshes,
+        textures) sends them to ``store`` (the workers' ``--store``)."""
     def cancel(self, job: int) -> str:
         """Cancels a job (``evovis cancel``): what it was, or ``already ...`` if it had ended."""
     def detector(self, id: int) -> Detector:

@@ -242,13 +242,15 @@ impl Results {
     /// Queues an experiment spec's jobs (as `evovis submit`): `spec` is a spec file's path, or
     /// the spec's TOML text (its scene and repertoire files then relative to the working
     /// folder); `sweep` as the CLI's `--sweep` (`["seed=1,2,3"]`). Returns the experiment's
-    /// id and its jobs'.
-    #[pyo3(signature = (spec, *, sweep = Vec::new()))]
+    /// id and its jobs'. A scene whose own MJCF reads files (meshes, textures) sends them to
+    /// `store` (a folder or s3://…, the workers' `--store`), as `evovis submit --store` does.
+    #[pyo3(signature = (spec, *, sweep = Vec::new(), store = None))]
     fn submit<'py>(
         &self,
         py: Python<'py>,
         spec: &Bound<'py, PyAny>,
         sweep: Vec<String>,
+        store: Option<String>,
     ) -> PyResult<Bound<'py, PyDict>> {
         let spec = if spec.is_instance_of::<pyo3::types::PyString>() {
             let text: String = spec.extract()?;
@@ -264,10 +266,20 @@ impl Results {
         let submitted = py
             .detach(|| -> anyhow::Result<_> {
                 let database = Database::open(&self.location)?;
-                match &spec {
-                    Spec::File(path) => orchestrator::queue::submit(&database, path, &sweep),
-                    Spec::Text(text) => orchestrator::queue::submit_text(
+                let store = store
+                    .as_deref()
+                    .map(orchestrator::store::Store::open)
+                    .transpose()?;
+                match (&spec, &store) {
+                    (Spec::File(path), Some(store)) => {
+                        orchestrator::queue::submit_with_store(&database, store, path, &sweep)
+                    }
+                    (Spec::File(path), None) => {
+                        orchestrator::queue::submit(&database, path, &sweep)
+                    }
+                    (Spec::Text(text), _) => orchestrator::queue::submit_text(
                         &database,
+                        store.as_ref(),
                         text,
                         "the spec",
                         Path::new("."),

@@ -106,8 +106,9 @@ def compose_panda(scene, home):
 
 
 class Sim:
-    def __init__(self, xml, width, height, labelled_bodies, robot_home=None):
-        scene = mujoco.MjSpec.from_string(xml)
+    def __init__(self, xml, width, height, labelled_bodies, robot_home=None, assets=None):
+        # `assets`: the files the model reads (meshes, textures) by the name it gives them.
+        scene = mujoco.MjSpec.from_string(xml, assets=assets or None)
         attach_meshes(scene)
         if robot_home is None:
             self.model = scene.compile()

@@ -6,12 +6,14 @@
 //! is scored on views it could not have trained on.
 //!
 //! A user's own MJCF is used as it is, with its `<include>`s expanded into one text
-//! (`expand_includes`), so a job can carry it to a worker on another machine.
+//! (`expand_includes`), so a job can carry it to a worker on another machine, and the files
+//! its assets read (`asset_files`: meshes, textures) beside it, handed to MuJoCo by name.
 
-use super::scene::{SceneSpec, Shape, ValidationSpec};
+use super::scene::{SceneFiles, SceneSpec, Shape, ValidationSpec};
 use nalgebra::{UnitQuaternion, Vector3};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
+use std::collections::BTreeMap;
 use std::fmt::Write;
 
 /// How a scene's objects are placed.
@@ -119,6 +121,16 @@ impl SceneSpec {
             poses.push(pose);
         }
         poses
+    }
+
+    /// The asset files the scene's own MJCF reads that are not among its `mjcf_assets`.
+    pub fn missing_assets(&self) -> Vec<String> {
+        self.mjcf_text.as_deref().map_or_else(Vec::new, |xml| {
+            asset_files(xml)
+                .into_iter()
+                .filter(|name| !self.mjcf_assets.contains_key(name))
+                .collect()
+        })
     }
 
     /// The MJCF model of the training scene; `seed` jitters where objects start (each within
@@ -399,4 +411,131 @@ fn children_of_root(text: &str) -> Option<&str> {
     }
     let close = text.rfind("</mujoco>")?;
     (close > open_end).then(|| &text[open_end + 1..close])
+}
+
+/// The files a user's MJCF reads for its assets (meshes, skins, height fields, textures), by
+/// the path the compiler opens: each `file` (and a cube texture's six `file…` faces) under the
+/// `<compiler>`'s `meshdir` (meshes, skins, height fields) or `texturedir` (textures), either
+/// defaulting to its `assetdir`. A model loaded from a string finds them only among the assets
+/// handed to MuJoCo with it, so a job carries them (through the artifact store).
+pub fn asset_files(xml: &str) -> Vec<String> {
+    let tags = start_tags(xml);
+    let compiler = |name: &str| {
+        tags.iter()
+            .filter(|(element, _)| *element == "compiler")
+            .find_map(|(_, tag)| attribute(tag, name))
+    };
+    let asset_dir = compiler("assetdir");
+    let mesh_dir = compiler("meshdir").or(asset_dir.clone());
+    let texture_dir = compiler("texturedir").or(asset_dir);
+    let mut files = Vec::new();
+    for (element, tag) in &tags {
+        let (dir, attributes): (&Option<String>, &[&str]) = match *element {
+            "mesh" | "skin" | "hfield" => (&mesh_dir, &["file"]),
+            "texture" => (
+                &texture_dir,
+                &[
+                    "file",
+                    "fileright",
+                    "fileleft",
+                    "fileup",
+                    "filedown",
+                    "filefront",
+                    "fileback",
+                ],
+            ),
+            _ => continue,
+        };
+        for a in attributes {
+            if let Some(name) = attribute(tag, a) {
+                let path = match dir {
+                    Some(d) if !d.is_empty() && !name.starts_with('/') => {
+                        format!("{}/{name}", d.trim_end_matches('/'))
+                    }
+                    _ => name,
+                };
+                if !files.contains(&path) {
+                    files.push(path);
+                }
+            }
+        }
+    }
+    files
+}
+
+/// The asset files of `xml` as they are at hand: read from `folder` on disk, or those among
+/// the files sent (a job's others come from the store: `SceneSpec::missing_assets`).
+pub(super) fn read_assets(
+    xml: &str,
+    files: SceneFiles,
+    folder: &std::path::Path,
+) -> Result<BTreeMap<String, Vec<u8>>, String> {
+    let mut assets = BTreeMap::new();
+    for name in asset_files(xml) {
+        let bytes = match files {
+            SceneFiles::Disk => std::fs::read(folder.join(&name)).map_err(|e| {
+                format!(
+                    "cannot read the asset file {}: {e}",
+                    folder.join(&name).display()
+                )
+            })?,
+            SceneFiles::Sent(sent) => match sent.get(&name) {
+                Some(text) => text.clone().into_bytes(),
+                None => continue,
+            },
+        };
+        assets.insert(name, bytes);
+    }
+    Ok(assets)
+}
+
+/// Every start tag outside comments, with its element's name.
+fn start_tags(xml: &str) -> Vec<(&str, &str)> {
+    let mut tags = Vec::new();
+    let mut rest = xml;
+    while let Some(at) = rest.find('<') {
+        rest = &rest[at..];
+        if rest.starts_with("<!--") {
+            rest = rest.find("-->").map_or("", |e| &rest[e + 3..]);
+            continue;
+        }
+        let end = rest.find('>').map_or(rest.len(), |e| e + 1);
+        let tag = &rest[..end];
+        let name_end = tag[1..]
+            .find(|c: char| c.is_whitespace() || c == '/' || c == '>')
+            .map_or(tag.len(), |e| e + 1);
+        tags.push((&tag[1..name_end], tag));
+        rest = &rest[end..];
+    }
+    tags
+}
+
+#[cfg(test)]
+mod tests {
+    use super::asset_files;
+
+    #[test]
+    fn an_mjcf_s_asset_files_are_named_as_the_compiler_opens_them() {
+        let xml = r#"<mujoco><compiler meshdir="meshes/" assetdir="assets"/>
+            <!-- <mesh file="commented.stl"/> -->
+            <asset><mesh name="a" file="a.stl"/><mesh name="b" file="/abs/b.obj"/>
+            <mesh name="again" file="a.stl"/>
+            <texture name="t" type="2d" file="wood.png"/>
+            <texture name="c" type="cube" fileright="r.png" fileleft="l.png"/>
+            <texture name="builtin" type="2d" builtin="checker"/>
+            <hfield name="h" file="ground.png"/><material name="m" texture="t"/></asset>
+            <worldbody><geom type="mesh" mesh="a"/></worldbody></mujoco>"#;
+        assert_eq!(
+            asset_files(xml),
+            [
+                "meshes/a.stl",
+                "/abs/b.obj",
+                "assets/wood.png",
+                "assets/r.png",
+                "assets/l.png",
+                "meshes/ground.png"
+            ]
+        );
+        assert!(asset_files("<mujoco><worldbody/></mujoco>").is_empty());
+    }
 }

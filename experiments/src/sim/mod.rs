@@ -16,7 +16,8 @@ use opencv::core::Mat;
 use opencv::prelude::*;
 use pyo3::prelude::*;
 use pyo3::sync::PyOnceLock;
-use pyo3::types::{PyBytes, PyModule};
+use pyo3::types::{PyBytes, PyDict, PyModule};
+use std::collections::BTreeMap;
 use std::ffi::CString;
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -136,9 +137,11 @@ impl Simulator {
     ///
     /// With `robot_home` (seven joint angles), robosuite's Franka Panda with its gripper is
     /// composed into the scene at its `arm_mount` frame, starting at those angles; a body named
-    /// `robot` then labels the arm too.
+    /// `robot` then labels the arm too. `assets` are the files the model reads (its meshes and
+    /// textures), by the name it gives them: nothing is read from disk.
     pub fn new(
         mjcf: &str,
+        assets: &BTreeMap<String, Vec<u8>>,
         width: u32,
         height: u32,
         labelled_bodies: &[String],
@@ -152,8 +155,11 @@ impl Simulator {
         Python::initialize();
         Python::attach(|py| {
             let module = bridge(py)?;
-            let sim = module
-                .getattr("Sim")
+            let files = PyDict::new(py);
+            let sim = assets
+                .iter()
+                .try_for_each(|(name, bytes)| files.set_item(name, PyBytes::new(py, bytes)))
+                .and_then(|()| module.getattr("Sim"))
                 .and_then(|c| {
                     c.call1((
                         mjcf,
@@ -161,6 +167,7 @@ impl Simulator {
                         height,
                         labelled_bodies.to_vec(),
                         robot_home.map(|h| h.to_vec()),
+                        files,
                     ))
                 })
                 .map_err(python_error)?;
@@ -183,6 +190,7 @@ impl Simulator {
     ) -> Result<Simulator, SimError> {
         Simulator::new(
             &spec.to_mjcf_placed(seed, placement),
+            &spec.mjcf_assets,
             spec.view.width,
             spec.view.height,
             &spec.labelled_bodies(),

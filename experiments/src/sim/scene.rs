@@ -41,6 +41,11 @@ pub struct SceneSpec {
     /// The text of `mjcf`, its includes expanded, read with the spec.
     #[serde(skip)]
     pub mjcf_text: Option<String>,
+    /// The files `mjcf` reads for its assets (`mjcf::asset_files`: meshes, textures), by that
+    /// name: read with the spec from beside it, or taken from the files sent with it, or
+    /// (a job's) fetched from the artifact store.
+    #[serde(skip)]
+    pub mjcf_assets: std::collections::BTreeMap<String, Vec<u8>>,
 }
 
 /// Validation views drawn from what a deployed robot meets: the objects placed anew
@@ -470,6 +475,10 @@ impl SceneSpec {
                     ));
                 }
             }
+            spec.mjcf_assets = match super::mjcf::read_assets(&xml, files, &folder) {
+                Ok(assets) => assets,
+                Err(e) => return invalid(format!("mjcf `{}`: {e}", full.display())),
+            };
             spec.mjcf_text = Some(xml);
         }
         if let Some(v) = &spec.validation {

@@ -67,10 +67,18 @@ pub struct SubmitArgs {
     sweep: Vec<String>,
     #[command(flatten)]
     db: DbArg,
+    /// Where the files a scene's own MJCF reads (meshes, textures) are sent, for the workers.
+    #[command(flatten)]
+    store: StoreArg,
 }
 
 pub fn submit(args: SubmitArgs) -> anyhow::Result<()> {
-    let submitted = queue::submit(&args.db.open()?, &args.spec, &args.sweep)?;
+    let submitted = queue::submit_with_store(
+        &args.db.open()?,
+        &args.store.open()?,
+        &args.spec,
+        &args.sweep,
+    )?;
     println!(
         "experiment {}: queued jobs {}",
         submitted.experiment,
@@ -364,7 +372,12 @@ pub struct RunArgs {
 
 /// Submit, work until the queue is empty, and report.
 pub fn run(args: RunArgs) -> anyhow::Result<()> {
-    let submitted = queue::submit(&args.worker.db.open()?, &args.spec, &args.sweep)?;
+    let submitted = queue::submit_with_store(
+        &args.worker.db.open()?,
+        &args.worker.store.open()?,
+        &args.spec,
+        &args.sweep,
+    )?;
     println!(
         "experiment {}: queued jobs {}",
         submitted.experiment,

@@ -43,9 +43,19 @@ fn shared_validation(cx: &JobContext) -> Result<Option<(i64, Vec<db::FrameRecord
         let Ok(o) = crate::spec::JobSpec::from_stored(&other.spec) else {
             continue;
         };
-        if (o.seed, &o.scene_name, &o.scene_toml, &o.files)
-            != (spec.seed, &spec.scene_name, &spec.scene_toml, &spec.files)
-        {
+        if (
+            o.seed,
+            &o.scene_name,
+            &o.scene_toml,
+            &o.files,
+            &o.scene_files,
+        ) != (
+            spec.seed,
+            &spec.scene_name,
+            &spec.scene_toml,
+            &spec.files,
+            &spec.scene_files,
+        ) {
             continue;
         }
         let records = cx.db.step_frames(other.id, VALIDATION_STEP)?;
