@@ -13,29 +13,28 @@
 
 mod common;
 
-use common::{short_job, step_bytes, S3Server, BUCKET};
+use common::hosts::{
+    count, faketime_library, next, rows, spawn_worker, url_port, walk, worker_process, Proxy,
+    WorkerPlan, STORE_PREFIX, WORKER_ROLE,
+};
+use common::{step_bytes, S3Server, BUCKET};
 use db::testing::{postgres_base, ScratchPostgres};
 use db::Database;
-use orchestrator::interaction::Reporter;
 use orchestrator::store::Store;
-use orchestrator::worker::{self, WorkerReporter, WorkerSettings};
-use std::io::{BufRead, BufReader};
-use std::net::{TcpListener, TcpStream};
-use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Stdio};
-use std::sync::atomic::{AtomicBool, Ordering};
-use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 const JOBS: usize = 300;
 const LEASE_SECS: f64 = 2.0;
-const STEP_PAUSE: Duration = Duration::from_millis(60);
-const STORE_PREFIX: &str = "fleet";
+const PLAN: WorkerPlan = WorkerPlan {
+    lease_secs: LEASE_SECS,
+    step_pause: Duration::from_millis(60),
+    fail_every: None,
+};
 /// How far ahead one worker's clock is.
 const SKEW: &str = "+10m";
 
 fn main() {
-    if std::env::var_os("EVOVIS_FLEET_WORKER").is_some() {
+    if std::env::var_os(WORKER_ROLE).is_some() {
         worker_process();
         return;
     }
@@ -44,168 +43,6 @@ fn main() {
     );
     fleet();
     println!("test fleet_of_three_hosts_survives_kills_a_cut_and_a_store_restart ... ok\n");
-}
-
-/// A worker's lines, to its log file (its stderr).
-struct ToLog;
-impl Reporter for ToLog {
-    fn line(&self, text: String) {
-        eprintln!("{text}");
-    }
-}
-impl WorkerReporter for ToLog {}
-
-/// One worker: the database and store from the environment, short jobs until the queue is
-/// idle; prints its summary.
-fn worker_process() {
-    let name = std::env::var("EVOVIS_FLEET_WORKER").unwrap();
-    let db = Database::open(&std::env::var("EVOVIS_DB").unwrap()).unwrap();
-    let store = Store::open(&std::env::var("EVOVIS_STORE").unwrap()).unwrap();
-    let settings = WorkerSettings {
-        lease_secs: LEASE_SECS,
-        poll_secs: 0.1,
-        backoff_secs: 0.2,
-        ..WorkerSettings::new(name)
-    };
-    let summary = worker::work_with(&db, &store, &settings, &ToLog, &|cx| {
-        short_job(cx, STEP_PAUSE)
-    })
-    .unwrap();
-    println!(
-        "summary {} {} {} {}",
-        summary.succeeded, summary.failed, summary.lost, summary.released
-    );
-}
-
-/// A TCP proxy to PostgreSQL that the test can cut (every connection closed, new ones
-/// refused) and restore.
-struct Proxy {
-    port: u16,
-    cut: Arc<AtomicBool>,
-    open: Arc<Mutex<Vec<TcpStream>>>,
-}
-
-impl Drop for Worker {
-    fn drop(&mut self) {
-        let _ = self.child.kill();
-        let _ = self.child.wait();
-    }
-}
-
-impl Proxy {
-    fn start(upstream: u16) -> Proxy {
-        let listener = TcpListener::bind("127.0.0.1:0").unwrap();
-        let port = listener.local_addr().unwrap().port();
-        let cut = Arc::new(AtomicBool::new(false));
-        let open: Arc<Mutex<Vec<TcpStream>>> = Arc::default();
-        let (c, o) = (cut.clone(), open.clone());
-        std::thread::spawn(move || {
-            for client in listener.incoming() {
-                let Ok(client) = client else { continue };
-                if c.load(Ordering::SeqCst) {
-                    drop(client);
-                    continue;
-                }
-                let Ok(server) = TcpStream::connect(("127.0.0.1", upstream)) else {
-                    continue;
-                };
-                let mut open = o.lock().unwrap();
-                open.push(client.try_clone().unwrap());
-                open.push(server.try_clone().unwrap());
-                for (mut from, mut to) in [
-                    (client.try_clone().unwrap(), server.try_clone().unwrap()),
-                    (server, client),
-                ] {
-                    std::thread::spawn(move || {
-                        let _ = std::io::copy(&mut from, &mut to);
-                        let _ = to.shutdown(std::net::Shutdown::Both);
-                    });
-                }
-            }
-        });
-        Proxy { port, cut, open }
-    }
-
-    fn cut(&self) {
-        self.cut.store(true, Ordering::SeqCst);
-        for s in self.open.lock().unwrap().drain(..) {
-            let _ = s.shutdown(std::net::Shutdown::Both);
-        }
-    }
-
-    fn restore(&self) {
-        self.cut.store(false, Ordering::SeqCst);
-    }
-}
-
-/// A worker process of a host, and what it printed.
-struct Worker {
-    name: String,
-    child: Child,
-    summary: Arc<Mutex<Option<[usize; 4]>>>,
-}
-
-fn spawn_worker(
-    name: &str,
-    folder: &Path,
-    logs: &Path,
-    db_url: &str,
-    s3: &S3Server,
-    skewed: bool,
-) -> Worker {
-    std::fs::create_dir_all(folder).unwrap();
-    let mut cmd = Command::new(std::env::current_exe().unwrap());
-    if skewed {
-        // libfaketime in the worker's own process (not the `faketime` wrapper, whose child a
-        // kill would miss).
-        cmd.env("LD_PRELOAD", faketime_library().unwrap())
-            .env("FAKETIME", SKEW);
-    }
-    cmd.current_dir(folder)
-        .env("EVOVIS_FLEET_WORKER", name)
-        .env("EVOVIS_DB", db_url)
-        .env("EVOVIS_STORE", format!("s3://{BUCKET}/{STORE_PREFIX}"))
-        .envs(s3.env())
-        .stdout(Stdio::piped())
-        .stderr(std::fs::File::create(logs.join(format!("{name}.log"))).unwrap());
-    let mut child = cmd.spawn().expect("a worker process starts");
-    let summary: Arc<Mutex<Option<[usize; 4]>>> = Arc::default();
-    let out = child.stdout.take().unwrap();
-    let s = summary.clone();
-    std::thread::spawn(move || {
-        for line in BufReader::new(out).lines().map_while(Result::ok) {
-            if let Some(rest) = line.strip_prefix("summary ") {
-                let n: Vec<usize> = rest.split(' ').map(|x| x.parse().unwrap()).collect();
-                *s.lock().unwrap() = Some([n[0], n[1], n[2], n[3]]);
-            }
-        }
-    });
-    Worker {
-        name: name.to_string(),
-        child,
-        summary,
-    }
-}
-
-fn rows(db: &Database, sql: &str) -> Vec<Vec<String>> {
-    db.query(sql)
-        .unwrap()
-        .rows
-        .iter()
-        .map(|r| r.iter().map(|v| v.to_string()).collect())
-        .collect()
-}
-
-fn count(db: &Database, sql: &str) -> i64 {
-    rows(db, sql)[0][0].parse().unwrap()
-}
-
-/// A small deterministic stream for which worker to kill.
-fn next(state: &mut u64) -> u64 {
-    *state = state
-        .wrapping_mul(6364136223846793005)
-        .wrapping_add(1442695040888963407);
-    *state >> 33
 }
 
 fn fleet() {
@@ -272,11 +109,12 @@ fn fleet() {
             };
             workers.push(spawn_worker(
                 &name,
+                &PLAN,
                 &host(h).join(&name),
                 &logs,
                 url,
                 &s3,
-                name == "h2w1",
+                (name == "h2w1").then_some(SKEW),
             ));
         }
     }
@@ -337,11 +175,12 @@ fn fleet() {
                 let h: usize = target[1..2].parse().unwrap();
                 workers.push(spawn_worker(
                     &name,
+                    &PLAN,
                     &host(h).join(&name),
                     &logs,
                     &scratch.url,
                     &s3,
-                    false,
+                    None,
                 ));
             }
             next_kill += Duration::from_millis(1200);
@@ -481,36 +320,4 @@ fn fleet() {
     );
     drop(db);
     drop(scratch);
-}
-
-/// libfaketime (multi-threaded), as Debian's `faketime` package installs it.
-fn faketime_library() -> Option<PathBuf> {
-    std::fs::read_dir("/usr/lib")
-        .ok()?
-        .flatten()
-        .map(|e| e.path().join("faketime/libfaketimeMT.so.1"))
-        .find(|p| p.is_file())
-}
-
-fn url_port(url: &str) -> u16 {
-    let after = url.rsplit_once('@').map_or(url, |(_, a)| a);
-    let host_port = after.split('/').next().unwrap();
-    host_port
-        .rsplit_once(':')
-        .map_or(5432, |(_, p)| p.parse().unwrap())
-}
-
-fn walk(dir: &Path) -> Vec<PathBuf> {
-    let mut found = Vec::new();
-    if let Ok(entries) = std::fs::read_dir(dir) {
-        for e in entries.flatten() {
-            let p = e.path();
-            if p.is_dir() {
-                found.extend(walk(&p));
-            } else {
-                found.push(p);
-            }
-        }
-    }
-    found
 }
