@@ -197,3 +197,37 @@ fn walk(dir: &Path) -> Vec<std::path::PathBuf> {
     }
     found
 }
+
+#[test]
+fn a_spec_sent_to_the_service_sends_the_files_its_mjcf_reads_or_is_refused_naming_them() {
+    let dir = tempfile::tempdir().unwrap();
+    submitter(dir.path());
+    let text = |name: &str| std::fs::read_to_string(dir.path().join(name)).unwrap();
+    let mut files: std::collections::BTreeMap<String, String> = ["mine.toml", "mine.xml"]
+        .into_iter()
+        .map(|n| (n.to_string(), text(n)))
+        .collect();
+    let spec = text("own.toml");
+    let err = format!(
+        "{:#}",
+        orchestrator::spec::load_sent(&spec, "the spec", &files, &[]).unwrap_err()
+    );
+    assert!(
+        err.contains("meshes/pyramid.stl")
+            && err.contains("textures/paint.png")
+            && err.contains("not among the files sent"),
+        "{err}"
+    );
+    // Sent as texts by the names the MJCF gives them, they travel in the job itself.
+    files.insert("meshes/pyramid.stl".into(), "solid pyramid\nendsolid pyramid\n".into());
+    files.insert("textures/paint.png".into(), "not really a PNG".into());
+    let (_, jobs) = orchestrator::spec::load_sent(&spec, "the spec", &files, &[]).unwrap();
+    let back = orchestrator::spec::JobSpec::from_stored(&jobs[0].to_stored()).unwrap();
+    assert!(back.scene_files.is_empty());
+    let scene = back.scene().unwrap();
+    assert_eq!(
+        scene.mjcf_assets["meshes/pyramid.stl"],
+        b"solid pyramid\nendsolid pyramid\n"
+    );
+    assert!(scene.missing_assets().is_empty());
+}
