@@ -21,11 +21,12 @@ pub fn submit(db: &Database, path: &Path, sweeps: &[String]) -> anyhow::Result<S
     submit_into(db, None, path, sweeps)
 }
 
-/// [`submit`], the files the scene's MJCF reads put into `store` first (content-hashed), so
-/// that workers fetch them from there and need no file of this machine's.
+/// [`submit`], the files the scene's MJCF reads put into the store at `store` first
+/// (content-hashed), so that workers fetch them from there and need no file of this machine's.
+/// The store is opened only if there are such files.
 pub fn submit_with_store(
     db: &Database,
-    store: &Store,
+    store: &str,
     path: &Path,
     sweeps: &[String],
 ) -> anyhow::Result<Submitted> {
@@ -34,7 +35,7 @@ pub fn submit_with_store(
 
 fn submit_into(
     db: &Database,
-    store: Option<&Store>,
+    store: Option<&str>,
     path: &Path,
     sweeps: &[String],
 ) -> anyhow::Result<Submitted> {
@@ -45,19 +46,24 @@ fn submit_into(
 
 /// Puts every job's scene files into the store, each distinct file once, and names them in
 /// the jobs. Before anything is queued: a file the store refuses queues nothing.
-fn send_scene_files(jobs: &mut [JobSpec], store: Option<&Store>, spec: &str) -> anyhow::Result<()> {
+fn send_scene_files(jobs: &mut [JobSpec], store: Option<&str>, spec: &str) -> anyhow::Result<()> {
     let mut sent: Vec<(String, Vec<u8>, db::Artifact)> = Vec::new();
+    let mut opened: Option<Store> = None;
     for job in jobs {
         for (name, bytes) in &job.scene_file_bytes {
             let artifact = match sent.iter().find(|(n, b, _)| n == name && b == bytes) {
                 Some((_, _, a)) => a.clone(),
                 None => {
-                    let Some(store) = store else {
+                    let Some(location) = store else {
                         anyhow::bail!(
                             "{spec}: field `scene`: its mjcf reads `{name}`, which workers on \
                              other machines cannot read: submit with a store for it \
                              (evovis submit --store, or EVOVIS_STORE)"
                         );
+                    };
+                    let store = match &mut opened {
+                        Some(s) => s,
+                        None => opened.insert(Store::open(location)?),
                     };
                     let a = store
                         .put(ArtifactKind::SceneFile, bytes.clone())
@@ -93,7 +99,7 @@ fn queue(
 /// scene and repertoire files read relative to `base`; nothing is queued on error.
 pub fn submit_text(
     db: &Database,
-    store: Option<&Store>,
+    store: Option<&str>,
     text: &str,
     name: &str,
     base: &Path,

@@ -116,7 +116,8 @@ fn a_mesh_and_a_texture_on_the_submitter_s_disk_alone_reach_the_worker_through_t
     let path = submitter(&submitting);
     let db = Database::open(&format!("sqlite://{}", dir.path().join("q.db").display())).unwrap();
     let store_dir = dir.path().join("store");
-    let store = Store::open(store_dir.to_str().unwrap()).unwrap();
+    let location = store_dir.to_str().unwrap();
+    let store = Store::open(location).unwrap();
 
     // Without a store they have nowhere to go: nothing is queued, and the error says why.
     let err = format!("{:#}", queue::submit(&db, &path, &[]).unwrap_err());
@@ -133,7 +134,7 @@ fn a_mesh_and_a_texture_on_the_submitter_s_disk_alone_reach_the_worker_through_t
     .unwrap();
     let err = format!(
         "{:#}",
-        queue::submit_with_store(&db, &store, &path, &[]).unwrap_err()
+        queue::submit_with_store(&db, location, &path, &[]).unwrap_err()
     );
     assert!(err.contains("textures/paint.png"), "{err}");
     std::fs::rename(
@@ -143,7 +144,7 @@ fn a_mesh_and_a_texture_on_the_submitter_s_disk_alone_reach_the_worker_through_t
     .unwrap();
 
     let submitted =
-        queue::submit_with_store(&db, &store, &path, &["seed=1,2".to_string()]).unwrap();
+        queue::submit_with_store(&db, location, &path, &["seed=1,2".to_string()]).unwrap();
     // The two jobs name the same two objects: each file is stored once, by its hash.
     let stored: Vec<_> = walk(&store_dir.join("scene-files"));
     assert_eq!(stored.len(), 2, "{stored:?}");
@@ -166,7 +167,7 @@ fn a_mesh_and_a_texture_on_the_submitter_s_disk_alone_reach_the_worker_through_t
     // A store that lost a file fails the job with the file's name, not MuJoCo's guess.
     let again = queue::submit_with_store(
         &db,
-        &store,
+        location,
         &submitter(&submitting),
         &["seed=3".to_string()],
     )
@@ -219,7 +220,10 @@ fn a_spec_sent_to_the_service_sends_the_files_its_mjcf_reads_or_is_refused_namin
         "{err}"
     );
     // Sent as texts by the names the MJCF gives them, they travel in the job itself.
-    files.insert("meshes/pyramid.stl".into(), "solid pyramid\nendsolid pyramid\n".into());
+    files.insert(
+        "meshes/pyramid.stl".into(),
+        "solid pyramid\nendsolid pyramid\n".into(),
+    );
     files.insert("textures/paint.png".into(), "not really a PNG".into());
     let (_, jobs) = orchestrator::spec::load_sent(&spec, "the spec", &files, &[]).unwrap();
     let back = orchestrator::spec::JobSpec::from_stored(&jobs[0].to_stored()).unwrap();

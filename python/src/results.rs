@@ -266,10 +266,6 @@ impl Results {
         let submitted = py
             .detach(|| -> anyhow::Result<_> {
                 let database = Database::open(&self.location)?;
-                let store = store
-                    .as_deref()
-                    .map(orchestrator::store::Store::open)
-                    .transpose()?;
                 match (&spec, &store) {
                     (Spec::File(path), Some(store)) => {
                         orchestrator::queue::submit_with_store(&database, store, path, &sweep)
@@ -279,7 +275,7 @@ impl Results {
                     }
                     (Spec::Text(text), _) => orchestrator::queue::submit_text(
                         &database,
-                        store.as_ref(),
+                        store.as_deref(),
                         text,
                         "the spec",
                         Path::new("."),

@@ -75,7 +75,7 @@ pub struct SubmitArgs {
 pub fn submit(args: SubmitArgs) -> anyhow::Result<()> {
     let submitted = queue::submit_with_store(
         &args.db.open()?,
-        &args.store.open()?,
+        &args.store.location,
         &args.spec,
         &args.sweep,
     )?;
@@ -374,7 +374,7 @@ pub struct RunArgs {
 pub fn run(args: RunArgs) -> anyhow::Result<()> {
     let submitted = queue::submit_with_store(
         &args.worker.db.open()?,
-        &args.worker.store.open()?,
+        &args.worker.store.location,
         &args.spec,
         &args.sweep,
     )?;
