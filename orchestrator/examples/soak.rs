@@ -125,8 +125,9 @@ fn main() {
     let scratch =
         ScratchPostgres::new(&base, &format!("evovis_soak_{}", std::process::id())).unwrap();
     let db = Database::open(&scratch.url).unwrap();
-    // Two steps a job, six workers, a fifth of the time left to the faults.
-    let step_pause = Duration::from_secs_f64(a.minutes * 60.0 * 6.0 / (2.0 * a.jobs as f64) * 0.8);
+    // Two steps a job, six workers, a twentieth of the time left to the faults (a pause of
+    // 0.8 of this made a 20-minute soak end after 16.5).
+    let step_pause = Duration::from_secs_f64(a.minutes * 60.0 * 6.0 / (2.0 * a.jobs as f64) * 0.95);
     let plan = WorkerPlan {
         lease_secs: LEASE_SECS,
         step_pause,
