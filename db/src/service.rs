@@ -370,8 +370,10 @@ impl AsyncDatabase {
     /// that has not committed belongs to a transaction in flight in that snapshot, below its
     /// `xmax`. Once the oldest transaction in flight is at or past that `xmax`, all of them
     /// have ended and `h` is final. The wait is as long as the longest transaction then in
-    /// flight (milliseconds for the queue's); if one stays open for about ten seconds, this
-    /// answers with no event, and the next call looks again.
+    /// flight on the server, any database's (milliseconds for the queue's); if one stays open
+    /// for about twelve seconds, this answers with no event, and the next call looks again: a
+    /// session left idle in a transaction holds the stream back until it ends (PostgreSQL's
+    /// `idle_in_transaction_session_timeout` ends such sessions).
     pub async fn events_after(&self, after: i64, limit: i64) -> Result<Vec<Event>> {
         let Some(horizon) = self.event_horizon().await? else {
             return Ok(Vec::new());
