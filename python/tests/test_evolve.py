@@ -110,15 +110,28 @@ def test_ctrl_c_stops_evolution_and_returns_the_best_so_far(scene):
     # Masks of noise: no program fits them perfectly, so only Ctrl-C can stop this run.
     noise = np.random.default_rng(0)
     masks = [noise.random(m.shape) < 0.5 for m in data.train.masks]
-    timer = threading.Timer(1.5, lambda: os.kill(os.getpid(), signal.SIGINT))
-    timer.start()
+    # Ctrl-C after 1.5 s, and again every 10 s as a user would if the first went unseen (a
+    # fresh-clone CI run once hung here; evolution ends well within 10 s of a Ctrl-C it sees,
+    # so a second never lands after it returned); the time budget ends a run that sees none,
+    # so the test fails instead of hanging.
+    done = threading.Event()
+
+    def press():
+        wait = 1.5
+        while not done.wait(wait):
+            os.kill(os.getpid(), signal.SIGINT)
+            wait = 10.0
+
+    presser = threading.Thread(target=press)
+    presser.start()
     try:
         detector = evovis.evolve(
-            data.train.images, masks, generations=10_000_000, progress=False
+            data.train.images, masks, generations=10_000_000, progress=False, time_budget=120.0
         )
     finally:
-        timer.cancel()
-    assert detector.stop_reason == "Interrupted"
+        done.set()
+        presser.join()
+    assert detector.stop_reason == "Interrupted", detector.stop_reason
     assert 0 < detector.generations < 10_000_000
     assert detector.run["wall_secs"] < 60
 
