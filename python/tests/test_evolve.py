@@ -110,10 +110,11 @@ def test_ctrl_c_stops_evolution_and_returns_the_best_so_far(scene):
     # Masks of noise: no program fits them perfectly, so only Ctrl-C can stop this run.
     noise = np.random.default_rng(0)
     masks = [noise.random(m.shape) < 0.5 for m in data.train.masks]
-    # Ctrl-C after 1.5 s, and again every 10 s as a user would if the first went unseen (a
-    # fresh-clone CI run once hung here; evolution ends well within 10 s of a Ctrl-C it sees,
-    # so a second never lands after it returned); the time budget ends a run that sees none,
-    # so the test fails instead of hanging.
+    # Ctrl-C after 1.5 s (again every 10 s: evolution ends well within 10 s of one it sees).
+    # Python's own SIGINT handler, whatever started us: a process started in the background by
+    # a shell ignores SIGINT, and Python then installs none (a CI run started so hung here).
+    # The time budget ends a run that sees no Ctrl-C, so the test fails instead of hanging.
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
     done = threading.Event()
 
     def press():
@@ -131,6 +132,7 @@ def test_ctrl_c_stops_evolution_and_returns_the_best_so_far(scene):
     finally:
         done.set()
         presser.join()
+        signal.signal(signal.SIGINT, previous)
     assert detector.stop_reason == "Interrupted", detector.stop_reason
     assert 0 < detector.generations < 10_000_000
     assert detector.run["wall_secs"] < 60
