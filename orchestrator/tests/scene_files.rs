@@ -4,6 +4,7 @@
 
 mod common;
 
+use common::hosts::walk;
 use common::jobs::{Said, QUICK};
 use db::{Database, JobState};
 use orchestrator::queue;
@@ -184,19 +185,6 @@ fn a_mesh_and_a_texture_on_the_submitter_s_disk_alone_reach_the_worker_through_t
         "{:?}: {error}",
         job.state
     );
-}
-
-fn walk(dir: &Path) -> Vec<std::path::PathBuf> {
-    let mut found = Vec::new();
-    for e in std::fs::read_dir(dir).into_iter().flatten().flatten() {
-        let p = e.path();
-        if p.is_dir() {
-            found.extend(walk(&p));
-        } else {
-            found.push(p);
-        }
-    }
-    found
 }
 
 #[test]
