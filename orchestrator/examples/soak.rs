@@ -16,15 +16,14 @@
 mod common;
 
 use common::hosts::{
-    count, faketime_library, next, rows, spawn_worker, url_port, walk, worker_process, Proxy,
-    Worker, WorkerPlan, PLANNED_FAILURE, STORE_PREFIX, WORKER_ROLE,
+    count, faketime_library, next, rows, spawn_worker, submit_short_jobs, url_port, walk,
+    worker_process, Proxy, Worker, WorkerPlan, PLANNED_FAILURE, STORE_PREFIX, WORKER_ROLE,
 };
 use common::{step_bytes, S3Server, BUCKET};
 use db::testing::{postgres_base, ScratchPostgres};
 use db::Database;
 use orchestrator::store::Store;
 use std::collections::BTreeMap;
-use std::path::Path;
 use std::time::{Duration, Instant};
 
 const LEASE_SECS: f64 = 5.0;
@@ -133,7 +132,7 @@ fn main() {
         step_pause,
         fail_every: Some(FAIL_EVERY),
     };
-    submit(&db, &dir.path().join("submitter"), a.jobs);
+    submit_short_jobs(&db, &dir.path().join("submitter"), a.jobs, 5);
     println!(
         "soak: {} jobs of 2 steps ({:.2} s each), 3 hosts x 2 workers, about {} minutes, seed {}",
         a.jobs,
@@ -371,28 +370,6 @@ fn main() {
     );
     drop(db);
     drop(scratch);
-}
-
-fn submit(db: &Database, dir: &Path, jobs: usize) {
-    std::fs::create_dir_all(dir).unwrap();
-    std::fs::write(
-        dir.join("scene.toml"),
-        experiments::sim::scene::preset("one_object").unwrap(),
-    )
-    .unwrap();
-    std::fs::write(
-        dir.join("soak.toml"),
-        "name = \"soak\"\nscene = \"scene.toml\"\nbudget = 1\nmax_attempts = 5\n",
-    )
-    .unwrap();
-    let seeds: Vec<String> = (1..=jobs).map(|s| s.to_string()).collect();
-    let submitted = orchestrator::queue::submit(
-        db,
-        &dir.join("soak.toml"),
-        &[format!("seed={}", seeds.join(","))],
-    )
-    .unwrap();
-    assert_eq!(submitted.jobs.len(), jobs);
 }
 
 /// Every job ended exactly once, with its steps and objects or with a cause.

@@ -14,8 +14,8 @@
 mod common;
 
 use common::hosts::{
-    count, faketime_library, next, rows, spawn_worker, url_port, walk, worker_process, Proxy,
-    WorkerPlan, STORE_PREFIX, WORKER_ROLE,
+    count, faketime_library, next, rows, spawn_worker, submit_short_jobs, url_port, walk,
+    worker_process, Proxy, WorkerPlan, STORE_PREFIX, WORKER_ROLE,
 };
 use common::{step_bytes, S3Server, BUCKET};
 use db::testing::{postgres_base, ScratchPostgres};
@@ -66,26 +66,7 @@ fn fleet() {
     let db = Database::open(&scratch.url).unwrap();
 
     // 300 jobs of two steps each.
-    let spec_dir = dir.path().join("submitter");
-    std::fs::create_dir_all(&spec_dir).unwrap();
-    std::fs::write(
-        spec_dir.join("scene.toml"),
-        experiments::sim::scene::preset("one_object").unwrap(),
-    )
-    .unwrap();
-    std::fs::write(
-        spec_dir.join("fleet.toml"),
-        "name = \"fleet\"\nscene = \"scene.toml\"\nbudget = 1\nmax_attempts = 20\n",
-    )
-    .unwrap();
-    let seeds: Vec<String> = (1..=JOBS).map(|s| s.to_string()).collect();
-    let submitted = orchestrator::queue::submit(
-        &db,
-        &spec_dir.join("fleet.toml"),
-        &[format!("seed={}", seeds.join(","))],
-    )
-    .unwrap();
-    assert_eq!(submitted.jobs.len(), JOBS);
+    submit_short_jobs(&db, &dir.path().join("submitter"), JOBS, 20);
 
     let upstream: u16 = url_port(&base);
     let proxy = Proxy::start(upstream);

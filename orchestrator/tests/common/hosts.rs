@@ -208,6 +208,29 @@ pub fn spawn_worker(
     }
 }
 
+/// Queues `jobs` short jobs of two steps (seeds 1..=jobs) from a submitter's folder `dir`,
+/// each with `max_attempts`.
+pub fn submit_short_jobs(db: &Database, dir: &Path, jobs: usize, max_attempts: u32) {
+    std::fs::create_dir_all(dir).unwrap();
+    std::fs::write(
+        dir.join("scene.toml"),
+        experiments::sim::scene::preset("one_object").unwrap(),
+    )
+    .unwrap();
+    let spec = dir.join("short.toml");
+    std::fs::write(
+        &spec,
+        format!(
+            "name = \"short\"\nscene = \"scene.toml\"\nbudget = 1\nmax_attempts = {max_attempts}\n"
+        ),
+    )
+    .unwrap();
+    let seeds: Vec<String> = (1..=jobs).map(|s| s.to_string()).collect();
+    let submitted =
+        orchestrator::queue::submit(db, &spec, &[format!("seed={}", seeds.join(","))]).unwrap();
+    assert_eq!(submitted.jobs.len(), jobs);
+}
+
 pub fn rows(db: &Database, sql: &str) -> Vec<Vec<String>> {
     db.query(sql)
         .unwrap()
