@@ -89,8 +89,32 @@ enum Command {
     },
 }
 
+/// A command that only prints what it reads ends quietly when the reader of its output goes
+/// (`evovis status | head`), as a Unix filter does, instead of panicking at the next print:
+/// Rust ignores SIGPIPE, so `println!` would meet a broken pipe. The commands that keep
+/// connections open for long (workers, the service) keep ignoring it.
+fn quiet_on_closed_output(command: &Command) {
+    if matches!(
+        command,
+        Command::Status(_)
+            | Command::Query(_)
+            | Command::Report(_)
+            | Command::Show(_)
+            | Command::Export(_)
+    ) {
+        // SAFETY: set once, before any thread starts, to the default action.
+        let _ = unsafe {
+            nix::sys::signal::signal(
+                nix::sys::signal::Signal::SIGPIPE,
+                nix::sys::signal::SigHandler::SigDfl,
+            )
+        };
+    }
+}
+
 fn main() -> ExitCode {
     let cli = Cli::parse();
+    quiet_on_closed_output(&cli.command);
     let result = match cli.command {
         Command::Evolve(args) => evolve::run(args),
         Command::Evaluate(args) => evaluate::run(args),

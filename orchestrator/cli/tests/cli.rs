@@ -576,3 +576,43 @@ fn a_recording_of_a_push_rebuilds_datasets_with_every_label_source() {
         }
     }
 }
+
+#[test]
+fn a_query_whose_reader_goes_away_ends_quietly() {
+    use std::io::Read;
+    let dir = tempfile::tempdir().unwrap();
+    let db = dir.path().join("q.db");
+    db::Database::open(db.to_str().unwrap()).unwrap();
+    // 200,000 rows, far more than a pipe holds, read by a reader that takes one block and goes
+    // (as `evovis query … | head` does).
+    let mut child = Command::new(env!("CARGO_BIN_EXE_evovis"))
+        .args([
+            "query",
+            "WITH RECURSIVE c(x) AS (SELECT 1 UNION ALL SELECT x + 1 FROM c WHERE x < 200000) \
+             SELECT x FROM c",
+            "--db",
+            db.to_str().unwrap(),
+        ])
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut stdout = child.stdout.take().unwrap();
+    let mut block = [0u8; 4096];
+    stdout.read_exact(&mut block).unwrap();
+    drop(stdout);
+    let output = child.wait_with_output().unwrap();
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert!(
+        !stderr.contains("panicked") && !stderr.contains("Broken pipe"),
+        "{stderr}"
+    );
+    // Ended by the closed pipe, as a Unix filter is, not by an error of its own.
+    use std::os::unix::process::ExitStatusExt;
+    assert_eq!(
+        output.status.signal(),
+        Some(13),
+        "{:?}: {stderr}",
+        output.status
+    );
+}
