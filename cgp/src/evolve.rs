@@ -232,15 +232,35 @@ impl<'s> Evolution<'s> {
         seed: u64,
         parent: Genome,
     ) -> Result<Self, SettingsError> {
+        let parents = vec![parent; settings.islands];
+        Self::from_parents(samples, settings, seed, parents)
+    }
+
+    /// Starts a run with island `i` from `parents[i]` (one genome per island): a retraining
+    /// that goes on from its detector on some islands and restarts others from elsewhere.
+    pub fn from_parents(
+        samples: &'s [Sample],
+        settings: Settings,
+        seed: u64,
+        parents: Vec<Genome>,
+    ) -> Result<Self, SettingsError> {
         settings.validate()?;
-        parent.validate()?;
-        if parent.nodes.len() != settings.shape.nodes {
-            return Err(SettingsError::ShapeMismatch {
-                expected: settings.shape.nodes,
-                found: parent.nodes.len(),
+        if parents.len() != settings.islands {
+            return Err(SettingsError::Invalid {
+                field: "parents",
+                value: parents.len().to_string(),
+                why: "a run starts one parent per island",
             });
         }
-        let parents = vec![parent; settings.islands];
+        for parent in &parents {
+            parent.validate()?;
+            if parent.nodes.len() != settings.shape.nodes {
+                return Err(SettingsError::ShapeMismatch {
+                    expected: settings.shape.nodes,
+                    found: parent.nodes.len(),
+                });
+            }
+        }
         Self::start(
             samples,
             settings,

@@ -7,6 +7,7 @@
 //! through contact and physics.
 
 use crate::dataset::Split;
+use crate::feasibility::{self, ActionFrame};
 use crate::frame::depth_millimetres;
 pub use crate::frame::{before_of, mask_of, Eye, Frame, FrameInfo, Phase};
 use crate::grasping::{self, GraspOutcome, GraspRecord, GraspSettings, GraspTarget, Sight};
@@ -81,7 +82,7 @@ fn perform(
     view: &mut dyn FnMut() -> Result<(), CollectError>,
 ) -> Result<ActionOutcome, CollectError> {
     let target_body = format!("object:{}", spec.target);
-    let before = position(sim, &target_body)?;
+    let before = feasibility::target_position(sim, spec)?;
     let outcome = |succeeded: bool, detail: String, moved: f64| ActionOutcome {
         action: action.name.clone(),
         succeeded,
@@ -113,31 +114,14 @@ fn perform(
             // (`Session::act` has refused an arm action in a scene without an arm.)
             // A target pushed off the table (onto the floor, out of reach) is not reached for:
             // the gripper would crawl towards it at `speed` for as long as the distance takes.
-            let table = &spec.table;
-            if before.z < -0.02 || before.x.abs() > table.size[0] || before.y.abs() > table.size[1]
-            {
-                return Ok(outcome(
-                    false,
-                    format!(
-                        "the target is off the table, at ({:.2}, {:.2}, {:.2}) m",
-                        before.x, before.y, before.z
-                    ),
-                    0.0,
-                ));
+            if let Some(why) = feasibility::off_table(spec, &before) {
+                return Ok(outcome(false, why, 0.0));
             }
-            // The action frame: x from the target towards `toward`, z up.
-            let direction = Vector3::new(toward[0] - before.x, toward[1] - before.y, 0.0);
-            if direction.norm() < 1e-6 {
-                return Ok(outcome(
-                    false,
-                    "the target already stands at the point it would be pushed towards".into(),
-                    0.0,
-                ));
-            }
-            let x = nalgebra::Rotation3::from_axis_angle(&Vector3::z_axis(), heading.to_radians())
-                * direction.normalize();
-            let y = Vector3::z().cross(&x);
-            let radius = spec.half_width(&spec.target);
+            let Some(frame) =
+                ActionFrame::new(before, *toward, *heading, spec.half_width(&spec.target))
+            else {
+                return Ok(outcome(false, feasibility::AT_TOWARD.into(), 0.0));
+            };
             // An action that grasps works from what the eyes see of the target (its centre and
             // top, and the axis to close across), as the reactive grasp does; the others from
             // where the target is.
@@ -146,20 +130,18 @@ fn perform(
             let plan = if grasps {
                 match sight.look(sim)? {
                     Some(plan) => Some(plan),
-                    None => {
-                        return Ok(outcome(
-                            false,
-                            "the eyes see too little of the target to grasp it".into(),
-                            0.0,
-                        ))
-                    }
+                    None => return Ok(outcome(false, feasibility::SEEN_TOO_LITTLE.into(), 0.0)),
                 }
             } else {
                 None
             };
-            let (base, centre_height) = match &plan {
-                Some(plan) => (plan.centre, plan.top / 2.0),
-                None => (Vector3::new(before.x, before.y, 0.0), before.z),
+            let frame = match &plan {
+                Some(plan) => ActionFrame {
+                    base: plan.centre,
+                    centre_height: plan.top / 2.0,
+                    ..frame
+                },
+                None => frame,
             };
             let mut worst: f64 = 0.0;
             let mut control = arm::ArmControl::new(sim)?;
@@ -177,23 +159,12 @@ fn perform(
             // The hand's thin side leads: its fingers open across the direction of motion, or,
             // in an action that grasps, across the target's narrow side; turned by each
             // waypoint's `turn`.
-            let across = plan.as_ref().map_or(y, |p| p.across);
+            let across = plan.as_ref().map_or(frame.y, |p| p.across);
             for w in waypoint {
                 let turn =
                     nalgebra::Rotation3::from_axis_angle(&Vector3::z_axis(), w.turn.to_radians());
                 control.set_across(Some(turn * across));
-                let along = w.position[0] + w.radius * radius;
-                let rise = match (w.grasp_height, &grasp_record) {
-                    (
-                        true,
-                        Some(GraspRecord {
-                            grip_height: Some(z),
-                            ..
-                        }),
-                    ) => z + w.position[2],
-                    _ => w.position[2] + w.height * centre_height,
-                };
-                let goal = base + x * along + y * w.position[1] + Vector3::z() * rise;
+                let goal = frame.goal(w, grasp_record.as_ref().and_then(|r| r.grip_height));
                 if let (Some(true), Some(plan)) = (w.grasp, &plan) {
                     // The reactive grasp makes its own way down, from above the target to no
                     // lower than this waypoint.
@@ -349,6 +320,23 @@ impl Session {
     /// body ([`Frame::own_body`]).
     pub fn watch_self(&mut self, settings: SelfSettings) {
         self.watch = Some(Watch::start(&self.sim, settings));
+    }
+
+    /// Why `action` cannot work from here, if the robot can tell before trying (see
+    /// [`feasibility::foresee`]); moves nothing.
+    pub fn foresee(&self, action: &Action) -> Result<Option<String>, CollectError> {
+        Ok(feasibility::foresee(&self.sim, &self.spec, action)?)
+    }
+
+    /// Where the target's centre is now (world, metres).
+    pub fn target_position(&self) -> Result<Vector3<f64>, CollectError> {
+        Ok(feasibility::target_position(&self.sim, &self.spec)?)
+    }
+
+    /// The move that brings the target back towards where it began, `push` aimed there, if it
+    /// has strayed and the move can work (see [`feasibility::bring_back`]); moves nothing.
+    pub fn bring_back(&self, push: &Action) -> Result<Option<Action>, CollectError> {
+        Ok(feasibility::bring_back(&self.sim, &self.spec, push)?)
     }
 
     /// How the actions that grasp will grasp from now on.

@@ -11,6 +11,8 @@
 //! - [`camera`]: the eyes as calibrated pinhole cameras (MuJoCo's conventions turned into
 //!   computer vision's, once), projection and triangulation.
 //! - [`collect`]: episodes of actions and the labelled frames both eyes capture.
+//! - [`feasibility`]: whether an arm action can work from the scene as it is, foreseen from
+//!   the arm's kinematics and the table before acting, and the move that brings the target back.
 //! - [`validation`]: the views detectors are scored on, under other lights and leans.
 //! - [`labels`]: a frame's training mask from the oracle, a projected box, motion, or
 //!   discovery, and the one way labelled frames become a training split.
@@ -43,6 +45,7 @@ pub mod collect;
 pub mod dataset;
 pub mod discovered;
 pub mod discovery;
+pub mod feasibility;
 pub mod frame;
 pub mod grasping;
 pub mod labels;

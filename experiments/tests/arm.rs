@@ -376,3 +376,109 @@ fn take_observe_brings_the_mug_before_the_eyes_turns_it_and_puts_it_back() {
         assert!(mcc > 0.6, "{}: motion label MCC {mcc:.3}", image.name);
     }
 }
+
+/// `push` with its waypoints stretched `along` times along the push (a motion from farther and
+/// farther behind the target).
+fn stretched(
+    push: &experiments::repertoire::Action,
+    along: f64,
+) -> experiments::repertoire::Action {
+    let mut a = push.clone();
+    if let experiments::repertoire::ActionKind::Arm { waypoint, .. } = &mut a.kind {
+        for w in waypoint {
+            w.position[0] *= along;
+        }
+    }
+    a
+}
+
+#[test]
+fn the_robot_foresees_what_it_cannot_reach_moving_nothing_and_brings_a_strayed_target_back() {
+    let spec = arm_scene();
+    let push = Repertoire::builtin()
+        .select(&["push".to_string()], "the built-in repertoire")
+        .unwrap()
+        .remove(0);
+    let far = stretched(&push, 12.0);
+    let mut session = experiments::collect::Session::new(&spec, 1).unwrap();
+    let hash = session.state_hash().unwrap();
+    // What it foresees can work, works; what it foresees cannot, fails when tried; and
+    // foreseeing moves nothing.
+    assert_eq!(session.foresee(&push).unwrap(), None);
+    let why = session
+        .foresee(&far)
+        .unwrap()
+        .expect("a push from 60 cm behind");
+    println!("the stretched push, foreseen: {why}");
+    assert!(why.contains("beyond the arm's reach"), "{why}");
+    assert_eq!(
+        session.state_hash().unwrap(),
+        hash,
+        "foreseeing moved the scene"
+    );
+    // Near where it began, the target is not brought back.
+    assert!(session.bring_back(&push).unwrap().is_none());
+    let mut tried = experiments::collect::Session::new(&spec, 1).unwrap();
+    let failed = tried.act(&far, 0, false).unwrap().outcome;
+    println!("the stretched push, tried: {}", failed.detail);
+    assert!(!failed.succeeded, "{}", failed.detail);
+    let pushed = session.act(&push, 0, false).unwrap().outcome;
+    assert!(pushed.succeeded, "{}", pushed.detail);
+    // Pushed about 10 cm towards the robot, it is brought back towards its place.
+    let home = spec.object[0].position;
+    let off = |s: &experiments::collect::Session| {
+        let at = s.target_position().unwrap();
+        (at.x - home[0]).hypot(at.y - home[1])
+    };
+    let strayed = off(&session);
+    let back = session
+        .bring_back(&push)
+        .unwrap()
+        .expect("a target 10 cm from its place");
+    assert_eq!(back.name, experiments::feasibility::BRING_BACK);
+    let moved = session.act(&back, 1, false).unwrap().outcome;
+    let after = off(&session);
+    println!(
+        "strayed {:.1} cm from its place; brought back: {} ({:.1} cm off after)",
+        strayed * 100.0,
+        moved.detail,
+        after * 100.0
+    );
+    assert!(strayed > experiments::feasibility::NEAR_HOME, "{strayed}");
+    assert!(moved.succeeded, "{}", moved.detail);
+    assert!(after < strayed / 2.0, "{after} after, {strayed} before");
+}
+
+#[test]
+fn the_robot_foresees_a_push_that_would_pass_over_the_target_and_a_grasp_too_wide_for_its_hand() {
+    let actions = Repertoire::builtin()
+        .select(
+            &["push", "lift_and_drop"].map(String::from),
+            "the built-in repertoire",
+        )
+        .unwrap();
+    let foreseen = |size: Vec<f64>| {
+        let mut spec = arm_scene();
+        spec.object[0].shape = experiments::sim::scene::Shape::Box;
+        spec.object[0].size = size;
+        let session = experiments::collect::Session::new(&spec, 1).unwrap();
+        actions
+            .iter()
+            .map(|a| session.foresee(a).unwrap())
+            .collect::<Vec<_>>()
+    };
+    // A 6 cm cube: the push meets it, the fingers close on it.
+    assert_eq!(foreseen(vec![0.03, 0.03, 0.03]), [None, None]);
+    // A tile 1.6 cm high: the push's lowest point (3 cm) passes over it.
+    let tile = foreseen(vec![0.03, 0.03, 0.008]);
+    println!("a tile: {tile:?}");
+    assert!(tile[0].as_deref().unwrap().contains("too low"), "{tile:?}");
+    // A 12 cm square block: wider than the fingers open (8 cm).
+    let wide = foreseen(vec![0.06, 0.06, 0.03]);
+    println!("a wide block: {wide:?}");
+    assert_eq!(wide[0], None);
+    assert!(
+        wide[1].as_deref().unwrap().contains("wider than"),
+        "{wide:?}"
+    );
+}

@@ -110,6 +110,14 @@ pub struct EvolutionSpec {
     /// [`crate::interaction::holdout`]) a retrained detector must score than the one it was
     /// retrained from to replace it; 0 takes every retrained detector that is better there at all.
     pub min_improvement: f64,
+    /// Of the islands of a retraining whose training frames changed, this many restart from the
+    /// best simple baseline on the frames as they are now instead of going on from the current
+    /// detector (never the last island: at least one goes on from it). Islands do not migrate
+    /// within such a retraining, so the restarted lineage is not overwritten by the parent's,
+    /// and the held-out frames choose among all of them; the islands' detectors are also the
+    /// committee whose disagreement `uncertainty` measures. 0: every island goes on from the
+    /// detector.
+    pub restart_islands: usize,
 }
 
 impl Default for EvolutionSpec {
@@ -126,6 +134,7 @@ impl Default for EvolutionSpec {
             ucb_exploration: 0.05,
             random_first_pass: false,
             min_improvement: 0.01,
+            restart_islands: 1,
         }
     }
 }
@@ -149,6 +158,22 @@ impl EvolutionSpec {
             time_budget_secs: None,
             early_rejection: true,
         }
+    }
+
+    /// How many islands of a retraining restart ([`EvolutionSpec::restart_islands`], at most
+    /// all but one).
+    pub fn restarts(&self) -> usize {
+        self.restart_islands.min(self.islands.saturating_sub(1))
+    }
+
+    /// The evolver's settings for a retraining after an action, of `generations`: without
+    /// migration when islands restart, so that each lineage stays its own.
+    pub fn retraining_settings(&self, generations: u64) -> cgp::Settings {
+        let mut settings = self.settings(generations);
+        if self.restarts() > 0 {
+            settings.migration_interval = generations.saturating_add(1);
+        }
+        settings
     }
 }
 

@@ -195,8 +195,8 @@ fn two_strategies_that_take_the_same_actions_learn_the_same_detectors() {
 #[test]
 fn hindsight_takes_the_best_of_its_tries_and_the_step_reproduces_it() {
     let dir = tempfile::tempdir().unwrap();
-    // A weak baseline (4 generations), so that what an action adds can matter: on seed 6 the
-    // leans' views take validation MCC from 0.51 to 0.57 and then 0.95, looking again does not.
+    // A weak baseline (4 generations), so that what an action adds can matter: on seed 6 a
+    // lean's views take validation MCC from 0.51 to 0.94-0.98, looking again does not.
     let path = write_spec(
         dir.path(),
         "ceiling",
@@ -244,4 +244,60 @@ fn hindsight_takes_the_best_of_its_tries_and_the_step_reproduces_it() {
         "no step where the tries differed: {:?}",
         progress.tried
     );
+}
+
+#[test]
+fn a_job_never_performs_what_it_foresees_cannot_work_and_brings_a_strayed_target_back() {
+    let dir = tempfile::tempdir().unwrap();
+    let scene = format!(
+        "{}\n[view]\nwidth = 80\nheight = 60\n",
+        experiments::sim::scene::preset("three_objects_with_arm").unwrap()
+    );
+    std::fs::write(dir.path().join("arm_scene.toml"), scene).unwrap();
+    // `shove` pushes the mug about 10 cm towards the robot but counts as failed (it asks for
+    // 50 cm), so it is not chosen again until the mug moves; `reach_far` starts 60 cm beyond
+    // the mug, out of the arm's reach from anywhere on the table.
+    let push = experiments::repertoire::DEFAULT_REPERTOIRE;
+    let shove = "[[action]]\nname = \"shove\"\nkind = \"arm\"\ntoward = [-0.3, 0.0]\n\
+                 speed = 0.1\nmoved_at_least = 0.5\nwaypoint = [\n\
+                 { position = [-0.05, 0.0, 0.15], radius = -1.0 },\n\
+                 { position = [-0.05, 0.0, 0.03], radius = -1.0 },\n\
+                 { position = [0.09, 0.0, 0.03], radius = -1.0 },\n\
+                 { position = [0.09, 0.0, 0.15], radius = -1.0 },\n]\n";
+    let far = "[[action]]\nname = \"reach_far\"\nkind = \"arm\"\ntoward = [-0.3, 0.0]\n\
+               speed = 0.1\nmoved_at_least = 0.01\nwaypoint = [\n\
+               { position = [-0.6, 0.0, 0.15], radius = -1.0 },\n\
+               { position = [-0.6, 0.0, 0.03], radius = -1.0 },\n]\n";
+    std::fs::write(
+        dir.path().join("actions.toml"),
+        format!("{push}\n{shove}\n{far}"),
+    )
+    .unwrap();
+    let path = dir.path().join("back.toml");
+    std::fs::write(
+        &path,
+        format!(
+            "name = \"back\"\nscene = \"arm_scene.toml\"\nrepertoire = \"actions.toml\"\n\
+             actions = [\"reach_far\", \"shove\"]\nstrategy = \"round_robin\"\nbudget = 3\n\
+             seed = 2\n{QUICK}"
+        ),
+    )
+    .unwrap();
+    let db = Database::open(dir.path().join("back.db").to_str().unwrap()).unwrap();
+    let job = queue::submit(&db, &path, &[]).unwrap().jobs[0];
+    let said = Said::default();
+    let store = Store::open("memory://").unwrap();
+    let summary = worker::work(&db, &store, &WorkerSettings::new("test"), &said).unwrap();
+    assert_eq!(summary.succeeded, 1, "{}", said.text());
+    let actions = db.actions(job).unwrap();
+    for a in &actions {
+        println!("step {}: {} — {}", a.step, a.name, a.detail);
+    }
+    let names: Vec<&str> = actions.iter().map(|a| a.name.as_str()).collect();
+    // round_robin would take `reach_far` first; foreseen out of reach, it shoves instead. Then
+    // the shove has failed and `reach_far` still cannot work: it brings the mug back, which
+    // moves it, so the shove may be tried again.
+    assert_eq!(names, ["static", "shove", "bring_back", "shove"]);
+    assert!(actions[2].succeeded, "{}", actions[2].detail);
+    assert!(actions[2].target_moved > 0.05, "{}", actions[2].detail);
 }

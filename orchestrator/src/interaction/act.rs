@@ -4,7 +4,7 @@ use super::retrain::Retraining;
 use super::stored::{fnv1a, frame_records, StoredFrames, VALIDATION_STEP};
 use super::{Clock, JobContext, JobError, Progress, Run};
 use crate::store::ArtifactKind;
-use crate::strategy::{Pick, Situation};
+use crate::strategy::{Pick, Situation, Strategy};
 use anyhow::Context;
 use cgp::Sample;
 use db::ActionRecord;
@@ -15,7 +15,7 @@ use experiments::sim::SceneSpec;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use std::cell::Cell;
-use std::collections::BTreeMap;
+use std::collections::{BTreeMap, BTreeSet};
 
 /// The oracle masks of the validation views: always exact, whatever the training labels.
 fn validation_samples(
@@ -144,10 +144,17 @@ impl<'a> Run<'a> {
         if spec.labels.needs_self_model() {
             session.watch_self(SelfSettings::default());
         }
+        // The move back is the repertoire's `push`, aimed at the target's starting place.
+        let push = spec
+            .repertoire()?
+            .action
+            .into_iter()
+            .find(|a| a.name == "push");
         Ok(Run {
             cx,
             scene,
             actions,
+            push,
             baseline,
             progress,
             recorded,
@@ -193,8 +200,17 @@ impl<'a> Run<'a> {
             .iter()
             .find(|r| r.step == step as i64)
             .cloned();
-        let tried = if spec.strategy.is_ceiling() && step > 0 && recorded.is_none() {
-            self.try_each(step, previous)?
+        // What the robot knows it cannot do from here: what failed since the target last
+        // moved, and what it foresees cannot work (a waypoint out of reach, the target off the
+        // table). Only a choice still to be made needs it.
+        let choosing = step > 0 && recorded.is_none() && spec.strategy != Strategy::StaticOnly;
+        let infeasible = if choosing {
+            self.foreseen(step, previous)?
+        } else {
+            previous.infeasible.clone()
+        };
+        let tried = if spec.strategy.is_ceiling() && choosing {
+            self.try_each(step, previous, &infeasible)?
         } else {
             BTreeMap::new()
         };
@@ -202,7 +218,7 @@ impl<'a> Run<'a> {
             actions: &names,
             history: &previous.history,
             uncertainty: &previous.uncertainty,
-            infeasible: &previous.infeasible,
+            infeasible: &infeasible,
             contexts: &previous.contexts,
             tried: &tried,
             step,
@@ -225,7 +241,13 @@ impl<'a> Run<'a> {
             let pick = spec.strategy.choose(&situation);
             match pick {
                 Pick::Action(i) => self.as_performed(&self.actions[i], previous),
-                Pick::LookAgain => self.as_performed(&look(), previous),
+                // Nothing it chooses from can work: bring the target back towards where it
+                // began if that can, else look again.
+                Pick::LookAgain if choosing => match self.bring_back_now(&infeasible)? {
+                    Some(back) => back,
+                    None => look(),
+                },
+                Pick::LookAgain => look(),
             }
         };
         let acted = self.session.act(&action, step, true)?;
@@ -296,6 +318,42 @@ impl<'a> Run<'a> {
         }
     }
 
+    /// `previous.infeasible` and every other action of the job the robot foresees cannot work
+    /// from here, as it would perform it now.
+    fn foreseen(&self, step: usize, previous: &Progress) -> Result<BTreeSet<String>, JobError> {
+        let mut infeasible = previous.infeasible.clone();
+        let mut why = Vec::new();
+        for chosen in &self.actions {
+            if infeasible.contains(&chosen.name) {
+                continue;
+            }
+            if let Some(reason) = self.session.foresee(&self.as_performed(chosen, previous))? {
+                why.push(format!("{} ({reason})", chosen.name));
+                infeasible.insert(chosen.name.clone());
+            }
+        }
+        if !why.is_empty() {
+            self.cx.reporter.line(format!(
+                "job {} step {step}: foreseen not to work: {}",
+                self.cx.lease.job.id,
+                why.join("; ")
+            ));
+        }
+        Ok(infeasible)
+    }
+
+    /// The move that brings the target back towards where it began, if the repertoire has a
+    /// `push` to aim there, the move has not failed since the target last moved, the target has
+    /// strayed, and the robot foresees the move can work.
+    fn bring_back_now(&self, infeasible: &BTreeSet<String>) -> Result<Option<Action>, JobError> {
+        match &self.push {
+            Some(push) if !infeasible.contains(experiments::feasibility::BRING_BACK) => {
+                Ok(self.session.bring_back(push)?)
+            }
+            _ => Ok(None),
+        }
+    }
+
     /// `hindsight`'s tries: every feasible action performed from the same simulator state,
     /// every target retrained on what it would add, and the validation MCC (mean over targets)
     /// each reached; the scene is back where it was after each. Nothing is written.
@@ -303,13 +361,14 @@ impl<'a> Run<'a> {
         &mut self,
         step: usize,
         previous: &Progress,
+        infeasible: &BTreeSet<String>,
     ) -> Result<BTreeMap<String, f64>, JobError> {
         let mut tried = BTreeMap::new();
         // The tries' own phases (acting, labels, evolving, scoring) count as `tries` only: the
         // clock goes back to where it was before them, and their whole span is one lap.
         self.lap(db::Phase::Act);
         let clock = self.clock.get();
-        let result = self.try_each_action(step, previous, &mut tried);
+        let result = self.try_each_action(step, previous, infeasible, &mut tried);
         self.clock.set(clock);
         self.lap(db::Phase::Tries);
         result.map(|()| tried)
@@ -319,11 +378,12 @@ impl<'a> Run<'a> {
         &mut self,
         step: usize,
         previous: &Progress,
+        infeasible: &BTreeSet<String>,
         tried: &mut BTreeMap<String, f64>,
     ) -> Result<(), JobError> {
         let here = self.session.snapshot()?;
         for chosen in self.actions.clone() {
-            if previous.infeasible.contains(&chosen.name) {
+            if infeasible.contains(&chosen.name) {
                 continue;
             }
             self.cx.check_lease()?;

@@ -11,7 +11,11 @@
 //! 3. [`act`](Run::act), for each step from the resume point to the budget: step 0 is the
 //!    baseline (a static look, or with motion or discovered labels the first arm action); later steps perform
 //!    the action the strategy picks from the measured history, among the actions that have
-//!    not failed since the target last moved (none left: it looks again); an action taken before is
+//!    not failed since the target last moved and that the robot does not foresee failing from
+//!    here (a waypoint beyond the arm's reach, a push that would pass over the target's top, a
+//!    grasp of a top wider than the fingers open, the target off the table: see
+//!    [`experiments::feasibility`]); none left, it brings the target back towards where it
+//!    began (`push` aimed there), or looks again if that cannot work; an action taken before is
 //!    performed with parameters drawn anew from the seed, the action and how often it was
 //!    taken (common random numbers across strategies). The action as performed,
 //!    its frames and its MCAP recording are stored in one transaction. An action recorded
@@ -75,6 +79,10 @@ pub struct Progress {
     pub history: Vec<(String, f64)>,
     /// The detectors' uncertainty on each action's latest views.
     pub uncertainty: BTreeMap<String, f64>,
+    /// Per target, the committee of its last retraining: every island's final detector (see
+    /// [`measure::uncertainty`]); a step that retrains nothing keeps the one before.
+    #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
+    pub committee: BTreeMap<String, Vec<Genome>>,
     /// Actions that failed since the target last moved, which no strategy chooses.
     #[serde(default)]
     pub infeasible: BTreeSet<String>,
@@ -198,6 +206,10 @@ struct Run<'a> {
     actions: Vec<Action>,
     /// Step 0's action.
     baseline: Action,
+    /// The repertoire's `push`: aimed at where the target began, the move that brings it back
+    /// when nothing the strategy chooses from can work (see
+    /// [`experiments::feasibility::bring_back`]).
+    push: Option<Action>,
     progress: Option<Progress>,
     recorded: Vec<ActionRecord>,
     stored: StoredFrames,

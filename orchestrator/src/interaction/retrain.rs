@@ -113,6 +113,8 @@ impl Run<'_> {
                 }));
                 next.generations
                     .insert(target.to_string(), offset + evolved.generations);
+                next.committee
+                    .insert(target.to_string(), evolved.committee.clone());
                 (choice, Some(evolved))
             }
         };
@@ -132,7 +134,7 @@ impl Run<'_> {
         record
             .metrics
             .extend(metrics(target, EvalSet::Validation, &validation_scores));
-        let settings = spec.evolution.settings(self.generations_of(step).max(1));
+        let settings = self.settings_of(step);
         let detector = EvolvedDetector {
             evolution_secs: evolved.as_ref().map_or(0.0, |e| e.secs),
             ..EvolvedDetector::new(
@@ -176,6 +178,16 @@ impl Run<'_> {
         Ok(choice.gain())
     }
 
+    /// The evolver's settings of a retraining at `step`.
+    fn settings_of(&self, step: usize) -> cgp::Settings {
+        let (e, generations) = (&self.cx.spec.evolution, self.generations_of(step).max(1));
+        if step == 0 {
+            e.settings(generations)
+        } else {
+            e.retraining_settings(generations)
+        }
+    }
+
     /// The generations a retraining at `step` may use.
     fn generations_of(&self, step: usize) -> u64 {
         let e = &self.cx.spec.evolution;
@@ -208,7 +220,7 @@ impl Run<'_> {
             relit_samples = relit.samples()?;
             &relit_samples
         };
-        let settings = spec.evolution.settings(self.generations_of(step).max(1));
+        let settings = self.settings_of(step);
         let resumed = self
             .checkpoints
             .iter()
@@ -219,8 +231,20 @@ impl Run<'_> {
             .context("a stored checkpoint is not readable")?;
         let mut evolution = match (resumed, parent) {
             (Some(c), _) => cgp::Evolution::resume(fit, c),
+            // Going on from the detector, and (`restart_islands`) starting again from the best
+            // simple baseline on the frames as they are now: a changed training set may want
+            // another kind of program than the one the parent refined.
             (None, Some(parent)) => {
-                cgp::Evolution::from_parent(fit, settings, seed, parent.clone())
+                let restarts = spec.evolution.restarts();
+                let mut parents = vec![parent.clone(); settings.islands - restarts];
+                if restarts > 0 {
+                    let base = cgp::Training::first_genome(&settings, seed);
+                    let start = detectors::baseline::best_start(train, &base, settings.shape)
+                        .with_context(|| format!("target `{target}`: the baseline start"))?
+                        .map_or(base, |s| s.genome);
+                    parents.extend(std::iter::repeat_n(start, restarts));
+                }
+                cgp::Evolution::from_parents(fit, settings, seed, parents)
             }
             // A first detector starts island 0 from the best simple baseline on its frames
             // (a colour band or Otsu) written as a genome, so evolution starts from it.
@@ -262,6 +286,7 @@ impl Run<'_> {
         // frames choose among them and decide whether the choice replaces the parent (on the
         // same data, neutral drift among genomes of equal fit would otherwise swing the
         // detector widely, and relit copies can reward one that generalises worse).
+        let committee: Vec<Genome> = evolution.parents().map(|(g, _)| g.clone()).collect();
         let mut candidates: Vec<(&Genome, f64)> = evolution.parents().collect();
         candidates.sort_by(|a, b| b.1.total_cmp(&a.1));
         let candidates: Vec<&Genome> = candidates.into_iter().map(|(g, _)| g).collect();
@@ -275,6 +300,7 @@ impl Run<'_> {
         Ok((
             choice,
             Evolved {
+                committee,
                 history: evolution.history().to_vec(),
                 generations: evolution.generation(),
                 secs: evolution.elapsed_secs(),
@@ -295,6 +321,8 @@ pub(super) enum Retraining {
 
 /// What a retraining's evolution did, for the record.
 struct Evolved {
+    /// Every island's final parent, island by island.
+    committee: Vec<Genome>,
     history: Vec<cgp::GenerationRecord>,
     generations: u64,
     secs: f64,
