@@ -19,6 +19,7 @@
 //! rounds of a fixed number of (offspring, image) pairs, in parallel within a round.
 
 use crate::genome::Genome;
+pub use crate::metrics::best_reachable;
 use crate::metrics::Confusion;
 pub use crate::program::evaluate;
 use crate::program::{NodeImages, Program};
@@ -140,21 +141,6 @@ fn worst_first(per_image: &[Confusion]) -> Vec<usize> {
     order
 }
 
-/// The highest MCC an offspring can still reach after `so_far` over some images, with every
-/// pixel of the remaining images counted correct. With the class totals fixed, MCC does not
-/// decrease as a false negative becomes a true positive or a false positive a true negative,
-/// so no completion of the count scores higher.
-pub fn best_reachable(so_far: Confusion, total: Confusion) -> f64 {
-    let (positives, negatives) = (total.tp + total.fn_, total.tn + total.fp);
-    Confusion {
-        tp: positives - so_far.fn_,
-        fn_: so_far.fn_,
-        tn: negatives - so_far.fp,
-        fp: so_far.fp,
-    }
-    .mcc()
-}
-
 /// How far below the parent's fitness the bound must fall before an offspring is rejected:
 /// far more than the rounding of an MCC, far less than one pixel's difference in it.
 const REJECTION_MARGIN: f64 = 1e-12;
@@ -171,6 +157,18 @@ struct Evaluated {
     /// Counts and node images per sample, for offspring that were evaluated.
     per_image: Vec<Vec<Option<Confusion>>>,
     images: Vec<Vec<Option<NodeImages>>>,
+}
+
+/// Whether `genome` may start a run of `settings`: valid genes, and the run's shape.
+fn fits(genome: &Genome, settings: &Settings) -> Result<(), SettingsError> {
+    genome.validate()?;
+    if genome.nodes.len() != settings.shape.nodes {
+        return Err(SettingsError::ShapeMismatch {
+            expected: settings.shape.nodes,
+            found: genome.nodes.len(),
+        });
+    }
+    Ok(())
 }
 
 /// A run of the (1+λ) strategy over a set of training samples: one lineage per island.
@@ -213,31 +211,15 @@ impl<'s> Evolution<'s> {
             .map(|_| Genome::random(settings.shape, &mut rng))
             .collect();
         for (parent, start) in parents.iter_mut().zip(starts) {
-            start.validate()?;
-            if start.nodes.len() != settings.shape.nodes {
-                return Err(SettingsError::ShapeMismatch {
-                    expected: settings.shape.nodes,
-                    found: start.nodes.len(),
-                });
-            }
+            fits(&start, &settings)?;
             *parent = start;
         }
         Self::start(samples, settings, seed, rng, parents)
     }
 
-    /// Starts a run from a given genome on every island (for retraining a detector on new data).
-    pub fn from_parent(
-        samples: &'s [Sample],
-        settings: Settings,
-        seed: u64,
-        parent: Genome,
-    ) -> Result<Self, SettingsError> {
-        let parents = vec![parent; settings.islands];
-        Self::from_parents(samples, settings, seed, parents)
-    }
-
     /// Starts a run with island `i` from `parents[i]` (one genome per island): a retraining
-    /// that goes on from its detector on some islands and restarts others from elsewhere.
+    /// that goes on from its detector on every island (`vec![parent; islands]`), or on some
+    /// and restarts the others from elsewhere.
     pub fn from_parents(
         samples: &'s [Sample],
         settings: Settings,
@@ -253,13 +235,7 @@ impl<'s> Evolution<'s> {
             });
         }
         for parent in &parents {
-            parent.validate()?;
-            if parent.nodes.len() != settings.shape.nodes {
-                return Err(SettingsError::ShapeMismatch {
-                    expected: settings.shape.nodes,
-                    found: parent.nodes.len(),
-                });
-            }
+            fits(parent, &settings)?;
         }
         Self::start(
             samples,

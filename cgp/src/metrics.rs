@@ -104,6 +104,21 @@ impl std::fmt::Display for Scores {
     }
 }
 
+/// The highest MCC an offspring can still reach after `so_far` over some images, with every
+/// pixel of the remaining images counted correct. With the class totals fixed, MCC does not
+/// decrease as a false negative becomes a true positive or a false positive a true negative,
+/// so no completion of the count scores higher.
+pub fn best_reachable(so_far: Confusion, total: Confusion) -> f64 {
+    let (positives, negatives) = (total.tp + total.fn_, total.tn + total.fp);
+    Confusion {
+        tp: positives - so_far.fn_,
+        fn_: so_far.fn_,
+        tn: negatives - so_far.fp,
+        fp: so_far.fp,
+    }
+    .mcc()
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

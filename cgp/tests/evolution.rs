@@ -205,7 +205,8 @@ fn a_run_can_start_from_a_given_genome() {
     let samples = scenes(2, 6, 40, 30);
     let settings = settings(10);
     let parent = Genome::random(settings.shape, &mut ChaCha8Rng::seed_from_u64(9));
-    let run = Evolution::from_parent(&samples, settings.clone(), 1, parent.clone()).unwrap();
+    let parents = vec![parent.clone(); settings.islands];
+    let run = Evolution::from_parents(&samples, settings.clone(), 1, parents).unwrap();
     assert_eq!(run.best(), &parent);
     assert_eq!(run.fitness(), evaluate(&parent, &samples).mcc());
     let small = Genome::random(
@@ -215,7 +216,7 @@ fn a_run_can_start_from_a_given_genome() {
         },
         &mut ChaCha8Rng::seed_from_u64(9),
     );
-    let err = Evolution::from_parent(&samples, settings, 1, small)
+    let err = Evolution::from_parents(&samples, settings.clone(), 1, vec![small; settings.islands])
         .err()
         .unwrap();
     assert!(err.to_string().contains("5 nodes"), "{err}");
