@@ -7,7 +7,7 @@
 //! through contact and physics.
 
 use crate::dataset::Split;
-use crate::feasibility::{self, ActionFrame};
+use crate::feasibility::{self, position, ActionFrame};
 use crate::frame::depth_millimetres;
 pub use crate::frame::{before_of, mask_of, Eye, Frame, FrameInfo, Phase};
 use crate::grasping::{self, GraspOutcome, GraspRecord, GraspSettings, GraspTarget, Sight};
@@ -65,11 +65,6 @@ pub struct ActionOutcome {
     pub target_moved: f64,
     /// The action's grasp, if it made one: its corrections and outcome.
     pub grasp: Option<GraspRecord>,
-}
-
-fn position(sim: &Simulator, body: &str) -> Result<Vector3<f64>, SimError> {
-    let p = sim.body_pose(body)?;
-    Ok(Vector3::new(p[0], p[1], p[2]))
 }
 
 /// Performs one action; returns its outcome (a failure is an outcome, not an error). `view` is

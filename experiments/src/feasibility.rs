@@ -95,10 +95,15 @@ pub(crate) const SEEN_TOO_LITTLE: &str = "the eyes see too little of the target 
 pub(crate) const AT_TOWARD: &str =
     "the target already stands at the point it would be pushed towards";
 
+/// Where a body's origin is now (world, metres).
+pub(crate) fn position(sim: &Simulator, body: &str) -> Result<Vector3<f64>, SimError> {
+    let p = sim.body_pose(body)?;
+    Ok(Vector3::new(p[0], p[1], p[2]))
+}
+
 /// The target's centre now.
 pub(crate) fn target_position(sim: &Simulator, spec: &SceneSpec) -> Result<Vector3<f64>, SimError> {
-    let p = sim.body_pose(&format!("object:{}", spec.target))?;
-    Ok(Vector3::new(p[0], p[1], p[2]))
+    position(sim, &format!("object:{}", spec.target))
 }
 
 /// Why `action` cannot work from the scene as it is, if the robot can tell before trying (`None`
@@ -132,28 +137,9 @@ pub fn foresee(
     let Some(frame) = ActionFrame::new(at, *toward, *heading, spec.half_width(&spec.target)) else {
         return Ok(Some(AT_TOWARD.into()));
     };
-    let grasps = waypoint.iter().any(|w| w.grasp == Some(true));
-    if !grasps {
-        // A push or a poke meets the target with the closed hand at its lowest waypoint; a
-        // target whose top the eyes see below that (a box pushed over onto its back) is passed
-        // over.
-        let lowest = waypoint
-            .iter()
-            .map(|w| frame.goal(w, None).z)
-            .fold(f64::INFINITY, f64::min);
-        if let Some(plan) = grasping::look(sim, spec.target_label())? {
-            if plan.top < lowest + CLEARANCE {
-                return Ok(Some(format!(
-                    "the target's top is {:.1} cm above the table, too low for the hand's lowest \
-                     point ({:.1} cm) to meet it",
-                    100.0 * plan.top,
-                    100.0 * lowest
-                )));
-            }
-        }
-    }
-    if grasps {
-        match grasping::look(sim, spec.target_label())? {
+    let plan = grasping::look(sim, spec.target_label())?;
+    if waypoint.iter().any(|w| w.grasp == Some(true)) {
+        match plan {
             None => return Ok(Some(SEEN_TOO_LITTLE.into())),
             Some(plan) if 2.0 * plan.half_extents[1] > WIDEST => {
                 return Ok(Some(format!(
@@ -164,6 +150,22 @@ pub fn foresee(
                 )))
             }
             Some(_) => {}
+        }
+    } else if let Some(plan) = plan {
+        // A push or a poke meets the target with the closed hand at its lowest waypoint; a
+        // target whose top the eyes see below that (a box pushed over onto its back) is passed
+        // over.
+        let lowest = waypoint
+            .iter()
+            .map(|w| frame.goal(w, None).z)
+            .fold(f64::INFINITY, f64::min);
+        if plan.top < lowest + CLEARANCE {
+            return Ok(Some(format!(
+                "the target's top is {:.1} cm above the table, too low for the hand's lowest \
+                 point ({:.1} cm) to meet it",
+                100.0 * plan.top,
+                100.0 * lowest
+            )));
         }
     }
     let mut control = arm::ArmControl::new(sim)?;
@@ -212,31 +214,19 @@ pub fn bring_back(
         return Ok(None);
     };
     let home = home.position;
+    let mut back = push.clone();
+    back.name = BRING_BACK.into();
     let ActionKind::Arm {
-        speed,
-        moved_at_least,
-        waypoint,
-        ..
-    } = &push.kind
+        toward, heading, ..
+    } = &mut back.kind
     else {
         return Ok(None);
     };
-    if spec.robot.is_none() {
-        return Ok(None);
-    }
+    (*toward, *heading) = (home, 0.0);
     let at = target_position(sim, spec)?;
     if (at.x - home[0]).hypot(at.y - home[1]) < NEAR_HOME {
         return Ok(None);
     }
-    let back = Action {
-        name: BRING_BACK.into(),
-        kind: ActionKind::Arm {
-            toward: home,
-            heading: 0.0,
-            speed: *speed,
-            moved_at_least: *moved_at_least,
-            waypoint: waypoint.clone(),
-        },
-    };
+    // (`foresee` also says no in a scene without an arm.)
     Ok(foresee(sim, spec, &back)?.is_none().then_some(back))
 }

@@ -238,10 +238,8 @@ impl Run<'_> {
                 let restarts = spec.evolution.restarts();
                 let mut parents = vec![parent.clone(); settings.islands - restarts];
                 if restarts > 0 {
-                    let base = cgp::Training::first_genome(&settings, seed);
-                    let start = detectors::baseline::best_start(train, &base, settings.shape)
-                        .with_context(|| format!("target `{target}`: the baseline start"))?
-                        .map_or(base, |s| s.genome);
+                    let start = baseline_start(target, train, &settings, seed)?
+                        .unwrap_or_else(|| cgp::Training::first_genome(&settings, seed));
                     parents.extend(std::iter::repeat_n(start, restarts));
                 }
                 cgp::Evolution::from_parents(fit, settings, seed, parents)
@@ -249,10 +247,9 @@ impl Run<'_> {
             // A first detector starts island 0 from the best simple baseline on its frames
             // (a colour band or Otsu) written as a genome, so evolution starts from it.
             (None, None) => {
-                let base = cgp::Training::first_genome(&settings, seed);
-                let start = detectors::baseline::best_start(train, &base, settings.shape)
-                    .with_context(|| format!("target `{target}`: the baseline start"))?;
-                let starts = start.into_iter().map(|s| s.genome).collect();
+                let starts = baseline_start(target, train, &settings, seed)?
+                    .into_iter()
+                    .collect();
                 cgp::Evolution::with_starts(fit, settings, seed, starts)
             }
         }
@@ -309,6 +306,20 @@ impl Run<'_> {
             },
         ))
     }
+}
+
+/// The best simple baseline on `train` (a colour band or Otsu) written as a genome of
+/// `settings`' shape, if it can be: where a first detector starts, and a restart.
+fn baseline_start(
+    target: &str,
+    train: &[Sample],
+    settings: &cgp::Settings,
+    seed: u64,
+) -> Result<Option<Genome>, JobError> {
+    let base = cgp::Training::first_genome(settings, seed);
+    let start = detectors::baseline::best_start(train, &base, settings.shape)
+        .with_context(|| format!("target `{target}`: the baseline start"))?;
+    Ok(start.map(|s| s.genome))
 }
 
 /// A retraining is the step's own (checkpointed as it goes, resumed from its checkpoints, its
