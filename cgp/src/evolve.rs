@@ -31,6 +31,9 @@ use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use std::time::Instant;
 
+mod checkpoint;
+pub use checkpoint::Checkpoint;
+
 /// What one generation left behind.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct GenerationRecord {
@@ -64,31 +67,10 @@ pub enum StopReason {
     TargetReached,
     Generations,
     TimeBudget,
+    /// No island's parent became fitter for [`Settings::patience`] generations.
+    Stalled,
     Interrupted,
 }
-
-/// Everything needed to continue a run exactly where it stopped.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-pub struct Checkpoint {
-    pub format: String,
-    pub version: u32,
-    pub settings: Settings,
-    pub seed: u64,
-    pub generation: u64,
-    /// One parent per island.
-    pub parents: Vec<Genome>,
-    pub fitness: f64,
-    /// Position in the seed's ChaCha8 stream, as a decimal string (it is a u128).
-    pub rng_word_pos: String,
-    pub evaluations: u64,
-    #[serde(default)]
-    pub spared: Spared,
-    pub elapsed_secs: f64,
-    pub history: Vec<GenerationRecord>,
-}
-
-const CHECKPOINT_FORMAT: &str = "evovis-checkpoint";
-const CHECKPOINT_VERSION: u32 = 1;
 
 /// One (1+λ) lineage: a parent with its fitness and the images its nodes compute.
 #[derive(Clone)]
@@ -183,6 +165,8 @@ pub struct Evolution<'s> {
     spared: Spared,
     elapsed_secs: f64,
     history: Vec<GenerationRecord>,
+    /// The generation at which an island's parent last became fitter (0: the start).
+    improved_at: u64,
 }
 
 impl<'s> Evolution<'s> {
@@ -246,51 +230,6 @@ impl<'s> Evolution<'s> {
         )
     }
 
-    /// Continues a run from its checkpoint; the samples must be the ones it was trained on.
-    pub fn resume(samples: &'s [Sample], checkpoint: Checkpoint) -> Result<Self, SettingsError> {
-        if checkpoint.format != CHECKPOINT_FORMAT || checkpoint.version != CHECKPOINT_VERSION {
-            return Err(SettingsError::Checkpoint(
-                checkpoint.format,
-                checkpoint.version,
-            ));
-        }
-        let word_pos: u128 =
-            checkpoint
-                .rng_word_pos
-                .parse()
-                .map_err(|_| SettingsError::Invalid {
-                    field: "rng_word_pos",
-                    value: checkpoint.rng_word_pos.clone(),
-                    why: "it must be a whole number",
-                })?;
-        let mut rng = ChaCha8Rng::seed_from_u64(checkpoint.seed);
-        rng.set_word_pos(word_pos);
-        checkpoint.settings.validate()?;
-        if checkpoint.parents.len() != checkpoint.settings.islands {
-            return Err(SettingsError::Invalid {
-                field: "parents",
-                value: checkpoint.parents.len().to_string(),
-                why: "a checkpoint holds one parent per island",
-            });
-        }
-        for parent in &checkpoint.parents {
-            parent.validate()?;
-        }
-        let mut run = Self::start(
-            samples,
-            checkpoint.settings,
-            checkpoint.seed,
-            rng,
-            checkpoint.parents,
-        )?;
-        run.generation = checkpoint.generation;
-        run.evaluations = checkpoint.evaluations;
-        run.spared = checkpoint.spared;
-        run.elapsed_secs = checkpoint.elapsed_secs;
-        run.history = checkpoint.history;
-        Ok(run)
-    }
-
     fn start(
         samples: &'s [Sample],
         settings: Settings,
@@ -318,6 +257,7 @@ impl<'s> Evolution<'s> {
             settings,
             elapsed_secs: 0.0,
             history: Vec::new(),
+            improved_at: 0,
         })
     }
 
@@ -366,6 +306,7 @@ impl<'s> Evolution<'s> {
 
         let mut offspring: Vec<Option<Genome>> = offspring.into_iter().map(Some).collect();
         let mut programs: Vec<Option<Program>> = programs.into_iter().map(Some).collect();
+        let mut improved = false;
         for (i, island) in self.islands.iter_mut().enumerate() {
             let range = i * lambda..(i + 1) * lambda;
             // An offspring rejected early has no fitness: it is known to be below its parent.
@@ -375,6 +316,7 @@ impl<'s> Evolution<'s> {
                 .fold(range.start, |b, o| if fit(o) > fit(b) { o } else { b });
             // Neutral drift: an offspring as fit as the parent replaces it.
             if fitness[best].is_some_and(|f| f >= island.fitness()) {
+                improved |= fitness[best].is_some_and(|f| f > island.fitness());
                 if !identical[best] {
                     let whole = "a winner was evaluated on every image";
                     island.images = evaluated.images[best]
@@ -393,6 +335,9 @@ impl<'s> Evolution<'s> {
             }
         }
         self.generation += 1;
+        if improved {
+            self.improved_at = self.generation;
+        }
         let interval = self.settings.migration_interval.max(1);
         if self.islands.len() > 1 && self.generation.is_multiple_of(interval) {
             let best = self.best_island();
@@ -530,26 +475,18 @@ impl<'s> Evolution<'s> {
             .is_some_and(|t| self.elapsed_secs >= t)
         {
             Some(StopReason::TimeBudget)
+        } else if self.stalled() {
+            Some(StopReason::Stalled)
         } else {
             None
         }
     }
 
-    pub fn checkpoint(&self) -> Checkpoint {
-        Checkpoint {
-            format: CHECKPOINT_FORMAT.into(),
-            version: CHECKPOINT_VERSION,
-            settings: self.settings.clone(),
-            seed: self.seed,
-            generation: self.generation,
-            parents: self.islands.iter().map(|l| l.parent.clone()).collect(),
-            fitness: self.fitness(),
-            rng_word_pos: self.rng.get_word_pos().to_string(),
-            evaluations: self.evaluations,
-            spared: self.spared,
-            elapsed_secs: self.elapsed_secs,
-            history: self.history.clone(),
-        }
+    /// Whether no island's parent has become fitter for [`Settings::patience`] generations.
+    pub fn stalled(&self) -> bool {
+        self.settings
+            .patience
+            .is_some_and(|n| self.generation - self.improved_at >= n)
     }
 
     /// The fittest parent over all islands.

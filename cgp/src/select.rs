@@ -370,6 +370,8 @@ impl<'s> Training<'s> {
             .is_some_and(|t| self.elapsed_secs() >= t)
         {
             Some(StopReason::TimeBudget)
+        } else if self.arms.iter().all(|(_, e)| e.stalled()) {
+            Some(StopReason::Stalled)
         } else {
             None
         }

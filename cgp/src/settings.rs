@@ -29,6 +29,10 @@ pub struct Settings {
     /// make it as fit as its parent. Exact: the run is the same with it off, only slower.
     #[serde(default = "yes")]
     pub early_rejection: bool,
+    /// Stop once no island's parent has become fitter for this many generations in a row;
+    /// `None`: never (and absent from the files of such runs).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub patience: Option<u64>,
 }
 
 fn yes() -> bool {
@@ -47,6 +51,7 @@ impl Default for Settings {
             target_fitness: 1.0,
             time_budget_secs: None,
             early_rejection: true,
+            patience: None,
         }
     }
 }
@@ -111,6 +116,9 @@ impl Settings {
         }
         if self.target_fitness.is_nan() {
             return invalid("target_fitness", "NaN".into(), "it must be a number");
+        }
+        if self.patience == Some(0) {
+            return invalid("patience", "0".into(), "it must be at least one generation");
         }
         if let Some(t) = self.time_budget_secs {
             if !(t > 0.0) {

@@ -221,3 +221,44 @@ fn a_run_can_start_from_a_given_genome() {
         .unwrap();
     assert!(err.to_string().contains("5 nodes"), "{err}");
 }
+
+#[test]
+fn a_run_with_patience_stops_once_no_island_improves_and_resumes_exactly() {
+    let samples = scenes(3, 5, 48, 36);
+    let patient = Settings {
+        patience: Some(10),
+        ..settings(2000)
+    };
+    let mut stalled = Evolution::new(&samples, patient.clone(), 7).unwrap();
+    assert_eq!(stalled.run(|_| true), cgp::StopReason::Stalled);
+    let end = stalled.generation();
+    assert!((10..2000).contains(&end), "stopped at generation {end}");
+    // The best parent, for one, did not improve in the last ten generations ...
+    let last: Vec<f64> = stalled.history()[(end - 11) as usize..]
+        .iter()
+        .map(|r| r.fitness)
+        .collect();
+    assert!(last.windows(2).all(|w| w[0] == w[1]), "{last:?}");
+    // ... and until it stopped, the run is the one without patience.
+    let mut whole = Evolution::new(&samples, settings(end), 7).unwrap();
+    whole.run(|_| true);
+    assert_eq!(whole.history(), stalled.history());
+    assert_eq!(whole.best(), stalled.best());
+    // Interrupted halfway and resumed through JSON, it stops at the same generation.
+    let mut first = Evolution::new(&samples, patient.clone(), 7).unwrap();
+    first.run(|e| e.generation() < end / 2);
+    let text = serde_json::to_string(&first.checkpoint()).unwrap();
+    let mut resumed = Evolution::resume(&samples, serde_json::from_str(&text).unwrap()).unwrap();
+    assert_eq!(resumed.run(|_| true), cgp::StopReason::Stalled);
+    assert_eq!(resumed.history(), stalled.history());
+    // No patience at all is not a setting.
+    let never = Settings {
+        patience: Some(0),
+        ..settings(10)
+    };
+    let error = Evolution::new(&samples, never, 7)
+        .err()
+        .unwrap()
+        .to_string();
+    assert!(error.contains("patience"), "{error}");
+}

@@ -45,6 +45,8 @@ pub struct ActionOutcomeRow {
 pub struct FitnessPoint {
     pub job_id: i64,
     pub target: String,
+    /// The step whose retraining the generation belongs to.
+    pub step: i64,
     pub generation: i64,
     pub fitness: f64,
 }
@@ -135,7 +137,7 @@ impl AsyncDatabase {
     /// The fitness histories of an experiment's evolution runs.
     pub async fn fitness_curves(&self, experiment: i64) -> Result<Vec<FitnessPoint>> {
         Ok(sqlx::query_as::<_, FitnessPoint>(
-            "SELECT f.job_id, f.target, f.generation, f.fitness FROM fitness f \
+            "SELECT f.job_id, f.target, f.step, f.generation, f.fitness FROM fitness f \
              JOIN jobs j ON j.id = f.job_id WHERE j.experiment_id = $1 \
              ORDER BY f.job_id, f.target, f.generation",
         )

@@ -89,6 +89,7 @@ impl EvolveSettings {
             target_fitness: self.target_fitness,
             time_budget_secs: self.time_budget_secs,
             early_rejection: self.early_rejection,
+            patience: None,
         }
     }
 }

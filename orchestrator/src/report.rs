@@ -89,6 +89,8 @@ pub struct Report {
     pub verdicts: Verdicts,
     /// Seconds spent in each phase over the experiment's jobs ([`crate::profile`]).
     pub phases: Vec<(db::Phase, f64)>,
+    /// (strategy, retrainings after an action, mean generations they used).
+    pub generations: Vec<(String, usize, f64)>,
 }
 
 impl Report {
@@ -202,6 +204,7 @@ impl Report {
                 curve
             })
             .collect();
+        let generations = crate::profile::retraining_generations(&strategy_of, &fitness_points);
         let mut fitness: BTreeMap<(i64, String), Vec<(f64, f64)>> = BTreeMap::new();
         for p in fitness_points {
             fitness
@@ -228,6 +231,7 @@ impl Report {
             fitness_series,
             verdicts,
             phases,
+            generations,
         }
     }
 
@@ -334,6 +338,12 @@ impl Report {
             "\nwhere the jobs' time went: {}\n",
             crate::profile::shares(&self.phases)
         ));
+        if !self.generations.is_empty() {
+            out.push_str(&format!(
+                "generations a retraining after an action used, mean: {}\n",
+                crate::profile::generations_line(&self.generations)
+            ));
+        }
         out
     }
 

@@ -16,6 +16,9 @@ use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 use std::path::Path;
 
+mod evolution;
+pub use evolution::EvolutionSpec;
+
 /// Where a spec's `scene`, `repertoire` and a scene's `mjcf` are read from.
 #[derive(Clone, Copy, Debug)]
 pub enum SpecFiles<'a> {
@@ -83,98 +86,6 @@ pub struct ExperimentSpec {
     pub evolution: EvolutionSpec,
     #[serde(default)]
     pub sweep: Sweep,
-}
-
-/// The evolver's settings for the loop.
-#[derive(Clone, Debug, Deserialize, Serialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct EvolutionSpec {
-    /// Generations on the static baseline.
-    pub baseline_generations: u64,
-    /// Generations of retraining after each action, from the current best genome.
-    pub generations_per_action: u64,
-    pub nodes: usize,
-    pub islands: usize,
-    pub lambda: usize,
-    pub mutation_rate: f64,
-    /// Relit copies of each training frame.
-    pub augment: usize,
-    /// Keep the evolver's checkpoint every this many generations.
-    pub checkpoint_every: u64,
-    /// UCB's exploration weight, in validation-MCC units.
-    pub ucb_exploration: f64,
-    /// The adaptive strategies (greedy, ucb, uncertainty) try the actions once in an order drawn
-    /// from the seed, instead of the order `actions` lists them in.
-    pub random_first_pass: bool,
-    /// How much better (MCC on the robot's own held-out frames, see
-    /// [`crate::interaction::holdout`]) a retrained detector must score than the one it was
-    /// retrained from to replace it; 0 takes every retrained detector that is better there at all.
-    pub min_improvement: f64,
-    /// Of the islands of a retraining whose training frames changed, this many restart from the
-    /// best simple baseline on the frames as they are now instead of going on from the current
-    /// detector (never the last island: at least one goes on from it). Islands do not migrate
-    /// within such a retraining, so the restarted lineage is not overwritten by the parent's,
-    /// and the held-out frames choose among all of them; the islands' detectors are also the
-    /// committee whose disagreement `uncertainty` measures. 0: every island goes on from the
-    /// detector.
-    pub restart_islands: usize,
-}
-
-impl Default for EvolutionSpec {
-    fn default() -> Self {
-        EvolutionSpec {
-            baseline_generations: 300,
-            generations_per_action: 150,
-            nodes: 30,
-            islands: 2,
-            lambda: 4,
-            mutation_rate: 0.05,
-            augment: 2,
-            checkpoint_every: 25,
-            ucb_exploration: 0.05,
-            random_first_pass: false,
-            min_improvement: 0.01,
-            restart_islands: 1,
-        }
-    }
-}
-
-impl EvolutionSpec {
-    /// The evolver's settings for a run of `generations`.
-    pub fn settings(&self, generations: u64) -> cgp::Settings {
-        cgp::Settings {
-            shape: cgp::Shape {
-                nodes: self.nodes,
-                levels_back: self.nodes,
-            },
-            islands: self.islands,
-            migration_interval: 100,
-            lambda: self.lambda,
-            mutation: cgp::Mutation::Point {
-                rate: self.mutation_rate,
-            },
-            generations,
-            target_fitness: 1.0,
-            time_budget_secs: None,
-            early_rejection: true,
-        }
-    }
-
-    /// How many islands of a retraining restart ([`EvolutionSpec::restart_islands`], at most
-    /// all but one).
-    pub fn restarts(&self) -> usize {
-        self.restart_islands.min(self.islands.saturating_sub(1))
-    }
-
-    /// The evolver's settings for a retraining after an action, of `generations`: without
-    /// migration when islands restart, so that each lineage stays its own.
-    pub fn retraining_settings(&self, generations: u64) -> cgp::Settings {
-        let mut settings = self.settings(generations);
-        if self.restarts() > 0 {
-            settings.migration_interval = generations.saturating_add(1);
-        }
-        settings
-    }
 }
 
 #[derive(Clone, Debug, Default, Deserialize)]
@@ -432,7 +343,7 @@ fn expand(spec: &ExperimentSpec, file: &str, files: SpecFiles) -> anyhow::Result
     if !(e.ucb_exploration >= 0.0) {
         bail!("{file}: field `evolution.ucb_exploration` must be 0 or more");
     }
-    e.settings(e.baseline_generations.max(1))
+    e.retraining_settings(e.baseline_generations.max(1))
         .validate()
         .map_err(|err| anyhow::anyhow!("{file}: field `evolution`: {err}"))?;
     let repertoire_toml = match &spec.repertoire {

@@ -61,6 +61,17 @@ fn specs_expand_their_sweeps_into_checked_jobs() {
         spec::load(&path, &["labels=crayon".to_string()]).unwrap_err()
     );
     assert!(err.contains("crayon") && err.contains("motion"), "{err}");
+
+    // A retraining's patience reaches the evolver after an action, not at the baseline; none
+    // at all is refused at submit, by name.
+    let patient = write_spec(dir.path(), "patient", "[evolution]\npatience = 20\n");
+    let (_, _, jobs) = spec::load(&patient, &[]).unwrap();
+    let e = &jobs[0].evolution;
+    assert_eq!(e.retraining_settings(50).patience, Some(20));
+    assert_eq!(e.settings(50).patience, None);
+    let never = write_spec(dir.path(), "never", "[evolution]\npatience = 0\n");
+    let err = format!("{:#}", spec::load(&never, &[]).unwrap_err());
+    assert!(err.contains("never") && err.contains("patience"), "{err}");
 }
 
 #[test]

@@ -333,6 +333,26 @@ pub fn status(args: StatusArgs) -> anyhow::Result<()> {
             println!("{t}: validation MCC {m:.4} after step {}", p.step);
         }
     }
+    // Generations each step's retraining ran (one fitness row each; none: nothing retrained).
+    let mut generations: std::collections::BTreeMap<
+        String,
+        std::collections::BTreeMap<i64, usize>,
+    > = Default::default();
+    for f in db
+        .fitness_curves(j.experiment_id)?
+        .into_iter()
+        .filter(|f| f.job_id == id)
+    {
+        *generations
+            .entry(f.target)
+            .or_default()
+            .entry(f.step)
+            .or_default() += 1;
+    }
+    for (t, steps) in &generations {
+        let steps: Vec<String> = steps.iter().map(|(k, n)| format!("{k}: {n}")).collect();
+        println!("{t}: generations per step {}", steps.join(", "));
+    }
     let phases = db.phases(id)?;
     if !phases.is_empty() {
         println!("\nwhere each step's time went (seconds)");
