@@ -315,8 +315,8 @@ impl<'s> Evolution<'s> {
                 .clone()
                 .fold(range.start, |b, o| if fit(o) > fit(b) { o } else { b });
             // Neutral drift: an offspring as fit as the parent replaces it.
-            if fitness[best].is_some_and(|f| f >= island.fitness()) {
-                improved |= fitness[best].is_some_and(|f| f > island.fitness());
+            if let Some(f) = fitness[best].filter(|&f| f >= island.fitness()) {
+                improved |= f > island.fitness();
                 if !identical[best] {
                     let whole = "a winner was evaluated on every image";
                     island.images = evaluated.images[best]

@@ -225,6 +225,8 @@ blocking! {
     fn action_outcomes(&self, experiment: i64) -> Vec<ActionOutcomeRow>;
     /// See [`AsyncDatabase::fitness_curves`].
     fn fitness_curves(&self, experiment: i64) -> Vec<FitnessPoint>;
+    /// See [`AsyncDatabase::generations`].
+    fn generations(&self, job: i64) -> Vec<(String, i64, i64)>;
     /// See [`AsyncDatabase::row_counts`].
     fn row_counts(&self, job: i64) -> Vec<(String, i64)>;
     /// See [`AsyncDatabase::query`].

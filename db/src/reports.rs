@@ -146,6 +146,18 @@ impl AsyncDatabase {
         .await?)
     }
 
+    /// How many generations each of a job's retrainings ran, by target and step: (target, step,
+    /// generations), one fitness row each; a step that retrained nothing has none.
+    pub async fn generations(&self, job: i64) -> Result<Vec<(String, i64, i64)>> {
+        Ok(sqlx::query_as(
+            "SELECT target, step, COUNT(*) FROM fitness WHERE job_id = $1 \
+             GROUP BY target, step ORDER BY target, step",
+        )
+        .bind(job)
+        .fetch_all(&self.pool)
+        .await?)
+    }
+
     /// How many rows each table holds for one job (for checking that nothing was lost or
     /// written twice).
     pub async fn row_counts(&self, job: i64) -> Result<Vec<(String, i64)>> {

@@ -333,24 +333,15 @@ pub fn status(args: StatusArgs) -> anyhow::Result<()> {
             println!("{t}: validation MCC {m:.4} after step {}", p.step);
         }
     }
-    // Generations each step's retraining ran (one fitness row each; none: nothing retrained).
-    let mut generations: std::collections::BTreeMap<
-        String,
-        std::collections::BTreeMap<i64, usize>,
-    > = Default::default();
-    for f in db
-        .fitness_curves(j.experiment_id)?
-        .into_iter()
-        .filter(|f| f.job_id == id)
-    {
-        *generations
-            .entry(f.target)
-            .or_default()
-            .entry(f.step)
-            .or_default() += 1;
+    // Generations each step's retraining ran (a step that retrained nothing has none).
+    let mut generations: Vec<(String, Vec<String>)> = Vec::new();
+    for (target, step, n) in db.generations(id)? {
+        match generations.last_mut() {
+            Some((t, steps)) if *t == target => steps.push(format!("{step}: {n}")),
+            _ => generations.push((target, vec![format!("{step}: {n}")])),
+        }
     }
     for (t, steps) in &generations {
-        let steps: Vec<String> = steps.iter().map(|(k, n)| format!("{k}: {n}")).collect();
         println!("{t}: generations per step {}", steps.join(", "));
     }
     let phases = db.phases(id)?;

@@ -396,6 +396,16 @@ fn cancelled_jobs_do_not_run() {
     );
     let o = evovis(&["status", "1", "--db", db_arg]);
     assert!(text(&o).contains("validation MCC"), "{}", text(&o));
+    // The generations the baseline's evolution ran, as the fitness history counts them.
+    let baseline = count(
+        &db,
+        "SELECT COUNT(*) FROM fitness WHERE job_id = 1 AND step = 0",
+    );
+    assert!(
+        baseline > 0 && text(&o).contains(&format!("generations per step 0: {baseline}")),
+        "{}",
+        text(&o)
+    );
 }
 
 fn wait_for(what: &str, limit: Duration, mut done: impl FnMut() -> bool) {
