@@ -9,29 +9,11 @@
 use crate::functions::{output_mask, Function, Kind, Params, INPUTS};
 use crate::genome::Genome;
 use crate::metrics::Confusion;
+use crate::plane::Plane;
 use crate::sample::Sample;
 use opencv::core::Mat;
 use rayon::prelude::*;
 use std::sync::Arc;
-
-/// A single-channel image that is shared, read-only, between threads.
-///
-/// `cv::Mat` is not `Sync` in the bindings because it can be mutated through `&mut`; a `Plane`
-/// gives out only `&Mat`, and OpenCV's read-only operations on a `Mat` are thread-safe (its
-/// reference count is atomic), so sharing one between rayon tasks is sound.
-pub struct Plane(Mat);
-
-// SAFETY: see the type's documentation: no `&mut Mat` is reachable through a `Plane`.
-unsafe impl Sync for Plane {}
-
-impl Plane {
-    pub fn new(mat: Mat) -> Plane {
-        Plane(mat)
-    }
-    pub fn mat(&self) -> &Mat {
-        &self.0
-    }
-}
 
 /// Where a step's image comes from.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]

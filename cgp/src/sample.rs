@@ -4,7 +4,7 @@
 use crate::functions::output_mask;
 use crate::functions::{input_channels, INPUTS};
 use crate::metrics::Confusion;
-use crate::program::Plane;
+use crate::plane::Plane;
 use opencv::core::{self, Mat};
 use opencv::prelude::*;
 

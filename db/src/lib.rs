@@ -28,9 +28,9 @@
 //! - `testing` (feature `testing`): scratch databases for test suites.
 
 pub mod connection;
-pub mod profile;
+pub mod job_queue;
+pub mod phases;
 pub mod query;
-pub mod queue;
 pub mod reports;
 pub mod results;
 mod schema;
@@ -39,9 +39,9 @@ pub mod service;
 pub mod testing;
 
 pub use connection::{url_of, AsyncDatabase, Backend};
-pub use profile::{Phase, PhaseTime};
+pub use job_queue::{AttemptOutcome, Job, JobState, Lease, NewJob, Outcome};
+pub use phases::{Phase, PhaseTime};
 pub use query::{Table, Value};
-pub use queue::{AttemptOutcome, Job, JobState, Lease, NewJob, Outcome};
 pub use reports::{ActionGain, ActionOutcomeRow, FitnessPoint, StateCount, ValidationPoint};
 pub use results::{
     ActionRecord, Artifact, ArtifactOwner, DetectorRecord, EvalSet, FrameRecord, Metric,

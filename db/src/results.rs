@@ -80,9 +80,20 @@ pub struct FrameRecord {
 }
 
 /// Which frames a detector is scored on. Stored as `train` / `holdout` / `validation`.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, strum::IntoStaticStr)]
+#[derive(
+    Clone,
+    Copy,
+    Debug,
+    PartialEq,
+    Eq,
+    Serialize,
+    Deserialize,
+    strum::IntoStaticStr,
+    strum::EnumString,
+)]
 #[serde(rename_all = "snake_case")]
 #[strum(serialize_all = "snake_case")]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 pub enum EvalSet {
     /// The frames it was trained on.
     Train,
@@ -94,9 +105,20 @@ pub enum EvalSet {
 }
 
 /// A segmentation score. Stored as its snake_case name (`mcc`, `f1`, …).
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, strum::IntoStaticStr)]
+#[derive(
+    Clone,
+    Copy,
+    Debug,
+    PartialEq,
+    Eq,
+    Serialize,
+    Deserialize,
+    strum::IntoStaticStr,
+    strum::EnumString,
+)]
 #[serde(rename_all = "snake_case")]
 #[strum(serialize_all = "snake_case")]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 pub enum MetricName {
     Mcc,
     F1,
@@ -399,7 +421,7 @@ impl AsyncDatabase {
             .bind(job)
             .execute(&mut *tx)
             .await?;
-        crate::queue::log_event(&mut tx, self.backend(), job, Some(record.step)).await?;
+        crate::job_queue::log_event(&mut tx, self.backend(), job, Some(record.step)).await?;
         tx.commit().await?;
         Ok(())
     }

@@ -5,7 +5,9 @@
 //! Every listing is a page found through an index (`migrations/0002_service.sql`), keyed by id
 //! (`after`), never by offset: a page costs the same with ten jobs or ten thousand.
 
-use crate::{AsyncDatabase, Backend, DbError, JobState, Result, Table};
+use crate::{
+    AsyncDatabase, AttemptOutcome, Backend, DbError, EvalSet, JobState, MetricName, Result, Table,
+};
 use serde::Serialize;
 use sqlx::FromRow;
 use std::time::Duration;
@@ -57,15 +59,40 @@ pub struct JobRow {
 
 /// One attempt at a job.
 #[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
-#[derive(Clone, Debug, Serialize, FromRow)]
+#[derive(Clone, Debug, Serialize)]
 pub struct AttemptRow {
     pub id: i64,
     pub epoch: i64,
     pub worker: String,
     pub started_at: f64,
     pub ended_at: Option<f64>,
-    pub outcome: Option<String>,
+    /// None while the attempt runs.
+    pub outcome: Option<AttemptOutcome>,
     pub error: Option<String>,
+}
+
+// By hand: sqlx's `try_from` has no form for an optional column.
+impl<'r> FromRow<'r, sqlx::any::AnyRow> for AttemptRow {
+    fn from_row(row: &'r sqlx::any::AnyRow) -> sqlx::Result<Self> {
+        use sqlx::Row;
+        let outcome = row
+            .try_get::<Option<String>, _>("outcome")?
+            .map(AttemptOutcome::try_from)
+            .transpose()
+            .map_err(|e| sqlx::Error::ColumnDecode {
+                index: "outcome".into(),
+                source: Box::new(e),
+            })?;
+        Ok(AttemptRow {
+            id: row.try_get("id")?,
+            epoch: row.try_get("epoch")?,
+            worker: row.try_get("worker")?,
+            started_at: row.try_get("started_at")?,
+            ended_at: row.try_get("ended_at")?,
+            outcome,
+            error: row.try_get("error")?,
+        })
+    }
 }
 
 /// One stored score.
@@ -73,9 +100,11 @@ pub struct AttemptRow {
 #[derive(Clone, Debug, Serialize, FromRow)]
 pub struct MetricRow {
     pub target: String,
-    pub eval_set: String,
+    #[sqlx(try_from = "String")]
+    pub eval_set: EvalSet,
     pub step: i64,
-    pub name: String,
+    #[sqlx(try_from = "String")]
+    pub name: MetricName,
     pub value: f64,
 }
 

@@ -17,7 +17,7 @@ pub enum DetectorError {
     File {
         path: String,
         #[source]
-        source: cgp::DetectorError,
+        source: cgp::DetectorFileError,
     },
     /// An image a detector cannot run on (what is wrong with it, in the message).
     #[error("{0}")]

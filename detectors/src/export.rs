@@ -83,9 +83,8 @@ fn param_comment(f: Function, p: &cgp::Params) -> String {
     }
 }
 
-/// The module's source text.
-pub fn export_rust(detector: &EvolvedDetector, options: &ExportOptions) -> String {
-    let program = Program::compile(&detector.genome);
+/// The shared helpers and one function per CGP function the program uses, formatted.
+fn helpers_source(program: &Program) -> String {
     let used: BTreeSet<Function> = program.steps.iter().map(|s| s.function).collect();
     let mut helpers = String::from(SHARED_SOURCE);
     for &f in &used {
@@ -97,8 +96,11 @@ pub fn export_rust(detector: &EvolvedDetector, options: &ExportOptions) -> Strin
         )
         .expect("writing to a String");
     }
-    let helpers = format_items(&helpers);
+    format_items(&helpers)
+}
 
+/// The module's doc: where the detector came from, its run and its scores.
+fn header(detector: &EvolvedDetector, program: &Program, options: &ExportOptions) -> String {
     let mut out = String::new();
     let scores = |s: &cgp::Scores| format!("MCC {:.3}, F1 {:.3}, IoU {:.3}", s.mcc, s.f1, s.iou);
     writeln!(
@@ -132,6 +134,15 @@ pub fn export_rust(detector: &EvolvedDetector, options: &ExportOptions) -> Strin
     )
     .unwrap();
     writeln!(out).unwrap();
+    out
+}
+
+/// The module's source text.
+pub fn export_rust(detector: &EvolvedDetector, options: &ExportOptions) -> String {
+    let program = Program::compile(&detector.genome);
+    let helpers = helpers_source(&program);
+
+    let mut out = header(detector, &program, options);
     writeln!(out, "#![allow(dead_code, clippy::all)]").unwrap();
     writeln!(out).unwrap();
     out.push_str(&helpers);

@@ -9,7 +9,7 @@
 
 use experiments::collect::Session;
 use experiments::discovery::events::{events, motion_masks, poke_mask, Event, EventSettings};
-use experiments::discovery::strategy::Push;
+use experiments::discovery::push_strategy::Push;
 use experiments::frame::Eye;
 use experiments::trials::pile;
 use nalgebra::{Point3, Vector3};

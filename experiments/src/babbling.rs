@@ -254,6 +254,58 @@ pub struct SelfScores {
     pub scored_frames: usize,
 }
 
+/// The pixels taken for the robot's (`mine`) against its true mask: precision, recall, IoU,
+/// and whether any were taken; `None` when the robot is not in view.
+fn pixel_scores(mine: &Mat, truth: &Mat) -> Result<Option<(f64, f64, f64, bool)>, BabbleError> {
+    let mut both = Mat::default();
+    core::bitwise_and(mine, truth, &mut both, &core::no_array())?;
+    let (tp, claimed, real) = (
+        core::count_non_zero(&both)? as f64,
+        core::count_non_zero(mine)? as f64,
+        core::count_non_zero(truth)? as f64,
+    );
+    if real == 0.0 {
+        return Ok(None);
+    }
+    let p = if claimed > 0.0 { tp / claimed } else { 0.0 };
+    Ok(Some((
+        p,
+        tp / real,
+        tp / (claimed + real - tp),
+        claimed > 0.0,
+    )))
+}
+
+/// Each entity the model made, with what it mostly was (by the pixels it owned over the film).
+fn summaries(
+    model: &SelfModel,
+    owners: &std::collections::BTreeMap<usize, std::collections::BTreeMap<u8, usize>>,
+    settings: &SelfSettings,
+    bodies: &[String],
+) -> Vec<EntitySummary> {
+    model
+        .entities
+        .iter()
+        .map(|e| {
+            let owner = owners
+                .get(&e.id)
+                .and_then(|c| c.iter().max_by_key(|(_, n)| **n).map(|(l, _)| *l))
+                .unwrap_or(0);
+            EntitySummary {
+                id: e.id,
+                frames: e.observations.len(),
+                share: e.information().share(),
+                alone: e.alone as f64 / e.observations.len().max(1) as f64,
+                kind: e.kind(settings).into(),
+                truth: match owner {
+                    0 => "background".into(),
+                    l => bodies[l as usize - 1].clone(),
+                },
+            }
+        })
+        .collect()
+}
+
 /// Runs the self-model over `frames` of `spec` and scores it; also returns, per frame, the
 /// pixels taken for the robot's (for pictures).
 pub fn identify(
@@ -319,21 +371,12 @@ pub fn identify(
         }
         let mine = SelfModel::robot_pixels(&seen, &f.image)?;
         if identified && robot_moved {
-            let truth = mask_of(&f.labels, robot)?;
-            let mut both = Mat::default();
-            core::bitwise_and(&mine, &truth, &mut both, &core::no_array())?;
-            let (tp, claimed, real) = (
-                core::count_non_zero(&both)? as f64,
-                core::count_non_zero(&mine)? as f64,
-                core::count_non_zero(&truth)? as f64,
-            );
-            if real > 0.0 {
+            if let Some((p, r, i, claimed)) = pixel_scores(&mine, &mask_of(&f.labels, robot)?)? {
                 scores.scored_frames += 1;
-                let p = if claimed > 0.0 { tp / claimed } else { 0.0 };
                 precision += p;
-                recall += tp / real;
-                iou += tp / (claimed + real - tp);
-                precise += (claimed > 0.0 && p >= 0.9) as usize;
+                recall += r;
+                iou += i;
+                precise += (claimed && p >= 0.9) as usize;
             }
         }
         attributed.push(mine);
@@ -350,28 +393,7 @@ pub fn identify(
     scores.iou = mean(iou);
     scores.frames_precise = share(precise, n);
     scores.entities = model.entities.len();
-    let bodies = spec.labelled_bodies();
-    scores.summaries = model
-        .entities
-        .iter()
-        .map(|e| {
-            let owner = owners
-                .get(&e.id)
-                .and_then(|c| c.iter().max_by_key(|(_, n)| **n).map(|(l, _)| *l))
-                .unwrap_or(0);
-            EntitySummary {
-                id: e.id,
-                frames: e.observations.len(),
-                share: e.information().share(),
-                alone: e.alone as f64 / e.observations.len().max(1) as f64,
-                kind: e.kind(settings).into(),
-                truth: match owner {
-                    0 => "background".into(),
-                    l => bodies[l as usize - 1].clone(),
-                },
-            }
-        })
-        .collect();
+    scores.summaries = summaries(&model, &owners, settings, &spec.labelled_bodies());
     scores.words = model.vocabulary.words.len();
     Ok((scores, attributed))
 }

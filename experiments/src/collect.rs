@@ -7,18 +7,18 @@
 //! through contact and physics.
 
 use crate::dataset::Split;
-use crate::feasibility::{self, position, ActionFrame};
+use crate::feasibility;
 use crate::frame::depth_millimetres;
 pub use crate::frame::{before_of, mask_of, Eye, Frame, FrameInfo, Phase};
-use crate::grasping::{self, GraspOutcome, GraspRecord, GraspSettings, GraspTarget, Sight};
+use crate::grasping::GraspSettings;
+pub use crate::perform::ActionOutcome;
+use crate::perform::{perform, SETTLE_STEPS};
 use crate::repertoire::{Action, ActionKind, Repertoire, RepertoireError};
 use crate::self_identification::SelfSettings;
 use crate::sim::{arm, Placement, SceneSpec, SimError, Simulator, Snapshot};
-pub use crate::validation::validation_episode;
 use crate::watching::Watch;
 use nalgebra::Vector3;
 use opencv::core;
-use serde::Serialize;
 
 /// The frames of one episode: what each eye saw (BGR) and its exact segmentation labels (0
 /// nothing, k the scene's object k, one more for the robot).
@@ -50,216 +50,6 @@ pub enum CollectError {
     OpenCv(#[from] opencv::Error),
     #[error("a session that watches itself cannot be snapshot: its self-model's history is not in the physics")]
     Watched,
-}
-
-const SETTLE_STEPS: u32 = 300; // 0.6 s at 2 ms: objects come to rest, the head reaches its lean
-
-/// What became of one action.
-#[derive(Clone, Debug, Serialize)]
-pub struct ActionOutcome {
-    pub action: String,
-    pub succeeded: bool,
-    /// Why not, or what it did.
-    pub detail: String,
-    /// How far the target moved, metres.
-    pub target_moved: f64,
-    /// The action's grasp, if it made one: its corrections and outcome.
-    pub grasp: Option<GraspRecord>,
-}
-
-/// Performs one action; returns its outcome (a failure is an outcome, not an error). `view` is
-/// called at each waypoint that captures, the hand still there.
-fn perform(
-    sim: &Simulator,
-    spec: &SceneSpec,
-    action: &Action,
-    grasp_settings: &GraspSettings,
-    view: &mut dyn FnMut() -> Result<(), CollectError>,
-) -> Result<ActionOutcome, CollectError> {
-    let target_body = format!("object:{}", spec.target);
-    let before = feasibility::target_position(sim, spec)?;
-    let outcome = |succeeded: bool, detail: String, moved: f64| ActionOutcome {
-        action: action.name.clone(),
-        succeeded,
-        detail,
-        target_moved: moved,
-        grasp: None,
-    };
-    match &action.kind {
-        ActionKind::Look => {
-            sim.step(SETTLE_STEPS)?;
-            Ok(outcome(true, "looked again".into(), 0.0))
-        }
-        ActionKind::Lean { lean } => {
-            sim.set_control("lean", lean * spec.view.lean_degrees.to_radians())?;
-            sim.step(SETTLE_STEPS)?;
-            Ok(outcome(
-                true,
-                format!("leaned {:.0} degrees", lean * spec.view.lean_degrees),
-                0.0,
-            ))
-        }
-        ActionKind::Arm {
-            toward,
-            heading,
-            speed,
-            moved_at_least,
-            waypoint,
-        } => {
-            // (`Session::act` has refused an arm action in a scene without an arm.)
-            // A target pushed off the table (onto the floor, out of reach) is not reached for:
-            // the gripper would crawl towards it at `speed` for as long as the distance takes.
-            if let Some(why) = feasibility::off_table(spec, &before) {
-                return Ok(outcome(false, why, 0.0));
-            }
-            let Some(frame) =
-                ActionFrame::new(before, *toward, *heading, spec.half_width(&spec.target))
-            else {
-                return Ok(outcome(false, feasibility::AT_TOWARD.into(), 0.0));
-            };
-            // An action that grasps works from what the eyes see of the target (its centre and
-            // top, and the axis to close across), as the reactive grasp does; the others from
-            // where the target is.
-            let grasps = waypoint.iter().any(|w| w.grasp == Some(true));
-            let mut sight = Sight::new(spec.target_label(), grasp_settings);
-            let plan = if grasps {
-                match sight.look(sim)? {
-                    Some(plan) => Some(plan),
-                    None => return Ok(outcome(false, feasibility::SEEN_TOO_LITTLE.into(), 0.0)),
-                }
-            } else {
-                None
-            };
-            let frame = match &plan {
-                Some(plan) => ActionFrame {
-                    base: plan.centre,
-                    centre_height: plan.top / 2.0,
-                    ..frame
-                },
-                None => frame,
-            };
-            let mut worst: f64 = 0.0;
-            let mut control = arm::ArmControl::new(sim)?;
-            // While the target is held: its offset from the gripper when grasped, and the most
-            // it has slipped from there since.
-            let mut held: Option<Vector3<f64>> = None;
-            let mut slip: f64 = 0.0;
-            let mut grasp_record: Option<GraspRecord> = None;
-            // The target's position in the gripper's frame (slip is a change of it).
-            let in_hand = |sim: &Simulator| -> Result<Vector3<f64>, SimError> {
-                let (p, r) = sim.grip_pose()?;
-                let r = nalgebra::Matrix3::from_row_slice(&r);
-                Ok(r.transpose() * (position(sim, &target_body)? - Vector3::from(p)))
-            };
-            // The hand's thin side leads: its fingers open across the direction of motion, or,
-            // in an action that grasps, across the target's narrow side; turned by each
-            // waypoint's `turn`.
-            let across = plan.as_ref().map_or(frame.y, |p| p.across);
-            for w in waypoint {
-                let turn =
-                    nalgebra::Rotation3::from_axis_angle(&Vector3::z_axis(), w.turn.to_radians());
-                control.set_across(Some(turn * across));
-                let goal = frame.goal(w, grasp_record.as_ref().and_then(|r| r.grip_height));
-                if let (Some(true), Some(plan)) = (w.grasp, &plan) {
-                    // The reactive grasp makes its own way down, from above the target to no
-                    // lower than this waypoint.
-                    let mut target = GraspTarget {
-                        body: &target_body,
-                        sight,
-                        watch: None,
-                    };
-                    let record = grasping::grasp(
-                        sim,
-                        &mut control,
-                        &mut target,
-                        plan.clone(),
-                        goal.z,
-                        *speed,
-                        grasp_settings,
-                    )?;
-                    sight = target.sight;
-                    if record.outcome == GraspOutcome::Failed {
-                        let moved = (position(sim, &target_body)? - before).norm();
-                        let detail = format!(
-                            "the grasp failed after {} corrections: {}",
-                            record.corrections.len(),
-                            record.detail
-                        );
-                        return Ok(ActionOutcome {
-                            grasp: Some(record),
-                            ..outcome(false, detail, moved)
-                        });
-                    }
-                    held = Some(in_hand(sim)?);
-                    grasp_record = Some(record);
-                    continue;
-                }
-                if held.is_none() {
-                    sim.set_gripper(w.gripper)?;
-                }
-                worst = worst.max(control.move_to(sim, goal, *speed)?);
-                if let Some(offset) = held {
-                    slip = slip.max((in_hand(sim)? - offset).norm());
-                }
-                if w.capture {
-                    view()?;
-                }
-                match w.grasp {
-                    Some(true) => {}
-                    Some(false) => {
-                        sim.release()?;
-                        sim.set_noslip(0)?;
-                        sim.set_gripper(0.04)?;
-                        sim.step(100)?;
-                        held = None;
-                    }
-                    None => {}
-                }
-            }
-            if held.is_some() {
-                sim.release()?;
-                sim.set_noslip(0)?;
-                sim.set_gripper(0.04)?;
-            }
-            sim.step(SETTLE_STEPS)?;
-            let moved = (position(sim, &target_body)? - before).norm();
-            let (succeeded, detail) = if worst > 0.03 {
-                (
-                    false,
-                    format!(
-                        "the gripper could not reach a waypoint (off by {:.0} mm): out of reach?",
-                        worst * 1e3
-                    ),
-                )
-            } else if moved < *moved_at_least {
-                (
-                    false,
-                    format!(
-                        "the target moved {:.1} cm, less than {:.1} cm",
-                        moved * 100.0,
-                        moved_at_least * 100.0
-                    ),
-                )
-            } else {
-                let held_note = match &grasp_record {
-                    Some(record) => format!(
-                        ", grasped after {} corrections (slipped at most {:.1} mm while held)",
-                        record.corrections.len(),
-                        slip * 1e3
-                    ),
-                    None => String::new(),
-                };
-                (
-                    true,
-                    format!("the target moved {:.1} cm{held_note}", moved * 100.0),
-                )
-            };
-            Ok(ActionOutcome {
-                grasp: grasp_record,
-                ..outcome(succeeded, detail, moved)
-            })
-        }
-    }
 }
 
 /// What one action did and what the eyes saw.
@@ -367,7 +157,7 @@ impl Session {
         // Views the action captures on its way (TakeObserve's): each after the first has the
         // one before it as its before frame.
         let (mut views, mut views_before): (Vec<Frame>, Vec<Frame>) = (Vec::new(), Vec::new());
-        let mut view = || {
+        let mut view = || -> Result<(), CollectError> {
             if !capture {
                 return Ok(());
             }

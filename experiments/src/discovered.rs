@@ -13,7 +13,7 @@
 
 use crate::discovery::interactive::{InteractiveSettings, Segmentation};
 use crate::frame::{before_of, Frame};
-use crate::pushing::{displacements, flow, Cloud, View};
+use crate::view::{displacements, flow, Cloud, View};
 use opencv::core::Mat;
 use std::collections::{BTreeMap, BTreeSet};
 

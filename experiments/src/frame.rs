@@ -2,7 +2,8 @@
 //! object's pose at that moment, the image, its depth and its exact segmentation labels.
 
 use crate::camera::Camera;
-use crate::pushing::{View, FAR};
+pub use crate::view::Eye;
+use crate::view::{View, FAR};
 use opencv::core::{self, Mat};
 use opencv::prelude::*;
 use serde::{Deserialize, Serialize};
@@ -18,29 +19,6 @@ pub enum Phase {
     Before,
     #[default]
     After,
-}
-
-/// One of the robot's two eyes; its name is the MuJoCo camera's (`left_eye`, `right_eye`).
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize, strum::IntoStaticStr)]
-#[serde(rename_all = "snake_case")]
-#[strum(serialize_all = "snake_case")]
-pub enum Eye {
-    LeftEye,
-    RightEye,
-}
-
-impl Eye {
-    pub const BOTH: [Eye; 2] = [Eye::LeftEye, Eye::RightEye];
-    /// The MuJoCo camera's name, which is also the eye's name in files and recordings.
-    pub fn camera(self) -> &'static str {
-        self.into()
-    }
-}
-
-impl std::fmt::Display for Eye {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.write_str(self.camera())
-    }
 }
 
 /// What a capture is: everything about it but its pixels.

@@ -20,9 +20,8 @@
 //! is made firm (a weld to the hand: MuJoCo's friction alone lets small objects creep out over a
 //! long carry). After `max_corrections` the grasp has failed.
 
-use crate::frame::Eye;
-use crate::pushing::{view_of, View};
 use crate::sim::{arm::ArmControl, SimError, Simulator};
+use crate::view::{view_of, Eye, View};
 use nalgebra::{Matrix2, Point3, SymmetricEigen, Vector2, Vector3};
 use opencv::{core, imgproc};
 use rand::{Rng, SeedableRng};
@@ -233,6 +232,7 @@ pub fn look(sim: &Simulator, label: u8) -> Result<Option<GraspPlan>, SimError> {
 
 /// The eyes as a grasp sees through them: the target's label, and the error of where they see
 /// it (see [`GraspSettings::aim_error`]).
+#[derive(Clone)]
 pub struct Sight {
     label: u8,
     error: f64,
@@ -381,7 +381,6 @@ pub fn grasp(
         grip_height: None,
         detail: String::new(),
     };
-    let threshold = settings.touch_threshold;
     // Each fingertip correction shifts by `step`, halved whenever it turns back on the last
     // one, so that a target barely narrower than the fingers' opening is not stepped over
     // again and again.
@@ -405,29 +404,7 @@ pub fn grasp(
         }
         target.tell(sim, GraspStep::Above)?;
         let bottom = Vector3::new(plan.centre.x, plan.centre.y, lowest);
-        // Down until something is felt (then what was felt decides), or to the bottom.
-        let (_, _felt) =
-            control.move_to_watched(sim, bottom, settings.descend_speed, &mut |sim| {
-                let t = sim.touch()?;
-                let felt = t.left_tip.max(t.right_tip).max(t.palm) > threshold;
-                Ok(if felt {
-                    ControlFlow::Break(())
-                } else {
-                    ControlFlow::Continue(())
-                })
-            })?;
-        let touch = sim.touch()?;
-        let fingertip = if touch.palm > threshold {
-            None
-        } else if touch.left_tip > threshold || touch.right_tip > threshold {
-            Some(if touch.left_tip >= touch.right_tip {
-                Finger::Left
-            } else {
-                Finger::Right
-            })
-        } else {
-            None
-        };
+        let (fingertip, palm) = descend(sim, control, bottom, settings)?;
         if let Some(finger) = fingertip {
             target.tell(sim, GraspStep::Fingertip(finger))?;
             // The target is under that finger: move towards it by a step.
@@ -450,34 +427,12 @@ pub fn grasp(
             plan.centre += towards * step;
             continue;
         }
-        record.closed_on = Some(if touch.palm > threshold {
+        record.closed_on = Some(if palm {
             ClosedOn::Palm
         } else {
             ClosedOn::Lowest
         });
-        sim.set_gripper(0.0)?;
-        let mut touching = (false, false);
-        for _ in 0..CLOSE_TICKS {
-            sim.step(10)?;
-            touching = sim.touching(target.body)?;
-            if touching.0 && touching.1 {
-                break;
-            }
-        }
-        // Missed (the fingers closed without both on the target), unstable in the check, or
-        // (should the check pass with a finger off it) not weldable: start over.
-        let failed = if !(touching.0 && touching.1) {
-            Some(Correction::Missed)
-        } else {
-            // Let the grip settle before the check measures it.
-            sim.step(50)?;
-            target.tell(sim, GraspStep::Closed)?;
-            match stability_check(sim, control, target, &plan, settings)? {
-                Some(narrowed_mm) => Some(Correction::Unstable { narrowed_mm }),
-                None if !sim.grasp(target.body)? => Some(Correction::Unstable { narrowed_mm: 0.0 }),
-                None => None,
-            }
-        };
+        let failed = close_on(sim, control, target, &plan, settings)?;
         if let Some(correction) = failed {
             record.corrections.push(correction);
             let Some(seen) = start_over(sim, control, target, above.z, speed)? else {
@@ -502,6 +457,75 @@ pub fn grasp(
         );
         return Ok(record);
     }
+}
+
+/// Down to `bottom` until something is felt: the fingertip that felt the target first (none
+/// when the palm did, or nothing did), and whether the palm felt it.
+fn descend(
+    sim: &Simulator,
+    control: &mut ArmControl,
+    bottom: Vector3<f64>,
+    settings: &GraspSettings,
+) -> Result<(Option<Finger>, bool), SimError> {
+    let threshold = settings.touch_threshold;
+    // Down until something is felt (then what was felt decides), or to the bottom.
+    let (_, _felt) = control.move_to_watched(sim, bottom, settings.descend_speed, &mut |sim| {
+        let t = sim.touch()?;
+        let felt = t.left_tip.max(t.right_tip).max(t.palm) > threshold;
+        Ok(if felt {
+            ControlFlow::Break(())
+        } else {
+            ControlFlow::Continue(())
+        })
+    })?;
+    let touch = sim.touch()?;
+    let fingertip = if touch.palm > threshold {
+        None
+    } else if touch.left_tip > threshold || touch.right_tip > threshold {
+        Some(if touch.left_tip >= touch.right_tip {
+            Finger::Left
+        } else {
+            Finger::Right
+        })
+    } else {
+        None
+    };
+    Ok((fingertip, touch.palm > threshold))
+}
+
+/// Closes the fingers on the target: `None` when it is held and stable, else why to start over
+/// (the fingers closed without both on it, or it moved in the stability check, or (should the
+/// check pass with a finger off it) it could not be welded).
+fn close_on(
+    sim: &Simulator,
+    control: &mut ArmControl,
+    target: &mut GraspTarget,
+    plan: &GraspPlan,
+    settings: &GraspSettings,
+) -> Result<Option<Correction>, SimError> {
+    sim.set_gripper(0.0)?;
+    let mut touching = (false, false);
+    for _ in 0..CLOSE_TICKS {
+        sim.step(10)?;
+        touching = sim.touching(target.body)?;
+        if touching.0 && touching.1 {
+            break;
+        }
+    }
+    // Missed (the fingers closed without both on the target), unstable in the check, or
+    // (should the check pass with a finger off it) not weldable: start over.
+    Ok(if !(touching.0 && touching.1) {
+        Some(Correction::Missed)
+    } else {
+        // Let the grip settle before the check measures it.
+        sim.step(50)?;
+        target.tell(sim, GraspStep::Closed)?;
+        match stability_check(sim, control, target, plan, settings)? {
+            Some(narrowed_mm) => Some(Correction::Unstable { narrowed_mm }),
+            None if !sim.grasp(target.body)? => Some(Correction::Unstable { narrowed_mm: 0.0 }),
+            None => None,
+        }
+    })
 }
 
 /// The fingers' opening now (the sum of the two finger joints' travel), metres.

@@ -10,7 +10,8 @@
 //! - [`frame`]: one captured view (eye, phase, camera, object poses) with its image and labels.
 //! - [`camera`]: the eyes as calibrated pinhole cameras (MuJoCo's conventions turned into
 //!   computer vision's, once), projection and triangulation.
-//! - [`collect`]: episodes of actions and the labelled frames both eyes capture.
+//! - [`collect`]: episodes of actions and the labelled frames both eyes capture; [`perform`]:
+//!   one action in the simulator, a failure an outcome.
 //! - [`feasibility`]: whether an arm action can work from the scene as it is, foreseen from
 //!   the arm's kinematics and the table before acting, and the move that brings the target back.
 //! - [`validation`]: the views detectors are scored on, under other lights and leans.
@@ -19,8 +20,9 @@
 //! - [`discovered`]: the `discovered` label: the segment of Patten's graph, after the action
 //!   as a push, nearest a point the user states.
 //! - [`recording`]: episodes as MCAP with Foxglove schemas, and datasets rebuilt from them.
-//! - [`pushing`]: a view in colour and depth as world points, a push where the robot chose,
-//!   and how points moved between views (dense optical flow).
+//! - [`view`]: what an eye sees in colour and depth, as world points, and how points moved
+//!   between views (dense optical flow).
+//! - [`pushing`]: a push where the robot chose, filmed when asked.
 //! - [`trials`]: Patten's experiment in MuJoCo: generated piles of touching objects, pushes
 //!   chosen by a strategy, F1 after each.
 //! - [`verification`]: Schiebener's discovery in MuJoCo: hypotheses from the two eyes'
@@ -49,6 +51,7 @@ pub mod feasibility;
 pub mod frame;
 pub mod grasping;
 pub mod labels;
+pub mod perform;
 pub mod pushing;
 pub mod recording;
 pub mod repertoire;
@@ -59,6 +62,7 @@ pub mod touches;
 pub mod trials;
 pub mod validation;
 pub mod verification;
+pub mod view;
 pub mod watching;
 
 pub use dataset::{Dataset, DatasetError, LabelledImage, Split};

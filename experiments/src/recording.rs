@@ -259,59 +259,15 @@ fn write_episode_to<W: std::io::Write + std::io::Seek>(
             )?;
         }
         let camera = frame.camera()?;
-        let (fx, fy, cx, cy) = (camera.fx, camera.fy, camera.cx, camera.cy);
-        let calibration = CameraCalibration {
-            timestamp: Some(timestamp(info.time)),
-            frame_id: eye.into(),
-            width: camera.width,
-            height: camera.height,
-            distortion_model: "plumb_bob".into(),
-            d: vec![0.0; 5],
-            k: vec![fx, 0.0, cx, 0.0, fy, cy, 0.0, 0.0, 1.0],
-            r: vec![1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0],
-            p: vec![fx, 0.0, cx, 0.0, 0.0, fy, cy, 0.0, 0.0, 0.0, 1.0, 0.0],
-        };
+        let calibration = calibration_of(info, &camera);
         w.log(
             &format!("/{eye}/calibration"),
             info.time,
             &calibration,
             BTreeMap::new(),
         )?;
-        let mut transforms = vec![FrameTransform {
-            timestamp: Some(timestamp(info.time)),
-            parent_frame_id: "world".into(),
-            child_frame_id: eye.into(),
-            translation: Some(Vector3 {
-                x: camera.pose.translation.x,
-                y: camera.pose.translation.y,
-                z: camera.pose.translation.z,
-            }),
-            rotation: Some(optical_quaternion(&camera)),
-        }];
-        for (name, pose) in &info.objects {
-            transforms.push(FrameTransform {
-                timestamp: Some(timestamp(info.time)),
-                parent_frame_id: "world".into(),
-                child_frame_id: name.clone(),
-                translation: Some(Vector3 {
-                    x: pose[0],
-                    y: pose[1],
-                    z: pose[2],
-                }),
-                rotation: Some(Quaternion {
-                    w: pose[3],
-                    x: pose[4],
-                    y: pose[5],
-                    z: pose[6],
-                }),
-            });
-        }
-        w.log(
-            "/tf",
-            info.time,
-            &FrameTransforms { transforms },
-            BTreeMap::new(),
-        )?;
+        let transforms = transforms_of(info, &camera);
+        w.log("/tf", info.time, &transforms, BTreeMap::new())?;
         let action = serde_json::json!({
             "action": info.action,
             "phase": info.phase,
@@ -334,6 +290,58 @@ fn write_episode_to<W: std::io::Write + std::io::Seek>(
     }
     w.mcap.finish().map_err(|e| w.err(e))?;
     Ok(())
+}
+
+/// The eye's calibration at a frame, as Foxglove's `CameraCalibration` (no distortion).
+fn calibration_of(info: &FrameInfo, camera: &Camera) -> CameraCalibration {
+    let eye = info.eye.camera();
+    let (fx, fy, cx, cy) = (camera.fx, camera.fy, camera.cx, camera.cy);
+    CameraCalibration {
+        timestamp: Some(timestamp(info.time)),
+        frame_id: eye.into(),
+        width: camera.width,
+        height: camera.height,
+        distortion_model: "plumb_bob".into(),
+        d: vec![0.0; 5],
+        k: vec![fx, 0.0, cx, 0.0, fy, cy, 0.0, 0.0, 1.0],
+        r: vec![1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0],
+        p: vec![fx, 0.0, cx, 0.0, 0.0, fy, cy, 0.0, 0.0, 0.0, 1.0, 0.0],
+    }
+}
+
+/// Where the eye and every object were at a frame, as transforms from the world.
+fn transforms_of(info: &FrameInfo, camera: &Camera) -> FrameTransforms {
+    let eye = info.eye.camera();
+    let mut transforms = vec![FrameTransform {
+        timestamp: Some(timestamp(info.time)),
+        parent_frame_id: "world".into(),
+        child_frame_id: eye.into(),
+        translation: Some(Vector3 {
+            x: camera.pose.translation.x,
+            y: camera.pose.translation.y,
+            z: camera.pose.translation.z,
+        }),
+        rotation: Some(optical_quaternion(camera)),
+    }];
+    for (name, pose) in &info.objects {
+        transforms.push(FrameTransform {
+            timestamp: Some(timestamp(info.time)),
+            parent_frame_id: "world".into(),
+            child_frame_id: name.clone(),
+            translation: Some(Vector3 {
+                x: pose[0],
+                y: pose[1],
+                z: pose[2],
+            }),
+            rotation: Some(Quaternion {
+                w: pose[3],
+                x: pose[4],
+                y: pose[5],
+                z: pose[6],
+            }),
+        });
+    }
+    FrameTransforms { transforms }
 }
 
 /// One frame read back from a recording.

@@ -295,8 +295,63 @@ impl SelfModel {
         };
         let regions = self.moving_regions(&previous, &grey, depth, w, h)?;
         let word = self.vocabulary.word(joints, self.settings.word_distance);
-        // Each region goes to the entity whose last pixels it overlaps most (at least a fifth
-        // of its own), or starts a new one; regions taken for one entity are one.
+        let found = self.assign(regions, image, time)?;
+        // Connected: within 2 pixels of each other.
+        let kernel = imgproc::get_structuring_element(
+            imgproc::MORPH_ELLIPSE,
+            core::Size::new(5, 5),
+            core::Point::new(-1, -1),
+        )?;
+        let mut widened: BTreeMap<usize, Mat> = BTreeMap::new();
+        for (&i, mask) in &found {
+            widened.insert(i, widen(mask, &kernel)?);
+        }
+        let [gx, gy] = self.settings.grid;
+        let mut seen = Vec::new();
+        for (&i, mask) in &found {
+            let mut connected = false;
+            for (&j, other) in &found {
+                if j != i {
+                    let mut both = Mat::default();
+                    core::bitwise_and(&widened[&i], other, &mut both, &core::no_array())?;
+                    connected |= core::count_non_zero(&both)? > 0;
+                }
+            }
+            let m = imgproc::moments(mask, true)?;
+            let (cx, cy) = (m.m10 / m.m00.max(1.0), m.m01 / m.m00.max(1.0));
+            let column = ((cx / w as f64 * gx as f64) as usize).min(gx - 1);
+            let row = ((cy / h as f64 * gy as f64) as usize).min(gy - 1);
+            let e = &mut self.entities[i];
+            e.observations.push((row * gx + column, word));
+            if !connected {
+                e.alone += 1;
+            }
+            e.last = mask.try_clone()?;
+            e.last_time = time;
+            let kind = e.kind(&self.settings);
+            e.robot_since = match (kind, e.robot_since) {
+                (EntityKind::Robot, None) => Some(time),
+                (EntityKind::Robot, since) => since,
+                _ => None,
+            };
+            seen.push(Seen {
+                entity: i,
+                mask: mask.try_clone()?,
+                kind,
+            });
+        }
+        Ok(seen)
+    }
+
+    /// Each moving region to the entity whose last pixels it overlaps most (at least a fifth of
+    /// its own), or recognised by its colour, or a new one; regions taken for one entity are
+    /// one mask.
+    fn assign(
+        &mut self,
+        regions: Vec<Mat>,
+        image: &Mat,
+        time: f64,
+    ) -> Result<BTreeMap<usize, Mat>, SelfError> {
         let mut found: BTreeMap<usize, Mat> = BTreeMap::new();
         for region in regions {
             let area = core::count_non_zero(&region)? as f64;
@@ -358,51 +413,7 @@ impl SelfModel {
                 }
             }
         }
-        // Connected: within 2 pixels of each other.
-        let kernel = imgproc::get_structuring_element(
-            imgproc::MORPH_ELLIPSE,
-            core::Size::new(5, 5),
-            core::Point::new(-1, -1),
-        )?;
-        let mut widened: BTreeMap<usize, Mat> = BTreeMap::new();
-        for (&i, mask) in &found {
-            widened.insert(i, widen(mask, &kernel)?);
-        }
-        let [gx, gy] = self.settings.grid;
-        let mut seen = Vec::new();
-        for (&i, mask) in &found {
-            let mut connected = false;
-            for (&j, other) in &found {
-                if j != i {
-                    let mut both = Mat::default();
-                    core::bitwise_and(&widened[&i], other, &mut both, &core::no_array())?;
-                    connected |= core::count_non_zero(&both)? > 0;
-                }
-            }
-            let m = imgproc::moments(mask, true)?;
-            let (cx, cy) = (m.m10 / m.m00.max(1.0), m.m01 / m.m00.max(1.0));
-            let column = ((cx / w as f64 * gx as f64) as usize).min(gx - 1);
-            let row = ((cy / h as f64 * gy as f64) as usize).min(gy - 1);
-            let e = &mut self.entities[i];
-            e.observations.push((row * gx + column, word));
-            if !connected {
-                e.alone += 1;
-            }
-            e.last = mask.try_clone()?;
-            e.last_time = time;
-            let kind = e.kind(&self.settings);
-            e.robot_since = match (kind, e.robot_since) {
-                (EntityKind::Robot, None) => Some(time),
-                (EntityKind::Robot, since) => since,
-                _ => None,
-            };
-            seen.push(Seen {
-                entity: i,
-                mask: mask.try_clone()?,
-                kind,
-            });
-        }
-        Ok(seen)
+        Ok(found)
     }
 
     /// The pixels the model now takes for the robot's own body (0/255, the frames' size):
@@ -471,7 +482,7 @@ impl SelfModel {
             .iter()
             .zip(depth)
             .map(|(&j, &d)| {
-                if (j as f64) < s.depth_jump && d > 0.0 && (d as f64) < crate::pushing::FAR {
+                if (j as f64) < s.depth_jump && d > 0.0 && (d as f64) < crate::view::FAR {
                     255
                 } else {
                     0

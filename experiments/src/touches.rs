@@ -5,7 +5,7 @@
 //! robot touching an object. MuJoCo's contact list only scores; the events never see it.
 
 use crate::discovery::events::{events, motion_masks, Event, EventSettings};
-use crate::discovery::strategy::{choose, PushStrategy};
+use crate::discovery::push_strategy::{choose, PushStrategy};
 use crate::trials::{first_look, FirstLook, TrialError, TrialSettings};
 
 /// One filmed push and what the events made of it.

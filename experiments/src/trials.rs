@@ -9,12 +9,11 @@
 use crate::collect::{CollectError, Session};
 use crate::discovered::{segment_mask, target_segment};
 use crate::discovery::graph::PushEnd;
-use crate::discovery::interactive::{InteractiveSettings, Segmentation};
+use crate::discovery::interactive::{InteractiveSettings, PushWatch, Segmentation};
+use crate::discovery::push_strategy::{choose, Push, PushSettings, PushStrategy};
 use crate::discovery::score::f1_score;
-use crate::discovery::strategy::{choose, Push, PushSettings, PushStrategy};
-use crate::frame::Eye;
-use crate::pushing::{displacements, flow, Cloud, View};
 use crate::sim::{SceneError, SceneSpec};
+use crate::view::{displacements, flow, Cloud, Eye, View};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::Deserialize;
@@ -302,6 +301,51 @@ pub(crate) fn first_look(
     })
 }
 
+/// A push watched every `every` seconds, ended early once `watch` sees the pushed segment
+/// stop (Patten's early end): what became of it, and how it ended.
+fn push_watched(
+    session: &mut Session,
+    push: &Push,
+    (every, watch): (f64, &PushWatch),
+    (view, cloud): (&View, &Cloud),
+    settings: &TrialSettings,
+) -> Result<(crate::pushing::Pushed, Option<PushEnd>), TrialError> {
+    let mut ended = None;
+    let mut failed = None;
+    let pushed = session.push_monitored(push, settings.eye, every, &mut |now, hand| {
+        let moved = flow(&view.image, &now.image).map(|f| displacements(cloud, view, now, &f));
+        match moved {
+            Ok(moved) => {
+                ended = watch.end(&cloud.points, &moved, &hand, &settings.segmentation.graph);
+                if ended.is_some() {
+                    ControlFlow::Break(())
+                } else {
+                    ControlFlow::Continue(())
+                }
+            }
+            Err(e) => {
+                failed = Some(e);
+                ControlFlow::Break(())
+            }
+        }
+    })?;
+    if let Some(e) = failed {
+        return Err(e.into());
+    }
+    Ok((pushed, ended))
+}
+
+impl Trial {
+    /// Nothing to push: the scene stays as it is, and so do its scores.
+    fn nothing_pushed(&mut self) {
+        self.pushes.push(None);
+        self.travelled.push(0.0);
+        self.ended.push(None);
+        self.lost.push(*self.lost.last().unwrap_or(&0));
+        self.f1.push(*self.f1.last().unwrap_or(&0.0));
+    }
+}
+
 /// Runs one trial on the pile of `objects` from `seed`.
 pub fn run_trial(
     objects: usize,
@@ -365,45 +409,18 @@ pub fn run_trial(
         let viewpoint = view.camera.pose.translation.vector.into();
         let draw = seed.wrapping_mul(1000).wrapping_add(k as u64);
         let Some(push) = choose(strategy, &segmentation, &viewpoint, &settings.push, draw) else {
-            // Nothing to push: the scene stays as it is.
-            trial.pushes.push(None);
-            trial.travelled.push(0.0);
-            trial.ended.push(None);
-            trial.lost.push(*trial.lost.last().unwrap_or(&0));
-            trial.f1.push(*trial.f1.last().unwrap_or(&0.0));
+            trial.nothing_pushed();
             continue;
         };
         let pushed = match (settings.end_early, segmentation.push_watch(&push.contact)) {
             (Some(every), Some(watch)) => {
-                let mut ended = None;
-                let mut failed = None;
-                let pushed =
-                    session.push_monitored(&push, settings.eye, every, &mut |now, hand| {
-                        let moved = flow(&view.image, &now.image)
-                            .map(|f| displacements(&cloud, &view, now, &f));
-                        match moved {
-                            Ok(moved) => {
-                                ended = watch.end(
-                                    &cloud.points,
-                                    &moved,
-                                    &hand,
-                                    &settings.segmentation.graph,
-                                );
-                                if ended.is_some() {
-                                    ControlFlow::Break(())
-                                } else {
-                                    ControlFlow::Continue(())
-                                }
-                            }
-                            Err(e) => {
-                                failed = Some(e);
-                                ControlFlow::Break(())
-                            }
-                        }
-                    })?;
-                if let Some(e) = failed {
-                    return Err(e.into());
-                }
+                let (pushed, ended) = push_watched(
+                    &mut session,
+                    &push,
+                    (every, &watch),
+                    (&view, &cloud),
+                    settings,
+                )?;
                 trial.ended.push(ended);
                 pushed
             }

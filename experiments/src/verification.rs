@@ -14,13 +14,12 @@
 
 use crate::collect::Session;
 use crate::discovery::interactive::{InteractiveSettings, Segmentation};
+use crate::discovery::push_strategy::{placed, PushSettings};
 use crate::discovery::rigid::{verify, RigidSettings};
 use crate::discovery::shapes::{hypotheses, ShapeSettings};
 use crate::discovery::stereo::{correspondences, stereo_features, Features, StereoSettings};
-use crate::discovery::strategy::{placed, PushSettings};
-use crate::frame::Eye;
-use crate::pushing::View;
 use crate::trials::{speckled_pile, TrialError};
+use crate::view::{Eye, View};
 use nalgebra::{Point3, Vector3};
 use opencv::prelude::MatTraitConst;
 use std::collections::{BTreeSet, HashMap};
@@ -101,6 +100,72 @@ fn majority(members: &[usize], labels: &[u8]) -> u8 {
     }
 }
 
+/// The largest hypothesis not verified yet with pushes left (the first of equals).
+fn next_to_push(tracked: &[Tracked], rigid: &RigidSettings) -> Option<usize> {
+    (0..tracked.len())
+        .filter(|&i| {
+            let t = &tracked[i];
+            !t.verified && !t.unpushable && t.pushes < rigid.max_pushes && t.members.len() >= 3
+        })
+        .max_by_key(|&i| (tracked[i].members.len(), std::cmp::Reverse(i)))
+}
+
+/// Where to push a hypothesis of points `now` from, and which way: from its far side, through
+/// its centroid, towards the middle of the table.
+fn far_side(now: &[Point3<f64>]) -> (Point3<f64>, Vector3<f64>) {
+    let centroid =
+        Point3::from(now.iter().map(|p| p.coords).sum::<Vector3<f64>>() / now.len() as f64);
+    let towards = Vector3::new(CENTRE[0] - centroid.x, CENTRE[1] - centroid.y, 0.0);
+    let direction = towards.try_normalize(0.02).unwrap_or_else(Vector3::x);
+    let behind = now
+        .iter()
+        .map(|p| (centroid - p).dot(&direction))
+        .fold(0.0, f64::max);
+    (centroid - direction * behind, direction)
+}
+
+/// Every hypothesis checked against the features matched across a push (`pairs`, before →
+/// after) and carried to the after look's features: a rigid one keeps what moved with it.
+/// Returns the hypotheses verified for the first time.
+fn carry(
+    tracked: &mut [Tracked],
+    pairs: &[(usize, usize)],
+    (features, after_features): (&Features, &Features),
+    rigid: &RigidSettings,
+    seed_of: impl Fn(usize) -> u64,
+) -> Vec<usize> {
+    let before: Vec<Point3<f64>> = pairs.iter().map(|&(a, _)| features.points[a]).collect();
+    let after: Vec<Point3<f64>> = pairs
+        .iter()
+        .map(|&(_, b)| after_features.points[b])
+        .collect();
+    let pair_of: HashMap<usize, usize> = pairs
+        .iter()
+        .enumerate()
+        .map(|(c, &(a, _))| (a, c))
+        .collect();
+    let mut newly = Vec::new();
+    for (h, t) in tracked.iter_mut().enumerate() {
+        let members: Vec<usize> = t
+            .members
+            .iter()
+            .filter_map(|m| pair_of.get(m).copied())
+            .collect();
+        let verdict = verify(&members, &before, &after, rigid, seed_of(h));
+        let carried: BTreeSet<usize> = if verdict.object {
+            verdict.kept.iter().chain(&verdict.added).copied().collect()
+        } else {
+            members.into_iter().collect()
+        };
+        t.members = carried.into_iter().map(|c| pairs[c].1).collect();
+        if verdict.object && !t.verified {
+            t.verified = true;
+            newly.push(h);
+        }
+    }
+    newly
+}
+
 /// One trial on the speckled pile of `objects` from `seed`, with at most `pushes` pushes.
 pub fn run_verification(
     objects: usize,
@@ -147,15 +212,8 @@ pub fn run_verification(
     };
     let mut visible = seen(&labels);
     while trial.pushes < pushes {
-        // The largest hypothesis not verified yet with pushes left, pushed from its far side
-        // towards the centre.
-        let Some(i) = (0..tracked.len())
-            .filter(|&i| {
-                let t = &tracked[i];
-                !t.verified && !t.unpushable && t.pushes < rigid.max_pushes && t.members.len() >= 3
-            })
-            .max_by_key(|&i| (tracked[i].members.len(), std::cmp::Reverse(i)))
-        else {
+        // Pushed from its far side towards the centre.
+        let Some(i) = next_to_push(&tracked, &rigid) else {
             break;
         };
         let now: Vec<Point3<f64>> = tracked[i]
@@ -163,15 +221,7 @@ pub fn run_verification(
             .iter()
             .map(|&k| features.points[k])
             .collect();
-        let centroid =
-            Point3::from(now.iter().map(|p| p.coords).sum::<Vector3<f64>>() / now.len() as f64);
-        let towards = Vector3::new(CENTRE[0] - centroid.x, CENTRE[1] - centroid.y, 0.0);
-        let direction = towards.try_normalize(0.02).unwrap_or_else(Vector3::x);
-        let behind = now
-            .iter()
-            .map(|p| (centroid - p).dot(&direction))
-            .fold(0.0, f64::max);
-        let contact = centroid - direction * behind;
+        let (contact, direction) = far_side(&now);
         // Where the objects stand now, for the push's clearance.
         let segmentation = Segmentation::first_look(
             features.points.clone(),
@@ -194,42 +244,18 @@ pub fn run_verification(
         visible = now_visible;
         // The features matched before → after, and every hypothesis checked against them.
         let pairs = correspondences(&features, &after_features, &stereo)?;
-        let before: Vec<Point3<f64>> = pairs.iter().map(|&(a, _)| features.points[a]).collect();
-        let after: Vec<Point3<f64>> = pairs
+        let seed_of = |h: usize| seed ^ ((trial.pushes as u64) << 32) ^ h as u64;
+        let newly = carry(
+            &mut tracked,
+            &pairs,
+            (&features, &after_features),
+            &rigid,
+            seed_of,
+        );
+        trial.false_objects += newly
             .iter()
-            .map(|&(_, b)| after_features.points[b])
-            .collect();
-        let pair_of: HashMap<usize, usize> = pairs
-            .iter()
-            .enumerate()
-            .map(|(c, &(a, _))| (a, c))
-            .collect();
-        for (h, t) in tracked.iter_mut().enumerate() {
-            let members: Vec<usize> = t
-                .members
-                .iter()
-                .filter_map(|m| pair_of.get(m).copied())
-                .collect();
-            let verdict = verify(
-                &members,
-                &before,
-                &after,
-                &rigid,
-                seed ^ ((trial.pushes as u64) << 32) ^ h as u64,
-            );
-            let carried: BTreeSet<usize> = if verdict.object {
-                verdict.kept.iter().chain(&verdict.added).copied().collect()
-            } else {
-                members.into_iter().collect()
-            };
-            t.members = carried.into_iter().map(|c| pairs[c].1).collect();
-            if verdict.object && !t.verified {
-                t.verified = true;
-                if !is_object(t.label) {
-                    trial.false_objects += 1;
-                }
-            }
-        }
+            .filter(|&&h| !is_object(tracked[h].label))
+            .count();
         features = after_features;
     }
     trial.verified_objects = tracked

@@ -10,9 +10,9 @@
 //! The film runs whether or not the session captures, so that a job replayed without
 //! capturing (a resumed one) brings its self-model to the same state as it brings the physics.
 
-use crate::frame::Eye;
 use crate::self_identification::{SelfError, SelfModel, SelfSettings};
 use crate::sim::{SimError, Simulator};
+use crate::view::Eye;
 use opencv::core::{self, Mat};
 use opencv::prelude::*;
 use std::sync::{Arc, Mutex};

@@ -4,11 +4,10 @@
 
 use experiments::collect::Session;
 use experiments::discovery::interactive::{InteractiveSettings, Segmentation};
+use experiments::discovery::push_strategy::{choose, PushSettings, PushStrategy};
 use experiments::discovery::score::f1_score;
-use experiments::discovery::strategy::{choose, PushSettings, PushStrategy};
-use experiments::frame::Eye;
-use experiments::pushing::{displacements, flow, Cloud, View};
 use experiments::sim::SceneSpec;
+use experiments::view::{displacements, flow, Cloud, Eye, View};
 use opencv::prelude::*;
 
 const TWO_BOXES: &str = r#"
@@ -148,7 +147,7 @@ mount = [-0.6, 0.0, 0.0]
 #[test]
 fn a_filmed_push_touches_the_box_in_its_middle_frames() {
     use experiments::discovery::events::{events, motion_masks, EventSettings};
-    use experiments::discovery::strategy::Push;
+    use experiments::discovery::push_strategy::Push;
     use nalgebra::{Point3, Vector3};
     let spec = SceneSpec::from_toml(ONE_BOX, "one_box.toml").unwrap();
     let mut session = Session::new(&spec, 1).unwrap();

@@ -14,19 +14,20 @@
 //! - [`queue`]: submitting a spec's jobs, cancelling, whether the queue is idle.
 //! - [`report`]: an experiment's tables and charts; [`stats`]: their bootstrap intervals, the
 //!   interquartile mean, the probability of improvement, Holm and the power formula;
-//!   [`verdicts`]: the learner's stability, failed actions, and which differences are results.
+//!   [`verdicts`]: the learner's stability, failed actions, and which differences are results;
+//!   [`table`]: the plain-text tables they print.
 //! - [`profile`]: where a job's time went, phase by phase, as the report and `evovis status`
 //!   print it.
 //! - [`views`]: pictures of what a job stored (frames with their training labels, a
 //!   detector's masks, its program), for people to look at.
-//! - [`discovered`]: detectors learned from a discovery trial's `discovered` labels, against
+//! - [`discovered_detectors`]: detectors learned from a discovery trial's `discovered` labels, against
 //!   the oracle's.
 //! - [`files`]: atomic writes, so an interrupted command never leaves a half-written file.
 //!
 //! It prints nothing: what a job says goes through [`interaction::Reporter`], and the binary
 //! (`orchestrator/cli`, the `evovis` command) decides how to show it.
 
-pub mod discovered;
+pub mod discovered_detectors;
 pub mod evolving;
 pub mod files;
 pub mod interaction;
@@ -37,6 +38,7 @@ pub mod spec;
 pub mod stats;
 pub mod store;
 pub mod strategy;
+pub mod table;
 pub mod verdicts;
 pub mod views;
 pub mod worker;

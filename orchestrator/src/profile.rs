@@ -83,7 +83,7 @@ pub fn table(rows: &[PhaseTime]) -> String {
             row
         })
         .collect();
-    crate::report::table(&columns, &cells)
+    crate::table::table(&columns, &cells)
 }
 
 #[cfg(test)]

@@ -3,6 +3,8 @@
 
 use crate::files::{png, write_atomic};
 use crate::stats::{bootstrap_mean, mean_sd, paired_differences, Interval};
+use crate::strategy::CONTROL;
+use crate::table::table;
 use crate::verdicts::Verdicts;
 use anyhow::Context;
 use db::{Database, Job, JobState};
@@ -45,9 +47,6 @@ pub struct ValidationCurve {
     pub mean: Vec<(f64, f64)>,
     pub band: Vec<(f64, f64, f64)>,
 }
-
-/// The control every strategy is compared with.
-pub const CONTROL: &str = "static_only";
 
 /// Validation MCC after k actions of one strategy: (mean, sd, jobs) per k, over seeds.
 #[derive(Clone, Debug, PartialEq)]
@@ -140,24 +139,7 @@ impl Report {
         for j in &jobs {
             *states.entry(j.state).or_default() += 1;
         }
-        let mut by_action: BTreeMap<String, Vec<f64>> = BTreeMap::new();
-        for g in gains {
-            by_action.entry(g.action).or_default().push(g.improvement);
-        }
-        let actions = by_action
-            .into_iter()
-            .map(|(action, g)| {
-                let (mean_change, sd) = mean_sd(&g);
-                ActionRow {
-                    action,
-                    taken: g.len(),
-                    mean_change,
-                    sd,
-                    helped: g.iter().filter(|&&x| x > 0.0).count(),
-                    interval: bootstrap_mean(&g, 0.95),
-                }
-            })
-            .collect();
+        let actions = action_rows(gains);
         let strategy_of: BTreeMap<i64, &str> =
             jobs.iter().map(|j| (j.id, j.strategy.as_str())).collect();
         let mut by_strategy: BTreeMap<&str, BTreeMap<i64, Vec<f64>>> = BTreeMap::new();
@@ -249,6 +231,26 @@ impl Report {
             self.jobs,
             states.join(", ")
         );
+        out.push_str(&self.actions_text());
+        out.push_str(&self.strategies_text());
+        out.push_str(&self.comparisons_text());
+        out.push_str(&self.verdicts.text());
+        out.push_str(&format!(
+            "\nwhere the jobs' time went: {}\n",
+            crate::profile::shares(&self.phases)
+        ));
+        if !self.generations.is_empty() {
+            out.push_str(&format!(
+                "generations a retraining after an action used, mean: {}\n",
+                crate::profile::generations_line(&self.generations)
+            ));
+        }
+        out
+    }
+
+    /// The per-action table: how validation MCC changed each time an action was taken.
+    fn actions_text(&self) -> String {
+        let mut out = String::new();
         out.push_str(
             "\nvalidation MCC change per action (mean and sd over every time it was taken, all seeds)\n",
         );
@@ -271,6 +273,12 @@ impl Report {
             &strings(&["action", "n", "mean change", "sd", "helped", "95% interval"]),
             &rows,
         ));
+        out
+    }
+
+    /// The per-strategy table: validation MCC after k actions.
+    fn strategies_text(&self) -> String {
+        let mut out = String::new();
         let steps = self
             .strategies
             .iter()
@@ -296,54 +304,50 @@ impl Report {
             "\nvalidation MCC after k actions (mean±sd over seeds; k=0 is the baseline)\n",
         );
         out.push_str(&table(&columns, &rows));
-        if !self.comparisons.is_empty() {
-            out.push_str(&format!(
-                "\nfinal validation MCC, paired by seed: mean difference from the control \
-                 ({CONTROL}) and from random, 95% bootstrap interval, pairs\n"
-            ));
-            let cell = |i: &Option<Interval>| i.map_or("-".to_string(), |i| i.to_string());
-            let rows: Vec<Vec<String>> = self
-                .comparisons
-                .iter()
-                .map(|c| {
-                    vec![
-                        c.condition.clone(),
-                        // The ceiling reads the test: its row is no strategy's.
-                        if c.strategy == crate::strategy::Strategy::Hindsight.name() {
-                            format!("{} (ceiling)", c.strategy)
-                        } else {
-                            c.strategy.clone()
-                        },
-                        c.jobs.to_string(),
-                        format!("{:.3}", c.final_mcc),
-                        cell(&c.vs_control),
-                        cell(&c.vs_random),
-                    ]
-                })
-                .collect();
-            out.push_str(&table(
-                &strings(&[
-                    "condition",
-                    "strategy",
-                    "jobs",
-                    "final",
-                    &format!("vs {CONTROL}"),
-                    "vs random",
-                ]),
-                &rows,
-            ));
+        out
+    }
+
+    /// The final validation MCC of each strategy, paired by seed with the control's and random's.
+    fn comparisons_text(&self) -> String {
+        if self.comparisons.is_empty() {
+            return String::new();
         }
-        out.push_str(&self.verdicts.text());
+        let mut out = String::new();
         out.push_str(&format!(
-            "\nwhere the jobs' time went: {}\n",
-            crate::profile::shares(&self.phases)
+            "\nfinal validation MCC, paired by seed: mean difference from the control \
+             ({CONTROL}) and from random, 95% bootstrap interval, pairs\n"
         ));
-        if !self.generations.is_empty() {
-            out.push_str(&format!(
-                "generations a retraining after an action used, mean: {}\n",
-                crate::profile::generations_line(&self.generations)
-            ));
-        }
+        let cell = |i: &Option<Interval>| i.map_or("-".to_string(), |i| i.to_string());
+        let rows: Vec<Vec<String>> = self
+            .comparisons
+            .iter()
+            .map(|c| {
+                vec![
+                    c.condition.clone(),
+                    // The ceiling reads the test: its row is no strategy's.
+                    if c.strategy == crate::strategy::Strategy::Hindsight.name() {
+                        format!("{} (ceiling)", c.strategy)
+                    } else {
+                        c.strategy.clone()
+                    },
+                    c.jobs.to_string(),
+                    format!("{:.3}", c.final_mcc),
+                    cell(&c.vs_control),
+                    cell(&c.vs_random),
+                ]
+            })
+            .collect();
+        out.push_str(&table(
+            &strings(&[
+                "condition",
+                "strategy",
+                "jobs",
+                "final",
+                &format!("vs {CONTROL}"),
+                "vs random",
+            ]),
+            &rows,
+        ));
         out
     }
 
@@ -477,44 +481,30 @@ fn compare_within<'a>(
         .collect()
 }
 
-fn strings(cells: &[&str]) -> Vec<String> {
-    cells.iter().map(|s| s.to_string()).collect()
+/// Per action: how validation MCC changed each time it was taken.
+fn action_rows(gains: Vec<db::ActionGain>) -> Vec<ActionRow> {
+    let mut by_action: BTreeMap<String, Vec<f64>> = BTreeMap::new();
+    for g in gains {
+        by_action.entry(g.action).or_default().push(g.improvement);
+    }
+    by_action
+        .into_iter()
+        .map(|(action, g)| {
+            let (mean_change, sd) = mean_sd(&g);
+            ActionRow {
+                action,
+                taken: g.len(),
+                mean_change,
+                sd,
+                helped: g.iter().filter(|&&x| x > 0.0).count(),
+                interval: bootstrap_mean(&g, 0.95),
+            }
+        })
+        .collect()
 }
 
-/// Text columns padded to their widest cell; numbers right-aligned.
-pub fn table(columns: &[String], rows: &[Vec<String>]) -> String {
-    let widths: Vec<usize> = (0..columns.len())
-        .map(|i| {
-            rows.iter()
-                .map(|r| r.get(i).map_or(0, |c| c.chars().count()))
-                .chain([columns[i].chars().count()])
-                .max()
-                .unwrap_or(0)
-        })
-        .collect();
-    let numeric = |c: &str| c.parse::<f64>().is_ok() || c.starts_with(['+', '-']);
-    let line = |cells: &[String]| -> String {
-        let parts: Vec<String> = cells
-            .iter()
-            .zip(&widths)
-            .map(|(c, &w)| {
-                if numeric(c) {
-                    format!("{c:>w$}")
-                } else {
-                    format!("{c:<w$}")
-                }
-            })
-            .collect();
-        format!("{}\n", parts.join("  ").trim_end())
-    };
-    let mut out = line(columns);
-    out.push_str(&line(
-        &widths.iter().map(|&w| "-".repeat(w)).collect::<Vec<_>>(),
-    ));
-    for r in rows {
-        out.push_str(&line(r));
-    }
-    out
+fn strings(cells: &[&str]) -> Vec<String> {
+    cells.iter().map(|s| s.to_string()).collect()
 }
 
 #[cfg(test)]
@@ -544,6 +534,11 @@ pub(crate) mod tests {
             created_at: 0.0,
             finished_at: None,
         }
+    }
+
+    #[test]
+    fn the_control_is_named_as_the_strategy_that_only_looks_again() {
+        assert_eq!(CONTROL, crate::strategy::Strategy::StaticOnly.name());
     }
 
     #[test]

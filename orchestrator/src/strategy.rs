@@ -258,6 +258,8 @@ impl Strategy {
         }
     }
 }
+/// The control every strategy is compared with: [`Strategy::StaticOnly`], by its name.
+pub const CONTROL: &str = "static_only";
 
 #[cfg(test)]
 mod tests {

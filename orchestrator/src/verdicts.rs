@@ -12,12 +12,12 @@
 //! seeds) Holm-corrected over the strategies compared, and the number of seeds a difference of
 //! [`DELTA`] needs with the spread measured.
 
-use crate::report::{table, CONTROL};
 use crate::stats::{
     holm, iqm, mean_sd, probability_of_improvement, seeds_needed, sign_flip_p,
     stratified_bootstrap, Estimate,
 };
-use crate::strategy::Strategy;
+use crate::strategy::{Strategy, CONTROL};
+use crate::table::table;
 use db::{ActionOutcomeRow, Job, JobState, ValidationPoint};
 use std::collections::BTreeMap;
 
@@ -203,37 +203,7 @@ impl Verdicts {
 
     /// The tables and the power line.
     pub fn text(&self) -> String {
-        let mut out = String::new();
-        if !self.learner.is_empty() {
-            out.push_str(&format!(
-                "\nthe learner: steps after which validation MCC fell by more than {FALL}, the mean \
-                 change from each job's own baseline, and failed actions\n"
-            ));
-            let share = |a: usize, n: usize| {
-                format!("{a}/{n} ({:.0}%)", 100.0 * a as f64 / n.max(1) as f64)
-            };
-            let rows: Vec<Vec<String>> = self
-                .learner
-                .iter()
-                .map(|r| {
-                    vec![
-                        r.strategy.clone(),
-                        r.jobs.to_string(),
-                        share(r.fell, r.steps),
-                        format!("{:+.3}", r.from_baseline),
-                        share(r.failed, r.actions),
-                    ]
-                })
-                .collect();
-            let columns = [
-                "strategy",
-                "jobs",
-                "steps that fell",
-                "from baseline",
-                "failed actions",
-            ];
-            out.push_str(&table(&columns.map(String::from), &rows));
-        }
+        let mut out = self.learner_text();
         if self.verdicts.is_empty() {
             return out;
         }
@@ -278,36 +248,7 @@ impl Verdicts {
             "pairs",
         ];
         out.push_str(&table(&columns.map(String::from), &rows));
-        if let Some(h) = &self.headroom {
-            let e = h.over_random;
-            out.push_str(&format!(
-                "the ceiling (hindsight, which tries every action and reads the validation views): \
-                 headroom over random {:+.3} [{:+.3}, {:+.3}] over {} seeds{}\n",
-                e.value,
-                e.lo,
-                e.hi,
-                e.n,
-                if e.value < ROOM {
-                    format!(
-                        "; under {ROOM}, no strategy can show a win here: change the world or \
-                         the repertoire until choosing has room"
-                    )
-                } else {
-                    String::new()
-                }
-            ));
-            if !h.shares.is_empty() {
-                let shares: Vec<String> = h
-                    .shares
-                    .iter()
-                    .map(|(s, x)| format!("{s} {:.0}%", 100.0 * x))
-                    .collect();
-                out.push_str(&format!(
-                    "each strategy's share of it: {}\n",
-                    shares.join(", ")
-                ));
-            }
-        }
+        out.push_str(&self.headroom_text());
         if let Some(p) = self.power {
             out.push_str(&format!(
                 "power: with the spread measured here (sd of a paired difference up to {:.3}), a \
@@ -321,6 +262,79 @@ impl Verdicts {
                 } else {
                     " (too few to show such a difference)"
                 }
+            ));
+        }
+        out
+    }
+
+    /// How the learner behaved per strategy: steps that fell, change from baseline, failures.
+    fn learner_text(&self) -> String {
+        if self.learner.is_empty() {
+            return String::new();
+        }
+        let mut out = String::new();
+        out.push_str(&format!(
+            "\nthe learner: steps after which validation MCC fell by more than {FALL}, the mean \
+             change from each job's own baseline, and failed actions\n"
+        ));
+        let share =
+            |a: usize, n: usize| format!("{a}/{n} ({:.0}%)", 100.0 * a as f64 / n.max(1) as f64);
+        let rows: Vec<Vec<String>> = self
+            .learner
+            .iter()
+            .map(|r| {
+                vec![
+                    r.strategy.clone(),
+                    r.jobs.to_string(),
+                    share(r.fell, r.steps),
+                    format!("{:+.3}", r.from_baseline),
+                    share(r.failed, r.actions),
+                ]
+            })
+            .collect();
+        let columns = [
+            "strategy",
+            "jobs",
+            "steps that fell",
+            "from baseline",
+            "failed actions",
+        ];
+        out.push_str(&table(&columns.map(String::from), &rows));
+        out
+    }
+
+    /// The ceiling's headroom over random, and each strategy's share of it.
+    fn headroom_text(&self) -> String {
+        let Some(h) = &self.headroom else {
+            return String::new();
+        };
+        let mut out = String::new();
+        let e = h.over_random;
+        out.push_str(&format!(
+            "the ceiling (hindsight, which tries every action and reads the validation views): \
+             headroom over random {:+.3} [{:+.3}, {:+.3}] over {} seeds{}\n",
+            e.value,
+            e.lo,
+            e.hi,
+            e.n,
+            if e.value < ROOM {
+                format!(
+                    "; under {ROOM}, no strategy can show a win here: change the world or \
+                     the repertoire until choosing has room"
+                )
+            } else {
+                String::new()
+            }
+        ));
+        if !h.shares.is_empty() {
+            let shares: Vec<String> = h
+                .shares
+                .iter()
+                .map(|(s, x)| format!("{s} {:.0}%", 100.0 * x))
+                .collect();
+            out.push_str(&format!(
+                "each strategy's share of it: {}\n",
+                shares.join(", ")
             ));
         }
         out

@@ -195,44 +195,67 @@ pub fn work_with(
                 reporter.line(format!("{name}: job {id} cannot run: {error}"));
                 Outcome::Unrunnable { error }
             }
-            Err(Ended::ClockSkew(error)) => {
-                // Every job would fail here the same way: give this one to another worker (its
-                // attempt not counted) and stop, saying why, rather than back off for ever.
-                let skew = match db.clock().map(|database| local_clock() - database) {
-                    Ok(skew) if skew.abs() > CLOCK_WARN_SECS => {
-                        format!(" (it is {skew:+.0} s off the database's)")
-                    }
-                    // Then it is likely the store's clock that is off.
-                    Ok(_) => " (it agrees with the database's within a minute: the store's \
-                               clock may be the one that is off)"
-                        .to_string(),
-                    Err(_) => String::new(),
-                };
-                let why = format!("{error}{skew}; worker {name} handed the job back");
-                let handed = match db.hand_back(&lease, Some(&why)) {
-                    Ok(()) => "handed back",
-                    Err(_) => "left for its lease to run out",
-                };
-                reporter.line(format!("{name}: job {id}: {why}"));
-                anyhow::bail!("{name}: {error}{skew}: job {id} {handed}, and this worker stops");
-            }
+            Err(Ended::ClockSkew(error)) => return Err(skewed(db, &lease, name, &error, reporter)),
         };
-        match db.finish(&lease, &outcome) {
-            Ok(()) if matches!(outcome, Outcome::Succeeded) => summary.succeeded += 1,
-            Ok(()) => summary.failed += 1,
-            // The attempt's end came too late: another worker has the job (the fence refused
-            // this one's write), or it was cancelled.
-            Err(DbError::LeaseLost { .. }) => {
-                summary.lost += 1;
-                reporter.line(format!(
-                    "{name}: job {id}: its end was refused (the lease was lost)"
-                ));
-            }
-            // Unrecorded: the lease runs out and the job is claimed again.
-            Err(e) => {
-                summary.lost += 1;
-                reporter.line(format!("{name}: job {id}: its end was not recorded ({e})"));
-            }
+        record_end(db, &lease, &outcome, &mut summary, reporter, name);
+    }
+}
+
+/// A job ended by the store refusing this worker's clock: every job would fail here the same
+/// way, so it is given to another worker (its attempt not counted), and the worker stops with
+/// the error returned, saying why.
+fn skewed(
+    db: &Database,
+    lease: &Lease,
+    name: &str,
+    error: &str,
+    reporter: &dyn WorkerReporter,
+) -> anyhow::Error {
+    let id = lease.job.id;
+    let skew = match db.clock().map(|database| local_clock() - database) {
+        Ok(skew) if skew.abs() > CLOCK_WARN_SECS => {
+            format!(" (it is {skew:+.0} s off the database's)")
+        }
+        // Then it is likely the store's clock that is off.
+        Ok(_) => " (it agrees with the database's within a minute: the store's \
+                       clock may be the one that is off)"
+            .to_string(),
+        Err(_) => String::new(),
+    };
+    let why = format!("{error}{skew}; worker {name} handed the job back");
+    let handed = match db.hand_back(lease, Some(&why)) {
+        Ok(()) => "handed back",
+        Err(_) => "left for its lease to run out",
+    };
+    reporter.line(format!("{name}: job {id}: {why}"));
+    anyhow::anyhow!("{name}: {error}{skew}: job {id} {handed}, and this worker stops")
+}
+
+/// Records how an attempt ended, counting it in `summary`.
+fn record_end(
+    db: &Database,
+    lease: &Lease,
+    outcome: &Outcome,
+    summary: &mut WorkSummary,
+    reporter: &dyn WorkerReporter,
+    name: &str,
+) {
+    let id = lease.job.id;
+    match db.finish(lease, outcome) {
+        Ok(()) if matches!(outcome, Outcome::Succeeded) => summary.succeeded += 1,
+        Ok(()) => summary.failed += 1,
+        // The attempt's end came too late: another worker has the job (the fence refused
+        // this one's write), or it was cancelled.
+        Err(DbError::LeaseLost { .. }) => {
+            summary.lost += 1;
+            reporter.line(format!(
+                "{name}: job {id}: its end was refused (the lease was lost)"
+            ));
+        }
+        // Unrecorded: the lease runs out and the job is claimed again.
+        Err(e) => {
+            summary.lost += 1;
+            reporter.line(format!("{name}: job {id}: its end was not recorded ({e})"));
         }
     }
 }
@@ -317,7 +340,7 @@ fn attempt(
     let (job_running, job_ended) = std::sync::mpsc::channel::<()>();
     let result = std::thread::scope(|scope| {
         let lost = &lost;
-        scope.spawn(move || heartbeat(db, settings, lease, lost, job_ended));
+        scope.spawn(move || heartbeat(db, settings, lease, lost, job_ended, reporter));
         let _stop_heartbeat = job_running;
         // The files its scene reads, from the store (under the lease: they may be large).
         if let Err(e) = spec.fetch_scene_files(store) {
@@ -366,6 +389,7 @@ fn heartbeat(
     lease: &Lease,
     lost: &AtomicBool,
     job_ended: std::sync::mpsc::Receiver<()>,
+    reporter: &dyn WorkerReporter,
 ) {
     let period = Duration::from_secs_f64(lease.secs / 3.0);
     let (tick, ask_every) = (Duration::from_millis(100), Duration::from_secs(1));
@@ -402,7 +426,10 @@ fn heartbeat(
                 return;
             }
             // A transient error: the next beat tries again; the lease has slack for it.
-            Err(e) => eprintln!("heartbeat of job {}: {e}", lease.job.id),
+            Err(e) => reporter.line(format!(
+                "{}: heartbeat of job {}: {e}",
+                settings.name, lease.job.id
+            )),
         }
     }
 }

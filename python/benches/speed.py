@@ -116,7 +116,7 @@ def rates(folder, data, scratch):
 
 def main(folders):
     if not CLI.is_file():
-        sys.exit(f"{CLI}: no evovis binary (cargo build --release -p evovis, or set EVOVIS_BIN)")
+        sys.exit(f"{CLI}: no evovis binary (cargo build --release -p cli, or set EVOVIS_BIN)")
     scratch = Path(tempfile.mkdtemp(prefix="evovis-bench-"))
     if not folders:
         evovis.Dataset.generated(seed=0).write(scratch / "generated")

@@ -106,68 +106,77 @@ pub fn evolve(
             ))
         }
     };
-    let mut interrupted = false;
     let (file, run) = py
-        .detach(|| -> anyhow::Result<(cgp::EvolvedDetector, RunStats)> {
-            let images = TrainingImages::new(&train, &settings)?;
-            let test = test.samples()?;
-            let mut training = images.start(&settings)?;
-            let started = Instant::now();
-            let mut last = started;
-            let stop = training.run(|t| {
-                if last.elapsed() < TICK {
-                    return true;
-                }
-                last = Instant::now();
-                Python::attach(|py| {
-                    if py.check_signals().is_err() {
-                        // Ctrl-C (or another signal whose handler raised): stop here and
-                        // return the best so far, as the CLI does.
-                        interrupted = true;
-                        return false;
-                    }
-                    if progress {
-                        write_stderr(py, &format!("\r{}", line(t, started)));
-                    }
-                    true
-                })
-            });
-            let wall_secs = started.elapsed().as_secs_f64();
-            let detector = images.detector(&training, stop, &test)?;
-            let spared = training.spared();
-            let run = RunStats {
-                evaluations: training.evaluations(),
-                wall_secs,
-                rejected: spared.rejected,
-                identical: spared.identical,
-            };
-            if progress || interrupted {
-                let rate = run.evaluations as f64 / wall_secs.max(1e-9);
-                Python::attach(|py| {
-                    write_stderr(
-                        py,
-                        &format!(
-                            "\r{}\nevovis.evolve: {}{:?} after {} generations, {} evaluations in {:.1} s ({:.0} evaluations/s); train {}{}\n",
-                            line(&training, started),
-                            if interrupted { "interrupted, returning the best so far: " } else { "" },
-                            stop,
-                            training.generation(),
-                            run.evaluations,
-                            wall_secs,
-                            rate,
-                            detector.train,
-                            detector.test.map(|s| format!("; test {s}")).unwrap_or_default(),
-                        ),
-                    )
-                });
-            }
-            Ok((detector, run))
-        })
+        .detach(|| train_detached(&train, &test, &settings, progress))
         .map_err(error)?;
     Ok(Detector {
         inner: EvolvedCgp::new(name, file),
         run: Some(run),
     })
+}
+
+/// The training run of [`evolve`], outside the GIL: it takes the GIL back only to look for
+/// Ctrl-C and to write progress, every [`TICK`].
+fn train_detached(
+    train: &experiments::Split,
+    test: &experiments::Split,
+    settings: &EvolveSettings,
+    progress: bool,
+) -> anyhow::Result<(cgp::EvolvedDetector, RunStats)> {
+    let mut interrupted = false;
+    let images = TrainingImages::new(train, settings)?;
+    let test = test.samples()?;
+    let mut training = images.start(settings)?;
+    let started = Instant::now();
+    let mut last = started;
+    let stop = training.run(|t| {
+        if last.elapsed() < TICK {
+            return true;
+        }
+        last = Instant::now();
+        Python::attach(|py| {
+            if py.check_signals().is_err() {
+                // Ctrl-C (or another signal whose handler raised): stop here and
+                // return the best so far, as the CLI does.
+                interrupted = true;
+                return false;
+            }
+            if progress {
+                write_stderr(py, &format!("\r{}", line(t, started)));
+            }
+            true
+        })
+    });
+    let wall_secs = started.elapsed().as_secs_f64();
+    let detector = images.detector(&training, stop, &test)?;
+    let spared = training.spared();
+    let run = RunStats {
+        evaluations: training.evaluations(),
+        wall_secs,
+        rejected: spared.rejected,
+        identical: spared.identical,
+    };
+    if progress || interrupted {
+        let rate = run.evaluations as f64 / wall_secs.max(1e-9);
+        Python::attach(|py| {
+            write_stderr(
+                py,
+                &format!(
+                    "\r{}\nevovis.evolve: {}{:?} after {} generations, {} evaluations in {:.1} s ({:.0} evaluations/s); train {}{}\n",
+                    line(&training, started),
+                    if interrupted { "interrupted, returning the best so far: " } else { "" },
+                    stop,
+                    training.generation(),
+                    run.evaluations,
+                    wall_secs,
+                    rate,
+                    detector.train,
+                    detector.test.map(|s| format!("; test {s}")).unwrap_or_default(),
+                ),
+            )
+        });
+    }
+    Ok((detector, run))
 }
 
 fn line(t: &cgp::Training, started: Instant) -> String {

@@ -28,7 +28,7 @@ def evovis_bin():
     path = Path(os.environ.get("EVOVIS_BIN", ROOT / "target" / "release" / "evovis"))
     if not path.is_file():
         pytest.fail(
-            f"{path}: no evovis binary to compare with (cargo build --release -p evovis, or set EVOVIS_BIN)"
+            f"{path}: no evovis binary to compare with (cargo build --release -p cli, or set EVOVIS_BIN)"
         )
     return path
 

@@ -30,11 +30,11 @@ pub mod clusters;
 pub mod events;
 pub mod graph;
 pub mod interactive;
+pub mod push_strategy;
 pub mod rigid;
 pub mod score;
 pub mod shapes;
 pub mod stereo;
-pub mod strategy;
 
 use nalgebra::{Matrix3, Point3, SymmetricEigen, Vector3};
 

@@ -5,15 +5,12 @@
 //! from, move objects further, turn them any way and may lay them on a side, so that a detector
 //! is scored on views it could not have trained on.
 //!
-//! A user's own MJCF is used as it is, with its `<include>`s expanded into one text
-//! (`expand_includes`), so a job can carry it to a worker on another machine, and the files
-//! its assets read (`asset_files`: meshes, textures) beside it, handed to MuJoCo by name.
+//! A user's own MJCF is used as it is (`user_mjcf.rs`).
 
-use super::scene::{SceneFiles, SceneSpec, Shape, ValidationSpec};
+use super::scene::{SceneSpec, Shape, ValidationSpec};
 use nalgebra::{UnitQuaternion, Vector3};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use std::collections::BTreeMap;
 use std::fmt::Write;
 
 /// How a scene's objects are placed.
@@ -126,7 +123,7 @@ impl SceneSpec {
     /// The asset files the scene's own MJCF reads that are not among its `mjcf_assets`.
     pub fn missing_assets(&self) -> Vec<String> {
         self.mjcf_text.as_deref().map_or_else(Vec::new, |xml| {
-            asset_files(xml)
+            super::user_mjcf::asset_files(xml)
                 .into_iter()
                 .filter(|name| !self.mjcf_assets.contains_key(name))
                 .collect()
@@ -139,28 +136,10 @@ impl SceneSpec {
         self.to_mjcf_placed(seed, Placement::Training)
     }
 
-    /// The MJCF model with the objects placed as `placement` says, drawn from `seed`.
-    pub fn to_mjcf_placed(&self, seed: u64, placement: Placement) -> String {
-        if let Some(xml) = &self.mjcf_text {
-            return xml.clone();
-        }
-        let mut rng = ChaCha8Rng::seed_from_u64(seed);
-        let v = &self.view;
-        let t = &self.table;
+    /// The `<asset>` element: the table's texture, and a speckled object's.
+    fn assets_mjcf(&self) -> String {
+        let (t, f) = (&self.table, numbers);
         let mut x = String::new();
-        let f = |a: &[f64]| {
-            a.iter()
-                .map(|v| format!("{v:.6}"))
-                .collect::<Vec<_>>()
-                .join(" ")
-        };
-        writeln!(x, "<mujoco model=\"{}\">", self.name).unwrap();
-        writeln!(
-            x,
-            "  <option timestep=\"0.002\" cone=\"elliptic\" impratio=\"10\"/>"
-        )
-        .unwrap();
-        writeln!(x, "  <visual><global offwidth=\"{}\" offheight=\"{}\"/><quality shadowsize=\"4096\"/><map znear=\"0.01\"/><headlight ambient=\"0.25 0.25 0.25\" diffuse=\"0.1 0.1 0.1\"/></visual>", v.width.max(640), v.height.max(480)).unwrap();
         writeln!(x, "  <asset>").unwrap();
         writeln!(x, "    <texture name=\"table\" type=\"2d\" builtin=\"{}\" rgb1=\"{}\" rgb2=\"{}\" width=\"256\" height=\"256\"/>", <&str>::from(t.texture), f(&t.rgb1), f(&t.rgb2)).unwrap();
         writeln!(
@@ -182,6 +161,27 @@ impl SceneSpec {
             }
         }
         writeln!(x, "  </asset>").unwrap();
+        x
+    }
+
+    /// The MJCF model with the objects placed as `placement` says, drawn from `seed`.
+    pub fn to_mjcf_placed(&self, seed: u64, placement: Placement) -> String {
+        if let Some(xml) = &self.mjcf_text {
+            return xml.clone();
+        }
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let v = &self.view;
+        let t = &self.table;
+        let mut x = String::new();
+        let f = numbers;
+        writeln!(x, "<mujoco model=\"{}\">", self.name).unwrap();
+        writeln!(
+            x,
+            "  <option timestep=\"0.002\" cone=\"elliptic\" impratio=\"10\"/>"
+        )
+        .unwrap();
+        writeln!(x, "  <visual><global offwidth=\"{}\" offheight=\"{}\"/><quality shadowsize=\"4096\"/><map znear=\"0.01\"/><headlight ambient=\"0.25 0.25 0.25\" diffuse=\"0.1 0.1 0.1\"/></visual>", v.width.max(640), v.height.max(480)).unwrap();
+        x.push_str(&self.assets_mjcf());
         writeln!(x, "  <worldbody>").unwrap();
         for l in &self.light {
             let i = l.intensity;
@@ -233,45 +233,7 @@ impl SceneSpec {
             )
             .unwrap();
         }
-        // The head rides on a waist hinge below it, whose axis points along the view: leaning
-        // moves the eyes sideways and rolls them, for a new viewpoint.
-        let p = v.position;
-        let forward = normalise([
-            v.look_at[0] - p[0],
-            v.look_at[1] - p[1],
-            v.look_at[2] - p[2],
-        ]);
-        let right = normalise(cross(forward, [0.0, 0.0, 1.0]));
-        let up = cross(right, forward);
-        let axis = normalise([forward[0], forward[1], 0.0]);
-        writeln!(
-            x,
-            "    <body name=\"robot\" pos=\"{} {} 0\">",
-            f(&p[..1]),
-            f(&p[1..2])
-        )
-        .unwrap();
-        writeln!(x, "      <joint name=\"lean\" type=\"hinge\" axis=\"{}\" range=\"-{l} {l}\" damping=\"5\"/>", f(&axis), l = v.lean_degrees.abs().max(0.1)).unwrap();
-        writeln!(x, "      <geom type=\"capsule\" fromto=\"0 0 0 0 0 {:.6}\" size=\"0.015\" rgba=\"0.3 0.3 0.3 1\" contype=\"0\" conaffinity=\"0\" mass=\"1\"/>", p[2] - 0.08).unwrap();
-        writeln!(x, "      <body name=\"head\" pos=\"0 0 {:.6}\">", p[2]).unwrap();
-        for (name, side) in [("left_eye", -0.5), ("right_eye", 0.5)] {
-            let offset = [
-                right[0] * side * v.baseline,
-                right[1] * side * v.baseline,
-                right[2] * side * v.baseline,
-            ];
-            writeln!(
-                x,
-                "        <camera name=\"{name}\" pos=\"{}\" xyaxes=\"{} {}\" fovy=\"{}\"/>",
-                f(&offset),
-                f(&right),
-                f(&up),
-                v.fovy
-            )
-            .unwrap();
-        }
-        writeln!(x, "      </body>").unwrap();
-        writeln!(x, "    </body>").unwrap();
+        x.push_str(&head(v));
         if let Some(r) = &self.robot {
             writeln!(x, "    <frame name=\"arm_mount\" pos=\"{}\"/>", f(&r.mount)).unwrap();
         }
@@ -284,6 +246,67 @@ impl SceneSpec {
         writeln!(x, "</mujoco>").unwrap();
         x
     }
+}
+
+/// The robot's head as MJCF: a body on a waist hinge whose axis points along the view, and the
+/// two eyes on it, `baseline` apart.
+fn head(v: &super::scene::ViewSpec) -> String {
+    let f = numbers;
+    let mut x = String::new();
+    // The head rides on a waist hinge below it, whose axis points along the view: leaning
+    // moves the eyes sideways and rolls them, for a new viewpoint.
+    let p = v.position;
+    let forward = normalise([
+        v.look_at[0] - p[0],
+        v.look_at[1] - p[1],
+        v.look_at[2] - p[2],
+    ]);
+    let right = normalise(cross(forward, [0.0, 0.0, 1.0]));
+    let up = cross(right, forward);
+    let axis = normalise([forward[0], forward[1], 0.0]);
+    writeln!(
+        x,
+        "    <body name=\"robot\" pos=\"{} {} 0\">",
+        f(&p[..1]),
+        f(&p[1..2])
+    )
+    .unwrap();
+    writeln!(
+        x,
+        "      <joint name=\"lean\" type=\"hinge\" axis=\"{}\" range=\"-{l} {l}\" damping=\"5\"/>",
+        f(&axis),
+        l = v.lean_degrees.abs().max(0.1)
+    )
+    .unwrap();
+    writeln!(x, "      <geom type=\"capsule\" fromto=\"0 0 0 0 0 {:.6}\" size=\"0.015\" rgba=\"0.3 0.3 0.3 1\" contype=\"0\" conaffinity=\"0\" mass=\"1\"/>", p[2] - 0.08).unwrap();
+    writeln!(x, "      <body name=\"head\" pos=\"0 0 {:.6}\">", p[2]).unwrap();
+    for (name, side) in [("left_eye", -0.5), ("right_eye", 0.5)] {
+        let offset = [
+            right[0] * side * v.baseline,
+            right[1] * side * v.baseline,
+            right[2] * side * v.baseline,
+        ];
+        writeln!(
+            x,
+            "        <camera name=\"{name}\" pos=\"{}\" xyaxes=\"{} {}\" fovy=\"{}\"/>",
+            f(&offset),
+            f(&right),
+            f(&up),
+            v.fovy
+        )
+        .unwrap();
+    }
+    writeln!(x, "      </body>").unwrap();
+    writeln!(x, "    </body>").unwrap();
+    x
+}
+
+/// Numbers as MJCF writes them: six decimals, space-separated.
+fn numbers(a: &[f64]) -> String {
+    a.iter()
+        .map(|v| format!("{v:.6}"))
+        .collect::<Vec<_>>()
+        .join(" ")
 }
 
 /// Thin, visual-only plates on a box's six faces, each its own colour: what the eyes see of a
@@ -323,219 +346,4 @@ fn cross(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
 fn normalise(a: [f64; 3]) -> [f64; 3] {
     let n = (a[0] * a[0] + a[1] * a[1] + a[2] * a[2]).sqrt().max(1e-12);
     [a[0] / n, a[1] / n, a[2] / n]
-}
-
-/// How deep `<include>`s may nest (a file that includes itself stops here, named).
-const INCLUDE_DEPTH: usize = 8;
-
-/// A user's MJCF with every `<include file="…"/>` replaced by the included file's elements
-/// (what MuJoCo does when it loads the file), so the model is one self-contained text that a
-/// job carries and a worker on another machine loads from a string. `read` gives a file's text
-/// by the name the include uses.
-pub fn expand_includes(
-    xml: &str,
-    read: &mut dyn FnMut(&str) -> Result<String, String>,
-) -> Result<String, String> {
-    expand(xml, read, 0)
-}
-
-fn expand(
-    xml: &str,
-    read: &mut dyn FnMut(&str) -> Result<String, String>,
-    depth: usize,
-) -> Result<String, String> {
-    let mut out = String::with_capacity(xml.len());
-    let mut rest = xml;
-    while let Some(at) = rest.find('<') {
-        out.push_str(&rest[..at]);
-        rest = &rest[at..];
-        if rest.starts_with("<!--") {
-            // A comment is kept as it is, includes and all.
-            let end = rest.find("-->").map_or(rest.len(), |e| e + 3);
-            out.push_str(&rest[..end]);
-            rest = &rest[end..];
-            continue;
-        }
-        let is_include = rest.starts_with("<include")
-            && rest[8..].starts_with(|c: char| c.is_whitespace() || c == '/' || c == '>');
-        let end = rest.find('>').map_or(rest.len(), |e| e + 1);
-        if !is_include {
-            out.push_str(&rest[..end]);
-            rest = &rest[end..];
-            continue;
-        }
-        let tag = &rest[..end];
-        let name = attribute(tag, "file").ok_or_else(|| format!("`{tag}` names no file"))?;
-        if depth >= INCLUDE_DEPTH {
-            return Err(format!(
-                "include `{name}`: includes nest deeper than {INCLUDE_DEPTH} (a file that includes itself?)"
-            ));
-        }
-        let text = read(&name).map_err(|e| format!("include `{name}`: {e}"))?;
-        let inner = children_of_root(&text)
-            .ok_or_else(|| format!("include `{name}`: not an MJCF file (no <mujoco> element)"))?;
-        out.push_str(&expand(inner, read, depth + 1)?);
-        rest = &rest[end..];
-    }
-    out.push_str(rest);
-    Ok(out)
-}
-
-/// The value of `name="…"` (or `'…'`) in a start tag.
-fn attribute(tag: &str, name: &str) -> Option<String> {
-    let mut search = tag;
-    while let Some(at) = search.find(name) {
-        let before = search[..at].chars().last();
-        let after = search[at + name.len()..].trim_start();
-        if before.is_some_and(char::is_whitespace) {
-            if let Some(value) = after.strip_prefix('=') {
-                let value = value.trim_start();
-                let quote = value.chars().next()?;
-                if quote == '"' || quote == '\'' {
-                    let value = &value[1..];
-                    return value.find(quote).map(|e| value[..e].to_string());
-                }
-            }
-        }
-        search = &search[at + name.len()..];
-    }
-    None
-}
-
-/// What is inside an included file's `<mujoco>` element.
-fn children_of_root(text: &str) -> Option<&str> {
-    let start = text.find("<mujoco")?;
-    let open_end = start + text[start..].find('>')?;
-    if text[..open_end].ends_with('/') {
-        return Some("");
-    }
-    let close = text.rfind("</mujoco>")?;
-    (close > open_end).then(|| &text[open_end + 1..close])
-}
-
-/// The files a user's MJCF reads for its assets (meshes, skins, height fields, textures), by
-/// the path the compiler opens: each `file` (and a cube texture's six `file…` faces) under the
-/// `<compiler>`'s `meshdir` (meshes, skins, height fields) or `texturedir` (textures), either
-/// defaulting to its `assetdir`. A model loaded from a string finds them only among the assets
-/// handed to MuJoCo with it, so a job carries them (through the artifact store).
-pub fn asset_files(xml: &str) -> Vec<String> {
-    let tags = start_tags(xml);
-    let compiler = |name: &str| {
-        tags.iter()
-            .filter(|(element, _)| *element == "compiler")
-            .find_map(|(_, tag)| attribute(tag, name))
-    };
-    let asset_dir = compiler("assetdir");
-    let mesh_dir = compiler("meshdir").or(asset_dir.clone());
-    let texture_dir = compiler("texturedir").or(asset_dir);
-    let mut files = Vec::new();
-    for (element, tag) in &tags {
-        let (dir, attributes): (&Option<String>, &[&str]) = match *element {
-            "mesh" | "skin" | "hfield" => (&mesh_dir, &["file"]),
-            "texture" => (
-                &texture_dir,
-                &[
-                    "file",
-                    "fileright",
-                    "fileleft",
-                    "fileup",
-                    "filedown",
-                    "filefront",
-                    "fileback",
-                ],
-            ),
-            _ => continue,
-        };
-        for a in attributes {
-            if let Some(name) = attribute(tag, a) {
-                let path = match dir {
-                    Some(d) if !d.is_empty() && !name.starts_with('/') => {
-                        format!("{}/{name}", d.trim_end_matches('/'))
-                    }
-                    _ => name,
-                };
-                if !files.contains(&path) {
-                    files.push(path);
-                }
-            }
-        }
-    }
-    files
-}
-
-/// The asset files of `xml` as they are at hand: read from `folder` on disk, or those among
-/// the files sent (a job's others come from the store: `SceneSpec::missing_assets`).
-pub(super) fn read_assets(
-    xml: &str,
-    files: SceneFiles,
-    folder: &std::path::Path,
-) -> Result<BTreeMap<String, Vec<u8>>, String> {
-    let mut assets = BTreeMap::new();
-    for name in asset_files(xml) {
-        let bytes = match files {
-            SceneFiles::Disk => std::fs::read(folder.join(&name)).map_err(|e| {
-                format!(
-                    "cannot read the asset file {}: {e}",
-                    folder.join(&name).display()
-                )
-            })?,
-            SceneFiles::Sent(sent) => match sent.get(&name) {
-                Some(text) => text.clone().into_bytes(),
-                None => continue,
-            },
-        };
-        assets.insert(name, bytes);
-    }
-    Ok(assets)
-}
-
-/// Every start tag outside comments, with its element's name.
-fn start_tags(xml: &str) -> Vec<(&str, &str)> {
-    let mut tags = Vec::new();
-    let mut rest = xml;
-    while let Some(at) = rest.find('<') {
-        rest = &rest[at..];
-        if rest.starts_with("<!--") {
-            rest = rest.find("-->").map_or("", |e| &rest[e + 3..]);
-            continue;
-        }
-        let end = rest.find('>').map_or(rest.len(), |e| e + 1);
-        let tag = &rest[..end];
-        let name_end = tag[1..]
-            .find(|c: char| c.is_whitespace() || c == '/' || c == '>')
-            .map_or(tag.len(), |e| e + 1);
-        tags.push((&tag[1..name_end], tag));
-        rest = &rest[end..];
-    }
-    tags
-}
-
-#[cfg(test)]
-mod tests {
-    use super::asset_files;
-
-    #[test]
-    fn an_mjcf_s_asset_files_are_named_as_the_compiler_opens_them() {
-        let xml = r#"<mujoco><compiler meshdir="meshes/" assetdir="assets"/>
-            <!-- <mesh file="commented.stl"/> -->
-            <asset><mesh name="a" file="a.stl"/><mesh name="b" file="/abs/b.obj"/>
-            <mesh name="again" file="a.stl"/>
-            <texture name="t" type="2d" file="wood.png"/>
-            <texture name="c" type="cube" fileright="r.png" fileleft="l.png"/>
-            <texture name="builtin" type="2d" builtin="checker"/>
-            <hfield name="h" file="ground.png"/><material name="m" texture="t"/></asset>
-            <worldbody><geom type="mesh" mesh="a"/></worldbody></mujoco>"#;
-        assert_eq!(
-            asset_files(xml),
-            [
-                "meshes/a.stl",
-                "/abs/b.obj",
-                "assets/wood.png",
-                "assets/r.png",
-                "assets/l.png",
-                "meshes/ground.png"
-            ]
-        );
-        assert!(asset_files("<mujoco><worldbody/></mujoco>").is_empty());
-    }
 }

@@ -11,6 +11,7 @@ pub mod actors;
 pub mod arm;
 pub mod mjcf;
 pub mod scene;
+pub mod user_mjcf;
 
 use opencv::core::Mat;
 use opencv::prelude::*;

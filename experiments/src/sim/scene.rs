@@ -8,6 +8,7 @@
 use serde::{Deserialize, Serialize};
 
 pub use super::actors::{AgentSpec, RobotModel, RobotSpec};
+pub use super::user_mjcf::SceneFiles;
 
 /// A scene as written in a spec file.
 #[derive(Clone, Debug, Deserialize)]
@@ -41,7 +42,7 @@ pub struct SceneSpec {
     /// The text of `mjcf`, its includes expanded, read with the spec.
     #[serde(skip)]
     pub mjcf_text: Option<String>,
-    /// The files `mjcf` reads for its assets (`mjcf::asset_files`: meshes, textures), by that
+    /// The files `mjcf` reads for its assets (`user_mjcf::asset_files`: meshes, textures), by that
     /// name: read with the spec from beside it, or taken from the files sent with it, or
     /// (a job's) fetched from the artifact store.
     #[serde(skip)]
@@ -293,16 +294,6 @@ pub enum SceneError {
     Invalid { file: String, message: String },
 }
 
-/// Where a scene's `mjcf` file is read from.
-#[derive(Clone, Copy, Debug)]
-pub enum SceneFiles<'a> {
-    /// From disk, relative to the scene file.
-    Disk,
-    /// Only from the texts sent with the spec, by name: no path on this machine is opened
-    /// (a spec that came over HTTP).
-    Sent(&'a std::collections::BTreeMap<String, String>),
-}
-
 impl SceneSpec {
     /// Parses and checks a spec; `file` names it in errors.
     pub fn from_toml(text: &str, file: &str) -> Result<SceneSpec, SceneError> {
@@ -451,7 +442,7 @@ impl SceneSpec {
                     }),
                 }
             };
-            let xml = match super::mjcf::expand_includes(&xml, &mut read) {
+            let xml = match super::user_mjcf::expand_includes(&xml, &mut read) {
                 Ok(xml) => xml,
                 Err(e) => return invalid(format!("mjcf `{}`: {e}", full.display())),
             };
@@ -475,7 +466,7 @@ impl SceneSpec {
                     ));
                 }
             }
-            spec.mjcf_assets = match super::mjcf::read_assets(&xml, files, &folder) {
+            spec.mjcf_assets = match super::user_mjcf::read_assets(&xml, files, &folder) {
                 Ok(assets) => assets,
                 Err(e) => return invalid(format!("mjcf `{}`: {e}", full.display())),
             };

@@ -1,6 +1,6 @@
 //! The evolver on real datasets, in figures a user can compare with a Python CGP-IP.
 //!
-//! `cargo bench -p evovis --bench evolver` reads the datasets in `EVOVIS_BENCH_DATASETS` (a
+//! `cargo bench -p cli --bench evolver` reads the datasets in `EVOVIS_BENCH_DATASETS` (a
 //! folder of dataset folders; `../shared/datasets` beside the checkout when it exists), or
 //! else generates the two synthetic ones (red mug, grey on grey). For each it prints:
 //! - (a) individual×image evaluations per second at a Python CGP-IP's settings (30 nodes,

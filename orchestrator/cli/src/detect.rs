@@ -48,23 +48,7 @@ pub fn run(args: DetectArgs) -> anyhow::Result<()> {
             names[i] = format!("{}-{}", names[i], i + 1);
         }
     }
-    let mut frames: Vec<PathBuf> = std::fs::read_dir(&args.images)
-        .with_context(|| format!("{}: cannot list the frames folder", args.images.display()))?
-        .filter_map(|e| e.ok().map(|e| e.path()))
-        .filter(|p| {
-            matches!(
-                p.extension()
-                    .and_then(|e| e.to_str())
-                    .map(|e| e.to_ascii_lowercase())
-                    .as_deref(),
-                Some("png" | "jpg" | "jpeg")
-            )
-        })
-        .collect();
-    frames.sort();
-    if frames.is_empty() {
-        bail!("{}: no PNG or JPEG frames", args.images.display());
-    }
+    let frames = image_files(&args.images)?;
     for name in &names {
         let dir = args.out.join(name);
         std::fs::create_dir_all(&dir)
@@ -102,24 +86,7 @@ pub fn run(args: DetectArgs) -> anyhow::Result<()> {
         .collect::<anyhow::Result<_>>()?;
     let secs = started.elapsed().as_secs_f64();
     let detections: Vec<Detection> = per_frame.into_iter().flatten().collect();
-    let mut csv =
-        String::from("frame,detector,area,centroid_u,centroid_v,bbox_x,bbox_y,bbox_w,bbox_h\n");
-    for d in &detections {
-        let (u, v) = d
-            .summary
-            .centroid
-            .map(|(u, v)| (format!("{u:.2}"), format!("{v:.2}")))
-            .unwrap_or_default();
-        let (x, y, w, h) = d
-            .summary
-            .bbox
-            .map(|(x, y, w, h)| (x.to_string(), y.to_string(), w.to_string(), h.to_string()))
-            .unwrap_or_default();
-        csv.push_str(&format!(
-            "{},{},{},{u},{v},{x},{y},{w},{h}\n",
-            d.frame, d.detector, d.summary.area
-        ));
-    }
+    let csv = detections_csv(&detections);
     write_atomic(&args.out.join("detections.csv"), csv.as_bytes())?;
     write_atomic(
         &args.out.join("detections.json"),
@@ -135,4 +102,49 @@ pub fn run(args: DetectArgs) -> anyhow::Result<()> {
         args.out.display()
     );
     Ok(())
+}
+
+/// The PNG and JPEG files in `folder`, in name order; none is an error naming the folder.
+fn image_files(folder: &std::path::Path) -> anyhow::Result<Vec<PathBuf>> {
+    let mut frames: Vec<PathBuf> = std::fs::read_dir(folder)
+        .with_context(|| format!("{}: cannot list the frames folder", folder.display()))?
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| {
+            matches!(
+                p.extension()
+                    .and_then(|e| e.to_str())
+                    .map(|e| e.to_ascii_lowercase())
+                    .as_deref(),
+                Some("png" | "jpg" | "jpeg")
+            )
+        })
+        .collect();
+    frames.sort();
+    if frames.is_empty() {
+        bail!("{}: no PNG or JPEG frames", folder.display());
+    }
+    Ok(frames)
+}
+
+/// One line per detection: frame, detector, area, centroid and bounding box.
+fn detections_csv(detections: &[Detection]) -> String {
+    let mut csv =
+        String::from("frame,detector,area,centroid_u,centroid_v,bbox_x,bbox_y,bbox_w,bbox_h\n");
+    for d in detections {
+        let (u, v) = d
+            .summary
+            .centroid
+            .map(|(u, v)| (format!("{u:.2}"), format!("{v:.2}")))
+            .unwrap_or_default();
+        let (x, y, w, h) = d
+            .summary
+            .bbox
+            .map(|(x, y, w, h)| (x.to_string(), y.to_string(), w.to_string(), h.to_string()))
+            .unwrap_or_default();
+        csv.push_str(&format!(
+            "{},{},{},{u},{v},{x},{y},{w},{h}\n",
+            d.frame, d.detector, d.summary.area
+        ));
+    }
+    csv
 }

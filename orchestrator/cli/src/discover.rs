@@ -9,7 +9,7 @@
 
 use anyhow::Context;
 use experiments::discovery::graph::PushEnd;
-use experiments::discovery::strategy::PushStrategy;
+use experiments::discovery::push_strategy::PushStrategy;
 use experiments::trials::{run_trial, DiscoverySpec, TrialSettings};
 use indicatif::{ProgressBar, ProgressStyle};
 use orchestrator::files::write_png;
@@ -101,28 +101,7 @@ pub fn run(args: DiscoverArgs) -> anyhow::Result<()> {
         return crate::discover_checks::touches(&spec);
     }
     if args.report {
-        let mut trials = Vec::new();
-        let mut entries: Vec<PathBuf> = std::fs::read_dir(&args.out)
-            .with_context(|| format!("{}: cannot read", args.out.display()))?
-            .flatten()
-            .map(|e| e.path())
-            .filter(|p| {
-                p.file_name()
-                    .and_then(|n| n.to_str())
-                    .is_some_and(|n| n.starts_with("trials_") && n.ends_with(".jsonl"))
-            })
-            .collect();
-        entries.sort();
-        anyhow::ensure!(
-            !entries.is_empty(),
-            "{}: no trials_*.jsonl to report",
-            args.out.display()
-        );
-        for f in &entries {
-            trials.extend(read_trials(f)?);
-        }
-        in_seed_order(&mut trials);
-        return report(&spec, &trials, &args.out);
+        return report_stored(&spec, &args.out);
     }
     let mut all = Vec::new();
     for &objects in &spec.objects {
@@ -159,46 +138,7 @@ pub fn run(args: DiscoverArgs) -> anyhow::Result<()> {
     if n == 1 {
         run_trials(&spec, &all, &args, &files[0], Some(&bar))?;
     } else {
-        let exe = std::env::current_exe().context("finding the evovis binary")?;
-        let mut children = Vec::new();
-        for k in 0..n {
-            children.push(
-                std::process::Command::new(&exe)
-                    .arg("discover")
-                    .arg(&args.spec)
-                    .arg("--out")
-                    .arg(&args.out)
-                    .args(["--shard", &format!("{k}/{n}")])
-                    .args(args.learn.then_some("--learn"))
-                    .args(["--learn-generations", &args.learn_generations.to_string()])
-                    .spawn()
-                    .context("starting a trial process")?,
-            );
-        }
-        loop {
-            let done: usize = files
-                .iter()
-                .map(|f| read_trials(f).map(|t| t.len()).unwrap_or(0))
-                .sum();
-            bar.set_position(done as u64);
-            let mut running = false;
-            for child in &mut children {
-                if child.try_wait()?.is_none() {
-                    running = true;
-                }
-            }
-            if !running {
-                break;
-            }
-            std::thread::sleep(std::time::Duration::from_millis(500));
-        }
-        for (k, child) in children.iter_mut().enumerate() {
-            let status = child.wait()?;
-            anyhow::ensure!(
-                status.success(),
-                "trial process {k} of {n} failed ({status})"
-            );
-        }
+        run_in_processes(&args, &files, &bar)?;
     }
     bar.finish_and_clear();
     let mut trials = Vec::new();
@@ -207,6 +147,83 @@ pub fn run(args: DiscoverArgs) -> anyhow::Result<()> {
     }
     in_seed_order(&mut trials);
     report(&spec, &trials, &args.out)
+}
+
+/// `--report`: the report of the trials stored in `out` by earlier runs.
+fn report_stored(spec: &DiscoverySpec, out: &Path) -> anyhow::Result<()> {
+    let mut trials = Vec::new();
+    let mut entries: Vec<PathBuf> = std::fs::read_dir(out)
+        .with_context(|| format!("{}: cannot read", out.display()))?
+        .flatten()
+        .map(|e| e.path())
+        .filter(|p| {
+            p.file_name()
+                .and_then(|n| n.to_str())
+                .is_some_and(|n| n.starts_with("trials_") && n.ends_with(".jsonl"))
+        })
+        .collect();
+    entries.sort();
+    anyhow::ensure!(
+        !entries.is_empty(),
+        "{}: no trials_*.jsonl to report",
+        out.display()
+    );
+    for f in &entries {
+        trials.extend(read_trials(f)?);
+    }
+    in_seed_order(&mut trials);
+    report(spec, &trials, out)
+}
+
+/// The trials in `--concurrency` processes of this binary, each its shard into its file,
+/// with the bar following the files.
+fn run_in_processes(
+    args: &DiscoverArgs,
+    files: &[PathBuf],
+    bar: &ProgressBar,
+) -> anyhow::Result<()> {
+    let n = files.len();
+    let exe = std::env::current_exe().context("finding the evovis binary")?;
+    let mut children = Vec::new();
+    for k in 0..n {
+        children.push(
+            std::process::Command::new(&exe)
+                .arg("discover")
+                .arg(&args.spec)
+                .arg("--out")
+                .arg(&args.out)
+                .args(["--shard", &format!("{k}/{n}")])
+                .args(args.learn.then_some("--learn"))
+                .args(["--learn-generations", &args.learn_generations.to_string()])
+                .spawn()
+                .context("starting a trial process")?,
+        );
+    }
+    loop {
+        let done: usize = files
+            .iter()
+            .map(|f| read_trials(f).map(|t| t.len()).unwrap_or(0))
+            .sum();
+        bar.set_position(done as u64);
+        let mut running = false;
+        for child in &mut children {
+            if child.try_wait()?.is_none() {
+                running = true;
+            }
+        }
+        if !running {
+            break;
+        }
+        std::thread::sleep(std::time::Duration::from_millis(500));
+    }
+    for (k, child) in children.iter_mut().enumerate() {
+        let status = child.wait()?;
+        anyhow::ensure!(
+            status.success(),
+            "trial process {k} of {n} failed ({status})"
+        );
+    }
+    Ok(())
 }
 
 /// Trials in seed order, whichever process ran which: the bootstrap resamples by position, so
@@ -246,29 +263,7 @@ fn run_trials(
             )
         })?;
         if args.learn {
-            // What the discovered labels look like: each view's mask over the oracle's mask
-            // of the object it mostly is (hits green, false alarms red, misses cyan).
-            let mut tiles = Vec::new();
-            for (k, v) in trial.views.iter().enumerate() {
-                let truth = experiments::collect::mask_of(&v.view.labels, v.true_object)?;
-                tiles.push((
-                    format!("after {k} pushes"),
-                    detectors::picture::overlay(&v.view.image, &v.mask, &truth)?,
-                ));
-            }
-            let refs: Vec<(&str, &opencv::core::Mat)> =
-                tiles.iter().map(|(n, m)| (n.as_str(), m)).collect();
-            let title = format!(
-                "discovered labels: {objects} objects, {}, seed {seed}",
-                strategy.name()
-            );
-            let sheet = detectors::picture::image_grid(&title, &refs, 4)?;
-            write_png(
-                &args
-                    .out
-                    .join(format!("labels_{objects}_{}_{seed}.png", strategy.name())),
-                &sheet,
-            )?;
+            write_label_sheet(&trial, (objects, strategy, seed), &args.out)?;
         }
         let learned = if args.learn {
             let evolution = cgp::settings::Settings {
@@ -276,7 +271,7 @@ fn run_trials(
                 ..Default::default()
             };
             let pile = experiments::trials::pile(objects, seed)?;
-            orchestrator::discovered::learn_from_trial(&trial, &pile, &evolution, seed)
+            orchestrator::discovered_detectors::learn_from_trial(&trial, &pile, &evolution, seed)
                 .with_context(|| {
                     format!("learning from the trial of {objects} objects, seed {seed}")
                 })?
@@ -319,6 +314,35 @@ fn run_trials(
             bar.inc(1);
         }
     }
+    Ok(())
+}
+
+/// What the discovered labels look like: each view's mask over the oracle's mask of the
+/// object it mostly is (hits green, false alarms red, misses cyan), as a picture in `out`.
+fn write_label_sheet(
+    trial: &experiments::trials::Trial,
+    (objects, strategy, seed): (usize, PushStrategy, u64),
+    out: &Path,
+) -> anyhow::Result<()> {
+    let mut tiles = Vec::new();
+    for (k, v) in trial.views.iter().enumerate() {
+        let truth = experiments::collect::mask_of(&v.view.labels, v.true_object)?;
+        tiles.push((
+            format!("after {k} pushes"),
+            detectors::picture::overlay(&v.view.image, &v.mask, &truth)?,
+        ));
+    }
+    let refs: Vec<(&str, &opencv::core::Mat)> =
+        tiles.iter().map(|(n, m)| (n.as_str(), m)).collect();
+    let title = format!(
+        "discovered labels: {objects} objects, {}, seed {seed}",
+        strategy.name()
+    );
+    let sheet = detectors::picture::image_grid(&title, &refs, 4)?;
+    write_png(
+        &out.join(format!("labels_{objects}_{}_{seed}.png", strategy.name())),
+        &sheet,
+    )?;
     Ok(())
 }
 

@@ -64,19 +64,7 @@ pub fn run(args: GraspArgs) -> anyhow::Result<()> {
             "the built-in repertoire",
         )?
         .remove(0);
-    let mut specs = Vec::new();
-    for path in &args.scenes {
-        let text = std::fs::read_to_string(path)
-            .with_context(|| format!("{}: cannot read the scene", path.display()))?;
-        let spec = SceneSpec::from_toml(&text, &path.display().to_string())?;
-        if spec.robot.is_none() {
-            anyhow::bail!(
-                "{}: grasping needs an arm: the scene has no [robot]",
-                path.display()
-            );
-        }
-        specs.push(spec);
-    }
+    let specs = scenes_with_an_arm(&args.scenes)?;
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("{}: cannot create the folder", args.out.display()))?;
     let total: usize = specs.iter().map(|s| s.object.len()).sum::<usize>()
@@ -161,6 +149,24 @@ pub fn run(args: GraspArgs) -> anyhow::Result<()> {
         println!("wrote {}", path.display());
     }
     Ok(())
+}
+
+/// The scenes named, read and checked: each must have an arm.
+fn scenes_with_an_arm(paths: &[PathBuf]) -> anyhow::Result<Vec<SceneSpec>> {
+    let mut specs = Vec::new();
+    for path in paths {
+        let text = std::fs::read_to_string(path)
+            .with_context(|| format!("{}: cannot read the scene", path.display()))?;
+        let spec = SceneSpec::from_toml(&text, &path.display().to_string())?;
+        if spec.robot.is_none() {
+            anyhow::bail!(
+                "{}: grasping needs an arm: the scene has no [robot]",
+                path.display()
+            );
+        }
+        specs.push(spec);
+    }
+    Ok(specs)
 }
 
 /// A grasp of `spec`'s target aimed 3 cm off, as the left eye saw each of its steps.

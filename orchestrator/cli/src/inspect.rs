@@ -14,7 +14,7 @@ pub struct ExportArgs {
     /// A detector.json written by `evovis evolve`, or a detector's id in the results database.
     detector: PathBuf,
     #[command(flatten)]
-    db: crate::queue::DbArg,
+    db: crate::places::DbArg,
     /// The Rust file to write.
     #[arg(long)]
     out: PathBuf,
@@ -83,7 +83,7 @@ pub struct ShowArgs {
     /// A detector.json written by `evovis evolve`, or a detector's id in the results database.
     detector: PathBuf,
     #[command(flatten)]
-    db: crate::queue::DbArg,
+    db: crate::places::DbArg,
     /// An image to run it on (its intermediate images are drawn).
     image: PathBuf,
     /// Folder for graph.dot (graph.svg and graph.png when Graphviz is installed) and nodes.png.
@@ -139,7 +139,7 @@ pub fn show(args: ShowArgs) -> anyhow::Result<()> {
 /// results database by id; with where it came from, and its id if it is stored.
 fn load(
     detector: &std::path::Path,
-    db: &crate::queue::DbArg,
+    db: &crate::places::DbArg,
 ) -> anyhow::Result<(EvolvedCgp, String, Option<i64>)> {
     let stored_id = (!detector.exists())
         .then(|| detector.to_str().and_then(|s| s.parse::<i64>().ok()))

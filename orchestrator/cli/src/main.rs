@@ -11,11 +11,12 @@ mod detect;
 mod discover;
 mod discover_checks;
 mod evaluate;
-mod evolve;
+mod evolve_command;
 mod grasp;
 mod inspect;
-mod queue;
-mod report;
+mod places;
+mod queue_commands;
+mod report_command;
 mod self_identify;
 mod serve;
 mod simulate;
@@ -38,7 +39,7 @@ struct Cli {
 #[derive(Subcommand)]
 enum Command {
     /// Evolve a CGP-IP detector on a dataset's train/ split and score it on test/.
-    Evolve(evolve::EvolveArgs),
+    Evolve(evolve_command::EvolveArgs),
     /// Score detectors (evolved ones and baselines trained here) on a dataset's test/ split.
     Evaluate(evaluate::EvaluateArgs),
     /// Run evolved detectors over a folder of frames in parallel: masks, areas, centroids, boxes.
@@ -58,19 +59,19 @@ enum Command {
     /// Rebuild a dataset from an episode recording (MCAP), without simulating.
     Dataset(simulate::DatasetArgs),
     /// Queue an experiment spec's jobs (one per sweep combination) in the results database.
-    Submit(queue::SubmitArgs),
+    Submit(queue_commands::SubmitArgs),
     /// Claim queued jobs and run the interaction loop on them (several with --concurrency).
-    Worker(queue::WorkerArgs),
+    Worker(queue_commands::WorkerArgs),
     /// Show the queue, or one job's actions and scores.
-    Status(queue::StatusArgs),
+    Status(queue_commands::StatusArgs),
     /// Cancel a job: queued ones never start, running ones stop at their next write.
-    Cancel(queue::CancelArgs),
+    Cancel(queue_commands::CancelArgs),
     /// Submit a spec, work until its jobs are done, and print the report.
-    Run(queue::RunArgs),
+    Run(queue_commands::RunArgs),
     /// Run read-only SQL on the results database (views: job_results, action_gains).
-    Query(queue::QueryArgs),
+    Query(queue_commands::QueryArgs),
     /// Per-action and per-strategy tables of an experiment, with plots.
-    Report(report::ReportArgs),
+    Report(report_command::ReportArgs),
     /// Serve the HTTP API (/api/v1) and the live dashboard over the results database.
     Serve(serve::ServeArgs),
     /// Write a generated tabletop dataset (a mug among distractors) in the dataset layout.
@@ -84,8 +85,8 @@ enum Command {
         #[arg(long, default_value_t = 120)]
         height: i32,
         /// The scene's colours.
-        #[arg(long, value_enum, default_value_t = evolve::PaletteArg::RedMug)]
-        palette: evolve::PaletteArg,
+        #[arg(long, value_enum, default_value_t = evolve_command::PaletteArg::RedMug)]
+        palette: evolve_command::PaletteArg,
     },
 }
 
@@ -116,7 +117,7 @@ fn main() -> ExitCode {
     let cli = Cli::parse();
     quiet_on_closed_output(&cli.command);
     let result = match cli.command {
-        Command::Evolve(args) => evolve::run(args),
+        Command::Evolve(args) => evolve_command::run(args),
         Command::Evaluate(args) => evaluate::run(args),
         Command::Detect(args) => detect::run(args),
         Command::Export(args) => inspect::export(args),
@@ -126,13 +127,13 @@ fn main() -> ExitCode {
         Command::Dataset(args) => simulate::dataset(args),
         Command::SelfIdentify(args) => self_identify::run(args),
         Command::Grasp(args) => grasp::run(args),
-        Command::Submit(args) => queue::submit(args),
-        Command::Worker(args) => queue::worker(args),
-        Command::Status(args) => queue::status(args),
-        Command::Cancel(args) => queue::cancel(args),
-        Command::Run(args) => queue::run(args),
-        Command::Query(args) => queue::query(args),
-        Command::Report(args) => report::run(args),
+        Command::Submit(args) => queue_commands::submit(args),
+        Command::Worker(args) => queue_commands::worker(args),
+        Command::Status(args) => queue_commands::status(args),
+        Command::Cancel(args) => queue_commands::cancel(args),
+        Command::Run(args) => queue_commands::run(args),
+        Command::Query(args) => queue_commands::query(args),
+        Command::Report(args) => report_command::run(args),
         Command::Serve(args) => serve::run(args),
         Command::Generate {
             out,

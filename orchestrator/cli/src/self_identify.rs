@@ -59,21 +59,7 @@ pub struct SelfIdentifyArgs {
 }
 
 pub fn run(args: SelfIdentifyArgs) -> anyhow::Result<()> {
-    let text = std::fs::read_to_string(&args.scene)
-        .with_context(|| format!("{}: cannot read the scene", args.scene.display()))?;
-    let spec = SceneSpec::from_toml(&text, &args.scene.display().to_string())?;
-    if spec.robot.is_none() {
-        anyhow::bail!(
-            "{}: self-identification needs a robot that moves: the scene has no [robot]",
-            args.scene.display()
-        );
-    }
-    anyhow::ensure!(!args.seeds.is_empty(), "--seeds: give at least one seed");
-    anyhow::ensure!(
-        args.moves >= 2,
-        "--moves must be at least 2, got {}",
-        args.moves
-    );
+    let spec = checked_scene(&args)?;
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("{}: cannot create the folder", args.out.display()))?;
     let bar = ProgressBar::new((args.seeds.len() * args.gloves.len()) as u64);
@@ -209,4 +195,24 @@ fn print_row(glove: Glove, runs: &[SelfScores]) {
         mean(&|s| s.iou),
         mean(&|s| s.frames_precise),
     );
+}
+
+/// The scene to film, and the arguments checked: a robot that moves, seeds, enough moves.
+fn checked_scene(args: &SelfIdentifyArgs) -> anyhow::Result<SceneSpec> {
+    let text = std::fs::read_to_string(&args.scene)
+        .with_context(|| format!("{}: cannot read the scene", args.scene.display()))?;
+    let spec = SceneSpec::from_toml(&text, &args.scene.display().to_string())?;
+    if spec.robot.is_none() {
+        anyhow::bail!(
+            "{}: self-identification needs a robot that moves: the scene has no [robot]",
+            args.scene.display()
+        );
+    }
+    anyhow::ensure!(!args.seeds.is_empty(), "--seeds: give at least one seed");
+    anyhow::ensure!(
+        args.moves >= 2,
+        "--moves must be at least 2, got {}",
+        args.moves
+    );
+    Ok(spec)
 }

@@ -1,6 +1,6 @@
 //! `evovis serve`: the HTTP API and dashboard over the results database, until Ctrl-C.
 
-use crate::queue::{DbArg, StoreArg};
+use crate::places::{DbArg, StoreArg};
 use std::net::SocketAddr;
 use std::path::PathBuf;
 

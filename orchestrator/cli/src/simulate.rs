@@ -236,7 +236,7 @@ pub fn run(args: SimulateArgs) -> anyhow::Result<()> {
         &frame_grid(&title, &episode.frames, 2)?,
     )?;
     // What the detectors are scored on: the scene's validation views, never trained on.
-    let validation = experiments::collect::validation_episode(&spec, args.seed)?;
+    let validation = experiments::validation::validation_episode(&spec, args.seed)?;
     write_png(
         &args.out.join("validation.png"),
         &frame_grid(

@@ -109,14 +109,14 @@ fn each_outside_crate_is_known_to_one_crate_only() {
     // (crate from outside, the workspace packages that may depend on it): pyo3 in the
     // simulator (Rust driving Python) and in the Python package (Python driving Rust).
     let owners: [(&str, &[&str]); 8] = [
-        ("pyo3", &["experiments", "evovis-python"]),
-        ("numpy", &["evovis-python"]),
-        ("pythonize", &["evovis-python"]),
+        ("pyo3", &["experiments", "python"]),
+        ("numpy", &["python"]),
+        ("pythonize", &["python"]),
         ("sqlx", &["db"]),
-        ("clap", &["evovis"]),
-        ("axum", &["evovis-service"]),
-        ("askama", &["evovis-service"]),
-        ("tower-http", &["evovis-service"]),
+        ("clap", &["cli"]),
+        ("axum", &["service"]),
+        ("askama", &["service"]),
+        ("tower-http", &["service"]),
     ];
     let packages = packages();
     assert!(packages.len() >= 6, "the whole workspace is read");
@@ -149,13 +149,13 @@ fn dependencies_between_the_crates_point_one_way() {
             &["cgp", "detectors", "experiments", "db"][..],
         ),
         (
-            "evovis-service",
+            "service",
             &["orchestrator", "cgp", "detectors", "experiments", "db"][..],
         ),
         (
-            "evovis",
+            "cli",
             &[
-                "evovis-service",
+                "service",
                 "orchestrator",
                 "cgp",
                 "detectors",
@@ -164,7 +164,7 @@ fn dependencies_between_the_crates_point_one_way() {
             ][..],
         ),
         (
-            "evovis-python",
+            "python",
             &["orchestrator", "cgp", "detectors", "experiments", "db"][..],
         ),
     ]
@@ -188,7 +188,7 @@ fn dependencies_between_the_crates_point_one_way() {
             );
         }
     }
-    let binary = packages.iter().find(|p| p.name == "evovis").unwrap();
+    let binary = packages.iter().find(|p| p.name == "cli").unwrap();
     assert_eq!(
         binary.target_kinds,
         ["bench", "bin", "custom-build", "test"]
@@ -196,7 +196,7 @@ fn dependencies_between_the_crates_point_one_way() {
             .into(),
         "the binary package has no library for others to depend on"
     );
-    let python = packages.iter().find(|p| p.name == "evovis-python").unwrap();
+    let python = packages.iter().find(|p| p.name == "python").unwrap();
     assert_eq!(
         python.target_kinds,
         ["cdylib"].map(String::from).into(),
@@ -353,4 +353,358 @@ fn the_code_map_names_every_module() {
             );
         }
     }
+}
+
+/// A file's code above its tests (`#[cfg(test)]` at the start of a line), without comments.
+fn code_above_tests(file: &Path) -> String {
+    let text = code_of(file);
+    match text.find("\n#[cfg(test)]") {
+        Some(at) => text[..at].to_string(),
+        None => text,
+    }
+}
+
+#[test]
+fn no_two_source_files_share_a_name() {
+    // A name says which file it is: `queue.rs` in three crates made every reader (and every
+    // search) ask which queue. The Python bindings mirror the library's names on purpose.
+    let shared = ["lib.rs", "main.rs", "mod.rs", "error.rs", "build.rs"];
+    let mut seen: BTreeMap<String, PathBuf> = BTreeMap::new();
+    for p in packages().iter().filter(|p| p.name != "python") {
+        for file in rust_files(&p.dir.join("src")) {
+            let name = file.file_name().unwrap().to_string_lossy().into_owned();
+            if shared.contains(&name.as_str()) {
+                continue;
+            }
+            if let Some(other) = seen.insert(name.clone(), file.clone()) {
+                panic!(
+                    "{} and {} share the name {name}: name each for what it holds",
+                    other.display(),
+                    file.display()
+                );
+            }
+        }
+    }
+    assert!(seen.len() > 60, "only {} files were read", seen.len());
+}
+
+#[test]
+fn each_crate_s_folder_is_named_as_its_package() {
+    for p in packages() {
+        let folder = p.dir.file_name().unwrap().to_string_lossy().into_owned();
+        assert_eq!(
+            folder,
+            p.name,
+            "{}: the package is {}; name the folder and the package alike",
+            p.dir.display(),
+            p.name
+        );
+    }
+}
+
+#[test]
+fn the_libraries_print_nothing() {
+    // A job speaks through `Reporter`; the binary and the service decide what to show. The
+    // scratch databases of `db`'s `testing` feature are test support: their `Drop` has no
+    // caller to return an error to, and a PostgreSQL test that cannot run says so loudly.
+    let allowed = ["db/src/testing.rs"];
+    let root = workspace_root();
+    let mut checked = 0;
+    for crate_dir in ["cgp", "detectors", "experiments", "db", "orchestrator"] {
+        let src = root.join(crate_dir).join("src");
+        for file in rust_files(&src) {
+            let relative = file
+                .strip_prefix(&root)
+                .unwrap()
+                .to_string_lossy()
+                .into_owned();
+            if allowed.contains(&relative.as_str()) {
+                continue;
+            }
+            let code = code_above_tests(&file);
+            for print in ["println!", "eprintln!", "print!(", "eprint!(", "dbg!("] {
+                assert!(
+                    !code.contains(print),
+                    "{relative}: uses {print}, but the libraries print nothing (say it \
+                     through the caller's Reporter, or return it)"
+                );
+            }
+            checked += 1;
+        }
+    }
+    assert!(checked > 60, "only {checked} files were read");
+}
+
+/// The module path of each source file of a crate (`["sim", "scene"]` for `sim/scene.rs`,
+/// `[]` for `lib.rs` or `main.rs`).
+fn modules_of(src: &Path) -> BTreeMap<Vec<String>, PathBuf> {
+    rust_files(src)
+        .into_iter()
+        .map(|file| {
+            let relative = file.strip_prefix(src).unwrap().with_extension("");
+            let mut path: Vec<String> = relative
+                .components()
+                .map(|c| c.as_os_str().to_string_lossy().into_owned())
+                .collect();
+            if matches!(
+                path.last().map(String::as_str),
+                Some("mod" | "lib" | "main")
+            ) {
+                path.pop();
+            }
+            (path, file)
+        })
+        .collect()
+}
+
+/// Every path a text names after `crate::`, with `use` groups flattened: `crate::{a, b::{c,
+/// d}}` gives `a`, `b::c` and `b::d`.
+fn crate_paths(code: &str) -> Vec<String> {
+    fn flatten(prefix: &str, group: &str, out: &mut Vec<String>) {
+        let Some(open) = group.find('{') else {
+            out.push(format!("{prefix}{}", group.trim()));
+            return;
+        };
+        let head = format!("{prefix}{}", group[..open].trim());
+        let body = &group[open + 1..group.rfind('}').unwrap_or(group.len())];
+        let (mut depth, mut start) = (0, 0);
+        for (i, c) in body.char_indices() {
+            match c {
+                '{' => depth += 1,
+                '}' => depth -= 1,
+                ',' if depth == 0 => {
+                    flatten(&head, &body[start..i], out);
+                    start = i + 1;
+                }
+                _ => {}
+            }
+        }
+        flatten(&head, &body[start..], out);
+    }
+    let mut out = Vec::new();
+    for (at, _) in code.match_indices("crate::") {
+        if at > 0 && code[..at].ends_with(|c: char| c.is_alphanumeric() || c == '_') {
+            continue; // `mycrate::`, not `crate::`
+        }
+        let rest = &code[at + "crate::".len()..];
+        let mut depth = 0;
+        let end = rest
+            .char_indices()
+            .find(|&(_, c)| match c {
+                '{' => {
+                    depth += 1;
+                    false
+                }
+                '}' if depth == 0 => true,
+                '}' => {
+                    depth -= 1;
+                    false
+                }
+                _ => depth == 0 && !(c.is_alphanumeric() || c == '_' || c == ':'),
+            })
+            .map_or(rest.len(), |(i, _)| i);
+        flatten("", &rest[..end], &mut out);
+    }
+    out
+}
+
+/// The files of a crate that each file uses (by `crate::` paths and `super::` siblings), not
+/// counting the modules it lives in: a module's own parts may use it.
+fn file_imports(src: &Path) -> BTreeMap<Vec<String>, BTreeSet<Vec<String>>> {
+    let modules = modules_of(src);
+    let mut imports = BTreeMap::new();
+    for (module, file) in &modules {
+        let code = code_above_tests(file);
+        let mut uses = BTreeSet::new();
+        let mut named: Vec<Vec<String>> = crate_paths(&code)
+            .iter()
+            .map(|p| {
+                p.split("::")
+                    .filter(|s| !s.is_empty())
+                    .map(String::from)
+                    .collect()
+            })
+            .collect();
+        // `super::x` in `a/b.rs` is `crate::a::x` (in `a/b/mod.rs` it would be the same).
+        let parent = &module[..module.len().saturating_sub(1)];
+        for (at, _) in code.match_indices("super::") {
+            let sibling: String = code[at + "super::".len()..]
+                .chars()
+                .take_while(|c| c.is_alphanumeric() || *c == '_')
+                .collect();
+            let mut path = parent.to_vec();
+            path.push(sibling);
+            named.push(path);
+        }
+        for path in named {
+            let longest = (1..=path.len())
+                .rev()
+                .map(|n| path[..n].to_vec())
+                .find(|prefix| modules.contains_key(prefix));
+            if let Some(target) = longest {
+                if !module.starts_with(&target) {
+                    uses.insert(target);
+                }
+            }
+        }
+        imports.insert(module.clone(), uses);
+    }
+    imports
+}
+
+#[test]
+fn no_circle_of_files_inside_a_crate() {
+    // Files that use each other, directly or around a ring, are one idea split in two places
+    // (or two ideas in one knot): a reader cannot read either alone. A module may use the
+    // modules it lives in; nothing else may come back around.
+    let mut checked = 0;
+    for p in packages() {
+        let imports = file_imports(&p.dir.join("src"));
+        checked += imports.len();
+        for start in imports.keys() {
+            // A path of imports from `start` back to it, if any (depth-first).
+            let mut stack = vec![(start.clone(), vec![start.clone()])];
+            let mut visited = BTreeSet::new();
+            while let Some((at, path)) = stack.pop() {
+                for next in &imports[&at] {
+                    if next == start {
+                        let ring: Vec<String> = path
+                            .iter()
+                            .chain([start])
+                            .map(|m| {
+                                if m.is_empty() {
+                                    "crate root".into()
+                                } else {
+                                    m.join("::")
+                                }
+                            })
+                            .collect();
+                        panic!("{}: files in a circle: {}", p.name, ring.join(" → "));
+                    }
+                    if visited.insert(next.clone()) {
+                        let mut longer = path.clone();
+                        longer.push(next.clone());
+                        stack.push((next.clone(), longer));
+                    }
+                }
+            }
+        }
+    }
+    assert!(checked > 80, "only {checked} files were read");
+}
+
+#[test]
+fn the_circle_check_sees_a_circle() {
+    // The check above, on a crate made for it: `a` uses `b` through a `use` group, `b` uses
+    // `a` as a sibling; `c` uses its parent module and is no circle.
+    let dir = tempfile::tempdir().unwrap();
+    let src = dir.path();
+    std::fs::create_dir_all(src.join("m")).unwrap();
+    std::fs::write(src.join("lib.rs"), "mod m;\n").unwrap();
+    std::fs::write(src.join("m/mod.rs"), "mod a; mod b; mod c;\n").unwrap();
+    std::fs::write(src.join("m/a.rs"), "use crate::{m::{b::B, c}, x};\n").unwrap();
+    std::fs::write(src.join("m/b.rs"), "fn f() { super::a::g() }\n").unwrap();
+    std::fs::write(src.join("m/c.rs"), "use crate::m::Thing;\n").unwrap();
+    let imports = file_imports(src);
+    let m = |s: &str| -> Vec<String> { s.split("::").map(String::from).collect() };
+    assert_eq!(imports[&m("m::a")], [m("m::b"), m("m::c")].into());
+    assert_eq!(imports[&m("m::b")], [m("m::a")].into());
+    assert!(imports[&m("m::c")].is_empty(), "{:?}", imports[&m("m::c")]);
+}
+
+/// Every function of a source file above its tests, with its length in lines: from the `fn`
+/// line to the `}` at the same indent (rustfmt's layout).
+fn functions_of(file: &Path) -> Vec<(String, usize, usize)> {
+    let text = std::fs::read_to_string(file).unwrap();
+    let lines: Vec<&str> = text
+        .lines()
+        .take_while(|l| !l.starts_with("#[cfg(test)]"))
+        .collect();
+    let mut out = Vec::new();
+    for (i, line) in lines.iter().enumerate() {
+        let body = line.trim_start();
+        let indent = &line[..line.len() - body.len()];
+        let signature = body
+            .trim_start_matches("pub ")
+            .trim_start_matches("pub(crate) ")
+            .trim_start_matches("pub(super) ")
+            .trim_start_matches("async ")
+            .trim_start_matches("const ")
+            .trim_start_matches("unsafe ");
+        let Some(rest) = signature.strip_prefix("fn ") else {
+            continue;
+        };
+        if line.trim_end().ends_with(';') {
+            continue; // a trait's declaration
+        }
+        let name: String = rest
+            .chars()
+            .take_while(|c| c.is_alphanumeric() || *c == '_')
+            .collect();
+        let close = format!("{indent}}}");
+        if let Some(end) = lines[i..].iter().position(|l| *l == close) {
+            out.push((name, i + 1, end + 1));
+        }
+    }
+    out
+}
+
+#[test]
+fn no_function_runs_past_a_hundred_lines() {
+    // A function a reader cannot hold in one view hides its steps; split it where its steps
+    // are. These are the long ones still to split (issue 34): the list may only shrink, and
+    // one that is split must leave it.
+    let still_long = [
+        "orchestrator/cli/src/simulate.rs run",
+        "experiments/src/sim/scene.rs from_toml_in",
+        "orchestrator/cli/src/evolve_command.rs run",
+        "orchestrator/src/spec.rs expand",
+    ];
+    let root = workspace_root();
+    let mut long = BTreeSet::new();
+    let mut checked = 0;
+    for p in packages() {
+        for file in rust_files(&p.dir.join("src")) {
+            let relative = file
+                .strip_prefix(&root)
+                .unwrap()
+                .to_string_lossy()
+                .into_owned();
+            for (name, _, lines) in functions_of(&file) {
+                checked += 1;
+                if lines > 100 {
+                    let entry = format!("{relative} {name}");
+                    assert!(
+                        still_long.contains(&entry.as_str()),
+                        "{relative}: fn {name} is {lines} lines; split it where its steps are \
+                         (at most 100)"
+                    );
+                    long.insert(entry);
+                }
+            }
+        }
+    }
+    for entry in still_long {
+        assert!(
+            long.contains(entry),
+            "{entry} is no longer long: take it off the list"
+        );
+    }
+    assert!(checked > 500, "only {checked} functions were read");
+}
+
+#[test]
+fn function_lengths_are_read_as_rustfmt_lays_them_out() {
+    let dir = tempfile::tempdir().unwrap();
+    let file = dir.path().join("f.rs");
+    std::fs::write(
+        &file,
+        "fn a() {\n    1;\n}\n\nimpl X {\n    pub(crate) fn b(\n        x: u8,\n    ) {\n        \
+         {\n        }\n    }\n    fn declared();\n}\n#[cfg(test)]\nfn c() {\n}\n",
+    )
+    .unwrap();
+    assert_eq!(
+        functions_of(&file),
+        [("a".to_string(), 1, 3), ("b".to_string(), 6, 6)]
+    );
 }

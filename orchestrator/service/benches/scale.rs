@@ -7,7 +7,7 @@
 //! bounded load test: 32 concurrent clients for 20 s (`EVOVIS_BENCH_SECS` to change) over a
 //! mix of pages and API calls, with throughput, p50, p99 and errors.
 //!
-//! `cargo bench -p evovis-service --bench scale`
+//! `cargo bench -p service --bench scale`
 
 use std::time::{Duration, Instant};
 

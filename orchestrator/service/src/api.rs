@@ -56,7 +56,7 @@ pub fn routes() -> Router<Shared> {
         crate::media::label_png,
         crate::media::detector_mask_png,
         crate::media::recording,
-        crate::events::events
+        crate::event_stream::events
     ),
     components(schemas(
         ExperimentSummary, JobRow, AttemptRow, MetricRow, DetectorRow, FrameName, WorkerLease,

@@ -21,7 +21,7 @@
 pub mod api;
 pub mod auth;
 pub mod error;
-pub mod events;
+pub mod event_stream;
 pub mod login;
 pub mod media;
 pub mod pages;
@@ -79,7 +79,7 @@ pub fn router(state: Shared) -> Router {
     Router::new()
         .merge(api::routes())
         .merge(media::routes())
-        .merge(events::routes())
+        .merge(event_stream::routes())
         .merge(pages::routes())
         .merge(login::routes())
         .layer(axum::middleware::from_fn_with_state(
@@ -119,7 +119,7 @@ pub async fn state(
 ) -> anyhow::Result<Shared> {
     let db = db::AsyncDatabase::open(db_location).await?;
     let reader = db::AsyncDatabase::open_read_only(db_location).await?;
-    let newest_event = events::follow(db.clone()).await?;
+    let newest_event = event_stream::follow(db.clone()).await?;
     Ok(Arc::new(AppState {
         db,
         reader,

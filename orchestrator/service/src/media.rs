@@ -251,7 +251,7 @@ async fn validation_chart(State(app): State<Shared>, Path(id): Path<i64>) -> Api
     let mut series: std::collections::BTreeMap<String, Vec<(f64, f64)>> = Default::default();
     for m in metrics
         .iter()
-        .filter(|m| m.eval_set == "validation" && m.name == "mcc")
+        .filter(|m| m.eval_set == db::EvalSet::Validation && m.name == db::MetricName::Mcc)
     {
         series
             .entry(m.target.clone())

@@ -8,10 +8,11 @@ use crate::strategy::{Pick, Situation, Strategy};
 use anyhow::Context;
 use cgp::Sample;
 use db::ActionRecord;
-use experiments::collect::{mask_of, validation_episode, Episode, Frame, Session};
+use experiments::collect::{mask_of, Episode, Frame, Session};
 use experiments::repertoire::{Action, ActionKind};
 use experiments::self_identification::SelfSettings;
 use experiments::sim::SceneSpec;
+use experiments::validation::validation_episode;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use std::cell::Cell;
@@ -250,7 +251,21 @@ impl<'a> Run<'a> {
                 Pick::LookAgain => look(),
             }
         };
-        let acted = self.session.act(&action, step, true)?;
+        let record = self.perform(step, &action)?;
+        Ok(Done {
+            context: crate::strategy::context(&situation, &action.name),
+            name: action.name,
+            succeeded: record.succeeded,
+            target_moved: record.target_moved,
+            tried,
+        })
+    }
+
+    /// Performs `action` at `step`, puts its recording in the store, and records the action
+    /// and its frames (the row after the object it names).
+    fn perform(&mut self, step: usize, action: &Action) -> Result<ActionRecord, JobError> {
+        let spec = self.cx.spec;
+        let acted = self.session.act(action, step, true)?;
         let episode = Episode {
             frames: acted.frames,
             outcomes: vec![acted.outcome.clone()],
@@ -272,7 +287,7 @@ impl<'a> Run<'a> {
             step: step as i64,
             name: action.name.clone(),
             kind: action.kind.name().into(),
-            parameters: serde_json::to_string(&action)?,
+            parameters: serde_json::to_string(action)?,
             succeeded: outcome.succeeded,
             detail: outcome.detail,
             target_moved: outcome.target_moved,
@@ -291,13 +306,7 @@ impl<'a> Run<'a> {
             .record_action(self.cx.lease, &record, &records, &[recording])?;
         self.stored.extend(step as i64, episode.frames);
         self.stored.extend(step as i64, episode.before);
-        Ok(Done {
-            context: crate::strategy::context(&situation, &action.name),
-            name: action.name,
-            succeeded: record.succeeded,
-            target_moved: record.target_moved,
-            tried,
-        })
+        Ok(record)
     }
 
     /// `chosen` as the robot performs it now: a repeat is a new push (lean, turn), its

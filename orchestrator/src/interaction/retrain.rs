@@ -30,6 +30,15 @@ fn metrics<'a>(
     })
 }
 
+/// A target's detector as a retraining chose it: the choice, what evolved (none when nothing
+/// new was learnt), the evolution's seed and the generations run before it.
+struct Chosen<'a> {
+    choice: &'a holdout::Choice,
+    evolved: Option<Evolved>,
+    seed: u64,
+    offset: u64,
+}
+
 impl Run<'_> {
     /// Step 4: retrains every target; returns the new resume point (step, genomes, generations and
     /// validation MCC updated), the step's record so far (metrics, detectors, fitness), and the
@@ -119,14 +128,50 @@ impl Run<'_> {
             }
         };
         self.lap(Phase::Evolve);
+        let detector = Chosen {
+            choice: &choice,
+            evolved,
+            seed,
+            offset,
+        };
+        self.record_detector(
+            ti,
+            target,
+            (step, mode),
+            (&train, &held),
+            detector,
+            next,
+            record,
+        );
+        self.lap(Phase::Score);
+        Ok(choice.gain())
+    }
+
+    /// Scores a target's chosen detector (on the fit, held-out and validation frames), records
+    /// it (with its Rust source, but not for a try), and moves it into `next`.
+    fn record_detector(
+        &self,
+        ti: usize,
+        target: &str,
+        (step, mode): (usize, Retraining),
+        (train, held): (&[Sample], &[Sample]),
+        Chosen {
+            choice,
+            evolved,
+            seed,
+            offset,
+        }: Chosen,
+        next: &mut Progress,
+        record: &mut StepRecord,
+    ) {
         let best = choice.genome.clone();
-        let train_scores = cgp::evaluate(&best, &train).scores();
+        let train_scores = cgp::evaluate(&best, train).scores();
         let validation_scores = cgp::evaluate(&best, &self.validation[ti]).scores();
         record
             .metrics
             .extend(metrics(target, EvalSet::Train, &train_scores));
         if !held.is_empty() {
-            let scores = cgp::evaluate(&best, &held).scores();
+            let scores = cgp::evaluate(&best, held).scores();
             record
                 .metrics
                 .extend(metrics(target, EvalSet::Holdout, &scores));
@@ -174,8 +219,6 @@ impl Run<'_> {
             None => next.holdout_mcc.remove(target),
         };
         next.best.insert(target.to_string(), best);
-        self.lap(Phase::Score);
-        Ok(choice.gain())
     }
 
     /// The evolver's settings of a retraining at `step`.
@@ -211,7 +254,7 @@ impl Run<'_> {
         held: &[Sample],
         parent: Option<&Genome>,
     ) -> Result<(holdout::Choice, Evolved), JobError> {
-        let (cx, spec) = (self.cx, self.cx.spec);
+        let spec = self.cx.spec;
         let relit_samples;
         let fit: &[Sample] = if spec.evolution.augment == 0 {
             train
@@ -229,56 +272,9 @@ impl Run<'_> {
             .map(|c| serde_json::from_str::<Checkpoint>(&c.checkpoint))
             .transpose()
             .context("a stored checkpoint is not readable")?;
-        let mut evolution = match (resumed, parent) {
-            (Some(c), _) => cgp::Evolution::resume(fit, c),
-            // Going on from the detector, and (`restart_islands`) starting again from the best
-            // simple baseline on the frames as they are now: a changed training set may want
-            // another kind of program than the one the parent refined.
-            (None, Some(parent)) => {
-                let restarts = spec.evolution.restarts();
-                let mut parents = vec![parent.clone(); settings.islands - restarts];
-                if restarts > 0 {
-                    let start = baseline_start(target, train, &settings, seed)?
-                        .unwrap_or_else(|| cgp::Training::first_genome(&settings, seed));
-                    parents.extend(std::iter::repeat_n(start, restarts));
-                }
-                cgp::Evolution::from_parents(fit, settings, seed, parents)
-            }
-            // A first detector starts island 0 from the best simple baseline on its frames
-            // (a colour band or Otsu) written as a genome, so evolution starts from it.
-            (None, None) => {
-                let starts = baseline_start(target, train, &settings, seed)?
-                    .into_iter()
-                    .collect();
-                cgp::Evolution::with_starts(fit, settings, seed, starts)
-            }
-        }
-        .with_context(|| format!("target `{target}`"))?;
-        let mut write_error = None;
-        let every = spec.evolution.checkpoint_every;
-        evolution.run(|e| {
-            if cx.check_lease().is_err() {
-                return false;
-            }
-            if mode == Retraining::Step && e.generation() % every == 0 && e.finished().is_none() {
-                let checkpoint = StoredCheckpoint {
-                    target: target.to_string(),
-                    step: step as i64,
-                    generation: e.generation() as i64,
-                    checkpoint: serde_json::to_string(&e.checkpoint())
-                        .expect("a checkpoint serialises"),
-                };
-                if let Err(err) = cx.db.save_checkpoint(cx.lease, &checkpoint) {
-                    write_error = Some(err);
-                    return false;
-                }
-            }
-            true
-        });
-        if let Some(err) = write_error {
-            return Err(err.into());
-        }
-        cx.check_lease()?;
+        let mut evolution =
+            self.start_evolution(target, (fit, train), settings, seed, resumed, parent)?;
+        self.run_checkpointed(&mut evolution, target, (step, mode))?;
         // Every island's final parent is a candidate, the fittest first; the robot's held-out
         // frames choose among them and decide whether the choice replaces the parent (on the
         // same data, neutral drift among genomes of equal fit would otherwise swing the
@@ -305,6 +301,84 @@ impl Run<'_> {
                 stop: evolution.finished().unwrap_or(cgp::StopReason::Generations),
             },
         ))
+    }
+
+    /// A target's evolution as a retraining starts it: resumed from a checkpoint, going on from
+    /// its parent (some islands restarted), or, for a first detector, from the best simple
+    /// baseline.
+    fn start_evolution<'s>(
+        &self,
+        target: &str,
+        (fit, train): (&'s [Sample], &[Sample]),
+        settings: cgp::Settings,
+        seed: u64,
+        resumed: Option<Checkpoint>,
+        parent: Option<&Genome>,
+    ) -> Result<cgp::Evolution<'s>, JobError> {
+        let spec = self.cx.spec;
+        match (resumed, parent) {
+            (Some(c), _) => cgp::Evolution::resume(fit, c),
+            // Going on from the detector, and (`restart_islands`) starting again from the best
+            // simple baseline on the frames as they are now: a changed training set may want
+            // another kind of program than the one the parent refined.
+            (None, Some(parent)) => {
+                let restarts = spec.evolution.restarts();
+                let mut parents = vec![parent.clone(); settings.islands - restarts];
+                if restarts > 0 {
+                    let start = baseline_start(target, train, &settings, seed)?
+                        .unwrap_or_else(|| cgp::Training::first_genome(&settings, seed));
+                    parents.extend(std::iter::repeat_n(start, restarts));
+                }
+                cgp::Evolution::from_parents(fit, settings, seed, parents)
+            }
+            // A first detector starts island 0 from the best simple baseline on its frames
+            // (a colour band or Otsu) written as a genome, so evolution starts from it.
+            (None, None) => {
+                let starts = baseline_start(target, train, &settings, seed)?
+                    .into_iter()
+                    .collect();
+                cgp::Evolution::with_starts(fit, settings, seed, starts)
+            }
+        }
+        .with_context(|| format!("target `{target}`"))
+        .map_err(JobError::from)
+    }
+
+    /// Runs a target's evolution to its end, saving a checkpoint every so many generations (not
+    /// for a try) and stopping when the lease is lost.
+    fn run_checkpointed(
+        &self,
+        evolution: &mut cgp::Evolution,
+        target: &str,
+        (step, mode): (usize, Retraining),
+    ) -> Result<(), JobError> {
+        let (cx, spec) = (self.cx, self.cx.spec);
+        let mut write_error = None;
+        let every = spec.evolution.checkpoint_every;
+        evolution.run(|e| {
+            if cx.check_lease().is_err() {
+                return false;
+            }
+            if mode == Retraining::Step && e.generation() % every == 0 && e.finished().is_none() {
+                let checkpoint = StoredCheckpoint {
+                    target: target.to_string(),
+                    step: step as i64,
+                    generation: e.generation() as i64,
+                    checkpoint: serde_json::to_string(&e.checkpoint())
+                        .expect("a checkpoint serialises"),
+                };
+                if let Err(err) = cx.db.save_checkpoint(cx.lease, &checkpoint) {
+                    write_error = Some(err);
+                    return false;
+                }
+            }
+            true
+        });
+        if let Some(err) = write_error {
+            return Err(err.into());
+        }
+        cx.check_lease()?;
+        Ok(())
     }
 }
 

@@ -39,7 +39,7 @@ pub struct EvolvedDetector {
 
 /// Why a detector file cannot be used.
 #[derive(Debug, thiserror::Error)]
-pub enum DetectorError {
+pub enum DetectorFileError {
     #[error("not JSON: {0}")]
     Json(#[from] serde_json::Error),
     #[error("field `{path}`: {problem}")]
@@ -91,13 +91,13 @@ impl EvolvedDetector {
 
     /// Parses and checks a detector file's text. Errors name the field at fault, with the node's
     /// index for genome fields (`genome.nodes[3].function: unknown function ...`).
-    pub fn from_json(text: &str) -> Result<Self, DetectorError> {
+    pub fn from_json(text: &str) -> Result<Self, DetectorFileError> {
         // Format and version first: a file of another version may differ in every other field.
         let value: serde_json::Value = serde_json::from_str(text)?;
         match value.get("format").and_then(|f| f.as_str()) {
             Some(DETECTOR_FORMAT) => {}
             other => {
-                return Err(DetectorError::Format(
+                return Err(DetectorFileError::Format(
                     other.unwrap_or("(missing)").to_string(),
                 ))
             }
@@ -105,13 +105,13 @@ impl EvolvedDetector {
         match value.get("version").and_then(|v| v.as_u64()) {
             Some(v) if v == DETECTOR_VERSION as u64 => {}
             other => {
-                return Err(DetectorError::Version(
+                return Err(DetectorFileError::Version(
                     other.unwrap_or(0).min(u32::MAX as u64) as u32,
                 ))
             }
         }
         let d: EvolvedDetector =
-            serde_path_to_error::deserialize(value).map_err(|e| DetectorError::Field {
+            serde_path_to_error::deserialize(value).map_err(|e| DetectorFileError::Field {
                 path: e.path().to_string(),
                 problem: e.inner().to_string(),
             })?;
@@ -120,10 +120,10 @@ impl EvolvedDetector {
             .map(String::as_str)
             .ne(INPUT_NAMES.iter().copied())
         {
-            return Err(DetectorError::Inputs(d.inputs));
+            return Err(DetectorFileError::Inputs(d.inputs));
         }
         if d.output_threshold != 127 {
-            return Err(DetectorError::Threshold(d.output_threshold));
+            return Err(DetectorFileError::Threshold(d.output_threshold));
         }
         d.genome.validate()?;
         Ok(d)

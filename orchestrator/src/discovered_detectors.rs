@@ -13,9 +13,10 @@ use cgp::evolve::Evolution;
 use cgp::program::evaluate;
 use cgp::settings::Settings;
 use cgp::Sample;
-use experiments::collect::{mask_of, validation_episode, CollectError};
+use experiments::collect::{mask_of, CollectError};
 use experiments::sim::SceneSpec;
 use experiments::trials::Trial;
+use experiments::validation::validation_episode;
 
 /// What learning from discovery measured on one trial.
 #[derive(Clone, Debug, PartialEq)]

@@ -57,6 +57,7 @@ impl JobState {
 )]
 #[serde(rename_all = "snake_case")]
 #[strum(serialize_all = "snake_case")]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 pub enum AttemptOutcome {
     Succeeded,
     Failed,
@@ -83,15 +84,25 @@ pub struct UnknownName {
     value: String,
 }
 
-impl TryFrom<String> for JobState {
-    type Error = UnknownName;
-    fn try_from(value: String) -> std::result::Result<Self, UnknownName> {
-        value.parse().map_err(|_| UnknownName {
-            what: "job state",
-            value,
-        })
-    }
+/// `TryFrom<String>` by the enum's stored names, for rows that carry the enum (`#[sqlx(try_from
+/// = "String")]`): a name that is not the enum's is an error naming it.
+macro_rules! stored_name {
+    ($($enum:ty: $what:literal),* $(,)?) => {$(
+        impl TryFrom<String> for $enum {
+            type Error = UnknownName;
+            fn try_from(value: String) -> std::result::Result<Self, UnknownName> {
+                value.parse().map_err(|_| UnknownName { what: $what, value })
+            }
+        }
+    )*};
 }
+
+stored_name!(
+    JobState: "job state",
+    AttemptOutcome: "attempt outcome",
+    crate::EvalSet: "set of frames scored",
+    crate::MetricName: "metric",
+);
 
 /// A job as submitted.
 #[derive(Clone, Debug)]

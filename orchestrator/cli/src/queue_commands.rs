@@ -4,58 +4,15 @@
 //! `--concurrency N` starts N worker processes (each with its own simulator and Python), which
 //! share the database like workers on other machines would.
 
+use crate::places::{DbArg, StoreArg};
 use anyhow::Context as _;
 use db::{Database, Lease};
 use indicatif::{ProgressBar, ProgressStyle};
 use orchestrator::interaction::{Progress, Reporter};
 use orchestrator::queue::{self, Cancelled};
-use orchestrator::report::table;
-use orchestrator::store::Store;
+use orchestrator::table::table;
 use orchestrator::worker::{self, WorkerReporter, WorkerSettings};
 use std::path::{Path, PathBuf};
-
-/// Where the results database is.
-#[derive(clap::Args, Clone)]
-pub struct DbArg {
-    /// The results database: a SQLite file, or sqlite://… / postgres://… (or set EVOVIS_DB).
-    #[arg(long = "db", env = "EVOVIS_DB", default_value = "runs/evovis.db")]
-    pub location: String,
-}
-
-impl DbArg {
-    pub fn open(&self) -> anyhow::Result<Database> {
-        if !self.location.contains("://") {
-            if let Some(dir) = Path::new(&self.location).parent() {
-                if !dir.as_os_str().is_empty() {
-                    std::fs::create_dir_all(dir)
-                        .with_context(|| format!("{}: cannot create", dir.display()))?;
-                }
-            }
-        }
-        Ok(Database::open(&self.location)?)
-    }
-}
-
-/// Where the artifacts (the jobs' MCAP recordings) are.
-#[derive(clap::Args, Clone)]
-pub struct StoreArg {
-    /// The artifact store: a folder, or s3://BUCKET/PREFIX (AWS_* variables, AWS_ENDPOINT_URL
-    /// for an S3 API other than Amazon's), or set EVOVIS_STORE. Every machine's workers and
-    /// the service must name the same one.
-    #[arg(
-        id = "store",
-        long = "store",
-        env = "EVOVIS_STORE",
-        default_value = "runs"
-    )]
-    pub location: String,
-}
-
-impl StoreArg {
-    pub fn open(&self) -> anyhow::Result<Store> {
-        Ok(Store::open(&self.location)?)
-    }
-}
 
 #[derive(clap::Args)]
 pub struct SubmitArgs {
@@ -415,7 +372,7 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
             submitted.experiment
         );
     }
-    let printed = crate::report::print(
+    let printed = crate::report_command::print(
         &db,
         &submitted.experiment.to_string(),
         &args.report,

@@ -13,10 +13,10 @@ pub struct ReportArgs {
     #[arg(long, default_value = "runs/report")]
     out: PathBuf,
     #[command(flatten)]
-    db: crate::queue::DbArg,
+    db: crate::places::DbArg,
     /// The charts also go to the artifact store, named in the database as the experiment's.
     #[command(flatten)]
-    store: crate::queue::StoreArg,
+    store: crate::places::StoreArg,
 }
 
 pub fn run(args: ReportArgs) -> anyhow::Result<()> {
