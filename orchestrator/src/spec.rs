@@ -318,34 +318,7 @@ fn or_one<T: Clone>(values: &[T], default: T) -> Vec<T> {
 }
 
 fn expand(spec: &ExperimentSpec, file: &str, files: SpecFiles) -> anyhow::Result<Vec<JobSpec>> {
-    if spec.name.trim().is_empty() {
-        bail!("{file}: field `name` is empty");
-    }
-    if spec.budget > 1000 {
-        bail!(
-            "{file}: field `budget` is {}; at most 1000 actions",
-            spec.budget
-        );
-    }
-    if spec.max_attempts < 1 {
-        bail!("{file}: field `max_attempts` must be at least 1");
-    }
-    let e = &spec.evolution;
-    if e.checkpoint_every == 0 {
-        bail!("{file}: field `evolution.checkpoint_every` must be at least 1");
-    }
-    if !(0.0..=1.0).contains(&e.min_improvement) {
-        bail!(
-            "{file}: field `evolution.min_improvement` must lie in 0..=1 (got {})",
-            e.min_improvement
-        );
-    }
-    if !(e.ucb_exploration >= 0.0) {
-        bail!("{file}: field `evolution.ucb_exploration` must be 0 or more");
-    }
-    e.retraining_settings(e.baseline_generations.max(1))
-        .validate()
-        .map_err(|err| anyhow::anyhow!("{file}: field `evolution`: {err}"))?;
+    check_fields(spec, file)?;
     let repertoire_toml = match &spec.repertoire {
         Some(p) => files.read(file, "repertoire", p)?,
         None => experiments::repertoire::DEFAULT_REPERTOIRE.to_string(),
@@ -362,34 +335,7 @@ fn expand(spec: &ExperimentSpec, file: &str, files: SpecFiles) -> anyhow::Result
         .any(|a| matches!(a.kind, experiments::repertoire::ActionKind::Arm { .. }));
     let mut jobs = Vec::new();
     for scene_name in or_one(&spec.sweep.scene, spec.scene.clone()) {
-        let scene_toml = match experiments::sim::scene::preset(&scene_name) {
-            Some(text) => text.to_string(),
-            None => {
-                let presets: Vec<&str> = experiments::sim::scene::PRESETS
-                    .iter()
-                    .map(|(n, _)| *n)
-                    .collect();
-                match files {
-                    SpecFiles::Disk(base) => {
-                        let path = base.join(&scene_name);
-                        std::fs::read_to_string(&path).with_context(|| {
-                            format!(
-                                "{file}: field `scene`: `{scene_name}` is neither a preset ({}) nor a readable file ({})",
-                                presets.join(", "),
-                                path.display()
-                            )
-                        })?
-                    }
-                    SpecFiles::Sent(sent) => sent.get(&scene_name).cloned().with_context(|| {
-                        format!(
-                            "{file}: field `scene`: `{scene_name}` is neither a preset ({}) nor a file sent with the spec ({}); a spec sent to the service names no file on the server",
-                            presets.join(", "),
-                            names_of(sent)
-                        )
-                    })?,
-                }
-            }
-        };
+        let scene_toml = scene_text(&scene_name, file, files)?;
         // On disk, a scene's `mjcf` is relative to the scene file (not to where evovis runs).
         let (scene_files, scene_file) = match files {
             SpecFiles::Disk(base) => (
@@ -425,50 +371,9 @@ fn expand(spec: &ExperimentSpec, file: &str, files: SpecFiles) -> anyhow::Result
             }
             _ => None,
         };
-        let targets = if spec.targets.is_empty() {
-            vec![scene.target.clone()]
-        } else {
-            spec.targets.clone()
-        };
-        for t in &targets {
-            if scene.label_of(t).is_none() {
-                let names: Vec<&str> = scene.object.iter().map(|o| o.name.as_str()).collect();
-                bail!(
-                    "{file}: field `targets`: `{t}` is not in scene `{}` (objects: {})",
-                    scene.name,
-                    names.join(", ")
-                );
-            }
-        }
+        let targets = targets_of(spec, &scene, file)?;
         for source in or_one(&spec.sweep.labels, spec.labels) {
-            if source.needs_motion() {
-                // Motion and discovered labels come only from actions that move things, so
-                // such a job needs one (it is also its baseline) and learns one target.
-                if !moving || scene.robot.is_none() {
-                    bail!(
-                        "{file}: field `labels`: {source} labels need an arm action (push, poke, lift_and_drop, rotate) among `actions` and a scene with a [robot] (scene `{}`)",
-                        scene.name
-                    );
-                }
-                if targets != [scene.target.clone()] {
-                    bail!(
-                        "{file}: field `targets`: with {source} labels the target is the object the arm moves, the scene's target `{}`",
-                        scene.target
-                    );
-                }
-            }
-            if source == LabelSource::Discovered {
-                match spec.target_near {
-                    None => bail!(
-                        "{file}: field `target_near`: discovered labels learn the discovered object nearest a point you state: write target_near = [x, y] (metres on the table)"
-                    ),
-                    Some(p) if !p.iter().all(|v| v.is_finite() && v.abs() <= 10.0) => bail!(
-                        "{file}: field `target_near`: [{}, {}] is not a point on the table (metres, each within 10 of the origin)",
-                        p[0], p[1]
-                    ),
-                    Some(_) => {}
-                }
-            }
+            check_label_source(source, spec, (&scene, &targets[..]), moving, file)?;
             for strategy in or_one(&spec.sweep.strategy, spec.strategy) {
                 if strategy.is_ceiling() && source.needs_self_model() {
                     bail!(
@@ -498,6 +403,133 @@ fn expand(spec: &ExperimentSpec, file: &str, files: SpecFiles) -> anyhow::Result
         }
     }
     Ok(jobs)
+}
+
+/// The fields a spec is refused for before anything is read: a name, a budget, attempts, and
+/// the evolver's settings.
+fn check_fields(spec: &ExperimentSpec, file: &str) -> anyhow::Result<()> {
+    if spec.name.trim().is_empty() {
+        bail!("{file}: field `name` is empty");
+    }
+    if spec.budget > 1000 {
+        bail!(
+            "{file}: field `budget` is {}; at most 1000 actions",
+            spec.budget
+        );
+    }
+    if spec.max_attempts < 1 {
+        bail!("{file}: field `max_attempts` must be at least 1");
+    }
+    let e = &spec.evolution;
+    if e.checkpoint_every == 0 {
+        bail!("{file}: field `evolution.checkpoint_every` must be at least 1");
+    }
+    if !(0.0..=1.0).contains(&e.min_improvement) {
+        bail!(
+            "{file}: field `evolution.min_improvement` must lie in 0..=1 (got {})",
+            e.min_improvement
+        );
+    }
+    if !(e.ucb_exploration >= 0.0) {
+        bail!("{file}: field `evolution.ucb_exploration` must be 0 or more");
+    }
+    e.retraining_settings(e.baseline_generations.max(1))
+        .validate()
+        .map_err(|err| anyhow::anyhow!("{file}: field `evolution`: {err}"))?;
+    Ok(())
+}
+
+/// The targets a job learns (the scene's own unless the spec names some), each in the scene.
+fn targets_of(spec: &ExperimentSpec, scene: &SceneSpec, file: &str) -> anyhow::Result<Vec<String>> {
+    let targets = if spec.targets.is_empty() {
+        vec![scene.target.clone()]
+    } else {
+        spec.targets.clone()
+    };
+    for t in &targets {
+        if scene.label_of(t).is_none() {
+            let names: Vec<&str> = scene.object.iter().map(|o| o.name.as_str()).collect();
+            bail!(
+                "{file}: field `targets`: `{t}` is not in scene `{}` (objects: {})",
+                scene.name,
+                names.join(", ")
+            );
+        }
+    }
+    Ok(targets)
+}
+
+/// A scene's TOML: a preset, or a file beside the spec (on disk, or sent with it).
+fn scene_text(scene_name: &str, file: &str, files: SpecFiles) -> anyhow::Result<String> {
+    Ok(match experiments::sim::scene::preset(scene_name) {
+        Some(text) => text.to_string(),
+        None => {
+            let presets: Vec<&str> = experiments::sim::scene::PRESETS
+                .iter()
+                .map(|(n, _)| *n)
+                .collect();
+            match files {
+                SpecFiles::Disk(base) => {
+                    let path = base.join(scene_name);
+                    std::fs::read_to_string(&path).with_context(|| {
+                        format!(
+                            "{file}: field `scene`: `{scene_name}` is neither a preset ({}) nor a readable file ({})",
+                            presets.join(", "),
+                            path.display()
+                        )
+                    })?
+                }
+                SpecFiles::Sent(sent) => sent.get(scene_name).cloned().with_context(|| {
+                    format!(
+                        "{file}: field `scene`: `{scene_name}` is neither a preset ({}) nor a file sent with the spec ({}); a spec sent to the service names no file on the server",
+                        presets.join(", "),
+                        names_of(sent)
+                    )
+                })?,
+            }
+        }
+    })
+}
+
+/// Whether a label source can label this scene's targets with these actions: motion and
+/// discovered labels need an arm action and learn the scene's target; discovered labels need
+/// a point to look near.
+fn check_label_source(
+    source: LabelSource,
+    spec: &ExperimentSpec,
+    (scene, targets): (&SceneSpec, &[String]),
+    moving: bool,
+    file: &str,
+) -> anyhow::Result<()> {
+    if source.needs_motion() {
+        // Motion and discovered labels come only from actions that move things, so
+        // such a job needs one (it is also its baseline) and learns one target.
+        if !moving || scene.robot.is_none() {
+            bail!(
+                "{file}: field `labels`: {source} labels need an arm action (push, poke, lift_and_drop, rotate) among `actions` and a scene with a [robot] (scene `{}`)",
+                scene.name
+            );
+        }
+        if targets != [scene.target.clone()] {
+            bail!(
+                "{file}: field `targets`: with {source} labels the target is the object the arm moves, the scene's target `{}`",
+                scene.target
+            );
+        }
+    }
+    if source == LabelSource::Discovered {
+        match spec.target_near {
+            None => bail!(
+                "{file}: field `target_near`: discovered labels learn the discovered object nearest a point you state: write target_near = [x, y] (metres on the table)"
+            ),
+            Some(p) if !p.iter().all(|v| v.is_finite() && v.abs() <= 10.0) => bail!(
+                "{file}: field `target_near`: [{}, {}] is not a point on the table (metres, each within 10 of the origin)",
+                p[0], p[1]
+            ),
+            Some(_) => {}
+        }
+    }
+    Ok(())
 }
 
 impl JobSpec {

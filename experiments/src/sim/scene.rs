@@ -320,58 +320,8 @@ impl SceneSpec {
             return invalid("a scene needs at least one [[object]]".into());
         }
         for (i, o) in spec.object.iter().enumerate() {
-            let n = o.shape.sizes();
-            match (o.shape, o.model) {
-                (Shape::Mesh, Some(_)) => {}
-                (Shape::Mesh, None) => {
-                    return invalid(format!(
-                        "object[{i}] `{}`: a mesh needs `model` (one of {})",
-                        o.name,
-                        <MeshModel as strum::VariantNames>::VARIANTS.join(", ")
-                    ))
-                }
-                (_, Some(_)) => {
-                    return invalid(format!(
-                        "object[{i}] `{}`: `model` is for shape = \"mesh\" only",
-                        o.name
-                    ))
-                }
-                _ => {}
-            }
-            if o.size.len() != n || o.size.iter().any(|&s| !(s > 0.0)) {
-                return invalid(format!(
-                    "object[{i}] `{}`: a {} needs `size` with {n} positive values, got {:?}",
-                    o.name,
-                    o.shape.as_str(),
-                    o.size
-                ));
-            }
-            if o.faces.is_some() && o.shape != Shape::Box {
-                return invalid(format!(
-                    "object[{i}] `{}`: `faces` is for shape = \"box\" only",
-                    o.name
-                ));
-            }
-            if let Some(share) = o.speckle {
-                if o.shape == Shape::Mesh || !(0.0..=1.0).contains(&share) {
-                    return invalid(format!(
-                        "object[{i}] `{}`: `speckle` is a share in 0..=1 for a primitive, got {share} on a {}",
-                        o.name,
-                        o.shape.as_str()
-                    ));
-                }
-            }
-            if spec.object[..i].iter().any(|p| p.name == o.name) {
-                return invalid(format!("object[{i}]: the name `{}` is used twice", o.name));
-            }
-            if !(0.0..=0.2).contains(&o.jitter) {
-                return invalid(format!(
-                    "object[{i}] `{}`: `jitter` must lie in 0..=0.2 metres, got {}",
-                    o.name, o.jitter
-                ));
-            }
-            if !(o.mass > 0.0) {
-                return invalid(format!("object[{i}] `{}`: `mass` must be positive", o.name));
+            if let Err(message) = check_object(i, o, &spec.object[..i]) {
+                return invalid(message);
             }
         }
         if let Some(a) = &spec.agent {
@@ -397,80 +347,10 @@ impl SceneSpec {
                 names.join(", ")
             ));
         }
-        if let Some(path) = &spec.mjcf {
-            let (full, xml) = match files {
-                SceneFiles::Disk => {
-                    let full = std::path::Path::new(file)
-                        .parent()
-                        .unwrap_or(std::path::Path::new("."))
-                        .join(path);
-                    match std::fs::read_to_string(&full) {
-                        Ok(xml) => (full, xml),
-                        Err(e) => {
-                            return invalid(format!(
-                                "mjcf `{}`: cannot read it: {e}",
-                                full.display()
-                            ))
-                        }
-                    }
-                }
-                SceneFiles::Sent(sent) => match sent.get(path) {
-                    Some(xml) => (std::path::PathBuf::from(path), xml.clone()),
-                    None => {
-                        return invalid(format!(
-                            "mjcf `{path}`: not among the files sent with the spec ({}); a spec \
-                             sent to the service names no file on the server",
-                            names_of(sent)
-                        ))
-                    }
-                },
-            };
-            // Its includes become part of the text, from beside it (or from the files sent).
-            let folder = full
-                .parent()
-                .map(std::path::Path::to_path_buf)
-                .unwrap_or_default();
-            let mut read = |name: &str| -> Result<String, String> {
-                match files {
-                    SceneFiles::Disk => std::fs::read_to_string(folder.join(name))
-                        .map_err(|e| format!("cannot read {}: {e}", folder.join(name).display())),
-                    SceneFiles::Sent(sent) => sent.get(name).cloned().ok_or_else(|| {
-                        format!(
-                            "not among the files sent with the spec ({})",
-                            names_of(sent)
-                        )
-                    }),
-                }
-            };
-            let xml = match super::user_mjcf::expand_includes(&xml, &mut read) {
-                Ok(xml) => xml,
-                Err(e) => return invalid(format!("mjcf `{}`: {e}", full.display())),
-            };
-            let mut needed: Vec<String> = spec
-                .object
-                .iter()
-                .map(|o| format!("object:{}", o.name))
-                .collect();
-            needed.extend(["left_eye", "right_eye"].map(String::from));
-            if spec.robot.is_some() {
-                needed.push("arm_mount".into());
+        if let Some(path) = spec.mjcf.clone() {
+            if let Err(message) = load_mjcf(&mut spec, &path, file, files) {
+                return invalid(message);
             }
-            if spec.agent.is_some() {
-                needed.push("agent".into());
-            }
-            for name in needed {
-                if !xml.contains(&format!("name=\"{name}\"")) {
-                    return invalid(format!(
-                        "mjcf `{}`: nothing is named `{name}` (see the `mjcf` field's documentation)",
-                        full.display()
-                    ));
-                }
-            }
-            spec.mjcf_assets = match super::user_mjcf::read_assets(&xml, files, &folder) {
-                Ok(assets) => assets,
-                Err(e) => return invalid(format!("mjcf `{}`: {e}", full.display())),
-            };
-            spec.mjcf_text = Some(xml);
         }
         if let Some(v) = &spec.validation {
             if spec.mjcf.is_some() {
@@ -575,4 +455,141 @@ impl SceneSpec {
     pub fn agent_label(&self) -> Option<u8> {
         self.agent.as_ref().map(|_| self.object.len() as u8 + 1)
     }
+}
+
+/// What is wrong with the `i`th object (after the `earlier` ones), if anything.
+fn check_object(i: usize, o: &ObjectSpec, earlier: &[ObjectSpec]) -> Result<(), String> {
+    let n = o.shape.sizes();
+    match (o.shape, o.model) {
+        (Shape::Mesh, Some(_)) => {}
+        (Shape::Mesh, None) => {
+            return Err(format!(
+                "object[{i}] `{}`: a mesh needs `model` (one of {})",
+                o.name,
+                <MeshModel as strum::VariantNames>::VARIANTS.join(", ")
+            ))
+        }
+        (_, Some(_)) => {
+            return Err(format!(
+                "object[{i}] `{}`: `model` is for shape = \"mesh\" only",
+                o.name
+            ))
+        }
+        _ => {}
+    }
+    if o.size.len() != n || o.size.iter().any(|&s| !(s > 0.0)) {
+        return Err(format!(
+            "object[{i}] `{}`: a {} needs `size` with {n} positive values, got {:?}",
+            o.name,
+            o.shape.as_str(),
+            o.size
+        ));
+    }
+    if o.faces.is_some() && o.shape != Shape::Box {
+        return Err(format!(
+            "object[{i}] `{}`: `faces` is for shape = \"box\" only",
+            o.name
+        ));
+    }
+    if let Some(share) = o.speckle {
+        if o.shape == Shape::Mesh || !(0.0..=1.0).contains(&share) {
+            return Err(format!(
+                "object[{i}] `{}`: `speckle` is a share in 0..=1 for a primitive, got {share} on a {}",
+                o.name,
+                o.shape.as_str()
+            ));
+        }
+    }
+    if earlier.iter().any(|p| p.name == o.name) {
+        return Err(format!("object[{i}]: the name `{}` is used twice", o.name));
+    }
+    if !(0.0..=0.2).contains(&o.jitter) {
+        return Err(format!(
+            "object[{i}] `{}`: `jitter` must lie in 0..=0.2 metres, got {}",
+            o.name, o.jitter
+        ));
+    }
+    if !(o.mass > 0.0) {
+        return Err(format!("object[{i}] `{}`: `mass` must be positive", o.name));
+    }
+    Ok(())
+}
+
+/// The scene's own MJCF at `path` (beside the scene `file`, or among the files sent), with its
+/// includes expanded and its asset files read, checked for the names evovis needs in it.
+fn load_mjcf(
+    spec: &mut SceneSpec,
+    path: &str,
+    file: &str,
+    files: SceneFiles,
+) -> Result<(), String> {
+    let (full, xml) = match files {
+        SceneFiles::Disk => {
+            let full = std::path::Path::new(file)
+                .parent()
+                .unwrap_or(std::path::Path::new("."))
+                .join(path);
+            match std::fs::read_to_string(&full) {
+                Ok(xml) => (full, xml),
+                Err(e) => return Err(format!("mjcf `{}`: cannot read it: {e}", full.display())),
+            }
+        }
+        SceneFiles::Sent(sent) => match sent.get(path) {
+            Some(xml) => (std::path::PathBuf::from(path), xml.clone()),
+            None => {
+                return Err(format!(
+                    "mjcf `{path}`: not among the files sent with the spec ({}); a spec \
+                     sent to the service names no file on the server",
+                    names_of(sent)
+                ))
+            }
+        },
+    };
+    // Its includes become part of the text, from beside it (or from the files sent).
+    let folder = full
+        .parent()
+        .map(std::path::Path::to_path_buf)
+        .unwrap_or_default();
+    let mut read = |name: &str| -> Result<String, String> {
+        match files {
+            SceneFiles::Disk => std::fs::read_to_string(folder.join(name))
+                .map_err(|e| format!("cannot read {}: {e}", folder.join(name).display())),
+            SceneFiles::Sent(sent) => sent.get(name).cloned().ok_or_else(|| {
+                format!(
+                    "not among the files sent with the spec ({})",
+                    names_of(sent)
+                )
+            }),
+        }
+    };
+    let xml = match super::user_mjcf::expand_includes(&xml, &mut read) {
+        Ok(xml) => xml,
+        Err(e) => return Err(format!("mjcf `{}`: {e}", full.display())),
+    };
+    let mut needed: Vec<String> = spec
+        .object
+        .iter()
+        .map(|o| format!("object:{}", o.name))
+        .collect();
+    needed.extend(["left_eye", "right_eye"].map(String::from));
+    if spec.robot.is_some() {
+        needed.push("arm_mount".into());
+    }
+    if spec.agent.is_some() {
+        needed.push("agent".into());
+    }
+    for name in needed {
+        if !xml.contains(&format!("name=\"{name}\"")) {
+            return Err(format!(
+                "mjcf `{}`: nothing is named `{name}` (see the `mjcf` field's documentation)",
+                full.display()
+            ));
+        }
+    }
+    spec.mjcf_assets = match super::user_mjcf::read_assets(&xml, files, &folder) {
+        Ok(assets) => assets,
+        Err(e) => return Err(format!("mjcf `{}`: {e}", full.display())),
+    };
+    spec.mjcf_text = Some(xml);
+    Ok(())
 }

@@ -154,69 +154,21 @@ impl EvolveArgs {
 }
 
 pub fn run(args: EvolveArgs) -> anyhow::Result<()> {
-    let dataset = match (&args.dataset, args.synthetic) {
-        (Some(dir), false) => Dataset::load(dir)?,
-        (None, true) => experiments::synthetic::dataset(
-            experiments::synthetic::Recipe {
-                palette: args.palette.into(),
-                ..Default::default()
-            },
-            args.data_seed,
-        )?,
-        _ => bail!("give a dataset folder or --synthetic"),
-    };
-    for w in &dataset.warnings {
-        eprintln!("warning: {w}");
-    }
+    let dataset = load_dataset(&args)?;
     let settings = args.settings();
     let images = TrainingImages::new(&dataset.train, &settings)?;
     let test = dataset.test.samples()?;
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("{}: cannot create", args.out.display()))?;
     let checkpoint_path = args.out.join("checkpoint.json");
-
     let mut training = if args.resume {
-        let text = std::fs::read_to_string(&checkpoint_path).with_context(|| {
-            format!(
-                "{}: cannot read the checkpoint to resume",
-                checkpoint_path.display()
-            )
-        })?;
-        let mut checkpoint: TrainingCheckpoint = serde_json::from_str(&text)
-            .with_context(|| format!("{}: not a checkpoint", checkpoint_path.display()))?;
-        if checkpoint.held_out != images.held_out {
-            bail!(
-                "{}: the checkpoint held out images {:?}, this run would hold out {:?} (same dataset and --no-holdout?)",
-                checkpoint_path.display(),
-                checkpoint.held_out,
-                images.held_out
-            );
-        }
-        checkpoint.settings.generations = checkpoint.settings.generations.max(args.generations);
-        eprintln!(
-            "resuming at generation {} (seed {})",
-            checkpoint.arms.first().map_or(0, |(_, c)| c.generation),
-            checkpoint.seed
-        );
-        Training::resume(images.data(), checkpoint)
-            .with_context(|| checkpoint_path.display().to_string())?
+        resume(&checkpoint_path, &images, args.generations)?
     } else {
         images.start(&settings)?
     };
 
-    let interrupted = Arc::new(AtomicBool::new(false));
-    {
-        let flag = interrupted.clone();
-        ctrlc::set_handler(move || flag.store(true, Ordering::SeqCst))
-            .context("cannot install the Ctrl-C handler")?;
-    }
-    let bar = ProgressBar::new(training.settings().generations);
-    bar.set_style(
-        ProgressStyle::with_template("{elapsed_precise} [{bar:30}] gen {pos}/{len} {msg}")
-            .expect("a valid template")
-            .progress_chars("=> "),
-    );
-    bar.set_position(training.generation());
+    let interrupted = interrupt_flag()?;
+    let bar = generations_bar(&training);
     let started = std::time::Instant::now();
     let start_evaluations = training.evaluations();
     let mut checkpoint_error = None;
@@ -268,37 +220,129 @@ pub fn run(args: EvolveArgs) -> anyhow::Result<()> {
         &args.out.join("detector.json"),
         detector.to_json().as_bytes(),
     )?;
-    let (sheet_split, sheet_samples, sheet_name) = if test.is_empty() {
-        (&dataset.train, &images.train, "train")
-    } else {
-        (&dataset.test, &test, "test")
-    };
     for curve in [&mut test_curve, &mut holdout_curve] {
         if let Some(last) = curve.last().copied() {
             curve.push((training.generation() as f64, last.1));
         }
     }
-    write_pictures(
-        &args.out,
-        &dataset.name,
-        sheet_name,
-        sheet_split,
-        sheet_samples,
-        &training,
-        best,
-        &[
-            ("holdout MCC (chosen)", &holdout_curve),
-            ("test MCC (chosen)", &test_curve),
-        ],
-    )?;
+    let curves = [
+        ("holdout MCC (chosen)", &holdout_curve[..]),
+        ("test MCC (chosen)", &test_curve[..]),
+    ];
+    let (sheet_split, sheet_samples, sheet_name) = if test.is_empty() {
+        (&dataset.train, &images.train, "train")
+    } else {
+        (&dataset.test, &test, "test")
+    };
+    let sheet = (sheet_name, sheet_split, &sheet_samples[..]);
+    write_pictures(&args.out, &dataset.name, sheet, &training, best, &curves)?;
 
+    print_run(
+        &dataset,
+        &images,
+        test.len(),
+        &training,
+        stop,
+        wall,
+        start_evaluations,
+    );
+    print_choice(&detector, &chosen);
+    println!(
+        "wrote {}/detector.json, checkpoint.json, contact_sheet.png, fitness.png",
+        args.out.display()
+    );
+    Ok(())
+}
+
+/// The dataset to evolve on: a folder, or a generated one; its warnings said on stderr.
+fn load_dataset(args: &EvolveArgs) -> anyhow::Result<Dataset> {
+    let dataset = match (&args.dataset, args.synthetic) {
+        (Some(dir), false) => Dataset::load(dir)?,
+        (None, true) => experiments::synthetic::dataset(
+            experiments::synthetic::Recipe {
+                palette: args.palette.into(),
+                ..Default::default()
+            },
+            args.data_seed,
+        )?,
+        _ => bail!("give a dataset folder or --synthetic"),
+    };
+    for w in &dataset.warnings {
+        eprintln!("warning: {w}");
+    }
+    Ok(dataset)
+}
+
+/// The run stored at `checkpoint_path` taken up again, now to `generations` if more.
+fn resume<'a>(
+    checkpoint_path: &Path,
+    images: &'a TrainingImages,
+    generations: u64,
+) -> anyhow::Result<Training<'a>> {
+    let text = std::fs::read_to_string(checkpoint_path).with_context(|| {
+        format!(
+            "{}: cannot read the checkpoint to resume",
+            checkpoint_path.display()
+        )
+    })?;
+    let mut checkpoint: TrainingCheckpoint = serde_json::from_str(&text)
+        .with_context(|| format!("{}: not a checkpoint", checkpoint_path.display()))?;
+    if checkpoint.held_out != images.held_out {
+        bail!(
+            "{}: the checkpoint held out images {:?}, this run would hold out {:?} (same dataset and --no-holdout?)",
+            checkpoint_path.display(),
+            checkpoint.held_out,
+            images.held_out
+        );
+    }
+    checkpoint.settings.generations = checkpoint.settings.generations.max(generations);
+    eprintln!(
+        "resuming at generation {} (seed {})",
+        checkpoint.arms.first().map_or(0, |(_, c)| c.generation),
+        checkpoint.seed
+    );
+    Training::resume(images.data(), checkpoint)
+        .with_context(|| checkpoint_path.display().to_string())
+}
+
+/// Set by Ctrl-C: the run stops at the next generation and keeps its best.
+fn interrupt_flag() -> anyhow::Result<Arc<AtomicBool>> {
+    let interrupted = Arc::new(AtomicBool::new(false));
+    let flag = interrupted.clone();
+    ctrlc::set_handler(move || flag.store(true, Ordering::SeqCst))
+        .context("cannot install the Ctrl-C handler")?;
+    Ok(interrupted)
+}
+
+/// A bar of generations, where the run is now.
+fn generations_bar(training: &Training) -> ProgressBar {
+    let bar = ProgressBar::new(training.settings().generations);
+    bar.set_style(
+        ProgressStyle::with_template("{elapsed_precise} [{bar:30}] gen {pos}/{len} {msg}")
+            .expect("a valid template")
+            .progress_chars("=> "),
+    );
+    bar.set_position(training.generation());
+    bar
+}
+
+/// What was evolved on, and how the run went.
+fn print_run(
+    dataset: &Dataset,
+    images: &TrainingImages,
+    tests: usize,
+    training: &Training,
+    stop: cgp::StopReason,
+    wall: f64,
+    start_evaluations: u64,
+) {
     println!(
         "dataset {} ({} train: {} fitted, {} held out; {} test images), seed {}",
         dataset.name,
         images.train.len(),
         images.fit.len(),
         images.holdout.len(),
-        test.len(),
+        tests,
         training.seed()
     );
     let spared = training.spared();
@@ -312,6 +356,11 @@ pub fn run(args: EvolveArgs) -> anyhow::Result<()> {
         spared.rejected,
         spared.identical,
     );
+}
+
+/// Which detector was chosen, and how it scores.
+fn print_choice(detector: &cgp::EvolvedDetector, chosen: &cgp::Candidate) {
+    let best = &detector.genome;
     let selection = detector
         .selection
         .as_ref()
@@ -339,11 +388,6 @@ pub fn run(args: EvolveArgs) -> anyhow::Result<()> {
         Some(s) => println!("test   {s}"),
         None => println!("test   (no test split)"),
     }
-    println!(
-        "wrote {}/detector.json, checkpoint.json, contact_sheet.png, fitness.png",
-        args.out.display()
-    );
-    Ok(())
 }
 
 fn save_checkpoint(path: &Path, checkpoint: &TrainingCheckpoint) -> anyhow::Result<()> {
@@ -358,9 +402,7 @@ fn save_checkpoint(path: &Path, checkpoint: &TrainingCheckpoint) -> anyhow::Resu
 fn write_pictures(
     out: &Path,
     dataset: &str,
-    split_name: &str,
-    split: &experiments::Split,
-    samples: &[Sample],
+    (split_name, split, samples): (&str, &experiments::Split, &[Sample]),
     training: &Training,
     detector: &cgp::Genome,
     curves: &[(&str, &[(f64, f64)])],

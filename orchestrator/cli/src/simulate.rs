@@ -3,7 +3,7 @@
 use anyhow::Context;
 use detectors::picture::image_grid;
 use experiments::camera::Camera;
-use experiments::collect::run_episode;
+use experiments::collect::{run_episode, Episode};
 use experiments::labels::LabelSource;
 use experiments::repertoire::Repertoire;
 use experiments::self_identification::SelfSettings;
@@ -61,20 +61,7 @@ pub fn run(args: SimulateArgs) -> anyhow::Result<()> {
     let text = std::fs::read_to_string(&args.scene)
         .with_context(|| format!("{}: cannot read the scene", args.scene.display()))?;
     let spec = SceneSpec::from_toml(&text, &args.scene.display().to_string())?;
-    let (repertoire, repertoire_name) = match &args.repertoire {
-        Some(path) => {
-            let text = std::fs::read_to_string(path)
-                .with_context(|| format!("{}: cannot read the repertoire", path.display()))?;
-            (
-                Repertoire::from_toml(&text, &path.display().to_string())?,
-                path.display().to_string(),
-            )
-        }
-        None => (
-            Repertoire::builtin(),
-            "the built-in repertoire (experiments/actions.toml)".to_string(),
-        ),
-    };
+    let (repertoire, repertoire_name) = repertoire_of(&args)?;
     // Unknown actions are reported before anything is simulated.
     repertoire.select(&args.actions, &repertoire_name)?;
     let bar = ProgressBar::new(args.actions.len() as u64);
@@ -108,102 +95,9 @@ pub fn run(args: SimulateArgs) -> anyhow::Result<()> {
         warnings: vec![],
     };
     dataset.write(&args.out.join("dataset"))?;
-    println!(
-        "{:<12} {:<9} {:>10}  detail",
-        "action", "success", "moved cm"
-    );
-    for o in &episode.outcomes {
-        println!(
-            "{:<12} {:<9} {:>10.1}  {}",
-            o.action,
-            if o.succeeded { "yes" } else { "no" },
-            o.target_moved * 100.0,
-            o.detail
-        );
-    }
-    // Label quality: each label source's mask of the target against the oracle's, per frame.
-    println!(
-        "{:<12} {:<10} {:>8} {:>8} {:>8} {:>11} {:>10}  (label MCC against oracle; motion, self_motion and discovered only after arm actions)",
-        "action", "eye", "oracle", "bbox", "motion", "self_motion", "discovered"
-    );
-    let mut label_tiles: Vec<(String, opencv::core::Mat)> = Vec::new();
-    // Every source's labels of the whole episode (a discovered one follows its object from
-    // action to action), by frame.
-    let all: Vec<&experiments::collect::Frame> =
-        episode.frames.iter().chain(&episode.before).collect();
-    let mut labelled = std::collections::HashMap::new();
-    for &source in <LabelSource as strum::VariantArray>::VARIANTS {
-        if (source == LabelSource::Discovered && args.target_near.is_none())
-            || (source == LabelSource::SelfMotion && !args.watch_self)
-        {
-            continue;
-        }
-        for i in source
-            .split(&spec, &spec.target, args.target_near, &all)?
-            .images
-        {
-            labelled.insert((source, i.name), i.mask);
-        }
-    }
-    for frame in &episode.frames {
-        let (info, image) = (&frame.info, &frame.image);
-        let oracle = experiments::collect::mask_of(&frame.labels, episode.target_label)?;
-        let truth = cgp::Sample::new(image, &oracle)?;
-        if let Some(own) = &frame.own_body {
-            let robot = experiments::collect::mask_of(&frame.labels, spec.robot_label())?;
-            label_tiles.push((
-                format!("{} {} own body", info.action, info.eye),
-                detectors::picture::overlay(image, own, &robot)?,
-            ));
-        }
-        let mut scores = Vec::new();
-        for &source in <LabelSource as strum::VariantArray>::VARIANTS {
-            match labelled.remove(&(source, info.name.clone())) {
-                Some(mask) => {
-                    if source != LabelSource::Oracle {
-                        label_tiles.push((
-                            format!("{} {} {}", info.action, info.eye, source.name()),
-                            detectors::picture::overlay(image, &mask, &oracle)?,
-                        ));
-                    }
-                    scores.push(format!("{:.3}", truth.confusion_of_mask(&mask).mcc()));
-                }
-                None => scores.push("-".into()),
-            }
-        }
-        println!(
-            "{:<12} {:<10} {:>8} {:>8} {:>8} {:>11} {:>10}",
-            info.action, info.eye, scores[0], scores[1], scores[2], scores[3], scores[4]
-        );
-    }
-    // Stereo check: the target's mask centroids in both eyes, triangulated, against its true place.
-    println!(
-        "{:<12} {:>28} {:>28} {:>9}",
-        "action", "located (m)", "true (m)", "error mm"
-    );
-    for pair in episode.frames.chunks(2) {
-        let views = pair
-            .iter()
-            .map(|f| {
-                let mask = experiments::collect::mask_of(&f.labels, episode.target_label)?;
-                let centroid = detectors::summarise(&mask)?
-                    .centroid
-                    .map(|(u, v)| nalgebra::Point2::new(u, v));
-                Ok((f.camera()?, centroid))
-            })
-            .collect::<anyhow::Result<Vec<_>>>()?;
-        let truth = pair[0].info.object_position(&spec.target);
-        match (Camera::locate(&views), truth) {
-            (Some(p), Some(t)) => println!(
-                "{:<12} {:>28} {:>28} {:>9.1}",
-                pair[0].info.action,
-                format!("({:.3}, {:.3}, {:.3})", p.x, p.y, p.z),
-                format!("({:.3}, {:.3}, {:.3})", t.x, t.y, t.z),
-                (p - t).norm() * 1e3
-            ),
-            _ => println!("{:<12} target not seen by both eyes", pair[0].info.action),
-        }
-    }
+    print_outcomes(&episode);
+    let label_tiles = label_quality(&args, &spec, &episode)?;
+    stereo_check(&spec, &episode)?;
     let captioned: Vec<(&str, &opencv::core::Mat)> =
         label_tiles.iter().map(|(c, m)| (c.as_str(), m)).collect();
     write_png(
@@ -259,6 +153,137 @@ pub fn run(args: SimulateArgs) -> anyhow::Result<()> {
         args.out.display(),
         spec.target
     );
+    Ok(())
+}
+
+/// The repertoire the actions come from, and its name for errors.
+fn repertoire_of(args: &SimulateArgs) -> anyhow::Result<(Repertoire, String)> {
+    Ok(match &args.repertoire {
+        Some(path) => {
+            let text = std::fs::read_to_string(path)
+                .with_context(|| format!("{}: cannot read the repertoire", path.display()))?;
+            (
+                Repertoire::from_toml(&text, &path.display().to_string())?,
+                path.display().to_string(),
+            )
+        }
+        None => (
+            Repertoire::builtin(),
+            "the built-in repertoire (experiments/actions.toml)".to_string(),
+        ),
+    })
+}
+
+/// What became of each action.
+fn print_outcomes(episode: &Episode) {
+    println!(
+        "{:<12} {:<9} {:>10}  detail",
+        "action", "success", "moved cm"
+    );
+    for o in &episode.outcomes {
+        println!(
+            "{:<12} {:<9} {:>10.1}  {}",
+            o.action,
+            if o.succeeded { "yes" } else { "no" },
+            o.target_moved * 100.0,
+            o.detail
+        );
+    }
+}
+
+/// Each label source's mask of the target against the oracle's, per frame, printed; the
+/// masks over the oracle's as tiles for a picture.
+fn label_quality(
+    args: &SimulateArgs,
+    spec: &SceneSpec,
+    episode: &Episode,
+) -> anyhow::Result<Vec<(String, opencv::core::Mat)>> {
+    println!(
+        "{:<12} {:<10} {:>8} {:>8} {:>8} {:>11} {:>10}  (label MCC against oracle; motion, self_motion and discovered only after arm actions)",
+        "action", "eye", "oracle", "bbox", "motion", "self_motion", "discovered"
+    );
+    let mut label_tiles: Vec<(String, opencv::core::Mat)> = Vec::new();
+    // Every source's labels of the whole episode (a discovered one follows its object from
+    // action to action), by frame.
+    let all: Vec<&experiments::collect::Frame> =
+        episode.frames.iter().chain(&episode.before).collect();
+    let mut labelled = std::collections::HashMap::new();
+    for &source in <LabelSource as strum::VariantArray>::VARIANTS {
+        if (source == LabelSource::Discovered && args.target_near.is_none())
+            || (source == LabelSource::SelfMotion && !args.watch_self)
+        {
+            continue;
+        }
+        for i in source
+            .split(spec, &spec.target, args.target_near, &all)?
+            .images
+        {
+            labelled.insert((source, i.name), i.mask);
+        }
+    }
+    for frame in &episode.frames {
+        let (info, image) = (&frame.info, &frame.image);
+        let oracle = experiments::collect::mask_of(&frame.labels, episode.target_label)?;
+        let truth = cgp::Sample::new(image, &oracle)?;
+        if let Some(own) = &frame.own_body {
+            let robot = experiments::collect::mask_of(&frame.labels, spec.robot_label())?;
+            label_tiles.push((
+                format!("{} {} own body", info.action, info.eye),
+                detectors::picture::overlay(image, own, &robot)?,
+            ));
+        }
+        let mut scores = Vec::new();
+        for &source in <LabelSource as strum::VariantArray>::VARIANTS {
+            match labelled.remove(&(source, info.name.clone())) {
+                Some(mask) => {
+                    if source != LabelSource::Oracle {
+                        label_tiles.push((
+                            format!("{} {} {}", info.action, info.eye, source.name()),
+                            detectors::picture::overlay(image, &mask, &oracle)?,
+                        ));
+                    }
+                    scores.push(format!("{:.3}", truth.confusion_of_mask(&mask).mcc()));
+                }
+                None => scores.push("-".into()),
+            }
+        }
+        println!(
+            "{:<12} {:<10} {:>8} {:>8} {:>8} {:>11} {:>10}",
+            info.action, info.eye, scores[0], scores[1], scores[2], scores[3], scores[4]
+        );
+    }
+    Ok(label_tiles)
+}
+
+/// The target's mask centroids in both eyes, triangulated, against its true place.
+fn stereo_check(spec: &SceneSpec, episode: &Episode) -> anyhow::Result<()> {
+    println!(
+        "{:<12} {:>28} {:>28} {:>9}",
+        "action", "located (m)", "true (m)", "error mm"
+    );
+    for pair in episode.frames.chunks(2) {
+        let views = pair
+            .iter()
+            .map(|f| {
+                let mask = experiments::collect::mask_of(&f.labels, episode.target_label)?;
+                let centroid = detectors::summarise(&mask)?
+                    .centroid
+                    .map(|(u, v)| nalgebra::Point2::new(u, v));
+                Ok((f.camera()?, centroid))
+            })
+            .collect::<anyhow::Result<Vec<_>>>()?;
+        let truth = pair[0].info.object_position(&spec.target);
+        match (Camera::locate(&views), truth) {
+            (Some(p), Some(t)) => println!(
+                "{:<12} {:>28} {:>28} {:>9.1}",
+                pair[0].info.action,
+                format!("({:.3}, {:.3}, {:.3})", p.x, p.y, p.z),
+                format!("({:.3}, {:.3}, {:.3})", t.x, t.y, t.z),
+                (p - t).norm() * 1e3
+            ),
+            _ => println!("{:<12} target not seen by both eyes", pair[0].info.action),
+        }
+    }
     Ok(())
 }
 

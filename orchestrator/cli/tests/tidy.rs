@@ -651,17 +651,9 @@ fn functions_of(file: &Path) -> Vec<(String, usize, usize)> {
 
 #[test]
 fn no_function_runs_past_a_hundred_lines() {
-    // A function a reader cannot hold in one view hides its steps; split it where its steps
-    // are. These are the long ones still to split (issue 34): the list may only shrink, and
-    // one that is split must leave it.
-    let still_long = [
-        "orchestrator/cli/src/simulate.rs run",
-        "experiments/src/sim/scene.rs from_toml_in",
-        "orchestrator/cli/src/evolve_command.rs run",
-        "orchestrator/src/spec.rs expand",
-    ];
+    // A function a reader cannot hold in one view hides its steps: split it where its steps
+    // are (as `Session::perform`, `SceneSpec::from_toml_in` and `spec::expand` were).
     let root = workspace_root();
-    let mut long = BTreeSet::new();
     let mut checked = 0;
     for p in packages() {
         for file in rust_files(&p.dir.join("src")) {
@@ -672,23 +664,13 @@ fn no_function_runs_past_a_hundred_lines() {
                 .into_owned();
             for (name, _, lines) in functions_of(&file) {
                 checked += 1;
-                if lines > 100 {
-                    let entry = format!("{relative} {name}");
-                    assert!(
-                        still_long.contains(&entry.as_str()),
-                        "{relative}: fn {name} is {lines} lines; split it where its steps are \
-                         (at most 100)"
-                    );
-                    long.insert(entry);
-                }
+                assert!(
+                    lines <= 100,
+                    "{relative}: fn {name} is {lines} lines; split it where its steps are \
+                     (at most 100)"
+                );
             }
         }
-    }
-    for entry in still_long {
-        assert!(
-            long.contains(entry),
-            "{entry} is no longer long: take it off the list"
-        );
     }
     assert!(checked > 500, "only {checked} functions were read");
 }
