@@ -102,6 +102,7 @@ stored_name!(
     AttemptOutcome: "attempt outcome",
     crate::EvalSet: "set of frames scored",
     crate::MetricName: "metric",
+    crate::ActionKind: "action kind",
 );
 
 /// A job as submitted.

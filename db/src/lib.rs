@@ -44,8 +44,8 @@ pub use phases::{Phase, PhaseTime};
 pub use query::{Table, Value};
 pub use reports::{ActionGain, ActionOutcomeRow, FitnessPoint, StateCount, ValidationPoint};
 pub use results::{
-    ActionRecord, Artifact, ArtifactOwner, DetectorRecord, EvalSet, FrameRecord, Metric,
-    MetricName, StepRecord, StoredCheckpoint, StoredDetector,
+    ActionKind, ActionRecord, Artifact, ArtifactOwner, DetectorRecord, EvalSet, FrameRecord,
+    FrameStep, Metric, MetricName, StepRecord, StoredCheckpoint, StoredDetector,
 };
 
 #[derive(Debug, thiserror::Error)]
@@ -208,7 +208,7 @@ blocking! {
     /// See [`AsyncDatabase::frames`].
     fn frames(&self, job: i64) -> Vec<FrameRecord>;
     /// See [`AsyncDatabase::step_frames`].
-    fn step_frames(&self, job: i64, step: i64) -> Vec<FrameRecord>;
+    fn step_frames(&self, job: i64, step: FrameStep) -> Vec<FrameRecord>;
     /// See [`AsyncDatabase::checkpoints`].
     fn checkpoints(&self, job: i64) -> Vec<StoredCheckpoint>;
     /// See [`AsyncDatabase::detector`].

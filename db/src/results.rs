@@ -13,8 +13,7 @@ use sqlx::{FromRow, Row};
 pub struct ActionRecord {
     pub step: i64,
     pub name: String,
-    /// `look`, `lean` or `arm`.
-    pub kind: String,
+    pub kind: ActionKind,
     /// The repertoire entry (JSON).
     pub parameters: String,
     pub succeeded: bool,
@@ -27,6 +26,40 @@ pub struct ActionRecord {
     /// The grasp it made (JSON: its corrections and outcome), if it made one.
     #[serde(default)]
     pub grasp: Option<String>,
+}
+
+/// What kind of action a step performed, as the database keeps it (`look`, `lean`, `arm`):
+/// the closed set of the repertoire's kinds, without their parameters (those are the row's
+/// `parameters`). The orchestrator maps the repertoire's kinds onto it with one exhaustive
+/// match, so that a new kind cannot be stored without a name here.
+#[derive(
+    Clone,
+    Copy,
+    Debug,
+    PartialEq,
+    Eq,
+    Serialize,
+    Deserialize,
+    strum::IntoStaticStr,
+    strum::EnumString,
+)]
+#[serde(rename_all = "snake_case")]
+#[strum(serialize_all = "snake_case")]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+pub enum ActionKind {
+    /// Looking again: nothing moves.
+    Look,
+    /// Leaning the head for another viewpoint.
+    Lean,
+    /// Moving the arm (a push, a poke, a grasp).
+    Arm,
+}
+
+impl ActionKind {
+    /// Its stored name.
+    pub fn name(self) -> &'static str {
+        self.into()
+    }
 }
 
 /// An object in the artifact store, as the database records it.
@@ -47,7 +80,12 @@ impl FromRow<'_, AnyRow> for ActionRecord {
         Ok(ActionRecord {
             step: r.try_get("step")?,
             name: r.try_get("name")?,
-            kind: r.try_get("kind")?,
+            kind: ActionKind::try_from(r.try_get::<String, _>("kind")?).map_err(|e| {
+                sqlx::Error::ColumnDecode {
+                    index: "kind".into(),
+                    source: Box::new(e),
+                }
+            })?,
             parameters: r.try_get("parameters")?,
             succeeded: r.try_get::<i64, _>("succeeded")? != 0,
             detail: r.try_get("detail")?,
@@ -59,10 +97,56 @@ impl FromRow<'_, AnyRow> for ActionRecord {
     }
 }
 
+/// Which of a job's steps a frame belongs to: the validation views, which belong to no action
+/// (detectors are scored on them and never train on them), or the step whose action captured
+/// it. The `step` column keeps the validation views as −1; that number stays in this crate
+/// (and in the service's URLs and JSON, which show the column).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, Hash)]
+pub enum FrameStep {
+    /// Orders before every step, as −1 does in the column.
+    Validation,
+    /// Step 0 (the baseline) and on.
+    Step(i64),
+}
+
+impl FrameStep {
+    /// The `step` column's value.
+    pub fn stored(self) -> i64 {
+        match self {
+            FrameStep::Validation => -1,
+            FrameStep::Step(step) => step,
+        }
+    }
+
+    /// The step, for a frame an action captured.
+    pub fn step(self) -> Option<i64> {
+        match self {
+            FrameStep::Validation => None,
+            FrameStep::Step(step) => Some(step),
+        }
+    }
+}
+
+impl TryFrom<i64> for FrameStep {
+    type Error = String;
+
+    /// A `step` column's value (or a URL's): −1 the validation views, 0 and on a step.
+    fn try_from(stored: i64) -> std::result::Result<FrameStep, String> {
+        match stored {
+            -1 => Ok(FrameStep::Validation),
+            step if step >= 0 => Ok(FrameStep::Step(step)),
+            other => Err(format!(
+                "step {other}: a frame is of step 0 or later, or -1 (the validation views)"
+            )),
+        }
+    }
+}
+
 /// One collected frame: PNG bytes of the image, of its labels and of its depth.
 #[derive(Clone, Debug, FromRow)]
 pub struct FrameRecord {
-    pub step: i64,
+    #[sqlx(try_from = "i64")]
+    pub step: FrameStep,
     pub name: String,
     #[sqlx(rename = "image")]
     pub image_png: Vec<u8>,
@@ -189,7 +273,7 @@ async fn insert_frames(
              VALUES ($1, $2, $3, $4, $5, $6, $7, $8)",
         )
         .bind(job)
-        .bind(f.step)
+        .bind(f.step.stored())
         .bind(&f.name)
         .bind(&f.image_png)
         .bind(&f.labels_png)
@@ -312,7 +396,7 @@ impl AsyncDatabase {
         .bind(action.step)
         .bind(lease.attempt_id)
         .bind(&action.name)
-        .bind(&action.kind)
+        .bind(action.kind.name())
         .bind(&action.parameters)
         .bind(action.succeeded as i64)
         .bind(&action.detail)
@@ -448,14 +532,14 @@ impl AsyncDatabase {
         .await?)
     }
 
-    /// A job's frames of one step (the validation views are step -1), by name.
-    pub async fn step_frames(&self, job: i64, step: i64) -> Result<Vec<FrameRecord>> {
+    /// A job's frames of one step (or its validation views), by name.
+    pub async fn step_frames(&self, job: i64, step: FrameStep) -> Result<Vec<FrameRecord>> {
         Ok(sqlx::query_as::<_, FrameRecord>(
             "SELECT step, name, image, labels, depth, own_body, info FROM frames \
              WHERE job_id = $1 AND step = $2 ORDER BY name",
         )
         .bind(job)
-        .bind(step)
+        .bind(step.stored())
         .fetch_all(&self.pool)
         .await?)
     }
@@ -479,5 +563,24 @@ impl AsyncDatabase {
         .fetch_optional(&self.pool)
         .await?
         .ok_or(DbError::NoDetector(id))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::FrameStep;
+
+    #[test]
+    fn a_frame_step_reads_back_as_it_is_stored_and_a_wrong_one_is_named() {
+        for step in [
+            FrameStep::Validation,
+            FrameStep::Step(0),
+            FrameStep::Step(7),
+        ] {
+            assert_eq!(FrameStep::try_from(step.stored()), Ok(step));
+        }
+        assert!(FrameStep::Validation < FrameStep::Step(0));
+        let wrong = FrameStep::try_from(-2).unwrap_err();
+        assert!(wrong.contains("step -2"), "{wrong}");
     }
 }

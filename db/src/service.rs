@@ -323,14 +323,18 @@ impl AsyncDatabase {
         })
     }
 
-    /// The frames of one step of a job (step -1: its validation views), with their pictures.
-    pub async fn frames_of_step(&self, job: i64, step: i64) -> Result<Vec<crate::FrameRecord>> {
+    /// The frames of one step of a job (or its validation views), with their pictures.
+    pub async fn frames_of_step(
+        &self,
+        job: i64,
+        step: crate::FrameStep,
+    ) -> Result<Vec<crate::FrameRecord>> {
         Ok(sqlx::query_as::<_, crate::FrameRecord>(
             "SELECT step, name, image, labels, depth, own_body, info FROM frames WHERE job_id = $1 AND step = $2 \
              ORDER BY name",
         )
         .bind(job)
-        .bind(step)
+        .bind(step.stored())
         .fetch_all(&self.pool)
         .await?)
     }

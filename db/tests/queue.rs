@@ -27,7 +27,7 @@ fn action(n: i64) -> ActionRecord {
     ActionRecord {
         step: n,
         name: "lean_left".into(),
-        kind: "lean".into(),
+        kind: db::ActionKind::Lean,
         parameters: "{}".into(),
         succeeded: true,
         detail: String::new(),

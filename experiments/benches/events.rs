@@ -7,11 +7,11 @@
 //! (b) the motion masks alone, the least any method working from frame differences does. It
 //! prints both rates and their ratio.
 
-use experiments::collect::Session;
-use experiments::discovery::events::{events, motion_masks, poke_mask, Event, EventSettings};
-use experiments::discovery::push_strategy::Push;
-use experiments::frame::Eye;
-use experiments::trials::pile;
+use experiments::data::collect::Session;
+use experiments::data::frame::Eye;
+use experiments::papers::trials::pile;
+use experiments::perception::events::{events, motion_masks, poke_mask, Event, EventSettings};
+use experiments::perception::push_strategy::Push;
 use nalgebra::{Point3, Vector3};
 use std::time::Instant;
 

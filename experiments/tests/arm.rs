@@ -1,9 +1,9 @@
 //! The arm: robosuite's Panda composed into a scene with MjSpec, moved to Cartesian targets by
 //! damped-least-squares inverse kinematics on MuJoCo's Jacobians.
 
-use experiments::collect::{run_episode, Eye};
-use experiments::labels::LabelSource;
-use experiments::repertoire::Repertoire;
+use experiments::data::collect::{run_episode, Eye};
+use experiments::data::labels::LabelSource;
+use experiments::data::repertoire::Repertoire;
 use experiments::sim::arm::ArmControl;
 use experiments::sim::{SceneSpec, Simulator};
 use nalgebra::Vector3;
@@ -149,8 +149,9 @@ fn a_push_moves_the_target_about_10_cm_and_motion_and_discovered_labels_find_it(
     for eye in 0..2 {
         let after = &episode.frames[2 + eye];
         let before = &episode.before[eye];
-        let mask = experiments::labels::motion_mask(before, after, robot).unwrap();
-        let oracle = experiments::collect::mask_of(&after.labels, episode.target_label).unwrap();
+        let mask = experiments::data::labels::motion_mask(before, after, robot).unwrap();
+        let oracle =
+            experiments::data::collect::mask_of(&after.labels, episode.target_label).unwrap();
         let mcc = cgp::Sample::new(&after.image, &oracle)
             .unwrap()
             .confusion_of_mask(&mask)
@@ -251,7 +252,7 @@ fn a_repeated_push_is_a_new_push_and_its_recorded_parameters_replay_it() {
         .unwrap()
         .remove(0);
     let drawn = |seed: u64| push.varied(&mut ChaCha8Rng::seed_from_u64(seed));
-    let json = |a: &experiments::repertoire::Action| serde_json::to_string(a).unwrap();
+    let json = |a: &experiments::data::repertoire::Action| serde_json::to_string(a).unwrap();
     let again = drawn(7);
     assert_ne!(
         json(&again),
@@ -267,8 +268,8 @@ fn a_repeated_push_is_a_new_push_and_its_recorded_parameters_replay_it() {
 
     // Pushing twice as the repertoire says, and once more with the drawn parameters: the
     // second push sends the target somewhere else.
-    let target_after = |actions: &[&experiments::repertoire::Action]| {
-        let mut session = experiments::collect::Session::new(&spec, 2).unwrap();
+    let target_after = |actions: &[&experiments::data::repertoire::Action]| {
+        let mut session = experiments::data::collect::Session::new(&spec, 2).unwrap();
         let mut last = None;
         for (step, a) in actions.iter().enumerate() {
             last = Some(session.act(a, step, true).unwrap());
@@ -294,9 +295,9 @@ fn a_repeated_push_is_a_new_push_and_its_recorded_parameters_replay_it() {
         (nominal - varied).norm() * 1e3
     );
     // A replay (no capture) of the recorded parameters reaches the same physical state.
-    let mut replay = experiments::collect::Session::new(&spec, 2).unwrap();
+    let mut replay = experiments::data::collect::Session::new(&spec, 2).unwrap();
     for (step, recorded) in [json(&push), json(&again)].iter().enumerate() {
-        let action: experiments::repertoire::Action = serde_json::from_str(recorded).unwrap();
+        let action: experiments::data::repertoire::Action = serde_json::from_str(recorded).unwrap();
         replay.act(&action, step, false).unwrap();
     }
     assert_eq!(
@@ -367,7 +368,8 @@ fn take_observe_brings_the_mug_before_the_eyes_turns_it_and_puts_it_back() {
     assert_eq!(labelled.len(), 6, "views 1-3 in both eyes");
     for image in labelled {
         let frame = views.iter().find(|f| f.info.name == image.name).unwrap();
-        let oracle = experiments::collect::mask_of(&frame.labels, episode.target_label).unwrap();
+        let oracle =
+            experiments::data::collect::mask_of(&frame.labels, episode.target_label).unwrap();
         let mcc = cgp::Sample::new(&frame.image, &oracle)
             .unwrap()
             .confusion_of_mask(&image.mask)
@@ -380,11 +382,11 @@ fn take_observe_brings_the_mug_before_the_eyes_turns_it_and_puts_it_back() {
 /// `push` with its waypoints stretched `along` times along the push (a motion from farther and
 /// farther behind the target).
 fn stretched(
-    push: &experiments::repertoire::Action,
+    push: &experiments::data::repertoire::Action,
     along: f64,
-) -> experiments::repertoire::Action {
+) -> experiments::data::repertoire::Action {
     let mut a = push.clone();
-    if let experiments::repertoire::ActionKind::Arm { waypoint, .. } = &mut a.kind {
+    if let experiments::data::repertoire::ActionKind::Arm { waypoint, .. } = &mut a.kind {
         for w in waypoint {
             w.position[0] *= along;
         }
@@ -400,7 +402,7 @@ fn the_robot_foresees_what_it_cannot_reach_moving_nothing_and_brings_a_strayed_t
         .unwrap()
         .remove(0);
     let far = stretched(&push, 12.0);
-    let mut session = experiments::collect::Session::new(&spec, 1).unwrap();
+    let mut session = experiments::data::collect::Session::new(&spec, 1).unwrap();
     let hash = session.state_hash().unwrap();
     // What it foresees can work, works; what it foresees cannot, fails when tried; and
     // foreseeing moves nothing.
@@ -418,7 +420,7 @@ fn the_robot_foresees_what_it_cannot_reach_moving_nothing_and_brings_a_strayed_t
     );
     // Near where it began, the target is not brought back.
     assert!(session.bring_back(&push).unwrap().is_none());
-    let mut tried = experiments::collect::Session::new(&spec, 1).unwrap();
+    let mut tried = experiments::data::collect::Session::new(&spec, 1).unwrap();
     let failed = tried.act(&far, 0, false).unwrap().outcome;
     println!("the stretched push, tried: {}", failed.detail);
     assert!(!failed.succeeded, "{}", failed.detail);
@@ -426,7 +428,7 @@ fn the_robot_foresees_what_it_cannot_reach_moving_nothing_and_brings_a_strayed_t
     assert!(pushed.succeeded, "{}", pushed.detail);
     // Pushed about 10 cm towards the robot, it is brought back towards its place.
     let home = spec.object[0].position;
-    let off = |s: &experiments::collect::Session| {
+    let off = |s: &experiments::data::collect::Session| {
         let at = s.target_position().unwrap();
         (at.x - home[0]).hypot(at.y - home[1])
     };
@@ -435,7 +437,7 @@ fn the_robot_foresees_what_it_cannot_reach_moving_nothing_and_brings_a_strayed_t
         .bring_back(&push)
         .unwrap()
         .expect("a target 10 cm from its place");
-    assert_eq!(back.name, experiments::feasibility::BRING_BACK);
+    assert_eq!(back.name, experiments::data::feasibility::BRING_BACK);
     let moved = session.act(&back, 1, false).unwrap().outcome;
     let after = off(&session);
     println!(
@@ -444,7 +446,10 @@ fn the_robot_foresees_what_it_cannot_reach_moving_nothing_and_brings_a_strayed_t
         moved.detail,
         after * 100.0
     );
-    assert!(strayed > experiments::feasibility::NEAR_HOME, "{strayed}");
+    assert!(
+        strayed > experiments::data::feasibility::NEAR_HOME,
+        "{strayed}"
+    );
     assert!(moved.succeeded, "{}", moved.detail);
     assert!(after < strayed / 2.0, "{after} after, {strayed} before");
 }
@@ -461,7 +466,7 @@ fn the_robot_foresees_a_push_that_would_pass_over_the_target_and_a_grasp_too_wid
         let mut spec = arm_scene();
         spec.object[0].shape = experiments::sim::scene::Shape::Box;
         spec.object[0].size = size;
-        let session = experiments::collect::Session::new(&spec, 1).unwrap();
+        let session = experiments::data::collect::Session::new(&spec, 1).unwrap();
         actions
             .iter()
             .map(|a| session.foresee(a).unwrap())

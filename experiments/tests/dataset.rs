@@ -1,6 +1,6 @@
 //! Reading and writing the dataset layout, and the errors a user sees for a broken one.
 
-use experiments::synthetic::{dataset, Recipe};
+use experiments::data::synthetic::{dataset, Recipe};
 use experiments::{Dataset, DatasetError};
 use std::fs;
 

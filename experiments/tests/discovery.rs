@@ -2,13 +2,13 @@
 //! hypotheses, x-means, rigid motion and verification, the Bayes edge update, the segmentation
 //! graph before and after a push, the early end of a push, and Patten's F1.
 
-use experiments::discovery::clusters::{components, xmeans};
-use experiments::discovery::graph::{
+use experiments::perception::clusters::{components, xmeans};
+use experiments::perception::graph::{
     bayes, entropy, push_end, GraphSettings, PushEnd, SegmentationGraph,
 };
-use experiments::discovery::rigid::{fit_motion, kabsch, verify, RigidSettings};
-use experiments::discovery::score::f1_score;
-use experiments::discovery::shapes::{hypotheses, HypothesisSource, ShapeSettings, Surface};
+use experiments::perception::rigid::{fit_motion, kabsch, verify, RigidSettings};
+use experiments::perception::score::f1_score;
+use experiments::perception::shapes::{hypotheses, HypothesisSource, ShapeSettings, Surface};
 use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -751,7 +751,7 @@ fn scripted_poke() -> (Vec<opencv::core::Mat>, opencv::core::Rect) {
 
 #[test]
 fn contact_and_release_are_found_in_a_scripted_poke_and_the_object_is_segmented() {
-    use experiments::discovery::events::{
+    use experiments::perception::events::{
         area, events, motion_masks, poke_mask, Event, EventSettings,
     };
     use opencv::prelude::*;
@@ -797,7 +797,7 @@ fn contact_and_release_are_found_in_a_scripted_poke_and_the_object_is_segmented(
 
 #[test]
 fn a_generated_pile_touches_and_nothing_overlaps() {
-    use experiments::trials::pile;
+    use experiments::papers::trials::pile;
     for (objects, seed) in [(2, 1), (3, 2), (5, 3), (5, 4)] {
         let spec = pile(objects, seed).unwrap();
         assert_eq!(spec.object.len(), objects);
@@ -846,8 +846,8 @@ fn a_generated_pile_touches_and_nothing_overlaps() {
 /// right eye's image is the left's shifted by the disparity f·b/Z, exactly, for whole pixels.
 #[test]
 fn stereo_features_triangulate_a_textured_wall_at_its_depth_and_match_it_after_a_shift() {
-    use experiments::camera::Camera;
-    use experiments::discovery::stereo::{
+    use experiments::perception::camera::Camera;
+    use experiments::perception::stereo::{
         correspondences, fundamental, stereo_features, StereoSettings,
     };
     use nalgebra::{Matrix3, Point2, Rotation3};
@@ -953,7 +953,7 @@ fn stereo_features_triangulate_a_textured_wall_at_its_depth_and_match_it_after_a
 /// splits), and goes on while nothing has moved far.
 #[test]
 fn a_push_at_one_of_two_touching_cubes_ends_when_the_segment_splits() {
-    use experiments::discovery::interactive::{InteractiveSettings, Segmentation};
+    use experiments::perception::interactive::{InteractiveSettings, Segmentation};
     let mut rng = ChaCha8Rng::seed_from_u64(22);
     let mut scene = touching_cubes(&mut rng, Vector3::zeros());
     scene.table(&mut rng, 1500, &[(0.02, 0.0, 0.05)]);

@@ -2,12 +2,12 @@
 //! Patten's uncertainty strategy from the robot's own view (no object list, no target), and
 //! the segmentation afterwards scored against the simulator's labels. Needs `./setup`.
 
-use experiments::collect::Session;
-use experiments::discovery::interactive::{InteractiveSettings, Segmentation};
-use experiments::discovery::push_strategy::{choose, PushSettings, PushStrategy};
-use experiments::discovery::score::f1_score;
+use experiments::data::collect::Session;
+use experiments::perception::interactive::{InteractiveSettings, Segmentation};
+use experiments::perception::push_strategy::{choose, PushSettings, PushStrategy};
+use experiments::perception::score::f1_score;
+use experiments::perception::view::{displacements, flow, Cloud, Eye, View};
 use experiments::sim::SceneSpec;
-use experiments::view::{displacements, flow, Cloud, Eye, View};
 use opencv::prelude::*;
 
 const TWO_BOXES: &str = r#"
@@ -146,8 +146,8 @@ mount = [-0.6, 0.0, 0.0]
 /// timing over many pushes is `evovis discover SPEC --events`'s table (see the README).
 #[test]
 fn a_filmed_push_touches_the_box_in_its_middle_frames() {
-    use experiments::discovery::events::{events, motion_masks, EventSettings};
-    use experiments::discovery::push_strategy::Push;
+    use experiments::perception::events::{events, motion_masks, EventSettings};
+    use experiments::perception::push_strategy::Push;
     use nalgebra::{Point3, Vector3};
     let spec = SceneSpec::from_toml(ONE_BOX, "one_box.toml").unwrap();
     let mut session = Session::new(&spec, 1).unwrap();
@@ -189,9 +189,9 @@ fn a_filmed_push_touches_the_box_in_its_middle_frames() {
 /// objects of a two-object pile with no false one.
 #[test]
 fn stereo_features_agree_with_depth_and_pushes_verify_both_objects_of_a_pair() {
-    use experiments::discovery::stereo::{stereo_features, StereoSettings};
-    use experiments::trials::speckled_pile;
-    use experiments::verification::run_verification;
+    use experiments::papers::trials::speckled_pile;
+    use experiments::papers::verification::run_verification;
+    use experiments::perception::stereo::{stereo_features, StereoSettings};
     let spec = speckled_pile(2, 1).unwrap();
     let session = Session::new(&spec, 1).unwrap();
     let (left, right) = (

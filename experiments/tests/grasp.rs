@@ -1,10 +1,10 @@
 //! The reactive grasp (Schiebener et al.): a plan from the target's seen points, and touch
 //! correcting it.
 
-use experiments::grasping::{
+use experiments::sim::arm::ArmControl;
+use experiments::sim::grasping::{
     self, Correction, GraspOutcome, GraspPlan, GraspSettings, GraspStep, GraspTarget, Sight,
 };
-use experiments::sim::arm::ArmControl;
 use experiments::sim::{Placement, SceneSpec, Simulator};
 use nalgebra::{Point3, Rotation3, Vector3};
 

@@ -3,8 +3,8 @@
 //! other agent wanders and pushes the box: the robot finds its own body from its joint angles,
 //! and does not take the agent for it.
 
-use experiments::babbling::{film_babbling, identify, BabbleSettings};
-use experiments::self_identification::{
+use experiments::papers::babbling::{film_babbling, identify, BabbleSettings};
+use experiments::perception::self_identification::{
     mutual_information, EntityKind, SelfModel, SelfSettings, Vocabulary,
 };
 use experiments::sim::SceneSpec;

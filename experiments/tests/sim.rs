@@ -290,9 +290,9 @@ fn a_users_own_mjcf_is_a_scene_and_what_it_lacks_is_named() {
 
 #[test]
 fn a_frame_keeps_its_depth_in_millimetres_and_sees_the_objects_where_they_are() {
-    use experiments::collect::run_episode;
-    use experiments::frame::depth_millimetres;
-    use experiments::repertoire::Repertoire;
+    use experiments::data::collect::run_episode;
+    use experiments::data::frame::depth_millimetres;
+    use experiments::data::repertoire::Repertoire;
     // The conversion: whole millimetres; nothing at the far plane, past 65 m, or not a depth.
     let mm = depth_millimetres(&[0.5004, 1.2346, 5.0, f32::NAN, 0.0, 0.0001], 3, 2).unwrap();
     assert_eq!(mm.data_typed::<u16>().unwrap(), [500, 1235, 0, 0, 0, 0]);
@@ -330,7 +330,7 @@ fn a_frame_keeps_its_depth_in_millimetres_and_sees_the_objects_where_they_are() 
     }
     // A depth of another size than its image (a damaged record) is refused by name.
     let frame = &episode.frames[0];
-    let damaged = experiments::frame::Frame {
+    let damaged = experiments::data::frame::Frame {
         info: frame.info.clone(),
         image: frame.image.try_clone().unwrap(),
         labels: frame.labels.try_clone().unwrap(),

@@ -3,10 +3,10 @@
 //! arm's and whose `self_motion` labels find the pushed mug as the simulator-masked motion
 //! labels do.
 
-use experiments::collect::{mask_of, run_episode};
-use experiments::labels::LabelSource;
-use experiments::repertoire::Repertoire;
-use experiments::self_identification::SelfSettings;
+use experiments::data::collect::{mask_of, run_episode};
+use experiments::data::labels::LabelSource;
+use experiments::data::repertoire::Repertoire;
+use experiments::perception::self_identification::SelfSettings;
 use experiments::sim::{Placement, SceneSpec, Simulator};
 use opencv::core;
 use std::sync::atomic::{AtomicUsize, Ordering};

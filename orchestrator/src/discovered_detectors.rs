@@ -1,5 +1,5 @@
 //! Detectors learned from `discovered` labels: the target's masks that a discovery trial made
-//! from nothing but what the robot saw and did (`experiments::trials`), against a detector
+//! from nothing but what the robot saw and did (`experiments::papers::trials`), against a detector
 //! learned from the oracle's masks of the same views, both scored on validation views of the
 //! pile placed anew (oracle masks; they never train).
 //!
@@ -13,10 +13,10 @@ use cgp::evolve::Evolution;
 use cgp::program::evaluate;
 use cgp::settings::Settings;
 use cgp::Sample;
-use experiments::collect::{mask_of, CollectError};
+use experiments::data::collect::{mask_of, CollectError};
+use experiments::data::validation::validation_episode;
+use experiments::papers::trials::Trial;
 use experiments::sim::SceneSpec;
-use experiments::trials::Trial;
-use experiments::validation::validation_episode;
 
 /// What learning from discovery measured on one trial.
 #[derive(Clone, Debug, PartialEq)]

@@ -126,9 +126,9 @@ impl TrainingImages {
             .context("a held-out image")?;
         let relit = match settings.augment {
             0 => None,
-            copies => {
-                Some(experiments::augment::relit(&fit_split, copies, settings.seed)?.samples()?)
-            }
+            copies => Some(
+                experiments::data::augment::relit(&fit_split, copies, settings.seed)?.samples()?,
+            ),
         };
         Ok(TrainingImages {
             train: all,

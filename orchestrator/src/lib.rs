@@ -6,6 +6,7 @@
 //! - [`spec`]: experiment specs (TOML) and sweeps → checked [`spec::JobSpec`]s, with the scene
 //!   and repertoire texts inlined so that a worker needs no files.
 //! - [`strategy`]: which action the robot performs next, a pure function of what was measured.
+//!   [`linucb`]: LinUCB's ridge regression and bonus.
 //! - [`interaction`]: the loop of one job (resume, replay, act, retrain, measure).
 //! - [`worker`]: claiming jobs, the heartbeat, and a job's failure or panic ending only its
 //!   attempt.
@@ -31,6 +32,7 @@ pub mod discovered_detectors;
 pub mod evolving;
 pub mod files;
 pub mod interaction;
+pub mod linucb;
 pub mod profile;
 pub mod queue;
 pub mod report;

@@ -3,7 +3,7 @@
 
 use crate::files::{png, write_atomic};
 use crate::stats::{bootstrap_mean, mean_sd, paired_differences, Interval};
-use crate::strategy::CONTROL;
+use crate::strategy::{Strategy, CONTROL};
 use crate::table::table;
 use crate::verdicts::Verdicts;
 use anyhow::Context;
@@ -450,18 +450,21 @@ fn compare_within<'a>(
     let jobs: Vec<&Job> = jobs.collect();
     // strategy → (scene, label source, seed) → final MCC
     type Pairing = BTreeMap<(String, String, i64), f64>;
-    let mut finals: BTreeMap<&str, Pairing> = BTreeMap::new();
+    let mut finals: BTreeMap<Strategy, Pairing> = BTreeMap::new();
     for j in jobs.iter().filter(|j| j.state == JobState::Succeeded) {
+        let Some(strategy) = Strategy::of_stored(&j.strategy) else {
+            continue;
+        };
         if let Some(&(_, mcc)) = last.get(&j.id) {
             finals
-                .entry(j.strategy.as_str())
+                .entry(strategy)
                 .or_default()
                 .insert((j.scene.clone(), j.label_source.clone(), j.seed), mcc);
         }
     }
-    let against = |mine: &Pairing, other: &str| {
+    let against = |mine: &Pairing, other: Strategy| {
         finals
-            .get(other)
+            .get(&other)
             .and_then(|theirs| bootstrap_mean(&paired_differences(mine, theirs), 0.95))
     };
     finals
@@ -474,8 +477,8 @@ fn compare_within<'a>(
             vs_control: (*strategy != CONTROL)
                 .then(|| against(mine, CONTROL))
                 .flatten(),
-            vs_random: (*strategy != "random")
-                .then(|| against(mine, "random"))
+            vs_random: (*strategy != Strategy::Random)
+                .then(|| against(mine, Strategy::Random))
                 .flatten(),
         })
         .collect()
@@ -534,11 +537,6 @@ pub(crate) mod tests {
             created_at: 0.0,
             finished_at: None,
         }
-    }
-
-    #[test]
-    fn the_control_is_named_as_the_strategy_that_only_looks_again() {
-        assert_eq!(CONTROL, crate::strategy::Strategy::StaticOnly.name());
     }
 
     #[test]

@@ -8,8 +8,8 @@
 
 use crate::strategy::Strategy;
 use anyhow::{bail, Context};
-use experiments::labels::LabelSource;
-use experiments::repertoire::Repertoire;
+use experiments::data::labels::LabelSource;
+use experiments::data::repertoire::Repertoire;
 use experiments::sim::scene::{names_of, SceneFiles};
 use experiments::sim::SceneSpec;
 use serde::{Deserialize, Serialize};
@@ -321,7 +321,7 @@ fn expand(spec: &ExperimentSpec, file: &str, files: SpecFiles) -> anyhow::Result
     check_fields(spec, file)?;
     let repertoire_toml = match &spec.repertoire {
         Some(p) => files.read(file, "repertoire", p)?,
-        None => experiments::repertoire::DEFAULT_REPERTOIRE.to_string(),
+        None => experiments::data::repertoire::DEFAULT_REPERTOIRE.to_string(),
     };
     let repertoire = Repertoire::from_toml(&repertoire_toml, "the repertoire")
         .map_err(|err| anyhow::anyhow!("{file}: field `repertoire`: {err}"))?;
@@ -332,7 +332,12 @@ fn expand(spec: &ExperimentSpec, file: &str, files: SpecFiles) -> anyhow::Result
         .select(&spec.actions, "the repertoire")
         .map_err(|err| anyhow::anyhow!("{file}: field `actions`: {err}"))?
         .iter()
-        .any(|a| matches!(a.kind, experiments::repertoire::ActionKind::Arm { .. }));
+        .any(|a| {
+            matches!(
+                a.kind,
+                experiments::data::repertoire::ActionKind::Arm { .. }
+            )
+        });
     let mut jobs = Vec::new();
     for scene_name in or_one(&spec.sweep.scene, spec.scene.clone()) {
         let scene_toml = scene_text(&scene_name, file, files)?;

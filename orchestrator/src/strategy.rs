@@ -7,6 +7,7 @@
 //! validation views: they score the choices, and a real robot has no oracle masks of views it
 //! has not met.
 
+use crate::linucb::lin_ucb;
 use rand::seq::SliceRandom;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -21,8 +22,6 @@ use std::collections::{BTreeMap, BTreeSet};
     PartialEq,
     Eq,
     Hash,
-    PartialOrd,
-    Ord,
     Serialize,
     Deserialize,
     strum::IntoStaticStr,
@@ -82,33 +81,17 @@ fn taken_and_mean(history: &[(String, f64)], action: &str) -> (usize, f64) {
     (n, sum / n.max(1) as f64)
 }
 
-/// The ridge penalty of LinUCB's regression (in reward² units): a prior that every weight is
-/// near zero, which also keeps the design matrix invertible from the first step.
-const RIDGE: f64 = 1.0;
-
-/// LinUCB's score of each of `candidates`, from the contexts of the actions taken and the
-/// rewards they brought.
-fn lin_ucb(taken: &[(&[f64], f64)], candidates: &[Vec<f64>], exploration: f64) -> Vec<f64> {
-    use nalgebra::{DMatrix, DVector};
-    let d = candidates.first().map_or(0, |c| c.len());
-    let mut a = DMatrix::<f64>::identity(d, d) * RIDGE;
-    let mut b = DVector::<f64>::zeros(d);
-    for (x, r) in taken.iter().filter(|(x, _)| x.len() == d) {
-        let x = DVector::from_column_slice(x);
-        a += &x * x.transpose();
-        b += &x * *r;
+/// Strategies order by name, as reports list them.
+impl Ord for Strategy {
+    fn cmp(&self, other: &Self) -> std::cmp::Ordering {
+        self.name().cmp(other.name())
     }
-    let inverse = a
-        .try_inverse()
-        .expect("a ridge-regularised design matrix is invertible");
-    let theta = &inverse * b;
-    candidates
-        .iter()
-        .map(|c| {
-            let x = DVector::from_column_slice(c);
-            theta.dot(&x) + exploration * x.dot(&(&inverse * &x)).max(0.0).sqrt()
-        })
-        .collect()
+}
+
+impl PartialOrd for Strategy {
+    fn partial_cmp(&self, other: &Self) -> Option<std::cmp::Ordering> {
+        Some(self.cmp(other))
+    }
 }
 
 impl std::fmt::Display for Strategy {
@@ -155,6 +138,15 @@ pub enum Pick {
 impl Strategy {
     pub fn name(self) -> &'static str {
         self.into()
+    }
+
+    /// The strategy a stored job ran, by the name it was stored under (every job's, since
+    /// jobs are written from this enum).
+    pub fn of_stored(name: &str) -> Option<Strategy> {
+        <Strategy as strum::VariantArray>::VARIANTS
+            .iter()
+            .copied()
+            .find(|s| s.name() == name)
     }
 
     /// Whether it reads the validation views (`hindsight`, the ceiling): reported as the
@@ -258,12 +250,26 @@ impl Strategy {
         }
     }
 }
-/// The control every strategy is compared with: [`Strategy::StaticOnly`], by its name.
-pub const CONTROL: &str = "static_only";
+/// The control every strategy is compared with.
+pub const CONTROL: Strategy = Strategy::StaticOnly;
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn strategies_order_by_name_and_read_back_from_it() {
+        let mut all = <Strategy as strum::VariantArray>::VARIANTS.to_vec();
+        all.sort();
+        let names: Vec<&str> = all.iter().map(|s| s.name()).collect();
+        let mut sorted = names.clone();
+        sorted.sort();
+        assert_eq!(names, sorted);
+        for s in all {
+            assert_eq!(Strategy::of_stored(s.name()), Some(s));
+        }
+        assert_eq!(Strategy::of_stored("bandit"), None);
+    }
 
     fn names() -> Vec<String> {
         ["static", "lean_left", "lean_right"]
@@ -552,20 +558,6 @@ mod tests {
         );
         assert_eq!(choose(0.9, 0.0), Pick::Action(0));
         assert_eq!(choose(0.1, 0.0), Pick::Action(1));
-        // The scores are those of the ridge regression: with no history every estimate is 0
-        // and the bonus is the context's norm under the prior.
-        let s = lin_ucb(
-            &[],
-            &[vec![1.0, 0.0, 0.0, 0.0], vec![2.0, 0.0, 0.0, 0.0]],
-            0.5,
-        );
-        assert!(
-            (s[0] - 0.5).abs() < 1e-12 && (s[1] - 1.0).abs() < 1e-12,
-            "{s:?}"
-        );
-        // One observation x = (1) with reward r: theta = r / (1 + 1).
-        let s = lin_ucb(&[(&[1.0], 0.4)], &[vec![1.0]], 0.0);
-        assert!((s[0] - 0.2).abs() < 1e-12, "{s:?}");
     }
 
     #[test]

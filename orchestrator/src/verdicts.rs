@@ -115,18 +115,18 @@ impl Verdicts {
         }
         let learner = learner_rows(jobs, &by_job, outcomes);
         // strategy → key → final MCC, of succeeded jobs.
-        let mut finals: BTreeMap<&str, BTreeMap<Key, f64>> = BTreeMap::new();
+        let mut finals: BTreeMap<Strategy, BTreeMap<Key, f64>> = BTreeMap::new();
         for j in jobs.iter().filter(|j| j.state == JobState::Succeeded) {
+            let Some(strategy) = Strategy::of_stored(&j.strategy) else {
+                continue;
+            };
             if let Some(&(_, last)) = by_job.get(&j.id).and_then(|v| v.last()) {
                 let key = ((j.scene.clone(), j.label_source.clone()), j.seed);
-                finals
-                    .entry(j.strategy.as_str())
-                    .or_default()
-                    .insert(key, last);
+                finals.entry(strategy).or_default().insert(key, last);
             }
         }
         // The ceiling is no strategy: it is measured against random, never compared.
-        let ceiling = finals.remove(Strategy::Hindsight.name());
+        let ceiling = finals.remove(&Strategy::Hindsight);
         let strata = |values: &BTreeMap<Key, f64>| -> Vec<Vec<f64>> {
             let mut by: BTreeMap<&(String, String), Vec<f64>> = BTreeMap::new();
             for ((condition, _), v) in values {
@@ -134,8 +134,8 @@ impl Verdicts {
             }
             by.into_values().collect()
         };
-        let versus = |mine: &BTreeMap<Key, f64>, reference: &str| {
-            let theirs = finals.get(reference)?;
+        let versus = |mine: &BTreeMap<Key, f64>, reference: Strategy| {
+            let theirs = finals.get(&reference)?;
             let differences: BTreeMap<Key, f64> = mine
                 .iter()
                 .filter_map(|(k, x)| theirs.get(k).map(|y| (k.clone(), x - y)))
@@ -156,8 +156,8 @@ impl Verdicts {
             .map(|(strategy, mine)| Verdict {
                 strategy: strategy.to_string(),
                 iqm: stratified_bootstrap(&strata(mine), iqm, LEVEL),
-                vs_random: (*strategy != "random")
-                    .then(|| versus(mine, "random"))
+                vs_random: (*strategy != Strategy::Random)
+                    .then(|| versus(mine, Strategy::Random))
                     .flatten(),
                 vs_control: (*strategy != CONTROL)
                     .then(|| versus(mine, CONTROL))
@@ -191,7 +191,7 @@ impl Verdicts {
             }
         });
         let headroom = ceiling
-            .zip(finals.get("random"))
+            .zip(finals.get(&Strategy::Random))
             .and_then(|(ceiling, random)| headroom(&ceiling, random, &finals, &strata));
         Verdicts {
             learner,
@@ -345,7 +345,7 @@ impl Verdicts {
 fn headroom(
     ceiling: &BTreeMap<Key, f64>,
     random: &BTreeMap<Key, f64>,
-    finals: &BTreeMap<&str, BTreeMap<Key, f64>>,
+    finals: &BTreeMap<Strategy, BTreeMap<Key, f64>>,
     strata: &dyn Fn(&BTreeMap<Key, f64>) -> Vec<Vec<f64>>,
 ) -> Option<Headroom> {
     let room: BTreeMap<Key, f64> = ceiling
@@ -356,7 +356,7 @@ fn headroom(
     let over_random = stratified_bootstrap(&strata(&room), mean, LEVEL)?;
     let shares = finals
         .iter()
-        .filter(|(s, _)| **s != "random" && **s != CONTROL)
+        .filter(|(s, _)| ![Strategy::Random, CONTROL].contains(s))
         .filter_map(|(s, mine)| {
             let (gain, room): (Vec<f64>, Vec<f64>) = mine
                 .iter()
@@ -379,30 +379,33 @@ fn learner_rows(
     by_job: &BTreeMap<i64, Vec<(i64, f64)>>,
     outcomes: &[ActionOutcomeRow],
 ) -> Vec<LearnerRow> {
-    let mut rows: BTreeMap<&str, LearnerRow> = BTreeMap::new();
-    let mut changes: BTreeMap<&str, Vec<f64>> = BTreeMap::new();
-    let strategy_of: BTreeMap<i64, &str> =
-        jobs.iter().map(|j| (j.id, j.strategy.as_str())).collect();
+    let mut rows: BTreeMap<Strategy, LearnerRow> = BTreeMap::new();
+    let mut changes: BTreeMap<Strategy, Vec<f64>> = BTreeMap::new();
+    let strategy_of: BTreeMap<i64, Strategy> = jobs
+        .iter()
+        .filter_map(|j| Some((j.id, Strategy::of_stored(&j.strategy)?)))
+        .collect();
     for j in jobs {
         let Some(points) = by_job.get(&j.id).filter(|p| !p.is_empty()) else {
             continue;
         };
-        let row = rows
-            .entry(j.strategy.as_str())
-            .or_insert_with(|| LearnerRow {
-                strategy: j.strategy.clone(),
-                jobs: 0,
-                steps: 0,
-                fell: 0,
-                from_baseline: 0.0,
-                actions: 0,
-                failed: 0,
-            });
+        let Some(&strategy) = strategy_of.get(&j.id) else {
+            continue;
+        };
+        let row = rows.entry(strategy).or_insert_with(|| LearnerRow {
+            strategy: j.strategy.clone(),
+            jobs: 0,
+            steps: 0,
+            fell: 0,
+            from_baseline: 0.0,
+            actions: 0,
+            failed: 0,
+        });
         row.jobs += 1;
         row.steps += points.len() - 1;
         row.fell += points.windows(2).filter(|w| w[1].1 < w[0].1 - FALL).count();
         changes
-            .entry(j.strategy.as_str())
+            .entry(strategy)
             .or_default()
             .push(points[points.len() - 1].1 - points[0].1);
     }
@@ -413,7 +416,7 @@ fn learner_rows(
         }
     }
     for (s, c) in changes {
-        if let Some(row) = rows.get_mut(s) {
+        if let Some(row) = rows.get_mut(&s) {
             row.from_baseline = c.iter().sum::<f64>() / c.len().max(1) as f64;
         }
     }

@@ -7,13 +7,13 @@
 //! performs no I/O of its own.
 
 use crate::files::png;
-use crate::interaction::stored::{StoredFrames, VALIDATION_STEP};
+use crate::interaction::stored::StoredFrames;
 use crate::spec::JobSpec;
 use anyhow::Context;
 use cgp::EvolvedDetector;
 use detectors::picture::{contact_sheet, overlay, Tile};
 use detectors::{Detector, EvolvedCgp};
-use experiments::frame::{mask_of, Frame};
+use experiments::data::frame::{mask_of, Frame};
 use experiments::sim::SceneSpec;
 use opencv::core::Mat;
 use opencv::prelude::*;
@@ -101,7 +101,7 @@ pub fn detector_sheet(
     let detector = EvolvedCgp::new(target, file);
     let validation: Vec<db::FrameRecord> = frames
         .iter()
-        .filter(|f| f.step == VALIDATION_STEP)
+        .filter(|f| f.step == db::FrameStep::Validation)
         .cloned()
         .collect();
     let stored = StoredFrames::from_records(&validation)?;

@@ -105,7 +105,7 @@ fn no_choice_of_a_job_reads_the_validation_views() {
         .frames(first)
         .unwrap()
         .into_iter()
-        .filter(|f| f.step == -1)
+        .filter(|f| f.step == db::FrameStep::Validation)
         .collect();
     assert!(views.len() >= 2, "{} validation views", views.len());
     db.record_frames(&lease, &permuted(views)).unwrap();
@@ -257,7 +257,7 @@ fn a_job_never_performs_what_it_foresees_cannot_work_and_brings_a_strayed_target
     // `shove` pushes the mug about 10 cm towards the robot but counts as failed (it asks for
     // 50 cm), so it is not chosen again until the mug moves; `reach_far` starts 60 cm beyond
     // the mug, out of the arm's reach from anywhere on the table.
-    let push = experiments::repertoire::DEFAULT_REPERTOIRE;
+    let push = experiments::data::repertoire::DEFAULT_REPERTOIRE;
     let shove = "[[action]]\nname = \"shove\"\nkind = \"arm\"\ntoward = [-0.3, 0.0]\n\
                  speed = 0.1\nmoved_at_least = 0.5\nwaypoint = [\n\
                  { position = [-0.05, 0.0, 0.15], radius = -1.0 },\n\

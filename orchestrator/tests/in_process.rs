@@ -460,7 +460,7 @@ fn the_control_only_looks_and_the_report_pairs_strategies_by_seed() {
         let of_seed: Vec<&db::Job> = jobs.iter().filter(|j| j.seed == seed).collect();
         assert_eq!(of_seed.len(), 3);
         let views = |j: &db::Job| -> Vec<_> {
-            db.step_frames(j.id, -1)
+            db.step_frames(j.id, db::FrameStep::Validation)
                 .unwrap()
                 .into_iter()
                 .map(|f| (f.name, f.image_png, f.labels_png, f.depth_png, f.info))
@@ -542,7 +542,7 @@ fn acting_beats_looking_again_where_one_view_is_not_enough() {
         let names: Vec<&str> = actions.iter().map(|a| a.name.as_str()).collect();
         assert_eq!(names, ["static", "rotate", "push", "rotate"], "job {id}");
         assert_ne!(actions[1].parameters, actions[3].parameters, "job {id}");
-        let again: experiments::repertoire::Action =
+        let again: experiments::data::repertoire::Action =
             serde_json::from_str(&actions[3].parameters).unwrap();
         assert_eq!(again.name, "rotate");
     }
@@ -586,7 +586,7 @@ fn the_shipped_specs_load_and_the_acting_experiment_is_a_fair_comparison() {
             Err(e) => {
                 let text = std::fs::read_to_string(&path).unwrap();
                 let name = path.display().to_string();
-                match experiments::trials::DiscoverySpec::from_toml(&text, &name) {
+                match experiments::papers::trials::DiscoverySpec::from_toml(&text, &name) {
                     Ok(d) => discovery.push(d.name),
                     Err(_) => panic!("{name}: {e:#}"),
                 }
@@ -616,7 +616,7 @@ fn the_shipped_specs_load_and_the_acting_experiment_is_a_fair_comparison() {
             j.budget,
             j.actions
         );
-        assert_eq!(j.labels, experiments::labels::LabelSource::Bbox);
+        assert_eq!(j.labels, experiments::data::labels::LabelSource::Bbox);
     }
     // The experiment that shows whether choosing matters: the control, random, the ceiling and
     // every adaptive strategy, on the 30 seeds or more a paired difference needs.

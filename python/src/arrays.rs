@@ -197,7 +197,7 @@ pub fn split(
     let mut split = experiments::Split::default();
     for (i, (image, mask)) in images.into_iter().zip(masks).enumerate() {
         let at = format!("{}[{i}]", names.1);
-        experiments::dataset::check_pair(Path::new(&at), &image, &mask).map_err(|e| {
+        experiments::data::dataset::check_pair(Path::new(&at), &image, &mask).map_err(|e| {
             PyValueError::new_err(format!(
                 "{e} (shapes ({}, {}) and ({}, {}, 3))",
                 mask.rows(),

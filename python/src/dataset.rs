@@ -6,7 +6,7 @@
 
 use crate::arrays;
 use crate::errors::error;
-use experiments::synthetic::{Palette, Recipe};
+use experiments::data::synthetic::{Palette, Recipe};
 use opencv::imgcodecs;
 use opencv::prelude::*;
 use pyo3::exceptions::PyValueError;
@@ -124,7 +124,7 @@ impl Dataset {
             ..Default::default()
         };
         let inner = py
-            .detach(|| experiments::synthetic::dataset(recipe, seed))
+            .detach(|| experiments::data::synthetic::dataset(recipe, seed))
             .map_err(error)?;
         Dataset::of(py, inner)
     }

@@ -222,7 +222,7 @@ impl Results {
             let row = PyDict::new(py);
             row.set_item("step", a.step)?;
             row.set_item("action", &a.name)?;
-            row.set_item("kind", &a.kind)?;
+            row.set_item("kind", a.kind.name())?;
             row.set_item("succeeded", a.succeeded)?;
             let gain = progress
                 .as_ref()

@@ -6,9 +6,15 @@
 //! headless: the bridge sets `MUJOCO_GL` to `egl` unless it is already set, and there is no
 //! automatic fallback. Set `MUJOCO_GL=osmesa` yourself to render with OSMesa (both are Mesa's
 //! software renderers, installed by `./setup`).
+//!
+//! Beside the bridge: [`scene`] (scene specs in TOML), [`mjcf`] and [`user_mjcf`] (the model
+//! they make, or a user's own), [`arm`] (the arm's inverse kinematics and motions),
+//! [`grasping`] (the reactive grasp, from what the eyes see and the fingers feel), [`actors`]
+//! (the other agent), and [`view_of`] (what an eye sees, as [`crate::perception`] reads it).
 
 pub mod actors;
 pub mod arm;
+pub mod grasping;
 pub mod mjcf;
 pub mod scene;
 pub mod user_mjcf;
@@ -26,6 +32,9 @@ use std::sync::{Arc, Mutex};
 
 pub use mjcf::Placement;
 pub use scene::{SceneError, SceneSpec, Shape};
+
+use crate::perception::camera::Camera;
+use crate::perception::view::{Eye, View};
 
 /// What went wrong in the simulator.
 #[derive(Debug, thiserror::Error)]
@@ -524,4 +533,16 @@ pub fn has_content(image: &Mat) -> bool {
     let mut std = opencv::core::Scalar::default();
     opencv::core::mean_std_dev(image, &mut mean, &mut std, &opencv::core::no_array()).is_ok()
         && std[0] + std[1] + std[2] > 1.0
+}
+
+/// What `eye` sees in `sim` now, labels included.
+pub(crate) fn view_of(sim: &Simulator, eye: Eye) -> Result<View, SimError> {
+    let (position, orientation, fovy) = sim.camera_pose(eye.camera())?;
+    Ok(View {
+        eye,
+        camera: Camera::from_mujoco(position, orientation, fovy, sim.width, sim.height),
+        image: sim.rgb(eye.camera())?,
+        depth: sim.depth(eye.camera())?,
+        labels: sim.labels(eye.camera())?,
+    })
 }

@@ -56,7 +56,7 @@ fn datasets() -> Vec<(String, Option<PathBuf>, Dataset)> {
             })
             .collect();
     }
-    use experiments::synthetic::{dataset, Palette, Recipe};
+    use experiments::data::synthetic::{dataset, Palette, Recipe};
     [Palette::RedMug, Palette::GreyOnGrey]
         .into_iter()
         .map(|palette| {

@@ -1,5 +1,5 @@
 //! `evovis discover`: Patten et al.'s experiment, discovery trials over clutter levels and push
-//! strategies (`experiments::trials`), with a table of F1 after each push (means with 95%
+//! strategies (`experiments::papers::trials`), with a table of F1 after each push (means with 95%
 //! bootstrap intervals over seeds), the share of pushes that lost an object from view, and a
 //! chart per level.
 //!
@@ -8,9 +8,9 @@
 //! of its own, and the parent reads them all.
 
 use anyhow::Context;
-use experiments::discovery::graph::PushEnd;
-use experiments::discovery::push_strategy::PushStrategy;
-use experiments::trials::{run_trial, DiscoverySpec, TrialSettings};
+use experiments::papers::trials::{run_trial, DiscoverySpec, TrialSettings};
+use experiments::perception::graph::PushEnd;
+use experiments::perception::push_strategy::PushStrategy;
 use indicatif::{ProgressBar, ProgressStyle};
 use orchestrator::files::write_png;
 use orchestrator::stats::bootstrap_mean;
@@ -270,7 +270,7 @@ fn run_trials(
                 generations: args.learn_generations,
                 ..Default::default()
             };
-            let pile = experiments::trials::pile(objects, seed)?;
+            let pile = experiments::papers::trials::pile(objects, seed)?;
             orchestrator::discovered_detectors::learn_from_trial(&trial, &pile, &evolution, seed)
                 .with_context(|| {
                     format!("learning from the trial of {objects} objects, seed {seed}")
@@ -320,13 +320,13 @@ fn run_trials(
 /// What the discovered labels look like: each view's mask over the oracle's mask of the
 /// object it mostly is (hits green, false alarms red, misses cyan), as a picture in `out`.
 fn write_label_sheet(
-    trial: &experiments::trials::Trial,
+    trial: &experiments::papers::trials::Trial,
     (objects, strategy, seed): (usize, PushStrategy, u64),
     out: &Path,
 ) -> anyhow::Result<()> {
     let mut tiles = Vec::new();
     for (k, v) in trial.views.iter().enumerate() {
-        let truth = experiments::collect::mask_of(&v.view.labels, v.true_object)?;
+        let truth = experiments::data::collect::mask_of(&v.view.labels, v.true_object)?;
         tiles.push((
             format!("after {k} pushes"),
             detectors::picture::overlay(&v.view.image, &v.mask, &truth)?,

@@ -4,7 +4,7 @@
 //! `discover.rs` because they share nothing with its trials files, charts and learning.
 
 use anyhow::Context;
-use experiments::trials::DiscoverySpec;
+use experiments::papers::trials::DiscoverySpec;
 use indicatif::ProgressBar;
 use orchestrator::stats::bootstrap_mean;
 
@@ -18,9 +18,10 @@ pub fn verify(spec: &DiscoverySpec, pushes: usize) -> anyhow::Result<()> {
             let seed = spec.first_seed + k;
             bar.set_message(format!("{objects} objects, seed {seed}"));
             trials.push(
-                experiments::verification::run_verification(objects, seed, pushes).with_context(
-                    || format!("the verification trial of {objects} objects, seed {seed}"),
-                )?,
+                experiments::papers::verification::run_verification(objects, seed, pushes)
+                    .with_context(|| {
+                        format!("the verification trial of {objects} objects, seed {seed}")
+                    })?,
             );
             bar.inc(1);
         }
@@ -43,7 +44,7 @@ pub fn verify(spec: &DiscoverySpec, pushes: usize) -> anyhow::Result<()> {
         "false objects"
     );
     for (objects, trials) in rows {
-        let share = |f: &dyn Fn(&experiments::verification::Verification) -> f64| {
+        let share = |f: &dyn Fn(&experiments::papers::verification::Verification) -> f64| {
             let values: Vec<f64> = trials.iter().map(f).collect();
             bootstrap_mean(&values, 0.95).map_or("-".into(), |i| {
                 format!("{:.2} [{:.2}, {:.2}]", i.mean, i.lo, i.hi)
@@ -51,7 +52,7 @@ pub fn verify(spec: &DiscoverySpec, pushes: usize) -> anyhow::Result<()> {
         };
         let pushes: usize = trials.iter().map(|t| t.pushes).sum();
         let losing: usize = trials.iter().map(|t| t.pushes_losing_an_object).sum();
-        let mean = |f: &dyn Fn(&experiments::verification::Verification) -> usize| {
+        let mean = |f: &dyn Fn(&experiments::papers::verification::Verification) -> usize| {
             trials.iter().map(|t| f(t) as f64).sum::<f64>() / trials.len() as f64
         };
         println!(
@@ -80,7 +81,7 @@ pub fn verify(spec: &DiscoverySpec, pushes: usize) -> anyhow::Result<()> {
 
 /// Arsenio's events on filmed pushes, one per level and seed, against MuJoCo's contacts.
 pub fn touches(spec: &DiscoverySpec) -> anyhow::Result<()> {
-    use experiments::touches::{run_touch_trial, TouchTrial};
+    use experiments::papers::touches::{run_touch_trial, TouchTrial};
     let bar = ProgressBar::new(spec.objects.len() as u64 * spec.seeds);
     println!(
         "{}: Arsenio's events on the first uncertainty push, filmed at 25 fps, {} seeds a level",

@@ -28,11 +28,11 @@ pub enum PaletteArg {
     GreyOnGrey,
 }
 
-impl From<PaletteArg> for experiments::synthetic::Palette {
+impl From<PaletteArg> for experiments::data::synthetic::Palette {
     fn from(p: PaletteArg) -> Self {
         match p {
-            PaletteArg::RedMug => experiments::synthetic::Palette::RedMug,
-            PaletteArg::GreyOnGrey => experiments::synthetic::Palette::GreyOnGrey,
+            PaletteArg::RedMug => experiments::data::synthetic::Palette::RedMug,
+            PaletteArg::GreyOnGrey => experiments::data::synthetic::Palette::GreyOnGrey,
         }
     }
 }
@@ -258,8 +258,8 @@ pub fn run(args: EvolveArgs) -> anyhow::Result<()> {
 fn load_dataset(args: &EvolveArgs) -> anyhow::Result<Dataset> {
     let dataset = match (&args.dataset, args.synthetic) {
         (Some(dir), false) => Dataset::load(dir)?,
-        (None, true) => experiments::synthetic::dataset(
-            experiments::synthetic::Recipe {
+        (None, true) => experiments::data::synthetic::dataset(
+            experiments::data::synthetic::Recipe {
                 palette: args.palette.into(),
                 ..Default::default()
             },

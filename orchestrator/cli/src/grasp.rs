@@ -4,12 +4,12 @@
 
 use anyhow::Context;
 use detectors::picture::image_grid;
-use experiments::collect::Session;
-use experiments::grasping::{
+use experiments::data::collect::Session;
+use experiments::data::repertoire::Repertoire;
+use experiments::sim::arm::ArmControl;
+use experiments::sim::grasping::{
     self, Correction, GraspOutcome, GraspRecord, GraspSettings, GraspStep, GraspTarget, Sight,
 };
-use experiments::repertoire::Repertoire;
-use experiments::sim::arm::ArmControl;
 use experiments::sim::{Placement, SceneSpec, Simulator};
 use indicatif::{ProgressBar, ProgressStyle};
 use nalgebra::Vector3;

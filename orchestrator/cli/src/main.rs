@@ -176,19 +176,19 @@ fn generate(
     seed: u64,
     width: i32,
     height: i32,
-    palette: experiments::synthetic::Palette,
+    palette: experiments::data::synthetic::Palette,
 ) -> anyhow::Result<()> {
     anyhow::ensure!(
         (16..=4096).contains(&width) && (16..=4096).contains(&height),
         "--width and --height must lie in 16..=4096 (got {width}x{height})"
     );
-    let recipe = experiments::synthetic::Recipe {
+    let recipe = experiments::data::synthetic::Recipe {
         width,
         height,
         palette,
         ..Default::default()
     };
-    let dataset = experiments::synthetic::dataset(recipe, seed)?;
+    let dataset = experiments::data::synthetic::dataset(recipe, seed)?;
     dataset.write(&out)?;
     println!(
         "wrote {} ({} train, {} test images of {width}x{height}, seed {seed})",

@@ -4,8 +4,8 @@
 
 use anyhow::Context;
 use detectors::picture::image_grid;
-use experiments::babbling::{film_babbling, identify, BabbleSettings, SelfScores};
-use experiments::self_identification::SelfSettings;
+use experiments::papers::babbling::{film_babbling, identify, BabbleSettings, SelfScores};
+use experiments::perception::self_identification::SelfSettings;
 use experiments::sim::SceneSpec;
 use indicatif::{ProgressBar, ProgressStyle};
 use orchestrator::files::{write_atomic, write_png};
@@ -108,7 +108,7 @@ pub fn run(args: SelfIdentifyArgs) -> anyhow::Result<()> {
                 let robot = spec.robot_label();
                 let step = (frames.len() / 8).max(1);
                 for (f, m) in frames.iter().zip(&mine).step_by(step).skip(1).take(8) {
-                    let truth = experiments::frame::mask_of(&f.labels, robot)?;
+                    let truth = experiments::data::frame::mask_of(&f.labels, robot)?;
                     let over = detectors::picture::overlay(&f.image, m, &truth)?;
                     tiles.push((format!("{:.1} s", f.time), over));
                 }

@@ -2,11 +2,11 @@
 
 use anyhow::Context;
 use detectors::picture::image_grid;
-use experiments::camera::Camera;
-use experiments::collect::{run_episode, Episode};
-use experiments::labels::LabelSource;
-use experiments::repertoire::Repertoire;
-use experiments::self_identification::SelfSettings;
+use experiments::data::collect::{run_episode, Episode};
+use experiments::data::labels::LabelSource;
+use experiments::data::repertoire::Repertoire;
+use experiments::perception::camera::Camera;
+use experiments::perception::self_identification::SelfSettings;
 use experiments::sim::SceneSpec;
 use experiments::Dataset;
 use indicatif::{ProgressBar, ProgressStyle};
@@ -108,7 +108,12 @@ pub fn run(args: SimulateArgs) -> anyhow::Result<()> {
             4,
         )?,
     )?;
-    experiments::recording::write_episode(&args.out.join("episode.mcap"), &episode, &spec, &text)?;
+    experiments::data::recording::write_episode(
+        &args.out.join("episode.mcap"),
+        &episode,
+        &spec,
+        &text,
+    )?;
     let infos: Vec<_> = episode.frames.iter().map(|f| &f.info).collect();
     write_atomic(
         &args.out.join("frames.json"),
@@ -130,7 +135,7 @@ pub fn run(args: SimulateArgs) -> anyhow::Result<()> {
         &frame_grid(&title, &episode.frames, 2)?,
     )?;
     // What the detectors are scored on: the scene's validation views, never trained on.
-    let validation = experiments::validation::validation_episode(&spec, args.seed)?;
+    let validation = experiments::data::validation::validation_episode(&spec, args.seed)?;
     write_png(
         &args.out.join("validation.png"),
         &frame_grid(
@@ -205,7 +210,7 @@ fn label_quality(
     let mut label_tiles: Vec<(String, opencv::core::Mat)> = Vec::new();
     // Every source's labels of the whole episode (a discovered one follows its object from
     // action to action), by frame.
-    let all: Vec<&experiments::collect::Frame> =
+    let all: Vec<&experiments::data::collect::Frame> =
         episode.frames.iter().chain(&episode.before).collect();
     let mut labelled = std::collections::HashMap::new();
     for &source in <LabelSource as strum::VariantArray>::VARIANTS {
@@ -223,10 +228,10 @@ fn label_quality(
     }
     for frame in &episode.frames {
         let (info, image) = (&frame.info, &frame.image);
-        let oracle = experiments::collect::mask_of(&frame.labels, episode.target_label)?;
+        let oracle = experiments::data::collect::mask_of(&frame.labels, episode.target_label)?;
         let truth = cgp::Sample::new(image, &oracle)?;
         if let Some(own) = &frame.own_body {
-            let robot = experiments::collect::mask_of(&frame.labels, spec.robot_label())?;
+            let robot = experiments::data::collect::mask_of(&frame.labels, spec.robot_label())?;
             label_tiles.push((
                 format!("{} {} own body", info.action, info.eye),
                 detectors::picture::overlay(image, own, &robot)?,
@@ -265,7 +270,7 @@ fn stereo_check(spec: &SceneSpec, episode: &Episode) -> anyhow::Result<()> {
         let views = pair
             .iter()
             .map(|f| {
-                let mask = experiments::collect::mask_of(&f.labels, episode.target_label)?;
+                let mask = experiments::data::collect::mask_of(&f.labels, episode.target_label)?;
                 let centroid = detectors::summarise(&mask)?
                     .centroid
                     .map(|(u, v)| nalgebra::Point2::new(u, v));
@@ -308,7 +313,7 @@ pub struct DatasetArgs {
 /// The frames' images in a grid, each captioned with its action and eye.
 fn frame_grid(
     title: &str,
-    frames: &[experiments::collect::Frame],
+    frames: &[experiments::data::collect::Frame],
     columns: usize,
 ) -> opencv::Result<opencv::core::Mat> {
     let captions: Vec<String> = frames
@@ -325,7 +330,7 @@ fn frame_grid(
 
 /// `evovis dataset`: a dataset rebuilt from a recording, without simulating.
 pub fn dataset(args: DatasetArgs) -> anyhow::Result<()> {
-    let recording = experiments::recording::read_episode(&args.recording)?;
+    let recording = experiments::data::recording::read_episode(&args.recording)?;
     if args.labels == LabelSource::Discovered && args.target_near.is_none() {
         anyhow::bail!(
             "--labels discovered: say where the object is with --target-near X,Y (metres on the table)"

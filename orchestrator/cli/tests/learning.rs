@@ -5,7 +5,7 @@
 
 use detectors::baseline::ColourBand;
 use detectors::Detector;
-use experiments::synthetic::{dataset, Palette, Recipe};
+use experiments::data::synthetic::{dataset, Palette, Recipe};
 
 mod common;
 use common::{evovis, text};

@@ -271,12 +271,17 @@ fn python_stays_in_the_simulator_and_the_evolver_does_no_io() {
     // simulator's labels or knows the scene's objects (trials read labels only to score), and
     // neither does the `discovered` label source made from it, nor self-identification (the
     // robot's body from its images and joint angles; `babbling` scores it).
-    let mut discovery = rust_files(&root.join("experiments/src/discovery"));
-    discovery.push(root.join("experiments/src/discovered.rs"));
-    discovery.push(root.join("experiments/src/self_identification.rs"));
+    let mut discovery = rust_files(&root.join("experiments/src/perception"));
+    discovery.push(root.join("experiments/src/data/discovered.rs"));
     for file in discovery {
         let text = code_of(&file);
+        // A `View` carries the rendered labels so that a trial can score what a method found
+        // in it; the file that defines it names them, nothing else here may.
+        let defines_view = file.ends_with("perception/view.rs");
         for oracle in ["labels", "mask_of", "SceneSpec", "Session", "sim::"] {
+            if defines_view && oracle == "labels" {
+                continue;
+            }
             assert!(
                 !text.contains(oracle),
                 "{}: uses {oracle}, but discovery never sees the simulator's truth",
@@ -286,7 +291,7 @@ fn python_stays_in_the_simulator_and_the_evolver_does_no_io() {
     }
     // The reactive grasp sees and feels the target; it never reads where an object truly is
     // or how big it is.
-    let grasping = root.join("experiments/src/grasping.rs");
+    let grasping = root.join("experiments/src/sim/grasping.rs");
     let text = code_of(&grasping);
     for oracle in ["body_pose", "SceneSpec", "half_width", "Session"] {
         assert!(
@@ -297,7 +302,7 @@ fn python_stays_in_the_simulator_and_the_evolver_does_no_io() {
     }
     // The robot watching itself feeds its self-model what its eyes and joints give (images,
     // depth, joint angles, time), never the simulator's labels or poses.
-    let watching = root.join("experiments/src/watching.rs");
+    let watching = root.join("experiments/src/data/watching.rs");
     let text = code_of(&watching);
     for oracle in [
         ".labels(",
@@ -591,6 +596,82 @@ fn no_circle_of_files_inside_a_crate() {
         }
     }
     assert!(checked > 80, "only {checked} files were read");
+}
+
+/// Where the files of the experiments crate rooted at `src` use a room they may not, and how
+/// many uses were read.
+fn rooms_crossed(src: &Path) -> (Vec<String>, usize) {
+    // The papers' experiments use the loop's data path, which uses the simulator, which uses
+    // perception (what an eye sees, as the methods read it); never the other way, so that the
+    // loop runs without any reproduction and the methods without the simulator.
+    let below: BTreeMap<&str, &[&str]> = BTreeMap::from([
+        ("perception", &[][..]),
+        ("sim", &["perception"][..]),
+        ("data", &["perception", "sim"][..]),
+        ("papers", &["perception", "sim", "data"][..]),
+    ]);
+    let (mut crossed, mut read) = (Vec::new(), 0);
+    for (file, used) in &file_imports(src) {
+        let Some(room) = file.first() else {
+            continue;
+        };
+        let Some(allowed) = below.get(room.as_str()) else {
+            crossed.push(format!("experiments::{}: in no room", file.join("::")));
+            continue;
+        };
+        for other in used {
+            read += 1;
+            let to = other.first().map(String::as_str).unwrap_or("crate root");
+            if to != room && !allowed.contains(&to) {
+                crossed.push(format!(
+                    "experiments::{} uses experiments::{}: {room} may use only {allowed:?}",
+                    file.join("::"),
+                    other.join("::")
+                ));
+            }
+        }
+    }
+    (crossed, read)
+}
+
+#[test]
+fn the_experiments_rooms_point_one_way() {
+    let (crossed, read) = rooms_crossed(&workspace_root().join("experiments/src"));
+    assert!(crossed.is_empty(), "{crossed:#?}");
+    assert!(read > 50, "only {read} uses were read");
+}
+
+#[test]
+fn the_rooms_check_sees_a_use_that_points_back() {
+    let dir = tempfile::tempdir().unwrap();
+    let src = dir.path();
+    for room in ["perception", "sim", "data", "papers"] {
+        std::fs::create_dir_all(src.join(room)).unwrap();
+    }
+    std::fs::write(
+        src.join("lib.rs"),
+        "mod perception; mod sim; mod data; mod papers;\n",
+    )
+    .unwrap();
+    std::fs::write(src.join("perception/mod.rs"), "pub mod view;\n").unwrap();
+    std::fs::write(src.join("perception/view.rs"), "pub struct View;\n").unwrap();
+    std::fs::write(
+        src.join("sim/mod.rs"),
+        "use crate::perception::view::View;\n",
+    )
+    .unwrap();
+    std::fs::write(src.join("data/mod.rs"), "pub mod labels;\n").unwrap();
+    std::fs::write(
+        src.join("data/labels.rs"),
+        "use crate::papers::trials::Trial;\n",
+    )
+    .unwrap();
+    std::fs::write(src.join("papers/mod.rs"), "pub mod trials;\n").unwrap();
+    std::fs::write(src.join("papers/trials.rs"), "use crate::data::labels;\n").unwrap();
+    let (crossed, read) = rooms_crossed(src);
+    assert_eq!(read, 3);
+    assert_eq!(crossed.len(), 1, "{crossed:?}");
+    assert!(crossed[0].starts_with("experiments::data::labels uses experiments::papers::trials"));
 }
 
 #[test]

@@ -149,7 +149,10 @@ fn render_dot(dot: &str) -> ApiResult<Vec<u8>> {
 async fn detector_sheet(State(app): State<Shared>, Path(id): Path<i64>) -> ApiResult<Response> {
     let d = app.db.detector(id).await?;
     let spec = spec_of(&app, d.job_id).await?;
-    let frames = app.db.frames_of_step(d.job_id, -1).await?;
+    let frames = app
+        .db
+        .frames_of_step(d.job_id, db::FrameStep::Validation)
+        .await?;
     let title = format!(
         "detector {id} ({}, step {}) on job {}'s validation views",
         d.target, d.step, d.job_id
@@ -204,17 +207,21 @@ pub async fn label_png(
 ) -> ApiResult<Response> {
     let spec = spec_of(&app, id).await?;
     let target = target_of(&spec, &q)?;
-    let mut frames = app.db.frames_of_step(id, step).await?;
+    // The URL's step is the column's: -1 the validation views.
+    let at = db::FrameStep::try_from(step).map_err(ApiError::NotFound)?;
+    let mut frames = app.db.frames_of_step(id, at).await?;
     let name = frame_name(&name).to_string();
     if !frames.iter().any(|f| f.name == name) {
         return Err(ApiError::NotFound(format!(
             "job {id} has no frame `{name}` at step {step}"
         )));
     }
-    if spec.labels == experiments::labels::LabelSource::Discovered && step >= 0 {
+    if let (experiments::data::labels::LabelSource::Discovered, Some(step)) =
+        (&spec.labels, at.step())
+    {
         // A discovered label follows its object from the first action on.
         frames = app.db.frames(id).await?;
-        frames.retain(|f| (0..=step).contains(&f.step));
+        frames.retain(|f| f.step.step().is_some_and(|s| s <= step));
     }
     let shown = name.clone();
     let bytes = tokio::task::spawn_blocking(move || {

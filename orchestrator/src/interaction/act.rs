@@ -1,18 +1,18 @@
 //! Steps 1 to 3 of the loop: resume what is stored, replay the recorded actions, act.
 
 use super::retrain::Retraining;
-use super::stored::{fnv1a, frame_records, StoredFrames, VALIDATION_STEP};
+use super::stored::{fnv1a, frame_records, StoredFrames};
 use super::{Clock, JobContext, JobError, Progress, Run};
 use crate::store::ArtifactKind;
 use crate::strategy::{Pick, Situation, Strategy};
 use anyhow::Context;
 use cgp::Sample;
-use db::ActionRecord;
-use experiments::collect::{mask_of, Episode, Frame, Session};
-use experiments::repertoire::{Action, ActionKind};
-use experiments::self_identification::SelfSettings;
+use db::{ActionRecord, FrameStep};
+use experiments::data::collect::{mask_of, Episode, Frame};
+use experiments::data::repertoire::{Action, ActionKind};
+use experiments::data::world::{Opening, Worlds};
+use experiments::perception::self_identification::SelfSettings;
 use experiments::sim::SceneSpec;
-use experiments::validation::validation_episode;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use std::cell::Cell;
@@ -59,7 +59,7 @@ fn shared_validation(cx: &JobContext) -> Result<Option<(i64, Vec<db::FrameRecord
         ) {
             continue;
         }
-        let records = cx.db.step_frames(other.id, VALIDATION_STEP)?;
+        let records = cx.db.step_frames(other.id, FrameStep::Validation)?;
         if !records.is_empty() {
             return Ok(Some((other.id, records)));
         }
@@ -77,6 +77,15 @@ fn variation_seed(seed: u64, action: &str, times: usize) -> u64 {
         .wrapping_add(times as u64)
 }
 
+/// The kind of `kind` as the database keeps it.
+fn stored_kind(kind: &ActionKind) -> db::ActionKind {
+    match kind {
+        ActionKind::Look => db::ActionKind::Look,
+        ActionKind::Lean { .. } => db::ActionKind::Lean,
+        ActionKind::Arm { .. } => db::ActionKind::Arm,
+    }
+}
+
 /// The name of looking again at the static view.
 const LOOK: &str = "static";
 
@@ -90,7 +99,7 @@ fn look() -> Action {
 
 impl<'a> Run<'a> {
     /// Step 1: what the job has stored, with the validation views collected if they are not yet.
-    pub(super) fn resume(cx: &'a JobContext<'a>) -> Result<Run<'a>, JobError> {
+    pub(super) fn resume(cx: &'a JobContext<'a>, worlds: &dyn Worlds) -> Result<Run<'a>, JobError> {
         let start = std::time::Instant::now();
         let (job, spec) = (&cx.lease.job, cx.spec);
         let scene = spec.scene()?;
@@ -112,7 +121,7 @@ impl<'a> Run<'a> {
         let recorded = cx.db.actions(job.id)?;
         let mut stored = StoredFrames::from_records(&cx.db.frames(job.id)?)?;
         let checkpoints = cx.db.checkpoints(job.id)?;
-        if !stored.has_step(VALIDATION_STEP) {
+        if !stored.has_step(FrameStep::Validation) {
             let records = match shared_validation(cx)? {
                 Some((other, records)) => {
                     cx.reporter.line(format!(
@@ -122,8 +131,8 @@ impl<'a> Run<'a> {
                     records
                 }
                 None => frame_records(
-                    VALIDATION_STEP,
-                    &validation_episode(&scene, spec.seed)?.frames,
+                    FrameStep::Validation,
+                    &worlds.validation(&scene, spec.seed)?.frames,
                 )?,
             };
             cx.db.record_frames(cx.lease, &records)?;
@@ -131,20 +140,24 @@ impl<'a> Run<'a> {
             // pixels whether it rendered its views, copied them or resumed.
             stored.0.extend(StoredFrames::from_records(&records)?.0);
         }
-        let views = stored.of_steps(VALIDATION_STEP..=VALIDATION_STEP);
+        let views = stored.validation();
         let validation = spec
             .targets
             .iter()
             .map(|t| validation_samples(&scene, t, &views))
             .collect::<Result<_, JobError>>()?;
-        let mut session = Session::new(&scene, spec.seed)?;
-        // A cancel stops a motion between physics steps, not at its last waypoint.
-        session.halt_when(std::sync::Arc::clone(cx.lost));
-        // Self-motion labels remove what the robot takes for its own body: it watches itself
-        // from the start, the replay included, so a resumed job's self-model is the one it had.
-        if spec.labels.needs_self_model() {
-            session.watch_self(SelfSettings::default());
-        }
+        let world = worlds.open(
+            &scene,
+            spec.seed,
+            Opening {
+                // A cancel stops a motion between physics steps, not at its last waypoint.
+                halt: std::sync::Arc::clone(cx.lost),
+                // Self-motion labels remove what the robot takes for its own body: it watches
+                // itself from the start, the replay included, so a resumed job's self-model is
+                // the one it had.
+                watch_self: spec.labels.needs_self_model().then(SelfSettings::default),
+            },
+        )?;
         // The move back is the repertoire's `push`, aimed at the target's starting place.
         let push = spec
             .repertoire()?
@@ -162,7 +175,7 @@ impl<'a> Run<'a> {
             stored,
             checkpoints,
             validation,
-            session,
+            world,
             clock: Cell::new(Clock::since(start)),
         })
     }
@@ -186,7 +199,7 @@ impl<'a> Run<'a> {
                     self.cx.lease.job.id, r.step, r.name
                 )
             })?;
-            self.session.act(&action, r.step as usize, false)?;
+            self.world.act(&action, r.step as usize, false)?;
         }
         Ok(())
     }
@@ -265,16 +278,16 @@ impl<'a> Run<'a> {
     /// and its frames (the row after the object it names).
     fn perform(&mut self, step: usize, action: &Action) -> Result<ActionRecord, JobError> {
         let spec = self.cx.spec;
-        let acted = self.session.act(action, step, true)?;
+        let acted = self.world.act(action, step, true)?;
         let episode = Episode {
             frames: acted.frames,
             outcomes: vec![acted.outcome.clone()],
             before: acted.before,
             target_label: self.scene.target_label(),
-            state_hash: self.session.state_hash()?,
+            state_hash: self.world.state_hash()?,
         };
         let job = self.cx.lease.job.id;
-        let bytes = experiments::recording::episode_bytes(
+        let bytes = experiments::data::recording::episode_bytes(
             &format!("job {job}'s step {step} recording"),
             &episode,
             &self.scene,
@@ -286,7 +299,7 @@ impl<'a> Run<'a> {
         let record = ActionRecord {
             step: step as i64,
             name: action.name.clone(),
-            kind: action.kind.name().into(),
+            kind: stored_kind(&action.kind),
             parameters: serde_json::to_string(action)?,
             succeeded: outcome.succeeded,
             detail: outcome.detail,
@@ -299,13 +312,14 @@ impl<'a> Run<'a> {
                 .map(serde_json::to_string)
                 .transpose()?,
         };
-        let mut records = frame_records(step as i64, &episode.frames)?;
-        records.extend(frame_records(step as i64, &episode.before)?);
+        let at = FrameStep::Step(step as i64);
+        let mut records = frame_records(at, &episode.frames)?;
+        records.extend(frame_records(at, &episode.before)?);
         self.cx
             .db
             .record_action(self.cx.lease, &record, &records, &[recording])?;
-        self.stored.extend(step as i64, episode.frames);
-        self.stored.extend(step as i64, episode.before);
+        self.stored.extend(at, episode.frames);
+        self.stored.extend(at, episode.before);
         Ok(record)
     }
 
@@ -336,7 +350,7 @@ impl<'a> Run<'a> {
             if infeasible.contains(&chosen.name) {
                 continue;
             }
-            if let Some(reason) = self.session.foresee(&self.as_performed(chosen, previous))? {
+            if let Some(reason) = self.world.foresee(&self.as_performed(chosen, previous))? {
                 why.push(format!("{} ({reason})", chosen.name));
                 infeasible.insert(chosen.name.clone());
             }
@@ -356,8 +370,8 @@ impl<'a> Run<'a> {
     /// strayed, and the robot foresees the move can work.
     fn bring_back_now(&self, infeasible: &BTreeSet<String>) -> Result<Option<Action>, JobError> {
         match &self.push {
-            Some(push) if !infeasible.contains(experiments::feasibility::BRING_BACK) => {
-                Ok(self.session.bring_back(push)?)
+            Some(push) if !infeasible.contains(experiments::data::feasibility::BRING_BACK) => {
+                Ok(self.world.bring_back(push)?)
             }
             _ => Ok(None),
         }
@@ -390,19 +404,18 @@ impl<'a> Run<'a> {
         infeasible: &BTreeSet<String>,
         tried: &mut BTreeMap<String, f64>,
     ) -> Result<(), JobError> {
-        let here = self.session.snapshot()?;
         for chosen in self.actions.clone() {
             if infeasible.contains(&chosen.name) {
                 continue;
             }
             self.cx.check_lease()?;
             let action = self.as_performed(&chosen, previous);
-            let acted = self.session.act(&action, step, true);
-            self.session.restore(&here)?;
-            let acted = acted?;
+            let acted = self.world.try_act(&action, step)?;
             let kept = self.stored.0.len();
-            self.stored.extend(step as i64, acted.frames);
-            self.stored.extend(step as i64, acted.before);
+            self.stored
+                .extend(FrameStep::Step(step as i64), acted.frames);
+            self.stored
+                .extend(FrameStep::Step(step as i64), acted.before);
             let retrained = self.retrain(step, previous, Retraining::Try);
             self.stored.0.truncate(kept);
             let (next, _, _) = retrained?;
@@ -441,3 +454,26 @@ impl Done {
 
 /// How far the target must move for the robot to call its situation new (metres).
 const MOVED: f64 = 0.01;
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_kind_is_stored_under_the_name_the_repertoire_gives_it() {
+        let kinds = [
+            ActionKind::Look,
+            ActionKind::Lean { lean: 1.0 },
+            ActionKind::Arm {
+                toward: [0.0, 0.0],
+                heading: 0.0,
+                speed: 0.1,
+                moved_at_least: 0.01,
+                waypoint: Vec::new(),
+            },
+        ];
+        for kind in kinds {
+            assert_eq!(stored_kind(&kind).name(), kind.name());
+        }
+    }
+}

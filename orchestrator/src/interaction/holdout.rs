@@ -15,8 +15,8 @@
 
 use anyhow::Context;
 use cgp::{Genome, Sample};
-use experiments::dataset::{LabelledImage, Split};
-use experiments::frame::Eye;
+use experiments::data::dataset::{LabelledImage, Split};
+use experiments::data::frame::Eye;
 use opencv::core::{self, Mat};
 use opencv::prelude::*;
 

@@ -98,15 +98,16 @@ impl Run<'_> {
         for (s, f) in self
             .stored
             .iter()
+            .filter_map(|(s, f)| Some((s.step()?, f)))
             .filter(|(s, f)| *s >= 1 && !f.info.is_before())
         {
             let entry = latest
                 .entry(f.info.action.as_str())
-                .or_insert((*s, Vec::new()));
-            if *s > entry.0 {
-                *entry = (*s, Vec::new());
+                .or_insert((s, Vec::new()));
+            if s > entry.0 {
+                *entry = (s, Vec::new());
             }
-            if *s == entry.0 {
+            if s == entry.0 {
                 entry.1.push(&f.image);
             }
         }

@@ -14,7 +14,7 @@
 //!    not failed since the target last moved and that the robot does not foresee failing from
 //!    here (a waypoint beyond the arm's reach, a push that would pass over the target's top, a
 //!    grasp of a top wider than the fingers open, the target off the table: see
-//!    [`experiments::feasibility`]); none left, it brings the target back towards where it
+//!    [`experiments::data::feasibility`]); none left, it brings the target back towards where it
 //!    began (`push` aimed there), or looks again if that cannot work; an action taken before is
 //!    performed with parameters drawn anew from the seed, the action and how often it was
 //!    taken (common random numbers across strategies). The action as performed,
@@ -49,8 +49,7 @@ use crate::spec::JobSpec;
 use crate::store::Store;
 use cgp::{Genome, Sample};
 use db::{ActionRecord, Database, DbError, Lease, StoredCheckpoint};
-use experiments::collect::Session;
-use experiments::repertoire::Action;
+use experiments::data::repertoire::Action;
 use experiments::sim::SceneSpec;
 use serde::{Deserialize, Serialize};
 use std::cell::Cell;
@@ -144,11 +143,11 @@ macro_rules! failed_from {
 failed_from!(
     opencv::Error,
     experiments::DatasetError,
-    experiments::collect::CollectError,
-    experiments::labels::LabelError,
-    experiments::recording::RecordingError,
+    experiments::data::collect::CollectError,
+    experiments::data::labels::LabelError,
+    experiments::data::recording::RecordingError,
     crate::store::StoreError,
-    experiments::repertoire::RepertoireError,
+    experiments::data::repertoire::RepertoireError,
     cgp::SampleError,
     serde_json::Error,
 );
@@ -208,7 +207,7 @@ struct Run<'a> {
     baseline: Action,
     /// The repertoire's `push`: aimed at where the target began, the move that brings it back
     /// when nothing the strategy chooses from can work (see
-    /// [`experiments::feasibility::bring_back`]).
+    /// [`experiments::data::feasibility::bring_back`]).
     push: Option<Action>,
     progress: Option<Progress>,
     recorded: Vec<ActionRecord>,
@@ -216,7 +215,8 @@ struct Run<'a> {
     checkpoints: Vec<StoredCheckpoint>,
     /// The validation views' samples, per target (in the spec's order).
     validation: Vec<Vec<Sample>>,
-    session: Session,
+    /// The training scene the job acts in.
+    world: Box<dyn experiments::data::world::World>,
     /// Where the current step's time is going.
     clock: Cell<Clock>,
 }
@@ -275,14 +275,25 @@ impl Run<'_> {
 /// simulator halted, a write the fence refused) ends as `LeaseLost`: the job was cancelled or
 /// taken over, and nothing of its unfinished step is stored.
 pub fn run(cx: &JobContext) -> Result<(), JobError> {
-    run_steps(cx).map_err(|e| match cx.check_lease() {
+    run_in(cx, &experiments::data::world::MuJoCo)
+}
+
+/// [`run`], in the worlds `worlds` opens: the simulator's, or a test's own.
+pub fn run_in(
+    cx: &JobContext,
+    worlds: &dyn experiments::data::world::Worlds,
+) -> Result<(), JobError> {
+    run_steps(cx, worlds).map_err(|e| match cx.check_lease() {
         Err(JobError::LeaseLost) => JobError::LeaseLost,
         _ => e,
     })
 }
 
-fn run_steps(cx: &JobContext) -> Result<(), JobError> {
-    let mut job = Run::resume(cx)?;
+fn run_steps(
+    cx: &JobContext,
+    worlds: &dyn experiments::data::world::Worlds,
+) -> Result<(), JobError> {
+    let mut job = Run::resume(cx, worlds)?;
     job.replay()?;
     // The setup (scene, validation views, simulator, replay) counts with the first step this
     // attempt runs.

@@ -81,7 +81,7 @@ impl Run<'_> {
         ti: usize,
         target: &str,
         (step, mode): (usize, Retraining),
-        frames: &[&experiments::collect::Frame],
+        frames: &[&experiments::data::collect::Frame],
         previous: &Progress,
         next: &mut Progress,
         record: &mut StepRecord,
@@ -259,7 +259,8 @@ impl Run<'_> {
         let fit: &[Sample] = if spec.evolution.augment == 0 {
             train
         } else {
-            let relit = experiments::augment::relit(&robot.fit, spec.evolution.augment, seed)?;
+            let relit =
+                experiments::data::augment::relit(&robot.fit, spec.evolution.augment, seed)?;
             relit_samples = relit.samples()?;
             &relit_samples
         };

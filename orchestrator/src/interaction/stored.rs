@@ -4,18 +4,15 @@
 
 use anyhow::Context;
 use cgp::Genome;
-use db::FrameRecord;
-use experiments::frame::{Eye, Frame, FrameInfo};
+use db::{FrameRecord, FrameStep};
+use experiments::data::frame::{Eye, Frame, FrameInfo};
 use opencv::core::{Mat, Vector};
 use opencv::imgcodecs;
 use opencv::prelude::*;
 
-/// The step the validation views are stored under (they belong to no action).
-pub const VALIDATION_STEP: i64 = -1;
-
-/// Every frame a job has collected, with the step it belongs to.
+/// Every frame a job has collected, with the step it belongs to (or the validation views).
 #[derive(Default)]
-pub struct StoredFrames(pub Vec<(i64, Frame)>);
+pub struct StoredFrames(pub Vec<(FrameStep, Frame)>);
 
 impl StoredFrames {
     /// Frames as read back from the database.
@@ -48,38 +45,47 @@ impl StoredFrames {
             .map(StoredFrames)
     }
 
-    pub fn extend(&mut self, step: i64, frames: impl IntoIterator<Item = Frame>) {
+    pub fn extend(&mut self, step: FrameStep, frames: impl IntoIterator<Item = Frame>) {
         self.0.extend(frames.into_iter().map(|f| (step, f)));
     }
 
-    /// The frames of steps in `steps`.
+    /// The frames actions captured at steps in `steps`.
     pub fn of_steps(&self, steps: std::ops::RangeInclusive<i64>) -> Vec<&Frame> {
         self.0
             .iter()
-            .filter(|(s, _)| steps.contains(s))
+            .filter(|(s, _)| s.step().is_some_and(|s| steps.contains(&s)))
             .map(|(_, f)| f)
             .collect()
     }
 
-    /// The step and eye of the frame named `name`.
+    /// The validation views.
+    pub fn validation(&self) -> Vec<&Frame> {
+        self.0
+            .iter()
+            .filter(|(s, _)| *s == FrameStep::Validation)
+            .map(|(_, f)| f)
+            .collect()
+    }
+
+    /// The step and eye of the frame named `name`, which an action captured.
     pub fn step_of(&self, name: &str) -> Option<(i64, Eye)> {
         self.0
             .iter()
             .find(|(_, f)| f.info.name == name)
-            .map(|(s, f)| (*s, f.info.eye))
+            .and_then(|(s, f)| Some((s.step()?, f.info.eye)))
     }
 
-    pub fn has_step(&self, step: i64) -> bool {
+    pub fn has_step(&self, step: FrameStep) -> bool {
         self.0.iter().any(|(s, _)| *s == step)
     }
 
-    pub fn iter(&self) -> impl Iterator<Item = &(i64, Frame)> {
+    pub fn iter(&self) -> impl Iterator<Item = &(FrameStep, Frame)> {
         self.0.iter()
     }
 }
 
 /// Frames as the database keeps them.
-pub fn frame_records(step: i64, frames: &[Frame]) -> anyhow::Result<Vec<FrameRecord>> {
+pub fn frame_records(step: FrameStep, frames: &[Frame]) -> anyhow::Result<Vec<FrameRecord>> {
     frames
         .iter()
         .map(|f| {

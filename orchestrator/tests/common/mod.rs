@@ -6,6 +6,7 @@
 
 pub mod hosts;
 pub mod jobs;
+pub mod painted;
 
 use db::ActionRecord;
 use orchestrator::interaction::{JobContext, JobError};
@@ -175,7 +176,7 @@ pub fn short_action(step: i64, recording: Option<String>) -> ActionRecord {
     ActionRecord {
         step,
         name: "short".into(),
-        kind: "look".into(),
+        kind: db::ActionKind::Look,
         parameters: "{}".into(),
         succeeded: true,
         detail: String::new(),

@@ -6,14 +6,14 @@
 //! The simulator's labels score each view and count objects lost from it; the strategy and
 //! the segmentation never see them.
 
-use crate::collect::{CollectError, Session};
-use crate::discovered::{segment_mask, target_segment};
-use crate::discovery::graph::PushEnd;
-use crate::discovery::interactive::{InteractiveSettings, PushWatch, Segmentation};
-use crate::discovery::push_strategy::{choose, Push, PushSettings, PushStrategy};
-use crate::discovery::score::f1_score;
+use crate::data::collect::{CollectError, Session};
+use crate::data::discovered::{segment_mask, target_segment};
+use crate::perception::graph::PushEnd;
+use crate::perception::interactive::{InteractiveSettings, PushWatch, Segmentation};
+use crate::perception::push_strategy::{choose, Push, PushSettings, PushStrategy};
+use crate::perception::score::f1_score;
+use crate::perception::view::{displacements, flow, Cloud, Eye, View};
 use crate::sim::{SceneError, SceneSpec};
-use crate::view::{displacements, flow, Cloud, Eye, View};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::Deserialize;
@@ -309,7 +309,7 @@ fn push_watched(
     (every, watch): (f64, &PushWatch),
     (view, cloud): (&View, &Cloud),
     settings: &TrialSettings,
-) -> Result<(crate::pushing::Pushed, Option<PushEnd>), TrialError> {
+) -> Result<(crate::papers::pushing::Pushed, Option<PushEnd>), TrialError> {
     let mut ended = None;
     let mut failed = None;
     let pushed = session.push_monitored(push, settings.eye, every, &mut |now, hand| {

@@ -12,7 +12,7 @@
 //! the distance a push can move a point, with the ratio test, and the rigid fit's RANSAC
 //! throws out what is left of the mistakes.
 
-use crate::camera::{triangulate, Camera};
+use crate::perception::camera::{triangulate, Camera};
 use nalgebra::{Matrix3, Point2, Point3, Vector3};
 use opencv::core::{self, DMatch, KeyPoint, Mat, Scalar, Vector};
 use opencv::features2d::{BFMatcher, SIFT};

@@ -4,15 +4,15 @@
 //! whatever moves the world (an action, the way home, settling: the simulator's film is
 //! called from every physics step), and feeds a self-model of its own with the image, its
 //! depth and the arm's joint angles. At each capture, the pixels that eye's model then takes
-//! for the robot's go with the frame ([`Frame::own_body`](crate::frame::Frame)): what
+//! for the robot's go with the frame ([`Frame::own_body`](crate::data::frame::Frame)): what
 //! `self_motion` labels remove instead of the simulator's robot label.
 //!
 //! The film runs whether or not the session captures, so that a job replayed without
 //! capturing (a resumed one) brings its self-model to the same state as it brings the physics.
 
-use crate::self_identification::{SelfError, SelfModel, SelfSettings};
+use crate::perception::self_identification::{SelfError, SelfModel, SelfSettings};
+use crate::perception::view::Eye;
 use crate::sim::{SimError, Simulator};
-use crate::view::Eye;
 use opencv::core::{self, Mat};
 use opencv::prelude::*;
 use std::sync::{Arc, Mutex};

@@ -12,14 +12,14 @@
 //! on them, and SIFT finds nothing on a flat colour but its edges. The simulator's labels only
 //! score: which true object a hypothesis mostly is, and which objects the eye lost.
 
-use crate::collect::Session;
-use crate::discovery::interactive::{InteractiveSettings, Segmentation};
-use crate::discovery::push_strategy::{placed, PushSettings};
-use crate::discovery::rigid::{verify, RigidSettings};
-use crate::discovery::shapes::{hypotheses, ShapeSettings};
-use crate::discovery::stereo::{correspondences, stereo_features, Features, StereoSettings};
-use crate::trials::{speckled_pile, TrialError};
-use crate::view::{Eye, View};
+use crate::data::collect::Session;
+use crate::papers::trials::{speckled_pile, TrialError};
+use crate::perception::interactive::{InteractiveSettings, Segmentation};
+use crate::perception::push_strategy::{placed, PushSettings};
+use crate::perception::rigid::{verify, RigidSettings};
+use crate::perception::shapes::{hypotheses, ShapeSettings};
+use crate::perception::stereo::{correspondences, stereo_features, Features, StereoSettings};
+use crate::perception::view::{Eye, View};
 use nalgebra::{Point3, Vector3};
 use opencv::prelude::MatTraitConst;
 use std::collections::{BTreeSet, HashMap};

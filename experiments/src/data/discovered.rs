@@ -11,9 +11,9 @@
 //! action that moves nothing leaves the static segmentation, which is still
 //! a label: touching objects then come out as one, the failure acting is for.
 
-use crate::discovery::interactive::{InteractiveSettings, Segmentation};
-use crate::frame::{before_of, Frame};
-use crate::view::{displacements, flow, Cloud, View};
+use crate::data::frame::{before_of, Frame};
+use crate::perception::interactive::{InteractiveSettings, Segmentation};
+use crate::perception::view::{displacements, flow, Cloud, View};
 use opencv::core::Mat;
 use std::collections::{BTreeMap, BTreeSet};
 

@@ -6,17 +6,17 @@
 //! the gripper through waypoints around the target with inverse kinematics. Objects move only
 //! through contact and physics.
 
-use crate::dataset::Split;
-use crate::feasibility;
-use crate::frame::depth_millimetres;
-pub use crate::frame::{before_of, mask_of, Eye, Frame, FrameInfo, Phase};
-use crate::grasping::GraspSettings;
-pub use crate::perform::ActionOutcome;
-use crate::perform::{perform, SETTLE_STEPS};
-use crate::repertoire::{Action, ActionKind, Repertoire, RepertoireError};
-use crate::self_identification::SelfSettings;
+use crate::data::dataset::Split;
+use crate::data::feasibility;
+use crate::data::frame::depth_millimetres;
+pub use crate::data::frame::{before_of, mask_of, Eye, Frame, FrameInfo, Phase};
+pub use crate::data::perform::ActionOutcome;
+use crate::data::perform::{perform, SETTLE_STEPS};
+use crate::data::repertoire::{Action, ActionKind, Repertoire, RepertoireError};
+use crate::data::watching::Watch;
+use crate::perception::self_identification::SelfSettings;
+use crate::sim::grasping::GraspSettings;
 use crate::sim::{arm, Placement, SceneSpec, SimError, Simulator, Snapshot};
-use crate::watching::Watch;
 use nalgebra::Vector3;
 use opencv::core;
 
@@ -43,9 +43,9 @@ pub enum CollectError {
     #[error(transparent)]
     Sim(#[from] SimError),
     #[error("labels")]
-    Labels(#[from] crate::labels::LabelError),
+    Labels(#[from] crate::data::labels::LabelError),
     #[error(transparent)]
-    Watch(#[from] crate::watching::WatchError),
+    Watch(#[from] crate::data::watching::WatchError),
     #[error("OpenCV")]
     OpenCv(#[from] opencv::Error),
     #[error("a session that watches itself cannot be snapshot: its self-model's history is not in the physics")]
@@ -351,7 +351,7 @@ impl Episode {
     /// The frames as a dataset split with oracle (segmentation) labels of the target.
     pub fn oracle_split(&self) -> Result<Split, CollectError> {
         let frames: Vec<&Frame> = self.frames.iter().collect();
-        Ok(crate::labels::split_with(&frames, |after, _| {
+        Ok(crate::data::labels::split_with(&frames, |after, _| {
             Ok(Some(mask_of(&after.labels, self.target_label)?))
         })?)
     }

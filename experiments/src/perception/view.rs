@@ -1,13 +1,13 @@
 //! What one of the robot's eyes sees, as the methods that read depth use it: colour, depth
 //! and the calibrated camera, the pixels as world points, and how points moved between two
-//! views (dense optical flow). Its own room because frames, labels, grasps, discovery and the
-//! self-model all read views, and none of them should need the module that pushes.
+//! views (dense optical flow). Its own file because frames, labels, grasps, discovery and the
+//! self-model all read views; the simulator renders them ([`crate::sim::view_of`]), and nothing
+//! here knows it.
 //!
 //! A view's segmentation labels come along only to *score* what a method found; nothing in
-//! [`crate::discovery`] reads them.
+//! [`crate::perception`] reads them.
 
-use crate::camera::Camera;
-use crate::sim::{SimError, Simulator};
+use crate::perception::camera::Camera;
 use nalgebra::{Point3, Vector3};
 use opencv::core::{Mat, Vec2f};
 use opencv::prelude::*;
@@ -101,18 +101,6 @@ impl View {
             .map(|&(c, r)| self.labels.at_2d::<u8>(r, c).copied())
             .collect()
     }
-}
-
-/// What `eye` sees in `sim` now, labels included.
-pub(crate) fn view_of(sim: &Simulator, eye: Eye) -> Result<View, SimError> {
-    let (position, orientation, fovy) = sim.camera_pose(eye.camera())?;
-    Ok(View {
-        eye,
-        camera: Camera::from_mujoco(position, orientation, fovy, sim.width, sim.height),
-        image: sim.rgb(eye.camera())?,
-        depth: sim.depth(eye.camera())?,
-        labels: sim.labels(eye.camera())?,
-    })
 }
 
 /// Depth at or past this (metres) is the renderer's far plane: nothing there.

@@ -1,11 +1,16 @@
-//! Finding objects by acting on them, with no object list and no oracle: the methods of the
-//! papers evovis descends from, over 3-D points in the world's frame (z up, metres).
+//! What the robot computes from what it senses, with no simulator and no oracle: the methods of
+//! the papers evovis descends from, over images and 3-D points in the world's frame (z up,
+//! metres). The simulator renders what these read ([`crate::sim`]); nothing here knows it.
 //!
+//! - [`camera`]: the eyes as calibrated pinhole cameras (MuJoCo's conventions turned into
+//!   computer vision's, once), projection and triangulation; [`view`]: what an eye sees in
+//!   colour and depth, as world points, and how points moved between views (dense optical
+//!   flow).
 //! - [`shapes`] (Schiebener et al.): object hypotheses from the points the two eyes see.
 //!   RANSAC finds planes, spheres and cylinders; the table's plane is removed first. The
 //!   largest shape is kept and its points removed, again and again while a shape has at least
-//!   12 points. x-means splits each shape's points into clusters, and compact clusters of what
-//!   is left are hypotheses too.
+//!   12 points. x-means ([`clusters`]) splits each shape's points into clusters, and compact
+//!   clusters of what is left are hypotheses too. [`stereo`]: the two eyes' matched features.
 //! - [`rigid`] (Schiebener): the rigid motion a hypothesis underwent in a push, fitted with
 //!   RANSAC to its features' positions before and after. A hypothesis is an object when the
 //!   motion is large enough (3 cm or 15°, weighted). Features that did not follow are dropped,
@@ -16,16 +21,19 @@
 //!   push would teach most) and the paper's rules for ending a push early.
 //! - [`interactive`]: one view's points as a graph (the table removed, connected components
 //!   as the static segmentation), and the graph after each push.
-//! - [`strategy`]: where to push: Patten's uncertainty, and the concavity, splitting-plane and
-//!   random strategies it was compared with.
+//! - [`push_strategy`]: where to push: Patten's uncertainty, and the concavity,
+//!   splitting-plane and random strategies it was compared with.
 //! - [`events`] (Arsenio): contact and release from image motion alone, and the poked
 //!   object's mask from the motion that starts at contact.
 //! - [`score`]: Patten's F1 of a segmentation against the true objects.
+//! - [`self_identification`] (Lyubova): which moving things are the robot's own body, from
+//!   the images and its joint angles (mutual information), and what the others are.
 //!
 //! Everything here is deterministic given its inputs and, where RANSAC draws, a seed. The
 //! settings are the papers' parameters under the names they use, documented where they are
 //! defined, so an experiment can vary them and record them with its results.
 
+pub mod camera;
 pub mod clusters;
 pub mod events;
 pub mod graph;
@@ -33,8 +41,10 @@ pub mod interactive;
 pub mod push_strategy;
 pub mod rigid;
 pub mod score;
+pub mod self_identification;
 pub mod shapes;
 pub mod stereo;
+pub mod view;
 
 use nalgebra::{Matrix3, Point3, SymmetricEigen, Vector3};
 

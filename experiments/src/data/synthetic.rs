@@ -6,7 +6,7 @@
 //! strength and direction vary. As in the rendered datasets, `train/` has one lighting and
 //! `test/` other lightings and placements.
 
-use crate::dataset::{Dataset, LabelledImage, Split};
+use crate::data::dataset::{Dataset, LabelledImage, Split};
 use opencv::core::{self, Mat, Point, Rect, Scalar, Size};
 use opencv::imgproc::{self, LINE_8};
 use opencv::prelude::*;

@@ -7,8 +7,8 @@
 //! step on a lift whose waypoints the arm cannot reach, and when none can, [`bring_back`] pushes
 //! the target back towards its starting place, where the repertoire was made to work.
 
-use crate::grasping;
-use crate::repertoire::{Action, ActionKind, Waypoint};
+use crate::data::repertoire::{Action, ActionKind, Waypoint};
+use crate::sim::grasping;
 use crate::sim::{arm, SceneSpec, SimError, Simulator};
 use nalgebra::{Rotation3, Vector3};
 

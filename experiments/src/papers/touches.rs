@@ -4,9 +4,9 @@
 //! (`discovery::events`), and their frames are compared with those in which MuJoCo has the
 //! robot touching an object. MuJoCo's contact list only scores; the events never see it.
 
-use crate::discovery::events::{events, motion_masks, Event, EventSettings};
-use crate::discovery::push_strategy::{choose, PushStrategy};
-use crate::trials::{first_look, FirstLook, TrialError, TrialSettings};
+use crate::papers::trials::{first_look, FirstLook, TrialError, TrialSettings};
+use crate::perception::events::{events, motion_masks, Event, EventSettings};
+use crate::perception::push_strategy::{choose, PushStrategy};
 
 /// One filmed push and what the events made of it.
 #[derive(Clone, Debug, PartialEq)]

@@ -3,12 +3,12 @@
 //! eye; what the self-model makes of it, scored against the simulator's labels.
 //!
 //! The film is the simulator's side: the agent's script may know where objects are. The
-//! self-model ([`crate::self_identification`]) is given only the images, their depth and the
+//! self-model ([`crate::perception::self_identification`]) is given only the images, their depth and the
 //! arm's joint angles; the labels serve the scores alone.
 
-use crate::collect::{CollectError, Session};
-use crate::frame::{mask_of, Eye};
-use crate::self_identification::{EntityKind, SelfError, SelfModel, SelfSettings};
+use crate::data::collect::{CollectError, Session};
+use crate::data::frame::{mask_of, Eye};
+use crate::perception::self_identification::{EntityKind, SelfError, SelfModel, SelfSettings};
 use crate::sim::arm::ArmControl;
 use crate::sim::{SceneSpec, SimError, Simulator};
 use nalgebra::Vector3;

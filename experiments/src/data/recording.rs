@@ -17,11 +17,11 @@
 //! names, target and spec in their metadata, so a recording can be turned into a dataset alone,
 //! with any label source.
 
-use crate::camera::Camera;
-use crate::collect::Episode;
-use crate::dataset::{LabelledImage, Split};
-use crate::frame::{mask_of, Frame, FrameInfo};
-use crate::labels::LabelSource;
+use crate::data::collect::Episode;
+use crate::data::dataset::{LabelledImage, Split};
+use crate::data::frame::{mask_of, Frame, FrameInfo};
+use crate::data::labels::LabelSource;
+use crate::perception::camera::Camera;
 use crate::sim::SceneSpec;
 use foxglove::messages::{
     CameraCalibration, FrameTransform, FrameTransforms, Quaternion, RawImage, Timestamp, Vector3,
@@ -40,7 +40,7 @@ pub enum RecordingError {
     Labels {
         path: String,
         #[source]
-        source: crate::labels::LabelError,
+        source: crate::data::labels::LabelError,
     },
     #[error("OpenCV")]
     OpenCv(#[from] opencv::Error),

@@ -5,7 +5,7 @@
 //! with another brightness, contrast and colour balance teach the evolver that light is not a
 //! feature of the object. Masks are unchanged: only light changes, never geometry.
 
-use crate::dataset::{LabelledImage, Split};
+use crate::data::dataset::{LabelledImage, Split};
 use opencv::core::{self, Mat, Vector};
 use opencv::prelude::*;
 use rand::{Rng, SeedableRng};

@@ -2,8 +2,8 @@
 //! under other lights, from other leans, and (if the scene says so) with the objects placed
 //! anew as a deployed robot might meet them.
 
-use crate::collect::{run_episode, CollectError, Episode, Session};
-use crate::repertoire::{Action, Repertoire};
+use crate::data::collect::{run_episode, CollectError, Episode, Session};
+use crate::data::repertoire::{Action, Repertoire};
 use crate::sim::{Placement, SceneSpec};
 
 /// The validation views of a scene, which detectors never train on: the lights dimmed to 60%

@@ -150,7 +150,7 @@ pub enum RepertoireError {
 }
 
 /// The repertoire shipped with evovis.
-pub const DEFAULT_REPERTOIRE: &str = include_str!("../actions.toml");
+pub const DEFAULT_REPERTOIRE: &str = include_str!("../../actions.toml");
 
 impl Repertoire {
     pub fn from_toml(text: &str, file: &str) -> Result<Repertoire, RepertoireError> {

@@ -9,17 +9,17 @@
 //!   side of the change that looks least like the unchanged background: where the object is
 //!   now, not where it was. Only frames of actions that move things get one.
 //! - `self_motion`: the same, but the robot's pixels are those its self-model takes for its
-//!   own body ([`crate::watching`], Lyubova's mutual information between what moves and its
+//!   own body ([`crate::data::watching`], Lyubova's mutual information between what moves and its
 //!   joints), not its label: the robot knows its body only as it learned it. Only frames of
 //!   sessions that watched themselves get one.
 //! - `discovered`: what the robot found by acting, knowing neither the objects nor where they
 //!   are: the segment of Patten's graph, after the action as a push, nearest a point the user
-//!   states at the first action and then nearest where it was last found (`crate::discovered`).
+//!   states at the first action and then nearest where it was last found (`crate::data::discovered`).
 //!   Also only frames of actions that move things, and only frames with depth.
 
-use crate::dataset::{LabelledImage, Split};
-use crate::discovery::interactive::InteractiveSettings;
-use crate::frame::{before_of, mask_of, Frame};
+use crate::data::dataset::{LabelledImage, Split};
+use crate::data::frame::{before_of, mask_of, Frame};
+use crate::perception::interactive::InteractiveSettings;
 use crate::sim::SceneSpec;
 use opencv::core::{self, Mat, Point, Rect, Scalar};
 use opencv::imgproc;
@@ -55,7 +55,7 @@ pub enum LabelError {
     #[error("discovered labels need the point (x, y on the table) the target is nearest")]
     NoPoint,
     #[error(transparent)]
-    Discovered(#[from] crate::discovered::DiscoveredError),
+    Discovered(#[from] crate::data::discovered::DiscoveredError),
     #[error("frame {0} keeps no pixels of the robot's self-model: self_motion labels need frames of a session that watched itself (not recorded, nor collected without it)")]
     NoOwnBody(String),
     #[error("OpenCV")]
@@ -83,7 +83,7 @@ impl LabelSource {
     }
 
     /// Whether this source needs the robot to watch itself as it acts
-    /// ([`crate::collect::Session::watch_self`]).
+    /// ([`crate::data::collect::Session::watch_self`]).
     pub fn needs_self_model(self) -> bool {
         self == LabelSource::SelfMotion
     }
@@ -93,7 +93,7 @@ impl LabelSource {
     /// has none for. A motion or discovered label needs the capture just before its action,
     /// which only actions that move things have; a motion label needs something seen to move.
     /// A discovered label needs `near` (x, y on the table, metres), where its object is said to
-    /// be at the first action, and follows it from there ([`crate::discovered::follow`]);
+    /// be at the first action, and follows it from there ([`crate::data::discovered::follow`]);
     /// `object` is then only checked to be the scene's. This is how every caller gets labels:
     /// a discovered label depends on the frames before it, not on one pair.
     pub fn split(
@@ -140,7 +140,7 @@ impl LabelSource {
             LabelSource::Discovered => {
                 let near = near.ok_or(LabelError::NoPoint)?;
                 let mut masks =
-                    crate::discovered::follow(frames, near, &InteractiveSettings::default())?;
+                    crate::data::discovered::follow(frames, near, &InteractiveSettings::default())?;
                 split_with(frames, |after, _| Ok(masks.remove(&after.info.name)))
             }
         }

@@ -1,9 +1,9 @@
 //! One captured view: which eye, when (before or after which action), the camera and every
 //! object's pose at that moment, the image, its depth and its exact segmentation labels.
 
-use crate::camera::Camera;
-pub use crate::view::Eye;
-use crate::view::{View, FAR};
+use crate::perception::camera::Camera;
+pub use crate::perception::view::Eye;
+use crate::perception::view::{View, FAR};
 use opencv::core::{self, Mat};
 use opencv::prelude::*;
 use serde::{Deserialize, Serialize};
@@ -83,7 +83,7 @@ pub struct Frame {
     /// the job labelled. `None` in frames stored before depth was kept.
     pub depth: Option<Mat>,
     /// The pixels the robot's self-model took for its own body at this capture (0/255), when
-    /// the session watched itself ([`crate::watching`]); what `self_motion` labels remove.
+    /// the session watched itself ([`crate::data::watching`]); what `self_motion` labels remove.
     pub own_body: Option<Mat>,
 }
 

@@ -1,15 +1,16 @@
-//! What discovery needs the simulated robot to do: look ([`crate::view::View`]) and push at a
+//! What discovery needs the simulated robot to do: look ([`crate::perception::view::View`]) and push at a
 //! point and in a direction the robot chose itself (not at a named target), filmed when asked.
 //!
 //! The depth is what a depth camera at the eye would measure (Patten et al.'s robot had one).
 //! Schiebener et al.'s robot triangulated matched features of its two eyes instead; here its
 //! methods run on the depth camera's points too.
 
-use crate::camera::Camera;
-use crate::collect::{CollectError, Session};
-pub use crate::discovery::push_strategy::Push;
+use crate::data::collect::{CollectError, Session};
+use crate::perception::camera::Camera;
+pub use crate::perception::push_strategy::Push;
+use crate::perception::view::{Eye, View};
+use crate::sim::view_of;
 use crate::sim::{arm, SimError, Simulator};
-use crate::view::{view_of, Eye, View};
 use nalgebra::{Point3, Vector3};
 use opencv::core::Mat;
 use std::ops::ControlFlow;

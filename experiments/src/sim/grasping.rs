@@ -20,8 +20,9 @@
 //! is made firm (a weld to the hand: MuJoCo's friction alone lets small objects creep out over a
 //! long carry). After `max_corrections` the grasp has failed.
 
+use crate::perception::view::{Eye, View};
+use crate::sim::view_of;
 use crate::sim::{arm::ArmControl, SimError, Simulator};
-use crate::view::{view_of, Eye, View};
 use nalgebra::{Matrix2, Point3, SymmetricEigen, Vector2, Vector3};
 use opencv::{core, imgproc};
 use rand::{Rng, SeedableRng};

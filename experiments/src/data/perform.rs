@@ -1,13 +1,13 @@
 //! One action performed in the simulator: looking again, leaning, or an arm's waypoints (with
 //! the reactive grasp where a waypoint grasps). A failure is an outcome, not an error: what the
-//! robot did is recorded either way. Its own room because the session ([`crate::collect`]) and
+//! robot did is recorded either way. Its own room because the session ([`crate::data::collect`]) and
 //! the loop around it only need to know that an action was performed and what became of it.
 
-use crate::feasibility::{self, position, ActionFrame};
-use crate::grasping::{
+use crate::data::feasibility::{self, position, ActionFrame};
+use crate::data::repertoire::{Action, ActionKind, Waypoint};
+use crate::sim::grasping::{
     self, GraspOutcome, GraspPlan, GraspRecord, GraspSettings, GraspTarget, Sight,
 };
-use crate::repertoire::{Action, ActionKind, Waypoint};
 use crate::sim::{arm, SceneSpec, SimError, Simulator};
 use nalgebra::Vector3;
 use serde::Serialize;

@@ -482,7 +482,8 @@ impl SelfModel {
             .iter()
             .zip(depth)
             .map(|(&j, &d)| {
-                if (j as f64) < s.depth_jump && d > 0.0 && (d as f64) < crate::view::FAR {
+                if (j as f64) < s.depth_jump && d > 0.0 && (d as f64) < crate::perception::view::FAR
+                {
                     255
                 } else {
                     0
