@@ -328,16 +328,7 @@ fn expand(spec: &ExperimentSpec, file: &str, files: SpecFiles) -> anyhow::Result
     if spec.actions.is_empty() {
         bail!("{file}: field `actions` is empty");
     }
-    let moving = repertoire
-        .select(&spec.actions, "the repertoire")
-        .map_err(|err| anyhow::anyhow!("{file}: field `actions`: {err}"))?
-        .iter()
-        .any(|a| {
-            matches!(
-                a.kind,
-                experiments::data::repertoire::ActionKind::Arm { .. }
-            )
-        });
+    let moving = moving(&repertoire, spec, file)?;
     let mut jobs = Vec::new();
     for scene_name in or_one(&spec.sweep.scene, spec.scene.clone()) {
         let scene_toml = scene_text(&scene_name, file, files)?;
@@ -378,7 +369,7 @@ fn expand(spec: &ExperimentSpec, file: &str, files: SpecFiles) -> anyhow::Result
         };
         let targets = targets_of(spec, &scene, file)?;
         for source in or_one(&spec.sweep.labels, spec.labels) {
-            check_label_source(source, spec, (&scene, &targets[..]), moving, file)?;
+            check_label_source(source, spec, (&scene, &targets[..]), &moving, file)?;
             for strategy in or_one(&spec.sweep.strategy, spec.strategy) {
                 if strategy.is_ceiling() && source.needs_self_model() {
                     bail!(
@@ -496,22 +487,56 @@ fn scene_text(scene_name: &str, file: &str, files: SpecFiles) -> anyhow::Result<
     })
 }
 
-/// Whether a label source can label this scene's targets with these actions: motion and
-/// discovered labels need an arm action and learn the scene's target; discovered labels need
-/// a point to look near.
+/// Whether the spec's actions include an arm action: `Ok`, or else the repertoire's arm
+/// actions by name (for the error that says one is needed).
+fn moving(
+    repertoire: &Repertoire,
+    spec: &ExperimentSpec,
+    file: &str,
+) -> anyhow::Result<Result<(), String>> {
+    let is_arm = |a: &experiments::data::repertoire::Action| {
+        matches!(
+            a.kind,
+            experiments::data::repertoire::ActionKind::Arm { .. }
+        )
+    };
+    let chosen = repertoire
+        .select(&spec.actions, "the repertoire")
+        .map_err(|err| anyhow::anyhow!("{file}: field `actions`: {err}"))?;
+    if chosen.iter().any(is_arm) {
+        return Ok(Ok(()));
+    }
+    let arm: Vec<&str> = repertoire
+        .action
+        .iter()
+        .filter(|a| is_arm(a))
+        .map(|a| a.name.as_str())
+        .collect();
+    Ok(Err(arm.join(", ")))
+}
+
+/// Whether a label source can label this scene's targets with these actions (`moving`: the
+/// spec's actions include an arm action, or else the repertoire's arm actions by name):
+/// motion and discovered labels need an arm action and learn the scene's target; discovered
+/// labels need a point to look near.
 fn check_label_source(
     source: LabelSource,
     spec: &ExperimentSpec,
     (scene, targets): (&SceneSpec, &[String]),
-    moving: bool,
+    moving: &Result<(), String>,
     file: &str,
 ) -> anyhow::Result<()> {
     if source.needs_motion() {
         // Motion and discovered labels come only from actions that move things, so
         // such a job needs one (it is also its baseline) and learns one target.
-        if !moving || scene.robot.is_none() {
+        if let Err(arm_actions) = moving {
             bail!(
-                "{file}: field `labels`: {source} labels need an arm action (push, poke, lift_and_drop, rotate) among `actions` and a scene with a [robot] (scene `{}`)",
+                "{file}: field `labels`: {source} labels need an arm action among `actions` (the repertoire's: {arm_actions})"
+            );
+        }
+        if scene.robot.is_none() {
+            bail!(
+                "{file}: field `labels`: {source} labels need a scene with a [robot] to act (scene `{}` has none)",
                 scene.name
             );
         }
@@ -522,7 +547,7 @@ fn check_label_source(
             );
         }
     }
-    if source == LabelSource::Discovered {
+    if source.needs_point() {
         match spec.target_near {
             None => bail!(
                 "{file}: field `target_near`: discovered labels learn the discovered object nearest a point you state: write target_near = [x, y] (metres on the table)"

@@ -88,6 +88,23 @@ impl LabelSource {
         self == LabelSource::SelfMotion
     }
 
+    /// Whether this source needs a point where its object is said to be at the first action
+    /// (a spec's `target_near`, the CLI's `--target-near`).
+    pub fn needs_point(self) -> bool {
+        self == LabelSource::Discovered
+    }
+
+    /// Whether a frame's label depends on the frames before it (a discovered label follows its
+    /// object from the first action on), not only on the frame and the one just before it.
+    pub fn follows_earlier_frames(self) -> bool {
+        self == LabelSource::Discovered
+    }
+
+    /// Whether its labels are the simulator's exact masks (nothing to compare them with).
+    pub fn is_exact(self) -> bool {
+        self == LabelSource::Oracle
+    }
+
     /// The training split of `object` from `frames` (captures after actions and just before
     /// them, in any order): every after-capture with this source's mask, leaving out those it
     /// has none for. A motion or discovered label needs the capture just before its action,

@@ -545,7 +545,7 @@ impl Recording {
             path: path.display().to_string(),
             problem,
         };
-        if source == LabelSource::Oracle {
+        if source.is_exact() {
             return self.oracle_split();
         }
         let text = self

@@ -108,11 +108,37 @@ pub fn run(args: SimulateArgs) -> anyhow::Result<()> {
             4,
         )?,
     )?;
+    write_files(&args, &spec, &text, &episode)?;
+    println!(
+        "{}: {} actions, {} frames in {:.1} s ({:.1} frames/s with labels); state {}",
+        spec.name,
+        args.actions.len(),
+        episode.frames.len(),
+        secs,
+        episode.frames.len() as f64 / secs,
+        &episode.state_hash[..16]
+    );
+    println!(
+        "wrote {}/episode.mcap, dataset (oracle labels of `{}`), frames.json, actions.json, contact_sheet.png, labels.png, validation.png",
+        args.out.display(),
+        spec.target
+    );
+    Ok(())
+}
+
+/// The episode's recording, frames and outcomes as JSON, its contact sheet, and the scene's
+/// validation views, under `args.out`.
+fn write_files(
+    args: &SimulateArgs,
+    spec: &SceneSpec,
+    text: &str,
+    episode: &experiments::data::collect::Episode,
+) -> anyhow::Result<()> {
     experiments::data::recording::write_episode(
         &args.out.join("episode.mcap"),
-        &episode,
-        &spec,
-        &text,
+        episode,
+        spec,
+        text,
     )?;
     let infos: Vec<_> = episode.frames.iter().map(|f| &f.info).collect();
     write_atomic(
@@ -135,7 +161,7 @@ pub fn run(args: SimulateArgs) -> anyhow::Result<()> {
         &frame_grid(&title, &episode.frames, 2)?,
     )?;
     // What the detectors are scored on: the scene's validation views, never trained on.
-    let validation = experiments::data::validation::validation_episode(&spec, args.seed)?;
+    let validation = experiments::data::validation::validation_episode(spec, args.seed)?;
     write_png(
         &args.out.join("validation.png"),
         &frame_grid(
@@ -144,20 +170,6 @@ pub fn run(args: SimulateArgs) -> anyhow::Result<()> {
             4,
         )?,
     )?;
-    println!(
-        "{}: {} actions, {} frames in {:.1} s ({:.1} frames/s with labels); state {}",
-        spec.name,
-        args.actions.len(),
-        episode.frames.len(),
-        secs,
-        episode.frames.len() as f64 / secs,
-        &episode.state_hash[..16]
-    );
-    println!(
-        "wrote {}/episode.mcap, dataset (oracle labels of `{}`), frames.json, actions.json, contact_sheet.png, labels.png, validation.png",
-        args.out.display(),
-        spec.target
-    );
     Ok(())
 }
 
@@ -214,8 +226,8 @@ fn label_quality(
         episode.frames.iter().chain(&episode.before).collect();
     let mut labelled = std::collections::HashMap::new();
     for &source in <LabelSource as strum::VariantArray>::VARIANTS {
-        if (source == LabelSource::Discovered && args.target_near.is_none())
-            || (source == LabelSource::SelfMotion && !args.watch_self)
+        if (source.needs_point() && args.target_near.is_none())
+            || (source.needs_self_model() && !args.watch_self)
         {
             continue;
         }
@@ -241,7 +253,7 @@ fn label_quality(
         for &source in <LabelSource as strum::VariantArray>::VARIANTS {
             match labelled.remove(&(source, info.name.clone())) {
                 Some(mask) => {
-                    if source != LabelSource::Oracle {
+                    if !source.is_exact() {
                         label_tiles.push((
                             format!("{} {} {}", info.action, info.eye, source.name()),
                             detectors::picture::overlay(image, &mask, &oracle)?,
@@ -331,9 +343,10 @@ fn frame_grid(
 /// `evovis dataset`: a dataset rebuilt from a recording, without simulating.
 pub fn dataset(args: DatasetArgs) -> anyhow::Result<()> {
     let recording = experiments::data::recording::read_episode(&args.recording)?;
-    if args.labels == LabelSource::Discovered && args.target_near.is_none() {
+    if args.labels.needs_point() && args.target_near.is_none() {
         anyhow::bail!(
-            "--labels discovered: say where the object is with --target-near X,Y (metres on the table)"
+            "--labels {}: say where the object is with --target-near X,Y (metres on the table)",
+            args.labels
         );
     }
     let split = recording.split(args.labels, args.target_near, &args.recording)?;

@@ -764,7 +764,9 @@ fn a_robot_learns_from_the_motion_its_pushes_make() {
     .unwrap();
     let o = evovis(&["submit", spec.to_str().unwrap(), "--db", db_arg]);
     assert!(
-        !o.status.success() && text(&o).contains("motion labels need an arm action"),
+        !o.status.success()
+            && text(&o).contains("motion labels need an arm action")
+            && text(&o).contains("take_observe"),
         "{}",
         text(&o)
     );

@@ -635,6 +635,28 @@ fn rooms_crossed(src: &Path) -> (Vec<String>, usize) {
 }
 
 #[test]
+fn the_loop_knows_its_world_only_as_a_world() {
+    let dir = workspace_root().join("orchestrator/src/interaction");
+    let files = rust_files(&dir);
+    assert!(
+        files.len() >= 5,
+        "only {} files in {}",
+        files.len(),
+        dir.display()
+    );
+    for file in files {
+        let text = code_of(&file);
+        for simulator in ["Session", "Simulator", "validation_episode"] {
+            assert!(
+                !text.contains(simulator),
+                "{}: names {simulator}; the loop acts through `World` and `Worlds` only",
+                file.display()
+            );
+        }
+    }
+}
+
+#[test]
 fn the_experiments_rooms_point_one_way() {
     let (crossed, read) = rooms_crossed(&workspace_root().join("experiments/src"));
     assert!(crossed.is_empty(), "{crossed:#?}");
@@ -770,4 +792,150 @@ fn function_lengths_are_read_as_rustfmt_lays_them_out() {
         functions_of(&file),
         [("a".to_string(), 1, 3), ("b".to_string(), 6, 6)]
     );
+}
+
+/// The type a line (its indent removed) opens a block of (`impl … for T {`, `impl T {`, `struct T`,
+/// `enum T`, `trait T`), if it opens one.
+fn block_type(line: &str) -> Option<String> {
+    let line = ["pub(crate) ", "pub(super) ", "pub "]
+        .iter()
+        .find_map(|p| line.strip_prefix(p))
+        .unwrap_or(line);
+    let named = if let Some(rest) = line.strip_prefix("impl") {
+        let mut rest = rest;
+        // Generic parameters right after `impl`, balanced.
+        if rest.starts_with('<') {
+            let mut depth = 0;
+            let end = rest.char_indices().find_map(|(i, c)| {
+                depth += match c {
+                    '<' => 1,
+                    '>' => -1,
+                    _ => 0,
+                };
+                (depth == 0).then_some(i)
+            })?;
+            rest = &rest[end + 1..];
+        }
+        let rest = rest.rsplit_once(" for ").map_or(rest, |(_, ty)| ty);
+        rest.trim_start()
+    } else {
+        ["struct ", "enum ", "trait "]
+            .iter()
+            .find_map(|k| line.strip_prefix(k))?
+    };
+    let name: String = named
+        .rsplit("::")
+        .next()?
+        .chars()
+        .take_while(|c| c.is_alphanumeric() || *c == '_')
+        .collect();
+    (!name.is_empty() && name.starts_with(|c: char| c.is_ascii_uppercase())).then_some(name)
+}
+
+/// Every block of the workspace's sources that is of a type (from its opening line to the `}`
+/// at the same indent that closes it, rustfmt's layout), by the type.
+fn blocks_by_type() -> BTreeMap<String, Vec<String>> {
+    let mut blocks: BTreeMap<String, Vec<String>> = BTreeMap::new();
+    for p in packages() {
+        for file in rust_files(&p.dir.join("src")) {
+            let text = code_above_tests(&file);
+            let lines: Vec<&str> = text.lines().collect();
+            for (i, line) in lines.iter().enumerate() {
+                // At any indent: a macro's items (the function table's `impl Function`) too.
+                let body = line.trim_start();
+                let Some(ty) = block_type(body) else {
+                    continue;
+                };
+                let close = format!("{}}}", &line[..line.len() - body.len()]);
+                let end = if body.trim_end().ends_with(';') {
+                    i
+                } else {
+                    lines[i..]
+                        .iter()
+                        .position(|l| l.starts_with(&close))
+                        .map_or(lines.len() - 1, |e| i + e)
+                };
+                blocks
+                    .entry(ty)
+                    .or_default()
+                    .push(lines[i..=end].join("\n"));
+            }
+        }
+    }
+    blocks
+}
+
+/// Whether `block` defines `member`: a function, a field, a constant or a variant.
+fn defines(block: &str, member: &str) -> bool {
+    [
+        format!("fn {member}("),
+        format!("fn {member}<"),
+        format!(" {member}: "),
+        format!("const {member}:"),
+    ]
+    .iter()
+    .any(|d| block.contains(d.as_str()))
+        || block.lines().any(|l| {
+            l.trim_start()
+                .strip_prefix(member)
+                .is_some_and(|rest| rest.is_empty() || rest.starts_with([',', ' ', '(', '{']))
+        })
+}
+
+/// Every `` `Type::member` `` that `text` cites.
+fn cited_members(text: &str) -> BTreeSet<(String, String)> {
+    let mut cited = BTreeSet::new();
+    for quoted in text.split('`').skip(1).step_by(2) {
+        let Some((ty, member)) = quoted.split_once("::") else {
+            continue;
+        };
+        let word = |s: &str| !s.is_empty() && s.chars().all(|c| c.is_alphanumeric() || c == '_');
+        if word(ty) && word(member) && ty.starts_with(|c: char| c.is_ascii_uppercase()) {
+            cited.insert((ty.to_string(), member.to_string()));
+        }
+    }
+    cited
+}
+
+#[test]
+fn every_type_s_member_the_architecture_cites_exists() {
+    // A map that names `LabelSource::mask` after it is gone sends a reader looking for it.
+    let map = std::fs::read_to_string(workspace_root().join("ARCHITECTURE.md")).unwrap();
+    let blocks = blocks_by_type();
+    // Types of other crates the map cites by name.
+    let outside = ["Python"];
+    let cited = cited_members(&map);
+    assert!(cited.len() > 30, "only {} citations were read", cited.len());
+    for (ty, member) in cited {
+        if outside.contains(&ty.as_str()) {
+            continue;
+        }
+        let of = blocks
+            .get(&ty)
+            .unwrap_or_else(|| panic!("ARCHITECTURE.md cites `{ty}::{member}`: no type `{ty}`"));
+        assert!(
+            of.iter().any(|b| defines(b, &member)),
+            "ARCHITECTURE.md cites `{ty}::{member}`: `{ty}` has no `{member}`"
+        );
+    }
+}
+
+#[test]
+fn the_citation_check_reads_impls_structs_and_enums() {
+    assert_eq!(
+        block_type("impl<'r> FromRow<'r, AnyRow> for AttemptRow {"),
+        Some("AttemptRow".into())
+    );
+    assert_eq!(block_type("impl Run<'_> {"), Some("Run".into()));
+    assert_eq!(block_type("pub enum FrameStep {"), Some("FrameStep".into()));
+    assert_eq!(block_type("fn main() {"), None);
+    let block = "pub enum Pick {\n    Action(usize),\n    LookAgain,\n}";
+    assert!(defines(block, "LookAgain") && defines(block, "Action"));
+    assert!(!defines(block, "Look"));
+    assert!(defines(
+        "impl Session {\n    pub fn act(&mut self) {}\n}",
+        "act"
+    ));
+    let cited = cited_members("see `Session::act`, `a::b` and `Pick::LookAgain`");
+    assert_eq!(cited.len(), 2, "{cited:?}");
 }

@@ -216,9 +216,7 @@ pub async fn label_png(
             "job {id} has no frame `{name}` at step {step}"
         )));
     }
-    if let (experiments::data::labels::LabelSource::Discovered, Some(step)) =
-        (&spec.labels, at.step())
-    {
+    if let (true, Some(step)) = (spec.labels.follows_earlier_frames(), at.step()) {
         // A discovered label follows its object from the first action on.
         frames = app.db.frames(id).await?;
         frames.retain(|f| f.step.step().is_some_and(|s| s <= step));
