@@ -416,7 +416,9 @@ impl<'a> Run<'a> {
                 .extend(FrameStep::Step(step as i64), acted.frames);
             self.stored
                 .extend(FrameStep::Step(step as i64), acted.before);
-            let retrained = self.retrain(step, previous, Retraining::Try);
+            let retrained = self
+                .label(step)
+                .and_then(|labelled| self.retrain(step, &labelled, previous, Retraining::Try));
             self.stored.0.truncate(kept);
             let (next, _, _) = retrained?;
             let n = next.validation_mcc.len().max(1) as f64;

@@ -5,7 +5,7 @@
 //!    views if none are stored yet: other lighting, other viewpoints, objects re-jittered (or
 //!    placed as the scene's `[validation]` says), which the detectors never train on and which
 //!    are always scored against oracle masks.
-//! 2. [`replay`](Run::replay): bring a fresh simulator (same seed, same physics) to where the
+//! 2. [`replay`](Run::replay): bring a fresh world (same seed, same physics) to where the
 //!    job left off by performing its recorded actions again (their recorded parameters),
 //!    without capturing.
 //! 3. [`act`](Run::act), for each step from the resume point to the budget: step 0 is the
@@ -20,9 +20,10 @@
 //!    taken (common random numbers across strategies). The action as performed,
 //!    its frames and its MCAP recording are stored in one transaction. An action recorded
 //!    before a takeover is not performed again.
-//! 4. [`retrain`](Run::retrain): every target's detector evolves again on the labelled frames
-//!    so far (labelled by the job's label source) that the robot does not hold out (one eye of
-//!    each step after the baseline, see [`holdout`]), from its current best genome or the
+//! 4. [`label`](Run::label), then [`retrain`](Run::retrain): every target's frames so far are
+//!    labelled by the job's label source and divided into those the robot fits and those it
+//!    holds out (one eye of each step after the baseline, see [`holdout`]); its detector evolves
+//!    again on the first, from its current best genome or the
 //!    stored checkpoint, checkpointing every few generations. The held-out frames choose among
 //!    the islands' detectors, and the choice replaces its parent only if it is better there by
 //!    `min_improvement`; a step whose frames repeat earlier ones retrains nothing. The step's
@@ -304,7 +305,9 @@ fn run_steps(
         let previous = job.progress.clone().unwrap_or_default();
         let done = job.act(step, &previous)?;
         job.lap(db::Phase::Act);
-        let (mut next, record, reward) = job.retrain(step, &previous, retrain::Retraining::Step)?;
+        let labelled = job.label(step)?;
+        let (mut next, record, reward) =
+            job.retrain(step, &labelled, &previous, retrain::Retraining::Step)?;
         if step > 0 {
             done.update(&mut next.infeasible);
             next.contexts.push(done.context.clone());

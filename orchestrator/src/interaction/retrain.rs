@@ -39,14 +39,44 @@ struct Chosen<'a> {
     offset: u64,
 }
 
+/// What a step's retraining learns from: per target (in the spec's order), its labelled frames
+/// so far as the robot divides them ([`holdout::divide`]), and their samples to fit and judge.
+pub(super) struct Labelled(Vec<(holdout::RobotSplit, Vec<Sample>, Vec<Sample>)>);
+
 impl Run<'_> {
-    /// Step 4: retrains every target; returns the new resume point (step, genomes, generations and
+    /// Step 4a: every target's labelled frames of steps `0..=step` (by the job's label source),
+    /// divided into those the robot fits and those it holds out.
+    pub(super) fn label(&self, step: usize) -> Result<Labelled, JobError> {
+        let spec = self.cx.spec;
+        let frames = self.stored.of_steps(0..=step as i64);
+        let mut labelled = Vec::new();
+        for target in &spec.targets {
+            let split = spec
+                .labels
+                .split(&self.scene, target, spec.target_near, &frames)?;
+            if split.is_empty() {
+                return Err(anyhow::anyhow!(
+                    "target `{target}`: no labelled frames by step {step} ({} labels)",
+                    spec.labels
+                )
+                .into());
+            }
+            let robot = holdout::divide(split, step as i64, |name| self.stored.step_of(name))?;
+            let (train, held) = (robot.fit.samples()?, robot.holdout.samples()?);
+            labelled.push((robot, train, held));
+        }
+        self.lap(Phase::Labels);
+        Ok(Labelled(labelled))
+    }
+
+    /// Step 4b: retrains every target on `labelled`; returns the new resume point (step, genomes, generations and
     /// validation MCC updated), the step's record so far (metrics, detectors, fitness), and the
     /// action's reward: the change it brought on the robot's held-out frames, averaged over
     /// targets (see [`holdout`]).
     pub(super) fn retrain(
         &self,
         step: usize,
+        labelled: &Labelled,
         previous: &Progress,
         mode: Retraining,
     ) -> Result<(Progress, StepRecord, f64), JobError> {
@@ -56,14 +86,13 @@ impl Run<'_> {
             step: step as i64,
             ..Default::default()
         };
-        let frames = self.stored.of_steps(0..=step as i64);
         let mut gain = 0.0;
-        for (ti, target) in self.cx.spec.targets.iter().enumerate() {
+        for (ti, (target, learnt)) in self.cx.spec.targets.iter().zip(&labelled.0).enumerate() {
             gain += self.retrain_target(
                 ti,
                 target,
                 (step, mode),
-                &frames,
+                learnt,
                 previous,
                 &mut next,
                 &mut record,
@@ -81,38 +110,24 @@ impl Run<'_> {
         ti: usize,
         target: &str,
         (step, mode): (usize, Retraining),
-        frames: &[&experiments::data::collect::Frame],
+        (robot, train, held): &(holdout::RobotSplit, Vec<Sample>, Vec<Sample>),
         previous: &Progress,
         next: &mut Progress,
         record: &mut StepRecord,
     ) -> Result<f64, JobError> {
         let spec = self.cx.spec;
-        let split = spec
-            .labels
-            .split(&self.scene, target, spec.target_near, frames)?;
-        if split.is_empty() {
-            return Err(anyhow::anyhow!(
-                "target `{target}`: no labelled frames by step {step} ({} labels)",
-                spec.labels
-            )
-            .into());
-        }
-        let robot = holdout::divide(split, step as i64, |name| self.stored.step_of(name))?;
         let seed = evolution_seed(spec.seed, ti, step);
-        let train = robot.fit.samples()?;
-        let held = robot.holdout.samples()?;
-        self.lap(Phase::Labels);
         let parent = previous.best.get(target);
         let offset = previous.generations.get(target).copied().unwrap_or(0);
         let (choice, evolved) = match parent {
             // Nothing new to learn from: the detector stays as it was.
             Some(parent) if robot.repeats_earlier => {
                 next.generations.insert(target.to_string(), offset);
-                (holdout::Choice::keep(parent, &held), None)
+                (holdout::Choice::keep(parent, held), None)
             }
             _ => {
                 let (choice, evolved) =
-                    self.evolve_target(target, (step, mode), seed, &robot, &train, &held, parent)?;
+                    self.evolve_target(target, (step, mode), seed, robot, train, held, parent)?;
                 record.fitness.extend(evolved.history.iter().map(|g| {
                     (
                         target.to_string(),
@@ -138,7 +153,7 @@ impl Run<'_> {
             ti,
             target,
             (step, mode),
-            (&train, &held),
+            (train, held),
             detector,
             next,
             record,
