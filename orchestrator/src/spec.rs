@@ -328,7 +328,7 @@ fn expand(spec: &ExperimentSpec, file: &str, files: SpecFiles) -> anyhow::Result
     if spec.actions.is_empty() {
         bail!("{file}: field `actions` is empty");
     }
-    let moving = moving(&repertoire, spec, file)?;
+    let no_arm_action = no_arm_action(&repertoire, spec, file)?;
     let mut jobs = Vec::new();
     for scene_name in or_one(&spec.sweep.scene, spec.scene.clone()) {
         let scene_toml = scene_text(&scene_name, file, files)?;
@@ -369,7 +369,13 @@ fn expand(spec: &ExperimentSpec, file: &str, files: SpecFiles) -> anyhow::Result
         };
         let targets = targets_of(spec, &scene, file)?;
         for source in or_one(&spec.sweep.labels, spec.labels) {
-            check_label_source(source, spec, (&scene, &targets[..]), &moving, file)?;
+            check_label_source(
+                source,
+                spec,
+                (&scene, &targets[..]),
+                no_arm_action.as_deref(),
+                file,
+            )?;
             for strategy in or_one(&spec.sweep.strategy, spec.strategy) {
                 if strategy.is_ceiling() && source.needs_self_model() {
                     bail!(
@@ -487,13 +493,13 @@ fn scene_text(scene_name: &str, file: &str, files: SpecFiles) -> anyhow::Result<
     })
 }
 
-/// Whether the spec's actions include an arm action: `Ok`, or else the repertoire's arm
-/// actions by name (for the error that says one is needed).
-fn moving(
+/// If the spec's actions include no arm action, the repertoire's arm actions by name (for the
+/// error that says one is needed).
+fn no_arm_action(
     repertoire: &Repertoire,
     spec: &ExperimentSpec,
     file: &str,
-) -> anyhow::Result<Result<(), String>> {
+) -> anyhow::Result<Option<String>> {
     let is_arm = |a: &experiments::data::repertoire::Action| {
         matches!(
             a.kind,
@@ -504,7 +510,7 @@ fn moving(
         .select(&spec.actions, "the repertoire")
         .map_err(|err| anyhow::anyhow!("{file}: field `actions`: {err}"))?;
     if chosen.iter().any(is_arm) {
-        return Ok(Ok(()));
+        return Ok(None);
     }
     let arm: Vec<&str> = repertoire
         .action
@@ -512,24 +518,24 @@ fn moving(
         .filter(|a| is_arm(a))
         .map(|a| a.name.as_str())
         .collect();
-    Ok(Err(arm.join(", ")))
+    Ok(Some(arm.join(", ")))
 }
 
-/// Whether a label source can label this scene's targets with these actions (`moving`: the
-/// spec's actions include an arm action, or else the repertoire's arm actions by name):
+/// Whether a label source can label this scene's targets with these actions (`no_arm_action`: if
+/// the spec's actions include none, the repertoire's arm actions by name):
 /// motion and discovered labels need an arm action and learn the scene's target; discovered
 /// labels need a point to look near.
 fn check_label_source(
     source: LabelSource,
     spec: &ExperimentSpec,
     (scene, targets): (&SceneSpec, &[String]),
-    moving: &Result<(), String>,
+    no_arm_action: Option<&str>,
     file: &str,
 ) -> anyhow::Result<()> {
     if source.needs_motion() {
         // Motion and discovered labels come only from actions that move things, so
         // such a job needs one (it is also its baseline) and learns one target.
-        if let Err(arm_actions) = moving {
+        if let Some(arm_actions) = no_arm_action {
             bail!(
                 "{file}: field `labels`: {source} labels need an arm action among `actions` (the repertoire's: {arm_actions})"
             );

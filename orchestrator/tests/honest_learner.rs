@@ -4,7 +4,7 @@
 
 mod common;
 
-use common::jobs::{write_spec, Said, QUICK};
+use common::jobs::{permuted, write_spec, Said, QUICK};
 use db::{Database, FrameRecord};
 use orchestrator::interaction::Progress;
 use orchestrator::queue;
@@ -57,21 +57,6 @@ fn a_job_that_only_looks_again_keeps_its_baseline() {
         ))
         .unwrap();
     assert_eq!(hashes.rows.len(), 1, "{:?}", hashes.rows);
-}
-
-/// The job's validation views with their masks moved on by one view (the first view's labels
-/// on the second, and so on): the same images, scored against the wrong masks.
-fn permuted(views: Vec<FrameRecord>) -> Vec<FrameRecord> {
-    let labels: Vec<Vec<u8>> = views.iter().map(|f| f.labels_png.clone()).collect();
-    let n = labels.len();
-    views
-        .into_iter()
-        .enumerate()
-        .map(|(i, f)| FrameRecord {
-            labels_png: labels[(i + 1) % n].clone(),
-            ..f
-        })
-        .collect()
 }
 
 #[test]

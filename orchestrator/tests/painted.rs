@@ -7,7 +7,7 @@
 
 mod common;
 
-use common::jobs::Said;
+use common::jobs::{permuted, Said};
 use common::painted::{PaintedWorlds, REACH};
 use db::{Database, FrameRecord};
 use orchestrator::interaction::{self, Progress, Reporter};
@@ -233,21 +233,6 @@ fn the_control_only_looks_and_keeps_its_baseline() {
         ))
         .unwrap();
     assert_eq!(hashes.rows.len(), 1, "{:?}", hashes.rows);
-}
-
-/// The validation views with their masks moved on by one view: the same images, scored
-/// against the wrong masks.
-fn permuted(views: Vec<FrameRecord>) -> Vec<FrameRecord> {
-    let labels: Vec<Vec<u8>> = views.iter().map(|f| f.labels_png.clone()).collect();
-    let n = labels.len();
-    views
-        .into_iter()
-        .enumerate()
-        .map(|(i, f)| FrameRecord {
-            labels_png: labels[(i + 1) % n].clone(),
-            ..f
-        })
-        .collect()
 }
 
 #[test]

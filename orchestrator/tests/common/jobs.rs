@@ -48,3 +48,18 @@ impl Said {
 
 /// Few generations, so that a job on the small scene takes seconds.
 pub const QUICK: &str = "[evolution]\nbaseline_generations = 40\ngenerations_per_action = 15\n";
+
+/// The job's validation views with their masks moved on by one view (the first view's labels
+/// on the second, and so on): the same images, scored against the wrong masks.
+pub fn permuted(views: Vec<db::FrameRecord>) -> Vec<db::FrameRecord> {
+    let labels: Vec<Vec<u8>> = views.iter().map(|f| f.labels_png.clone()).collect();
+    let n = labels.len();
+    views
+        .into_iter()
+        .enumerate()
+        .map(|(i, f)| db::FrameRecord {
+            labels_png: labels[(i + 1) % n].clone(),
+            ..f
+        })
+        .collect()
+}

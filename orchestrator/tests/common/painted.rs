@@ -169,7 +169,12 @@ impl Painted {
 }
 
 impl World for Painted {
-    fn act(&mut self, action: &Action, step: usize, capture: bool) -> Result<Acted, CollectError> {
+    fn act(
+        &mut self,
+        action: &Action,
+        step: usize,
+        capturing: bool,
+    ) -> Result<Acted, CollectError> {
         if self.halt.load(Ordering::SeqCst) {
             return Err(SimError::Halted.into());
         }
@@ -183,7 +188,7 @@ impl World for Painted {
                 (true, format!("leaned {l}"), 0.0)
             }
             (ActionKind::Arm { .. }, Some((to, moved))) if self.can(action) => {
-                if capture {
+                if capturing {
                     before =
                         self.both_eyes(&format!("{stem}_before"), &action.name, Phase::Before)?;
                 }
@@ -195,12 +200,13 @@ impl World for Painted {
             (ActionKind::Arm { .. }, _) => (false, "the target is out of reach".to_string(), 0.0),
         };
         self.acted += 1;
-        let frames = if capture {
-            capture_lean(
+        let frames = if capturing {
+            capture(
                 &self.scene,
                 &self.now,
                 &stem,
                 &action.name,
+                Phase::After,
                 lean,
                 self.acted,
             )?
@@ -251,17 +257,6 @@ impl World for Painted {
     fn state_hash(&self) -> Result<String, CollectError> {
         Ok(format!("{:?}", self.now))
     }
-}
-
-fn capture_lean(
-    scene: &SceneSpec,
-    now: &Placed,
-    stem: &str,
-    action: &str,
-    lean: f64,
-    time: usize,
-) -> Result<Vec<Frame>, CollectError> {
-    capture(scene, now, stem, action, Phase::After, lean, time)
 }
 
 /// Both eyes' frames of the painted scene, the head leaning by `lean`.
