@@ -500,12 +500,7 @@ fn no_arm_action(
     spec: &ExperimentSpec,
     file: &str,
 ) -> anyhow::Result<Option<String>> {
-    let is_arm = |a: &experiments::data::repertoire::Action| {
-        matches!(
-            a.kind,
-            experiments::data::repertoire::ActionKind::Arm { .. }
-        )
-    };
+    let is_arm = |a: &experiments::data::repertoire::Action| a.kind.moves_things();
     let chosen = repertoire
         .select(&spec.actions, "the repertoire")
         .map_err(|err| anyhow::anyhow!("{file}: field `actions`: {err}"))?;

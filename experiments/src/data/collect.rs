@@ -12,7 +12,7 @@ use crate::data::frame::depth_millimetres;
 pub use crate::data::frame::{before_of, mask_of, Eye, Frame, FrameInfo, Phase};
 pub use crate::data::perform::ActionOutcome;
 use crate::data::perform::{perform, SETTLE_STEPS};
-use crate::data::repertoire::{Action, ActionKind, Repertoire, RepertoireError};
+use crate::data::repertoire::{Action, Repertoire, RepertoireError};
 use crate::data::watching::Watch;
 use crate::perception::self_identification::SelfSettings;
 use crate::sim::grasping::GraspSettings;
@@ -138,7 +138,7 @@ impl Session {
         step: usize,
         capture: bool,
     ) -> Result<Acted, CollectError> {
-        let moves = matches!(action.kind, ActionKind::Arm { .. });
+        let moves = action.kind.moves_things();
         if moves && self.spec.robot.is_none() {
             return Err(CollectError::NoArm(
                 action.name.clone(),
@@ -320,10 +320,7 @@ pub fn run_episode(
 ) -> Result<Episode, CollectError> {
     let actions = repertoire.select(names, "the repertoire")?;
     if spec.robot.is_none() {
-        if let Some(a) = actions
-            .iter()
-            .find(|a| matches!(a.kind, ActionKind::Arm { .. }))
-        {
+        if let Some(a) = actions.iter().find(|a| a.kind.moves_things()) {
             return Err(CollectError::NoArm(a.name.clone(), spec.name.clone()));
         }
     }

@@ -62,6 +62,16 @@ impl ActionKind {
             ActionKind::Arm { .. } => "arm",
         }
     }
+
+    /// Whether the kind moves things in the scene (the arm does; looking and leaning move only
+    /// the eyes): what needs a scene with an arm, and what motion and discovered labels learn
+    /// from.
+    pub fn moves_things(&self) -> bool {
+        match self {
+            ActionKind::Look | ActionKind::Lean { .. } => false,
+            ActionKind::Arm { .. } => true,
+        }
+    }
 }
 
 #[derive(Clone, Debug, Deserialize, Serialize)]

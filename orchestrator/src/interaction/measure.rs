@@ -1,10 +1,12 @@
 //! Step 5 of the loop: what the action brought, how unsure the new detectors are, and the
 //! step's record.
 
-use super::{JobError, Progress, Run};
+use super::act::Done;
+use super::retrain::Retrained;
+use super::stored::StoredFrames;
+use super::{JobError, Plan, Progress};
 use anyhow::Context;
 use cgp::Genome;
-use db::StepRecord;
 use opencv::core::Mat;
 use opencv::prelude::*;
 use std::collections::BTreeMap;
@@ -90,91 +92,96 @@ fn doubt(outs: &[Vec<u8>]) -> f64 {
     near / outs.len().max(1) as f64 + disagreement
 }
 
-impl Run<'_> {
-    /// Each action's latest views (after-captures of steps after the baseline; a later step
-    /// replaces an earlier one's).
-    fn latest_views(&self) -> BTreeMap<&str, Vec<&Mat>> {
-        let mut latest: BTreeMap<&str, (i64, Vec<&Mat>)> = BTreeMap::new();
-        for (s, f) in self
-            .stored
-            .iter()
-            .filter_map(|(s, f)| Some((s.step()?, f)))
-            .filter(|(s, f)| *s >= 1 && !f.info.is_before())
-        {
-            let entry = latest
-                .entry(f.info.action.as_str())
-                .or_insert((s, Vec::new()));
-            if s > entry.0 {
-                *entry = (s, Vec::new());
-            }
-            if s == entry.0 {
-                entry.1.push(&f.image);
-            }
+/// Each action's latest views among `frames` (after-captures of steps after the baseline; a
+/// later step replaces an earlier one's).
+fn latest_views(frames: &StoredFrames) -> BTreeMap<&str, Vec<&Mat>> {
+    let mut latest: BTreeMap<&str, (i64, Vec<&Mat>)> = BTreeMap::new();
+    for (s, f) in frames
+        .iter()
+        .filter_map(|(s, f)| Some((s.step()?, f)))
+        .filter(|(s, f)| *s >= 1 && !f.info.is_before())
+    {
+        let entry = latest
+            .entry(f.info.action.as_str())
+            .or_insert((s, Vec::new()));
+        if s > entry.0 {
+            *entry = (s, Vec::new());
         }
-        latest.into_iter().map(|(a, (_, v))| (a, v)).collect()
+        if s == entry.0 {
+            entry.1.push(&f.image);
+        }
     }
+    latest.into_iter().map(|(a, (_, v))| (a, v)).collect()
+}
 
-    /// Step 5: measures what the step's action brought, records the step and makes `next` the
-    /// job's resume point.
-    pub(super) fn measure(
-        &mut self,
-        step: usize,
-        action: &str,
-        previous: &Progress,
-        mut next: Progress,
-        mut record: StepRecord,
-        reward: f64,
-    ) -> Result<(), JobError> {
-        let (cx, spec) = (self.cx, self.cx.spec);
-        // Scored for the person watching; the strategies learn from `reward` only.
-        let gain = spec
-            .targets
-            .iter()
-            .map(|t| {
-                next.validation_mcc[t] - previous.validation_mcc.get(t).copied().unwrap_or(0.0)
-            })
-            .sum::<f64>()
-            / spec.targets.len() as f64;
-        if step > 0 {
-            next.history.push((action.to_string(), reward));
-        }
-        let committees: Vec<Vec<&Genome>> = spec
-            .targets
-            .iter()
-            .map(|t| match next.committee.get(t) {
-                Some(c) if !c.is_empty() => c.iter().collect(),
-                _ => vec![&next.best[t]],
-            })
-            .collect();
-        let mut unsure = BTreeMap::new();
-        for (name, views) in self.latest_views() {
-            unsure.insert(name.to_string(), uncertainty(&committees, &views)?);
-        }
-        next.uncertainty = unsure;
-        self.lap(db::Phase::Measure);
-        record.progress = serde_json::to_string(&next).context("progress serialises")?;
-        cx.db.record_step(cx.lease, &record)?;
-        self.lap(db::Phase::Write);
-        let mccs: Vec<String> = spec
-            .targets
-            .iter()
-            .map(|t| format!("{t} {:.3}", next.validation_mcc[t]))
-            .collect();
-        cx.reporter.line(format!(
-            "job {} step {step}/{}: {action:<10} validation MCC {}{}",
-            cx.lease.job.id,
-            spec.budget,
-            mccs.join(", "),
-            if step > 0 {
-                format!(" ({gain:+.3}; on its own held-out frames {reward:+.3})")
-            } else {
-                String::new()
-            }
-        ));
-        cx.reporter.step_done();
-        self.progress = Some(next);
-        Ok(())
+/// Step 5: what the step's action (`done`) brought and how unsure the retrained detectors are
+/// on the robot's `frames`; records the step, and returns the job's new resume point.
+pub(super) fn measure(
+    plan: &Plan,
+    frames: &StoredFrames,
+    step: usize,
+    done: &Done,
+    previous: &Progress,
+    Retrained {
+        mut next,
+        mut record,
+        reward,
+    }: Retrained,
+) -> Result<Progress, JobError> {
+    let (cx, spec) = (plan.cx, plan.cx.spec);
+    let action = done.name.as_str();
+    if step > 0 {
+        done.update(&mut next.infeasible);
+        next.contexts.push(done.context.clone());
     }
+    if !done.tried.is_empty() {
+        next.tried.insert(step, done.tried.clone());
+    }
+    // Scored for the person watching; the strategies learn from `reward` only.
+    let gain = spec
+        .targets
+        .iter()
+        .map(|t| next.validation_mcc[t] - previous.validation_mcc.get(t).copied().unwrap_or(0.0))
+        .sum::<f64>()
+        / spec.targets.len() as f64;
+    if step > 0 {
+        next.history.push((action.to_string(), reward));
+    }
+    let committees: Vec<Vec<&Genome>> = spec
+        .targets
+        .iter()
+        .map(|t| match next.committee.get(t) {
+            Some(c) if !c.is_empty() => c.iter().collect(),
+            _ => vec![&next.best[t]],
+        })
+        .collect();
+    let mut unsure = BTreeMap::new();
+    for (name, views) in latest_views(frames) {
+        unsure.insert(name.to_string(), uncertainty(&committees, &views)?);
+    }
+    next.uncertainty = unsure;
+    plan.lap(db::Phase::Measure);
+    record.progress = serde_json::to_string(&next).context("progress serialises")?;
+    cx.db.record_step(cx.lease, &record)?;
+    plan.lap(db::Phase::Write);
+    let mccs: Vec<String> = spec
+        .targets
+        .iter()
+        .map(|t| format!("{t} {:.3}", next.validation_mcc[t]))
+        .collect();
+    cx.reporter.line(format!(
+        "job {} step {step}/{}: {action:<10} validation MCC {}{}",
+        cx.lease.job.id,
+        spec.budget,
+        mccs.join(", "),
+        if step > 0 {
+            format!(" ({gain:+.3}; on its own held-out frames {reward:+.3})")
+        } else {
+            String::new()
+        }
+    ));
+    cx.reporter.step_done();
+    Ok(next)
 }
 
 #[cfg(test)]

@@ -1,14 +1,20 @@
 //! The interaction-learning loop: one job, in five named steps.
 //!
-//! 1. [`resume`](Run::resume): read what the job has stored (its resume point, the recorded
+//! Each step is a function of what it reads and returns what it made, so that `run_steps`
+//! reads as the loop goes: `resume` gives the job's [`Plan`] (what it works with, unchanged
+//! while it runs), its [`Robot`] (the world it acts in and the frames it has collected, which
+//! only `act` extends) and where it left off; `act` returns what it did, `label` the frames to
+//! learn from, `retrain` the new detectors and the step's record, `measure` the new resume point.
+//!
+//! 1. [`resume`](act::resume): read what the job has stored (its resume point, the recorded
 //!    actions, the collected frames, the evolver's checkpoints), and collect the validation
 //!    views if none are stored yet: other lighting, other viewpoints, objects re-jittered (or
 //!    placed as the scene's `[validation]` says), which the detectors never train on and which
 //!    are always scored against oracle masks.
-//! 2. [`replay`](Run::replay): bring a fresh world (same seed, same physics) to where the
+//! 2. [`replay`](act::replay): bring a fresh world (same seed, same physics) to where the
 //!    job left off by performing its recorded actions again (their recorded parameters),
 //!    without capturing.
-//! 3. [`act`](Run::act), for each step from the resume point to the budget: step 0 is the
+//! 3. [`act`](act::act), for each step from the resume point to the budget: step 0 is the
 //!    baseline (a static look, or with motion or discovered labels the first arm action); later steps perform
 //!    the action the strategy picks from the measured history, among the actions that have
 //!    not failed since the target last moved and that the robot does not foresee failing from
@@ -20,7 +26,7 @@
 //!    taken (common random numbers across strategies). The action as performed,
 //!    its frames and its MCAP recording are stored in one transaction. An action recorded
 //!    before a takeover is not performed again.
-//! 4. [`label`](Run::label), then [`retrain`](Run::retrain): every target's frames so far are
+//! 4. [`label`](retrain::label), then [`retrain`](retrain::retrain): every target's frames so far are
 //!    labelled by the job's label source and divided into those the robot fits and those it
 //!    holds out (one eye of each step after the baseline, see [`holdout`]); its detector evolves
 //!    again on the first, from its current best genome or the
@@ -28,7 +34,7 @@
 //!    the islands' detectors, and the choice replaces its parent only if it is better there by
 //!    `min_improvement`; a step whose frames repeat earlier ones retrains nothing. The step's
 //!    detector is scored on its training frames, the held-out frames and the validation views.
-//! 5. [`measure`](Run::measure): the action's reward (the change it brought on the held-out
+//! 5. [`measure`](measure::measure): the action's reward (the change it brought on the held-out
 //!    frames, averaged over targets: what the strategies learn from) and the new detectors'
 //!    uncertainty on each action's latest views; then the step's metrics, detectors, fitness
 //!    and new resume point, in one transaction. The validation views only score: no choice of
@@ -198,8 +204,10 @@ fn evolution_seed(seed: u64, target: usize, step: usize) -> u64 {
         .wrapping_add(step as u64)
 }
 
-/// One job in progress: what it has stored, and the live scene it acts in.
-struct Run<'a> {
+/// What a job works with and does not change while it runs: its context, its scene, the
+/// actions it chooses from, the validation views' samples and the evolver's stored
+/// checkpoints; and the clock of the step in progress.
+struct Plan<'a> {
     cx: &'a JobContext<'a>,
     scene: SceneSpec,
     /// The actions the strategy chooses from.
@@ -210,16 +218,24 @@ struct Run<'a> {
     /// when nothing the strategy chooses from can work (see
     /// [`experiments::data::feasibility::bring_back`]).
     push: Option<Action>,
-    progress: Option<Progress>,
-    recorded: Vec<ActionRecord>,
-    stored: StoredFrames,
     checkpoints: Vec<StoredCheckpoint>,
     /// The validation views' samples, per target (in the spec's order).
     validation: Vec<Vec<Sample>>,
-    /// The training scene the job acts in.
-    world: Box<dyn experiments::data::world::World>,
     /// Where the current step's time is going.
     clock: Cell<Clock>,
+}
+
+/// What a job changes as it runs: the training scene it acts in, and every frame it has
+/// collected so far (with the validation views).
+struct Robot {
+    world: Box<dyn experiments::data::world::World>,
+    frames: StoredFrames,
+}
+
+/// Where a job left off: its resume point and the actions it recorded.
+struct Resumed {
+    progress: Option<Progress>,
+    recorded: Vec<ActionRecord>,
 }
 
 /// Seconds spent in each phase of one step ([`db::Phase`]), kept as the step goes and written
@@ -263,12 +279,20 @@ impl Clock {
     }
 }
 
-impl Run<'_> {
+impl Plan<'_> {
     /// Charges the time since the previous lap to `phase` of the current step.
     fn lap(&self, phase: db::Phase) {
         let mut clock = self.clock.get();
         clock.lap(phase, Instant::now());
         self.clock.set(clock);
+    }
+
+    /// The current step's phases that took time; the next step starts with none.
+    fn take_phases(&self) -> Vec<(db::Phase, f64)> {
+        let mut clock = self.clock.get();
+        let phases = clock.take();
+        self.clock.set(clock);
+        phases
     }
 }
 
@@ -294,31 +318,27 @@ fn run_steps(
     cx: &JobContext,
     worlds: &dyn experiments::data::world::Worlds,
 ) -> Result<(), JobError> {
-    let mut job = Run::resume(cx, worlds)?;
-    job.replay()?;
+    let (plan, mut robot, resumed) = act::resume(cx, worlds)?;
+    act::replay(&plan, robot.world.as_mut(), &resumed)?;
     // The setup (scene, validation views, simulator, replay) counts with the first step this
     // attempt runs.
-    job.lap(db::Phase::Setup);
-    let first = job.progress.as_ref().map_or(0, |p| p.step + 1);
+    plan.lap(db::Phase::Setup);
+    let mut progress = resumed.progress;
+    let first = progress.as_ref().map_or(0, |p| p.step + 1);
     for step in first..=cx.spec.budget {
         cx.check_lease()?;
-        let previous = job.progress.clone().unwrap_or_default();
-        let done = job.act(step, &previous)?;
-        job.lap(db::Phase::Act);
-        let labelled = job.label(step)?;
-        let (mut next, record, reward) =
-            job.retrain(step, &labelled, &previous, retrain::Retraining::Step)?;
-        if step > 0 {
-            done.update(&mut next.infeasible);
-            next.contexts.push(done.context.clone());
-        }
-        if !done.tried.is_empty() {
-            next.tried.insert(step, done.tried.clone());
-        }
-        job.measure(step, &done.name, &previous, next, record, reward)?;
+        let previous = progress.take().unwrap_or_default();
+        let recorded = resumed.recorded.iter().find(|r| r.step == step as i64);
+        let done = act::act(&plan, &mut robot, recorded, step, &previous)?;
+        plan.lap(db::Phase::Act);
+        let labelled = retrain::label(&plan, &robot.frames, step)?;
+        let retrained =
+            retrain::retrain(&plan, step, &labelled, &previous, retrain::Retraining::Step)?;
+        let next = measure::measure(&plan, &robot.frames, step, &done, &previous, retrained)?;
         // This write counts with the next step's `act` (the last step's, with nothing).
-        let phases = job.clock.get_mut().take();
+        let phases = plan.take_phases();
         cx.db.record_phases(cx.lease, step as i64, &phases)?;
+        progress = Some(next);
     }
     Ok(())
 }
