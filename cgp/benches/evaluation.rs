@@ -6,7 +6,9 @@
 //! - the evaluator's overhead: its time divided by the time of the same OpenCV calls written out
 //!   by hand with preallocated outputs (the floor any interpreter of this function set has);
 //! - offspring evaluation with the parent's images reused, against evaluation from scratch;
-//! - generations per second of a real run.
+//! - what each function costs per call (the shape-aware ones marked `*`);
+//! - generations per second of a real run, and of the same run with the shape-aware functions
+//!   in the set ([`cgp::FunctionSet::Shape`]) as a ratio to the classic set's.
 //!
 //! Each figure is the median of several timed repetitions after a warm-up.
 
@@ -300,7 +302,7 @@ fn main() {
         freq: 0.3,
         orient: 0.2,
     };
-    let mut costs: Vec<(f64, &str)> = F::ALL
+    let mut costs: Vec<(f64, String)> = F::ALL
         .iter()
         .filter(|f| f.source().is_some())
         .map(|&f| {
@@ -311,11 +313,16 @@ fn main() {
                     std::hint::black_box(out);
                 }
             }) / 20.0;
-            (secs * 1e6, f.name())
+            let marked = if f.is_shape() {
+                format!("{}*", f.name())
+            } else {
+                f.name().to_string()
+            };
+            (secs * 1e6, marked)
         })
         .collect();
     costs.sort_by(|x, y| y.0.total_cmp(&x.0));
-    println!("\nmicroseconds per call at 128x128 (i0 = 2, i1 = 1), slowest first:");
+    println!("\nmicroseconds per call at 128x128 (i0 = 2, i1 = 1), slowest first (* shape-aware):");
     for row in costs.chunks(6) {
         println!(
             "  {}",
@@ -326,9 +333,18 @@ fn main() {
         );
     }
 
-    // A real run on 10 images, single-threaded and on all cores.
+    // A real run on 10 images, single-threaded and on all cores; then with the shape-aware
+    // functions, single-threaded, against the classic set in the same process.
     let set = samples(128, 128, 10);
-    for threads in [1, rayon::current_num_threads().max(1)] {
+    let mut classic_rate = None;
+    for (threads, functions) in [
+        (1, cgp::FunctionSet::Classic),
+        (
+            rayon::current_num_threads().max(1),
+            cgp::FunctionSet::Classic,
+        ),
+        (1, cgp::FunctionSet::Shape),
+    ] {
         let pool = rayon::ThreadPoolBuilder::new()
             .num_threads(threads)
             .build()
@@ -340,6 +356,10 @@ fn main() {
                     generations: 300,
                     islands: 1,
                     target_fitness: 2.0,
+                    shape: Shape {
+                        functions,
+                        ..Shape::default()
+                    },
                     ..Settings::default()
                 },
                 1,
@@ -353,10 +373,18 @@ fn main() {
                 run.evaluations(),
             )
         });
+        let rate = evals as f64 / secs;
+        let against = match (functions, classic_rate) {
+            (cgp::FunctionSet::Classic, _) => {
+                classic_rate.get_or_insert(rate);
+                String::new()
+            }
+            (_, Some(classic)) => format!(" ({:.2}x the classic set's)", rate / classic),
+            (_, None) => String::new(),
+        };
         println!(
-            "real run, 10 images 128x128, {threads} thread(s): {:.0} generations/s, {:.0} evaluations/s",
+            "real run, 10 images 128x128, {threads} thread(s), {functions:?} set: {:.0} generations/s, {rate:.0} evaluations/s{against}",
             gens as f64 / secs,
-            evals as f64 / secs
         );
     }
 }

@@ -96,6 +96,81 @@ shared_helpers! {
         ])
     }
 
+    pub fn foreground(a: &opencv::core::Mat) -> opencv::Result<opencv::core::Mat> {
+        let mut fg = opencv::core::Mat::default();
+        opencv::imgproc::threshold(a, &mut fg, 127.0, 255.0, opencv::imgproc::THRESH_BINARY)?;
+        Ok(fg)
+    }
+
+    pub fn outlines(a: &opencv::core::Mat) -> opencv::Result<opencv::core::Vector<opencv::core::Vector<opencv::core::Point>>> {
+        let mut outlines = opencv::core::Vector::<opencv::core::Vector<opencv::core::Point>>::new();
+        opencv::imgproc::find_contours(&foreground(a)?, &mut outlines, opencv::imgproc::RETR_EXTERNAL, opencv::imgproc::CHAIN_APPROX_NONE, opencv::core::Point::new(0, 0))?;
+        Ok(outlines)
+    }
+
+    pub fn keep_outlines(a: &opencv::core::Mat, out: &mut opencv::core::Mat, outlines: &opencv::core::Vector<opencv::core::Vector<opencv::core::Point>>, kept: &[i32]) -> opencv::Result<()> {
+        use opencv::prelude::*;
+        let mut filled = opencv::core::Mat::new_size_with_default(a.size()?, opencv::core::CV_8UC1, opencv::core::Scalar::all(0.0))?;
+        for &i in kept {
+            opencv::imgproc::draw_contours(&mut filled, outlines, i, opencv::core::Scalar::all(255.0), opencv::imgproc::FILLED, opencv::imgproc::LINE_8, &opencv::core::no_array(), i32::MAX, opencv::core::Point::new(0, 0))?;
+        }
+        opencv::core::bitwise_and(&filled, &foreground(a)?, out, &opencv::core::no_array())
+    }
+
+    pub fn keep_regions(a: &opencv::core::Mat, out: &mut opencv::core::Mat, least_points: usize, keep: impl Fn(&opencv::core::Vector<opencv::core::Point>) -> opencv::Result<bool>) -> opencv::Result<()> {
+        let outlines = outlines(a)?;
+        let mut kept = Vec::new();
+        for (i, c) in outlines.iter().enumerate() {
+            if c.len() >= least_points && keep(&c)? {
+                kept.push(i as i32);
+            }
+        }
+        keep_outlines(a, out, &outlines, &kept)
+    }
+
+    pub fn keep_best(a: &opencv::core::Mat, out: &mut opencv::core::Mat, score: impl Fn(&opencv::core::Vector<opencv::core::Point>) -> opencv::Result<f64>) -> opencv::Result<()> {
+        let outlines = outlines(a)?;
+        let mut best: Option<(i32, f64)> = None;
+        for (i, c) in outlines.iter().enumerate() {
+            let s = score(&c)?;
+            if best.is_none_or(|(_, b)| s > b) {
+                best = Some((i as i32, s));
+            }
+        }
+        let kept: Vec<i32> = best.map(|(i, _)| i).into_iter().collect();
+        keep_outlines(a, out, &outlines, &kept)
+    }
+
+    pub const SPECK: usize = 8;
+
+    pub fn circularity(c: &opencv::core::Vector<opencv::core::Point>) -> opencv::Result<f64> {
+        let perimeter = opencv::imgproc::arc_length(c, true)?;
+        let area = opencv::imgproc::contour_area(c, false)?;
+        Ok(if perimeter > 0.0 { (4.0 * std::f64::consts::PI * area / (perimeter * perimeter)).min(1.0) } else { 0.0 })
+    }
+
+    pub fn aspect(c: &opencv::core::Vector<opencv::core::Point>) -> opencv::Result<f64> {
+        let size = opencv::imgproc::min_area_rect(c)?.size;
+        let (short, long) = (size.width.min(size.height) as f64, size.width.max(size.height) as f64);
+        Ok(if long > 0.0 { short / long } else { 0.0 })
+    }
+
+    pub fn solidity(c: &opencv::core::Vector<opencv::core::Point>) -> opencv::Result<f64> {
+        let mut hull = opencv::core::Vector::<opencv::core::Point>::new();
+        opencv::imgproc::convex_hull(c, &mut hull, false, true)?;
+        let hull_area = opencv::imgproc::contour_area(&hull, false)?;
+        Ok(if hull_area > 0.0 { (opencv::imgproc::contour_area(c, false)? / hull_area).min(1.0) } else { 0.0 })
+    }
+
+    pub fn centre(c: &opencv::core::Vector<opencv::core::Point>) -> opencv::Result<(f64, f64)> {
+        let m = opencv::imgproc::moments(c, false)?;
+        if m.m00 > 0.0 {
+            return Ok((m.m10 / m.m00, m.m01 / m.m00));
+        }
+        let first = c.get(0)?;
+        Ok((first.x as f64, first.y as f64))
+    }
+
     pub fn output_mask(last: &opencv::core::Mat) -> opencv::Result<opencv::core::Mat> {
         let mut mask = opencv::core::Mat::default();
         opencv::imgproc::threshold(last, &mut mask, 127.0, 255.0, opencv::imgproc::THRESH_BINARY)?;
@@ -109,7 +184,12 @@ shared_helpers! {
 /// `Params` turns genes into arguments (`unit` maps the real gene to 0..1, `level` to 0..=255,
 /// `gain` to 0.25..4, `ksize(n)` to an odd size 3..=2n+1, `pick(n)` chooses among n options);
 /// `input_channels` splits a BGR image into the seven inputs; `output_mask` thresholds the last
-/// node at 127.
+/// node at 127. For the shape-aware functions: `foreground` is a > 127; `outlines` the outer
+/// outlines of its 8-connected regions; `keep_regions` keeps the regions a test accepts and
+/// `keep_best` the one a score ranks first, each drawn filled and intersected with the
+/// foreground (so a kept region keeps its holes); `circularity`, `aspect` (short side over long
+/// of the smallest enclosing rectangle), `solidity` (area over the convex hull's) and `centre`
+/// (of mass of the outline) measure one outline.
 pub const SHARED_SOURCE: &str = stringify_shared!();
 
 /// Names of the input channels, in the order [`input_channels`] returns them.
@@ -132,28 +212,38 @@ macro_rules! define_functions {
     (
         pointer { $( $pvariant:ident $pname:literal [$($puse:ident),*] $pdoc:literal => |$pp:ident| $pstep:expr ; )* }
         pixel { $( $variant:ident $name:literal $arity:literal [$($use:ident),*] $doc:literal => |$a:ident, $b:ident, $out:ident, $p:ident| $body:block )* }
+        shape { $( $svariant:ident $sname:literal $sarity:literal [$($suse:ident),*] $sdoc:literal => |$sa:ident, $sb:ident, $sout:ident, $sp:ident| $sbody:block )* }
     ) => {
         /// One operation of the function set. Serialised by name.
         #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord)]
-        pub enum Function { $($pvariant,)* $($variant,)* }
+        pub enum Function { $($pvariant,)* $($variant,)* $($svariant,)* }
 
         impl Function {
-            /// Every function, in a fixed order (a genome's function gene indexes this list).
-            pub const ALL: &'static [Function] = &[$(Function::$pvariant,)* $(Function::$variant,)*];
+            /// Every function, in a fixed order.
+            pub const ALL: &'static [Function] = &[$(Function::$pvariant,)* $(Function::$variant,)* $(Function::$svariant,)*];
+
+            /// The classic set ([`FunctionSet::Classic`]): every function but the shape-aware ones.
+            pub const CLASSIC: &'static [Function] = &[$(Function::$pvariant,)* $(Function::$variant,)*];
+
+            /// Whether the function knows a shape (keeps or draws regions by their geometry), and
+            /// so is only in [`FunctionSet::Shape`].
+            pub fn is_shape(self) -> bool {
+                matches!(self, $(Function::$svariant)|*)
+            }
 
             /// The name used in detector files and exported code.
             pub fn name(self) -> &'static str {
-                match self { $(Function::$pvariant => $pname,)* $(Function::$variant => $name,)* }
+                match self { $(Function::$pvariant => $pname,)* $(Function::$variant => $name,)* $(Function::$svariant => $sname,)* }
             }
 
             /// How many earlier images the function reads (0 for the pointer functions).
             pub fn arity(self) -> usize {
-                match self { $(Function::$pvariant => 0,)* $(Function::$variant => $arity,)* }
+                match self { $(Function::$pvariant => 0,)* $(Function::$variant => $arity,)* $(Function::$svariant => $sarity,)* }
             }
 
             /// What the function does and how it maps its genes to arguments.
             pub fn doc(self) -> &'static str {
-                match self { $(Function::$pvariant => $pdoc,)* $(Function::$variant => $doc,)* }
+                match self { $(Function::$pvariant => $pdoc,)* $(Function::$variant => $doc,)* $(Function::$svariant => $sdoc,)* }
             }
 
             /// The genes the function reads; the others are set to zero, so that two nodes that
@@ -165,6 +255,7 @@ macro_rules! define_functions {
                 match self {
                     $(Function::$pvariant => { $(q.$puse = p.$puse;)* })*
                     $(Function::$variant => { $(q.$use = p.$use;)* })*
+                    $(Function::$svariant => { $(q.$suse = p.$suse;)* })*
                 }
                 q
             }
@@ -174,6 +265,7 @@ macro_rules! define_functions {
                 match self {
                     $(Function::$pvariant => { #[allow(unused_variables)] let $pp = params; let (before, after): (i32, i32) = $pstep; Kind::Pointer { before, after } })*
                     $(Function::$variant => Kind::Pixel,)*
+                    $(Function::$svariant => Kind::Pixel,)*
                 }
             }
 
@@ -183,6 +275,7 @@ macro_rules! define_functions {
                 match self {
                     $(Function::$pvariant => None,)*
                     $(Function::$variant => Some(stringify!($body)),)*
+                    $(Function::$svariant => Some(stringify!($sbody)),)*
                 }
             }
 
@@ -200,6 +293,11 @@ macro_rules! define_functions {
                         #[allow(unused_variables)]
                         let ($a, $b, $out, $p) = (a, b, &mut *out, params);
                         (|| -> opencv::Result<()> { $body; Ok(()) })()
+                    })*
+                    $(Function::$svariant => {
+                        #[allow(unused_variables)]
+                        let ($sa, $sb, $sout, $sp) = (a, b, &mut *out, params);
+                        (|| -> opencv::Result<()> { $sbody; Ok(()) })()
                     })*
                 };
                 if let Err(e) = result {
@@ -352,6 +450,123 @@ define_functions! {
         LocalMax "local_max" 1 [i0] "maximum over a square window" => |a, b, out, p| { let k = p.ksize(15); let kernel = imgproc::get_structuring_element(imgproc::MORPH_RECT, core::Size::new(k, k), core::Point::new(-1, -1))?; morphology(a, out, imgproc::MORPH_DILATE, &kernel)?; }
         LocalAverage "local_avg" 1 [i0] "mean over a square window" => |a, b, out, p| { let k = p.ksize(15); imgproc::blur(a, out, core::Size::new(k, k), core::Point::new(-1, -1), core::BORDER_REPLICATE)?; }
         Constant "const" 1 [real] "an image of a's size filled with level" => |a, b, out, p| { *out = core::Mat::new_size_with_default(a.size()?, core::CV_8UC1, core::Scalar::all(p.level()))?; }
+    }
+    shape {
+        // Regions: the 8-connected regions of a > 127, each known by its outer outline. A kept
+        // region keeps its holes, and whatever lies in them.
+        FillHoles "fill_holes" 1 [] "the regions of a > 127 with their holes filled (the background that does not reach the image's border, 4-connected)" => |a, b, out, p| {
+            let mut padded = core::Mat::default();
+            core::copy_make_border(&foreground(a)?, &mut padded, 1, 1, 1, 1, core::BORDER_CONSTANT, core::Scalar::all(0.0))?;
+            imgproc::flood_fill(&mut padded, core::Point::new(0, 0), core::Scalar::all(128.0), None, core::Scalar::all(0.0), core::Scalar::all(0.0), 4)?;
+            let inside = padded.roi(core::Rect::new(1, 1, a.cols(), a.rows()))?;
+            core::compare(&inside, &core::Scalar::all(128.0), out, core::CMP_NE)?;
+        }
+        Distance "distance" 1 [real] "each pixel of a > 127: its distance to the nearest pixel a <= 127 (L2, 3x3 mask) in pixels, times 4 gain, saturated" => |a, b, out, p| {
+            let fg = foreground(a)?;
+            let mut distance = core::Mat::default();
+            imgproc::distance_transform(&fg, &mut distance, imgproc::DIST_L2, 3, core::CV_32F)?;
+            distance.convert_to(out, core::CV_8U, 4.0 * p.gain(), 0.0)?;
+        }
+        KeepArea "keep_area" 1 [i0, i1] "keep the regions of a > 127 whose outline encloses lo..hi of the image's area, hi = 2^-(i1 mod 16), lo = hi 2^-(1 + i0 mod 16)" => |a, b, out, p| {
+            let hi = (a.rows() * a.cols()) as f64 * 0.5f64.powi(p.i1.rem_euclid(16));
+            let lo = hi * 0.5f64.powi(1 + p.i0.rem_euclid(16));
+            keep_regions(a, out, 0, |c| { let area = imgproc::contour_area(c, false)?; Ok(area >= lo && area < hi) })?;
+        }
+        KeepRound "keep_round" 1 [real, i1] "keep the regions of a > 127 (not specks, outlines of under 8 pixels) whose circularity 4 pi area / perimeter^2 is at least unit (i1 even) or below it (odd)" => |a, b, out, p| {
+            let (at_least, bound) = (p.i1.rem_euclid(2) == 0, p.unit());
+            keep_regions(a, out, SPECK, |c| Ok((circularity(c)? >= bound) == at_least))?;
+        }
+        KeepAspect "keep_aspect" 1 [real, i1] "keep the regions of a > 127 (not specks) whose smallest enclosing rectangle's short side / long side is at least unit (i1 even) or below it (odd)" => |a, b, out, p| {
+            let (at_least, bound) = (p.i1.rem_euclid(2) == 0, p.unit());
+            keep_regions(a, out, SPECK, |c| Ok((aspect(c)? >= bound) == at_least))?;
+        }
+        KeepSolid "keep_solid" 1 [real, i1] "keep the regions of a > 127 (not specks) whose solidity (area / its convex hull's area) is at least unit (i1 even) or below it (odd)" => |a, b, out, p| {
+            let (at_least, bound) = (p.i1.rem_euclid(2) == 0, p.unit());
+            keep_regions(a, out, SPECK, |c| Ok((solidity(c)? >= bound) == at_least))?;
+        }
+        Largest "largest" 1 [] "keep the region of a > 127 whose outline encloses the most area (the first found of equals)" => |a, b, out, p| {
+            keep_best(a, out, |c| imgproc::contour_area(c, false))?;
+        }
+        Central "central" 1 [] "keep the region of a > 127 whose outline's centre lies nearest the image's centre (the first found of equals)" => |a, b, out, p| {
+            let (cx, cy) = ((a.cols() - 1) as f64 / 2.0, (a.rows() - 1) as f64 / 2.0);
+            keep_best(a, out, |c| { let (x, y) = centre(c)?; Ok(-((x - cx).powi(2) + (y - cy).powi(2))) })?;
+        }
+        // Lines and circles, drawn as masks.
+        HoughCircles "hough_circles" 1 [real, i0] "filled discs where the Hough gradient method finds circles in a, searched on a copy shrunk (area) to 48 pixels on its smaller side if larger: radius side / 16 to 1 + unit side / 2, accumulator threshold (1 + i0 mod 16) side / 32 (at least 4), Canny threshold 100, centres side / 5 apart (none on an image under 8 pixels a side)" => |a, b, out, p| {
+            *out = core::Mat::new_size_with_default(a.size()?, core::CV_8UC1, core::Scalar::all(0.0))?;
+            let full = a.rows().min(a.cols());
+            if full >= 8 {
+                let scale = (48.0 / full as f64).min(1.0);
+                let mut small = core::Mat::default();
+                let size = core::Size::new(((a.cols() as f64 * scale).round() as i32).max(1), ((a.rows() as f64 * scale).round() as i32).max(1));
+                imgproc::resize(a, &mut small, size, 0.0, 0.0, imgproc::INTER_AREA)?;
+                let side = small.rows().min(small.cols()) as f64;
+                let mut circles = core::Vector::<core::Vec3f>::new();
+                let votes = (side * (1 + p.i0.rem_euclid(16)) as f64 / 32.0).max(4.0);
+                let radius = 1 + (p.unit() * side / 2.0).round() as i32;
+                imgproc::hough_circles(&small, &mut circles, imgproc::HOUGH_GRADIENT, 1.0, side / 5.0, 100.0, votes, (side / 16.0) as i32, radius)?;
+                for c in circles.iter() {
+                    let centre = core::Point::new((c[0] as f64 / scale).round() as i32, (c[1] as f64 / scale).round() as i32);
+                    imgproc::circle(out, centre, (c[2] as f64 / scale).round() as i32, core::Scalar::all(255.0), imgproc::FILLED, imgproc::LINE_8, 0)?;
+                }
+            }
+        }
+        HoughLines "hough_lines" 1 [real, i0, i1] "segments the probabilistic Hough transform finds among a's pixels > 127 (1 pixel, 1 degree; votes 10 + 5 (i0 mod 16), length at least unit times the smaller side, gaps up to 1 + i1 mod 16 pixels), drawn 3 pixels wide" => |a, b, out, p| {
+            let fg = foreground(a)?;
+            let mut lines = core::Vector::<core::Vec4i>::new();
+            let length = p.unit() * a.rows().min(a.cols()) as f64;
+            imgproc::hough_lines_p(&fg, &mut lines, 1.0, std::f64::consts::PI / 180.0, 10 + 5 * p.i0.rem_euclid(16), length, 1.0 + p.i1.rem_euclid(16) as f64)?;
+            *out = core::Mat::new_size_with_default(a.size()?, core::CV_8UC1, core::Scalar::all(0.0))?;
+            for l in lines.iter() {
+                imgproc::line(out, core::Point::new(l[0], l[1]), core::Point::new(l[2], l[3]), core::Scalar::all(255.0), 3, imgproc::LINE_8, 0)?;
+            }
+        }
+        // Regions grown from markers.
+        Watershed "watershed" 2 [] "watershed over a from b's markers: each region of b > 127 seeds an object, b = 0 is background, and pixels 0 < b <= 127 go to whichever floods them first along a; the objects' pixels (never the image's border)" => |a, b, out, p| {
+            let seeds = foreground(b)?;
+            let mut labels = core::Mat::default();
+            imgproc::connected_components(&seeds, &mut labels, 8, core::CV_32S)?;
+            let mut markers = core::Mat::default();
+            labels.convert_to(&mut markers, core::CV_32S, 1.0, 1.0)?;
+            let mut marked = core::Mat::default();
+            imgproc::threshold(b, &mut marked, 0.0, 255.0, imgproc::THRESH_BINARY)?;
+            let mut unsure = core::Mat::default();
+            core::bitwise_xor(&marked, &seeds, &mut unsure, &core::no_array())?;
+            markers.set_to(&core::Scalar::all(0.0), &unsure)?;
+            let mut colour = core::Mat::default();
+            imgproc::cvt_color(a, &mut colour, imgproc::COLOR_GRAY2BGR, 0)?;
+            imgproc::watershed(&colour, &mut markers)?;
+            core::compare(&markers, &core::Scalar::all(2.0), out, core::CMP_GE)?;
+        }
+    }
+}
+
+/// Which functions a genome's nodes may be. `Classic` is the CGP-IP set every run used before
+/// there was a choice (and still the default, so that what was measured stays reproducible);
+/// `Shape` adds the shape-aware functions (regions kept by area, circularity, aspect,
+/// solidity, place; holes filled; distance transform; Hough circles and lines; watershed).
+#[derive(
+    Clone, Copy, Debug, Default, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize,
+)]
+#[serde(rename_all = "snake_case")]
+pub enum FunctionSet {
+    #[default]
+    Classic,
+    Shape,
+}
+
+impl FunctionSet {
+    /// The set's functions, in a fixed order (a function gene draws an index into it); `Shape`'s
+    /// list extends `Classic`'s.
+    pub fn members(self) -> &'static [Function] {
+        match self {
+            FunctionSet::Classic => Function::CLASSIC,
+            FunctionSet::Shape => Function::ALL,
+        }
+    }
+
+    pub fn is_classic(&self) -> bool {
+        *self == FunctionSet::Classic
     }
 }
 

@@ -5,7 +5,7 @@
 //! additionally the pointer functions (`inp`, `inpp`, `skip`) reach the inputs as in the original
 //! CGP-IP. The last node is the output.
 
-use crate::functions::{Function, Params, INPUTS};
+use crate::functions::{Function, FunctionSet, Params, INPUTS};
 use rand::Rng;
 use serde::{Deserialize, Serialize};
 
@@ -48,13 +48,18 @@ impl Node {
     }
 }
 
-/// The shape every genome of a run shares.
+/// The shape every genome of a run shares: how many nodes, how far back they reach, and which
+/// functions they may be.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Shape {
     /// Number of nodes (the last is the output).
     pub nodes: usize,
     /// How far back a connection may reach, counted in addresses.
     pub levels_back: usize,
+    /// The functions a node's function gene draws from (absent from the files of classic runs,
+    /// which were written before there was a choice).
+    #[serde(default, skip_serializing_if = "FunctionSet::is_classic")]
+    pub functions: FunctionSet,
 }
 
 impl Default for Shape {
@@ -62,6 +67,7 @@ impl Default for Shape {
         Shape {
             nodes: 50,
             levels_back: 50,
+            functions: FunctionSet::Classic,
         }
     }
 }
@@ -104,7 +110,7 @@ impl Genome {
                     gabor: [0.0, 0.0],
                 };
                 for gene in 0..GENES_PER_NODE {
-                    mutate_gene(&mut node, gene, shape.connections(i), rng);
+                    mutate_gene(&mut node, gene, &shape, i, rng);
                 }
                 node
             })
@@ -119,7 +125,7 @@ impl Genome {
         for (i, node) in child.nodes.iter_mut().enumerate() {
             for gene in 0..GENES_PER_NODE {
                 if rng.random_bool(rate) {
-                    mutate_gene(node, gene, shape.connections(i), rng);
+                    mutate_gene(node, gene, &shape, i, rng);
                 }
             }
         }
@@ -140,7 +146,7 @@ impl Genome {
         loop {
             let i = rng.random_range(0..child.nodes.len());
             let gene = rng.random_range(0..GENES_PER_NODE);
-            mutate_gene(&mut child.nodes[i], gene, shape.connections(i), rng);
+            mutate_gene(&mut child.nodes[i], gene, &shape, i, rng);
             if accept(&child, i) {
                 return child;
             }
@@ -270,15 +276,14 @@ impl Genome {
     }
 }
 
-fn mutate_gene(
-    node: &mut Node,
-    gene: usize,
-    connections: std::ops::Range<usize>,
-    rng: &mut impl Rng,
-) {
+/// Redraws gene `gene` of node `i` of a genome of `shape`.
+fn mutate_gene(node: &mut Node, gene: usize, shape: &Shape, i: usize, rng: &mut impl Rng) {
     match gene {
-        0 => node.function = Function::ALL[rng.random_range(0..Function::ALL.len())],
-        1 | 2 => node.inputs[gene - 1] = rng.random_range(connections),
+        0 => {
+            let functions = shape.functions.members();
+            node.function = functions[rng.random_range(0..functions.len())];
+        }
+        1 | 2 => node.inputs[gene - 1] = rng.random_range(shape.connections(i)),
         3 => node.real = rng.random_range(-1.0..=1.0),
         4 | 5 => node.ints[gene - 4] = rng.random_range(0..INT_GENES),
         _ => node.gabor[gene - 6] = rng.random_range(0.0..=1.0),

@@ -31,7 +31,7 @@ proptest! {
         seed in any::<u64>(), w in 1i32..48, h in 1i32..48, nodes in 1usize..60, levels_back in 1usize..60
     ) {
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
-        let genome = Genome::random(Shape { nodes, levels_back }, &mut rng);
+        let genome = Genome::random(Shape { nodes, levels_back, ..Default::default() }, &mut rng);
         prop_assert!(genome.validate().is_ok());
         let image = common::noise(w, h, 3, seed);
         let inputs = cgp::prepare_inputs(&image).unwrap();
@@ -43,7 +43,7 @@ proptest! {
 
     #[test]
     fn mutants_stay_valid(seed in any::<u64>(), rate in 0.01f64..1.0) {
-        let shape = Shape { nodes: 30, levels_back: 10 };
+        let shape = Shape { nodes: 30, levels_back: 10, ..Default::default() };
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
         let mut genome = Genome::random(shape, &mut rng);
         for _ in 0..20 {
@@ -213,6 +213,7 @@ fn a_run_can_start_from_a_given_genome() {
         Shape {
             nodes: 5,
             levels_back: 5,
+            ..Default::default()
         },
         &mut ChaCha8Rng::seed_from_u64(9),
     );

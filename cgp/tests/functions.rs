@@ -197,7 +197,7 @@ fn local_normalise_of_a_flat_image_is_mid_grey() {
 /// image (`canonical` zeroes it), and each declared gene changes it for some value.
 #[test]
 fn declared_genes_are_the_ones_that_matter() {
-    let a = common::noise(40, 30, 1, 1);
+    let (noise, blobs) = (common::noise(40, 30, 1, 1), common::blobs(40, 30, 1));
     let b = common::noise(40, 30, 1, 2);
     let base = Params {
         real: 0.1,
@@ -217,11 +217,13 @@ fn declared_genes_are_the_ones_that_matter() {
         if matches!(f.kind(&base), Kind::Pointer { .. }) {
             continue;
         }
+        // Regions of noise are specks: a shape-aware function is shown blobs.
+        let a = if f.is_shape() { &blobs } else { &noise };
         // Raw genes, not canonical ones: the body itself must ignore what it does not declare.
-        let reference = run(f, &a, &b, base);
+        let reference = run(f, a, &b, base);
         for (gene, change) in variants {
             let declared = f.canonical(change(base)) != f.canonical(base);
-            let changed = run(f, &a, &b, change(base));
+            let changed = run(f, a, &b, change(base));
             let same = changed.data_bytes().unwrap() == reference.data_bytes().unwrap();
             if !declared {
                 assert!(
@@ -241,7 +243,7 @@ fn declared_genes_are_the_ones_that_matter() {
                             "freq" => p.freq = 0.05,
                             _ => p.orient = 0.55,
                         }
-                        run(f, &a, &b, p).data_bytes().unwrap() != reference.data_bytes().unwrap()
+                        run(f, a, &b, p).data_bytes().unwrap() != reference.data_bytes().unwrap()
                     });
                 assert!(matters, "{} declares gene {gene} but ignores it", f.name());
             }

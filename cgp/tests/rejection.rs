@@ -48,6 +48,7 @@ fn early_rejection_changes_nothing_but_the_work() {
         shape: Shape {
             nodes: 30,
             levels_back: 30,
+            ..Default::default()
         },
         islands: 1,
         lambda: 4,

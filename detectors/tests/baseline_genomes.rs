@@ -45,14 +45,17 @@ fn every_band_as_a_genome_is_the_band() {
         Shape {
             nodes: 4,
             levels_back: 2,
+            ..Default::default()
         },
         Shape {
             nodes: 30,
             levels_back: 30,
+            ..Default::default()
         },
         Shape {
             nodes: 50,
             levels_back: 5,
+            ..Default::default()
         },
     ];
     let mut compared = 0;
@@ -87,7 +90,11 @@ fn every_band_as_a_genome_is_the_band() {
         train_mcc: 0.0,
     };
     for (nodes, levels_back) in [(3, 3), (10, 1)] {
-        let shape = Shape { nodes, levels_back };
+        let shape = Shape {
+            nodes,
+            levels_back,
+            ..Default::default()
+        };
         assert!(band.genome(&base(shape, 0), shape).is_none(), "{shape:?}");
     }
 }
@@ -105,6 +112,7 @@ fn trained_baselines_as_genomes_give_their_masks_on_unseen_images() {
     let shape = Shape {
         nodes: 30,
         levels_back: 30,
+        ..Default::default()
     };
     for object_above in [true, false] {
         let otsu = OtsuThreshold {

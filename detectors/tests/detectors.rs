@@ -125,6 +125,7 @@ fn valid_json() -> serde_json::Value {
         cgp::Shape {
             nodes: 5,
             levels_back: 5,
+            ..Default::default()
         },
         &mut <rand_chacha::ChaCha8Rng as rand::SeedableRng>::seed_from_u64(1),
     );

@@ -50,6 +50,8 @@ fn detectors() -> Vec<EvolvedDetector> {
     let shape = Shape {
         nodes: 30,
         levels_back: 30,
+        // Every function, the shape-aware ones included.
+        functions: cgp::FunctionSet::Shape,
     };
     for seed in 0.. {
         if missing.is_empty() {

@@ -26,6 +26,8 @@ pub struct EvolveSettings {
     pub nodes: usize,
     /// How far back a connection may reach.
     pub levels_back: usize,
+    /// The functions a node may be (see [`cgp::FunctionSet`]).
+    pub functions: cgp::FunctionSet,
     /// Independent (1+λ) lineages evolved side by side.
     pub islands: usize,
     /// Every this many generations the best island's parent replaces the worst island's.
@@ -56,6 +58,7 @@ impl Default for EvolveSettings {
             generations: 2000,
             nodes: 50,
             levels_back: 50,
+            functions: cgp::FunctionSet::Classic,
             islands: 4,
             migration_interval: 200,
             lambda: 4,
@@ -80,6 +83,7 @@ impl EvolveSettings {
             shape: cgp::Shape {
                 nodes: self.nodes,
                 levels_back: self.levels_back,
+                functions: self.functions,
             },
             islands: self.islands,
             migration_interval: self.migration_interval,

@@ -36,6 +36,7 @@ def evolve(
     generations: int = 2000,
     nodes: int = 50,
     levels_back: int = 50,
+    functions: str = "classic",
     islands: int = 4,
     migration_interval: int = 200,
     lambda_: int = 4,
@@ -70,6 +71,9 @@ def evolve(
         seed: every random choice of the run (relit copies included).
         generations: the generation budget.
         nodes: nodes per genome. levels_back: how far back a connection may reach.
+        functions: "classic" (CGP-IP's set) or "shape" (with the shape-aware functions:
+            regions kept by area, circularity, aspect or solidity, holes filled, distances,
+            Hough circles and lines, watershed).
         islands: independent (1+lambda) lineages. migration_interval: every this many
             generations the best island's parent replaces the worst's.
         lambda_: offspring per island per generation (``lambda`` is a Python keyword).
@@ -195,7 +199,7 @@ class Dataset:
     @staticmethod
     def generated(*, seed: int = 0, width: int = 160, height: int = 120, palette: str = "red_mug") -> Dataset:
         """A generated tabletop scene (8 train, 12 test images), as ``evovis generate`` makes
-        it; palette "red_mug" or "grey_on_grey"."""
+        it; palette "red_mug", "grey_on_grey" or "same_colour"."""
     @property
     def name(self) -> str: ...
     @property

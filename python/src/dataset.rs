@@ -93,7 +93,7 @@ impl Dataset {
     }
 
     /// A generated tabletop scene (a mug among distractors; 8 train, 12 test images), as
-    /// `evovis generate` writes it: `palette` is "red_mug" or "grey_on_grey".
+    /// `evovis generate` writes it: `palette` is "red_mug", "grey_on_grey" or "same_colour".
     #[staticmethod]
     #[pyo3(signature = (*, seed = 0, width = 160, height = 120, palette = "red_mug"))]
     fn generated(
@@ -111,9 +111,10 @@ impl Dataset {
         let palette = match palette {
             "red_mug" | "red-mug" => Palette::RedMug,
             "grey_on_grey" | "grey-on-grey" => Palette::GreyOnGrey,
+            "same_colour" | "same-colour" => Palette::SameColour,
             other => {
                 return Err(PyValueError::new_err(format!(
-                    "palette {other:?}: one of \"red_mug\", \"grey_on_grey\""
+                    "palette {other:?}: one of \"red_mug\", \"grey_on_grey\", \"same_colour\""
                 )))
             }
         };

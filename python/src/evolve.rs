@@ -28,6 +28,17 @@ fn mutation(kind: &str, rate: f64) -> PyResult<cgp::Mutation> {
     }
 }
 
+/// `functions=`: the function set, by the name `evovis evolve --functions` takes.
+fn functions(name: &str) -> PyResult<cgp::FunctionSet> {
+    match name {
+        "classic" => Ok(cgp::FunctionSet::Classic),
+        "shape" => Ok(cgp::FunctionSet::Shape),
+        other => Err(PyValueError::new_err(format!(
+            "functions {other:?}: one of \"classic\", \"shape\""
+        ))),
+    }
+}
+
 fn write_stderr(py: Python<'_>, text: &str) {
     // A progress line that cannot be written is not worth stopping evolution for.
     if let Ok(err) = py.import("sys").and_then(|s| s.getattr("stderr")) {
@@ -42,6 +53,7 @@ fn write_stderr(py: Python<'_>, text: &str) {
 #[pyfunction]
 #[pyo3(signature = (
     images, masks, *, rgb = false, seed = 1, generations = 2000, nodes = 50, levels_back = 50,
+    functions = "classic",
     islands = 4, migration_interval = 200, lambda_ = 4, mutation = "point",
     mutation_rate = 0.05, target_fitness = 1.0, time_budget = None, augment = 3,
     holdout = true, check_every = 50, holdout_tolerance = 0.005, baseline_start = true,
@@ -57,6 +69,7 @@ pub fn evolve(
     generations: u64,
     nodes: usize,
     levels_back: usize,
+    functions: &str,
     islands: usize,
     migration_interval: u64,
     lambda_: usize,
@@ -80,6 +93,7 @@ pub fn evolve(
         generations,
         nodes,
         levels_back,
+        functions: self::functions(functions)?,
         islands,
         migration_interval,
         lambda: lambda_,
@@ -198,6 +212,13 @@ pub fn defaults(py: Python<'_>) -> PyResult<Bound<'_, PyDict>> {
     d.set_item("generations", s.generations)?;
     d.set_item("nodes", s.nodes)?;
     d.set_item("levels_back", s.levels_back)?;
+    d.set_item(
+        "functions",
+        match s.functions {
+            cgp::FunctionSet::Classic => "classic",
+            cgp::FunctionSet::Shape => "shape",
+        },
+    )?;
     d.set_item("islands", s.islands)?;
     d.set_item("migration_interval", s.migration_interval)?;
     d.set_item("lambda_", s.lambda)?;

@@ -10,6 +10,7 @@ import threading
 
 import evovis
 import numpy as np
+import pytest
 from conftest import QUICK
 
 
@@ -102,6 +103,8 @@ def test_the_signature_s_defaults_are_the_cli_s(run_cli):
         assert float(signature.parameters[keyword].default) == cli_default, keyword
         assert float(library[keyword]) == cli_default, keyword
     assert signature.parameters["mutation"].default == library["mutation"] == "point"
+    assert signature.parameters["functions"].default == library["functions"] == "classic"
+    assert re.search(r"--functions <FUNCTIONS>\n(?:.*\n)*?.*\[default: classic\]", help_text)
     assert signature.parameters["time_budget"].default is None
 
 
@@ -160,3 +163,15 @@ def test_other_python_threads_run_while_it_evolves(scene):
     # taken back only a moment every 0.2 s); released, Python counts millions a second.
     assert count[0] > 100_000 * max(1.0, detector.run["wall_secs"]), (count, detector.run)
     assert detector.run["evaluations"] > 0
+
+
+def test_the_shape_set_is_a_keyword_and_its_name_is_in_the_file(scene):
+    data = evovis.Dataset(scene)
+    shaped = evovis.evolve(
+        data.train.images, data.train.masks, functions="shape", progress=False, **QUICK
+    )
+    assert json.loads(shaped.to_json())["settings"]["functions"] == "shape"
+    classic = evovis.evolve(data.train.images, data.train.masks, progress=False, **QUICK)
+    assert "functions" not in json.loads(classic.to_json())["settings"]
+    with pytest.raises(ValueError, match=r'functions "shapes": one of "classic", "shape"'):
+        evovis.evolve(data.train.images, data.train.masks, functions="shapes", progress=False)

@@ -22,6 +22,44 @@ pub fn noise(w: i32, h: i32, channels: i32, seed: u64) -> Mat {
     m
 }
 
+/// Smooth blobs, a disc and a bar: uniform noise blurred and stretched to 0..=255, so that its
+/// pixels above 127 form regions of many sizes and shapes (what the shape-aware functions are
+/// for), with a disc and a line drawn on it.
+pub fn blobs(w: i32, h: i32, seed: u64) -> Mat {
+    let raw = noise(w, h, 1, seed);
+    let (mut once, mut twice, mut out) = (Mat::default(), Mat::default(), Mat::default());
+    let k = core::Size::new(5, 5);
+    let anchor = core::Point::new(-1, -1);
+    opencv::imgproc::blur(&raw, &mut once, k, anchor, core::BORDER_REFLECT).unwrap();
+    opencv::imgproc::blur(&once, &mut twice, k, anchor, core::BORDER_REFLECT).unwrap();
+    core::normalize(
+        &twice,
+        &mut out,
+        0.0,
+        255.0,
+        core::NORM_MINMAX,
+        -1,
+        &core::no_array(),
+    )
+    .unwrap();
+    // A disc and a bar for the Hough functions to find.
+    let white = Scalar::all(255.0);
+    let (cx, cy, r) = (w / 3, h / 2, w.min(h) / 4);
+    opencv::imgproc::circle(
+        &mut out,
+        core::Point::new(cx, cy),
+        r,
+        white,
+        -1,
+        opencv::imgproc::LINE_8,
+        0,
+    )
+    .unwrap();
+    let (from, to) = (core::Point::new(0, h - 3), core::Point::new(w - 1, h - 8));
+    opencv::imgproc::line(&mut out, from, to, white, 2, opencv::imgproc::LINE_8, 0).unwrap();
+    out
+}
+
 /// `n` disc scenes of `w`×`h` as samples, the `i`-th drawn from `seed * 1000 + i`.
 pub fn disc_samples(n: usize, seed: u64, w: i32, h: i32) -> Vec<cgp::Sample> {
     (0..n)

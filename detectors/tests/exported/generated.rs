@@ -127,6 +127,134 @@ pub fn input_channels(
         ],
     )
 }
+pub fn foreground(a: &opencv::core::Mat) -> opencv::Result<opencv::core::Mat> {
+    let mut fg = opencv::core::Mat::default();
+    opencv::imgproc::threshold(
+        a,
+        &mut fg,
+        127.0,
+        255.0,
+        opencv::imgproc::THRESH_BINARY,
+    )?;
+    Ok(fg)
+}
+pub fn outlines(
+    a: &opencv::core::Mat,
+) -> opencv::Result<opencv::core::Vector<opencv::core::Vector<opencv::core::Point>>> {
+    let mut outlines = opencv::core::Vector::<
+        opencv::core::Vector<opencv::core::Point>,
+    >::new();
+    opencv::imgproc::find_contours(
+        &foreground(a)?,
+        &mut outlines,
+        opencv::imgproc::RETR_EXTERNAL,
+        opencv::imgproc::CHAIN_APPROX_NONE,
+        opencv::core::Point::new(0, 0),
+    )?;
+    Ok(outlines)
+}
+pub fn keep_outlines(
+    a: &opencv::core::Mat,
+    out: &mut opencv::core::Mat,
+    outlines: &opencv::core::Vector<opencv::core::Vector<opencv::core::Point>>,
+    kept: &[i32],
+) -> opencv::Result<()> {
+    use opencv::prelude::*;
+    let mut filled = opencv::core::Mat::new_size_with_default(
+        a.size()?,
+        opencv::core::CV_8UC1,
+        opencv::core::Scalar::all(0.0),
+    )?;
+    for &i in kept {
+        opencv::imgproc::draw_contours(
+            &mut filled,
+            outlines,
+            i,
+            opencv::core::Scalar::all(255.0),
+            opencv::imgproc::FILLED,
+            opencv::imgproc::LINE_8,
+            &opencv::core::no_array(),
+            i32::MAX,
+            opencv::core::Point::new(0, 0),
+        )?;
+    }
+    opencv::core::bitwise_and(&filled, &foreground(a)?, out, &opencv::core::no_array())
+}
+pub fn keep_regions(
+    a: &opencv::core::Mat,
+    out: &mut opencv::core::Mat,
+    least_points: usize,
+    keep: impl Fn(&opencv::core::Vector<opencv::core::Point>) -> opencv::Result<bool>,
+) -> opencv::Result<()> {
+    let outlines = outlines(a)?;
+    let mut kept = Vec::new();
+    for (i, c) in outlines.iter().enumerate() {
+        if c.len() >= least_points && keep(&c)? {
+            kept.push(i as i32);
+        }
+    }
+    keep_outlines(a, out, &outlines, &kept)
+}
+pub fn keep_best(
+    a: &opencv::core::Mat,
+    out: &mut opencv::core::Mat,
+    score: impl Fn(&opencv::core::Vector<opencv::core::Point>) -> opencv::Result<f64>,
+) -> opencv::Result<()> {
+    let outlines = outlines(a)?;
+    let mut best: Option<(i32, f64)> = None;
+    for (i, c) in outlines.iter().enumerate() {
+        let s = score(&c)?;
+        if best.is_none_or(|(_, b)| s > b) {
+            best = Some((i as i32, s));
+        }
+    }
+    let kept: Vec<i32> = best.map(|(i, _)| i).into_iter().collect();
+    keep_outlines(a, out, &outlines, &kept)
+}
+pub const SPECK: usize = 8;
+pub fn circularity(
+    c: &opencv::core::Vector<opencv::core::Point>,
+) -> opencv::Result<f64> {
+    let perimeter = opencv::imgproc::arc_length(c, true)?;
+    let area = opencv::imgproc::contour_area(c, false)?;
+    Ok(
+        if perimeter > 0.0 {
+            (4.0 * std::f64::consts::PI * area / (perimeter * perimeter)).min(1.0)
+        } else {
+            0.0
+        },
+    )
+}
+pub fn aspect(c: &opencv::core::Vector<opencv::core::Point>) -> opencv::Result<f64> {
+    let size = opencv::imgproc::min_area_rect(c)?.size;
+    let (short, long) = (
+        size.width.min(size.height) as f64,
+        size.width.max(size.height) as f64,
+    );
+    Ok(if long > 0.0 { short / long } else { 0.0 })
+}
+pub fn solidity(c: &opencv::core::Vector<opencv::core::Point>) -> opencv::Result<f64> {
+    let mut hull = opencv::core::Vector::<opencv::core::Point>::new();
+    opencv::imgproc::convex_hull(c, &mut hull, false, true)?;
+    let hull_area = opencv::imgproc::contour_area(&hull, false)?;
+    Ok(
+        if hull_area > 0.0 {
+            (opencv::imgproc::contour_area(c, false)? / hull_area).min(1.0)
+        } else {
+            0.0
+        },
+    )
+}
+pub fn centre(
+    c: &opencv::core::Vector<opencv::core::Point>,
+) -> opencv::Result<(f64, f64)> {
+    let m = opencv::imgproc::moments(c, false)?;
+    if m.m00 > 0.0 {
+        return Ok((m.m10 / m.m00, m.m01 / m.m00));
+    }
+    let first = c.get(0)?;
+    Ok((first.x as f64, first.y as f64))
+}
 pub fn output_mask(last: &opencv::core::Mat) -> opencv::Result<opencv::core::Mat> {
     let mut mask = opencv::core::Mat::default();
     opencv::imgproc::threshold(
@@ -139,7 +267,7 @@ pub fn output_mask(last: &opencv::core::Mat) -> opencv::Result<opencv::core::Mat
     Ok(mask)
 }
 #[allow(unused_variables)]
-pub fn cgp_pow(
+pub fn cgp_gaussian(
     a: &opencv::core::Mat,
     b: &opencv::core::Mat,
     out: &mut opencv::core::Mat,
@@ -148,13 +276,22 @@ pub fn cgp_pow(
     #[allow(unused_imports)]
     use opencv::{core, imgproc, prelude::*};
     {
-        let gamma = p.gain();
-        lut_map(a, out, |x| x.powf(gamma))?;
+        let kernel = imgproc::get_gaussian_kernel(p.ksize(7), 0.0, core::CV_32F)?;
+        imgproc::sep_filter_2d(
+            a,
+            out,
+            -1,
+            &kernel,
+            &kernel,
+            core::Point::new(-1, -1),
+            0.0,
+            core::BORDER_REPLICATE,
+        )?;
     };
     Ok(())
 }
 #[allow(unused_variables)]
-pub fn cgp_bilateral(
+pub fn cgp_sobel_y(
     a: &opencv::core::Mat,
     b: &opencv::core::Mat,
     out: &mut opencv::core::Mat,
@@ -163,14 +300,19 @@ pub fn cgp_bilateral(
     #[allow(unused_imports)]
     use opencv::{core, imgproc, prelude::*};
     {
-        imgproc::bilateral_filter(
+        let mut wide = core::Mat::default();
+        imgproc::sobel(
             a,
-            out,
-            p.ksize(2),
-            5.0 + 150.0 * p.unit(),
-            1.0 + p.i1.rem_euclid(16) as f64,
+            &mut wide,
+            core::CV_32F,
+            0,
+            1,
+            p.ksize(3),
+            1.0,
+            0.0,
             core::BORDER_REPLICATE,
         )?;
+        core::convert_scale_abs(&wide, out, p.gain() / 4.0, 0.0)?;
     };
     Ok(())
 }
@@ -181,14 +323,14 @@ pub fn detect(bgr: &opencv::core::Mat) -> opencv::Result<opencv::core::Mat> {
     let [in_r, in_g, in_b, in_h, in_s, in_v, in_grey]: [opencv::core::Mat; 7] = input_channels(bgr)?
         .try_into()
         .expect("input_channels gives 7 planes");
-    // node 26: bilateral(in_grey) (real = 0.44054324416652957, i0 = 3, i1 = 13) — bilateral filter, diameter 3 + 2 (i0 mod 2), sigma colour 5 + 150 unit, sigma space 1 + i1
-    let mut n26_bilateral = opencv::core::Mat::default();
-    cgp_bilateral(&in_grey, &in_grey, &mut n26_bilateral, &Params { real: 0.44054324416652957, i0: 3, i1: 13, freq: 0.0, orient: 0.0 })?;
-    // node 29: pow(n26_bilateral) (real = 0.3348714146375942) — 255 (a / 255)^gamma, gamma = 2^(2 real) in 0.25..4
-    let mut n29_pow = opencv::core::Mat::default();
-    cgp_pow(&n26_bilateral, &n26_bilateral, &mut n29_pow, &Params { real: 0.3348714146375942, i0: 0, i1: 0, freq: 0.0, orient: 0.0 })?;
+    // node 26: sobel_y(in_grey) (real = 0.44054324416652957, i0 = 3) — |d/dy| * gain / 4, aperture 3 + 2 (i0 mod 3)
+    let mut n26_sobel_y = opencv::core::Mat::default();
+    cgp_sobel_y(&in_grey, &in_grey, &mut n26_sobel_y, &Params { real: 0.44054324416652957, i0: 3, i1: 0, freq: 0.0, orient: 0.0 })?;
+    // node 29: gaussian(n26_sobel_y) (i0 = 5) — Gaussian blur, kernel 3 + 2 (i0 mod 7), sigma from the kernel (separable float kernel: twice as fast as OpenCV's fixed-point GaussianBlur here)
+    let mut n29_gaussian = opencv::core::Mat::default();
+    cgp_gaussian(&n26_sobel_y, &n26_sobel_y, &mut n29_gaussian, &Params { real: 0.0, i0: 5, i1: 0, freq: 0.0, orient: 0.0 })?;
     // The mask: the output image where it exceeds 127.
-    output_mask(&n29_pow)
+    output_mask(&n29_gaussian)
 }
 }
 pub mod g01 {
@@ -319,6 +461,134 @@ pub fn input_channels(
         ],
     )
 }
+pub fn foreground(a: &opencv::core::Mat) -> opencv::Result<opencv::core::Mat> {
+    let mut fg = opencv::core::Mat::default();
+    opencv::imgproc::threshold(
+        a,
+        &mut fg,
+        127.0,
+        255.0,
+        opencv::imgproc::THRESH_BINARY,
+    )?;
+    Ok(fg)
+}
+pub fn outlines(
+    a: &opencv::core::Mat,
+) -> opencv::Result<opencv::core::Vector<opencv::core::Vector<opencv::core::Point>>> {
+    let mut outlines = opencv::core::Vector::<
+        opencv::core::Vector<opencv::core::Point>,
+    >::new();
+    opencv::imgproc::find_contours(
+        &foreground(a)?,
+        &mut outlines,
+        opencv::imgproc::RETR_EXTERNAL,
+        opencv::imgproc::CHAIN_APPROX_NONE,
+        opencv::core::Point::new(0, 0),
+    )?;
+    Ok(outlines)
+}
+pub fn keep_outlines(
+    a: &opencv::core::Mat,
+    out: &mut opencv::core::Mat,
+    outlines: &opencv::core::Vector<opencv::core::Vector<opencv::core::Point>>,
+    kept: &[i32],
+) -> opencv::Result<()> {
+    use opencv::prelude::*;
+    let mut filled = opencv::core::Mat::new_size_with_default(
+        a.size()?,
+        opencv::core::CV_8UC1,
+        opencv::core::Scalar::all(0.0),
+    )?;
+    for &i in kept {
+        opencv::imgproc::draw_contours(
+            &mut filled,
+            outlines,
+            i,
+            opencv::core::Scalar::all(255.0),
+            opencv::imgproc::FILLED,
+            opencv::imgproc::LINE_8,
+            &opencv::core::no_array(),
+            i32::MAX,
+            opencv::core::Point::new(0, 0),
+        )?;
+    }
+    opencv::core::bitwise_and(&filled, &foreground(a)?, out, &opencv::core::no_array())
+}
+pub fn keep_regions(
+    a: &opencv::core::Mat,
+    out: &mut opencv::core::Mat,
+    least_points: usize,
+    keep: impl Fn(&opencv::core::Vector<opencv::core::Point>) -> opencv::Result<bool>,
+) -> opencv::Result<()> {
+    let outlines = outlines(a)?;
+    let mut kept = Vec::new();
+    for (i, c) in outlines.iter().enumerate() {
+        if c.len() >= least_points && keep(&c)? {
+            kept.push(i as i32);
+        }
+    }
+    keep_outlines(a, out, &outlines, &kept)
+}
+pub fn keep_best(
+    a: &opencv::core::Mat,
+    out: &mut opencv::core::Mat,
+    score: impl Fn(&opencv::core::Vector<opencv::core::Point>) -> opencv::Result<f64>,
+) -> opencv::Result<()> {
+    let outlines = outlines(a)?;
+    let mut best: Option<(i32, f64)> = None;
+    for (i, c) in outlines.iter().enumerate() {
+        let s = score(&c)?;
+        if best.is_none_or(|(_, b)| s > b) {
+            best = Some((i as i32, s));
+        }
+    }
+    let kept: Vec<i32> = best.map(|(i, _)| i).into_iter().collect();
+    keep_outlines(a, out, &outlines, &kept)
+}
+pub const SPECK: usize = 8;
+pub fn circularity(
+    c: &opencv::core::Vector<opencv::core::Point>,
+) -> opencv::Result<f64> {
+    let perimeter = opencv::imgproc::arc_length(c, true)?;
+    let area = opencv::imgproc::contour_area(c, false)?;
+    Ok(
+        if perimeter > 0.0 {
+            (4.0 * std::f64::consts::PI * area / (perimeter * perimeter)).min(1.0)
+        } else {
+            0.0
+        },
+    )
+}
+pub fn aspect(c: &opencv::core::Vector<opencv::core::Point>) -> opencv::Result<f64> {
+    let size = opencv::imgproc::min_area_rect(c)?.size;
+    let (short, long) = (
+        size.width.min(size.height) as f64,
+        size.width.max(size.height) as f64,
+    );
+    Ok(if long > 0.0 { short / long } else { 0.0 })
+}
+pub fn solidity(c: &opencv::core::Vector<opencv::core::Point>) -> opencv::Result<f64> {
+    let mut hull = opencv::core::Vector::<opencv::core::Point>::new();
+    opencv::imgproc::convex_hull(c, &mut hull, false, true)?;
+    let hull_area = opencv::imgproc::contour_area(&hull, false)?;
+    Ok(
+        if hull_area > 0.0 {
+            (opencv::imgproc::contour_area(c, false)? / hull_area).min(1.0)
+        } else {
+            0.0
+        },
+    )
+}
+pub fn centre(
+    c: &opencv::core::Vector<opencv::core::Point>,
+) -> opencv::Result<(f64, f64)> {
+    let m = opencv::imgproc::moments(c, false)?;
+    if m.m00 > 0.0 {
+        return Ok((m.m10 / m.m00, m.m01 / m.m00));
+    }
+    let first = c.get(0)?;
+    Ok((first.x as f64, first.y as f64))
+}
 pub fn output_mask(last: &opencv::core::Mat) -> opencv::Result<opencv::core::Mat> {
     let mut mask = opencv::core::Mat::default();
     opencv::imgproc::threshold(
@@ -331,7 +601,7 @@ pub fn output_mask(last: &opencv::core::Mat) -> opencv::Result<opencv::core::Mat
     Ok(mask)
 }
 #[allow(unused_variables)]
-pub fn cgp_erode(
+pub fn cgp_black_hat(
     a: &opencv::core::Mat,
     b: &opencv::core::Mat,
     out: &mut opencv::core::Mat,
@@ -340,12 +610,12 @@ pub fn cgp_erode(
     #[allow(unused_imports)]
     use opencv::{core, imgproc, prelude::*};
     {
-        morphology(a, out, imgproc::MORPH_ERODE, &structuring_element(p, 5)?)?;
+        morphology(a, out, imgproc::MORPH_BLACKHAT, &structuring_element(p, 5)?)?;
     };
     Ok(())
 }
 #[allow(unused_variables)]
-pub fn cgp_equalize_hist(
+pub fn cgp_local_avg(
     a: &opencv::core::Mat,
     b: &opencv::core::Mat,
     out: &mut opencv::core::Mat,
@@ -354,7 +624,14 @@ pub fn cgp_equalize_hist(
     #[allow(unused_imports)]
     use opencv::{core, imgproc, prelude::*};
     {
-        imgproc::equalize_hist(a, out)?;
+        let k = p.ksize(15);
+        imgproc::blur(
+            a,
+            out,
+            core::Size::new(k, k),
+            core::Point::new(-1, -1),
+            core::BORDER_REPLICATE,
+        )?;
     };
     Ok(())
 }
@@ -365,14 +642,14 @@ pub fn detect(bgr: &opencv::core::Mat) -> opencv::Result<opencv::core::Mat> {
     let [in_r, in_g, in_b, in_h, in_s, in_v, in_grey]: [opencv::core::Mat; 7] = input_channels(bgr)?
         .try_into()
         .expect("input_channels gives 7 planes");
-    // node 0: erode(in_b) (i0 = 9, i1 = 6) — erosion
-    let mut n0_erode = opencv::core::Mat::default();
-    cgp_erode(&in_b, &in_b, &mut n0_erode, &Params { real: 0.0, i0: 9, i1: 6, freq: 0.0, orient: 0.0 })?;
-    // node 29: equalize_hist(n0_erode) — histogram equalisation
-    let mut n29_equalize_hist = opencv::core::Mat::default();
-    cgp_equalize_hist(&n0_erode, &n0_erode, &mut n29_equalize_hist, &Params { real: 0.0, i0: 0, i1: 0, freq: 0.0, orient: 0.0 })?;
+    // node 0: black_hat(in_b) (i0 = 9, i1 = 6) — closing - a
+    let mut n0_black_hat = opencv::core::Mat::default();
+    cgp_black_hat(&in_b, &in_b, &mut n0_black_hat, &Params { real: 0.0, i0: 9, i1: 6, freq: 0.0, orient: 0.0 })?;
+    // node 29: local_avg(n0_black_hat) (i0 = 7) — mean over a square window
+    let mut n29_local_avg = opencv::core::Mat::default();
+    cgp_local_avg(&n0_black_hat, &n0_black_hat, &mut n29_local_avg, &Params { real: 0.0, i0: 7, i1: 0, freq: 0.0, orient: 0.0 })?;
     // The mask: the output image where it exceeds 127.
-    output_mask(&n29_equalize_hist)
+    output_mask(&n29_local_avg)
 }
 }
 pub mod g02 {
@@ -503,6 +780,134 @@ pub fn input_channels(
         ],
     )
 }
+pub fn foreground(a: &opencv::core::Mat) -> opencv::Result<opencv::core::Mat> {
+    let mut fg = opencv::core::Mat::default();
+    opencv::imgproc::threshold(
+        a,
+        &mut fg,
+        127.0,
+        255.0,
+        opencv::imgproc::THRESH_BINARY,
+    )?;
+    Ok(fg)
+}
+pub fn outlines(
+    a: &opencv::core::Mat,
+) -> opencv::Result<opencv::core::Vector<opencv::core::Vector<opencv::core::Point>>> {
+    let mut outlines = opencv::core::Vector::<
+        opencv::core::Vector<opencv::core::Point>,
+    >::new();
+    opencv::imgproc::find_contours(
+        &foreground(a)?,
+        &mut outlines,
+        opencv::imgproc::RETR_EXTERNAL,
+        opencv::imgproc::CHAIN_APPROX_NONE,
+        opencv::core::Point::new(0, 0),
+    )?;
+    Ok(outlines)
+}
+pub fn keep_outlines(
+    a: &opencv::core::Mat,
+    out: &mut opencv::core::Mat,
+    outlines: &opencv::core::Vector<opencv::core::Vector<opencv::core::Point>>,
+    kept: &[i32],
+) -> opencv::Result<()> {
+    use opencv::prelude::*;
+    let mut filled = opencv::core::Mat::new_size_with_default(
+        a.size()?,
+        opencv::core::CV_8UC1,
+        opencv::core::Scalar::all(0.0),
+    )?;
+    for &i in kept {
+        opencv::imgproc::draw_contours(
+            &mut filled,
+            outlines,
+            i,
+            opencv::core::Scalar::all(255.0),
+            opencv::imgproc::FILLED,
+            opencv::imgproc::LINE_8,
+            &opencv::core::no_array(),
+            i32::MAX,
+            opencv::core::Point::new(0, 0),
+        )?;
+    }
+    opencv::core::bitwise_and(&filled, &foreground(a)?, out, &opencv::core::no_array())
+}
+pub fn keep_regions(
+    a: &opencv::core::Mat,
+    out: &mut opencv::core::Mat,
+    least_points: usize,
+    keep: impl Fn(&opencv::core::Vector<opencv::core::Point>) -> opencv::Result<bool>,
+) -> opencv::Result<()> {
+    let outlines = outlines(a)?;
+    let mut kept = Vec::new();
+    for (i, c) in outlines.iter().enumerate() {
+        if c.len() >= least_points && keep(&c)? {
+            kept.push(i as i32);
+        }
+    }
+    keep_outlines(a, out, &outlines, &kept)
+}
+pub fn keep_best(
+    a: &opencv::core::Mat,
+    out: &mut opencv::core::Mat,
+    score: impl Fn(&opencv::core::Vector<opencv::core::Point>) -> opencv::Result<f64>,
+) -> opencv::Result<()> {
+    let outlines = outlines(a)?;
+    let mut best: Option<(i32, f64)> = None;
+    for (i, c) in outlines.iter().enumerate() {
+        let s = score(&c)?;
+        if best.is_none_or(|(_, b)| s > b) {
+            best = Some((i as i32, s));
+        }
+    }
+    let kept: Vec<i32> = best.map(|(i, _)| i).into_iter().collect();
+    keep_outlines(a, out, &outlines, &kept)
+}
+pub const SPECK: usize = 8;
+pub fn circularity(
+    c: &opencv::core::Vector<opencv::core::Point>,
+) -> opencv::Result<f64> {
+    let perimeter = opencv::imgproc::arc_length(c, true)?;
+    let area = opencv::imgproc::contour_area(c, false)?;
+    Ok(
+        if perimeter > 0.0 {
+            (4.0 * std::f64::consts::PI * area / (perimeter * perimeter)).min(1.0)
+        } else {
+            0.0
+        },
+    )
+}
+pub fn aspect(c: &opencv::core::Vector<opencv::core::Point>) -> opencv::Result<f64> {
+    let size = opencv::imgproc::min_area_rect(c)?.size;
+    let (short, long) = (
+        size.width.min(size.height) as f64,
+        size.width.max(size.height) as f64,
+    );
+    Ok(if long > 0.0 { short / long } else { 0.0 })
+}
+pub fn solidity(c: &opencv::core::Vector<opencv::core::Point>) -> opencv::Result<f64> {
+    let mut hull = opencv::core::Vector::<opencv::core::Point>::new();
+    opencv::imgproc::convex_hull(c, &mut hull, false, true)?;
+    let hull_area = opencv::imgproc::contour_area(&hull, false)?;
+    Ok(
+        if hull_area > 0.0 {
+            (opencv::imgproc::contour_area(c, false)? / hull_area).min(1.0)
+        } else {
+            0.0
+        },
+    )
+}
+pub fn centre(
+    c: &opencv::core::Vector<opencv::core::Point>,
+) -> opencv::Result<(f64, f64)> {
+    let m = opencv::imgproc::moments(c, false)?;
+    if m.m00 > 0.0 {
+        return Ok((m.m10 / m.m00, m.m01 / m.m00));
+    }
+    let first = c.get(0)?;
+    Ok((first.x as f64, first.y as f64))
+}
 pub fn output_mask(last: &opencv::core::Mat) -> opencv::Result<opencv::core::Mat> {
     let mut mask = opencv::core::Mat::default();
     opencv::imgproc::threshold(
@@ -515,7 +920,7 @@ pub fn output_mask(last: &opencv::core::Mat) -> opencv::Result<opencv::core::Mat
     Ok(mask)
 }
 #[allow(unused_variables)]
-pub fn cgp_local_max(
+pub fn cgp_central(
     a: &opencv::core::Mat,
     b: &opencv::core::Mat,
     out: &mut opencv::core::Mat,
@@ -524,18 +929,20 @@ pub fn cgp_local_max(
     #[allow(unused_imports)]
     use opencv::{core, imgproc, prelude::*};
     {
-        let k = p.ksize(15);
-        let kernel = imgproc::get_structuring_element(
-            imgproc::MORPH_RECT,
-            core::Size::new(k, k),
-            core::Point::new(-1, -1),
+        let (cx, cy) = ((a.cols() - 1) as f64 / 2.0, (a.rows() - 1) as f64 / 2.0);
+        keep_best(
+            a,
+            out,
+            |c| {
+                let (x, y) = centre(c)?;
+                Ok(-((x - cx).powi(2) + (y - cy).powi(2)))
+            },
         )?;
-        morphology(a, out, imgproc::MORPH_DILATE, &kernel)?;
     };
     Ok(())
 }
 #[allow(unused_variables)]
-pub fn cgp_local_avg(
+pub fn cgp_hough_lines(
     a: &opencv::core::Mat,
     b: &opencv::core::Mat,
     out: &mut opencv::core::Mat,
@@ -544,14 +951,34 @@ pub fn cgp_local_avg(
     #[allow(unused_imports)]
     use opencv::{core, imgproc, prelude::*};
     {
-        let k = p.ksize(15);
-        imgproc::blur(
-            a,
-            out,
-            core::Size::new(k, k),
-            core::Point::new(-1, -1),
-            core::BORDER_REPLICATE,
+        let fg = foreground(a)?;
+        let mut lines = core::Vector::<core::Vec4i>::new();
+        let length = p.unit() * a.rows().min(a.cols()) as f64;
+        imgproc::hough_lines_p(
+            &fg,
+            &mut lines,
+            1.0,
+            std::f64::consts::PI / 180.0,
+            10 + 5 * p.i0.rem_euclid(16),
+            length,
+            1.0 + p.i1.rem_euclid(16) as f64,
         )?;
+        *out = core::Mat::new_size_with_default(
+            a.size()?,
+            core::CV_8UC1,
+            core::Scalar::all(0.0),
+        )?;
+        for l in lines.iter() {
+            imgproc::line(
+                out,
+                core::Point::new(l[0], l[1]),
+                core::Point::new(l[2], l[3]),
+                core::Scalar::all(255.0),
+                3,
+                imgproc::LINE_8,
+                0,
+            )?;
+        }
     };
     Ok(())
 }
@@ -562,20 +989,20 @@ pub fn detect(bgr: &opencv::core::Mat) -> opencv::Result<opencv::core::Mat> {
     let [in_r, in_g, in_b, in_h, in_s, in_v, in_grey]: [opencv::core::Mat; 7] = input_channels(bgr)?
         .try_into()
         .expect("input_channels gives 7 planes");
-    // node 14: local_max(in_grey) (i0 = 1) — maximum over a square window
-    let mut n14_local_max = opencv::core::Mat::default();
-    cgp_local_max(&in_grey, &in_grey, &mut n14_local_max, &Params { real: 0.0, i0: 1, i1: 0, freq: 0.0, orient: 0.0 })?;
-    // node 29: local_avg(n14_local_max) (i0 = 14) — mean over a square window
-    let mut n29_local_avg = opencv::core::Mat::default();
-    cgp_local_avg(&n14_local_max, &n14_local_max, &mut n29_local_avg, &Params { real: 0.0, i0: 14, i1: 0, freq: 0.0, orient: 0.0 })?;
+    // node 14: central(in_grey) — keep the region of a > 127 whose outline's centre lies nearest the image's centre (the first found of equals)
+    let mut n14_central = opencv::core::Mat::default();
+    cgp_central(&in_grey, &in_grey, &mut n14_central, &Params { real: 0.0, i0: 0, i1: 0, freq: 0.0, orient: 0.0 })?;
+    // node 29: hough_lines(n14_central) (real = -0.30720347119731173, i0 = 14, i1 = 1) — segments the probabilistic Hough transform finds among a's pixels > 127 (1 pixel, 1 degree; votes 10 + 5 (i0 mod 16), length at least unit times the smaller side, gaps up to 1 + i1 mod 16 pixels), drawn 3 pixels wide
+    let mut n29_hough_lines = opencv::core::Mat::default();
+    cgp_hough_lines(&n14_central, &n14_central, &mut n29_hough_lines, &Params { real: -0.30720347119731173, i0: 14, i1: 1, freq: 0.0, orient: 0.0 })?;
     // The mask: the output image where it exceeds 127.
-    output_mask(&n29_local_avg)
+    output_mask(&n29_hough_lines)
 }
 }
 pub mod g03 {
 //! CGP-IP detector exported by evovis from test genome 3 (seed 3).
 //!
-//! Seed 3, 0 generations, 0 active steps. Train: MCC 0.000, F1 0.000, IoU 0.000.
+//! Seed 3, 0 generations, 5 active steps. Train: MCC 0.000, F1 0.000, IoU 0.000.
 //!
 //! Generated code that needs only the `opencv` crate; it computes the same masks as the
 //! evolver's interpreter, bit for bit. Change the detector, not this file.
@@ -700,6 +1127,134 @@ pub fn input_channels(
         ],
     )
 }
+pub fn foreground(a: &opencv::core::Mat) -> opencv::Result<opencv::core::Mat> {
+    let mut fg = opencv::core::Mat::default();
+    opencv::imgproc::threshold(
+        a,
+        &mut fg,
+        127.0,
+        255.0,
+        opencv::imgproc::THRESH_BINARY,
+    )?;
+    Ok(fg)
+}
+pub fn outlines(
+    a: &opencv::core::Mat,
+) -> opencv::Result<opencv::core::Vector<opencv::core::Vector<opencv::core::Point>>> {
+    let mut outlines = opencv::core::Vector::<
+        opencv::core::Vector<opencv::core::Point>,
+    >::new();
+    opencv::imgproc::find_contours(
+        &foreground(a)?,
+        &mut outlines,
+        opencv::imgproc::RETR_EXTERNAL,
+        opencv::imgproc::CHAIN_APPROX_NONE,
+        opencv::core::Point::new(0, 0),
+    )?;
+    Ok(outlines)
+}
+pub fn keep_outlines(
+    a: &opencv::core::Mat,
+    out: &mut opencv::core::Mat,
+    outlines: &opencv::core::Vector<opencv::core::Vector<opencv::core::Point>>,
+    kept: &[i32],
+) -> opencv::Result<()> {
+    use opencv::prelude::*;
+    let mut filled = opencv::core::Mat::new_size_with_default(
+        a.size()?,
+        opencv::core::CV_8UC1,
+        opencv::core::Scalar::all(0.0),
+    )?;
+    for &i in kept {
+        opencv::imgproc::draw_contours(
+            &mut filled,
+            outlines,
+            i,
+            opencv::core::Scalar::all(255.0),
+            opencv::imgproc::FILLED,
+            opencv::imgproc::LINE_8,
+            &opencv::core::no_array(),
+            i32::MAX,
+            opencv::core::Point::new(0, 0),
+        )?;
+    }
+    opencv::core::bitwise_and(&filled, &foreground(a)?, out, &opencv::core::no_array())
+}
+pub fn keep_regions(
+    a: &opencv::core::Mat,
+    out: &mut opencv::core::Mat,
+    least_points: usize,
+    keep: impl Fn(&opencv::core::Vector<opencv::core::Point>) -> opencv::Result<bool>,
+) -> opencv::Result<()> {
+    let outlines = outlines(a)?;
+    let mut kept = Vec::new();
+    for (i, c) in outlines.iter().enumerate() {
+        if c.len() >= least_points && keep(&c)? {
+            kept.push(i as i32);
+        }
+    }
+    keep_outlines(a, out, &outlines, &kept)
+}
+pub fn keep_best(
+    a: &opencv::core::Mat,
+    out: &mut opencv::core::Mat,
+    score: impl Fn(&opencv::core::Vector<opencv::core::Point>) -> opencv::Result<f64>,
+) -> opencv::Result<()> {
+    let outlines = outlines(a)?;
+    let mut best: Option<(i32, f64)> = None;
+    for (i, c) in outlines.iter().enumerate() {
+        let s = score(&c)?;
+        if best.is_none_or(|(_, b)| s > b) {
+            best = Some((i as i32, s));
+        }
+    }
+    let kept: Vec<i32> = best.map(|(i, _)| i).into_iter().collect();
+    keep_outlines(a, out, &outlines, &kept)
+}
+pub const SPECK: usize = 8;
+pub fn circularity(
+    c: &opencv::core::Vector<opencv::core::Point>,
+) -> opencv::Result<f64> {
+    let perimeter = opencv::imgproc::arc_length(c, true)?;
+    let area = opencv::imgproc::contour_area(c, false)?;
+    Ok(
+        if perimeter > 0.0 {
+            (4.0 * std::f64::consts::PI * area / (perimeter * perimeter)).min(1.0)
+        } else {
+            0.0
+        },
+    )
+}
+pub fn aspect(c: &opencv::core::Vector<opencv::core::Point>) -> opencv::Result<f64> {
+    let size = opencv::imgproc::min_area_rect(c)?.size;
+    let (short, long) = (
+        size.width.min(size.height) as f64,
+        size.width.max(size.height) as f64,
+    );
+    Ok(if long > 0.0 { short / long } else { 0.0 })
+}
+pub fn solidity(c: &opencv::core::Vector<opencv::core::Point>) -> opencv::Result<f64> {
+    let mut hull = opencv::core::Vector::<opencv::core::Point>::new();
+    opencv::imgproc::convex_hull(c, &mut hull, false, true)?;
+    let hull_area = opencv::imgproc::contour_area(&hull, false)?;
+    Ok(
+        if hull_area > 0.0 {
+            (opencv::imgproc::contour_area(c, false)? / hull_area).min(1.0)
+        } else {
+            0.0
+        },
+    )
+}
+pub fn centre(
+    c: &opencv::core::Vector<opencv::core::Point>,
+) -> opencv::Result<(f64, f64)> {
+    let m = opencv::imgproc::moments(c, false)?;
+    if m.m00 > 0.0 {
+        return Ok((m.m10 / m.m00, m.m01 / m.m00));
+    }
+    let first = c.get(0)?;
+    Ok((first.x as f64, first.y as f64))
+}
 pub fn output_mask(last: &opencv::core::Mat) -> opencv::Result<opencv::core::Mat> {
     let mut mask = opencv::core::Mat::default();
     opencv::imgproc::threshold(
@@ -711,6 +1266,76 @@ pub fn output_mask(last: &opencv::core::Mat) -> opencv::Result<opencv::core::Mat
     )?;
     Ok(mask)
 }
+#[allow(unused_variables)]
+pub fn cgp_add(
+    a: &opencv::core::Mat,
+    b: &opencv::core::Mat,
+    out: &mut opencv::core::Mat,
+    p: &Params,
+) -> opencv::Result<()> {
+    #[allow(unused_imports)]
+    use opencv::{core, imgproc, prelude::*};
+    {
+        core::add(a, b, out, &core::no_array(), -1)?;
+    };
+    Ok(())
+}
+#[allow(unused_variables)]
+pub fn cgp_log(
+    a: &opencv::core::Mat,
+    b: &opencv::core::Mat,
+    out: &mut opencv::core::Mat,
+    p: &Params,
+) -> opencv::Result<()> {
+    #[allow(unused_imports)]
+    use opencv::{core, imgproc, prelude::*};
+    {
+        lut_map(a, out, |x| (1.0 + 255.0 * x).ln() / 256.0f64.ln())?;
+    };
+    Ok(())
+}
+#[allow(unused_variables)]
+pub fn cgp_and(
+    a: &opencv::core::Mat,
+    b: &opencv::core::Mat,
+    out: &mut opencv::core::Mat,
+    p: &Params,
+) -> opencv::Result<()> {
+    #[allow(unused_imports)]
+    use opencv::{core, imgproc, prelude::*};
+    {
+        core::bitwise_and(a, b, out, &core::no_array())?;
+    };
+    Ok(())
+}
+#[allow(unused_variables)]
+pub fn cgp_median(
+    a: &opencv::core::Mat,
+    b: &opencv::core::Mat,
+    out: &mut opencv::core::Mat,
+    p: &Params,
+) -> opencv::Result<()> {
+    #[allow(unused_imports)]
+    use opencv::{core, imgproc, prelude::*};
+    {
+        imgproc::median_blur(a, out, p.ksize(2))?;
+    };
+    Ok(())
+}
+#[allow(unused_variables)]
+pub fn cgp_equalize_hist(
+    a: &opencv::core::Mat,
+    b: &opencv::core::Mat,
+    out: &mut opencv::core::Mat,
+    p: &Params,
+) -> opencv::Result<()> {
+    #[allow(unused_imports)]
+    use opencv::{core, imgproc, prelude::*};
+    {
+        imgproc::equalize_hist(a, out)?;
+    };
+    Ok(())
+}
 
 /// The object's mask (255 on the object, 0 elsewhere) in a BGR 8-bit image.
 pub fn detect(bgr: &opencv::core::Mat) -> opencv::Result<opencv::core::Mat> {
@@ -718,8 +1343,23 @@ pub fn detect(bgr: &opencv::core::Mat) -> opencv::Result<opencv::core::Mat> {
     let [in_r, in_g, in_b, in_h, in_s, in_v, in_grey]: [opencv::core::Mat; 7] = input_channels(bgr)?
         .try_into()
         .expect("input_channels gives 7 planes");
+    // node 4: median(in_v) (i0 = 4) — median blur, kernel 3 or 5 by i0 mod 2 (larger medians cost 10x more and add little)
+    let mut n4_median = opencv::core::Mat::default();
+    cgp_median(&in_v, &in_v, &mut n4_median, &Params { real: 0.0, i0: 4, i1: 0, freq: 0.0, orient: 0.0 })?;
+    // node 9: and(in_h, n4_median) — bitwise a AND b (the intersection of two masks)
+    let mut n9_and = opencv::core::Mat::default();
+    cgp_and(&in_h, &n4_median, &mut n9_and, &Params { real: 0.0, i0: 0, i1: 0, freq: 0.0, orient: 0.0 })?;
+    // node 14: equalize_hist(n4_median) — histogram equalisation
+    let mut n14_equalize_hist = opencv::core::Mat::default();
+    cgp_equalize_hist(&n4_median, &n4_median, &mut n14_equalize_hist, &Params { real: 0.0, i0: 0, i1: 0, freq: 0.0, orient: 0.0 })?;
+    // node 23: log(n9_and) — 255 ln(1 + 255 x) / ln 256 with x = a / 255 (a lookup table)
+    let mut n23_log = opencv::core::Mat::default();
+    cgp_log(&n9_and, &n9_and, &mut n23_log, &Params { real: 0.0, i0: 0, i1: 0, freq: 0.0, orient: 0.0 })?;
+    // node 29: add(n23_log, n14_equalize_hist) — a + b, saturated
+    let mut n29_add = opencv::core::Mat::default();
+    cgp_add(&n23_log, &n14_equalize_hist, &mut n29_add, &Params { real: 0.0, i0: 0, i1: 0, freq: 0.0, orient: 0.0 })?;
     // The mask: the output image where it exceeds 127.
-    output_mask(&in_s)
+    output_mask(&n29_add)
 }
 }
 pub mod g04 {
@@ -850,6 +1490,134 @@ pub fn input_channels(
         ],
     )
 }
+pub fn foreground(a: &opencv::core::Mat) -> opencv::Result<opencv::core::Mat> {
+    let mut fg = opencv::core::Mat::default();
+    opencv::imgproc::threshold(
+        a,
+        &mut fg,
+        127.0,
+        255.0,
+        opencv::imgproc::THRESH_BINARY,
+    )?;
+    Ok(fg)
+}
+pub fn outlines(
+    a: &opencv::core::Mat,
+) -> opencv::Result<opencv::core::Vector<opencv::core::Vector<opencv::core::Point>>> {
+    let mut outlines = opencv::core::Vector::<
+        opencv::core::Vector<opencv::core::Point>,
+    >::new();
+    opencv::imgproc::find_contours(
+        &foreground(a)?,
+        &mut outlines,
+        opencv::imgproc::RETR_EXTERNAL,
+        opencv::imgproc::CHAIN_APPROX_NONE,
+        opencv::core::Point::new(0, 0),
+    )?;
+    Ok(outlines)
+}
+pub fn keep_outlines(
+    a: &opencv::core::Mat,
+    out: &mut opencv::core::Mat,
+    outlines: &opencv::core::Vector<opencv::core::Vector<opencv::core::Point>>,
+    kept: &[i32],
+) -> opencv::Result<()> {
+    use opencv::prelude::*;
+    let mut filled = opencv::core::Mat::new_size_with_default(
+        a.size()?,
+        opencv::core::CV_8UC1,
+        opencv::core::Scalar::all(0.0),
+    )?;
+    for &i in kept {
+        opencv::imgproc::draw_contours(
+            &mut filled,
+            outlines,
+            i,
+            opencv::core::Scalar::all(255.0),
+            opencv::imgproc::FILLED,
+            opencv::imgproc::LINE_8,
+            &opencv::core::no_array(),
+            i32::MAX,
+            opencv::core::Point::new(0, 0),
+        )?;
+    }
+    opencv::core::bitwise_and(&filled, &foreground(a)?, out, &opencv::core::no_array())
+}
+pub fn keep_regions(
+    a: &opencv::core::Mat,
+    out: &mut opencv::core::Mat,
+    least_points: usize,
+    keep: impl Fn(&opencv::core::Vector<opencv::core::Point>) -> opencv::Result<bool>,
+) -> opencv::Result<()> {
+    let outlines = outlines(a)?;
+    let mut kept = Vec::new();
+    for (i, c) in outlines.iter().enumerate() {
+        if c.len() >= least_points && keep(&c)? {
+            kept.push(i as i32);
+        }
+    }
+    keep_outlines(a, out, &outlines, &kept)
+}
+pub fn keep_best(
+    a: &opencv::core::Mat,
+    out: &mut opencv::core::Mat,
+    score: impl Fn(&opencv::core::Vector<opencv::core::Point>) -> opencv::Result<f64>,
+) -> opencv::Result<()> {
+    let outlines = outlines(a)?;
+    let mut best: Option<(i32, f64)> = None;
+    for (i, c) in outlines.iter().enumerate() {
+        let s = score(&c)?;
+        if best.is_none_or(|(_, b)| s > b) {
+            best = Some((i as i32, s));
+        }
+    }
+    let kept: Vec<i32> = best.map(|(i, _)| i).into_iter().collect();
+    keep_outlines(a, out, &outlines, &kept)
+}
+pub const SPECK: usize = 8;
+pub fn circularity(
+    c: &opencv::core::Vector<opencv::core::Point>,
+) -> opencv::Result<f64> {
+    let perimeter = opencv::imgproc::arc_length(c, true)?;
+    let area = opencv::imgproc::contour_area(c, false)?;
+    Ok(
+        if perimeter > 0.0 {
+            (4.0 * std::f64::consts::PI * area / (perimeter * perimeter)).min(1.0)
+        } else {
+            0.0
+        },
+    )
+}
+pub fn aspect(c: &opencv::core::Vector<opencv::core::Point>) -> opencv::Result<f64> {
+    let size = opencv::imgproc::min_area_rect(c)?.size;
+    let (short, long) = (
+        size.width.min(size.height) as f64,
+        size.width.max(size.height) as f64,
+    );
+    Ok(if long > 0.0 { short / long } else { 0.0 })
+}
+pub fn solidity(c: &opencv::core::Vector<opencv::core::Point>) -> opencv::Result<f64> {
+    let mut hull = opencv::core::Vector::<opencv::core::Point>::new();
+    opencv::imgproc::convex_hull(c, &mut hull, false, true)?;
+    let hull_area = opencv::imgproc::contour_area(&hull, false)?;
+    Ok(
+        if hull_area > 0.0 {
+            (opencv::imgproc::contour_area(c, false)? / hull_area).min(1.0)
+        } else {
+            0.0
+        },
+    )
+}
+pub fn centre(
+    c: &opencv::core::Vector<opencv::core::Point>,
+) -> opencv::Result<(f64, f64)> {
+    let m = opencv::imgproc::moments(c, false)?;
+    if m.m00 > 0.0 {
+        return Ok((m.m10 / m.m00, m.m01 / m.m00));
+    }
+    let first = c.get(0)?;
+    Ok((first.x as f64, first.y as f64))
+}
 pub fn output_mask(last: &opencv::core::Mat) -> opencv::Result<opencv::core::Mat> {
     let mut mask = opencv::core::Mat::default();
     opencv::imgproc::threshold(
@@ -862,7 +1630,7 @@ pub fn output_mask(last: &opencv::core::Mat) -> opencv::Result<opencv::core::Mat
     Ok(mask)
 }
 #[allow(unused_variables)]
-pub fn cgp_add_const(
+pub fn cgp_min(
     a: &opencv::core::Mat,
     b: &opencv::core::Mat,
     out: &mut opencv::core::Mat,
@@ -871,12 +1639,12 @@ pub fn cgp_add_const(
     #[allow(unused_imports)]
     use opencv::{core, imgproc, prelude::*};
     {
-        a.convert_to(out, -1, 1.0, (255.0 * p.real.clamp(-1.0, 1.0)).round())?;
+        core::min(a, b, out)?;
     };
     Ok(())
 }
 #[allow(unused_variables)]
-pub fn cgp_shift_down(
+pub fn cgp_distance(
     a: &opencv::core::Mat,
     b: &opencv::core::Mat,
     out: &mut opencv::core::Mat,
@@ -885,27 +1653,38 @@ pub fn cgp_shift_down(
     #[allow(unused_imports)]
     use opencv::{core, imgproc, prelude::*};
     {
-        shift(a, out, 0, 1 + p.i0.rem_euclid(16))?;
-    };
-    Ok(())
-}
-#[allow(unused_variables)]
-pub fn cgp_local_max(
-    a: &opencv::core::Mat,
-    b: &opencv::core::Mat,
-    out: &mut opencv::core::Mat,
-    p: &Params,
-) -> opencv::Result<()> {
-    #[allow(unused_imports)]
-    use opencv::{core, imgproc, prelude::*};
-    {
-        let k = p.ksize(15);
-        let kernel = imgproc::get_structuring_element(
-            imgproc::MORPH_RECT,
-            core::Size::new(k, k),
-            core::Point::new(-1, -1),
+        let fg = foreground(a)?;
+        let mut distance = core::Mat::default();
+        imgproc::distance_transform(
+            &fg,
+            &mut distance,
+            imgproc::DIST_L2,
+            3,
+            core::CV_32F,
         )?;
-        morphology(a, out, imgproc::MORPH_DILATE, &kernel)?;
+        distance.convert_to(out, core::CV_8U, 4.0 * p.gain(), 0.0)?;
+    };
+    Ok(())
+}
+#[allow(unused_variables)]
+pub fn cgp_central(
+    a: &opencv::core::Mat,
+    b: &opencv::core::Mat,
+    out: &mut opencv::core::Mat,
+    p: &Params,
+) -> opencv::Result<()> {
+    #[allow(unused_imports)]
+    use opencv::{core, imgproc, prelude::*};
+    {
+        let (cx, cy) = ((a.cols() - 1) as f64 / 2.0, (a.rows() - 1) as f64 / 2.0);
+        keep_best(
+            a,
+            out,
+            |c| {
+                let (x, y) = centre(c)?;
+                Ok(-((x - cx).powi(2) + (y - cy).powi(2)))
+            },
+        )?;
     };
     Ok(())
 }
@@ -916,17 +1695,17 @@ pub fn detect(bgr: &opencv::core::Mat) -> opencv::Result<opencv::core::Mat> {
     let [in_r, in_g, in_b, in_h, in_s, in_v, in_grey]: [opencv::core::Mat; 7] = input_channels(bgr)?
         .try_into()
         .expect("input_channels gives 7 planes");
-    // node 18: add_const(in_g) (real = -0.4886944650439369) — a + 255 * real (real in -1..1), saturated
-    let mut n18_add_const = opencv::core::Mat::default();
-    cgp_add_const(&in_g, &in_g, &mut n18_add_const, &Params { real: -0.4886944650439369, i0: 0, i1: 0, freq: 0.0, orient: 0.0 })?;
-    // node 26: local_max(n18_add_const) (i0 = 10) — maximum over a square window
-    let mut n26_local_max = opencv::core::Mat::default();
-    cgp_local_max(&n18_add_const, &n18_add_const, &mut n26_local_max, &Params { real: 0.0, i0: 10, i1: 0, freq: 0.0, orient: 0.0 })?;
-    // node 29: shift_down(n26_local_max) (i0 = 5) — move the image down by 1 + i0 pixels
-    let mut n29_shift_down = opencv::core::Mat::default();
-    cgp_shift_down(&n26_local_max, &n26_local_max, &mut n29_shift_down, &Params { real: 0.0, i0: 5, i1: 0, freq: 0.0, orient: 0.0 })?;
+    // node 18: min(in_g, in_b) — per-pixel minimum
+    let mut n18_min = opencv::core::Mat::default();
+    cgp_min(&in_g, &in_b, &mut n18_min, &Params { real: 0.0, i0: 0, i1: 0, freq: 0.0, orient: 0.0 })?;
+    // node 26: central(n18_min) — keep the region of a > 127 whose outline's centre lies nearest the image's centre (the first found of equals)
+    let mut n26_central = opencv::core::Mat::default();
+    cgp_central(&n18_min, &n18_min, &mut n26_central, &Params { real: 0.0, i0: 0, i1: 0, freq: 0.0, orient: 0.0 })?;
+    // node 29: distance(n26_central) (real = 0.450864332926328) — each pixel of a > 127: its distance to the nearest pixel a <= 127 (L2, 3x3 mask) in pixels, times 4 gain, saturated
+    let mut n29_distance = opencv::core::Mat::default();
+    cgp_distance(&n26_central, &n26_central, &mut n29_distance, &Params { real: 0.450864332926328, i0: 0, i1: 0, freq: 0.0, orient: 0.0 })?;
     // The mask: the output image where it exceeds 127.
-    output_mask(&n29_shift_down)
+    output_mask(&n29_distance)
 }
 }
 pub mod g05 {
@@ -1057,6 +1836,134 @@ pub fn input_channels(
         ],
     )
 }
+pub fn foreground(a: &opencv::core::Mat) -> opencv::Result<opencv::core::Mat> {
+    let mut fg = opencv::core::Mat::default();
+    opencv::imgproc::threshold(
+        a,
+        &mut fg,
+        127.0,
+        255.0,
+        opencv::imgproc::THRESH_BINARY,
+    )?;
+    Ok(fg)
+}
+pub fn outlines(
+    a: &opencv::core::Mat,
+) -> opencv::Result<opencv::core::Vector<opencv::core::Vector<opencv::core::Point>>> {
+    let mut outlines = opencv::core::Vector::<
+        opencv::core::Vector<opencv::core::Point>,
+    >::new();
+    opencv::imgproc::find_contours(
+        &foreground(a)?,
+        &mut outlines,
+        opencv::imgproc::RETR_EXTERNAL,
+        opencv::imgproc::CHAIN_APPROX_NONE,
+        opencv::core::Point::new(0, 0),
+    )?;
+    Ok(outlines)
+}
+pub fn keep_outlines(
+    a: &opencv::core::Mat,
+    out: &mut opencv::core::Mat,
+    outlines: &opencv::core::Vector<opencv::core::Vector<opencv::core::Point>>,
+    kept: &[i32],
+) -> opencv::Result<()> {
+    use opencv::prelude::*;
+    let mut filled = opencv::core::Mat::new_size_with_default(
+        a.size()?,
+        opencv::core::CV_8UC1,
+        opencv::core::Scalar::all(0.0),
+    )?;
+    for &i in kept {
+        opencv::imgproc::draw_contours(
+            &mut filled,
+            outlines,
+            i,
+            opencv::core::Scalar::all(255.0),
+            opencv::imgproc::FILLED,
+            opencv::imgproc::LINE_8,
+            &opencv::core::no_array(),
+            i32::MAX,
+            opencv::core::Point::new(0, 0),
+        )?;
+    }
+    opencv::core::bitwise_and(&filled, &foreground(a)?, out, &opencv::core::no_array())
+}
+pub fn keep_regions(
+    a: &opencv::core::Mat,
+    out: &mut opencv::core::Mat,
+    least_points: usize,
+    keep: impl Fn(&opencv::core::Vector<opencv::core::Point>) -> opencv::Result<bool>,
+) -> opencv::Result<()> {
+    let outlines = outlines(a)?;
+    let mut kept = Vec::new();
+    for (i, c) in outlines.iter().enumerate() {
+        if c.len() >= least_points && keep(&c)? {
+            kept.push(i as i32);
+        }
+    }
+    keep_outlines(a, out, &outlines, &kept)
+}
+pub fn keep_best(
+    a: &opencv::core::Mat,
+    out: &mut opencv::core::Mat,
+    score: impl Fn(&opencv::core::Vector<opencv::core::Point>) -> opencv::Result<f64>,
+) -> opencv::Result<()> {
+    let outlines = outlines(a)?;
+    let mut best: Option<(i32, f64)> = None;
+    for (i, c) in outlines.iter().enumerate() {
+        let s = score(&c)?;
+        if best.is_none_or(|(_, b)| s > b) {
+            best = Some((i as i32, s));
+        }
+    }
+    let kept: Vec<i32> = best.map(|(i, _)| i).into_iter().collect();
+    keep_outlines(a, out, &outlines, &kept)
+}
+pub const SPECK: usize = 8;
+pub fn circularity(
+    c: &opencv::core::Vector<opencv::core::Point>,
+) -> opencv::Result<f64> {
+    let perimeter = opencv::imgproc::arc_length(c, true)?;
+    let area = opencv::imgproc::contour_area(c, false)?;
+    Ok(
+        if perimeter > 0.0 {
+            (4.0 * std::f64::consts::PI * area / (perimeter * perimeter)).min(1.0)
+        } else {
+            0.0
+        },
+    )
+}
+pub fn aspect(c: &opencv::core::Vector<opencv::core::Point>) -> opencv::Result<f64> {
+    let size = opencv::imgproc::min_area_rect(c)?.size;
+    let (short, long) = (
+        size.width.min(size.height) as f64,
+        size.width.max(size.height) as f64,
+    );
+    Ok(if long > 0.0 { short / long } else { 0.0 })
+}
+pub fn solidity(c: &opencv::core::Vector<opencv::core::Point>) -> opencv::Result<f64> {
+    let mut hull = opencv::core::Vector::<opencv::core::Point>::new();
+    opencv::imgproc::convex_hull(c, &mut hull, false, true)?;
+    let hull_area = opencv::imgproc::contour_area(&hull, false)?;
+    Ok(
+        if hull_area > 0.0 {
+            (opencv::imgproc::contour_area(c, false)? / hull_area).min(1.0)
+        } else {
+            0.0
+        },
+    )
+}
+pub fn centre(
+    c: &opencv::core::Vector<opencv::core::Point>,
+) -> opencv::Result<(f64, f64)> {
+    let m = opencv::imgproc::moments(c, false)?;
+    if m.m00 > 0.0 {
+        return Ok((m.m10 / m.m00, m.m01 / m.m00));
+    }
+    let first = c.get(0)?;
+    Ok((first.x as f64, first.y as f64))
+}
 pub fn output_mask(last: &opencv::core::Mat) -> opencv::Result<opencv::core::Mat> {
     let mut mask = opencv::core::Mat::default();
     opencv::imgproc::threshold(
@@ -1069,7 +1976,7 @@ pub fn output_mask(last: &opencv::core::Mat) -> opencv::Result<opencv::core::Mat
     Ok(mask)
 }
 #[allow(unused_variables)]
-pub fn cgp_shift_up(
+pub fn cgp_distance(
     a: &opencv::core::Mat,
     b: &opencv::core::Mat,
     out: &mut opencv::core::Mat,
@@ -1078,12 +1985,21 @@ pub fn cgp_shift_up(
     #[allow(unused_imports)]
     use opencv::{core, imgproc, prelude::*};
     {
-        shift(a, out, 0, -(1 + p.i0.rem_euclid(16)))?;
+        let fg = foreground(a)?;
+        let mut distance = core::Mat::default();
+        imgproc::distance_transform(
+            &fg,
+            &mut distance,
+            imgproc::DIST_L2,
+            3,
+            core::CV_32F,
+        )?;
+        distance.convert_to(out, core::CV_8U, 4.0 * p.gain(), 0.0)?;
     };
     Ok(())
 }
 #[allow(unused_variables)]
-pub fn cgp_shift_left(
+pub fn cgp_keep_round(
     a: &opencv::core::Mat,
     b: &opencv::core::Mat,
     out: &mut opencv::core::Mat,
@@ -1092,7 +2008,8 @@ pub fn cgp_shift_left(
     #[allow(unused_imports)]
     use opencv::{core, imgproc, prelude::*};
     {
-        shift(a, out, -(1 + p.i0.rem_euclid(16)), 0)?;
+        let (at_least, bound) = (p.i1.rem_euclid(2) == 0, p.unit());
+        keep_regions(a, out, SPECK, |c| Ok((circularity(c)? >= bound) == at_least))?;
     };
     Ok(())
 }
@@ -1103,14 +2020,14 @@ pub fn detect(bgr: &opencv::core::Mat) -> opencv::Result<opencv::core::Mat> {
     let [in_r, in_g, in_b, in_h, in_s, in_v, in_grey]: [opencv::core::Mat; 7] = input_channels(bgr)?
         .try_into()
         .expect("input_channels gives 7 planes");
-    // node 6: shift_up(in_s) (i0 = 15) — move the image up by 1 + i0 pixels
-    let mut n6_shift_up = opencv::core::Mat::default();
-    cgp_shift_up(&in_s, &in_s, &mut n6_shift_up, &Params { real: 0.0, i0: 15, i1: 0, freq: 0.0, orient: 0.0 })?;
-    // node 29: shift_left(n6_shift_up) (i0 = 14) — move the image left by 1 + i0 pixels
-    let mut n29_shift_left = opencv::core::Mat::default();
-    cgp_shift_left(&n6_shift_up, &n6_shift_up, &mut n29_shift_left, &Params { real: 0.0, i0: 14, i1: 0, freq: 0.0, orient: 0.0 })?;
+    // node 6: distance(in_s) (real = -0.6234573857031203) — each pixel of a > 127: its distance to the nearest pixel a <= 127 (L2, 3x3 mask) in pixels, times 4 gain, saturated
+    let mut n6_distance = opencv::core::Mat::default();
+    cgp_distance(&in_s, &in_s, &mut n6_distance, &Params { real: -0.6234573857031203, i0: 0, i1: 0, freq: 0.0, orient: 0.0 })?;
+    // node 29: keep_round(n6_distance) (real = -0.4329980644043454, i1 = 2) — keep the regions of a > 127 (not specks, outlines of under 8 pixels) whose circularity 4 pi area / perimeter^2 is at least unit (i1 even) or below it (odd)
+    let mut n29_keep_round = opencv::core::Mat::default();
+    cgp_keep_round(&n6_distance, &n6_distance, &mut n29_keep_round, &Params { real: -0.4329980644043454, i0: 0, i1: 2, freq: 0.0, orient: 0.0 })?;
     // The mask: the output image where it exceeds 127.
-    output_mask(&n29_shift_left)
+    output_mask(&n29_keep_round)
 }
 }
 pub mod g06 {
@@ -1241,6 +2158,134 @@ pub fn input_channels(
         ],
     )
 }
+pub fn foreground(a: &opencv::core::Mat) -> opencv::Result<opencv::core::Mat> {
+    let mut fg = opencv::core::Mat::default();
+    opencv::imgproc::threshold(
+        a,
+        &mut fg,
+        127.0,
+        255.0,
+        opencv::imgproc::THRESH_BINARY,
+    )?;
+    Ok(fg)
+}
+pub fn outlines(
+    a: &opencv::core::Mat,
+) -> opencv::Result<opencv::core::Vector<opencv::core::Vector<opencv::core::Point>>> {
+    let mut outlines = opencv::core::Vector::<
+        opencv::core::Vector<opencv::core::Point>,
+    >::new();
+    opencv::imgproc::find_contours(
+        &foreground(a)?,
+        &mut outlines,
+        opencv::imgproc::RETR_EXTERNAL,
+        opencv::imgproc::CHAIN_APPROX_NONE,
+        opencv::core::Point::new(0, 0),
+    )?;
+    Ok(outlines)
+}
+pub fn keep_outlines(
+    a: &opencv::core::Mat,
+    out: &mut opencv::core::Mat,
+    outlines: &opencv::core::Vector<opencv::core::Vector<opencv::core::Point>>,
+    kept: &[i32],
+) -> opencv::Result<()> {
+    use opencv::prelude::*;
+    let mut filled = opencv::core::Mat::new_size_with_default(
+        a.size()?,
+        opencv::core::CV_8UC1,
+        opencv::core::Scalar::all(0.0),
+    )?;
+    for &i in kept {
+        opencv::imgproc::draw_contours(
+            &mut filled,
+            outlines,
+            i,
+            opencv::core::Scalar::all(255.0),
+            opencv::imgproc::FILLED,
+            opencv::imgproc::LINE_8,
+            &opencv::core::no_array(),
+            i32::MAX,
+            opencv::core::Point::new(0, 0),
+        )?;
+    }
+    opencv::core::bitwise_and(&filled, &foreground(a)?, out, &opencv::core::no_array())
+}
+pub fn keep_regions(
+    a: &opencv::core::Mat,
+    out: &mut opencv::core::Mat,
+    least_points: usize,
+    keep: impl Fn(&opencv::core::Vector<opencv::core::Point>) -> opencv::Result<bool>,
+) -> opencv::Result<()> {
+    let outlines = outlines(a)?;
+    let mut kept = Vec::new();
+    for (i, c) in outlines.iter().enumerate() {
+        if c.len() >= least_points && keep(&c)? {
+            kept.push(i as i32);
+        }
+    }
+    keep_outlines(a, out, &outlines, &kept)
+}
+pub fn keep_best(
+    a: &opencv::core::Mat,
+    out: &mut opencv::core::Mat,
+    score: impl Fn(&opencv::core::Vector<opencv::core::Point>) -> opencv::Result<f64>,
+) -> opencv::Result<()> {
+    let outlines = outlines(a)?;
+    let mut best: Option<(i32, f64)> = None;
+    for (i, c) in outlines.iter().enumerate() {
+        let s = score(&c)?;
+        if best.is_none_or(|(_, b)| s > b) {
+            best = Some((i as i32, s));
+        }
+    }
+    let kept: Vec<i32> = best.map(|(i, _)| i).into_iter().collect();
+    keep_outlines(a, out, &outlines, &kept)
+}
+pub const SPECK: usize = 8;
+pub fn circularity(
+    c: &opencv::core::Vector<opencv::core::Point>,
+) -> opencv::Result<f64> {
+    let perimeter = opencv::imgproc::arc_length(c, true)?;
+    let area = opencv::imgproc::contour_area(c, false)?;
+    Ok(
+        if perimeter > 0.0 {
+            (4.0 * std::f64::consts::PI * area / (perimeter * perimeter)).min(1.0)
+        } else {
+            0.0
+        },
+    )
+}
+pub fn aspect(c: &opencv::core::Vector<opencv::core::Point>) -> opencv::Result<f64> {
+    let size = opencv::imgproc::min_area_rect(c)?.size;
+    let (short, long) = (
+        size.width.min(size.height) as f64,
+        size.width.max(size.height) as f64,
+    );
+    Ok(if long > 0.0 { short / long } else { 0.0 })
+}
+pub fn solidity(c: &opencv::core::Vector<opencv::core::Point>) -> opencv::Result<f64> {
+    let mut hull = opencv::core::Vector::<opencv::core::Point>::new();
+    opencv::imgproc::convex_hull(c, &mut hull, false, true)?;
+    let hull_area = opencv::imgproc::contour_area(&hull, false)?;
+    Ok(
+        if hull_area > 0.0 {
+            (opencv::imgproc::contour_area(c, false)? / hull_area).min(1.0)
+        } else {
+            0.0
+        },
+    )
+}
+pub fn centre(
+    c: &opencv::core::Vector<opencv::core::Point>,
+) -> opencv::Result<(f64, f64)> {
+    let m = opencv::imgproc::moments(c, false)?;
+    if m.m00 > 0.0 {
+        return Ok((m.m10 / m.m00, m.m01 / m.m00));
+    }
+    let first = c.get(0)?;
+    Ok((first.x as f64, first.y as f64))
+}
 pub fn output_mask(last: &opencv::core::Mat) -> opencv::Result<opencv::core::Mat> {
     let mut mask = opencv::core::Mat::default();
     opencv::imgproc::threshold(
@@ -1253,7 +2298,7 @@ pub fn output_mask(last: &opencv::core::Mat) -> opencv::Result<opencv::core::Mat
     Ok(mask)
 }
 #[allow(unused_variables)]
-pub fn cgp_log(
+pub fn cgp_pow(
     a: &opencv::core::Mat,
     b: &opencv::core::Mat,
     out: &mut opencv::core::Mat,
@@ -1262,7 +2307,8 @@ pub fn cgp_log(
     #[allow(unused_imports)]
     use opencv::{core, imgproc, prelude::*};
     {
-        lut_map(a, out, |x| (1.0 + 255.0 * x).ln() / 256.0f64.ln())?;
+        let gamma = p.gain();
+        lut_map(a, out, |x| x.powf(gamma))?;
     };
     Ok(())
 }
@@ -1273,11 +2319,11 @@ pub fn detect(bgr: &opencv::core::Mat) -> opencv::Result<opencv::core::Mat> {
     let [in_r, in_g, in_b, in_h, in_s, in_v, in_grey]: [opencv::core::Mat; 7] = input_channels(bgr)?
         .try_into()
         .expect("input_channels gives 7 planes");
-    // node 29: log(in_grey) — 255 ln(1 + 255 x) / ln 256 with x = a / 255 (a lookup table)
-    let mut n29_log = opencv::core::Mat::default();
-    cgp_log(&in_grey, &in_grey, &mut n29_log, &Params { real: 0.0, i0: 0, i1: 0, freq: 0.0, orient: 0.0 })?;
+    // node 29: pow(in_b) (real = 0.3499872994112234) — 255 (a / 255)^gamma, gamma = 2^(2 real) in 0.25..4
+    let mut n29_pow = opencv::core::Mat::default();
+    cgp_pow(&in_b, &in_b, &mut n29_pow, &Params { real: 0.3499872994112234, i0: 0, i1: 0, freq: 0.0, orient: 0.0 })?;
     // The mask: the output image where it exceeds 127.
-    output_mask(&n29_log)
+    output_mask(&n29_pow)
 }
 }
 pub mod g07 {
@@ -1408,6 +2454,134 @@ pub fn input_channels(
         ],
     )
 }
+pub fn foreground(a: &opencv::core::Mat) -> opencv::Result<opencv::core::Mat> {
+    let mut fg = opencv::core::Mat::default();
+    opencv::imgproc::threshold(
+        a,
+        &mut fg,
+        127.0,
+        255.0,
+        opencv::imgproc::THRESH_BINARY,
+    )?;
+    Ok(fg)
+}
+pub fn outlines(
+    a: &opencv::core::Mat,
+) -> opencv::Result<opencv::core::Vector<opencv::core::Vector<opencv::core::Point>>> {
+    let mut outlines = opencv::core::Vector::<
+        opencv::core::Vector<opencv::core::Point>,
+    >::new();
+    opencv::imgproc::find_contours(
+        &foreground(a)?,
+        &mut outlines,
+        opencv::imgproc::RETR_EXTERNAL,
+        opencv::imgproc::CHAIN_APPROX_NONE,
+        opencv::core::Point::new(0, 0),
+    )?;
+    Ok(outlines)
+}
+pub fn keep_outlines(
+    a: &opencv::core::Mat,
+    out: &mut opencv::core::Mat,
+    outlines: &opencv::core::Vector<opencv::core::Vector<opencv::core::Point>>,
+    kept: &[i32],
+) -> opencv::Result<()> {
+    use opencv::prelude::*;
+    let mut filled = opencv::core::Mat::new_size_with_default(
+        a.size()?,
+        opencv::core::CV_8UC1,
+        opencv::core::Scalar::all(0.0),
+    )?;
+    for &i in kept {
+        opencv::imgproc::draw_contours(
+            &mut filled,
+            outlines,
+            i,
+            opencv::core::Scalar::all(255.0),
+            opencv::imgproc::FILLED,
+            opencv::imgproc::LINE_8,
+            &opencv::core::no_array(),
+            i32::MAX,
+            opencv::core::Point::new(0, 0),
+        )?;
+    }
+    opencv::core::bitwise_and(&filled, &foreground(a)?, out, &opencv::core::no_array())
+}
+pub fn keep_regions(
+    a: &opencv::core::Mat,
+    out: &mut opencv::core::Mat,
+    least_points: usize,
+    keep: impl Fn(&opencv::core::Vector<opencv::core::Point>) -> opencv::Result<bool>,
+) -> opencv::Result<()> {
+    let outlines = outlines(a)?;
+    let mut kept = Vec::new();
+    for (i, c) in outlines.iter().enumerate() {
+        if c.len() >= least_points && keep(&c)? {
+            kept.push(i as i32);
+        }
+    }
+    keep_outlines(a, out, &outlines, &kept)
+}
+pub fn keep_best(
+    a: &opencv::core::Mat,
+    out: &mut opencv::core::Mat,
+    score: impl Fn(&opencv::core::Vector<opencv::core::Point>) -> opencv::Result<f64>,
+) -> opencv::Result<()> {
+    let outlines = outlines(a)?;
+    let mut best: Option<(i32, f64)> = None;
+    for (i, c) in outlines.iter().enumerate() {
+        let s = score(&c)?;
+        if best.is_none_or(|(_, b)| s > b) {
+            best = Some((i as i32, s));
+        }
+    }
+    let kept: Vec<i32> = best.map(|(i, _)| i).into_iter().collect();
+    keep_outlines(a, out, &outlines, &kept)
+}
+pub const SPECK: usize = 8;
+pub fn circularity(
+    c: &opencv::core::Vector<opencv::core::Point>,
+) -> opencv::Result<f64> {
+    let perimeter = opencv::imgproc::arc_length(c, true)?;
+    let area = opencv::imgproc::contour_area(c, false)?;
+    Ok(
+        if perimeter > 0.0 {
+            (4.0 * std::f64::consts::PI * area / (perimeter * perimeter)).min(1.0)
+        } else {
+            0.0
+        },
+    )
+}
+pub fn aspect(c: &opencv::core::Vector<opencv::core::Point>) -> opencv::Result<f64> {
+    let size = opencv::imgproc::min_area_rect(c)?.size;
+    let (short, long) = (
+        size.width.min(size.height) as f64,
+        size.width.max(size.height) as f64,
+    );
+    Ok(if long > 0.0 { short / long } else { 0.0 })
+}
+pub fn solidity(c: &opencv::core::Vector<opencv::core::Point>) -> opencv::Result<f64> {
+    let mut hull = opencv::core::Vector::<opencv::core::Point>::new();
+    opencv::imgproc::convex_hull(c, &mut hull, false, true)?;
+    let hull_area = opencv::imgproc::contour_area(&hull, false)?;
+    Ok(
+        if hull_area > 0.0 {
+            (opencv::imgproc::contour_area(c, false)? / hull_area).min(1.0)
+        } else {
+            0.0
+        },
+    )
+}
+pub fn centre(
+    c: &opencv::core::Vector<opencv::core::Point>,
+) -> opencv::Result<(f64, f64)> {
+    let m = opencv::imgproc::moments(c, false)?;
+    if m.m00 > 0.0 {
+        return Ok((m.m10 / m.m00, m.m01 / m.m00));
+    }
+    let first = c.get(0)?;
+    Ok((first.x as f64, first.y as f64))
+}
 pub fn output_mask(last: &opencv::core::Mat) -> opencv::Result<opencv::core::Mat> {
     let mut mask = opencv::core::Mat::default();
     opencv::imgproc::threshold(
@@ -1420,7 +2594,7 @@ pub fn output_mask(last: &opencv::core::Mat) -> opencv::Result<opencv::core::Mat
     Ok(mask)
 }
 #[allow(unused_variables)]
-pub fn cgp_invert(
+pub fn cgp_gaussian(
     a: &opencv::core::Mat,
     b: &opencv::core::Mat,
     out: &mut opencv::core::Mat,
@@ -1429,26 +2603,16 @@ pub fn cgp_invert(
     #[allow(unused_imports)]
     use opencv::{core, imgproc, prelude::*};
     {
-        core::bitwise_not(a, out, &core::no_array())?;
-    };
-    Ok(())
-}
-#[allow(unused_variables)]
-pub fn cgp_otsu_inv(
-    a: &opencv::core::Mat,
-    b: &opencv::core::Mat,
-    out: &mut opencv::core::Mat,
-    p: &Params,
-) -> opencv::Result<()> {
-    #[allow(unused_imports)]
-    use opencv::{core, imgproc, prelude::*};
-    {
-        imgproc::threshold(
+        let kernel = imgproc::get_gaussian_kernel(p.ksize(7), 0.0, core::CV_32F)?;
+        imgproc::sep_filter_2d(
             a,
             out,
+            -1,
+            &kernel,
+            &kernel,
+            core::Point::new(-1, -1),
             0.0,
-            255.0,
-            imgproc::THRESH_BINARY_INV | imgproc::THRESH_OTSU,
+            core::BORDER_REPLICATE,
         )?;
     };
     Ok(())
@@ -1467,6 +2631,21 @@ pub fn cgp_shift_left(
     };
     Ok(())
 }
+#[allow(unused_variables)]
+pub fn cgp_keep_round(
+    a: &opencv::core::Mat,
+    b: &opencv::core::Mat,
+    out: &mut opencv::core::Mat,
+    p: &Params,
+) -> opencv::Result<()> {
+    #[allow(unused_imports)]
+    use opencv::{core, imgproc, prelude::*};
+    {
+        let (at_least, bound) = (p.i1.rem_euclid(2) == 0, p.unit());
+        keep_regions(a, out, SPECK, |c| Ok((circularity(c)? >= bound) == at_least))?;
+    };
+    Ok(())
+}
 
 /// The object's mask (255 on the object, 0 elsewhere) in a BGR 8-bit image.
 pub fn detect(bgr: &opencv::core::Mat) -> opencv::Result<opencv::core::Mat> {
@@ -1474,17 +2653,17 @@ pub fn detect(bgr: &opencv::core::Mat) -> opencv::Result<opencv::core::Mat> {
     let [in_r, in_g, in_b, in_h, in_s, in_v, in_grey]: [opencv::core::Mat; 7] = input_channels(bgr)?
         .try_into()
         .expect("input_channels gives 7 planes");
-    // node 2: otsu_inv(in_h) — a <= Otsu's level of a
-    let mut n2_otsu_inv = opencv::core::Mat::default();
-    cgp_otsu_inv(&in_h, &in_h, &mut n2_otsu_inv, &Params { real: 0.0, i0: 0, i1: 0, freq: 0.0, orient: 0.0 })?;
-    // node 21: invert(n2_otsu_inv) — 255 - a
-    let mut n21_invert = opencv::core::Mat::default();
-    cgp_invert(&n2_otsu_inv, &n2_otsu_inv, &mut n21_invert, &Params { real: 0.0, i0: 0, i1: 0, freq: 0.0, orient: 0.0 })?;
-    // node 29: shift_left(n21_invert) (i0 = 14) — move the image left by 1 + i0 pixels
-    let mut n29_shift_left = opencv::core::Mat::default();
-    cgp_shift_left(&n21_invert, &n21_invert, &mut n29_shift_left, &Params { real: 0.0, i0: 14, i1: 0, freq: 0.0, orient: 0.0 })?;
+    // node 2: shift_left(in_h) (i0 = 4) — move the image left by 1 + i0 pixels
+    let mut n2_shift_left = opencv::core::Mat::default();
+    cgp_shift_left(&in_h, &in_h, &mut n2_shift_left, &Params { real: 0.0, i0: 4, i1: 0, freq: 0.0, orient: 0.0 })?;
+    // node 21: gaussian(n2_shift_left) (i0 = 11) — Gaussian blur, kernel 3 + 2 (i0 mod 7), sigma from the kernel (separable float kernel: twice as fast as OpenCV's fixed-point GaussianBlur here)
+    let mut n21_gaussian = opencv::core::Mat::default();
+    cgp_gaussian(&n2_shift_left, &n2_shift_left, &mut n21_gaussian, &Params { real: 0.0, i0: 11, i1: 0, freq: 0.0, orient: 0.0 })?;
+    // node 29: keep_round(n21_gaussian) (real = 0.396218623182913, i1 = 13) — keep the regions of a > 127 (not specks, outlines of under 8 pixels) whose circularity 4 pi area / perimeter^2 is at least unit (i1 even) or below it (odd)
+    let mut n29_keep_round = opencv::core::Mat::default();
+    cgp_keep_round(&n21_gaussian, &n21_gaussian, &mut n29_keep_round, &Params { real: 0.396218623182913, i0: 0, i1: 13, freq: 0.0, orient: 0.0 })?;
     // The mask: the output image where it exceeds 127.
-    output_mask(&n29_shift_left)
+    output_mask(&n29_keep_round)
 }
 }
 pub mod g08 {
@@ -1615,6 +2794,134 @@ pub fn input_channels(
         ],
     )
 }
+pub fn foreground(a: &opencv::core::Mat) -> opencv::Result<opencv::core::Mat> {
+    let mut fg = opencv::core::Mat::default();
+    opencv::imgproc::threshold(
+        a,
+        &mut fg,
+        127.0,
+        255.0,
+        opencv::imgproc::THRESH_BINARY,
+    )?;
+    Ok(fg)
+}
+pub fn outlines(
+    a: &opencv::core::Mat,
+) -> opencv::Result<opencv::core::Vector<opencv::core::Vector<opencv::core::Point>>> {
+    let mut outlines = opencv::core::Vector::<
+        opencv::core::Vector<opencv::core::Point>,
+    >::new();
+    opencv::imgproc::find_contours(
+        &foreground(a)?,
+        &mut outlines,
+        opencv::imgproc::RETR_EXTERNAL,
+        opencv::imgproc::CHAIN_APPROX_NONE,
+        opencv::core::Point::new(0, 0),
+    )?;
+    Ok(outlines)
+}
+pub fn keep_outlines(
+    a: &opencv::core::Mat,
+    out: &mut opencv::core::Mat,
+    outlines: &opencv::core::Vector<opencv::core::Vector<opencv::core::Point>>,
+    kept: &[i32],
+) -> opencv::Result<()> {
+    use opencv::prelude::*;
+    let mut filled = opencv::core::Mat::new_size_with_default(
+        a.size()?,
+        opencv::core::CV_8UC1,
+        opencv::core::Scalar::all(0.0),
+    )?;
+    for &i in kept {
+        opencv::imgproc::draw_contours(
+            &mut filled,
+            outlines,
+            i,
+            opencv::core::Scalar::all(255.0),
+            opencv::imgproc::FILLED,
+            opencv::imgproc::LINE_8,
+            &opencv::core::no_array(),
+            i32::MAX,
+            opencv::core::Point::new(0, 0),
+        )?;
+    }
+    opencv::core::bitwise_and(&filled, &foreground(a)?, out, &opencv::core::no_array())
+}
+pub fn keep_regions(
+    a: &opencv::core::Mat,
+    out: &mut opencv::core::Mat,
+    least_points: usize,
+    keep: impl Fn(&opencv::core::Vector<opencv::core::Point>) -> opencv::Result<bool>,
+) -> opencv::Result<()> {
+    let outlines = outlines(a)?;
+    let mut kept = Vec::new();
+    for (i, c) in outlines.iter().enumerate() {
+        if c.len() >= least_points && keep(&c)? {
+            kept.push(i as i32);
+        }
+    }
+    keep_outlines(a, out, &outlines, &kept)
+}
+pub fn keep_best(
+    a: &opencv::core::Mat,
+    out: &mut opencv::core::Mat,
+    score: impl Fn(&opencv::core::Vector<opencv::core::Point>) -> opencv::Result<f64>,
+) -> opencv::Result<()> {
+    let outlines = outlines(a)?;
+    let mut best: Option<(i32, f64)> = None;
+    for (i, c) in outlines.iter().enumerate() {
+        let s = score(&c)?;
+        if best.is_none_or(|(_, b)| s > b) {
+            best = Some((i as i32, s));
+        }
+    }
+    let kept: Vec<i32> = best.map(|(i, _)| i).into_iter().collect();
+    keep_outlines(a, out, &outlines, &kept)
+}
+pub const SPECK: usize = 8;
+pub fn circularity(
+    c: &opencv::core::Vector<opencv::core::Point>,
+) -> opencv::Result<f64> {
+    let perimeter = opencv::imgproc::arc_length(c, true)?;
+    let area = opencv::imgproc::contour_area(c, false)?;
+    Ok(
+        if perimeter > 0.0 {
+            (4.0 * std::f64::consts::PI * area / (perimeter * perimeter)).min(1.0)
+        } else {
+            0.0
+        },
+    )
+}
+pub fn aspect(c: &opencv::core::Vector<opencv::core::Point>) -> opencv::Result<f64> {
+    let size = opencv::imgproc::min_area_rect(c)?.size;
+    let (short, long) = (
+        size.width.min(size.height) as f64,
+        size.width.max(size.height) as f64,
+    );
+    Ok(if long > 0.0 { short / long } else { 0.0 })
+}
+pub fn solidity(c: &opencv::core::Vector<opencv::core::Point>) -> opencv::Result<f64> {
+    let mut hull = opencv::core::Vector::<opencv::core::Point>::new();
+    opencv::imgproc::convex_hull(c, &mut hull, false, true)?;
+    let hull_area = opencv::imgproc::contour_area(&hull, false)?;
+    Ok(
+        if hull_area > 0.0 {
+            (opencv::imgproc::contour_area(c, false)? / hull_area).min(1.0)
+        } else {
+            0.0
+        },
+    )
+}
+pub fn centre(
+    c: &opencv::core::Vector<opencv::core::Point>,
+) -> opencv::Result<(f64, f64)> {
+    let m = opencv::imgproc::moments(c, false)?;
+    if m.m00 > 0.0 {
+        return Ok((m.m10 / m.m00, m.m01 / m.m00));
+    }
+    let first = c.get(0)?;
+    Ok((first.x as f64, first.y as f64))
+}
 pub fn output_mask(last: &opencv::core::Mat) -> opencv::Result<opencv::core::Mat> {
     let mut mask = opencv::core::Mat::default();
     opencv::imgproc::threshold(
@@ -1627,7 +2934,7 @@ pub fn output_mask(last: &opencv::core::Mat) -> opencv::Result<opencv::core::Mat
     Ok(mask)
 }
 #[allow(unused_variables)]
-pub fn cgp_box(
+pub fn cgp_sobel_y(
     a: &opencv::core::Mat,
     b: &opencv::core::Mat,
     out: &mut opencv::core::Mat,
@@ -1636,19 +2943,24 @@ pub fn cgp_box(
     #[allow(unused_imports)]
     use opencv::{core, imgproc, prelude::*};
     {
-        let k = p.ksize(7);
-        imgproc::blur(
+        let mut wide = core::Mat::default();
+        imgproc::sobel(
             a,
-            out,
-            core::Size::new(k, k),
-            core::Point::new(-1, -1),
+            &mut wide,
+            core::CV_32F,
+            0,
+            1,
+            p.ksize(3),
+            1.0,
+            0.0,
             core::BORDER_REPLICATE,
         )?;
+        core::convert_scale_abs(&wide, out, p.gain() / 4.0, 0.0)?;
     };
     Ok(())
 }
 #[allow(unused_variables)]
-pub fn cgp_dilate(
+pub fn cgp_threshold_inv(
     a: &opencv::core::Mat,
     b: &opencv::core::Mat,
     out: &mut opencv::core::Mat,
@@ -1657,7 +2969,7 @@ pub fn cgp_dilate(
     #[allow(unused_imports)]
     use opencv::{core, imgproc, prelude::*};
     {
-        morphology(a, out, imgproc::MORPH_DILATE, &structuring_element(p, 5)?)?;
+        imgproc::threshold(a, out, p.level(), 255.0, imgproc::THRESH_BINARY_INV)?;
     };
     Ok(())
 }
@@ -1668,20 +2980,20 @@ pub fn detect(bgr: &opencv::core::Mat) -> opencv::Result<opencv::core::Mat> {
     let [in_r, in_g, in_b, in_h, in_s, in_v, in_grey]: [opencv::core::Mat; 7] = input_channels(bgr)?
         .try_into()
         .expect("input_channels gives 7 planes");
-    // node 8: dilate(in_v) (i0 = 14, i1 = 11) — dilation
-    let mut n8_dilate = opencv::core::Mat::default();
-    cgp_dilate(&in_v, &in_v, &mut n8_dilate, &Params { real: 0.0, i0: 14, i1: 11, freq: 0.0, orient: 0.0 })?;
-    // node 29: box(n8_dilate) (i0 = 11) — box (mean) blur, kernel 3 + 2 (i0 mod 7)
-    let mut n29_box = opencv::core::Mat::default();
-    cgp_box(&n8_dilate, &n8_dilate, &mut n29_box, &Params { real: 0.0, i0: 11, i1: 0, freq: 0.0, orient: 0.0 })?;
+    // node 8: threshold_inv(in_v) (real = 0.7486048574765998) — a <= level
+    let mut n8_threshold_inv = opencv::core::Mat::default();
+    cgp_threshold_inv(&in_v, &in_v, &mut n8_threshold_inv, &Params { real: 0.7486048574765998, i0: 0, i1: 0, freq: 0.0, orient: 0.0 })?;
+    // node 29: sobel_y(n8_threshold_inv) (real = -0.009865036449931086, i0 = 11) — |d/dy| * gain / 4, aperture 3 + 2 (i0 mod 3)
+    let mut n29_sobel_y = opencv::core::Mat::default();
+    cgp_sobel_y(&n8_threshold_inv, &n8_threshold_inv, &mut n29_sobel_y, &Params { real: -0.009865036449931086, i0: 11, i1: 0, freq: 0.0, orient: 0.0 })?;
     // The mask: the output image where it exceeds 127.
-    output_mask(&n29_box)
+    output_mask(&n29_sobel_y)
 }
 }
 pub mod g09 {
 //! CGP-IP detector exported by evovis from test genome 9 (seed 9).
 //!
-//! Seed 9, 0 generations, 3 active steps. Train: MCC 0.000, F1 0.000, IoU 0.000.
+//! Seed 9, 0 generations, 4 active steps. Train: MCC 0.000, F1 0.000, IoU 0.000.
 //!
 //! Generated code that needs only the `opencv` crate; it computes the same masks as the
 //! evolver's interpreter, bit for bit. Change the detector, not this file.
@@ -1806,6 +3118,134 @@ pub fn input_channels(
         ],
     )
 }
+pub fn foreground(a: &opencv::core::Mat) -> opencv::Result<opencv::core::Mat> {
+    let mut fg = opencv::core::Mat::default();
+    opencv::imgproc::threshold(
+        a,
+        &mut fg,
+        127.0,
+        255.0,
+        opencv::imgproc::THRESH_BINARY,
+    )?;
+    Ok(fg)
+}
+pub fn outlines(
+    a: &opencv::core::Mat,
+) -> opencv::Result<opencv::core::Vector<opencv::core::Vector<opencv::core::Point>>> {
+    let mut outlines = opencv::core::Vector::<
+        opencv::core::Vector<opencv::core::Point>,
+    >::new();
+    opencv::imgproc::find_contours(
+        &foreground(a)?,
+        &mut outlines,
+        opencv::imgproc::RETR_EXTERNAL,
+        opencv::imgproc::CHAIN_APPROX_NONE,
+        opencv::core::Point::new(0, 0),
+    )?;
+    Ok(outlines)
+}
+pub fn keep_outlines(
+    a: &opencv::core::Mat,
+    out: &mut opencv::core::Mat,
+    outlines: &opencv::core::Vector<opencv::core::Vector<opencv::core::Point>>,
+    kept: &[i32],
+) -> opencv::Result<()> {
+    use opencv::prelude::*;
+    let mut filled = opencv::core::Mat::new_size_with_default(
+        a.size()?,
+        opencv::core::CV_8UC1,
+        opencv::core::Scalar::all(0.0),
+    )?;
+    for &i in kept {
+        opencv::imgproc::draw_contours(
+            &mut filled,
+            outlines,
+            i,
+            opencv::core::Scalar::all(255.0),
+            opencv::imgproc::FILLED,
+            opencv::imgproc::LINE_8,
+            &opencv::core::no_array(),
+            i32::MAX,
+            opencv::core::Point::new(0, 0),
+        )?;
+    }
+    opencv::core::bitwise_and(&filled, &foreground(a)?, out, &opencv::core::no_array())
+}
+pub fn keep_regions(
+    a: &opencv::core::Mat,
+    out: &mut opencv::core::Mat,
+    least_points: usize,
+    keep: impl Fn(&opencv::core::Vector<opencv::core::Point>) -> opencv::Result<bool>,
+) -> opencv::Result<()> {
+    let outlines = outlines(a)?;
+    let mut kept = Vec::new();
+    for (i, c) in outlines.iter().enumerate() {
+        if c.len() >= least_points && keep(&c)? {
+            kept.push(i as i32);
+        }
+    }
+    keep_outlines(a, out, &outlines, &kept)
+}
+pub fn keep_best(
+    a: &opencv::core::Mat,
+    out: &mut opencv::core::Mat,
+    score: impl Fn(&opencv::core::Vector<opencv::core::Point>) -> opencv::Result<f64>,
+) -> opencv::Result<()> {
+    let outlines = outlines(a)?;
+    let mut best: Option<(i32, f64)> = None;
+    for (i, c) in outlines.iter().enumerate() {
+        let s = score(&c)?;
+        if best.is_none_or(|(_, b)| s > b) {
+            best = Some((i as i32, s));
+        }
+    }
+    let kept: Vec<i32> = best.map(|(i, _)| i).into_iter().collect();
+    keep_outlines(a, out, &outlines, &kept)
+}
+pub const SPECK: usize = 8;
+pub fn circularity(
+    c: &opencv::core::Vector<opencv::core::Point>,
+) -> opencv::Result<f64> {
+    let perimeter = opencv::imgproc::arc_length(c, true)?;
+    let area = opencv::imgproc::contour_area(c, false)?;
+    Ok(
+        if perimeter > 0.0 {
+            (4.0 * std::f64::consts::PI * area / (perimeter * perimeter)).min(1.0)
+        } else {
+            0.0
+        },
+    )
+}
+pub fn aspect(c: &opencv::core::Vector<opencv::core::Point>) -> opencv::Result<f64> {
+    let size = opencv::imgproc::min_area_rect(c)?.size;
+    let (short, long) = (
+        size.width.min(size.height) as f64,
+        size.width.max(size.height) as f64,
+    );
+    Ok(if long > 0.0 { short / long } else { 0.0 })
+}
+pub fn solidity(c: &opencv::core::Vector<opencv::core::Point>) -> opencv::Result<f64> {
+    let mut hull = opencv::core::Vector::<opencv::core::Point>::new();
+    opencv::imgproc::convex_hull(c, &mut hull, false, true)?;
+    let hull_area = opencv::imgproc::contour_area(&hull, false)?;
+    Ok(
+        if hull_area > 0.0 {
+            (opencv::imgproc::contour_area(c, false)? / hull_area).min(1.0)
+        } else {
+            0.0
+        },
+    )
+}
+pub fn centre(
+    c: &opencv::core::Vector<opencv::core::Point>,
+) -> opencv::Result<(f64, f64)> {
+    let m = opencv::imgproc::moments(c, false)?;
+    if m.m00 > 0.0 {
+        return Ok((m.m10 / m.m00, m.m01 / m.m00));
+    }
+    let first = c.get(0)?;
+    Ok((first.x as f64, first.y as f64))
+}
 pub fn output_mask(last: &opencv::core::Mat) -> opencv::Result<opencv::core::Mat> {
     let mut mask = opencv::core::Mat::default();
     opencv::imgproc::threshold(
@@ -1816,20 +3256,6 @@ pub fn output_mask(last: &opencv::core::Mat) -> opencv::Result<opencv::core::Mat
         opencv::imgproc::THRESH_BINARY,
     )?;
     Ok(mask)
-}
-#[allow(unused_variables)]
-pub fn cgp_add_const(
-    a: &opencv::core::Mat,
-    b: &opencv::core::Mat,
-    out: &mut opencv::core::Mat,
-    p: &Params,
-) -> opencv::Result<()> {
-    #[allow(unused_imports)]
-    use opencv::{core, imgproc, prelude::*};
-    {
-        a.convert_to(out, -1, 1.0, (255.0 * p.real.clamp(-1.0, 1.0)).round())?;
-    };
-    Ok(())
 }
 #[allow(unused_variables)]
 pub fn cgp_min(
@@ -1846,7 +3272,7 @@ pub fn cgp_min(
     Ok(())
 }
 #[allow(unused_variables)]
-pub fn cgp_dilate(
+pub fn cgp_average(
     a: &opencv::core::Mat,
     b: &opencv::core::Mat,
     out: &mut opencv::core::Mat,
@@ -1855,7 +3281,59 @@ pub fn cgp_dilate(
     #[allow(unused_imports)]
     use opencv::{core, imgproc, prelude::*};
     {
-        morphology(a, out, imgproc::MORPH_DILATE, &structuring_element(p, 5)?)?;
+        core::add_weighted(a, 0.5, b, 0.5, 0.0, out, -1)?;
+    };
+    Ok(())
+}
+#[allow(unused_variables)]
+pub fn cgp_gabor(
+    a: &opencv::core::Mat,
+    b: &opencv::core::Mat,
+    out: &mut opencv::core::Mat,
+    p: &Params,
+) -> opencv::Result<()> {
+    #[allow(unused_imports)]
+    use opencv::{core, imgproc, prelude::*};
+    {
+        let k = p.ksize(7);
+        let kernel = imgproc::get_gabor_kernel(
+            core::Size::new(k, k),
+            k as f64 / 4.0,
+            std::f64::consts::PI * p.orient.clamp(0.0, 1.0),
+            2.0 + 14.0 * p.freq.clamp(0.0, 1.0),
+            0.5,
+            0.0,
+            core::CV_32F,
+        )?;
+        let l1 = core::norm(&kernel, core::NORM_L1, &core::no_array())?;
+        let mut normalised = core::Mat::default();
+        kernel.convert_to(&mut normalised, -1, 1.0 / l1.max(1e-6), 0.0)?;
+        let (mut x, mut response) = (core::Mat::default(), core::Mat::default());
+        a.convert_to(&mut x, core::CV_32F, 1.0, 0.0)?;
+        imgproc::filter_2d(
+            &x,
+            &mut response,
+            core::CV_32F,
+            &normalised,
+            core::Point::new(-1, -1),
+            0.0,
+            core::BORDER_REPLICATE,
+        )?;
+        core::convert_scale_abs(&response, out, 2.0 * p.gain(), 0.0)?;
+    };
+    Ok(())
+}
+#[allow(unused_variables)]
+pub fn cgp_threshold(
+    a: &opencv::core::Mat,
+    b: &opencv::core::Mat,
+    out: &mut opencv::core::Mat,
+    p: &Params,
+) -> opencv::Result<()> {
+    #[allow(unused_imports)]
+    use opencv::{core, imgproc, prelude::*};
+    {
+        imgproc::threshold(a, out, p.level(), 255.0, imgproc::THRESH_BINARY)?;
     };
     Ok(())
 }
@@ -1866,21 +3344,1031 @@ pub fn detect(bgr: &opencv::core::Mat) -> opencv::Result<opencv::core::Mat> {
     let [in_r, in_g, in_b, in_h, in_s, in_v, in_grey]: [opencv::core::Mat; 7] = input_channels(bgr)?
         .try_into()
         .expect("input_channels gives 7 planes");
-    // node 15: min(in_r, in_grey) — per-pixel minimum
-    let mut n15_min = opencv::core::Mat::default();
-    cgp_min(&in_r, &in_grey, &mut n15_min, &Params { real: 0.0, i0: 0, i1: 0, freq: 0.0, orient: 0.0 })?;
-    // node 25: dilate(n15_min) (i0 = 0, i1 = 5) — dilation
-    let mut n25_dilate = opencv::core::Mat::default();
-    cgp_dilate(&n15_min, &n15_min, &mut n25_dilate, &Params { real: 0.0, i0: 0, i1: 5, freq: 0.0, orient: 0.0 })?;
-    // node 29: add_const(n25_dilate) (real = 0.41448323055829706) — a + 255 * real (real in -1..1), saturated
-    let mut n29_add_const = opencv::core::Mat::default();
-    cgp_add_const(&n25_dilate, &n25_dilate, &mut n29_add_const, &Params { real: 0.41448323055829706, i0: 0, i1: 0, freq: 0.0, orient: 0.0 })?;
+    // node 3: gabor(in_g) (real = -0.07735424751273046, i0 = 10, freq = 0.9291571084364758, orient = 0.8734367349733976) — |Gabor response|: kernel 3 + 2 (i0 mod 7), wavelength 2 + 14 freq, orientation pi orient, L1-normalised kernel, gain 2 gain
+    let mut n3_gabor = opencv::core::Mat::default();
+    cgp_gabor(&in_g, &in_g, &mut n3_gabor, &Params { real: -0.07735424751273046, i0: 10, i1: 0, freq: 0.9291571084364758, orient: 0.8734367349733976 })?;
+    // node 15: average(in_r, in_grey) — (a + b) / 2
+    let mut n15_average = opencv::core::Mat::default();
+    cgp_average(&in_r, &in_grey, &mut n15_average, &Params { real: 0.0, i0: 0, i1: 0, freq: 0.0, orient: 0.0 })?;
+    // node 25: threshold(n15_average) (real = 0.012169592608307855) — a > level
+    let mut n25_threshold = opencv::core::Mat::default();
+    cgp_threshold(&n15_average, &n15_average, &mut n25_threshold, &Params { real: 0.012169592608307855, i0: 0, i1: 0, freq: 0.0, orient: 0.0 })?;
+    // node 29: min(n25_threshold, n3_gabor) — per-pixel minimum
+    let mut n29_min = opencv::core::Mat::default();
+    cgp_min(&n25_threshold, &n3_gabor, &mut n29_min, &Params { real: 0.0, i0: 0, i1: 0, freq: 0.0, orient: 0.0 })?;
     // The mask: the output image where it exceeds 127.
-    output_mask(&n29_add_const)
+    output_mask(&n29_min)
 }
 }
 pub mod g10 {
-//! CGP-IP detector exported by evovis from test genome 10 (seed 13).
+//! CGP-IP detector exported by evovis from test genome 10 (seed 10).
+//!
+//! Seed 10, 0 generations, 1 active steps. Train: MCC 0.000, F1 0.000, IoU 0.000.
+//!
+//! Generated code that needs only the `opencv` crate; it computes the same masks as the
+//! evolver's interpreter, bit for bit. Change the detector, not this file.
+
+#![allow(dead_code, clippy::all)]
+
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Params {
+    pub real: f64,
+    pub i0: i32,
+    pub i1: i32,
+    pub freq: f64,
+    pub orient: f64,
+}
+impl Params {
+    pub fn unit(&self) -> f64 {
+        (self.real.clamp(-1.0, 1.0) + 1.0) / 2.0
+    }
+    pub fn level(&self) -> f64 {
+        (self.unit() * 255.0).round()
+    }
+    pub fn gain(&self) -> f64 {
+        (2.0f64).powf(2.0 * self.real.clamp(-1.0, 1.0))
+    }
+    pub fn ksize(&self, choices: i32) -> i32 {
+        3 + 2 * (self.i0.rem_euclid(choices))
+    }
+    pub fn pick(&self, choices: i32) -> i32 {
+        self.i1.rem_euclid(choices)
+    }
+}
+pub fn lut_map(
+    a: &opencv::core::Mat,
+    out: &mut opencv::core::Mat,
+    f: impl Fn(f64) -> f64,
+) -> opencv::Result<()> {
+    let table: Vec<u8> = (0..256)
+        .map(|x| {
+            let y = f(x as f64 / 255.0) * 255.0;
+            if y.is_finite() { y.round().clamp(0.0, 255.0) as u8 } else { 0 }
+        })
+        .collect();
+    let table = opencv::core::Mat::from_slice(&table)?;
+    opencv::core::lut(a, &table, out)
+}
+pub fn shift(
+    a: &opencv::core::Mat,
+    out: &mut opencv::core::Mat,
+    dx: i32,
+    dy: i32,
+) -> opencv::Result<()> {
+    use opencv::prelude::*;
+    let (w, h) = (a.cols(), a.rows());
+    let dx = dx.clamp(-(w - 1), w - 1);
+    let dy = dy.clamp(-(h - 1), h - 1);
+    let roi = opencv::core::Rect::new(
+        (-dx).max(0),
+        (-dy).max(0),
+        w - dx.abs(),
+        h - dy.abs(),
+    );
+    let part = a.roi(roi)?;
+    opencv::core::copy_make_border(
+        &part,
+        out,
+        dy.max(0),
+        (-dy).max(0),
+        dx.max(0),
+        (-dx).max(0),
+        opencv::core::BORDER_REPLICATE,
+        opencv::core::Scalar::default(),
+    )
+}
+pub fn structuring_element(
+    p: &Params,
+    choices: i32,
+) -> opencv::Result<opencv::core::Mat> {
+    let shapes = [
+        opencv::imgproc::MORPH_RECT,
+        opencv::imgproc::MORPH_ELLIPSE,
+        opencv::imgproc::MORPH_CROSS,
+    ];
+    let k = p.ksize(choices);
+    opencv::imgproc::get_structuring_element(
+        shapes[p.pick(3) as usize],
+        opencv::core::Size::new(k, k),
+        opencv::core::Point::new(-1, -1),
+    )
+}
+pub fn morphology(
+    a: &opencv::core::Mat,
+    out: &mut opencv::core::Mat,
+    op: i32,
+    kernel: &opencv::core::Mat,
+) -> opencv::Result<()> {
+    opencv::imgproc::morphology_ex(
+        a,
+        out,
+        op,
+        kernel,
+        opencv::core::Point::new(-1, -1),
+        1,
+        opencv::core::BORDER_REPLICATE,
+        opencv::imgproc::morphology_default_border_value()?,
+    )
+}
+pub fn input_channels(
+    bgr: &opencv::core::Mat,
+) -> opencv::Result<Vec<opencv::core::Mat>> {
+    let mut bgr_planes = opencv::core::Vector::<opencv::core::Mat>::new();
+    opencv::core::split(bgr, &mut bgr_planes)?;
+    let mut hsv = opencv::core::Mat::default();
+    opencv::imgproc::cvt_color(bgr, &mut hsv, opencv::imgproc::COLOR_BGR2HSV_FULL, 0)?;
+    let mut hsv_planes = opencv::core::Vector::<opencv::core::Mat>::new();
+    opencv::core::split(&hsv, &mut hsv_planes)?;
+    let mut grey = opencv::core::Mat::default();
+    opencv::imgproc::cvt_color(bgr, &mut grey, opencv::imgproc::COLOR_BGR2GRAY, 0)?;
+    Ok(
+        vec![
+            bgr_planes.get(2) ?, bgr_planes.get(1) ?, bgr_planes.get(0) ?, hsv_planes
+            .get(0) ?, hsv_planes.get(1) ?, hsv_planes.get(2) ?, grey,
+        ],
+    )
+}
+pub fn foreground(a: &opencv::core::Mat) -> opencv::Result<opencv::core::Mat> {
+    let mut fg = opencv::core::Mat::default();
+    opencv::imgproc::threshold(
+        a,
+        &mut fg,
+        127.0,
+        255.0,
+        opencv::imgproc::THRESH_BINARY,
+    )?;
+    Ok(fg)
+}
+pub fn outlines(
+    a: &opencv::core::Mat,
+) -> opencv::Result<opencv::core::Vector<opencv::core::Vector<opencv::core::Point>>> {
+    let mut outlines = opencv::core::Vector::<
+        opencv::core::Vector<opencv::core::Point>,
+    >::new();
+    opencv::imgproc::find_contours(
+        &foreground(a)?,
+        &mut outlines,
+        opencv::imgproc::RETR_EXTERNAL,
+        opencv::imgproc::CHAIN_APPROX_NONE,
+        opencv::core::Point::new(0, 0),
+    )?;
+    Ok(outlines)
+}
+pub fn keep_outlines(
+    a: &opencv::core::Mat,
+    out: &mut opencv::core::Mat,
+    outlines: &opencv::core::Vector<opencv::core::Vector<opencv::core::Point>>,
+    kept: &[i32],
+) -> opencv::Result<()> {
+    use opencv::prelude::*;
+    let mut filled = opencv::core::Mat::new_size_with_default(
+        a.size()?,
+        opencv::core::CV_8UC1,
+        opencv::core::Scalar::all(0.0),
+    )?;
+    for &i in kept {
+        opencv::imgproc::draw_contours(
+            &mut filled,
+            outlines,
+            i,
+            opencv::core::Scalar::all(255.0),
+            opencv::imgproc::FILLED,
+            opencv::imgproc::LINE_8,
+            &opencv::core::no_array(),
+            i32::MAX,
+            opencv::core::Point::new(0, 0),
+        )?;
+    }
+    opencv::core::bitwise_and(&filled, &foreground(a)?, out, &opencv::core::no_array())
+}
+pub fn keep_regions(
+    a: &opencv::core::Mat,
+    out: &mut opencv::core::Mat,
+    least_points: usize,
+    keep: impl Fn(&opencv::core::Vector<opencv::core::Point>) -> opencv::Result<bool>,
+) -> opencv::Result<()> {
+    let outlines = outlines(a)?;
+    let mut kept = Vec::new();
+    for (i, c) in outlines.iter().enumerate() {
+        if c.len() >= least_points && keep(&c)? {
+            kept.push(i as i32);
+        }
+    }
+    keep_outlines(a, out, &outlines, &kept)
+}
+pub fn keep_best(
+    a: &opencv::core::Mat,
+    out: &mut opencv::core::Mat,
+    score: impl Fn(&opencv::core::Vector<opencv::core::Point>) -> opencv::Result<f64>,
+) -> opencv::Result<()> {
+    let outlines = outlines(a)?;
+    let mut best: Option<(i32, f64)> = None;
+    for (i, c) in outlines.iter().enumerate() {
+        let s = score(&c)?;
+        if best.is_none_or(|(_, b)| s > b) {
+            best = Some((i as i32, s));
+        }
+    }
+    let kept: Vec<i32> = best.map(|(i, _)| i).into_iter().collect();
+    keep_outlines(a, out, &outlines, &kept)
+}
+pub const SPECK: usize = 8;
+pub fn circularity(
+    c: &opencv::core::Vector<opencv::core::Point>,
+) -> opencv::Result<f64> {
+    let perimeter = opencv::imgproc::arc_length(c, true)?;
+    let area = opencv::imgproc::contour_area(c, false)?;
+    Ok(
+        if perimeter > 0.0 {
+            (4.0 * std::f64::consts::PI * area / (perimeter * perimeter)).min(1.0)
+        } else {
+            0.0
+        },
+    )
+}
+pub fn aspect(c: &opencv::core::Vector<opencv::core::Point>) -> opencv::Result<f64> {
+    let size = opencv::imgproc::min_area_rect(c)?.size;
+    let (short, long) = (
+        size.width.min(size.height) as f64,
+        size.width.max(size.height) as f64,
+    );
+    Ok(if long > 0.0 { short / long } else { 0.0 })
+}
+pub fn solidity(c: &opencv::core::Vector<opencv::core::Point>) -> opencv::Result<f64> {
+    let mut hull = opencv::core::Vector::<opencv::core::Point>::new();
+    opencv::imgproc::convex_hull(c, &mut hull, false, true)?;
+    let hull_area = opencv::imgproc::contour_area(&hull, false)?;
+    Ok(
+        if hull_area > 0.0 {
+            (opencv::imgproc::contour_area(c, false)? / hull_area).min(1.0)
+        } else {
+            0.0
+        },
+    )
+}
+pub fn centre(
+    c: &opencv::core::Vector<opencv::core::Point>,
+) -> opencv::Result<(f64, f64)> {
+    let m = opencv::imgproc::moments(c, false)?;
+    if m.m00 > 0.0 {
+        return Ok((m.m10 / m.m00, m.m01 / m.m00));
+    }
+    let first = c.get(0)?;
+    Ok((first.x as f64, first.y as f64))
+}
+pub fn output_mask(last: &opencv::core::Mat) -> opencv::Result<opencv::core::Mat> {
+    let mut mask = opencv::core::Mat::default();
+    opencv::imgproc::threshold(
+        last,
+        &mut mask,
+        127.0,
+        255.0,
+        opencv::imgproc::THRESH_BINARY,
+    )?;
+    Ok(mask)
+}
+#[allow(unused_variables)]
+pub fn cgp_sobel_mag(
+    a: &opencv::core::Mat,
+    b: &opencv::core::Mat,
+    out: &mut opencv::core::Mat,
+    p: &Params,
+) -> opencv::Result<()> {
+    #[allow(unused_imports)]
+    use opencv::{core, imgproc, prelude::*};
+    {
+        let (mut dx, mut dy, mut magnitude) = (
+            core::Mat::default(),
+            core::Mat::default(),
+            core::Mat::default(),
+        );
+        imgproc::sobel(
+            a,
+            &mut dx,
+            core::CV_32F,
+            1,
+            0,
+            3,
+            1.0,
+            0.0,
+            core::BORDER_REPLICATE,
+        )?;
+        imgproc::sobel(
+            a,
+            &mut dy,
+            core::CV_32F,
+            0,
+            1,
+            3,
+            1.0,
+            0.0,
+            core::BORDER_REPLICATE,
+        )?;
+        core::magnitude(&dx, &dy, &mut magnitude)?;
+        magnitude.convert_to(out, core::CV_8U, p.gain() / 4.0, 0.0)?;
+    };
+    Ok(())
+}
+
+/// The object's mask (255 on the object, 0 elsewhere) in a BGR 8-bit image.
+pub fn detect(bgr: &opencv::core::Mat) -> opencv::Result<opencv::core::Mat> {
+    // The inputs: R, G, B, H, S, V, grey.
+    let [in_r, in_g, in_b, in_h, in_s, in_v, in_grey]: [opencv::core::Mat; 7] = input_channels(bgr)?
+        .try_into()
+        .expect("input_channels gives 7 planes");
+    // node 29: sobel_mag(in_grey) (real = -0.15260422613088176) — gradient magnitude * gain / 4, 3x3 Sobel
+    let mut n29_sobel_mag = opencv::core::Mat::default();
+    cgp_sobel_mag(&in_grey, &in_grey, &mut n29_sobel_mag, &Params { real: -0.15260422613088176, i0: 0, i1: 0, freq: 0.0, orient: 0.0 })?;
+    // The mask: the output image where it exceeds 127.
+    output_mask(&n29_sobel_mag)
+}
+}
+pub mod g11 {
+//! CGP-IP detector exported by evovis from test genome 11 (seed 11).
+//!
+//! Seed 11, 0 generations, 2 active steps. Train: MCC 0.000, F1 0.000, IoU 0.000.
+//!
+//! Generated code that needs only the `opencv` crate; it computes the same masks as the
+//! evolver's interpreter, bit for bit. Change the detector, not this file.
+
+#![allow(dead_code, clippy::all)]
+
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Params {
+    pub real: f64,
+    pub i0: i32,
+    pub i1: i32,
+    pub freq: f64,
+    pub orient: f64,
+}
+impl Params {
+    pub fn unit(&self) -> f64 {
+        (self.real.clamp(-1.0, 1.0) + 1.0) / 2.0
+    }
+    pub fn level(&self) -> f64 {
+        (self.unit() * 255.0).round()
+    }
+    pub fn gain(&self) -> f64 {
+        (2.0f64).powf(2.0 * self.real.clamp(-1.0, 1.0))
+    }
+    pub fn ksize(&self, choices: i32) -> i32 {
+        3 + 2 * (self.i0.rem_euclid(choices))
+    }
+    pub fn pick(&self, choices: i32) -> i32 {
+        self.i1.rem_euclid(choices)
+    }
+}
+pub fn lut_map(
+    a: &opencv::core::Mat,
+    out: &mut opencv::core::Mat,
+    f: impl Fn(f64) -> f64,
+) -> opencv::Result<()> {
+    let table: Vec<u8> = (0..256)
+        .map(|x| {
+            let y = f(x as f64 / 255.0) * 255.0;
+            if y.is_finite() { y.round().clamp(0.0, 255.0) as u8 } else { 0 }
+        })
+        .collect();
+    let table = opencv::core::Mat::from_slice(&table)?;
+    opencv::core::lut(a, &table, out)
+}
+pub fn shift(
+    a: &opencv::core::Mat,
+    out: &mut opencv::core::Mat,
+    dx: i32,
+    dy: i32,
+) -> opencv::Result<()> {
+    use opencv::prelude::*;
+    let (w, h) = (a.cols(), a.rows());
+    let dx = dx.clamp(-(w - 1), w - 1);
+    let dy = dy.clamp(-(h - 1), h - 1);
+    let roi = opencv::core::Rect::new(
+        (-dx).max(0),
+        (-dy).max(0),
+        w - dx.abs(),
+        h - dy.abs(),
+    );
+    let part = a.roi(roi)?;
+    opencv::core::copy_make_border(
+        &part,
+        out,
+        dy.max(0),
+        (-dy).max(0),
+        dx.max(0),
+        (-dx).max(0),
+        opencv::core::BORDER_REPLICATE,
+        opencv::core::Scalar::default(),
+    )
+}
+pub fn structuring_element(
+    p: &Params,
+    choices: i32,
+) -> opencv::Result<opencv::core::Mat> {
+    let shapes = [
+        opencv::imgproc::MORPH_RECT,
+        opencv::imgproc::MORPH_ELLIPSE,
+        opencv::imgproc::MORPH_CROSS,
+    ];
+    let k = p.ksize(choices);
+    opencv::imgproc::get_structuring_element(
+        shapes[p.pick(3) as usize],
+        opencv::core::Size::new(k, k),
+        opencv::core::Point::new(-1, -1),
+    )
+}
+pub fn morphology(
+    a: &opencv::core::Mat,
+    out: &mut opencv::core::Mat,
+    op: i32,
+    kernel: &opencv::core::Mat,
+) -> opencv::Result<()> {
+    opencv::imgproc::morphology_ex(
+        a,
+        out,
+        op,
+        kernel,
+        opencv::core::Point::new(-1, -1),
+        1,
+        opencv::core::BORDER_REPLICATE,
+        opencv::imgproc::morphology_default_border_value()?,
+    )
+}
+pub fn input_channels(
+    bgr: &opencv::core::Mat,
+) -> opencv::Result<Vec<opencv::core::Mat>> {
+    let mut bgr_planes = opencv::core::Vector::<opencv::core::Mat>::new();
+    opencv::core::split(bgr, &mut bgr_planes)?;
+    let mut hsv = opencv::core::Mat::default();
+    opencv::imgproc::cvt_color(bgr, &mut hsv, opencv::imgproc::COLOR_BGR2HSV_FULL, 0)?;
+    let mut hsv_planes = opencv::core::Vector::<opencv::core::Mat>::new();
+    opencv::core::split(&hsv, &mut hsv_planes)?;
+    let mut grey = opencv::core::Mat::default();
+    opencv::imgproc::cvt_color(bgr, &mut grey, opencv::imgproc::COLOR_BGR2GRAY, 0)?;
+    Ok(
+        vec![
+            bgr_planes.get(2) ?, bgr_planes.get(1) ?, bgr_planes.get(0) ?, hsv_planes
+            .get(0) ?, hsv_planes.get(1) ?, hsv_planes.get(2) ?, grey,
+        ],
+    )
+}
+pub fn foreground(a: &opencv::core::Mat) -> opencv::Result<opencv::core::Mat> {
+    let mut fg = opencv::core::Mat::default();
+    opencv::imgproc::threshold(
+        a,
+        &mut fg,
+        127.0,
+        255.0,
+        opencv::imgproc::THRESH_BINARY,
+    )?;
+    Ok(fg)
+}
+pub fn outlines(
+    a: &opencv::core::Mat,
+) -> opencv::Result<opencv::core::Vector<opencv::core::Vector<opencv::core::Point>>> {
+    let mut outlines = opencv::core::Vector::<
+        opencv::core::Vector<opencv::core::Point>,
+    >::new();
+    opencv::imgproc::find_contours(
+        &foreground(a)?,
+        &mut outlines,
+        opencv::imgproc::RETR_EXTERNAL,
+        opencv::imgproc::CHAIN_APPROX_NONE,
+        opencv::core::Point::new(0, 0),
+    )?;
+    Ok(outlines)
+}
+pub fn keep_outlines(
+    a: &opencv::core::Mat,
+    out: &mut opencv::core::Mat,
+    outlines: &opencv::core::Vector<opencv::core::Vector<opencv::core::Point>>,
+    kept: &[i32],
+) -> opencv::Result<()> {
+    use opencv::prelude::*;
+    let mut filled = opencv::core::Mat::new_size_with_default(
+        a.size()?,
+        opencv::core::CV_8UC1,
+        opencv::core::Scalar::all(0.0),
+    )?;
+    for &i in kept {
+        opencv::imgproc::draw_contours(
+            &mut filled,
+            outlines,
+            i,
+            opencv::core::Scalar::all(255.0),
+            opencv::imgproc::FILLED,
+            opencv::imgproc::LINE_8,
+            &opencv::core::no_array(),
+            i32::MAX,
+            opencv::core::Point::new(0, 0),
+        )?;
+    }
+    opencv::core::bitwise_and(&filled, &foreground(a)?, out, &opencv::core::no_array())
+}
+pub fn keep_regions(
+    a: &opencv::core::Mat,
+    out: &mut opencv::core::Mat,
+    least_points: usize,
+    keep: impl Fn(&opencv::core::Vector<opencv::core::Point>) -> opencv::Result<bool>,
+) -> opencv::Result<()> {
+    let outlines = outlines(a)?;
+    let mut kept = Vec::new();
+    for (i, c) in outlines.iter().enumerate() {
+        if c.len() >= least_points && keep(&c)? {
+            kept.push(i as i32);
+        }
+    }
+    keep_outlines(a, out, &outlines, &kept)
+}
+pub fn keep_best(
+    a: &opencv::core::Mat,
+    out: &mut opencv::core::Mat,
+    score: impl Fn(&opencv::core::Vector<opencv::core::Point>) -> opencv::Result<f64>,
+) -> opencv::Result<()> {
+    let outlines = outlines(a)?;
+    let mut best: Option<(i32, f64)> = None;
+    for (i, c) in outlines.iter().enumerate() {
+        let s = score(&c)?;
+        if best.is_none_or(|(_, b)| s > b) {
+            best = Some((i as i32, s));
+        }
+    }
+    let kept: Vec<i32> = best.map(|(i, _)| i).into_iter().collect();
+    keep_outlines(a, out, &outlines, &kept)
+}
+pub const SPECK: usize = 8;
+pub fn circularity(
+    c: &opencv::core::Vector<opencv::core::Point>,
+) -> opencv::Result<f64> {
+    let perimeter = opencv::imgproc::arc_length(c, true)?;
+    let area = opencv::imgproc::contour_area(c, false)?;
+    Ok(
+        if perimeter > 0.0 {
+            (4.0 * std::f64::consts::PI * area / (perimeter * perimeter)).min(1.0)
+        } else {
+            0.0
+        },
+    )
+}
+pub fn aspect(c: &opencv::core::Vector<opencv::core::Point>) -> opencv::Result<f64> {
+    let size = opencv::imgproc::min_area_rect(c)?.size;
+    let (short, long) = (
+        size.width.min(size.height) as f64,
+        size.width.max(size.height) as f64,
+    );
+    Ok(if long > 0.0 { short / long } else { 0.0 })
+}
+pub fn solidity(c: &opencv::core::Vector<opencv::core::Point>) -> opencv::Result<f64> {
+    let mut hull = opencv::core::Vector::<opencv::core::Point>::new();
+    opencv::imgproc::convex_hull(c, &mut hull, false, true)?;
+    let hull_area = opencv::imgproc::contour_area(&hull, false)?;
+    Ok(
+        if hull_area > 0.0 {
+            (opencv::imgproc::contour_area(c, false)? / hull_area).min(1.0)
+        } else {
+            0.0
+        },
+    )
+}
+pub fn centre(
+    c: &opencv::core::Vector<opencv::core::Point>,
+) -> opencv::Result<(f64, f64)> {
+    let m = opencv::imgproc::moments(c, false)?;
+    if m.m00 > 0.0 {
+        return Ok((m.m10 / m.m00, m.m01 / m.m00));
+    }
+    let first = c.get(0)?;
+    Ok((first.x as f64, first.y as f64))
+}
+pub fn output_mask(last: &opencv::core::Mat) -> opencv::Result<opencv::core::Mat> {
+    let mut mask = opencv::core::Mat::default();
+    opencv::imgproc::threshold(
+        last,
+        &mut mask,
+        127.0,
+        255.0,
+        opencv::imgproc::THRESH_BINARY,
+    )?;
+    Ok(mask)
+}
+#[allow(unused_variables)]
+pub fn cgp_sobel_mag(
+    a: &opencv::core::Mat,
+    b: &opencv::core::Mat,
+    out: &mut opencv::core::Mat,
+    p: &Params,
+) -> opencv::Result<()> {
+    #[allow(unused_imports)]
+    use opencv::{core, imgproc, prelude::*};
+    {
+        let (mut dx, mut dy, mut magnitude) = (
+            core::Mat::default(),
+            core::Mat::default(),
+            core::Mat::default(),
+        );
+        imgproc::sobel(
+            a,
+            &mut dx,
+            core::CV_32F,
+            1,
+            0,
+            3,
+            1.0,
+            0.0,
+            core::BORDER_REPLICATE,
+        )?;
+        imgproc::sobel(
+            a,
+            &mut dy,
+            core::CV_32F,
+            0,
+            1,
+            3,
+            1.0,
+            0.0,
+            core::BORDER_REPLICATE,
+        )?;
+        core::magnitude(&dx, &dy, &mut magnitude)?;
+        magnitude.convert_to(out, core::CV_8U, p.gain() / 4.0, 0.0)?;
+    };
+    Ok(())
+}
+#[allow(unused_variables)]
+pub fn cgp_keep_area(
+    a: &opencv::core::Mat,
+    b: &opencv::core::Mat,
+    out: &mut opencv::core::Mat,
+    p: &Params,
+) -> opencv::Result<()> {
+    #[allow(unused_imports)]
+    use opencv::{core, imgproc, prelude::*};
+    {
+        let hi = (a.rows() * a.cols()) as f64 * 0.5f64.powi(p.i1.rem_euclid(16));
+        let lo = hi * 0.5f64.powi(1 + p.i0.rem_euclid(16));
+        keep_regions(
+            a,
+            out,
+            0,
+            |c| {
+                let area = imgproc::contour_area(c, false)?;
+                Ok(area >= lo && area < hi)
+            },
+        )?;
+    };
+    Ok(())
+}
+
+/// The object's mask (255 on the object, 0 elsewhere) in a BGR 8-bit image.
+pub fn detect(bgr: &opencv::core::Mat) -> opencv::Result<opencv::core::Mat> {
+    // The inputs: R, G, B, H, S, V, grey.
+    let [in_r, in_g, in_b, in_h, in_s, in_v, in_grey]: [opencv::core::Mat; 7] = input_channels(bgr)?
+        .try_into()
+        .expect("input_channels gives 7 planes");
+    // node 1: keep_area(in_grey) (i0 = 8, i1 = 15) — keep the regions of a > 127 whose outline encloses lo..hi of the image's area, hi = 2^-(i1 mod 16), lo = hi 2^-(1 + i0 mod 16)
+    let mut n1_keep_area = opencv::core::Mat::default();
+    cgp_keep_area(&in_grey, &in_grey, &mut n1_keep_area, &Params { real: 0.0, i0: 8, i1: 15, freq: 0.0, orient: 0.0 })?;
+    // node 29: sobel_mag(n1_keep_area) (real = 0.18524843435893823) — gradient magnitude * gain / 4, 3x3 Sobel
+    let mut n29_sobel_mag = opencv::core::Mat::default();
+    cgp_sobel_mag(&n1_keep_area, &n1_keep_area, &mut n29_sobel_mag, &Params { real: 0.18524843435893823, i0: 0, i1: 0, freq: 0.0, orient: 0.0 })?;
+    // The mask: the output image where it exceeds 127.
+    output_mask(&n29_sobel_mag)
+}
+}
+pub mod g12 {
+//! CGP-IP detector exported by evovis from test genome 12 (seed 12).
+//!
+//! Seed 12, 0 generations, 2 active steps. Train: MCC 0.000, F1 0.000, IoU 0.000.
+//!
+//! Generated code that needs only the `opencv` crate; it computes the same masks as the
+//! evolver's interpreter, bit for bit. Change the detector, not this file.
+
+#![allow(dead_code, clippy::all)]
+
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Params {
+    pub real: f64,
+    pub i0: i32,
+    pub i1: i32,
+    pub freq: f64,
+    pub orient: f64,
+}
+impl Params {
+    pub fn unit(&self) -> f64 {
+        (self.real.clamp(-1.0, 1.0) + 1.0) / 2.0
+    }
+    pub fn level(&self) -> f64 {
+        (self.unit() * 255.0).round()
+    }
+    pub fn gain(&self) -> f64 {
+        (2.0f64).powf(2.0 * self.real.clamp(-1.0, 1.0))
+    }
+    pub fn ksize(&self, choices: i32) -> i32 {
+        3 + 2 * (self.i0.rem_euclid(choices))
+    }
+    pub fn pick(&self, choices: i32) -> i32 {
+        self.i1.rem_euclid(choices)
+    }
+}
+pub fn lut_map(
+    a: &opencv::core::Mat,
+    out: &mut opencv::core::Mat,
+    f: impl Fn(f64) -> f64,
+) -> opencv::Result<()> {
+    let table: Vec<u8> = (0..256)
+        .map(|x| {
+            let y = f(x as f64 / 255.0) * 255.0;
+            if y.is_finite() { y.round().clamp(0.0, 255.0) as u8 } else { 0 }
+        })
+        .collect();
+    let table = opencv::core::Mat::from_slice(&table)?;
+    opencv::core::lut(a, &table, out)
+}
+pub fn shift(
+    a: &opencv::core::Mat,
+    out: &mut opencv::core::Mat,
+    dx: i32,
+    dy: i32,
+) -> opencv::Result<()> {
+    use opencv::prelude::*;
+    let (w, h) = (a.cols(), a.rows());
+    let dx = dx.clamp(-(w - 1), w - 1);
+    let dy = dy.clamp(-(h - 1), h - 1);
+    let roi = opencv::core::Rect::new(
+        (-dx).max(0),
+        (-dy).max(0),
+        w - dx.abs(),
+        h - dy.abs(),
+    );
+    let part = a.roi(roi)?;
+    opencv::core::copy_make_border(
+        &part,
+        out,
+        dy.max(0),
+        (-dy).max(0),
+        dx.max(0),
+        (-dx).max(0),
+        opencv::core::BORDER_REPLICATE,
+        opencv::core::Scalar::default(),
+    )
+}
+pub fn structuring_element(
+    p: &Params,
+    choices: i32,
+) -> opencv::Result<opencv::core::Mat> {
+    let shapes = [
+        opencv::imgproc::MORPH_RECT,
+        opencv::imgproc::MORPH_ELLIPSE,
+        opencv::imgproc::MORPH_CROSS,
+    ];
+    let k = p.ksize(choices);
+    opencv::imgproc::get_structuring_element(
+        shapes[p.pick(3) as usize],
+        opencv::core::Size::new(k, k),
+        opencv::core::Point::new(-1, -1),
+    )
+}
+pub fn morphology(
+    a: &opencv::core::Mat,
+    out: &mut opencv::core::Mat,
+    op: i32,
+    kernel: &opencv::core::Mat,
+) -> opencv::Result<()> {
+    opencv::imgproc::morphology_ex(
+        a,
+        out,
+        op,
+        kernel,
+        opencv::core::Point::new(-1, -1),
+        1,
+        opencv::core::BORDER_REPLICATE,
+        opencv::imgproc::morphology_default_border_value()?,
+    )
+}
+pub fn input_channels(
+    bgr: &opencv::core::Mat,
+) -> opencv::Result<Vec<opencv::core::Mat>> {
+    let mut bgr_planes = opencv::core::Vector::<opencv::core::Mat>::new();
+    opencv::core::split(bgr, &mut bgr_planes)?;
+    let mut hsv = opencv::core::Mat::default();
+    opencv::imgproc::cvt_color(bgr, &mut hsv, opencv::imgproc::COLOR_BGR2HSV_FULL, 0)?;
+    let mut hsv_planes = opencv::core::Vector::<opencv::core::Mat>::new();
+    opencv::core::split(&hsv, &mut hsv_planes)?;
+    let mut grey = opencv::core::Mat::default();
+    opencv::imgproc::cvt_color(bgr, &mut grey, opencv::imgproc::COLOR_BGR2GRAY, 0)?;
+    Ok(
+        vec![
+            bgr_planes.get(2) ?, bgr_planes.get(1) ?, bgr_planes.get(0) ?, hsv_planes
+            .get(0) ?, hsv_planes.get(1) ?, hsv_planes.get(2) ?, grey,
+        ],
+    )
+}
+pub fn foreground(a: &opencv::core::Mat) -> opencv::Result<opencv::core::Mat> {
+    let mut fg = opencv::core::Mat::default();
+    opencv::imgproc::threshold(
+        a,
+        &mut fg,
+        127.0,
+        255.0,
+        opencv::imgproc::THRESH_BINARY,
+    )?;
+    Ok(fg)
+}
+pub fn outlines(
+    a: &opencv::core::Mat,
+) -> opencv::Result<opencv::core::Vector<opencv::core::Vector<opencv::core::Point>>> {
+    let mut outlines = opencv::core::Vector::<
+        opencv::core::Vector<opencv::core::Point>,
+    >::new();
+    opencv::imgproc::find_contours(
+        &foreground(a)?,
+        &mut outlines,
+        opencv::imgproc::RETR_EXTERNAL,
+        opencv::imgproc::CHAIN_APPROX_NONE,
+        opencv::core::Point::new(0, 0),
+    )?;
+    Ok(outlines)
+}
+pub fn keep_outlines(
+    a: &opencv::core::Mat,
+    out: &mut opencv::core::Mat,
+    outlines: &opencv::core::Vector<opencv::core::Vector<opencv::core::Point>>,
+    kept: &[i32],
+) -> opencv::Result<()> {
+    use opencv::prelude::*;
+    let mut filled = opencv::core::Mat::new_size_with_default(
+        a.size()?,
+        opencv::core::CV_8UC1,
+        opencv::core::Scalar::all(0.0),
+    )?;
+    for &i in kept {
+        opencv::imgproc::draw_contours(
+            &mut filled,
+            outlines,
+            i,
+            opencv::core::Scalar::all(255.0),
+            opencv::imgproc::FILLED,
+            opencv::imgproc::LINE_8,
+            &opencv::core::no_array(),
+            i32::MAX,
+            opencv::core::Point::new(0, 0),
+        )?;
+    }
+    opencv::core::bitwise_and(&filled, &foreground(a)?, out, &opencv::core::no_array())
+}
+pub fn keep_regions(
+    a: &opencv::core::Mat,
+    out: &mut opencv::core::Mat,
+    least_points: usize,
+    keep: impl Fn(&opencv::core::Vector<opencv::core::Point>) -> opencv::Result<bool>,
+) -> opencv::Result<()> {
+    let outlines = outlines(a)?;
+    let mut kept = Vec::new();
+    for (i, c) in outlines.iter().enumerate() {
+        if c.len() >= least_points && keep(&c)? {
+            kept.push(i as i32);
+        }
+    }
+    keep_outlines(a, out, &outlines, &kept)
+}
+pub fn keep_best(
+    a: &opencv::core::Mat,
+    out: &mut opencv::core::Mat,
+    score: impl Fn(&opencv::core::Vector<opencv::core::Point>) -> opencv::Result<f64>,
+) -> opencv::Result<()> {
+    let outlines = outlines(a)?;
+    let mut best: Option<(i32, f64)> = None;
+    for (i, c) in outlines.iter().enumerate() {
+        let s = score(&c)?;
+        if best.is_none_or(|(_, b)| s > b) {
+            best = Some((i as i32, s));
+        }
+    }
+    let kept: Vec<i32> = best.map(|(i, _)| i).into_iter().collect();
+    keep_outlines(a, out, &outlines, &kept)
+}
+pub const SPECK: usize = 8;
+pub fn circularity(
+    c: &opencv::core::Vector<opencv::core::Point>,
+) -> opencv::Result<f64> {
+    let perimeter = opencv::imgproc::arc_length(c, true)?;
+    let area = opencv::imgproc::contour_area(c, false)?;
+    Ok(
+        if perimeter > 0.0 {
+            (4.0 * std::f64::consts::PI * area / (perimeter * perimeter)).min(1.0)
+        } else {
+            0.0
+        },
+    )
+}
+pub fn aspect(c: &opencv::core::Vector<opencv::core::Point>) -> opencv::Result<f64> {
+    let size = opencv::imgproc::min_area_rect(c)?.size;
+    let (short, long) = (
+        size.width.min(size.height) as f64,
+        size.width.max(size.height) as f64,
+    );
+    Ok(if long > 0.0 { short / long } else { 0.0 })
+}
+pub fn solidity(c: &opencv::core::Vector<opencv::core::Point>) -> opencv::Result<f64> {
+    let mut hull = opencv::core::Vector::<opencv::core::Point>::new();
+    opencv::imgproc::convex_hull(c, &mut hull, false, true)?;
+    let hull_area = opencv::imgproc::contour_area(&hull, false)?;
+    Ok(
+        if hull_area > 0.0 {
+            (opencv::imgproc::contour_area(c, false)? / hull_area).min(1.0)
+        } else {
+            0.0
+        },
+    )
+}
+pub fn centre(
+    c: &opencv::core::Vector<opencv::core::Point>,
+) -> opencv::Result<(f64, f64)> {
+    let m = opencv::imgproc::moments(c, false)?;
+    if m.m00 > 0.0 {
+        return Ok((m.m10 / m.m00, m.m01 / m.m00));
+    }
+    let first = c.get(0)?;
+    Ok((first.x as f64, first.y as f64))
+}
+pub fn output_mask(last: &opencv::core::Mat) -> opencv::Result<opencv::core::Mat> {
+    let mut mask = opencv::core::Mat::default();
+    opencv::imgproc::threshold(
+        last,
+        &mut mask,
+        127.0,
+        255.0,
+        opencv::imgproc::THRESH_BINARY,
+    )?;
+    Ok(mask)
+}
+#[allow(unused_variables)]
+pub fn cgp_fill_holes(
+    a: &opencv::core::Mat,
+    b: &opencv::core::Mat,
+    out: &mut opencv::core::Mat,
+    p: &Params,
+) -> opencv::Result<()> {
+    #[allow(unused_imports)]
+    use opencv::{core, imgproc, prelude::*};
+    {
+        let mut padded = core::Mat::default();
+        core::copy_make_border(
+            &foreground(a)?,
+            &mut padded,
+            1,
+            1,
+            1,
+            1,
+            core::BORDER_CONSTANT,
+            core::Scalar::all(0.0),
+        )?;
+        imgproc::flood_fill(
+            &mut padded,
+            core::Point::new(0, 0),
+            core::Scalar::all(128.0),
+            None,
+            core::Scalar::all(0.0),
+            core::Scalar::all(0.0),
+            4,
+        )?;
+        let inside = padded.roi(core::Rect::new(1, 1, a.cols(), a.rows()))?;
+        core::compare(&inside, &core::Scalar::all(128.0), out, core::CMP_NE)?;
+    };
+    Ok(())
+}
+#[allow(unused_variables)]
+pub fn cgp_keep_round(
+    a: &opencv::core::Mat,
+    b: &opencv::core::Mat,
+    out: &mut opencv::core::Mat,
+    p: &Params,
+) -> opencv::Result<()> {
+    #[allow(unused_imports)]
+    use opencv::{core, imgproc, prelude::*};
+    {
+        let (at_least, bound) = (p.i1.rem_euclid(2) == 0, p.unit());
+        keep_regions(a, out, SPECK, |c| Ok((circularity(c)? >= bound) == at_least))?;
+    };
+    Ok(())
+}
+
+/// The object's mask (255 on the object, 0 elsewhere) in a BGR 8-bit image.
+pub fn detect(bgr: &opencv::core::Mat) -> opencv::Result<opencv::core::Mat> {
+    // The inputs: R, G, B, H, S, V, grey.
+    let [in_r, in_g, in_b, in_h, in_s, in_v, in_grey]: [opencv::core::Mat; 7] = input_channels(bgr)?
+        .try_into()
+        .expect("input_channels gives 7 planes");
+    // node 1: fill_holes(in_h) — the regions of a > 127 with their holes filled (the background that does not reach the image's border, 4-connected)
+    let mut n1_fill_holes = opencv::core::Mat::default();
+    cgp_fill_holes(&in_h, &in_h, &mut n1_fill_holes, &Params { real: 0.0, i0: 0, i1: 0, freq: 0.0, orient: 0.0 })?;
+    // node 29: keep_round(n1_fill_holes) (real = -0.8160375823944443, i1 = 0) — keep the regions of a > 127 (not specks, outlines of under 8 pixels) whose circularity 4 pi area / perimeter^2 is at least unit (i1 even) or below it (odd)
+    let mut n29_keep_round = opencv::core::Mat::default();
+    cgp_keep_round(&n1_fill_holes, &n1_fill_holes, &mut n29_keep_round, &Params { real: -0.8160375823944443, i0: 0, i1: 0, freq: 0.0, orient: 0.0 })?;
+    // The mask: the output image where it exceeds 127.
+    output_mask(&n29_keep_round)
+}
+}
+pub mod g13 {
+//! CGP-IP detector exported by evovis from test genome 13 (seed 13).
 //!
 //! Seed 13, 0 generations, 2 active steps. Train: MCC 0.000, F1 0.000, IoU 0.000.
 //!
@@ -2007,6 +4495,134 @@ pub fn input_channels(
         ],
     )
 }
+pub fn foreground(a: &opencv::core::Mat) -> opencv::Result<opencv::core::Mat> {
+    let mut fg = opencv::core::Mat::default();
+    opencv::imgproc::threshold(
+        a,
+        &mut fg,
+        127.0,
+        255.0,
+        opencv::imgproc::THRESH_BINARY,
+    )?;
+    Ok(fg)
+}
+pub fn outlines(
+    a: &opencv::core::Mat,
+) -> opencv::Result<opencv::core::Vector<opencv::core::Vector<opencv::core::Point>>> {
+    let mut outlines = opencv::core::Vector::<
+        opencv::core::Vector<opencv::core::Point>,
+    >::new();
+    opencv::imgproc::find_contours(
+        &foreground(a)?,
+        &mut outlines,
+        opencv::imgproc::RETR_EXTERNAL,
+        opencv::imgproc::CHAIN_APPROX_NONE,
+        opencv::core::Point::new(0, 0),
+    )?;
+    Ok(outlines)
+}
+pub fn keep_outlines(
+    a: &opencv::core::Mat,
+    out: &mut opencv::core::Mat,
+    outlines: &opencv::core::Vector<opencv::core::Vector<opencv::core::Point>>,
+    kept: &[i32],
+) -> opencv::Result<()> {
+    use opencv::prelude::*;
+    let mut filled = opencv::core::Mat::new_size_with_default(
+        a.size()?,
+        opencv::core::CV_8UC1,
+        opencv::core::Scalar::all(0.0),
+    )?;
+    for &i in kept {
+        opencv::imgproc::draw_contours(
+            &mut filled,
+            outlines,
+            i,
+            opencv::core::Scalar::all(255.0),
+            opencv::imgproc::FILLED,
+            opencv::imgproc::LINE_8,
+            &opencv::core::no_array(),
+            i32::MAX,
+            opencv::core::Point::new(0, 0),
+        )?;
+    }
+    opencv::core::bitwise_and(&filled, &foreground(a)?, out, &opencv::core::no_array())
+}
+pub fn keep_regions(
+    a: &opencv::core::Mat,
+    out: &mut opencv::core::Mat,
+    least_points: usize,
+    keep: impl Fn(&opencv::core::Vector<opencv::core::Point>) -> opencv::Result<bool>,
+) -> opencv::Result<()> {
+    let outlines = outlines(a)?;
+    let mut kept = Vec::new();
+    for (i, c) in outlines.iter().enumerate() {
+        if c.len() >= least_points && keep(&c)? {
+            kept.push(i as i32);
+        }
+    }
+    keep_outlines(a, out, &outlines, &kept)
+}
+pub fn keep_best(
+    a: &opencv::core::Mat,
+    out: &mut opencv::core::Mat,
+    score: impl Fn(&opencv::core::Vector<opencv::core::Point>) -> opencv::Result<f64>,
+) -> opencv::Result<()> {
+    let outlines = outlines(a)?;
+    let mut best: Option<(i32, f64)> = None;
+    for (i, c) in outlines.iter().enumerate() {
+        let s = score(&c)?;
+        if best.is_none_or(|(_, b)| s > b) {
+            best = Some((i as i32, s));
+        }
+    }
+    let kept: Vec<i32> = best.map(|(i, _)| i).into_iter().collect();
+    keep_outlines(a, out, &outlines, &kept)
+}
+pub const SPECK: usize = 8;
+pub fn circularity(
+    c: &opencv::core::Vector<opencv::core::Point>,
+) -> opencv::Result<f64> {
+    let perimeter = opencv::imgproc::arc_length(c, true)?;
+    let area = opencv::imgproc::contour_area(c, false)?;
+    Ok(
+        if perimeter > 0.0 {
+            (4.0 * std::f64::consts::PI * area / (perimeter * perimeter)).min(1.0)
+        } else {
+            0.0
+        },
+    )
+}
+pub fn aspect(c: &opencv::core::Vector<opencv::core::Point>) -> opencv::Result<f64> {
+    let size = opencv::imgproc::min_area_rect(c)?.size;
+    let (short, long) = (
+        size.width.min(size.height) as f64,
+        size.width.max(size.height) as f64,
+    );
+    Ok(if long > 0.0 { short / long } else { 0.0 })
+}
+pub fn solidity(c: &opencv::core::Vector<opencv::core::Point>) -> opencv::Result<f64> {
+    let mut hull = opencv::core::Vector::<opencv::core::Point>::new();
+    opencv::imgproc::convex_hull(c, &mut hull, false, true)?;
+    let hull_area = opencv::imgproc::contour_area(&hull, false)?;
+    Ok(
+        if hull_area > 0.0 {
+            (opencv::imgproc::contour_area(c, false)? / hull_area).min(1.0)
+        } else {
+            0.0
+        },
+    )
+}
+pub fn centre(
+    c: &opencv::core::Vector<opencv::core::Point>,
+) -> opencv::Result<(f64, f64)> {
+    let m = opencv::imgproc::moments(c, false)?;
+    if m.m00 > 0.0 {
+        return Ok((m.m10 / m.m00, m.m01 / m.m00));
+    }
+    let first = c.get(0)?;
+    Ok((first.x as f64, first.y as f64))
+}
 pub fn output_mask(last: &opencv::core::Mat) -> opencv::Result<opencv::core::Mat> {
     let mut mask = opencv::core::Mat::default();
     opencv::imgproc::threshold(
@@ -2017,27 +4633,6 @@ pub fn output_mask(last: &opencv::core::Mat) -> opencv::Result<opencv::core::Mat
         opencv::imgproc::THRESH_BINARY,
     )?;
     Ok(mask)
-}
-#[allow(unused_variables)]
-pub fn cgp_bilateral(
-    a: &opencv::core::Mat,
-    b: &opencv::core::Mat,
-    out: &mut opencv::core::Mat,
-    p: &Params,
-) -> opencv::Result<()> {
-    #[allow(unused_imports)]
-    use opencv::{core, imgproc, prelude::*};
-    {
-        imgproc::bilateral_filter(
-            a,
-            out,
-            p.ksize(2),
-            5.0 + 150.0 * p.unit(),
-            1.0 + p.i1.rem_euclid(16) as f64,
-            core::BORDER_REPLICATE,
-        )?;
-    };
-    Ok(())
 }
 #[allow(unused_variables)]
 pub fn cgp_sobel_mag(
@@ -2081,6 +4676,20 @@ pub fn cgp_sobel_mag(
     };
     Ok(())
 }
+#[allow(unused_variables)]
+pub fn cgp_close(
+    a: &opencv::core::Mat,
+    b: &opencv::core::Mat,
+    out: &mut opencv::core::Mat,
+    p: &Params,
+) -> opencv::Result<()> {
+    #[allow(unused_imports)]
+    use opencv::{core, imgproc, prelude::*};
+    {
+        morphology(a, out, imgproc::MORPH_CLOSE, &structuring_element(p, 5)?)?;
+    };
+    Ok(())
+}
 
 /// The object's mask (255 on the object, 0 elsewhere) in a BGR 8-bit image.
 pub fn detect(bgr: &opencv::core::Mat) -> opencv::Result<opencv::core::Mat> {
@@ -2088,18 +4697,18 @@ pub fn detect(bgr: &opencv::core::Mat) -> opencv::Result<opencv::core::Mat> {
     let [in_r, in_g, in_b, in_h, in_s, in_v, in_grey]: [opencv::core::Mat; 7] = input_channels(bgr)?
         .try_into()
         .expect("input_channels gives 7 planes");
-    // node 19: bilateral(in_b) (real = -0.28194564065254824, i0 = 6, i1 = 3) — bilateral filter, diameter 3 + 2 (i0 mod 2), sigma colour 5 + 150 unit, sigma space 1 + i1
-    let mut n19_bilateral = opencv::core::Mat::default();
-    cgp_bilateral(&in_b, &in_b, &mut n19_bilateral, &Params { real: -0.28194564065254824, i0: 6, i1: 3, freq: 0.0, orient: 0.0 })?;
-    // node 29: sobel_mag(n19_bilateral) (real = 0.11425984861982652) — gradient magnitude * gain / 4, 3x3 Sobel
-    let mut n29_sobel_mag = opencv::core::Mat::default();
-    cgp_sobel_mag(&n19_bilateral, &n19_bilateral, &mut n29_sobel_mag, &Params { real: 0.11425984861982652, i0: 0, i1: 0, freq: 0.0, orient: 0.0 })?;
+    // node 19: sobel_mag(in_b) (real = -0.28194564065254824) — gradient magnitude * gain / 4, 3x3 Sobel
+    let mut n19_sobel_mag = opencv::core::Mat::default();
+    cgp_sobel_mag(&in_b, &in_b, &mut n19_sobel_mag, &Params { real: -0.28194564065254824, i0: 0, i1: 0, freq: 0.0, orient: 0.0 })?;
+    // node 29: close(n19_sobel_mag) (i0 = 4, i1 = 13) — closing
+    let mut n29_close = opencv::core::Mat::default();
+    cgp_close(&n19_sobel_mag, &n19_sobel_mag, &mut n29_close, &Params { real: 0.0, i0: 4, i1: 13, freq: 0.0, orient: 0.0 })?;
     // The mask: the output image where it exceeds 127.
-    output_mask(&n29_sobel_mag)
+    output_mask(&n29_close)
 }
 }
-pub mod g11 {
-//! CGP-IP detector exported by evovis from test genome 11 (seed 14).
+pub mod g14 {
+//! CGP-IP detector exported by evovis from test genome 14 (seed 14).
 //!
 //! Seed 14, 0 generations, 5 active steps. Train: MCC 0.000, F1 0.000, IoU 0.000.
 //!
@@ -2226,6 +4835,134 @@ pub fn input_channels(
         ],
     )
 }
+pub fn foreground(a: &opencv::core::Mat) -> opencv::Result<opencv::core::Mat> {
+    let mut fg = opencv::core::Mat::default();
+    opencv::imgproc::threshold(
+        a,
+        &mut fg,
+        127.0,
+        255.0,
+        opencv::imgproc::THRESH_BINARY,
+    )?;
+    Ok(fg)
+}
+pub fn outlines(
+    a: &opencv::core::Mat,
+) -> opencv::Result<opencv::core::Vector<opencv::core::Vector<opencv::core::Point>>> {
+    let mut outlines = opencv::core::Vector::<
+        opencv::core::Vector<opencv::core::Point>,
+    >::new();
+    opencv::imgproc::find_contours(
+        &foreground(a)?,
+        &mut outlines,
+        opencv::imgproc::RETR_EXTERNAL,
+        opencv::imgproc::CHAIN_APPROX_NONE,
+        opencv::core::Point::new(0, 0),
+    )?;
+    Ok(outlines)
+}
+pub fn keep_outlines(
+    a: &opencv::core::Mat,
+    out: &mut opencv::core::Mat,
+    outlines: &opencv::core::Vector<opencv::core::Vector<opencv::core::Point>>,
+    kept: &[i32],
+) -> opencv::Result<()> {
+    use opencv::prelude::*;
+    let mut filled = opencv::core::Mat::new_size_with_default(
+        a.size()?,
+        opencv::core::CV_8UC1,
+        opencv::core::Scalar::all(0.0),
+    )?;
+    for &i in kept {
+        opencv::imgproc::draw_contours(
+            &mut filled,
+            outlines,
+            i,
+            opencv::core::Scalar::all(255.0),
+            opencv::imgproc::FILLED,
+            opencv::imgproc::LINE_8,
+            &opencv::core::no_array(),
+            i32::MAX,
+            opencv::core::Point::new(0, 0),
+        )?;
+    }
+    opencv::core::bitwise_and(&filled, &foreground(a)?, out, &opencv::core::no_array())
+}
+pub fn keep_regions(
+    a: &opencv::core::Mat,
+    out: &mut opencv::core::Mat,
+    least_points: usize,
+    keep: impl Fn(&opencv::core::Vector<opencv::core::Point>) -> opencv::Result<bool>,
+) -> opencv::Result<()> {
+    let outlines = outlines(a)?;
+    let mut kept = Vec::new();
+    for (i, c) in outlines.iter().enumerate() {
+        if c.len() >= least_points && keep(&c)? {
+            kept.push(i as i32);
+        }
+    }
+    keep_outlines(a, out, &outlines, &kept)
+}
+pub fn keep_best(
+    a: &opencv::core::Mat,
+    out: &mut opencv::core::Mat,
+    score: impl Fn(&opencv::core::Vector<opencv::core::Point>) -> opencv::Result<f64>,
+) -> opencv::Result<()> {
+    let outlines = outlines(a)?;
+    let mut best: Option<(i32, f64)> = None;
+    for (i, c) in outlines.iter().enumerate() {
+        let s = score(&c)?;
+        if best.is_none_or(|(_, b)| s > b) {
+            best = Some((i as i32, s));
+        }
+    }
+    let kept: Vec<i32> = best.map(|(i, _)| i).into_iter().collect();
+    keep_outlines(a, out, &outlines, &kept)
+}
+pub const SPECK: usize = 8;
+pub fn circularity(
+    c: &opencv::core::Vector<opencv::core::Point>,
+) -> opencv::Result<f64> {
+    let perimeter = opencv::imgproc::arc_length(c, true)?;
+    let area = opencv::imgproc::contour_area(c, false)?;
+    Ok(
+        if perimeter > 0.0 {
+            (4.0 * std::f64::consts::PI * area / (perimeter * perimeter)).min(1.0)
+        } else {
+            0.0
+        },
+    )
+}
+pub fn aspect(c: &opencv::core::Vector<opencv::core::Point>) -> opencv::Result<f64> {
+    let size = opencv::imgproc::min_area_rect(c)?.size;
+    let (short, long) = (
+        size.width.min(size.height) as f64,
+        size.width.max(size.height) as f64,
+    );
+    Ok(if long > 0.0 { short / long } else { 0.0 })
+}
+pub fn solidity(c: &opencv::core::Vector<opencv::core::Point>) -> opencv::Result<f64> {
+    let mut hull = opencv::core::Vector::<opencv::core::Point>::new();
+    opencv::imgproc::convex_hull(c, &mut hull, false, true)?;
+    let hull_area = opencv::imgproc::contour_area(&hull, false)?;
+    Ok(
+        if hull_area > 0.0 {
+            (opencv::imgproc::contour_area(c, false)? / hull_area).min(1.0)
+        } else {
+            0.0
+        },
+    )
+}
+pub fn centre(
+    c: &opencv::core::Vector<opencv::core::Point>,
+) -> opencv::Result<(f64, f64)> {
+    let m = opencv::imgproc::moments(c, false)?;
+    if m.m00 > 0.0 {
+        return Ok((m.m10 / m.m00, m.m01 / m.m00));
+    }
+    let first = c.get(0)?;
+    Ok((first.x as f64, first.y as f64))
+}
 pub fn output_mask(last: &opencv::core::Mat) -> opencv::Result<opencv::core::Mat> {
     let mut mask = opencv::core::Mat::default();
     opencv::imgproc::threshold(
@@ -2238,7 +4975,7 @@ pub fn output_mask(last: &opencv::core::Mat) -> opencv::Result<opencv::core::Mat
     Ok(mask)
 }
 #[allow(unused_variables)]
-pub fn cgp_multiply(
+pub fn cgp_mul_const(
     a: &opencv::core::Mat,
     b: &opencv::core::Mat,
     out: &mut opencv::core::Mat,
@@ -2247,12 +4984,12 @@ pub fn cgp_multiply(
     #[allow(unused_imports)]
     use opencv::{core, imgproc, prelude::*};
     {
-        core::multiply(a, b, out, 1.0 / 255.0, -1)?;
+        a.convert_to(out, -1, p.gain(), 0.0)?;
     };
     Ok(())
 }
 #[allow(unused_variables)]
-pub fn cgp_threshold(
+pub fn cgp_equalize_hist(
     a: &opencv::core::Mat,
     b: &opencv::core::Mat,
     out: &mut opencv::core::Mat,
@@ -2261,78 +4998,7 @@ pub fn cgp_threshold(
     #[allow(unused_imports)]
     use opencv::{core, imgproc, prelude::*};
     {
-        imgproc::threshold(a, out, p.level(), 255.0, imgproc::THRESH_BINARY)?;
-    };
-    Ok(())
-}
-#[allow(unused_variables)]
-pub fn cgp_otsu_inv(
-    a: &opencv::core::Mat,
-    b: &opencv::core::Mat,
-    out: &mut opencv::core::Mat,
-    p: &Params,
-) -> opencv::Result<()> {
-    #[allow(unused_imports)]
-    use opencv::{core, imgproc, prelude::*};
-    {
-        imgproc::threshold(
-            a,
-            out,
-            0.0,
-            255.0,
-            imgproc::THRESH_BINARY_INV | imgproc::THRESH_OTSU,
-        )?;
-    };
-    Ok(())
-}
-#[allow(unused_variables)]
-pub fn cgp_local_normalize(
-    a: &opencv::core::Mat,
-    b: &opencv::core::Mat,
-    out: &mut opencv::core::Mat,
-    p: &Params,
-) -> opencv::Result<()> {
-    #[allow(unused_imports)]
-    use opencv::{core, imgproc, prelude::*};
-    {
-        let k = 5 + 4 * p.i0.rem_euclid(8);
-        let size = core::Size::new(k, k);
-        let anchor = core::Point::new(-1, -1);
-        let (
-            mut x,
-            mut x2,
-            mut mean,
-            mut mean2,
-            mut mean_sq,
-            mut var,
-            mut std,
-            mut centred,
-            mut z,
-        ) = (
-            core::Mat::default(),
-            core::Mat::default(),
-            core::Mat::default(),
-            core::Mat::default(),
-            core::Mat::default(),
-            core::Mat::default(),
-            core::Mat::default(),
-            core::Mat::default(),
-            core::Mat::default(),
-        );
-        a.convert_to(&mut x, core::CV_32F, 1.0, 0.0)?;
-        core::multiply(&x, &x, &mut x2, 1.0, -1)?;
-        imgproc::blur(&x, &mut mean, size, anchor, core::BORDER_REPLICATE)?;
-        imgproc::blur(&x2, &mut mean2, size, anchor, core::BORDER_REPLICATE)?;
-        core::multiply(&mean, &mean, &mut mean_sq, 1.0, -1)?;
-        core::subtract(&mean2, &mean_sq, &mut var, &core::no_array(), -1)?;
-        let mut var_pos = core::Mat::default();
-        imgproc::threshold(&var, &mut var_pos, 0.0, 0.0, imgproc::THRESH_TOZERO)?;
-        core::sqrt(&var_pos, &mut std)?;
-        let mut std1 = core::Mat::default();
-        std.convert_to(&mut std1, -1, 1.0, 1.0)?;
-        core::subtract(&x, &mean, &mut centred, &core::no_array(), -1)?;
-        core::divide2(&centred, &std1, &mut z, 32.0, -1)?;
-        z.convert_to(out, core::CV_8U, 1.0, 128.0)?;
+        imgproc::equalize_hist(a, out)?;
     };
     Ok(())
 }
@@ -2350,173 +5016,8 @@ pub fn cgp_shift_left(
     };
     Ok(())
 }
-
-/// The object's mask (255 on the object, 0 elsewhere) in a BGR 8-bit image.
-pub fn detect(bgr: &opencv::core::Mat) -> opencv::Result<opencv::core::Mat> {
-    // The inputs: R, G, B, H, S, V, grey.
-    let [in_r, in_g, in_b, in_h, in_s, in_v, in_grey]: [opencv::core::Mat; 7] = input_channels(bgr)?
-        .try_into()
-        .expect("input_channels gives 7 planes");
-    // node 1: multiply(in_g, in_b) — a * b / 255
-    let mut n1_multiply = opencv::core::Mat::default();
-    cgp_multiply(&in_g, &in_b, &mut n1_multiply, &Params { real: 0.0, i0: 0, i1: 0, freq: 0.0, orient: 0.0 })?;
-    // node 4: local_normalize(n1_multiply) (i0 = 0) — 128 + 32 (a - local mean) / (local std + 1), window 5 + 4 (i0 mod 8)
-    let mut n4_local_normalize = opencv::core::Mat::default();
-    cgp_local_normalize(&n1_multiply, &n1_multiply, &mut n4_local_normalize, &Params { real: 0.0, i0: 0, i1: 0, freq: 0.0, orient: 0.0 })?;
-    // node 20: shift_left(n4_local_normalize) (i0 = 12) — move the image left by 1 + i0 pixels
-    let mut n20_shift_left = opencv::core::Mat::default();
-    cgp_shift_left(&n4_local_normalize, &n4_local_normalize, &mut n20_shift_left, &Params { real: 0.0, i0: 12, i1: 0, freq: 0.0, orient: 0.0 })?;
-    // node 25: threshold(n20_shift_left) (real = -0.03369823142703865) — a > level
-    let mut n25_threshold = opencv::core::Mat::default();
-    cgp_threshold(&n20_shift_left, &n20_shift_left, &mut n25_threshold, &Params { real: -0.03369823142703865, i0: 0, i1: 0, freq: 0.0, orient: 0.0 })?;
-    // node 29: otsu_inv(n25_threshold) — a <= Otsu's level of a
-    let mut n29_otsu_inv = opencv::core::Mat::default();
-    cgp_otsu_inv(&n25_threshold, &n25_threshold, &mut n29_otsu_inv, &Params { real: 0.0, i0: 0, i1: 0, freq: 0.0, orient: 0.0 })?;
-    // The mask: the output image where it exceeds 127.
-    output_mask(&n29_otsu_inv)
-}
-}
-pub mod g12 {
-//! CGP-IP detector exported by evovis from test genome 12 (seed 15).
-//!
-//! Seed 15, 0 generations, 1 active steps. Train: MCC 0.000, F1 0.000, IoU 0.000.
-//!
-//! Generated code that needs only the `opencv` crate; it computes the same masks as the
-//! evolver's interpreter, bit for bit. Change the detector, not this file.
-
-#![allow(dead_code, clippy::all)]
-
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct Params {
-    pub real: f64,
-    pub i0: i32,
-    pub i1: i32,
-    pub freq: f64,
-    pub orient: f64,
-}
-impl Params {
-    pub fn unit(&self) -> f64 {
-        (self.real.clamp(-1.0, 1.0) + 1.0) / 2.0
-    }
-    pub fn level(&self) -> f64 {
-        (self.unit() * 255.0).round()
-    }
-    pub fn gain(&self) -> f64 {
-        (2.0f64).powf(2.0 * self.real.clamp(-1.0, 1.0))
-    }
-    pub fn ksize(&self, choices: i32) -> i32 {
-        3 + 2 * (self.i0.rem_euclid(choices))
-    }
-    pub fn pick(&self, choices: i32) -> i32 {
-        self.i1.rem_euclid(choices)
-    }
-}
-pub fn lut_map(
-    a: &opencv::core::Mat,
-    out: &mut opencv::core::Mat,
-    f: impl Fn(f64) -> f64,
-) -> opencv::Result<()> {
-    let table: Vec<u8> = (0..256)
-        .map(|x| {
-            let y = f(x as f64 / 255.0) * 255.0;
-            if y.is_finite() { y.round().clamp(0.0, 255.0) as u8 } else { 0 }
-        })
-        .collect();
-    let table = opencv::core::Mat::from_slice(&table)?;
-    opencv::core::lut(a, &table, out)
-}
-pub fn shift(
-    a: &opencv::core::Mat,
-    out: &mut opencv::core::Mat,
-    dx: i32,
-    dy: i32,
-) -> opencv::Result<()> {
-    use opencv::prelude::*;
-    let (w, h) = (a.cols(), a.rows());
-    let dx = dx.clamp(-(w - 1), w - 1);
-    let dy = dy.clamp(-(h - 1), h - 1);
-    let roi = opencv::core::Rect::new(
-        (-dx).max(0),
-        (-dy).max(0),
-        w - dx.abs(),
-        h - dy.abs(),
-    );
-    let part = a.roi(roi)?;
-    opencv::core::copy_make_border(
-        &part,
-        out,
-        dy.max(0),
-        (-dy).max(0),
-        dx.max(0),
-        (-dx).max(0),
-        opencv::core::BORDER_REPLICATE,
-        opencv::core::Scalar::default(),
-    )
-}
-pub fn structuring_element(
-    p: &Params,
-    choices: i32,
-) -> opencv::Result<opencv::core::Mat> {
-    let shapes = [
-        opencv::imgproc::MORPH_RECT,
-        opencv::imgproc::MORPH_ELLIPSE,
-        opencv::imgproc::MORPH_CROSS,
-    ];
-    let k = p.ksize(choices);
-    opencv::imgproc::get_structuring_element(
-        shapes[p.pick(3) as usize],
-        opencv::core::Size::new(k, k),
-        opencv::core::Point::new(-1, -1),
-    )
-}
-pub fn morphology(
-    a: &opencv::core::Mat,
-    out: &mut opencv::core::Mat,
-    op: i32,
-    kernel: &opencv::core::Mat,
-) -> opencv::Result<()> {
-    opencv::imgproc::morphology_ex(
-        a,
-        out,
-        op,
-        kernel,
-        opencv::core::Point::new(-1, -1),
-        1,
-        opencv::core::BORDER_REPLICATE,
-        opencv::imgproc::morphology_default_border_value()?,
-    )
-}
-pub fn input_channels(
-    bgr: &opencv::core::Mat,
-) -> opencv::Result<Vec<opencv::core::Mat>> {
-    let mut bgr_planes = opencv::core::Vector::<opencv::core::Mat>::new();
-    opencv::core::split(bgr, &mut bgr_planes)?;
-    let mut hsv = opencv::core::Mat::default();
-    opencv::imgproc::cvt_color(bgr, &mut hsv, opencv::imgproc::COLOR_BGR2HSV_FULL, 0)?;
-    let mut hsv_planes = opencv::core::Vector::<opencv::core::Mat>::new();
-    opencv::core::split(&hsv, &mut hsv_planes)?;
-    let mut grey = opencv::core::Mat::default();
-    opencv::imgproc::cvt_color(bgr, &mut grey, opencv::imgproc::COLOR_BGR2GRAY, 0)?;
-    Ok(
-        vec![
-            bgr_planes.get(2) ?, bgr_planes.get(1) ?, bgr_planes.get(0) ?, hsv_planes
-            .get(0) ?, hsv_planes.get(1) ?, hsv_planes.get(2) ?, grey,
-        ],
-    )
-}
-pub fn output_mask(last: &opencv::core::Mat) -> opencv::Result<opencv::core::Mat> {
-    let mut mask = opencv::core::Mat::default();
-    opencv::imgproc::threshold(
-        last,
-        &mut mask,
-        127.0,
-        255.0,
-        opencv::imgproc::THRESH_BINARY,
-    )?;
-    Ok(mask)
-}
 #[allow(unused_variables)]
-pub fn cgp_local_min(
+pub fn cgp_const(
     a: &opencv::core::Mat,
     b: &opencv::core::Mat,
     out: &mut opencv::core::Mat,
@@ -2525,13 +5026,26 @@ pub fn cgp_local_min(
     #[allow(unused_imports)]
     use opencv::{core, imgproc, prelude::*};
     {
-        let k = p.ksize(15);
-        let kernel = imgproc::get_structuring_element(
-            imgproc::MORPH_RECT,
-            core::Size::new(k, k),
-            core::Point::new(-1, -1),
+        *out = core::Mat::new_size_with_default(
+            a.size()?,
+            core::CV_8UC1,
+            core::Scalar::all(p.level()),
         )?;
-        morphology(a, out, imgproc::MORPH_ERODE, &kernel)?;
+    };
+    Ok(())
+}
+#[allow(unused_variables)]
+pub fn cgp_keep_round(
+    a: &opencv::core::Mat,
+    b: &opencv::core::Mat,
+    out: &mut opencv::core::Mat,
+    p: &Params,
+) -> opencv::Result<()> {
+    #[allow(unused_imports)]
+    use opencv::{core, imgproc, prelude::*};
+    {
+        let (at_least, bound) = (p.i1.rem_euclid(2) == 0, p.unit());
+        keep_regions(a, out, SPECK, |c| Ok((circularity(c)? >= bound) == at_least))?;
     };
     Ok(())
 }
@@ -2542,15 +5056,27 @@ pub fn detect(bgr: &opencv::core::Mat) -> opencv::Result<opencv::core::Mat> {
     let [in_r, in_g, in_b, in_h, in_s, in_v, in_grey]: [opencv::core::Mat; 7] = input_channels(bgr)?
         .try_into()
         .expect("input_channels gives 7 planes");
-    // node 29: local_min(in_grey) (i0 = 4) — minimum over a square window
-    let mut n29_local_min = opencv::core::Mat::default();
-    cgp_local_min(&in_grey, &in_grey, &mut n29_local_min, &Params { real: 0.0, i0: 4, i1: 0, freq: 0.0, orient: 0.0 })?;
+    // node 1: mul_const(in_g) (real = -0.30839526858698196) — a * gain, gain = 2^(2 real) in 0.25..4, saturated
+    let mut n1_mul_const = opencv::core::Mat::default();
+    cgp_mul_const(&in_g, &in_g, &mut n1_mul_const, &Params { real: -0.30839526858698196, i0: 0, i1: 0, freq: 0.0, orient: 0.0 })?;
+    // node 4: const(n1_mul_const) (real = 0.5888279681467554) — an image of a's size filled with level
+    let mut n4_const = opencv::core::Mat::default();
+    cgp_const(&n1_mul_const, &n1_mul_const, &mut n4_const, &Params { real: 0.5888279681467554, i0: 0, i1: 0, freq: 0.0, orient: 0.0 })?;
+    // node 20: keep_round(n4_const) (real = 0.3380144041163504, i1 = 14) — keep the regions of a > 127 (not specks, outlines of under 8 pixels) whose circularity 4 pi area / perimeter^2 is at least unit (i1 even) or below it (odd)
+    let mut n20_keep_round = opencv::core::Mat::default();
+    cgp_keep_round(&n4_const, &n4_const, &mut n20_keep_round, &Params { real: 0.3380144041163504, i0: 0, i1: 14, freq: 0.0, orient: 0.0 })?;
+    // node 25: equalize_hist(n20_keep_round) — histogram equalisation
+    let mut n25_equalize_hist = opencv::core::Mat::default();
+    cgp_equalize_hist(&n20_keep_round, &n20_keep_round, &mut n25_equalize_hist, &Params { real: 0.0, i0: 0, i1: 0, freq: 0.0, orient: 0.0 })?;
+    // node 29: shift_left(n25_equalize_hist) (i0 = 13) — move the image left by 1 + i0 pixels
+    let mut n29_shift_left = opencv::core::Mat::default();
+    cgp_shift_left(&n25_equalize_hist, &n25_equalize_hist, &mut n29_shift_left, &Params { real: 0.0, i0: 13, i1: 0, freq: 0.0, orient: 0.0 })?;
     // The mask: the output image where it exceeds 127.
-    output_mask(&n29_local_min)
+    output_mask(&n29_shift_left)
 }
 }
-pub mod g13 {
-//! CGP-IP detector exported by evovis from test genome 13 (seed 16).
+pub mod g15 {
+//! CGP-IP detector exported by evovis from test genome 15 (seed 16).
 //!
 //! Seed 16, 0 generations, 2 active steps. Train: MCC 0.000, F1 0.000, IoU 0.000.
 //!
@@ -2677,6 +5203,134 @@ pub fn input_channels(
         ],
     )
 }
+pub fn foreground(a: &opencv::core::Mat) -> opencv::Result<opencv::core::Mat> {
+    let mut fg = opencv::core::Mat::default();
+    opencv::imgproc::threshold(
+        a,
+        &mut fg,
+        127.0,
+        255.0,
+        opencv::imgproc::THRESH_BINARY,
+    )?;
+    Ok(fg)
+}
+pub fn outlines(
+    a: &opencv::core::Mat,
+) -> opencv::Result<opencv::core::Vector<opencv::core::Vector<opencv::core::Point>>> {
+    let mut outlines = opencv::core::Vector::<
+        opencv::core::Vector<opencv::core::Point>,
+    >::new();
+    opencv::imgproc::find_contours(
+        &foreground(a)?,
+        &mut outlines,
+        opencv::imgproc::RETR_EXTERNAL,
+        opencv::imgproc::CHAIN_APPROX_NONE,
+        opencv::core::Point::new(0, 0),
+    )?;
+    Ok(outlines)
+}
+pub fn keep_outlines(
+    a: &opencv::core::Mat,
+    out: &mut opencv::core::Mat,
+    outlines: &opencv::core::Vector<opencv::core::Vector<opencv::core::Point>>,
+    kept: &[i32],
+) -> opencv::Result<()> {
+    use opencv::prelude::*;
+    let mut filled = opencv::core::Mat::new_size_with_default(
+        a.size()?,
+        opencv::core::CV_8UC1,
+        opencv::core::Scalar::all(0.0),
+    )?;
+    for &i in kept {
+        opencv::imgproc::draw_contours(
+            &mut filled,
+            outlines,
+            i,
+            opencv::core::Scalar::all(255.0),
+            opencv::imgproc::FILLED,
+            opencv::imgproc::LINE_8,
+            &opencv::core::no_array(),
+            i32::MAX,
+            opencv::core::Point::new(0, 0),
+        )?;
+    }
+    opencv::core::bitwise_and(&filled, &foreground(a)?, out, &opencv::core::no_array())
+}
+pub fn keep_regions(
+    a: &opencv::core::Mat,
+    out: &mut opencv::core::Mat,
+    least_points: usize,
+    keep: impl Fn(&opencv::core::Vector<opencv::core::Point>) -> opencv::Result<bool>,
+) -> opencv::Result<()> {
+    let outlines = outlines(a)?;
+    let mut kept = Vec::new();
+    for (i, c) in outlines.iter().enumerate() {
+        if c.len() >= least_points && keep(&c)? {
+            kept.push(i as i32);
+        }
+    }
+    keep_outlines(a, out, &outlines, &kept)
+}
+pub fn keep_best(
+    a: &opencv::core::Mat,
+    out: &mut opencv::core::Mat,
+    score: impl Fn(&opencv::core::Vector<opencv::core::Point>) -> opencv::Result<f64>,
+) -> opencv::Result<()> {
+    let outlines = outlines(a)?;
+    let mut best: Option<(i32, f64)> = None;
+    for (i, c) in outlines.iter().enumerate() {
+        let s = score(&c)?;
+        if best.is_none_or(|(_, b)| s > b) {
+            best = Some((i as i32, s));
+        }
+    }
+    let kept: Vec<i32> = best.map(|(i, _)| i).into_iter().collect();
+    keep_outlines(a, out, &outlines, &kept)
+}
+pub const SPECK: usize = 8;
+pub fn circularity(
+    c: &opencv::core::Vector<opencv::core::Point>,
+) -> opencv::Result<f64> {
+    let perimeter = opencv::imgproc::arc_length(c, true)?;
+    let area = opencv::imgproc::contour_area(c, false)?;
+    Ok(
+        if perimeter > 0.0 {
+            (4.0 * std::f64::consts::PI * area / (perimeter * perimeter)).min(1.0)
+        } else {
+            0.0
+        },
+    )
+}
+pub fn aspect(c: &opencv::core::Vector<opencv::core::Point>) -> opencv::Result<f64> {
+    let size = opencv::imgproc::min_area_rect(c)?.size;
+    let (short, long) = (
+        size.width.min(size.height) as f64,
+        size.width.max(size.height) as f64,
+    );
+    Ok(if long > 0.0 { short / long } else { 0.0 })
+}
+pub fn solidity(c: &opencv::core::Vector<opencv::core::Point>) -> opencv::Result<f64> {
+    let mut hull = opencv::core::Vector::<opencv::core::Point>::new();
+    opencv::imgproc::convex_hull(c, &mut hull, false, true)?;
+    let hull_area = opencv::imgproc::contour_area(&hull, false)?;
+    Ok(
+        if hull_area > 0.0 {
+            (opencv::imgproc::contour_area(c, false)? / hull_area).min(1.0)
+        } else {
+            0.0
+        },
+    )
+}
+pub fn centre(
+    c: &opencv::core::Vector<opencv::core::Point>,
+) -> opencv::Result<(f64, f64)> {
+    let m = opencv::imgproc::moments(c, false)?;
+    if m.m00 > 0.0 {
+        return Ok((m.m10 / m.m00, m.m01 / m.m00));
+    }
+    let first = c.get(0)?;
+    Ok((first.x as f64, first.y as f64))
+}
 pub fn output_mask(last: &opencv::core::Mat) -> opencv::Result<opencv::core::Mat> {
     let mut mask = opencv::core::Mat::default();
     opencv::imgproc::threshold(
@@ -2689,7 +5343,7 @@ pub fn output_mask(last: &opencv::core::Mat) -> opencv::Result<opencv::core::Mat
     Ok(mask)
 }
 #[allow(unused_variables)]
-pub fn cgp_laplacian(
+pub fn cgp_canny(
     a: &opencv::core::Mat,
     b: &opencv::core::Mat,
     out: &mut opencv::core::Mat,
@@ -2698,22 +5352,20 @@ pub fn cgp_laplacian(
     #[allow(unused_imports)]
     use opencv::{core, imgproc, prelude::*};
     {
-        let mut wide = core::Mat::default();
-        imgproc::laplacian(
+        let low = p.level();
+        imgproc::canny(
             a,
-            &mut wide,
-            core::CV_32F,
-            1 + 2 * p.i0.rem_euclid(3),
-            1.0,
-            0.0,
-            core::BORDER_REPLICATE,
+            out,
+            low,
+            low + 16.0 * (1 + p.i1.rem_euclid(16)) as f64,
+            3,
+            false,
         )?;
-        core::convert_scale_abs(&wide, out, p.gain() / 4.0, 0.0)?;
     };
     Ok(())
 }
 #[allow(unused_variables)]
-pub fn cgp_local_min(
+pub fn cgp_largest(
     a: &opencv::core::Mat,
     b: &opencv::core::Mat,
     out: &mut opencv::core::Mat,
@@ -2722,13 +5374,7 @@ pub fn cgp_local_min(
     #[allow(unused_imports)]
     use opencv::{core, imgproc, prelude::*};
     {
-        let k = p.ksize(15);
-        let kernel = imgproc::get_structuring_element(
-            imgproc::MORPH_RECT,
-            core::Size::new(k, k),
-            core::Point::new(-1, -1),
-        )?;
-        morphology(a, out, imgproc::MORPH_ERODE, &kernel)?;
+        keep_best(a, out, |c| imgproc::contour_area(c, false))?;
     };
     Ok(())
 }
@@ -2739,18 +5385,18 @@ pub fn detect(bgr: &opencv::core::Mat) -> opencv::Result<opencv::core::Mat> {
     let [in_r, in_g, in_b, in_h, in_s, in_v, in_grey]: [opencv::core::Mat; 7] = input_channels(bgr)?
         .try_into()
         .expect("input_channels gives 7 planes");
-    // node 11: local_min(in_grey) (i0 = 13) — minimum over a square window
-    let mut n11_local_min = opencv::core::Mat::default();
-    cgp_local_min(&in_grey, &in_grey, &mut n11_local_min, &Params { real: 0.0, i0: 13, i1: 0, freq: 0.0, orient: 0.0 })?;
-    // node 29: laplacian(n11_local_min) (real = -0.11196218774574751, i0 = 5) — |Laplacian| * gain / 4, aperture 1 + 2 (i0 mod 3)
-    let mut n29_laplacian = opencv::core::Mat::default();
-    cgp_laplacian(&n11_local_min, &n11_local_min, &mut n29_laplacian, &Params { real: -0.11196218774574751, i0: 5, i1: 0, freq: 0.0, orient: 0.0 })?;
+    // node 11: largest(in_grey) — keep the region of a > 127 whose outline encloses the most area (the first found of equals)
+    let mut n11_largest = opencv::core::Mat::default();
+    cgp_largest(&in_grey, &in_grey, &mut n11_largest, &Params { real: 0.0, i0: 0, i1: 0, freq: 0.0, orient: 0.0 })?;
+    // node 29: canny(n11_largest) (real = -0.11196218774574751, i1 = 0) — Canny edges, low threshold = level, high = low + 16 (1 + i1 mod 16)
+    let mut n29_canny = opencv::core::Mat::default();
+    cgp_canny(&n11_largest, &n11_largest, &mut n29_canny, &Params { real: -0.11196218774574751, i0: 0, i1: 0, freq: 0.0, orient: 0.0 })?;
     // The mask: the output image where it exceeds 127.
-    output_mask(&n29_laplacian)
+    output_mask(&n29_canny)
 }
 }
-pub mod g14 {
-//! CGP-IP detector exported by evovis from test genome 14 (seed 17).
+pub mod g16 {
+//! CGP-IP detector exported by evovis from test genome 16 (seed 17).
 //!
 //! Seed 17, 0 generations, 2 active steps. Train: MCC 0.000, F1 0.000, IoU 0.000.
 //!
@@ -2877,6 +5523,134 @@ pub fn input_channels(
         ],
     )
 }
+pub fn foreground(a: &opencv::core::Mat) -> opencv::Result<opencv::core::Mat> {
+    let mut fg = opencv::core::Mat::default();
+    opencv::imgproc::threshold(
+        a,
+        &mut fg,
+        127.0,
+        255.0,
+        opencv::imgproc::THRESH_BINARY,
+    )?;
+    Ok(fg)
+}
+pub fn outlines(
+    a: &opencv::core::Mat,
+) -> opencv::Result<opencv::core::Vector<opencv::core::Vector<opencv::core::Point>>> {
+    let mut outlines = opencv::core::Vector::<
+        opencv::core::Vector<opencv::core::Point>,
+    >::new();
+    opencv::imgproc::find_contours(
+        &foreground(a)?,
+        &mut outlines,
+        opencv::imgproc::RETR_EXTERNAL,
+        opencv::imgproc::CHAIN_APPROX_NONE,
+        opencv::core::Point::new(0, 0),
+    )?;
+    Ok(outlines)
+}
+pub fn keep_outlines(
+    a: &opencv::core::Mat,
+    out: &mut opencv::core::Mat,
+    outlines: &opencv::core::Vector<opencv::core::Vector<opencv::core::Point>>,
+    kept: &[i32],
+) -> opencv::Result<()> {
+    use opencv::prelude::*;
+    let mut filled = opencv::core::Mat::new_size_with_default(
+        a.size()?,
+        opencv::core::CV_8UC1,
+        opencv::core::Scalar::all(0.0),
+    )?;
+    for &i in kept {
+        opencv::imgproc::draw_contours(
+            &mut filled,
+            outlines,
+            i,
+            opencv::core::Scalar::all(255.0),
+            opencv::imgproc::FILLED,
+            opencv::imgproc::LINE_8,
+            &opencv::core::no_array(),
+            i32::MAX,
+            opencv::core::Point::new(0, 0),
+        )?;
+    }
+    opencv::core::bitwise_and(&filled, &foreground(a)?, out, &opencv::core::no_array())
+}
+pub fn keep_regions(
+    a: &opencv::core::Mat,
+    out: &mut opencv::core::Mat,
+    least_points: usize,
+    keep: impl Fn(&opencv::core::Vector<opencv::core::Point>) -> opencv::Result<bool>,
+) -> opencv::Result<()> {
+    let outlines = outlines(a)?;
+    let mut kept = Vec::new();
+    for (i, c) in outlines.iter().enumerate() {
+        if c.len() >= least_points && keep(&c)? {
+            kept.push(i as i32);
+        }
+    }
+    keep_outlines(a, out, &outlines, &kept)
+}
+pub fn keep_best(
+    a: &opencv::core::Mat,
+    out: &mut opencv::core::Mat,
+    score: impl Fn(&opencv::core::Vector<opencv::core::Point>) -> opencv::Result<f64>,
+) -> opencv::Result<()> {
+    let outlines = outlines(a)?;
+    let mut best: Option<(i32, f64)> = None;
+    for (i, c) in outlines.iter().enumerate() {
+        let s = score(&c)?;
+        if best.is_none_or(|(_, b)| s > b) {
+            best = Some((i as i32, s));
+        }
+    }
+    let kept: Vec<i32> = best.map(|(i, _)| i).into_iter().collect();
+    keep_outlines(a, out, &outlines, &kept)
+}
+pub const SPECK: usize = 8;
+pub fn circularity(
+    c: &opencv::core::Vector<opencv::core::Point>,
+) -> opencv::Result<f64> {
+    let perimeter = opencv::imgproc::arc_length(c, true)?;
+    let area = opencv::imgproc::contour_area(c, false)?;
+    Ok(
+        if perimeter > 0.0 {
+            (4.0 * std::f64::consts::PI * area / (perimeter * perimeter)).min(1.0)
+        } else {
+            0.0
+        },
+    )
+}
+pub fn aspect(c: &opencv::core::Vector<opencv::core::Point>) -> opencv::Result<f64> {
+    let size = opencv::imgproc::min_area_rect(c)?.size;
+    let (short, long) = (
+        size.width.min(size.height) as f64,
+        size.width.max(size.height) as f64,
+    );
+    Ok(if long > 0.0 { short / long } else { 0.0 })
+}
+pub fn solidity(c: &opencv::core::Vector<opencv::core::Point>) -> opencv::Result<f64> {
+    let mut hull = opencv::core::Vector::<opencv::core::Point>::new();
+    opencv::imgproc::convex_hull(c, &mut hull, false, true)?;
+    let hull_area = opencv::imgproc::contour_area(&hull, false)?;
+    Ok(
+        if hull_area > 0.0 {
+            (opencv::imgproc::contour_area(c, false)? / hull_area).min(1.0)
+        } else {
+            0.0
+        },
+    )
+}
+pub fn centre(
+    c: &opencv::core::Vector<opencv::core::Point>,
+) -> opencv::Result<(f64, f64)> {
+    let m = opencv::imgproc::moments(c, false)?;
+    if m.m00 > 0.0 {
+        return Ok((m.m10 / m.m00, m.m01 / m.m00));
+    }
+    let first = c.get(0)?;
+    Ok((first.x as f64, first.y as f64))
+}
 pub fn output_mask(last: &opencv::core::Mat) -> opencv::Result<opencv::core::Mat> {
     let mut mask = opencv::core::Mat::default();
     opencv::imgproc::threshold(
@@ -2889,7 +5663,7 @@ pub fn output_mask(last: &opencv::core::Mat) -> opencv::Result<opencv::core::Mat
     Ok(mask)
 }
 #[allow(unused_variables)]
-pub fn cgp_exp(
+pub fn cgp_invert(
     a: &opencv::core::Mat,
     b: &opencv::core::Mat,
     out: &mut opencv::core::Mat,
@@ -2898,12 +5672,12 @@ pub fn cgp_exp(
     #[allow(unused_imports)]
     use opencv::{core, imgproc, prelude::*};
     {
-        lut_map(a, out, |x| (x.exp() - 1.0) / (1.0f64.exp() - 1.0))?;
+        core::bitwise_not(a, out, &core::no_array())?;
     };
     Ok(())
 }
 #[allow(unused_variables)]
-pub fn cgp_sobel_y(
+pub fn cgp_dilate(
     a: &opencv::core::Mat,
     b: &opencv::core::Mat,
     out: &mut opencv::core::Mat,
@@ -2912,19 +5686,7 @@ pub fn cgp_sobel_y(
     #[allow(unused_imports)]
     use opencv::{core, imgproc, prelude::*};
     {
-        let mut wide = core::Mat::default();
-        imgproc::sobel(
-            a,
-            &mut wide,
-            core::CV_32F,
-            0,
-            1,
-            p.ksize(3),
-            1.0,
-            0.0,
-            core::BORDER_REPLICATE,
-        )?;
-        core::convert_scale_abs(&wide, out, p.gain() / 4.0, 0.0)?;
+        morphology(a, out, imgproc::MORPH_DILATE, &structuring_element(p, 5)?)?;
     };
     Ok(())
 }
@@ -2935,18 +5697,18 @@ pub fn detect(bgr: &opencv::core::Mat) -> opencv::Result<opencv::core::Mat> {
     let [in_r, in_g, in_b, in_h, in_s, in_v, in_grey]: [opencv::core::Mat; 7] = input_channels(bgr)?
         .try_into()
         .expect("input_channels gives 7 planes");
-    // node 8: sobel_y(in_s) (real = -0.1904007483473258, i0 = 4) — |d/dy| * gain / 4, aperture 3 + 2 (i0 mod 3)
-    let mut n8_sobel_y = opencv::core::Mat::default();
-    cgp_sobel_y(&in_s, &in_s, &mut n8_sobel_y, &Params { real: -0.1904007483473258, i0: 4, i1: 0, freq: 0.0, orient: 0.0 })?;
-    // node 29: exp(n8_sobel_y) — 255 (e^x - 1) / (e - 1) with x = a / 255
-    let mut n29_exp = opencv::core::Mat::default();
-    cgp_exp(&n8_sobel_y, &n8_sobel_y, &mut n29_exp, &Params { real: 0.0, i0: 0, i1: 0, freq: 0.0, orient: 0.0 })?;
+    // node 8: dilate(in_s) (i0 = 4, i1 = 10) — dilation
+    let mut n8_dilate = opencv::core::Mat::default();
+    cgp_dilate(&in_s, &in_s, &mut n8_dilate, &Params { real: 0.0, i0: 4, i1: 10, freq: 0.0, orient: 0.0 })?;
+    // node 29: invert(n8_dilate) — 255 - a
+    let mut n29_invert = opencv::core::Mat::default();
+    cgp_invert(&n8_dilate, &n8_dilate, &mut n29_invert, &Params { real: 0.0, i0: 0, i1: 0, freq: 0.0, orient: 0.0 })?;
     // The mask: the output image where it exceeds 127.
-    output_mask(&n29_exp)
+    output_mask(&n29_invert)
 }
 }
-pub mod g15 {
-//! CGP-IP detector exported by evovis from test genome 15 (seed 18).
+pub mod g17 {
+//! CGP-IP detector exported by evovis from test genome 17 (seed 18).
 //!
 //! Seed 18, 0 generations, 4 active steps. Train: MCC 0.000, F1 0.000, IoU 0.000.
 //!
@@ -3073,448 +5835,133 @@ pub fn input_channels(
         ],
     )
 }
-pub fn output_mask(last: &opencv::core::Mat) -> opencv::Result<opencv::core::Mat> {
-    let mut mask = opencv::core::Mat::default();
+pub fn foreground(a: &opencv::core::Mat) -> opencv::Result<opencv::core::Mat> {
+    let mut fg = opencv::core::Mat::default();
     opencv::imgproc::threshold(
-        last,
-        &mut mask,
+        a,
+        &mut fg,
         127.0,
         255.0,
         opencv::imgproc::THRESH_BINARY,
     )?;
-    Ok(mask)
+    Ok(fg)
 }
-#[allow(unused_variables)]
-pub fn cgp_add(
+pub fn outlines(
     a: &opencv::core::Mat,
-    b: &opencv::core::Mat,
-    out: &mut opencv::core::Mat,
-    p: &Params,
-) -> opencv::Result<()> {
-    #[allow(unused_imports)]
-    use opencv::{core, imgproc, prelude::*};
-    {
-        core::add(a, b, out, &core::no_array(), -1)?;
-    };
-    Ok(())
+) -> opencv::Result<opencv::core::Vector<opencv::core::Vector<opencv::core::Point>>> {
+    let mut outlines = opencv::core::Vector::<
+        opencv::core::Vector<opencv::core::Point>,
+    >::new();
+    opencv::imgproc::find_contours(
+        &foreground(a)?,
+        &mut outlines,
+        opencv::imgproc::RETR_EXTERNAL,
+        opencv::imgproc::CHAIN_APPROX_NONE,
+        opencv::core::Point::new(0, 0),
+    )?;
+    Ok(outlines)
 }
-#[allow(unused_variables)]
-pub fn cgp_gaussian(
-    a: &opencv::core::Mat,
-    b: &opencv::core::Mat,
-    out: &mut opencv::core::Mat,
-    p: &Params,
-) -> opencv::Result<()> {
-    #[allow(unused_imports)]
-    use opencv::{core, imgproc, prelude::*};
-    {
-        let kernel = imgproc::get_gaussian_kernel(p.ksize(7), 0.0, core::CV_32F)?;
-        imgproc::sep_filter_2d(
-            a,
-            out,
-            -1,
-            &kernel,
-            &kernel,
-            core::Point::new(-1, -1),
-            0.0,
-            core::BORDER_REPLICATE,
-        )?;
-    };
-    Ok(())
-}
-#[allow(unused_variables)]
-pub fn cgp_bilateral(
-    a: &opencv::core::Mat,
-    b: &opencv::core::Mat,
-    out: &mut opencv::core::Mat,
-    p: &Params,
-) -> opencv::Result<()> {
-    #[allow(unused_imports)]
-    use opencv::{core, imgproc, prelude::*};
-    {
-        imgproc::bilateral_filter(
-            a,
-            out,
-            p.ksize(2),
-            5.0 + 150.0 * p.unit(),
-            1.0 + p.i1.rem_euclid(16) as f64,
-            core::BORDER_REPLICATE,
-        )?;
-    };
-    Ok(())
-}
-#[allow(unused_variables)]
-pub fn cgp_shift_right(
-    a: &opencv::core::Mat,
-    b: &opencv::core::Mat,
-    out: &mut opencv::core::Mat,
-    p: &Params,
-) -> opencv::Result<()> {
-    #[allow(unused_imports)]
-    use opencv::{core, imgproc, prelude::*};
-    {
-        shift(a, out, 1 + p.i0.rem_euclid(16), 0)?;
-    };
-    Ok(())
-}
-
-/// The object's mask (255 on the object, 0 elsewhere) in a BGR 8-bit image.
-pub fn detect(bgr: &opencv::core::Mat) -> opencv::Result<opencv::core::Mat> {
-    // The inputs: R, G, B, H, S, V, grey.
-    let [in_r, in_g, in_b, in_h, in_s, in_v, in_grey]: [opencv::core::Mat; 7] = input_channels(bgr)?
-        .try_into()
-        .expect("input_channels gives 7 planes");
-    // node 1: gaussian(in_v) (i0 = 6) — Gaussian blur, kernel 3 + 2 (i0 mod 7), sigma from the kernel (separable float kernel: twice as fast as OpenCV's fixed-point GaussianBlur here)
-    let mut n1_gaussian = opencv::core::Mat::default();
-    cgp_gaussian(&in_v, &in_v, &mut n1_gaussian, &Params { real: 0.0, i0: 6, i1: 0, freq: 0.0, orient: 0.0 })?;
-    // node 13: bilateral(in_g) (real = -0.20197987848044363, i0 = 2, i1 = 7) — bilateral filter, diameter 3 + 2 (i0 mod 2), sigma colour 5 + 150 unit, sigma space 1 + i1
-    let mut n13_bilateral = opencv::core::Mat::default();
-    cgp_bilateral(&in_g, &in_g, &mut n13_bilateral, &Params { real: -0.20197987848044363, i0: 2, i1: 7, freq: 0.0, orient: 0.0 })?;
-    // node 17: add(n1_gaussian, n13_bilateral) — a + b, saturated
-    let mut n17_add = opencv::core::Mat::default();
-    cgp_add(&n1_gaussian, &n13_bilateral, &mut n17_add, &Params { real: 0.0, i0: 0, i1: 0, freq: 0.0, orient: 0.0 })?;
-    // node 29: shift_right(n17_add) (i0 = 11) — move the image right by 1 + i0 pixels
-    let mut n29_shift_right = opencv::core::Mat::default();
-    cgp_shift_right(&n17_add, &n17_add, &mut n29_shift_right, &Params { real: 0.0, i0: 11, i1: 0, freq: 0.0, orient: 0.0 })?;
-    // The mask: the output image where it exceeds 127.
-    output_mask(&n29_shift_right)
-}
-}
-pub mod g16 {
-//! CGP-IP detector exported by evovis from test genome 16 (seed 19).
-//!
-//! Seed 19, 0 generations, 3 active steps. Train: MCC 0.000, F1 0.000, IoU 0.000.
-//!
-//! Generated code that needs only the `opencv` crate; it computes the same masks as the
-//! evolver's interpreter, bit for bit. Change the detector, not this file.
-
-#![allow(dead_code, clippy::all)]
-
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct Params {
-    pub real: f64,
-    pub i0: i32,
-    pub i1: i32,
-    pub freq: f64,
-    pub orient: f64,
-}
-impl Params {
-    pub fn unit(&self) -> f64 {
-        (self.real.clamp(-1.0, 1.0) + 1.0) / 2.0
-    }
-    pub fn level(&self) -> f64 {
-        (self.unit() * 255.0).round()
-    }
-    pub fn gain(&self) -> f64 {
-        (2.0f64).powf(2.0 * self.real.clamp(-1.0, 1.0))
-    }
-    pub fn ksize(&self, choices: i32) -> i32 {
-        3 + 2 * (self.i0.rem_euclid(choices))
-    }
-    pub fn pick(&self, choices: i32) -> i32 {
-        self.i1.rem_euclid(choices)
-    }
-}
-pub fn lut_map(
+pub fn keep_outlines(
     a: &opencv::core::Mat,
     out: &mut opencv::core::Mat,
-    f: impl Fn(f64) -> f64,
-) -> opencv::Result<()> {
-    let table: Vec<u8> = (0..256)
-        .map(|x| {
-            let y = f(x as f64 / 255.0) * 255.0;
-            if y.is_finite() { y.round().clamp(0.0, 255.0) as u8 } else { 0 }
-        })
-        .collect();
-    let table = opencv::core::Mat::from_slice(&table)?;
-    opencv::core::lut(a, &table, out)
-}
-pub fn shift(
-    a: &opencv::core::Mat,
-    out: &mut opencv::core::Mat,
-    dx: i32,
-    dy: i32,
+    outlines: &opencv::core::Vector<opencv::core::Vector<opencv::core::Point>>,
+    kept: &[i32],
 ) -> opencv::Result<()> {
     use opencv::prelude::*;
-    let (w, h) = (a.cols(), a.rows());
-    let dx = dx.clamp(-(w - 1), w - 1);
-    let dy = dy.clamp(-(h - 1), h - 1);
-    let roi = opencv::core::Rect::new(
-        (-dx).max(0),
-        (-dy).max(0),
-        w - dx.abs(),
-        h - dy.abs(),
-    );
-    let part = a.roi(roi)?;
-    opencv::core::copy_make_border(
-        &part,
-        out,
-        dy.max(0),
-        (-dy).max(0),
-        dx.max(0),
-        (-dx).max(0),
-        opencv::core::BORDER_REPLICATE,
-        opencv::core::Scalar::default(),
-    )
-}
-pub fn structuring_element(
-    p: &Params,
-    choices: i32,
-) -> opencv::Result<opencv::core::Mat> {
-    let shapes = [
-        opencv::imgproc::MORPH_RECT,
-        opencv::imgproc::MORPH_ELLIPSE,
-        opencv::imgproc::MORPH_CROSS,
-    ];
-    let k = p.ksize(choices);
-    opencv::imgproc::get_structuring_element(
-        shapes[p.pick(3) as usize],
-        opencv::core::Size::new(k, k),
-        opencv::core::Point::new(-1, -1),
-    )
-}
-pub fn morphology(
-    a: &opencv::core::Mat,
-    out: &mut opencv::core::Mat,
-    op: i32,
-    kernel: &opencv::core::Mat,
-) -> opencv::Result<()> {
-    opencv::imgproc::morphology_ex(
-        a,
-        out,
-        op,
-        kernel,
-        opencv::core::Point::new(-1, -1),
-        1,
-        opencv::core::BORDER_REPLICATE,
-        opencv::imgproc::morphology_default_border_value()?,
-    )
-}
-pub fn input_channels(
-    bgr: &opencv::core::Mat,
-) -> opencv::Result<Vec<opencv::core::Mat>> {
-    let mut bgr_planes = opencv::core::Vector::<opencv::core::Mat>::new();
-    opencv::core::split(bgr, &mut bgr_planes)?;
-    let mut hsv = opencv::core::Mat::default();
-    opencv::imgproc::cvt_color(bgr, &mut hsv, opencv::imgproc::COLOR_BGR2HSV_FULL, 0)?;
-    let mut hsv_planes = opencv::core::Vector::<opencv::core::Mat>::new();
-    opencv::core::split(&hsv, &mut hsv_planes)?;
-    let mut grey = opencv::core::Mat::default();
-    opencv::imgproc::cvt_color(bgr, &mut grey, opencv::imgproc::COLOR_BGR2GRAY, 0)?;
-    Ok(
-        vec![
-            bgr_planes.get(2) ?, bgr_planes.get(1) ?, bgr_planes.get(0) ?, hsv_planes
-            .get(0) ?, hsv_planes.get(1) ?, hsv_planes.get(2) ?, grey,
-        ],
-    )
-}
-pub fn output_mask(last: &opencv::core::Mat) -> opencv::Result<opencv::core::Mat> {
-    let mut mask = opencv::core::Mat::default();
-    opencv::imgproc::threshold(
-        last,
-        &mut mask,
-        127.0,
-        255.0,
-        opencv::imgproc::THRESH_BINARY,
+    let mut filled = opencv::core::Mat::new_size_with_default(
+        a.size()?,
+        opencv::core::CV_8UC1,
+        opencv::core::Scalar::all(0.0),
     )?;
-    Ok(mask)
-}
-#[allow(unused_variables)]
-pub fn cgp_absdiff(
-    a: &opencv::core::Mat,
-    b: &opencv::core::Mat,
-    out: &mut opencv::core::Mat,
-    p: &Params,
-) -> opencv::Result<()> {
-    #[allow(unused_imports)]
-    use opencv::{core, imgproc, prelude::*};
-    {
-        core::absdiff(a, b, out)?;
-    };
-    Ok(())
-}
-#[allow(unused_variables)]
-pub fn cgp_max(
-    a: &opencv::core::Mat,
-    b: &opencv::core::Mat,
-    out: &mut opencv::core::Mat,
-    p: &Params,
-) -> opencv::Result<()> {
-    #[allow(unused_imports)]
-    use opencv::{core, imgproc, prelude::*};
-    {
-        core::max(a, b, out)?;
-    };
-    Ok(())
-}
-#[allow(unused_variables)]
-pub fn cgp_local_avg(
-    a: &opencv::core::Mat,
-    b: &opencv::core::Mat,
-    out: &mut opencv::core::Mat,
-    p: &Params,
-) -> opencv::Result<()> {
-    #[allow(unused_imports)]
-    use opencv::{core, imgproc, prelude::*};
-    {
-        let k = p.ksize(15);
-        imgproc::blur(
-            a,
-            out,
-            core::Size::new(k, k),
-            core::Point::new(-1, -1),
-            core::BORDER_REPLICATE,
+    for &i in kept {
+        opencv::imgproc::draw_contours(
+            &mut filled,
+            outlines,
+            i,
+            opencv::core::Scalar::all(255.0),
+            opencv::imgproc::FILLED,
+            opencv::imgproc::LINE_8,
+            &opencv::core::no_array(),
+            i32::MAX,
+            opencv::core::Point::new(0, 0),
         )?;
-    };
-    Ok(())
-}
-
-/// The object's mask (255 on the object, 0 elsewhere) in a BGR 8-bit image.
-pub fn detect(bgr: &opencv::core::Mat) -> opencv::Result<opencv::core::Mat> {
-    // The inputs: R, G, B, H, S, V, grey.
-    let [in_r, in_g, in_b, in_h, in_s, in_v, in_grey]: [opencv::core::Mat; 7] = input_channels(bgr)?
-        .try_into()
-        .expect("input_channels gives 7 planes");
-    // node 6: absdiff(in_s, in_g) — |a - b|
-    let mut n6_absdiff = opencv::core::Mat::default();
-    cgp_absdiff(&in_s, &in_g, &mut n6_absdiff, &Params { real: 0.0, i0: 0, i1: 0, freq: 0.0, orient: 0.0 })?;
-    // node 16: max(in_h, n6_absdiff) — per-pixel maximum
-    let mut n16_max = opencv::core::Mat::default();
-    cgp_max(&in_h, &n6_absdiff, &mut n16_max, &Params { real: 0.0, i0: 0, i1: 0, freq: 0.0, orient: 0.0 })?;
-    // node 29: local_avg(n16_max) (i0 = 1) — mean over a square window
-    let mut n29_local_avg = opencv::core::Mat::default();
-    cgp_local_avg(&n16_max, &n16_max, &mut n29_local_avg, &Params { real: 0.0, i0: 1, i1: 0, freq: 0.0, orient: 0.0 })?;
-    // The mask: the output image where it exceeds 127.
-    output_mask(&n29_local_avg)
-}
-}
-pub mod g17 {
-//! CGP-IP detector exported by evovis from test genome 17 (seed 20).
-//!
-//! Seed 20, 0 generations, 5 active steps. Train: MCC 0.000, F1 0.000, IoU 0.000.
-//!
-//! Generated code that needs only the `opencv` crate; it computes the same masks as the
-//! evolver's interpreter, bit for bit. Change the detector, not this file.
-
-#![allow(dead_code, clippy::all)]
-
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct Params {
-    pub real: f64,
-    pub i0: i32,
-    pub i1: i32,
-    pub freq: f64,
-    pub orient: f64,
-}
-impl Params {
-    pub fn unit(&self) -> f64 {
-        (self.real.clamp(-1.0, 1.0) + 1.0) / 2.0
     }
-    pub fn level(&self) -> f64 {
-        (self.unit() * 255.0).round()
-    }
-    pub fn gain(&self) -> f64 {
-        (2.0f64).powf(2.0 * self.real.clamp(-1.0, 1.0))
-    }
-    pub fn ksize(&self, choices: i32) -> i32 {
-        3 + 2 * (self.i0.rem_euclid(choices))
-    }
-    pub fn pick(&self, choices: i32) -> i32 {
-        self.i1.rem_euclid(choices)
-    }
+    opencv::core::bitwise_and(&filled, &foreground(a)?, out, &opencv::core::no_array())
 }
-pub fn lut_map(
+pub fn keep_regions(
     a: &opencv::core::Mat,
     out: &mut opencv::core::Mat,
-    f: impl Fn(f64) -> f64,
+    least_points: usize,
+    keep: impl Fn(&opencv::core::Vector<opencv::core::Point>) -> opencv::Result<bool>,
 ) -> opencv::Result<()> {
-    let table: Vec<u8> = (0..256)
-        .map(|x| {
-            let y = f(x as f64 / 255.0) * 255.0;
-            if y.is_finite() { y.round().clamp(0.0, 255.0) as u8 } else { 0 }
-        })
-        .collect();
-    let table = opencv::core::Mat::from_slice(&table)?;
-    opencv::core::lut(a, &table, out)
+    let outlines = outlines(a)?;
+    let mut kept = Vec::new();
+    for (i, c) in outlines.iter().enumerate() {
+        if c.len() >= least_points && keep(&c)? {
+            kept.push(i as i32);
+        }
+    }
+    keep_outlines(a, out, &outlines, &kept)
 }
-pub fn shift(
+pub fn keep_best(
     a: &opencv::core::Mat,
     out: &mut opencv::core::Mat,
-    dx: i32,
-    dy: i32,
+    score: impl Fn(&opencv::core::Vector<opencv::core::Point>) -> opencv::Result<f64>,
 ) -> opencv::Result<()> {
-    use opencv::prelude::*;
-    let (w, h) = (a.cols(), a.rows());
-    let dx = dx.clamp(-(w - 1), w - 1);
-    let dy = dy.clamp(-(h - 1), h - 1);
-    let roi = opencv::core::Rect::new(
-        (-dx).max(0),
-        (-dy).max(0),
-        w - dx.abs(),
-        h - dy.abs(),
-    );
-    let part = a.roi(roi)?;
-    opencv::core::copy_make_border(
-        &part,
-        out,
-        dy.max(0),
-        (-dy).max(0),
-        dx.max(0),
-        (-dx).max(0),
-        opencv::core::BORDER_REPLICATE,
-        opencv::core::Scalar::default(),
-    )
+    let outlines = outlines(a)?;
+    let mut best: Option<(i32, f64)> = None;
+    for (i, c) in outlines.iter().enumerate() {
+        let s = score(&c)?;
+        if best.is_none_or(|(_, b)| s > b) {
+            best = Some((i as i32, s));
+        }
+    }
+    let kept: Vec<i32> = best.map(|(i, _)| i).into_iter().collect();
+    keep_outlines(a, out, &outlines, &kept)
 }
-pub fn structuring_element(
-    p: &Params,
-    choices: i32,
-) -> opencv::Result<opencv::core::Mat> {
-    let shapes = [
-        opencv::imgproc::MORPH_RECT,
-        opencv::imgproc::MORPH_ELLIPSE,
-        opencv::imgproc::MORPH_CROSS,
-    ];
-    let k = p.ksize(choices);
-    opencv::imgproc::get_structuring_element(
-        shapes[p.pick(3) as usize],
-        opencv::core::Size::new(k, k),
-        opencv::core::Point::new(-1, -1),
-    )
-}
-pub fn morphology(
-    a: &opencv::core::Mat,
-    out: &mut opencv::core::Mat,
-    op: i32,
-    kernel: &opencv::core::Mat,
-) -> opencv::Result<()> {
-    opencv::imgproc::morphology_ex(
-        a,
-        out,
-        op,
-        kernel,
-        opencv::core::Point::new(-1, -1),
-        1,
-        opencv::core::BORDER_REPLICATE,
-        opencv::imgproc::morphology_default_border_value()?,
-    )
-}
-pub fn input_channels(
-    bgr: &opencv::core::Mat,
-) -> opencv::Result<Vec<opencv::core::Mat>> {
-    let mut bgr_planes = opencv::core::Vector::<opencv::core::Mat>::new();
-    opencv::core::split(bgr, &mut bgr_planes)?;
-    let mut hsv = opencv::core::Mat::default();
-    opencv::imgproc::cvt_color(bgr, &mut hsv, opencv::imgproc::COLOR_BGR2HSV_FULL, 0)?;
-    let mut hsv_planes = opencv::core::Vector::<opencv::core::Mat>::new();
-    opencv::core::split(&hsv, &mut hsv_planes)?;
-    let mut grey = opencv::core::Mat::default();
-    opencv::imgproc::cvt_color(bgr, &mut grey, opencv::imgproc::COLOR_BGR2GRAY, 0)?;
+pub const SPECK: usize = 8;
+pub fn circularity(
+    c: &opencv::core::Vector<opencv::core::Point>,
+) -> opencv::Result<f64> {
+    let perimeter = opencv::imgproc::arc_length(c, true)?;
+    let area = opencv::imgproc::contour_area(c, false)?;
     Ok(
-        vec![
-            bgr_planes.get(2) ?, bgr_planes.get(1) ?, bgr_planes.get(0) ?, hsv_planes
-            .get(0) ?, hsv_planes.get(1) ?, hsv_planes.get(2) ?, grey,
-        ],
+        if perimeter > 0.0 {
+            (4.0 * std::f64::consts::PI * area / (perimeter * perimeter)).min(1.0)
+        } else {
+            0.0
+        },
     )
+}
+pub fn aspect(c: &opencv::core::Vector<opencv::core::Point>) -> opencv::Result<f64> {
+    let size = opencv::imgproc::min_area_rect(c)?.size;
+    let (short, long) = (
+        size.width.min(size.height) as f64,
+        size.width.max(size.height) as f64,
+    );
+    Ok(if long > 0.0 { short / long } else { 0.0 })
+}
+pub fn solidity(c: &opencv::core::Vector<opencv::core::Point>) -> opencv::Result<f64> {
+    let mut hull = opencv::core::Vector::<opencv::core::Point>::new();
+    opencv::imgproc::convex_hull(c, &mut hull, false, true)?;
+    let hull_area = opencv::imgproc::contour_area(&hull, false)?;
+    Ok(
+        if hull_area > 0.0 {
+            (opencv::imgproc::contour_area(c, false)? / hull_area).min(1.0)
+        } else {
+            0.0
+        },
+    )
+}
+pub fn centre(
+    c: &opencv::core::Vector<opencv::core::Point>,
+) -> opencv::Result<(f64, f64)> {
+    let m = opencv::imgproc::moments(c, false)?;
+    if m.m00 > 0.0 {
+        return Ok((m.m10 / m.m00, m.m01 / m.m00));
+    }
+    let first = c.get(0)?;
+    Ok((first.x as f64, first.y as f64))
 }
 pub fn output_mask(last: &opencv::core::Mat) -> opencv::Result<opencv::core::Mat> {
     let mut mask = opencv::core::Mat::default();
@@ -3528,7 +5975,7 @@ pub fn output_mask(last: &opencv::core::Mat) -> opencv::Result<opencv::core::Mat
     Ok(mask)
 }
 #[allow(unused_variables)]
-pub fn cgp_absdiff(
+pub fn cgp_subtract(
     a: &opencv::core::Mat,
     b: &opencv::core::Mat,
     out: &mut opencv::core::Mat,
@@ -3537,256 +5984,7 @@ pub fn cgp_absdiff(
     #[allow(unused_imports)]
     use opencv::{core, imgproc, prelude::*};
     {
-        core::absdiff(a, b, out)?;
-    };
-    Ok(())
-}
-#[allow(unused_variables)]
-pub fn cgp_average(
-    a: &opencv::core::Mat,
-    b: &opencv::core::Mat,
-    out: &mut opencv::core::Mat,
-    p: &Params,
-) -> opencv::Result<()> {
-    #[allow(unused_imports)]
-    use opencv::{core, imgproc, prelude::*};
-    {
-        core::add_weighted(a, 0.5, b, 0.5, 0.0, out, -1)?;
-    };
-    Ok(())
-}
-#[allow(unused_variables)]
-pub fn cgp_log(
-    a: &opencv::core::Mat,
-    b: &opencv::core::Mat,
-    out: &mut opencv::core::Mat,
-    p: &Params,
-) -> opencv::Result<()> {
-    #[allow(unused_imports)]
-    use opencv::{core, imgproc, prelude::*};
-    {
-        lut_map(a, out, |x| (1.0 + 255.0 * x).ln() / 256.0f64.ln())?;
-    };
-    Ok(())
-}
-#[allow(unused_variables)]
-pub fn cgp_rescale(
-    a: &opencv::core::Mat,
-    b: &opencv::core::Mat,
-    out: &mut opencv::core::Mat,
-    p: &Params,
-) -> opencv::Result<()> {
-    #[allow(unused_imports)]
-    use opencv::{core, imgproc, prelude::*};
-    {
-        let factor = 2 + p.i0.rem_euclid(7);
-        let small_size = core::Size::new(
-            (a.cols() / factor).max(1),
-            (a.rows() / factor).max(1),
-        );
-        let mut small = core::Mat::default();
-        imgproc::resize(a, &mut small, small_size, 0.0, 0.0, imgproc::INTER_AREA)?;
-        let grow = [imgproc::INTER_NEAREST, imgproc::INTER_LINEAR][p.pick(2) as usize];
-        imgproc::resize(&small, out, a.size()?, 0.0, 0.0, grow)?;
-    };
-    Ok(())
-}
-#[allow(unused_variables)]
-pub fn cgp_local_min(
-    a: &opencv::core::Mat,
-    b: &opencv::core::Mat,
-    out: &mut opencv::core::Mat,
-    p: &Params,
-) -> opencv::Result<()> {
-    #[allow(unused_imports)]
-    use opencv::{core, imgproc, prelude::*};
-    {
-        let k = p.ksize(15);
-        let kernel = imgproc::get_structuring_element(
-            imgproc::MORPH_RECT,
-            core::Size::new(k, k),
-            core::Point::new(-1, -1),
-        )?;
-        morphology(a, out, imgproc::MORPH_ERODE, &kernel)?;
-    };
-    Ok(())
-}
-
-/// The object's mask (255 on the object, 0 elsewhere) in a BGR 8-bit image.
-pub fn detect(bgr: &opencv::core::Mat) -> opencv::Result<opencv::core::Mat> {
-    // The inputs: R, G, B, H, S, V, grey.
-    let [in_r, in_g, in_b, in_h, in_s, in_v, in_grey]: [opencv::core::Mat; 7] = input_channels(bgr)?
-        .try_into()
-        .expect("input_channels gives 7 planes");
-    // node 3: average(in_b, in_grey) — (a + b) / 2
-    let mut n3_average = opencv::core::Mat::default();
-    cgp_average(&in_b, &in_grey, &mut n3_average, &Params { real: 0.0, i0: 0, i1: 0, freq: 0.0, orient: 0.0 })?;
-    // node 4: local_min(in_b) (i0 = 8) — minimum over a square window
-    let mut n4_local_min = opencv::core::Mat::default();
-    cgp_local_min(&in_b, &in_b, &mut n4_local_min, &Params { real: 0.0, i0: 8, i1: 0, freq: 0.0, orient: 0.0 })?;
-    // node 12: absdiff(n3_average, n4_local_min) — |a - b|
-    let mut n12_absdiff = opencv::core::Mat::default();
-    cgp_absdiff(&n3_average, &n4_local_min, &mut n12_absdiff, &Params { real: 0.0, i0: 0, i1: 0, freq: 0.0, orient: 0.0 })?;
-    // node 15: rescale(n12_absdiff) (i0 = 15, i1 = 0) — shrink by 2 + i0 mod 7 (area), grow back (nearest if i1 even, else linear)
-    let mut n15_rescale = opencv::core::Mat::default();
-    cgp_rescale(&n12_absdiff, &n12_absdiff, &mut n15_rescale, &Params { real: 0.0, i0: 15, i1: 0, freq: 0.0, orient: 0.0 })?;
-    // node 29: log(n15_rescale) — 255 ln(1 + 255 x) / ln 256 with x = a / 255 (a lookup table)
-    let mut n29_log = opencv::core::Mat::default();
-    cgp_log(&n15_rescale, &n15_rescale, &mut n29_log, &Params { real: 0.0, i0: 0, i1: 0, freq: 0.0, orient: 0.0 })?;
-    // The mask: the output image where it exceeds 127.
-    output_mask(&n29_log)
-}
-}
-pub mod g18 {
-//! CGP-IP detector exported by evovis from test genome 18 (seed 21).
-//!
-//! Seed 21, 0 generations, 2 active steps. Train: MCC 0.000, F1 0.000, IoU 0.000.
-//!
-//! Generated code that needs only the `opencv` crate; it computes the same masks as the
-//! evolver's interpreter, bit for bit. Change the detector, not this file.
-
-#![allow(dead_code, clippy::all)]
-
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct Params {
-    pub real: f64,
-    pub i0: i32,
-    pub i1: i32,
-    pub freq: f64,
-    pub orient: f64,
-}
-impl Params {
-    pub fn unit(&self) -> f64 {
-        (self.real.clamp(-1.0, 1.0) + 1.0) / 2.0
-    }
-    pub fn level(&self) -> f64 {
-        (self.unit() * 255.0).round()
-    }
-    pub fn gain(&self) -> f64 {
-        (2.0f64).powf(2.0 * self.real.clamp(-1.0, 1.0))
-    }
-    pub fn ksize(&self, choices: i32) -> i32 {
-        3 + 2 * (self.i0.rem_euclid(choices))
-    }
-    pub fn pick(&self, choices: i32) -> i32 {
-        self.i1.rem_euclid(choices)
-    }
-}
-pub fn lut_map(
-    a: &opencv::core::Mat,
-    out: &mut opencv::core::Mat,
-    f: impl Fn(f64) -> f64,
-) -> opencv::Result<()> {
-    let table: Vec<u8> = (0..256)
-        .map(|x| {
-            let y = f(x as f64 / 255.0) * 255.0;
-            if y.is_finite() { y.round().clamp(0.0, 255.0) as u8 } else { 0 }
-        })
-        .collect();
-    let table = opencv::core::Mat::from_slice(&table)?;
-    opencv::core::lut(a, &table, out)
-}
-pub fn shift(
-    a: &opencv::core::Mat,
-    out: &mut opencv::core::Mat,
-    dx: i32,
-    dy: i32,
-) -> opencv::Result<()> {
-    use opencv::prelude::*;
-    let (w, h) = (a.cols(), a.rows());
-    let dx = dx.clamp(-(w - 1), w - 1);
-    let dy = dy.clamp(-(h - 1), h - 1);
-    let roi = opencv::core::Rect::new(
-        (-dx).max(0),
-        (-dy).max(0),
-        w - dx.abs(),
-        h - dy.abs(),
-    );
-    let part = a.roi(roi)?;
-    opencv::core::copy_make_border(
-        &part,
-        out,
-        dy.max(0),
-        (-dy).max(0),
-        dx.max(0),
-        (-dx).max(0),
-        opencv::core::BORDER_REPLICATE,
-        opencv::core::Scalar::default(),
-    )
-}
-pub fn structuring_element(
-    p: &Params,
-    choices: i32,
-) -> opencv::Result<opencv::core::Mat> {
-    let shapes = [
-        opencv::imgproc::MORPH_RECT,
-        opencv::imgproc::MORPH_ELLIPSE,
-        opencv::imgproc::MORPH_CROSS,
-    ];
-    let k = p.ksize(choices);
-    opencv::imgproc::get_structuring_element(
-        shapes[p.pick(3) as usize],
-        opencv::core::Size::new(k, k),
-        opencv::core::Point::new(-1, -1),
-    )
-}
-pub fn morphology(
-    a: &opencv::core::Mat,
-    out: &mut opencv::core::Mat,
-    op: i32,
-    kernel: &opencv::core::Mat,
-) -> opencv::Result<()> {
-    opencv::imgproc::morphology_ex(
-        a,
-        out,
-        op,
-        kernel,
-        opencv::core::Point::new(-1, -1),
-        1,
-        opencv::core::BORDER_REPLICATE,
-        opencv::imgproc::morphology_default_border_value()?,
-    )
-}
-pub fn input_channels(
-    bgr: &opencv::core::Mat,
-) -> opencv::Result<Vec<opencv::core::Mat>> {
-    let mut bgr_planes = opencv::core::Vector::<opencv::core::Mat>::new();
-    opencv::core::split(bgr, &mut bgr_planes)?;
-    let mut hsv = opencv::core::Mat::default();
-    opencv::imgproc::cvt_color(bgr, &mut hsv, opencv::imgproc::COLOR_BGR2HSV_FULL, 0)?;
-    let mut hsv_planes = opencv::core::Vector::<opencv::core::Mat>::new();
-    opencv::core::split(&hsv, &mut hsv_planes)?;
-    let mut grey = opencv::core::Mat::default();
-    opencv::imgproc::cvt_color(bgr, &mut grey, opencv::imgproc::COLOR_BGR2GRAY, 0)?;
-    Ok(
-        vec![
-            bgr_planes.get(2) ?, bgr_planes.get(1) ?, bgr_planes.get(0) ?, hsv_planes
-            .get(0) ?, hsv_planes.get(1) ?, hsv_planes.get(2) ?, grey,
-        ],
-    )
-}
-pub fn output_mask(last: &opencv::core::Mat) -> opencv::Result<opencv::core::Mat> {
-    let mut mask = opencv::core::Mat::default();
-    opencv::imgproc::threshold(
-        last,
-        &mut mask,
-        127.0,
-        255.0,
-        opencv::imgproc::THRESH_BINARY,
-    )?;
-    Ok(mask)
-}
-#[allow(unused_variables)]
-pub fn cgp_mul_const(
-    a: &opencv::core::Mat,
-    b: &opencv::core::Mat,
-    out: &mut opencv::core::Mat,
-    p: &Params,
-) -> opencv::Result<()> {
-    #[allow(unused_imports)]
-    use opencv::{core, imgproc, prelude::*};
-    {
-        a.convert_to(out, -1, p.gain(), 0.0)?;
+        core::subtract(a, b, out, &core::no_array(), -1)?;
     };
     Ok(())
 }
@@ -3818,6 +6016,47 @@ pub fn cgp_unsharpen(
     };
     Ok(())
 }
+#[allow(unused_variables)]
+pub fn cgp_sobel_y(
+    a: &opencv::core::Mat,
+    b: &opencv::core::Mat,
+    out: &mut opencv::core::Mat,
+    p: &Params,
+) -> opencv::Result<()> {
+    #[allow(unused_imports)]
+    use opencv::{core, imgproc, prelude::*};
+    {
+        let mut wide = core::Mat::default();
+        imgproc::sobel(
+            a,
+            &mut wide,
+            core::CV_32F,
+            0,
+            1,
+            p.ksize(3),
+            1.0,
+            0.0,
+            core::BORDER_REPLICATE,
+        )?;
+        core::convert_scale_abs(&wide, out, p.gain() / 4.0, 0.0)?;
+    };
+    Ok(())
+}
+#[allow(unused_variables)]
+pub fn cgp_keep_aspect(
+    a: &opencv::core::Mat,
+    b: &opencv::core::Mat,
+    out: &mut opencv::core::Mat,
+    p: &Params,
+) -> opencv::Result<()> {
+    #[allow(unused_imports)]
+    use opencv::{core, imgproc, prelude::*};
+    {
+        let (at_least, bound) = (p.i1.rem_euclid(2) == 0, p.unit());
+        keep_regions(a, out, SPECK, |c| Ok((aspect(c)? >= bound) == at_least))?;
+    };
+    Ok(())
+}
 
 /// The object's mask (255 on the object, 0 elsewhere) in a BGR 8-bit image.
 pub fn detect(bgr: &opencv::core::Mat) -> opencv::Result<opencv::core::Mat> {
@@ -3825,18 +6064,741 @@ pub fn detect(bgr: &opencv::core::Mat) -> opencv::Result<opencv::core::Mat> {
     let [in_r, in_g, in_b, in_h, in_s, in_v, in_grey]: [opencv::core::Mat; 7] = input_channels(bgr)?
         .try_into()
         .expect("input_channels gives 7 planes");
-    // node 5: unsharpen(in_s) (real = -0.4203017987542532, i0 = 7) — a + amount (a - gaussian(a)), amount = 2 unit, kernel 3 + 2 (i0 mod 7)
-    let mut n5_unsharpen = opencv::core::Mat::default();
-    cgp_unsharpen(&in_s, &in_s, &mut n5_unsharpen, &Params { real: -0.4203017987542532, i0: 7, i1: 0, freq: 0.0, orient: 0.0 })?;
-    // node 29: mul_const(n5_unsharpen) (real = 0.7253504548944782) — a * gain, gain = 2^(2 real) in 0.25..4, saturated
-    let mut n29_mul_const = opencv::core::Mat::default();
-    cgp_mul_const(&n5_unsharpen, &n5_unsharpen, &mut n29_mul_const, &Params { real: 0.7253504548944782, i0: 0, i1: 0, freq: 0.0, orient: 0.0 })?;
+    // node 1: unsharpen(in_v) (real = 0.31230566611814803, i0 = 6) — a + amount (a - gaussian(a)), amount = 2 unit, kernel 3 + 2 (i0 mod 7)
+    let mut n1_unsharpen = opencv::core::Mat::default();
+    cgp_unsharpen(&in_v, &in_v, &mut n1_unsharpen, &Params { real: 0.31230566611814803, i0: 6, i1: 0, freq: 0.0, orient: 0.0 })?;
+    // node 13: sobel_y(in_g) (real = -0.20197987848044363, i0 = 2) — |d/dy| * gain / 4, aperture 3 + 2 (i0 mod 3)
+    let mut n13_sobel_y = opencv::core::Mat::default();
+    cgp_sobel_y(&in_g, &in_g, &mut n13_sobel_y, &Params { real: -0.20197987848044363, i0: 2, i1: 0, freq: 0.0, orient: 0.0 })?;
+    // node 17: subtract(n1_unsharpen, n13_sobel_y) — a - b, saturated at 0
+    let mut n17_subtract = opencv::core::Mat::default();
+    cgp_subtract(&n1_unsharpen, &n13_sobel_y, &mut n17_subtract, &Params { real: 0.0, i0: 0, i1: 0, freq: 0.0, orient: 0.0 })?;
+    // node 29: keep_aspect(n17_subtract) (real = 0.33043542976177154, i1 = 7) — keep the regions of a > 127 (not specks) whose smallest enclosing rectangle's short side / long side is at least unit (i1 even) or below it (odd)
+    let mut n29_keep_aspect = opencv::core::Mat::default();
+    cgp_keep_aspect(&n17_subtract, &n17_subtract, &mut n29_keep_aspect, &Params { real: 0.33043542976177154, i0: 0, i1: 7, freq: 0.0, orient: 0.0 })?;
     // The mask: the output image where it exceeds 127.
-    output_mask(&n29_mul_const)
+    output_mask(&n29_keep_aspect)
+}
+}
+pub mod g18 {
+//! CGP-IP detector exported by evovis from test genome 18 (seed 20).
+//!
+//! Seed 20, 0 generations, 4 active steps. Train: MCC 0.000, F1 0.000, IoU 0.000.
+//!
+//! Generated code that needs only the `opencv` crate; it computes the same masks as the
+//! evolver's interpreter, bit for bit. Change the detector, not this file.
+
+#![allow(dead_code, clippy::all)]
+
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Params {
+    pub real: f64,
+    pub i0: i32,
+    pub i1: i32,
+    pub freq: f64,
+    pub orient: f64,
+}
+impl Params {
+    pub fn unit(&self) -> f64 {
+        (self.real.clamp(-1.0, 1.0) + 1.0) / 2.0
+    }
+    pub fn level(&self) -> f64 {
+        (self.unit() * 255.0).round()
+    }
+    pub fn gain(&self) -> f64 {
+        (2.0f64).powf(2.0 * self.real.clamp(-1.0, 1.0))
+    }
+    pub fn ksize(&self, choices: i32) -> i32 {
+        3 + 2 * (self.i0.rem_euclid(choices))
+    }
+    pub fn pick(&self, choices: i32) -> i32 {
+        self.i1.rem_euclid(choices)
+    }
+}
+pub fn lut_map(
+    a: &opencv::core::Mat,
+    out: &mut opencv::core::Mat,
+    f: impl Fn(f64) -> f64,
+) -> opencv::Result<()> {
+    let table: Vec<u8> = (0..256)
+        .map(|x| {
+            let y = f(x as f64 / 255.0) * 255.0;
+            if y.is_finite() { y.round().clamp(0.0, 255.0) as u8 } else { 0 }
+        })
+        .collect();
+    let table = opencv::core::Mat::from_slice(&table)?;
+    opencv::core::lut(a, &table, out)
+}
+pub fn shift(
+    a: &opencv::core::Mat,
+    out: &mut opencv::core::Mat,
+    dx: i32,
+    dy: i32,
+) -> opencv::Result<()> {
+    use opencv::prelude::*;
+    let (w, h) = (a.cols(), a.rows());
+    let dx = dx.clamp(-(w - 1), w - 1);
+    let dy = dy.clamp(-(h - 1), h - 1);
+    let roi = opencv::core::Rect::new(
+        (-dx).max(0),
+        (-dy).max(0),
+        w - dx.abs(),
+        h - dy.abs(),
+    );
+    let part = a.roi(roi)?;
+    opencv::core::copy_make_border(
+        &part,
+        out,
+        dy.max(0),
+        (-dy).max(0),
+        dx.max(0),
+        (-dx).max(0),
+        opencv::core::BORDER_REPLICATE,
+        opencv::core::Scalar::default(),
+    )
+}
+pub fn structuring_element(
+    p: &Params,
+    choices: i32,
+) -> opencv::Result<opencv::core::Mat> {
+    let shapes = [
+        opencv::imgproc::MORPH_RECT,
+        opencv::imgproc::MORPH_ELLIPSE,
+        opencv::imgproc::MORPH_CROSS,
+    ];
+    let k = p.ksize(choices);
+    opencv::imgproc::get_structuring_element(
+        shapes[p.pick(3) as usize],
+        opencv::core::Size::new(k, k),
+        opencv::core::Point::new(-1, -1),
+    )
+}
+pub fn morphology(
+    a: &opencv::core::Mat,
+    out: &mut opencv::core::Mat,
+    op: i32,
+    kernel: &opencv::core::Mat,
+) -> opencv::Result<()> {
+    opencv::imgproc::morphology_ex(
+        a,
+        out,
+        op,
+        kernel,
+        opencv::core::Point::new(-1, -1),
+        1,
+        opencv::core::BORDER_REPLICATE,
+        opencv::imgproc::morphology_default_border_value()?,
+    )
+}
+pub fn input_channels(
+    bgr: &opencv::core::Mat,
+) -> opencv::Result<Vec<opencv::core::Mat>> {
+    let mut bgr_planes = opencv::core::Vector::<opencv::core::Mat>::new();
+    opencv::core::split(bgr, &mut bgr_planes)?;
+    let mut hsv = opencv::core::Mat::default();
+    opencv::imgproc::cvt_color(bgr, &mut hsv, opencv::imgproc::COLOR_BGR2HSV_FULL, 0)?;
+    let mut hsv_planes = opencv::core::Vector::<opencv::core::Mat>::new();
+    opencv::core::split(&hsv, &mut hsv_planes)?;
+    let mut grey = opencv::core::Mat::default();
+    opencv::imgproc::cvt_color(bgr, &mut grey, opencv::imgproc::COLOR_BGR2GRAY, 0)?;
+    Ok(
+        vec![
+            bgr_planes.get(2) ?, bgr_planes.get(1) ?, bgr_planes.get(0) ?, hsv_planes
+            .get(0) ?, hsv_planes.get(1) ?, hsv_planes.get(2) ?, grey,
+        ],
+    )
+}
+pub fn foreground(a: &opencv::core::Mat) -> opencv::Result<opencv::core::Mat> {
+    let mut fg = opencv::core::Mat::default();
+    opencv::imgproc::threshold(
+        a,
+        &mut fg,
+        127.0,
+        255.0,
+        opencv::imgproc::THRESH_BINARY,
+    )?;
+    Ok(fg)
+}
+pub fn outlines(
+    a: &opencv::core::Mat,
+) -> opencv::Result<opencv::core::Vector<opencv::core::Vector<opencv::core::Point>>> {
+    let mut outlines = opencv::core::Vector::<
+        opencv::core::Vector<opencv::core::Point>,
+    >::new();
+    opencv::imgproc::find_contours(
+        &foreground(a)?,
+        &mut outlines,
+        opencv::imgproc::RETR_EXTERNAL,
+        opencv::imgproc::CHAIN_APPROX_NONE,
+        opencv::core::Point::new(0, 0),
+    )?;
+    Ok(outlines)
+}
+pub fn keep_outlines(
+    a: &opencv::core::Mat,
+    out: &mut opencv::core::Mat,
+    outlines: &opencv::core::Vector<opencv::core::Vector<opencv::core::Point>>,
+    kept: &[i32],
+) -> opencv::Result<()> {
+    use opencv::prelude::*;
+    let mut filled = opencv::core::Mat::new_size_with_default(
+        a.size()?,
+        opencv::core::CV_8UC1,
+        opencv::core::Scalar::all(0.0),
+    )?;
+    for &i in kept {
+        opencv::imgproc::draw_contours(
+            &mut filled,
+            outlines,
+            i,
+            opencv::core::Scalar::all(255.0),
+            opencv::imgproc::FILLED,
+            opencv::imgproc::LINE_8,
+            &opencv::core::no_array(),
+            i32::MAX,
+            opencv::core::Point::new(0, 0),
+        )?;
+    }
+    opencv::core::bitwise_and(&filled, &foreground(a)?, out, &opencv::core::no_array())
+}
+pub fn keep_regions(
+    a: &opencv::core::Mat,
+    out: &mut opencv::core::Mat,
+    least_points: usize,
+    keep: impl Fn(&opencv::core::Vector<opencv::core::Point>) -> opencv::Result<bool>,
+) -> opencv::Result<()> {
+    let outlines = outlines(a)?;
+    let mut kept = Vec::new();
+    for (i, c) in outlines.iter().enumerate() {
+        if c.len() >= least_points && keep(&c)? {
+            kept.push(i as i32);
+        }
+    }
+    keep_outlines(a, out, &outlines, &kept)
+}
+pub fn keep_best(
+    a: &opencv::core::Mat,
+    out: &mut opencv::core::Mat,
+    score: impl Fn(&opencv::core::Vector<opencv::core::Point>) -> opencv::Result<f64>,
+) -> opencv::Result<()> {
+    let outlines = outlines(a)?;
+    let mut best: Option<(i32, f64)> = None;
+    for (i, c) in outlines.iter().enumerate() {
+        let s = score(&c)?;
+        if best.is_none_or(|(_, b)| s > b) {
+            best = Some((i as i32, s));
+        }
+    }
+    let kept: Vec<i32> = best.map(|(i, _)| i).into_iter().collect();
+    keep_outlines(a, out, &outlines, &kept)
+}
+pub const SPECK: usize = 8;
+pub fn circularity(
+    c: &opencv::core::Vector<opencv::core::Point>,
+) -> opencv::Result<f64> {
+    let perimeter = opencv::imgproc::arc_length(c, true)?;
+    let area = opencv::imgproc::contour_area(c, false)?;
+    Ok(
+        if perimeter > 0.0 {
+            (4.0 * std::f64::consts::PI * area / (perimeter * perimeter)).min(1.0)
+        } else {
+            0.0
+        },
+    )
+}
+pub fn aspect(c: &opencv::core::Vector<opencv::core::Point>) -> opencv::Result<f64> {
+    let size = opencv::imgproc::min_area_rect(c)?.size;
+    let (short, long) = (
+        size.width.min(size.height) as f64,
+        size.width.max(size.height) as f64,
+    );
+    Ok(if long > 0.0 { short / long } else { 0.0 })
+}
+pub fn solidity(c: &opencv::core::Vector<opencv::core::Point>) -> opencv::Result<f64> {
+    let mut hull = opencv::core::Vector::<opencv::core::Point>::new();
+    opencv::imgproc::convex_hull(c, &mut hull, false, true)?;
+    let hull_area = opencv::imgproc::contour_area(&hull, false)?;
+    Ok(
+        if hull_area > 0.0 {
+            (opencv::imgproc::contour_area(c, false)? / hull_area).min(1.0)
+        } else {
+            0.0
+        },
+    )
+}
+pub fn centre(
+    c: &opencv::core::Vector<opencv::core::Point>,
+) -> opencv::Result<(f64, f64)> {
+    let m = opencv::imgproc::moments(c, false)?;
+    if m.m00 > 0.0 {
+        return Ok((m.m10 / m.m00, m.m01 / m.m00));
+    }
+    let first = c.get(0)?;
+    Ok((first.x as f64, first.y as f64))
+}
+pub fn output_mask(last: &opencv::core::Mat) -> opencv::Result<opencv::core::Mat> {
+    let mut mask = opencv::core::Mat::default();
+    opencv::imgproc::threshold(
+        last,
+        &mut mask,
+        127.0,
+        255.0,
+        opencv::imgproc::THRESH_BINARY,
+    )?;
+    Ok(mask)
+}
+#[allow(unused_variables)]
+pub fn cgp_add_const(
+    a: &opencv::core::Mat,
+    b: &opencv::core::Mat,
+    out: &mut opencv::core::Mat,
+    p: &Params,
+) -> opencv::Result<()> {
+    #[allow(unused_imports)]
+    use opencv::{core, imgproc, prelude::*};
+    {
+        a.convert_to(out, -1, 1.0, (255.0 * p.real.clamp(-1.0, 1.0)).round())?;
+    };
+    Ok(())
+}
+#[allow(unused_variables)]
+pub fn cgp_exp(
+    a: &opencv::core::Mat,
+    b: &opencv::core::Mat,
+    out: &mut opencv::core::Mat,
+    p: &Params,
+) -> opencv::Result<()> {
+    #[allow(unused_imports)]
+    use opencv::{core, imgproc, prelude::*};
+    {
+        lut_map(a, out, |x| (x.exp() - 1.0) / (1.0f64.exp() - 1.0))?;
+    };
+    Ok(())
+}
+#[allow(unused_variables)]
+pub fn cgp_sqrt(
+    a: &opencv::core::Mat,
+    b: &opencv::core::Mat,
+    out: &mut opencv::core::Mat,
+    p: &Params,
+) -> opencv::Result<()> {
+    #[allow(unused_imports)]
+    use opencv::{core, imgproc, prelude::*};
+    {
+        lut_map(a, out, |x| x.sqrt())?;
+    };
+    Ok(())
+}
+#[allow(unused_variables)]
+pub fn cgp_keep_solid(
+    a: &opencv::core::Mat,
+    b: &opencv::core::Mat,
+    out: &mut opencv::core::Mat,
+    p: &Params,
+) -> opencv::Result<()> {
+    #[allow(unused_imports)]
+    use opencv::{core, imgproc, prelude::*};
+    {
+        let (at_least, bound) = (p.i1.rem_euclid(2) == 0, p.unit());
+        keep_regions(a, out, SPECK, |c| Ok((solidity(c)? >= bound) == at_least))?;
+    };
+    Ok(())
+}
+
+/// The object's mask (255 on the object, 0 elsewhere) in a BGR 8-bit image.
+pub fn detect(bgr: &opencv::core::Mat) -> opencv::Result<opencv::core::Mat> {
+    // The inputs: R, G, B, H, S, V, grey.
+    let [in_r, in_g, in_b, in_h, in_s, in_v, in_grey]: [opencv::core::Mat; 7] = input_channels(bgr)?
+        .try_into()
+        .expect("input_channels gives 7 planes");
+    // node 3: exp(in_b) — 255 (e^x - 1) / (e - 1) with x = a / 255
+    let mut n3_exp = opencv::core::Mat::default();
+    cgp_exp(&in_b, &in_b, &mut n3_exp, &Params { real: 0.0, i0: 0, i1: 0, freq: 0.0, orient: 0.0 })?;
+    // node 12: add_const(n3_exp) (real = 0.4699178234339243) — a + 255 * real (real in -1..1), saturated
+    let mut n12_add_const = opencv::core::Mat::default();
+    cgp_add_const(&n3_exp, &n3_exp, &mut n12_add_const, &Params { real: 0.4699178234339243, i0: 0, i1: 0, freq: 0.0, orient: 0.0 })?;
+    // node 15: keep_solid(n12_add_const) (real = 0.36736921719618243, i1 = 0) — keep the regions of a > 127 (not specks) whose solidity (area / its convex hull's area) is at least unit (i1 even) or below it (odd)
+    let mut n15_keep_solid = opencv::core::Mat::default();
+    cgp_keep_solid(&n12_add_const, &n12_add_const, &mut n15_keep_solid, &Params { real: 0.36736921719618243, i0: 0, i1: 0, freq: 0.0, orient: 0.0 })?;
+    // node 29: sqrt(n15_keep_solid) — 255 sqrt(a / 255)
+    let mut n29_sqrt = opencv::core::Mat::default();
+    cgp_sqrt(&n15_keep_solid, &n15_keep_solid, &mut n29_sqrt, &Params { real: 0.0, i0: 0, i1: 0, freq: 0.0, orient: 0.0 })?;
+    // The mask: the output image where it exceeds 127.
+    output_mask(&n29_sqrt)
 }
 }
 pub mod g19 {
-//! CGP-IP detector exported by evovis from test genome 19 (seed 22).
+//! CGP-IP detector exported by evovis from test genome 19 (seed 21).
+//!
+//! Seed 21, 0 generations, 4 active steps. Train: MCC 0.000, F1 0.000, IoU 0.000.
+//!
+//! Generated code that needs only the `opencv` crate; it computes the same masks as the
+//! evolver's interpreter, bit for bit. Change the detector, not this file.
+
+#![allow(dead_code, clippy::all)]
+
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Params {
+    pub real: f64,
+    pub i0: i32,
+    pub i1: i32,
+    pub freq: f64,
+    pub orient: f64,
+}
+impl Params {
+    pub fn unit(&self) -> f64 {
+        (self.real.clamp(-1.0, 1.0) + 1.0) / 2.0
+    }
+    pub fn level(&self) -> f64 {
+        (self.unit() * 255.0).round()
+    }
+    pub fn gain(&self) -> f64 {
+        (2.0f64).powf(2.0 * self.real.clamp(-1.0, 1.0))
+    }
+    pub fn ksize(&self, choices: i32) -> i32 {
+        3 + 2 * (self.i0.rem_euclid(choices))
+    }
+    pub fn pick(&self, choices: i32) -> i32 {
+        self.i1.rem_euclid(choices)
+    }
+}
+pub fn lut_map(
+    a: &opencv::core::Mat,
+    out: &mut opencv::core::Mat,
+    f: impl Fn(f64) -> f64,
+) -> opencv::Result<()> {
+    let table: Vec<u8> = (0..256)
+        .map(|x| {
+            let y = f(x as f64 / 255.0) * 255.0;
+            if y.is_finite() { y.round().clamp(0.0, 255.0) as u8 } else { 0 }
+        })
+        .collect();
+    let table = opencv::core::Mat::from_slice(&table)?;
+    opencv::core::lut(a, &table, out)
+}
+pub fn shift(
+    a: &opencv::core::Mat,
+    out: &mut opencv::core::Mat,
+    dx: i32,
+    dy: i32,
+) -> opencv::Result<()> {
+    use opencv::prelude::*;
+    let (w, h) = (a.cols(), a.rows());
+    let dx = dx.clamp(-(w - 1), w - 1);
+    let dy = dy.clamp(-(h - 1), h - 1);
+    let roi = opencv::core::Rect::new(
+        (-dx).max(0),
+        (-dy).max(0),
+        w - dx.abs(),
+        h - dy.abs(),
+    );
+    let part = a.roi(roi)?;
+    opencv::core::copy_make_border(
+        &part,
+        out,
+        dy.max(0),
+        (-dy).max(0),
+        dx.max(0),
+        (-dx).max(0),
+        opencv::core::BORDER_REPLICATE,
+        opencv::core::Scalar::default(),
+    )
+}
+pub fn structuring_element(
+    p: &Params,
+    choices: i32,
+) -> opencv::Result<opencv::core::Mat> {
+    let shapes = [
+        opencv::imgproc::MORPH_RECT,
+        opencv::imgproc::MORPH_ELLIPSE,
+        opencv::imgproc::MORPH_CROSS,
+    ];
+    let k = p.ksize(choices);
+    opencv::imgproc::get_structuring_element(
+        shapes[p.pick(3) as usize],
+        opencv::core::Size::new(k, k),
+        opencv::core::Point::new(-1, -1),
+    )
+}
+pub fn morphology(
+    a: &opencv::core::Mat,
+    out: &mut opencv::core::Mat,
+    op: i32,
+    kernel: &opencv::core::Mat,
+) -> opencv::Result<()> {
+    opencv::imgproc::morphology_ex(
+        a,
+        out,
+        op,
+        kernel,
+        opencv::core::Point::new(-1, -1),
+        1,
+        opencv::core::BORDER_REPLICATE,
+        opencv::imgproc::morphology_default_border_value()?,
+    )
+}
+pub fn input_channels(
+    bgr: &opencv::core::Mat,
+) -> opencv::Result<Vec<opencv::core::Mat>> {
+    let mut bgr_planes = opencv::core::Vector::<opencv::core::Mat>::new();
+    opencv::core::split(bgr, &mut bgr_planes)?;
+    let mut hsv = opencv::core::Mat::default();
+    opencv::imgproc::cvt_color(bgr, &mut hsv, opencv::imgproc::COLOR_BGR2HSV_FULL, 0)?;
+    let mut hsv_planes = opencv::core::Vector::<opencv::core::Mat>::new();
+    opencv::core::split(&hsv, &mut hsv_planes)?;
+    let mut grey = opencv::core::Mat::default();
+    opencv::imgproc::cvt_color(bgr, &mut grey, opencv::imgproc::COLOR_BGR2GRAY, 0)?;
+    Ok(
+        vec![
+            bgr_planes.get(2) ?, bgr_planes.get(1) ?, bgr_planes.get(0) ?, hsv_planes
+            .get(0) ?, hsv_planes.get(1) ?, hsv_planes.get(2) ?, grey,
+        ],
+    )
+}
+pub fn foreground(a: &opencv::core::Mat) -> opencv::Result<opencv::core::Mat> {
+    let mut fg = opencv::core::Mat::default();
+    opencv::imgproc::threshold(
+        a,
+        &mut fg,
+        127.0,
+        255.0,
+        opencv::imgproc::THRESH_BINARY,
+    )?;
+    Ok(fg)
+}
+pub fn outlines(
+    a: &opencv::core::Mat,
+) -> opencv::Result<opencv::core::Vector<opencv::core::Vector<opencv::core::Point>>> {
+    let mut outlines = opencv::core::Vector::<
+        opencv::core::Vector<opencv::core::Point>,
+    >::new();
+    opencv::imgproc::find_contours(
+        &foreground(a)?,
+        &mut outlines,
+        opencv::imgproc::RETR_EXTERNAL,
+        opencv::imgproc::CHAIN_APPROX_NONE,
+        opencv::core::Point::new(0, 0),
+    )?;
+    Ok(outlines)
+}
+pub fn keep_outlines(
+    a: &opencv::core::Mat,
+    out: &mut opencv::core::Mat,
+    outlines: &opencv::core::Vector<opencv::core::Vector<opencv::core::Point>>,
+    kept: &[i32],
+) -> opencv::Result<()> {
+    use opencv::prelude::*;
+    let mut filled = opencv::core::Mat::new_size_with_default(
+        a.size()?,
+        opencv::core::CV_8UC1,
+        opencv::core::Scalar::all(0.0),
+    )?;
+    for &i in kept {
+        opencv::imgproc::draw_contours(
+            &mut filled,
+            outlines,
+            i,
+            opencv::core::Scalar::all(255.0),
+            opencv::imgproc::FILLED,
+            opencv::imgproc::LINE_8,
+            &opencv::core::no_array(),
+            i32::MAX,
+            opencv::core::Point::new(0, 0),
+        )?;
+    }
+    opencv::core::bitwise_and(&filled, &foreground(a)?, out, &opencv::core::no_array())
+}
+pub fn keep_regions(
+    a: &opencv::core::Mat,
+    out: &mut opencv::core::Mat,
+    least_points: usize,
+    keep: impl Fn(&opencv::core::Vector<opencv::core::Point>) -> opencv::Result<bool>,
+) -> opencv::Result<()> {
+    let outlines = outlines(a)?;
+    let mut kept = Vec::new();
+    for (i, c) in outlines.iter().enumerate() {
+        if c.len() >= least_points && keep(&c)? {
+            kept.push(i as i32);
+        }
+    }
+    keep_outlines(a, out, &outlines, &kept)
+}
+pub fn keep_best(
+    a: &opencv::core::Mat,
+    out: &mut opencv::core::Mat,
+    score: impl Fn(&opencv::core::Vector<opencv::core::Point>) -> opencv::Result<f64>,
+) -> opencv::Result<()> {
+    let outlines = outlines(a)?;
+    let mut best: Option<(i32, f64)> = None;
+    for (i, c) in outlines.iter().enumerate() {
+        let s = score(&c)?;
+        if best.is_none_or(|(_, b)| s > b) {
+            best = Some((i as i32, s));
+        }
+    }
+    let kept: Vec<i32> = best.map(|(i, _)| i).into_iter().collect();
+    keep_outlines(a, out, &outlines, &kept)
+}
+pub const SPECK: usize = 8;
+pub fn circularity(
+    c: &opencv::core::Vector<opencv::core::Point>,
+) -> opencv::Result<f64> {
+    let perimeter = opencv::imgproc::arc_length(c, true)?;
+    let area = opencv::imgproc::contour_area(c, false)?;
+    Ok(
+        if perimeter > 0.0 {
+            (4.0 * std::f64::consts::PI * area / (perimeter * perimeter)).min(1.0)
+        } else {
+            0.0
+        },
+    )
+}
+pub fn aspect(c: &opencv::core::Vector<opencv::core::Point>) -> opencv::Result<f64> {
+    let size = opencv::imgproc::min_area_rect(c)?.size;
+    let (short, long) = (
+        size.width.min(size.height) as f64,
+        size.width.max(size.height) as f64,
+    );
+    Ok(if long > 0.0 { short / long } else { 0.0 })
+}
+pub fn solidity(c: &opencv::core::Vector<opencv::core::Point>) -> opencv::Result<f64> {
+    let mut hull = opencv::core::Vector::<opencv::core::Point>::new();
+    opencv::imgproc::convex_hull(c, &mut hull, false, true)?;
+    let hull_area = opencv::imgproc::contour_area(&hull, false)?;
+    Ok(
+        if hull_area > 0.0 {
+            (opencv::imgproc::contour_area(c, false)? / hull_area).min(1.0)
+        } else {
+            0.0
+        },
+    )
+}
+pub fn centre(
+    c: &opencv::core::Vector<opencv::core::Point>,
+) -> opencv::Result<(f64, f64)> {
+    let m = opencv::imgproc::moments(c, false)?;
+    if m.m00 > 0.0 {
+        return Ok((m.m10 / m.m00, m.m01 / m.m00));
+    }
+    let first = c.get(0)?;
+    Ok((first.x as f64, first.y as f64))
+}
+pub fn output_mask(last: &opencv::core::Mat) -> opencv::Result<opencv::core::Mat> {
+    let mut mask = opencv::core::Mat::default();
+    opencv::imgproc::threshold(
+        last,
+        &mut mask,
+        127.0,
+        255.0,
+        opencv::imgproc::THRESH_BINARY,
+    )?;
+    Ok(mask)
+}
+#[allow(unused_variables)]
+pub fn cgp_max(
+    a: &opencv::core::Mat,
+    b: &opencv::core::Mat,
+    out: &mut opencv::core::Mat,
+    p: &Params,
+) -> opencv::Result<()> {
+    #[allow(unused_imports)]
+    use opencv::{core, imgproc, prelude::*};
+    {
+        core::max(a, b, out)?;
+    };
+    Ok(())
+}
+#[allow(unused_variables)]
+pub fn cgp_laplacian(
+    a: &opencv::core::Mat,
+    b: &opencv::core::Mat,
+    out: &mut opencv::core::Mat,
+    p: &Params,
+) -> opencv::Result<()> {
+    #[allow(unused_imports)]
+    use opencv::{core, imgproc, prelude::*};
+    {
+        let mut wide = core::Mat::default();
+        imgproc::laplacian(
+            a,
+            &mut wide,
+            core::CV_32F,
+            1 + 2 * p.i0.rem_euclid(3),
+            1.0,
+            0.0,
+            core::BORDER_REPLICATE,
+        )?;
+        core::convert_scale_abs(&wide, out, p.gain() / 4.0, 0.0)?;
+    };
+    Ok(())
+}
+#[allow(unused_variables)]
+pub fn cgp_sobel_mag(
+    a: &opencv::core::Mat,
+    b: &opencv::core::Mat,
+    out: &mut opencv::core::Mat,
+    p: &Params,
+) -> opencv::Result<()> {
+    #[allow(unused_imports)]
+    use opencv::{core, imgproc, prelude::*};
+    {
+        let (mut dx, mut dy, mut magnitude) = (
+            core::Mat::default(),
+            core::Mat::default(),
+            core::Mat::default(),
+        );
+        imgproc::sobel(
+            a,
+            &mut dx,
+            core::CV_32F,
+            1,
+            0,
+            3,
+            1.0,
+            0.0,
+            core::BORDER_REPLICATE,
+        )?;
+        imgproc::sobel(
+            a,
+            &mut dy,
+            core::CV_32F,
+            0,
+            1,
+            3,
+            1.0,
+            0.0,
+            core::BORDER_REPLICATE,
+        )?;
+        core::magnitude(&dx, &dy, &mut magnitude)?;
+        magnitude.convert_to(out, core::CV_8U, p.gain() / 4.0, 0.0)?;
+    };
+    Ok(())
+}
+
+/// The object's mask (255 on the object, 0 elsewhere) in a BGR 8-bit image.
+pub fn detect(bgr: &opencv::core::Mat) -> opencv::Result<opencv::core::Mat> {
+    // The inputs: R, G, B, H, S, V, grey.
+    let [in_r, in_g, in_b, in_h, in_s, in_v, in_grey]: [opencv::core::Mat; 7] = input_channels(bgr)?
+        .try_into()
+        .expect("input_channels gives 7 planes");
+    // node 0: laplacian(in_h) (real = 0.34564879286026073, i0 = 1) — |Laplacian| * gain / 4, aperture 1 + 2 (i0 mod 3)
+    let mut n0_laplacian = opencv::core::Mat::default();
+    cgp_laplacian(&in_h, &in_h, &mut n0_laplacian, &Params { real: 0.34564879286026073, i0: 1, i1: 0, freq: 0.0, orient: 0.0 })?;
+    // node 5: sobel_mag(in_s) (real = -0.4203017987542532) — gradient magnitude * gain / 4, 3x3 Sobel
+    let mut n5_sobel_mag = opencv::core::Mat::default();
+    cgp_sobel_mag(&in_s, &in_s, &mut n5_sobel_mag, &Params { real: -0.4203017987542532, i0: 0, i1: 0, freq: 0.0, orient: 0.0 })?;
+    // node 8: laplacian(n0_laplacian) (real = 0.01723628852491288, i0 = 11) — |Laplacian| * gain / 4, aperture 1 + 2 (i0 mod 3)
+    let mut n8_laplacian = opencv::core::Mat::default();
+    cgp_laplacian(&n0_laplacian, &n0_laplacian, &mut n8_laplacian, &Params { real: 0.01723628852491288, i0: 11, i1: 0, freq: 0.0, orient: 0.0 })?;
+    // node 29: max(n5_sobel_mag, n8_laplacian) — per-pixel maximum
+    let mut n29_max = opencv::core::Mat::default();
+    cgp_max(&n5_sobel_mag, &n8_laplacian, &mut n29_max, &Params { real: 0.0, i0: 0, i1: 0, freq: 0.0, orient: 0.0 })?;
+    // The mask: the output image where it exceeds 127.
+    output_mask(&n29_max)
+}
+}
+pub mod g20 {
+//! CGP-IP detector exported by evovis from test genome 20 (seed 22).
 //!
 //! Seed 22, 0 generations, 4 active steps. Train: MCC 0.000, F1 0.000, IoU 0.000.
 //!
@@ -3963,6 +6925,134 @@ pub fn input_channels(
         ],
     )
 }
+pub fn foreground(a: &opencv::core::Mat) -> opencv::Result<opencv::core::Mat> {
+    let mut fg = opencv::core::Mat::default();
+    opencv::imgproc::threshold(
+        a,
+        &mut fg,
+        127.0,
+        255.0,
+        opencv::imgproc::THRESH_BINARY,
+    )?;
+    Ok(fg)
+}
+pub fn outlines(
+    a: &opencv::core::Mat,
+) -> opencv::Result<opencv::core::Vector<opencv::core::Vector<opencv::core::Point>>> {
+    let mut outlines = opencv::core::Vector::<
+        opencv::core::Vector<opencv::core::Point>,
+    >::new();
+    opencv::imgproc::find_contours(
+        &foreground(a)?,
+        &mut outlines,
+        opencv::imgproc::RETR_EXTERNAL,
+        opencv::imgproc::CHAIN_APPROX_NONE,
+        opencv::core::Point::new(0, 0),
+    )?;
+    Ok(outlines)
+}
+pub fn keep_outlines(
+    a: &opencv::core::Mat,
+    out: &mut opencv::core::Mat,
+    outlines: &opencv::core::Vector<opencv::core::Vector<opencv::core::Point>>,
+    kept: &[i32],
+) -> opencv::Result<()> {
+    use opencv::prelude::*;
+    let mut filled = opencv::core::Mat::new_size_with_default(
+        a.size()?,
+        opencv::core::CV_8UC1,
+        opencv::core::Scalar::all(0.0),
+    )?;
+    for &i in kept {
+        opencv::imgproc::draw_contours(
+            &mut filled,
+            outlines,
+            i,
+            opencv::core::Scalar::all(255.0),
+            opencv::imgproc::FILLED,
+            opencv::imgproc::LINE_8,
+            &opencv::core::no_array(),
+            i32::MAX,
+            opencv::core::Point::new(0, 0),
+        )?;
+    }
+    opencv::core::bitwise_and(&filled, &foreground(a)?, out, &opencv::core::no_array())
+}
+pub fn keep_regions(
+    a: &opencv::core::Mat,
+    out: &mut opencv::core::Mat,
+    least_points: usize,
+    keep: impl Fn(&opencv::core::Vector<opencv::core::Point>) -> opencv::Result<bool>,
+) -> opencv::Result<()> {
+    let outlines = outlines(a)?;
+    let mut kept = Vec::new();
+    for (i, c) in outlines.iter().enumerate() {
+        if c.len() >= least_points && keep(&c)? {
+            kept.push(i as i32);
+        }
+    }
+    keep_outlines(a, out, &outlines, &kept)
+}
+pub fn keep_best(
+    a: &opencv::core::Mat,
+    out: &mut opencv::core::Mat,
+    score: impl Fn(&opencv::core::Vector<opencv::core::Point>) -> opencv::Result<f64>,
+) -> opencv::Result<()> {
+    let outlines = outlines(a)?;
+    let mut best: Option<(i32, f64)> = None;
+    for (i, c) in outlines.iter().enumerate() {
+        let s = score(&c)?;
+        if best.is_none_or(|(_, b)| s > b) {
+            best = Some((i as i32, s));
+        }
+    }
+    let kept: Vec<i32> = best.map(|(i, _)| i).into_iter().collect();
+    keep_outlines(a, out, &outlines, &kept)
+}
+pub const SPECK: usize = 8;
+pub fn circularity(
+    c: &opencv::core::Vector<opencv::core::Point>,
+) -> opencv::Result<f64> {
+    let perimeter = opencv::imgproc::arc_length(c, true)?;
+    let area = opencv::imgproc::contour_area(c, false)?;
+    Ok(
+        if perimeter > 0.0 {
+            (4.0 * std::f64::consts::PI * area / (perimeter * perimeter)).min(1.0)
+        } else {
+            0.0
+        },
+    )
+}
+pub fn aspect(c: &opencv::core::Vector<opencv::core::Point>) -> opencv::Result<f64> {
+    let size = opencv::imgproc::min_area_rect(c)?.size;
+    let (short, long) = (
+        size.width.min(size.height) as f64,
+        size.width.max(size.height) as f64,
+    );
+    Ok(if long > 0.0 { short / long } else { 0.0 })
+}
+pub fn solidity(c: &opencv::core::Vector<opencv::core::Point>) -> opencv::Result<f64> {
+    let mut hull = opencv::core::Vector::<opencv::core::Point>::new();
+    opencv::imgproc::convex_hull(c, &mut hull, false, true)?;
+    let hull_area = opencv::imgproc::contour_area(&hull, false)?;
+    Ok(
+        if hull_area > 0.0 {
+            (opencv::imgproc::contour_area(c, false)? / hull_area).min(1.0)
+        } else {
+            0.0
+        },
+    )
+}
+pub fn centre(
+    c: &opencv::core::Vector<opencv::core::Point>,
+) -> opencv::Result<(f64, f64)> {
+    let m = opencv::imgproc::moments(c, false)?;
+    if m.m00 > 0.0 {
+        return Ok((m.m10 / m.m00, m.m01 / m.m00));
+    }
+    let first = c.get(0)?;
+    Ok((first.x as f64, first.y as f64))
+}
 pub fn output_mask(last: &opencv::core::Mat) -> opencv::Result<opencv::core::Mat> {
     let mut mask = opencv::core::Mat::default();
     opencv::imgproc::threshold(
@@ -3975,7 +7065,7 @@ pub fn output_mask(last: &opencv::core::Mat) -> opencv::Result<opencv::core::Mat
     Ok(mask)
 }
 #[allow(unused_variables)]
-pub fn cgp_laplacian(
+pub fn cgp_gabor(
     a: &opencv::core::Mat,
     b: &opencv::core::Mat,
     out: &mut opencv::core::Mat,
@@ -3984,22 +7074,36 @@ pub fn cgp_laplacian(
     #[allow(unused_imports)]
     use opencv::{core, imgproc, prelude::*};
     {
-        let mut wide = core::Mat::default();
-        imgproc::laplacian(
-            a,
-            &mut wide,
+        let k = p.ksize(7);
+        let kernel = imgproc::get_gabor_kernel(
+            core::Size::new(k, k),
+            k as f64 / 4.0,
+            std::f64::consts::PI * p.orient.clamp(0.0, 1.0),
+            2.0 + 14.0 * p.freq.clamp(0.0, 1.0),
+            0.5,
+            0.0,
             core::CV_32F,
-            1 + 2 * p.i0.rem_euclid(3),
-            1.0,
+        )?;
+        let l1 = core::norm(&kernel, core::NORM_L1, &core::no_array())?;
+        let mut normalised = core::Mat::default();
+        kernel.convert_to(&mut normalised, -1, 1.0 / l1.max(1e-6), 0.0)?;
+        let (mut x, mut response) = (core::Mat::default(), core::Mat::default());
+        a.convert_to(&mut x, core::CV_32F, 1.0, 0.0)?;
+        imgproc::filter_2d(
+            &x,
+            &mut response,
+            core::CV_32F,
+            &normalised,
+            core::Point::new(-1, -1),
             0.0,
             core::BORDER_REPLICATE,
         )?;
-        core::convert_scale_abs(&wide, out, p.gain() / 4.0, 0.0)?;
+        core::convert_scale_abs(&response, out, 2.0 * p.gain(), 0.0)?;
     };
     Ok(())
 }
 #[allow(unused_variables)]
-pub fn cgp_open(
+pub fn cgp_threshold_inv(
     a: &opencv::core::Mat,
     b: &opencv::core::Mat,
     out: &mut opencv::core::Mat,
@@ -4008,12 +7112,12 @@ pub fn cgp_open(
     #[allow(unused_imports)]
     use opencv::{core, imgproc, prelude::*};
     {
-        morphology(a, out, imgproc::MORPH_OPEN, &structuring_element(p, 5)?)?;
+        imgproc::threshold(a, out, p.level(), 255.0, imgproc::THRESH_BINARY_INV)?;
     };
     Ok(())
 }
 #[allow(unused_variables)]
-pub fn cgp_black_hat(
+pub fn cgp_normalize(
     a: &opencv::core::Mat,
     b: &opencv::core::Mat,
     out: &mut opencv::core::Mat,
@@ -4022,12 +7126,12 @@ pub fn cgp_black_hat(
     #[allow(unused_imports)]
     use opencv::{core, imgproc, prelude::*};
     {
-        morphology(a, out, imgproc::MORPH_BLACKHAT, &structuring_element(p, 5)?)?;
+        core::normalize(a, out, 0.0, 255.0, core::NORM_MINMAX, -1, &core::no_array())?;
     };
     Ok(())
 }
 #[allow(unused_variables)]
-pub fn cgp_shift_left(
+pub fn cgp_keep_round(
     a: &opencv::core::Mat,
     b: &opencv::core::Mat,
     out: &mut opencv::core::Mat,
@@ -4036,7 +7140,8 @@ pub fn cgp_shift_left(
     #[allow(unused_imports)]
     use opencv::{core, imgproc, prelude::*};
     {
-        shift(a, out, -(1 + p.i0.rem_euclid(16)), 0)?;
+        let (at_least, bound) = (p.i1.rem_euclid(2) == 0, p.unit());
+        keep_regions(a, out, SPECK, |c| Ok((circularity(c)? >= bound) == at_least))?;
     };
     Ok(())
 }
@@ -4047,26 +7152,26 @@ pub fn detect(bgr: &opencv::core::Mat) -> opencv::Result<opencv::core::Mat> {
     let [in_r, in_g, in_b, in_h, in_s, in_v, in_grey]: [opencv::core::Mat; 7] = input_channels(bgr)?
         .try_into()
         .expect("input_channels gives 7 planes");
-    // node 13: open(in_grey) (i0 = 0, i1 = 9) — opening
-    let mut n13_open = opencv::core::Mat::default();
-    cgp_open(&in_grey, &in_grey, &mut n13_open, &Params { real: 0.0, i0: 0, i1: 9, freq: 0.0, orient: 0.0 })?;
-    // node 14: shift_left(n13_open) (i0 = 1) — move the image left by 1 + i0 pixels
-    let mut n14_shift_left = opencv::core::Mat::default();
-    cgp_shift_left(&n13_open, &n13_open, &mut n14_shift_left, &Params { real: 0.0, i0: 1, i1: 0, freq: 0.0, orient: 0.0 })?;
-    // node 24: laplacian(n14_shift_left) (real = -0.038078243732998285, i0 = 11) — |Laplacian| * gain / 4, aperture 1 + 2 (i0 mod 3)
-    let mut n24_laplacian = opencv::core::Mat::default();
-    cgp_laplacian(&n14_shift_left, &n14_shift_left, &mut n24_laplacian, &Params { real: -0.038078243732998285, i0: 11, i1: 0, freq: 0.0, orient: 0.0 })?;
-    // node 29: black_hat(n24_laplacian) (i0 = 14, i1 = 4) — closing - a
-    let mut n29_black_hat = opencv::core::Mat::default();
-    cgp_black_hat(&n24_laplacian, &n24_laplacian, &mut n29_black_hat, &Params { real: 0.0, i0: 14, i1: 4, freq: 0.0, orient: 0.0 })?;
+    // node 13: threshold_inv(in_grey) (real = 0.9470365178901656) — a <= level
+    let mut n13_threshold_inv = opencv::core::Mat::default();
+    cgp_threshold_inv(&in_grey, &in_grey, &mut n13_threshold_inv, &Params { real: 0.9470365178901656, i0: 0, i1: 0, freq: 0.0, orient: 0.0 })?;
+    // node 14: keep_round(n13_threshold_inv) (real = 0.3964282004590385, i1 = 0) — keep the regions of a > 127 (not specks, outlines of under 8 pixels) whose circularity 4 pi area / perimeter^2 is at least unit (i1 even) or below it (odd)
+    let mut n14_keep_round = opencv::core::Mat::default();
+    cgp_keep_round(&n13_threshold_inv, &n13_threshold_inv, &mut n14_keep_round, &Params { real: 0.3964282004590385, i0: 0, i1: 0, freq: 0.0, orient: 0.0 })?;
+    // node 24: gabor(n14_keep_round) (real = -0.038078243732998285, i0 = 11, freq = 0.4274315734305323, orient = 0.5969855987044357) — |Gabor response|: kernel 3 + 2 (i0 mod 7), wavelength 2 + 14 freq, orientation pi orient, L1-normalised kernel, gain 2 gain
+    let mut n24_gabor = opencv::core::Mat::default();
+    cgp_gabor(&n14_keep_round, &n14_keep_round, &mut n24_gabor, &Params { real: -0.038078243732998285, i0: 11, i1: 0, freq: 0.4274315734305323, orient: 0.5969855987044357 })?;
+    // node 29: normalize(n24_gabor) — stretch min..max to 0..255 (a constant image gives 0)
+    let mut n29_normalize = opencv::core::Mat::default();
+    cgp_normalize(&n24_gabor, &n24_gabor, &mut n29_normalize, &Params { real: 0.0, i0: 0, i1: 0, freq: 0.0, orient: 0.0 })?;
     // The mask: the output image where it exceeds 127.
-    output_mask(&n29_black_hat)
+    output_mask(&n29_normalize)
 }
 }
-pub mod g20 {
-//! CGP-IP detector exported by evovis from test genome 20 (seed 23).
+pub mod g21 {
+//! CGP-IP detector exported by evovis from test genome 21 (seed 23).
 //!
-//! Seed 23, 0 generations, 6 active steps. Train: MCC 0.000, F1 0.000, IoU 0.000.
+//! Seed 23, 0 generations, 8 active steps. Train: MCC 0.000, F1 0.000, IoU 0.000.
 //!
 //! Generated code that needs only the `opencv` crate; it computes the same masks as the
 //! evolver's interpreter, bit for bit. Change the detector, not this file.
@@ -4191,6 +7296,134 @@ pub fn input_channels(
         ],
     )
 }
+pub fn foreground(a: &opencv::core::Mat) -> opencv::Result<opencv::core::Mat> {
+    let mut fg = opencv::core::Mat::default();
+    opencv::imgproc::threshold(
+        a,
+        &mut fg,
+        127.0,
+        255.0,
+        opencv::imgproc::THRESH_BINARY,
+    )?;
+    Ok(fg)
+}
+pub fn outlines(
+    a: &opencv::core::Mat,
+) -> opencv::Result<opencv::core::Vector<opencv::core::Vector<opencv::core::Point>>> {
+    let mut outlines = opencv::core::Vector::<
+        opencv::core::Vector<opencv::core::Point>,
+    >::new();
+    opencv::imgproc::find_contours(
+        &foreground(a)?,
+        &mut outlines,
+        opencv::imgproc::RETR_EXTERNAL,
+        opencv::imgproc::CHAIN_APPROX_NONE,
+        opencv::core::Point::new(0, 0),
+    )?;
+    Ok(outlines)
+}
+pub fn keep_outlines(
+    a: &opencv::core::Mat,
+    out: &mut opencv::core::Mat,
+    outlines: &opencv::core::Vector<opencv::core::Vector<opencv::core::Point>>,
+    kept: &[i32],
+) -> opencv::Result<()> {
+    use opencv::prelude::*;
+    let mut filled = opencv::core::Mat::new_size_with_default(
+        a.size()?,
+        opencv::core::CV_8UC1,
+        opencv::core::Scalar::all(0.0),
+    )?;
+    for &i in kept {
+        opencv::imgproc::draw_contours(
+            &mut filled,
+            outlines,
+            i,
+            opencv::core::Scalar::all(255.0),
+            opencv::imgproc::FILLED,
+            opencv::imgproc::LINE_8,
+            &opencv::core::no_array(),
+            i32::MAX,
+            opencv::core::Point::new(0, 0),
+        )?;
+    }
+    opencv::core::bitwise_and(&filled, &foreground(a)?, out, &opencv::core::no_array())
+}
+pub fn keep_regions(
+    a: &opencv::core::Mat,
+    out: &mut opencv::core::Mat,
+    least_points: usize,
+    keep: impl Fn(&opencv::core::Vector<opencv::core::Point>) -> opencv::Result<bool>,
+) -> opencv::Result<()> {
+    let outlines = outlines(a)?;
+    let mut kept = Vec::new();
+    for (i, c) in outlines.iter().enumerate() {
+        if c.len() >= least_points && keep(&c)? {
+            kept.push(i as i32);
+        }
+    }
+    keep_outlines(a, out, &outlines, &kept)
+}
+pub fn keep_best(
+    a: &opencv::core::Mat,
+    out: &mut opencv::core::Mat,
+    score: impl Fn(&opencv::core::Vector<opencv::core::Point>) -> opencv::Result<f64>,
+) -> opencv::Result<()> {
+    let outlines = outlines(a)?;
+    let mut best: Option<(i32, f64)> = None;
+    for (i, c) in outlines.iter().enumerate() {
+        let s = score(&c)?;
+        if best.is_none_or(|(_, b)| s > b) {
+            best = Some((i as i32, s));
+        }
+    }
+    let kept: Vec<i32> = best.map(|(i, _)| i).into_iter().collect();
+    keep_outlines(a, out, &outlines, &kept)
+}
+pub const SPECK: usize = 8;
+pub fn circularity(
+    c: &opencv::core::Vector<opencv::core::Point>,
+) -> opencv::Result<f64> {
+    let perimeter = opencv::imgproc::arc_length(c, true)?;
+    let area = opencv::imgproc::contour_area(c, false)?;
+    Ok(
+        if perimeter > 0.0 {
+            (4.0 * std::f64::consts::PI * area / (perimeter * perimeter)).min(1.0)
+        } else {
+            0.0
+        },
+    )
+}
+pub fn aspect(c: &opencv::core::Vector<opencv::core::Point>) -> opencv::Result<f64> {
+    let size = opencv::imgproc::min_area_rect(c)?.size;
+    let (short, long) = (
+        size.width.min(size.height) as f64,
+        size.width.max(size.height) as f64,
+    );
+    Ok(if long > 0.0 { short / long } else { 0.0 })
+}
+pub fn solidity(c: &opencv::core::Vector<opencv::core::Point>) -> opencv::Result<f64> {
+    let mut hull = opencv::core::Vector::<opencv::core::Point>::new();
+    opencv::imgproc::convex_hull(c, &mut hull, false, true)?;
+    let hull_area = opencv::imgproc::contour_area(&hull, false)?;
+    Ok(
+        if hull_area > 0.0 {
+            (opencv::imgproc::contour_area(c, false)? / hull_area).min(1.0)
+        } else {
+            0.0
+        },
+    )
+}
+pub fn centre(
+    c: &opencv::core::Vector<opencv::core::Point>,
+) -> opencv::Result<(f64, f64)> {
+    let m = opencv::imgproc::moments(c, false)?;
+    if m.m00 > 0.0 {
+        return Ok((m.m10 / m.m00, m.m01 / m.m00));
+    }
+    let first = c.get(0)?;
+    Ok((first.x as f64, first.y as f64))
+}
 pub fn output_mask(last: &opencv::core::Mat) -> opencv::Result<opencv::core::Mat> {
     let mut mask = opencv::core::Mat::default();
     opencv::imgproc::threshold(
@@ -4203,7 +7436,7 @@ pub fn output_mask(last: &opencv::core::Mat) -> opencv::Result<opencv::core::Mat
     Ok(mask)
 }
 #[allow(unused_variables)]
-pub fn cgp_min(
+pub fn cgp_add(
     a: &opencv::core::Mat,
     b: &opencv::core::Mat,
     out: &mut opencv::core::Mat,
@@ -4212,12 +7445,12 @@ pub fn cgp_min(
     #[allow(unused_imports)]
     use opencv::{core, imgproc, prelude::*};
     {
-        core::min(a, b, out)?;
+        core::add(a, b, out, &core::no_array(), -1)?;
     };
     Ok(())
 }
 #[allow(unused_variables)]
-pub fn cgp_average(
+pub fn cgp_max(
     a: &opencv::core::Mat,
     b: &opencv::core::Mat,
     out: &mut opencv::core::Mat,
@@ -4226,12 +7459,12 @@ pub fn cgp_average(
     #[allow(unused_imports)]
     use opencv::{core, imgproc, prelude::*};
     {
-        core::add_weighted(a, 0.5, b, 0.5, 0.0, out, -1)?;
+        core::max(a, b, out)?;
     };
     Ok(())
 }
 #[allow(unused_variables)]
-pub fn cgp_morph_gradient(
+pub fn cgp_exp(
     a: &opencv::core::Mat,
     b: &opencv::core::Mat,
     out: &mut opencv::core::Mat,
@@ -4240,12 +7473,12 @@ pub fn cgp_morph_gradient(
     #[allow(unused_imports)]
     use opencv::{core, imgproc, prelude::*};
     {
-        morphology(a, out, imgproc::MORPH_GRADIENT, &structuring_element(p, 5)?)?;
+        lut_map(a, out, |x| (x.exp() - 1.0) / (1.0f64.exp() - 1.0))?;
     };
     Ok(())
 }
 #[allow(unused_variables)]
-pub fn cgp_threshold(
+pub fn cgp_median(
     a: &opencv::core::Mat,
     b: &opencv::core::Mat,
     out: &mut opencv::core::Mat,
@@ -4254,12 +7487,12 @@ pub fn cgp_threshold(
     #[allow(unused_imports)]
     use opencv::{core, imgproc, prelude::*};
     {
-        imgproc::threshold(a, out, p.level(), 255.0, imgproc::THRESH_BINARY)?;
+        imgproc::median_blur(a, out, p.ksize(2))?;
     };
     Ok(())
 }
 #[allow(unused_variables)]
-pub fn cgp_shift_down(
+pub fn cgp_adaptive_threshold(
     a: &opencv::core::Mat,
     b: &opencv::core::Mat,
     out: &mut opencv::core::Mat,
@@ -4268,7 +7501,108 @@ pub fn cgp_shift_down(
     #[allow(unused_imports)]
     use opencv::{core, imgproc, prelude::*};
     {
-        shift(a, out, 0, 1 + p.i0.rem_euclid(16))?;
+        let method = [
+            imgproc::ADAPTIVE_THRESH_MEAN_C,
+            imgproc::ADAPTIVE_THRESH_GAUSSIAN_C,
+        ][p.pick(2) as usize];
+        imgproc::adaptive_threshold(
+            a,
+            out,
+            255.0,
+            method,
+            imgproc::THRESH_BINARY,
+            p.ksize(15),
+            32.0 * p.real.clamp(-1.0, 1.0),
+        )?;
+    };
+    Ok(())
+}
+#[allow(unused_variables)]
+pub fn cgp_equalize_hist(
+    a: &opencv::core::Mat,
+    b: &opencv::core::Mat,
+    out: &mut opencv::core::Mat,
+    p: &Params,
+) -> opencv::Result<()> {
+    #[allow(unused_imports)]
+    use opencv::{core, imgproc, prelude::*};
+    {
+        imgproc::equalize_hist(a, out)?;
+    };
+    Ok(())
+}
+#[allow(unused_variables)]
+pub fn cgp_local_normalize(
+    a: &opencv::core::Mat,
+    b: &opencv::core::Mat,
+    out: &mut opencv::core::Mat,
+    p: &Params,
+) -> opencv::Result<()> {
+    #[allow(unused_imports)]
+    use opencv::{core, imgproc, prelude::*};
+    {
+        let k = 5 + 4 * p.i0.rem_euclid(8);
+        let size = core::Size::new(k, k);
+        let anchor = core::Point::new(-1, -1);
+        let (
+            mut x,
+            mut x2,
+            mut mean,
+            mut mean2,
+            mut mean_sq,
+            mut var,
+            mut std,
+            mut centred,
+            mut z,
+        ) = (
+            core::Mat::default(),
+            core::Mat::default(),
+            core::Mat::default(),
+            core::Mat::default(),
+            core::Mat::default(),
+            core::Mat::default(),
+            core::Mat::default(),
+            core::Mat::default(),
+            core::Mat::default(),
+        );
+        a.convert_to(&mut x, core::CV_32F, 1.0, 0.0)?;
+        core::multiply(&x, &x, &mut x2, 1.0, -1)?;
+        imgproc::blur(&x, &mut mean, size, anchor, core::BORDER_REPLICATE)?;
+        imgproc::blur(&x2, &mut mean2, size, anchor, core::BORDER_REPLICATE)?;
+        core::multiply(&mean, &mean, &mut mean_sq, 1.0, -1)?;
+        core::subtract(&mean2, &mean_sq, &mut var, &core::no_array(), -1)?;
+        let mut var_pos = core::Mat::default();
+        imgproc::threshold(&var, &mut var_pos, 0.0, 0.0, imgproc::THRESH_TOZERO)?;
+        core::sqrt(&var_pos, &mut std)?;
+        let mut std1 = core::Mat::default();
+        std.convert_to(&mut std1, -1, 1.0, 1.0)?;
+        core::subtract(&x, &mean, &mut centred, &core::no_array(), -1)?;
+        core::divide2(&centred, &std1, &mut z, 32.0, -1)?;
+        z.convert_to(out, core::CV_8U, 1.0, 128.0)?;
+    };
+    Ok(())
+}
+#[allow(unused_variables)]
+pub fn cgp_keep_area(
+    a: &opencv::core::Mat,
+    b: &opencv::core::Mat,
+    out: &mut opencv::core::Mat,
+    p: &Params,
+) -> opencv::Result<()> {
+    #[allow(unused_imports)]
+    use opencv::{core, imgproc, prelude::*};
+    {
+        let hi = (a.rows() * a.cols()) as f64 * 0.5f64.powi(p.i1.rem_euclid(16));
+        let lo = hi * 0.5f64.powi(1 + p.i0.rem_euclid(16));
+        keep_regions(
+            a,
+            out,
+            0,
+            |c| {
+                let area = imgproc::contour_area(c, false)?;
+                Ok(area >= lo && area < hi)
+            },
+        )?;
     };
     Ok(())
 }
@@ -4279,30 +7613,36 @@ pub fn detect(bgr: &opencv::core::Mat) -> opencv::Result<opencv::core::Mat> {
     let [in_r, in_g, in_b, in_h, in_s, in_v, in_grey]: [opencv::core::Mat; 7] = input_channels(bgr)?
         .try_into()
         .expect("input_channels gives 7 planes");
-    // node 2: morph_gradient(in_s) (i0 = 10, i1 = 15) — dilation - erosion
-    let mut n2_morph_gradient = opencv::core::Mat::default();
-    cgp_morph_gradient(&in_s, &in_s, &mut n2_morph_gradient, &Params { real: 0.0, i0: 10, i1: 15, freq: 0.0, orient: 0.0 })?;
-    // node 4: threshold(n2_morph_gradient) (real = 0.47111700198892326) — a > level
-    let mut n4_threshold = opencv::core::Mat::default();
-    cgp_threshold(&n2_morph_gradient, &n2_morph_gradient, &mut n4_threshold, &Params { real: 0.47111700198892326, i0: 0, i1: 0, freq: 0.0, orient: 0.0 })?;
-    // node 10: average(n4_threshold, in_h) — (a + b) / 2
-    let mut n10_average = opencv::core::Mat::default();
-    cgp_average(&n4_threshold, &in_h, &mut n10_average, &Params { real: 0.0, i0: 0, i1: 0, freq: 0.0, orient: 0.0 })?;
-    // node 15: threshold(n10_average) (real = 0.6562195945444245) — a > level
-    let mut n15_threshold = opencv::core::Mat::default();
-    cgp_threshold(&n10_average, &n10_average, &mut n15_threshold, &Params { real: 0.6562195945444245, i0: 0, i1: 0, freq: 0.0, orient: 0.0 })?;
-    // node 16: shift_down(n15_threshold) (i0 = 7) — move the image down by 1 + i0 pixels
-    let mut n16_shift_down = opencv::core::Mat::default();
-    cgp_shift_down(&n15_threshold, &n15_threshold, &mut n16_shift_down, &Params { real: 0.0, i0: 7, i1: 0, freq: 0.0, orient: 0.0 })?;
-    // node 29: min(n16_shift_down, in_s) — per-pixel minimum
-    let mut n29_min = opencv::core::Mat::default();
-    cgp_min(&n16_shift_down, &in_s, &mut n29_min, &Params { real: 0.0, i0: 0, i1: 0, freq: 0.0, orient: 0.0 })?;
+    // node 2: adaptive_threshold(in_s) (real = 0.060749949448568596, i0 = 10, i1 = 15) — a > local mean (i1 even) or Gaussian mean (odd) - 32 real, block 3 + 2 (i0 mod 15)
+    let mut n2_adaptive_threshold = opencv::core::Mat::default();
+    cgp_adaptive_threshold(&in_s, &in_s, &mut n2_adaptive_threshold, &Params { real: 0.060749949448568596, i0: 10, i1: 15, freq: 0.0, orient: 0.0 })?;
+    // node 4: local_normalize(n2_adaptive_threshold) (i0 = 13) — 128 + 32 (a - local mean) / (local std + 1), window 5 + 4 (i0 mod 8)
+    let mut n4_local_normalize = opencv::core::Mat::default();
+    cgp_local_normalize(&n2_adaptive_threshold, &n2_adaptive_threshold, &mut n4_local_normalize, &Params { real: 0.0, i0: 13, i1: 0, freq: 0.0, orient: 0.0 })?;
+    // node 10: exp(n4_local_normalize) — 255 (e^x - 1) / (e - 1) with x = a / 255
+    let mut n10_exp = opencv::core::Mat::default();
+    cgp_exp(&n4_local_normalize, &n4_local_normalize, &mut n10_exp, &Params { real: 0.0, i0: 0, i1: 0, freq: 0.0, orient: 0.0 })?;
+    // node 15: equalize_hist(n10_exp) — histogram equalisation
+    let mut n15_equalize_hist = opencv::core::Mat::default();
+    cgp_equalize_hist(&n10_exp, &n10_exp, &mut n15_equalize_hist, &Params { real: 0.0, i0: 0, i1: 0, freq: 0.0, orient: 0.0 })?;
+    // node 16: keep_area(n15_equalize_hist) (i0 = 7, i1 = 6) — keep the regions of a > 127 whose outline encloses lo..hi of the image's area, hi = 2^-(i1 mod 16), lo = hi 2^-(1 + i0 mod 16)
+    let mut n16_keep_area = opencv::core::Mat::default();
+    cgp_keep_area(&n15_equalize_hist, &n15_equalize_hist, &mut n16_keep_area, &Params { real: 0.0, i0: 7, i1: 6, freq: 0.0, orient: 0.0 })?;
+    // node 17: median(in_g) (i0 = 9) — median blur, kernel 3 or 5 by i0 mod 2 (larger medians cost 10x more and add little)
+    let mut n17_median = opencv::core::Mat::default();
+    cgp_median(&in_g, &in_g, &mut n17_median, &Params { real: 0.0, i0: 9, i1: 0, freq: 0.0, orient: 0.0 })?;
+    // node 25: add(n17_median, in_s) — a + b, saturated
+    let mut n25_add = opencv::core::Mat::default();
+    cgp_add(&n17_median, &in_s, &mut n25_add, &Params { real: 0.0, i0: 0, i1: 0, freq: 0.0, orient: 0.0 })?;
+    // node 29: max(n16_keep_area, n25_add) — per-pixel maximum
+    let mut n29_max = opencv::core::Mat::default();
+    cgp_max(&n16_keep_area, &n25_add, &mut n29_max, &Params { real: 0.0, i0: 0, i1: 0, freq: 0.0, orient: 0.0 })?;
     // The mask: the output image where it exceeds 127.
-    output_mask(&n29_min)
+    output_mask(&n29_max)
 }
 }
-pub mod g21 {
-//! CGP-IP detector exported by evovis from test genome 21 (seed 24).
+pub mod g22 {
+//! CGP-IP detector exported by evovis from test genome 22 (seed 24).
 //!
 //! Seed 24, 0 generations, 4 active steps. Train: MCC 0.000, F1 0.000, IoU 0.000.
 //!
@@ -4429,6 +7769,134 @@ pub fn input_channels(
         ],
     )
 }
+pub fn foreground(a: &opencv::core::Mat) -> opencv::Result<opencv::core::Mat> {
+    let mut fg = opencv::core::Mat::default();
+    opencv::imgproc::threshold(
+        a,
+        &mut fg,
+        127.0,
+        255.0,
+        opencv::imgproc::THRESH_BINARY,
+    )?;
+    Ok(fg)
+}
+pub fn outlines(
+    a: &opencv::core::Mat,
+) -> opencv::Result<opencv::core::Vector<opencv::core::Vector<opencv::core::Point>>> {
+    let mut outlines = opencv::core::Vector::<
+        opencv::core::Vector<opencv::core::Point>,
+    >::new();
+    opencv::imgproc::find_contours(
+        &foreground(a)?,
+        &mut outlines,
+        opencv::imgproc::RETR_EXTERNAL,
+        opencv::imgproc::CHAIN_APPROX_NONE,
+        opencv::core::Point::new(0, 0),
+    )?;
+    Ok(outlines)
+}
+pub fn keep_outlines(
+    a: &opencv::core::Mat,
+    out: &mut opencv::core::Mat,
+    outlines: &opencv::core::Vector<opencv::core::Vector<opencv::core::Point>>,
+    kept: &[i32],
+) -> opencv::Result<()> {
+    use opencv::prelude::*;
+    let mut filled = opencv::core::Mat::new_size_with_default(
+        a.size()?,
+        opencv::core::CV_8UC1,
+        opencv::core::Scalar::all(0.0),
+    )?;
+    for &i in kept {
+        opencv::imgproc::draw_contours(
+            &mut filled,
+            outlines,
+            i,
+            opencv::core::Scalar::all(255.0),
+            opencv::imgproc::FILLED,
+            opencv::imgproc::LINE_8,
+            &opencv::core::no_array(),
+            i32::MAX,
+            opencv::core::Point::new(0, 0),
+        )?;
+    }
+    opencv::core::bitwise_and(&filled, &foreground(a)?, out, &opencv::core::no_array())
+}
+pub fn keep_regions(
+    a: &opencv::core::Mat,
+    out: &mut opencv::core::Mat,
+    least_points: usize,
+    keep: impl Fn(&opencv::core::Vector<opencv::core::Point>) -> opencv::Result<bool>,
+) -> opencv::Result<()> {
+    let outlines = outlines(a)?;
+    let mut kept = Vec::new();
+    for (i, c) in outlines.iter().enumerate() {
+        if c.len() >= least_points && keep(&c)? {
+            kept.push(i as i32);
+        }
+    }
+    keep_outlines(a, out, &outlines, &kept)
+}
+pub fn keep_best(
+    a: &opencv::core::Mat,
+    out: &mut opencv::core::Mat,
+    score: impl Fn(&opencv::core::Vector<opencv::core::Point>) -> opencv::Result<f64>,
+) -> opencv::Result<()> {
+    let outlines = outlines(a)?;
+    let mut best: Option<(i32, f64)> = None;
+    for (i, c) in outlines.iter().enumerate() {
+        let s = score(&c)?;
+        if best.is_none_or(|(_, b)| s > b) {
+            best = Some((i as i32, s));
+        }
+    }
+    let kept: Vec<i32> = best.map(|(i, _)| i).into_iter().collect();
+    keep_outlines(a, out, &outlines, &kept)
+}
+pub const SPECK: usize = 8;
+pub fn circularity(
+    c: &opencv::core::Vector<opencv::core::Point>,
+) -> opencv::Result<f64> {
+    let perimeter = opencv::imgproc::arc_length(c, true)?;
+    let area = opencv::imgproc::contour_area(c, false)?;
+    Ok(
+        if perimeter > 0.0 {
+            (4.0 * std::f64::consts::PI * area / (perimeter * perimeter)).min(1.0)
+        } else {
+            0.0
+        },
+    )
+}
+pub fn aspect(c: &opencv::core::Vector<opencv::core::Point>) -> opencv::Result<f64> {
+    let size = opencv::imgproc::min_area_rect(c)?.size;
+    let (short, long) = (
+        size.width.min(size.height) as f64,
+        size.width.max(size.height) as f64,
+    );
+    Ok(if long > 0.0 { short / long } else { 0.0 })
+}
+pub fn solidity(c: &opencv::core::Vector<opencv::core::Point>) -> opencv::Result<f64> {
+    let mut hull = opencv::core::Vector::<opencv::core::Point>::new();
+    opencv::imgproc::convex_hull(c, &mut hull, false, true)?;
+    let hull_area = opencv::imgproc::contour_area(&hull, false)?;
+    Ok(
+        if hull_area > 0.0 {
+            (opencv::imgproc::contour_area(c, false)? / hull_area).min(1.0)
+        } else {
+            0.0
+        },
+    )
+}
+pub fn centre(
+    c: &opencv::core::Vector<opencv::core::Point>,
+) -> opencv::Result<(f64, f64)> {
+    let m = opencv::imgproc::moments(c, false)?;
+    if m.m00 > 0.0 {
+        return Ok((m.m10 / m.m00, m.m01 / m.m00));
+    }
+    let first = c.get(0)?;
+    Ok((first.x as f64, first.y as f64))
+}
 pub fn output_mask(last: &opencv::core::Mat) -> opencv::Result<opencv::core::Mat> {
     let mut mask = opencv::core::Mat::default();
     opencv::imgproc::threshold(
@@ -4441,7 +7909,7 @@ pub fn output_mask(last: &opencv::core::Mat) -> opencv::Result<opencv::core::Mat
     Ok(mask)
 }
 #[allow(unused_variables)]
-pub fn cgp_median(
+pub fn cgp_laplacian(
     a: &opencv::core::Mat,
     b: &opencv::core::Mat,
     out: &mut opencv::core::Mat,
@@ -4450,40 +7918,22 @@ pub fn cgp_median(
     #[allow(unused_imports)]
     use opencv::{core, imgproc, prelude::*};
     {
-        imgproc::median_blur(a, out, p.ksize(2))?;
-    };
-    Ok(())
-}
-#[allow(unused_variables)]
-pub fn cgp_unsharpen(
-    a: &opencv::core::Mat,
-    b: &opencv::core::Mat,
-    out: &mut opencv::core::Mat,
-    p: &Params,
-) -> opencv::Result<()> {
-    #[allow(unused_imports)]
-    use opencv::{core, imgproc, prelude::*};
-    {
-        let k = p.ksize(7);
-        let mut blurred = core::Mat::default();
-        let kernel = imgproc::get_gaussian_kernel(k, 0.0, core::CV_32F)?;
-        imgproc::sep_filter_2d(
+        let mut wide = core::Mat::default();
+        imgproc::laplacian(
             a,
-            &mut blurred,
-            -1,
-            &kernel,
-            &kernel,
-            core::Point::new(-1, -1),
+            &mut wide,
+            core::CV_32F,
+            1 + 2 * p.i0.rem_euclid(3),
+            1.0,
             0.0,
             core::BORDER_REPLICATE,
         )?;
-        let amount = 2.0 * p.unit();
-        core::add_weighted(a, 1.0 + amount, &blurred, -amount, 0.0, out, -1)?;
+        core::convert_scale_abs(&wide, out, p.gain() / 4.0, 0.0)?;
     };
     Ok(())
 }
 #[allow(unused_variables)]
-pub fn cgp_gabor(
+pub fn cgp_canny(
     a: &opencv::core::Mat,
     b: &opencv::core::Mat,
     out: &mut opencv::core::Mat,
@@ -4492,36 +7942,20 @@ pub fn cgp_gabor(
     #[allow(unused_imports)]
     use opencv::{core, imgproc, prelude::*};
     {
-        let k = p.ksize(7);
-        let kernel = imgproc::get_gabor_kernel(
-            core::Size::new(k, k),
-            k as f64 / 4.0,
-            std::f64::consts::PI * p.orient.clamp(0.0, 1.0),
-            2.0 + 14.0 * p.freq.clamp(0.0, 1.0),
-            0.5,
-            0.0,
-            core::CV_32F,
+        let low = p.level();
+        imgproc::canny(
+            a,
+            out,
+            low,
+            low + 16.0 * (1 + p.i1.rem_euclid(16)) as f64,
+            3,
+            false,
         )?;
-        let l1 = core::norm(&kernel, core::NORM_L1, &core::no_array())?;
-        let mut normalised = core::Mat::default();
-        kernel.convert_to(&mut normalised, -1, 1.0 / l1.max(1e-6), 0.0)?;
-        let (mut x, mut response) = (core::Mat::default(), core::Mat::default());
-        a.convert_to(&mut x, core::CV_32F, 1.0, 0.0)?;
-        imgproc::filter_2d(
-            &x,
-            &mut response,
-            core::CV_32F,
-            &normalised,
-            core::Point::new(-1, -1),
-            0.0,
-            core::BORDER_REPLICATE,
-        )?;
-        core::convert_scale_abs(&response, out, 2.0 * p.gain(), 0.0)?;
     };
     Ok(())
 }
 #[allow(unused_variables)]
-pub fn cgp_threshold_inv(
+pub fn cgp_top_hat(
     a: &opencv::core::Mat,
     b: &opencv::core::Mat,
     out: &mut opencv::core::Mat,
@@ -4530,7 +7964,21 @@ pub fn cgp_threshold_inv(
     #[allow(unused_imports)]
     use opencv::{core, imgproc, prelude::*};
     {
-        imgproc::threshold(a, out, p.level(), 255.0, imgproc::THRESH_BINARY_INV)?;
+        morphology(a, out, imgproc::MORPH_TOPHAT, &structuring_element(p, 5)?)?;
+    };
+    Ok(())
+}
+#[allow(unused_variables)]
+pub fn cgp_shift_up(
+    a: &opencv::core::Mat,
+    b: &opencv::core::Mat,
+    out: &mut opencv::core::Mat,
+    p: &Params,
+) -> opencv::Result<()> {
+    #[allow(unused_imports)]
+    use opencv::{core, imgproc, prelude::*};
+    {
+        shift(a, out, 0, -(1 + p.i0.rem_euclid(16)))?;
     };
     Ok(())
 }
@@ -4541,24 +7989,360 @@ pub fn detect(bgr: &opencv::core::Mat) -> opencv::Result<opencv::core::Mat> {
     let [in_r, in_g, in_b, in_h, in_s, in_v, in_grey]: [opencv::core::Mat; 7] = input_channels(bgr)?
         .try_into()
         .expect("input_channels gives 7 planes");
-    // node 1: unsharpen(in_h) (real = 0.13338857643413604, i0 = 6) — a + amount (a - gaussian(a)), amount = 2 unit, kernel 3 + 2 (i0 mod 7)
-    let mut n1_unsharpen = opencv::core::Mat::default();
-    cgp_unsharpen(&in_h, &in_h, &mut n1_unsharpen, &Params { real: 0.13338857643413604, i0: 6, i1: 0, freq: 0.0, orient: 0.0 })?;
-    // node 7: median(n1_unsharpen) (i0 = 7) — median blur, kernel 3 or 5 by i0 mod 2 (larger medians cost 10x more and add little)
-    let mut n7_median = opencv::core::Mat::default();
-    cgp_median(&n1_unsharpen, &n1_unsharpen, &mut n7_median, &Params { real: 0.0, i0: 7, i1: 0, freq: 0.0, orient: 0.0 })?;
-    // node 8: gabor(n7_median) (real = -0.47673997517275124, i0 = 10, freq = 0.4751304610047562, orient = 0.4344756502513636) — |Gabor response|: kernel 3 + 2 (i0 mod 7), wavelength 2 + 14 freq, orientation pi orient, L1-normalised kernel, gain 2 gain
-    let mut n8_gabor = opencv::core::Mat::default();
-    cgp_gabor(&n7_median, &n7_median, &mut n8_gabor, &Params { real: -0.47673997517275124, i0: 10, i1: 0, freq: 0.4751304610047562, orient: 0.4344756502513636 })?;
-    // node 29: threshold_inv(n8_gabor) (real = -0.5666371724116188) — a <= level
-    let mut n29_threshold_inv = opencv::core::Mat::default();
-    cgp_threshold_inv(&n8_gabor, &n8_gabor, &mut n29_threshold_inv, &Params { real: -0.5666371724116188, i0: 0, i1: 0, freq: 0.0, orient: 0.0 })?;
+    // node 1: canny(in_h) (real = 0.13338857643413604, i1 = 10) — Canny edges, low threshold = level, high = low + 16 (1 + i1 mod 16)
+    let mut n1_canny = opencv::core::Mat::default();
+    cgp_canny(&in_h, &in_h, &mut n1_canny, &Params { real: 0.13338857643413604, i0: 0, i1: 10, freq: 0.0, orient: 0.0 })?;
+    // node 7: laplacian(n1_canny) (real = -0.4522206286218826, i0 = 7) — |Laplacian| * gain / 4, aperture 1 + 2 (i0 mod 3)
+    let mut n7_laplacian = opencv::core::Mat::default();
+    cgp_laplacian(&n1_canny, &n1_canny, &mut n7_laplacian, &Params { real: -0.4522206286218826, i0: 7, i1: 0, freq: 0.0, orient: 0.0 })?;
+    // node 8: top_hat(n7_laplacian) (i0 = 10, i1 = 3) — a - opening
+    let mut n8_top_hat = opencv::core::Mat::default();
+    cgp_top_hat(&n7_laplacian, &n7_laplacian, &mut n8_top_hat, &Params { real: 0.0, i0: 10, i1: 3, freq: 0.0, orient: 0.0 })?;
+    // node 29: shift_up(n8_top_hat) (i0 = 6) — move the image up by 1 + i0 pixels
+    let mut n29_shift_up = opencv::core::Mat::default();
+    cgp_shift_up(&n8_top_hat, &n8_top_hat, &mut n29_shift_up, &Params { real: 0.0, i0: 6, i1: 0, freq: 0.0, orient: 0.0 })?;
     // The mask: the output image where it exceeds 127.
-    output_mask(&n29_threshold_inv)
+    output_mask(&n29_shift_up)
 }
 }
-pub mod g22 {
-//! CGP-IP detector exported by evovis from test genome 22 (seed 26).
+pub mod g23 {
+//! CGP-IP detector exported by evovis from test genome 23 (seed 25).
+//!
+//! Seed 25, 0 generations, 3 active steps. Train: MCC 0.000, F1 0.000, IoU 0.000.
+//!
+//! Generated code that needs only the `opencv` crate; it computes the same masks as the
+//! evolver's interpreter, bit for bit. Change the detector, not this file.
+
+#![allow(dead_code, clippy::all)]
+
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Params {
+    pub real: f64,
+    pub i0: i32,
+    pub i1: i32,
+    pub freq: f64,
+    pub orient: f64,
+}
+impl Params {
+    pub fn unit(&self) -> f64 {
+        (self.real.clamp(-1.0, 1.0) + 1.0) / 2.0
+    }
+    pub fn level(&self) -> f64 {
+        (self.unit() * 255.0).round()
+    }
+    pub fn gain(&self) -> f64 {
+        (2.0f64).powf(2.0 * self.real.clamp(-1.0, 1.0))
+    }
+    pub fn ksize(&self, choices: i32) -> i32 {
+        3 + 2 * (self.i0.rem_euclid(choices))
+    }
+    pub fn pick(&self, choices: i32) -> i32 {
+        self.i1.rem_euclid(choices)
+    }
+}
+pub fn lut_map(
+    a: &opencv::core::Mat,
+    out: &mut opencv::core::Mat,
+    f: impl Fn(f64) -> f64,
+) -> opencv::Result<()> {
+    let table: Vec<u8> = (0..256)
+        .map(|x| {
+            let y = f(x as f64 / 255.0) * 255.0;
+            if y.is_finite() { y.round().clamp(0.0, 255.0) as u8 } else { 0 }
+        })
+        .collect();
+    let table = opencv::core::Mat::from_slice(&table)?;
+    opencv::core::lut(a, &table, out)
+}
+pub fn shift(
+    a: &opencv::core::Mat,
+    out: &mut opencv::core::Mat,
+    dx: i32,
+    dy: i32,
+) -> opencv::Result<()> {
+    use opencv::prelude::*;
+    let (w, h) = (a.cols(), a.rows());
+    let dx = dx.clamp(-(w - 1), w - 1);
+    let dy = dy.clamp(-(h - 1), h - 1);
+    let roi = opencv::core::Rect::new(
+        (-dx).max(0),
+        (-dy).max(0),
+        w - dx.abs(),
+        h - dy.abs(),
+    );
+    let part = a.roi(roi)?;
+    opencv::core::copy_make_border(
+        &part,
+        out,
+        dy.max(0),
+        (-dy).max(0),
+        dx.max(0),
+        (-dx).max(0),
+        opencv::core::BORDER_REPLICATE,
+        opencv::core::Scalar::default(),
+    )
+}
+pub fn structuring_element(
+    p: &Params,
+    choices: i32,
+) -> opencv::Result<opencv::core::Mat> {
+    let shapes = [
+        opencv::imgproc::MORPH_RECT,
+        opencv::imgproc::MORPH_ELLIPSE,
+        opencv::imgproc::MORPH_CROSS,
+    ];
+    let k = p.ksize(choices);
+    opencv::imgproc::get_structuring_element(
+        shapes[p.pick(3) as usize],
+        opencv::core::Size::new(k, k),
+        opencv::core::Point::new(-1, -1),
+    )
+}
+pub fn morphology(
+    a: &opencv::core::Mat,
+    out: &mut opencv::core::Mat,
+    op: i32,
+    kernel: &opencv::core::Mat,
+) -> opencv::Result<()> {
+    opencv::imgproc::morphology_ex(
+        a,
+        out,
+        op,
+        kernel,
+        opencv::core::Point::new(-1, -1),
+        1,
+        opencv::core::BORDER_REPLICATE,
+        opencv::imgproc::morphology_default_border_value()?,
+    )
+}
+pub fn input_channels(
+    bgr: &opencv::core::Mat,
+) -> opencv::Result<Vec<opencv::core::Mat>> {
+    let mut bgr_planes = opencv::core::Vector::<opencv::core::Mat>::new();
+    opencv::core::split(bgr, &mut bgr_planes)?;
+    let mut hsv = opencv::core::Mat::default();
+    opencv::imgproc::cvt_color(bgr, &mut hsv, opencv::imgproc::COLOR_BGR2HSV_FULL, 0)?;
+    let mut hsv_planes = opencv::core::Vector::<opencv::core::Mat>::new();
+    opencv::core::split(&hsv, &mut hsv_planes)?;
+    let mut grey = opencv::core::Mat::default();
+    opencv::imgproc::cvt_color(bgr, &mut grey, opencv::imgproc::COLOR_BGR2GRAY, 0)?;
+    Ok(
+        vec![
+            bgr_planes.get(2) ?, bgr_planes.get(1) ?, bgr_planes.get(0) ?, hsv_planes
+            .get(0) ?, hsv_planes.get(1) ?, hsv_planes.get(2) ?, grey,
+        ],
+    )
+}
+pub fn foreground(a: &opencv::core::Mat) -> opencv::Result<opencv::core::Mat> {
+    let mut fg = opencv::core::Mat::default();
+    opencv::imgproc::threshold(
+        a,
+        &mut fg,
+        127.0,
+        255.0,
+        opencv::imgproc::THRESH_BINARY,
+    )?;
+    Ok(fg)
+}
+pub fn outlines(
+    a: &opencv::core::Mat,
+) -> opencv::Result<opencv::core::Vector<opencv::core::Vector<opencv::core::Point>>> {
+    let mut outlines = opencv::core::Vector::<
+        opencv::core::Vector<opencv::core::Point>,
+    >::new();
+    opencv::imgproc::find_contours(
+        &foreground(a)?,
+        &mut outlines,
+        opencv::imgproc::RETR_EXTERNAL,
+        opencv::imgproc::CHAIN_APPROX_NONE,
+        opencv::core::Point::new(0, 0),
+    )?;
+    Ok(outlines)
+}
+pub fn keep_outlines(
+    a: &opencv::core::Mat,
+    out: &mut opencv::core::Mat,
+    outlines: &opencv::core::Vector<opencv::core::Vector<opencv::core::Point>>,
+    kept: &[i32],
+) -> opencv::Result<()> {
+    use opencv::prelude::*;
+    let mut filled = opencv::core::Mat::new_size_with_default(
+        a.size()?,
+        opencv::core::CV_8UC1,
+        opencv::core::Scalar::all(0.0),
+    )?;
+    for &i in kept {
+        opencv::imgproc::draw_contours(
+            &mut filled,
+            outlines,
+            i,
+            opencv::core::Scalar::all(255.0),
+            opencv::imgproc::FILLED,
+            opencv::imgproc::LINE_8,
+            &opencv::core::no_array(),
+            i32::MAX,
+            opencv::core::Point::new(0, 0),
+        )?;
+    }
+    opencv::core::bitwise_and(&filled, &foreground(a)?, out, &opencv::core::no_array())
+}
+pub fn keep_regions(
+    a: &opencv::core::Mat,
+    out: &mut opencv::core::Mat,
+    least_points: usize,
+    keep: impl Fn(&opencv::core::Vector<opencv::core::Point>) -> opencv::Result<bool>,
+) -> opencv::Result<()> {
+    let outlines = outlines(a)?;
+    let mut kept = Vec::new();
+    for (i, c) in outlines.iter().enumerate() {
+        if c.len() >= least_points && keep(&c)? {
+            kept.push(i as i32);
+        }
+    }
+    keep_outlines(a, out, &outlines, &kept)
+}
+pub fn keep_best(
+    a: &opencv::core::Mat,
+    out: &mut opencv::core::Mat,
+    score: impl Fn(&opencv::core::Vector<opencv::core::Point>) -> opencv::Result<f64>,
+) -> opencv::Result<()> {
+    let outlines = outlines(a)?;
+    let mut best: Option<(i32, f64)> = None;
+    for (i, c) in outlines.iter().enumerate() {
+        let s = score(&c)?;
+        if best.is_none_or(|(_, b)| s > b) {
+            best = Some((i as i32, s));
+        }
+    }
+    let kept: Vec<i32> = best.map(|(i, _)| i).into_iter().collect();
+    keep_outlines(a, out, &outlines, &kept)
+}
+pub const SPECK: usize = 8;
+pub fn circularity(
+    c: &opencv::core::Vector<opencv::core::Point>,
+) -> opencv::Result<f64> {
+    let perimeter = opencv::imgproc::arc_length(c, true)?;
+    let area = opencv::imgproc::contour_area(c, false)?;
+    Ok(
+        if perimeter > 0.0 {
+            (4.0 * std::f64::consts::PI * area / (perimeter * perimeter)).min(1.0)
+        } else {
+            0.0
+        },
+    )
+}
+pub fn aspect(c: &opencv::core::Vector<opencv::core::Point>) -> opencv::Result<f64> {
+    let size = opencv::imgproc::min_area_rect(c)?.size;
+    let (short, long) = (
+        size.width.min(size.height) as f64,
+        size.width.max(size.height) as f64,
+    );
+    Ok(if long > 0.0 { short / long } else { 0.0 })
+}
+pub fn solidity(c: &opencv::core::Vector<opencv::core::Point>) -> opencv::Result<f64> {
+    let mut hull = opencv::core::Vector::<opencv::core::Point>::new();
+    opencv::imgproc::convex_hull(c, &mut hull, false, true)?;
+    let hull_area = opencv::imgproc::contour_area(&hull, false)?;
+    Ok(
+        if hull_area > 0.0 {
+            (opencv::imgproc::contour_area(c, false)? / hull_area).min(1.0)
+        } else {
+            0.0
+        },
+    )
+}
+pub fn centre(
+    c: &opencv::core::Vector<opencv::core::Point>,
+) -> opencv::Result<(f64, f64)> {
+    let m = opencv::imgproc::moments(c, false)?;
+    if m.m00 > 0.0 {
+        return Ok((m.m10 / m.m00, m.m01 / m.m00));
+    }
+    let first = c.get(0)?;
+    Ok((first.x as f64, first.y as f64))
+}
+pub fn output_mask(last: &opencv::core::Mat) -> opencv::Result<opencv::core::Mat> {
+    let mut mask = opencv::core::Mat::default();
+    opencv::imgproc::threshold(
+        last,
+        &mut mask,
+        127.0,
+        255.0,
+        opencv::imgproc::THRESH_BINARY,
+    )?;
+    Ok(mask)
+}
+#[allow(unused_variables)]
+pub fn cgp_add_const(
+    a: &opencv::core::Mat,
+    b: &opencv::core::Mat,
+    out: &mut opencv::core::Mat,
+    p: &Params,
+) -> opencv::Result<()> {
+    #[allow(unused_imports)]
+    use opencv::{core, imgproc, prelude::*};
+    {
+        a.convert_to(out, -1, 1.0, (255.0 * p.real.clamp(-1.0, 1.0)).round())?;
+    };
+    Ok(())
+}
+#[allow(unused_variables)]
+pub fn cgp_max(
+    a: &opencv::core::Mat,
+    b: &opencv::core::Mat,
+    out: &mut opencv::core::Mat,
+    p: &Params,
+) -> opencv::Result<()> {
+    #[allow(unused_imports)]
+    use opencv::{core, imgproc, prelude::*};
+    {
+        core::max(a, b, out)?;
+    };
+    Ok(())
+}
+#[allow(unused_variables)]
+pub fn cgp_bilateral(
+    a: &opencv::core::Mat,
+    b: &opencv::core::Mat,
+    out: &mut opencv::core::Mat,
+    p: &Params,
+) -> opencv::Result<()> {
+    #[allow(unused_imports)]
+    use opencv::{core, imgproc, prelude::*};
+    {
+        imgproc::bilateral_filter(
+            a,
+            out,
+            p.ksize(2),
+            5.0 + 150.0 * p.unit(),
+            1.0 + p.i1.rem_euclid(16) as f64,
+            core::BORDER_REPLICATE,
+        )?;
+    };
+    Ok(())
+}
+
+/// The object's mask (255 on the object, 0 elsewhere) in a BGR 8-bit image.
+pub fn detect(bgr: &opencv::core::Mat) -> opencv::Result<opencv::core::Mat> {
+    // The inputs: R, G, B, H, S, V, grey.
+    let [in_r, in_g, in_b, in_h, in_s, in_v, in_grey]: [opencv::core::Mat; 7] = input_channels(bgr)?
+        .try_into()
+        .expect("input_channels gives 7 planes");
+    // node 0: bilateral(in_g) (real = 0.5158171982068054, i0 = 6, i1 = 11) — bilateral filter, diameter 3 + 2 (i0 mod 2), sigma colour 5 + 150 unit, sigma space 1 + i1
+    let mut n0_bilateral = opencv::core::Mat::default();
+    cgp_bilateral(&in_g, &in_g, &mut n0_bilateral, &Params { real: 0.5158171982068054, i0: 6, i1: 11, freq: 0.0, orient: 0.0 })?;
+    // node 4: max(in_g, n0_bilateral) — per-pixel maximum
+    let mut n4_max = opencv::core::Mat::default();
+    cgp_max(&in_g, &n0_bilateral, &mut n4_max, &Params { real: 0.0, i0: 0, i1: 0, freq: 0.0, orient: 0.0 })?;
+    // node 29: add_const(n4_max) (real = 0.42391708755811264) — a + 255 * real (real in -1..1), saturated
+    let mut n29_add_const = opencv::core::Mat::default();
+    cgp_add_const(&n4_max, &n4_max, &mut n29_add_const, &Params { real: 0.42391708755811264, i0: 0, i1: 0, freq: 0.0, orient: 0.0 })?;
+    // The mask: the output image where it exceeds 127.
+    output_mask(&n29_add_const)
+}
+}
+pub mod g24 {
+//! CGP-IP detector exported by evovis from test genome 24 (seed 26).
 //!
 //! Seed 26, 0 generations, 4 active steps. Train: MCC 0.000, F1 0.000, IoU 0.000.
 //!
@@ -4685,6 +8469,134 @@ pub fn input_channels(
         ],
     )
 }
+pub fn foreground(a: &opencv::core::Mat) -> opencv::Result<opencv::core::Mat> {
+    let mut fg = opencv::core::Mat::default();
+    opencv::imgproc::threshold(
+        a,
+        &mut fg,
+        127.0,
+        255.0,
+        opencv::imgproc::THRESH_BINARY,
+    )?;
+    Ok(fg)
+}
+pub fn outlines(
+    a: &opencv::core::Mat,
+) -> opencv::Result<opencv::core::Vector<opencv::core::Vector<opencv::core::Point>>> {
+    let mut outlines = opencv::core::Vector::<
+        opencv::core::Vector<opencv::core::Point>,
+    >::new();
+    opencv::imgproc::find_contours(
+        &foreground(a)?,
+        &mut outlines,
+        opencv::imgproc::RETR_EXTERNAL,
+        opencv::imgproc::CHAIN_APPROX_NONE,
+        opencv::core::Point::new(0, 0),
+    )?;
+    Ok(outlines)
+}
+pub fn keep_outlines(
+    a: &opencv::core::Mat,
+    out: &mut opencv::core::Mat,
+    outlines: &opencv::core::Vector<opencv::core::Vector<opencv::core::Point>>,
+    kept: &[i32],
+) -> opencv::Result<()> {
+    use opencv::prelude::*;
+    let mut filled = opencv::core::Mat::new_size_with_default(
+        a.size()?,
+        opencv::core::CV_8UC1,
+        opencv::core::Scalar::all(0.0),
+    )?;
+    for &i in kept {
+        opencv::imgproc::draw_contours(
+            &mut filled,
+            outlines,
+            i,
+            opencv::core::Scalar::all(255.0),
+            opencv::imgproc::FILLED,
+            opencv::imgproc::LINE_8,
+            &opencv::core::no_array(),
+            i32::MAX,
+            opencv::core::Point::new(0, 0),
+        )?;
+    }
+    opencv::core::bitwise_and(&filled, &foreground(a)?, out, &opencv::core::no_array())
+}
+pub fn keep_regions(
+    a: &opencv::core::Mat,
+    out: &mut opencv::core::Mat,
+    least_points: usize,
+    keep: impl Fn(&opencv::core::Vector<opencv::core::Point>) -> opencv::Result<bool>,
+) -> opencv::Result<()> {
+    let outlines = outlines(a)?;
+    let mut kept = Vec::new();
+    for (i, c) in outlines.iter().enumerate() {
+        if c.len() >= least_points && keep(&c)? {
+            kept.push(i as i32);
+        }
+    }
+    keep_outlines(a, out, &outlines, &kept)
+}
+pub fn keep_best(
+    a: &opencv::core::Mat,
+    out: &mut opencv::core::Mat,
+    score: impl Fn(&opencv::core::Vector<opencv::core::Point>) -> opencv::Result<f64>,
+) -> opencv::Result<()> {
+    let outlines = outlines(a)?;
+    let mut best: Option<(i32, f64)> = None;
+    for (i, c) in outlines.iter().enumerate() {
+        let s = score(&c)?;
+        if best.is_none_or(|(_, b)| s > b) {
+            best = Some((i as i32, s));
+        }
+    }
+    let kept: Vec<i32> = best.map(|(i, _)| i).into_iter().collect();
+    keep_outlines(a, out, &outlines, &kept)
+}
+pub const SPECK: usize = 8;
+pub fn circularity(
+    c: &opencv::core::Vector<opencv::core::Point>,
+) -> opencv::Result<f64> {
+    let perimeter = opencv::imgproc::arc_length(c, true)?;
+    let area = opencv::imgproc::contour_area(c, false)?;
+    Ok(
+        if perimeter > 0.0 {
+            (4.0 * std::f64::consts::PI * area / (perimeter * perimeter)).min(1.0)
+        } else {
+            0.0
+        },
+    )
+}
+pub fn aspect(c: &opencv::core::Vector<opencv::core::Point>) -> opencv::Result<f64> {
+    let size = opencv::imgproc::min_area_rect(c)?.size;
+    let (short, long) = (
+        size.width.min(size.height) as f64,
+        size.width.max(size.height) as f64,
+    );
+    Ok(if long > 0.0 { short / long } else { 0.0 })
+}
+pub fn solidity(c: &opencv::core::Vector<opencv::core::Point>) -> opencv::Result<f64> {
+    let mut hull = opencv::core::Vector::<opencv::core::Point>::new();
+    opencv::imgproc::convex_hull(c, &mut hull, false, true)?;
+    let hull_area = opencv::imgproc::contour_area(&hull, false)?;
+    Ok(
+        if hull_area > 0.0 {
+            (opencv::imgproc::contour_area(c, false)? / hull_area).min(1.0)
+        } else {
+            0.0
+        },
+    )
+}
+pub fn centre(
+    c: &opencv::core::Vector<opencv::core::Point>,
+) -> opencv::Result<(f64, f64)> {
+    let m = opencv::imgproc::moments(c, false)?;
+    if m.m00 > 0.0 {
+        return Ok((m.m10 / m.m00, m.m01 / m.m00));
+    }
+    let first = c.get(0)?;
+    Ok((first.x as f64, first.y as f64))
+}
 pub fn output_mask(last: &opencv::core::Mat) -> opencv::Result<opencv::core::Mat> {
     let mut mask = opencv::core::Mat::default();
     opencv::imgproc::threshold(
@@ -4697,7 +8609,7 @@ pub fn output_mask(last: &opencv::core::Mat) -> opencv::Result<opencv::core::Mat
     Ok(mask)
 }
 #[allow(unused_variables)]
-pub fn cgp_erode(
+pub fn cgp_black_hat(
     a: &opencv::core::Mat,
     b: &opencv::core::Mat,
     out: &mut opencv::core::Mat,
@@ -4706,12 +8618,12 @@ pub fn cgp_erode(
     #[allow(unused_imports)]
     use opencv::{core, imgproc, prelude::*};
     {
-        morphology(a, out, imgproc::MORPH_ERODE, &structuring_element(p, 5)?)?;
+        morphology(a, out, imgproc::MORPH_BLACKHAT, &structuring_element(p, 5)?)?;
     };
     Ok(())
 }
 #[allow(unused_variables)]
-pub fn cgp_morph_gradient(
+pub fn cgp_otsu_inv(
     a: &opencv::core::Mat,
     b: &opencv::core::Mat,
     out: &mut opencv::core::Mat,
@@ -4720,38 +8632,18 @@ pub fn cgp_morph_gradient(
     #[allow(unused_imports)]
     use opencv::{core, imgproc, prelude::*};
     {
-        morphology(a, out, imgproc::MORPH_GRADIENT, &structuring_element(p, 5)?)?;
-    };
-    Ok(())
-}
-#[allow(unused_variables)]
-pub fn cgp_adaptive_threshold(
-    a: &opencv::core::Mat,
-    b: &opencv::core::Mat,
-    out: &mut opencv::core::Mat,
-    p: &Params,
-) -> opencv::Result<()> {
-    #[allow(unused_imports)]
-    use opencv::{core, imgproc, prelude::*};
-    {
-        let method = [
-            imgproc::ADAPTIVE_THRESH_MEAN_C,
-            imgproc::ADAPTIVE_THRESH_GAUSSIAN_C,
-        ][p.pick(2) as usize];
-        imgproc::adaptive_threshold(
+        imgproc::threshold(
             a,
             out,
+            0.0,
             255.0,
-            method,
-            imgproc::THRESH_BINARY,
-            p.ksize(15),
-            32.0 * p.real.clamp(-1.0, 1.0),
+            imgproc::THRESH_BINARY_INV | imgproc::THRESH_OTSU,
         )?;
     };
     Ok(())
 }
 #[allow(unused_variables)]
-pub fn cgp_local_max(
+pub fn cgp_shift_right(
     a: &opencv::core::Mat,
     b: &opencv::core::Mat,
     out: &mut opencv::core::Mat,
@@ -4760,13 +8652,65 @@ pub fn cgp_local_max(
     #[allow(unused_imports)]
     use opencv::{core, imgproc, prelude::*};
     {
-        let k = p.ksize(15);
-        let kernel = imgproc::get_structuring_element(
-            imgproc::MORPH_RECT,
-            core::Size::new(k, k),
-            core::Point::new(-1, -1),
+        shift(a, out, 1 + p.i0.rem_euclid(16), 0)?;
+    };
+    Ok(())
+}
+#[allow(unused_variables)]
+pub fn cgp_hough_circles(
+    a: &opencv::core::Mat,
+    b: &opencv::core::Mat,
+    out: &mut opencv::core::Mat,
+    p: &Params,
+) -> opencv::Result<()> {
+    #[allow(unused_imports)]
+    use opencv::{core, imgproc, prelude::*};
+    {
+        *out = core::Mat::new_size_with_default(
+            a.size()?,
+            core::CV_8UC1,
+            core::Scalar::all(0.0),
         )?;
-        morphology(a, out, imgproc::MORPH_DILATE, &kernel)?;
+        let full = a.rows().min(a.cols());
+        if full >= 8 {
+            let scale = (48.0 / full as f64).min(1.0);
+            let mut small = core::Mat::default();
+            let size = core::Size::new(
+                ((a.cols() as f64 * scale).round() as i32).max(1),
+                ((a.rows() as f64 * scale).round() as i32).max(1),
+            );
+            imgproc::resize(a, &mut small, size, 0.0, 0.0, imgproc::INTER_AREA)?;
+            let side = small.rows().min(small.cols()) as f64;
+            let mut circles = core::Vector::<core::Vec3f>::new();
+            let votes = (side * (1 + p.i0.rem_euclid(16)) as f64 / 32.0).max(4.0);
+            let radius = 1 + (p.unit() * side / 2.0).round() as i32;
+            imgproc::hough_circles(
+                &small,
+                &mut circles,
+                imgproc::HOUGH_GRADIENT,
+                1.0,
+                side / 5.0,
+                100.0,
+                votes,
+                (side / 16.0) as i32,
+                radius,
+            )?;
+            for c in circles.iter() {
+                let centre = core::Point::new(
+                    (c[0] as f64 / scale).round() as i32,
+                    (c[1] as f64 / scale).round() as i32,
+                );
+                imgproc::circle(
+                    out,
+                    centre,
+                    (c[2] as f64 / scale).round() as i32,
+                    core::Scalar::all(255.0),
+                    imgproc::FILLED,
+                    imgproc::LINE_8,
+                    0,
+                )?;
+            }
+        }
     };
     Ok(())
 }
@@ -4777,26 +8721,26 @@ pub fn detect(bgr: &opencv::core::Mat) -> opencv::Result<opencv::core::Mat> {
     let [in_r, in_g, in_b, in_h, in_s, in_v, in_grey]: [opencv::core::Mat; 7] = input_channels(bgr)?
         .try_into()
         .expect("input_channels gives 7 planes");
-    // node 5: adaptive_threshold(in_grey) (real = -0.8231855348588555, i0 = 0, i1 = 9) — a > local mean (i1 even) or Gaussian mean (odd) - 32 real, block 3 + 2 (i0 mod 15)
-    let mut n5_adaptive_threshold = opencv::core::Mat::default();
-    cgp_adaptive_threshold(&in_grey, &in_grey, &mut n5_adaptive_threshold, &Params { real: -0.8231855348588555, i0: 0, i1: 9, freq: 0.0, orient: 0.0 })?;
-    // node 18: morph_gradient(n5_adaptive_threshold) (i0 = 2, i1 = 13) — dilation - erosion
-    let mut n18_morph_gradient = opencv::core::Mat::default();
-    cgp_morph_gradient(&n5_adaptive_threshold, &n5_adaptive_threshold, &mut n18_morph_gradient, &Params { real: 0.0, i0: 2, i1: 13, freq: 0.0, orient: 0.0 })?;
-    // node 25: local_max(n18_morph_gradient) (i0 = 13) — maximum over a square window
-    let mut n25_local_max = opencv::core::Mat::default();
-    cgp_local_max(&n18_morph_gradient, &n18_morph_gradient, &mut n25_local_max, &Params { real: 0.0, i0: 13, i1: 0, freq: 0.0, orient: 0.0 })?;
-    // node 29: erode(n25_local_max) (i0 = 0, i1 = 11) — erosion
-    let mut n29_erode = opencv::core::Mat::default();
-    cgp_erode(&n25_local_max, &n25_local_max, &mut n29_erode, &Params { real: 0.0, i0: 0, i1: 11, freq: 0.0, orient: 0.0 })?;
+    // node 5: shift_right(in_grey) (i0 = 0) — move the image right by 1 + i0 pixels
+    let mut n5_shift_right = opencv::core::Mat::default();
+    cgp_shift_right(&in_grey, &in_grey, &mut n5_shift_right, &Params { real: 0.0, i0: 0, i1: 0, freq: 0.0, orient: 0.0 })?;
+    // node 18: otsu_inv(n5_shift_right) — a <= Otsu's level of a
+    let mut n18_otsu_inv = opencv::core::Mat::default();
+    cgp_otsu_inv(&n5_shift_right, &n5_shift_right, &mut n18_otsu_inv, &Params { real: 0.0, i0: 0, i1: 0, freq: 0.0, orient: 0.0 })?;
+    // node 25: hough_circles(n18_otsu_inv) (real = 0.7449592862449297, i0 = 13) — filled discs where the Hough gradient method finds circles in a, searched on a copy shrunk (area) to 48 pixels on its smaller side if larger: radius side / 16 to 1 + unit side / 2, accumulator threshold (1 + i0 mod 16) side / 32 (at least 4), Canny threshold 100, centres side / 5 apart (none on an image under 8 pixels a side)
+    let mut n25_hough_circles = opencv::core::Mat::default();
+    cgp_hough_circles(&n18_otsu_inv, &n18_otsu_inv, &mut n25_hough_circles, &Params { real: 0.7449592862449297, i0: 13, i1: 0, freq: 0.0, orient: 0.0 })?;
+    // node 29: black_hat(n25_hough_circles) (i0 = 0, i1 = 11) — closing - a
+    let mut n29_black_hat = opencv::core::Mat::default();
+    cgp_black_hat(&n25_hough_circles, &n25_hough_circles, &mut n29_black_hat, &Params { real: 0.0, i0: 0, i1: 11, freq: 0.0, orient: 0.0 })?;
     // The mask: the output image where it exceeds 127.
-    output_mask(&n29_erode)
+    output_mask(&n29_black_hat)
 }
 }
-pub mod g23 {
-//! CGP-IP detector exported by evovis from test genome 23 (seed 27).
+pub mod g25 {
+//! CGP-IP detector exported by evovis from test genome 25 (seed 27).
 //!
-//! Seed 27, 0 generations, 6 active steps. Train: MCC 0.000, F1 0.000, IoU 0.000.
+//! Seed 27, 0 generations, 4 active steps. Train: MCC 0.000, F1 0.000, IoU 0.000.
 //!
 //! Generated code that needs only the `opencv` crate; it computes the same masks as the
 //! evolver's interpreter, bit for bit. Change the detector, not this file.
@@ -4921,6 +8865,134 @@ pub fn input_channels(
         ],
     )
 }
+pub fn foreground(a: &opencv::core::Mat) -> opencv::Result<opencv::core::Mat> {
+    let mut fg = opencv::core::Mat::default();
+    opencv::imgproc::threshold(
+        a,
+        &mut fg,
+        127.0,
+        255.0,
+        opencv::imgproc::THRESH_BINARY,
+    )?;
+    Ok(fg)
+}
+pub fn outlines(
+    a: &opencv::core::Mat,
+) -> opencv::Result<opencv::core::Vector<opencv::core::Vector<opencv::core::Point>>> {
+    let mut outlines = opencv::core::Vector::<
+        opencv::core::Vector<opencv::core::Point>,
+    >::new();
+    opencv::imgproc::find_contours(
+        &foreground(a)?,
+        &mut outlines,
+        opencv::imgproc::RETR_EXTERNAL,
+        opencv::imgproc::CHAIN_APPROX_NONE,
+        opencv::core::Point::new(0, 0),
+    )?;
+    Ok(outlines)
+}
+pub fn keep_outlines(
+    a: &opencv::core::Mat,
+    out: &mut opencv::core::Mat,
+    outlines: &opencv::core::Vector<opencv::core::Vector<opencv::core::Point>>,
+    kept: &[i32],
+) -> opencv::Result<()> {
+    use opencv::prelude::*;
+    let mut filled = opencv::core::Mat::new_size_with_default(
+        a.size()?,
+        opencv::core::CV_8UC1,
+        opencv::core::Scalar::all(0.0),
+    )?;
+    for &i in kept {
+        opencv::imgproc::draw_contours(
+            &mut filled,
+            outlines,
+            i,
+            opencv::core::Scalar::all(255.0),
+            opencv::imgproc::FILLED,
+            opencv::imgproc::LINE_8,
+            &opencv::core::no_array(),
+            i32::MAX,
+            opencv::core::Point::new(0, 0),
+        )?;
+    }
+    opencv::core::bitwise_and(&filled, &foreground(a)?, out, &opencv::core::no_array())
+}
+pub fn keep_regions(
+    a: &opencv::core::Mat,
+    out: &mut opencv::core::Mat,
+    least_points: usize,
+    keep: impl Fn(&opencv::core::Vector<opencv::core::Point>) -> opencv::Result<bool>,
+) -> opencv::Result<()> {
+    let outlines = outlines(a)?;
+    let mut kept = Vec::new();
+    for (i, c) in outlines.iter().enumerate() {
+        if c.len() >= least_points && keep(&c)? {
+            kept.push(i as i32);
+        }
+    }
+    keep_outlines(a, out, &outlines, &kept)
+}
+pub fn keep_best(
+    a: &opencv::core::Mat,
+    out: &mut opencv::core::Mat,
+    score: impl Fn(&opencv::core::Vector<opencv::core::Point>) -> opencv::Result<f64>,
+) -> opencv::Result<()> {
+    let outlines = outlines(a)?;
+    let mut best: Option<(i32, f64)> = None;
+    for (i, c) in outlines.iter().enumerate() {
+        let s = score(&c)?;
+        if best.is_none_or(|(_, b)| s > b) {
+            best = Some((i as i32, s));
+        }
+    }
+    let kept: Vec<i32> = best.map(|(i, _)| i).into_iter().collect();
+    keep_outlines(a, out, &outlines, &kept)
+}
+pub const SPECK: usize = 8;
+pub fn circularity(
+    c: &opencv::core::Vector<opencv::core::Point>,
+) -> opencv::Result<f64> {
+    let perimeter = opencv::imgproc::arc_length(c, true)?;
+    let area = opencv::imgproc::contour_area(c, false)?;
+    Ok(
+        if perimeter > 0.0 {
+            (4.0 * std::f64::consts::PI * area / (perimeter * perimeter)).min(1.0)
+        } else {
+            0.0
+        },
+    )
+}
+pub fn aspect(c: &opencv::core::Vector<opencv::core::Point>) -> opencv::Result<f64> {
+    let size = opencv::imgproc::min_area_rect(c)?.size;
+    let (short, long) = (
+        size.width.min(size.height) as f64,
+        size.width.max(size.height) as f64,
+    );
+    Ok(if long > 0.0 { short / long } else { 0.0 })
+}
+pub fn solidity(c: &opencv::core::Vector<opencv::core::Point>) -> opencv::Result<f64> {
+    let mut hull = opencv::core::Vector::<opencv::core::Point>::new();
+    opencv::imgproc::convex_hull(c, &mut hull, false, true)?;
+    let hull_area = opencv::imgproc::contour_area(&hull, false)?;
+    Ok(
+        if hull_area > 0.0 {
+            (opencv::imgproc::contour_area(c, false)? / hull_area).min(1.0)
+        } else {
+            0.0
+        },
+    )
+}
+pub fn centre(
+    c: &opencv::core::Vector<opencv::core::Point>,
+) -> opencv::Result<(f64, f64)> {
+    let m = opencv::imgproc::moments(c, false)?;
+    if m.m00 > 0.0 {
+        return Ok((m.m10 / m.m00, m.m01 / m.m00));
+    }
+    let first = c.get(0)?;
+    Ok((first.x as f64, first.y as f64))
+}
 pub fn output_mask(last: &opencv::core::Mat) -> opencv::Result<opencv::core::Mat> {
     let mut mask = opencv::core::Mat::default();
     opencv::imgproc::threshold(
@@ -4931,34 +9003,6 @@ pub fn output_mask(last: &opencv::core::Mat) -> opencv::Result<opencv::core::Mat
         opencv::imgproc::THRESH_BINARY,
     )?;
     Ok(mask)
-}
-#[allow(unused_variables)]
-pub fn cgp_add(
-    a: &opencv::core::Mat,
-    b: &opencv::core::Mat,
-    out: &mut opencv::core::Mat,
-    p: &Params,
-) -> opencv::Result<()> {
-    #[allow(unused_imports)]
-    use opencv::{core, imgproc, prelude::*};
-    {
-        core::add(a, b, out, &core::no_array(), -1)?;
-    };
-    Ok(())
-}
-#[allow(unused_variables)]
-pub fn cgp_exp(
-    a: &opencv::core::Mat,
-    b: &opencv::core::Mat,
-    out: &mut opencv::core::Mat,
-    p: &Params,
-) -> opencv::Result<()> {
-    #[allow(unused_imports)]
-    use opencv::{core, imgproc, prelude::*};
-    {
-        lut_map(a, out, |x| (x.exp() - 1.0) / (1.0f64.exp() - 1.0))?;
-    };
-    Ok(())
 }
 #[allow(unused_variables)]
 pub fn cgp_invert(
@@ -4975,7 +9019,7 @@ pub fn cgp_invert(
     Ok(())
 }
 #[allow(unused_variables)]
-pub fn cgp_or(
+pub fn cgp_bilateral(
     a: &opencv::core::Mat,
     b: &opencv::core::Mat,
     out: &mut opencv::core::Mat,
@@ -4984,321 +9028,14 @@ pub fn cgp_or(
     #[allow(unused_imports)]
     use opencv::{core, imgproc, prelude::*};
     {
-        core::bitwise_or(a, b, out, &core::no_array())?;
-    };
-    Ok(())
-}
-#[allow(unused_variables)]
-pub fn cgp_sobel_x(
-    a: &opencv::core::Mat,
-    b: &opencv::core::Mat,
-    out: &mut opencv::core::Mat,
-    p: &Params,
-) -> opencv::Result<()> {
-    #[allow(unused_imports)]
-    use opencv::{core, imgproc, prelude::*};
-    {
-        let mut wide = core::Mat::default();
-        imgproc::sobel(
+        imgproc::bilateral_filter(
             a,
-            &mut wide,
-            core::CV_32F,
-            1,
-            0,
-            p.ksize(3),
-            1.0,
-            0.0,
+            out,
+            p.ksize(2),
+            5.0 + 150.0 * p.unit(),
+            1.0 + p.i1.rem_euclid(16) as f64,
             core::BORDER_REPLICATE,
         )?;
-        core::convert_scale_abs(&wide, out, p.gain() / 4.0, 0.0)?;
-    };
-    Ok(())
-}
-#[allow(unused_variables)]
-pub fn cgp_rescale(
-    a: &opencv::core::Mat,
-    b: &opencv::core::Mat,
-    out: &mut opencv::core::Mat,
-    p: &Params,
-) -> opencv::Result<()> {
-    #[allow(unused_imports)]
-    use opencv::{core, imgproc, prelude::*};
-    {
-        let factor = 2 + p.i0.rem_euclid(7);
-        let small_size = core::Size::new(
-            (a.cols() / factor).max(1),
-            (a.rows() / factor).max(1),
-        );
-        let mut small = core::Mat::default();
-        imgproc::resize(a, &mut small, small_size, 0.0, 0.0, imgproc::INTER_AREA)?;
-        let grow = [imgproc::INTER_NEAREST, imgproc::INTER_LINEAR][p.pick(2) as usize];
-        imgproc::resize(&small, out, a.size()?, 0.0, 0.0, grow)?;
-    };
-    Ok(())
-}
-
-/// The object's mask (255 on the object, 0 elsewhere) in a BGR 8-bit image.
-pub fn detect(bgr: &opencv::core::Mat) -> opencv::Result<opencv::core::Mat> {
-    // The inputs: R, G, B, H, S, V, grey.
-    let [in_r, in_g, in_b, in_h, in_s, in_v, in_grey]: [opencv::core::Mat; 7] = input_channels(bgr)?
-        .try_into()
-        .expect("input_channels gives 7 planes");
-    // node 11: exp(in_grey) — 255 (e^x - 1) / (e - 1) with x = a / 255
-    let mut n11_exp = opencv::core::Mat::default();
-    cgp_exp(&in_grey, &in_grey, &mut n11_exp, &Params { real: 0.0, i0: 0, i1: 0, freq: 0.0, orient: 0.0 })?;
-    // node 12: add(in_b, in_grey) — a + b, saturated
-    let mut n12_add = opencv::core::Mat::default();
-    cgp_add(&in_b, &in_grey, &mut n12_add, &Params { real: 0.0, i0: 0, i1: 0, freq: 0.0, orient: 0.0 })?;
-    // node 15: invert(n12_add) — 255 - a
-    let mut n15_invert = opencv::core::Mat::default();
-    cgp_invert(&n12_add, &n12_add, &mut n15_invert, &Params { real: 0.0, i0: 0, i1: 0, freq: 0.0, orient: 0.0 })?;
-    // node 19: sobel_x(n11_exp) (real = -0.07296639824271534, i0 = 6) — |d/dx| * gain / 4, aperture 3 + 2 (i0 mod 3)
-    let mut n19_sobel_x = opencv::core::Mat::default();
-    cgp_sobel_x(&n11_exp, &n11_exp, &mut n19_sobel_x, &Params { real: -0.07296639824271534, i0: 6, i1: 0, freq: 0.0, orient: 0.0 })?;
-    // node 26: or(n19_sobel_x, n15_invert) — bitwise a OR b (the union of two masks)
-    let mut n26_or = opencv::core::Mat::default();
-    cgp_or(&n19_sobel_x, &n15_invert, &mut n26_or, &Params { real: 0.0, i0: 0, i1: 0, freq: 0.0, orient: 0.0 })?;
-    // node 29: rescale(n26_or) (i0 = 0, i1 = 9) — shrink by 2 + i0 mod 7 (area), grow back (nearest if i1 even, else linear)
-    let mut n29_rescale = opencv::core::Mat::default();
-    cgp_rescale(&n26_or, &n26_or, &mut n29_rescale, &Params { real: 0.0, i0: 0, i1: 9, freq: 0.0, orient: 0.0 })?;
-    // The mask: the output image where it exceeds 127.
-    output_mask(&n29_rescale)
-}
-}
-pub mod g24 {
-//! CGP-IP detector exported by evovis from test genome 24 (seed 29).
-//!
-//! Seed 29, 0 generations, 6 active steps. Train: MCC 0.000, F1 0.000, IoU 0.000.
-//!
-//! Generated code that needs only the `opencv` crate; it computes the same masks as the
-//! evolver's interpreter, bit for bit. Change the detector, not this file.
-
-#![allow(dead_code, clippy::all)]
-
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct Params {
-    pub real: f64,
-    pub i0: i32,
-    pub i1: i32,
-    pub freq: f64,
-    pub orient: f64,
-}
-impl Params {
-    pub fn unit(&self) -> f64 {
-        (self.real.clamp(-1.0, 1.0) + 1.0) / 2.0
-    }
-    pub fn level(&self) -> f64 {
-        (self.unit() * 255.0).round()
-    }
-    pub fn gain(&self) -> f64 {
-        (2.0f64).powf(2.0 * self.real.clamp(-1.0, 1.0))
-    }
-    pub fn ksize(&self, choices: i32) -> i32 {
-        3 + 2 * (self.i0.rem_euclid(choices))
-    }
-    pub fn pick(&self, choices: i32) -> i32 {
-        self.i1.rem_euclid(choices)
-    }
-}
-pub fn lut_map(
-    a: &opencv::core::Mat,
-    out: &mut opencv::core::Mat,
-    f: impl Fn(f64) -> f64,
-) -> opencv::Result<()> {
-    let table: Vec<u8> = (0..256)
-        .map(|x| {
-            let y = f(x as f64 / 255.0) * 255.0;
-            if y.is_finite() { y.round().clamp(0.0, 255.0) as u8 } else { 0 }
-        })
-        .collect();
-    let table = opencv::core::Mat::from_slice(&table)?;
-    opencv::core::lut(a, &table, out)
-}
-pub fn shift(
-    a: &opencv::core::Mat,
-    out: &mut opencv::core::Mat,
-    dx: i32,
-    dy: i32,
-) -> opencv::Result<()> {
-    use opencv::prelude::*;
-    let (w, h) = (a.cols(), a.rows());
-    let dx = dx.clamp(-(w - 1), w - 1);
-    let dy = dy.clamp(-(h - 1), h - 1);
-    let roi = opencv::core::Rect::new(
-        (-dx).max(0),
-        (-dy).max(0),
-        w - dx.abs(),
-        h - dy.abs(),
-    );
-    let part = a.roi(roi)?;
-    opencv::core::copy_make_border(
-        &part,
-        out,
-        dy.max(0),
-        (-dy).max(0),
-        dx.max(0),
-        (-dx).max(0),
-        opencv::core::BORDER_REPLICATE,
-        opencv::core::Scalar::default(),
-    )
-}
-pub fn structuring_element(
-    p: &Params,
-    choices: i32,
-) -> opencv::Result<opencv::core::Mat> {
-    let shapes = [
-        opencv::imgproc::MORPH_RECT,
-        opencv::imgproc::MORPH_ELLIPSE,
-        opencv::imgproc::MORPH_CROSS,
-    ];
-    let k = p.ksize(choices);
-    opencv::imgproc::get_structuring_element(
-        shapes[p.pick(3) as usize],
-        opencv::core::Size::new(k, k),
-        opencv::core::Point::new(-1, -1),
-    )
-}
-pub fn morphology(
-    a: &opencv::core::Mat,
-    out: &mut opencv::core::Mat,
-    op: i32,
-    kernel: &opencv::core::Mat,
-) -> opencv::Result<()> {
-    opencv::imgproc::morphology_ex(
-        a,
-        out,
-        op,
-        kernel,
-        opencv::core::Point::new(-1, -1),
-        1,
-        opencv::core::BORDER_REPLICATE,
-        opencv::imgproc::morphology_default_border_value()?,
-    )
-}
-pub fn input_channels(
-    bgr: &opencv::core::Mat,
-) -> opencv::Result<Vec<opencv::core::Mat>> {
-    let mut bgr_planes = opencv::core::Vector::<opencv::core::Mat>::new();
-    opencv::core::split(bgr, &mut bgr_planes)?;
-    let mut hsv = opencv::core::Mat::default();
-    opencv::imgproc::cvt_color(bgr, &mut hsv, opencv::imgproc::COLOR_BGR2HSV_FULL, 0)?;
-    let mut hsv_planes = opencv::core::Vector::<opencv::core::Mat>::new();
-    opencv::core::split(&hsv, &mut hsv_planes)?;
-    let mut grey = opencv::core::Mat::default();
-    opencv::imgproc::cvt_color(bgr, &mut grey, opencv::imgproc::COLOR_BGR2GRAY, 0)?;
-    Ok(
-        vec![
-            bgr_planes.get(2) ?, bgr_planes.get(1) ?, bgr_planes.get(0) ?, hsv_planes
-            .get(0) ?, hsv_planes.get(1) ?, hsv_planes.get(2) ?, grey,
-        ],
-    )
-}
-pub fn output_mask(last: &opencv::core::Mat) -> opencv::Result<opencv::core::Mat> {
-    let mut mask = opencv::core::Mat::default();
-    opencv::imgproc::threshold(
-        last,
-        &mut mask,
-        127.0,
-        255.0,
-        opencv::imgproc::THRESH_BINARY,
-    )?;
-    Ok(mask)
-}
-#[allow(unused_variables)]
-pub fn cgp_add(
-    a: &opencv::core::Mat,
-    b: &opencv::core::Mat,
-    out: &mut opencv::core::Mat,
-    p: &Params,
-) -> opencv::Result<()> {
-    #[allow(unused_imports)]
-    use opencv::{core, imgproc, prelude::*};
-    {
-        core::add(a, b, out, &core::no_array(), -1)?;
-    };
-    Ok(())
-}
-#[allow(unused_variables)]
-pub fn cgp_max(
-    a: &opencv::core::Mat,
-    b: &opencv::core::Mat,
-    out: &mut opencv::core::Mat,
-    p: &Params,
-) -> opencv::Result<()> {
-    #[allow(unused_imports)]
-    use opencv::{core, imgproc, prelude::*};
-    {
-        core::max(a, b, out)?;
-    };
-    Ok(())
-}
-#[allow(unused_variables)]
-pub fn cgp_log(
-    a: &opencv::core::Mat,
-    b: &opencv::core::Mat,
-    out: &mut opencv::core::Mat,
-    p: &Params,
-) -> opencv::Result<()> {
-    #[allow(unused_imports)]
-    use opencv::{core, imgproc, prelude::*};
-    {
-        lut_map(a, out, |x| (1.0 + 255.0 * x).ln() / 256.0f64.ln())?;
-    };
-    Ok(())
-}
-#[allow(unused_variables)]
-pub fn cgp_sqrt(
-    a: &opencv::core::Mat,
-    b: &opencv::core::Mat,
-    out: &mut opencv::core::Mat,
-    p: &Params,
-) -> opencv::Result<()> {
-    #[allow(unused_imports)]
-    use opencv::{core, imgproc, prelude::*};
-    {
-        lut_map(a, out, |x| x.sqrt())?;
-    };
-    Ok(())
-}
-#[allow(unused_variables)]
-pub fn cgp_sobel_mag(
-    a: &opencv::core::Mat,
-    b: &opencv::core::Mat,
-    out: &mut opencv::core::Mat,
-    p: &Params,
-) -> opencv::Result<()> {
-    #[allow(unused_imports)]
-    use opencv::{core, imgproc, prelude::*};
-    {
-        let (mut dx, mut dy, mut magnitude) = (
-            core::Mat::default(),
-            core::Mat::default(),
-            core::Mat::default(),
-        );
-        imgproc::sobel(
-            a,
-            &mut dx,
-            core::CV_32F,
-            1,
-            0,
-            3,
-            1.0,
-            0.0,
-            core::BORDER_REPLICATE,
-        )?;
-        imgproc::sobel(
-            a,
-            &mut dy,
-            core::CV_32F,
-            0,
-            1,
-            3,
-            1.0,
-            0.0,
-            core::BORDER_REPLICATE,
-        )?;
-        core::magnitude(&dx, &dy, &mut magnitude)?;
-        magnitude.convert_to(out, core::CV_8U, p.gain() / 4.0, 0.0)?;
     };
     Ok(())
 }
@@ -5316,6 +9053,20 @@ pub fn cgp_erode(
     };
     Ok(())
 }
+#[allow(unused_variables)]
+pub fn cgp_largest(
+    a: &opencv::core::Mat,
+    b: &opencv::core::Mat,
+    out: &mut opencv::core::Mat,
+    p: &Params,
+) -> opencv::Result<()> {
+    #[allow(unused_imports)]
+    use opencv::{core, imgproc, prelude::*};
+    {
+        keep_best(a, out, |c| imgproc::contour_area(c, false))?;
+    };
+    Ok(())
+}
 
 /// The object's mask (255 on the object, 0 elsewhere) in a BGR 8-bit image.
 pub fn detect(bgr: &opencv::core::Mat) -> opencv::Result<opencv::core::Mat> {
@@ -5323,30 +9074,24 @@ pub fn detect(bgr: &opencv::core::Mat) -> opencv::Result<opencv::core::Mat> {
     let [in_r, in_g, in_b, in_h, in_s, in_v, in_grey]: [opencv::core::Mat; 7] = input_channels(bgr)?
         .try_into()
         .expect("input_channels gives 7 planes");
-    // node 0: erode(in_b) (i0 = 8, i1 = 3) — erosion
-    let mut n0_erode = opencv::core::Mat::default();
-    cgp_erode(&in_b, &in_b, &mut n0_erode, &Params { real: 0.0, i0: 8, i1: 3, freq: 0.0, orient: 0.0 })?;
-    // node 6: log(n0_erode) — 255 ln(1 + 255 x) / ln 256 with x = a / 255 (a lookup table)
-    let mut n6_log = opencv::core::Mat::default();
-    cgp_log(&n0_erode, &n0_erode, &mut n6_log, &Params { real: 0.0, i0: 0, i1: 0, freq: 0.0, orient: 0.0 })?;
-    // node 9: add(in_b, in_r) — a + b, saturated
-    let mut n9_add = opencv::core::Mat::default();
-    cgp_add(&in_b, &in_r, &mut n9_add, &Params { real: 0.0, i0: 0, i1: 0, freq: 0.0, orient: 0.0 })?;
-    // node 19: max(n9_add, n6_log) — per-pixel maximum
-    let mut n19_max = opencv::core::Mat::default();
-    cgp_max(&n9_add, &n6_log, &mut n19_max, &Params { real: 0.0, i0: 0, i1: 0, freq: 0.0, orient: 0.0 })?;
-    // node 25: sqrt(n19_max) — 255 sqrt(a / 255)
-    let mut n25_sqrt = opencv::core::Mat::default();
-    cgp_sqrt(&n19_max, &n19_max, &mut n25_sqrt, &Params { real: 0.0, i0: 0, i1: 0, freq: 0.0, orient: 0.0 })?;
-    // node 29: sobel_mag(n25_sqrt) (real = -0.2044599047998319) — gradient magnitude * gain / 4, 3x3 Sobel
-    let mut n29_sobel_mag = opencv::core::Mat::default();
-    cgp_sobel_mag(&n25_sqrt, &n25_sqrt, &mut n29_sobel_mag, &Params { real: -0.2044599047998319, i0: 0, i1: 0, freq: 0.0, orient: 0.0 })?;
+    // node 11: invert(in_grey) — 255 - a
+    let mut n11_invert = opencv::core::Mat::default();
+    cgp_invert(&in_grey, &in_grey, &mut n11_invert, &Params { real: 0.0, i0: 0, i1: 0, freq: 0.0, orient: 0.0 })?;
+    // node 19: erode(n11_invert) (i0 = 6, i1 = 1) — erosion
+    let mut n19_erode = opencv::core::Mat::default();
+    cgp_erode(&n11_invert, &n11_invert, &mut n19_erode, &Params { real: 0.0, i0: 6, i1: 1, freq: 0.0, orient: 0.0 })?;
+    // node 26: bilateral(n19_erode) (real = 0.7442838982904578, i0 = 7, i1 = 7) — bilateral filter, diameter 3 + 2 (i0 mod 2), sigma colour 5 + 150 unit, sigma space 1 + i1
+    let mut n26_bilateral = opencv::core::Mat::default();
+    cgp_bilateral(&n19_erode, &n19_erode, &mut n26_bilateral, &Params { real: 0.7442838982904578, i0: 7, i1: 7, freq: 0.0, orient: 0.0 })?;
+    // node 29: largest(n26_bilateral) — keep the region of a > 127 whose outline encloses the most area (the first found of equals)
+    let mut n29_largest = opencv::core::Mat::default();
+    cgp_largest(&n26_bilateral, &n26_bilateral, &mut n29_largest, &Params { real: 0.0, i0: 0, i1: 0, freq: 0.0, orient: 0.0 })?;
     // The mask: the output image where it exceeds 127.
-    output_mask(&n29_sobel_mag)
+    output_mask(&n29_largest)
 }
 }
-pub mod g25 {
-//! CGP-IP detector exported by evovis from test genome 25 (seed 30).
+pub mod g26 {
+//! CGP-IP detector exported by evovis from test genome 26 (seed 30).
 //!
 //! Seed 30, 0 generations, 3 active steps. Train: MCC 0.000, F1 0.000, IoU 0.000.
 //!
@@ -5473,6 +9218,134 @@ pub fn input_channels(
         ],
     )
 }
+pub fn foreground(a: &opencv::core::Mat) -> opencv::Result<opencv::core::Mat> {
+    let mut fg = opencv::core::Mat::default();
+    opencv::imgproc::threshold(
+        a,
+        &mut fg,
+        127.0,
+        255.0,
+        opencv::imgproc::THRESH_BINARY,
+    )?;
+    Ok(fg)
+}
+pub fn outlines(
+    a: &opencv::core::Mat,
+) -> opencv::Result<opencv::core::Vector<opencv::core::Vector<opencv::core::Point>>> {
+    let mut outlines = opencv::core::Vector::<
+        opencv::core::Vector<opencv::core::Point>,
+    >::new();
+    opencv::imgproc::find_contours(
+        &foreground(a)?,
+        &mut outlines,
+        opencv::imgproc::RETR_EXTERNAL,
+        opencv::imgproc::CHAIN_APPROX_NONE,
+        opencv::core::Point::new(0, 0),
+    )?;
+    Ok(outlines)
+}
+pub fn keep_outlines(
+    a: &opencv::core::Mat,
+    out: &mut opencv::core::Mat,
+    outlines: &opencv::core::Vector<opencv::core::Vector<opencv::core::Point>>,
+    kept: &[i32],
+) -> opencv::Result<()> {
+    use opencv::prelude::*;
+    let mut filled = opencv::core::Mat::new_size_with_default(
+        a.size()?,
+        opencv::core::CV_8UC1,
+        opencv::core::Scalar::all(0.0),
+    )?;
+    for &i in kept {
+        opencv::imgproc::draw_contours(
+            &mut filled,
+            outlines,
+            i,
+            opencv::core::Scalar::all(255.0),
+            opencv::imgproc::FILLED,
+            opencv::imgproc::LINE_8,
+            &opencv::core::no_array(),
+            i32::MAX,
+            opencv::core::Point::new(0, 0),
+        )?;
+    }
+    opencv::core::bitwise_and(&filled, &foreground(a)?, out, &opencv::core::no_array())
+}
+pub fn keep_regions(
+    a: &opencv::core::Mat,
+    out: &mut opencv::core::Mat,
+    least_points: usize,
+    keep: impl Fn(&opencv::core::Vector<opencv::core::Point>) -> opencv::Result<bool>,
+) -> opencv::Result<()> {
+    let outlines = outlines(a)?;
+    let mut kept = Vec::new();
+    for (i, c) in outlines.iter().enumerate() {
+        if c.len() >= least_points && keep(&c)? {
+            kept.push(i as i32);
+        }
+    }
+    keep_outlines(a, out, &outlines, &kept)
+}
+pub fn keep_best(
+    a: &opencv::core::Mat,
+    out: &mut opencv::core::Mat,
+    score: impl Fn(&opencv::core::Vector<opencv::core::Point>) -> opencv::Result<f64>,
+) -> opencv::Result<()> {
+    let outlines = outlines(a)?;
+    let mut best: Option<(i32, f64)> = None;
+    for (i, c) in outlines.iter().enumerate() {
+        let s = score(&c)?;
+        if best.is_none_or(|(_, b)| s > b) {
+            best = Some((i as i32, s));
+        }
+    }
+    let kept: Vec<i32> = best.map(|(i, _)| i).into_iter().collect();
+    keep_outlines(a, out, &outlines, &kept)
+}
+pub const SPECK: usize = 8;
+pub fn circularity(
+    c: &opencv::core::Vector<opencv::core::Point>,
+) -> opencv::Result<f64> {
+    let perimeter = opencv::imgproc::arc_length(c, true)?;
+    let area = opencv::imgproc::contour_area(c, false)?;
+    Ok(
+        if perimeter > 0.0 {
+            (4.0 * std::f64::consts::PI * area / (perimeter * perimeter)).min(1.0)
+        } else {
+            0.0
+        },
+    )
+}
+pub fn aspect(c: &opencv::core::Vector<opencv::core::Point>) -> opencv::Result<f64> {
+    let size = opencv::imgproc::min_area_rect(c)?.size;
+    let (short, long) = (
+        size.width.min(size.height) as f64,
+        size.width.max(size.height) as f64,
+    );
+    Ok(if long > 0.0 { short / long } else { 0.0 })
+}
+pub fn solidity(c: &opencv::core::Vector<opencv::core::Point>) -> opencv::Result<f64> {
+    let mut hull = opencv::core::Vector::<opencv::core::Point>::new();
+    opencv::imgproc::convex_hull(c, &mut hull, false, true)?;
+    let hull_area = opencv::imgproc::contour_area(&hull, false)?;
+    Ok(
+        if hull_area > 0.0 {
+            (opencv::imgproc::contour_area(c, false)? / hull_area).min(1.0)
+        } else {
+            0.0
+        },
+    )
+}
+pub fn centre(
+    c: &opencv::core::Vector<opencv::core::Point>,
+) -> opencv::Result<(f64, f64)> {
+    let m = opencv::imgproc::moments(c, false)?;
+    if m.m00 > 0.0 {
+        return Ok((m.m10 / m.m00, m.m01 / m.m00));
+    }
+    let first = c.get(0)?;
+    Ok((first.x as f64, first.y as f64))
+}
 pub fn output_mask(last: &opencv::core::Mat) -> opencv::Result<opencv::core::Mat> {
     let mut mask = opencv::core::Mat::default();
     opencv::imgproc::threshold(
@@ -5485,7 +9358,7 @@ pub fn output_mask(last: &opencv::core::Mat) -> opencv::Result<opencv::core::Mat
     Ok(mask)
 }
 #[allow(unused_variables)]
-pub fn cgp_exp(
+pub fn cgp_pow(
     a: &opencv::core::Mat,
     b: &opencv::core::Mat,
     out: &mut opencv::core::Mat,
@@ -5494,12 +9367,13 @@ pub fn cgp_exp(
     #[allow(unused_imports)]
     use opencv::{core, imgproc, prelude::*};
     {
-        lut_map(a, out, |x| (x.exp() - 1.0) / (1.0f64.exp() - 1.0))?;
+        let gamma = p.gain();
+        lut_map(a, out, |x| x.powf(gamma))?;
     };
     Ok(())
 }
 #[allow(unused_variables)]
-pub fn cgp_canny(
+pub fn cgp_morph_gradient(
     a: &opencv::core::Mat,
     b: &opencv::core::Mat,
     out: &mut opencv::core::Mat,
@@ -5508,20 +9382,12 @@ pub fn cgp_canny(
     #[allow(unused_imports)]
     use opencv::{core, imgproc, prelude::*};
     {
-        let low = p.level();
-        imgproc::canny(
-            a,
-            out,
-            low,
-            low + 16.0 * (1 + p.i1.rem_euclid(16)) as f64,
-            3,
-            false,
-        )?;
+        morphology(a, out, imgproc::MORPH_GRADIENT, &structuring_element(p, 5)?)?;
     };
     Ok(())
 }
 #[allow(unused_variables)]
-pub fn cgp_local_max(
+pub fn cgp_hough_circles(
     a: &opencv::core::Mat,
     b: &opencv::core::Mat,
     out: &mut opencv::core::Mat,
@@ -5530,13 +9396,51 @@ pub fn cgp_local_max(
     #[allow(unused_imports)]
     use opencv::{core, imgproc, prelude::*};
     {
-        let k = p.ksize(15);
-        let kernel = imgproc::get_structuring_element(
-            imgproc::MORPH_RECT,
-            core::Size::new(k, k),
-            core::Point::new(-1, -1),
+        *out = core::Mat::new_size_with_default(
+            a.size()?,
+            core::CV_8UC1,
+            core::Scalar::all(0.0),
         )?;
-        morphology(a, out, imgproc::MORPH_DILATE, &kernel)?;
+        let full = a.rows().min(a.cols());
+        if full >= 8 {
+            let scale = (48.0 / full as f64).min(1.0);
+            let mut small = core::Mat::default();
+            let size = core::Size::new(
+                ((a.cols() as f64 * scale).round() as i32).max(1),
+                ((a.rows() as f64 * scale).round() as i32).max(1),
+            );
+            imgproc::resize(a, &mut small, size, 0.0, 0.0, imgproc::INTER_AREA)?;
+            let side = small.rows().min(small.cols()) as f64;
+            let mut circles = core::Vector::<core::Vec3f>::new();
+            let votes = (side * (1 + p.i0.rem_euclid(16)) as f64 / 32.0).max(4.0);
+            let radius = 1 + (p.unit() * side / 2.0).round() as i32;
+            imgproc::hough_circles(
+                &small,
+                &mut circles,
+                imgproc::HOUGH_GRADIENT,
+                1.0,
+                side / 5.0,
+                100.0,
+                votes,
+                (side / 16.0) as i32,
+                radius,
+            )?;
+            for c in circles.iter() {
+                let centre = core::Point::new(
+                    (c[0] as f64 / scale).round() as i32,
+                    (c[1] as f64 / scale).round() as i32,
+                );
+                imgproc::circle(
+                    out,
+                    centre,
+                    (c[2] as f64 / scale).round() as i32,
+                    core::Scalar::all(255.0),
+                    imgproc::FILLED,
+                    imgproc::LINE_8,
+                    0,
+                )?;
+            }
+        }
     };
     Ok(())
 }
@@ -5547,21 +9451,21 @@ pub fn detect(bgr: &opencv::core::Mat) -> opencv::Result<opencv::core::Mat> {
     let [in_r, in_g, in_b, in_h, in_s, in_v, in_grey]: [opencv::core::Mat; 7] = input_channels(bgr)?
         .try_into()
         .expect("input_channels gives 7 planes");
-    // node 8: canny(in_r) (real = 0.5392684020993586, i1 = 6) — Canny edges, low threshold = level, high = low + 16 (1 + i1 mod 16)
-    let mut n8_canny = opencv::core::Mat::default();
-    cgp_canny(&in_r, &in_r, &mut n8_canny, &Params { real: 0.5392684020993586, i0: 0, i1: 6, freq: 0.0, orient: 0.0 })?;
-    // node 13: exp(n8_canny) — 255 (e^x - 1) / (e - 1) with x = a / 255
-    let mut n13_exp = opencv::core::Mat::default();
-    cgp_exp(&n8_canny, &n8_canny, &mut n13_exp, &Params { real: 0.0, i0: 0, i1: 0, freq: 0.0, orient: 0.0 })?;
-    // node 29: local_max(n13_exp) (i0 = 15) — maximum over a square window
-    let mut n29_local_max = opencv::core::Mat::default();
-    cgp_local_max(&n13_exp, &n13_exp, &mut n29_local_max, &Params { real: 0.0, i0: 15, i1: 0, freq: 0.0, orient: 0.0 })?;
+    // node 8: morph_gradient(in_r) (i0 = 7, i1 = 6) — dilation - erosion
+    let mut n8_morph_gradient = opencv::core::Mat::default();
+    cgp_morph_gradient(&in_r, &in_r, &mut n8_morph_gradient, &Params { real: 0.0, i0: 7, i1: 6, freq: 0.0, orient: 0.0 })?;
+    // node 13: pow(n8_morph_gradient) (real = -0.7497984026744304) — 255 (a / 255)^gamma, gamma = 2^(2 real) in 0.25..4
+    let mut n13_pow = opencv::core::Mat::default();
+    cgp_pow(&n8_morph_gradient, &n8_morph_gradient, &mut n13_pow, &Params { real: -0.7497984026744304, i0: 0, i1: 0, freq: 0.0, orient: 0.0 })?;
+    // node 29: hough_circles(n13_pow) (real = -0.5124982316694369, i0 = 15) — filled discs where the Hough gradient method finds circles in a, searched on a copy shrunk (area) to 48 pixels on its smaller side if larger: radius side / 16 to 1 + unit side / 2, accumulator threshold (1 + i0 mod 16) side / 32 (at least 4), Canny threshold 100, centres side / 5 apart (none on an image under 8 pixels a side)
+    let mut n29_hough_circles = opencv::core::Mat::default();
+    cgp_hough_circles(&n13_pow, &n13_pow, &mut n29_hough_circles, &Params { real: -0.5124982316694369, i0: 15, i1: 0, freq: 0.0, orient: 0.0 })?;
     // The mask: the output image where it exceeds 127.
-    output_mask(&n29_local_max)
+    output_mask(&n29_hough_circles)
 }
 }
-pub mod g26 {
-//! CGP-IP detector exported by evovis from test genome 26 (seed 31).
+pub mod g27 {
+//! CGP-IP detector exported by evovis from test genome 27 (seed 31).
 //!
 //! Seed 31, 0 generations, 3 active steps. Train: MCC 0.000, F1 0.000, IoU 0.000.
 //!
@@ -5688,6 +9592,134 @@ pub fn input_channels(
         ],
     )
 }
+pub fn foreground(a: &opencv::core::Mat) -> opencv::Result<opencv::core::Mat> {
+    let mut fg = opencv::core::Mat::default();
+    opencv::imgproc::threshold(
+        a,
+        &mut fg,
+        127.0,
+        255.0,
+        opencv::imgproc::THRESH_BINARY,
+    )?;
+    Ok(fg)
+}
+pub fn outlines(
+    a: &opencv::core::Mat,
+) -> opencv::Result<opencv::core::Vector<opencv::core::Vector<opencv::core::Point>>> {
+    let mut outlines = opencv::core::Vector::<
+        opencv::core::Vector<opencv::core::Point>,
+    >::new();
+    opencv::imgproc::find_contours(
+        &foreground(a)?,
+        &mut outlines,
+        opencv::imgproc::RETR_EXTERNAL,
+        opencv::imgproc::CHAIN_APPROX_NONE,
+        opencv::core::Point::new(0, 0),
+    )?;
+    Ok(outlines)
+}
+pub fn keep_outlines(
+    a: &opencv::core::Mat,
+    out: &mut opencv::core::Mat,
+    outlines: &opencv::core::Vector<opencv::core::Vector<opencv::core::Point>>,
+    kept: &[i32],
+) -> opencv::Result<()> {
+    use opencv::prelude::*;
+    let mut filled = opencv::core::Mat::new_size_with_default(
+        a.size()?,
+        opencv::core::CV_8UC1,
+        opencv::core::Scalar::all(0.0),
+    )?;
+    for &i in kept {
+        opencv::imgproc::draw_contours(
+            &mut filled,
+            outlines,
+            i,
+            opencv::core::Scalar::all(255.0),
+            opencv::imgproc::FILLED,
+            opencv::imgproc::LINE_8,
+            &opencv::core::no_array(),
+            i32::MAX,
+            opencv::core::Point::new(0, 0),
+        )?;
+    }
+    opencv::core::bitwise_and(&filled, &foreground(a)?, out, &opencv::core::no_array())
+}
+pub fn keep_regions(
+    a: &opencv::core::Mat,
+    out: &mut opencv::core::Mat,
+    least_points: usize,
+    keep: impl Fn(&opencv::core::Vector<opencv::core::Point>) -> opencv::Result<bool>,
+) -> opencv::Result<()> {
+    let outlines = outlines(a)?;
+    let mut kept = Vec::new();
+    for (i, c) in outlines.iter().enumerate() {
+        if c.len() >= least_points && keep(&c)? {
+            kept.push(i as i32);
+        }
+    }
+    keep_outlines(a, out, &outlines, &kept)
+}
+pub fn keep_best(
+    a: &opencv::core::Mat,
+    out: &mut opencv::core::Mat,
+    score: impl Fn(&opencv::core::Vector<opencv::core::Point>) -> opencv::Result<f64>,
+) -> opencv::Result<()> {
+    let outlines = outlines(a)?;
+    let mut best: Option<(i32, f64)> = None;
+    for (i, c) in outlines.iter().enumerate() {
+        let s = score(&c)?;
+        if best.is_none_or(|(_, b)| s > b) {
+            best = Some((i as i32, s));
+        }
+    }
+    let kept: Vec<i32> = best.map(|(i, _)| i).into_iter().collect();
+    keep_outlines(a, out, &outlines, &kept)
+}
+pub const SPECK: usize = 8;
+pub fn circularity(
+    c: &opencv::core::Vector<opencv::core::Point>,
+) -> opencv::Result<f64> {
+    let perimeter = opencv::imgproc::arc_length(c, true)?;
+    let area = opencv::imgproc::contour_area(c, false)?;
+    Ok(
+        if perimeter > 0.0 {
+            (4.0 * std::f64::consts::PI * area / (perimeter * perimeter)).min(1.0)
+        } else {
+            0.0
+        },
+    )
+}
+pub fn aspect(c: &opencv::core::Vector<opencv::core::Point>) -> opencv::Result<f64> {
+    let size = opencv::imgproc::min_area_rect(c)?.size;
+    let (short, long) = (
+        size.width.min(size.height) as f64,
+        size.width.max(size.height) as f64,
+    );
+    Ok(if long > 0.0 { short / long } else { 0.0 })
+}
+pub fn solidity(c: &opencv::core::Vector<opencv::core::Point>) -> opencv::Result<f64> {
+    let mut hull = opencv::core::Vector::<opencv::core::Point>::new();
+    opencv::imgproc::convex_hull(c, &mut hull, false, true)?;
+    let hull_area = opencv::imgproc::contour_area(&hull, false)?;
+    Ok(
+        if hull_area > 0.0 {
+            (opencv::imgproc::contour_area(c, false)? / hull_area).min(1.0)
+        } else {
+            0.0
+        },
+    )
+}
+pub fn centre(
+    c: &opencv::core::Vector<opencv::core::Point>,
+) -> opencv::Result<(f64, f64)> {
+    let m = opencv::imgproc::moments(c, false)?;
+    if m.m00 > 0.0 {
+        return Ok((m.m10 / m.m00, m.m01 / m.m00));
+    }
+    let first = c.get(0)?;
+    Ok((first.x as f64, first.y as f64))
+}
 pub fn output_mask(last: &opencv::core::Mat) -> opencv::Result<opencv::core::Mat> {
     let mut mask = opencv::core::Mat::default();
     opencv::imgproc::threshold(
@@ -5700,7 +9732,7 @@ pub fn output_mask(last: &opencv::core::Mat) -> opencv::Result<opencv::core::Mat
     Ok(mask)
 }
 #[allow(unused_variables)]
-pub fn cgp_subtract(
+pub fn cgp_absdiff(
     a: &opencv::core::Mat,
     b: &opencv::core::Mat,
     out: &mut opencv::core::Mat,
@@ -5709,12 +9741,12 @@ pub fn cgp_subtract(
     #[allow(unused_imports)]
     use opencv::{core, imgproc, prelude::*};
     {
-        core::subtract(a, b, out, &core::no_array(), -1)?;
+        core::absdiff(a, b, out)?;
     };
     Ok(())
 }
 #[allow(unused_variables)]
-pub fn cgp_bilateral(
+pub fn cgp_sobel_y(
     a: &opencv::core::Mat,
     b: &opencv::core::Mat,
     out: &mut opencv::core::Mat,
@@ -5723,19 +9755,24 @@ pub fn cgp_bilateral(
     #[allow(unused_imports)]
     use opencv::{core, imgproc, prelude::*};
     {
-        imgproc::bilateral_filter(
+        let mut wide = core::Mat::default();
+        imgproc::sobel(
             a,
-            out,
-            p.ksize(2),
-            5.0 + 150.0 * p.unit(),
-            1.0 + p.i1.rem_euclid(16) as f64,
+            &mut wide,
+            core::CV_32F,
+            0,
+            1,
+            p.ksize(3),
+            1.0,
+            0.0,
             core::BORDER_REPLICATE,
         )?;
+        core::convert_scale_abs(&wide, out, p.gain() / 4.0, 0.0)?;
     };
     Ok(())
 }
 #[allow(unused_variables)]
-pub fn cgp_normalize(
+pub fn cgp_local_max(
     a: &opencv::core::Mat,
     b: &opencv::core::Mat,
     out: &mut opencv::core::Mat,
@@ -5744,7 +9781,13 @@ pub fn cgp_normalize(
     #[allow(unused_imports)]
     use opencv::{core, imgproc, prelude::*};
     {
-        core::normalize(a, out, 0.0, 255.0, core::NORM_MINMAX, -1, &core::no_array())?;
+        let k = p.ksize(15);
+        let kernel = imgproc::get_structuring_element(
+            imgproc::MORPH_RECT,
+            core::Size::new(k, k),
+            core::Point::new(-1, -1),
+        )?;
+        morphology(a, out, imgproc::MORPH_DILATE, &kernel)?;
     };
     Ok(())
 }
@@ -5755,21 +9798,21 @@ pub fn detect(bgr: &opencv::core::Mat) -> opencv::Result<opencv::core::Mat> {
     let [in_r, in_g, in_b, in_h, in_s, in_v, in_grey]: [opencv::core::Mat; 7] = input_channels(bgr)?
         .try_into()
         .expect("input_channels gives 7 planes");
-    // node 0: bilateral(in_grey) (real = -0.8722272474496524, i0 = 9, i1 = 11) — bilateral filter, diameter 3 + 2 (i0 mod 2), sigma colour 5 + 150 unit, sigma space 1 + i1
-    let mut n0_bilateral = opencv::core::Mat::default();
-    cgp_bilateral(&in_grey, &in_grey, &mut n0_bilateral, &Params { real: -0.8722272474496524, i0: 9, i1: 11, freq: 0.0, orient: 0.0 })?;
-    // node 3: subtract(in_h, n0_bilateral) — a - b, saturated at 0
-    let mut n3_subtract = opencv::core::Mat::default();
-    cgp_subtract(&in_h, &n0_bilateral, &mut n3_subtract, &Params { real: 0.0, i0: 0, i1: 0, freq: 0.0, orient: 0.0 })?;
-    // node 29: normalize(n3_subtract) — stretch min..max to 0..255 (a constant image gives 0)
-    let mut n29_normalize = opencv::core::Mat::default();
-    cgp_normalize(&n3_subtract, &n3_subtract, &mut n29_normalize, &Params { real: 0.0, i0: 0, i1: 0, freq: 0.0, orient: 0.0 })?;
+    // node 0: sobel_y(in_grey) (real = -0.8722272474496524, i0 = 9) — |d/dy| * gain / 4, aperture 3 + 2 (i0 mod 3)
+    let mut n0_sobel_y = opencv::core::Mat::default();
+    cgp_sobel_y(&in_grey, &in_grey, &mut n0_sobel_y, &Params { real: -0.8722272474496524, i0: 9, i1: 0, freq: 0.0, orient: 0.0 })?;
+    // node 3: absdiff(in_h, n0_sobel_y) — |a - b|
+    let mut n3_absdiff = opencv::core::Mat::default();
+    cgp_absdiff(&in_h, &n0_sobel_y, &mut n3_absdiff, &Params { real: 0.0, i0: 0, i1: 0, freq: 0.0, orient: 0.0 })?;
+    // node 29: local_max(n3_absdiff) (i0 = 0) — maximum over a square window
+    let mut n29_local_max = opencv::core::Mat::default();
+    cgp_local_max(&n3_absdiff, &n3_absdiff, &mut n29_local_max, &Params { real: 0.0, i0: 0, i1: 0, freq: 0.0, orient: 0.0 })?;
     // The mask: the output image where it exceeds 127.
-    output_mask(&n29_normalize)
+    output_mask(&n29_local_max)
 }
 }
-pub mod g27 {
-//! CGP-IP detector exported by evovis from test genome 27 (seed 32).
+pub mod g28 {
+//! CGP-IP detector exported by evovis from test genome 28 (seed 32).
 //!
 //! Seed 32, 0 generations, 4 active steps. Train: MCC 0.000, F1 0.000, IoU 0.000.
 //!
@@ -5896,6 +9939,134 @@ pub fn input_channels(
         ],
     )
 }
+pub fn foreground(a: &opencv::core::Mat) -> opencv::Result<opencv::core::Mat> {
+    let mut fg = opencv::core::Mat::default();
+    opencv::imgproc::threshold(
+        a,
+        &mut fg,
+        127.0,
+        255.0,
+        opencv::imgproc::THRESH_BINARY,
+    )?;
+    Ok(fg)
+}
+pub fn outlines(
+    a: &opencv::core::Mat,
+) -> opencv::Result<opencv::core::Vector<opencv::core::Vector<opencv::core::Point>>> {
+    let mut outlines = opencv::core::Vector::<
+        opencv::core::Vector<opencv::core::Point>,
+    >::new();
+    opencv::imgproc::find_contours(
+        &foreground(a)?,
+        &mut outlines,
+        opencv::imgproc::RETR_EXTERNAL,
+        opencv::imgproc::CHAIN_APPROX_NONE,
+        opencv::core::Point::new(0, 0),
+    )?;
+    Ok(outlines)
+}
+pub fn keep_outlines(
+    a: &opencv::core::Mat,
+    out: &mut opencv::core::Mat,
+    outlines: &opencv::core::Vector<opencv::core::Vector<opencv::core::Point>>,
+    kept: &[i32],
+) -> opencv::Result<()> {
+    use opencv::prelude::*;
+    let mut filled = opencv::core::Mat::new_size_with_default(
+        a.size()?,
+        opencv::core::CV_8UC1,
+        opencv::core::Scalar::all(0.0),
+    )?;
+    for &i in kept {
+        opencv::imgproc::draw_contours(
+            &mut filled,
+            outlines,
+            i,
+            opencv::core::Scalar::all(255.0),
+            opencv::imgproc::FILLED,
+            opencv::imgproc::LINE_8,
+            &opencv::core::no_array(),
+            i32::MAX,
+            opencv::core::Point::new(0, 0),
+        )?;
+    }
+    opencv::core::bitwise_and(&filled, &foreground(a)?, out, &opencv::core::no_array())
+}
+pub fn keep_regions(
+    a: &opencv::core::Mat,
+    out: &mut opencv::core::Mat,
+    least_points: usize,
+    keep: impl Fn(&opencv::core::Vector<opencv::core::Point>) -> opencv::Result<bool>,
+) -> opencv::Result<()> {
+    let outlines = outlines(a)?;
+    let mut kept = Vec::new();
+    for (i, c) in outlines.iter().enumerate() {
+        if c.len() >= least_points && keep(&c)? {
+            kept.push(i as i32);
+        }
+    }
+    keep_outlines(a, out, &outlines, &kept)
+}
+pub fn keep_best(
+    a: &opencv::core::Mat,
+    out: &mut opencv::core::Mat,
+    score: impl Fn(&opencv::core::Vector<opencv::core::Point>) -> opencv::Result<f64>,
+) -> opencv::Result<()> {
+    let outlines = outlines(a)?;
+    let mut best: Option<(i32, f64)> = None;
+    for (i, c) in outlines.iter().enumerate() {
+        let s = score(&c)?;
+        if best.is_none_or(|(_, b)| s > b) {
+            best = Some((i as i32, s));
+        }
+    }
+    let kept: Vec<i32> = best.map(|(i, _)| i).into_iter().collect();
+    keep_outlines(a, out, &outlines, &kept)
+}
+pub const SPECK: usize = 8;
+pub fn circularity(
+    c: &opencv::core::Vector<opencv::core::Point>,
+) -> opencv::Result<f64> {
+    let perimeter = opencv::imgproc::arc_length(c, true)?;
+    let area = opencv::imgproc::contour_area(c, false)?;
+    Ok(
+        if perimeter > 0.0 {
+            (4.0 * std::f64::consts::PI * area / (perimeter * perimeter)).min(1.0)
+        } else {
+            0.0
+        },
+    )
+}
+pub fn aspect(c: &opencv::core::Vector<opencv::core::Point>) -> opencv::Result<f64> {
+    let size = opencv::imgproc::min_area_rect(c)?.size;
+    let (short, long) = (
+        size.width.min(size.height) as f64,
+        size.width.max(size.height) as f64,
+    );
+    Ok(if long > 0.0 { short / long } else { 0.0 })
+}
+pub fn solidity(c: &opencv::core::Vector<opencv::core::Point>) -> opencv::Result<f64> {
+    let mut hull = opencv::core::Vector::<opencv::core::Point>::new();
+    opencv::imgproc::convex_hull(c, &mut hull, false, true)?;
+    let hull_area = opencv::imgproc::contour_area(&hull, false)?;
+    Ok(
+        if hull_area > 0.0 {
+            (opencv::imgproc::contour_area(c, false)? / hull_area).min(1.0)
+        } else {
+            0.0
+        },
+    )
+}
+pub fn centre(
+    c: &opencv::core::Vector<opencv::core::Point>,
+) -> opencv::Result<(f64, f64)> {
+    let m = opencv::imgproc::moments(c, false)?;
+    if m.m00 > 0.0 {
+        return Ok((m.m10 / m.m00, m.m01 / m.m00));
+    }
+    let first = c.get(0)?;
+    Ok((first.x as f64, first.y as f64))
+}
 pub fn output_mask(last: &opencv::core::Mat) -> opencv::Result<opencv::core::Mat> {
     let mut mask = opencv::core::Mat::default();
     opencv::imgproc::threshold(
@@ -5908,7 +10079,7 @@ pub fn output_mask(last: &opencv::core::Mat) -> opencv::Result<opencv::core::Mat
     Ok(mask)
 }
 #[allow(unused_variables)]
-pub fn cgp_invert(
+pub fn cgp_median(
     a: &opencv::core::Mat,
     b: &opencv::core::Mat,
     out: &mut opencv::core::Mat,
@@ -5917,42 +10088,7 @@ pub fn cgp_invert(
     #[allow(unused_imports)]
     use opencv::{core, imgproc, prelude::*};
     {
-        core::bitwise_not(a, out, &core::no_array())?;
-    };
-    Ok(())
-}
-#[allow(unused_variables)]
-pub fn cgp_in_range(
-    a: &opencv::core::Mat,
-    b: &opencv::core::Mat,
-    out: &mut opencv::core::Mat,
-    p: &Params,
-) -> opencv::Result<()> {
-    #[allow(unused_imports)]
-    use opencv::{core, imgproc, prelude::*};
-    {
-        let low = p.level();
-        let high = low + (16 * p.i0.rem_euclid(16) + p.i1.rem_euclid(16)) as f64;
-        core::in_range(
-            a,
-            &core::Mat::from_slice(&[low.min(255.0) as u8])?,
-            &core::Mat::from_slice(&[high.min(255.0) as u8])?,
-            out,
-        )?;
-    };
-    Ok(())
-}
-#[allow(unused_variables)]
-pub fn cgp_shift_up(
-    a: &opencv::core::Mat,
-    b: &opencv::core::Mat,
-    out: &mut opencv::core::Mat,
-    p: &Params,
-) -> opencv::Result<()> {
-    #[allow(unused_imports)]
-    use opencv::{core, imgproc, prelude::*};
-    {
-        shift(a, out, 0, -(1 + p.i0.rem_euclid(16)))?;
+        imgproc::median_blur(a, out, p.ksize(2))?;
     };
     Ok(())
 }
@@ -5976,6 +10112,55 @@ pub fn cgp_local_min(
     };
     Ok(())
 }
+#[allow(unused_variables)]
+pub fn cgp_fill_holes(
+    a: &opencv::core::Mat,
+    b: &opencv::core::Mat,
+    out: &mut opencv::core::Mat,
+    p: &Params,
+) -> opencv::Result<()> {
+    #[allow(unused_imports)]
+    use opencv::{core, imgproc, prelude::*};
+    {
+        let mut padded = core::Mat::default();
+        core::copy_make_border(
+            &foreground(a)?,
+            &mut padded,
+            1,
+            1,
+            1,
+            1,
+            core::BORDER_CONSTANT,
+            core::Scalar::all(0.0),
+        )?;
+        imgproc::flood_fill(
+            &mut padded,
+            core::Point::new(0, 0),
+            core::Scalar::all(128.0),
+            None,
+            core::Scalar::all(0.0),
+            core::Scalar::all(0.0),
+            4,
+        )?;
+        let inside = padded.roi(core::Rect::new(1, 1, a.cols(), a.rows()))?;
+        core::compare(&inside, &core::Scalar::all(128.0), out, core::CMP_NE)?;
+    };
+    Ok(())
+}
+#[allow(unused_variables)]
+pub fn cgp_largest(
+    a: &opencv::core::Mat,
+    b: &opencv::core::Mat,
+    out: &mut opencv::core::Mat,
+    p: &Params,
+) -> opencv::Result<()> {
+    #[allow(unused_imports)]
+    use opencv::{core, imgproc, prelude::*};
+    {
+        keep_best(a, out, |c| imgproc::contour_area(c, false))?;
+    };
+    Ok(())
+}
 
 /// The object's mask (255 on the object, 0 elsewhere) in a BGR 8-bit image.
 pub fn detect(bgr: &opencv::core::Mat) -> opencv::Result<opencv::core::Mat> {
@@ -5983,24 +10168,24 @@ pub fn detect(bgr: &opencv::core::Mat) -> opencv::Result<opencv::core::Mat> {
     let [in_r, in_g, in_b, in_h, in_s, in_v, in_grey]: [opencv::core::Mat; 7] = input_channels(bgr)?
         .try_into()
         .expect("input_channels gives 7 planes");
-    // node 0: invert(in_s) — 255 - a
-    let mut n0_invert = opencv::core::Mat::default();
-    cgp_invert(&in_s, &in_s, &mut n0_invert, &Params { real: 0.0, i0: 0, i1: 0, freq: 0.0, orient: 0.0 })?;
-    // node 6: shift_up(n0_invert) (i0 = 6) — move the image up by 1 + i0 pixels
-    let mut n6_shift_up = opencv::core::Mat::default();
-    cgp_shift_up(&n0_invert, &n0_invert, &mut n6_shift_up, &Params { real: 0.0, i0: 6, i1: 0, freq: 0.0, orient: 0.0 })?;
-    // node 7: in_range(n6_shift_up) (real = -0.7659446190711612, i0 = 13, i1 = 1) — level <= a <= level + width - 1, width = 1 + 16 i0 + i1 (1..=256): a band of values, both edges exact
-    let mut n7_in_range = opencv::core::Mat::default();
-    cgp_in_range(&n6_shift_up, &n6_shift_up, &mut n7_in_range, &Params { real: -0.7659446190711612, i0: 13, i1: 1, freq: 0.0, orient: 0.0 })?;
-    // node 29: local_min(n7_in_range) (i0 = 1) — minimum over a square window
-    let mut n29_local_min = opencv::core::Mat::default();
-    cgp_local_min(&n7_in_range, &n7_in_range, &mut n29_local_min, &Params { real: 0.0, i0: 1, i1: 0, freq: 0.0, orient: 0.0 })?;
+    // node 0: median(in_s) (i0 = 13) — median blur, kernel 3 or 5 by i0 mod 2 (larger medians cost 10x more and add little)
+    let mut n0_median = opencv::core::Mat::default();
+    cgp_median(&in_s, &in_s, &mut n0_median, &Params { real: 0.0, i0: 13, i1: 0, freq: 0.0, orient: 0.0 })?;
+    // node 6: fill_holes(n0_median) — the regions of a > 127 with their holes filled (the background that does not reach the image's border, 4-connected)
+    let mut n6_fill_holes = opencv::core::Mat::default();
+    cgp_fill_holes(&n0_median, &n0_median, &mut n6_fill_holes, &Params { real: 0.0, i0: 0, i1: 0, freq: 0.0, orient: 0.0 })?;
+    // node 7: local_min(n6_fill_holes) (i0 = 13) — minimum over a square window
+    let mut n7_local_min = opencv::core::Mat::default();
+    cgp_local_min(&n6_fill_holes, &n6_fill_holes, &mut n7_local_min, &Params { real: 0.0, i0: 13, i1: 0, freq: 0.0, orient: 0.0 })?;
+    // node 29: largest(n7_local_min) — keep the region of a > 127 whose outline encloses the most area (the first found of equals)
+    let mut n29_largest = opencv::core::Mat::default();
+    cgp_largest(&n7_local_min, &n7_local_min, &mut n29_largest, &Params { real: 0.0, i0: 0, i1: 0, freq: 0.0, orient: 0.0 })?;
     // The mask: the output image where it exceeds 127.
-    output_mask(&n29_local_min)
+    output_mask(&n29_largest)
 }
 }
-pub mod g28 {
-//! CGP-IP detector exported by evovis from test genome 28 (seed 33).
+pub mod g29 {
+//! CGP-IP detector exported by evovis from test genome 29 (seed 33).
 //!
 //! Seed 33, 0 generations, 0 active steps. Train: MCC 0.000, F1 0.000, IoU 0.000.
 //!
@@ -6127,6 +10312,134 @@ pub fn input_channels(
         ],
     )
 }
+pub fn foreground(a: &opencv::core::Mat) -> opencv::Result<opencv::core::Mat> {
+    let mut fg = opencv::core::Mat::default();
+    opencv::imgproc::threshold(
+        a,
+        &mut fg,
+        127.0,
+        255.0,
+        opencv::imgproc::THRESH_BINARY,
+    )?;
+    Ok(fg)
+}
+pub fn outlines(
+    a: &opencv::core::Mat,
+) -> opencv::Result<opencv::core::Vector<opencv::core::Vector<opencv::core::Point>>> {
+    let mut outlines = opencv::core::Vector::<
+        opencv::core::Vector<opencv::core::Point>,
+    >::new();
+    opencv::imgproc::find_contours(
+        &foreground(a)?,
+        &mut outlines,
+        opencv::imgproc::RETR_EXTERNAL,
+        opencv::imgproc::CHAIN_APPROX_NONE,
+        opencv::core::Point::new(0, 0),
+    )?;
+    Ok(outlines)
+}
+pub fn keep_outlines(
+    a: &opencv::core::Mat,
+    out: &mut opencv::core::Mat,
+    outlines: &opencv::core::Vector<opencv::core::Vector<opencv::core::Point>>,
+    kept: &[i32],
+) -> opencv::Result<()> {
+    use opencv::prelude::*;
+    let mut filled = opencv::core::Mat::new_size_with_default(
+        a.size()?,
+        opencv::core::CV_8UC1,
+        opencv::core::Scalar::all(0.0),
+    )?;
+    for &i in kept {
+        opencv::imgproc::draw_contours(
+            &mut filled,
+            outlines,
+            i,
+            opencv::core::Scalar::all(255.0),
+            opencv::imgproc::FILLED,
+            opencv::imgproc::LINE_8,
+            &opencv::core::no_array(),
+            i32::MAX,
+            opencv::core::Point::new(0, 0),
+        )?;
+    }
+    opencv::core::bitwise_and(&filled, &foreground(a)?, out, &opencv::core::no_array())
+}
+pub fn keep_regions(
+    a: &opencv::core::Mat,
+    out: &mut opencv::core::Mat,
+    least_points: usize,
+    keep: impl Fn(&opencv::core::Vector<opencv::core::Point>) -> opencv::Result<bool>,
+) -> opencv::Result<()> {
+    let outlines = outlines(a)?;
+    let mut kept = Vec::new();
+    for (i, c) in outlines.iter().enumerate() {
+        if c.len() >= least_points && keep(&c)? {
+            kept.push(i as i32);
+        }
+    }
+    keep_outlines(a, out, &outlines, &kept)
+}
+pub fn keep_best(
+    a: &opencv::core::Mat,
+    out: &mut opencv::core::Mat,
+    score: impl Fn(&opencv::core::Vector<opencv::core::Point>) -> opencv::Result<f64>,
+) -> opencv::Result<()> {
+    let outlines = outlines(a)?;
+    let mut best: Option<(i32, f64)> = None;
+    for (i, c) in outlines.iter().enumerate() {
+        let s = score(&c)?;
+        if best.is_none_or(|(_, b)| s > b) {
+            best = Some((i as i32, s));
+        }
+    }
+    let kept: Vec<i32> = best.map(|(i, _)| i).into_iter().collect();
+    keep_outlines(a, out, &outlines, &kept)
+}
+pub const SPECK: usize = 8;
+pub fn circularity(
+    c: &opencv::core::Vector<opencv::core::Point>,
+) -> opencv::Result<f64> {
+    let perimeter = opencv::imgproc::arc_length(c, true)?;
+    let area = opencv::imgproc::contour_area(c, false)?;
+    Ok(
+        if perimeter > 0.0 {
+            (4.0 * std::f64::consts::PI * area / (perimeter * perimeter)).min(1.0)
+        } else {
+            0.0
+        },
+    )
+}
+pub fn aspect(c: &opencv::core::Vector<opencv::core::Point>) -> opencv::Result<f64> {
+    let size = opencv::imgproc::min_area_rect(c)?.size;
+    let (short, long) = (
+        size.width.min(size.height) as f64,
+        size.width.max(size.height) as f64,
+    );
+    Ok(if long > 0.0 { short / long } else { 0.0 })
+}
+pub fn solidity(c: &opencv::core::Vector<opencv::core::Point>) -> opencv::Result<f64> {
+    let mut hull = opencv::core::Vector::<opencv::core::Point>::new();
+    opencv::imgproc::convex_hull(c, &mut hull, false, true)?;
+    let hull_area = opencv::imgproc::contour_area(&hull, false)?;
+    Ok(
+        if hull_area > 0.0 {
+            (opencv::imgproc::contour_area(c, false)? / hull_area).min(1.0)
+        } else {
+            0.0
+        },
+    )
+}
+pub fn centre(
+    c: &opencv::core::Vector<opencv::core::Point>,
+) -> opencv::Result<(f64, f64)> {
+    let m = opencv::imgproc::moments(c, false)?;
+    if m.m00 > 0.0 {
+        return Ok((m.m10 / m.m00, m.m01 / m.m00));
+    }
+    let first = c.get(0)?;
+    Ok((first.x as f64, first.y as f64))
+}
 pub fn output_mask(last: &opencv::core::Mat) -> opencv::Result<opencv::core::Mat> {
     let mut mask = opencv::core::Mat::default();
     opencv::imgproc::threshold(
@@ -6149,177 +10462,10 @@ pub fn detect(bgr: &opencv::core::Mat) -> opencv::Result<opencv::core::Mat> {
     output_mask(&in_r)
 }
 }
-pub mod g29 {
-//! CGP-IP detector exported by evovis from test genome 29 (seed 35).
-//!
-//! Seed 35, 0 generations, 1 active steps. Train: MCC 0.000, F1 0.000, IoU 0.000.
-//!
-//! Generated code that needs only the `opencv` crate; it computes the same masks as the
-//! evolver's interpreter, bit for bit. Change the detector, not this file.
-
-#![allow(dead_code, clippy::all)]
-
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct Params {
-    pub real: f64,
-    pub i0: i32,
-    pub i1: i32,
-    pub freq: f64,
-    pub orient: f64,
-}
-impl Params {
-    pub fn unit(&self) -> f64 {
-        (self.real.clamp(-1.0, 1.0) + 1.0) / 2.0
-    }
-    pub fn level(&self) -> f64 {
-        (self.unit() * 255.0).round()
-    }
-    pub fn gain(&self) -> f64 {
-        (2.0f64).powf(2.0 * self.real.clamp(-1.0, 1.0))
-    }
-    pub fn ksize(&self, choices: i32) -> i32 {
-        3 + 2 * (self.i0.rem_euclid(choices))
-    }
-    pub fn pick(&self, choices: i32) -> i32 {
-        self.i1.rem_euclid(choices)
-    }
-}
-pub fn lut_map(
-    a: &opencv::core::Mat,
-    out: &mut opencv::core::Mat,
-    f: impl Fn(f64) -> f64,
-) -> opencv::Result<()> {
-    let table: Vec<u8> = (0..256)
-        .map(|x| {
-            let y = f(x as f64 / 255.0) * 255.0;
-            if y.is_finite() { y.round().clamp(0.0, 255.0) as u8 } else { 0 }
-        })
-        .collect();
-    let table = opencv::core::Mat::from_slice(&table)?;
-    opencv::core::lut(a, &table, out)
-}
-pub fn shift(
-    a: &opencv::core::Mat,
-    out: &mut opencv::core::Mat,
-    dx: i32,
-    dy: i32,
-) -> opencv::Result<()> {
-    use opencv::prelude::*;
-    let (w, h) = (a.cols(), a.rows());
-    let dx = dx.clamp(-(w - 1), w - 1);
-    let dy = dy.clamp(-(h - 1), h - 1);
-    let roi = opencv::core::Rect::new(
-        (-dx).max(0),
-        (-dy).max(0),
-        w - dx.abs(),
-        h - dy.abs(),
-    );
-    let part = a.roi(roi)?;
-    opencv::core::copy_make_border(
-        &part,
-        out,
-        dy.max(0),
-        (-dy).max(0),
-        dx.max(0),
-        (-dx).max(0),
-        opencv::core::BORDER_REPLICATE,
-        opencv::core::Scalar::default(),
-    )
-}
-pub fn structuring_element(
-    p: &Params,
-    choices: i32,
-) -> opencv::Result<opencv::core::Mat> {
-    let shapes = [
-        opencv::imgproc::MORPH_RECT,
-        opencv::imgproc::MORPH_ELLIPSE,
-        opencv::imgproc::MORPH_CROSS,
-    ];
-    let k = p.ksize(choices);
-    opencv::imgproc::get_structuring_element(
-        shapes[p.pick(3) as usize],
-        opencv::core::Size::new(k, k),
-        opencv::core::Point::new(-1, -1),
-    )
-}
-pub fn morphology(
-    a: &opencv::core::Mat,
-    out: &mut opencv::core::Mat,
-    op: i32,
-    kernel: &opencv::core::Mat,
-) -> opencv::Result<()> {
-    opencv::imgproc::morphology_ex(
-        a,
-        out,
-        op,
-        kernel,
-        opencv::core::Point::new(-1, -1),
-        1,
-        opencv::core::BORDER_REPLICATE,
-        opencv::imgproc::morphology_default_border_value()?,
-    )
-}
-pub fn input_channels(
-    bgr: &opencv::core::Mat,
-) -> opencv::Result<Vec<opencv::core::Mat>> {
-    let mut bgr_planes = opencv::core::Vector::<opencv::core::Mat>::new();
-    opencv::core::split(bgr, &mut bgr_planes)?;
-    let mut hsv = opencv::core::Mat::default();
-    opencv::imgproc::cvt_color(bgr, &mut hsv, opencv::imgproc::COLOR_BGR2HSV_FULL, 0)?;
-    let mut hsv_planes = opencv::core::Vector::<opencv::core::Mat>::new();
-    opencv::core::split(&hsv, &mut hsv_planes)?;
-    let mut grey = opencv::core::Mat::default();
-    opencv::imgproc::cvt_color(bgr, &mut grey, opencv::imgproc::COLOR_BGR2GRAY, 0)?;
-    Ok(
-        vec![
-            bgr_planes.get(2) ?, bgr_planes.get(1) ?, bgr_planes.get(0) ?, hsv_planes
-            .get(0) ?, hsv_planes.get(1) ?, hsv_planes.get(2) ?, grey,
-        ],
-    )
-}
-pub fn output_mask(last: &opencv::core::Mat) -> opencv::Result<opencv::core::Mat> {
-    let mut mask = opencv::core::Mat::default();
-    opencv::imgproc::threshold(
-        last,
-        &mut mask,
-        127.0,
-        255.0,
-        opencv::imgproc::THRESH_BINARY,
-    )?;
-    Ok(mask)
-}
-#[allow(unused_variables)]
-pub fn cgp_close(
-    a: &opencv::core::Mat,
-    b: &opencv::core::Mat,
-    out: &mut opencv::core::Mat,
-    p: &Params,
-) -> opencv::Result<()> {
-    #[allow(unused_imports)]
-    use opencv::{core, imgproc, prelude::*};
-    {
-        morphology(a, out, imgproc::MORPH_CLOSE, &structuring_element(p, 5)?)?;
-    };
-    Ok(())
-}
-
-/// The object's mask (255 on the object, 0 elsewhere) in a BGR 8-bit image.
-pub fn detect(bgr: &opencv::core::Mat) -> opencv::Result<opencv::core::Mat> {
-    // The inputs: R, G, B, H, S, V, grey.
-    let [in_r, in_g, in_b, in_h, in_s, in_v, in_grey]: [opencv::core::Mat; 7] = input_channels(bgr)?
-        .try_into()
-        .expect("input_channels gives 7 planes");
-    // node 29: close(in_h) (i0 = 1, i1 = 9) — closing
-    let mut n29_close = opencv::core::Mat::default();
-    cgp_close(&in_h, &in_h, &mut n29_close, &Params { real: 0.0, i0: 1, i1: 9, freq: 0.0, orient: 0.0 })?;
-    // The mask: the output image where it exceeds 127.
-    output_mask(&n29_close)
-}
-}
 pub mod g30 {
 //! CGP-IP detector exported by evovis from test genome 30 (seed 36).
 //!
-//! Seed 36, 0 generations, 5 active steps. Train: MCC 0.000, F1 0.000, IoU 0.000.
+//! Seed 36, 0 generations, 4 active steps. Train: MCC 0.000, F1 0.000, IoU 0.000.
 //!
 //! Generated code that needs only the `opencv` crate; it computes the same masks as the
 //! evolver's interpreter, bit for bit. Change the detector, not this file.
@@ -6444,6 +10590,134 @@ pub fn input_channels(
         ],
     )
 }
+pub fn foreground(a: &opencv::core::Mat) -> opencv::Result<opencv::core::Mat> {
+    let mut fg = opencv::core::Mat::default();
+    opencv::imgproc::threshold(
+        a,
+        &mut fg,
+        127.0,
+        255.0,
+        opencv::imgproc::THRESH_BINARY,
+    )?;
+    Ok(fg)
+}
+pub fn outlines(
+    a: &opencv::core::Mat,
+) -> opencv::Result<opencv::core::Vector<opencv::core::Vector<opencv::core::Point>>> {
+    let mut outlines = opencv::core::Vector::<
+        opencv::core::Vector<opencv::core::Point>,
+    >::new();
+    opencv::imgproc::find_contours(
+        &foreground(a)?,
+        &mut outlines,
+        opencv::imgproc::RETR_EXTERNAL,
+        opencv::imgproc::CHAIN_APPROX_NONE,
+        opencv::core::Point::new(0, 0),
+    )?;
+    Ok(outlines)
+}
+pub fn keep_outlines(
+    a: &opencv::core::Mat,
+    out: &mut opencv::core::Mat,
+    outlines: &opencv::core::Vector<opencv::core::Vector<opencv::core::Point>>,
+    kept: &[i32],
+) -> opencv::Result<()> {
+    use opencv::prelude::*;
+    let mut filled = opencv::core::Mat::new_size_with_default(
+        a.size()?,
+        opencv::core::CV_8UC1,
+        opencv::core::Scalar::all(0.0),
+    )?;
+    for &i in kept {
+        opencv::imgproc::draw_contours(
+            &mut filled,
+            outlines,
+            i,
+            opencv::core::Scalar::all(255.0),
+            opencv::imgproc::FILLED,
+            opencv::imgproc::LINE_8,
+            &opencv::core::no_array(),
+            i32::MAX,
+            opencv::core::Point::new(0, 0),
+        )?;
+    }
+    opencv::core::bitwise_and(&filled, &foreground(a)?, out, &opencv::core::no_array())
+}
+pub fn keep_regions(
+    a: &opencv::core::Mat,
+    out: &mut opencv::core::Mat,
+    least_points: usize,
+    keep: impl Fn(&opencv::core::Vector<opencv::core::Point>) -> opencv::Result<bool>,
+) -> opencv::Result<()> {
+    let outlines = outlines(a)?;
+    let mut kept = Vec::new();
+    for (i, c) in outlines.iter().enumerate() {
+        if c.len() >= least_points && keep(&c)? {
+            kept.push(i as i32);
+        }
+    }
+    keep_outlines(a, out, &outlines, &kept)
+}
+pub fn keep_best(
+    a: &opencv::core::Mat,
+    out: &mut opencv::core::Mat,
+    score: impl Fn(&opencv::core::Vector<opencv::core::Point>) -> opencv::Result<f64>,
+) -> opencv::Result<()> {
+    let outlines = outlines(a)?;
+    let mut best: Option<(i32, f64)> = None;
+    for (i, c) in outlines.iter().enumerate() {
+        let s = score(&c)?;
+        if best.is_none_or(|(_, b)| s > b) {
+            best = Some((i as i32, s));
+        }
+    }
+    let kept: Vec<i32> = best.map(|(i, _)| i).into_iter().collect();
+    keep_outlines(a, out, &outlines, &kept)
+}
+pub const SPECK: usize = 8;
+pub fn circularity(
+    c: &opencv::core::Vector<opencv::core::Point>,
+) -> opencv::Result<f64> {
+    let perimeter = opencv::imgproc::arc_length(c, true)?;
+    let area = opencv::imgproc::contour_area(c, false)?;
+    Ok(
+        if perimeter > 0.0 {
+            (4.0 * std::f64::consts::PI * area / (perimeter * perimeter)).min(1.0)
+        } else {
+            0.0
+        },
+    )
+}
+pub fn aspect(c: &opencv::core::Vector<opencv::core::Point>) -> opencv::Result<f64> {
+    let size = opencv::imgproc::min_area_rect(c)?.size;
+    let (short, long) = (
+        size.width.min(size.height) as f64,
+        size.width.max(size.height) as f64,
+    );
+    Ok(if long > 0.0 { short / long } else { 0.0 })
+}
+pub fn solidity(c: &opencv::core::Vector<opencv::core::Point>) -> opencv::Result<f64> {
+    let mut hull = opencv::core::Vector::<opencv::core::Point>::new();
+    opencv::imgproc::convex_hull(c, &mut hull, false, true)?;
+    let hull_area = opencv::imgproc::contour_area(&hull, false)?;
+    Ok(
+        if hull_area > 0.0 {
+            (opencv::imgproc::contour_area(c, false)? / hull_area).min(1.0)
+        } else {
+            0.0
+        },
+    )
+}
+pub fn centre(
+    c: &opencv::core::Vector<opencv::core::Point>,
+) -> opencv::Result<(f64, f64)> {
+    let m = opencv::imgproc::moments(c, false)?;
+    if m.m00 > 0.0 {
+        return Ok((m.m10 / m.m00, m.m01 / m.m00));
+    }
+    let first = c.get(0)?;
+    Ok((first.x as f64, first.y as f64))
+}
 pub fn output_mask(last: &opencv::core::Mat) -> opencv::Result<opencv::core::Mat> {
     let mut mask = opencv::core::Mat::default();
     opencv::imgproc::threshold(
@@ -6454,20 +10728,6 @@ pub fn output_mask(last: &opencv::core::Mat) -> opencv::Result<opencv::core::Mat
         opencv::imgproc::THRESH_BINARY,
     )?;
     Ok(mask)
-}
-#[allow(unused_variables)]
-pub fn cgp_min(
-    a: &opencv::core::Mat,
-    b: &opencv::core::Mat,
-    out: &mut opencv::core::Mat,
-    p: &Params,
-) -> opencv::Result<()> {
-    #[allow(unused_imports)]
-    use opencv::{core, imgproc, prelude::*};
-    {
-        core::min(a, b, out)?;
-    };
-    Ok(())
 }
 #[allow(unused_variables)]
 pub fn cgp_average(
@@ -6484,7 +10744,7 @@ pub fn cgp_average(
     Ok(())
 }
 #[allow(unused_variables)]
-pub fn cgp_log(
+pub fn cgp_sqrt(
     a: &opencv::core::Mat,
     b: &opencv::core::Mat,
     out: &mut opencv::core::Mat,
@@ -6493,12 +10753,12 @@ pub fn cgp_log(
     #[allow(unused_imports)]
     use opencv::{core, imgproc, prelude::*};
     {
-        lut_map(a, out, |x| (1.0 + 255.0 * x).ln() / 256.0f64.ln())?;
+        lut_map(a, out, |x| x.sqrt())?;
     };
     Ok(())
 }
 #[allow(unused_variables)]
-pub fn cgp_erode(
+pub fn cgp_black_hat(
     a: &opencv::core::Mat,
     b: &opencv::core::Mat,
     out: &mut opencv::core::Mat,
@@ -6507,12 +10767,12 @@ pub fn cgp_erode(
     #[allow(unused_imports)]
     use opencv::{core, imgproc, prelude::*};
     {
-        morphology(a, out, imgproc::MORPH_ERODE, &structuring_element(p, 5)?)?;
+        morphology(a, out, imgproc::MORPH_BLACKHAT, &structuring_element(p, 5)?)?;
     };
     Ok(())
 }
 #[allow(unused_variables)]
-pub fn cgp_top_hat(
+pub fn cgp_in_range(
     a: &opencv::core::Mat,
     b: &opencv::core::Mat,
     out: &mut opencv::core::Mat,
@@ -6521,7 +10781,14 @@ pub fn cgp_top_hat(
     #[allow(unused_imports)]
     use opencv::{core, imgproc, prelude::*};
     {
-        morphology(a, out, imgproc::MORPH_TOPHAT, &structuring_element(p, 5)?)?;
+        let low = p.level();
+        let high = low + (16 * p.i0.rem_euclid(16) + p.i1.rem_euclid(16)) as f64;
+        core::in_range(
+            a,
+            &core::Mat::from_slice(&[low.min(255.0) as u8])?,
+            &core::Mat::from_slice(&[high.min(255.0) as u8])?,
+            out,
+        )?;
     };
     Ok(())
 }
@@ -6532,29 +10799,26 @@ pub fn detect(bgr: &opencv::core::Mat) -> opencv::Result<opencv::core::Mat> {
     let [in_r, in_g, in_b, in_h, in_s, in_v, in_grey]: [opencv::core::Mat; 7] = input_channels(bgr)?
         .try_into()
         .expect("input_channels gives 7 planes");
-    // node 0: erode(in_r) (i0 = 1, i1 = 15) — erosion
-    let mut n0_erode = opencv::core::Mat::default();
-    cgp_erode(&in_r, &in_r, &mut n0_erode, &Params { real: 0.0, i0: 1, i1: 15, freq: 0.0, orient: 0.0 })?;
-    // node 4: top_hat(in_v) (i0 = 13, i1 = 12) — a - opening
-    let mut n4_top_hat = opencv::core::Mat::default();
-    cgp_top_hat(&in_v, &in_v, &mut n4_top_hat, &Params { real: 0.0, i0: 13, i1: 12, freq: 0.0, orient: 0.0 })?;
-    // node 23: log(in_r) — 255 ln(1 + 255 x) / ln 256 with x = a / 255 (a lookup table)
-    let mut n23_log = opencv::core::Mat::default();
-    cgp_log(&in_r, &in_r, &mut n23_log, &Params { real: 0.0, i0: 0, i1: 0, freq: 0.0, orient: 0.0 })?;
-    // node 28: average(n0_erode, n23_log) — (a + b) / 2
-    let mut n28_average = opencv::core::Mat::default();
-    cgp_average(&n0_erode, &n23_log, &mut n28_average, &Params { real: 0.0, i0: 0, i1: 0, freq: 0.0, orient: 0.0 })?;
-    // node 29: min(n28_average, n4_top_hat) — per-pixel minimum
-    let mut n29_min = opencv::core::Mat::default();
-    cgp_min(&n28_average, &n4_top_hat, &mut n29_min, &Params { real: 0.0, i0: 0, i1: 0, freq: 0.0, orient: 0.0 })?;
+    // node 0: black_hat(in_r) (i0 = 1, i1 = 15) — closing - a
+    let mut n0_black_hat = opencv::core::Mat::default();
+    cgp_black_hat(&in_r, &in_r, &mut n0_black_hat, &Params { real: 0.0, i0: 1, i1: 15, freq: 0.0, orient: 0.0 })?;
+    // node 4: in_range(in_v) (real = -0.22718096554316247, i0 = 13, i1 = 12) — level <= a <= level + width - 1, width = 1 + 16 i0 + i1 (1..=256): a band of values, both edges exact
+    let mut n4_in_range = opencv::core::Mat::default();
+    cgp_in_range(&in_v, &in_v, &mut n4_in_range, &Params { real: -0.22718096554316247, i0: 13, i1: 12, freq: 0.0, orient: 0.0 })?;
+    // node 28: sqrt(n0_black_hat) — 255 sqrt(a / 255)
+    let mut n28_sqrt = opencv::core::Mat::default();
+    cgp_sqrt(&n0_black_hat, &n0_black_hat, &mut n28_sqrt, &Params { real: 0.0, i0: 0, i1: 0, freq: 0.0, orient: 0.0 })?;
+    // node 29: average(n28_sqrt, n4_in_range) — (a + b) / 2
+    let mut n29_average = opencv::core::Mat::default();
+    cgp_average(&n28_sqrt, &n4_in_range, &mut n29_average, &Params { real: 0.0, i0: 0, i1: 0, freq: 0.0, orient: 0.0 })?;
     // The mask: the output image where it exceeds 127.
-    output_mask(&n29_min)
+    output_mask(&n29_average)
 }
 }
 pub mod g31 {
-//! CGP-IP detector exported by evovis from test genome 31 (seed 38).
+//! CGP-IP detector exported by evovis from test genome 31 (seed 37).
 //!
-//! Seed 38, 0 generations, 4 active steps. Train: MCC 0.000, F1 0.000, IoU 0.000.
+//! Seed 37, 0 generations, 9 active steps. Train: MCC 0.000, F1 0.000, IoU 0.000.
 //!
 //! Generated code that needs only the `opencv` crate; it computes the same masks as the
 //! evolver's interpreter, bit for bit. Change the detector, not this file.
@@ -6679,6 +10943,134 @@ pub fn input_channels(
         ],
     )
 }
+pub fn foreground(a: &opencv::core::Mat) -> opencv::Result<opencv::core::Mat> {
+    let mut fg = opencv::core::Mat::default();
+    opencv::imgproc::threshold(
+        a,
+        &mut fg,
+        127.0,
+        255.0,
+        opencv::imgproc::THRESH_BINARY,
+    )?;
+    Ok(fg)
+}
+pub fn outlines(
+    a: &opencv::core::Mat,
+) -> opencv::Result<opencv::core::Vector<opencv::core::Vector<opencv::core::Point>>> {
+    let mut outlines = opencv::core::Vector::<
+        opencv::core::Vector<opencv::core::Point>,
+    >::new();
+    opencv::imgproc::find_contours(
+        &foreground(a)?,
+        &mut outlines,
+        opencv::imgproc::RETR_EXTERNAL,
+        opencv::imgproc::CHAIN_APPROX_NONE,
+        opencv::core::Point::new(0, 0),
+    )?;
+    Ok(outlines)
+}
+pub fn keep_outlines(
+    a: &opencv::core::Mat,
+    out: &mut opencv::core::Mat,
+    outlines: &opencv::core::Vector<opencv::core::Vector<opencv::core::Point>>,
+    kept: &[i32],
+) -> opencv::Result<()> {
+    use opencv::prelude::*;
+    let mut filled = opencv::core::Mat::new_size_with_default(
+        a.size()?,
+        opencv::core::CV_8UC1,
+        opencv::core::Scalar::all(0.0),
+    )?;
+    for &i in kept {
+        opencv::imgproc::draw_contours(
+            &mut filled,
+            outlines,
+            i,
+            opencv::core::Scalar::all(255.0),
+            opencv::imgproc::FILLED,
+            opencv::imgproc::LINE_8,
+            &opencv::core::no_array(),
+            i32::MAX,
+            opencv::core::Point::new(0, 0),
+        )?;
+    }
+    opencv::core::bitwise_and(&filled, &foreground(a)?, out, &opencv::core::no_array())
+}
+pub fn keep_regions(
+    a: &opencv::core::Mat,
+    out: &mut opencv::core::Mat,
+    least_points: usize,
+    keep: impl Fn(&opencv::core::Vector<opencv::core::Point>) -> opencv::Result<bool>,
+) -> opencv::Result<()> {
+    let outlines = outlines(a)?;
+    let mut kept = Vec::new();
+    for (i, c) in outlines.iter().enumerate() {
+        if c.len() >= least_points && keep(&c)? {
+            kept.push(i as i32);
+        }
+    }
+    keep_outlines(a, out, &outlines, &kept)
+}
+pub fn keep_best(
+    a: &opencv::core::Mat,
+    out: &mut opencv::core::Mat,
+    score: impl Fn(&opencv::core::Vector<opencv::core::Point>) -> opencv::Result<f64>,
+) -> opencv::Result<()> {
+    let outlines = outlines(a)?;
+    let mut best: Option<(i32, f64)> = None;
+    for (i, c) in outlines.iter().enumerate() {
+        let s = score(&c)?;
+        if best.is_none_or(|(_, b)| s > b) {
+            best = Some((i as i32, s));
+        }
+    }
+    let kept: Vec<i32> = best.map(|(i, _)| i).into_iter().collect();
+    keep_outlines(a, out, &outlines, &kept)
+}
+pub const SPECK: usize = 8;
+pub fn circularity(
+    c: &opencv::core::Vector<opencv::core::Point>,
+) -> opencv::Result<f64> {
+    let perimeter = opencv::imgproc::arc_length(c, true)?;
+    let area = opencv::imgproc::contour_area(c, false)?;
+    Ok(
+        if perimeter > 0.0 {
+            (4.0 * std::f64::consts::PI * area / (perimeter * perimeter)).min(1.0)
+        } else {
+            0.0
+        },
+    )
+}
+pub fn aspect(c: &opencv::core::Vector<opencv::core::Point>) -> opencv::Result<f64> {
+    let size = opencv::imgproc::min_area_rect(c)?.size;
+    let (short, long) = (
+        size.width.min(size.height) as f64,
+        size.width.max(size.height) as f64,
+    );
+    Ok(if long > 0.0 { short / long } else { 0.0 })
+}
+pub fn solidity(c: &opencv::core::Vector<opencv::core::Point>) -> opencv::Result<f64> {
+    let mut hull = opencv::core::Vector::<opencv::core::Point>::new();
+    opencv::imgproc::convex_hull(c, &mut hull, false, true)?;
+    let hull_area = opencv::imgproc::contour_area(&hull, false)?;
+    Ok(
+        if hull_area > 0.0 {
+            (opencv::imgproc::contour_area(c, false)? / hull_area).min(1.0)
+        } else {
+            0.0
+        },
+    )
+}
+pub fn centre(
+    c: &opencv::core::Vector<opencv::core::Point>,
+) -> opencv::Result<(f64, f64)> {
+    let m = opencv::imgproc::moments(c, false)?;
+    if m.m00 > 0.0 {
+        return Ok((m.m10 / m.m00, m.m01 / m.m00));
+    }
+    let first = c.get(0)?;
+    Ok((first.x as f64, first.y as f64))
+}
 pub fn output_mask(last: &opencv::core::Mat) -> opencv::Result<opencv::core::Mat> {
     let mut mask = opencv::core::Mat::default();
     opencv::imgproc::threshold(
@@ -6691,7 +11083,7 @@ pub fn output_mask(last: &opencv::core::Mat) -> opencv::Result<opencv::core::Mat
     Ok(mask)
 }
 #[allow(unused_variables)]
-pub fn cgp_multiply(
+pub fn cgp_subtract(
     a: &opencv::core::Mat,
     b: &opencv::core::Mat,
     out: &mut opencv::core::Mat,
@@ -6700,7 +11092,21 @@ pub fn cgp_multiply(
     #[allow(unused_imports)]
     use opencv::{core, imgproc, prelude::*};
     {
-        core::multiply(a, b, out, 1.0 / 255.0, -1)?;
+        core::subtract(a, b, out, &core::no_array(), -1)?;
+    };
+    Ok(())
+}
+#[allow(unused_variables)]
+pub fn cgp_add_const(
+    a: &opencv::core::Mat,
+    b: &opencv::core::Mat,
+    out: &mut opencv::core::Mat,
+    p: &Params,
+) -> opencv::Result<()> {
+    #[allow(unused_imports)]
+    use opencv::{core, imgproc, prelude::*};
+    {
+        a.convert_to(out, -1, 1.0, (255.0 * p.real.clamp(-1.0, 1.0)).round())?;
     };
     Ok(())
 }
@@ -6715,6 +11121,1129 @@ pub fn cgp_and(
     use opencv::{core, imgproc, prelude::*};
     {
         core::bitwise_and(a, b, out, &core::no_array())?;
+    };
+    Ok(())
+}
+#[allow(unused_variables)]
+pub fn cgp_bilateral(
+    a: &opencv::core::Mat,
+    b: &opencv::core::Mat,
+    out: &mut opencv::core::Mat,
+    p: &Params,
+) -> opencv::Result<()> {
+    #[allow(unused_imports)]
+    use opencv::{core, imgproc, prelude::*};
+    {
+        imgproc::bilateral_filter(
+            a,
+            out,
+            p.ksize(2),
+            5.0 + 150.0 * p.unit(),
+            1.0 + p.i1.rem_euclid(16) as f64,
+            core::BORDER_REPLICATE,
+        )?;
+    };
+    Ok(())
+}
+#[allow(unused_variables)]
+pub fn cgp_sobel_x(
+    a: &opencv::core::Mat,
+    b: &opencv::core::Mat,
+    out: &mut opencv::core::Mat,
+    p: &Params,
+) -> opencv::Result<()> {
+    #[allow(unused_imports)]
+    use opencv::{core, imgproc, prelude::*};
+    {
+        let mut wide = core::Mat::default();
+        imgproc::sobel(
+            a,
+            &mut wide,
+            core::CV_32F,
+            1,
+            0,
+            p.ksize(3),
+            1.0,
+            0.0,
+            core::BORDER_REPLICATE,
+        )?;
+        core::convert_scale_abs(&wide, out, p.gain() / 4.0, 0.0)?;
+    };
+    Ok(())
+}
+#[allow(unused_variables)]
+pub fn cgp_otsu(
+    a: &opencv::core::Mat,
+    b: &opencv::core::Mat,
+    out: &mut opencv::core::Mat,
+    p: &Params,
+) -> opencv::Result<()> {
+    #[allow(unused_imports)]
+    use opencv::{core, imgproc, prelude::*};
+    {
+        imgproc::threshold(
+            a,
+            out,
+            0.0,
+            255.0,
+            imgproc::THRESH_BINARY | imgproc::THRESH_OTSU,
+        )?;
+    };
+    Ok(())
+}
+#[allow(unused_variables)]
+pub fn cgp_adaptive_threshold(
+    a: &opencv::core::Mat,
+    b: &opencv::core::Mat,
+    out: &mut opencv::core::Mat,
+    p: &Params,
+) -> opencv::Result<()> {
+    #[allow(unused_imports)]
+    use opencv::{core, imgproc, prelude::*};
+    {
+        let method = [
+            imgproc::ADAPTIVE_THRESH_MEAN_C,
+            imgproc::ADAPTIVE_THRESH_GAUSSIAN_C,
+        ][p.pick(2) as usize];
+        imgproc::adaptive_threshold(
+            a,
+            out,
+            255.0,
+            method,
+            imgproc::THRESH_BINARY,
+            p.ksize(15),
+            32.0 * p.real.clamp(-1.0, 1.0),
+        )?;
+    };
+    Ok(())
+}
+#[allow(unused_variables)]
+pub fn cgp_fill_holes(
+    a: &opencv::core::Mat,
+    b: &opencv::core::Mat,
+    out: &mut opencv::core::Mat,
+    p: &Params,
+) -> opencv::Result<()> {
+    #[allow(unused_imports)]
+    use opencv::{core, imgproc, prelude::*};
+    {
+        let mut padded = core::Mat::default();
+        core::copy_make_border(
+            &foreground(a)?,
+            &mut padded,
+            1,
+            1,
+            1,
+            1,
+            core::BORDER_CONSTANT,
+            core::Scalar::all(0.0),
+        )?;
+        imgproc::flood_fill(
+            &mut padded,
+            core::Point::new(0, 0),
+            core::Scalar::all(128.0),
+            None,
+            core::Scalar::all(0.0),
+            core::Scalar::all(0.0),
+            4,
+        )?;
+        let inside = padded.roi(core::Rect::new(1, 1, a.cols(), a.rows()))?;
+        core::compare(&inside, &core::Scalar::all(128.0), out, core::CMP_NE)?;
+    };
+    Ok(())
+}
+
+/// The object's mask (255 on the object, 0 elsewhere) in a BGR 8-bit image.
+pub fn detect(bgr: &opencv::core::Mat) -> opencv::Result<opencv::core::Mat> {
+    // The inputs: R, G, B, H, S, V, grey.
+    let [in_r, in_g, in_b, in_h, in_s, in_v, in_grey]: [opencv::core::Mat; 7] = input_channels(bgr)?
+        .try_into()
+        .expect("input_channels gives 7 planes");
+    // node 0: adaptive_threshold(in_v) (real = -0.5468538456678949, i0 = 8, i1 = 7) — a > local mean (i1 even) or Gaussian mean (odd) - 32 real, block 3 + 2 (i0 mod 15)
+    let mut n0_adaptive_threshold = opencv::core::Mat::default();
+    cgp_adaptive_threshold(&in_v, &in_v, &mut n0_adaptive_threshold, &Params { real: -0.5468538456678949, i0: 8, i1: 7, freq: 0.0, orient: 0.0 })?;
+    // node 1: fill_holes(n0_adaptive_threshold) — the regions of a > 127 with their holes filled (the background that does not reach the image's border, 4-connected)
+    let mut n1_fill_holes = opencv::core::Mat::default();
+    cgp_fill_holes(&n0_adaptive_threshold, &n0_adaptive_threshold, &mut n1_fill_holes, &Params { real: 0.0, i0: 0, i1: 0, freq: 0.0, orient: 0.0 })?;
+    // node 3: sobel_x(n1_fill_holes) (real = -0.8600751570135681, i0 = 12) — |d/dx| * gain / 4, aperture 3 + 2 (i0 mod 3)
+    let mut n3_sobel_x = opencv::core::Mat::default();
+    cgp_sobel_x(&n1_fill_holes, &n1_fill_holes, &mut n3_sobel_x, &Params { real: -0.8600751570135681, i0: 12, i1: 0, freq: 0.0, orient: 0.0 })?;
+    // node 4: add_const(n3_sobel_x) (real = 0.2819234548946201) — a + 255 * real (real in -1..1), saturated
+    let mut n4_add_const = opencv::core::Mat::default();
+    cgp_add_const(&n3_sobel_x, &n3_sobel_x, &mut n4_add_const, &Params { real: 0.2819234548946201, i0: 0, i1: 0, freq: 0.0, orient: 0.0 })?;
+    // node 5: otsu(n0_adaptive_threshold) — a > Otsu's level of a (the level that best splits this image's histogram in two)
+    let mut n5_otsu = opencv::core::Mat::default();
+    cgp_otsu(&n0_adaptive_threshold, &n0_adaptive_threshold, &mut n5_otsu, &Params { real: 0.0, i0: 0, i1: 0, freq: 0.0, orient: 0.0 })?;
+    // node 6: fill_holes(in_s) — the regions of a > 127 with their holes filled (the background that does not reach the image's border, 4-connected)
+    let mut n6_fill_holes = opencv::core::Mat::default();
+    cgp_fill_holes(&in_s, &in_s, &mut n6_fill_holes, &Params { real: 0.0, i0: 0, i1: 0, freq: 0.0, orient: 0.0 })?;
+    // node 7: and(n5_otsu, n4_add_const) — bitwise a AND b (the intersection of two masks)
+    let mut n7_and = opencv::core::Mat::default();
+    cgp_and(&n5_otsu, &n4_add_const, &mut n7_and, &Params { real: 0.0, i0: 0, i1: 0, freq: 0.0, orient: 0.0 })?;
+    // node 8: bilateral(n6_fill_holes) (real = -0.987144961930694, i0 = 15, i1 = 9) — bilateral filter, diameter 3 + 2 (i0 mod 2), sigma colour 5 + 150 unit, sigma space 1 + i1
+    let mut n8_bilateral = opencv::core::Mat::default();
+    cgp_bilateral(&n6_fill_holes, &n6_fill_holes, &mut n8_bilateral, &Params { real: -0.987144961930694, i0: 15, i1: 9, freq: 0.0, orient: 0.0 })?;
+    // node 29: subtract(n8_bilateral, n7_and) — a - b, saturated at 0
+    let mut n29_subtract = opencv::core::Mat::default();
+    cgp_subtract(&n8_bilateral, &n7_and, &mut n29_subtract, &Params { real: 0.0, i0: 0, i1: 0, freq: 0.0, orient: 0.0 })?;
+    // The mask: the output image where it exceeds 127.
+    output_mask(&n29_subtract)
+}
+}
+pub mod g32 {
+//! CGP-IP detector exported by evovis from test genome 32 (seed 38).
+//!
+//! Seed 38, 0 generations, 3 active steps. Train: MCC 0.000, F1 0.000, IoU 0.000.
+//!
+//! Generated code that needs only the `opencv` crate; it computes the same masks as the
+//! evolver's interpreter, bit for bit. Change the detector, not this file.
+
+#![allow(dead_code, clippy::all)]
+
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Params {
+    pub real: f64,
+    pub i0: i32,
+    pub i1: i32,
+    pub freq: f64,
+    pub orient: f64,
+}
+impl Params {
+    pub fn unit(&self) -> f64 {
+        (self.real.clamp(-1.0, 1.0) + 1.0) / 2.0
+    }
+    pub fn level(&self) -> f64 {
+        (self.unit() * 255.0).round()
+    }
+    pub fn gain(&self) -> f64 {
+        (2.0f64).powf(2.0 * self.real.clamp(-1.0, 1.0))
+    }
+    pub fn ksize(&self, choices: i32) -> i32 {
+        3 + 2 * (self.i0.rem_euclid(choices))
+    }
+    pub fn pick(&self, choices: i32) -> i32 {
+        self.i1.rem_euclid(choices)
+    }
+}
+pub fn lut_map(
+    a: &opencv::core::Mat,
+    out: &mut opencv::core::Mat,
+    f: impl Fn(f64) -> f64,
+) -> opencv::Result<()> {
+    let table: Vec<u8> = (0..256)
+        .map(|x| {
+            let y = f(x as f64 / 255.0) * 255.0;
+            if y.is_finite() { y.round().clamp(0.0, 255.0) as u8 } else { 0 }
+        })
+        .collect();
+    let table = opencv::core::Mat::from_slice(&table)?;
+    opencv::core::lut(a, &table, out)
+}
+pub fn shift(
+    a: &opencv::core::Mat,
+    out: &mut opencv::core::Mat,
+    dx: i32,
+    dy: i32,
+) -> opencv::Result<()> {
+    use opencv::prelude::*;
+    let (w, h) = (a.cols(), a.rows());
+    let dx = dx.clamp(-(w - 1), w - 1);
+    let dy = dy.clamp(-(h - 1), h - 1);
+    let roi = opencv::core::Rect::new(
+        (-dx).max(0),
+        (-dy).max(0),
+        w - dx.abs(),
+        h - dy.abs(),
+    );
+    let part = a.roi(roi)?;
+    opencv::core::copy_make_border(
+        &part,
+        out,
+        dy.max(0),
+        (-dy).max(0),
+        dx.max(0),
+        (-dx).max(0),
+        opencv::core::BORDER_REPLICATE,
+        opencv::core::Scalar::default(),
+    )
+}
+pub fn structuring_element(
+    p: &Params,
+    choices: i32,
+) -> opencv::Result<opencv::core::Mat> {
+    let shapes = [
+        opencv::imgproc::MORPH_RECT,
+        opencv::imgproc::MORPH_ELLIPSE,
+        opencv::imgproc::MORPH_CROSS,
+    ];
+    let k = p.ksize(choices);
+    opencv::imgproc::get_structuring_element(
+        shapes[p.pick(3) as usize],
+        opencv::core::Size::new(k, k),
+        opencv::core::Point::new(-1, -1),
+    )
+}
+pub fn morphology(
+    a: &opencv::core::Mat,
+    out: &mut opencv::core::Mat,
+    op: i32,
+    kernel: &opencv::core::Mat,
+) -> opencv::Result<()> {
+    opencv::imgproc::morphology_ex(
+        a,
+        out,
+        op,
+        kernel,
+        opencv::core::Point::new(-1, -1),
+        1,
+        opencv::core::BORDER_REPLICATE,
+        opencv::imgproc::morphology_default_border_value()?,
+    )
+}
+pub fn input_channels(
+    bgr: &opencv::core::Mat,
+) -> opencv::Result<Vec<opencv::core::Mat>> {
+    let mut bgr_planes = opencv::core::Vector::<opencv::core::Mat>::new();
+    opencv::core::split(bgr, &mut bgr_planes)?;
+    let mut hsv = opencv::core::Mat::default();
+    opencv::imgproc::cvt_color(bgr, &mut hsv, opencv::imgproc::COLOR_BGR2HSV_FULL, 0)?;
+    let mut hsv_planes = opencv::core::Vector::<opencv::core::Mat>::new();
+    opencv::core::split(&hsv, &mut hsv_planes)?;
+    let mut grey = opencv::core::Mat::default();
+    opencv::imgproc::cvt_color(bgr, &mut grey, opencv::imgproc::COLOR_BGR2GRAY, 0)?;
+    Ok(
+        vec![
+            bgr_planes.get(2) ?, bgr_planes.get(1) ?, bgr_planes.get(0) ?, hsv_planes
+            .get(0) ?, hsv_planes.get(1) ?, hsv_planes.get(2) ?, grey,
+        ],
+    )
+}
+pub fn foreground(a: &opencv::core::Mat) -> opencv::Result<opencv::core::Mat> {
+    let mut fg = opencv::core::Mat::default();
+    opencv::imgproc::threshold(
+        a,
+        &mut fg,
+        127.0,
+        255.0,
+        opencv::imgproc::THRESH_BINARY,
+    )?;
+    Ok(fg)
+}
+pub fn outlines(
+    a: &opencv::core::Mat,
+) -> opencv::Result<opencv::core::Vector<opencv::core::Vector<opencv::core::Point>>> {
+    let mut outlines = opencv::core::Vector::<
+        opencv::core::Vector<opencv::core::Point>,
+    >::new();
+    opencv::imgproc::find_contours(
+        &foreground(a)?,
+        &mut outlines,
+        opencv::imgproc::RETR_EXTERNAL,
+        opencv::imgproc::CHAIN_APPROX_NONE,
+        opencv::core::Point::new(0, 0),
+    )?;
+    Ok(outlines)
+}
+pub fn keep_outlines(
+    a: &opencv::core::Mat,
+    out: &mut opencv::core::Mat,
+    outlines: &opencv::core::Vector<opencv::core::Vector<opencv::core::Point>>,
+    kept: &[i32],
+) -> opencv::Result<()> {
+    use opencv::prelude::*;
+    let mut filled = opencv::core::Mat::new_size_with_default(
+        a.size()?,
+        opencv::core::CV_8UC1,
+        opencv::core::Scalar::all(0.0),
+    )?;
+    for &i in kept {
+        opencv::imgproc::draw_contours(
+            &mut filled,
+            outlines,
+            i,
+            opencv::core::Scalar::all(255.0),
+            opencv::imgproc::FILLED,
+            opencv::imgproc::LINE_8,
+            &opencv::core::no_array(),
+            i32::MAX,
+            opencv::core::Point::new(0, 0),
+        )?;
+    }
+    opencv::core::bitwise_and(&filled, &foreground(a)?, out, &opencv::core::no_array())
+}
+pub fn keep_regions(
+    a: &opencv::core::Mat,
+    out: &mut opencv::core::Mat,
+    least_points: usize,
+    keep: impl Fn(&opencv::core::Vector<opencv::core::Point>) -> opencv::Result<bool>,
+) -> opencv::Result<()> {
+    let outlines = outlines(a)?;
+    let mut kept = Vec::new();
+    for (i, c) in outlines.iter().enumerate() {
+        if c.len() >= least_points && keep(&c)? {
+            kept.push(i as i32);
+        }
+    }
+    keep_outlines(a, out, &outlines, &kept)
+}
+pub fn keep_best(
+    a: &opencv::core::Mat,
+    out: &mut opencv::core::Mat,
+    score: impl Fn(&opencv::core::Vector<opencv::core::Point>) -> opencv::Result<f64>,
+) -> opencv::Result<()> {
+    let outlines = outlines(a)?;
+    let mut best: Option<(i32, f64)> = None;
+    for (i, c) in outlines.iter().enumerate() {
+        let s = score(&c)?;
+        if best.is_none_or(|(_, b)| s > b) {
+            best = Some((i as i32, s));
+        }
+    }
+    let kept: Vec<i32> = best.map(|(i, _)| i).into_iter().collect();
+    keep_outlines(a, out, &outlines, &kept)
+}
+pub const SPECK: usize = 8;
+pub fn circularity(
+    c: &opencv::core::Vector<opencv::core::Point>,
+) -> opencv::Result<f64> {
+    let perimeter = opencv::imgproc::arc_length(c, true)?;
+    let area = opencv::imgproc::contour_area(c, false)?;
+    Ok(
+        if perimeter > 0.0 {
+            (4.0 * std::f64::consts::PI * area / (perimeter * perimeter)).min(1.0)
+        } else {
+            0.0
+        },
+    )
+}
+pub fn aspect(c: &opencv::core::Vector<opencv::core::Point>) -> opencv::Result<f64> {
+    let size = opencv::imgproc::min_area_rect(c)?.size;
+    let (short, long) = (
+        size.width.min(size.height) as f64,
+        size.width.max(size.height) as f64,
+    );
+    Ok(if long > 0.0 { short / long } else { 0.0 })
+}
+pub fn solidity(c: &opencv::core::Vector<opencv::core::Point>) -> opencv::Result<f64> {
+    let mut hull = opencv::core::Vector::<opencv::core::Point>::new();
+    opencv::imgproc::convex_hull(c, &mut hull, false, true)?;
+    let hull_area = opencv::imgproc::contour_area(&hull, false)?;
+    Ok(
+        if hull_area > 0.0 {
+            (opencv::imgproc::contour_area(c, false)? / hull_area).min(1.0)
+        } else {
+            0.0
+        },
+    )
+}
+pub fn centre(
+    c: &opencv::core::Vector<opencv::core::Point>,
+) -> opencv::Result<(f64, f64)> {
+    let m = opencv::imgproc::moments(c, false)?;
+    if m.m00 > 0.0 {
+        return Ok((m.m10 / m.m00, m.m01 / m.m00));
+    }
+    let first = c.get(0)?;
+    Ok((first.x as f64, first.y as f64))
+}
+pub fn output_mask(last: &opencv::core::Mat) -> opencv::Result<opencv::core::Mat> {
+    let mut mask = opencv::core::Mat::default();
+    opencv::imgproc::threshold(
+        last,
+        &mut mask,
+        127.0,
+        255.0,
+        opencv::imgproc::THRESH_BINARY,
+    )?;
+    Ok(mask)
+}
+#[allow(unused_variables)]
+pub fn cgp_mul_const(
+    a: &opencv::core::Mat,
+    b: &opencv::core::Mat,
+    out: &mut opencv::core::Mat,
+    p: &Params,
+) -> opencv::Result<()> {
+    #[allow(unused_imports)]
+    use opencv::{core, imgproc, prelude::*};
+    {
+        a.convert_to(out, -1, p.gain(), 0.0)?;
+    };
+    Ok(())
+}
+#[allow(unused_variables)]
+pub fn cgp_box(
+    a: &opencv::core::Mat,
+    b: &opencv::core::Mat,
+    out: &mut opencv::core::Mat,
+    p: &Params,
+) -> opencv::Result<()> {
+    #[allow(unused_imports)]
+    use opencv::{core, imgproc, prelude::*};
+    {
+        let k = p.ksize(7);
+        imgproc::blur(
+            a,
+            out,
+            core::Size::new(k, k),
+            core::Point::new(-1, -1),
+            core::BORDER_REPLICATE,
+        )?;
+    };
+    Ok(())
+}
+#[allow(unused_variables)]
+pub fn cgp_adaptive_threshold(
+    a: &opencv::core::Mat,
+    b: &opencv::core::Mat,
+    out: &mut opencv::core::Mat,
+    p: &Params,
+) -> opencv::Result<()> {
+    #[allow(unused_imports)]
+    use opencv::{core, imgproc, prelude::*};
+    {
+        let method = [
+            imgproc::ADAPTIVE_THRESH_MEAN_C,
+            imgproc::ADAPTIVE_THRESH_GAUSSIAN_C,
+        ][p.pick(2) as usize];
+        imgproc::adaptive_threshold(
+            a,
+            out,
+            255.0,
+            method,
+            imgproc::THRESH_BINARY,
+            p.ksize(15),
+            32.0 * p.real.clamp(-1.0, 1.0),
+        )?;
+    };
+    Ok(())
+}
+
+/// The object's mask (255 on the object, 0 elsewhere) in a BGR 8-bit image.
+pub fn detect(bgr: &opencv::core::Mat) -> opencv::Result<opencv::core::Mat> {
+    // The inputs: R, G, B, H, S, V, grey.
+    let [in_r, in_g, in_b, in_h, in_s, in_v, in_grey]: [opencv::core::Mat; 7] = input_channels(bgr)?
+        .try_into()
+        .expect("input_channels gives 7 planes");
+    // node 9: box(in_s) (i0 = 5) — box (mean) blur, kernel 3 + 2 (i0 mod 7)
+    let mut n9_box = opencv::core::Mat::default();
+    cgp_box(&in_s, &in_s, &mut n9_box, &Params { real: 0.0, i0: 5, i1: 0, freq: 0.0, orient: 0.0 })?;
+    // node 21: mul_const(n9_box) (real = -0.23567288508809137) — a * gain, gain = 2^(2 real) in 0.25..4, saturated
+    let mut n21_mul_const = opencv::core::Mat::default();
+    cgp_mul_const(&n9_box, &n9_box, &mut n21_mul_const, &Params { real: -0.23567288508809137, i0: 0, i1: 0, freq: 0.0, orient: 0.0 })?;
+    // node 29: adaptive_threshold(n21_mul_const) (real = 0.7002138200199024, i0 = 11, i1 = 1) — a > local mean (i1 even) or Gaussian mean (odd) - 32 real, block 3 + 2 (i0 mod 15)
+    let mut n29_adaptive_threshold = opencv::core::Mat::default();
+    cgp_adaptive_threshold(&n21_mul_const, &n21_mul_const, &mut n29_adaptive_threshold, &Params { real: 0.7002138200199024, i0: 11, i1: 1, freq: 0.0, orient: 0.0 })?;
+    // The mask: the output image where it exceeds 127.
+    output_mask(&n29_adaptive_threshold)
+}
+}
+pub mod g33 {
+//! CGP-IP detector exported by evovis from test genome 33 (seed 42).
+//!
+//! Seed 42, 0 generations, 2 active steps. Train: MCC 0.000, F1 0.000, IoU 0.000.
+//!
+//! Generated code that needs only the `opencv` crate; it computes the same masks as the
+//! evolver's interpreter, bit for bit. Change the detector, not this file.
+
+#![allow(dead_code, clippy::all)]
+
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Params {
+    pub real: f64,
+    pub i0: i32,
+    pub i1: i32,
+    pub freq: f64,
+    pub orient: f64,
+}
+impl Params {
+    pub fn unit(&self) -> f64 {
+        (self.real.clamp(-1.0, 1.0) + 1.0) / 2.0
+    }
+    pub fn level(&self) -> f64 {
+        (self.unit() * 255.0).round()
+    }
+    pub fn gain(&self) -> f64 {
+        (2.0f64).powf(2.0 * self.real.clamp(-1.0, 1.0))
+    }
+    pub fn ksize(&self, choices: i32) -> i32 {
+        3 + 2 * (self.i0.rem_euclid(choices))
+    }
+    pub fn pick(&self, choices: i32) -> i32 {
+        self.i1.rem_euclid(choices)
+    }
+}
+pub fn lut_map(
+    a: &opencv::core::Mat,
+    out: &mut opencv::core::Mat,
+    f: impl Fn(f64) -> f64,
+) -> opencv::Result<()> {
+    let table: Vec<u8> = (0..256)
+        .map(|x| {
+            let y = f(x as f64 / 255.0) * 255.0;
+            if y.is_finite() { y.round().clamp(0.0, 255.0) as u8 } else { 0 }
+        })
+        .collect();
+    let table = opencv::core::Mat::from_slice(&table)?;
+    opencv::core::lut(a, &table, out)
+}
+pub fn shift(
+    a: &opencv::core::Mat,
+    out: &mut opencv::core::Mat,
+    dx: i32,
+    dy: i32,
+) -> opencv::Result<()> {
+    use opencv::prelude::*;
+    let (w, h) = (a.cols(), a.rows());
+    let dx = dx.clamp(-(w - 1), w - 1);
+    let dy = dy.clamp(-(h - 1), h - 1);
+    let roi = opencv::core::Rect::new(
+        (-dx).max(0),
+        (-dy).max(0),
+        w - dx.abs(),
+        h - dy.abs(),
+    );
+    let part = a.roi(roi)?;
+    opencv::core::copy_make_border(
+        &part,
+        out,
+        dy.max(0),
+        (-dy).max(0),
+        dx.max(0),
+        (-dx).max(0),
+        opencv::core::BORDER_REPLICATE,
+        opencv::core::Scalar::default(),
+    )
+}
+pub fn structuring_element(
+    p: &Params,
+    choices: i32,
+) -> opencv::Result<opencv::core::Mat> {
+    let shapes = [
+        opencv::imgproc::MORPH_RECT,
+        opencv::imgproc::MORPH_ELLIPSE,
+        opencv::imgproc::MORPH_CROSS,
+    ];
+    let k = p.ksize(choices);
+    opencv::imgproc::get_structuring_element(
+        shapes[p.pick(3) as usize],
+        opencv::core::Size::new(k, k),
+        opencv::core::Point::new(-1, -1),
+    )
+}
+pub fn morphology(
+    a: &opencv::core::Mat,
+    out: &mut opencv::core::Mat,
+    op: i32,
+    kernel: &opencv::core::Mat,
+) -> opencv::Result<()> {
+    opencv::imgproc::morphology_ex(
+        a,
+        out,
+        op,
+        kernel,
+        opencv::core::Point::new(-1, -1),
+        1,
+        opencv::core::BORDER_REPLICATE,
+        opencv::imgproc::morphology_default_border_value()?,
+    )
+}
+pub fn input_channels(
+    bgr: &opencv::core::Mat,
+) -> opencv::Result<Vec<opencv::core::Mat>> {
+    let mut bgr_planes = opencv::core::Vector::<opencv::core::Mat>::new();
+    opencv::core::split(bgr, &mut bgr_planes)?;
+    let mut hsv = opencv::core::Mat::default();
+    opencv::imgproc::cvt_color(bgr, &mut hsv, opencv::imgproc::COLOR_BGR2HSV_FULL, 0)?;
+    let mut hsv_planes = opencv::core::Vector::<opencv::core::Mat>::new();
+    opencv::core::split(&hsv, &mut hsv_planes)?;
+    let mut grey = opencv::core::Mat::default();
+    opencv::imgproc::cvt_color(bgr, &mut grey, opencv::imgproc::COLOR_BGR2GRAY, 0)?;
+    Ok(
+        vec![
+            bgr_planes.get(2) ?, bgr_planes.get(1) ?, bgr_planes.get(0) ?, hsv_planes
+            .get(0) ?, hsv_planes.get(1) ?, hsv_planes.get(2) ?, grey,
+        ],
+    )
+}
+pub fn foreground(a: &opencv::core::Mat) -> opencv::Result<opencv::core::Mat> {
+    let mut fg = opencv::core::Mat::default();
+    opencv::imgproc::threshold(
+        a,
+        &mut fg,
+        127.0,
+        255.0,
+        opencv::imgproc::THRESH_BINARY,
+    )?;
+    Ok(fg)
+}
+pub fn outlines(
+    a: &opencv::core::Mat,
+) -> opencv::Result<opencv::core::Vector<opencv::core::Vector<opencv::core::Point>>> {
+    let mut outlines = opencv::core::Vector::<
+        opencv::core::Vector<opencv::core::Point>,
+    >::new();
+    opencv::imgproc::find_contours(
+        &foreground(a)?,
+        &mut outlines,
+        opencv::imgproc::RETR_EXTERNAL,
+        opencv::imgproc::CHAIN_APPROX_NONE,
+        opencv::core::Point::new(0, 0),
+    )?;
+    Ok(outlines)
+}
+pub fn keep_outlines(
+    a: &opencv::core::Mat,
+    out: &mut opencv::core::Mat,
+    outlines: &opencv::core::Vector<opencv::core::Vector<opencv::core::Point>>,
+    kept: &[i32],
+) -> opencv::Result<()> {
+    use opencv::prelude::*;
+    let mut filled = opencv::core::Mat::new_size_with_default(
+        a.size()?,
+        opencv::core::CV_8UC1,
+        opencv::core::Scalar::all(0.0),
+    )?;
+    for &i in kept {
+        opencv::imgproc::draw_contours(
+            &mut filled,
+            outlines,
+            i,
+            opencv::core::Scalar::all(255.0),
+            opencv::imgproc::FILLED,
+            opencv::imgproc::LINE_8,
+            &opencv::core::no_array(),
+            i32::MAX,
+            opencv::core::Point::new(0, 0),
+        )?;
+    }
+    opencv::core::bitwise_and(&filled, &foreground(a)?, out, &opencv::core::no_array())
+}
+pub fn keep_regions(
+    a: &opencv::core::Mat,
+    out: &mut opencv::core::Mat,
+    least_points: usize,
+    keep: impl Fn(&opencv::core::Vector<opencv::core::Point>) -> opencv::Result<bool>,
+) -> opencv::Result<()> {
+    let outlines = outlines(a)?;
+    let mut kept = Vec::new();
+    for (i, c) in outlines.iter().enumerate() {
+        if c.len() >= least_points && keep(&c)? {
+            kept.push(i as i32);
+        }
+    }
+    keep_outlines(a, out, &outlines, &kept)
+}
+pub fn keep_best(
+    a: &opencv::core::Mat,
+    out: &mut opencv::core::Mat,
+    score: impl Fn(&opencv::core::Vector<opencv::core::Point>) -> opencv::Result<f64>,
+) -> opencv::Result<()> {
+    let outlines = outlines(a)?;
+    let mut best: Option<(i32, f64)> = None;
+    for (i, c) in outlines.iter().enumerate() {
+        let s = score(&c)?;
+        if best.is_none_or(|(_, b)| s > b) {
+            best = Some((i as i32, s));
+        }
+    }
+    let kept: Vec<i32> = best.map(|(i, _)| i).into_iter().collect();
+    keep_outlines(a, out, &outlines, &kept)
+}
+pub const SPECK: usize = 8;
+pub fn circularity(
+    c: &opencv::core::Vector<opencv::core::Point>,
+) -> opencv::Result<f64> {
+    let perimeter = opencv::imgproc::arc_length(c, true)?;
+    let area = opencv::imgproc::contour_area(c, false)?;
+    Ok(
+        if perimeter > 0.0 {
+            (4.0 * std::f64::consts::PI * area / (perimeter * perimeter)).min(1.0)
+        } else {
+            0.0
+        },
+    )
+}
+pub fn aspect(c: &opencv::core::Vector<opencv::core::Point>) -> opencv::Result<f64> {
+    let size = opencv::imgproc::min_area_rect(c)?.size;
+    let (short, long) = (
+        size.width.min(size.height) as f64,
+        size.width.max(size.height) as f64,
+    );
+    Ok(if long > 0.0 { short / long } else { 0.0 })
+}
+pub fn solidity(c: &opencv::core::Vector<opencv::core::Point>) -> opencv::Result<f64> {
+    let mut hull = opencv::core::Vector::<opencv::core::Point>::new();
+    opencv::imgproc::convex_hull(c, &mut hull, false, true)?;
+    let hull_area = opencv::imgproc::contour_area(&hull, false)?;
+    Ok(
+        if hull_area > 0.0 {
+            (opencv::imgproc::contour_area(c, false)? / hull_area).min(1.0)
+        } else {
+            0.0
+        },
+    )
+}
+pub fn centre(
+    c: &opencv::core::Vector<opencv::core::Point>,
+) -> opencv::Result<(f64, f64)> {
+    let m = opencv::imgproc::moments(c, false)?;
+    if m.m00 > 0.0 {
+        return Ok((m.m10 / m.m00, m.m01 / m.m00));
+    }
+    let first = c.get(0)?;
+    Ok((first.x as f64, first.y as f64))
+}
+pub fn output_mask(last: &opencv::core::Mat) -> opencv::Result<opencv::core::Mat> {
+    let mut mask = opencv::core::Mat::default();
+    opencv::imgproc::threshold(
+        last,
+        &mut mask,
+        127.0,
+        255.0,
+        opencv::imgproc::THRESH_BINARY,
+    )?;
+    Ok(mask)
+}
+#[allow(unused_variables)]
+pub fn cgp_invert(
+    a: &opencv::core::Mat,
+    b: &opencv::core::Mat,
+    out: &mut opencv::core::Mat,
+    p: &Params,
+) -> opencv::Result<()> {
+    #[allow(unused_imports)]
+    use opencv::{core, imgproc, prelude::*};
+    {
+        core::bitwise_not(a, out, &core::no_array())?;
+    };
+    Ok(())
+}
+#[allow(unused_variables)]
+pub fn cgp_local_max(
+    a: &opencv::core::Mat,
+    b: &opencv::core::Mat,
+    out: &mut opencv::core::Mat,
+    p: &Params,
+) -> opencv::Result<()> {
+    #[allow(unused_imports)]
+    use opencv::{core, imgproc, prelude::*};
+    {
+        let k = p.ksize(15);
+        let kernel = imgproc::get_structuring_element(
+            imgproc::MORPH_RECT,
+            core::Size::new(k, k),
+            core::Point::new(-1, -1),
+        )?;
+        morphology(a, out, imgproc::MORPH_DILATE, &kernel)?;
+    };
+    Ok(())
+}
+
+/// The object's mask (255 on the object, 0 elsewhere) in a BGR 8-bit image.
+pub fn detect(bgr: &opencv::core::Mat) -> opencv::Result<opencv::core::Mat> {
+    // The inputs: R, G, B, H, S, V, grey.
+    let [in_r, in_g, in_b, in_h, in_s, in_v, in_grey]: [opencv::core::Mat; 7] = input_channels(bgr)?
+        .try_into()
+        .expect("input_channels gives 7 planes");
+    // node 25: local_max(in_grey) (i0 = 9) — maximum over a square window
+    let mut n25_local_max = opencv::core::Mat::default();
+    cgp_local_max(&in_grey, &in_grey, &mut n25_local_max, &Params { real: 0.0, i0: 9, i1: 0, freq: 0.0, orient: 0.0 })?;
+    // node 29: invert(n25_local_max) — 255 - a
+    let mut n29_invert = opencv::core::Mat::default();
+    cgp_invert(&n25_local_max, &n25_local_max, &mut n29_invert, &Params { real: 0.0, i0: 0, i1: 0, freq: 0.0, orient: 0.0 })?;
+    // The mask: the output image where it exceeds 127.
+    output_mask(&n29_invert)
+}
+}
+pub mod g34 {
+//! CGP-IP detector exported by evovis from test genome 34 (seed 50).
+//!
+//! Seed 50, 0 generations, 3 active steps. Train: MCC 0.000, F1 0.000, IoU 0.000.
+//!
+//! Generated code that needs only the `opencv` crate; it computes the same masks as the
+//! evolver's interpreter, bit for bit. Change the detector, not this file.
+
+#![allow(dead_code, clippy::all)]
+
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Params {
+    pub real: f64,
+    pub i0: i32,
+    pub i1: i32,
+    pub freq: f64,
+    pub orient: f64,
+}
+impl Params {
+    pub fn unit(&self) -> f64 {
+        (self.real.clamp(-1.0, 1.0) + 1.0) / 2.0
+    }
+    pub fn level(&self) -> f64 {
+        (self.unit() * 255.0).round()
+    }
+    pub fn gain(&self) -> f64 {
+        (2.0f64).powf(2.0 * self.real.clamp(-1.0, 1.0))
+    }
+    pub fn ksize(&self, choices: i32) -> i32 {
+        3 + 2 * (self.i0.rem_euclid(choices))
+    }
+    pub fn pick(&self, choices: i32) -> i32 {
+        self.i1.rem_euclid(choices)
+    }
+}
+pub fn lut_map(
+    a: &opencv::core::Mat,
+    out: &mut opencv::core::Mat,
+    f: impl Fn(f64) -> f64,
+) -> opencv::Result<()> {
+    let table: Vec<u8> = (0..256)
+        .map(|x| {
+            let y = f(x as f64 / 255.0) * 255.0;
+            if y.is_finite() { y.round().clamp(0.0, 255.0) as u8 } else { 0 }
+        })
+        .collect();
+    let table = opencv::core::Mat::from_slice(&table)?;
+    opencv::core::lut(a, &table, out)
+}
+pub fn shift(
+    a: &opencv::core::Mat,
+    out: &mut opencv::core::Mat,
+    dx: i32,
+    dy: i32,
+) -> opencv::Result<()> {
+    use opencv::prelude::*;
+    let (w, h) = (a.cols(), a.rows());
+    let dx = dx.clamp(-(w - 1), w - 1);
+    let dy = dy.clamp(-(h - 1), h - 1);
+    let roi = opencv::core::Rect::new(
+        (-dx).max(0),
+        (-dy).max(0),
+        w - dx.abs(),
+        h - dy.abs(),
+    );
+    let part = a.roi(roi)?;
+    opencv::core::copy_make_border(
+        &part,
+        out,
+        dy.max(0),
+        (-dy).max(0),
+        dx.max(0),
+        (-dx).max(0),
+        opencv::core::BORDER_REPLICATE,
+        opencv::core::Scalar::default(),
+    )
+}
+pub fn structuring_element(
+    p: &Params,
+    choices: i32,
+) -> opencv::Result<opencv::core::Mat> {
+    let shapes = [
+        opencv::imgproc::MORPH_RECT,
+        opencv::imgproc::MORPH_ELLIPSE,
+        opencv::imgproc::MORPH_CROSS,
+    ];
+    let k = p.ksize(choices);
+    opencv::imgproc::get_structuring_element(
+        shapes[p.pick(3) as usize],
+        opencv::core::Size::new(k, k),
+        opencv::core::Point::new(-1, -1),
+    )
+}
+pub fn morphology(
+    a: &opencv::core::Mat,
+    out: &mut opencv::core::Mat,
+    op: i32,
+    kernel: &opencv::core::Mat,
+) -> opencv::Result<()> {
+    opencv::imgproc::morphology_ex(
+        a,
+        out,
+        op,
+        kernel,
+        opencv::core::Point::new(-1, -1),
+        1,
+        opencv::core::BORDER_REPLICATE,
+        opencv::imgproc::morphology_default_border_value()?,
+    )
+}
+pub fn input_channels(
+    bgr: &opencv::core::Mat,
+) -> opencv::Result<Vec<opencv::core::Mat>> {
+    let mut bgr_planes = opencv::core::Vector::<opencv::core::Mat>::new();
+    opencv::core::split(bgr, &mut bgr_planes)?;
+    let mut hsv = opencv::core::Mat::default();
+    opencv::imgproc::cvt_color(bgr, &mut hsv, opencv::imgproc::COLOR_BGR2HSV_FULL, 0)?;
+    let mut hsv_planes = opencv::core::Vector::<opencv::core::Mat>::new();
+    opencv::core::split(&hsv, &mut hsv_planes)?;
+    let mut grey = opencv::core::Mat::default();
+    opencv::imgproc::cvt_color(bgr, &mut grey, opencv::imgproc::COLOR_BGR2GRAY, 0)?;
+    Ok(
+        vec![
+            bgr_planes.get(2) ?, bgr_planes.get(1) ?, bgr_planes.get(0) ?, hsv_planes
+            .get(0) ?, hsv_planes.get(1) ?, hsv_planes.get(2) ?, grey,
+        ],
+    )
+}
+pub fn foreground(a: &opencv::core::Mat) -> opencv::Result<opencv::core::Mat> {
+    let mut fg = opencv::core::Mat::default();
+    opencv::imgproc::threshold(
+        a,
+        &mut fg,
+        127.0,
+        255.0,
+        opencv::imgproc::THRESH_BINARY,
+    )?;
+    Ok(fg)
+}
+pub fn outlines(
+    a: &opencv::core::Mat,
+) -> opencv::Result<opencv::core::Vector<opencv::core::Vector<opencv::core::Point>>> {
+    let mut outlines = opencv::core::Vector::<
+        opencv::core::Vector<opencv::core::Point>,
+    >::new();
+    opencv::imgproc::find_contours(
+        &foreground(a)?,
+        &mut outlines,
+        opencv::imgproc::RETR_EXTERNAL,
+        opencv::imgproc::CHAIN_APPROX_NONE,
+        opencv::core::Point::new(0, 0),
+    )?;
+    Ok(outlines)
+}
+pub fn keep_outlines(
+    a: &opencv::core::Mat,
+    out: &mut opencv::core::Mat,
+    outlines: &opencv::core::Vector<opencv::core::Vector<opencv::core::Point>>,
+    kept: &[i32],
+) -> opencv::Result<()> {
+    use opencv::prelude::*;
+    let mut filled = opencv::core::Mat::new_size_with_default(
+        a.size()?,
+        opencv::core::CV_8UC1,
+        opencv::core::Scalar::all(0.0),
+    )?;
+    for &i in kept {
+        opencv::imgproc::draw_contours(
+            &mut filled,
+            outlines,
+            i,
+            opencv::core::Scalar::all(255.0),
+            opencv::imgproc::FILLED,
+            opencv::imgproc::LINE_8,
+            &opencv::core::no_array(),
+            i32::MAX,
+            opencv::core::Point::new(0, 0),
+        )?;
+    }
+    opencv::core::bitwise_and(&filled, &foreground(a)?, out, &opencv::core::no_array())
+}
+pub fn keep_regions(
+    a: &opencv::core::Mat,
+    out: &mut opencv::core::Mat,
+    least_points: usize,
+    keep: impl Fn(&opencv::core::Vector<opencv::core::Point>) -> opencv::Result<bool>,
+) -> opencv::Result<()> {
+    let outlines = outlines(a)?;
+    let mut kept = Vec::new();
+    for (i, c) in outlines.iter().enumerate() {
+        if c.len() >= least_points && keep(&c)? {
+            kept.push(i as i32);
+        }
+    }
+    keep_outlines(a, out, &outlines, &kept)
+}
+pub fn keep_best(
+    a: &opencv::core::Mat,
+    out: &mut opencv::core::Mat,
+    score: impl Fn(&opencv::core::Vector<opencv::core::Point>) -> opencv::Result<f64>,
+) -> opencv::Result<()> {
+    let outlines = outlines(a)?;
+    let mut best: Option<(i32, f64)> = None;
+    for (i, c) in outlines.iter().enumerate() {
+        let s = score(&c)?;
+        if best.is_none_or(|(_, b)| s > b) {
+            best = Some((i as i32, s));
+        }
+    }
+    let kept: Vec<i32> = best.map(|(i, _)| i).into_iter().collect();
+    keep_outlines(a, out, &outlines, &kept)
+}
+pub const SPECK: usize = 8;
+pub fn circularity(
+    c: &opencv::core::Vector<opencv::core::Point>,
+) -> opencv::Result<f64> {
+    let perimeter = opencv::imgproc::arc_length(c, true)?;
+    let area = opencv::imgproc::contour_area(c, false)?;
+    Ok(
+        if perimeter > 0.0 {
+            (4.0 * std::f64::consts::PI * area / (perimeter * perimeter)).min(1.0)
+        } else {
+            0.0
+        },
+    )
+}
+pub fn aspect(c: &opencv::core::Vector<opencv::core::Point>) -> opencv::Result<f64> {
+    let size = opencv::imgproc::min_area_rect(c)?.size;
+    let (short, long) = (
+        size.width.min(size.height) as f64,
+        size.width.max(size.height) as f64,
+    );
+    Ok(if long > 0.0 { short / long } else { 0.0 })
+}
+pub fn solidity(c: &opencv::core::Vector<opencv::core::Point>) -> opencv::Result<f64> {
+    let mut hull = opencv::core::Vector::<opencv::core::Point>::new();
+    opencv::imgproc::convex_hull(c, &mut hull, false, true)?;
+    let hull_area = opencv::imgproc::contour_area(&hull, false)?;
+    Ok(
+        if hull_area > 0.0 {
+            (opencv::imgproc::contour_area(c, false)? / hull_area).min(1.0)
+        } else {
+            0.0
+        },
+    )
+}
+pub fn centre(
+    c: &opencv::core::Vector<opencv::core::Point>,
+) -> opencv::Result<(f64, f64)> {
+    let m = opencv::imgproc::moments(c, false)?;
+    if m.m00 > 0.0 {
+        return Ok((m.m10 / m.m00, m.m01 / m.m00));
+    }
+    let first = c.get(0)?;
+    Ok((first.x as f64, first.y as f64))
+}
+pub fn output_mask(last: &opencv::core::Mat) -> opencv::Result<opencv::core::Mat> {
+    let mut mask = opencv::core::Mat::default();
+    opencv::imgproc::threshold(
+        last,
+        &mut mask,
+        127.0,
+        255.0,
+        opencv::imgproc::THRESH_BINARY,
+    )?;
+    Ok(mask)
+}
+#[allow(unused_variables)]
+pub fn cgp_gaussian(
+    a: &opencv::core::Mat,
+    b: &opencv::core::Mat,
+    out: &mut opencv::core::Mat,
+    p: &Params,
+) -> opencv::Result<()> {
+    #[allow(unused_imports)]
+    use opencv::{core, imgproc, prelude::*};
+    {
+        let kernel = imgproc::get_gaussian_kernel(p.ksize(7), 0.0, core::CV_32F)?;
+        imgproc::sep_filter_2d(
+            a,
+            out,
+            -1,
+            &kernel,
+            &kernel,
+            core::Point::new(-1, -1),
+            0.0,
+            core::BORDER_REPLICATE,
+        )?;
     };
     Ok(())
 }
@@ -6757,7 +12286,7 @@ pub fn cgp_gabor(
     Ok(())
 }
 #[allow(unused_variables)]
-pub fn cgp_morph_gradient(
+pub fn cgp_watershed(
     a: &opencv::core::Mat,
     b: &opencv::core::Mat,
     out: &mut opencv::core::Mat,
@@ -6766,7 +12295,20 @@ pub fn cgp_morph_gradient(
     #[allow(unused_imports)]
     use opencv::{core, imgproc, prelude::*};
     {
-        morphology(a, out, imgproc::MORPH_GRADIENT, &structuring_element(p, 5)?)?;
+        let seeds = foreground(b)?;
+        let mut labels = core::Mat::default();
+        imgproc::connected_components(&seeds, &mut labels, 8, core::CV_32S)?;
+        let mut markers = core::Mat::default();
+        labels.convert_to(&mut markers, core::CV_32S, 1.0, 1.0)?;
+        let mut marked = core::Mat::default();
+        imgproc::threshold(b, &mut marked, 0.0, 255.0, imgproc::THRESH_BINARY)?;
+        let mut unsure = core::Mat::default();
+        core::bitwise_xor(&marked, &seeds, &mut unsure, &core::no_array())?;
+        markers.set_to(&core::Scalar::all(0.0), &unsure)?;
+        let mut colour = core::Mat::default();
+        imgproc::cvt_color(a, &mut colour, imgproc::COLOR_GRAY2BGR, 0)?;
+        imgproc::watershed(&colour, &mut markers)?;
+        core::compare(&markers, &core::Scalar::all(2.0), out, core::CMP_GE)?;
     };
     Ok(())
 }
@@ -6777,26 +12319,23 @@ pub fn detect(bgr: &opencv::core::Mat) -> opencv::Result<opencv::core::Mat> {
     let [in_r, in_g, in_b, in_h, in_s, in_v, in_grey]: [opencv::core::Mat; 7] = input_channels(bgr)?
         .try_into()
         .expect("input_channels gives 7 planes");
-    // node 6: gabor(in_h) (real = -0.17832202696198562, i0 = 6, freq = 0.26204500484593374, orient = 0.7450729570258152) — |Gabor response|: kernel 3 + 2 (i0 mod 7), wavelength 2 + 14 freq, orientation pi orient, L1-normalised kernel, gain 2 gain
-    let mut n6_gabor = opencv::core::Mat::default();
-    cgp_gabor(&in_h, &in_h, &mut n6_gabor, &Params { real: -0.17832202696198562, i0: 6, i1: 0, freq: 0.26204500484593374, orient: 0.7450729570258152 })?;
-    // node 9: and(in_s, n6_gabor) — bitwise a AND b (the intersection of two masks)
-    let mut n9_and = opencv::core::Mat::default();
-    cgp_and(&in_s, &n6_gabor, &mut n9_and, &Params { real: 0.0, i0: 0, i1: 0, freq: 0.0, orient: 0.0 })?;
-    // node 21: multiply(n9_and, in_grey) — a * b / 255
-    let mut n21_multiply = opencv::core::Mat::default();
-    cgp_multiply(&n9_and, &in_grey, &mut n21_multiply, &Params { real: 0.0, i0: 0, i1: 0, freq: 0.0, orient: 0.0 })?;
-    // node 29: morph_gradient(n21_multiply) (i0 = 11, i1 = 1) — dilation - erosion
-    let mut n29_morph_gradient = opencv::core::Mat::default();
-    cgp_morph_gradient(&n21_multiply, &n21_multiply, &mut n29_morph_gradient, &Params { real: 0.0, i0: 11, i1: 1, freq: 0.0, orient: 0.0 })?;
+    // node 0: gabor(in_b) (real = 0.23964392221522557, i0 = 0, freq = 0.5461524155314996, orient = 0.13519833857480412) — |Gabor response|: kernel 3 + 2 (i0 mod 7), wavelength 2 + 14 freq, orientation pi orient, L1-normalised kernel, gain 2 gain
+    let mut n0_gabor = opencv::core::Mat::default();
+    cgp_gabor(&in_b, &in_b, &mut n0_gabor, &Params { real: 0.23964392221522557, i0: 0, i1: 0, freq: 0.5461524155314996, orient: 0.13519833857480412 })?;
+    // node 14: gaussian(in_g) (i0 = 4) — Gaussian blur, kernel 3 + 2 (i0 mod 7), sigma from the kernel (separable float kernel: twice as fast as OpenCV's fixed-point GaussianBlur here)
+    let mut n14_gaussian = opencv::core::Mat::default();
+    cgp_gaussian(&in_g, &in_g, &mut n14_gaussian, &Params { real: 0.0, i0: 4, i1: 0, freq: 0.0, orient: 0.0 })?;
+    // node 29: watershed(n14_gaussian, n0_gabor) — watershed over a from b's markers: each region of b > 127 seeds an object, b = 0 is background, and pixels 0 < b <= 127 go to whichever floods them first along a; the objects' pixels (never the image's border)
+    let mut n29_watershed = opencv::core::Mat::default();
+    cgp_watershed(&n14_gaussian, &n0_gabor, &mut n29_watershed, &Params { real: 0.0, i0: 0, i1: 0, freq: 0.0, orient: 0.0 })?;
     // The mask: the output image where it exceeds 127.
-    output_mask(&n29_morph_gradient)
+    output_mask(&n29_watershed)
 }
 }
-pub mod g32 {
-//! CGP-IP detector exported by evovis from test genome 32 (seed 50).
+pub mod g35 {
+//! CGP-IP detector exported by evovis from test genome 35 (seed 56).
 //!
-//! Seed 50, 0 generations, 2 active steps. Train: MCC 0.000, F1 0.000, IoU 0.000.
+//! Seed 56, 0 generations, 2 active steps. Train: MCC 0.000, F1 0.000, IoU 0.000.
 //!
 //! Generated code that needs only the `opencv` crate; it computes the same masks as the
 //! evolver's interpreter, bit for bit. Change the detector, not this file.
@@ -6921,193 +12460,133 @@ pub fn input_channels(
         ],
     )
 }
-pub fn output_mask(last: &opencv::core::Mat) -> opencv::Result<opencv::core::Mat> {
-    let mut mask = opencv::core::Mat::default();
+pub fn foreground(a: &opencv::core::Mat) -> opencv::Result<opencv::core::Mat> {
+    let mut fg = opencv::core::Mat::default();
     opencv::imgproc::threshold(
-        last,
-        &mut mask,
+        a,
+        &mut fg,
         127.0,
         255.0,
         opencv::imgproc::THRESH_BINARY,
     )?;
-    Ok(mask)
+    Ok(fg)
 }
-#[allow(unused_variables)]
-pub fn cgp_invert(
+pub fn outlines(
     a: &opencv::core::Mat,
-    b: &opencv::core::Mat,
-    out: &mut opencv::core::Mat,
-    p: &Params,
-) -> opencv::Result<()> {
-    #[allow(unused_imports)]
-    use opencv::{core, imgproc, prelude::*};
-    {
-        core::bitwise_not(a, out, &core::no_array())?;
-    };
-    Ok(())
+) -> opencv::Result<opencv::core::Vector<opencv::core::Vector<opencv::core::Point>>> {
+    let mut outlines = opencv::core::Vector::<
+        opencv::core::Vector<opencv::core::Point>,
+    >::new();
+    opencv::imgproc::find_contours(
+        &foreground(a)?,
+        &mut outlines,
+        opencv::imgproc::RETR_EXTERNAL,
+        opencv::imgproc::CHAIN_APPROX_NONE,
+        opencv::core::Point::new(0, 0),
+    )?;
+    Ok(outlines)
 }
-#[allow(unused_variables)]
-pub fn cgp_const(
-    a: &opencv::core::Mat,
-    b: &opencv::core::Mat,
-    out: &mut opencv::core::Mat,
-    p: &Params,
-) -> opencv::Result<()> {
-    #[allow(unused_imports)]
-    use opencv::{core, imgproc, prelude::*};
-    {
-        *out = core::Mat::new_size_with_default(
-            a.size()?,
-            core::CV_8UC1,
-            core::Scalar::all(p.level()),
-        )?;
-    };
-    Ok(())
-}
-
-/// The object's mask (255 on the object, 0 elsewhere) in a BGR 8-bit image.
-pub fn detect(bgr: &opencv::core::Mat) -> opencv::Result<opencv::core::Mat> {
-    // The inputs: R, G, B, H, S, V, grey.
-    let [in_r, in_g, in_b, in_h, in_s, in_v, in_grey]: [opencv::core::Mat; 7] = input_channels(bgr)?
-        .try_into()
-        .expect("input_channels gives 7 planes");
-    // node 14: invert(in_g) — 255 - a
-    let mut n14_invert = opencv::core::Mat::default();
-    cgp_invert(&in_g, &in_g, &mut n14_invert, &Params { real: 0.0, i0: 0, i1: 0, freq: 0.0, orient: 0.0 })?;
-    // node 29: const(n14_invert) (real = -0.9002151527924642) — an image of a's size filled with level
-    let mut n29_const = opencv::core::Mat::default();
-    cgp_const(&n14_invert, &n14_invert, &mut n29_const, &Params { real: -0.9002151527924642, i0: 0, i1: 0, freq: 0.0, orient: 0.0 })?;
-    // The mask: the output image where it exceeds 127.
-    output_mask(&n29_const)
-}
-}
-pub mod g33 {
-//! CGP-IP detector exported by evovis from test genome 33 (seed 69).
-//!
-//! Seed 69, 0 generations, 3 active steps. Train: MCC 0.000, F1 0.000, IoU 0.000.
-//!
-//! Generated code that needs only the `opencv` crate; it computes the same masks as the
-//! evolver's interpreter, bit for bit. Change the detector, not this file.
-
-#![allow(dead_code, clippy::all)]
-
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct Params {
-    pub real: f64,
-    pub i0: i32,
-    pub i1: i32,
-    pub freq: f64,
-    pub orient: f64,
-}
-impl Params {
-    pub fn unit(&self) -> f64 {
-        (self.real.clamp(-1.0, 1.0) + 1.0) / 2.0
-    }
-    pub fn level(&self) -> f64 {
-        (self.unit() * 255.0).round()
-    }
-    pub fn gain(&self) -> f64 {
-        (2.0f64).powf(2.0 * self.real.clamp(-1.0, 1.0))
-    }
-    pub fn ksize(&self, choices: i32) -> i32 {
-        3 + 2 * (self.i0.rem_euclid(choices))
-    }
-    pub fn pick(&self, choices: i32) -> i32 {
-        self.i1.rem_euclid(choices)
-    }
-}
-pub fn lut_map(
+pub fn keep_outlines(
     a: &opencv::core::Mat,
     out: &mut opencv::core::Mat,
-    f: impl Fn(f64) -> f64,
-) -> opencv::Result<()> {
-    let table: Vec<u8> = (0..256)
-        .map(|x| {
-            let y = f(x as f64 / 255.0) * 255.0;
-            if y.is_finite() { y.round().clamp(0.0, 255.0) as u8 } else { 0 }
-        })
-        .collect();
-    let table = opencv::core::Mat::from_slice(&table)?;
-    opencv::core::lut(a, &table, out)
-}
-pub fn shift(
-    a: &opencv::core::Mat,
-    out: &mut opencv::core::Mat,
-    dx: i32,
-    dy: i32,
+    outlines: &opencv::core::Vector<opencv::core::Vector<opencv::core::Point>>,
+    kept: &[i32],
 ) -> opencv::Result<()> {
     use opencv::prelude::*;
-    let (w, h) = (a.cols(), a.rows());
-    let dx = dx.clamp(-(w - 1), w - 1);
-    let dy = dy.clamp(-(h - 1), h - 1);
-    let roi = opencv::core::Rect::new(
-        (-dx).max(0),
-        (-dy).max(0),
-        w - dx.abs(),
-        h - dy.abs(),
-    );
-    let part = a.roi(roi)?;
-    opencv::core::copy_make_border(
-        &part,
-        out,
-        dy.max(0),
-        (-dy).max(0),
-        dx.max(0),
-        (-dx).max(0),
-        opencv::core::BORDER_REPLICATE,
-        opencv::core::Scalar::default(),
-    )
+    let mut filled = opencv::core::Mat::new_size_with_default(
+        a.size()?,
+        opencv::core::CV_8UC1,
+        opencv::core::Scalar::all(0.0),
+    )?;
+    for &i in kept {
+        opencv::imgproc::draw_contours(
+            &mut filled,
+            outlines,
+            i,
+            opencv::core::Scalar::all(255.0),
+            opencv::imgproc::FILLED,
+            opencv::imgproc::LINE_8,
+            &opencv::core::no_array(),
+            i32::MAX,
+            opencv::core::Point::new(0, 0),
+        )?;
+    }
+    opencv::core::bitwise_and(&filled, &foreground(a)?, out, &opencv::core::no_array())
 }
-pub fn structuring_element(
-    p: &Params,
-    choices: i32,
-) -> opencv::Result<opencv::core::Mat> {
-    let shapes = [
-        opencv::imgproc::MORPH_RECT,
-        opencv::imgproc::MORPH_ELLIPSE,
-        opencv::imgproc::MORPH_CROSS,
-    ];
-    let k = p.ksize(choices);
-    opencv::imgproc::get_structuring_element(
-        shapes[p.pick(3) as usize],
-        opencv::core::Size::new(k, k),
-        opencv::core::Point::new(-1, -1),
-    )
-}
-pub fn morphology(
+pub fn keep_regions(
     a: &opencv::core::Mat,
     out: &mut opencv::core::Mat,
-    op: i32,
-    kernel: &opencv::core::Mat,
+    least_points: usize,
+    keep: impl Fn(&opencv::core::Vector<opencv::core::Point>) -> opencv::Result<bool>,
 ) -> opencv::Result<()> {
-    opencv::imgproc::morphology_ex(
-        a,
-        out,
-        op,
-        kernel,
-        opencv::core::Point::new(-1, -1),
-        1,
-        opencv::core::BORDER_REPLICATE,
-        opencv::imgproc::morphology_default_border_value()?,
+    let outlines = outlines(a)?;
+    let mut kept = Vec::new();
+    for (i, c) in outlines.iter().enumerate() {
+        if c.len() >= least_points && keep(&c)? {
+            kept.push(i as i32);
+        }
+    }
+    keep_outlines(a, out, &outlines, &kept)
+}
+pub fn keep_best(
+    a: &opencv::core::Mat,
+    out: &mut opencv::core::Mat,
+    score: impl Fn(&opencv::core::Vector<opencv::core::Point>) -> opencv::Result<f64>,
+) -> opencv::Result<()> {
+    let outlines = outlines(a)?;
+    let mut best: Option<(i32, f64)> = None;
+    for (i, c) in outlines.iter().enumerate() {
+        let s = score(&c)?;
+        if best.is_none_or(|(_, b)| s > b) {
+            best = Some((i as i32, s));
+        }
+    }
+    let kept: Vec<i32> = best.map(|(i, _)| i).into_iter().collect();
+    keep_outlines(a, out, &outlines, &kept)
+}
+pub const SPECK: usize = 8;
+pub fn circularity(
+    c: &opencv::core::Vector<opencv::core::Point>,
+) -> opencv::Result<f64> {
+    let perimeter = opencv::imgproc::arc_length(c, true)?;
+    let area = opencv::imgproc::contour_area(c, false)?;
+    Ok(
+        if perimeter > 0.0 {
+            (4.0 * std::f64::consts::PI * area / (perimeter * perimeter)).min(1.0)
+        } else {
+            0.0
+        },
     )
 }
-pub fn input_channels(
-    bgr: &opencv::core::Mat,
-) -> opencv::Result<Vec<opencv::core::Mat>> {
-    let mut bgr_planes = opencv::core::Vector::<opencv::core::Mat>::new();
-    opencv::core::split(bgr, &mut bgr_planes)?;
-    let mut hsv = opencv::core::Mat::default();
-    opencv::imgproc::cvt_color(bgr, &mut hsv, opencv::imgproc::COLOR_BGR2HSV_FULL, 0)?;
-    let mut hsv_planes = opencv::core::Vector::<opencv::core::Mat>::new();
-    opencv::core::split(&hsv, &mut hsv_planes)?;
-    let mut grey = opencv::core::Mat::default();
-    opencv::imgproc::cvt_color(bgr, &mut grey, opencv::imgproc::COLOR_BGR2GRAY, 0)?;
+pub fn aspect(c: &opencv::core::Vector<opencv::core::Point>) -> opencv::Result<f64> {
+    let size = opencv::imgproc::min_area_rect(c)?.size;
+    let (short, long) = (
+        size.width.min(size.height) as f64,
+        size.width.max(size.height) as f64,
+    );
+    Ok(if long > 0.0 { short / long } else { 0.0 })
+}
+pub fn solidity(c: &opencv::core::Vector<opencv::core::Point>) -> opencv::Result<f64> {
+    let mut hull = opencv::core::Vector::<opencv::core::Point>::new();
+    opencv::imgproc::convex_hull(c, &mut hull, false, true)?;
+    let hull_area = opencv::imgproc::contour_area(&hull, false)?;
     Ok(
-        vec![
-            bgr_planes.get(2) ?, bgr_planes.get(1) ?, bgr_planes.get(0) ?, hsv_planes
-            .get(0) ?, hsv_planes.get(1) ?, hsv_planes.get(2) ?, grey,
-        ],
+        if hull_area > 0.0 {
+            (opencv::imgproc::contour_area(c, false)? / hull_area).min(1.0)
+        } else {
+            0.0
+        },
     )
+}
+pub fn centre(
+    c: &opencv::core::Vector<opencv::core::Point>,
+) -> opencv::Result<(f64, f64)> {
+    let m = opencv::imgproc::moments(c, false)?;
+    if m.m00 > 0.0 {
+        return Ok((m.m10 / m.m00, m.m01 / m.m00));
+    }
+    let first = c.get(0)?;
+    Ok((first.x as f64, first.y as f64))
 }
 pub fn output_mask(last: &opencv::core::Mat) -> opencv::Result<opencv::core::Mat> {
     let mut mask = opencv::core::Mat::default();
@@ -7135,7 +12614,7 @@ pub fn cgp_exp(
     Ok(())
 }
 #[allow(unused_variables)]
-pub fn cgp_pow(
+pub fn cgp_open(
     a: &opencv::core::Mat,
     b: &opencv::core::Mat,
     out: &mut opencv::core::Mat,
@@ -7144,13 +12623,310 @@ pub fn cgp_pow(
     #[allow(unused_imports)]
     use opencv::{core, imgproc, prelude::*};
     {
-        let gamma = p.gain();
-        lut_map(a, out, |x| x.powf(gamma))?;
+        morphology(a, out, imgproc::MORPH_OPEN, &structuring_element(p, 5)?)?;
+    };
+    Ok(())
+}
+
+/// The object's mask (255 on the object, 0 elsewhere) in a BGR 8-bit image.
+pub fn detect(bgr: &opencv::core::Mat) -> opencv::Result<opencv::core::Mat> {
+    // The inputs: R, G, B, H, S, V, grey.
+    let [in_r, in_g, in_b, in_h, in_s, in_v, in_grey]: [opencv::core::Mat; 7] = input_channels(bgr)?
+        .try_into()
+        .expect("input_channels gives 7 planes");
+    // node 2: open(in_b) (i0 = 5, i1 = 13) — opening
+    let mut n2_open = opencv::core::Mat::default();
+    cgp_open(&in_b, &in_b, &mut n2_open, &Params { real: 0.0, i0: 5, i1: 13, freq: 0.0, orient: 0.0 })?;
+    // node 29: exp(n2_open) — 255 (e^x - 1) / (e - 1) with x = a / 255
+    let mut n29_exp = opencv::core::Mat::default();
+    cgp_exp(&n2_open, &n2_open, &mut n29_exp, &Params { real: 0.0, i0: 0, i1: 0, freq: 0.0, orient: 0.0 })?;
+    // The mask: the output image where it exceeds 127.
+    output_mask(&n29_exp)
+}
+}
+pub mod g36 {
+//! CGP-IP detector exported by evovis from test genome 36 (seed 60).
+//!
+//! Seed 60, 0 generations, 6 active steps. Train: MCC 0.000, F1 0.000, IoU 0.000.
+//!
+//! Generated code that needs only the `opencv` crate; it computes the same masks as the
+//! evolver's interpreter, bit for bit. Change the detector, not this file.
+
+#![allow(dead_code, clippy::all)]
+
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Params {
+    pub real: f64,
+    pub i0: i32,
+    pub i1: i32,
+    pub freq: f64,
+    pub orient: f64,
+}
+impl Params {
+    pub fn unit(&self) -> f64 {
+        (self.real.clamp(-1.0, 1.0) + 1.0) / 2.0
+    }
+    pub fn level(&self) -> f64 {
+        (self.unit() * 255.0).round()
+    }
+    pub fn gain(&self) -> f64 {
+        (2.0f64).powf(2.0 * self.real.clamp(-1.0, 1.0))
+    }
+    pub fn ksize(&self, choices: i32) -> i32 {
+        3 + 2 * (self.i0.rem_euclid(choices))
+    }
+    pub fn pick(&self, choices: i32) -> i32 {
+        self.i1.rem_euclid(choices)
+    }
+}
+pub fn lut_map(
+    a: &opencv::core::Mat,
+    out: &mut opencv::core::Mat,
+    f: impl Fn(f64) -> f64,
+) -> opencv::Result<()> {
+    let table: Vec<u8> = (0..256)
+        .map(|x| {
+            let y = f(x as f64 / 255.0) * 255.0;
+            if y.is_finite() { y.round().clamp(0.0, 255.0) as u8 } else { 0 }
+        })
+        .collect();
+    let table = opencv::core::Mat::from_slice(&table)?;
+    opencv::core::lut(a, &table, out)
+}
+pub fn shift(
+    a: &opencv::core::Mat,
+    out: &mut opencv::core::Mat,
+    dx: i32,
+    dy: i32,
+) -> opencv::Result<()> {
+    use opencv::prelude::*;
+    let (w, h) = (a.cols(), a.rows());
+    let dx = dx.clamp(-(w - 1), w - 1);
+    let dy = dy.clamp(-(h - 1), h - 1);
+    let roi = opencv::core::Rect::new(
+        (-dx).max(0),
+        (-dy).max(0),
+        w - dx.abs(),
+        h - dy.abs(),
+    );
+    let part = a.roi(roi)?;
+    opencv::core::copy_make_border(
+        &part,
+        out,
+        dy.max(0),
+        (-dy).max(0),
+        dx.max(0),
+        (-dx).max(0),
+        opencv::core::BORDER_REPLICATE,
+        opencv::core::Scalar::default(),
+    )
+}
+pub fn structuring_element(
+    p: &Params,
+    choices: i32,
+) -> opencv::Result<opencv::core::Mat> {
+    let shapes = [
+        opencv::imgproc::MORPH_RECT,
+        opencv::imgproc::MORPH_ELLIPSE,
+        opencv::imgproc::MORPH_CROSS,
+    ];
+    let k = p.ksize(choices);
+    opencv::imgproc::get_structuring_element(
+        shapes[p.pick(3) as usize],
+        opencv::core::Size::new(k, k),
+        opencv::core::Point::new(-1, -1),
+    )
+}
+pub fn morphology(
+    a: &opencv::core::Mat,
+    out: &mut opencv::core::Mat,
+    op: i32,
+    kernel: &opencv::core::Mat,
+) -> opencv::Result<()> {
+    opencv::imgproc::morphology_ex(
+        a,
+        out,
+        op,
+        kernel,
+        opencv::core::Point::new(-1, -1),
+        1,
+        opencv::core::BORDER_REPLICATE,
+        opencv::imgproc::morphology_default_border_value()?,
+    )
+}
+pub fn input_channels(
+    bgr: &opencv::core::Mat,
+) -> opencv::Result<Vec<opencv::core::Mat>> {
+    let mut bgr_planes = opencv::core::Vector::<opencv::core::Mat>::new();
+    opencv::core::split(bgr, &mut bgr_planes)?;
+    let mut hsv = opencv::core::Mat::default();
+    opencv::imgproc::cvt_color(bgr, &mut hsv, opencv::imgproc::COLOR_BGR2HSV_FULL, 0)?;
+    let mut hsv_planes = opencv::core::Vector::<opencv::core::Mat>::new();
+    opencv::core::split(&hsv, &mut hsv_planes)?;
+    let mut grey = opencv::core::Mat::default();
+    opencv::imgproc::cvt_color(bgr, &mut grey, opencv::imgproc::COLOR_BGR2GRAY, 0)?;
+    Ok(
+        vec![
+            bgr_planes.get(2) ?, bgr_planes.get(1) ?, bgr_planes.get(0) ?, hsv_planes
+            .get(0) ?, hsv_planes.get(1) ?, hsv_planes.get(2) ?, grey,
+        ],
+    )
+}
+pub fn foreground(a: &opencv::core::Mat) -> opencv::Result<opencv::core::Mat> {
+    let mut fg = opencv::core::Mat::default();
+    opencv::imgproc::threshold(
+        a,
+        &mut fg,
+        127.0,
+        255.0,
+        opencv::imgproc::THRESH_BINARY,
+    )?;
+    Ok(fg)
+}
+pub fn outlines(
+    a: &opencv::core::Mat,
+) -> opencv::Result<opencv::core::Vector<opencv::core::Vector<opencv::core::Point>>> {
+    let mut outlines = opencv::core::Vector::<
+        opencv::core::Vector<opencv::core::Point>,
+    >::new();
+    opencv::imgproc::find_contours(
+        &foreground(a)?,
+        &mut outlines,
+        opencv::imgproc::RETR_EXTERNAL,
+        opencv::imgproc::CHAIN_APPROX_NONE,
+        opencv::core::Point::new(0, 0),
+    )?;
+    Ok(outlines)
+}
+pub fn keep_outlines(
+    a: &opencv::core::Mat,
+    out: &mut opencv::core::Mat,
+    outlines: &opencv::core::Vector<opencv::core::Vector<opencv::core::Point>>,
+    kept: &[i32],
+) -> opencv::Result<()> {
+    use opencv::prelude::*;
+    let mut filled = opencv::core::Mat::new_size_with_default(
+        a.size()?,
+        opencv::core::CV_8UC1,
+        opencv::core::Scalar::all(0.0),
+    )?;
+    for &i in kept {
+        opencv::imgproc::draw_contours(
+            &mut filled,
+            outlines,
+            i,
+            opencv::core::Scalar::all(255.0),
+            opencv::imgproc::FILLED,
+            opencv::imgproc::LINE_8,
+            &opencv::core::no_array(),
+            i32::MAX,
+            opencv::core::Point::new(0, 0),
+        )?;
+    }
+    opencv::core::bitwise_and(&filled, &foreground(a)?, out, &opencv::core::no_array())
+}
+pub fn keep_regions(
+    a: &opencv::core::Mat,
+    out: &mut opencv::core::Mat,
+    least_points: usize,
+    keep: impl Fn(&opencv::core::Vector<opencv::core::Point>) -> opencv::Result<bool>,
+) -> opencv::Result<()> {
+    let outlines = outlines(a)?;
+    let mut kept = Vec::new();
+    for (i, c) in outlines.iter().enumerate() {
+        if c.len() >= least_points && keep(&c)? {
+            kept.push(i as i32);
+        }
+    }
+    keep_outlines(a, out, &outlines, &kept)
+}
+pub fn keep_best(
+    a: &opencv::core::Mat,
+    out: &mut opencv::core::Mat,
+    score: impl Fn(&opencv::core::Vector<opencv::core::Point>) -> opencv::Result<f64>,
+) -> opencv::Result<()> {
+    let outlines = outlines(a)?;
+    let mut best: Option<(i32, f64)> = None;
+    for (i, c) in outlines.iter().enumerate() {
+        let s = score(&c)?;
+        if best.is_none_or(|(_, b)| s > b) {
+            best = Some((i as i32, s));
+        }
+    }
+    let kept: Vec<i32> = best.map(|(i, _)| i).into_iter().collect();
+    keep_outlines(a, out, &outlines, &kept)
+}
+pub const SPECK: usize = 8;
+pub fn circularity(
+    c: &opencv::core::Vector<opencv::core::Point>,
+) -> opencv::Result<f64> {
+    let perimeter = opencv::imgproc::arc_length(c, true)?;
+    let area = opencv::imgproc::contour_area(c, false)?;
+    Ok(
+        if perimeter > 0.0 {
+            (4.0 * std::f64::consts::PI * area / (perimeter * perimeter)).min(1.0)
+        } else {
+            0.0
+        },
+    )
+}
+pub fn aspect(c: &opencv::core::Vector<opencv::core::Point>) -> opencv::Result<f64> {
+    let size = opencv::imgproc::min_area_rect(c)?.size;
+    let (short, long) = (
+        size.width.min(size.height) as f64,
+        size.width.max(size.height) as f64,
+    );
+    Ok(if long > 0.0 { short / long } else { 0.0 })
+}
+pub fn solidity(c: &opencv::core::Vector<opencv::core::Point>) -> opencv::Result<f64> {
+    let mut hull = opencv::core::Vector::<opencv::core::Point>::new();
+    opencv::imgproc::convex_hull(c, &mut hull, false, true)?;
+    let hull_area = opencv::imgproc::contour_area(&hull, false)?;
+    Ok(
+        if hull_area > 0.0 {
+            (opencv::imgproc::contour_area(c, false)? / hull_area).min(1.0)
+        } else {
+            0.0
+        },
+    )
+}
+pub fn centre(
+    c: &opencv::core::Vector<opencv::core::Point>,
+) -> opencv::Result<(f64, f64)> {
+    let m = opencv::imgproc::moments(c, false)?;
+    if m.m00 > 0.0 {
+        return Ok((m.m10 / m.m00, m.m01 / m.m00));
+    }
+    let first = c.get(0)?;
+    Ok((first.x as f64, first.y as f64))
+}
+pub fn output_mask(last: &opencv::core::Mat) -> opencv::Result<opencv::core::Mat> {
+    let mut mask = opencv::core::Mat::default();
+    opencv::imgproc::threshold(
+        last,
+        &mut mask,
+        127.0,
+        255.0,
+        opencv::imgproc::THRESH_BINARY,
+    )?;
+    Ok(mask)
+}
+#[allow(unused_variables)]
+pub fn cgp_multiply(
+    a: &opencv::core::Mat,
+    b: &opencv::core::Mat,
+    out: &mut opencv::core::Mat,
+    p: &Params,
+) -> opencv::Result<()> {
+    #[allow(unused_imports)]
+    use opencv::{core, imgproc, prelude::*};
+    {
+        core::multiply(a, b, out, 1.0 / 255.0, -1)?;
     };
     Ok(())
 }
 #[allow(unused_variables)]
-pub fn cgp_otsu(
+pub fn cgp_add_const(
     a: &opencv::core::Mat,
     b: &opencv::core::Mat,
     out: &mut opencv::core::Mat,
@@ -7159,12 +12935,74 @@ pub fn cgp_otsu(
     #[allow(unused_imports)]
     use opencv::{core, imgproc, prelude::*};
     {
-        imgproc::threshold(
+        a.convert_to(out, -1, 1.0, (255.0 * p.real.clamp(-1.0, 1.0)).round())?;
+    };
+    Ok(())
+}
+#[allow(unused_variables)]
+pub fn cgp_min(
+    a: &opencv::core::Mat,
+    b: &opencv::core::Mat,
+    out: &mut opencv::core::Mat,
+    p: &Params,
+) -> opencv::Result<()> {
+    #[allow(unused_imports)]
+    use opencv::{core, imgproc, prelude::*};
+    {
+        core::min(a, b, out)?;
+    };
+    Ok(())
+}
+#[allow(unused_variables)]
+pub fn cgp_and(
+    a: &opencv::core::Mat,
+    b: &opencv::core::Mat,
+    out: &mut opencv::core::Mat,
+    p: &Params,
+) -> opencv::Result<()> {
+    #[allow(unused_imports)]
+    use opencv::{core, imgproc, prelude::*};
+    {
+        core::bitwise_and(a, b, out, &core::no_array())?;
+    };
+    Ok(())
+}
+#[allow(unused_variables)]
+pub fn cgp_const(
+    a: &opencv::core::Mat,
+    b: &opencv::core::Mat,
+    out: &mut opencv::core::Mat,
+    p: &Params,
+) -> opencv::Result<()> {
+    #[allow(unused_imports)]
+    use opencv::{core, imgproc, prelude::*};
+    {
+        *out = core::Mat::new_size_with_default(
+            a.size()?,
+            core::CV_8UC1,
+            core::Scalar::all(p.level()),
+        )?;
+    };
+    Ok(())
+}
+#[allow(unused_variables)]
+pub fn cgp_central(
+    a: &opencv::core::Mat,
+    b: &opencv::core::Mat,
+    out: &mut opencv::core::Mat,
+    p: &Params,
+) -> opencv::Result<()> {
+    #[allow(unused_imports)]
+    use opencv::{core, imgproc, prelude::*};
+    {
+        let (cx, cy) = ((a.cols() - 1) as f64 / 2.0, (a.rows() - 1) as f64 / 2.0);
+        keep_best(
             a,
             out,
-            0.0,
-            255.0,
-            imgproc::THRESH_BINARY | imgproc::THRESH_OTSU,
+            |c| {
+                let (x, y) = centre(c)?;
+                Ok(-((x - cx).powi(2) + (y - cy).powi(2)))
+            },
         )?;
     };
     Ok(())
@@ -7176,21 +13014,733 @@ pub fn detect(bgr: &opencv::core::Mat) -> opencv::Result<opencv::core::Mat> {
     let [in_r, in_g, in_b, in_h, in_s, in_v, in_grey]: [opencv::core::Mat; 7] = input_channels(bgr)?
         .try_into()
         .expect("input_channels gives 7 planes");
-    // node 23: exp(in_g) — 255 (e^x - 1) / (e - 1) with x = a / 255
-    let mut n23_exp = opencv::core::Mat::default();
-    cgp_exp(&in_g, &in_g, &mut n23_exp, &Params { real: 0.0, i0: 0, i1: 0, freq: 0.0, orient: 0.0 })?;
-    // node 25: pow(n23_exp) (real = -0.5238771949091094) — 255 (a / 255)^gamma, gamma = 2^(2 real) in 0.25..4
-    let mut n25_pow = opencv::core::Mat::default();
-    cgp_pow(&n23_exp, &n23_exp, &mut n25_pow, &Params { real: -0.5238771949091094, i0: 0, i1: 0, freq: 0.0, orient: 0.0 })?;
-    // node 29: otsu(n25_pow) — a > Otsu's level of a (the level that best splits this image's histogram in two)
-    let mut n29_otsu = opencv::core::Mat::default();
-    cgp_otsu(&n25_pow, &n25_pow, &mut n29_otsu, &Params { real: 0.0, i0: 0, i1: 0, freq: 0.0, orient: 0.0 })?;
+    // node 4: min(in_h, in_g) — per-pixel minimum
+    let mut n4_min = opencv::core::Mat::default();
+    cgp_min(&in_h, &in_g, &mut n4_min, &Params { real: 0.0, i0: 0, i1: 0, freq: 0.0, orient: 0.0 })?;
+    // node 9: multiply(n4_min, in_g) — a * b / 255
+    let mut n9_multiply = opencv::core::Mat::default();
+    cgp_multiply(&n4_min, &in_g, &mut n9_multiply, &Params { real: 0.0, i0: 0, i1: 0, freq: 0.0, orient: 0.0 })?;
+    // node 12: central(n9_multiply) — keep the region of a > 127 whose outline's centre lies nearest the image's centre (the first found of equals)
+    let mut n12_central = opencv::core::Mat::default();
+    cgp_central(&n9_multiply, &n9_multiply, &mut n12_central, &Params { real: 0.0, i0: 0, i1: 0, freq: 0.0, orient: 0.0 })?;
+    // node 21: const(n12_central) (real = 0.188230059715484) — an image of a's size filled with level
+    let mut n21_const = opencv::core::Mat::default();
+    cgp_const(&n12_central, &n12_central, &mut n21_const, &Params { real: 0.188230059715484, i0: 0, i1: 0, freq: 0.0, orient: 0.0 })?;
+    // node 25: add_const(in_s) (real = -0.17756814802023468) — a + 255 * real (real in -1..1), saturated
+    let mut n25_add_const = opencv::core::Mat::default();
+    cgp_add_const(&in_s, &in_s, &mut n25_add_const, &Params { real: -0.17756814802023468, i0: 0, i1: 0, freq: 0.0, orient: 0.0 })?;
+    // node 29: and(n21_const, n25_add_const) — bitwise a AND b (the intersection of two masks)
+    let mut n29_and = opencv::core::Mat::default();
+    cgp_and(&n21_const, &n25_add_const, &mut n29_and, &Params { real: 0.0, i0: 0, i1: 0, freq: 0.0, orient: 0.0 })?;
     // The mask: the output image where it exceeds 127.
-    output_mask(&n29_otsu)
+    output_mask(&n29_and)
 }
 }
-pub mod g34 {
-//! CGP-IP detector exported by evovis from test genome 34 (seed 1).
+pub mod g37 {
+//! CGP-IP detector exported by evovis from test genome 37 (seed 69).
+//!
+//! Seed 69, 0 generations, 5 active steps. Train: MCC 0.000, F1 0.000, IoU 0.000.
+//!
+//! Generated code that needs only the `opencv` crate; it computes the same masks as the
+//! evolver's interpreter, bit for bit. Change the detector, not this file.
+
+#![allow(dead_code, clippy::all)]
+
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Params {
+    pub real: f64,
+    pub i0: i32,
+    pub i1: i32,
+    pub freq: f64,
+    pub orient: f64,
+}
+impl Params {
+    pub fn unit(&self) -> f64 {
+        (self.real.clamp(-1.0, 1.0) + 1.0) / 2.0
+    }
+    pub fn level(&self) -> f64 {
+        (self.unit() * 255.0).round()
+    }
+    pub fn gain(&self) -> f64 {
+        (2.0f64).powf(2.0 * self.real.clamp(-1.0, 1.0))
+    }
+    pub fn ksize(&self, choices: i32) -> i32 {
+        3 + 2 * (self.i0.rem_euclid(choices))
+    }
+    pub fn pick(&self, choices: i32) -> i32 {
+        self.i1.rem_euclid(choices)
+    }
+}
+pub fn lut_map(
+    a: &opencv::core::Mat,
+    out: &mut opencv::core::Mat,
+    f: impl Fn(f64) -> f64,
+) -> opencv::Result<()> {
+    let table: Vec<u8> = (0..256)
+        .map(|x| {
+            let y = f(x as f64 / 255.0) * 255.0;
+            if y.is_finite() { y.round().clamp(0.0, 255.0) as u8 } else { 0 }
+        })
+        .collect();
+    let table = opencv::core::Mat::from_slice(&table)?;
+    opencv::core::lut(a, &table, out)
+}
+pub fn shift(
+    a: &opencv::core::Mat,
+    out: &mut opencv::core::Mat,
+    dx: i32,
+    dy: i32,
+) -> opencv::Result<()> {
+    use opencv::prelude::*;
+    let (w, h) = (a.cols(), a.rows());
+    let dx = dx.clamp(-(w - 1), w - 1);
+    let dy = dy.clamp(-(h - 1), h - 1);
+    let roi = opencv::core::Rect::new(
+        (-dx).max(0),
+        (-dy).max(0),
+        w - dx.abs(),
+        h - dy.abs(),
+    );
+    let part = a.roi(roi)?;
+    opencv::core::copy_make_border(
+        &part,
+        out,
+        dy.max(0),
+        (-dy).max(0),
+        dx.max(0),
+        (-dx).max(0),
+        opencv::core::BORDER_REPLICATE,
+        opencv::core::Scalar::default(),
+    )
+}
+pub fn structuring_element(
+    p: &Params,
+    choices: i32,
+) -> opencv::Result<opencv::core::Mat> {
+    let shapes = [
+        opencv::imgproc::MORPH_RECT,
+        opencv::imgproc::MORPH_ELLIPSE,
+        opencv::imgproc::MORPH_CROSS,
+    ];
+    let k = p.ksize(choices);
+    opencv::imgproc::get_structuring_element(
+        shapes[p.pick(3) as usize],
+        opencv::core::Size::new(k, k),
+        opencv::core::Point::new(-1, -1),
+    )
+}
+pub fn morphology(
+    a: &opencv::core::Mat,
+    out: &mut opencv::core::Mat,
+    op: i32,
+    kernel: &opencv::core::Mat,
+) -> opencv::Result<()> {
+    opencv::imgproc::morphology_ex(
+        a,
+        out,
+        op,
+        kernel,
+        opencv::core::Point::new(-1, -1),
+        1,
+        opencv::core::BORDER_REPLICATE,
+        opencv::imgproc::morphology_default_border_value()?,
+    )
+}
+pub fn input_channels(
+    bgr: &opencv::core::Mat,
+) -> opencv::Result<Vec<opencv::core::Mat>> {
+    let mut bgr_planes = opencv::core::Vector::<opencv::core::Mat>::new();
+    opencv::core::split(bgr, &mut bgr_planes)?;
+    let mut hsv = opencv::core::Mat::default();
+    opencv::imgproc::cvt_color(bgr, &mut hsv, opencv::imgproc::COLOR_BGR2HSV_FULL, 0)?;
+    let mut hsv_planes = opencv::core::Vector::<opencv::core::Mat>::new();
+    opencv::core::split(&hsv, &mut hsv_planes)?;
+    let mut grey = opencv::core::Mat::default();
+    opencv::imgproc::cvt_color(bgr, &mut grey, opencv::imgproc::COLOR_BGR2GRAY, 0)?;
+    Ok(
+        vec![
+            bgr_planes.get(2) ?, bgr_planes.get(1) ?, bgr_planes.get(0) ?, hsv_planes
+            .get(0) ?, hsv_planes.get(1) ?, hsv_planes.get(2) ?, grey,
+        ],
+    )
+}
+pub fn foreground(a: &opencv::core::Mat) -> opencv::Result<opencv::core::Mat> {
+    let mut fg = opencv::core::Mat::default();
+    opencv::imgproc::threshold(
+        a,
+        &mut fg,
+        127.0,
+        255.0,
+        opencv::imgproc::THRESH_BINARY,
+    )?;
+    Ok(fg)
+}
+pub fn outlines(
+    a: &opencv::core::Mat,
+) -> opencv::Result<opencv::core::Vector<opencv::core::Vector<opencv::core::Point>>> {
+    let mut outlines = opencv::core::Vector::<
+        opencv::core::Vector<opencv::core::Point>,
+    >::new();
+    opencv::imgproc::find_contours(
+        &foreground(a)?,
+        &mut outlines,
+        opencv::imgproc::RETR_EXTERNAL,
+        opencv::imgproc::CHAIN_APPROX_NONE,
+        opencv::core::Point::new(0, 0),
+    )?;
+    Ok(outlines)
+}
+pub fn keep_outlines(
+    a: &opencv::core::Mat,
+    out: &mut opencv::core::Mat,
+    outlines: &opencv::core::Vector<opencv::core::Vector<opencv::core::Point>>,
+    kept: &[i32],
+) -> opencv::Result<()> {
+    use opencv::prelude::*;
+    let mut filled = opencv::core::Mat::new_size_with_default(
+        a.size()?,
+        opencv::core::CV_8UC1,
+        opencv::core::Scalar::all(0.0),
+    )?;
+    for &i in kept {
+        opencv::imgproc::draw_contours(
+            &mut filled,
+            outlines,
+            i,
+            opencv::core::Scalar::all(255.0),
+            opencv::imgproc::FILLED,
+            opencv::imgproc::LINE_8,
+            &opencv::core::no_array(),
+            i32::MAX,
+            opencv::core::Point::new(0, 0),
+        )?;
+    }
+    opencv::core::bitwise_and(&filled, &foreground(a)?, out, &opencv::core::no_array())
+}
+pub fn keep_regions(
+    a: &opencv::core::Mat,
+    out: &mut opencv::core::Mat,
+    least_points: usize,
+    keep: impl Fn(&opencv::core::Vector<opencv::core::Point>) -> opencv::Result<bool>,
+) -> opencv::Result<()> {
+    let outlines = outlines(a)?;
+    let mut kept = Vec::new();
+    for (i, c) in outlines.iter().enumerate() {
+        if c.len() >= least_points && keep(&c)? {
+            kept.push(i as i32);
+        }
+    }
+    keep_outlines(a, out, &outlines, &kept)
+}
+pub fn keep_best(
+    a: &opencv::core::Mat,
+    out: &mut opencv::core::Mat,
+    score: impl Fn(&opencv::core::Vector<opencv::core::Point>) -> opencv::Result<f64>,
+) -> opencv::Result<()> {
+    let outlines = outlines(a)?;
+    let mut best: Option<(i32, f64)> = None;
+    for (i, c) in outlines.iter().enumerate() {
+        let s = score(&c)?;
+        if best.is_none_or(|(_, b)| s > b) {
+            best = Some((i as i32, s));
+        }
+    }
+    let kept: Vec<i32> = best.map(|(i, _)| i).into_iter().collect();
+    keep_outlines(a, out, &outlines, &kept)
+}
+pub const SPECK: usize = 8;
+pub fn circularity(
+    c: &opencv::core::Vector<opencv::core::Point>,
+) -> opencv::Result<f64> {
+    let perimeter = opencv::imgproc::arc_length(c, true)?;
+    let area = opencv::imgproc::contour_area(c, false)?;
+    Ok(
+        if perimeter > 0.0 {
+            (4.0 * std::f64::consts::PI * area / (perimeter * perimeter)).min(1.0)
+        } else {
+            0.0
+        },
+    )
+}
+pub fn aspect(c: &opencv::core::Vector<opencv::core::Point>) -> opencv::Result<f64> {
+    let size = opencv::imgproc::min_area_rect(c)?.size;
+    let (short, long) = (
+        size.width.min(size.height) as f64,
+        size.width.max(size.height) as f64,
+    );
+    Ok(if long > 0.0 { short / long } else { 0.0 })
+}
+pub fn solidity(c: &opencv::core::Vector<opencv::core::Point>) -> opencv::Result<f64> {
+    let mut hull = opencv::core::Vector::<opencv::core::Point>::new();
+    opencv::imgproc::convex_hull(c, &mut hull, false, true)?;
+    let hull_area = opencv::imgproc::contour_area(&hull, false)?;
+    Ok(
+        if hull_area > 0.0 {
+            (opencv::imgproc::contour_area(c, false)? / hull_area).min(1.0)
+        } else {
+            0.0
+        },
+    )
+}
+pub fn centre(
+    c: &opencv::core::Vector<opencv::core::Point>,
+) -> opencv::Result<(f64, f64)> {
+    let m = opencv::imgproc::moments(c, false)?;
+    if m.m00 > 0.0 {
+        return Ok((m.m10 / m.m00, m.m01 / m.m00));
+    }
+    let first = c.get(0)?;
+    Ok((first.x as f64, first.y as f64))
+}
+pub fn output_mask(last: &opencv::core::Mat) -> opencv::Result<opencv::core::Mat> {
+    let mut mask = opencv::core::Mat::default();
+    opencv::imgproc::threshold(
+        last,
+        &mut mask,
+        127.0,
+        255.0,
+        opencv::imgproc::THRESH_BINARY,
+    )?;
+    Ok(mask)
+}
+#[allow(unused_variables)]
+pub fn cgp_mul_const(
+    a: &opencv::core::Mat,
+    b: &opencv::core::Mat,
+    out: &mut opencv::core::Mat,
+    p: &Params,
+) -> opencv::Result<()> {
+    #[allow(unused_imports)]
+    use opencv::{core, imgproc, prelude::*};
+    {
+        a.convert_to(out, -1, p.gain(), 0.0)?;
+    };
+    Ok(())
+}
+#[allow(unused_variables)]
+pub fn cgp_invert(
+    a: &opencv::core::Mat,
+    b: &opencv::core::Mat,
+    out: &mut opencv::core::Mat,
+    p: &Params,
+) -> opencv::Result<()> {
+    #[allow(unused_imports)]
+    use opencv::{core, imgproc, prelude::*};
+    {
+        core::bitwise_not(a, out, &core::no_array())?;
+    };
+    Ok(())
+}
+#[allow(unused_variables)]
+pub fn cgp_or(
+    a: &opencv::core::Mat,
+    b: &opencv::core::Mat,
+    out: &mut opencv::core::Mat,
+    p: &Params,
+) -> opencv::Result<()> {
+    #[allow(unused_imports)]
+    use opencv::{core, imgproc, prelude::*};
+    {
+        core::bitwise_or(a, b, out, &core::no_array())?;
+    };
+    Ok(())
+}
+#[allow(unused_variables)]
+pub fn cgp_gaussian(
+    a: &opencv::core::Mat,
+    b: &opencv::core::Mat,
+    out: &mut opencv::core::Mat,
+    p: &Params,
+) -> opencv::Result<()> {
+    #[allow(unused_imports)]
+    use opencv::{core, imgproc, prelude::*};
+    {
+        let kernel = imgproc::get_gaussian_kernel(p.ksize(7), 0.0, core::CV_32F)?;
+        imgproc::sep_filter_2d(
+            a,
+            out,
+            -1,
+            &kernel,
+            &kernel,
+            core::Point::new(-1, -1),
+            0.0,
+            core::BORDER_REPLICATE,
+        )?;
+    };
+    Ok(())
+}
+#[allow(unused_variables)]
+pub fn cgp_shift_down(
+    a: &opencv::core::Mat,
+    b: &opencv::core::Mat,
+    out: &mut opencv::core::Mat,
+    p: &Params,
+) -> opencv::Result<()> {
+    #[allow(unused_imports)]
+    use opencv::{core, imgproc, prelude::*};
+    {
+        shift(a, out, 0, 1 + p.i0.rem_euclid(16))?;
+    };
+    Ok(())
+}
+
+/// The object's mask (255 on the object, 0 elsewhere) in a BGR 8-bit image.
+pub fn detect(bgr: &opencv::core::Mat) -> opencv::Result<opencv::core::Mat> {
+    // The inputs: R, G, B, H, S, V, grey.
+    let [in_r, in_g, in_b, in_h, in_s, in_v, in_grey]: [opencv::core::Mat; 7] = input_channels(bgr)?
+        .try_into()
+        .expect("input_channels gives 7 planes");
+    // node 13: mul_const(in_grey) (real = -0.3844771474792572) — a * gain, gain = 2^(2 real) in 0.25..4, saturated
+    let mut n13_mul_const = opencv::core::Mat::default();
+    cgp_mul_const(&in_grey, &in_grey, &mut n13_mul_const, &Params { real: -0.3844771474792572, i0: 0, i1: 0, freq: 0.0, orient: 0.0 })?;
+    // node 18: gaussian(n13_mul_const) (i0 = 6) — Gaussian blur, kernel 3 + 2 (i0 mod 7), sigma from the kernel (separable float kernel: twice as fast as OpenCV's fixed-point GaussianBlur here)
+    let mut n18_gaussian = opencv::core::Mat::default();
+    cgp_gaussian(&n13_mul_const, &n13_mul_const, &mut n18_gaussian, &Params { real: 0.0, i0: 6, i1: 0, freq: 0.0, orient: 0.0 })?;
+    // node 23: invert(in_g) — 255 - a
+    let mut n23_invert = opencv::core::Mat::default();
+    cgp_invert(&in_g, &in_g, &mut n23_invert, &Params { real: 0.0, i0: 0, i1: 0, freq: 0.0, orient: 0.0 })?;
+    // node 25: or(n23_invert, n18_gaussian) — bitwise a OR b (the union of two masks)
+    let mut n25_or = opencv::core::Mat::default();
+    cgp_or(&n23_invert, &n18_gaussian, &mut n25_or, &Params { real: 0.0, i0: 0, i1: 0, freq: 0.0, orient: 0.0 })?;
+    // node 29: shift_down(n25_or) (i0 = 15) — move the image down by 1 + i0 pixels
+    let mut n29_shift_down = opencv::core::Mat::default();
+    cgp_shift_down(&n25_or, &n25_or, &mut n29_shift_down, &Params { real: 0.0, i0: 15, i1: 0, freq: 0.0, orient: 0.0 })?;
+    // The mask: the output image where it exceeds 127.
+    output_mask(&n29_shift_down)
+}
+}
+pub mod g38 {
+//! CGP-IP detector exported by evovis from test genome 38 (seed 104).
+//!
+//! Seed 104, 0 generations, 2 active steps. Train: MCC 0.000, F1 0.000, IoU 0.000.
+//!
+//! Generated code that needs only the `opencv` crate; it computes the same masks as the
+//! evolver's interpreter, bit for bit. Change the detector, not this file.
+
+#![allow(dead_code, clippy::all)]
+
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Params {
+    pub real: f64,
+    pub i0: i32,
+    pub i1: i32,
+    pub freq: f64,
+    pub orient: f64,
+}
+impl Params {
+    pub fn unit(&self) -> f64 {
+        (self.real.clamp(-1.0, 1.0) + 1.0) / 2.0
+    }
+    pub fn level(&self) -> f64 {
+        (self.unit() * 255.0).round()
+    }
+    pub fn gain(&self) -> f64 {
+        (2.0f64).powf(2.0 * self.real.clamp(-1.0, 1.0))
+    }
+    pub fn ksize(&self, choices: i32) -> i32 {
+        3 + 2 * (self.i0.rem_euclid(choices))
+    }
+    pub fn pick(&self, choices: i32) -> i32 {
+        self.i1.rem_euclid(choices)
+    }
+}
+pub fn lut_map(
+    a: &opencv::core::Mat,
+    out: &mut opencv::core::Mat,
+    f: impl Fn(f64) -> f64,
+) -> opencv::Result<()> {
+    let table: Vec<u8> = (0..256)
+        .map(|x| {
+            let y = f(x as f64 / 255.0) * 255.0;
+            if y.is_finite() { y.round().clamp(0.0, 255.0) as u8 } else { 0 }
+        })
+        .collect();
+    let table = opencv::core::Mat::from_slice(&table)?;
+    opencv::core::lut(a, &table, out)
+}
+pub fn shift(
+    a: &opencv::core::Mat,
+    out: &mut opencv::core::Mat,
+    dx: i32,
+    dy: i32,
+) -> opencv::Result<()> {
+    use opencv::prelude::*;
+    let (w, h) = (a.cols(), a.rows());
+    let dx = dx.clamp(-(w - 1), w - 1);
+    let dy = dy.clamp(-(h - 1), h - 1);
+    let roi = opencv::core::Rect::new(
+        (-dx).max(0),
+        (-dy).max(0),
+        w - dx.abs(),
+        h - dy.abs(),
+    );
+    let part = a.roi(roi)?;
+    opencv::core::copy_make_border(
+        &part,
+        out,
+        dy.max(0),
+        (-dy).max(0),
+        dx.max(0),
+        (-dx).max(0),
+        opencv::core::BORDER_REPLICATE,
+        opencv::core::Scalar::default(),
+    )
+}
+pub fn structuring_element(
+    p: &Params,
+    choices: i32,
+) -> opencv::Result<opencv::core::Mat> {
+    let shapes = [
+        opencv::imgproc::MORPH_RECT,
+        opencv::imgproc::MORPH_ELLIPSE,
+        opencv::imgproc::MORPH_CROSS,
+    ];
+    let k = p.ksize(choices);
+    opencv::imgproc::get_structuring_element(
+        shapes[p.pick(3) as usize],
+        opencv::core::Size::new(k, k),
+        opencv::core::Point::new(-1, -1),
+    )
+}
+pub fn morphology(
+    a: &opencv::core::Mat,
+    out: &mut opencv::core::Mat,
+    op: i32,
+    kernel: &opencv::core::Mat,
+) -> opencv::Result<()> {
+    opencv::imgproc::morphology_ex(
+        a,
+        out,
+        op,
+        kernel,
+        opencv::core::Point::new(-1, -1),
+        1,
+        opencv::core::BORDER_REPLICATE,
+        opencv::imgproc::morphology_default_border_value()?,
+    )
+}
+pub fn input_channels(
+    bgr: &opencv::core::Mat,
+) -> opencv::Result<Vec<opencv::core::Mat>> {
+    let mut bgr_planes = opencv::core::Vector::<opencv::core::Mat>::new();
+    opencv::core::split(bgr, &mut bgr_planes)?;
+    let mut hsv = opencv::core::Mat::default();
+    opencv::imgproc::cvt_color(bgr, &mut hsv, opencv::imgproc::COLOR_BGR2HSV_FULL, 0)?;
+    let mut hsv_planes = opencv::core::Vector::<opencv::core::Mat>::new();
+    opencv::core::split(&hsv, &mut hsv_planes)?;
+    let mut grey = opencv::core::Mat::default();
+    opencv::imgproc::cvt_color(bgr, &mut grey, opencv::imgproc::COLOR_BGR2GRAY, 0)?;
+    Ok(
+        vec![
+            bgr_planes.get(2) ?, bgr_planes.get(1) ?, bgr_planes.get(0) ?, hsv_planes
+            .get(0) ?, hsv_planes.get(1) ?, hsv_planes.get(2) ?, grey,
+        ],
+    )
+}
+pub fn foreground(a: &opencv::core::Mat) -> opencv::Result<opencv::core::Mat> {
+    let mut fg = opencv::core::Mat::default();
+    opencv::imgproc::threshold(
+        a,
+        &mut fg,
+        127.0,
+        255.0,
+        opencv::imgproc::THRESH_BINARY,
+    )?;
+    Ok(fg)
+}
+pub fn outlines(
+    a: &opencv::core::Mat,
+) -> opencv::Result<opencv::core::Vector<opencv::core::Vector<opencv::core::Point>>> {
+    let mut outlines = opencv::core::Vector::<
+        opencv::core::Vector<opencv::core::Point>,
+    >::new();
+    opencv::imgproc::find_contours(
+        &foreground(a)?,
+        &mut outlines,
+        opencv::imgproc::RETR_EXTERNAL,
+        opencv::imgproc::CHAIN_APPROX_NONE,
+        opencv::core::Point::new(0, 0),
+    )?;
+    Ok(outlines)
+}
+pub fn keep_outlines(
+    a: &opencv::core::Mat,
+    out: &mut opencv::core::Mat,
+    outlines: &opencv::core::Vector<opencv::core::Vector<opencv::core::Point>>,
+    kept: &[i32],
+) -> opencv::Result<()> {
+    use opencv::prelude::*;
+    let mut filled = opencv::core::Mat::new_size_with_default(
+        a.size()?,
+        opencv::core::CV_8UC1,
+        opencv::core::Scalar::all(0.0),
+    )?;
+    for &i in kept {
+        opencv::imgproc::draw_contours(
+            &mut filled,
+            outlines,
+            i,
+            opencv::core::Scalar::all(255.0),
+            opencv::imgproc::FILLED,
+            opencv::imgproc::LINE_8,
+            &opencv::core::no_array(),
+            i32::MAX,
+            opencv::core::Point::new(0, 0),
+        )?;
+    }
+    opencv::core::bitwise_and(&filled, &foreground(a)?, out, &opencv::core::no_array())
+}
+pub fn keep_regions(
+    a: &opencv::core::Mat,
+    out: &mut opencv::core::Mat,
+    least_points: usize,
+    keep: impl Fn(&opencv::core::Vector<opencv::core::Point>) -> opencv::Result<bool>,
+) -> opencv::Result<()> {
+    let outlines = outlines(a)?;
+    let mut kept = Vec::new();
+    for (i, c) in outlines.iter().enumerate() {
+        if c.len() >= least_points && keep(&c)? {
+            kept.push(i as i32);
+        }
+    }
+    keep_outlines(a, out, &outlines, &kept)
+}
+pub fn keep_best(
+    a: &opencv::core::Mat,
+    out: &mut opencv::core::Mat,
+    score: impl Fn(&opencv::core::Vector<opencv::core::Point>) -> opencv::Result<f64>,
+) -> opencv::Result<()> {
+    let outlines = outlines(a)?;
+    let mut best: Option<(i32, f64)> = None;
+    for (i, c) in outlines.iter().enumerate() {
+        let s = score(&c)?;
+        if best.is_none_or(|(_, b)| s > b) {
+            best = Some((i as i32, s));
+        }
+    }
+    let kept: Vec<i32> = best.map(|(i, _)| i).into_iter().collect();
+    keep_outlines(a, out, &outlines, &kept)
+}
+pub const SPECK: usize = 8;
+pub fn circularity(
+    c: &opencv::core::Vector<opencv::core::Point>,
+) -> opencv::Result<f64> {
+    let perimeter = opencv::imgproc::arc_length(c, true)?;
+    let area = opencv::imgproc::contour_area(c, false)?;
+    Ok(
+        if perimeter > 0.0 {
+            (4.0 * std::f64::consts::PI * area / (perimeter * perimeter)).min(1.0)
+        } else {
+            0.0
+        },
+    )
+}
+pub fn aspect(c: &opencv::core::Vector<opencv::core::Point>) -> opencv::Result<f64> {
+    let size = opencv::imgproc::min_area_rect(c)?.size;
+    let (short, long) = (
+        size.width.min(size.height) as f64,
+        size.width.max(size.height) as f64,
+    );
+    Ok(if long > 0.0 { short / long } else { 0.0 })
+}
+pub fn solidity(c: &opencv::core::Vector<opencv::core::Point>) -> opencv::Result<f64> {
+    let mut hull = opencv::core::Vector::<opencv::core::Point>::new();
+    opencv::imgproc::convex_hull(c, &mut hull, false, true)?;
+    let hull_area = opencv::imgproc::contour_area(&hull, false)?;
+    Ok(
+        if hull_area > 0.0 {
+            (opencv::imgproc::contour_area(c, false)? / hull_area).min(1.0)
+        } else {
+            0.0
+        },
+    )
+}
+pub fn centre(
+    c: &opencv::core::Vector<opencv::core::Point>,
+) -> opencv::Result<(f64, f64)> {
+    let m = opencv::imgproc::moments(c, false)?;
+    if m.m00 > 0.0 {
+        return Ok((m.m10 / m.m00, m.m01 / m.m00));
+    }
+    let first = c.get(0)?;
+    Ok((first.x as f64, first.y as f64))
+}
+pub fn output_mask(last: &opencv::core::Mat) -> opencv::Result<opencv::core::Mat> {
+    let mut mask = opencv::core::Mat::default();
+    opencv::imgproc::threshold(
+        last,
+        &mut mask,
+        127.0,
+        255.0,
+        opencv::imgproc::THRESH_BINARY,
+    )?;
+    Ok(mask)
+}
+#[allow(unused_variables)]
+pub fn cgp_laplacian(
+    a: &opencv::core::Mat,
+    b: &opencv::core::Mat,
+    out: &mut opencv::core::Mat,
+    p: &Params,
+) -> opencv::Result<()> {
+    #[allow(unused_imports)]
+    use opencv::{core, imgproc, prelude::*};
+    {
+        let mut wide = core::Mat::default();
+        imgproc::laplacian(
+            a,
+            &mut wide,
+            core::CV_32F,
+            1 + 2 * p.i0.rem_euclid(3),
+            1.0,
+            0.0,
+            core::BORDER_REPLICATE,
+        )?;
+        core::convert_scale_abs(&wide, out, p.gain() / 4.0, 0.0)?;
+    };
+    Ok(())
+}
+#[allow(unused_variables)]
+pub fn cgp_rescale(
+    a: &opencv::core::Mat,
+    b: &opencv::core::Mat,
+    out: &mut opencv::core::Mat,
+    p: &Params,
+) -> opencv::Result<()> {
+    #[allow(unused_imports)]
+    use opencv::{core, imgproc, prelude::*};
+    {
+        let factor = 2 + p.i0.rem_euclid(7);
+        let small_size = core::Size::new(
+            (a.cols() / factor).max(1),
+            (a.rows() / factor).max(1),
+        );
+        let mut small = core::Mat::default();
+        imgproc::resize(a, &mut small, small_size, 0.0, 0.0, imgproc::INTER_AREA)?;
+        let grow = [imgproc::INTER_NEAREST, imgproc::INTER_LINEAR][p.pick(2) as usize];
+        imgproc::resize(&small, out, a.size()?, 0.0, 0.0, grow)?;
+    };
+    Ok(())
+}
+
+/// The object's mask (255 on the object, 0 elsewhere) in a BGR 8-bit image.
+pub fn detect(bgr: &opencv::core::Mat) -> opencv::Result<opencv::core::Mat> {
+    // The inputs: R, G, B, H, S, V, grey.
+    let [in_r, in_g, in_b, in_h, in_s, in_v, in_grey]: [opencv::core::Mat; 7] = input_channels(bgr)?
+        .try_into()
+        .expect("input_channels gives 7 planes");
+    // node 7: rescale(in_grey) (i0 = 6, i1 = 13) — shrink by 2 + i0 mod 7 (area), grow back (nearest if i1 even, else linear)
+    let mut n7_rescale = opencv::core::Mat::default();
+    cgp_rescale(&in_grey, &in_grey, &mut n7_rescale, &Params { real: 0.0, i0: 6, i1: 13, freq: 0.0, orient: 0.0 })?;
+    // node 29: laplacian(n7_rescale) (real = -0.9369087688590323, i0 = 6) — |Laplacian| * gain / 4, aperture 1 + 2 (i0 mod 3)
+    let mut n29_laplacian = opencv::core::Mat::default();
+    cgp_laplacian(&n7_rescale, &n7_rescale, &mut n29_laplacian, &Params { real: -0.9369087688590323, i0: 6, i1: 0, freq: 0.0, orient: 0.0 })?;
+    // The mask: the output image where it exceeds 127.
+    output_mask(&n29_laplacian)
+}
+}
+pub mod g39 {
+//! CGP-IP detector exported by evovis from test genome 39 (seed 1).
 //!
 //! Seed 1, 0 generations, 3 active steps. Train: MCC 0.000, F1 0.000, IoU 0.000.
 //!
@@ -7317,6 +13867,134 @@ pub fn input_channels(
         ],
     )
 }
+pub fn foreground(a: &opencv::core::Mat) -> opencv::Result<opencv::core::Mat> {
+    let mut fg = opencv::core::Mat::default();
+    opencv::imgproc::threshold(
+        a,
+        &mut fg,
+        127.0,
+        255.0,
+        opencv::imgproc::THRESH_BINARY,
+    )?;
+    Ok(fg)
+}
+pub fn outlines(
+    a: &opencv::core::Mat,
+) -> opencv::Result<opencv::core::Vector<opencv::core::Vector<opencv::core::Point>>> {
+    let mut outlines = opencv::core::Vector::<
+        opencv::core::Vector<opencv::core::Point>,
+    >::new();
+    opencv::imgproc::find_contours(
+        &foreground(a)?,
+        &mut outlines,
+        opencv::imgproc::RETR_EXTERNAL,
+        opencv::imgproc::CHAIN_APPROX_NONE,
+        opencv::core::Point::new(0, 0),
+    )?;
+    Ok(outlines)
+}
+pub fn keep_outlines(
+    a: &opencv::core::Mat,
+    out: &mut opencv::core::Mat,
+    outlines: &opencv::core::Vector<opencv::core::Vector<opencv::core::Point>>,
+    kept: &[i32],
+) -> opencv::Result<()> {
+    use opencv::prelude::*;
+    let mut filled = opencv::core::Mat::new_size_with_default(
+        a.size()?,
+        opencv::core::CV_8UC1,
+        opencv::core::Scalar::all(0.0),
+    )?;
+    for &i in kept {
+        opencv::imgproc::draw_contours(
+            &mut filled,
+            outlines,
+            i,
+            opencv::core::Scalar::all(255.0),
+            opencv::imgproc::FILLED,
+            opencv::imgproc::LINE_8,
+            &opencv::core::no_array(),
+            i32::MAX,
+            opencv::core::Point::new(0, 0),
+        )?;
+    }
+    opencv::core::bitwise_and(&filled, &foreground(a)?, out, &opencv::core::no_array())
+}
+pub fn keep_regions(
+    a: &opencv::core::Mat,
+    out: &mut opencv::core::Mat,
+    least_points: usize,
+    keep: impl Fn(&opencv::core::Vector<opencv::core::Point>) -> opencv::Result<bool>,
+) -> opencv::Result<()> {
+    let outlines = outlines(a)?;
+    let mut kept = Vec::new();
+    for (i, c) in outlines.iter().enumerate() {
+        if c.len() >= least_points && keep(&c)? {
+            kept.push(i as i32);
+        }
+    }
+    keep_outlines(a, out, &outlines, &kept)
+}
+pub fn keep_best(
+    a: &opencv::core::Mat,
+    out: &mut opencv::core::Mat,
+    score: impl Fn(&opencv::core::Vector<opencv::core::Point>) -> opencv::Result<f64>,
+) -> opencv::Result<()> {
+    let outlines = outlines(a)?;
+    let mut best: Option<(i32, f64)> = None;
+    for (i, c) in outlines.iter().enumerate() {
+        let s = score(&c)?;
+        if best.is_none_or(|(_, b)| s > b) {
+            best = Some((i as i32, s));
+        }
+    }
+    let kept: Vec<i32> = best.map(|(i, _)| i).into_iter().collect();
+    keep_outlines(a, out, &outlines, &kept)
+}
+pub const SPECK: usize = 8;
+pub fn circularity(
+    c: &opencv::core::Vector<opencv::core::Point>,
+) -> opencv::Result<f64> {
+    let perimeter = opencv::imgproc::arc_length(c, true)?;
+    let area = opencv::imgproc::contour_area(c, false)?;
+    Ok(
+        if perimeter > 0.0 {
+            (4.0 * std::f64::consts::PI * area / (perimeter * perimeter)).min(1.0)
+        } else {
+            0.0
+        },
+    )
+}
+pub fn aspect(c: &opencv::core::Vector<opencv::core::Point>) -> opencv::Result<f64> {
+    let size = opencv::imgproc::min_area_rect(c)?.size;
+    let (short, long) = (
+        size.width.min(size.height) as f64,
+        size.width.max(size.height) as f64,
+    );
+    Ok(if long > 0.0 { short / long } else { 0.0 })
+}
+pub fn solidity(c: &opencv::core::Vector<opencv::core::Point>) -> opencv::Result<f64> {
+    let mut hull = opencv::core::Vector::<opencv::core::Point>::new();
+    opencv::imgproc::convex_hull(c, &mut hull, false, true)?;
+    let hull_area = opencv::imgproc::contour_area(&hull, false)?;
+    Ok(
+        if hull_area > 0.0 {
+            (opencv::imgproc::contour_area(c, false)? / hull_area).min(1.0)
+        } else {
+            0.0
+        },
+    )
+}
+pub fn centre(
+    c: &opencv::core::Vector<opencv::core::Point>,
+) -> opencv::Result<(f64, f64)> {
+    let m = opencv::imgproc::moments(c, false)?;
+    if m.m00 > 0.0 {
+        return Ok((m.m10 / m.m00, m.m01 / m.m00));
+    }
+    let first = c.get(0)?;
+    Ok((first.x as f64, first.y as f64))
+}
 pub fn output_mask(last: &opencv::core::Mat) -> opencv::Result<opencv::core::Mat> {
     let mut mask = opencv::core::Mat::default();
     opencv::imgproc::threshold(
@@ -7376,8 +14054,8 @@ pub fn detect(bgr: &opencv::core::Mat) -> opencv::Result<opencv::core::Mat> {
     output_mask(&n49_threshold)
 }
 }
-pub mod g35 {
-//! CGP-IP detector exported by evovis from test genome 35 (seed 2).
+pub mod g40 {
+//! CGP-IP detector exported by evovis from test genome 40 (seed 2).
 //!
 //! Seed 2, 0 generations, 3 active steps. Train: MCC 0.000, F1 0.000, IoU 0.000.
 //!
@@ -7504,6 +14182,134 @@ pub fn input_channels(
         ],
     )
 }
+pub fn foreground(a: &opencv::core::Mat) -> opencv::Result<opencv::core::Mat> {
+    let mut fg = opencv::core::Mat::default();
+    opencv::imgproc::threshold(
+        a,
+        &mut fg,
+        127.0,
+        255.0,
+        opencv::imgproc::THRESH_BINARY,
+    )?;
+    Ok(fg)
+}
+pub fn outlines(
+    a: &opencv::core::Mat,
+) -> opencv::Result<opencv::core::Vector<opencv::core::Vector<opencv::core::Point>>> {
+    let mut outlines = opencv::core::Vector::<
+        opencv::core::Vector<opencv::core::Point>,
+    >::new();
+    opencv::imgproc::find_contours(
+        &foreground(a)?,
+        &mut outlines,
+        opencv::imgproc::RETR_EXTERNAL,
+        opencv::imgproc::CHAIN_APPROX_NONE,
+        opencv::core::Point::new(0, 0),
+    )?;
+    Ok(outlines)
+}
+pub fn keep_outlines(
+    a: &opencv::core::Mat,
+    out: &mut opencv::core::Mat,
+    outlines: &opencv::core::Vector<opencv::core::Vector<opencv::core::Point>>,
+    kept: &[i32],
+) -> opencv::Result<()> {
+    use opencv::prelude::*;
+    let mut filled = opencv::core::Mat::new_size_with_default(
+        a.size()?,
+        opencv::core::CV_8UC1,
+        opencv::core::Scalar::all(0.0),
+    )?;
+    for &i in kept {
+        opencv::imgproc::draw_contours(
+            &mut filled,
+            outlines,
+            i,
+            opencv::core::Scalar::all(255.0),
+            opencv::imgproc::FILLED,
+            opencv::imgproc::LINE_8,
+            &opencv::core::no_array(),
+            i32::MAX,
+            opencv::core::Point::new(0, 0),
+        )?;
+    }
+    opencv::core::bitwise_and(&filled, &foreground(a)?, out, &opencv::core::no_array())
+}
+pub fn keep_regions(
+    a: &opencv::core::Mat,
+    out: &mut opencv::core::Mat,
+    least_points: usize,
+    keep: impl Fn(&opencv::core::Vector<opencv::core::Point>) -> opencv::Result<bool>,
+) -> opencv::Result<()> {
+    let outlines = outlines(a)?;
+    let mut kept = Vec::new();
+    for (i, c) in outlines.iter().enumerate() {
+        if c.len() >= least_points && keep(&c)? {
+            kept.push(i as i32);
+        }
+    }
+    keep_outlines(a, out, &outlines, &kept)
+}
+pub fn keep_best(
+    a: &opencv::core::Mat,
+    out: &mut opencv::core::Mat,
+    score: impl Fn(&opencv::core::Vector<opencv::core::Point>) -> opencv::Result<f64>,
+) -> opencv::Result<()> {
+    let outlines = outlines(a)?;
+    let mut best: Option<(i32, f64)> = None;
+    for (i, c) in outlines.iter().enumerate() {
+        let s = score(&c)?;
+        if best.is_none_or(|(_, b)| s > b) {
+            best = Some((i as i32, s));
+        }
+    }
+    let kept: Vec<i32> = best.map(|(i, _)| i).into_iter().collect();
+    keep_outlines(a, out, &outlines, &kept)
+}
+pub const SPECK: usize = 8;
+pub fn circularity(
+    c: &opencv::core::Vector<opencv::core::Point>,
+) -> opencv::Result<f64> {
+    let perimeter = opencv::imgproc::arc_length(c, true)?;
+    let area = opencv::imgproc::contour_area(c, false)?;
+    Ok(
+        if perimeter > 0.0 {
+            (4.0 * std::f64::consts::PI * area / (perimeter * perimeter)).min(1.0)
+        } else {
+            0.0
+        },
+    )
+}
+pub fn aspect(c: &opencv::core::Vector<opencv::core::Point>) -> opencv::Result<f64> {
+    let size = opencv::imgproc::min_area_rect(c)?.size;
+    let (short, long) = (
+        size.width.min(size.height) as f64,
+        size.width.max(size.height) as f64,
+    );
+    Ok(if long > 0.0 { short / long } else { 0.0 })
+}
+pub fn solidity(c: &opencv::core::Vector<opencv::core::Point>) -> opencv::Result<f64> {
+    let mut hull = opencv::core::Vector::<opencv::core::Point>::new();
+    opencv::imgproc::convex_hull(c, &mut hull, false, true)?;
+    let hull_area = opencv::imgproc::contour_area(&hull, false)?;
+    Ok(
+        if hull_area > 0.0 {
+            (opencv::imgproc::contour_area(c, false)? / hull_area).min(1.0)
+        } else {
+            0.0
+        },
+    )
+}
+pub fn centre(
+    c: &opencv::core::Vector<opencv::core::Point>,
+) -> opencv::Result<(f64, f64)> {
+    let m = opencv::imgproc::moments(c, false)?;
+    if m.m00 > 0.0 {
+        return Ok((m.m10 / m.m00, m.m01 / m.m00));
+    }
+    let first = c.get(0)?;
+    Ok((first.x as f64, first.y as f64))
+}
 pub fn output_mask(last: &opencv::core::Mat) -> opencv::Result<opencv::core::Mat> {
     let mut mask = opencv::core::Mat::default();
     opencv::imgproc::threshold(
@@ -7577,8 +14383,8 @@ pub fn detect(bgr: &opencv::core::Mat) -> opencv::Result<opencv::core::Mat> {
     output_mask(&n49_multiply)
 }
 }
-pub mod g36 {
-//! CGP-IP detector exported by evovis from test genome 36 (seed 3).
+pub mod g41 {
+//! CGP-IP detector exported by evovis from test genome 41 (seed 3).
 //!
 //! Seed 3, 0 generations, 4 active steps. Train: MCC 0.000, F1 0.000, IoU 0.000.
 //!
@@ -7705,6 +14511,134 @@ pub fn input_channels(
         ],
     )
 }
+pub fn foreground(a: &opencv::core::Mat) -> opencv::Result<opencv::core::Mat> {
+    let mut fg = opencv::core::Mat::default();
+    opencv::imgproc::threshold(
+        a,
+        &mut fg,
+        127.0,
+        255.0,
+        opencv::imgproc::THRESH_BINARY,
+    )?;
+    Ok(fg)
+}
+pub fn outlines(
+    a: &opencv::core::Mat,
+) -> opencv::Result<opencv::core::Vector<opencv::core::Vector<opencv::core::Point>>> {
+    let mut outlines = opencv::core::Vector::<
+        opencv::core::Vector<opencv::core::Point>,
+    >::new();
+    opencv::imgproc::find_contours(
+        &foreground(a)?,
+        &mut outlines,
+        opencv::imgproc::RETR_EXTERNAL,
+        opencv::imgproc::CHAIN_APPROX_NONE,
+        opencv::core::Point::new(0, 0),
+    )?;
+    Ok(outlines)
+}
+pub fn keep_outlines(
+    a: &opencv::core::Mat,
+    out: &mut opencv::core::Mat,
+    outlines: &opencv::core::Vector<opencv::core::Vector<opencv::core::Point>>,
+    kept: &[i32],
+) -> opencv::Result<()> {
+    use opencv::prelude::*;
+    let mut filled = opencv::core::Mat::new_size_with_default(
+        a.size()?,
+        opencv::core::CV_8UC1,
+        opencv::core::Scalar::all(0.0),
+    )?;
+    for &i in kept {
+        opencv::imgproc::draw_contours(
+            &mut filled,
+            outlines,
+            i,
+            opencv::core::Scalar::all(255.0),
+            opencv::imgproc::FILLED,
+            opencv::imgproc::LINE_8,
+            &opencv::core::no_array(),
+            i32::MAX,
+            opencv::core::Point::new(0, 0),
+        )?;
+    }
+    opencv::core::bitwise_and(&filled, &foreground(a)?, out, &opencv::core::no_array())
+}
+pub fn keep_regions(
+    a: &opencv::core::Mat,
+    out: &mut opencv::core::Mat,
+    least_points: usize,
+    keep: impl Fn(&opencv::core::Vector<opencv::core::Point>) -> opencv::Result<bool>,
+) -> opencv::Result<()> {
+    let outlines = outlines(a)?;
+    let mut kept = Vec::new();
+    for (i, c) in outlines.iter().enumerate() {
+        if c.len() >= least_points && keep(&c)? {
+            kept.push(i as i32);
+        }
+    }
+    keep_outlines(a, out, &outlines, &kept)
+}
+pub fn keep_best(
+    a: &opencv::core::Mat,
+    out: &mut opencv::core::Mat,
+    score: impl Fn(&opencv::core::Vector<opencv::core::Point>) -> opencv::Result<f64>,
+) -> opencv::Result<()> {
+    let outlines = outlines(a)?;
+    let mut best: Option<(i32, f64)> = None;
+    for (i, c) in outlines.iter().enumerate() {
+        let s = score(&c)?;
+        if best.is_none_or(|(_, b)| s > b) {
+            best = Some((i as i32, s));
+        }
+    }
+    let kept: Vec<i32> = best.map(|(i, _)| i).into_iter().collect();
+    keep_outlines(a, out, &outlines, &kept)
+}
+pub const SPECK: usize = 8;
+pub fn circularity(
+    c: &opencv::core::Vector<opencv::core::Point>,
+) -> opencv::Result<f64> {
+    let perimeter = opencv::imgproc::arc_length(c, true)?;
+    let area = opencv::imgproc::contour_area(c, false)?;
+    Ok(
+        if perimeter > 0.0 {
+            (4.0 * std::f64::consts::PI * area / (perimeter * perimeter)).min(1.0)
+        } else {
+            0.0
+        },
+    )
+}
+pub fn aspect(c: &opencv::core::Vector<opencv::core::Point>) -> opencv::Result<f64> {
+    let size = opencv::imgproc::min_area_rect(c)?.size;
+    let (short, long) = (
+        size.width.min(size.height) as f64,
+        size.width.max(size.height) as f64,
+    );
+    Ok(if long > 0.0 { short / long } else { 0.0 })
+}
+pub fn solidity(c: &opencv::core::Vector<opencv::core::Point>) -> opencv::Result<f64> {
+    let mut hull = opencv::core::Vector::<opencv::core::Point>::new();
+    opencv::imgproc::convex_hull(c, &mut hull, false, true)?;
+    let hull_area = opencv::imgproc::contour_area(&hull, false)?;
+    Ok(
+        if hull_area > 0.0 {
+            (opencv::imgproc::contour_area(c, false)? / hull_area).min(1.0)
+        } else {
+            0.0
+        },
+    )
+}
+pub fn centre(
+    c: &opencv::core::Vector<opencv::core::Point>,
+) -> opencv::Result<(f64, f64)> {
+    let m = opencv::imgproc::moments(c, false)?;
+    if m.m00 > 0.0 {
+        return Ok((m.m10 / m.m00, m.m01 / m.m00));
+    }
+    let first = c.get(0)?;
+    Ok((first.x as f64, first.y as f64))
+}
 pub fn output_mask(last: &opencv::core::Mat) -> opencv::Result<opencv::core::Mat> {
     let mut mask = opencv::core::Mat::default();
     opencv::imgproc::threshold(
@@ -7803,5 +14737,5 @@ pub fn detect(bgr: &opencv::core::Mat) -> opencv::Result<opencv::core::Mat> {
 }
 }
 /// The genomes the modules were exported from, as JSON.
-pub const GENOMES: &[&str] = &["{\"nodes\":[{\"function\":\"black_hat\",\"inputs\":[4,5],\"real\":0.01472936871737307,\"ints\":[11,8],\"gabor\":[0.19534721808977684,0.580058142049031]},{\"function\":\"erode\",\"inputs\":[3,6],\"real\":0.870853005826258,\"ints\":[7,12],\"gabor\":[0.1542912742358562,0.8807117723618907]},{\"function\":\"rescale\",\"inputs\":[6,4],\"real\":0.2152911278065548,\"ints\":[5,0],\"gabor\":[0.5778625178533938,0.05029034256996834]},{\"function\":\"max\",\"inputs\":[9,4],\"real\":0.20455714671651348,\"ints\":[9,14],\"gabor\":[0.8350745180119279,0.7631634492103196]},{\"function\":\"absdiff\",\"inputs\":[5,8],\"real\":-0.9074588055949055,\"ints\":[14,8],\"gabor\":[0.9924338643808688,0.7074194466620976]},{\"function\":\"canny\",\"inputs\":[6,8],\"real\":0.3462479071045701,\"ints\":[6,5],\"gabor\":[0.3423054843230364,0.40130347358682417]},{\"function\":\"box\",\"inputs\":[0,10],\"real\":-0.8556057890229942,\"ints\":[2,1],\"gabor\":[0.4367775587767515,0.6918990014682125]},{\"function\":\"inp\",\"inputs\":[12,6],\"real\":-0.023800991292167062,\"ints\":[14,6],\"gabor\":[0.5228925709595407,0.2952515652917449]},{\"function\":\"dilate\",\"inputs\":[13,12],\"real\":-0.4169729352183773,\"ints\":[4,7],\"gabor\":[0.3323047523501508,0.5235414200549398]},{\"function\":\"min\",\"inputs\":[1,6],\"real\":-0.7403288190262995,\"ints\":[11,5],\"gabor\":[0.6362040919831424,0.4414622173021583]},{\"function\":\"rescale\",\"inputs\":[5,9],\"real\":0.7742498128969735,\"ints\":[2,1],\"gabor\":[0.2555402242550544,0.5927605524145994]},{\"function\":\"laplacian\",\"inputs\":[2,10],\"real\":0.3541063244285123,\"ints\":[13,4],\"gabor\":[0.39204356565943055,0.14105897703763937]},{\"function\":\"add\",\"inputs\":[12,9],\"real\":0.6194569963103609,\"ints\":[14,5],\"gabor\":[0.24002900965649188,0.69401634457035]},{\"function\":\"skip\",\"inputs\":[12,12],\"real\":-0.47233622423731525,\"ints\":[7,11],\"gabor\":[0.7875468385691846,0.41268811073753686]},{\"function\":\"sobel_y\",\"inputs\":[7,7],\"real\":-0.1537226003715615,\"ints\":[3,6],\"gabor\":[0.5508837320475037,0.40341884700753394]},{\"function\":\"canny\",\"inputs\":[7,8],\"real\":0.8399951503485843,\"ints\":[9,13],\"gabor\":[0.5609129818767324,0.6611218669569991]},{\"function\":\"local_max\",\"inputs\":[9,21],\"real\":-0.5956574493049809,\"ints\":[5,6],\"gabor\":[0.04282163431907615,0.8407696054885623]},{\"function\":\"local_max\",\"inputs\":[22,9],\"real\":0.29789704671658823,\"ints\":[3,7],\"gabor\":[0.5140885450414534,0.051746271215795225]},{\"function\":\"unsharpen\",\"inputs\":[14,9],\"real\":0.7455881212227888,\"ints\":[14,15],\"gabor\":[0.4992495779457544,0.2678791149532418]},{\"function\":\"normalize\",\"inputs\":[3,17],\"real\":0.21979058371671112,\"ints\":[0,5],\"gabor\":[0.8630223033539068,0.23980059570012457]},{\"function\":\"const\",\"inputs\":[23,11],\"real\":-0.49093613761659327,\"ints\":[8,13],\"gabor\":[0.17651012217968853,0.5249232890485902]},{\"function\":\"mul_const\",\"inputs\":[8,10],\"real\":0.24688761655952485,\"ints\":[6,11],\"gabor\":[0.6900622195485284,0.814303203803421]},{\"function\":\"pow\",\"inputs\":[5,6],\"real\":-0.6011750920429293,\"ints\":[11,8],\"gabor\":[0.4080870282724891,0.44123261042263695]},{\"function\":\"gabor\",\"inputs\":[28,14],\"real\":-0.838648986926323,\"ints\":[3,9],\"gabor\":[0.7327221911757771,0.1601139913659544]},{\"function\":\"in_range\",\"inputs\":[6,18],\"real\":0.2310067872522108,\"ints\":[13,13],\"gabor\":[0.6282355874931311,0.337190702035415]},{\"function\":\"inp\",\"inputs\":[13,22],\"real\":-0.5107781896890935,\"ints\":[12,2],\"gabor\":[0.1255100871458339,0.6796861178793439]},{\"function\":\"bilateral\",\"inputs\":[6,20],\"real\":0.44054324416652957,\"ints\":[3,13],\"gabor\":[0.4658963408173835,0.3772306037566424]},{\"function\":\"local_min\",\"inputs\":[11,8],\"real\":0.7930911278060693,\"ints\":[5,4],\"gabor\":[0.9148824313482489,0.09720011335195022]},{\"function\":\"sqrt\",\"inputs\":[8,21],\"real\":-0.7540986579154616,\"ints\":[5,4],\"gabor\":[0.7742753231100288,0.5517546585073276]},{\"function\":\"pow\",\"inputs\":[33,31],\"real\":0.3348714146375942,\"ints\":[5,12],\"gabor\":[0.8850119566645529,0.3684197938019098]}]}", "{\"nodes\":[{\"function\":\"erode\",\"inputs\":[2,6],\"real\":-0.5779106146281663,\"ints\":[9,6],\"gabor\":[0.8324553904168597,0.9136066642319063]},{\"function\":\"otsu\",\"inputs\":[3,3],\"real\":-0.6946946071879747,\"ints\":[0,13],\"gabor\":[0.7066240720855617,0.4832571563375021]},{\"function\":\"local_min\",\"inputs\":[5,7],\"real\":0.9524499928110552,\"ints\":[4,7],\"gabor\":[0.45143742055014213,0.0366854586825307]},{\"function\":\"const\",\"inputs\":[7,9],\"real\":0.8942349538139491,\"ints\":[4,2],\"gabor\":[0.34368411127047893,0.48030224726647996]},{\"function\":\"mul_const\",\"inputs\":[4,10],\"real\":0.5864968644518855,\"ints\":[0,4],\"gabor\":[0.8863039198762572,0.817417793563922]},{\"function\":\"sqrt\",\"inputs\":[2,1],\"real\":-0.7990908221708288,\"ints\":[0,15],\"gabor\":[0.6949953001955276,0.10824545758198023]},{\"function\":\"subtract\",\"inputs\":[7,1],\"real\":0.05252766456955449,\"ints\":[11,3],\"gabor\":[0.41524500730992764,0.9882777547354662]},{\"function\":\"add_const\",\"inputs\":[2,8],\"real\":0.6077776814584812,\"ints\":[14,9],\"gabor\":[0.89960765466175,0.3793073139560945]},{\"function\":\"black_hat\",\"inputs\":[7,11],\"real\":-0.8740948606644809,\"ints\":[5,11],\"gabor\":[0.16733441516426817,0.23503456876653428]},{\"function\":\"log\",\"inputs\":[10,9],\"real\":0.8728655369969638,\"ints\":[11,5],\"gabor\":[0.9073227638368448,0.9961967994454823]},{\"function\":\"rescale\",\"inputs\":[15,16],\"real\":-0.3922084594460111,\"ints\":[8,11],\"gabor\":[0.3417964197345835,0.8294458951727979]},{\"function\":\"close\",\"inputs\":[17,8],\"real\":0.29675050873182496,\"ints\":[11,9],\"gabor\":[0.06514621195402426,0.24056326702027664]},{\"function\":\"otsu_inv\",\"inputs\":[7,15],\"real\":0.4125052831908129,\"ints\":[5,4],\"gabor\":[0.558950539271936,0.06150267240346596]},{\"function\":\"pow\",\"inputs\":[0,17],\"real\":0.3082208578449728,\"ints\":[13,3],\"gabor\":[0.6206961614968898,0.36287686570699207]},{\"function\":\"local_min\",\"inputs\":[5,2],\"real\":0.3159008636062479,\"ints\":[8,1],\"gabor\":[0.11248890774800713,0.9250138996297275]},{\"function\":\"sqrt\",\"inputs\":[15,3],\"real\":-0.20567624881166635,\"ints\":[7,14],\"gabor\":[0.8799095794912366,0.06705854873299577]},{\"function\":\"or\",\"inputs\":[19,4],\"real\":-0.6633881228239091,\"ints\":[14,10],\"gabor\":[0.4280498954759422,0.9316831615376862]},{\"function\":\"inpp\",\"inputs\":[5,14],\"real\":0.43762352989132136,\"ints\":[10,12],\"gabor\":[0.9630350703365209,0.749278260437718]},{\"function\":\"gaussian\",\"inputs\":[2,12],\"real\":0.6948942689520807,\"ints\":[6,1],\"gabor\":[0.682576440143231,0.015952411491958696]},{\"function\":\"equalize_hist\",\"inputs\":[7,0],\"real\":0.6178295079789602,\"ints\":[9,8],\"gabor\":[0.02187618067882746,0.31455519831425227]},{\"function\":\"log\",\"inputs\":[20,10],\"real\":-0.5077261957413302,\"ints\":[13,14],\"gabor\":[0.9763730370011103,0.8429877908283316]},{\"function\":\"sobel_mag\",\"inputs\":[18,11],\"real\":0.7206802121117919,\"ints\":[12,13],\"gabor\":[0.430208928503792,0.05547467628096281]},{\"function\":\"inp\",\"inputs\":[16,26],\"real\":-0.6420597050461319,\"ints\":[15,2],\"gabor\":[0.9803974347576292,0.9452813202829742]},{\"function\":\"skip\",\"inputs\":[27,9],\"real\":-0.4674770932218131,\"ints\":[15,4],\"gabor\":[0.8407100403575978,0.7631445536144321]},{\"function\":\"sobel_mag\",\"inputs\":[7,5],\"real\":-0.8407421136061601,\"ints\":[13,10],\"gabor\":[0.48820283810899556,0.07437235324618618]},{\"function\":\"adaptive_threshold\",\"inputs\":[26,20],\"real\":0.7951790211675585,\"ints\":[6,12],\"gabor\":[0.9986130922304552,0.5877841302080156]},{\"function\":\"or\",\"inputs\":[21,29],\"real\":0.6012020194365424,\"ints\":[8,12],\"gabor\":[0.7824535233929402,0.5751992337986149]},{\"function\":\"open\",\"inputs\":[24,12],\"real\":0.12864990555538824,\"ints\":[4,12],\"gabor\":[0.7364108841356372,0.7730997423440156]},{\"function\":\"close\",\"inputs\":[15,6],\"real\":0.2328417453166196,\"ints\":[2,7],\"gabor\":[0.5698440877397408,0.872169409077812]},{\"function\":\"equalize_hist\",\"inputs\":[7,14],\"real\":-0.9244358948855762,\"ints\":[7,3],\"gabor\":[0.7405474950182844,0.08498744906711275]}]}", "{\"nodes\":[{\"function\":\"max\",\"inputs\":[6,3],\"real\":-0.9354462504627041,\"ints\":[12,3],\"gabor\":[0.1817957912239574,0.8144364483240261]},{\"function\":\"threshold\",\"inputs\":[1,7],\"real\":-0.9669063215477629,\"ints\":[5,2],\"gabor\":[0.22893456673924484,0.751045455826076]},{\"function\":\"laplacian\",\"inputs\":[8,2],\"real\":-0.2516957273195568,\"ints\":[12,14],\"gabor\":[0.43347258423640267,0.7386115582431616]},{\"function\":\"otsu\",\"inputs\":[9,8],\"real\":0.374647992644932,\"ints\":[13,13],\"gabor\":[0.015467854022700012,0.5774262351340085]},{\"function\":\"rescale\",\"inputs\":[7,6],\"real\":-0.14389693403069215,\"ints\":[9,10],\"gabor\":[0.1028530759339088,0.1838574893168501]},{\"function\":\"inp\",\"inputs\":[4,7],\"real\":-0.8723698148655483,\"ints\":[11,1],\"gabor\":[0.14037098584232544,0.44543089066622654]},{\"function\":\"shift_down\",\"inputs\":[2,6],\"real\":-0.4817582955599149,\"ints\":[0,4],\"gabor\":[0.4211145077518166,0.04619317693718439]},{\"function\":\"open\",\"inputs\":[3,9],\"real\":0.9467116300909764,\"ints\":[2,11],\"gabor\":[0.11293138073859676,0.3582837926885143]},{\"function\":\"average\",\"inputs\":[4,0],\"real\":0.29968723700068534,\"ints\":[3,9],\"gabor\":[0.04540072375492077,0.7599102948044725]},{\"function\":\"min\",\"inputs\":[4,3],\"real\":-0.2702338236611066,\"ints\":[13,14],\"gabor\":[0.1327588246619671,0.9326032753247468]},{\"function\":\"and\",\"inputs\":[12,0],\"real\":-0.897325042780837,\"ints\":[11,9],\"gabor\":[0.6889243118585513,0.8192139806535925]},{\"function\":\"inp\",\"inputs\":[5,11],\"real\":-0.998143066478558,\"ints\":[6,8],\"gabor\":[0.17328238462195045,0.017218356535508184]},{\"function\":\"min\",\"inputs\":[4,8],\"real\":-0.1754826035150039,\"ints\":[2,0],\"gabor\":[0.5842514794949543,0.9127731100266574]},{\"function\":\"const\",\"inputs\":[7,9],\"real\":-0.033279223431584626,\"ints\":[13,12],\"gabor\":[0.28695321607586055,0.5280762278533442]},{\"function\":\"local_max\",\"inputs\":[6,9],\"real\":0.5757897767779712,\"ints\":[1,5],\"gabor\":[0.6013257313679794,0.41789088216239745]},{\"function\":\"add\",\"inputs\":[12,7],\"real\":-0.08638730971599573,\"ints\":[3,9],\"gabor\":[0.56893192398181,0.2698321518790816]},{\"function\":\"mul_const\",\"inputs\":[0,1],\"real\":-0.9949202089783804,\"ints\":[15,10],\"gabor\":[0.9309617711229363,0.24742438741467287]},{\"function\":\"close\",\"inputs\":[19,2],\"real\":0.2898668157552384,\"ints\":[4,15],\"gabor\":[0.4591284066728134,0.9379412105777811]},{\"function\":\"add_const\",\"inputs\":[0,11],\"real\":0.6559878554210932,\"ints\":[6,1],\"gabor\":[0.13915896977726838,0.40111529605602536]},{\"function\":\"shift_up\",\"inputs\":[6,19],\"real\":-0.06035609405985154,\"ints\":[8,5],\"gabor\":[0.4027716279958389,0.7334130524072204]},{\"function\":\"const\",\"inputs\":[12,4],\"real\":0.1073157880608493,\"ints\":[9,8],\"gabor\":[0.7381596805588309,0.016859111681468697]},{\"function\":\"median\",\"inputs\":[11,18],\"real\":0.046752514262637934,\"ints\":[6,15],\"gabor\":[0.41134068682202685,0.6064339634399489]},{\"function\":\"canny\",\"inputs\":[10,12],\"real\":0.49053263401490854,\"ints\":[14,0],\"gabor\":[0.6110812326732442,0.8600150442089178]},{\"function\":\"open\",\"inputs\":[27,0],\"real\":-0.5529324798914876,\"ints\":[14,12],\"gabor\":[0.6532248500265616,0.8956284468219202]},{\"function\":\"shift_up\",\"inputs\":[26,28],\"real\":-0.19683192231348157,\"ints\":[3,11],\"gabor\":[0.3343972783201594,0.6447293839524582]},{\"function\":\"equalize_hist\",\"inputs\":[3,16],\"real\":-0.23816373232903132,\"ints\":[6,13],\"gabor\":[0.8118665605121287,0.8396536106083627]},{\"function\":\"average\",\"inputs\":[27,19],\"real\":0.40550830563555573,\"ints\":[2,9],\"gabor\":[0.8165770834506123,0.41085717625409934]},{\"function\":\"morph_gradient\",\"inputs\":[13,8],\"real\":0.9128045655610091,\"ints\":[8,8],\"gabor\":[0.9784566708820925,0.36809135214504973]},{\"function\":\"shift_up\",\"inputs\":[14,14],\"real\":-0.6431584931606968,\"ints\":[3,14],\"gabor\":[0.7230585465730865,0.8609452595826801]},{\"function\":\"local_avg\",\"inputs\":[21,25],\"real\":-0.30720347119731173,\"ints\":[14,1],\"gabor\":[0.42473881007449377,0.7268161492828378]}]}", "{\"nodes\":[{\"function\":\"absdiff\",\"inputs\":[4,4],\"real\":0.8316729907325011,\"ints\":[5,12],\"gabor\":[0.7804253299449657,0.2985172394188098]},{\"function\":\"equalize_hist\",\"inputs\":[2,1],\"real\":-0.5619863436160628,\"ints\":[9,4],\"gabor\":[0.24927645893198513,0.80826980939693]},{\"function\":\"exp\",\"inputs\":[8,4],\"real\":-0.0017450789831237046,\"ints\":[11,15],\"gabor\":[0.01611218946184345,0.5324071923353346]},{\"function\":\"log\",\"inputs\":[2,6],\"real\":0.8118030049843594,\"ints\":[5,14],\"gabor\":[0.5865958621520759,0.6109577787622857]},{\"function\":\"and\",\"inputs\":[5,9],\"real\":0.5748690895801674,\"ints\":[4,0],\"gabor\":[0.9777806619509393,0.5537466848216746]},{\"function\":\"adaptive_threshold\",\"inputs\":[5,3],\"real\":0.1192833905564421,\"ints\":[12,4],\"gabor\":[0.42585697053519955,0.2915806252120281]},{\"function\":\"exp\",\"inputs\":[0,7],\"real\":-0.9078757269518007,\"ints\":[13,3],\"gabor\":[0.19832549260948173,0.8032484271093632]},{\"function\":\"threshold\",\"inputs\":[7,10],\"real\":-0.4635907659482803,\"ints\":[14,1],\"gabor\":[0.6107401788018139,0.013507589096009687]},{\"function\":\"average\",\"inputs\":[2,14],\"real\":0.4199901553254719,\"ints\":[5,9],\"gabor\":[0.1615022531820931,0.26335027016792045]},{\"function\":\"sqrt\",\"inputs\":[3,11],\"real\":-0.39063465556663424,\"ints\":[14,11],\"gabor\":[0.5054422264436036,0.5348123553805733]},{\"function\":\"sobel_mag\",\"inputs\":[7,15],\"real\":0.5822385714759828,\"ints\":[0,6],\"gabor\":[0.8138955134077832,0.14096819353634826]},{\"function\":\"top_hat\",\"inputs\":[10,1],\"real\":0.38935399242583557,\"ints\":[13,4],\"gabor\":[0.8045969991494997,0.20036341724736872]},{\"function\":\"box\",\"inputs\":[4,9],\"real\":0.8484395810370269,\"ints\":[12,2],\"gabor\":[0.8746001249967335,0.713662054463136]},{\"function\":\"otsu\",\"inputs\":[4,11],\"real\":-0.45508143513143207,\"ints\":[1,2],\"gabor\":[0.5804852964097877,0.4341209850539858]},{\"function\":\"threshold\",\"inputs\":[11,4],\"real\":0.5630803992117919,\"ints\":[4,7],\"gabor\":[0.07729309013174634,0.11072043142968346]},{\"function\":\"inp\",\"inputs\":[7,16],\"real\":0.5440740948806506,\"ints\":[15,1],\"gabor\":[0.10477810548016597,0.9882637008728721]},{\"function\":\"laplacian\",\"inputs\":[20,12],\"real\":-0.4436616594648912,\"ints\":[12,3],\"gabor\":[0.8978869979732524,0.19607642084054455]},{\"function\":\"canny\",\"inputs\":[5,4],\"real\":-0.32019291163695796,\"ints\":[6,0],\"gabor\":[0.8008263394484529,0.46032153166876943]},{\"function\":\"absdiff\",\"inputs\":[22,0],\"real\":0.6827157870882274,\"ints\":[12,15],\"gabor\":[0.1397120539571366,0.4680355808857639]},{\"function\":\"inp\",\"inputs\":[6,11],\"real\":-0.6442357185028476,\"ints\":[15,4],\"gabor\":[0.6919096214054907,0.5224598731085726]},{\"function\":\"local_min\",\"inputs\":[26,20],\"real\":0.4734324690679692,\"ints\":[12,9],\"gabor\":[0.7416453634563387,0.5978592659682598]},{\"function\":\"bilateral\",\"inputs\":[5,4],\"real\":-0.8610283723491525,\"ints\":[6,0],\"gabor\":[0.7659837311049089,0.8429110882101323]},{\"function\":\"local_max\",\"inputs\":[2,23],\"real\":-0.7866638511867285,\"ints\":[4,9],\"gabor\":[0.5853265716510729,0.7272502694138425]},{\"function\":\"max\",\"inputs\":[16,15],\"real\":-0.7882694484645194,\"ints\":[11,3],\"gabor\":[0.008702164264965617,0.6947685295318247]},{\"function\":\"median\",\"inputs\":[17,18],\"real\":-0.19381780732136722,\"ints\":[5,6],\"gabor\":[0.351549708205356,0.7518523757266011]},{\"function\":\"skip\",\"inputs\":[15,21],\"real\":0.7967613227583246,\"ints\":[7,9],\"gabor\":[0.13782277979034396,0.5965071153779058]},{\"function\":\"exp\",\"inputs\":[11,7],\"real\":-0.25704003442595225,\"ints\":[15,9],\"gabor\":[0.946427389637267,0.586006042425899]},{\"function\":\"dilate\",\"inputs\":[12,27],\"real\":-0.5233908646630985,\"ints\":[4,1],\"gabor\":[0.648509205345432,0.5219769187618306]},{\"function\":\"dilate\",\"inputs\":[20,8],\"real\":0.08969915177655574,\"ints\":[9,1],\"gabor\":[0.7575237962050305,0.503706977011573]},{\"function\":\"skip\",\"inputs\":[30,21],\"real\":-0.8946210671303154,\"ints\":[15,5],\"gabor\":[0.08165471026767346,0.6951942357363592]}]}", "{\"nodes\":[{\"function\":\"const\",\"inputs\":[5,4],\"real\":-0.03432751397145095,\"ints\":[14,14],\"gabor\":[0.29035329044831837,0.06222660168758831]},{\"function\":\"shift_down\",\"inputs\":[2,0],\"real\":-0.03889225381640493,\"ints\":[14,9],\"gabor\":[0.9348301526720855,0.8744495139164019]},{\"function\":\"shift_up\",\"inputs\":[5,6],\"real\":-0.08882362007360856,\"ints\":[12,14],\"gabor\":[0.36242845332647877,0.7107469269760243]},{\"function\":\"otsu_inv\",\"inputs\":[7,4],\"real\":-0.04179373725961533,\"ints\":[0,0],\"gabor\":[0.508767774419383,0.6908649901525756]},{\"function\":\"laplacian\",\"inputs\":[8,0],\"real\":0.8085199263951788,\"ints\":[10,4],\"gabor\":[0.7805864986082183,0.07785526794799869]},{\"function\":\"rescale\",\"inputs\":[7,10],\"real\":0.17933117688836075,\"ints\":[12,11],\"gabor\":[0.25355995959939204,0.7725240150923707]},{\"function\":\"dilate\",\"inputs\":[0,3],\"real\":0.09246333888456215,\"ints\":[12,12],\"gabor\":[0.8572323126756682,0.13487026012473247]},{\"function\":\"black_hat\",\"inputs\":[3,3],\"real\":0.6611673476064825,\"ints\":[15,5],\"gabor\":[0.18528665234425068,0.18165974533316587]},{\"function\":\"pow\",\"inputs\":[7,1],\"real\":-0.791338539097397,\"ints\":[4,8],\"gabor\":[0.2836567129631018,0.763122190924618]},{\"function\":\"multiply\",\"inputs\":[15,13],\"real\":0.8233819921399119,\"ints\":[3,8],\"gabor\":[0.9609827505644508,0.12980443703919975]},{\"function\":\"otsu_inv\",\"inputs\":[16,0],\"real\":0.6128179907179097,\"ints\":[3,8],\"gabor\":[0.39081797716940136,0.5779507245464923]},{\"function\":\"add\",\"inputs\":[14,5],\"real\":0.5488739338420521,\"ints\":[8,5],\"gabor\":[0.08778998541714089,0.7027191066668255]},{\"function\":\"sobel_x\",\"inputs\":[7,13],\"real\":-0.24313266476758244,\"ints\":[3,9],\"gabor\":[0.2177190565409206,0.6363310397601161]},{\"function\":\"sobel_y\",\"inputs\":[19,17],\"real\":0.0890941470986264,\"ints\":[4,1],\"gabor\":[0.4877576423017773,0.6747192096755106]},{\"function\":\"skip\",\"inputs\":[1,8],\"real\":0.19161570808582384,\"ints\":[4,5],\"gabor\":[0.8043699939272151,0.9730619864683727]},{\"function\":\"add\",\"inputs\":[1,6],\"real\":0.9495651778674485,\"ints\":[10,7],\"gabor\":[0.5480759907468895,0.9785021758070824]},{\"function\":\"absdiff\",\"inputs\":[16,22],\"real\":0.746383130529849,\"ints\":[8,10],\"gabor\":[0.42663195187835234,0.7680991119440748]},{\"function\":\"local_normalize\",\"inputs\":[19,23],\"real\":0.2192269043286581,\"ints\":[5,0],\"gabor\":[0.5765180193432435,0.7693908272248269]},{\"function\":\"add_const\",\"inputs\":[1,2],\"real\":-0.4886944650439369,\"ints\":[6,6],\"gabor\":[0.5228520326803974,0.5375111980142153]},{\"function\":\"shift_right\",\"inputs\":[1,11],\"real\":-0.6861217777967004,\"ints\":[5,3],\"gabor\":[0.3391557723371137,0.18590284295165027]},{\"function\":\"open\",\"inputs\":[10,10],\"real\":0.9083184138631717,\"ints\":[2,6],\"gabor\":[0.44560512422613363,0.0633121644778285]},{\"function\":\"min\",\"inputs\":[15,21],\"real\":0.6655501472301788,\"ints\":[5,8],\"gabor\":[0.593860062335227,0.5570614842549941]},{\"function\":\"otsu_inv\",\"inputs\":[26,10],\"real\":-0.35628799275228173,\"ints\":[9,12],\"gabor\":[0.9242462431211644,0.24228561792729386]},{\"function\":\"sobel_mag\",\"inputs\":[2,1],\"real\":-0.735961919130006,\"ints\":[7,8],\"gabor\":[0.7391174156698759,0.3026357080244284]},{\"function\":\"add_const\",\"inputs\":[26,8],\"real\":0.268511697511137,\"ints\":[1,11],\"gabor\":[0.7672810287372474,0.8795933830932128]},{\"function\":\"multiply\",\"inputs\":[8,29],\"real\":-0.027067957224678363,\"ints\":[7,10],\"gabor\":[0.7745130400165883,0.9457690757781156]},{\"function\":\"local_max\",\"inputs\":[25,4],\"real\":0.020873680191217936,\"ints\":[10,10],\"gabor\":[0.6583909433204866,0.7673701835611604]},{\"function\":\"top_hat\",\"inputs\":[31,13],\"real\":-0.2646045098814507,\"ints\":[3,1],\"gabor\":[0.8399996294941972,0.41993143966676016]},{\"function\":\"multiply\",\"inputs\":[8,5],\"real\":0.5163260859523611,\"ints\":[7,14],\"gabor\":[0.5248987150810485,0.6538109570267876]},{\"function\":\"shift_down\",\"inputs\":[33,30],\"real\":0.450864332926328,\"ints\":[5,14],\"gabor\":[0.8540446657788088,0.7344637124707638]}]}", "{\"nodes\":[{\"function\":\"average\",\"inputs\":[1,1],\"real\":-0.00912780933306534,\"ints\":[13,4],\"gabor\":[0.8315421435672996,0.29129384514561285]},{\"function\":\"pow\",\"inputs\":[0,7],\"real\":0.4125650370879992,\"ints\":[9,9],\"gabor\":[0.8108826471507777,0.9179266097148133]},{\"function\":\"laplacian\",\"inputs\":[3,3],\"real\":-0.37074541109971193,\"ints\":[9,8],\"gabor\":[0.2031750101152554,0.8591576101843466]},{\"function\":\"local_normalize\",\"inputs\":[8,3],\"real\":-0.6688630794857868,\"ints\":[8,11],\"gabor\":[0.04496013360972739,0.5678827913359978]},{\"function\":\"shift_down\",\"inputs\":[3,1],\"real\":-0.7947611287794238,\"ints\":[11,0],\"gabor\":[0.9744161258651924,0.6793525023589939]},{\"function\":\"close\",\"inputs\":[9,1],\"real\":0.47165982551710117,\"ints\":[3,6],\"gabor\":[0.34949171673994983,0.690511635448922]},{\"function\":\"shift_up\",\"inputs\":[4,7],\"real\":-0.6234573857031203,\"ints\":[15,7],\"gabor\":[0.1868589794465485,0.5272521737264733]},{\"function\":\"or\",\"inputs\":[11,1],\"real\":0.5996301420672272,\"ints\":[12,2],\"gabor\":[0.08943932287271084,0.410349536503396]},{\"function\":\"local_avg\",\"inputs\":[11,13],\"real\":0.6806099699863983,\"ints\":[12,13],\"gabor\":[0.2150899069717518,0.6301060520062736]},{\"function\":\"pow\",\"inputs\":[10,8],\"real\":0.053875241778414296,\"ints\":[13,2],\"gabor\":[0.21821432388149997,0.5818248698506052]},{\"function\":\"dilate\",\"inputs\":[2,15],\"real\":-0.018953082642761743,\"ints\":[14,6],\"gabor\":[0.41572473771052754,0.8956539575290496]},{\"function\":\"canny\",\"inputs\":[16,0],\"real\":-0.943647163544274,\"ints\":[10,7],\"gabor\":[0.9263108606652215,0.6714248243635712]},{\"function\":\"or\",\"inputs\":[11,0],\"real\":0.6488210535386623,\"ints\":[14,5],\"gabor\":[0.37573638690769084,0.02370835242743574]},{\"function\":\"exp\",\"inputs\":[14,17],\"real\":0.045673049737365634,\"ints\":[4,10],\"gabor\":[0.7931680075191183,0.11544160920090962]},{\"function\":\"top_hat\",\"inputs\":[17,7],\"real\":0.5821134266454844,\"ints\":[4,9],\"gabor\":[0.14781242748387147,0.5892224907150088]},{\"function\":\"threshold_inv\",\"inputs\":[16,15],\"real\":0.39942991158943997,\"ints\":[15,13],\"gabor\":[0.5569533370296034,0.7861388556377404]},{\"function\":\"threshold\",\"inputs\":[7,10],\"real\":0.8414053938650414,\"ints\":[0,1],\"gabor\":[0.21588031817522157,0.2797977090905186]},{\"function\":\"threshold_inv\",\"inputs\":[9,16],\"real\":0.525610129949956,\"ints\":[15,7],\"gabor\":[0.6134029524512297,0.32185433538098485]},{\"function\":\"add\",\"inputs\":[15,2],\"real\":0.5637279734156015,\"ints\":[3,10],\"gabor\":[0.06555549540508743,0.42343821172197393]},{\"function\":\"local_avg\",\"inputs\":[11,3],\"real\":-0.6174043848206461,\"ints\":[15,8],\"gabor\":[0.0044441000208264025,0.24583279412382142]},{\"function\":\"multiply\",\"inputs\":[17,14],\"real\":-0.6925190529649923,\"ints\":[11,15],\"gabor\":[0.16074023334476628,0.15697022497042878]},{\"function\":\"inp\",\"inputs\":[19,13],\"real\":-0.6096335736150755,\"ints\":[0,12],\"gabor\":[0.7613922612541135,0.9047560293731804]},{\"function\":\"local_avg\",\"inputs\":[24,21],\"real\":-0.31855632301393966,\"ints\":[9,9],\"gabor\":[0.48744448141716035,0.847478915564482]},{\"function\":\"erode\",\"inputs\":[27,9],\"real\":0.5861781670037769,\"ints\":[12,7],\"gabor\":[0.8277724142819338,0.22969758339375024]},{\"function\":\"threshold\",\"inputs\":[25,8],\"real\":0.37618573693758783,\"ints\":[10,11],\"gabor\":[0.011812526598979245,0.2541492630981179]},{\"function\":\"local_max\",\"inputs\":[11,2],\"real\":0.970571178856714,\"ints\":[0,2],\"gabor\":[0.12171603242801732,0.00886503844365083]},{\"function\":\"multiply\",\"inputs\":[15,25],\"real\":-0.49345477592996945,\"ints\":[8,6],\"gabor\":[0.9344630465323018,0.5685943656410681]},{\"function\":\"average\",\"inputs\":[19,26],\"real\":0.8989982635115195,\"ints\":[0,2],\"gabor\":[0.0830675072147451,0.1271667994431187]},{\"function\":\"threshold\",\"inputs\":[21,23],\"real\":0.31543899812372267,\"ints\":[10,6],\"gabor\":[0.9148209840684547,0.06385322639367619]},{\"function\":\"shift_left\",\"inputs\":[13,21],\"real\":-0.4329980644043454,\"ints\":[14,2],\"gabor\":[0.6043620410732715,0.3641428849411785]}]}", "{\"nodes\":[{\"function\":\"and\",\"inputs\":[2,3],\"real\":-0.6689251258582205,\"ints\":[5,5],\"gabor\":[0.28560965456255594,0.09403976578991058]},{\"function\":\"threshold\",\"inputs\":[7,0],\"real\":-0.7856413008752554,\"ints\":[0,15],\"gabor\":[0.20099867625219314,0.3303738345979519]},{\"function\":\"log\",\"inputs\":[7,3],\"real\":0.28511800472324467,\"ints\":[0,6],\"gabor\":[0.8755091376087603,0.6760719919506002]},{\"function\":\"in_range\",\"inputs\":[0,1],\"real\":0.7786798916704303,\"ints\":[12,7],\"gabor\":[0.16112308886500148,0.6080760353610892]},{\"function\":\"or\",\"inputs\":[10,10],\"real\":-0.3702023091883202,\"ints\":[5,3],\"gabor\":[0.3174208268448233,0.5868159589598567]},{\"function\":\"median\",\"inputs\":[9,2],\"real\":0.07257505389655394,\"ints\":[1,11],\"gabor\":[0.06629006717910757,0.49461580967388574]},{\"function\":\"in_range\",\"inputs\":[4,10],\"real\":-0.7378093589547414,\"ints\":[7,15],\"gabor\":[0.8440144277089512,0.03589349733625613]},{\"function\":\"otsu\",\"inputs\":[5,2],\"real\":-0.018170269144718088,\"ints\":[7,14],\"gabor\":[0.9326909542901607,0.9933373567930992]},{\"function\":\"subtract\",\"inputs\":[4,14],\"real\":-0.8886916718724724,\"ints\":[6,2],\"gabor\":[0.556787637215636,0.9960399322712128]},{\"function\":\"equalize_hist\",\"inputs\":[15,10],\"real\":0.7022582797346999,\"ints\":[4,8],\"gabor\":[0.6684873178113448,0.6526635318093081]},{\"function\":\"dilate\",\"inputs\":[11,8],\"real\":-0.5933940145951775,\"ints\":[7,4],\"gabor\":[0.734369844557746,0.19857294190477992]},{\"function\":\"absdiff\",\"inputs\":[13,16],\"real\":0.04424920682622391,\"ints\":[7,7],\"gabor\":[0.899108803366719,0.8900987967274494]},{\"function\":\"otsu_inv\",\"inputs\":[3,3],\"real\":-0.11915542336760243,\"ints\":[7,13],\"gabor\":[0.8256777321828903,0.7206657258372768]},{\"function\":\"adaptive_threshold\",\"inputs\":[3,7],\"real\":-0.7584788347773563,\"ints\":[10,7],\"gabor\":[0.09844172264813,0.7363519892019885]},{\"function\":\"threshold\",\"inputs\":[9,3],\"real\":0.05124239090353333,\"ints\":[12,12],\"gabor\":[0.4507005030229012,0.7254431760569988]},{\"function\":\"log\",\"inputs\":[4,16],\"real\":-0.885524544552684,\"ints\":[2,4],\"gabor\":[0.44930019326506065,0.3734197345039314]},{\"function\":\"local_avg\",\"inputs\":[19,18],\"real\":0.8341278159160166,\"ints\":[14,3],\"gabor\":[0.9014709750272503,0.41615223642410815]},{\"function\":\"sobel_mag\",\"inputs\":[0,12],\"real\":0.7914121630613704,\"ints\":[12,12],\"gabor\":[0.7191754348279933,0.7325851946081074]},{\"function\":\"add_const\",\"inputs\":[3,12],\"real\":0.2158192266315111,\"ints\":[11,12],\"gabor\":[0.2609473822735837,0.3067265418259506]},{\"function\":\"inpp\",\"inputs\":[12,16],\"real\":0.2171925757492068,\"ints\":[1,14],\"gabor\":[0.44360578429100017,0.7210864873114362]},{\"function\":\"local_max\",\"inputs\":[3,20],\"real\":-0.9384120299679894,\"ints\":[4,10],\"gabor\":[0.07098566135733031,0.5527170443679568]},{\"function\":\"canny\",\"inputs\":[6,21],\"real\":-0.6703847242861425,\"ints\":[4,8],\"gabor\":[0.271071183785522,0.40589933507533726]},{\"function\":\"adaptive_threshold\",\"inputs\":[20,3],\"real\":0.8905728468662701,\"ints\":[4,8],\"gabor\":[0.8630461687341511,0.8253056922338977]},{\"function\":\"gaussian\",\"inputs\":[26,6],\"real\":0.7686591807559364,\"ints\":[14,4],\"gabor\":[0.0656846412737222,0.07342509253472129]},{\"function\":\"unsharpen\",\"inputs\":[18,30],\"real\":-0.602451350472331,\"ints\":[10,0],\"gabor\":[0.35584591115981246,0.7416182777100895]},{\"function\":\"local_avg\",\"inputs\":[25,15],\"real\":0.9856453822498876,\"ints\":[8,13],\"gabor\":[0.35546337880974543,0.36372684481502016]},{\"function\":\"local_normalize\",\"inputs\":[21,31],\"real\":-0.38873783632810666,\"ints\":[1,11],\"gabor\":[0.0940377649969455,0.38034534731868486]},{\"function\":\"max\",\"inputs\":[6,21],\"real\":-0.13469318445052636,\"ints\":[8,2],\"gabor\":[0.71624750484431,0.8190853975090813]},{\"function\":\"shift_right\",\"inputs\":[29,19],\"real\":0.15331532518538005,\"ints\":[5,15],\"gabor\":[0.3510750432661913,0.3022214072347271]},{\"function\":\"log\",\"inputs\":[26,18],\"real\":0.3499872994112234,\"ints\":[3,3],\"gabor\":[0.037519524496454126,0.9193977243912357]}]}", "{\"nodes\":[{\"function\":\"add_const\",\"inputs\":[1,1],\"real\":-0.459821082107728,\"ints\":[11,0],\"gabor\":[0.07116481864981838,0.8109434932938913]},{\"function\":\"gaussian\",\"inputs\":[1,0],\"real\":0.6985797152182087,\"ints\":[5,5],\"gabor\":[0.9899724639238063,0.20023761304475118]},{\"function\":\"otsu_inv\",\"inputs\":[3,4],\"real\":0.7940406703954794,\"ints\":[4,6],\"gabor\":[0.24959607106322457,0.8131964361589721]},{\"function\":\"invert\",\"inputs\":[9,0],\"real\":-0.35421427680415674,\"ints\":[0,3],\"gabor\":[0.43823475909719,0.8197449108716988]},{\"function\":\"bilateral\",\"inputs\":[0,0],\"real\":-0.05357997907514811,\"ints\":[4,8],\"gabor\":[0.23131268343001232,0.7822208660389418]},{\"function\":\"subtract\",\"inputs\":[1,1],\"real\":0.9542106495074565,\"ints\":[2,11],\"gabor\":[0.42769914549750876,0.5733194160209445]},{\"function\":\"bilateral\",\"inputs\":[4,2],\"real\":-0.3436552707588789,\"ints\":[8,8],\"gabor\":[0.2185005904705617,0.8549483935438329]},{\"function\":\"close\",\"inputs\":[8,6],\"real\":-0.1455524120759799,\"ints\":[8,12],\"gabor\":[0.8510846521993845,0.8632618363727778]},{\"function\":\"threshold_inv\",\"inputs\":[3,10],\"real\":-0.3676889709220523,\"ints\":[7,14],\"gabor\":[0.723535608279535,0.8422509924405659]},{\"function\":\"local_normalize\",\"inputs\":[0,11],\"real\":-0.7600510761332884,\"ints\":[14,5],\"gabor\":[0.8357812387402133,0.1725379243864833]},{\"function\":\"close\",\"inputs\":[16,11],\"real\":0.45519537187040626,\"ints\":[9,1],\"gabor\":[0.7539797821769971,0.16980381544488043]},{\"function\":\"sqrt\",\"inputs\":[8,15],\"real\":0.12636025239391468,\"ints\":[4,7],\"gabor\":[0.3276412112058005,0.6279848699627713]},{\"function\":\"unsharpen\",\"inputs\":[15,3],\"real\":-0.5763740040641419,\"ints\":[14,2],\"gabor\":[0.15054021432801812,0.9884826085836047]},{\"function\":\"mul_const\",\"inputs\":[10,7],\"real\":0.8269127040931998,\"ints\":[7,4],\"gabor\":[0.6669530456153656,0.19234708350728402]},{\"function\":\"shift_up\",\"inputs\":[16,6],\"real\":-0.9589989066176647,\"ints\":[0,14],\"gabor\":[0.23060507071223246,0.6066589087996024]},{\"function\":\"shift_left\",\"inputs\":[12,21],\"real\":0.022282724512221463,\"ints\":[3,5],\"gabor\":[0.8865586574912123,0.07362767846313845]},{\"function\":\"unsharpen\",\"inputs\":[7,7],\"real\":0.3173914252913552,\"ints\":[5,2],\"gabor\":[0.1320426705353921,0.09499958868432712]},{\"function\":\"normalize\",\"inputs\":[14,13],\"real\":-0.16572739737507103,\"ints\":[6,13],\"gabor\":[0.28316840648705055,0.642481941053471]},{\"function\":\"mul_const\",\"inputs\":[4,4],\"real\":0.8702370784109332,\"ints\":[14,2],\"gabor\":[0.909267137249478,0.6708403503372422]},{\"function\":\"invert\",\"inputs\":[9,14],\"real\":0.31466996551608206,\"ints\":[11,0],\"gabor\":[0.6139399083542798,0.16444553650498572]},{\"function\":\"local_avg\",\"inputs\":[25,7],\"real\":-0.08145728190829349,\"ints\":[4,8],\"gabor\":[0.022504360213567498,0.9768762214634279]},{\"function\":\"invert\",\"inputs\":[9,13],\"real\":-0.37430383703356407,\"ints\":[11,8],\"gabor\":[0.9168265291387172,0.4412609924029254]},{\"function\":\"max\",\"inputs\":[18,4],\"real\":-0.6316295863142538,\"ints\":[7,9],\"gabor\":[0.10662634410277594,0.37063804912144493]},{\"function\":\"max\",\"inputs\":[24,15],\"real\":-0.2771242759810226,\"ints\":[15,4],\"gabor\":[0.18756642515949484,0.2990211660113964]},{\"function\":\"equalize_hist\",\"inputs\":[10,3],\"real\":0.6891777511644794,\"ints\":[5,13],\"gabor\":[0.6364635359978355,0.9328261656731256]},{\"function\":\"local_min\",\"inputs\":[28,21],\"real\":-0.7123033477830698,\"ints\":[6,6],\"gabor\":[0.8904673136274033,0.8742691780757648]},{\"function\":\"local_max\",\"inputs\":[13,6],\"real\":0.8367853909235032,\"ints\":[9,4],\"gabor\":[0.6948977704963204,0.3429233157571461]},{\"function\":\"dilate\",\"inputs\":[23,33],\"real\":-0.018885994571760545,\"ints\":[1,4],\"gabor\":[0.5849100554671387,0.8656329092131416]},{\"function\":\"local_min\",\"inputs\":[20,21],\"real\":0.16909445874504803,\"ints\":[9,6],\"gabor\":[0.8810909301092269,0.9417635903485138]},{\"function\":\"shift_left\",\"inputs\":[28,19],\"real\":0.396218623182913,\"ints\":[14,13],\"gabor\":[0.5305677386749852,0.8685171643538896]}]}", "{\"nodes\":[{\"function\":\"invert\",\"inputs\":[0,0],\"real\":0.48982681042455356,\"ints\":[13,4],\"gabor\":[0.029351083225603425,0.9296671688927542]},{\"function\":\"shift_up\",\"inputs\":[3,5],\"real\":0.6038802638840832,\"ints\":[7,6],\"gabor\":[0.9065960227445868,0.2720959329083419]},{\"function\":\"average\",\"inputs\":[0,0],\"real\":-0.26508489968854576,\"ints\":[4,4],\"gabor\":[0.4523203432695424,0.3087750162256413]},{\"function\":\"inp\",\"inputs\":[5,5],\"real\":0.35098191459044514,\"ints\":[8,13],\"gabor\":[0.5244825018225285,0.8383709677559588]},{\"function\":\"top_hat\",\"inputs\":[9,9],\"real\":-0.5165270769762009,\"ints\":[5,11],\"gabor\":[0.49817029168549865,0.040548264630417385]},{\"function\":\"local_avg\",\"inputs\":[11,4],\"real\":-0.5248663704069414,\"ints\":[2,13],\"gabor\":[0.9740654504672124,0.8461292079060134]},{\"function\":\"min\",\"inputs\":[8,3],\"real\":-0.014840061937450688,\"ints\":[4,13],\"gabor\":[0.9749985034840303,0.7747239908285914]},{\"function\":\"add_const\",\"inputs\":[13,2],\"real\":0.062440396537030374,\"ints\":[4,7],\"gabor\":[0.06117825548381761,0.15663568303241893]},{\"function\":\"dilate\",\"inputs\":[5,8],\"real\":0.7486048574765998,\"ints\":[14,11],\"gabor\":[0.806931732869625,0.013722008231320082]},{\"function\":\"laplacian\",\"inputs\":[0,12],\"real\":-0.915305448415539,\"ints\":[0,10],\"gabor\":[0.5266447620321046,0.8560359544512777]},{\"function\":\"black_hat\",\"inputs\":[2,11],\"real\":-0.4054837118742589,\"ints\":[8,12],\"gabor\":[0.7650721233250439,0.5475914216660858]},{\"function\":\"median\",\"inputs\":[10,7],\"real\":0.7341414661815286,\"ints\":[15,9],\"gabor\":[0.15802252217988122,0.4100452486134183]},{\"function\":\"erode\",\"inputs\":[11,2],\"real\":-0.887872703665598,\"ints\":[9,11],\"gabor\":[0.21788821591863572,0.8845311785520362]},{\"function\":\"and\",\"inputs\":[17,6],\"real\":-0.49749121792251705,\"ints\":[2,2],\"gabor\":[0.5371556071290797,0.26268508012734815]},{\"function\":\"sobel_y\",\"inputs\":[10,12],\"real\":0.7745158661800047,\"ints\":[5,5],\"gabor\":[0.4311016921694335,0.1032390467084614]},{\"function\":\"local_max\",\"inputs\":[0,2],\"real\":0.6399836642331729,\"ints\":[3,14],\"gabor\":[0.29514934121198366,0.708909717342787]},{\"function\":\"threshold\",\"inputs\":[12,0],\"real\":0.6798717765896458,\"ints\":[0,6],\"gabor\":[0.8836039090504695,0.846445274346685]},{\"function\":\"pow\",\"inputs\":[13,3],\"real\":-0.40377384050694864,\"ints\":[7,9],\"gabor\":[0.5365361742483636,0.8361331982024314]},{\"function\":\"gabor\",\"inputs\":[20,19],\"real\":0.25667995586146786,\"ints\":[2,8],\"gabor\":[0.12391818786250752,0.3105121934470785]},{\"function\":\"sobel_y\",\"inputs\":[14,22],\"real\":0.22627041180947094,\"ints\":[1,0],\"gabor\":[0.6032558349208892,0.1997364970171953]},{\"function\":\"sobel_mag\",\"inputs\":[23,25],\"real\":0.021877286276166696,\"ints\":[12,15],\"gabor\":[0.5773689364573638,0.026058256266079605]},{\"function\":\"sobel_mag\",\"inputs\":[20,20],\"real\":-0.13519129093619764,\"ints\":[14,7],\"gabor\":[0.9380586293441877,0.45447868592346086]},{\"function\":\"local_normalize\",\"inputs\":[3,24],\"real\":0.9190258241217899,\"ints\":[0,2],\"gabor\":[0.791830341724036,0.15235998421553232]},{\"function\":\"local_normalize\",\"inputs\":[23,0],\"real\":0.8790972141467979,\"ints\":[2,9],\"gabor\":[0.21762568170854069,0.32829599732684067]},{\"function\":\"local_normalize\",\"inputs\":[3,16],\"real\":0.7176900477751449,\"ints\":[8,9],\"gabor\":[0.06311270560073301,0.35329876016888817]},{\"function\":\"sobel_y\",\"inputs\":[13,29],\"real\":-0.07803798949490881,\"ints\":[10,1],\"gabor\":[0.3324248415452866,0.5800172797935472]},{\"function\":\"normalize\",\"inputs\":[30,30],\"real\":-0.7583025768044949,\"ints\":[3,1],\"gabor\":[0.03509222408931012,0.2194048388129044]},{\"function\":\"morph_gradient\",\"inputs\":[22,21],\"real\":-0.5262110645058287,\"ints\":[14,13],\"gabor\":[0.49841642612944526,0.9497229293506098]},{\"function\":\"otsu\",\"inputs\":[30,18],\"real\":0.6359218047447852,\"ints\":[4,13],\"gabor\":[0.04018068415518905,0.833285137530738]},{\"function\":\"box\",\"inputs\":[15,20],\"real\":-0.009865036449931086,\"ints\":[11,10],\"gabor\":[0.7190567819680169,0.22226998652505991]}]}", "{\"nodes\":[{\"function\":\"sobel_mag\",\"inputs\":[0,6],\"real\":0.93306784135383,\"ints\":[5,10],\"gabor\":[0.8597867486936843,0.6827351170559219]},{\"function\":\"and\",\"inputs\":[4,4],\"real\":-0.5084898388243211,\"ints\":[14,15],\"gabor\":[0.4317427618616303,0.506657170676436]},{\"function\":\"add_const\",\"inputs\":[1,5],\"real\":-0.18880815592145384,\"ints\":[9,7],\"gabor\":[0.21159218692156512,0.49678751178036484]},{\"function\":\"laplacian\",\"inputs\":[1,4],\"real\":-0.07735424751273046,\"ints\":[10,13],\"gabor\":[0.9291571084364758,0.8734367349733976]},{\"function\":\"pow\",\"inputs\":[6,8],\"real\":0.8436924030453143,\"ints\":[13,5],\"gabor\":[0.4771641472996908,0.7073635884906402]},{\"function\":\"min\",\"inputs\":[7,11],\"real\":0.8750481744405643,\"ints\":[9,5],\"gabor\":[0.9131799947757113,0.6764788238726511]},{\"function\":\"pow\",\"inputs\":[2,5],\"real\":-0.032627372611271355,\"ints\":[7,12],\"gabor\":[0.9725643309851753,0.6485970819564089]},{\"function\":\"normalize\",\"inputs\":[12,13],\"real\":0.5699970425462237,\"ints\":[11,3],\"gabor\":[0.31835326245440876,0.4016331865152196]},{\"function\":\"shift_down\",\"inputs\":[9,13],\"real\":0.35473352357074583,\"ints\":[7,4],\"gabor\":[0.8380938161217757,0.1505420246662852]},{\"function\":\"add\",\"inputs\":[0,1],\"real\":-0.9154260584079297,\"ints\":[12,13],\"gabor\":[0.5067097275281256,0.17416402459000468]},{\"function\":\"local_max\",\"inputs\":[6,1],\"real\":-0.6147308464408523,\"ints\":[13,12],\"gabor\":[0.3001236760068273,0.6937957045917678]},{\"function\":\"gabor\",\"inputs\":[11,17],\"real\":-0.2999485278882448,\"ints\":[2,13],\"gabor\":[0.6170055192497361,0.5310995143558372]},{\"function\":\"invert\",\"inputs\":[10,11],\"real\":-0.46297859755969917,\"ints\":[9,3],\"gabor\":[0.26672783023737345,0.07623295049405043]},{\"function\":\"laplacian\",\"inputs\":[8,17],\"real\":-0.5865104646750963,\"ints\":[8,14],\"gabor\":[0.4138775319590917,0.2622615894231535]},{\"function\":\"canny\",\"inputs\":[3,9],\"real\":0.07875382017975108,\"ints\":[14,8],\"gabor\":[0.3453818995729425,0.054776188127765746]},{\"function\":\"min\",\"inputs\":[0,6],\"real\":-0.23677424332312524,\"ints\":[7,8],\"gabor\":[0.5878933430212587,0.10556935152306202]},{\"function\":\"bilateral\",\"inputs\":[3,14],\"real\":-0.7523301210663385,\"ints\":[11,4],\"gabor\":[0.8448511058324693,0.8716637237647746]},{\"function\":\"invert\",\"inputs\":[3,10],\"real\":-0.5195921869555762,\"ints\":[11,13],\"gabor\":[0.6352624109966336,0.49539589013222085]},{\"function\":\"pow\",\"inputs\":[12,2],\"real\":0.5473427158604736,\"ints\":[3,10],\"gabor\":[0.9749253102170703,0.32218800788882973]},{\"function\":\"absdiff\",\"inputs\":[22,16],\"real\":-0.47122338650160955,\"ints\":[5,1],\"gabor\":[0.5396865541773346,0.12897210353981126]},{\"function\":\"box\",\"inputs\":[22,6],\"real\":0.8230536401179287,\"ints\":[7,4],\"gabor\":[0.674812935858198,0.49598187156604445]},{\"function\":\"shift_left\",\"inputs\":[2,27],\"real\":0.3257695301896635,\"ints\":[5,10],\"gabor\":[0.4216915175449032,0.47753038364605005]},{\"function\":\"threshold\",\"inputs\":[16,6],\"real\":-0.21908678589931574,\"ints\":[7,5],\"gabor\":[0.7796813792298776,0.9605178256387261]},{\"function\":\"local_avg\",\"inputs\":[13,29],\"real\":0.06291805976167986,\"ints\":[4,8],\"gabor\":[0.5868918329529542,0.059668684982750575]},{\"function\":\"sobel_mag\",\"inputs\":[15,14],\"real\":0.22611293268172306,\"ints\":[13,10],\"gabor\":[0.07863950251103069,0.743330279002568]},{\"function\":\"dilate\",\"inputs\":[22,21],\"real\":0.012169592608307855,\"ints\":[0,5],\"gabor\":[0.23601754596924285,0.37628219693687526]},{\"function\":\"local_avg\",\"inputs\":[11,22],\"real\":0.05505481064018092,\"ints\":[6,9],\"gabor\":[0.5772470166405921,0.47242726987210637]},{\"function\":\"and\",\"inputs\":[10,15],\"real\":-0.6312220548328349,\"ints\":[6,5],\"gabor\":[0.4561693512185834,0.4641561918464139]},{\"function\":\"erode\",\"inputs\":[21,13],\"real\":0.9742730975582581,\"ints\":[0,1],\"gabor\":[0.548223694806274,0.45802021646554336]},{\"function\":\"add_const\",\"inputs\":[32,10],\"real\":0.41448323055829706,\"ints\":[12,4],\"gabor\":[0.6699142002726941,0.08900635029963344]}]}", "{\"nodes\":[{\"function\":\"log\",\"inputs\":[2,4],\"real\":-0.4933394486648375,\"ints\":[4,13],\"gabor\":[0.1791728195416551,0.16073055443529038]},{\"function\":\"otsu\",\"inputs\":[6,1],\"real\":0.5560153688098675,\"ints\":[7,10],\"gabor\":[0.0648254656328664,0.2515156672281831]},{\"function\":\"threshold\",\"inputs\":[7,6],\"real\":0.7470039381459332,\"ints\":[10,0],\"gabor\":[0.43954790068552385,0.1723336207520645]},{\"function\":\"dilate\",\"inputs\":[6,8],\"real\":0.5822489642922726,\"ints\":[5,7],\"gabor\":[0.5931280443166673,0.07557390930520369]},{\"function\":\"multiply\",\"inputs\":[4,4],\"real\":-0.5185969301168853,\"ints\":[9,7],\"gabor\":[0.7573154150180696,0.020461123598711772]},{\"function\":\"multiply\",\"inputs\":[9,7],\"real\":-0.07258941680795994,\"ints\":[13,8],\"gabor\":[0.5318660442017114,0.35403616854776865]},{\"function\":\"adaptive_threshold\",\"inputs\":[11,2],\"real\":-0.899498415555886,\"ints\":[6,10],\"gabor\":[0.4455300225344012,0.9056066669477412]},{\"function\":\"mul_const\",\"inputs\":[4,7],\"real\":-0.38463698755572073,\"ints\":[13,8],\"gabor\":[0.035384312529887385,0.056072366464338774]},{\"function\":\"box\",\"inputs\":[13,0],\"real\":-0.5437849566903012,\"ints\":[14,8],\"gabor\":[0.4445884194123455,0.09883897943429454]},{\"function\":\"exp\",\"inputs\":[13,11],\"real\":-0.11440833574773768,\"ints\":[12,4],\"gabor\":[0.9862935322694344,0.05759815039420779]},{\"function\":\"sobel_mag\",\"inputs\":[6,2],\"real\":-0.11574531701262147,\"ints\":[10,1],\"gabor\":[0.3249498182630879,0.373339459891985]},{\"function\":\"close\",\"inputs\":[4,12],\"real\":-0.03669572675415678,\"ints\":[1,4],\"gabor\":[0.6483512749570337,0.4070738607944693]},{\"function\":\"skip\",\"inputs\":[3,0],\"real\":-0.2686758427535758,\"ints\":[1,6],\"gabor\":[0.7019599543569033,0.6740257745962672]},{\"function\":\"local_normalize\",\"inputs\":[1,9],\"real\":-0.7771919984093718,\"ints\":[14,5],\"gabor\":[0.654718166550988,0.6156303905448604]},{\"function\":\"gaussian\",\"inputs\":[1,13],\"real\":-0.8150772943081335,\"ints\":[4,7],\"gabor\":[0.8415364128801479,0.8020988479906193]},{\"function\":\"exp\",\"inputs\":[9,17],\"real\":-0.2811401325367511,\"ints\":[1,13],\"gabor\":[0.6502392689811742,0.06100098355766326]},{\"function\":\"and\",\"inputs\":[15,17],\"real\":0.16911525446107456,\"ints\":[5,6],\"gabor\":[0.6055472731879357,0.7405034746431873]},{\"function\":\"sobel_y\",\"inputs\":[3,23],\"real\":-0.2508528997860515,\"ints\":[3,6],\"gabor\":[0.23297586274483018,0.12620178832035056]},{\"function\":\"canny\",\"inputs\":[23,2],\"real\":0.34571286205904794,\"ints\":[10,2],\"gabor\":[0.03041552999489916,0.4907727101317614]},{\"function\":\"bilateral\",\"inputs\":[2,18],\"real\":-0.28194564065254824,\"ints\":[6,3],\"gabor\":[0.4329647645977015,0.601352419590401]},{\"function\":\"absdiff\",\"inputs\":[24,24],\"real\":0.9821047631863045,\"ints\":[5,4],\"gabor\":[0.871287247462265,0.7976787064873787]},{\"function\":\"bilateral\",\"inputs\":[3,25],\"real\":-0.5878318861175935,\"ints\":[14,8],\"gabor\":[0.43425990418580884,0.4558976675808153]},{\"function\":\"box\",\"inputs\":[28,24],\"real\":-0.5993491755307558,\"ints\":[3,10],\"gabor\":[0.7397519575118925,0.18169084691231774]},{\"function\":\"invert\",\"inputs\":[18,21],\"real\":-0.7348974866729061,\"ints\":[15,2],\"gabor\":[0.42577116423745776,0.7228067292225364]},{\"function\":\"top_hat\",\"inputs\":[2,30],\"real\":0.5189277892619013,\"ints\":[5,13],\"gabor\":[0.921820148489964,0.8777554967481254]},{\"function\":\"shift_left\",\"inputs\":[23,11],\"real\":0.5247484229952977,\"ints\":[2,1],\"gabor\":[0.86456778135075,0.41984134385164484]},{\"function\":\"gabor\",\"inputs\":[20,15],\"real\":0.6674639156900448,\"ints\":[14,6],\"gabor\":[0.4404813038472175,0.557337869436016]},{\"function\":\"otsu\",\"inputs\":[28,27],\"real\":-0.8259148399485445,\"ints\":[10,5],\"gabor\":[0.671597083402292,0.8677507067602053]},{\"function\":\"and\",\"inputs\":[9,18],\"real\":0.20333041879909342,\"ints\":[9,10],\"gabor\":[0.0662183447041571,0.5614591966212268]},{\"function\":\"sobel_mag\",\"inputs\":[26,8],\"real\":0.11425984861982652,\"ints\":[4,13],\"gabor\":[0.7868668360834161,0.4156215156056544]}]}", "{\"nodes\":[{\"function\":\"local_normalize\",\"inputs\":[4,1],\"real\":-0.6441303736595474,\"ints\":[0,14],\"gabor\":[0.7315218867624829,0.26756775694054835]},{\"function\":\"multiply\",\"inputs\":[1,2],\"real\":-0.30839526858698196,\"ints\":[2,15],\"gabor\":[0.9755315444694641,0.2978581334169317]},{\"function\":\"canny\",\"inputs\":[6,1],\"real\":0.02961509871206669,\"ints\":[3,14],\"gabor\":[0.16723105000803118,0.2830212801789611]},{\"function\":\"top_hat\",\"inputs\":[9,1],\"real\":0.7751630985414111,\"ints\":[7,4],\"gabor\":[0.24026935281019202,0.19670754653820155]},{\"function\":\"local_normalize\",\"inputs\":[8,0],\"real\":0.5888279681467554,\"ints\":[0,8],\"gabor\":[0.475749000880489,0.47784892169723614]},{\"function\":\"open\",\"inputs\":[7,11],\"real\":0.7809550168876043,\"ints\":[4,3],\"gabor\":[0.6797606977306747,0.8276291686911055]},{\"function\":\"local_min\",\"inputs\":[4,2],\"real\":0.09382858856880372,\"ints\":[10,6],\"gabor\":[0.41479091180364147,0.5154039431499595]},{\"function\":\"sobel_x\",\"inputs\":[4,9],\"real\":0.19070962104030986,\"ints\":[7,5],\"gabor\":[0.1570061590970917,0.1026291016635057]},{\"function\":\"threshold_inv\",\"inputs\":[2,6],\"real\":0.8924379149760462,\"ints\":[0,12],\"gabor\":[0.5239151293359445,0.9962707584296675]},{\"function\":\"equalize_hist\",\"inputs\":[9,2],\"real\":-0.2145918457463729,\"ints\":[8,8],\"gabor\":[0.7746797033268185,0.30785349410922325]},{\"function\":\"laplacian\",\"inputs\":[4,7],\"real\":-0.2709605510117514,\"ints\":[3,0],\"gabor\":[0.6821056386741027,0.9054633003732853]},{\"function\":\"shift_right\",\"inputs\":[17,12],\"real\":0.5369584523579007,\"ints\":[14,6],\"gabor\":[0.7665134037761274,0.1395445597528857]},{\"function\":\"local_avg\",\"inputs\":[15,2],\"real\":0.7010316477143914,\"ints\":[4,12],\"gabor\":[0.8825325491222151,0.8771000676052689]},{\"function\":\"threshold\",\"inputs\":[6,10],\"real\":0.4011783346324447,\"ints\":[0,12],\"gabor\":[0.9757473528590681,0.8775296748103338]},{\"function\":\"sobel_mag\",\"inputs\":[3,0],\"real\":-0.16104240614780752,\"ints\":[0,2],\"gabor\":[0.6844159087775383,0.05437588500077495]},{\"function\":\"otsu\",\"inputs\":[9,17],\"real\":-0.1887026348715901,\"ints\":[14,2],\"gabor\":[0.2611414177236777,0.24110552703728683]},{\"function\":\"shift_left\",\"inputs\":[13,2],\"real\":-0.7051835460401459,\"ints\":[15,5],\"gabor\":[0.563992358114854,0.16379934379609873]},{\"function\":\"average\",\"inputs\":[21,11],\"real\":0.2818644393539951,\"ints\":[9,10],\"gabor\":[0.8127530259640743,0.29171955523755666]},{\"function\":\"multiply\",\"inputs\":[3,19],\"real\":0.17940790763094094,\"ints\":[13,10],\"gabor\":[0.27055394671362154,0.4082713921056189]},{\"function\":\"absdiff\",\"inputs\":[4,9],\"real\":0.5504789856761674,\"ints\":[9,15],\"gabor\":[0.4303508064684207,0.07772526626722054]},{\"function\":\"shift_left\",\"inputs\":[11,8],\"real\":0.3380144041163504,\"ints\":[12,14],\"gabor\":[0.7912728451998032,0.5531110879868715]},{\"function\":\"average\",\"inputs\":[23,6],\"real\":-0.9516304919849516,\"ints\":[3,4],\"gabor\":[0.09351630977832515,0.12410411797361287]},{\"function\":\"rescale\",\"inputs\":[7,16],\"real\":0.4227179824748175,\"ints\":[15,11],\"gabor\":[0.6809770787382403,0.7653414906785645]},{\"function\":\"bilateral\",\"inputs\":[17,20],\"real\":0.3221876710537628,\"ints\":[0,9],\"gabor\":[0.8307034797613944,0.953988574325568]},{\"function\":\"open\",\"inputs\":[21,12],\"real\":-0.8536205049220151,\"ints\":[7,6],\"gabor\":[0.036310383504852384,0.4587464545557831]},{\"function\":\"threshold\",\"inputs\":[27,27],\"real\":-0.03369823142703865,\"ints\":[7,13],\"gabor\":[0.35577815213697117,0.5674593968644461]},{\"function\":\"normalize\",\"inputs\":[24,23],\"real\":-0.9538707544767484,\"ints\":[7,12],\"gabor\":[0.5702831818661143,0.25028960457206195]},{\"function\":\"threshold_inv\",\"inputs\":[10,20],\"real\":0.11968526634450294,\"ints\":[4,11],\"gabor\":[0.3578748207075879,0.5758042143664259]},{\"function\":\"local_max\",\"inputs\":[6,15],\"real\":0.6698916863724045,\"ints\":[11,13],\"gabor\":[0.11798839461551558,0.6206363899809879]},{\"function\":\"otsu_inv\",\"inputs\":[32,13],\"real\":0.9882317215986851,\"ints\":[13,1],\"gabor\":[0.9601478427463193,0.9914025828317345]}]}", "{\"nodes\":[{\"function\":\"sobel_mag\",\"inputs\":[5,0],\"real\":0.4005963770135854,\"ints\":[5,7],\"gabor\":[0.08377600763976312,0.7121607464198758]},{\"function\":\"skip\",\"inputs\":[4,4],\"real\":-0.7925036431149541,\"ints\":[13,7],\"gabor\":[0.6412663753945413,0.30988883681110146]},{\"function\":\"median\",\"inputs\":[2,7],\"real\":0.8057439510743096,\"ints\":[5,3],\"gabor\":[0.5114329729017937,0.5965837459885985]},{\"function\":\"multiply\",\"inputs\":[1,8],\"real\":-0.8236417330831922,\"ints\":[12,13],\"gabor\":[0.23451790605778666,0.8343904690834143]},{\"function\":\"sobel_y\",\"inputs\":[2,7],\"real\":0.3103226864705171,\"ints\":[14,0],\"gabor\":[0.9886456629595888,0.5757563701045312]},{\"function\":\"open\",\"inputs\":[9,11],\"real\":-0.9767222844572987,\"ints\":[2,9],\"gabor\":[0.4381250542989079,0.6038158847399717]},{\"function\":\"add\",\"inputs\":[0,4],\"real\":0.36664963510667903,\"ints\":[1,12],\"gabor\":[0.1698908712538898,0.2840612459288141]},{\"function\":\"skip\",\"inputs\":[7,9],\"real\":0.7526840095108311,\"ints\":[6,6],\"gabor\":[0.5025761237738819,0.09927276644283745]},{\"function\":\"add\",\"inputs\":[14,1],\"real\":-0.5493679198969281,\"ints\":[1,15],\"gabor\":[0.04773935172919841,0.8916669670469719]},{\"function\":\"sobel_mag\",\"inputs\":[5,7],\"real\":0.356615439549234,\"ints\":[9,0],\"gabor\":[0.8955008184214337,0.5891608460998092]},{\"function\":\"threshold\",\"inputs\":[2,13],\"real\":0.47152677075650695,\"ints\":[2,11],\"gabor\":[0.5973191547900234,0.3379091040964577]},{\"function\":\"dilate\",\"inputs\":[6,1],\"real\":-0.5168887444710415,\"ints\":[9,2],\"gabor\":[0.7034326603550103,0.15802304836573877]},{\"function\":\"sqrt\",\"inputs\":[5,3],\"real\":0.5459185408092919,\"ints\":[14,5],\"gabor\":[0.33605368223857135,0.615171498133877]},{\"function\":\"sqrt\",\"inputs\":[5,3],\"real\":-0.4500238159395624,\"ints\":[5,2],\"gabor\":[0.7232961681043817,0.6612120686162026]},{\"function\":\"shift_up\",\"inputs\":[18,7],\"real\":-0.8139717696325408,\"ints\":[1,6],\"gabor\":[0.7453854518903391,0.28653609746285746]},{\"function\":\"otsu\",\"inputs\":[14,18],\"real\":0.9201449978514114,\"ints\":[0,1],\"gabor\":[0.18757403492495373,0.689893464749123]},{\"function\":\"sobel_y\",\"inputs\":[9,4],\"real\":-0.0871808817608275,\"ints\":[10,10],\"gabor\":[0.17222887011913457,0.39102638650971033]},{\"function\":\"otsu\",\"inputs\":[9,2],\"real\":0.43875518652378886,\"ints\":[11,8],\"gabor\":[0.590317418234114,0.03292351667908333]},{\"function\":\"adaptive_threshold\",\"inputs\":[12,8],\"real\":-0.4342596438398747,\"ints\":[9,1],\"gabor\":[0.35820035918139737,0.9413425781655809]},{\"function\":\"box\",\"inputs\":[14,22],\"real\":0.08478078522740384,\"ints\":[13,0],\"gabor\":[0.9791182138645864,0.41401237863938367]},{\"function\":\"morph_gradient\",\"inputs\":[10,5],\"real\":-0.4765933317254749,\"ints\":[13,13],\"gabor\":[0.6884375852430527,0.7660965474240327]},{\"function\":\"and\",\"inputs\":[6,27],\"real\":0.7361105647900366,\"ints\":[6,5],\"gabor\":[0.6451635026100075,0.8352155273007176]},{\"function\":\"local_avg\",\"inputs\":[25,19],\"real\":-0.8947845418116933,\"ints\":[5,4],\"gabor\":[0.17367415238401152,0.8300614851750832]},{\"function\":\"min\",\"inputs\":[1,18],\"real\":-0.37231182012609576,\"ints\":[3,1],\"gabor\":[0.2479904162554578,0.4654698300287734]},{\"function\":\"equalize_hist\",\"inputs\":[29,27],\"real\":-0.09352786216961162,\"ints\":[6,4],\"gabor\":[0.32847557464741084,0.8726307664152313]},{\"function\":\"unsharpen\",\"inputs\":[15,29],\"real\":0.03179858576884209,\"ints\":[11,15],\"gabor\":[0.7169492920978939,0.6069191887897334]},{\"function\":\"subtract\",\"inputs\":[19,26],\"real\":0.5287104937140867,\"ints\":[11,10],\"gabor\":[0.2053722787636738,0.5578147107463043]},{\"function\":\"median\",\"inputs\":[24,31],\"real\":0.7364600377895076,\"ints\":[0,15],\"gabor\":[0.5861816994282327,0.6998438860069833]},{\"function\":\"median\",\"inputs\":[34,14],\"real\":0.08490878615531994,\"ints\":[1,13],\"gabor\":[0.5409992667681345,0.4630899860582325]},{\"function\":\"local_min\",\"inputs\":[6,27],\"real\":0.36658621541998304,\"ints\":[4,15],\"gabor\":[0.1463820017681523,0.7212934394303303]}]}", "{\"nodes\":[{\"function\":\"rescale\",\"inputs\":[0,4],\"real\":0.5862428763336349,\"ints\":[0,12],\"gabor\":[0.9171258511846758,0.25008514785013514]},{\"function\":\"erode\",\"inputs\":[2,4],\"real\":0.25457838711563197,\"ints\":[14,2],\"gabor\":[0.6926172896435527,0.7105281759042938]},{\"function\":\"otsu_inv\",\"inputs\":[2,1],\"real\":0.8834650419453447,\"ints\":[5,4],\"gabor\":[0.4289196331499836,0.682573208919754]},{\"function\":\"top_hat\",\"inputs\":[5,7],\"real\":-0.9912020760316418,\"ints\":[1,9],\"gabor\":[0.9254531098375351,0.002112083312476587]},{\"function\":\"max\",\"inputs\":[3,0],\"real\":-0.10606565827895675,\"ints\":[2,3],\"gabor\":[0.7230680955205242,0.05018817056981906]},{\"function\":\"log\",\"inputs\":[7,5],\"real\":-0.37226042724695674,\"ints\":[11,12],\"gabor\":[0.4213103015921369,0.725070569546014]},{\"function\":\"local_normalize\",\"inputs\":[4,1],\"real\":-0.30567865625130075,\"ints\":[10,1],\"gabor\":[0.5451820403264016,0.13880614764910804]},{\"function\":\"and\",\"inputs\":[3,1],\"real\":0.9075512949262037,\"ints\":[5,12],\"gabor\":[0.8465622314605667,0.3155318422725686]},{\"function\":\"add_const\",\"inputs\":[13,4],\"real\":-0.48903213643138255,\"ints\":[0,10],\"gabor\":[0.2525967224548693,0.8697874591563999]},{\"function\":\"add_const\",\"inputs\":[7,7],\"real\":0.34146809573109804,\"ints\":[13,6],\"gabor\":[0.21556015925896932,0.6512273843550855]},{\"function\":\"local_avg\",\"inputs\":[3,14],\"real\":0.7711983751497109,\"ints\":[4,9],\"gabor\":[0.17238373313790922,0.0835563374158792]},{\"function\":\"local_min\",\"inputs\":[6,12],\"real\":-0.574369652338595,\"ints\":[13,2],\"gabor\":[0.9574267221781032,0.08829207359282809]},{\"function\":\"box\",\"inputs\":[13,7],\"real\":-0.6301807500991368,\"ints\":[6,13],\"gabor\":[0.2680944597357351,0.2735217346026906]},{\"function\":\"add_const\",\"inputs\":[3,16],\"real\":0.8065626047450873,\"ints\":[2,8],\"gabor\":[0.80858666295228,0.9756819708216136]},{\"function\":\"mul_const\",\"inputs\":[18,16],\"real\":0.45310260537452285,\"ints\":[2,4],\"gabor\":[0.7829704002021438,0.8673729908828847]},{\"function\":\"const\",\"inputs\":[14,18],\"real\":-0.002155265634937731,\"ints\":[6,2],\"gabor\":[0.1528276984797985,0.6425617119720066]},{\"function\":\"subtract\",\"inputs\":[13,21],\"real\":-0.9641226087289891,\"ints\":[15,11],\"gabor\":[0.5600971869141083,0.1470803763877322]},{\"function\":\"add_const\",\"inputs\":[8,1],\"real\":-0.6569689671466823,\"ints\":[8,14],\"gabor\":[0.9272980604390662,0.5515920138040915]},{\"function\":\"inpp\",\"inputs\":[5,2],\"real\":-0.04833847803128233,\"ints\":[7,9],\"gabor\":[0.7179325489825845,0.9609887092783147]},{\"function\":\"skip\",\"inputs\":[19,6],\"real\":-0.20951426018504016,\"ints\":[0,13],\"gabor\":[0.2565292152099059,0.2342550848772853]},{\"function\":\"gabor\",\"inputs\":[25,26],\"real\":0.08555208305481976,\"ints\":[11,8],\"gabor\":[0.6432879451479485,0.3163226795223115]},{\"function\":\"absdiff\",\"inputs\":[12,19],\"real\":-0.5818568370107338,\"ints\":[8,9],\"gabor\":[0.960936712952597,0.7251791642852732]},{\"function\":\"and\",\"inputs\":[5,9],\"real\":-0.27802653935527033,\"ints\":[13,3],\"gabor\":[0.4967069338042942,0.910845205960094]},{\"function\":\"and\",\"inputs\":[13,27],\"real\":-0.5129765444436329,\"ints\":[14,10],\"gabor\":[0.18534654413482166,0.9107964204759942]},{\"function\":\"or\",\"inputs\":[24,22],\"real\":-0.2804751666550378,\"ints\":[6,0],\"gabor\":[0.9411420009014857,0.5230472825125136]},{\"function\":\"gabor\",\"inputs\":[23,16],\"real\":-0.41956922895430004,\"ints\":[10,10],\"gabor\":[0.6041611169629275,0.10816786608029338]},{\"function\":\"normalize\",\"inputs\":[8,6],\"real\":-0.8416907465445891,\"ints\":[5,2],\"gabor\":[0.556401041480209,0.4221316352483835]},{\"function\":\"black_hat\",\"inputs\":[5,23],\"real\":0.24356832608735157,\"ints\":[15,9],\"gabor\":[0.9858321557247669,0.9692578616874372]},{\"function\":\"sqrt\",\"inputs\":[13,25],\"real\":0.0811427549596142,\"ints\":[5,9],\"gabor\":[0.4239358816891683,0.3447521781029508]},{\"function\":\"laplacian\",\"inputs\":[18,21],\"real\":-0.11196218774574751,\"ints\":[5,0],\"gabor\":[0.0906746387893902,0.8549633343936571]}]}", "{\"nodes\":[{\"function\":\"in_range\",\"inputs\":[4,1],\"real\":0.19458109775979926,\"ints\":[8,12],\"gabor\":[0.2740106526129462,0.2604266082651032]},{\"function\":\"gaussian\",\"inputs\":[2,3],\"real\":0.30838993367453327,\"ints\":[12,6],\"gabor\":[0.5416767901649462,0.6509379270641085]},{\"function\":\"max\",\"inputs\":[7,8],\"real\":-0.47741582769888424,\"ints\":[1,2],\"gabor\":[0.5393968339063098,0.02931281045786771]},{\"function\":\"gaussian\",\"inputs\":[6,9],\"real\":-0.7253209777962168,\"ints\":[11,4],\"gabor\":[0.5929087271074904,0.44302866840220023]},{\"function\":\"adaptive_threshold\",\"inputs\":[10,4],\"real\":-0.8417541528889094,\"ints\":[13,9],\"gabor\":[0.027529154335697248,0.1433339172765946]},{\"function\":\"shift_left\",\"inputs\":[7,8],\"real\":0.5527420518753607,\"ints\":[6,14],\"gabor\":[0.6961278419722552,0.37329703842126594]},{\"function\":\"otsu\",\"inputs\":[3,3],\"real\":-0.9232187223304669,\"ints\":[7,6],\"gabor\":[0.8748117977981422,0.19944175494392224]},{\"function\":\"median\",\"inputs\":[10,6],\"real\":-0.5258165351383242,\"ints\":[9,9],\"gabor\":[0.8319943930466698,0.6849968290912216]},{\"function\":\"sobel_y\",\"inputs\":[4,10],\"real\":-0.1904007483473258,\"ints\":[4,10],\"gabor\":[0.8434750184247575,0.5352843281666755]},{\"function\":\"sobel_x\",\"inputs\":[4,1],\"real\":-0.7412693955795033,\"ints\":[15,3],\"gabor\":[0.9944255218897216,0.5707896621761568]},{\"function\":\"close\",\"inputs\":[2,3],\"real\":-0.6664895447022787,\"ints\":[9,1],\"gabor\":[0.0593129064270157,0.17288963821656145]},{\"function\":\"average\",\"inputs\":[1,4],\"real\":-0.6100952852071146,\"ints\":[9,8],\"gabor\":[0.8063132707538649,0.4582951276290872]},{\"function\":\"black_hat\",\"inputs\":[10,12],\"real\":-0.22138480378593384,\"ints\":[3,13],\"gabor\":[0.30884222144677853,0.8964680173156117]},{\"function\":\"average\",\"inputs\":[9,12],\"real\":0.273353847459894,\"ints\":[10,2],\"gabor\":[0.8452166951204405,0.10838410951507527]},{\"function\":\"median\",\"inputs\":[18,14],\"real\":-0.44360484746788664,\"ints\":[11,15],\"gabor\":[0.12859121266340923,0.5110344903578685]},{\"function\":\"open\",\"inputs\":[0,21],\"real\":0.49643531194304735,\"ints\":[9,2],\"gabor\":[0.4681160235466937,0.2605582837320879]},{\"function\":\"canny\",\"inputs\":[12,19],\"real\":-0.7527109928639852,\"ints\":[4,1],\"gabor\":[0.5861926686414869,0.2860977396898945]},{\"function\":\"inp\",\"inputs\":[5,15],\"real\":-0.22541432790576144,\"ints\":[1,9],\"gabor\":[0.7310964734340313,0.02809573124579301]},{\"function\":\"shift_up\",\"inputs\":[1,7],\"real\":-0.2606605966666984,\"ints\":[8,15],\"gabor\":[0.9181680293518344,0.667430414300195]},{\"function\":\"in_range\",\"inputs\":[9,5],\"real\":-0.9818580316245447,\"ints\":[11,6],\"gabor\":[0.5594379203022508,0.3029832927685965]},{\"function\":\"local_min\",\"inputs\":[5,6],\"real\":0.2671377947876272,\"ints\":[2,12],\"gabor\":[0.33974118307827705,0.9032127805857755]},{\"function\":\"gaussian\",\"inputs\":[2,27],\"real\":-0.6626843696738463,\"ints\":[13,3],\"gabor\":[0.6004455022165984,0.0019720225110531064]},{\"function\":\"add_const\",\"inputs\":[4,25],\"real\":-0.10701107589860026,\"ints\":[6,0],\"gabor\":[0.02544650242784563,0.5620954668572853]},{\"function\":\"inp\",\"inputs\":[13,20],\"real\":0.14360015097913648,\"ints\":[3,11],\"gabor\":[0.35730170605655465,0.5025147071496565]},{\"function\":\"equalize_hist\",\"inputs\":[17,23],\"real\":0.7869482760200173,\"ints\":[8,0],\"gabor\":[0.64267775052101,0.30317455123705606]},{\"function\":\"pow\",\"inputs\":[3,18],\"real\":0.026260893382640926,\"ints\":[10,13],\"gabor\":[0.9560236884148181,0.2131199967797499]},{\"function\":\"absdiff\",\"inputs\":[5,4],\"real\":0.13251007709700113,\"ints\":[15,3],\"gabor\":[0.8699500374643427,0.2793257327422063]},{\"function\":\"threshold\",\"inputs\":[31,11],\"real\":0.7034374529424392,\"ints\":[0,6],\"gabor\":[0.19226734796803924,0.7146713027675298]},{\"function\":\"median\",\"inputs\":[16,10],\"real\":0.6787452513172356,\"ints\":[2,6],\"gabor\":[0.5704707709801804,0.3871529670419571]},{\"function\":\"exp\",\"inputs\":[15,8],\"real\":0.7231243964257255,\"ints\":[9,11],\"gabor\":[0.9605425152272224,0.33388453763312076]}]}", "{\"nodes\":[{\"function\":\"exp\",\"inputs\":[0,4],\"real\":-0.7850662240433595,\"ints\":[2,7],\"gabor\":[0.14636476807305066,0.11743077518962974]},{\"function\":\"gaussian\",\"inputs\":[5,7],\"real\":0.31230566611814803,\"ints\":[6,13],\"gabor\":[0.9055782204460825,0.5048452294079167]},{\"function\":\"threshold\",\"inputs\":[7,2],\"real\":-0.6850230794485546,\"ints\":[1,13],\"gabor\":[0.3613400544810239,0.9523849775701083]},{\"function\":\"close\",\"inputs\":[7,9],\"real\":0.3137537064551159,\"ints\":[11,10],\"gabor\":[0.11618422008557006,0.2953020602828047]},{\"function\":\"shift_right\",\"inputs\":[9,6],\"real\":0.575623434193778,\"ints\":[14,1],\"gabor\":[0.028872571728921326,0.7923132671169841]},{\"function\":\"close\",\"inputs\":[4,7],\"real\":-0.7852028809391443,\"ints\":[5,8],\"gabor\":[0.010740203678690996,0.8637553276524095]},{\"function\":\"exp\",\"inputs\":[4,11],\"real\":-0.6999693768253623,\"ints\":[15,15],\"gabor\":[0.6587345846114547,0.854066547700274]},{\"function\":\"median\",\"inputs\":[11,0],\"real\":-0.42253341862716054,\"ints\":[1,9],\"gabor\":[0.32220624000639964,0.15018977552135815]},{\"function\":\"gabor\",\"inputs\":[0,12],\"real\":-0.22506919004215709,\"ints\":[0,9],\"gabor\":[0.9147716909280792,0.23354865738558006]},{\"function\":\"local_avg\",\"inputs\":[3,14],\"real\":0.8636282153730468,\"ints\":[11,14],\"gabor\":[0.022912221106878627,0.4506354852235961]},{\"function\":\"sobel_x\",\"inputs\":[2,2],\"real\":0.49236733815948197,\"ints\":[11,9],\"gabor\":[0.6364491742529454,0.020306032619622938]},{\"function\":\"equalize_hist\",\"inputs\":[4,6],\"real\":0.10397479428579581,\"ints\":[15,1],\"gabor\":[0.7442188417936544,0.3247725734311422]},{\"function\":\"local_min\",\"inputs\":[16,13],\"real\":0.3057090903597781,\"ints\":[10,11],\"gabor\":[0.49669558366261524,0.8180048342366106]},{\"function\":\"bilateral\",\"inputs\":[1,7],\"real\":-0.20197987848044363,\"ints\":[2,7],\"gabor\":[0.698454134409477,0.7949874342502532]},{\"function\":\"local_normalize\",\"inputs\":[1,0],\"real\":0.8193626269425445,\"ints\":[10,3],\"gabor\":[0.405867967572211,0.5954349990049876]},{\"function\":\"dilate\",\"inputs\":[8,8],\"real\":-0.10702949605998358,\"ints\":[15,5],\"gabor\":[0.23904817727858862,0.5614991937203064]},{\"function\":\"gabor\",\"inputs\":[2,14],\"real\":0.9051357658700896,\"ints\":[6,4],\"gabor\":[0.349374269289906,0.2823154015909737]},{\"function\":\"add\",\"inputs\":[8,20],\"real\":0.35542389479938974,\"ints\":[3,11],\"gabor\":[0.31374566894006106,0.6729683225750647]},{\"function\":\"close\",\"inputs\":[17,24],\"real\":-0.23846515752633257,\"ints\":[5,9],\"gabor\":[0.9220525334033969,0.01119818215494206]},{\"function\":\"add\",\"inputs\":[21,7],\"real\":0.7487398308518514,\"ints\":[13,9],\"gabor\":[0.09260138947488672,0.7070535067686894]},{\"function\":\"sqrt\",\"inputs\":[3,26],\"real\":0.11191612858894917,\"ints\":[14,2],\"gabor\":[0.9757967470090638,0.07477284900343073]},{\"function\":\"local_min\",\"inputs\":[9,14],\"real\":0.056689913721374996,\"ints\":[14,6],\"gabor\":[0.41848078661580246,0.1862029367171245]},{\"function\":\"local_max\",\"inputs\":[13,16],\"real\":-0.6653567762934358,\"ints\":[3,12],\"gabor\":[0.4276407586488047,0.8487963542822274]},{\"function\":\"add_const\",\"inputs\":[25,23],\"real\":-0.4920257943356394,\"ints\":[14,5],\"gabor\":[0.3800439268870073,0.2993588996135317]},{\"function\":\"otsu_inv\",\"inputs\":[24,13],\"real\":-0.3744826937697292,\"ints\":[9,7],\"gabor\":[0.1670201177727615,0.36376076643096567]},{\"function\":\"inpp\",\"inputs\":[4,6],\"real\":-0.885652042372314,\"ints\":[8,9],\"gabor\":[0.949812308861681,0.46310114356586674]},{\"function\":\"absdiff\",\"inputs\":[13,9],\"real\":0.5811405528653792,\"ints\":[10,7],\"gabor\":[0.6634846232896563,0.8983917307651392]},{\"function\":\"shift_up\",\"inputs\":[26,5],\"real\":-0.7536994937747008,\"ints\":[4,2],\"gabor\":[0.12207082569544947,0.967664392658141]},{\"function\":\"shift_right\",\"inputs\":[28,11],\"real\":0.9058087447203662,\"ints\":[15,10],\"gabor\":[0.06731090595465972,0.4091783153938764]},{\"function\":\"shift_right\",\"inputs\":[24,9],\"real\":0.33043542976177154,\"ints\":[11,7],\"gabor\":[0.8760564110422935,0.9437886746787703]}]}", "{\"nodes\":[{\"function\":\"inpp\",\"inputs\":[3,6],\"real\":-0.947775279924147,\"ints\":[13,0],\"gabor\":[0.901516183801649,0.002925100274573156]},{\"function\":\"morph_gradient\",\"inputs\":[7,5],\"real\":0.2752192510711309,\"ints\":[14,15],\"gabor\":[0.834390281828026,0.8562109341182873]},{\"function\":\"sqrt\",\"inputs\":[4,0],\"real\":0.6552845532297482,\"ints\":[4,3],\"gabor\":[0.9277726177905845,0.48677174889857056]},{\"function\":\"shift_left\",\"inputs\":[5,6],\"real\":0.9942461374280134,\"ints\":[7,11],\"gabor\":[0.054776607277329914,0.5078498758020311]},{\"function\":\"rescale\",\"inputs\":[0,5],\"real\":0.21841294062900074,\"ints\":[2,4],\"gabor\":[0.306098673932262,0.7115102437009126]},{\"function\":\"sqrt\",\"inputs\":[1,11],\"real\":-0.017902955886321514,\"ints\":[11,13],\"gabor\":[0.2662516354587796,0.21595840357212825]},{\"function\":\"absdiff\",\"inputs\":[4,1],\"real\":-0.7263870405799122,\"ints\":[15,10],\"gabor\":[0.7894165996197335,0.19466731806925708]},{\"function\":\"sqrt\",\"inputs\":[13,12],\"real\":-0.232866047061139,\"ints\":[3,3],\"gabor\":[0.19534302668823056,0.3737463382914732]},{\"function\":\"subtract\",\"inputs\":[14,9],\"real\":0.23866691781411653,\"ints\":[10,12],\"gabor\":[0.4113854082044348,0.2820326566689999]},{\"function\":\"median\",\"inputs\":[8,1],\"real\":0.9962569168286772,\"ints\":[1,5],\"gabor\":[0.27503408848960387,0.3069345851541807]},{\"function\":\"canny\",\"inputs\":[13,6],\"real\":-0.6040379435840717,\"ints\":[10,2],\"gabor\":[0.8588167056832532,0.45200938480555886]},{\"function\":\"shift_down\",\"inputs\":[11,10],\"real\":-0.9716988881532811,\"ints\":[15,10],\"gabor\":[0.17332637442652432,0.04560308508327848]},{\"function\":\"sqrt\",\"inputs\":[3,17],\"real\":0.6424944763798699,\"ints\":[3,0],\"gabor\":[0.33733438738119736,0.24274282011372494]},{\"function\":\"inp\",\"inputs\":[5,13],\"real\":0.3574921530578812,\"ints\":[5,14],\"gabor\":[0.6887889757153969,0.45897652548534684]},{\"function\":\"shift_down\",\"inputs\":[5,6],\"real\":0.32794896291039466,\"ints\":[2,11],\"gabor\":[0.8009844687032379,0.011347010624888076]},{\"function\":\"subtract\",\"inputs\":[18,11],\"real\":0.19704602039547048,\"ints\":[6,13],\"gabor\":[0.9303522009273397,0.43809776216628005]},{\"function\":\"max\",\"inputs\":[3,13],\"real\":0.37737858713984895,\"ints\":[11,7],\"gabor\":[0.12605549444084496,0.4699883505823528]},{\"function\":\"min\",\"inputs\":[2,19],\"real\":-0.14019544491464053,\"ints\":[15,9],\"gabor\":[0.33193461182459316,0.6314033077939227]},{\"function\":\"bilateral\",\"inputs\":[19,12],\"real\":0.8883131698334514,\"ints\":[9,15],\"gabor\":[0.7184625959206357,0.00741022094928101]},{\"function\":\"open\",\"inputs\":[9,16],\"real\":-0.8039563847209865,\"ints\":[1,13],\"gabor\":[0.39762709635992644,0.6134176132057187]},{\"function\":\"top_hat\",\"inputs\":[0,2],\"real\":-0.9149439822085035,\"ints\":[7,14],\"gabor\":[0.4459790749984398,0.1468629164335562]},{\"function\":\"and\",\"inputs\":[7,2],\"real\":0.06453273649659419,\"ints\":[11,13],\"gabor\":[0.11409236434290126,0.4733078524538119]},{\"function\":\"equalize_hist\",\"inputs\":[14,3],\"real\":-0.9174991290444297,\"ints\":[4,10],\"gabor\":[0.9992572180756527,0.5659315798893525]},{\"function\":\"invert\",\"inputs\":[22,29],\"real\":-0.5710460975884977,\"ints\":[13,6],\"gabor\":[0.1906720119429095,0.4895306148673131]},{\"function\":\"const\",\"inputs\":[6,28],\"real\":-0.5836198673263713,\"ints\":[9,5],\"gabor\":[0.1788563731094981,0.7418867634727668]},{\"function\":\"top_hat\",\"inputs\":[10,16],\"real\":0.38451574122163246,\"ints\":[9,4],\"gabor\":[0.25672031793002614,0.011144447920511613]},{\"function\":\"sobel_x\",\"inputs\":[9,10],\"real\":-0.9842274319654436,\"ints\":[3,9],\"gabor\":[0.22979171820320476,0.7578267159375802]},{\"function\":\"threshold\",\"inputs\":[10,5],\"real\":-0.9874320740645994,\"ints\":[13,6],\"gabor\":[0.3201027529089493,0.8594652142802939]},{\"function\":\"add\",\"inputs\":[11,16],\"real\":0.5491310804723089,\"ints\":[11,7],\"gabor\":[0.5258841473577456,0.41460408309573005]},{\"function\":\"local_avg\",\"inputs\":[23,8],\"real\":0.5514503927380772,\"ints\":[1,11],\"gabor\":[0.24293035841937716,0.9659950600709675]}]}", "{\"nodes\":[{\"function\":\"rescale\",\"inputs\":[5,5],\"real\":-0.7770453446878762,\"ints\":[9,9],\"gabor\":[0.3525660149454459,0.7961310647546063]},{\"function\":\"adaptive_threshold\",\"inputs\":[5,6],\"real\":0.18075955420041012,\"ints\":[2,15],\"gabor\":[0.9152570951536039,0.8320094547217454]},{\"function\":\"and\",\"inputs\":[7,8],\"real\":-0.2338499715553879,\"ints\":[7,13],\"gabor\":[0.23392748764325577,0.33461095649084704]},{\"function\":\"average\",\"inputs\":[2,6],\"real\":-0.009691622099504471,\"ints\":[12,9],\"gabor\":[0.19144966283961584,0.9152609027369634]},{\"function\":\"local_min\",\"inputs\":[2,2],\"real\":-0.20795030835747363,\"ints\":[8,12],\"gabor\":[0.8045178198150091,0.000055360651429747776]},{\"function\":\"sobel_mag\",\"inputs\":[10,4],\"real\":0.7024994227310262,\"ints\":[0,0],\"gabor\":[0.620695997130017,0.2941745957300348]},{\"function\":\"absdiff\",\"inputs\":[3,5],\"real\":0.5664345563153024,\"ints\":[9,7],\"gabor\":[0.8073049690149203,0.9206858262499049]},{\"function\":\"open\",\"inputs\":[12,12],\"real\":0.5360730773757232,\"ints\":[8,11],\"gabor\":[0.7661196989077119,0.5096178787916028]},{\"function\":\"sqrt\",\"inputs\":[3,8],\"real\":0.7410370765781789,\"ints\":[6,6],\"gabor\":[0.49555073258333615,0.7871063902543163]},{\"function\":\"invert\",\"inputs\":[10,10],\"real\":0.7165718082437054,\"ints\":[14,4],\"gabor\":[0.3038048480954505,0.5628162642033259]},{\"function\":\"exp\",\"inputs\":[0,3],\"real\":0.7415304000736507,\"ints\":[5,4],\"gabor\":[0.03132640192129044,0.09844251731611897]},{\"function\":\"add\",\"inputs\":[12,17],\"real\":0.12700088680039734,\"ints\":[3,9],\"gabor\":[0.9286914738314003,0.720054893684271]},{\"function\":\"absdiff\",\"inputs\":[10,11],\"real\":0.4699178234339243,\"ints\":[12,8],\"gabor\":[0.038769675214155086,0.4770575869797631]},{\"function\":\"add_const\",\"inputs\":[0,14],\"real\":0.5631215409509154,\"ints\":[6,12],\"gabor\":[0.18349357548650014,0.2999404180321872]},{\"function\":\"canny\",\"inputs\":[2,20],\"real\":0.5483391762449004,\"ints\":[1,15],\"gabor\":[0.1663279461610001,0.06257171134034967]},{\"function\":\"rescale\",\"inputs\":[19,4],\"real\":0.36736921719618243,\"ints\":[15,0],\"gabor\":[0.4207757645621846,0.2788800875373829]},{\"function\":\"local_max\",\"inputs\":[1,14],\"real\":0.11596381815036594,\"ints\":[9,14],\"gabor\":[0.41732577484774747,0.21584870890460728]},{\"function\":\"shift_up\",\"inputs\":[17,14],\"real\":0.029630719063998168,\"ints\":[8,11],\"gabor\":[0.4901736700735191,0.910298795507531]},{\"function\":\"morph_gradient\",\"inputs\":[17,3],\"real\":0.04065599757890315,\"ints\":[12,2],\"gabor\":[0.18180063522943324,0.8834762824249336]},{\"function\":\"and\",\"inputs\":[24,22],\"real\":-0.19617369329820278,\"ints\":[3,6],\"gabor\":[0.3479818035874591,0.9099081903346953]},{\"function\":\"subtract\",\"inputs\":[21,3],\"real\":-0.09667631304819801,\"ints\":[8,14],\"gabor\":[0.2869194898444436,0.30151546699942533]},{\"function\":\"open\",\"inputs\":[26,13],\"real\":0.4395386678893791,\"ints\":[13,12],\"gabor\":[0.6217622967776935,0.5041700025417297]},{\"function\":\"sqrt\",\"inputs\":[14,5],\"real\":0.47390066630781424,\"ints\":[1,14],\"gabor\":[0.527435974492982,0.8207066796046771]},{\"function\":\"laplacian\",\"inputs\":[17,2],\"real\":0.9583683320897887,\"ints\":[4,4],\"gabor\":[0.9730715460410051,0.4553450818786471]},{\"function\":\"or\",\"inputs\":[16,14],\"real\":0.7091483614669114,\"ints\":[0,12],\"gabor\":[0.6280064640602967,0.0555646503991587]},{\"function\":\"sobel_y\",\"inputs\":[25,24],\"real\":0.14474294642239594,\"ints\":[9,1],\"gabor\":[0.4557048763854008,0.533334593473795]},{\"function\":\"erode\",\"inputs\":[16,3],\"real\":-0.0410912783327535,\"ints\":[11,5],\"gabor\":[0.5032229900885508,0.05056637764298122]},{\"function\":\"mul_const\",\"inputs\":[11,12],\"real\":0.9661959306988113,\"ints\":[4,12],\"gabor\":[0.15724807836893762,0.9180126050454058]},{\"function\":\"gaussian\",\"inputs\":[7,27],\"real\":-0.6010654255399688,\"ints\":[9,8],\"gabor\":[0.08657446006344016,0.006573287777175807]},{\"function\":\"log\",\"inputs\":[22,23],\"real\":-0.7896186095008271,\"ints\":[7,11],\"gabor\":[0.17223719820259298,0.9544625078037106]}]}", "{\"nodes\":[{\"function\":\"median\",\"inputs\":[3,6],\"real\":0.34564879286026073,\"ints\":[1,8],\"gabor\":[0.8148509436616607,0.46541885994301135]},{\"function\":\"shift_up\",\"inputs\":[7,4],\"real\":0.7668161735147025,\"ints\":[14,15],\"gabor\":[0.48090880583512896,0.6824885495811621]},{\"function\":\"inp\",\"inputs\":[4,8],\"real\":0.7246528257266256,\"ints\":[9,4],\"gabor\":[0.5735981036504942,0.2552357896429658]},{\"function\":\"absdiff\",\"inputs\":[8,4],\"real\":0.3244715981471673,\"ints\":[8,15],\"gabor\":[0.039109476509585184,0.9247633105522424]},{\"function\":\"skip\",\"inputs\":[7,6],\"real\":0.8417018955484061,\"ints\":[3,3],\"gabor\":[0.7842515783920629,0.6732151119088217]},{\"function\":\"unsharpen\",\"inputs\":[4,7],\"real\":-0.4203017987542532,\"ints\":[7,13],\"gabor\":[0.4499930945404178,0.42088726480769423]},{\"function\":\"bilateral\",\"inputs\":[3,3],\"real\":0.2847170949634954,\"ints\":[5,3],\"gabor\":[0.10598220360435628,0.585439011324979]},{\"function\":\"shift_right\",\"inputs\":[10,4],\"real\":-0.1630991695303905,\"ints\":[10,12],\"gabor\":[0.30286189809146635,0.21075781259821125]},{\"function\":\"median\",\"inputs\":[7,12],\"real\":0.01723628852491288,\"ints\":[11,14],\"gabor\":[0.058089947110331996,0.415222712731534]},{\"function\":\"median\",\"inputs\":[3,10],\"real\":-0.3982233528601862,\"ints\":[15,8],\"gabor\":[0.9304460568451072,0.981182893330417]},{\"function\":\"inpp\",\"inputs\":[0,5],\"real\":-0.907648564672833,\"ints\":[8,10],\"gabor\":[0.24170974176955218,0.2184311530959655]},{\"function\":\"gabor\",\"inputs\":[7,9],\"real\":-0.6872847749649593,\"ints\":[14,8],\"gabor\":[0.23106248260628504,0.3915840357735547]},{\"function\":\"shift_left\",\"inputs\":[18,13],\"real\":-0.05953563458336353,\"ints\":[12,3],\"gabor\":[0.6638039464401939,0.5732704235687662]},{\"function\":\"subtract\",\"inputs\":[11,17],\"real\":0.013834703813771831,\"ints\":[4,6],\"gabor\":[0.8877393808642728,0.9104252390077621]},{\"function\":\"average\",\"inputs\":[3,18],\"real\":-0.6966186822076654,\"ints\":[1,8],\"gabor\":[0.4835938789609553,0.3766827602103795]},{\"function\":\"exp\",\"inputs\":[21,13],\"real\":-0.22317370579510554,\"ints\":[11,8],\"gabor\":[0.047680521013675925,0.38540319949548385]},{\"function\":\"rescale\",\"inputs\":[3,14],\"real\":0.6195835532415157,\"ints\":[15,6],\"gabor\":[0.15952814736018017,0.44555434258759674]},{\"function\":\"max\",\"inputs\":[5,8],\"real\":0.9992101286420558,\"ints\":[11,15],\"gabor\":[0.11969837625376423,0.7476640108848567]},{\"function\":\"in_range\",\"inputs\":[22,12],\"real\":0.5161060796867272,\"ints\":[9,13],\"gabor\":[0.6565036490878855,0.30493802692154626]},{\"function\":\"multiply\",\"inputs\":[13,16],\"real\":-0.4604072374281123,\"ints\":[8,9],\"gabor\":[0.39951916772145646,0.1653877611315866]},{\"function\":\"sobel_mag\",\"inputs\":[16,17],\"real\":-0.13694632871374646,\"ints\":[7,12],\"gabor\":[0.23812755463947077,0.11882372456892831]},{\"function\":\"close\",\"inputs\":[3,17],\"real\":0.7087195546997513,\"ints\":[0,9],\"gabor\":[0.8860381922314156,0.02224998500869213]},{\"function\":\"const\",\"inputs\":[20,27],\"real\":0.44387971187682895,\"ints\":[9,15],\"gabor\":[0.7991193540811088,0.3926874622708656]},{\"function\":\"rescale\",\"inputs\":[2,20],\"real\":0.1644653600834296,\"ints\":[1,0],\"gabor\":[0.508123278861973,0.44605193923799136]},{\"function\":\"shift_right\",\"inputs\":[1,15],\"real\":0.8622634284336979,\"ints\":[12,3],\"gabor\":[0.8807924836269534,0.06199384305090372]},{\"function\":\"unsharpen\",\"inputs\":[28,19],\"real\":-0.8401575109946919,\"ints\":[0,0],\"gabor\":[0.9246136767380639,0.1880479041160148]},{\"function\":\"otsu_inv\",\"inputs\":[9,14],\"real\":0.38923453860611446,\"ints\":[10,9],\"gabor\":[0.044220653659089226,0.5103549847820847]},{\"function\":\"skip\",\"inputs\":[6,32],\"real\":-0.22205896459976104,\"ints\":[3,7],\"gabor\":[0.4342888490576986,0.21154935253933216]},{\"function\":\"sobel_x\",\"inputs\":[34,26],\"real\":-0.24646783036816933,\"ints\":[6,0],\"gabor\":[0.6525944713685798,0.485875336890645]},{\"function\":\"mul_const\",\"inputs\":[12,15],\"real\":0.7253504548944782,\"ints\":[1,1],\"gabor\":[0.37783206844705153,0.7322086210113656]}]}", "{\"nodes\":[{\"function\":\"in_range\",\"inputs\":[5,3],\"real\":-0.08680411420627587,\"ints\":[11,12],\"gabor\":[0.2318322188269477,0.013743596156496896]},{\"function\":\"rescale\",\"inputs\":[3,3],\"real\":-0.6266362950862097,\"ints\":[7,5],\"gabor\":[0.5647093994550196,0.07262930458992889]},{\"function\":\"average\",\"inputs\":[1,6],\"real\":0.7994411886449857,\"ints\":[2,14],\"gabor\":[0.06801514054909918,0.8088270737626304]},{\"function\":\"average\",\"inputs\":[3,8],\"real\":0.2622715743130799,\"ints\":[10,2],\"gabor\":[0.3922716453347759,0.589765600187443]},{\"function\":\"laplacian\",\"inputs\":[6,10],\"real\":-0.7108381252991962,\"ints\":[9,8],\"gabor\":[0.8894359786043198,0.5169765535851927]},{\"function\":\"add_const\",\"inputs\":[4,7],\"real\":0.08230485711314017,\"ints\":[5,1],\"gabor\":[0.4381145657611485,0.4082428744264335]},{\"function\":\"const\",\"inputs\":[10,2],\"real\":0.3011448428719543,\"ints\":[8,9],\"gabor\":[0.41734165597052875,0.8795167313926653]},{\"function\":\"inp\",\"inputs\":[8,11],\"real\":0.1680496884980358,\"ints\":[3,12],\"gabor\":[0.9697041775052537,0.5413661171712114]},{\"function\":\"absdiff\",\"inputs\":[2,11],\"real\":-0.30272876193357545,\"ints\":[6,12],\"gabor\":[0.30389045690403305,0.34571550186412914]},{\"function\":\"adaptive_threshold\",\"inputs\":[13,6],\"real\":0.4571027416526978,\"ints\":[9,7],\"gabor\":[0.49689359035418534,0.6261714253055604]},{\"function\":\"multiply\",\"inputs\":[6,0],\"real\":0.5801493383421326,\"ints\":[2,9],\"gabor\":[0.4083168707007754,0.5062459831435866]},{\"function\":\"close\",\"inputs\":[12,10],\"real\":-0.7123132471333458,\"ints\":[4,1],\"gabor\":[0.333193054997335,0.9711021615392246]},{\"function\":\"top_hat\",\"inputs\":[17,11],\"real\":-0.47134492641876413,\"ints\":[4,1],\"gabor\":[0.354973486048038,0.7889406864175648]},{\"function\":\"open\",\"inputs\":[6,4],\"real\":0.9470365178901656,\"ints\":[0,9],\"gabor\":[0.5362504526009342,0.13302315620745064]},{\"function\":\"shift_left\",\"inputs\":[20,15],\"real\":0.3964282004590385,\"ints\":[1,0],\"gabor\":[0.36595848394289043,0.4364260850004116]},{\"function\":\"shift_left\",\"inputs\":[21,19],\"real\":-0.8374027917203728,\"ints\":[9,7],\"gabor\":[0.8545521977989525,0.9904521859119457]},{\"function\":\"open\",\"inputs\":[17,13],\"real\":-0.5004510732513063,\"ints\":[4,3],\"gabor\":[0.14679083572601592,0.5602995283478995]},{\"function\":\"unsharpen\",\"inputs\":[12,20],\"real\":0.3709944777042731,\"ints\":[1,10],\"gabor\":[0.8246909101035353,0.7098629346186047]},{\"function\":\"shift_up\",\"inputs\":[17,15],\"real\":0.8666647389070148,\"ints\":[10,3],\"gabor\":[0.6573384611981801,0.955620353853885]},{\"function\":\"and\",\"inputs\":[9,2],\"real\":0.23452494922240286,\"ints\":[15,9],\"gabor\":[0.9542301846572689,0.05443394251180522]},{\"function\":\"sobel_x\",\"inputs\":[3,20],\"real\":-0.11080119885760187,\"ints\":[10,7],\"gabor\":[0.9860116897330631,0.24653020062924935]},{\"function\":\"dilate\",\"inputs\":[5,25],\"real\":0.20239634346151059,\"ints\":[6,11],\"gabor\":[0.7642267296484269,0.957919302961131]},{\"function\":\"local_max\",\"inputs\":[11,9],\"real\":-0.37862142209301997,\"ints\":[11,10],\"gabor\":[0.20090212805334984,0.9006155965875566]},{\"function\":\"max\",\"inputs\":[21,29],\"real\":0.767701352955136,\"ints\":[0,6],\"gabor\":[0.5164331873272097,0.4227209958975491]},{\"function\":\"laplacian\",\"inputs\":[21,6],\"real\":-0.038078243732998285,\"ints\":[11,12],\"gabor\":[0.4274315734305323,0.5969855987044357]},{\"function\":\"inp\",\"inputs\":[30,21],\"real\":0.9407154386530818,\"ints\":[13,14],\"gabor\":[0.383862817333978,0.6105162416048018]},{\"function\":\"shift_up\",\"inputs\":[30,22],\"real\":-0.12220301975408843,\"ints\":[1,9],\"gabor\":[0.632283560362618,0.6566719498789777]},{\"function\":\"sobel_mag\",\"inputs\":[18,29],\"real\":0.7206128906996376,\"ints\":[1,3],\"gabor\":[0.8657820582641531,0.09861026077031987]},{\"function\":\"erode\",\"inputs\":[26,22],\"real\":-0.2459451257291243,\"ints\":[2,15],\"gabor\":[0.9331542538961646,0.9395719149668802]},{\"function\":\"black_hat\",\"inputs\":[31,10],\"real\":0.9060168279884167,\"ints\":[14,4],\"gabor\":[0.6300618418080868,0.9292170218389286]}]}", "{\"nodes\":[{\"function\":\"average\",\"inputs\":[3,1],\"real\":0.29065775975886066,\"ints\":[4,1],\"gabor\":[0.6477463864396249,0.08284750946255293]},{\"function\":\"subtract\",\"inputs\":[5,0],\"real\":0.1538446746582709,\"ints\":[1,2],\"gabor\":[0.9298074052461671,0.07130512171642911]},{\"function\":\"morph_gradient\",\"inputs\":[4,3],\"real\":0.060749949448568596,\"ints\":[10,15],\"gabor\":[0.887648547172396,0.21042126762405444]},{\"function\":\"exp\",\"inputs\":[4,5],\"real\":-0.33278635926186295,\"ints\":[10,14],\"gabor\":[0.4333630102712853,0.4544504182694622]},{\"function\":\"threshold\",\"inputs\":[9,2],\"real\":0.47111700198892326,\"ints\":[13,3],\"gabor\":[0.8040825057633483,0.1865731512151072]},{\"function\":\"normalize\",\"inputs\":[2,6],\"real\":0.03977748648417867,\"ints\":[12,3],\"gabor\":[0.7348092620269693,0.5803021749427455]},{\"function\":\"laplacian\",\"inputs\":[12,10],\"real\":-0.3786617301023707,\"ints\":[13,2],\"gabor\":[0.1375960670491596,0.21581587834195615]},{\"function\":\"inpp\",\"inputs\":[7,10],\"real\":-0.6942908026031973,\"ints\":[6,2],\"gabor\":[0.26555487869333194,0.9876241966372423]},{\"function\":\"inpp\",\"inputs\":[8,8],\"real\":-0.15750574606675505,\"ints\":[10,15],\"gabor\":[0.5344116448266463,0.13666639014917403]},{\"function\":\"adaptive_threshold\",\"inputs\":[15,3],\"real\":0.07110998798704138,\"ints\":[6,5],\"gabor\":[0.018096284986705236,0.042600645453854336]},{\"function\":\"average\",\"inputs\":[11,3],\"real\":0.2501968435140034,\"ints\":[13,8],\"gabor\":[0.7155055964718591,0.7748771476372442]},{\"function\":\"inpp\",\"inputs\":[4,16],\"real\":0.6957550980023286,\"ints\":[15,2],\"gabor\":[0.10621332958120955,0.02356355064327942]},{\"function\":\"local_min\",\"inputs\":[2,7],\"real\":-0.7055342191545018,\"ints\":[5,6],\"gabor\":[0.3816440513549928,0.10728166674002892]},{\"function\":\"add_const\",\"inputs\":[1,13],\"real\":0.4953341570042702,\"ints\":[1,2],\"gabor\":[0.05346081633404309,0.5384059655481623]},{\"function\":\"box\",\"inputs\":[7,20],\"real\":0.4435768008355101,\"ints\":[7,3],\"gabor\":[0.4778775695385087,0.3036372980047848]},{\"function\":\"threshold\",\"inputs\":[17,1],\"real\":0.6562195945444245,\"ints\":[12,15],\"gabor\":[0.559436257773533,0.4839026911148092]},{\"function\":\"shift_down\",\"inputs\":[22,11],\"real\":0.25816902683796306,\"ints\":[7,6],\"gabor\":[0.18121905278675698,0.6478501128713765]},{\"function\":\"and\",\"inputs\":[1,10],\"real\":-0.3370982398569975,\"ints\":[9,12],\"gabor\":[0.297518436429409,0.7744658627639882]},{\"function\":\"rescale\",\"inputs\":[1,16],\"real\":0.4767714895090118,\"ints\":[8,8],\"gabor\":[0.5059531107961039,0.9424872497663117]},{\"function\":\"top_hat\",\"inputs\":[22,24],\"real\":-0.7739738712516653,\"ints\":[10,13],\"gabor\":[0.8740059053537463,0.9607601030849655]},{\"function\":\"erode\",\"inputs\":[9,10],\"real\":0.6510488515643145,\"ints\":[11,6],\"gabor\":[0.030954740510773293,0.05823149065796507]},{\"function\":\"multiply\",\"inputs\":[6,1],\"real\":-0.2519575816040178,\"ints\":[1,9],\"gabor\":[0.9996598195098954,0.3317756715817801]},{\"function\":\"const\",\"inputs\":[18,1],\"real\":0.23133976704365145,\"ints\":[4,14],\"gabor\":[0.5946479948992995,0.7402244608428938]},{\"function\":\"canny\",\"inputs\":[19,12],\"real\":-0.5966282095489897,\"ints\":[0,1],\"gabor\":[0.6257324684489369,0.9260134651549923]},{\"function\":\"gaussian\",\"inputs\":[7,17],\"real\":0.32631510110919315,\"ints\":[6,12],\"gabor\":[0.1567887634630365,0.5299002559127486]},{\"function\":\"skip\",\"inputs\":[24,4],\"real\":-0.3782963069909986,\"ints\":[15,8],\"gabor\":[0.9077073121663739,0.7552370260499854]},{\"function\":\"and\",\"inputs\":[10,16],\"real\":-0.19887164995861317,\"ints\":[4,12],\"gabor\":[0.1074739199864414,0.24741590266126212]},{\"function\":\"morph_gradient\",\"inputs\":[4,4],\"real\":-0.9296848786811531,\"ints\":[15,3],\"gabor\":[0.11914714390106118,0.4287022107805947]},{\"function\":\"black_hat\",\"inputs\":[5,28],\"real\":0.47862413457248953,\"ints\":[10,13],\"gabor\":[0.9905119738384762,0.37987573130982755]},{\"function\":\"min\",\"inputs\":[23,32],\"real\":0.8022733875912915,\"ints\":[2,7],\"gabor\":[0.24183262173998132,0.5436974607827492]}]}", "{\"nodes\":[{\"function\":\"pow\",\"inputs\":[6,0],\"real\":0.8653857189557006,\"ints\":[15,7],\"gabor\":[0.33690320532648554,0.5952304746668924]},{\"function\":\"unsharpen\",\"inputs\":[3,0],\"real\":0.13338857643413604,\"ints\":[6,10],\"gabor\":[0.6267922359748723,0.10283030859788722]},{\"function\":\"gabor\",\"inputs\":[6,1],\"real\":-0.7027710578086652,\"ints\":[2,7],\"gabor\":[0.8770469953359163,0.8390487522888987]},{\"function\":\"sobel_y\",\"inputs\":[5,8],\"real\":0.3357876487175089,\"ints\":[15,0],\"gabor\":[0.9094415196594894,0.35819149437884557]},{\"function\":\"invert\",\"inputs\":[10,5],\"real\":0.2819335364318927,\"ints\":[13,6],\"gabor\":[0.16649724511685604,0.46232494265220114]},{\"function\":\"top_hat\",\"inputs\":[6,3],\"real\":-0.9898406477742214,\"ints\":[9,10],\"gabor\":[0.39169104107294417,0.6521076725314003]},{\"function\":\"sqrt\",\"inputs\":[10,12],\"real\":-0.07004811988190829,\"ints\":[9,10],\"gabor\":[0.6539029297847125,0.9907453250494997]},{\"function\":\"median\",\"inputs\":[8,13],\"real\":-0.4522206286218826,\"ints\":[7,6],\"gabor\":[0.03812070755698582,0.9458609633230144]},{\"function\":\"gabor\",\"inputs\":[14,0],\"real\":-0.47673997517275124,\"ints\":[10,3],\"gabor\":[0.4751304610047562,0.4344756502513636]},{\"function\":\"sobel_x\",\"inputs\":[11,15],\"real\":-0.10251254350402172,\"ints\":[15,5],\"gabor\":[0.9141395414271756,0.2723623320590378]},{\"function\":\"adaptive_threshold\",\"inputs\":[15,9],\"real\":-0.9772747914870599,\"ints\":[13,6],\"gabor\":[0.5610024291465046,0.6285487875856224]},{\"function\":\"multiply\",\"inputs\":[14,14],\"real\":0.40240288474010644,\"ints\":[4,9],\"gabor\":[0.25279178201896135,0.5920771839429166]},{\"function\":\"open\",\"inputs\":[10,10],\"real\":0.33131383160750705,\"ints\":[6,11],\"gabor\":[0.9982531072869134,0.7833967669778665]},{\"function\":\"gaussian\",\"inputs\":[4,1],\"real\":0.049452993903098985,\"ints\":[7,9],\"gabor\":[0.43322456309058843,0.04891686444864063]},{\"function\":\"threshold\",\"inputs\":[12,17],\"real\":-0.7473612233882281,\"ints\":[11,6],\"gabor\":[0.8306793105266463,0.535974140101896]},{\"function\":\"sobel_x\",\"inputs\":[11,13],\"real\":-0.6668194250385082,\"ints\":[9,9],\"gabor\":[0.3450302827781342,0.12447085957226589]},{\"function\":\"local_max\",\"inputs\":[18,17],\"real\":0.17305464989035624,\"ints\":[8,5],\"gabor\":[0.920536173683298,0.3652148939462161]},{\"function\":\"morph_gradient\",\"inputs\":[23,2],\"real\":0.16234203352601773,\"ints\":[10,1],\"gabor\":[0.8178128498086881,0.38665123380543265]},{\"function\":\"shift_down\",\"inputs\":[9,2],\"real\":0.4461913197012879,\"ints\":[8,12],\"gabor\":[0.9644283497841073,0.06670513309682513]},{\"function\":\"canny\",\"inputs\":[3,3],\"real\":0.1846194524042124,\"ints\":[8,8],\"gabor\":[0.8009949352205266,0.0073741400690778836]},{\"function\":\"min\",\"inputs\":[0,26],\"real\":0.8043251216977287,\"ints\":[13,6],\"gabor\":[0.3100751184461703,0.6594081910357119]},{\"function\":\"mul_const\",\"inputs\":[11,6],\"real\":-0.6245961411067356,\"ints\":[4,5],\"gabor\":[0.3792528214540638,0.9036667985027373]},{\"function\":\"box\",\"inputs\":[17,17],\"real\":0.4449952238840389,\"ints\":[0,15],\"gabor\":[0.2759440796091013,0.17921161343466196]},{\"function\":\"gabor\",\"inputs\":[2,6],\"real\":-0.35547560974788706,\"ints\":[12,2],\"gabor\":[0.3687169797087031,0.9629284970597602]},{\"function\":\"exp\",\"inputs\":[15,3],\"real\":-0.2531909025969261,\"ints\":[2,4],\"gabor\":[0.7377262291636082,0.7563568055269887]},{\"function\":\"or\",\"inputs\":[13,22],\"real\":0.5797159346692373,\"ints\":[14,8],\"gabor\":[0.1857545202725388,0.44012731040862696]},{\"function\":\"sobel_mag\",\"inputs\":[29,29],\"real\":-0.2778259223539914,\"ints\":[14,7],\"gabor\":[0.7899775755525602,0.8243571616751773]},{\"function\":\"shift_up\",\"inputs\":[5,5],\"real\":0.08880915927137467,\"ints\":[5,12],\"gabor\":[0.8435290633571553,0.0003246846675701853]},{\"function\":\"rescale\",\"inputs\":[14,31],\"real\":-0.20927616264083992,\"ints\":[14,12],\"gabor\":[0.704205738505828,0.22339939144843024]},{\"function\":\"threshold_inv\",\"inputs\":[15,22],\"real\":-0.5666371724116188,\"ints\":[6,1],\"gabor\":[0.12958228644566216,0.4580063196796045]}]}", "{\"nodes\":[{\"function\":\"shift_left\",\"inputs\":[4,6],\"real\":0.29279897437789604,\"ints\":[4,5],\"gabor\":[0.0239918022716481,0.8008830880630373]},{\"function\":\"min\",\"inputs\":[6,5],\"real\":-0.982884190993226,\"ints\":[11,11],\"gabor\":[0.1612673276350831,0.6753801964872383]},{\"function\":\"rescale\",\"inputs\":[8,3],\"real\":0.06335499279978007,\"ints\":[4,12],\"gabor\":[0.28770260277478643,0.38496470791686366]},{\"function\":\"add\",\"inputs\":[8,9],\"real\":0.4673692371113347,\"ints\":[0,4],\"gabor\":[0.07505784939171711,0.28030463027112007]},{\"function\":\"dilate\",\"inputs\":[6,7],\"real\":-0.42343334903937224,\"ints\":[0,1],\"gabor\":[0.5960003811245207,0.9162329925170163]},{\"function\":\"adaptive_threshold\",\"inputs\":[6,10],\"real\":-0.8231855348588555,\"ints\":[0,9],\"gabor\":[0.04734497405382965,0.68613114053381]},{\"function\":\"add\",\"inputs\":[8,4],\"real\":-0.281177624602889,\"ints\":[4,10],\"gabor\":[0.20513578417968392,0.798525501335833]},{\"function\":\"rescale\",\"inputs\":[9,12],\"real\":0.9864498917542504,\"ints\":[13,9],\"gabor\":[0.03312980737145077,0.6774894487919518]},{\"function\":\"sqrt\",\"inputs\":[0,7],\"real\":0.11341601966465431,\"ints\":[6,3],\"gabor\":[0.39223682958789596,0.8090269210602639]},{\"function\":\"open\",\"inputs\":[0,0],\"real\":0.7067251710782498,\"ints\":[0,4],\"gabor\":[0.6851190684205384,0.35748680971475433]},{\"function\":\"box\",\"inputs\":[7,5],\"real\":-0.006973628178474911,\"ints\":[0,6],\"gabor\":[0.28427201329654084,0.7076162808822783]},{\"function\":\"gaussian\",\"inputs\":[1,1],\"real\":-0.6603530187560569,\"ints\":[5,0],\"gabor\":[0.6722823685482544,0.7002874546389501]},{\"function\":\"otsu_inv\",\"inputs\":[18,10],\"real\":-0.3767972132774631,\"ints\":[3,13],\"gabor\":[0.7382813260859464,0.1940844110093718]},{\"function\":\"black_hat\",\"inputs\":[18,2],\"real\":-0.691206816275618,\"ints\":[2,11],\"gabor\":[0.8410854637404193,0.20670206350349862]},{\"function\":\"box\",\"inputs\":[1,13],\"real\":0.9163121380941948,\"ints\":[2,1],\"gabor\":[0.5621558731640504,0.7987571418966979]},{\"function\":\"gabor\",\"inputs\":[12,1],\"real\":-0.6676234004183108,\"ints\":[3,4],\"gabor\":[0.7237069572565273,0.5510077539396185]},{\"function\":\"black_hat\",\"inputs\":[22,16],\"real\":-0.2028480404794637,\"ints\":[10,12],\"gabor\":[0.30267233566764595,0.5721634514757603]},{\"function\":\"sobel_x\",\"inputs\":[11,4],\"real\":0.8251249577307345,\"ints\":[9,5],\"gabor\":[0.6533657931467016,0.7941557829239296]},{\"function\":\"morph_gradient\",\"inputs\":[12,11],\"real\":-0.6887904080566578,\"ints\":[2,13],\"gabor\":[0.43154633751345384,0.39111959543331354]},{\"function\":\"average\",\"inputs\":[9,14],\"real\":-0.8492213051993422,\"ints\":[2,15],\"gabor\":[0.539533167642759,0.563389323251519]},{\"function\":\"box\",\"inputs\":[23,3],\"real\":-0.07182000990154913,\"ints\":[5,0],\"gabor\":[0.4920351186506091,0.4913178534224376]},{\"function\":\"close\",\"inputs\":[2,5],\"real\":0.8126943411278091,\"ints\":[12,5],\"gabor\":[0.9269303187331548,0.8059631990575553]},{\"function\":\"box\",\"inputs\":[11,0],\"real\":0.6706446988740629,\"ints\":[7,12],\"gabor\":[0.8408073538379557,0.07198971832027512]},{\"function\":\"median\",\"inputs\":[27,11],\"real\":0.9086836672717733,\"ints\":[2,15],\"gabor\":[0.04023918984383723,0.03547806722456248]},{\"function\":\"threshold_inv\",\"inputs\":[22,9],\"real\":0.9116790097795984,\"ints\":[6,15],\"gabor\":[0.2678637564143658,0.70035079927502]},{\"function\":\"local_max\",\"inputs\":[25,26],\"real\":0.7449592862449297,\"ints\":[13,10],\"gabor\":[0.6127493413610512,0.6349345802504116]},{\"function\":\"mul_const\",\"inputs\":[25,20],\"real\":0.8513829634332448,\"ints\":[6,15],\"gabor\":[0.6525457253003106,0.03143616946632366]},{\"function\":\"log\",\"inputs\":[22,8],\"real\":-0.18466687923627711,\"ints\":[12,7],\"gabor\":[0.18490644334286221,0.8993237560470622]},{\"function\":\"bilateral\",\"inputs\":[31,18],\"real\":0.8169307659368252,\"ints\":[12,4],\"gabor\":[0.8066213422491562,0.6023370760178937]},{\"function\":\"erode\",\"inputs\":[32,22],\"real\":0.7619674843506945,\"ints\":[0,11],\"gabor\":[0.17389474305989427,0.25789303623590687]}]}", "{\"nodes\":[{\"function\":\"inp\",\"inputs\":[4,0],\"real\":-0.4632759715918171,\"ints\":[4,14],\"gabor\":[0.8052340858761371,0.1754386021686385]},{\"function\":\"median\",\"inputs\":[0,2],\"real\":0.4693257283010279,\"ints\":[12,7],\"gabor\":[0.5467307022383026,0.878013588190103]},{\"function\":\"sqrt\",\"inputs\":[2,4],\"real\":0.3507906012398836,\"ints\":[8,8],\"gabor\":[0.23750762112926438,0.1423327429361505]},{\"function\":\"shift_left\",\"inputs\":[8,4],\"real\":0.03679765796057044,\"ints\":[11,6],\"gabor\":[0.2388695453033156,0.40492190737082434]},{\"function\":\"add\",\"inputs\":[6,1],\"real\":-0.28350754549638424,\"ints\":[12,6],\"gabor\":[0.6361655275315894,0.4007636622552704]},{\"function\":\"rescale\",\"inputs\":[9,9],\"real\":0.42159631363696537,\"ints\":[14,1],\"gabor\":[0.9755301723601135,0.8214806081410753]},{\"function\":\"sobel_x\",\"inputs\":[9,10],\"real\":0.6012881469216866,\"ints\":[3,13],\"gabor\":[0.9341805617759564,0.7775880826728399]},{\"function\":\"morph_gradient\",\"inputs\":[4,3],\"real\":-0.6697321618384713,\"ints\":[4,6],\"gabor\":[0.10710515047621438,0.7807632770416271]},{\"function\":\"shift_down\",\"inputs\":[0,12],\"real\":-0.1980017877958562,\"ints\":[11,5],\"gabor\":[0.8012224000508916,0.3421709193287299]},{\"function\":\"equalize_hist\",\"inputs\":[0,8],\"real\":0.7843259926467758,\"ints\":[11,5],\"gabor\":[0.614773942264031,0.6755114936066986]},{\"function\":\"inp\",\"inputs\":[6,15],\"real\":-0.08372980895382387,\"ints\":[1,8],\"gabor\":[0.8949808362032339,0.9158511125114608]},{\"function\":\"exp\",\"inputs\":[6,8],\"real\":-0.980133506261049,\"ints\":[10,6],\"gabor\":[0.10180618332990732,0.2920329074473609]},{\"function\":\"add\",\"inputs\":[2,6],\"real\":0.7714600944736616,\"ints\":[13,9],\"gabor\":[0.3525779333057999,0.9324354873801883]},{\"function\":\"otsu_inv\",\"inputs\":[16,18],\"real\":0.5812614784447203,\"ints\":[4,9],\"gabor\":[0.706142020672978,0.18962407102123757]},{\"function\":\"gabor\",\"inputs\":[11,9],\"real\":0.7939191650518871,\"ints\":[11,7],\"gabor\":[0.5134397417934666,0.2938322389243637]},{\"function\":\"invert\",\"inputs\":[19,4],\"real\":0.8045835992919406,\"ints\":[1,15],\"gabor\":[0.48943179289391514,0.10312246385182933]},{\"function\":\"normalize\",\"inputs\":[5,16],\"real\":0.6870870372955058,\"ints\":[13,5],\"gabor\":[0.6983337711735218,0.014184901242974224]},{\"function\":\"close\",\"inputs\":[17,16],\"real\":-0.8847228494318751,\"ints\":[14,10],\"gabor\":[0.1785905641154688,0.6236581668570913]},{\"function\":\"skip\",\"inputs\":[4,5],\"real\":0.19848547606822597,\"ints\":[5,3],\"gabor\":[0.14307572872659247,0.08354447436299317]},{\"function\":\"sobel_x\",\"inputs\":[18,3],\"real\":-0.07296639824271534,\"ints\":[6,1],\"gabor\":[0.5293016462902804,0.8924473200966769]},{\"function\":\"shift_up\",\"inputs\":[25,0],\"real\":0.0192537955800387,\"ints\":[2,7],\"gabor\":[0.4301841299008553,0.7606875720189983]},{\"function\":\"otsu_inv\",\"inputs\":[0,3],\"real\":0.7272967811562983,\"ints\":[5,10],\"gabor\":[0.39996104962042156,0.8171464681813947]},{\"function\":\"top_hat\",\"inputs\":[7,23],\"real\":0.5762196931825772,\"ints\":[0,8],\"gabor\":[0.9557845366146569,0.6995291669674908]},{\"function\":\"invert\",\"inputs\":[9,21],\"real\":0.96160078106425,\"ints\":[6,3],\"gabor\":[0.6338831979667408,0.3717227457096297]},{\"function\":\"exp\",\"inputs\":[28,25],\"real\":0.43300625457434583,\"ints\":[15,9],\"gabor\":[0.6168513418046129,0.5912855250833859]},{\"function\":\"top_hat\",\"inputs\":[21,14],\"real\":0.1611046680768249,\"ints\":[13,1],\"gabor\":[0.5174583304791334,0.6745878042709288]},{\"function\":\"or\",\"inputs\":[26,22],\"real\":0.7442838982904578,\"ints\":[7,7],\"gabor\":[0.6899025200542757,0.1937510197232175]},{\"function\":\"otsu\",\"inputs\":[12,23],\"real\":-0.6360184985355839,\"ints\":[10,9],\"gabor\":[0.9976033911785274,0.5513758040534826]},{\"function\":\"exp\",\"inputs\":[19,31],\"real\":0.272818282051539,\"ints\":[9,5],\"gabor\":[0.8611445800807518,0.6230136423882247]},{\"function\":\"rescale\",\"inputs\":[33,29],\"real\":0.6115508334807043,\"ints\":[0,9],\"gabor\":[0.07503648241284733,0.2994022219817867]}]}", "{\"nodes\":[{\"function\":\"erode\",\"inputs\":[2,6],\"real\":0.864584093490393,\"ints\":[8,3],\"gabor\":[0.7929828188801757,0.9819751661711937]},{\"function\":\"median\",\"inputs\":[1,2],\"real\":0.7816464425089555,\"ints\":[4,10],\"gabor\":[0.3401364919340797,0.5296261601561834]},{\"function\":\"equalize_hist\",\"inputs\":[2,3],\"real\":-0.6393007870648559,\"ints\":[11,9],\"gabor\":[0.07338405261711767,0.7878685911296759]},{\"function\":\"black_hat\",\"inputs\":[6,2],\"real\":0.6144571695301315,\"ints\":[11,3],\"gabor\":[0.48387907452707357,0.7931624099561414]},{\"function\":\"equalize_hist\",\"inputs\":[5,9],\"real\":0.3805085990639405,\"ints\":[4,0],\"gabor\":[0.6551527331417168,0.23999949645494123]},{\"function\":\"local_avg\",\"inputs\":[9,8],\"real\":-0.28001726638984925,\"ints\":[4,13],\"gabor\":[0.20513901793754807,0.6168699405655513]},{\"function\":\"log\",\"inputs\":[7,6],\"real\":0.3500376704910235,\"ints\":[14,6],\"gabor\":[0.17187822825606602,0.8653187892850793]},{\"function\":\"sobel_x\",\"inputs\":[0,7],\"real\":0.5127874406127564,\"ints\":[7,11],\"gabor\":[0.9852407985388001,0.47536679648811364]},{\"function\":\"threshold_inv\",\"inputs\":[6,2],\"real\":0.43671459556786907,\"ints\":[9,13],\"gabor\":[0.6597635887046656,0.44702822127163855]},{\"function\":\"add\",\"inputs\":[2,0],\"real\":0.6692740096215513,\"ints\":[3,12],\"gabor\":[0.43565638041075605,0.5565359096003837]},{\"function\":\"gaussian\",\"inputs\":[8,15],\"real\":0.41946683169274657,\"ints\":[6,9],\"gabor\":[0.8513822931620512,0.07506836066782174]},{\"function\":\"otsu\",\"inputs\":[13,2],\"real\":0.9172565346144443,\"ints\":[4,5],\"gabor\":[0.01493056217751243,0.3070513400028845]},{\"function\":\"shift_down\",\"inputs\":[4,12],\"real\":-0.015291750147853111,\"ints\":[9,4],\"gabor\":[0.4350889535361395,0.1045230327264437]},{\"function\":\"inpp\",\"inputs\":[16,10],\"real\":0.292415903867012,\"ints\":[0,15],\"gabor\":[0.08202128485137794,0.3401604609990849]},{\"function\":\"sqrt\",\"inputs\":[16,8],\"real\":-0.8760219469952717,\"ints\":[0,5],\"gabor\":[0.9942396443316552,0.6286213859817154]},{\"function\":\"add_const\",\"inputs\":[1,16],\"real\":0.47644803495637245,\"ints\":[3,4],\"gabor\":[0.20891955609574886,0.5339388783906527]},{\"function\":\"dilate\",\"inputs\":[18,2],\"real\":-0.06606280392763786,\"ints\":[12,11],\"gabor\":[0.8113970267392794,0.4670481473622099]},{\"function\":\"inpp\",\"inputs\":[4,12],\"real\":-0.12643273983212255,\"ints\":[7,15],\"gabor\":[0.12002815288676683,0.5844738316889702]},{\"function\":\"add_const\",\"inputs\":[10,20],\"real\":0.27111729490472136,\"ints\":[9,8],\"gabor\":[0.08768422700500911,0.6752267172760202]},{\"function\":\"max\",\"inputs\":[16,13],\"real\":0.4239053615809607,\"ints\":[14,8],\"gabor\":[0.2681956460453794,0.2487446581684325]},{\"function\":\"canny\",\"inputs\":[6,25],\"real\":-0.5059373102504918,\"ints\":[2,2],\"gabor\":[0.5706259215108893,0.8768447619181561]},{\"function\":\"in_range\",\"inputs\":[7,5],\"real\":0.44521422602402216,\"ints\":[9,5],\"gabor\":[0.809898420043651,0.9095630370627765]},{\"function\":\"box\",\"inputs\":[22,21],\"real\":-0.7557377230410225,\"ints\":[6,9],\"gabor\":[0.6928377125020038,0.13437194212542414]},{\"function\":\"multiply\",\"inputs\":[2,26],\"real\":-0.05915096864231639,\"ints\":[5,10],\"gabor\":[0.23918556675612868,0.4204512988599469]},{\"function\":\"mul_const\",\"inputs\":[14,25],\"real\":0.47761910412959585,\"ints\":[2,0],\"gabor\":[0.7660527238133472,0.15541298445682594]},{\"function\":\"sqrt\",\"inputs\":[26,13],\"real\":0.7903906366618751,\"ints\":[11,6],\"gabor\":[0.05726509196155516,0.38625290152646974]},{\"function\":\"log\",\"inputs\":[22,13],\"real\":0.25036695970992184,\"ints\":[8,6],\"gabor\":[0.4548807682011353,0.5025505364110785]},{\"function\":\"bilateral\",\"inputs\":[33,20],\"real\":0.7976953776542262,\"ints\":[2,7],\"gabor\":[0.22204084526740253,0.7111121545874821]},{\"function\":\"threshold\",\"inputs\":[23,21],\"real\":-0.8889524345021487,\"ints\":[14,7],\"gabor\":[0.35054790322906526,0.8294834939525131]},{\"function\":\"sobel_mag\",\"inputs\":[32,9],\"real\":-0.2044599047998319,\"ints\":[7,9],\"gabor\":[0.9514700619661569,0.06626585254879114]}]}", "{\"nodes\":[{\"function\":\"box\",\"inputs\":[3,1],\"real\":-0.1594503595718102,\"ints\":[5,12],\"gabor\":[0.8720545568984435,0.19969988267876393]},{\"function\":\"gabor\",\"inputs\":[1,7],\"real\":0.13462133965020184,\"ints\":[3,5],\"gabor\":[0.08192927039046727,0.502515549336281]},{\"function\":\"normalize\",\"inputs\":[7,1],\"real\":0.26298064577121494,\"ints\":[10,14],\"gabor\":[0.989949897623591,0.6921813785650228]},{\"function\":\"canny\",\"inputs\":[0,4],\"real\":0.6062761076211771,\"ints\":[15,7],\"gabor\":[0.6651273117748002,0.16768307871284982]},{\"function\":\"exp\",\"inputs\":[7,0],\"real\":-0.06521963472050718,\"ints\":[9,3],\"gabor\":[0.13303264153931993,0.9326644841584799]},{\"function\":\"min\",\"inputs\":[1,9],\"real\":0.45504360100842156,\"ints\":[14,8],\"gabor\":[0.8656524866795059,0.649980250734846]},{\"function\":\"or\",\"inputs\":[8,12],\"real\":-0.7377391005038336,\"ints\":[15,15],\"gabor\":[0.616476818344944,0.8111933093602539]},{\"function\":\"exp\",\"inputs\":[2,8],\"real\":0.7673363433805638,\"ints\":[0,0],\"gabor\":[0.5679053561378966,0.9470297039916518]},{\"function\":\"canny\",\"inputs\":[0,7],\"real\":0.5392684020993586,\"ints\":[7,6],\"gabor\":[0.08208881590719286,0.5361204989642123]},{\"function\":\"rescale\",\"inputs\":[3,7],\"real\":-0.0254634852195168,\"ints\":[1,3],\"gabor\":[0.5983774794754448,0.9613354372793219]},{\"function\":\"canny\",\"inputs\":[14,16],\"real\":0.21843302499782746,\"ints\":[1,4],\"gabor\":[0.978074443187009,0.2090955396878127]},{\"function\":\"unsharpen\",\"inputs\":[10,15],\"real\":-0.03356726122807885,\"ints\":[1,1],\"gabor\":[0.8369239869020448,0.9321879101760393]},{\"function\":\"local_avg\",\"inputs\":[17,18],\"real\":-0.0694590707618028,\"ints\":[15,14],\"gabor\":[0.4682377117192069,0.03074901202711211]},{\"function\":\"exp\",\"inputs\":[15,17],\"real\":-0.7497984026744304,\"ints\":[13,2],\"gabor\":[0.027160779295008153,0.337874711809931]},{\"function\":\"max\",\"inputs\":[8,15],\"real\":-0.14743175465582947,\"ints\":[5,13],\"gabor\":[0.920229947268075,0.9607924439054107]},{\"function\":\"erode\",\"inputs\":[7,21],\"real\":0.19732093377887105,\"ints\":[15,10],\"gabor\":[0.13784766052247677,0.9004933619383932]},{\"function\":\"and\",\"inputs\":[16,13],\"real\":-0.7367223644481768,\"ints\":[4,4],\"gabor\":[0.22806080726651445,0.2353590425356864]},{\"function\":\"multiply\",\"inputs\":[20,2],\"real\":-0.22039181898889249,\"ints\":[15,7],\"gabor\":[0.5156125737248176,0.474291775387355]},{\"function\":\"invert\",\"inputs\":[14,22],\"real\":-0.8572325200614128,\"ints\":[15,11],\"gabor\":[0.27073687903972,0.5902492731691793]},{\"function\":\"and\",\"inputs\":[12,7],\"real\":-0.40772743615995033,\"ints\":[0,0],\"gabor\":[0.17867162808256443,0.6535519185233238]},{\"function\":\"sobel_mag\",\"inputs\":[18,15],\"real\":0.2729504175263635,\"ints\":[6,15],\"gabor\":[0.8031701262901554,0.9723474982104487]},{\"function\":\"adaptive_threshold\",\"inputs\":[21,25],\"real\":-0.16321051102272666,\"ints\":[7,3],\"gabor\":[0.46863322511627215,0.041586849080995414]},{\"function\":\"local_min\",\"inputs\":[18,24],\"real\":-0.8306396981376576,\"ints\":[15,8],\"gabor\":[0.4141461060428371,0.06116035933358477]},{\"function\":\"max\",\"inputs\":[22,9],\"real\":0.9098944618710223,\"ints\":[0,14],\"gabor\":[0.34302768500690006,0.22599215473317846]},{\"function\":\"sqrt\",\"inputs\":[24,26],\"real\":-0.33615506752308555,\"ints\":[3,4],\"gabor\":[0.3024069283861388,0.1725236923850877]},{\"function\":\"sqrt\",\"inputs\":[10,24],\"real\":0.3763128222207732,\"ints\":[7,2],\"gabor\":[0.025683391888239093,0.7579628083323653]},{\"function\":\"median\",\"inputs\":[15,15],\"real\":-0.2943680849536796,\"ints\":[3,15],\"gabor\":[0.2743953668850456,0.11655985910376576]},{\"function\":\"sobel_y\",\"inputs\":[28,18],\"real\":-0.8372369294845146,\"ints\":[6,1],\"gabor\":[0.052589489455451055,0.29870665797711293]},{\"function\":\"shift_up\",\"inputs\":[10,33],\"real\":-0.38253049448498055,\"ints\":[6,6],\"gabor\":[0.7325657314599581,0.30960118096998657]},{\"function\":\"local_max\",\"inputs\":[20,12],\"real\":-0.5124982316694369,\"ints\":[15,2],\"gabor\":[0.48649735918797,0.07999696020864322]}]}", "{\"nodes\":[{\"function\":\"bilateral\",\"inputs\":[6,6],\"real\":-0.8722272474496524,\"ints\":[9,11],\"gabor\":[0.05402657804753597,0.2694164143035356]},{\"function\":\"black_hat\",\"inputs\":[0,5],\"real\":-0.20155036801015402,\"ints\":[15,14],\"gabor\":[0.28664984669789706,0.43967473450339734]},{\"function\":\"and\",\"inputs\":[5,5],\"real\":0.36158208323689456,\"ints\":[14,10],\"gabor\":[0.7065587040782992,0.15978764085930264]},{\"function\":\"subtract\",\"inputs\":[3,7],\"real\":0.4698227042167238,\"ints\":[10,3],\"gabor\":[0.7244088469861976,0.936503272621396]},{\"function\":\"erode\",\"inputs\":[4,8],\"real\":0.9760435158620981,\"ints\":[4,4],\"gabor\":[0.9327526270525233,0.6508932144727508]},{\"function\":\"unsharpen\",\"inputs\":[4,1],\"real\":-0.27364134780867166,\"ints\":[13,2],\"gabor\":[0.2116364913279769,0.6969118426392684]},{\"function\":\"top_hat\",\"inputs\":[1,8],\"real\":-0.7363817218252962,\"ints\":[8,12],\"gabor\":[0.6084937061562481,0.3574955041782957]},{\"function\":\"shift_right\",\"inputs\":[13,3],\"real\":0.24688934226067794,\"ints\":[6,13],\"gabor\":[0.12000899204944382,0.03423420741886196]},{\"function\":\"unsharpen\",\"inputs\":[11,3],\"real\":-0.4035676241387347,\"ints\":[4,6],\"gabor\":[0.3809200639228574,0.6771687951504899]},{\"function\":\"gaussian\",\"inputs\":[6,14],\"real\":-0.12747657121465883,\"ints\":[6,6],\"gabor\":[0.5107575099078245,0.09107882422620217]},{\"function\":\"exp\",\"inputs\":[13,0],\"real\":-0.5246828614857169,\"ints\":[7,0],\"gabor\":[0.9023087036357746,0.9175520681518827]},{\"function\":\"adaptive_threshold\",\"inputs\":[3,1],\"real\":0.1432493685497236,\"ints\":[8,11],\"gabor\":[0.34845637426458276,0.8116979677959035]},{\"function\":\"erode\",\"inputs\":[10,18],\"real\":0.3849586129680955,\"ints\":[3,14],\"gabor\":[0.9955183372091085,0.5353776766223914]},{\"function\":\"rescale\",\"inputs\":[14,4],\"real\":0.4826351518809582,\"ints\":[13,8],\"gabor\":[0.7289246470255528,0.6201578317781042]},{\"function\":\"multiply\",\"inputs\":[11,5],\"real\":-0.22822533613402518,\"ints\":[6,4],\"gabor\":[0.3536257328451937,0.25093127589667463]},{\"function\":\"bilateral\",\"inputs\":[9,7],\"real\":-0.7365990653372516,\"ints\":[13,7],\"gabor\":[0.5432925992414213,0.5979610870019016]},{\"function\":\"mul_const\",\"inputs\":[10,8],\"real\":0.8010702589712433,\"ints\":[13,7],\"gabor\":[0.40225853140726375,0.6791766732278752]},{\"function\":\"and\",\"inputs\":[20,20],\"real\":0.8295464903178504,\"ints\":[7,4],\"gabor\":[0.3004299293655086,0.9610274892026982]},{\"function\":\"equalize_hist\",\"inputs\":[23,19],\"real\":0.878409967765069,\"ints\":[5,1],\"gabor\":[0.8169614667593683,0.2231568937956323]},{\"function\":\"sqrt\",\"inputs\":[10,23],\"real\":-0.41909382841162346,\"ints\":[6,1],\"gabor\":[0.8764786918366043,0.9365600279839836]},{\"function\":\"inp\",\"inputs\":[21,19],\"real\":0.12773441548715248,\"ints\":[4,6],\"gabor\":[0.4656190454571554,0.9464074015849551]},{\"function\":\"local_min\",\"inputs\":[22,27],\"real\":-0.277845839340753,\"ints\":[14,9],\"gabor\":[0.9454911443616552,0.7969926196187789]},{\"function\":\"threshold\",\"inputs\":[11,12],\"real\":-0.9230680281969206,\"ints\":[5,0],\"gabor\":[0.6090279609961622,0.15568180273421972]},{\"function\":\"canny\",\"inputs\":[6,12],\"real\":-0.9246224078410528,\"ints\":[1,7],\"gabor\":[0.8389019642793543,0.284291865650923]},{\"function\":\"add_const\",\"inputs\":[23,16],\"real\":0.1809493401222313,\"ints\":[6,11],\"gabor\":[0.6239346126790177,0.22866989206792376]},{\"function\":\"median\",\"inputs\":[2,13],\"real\":0.6757038562781301,\"ints\":[3,12],\"gabor\":[0.8108440807776847,0.18504156143639894]},{\"function\":\"const\",\"inputs\":[20,29],\"real\":0.8264040714522243,\"ints\":[0,10],\"gabor\":[0.007540923441935021,0.6395377181191604]},{\"function\":\"sobel_y\",\"inputs\":[20,5],\"real\":0.4836877168917213,\"ints\":[12,11],\"gabor\":[0.42470009470259007,0.3098851917918912]},{\"function\":\"gaussian\",\"inputs\":[28,9],\"real\":-0.1455492608354998,\"ints\":[2,13],\"gabor\":[0.47466436871024964,0.06434981908737725]},{\"function\":\"normalize\",\"inputs\":[10,30],\"real\":-0.08734890045416144,\"ints\":[0,11],\"gabor\":[0.12361416825079363,0.2490311355278969]}]}", "{\"nodes\":[{\"function\":\"invert\",\"inputs\":[4,1],\"real\":-0.5744473733782391,\"ints\":[13,6],\"gabor\":[0.4555464734900241,0.3605420429210451]},{\"function\":\"inp\",\"inputs\":[3,4],\"real\":-0.05402282645977596,\"ints\":[13,2],\"gabor\":[0.32437292176391264,0.21745120828049425]},{\"function\":\"shift_up\",\"inputs\":[4,2],\"real\":-0.26024619789260095,\"ints\":[10,7],\"gabor\":[0.669717148552146,0.5812090888017818]},{\"function\":\"unsharpen\",\"inputs\":[9,0],\"real\":0.8529240936763558,\"ints\":[7,15],\"gabor\":[0.8654703645612398,0.9861467190056032]},{\"function\":\"shift_up\",\"inputs\":[3,0],\"real\":-0.07679950337487318,\"ints\":[1,1],\"gabor\":[0.5102135487973858,0.47945334126615147]},{\"function\":\"unsharpen\",\"inputs\":[11,6],\"real\":0.27762439196125,\"ints\":[4,4],\"gabor\":[0.8159994556109273,0.5416975865572577]},{\"function\":\"shift_up\",\"inputs\":[7,12],\"real\":0.2795169776921371,\"ints\":[6,9],\"gabor\":[0.6113126306669383,0.8812798024163782]},{\"function\":\"in_range\",\"inputs\":[13,4],\"real\":-0.7659446190711612,\"ints\":[13,1],\"gabor\":[0.8340588169139802,0.10811198481177686]},{\"function\":\"black_hat\",\"inputs\":[1,14],\"real\":-0.22727581517397555,\"ints\":[6,7],\"gabor\":[0.47427738314168133,0.06119397610052313]},{\"function\":\"normalize\",\"inputs\":[15,9],\"real\":-0.6867665025311855,\"ints\":[10,9],\"gabor\":[0.8011905665357901,0.41834172255731494]},{\"function\":\"threshold_inv\",\"inputs\":[6,13],\"real\":0.8157916325713401,\"ints\":[14,2],\"gabor\":[0.4321790670230661,0.9309076670531942]},{\"function\":\"unsharpen\",\"inputs\":[15,7],\"real\":-0.12644592780477915,\"ints\":[7,12],\"gabor\":[0.2911322164238852,0.24883762583989966]},{\"function\":\"shift_down\",\"inputs\":[18,11],\"real\":0.3316049903484273,\"ints\":[13,0],\"gabor\":[0.9355576525690741,0.7148100333146141]},{\"function\":\"inp\",\"inputs\":[11,6],\"real\":0.99104213717081,\"ints\":[10,12],\"gabor\":[0.994081909267635,0.18253051425002087]},{\"function\":\"open\",\"inputs\":[1,11],\"real\":0.19742731180521966,\"ints\":[6,0],\"gabor\":[0.11699102857513766,0.7217780946365613]},{\"function\":\"otsu_inv\",\"inputs\":[19,1],\"real\":0.053018637004467184,\"ints\":[10,14],\"gabor\":[0.3447395280644867,0.8071264078346059]},{\"function\":\"min\",\"inputs\":[6,10],\"real\":0.7393539204693944,\"ints\":[11,12],\"gabor\":[0.16310664490131455,0.6354922723581091]},{\"function\":\"morph_gradient\",\"inputs\":[20,16],\"real\":0.9385175861525443,\"ints\":[6,2],\"gabor\":[0.29186993654733473,0.39052390370147716]},{\"function\":\"inp\",\"inputs\":[8,6],\"real\":0.3682101960491688,\"ints\":[13,3],\"gabor\":[0.5209364083966419,0.7721977127781126]},{\"function\":\"median\",\"inputs\":[9,0],\"real\":-0.7762463978174097,\"ints\":[13,8],\"gabor\":[0.04923283872283224,0.9196771407907287]},{\"function\":\"shift_left\",\"inputs\":[9,23],\"real\":0.4156130463244203,\"ints\":[12,14],\"gabor\":[0.33330422562766304,0.6255813656158846]},{\"function\":\"equalize_hist\",\"inputs\":[27,20],\"real\":-0.13312125844417233,\"ints\":[8,15],\"gabor\":[0.5835223181328484,0.4779421728033]},{\"function\":\"log\",\"inputs\":[18,10],\"real\":0.3763364443727464,\"ints\":[4,13],\"gabor\":[0.77788164359448,0.28226237668509024]},{\"function\":\"min\",\"inputs\":[17,12],\"real\":-0.7113902128847336,\"ints\":[1,6],\"gabor\":[0.5252291903808264,0.39748711263156]},{\"function\":\"multiply\",\"inputs\":[19,5],\"real\":-0.42297221341053604,\"ints\":[8,14],\"gabor\":[0.536967995183038,0.7197077740576967]},{\"function\":\"inp\",\"inputs\":[5,9],\"real\":-0.9222940308291623,\"ints\":[15,10],\"gabor\":[0.5462572233514484,0.21203569091843377]},{\"function\":\"dilate\",\"inputs\":[21,17],\"real\":-0.1760863249411151,\"ints\":[9,10],\"gabor\":[0.28766162921996696,0.8919767412191921]},{\"function\":\"threshold\",\"inputs\":[28,29],\"real\":0.9108135007857139,\"ints\":[7,12],\"gabor\":[0.797807300684078,0.6024477684546989]},{\"function\":\"log\",\"inputs\":[13,19],\"real\":-0.41104864353842574,\"ints\":[9,5],\"gabor\":[0.9995380892671786,0.037848478711513645]},{\"function\":\"local_min\",\"inputs\":[14,22],\"real\":-0.5853569096088584,\"ints\":[1,1],\"gabor\":[0.13917314633043998,0.41080761185932557]}]}", "{\"nodes\":[{\"function\":\"const\",\"inputs\":[1,1],\"real\":0.5981309007623898,\"ints\":[7,11],\"gabor\":[0.32401879109751697,0.4942350838641185]},{\"function\":\"const\",\"inputs\":[2,7],\"real\":-0.6095590904482289,\"ints\":[2,6],\"gabor\":[0.342737295386244,0.32595946802437736]},{\"function\":\"threshold_inv\",\"inputs\":[0,7],\"real\":-0.613754514759544,\"ints\":[8,13],\"gabor\":[0.40603068552075805,0.5132142830977842]},{\"function\":\"invert\",\"inputs\":[3,9],\"real\":-0.17254291995115656,\"ints\":[7,9],\"gabor\":[0.32078994350631196,0.03326560417638991]},{\"function\":\"sobel_x\",\"inputs\":[8,2],\"real\":-0.01261256604231642,\"ints\":[15,11],\"gabor\":[0.7298333979970222,0.001152400905620743]},{\"function\":\"box\",\"inputs\":[2,3],\"real\":-0.28560713278394934,\"ints\":[12,15],\"gabor\":[0.7850223441784914,0.9772149454066179]},{\"function\":\"erode\",\"inputs\":[6,12],\"real\":0.8066773458806411,\"ints\":[15,3],\"gabor\":[0.15217993219357662,0.36080294556221726]},{\"function\":\"local_max\",\"inputs\":[8,6],\"real\":-0.9409451647428355,\"ints\":[5,14],\"gabor\":[0.9031449984619329,0.6714221693032458]},{\"function\":\"rescale\",\"inputs\":[12,2],\"real\":0.8824347274113937,\"ints\":[1,0],\"gabor\":[0.8243241962272585,0.8825888434139113]},{\"function\":\"shift_up\",\"inputs\":[4,12],\"real\":0.2678416102839054,\"ints\":[1,8],\"gabor\":[0.7928916406361217,0.8618594783645781]},{\"function\":\"rescale\",\"inputs\":[15,16],\"real\":-0.44497677658588275,\"ints\":[3,4],\"gabor\":[0.4453643241249434,0.44170575774791887]},{\"function\":\"local_avg\",\"inputs\":[12,16],\"real\":0.5075146662894765,\"ints\":[11,10],\"gabor\":[0.4121034235520029,0.6223292098041737]},{\"function\":\"exp\",\"inputs\":[2,4],\"real\":0.9801881495976699,\"ints\":[13,14],\"gabor\":[0.2836243292757801,0.2680490536658575]},{\"function\":\"rescale\",\"inputs\":[16,3],\"real\":0.3843942403165683,\"ints\":[2,11],\"gabor\":[0.2217418680031833,0.9194262579803365]},{\"function\":\"box\",\"inputs\":[4,5],\"real\":0.6642703259832383,\"ints\":[10,12],\"gabor\":[0.44734979579521195,0.7240864559987947]},{\"function\":\"and\",\"inputs\":[15,7],\"real\":-0.23375424507385878,\"ints\":[2,13],\"gabor\":[0.46725038621618586,0.9577407042531179]},{\"function\":\"shift_right\",\"inputs\":[0,12],\"real\":0.4802383021777654,\"ints\":[0,9],\"gabor\":[0.030722123151934122,0.991579273026725]},{\"function\":\"or\",\"inputs\":[13,14],\"real\":-0.11523188258889894,\"ints\":[15,10],\"gabor\":[0.04830785296712725,0.5803695298352372]},{\"function\":\"or\",\"inputs\":[18,5],\"real\":-0.2731041688568059,\"ints\":[7,3],\"gabor\":[0.9184404770908512,0.14095186065229037]},{\"function\":\"multiply\",\"inputs\":[8,12],\"real\":-0.3190949578807638,\"ints\":[10,7],\"gabor\":[0.7140199820385857,0.39973358458586894]},{\"function\":\"sqrt\",\"inputs\":[24,16],\"real\":0.09033617076344669,\"ints\":[10,0],\"gabor\":[0.12662102824856203,0.4139686674501768]},{\"function\":\"threshold_inv\",\"inputs\":[13,25],\"real\":0.6234605283713268,\"ints\":[13,8],\"gabor\":[0.2743500291892875,0.4308737782230134]},{\"function\":\"otsu\",\"inputs\":[26,7],\"real\":-0.7413677228420039,\"ints\":[5,3],\"gabor\":[0.8373082976863633,0.13645404415792184]},{\"function\":\"erode\",\"inputs\":[3,1],\"real\":0.04579946790432521,\"ints\":[4,7],\"gabor\":[0.7831407094770138,0.5682214384282183]},{\"function\":\"inpp\",\"inputs\":[1,30],\"real\":0.6413644570625237,\"ints\":[7,1],\"gabor\":[0.5058762447892484,0.331657212424314]},{\"function\":\"rescale\",\"inputs\":[9,16],\"real\":0.1950059211427435,\"ints\":[5,4],\"gabor\":[0.6194943567798001,0.4462182900708691]},{\"function\":\"median\",\"inputs\":[8,27],\"real\":0.7487160000031543,\"ints\":[3,15],\"gabor\":[0.7398268143743743,0.9357311884305912]},{\"function\":\"or\",\"inputs\":[8,15],\"real\":-0.7877672608206558,\"ints\":[3,12],\"gabor\":[0.3228800093148938,0.4816383630536163]},{\"function\":\"subtract\",\"inputs\":[6,31],\"real\":-0.7753097288893,\"ints\":[4,0],\"gabor\":[0.631595438166803,0.32417754330028137]},{\"function\":\"inp\",\"inputs\":[31,9],\"real\":-0.28497974563781936,\"ints\":[3,3],\"gabor\":[0.898042429415205,0.8728045836153333]}]}", "{\"nodes\":[{\"function\":\"adaptive_threshold\",\"inputs\":[6,3],\"real\":0.4008513597305763,\"ints\":[7,7],\"gabor\":[0.006510897874459243,0.8005335043405535]},{\"function\":\"absdiff\",\"inputs\":[5,2],\"real\":-0.45803664620661255,\"ints\":[3,9],\"gabor\":[0.8703708963452259,0.09331554611911086]},{\"function\":\"mul_const\",\"inputs\":[5,6],\"real\":-0.5691391456936148,\"ints\":[8,6],\"gabor\":[0.9849428933488082,0.5116350180729312]},{\"function\":\"threshold_inv\",\"inputs\":[0,3],\"real\":-0.8248036186657153,\"ints\":[14,13],\"gabor\":[0.14709426511835488,0.29443724726861387]},{\"function\":\"add\",\"inputs\":[9,0],\"real\":0.06147279110107773,\"ints\":[13,4],\"gabor\":[0.41125082668888857,0.35319042010030866]},{\"function\":\"canny\",\"inputs\":[11,2],\"real\":-0.4852475137578529,\"ints\":[3,5],\"gabor\":[0.8750927735974987,0.4711181065401773]},{\"function\":\"bilateral\",\"inputs\":[5,5],\"real\":0.007774250702428542,\"ints\":[5,13],\"gabor\":[0.2356794105100608,0.43404690405240376]},{\"function\":\"normalize\",\"inputs\":[11,8],\"real\":-0.6369835145532114,\"ints\":[7,15],\"gabor\":[0.21147289433575134,0.47331253842349197]},{\"function\":\"skip\",\"inputs\":[9,14],\"real\":-0.6408494576808654,\"ints\":[14,4],\"gabor\":[0.19333283348001973,0.6411113879076153]},{\"function\":\"min\",\"inputs\":[2,2],\"real\":-0.6701299287735676,\"ints\":[11,5],\"gabor\":[0.8216957569354317,0.7272841062311672]},{\"function\":\"black_hat\",\"inputs\":[12,2],\"real\":0.09332080082505945,\"ints\":[14,5],\"gabor\":[0.07429739524708001,0.06953000961243383]},{\"function\":\"subtract\",\"inputs\":[14,2],\"real\":-0.6693916485804214,\"ints\":[10,5],\"gabor\":[0.2247559772228478,0.9243579588386233]},{\"function\":\"and\",\"inputs\":[2,18],\"real\":0.6532408989863816,\"ints\":[5,6],\"gabor\":[0.8953560894666346,0.5319897556116182]},{\"function\":\"add\",\"inputs\":[17,15],\"real\":0.40448004120464853,\"ints\":[11,7],\"gabor\":[0.95913873454029,0.4528798923657684]},{\"function\":\"const\",\"inputs\":[2,1],\"real\":0.7900061693480342,\"ints\":[10,13],\"gabor\":[0.7310905122141507,0.30988535456931054]},{\"function\":\"morph_gradient\",\"inputs\":[16,4],\"real\":0.006407227692737827,\"ints\":[9,0],\"gabor\":[0.8583480891074657,0.10813971712420889]},{\"function\":\"sqrt\",\"inputs\":[11,21],\"real\":-0.7163662082670261,\"ints\":[11,0],\"gabor\":[0.8592717379691435,0.09076290812293153]},{\"function\":\"adaptive_threshold\",\"inputs\":[7,9],\"real\":-0.6781710121102478,\"ints\":[5,5],\"gabor\":[0.15914655081899642,0.49450658339130116]},{\"function\":\"add_const\",\"inputs\":[4,12],\"real\":0.40427893243141577,\"ints\":[15,6],\"gabor\":[0.8047035217285046,0.3259759588051585]},{\"function\":\"box\",\"inputs\":[19,7],\"real\":-0.06779945327432202,\"ints\":[12,4],\"gabor\":[0.9138765092671963,0.23417378194313576]},{\"function\":\"shift_up\",\"inputs\":[1,26],\"real\":-0.880329161576646,\"ints\":[8,9],\"gabor\":[0.48373619288427605,0.6071119165208632]},{\"function\":\"morph_gradient\",\"inputs\":[10,17],\"real\":0.24757029951469356,\"ints\":[0,5],\"gabor\":[0.5454523912711622,0.07150320989956915]},{\"function\":\"close\",\"inputs\":[21,20],\"real\":-0.23006867237457218,\"ints\":[0,9],\"gabor\":[0.4526613886095716,0.5557351501852497]},{\"function\":\"and\",\"inputs\":[6,29],\"real\":-0.3482234509697033,\"ints\":[15,1],\"gabor\":[0.3418651459314994,0.7715729965611668]},{\"function\":\"morph_gradient\",\"inputs\":[1,14],\"real\":-0.37428918387128496,\"ints\":[14,6],\"gabor\":[0.21407959249841557,0.38076902703156845]},{\"function\":\"rescale\",\"inputs\":[14,3],\"real\":0.6606000933297018,\"ints\":[4,10],\"gabor\":[0.009698800771903882,0.8282794439457231]},{\"function\":\"close\",\"inputs\":[31,3],\"real\":-0.021289287524310474,\"ints\":[13,4],\"gabor\":[0.8799605978753167,0.7882608705722256]},{\"function\":\"top_hat\",\"inputs\":[19,15],\"real\":-0.40178749924597357,\"ints\":[13,7],\"gabor\":[0.975972657805765,0.35602633153443963]},{\"function\":\"median\",\"inputs\":[11,11],\"real\":0.9162752732512995,\"ints\":[1,9],\"gabor\":[0.8414754646394851,0.992895216300157]},{\"function\":\"close\",\"inputs\":[15,9],\"real\":0.6085143361562544,\"ints\":[1,9],\"gabor\":[0.44711399132852603,0.3801999287230584]}]}", "{\"nodes\":[{\"function\":\"erode\",\"inputs\":[0,4],\"real\":-0.4118995989531773,\"ints\":[1,15],\"gabor\":[0.13470765176084032,0.0850863105537869]},{\"function\":\"shift_down\",\"inputs\":[6,0],\"real\":0.0026237290234898403,\"ints\":[1,8],\"gabor\":[0.23756930183311153,0.7634686432304769]},{\"function\":\"sobel_mag\",\"inputs\":[0,7],\"real\":0.6798136194678173,\"ints\":[6,15],\"gabor\":[0.38181889881594167,0.2809282449434174]},{\"function\":\"bilateral\",\"inputs\":[1,8],\"real\":0.17722967288915914,\"ints\":[3,12],\"gabor\":[0.3791988868592331,0.3179426352767962]},{\"function\":\"top_hat\",\"inputs\":[5,1],\"real\":-0.22718096554316247,\"ints\":[13,12],\"gabor\":[0.5070556224988296,0.22268434067826592]},{\"function\":\"const\",\"inputs\":[7,11],\"real\":0.4426307234039317,\"ints\":[7,9],\"gabor\":[0.05515530851224737,0.2977070295929769]},{\"function\":\"dilate\",\"inputs\":[4,6],\"real\":0.027685203040488826,\"ints\":[5,9],\"gabor\":[0.5954657299316646,0.3711477439479207]},{\"function\":\"subtract\",\"inputs\":[1,9],\"real\":-0.48992268174973796,\"ints\":[14,12],\"gabor\":[0.8640788214250976,0.5719568093932879]},{\"function\":\"dilate\",\"inputs\":[13,6],\"real\":0.05235121691873612,\"ints\":[1,2],\"gabor\":[0.864003158335501,0.6921811269028744]},{\"function\":\"shift_up\",\"inputs\":[2,6],\"real\":0.9386732616398441,\"ints\":[10,13],\"gabor\":[0.11254801309018814,0.9087450195617239]},{\"function\":\"threshold_inv\",\"inputs\":[10,4],\"real\":0.9547099477117702,\"ints\":[3,3],\"gabor\":[0.9270094933366608,0.1156293853478052]},{\"function\":\"average\",\"inputs\":[11,6],\"real\":0.00045682801073976265,\"ints\":[12,5],\"gabor\":[0.785064512480653,0.9390280710600427]},{\"function\":\"log\",\"inputs\":[10,7],\"real\":-0.4253060328669451,\"ints\":[13,14],\"gabor\":[0.5351553196935916,0.284730454746313]},{\"function\":\"sobel_y\",\"inputs\":[12,19],\"real\":-0.3617708965226649,\"ints\":[13,4],\"gabor\":[0.5866527605610008,0.42149499524686806]},{\"function\":\"median\",\"inputs\":[20,8],\"real\":0.5113235923505397,\"ints\":[14,14],\"gabor\":[0.7290301736902451,0.1269753851982096]},{\"function\":\"absdiff\",\"inputs\":[12,18],\"real\":0.6029905965977087,\"ints\":[8,12],\"gabor\":[0.453560338636531,0.14491580704516127]},{\"function\":\"pow\",\"inputs\":[17,3],\"real\":-0.909069890907122,\"ints\":[10,14],\"gabor\":[0.10361372555897508,0.9546002057171237]},{\"function\":\"log\",\"inputs\":[3,14],\"real\":0.26982405600401727,\"ints\":[7,8],\"gabor\":[0.3658756564051504,0.3454951995935678]},{\"function\":\"exp\",\"inputs\":[9,22],\"real\":-0.27375255126707554,\"ints\":[15,7],\"gabor\":[0.8375158046579354,0.15672322353608226]},{\"function\":\"rescale\",\"inputs\":[9,19],\"real\":0.055963908233458426,\"ints\":[13,8],\"gabor\":[0.9903838362271702,0.012392243805516623]},{\"function\":\"rescale\",\"inputs\":[23,5],\"real\":0.0347682149267774,\"ints\":[14,8],\"gabor\":[0.7333457467629858,0.6730300383268304]},{\"function\":\"bilateral\",\"inputs\":[8,13],\"real\":0.4847936452260604,\"ints\":[13,14],\"gabor\":[0.04047508045672066,0.7365793417308426]},{\"function\":\"average\",\"inputs\":[16,17],\"real\":0.01927172483506956,\"ints\":[15,9],\"gabor\":[0.5108743797676201,0.9446593311517066]},{\"function\":\"log\",\"inputs\":[0,28],\"real\":-0.860816658303202,\"ints\":[8,6],\"gabor\":[0.9553886897044808,0.5973158655933084]},{\"function\":\"sobel_x\",\"inputs\":[10,4],\"real\":0.5700155409499179,\"ints\":[4,4],\"gabor\":[0.562871897929706,0.5668760555693617]},{\"function\":\"equalize_hist\",\"inputs\":[25,7],\"real\":0.9443637346518234,\"ints\":[6,8],\"gabor\":[0.6709117050317335,0.7120082118165996]},{\"function\":\"local_max\",\"inputs\":[29,3],\"real\":-0.47711988564277075,\"ints\":[9,1],\"gabor\":[0.8797473782250578,0.427066559361059]},{\"function\":\"open\",\"inputs\":[9,9],\"real\":0.4300651246571605,\"ints\":[15,2],\"gabor\":[0.34464998553131876,0.5331535677159402]},{\"function\":\"average\",\"inputs\":[7,30],\"real\":-0.9427893953586746,\"ints\":[11,4],\"gabor\":[0.7371402954692037,0.454093626635633]},{\"function\":\"min\",\"inputs\":[35,11],\"real\":-0.2922060949198002,\"ints\":[6,3],\"gabor\":[0.3176457456695636,0.3100369998950687]}]}", "{\"nodes\":[{\"function\":\"inpp\",\"inputs\":[3,6],\"real\":-0.811493732522734,\"ints\":[4,1],\"gabor\":[0.03535817827713794,0.31912257479341477]},{\"function\":\"morph_gradient\",\"inputs\":[0,4],\"real\":-0.3575483516161442,\"ints\":[12,13],\"gabor\":[0.947319608783054,0.5601611258021992]},{\"function\":\"multiply\",\"inputs\":[8,5],\"real\":-0.99797878301022,\"ints\":[11,1],\"gabor\":[0.34945285129230985,0.10074674693569996]},{\"function\":\"erode\",\"inputs\":[7,0],\"real\":0.8345802103889417,\"ints\":[8,3],\"gabor\":[0.5986132456334969,0.3687454632576852]},{\"function\":\"sobel_y\",\"inputs\":[9,4],\"real\":0.5080857112514332,\"ints\":[1,10],\"gabor\":[0.4513967063163864,0.6141738563086772]},{\"function\":\"black_hat\",\"inputs\":[0,3],\"real\":-0.7734797986417927,\"ints\":[8,0],\"gabor\":[0.30784598310487055,0.5319000731967087]},{\"function\":\"gabor\",\"inputs\":[3,8],\"real\":-0.17832202696198562,\"ints\":[6,3],\"gabor\":[0.26204500484593374,0.7450729570258152]},{\"function\":\"threshold_inv\",\"inputs\":[11,1],\"real\":-0.3333436362842459,\"ints\":[5,3],\"gabor\":[0.7731208809174099,0.6264547661772701]},{\"function\":\"close\",\"inputs\":[9,0],\"real\":-0.5095176288938208,\"ints\":[0,1],\"gabor\":[0.32456325433598177,0.8810288907405042]},{\"function\":\"and\",\"inputs\":[4,13],\"real\":0.9569294082920772,\"ints\":[5,6],\"gabor\":[0.8574488669690923,0.7029205682579658]},{\"function\":\"black_hat\",\"inputs\":[5,2],\"real\":-0.970530359906546,\"ints\":[1,3],\"gabor\":[0.15447757769839932,0.0348224981596823]},{\"function\":\"shift_left\",\"inputs\":[17,4],\"real\":-0.576057954581235,\"ints\":[3,4],\"gabor\":[0.37119093835605144,0.5618933331825624]},{\"function\":\"local_max\",\"inputs\":[8,2],\"real\":-0.28552215542952863,\"ints\":[10,14],\"gabor\":[0.40561006287371004,0.5043734172133878]},{\"function\":\"normalize\",\"inputs\":[19,19],\"real\":0.1988055054317992,\"ints\":[15,6],\"gabor\":[0.08601374685944796,0.04252326743804935]},{\"function\":\"gaussian\",\"inputs\":[5,1],\"real\":-0.12345569295157377,\"ints\":[9,8],\"gabor\":[0.9400916643613086,0.6438421083152646]},{\"function\":\"threshold\",\"inputs\":[14,20],\"real\":0.815970753079541,\"ints\":[4,0],\"gabor\":[0.03505870039214476,0.5574445192787261]},{\"function\":\"sqrt\",\"inputs\":[9,21],\"real\":0.5363482146575054,\"ints\":[12,1],\"gabor\":[0.8369823030263608,0.7821866364221124]},{\"function\":\"dilate\",\"inputs\":[13,14],\"real\":0.5231150221358463,\"ints\":[6,6],\"gabor\":[0.78631404302384,0.9943787275778848]},{\"function\":\"gabor\",\"inputs\":[23,4],\"real\":-0.8563550256940928,\"ints\":[13,6],\"gabor\":[0.7095267351994994,0.7529444407417702]},{\"function\":\"exp\",\"inputs\":[1,4],\"real\":-0.4034342981852639,\"ints\":[10,9],\"gabor\":[0.21094921608633999,0.028552519681490862]},{\"function\":\"sobel_y\",\"inputs\":[3,7],\"real\":-0.05153082034608447,\"ints\":[3,0],\"gabor\":[0.8457456486732309,0.5496465964065114]},{\"function\":\"multiply\",\"inputs\":[16,6],\"real\":-0.23567288508809137,\"ints\":[5,9],\"gabor\":[0.29145369950341493,0.48072250866356225]},{\"function\":\"and\",\"inputs\":[12,20],\"real\":-0.5743611893185125,\"ints\":[1,11],\"gabor\":[0.11919537772845823,0.13333760116935212]},{\"function\":\"inp\",\"inputs\":[15,16],\"real\":0.13599573989399039,\"ints\":[4,6],\"gabor\":[0.5805940769284867,0.36320652608378445]},{\"function\":\"pow\",\"inputs\":[29,2],\"real\":0.3556813013327407,\"ints\":[5,13],\"gabor\":[0.7744796716915268,0.10866454013802751]},{\"function\":\"add\",\"inputs\":[2,2],\"real\":0.03289961805400665,\"ints\":[0,0],\"gabor\":[0.4215609332413033,0.8699834384546685]},{\"function\":\"sobel_x\",\"inputs\":[20,21],\"real\":0.981780491243287,\"ints\":[0,7],\"gabor\":[0.08962724300714187,0.6164009610142467]},{\"function\":\"const\",\"inputs\":[31,8],\"real\":0.9866949926588191,\"ints\":[6,4],\"gabor\":[0.6648741932574962,0.6625285638201053]},{\"function\":\"top_hat\",\"inputs\":[13,13],\"real\":0.729041605273093,\"ints\":[6,7],\"gabor\":[0.7985665840210201,0.9808484269815125]},{\"function\":\"morph_gradient\",\"inputs\":[28,21],\"real\":0.7002138200199024,\"ints\":[11,1],\"gabor\":[0.10523799604969009,0.7962021262443886]}]}", "{\"nodes\":[{\"function\":\"laplacian\",\"inputs\":[2,1],\"real\":0.23964392221522557,\"ints\":[0,9],\"gabor\":[0.5461524155314996,0.13519833857480412]},{\"function\":\"absdiff\",\"inputs\":[1,4],\"real\":-0.9592597586844698,\"ints\":[4,6],\"gabor\":[0.8677973217209813,0.21266644735537832]},{\"function\":\"equalize_hist\",\"inputs\":[4,5],\"real\":0.4481452997613844,\"ints\":[0,7],\"gabor\":[0.38760832285691693,0.32367226945180283]},{\"function\":\"log\",\"inputs\":[2,3],\"real\":0.8028765035559067,\"ints\":[13,4],\"gabor\":[0.5629209946606617,0.5154558257004365]},{\"function\":\"normalize\",\"inputs\":[1,8],\"real\":0.516516818289996,\"ints\":[14,9],\"gabor\":[0.225513858421863,0.7458789300146966]},{\"function\":\"threshold\",\"inputs\":[6,4],\"real\":0.0491265921494759,\"ints\":[3,14],\"gabor\":[0.03593479804608268,0.7144343218615492]},{\"function\":\"canny\",\"inputs\":[7,1],\"real\":-0.1515188942655974,\"ints\":[12,2],\"gabor\":[0.8693161686192494,0.9468298176248235]},{\"function\":\"skip\",\"inputs\":[5,4],\"real\":-0.503833466146316,\"ints\":[11,14],\"gabor\":[0.21869727121667282,0.7583188974799246]},{\"function\":\"shift_left\",\"inputs\":[4,9],\"real\":-0.08291892493014608,\"ints\":[9,8],\"gabor\":[0.9908442142742875,0.9533366019562926]},{\"function\":\"add_const\",\"inputs\":[6,6],\"real\":0.9279395784047981,\"ints\":[4,10],\"gabor\":[0.5987405292781955,0.28893582359582415]},{\"function\":\"normalize\",\"inputs\":[1,14],\"real\":-0.6413587780135122,\"ints\":[14,0],\"gabor\":[0.738549920111816,0.5077447835479545]},{\"function\":\"adaptive_threshold\",\"inputs\":[11,5],\"real\":-0.3083510082532137,\"ints\":[14,13],\"gabor\":[0.2365699444630529,0.47771948172127576]},{\"function\":\"local_max\",\"inputs\":[15,10],\"real\":0.1606561654327674,\"ints\":[11,5],\"gabor\":[0.07354544358338266,0.3575728938031373]},{\"function\":\"equalize_hist\",\"inputs\":[1,12],\"real\":-0.20417054678263336,\"ints\":[3,0],\"gabor\":[0.7868618324975534,0.07772833946148383]},{\"function\":\"invert\",\"inputs\":[1,12],\"real\":-0.3895436672612873,\"ints\":[4,4],\"gabor\":[0.1941134277926002,0.6095741184644534]},{\"function\":\"const\",\"inputs\":[15,20],\"real\":0.9932747733805307,\"ints\":[4,2],\"gabor\":[0.9112542370733874,0.03117860266083672]},{\"function\":\"threshold_inv\",\"inputs\":[15,13],\"real\":0.9390020401626944,\"ints\":[10,3],\"gabor\":[0.5757206142908071,0.9839230480186145]},{\"function\":\"shift_right\",\"inputs\":[11,16],\"real\":0.437074022763845,\"ints\":[13,8],\"gabor\":[0.320671883726553,0.7817388637927007]},{\"function\":\"normalize\",\"inputs\":[21,11],\"real\":0.2708314129461731,\"ints\":[5,15],\"gabor\":[0.7829906651138376,0.44683412069297535]},{\"function\":\"gaussian\",\"inputs\":[8,21],\"real\":-0.6568032421985284,\"ints\":[6,1],\"gabor\":[0.2826995122500977,0.11271704182538289]},{\"function\":\"threshold\",\"inputs\":[5,23],\"real\":-0.3010714985651912,\"ints\":[0,11],\"gabor\":[0.5669489408866526,0.2709049170433393]},{\"function\":\"multiply\",\"inputs\":[22,5],\"real\":-0.981481148374924,\"ints\":[1,11],\"gabor\":[0.45279754122753446,0.14686164745478414]},{\"function\":\"subtract\",\"inputs\":[16,12],\"real\":-0.9881193127761732,\"ints\":[13,12],\"gabor\":[0.04720656381578747,0.7039977528283932]},{\"function\":\"normalize\",\"inputs\":[23,10],\"real\":0.5456950379194914,\"ints\":[7,15],\"gabor\":[0.7828368263502685,0.8966549274550148]},{\"function\":\"canny\",\"inputs\":[28,2],\"real\":-0.5236261590011213,\"ints\":[14,1],\"gabor\":[0.20151318936302953,0.2187078085583818]},{\"function\":\"normalize\",\"inputs\":[12,22],\"real\":0.6915565562003754,\"ints\":[6,2],\"gabor\":[0.14462908622417459,0.39848149392462306]},{\"function\":\"top_hat\",\"inputs\":[11,14],\"real\":-0.9776770809289359,\"ints\":[4,5],\"gabor\":[0.6253398845372391,0.4798761526492925]},{\"function\":\"const\",\"inputs\":[24,13],\"real\":0.8550704888297305,\"ints\":[14,6],\"gabor\":[0.0481737326815288,0.34208144126633777]},{\"function\":\"sqrt\",\"inputs\":[5,24],\"real\":0.29852641625717213,\"ints\":[9,1],\"gabor\":[0.30939062507385007,0.3145465160520595]},{\"function\":\"const\",\"inputs\":[21,7],\"real\":-0.9002151527924642,\"ints\":[8,10],\"gabor\":[0.3846462113227249,0.12913628865138693]}]}", "{\"nodes\":[{\"function\":\"close\",\"inputs\":[6,6],\"real\":0.7280041088367541,\"ints\":[6,10],\"gabor\":[0.8354067145860666,0.619274760754349]},{\"function\":\"shift_left\",\"inputs\":[0,0],\"real\":0.8370129255206846,\"ints\":[12,15],\"gabor\":[0.20498950283174366,0.49287066911059196]},{\"function\":\"in_range\",\"inputs\":[0,8],\"real\":-0.23507924152313242,\"ints\":[4,1],\"gabor\":[0.4950846862550857,0.03846753096947242]},{\"function\":\"average\",\"inputs\":[8,0],\"real\":-0.9658141867013166,\"ints\":[5,8],\"gabor\":[0.7561087435731533,0.05084012938186233]},{\"function\":\"add\",\"inputs\":[3,4],\"real\":-0.39850888309073396,\"ints\":[11,0],\"gabor\":[0.06204867843433437,0.05638911720299489]},{\"function\":\"box\",\"inputs\":[1,5],\"real\":-0.32144542041539337,\"ints\":[4,7],\"gabor\":[0.18637116220019978,0.3121689258869129]},{\"function\":\"morph_gradient\",\"inputs\":[8,2],\"real\":0.31868921476653034,\"ints\":[5,0],\"gabor\":[0.9233158581378689,0.6252487173743926]},{\"function\":\"morph_gradient\",\"inputs\":[11,3],\"real\":-0.8721664849221384,\"ints\":[15,14],\"gabor\":[0.4372512248027991,0.3445019505685407]},{\"function\":\"inp\",\"inputs\":[6,1],\"real\":-0.7758387028599727,\"ints\":[14,8],\"gabor\":[0.4921195518648305,0.4866922625686836]},{\"function\":\"absdiff\",\"inputs\":[9,1],\"real\":-0.7313321351659998,\"ints\":[7,8],\"gabor\":[0.8204802384633496,0.7937247474698679]},{\"function\":\"min\",\"inputs\":[10,14],\"real\":0.3438552635054455,\"ints\":[10,6],\"gabor\":[0.6316539696768357,0.4720407764550636]},{\"function\":\"sobel_y\",\"inputs\":[0,8],\"real\":0.8303600493365639,\"ints\":[4,7],\"gabor\":[0.5066993754140612,0.10278404875030978]},{\"function\":\"unsharpen\",\"inputs\":[3,6],\"real\":0.10840974380300539,\"ints\":[3,5],\"gabor\":[0.08134338397836971,0.11493252324676662]},{\"function\":\"add_const\",\"inputs\":[6,6],\"real\":-0.3844771474792572,\"ints\":[10,4],\"gabor\":[0.2193220554818529,0.5536455451355404]},{\"function\":\"in_range\",\"inputs\":[11,6],\"real\":0.5061668048088044,\"ints\":[11,0],\"gabor\":[0.8393507649881267,0.3577705393373225]},{\"function\":\"adaptive_threshold\",\"inputs\":[4,6],\"real\":0.37826627475951513,\"ints\":[14,11],\"gabor\":[0.01127578560531739,0.9787180767308041]},{\"function\":\"black_hat\",\"inputs\":[14,0],\"real\":0.10262648742255687,\"ints\":[0,0],\"gabor\":[0.6280376212313925,0.5457094124885875]},{\"function\":\"dilate\",\"inputs\":[9,9],\"real\":-0.04019444319055454,\"ints\":[10,4],\"gabor\":[0.5924084712717286,0.6390100563928787]},{\"function\":\"invert\",\"inputs\":[20,17],\"real\":-0.6590840023518574,\"ints\":[6,8],\"gabor\":[0.19009557950529965,0.2861186181423716]},{\"function\":\"shift_right\",\"inputs\":[8,1],\"real\":-0.7815744116770533,\"ints\":[3,7],\"gabor\":[0.6181048579893564,0.7405749651582401]},{\"function\":\"erode\",\"inputs\":[6,7],\"real\":-0.9564369820529666,\"ints\":[5,7],\"gabor\":[0.6663384279012443,0.3829734670003646]},{\"function\":\"bilateral\",\"inputs\":[19,8],\"real\":-0.617227966917878,\"ints\":[10,13],\"gabor\":[0.885535975254109,0.6127487985022664]},{\"function\":\"sobel_x\",\"inputs\":[6,28],\"real\":-0.23218675630685004,\"ints\":[12,13],\"gabor\":[0.7585516578795244,0.0792745841106215]},{\"function\":\"exp\",\"inputs\":[1,17],\"real\":-0.41238399333895304,\"ints\":[4,7],\"gabor\":[0.7697260033906739,0.345701010500155]},{\"function\":\"mul_const\",\"inputs\":[20,19],\"real\":-0.0938606048496271,\"ints\":[10,5],\"gabor\":[0.06370829273498635,0.30190071826620524]},{\"function\":\"pow\",\"inputs\":[30,25],\"real\":-0.5238771949091094,\"ints\":[0,13],\"gabor\":[0.47130842247938154,0.8638059392978856]},{\"function\":\"inp\",\"inputs\":[29,9],\"real\":0.05952425271506634,\"ints\":[7,5],\"gabor\":[0.1989571604266358,0.6289065237501483]},{\"function\":\"multiply\",\"inputs\":[26,4],\"real\":0.38938416951482413,\"ints\":[9,4],\"gabor\":[0.25593737205115996,0.08700781671556856]},{\"function\":\"bilateral\",\"inputs\":[34,20],\"real\":0.5015261479862243,\"ints\":[14,15],\"gabor\":[0.4890739893727616,0.12141934578924185]},{\"function\":\"otsu\",\"inputs\":[32,8],\"real\":0.956750695415185,\"ints\":[15,9],\"gabor\":[0.7012418660608635,0.4842696283489847]}]}", "{\"nodes\":[{\"function\":\"average\",\"inputs\":[1,6],\"real\":-0.9978090227128371,\"ints\":[11,15],\"gabor\":[0.4779860303085144,0.7052952584046979]},{\"function\":\"shift_up\",\"inputs\":[3,3],\"real\":0.47604712821567485,\"ints\":[5,2],\"gabor\":[0.06739891640153206,0.6283443270448816]},{\"function\":\"absdiff\",\"inputs\":[4,1],\"real\":0.7687070691370166,\"ints\":[6,8],\"gabor\":[0.8003336421642704,0.35889900776362227]},{\"function\":\"local_max\",\"inputs\":[1,3],\"real\":-0.3732669765285248,\"ints\":[14,4],\"gabor\":[0.8213702059269596,0.6614594548204438]},{\"function\":\"absdiff\",\"inputs\":[8,3],\"real\":0.136691918396473,\"ints\":[15,6],\"gabor\":[0.004284102406128643,0.49926136638172935]},{\"function\":\"dilate\",\"inputs\":[8,6],\"real\":0.4840981970250646,\"ints\":[3,4],\"gabor\":[0.26364754378507316,0.9178405111845012]},{\"function\":\"laplacian\",\"inputs\":[1,1],\"real\":-0.42022476662468566,\"ints\":[13,4],\"gabor\":[0.4425044290926172,0.7058999861251347]},{\"function\":\"local_avg\",\"inputs\":[4,10],\"real\":-0.14062790075350895,\"ints\":[11,5],\"gabor\":[0.6036114472240177,0.32249336463154843]},{\"function\":\"rescale\",\"inputs\":[8,9],\"real\":-0.9780456039317325,\"ints\":[10,2],\"gabor\":[0.5002572158985337,0.8168507438667341]},{\"function\":\"threshold_inv\",\"inputs\":[3,10],\"real\":-0.26545599355870886,\"ints\":[1,1],\"gabor\":[0.6578168361141827,0.0596330202004558]},{\"function\":\"const\",\"inputs\":[5,12],\"real\":-0.18454667224890686,\"ints\":[2,8],\"gabor\":[0.1770908461888523,0.5965303558909527]},{\"function\":\"mul_const\",\"inputs\":[12,4],\"real\":0.9672797306554424,\"ints\":[5,1],\"gabor\":[0.6753115103150358,0.04411204021704096]},{\"function\":\"adaptive_threshold\",\"inputs\":[15,3],\"real\":-0.7373684417150801,\"ints\":[6,3],\"gabor\":[0.22718916917505982,0.4866881501656435]},{\"function\":\"shift_left\",\"inputs\":[16,6],\"real\":0.7372254672194476,\"ints\":[14,5],\"gabor\":[0.31973898894780217,0.04036185930906355]},{\"function\":\"unsharpen\",\"inputs\":[11,11],\"real\":-0.9354561689466077,\"ints\":[15,0],\"gabor\":[0.7044650106017338,0.2862863414059704]},{\"function\":\"threshold_inv\",\"inputs\":[17,10],\"real\":-0.35121555902012336,\"ints\":[0,8],\"gabor\":[0.3703914784417275,0.5955509397615919]},{\"function\":\"add_const\",\"inputs\":[22,2],\"real\":-0.25456731184101544,\"ints\":[9,5],\"gabor\":[0.7815286995616322,0.28768959984616527]},{\"function\":\"or\",\"inputs\":[13,14],\"real\":0.8755132812463238,\"ints\":[14,6],\"gabor\":[0.7189491683065479,0.13117899852247583]},{\"function\":\"morph_gradient\",\"inputs\":[17,15],\"real\":-0.5569278440336038,\"ints\":[9,13],\"gabor\":[0.29276788178489066,0.9239318521372588]},{\"function\":\"min\",\"inputs\":[8,14],\"real\":-0.4946742445043739,\"ints\":[1,3],\"gabor\":[0.4738239576142764,0.011927063047644237]},{\"function\":\"in_range\",\"inputs\":[22,26],\"real\":-0.15247132011670317,\"ints\":[0,3],\"gabor\":[0.23944479315623202,0.5232983723703573]},{\"function\":\"sobel_mag\",\"inputs\":[13,8],\"real\":0.6986694922549597,\"ints\":[6,5],\"gabor\":[0.09086678743471333,0.9948980489447576]},{\"function\":\"and\",\"inputs\":[7,19],\"real\":-0.040182933039218494,\"ints\":[9,2],\"gabor\":[0.17290733222548105,0.11692638370093333]},{\"function\":\"local_normalize\",\"inputs\":[19,20],\"real\":-0.6437963970013643,\"ints\":[7,8],\"gabor\":[0.20908035318229334,0.008793163215794486]},{\"function\":\"sobel_x\",\"inputs\":[15,26],\"real\":0.2667836377870074,\"ints\":[4,0],\"gabor\":[0.7813040755200111,0.5433940321084163]},{\"function\":\"and\",\"inputs\":[17,8],\"real\":-0.09807638363997118,\"ints\":[12,12],\"gabor\":[0.9853640126814358,0.6803805944439467]},{\"function\":\"sobel_x\",\"inputs\":[21,7],\"real\":0.9872452081719425,\"ints\":[8,2],\"gabor\":[0.3914576244205612,0.39666647927068044]},{\"function\":\"max\",\"inputs\":[8,10],\"real\":-0.3424280398358692,\"ints\":[14,9],\"gabor\":[0.08397283782433806,0.8165366945960746]},{\"function\":\"multiply\",\"inputs\":[17,22],\"real\":0.2968572541105394,\"ints\":[15,5],\"gabor\":[0.7707064934687844,0.9983919646523782]},{\"function\":\"max\",\"inputs\":[28,19],\"real\":-0.12361627137362818,\"ints\":[9,1],\"gabor\":[0.054471563880758245,0.33336076156332095]},{\"function\":\"dilate\",\"inputs\":[19,23],\"real\":-0.5449118183328907,\"ints\":[4,6],\"gabor\":[0.20398802611366684,0.9869038438529685]},{\"function\":\"or\",\"inputs\":[19,29],\"real\":-0.5943085790923814,\"ints\":[13,6],\"gabor\":[0.8437546547853922,0.9108820523290777]},{\"function\":\"shift_right\",\"inputs\":[0,16],\"real\":0.8694682701967502,\"ints\":[7,4],\"gabor\":[0.8825471590444494,0.6578958962404402]},{\"function\":\"add_const\",\"inputs\":[17,33],\"real\":0.9383731483826341,\"ints\":[0,0],\"gabor\":[0.9298061671157709,0.479415060169174]},{\"function\":\"threshold\",\"inputs\":[2,0],\"real\":0.2197424536152388,\"ints\":[2,7],\"gabor\":[0.8862245019005537,0.5462646760957679]},{\"function\":\"add\",\"inputs\":[31,11],\"real\":-0.11454495531930364,\"ints\":[5,12],\"gabor\":[0.5038359387168545,0.9157250943553867]},{\"function\":\"gabor\",\"inputs\":[17,19],\"real\":0.8154288199047937,\"ints\":[2,15],\"gabor\":[0.9697996465481971,0.38087585165688553]},{\"function\":\"threshold_inv\",\"inputs\":[20,1],\"real\":-0.45772372159732555,\"ints\":[2,10],\"gabor\":[0.5618078722682114,0.2832926552599131]},{\"function\":\"min\",\"inputs\":[3,5],\"real\":-0.23494311033741555,\"ints\":[9,14],\"gabor\":[0.020891274952425043,0.8166295664205483]},{\"function\":\"sobel_x\",\"inputs\":[31,43],\"real\":-0.8681086907398785,\"ints\":[3,11],\"gabor\":[0.6705898706148523,0.8288560430518246]},{\"function\":\"add\",\"inputs\":[41,1],\"real\":0.06047129354687808,\"ints\":[11,5],\"gabor\":[0.03565760840067034,0.754151322956522]},{\"function\":\"normalize\",\"inputs\":[44,39],\"real\":-0.8561702491925702,\"ints\":[15,2],\"gabor\":[0.019458157492952655,0.13408710937245938]},{\"function\":\"morph_gradient\",\"inputs\":[45,40],\"real\":-0.6118515391562274,\"ints\":[15,0],\"gabor\":[0.3834465563899676,0.3514785781034113]},{\"function\":\"shift_down\",\"inputs\":[41,33],\"real\":-0.32865334176402516,\"ints\":[8,6],\"gabor\":[0.5881139691144499,0.7945987647802688]},{\"function\":\"sobel_x\",\"inputs\":[36,5],\"real\":-0.1402011209850258,\"ints\":[13,3],\"gabor\":[0.21427658742997657,0.4371530258439218]},{\"function\":\"open\",\"inputs\":[41,48],\"real\":-0.5911525274959404,\"ints\":[15,7],\"gabor\":[0.21775651074023594,0.705917612473659]},{\"function\":\"threshold_inv\",\"inputs\":[32,6],\"real\":0.5447390157607308,\"ints\":[7,2],\"gabor\":[0.13466600153128705,0.9656515333105007]},{\"function\":\"multiply\",\"inputs\":[46,47],\"real\":0.03455340171983723,\"ints\":[2,5],\"gabor\":[0.2367020483716742,0.7653205430642123]},{\"function\":\"inp\",\"inputs\":[38,7],\"real\":-0.6245864909535399,\"ints\":[6,9],\"gabor\":[0.17042433460094664,0.8217388582813776]},{\"function\":\"threshold\",\"inputs\":[52,13],\"real\":0.15971457279676882,\"ints\":[15,2],\"gabor\":[0.7698802410555141,0.7810115851164112]}]}", "{\"nodes\":[{\"function\":\"max\",\"inputs\":[6,2],\"real\":-0.9354462504627041,\"ints\":[12,3],\"gabor\":[0.1817957912239574,0.4284839656387325]},{\"function\":\"threshold\",\"inputs\":[1,7],\"real\":-0.9669063215477629,\"ints\":[5,2],\"gabor\":[0.22893456673924484,0.006338201210461358]},{\"function\":\"inp\",\"inputs\":[5,2],\"real\":-0.5680985517507651,\"ints\":[12,4],\"gabor\":[0.5248404003218483,0.30515119645253863]},{\"function\":\"otsu\",\"inputs\":[9,9],\"real\":0.374647992644932,\"ints\":[15,7],\"gabor\":[0.20989598483797978,0.5774262351340085]},{\"function\":\"skip\",\"inputs\":[7,3],\"real\":-0.9808960062576424,\"ints\":[3,12],\"gabor\":[0.1028530759339088,0.21363314263617528]},{\"function\":\"inp\",\"inputs\":[6,7],\"real\":-0.8723698148655483,\"ints\":[11,14],\"gabor\":[0.546919299053614,0.44543089066622654]},{\"function\":\"shift_down\",\"inputs\":[2,5],\"real\":-0.4817582955599149,\"ints\":[8,15],\"gabor\":[0.4211145077518166,0.13525076271213443]},{\"function\":\"open\",\"inputs\":[8,9],\"real\":0.9467116300909764,\"ints\":[6,3],\"gabor\":[0.5821698238900994,0.3582837926885143]},{\"function\":\"average\",\"inputs\":[4,2],\"real\":0.29968723700068534,\"ints\":[11,9],\"gabor\":[0.04540072375492077,0.7599102948044725]},{\"function\":\"min\",\"inputs\":[4,3],\"real\":-0.20421798611006015,\"ints\":[13,14],\"gabor\":[0.7541765288975388,0.9326032753247468]},{\"function\":\"open\",\"inputs\":[12,0],\"real\":-0.897325042780837,\"ints\":[11,9],\"gabor\":[0.6889243118585513,0.8192139806535925]},{\"function\":\"inp\",\"inputs\":[10,13],\"real\":-0.998143066478558,\"ints\":[10,8],\"gabor\":[0.17328238462195045,0.5558163183532197]},{\"function\":\"min\",\"inputs\":[7,8],\"real\":0.9954774401098105,\"ints\":[8,8],\"gabor\":[0.40515602236958603,0.9127731100266574]},{\"function\":\"otsu_inv\",\"inputs\":[0,9],\"real\":-0.8397126445070175,\"ints\":[13,15],\"gabor\":[0.28695321607586055,0.20553980336301603]},{\"function\":\"local_max\",\"inputs\":[15,5],\"real\":-0.3265610606246745,\"ints\":[13,11],\"gabor\":[0.24694254373666724,0.4406824362167501]},{\"function\":\"add\",\"inputs\":[12,7],\"real\":-0.08638730971599573,\"ints\":[3,9],\"gabor\":[0.514648081979368,0.2698321518790816]},{\"function\":\"mul_const\",\"inputs\":[3,1],\"real\":-0.5292253946314163,\"ints\":[11,8],\"gabor\":[0.5666605750833802,0.24742438741467287]},{\"function\":\"sobel_y\",\"inputs\":[19,3],\"real\":-0.7664741164814362,\"ints\":[1,15],\"gabor\":[0.4591284066728134,0.9379412105777811]},{\"function\":\"shift_right\",\"inputs\":[0,21],\"real\":0.7673185905779052,\"ints\":[15,1],\"gabor\":[0.13915896977726838,0.5630419844917283]},{\"function\":\"local_normalize\",\"inputs\":[6,12],\"real\":-0.06035609405985154,\"ints\":[8,3],\"gabor\":[0.4027716279958389,0.20715215710426382]},{\"function\":\"const\",\"inputs\":[12,4],\"real\":0.7978701614553341,\"ints\":[9,8],\"gabor\":[0.7381596805588309,0.016859111681468697]},{\"function\":\"median\",\"inputs\":[11,18],\"real\":0.046752514262637934,\"ints\":[6,2],\"gabor\":[0.41134068682202685,0.6064339634399489]},{\"function\":\"local_avg\",\"inputs\":[10,26],\"real\":-0.9510519122065593,\"ints\":[11,0],\"gabor\":[0.6110812326732442,0.8600150442089178]},{\"function\":\"open\",\"inputs\":[17,3],\"real\":-0.5529324798914876,\"ints\":[14,12],\"gabor\":[0.05640535432306648,0.8956284468219202]},{\"function\":\"shift_up\",\"inputs\":[14,6],\"real\":-0.19683192231348157,\"ints\":[6,11],\"gabor\":[0.3343972783201594,0.6447293839524582]},{\"function\":\"equalize_hist\",\"inputs\":[1,14],\"real\":-0.9258067235231278,\"ints\":[2,13],\"gabor\":[0.030016441878006894,0.8396536106083627]},{\"function\":\"average\",\"inputs\":[27,18],\"real\":-0.030397440832105715,\"ints\":[2,0],\"gabor\":[0.8165770834506123,0.8254155508821412]},{\"function\":\"absdiff\",\"inputs\":[33,5],\"real\":0.9128045655610091,\"ints\":[8,8],\"gabor\":[0.6144629309559644,0.36809135214504973]},{\"function\":\"otsu\",\"inputs\":[0,11],\"real\":0.4570548461499846,\"ints\":[7,14],\"gabor\":[0.7230585465730865,0.8609452595826801]},{\"function\":\"local_avg\",\"inputs\":[18,11],\"real\":-0.30720347119731173,\"ints\":[14,1],\"gabor\":[0.42473881007449377,0.9514586469940738]},{\"function\":\"inpp\",\"inputs\":[9,22],\"real\":0.7846751862074348,\"ints\":[8,5],\"gabor\":[0.026917777106644225,0.27139421481594406]},{\"function\":\"top_hat\",\"inputs\":[34,5],\"real\":-0.5815130105927637,\"ints\":[12,1],\"gabor\":[0.2851753744098353,0.5780248858641397]},{\"function\":\"sqrt\",\"inputs\":[17,13],\"real\":0.27776965807244114,\"ints\":[12,1],\"gabor\":[0.2360169600472013,0.6519797439370338]},{\"function\":\"gaussian\",\"inputs\":[14,31],\"real\":0.4743090866762154,\"ints\":[7,1],\"gabor\":[0.5780831283531367,0.1642263399508601]},{\"function\":\"inp\",\"inputs\":[16,30],\"real\":-0.8618221654521645,\"ints\":[15,5],\"gabor\":[0.1173669896015348,0.5864304221132817]},{\"function\":\"dilate\",\"inputs\":[34,5],\"real\":0.3921906002387674,\"ints\":[0,2],\"gabor\":[0.2236535797984076,0.011950703781809846]},{\"function\":\"subtract\",\"inputs\":[28,18],\"real\":-0.5292455737687947,\"ints\":[0,6],\"gabor\":[0.3022395812664824,0.10865521724021887]},{\"function\":\"laplacian\",\"inputs\":[38,20],\"real\":-0.7282820905506071,\"ints\":[5,10],\"gabor\":[0.6623886535979813,0.99348094006143]},{\"function\":\"box\",\"inputs\":[41,18],\"real\":-0.03536828167916273,\"ints\":[13,4],\"gabor\":[0.47239722063962875,0.4577744734913023]},{\"function\":\"invert\",\"inputs\":[23,34],\"real\":-0.014509823531411392,\"ints\":[7,5],\"gabor\":[0.18106430488006842,0.932355517689375]},{\"function\":\"canny\",\"inputs\":[29,45],\"real\":0.9914037888730802,\"ints\":[0,8],\"gabor\":[0.07810093000835949,0.6393431678012078]},{\"function\":\"gaussian\",\"inputs\":[45,29],\"real\":-0.22362817460061812,\"ints\":[11,14],\"gabor\":[0.8061425690711157,0.09716833455349616]},{\"function\":\"shift_right\",\"inputs\":[28,38],\"real\":0.24125295452251816,\"ints\":[11,14],\"gabor\":[0.46591271479160246,0.2073694367675183]},{\"function\":\"shift_up\",\"inputs\":[22,10],\"real\":-0.4917601276838983,\"ints\":[3,3],\"gabor\":[0.9873897093406145,0.03219384084860577]},{\"function\":\"shift_left\",\"inputs\":[6,24],\"real\":0.7449734111460935,\"ints\":[2,14],\"gabor\":[0.8102189868393563,0.8163143669729587]},{\"function\":\"shift_right\",\"inputs\":[6,51],\"real\":-0.7542341336328171,\"ints\":[5,13],\"gabor\":[0.5206931153058352,0.3968225339570237]},{\"function\":\"sobel_x\",\"inputs\":[41,4],\"real\":0.7546401138215773,\"ints\":[7,8],\"gabor\":[0.5252492863673841,0.8646597388152502]},{\"function\":\"unsharpen\",\"inputs\":[19,33],\"real\":-0.5206252826357756,\"ints\":[11,8],\"gabor\":[0.4535958894746346,0.42919009091764937]},{\"function\":\"mul_const\",\"inputs\":[34,31],\"real\":-0.3503428850819357,\"ints\":[13,8],\"gabor\":[0.5043215547177633,0.5885807545067594]},{\"function\":\"multiply\",\"inputs\":[15,7],\"real\":-0.6267975840367317,\"ints\":[1,6],\"gabor\":[0.13872088870389354,0.5548490322250204]}]}", "{\"nodes\":[{\"function\":\"max\",\"inputs\":[5,0],\"real\":0.5678039381588786,\"ints\":[14,9],\"gabor\":[0.9898899864433843,0.5812051789578745]},{\"function\":\"shift_up\",\"inputs\":[5,1],\"real\":-0.05718805589871323,\"ints\":[8,8],\"gabor\":[0.5813229847433037,0.7020259803451694]},{\"function\":\"local_avg\",\"inputs\":[5,3],\"real\":-0.4547113574846984,\"ints\":[8,15],\"gabor\":[0.514166327102854,0.4710079820740012]},{\"function\":\"box\",\"inputs\":[1,7],\"real\":0.2819032697331192,\"ints\":[2,15],\"gabor\":[0.34768322808178165,0.2171000052934613]},{\"function\":\"shift_down\",\"inputs\":[10,7],\"real\":-0.5104846167485486,\"ints\":[15,6],\"gabor\":[0.6397855746206436,0.5464197409865996]},{\"function\":\"close\",\"inputs\":[6,2],\"real\":-0.28796786944427,\"ints\":[0,3],\"gabor\":[0.9347653449751443,0.5183287174663853]},{\"function\":\"min\",\"inputs\":[2,9],\"real\":-0.7402761122943948,\"ints\":[13,6],\"gabor\":[0.6948960722471935,0.04878149731974557]},{\"function\":\"and\",\"inputs\":[9,11],\"real\":0.05181374698417818,\"ints\":[10,14],\"gabor\":[0.605497788754777,0.4200775384647224]},{\"function\":\"local_avg\",\"inputs\":[4,1],\"real\":0.9633880791780562,\"ints\":[7,1],\"gabor\":[0.18890609108458567,0.9345716274323692]},{\"function\":\"unsharpen\",\"inputs\":[12,15],\"real\":-0.14205130167177815,\"ints\":[9,0],\"gabor\":[0.3956982557168027,0.3807733785337981]},{\"function\":\"black_hat\",\"inputs\":[15,14],\"real\":-0.8229362867019785,\"ints\":[3,4],\"gabor\":[0.6177432435454071,0.6297490874484228]},{\"function\":\"min\",\"inputs\":[2,16],\"real\":-0.6938994683614701,\"ints\":[0,6],\"gabor\":[0.2894530062524774,0.48142700902626845]},{\"function\":\"local_avg\",\"inputs\":[6,9],\"real\":0.2746844163173594,\"ints\":[1,12],\"gabor\":[0.6446196671620201,0.8955189727823558]},{\"function\":\"otsu\",\"inputs\":[19,4],\"real\":0.9970589517779125,\"ints\":[9,13],\"gabor\":[0.5895310932704698,0.8129099587388253]},{\"function\":\"inpp\",\"inputs\":[20,5],\"real\":-0.07007178860791541,\"ints\":[6,4],\"gabor\":[0.823056259571999,0.5067383655157507]},{\"function\":\"in_range\",\"inputs\":[17,14],\"real\":-0.8294067263122082,\"ints\":[5,14],\"gabor\":[0.5683344026320454,0.9039691644945458]},{\"function\":\"morph_gradient\",\"inputs\":[6,9],\"real\":-0.3842616873424314,\"ints\":[4,8],\"gabor\":[0.2015281196103753,0.7745423784683383]},{\"function\":\"and\",\"inputs\":[13,20],\"real\":-0.99239396469711,\"ints\":[12,12],\"gabor\":[0.39892228750358916,0.11014298165534986]},{\"function\":\"equalize_hist\",\"inputs\":[21,6],\"real\":-0.5987492335413962,\"ints\":[6,4],\"gabor\":[0.6613114599355248,0.3081266729959111]},{\"function\":\"average\",\"inputs\":[3,23],\"real\":-0.797234000362518,\"ints\":[11,1],\"gabor\":[0.5236780279061042,0.5157676930674961]},{\"function\":\"min\",\"inputs\":[18,23],\"real\":-0.693899403728734,\"ints\":[5,11],\"gabor\":[0.32765963405104315,0.297743655273323]},{\"function\":\"multiply\",\"inputs\":[18,24],\"real\":0.3272399081692021,\"ints\":[11,1],\"gabor\":[0.6906658996365675,0.30608813267100365]},{\"function\":\"median\",\"inputs\":[23,14],\"real\":0.06959262237217789,\"ints\":[3,9],\"gabor\":[0.28882393057616107,0.2852211154737083]},{\"function\":\"close\",\"inputs\":[29,22],\"real\":0.02745505441177043,\"ints\":[0,11],\"gabor\":[0.9742217938343822,0.4383737096290268]},{\"function\":\"in_range\",\"inputs\":[26,16],\"real\":0.6570639376301202,\"ints\":[6,6],\"gabor\":[0.6080876391933598,0.8298962997553996]},{\"function\":\"median\",\"inputs\":[22,31],\"real\":-0.5071925393683294,\"ints\":[4,11],\"gabor\":[0.8473840563186104,0.47790542947390735]},{\"function\":\"in_range\",\"inputs\":[24,23],\"real\":-0.39190684008115273,\"ints\":[11,0],\"gabor\":[0.8087769168333878,0.6170533233242612]},{\"function\":\"gaussian\",\"inputs\":[6,20],\"real\":0.9685852690940218,\"ints\":[14,14],\"gabor\":[0.34460203898256836,0.02346019166921476]},{\"function\":\"rescale\",\"inputs\":[9,14],\"real\":0.04722020291519824,\"ints\":[15,10],\"gabor\":[0.18440498353610213,0.36618475047423726]},{\"function\":\"add\",\"inputs\":[30,4],\"real\":-0.35659877230023884,\"ints\":[10,8],\"gabor\":[0.9393441424813351,0.5244604288315151]},{\"function\":\"dilate\",\"inputs\":[36,19],\"real\":-0.5396036851800559,\"ints\":[0,11],\"gabor\":[0.8667201926352592,0.49650752464968817]},{\"function\":\"subtract\",\"inputs\":[32,12],\"real\":-0.03697455086714729,\"ints\":[4,2],\"gabor\":[0.2872545638733275,0.7516996756059846]},{\"function\":\"median\",\"inputs\":[9,18],\"real\":0.9308016450408187,\"ints\":[6,11],\"gabor\":[0.2572282607543186,0.7835607773153157]},{\"function\":\"unsharpen\",\"inputs\":[23,14],\"real\":0.08488873385229079,\"ints\":[7,0],\"gabor\":[0.23647050773573897,0.29154965643845054]},{\"function\":\"inp\",\"inputs\":[29,32],\"real\":-0.1492313328929269,\"ints\":[9,5],\"gabor\":[0.6584958773618288,0.014714048779640887]},{\"function\":\"multiply\",\"inputs\":[30,22],\"real\":0.8389603334586448,\"ints\":[1,9],\"gabor\":[0.20651728747850173,0.4755924355699088]},{\"function\":\"mul_const\",\"inputs\":[5,16],\"real\":0.020177689029563073,\"ints\":[6,14],\"gabor\":[0.8524517584627258,0.8359176925587459]},{\"function\":\"exp\",\"inputs\":[4,24],\"real\":-0.286817601584763,\"ints\":[4,12],\"gabor\":[0.7971651096514989,0.1512800681568014]},{\"function\":\"shift_left\",\"inputs\":[2,15],\"real\":0.4641183197648413,\"ints\":[7,6],\"gabor\":[0.1428629338113525,0.009607446918780793]},{\"function\":\"canny\",\"inputs\":[26,43],\"real\":0.03937407233092394,\"ints\":[0,9],\"gabor\":[0.023228230715871767,0.3611423020942166]},{\"function\":\"sobel_y\",\"inputs\":[4,37],\"real\":0.9348366699327375,\"ints\":[11,1],\"gabor\":[0.056269493549715444,0.26890769953350047]},{\"function\":\"canny\",\"inputs\":[9,25],\"real\":0.49688313178843035,\"ints\":[15,8],\"gabor\":[0.6017526791341534,0.0067661137141630245]},{\"function\":\"threshold\",\"inputs\":[14,46],\"real\":-0.4600668584125476,\"ints\":[11,3],\"gabor\":[0.38182589794823873,0.8987680158969737]},{\"function\":\"threshold_inv\",\"inputs\":[3,25],\"real\":-0.14970009769582537,\"ints\":[10,13],\"gabor\":[0.015499636077874301,0.709860135550904]},{\"function\":\"max\",\"inputs\":[27,38],\"real\":-0.6201807091120588,\"ints\":[1,9],\"gabor\":[0.780103121297768,0.47933250955598594]},{\"function\":\"dilate\",\"inputs\":[4,36],\"real\":0.5250805247346291,\"ints\":[11,6],\"gabor\":[0.14492055596928233,0.19935726770630957]},{\"function\":\"skip\",\"inputs\":[3,19],\"real\":-0.6996012318137179,\"ints\":[2,10],\"gabor\":[0.07690861912378288,0.7638765169754145]},{\"function\":\"threshold_inv\",\"inputs\":[36,14],\"real\":0.6623259604688645,\"ints\":[2,3],\"gabor\":[0.7226459672280074,0.12150086035448626]},{\"function\":\"median\",\"inputs\":[14,46],\"real\":0.8029170396617249,\"ints\":[11,9],\"gabor\":[0.44235432483407555,0.46233353335739924]},{\"function\":\"average\",\"inputs\":[11,44],\"real\":-0.3203082978031442,\"ints\":[9,3],\"gabor\":[0.22388786413225437,0.9672472798120708]}]}"];
-pub const DETECTORS: &[fn(&opencv::core::Mat) -> opencv::Result<opencv::core::Mat>] = &[g00::detect, g01::detect, g02::detect, g03::detect, g04::detect, g05::detect, g06::detect, g07::detect, g08::detect, g09::detect, g10::detect, g11::detect, g12::detect, g13::detect, g14::detect, g15::detect, g16::detect, g17::detect, g18::detect, g19::detect, g20::detect, g21::detect, g22::detect, g23::detect, g24::detect, g25::detect, g26::detect, g27::detect, g28::detect, g29::detect, g30::detect, g31::detect, g32::detect, g33::detect, g34::detect, g35::detect, g36::detect];
+pub const GENOMES: &[&str] = &["{\"nodes\":[{\"function\":\"normalize\",\"inputs\":[4,5],\"real\":0.01472936871737307,\"ints\":[11,8],\"gabor\":[0.19534721808977684,0.580058142049031]},{\"function\":\"black_hat\",\"inputs\":[3,6],\"real\":0.870853005826258,\"ints\":[7,12],\"gabor\":[0.1542912742358562,0.8807117723618907]},{\"function\":\"keep_solid\",\"inputs\":[6,4],\"real\":0.2152911278065548,\"ints\":[5,0],\"gabor\":[0.5778625178533938,0.05029034256996834]},{\"function\":\"log\",\"inputs\":[9,4],\"real\":0.20455714671651348,\"ints\":[9,14],\"gabor\":[0.8350745180119279,0.7631634492103196]},{\"function\":\"add_const\",\"inputs\":[5,8],\"real\":-0.9074588055949055,\"ints\":[14,8],\"gabor\":[0.9924338643808688,0.7074194466620976]},{\"function\":\"close\",\"inputs\":[6,8],\"real\":0.3462479071045701,\"ints\":[6,5],\"gabor\":[0.3423054843230364,0.40130347358682417]},{\"function\":\"sobel_y\",\"inputs\":[0,10],\"real\":-0.8556057890229942,\"ints\":[2,1],\"gabor\":[0.4367775587767515,0.6918990014682125]},{\"function\":\"inp\",\"inputs\":[12,6],\"real\":-0.023800991292167062,\"ints\":[14,6],\"gabor\":[0.5228925709595407,0.2952515652917449]},{\"function\":\"threshold\",\"inputs\":[13,12],\"real\":-0.4169729352183773,\"ints\":[4,7],\"gabor\":[0.3323047523501508,0.5235414200549398]},{\"function\":\"average\",\"inputs\":[1,6],\"real\":-0.7403288190262995,\"ints\":[11,5],\"gabor\":[0.6362040919831424,0.4414622173021583]},{\"function\":\"keep_solid\",\"inputs\":[5,9],\"real\":0.7742498128969735,\"ints\":[2,1],\"gabor\":[0.2555402242550544,0.5927605524145994]},{\"function\":\"gabor\",\"inputs\":[2,10],\"real\":0.3541063244285123,\"ints\":[13,4],\"gabor\":[0.39204356565943055,0.14105897703763937]},{\"function\":\"subtract\",\"inputs\":[12,9],\"real\":0.6194569963103609,\"ints\":[14,5],\"gabor\":[0.24002900965649188,0.69401634457035]},{\"function\":\"skip\",\"inputs\":[12,12],\"real\":-0.47233622423731525,\"ints\":[7,11],\"gabor\":[0.7875468385691846,0.41268811073753686]},{\"function\":\"open\",\"inputs\":[7,7],\"real\":-0.1537226003715615,\"ints\":[3,6],\"gabor\":[0.5508837320475037,0.40341884700753394]},{\"function\":\"morph_gradient\",\"inputs\":[7,8],\"real\":0.8399951503485843,\"ints\":[9,13],\"gabor\":[0.5609129818767324,0.6611218669569991]},{\"function\":\"hough_circles\",\"inputs\":[9,21],\"real\":-0.5956574493049809,\"ints\":[5,6],\"gabor\":[0.04282163431907615,0.8407696054885623]},{\"function\":\"central\",\"inputs\":[22,9],\"real\":0.29789704671658823,\"ints\":[3,7],\"gabor\":[0.5140885450414534,0.051746271215795225]},{\"function\":\"canny\",\"inputs\":[14,9],\"real\":0.7455881212227888,\"ints\":[14,15],\"gabor\":[0.4992495779457544,0.2678791149532418]},{\"function\":\"local_max\",\"inputs\":[3,17],\"real\":0.21979058371671112,\"ints\":[0,5],\"gabor\":[0.8630223033539068,0.23980059570012457]},{\"function\":\"watershed\",\"inputs\":[23,11],\"real\":-0.49093613761659327,\"ints\":[8,13],\"gabor\":[0.17651012217968853,0.5249232890485902]},{\"function\":\"max\",\"inputs\":[8,10],\"real\":0.24688761655952485,\"ints\":[6,11],\"gabor\":[0.6900622195485284,0.814303203803421]},{\"function\":\"or\",\"inputs\":[5,6],\"real\":-0.6011750920429293,\"ints\":[11,8],\"gabor\":[0.4080870282724891,0.44123261042263695]},{\"function\":\"morph_gradient\",\"inputs\":[28,14],\"real\":-0.838648986926323,\"ints\":[3,9],\"gabor\":[0.7327221911757771,0.1601139913659544]},{\"function\":\"rescale\",\"inputs\":[6,18],\"real\":0.2310067872522108,\"ints\":[13,13],\"gabor\":[0.6282355874931311,0.337190702035415]},{\"function\":\"inp\",\"inputs\":[13,22],\"real\":-0.5107781896890935,\"ints\":[12,2],\"gabor\":[0.1255100871458339,0.6796861178793439]},{\"function\":\"sobel_y\",\"inputs\":[6,20],\"real\":0.44054324416652957,\"ints\":[3,13],\"gabor\":[0.4658963408173835,0.3772306037566424]},{\"function\":\"central\",\"inputs\":[11,8],\"real\":0.7930911278060693,\"ints\":[5,4],\"gabor\":[0.9148824313482489,0.09720011335195022]},{\"function\":\"and\",\"inputs\":[8,21],\"real\":-0.7540986579154616,\"ints\":[5,4],\"gabor\":[0.7742753231100288,0.5517546585073276]},{\"function\":\"gaussian\",\"inputs\":[33,31],\"real\":0.3348714146375942,\"ints\":[5,12],\"gabor\":[0.8850119566645529,0.3684197938019098]}]}", "{\"nodes\":[{\"function\":\"black_hat\",\"inputs\":[2,6],\"real\":-0.5779106146281663,\"ints\":[9,6],\"gabor\":[0.8324553904168597,0.9136066642319063]},{\"function\":\"shift_up\",\"inputs\":[3,3],\"real\":-0.6946946071879747,\"ints\":[0,13],\"gabor\":[0.7066240720855617,0.4832571563375021]},{\"function\":\"central\",\"inputs\":[5,7],\"real\":0.9524499928110552,\"ints\":[4,7],\"gabor\":[0.45143742055014213,0.0366854586825307]},{\"function\":\"watershed\",\"inputs\":[7,9],\"real\":0.8942349538139491,\"ints\":[4,2],\"gabor\":[0.34368411127047893,0.48030224726647996]},{\"function\":\"max\",\"inputs\":[4,10],\"real\":0.5864968644518855,\"ints\":[0,4],\"gabor\":[0.8863039198762572,0.817417793563922]},{\"function\":\"and\",\"inputs\":[2,1],\"real\":-0.7990908221708288,\"ints\":[0,15],\"gabor\":[0.6949953001955276,0.10824545758198023]},{\"function\":\"absdiff\",\"inputs\":[7,1],\"real\":0.05252766456955449,\"ints\":[11,3],\"gabor\":[0.41524500730992764,0.9882777547354662]},{\"function\":\"mul_const\",\"inputs\":[2,8],\"real\":0.6077776814584812,\"ints\":[14,9],\"gabor\":[0.89960765466175,0.3793073139560945]},{\"function\":\"normalize\",\"inputs\":[7,11],\"real\":-0.8740948606644809,\"ints\":[5,11],\"gabor\":[0.16733441516426817,0.23503456876653428]},{\"function\":\"sqrt\",\"inputs\":[10,9],\"real\":0.8728655369969638,\"ints\":[11,5],\"gabor\":[0.9073227638368448,0.9961967994454823]},{\"function\":\"keep_solid\",\"inputs\":[15,16],\"real\":-0.3922084594460111,\"ints\":[8,11],\"gabor\":[0.3417964197345835,0.8294458951727979]},{\"function\":\"otsu_inv\",\"inputs\":[17,8],\"real\":0.29675050873182496,\"ints\":[11,9],\"gabor\":[0.06514621195402426,0.24056326702027664]},{\"function\":\"shift_left\",\"inputs\":[7,15],\"real\":0.4125052831908129,\"ints\":[5,4],\"gabor\":[0.558950539271936,0.06150267240346596]},{\"function\":\"or\",\"inputs\":[0,17],\"real\":0.3082208578449728,\"ints\":[13,3],\"gabor\":[0.6206961614968898,0.36287686570699207]},{\"function\":\"largest\",\"inputs\":[5,2],\"real\":0.3159008636062479,\"ints\":[8,1],\"gabor\":[0.11248890774800713,0.9250138996297275]},{\"function\":\"and\",\"inputs\":[15,3],\"real\":-0.20567624881166635,\"ints\":[7,14],\"gabor\":[0.8799095794912366,0.06705854873299577]},{\"function\":\"box\",\"inputs\":[19,4],\"real\":-0.6633881228239091,\"ints\":[14,10],\"gabor\":[0.4280498954759422,0.9316831615376862]},{\"function\":\"inpp\",\"inputs\":[5,14],\"real\":0.43762352989132136,\"ints\":[10,12],\"gabor\":[0.9630350703365209,0.749278260437718]},{\"function\":\"unsharpen\",\"inputs\":[2,12],\"real\":0.6948942689520807,\"ints\":[6,1],\"gabor\":[0.682576440143231,0.015952411491958696]},{\"function\":\"local_avg\",\"inputs\":[7,0],\"real\":0.6178295079789602,\"ints\":[9,8],\"gabor\":[0.02187618067882746,0.31455519831425227]},{\"function\":\"sqrt\",\"inputs\":[20,10],\"real\":-0.5077261957413302,\"ints\":[13,14],\"gabor\":[0.9763730370011103,0.8429877908283316]},{\"function\":\"close\",\"inputs\":[18,11],\"real\":0.7206802121117919,\"ints\":[12,13],\"gabor\":[0.430208928503792,0.05547467628096281]},{\"function\":\"inp\",\"inputs\":[16,26],\"real\":-0.6420597050461319,\"ints\":[15,2],\"gabor\":[0.9803974347576292,0.9452813202829742]},{\"function\":\"skip\",\"inputs\":[27,9],\"real\":-0.4674770932218131,\"ints\":[15,4],\"gabor\":[0.8407100403575978,0.7631445536144321]},{\"function\":\"open\",\"inputs\":[7,5],\"real\":-0.8407421136061601,\"ints\":[13,10],\"gabor\":[0.48820283810899556,0.07437235324618618]},{\"function\":\"rescale\",\"inputs\":[26,20],\"real\":0.7951790211675585,\"ints\":[6,12],\"gabor\":[0.9986130922304552,0.5877841302080156]},{\"function\":\"box\",\"inputs\":[21,29],\"real\":0.6012020194365424,\"ints\":[8,12],\"gabor\":[0.7824535233929402,0.5751992337986149]},{\"function\":\"threshold_inv\",\"inputs\":[24,12],\"real\":0.12864990555538824,\"ints\":[4,12],\"gabor\":[0.7364108841356372,0.7730997423440156]},{\"function\":\"otsu\",\"inputs\":[15,6],\"real\":0.2328417453166196,\"ints\":[2,7],\"gabor\":[0.5698440877397408,0.872169409077812]},{\"function\":\"local_avg\",\"inputs\":[7,14],\"real\":-0.9244358948855762,\"ints\":[7,3],\"gabor\":[0.7405474950182844,0.08498744906711275]}]}", "{\"nodes\":[{\"function\":\"log\",\"inputs\":[6,3],\"real\":-0.9354462504627041,\"ints\":[12,3],\"gabor\":[0.1817957912239574,0.8144364483240261]},{\"function\":\"equalize_hist\",\"inputs\":[1,7],\"real\":-0.9669063215477629,\"ints\":[5,2],\"gabor\":[0.22893456673924484,0.751045455826076]},{\"function\":\"gabor\",\"inputs\":[8,2],\"real\":-0.2516957273195568,\"ints\":[12,14],\"gabor\":[0.43347258423640267,0.7386115582431616]},{\"function\":\"shift_down\",\"inputs\":[9,8],\"real\":0.374647992644932,\"ints\":[13,13],\"gabor\":[0.015467854022700012,0.5774262351340085]},{\"function\":\"keep_solid\",\"inputs\":[7,6],\"real\":-0.14389693403069215,\"ints\":[9,10],\"gabor\":[0.1028530759339088,0.1838574893168501]},{\"function\":\"inp\",\"inputs\":[4,7],\"real\":-0.8723698148655483,\"ints\":[11,1],\"gabor\":[0.14037098584232544,0.44543089066622654]},{\"function\":\"keep_area\",\"inputs\":[2,6],\"real\":-0.4817582955599149,\"ints\":[0,4],\"gabor\":[0.4211145077518166,0.04619317693718439]},{\"function\":\"threshold_inv\",\"inputs\":[3,9],\"real\":0.9467116300909764,\"ints\":[2,11],\"gabor\":[0.11293138073859676,0.3582837926885143]},{\"function\":\"sqrt\",\"inputs\":[4,0],\"real\":0.29968723700068534,\"ints\":[3,9],\"gabor\":[0.04540072375492077,0.7599102948044725]},{\"function\":\"average\",\"inputs\":[4,3],\"real\":-0.2702338236611066,\"ints\":[13,14],\"gabor\":[0.1327588246619671,0.9326032753247468]},{\"function\":\"box\",\"inputs\":[12,0],\"real\":-0.897325042780837,\"ints\":[11,9],\"gabor\":[0.6889243118585513,0.8192139806535925]},{\"function\":\"inp\",\"inputs\":[5,11],\"real\":-0.998143066478558,\"ints\":[6,8],\"gabor\":[0.17328238462195045,0.017218356535508184]},{\"function\":\"max\",\"inputs\":[4,8],\"real\":-0.1754826035150039,\"ints\":[2,0],\"gabor\":[0.5842514794949543,0.9127731100266574]},{\"function\":\"watershed\",\"inputs\":[7,9],\"real\":-0.033279223431584626,\"ints\":[13,12],\"gabor\":[0.28695321607586055,0.5280762278533442]},{\"function\":\"central\",\"inputs\":[6,9],\"real\":0.5757897767779712,\"ints\":[1,5],\"gabor\":[0.6013257313679794,0.41789088216239745]},{\"function\":\"subtract\",\"inputs\":[12,7],\"real\":-0.08638730971599573,\"ints\":[3,9],\"gabor\":[0.56893192398181,0.2698321518790816]},{\"function\":\"min\",\"inputs\":[0,1],\"real\":-0.9949202089783804,\"ints\":[15,10],\"gabor\":[0.9309617711229363,0.24742438741467287]},{\"function\":\"otsu_inv\",\"inputs\":[19,2],\"real\":0.2898668157552384,\"ints\":[4,15],\"gabor\":[0.4591284066728134,0.9379412105777811]},{\"function\":\"min\",\"inputs\":[0,11],\"real\":0.6559878554210932,\"ints\":[6,1],\"gabor\":[0.13915896977726838,0.40111529605602536]},{\"function\":\"fill_holes\",\"inputs\":[6,19],\"real\":-0.06035609405985154,\"ints\":[8,5],\"gabor\":[0.4027716279958389,0.7334130524072204]},{\"function\":\"watershed\",\"inputs\":[12,4],\"real\":0.1073157880608493,\"ints\":[9,8],\"gabor\":[0.7381596805588309,0.016859111681468697]},{\"function\":\"laplacian\",\"inputs\":[11,18],\"real\":0.046752514262637934,\"ints\":[6,15],\"gabor\":[0.41134068682202685,0.6064339634399489]},{\"function\":\"morph_gradient\",\"inputs\":[10,12],\"real\":0.49053263401490854,\"ints\":[14,0],\"gabor\":[0.6110812326732442,0.8600150442089178]},{\"function\":\"threshold_inv\",\"inputs\":[27,0],\"real\":-0.5529324798914876,\"ints\":[14,12],\"gabor\":[0.6532248500265616,0.8956284468219202]},{\"function\":\"distance\",\"inputs\":[26,28],\"real\":-0.19683192231348157,\"ints\":[3,11],\"gabor\":[0.3343972783201594,0.6447293839524582]},{\"function\":\"local_avg\",\"inputs\":[3,16],\"real\":-0.23816373232903132,\"ints\":[6,13],\"gabor\":[0.8118665605121287,0.8396536106083627]},{\"function\":\"exp\",\"inputs\":[27,19],\"real\":0.40550830563555573,\"ints\":[2,9],\"gabor\":[0.8165770834506123,0.41085717625409934]},{\"function\":\"otsu_inv\",\"inputs\":[13,8],\"real\":0.9128045655610091,\"ints\":[8,8],\"gabor\":[0.9784566708820925,0.36809135214504973]},{\"function\":\"fill_holes\",\"inputs\":[14,14],\"real\":-0.6431584931606968,\"ints\":[3,14],\"gabor\":[0.7230585465730865,0.8609452595826801]},{\"function\":\"hough_lines\",\"inputs\":[21,25],\"real\":-0.30720347119731173,\"ints\":[14,1],\"gabor\":[0.42473881007449377,0.7268161492828378]}]}", "{\"nodes\":[{\"function\":\"add_const\",\"inputs\":[4,4],\"real\":0.8316729907325011,\"ints\":[5,12],\"gabor\":[0.7804253299449657,0.2985172394188098]},{\"function\":\"local_avg\",\"inputs\":[2,1],\"real\":-0.5619863436160628,\"ints\":[9,4],\"gabor\":[0.24927645893198513,0.80826980939693]},{\"function\":\"invert\",\"inputs\":[8,4],\"real\":-0.0017450789831237046,\"ints\":[11,15],\"gabor\":[0.01611218946184345,0.5324071923353346]},{\"function\":\"pow\",\"inputs\":[2,6],\"real\":0.8118030049843594,\"ints\":[5,14],\"gabor\":[0.5865958621520759,0.6109577787622857]},{\"function\":\"median\",\"inputs\":[5,9],\"real\":0.5748690895801674,\"ints\":[4,0],\"gabor\":[0.9777806619509393,0.5537466848216746]},{\"function\":\"rescale\",\"inputs\":[5,3],\"real\":0.1192833905564421,\"ints\":[12,4],\"gabor\":[0.42585697053519955,0.2915806252120281]},{\"function\":\"invert\",\"inputs\":[0,7],\"real\":-0.9078757269518007,\"ints\":[13,3],\"gabor\":[0.19832549260948173,0.8032484271093632]},{\"function\":\"equalize_hist\",\"inputs\":[7,10],\"real\":-0.4635907659482803,\"ints\":[14,1],\"gabor\":[0.6107401788018139,0.013507589096009687]},{\"function\":\"exp\",\"inputs\":[2,14],\"real\":0.4199901553254719,\"ints\":[5,9],\"gabor\":[0.1615022531820931,0.26335027016792045]},{\"function\":\"and\",\"inputs\":[3,11],\"real\":-0.39063465556663424,\"ints\":[14,11],\"gabor\":[0.5054422264436036,0.5348123553805733]},{\"function\":\"close\",\"inputs\":[7,15],\"real\":0.5822385714759828,\"ints\":[0,6],\"gabor\":[0.8138955134077832,0.14096819353634826]},{\"function\":\"in_range\",\"inputs\":[10,1],\"real\":0.38935399242583557,\"ints\":[13,4],\"gabor\":[0.8045969991494997,0.20036341724736872]},{\"function\":\"sobel_y\",\"inputs\":[4,9],\"real\":0.8484395810370269,\"ints\":[12,2],\"gabor\":[0.8746001249967335,0.713662054463136]},{\"function\":\"shift_down\",\"inputs\":[4,11],\"real\":-0.45508143513143207,\"ints\":[1,2],\"gabor\":[0.5804852964097877,0.4341209850539858]},{\"function\":\"equalize_hist\",\"inputs\":[11,4],\"real\":0.5630803992117919,\"ints\":[4,7],\"gabor\":[0.07729309013174634,0.11072043142968346]},{\"function\":\"inp\",\"inputs\":[7,16],\"real\":0.5440740948806506,\"ints\":[15,1],\"gabor\":[0.10477810548016597,0.9882637008728721]},{\"function\":\"gabor\",\"inputs\":[20,12],\"real\":-0.4436616594648912,\"ints\":[12,3],\"gabor\":[0.8978869979732524,0.19607642084054455]},{\"function\":\"morph_gradient\",\"inputs\":[5,4],\"real\":-0.32019291163695796,\"ints\":[6,0],\"gabor\":[0.8008263394484529,0.46032153166876943]},{\"function\":\"multiply\",\"inputs\":[22,0],\"real\":0.6827157870882274,\"ints\":[12,15],\"gabor\":[0.1397120539571366,0.4680355808857639]},{\"function\":\"inpp\",\"inputs\":[6,11],\"real\":-0.6442357185028476,\"ints\":[15,4],\"gabor\":[0.6919096214054907,0.5224598731085726]},{\"function\":\"largest\",\"inputs\":[26,20],\"real\":0.4734324690679692,\"ints\":[12,9],\"gabor\":[0.7416453634563387,0.5978592659682598]},{\"function\":\"sobel_mag\",\"inputs\":[5,4],\"real\":-0.8610283723491525,\"ints\":[6,0],\"gabor\":[0.7659837311049089,0.8429110882101323]},{\"function\":\"hough_circles\",\"inputs\":[2,23],\"real\":-0.7866638511867285,\"ints\":[4,9],\"gabor\":[0.5853265716510729,0.7272502694138425]},{\"function\":\"log\",\"inputs\":[16,15],\"real\":-0.7882694484645194,\"ints\":[11,3],\"gabor\":[0.008702164264965617,0.6947685295318247]},{\"function\":\"sobel_x\",\"inputs\":[17,18],\"real\":-0.19381780732136722,\"ints\":[5,6],\"gabor\":[0.351549708205356,0.7518523757266011]},{\"function\":\"skip\",\"inputs\":[15,21],\"real\":0.7967613227583246,\"ints\":[7,9],\"gabor\":[0.13782277979034396,0.5965071153779058]},{\"function\":\"invert\",\"inputs\":[11,7],\"real\":-0.25704003442595225,\"ints\":[15,9],\"gabor\":[0.946427389637267,0.586006042425899]},{\"function\":\"threshold\",\"inputs\":[12,27],\"real\":-0.5233908646630985,\"ints\":[4,1],\"gabor\":[0.648509205345432,0.5219769187618306]},{\"function\":\"threshold\",\"inputs\":[20,8],\"real\":0.08969915177655574,\"ints\":[9,1],\"gabor\":[0.7575237962050305,0.503706977011573]},{\"function\":\"add\",\"inputs\":[30,21],\"real\":-0.8946210671303154,\"ints\":[15,5],\"gabor\":[0.08165471026767346,0.6951942357363592]}]}", "{\"nodes\":[{\"function\":\"watershed\",\"inputs\":[5,4],\"real\":-0.03432751397145095,\"ints\":[14,14],\"gabor\":[0.29035329044831837,0.06222660168758831]},{\"function\":\"distance\",\"inputs\":[2,0],\"real\":-0.03889225381640493,\"ints\":[14,9],\"gabor\":[0.9348301526720855,0.8744495139164019]},{\"function\":\"distance\",\"inputs\":[5,6],\"real\":-0.08882362007360856,\"ints\":[12,14],\"gabor\":[0.36242845332647877,0.7107469269760243]},{\"function\":\"shift_left\",\"inputs\":[7,4],\"real\":-0.04179373725961533,\"ints\":[0,0],\"gabor\":[0.508767774419383,0.6908649901525756]},{\"function\":\"gabor\",\"inputs\":[8,0],\"real\":0.8085199263951788,\"ints\":[10,4],\"gabor\":[0.7805864986082183,0.07785526794799869]},{\"function\":\"keep_solid\",\"inputs\":[7,10],\"real\":0.17933117688836075,\"ints\":[12,11],\"gabor\":[0.25355995959939204,0.7725240150923707]},{\"function\":\"threshold\",\"inputs\":[0,3],\"real\":0.09246333888456215,\"ints\":[12,12],\"gabor\":[0.8572323126756682,0.13487026012473247]},{\"function\":\"equalize_hist\",\"inputs\":[3,3],\"real\":0.6611673476064825,\"ints\":[15,5],\"gabor\":[0.18528665234425068,0.18165974533316587]},{\"function\":\"or\",\"inputs\":[7,1],\"real\":-0.791338539097397,\"ints\":[4,8],\"gabor\":[0.2836567129631018,0.763122190924618]},{\"function\":\"add_const\",\"inputs\":[15,13],\"real\":0.8233819921399119,\"ints\":[3,8],\"gabor\":[0.9609827505644508,0.12980443703919975]},{\"function\":\"shift_left\",\"inputs\":[16,0],\"real\":0.6128179907179097,\"ints\":[3,8],\"gabor\":[0.39081797716940136,0.5779507245464923]},{\"function\":\"subtract\",\"inputs\":[14,5],\"real\":0.5488739338420521,\"ints\":[8,5],\"gabor\":[0.08778998541714089,0.7027191066668255]},{\"function\":\"erode\",\"inputs\":[7,13],\"real\":-0.24313266476758244,\"ints\":[3,9],\"gabor\":[0.2177190565409206,0.6363310397601161]},{\"function\":\"dilate\",\"inputs\":[19,17],\"real\":0.0890941470986264,\"ints\":[4,1],\"gabor\":[0.4877576423017773,0.6747192096755106]},{\"function\":\"skip\",\"inputs\":[1,8],\"real\":0.19161570808582384,\"ints\":[4,5],\"gabor\":[0.8043699939272151,0.9730619864683727]},{\"function\":\"subtract\",\"inputs\":[1,6],\"real\":0.9495651778674485,\"ints\":[10,7],\"gabor\":[0.5480759907468895,0.9785021758070824]},{\"function\":\"multiply\",\"inputs\":[16,22],\"real\":0.746383130529849,\"ints\":[8,10],\"gabor\":[0.42663195187835234,0.7680991119440748]},{\"function\":\"fill_holes\",\"inputs\":[19,23],\"real\":0.2192269043286581,\"ints\":[5,0],\"gabor\":[0.5765180193432435,0.7693908272248269]},{\"function\":\"min\",\"inputs\":[1,2],\"real\":-0.4886944650439369,\"ints\":[6,6],\"gabor\":[0.5228520326803974,0.5375111980142153]},{\"function\":\"keep_aspect\",\"inputs\":[1,11],\"real\":-0.6861217777967004,\"ints\":[5,3],\"gabor\":[0.3391557723371137,0.18590284295165027]},{\"function\":\"otsu\",\"inputs\":[10,10],\"real\":0.9083184138631717,\"ints\":[2,6],\"gabor\":[0.44560512422613363,0.0633121644778285]},{\"function\":\"average\",\"inputs\":[15,21],\"real\":0.6655501472301788,\"ints\":[5,8],\"gabor\":[0.593860062335227,0.5570614842549941]},{\"function\":\"shift_left\",\"inputs\":[26,10],\"real\":-0.35628799275228173,\"ints\":[9,12],\"gabor\":[0.9242462431211644,0.24228561792729386]},{\"function\":\"close\",\"inputs\":[2,1],\"real\":-0.735961919130006,\"ints\":[7,8],\"gabor\":[0.7391174156698759,0.3026357080244284]},{\"function\":\"mul_const\",\"inputs\":[26,8],\"real\":0.268511697511137,\"ints\":[1,11],\"gabor\":[0.7672810287372474,0.8795933830932128]},{\"function\":\"add_const\",\"inputs\":[8,29],\"real\":-0.027067957224678363,\"ints\":[7,10],\"gabor\":[0.7745130400165883,0.9457690757781156]},{\"function\":\"central\",\"inputs\":[25,4],\"real\":0.020873680191217936,\"ints\":[10,10],\"gabor\":[0.6583909433204866,0.7673701835611604]},{\"function\":\"in_range\",\"inputs\":[31,13],\"real\":-0.2646045098814507,\"ints\":[3,1],\"gabor\":[0.8399996294941972,0.41993143966676016]},{\"function\":\"add_const\",\"inputs\":[8,5],\"real\":0.5163260859523611,\"ints\":[7,14],\"gabor\":[0.5248987150810485,0.6538109570267876]},{\"function\":\"distance\",\"inputs\":[33,30],\"real\":0.450864332926328,\"ints\":[5,14],\"gabor\":[0.8540446657788088,0.7344637124707638]}]}", "{\"nodes\":[{\"function\":\"exp\",\"inputs\":[1,1],\"real\":-0.00912780933306534,\"ints\":[13,4],\"gabor\":[0.8315421435672996,0.29129384514561285]},{\"function\":\"or\",\"inputs\":[0,7],\"real\":0.4125650370879992,\"ints\":[9,9],\"gabor\":[0.8108826471507777,0.9179266097148133]},{\"function\":\"gabor\",\"inputs\":[3,3],\"real\":-0.37074541109971193,\"ints\":[9,8],\"gabor\":[0.2031750101152554,0.8591576101843466]},{\"function\":\"const\",\"inputs\":[8,3],\"real\":-0.6688630794857868,\"ints\":[8,11],\"gabor\":[0.04496013360972739,0.5678827913359978]},{\"function\":\"distance\",\"inputs\":[3,1],\"real\":-0.7947611287794238,\"ints\":[11,0],\"gabor\":[0.9744161258651924,0.6793525023589939]},{\"function\":\"otsu\",\"inputs\":[9,1],\"real\":0.47165982551710117,\"ints\":[3,6],\"gabor\":[0.34949171673994983,0.690511635448922]},{\"function\":\"distance\",\"inputs\":[4,7],\"real\":-0.6234573857031203,\"ints\":[15,7],\"gabor\":[0.1868589794465485,0.5272521737264733]},{\"function\":\"box\",\"inputs\":[11,1],\"real\":0.5996301420672272,\"ints\":[12,2],\"gabor\":[0.08943932287271084,0.410349536503396]},{\"function\":\"hough_lines\",\"inputs\":[11,13],\"real\":0.6806099699863983,\"ints\":[12,13],\"gabor\":[0.2150899069717518,0.6301060520062736]},{\"function\":\"or\",\"inputs\":[10,8],\"real\":0.053875241778414296,\"ints\":[13,2],\"gabor\":[0.21821432388149997,0.5818248698506052]},{\"function\":\"threshold_inv\",\"inputs\":[2,15],\"real\":-0.018953082642761743,\"ints\":[14,6],\"gabor\":[0.41572473771052754,0.8956539575290496]},{\"function\":\"morph_gradient\",\"inputs\":[16,0],\"real\":-0.943647163544274,\"ints\":[10,7],\"gabor\":[0.9263108606652215,0.6714248243635712]},{\"function\":\"bilateral\",\"inputs\":[11,0],\"real\":0.6488210535386623,\"ints\":[14,5],\"gabor\":[0.37573638690769084,0.02370835242743574]},{\"function\":\"pow\",\"inputs\":[14,17],\"real\":0.045673049737365634,\"ints\":[4,10],\"gabor\":[0.7931680075191183,0.11544160920090962]},{\"function\":\"in_range\",\"inputs\":[17,7],\"real\":0.5821134266454844,\"ints\":[4,9],\"gabor\":[0.14781242748387147,0.5892224907150088]},{\"function\":\"shift_up\",\"inputs\":[16,15],\"real\":0.39942991158943997,\"ints\":[15,13],\"gabor\":[0.5569533370296034,0.7861388556377404]},{\"function\":\"local_normalize\",\"inputs\":[7,10],\"real\":0.8414053938650414,\"ints\":[0,1],\"gabor\":[0.21588031817522157,0.2797977090905186]},{\"function\":\"local_normalize\",\"inputs\":[9,16],\"real\":0.525610129949956,\"ints\":[15,7],\"gabor\":[0.6134029524512297,0.32185433538098485]},{\"function\":\"add\",\"inputs\":[15,2],\"real\":0.5637279734156015,\"ints\":[3,10],\"gabor\":[0.06555549540508743,0.42343821172197393]},{\"function\":\"hough_lines\",\"inputs\":[11,3],\"real\":-0.6174043848206461,\"ints\":[15,8],\"gabor\":[0.0044441000208264025,0.24583279412382142]},{\"function\":\"add_const\",\"inputs\":[17,14],\"real\":-0.6925190529649923,\"ints\":[11,15],\"gabor\":[0.16074023334476628,0.15697022497042878]},{\"function\":\"inpp\",\"inputs\":[19,13],\"real\":-0.6096335736150755,\"ints\":[0,12],\"gabor\":[0.7613922612541135,0.9047560293731804]},{\"function\":\"hough_lines\",\"inputs\":[24,21],\"real\":-0.31855632301393966,\"ints\":[9,9],\"gabor\":[0.48744448141716035,0.847478915564482]},{\"function\":\"black_hat\",\"inputs\":[27,9],\"real\":0.5861781670037769,\"ints\":[12,7],\"gabor\":[0.8277724142819338,0.22969758339375024]},{\"function\":\"equalize_hist\",\"inputs\":[25,8],\"real\":0.37618573693758783,\"ints\":[10,11],\"gabor\":[0.011812526598979245,0.2541492630981179]},{\"function\":\"hough_circles\",\"inputs\":[11,2],\"real\":0.970571178856714,\"ints\":[0,2],\"gabor\":[0.12171603242801732,0.00886503844365083]},{\"function\":\"mul_const\",\"inputs\":[15,25],\"real\":-0.49345477592996945,\"ints\":[8,6],\"gabor\":[0.9344630465323018,0.5685943656410681]},{\"function\":\"sqrt\",\"inputs\":[19,26],\"real\":0.8989982635115195,\"ints\":[0,2],\"gabor\":[0.0830675072147451,0.1271667994431187]},{\"function\":\"equalize_hist\",\"inputs\":[21,23],\"real\":0.31543899812372267,\"ints\":[10,6],\"gabor\":[0.9148209840684547,0.06385322639367619]},{\"function\":\"keep_round\",\"inputs\":[13,21],\"real\":-0.4329980644043454,\"ints\":[14,2],\"gabor\":[0.6043620410732715,0.3641428849411785]}]}", "{\"nodes\":[{\"function\":\"median\",\"inputs\":[2,3],\"real\":-0.6689251258582205,\"ints\":[5,5],\"gabor\":[0.28560965456255594,0.09403976578991058]},{\"function\":\"equalize_hist\",\"inputs\":[7,0],\"real\":-0.7856413008752554,\"ints\":[0,15],\"gabor\":[0.20099867625219314,0.3303738345979519]},{\"function\":\"sqrt\",\"inputs\":[7,3],\"real\":0.28511800472324467,\"ints\":[0,6],\"gabor\":[0.8755091376087603,0.6760719919506002]},{\"function\":\"rescale\",\"inputs\":[0,1],\"real\":0.7786798916704303,\"ints\":[12,7],\"gabor\":[0.16112308886500148,0.6080760353610892]},{\"function\":\"bilateral\",\"inputs\":[10,10],\"real\":-0.3702023091883202,\"ints\":[5,3],\"gabor\":[0.3174208268448233,0.5868159589598567]},{\"function\":\"laplacian\",\"inputs\":[9,2],\"real\":0.07257505389655394,\"ints\":[1,11],\"gabor\":[0.06629006717910757,0.49461580967388574]},{\"function\":\"local_min\",\"inputs\":[4,10],\"real\":-0.7378093589547414,\"ints\":[7,15],\"gabor\":[0.8440144277089512,0.03589349733625613]},{\"function\":\"shift_down\",\"inputs\":[5,2],\"real\":-0.018170269144718088,\"ints\":[7,14],\"gabor\":[0.9326909542901607,0.9933373567930992]},{\"function\":\"absdiff\",\"inputs\":[4,14],\"real\":-0.8886916718724724,\"ints\":[6,2],\"gabor\":[0.556787637215636,0.9960399322712128]},{\"function\":\"local_avg\",\"inputs\":[15,10],\"real\":0.7022582797346999,\"ints\":[4,8],\"gabor\":[0.6684873178113448,0.6526635318093081]},{\"function\":\"threshold_inv\",\"inputs\":[11,8],\"real\":-0.5933940145951775,\"ints\":[7,4],\"gabor\":[0.734369844557746,0.19857294190477992]},{\"function\":\"multiply\",\"inputs\":[13,16],\"real\":0.04424920682622391,\"ints\":[7,7],\"gabor\":[0.899108803366719,0.8900987967274494]},{\"function\":\"shift_right\",\"inputs\":[3,3],\"real\":-0.11915542336760243,\"ints\":[7,13],\"gabor\":[0.8256777321828903,0.7206657258372768]},{\"function\":\"shift_right\",\"inputs\":[3,7],\"real\":-0.7584788347773563,\"ints\":[10,7],\"gabor\":[0.09844172264813,0.7363519892019885]},{\"function\":\"local_normalize\",\"inputs\":[9,3],\"real\":0.05124239090353333,\"ints\":[12,12],\"gabor\":[0.4507005030229012,0.7254431760569988]},{\"function\":\"sqrt\",\"inputs\":[4,16],\"real\":-0.885524544552684,\"ints\":[2,4],\"gabor\":[0.44930019326506065,0.3734197345039314]},{\"function\":\"hough_lines\",\"inputs\":[19,18],\"real\":0.8341278159160166,\"ints\":[14,3],\"gabor\":[0.9014709750272503,0.41615223642410815]},{\"function\":\"close\",\"inputs\":[0,12],\"real\":0.7914121630613704,\"ints\":[12,12],\"gabor\":[0.7191754348279933,0.7325851946081074]},{\"function\":\"min\",\"inputs\":[3,12],\"real\":0.2158192266315111,\"ints\":[11,12],\"gabor\":[0.2609473822735837,0.3067265418259506]},{\"function\":\"skip\",\"inputs\":[12,16],\"real\":0.2171925757492068,\"ints\":[1,14],\"gabor\":[0.44360578429100017,0.7210864873114362]},{\"function\":\"hough_circles\",\"inputs\":[3,20],\"real\":-0.9384120299679894,\"ints\":[4,10],\"gabor\":[0.07098566135733031,0.5527170443679568]},{\"function\":\"morph_gradient\",\"inputs\":[6,21],\"real\":-0.6703847242861425,\"ints\":[4,8],\"gabor\":[0.271071183785522,0.40589933507533726]},{\"function\":\"shift_right\",\"inputs\":[20,3],\"real\":0.8905728468662701,\"ints\":[4,8],\"gabor\":[0.8630461687341511,0.8253056922338977]},{\"function\":\"bilateral\",\"inputs\":[26,6],\"real\":0.7686591807559364,\"ints\":[14,4],\"gabor\":[0.0656846412737222,0.07342509253472129]},{\"function\":\"sobel_mag\",\"inputs\":[18,30],\"real\":-0.602451350472331,\"ints\":[10,0],\"gabor\":[0.35584591115981246,0.7416182777100895]},{\"function\":\"hough_circles\",\"inputs\":[25,15],\"real\":0.9856453822498876,\"ints\":[8,13],\"gabor\":[0.35546337880974543,0.36372684481502016]},{\"function\":\"const\",\"inputs\":[21,31],\"real\":-0.38873783632810666,\"ints\":[1,11],\"gabor\":[0.0940377649969455,0.38034534731868486]},{\"function\":\"log\",\"inputs\":[6,21],\"real\":-0.13469318445052636,\"ints\":[8,2],\"gabor\":[0.71624750484431,0.8190853975090813]},{\"function\":\"keep_aspect\",\"inputs\":[29,19],\"real\":0.15331532518538005,\"ints\":[5,15],\"gabor\":[0.3510750432661913,0.3022214072347271]},{\"function\":\"pow\",\"inputs\":[26,18],\"real\":0.3499872994112234,\"ints\":[3,3],\"gabor\":[0.037519524496454126,0.9193977243912357]}]}", "{\"nodes\":[{\"function\":\"min\",\"inputs\":[1,1],\"real\":-0.459821082107728,\"ints\":[11,0],\"gabor\":[0.07116481864981838,0.8109434932938913]},{\"function\":\"unsharpen\",\"inputs\":[1,0],\"real\":0.6985797152182087,\"ints\":[5,5],\"gabor\":[0.9899724639238063,0.20023761304475118]},{\"function\":\"shift_left\",\"inputs\":[3,4],\"real\":0.7940406703954794,\"ints\":[4,6],\"gabor\":[0.24959607106322457,0.8131964361589721]},{\"function\":\"gaussian\",\"inputs\":[9,0],\"real\":-0.35421427680415674,\"ints\":[0,3],\"gabor\":[0.43823475909719,0.8197449108716988]},{\"function\":\"sobel_y\",\"inputs\":[0,0],\"real\":-0.05357997907514811,\"ints\":[4,8],\"gabor\":[0.23131268343001232,0.7822208660389418]},{\"function\":\"absdiff\",\"inputs\":[1,1],\"real\":0.9542106495074565,\"ints\":[2,11],\"gabor\":[0.42769914549750876,0.5733194160209445]},{\"function\":\"sobel_y\",\"inputs\":[4,2],\"real\":-0.3436552707588789,\"ints\":[8,8],\"gabor\":[0.2185005904705617,0.8549483935438329]},{\"function\":\"otsu_inv\",\"inputs\":[8,6],\"real\":-0.1455524120759799,\"ints\":[8,12],\"gabor\":[0.8510846521993845,0.8632618363727778]},{\"function\":\"shift_up\",\"inputs\":[3,10],\"real\":-0.3676889709220523,\"ints\":[7,14],\"gabor\":[0.723535608279535,0.8422509924405659]},{\"function\":\"const\",\"inputs\":[0,11],\"real\":-0.7600510761332884,\"ints\":[14,5],\"gabor\":[0.8357812387402133,0.1725379243864833]},{\"function\":\"otsu_inv\",\"inputs\":[16,11],\"real\":0.45519537187040626,\"ints\":[9,1],\"gabor\":[0.7539797821769971,0.16980381544488043]},{\"function\":\"and\",\"inputs\":[8,15],\"real\":0.12636025239391468,\"ints\":[4,7],\"gabor\":[0.3276412112058005,0.6279848699627713]},{\"function\":\"sobel_mag\",\"inputs\":[15,3],\"real\":-0.5763740040641419,\"ints\":[14,2],\"gabor\":[0.15054021432801812,0.9884826085836047]},{\"function\":\"max\",\"inputs\":[10,7],\"real\":0.8269127040931998,\"ints\":[7,4],\"gabor\":[0.6669530456153656,0.19234708350728402]},{\"function\":\"fill_holes\",\"inputs\":[16,6],\"real\":-0.9589989066176647,\"ints\":[0,14],\"gabor\":[0.23060507071223246,0.6066589087996024]},{\"function\":\"keep_round\",\"inputs\":[12,21],\"real\":0.022282724512221463,\"ints\":[3,5],\"gabor\":[0.8865586574912123,0.07362767846313845]},{\"function\":\"canny\",\"inputs\":[7,7],\"real\":0.3173914252913552,\"ints\":[5,2],\"gabor\":[0.1320426705353921,0.09499958868432712]},{\"function\":\"local_max\",\"inputs\":[14,13],\"real\":-0.16572739737507103,\"ints\":[6,13],\"gabor\":[0.28316840648705055,0.642481941053471]},{\"function\":\"min\",\"inputs\":[4,4],\"real\":0.8702370784109332,\"ints\":[14,2],\"gabor\":[0.909267137249478,0.6708403503372422]},{\"function\":\"gaussian\",\"inputs\":[9,14],\"real\":0.31466996551608206,\"ints\":[11,0],\"gabor\":[0.6139399083542798,0.16444553650498572]},{\"function\":\"hough_circles\",\"inputs\":[25,7],\"real\":-0.08145728190829349,\"ints\":[4,8],\"gabor\":[0.022504360213567498,0.9768762214634279]},{\"function\":\"gaussian\",\"inputs\":[9,13],\"real\":-0.37430383703356407,\"ints\":[11,8],\"gabor\":[0.9168265291387172,0.4412609924029254]},{\"function\":\"exp\",\"inputs\":[18,4],\"real\":-0.6316295863142538,\"ints\":[7,9],\"gabor\":[0.10662634410277594,0.37063804912144493]},{\"function\":\"log\",\"inputs\":[24,15],\"real\":-0.2771242759810226,\"ints\":[15,4],\"gabor\":[0.18756642515949484,0.2990211660113964]},{\"function\":\"local_avg\",\"inputs\":[10,3],\"real\":0.6891777511644794,\"ints\":[5,13],\"gabor\":[0.6364635359978355,0.9328261656731256]},{\"function\":\"largest\",\"inputs\":[28,21],\"real\":-0.7123033477830698,\"ints\":[6,6],\"gabor\":[0.8904673136274033,0.8742691780757648]},{\"function\":\"hough_circles\",\"inputs\":[13,6],\"real\":0.8367853909235032,\"ints\":[9,4],\"gabor\":[0.6948977704963204,0.3429233157571461]},{\"function\":\"threshold\",\"inputs\":[23,33],\"real\":-0.018885994571760545,\"ints\":[1,4],\"gabor\":[0.5849100554671387,0.8656329092131416]},{\"function\":\"central\",\"inputs\":[20,21],\"real\":0.16909445874504803,\"ints\":[9,6],\"gabor\":[0.8810909301092269,0.9417635903485138]},{\"function\":\"keep_round\",\"inputs\":[28,19],\"real\":0.396218623182913,\"ints\":[14,13],\"gabor\":[0.5305677386749852,0.8685171643538896]}]}", "{\"nodes\":[{\"function\":\"gaussian\",\"inputs\":[0,0],\"real\":0.48982681042455356,\"ints\":[13,4],\"gabor\":[0.029351083225603425,0.9296671688927542]},{\"function\":\"fill_holes\",\"inputs\":[3,5],\"real\":0.6038802638840832,\"ints\":[7,6],\"gabor\":[0.9065960227445868,0.2720959329083419]},{\"function\":\"sqrt\",\"inputs\":[0,0],\"real\":-0.26508489968854576,\"ints\":[4,4],\"gabor\":[0.4523203432695424,0.3087750162256413]},{\"function\":\"inp\",\"inputs\":[5,5],\"real\":0.35098191459044514,\"ints\":[8,13],\"gabor\":[0.5244825018225285,0.8383709677559588]},{\"function\":\"in_range\",\"inputs\":[9,9],\"real\":-0.5165270769762009,\"ints\":[5,11],\"gabor\":[0.49817029168549865,0.040548264630417385]},{\"function\":\"hough_lines\",\"inputs\":[11,4],\"real\":-0.5248663704069414,\"ints\":[2,13],\"gabor\":[0.9740654504672124,0.8461292079060134]},{\"function\":\"average\",\"inputs\":[8,3],\"real\":-0.014840061937450688,\"ints\":[4,13],\"gabor\":[0.9749985034840303,0.7747239908285914]},{\"function\":\"min\",\"inputs\":[13,2],\"real\":0.062440396537030374,\"ints\":[4,7],\"gabor\":[0.06117825548381761,0.15663568303241893]},{\"function\":\"threshold_inv\",\"inputs\":[5,8],\"real\":0.7486048574765998,\"ints\":[14,11],\"gabor\":[0.806931732869625,0.013722008231320082]},{\"function\":\"gabor\",\"inputs\":[0,12],\"real\":-0.915305448415539,\"ints\":[0,10],\"gabor\":[0.5266447620321046,0.8560359544512777]},{\"function\":\"normalize\",\"inputs\":[2,11],\"real\":-0.4054837118742589,\"ints\":[8,12],\"gabor\":[0.7650721233250439,0.5475914216660858]},{\"function\":\"laplacian\",\"inputs\":[10,7],\"real\":0.7341414661815286,\"ints\":[15,9],\"gabor\":[0.15802252217988122,0.4100452486134183]},{\"function\":\"threshold\",\"inputs\":[11,2],\"real\":-0.887872703665598,\"ints\":[9,11],\"gabor\":[0.21788821591863572,0.8845311785520362]},{\"function\":\"median\",\"inputs\":[17,6],\"real\":-0.49749121792251705,\"ints\":[2,2],\"gabor\":[0.5371556071290797,0.26268508012734815]},{\"function\":\"dilate\",\"inputs\":[10,12],\"real\":0.7745158661800047,\"ints\":[5,5],\"gabor\":[0.4311016921694335,0.1032390467084614]},{\"function\":\"hough_circles\",\"inputs\":[0,2],\"real\":0.6399836642331729,\"ints\":[3,14],\"gabor\":[0.29514934121198366,0.708909717342787]},{\"function\":\"equalize_hist\",\"inputs\":[12,0],\"real\":0.6798717765896458,\"ints\":[0,6],\"gabor\":[0.8836039090504695,0.846445274346685]},{\"function\":\"gaussian\",\"inputs\":[13,3],\"real\":-0.40377384050694864,\"ints\":[7,9],\"gabor\":[0.5365361742483636,0.8361331982024314]},{\"function\":\"top_hat\",\"inputs\":[20,19],\"real\":0.25667995586146786,\"ints\":[2,8],\"gabor\":[0.12391818786250752,0.3105121934470785]},{\"function\":\"dilate\",\"inputs\":[14,22],\"real\":0.22627041180947094,\"ints\":[1,0],\"gabor\":[0.6032558349208892,0.1997364970171953]},{\"function\":\"close\",\"inputs\":[23,25],\"real\":0.021877286276166696,\"ints\":[12,15],\"gabor\":[0.5773689364573638,0.026058256266079605]},{\"function\":\"close\",\"inputs\":[20,20],\"real\":-0.13519129093619764,\"ints\":[14,7],\"gabor\":[0.9380586293441877,0.45447868592346086]},{\"function\":\"const\",\"inputs\":[3,24],\"real\":0.9190258241217899,\"ints\":[0,2],\"gabor\":[0.791830341724036,0.15235998421553232]},{\"function\":\"const\",\"inputs\":[23,0],\"real\":0.8790972141467979,\"ints\":[2,9],\"gabor\":[0.21762568170854069,0.32829599732684067]},{\"function\":\"const\",\"inputs\":[3,16],\"real\":0.7176900477751449,\"ints\":[8,9],\"gabor\":[0.06311270560073301,0.35329876016888817]},{\"function\":\"dilate\",\"inputs\":[13,29],\"real\":-0.07803798949490881,\"ints\":[10,1],\"gabor\":[0.3324248415452866,0.5800172797935472]},{\"function\":\"local_max\",\"inputs\":[30,30],\"real\":-0.7583025768044949,\"ints\":[3,1],\"gabor\":[0.03509222408931012,0.2194048388129044]},{\"function\":\"adaptive_threshold\",\"inputs\":[22,21],\"real\":-0.5262110645058287,\"ints\":[14,13],\"gabor\":[0.49841642612944526,0.9497229293506098]},{\"function\":\"shift_down\",\"inputs\":[30,18],\"real\":0.6359218047447852,\"ints\":[4,13],\"gabor\":[0.04018068415518905,0.833285137530738]},{\"function\":\"sobel_y\",\"inputs\":[15,20],\"real\":-0.009865036449931086,\"ints\":[11,10],\"gabor\":[0.7190567819680169,0.22226998652505991]}]}", "{\"nodes\":[{\"function\":\"close\",\"inputs\":[0,6],\"real\":0.93306784135383,\"ints\":[5,10],\"gabor\":[0.8597867486936843,0.6827351170559219]},{\"function\":\"median\",\"inputs\":[4,4],\"real\":-0.5084898388243211,\"ints\":[14,15],\"gabor\":[0.4317427618616303,0.506657170676436]},{\"function\":\"mul_const\",\"inputs\":[1,5],\"real\":-0.18880815592145384,\"ints\":[9,7],\"gabor\":[0.21159218692156512,0.49678751178036484]},{\"function\":\"gabor\",\"inputs\":[1,4],\"real\":-0.07735424751273046,\"ints\":[10,13],\"gabor\":[0.9291571084364758,0.8734367349733976]},{\"function\":\"or\",\"inputs\":[6,8],\"real\":0.8436924030453143,\"ints\":[13,5],\"gabor\":[0.4771641472996908,0.7073635884906402]},{\"function\":\"average\",\"inputs\":[7,11],\"real\":0.8750481744405643,\"ints\":[9,5],\"gabor\":[0.9131799947757113,0.6764788238726511]},{\"function\":\"or\",\"inputs\":[2,5],\"real\":-0.032627372611271355,\"ints\":[7,12],\"gabor\":[0.9725643309851753,0.6485970819564089]},{\"function\":\"local_min\",\"inputs\":[12,13],\"real\":0.5699970425462237,\"ints\":[11,3],\"gabor\":[0.31835326245440876,0.4016331865152196]},{\"function\":\"keep_area\",\"inputs\":[9,13],\"real\":0.35473352357074583,\"ints\":[7,4],\"gabor\":[0.8380938161217757,0.1505420246662852]},{\"function\":\"subtract\",\"inputs\":[0,1],\"real\":-0.9154260584079297,\"ints\":[12,13],\"gabor\":[0.5067097275281256,0.17416402459000468]},{\"function\":\"central\",\"inputs\":[6,1],\"real\":-0.6147308464408523,\"ints\":[13,12],\"gabor\":[0.3001236760068273,0.6937957045917678]},{\"function\":\"top_hat\",\"inputs\":[11,17],\"real\":-0.2999485278882448,\"ints\":[2,13],\"gabor\":[0.6170055192497361,0.5310995143558372]},{\"function\":\"gaussian\",\"inputs\":[10,11],\"real\":-0.46297859755969917,\"ints\":[9,3],\"gabor\":[0.26672783023737345,0.07623295049405043]},{\"function\":\"gabor\",\"inputs\":[8,17],\"real\":-0.5865104646750963,\"ints\":[8,14],\"gabor\":[0.4138775319590917,0.2622615894231535]},{\"function\":\"morph_gradient\",\"inputs\":[3,9],\"real\":0.07875382017975108,\"ints\":[14,8],\"gabor\":[0.3453818995729425,0.054776188127765746]},{\"function\":\"average\",\"inputs\":[0,6],\"real\":-0.23677424332312524,\"ints\":[7,8],\"gabor\":[0.5878933430212587,0.10556935152306202]},{\"function\":\"sobel_y\",\"inputs\":[3,14],\"real\":-0.7523301210663385,\"ints\":[11,4],\"gabor\":[0.8448511058324693,0.8716637237647746]},{\"function\":\"gaussian\",\"inputs\":[3,10],\"real\":-0.5195921869555762,\"ints\":[11,13],\"gabor\":[0.6352624109966336,0.49539589013222085]},{\"function\":\"or\",\"inputs\":[12,2],\"real\":0.5473427158604736,\"ints\":[3,10],\"gabor\":[0.9749253102170703,0.32218800788882973]},{\"function\":\"add_const\",\"inputs\":[22,16],\"real\":-0.47122338650160955,\"ints\":[5,1],\"gabor\":[0.5396865541773346,0.12897210353981126]},{\"function\":\"sobel_y\",\"inputs\":[22,6],\"real\":0.8230536401179287,\"ints\":[7,4],\"gabor\":[0.674812935858198,0.49598187156604445]},{\"function\":\"keep_area\",\"inputs\":[2,27],\"real\":0.3257695301896635,\"ints\":[5,10],\"gabor\":[0.4216915175449032,0.47753038364605005]},{\"function\":\"local_normalize\",\"inputs\":[16,6],\"real\":-0.21908678589931574,\"ints\":[7,5],\"gabor\":[0.7796813792298776,0.9605178256387261]},{\"function\":\"hough_lines\",\"inputs\":[13,29],\"real\":0.06291805976167986,\"ints\":[4,8],\"gabor\":[0.5868918329529542,0.059668684982750575]},{\"function\":\"open\",\"inputs\":[15,14],\"real\":0.22611293268172306,\"ints\":[13,10],\"gabor\":[0.07863950251103069,0.743330279002568]},{\"function\":\"threshold\",\"inputs\":[22,21],\"real\":0.012169592608307855,\"ints\":[0,5],\"gabor\":[0.23601754596924285,0.37628219693687526]},{\"function\":\"hough_circles\",\"inputs\":[11,22],\"real\":0.05505481064018092,\"ints\":[6,9],\"gabor\":[0.5772470166405921,0.47242726987210637]},{\"function\":\"box\",\"inputs\":[10,15],\"real\":-0.6312220548328349,\"ints\":[6,5],\"gabor\":[0.4561693512185834,0.4641561918464139]},{\"function\":\"black_hat\",\"inputs\":[21,13],\"real\":0.9742730975582581,\"ints\":[0,1],\"gabor\":[0.548223694806274,0.45802021646554336]},{\"function\":\"min\",\"inputs\":[32,10],\"real\":0.41448323055829706,\"ints\":[12,4],\"gabor\":[0.6699142002726941,0.08900635029963344]}]}", "{\"nodes\":[{\"function\":\"bilateral\",\"inputs\":[3,1],\"real\":-0.460346981413462,\"ints\":[8,8],\"gabor\":[0.42161057117912226,0.8428599179627192]},{\"function\":\"max\",\"inputs\":[0,6],\"real\":-0.3480977406142238,\"ints\":[14,2],\"gabor\":[0.7934781223758438,0.09948373028256752]},{\"function\":\"fill_holes\",\"inputs\":[0,5],\"real\":0.381462257092124,\"ints\":[0,14],\"gabor\":[0.6972871651418229,0.7378895882936911]},{\"function\":\"sqrt\",\"inputs\":[7,4],\"real\":-0.5837549910861735,\"ints\":[15,0],\"gabor\":[0.8876491045743515,0.5921430995492887]},{\"function\":\"absdiff\",\"inputs\":[10,3],\"real\":-0.5104224265265103,\"ints\":[11,13],\"gabor\":[0.16903351902498454,0.6634518361341903]},{\"function\":\"local_min\",\"inputs\":[0,4],\"real\":0.9068992368820523,\"ints\":[0,4],\"gabor\":[0.24346363045960429,0.6813016074264138]},{\"function\":\"shift_left\",\"inputs\":[4,11],\"real\":0.7270056070586257,\"ints\":[12,1],\"gabor\":[0.15742011951257595,0.37970402630224687]},{\"function\":\"keep_area\",\"inputs\":[11,3],\"real\":0.6778152462135951,\"ints\":[2,6],\"gabor\":[0.9075609112318161,0.2879043567585793]},{\"function\":\"equalize_hist\",\"inputs\":[11,1],\"real\":0.38368129301410425,\"ints\":[14,14],\"gabor\":[0.2266067802938596,0.30485980800244117]},{\"function\":\"add_const\",\"inputs\":[2,14],\"real\":0.8739600813231894,\"ints\":[8,12],\"gabor\":[0.34113783935076003,0.9443017996771843]},{\"function\":\"dilate\",\"inputs\":[16,11],\"real\":-0.6771580424318624,\"ints\":[13,6],\"gabor\":[0.3954036803106913,0.1948230316624988]},{\"function\":\"subtract\",\"inputs\":[16,15],\"real\":-0.17439711025780147,\"ints\":[11,4],\"gabor\":[0.10552926792197548,0.9125730539600427]},{\"function\":\"mul_const\",\"inputs\":[6,7],\"real\":0.010339553920872824,\"ints\":[2,3],\"gabor\":[0.9667393083642448,0.6121434507508274]},{\"function\":\"dilate\",\"inputs\":[15,10],\"real\":-0.47182081908019224,\"ints\":[9,5],\"gabor\":[0.7149541656797775,0.6601088770782382]},{\"function\":\"distance\",\"inputs\":[20,7],\"real\":-0.9179571498329033,\"ints\":[12,13],\"gabor\":[0.7437616049996425,0.25312821486849835]},{\"function\":\"sobel_y\",\"inputs\":[15,9],\"real\":0.8671214054006886,\"ints\":[0,14],\"gabor\":[0.5437508677944398,0.4164839447017028]},{\"function\":\"close\",\"inputs\":[19,13],\"real\":0.4487514874468794,\"ints\":[13,0],\"gabor\":[0.38958641869849675,0.1266471471574988]},{\"function\":\"sobel_y\",\"inputs\":[19,21],\"real\":-0.7673745961928566,\"ints\":[2,15],\"gabor\":[0.1365623834587888,0.73651120631075]},{\"function\":\"normalize\",\"inputs\":[2,6],\"real\":-0.7260541532214106,\"ints\":[10,2],\"gabor\":[0.39266337351381964,0.6522658273551687]},{\"function\":\"local_min\",\"inputs\":[11,24],\"real\":0.5996535593512902,\"ints\":[6,3],\"gabor\":[0.7264122916335811,0.01411649645488966]},{\"function\":\"const\",\"inputs\":[1,12],\"real\":0.001732719790077386,\"ints\":[5,3],\"gabor\":[0.7894977702693724,0.2407543857850527]},{\"function\":\"subtract\",\"inputs\":[27,12],\"real\":-0.3467955496735251,\"ints\":[5,10],\"gabor\":[0.849864184104224,0.3970959762886823]},{\"function\":\"and\",\"inputs\":[24,9],\"real\":0.9663239246092399,\"ints\":[12,7],\"gabor\":[0.543629419230713,0.6821574947683693]},{\"function\":\"add_const\",\"inputs\":[27,28],\"real\":0.4857581321712501,\"ints\":[4,5],\"gabor\":[0.45920917437635334,0.6359058307694034]},{\"function\":\"shift_down\",\"inputs\":[27,18],\"real\":-0.20129682094422785,\"ints\":[11,5],\"gabor\":[0.6962095453288966,0.43879176359946026]},{\"function\":\"distance\",\"inputs\":[23,28],\"real\":0.19537259418505792,\"ints\":[7,11],\"gabor\":[0.4833797200970811,0.23595909918765967]},{\"function\":\"shift_up\",\"inputs\":[24,15],\"real\":0.037869893714347125,\"ints\":[13,9],\"gabor\":[0.589006177748711,0.30116577318489757]},{\"function\":\"otsu\",\"inputs\":[10,30],\"real\":0.25141529051956946,\"ints\":[13,0],\"gabor\":[0.22296991815584732,0.741571068001752]},{\"function\":\"sobel_mag\",\"inputs\":[20,29],\"real\":0.030176179777451573,\"ints\":[5,12],\"gabor\":[0.9970589632935611,0.16837790065820557]},{\"function\":\"sobel_mag\",\"inputs\":[6,6],\"real\":-0.15260422613088176,\"ints\":[5,12],\"gabor\":[0.2537054574988433,0.1524472854596064]}]}", "{\"nodes\":[{\"function\":\"box\",\"inputs\":[2,6],\"real\":0.051919852425509117,\"ints\":[6,14],\"gabor\":[0.5097926244031299,0.9761374053101908]},{\"function\":\"keep_area\",\"inputs\":[6,1],\"real\":-0.2702180715324696,\"ints\":[8,15],\"gabor\":[0.1254480333610124,0.33510581796359395]},{\"function\":\"sobel_mag\",\"inputs\":[8,2],\"real\":0.4971700270640671,\"ints\":[1,11],\"gabor\":[0.16672861317114318,0.34904862128132375]},{\"function\":\"max\",\"inputs\":[0,0],\"real\":-0.26933419159322813,\"ints\":[0,9],\"gabor\":[0.33658012877333654,0.3925695035014021]},{\"function\":\"local_normalize\",\"inputs\":[10,6],\"real\":0.09508595300782918,\"ints\":[3,6],\"gabor\":[0.8117511403809647,0.21577308376711457]},{\"function\":\"open\",\"inputs\":[8,7],\"real\":-0.4896197236612658,\"ints\":[1,2],\"gabor\":[0.7364856523462058,0.2675410573050798]},{\"function\":\"gabor\",\"inputs\":[6,8],\"real\":-0.28212848190879214,\"ints\":[6,10],\"gabor\":[0.8639906520231704,0.7311490540452856]},{\"function\":\"subtract\",\"inputs\":[2,6],\"real\":-0.9443106485611872,\"ints\":[15,6],\"gabor\":[0.8020096668892895,0.22675159758467522]},{\"function\":\"skip\",\"inputs\":[5,10],\"real\":0.14347838589781903,\"ints\":[1,10],\"gabor\":[0.6460205703503976,0.18043195880783136]},{\"function\":\"min\",\"inputs\":[12,13],\"real\":-0.6122390146595404,\"ints\":[3,12],\"gabor\":[0.6329313112112644,0.04260794027179293]},{\"function\":\"watershed\",\"inputs\":[7,7],\"real\":-0.7779794065379049,\"ints\":[11,5],\"gabor\":[0.8180437940035721,0.9661278208144786]},{\"function\":\"inp\",\"inputs\":[0,7],\"real\":-0.5188281127497967,\"ints\":[8,8],\"gabor\":[0.5486860613238029,0.09249633566337234]},{\"function\":\"local_normalize\",\"inputs\":[3,1],\"real\":-0.7634849167083604,\"ints\":[10,1],\"gabor\":[0.07026388019333685,0.022508530611733635]},{\"function\":\"exp\",\"inputs\":[16,5],\"real\":-0.5017659867787279,\"ints\":[11,14],\"gabor\":[0.9873574375076493,0.25401061364213184]},{\"function\":\"in_range\",\"inputs\":[16,7],\"real\":-0.5541414786528325,\"ints\":[0,6],\"gabor\":[0.8892082270444124,0.08920104648163774]},{\"function\":\"unsharpen\",\"inputs\":[8,0],\"real\":-0.7856180989846435,\"ints\":[12,12],\"gabor\":[0.3273495358687559,0.2030817765916606]},{\"function\":\"dilate\",\"inputs\":[6,8],\"real\":-0.7213816825774764,\"ints\":[12,14],\"gabor\":[0.4305666338324856,0.31867997418864946]},{\"function\":\"pow\",\"inputs\":[20,19],\"real\":-0.38889342365275814,\"ints\":[5,9],\"gabor\":[0.4208543508324811,0.676901044663289]},{\"function\":\"local_avg\",\"inputs\":[22,5],\"real\":-0.33250862035024165,\"ints\":[15,9],\"gabor\":[0.41116343512556863,0.2355499031767534]},{\"function\":\"central\",\"inputs\":[20,20],\"real\":-0.7616788959279197,\"ints\":[5,2],\"gabor\":[0.8847495092748576,0.0007131612058581815]},{\"function\":\"inp\",\"inputs\":[6,19],\"real\":-0.5751179194185219,\"ints\":[13,5],\"gabor\":[0.7656023310137761,0.20905529008644685]},{\"function\":\"or\",\"inputs\":[6,16],\"real\":-0.1662870530981322,\"ints\":[14,7],\"gabor\":[0.004626453355218496,0.8990978195671968]},{\"function\":\"sobel_mag\",\"inputs\":[26,6],\"real\":-0.5152838419428547,\"ints\":[6,14],\"gabor\":[0.16535263204931994,0.9365964698203109]},{\"function\":\"morph_gradient\",\"inputs\":[2,16],\"real\":0.6745530628727439,\"ints\":[14,5],\"gabor\":[0.6116270714532139,0.4650320873950555]},{\"function\":\"sobel_y\",\"inputs\":[16,2],\"real\":0.4737249170843554,\"ints\":[9,11],\"gabor\":[0.6628972009193828,0.1332225362712982]},{\"function\":\"close\",\"inputs\":[19,12],\"real\":-0.1603574086777395,\"ints\":[13,12],\"gabor\":[0.8180988759877934,0.5119087927706103]},{\"function\":\"shift_up\",\"inputs\":[17,27],\"real\":0.12110463014431483,\"ints\":[8,4],\"gabor\":[0.04788310935545437,0.6253197000279884]},{\"function\":\"fill_holes\",\"inputs\":[22,22],\"real\":0.518166994208602,\"ints\":[12,2],\"gabor\":[0.003963587559014714,0.7993527001302065]},{\"function\":\"keep_round\",\"inputs\":[32,24],\"real\":-0.43596929908655824,\"ints\":[10,3],\"gabor\":[0.38930123505946135,0.30103283744525355]},{\"function\":\"sobel_mag\",\"inputs\":[8,15],\"real\":0.18524843435893823,\"ints\":[4,5],\"gabor\":[0.9996566285307775,0.8211799067999934]}]}", "{\"nodes\":[{\"function\":\"add\",\"inputs\":[0,6],\"real\":0.2234761029368748,\"ints\":[11,14],\"gabor\":[0.9618370731492771,0.11481494307733509]},{\"function\":\"fill_holes\",\"inputs\":[3,4],\"real\":-0.14435928525035546,\"ints\":[13,1],\"gabor\":[0.11321623018467486,0.09548570626766106]},{\"function\":\"sobel_y\",\"inputs\":[6,7],\"real\":0.34997386074923,\"ints\":[7,1],\"gabor\":[0.5479800518725979,0.18405694840653086]},{\"function\":\"multiply\",\"inputs\":[8,8],\"real\":-0.3828581151796713,\"ints\":[11,14],\"gabor\":[0.3660503693204997,0.5979902585773571]},{\"function\":\"erode\",\"inputs\":[7,3],\"real\":-0.46002541925122165,\"ints\":[1,5],\"gabor\":[0.9040004663267507,0.43490331489316847]},{\"function\":\"keep_round\",\"inputs\":[11,8],\"real\":0.28129690776369864,\"ints\":[7,12],\"gabor\":[0.4412010843933827,0.5007952145517838]},{\"function\":\"equalize_hist\",\"inputs\":[5,12],\"real\":-0.5263221847692625,\"ints\":[7,11],\"gabor\":[0.31313693968150447,0.5372332100616681]},{\"function\":\"top_hat\",\"inputs\":[12,3],\"real\":-0.6550351616972692,\"ints\":[13,4],\"gabor\":[0.9044618942023521,0.912248897235101]},{\"function\":\"average\",\"inputs\":[10,11],\"real\":-0.046905093755100324,\"ints\":[2,5],\"gabor\":[0.7799434079987533,0.6990078346858946]},{\"function\":\"close\",\"inputs\":[9,2],\"real\":0.05868068712007446,\"ints\":[10,15],\"gabor\":[0.5156939072823483,0.2267477604819479]},{\"function\":\"threshold_inv\",\"inputs\":[5,14],\"real\":0.10932532972424669,\"ints\":[0,10],\"gabor\":[0.9825051322853124,0.2036304336373682]},{\"function\":\"shift_up\",\"inputs\":[9,11],\"real\":0.7234968542313398,\"ints\":[1,14],\"gabor\":[0.9631641903717962,0.32409796225182763]},{\"function\":\"adaptive_threshold\",\"inputs\":[9,16],\"real\":-0.2261503311992028,\"ints\":[7,15],\"gabor\":[0.3357467081411911,0.770024787877116]},{\"function\":\"exp\",\"inputs\":[12,1],\"real\":0.32471191818844636,\"ints\":[8,5],\"gabor\":[0.13652667874297686,0.7254948892475286]},{\"function\":\"close\",\"inputs\":[4,9],\"real\":-0.3497779583623739,\"ints\":[5,14],\"gabor\":[0.6462525395755969,0.3586869047991972]},{\"function\":\"min\",\"inputs\":[16,8],\"real\":-0.14126885826234004,\"ints\":[10,12],\"gabor\":[0.8858176560527538,0.12064101831199348]},{\"function\":\"watershed\",\"inputs\":[7,8],\"real\":0.817021575520696,\"ints\":[4,0],\"gabor\":[0.35292884668121993,0.6072466409132871]},{\"function\":\"add_const\",\"inputs\":[15,19],\"real\":0.1992090497755492,\"ints\":[11,1],\"gabor\":[0.8358239780447037,0.9253656768169112]},{\"function\":\"local_avg\",\"inputs\":[16,0],\"real\":-0.5999886851674323,\"ints\":[13,3],\"gabor\":[0.9290074258677781,0.7412986470079463]},{\"function\":\"add\",\"inputs\":[21,9],\"real\":0.13716740610211664,\"ints\":[7,1],\"gabor\":[0.793664982008307,0.4867237281211305]},{\"function\":\"mul_const\",\"inputs\":[2,3],\"real\":-0.6797000066426677,\"ints\":[13,15],\"gabor\":[0.5656355970796534,0.9217064752203281]},{\"function\":\"add\",\"inputs\":[4,17],\"real\":0.6328813095876713,\"ints\":[5,11],\"gabor\":[0.6580638001905676,0.08224886282132982]},{\"function\":\"sobel_x\",\"inputs\":[28,25],\"real\":-0.235999687837666,\"ints\":[15,15],\"gabor\":[0.7188174104361644,0.24041797322456504]},{\"function\":\"box\",\"inputs\":[1,8],\"real\":0.3604034229638229,\"ints\":[3,9],\"gabor\":[0.002925448075049575,0.9137405371469343]},{\"function\":\"add\",\"inputs\":[7,4],\"real\":0.47377710194976475,\"ints\":[1,14],\"gabor\":[0.08655412520156291,0.4894951562545842]},{\"function\":\"const\",\"inputs\":[14,2],\"real\":-0.4168414814307182,\"ints\":[14,4],\"gabor\":[0.05706103770429438,0.9119511139758893]},{\"function\":\"local_max\",\"inputs\":[6,31],\"real\":0.5317725000258036,\"ints\":[4,1],\"gabor\":[0.5826598763320712,0.7951741507154682]},{\"function\":\"keep_round\",\"inputs\":[8,22],\"real\":0.2941085461410071,\"ints\":[11,3],\"gabor\":[0.9714041721184055,0.8314393893428618]},{\"function\":\"log\",\"inputs\":[6,11],\"real\":0.05479712962576455,\"ints\":[9,10],\"gabor\":[0.9092832793271319,0.4988489535445315]},{\"function\":\"keep_round\",\"inputs\":[8,22],\"real\":-0.8160375823944443,\"ints\":[11,0],\"gabor\":[0.6918415908982429,0.6275071696480923]}]}", "{\"nodes\":[{\"function\":\"sqrt\",\"inputs\":[2,4],\"real\":-0.4933394486648375,\"ints\":[4,13],\"gabor\":[0.1791728195416551,0.16073055443529038]},{\"function\":\"shift_down\",\"inputs\":[6,1],\"real\":0.5560153688098675,\"ints\":[7,10],\"gabor\":[0.0648254656328664,0.2515156672281831]},{\"function\":\"equalize_hist\",\"inputs\":[7,6],\"real\":0.7470039381459332,\"ints\":[10,0],\"gabor\":[0.43954790068552385,0.1723336207520645]},{\"function\":\"threshold\",\"inputs\":[6,8],\"real\":0.5822489642922726,\"ints\":[5,7],\"gabor\":[0.5931280443166673,0.07557390930520369]},{\"function\":\"add_const\",\"inputs\":[4,4],\"real\":-0.5185969301168853,\"ints\":[9,7],\"gabor\":[0.7573154150180696,0.020461123598711772]},{\"function\":\"add_const\",\"inputs\":[9,7],\"real\":-0.07258941680795994,\"ints\":[13,8],\"gabor\":[0.5318660442017114,0.35403616854776865]},{\"function\":\"rescale\",\"inputs\":[11,2],\"real\":-0.899498415555886,\"ints\":[6,10],\"gabor\":[0.4455300225344012,0.9056066669477412]},{\"function\":\"max\",\"inputs\":[4,7],\"real\":-0.38463698755572073,\"ints\":[13,8],\"gabor\":[0.035384312529887385,0.056072366464338774]},{\"function\":\"sobel_x\",\"inputs\":[13,0],\"real\":-0.5437849566903012,\"ints\":[14,8],\"gabor\":[0.4445884194123455,0.09883897943429454]},{\"function\":\"invert\",\"inputs\":[13,11],\"real\":-0.11440833574773768,\"ints\":[12,4],\"gabor\":[0.9862935322694344,0.05759815039420779]},{\"function\":\"close\",\"inputs\":[6,2],\"real\":-0.11574531701262147,\"ints\":[10,1],\"gabor\":[0.3249498182630879,0.373339459891985]},{\"function\":\"otsu_inv\",\"inputs\":[4,12],\"real\":-0.03669572675415678,\"ints\":[1,4],\"gabor\":[0.6483512749570337,0.4070738607944693]},{\"function\":\"add\",\"inputs\":[3,0],\"real\":-0.2686758427535758,\"ints\":[1,6],\"gabor\":[0.7019599543569033,0.6740257745962672]},{\"function\":\"const\",\"inputs\":[1,9],\"real\":-0.7771919984093718,\"ints\":[14,5],\"gabor\":[0.654718166550988,0.6156303905448604]},{\"function\":\"unsharpen\",\"inputs\":[1,13],\"real\":-0.8150772943081335,\"ints\":[4,7],\"gabor\":[0.8415364128801479,0.8020988479906193]},{\"function\":\"invert\",\"inputs\":[9,17],\"real\":-0.2811401325367511,\"ints\":[1,13],\"gabor\":[0.6502392689811742,0.06100098355766326]},{\"function\":\"box\",\"inputs\":[15,17],\"real\":0.16911525446107456,\"ints\":[5,6],\"gabor\":[0.6055472731879357,0.7405034746431873]},{\"function\":\"dilate\",\"inputs\":[3,23],\"real\":-0.2508528997860515,\"ints\":[3,6],\"gabor\":[0.23297586274483018,0.12620178832035056]},{\"function\":\"close\",\"inputs\":[23,2],\"real\":0.34571286205904794,\"ints\":[10,2],\"gabor\":[0.03041552999489916,0.4907727101317614]},{\"function\":\"sobel_mag\",\"inputs\":[2,18],\"real\":-0.28194564065254824,\"ints\":[6,3],\"gabor\":[0.4329647645977015,0.601352419590401]},{\"function\":\"multiply\",\"inputs\":[24,24],\"real\":0.9821047631863045,\"ints\":[5,4],\"gabor\":[0.871287247462265,0.7976787064873787]},{\"function\":\"sobel_mag\",\"inputs\":[3,25],\"real\":-0.5878318861175935,\"ints\":[14,8],\"gabor\":[0.43425990418580884,0.4558976675808153]},{\"function\":\"sobel_y\",\"inputs\":[28,24],\"real\":-0.5993491755307558,\"ints\":[3,10],\"gabor\":[0.7397519575118925,0.18169084691231774]},{\"function\":\"gaussian\",\"inputs\":[18,21],\"real\":-0.7348974866729061,\"ints\":[15,2],\"gabor\":[0.42577116423745776,0.7228067292225364]},{\"function\":\"normalize\",\"inputs\":[2,30],\"real\":0.5189277892619013,\"ints\":[5,13],\"gabor\":[0.921820148489964,0.8777554967481254]},{\"function\":\"keep_round\",\"inputs\":[23,11],\"real\":0.5247484229952977,\"ints\":[2,1],\"gabor\":[0.86456778135075,0.41984134385164484]},{\"function\":\"top_hat\",\"inputs\":[20,15],\"real\":0.6674639156900448,\"ints\":[14,6],\"gabor\":[0.4404813038472175,0.557337869436016]},{\"function\":\"shift_down\",\"inputs\":[28,27],\"real\":-0.8259148399485445,\"ints\":[10,5],\"gabor\":[0.671597083402292,0.8677507067602053]},{\"function\":\"median\",\"inputs\":[9,18],\"real\":0.20333041879909342,\"ints\":[9,10],\"gabor\":[0.0662183447041571,0.5614591966212268]},{\"function\":\"close\",\"inputs\":[26,8],\"real\":0.11425984861982652,\"ints\":[4,13],\"gabor\":[0.7868668360834161,0.4156215156056544]}]}", "{\"nodes\":[{\"function\":\"const\",\"inputs\":[4,1],\"real\":-0.6441303736595474,\"ints\":[0,14],\"gabor\":[0.7315218867624829,0.26756775694054835]},{\"function\":\"mul_const\",\"inputs\":[1,2],\"real\":-0.30839526858698196,\"ints\":[2,15],\"gabor\":[0.9755315444694641,0.2978581334169317]},{\"function\":\"close\",\"inputs\":[6,1],\"real\":0.02961509871206669,\"ints\":[3,14],\"gabor\":[0.16723105000803118,0.2830212801789611]},{\"function\":\"in_range\",\"inputs\":[9,1],\"real\":0.7751630985414111,\"ints\":[7,4],\"gabor\":[0.24026935281019202,0.19670754653820155]},{\"function\":\"const\",\"inputs\":[8,0],\"real\":0.5888279681467554,\"ints\":[0,8],\"gabor\":[0.475749000880489,0.47784892169723614]},{\"function\":\"threshold_inv\",\"inputs\":[7,11],\"real\":0.7809550168876043,\"ints\":[4,3],\"gabor\":[0.6797606977306747,0.8276291686911055]},{\"function\":\"central\",\"inputs\":[4,2],\"real\":0.09382858856880372,\"ints\":[10,6],\"gabor\":[0.41479091180364147,0.5154039431499595]},{\"function\":\"erode\",\"inputs\":[4,9],\"real\":0.19070962104030986,\"ints\":[7,5],\"gabor\":[0.1570061590970917,0.1026291016635057]},{\"function\":\"shift_up\",\"inputs\":[2,6],\"real\":0.8924379149760462,\"ints\":[0,12],\"gabor\":[0.5239151293359445,0.9962707584296675]},{\"function\":\"local_avg\",\"inputs\":[9,2],\"real\":-0.2145918457463729,\"ints\":[8,8],\"gabor\":[0.7746797033268185,0.30785349410922325]},{\"function\":\"canny\",\"inputs\":[4,7],\"real\":-0.2709605510117514,\"ints\":[3,0],\"gabor\":[0.6821056386741027,0.9054633003732853]},{\"function\":\"keep_aspect\",\"inputs\":[17,12],\"real\":0.5369584523579007,\"ints\":[14,6],\"gabor\":[0.7665134037761274,0.1395445597528857]},{\"function\":\"hough_lines\",\"inputs\":[15,2],\"real\":0.7010316477143914,\"ints\":[4,12],\"gabor\":[0.8825325491222151,0.8771000676052689]},{\"function\":\"equalize_hist\",\"inputs\":[6,10],\"real\":0.4011783346324447,\"ints\":[0,12],\"gabor\":[0.9757473528590681,0.8775296748103338]},{\"function\":\"open\",\"inputs\":[3,0],\"real\":-0.16104240614780752,\"ints\":[0,2],\"gabor\":[0.6844159087775383,0.05437588500077495]},{\"function\":\"shift_down\",\"inputs\":[9,17],\"real\":-0.1887026348715901,\"ints\":[14,2],\"gabor\":[0.2611414177236777,0.24110552703728683]},{\"function\":\"keep_round\",\"inputs\":[13,2],\"real\":-0.7051835460401459,\"ints\":[15,5],\"gabor\":[0.563992358114854,0.16379934379609873]},{\"function\":\"exp\",\"inputs\":[21,11],\"real\":0.2818644393539951,\"ints\":[9,10],\"gabor\":[0.8127530259640743,0.29171955523755666]},{\"function\":\"add_const\",\"inputs\":[3,19],\"real\":0.17940790763094094,\"ints\":[13,10],\"gabor\":[0.27055394671362154,0.4082713921056189]},{\"function\":\"multiply\",\"inputs\":[4,9],\"real\":0.5504789856761674,\"ints\":[9,15],\"gabor\":[0.4303508064684207,0.07772526626722054]},{\"function\":\"keep_round\",\"inputs\":[11,8],\"real\":0.3380144041163504,\"ints\":[12,14],\"gabor\":[0.7912728451998032,0.5531110879868715]},{\"function\":\"sqrt\",\"inputs\":[23,6],\"real\":-0.9516304919849516,\"ints\":[3,4],\"gabor\":[0.09351630977832515,0.12410411797361287]},{\"function\":\"keep_solid\",\"inputs\":[7,16],\"real\":0.4227179824748175,\"ints\":[15,11],\"gabor\":[0.6809770787382403,0.7653414906785645]},{\"function\":\"sobel_y\",\"inputs\":[17,20],\"real\":0.3221876710537628,\"ints\":[0,9],\"gabor\":[0.8307034797613944,0.953988574325568]},{\"function\":\"threshold_inv\",\"inputs\":[21,12],\"real\":-0.8536205049220151,\"ints\":[7,6],\"gabor\":[0.036310383504852384,0.4587464545557831]},{\"function\":\"equalize_hist\",\"inputs\":[27,27],\"real\":-0.03369823142703865,\"ints\":[7,13],\"gabor\":[0.35577815213697117,0.5674593968644461]},{\"function\":\"local_max\",\"inputs\":[24,23],\"real\":-0.9538707544767484,\"ints\":[7,12],\"gabor\":[0.5702831818661143,0.25028960457206195]},{\"function\":\"shift_up\",\"inputs\":[10,20],\"real\":0.11968526634450294,\"ints\":[4,11],\"gabor\":[0.3578748207075879,0.5758042143664259]},{\"function\":\"central\",\"inputs\":[6,15],\"real\":0.6698916863724045,\"ints\":[11,13],\"gabor\":[0.11798839461551558,0.6206363899809879]},{\"function\":\"shift_left\",\"inputs\":[32,13],\"real\":0.9882317215986851,\"ints\":[13,1],\"gabor\":[0.9601478427463193,0.9914025828317345]}]}", "{\"nodes\":[{\"function\":\"largest\",\"inputs\":[0,4],\"real\":0.5862428763336349,\"ints\":[0,12],\"gabor\":[0.9171258511846758,0.25008514785013514]},{\"function\":\"black_hat\",\"inputs\":[2,4],\"real\":0.25457838711563197,\"ints\":[14,2],\"gabor\":[0.6926172896435527,0.7105281759042938]},{\"function\":\"shift_left\",\"inputs\":[2,1],\"real\":0.8834650419453447,\"ints\":[5,4],\"gabor\":[0.4289196331499836,0.682573208919754]},{\"function\":\"normalize\",\"inputs\":[5,7],\"real\":-0.9912020760316418,\"ints\":[1,9],\"gabor\":[0.9254531098375351,0.002112083312476587]},{\"function\":\"log\",\"inputs\":[3,0],\"real\":-0.10606565827895675,\"ints\":[2,3],\"gabor\":[0.7230680955205242,0.05018817056981906]},{\"function\":\"sqrt\",\"inputs\":[7,5],\"real\":-0.37226042724695674,\"ints\":[11,12],\"gabor\":[0.4213103015921369,0.725070569546014]},{\"function\":\"const\",\"inputs\":[4,1],\"real\":-0.30567865625130075,\"ints\":[10,1],\"gabor\":[0.5451820403264016,0.13880614764910804]},{\"function\":\"box\",\"inputs\":[3,1],\"real\":0.9075512949262037,\"ints\":[5,12],\"gabor\":[0.8465622314605667,0.3155318422725686]},{\"function\":\"min\",\"inputs\":[13,4],\"real\":-0.48903213643138255,\"ints\":[0,10],\"gabor\":[0.2525967224548693,0.8697874591563999]},{\"function\":\"min\",\"inputs\":[7,7],\"real\":0.34146809573109804,\"ints\":[13,6],\"gabor\":[0.21556015925896932,0.6512273843550855]},{\"function\":\"hough_lines\",\"inputs\":[3,14],\"real\":0.7711983751497109,\"ints\":[4,9],\"gabor\":[0.17238373313790922,0.0835563374158792]},{\"function\":\"largest\",\"inputs\":[6,12],\"real\":-0.574369652338595,\"ints\":[13,2],\"gabor\":[0.9574267221781032,0.08829207359282809]},{\"function\":\"sobel_x\",\"inputs\":[13,7],\"real\":-0.6301807500991368,\"ints\":[6,13],\"gabor\":[0.2680944597357351,0.2735217346026906]},{\"function\":\"mul_const\",\"inputs\":[3,16],\"real\":0.8065626047450873,\"ints\":[2,8],\"gabor\":[0.80858666295228,0.9756819708216136]},{\"function\":\"max\",\"inputs\":[18,16],\"real\":0.45310260537452285,\"ints\":[2,4],\"gabor\":[0.7829704002021438,0.8673729908828847]},{\"function\":\"watershed\",\"inputs\":[14,18],\"real\":-0.002155265634937731,\"ints\":[6,2],\"gabor\":[0.1528276984797985,0.6425617119720066]},{\"function\":\"absdiff\",\"inputs\":[13,21],\"real\":-0.9641226087289891,\"ints\":[15,11],\"gabor\":[0.5600971869141083,0.1470803763877322]},{\"function\":\"min\",\"inputs\":[8,1],\"real\":-0.6569689671466823,\"ints\":[8,14],\"gabor\":[0.9272980604390662,0.5515920138040915]},{\"function\":\"skip\",\"inputs\":[5,2],\"real\":-0.04833847803128233,\"ints\":[7,9],\"gabor\":[0.7179325489825845,0.9609887092783147]},{\"function\":\"add\",\"inputs\":[19,6],\"real\":-0.20951426018504016,\"ints\":[0,13],\"gabor\":[0.2565292152099059,0.2342550848772853]},{\"function\":\"top_hat\",\"inputs\":[25,26],\"real\":0.08555208305481976,\"ints\":[11,8],\"gabor\":[0.6432879451479485,0.3163226795223115]},{\"function\":\"multiply\",\"inputs\":[12,19],\"real\":-0.5818568370107338,\"ints\":[8,9],\"gabor\":[0.960936712952597,0.7251791642852732]},{\"function\":\"median\",\"inputs\":[5,9],\"real\":-0.27802653935527033,\"ints\":[13,3],\"gabor\":[0.4967069338042942,0.910845205960094]},{\"function\":\"box\",\"inputs\":[13,27],\"real\":-0.5129765444436329,\"ints\":[14,10],\"gabor\":[0.18534654413482166,0.9107964204759942]},{\"function\":\"bilateral\",\"inputs\":[24,22],\"real\":-0.2804751666550378,\"ints\":[6,0],\"gabor\":[0.9411420009014857,0.5230472825125136]},{\"function\":\"top_hat\",\"inputs\":[23,16],\"real\":-0.41956922895430004,\"ints\":[10,10],\"gabor\":[0.6041611169629275,0.10816786608029338]},{\"function\":\"local_max\",\"inputs\":[8,6],\"real\":-0.8416907465445891,\"ints\":[5,2],\"gabor\":[0.556401041480209,0.4221316352483835]},{\"function\":\"normalize\",\"inputs\":[5,23],\"real\":0.24356832608735157,\"ints\":[15,9],\"gabor\":[0.9858321557247669,0.9692578616874372]},{\"function\":\"and\",\"inputs\":[13,25],\"real\":0.0811427549596142,\"ints\":[5,9],\"gabor\":[0.4239358816891683,0.3447521781029508]},{\"function\":\"canny\",\"inputs\":[18,21],\"real\":-0.11196218774574751,\"ints\":[5,0],\"gabor\":[0.0906746387893902,0.8549633343936571]}]}", "{\"nodes\":[{\"function\":\"local_min\",\"inputs\":[4,1],\"real\":0.19458109775979926,\"ints\":[8,12],\"gabor\":[0.2740106526129462,0.2604266082651032]},{\"function\":\"unsharpen\",\"inputs\":[2,3],\"real\":0.30838993367453327,\"ints\":[12,6],\"gabor\":[0.5416767901649462,0.6509379270641085]},{\"function\":\"log\",\"inputs\":[7,8],\"real\":-0.47741582769888424,\"ints\":[1,2],\"gabor\":[0.5393968339063098,0.02931281045786771]},{\"function\":\"bilateral\",\"inputs\":[6,9],\"real\":-0.7253209777962168,\"ints\":[11,4],\"gabor\":[0.5929087271074904,0.44302866840220023]},{\"function\":\"rescale\",\"inputs\":[10,4],\"real\":-0.8417541528889094,\"ints\":[13,9],\"gabor\":[0.027529154335697248,0.1433339172765946]},{\"function\":\"keep_area\",\"inputs\":[7,8],\"real\":0.5527420518753607,\"ints\":[6,14],\"gabor\":[0.6961278419722552,0.37329703842126594]},{\"function\":\"shift_down\",\"inputs\":[3,3],\"real\":-0.9232187223304669,\"ints\":[7,6],\"gabor\":[0.8748117977981422,0.19944175494392224]},{\"function\":\"laplacian\",\"inputs\":[10,6],\"real\":-0.5258165351383242,\"ints\":[9,9],\"gabor\":[0.8319943930466698,0.6849968290912216]},{\"function\":\"dilate\",\"inputs\":[4,10],\"real\":-0.1904007483473258,\"ints\":[4,10],\"gabor\":[0.8434750184247575,0.5352843281666755]},{\"function\":\"erode\",\"inputs\":[4,1],\"real\":-0.7412693955795033,\"ints\":[15,3],\"gabor\":[0.9944255218897216,0.5707896621761568]},{\"function\":\"otsu_inv\",\"inputs\":[2,3],\"real\":-0.6664895447022787,\"ints\":[9,1],\"gabor\":[0.0593129064270157,0.17288963821656145]},{\"function\":\"exp\",\"inputs\":[1,4],\"real\":-0.6100952852071146,\"ints\":[9,8],\"gabor\":[0.8063132707538649,0.4582951276290872]},{\"function\":\"normalize\",\"inputs\":[10,12],\"real\":-0.22138480378593384,\"ints\":[3,13],\"gabor\":[0.30884222144677853,0.8964680173156117]},{\"function\":\"sqrt\",\"inputs\":[9,12],\"real\":0.273353847459894,\"ints\":[10,2],\"gabor\":[0.8452166951204405,0.10838410951507527]},{\"function\":\"laplacian\",\"inputs\":[18,14],\"real\":-0.44360484746788664,\"ints\":[11,15],\"gabor\":[0.12859121266340923,0.5110344903578685]},{\"function\":\"otsu\",\"inputs\":[0,21],\"real\":0.49643531194304735,\"ints\":[9,2],\"gabor\":[0.4681160235466937,0.2605582837320879]},{\"function\":\"morph_gradient\",\"inputs\":[12,19],\"real\":-0.7527109928639852,\"ints\":[4,1],\"gabor\":[0.5861926686414869,0.2860977396898945]},{\"function\":\"inp\",\"inputs\":[5,15],\"real\":-0.22541432790576144,\"ints\":[1,9],\"gabor\":[0.7310964734340313,0.02809573124579301]},{\"function\":\"fill_holes\",\"inputs\":[1,7],\"real\":-0.2606605966666984,\"ints\":[8,15],\"gabor\":[0.9181680293518344,0.667430414300195]},{\"function\":\"local_min\",\"inputs\":[9,5],\"real\":-0.9818580316245447,\"ints\":[11,6],\"gabor\":[0.5594379203022508,0.3029832927685965]},{\"function\":\"central\",\"inputs\":[5,6],\"real\":0.2671377947876272,\"ints\":[2,12],\"gabor\":[0.33974118307827705,0.9032127805857755]},{\"function\":\"unsharpen\",\"inputs\":[2,27],\"real\":-0.6626843696738463,\"ints\":[13,3],\"gabor\":[0.6004455022165984,0.0019720225110531064]},{\"function\":\"mul_const\",\"inputs\":[4,25],\"real\":-0.10701107589860026,\"ints\":[6,0],\"gabor\":[0.02544650242784563,0.5620954668572853]},{\"function\":\"inp\",\"inputs\":[13,20],\"real\":0.14360015097913648,\"ints\":[3,11],\"gabor\":[0.35730170605655465,0.5025147071496565]},{\"function\":\"local_avg\",\"inputs\":[17,23],\"real\":0.7869482760200173,\"ints\":[8,0],\"gabor\":[0.64267775052101,0.30317455123705606]},{\"function\":\"or\",\"inputs\":[3,18],\"real\":0.026260893382640926,\"ints\":[10,13],\"gabor\":[0.9560236884148181,0.2131199967797499]},{\"function\":\"multiply\",\"inputs\":[5,4],\"real\":0.13251007709700113,\"ints\":[15,3],\"gabor\":[0.8699500374643427,0.2793257327422063]},{\"function\":\"local_normalize\",\"inputs\":[31,11],\"real\":0.7034374529424392,\"ints\":[0,6],\"gabor\":[0.19226734796803924,0.7146713027675298]},{\"function\":\"laplacian\",\"inputs\":[16,10],\"real\":0.6787452513172356,\"ints\":[2,6],\"gabor\":[0.5704707709801804,0.3871529670419571]},{\"function\":\"invert\",\"inputs\":[15,8],\"real\":0.7231243964257255,\"ints\":[9,11],\"gabor\":[0.9605425152272224,0.33388453763312076]}]}", "{\"nodes\":[{\"function\":\"invert\",\"inputs\":[0,4],\"real\":-0.7850662240433595,\"ints\":[2,7],\"gabor\":[0.14636476807305066,0.11743077518962974]},{\"function\":\"unsharpen\",\"inputs\":[5,7],\"real\":0.31230566611814803,\"ints\":[6,13],\"gabor\":[0.9055782204460825,0.5048452294079167]},{\"function\":\"equalize_hist\",\"inputs\":[7,2],\"real\":-0.6850230794485546,\"ints\":[1,13],\"gabor\":[0.3613400544810239,0.9523849775701083]},{\"function\":\"otsu_inv\",\"inputs\":[7,9],\"real\":0.3137537064551159,\"ints\":[11,10],\"gabor\":[0.11618422008557006,0.2953020602828047]},{\"function\":\"keep_aspect\",\"inputs\":[9,6],\"real\":0.575623434193778,\"ints\":[14,1],\"gabor\":[0.028872571728921326,0.7923132671169841]},{\"function\":\"otsu_inv\",\"inputs\":[4,7],\"real\":-0.7852028809391443,\"ints\":[5,8],\"gabor\":[0.010740203678690996,0.8637553276524095]},{\"function\":\"invert\",\"inputs\":[4,11],\"real\":-0.6999693768253623,\"ints\":[15,15],\"gabor\":[0.6587345846114547,0.854066547700274]},{\"function\":\"laplacian\",\"inputs\":[11,0],\"real\":-0.42253341862716054,\"ints\":[1,9],\"gabor\":[0.32220624000639964,0.15018977552135815]},{\"function\":\"top_hat\",\"inputs\":[0,12],\"real\":-0.22506919004215709,\"ints\":[0,9],\"gabor\":[0.9147716909280792,0.23354865738558006]},{\"function\":\"hough_lines\",\"inputs\":[3,14],\"real\":0.8636282153730468,\"ints\":[11,14],\"gabor\":[0.022912221106878627,0.4506354852235961]},{\"function\":\"erode\",\"inputs\":[2,2],\"real\":0.49236733815948197,\"ints\":[11,9],\"gabor\":[0.6364491742529454,0.020306032619622938]},{\"function\":\"local_max\",\"inputs\":[4,6],\"real\":0.10397479428579581,\"ints\":[15,1],\"gabor\":[0.7442188417936544,0.3247725734311422]},{\"function\":\"largest\",\"inputs\":[16,13],\"real\":0.3057090903597781,\"ints\":[10,11],\"gabor\":[0.49669558366261524,0.8180048342366106]},{\"function\":\"sobel_y\",\"inputs\":[1,7],\"real\":-0.20197987848044363,\"ints\":[2,7],\"gabor\":[0.698454134409477,0.7949874342502532]},{\"function\":\"const\",\"inputs\":[1,0],\"real\":0.8193626269425445,\"ints\":[10,3],\"gabor\":[0.405867967572211,0.5954349990049876]},{\"function\":\"threshold\",\"inputs\":[8,8],\"real\":-0.10702949605998358,\"ints\":[15,5],\"gabor\":[0.23904817727858862,0.5614991937203064]},{\"function\":\"top_hat\",\"inputs\":[2,14],\"real\":0.9051357658700896,\"ints\":[6,4],\"gabor\":[0.349374269289906,0.2823154015909737]},{\"function\":\"subtract\",\"inputs\":[8,20],\"real\":0.35542389479938974,\"ints\":[3,11],\"gabor\":[0.31374566894006106,0.6729683225750647]},{\"function\":\"otsu_inv\",\"inputs\":[17,24],\"real\":-0.23846515752633257,\"ints\":[5,9],\"gabor\":[0.9220525334033969,0.01119818215494206]},{\"function\":\"subtract\",\"inputs\":[21,7],\"real\":0.7487398308518514,\"ints\":[13,9],\"gabor\":[0.09260138947488672,0.7070535067686894]},{\"function\":\"invert\",\"inputs\":[3,26],\"real\":0.11191612858894917,\"ints\":[14,2],\"gabor\":[0.9757967470090638,0.07477284900343073]},{\"function\":\"largest\",\"inputs\":[9,14],\"real\":0.056689913721374996,\"ints\":[14,6],\"gabor\":[0.41848078661580246,0.1862029367171245]},{\"function\":\"central\",\"inputs\":[13,16],\"real\":-0.6653567762934358,\"ints\":[3,12],\"gabor\":[0.4276407586488047,0.8487963542822274]},{\"function\":\"mul_const\",\"inputs\":[25,23],\"real\":-0.4920257943356394,\"ints\":[14,5],\"gabor\":[0.3800439268870073,0.2993588996135317]},{\"function\":\"shift_left\",\"inputs\":[24,13],\"real\":-0.3744826937697292,\"ints\":[9,7],\"gabor\":[0.1670201177727615,0.36376076643096567]},{\"function\":\"skip\",\"inputs\":[4,6],\"real\":-0.885652042372314,\"ints\":[8,9],\"gabor\":[0.949812308861681,0.46310114356586674]},{\"function\":\"multiply\",\"inputs\":[13,9],\"real\":0.5811405528653792,\"ints\":[10,7],\"gabor\":[0.6634846232896563,0.8983917307651392]},{\"function\":\"fill_holes\",\"inputs\":[26,5],\"real\":-0.7536994937747008,\"ints\":[4,2],\"gabor\":[0.12207082569544947,0.967664392658141]},{\"function\":\"keep_aspect\",\"inputs\":[28,11],\"real\":0.9058087447203662,\"ints\":[15,10],\"gabor\":[0.06731090595465972,0.4091783153938764]},{\"function\":\"keep_aspect\",\"inputs\":[24,9],\"real\":0.33043542976177154,\"ints\":[11,7],\"gabor\":[0.8760564110422935,0.9437886746787703]}]}", "{\"nodes\":[{\"function\":\"keep_solid\",\"inputs\":[5,5],\"real\":-0.7770453446878762,\"ints\":[9,9],\"gabor\":[0.3525660149454459,0.7961310647546063]},{\"function\":\"rescale\",\"inputs\":[5,6],\"real\":0.18075955420041012,\"ints\":[2,15],\"gabor\":[0.9152570951536039,0.8320094547217454]},{\"function\":\"median\",\"inputs\":[7,8],\"real\":-0.2338499715553879,\"ints\":[7,13],\"gabor\":[0.23392748764325577,0.33461095649084704]},{\"function\":\"exp\",\"inputs\":[2,6],\"real\":-0.009691622099504471,\"ints\":[12,9],\"gabor\":[0.19144966283961584,0.9152609027369634]},{\"function\":\"largest\",\"inputs\":[2,2],\"real\":-0.20795030835747363,\"ints\":[8,12],\"gabor\":[0.8045178198150091,0.000055360651429747776]},{\"function\":\"open\",\"inputs\":[10,4],\"real\":0.7024994227310262,\"ints\":[0,0],\"gabor\":[0.620695997130017,0.2941745957300348]},{\"function\":\"multiply\",\"inputs\":[3,5],\"real\":0.5664345563153024,\"ints\":[9,7],\"gabor\":[0.8073049690149203,0.9206858262499049]},{\"function\":\"otsu\",\"inputs\":[12,12],\"real\":0.5360730773757232,\"ints\":[8,11],\"gabor\":[0.7661196989077119,0.5096178787916028]},{\"function\":\"invert\",\"inputs\":[3,8],\"real\":0.7410370765781789,\"ints\":[6,6],\"gabor\":[0.49555073258333615,0.7871063902543163]},{\"function\":\"gaussian\",\"inputs\":[10,10],\"real\":0.7165718082437054,\"ints\":[14,4],\"gabor\":[0.3038048480954505,0.5628162642033259]},{\"function\":\"invert\",\"inputs\":[0,3],\"real\":0.7415304000736507,\"ints\":[5,4],\"gabor\":[0.03132640192129044,0.09844251731611897]},{\"function\":\"add\",\"inputs\":[12,17],\"real\":0.12700088680039734,\"ints\":[3,9],\"gabor\":[0.9286914738314003,0.720054893684271]},{\"function\":\"add_const\",\"inputs\":[10,11],\"real\":0.4699178234339243,\"ints\":[12,8],\"gabor\":[0.038769675214155086,0.4770575869797631]},{\"function\":\"mul_const\",\"inputs\":[0,14],\"real\":0.5631215409509154,\"ints\":[6,12],\"gabor\":[0.18349357548650014,0.2999404180321872]},{\"function\":\"close\",\"inputs\":[2,20],\"real\":0.5483391762449004,\"ints\":[1,15],\"gabor\":[0.1663279461610001,0.06257171134034967]},{\"function\":\"keep_solid\",\"inputs\":[19,4],\"real\":0.36736921719618243,\"ints\":[15,0],\"gabor\":[0.4207757645621846,0.2788800875373829]},{\"function\":\"central\",\"inputs\":[1,14],\"real\":0.11596381815036594,\"ints\":[9,14],\"gabor\":[0.41732577484774747,0.21584870890460728]},{\"function\":\"distance\",\"inputs\":[17,14],\"real\":0.029630719063998168,\"ints\":[8,11],\"gabor\":[0.4901736700735191,0.910298795507531]},{\"function\":\"adaptive_threshold\",\"inputs\":[17,3],\"real\":0.04065599757890315,\"ints\":[12,2],\"gabor\":[0.18180063522943324,0.8834762824249336]},{\"function\":\"box\",\"inputs\":[24,22],\"real\":-0.19617369329820278,\"ints\":[3,6],\"gabor\":[0.3479818035874591,0.9099081903346953]},{\"function\":\"absdiff\",\"inputs\":[21,3],\"real\":-0.09667631304819801,\"ints\":[8,14],\"gabor\":[0.2869194898444436,0.30151546699942533]},{\"function\":\"otsu\",\"inputs\":[26,13],\"real\":0.4395386678893791,\"ints\":[13,12],\"gabor\":[0.6217622967776935,0.5041700025417297]},{\"function\":\"and\",\"inputs\":[14,5],\"real\":0.47390066630781424,\"ints\":[1,14],\"gabor\":[0.527435974492982,0.8207066796046771]},{\"function\":\"gabor\",\"inputs\":[17,2],\"real\":0.9583683320897887,\"ints\":[4,4],\"gabor\":[0.9730715460410051,0.4553450818786471]},{\"function\":\"bilateral\",\"inputs\":[16,14],\"real\":0.7091483614669114,\"ints\":[0,12],\"gabor\":[0.6280064640602967,0.0555646503991587]},{\"function\":\"dilate\",\"inputs\":[25,24],\"real\":0.14474294642239594,\"ints\":[9,1],\"gabor\":[0.4557048763854008,0.533334593473795]},{\"function\":\"black_hat\",\"inputs\":[16,3],\"real\":-0.0410912783327535,\"ints\":[11,5],\"gabor\":[0.5032229900885508,0.05056637764298122]},{\"function\":\"min\",\"inputs\":[11,12],\"real\":0.9661959306988113,\"ints\":[4,12],\"gabor\":[0.15724807836893762,0.9180126050454058]},{\"function\":\"unsharpen\",\"inputs\":[7,27],\"real\":-0.6010654255399688,\"ints\":[9,8],\"gabor\":[0.08657446006344016,0.006573287777175807]},{\"function\":\"sqrt\",\"inputs\":[22,23],\"real\":-0.7896186095008271,\"ints\":[7,11],\"gabor\":[0.17223719820259298,0.9544625078037106]}]}", "{\"nodes\":[{\"function\":\"laplacian\",\"inputs\":[3,6],\"real\":0.34564879286026073,\"ints\":[1,8],\"gabor\":[0.8148509436616607,0.46541885994301135]},{\"function\":\"fill_holes\",\"inputs\":[7,4],\"real\":0.7668161735147025,\"ints\":[14,15],\"gabor\":[0.48090880583512896,0.6824885495811621]},{\"function\":\"inp\",\"inputs\":[4,8],\"real\":0.7246528257266256,\"ints\":[9,4],\"gabor\":[0.5735981036504942,0.2552357896429658]},{\"function\":\"multiply\",\"inputs\":[8,4],\"real\":0.3244715981471673,\"ints\":[8,15],\"gabor\":[0.039109476509585184,0.9247633105522424]},{\"function\":\"skip\",\"inputs\":[7,6],\"real\":0.8417018955484061,\"ints\":[3,3],\"gabor\":[0.7842515783920629,0.6732151119088217]},{\"function\":\"sobel_mag\",\"inputs\":[4,7],\"real\":-0.4203017987542532,\"ints\":[7,13],\"gabor\":[0.4499930945404178,0.42088726480769423]},{\"function\":\"sobel_y\",\"inputs\":[3,3],\"real\":0.2847170949634954,\"ints\":[5,3],\"gabor\":[0.10598220360435628,0.585439011324979]},{\"function\":\"keep_round\",\"inputs\":[10,4],\"real\":-0.1630991695303905,\"ints\":[10,12],\"gabor\":[0.30286189809146635,0.21075781259821125]},{\"function\":\"laplacian\",\"inputs\":[7,12],\"real\":0.01723628852491288,\"ints\":[11,14],\"gabor\":[0.058089947110331996,0.415222712731534]},{\"function\":\"laplacian\",\"inputs\":[3,10],\"real\":-0.3982233528601862,\"ints\":[15,8],\"gabor\":[0.9304460568451072,0.981182893330417]},{\"function\":\"inpp\",\"inputs\":[0,5],\"real\":-0.907648564672833,\"ints\":[8,10],\"gabor\":[0.24170974176955218,0.2184311530959655]},{\"function\":\"top_hat\",\"inputs\":[7,9],\"real\":-0.6872847749649593,\"ints\":[14,8],\"gabor\":[0.23106248260628504,0.3915840357735547]},{\"function\":\"keep_round\",\"inputs\":[18,13],\"real\":-0.05953563458336353,\"ints\":[12,3],\"gabor\":[0.6638039464401939,0.5732704235687662]},{\"function\":\"absdiff\",\"inputs\":[11,17],\"real\":0.013834703813771831,\"ints\":[4,6],\"gabor\":[0.8877393808642728,0.9104252390077621]},{\"function\":\"exp\",\"inputs\":[3,18],\"real\":-0.6966186822076654,\"ints\":[1,8],\"gabor\":[0.4835938789609553,0.3766827602103795]},{\"function\":\"invert\",\"inputs\":[21,13],\"real\":-0.22317370579510554,\"ints\":[11,8],\"gabor\":[0.047680521013675925,0.38540319949548385]},{\"function\":\"keep_solid\",\"inputs\":[3,14],\"real\":0.6195835532415157,\"ints\":[15,6],\"gabor\":[0.15952814736018017,0.44555434258759674]},{\"function\":\"log\",\"inputs\":[5,8],\"real\":0.9992101286420558,\"ints\":[11,15],\"gabor\":[0.11969837625376423,0.7476640108848567]},{\"function\":\"rescale\",\"inputs\":[22,12],\"real\":0.5161060796867272,\"ints\":[9,13],\"gabor\":[0.6565036490878855,0.30493802692154626]},{\"function\":\"mul_const\",\"inputs\":[13,16],\"real\":-0.4604072374281123,\"ints\":[8,9],\"gabor\":[0.39951916772145646,0.1653877611315866]},{\"function\":\"open\",\"inputs\":[16,17],\"real\":-0.13694632871374646,\"ints\":[7,12],\"gabor\":[0.23812755463947077,0.11882372456892831]},{\"function\":\"otsu\",\"inputs\":[3,17],\"real\":0.7087195546997513,\"ints\":[0,9],\"gabor\":[0.8860381922314156,0.02224998500869213]},{\"function\":\"watershed\",\"inputs\":[20,27],\"real\":0.44387971187682895,\"ints\":[9,15],\"gabor\":[0.7991193540811088,0.3926874622708656]},{\"function\":\"keep_solid\",\"inputs\":[2,20],\"real\":0.1644653600834296,\"ints\":[1,0],\"gabor\":[0.508123278861973,0.44605193923799136]},{\"function\":\"keep_aspect\",\"inputs\":[1,15],\"real\":0.8622634284336979,\"ints\":[12,3],\"gabor\":[0.8807924836269534,0.06199384305090372]},{\"function\":\"canny\",\"inputs\":[28,19],\"real\":-0.8401575109946919,\"ints\":[0,0],\"gabor\":[0.9246136767380639,0.1880479041160148]},{\"function\":\"shift_left\",\"inputs\":[9,14],\"real\":0.38923453860611446,\"ints\":[10,9],\"gabor\":[0.044220653659089226,0.5103549847820847]},{\"function\":\"skip\",\"inputs\":[6,32],\"real\":-0.22205896459976104,\"ints\":[3,7],\"gabor\":[0.4342888490576986,0.21154935253933216]},{\"function\":\"erode\",\"inputs\":[34,26],\"real\":-0.24646783036816933,\"ints\":[6,0],\"gabor\":[0.6525944713685798,0.485875336890645]},{\"function\":\"max\",\"inputs\":[12,15],\"real\":0.7253504548944782,\"ints\":[1,1],\"gabor\":[0.37783206844705153,0.7322086210113656]}]}", "{\"nodes\":[{\"function\":\"local_min\",\"inputs\":[5,3],\"real\":-0.08680411420627587,\"ints\":[11,12],\"gabor\":[0.2318322188269477,0.013743596156496896]},{\"function\":\"keep_solid\",\"inputs\":[3,3],\"real\":-0.6266362950862097,\"ints\":[7,5],\"gabor\":[0.5647093994550196,0.07262930458992889]},{\"function\":\"sqrt\",\"inputs\":[1,6],\"real\":0.7994411886449857,\"ints\":[2,14],\"gabor\":[0.06801514054909918,0.8088270737626304]},{\"function\":\"sqrt\",\"inputs\":[3,8],\"real\":0.2622715743130799,\"ints\":[10,2],\"gabor\":[0.3922716453347759,0.589765600187443]},{\"function\":\"gabor\",\"inputs\":[6,10],\"real\":-0.7108381252991962,\"ints\":[9,8],\"gabor\":[0.8894359786043198,0.5169765535851927]},{\"function\":\"mul_const\",\"inputs\":[4,7],\"real\":0.08230485711314017,\"ints\":[5,1],\"gabor\":[0.4381145657611485,0.4082428744264335]},{\"function\":\"hough_lines\",\"inputs\":[10,2],\"real\":0.3011448428719543,\"ints\":[8,9],\"gabor\":[0.41734165597052875,0.8795167313926653]},{\"function\":\"inpp\",\"inputs\":[8,11],\"real\":0.1680496884980358,\"ints\":[3,12],\"gabor\":[0.9697041775052537,0.5413661171712114]},{\"function\":\"multiply\",\"inputs\":[2,11],\"real\":-0.30272876193357545,\"ints\":[6,12],\"gabor\":[0.30389045690403305,0.34571550186412914]},{\"function\":\"shift_right\",\"inputs\":[13,6],\"real\":0.4571027416526978,\"ints\":[9,7],\"gabor\":[0.49689359035418534,0.6261714253055604]},{\"function\":\"add_const\",\"inputs\":[6,0],\"real\":0.5801493383421326,\"ints\":[2,9],\"gabor\":[0.4083168707007754,0.5062459831435866]},{\"function\":\"otsu\",\"inputs\":[12,10],\"real\":-0.7123132471333458,\"ints\":[4,1],\"gabor\":[0.333193054997335,0.9711021615392246]},{\"function\":\"in_range\",\"inputs\":[17,11],\"real\":-0.47134492641876413,\"ints\":[4,1],\"gabor\":[0.354973486048038,0.7889406864175648]},{\"function\":\"threshold_inv\",\"inputs\":[6,4],\"real\":0.9470365178901656,\"ints\":[0,9],\"gabor\":[0.5362504526009342,0.13302315620745064]},{\"function\":\"keep_round\",\"inputs\":[20,15],\"real\":0.3964282004590385,\"ints\":[1,0],\"gabor\":[0.36595848394289043,0.4364260850004116]},{\"function\":\"keep_round\",\"inputs\":[21,19],\"real\":-0.8374027917203728,\"ints\":[9,7],\"gabor\":[0.8545521977989525,0.9904521859119457]},{\"function\":\"otsu\",\"inputs\":[17,13],\"real\":-0.5004510732513063,\"ints\":[4,3],\"gabor\":[0.14679083572601592,0.5602995283478995]},{\"function\":\"canny\",\"inputs\":[12,20],\"real\":0.3709944777042731,\"ints\":[1,10],\"gabor\":[0.8246909101035353,0.7098629346186047]},{\"function\":\"fill_holes\",\"inputs\":[17,15],\"real\":0.8666647389070148,\"ints\":[10,3],\"gabor\":[0.6573384611981801,0.955620353853885]},{\"function\":\"box\",\"inputs\":[9,2],\"real\":0.23452494922240286,\"ints\":[15,9],\"gabor\":[0.9542301846572689,0.05443394251180522]},{\"function\":\"erode\",\"inputs\":[3,20],\"real\":-0.11080119885760187,\"ints\":[10,7],\"gabor\":[0.9860116897330631,0.24653020062924935]},{\"function\":\"threshold\",\"inputs\":[5,25],\"real\":0.20239634346151059,\"ints\":[6,11],\"gabor\":[0.7642267296484269,0.957919302961131]},{\"function\":\"hough_circles\",\"inputs\":[11,9],\"real\":-0.37862142209301997,\"ints\":[11,10],\"gabor\":[0.20090212805334984,0.9006155965875566]},{\"function\":\"log\",\"inputs\":[21,29],\"real\":0.767701352955136,\"ints\":[0,6],\"gabor\":[0.5164331873272097,0.4227209958975491]},{\"function\":\"gabor\",\"inputs\":[21,6],\"real\":-0.038078243732998285,\"ints\":[11,12],\"gabor\":[0.4274315734305323,0.5969855987044357]},{\"function\":\"inp\",\"inputs\":[30,21],\"real\":0.9407154386530818,\"ints\":[13,14],\"gabor\":[0.383862817333978,0.6105162416048018]},{\"function\":\"distance\",\"inputs\":[30,22],\"real\":-0.12220301975408843,\"ints\":[1,9],\"gabor\":[0.632283560362618,0.6566719498789777]},{\"function\":\"close\",\"inputs\":[18,29],\"real\":0.7206128906996376,\"ints\":[1,3],\"gabor\":[0.8657820582641531,0.09861026077031987]},{\"function\":\"black_hat\",\"inputs\":[26,22],\"real\":-0.2459451257291243,\"ints\":[2,15],\"gabor\":[0.9331542538961646,0.9395719149668802]},{\"function\":\"normalize\",\"inputs\":[31,10],\"real\":0.9060168279884167,\"ints\":[14,4],\"gabor\":[0.6300618418080868,0.9292170218389286]}]}", "{\"nodes\":[{\"function\":\"exp\",\"inputs\":[3,1],\"real\":0.29065775975886066,\"ints\":[4,1],\"gabor\":[0.6477463864396249,0.08284750946255293]},{\"function\":\"subtract\",\"inputs\":[5,0],\"real\":0.1538446746582709,\"ints\":[1,2],\"gabor\":[0.9298074052461671,0.07130512171642911]},{\"function\":\"adaptive_threshold\",\"inputs\":[4,3],\"real\":0.060749949448568596,\"ints\":[10,15],\"gabor\":[0.887648547172396,0.21042126762405444]},{\"function\":\"pow\",\"inputs\":[4,5],\"real\":-0.33278635926186295,\"ints\":[10,14],\"gabor\":[0.4333630102712853,0.4544504182694622]},{\"function\":\"local_normalize\",\"inputs\":[9,2],\"real\":0.47111700198892326,\"ints\":[13,3],\"gabor\":[0.8040825057633483,0.1865731512151072]},{\"function\":\"local_min\",\"inputs\":[2,6],\"real\":0.03977748648417867,\"ints\":[12,3],\"gabor\":[0.7348092620269693,0.5803021749427455]},{\"function\":\"gabor\",\"inputs\":[12,10],\"real\":-0.3786617301023707,\"ints\":[13,2],\"gabor\":[0.1375960670491596,0.21581587834195615]},{\"function\":\"inpp\",\"inputs\":[7,10],\"real\":-0.6942908026031973,\"ints\":[6,2],\"gabor\":[0.26555487869333194,0.9876241966372423]},{\"function\":\"skip\",\"inputs\":[8,8],\"real\":-0.15750574606675505,\"ints\":[10,15],\"gabor\":[0.5344116448266463,0.13666639014917403]},{\"function\":\"shift_right\",\"inputs\":[15,3],\"real\":0.07110998798704138,\"ints\":[6,5],\"gabor\":[0.018096284986705236,0.042600645453854336]},{\"function\":\"exp\",\"inputs\":[11,3],\"real\":0.2501968435140034,\"ints\":[13,8],\"gabor\":[0.7155055964718591,0.7748771476372442]},{\"function\":\"inpp\",\"inputs\":[4,16],\"real\":0.6957550980023286,\"ints\":[15,2],\"gabor\":[0.10621332958120955,0.02356355064327942]},{\"function\":\"central\",\"inputs\":[2,7],\"real\":-0.7055342191545018,\"ints\":[5,6],\"gabor\":[0.3816440513549928,0.10728166674002892]},{\"function\":\"min\",\"inputs\":[1,13],\"real\":0.4953341570042702,\"ints\":[1,2],\"gabor\":[0.05346081633404309,0.5384059655481623]},{\"function\":\"sobel_y\",\"inputs\":[7,20],\"real\":0.4435768008355101,\"ints\":[7,3],\"gabor\":[0.4778775695385087,0.3036372980047848]},{\"function\":\"equalize_hist\",\"inputs\":[17,1],\"real\":0.6562195945444245,\"ints\":[12,15],\"gabor\":[0.559436257773533,0.4839026911148092]},{\"function\":\"keep_area\",\"inputs\":[22,11],\"real\":0.25816902683796306,\"ints\":[7,6],\"gabor\":[0.18121905278675698,0.6478501128713765]},{\"function\":\"median\",\"inputs\":[1,10],\"real\":-0.3370982398569975,\"ints\":[9,12],\"gabor\":[0.297518436429409,0.7744658627639882]},{\"function\":\"keep_solid\",\"inputs\":[1,16],\"real\":0.4767714895090118,\"ints\":[8,8],\"gabor\":[0.5059531107961039,0.9424872497663117]},{\"function\":\"in_range\",\"inputs\":[22,24],\"real\":-0.7739738712516653,\"ints\":[10,13],\"gabor\":[0.8740059053537463,0.9607601030849655]},{\"function\":\"black_hat\",\"inputs\":[9,10],\"real\":0.6510488515643145,\"ints\":[11,6],\"gabor\":[0.030954740510773293,0.05823149065796507]},{\"function\":\"mul_const\",\"inputs\":[6,1],\"real\":-0.2519575816040178,\"ints\":[1,9],\"gabor\":[0.9996598195098954,0.3317756715817801]},{\"function\":\"watershed\",\"inputs\":[18,1],\"real\":0.23133976704365145,\"ints\":[4,14],\"gabor\":[0.5946479948992995,0.7402244608428938]},{\"function\":\"morph_gradient\",\"inputs\":[19,12],\"real\":-0.5966282095489897,\"ints\":[0,1],\"gabor\":[0.6257324684489369,0.9260134651549923]},{\"function\":\"unsharpen\",\"inputs\":[7,17],\"real\":0.32631510110919315,\"ints\":[6,12],\"gabor\":[0.1567887634630365,0.5299002559127486]},{\"function\":\"add\",\"inputs\":[24,4],\"real\":-0.3782963069909986,\"ints\":[15,8],\"gabor\":[0.9077073121663739,0.7552370260499854]},{\"function\":\"median\",\"inputs\":[10,16],\"real\":-0.19887164995861317,\"ints\":[4,12],\"gabor\":[0.1074739199864414,0.24741590266126212]},{\"function\":\"adaptive_threshold\",\"inputs\":[4,4],\"real\":-0.9296848786811531,\"ints\":[15,3],\"gabor\":[0.11914714390106118,0.4287022107805947]},{\"function\":\"normalize\",\"inputs\":[5,28],\"real\":0.47862413457248953,\"ints\":[10,13],\"gabor\":[0.9905119738384762,0.37987573130982755]},{\"function\":\"max\",\"inputs\":[23,32],\"real\":0.8022733875912915,\"ints\":[2,7],\"gabor\":[0.24183262173998132,0.5436974607827492]}]}", "{\"nodes\":[{\"function\":\"or\",\"inputs\":[6,0],\"real\":0.8653857189557006,\"ints\":[15,7],\"gabor\":[0.33690320532648554,0.5952304746668924]},{\"function\":\"canny\",\"inputs\":[3,0],\"real\":0.13338857643413604,\"ints\":[6,10],\"gabor\":[0.6267922359748723,0.10283030859788722]},{\"function\":\"top_hat\",\"inputs\":[6,1],\"real\":-0.7027710578086652,\"ints\":[2,7],\"gabor\":[0.8770469953359163,0.8390487522888987]},{\"function\":\"dilate\",\"inputs\":[5,8],\"real\":0.3357876487175089,\"ints\":[15,0],\"gabor\":[0.9094415196594894,0.35819149437884557]},{\"function\":\"gaussian\",\"inputs\":[10,5],\"real\":0.2819335364318927,\"ints\":[13,6],\"gabor\":[0.16649724511685604,0.46232494265220114]},{\"function\":\"in_range\",\"inputs\":[6,3],\"real\":-0.9898406477742214,\"ints\":[9,10],\"gabor\":[0.39169104107294417,0.6521076725314003]},{\"function\":\"and\",\"inputs\":[10,12],\"real\":-0.07004811988190829,\"ints\":[9,10],\"gabor\":[0.6539029297847125,0.9907453250494997]},{\"function\":\"laplacian\",\"inputs\":[8,13],\"real\":-0.4522206286218826,\"ints\":[7,6],\"gabor\":[0.03812070755698582,0.9458609633230144]},{\"function\":\"top_hat\",\"inputs\":[14,0],\"real\":-0.47673997517275124,\"ints\":[10,3],\"gabor\":[0.4751304610047562,0.4344756502513636]},{\"function\":\"erode\",\"inputs\":[11,15],\"real\":-0.10251254350402172,\"ints\":[15,5],\"gabor\":[0.9141395414271756,0.2723623320590378]},{\"function\":\"shift_right\",\"inputs\":[15,9],\"real\":-0.9772747914870599,\"ints\":[13,6],\"gabor\":[0.5610024291465046,0.6285487875856224]},{\"function\":\"add_const\",\"inputs\":[14,14],\"real\":0.40240288474010644,\"ints\":[4,9],\"gabor\":[0.25279178201896135,0.5920771839429166]},{\"function\":\"threshold_inv\",\"inputs\":[10,10],\"real\":0.33131383160750705,\"ints\":[6,11],\"gabor\":[0.9982531072869134,0.7833967669778665]},{\"function\":\"unsharpen\",\"inputs\":[4,1],\"real\":0.049452993903098985,\"ints\":[7,9],\"gabor\":[0.43322456309058843,0.04891686444864063]},{\"function\":\"equalize_hist\",\"inputs\":[12,17],\"real\":-0.7473612233882281,\"ints\":[11,6],\"gabor\":[0.8306793105266463,0.535974140101896]},{\"function\":\"erode\",\"inputs\":[11,13],\"real\":-0.6668194250385082,\"ints\":[9,9],\"gabor\":[0.3450302827781342,0.12447085957226589]},{\"function\":\"hough_circles\",\"inputs\":[18,17],\"real\":0.17305464989035624,\"ints\":[8,5],\"gabor\":[0.920536173683298,0.3652148939462161]},{\"function\":\"adaptive_threshold\",\"inputs\":[23,2],\"real\":0.16234203352601773,\"ints\":[10,1],\"gabor\":[0.8178128498086881,0.38665123380543265]},{\"function\":\"distance\",\"inputs\":[9,2],\"real\":0.4461913197012879,\"ints\":[8,12],\"gabor\":[0.9644283497841073,0.06670513309682513]},{\"function\":\"morph_gradient\",\"inputs\":[3,3],\"real\":0.1846194524042124,\"ints\":[8,8],\"gabor\":[0.8009949352205266,0.0073741400690778836]},{\"function\":\"average\",\"inputs\":[0,26],\"real\":0.8043251216977287,\"ints\":[13,6],\"gabor\":[0.3100751184461703,0.6594081910357119]},{\"function\":\"max\",\"inputs\":[11,6],\"real\":-0.6245961411067356,\"ints\":[4,5],\"gabor\":[0.3792528214540638,0.9036667985027373]},{\"function\":\"sobel_y\",\"inputs\":[17,17],\"real\":0.4449952238840389,\"ints\":[0,15],\"gabor\":[0.2759440796091013,0.17921161343466196]},{\"function\":\"top_hat\",\"inputs\":[2,6],\"real\":-0.35547560974788706,\"ints\":[12,2],\"gabor\":[0.3687169797087031,0.9629284970597602]},{\"function\":\"pow\",\"inputs\":[15,3],\"real\":-0.2531909025969261,\"ints\":[2,4],\"gabor\":[0.7377262291636082,0.7563568055269887]},{\"function\":\"bilateral\",\"inputs\":[13,22],\"real\":0.5797159346692373,\"ints\":[14,8],\"gabor\":[0.1857545202725388,0.44012731040862696]},{\"function\":\"close\",\"inputs\":[29,29],\"real\":-0.2778259223539914,\"ints\":[14,7],\"gabor\":[0.7899775755525602,0.8243571616751773]},{\"function\":\"fill_holes\",\"inputs\":[5,5],\"real\":0.08880915927137467,\"ints\":[5,12],\"gabor\":[0.8435290633571553,0.0003246846675701853]},{\"function\":\"keep_solid\",\"inputs\":[14,31],\"real\":-0.20927616264083992,\"ints\":[14,12],\"gabor\":[0.704205738505828,0.22339939144843024]},{\"function\":\"shift_up\",\"inputs\":[15,22],\"real\":-0.5666371724116188,\"ints\":[6,1],\"gabor\":[0.12958228644566216,0.4580063196796045]}]}", "{\"nodes\":[{\"function\":\"bilateral\",\"inputs\":[1,0],\"real\":0.5158171982068054,\"ints\":[6,11],\"gabor\":[0.7748738609296015,0.6952624768977005]},{\"function\":\"max\",\"inputs\":[0,7],\"real\":-0.19698417656299183,\"ints\":[0,14],\"gabor\":[0.38498006560493114,0.9465414309827689]},{\"function\":\"and\",\"inputs\":[1,4],\"real\":0.30332602323615365,\"ints\":[9,1],\"gabor\":[0.9797738487028302,0.8468669978876497]},{\"function\":\"and\",\"inputs\":[6,5],\"real\":-0.9350363418593597,\"ints\":[12,4],\"gabor\":[0.6318727382283396,0.5474882490355342]},{\"function\":\"max\",\"inputs\":[1,7],\"real\":-0.18546718037718612,\"ints\":[6,8],\"gabor\":[0.6031273337562639,0.1681373865300575]},{\"function\":\"canny\",\"inputs\":[8,5],\"real\":-0.3504472251527413,\"ints\":[0,8],\"gabor\":[0.5995617268033979,0.12178666094849633]},{\"function\":\"add\",\"inputs\":[10,7],\"real\":0.2964180728361523,\"ints\":[5,13],\"gabor\":[0.5277012373190815,0.3378314998110614]},{\"function\":\"exp\",\"inputs\":[10,0],\"real\":-0.5965867727171519,\"ints\":[0,3],\"gabor\":[0.5047575384309051,0.11918367073488834]},{\"function\":\"subtract\",\"inputs\":[7,6],\"real\":-0.8894336411919568,\"ints\":[3,7],\"gabor\":[0.867390192032579,0.658324973577034]},{\"function\":\"local_max\",\"inputs\":[1,9],\"real\":-0.8569134028441727,\"ints\":[0,0],\"gabor\":[0.3124390425954251,0.48490635053440134]},{\"function\":\"hough_lines\",\"inputs\":[0,12],\"real\":-0.7660430922794159,\"ints\":[2,9],\"gabor\":[0.9407469899810219,0.20621676233020003]},{\"function\":\"fill_holes\",\"inputs\":[13,11],\"real\":0.6720464754226803,\"ints\":[2,9],\"gabor\":[0.7836043880528749,0.4383389693666311]},{\"function\":\"sobel_y\",\"inputs\":[3,0],\"real\":-0.9060704962575361,\"ints\":[2,12],\"gabor\":[0.6761144853240428,0.26985732682777974]},{\"function\":\"watershed\",\"inputs\":[9,15],\"real\":0.42123693505672755,\"ints\":[15,14],\"gabor\":[0.578352430380485,0.5439238835451394]},{\"function\":\"morph_gradient\",\"inputs\":[15,1],\"real\":0.9624794237411658,\"ints\":[14,1],\"gabor\":[0.7441670792790083,0.46740211875603666]},{\"function\":\"laplacian\",\"inputs\":[1,1],\"real\":-0.582993807176567,\"ints\":[4,5],\"gabor\":[0.9696315500290686,0.7083496463311367]},{\"function\":\"distance\",\"inputs\":[20,19],\"real\":0.15956234562368143,\"ints\":[4,5],\"gabor\":[0.10088799506199098,0.603952711729175]},{\"function\":\"multiply\",\"inputs\":[1,2],\"real\":-0.3162254112745275,\"ints\":[14,14],\"gabor\":[0.6457896817108348,0.017765837785190808]},{\"function\":\"laplacian\",\"inputs\":[10,6],\"real\":-0.15674388360887903,\"ints\":[5,6],\"gabor\":[0.29001628147581315,0.4992763774456306]},{\"function\":\"local_avg\",\"inputs\":[21,15],\"real\":-0.6819996765754688,\"ints\":[14,4],\"gabor\":[0.8320284915124643,0.5553670636991601]},{\"function\":\"equalize_hist\",\"inputs\":[13,11],\"real\":-0.023264757948808334,\"ints\":[12,15],\"gabor\":[0.19307566786109143,0.7904448059629177]},{\"function\":\"multiply\",\"inputs\":[19,8],\"real\":-0.6842009336194059,\"ints\":[5,7],\"gabor\":[0.9278948943560308,0.937406508789191]},{\"function\":\"dilate\",\"inputs\":[25,6],\"real\":0.5687390255020284,\"ints\":[5,4],\"gabor\":[0.4256848138247429,0.06689830861169899]},{\"function\":\"erode\",\"inputs\":[15,25],\"real\":0.17219750285394264,\"ints\":[12,6],\"gabor\":[0.8868634958044666,0.1713500733566673]},{\"function\":\"inp\",\"inputs\":[20,23],\"real\":-0.10416537360387679,\"ints\":[10,6],\"gabor\":[0.5812251264352772,0.1688483168907282]},{\"function\":\"adaptive_threshold\",\"inputs\":[28,11],\"real\":0.6179198996570792,\"ints\":[1,4],\"gabor\":[0.2811946170091575,0.763434170509163]},{\"function\":\"shift_left\",\"inputs\":[13,20],\"real\":0.08488452129598434,\"ints\":[0,6],\"gabor\":[0.7758604162396014,0.36062256603989207]},{\"function\":\"multiply\",\"inputs\":[31,26],\"real\":0.287526708693004,\"ints\":[1,8],\"gabor\":[0.6531799668348215,0.7305572904687025]},{\"function\":\"max\",\"inputs\":[5,9],\"real\":0.4510085454907755,\"ints\":[12,2],\"gabor\":[0.5607032060644483,0.25262187004308556]},{\"function\":\"add_const\",\"inputs\":[11,33],\"real\":0.42391708755811264,\"ints\":[14,7],\"gabor\":[0.15356986723868093,0.9969276515175751]}]}", "{\"nodes\":[{\"function\":\"keep_round\",\"inputs\":[4,6],\"real\":0.29279897437789604,\"ints\":[4,5],\"gabor\":[0.0239918022716481,0.8008830880630373]},{\"function\":\"average\",\"inputs\":[6,5],\"real\":-0.982884190993226,\"ints\":[11,11],\"gabor\":[0.1612673276350831,0.6753801964872383]},{\"function\":\"keep_solid\",\"inputs\":[8,3],\"real\":0.06335499279978007,\"ints\":[4,12],\"gabor\":[0.28770260277478643,0.38496470791686366]},{\"function\":\"subtract\",\"inputs\":[8,9],\"real\":0.4673692371113347,\"ints\":[0,4],\"gabor\":[0.07505784939171711,0.28030463027112007]},{\"function\":\"threshold\",\"inputs\":[6,7],\"real\":-0.42343334903937224,\"ints\":[0,1],\"gabor\":[0.5960003811245207,0.9162329925170163]},{\"function\":\"shift_right\",\"inputs\":[6,10],\"real\":-0.8231855348588555,\"ints\":[0,9],\"gabor\":[0.04734497405382965,0.68613114053381]},{\"function\":\"add\",\"inputs\":[8,4],\"real\":-0.281177624602889,\"ints\":[4,10],\"gabor\":[0.20513578417968392,0.798525501335833]},{\"function\":\"keep_solid\",\"inputs\":[9,12],\"real\":0.9864498917542504,\"ints\":[13,9],\"gabor\":[0.03312980737145077,0.6774894487919518]},{\"function\":\"and\",\"inputs\":[0,7],\"real\":0.11341601966465431,\"ints\":[6,3],\"gabor\":[0.39223682958789596,0.8090269210602639]},{\"function\":\"threshold_inv\",\"inputs\":[0,0],\"real\":0.7067251710782498,\"ints\":[0,4],\"gabor\":[0.6851190684205384,0.35748680971475433]},{\"function\":\"sobel_x\",\"inputs\":[7,5],\"real\":-0.006973628178474911,\"ints\":[0,6],\"gabor\":[0.28427201329654084,0.7076162808822783]},{\"function\":\"unsharpen\",\"inputs\":[1,1],\"real\":-0.6603530187560569,\"ints\":[5,0],\"gabor\":[0.6722823685482544,0.7002874546389501]},{\"function\":\"shift_left\",\"inputs\":[18,10],\"real\":-0.3767972132774631,\"ints\":[3,13],\"gabor\":[0.7382813260859464,0.1940844110093718]},{\"function\":\"equalize_hist\",\"inputs\":[18,2],\"real\":-0.691206816275618,\"ints\":[2,11],\"gabor\":[0.8410854637404193,0.20670206350349862]},{\"function\":\"sobel_x\",\"inputs\":[1,13],\"real\":0.9163121380941948,\"ints\":[2,1],\"gabor\":[0.5621558731640504,0.7987571418966979]},{\"function\":\"top_hat\",\"inputs\":[12,1],\"real\":-0.6676234004183108,\"ints\":[3,4],\"gabor\":[0.7237069572565273,0.5510077539396185]},{\"function\":\"normalize\",\"inputs\":[22,16],\"real\":-0.2028480404794637,\"ints\":[10,12],\"gabor\":[0.30267233566764595,0.5721634514757603]},{\"function\":\"erode\",\"inputs\":[11,4],\"real\":0.8251249577307345,\"ints\":[9,5],\"gabor\":[0.6533657931467016,0.7941557829239296]},{\"function\":\"otsu_inv\",\"inputs\":[12,11],\"real\":-0.6887904080566578,\"ints\":[2,13],\"gabor\":[0.43154633751345384,0.39111959543331354]},{\"function\":\"exp\",\"inputs\":[9,14],\"real\":-0.8492213051993422,\"ints\":[2,15],\"gabor\":[0.539533167642759,0.563389323251519]},{\"function\":\"sobel_x\",\"inputs\":[23,3],\"real\":-0.07182000990154913,\"ints\":[5,0],\"gabor\":[0.4920351186506091,0.4913178534224376]},{\"function\":\"otsu\",\"inputs\":[2,5],\"real\":0.8126943411278091,\"ints\":[12,5],\"gabor\":[0.9269303187331548,0.8059631990575553]},{\"function\":\"sobel_y\",\"inputs\":[11,0],\"real\":0.6706446988740629,\"ints\":[7,12],\"gabor\":[0.8408073538379557,0.07198971832027512]},{\"function\":\"laplacian\",\"inputs\":[27,11],\"real\":0.9086836672717733,\"ints\":[2,15],\"gabor\":[0.04023918984383723,0.03547806722456248]},{\"function\":\"shift_up\",\"inputs\":[22,9],\"real\":0.9116790097795984,\"ints\":[6,15],\"gabor\":[0.2678637564143658,0.70035079927502]},{\"function\":\"hough_circles\",\"inputs\":[25,26],\"real\":0.7449592862449297,\"ints\":[13,10],\"gabor\":[0.6127493413610512,0.6349345802504116]},{\"function\":\"max\",\"inputs\":[25,20],\"real\":0.8513829634332448,\"ints\":[6,15],\"gabor\":[0.6525457253003106,0.03143616946632366]},{\"function\":\"sqrt\",\"inputs\":[22,8],\"real\":-0.18466687923627711,\"ints\":[12,7],\"gabor\":[0.18490644334286221,0.8993237560470622]},{\"function\":\"sobel_mag\",\"inputs\":[31,18],\"real\":0.8169307659368252,\"ints\":[12,4],\"gabor\":[0.8066213422491562,0.6023370760178937]},{\"function\":\"black_hat\",\"inputs\":[32,22],\"real\":0.7619674843506945,\"ints\":[0,11],\"gabor\":[0.17389474305989427,0.25789303623590687]}]}", "{\"nodes\":[{\"function\":\"inp\",\"inputs\":[4,0],\"real\":-0.4632759715918171,\"ints\":[4,14],\"gabor\":[0.8052340858761371,0.1754386021686385]},{\"function\":\"laplacian\",\"inputs\":[0,2],\"real\":0.4693257283010279,\"ints\":[12,7],\"gabor\":[0.5467307022383026,0.878013588190103]},{\"function\":\"and\",\"inputs\":[2,4],\"real\":0.3507906012398836,\"ints\":[8,8],\"gabor\":[0.23750762112926438,0.1423327429361505]},{\"function\":\"keep_round\",\"inputs\":[8,4],\"real\":0.03679765796057044,\"ints\":[11,6],\"gabor\":[0.2388695453033156,0.40492190737082434]},{\"function\":\"subtract\",\"inputs\":[6,1],\"real\":-0.28350754549638424,\"ints\":[12,6],\"gabor\":[0.6361655275315894,0.4007636622552704]},{\"function\":\"keep_solid\",\"inputs\":[9,9],\"real\":0.42159631363696537,\"ints\":[14,1],\"gabor\":[0.9755301723601135,0.8214806081410753]},{\"function\":\"erode\",\"inputs\":[9,10],\"real\":0.6012881469216866,\"ints\":[3,13],\"gabor\":[0.9341805617759564,0.7775880826728399]},{\"function\":\"adaptive_threshold\",\"inputs\":[4,3],\"real\":-0.6697321618384713,\"ints\":[4,6],\"gabor\":[0.10710515047621438,0.7807632770416271]},{\"function\":\"distance\",\"inputs\":[0,12],\"real\":-0.1980017877958562,\"ints\":[11,5],\"gabor\":[0.8012224000508916,0.3421709193287299]},{\"function\":\"local_avg\",\"inputs\":[0,8],\"real\":0.7843259926467758,\"ints\":[11,5],\"gabor\":[0.614773942264031,0.6755114936066986]},{\"function\":\"inp\",\"inputs\":[6,15],\"real\":-0.08372980895382387,\"ints\":[1,8],\"gabor\":[0.8949808362032339,0.9158511125114608]},{\"function\":\"invert\",\"inputs\":[6,8],\"real\":-0.980133506261049,\"ints\":[10,6],\"gabor\":[0.10180618332990732,0.2920329074473609]},{\"function\":\"subtract\",\"inputs\":[2,6],\"real\":0.7714600944736616,\"ints\":[13,9],\"gabor\":[0.3525779333057999,0.9324354873801883]},{\"function\":\"shift_left\",\"inputs\":[16,18],\"real\":0.5812614784447203,\"ints\":[4,9],\"gabor\":[0.706142020672978,0.18962407102123757]},{\"function\":\"top_hat\",\"inputs\":[11,9],\"real\":0.7939191650518871,\"ints\":[11,7],\"gabor\":[0.5134397417934666,0.2938322389243637]},{\"function\":\"gaussian\",\"inputs\":[19,4],\"real\":0.8045835992919406,\"ints\":[1,15],\"gabor\":[0.48943179289391514,0.10312246385182933]},{\"function\":\"local_min\",\"inputs\":[5,16],\"real\":0.6870870372955058,\"ints\":[13,5],\"gabor\":[0.6983337711735218,0.014184901242974224]},{\"function\":\"otsu_inv\",\"inputs\":[17,16],\"real\":-0.8847228494318751,\"ints\":[14,10],\"gabor\":[0.1785905641154688,0.6236581668570913]},{\"function\":\"add\",\"inputs\":[4,5],\"real\":0.19848547606822597,\"ints\":[5,3],\"gabor\":[0.14307572872659247,0.08354447436299317]},{\"function\":\"erode\",\"inputs\":[18,3],\"real\":-0.07296639824271534,\"ints\":[6,1],\"gabor\":[0.5293016462902804,0.8924473200966769]},{\"function\":\"distance\",\"inputs\":[25,0],\"real\":0.0192537955800387,\"ints\":[2,7],\"gabor\":[0.4301841299008553,0.7606875720189983]},{\"function\":\"shift_left\",\"inputs\":[0,3],\"real\":0.7272967811562983,\"ints\":[5,10],\"gabor\":[0.39996104962042156,0.8171464681813947]},{\"function\":\"in_range\",\"inputs\":[7,23],\"real\":0.5762196931825772,\"ints\":[0,8],\"gabor\":[0.9557845366146569,0.6995291669674908]},{\"function\":\"gaussian\",\"inputs\":[9,21],\"real\":0.96160078106425,\"ints\":[6,3],\"gabor\":[0.6338831979667408,0.3717227457096297]},{\"function\":\"pow\",\"inputs\":[28,25],\"real\":0.43300625457434583,\"ints\":[15,9],\"gabor\":[0.6168513418046129,0.5912855250833859]},{\"function\":\"normalize\",\"inputs\":[21,14],\"real\":0.1611046680768249,\"ints\":[13,1],\"gabor\":[0.5174583304791334,0.6745878042709288]},{\"function\":\"bilateral\",\"inputs\":[26,22],\"real\":0.7442838982904578,\"ints\":[7,7],\"gabor\":[0.6899025200542757,0.1937510197232175]},{\"function\":\"shift_down\",\"inputs\":[12,23],\"real\":-0.6360184985355839,\"ints\":[10,9],\"gabor\":[0.9976033911785274,0.5513758040534826]},{\"function\":\"pow\",\"inputs\":[19,31],\"real\":0.272818282051539,\"ints\":[9,5],\"gabor\":[0.8611445800807518,0.6230136423882247]},{\"function\":\"largest\",\"inputs\":[33,29],\"real\":0.6115508334807043,\"ints\":[0,9],\"gabor\":[0.07503648241284733,0.2994022219817867]}]}", "{\"nodes\":[{\"function\":\"sobel_y\",\"inputs\":[3,1],\"real\":-0.1594503595718102,\"ints\":[5,12],\"gabor\":[0.8720545568984435,0.19969988267876393]},{\"function\":\"top_hat\",\"inputs\":[1,7],\"real\":0.13462133965020184,\"ints\":[3,5],\"gabor\":[0.08192927039046727,0.502515549336281]},{\"function\":\"local_max\",\"inputs\":[7,1],\"real\":0.26298064577121494,\"ints\":[10,14],\"gabor\":[0.989949897623591,0.6921813785650228]},{\"function\":\"morph_gradient\",\"inputs\":[0,4],\"real\":0.6062761076211771,\"ints\":[15,7],\"gabor\":[0.6651273117748002,0.16768307871284982]},{\"function\":\"pow\",\"inputs\":[7,0],\"real\":-0.06521963472050718,\"ints\":[9,3],\"gabor\":[0.13303264153931993,0.9326644841584799]},{\"function\":\"average\",\"inputs\":[1,9],\"real\":0.45504360100842156,\"ints\":[14,8],\"gabor\":[0.8656524866795059,0.649980250734846]},{\"function\":\"box\",\"inputs\":[8,12],\"real\":-0.7377391005038336,\"ints\":[15,15],\"gabor\":[0.616476818344944,0.8111933093602539]},{\"function\":\"invert\",\"inputs\":[2,8],\"real\":0.7673363433805638,\"ints\":[0,0],\"gabor\":[0.5679053561378966,0.9470297039916518]},{\"function\":\"morph_gradient\",\"inputs\":[0,7],\"real\":0.5392684020993586,\"ints\":[7,6],\"gabor\":[0.08208881590719286,0.5361204989642123]},{\"function\":\"keep_solid\",\"inputs\":[3,7],\"real\":-0.0254634852195168,\"ints\":[1,3],\"gabor\":[0.5983774794754448,0.9613354372793219]},{\"function\":\"morph_gradient\",\"inputs\":[14,16],\"real\":0.21843302499782746,\"ints\":[1,4],\"gabor\":[0.978074443187009,0.2090955396878127]},{\"function\":\"canny\",\"inputs\":[10,15],\"real\":-0.03356726122807885,\"ints\":[1,1],\"gabor\":[0.8369239869020448,0.9321879101760393]},{\"function\":\"hough_lines\",\"inputs\":[17,18],\"real\":-0.0694590707618028,\"ints\":[15,14],\"gabor\":[0.4682377117192069,0.03074901202711211]},{\"function\":\"pow\",\"inputs\":[15,17],\"real\":-0.7497984026744304,\"ints\":[13,2],\"gabor\":[0.027160779295008153,0.337874711809931]},{\"function\":\"log\",\"inputs\":[8,15],\"real\":-0.14743175465582947,\"ints\":[5,13],\"gabor\":[0.920229947268075,0.9607924439054107]},{\"function\":\"threshold\",\"inputs\":[7,21],\"real\":0.19732093377887105,\"ints\":[15,10],\"gabor\":[0.13784766052247677,0.9004933619383932]},{\"function\":\"box\",\"inputs\":[16,13],\"real\":-0.7367223644481768,\"ints\":[4,4],\"gabor\":[0.22806080726651445,0.2353590425356864]},{\"function\":\"add_const\",\"inputs\":[20,2],\"real\":-0.22039181898889249,\"ints\":[15,7],\"gabor\":[0.5156125737248176,0.474291775387355]},{\"function\":\"gaussian\",\"inputs\":[14,22],\"real\":-0.8572325200614128,\"ints\":[15,11],\"gabor\":[0.27073687903972,0.5902492731691793]},{\"function\":\"median\",\"inputs\":[12,7],\"real\":-0.40772743615995033,\"ints\":[0,0],\"gabor\":[0.17867162808256443,0.6535519185233238]},{\"function\":\"close\",\"inputs\":[18,15],\"real\":0.2729504175263635,\"ints\":[6,15],\"gabor\":[0.8031701262901554,0.9723474982104487]},{\"function\":\"shift_right\",\"inputs\":[21,25],\"real\":-0.16321051102272666,\"ints\":[7,3],\"gabor\":[0.46863322511627215,0.041586849080995414]},{\"function\":\"largest\",\"inputs\":[18,24],\"real\":-0.8306396981376576,\"ints\":[15,8],\"gabor\":[0.4141461060428371,0.06116035933358477]},{\"function\":\"log\",\"inputs\":[22,9],\"real\":0.9098944618710223,\"ints\":[0,14],\"gabor\":[0.34302768500690006,0.22599215473317846]},{\"function\":\"and\",\"inputs\":[24,26],\"real\":-0.33615506752308555,\"ints\":[3,4],\"gabor\":[0.3024069283861388,0.1725236923850877]},{\"function\":\"and\",\"inputs\":[10,24],\"real\":0.3763128222207732,\"ints\":[7,2],\"gabor\":[0.025683391888239093,0.7579628083323653]},{\"function\":\"sobel_x\",\"inputs\":[15,15],\"real\":-0.2943680849536796,\"ints\":[3,15],\"gabor\":[0.2743953668850456,0.11655985910376576]},{\"function\":\"dilate\",\"inputs\":[28,18],\"real\":-0.8372369294845146,\"ints\":[6,1],\"gabor\":[0.052589489455451055,0.29870665797711293]},{\"function\":\"fill_holes\",\"inputs\":[10,33],\"real\":-0.38253049448498055,\"ints\":[6,6],\"gabor\":[0.7325657314599581,0.30960118096998657]},{\"function\":\"hough_circles\",\"inputs\":[20,12],\"real\":-0.5124982316694369,\"ints\":[15,2],\"gabor\":[0.48649735918797,0.07999696020864322]}]}", "{\"nodes\":[{\"function\":\"sobel_y\",\"inputs\":[6,6],\"real\":-0.8722272474496524,\"ints\":[9,11],\"gabor\":[0.05402657804753597,0.2694164143035356]},{\"function\":\"equalize_hist\",\"inputs\":[0,5],\"real\":-0.20155036801015402,\"ints\":[15,14],\"gabor\":[0.28664984669789706,0.43967473450339734]},{\"function\":\"box\",\"inputs\":[5,5],\"real\":0.36158208323689456,\"ints\":[14,10],\"gabor\":[0.7065587040782992,0.15978764085930264]},{\"function\":\"absdiff\",\"inputs\":[3,7],\"real\":0.4698227042167238,\"ints\":[10,3],\"gabor\":[0.7244088469861976,0.936503272621396]},{\"function\":\"black_hat\",\"inputs\":[4,8],\"real\":0.9760435158620981,\"ints\":[4,4],\"gabor\":[0.9327526270525233,0.6508932144727508]},{\"function\":\"sobel_mag\",\"inputs\":[4,1],\"real\":-0.27364134780867166,\"ints\":[13,2],\"gabor\":[0.2116364913279769,0.6969118426392684]},{\"function\":\"in_range\",\"inputs\":[1,8],\"real\":-0.7363817218252962,\"ints\":[8,12],\"gabor\":[0.6084937061562481,0.3574955041782957]},{\"function\":\"keep_aspect\",\"inputs\":[13,3],\"real\":0.24688934226067794,\"ints\":[6,13],\"gabor\":[0.12000899204944382,0.03423420741886196]},{\"function\":\"sobel_mag\",\"inputs\":[11,3],\"real\":-0.4035676241387347,\"ints\":[4,6],\"gabor\":[0.3809200639228574,0.6771687951504899]},{\"function\":\"unsharpen\",\"inputs\":[6,14],\"real\":-0.12747657121465883,\"ints\":[6,6],\"gabor\":[0.5107575099078245,0.09107882422620217]},{\"function\":\"invert\",\"inputs\":[13,0],\"real\":-0.5246828614857169,\"ints\":[7,0],\"gabor\":[0.9023087036357746,0.9175520681518827]},{\"function\":\"shift_right\",\"inputs\":[3,1],\"real\":0.1432493685497236,\"ints\":[8,11],\"gabor\":[0.34845637426458276,0.8116979677959035]},{\"function\":\"threshold\",\"inputs\":[10,18],\"real\":0.3849586129680955,\"ints\":[3,14],\"gabor\":[0.9955183372091085,0.5353776766223914]},{\"function\":\"keep_solid\",\"inputs\":[14,4],\"real\":0.4826351518809582,\"ints\":[13,8],\"gabor\":[0.7289246470255528,0.6201578317781042]},{\"function\":\"mul_const\",\"inputs\":[11,5],\"real\":-0.22822533613402518,\"ints\":[6,4],\"gabor\":[0.3536257328451937,0.25093127589667463]},{\"function\":\"sobel_mag\",\"inputs\":[9,7],\"real\":-0.7365990653372516,\"ints\":[13,7],\"gabor\":[0.5432925992414213,0.5979610870019016]},{\"function\":\"min\",\"inputs\":[10,8],\"real\":0.8010702589712433,\"ints\":[13,7],\"gabor\":[0.40225853140726375,0.6791766732278752]},{\"function\":\"box\",\"inputs\":[20,20],\"real\":0.8295464903178504,\"ints\":[7,4],\"gabor\":[0.3004299293655086,0.9610274892026982]},{\"function\":\"local_max\",\"inputs\":[23,19],\"real\":0.878409967765069,\"ints\":[5,1],\"gabor\":[0.8169614667593683,0.2231568937956323]},{\"function\":\"and\",\"inputs\":[10,23],\"real\":-0.41909382841162346,\"ints\":[6,1],\"gabor\":[0.8764786918366043,0.9365600279839836]},{\"function\":\"inp\",\"inputs\":[21,19],\"real\":0.12773441548715248,\"ints\":[4,6],\"gabor\":[0.4656190454571554,0.9464074015849551]},{\"function\":\"largest\",\"inputs\":[22,27],\"real\":-0.277845839340753,\"ints\":[14,9],\"gabor\":[0.9454911443616552,0.7969926196187789]},{\"function\":\"equalize_hist\",\"inputs\":[11,12],\"real\":-0.9230680281969206,\"ints\":[5,0],\"gabor\":[0.6090279609961622,0.15568180273421972]},{\"function\":\"morph_gradient\",\"inputs\":[6,12],\"real\":-0.9246224078410528,\"ints\":[1,7],\"gabor\":[0.8389019642793543,0.284291865650923]},{\"function\":\"mul_const\",\"inputs\":[23,16],\"real\":0.1809493401222313,\"ints\":[6,11],\"gabor\":[0.6239346126790177,0.22866989206792376]},{\"function\":\"laplacian\",\"inputs\":[2,13],\"real\":0.6757038562781301,\"ints\":[3,12],\"gabor\":[0.8108440807776847,0.18504156143639894]},{\"function\":\"hough_lines\",\"inputs\":[20,29],\"real\":0.8264040714522243,\"ints\":[0,10],\"gabor\":[0.007540923441935021,0.6395377181191604]},{\"function\":\"open\",\"inputs\":[20,5],\"real\":0.4836877168917213,\"ints\":[12,11],\"gabor\":[0.42470009470259007,0.3098851917918912]},{\"function\":\"bilateral\",\"inputs\":[28,9],\"real\":-0.1455492608354998,\"ints\":[2,13],\"gabor\":[0.47466436871024964,0.06434981908737725]},{\"function\":\"local_max\",\"inputs\":[10,30],\"real\":-0.08734890045416144,\"ints\":[0,11],\"gabor\":[0.12361416825079363,0.2490311355278969]}]}", "{\"nodes\":[{\"function\":\"median\",\"inputs\":[4,1],\"real\":-0.5744473733782391,\"ints\":[13,6],\"gabor\":[0.4555464734900241,0.3605420429210451]},{\"function\":\"inp\",\"inputs\":[3,4],\"real\":-0.05402282645977596,\"ints\":[13,2],\"gabor\":[0.32437292176391264,0.21745120828049425]},{\"function\":\"fill_holes\",\"inputs\":[4,2],\"real\":-0.26024619789260095,\"ints\":[10,7],\"gabor\":[0.669717148552146,0.5812090888017818]},{\"function\":\"canny\",\"inputs\":[9,0],\"real\":0.8529240936763558,\"ints\":[7,15],\"gabor\":[0.8654703645612398,0.9861467190056032]},{\"function\":\"fill_holes\",\"inputs\":[3,0],\"real\":-0.07679950337487318,\"ints\":[1,1],\"gabor\":[0.5102135487973858,0.47945334126615147]},{\"function\":\"canny\",\"inputs\":[11,6],\"real\":0.27762439196125,\"ints\":[4,4],\"gabor\":[0.8159994556109273,0.5416975865572577]},{\"function\":\"fill_holes\",\"inputs\":[7,12],\"real\":0.2795169776921371,\"ints\":[6,9],\"gabor\":[0.6113126306669383,0.8812798024163782]},{\"function\":\"local_min\",\"inputs\":[13,4],\"real\":-0.7659446190711612,\"ints\":[13,1],\"gabor\":[0.8340588169139802,0.10811198481177686]},{\"function\":\"normalize\",\"inputs\":[1,14],\"real\":-0.22727581517397555,\"ints\":[6,7],\"gabor\":[0.47427738314168133,0.06119397610052313]},{\"function\":\"local_max\",\"inputs\":[15,9],\"real\":-0.6867665025311855,\"ints\":[10,9],\"gabor\":[0.8011905665357901,0.41834172255731494]},{\"function\":\"shift_up\",\"inputs\":[6,13],\"real\":0.8157916325713401,\"ints\":[14,2],\"gabor\":[0.4321790670230661,0.9309076670531942]},{\"function\":\"canny\",\"inputs\":[15,7],\"real\":-0.12644592780477915,\"ints\":[7,12],\"gabor\":[0.2911322164238852,0.24883762583989966]},{\"function\":\"keep_area\",\"inputs\":[18,11],\"real\":0.3316049903484273,\"ints\":[13,0],\"gabor\":[0.9355576525690741,0.7148100333146141]},{\"function\":\"inp\",\"inputs\":[11,6],\"real\":0.99104213717081,\"ints\":[10,12],\"gabor\":[0.994081909267635,0.18253051425002087]},{\"function\":\"threshold_inv\",\"inputs\":[1,11],\"real\":0.19742731180521966,\"ints\":[6,0],\"gabor\":[0.11699102857513766,0.7217780946365613]},{\"function\":\"shift_left\",\"inputs\":[19,1],\"real\":0.053018637004467184,\"ints\":[10,14],\"gabor\":[0.3447395280644867,0.8071264078346059]},{\"function\":\"max\",\"inputs\":[6,10],\"real\":0.7393539204693944,\"ints\":[11,12],\"gabor\":[0.16310664490131455,0.6354922723581091]},{\"function\":\"adaptive_threshold\",\"inputs\":[20,16],\"real\":0.9385175861525443,\"ints\":[6,2],\"gabor\":[0.29186993654733473,0.39052390370147716]},{\"function\":\"inp\",\"inputs\":[8,6],\"real\":0.3682101960491688,\"ints\":[13,3],\"gabor\":[0.5209364083966419,0.7721977127781126]},{\"function\":\"laplacian\",\"inputs\":[9,0],\"real\":-0.7762463978174097,\"ints\":[13,8],\"gabor\":[0.04923283872283224,0.9196771407907287]},{\"function\":\"keep_area\",\"inputs\":[9,23],\"real\":0.4156130463244203,\"ints\":[12,14],\"gabor\":[0.33330422562766304,0.6255813656158846]},{\"function\":\"local_avg\",\"inputs\":[27,20],\"real\":-0.13312125844417233,\"ints\":[8,15],\"gabor\":[0.5835223181328484,0.4779421728033]},{\"function\":\"sqrt\",\"inputs\":[18,10],\"real\":0.3763364443727464,\"ints\":[4,13],\"gabor\":[0.77788164359448,0.28226237668509024]},{\"function\":\"max\",\"inputs\":[17,12],\"real\":-0.7113902128847336,\"ints\":[1,6],\"gabor\":[0.5252291903808264,0.39748711263156]},{\"function\":\"add_const\",\"inputs\":[19,5],\"real\":-0.42297221341053604,\"ints\":[8,14],\"gabor\":[0.536967995183038,0.7197077740576967]},{\"function\":\"inp\",\"inputs\":[5,9],\"real\":-0.9222940308291623,\"ints\":[15,10],\"gabor\":[0.5462572233514484,0.21203569091843377]},{\"function\":\"threshold\",\"inputs\":[21,17],\"real\":-0.1760863249411151,\"ints\":[9,10],\"gabor\":[0.28766162921996696,0.8919767412191921]},{\"function\":\"equalize_hist\",\"inputs\":[28,29],\"real\":0.9108135007857139,\"ints\":[7,12],\"gabor\":[0.797807300684078,0.6024477684546989]},{\"function\":\"pow\",\"inputs\":[13,19],\"real\":-0.41104864353842574,\"ints\":[9,5],\"gabor\":[0.9995380892671786,0.037848478711513645]},{\"function\":\"largest\",\"inputs\":[14,22],\"real\":-0.5853569096088584,\"ints\":[1,1],\"gabor\":[0.13917314633043998,0.41080761185932557]}]}", "{\"nodes\":[{\"function\":\"watershed\",\"inputs\":[1,1],\"real\":0.5981309007623898,\"ints\":[7,11],\"gabor\":[0.32401879109751697,0.4942350838641185]},{\"function\":\"watershed\",\"inputs\":[2,7],\"real\":-0.6095590904482289,\"ints\":[2,6],\"gabor\":[0.342737295386244,0.32595946802437736]},{\"function\":\"local_normalize\",\"inputs\":[0,7],\"real\":-0.613754514759544,\"ints\":[8,13],\"gabor\":[0.40603068552075805,0.5132142830977842]},{\"function\":\"gaussian\",\"inputs\":[3,9],\"real\":-0.17254291995115656,\"ints\":[7,9],\"gabor\":[0.32078994350631196,0.03326560417638991]},{\"function\":\"erode\",\"inputs\":[8,2],\"real\":-0.01261256604231642,\"ints\":[15,11],\"gabor\":[0.7298333979970222,0.001152400905620743]},{\"function\":\"sobel_x\",\"inputs\":[2,3],\"real\":-0.28560713278394934,\"ints\":[12,15],\"gabor\":[0.7850223441784914,0.9772149454066179]},{\"function\":\"black_hat\",\"inputs\":[6,12],\"real\":0.8066773458806411,\"ints\":[15,3],\"gabor\":[0.15217993219357662,0.36080294556221726]},{\"function\":\"hough_circles\",\"inputs\":[8,6],\"real\":-0.9409451647428355,\"ints\":[5,14],\"gabor\":[0.9031449984619329,0.6714221693032458]},{\"function\":\"keep_solid\",\"inputs\":[12,2],\"real\":0.8824347274113937,\"ints\":[1,0],\"gabor\":[0.8243241962272585,0.8825888434139113]},{\"function\":\"distance\",\"inputs\":[4,12],\"real\":0.2678416102839054,\"ints\":[1,8],\"gabor\":[0.7928916406361217,0.8618594783645781]},{\"function\":\"keep_solid\",\"inputs\":[15,16],\"real\":-0.44497677658588275,\"ints\":[3,4],\"gabor\":[0.4453643241249434,0.44170575774791887]},{\"function\":\"hough_lines\",\"inputs\":[12,16],\"real\":0.5075146662894765,\"ints\":[11,10],\"gabor\":[0.4121034235520029,0.6223292098041737]},{\"function\":\"invert\",\"inputs\":[2,4],\"real\":0.9801881495976699,\"ints\":[13,14],\"gabor\":[0.2836243292757801,0.2680490536658575]},{\"function\":\"keep_solid\",\"inputs\":[16,3],\"real\":0.3843942403165683,\"ints\":[2,11],\"gabor\":[0.2217418680031833,0.9194262579803365]},{\"function\":\"sobel_y\",\"inputs\":[4,5],\"real\":0.6642703259832383,\"ints\":[10,12],\"gabor\":[0.44734979579521195,0.7240864559987947]},{\"function\":\"median\",\"inputs\":[15,7],\"real\":-0.23375424507385878,\"ints\":[2,13],\"gabor\":[0.46725038621618586,0.9577407042531179]},{\"function\":\"keep_round\",\"inputs\":[0,12],\"real\":0.4802383021777654,\"ints\":[0,9],\"gabor\":[0.030722123151934122,0.991579273026725]},{\"function\":\"bilateral\",\"inputs\":[13,14],\"real\":-0.11523188258889894,\"ints\":[15,10],\"gabor\":[0.04830785296712725,0.5803695298352372]},{\"function\":\"bilateral\",\"inputs\":[18,5],\"real\":-0.2731041688568059,\"ints\":[7,3],\"gabor\":[0.9184404770908512,0.14095186065229037]},{\"function\":\"add_const\",\"inputs\":[8,12],\"real\":-0.3190949578807638,\"ints\":[10,7],\"gabor\":[0.7140199820385857,0.39973358458586894]},{\"function\":\"and\",\"inputs\":[24,16],\"real\":0.09033617076344669,\"ints\":[10,0],\"gabor\":[0.12662102824856203,0.4139686674501768]},{\"function\":\"shift_up\",\"inputs\":[13,25],\"real\":0.6234605283713268,\"ints\":[13,8],\"gabor\":[0.2743500291892875,0.4308737782230134]},{\"function\":\"shift_down\",\"inputs\":[26,7],\"real\":-0.7413677228420039,\"ints\":[5,3],\"gabor\":[0.8373082976863633,0.13645404415792184]},{\"function\":\"black_hat\",\"inputs\":[3,1],\"real\":0.04579946790432521,\"ints\":[4,7],\"gabor\":[0.7831407094770138,0.5682214384282183]},{\"function\":\"inpp\",\"inputs\":[1,30],\"real\":0.6413644570625237,\"ints\":[7,1],\"gabor\":[0.5058762447892484,0.331657212424314]},{\"function\":\"keep_solid\",\"inputs\":[9,16],\"real\":0.1950059211427435,\"ints\":[5,4],\"gabor\":[0.6194943567798001,0.4462182900708691]},{\"function\":\"laplacian\",\"inputs\":[8,27],\"real\":0.7487160000031543,\"ints\":[3,15],\"gabor\":[0.7398268143743743,0.9357311884305912]},{\"function\":\"box\",\"inputs\":[8,15],\"real\":-0.7877672608206558,\"ints\":[3,12],\"gabor\":[0.3228800093148938,0.4816383630536163]},{\"function\":\"subtract\",\"inputs\":[6,31],\"real\":-0.7753097288893,\"ints\":[4,0],\"gabor\":[0.631595438166803,0.32417754330028137]},{\"function\":\"inp\",\"inputs\":[31,9],\"real\":-0.28497974563781936,\"ints\":[3,3],\"gabor\":[0.898042429415205,0.8728045836153333]}]}", "{\"nodes\":[{\"function\":\"black_hat\",\"inputs\":[0,4],\"real\":-0.4118995989531773,\"ints\":[1,15],\"gabor\":[0.13470765176084032,0.0850863105537869]},{\"function\":\"distance\",\"inputs\":[6,0],\"real\":0.0026237290234898403,\"ints\":[1,8],\"gabor\":[0.23756930183311153,0.7634686432304769]},{\"function\":\"open\",\"inputs\":[0,7],\"real\":0.6798136194678173,\"ints\":[6,15],\"gabor\":[0.38181889881594167,0.2809282449434174]},{\"function\":\"sobel_mag\",\"inputs\":[1,8],\"real\":0.17722967288915914,\"ints\":[3,12],\"gabor\":[0.3791988868592331,0.3179426352767962]},{\"function\":\"in_range\",\"inputs\":[5,1],\"real\":-0.22718096554316247,\"ints\":[13,12],\"gabor\":[0.5070556224988296,0.22268434067826592]},{\"function\":\"watershed\",\"inputs\":[7,11],\"real\":0.4426307234039317,\"ints\":[7,9],\"gabor\":[0.05515530851224737,0.2977070295929769]},{\"function\":\"threshold\",\"inputs\":[4,6],\"real\":0.027685203040488826,\"ints\":[5,9],\"gabor\":[0.5954657299316646,0.3711477439479207]},{\"function\":\"absdiff\",\"inputs\":[1,9],\"real\":-0.48992268174973796,\"ints\":[14,12],\"gabor\":[0.8640788214250976,0.5719568093932879]},{\"function\":\"threshold\",\"inputs\":[13,6],\"real\":0.05235121691873612,\"ints\":[1,2],\"gabor\":[0.864003158335501,0.6921811269028744]},{\"function\":\"fill_holes\",\"inputs\":[2,6],\"real\":0.9386732616398441,\"ints\":[10,13],\"gabor\":[0.11254801309018814,0.9087450195617239]},{\"function\":\"local_normalize\",\"inputs\":[10,4],\"real\":0.9547099477117702,\"ints\":[3,3],\"gabor\":[0.9270094933366608,0.1156293853478052]},{\"function\":\"sqrt\",\"inputs\":[11,6],\"real\":0.00045682801073976265,\"ints\":[12,5],\"gabor\":[0.785064512480653,0.9390280710600427]},{\"function\":\"sqrt\",\"inputs\":[10,7],\"real\":-0.4253060328669451,\"ints\":[13,14],\"gabor\":[0.5351553196935916,0.284730454746313]},{\"function\":\"dilate\",\"inputs\":[12,19],\"real\":-0.3617708965226649,\"ints\":[13,4],\"gabor\":[0.5866527605610008,0.42149499524686806]},{\"function\":\"laplacian\",\"inputs\":[20,8],\"real\":0.5113235923505397,\"ints\":[14,14],\"gabor\":[0.7290301736902451,0.1269753851982096]},{\"function\":\"add_const\",\"inputs\":[12,18],\"real\":0.6029905965977087,\"ints\":[8,12],\"gabor\":[0.453560338636531,0.14491580704516127]},{\"function\":\"gaussian\",\"inputs\":[17,3],\"real\":-0.909069890907122,\"ints\":[10,14],\"gabor\":[0.10361372555897508,0.9546002057171237]},{\"function\":\"pow\",\"inputs\":[3,14],\"real\":0.26982405600401727,\"ints\":[7,8],\"gabor\":[0.3658756564051504,0.3454951995935678]},{\"function\":\"invert\",\"inputs\":[9,22],\"real\":-0.27375255126707554,\"ints\":[15,7],\"gabor\":[0.8375158046579354,0.15672322353608226]},{\"function\":\"keep_solid\",\"inputs\":[9,19],\"real\":0.055963908233458426,\"ints\":[13,8],\"gabor\":[0.9903838362271702,0.012392243805516623]},{\"function\":\"keep_solid\",\"inputs\":[23,5],\"real\":0.0347682149267774,\"ints\":[14,8],\"gabor\":[0.7333457467629858,0.6730300383268304]},{\"function\":\"sobel_y\",\"inputs\":[8,13],\"real\":0.4847936452260604,\"ints\":[13,14],\"gabor\":[0.04047508045672066,0.7365793417308426]},{\"function\":\"sqrt\",\"inputs\":[16,17],\"real\":0.01927172483506956,\"ints\":[15,9],\"gabor\":[0.5108743797676201,0.9446593311517066]},{\"function\":\"sqrt\",\"inputs\":[0,28],\"real\":-0.860816658303202,\"ints\":[8,6],\"gabor\":[0.9553886897044808,0.5973158655933084]},{\"function\":\"dilate\",\"inputs\":[10,4],\"real\":0.5700155409499179,\"ints\":[4,4],\"gabor\":[0.562871897929706,0.5668760555693617]},{\"function\":\"local_avg\",\"inputs\":[25,7],\"real\":0.9443637346518234,\"ints\":[6,8],\"gabor\":[0.6709117050317335,0.7120082118165996]},{\"function\":\"central\",\"inputs\":[29,3],\"real\":-0.47711988564277075,\"ints\":[9,1],\"gabor\":[0.8797473782250578,0.427066559361059]},{\"function\":\"otsu\",\"inputs\":[9,9],\"real\":0.4300651246571605,\"ints\":[15,2],\"gabor\":[0.34464998553131876,0.5331535677159402]},{\"function\":\"sqrt\",\"inputs\":[7,30],\"real\":-0.9427893953586746,\"ints\":[11,4],\"gabor\":[0.7371402954692037,0.454093626635633]},{\"function\":\"average\",\"inputs\":[35,11],\"real\":-0.2922060949198002,\"ints\":[6,3],\"gabor\":[0.3176457456695636,0.3100369998950687]}]}", "{\"nodes\":[{\"function\":\"adaptive_threshold\",\"inputs\":[5,1],\"real\":-0.5468538456678949,\"ints\":[8,7],\"gabor\":[0.7758399430685536,0.36839330771421097]},{\"function\":\"fill_holes\",\"inputs\":[7,6],\"real\":0.11850709853037333,\"ints\":[3,15],\"gabor\":[0.8040044289267383,0.6135787912590129]},{\"function\":\"multiply\",\"inputs\":[4,0],\"real\":0.44554995192119495,\"ints\":[12,12],\"gabor\":[0.5148716651608074,0.5308869221319237]},{\"function\":\"sobel_x\",\"inputs\":[8,1],\"real\":-0.8600751570135681,\"ints\":[12,13],\"gabor\":[0.397860087572532,0.7510443663385047]},{\"function\":\"add_const\",\"inputs\":[10,1],\"real\":0.2819234548946201,\"ints\":[14,13],\"gabor\":[0.6746637269170201,0.46668650855232885]},{\"function\":\"otsu\",\"inputs\":[7,11],\"real\":0.7137840533863518,\"ints\":[4,0],\"gabor\":[0.9187264825294517,0.6901853436727643]},{\"function\":\"fill_holes\",\"inputs\":[4,6],\"real\":0.43823491251764324,\"ints\":[13,11],\"gabor\":[0.750606414050238,0.7090784067484561]},{\"function\":\"and\",\"inputs\":[12,11],\"real\":-0.33602983585932167,\"ints\":[7,11],\"gabor\":[0.2736861636899235,0.6576098120252691]},{\"function\":\"bilateral\",\"inputs\":[13,14],\"real\":-0.987144961930694,\"ints\":[15,9],\"gabor\":[0.8647436409815454,0.8719655730196241]},{\"function\":\"median\",\"inputs\":[9,6],\"real\":-0.35228835859971763,\"ints\":[10,0],\"gabor\":[0.1800978308686192,0.3767857463129738]},{\"function\":\"median\",\"inputs\":[0,3],\"real\":-0.2541805554836314,\"ints\":[3,10],\"gabor\":[0.8193429749091139,0.58627902203532]},{\"function\":\"hough_circles\",\"inputs\":[12,16],\"real\":-0.020204993647875202,\"ints\":[12,4],\"gabor\":[0.492394201627395,0.6271265572577727]},{\"function\":\"normalize\",\"inputs\":[8,11],\"real\":-0.7810618229775228,\"ints\":[9,3],\"gabor\":[0.35777541736681795,0.8627781900951563]},{\"function\":\"erode\",\"inputs\":[6,0],\"real\":-0.3062024860286261,\"ints\":[5,15],\"gabor\":[0.7185743997478342,0.8096361241681755]},{\"function\":\"central\",\"inputs\":[19,19],\"real\":0.8997545047971345,\"ints\":[9,5],\"gabor\":[0.3687761806784835,0.8032401083207246]},{\"function\":\"skip\",\"inputs\":[2,7],\"real\":-0.5919748936460283,\"ints\":[10,9],\"gabor\":[0.6922184750214415,0.2143199930513664]},{\"function\":\"multiply\",\"inputs\":[8,1],\"real\":-0.749022949577375,\"ints\":[1,7],\"gabor\":[0.8212540138339428,0.21665342277566002]},{\"function\":\"sobel_mag\",\"inputs\":[21,22],\"real\":-0.7038361429304714,\"ints\":[6,3],\"gabor\":[0.19052352848176435,0.7346298072074797]},{\"function\":\"subtract\",\"inputs\":[22,7],\"real\":-0.47420917120939077,\"ints\":[7,15],\"gabor\":[0.7848760666219743,0.7011090433597988]},{\"function\":\"shift_left\",\"inputs\":[19,21],\"real\":0.399128883660016,\"ints\":[8,2],\"gabor\":[0.6428325194564561,0.0038077029253678063]},{\"function\":\"unsharpen\",\"inputs\":[16,6],\"real\":-0.5520979402540398,\"ints\":[10,9],\"gabor\":[0.4642694348201293,0.2689404582736852]},{\"function\":\"keep_aspect\",\"inputs\":[2,19],\"real\":-0.9439685891431342,\"ints\":[5,13],\"gabor\":[0.8361866312375763,0.5057801931932371]},{\"function\":\"threshold_inv\",\"inputs\":[20,9],\"real\":-0.13280588278868288,\"ints\":[3,10],\"gabor\":[0.7002381877163688,0.8924432799212052]},{\"function\":\"distance\",\"inputs\":[3,19],\"real\":-0.09470369261883871,\"ints\":[15,12],\"gabor\":[0.2942825401254916,0.3659625144486367]},{\"function\":\"or\",\"inputs\":[21,25],\"real\":-0.2135700938102345,\"ints\":[15,13],\"gabor\":[0.19599299272400805,0.11964147619797805]},{\"function\":\"erode\",\"inputs\":[30,31],\"real\":-0.8280258004193923,\"ints\":[11,2],\"gabor\":[0.10583436304702665,0.8205220607110559]},{\"function\":\"pow\",\"inputs\":[30,17],\"real\":0.7666143033825921,\"ints\":[4,7],\"gabor\":[0.5376404783439497,0.4930911140612009]},{\"function\":\"local_min\",\"inputs\":[30,7],\"real\":-0.945116289816935,\"ints\":[4,1],\"gabor\":[0.5407570472584597,0.381011846718871]},{\"function\":\"log\",\"inputs\":[20,19],\"real\":0.49942260102337954,\"ints\":[4,10],\"gabor\":[0.5982636321017354,0.5244188736878899]},{\"function\":\"subtract\",\"inputs\":[15,14],\"real\":0.2551283583724131,\"ints\":[3,6],\"gabor\":[0.7958001040781302,0.3895702626793689]}]}", "{\"nodes\":[{\"function\":\"inpp\",\"inputs\":[3,6],\"real\":-0.811493732522734,\"ints\":[4,1],\"gabor\":[0.03535817827713794,0.31912257479341477]},{\"function\":\"adaptive_threshold\",\"inputs\":[0,4],\"real\":-0.3575483516161442,\"ints\":[12,13],\"gabor\":[0.947319608783054,0.5601611258021992]},{\"function\":\"add_const\",\"inputs\":[8,5],\"real\":-0.99797878301022,\"ints\":[11,1],\"gabor\":[0.34945285129230985,0.10074674693569996]},{\"function\":\"threshold\",\"inputs\":[7,0],\"real\":0.8345802103889417,\"ints\":[8,3],\"gabor\":[0.5986132456334969,0.3687454632576852]},{\"function\":\"dilate\",\"inputs\":[9,4],\"real\":0.5080857112514332,\"ints\":[1,10],\"gabor\":[0.4513967063163864,0.6141738563086772]},{\"function\":\"normalize\",\"inputs\":[0,3],\"real\":-0.7734797986417927,\"ints\":[8,0],\"gabor\":[0.30784598310487055,0.5319000731967087]},{\"function\":\"top_hat\",\"inputs\":[3,8],\"real\":-0.17832202696198562,\"ints\":[6,3],\"gabor\":[0.26204500484593374,0.7450729570258152]},{\"function\":\"shift_up\",\"inputs\":[11,1],\"real\":-0.3333436362842459,\"ints\":[5,3],\"gabor\":[0.7731208809174099,0.6264547661772701]},{\"function\":\"otsu_inv\",\"inputs\":[9,0],\"real\":-0.5095176288938208,\"ints\":[0,1],\"gabor\":[0.32456325433598177,0.8810288907405042]},{\"function\":\"box\",\"inputs\":[4,13],\"real\":0.9569294082920772,\"ints\":[5,6],\"gabor\":[0.8574488669690923,0.7029205682579658]},{\"function\":\"normalize\",\"inputs\":[5,2],\"real\":-0.970530359906546,\"ints\":[1,3],\"gabor\":[0.15447757769839932,0.0348224981596823]},{\"function\":\"keep_area\",\"inputs\":[17,4],\"real\":-0.576057954581235,\"ints\":[3,4],\"gabor\":[0.37119093835605144,0.5618933331825624]},{\"function\":\"hough_circles\",\"inputs\":[8,2],\"real\":-0.28552215542952863,\"ints\":[10,14],\"gabor\":[0.40561006287371004,0.5043734172133878]},{\"function\":\"local_min\",\"inputs\":[19,19],\"real\":0.1988055054317992,\"ints\":[15,6],\"gabor\":[0.08601374685944796,0.04252326743804935]},{\"function\":\"unsharpen\",\"inputs\":[5,1],\"real\":-0.12345569295157377,\"ints\":[9,8],\"gabor\":[0.9400916643613086,0.6438421083152646]},{\"function\":\"local_normalize\",\"inputs\":[14,20],\"real\":0.815970753079541,\"ints\":[4,0],\"gabor\":[0.03505870039214476,0.5574445192787261]},{\"function\":\"and\",\"inputs\":[9,21],\"real\":0.5363482146575054,\"ints\":[12,1],\"gabor\":[0.8369823030263608,0.7821866364221124]},{\"function\":\"threshold\",\"inputs\":[13,14],\"real\":0.5231150221358463,\"ints\":[6,6],\"gabor\":[0.78631404302384,0.9943787275778848]},{\"function\":\"top_hat\",\"inputs\":[23,4],\"real\":-0.8563550256940928,\"ints\":[13,6],\"gabor\":[0.7095267351994994,0.7529444407417702]},{\"function\":\"invert\",\"inputs\":[1,4],\"real\":-0.4034342981852639,\"ints\":[10,9],\"gabor\":[0.21094921608633999,0.028552519681490862]},{\"function\":\"open\",\"inputs\":[3,7],\"real\":-0.05153082034608447,\"ints\":[3,0],\"gabor\":[0.8457456486732309,0.5496465964065114]},{\"function\":\"mul_const\",\"inputs\":[16,6],\"real\":-0.23567288508809137,\"ints\":[5,9],\"gabor\":[0.29145369950341493,0.48072250866356225]},{\"function\":\"box\",\"inputs\":[12,20],\"real\":-0.5743611893185125,\"ints\":[1,11],\"gabor\":[0.11919537772845823,0.13333760116935212]},{\"function\":\"inp\",\"inputs\":[15,16],\"real\":0.13599573989399039,\"ints\":[4,6],\"gabor\":[0.5805940769284867,0.36320652608378445]},{\"function\":\"or\",\"inputs\":[29,2],\"real\":0.3556813013327407,\"ints\":[5,13],\"gabor\":[0.7744796716915268,0.10866454013802751]},{\"function\":\"subtract\",\"inputs\":[2,2],\"real\":0.03289961805400665,\"ints\":[0,0],\"gabor\":[0.4215609332413033,0.8699834384546685]},{\"function\":\"erode\",\"inputs\":[20,21],\"real\":0.981780491243287,\"ints\":[0,7],\"gabor\":[0.08962724300714187,0.6164009610142467]},{\"function\":\"watershed\",\"inputs\":[31,8],\"real\":0.9866949926588191,\"ints\":[6,4],\"gabor\":[0.6648741932574962,0.6625285638201053]},{\"function\":\"in_range\",\"inputs\":[13,13],\"real\":0.729041605273093,\"ints\":[6,7],\"gabor\":[0.7985665840210201,0.9808484269815125]},{\"function\":\"adaptive_threshold\",\"inputs\":[28,21],\"real\":0.7002138200199024,\"ints\":[11,1],\"gabor\":[0.10523799604969009,0.7962021262443886]}]}", "{\"nodes\":[{\"function\":\"sqrt\",\"inputs\":[4,1],\"real\":0.544626659224869,\"ints\":[6,5],\"gabor\":[0.7371560746401922,0.6420518528410684]},{\"function\":\"min\",\"inputs\":[2,2],\"real\":0.6077455343512534,\"ints\":[10,12],\"gabor\":[0.2385852643813393,0.5068668703400689]},{\"function\":\"laplacian\",\"inputs\":[8,5],\"real\":0.5437015658044211,\"ints\":[9,14],\"gabor\":[0.30822322627734344,0.9925713718820215]},{\"function\":\"threshold\",\"inputs\":[1,1],\"real\":-0.11189533015804809,\"ints\":[4,1],\"gabor\":[0.15455833426248966,0.32043076646759006]},{\"function\":\"or\",\"inputs\":[7,7],\"real\":-0.25807833481654274,\"ints\":[0,6],\"gabor\":[0.18742474570447132,0.33729259619484075]},{\"function\":\"rescale\",\"inputs\":[6,8],\"real\":0.3642442131864847,\"ints\":[8,10],\"gabor\":[0.09984171643465789,0.20263580146391202]},{\"function\":\"distance\",\"inputs\":[2,0],\"real\":-0.9108672129151425,\"ints\":[11,11],\"gabor\":[0.24104386414967838,0.432298731772605]},{\"function\":\"keep_round\",\"inputs\":[0,9],\"real\":0.5437603874471679,\"ints\":[14,13],\"gabor\":[0.0423032587286607,0.8320961737282508]},{\"function\":\"central\",\"inputs\":[14,9],\"real\":0.7335941827432348,\"ints\":[7,6],\"gabor\":[0.8219360557535984,0.6568716528322054]},{\"function\":\"hough_circles\",\"inputs\":[2,3],\"real\":0.2463186904988639,\"ints\":[6,5],\"gabor\":[0.4420789128067055,0.13507100967739571]},{\"function\":\"watershed\",\"inputs\":[2,16],\"real\":0.8121269921201422,\"ints\":[12,13],\"gabor\":[0.1906204143794421,0.5700526692568844]},{\"function\":\"inpp\",\"inputs\":[6,11],\"real\":0.7419788062593393,\"ints\":[12,5],\"gabor\":[0.03603600123436079,0.5175038943809447]},{\"function\":\"sqrt\",\"inputs\":[3,14],\"real\":-0.32850468284390466,\"ints\":[7,6],\"gabor\":[0.5182168982532127,0.2158322477046799]},{\"function\":\"sobel_y\",\"inputs\":[4,13],\"real\":0.6912012795921081,\"ints\":[4,6],\"gabor\":[0.6046977591391789,0.6237087312267557]},{\"function\":\"open\",\"inputs\":[19,4],\"real\":0.05011785259541135,\"ints\":[6,13],\"gabor\":[0.9423832663942227,0.5284234555889722]},{\"function\":\"watershed\",\"inputs\":[19,7],\"real\":0.5572717443103601,\"ints\":[5,0],\"gabor\":[0.10478211824362926,0.24691023112194488]},{\"function\":\"otsu\",\"inputs\":[18,2],\"real\":-0.7963347674777101,\"ints\":[7,5],\"gabor\":[0.13039471376064404,0.11217742270433195]},{\"function\":\"shift_up\",\"inputs\":[20,0],\"real\":0.24350761122492814,\"ints\":[15,13],\"gabor\":[0.7995858717161402,0.4409016456731836]},{\"function\":\"hough_circles\",\"inputs\":[12,7],\"real\":-0.564915995108465,\"ints\":[6,14],\"gabor\":[0.9061746865682556,0.9111409737649974]},{\"function\":\"central\",\"inputs\":[1,11],\"real\":0.7669401902671176,\"ints\":[4,3],\"gabor\":[0.6763271606247612,0.07622978047878148]},{\"function\":\"morph_gradient\",\"inputs\":[25,23],\"real\":-0.5296447238289135,\"ints\":[1,14],\"gabor\":[0.0020462249996549,0.4210116231877077]},{\"function\":\"mul_const\",\"inputs\":[3,12],\"real\":0.04791758358654885,\"ints\":[13,11],\"gabor\":[0.9000290908843154,0.7235994918479871]},{\"function\":\"sqrt\",\"inputs\":[19,20],\"real\":-0.31200008493578846,\"ints\":[4,9],\"gabor\":[0.9672941144563938,0.9072953337430654]},{\"function\":\"gaussian\",\"inputs\":[18,13],\"real\":0.22521422904712862,\"ints\":[6,9],\"gabor\":[0.8555993550793193,0.1447951694875127]},{\"function\":\"hough_lines\",\"inputs\":[22,13],\"real\":0.2748481073978808,\"ints\":[3,3],\"gabor\":[0.3205922973479709,0.6430761820165147]},{\"function\":\"local_max\",\"inputs\":[18,19],\"real\":0.8496664933799445,\"ints\":[9,9],\"gabor\":[0.7564868329614187,0.8593191588459681]},{\"function\":\"sobel_x\",\"inputs\":[21,15],\"real\":0.23528107087280148,\"ints\":[6,2],\"gabor\":[0.5305197548245784,0.3119396712252209]},{\"function\":\"hough_circles\",\"inputs\":[6,8],\"real\":-0.5950345779669526,\"ints\":[14,8],\"gabor\":[0.27318457721500056,0.7795180924065468]},{\"function\":\"dilate\",\"inputs\":[5,9],\"real\":0.2616671396442318,\"ints\":[5,9],\"gabor\":[0.6321359473555459,0.21832533445721602]},{\"function\":\"invert\",\"inputs\":[32,20],\"real\":-0.9431995374072062,\"ints\":[6,6],\"gabor\":[0.8663759474797821,0.4632881072068624]}]}", "{\"nodes\":[{\"function\":\"gabor\",\"inputs\":[2,1],\"real\":0.23964392221522557,\"ints\":[0,9],\"gabor\":[0.5461524155314996,0.13519833857480412]},{\"function\":\"add_const\",\"inputs\":[1,4],\"real\":-0.9592597586844698,\"ints\":[4,6],\"gabor\":[0.8677973217209813,0.21266644735537832]},{\"function\":\"local_avg\",\"inputs\":[4,5],\"real\":0.4481452997613844,\"ints\":[0,7],\"gabor\":[0.38760832285691693,0.32367226945180283]},{\"function\":\"sqrt\",\"inputs\":[2,3],\"real\":0.8028765035559067,\"ints\":[13,4],\"gabor\":[0.5629209946606617,0.5154558257004365]},{\"function\":\"local_max\",\"inputs\":[1,8],\"real\":0.516516818289996,\"ints\":[14,9],\"gabor\":[0.225513858421863,0.7458789300146966]},{\"function\":\"local_normalize\",\"inputs\":[6,4],\"real\":0.0491265921494759,\"ints\":[3,14],\"gabor\":[0.03593479804608268,0.7144343218615492]},{\"function\":\"morph_gradient\",\"inputs\":[7,1],\"real\":-0.1515188942655974,\"ints\":[12,2],\"gabor\":[0.8693161686192494,0.9468298176248235]},{\"function\":\"skip\",\"inputs\":[5,4],\"real\":-0.503833466146316,\"ints\":[11,14],\"gabor\":[0.21869727121667282,0.7583188974799246]},{\"function\":\"keep_area\",\"inputs\":[4,9],\"real\":-0.08291892493014608,\"ints\":[9,8],\"gabor\":[0.9908442142742875,0.9533366019562926]},{\"function\":\"mul_const\",\"inputs\":[6,6],\"real\":0.9279395784047981,\"ints\":[4,10],\"gabor\":[0.5987405292781955,0.28893582359582415]},{\"function\":\"local_min\",\"inputs\":[1,14],\"real\":-0.6413587780135122,\"ints\":[14,0],\"gabor\":[0.738549920111816,0.5077447835479545]},{\"function\":\"shift_right\",\"inputs\":[11,5],\"real\":-0.3083510082532137,\"ints\":[14,13],\"gabor\":[0.2365699444630529,0.47771948172127576]},{\"function\":\"central\",\"inputs\":[15,10],\"real\":0.1606561654327674,\"ints\":[11,5],\"gabor\":[0.07354544358338266,0.3575728938031373]},{\"function\":\"local_max\",\"inputs\":[1,12],\"real\":-0.20417054678263336,\"ints\":[3,0],\"gabor\":[0.7868618324975534,0.07772833946148383]},{\"function\":\"gaussian\",\"inputs\":[1,12],\"real\":-0.3895436672612873,\"ints\":[4,4],\"gabor\":[0.1941134277926002,0.6095741184644534]},{\"function\":\"hough_lines\",\"inputs\":[15,20],\"real\":0.9932747733805307,\"ints\":[4,2],\"gabor\":[0.9112542370733874,0.03117860266083672]},{\"function\":\"shift_up\",\"inputs\":[15,13],\"real\":0.9390020401626944,\"ints\":[10,3],\"gabor\":[0.5757206142908071,0.9839230480186145]},{\"function\":\"keep_aspect\",\"inputs\":[11,16],\"real\":0.437074022763845,\"ints\":[13,8],\"gabor\":[0.320671883726553,0.7817388637927007]},{\"function\":\"local_max\",\"inputs\":[21,11],\"real\":0.2708314129461731,\"ints\":[5,15],\"gabor\":[0.7829906651138376,0.44683412069297535]},{\"function\":\"unsharpen\",\"inputs\":[8,21],\"real\":-0.6568032421985284,\"ints\":[6,1],\"gabor\":[0.2826995122500977,0.11271704182538289]},{\"function\":\"local_normalize\",\"inputs\":[5,23],\"real\":-0.3010714985651912,\"ints\":[0,11],\"gabor\":[0.5669489408866526,0.2709049170433393]},{\"function\":\"add_const\",\"inputs\":[22,5],\"real\":-0.981481148374924,\"ints\":[1,11],\"gabor\":[0.45279754122753446,0.14686164745478414]},{\"function\":\"absdiff\",\"inputs\":[16,12],\"real\":-0.9881193127761732,\"ints\":[13,12],\"gabor\":[0.04720656381578747,0.7039977528283932]},{\"function\":\"local_max\",\"inputs\":[23,10],\"real\":0.5456950379194914,\"ints\":[7,15],\"gabor\":[0.7828368263502685,0.8966549274550148]},{\"function\":\"morph_gradient\",\"inputs\":[28,2],\"real\":-0.5236261590011213,\"ints\":[14,1],\"gabor\":[0.20151318936302953,0.2187078085583818]},{\"function\":\"local_max\",\"inputs\":[12,22],\"real\":0.6915565562003754,\"ints\":[6,2],\"gabor\":[0.14462908622417459,0.39848149392462306]},{\"function\":\"in_range\",\"inputs\":[11,14],\"real\":-0.9776770809289359,\"ints\":[4,5],\"gabor\":[0.6253398845372391,0.4798761526492925]},{\"function\":\"watershed\",\"inputs\":[24,13],\"real\":0.8550704888297305,\"ints\":[14,6],\"gabor\":[0.0481737326815288,0.34208144126633777]},{\"function\":\"and\",\"inputs\":[5,24],\"real\":0.29852641625717213,\"ints\":[9,1],\"gabor\":[0.30939062507385007,0.3145465160520595]},{\"function\":\"watershed\",\"inputs\":[21,7],\"real\":-0.9002151527924642,\"ints\":[8,10],\"gabor\":[0.3846462113227249,0.12913628865138693]}]}", "{\"nodes\":[{\"function\":\"open\",\"inputs\":[3,4],\"real\":-0.29258724868086494,\"ints\":[8,7],\"gabor\":[0.7475085535714721,0.47100222303688155]},{\"function\":\"normalize\",\"inputs\":[4,2],\"real\":-0.8334219042890907,\"ints\":[9,14],\"gabor\":[0.6111983097304388,0.5171823389577657]},{\"function\":\"open\",\"inputs\":[2,8],\"real\":0.3813541159580325,\"ints\":[5,13],\"gabor\":[0.738650521962336,0.9057587113811927]},{\"function\":\"sobel_y\",\"inputs\":[9,8],\"real\":-0.7173926298853086,\"ints\":[10,12],\"gabor\":[0.8685277237611322,0.1898142756514638]},{\"function\":\"skip\",\"inputs\":[1,6],\"real\":-0.22809986530383863,\"ints\":[6,11],\"gabor\":[0.15804292397158748,0.7598962677199832]},{\"function\":\"largest\",\"inputs\":[9,8],\"real\":0.8208492325325176,\"ints\":[2,10],\"gabor\":[0.03034194123836964,0.5652257569089645]},{\"function\":\"log\",\"inputs\":[0,4],\"real\":-0.5893916819952572,\"ints\":[2,7],\"gabor\":[0.4259174989270651,0.4056053361851293]},{\"function\":\"bilateral\",\"inputs\":[10,6],\"real\":0.8390644174231512,\"ints\":[15,6],\"gabor\":[0.8359728504541926,0.9658450391893292]},{\"function\":\"average\",\"inputs\":[13,0],\"real\":0.13930807384498367,\"ints\":[8,10],\"gabor\":[0.9041236783620368,0.22205958002117643]},{\"function\":\"laplacian\",\"inputs\":[5,4],\"real\":0.33044266912174214,\"ints\":[3,5],\"gabor\":[0.09674003528654906,0.31793814329852843]},{\"function\":\"dilate\",\"inputs\":[8,4],\"real\":-0.6227469365597011,\"ints\":[1,9],\"gabor\":[0.1776890027920992,0.014425531086542653]},{\"function\":\"central\",\"inputs\":[8,16],\"real\":0.8494284849832465,\"ints\":[3,9],\"gabor\":[0.9489217593662007,0.0979247298524879]},{\"function\":\"keep_aspect\",\"inputs\":[13,9],\"real\":0.14095517926996193,\"ints\":[3,11],\"gabor\":[0.6648790463401899,0.40441044469319887]},{\"function\":\"pow\",\"inputs\":[11,3],\"real\":-0.07450854872175983,\"ints\":[9,1],\"gabor\":[0.16876558935169528,0.9472334590582077]},{\"function\":\"subtract\",\"inputs\":[4,15],\"real\":-0.05680502971875434,\"ints\":[1,3],\"gabor\":[0.017058239511713813,0.6024089208466341]},{\"function\":\"rescale\",\"inputs\":[21,8],\"real\":0.45779179427999894,\"ints\":[6,13],\"gabor\":[0.6662576765189325,0.09258081053357925]},{\"function\":\"normalize\",\"inputs\":[8,8],\"real\":-0.2561248399839591,\"ints\":[13,14],\"gabor\":[0.9417077355091772,0.6359969243866304]},{\"function\":\"threshold\",\"inputs\":[23,14],\"real\":-0.01068744854081416,\"ints\":[0,7],\"gabor\":[0.10234968948217471,0.18827260251689926]},{\"function\":\"inpp\",\"inputs\":[13,2],\"real\":0.3813764309672001,\"ints\":[8,7],\"gabor\":[0.6587166501963737,0.033121890883626826]},{\"function\":\"in_range\",\"inputs\":[11,5],\"real\":-0.6874164665492817,\"ints\":[13,12],\"gabor\":[0.05383195691498632,0.10811494842997882]},{\"function\":\"skip\",\"inputs\":[25,13],\"real\":0.6900412416664237,\"ints\":[1,13],\"gabor\":[0.2508775086252506,0.8613885238921035]},{\"function\":\"sobel_y\",\"inputs\":[19,24],\"real\":-0.8117056043876332,\"ints\":[6,5],\"gabor\":[0.26847932728236357,0.8442974103550034]},{\"function\":\"top_hat\",\"inputs\":[11,12],\"real\":-0.04234678687960258,\"ints\":[1,9],\"gabor\":[0.3393741791337508,0.03514449541439868]},{\"function\":\"sobel_mag\",\"inputs\":[24,13],\"real\":0.9854245698647324,\"ints\":[15,14],\"gabor\":[0.48831888668931533,0.6496677023364639]},{\"function\":\"shift_left\",\"inputs\":[4,10],\"real\":0.64611453856724,\"ints\":[0,12],\"gabor\":[0.7806896617167003,0.025296416694584822]},{\"function\":\"rescale\",\"inputs\":[13,24],\"real\":0.921203865515555,\"ints\":[7,7],\"gabor\":[0.8121053472147439,0.06674118501164106]},{\"function\":\"pow\",\"inputs\":[5,27],\"real\":0.3753345828917487,\"ints\":[8,1],\"gabor\":[0.14742740967131418,0.7243319415147453]},{\"function\":\"keep_area\",\"inputs\":[18,19],\"real\":-0.39387801569398206,\"ints\":[14,13],\"gabor\":[0.6046445498604649,0.3499268636861177]},{\"function\":\"unsharpen\",\"inputs\":[27,8],\"real\":0.9616397451381746,\"ints\":[11,5],\"gabor\":[0.6283812325902276,0.7214636276483324]},{\"function\":\"exp\",\"inputs\":[9,6],\"real\":0.5526418331948735,\"ints\":[11,12],\"gabor\":[0.5551403048588088,0.11798526059551362]}]}", "{\"nodes\":[{\"function\":\"gabor\",\"inputs\":[3,5],\"real\":-0.012674142398225285,\"ints\":[9,3],\"gabor\":[0.40297480362544835,0.7711251168752349]},{\"function\":\"open\",\"inputs\":[5,3],\"real\":0.20462584131881023,\"ints\":[11,2],\"gabor\":[0.8984844015298299,0.7292592488987253]},{\"function\":\"gabor\",\"inputs\":[1,6],\"real\":-0.14034388692760036,\"ints\":[11,2],\"gabor\":[0.16765745930528153,0.5514104068433512]},{\"function\":\"keep_solid\",\"inputs\":[9,9],\"real\":0.5924748983428612,\"ints\":[13,8],\"gabor\":[0.7682502135001732,0.298613490218109]},{\"function\":\"min\",\"inputs\":[3,1],\"real\":0.6962738074550296,\"ints\":[2,12],\"gabor\":[0.10942336993797164,0.7989933995942504]},{\"function\":\"rescale\",\"inputs\":[4,6],\"real\":-0.9436286902508386,\"ints\":[4,10],\"gabor\":[0.8107434245157255,0.998255174961848]},{\"function\":\"const\",\"inputs\":[5,9],\"real\":0.9156310358077695,\"ints\":[6,1],\"gabor\":[0.9302804609514859,0.969747279294046]},{\"function\":\"inp\",\"inputs\":[1,10],\"real\":0.8816887406624412,\"ints\":[0,15],\"gabor\":[0.1865816888579921,0.3112713580634625]},{\"function\":\"central\",\"inputs\":[1,3],\"real\":0.26552137048912927,\"ints\":[13,8],\"gabor\":[0.5811202054233642,0.5226426154837314]},{\"function\":\"multiply\",\"inputs\":[11,1],\"real\":-0.5886983562059513,\"ints\":[6,13],\"gabor\":[0.7977105382339016,0.8083025157413481]},{\"function\":\"local_normalize\",\"inputs\":[11,4],\"real\":0.03139524207980404,\"ints\":[6,13],\"gabor\":[0.5327185888233921,0.7316882717907269]},{\"function\":\"absdiff\",\"inputs\":[9,1],\"real\":-0.6020763113330534,\"ints\":[15,12],\"gabor\":[0.08948628953030369,0.8944938037487888]},{\"function\":\"central\",\"inputs\":[16,9],\"real\":0.37529336885475795,\"ints\":[14,10],\"gabor\":[0.25524955261496585,0.8983840710820246]},{\"function\":\"otsu_inv\",\"inputs\":[15,5],\"real\":-0.44097714037779,\"ints\":[2,2],\"gabor\":[0.8385026413821037,0.4593138218063044]},{\"function\":\"local_max\",\"inputs\":[6,7],\"real\":-0.4591416146751688,\"ints\":[8,6],\"gabor\":[0.38435348380391576,0.4976743102211023]},{\"function\":\"bilateral\",\"inputs\":[1,0],\"real\":-0.49431634398380053,\"ints\":[6,1],\"gabor\":[0.7864186218246387,0.6881958922815548]},{\"function\":\"shift_up\",\"inputs\":[18,12],\"real\":-0.9425404009497953,\"ints\":[8,15],\"gabor\":[0.5386839217813173,0.9423715178025933]},{\"function\":\"laplacian\",\"inputs\":[13,16],\"real\":-0.8578981027385355,\"ints\":[5,7],\"gabor\":[0.5222319919537624,0.49939138311472564]},{\"function\":\"bilateral\",\"inputs\":[7,24],\"real\":0.04328880088324505,\"ints\":[8,7],\"gabor\":[0.8541378704350355,0.9583550480566734]},{\"function\":\"add_const\",\"inputs\":[3,17],\"real\":-0.786568540707345,\"ints\":[3,12],\"gabor\":[0.2701859953956329,0.0729765783407541]},{\"function\":\"pow\",\"inputs\":[19,24],\"real\":-0.6043194166221286,\"ints\":[14,12],\"gabor\":[0.17783571143713095,0.7175228578835628]},{\"function\":\"const\",\"inputs\":[19,2],\"real\":0.188230059715484,\"ints\":[10,7],\"gabor\":[0.7772135426878102,0.8769452763648207]},{\"function\":\"add\",\"inputs\":[18,9],\"real\":0.4095333985477292,\"ints\":[5,15],\"gabor\":[0.7520904948069753,0.08951463984472441]},{\"function\":\"pow\",\"inputs\":[25,2],\"real\":0.41142745012020576,\"ints\":[6,15],\"gabor\":[0.28662016629995524,0.33692136406481743]},{\"function\":\"threshold_inv\",\"inputs\":[21,25],\"real\":0.4234211505399448,\"ints\":[10,9],\"gabor\":[0.540338112339007,0.6742523157744886]},{\"function\":\"add_const\",\"inputs\":[4,25],\"real\":-0.17756814802023468,\"ints\":[15,7],\"gabor\":[0.4145395922127204,0.5053633181737145]},{\"function\":\"keep_round\",\"inputs\":[15,16],\"real\":-0.38783205419332223,\"ints\":[14,6],\"gabor\":[0.364122082817095,0.4946195411539118]},{\"function\":\"keep_solid\",\"inputs\":[20,31],\"real\":-0.8336468294731629,\"ints\":[15,15],\"gabor\":[0.16896912813223874,0.5358748494314787]},{\"function\":\"sqrt\",\"inputs\":[20,10],\"real\":0.24262186628266758,\"ints\":[8,11],\"gabor\":[0.32855067031768703,0.8629410016720651]},{\"function\":\"and\",\"inputs\":[28,32],\"real\":0.5784361287783781,\"ints\":[1,1],\"gabor\":[0.5213791607428941,0.8956872210868492]}]}", "{\"nodes\":[{\"function\":\"otsu\",\"inputs\":[6,6],\"real\":0.7280041088367541,\"ints\":[6,10],\"gabor\":[0.8354067145860666,0.619274760754349]},{\"function\":\"keep_round\",\"inputs\":[0,0],\"real\":0.8370129255206846,\"ints\":[12,15],\"gabor\":[0.20498950283174366,0.49287066911059196]},{\"function\":\"rescale\",\"inputs\":[0,8],\"real\":-0.23507924152313242,\"ints\":[4,1],\"gabor\":[0.4950846862550857,0.03846753096947242]},{\"function\":\"exp\",\"inputs\":[8,0],\"real\":-0.9658141867013166,\"ints\":[5,8],\"gabor\":[0.7561087435731533,0.05084012938186233]},{\"function\":\"subtract\",\"inputs\":[3,4],\"real\":-0.39850888309073396,\"ints\":[11,0],\"gabor\":[0.06204867843433437,0.05638911720299489]},{\"function\":\"sobel_x\",\"inputs\":[1,5],\"real\":-0.32144542041539337,\"ints\":[4,7],\"gabor\":[0.18637116220019978,0.3121689258869129]},{\"function\":\"adaptive_threshold\",\"inputs\":[8,2],\"real\":0.31868921476653034,\"ints\":[5,0],\"gabor\":[0.9233158581378689,0.6252487173743926]},{\"function\":\"adaptive_threshold\",\"inputs\":[11,3],\"real\":-0.8721664849221384,\"ints\":[15,14],\"gabor\":[0.4372512248027991,0.3445019505685407]},{\"function\":\"inp\",\"inputs\":[6,1],\"real\":-0.7758387028599727,\"ints\":[14,8],\"gabor\":[0.4921195518648305,0.4866922625686836]},{\"function\":\"add_const\",\"inputs\":[9,1],\"real\":-0.7313321351659998,\"ints\":[7,8],\"gabor\":[0.8204802384633496,0.7937247474698679]},{\"function\":\"average\",\"inputs\":[10,14],\"real\":0.3438552635054455,\"ints\":[10,6],\"gabor\":[0.6316539696768357,0.4720407764550636]},{\"function\":\"open\",\"inputs\":[0,8],\"real\":0.8303600493365639,\"ints\":[4,7],\"gabor\":[0.5066993754140612,0.10278404875030978]},{\"function\":\"sobel_mag\",\"inputs\":[3,6],\"real\":0.10840974380300539,\"ints\":[3,5],\"gabor\":[0.08134338397836971,0.11493252324676662]},{\"function\":\"mul_const\",\"inputs\":[6,6],\"real\":-0.3844771474792572,\"ints\":[10,4],\"gabor\":[0.2193220554818529,0.5536455451355404]},{\"function\":\"rescale\",\"inputs\":[11,6],\"real\":0.5061668048088044,\"ints\":[11,0],\"gabor\":[0.8393507649881267,0.3577705393373225]},{\"function\":\"rescale\",\"inputs\":[4,6],\"real\":0.37826627475951513,\"ints\":[14,11],\"gabor\":[0.01127578560531739,0.9787180767308041]},{\"function\":\"equalize_hist\",\"inputs\":[14,0],\"real\":0.10262648742255687,\"ints\":[0,0],\"gabor\":[0.6280376212313925,0.5457094124885875]},{\"function\":\"threshold_inv\",\"inputs\":[9,9],\"real\":-0.04019444319055454,\"ints\":[10,4],\"gabor\":[0.5924084712717286,0.6390100563928787]},{\"function\":\"gaussian\",\"inputs\":[20,17],\"real\":-0.6590840023518574,\"ints\":[6,8],\"gabor\":[0.19009557950529965,0.2861186181423716]},{\"function\":\"keep_round\",\"inputs\":[8,1],\"real\":-0.7815744116770533,\"ints\":[3,7],\"gabor\":[0.6181048579893564,0.7405749651582401]},{\"function\":\"black_hat\",\"inputs\":[6,7],\"real\":-0.9564369820529666,\"ints\":[5,7],\"gabor\":[0.6663384279012443,0.3829734670003646]},{\"function\":\"sobel_mag\",\"inputs\":[19,8],\"real\":-0.617227966917878,\"ints\":[10,13],\"gabor\":[0.885535975254109,0.6127487985022664]},{\"function\":\"dilate\",\"inputs\":[6,28],\"real\":-0.23218675630685004,\"ints\":[12,13],\"gabor\":[0.7585516578795244,0.0792745841106215]},{\"function\":\"invert\",\"inputs\":[1,17],\"real\":-0.41238399333895304,\"ints\":[4,7],\"gabor\":[0.7697260033906739,0.345701010500155]},{\"function\":\"max\",\"inputs\":[20,19],\"real\":-0.0938606048496271,\"ints\":[10,5],\"gabor\":[0.06370829273498635,0.30190071826620524]},{\"function\":\"or\",\"inputs\":[30,25],\"real\":-0.5238771949091094,\"ints\":[0,13],\"gabor\":[0.47130842247938154,0.8638059392978856]},{\"function\":\"inpp\",\"inputs\":[29,9],\"real\":0.05952425271506634,\"ints\":[7,5],\"gabor\":[0.1989571604266358,0.6289065237501483]},{\"function\":\"mul_const\",\"inputs\":[26,4],\"real\":0.38938416951482413,\"ints\":[9,4],\"gabor\":[0.25593737205115996,0.08700781671556856]},{\"function\":\"sobel_mag\",\"inputs\":[34,20],\"real\":0.5015261479862243,\"ints\":[14,15],\"gabor\":[0.4890739893727616,0.12141934578924185]},{\"function\":\"shift_down\",\"inputs\":[32,8],\"real\":0.956750695415185,\"ints\":[15,9],\"gabor\":[0.7012418660608635,0.4842696283489847]}]}", "{\"nodes\":[{\"function\":\"threshold\",\"inputs\":[4,2],\"real\":-0.6030863670677795,\"ints\":[13,10],\"gabor\":[0.3129451542606192,0.5602958502229176]},{\"function\":\"shift_left\",\"inputs\":[3,7],\"real\":0.8677048332393618,\"ints\":[13,10],\"gabor\":[0.08888346712421358,0.5040118853629354]},{\"function\":\"exp\",\"inputs\":[2,8],\"real\":-0.7029241533979986,\"ints\":[13,4],\"gabor\":[0.029185084645412918,0.720599614161384]},{\"function\":\"and\",\"inputs\":[7,2],\"real\":0.5837947354443918,\"ints\":[11,4],\"gabor\":[0.5594016913507909,0.6631096037743265]},{\"function\":\"threshold_inv\",\"inputs\":[4,6],\"real\":-0.7828079717606968,\"ints\":[0,1],\"gabor\":[0.6119181770016933,0.34093749731715706]},{\"function\":\"threshold_inv\",\"inputs\":[8,6],\"real\":0.7157207277998725,\"ints\":[10,4],\"gabor\":[0.18851457877995448,0.5230563291197212]},{\"function\":\"top_hat\",\"inputs\":[2,9],\"real\":-0.44244080318937096,\"ints\":[7,5],\"gabor\":[0.533420486185523,0.06498824581629181]},{\"function\":\"rescale\",\"inputs\":[6,11],\"real\":-0.7357674401411725,\"ints\":[6,13],\"gabor\":[0.975135023706464,0.4413087428740732]},{\"function\":\"canny\",\"inputs\":[8,5],\"real\":0.8168993457114819,\"ints\":[1,0],\"gabor\":[0.40531703087041016,0.22871380538204145]},{\"function\":\"mul_const\",\"inputs\":[5,6],\"real\":-0.05298672685421124,\"ints\":[14,9],\"gabor\":[0.4631789347961477,0.42759290750581713]},{\"function\":\"shift_up\",\"inputs\":[3,0],\"real\":0.4183061871102227,\"ints\":[14,2],\"gabor\":[0.3523255351892858,0.6476082579188713]},{\"function\":\"in_range\",\"inputs\":[8,7],\"real\":0.5858871714145506,\"ints\":[8,7],\"gabor\":[0.7417503991602226,0.4171269975003158]},{\"function\":\"keep_solid\",\"inputs\":[10,18],\"real\":0.36652103323965024,\"ints\":[12,5],\"gabor\":[0.5291474195468768,0.8747081392783047]},{\"function\":\"otsu_inv\",\"inputs\":[10,14],\"real\":0.33310453777386595,\"ints\":[15,14],\"gabor\":[0.8979086511821424,0.36689310919321816]},{\"function\":\"median\",\"inputs\":[8,18],\"real\":-0.5148549414730201,\"ints\":[8,12],\"gabor\":[0.43808298850188243,0.13782526270759]},{\"function\":\"erode\",\"inputs\":[4,9],\"real\":-0.2891291345773994,\"ints\":[1,15],\"gabor\":[0.33257857023229676,0.9395134302976536]},{\"function\":\"exp\",\"inputs\":[0,1],\"real\":-0.08510474772385335,\"ints\":[14,15],\"gabor\":[0.11622662572702902,0.5709241967258423]},{\"function\":\"min\",\"inputs\":[1,8],\"real\":-0.5921656781261788,\"ints\":[11,7],\"gabor\":[0.0912366498318764,0.4352271410898767]},{\"function\":\"skip\",\"inputs\":[5,5],\"real\":-0.6386551460799699,\"ints\":[0,2],\"gabor\":[0.5405370018987747,0.8974897957862549]},{\"function\":\"max\",\"inputs\":[25,20],\"real\":-0.11786929213712405,\"ints\":[9,3],\"gabor\":[0.3599361490539339,0.3654010479712808]},{\"function\":\"fill_holes\",\"inputs\":[24,24],\"real\":-0.218332855436719,\"ints\":[4,5],\"gabor\":[0.019355279747846676,0.07564043965507539]},{\"function\":\"shift_down\",\"inputs\":[13,15],\"real\":-0.28361542702254905,\"ints\":[9,7],\"gabor\":[0.591103435697435,0.17272639885822239]},{\"function\":\"adaptive_threshold\",\"inputs\":[11,7],\"real\":0.012064169885500409,\"ints\":[1,13],\"gabor\":[0.6397963721658295,0.948791489341068]},{\"function\":\"local_max\",\"inputs\":[3,9],\"real\":0.23753182557131902,\"ints\":[8,4],\"gabor\":[0.6892058038099236,0.6607569695712243]},{\"function\":\"inp\",\"inputs\":[16,30],\"real\":-0.4266097835041549,\"ints\":[1,0],\"gabor\":[0.9815466313709182,0.8224963221408401]},{\"function\":\"local_normalize\",\"inputs\":[5,14],\"real\":-0.5860909963161394,\"ints\":[13,10],\"gabor\":[0.5387828193017494,0.5719598795026124]},{\"function\":\"invert\",\"inputs\":[26,3],\"real\":0.09023572881409603,\"ints\":[7,11],\"gabor\":[0.22181305564774445,0.9971857872364236]},{\"function\":\"otsu\",\"inputs\":[30,19],\"real\":-0.4053282218692398,\"ints\":[5,10],\"gabor\":[0.49068284838354237,0.05688138906740248]},{\"function\":\"canny\",\"inputs\":[27,20],\"real\":0.7217449863707563,\"ints\":[9,11],\"gabor\":[0.23211840083681934,0.45025735142968304]},{\"function\":\"laplacian\",\"inputs\":[14,21],\"real\":-0.9369087688590323,\"ints\":[6,14],\"gabor\":[0.6218567776222104,0.14204235312475522]}]}", "{\"nodes\":[{\"function\":\"average\",\"inputs\":[1,6],\"real\":-0.9978090227128371,\"ints\":[11,15],\"gabor\":[0.4779860303085144,0.7052952584046979]},{\"function\":\"shift_up\",\"inputs\":[3,3],\"real\":0.47604712821567485,\"ints\":[5,2],\"gabor\":[0.06739891640153206,0.6283443270448816]},{\"function\":\"absdiff\",\"inputs\":[4,1],\"real\":0.7687070691370166,\"ints\":[6,8],\"gabor\":[0.8003336421642704,0.35889900776362227]},{\"function\":\"local_max\",\"inputs\":[1,3],\"real\":-0.3732669765285248,\"ints\":[14,4],\"gabor\":[0.8213702059269596,0.6614594548204438]},{\"function\":\"absdiff\",\"inputs\":[8,3],\"real\":0.136691918396473,\"ints\":[15,6],\"gabor\":[0.004284102406128643,0.49926136638172935]},{\"function\":\"dilate\",\"inputs\":[8,6],\"real\":0.4840981970250646,\"ints\":[3,4],\"gabor\":[0.26364754378507316,0.9178405111845012]},{\"function\":\"laplacian\",\"inputs\":[1,1],\"real\":-0.42022476662468566,\"ints\":[13,4],\"gabor\":[0.4425044290926172,0.7058999861251347]},{\"function\":\"local_avg\",\"inputs\":[4,10],\"real\":-0.14062790075350895,\"ints\":[11,5],\"gabor\":[0.6036114472240177,0.32249336463154843]},{\"function\":\"rescale\",\"inputs\":[8,9],\"real\":-0.9780456039317325,\"ints\":[10,2],\"gabor\":[0.5002572158985337,0.8168507438667341]},{\"function\":\"threshold_inv\",\"inputs\":[3,10],\"real\":-0.26545599355870886,\"ints\":[1,1],\"gabor\":[0.6578168361141827,0.0596330202004558]},{\"function\":\"const\",\"inputs\":[5,12],\"real\":-0.18454667224890686,\"ints\":[2,8],\"gabor\":[0.1770908461888523,0.5965303558909527]},{\"function\":\"mul_const\",\"inputs\":[12,4],\"real\":0.9672797306554424,\"ints\":[5,1],\"gabor\":[0.6753115103150358,0.04411204021704096]},{\"function\":\"adaptive_threshold\",\"inputs\":[15,3],\"real\":-0.7373684417150801,\"ints\":[6,3],\"gabor\":[0.22718916917505982,0.4866881501656435]},{\"function\":\"shift_left\",\"inputs\":[16,6],\"real\":0.7372254672194476,\"ints\":[14,5],\"gabor\":[0.31973898894780217,0.04036185930906355]},{\"function\":\"unsharpen\",\"inputs\":[11,11],\"real\":-0.9354561689466077,\"ints\":[15,0],\"gabor\":[0.7044650106017338,0.2862863414059704]},{\"function\":\"threshold_inv\",\"inputs\":[17,10],\"real\":-0.35121555902012336,\"ints\":[0,8],\"gabor\":[0.3703914784417275,0.5955509397615919]},{\"function\":\"add_const\",\"inputs\":[22,2],\"real\":-0.25456731184101544,\"ints\":[9,5],\"gabor\":[0.7815286995616322,0.28768959984616527]},{\"function\":\"or\",\"inputs\":[13,14],\"real\":0.8755132812463238,\"ints\":[14,6],\"gabor\":[0.7189491683065479,0.13117899852247583]},{\"function\":\"morph_gradient\",\"inputs\":[17,15],\"real\":-0.5569278440336038,\"ints\":[9,13],\"gabor\":[0.29276788178489066,0.9239318521372588]},{\"function\":\"min\",\"inputs\":[8,14],\"real\":-0.4946742445043739,\"ints\":[1,3],\"gabor\":[0.4738239576142764,0.011927063047644237]},{\"function\":\"in_range\",\"inputs\":[22,26],\"real\":-0.15247132011670317,\"ints\":[0,3],\"gabor\":[0.23944479315623202,0.5232983723703573]},{\"function\":\"sobel_mag\",\"inputs\":[13,8],\"real\":0.6986694922549597,\"ints\":[6,5],\"gabor\":[0.09086678743471333,0.9948980489447576]},{\"function\":\"and\",\"inputs\":[7,19],\"real\":-0.040182933039218494,\"ints\":[9,2],\"gabor\":[0.17290733222548105,0.11692638370093333]},{\"function\":\"local_normalize\",\"inputs\":[19,20],\"real\":-0.6437963970013643,\"ints\":[7,8],\"gabor\":[0.20908035318229334,0.008793163215794486]},{\"function\":\"sobel_x\",\"inputs\":[15,26],\"real\":0.2667836377870074,\"ints\":[4,0],\"gabor\":[0.7813040755200111,0.5433940321084163]},{\"function\":\"and\",\"inputs\":[17,8],\"real\":-0.09807638363997118,\"ints\":[12,12],\"gabor\":[0.9853640126814358,0.6803805944439467]},{\"function\":\"sobel_x\",\"inputs\":[21,7],\"real\":0.9872452081719425,\"ints\":[8,2],\"gabor\":[0.3914576244205612,0.39666647927068044]},{\"function\":\"max\",\"inputs\":[8,10],\"real\":-0.3424280398358692,\"ints\":[14,9],\"gabor\":[0.08397283782433806,0.8165366945960746]},{\"function\":\"multiply\",\"inputs\":[17,22],\"real\":0.2968572541105394,\"ints\":[15,5],\"gabor\":[0.7707064934687844,0.9983919646523782]},{\"function\":\"max\",\"inputs\":[28,19],\"real\":-0.12361627137362818,\"ints\":[9,1],\"gabor\":[0.054471563880758245,0.33336076156332095]},{\"function\":\"dilate\",\"inputs\":[19,23],\"real\":-0.5449118183328907,\"ints\":[4,6],\"gabor\":[0.20398802611366684,0.9869038438529685]},{\"function\":\"or\",\"inputs\":[19,29],\"real\":-0.5943085790923814,\"ints\":[13,6],\"gabor\":[0.8437546547853922,0.9108820523290777]},{\"function\":\"shift_right\",\"inputs\":[0,16],\"real\":0.8694682701967502,\"ints\":[7,4],\"gabor\":[0.8825471590444494,0.6578958962404402]},{\"function\":\"add_const\",\"inputs\":[17,33],\"real\":0.9383731483826341,\"ints\":[0,0],\"gabor\":[0.9298061671157709,0.479415060169174]},{\"function\":\"threshold\",\"inputs\":[2,0],\"real\":0.2197424536152388,\"ints\":[2,7],\"gabor\":[0.8862245019005537,0.5462646760957679]},{\"function\":\"add\",\"inputs\":[31,11],\"real\":-0.11454495531930364,\"ints\":[5,12],\"gabor\":[0.5038359387168545,0.9157250943553867]},{\"function\":\"gabor\",\"inputs\":[17,19],\"real\":0.8154288199047937,\"ints\":[2,15],\"gabor\":[0.9697996465481971,0.38087585165688553]},{\"function\":\"threshold_inv\",\"inputs\":[20,1],\"real\":-0.45772372159732555,\"ints\":[2,10],\"gabor\":[0.5618078722682114,0.2832926552599131]},{\"function\":\"min\",\"inputs\":[3,5],\"real\":-0.23494311033741555,\"ints\":[9,14],\"gabor\":[0.020891274952425043,0.8166295664205483]},{\"function\":\"sobel_x\",\"inputs\":[31,43],\"real\":-0.8681086907398785,\"ints\":[3,11],\"gabor\":[0.6705898706148523,0.8288560430518246]},{\"function\":\"add\",\"inputs\":[41,1],\"real\":0.06047129354687808,\"ints\":[11,5],\"gabor\":[0.03565760840067034,0.754151322956522]},{\"function\":\"normalize\",\"inputs\":[44,39],\"real\":-0.8561702491925702,\"ints\":[15,2],\"gabor\":[0.019458157492952655,0.13408710937245938]},{\"function\":\"morph_gradient\",\"inputs\":[45,40],\"real\":-0.6118515391562274,\"ints\":[15,0],\"gabor\":[0.3834465563899676,0.3514785781034113]},{\"function\":\"shift_down\",\"inputs\":[41,33],\"real\":-0.32865334176402516,\"ints\":[8,6],\"gabor\":[0.5881139691144499,0.7945987647802688]},{\"function\":\"sobel_x\",\"inputs\":[36,5],\"real\":-0.1402011209850258,\"ints\":[13,3],\"gabor\":[0.21427658742997657,0.4371530258439218]},{\"function\":\"open\",\"inputs\":[41,48],\"real\":-0.5911525274959404,\"ints\":[15,7],\"gabor\":[0.21775651074023594,0.705917612473659]},{\"function\":\"threshold_inv\",\"inputs\":[32,6],\"real\":0.5447390157607308,\"ints\":[7,2],\"gabor\":[0.13466600153128705,0.9656515333105007]},{\"function\":\"multiply\",\"inputs\":[46,47],\"real\":0.03455340171983723,\"ints\":[2,5],\"gabor\":[0.2367020483716742,0.7653205430642123]},{\"function\":\"inp\",\"inputs\":[38,7],\"real\":-0.6245864909535399,\"ints\":[6,9],\"gabor\":[0.17042433460094664,0.8217388582813776]},{\"function\":\"threshold\",\"inputs\":[52,13],\"real\":0.15971457279676882,\"ints\":[15,2],\"gabor\":[0.7698802410555141,0.7810115851164112]}]}", "{\"nodes\":[{\"function\":\"max\",\"inputs\":[6,2],\"real\":-0.9354462504627041,\"ints\":[12,3],\"gabor\":[0.1817957912239574,0.4284839656387325]},{\"function\":\"threshold\",\"inputs\":[1,7],\"real\":-0.9669063215477629,\"ints\":[5,2],\"gabor\":[0.22893456673924484,0.006338201210461358]},{\"function\":\"inp\",\"inputs\":[5,2],\"real\":-0.5680985517507651,\"ints\":[12,4],\"gabor\":[0.5248404003218483,0.30515119645253863]},{\"function\":\"otsu\",\"inputs\":[9,9],\"real\":0.374647992644932,\"ints\":[15,7],\"gabor\":[0.20989598483797978,0.5774262351340085]},{\"function\":\"skip\",\"inputs\":[7,3],\"real\":-0.9808960062576424,\"ints\":[3,12],\"gabor\":[0.1028530759339088,0.21363314263617528]},{\"function\":\"inp\",\"inputs\":[6,7],\"real\":-0.8723698148655483,\"ints\":[11,14],\"gabor\":[0.546919299053614,0.44543089066622654]},{\"function\":\"shift_down\",\"inputs\":[2,5],\"real\":-0.4817582955599149,\"ints\":[8,15],\"gabor\":[0.4211145077518166,0.13525076271213443]},{\"function\":\"open\",\"inputs\":[8,9],\"real\":0.9467116300909764,\"ints\":[6,3],\"gabor\":[0.5821698238900994,0.3582837926885143]},{\"function\":\"average\",\"inputs\":[4,2],\"real\":0.29968723700068534,\"ints\":[11,9],\"gabor\":[0.04540072375492077,0.7599102948044725]},{\"function\":\"min\",\"inputs\":[4,3],\"real\":-0.20421798611006015,\"ints\":[13,14],\"gabor\":[0.7541765288975388,0.9326032753247468]},{\"function\":\"open\",\"inputs\":[12,0],\"real\":-0.897325042780837,\"ints\":[11,9],\"gabor\":[0.6889243118585513,0.8192139806535925]},{\"function\":\"inp\",\"inputs\":[10,13],\"real\":-0.998143066478558,\"ints\":[10,8],\"gabor\":[0.17328238462195045,0.5558163183532197]},{\"function\":\"min\",\"inputs\":[7,8],\"real\":0.9954774401098105,\"ints\":[8,8],\"gabor\":[0.40515602236958603,0.9127731100266574]},{\"function\":\"otsu_inv\",\"inputs\":[0,9],\"real\":-0.8397126445070175,\"ints\":[13,15],\"gabor\":[0.28695321607586055,0.20553980336301603]},{\"function\":\"local_max\",\"inputs\":[15,5],\"real\":-0.3265610606246745,\"ints\":[13,11],\"gabor\":[0.24694254373666724,0.4406824362167501]},{\"function\":\"add\",\"inputs\":[12,7],\"real\":-0.08638730971599573,\"ints\":[3,9],\"gabor\":[0.514648081979368,0.2698321518790816]},{\"function\":\"mul_const\",\"inputs\":[3,1],\"real\":-0.5292253946314163,\"ints\":[11,8],\"gabor\":[0.5666605750833802,0.24742438741467287]},{\"function\":\"sobel_y\",\"inputs\":[19,3],\"real\":-0.7664741164814362,\"ints\":[1,15],\"gabor\":[0.4591284066728134,0.9379412105777811]},{\"function\":\"shift_right\",\"inputs\":[0,21],\"real\":0.7673185905779052,\"ints\":[15,1],\"gabor\":[0.13915896977726838,0.5630419844917283]},{\"function\":\"local_normalize\",\"inputs\":[6,12],\"real\":-0.06035609405985154,\"ints\":[8,3],\"gabor\":[0.4027716279958389,0.20715215710426382]},{\"function\":\"const\",\"inputs\":[12,4],\"real\":0.7978701614553341,\"ints\":[9,8],\"gabor\":[0.7381596805588309,0.016859111681468697]},{\"function\":\"median\",\"inputs\":[11,18],\"real\":0.046752514262637934,\"ints\":[6,2],\"gabor\":[0.41134068682202685,0.6064339634399489]},{\"function\":\"local_avg\",\"inputs\":[10,26],\"real\":-0.9510519122065593,\"ints\":[11,0],\"gabor\":[0.6110812326732442,0.8600150442089178]},{\"function\":\"open\",\"inputs\":[17,3],\"real\":-0.5529324798914876,\"ints\":[14,12],\"gabor\":[0.05640535432306648,0.8956284468219202]},{\"function\":\"shift_up\",\"inputs\":[14,6],\"real\":-0.19683192231348157,\"ints\":[6,11],\"gabor\":[0.3343972783201594,0.6447293839524582]},{\"function\":\"equalize_hist\",\"inputs\":[1,14],\"real\":-0.9258067235231278,\"ints\":[2,13],\"gabor\":[0.030016441878006894,0.8396536106083627]},{\"function\":\"average\",\"inputs\":[27,18],\"real\":-0.030397440832105715,\"ints\":[2,0],\"gabor\":[0.8165770834506123,0.8254155508821412]},{\"function\":\"absdiff\",\"inputs\":[33,5],\"real\":0.9128045655610091,\"ints\":[8,8],\"gabor\":[0.6144629309559644,0.36809135214504973]},{\"function\":\"otsu\",\"inputs\":[0,11],\"real\":0.4570548461499846,\"ints\":[7,14],\"gabor\":[0.7230585465730865,0.8609452595826801]},{\"function\":\"local_avg\",\"inputs\":[18,11],\"real\":-0.30720347119731173,\"ints\":[14,1],\"gabor\":[0.42473881007449377,0.9514586469940738]},{\"function\":\"inpp\",\"inputs\":[9,22],\"real\":0.7846751862074348,\"ints\":[8,5],\"gabor\":[0.026917777106644225,0.27139421481594406]},{\"function\":\"top_hat\",\"inputs\":[34,5],\"real\":-0.5815130105927637,\"ints\":[12,1],\"gabor\":[0.2851753744098353,0.5780248858641397]},{\"function\":\"sqrt\",\"inputs\":[17,13],\"real\":0.27776965807244114,\"ints\":[12,1],\"gabor\":[0.2360169600472013,0.6519797439370338]},{\"function\":\"gaussian\",\"inputs\":[14,31],\"real\":0.4743090866762154,\"ints\":[7,1],\"gabor\":[0.5780831283531367,0.1642263399508601]},{\"function\":\"inp\",\"inputs\":[16,30],\"real\":-0.8618221654521645,\"ints\":[15,5],\"gabor\":[0.1173669896015348,0.5864304221132817]},{\"function\":\"dilate\",\"inputs\":[34,5],\"real\":0.3921906002387674,\"ints\":[0,2],\"gabor\":[0.2236535797984076,0.011950703781809846]},{\"function\":\"subtract\",\"inputs\":[28,18],\"real\":-0.5292455737687947,\"ints\":[0,6],\"gabor\":[0.3022395812664824,0.10865521724021887]},{\"function\":\"laplacian\",\"inputs\":[38,20],\"real\":-0.7282820905506071,\"ints\":[5,10],\"gabor\":[0.6623886535979813,0.99348094006143]},{\"function\":\"box\",\"inputs\":[41,18],\"real\":-0.03536828167916273,\"ints\":[13,4],\"gabor\":[0.47239722063962875,0.4577744734913023]},{\"function\":\"invert\",\"inputs\":[23,34],\"real\":-0.014509823531411392,\"ints\":[7,5],\"gabor\":[0.18106430488006842,0.932355517689375]},{\"function\":\"canny\",\"inputs\":[29,45],\"real\":0.9914037888730802,\"ints\":[0,8],\"gabor\":[0.07810093000835949,0.6393431678012078]},{\"function\":\"gaussian\",\"inputs\":[45,29],\"real\":-0.22362817460061812,\"ints\":[11,14],\"gabor\":[0.8061425690711157,0.09716833455349616]},{\"function\":\"shift_right\",\"inputs\":[28,38],\"real\":0.24125295452251816,\"ints\":[11,14],\"gabor\":[0.46591271479160246,0.2073694367675183]},{\"function\":\"shift_up\",\"inputs\":[22,10],\"real\":-0.4917601276838983,\"ints\":[3,3],\"gabor\":[0.9873897093406145,0.03219384084860577]},{\"function\":\"shift_left\",\"inputs\":[6,24],\"real\":0.7449734111460935,\"ints\":[2,14],\"gabor\":[0.8102189868393563,0.8163143669729587]},{\"function\":\"shift_right\",\"inputs\":[6,51],\"real\":-0.7542341336328171,\"ints\":[5,13],\"gabor\":[0.5206931153058352,0.3968225339570237]},{\"function\":\"sobel_x\",\"inputs\":[41,4],\"real\":0.7546401138215773,\"ints\":[7,8],\"gabor\":[0.5252492863673841,0.8646597388152502]},{\"function\":\"unsharpen\",\"inputs\":[19,33],\"real\":-0.5206252826357756,\"ints\":[11,8],\"gabor\":[0.4535958894746346,0.42919009091764937]},{\"function\":\"mul_const\",\"inputs\":[34,31],\"real\":-0.3503428850819357,\"ints\":[13,8],\"gabor\":[0.5043215547177633,0.5885807545067594]},{\"function\":\"multiply\",\"inputs\":[15,7],\"real\":-0.6267975840367317,\"ints\":[1,6],\"gabor\":[0.13872088870389354,0.5548490322250204]}]}", "{\"nodes\":[{\"function\":\"max\",\"inputs\":[5,0],\"real\":0.5678039381588786,\"ints\":[14,9],\"gabor\":[0.9898899864433843,0.5812051789578745]},{\"function\":\"shift_up\",\"inputs\":[5,1],\"real\":-0.05718805589871323,\"ints\":[8,8],\"gabor\":[0.5813229847433037,0.7020259803451694]},{\"function\":\"local_avg\",\"inputs\":[5,3],\"real\":-0.4547113574846984,\"ints\":[8,15],\"gabor\":[0.514166327102854,0.4710079820740012]},{\"function\":\"box\",\"inputs\":[1,7],\"real\":0.2819032697331192,\"ints\":[2,15],\"gabor\":[0.34768322808178165,0.2171000052934613]},{\"function\":\"shift_down\",\"inputs\":[10,7],\"real\":-0.5104846167485486,\"ints\":[15,6],\"gabor\":[0.6397855746206436,0.5464197409865996]},{\"function\":\"close\",\"inputs\":[6,2],\"real\":-0.28796786944427,\"ints\":[0,3],\"gabor\":[0.9347653449751443,0.5183287174663853]},{\"function\":\"min\",\"inputs\":[2,9],\"real\":-0.7402761122943948,\"ints\":[13,6],\"gabor\":[0.6948960722471935,0.04878149731974557]},{\"function\":\"and\",\"inputs\":[9,11],\"real\":0.05181374698417818,\"ints\":[10,14],\"gabor\":[0.605497788754777,0.4200775384647224]},{\"function\":\"local_avg\",\"inputs\":[4,1],\"real\":0.9633880791780562,\"ints\":[7,1],\"gabor\":[0.18890609108458567,0.9345716274323692]},{\"function\":\"unsharpen\",\"inputs\":[12,15],\"real\":-0.14205130167177815,\"ints\":[9,0],\"gabor\":[0.3956982557168027,0.3807733785337981]},{\"function\":\"black_hat\",\"inputs\":[15,14],\"real\":-0.8229362867019785,\"ints\":[3,4],\"gabor\":[0.6177432435454071,0.6297490874484228]},{\"function\":\"min\",\"inputs\":[2,16],\"real\":-0.6938994683614701,\"ints\":[0,6],\"gabor\":[0.2894530062524774,0.48142700902626845]},{\"function\":\"local_avg\",\"inputs\":[6,9],\"real\":0.2746844163173594,\"ints\":[1,12],\"gabor\":[0.6446196671620201,0.8955189727823558]},{\"function\":\"otsu\",\"inputs\":[19,4],\"real\":0.9970589517779125,\"ints\":[9,13],\"gabor\":[0.5895310932704698,0.8129099587388253]},{\"function\":\"inpp\",\"inputs\":[20,5],\"real\":-0.07007178860791541,\"ints\":[6,4],\"gabor\":[0.823056259571999,0.5067383655157507]},{\"function\":\"in_range\",\"inputs\":[17,14],\"real\":-0.8294067263122082,\"ints\":[5,14],\"gabor\":[0.5683344026320454,0.9039691644945458]},{\"function\":\"morph_gradient\",\"inputs\":[6,9],\"real\":-0.3842616873424314,\"ints\":[4,8],\"gabor\":[0.2015281196103753,0.7745423784683383]},{\"function\":\"and\",\"inputs\":[13,20],\"real\":-0.99239396469711,\"ints\":[12,12],\"gabor\":[0.39892228750358916,0.11014298165534986]},{\"function\":\"equalize_hist\",\"inputs\":[21,6],\"real\":-0.5987492335413962,\"ints\":[6,4],\"gabor\":[0.6613114599355248,0.3081266729959111]},{\"function\":\"average\",\"inputs\":[3,23],\"real\":-0.797234000362518,\"ints\":[11,1],\"gabor\":[0.5236780279061042,0.5157676930674961]},{\"function\":\"min\",\"inputs\":[18,23],\"real\":-0.693899403728734,\"ints\":[5,11],\"gabor\":[0.32765963405104315,0.297743655273323]},{\"function\":\"multiply\",\"inputs\":[18,24],\"real\":0.3272399081692021,\"ints\":[11,1],\"gabor\":[0.6906658996365675,0.30608813267100365]},{\"function\":\"median\",\"inputs\":[23,14],\"real\":0.06959262237217789,\"ints\":[3,9],\"gabor\":[0.28882393057616107,0.2852211154737083]},{\"function\":\"close\",\"inputs\":[29,22],\"real\":0.02745505441177043,\"ints\":[0,11],\"gabor\":[0.9742217938343822,0.4383737096290268]},{\"function\":\"in_range\",\"inputs\":[26,16],\"real\":0.6570639376301202,\"ints\":[6,6],\"gabor\":[0.6080876391933598,0.8298962997553996]},{\"function\":\"median\",\"inputs\":[22,31],\"real\":-0.5071925393683294,\"ints\":[4,11],\"gabor\":[0.8473840563186104,0.47790542947390735]},{\"function\":\"in_range\",\"inputs\":[24,23],\"real\":-0.39190684008115273,\"ints\":[11,0],\"gabor\":[0.8087769168333878,0.6170533233242612]},{\"function\":\"gaussian\",\"inputs\":[6,20],\"real\":0.9685852690940218,\"ints\":[14,14],\"gabor\":[0.34460203898256836,0.02346019166921476]},{\"function\":\"rescale\",\"inputs\":[9,14],\"real\":0.04722020291519824,\"ints\":[15,10],\"gabor\":[0.18440498353610213,0.36618475047423726]},{\"function\":\"add\",\"inputs\":[30,4],\"real\":-0.35659877230023884,\"ints\":[10,8],\"gabor\":[0.9393441424813351,0.5244604288315151]},{\"function\":\"dilate\",\"inputs\":[36,19],\"real\":-0.5396036851800559,\"ints\":[0,11],\"gabor\":[0.8667201926352592,0.49650752464968817]},{\"function\":\"subtract\",\"inputs\":[32,12],\"real\":-0.03697455086714729,\"ints\":[4,2],\"gabor\":[0.2872545638733275,0.7516996756059846]},{\"function\":\"median\",\"inputs\":[9,18],\"real\":0.9308016450408187,\"ints\":[6,11],\"gabor\":[0.2572282607543186,0.7835607773153157]},{\"function\":\"unsharpen\",\"inputs\":[23,14],\"real\":0.08488873385229079,\"ints\":[7,0],\"gabor\":[0.23647050773573897,0.29154965643845054]},{\"function\":\"inp\",\"inputs\":[29,32],\"real\":-0.1492313328929269,\"ints\":[9,5],\"gabor\":[0.6584958773618288,0.014714048779640887]},{\"function\":\"multiply\",\"inputs\":[30,22],\"real\":0.8389603334586448,\"ints\":[1,9],\"gabor\":[0.20651728747850173,0.4755924355699088]},{\"function\":\"mul_const\",\"inputs\":[5,16],\"real\":0.020177689029563073,\"ints\":[6,14],\"gabor\":[0.8524517584627258,0.8359176925587459]},{\"function\":\"exp\",\"inputs\":[4,24],\"real\":-0.286817601584763,\"ints\":[4,12],\"gabor\":[0.7971651096514989,0.1512800681568014]},{\"function\":\"shift_left\",\"inputs\":[2,15],\"real\":0.4641183197648413,\"ints\":[7,6],\"gabor\":[0.1428629338113525,0.009607446918780793]},{\"function\":\"canny\",\"inputs\":[26,43],\"real\":0.03937407233092394,\"ints\":[0,9],\"gabor\":[0.023228230715871767,0.3611423020942166]},{\"function\":\"sobel_y\",\"inputs\":[4,37],\"real\":0.9348366699327375,\"ints\":[11,1],\"gabor\":[0.056269493549715444,0.26890769953350047]},{\"function\":\"canny\",\"inputs\":[9,25],\"real\":0.49688313178843035,\"ints\":[15,8],\"gabor\":[0.6017526791341534,0.0067661137141630245]},{\"function\":\"threshold\",\"inputs\":[14,46],\"real\":-0.4600668584125476,\"ints\":[11,3],\"gabor\":[0.38182589794823873,0.8987680158969737]},{\"function\":\"threshold_inv\",\"inputs\":[3,25],\"real\":-0.14970009769582537,\"ints\":[10,13],\"gabor\":[0.015499636077874301,0.709860135550904]},{\"function\":\"max\",\"inputs\":[27,38],\"real\":-0.6201807091120588,\"ints\":[1,9],\"gabor\":[0.780103121297768,0.47933250955598594]},{\"function\":\"dilate\",\"inputs\":[4,36],\"real\":0.5250805247346291,\"ints\":[11,6],\"gabor\":[0.14492055596928233,0.19935726770630957]},{\"function\":\"skip\",\"inputs\":[3,19],\"real\":-0.6996012318137179,\"ints\":[2,10],\"gabor\":[0.07690861912378288,0.7638765169754145]},{\"function\":\"threshold_inv\",\"inputs\":[36,14],\"real\":0.6623259604688645,\"ints\":[2,3],\"gabor\":[0.7226459672280074,0.12150086035448626]},{\"function\":\"median\",\"inputs\":[14,46],\"real\":0.8029170396617249,\"ints\":[11,9],\"gabor\":[0.44235432483407555,0.46233353335739924]},{\"function\":\"average\",\"inputs\":[11,44],\"real\":-0.3203082978031442,\"ints\":[9,3],\"gabor\":[0.22388786413225437,0.9672472798120708]}]}"];
+pub const DETECTORS: &[fn(&opencv::core::Mat) -> opencv::Result<opencv::core::Mat>] = &[g00::detect, g01::detect, g02::detect, g03::detect, g04::detect, g05::detect, g06::detect, g07::detect, g08::detect, g09::detect, g10::detect, g11::detect, g12::detect, g13::detect, g14::detect, g15::detect, g16::detect, g17::detect, g18::detect, g19::detect, g20::detect, g21::detect, g22::detect, g23::detect, g24::detect, g25::detect, g26::detect, g27::detect, g28::detect, g29::detect, g30::detect, g31::detect, g32::detect, g33::detect, g34::detect, g35::detect, g36::detect, g37::detect, g38::detect, g39::detect, g40::detect, g41::detect];

@@ -4,7 +4,9 @@
 //! files. It is built to be learnable but not by one threshold: an orange ball shares the mug's
 //! red channel and a pink box its hue neighbourhood; the wood grain is textured; the light's
 //! strength and direction vary. As in the rendered datasets, `train/` has one lighting and
-//! `test/` other lightings and placements.
+//! `test/` other lightings and placements. Other palettes make other problems: grey on grey
+//! (one channel separates the mug) and same colour (only shape separates a can from a ball and
+//! boxes of its colour).
 
 use crate::data::dataset::{Dataset, LabelledImage, Split};
 use opencv::core::{self, Mat, Point, Rect, Scalar, Size};
@@ -30,6 +32,10 @@ pub enum Palette {
     /// Brightness does not tell it apart; one channel (saturation) does, which is what makes
     /// a simple band hard to beat and easy for evolution to lose.
     GreyOnGrey,
+    /// Shape alone: a can (a cylinder standing, seen from the side: tall, with rounded ends)
+    /// among a ball and two boxes of its exact colour. No channel or band tells it apart; its
+    /// outline does (taller than wide, where the boxes are near square and the ball round).
+    SameColour,
 }
 
 impl Palette {
@@ -50,6 +56,13 @@ impl Palette {
                 [160.0, 160.0, 160.0],
                 [120.0, 120.0, 120.0],
                 [140.0, 126.0, 116.0],
+            ],
+            Palette::SameColour => [
+                [70.0, 110.0, 150.0],
+                [40.0, 35.0, 200.0],
+                [40.0, 35.0, 200.0],
+                [40.0, 35.0, 200.0],
+                [40.0, 35.0, 200.0],
             ],
         }
     }
@@ -99,6 +112,7 @@ pub fn dataset(recipe: Recipe, seed: u64) -> opencv::Result<Dataset> {
     let name = match recipe.palette {
         Palette::RedMug => format!("synthetic-mug-{seed}"),
         Palette::GreyOnGrey => format!("synthetic-grey-{seed}"),
+        Palette::SameColour => format!("synthetic-same-{seed}"),
     };
     Ok(Dataset {
         name,
@@ -112,13 +126,17 @@ fn bgr([b, g, r]: [f64; 3]) -> Scalar {
     Scalar::new(b, g, r, 0.0)
 }
 
-/// One scene: the table, three distractors, the mug, then light and sensor noise.
+/// One scene: the table, three distractors, the mug (with [`Palette::SameColour`], the can),
+/// then light and sensor noise.
 pub fn scene(
     rng: &mut ChaCha8Rng,
     recipe: &Recipe,
     light: Light,
     index: usize,
 ) -> opencv::Result<LabelledImage> {
+    if recipe.palette == Palette::SameColour {
+        return same_colour_scene(rng, recipe, light, index);
+    }
     let (w, h) = (recipe.width, recipe.height);
     let [wood, ball_colour, box_colour, can_colour, mug_colour] = recipe.palette.colours();
     let mut image = table(rng, w, h, wood)?;
@@ -187,6 +205,104 @@ pub fn scene(
             LINE_8,
             0,
         )?;
+    }
+    shade(&mut image, rng, light)?;
+    Ok(LabelledImage {
+        name: format!("{index:03}.png"),
+        image,
+        mask,
+    })
+}
+
+/// [`Palette::SameColour`]'s scene: on the table a ball, two near-square boxes and the can,
+/// all of one colour, each placed where it does not touch another (so that every object is a
+/// region of its own); then light and sensor noise.
+fn same_colour_scene(
+    rng: &mut ChaCha8Rng,
+    recipe: &Recipe,
+    light: Light,
+    index: usize,
+) -> opencv::Result<LabelledImage> {
+    let (w, h) = (recipe.width, recipe.height);
+    let [wood, colour, ..] = recipe.palette.colours();
+    let colour = bgr(colour);
+    let mut image = table(rng, w, h, wood)?;
+    let unit = (h as f64 / 120.0).max(0.1);
+    let size = |rng: &mut ChaCha8Rng, lo: f64, hi: f64| {
+        ((rng.random_range(lo..hi) * unit).round() as i32).max(1)
+    };
+    // Bounding boxes of what is drawn, so that the next object keeps clear of them.
+    let mut taken: Vec<Rect> = Vec::new();
+    let mut place = |rng: &mut ChaCha8Rng, bw: i32, bh: i32| {
+        let margin = (4.0 * unit).round() as i32;
+        let mut at = Rect::new(0, 0, bw, bh);
+        for _ in 0..50 {
+            at.x = rng.random_range(0..(w - bw).max(1));
+            at.y = rng.random_range(0..(h - bh).max(1));
+            let grown = Rect::new(
+                at.x - margin,
+                at.y - margin,
+                bw + 2 * margin,
+                bh + 2 * margin,
+            );
+            if taken.iter().all(|t| (*t & grown).area() == 0) {
+                break;
+            }
+        }
+        taken.push(at);
+        at
+    };
+    let r = size(rng, 9.0, 13.0);
+    let ball = place(rng, 2 * r + 1, 2 * r + 1);
+    imgproc::circle(
+        &mut image,
+        Point::new(ball.x + r, ball.y + r),
+        r,
+        colour,
+        -1,
+        LINE_8,
+        0,
+    )?;
+    for _ in 0..2 {
+        let side = size(rng, 14.0, 22.0);
+        let other = ((side as f64 * rng.random_range(0.8..1.0)).round() as i32).max(1);
+        let (bw, bh) = if rng.random_bool(0.5) {
+            (side, other)
+        } else {
+            (other, side)
+        };
+        let at = place(rng, bw, bh);
+        imgproc::rectangle(&mut image, at, colour, -1, LINE_8, 0)?;
+    }
+    // The can: a body twice as tall as wide or more, with elliptic ends.
+    let mut mask = Mat::new_rows_cols_with_default(h, w, core::CV_8UC1, Scalar::all(0.0))?;
+    let (half, tall) = (size(rng, 5.0, 7.0), size(rng, 22.0, 30.0));
+    let cap = (half / 3).max(1);
+    let at = place(rng, 2 * half + 1, tall + 2 * cap + 1);
+    let (cx, top) = (at.x + half, at.y + cap);
+    for (target, c) in [(&mut image, colour), (&mut mask, Scalar::all(255.0))] {
+        imgproc::rectangle(
+            target,
+            Rect::new(cx - half, top, 2 * half + 1, tall),
+            c,
+            -1,
+            LINE_8,
+            0,
+        )?;
+        for y in [top, top + tall] {
+            imgproc::ellipse(
+                target,
+                Point::new(cx, y),
+                Size::new(half, cap),
+                0.0,
+                0.0,
+                360.0,
+                c,
+                -1,
+                LINE_8,
+                0,
+            )?;
+        }
     }
     shade(&mut image, rng, light)?;
     Ok(LabelledImage {

@@ -24,6 +24,7 @@ fn python_like(generations: u64, early_rejection: bool) -> Settings {
         shape: Shape {
             nodes: 30,
             levels_back: 30,
+            ..Default::default()
         },
         islands: 1,
         lambda: 4,

@@ -19,6 +19,13 @@ pub enum MutationArg {
     SingleActive,
 }
 
+/// `--functions`: which function set the nodes draw from ([`cgp::FunctionSet`]).
+#[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
+pub enum FunctionsArg {
+    Classic,
+    Shape,
+}
+
 /// `--palette`: the colours of a generated dataset.
 #[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
 pub enum PaletteArg {
@@ -26,6 +33,8 @@ pub enum PaletteArg {
     RedMug,
     /// Low contrast: a grey-blue mug on a grey table among grey things.
     GreyOnGrey,
+    /// Shape alone: a can among a ball and boxes of its exact colour.
+    SameColour,
 }
 
 impl From<PaletteArg> for experiments::data::synthetic::Palette {
@@ -33,6 +42,7 @@ impl From<PaletteArg> for experiments::data::synthetic::Palette {
         match p {
             PaletteArg::RedMug => experiments::data::synthetic::Palette::RedMug,
             PaletteArg::GreyOnGrey => experiments::data::synthetic::Palette::GreyOnGrey,
+            PaletteArg::SameColour => experiments::data::synthetic::Palette::SameColour,
         }
     }
 }
@@ -66,6 +76,11 @@ pub struct EvolveArgs {
     /// How far back a connection may reach.
     #[arg(long, default_value_t = defaults().levels_back)]
     levels_back: usize,
+    /// The functions a node may be: `classic` (CGP-IP's), or `shape`, which adds functions
+    /// that keep regions by area, circularity, aspect or solidity, fill holes, measure
+    /// distances, find Hough circles and lines, and grow regions by watershed.
+    #[arg(long, value_enum, default_value_t = FunctionsArg::Classic)]
+    functions: FunctionsArg,
     /// Independent (1+λ) lineages evolved side by side (islands).
     #[arg(long, default_value_t = defaults().islands)]
     islands: usize,
@@ -130,6 +145,10 @@ impl EvolveArgs {
             generations: self.generations,
             nodes: self.nodes,
             levels_back: self.levels_back,
+            functions: match self.functions {
+                FunctionsArg::Classic => cgp::FunctionSet::Classic,
+                FunctionsArg::Shape => cgp::FunctionSet::Shape,
+            },
             islands: self.islands,
             migration_interval: self.migration_interval,
             lambda: self.lambda,

@@ -1,7 +1,8 @@
 //! Learning that has to beat a simple baseline: on a generated low-contrast scene (a grey-blue
 //! mug on a grey table among grey things, which one channel separates), the evolved detector
 //! is at least as good on the unseen test views as the best colour band trained on the same
-//! images, and its file says how it was chosen.
+//! images, and its file says how it was chosen. On a scene where only shape tells the target
+//! apart, the shape-aware functions find it.
 
 use detectors::baseline::ColourBand;
 use detectors::Detector;
@@ -10,21 +11,28 @@ use experiments::data::synthetic::{dataset, Palette, Recipe};
 mod common;
 use common::{evovis, text};
 
-#[test]
-fn on_a_low_contrast_scene_the_evolved_detector_is_at_least_the_band() {
+/// The best colour band trained on the generated dataset of `palette` (data seed 0, as
+/// `--synthetic` uses), and its confusion on the dataset's test views.
+fn best_band(palette: Palette) -> (ColourBand, cgp::Confusion) {
     let recipe = Recipe {
-        palette: Palette::GreyOnGrey,
+        palette,
         ..Default::default()
     };
     let data = dataset(recipe, 0).unwrap();
     let band = ColourBand::train(&data.train.samples().unwrap()).unwrap();
-    let band_test: cgp::Confusion = data
+    let on_test = data
         .test
         .images
         .iter()
         .zip(data.test.samples().unwrap())
         .map(|(li, s)| s.confusion_of_mask(&band.mask(&li.image).unwrap()))
         .sum();
+    (band, on_test)
+}
+
+#[test]
+fn on_a_low_contrast_scene_the_evolved_detector_is_at_least_the_band() {
+    let (band, band_test) = best_band(Palette::GreyOnGrey);
 
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("grey");
@@ -65,4 +73,48 @@ fn on_a_low_contrast_scene_the_evolved_detector_is_at_least_the_band() {
         .unwrap()
         .starts_with("colour band"));
     assert!(selection["chosen"]["holdout_mcc"].is_f64());
+}
+
+#[test]
+fn on_a_same_colour_scene_the_shape_set_finds_the_can_that_no_band_can() {
+    // The can, a ball and two boxes share one colour: no channel tells the can apart, so the
+    // best band takes every object (test MCC about 0.5); its outline does.
+    let (band, band_test) = best_band(Palette::SameColour);
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("same");
+    let o = evovis(&[
+        "evolve",
+        "--synthetic",
+        "--palette",
+        "same-colour",
+        "--functions",
+        "shape",
+        "--generations",
+        "1000",
+        "--seed",
+        "2",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", text(&o));
+    let d: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("detector.json")).unwrap()).unwrap();
+    let evolved = d["test"]["mcc"].as_f64().unwrap();
+    eprintln!(
+        "test MCC on unseen views: shape set {evolved:.3}, {} {:.3}",
+        band.name(),
+        band_test.mcc()
+    );
+    assert!(
+        band_test.mcc() < 0.7,
+        "the band separates the can: {:.3}",
+        band_test.mcc()
+    );
+    assert!(
+        evolved >= 0.9,
+        "the shape set reached {evolved:.3} on the unseen views\n{}",
+        text(&o)
+    );
+    // The file names the set, so that the run can be repeated.
+    assert_eq!(d["settings"]["functions"], "shape");
 }

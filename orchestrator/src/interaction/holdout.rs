@@ -230,6 +230,7 @@ mod tests {
         let shape = cgp::Shape {
             nodes: 12,
             levels_back: 12,
+            ..Default::default()
         };
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
         let base = Genome::random(shape, &mut rng);

@@ -13,6 +13,10 @@ pub struct EvolutionSpec {
     /// Generations of retraining after each action, from the current best genome.
     pub generations_per_action: u64,
     pub nodes: usize,
+    /// The functions the detectors' nodes may be: `classic`, or `shape` with the shape-aware
+    /// ones (see [`cgp::FunctionSet`]).
+    #[serde(skip_serializing_if = "cgp::FunctionSet::is_classic")]
+    pub functions: cgp::FunctionSet,
     pub islands: usize,
     pub lambda: usize,
     pub mutation_rate: f64,
@@ -50,6 +54,7 @@ impl Default for EvolutionSpec {
             baseline_generations: 300,
             generations_per_action: 150,
             nodes: 30,
+            functions: cgp::FunctionSet::Classic,
             islands: 2,
             lambda: 4,
             mutation_rate: 0.05,
@@ -71,6 +76,7 @@ impl EvolutionSpec {
             shape: cgp::Shape {
                 nodes: self.nodes,
                 levels_back: self.nodes,
+                functions: self.functions,
             },
             islands: self.islands,
             migration_interval: 100,
@@ -101,5 +107,29 @@ impl EvolutionSpec {
             settings.migration_interval = generations.saturating_add(1);
         }
         settings
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::EvolutionSpec;
+
+    #[test]
+    fn the_function_set_is_read_from_the_table_and_classic_unless_named() {
+        let shape: EvolutionSpec = toml::from_str("functions = \"shape\"").unwrap();
+        assert_eq!(shape.settings(10).shape.functions, cgp::FunctionSet::Shape);
+        assert_eq!(
+            shape.retraining_settings(10).shape.functions,
+            cgp::FunctionSet::Shape
+        );
+        let plain: EvolutionSpec = toml::from_str("nodes = 12").unwrap();
+        assert_eq!(
+            plain.settings(10).shape.functions,
+            cgp::FunctionSet::Classic
+        );
+        // A classic spec is stored as it always was: the field is absent.
+        assert!(!serde_json::to_string(&plain).unwrap().contains("functions"));
+        let wrong = toml::from_str::<EvolutionSpec>("functions = \"shapes\"").unwrap_err();
+        assert!(wrong.to_string().contains("shapes"), "{wrong}");
     }
 }
