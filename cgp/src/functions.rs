@@ -209,41 +209,61 @@ pub enum Kind {
 }
 
 macro_rules! define_functions {
+    // The table as written: the shape group's entries are pixel functions too, so they are
+    // handed on as one pixel list, with the names of each set's own for `CLASSIC` and `is_shape`.
     (
         pointer { $( $pvariant:ident $pname:literal [$($puse:ident),*] $pdoc:literal => |$pp:ident| $pstep:expr ; )* }
         pixel { $( $variant:ident $name:literal $arity:literal [$($use:ident),*] $doc:literal => |$a:ident, $b:ident, $out:ident, $p:ident| $body:block )* }
         shape { $( $svariant:ident $sname:literal $sarity:literal [$($suse:ident),*] $sdoc:literal => |$sa:ident, $sb:ident, $sout:ident, $sp:ident| $sbody:block )* }
     ) => {
+        define_functions! {
+            @expand
+            pointer { $( $pvariant $pname [$($puse),*] $pdoc => |$pp| $pstep ; )* }
+            pixel {
+                $( $variant $name $arity [$($use),*] $doc => |$a, $b, $out, $p| $body )*
+                $( $svariant $sname $sarity [$($suse),*] $sdoc => |$sa, $sb, $sout, $sp| $sbody )*
+            }
+            classic [ $($pvariant)* $($variant)* ]
+            shape [ $($svariant)* ]
+        }
+    };
+    (
+        @expand
+        pointer { $( $pvariant:ident $pname:literal [$($puse:ident),*] $pdoc:literal => |$pp:ident| $pstep:expr ; )* }
+        pixel { $( $variant:ident $name:literal $arity:literal [$($use:ident),*] $doc:literal => |$a:ident, $b:ident, $out:ident, $p:ident| $body:block )* }
+        classic [ $($classic:ident)* ]
+        shape [ $($shape:ident)* ]
+    ) => {
         /// One operation of the function set. Serialised by name.
         #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord)]
-        pub enum Function { $($pvariant,)* $($variant,)* $($svariant,)* }
+        pub enum Function { $($pvariant,)* $($variant,)* }
 
         impl Function {
             /// Every function, in a fixed order.
-            pub const ALL: &'static [Function] = &[$(Function::$pvariant,)* $(Function::$variant,)* $(Function::$svariant,)*];
+            pub const ALL: &'static [Function] = &[$(Function::$pvariant,)* $(Function::$variant,)*];
 
             /// The classic set ([`FunctionSet::Classic`]): every function but the shape-aware ones.
-            pub const CLASSIC: &'static [Function] = &[$(Function::$pvariant,)* $(Function::$variant,)*];
+            pub const CLASSIC: &'static [Function] = &[$(Function::$classic,)*];
 
             /// Whether the function knows a shape (keeps or draws regions by their geometry), and
             /// so is only in [`FunctionSet::Shape`].
             pub fn is_shape(self) -> bool {
-                matches!(self, $(Function::$svariant)|*)
+                matches!(self, $(Function::$shape)|*)
             }
 
             /// The name used in detector files and exported code.
             pub fn name(self) -> &'static str {
-                match self { $(Function::$pvariant => $pname,)* $(Function::$variant => $name,)* $(Function::$svariant => $sname,)* }
+                match self { $(Function::$pvariant => $pname,)* $(Function::$variant => $name,)* }
             }
 
             /// How many earlier images the function reads (0 for the pointer functions).
             pub fn arity(self) -> usize {
-                match self { $(Function::$pvariant => 0,)* $(Function::$variant => $arity,)* $(Function::$svariant => $sarity,)* }
+                match self { $(Function::$pvariant => 0,)* $(Function::$variant => $arity,)* }
             }
 
             /// What the function does and how it maps its genes to arguments.
             pub fn doc(self) -> &'static str {
-                match self { $(Function::$pvariant => $pdoc,)* $(Function::$variant => $doc,)* $(Function::$svariant => $sdoc,)* }
+                match self { $(Function::$pvariant => $pdoc,)* $(Function::$variant => $doc,)* }
             }
 
             /// The genes the function reads; the others are set to zero, so that two nodes that
@@ -255,7 +275,6 @@ macro_rules! define_functions {
                 match self {
                     $(Function::$pvariant => { $(q.$puse = p.$puse;)* })*
                     $(Function::$variant => { $(q.$use = p.$use;)* })*
-                    $(Function::$svariant => { $(q.$suse = p.$suse;)* })*
                 }
                 q
             }
@@ -265,7 +284,6 @@ macro_rules! define_functions {
                 match self {
                     $(Function::$pvariant => { #[allow(unused_variables)] let $pp = params; let (before, after): (i32, i32) = $pstep; Kind::Pointer { before, after } })*
                     $(Function::$variant => Kind::Pixel,)*
-                    $(Function::$svariant => Kind::Pixel,)*
                 }
             }
 
@@ -275,7 +293,6 @@ macro_rules! define_functions {
                 match self {
                     $(Function::$pvariant => None,)*
                     $(Function::$variant => Some(stringify!($body)),)*
-                    $(Function::$svariant => Some(stringify!($sbody)),)*
                 }
             }
 
@@ -293,11 +310,6 @@ macro_rules! define_functions {
                         #[allow(unused_variables)]
                         let ($a, $b, $out, $p) = (a, b, &mut *out, params);
                         (|| -> opencv::Result<()> { $body; Ok(()) })()
-                    })*
-                    $(Function::$svariant => {
-                        #[allow(unused_variables)]
-                        let ($sa, $sb, $sout, $sp) = (a, b, &mut *out, params);
-                        (|| -> opencv::Result<()> { $sbody; Ok(()) })()
                     })*
                 };
                 if let Err(e) = result {
