@@ -374,13 +374,11 @@ fn main() {
             )
         });
         let rate = evals as f64 / secs;
-        let against = match (functions, classic_rate) {
-            (cgp::FunctionSet::Classic, _) => {
-                classic_rate.get_or_insert(rate);
-                String::new()
-            }
-            (_, Some(classic)) => format!(" ({:.2}x the classic set's)", rate / classic),
-            (_, None) => String::new(),
+        // The classic set's single-threaded rate is the first row's.
+        let classic = *classic_rate.get_or_insert(rate);
+        let against = match functions {
+            cgp::FunctionSet::Shape => format!(" ({:.2}x the classic set's)", rate / classic),
+            cgp::FunctionSet::Classic => String::new(),
         };
         println!(
             "real run, 10 images 128x128, {threads} thread(s), {functions:?} set: {:.0} generations/s, {rate:.0} evaluations/s{against}",

@@ -30,27 +30,25 @@ fn best_band(palette: Palette) -> (ColourBand, cgp::Confusion) {
     (band, on_test)
 }
 
+/// `evovis evolve --synthetic` for 1000 generations with `args`: its detector.json, and what
+/// it printed.
+fn evolve_synthetic(args: &[&str]) -> (serde_json::Value, String) {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("run");
+    let mut all = vec!["evolve", "--synthetic", "--generations", "1000"];
+    all.extend_from_slice(args);
+    all.extend_from_slice(&["--out", out.to_str().unwrap()]);
+    let o = evovis(&all);
+    assert!(o.status.success(), "{}", text(&o));
+    let file = std::fs::read_to_string(out.join("detector.json")).unwrap();
+    (serde_json::from_str(&file).unwrap(), text(&o))
+}
+
 #[test]
 fn on_a_low_contrast_scene_the_evolved_detector_is_at_least_the_band() {
     let (band, band_test) = best_band(Palette::GreyOnGrey);
 
-    let dir = tempfile::tempdir().unwrap();
-    let out = dir.path().join("grey");
-    let o = evovis(&[
-        "evolve",
-        "--synthetic",
-        "--palette",
-        "grey-on-grey",
-        "--generations",
-        "1000",
-        "--seed",
-        "1",
-        "--out",
-        out.to_str().unwrap(),
-    ]);
-    assert!(o.status.success(), "{}", text(&o));
-    let d: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(out.join("detector.json")).unwrap()).unwrap();
+    let (d, log) = evolve_synthetic(&["--palette", "grey-on-grey", "--seed", "1"]);
     let evolved = d["test"]["mcc"].as_f64().unwrap();
     eprintln!(
         "test MCC on unseen views: evolved {evolved:.3}, {} {:.3}",
@@ -62,7 +60,7 @@ fn on_a_low_contrast_scene_the_evolved_detector_is_at_least_the_band() {
         "evolved {evolved:.3} < {} {:.3}\n{}",
         band.name(),
         band_test.mcc(),
-        text(&o)
+        log
     );
     // The choice was made on held-out training images, and the file says so.
     let selection = &d["selection"];
@@ -80,25 +78,14 @@ fn on_a_same_colour_scene_the_shape_set_finds_the_can_that_no_band_can() {
     // The can, a ball and two boxes share one colour: no channel tells the can apart, so the
     // best band takes every object (test MCC about 0.5); its outline does.
     let (band, band_test) = best_band(Palette::SameColour);
-    let dir = tempfile::tempdir().unwrap();
-    let out = dir.path().join("same");
-    let o = evovis(&[
-        "evolve",
-        "--synthetic",
+    let (d, log) = evolve_synthetic(&[
         "--palette",
         "same-colour",
         "--functions",
         "shape",
-        "--generations",
-        "1000",
         "--seed",
         "2",
-        "--out",
-        out.to_str().unwrap(),
     ]);
-    assert!(o.status.success(), "{}", text(&o));
-    let d: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(out.join("detector.json")).unwrap()).unwrap();
     let evolved = d["test"]["mcc"].as_f64().unwrap();
     eprintln!(
         "test MCC on unseen views: shape set {evolved:.3}, {} {:.3}",
@@ -112,8 +99,7 @@ fn on_a_same_colour_scene_the_shape_set_finds_the_can_that_no_band_can() {
     );
     assert!(
         evolved >= 0.9,
-        "the shape set reached {evolved:.3} on the unseen views\n{}",
-        text(&o)
+        "the shape set reached {evolved:.3} on the unseen views\n{log}"
     );
     // The file names the set, so that the run can be repeated.
     assert_eq!(d["settings"]["functions"], "shape");
