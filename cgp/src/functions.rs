@@ -242,11 +242,11 @@ macro_rules! define_functions {
             /// Every function, in a fixed order.
             pub const ALL: &'static [Function] = &[$(Function::$pvariant,)* $(Function::$variant,)*];
 
-            /// The classic set ([`FunctionSet::Classic`]): every function but the shape-aware ones.
+            /// The classic set ([`crate::FunctionSet::Classic`]): every function but the shape-aware ones.
             pub const CLASSIC: &'static [Function] = &[$(Function::$classic,)*];
 
             /// Whether the function knows a shape (keeps or draws regions by their geometry), and
-            /// so is only in [`FunctionSet::Shape`].
+            /// so is only in [`crate::FunctionSet::Shape`].
             pub fn is_shape(self) -> bool {
                 matches!(self, $(Function::$shape)|*)
             }
@@ -550,35 +550,6 @@ define_functions! {
             imgproc::watershed(&colour, &mut markers)?;
             core::compare(&markers, &core::Scalar::all(2.0), out, core::CMP_GE)?;
         }
-    }
-}
-
-/// Which functions a genome's nodes may be. `Classic` is the CGP-IP set every run used before
-/// there was a choice (and still the default, so that what was measured stays reproducible);
-/// `Shape` adds the shape-aware functions (regions kept by area, circularity, aspect,
-/// solidity, place; holes filled; distance transform; Hough circles and lines; watershed).
-#[derive(
-    Clone, Copy, Debug, Default, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize,
-)]
-#[serde(rename_all = "snake_case")]
-pub enum FunctionSet {
-    #[default]
-    Classic,
-    Shape,
-}
-
-impl FunctionSet {
-    /// The set's functions, in a fixed order (a function gene draws an index into it); `Shape`'s
-    /// list extends `Classic`'s.
-    pub fn members(self) -> &'static [Function] {
-        match self {
-            FunctionSet::Classic => Function::CLASSIC,
-            FunctionSet::Shape => Function::ALL,
-        }
-    }
-
-    pub fn is_classic(&self) -> bool {
-        *self == FunctionSet::Classic
     }
 }
 

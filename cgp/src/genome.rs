@@ -5,7 +5,7 @@
 //! additionally the pointer functions (`inp`, `inpp`, `skip`) reach the inputs as in the original
 //! CGP-IP. The last node is the output.
 
-use crate::functions::{Function, FunctionSet, Params, INPUTS};
+use crate::functions::{Function, Params, INPUTS};
 use rand::Rng;
 use serde::{Deserialize, Serialize};
 
@@ -45,6 +45,35 @@ impl Node {
             freq: self.gabor[0],
             orient: self.gabor[1],
         })
+    }
+}
+
+/// Which functions a genome's nodes may be. `Classic` is the CGP-IP set every run used before
+/// there was a choice (and still the default, so that what was measured stays reproducible);
+/// `Shape` adds the shape-aware functions (regions kept by area, circularity, aspect,
+/// solidity, place; holes filled; distance transform; Hough circles and lines; watershed).
+#[derive(
+    Clone, Copy, Debug, Default, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize,
+)]
+#[serde(rename_all = "snake_case")]
+pub enum FunctionSet {
+    #[default]
+    Classic,
+    Shape,
+}
+
+impl FunctionSet {
+    /// The set's functions, in a fixed order (a function gene draws an index into it); `Shape`'s
+    /// list extends `Classic`'s.
+    pub fn members(self) -> &'static [Function] {
+        match self {
+            FunctionSet::Classic => Function::CLASSIC,
+            FunctionSet::Shape => Function::ALL,
+        }
+    }
+
+    pub fn is_classic(&self) -> bool {
+        *self == FunctionSet::Classic
     }
 }
 

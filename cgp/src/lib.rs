@@ -31,9 +31,8 @@ pub use detector_file::{DetectorFileError, EvolvedDetector};
 pub use evolve::{
     evaluate, Checkpoint, Evolution, GenerationRecord, Mutation, Settings, Spared, StopReason,
 };
-pub use functions::FunctionSet;
 pub use functions::{Function, Params, INPUTS, INPUT_NAMES};
-pub use genome::{Genome, Node, Shape};
+pub use genome::{FunctionSet, Genome, Node, Shape};
 pub use metrics::{Confusion, Scores};
 pub use plane::Plane;
 pub use program::{Program, Source};
