@@ -386,8 +386,8 @@ fn stretched(
     along: f64,
 ) -> experiments::data::repertoire::Action {
     let mut a = push.clone();
-    if let experiments::data::repertoire::ActionKind::Arm { waypoint, .. } = &mut a.kind {
-        for w in waypoint {
+    if let experiments::data::repertoire::ActionKind::Arm(arm) = &mut a.kind {
+        for w in &mut arm.waypoint {
             w.position[0] *= along;
         }
     }
@@ -437,7 +437,7 @@ fn the_robot_foresees_what_it_cannot_reach_moving_nothing_and_brings_a_strayed_t
         .bring_back(&push)
         .unwrap()
         .expect("a target 10 cm from its place");
-    assert_eq!(back.name, experiments::data::feasibility::BRING_BACK);
+    assert_eq!(back.name, experiments::data::repertoire::BRING_BACK);
     let moved = session.act(&back, 1, false).unwrap().outcome;
     let after = off(&session);
     println!(
@@ -447,7 +447,7 @@ fn the_robot_foresees_what_it_cannot_reach_moving_nothing_and_brings_a_strayed_t
         after * 100.0
     );
     assert!(
-        strayed > experiments::data::feasibility::NEAR_HOME,
+        strayed > experiments::data::repertoire::NEAR_HOME,
         "{strayed}"
     );
     assert!(moved.succeeded, "{}", moved.detail);

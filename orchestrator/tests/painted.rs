@@ -299,7 +299,7 @@ fn the_robot_never_performs_what_it_foresees_cannot_work_and_brings_a_strayed_ta
     let names: Vec<&str> = actions.iter().map(|a| a.name.as_str()).collect();
     println!("painted pushes: {names:?}");
     assert!(actions.iter().all(|a| a.succeeded), "{actions:?}");
-    let back = experiments::data::feasibility::BRING_BACK;
+    let back = experiments::data::repertoire::BRING_BACK;
     let first_back = names.iter().position(|n| *n == back).expect("a move back");
     // Before it, the pushes carried the target beyond the arm's reach.
     assert!(

@@ -7,11 +7,10 @@
 //! through contact and physics.
 
 use crate::data::dataset::Split;
-use crate::data::feasibility;
 use crate::data::frame::depth_millimetres;
 pub use crate::data::frame::{before_of, mask_of, Eye, Frame, FrameInfo, Phase};
-pub use crate::data::perform::ActionOutcome;
-use crate::data::perform::{perform, SETTLE_STEPS};
+pub use crate::data::repertoire::ActionOutcome;
+use crate::data::repertoire::{self, perform, SETTLE_STEPS};
 use crate::data::repertoire::{Action, Repertoire, RepertoireError};
 use crate::data::watching::Watch;
 use crate::perception::self_identification::SelfSettings;
@@ -108,20 +107,20 @@ impl Session {
     }
 
     /// Why `action` cannot work from here, if the robot can tell before trying (see
-    /// [`feasibility::foresee`]); moves nothing.
+    /// [`repertoire::foresee`]); moves nothing.
     pub fn foresee(&self, action: &Action) -> Result<Option<String>, CollectError> {
-        Ok(feasibility::foresee(&self.sim, &self.spec, action)?)
+        Ok(repertoire::foresee(&self.sim, &self.spec, action)?)
     }
 
     /// Where the target's centre is now (world, metres).
     pub fn target_position(&self) -> Result<Vector3<f64>, CollectError> {
-        Ok(feasibility::target_position(&self.sim, &self.spec)?)
+        Ok(repertoire::target_position(&self.sim, &self.spec)?)
     }
 
     /// The move that brings the target back towards where it began, `push` aimed there, if it
-    /// has strayed and the move can work (see [`feasibility::bring_back`]); moves nothing.
+    /// has strayed and the move can work (see [`repertoire::bring_back`]); moves nothing.
     pub fn bring_back(&self, push: &Action) -> Result<Option<Action>, CollectError> {
-        Ok(feasibility::bring_back(&self.sim, &self.spec, push)?)
+        Ok(repertoire::bring_back(&self.sim, &self.spec, push)?)
     }
 
     /// How the actions that grasp will grasp from now on.

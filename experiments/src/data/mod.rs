@@ -1,10 +1,10 @@
 //! The interaction loop's data path: what the robot can do, what it sees when it does it, and
 //! what its detectors learn from and are scored on.
 //!
-//! - [`repertoire`]: the actions the robot can perform, as data.
-//! - [`perform`]: one action in the simulator, a failure an outcome; [`feasibility`]: whether
-//!   an arm action can work from the scene as it is, foreseen from the arm's kinematics and the
-//!   table before acting, and the move that brings the target back.
+//! - [`repertoire`]: the actions the robot can perform: each kind of action in its own module
+//!   (its parameters, how a repeat varies them, what it foresees against itself from the scene
+//!   as it is, its motion in the simulator, a failure an outcome), and the named actions of a
+//!   repertoire file.
 //! - [`frame`]: one captured view (eye, phase, camera, object poses) with its image and labels.
 //! - [`collect`]: the live session the robot acts in, episodes of actions and the labelled
 //!   frames both eyes capture.
@@ -27,10 +27,8 @@ pub mod augment;
 pub mod collect;
 pub mod dataset;
 pub mod discovered;
-pub mod feasibility;
 pub mod frame;
 pub mod labels;
-pub mod perform;
 pub mod recording;
 pub mod repertoire;
 pub mod synthetic;

@@ -737,8 +737,14 @@ fn functions_of(file: &Path) -> Vec<(String, usize, usize)> {
         let Some(rest) = signature.strip_prefix("fn ") else {
             continue;
         };
-        if line.trim_end().ends_with(';') {
-            continue; // a trait's declaration
+        // A trait's declaration ends its signature with `;` where a definition opens `{`
+        // (on the `fn` line, or on the line that closes a signature laid over several).
+        let signature_end = lines[i..]
+            .iter()
+            .map(|l| l.trim_end())
+            .find(|l| l.ends_with(';') || l.ends_with('{'));
+        if signature_end.is_some_and(|l| l.ends_with(';')) {
+            continue;
         }
         let name: String = rest
             .chars()
@@ -785,7 +791,8 @@ fn function_lengths_are_read_as_rustfmt_lays_them_out() {
     std::fs::write(
         &file,
         "fn a() {\n    1;\n}\n\nimpl X {\n    pub(crate) fn b(\n        x: u8,\n    ) {\n        \
-         {\n        }\n    }\n    fn declared();\n}\n#[cfg(test)]\nfn c() {\n}\n",
+         {\n        }\n    }\n    fn declared();\n    fn declared_long(\n        x: u8,\n    ) -> u8;\n}\n\
+         #[cfg(test)]\nfn c() {\n}\n",
     )
     .unwrap();
     assert_eq!(

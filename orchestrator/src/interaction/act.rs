@@ -9,7 +9,7 @@ use anyhow::Context;
 use cgp::Sample;
 use db::{ActionRecord, FrameStep};
 use experiments::data::collect::{mask_of, Episode, Frame};
-use experiments::data::repertoire::{Action, ActionKind};
+use experiments::data::repertoire::{Action, ActionKind, Look};
 use experiments::data::world::{Opening, World, Worlds};
 use experiments::perception::self_identification::SelfSettings;
 use experiments::sim::SceneSpec;
@@ -77,13 +77,15 @@ fn variation_seed(seed: u64, action: &str, times: usize) -> u64 {
         .wrapping_add(times as u64)
 }
 
-/// The kind of `kind` as the database keeps it.
-fn stored_kind(kind: &ActionKind) -> db::ActionKind {
-    match kind {
-        ActionKind::Look => db::ActionKind::Look,
-        ActionKind::Lean { .. } => db::ActionKind::Lean,
-        ActionKind::Arm { .. } => db::ActionKind::Arm,
-    }
+/// The kind of `kind` as the database keeps it: by its name, which every kind has in the
+/// database's closed set (a test checks each).
+fn stored_kind(kind: &ActionKind) -> Result<db::ActionKind, JobError> {
+    kind.name().parse().map_err(|_| {
+        JobError::Failed(anyhow::anyhow!(
+            "action kind `{}` has no stored name in db::ActionKind",
+            kind.name()
+        ))
+    })
 }
 
 /// The name of looking again at the static view.
@@ -93,7 +95,7 @@ const LOOK: &str = "static";
 fn look() -> Action {
     Action {
         name: LOOK.into(),
-        kind: ActionKind::Look,
+        kind: ActionKind::Look(Look {}),
     }
 }
 
@@ -316,7 +318,7 @@ fn perform(
     let record = ActionRecord {
         step: step as i64,
         name: action.name.clone(),
-        kind: stored_kind(&action.kind),
+        kind: stored_kind(&action.kind)?,
         parameters: serde_json::to_string(action)?,
         succeeded: outcome.succeeded,
         detail: outcome.detail,
@@ -395,7 +397,7 @@ fn bring_back_now(
     infeasible: &BTreeSet<String>,
 ) -> Result<Option<Action>, JobError> {
     match &plan.push {
-        Some(push) if !infeasible.contains(experiments::data::feasibility::BRING_BACK) => {
+        Some(push) if !infeasible.contains(experiments::data::repertoire::BRING_BACK) => {
             Ok(world.bring_back(push)?)
         }
         _ => Ok(None),
@@ -488,20 +490,15 @@ mod tests {
     use super::*;
 
     #[test]
-    fn a_kind_is_stored_under_the_name_the_repertoire_gives_it() {
-        let kinds = [
-            ActionKind::Look,
-            ActionKind::Lean { lean: 1.0 },
-            ActionKind::Arm {
-                toward: [0.0, 0.0],
-                heading: 0.0,
-                speed: 0.1,
-                moved_at_least: 0.01,
-                waypoint: Vec::new(),
-            },
-        ];
-        for kind in kinds {
-            assert_eq!(stored_kind(&kind).name(), kind.name());
+    fn every_kind_is_stored_under_the_name_the_repertoire_gives_it() {
+        for name in ActionKind::NAMES {
+            let stored: db::ActionKind = name.parse().unwrap_or_else(|_| {
+                panic!("action kind `{name}` has no stored name in db::ActionKind")
+            });
+            assert_eq!(stored.name(), *name);
         }
+        assert_eq!(ActionKind::NAMES.len(), 3, "{:?}", ActionKind::NAMES);
+        let look = ActionKind::Look(Look {});
+        assert_eq!(stored_kind(&look).unwrap(), db::ActionKind::Look);
     }
 }

@@ -20,7 +20,7 @@
 //!    not failed since the target last moved and that the robot does not foresee failing from
 //!    here (a waypoint beyond the arm's reach, a push that would pass over the target's top, a
 //!    grasp of a top wider than the fingers open, the target off the table: see
-//!    [`experiments::data::feasibility`]); none left, it brings the target back towards where it
+//!    [`experiments::data::repertoire::foresee`]); none left, it brings the target back towards where it
 //!    began (`push` aimed there), or looks again if that cannot work; an action taken before is
 //!    performed with parameters drawn anew from the seed, the action and how often it was
 //!    taken (common random numbers across strategies). The action as performed,
@@ -216,7 +216,7 @@ struct Plan<'a> {
     baseline: Action,
     /// The repertoire's `push`: aimed at where the target began, the move that brings it back
     /// when nothing the strategy chooses from can work (see
-    /// [`experiments::data::feasibility::bring_back`]).
+    /// [`experiments::data::repertoire::bring_back`]).
     push: Option<Action>,
     checkpoints: Vec<StoredCheckpoint>,
     /// The validation views' samples, per target (in the spec's order).

@@ -15,7 +15,7 @@ use experiments::data::collect::{
     Acted, ActionOutcome, CollectError, Episode, Eye, Frame, FrameInfo,
 };
 use experiments::data::frame::Phase;
-use experiments::data::repertoire::{Action, ActionKind};
+use experiments::data::repertoire::{Action, ActionKind, Arm, Lean};
 use experiments::data::world::{Opening, World, Worlds};
 use experiments::sim::scene::Shape;
 use experiments::sim::{SceneSpec, SimError};
@@ -140,9 +140,9 @@ impl Painted {
 
     /// Where an arm action would move the target, and how far.
     fn moved_by(&self, action: &Action) -> Option<([f64; 2], f64)> {
-        let ActionKind::Arm {
+        let ActionKind::Arm(Arm {
             toward, heading, ..
-        } = &action.kind
+        }) = &action.kind
         else {
             return None;
         };
@@ -182,12 +182,12 @@ impl World for Painted {
         let mut before = Vec::new();
         let mut lean = 0.0;
         let (succeeded, detail, moved) = match (&action.kind, self.moved_by(action)) {
-            (ActionKind::Look, _) => (true, "looked again".to_string(), 0.0),
-            (ActionKind::Lean { lean: l }, _) => {
+            (ActionKind::Look(_), _) => (true, "looked again".to_string(), 0.0),
+            (ActionKind::Lean(Lean { lean: l }), _) => {
                 lean = *l;
                 (true, format!("leaned {l}"), 0.0)
             }
-            (ActionKind::Arm { .. }, Some((to, moved))) if self.can(action) => {
+            (ActionKind::Arm(_), Some((to, moved))) if self.can(action) => {
                 if capturing {
                     before =
                         self.both_eyes(&format!("{stem}_before"), &action.name, Phase::Before)?;
@@ -197,7 +197,7 @@ impl World for Painted {
                 self.now.quarter[target] = (self.now.quarter[target] + 1) % 4;
                 (true, format!("moved the target {moved:.3} m"), moved)
             }
-            (ActionKind::Arm { .. }, _) => (false, "the target is out of reach".to_string(), 0.0),
+            (ActionKind::Arm(_), _) => (false, "the target is out of reach".to_string(), 0.0),
         };
         self.acted += 1;
         let frames = if capturing {
@@ -244,12 +244,9 @@ impl World for Painted {
             return Ok(None);
         }
         let mut back = push.clone();
-        back.name = experiments::data::feasibility::BRING_BACK.into();
-        if let ActionKind::Arm {
-            toward, heading, ..
-        } = &mut back.kind
-        {
-            (*toward, *heading) = (self.home, 0.0);
+        back.name = experiments::data::repertoire::BRING_BACK.into();
+        if let ActionKind::Arm(arm) = &mut back.kind {
+            (arm.toward, arm.heading) = (self.home, 0.0);
         }
         Ok(self.foresee(&back)?.is_none().then_some(back))
     }

@@ -1,112 +1,31 @@
-//! One action performed in the simulator: looking again, leaning, or an arm's waypoints (with
-//! the reactive grasp where a waypoint grasps). A failure is an outcome, not an error: what the
-//! robot did is recorded either way. Its own room because the session ([`crate::data::collect`]) and
-//! the loop around it only need to know that an action was performed and what became of it.
+//! An arm action performed in the simulator: the hand through its waypoints in the action's
+//! frame, with the reactive grasp where a waypoint grasps. A failure is an outcome, not an
+//! error: what the robot did is recorded either way.
 
-use crate::data::feasibility::{self, position, ActionFrame};
-use crate::data::repertoire::{Action, ActionKind, Waypoint};
+use super::feasibility::{self, ActionFrame};
+use super::Arm;
+use crate::data::repertoire::{position, target_position, ActionOutcome, Stage, SETTLE_STEPS};
 use crate::sim::grasping::{
     self, GraspOutcome, GraspPlan, GraspRecord, GraspSettings, GraspTarget, Sight,
 };
 use crate::sim::{arm, SceneSpec, SimError, Simulator};
 use nalgebra::Vector3;
-use serde::Serialize;
-
-pub(crate) const SETTLE_STEPS: u32 = 300; // 0.6 s at 2 ms: objects come to rest, the head reaches its lean
-
-/// What became of one action.
-#[derive(Clone, Debug, Serialize)]
-pub struct ActionOutcome {
-    pub action: String,
-    pub succeeded: bool,
-    /// Why not, or what it did.
-    pub detail: String,
-    /// How far the target moved, metres.
-    pub target_moved: f64,
-    /// The action's grasp, if it made one: its corrections and outcome.
-    pub grasp: Option<GraspRecord>,
-}
-
-/// Performs one action; returns its outcome (a failure is an outcome, not an error). `view` is
-/// called at each waypoint that captures, the hand still there.
-pub(crate) fn perform<E: From<SimError>>(
-    sim: &Simulator,
-    spec: &SceneSpec,
-    action: &Action,
-    grasp_settings: &GraspSettings,
-    view: &mut dyn FnMut() -> Result<(), E>,
-) -> Result<ActionOutcome, E> {
-    let before = feasibility::target_position(sim, spec)?;
-    let outcome = |succeeded, detail, moved| outcome_of(action, succeeded, detail, moved);
-    match &action.kind {
-        ActionKind::Look => {
-            sim.step(SETTLE_STEPS)?;
-            Ok(outcome(true, "looked again".into(), 0.0))
-        }
-        ActionKind::Lean { lean } => {
-            sim.set_control("lean", lean * spec.view.lean_degrees.to_radians())?;
-            sim.step(SETTLE_STEPS)?;
-            Ok(outcome(
-                true,
-                format!("leaned {:.0} degrees", lean * spec.view.lean_degrees),
-                0.0,
-            ))
-        }
-        ActionKind::Arm {
-            toward,
-            heading,
-            speed,
-            moved_at_least,
-            waypoint,
-        } => {
-            // (`Session::act` has refused an arm action in a scene without an arm.)
-            let motion = ArmMotion {
-                toward: *toward,
-                heading: *heading,
-                speed: *speed,
-                moved_at_least: *moved_at_least,
-                waypoint,
-            };
-            perform_arm(sim, spec, action, &motion, before, grasp_settings, view)
-        }
-    }
-}
-
-/// An arm action's motion, as the repertoire gives it (see [`ActionKind::Arm`]).
-struct ArmMotion<'a> {
-    toward: [f64; 2],
-    heading: f64,
-    speed: f64,
-    moved_at_least: f64,
-    waypoint: &'a [Waypoint],
-}
-
-fn outcome_of(action: &Action, succeeded: bool, detail: String, moved: f64) -> ActionOutcome {
-    ActionOutcome {
-        action: action.name.clone(),
-        succeeded,
-        detail,
-        target_moved: moved,
-        grasp: None,
-    }
-}
 
 /// An arm action: the hand through its waypoints in the action's frame, with the reactive
 /// grasp at a waypoint that grasps; `view` at each waypoint that captures.
-fn perform_arm<E: From<SimError>>(
-    sim: &Simulator,
-    spec: &SceneSpec,
-    action: &Action,
-    motion: &ArmMotion,
-    before: Vector3<f64>,
-    grasp_settings: &GraspSettings,
+pub(super) fn perform<E: From<SimError>>(
+    motion: &Arm,
+    stage: &Stage,
+    name: &str,
     view: &mut dyn FnMut() -> Result<(), E>,
 ) -> Result<ActionOutcome, E> {
+    let (sim, spec, grasp_settings) = (stage.sim, stage.spec, stage.grasping);
+    let before = target_position(sim, spec)?;
     let target_body = format!("object:{}", spec.target);
     let mut sight = Sight::new(spec.target_label(), grasp_settings);
     let (frame, plan) = match where_to_act(sim, spec, motion, before, &mut sight)? {
         Ok(planned) => planned,
-        Err(why) => return Ok(outcome_of(action, false, why, 0.0)),
+        Err(why) => return Ok(ActionOutcome::new(name, false, why, 0.0)),
     };
     let mut worst: f64 = 0.0;
     let mut control = arm::ArmControl::new(sim)?;
@@ -125,7 +44,7 @@ fn perform_arm<E: From<SimError>>(
     // in an action that grasps, across the target's narrow side; turned by each
     // waypoint's `turn`.
     let across = plan.as_ref().map_or(frame.y, |p| p.across);
-    for w in motion.waypoint {
+    for w in &motion.waypoint {
         let turn = nalgebra::Rotation3::from_axis_angle(&Vector3::z_axis(), w.turn.to_radians());
         control.set_across(Some(turn * across));
         let goal = frame.goal(w, grasp_record.as_ref().and_then(|r| r.grip_height));
@@ -140,7 +59,7 @@ fn perform_arm<E: From<SimError>>(
             )?;
             if record.outcome == GraspOutcome::Failed {
                 let moved = (position(sim, &target_body)? - before).norm();
-                return Ok(failed_grasp(action, record, moved));
+                return Ok(failed_grasp(name, record, moved));
             }
             held = Some(in_hand(sim)?);
             grasp_record = Some(record);
@@ -180,7 +99,7 @@ fn perform_arm<E: From<SimError>>(
     );
     Ok(ActionOutcome {
         grasp: grasp_record,
-        ..outcome_of(action, succeeded, detail, moved)
+        ..ActionOutcome::new(name, succeeded, detail, moved)
     })
 }
 
@@ -190,7 +109,7 @@ fn perform_arm<E: From<SimError>>(
 fn where_to_act(
     sim: &Simulator,
     spec: &SceneSpec,
-    motion: &ArmMotion,
+    motion: &Arm,
     before: Vector3<f64>,
     sight: &mut Sight,
 ) -> Result<Result<(ActionFrame, Option<GraspPlan>), String>, SimError> {
@@ -266,7 +185,7 @@ fn grasp_at(
 }
 
 /// A grasp that failed ends the action, with its record.
-fn failed_grasp(action: &Action, record: GraspRecord, moved: f64) -> ActionOutcome {
+fn failed_grasp(name: &str, record: GraspRecord, moved: f64) -> ActionOutcome {
     let detail = format!(
         "the grasp failed after {} corrections: {}",
         record.corrections.len(),
@@ -274,7 +193,7 @@ fn failed_grasp(action: &Action, record: GraspRecord, moved: f64) -> ActionOutco
     );
     ActionOutcome {
         grasp: Some(record),
-        ..outcome_of(action, false, detail, moved)
+        ..ActionOutcome::new(name, false, detail, moved)
     }
 }
 

@@ -7,7 +7,8 @@
 //! step on a lift whose waypoints the arm cannot reach, and when none can, [`bring_back`] pushes
 //! the target back towards its starting place, where the repertoire was made to work.
 
-use crate::data::repertoire::{Action, ActionKind, Waypoint};
+use super::{Arm, Waypoint};
+use crate::data::repertoire::{target_position, Action, ActionKind};
 use crate::sim::grasping;
 use crate::sim::{arm, SceneSpec, SimError, Simulator};
 use nalgebra::{Rotation3, Vector3};
@@ -95,38 +96,24 @@ pub(crate) const SEEN_TOO_LITTLE: &str = "the eyes see too little of the target 
 pub(crate) const AT_TOWARD: &str =
     "the target already stands at the point it would be pushed towards";
 
-/// Where a body's origin is now (world, metres).
-pub(crate) fn position(sim: &Simulator, body: &str) -> Result<Vector3<f64>, SimError> {
-    let p = sim.body_pose(body)?;
-    Ok(Vector3::new(p[0], p[1], p[2]))
-}
-
-/// The target's centre now.
-pub(crate) fn target_position(sim: &Simulator, spec: &SceneSpec) -> Result<Vector3<f64>, SimError> {
-    position(sim, &format!("object:{}", spec.target))
-}
-
-/// Why `action` cannot work from the scene as it is, if the robot can tell before trying (`None`
-/// when it foresees nothing against it; a look or a lean always can): the scene has no arm, the
+/// Why `arm` cannot work from the scene as it is, if the robot can tell before trying (`None`
+/// when it foresees nothing against it): the scene has no arm, the
 /// target is off the table or already where the action would push it, a push or poke would
 /// pass over its top as the eyes see it, an action that grasps sees too little of it or sees
 /// its top wider than the fingers open, or one of its waypoints
 /// lies beyond the arm's reach, solved in turn from the arm's home as the motion would go.
 /// Moves nothing (the eyes' depth renders and the solver's scratch state touch no physics).
-pub fn foresee(
+pub(super) fn foresee(
+    arm: &Arm,
     sim: &Simulator,
     spec: &SceneSpec,
-    action: &Action,
 ) -> Result<Option<String>, SimError> {
-    let ActionKind::Arm {
+    let Arm {
         toward,
         heading,
         waypoint,
         ..
-    } = &action.kind
-    else {
-        return Ok(None);
-    };
+    } = arm;
     if spec.robot.is_none() {
         return Ok(Some(format!("scene `{}` has no arm", spec.name)));
     }
@@ -216,17 +203,17 @@ pub fn bring_back(
     let home = home.position;
     let mut back = push.clone();
     back.name = BRING_BACK.into();
-    let ActionKind::Arm {
-        toward, heading, ..
-    } = &mut back.kind
-    else {
+    let ActionKind::Arm(arm) = &mut back.kind else {
         return Ok(None);
     };
-    (*toward, *heading) = (home, 0.0);
+    (arm.toward, arm.heading) = (home, 0.0);
     let at = target_position(sim, spec)?;
     if (at.x - home[0]).hypot(at.y - home[1]) < NEAR_HOME {
         return Ok(None);
     }
     // (`foresee` also says no in a scene without an arm.)
-    Ok(foresee(sim, spec, &back)?.is_none().then_some(back))
+    let ActionKind::Arm(arm) = &back.kind else {
+        return Ok(None);
+    };
+    Ok(foresee(arm, sim, spec)?.is_none().then_some(back))
 }
