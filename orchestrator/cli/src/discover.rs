@@ -22,7 +22,8 @@ use std::path::{Path, PathBuf};
 pub struct DiscoverArgs {
     /// A discovery spec (TOML), e.g. experiments/specs/discovery.toml.
     spec: PathBuf,
-    /// Folder for trials.jsonl (one trial a line), f1_N_objects.png charts.
+    /// Folder for trials.jsonl (one trial a line), f1_N_objects.png charts (with --events:
+    /// events.json, the table's rows).
     #[arg(long, default_value = "runs/discover")]
     out: PathBuf,
     /// Processes to run trials in (each with its own simulator).
@@ -48,7 +49,7 @@ pub struct DiscoverArgs {
     verify: bool,
     /// Instead of the strategies' trials: each level and seed's first uncertainty push filmed,
     /// Arsenio's contact and release events detected in the frames, and their timing against
-    /// MuJoCo's contacts.
+    /// MuJoCo's contacts: the table, and its rows in --out's events.json.
     #[arg(long, conflicts_with = "verify")]
     events: bool,
     /// The most pushes a verification trial makes (each hypothesis gets up to 3 of its own).
@@ -98,7 +99,7 @@ pub fn run(args: DiscoverArgs) -> anyhow::Result<()> {
         return crate::discover_checks::verify(&spec, args.verify_pushes);
     }
     if args.events {
-        return crate::discover_checks::touches(&spec);
+        return crate::discover_checks::touches(&spec, &args.out);
     }
     if args.report {
         return report_stored(&spec, &args.out);

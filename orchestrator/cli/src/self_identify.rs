@@ -52,8 +52,9 @@ pub struct SelfIdentifyArgs {
     /// The hand's colours (comma-separated): own, blue, pink.
     #[arg(long, value_enum, default_value = "own", value_delimiter = ',')]
     gloves: Vec<Glove>,
-    /// Folder for scores.json and self.png (frames of the first film: green the pixels rightly
-    /// taken for the robot's, red wrongly, cyan the robot's that were missed).
+    /// Folder for summary.json (the paper's figures per film and over all films), scores.json
+    /// (every score of every film) and self.png (frames of the first film: green the pixels
+    /// rightly taken for the robot's, red wrongly, cyan the robot's that were missed).
     #[arg(long, default_value = "runs/self-identify")]
     out: PathBuf,
 }
@@ -76,6 +77,7 @@ pub fn run(args: SelfIdentifyArgs) -> anyhow::Result<()> {
         ..SelfSettings::default()
     };
     let mut all: Vec<serde_json::Value> = Vec::new();
+    let mut films: Vec<Film> = Vec::new();
     let mut tiles: Vec<(String, opencv::core::Mat)> = Vec::new();
     println!(
         "{:<6} {:>5} {:>8} {:>10} {:>10} {:>10} {:>10} {:>7} {:>7} {:>7} {:>8}",
@@ -121,6 +123,11 @@ pub fn run(args: SelfIdentifyArgs) -> anyhow::Result<()> {
                 "word_distance": args.word_distance,
                 "scores": scores_json(&scores),
             }));
+            films.push(Film {
+                glove,
+                seed,
+                scores: scores.clone(),
+            });
             runs.push(scores);
             bar.inc(1);
         }
@@ -130,6 +137,10 @@ pub fn run(args: SelfIdentifyArgs) -> anyhow::Result<()> {
     write_atomic(
         &args.out.join("scores.json"),
         serde_json::to_string_pretty(&all)?.as_bytes(),
+    )?;
+    write_atomic(
+        &args.out.join("summary.json"),
+        serde_json::to_string_pretty(&summary_json(&films))?.as_bytes(),
     )?;
     if !tiles.is_empty() {
         let refs: Vec<(&str, &opencv::core::Mat)> =
@@ -142,11 +153,74 @@ pub fn run(args: SelfIdentifyArgs) -> anyhow::Result<()> {
         write_png(&args.out.join("self.png"), &sheet)?;
     }
     println!(
-        "wrote {} and {}",
+        "wrote {}, {} and {}",
+        args.out.join("summary.json").display(),
         args.out.join("scores.json").display(),
         args.out.join("self.png").display()
     );
     Ok(())
+}
+
+/// One film: the hand's colours, its seed, and what self-identification made of it.
+struct Film {
+    glove: Glove,
+    seed: u64,
+    scores: SelfScores,
+}
+
+/// The paper's figures, per film and over all films: the share of the robot's moving regions
+/// taken for the robot's, of the other agent's taken for the robot's, of the objects' taken for
+/// objects (`null` in a film where no object moved), and the simulated seconds from the arm's
+/// first motion until it took something for its body (`null` if it never did). Over all
+/// films a share is the mean over the films that have it, with how many films those are.
+fn summary_json(films: &[Film]) -> serde_json::Value {
+    let objects = |s: &SelfScores| (s.object_regions > 0).then_some(s.object_as_object);
+    let per_film: Vec<serde_json::Value> = films
+        .iter()
+        .map(|f| {
+            let s = &f.scores;
+            serde_json::json!({
+                "glove": <&str>::from(f.glove),
+                "seed": f.seed,
+                "seconds_filmed": s.seconds,
+                "robot_regions": s.robot_regions,
+                "robot_regions_taken_for_robot": (s.robot_regions > 0).then_some(s.robot_recognised),
+                "agent_regions": s.agent_regions,
+                "agent_regions_taken_for_robot": (s.agent_regions > 0).then_some(s.agent_as_robot),
+                "object_regions": s.object_regions,
+                "objects_recognised": objects(s),
+                "found_after_s": s.identified_after,
+            })
+        })
+        .collect();
+    // The mean of what the films that have it say, and how many films those are.
+    let over = |of: &dyn Fn(&SelfScores) -> Option<f64>| {
+        let had: Vec<f64> = films.iter().filter_map(|f| of(&f.scores)).collect();
+        let mean = (!had.is_empty()).then(|| had.iter().sum::<f64>() / had.len() as f64);
+        serde_json::json!({ "mean": mean, "films": had.len() })
+    };
+    let with_object = films
+        .iter()
+        .filter(|f| objects(&f.scores).is_some())
+        .count();
+    let recognised = films
+        .iter()
+        .filter(|f| objects(&f.scores).is_some_and(|share| share > 0.0))
+        .count();
+    serde_json::json!({
+        "films": per_film,
+        "all_films": {
+            "films": films.len(),
+            "robot_regions_taken_for_robot":
+                over(&|s| (s.robot_regions > 0).then_some(s.robot_recognised)),
+            "agent_regions_taken_for_robot":
+                over(&|s| (s.agent_regions > 0).then_some(s.agent_as_robot)),
+            "objects_recognised": over(&objects),
+            "films_with_a_moving_object": with_object,
+            "films_where_an_object_was_recognised": recognised,
+            "found_after_s": over(&|s| s.identified_after),
+        },
+    })
 }
 
 fn scores_json(s: &SelfScores) -> serde_json::Value {
@@ -215,4 +289,68 @@ fn checked_scene(args: &SelfIdentifyArgs) -> anyhow::Result<SceneSpec> {
         args.moves
     );
     Ok(spec)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn film(seed: u64, scores: SelfScores) -> Film {
+        Film {
+            glove: Glove::Own,
+            seed,
+            scores,
+        }
+    }
+
+    #[test]
+    fn the_summary_gives_each_film_s_figures_and_their_means_over_the_films_that_have_them() {
+        let films = [
+            film(
+                1,
+                SelfScores {
+                    robot_regions: 10,
+                    robot_recognised: 0.9,
+                    agent_regions: 4,
+                    agent_as_robot: 0.25,
+                    object_regions: 2,
+                    object_as_object: 0.5,
+                    identified_after: Some(3.0),
+                    ..SelfScores::default()
+                },
+            ),
+            film(
+                2,
+                SelfScores {
+                    robot_regions: 5,
+                    robot_recognised: 0.7,
+                    identified_after: None,
+                    ..SelfScores::default()
+                },
+            ),
+        ];
+        let summary = summary_json(&films);
+        let first = &summary["films"][0];
+        assert_eq!(first["seed"], 1);
+        assert_eq!(first["robot_regions_taken_for_robot"], 0.9);
+        assert_eq!(first["agent_regions_taken_for_robot"], 0.25);
+        assert_eq!(first["objects_recognised"], 0.5);
+        assert_eq!(first["found_after_s"], 3.0);
+        let second = &summary["films"][1];
+        assert!(second["objects_recognised"].is_null(), "{second}");
+        assert!(second["agent_regions_taken_for_robot"].is_null());
+        assert!(second["found_after_s"].is_null());
+        let all = &summary["all_films"];
+        assert_eq!(all["films"], 2);
+        let robot = all["robot_regions_taken_for_robot"]["mean"]
+            .as_f64()
+            .unwrap();
+        assert!((robot - 0.8).abs() < 1e-12, "{all}");
+        assert_eq!(all["agent_regions_taken_for_robot"]["films"], 1);
+        assert_eq!(all["objects_recognised"]["mean"], 0.5);
+        assert_eq!(all["films_with_a_moving_object"], 1);
+        assert_eq!(all["films_where_an_object_was_recognised"], 1);
+        assert_eq!(all["found_after_s"]["mean"], 3.0);
+        assert_eq!(all["found_after_s"]["films"], 1);
+    }
 }
