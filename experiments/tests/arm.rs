@@ -487,3 +487,58 @@ fn the_robot_foresees_a_push_that_would_pass_over_the_target_and_a_grasp_too_wid
         "{wide:?}"
     );
 }
+
+#[test]
+fn take_observe_holds_the_target_up_towards_wherever_the_eyes_are() {
+    // The head moved 20 cm to the right of where the repertoire's fixed point used to be,
+    // (0, -0.55): the four views are taken with the target carried towards the eyes.
+    let mut spec = arm_scene();
+    spec.view.position = [0.2, -0.52, 0.5];
+    let names: Vec<String> = ["take_observe"].map(String::from).to_vec();
+    let episode = run_episode(&spec, &Repertoire::builtin(), &names, 1, None, |_| {}).unwrap();
+    let outcome = &episode.outcomes[0];
+    assert!(outcome.succeeded, "{}", outcome.detail);
+    let before = episode
+        .before
+        .iter()
+        .find(|f| !f.info.name.contains("_view"))
+        .expect("the action's before frame");
+    let start = before.info.object_position(&spec.target).unwrap();
+    let eyes = before.info.camera_position;
+    let views: Vec<_> = episode
+        .frames
+        .iter()
+        .filter(|f| f.info.name.contains("_view"))
+        .collect();
+    assert_eq!(views.len(), 8);
+    // The views' mean place (their ±4 cm steps across cancel).
+    let (mut x, mut y) = (0.0, 0.0);
+    for v in &views {
+        let p = v.info.object_position(&spec.target).unwrap();
+        (x, y) = (x + p.x / 8.0, y + p.y / 8.0);
+    }
+    let angle = |to: [f64; 2]| {
+        let (a, b) = (
+            (x - start.x, y - start.y),
+            (to[0] - start.x, to[1] - start.y),
+        );
+        ((a.0 * b.0 + a.1 * b.1) / (a.0.hypot(a.1) * b.0.hypot(b.1)))
+            .clamp(-1.0, 1.0)
+            .acos()
+            .to_degrees()
+    };
+    let (to_eyes, to_old) = (angle([eyes[0], eyes[1]]), angle([0.0, -0.55]));
+    println!(
+        "held {:.2} m from the start, {to_eyes:.1} degrees off the eyes' direction, \
+         {to_old:.1} off (0, -0.55)'s",
+        (x - start.x).hypot(y - start.y)
+    );
+    assert!(
+        (x - start.x).hypot(y - start.y) > 0.15,
+        "carried up and towards the eyes"
+    );
+    assert!(
+        to_eyes < 6.0 && to_old > 12.0,
+        "{to_eyes:.1} / {to_old:.1} degrees"
+    );
+}

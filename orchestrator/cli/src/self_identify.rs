@@ -134,13 +134,23 @@ pub fn run(args: SelfIdentifyArgs) -> anyhow::Result<()> {
         bar.suspend(|| print_row(glove, &runs));
     }
     bar.finish_and_clear();
+    write_outputs(&args.out, &all, &films, &tiles)
+}
+
+/// `summary.json`, `scores.json` (`all`) and `self.png` (`tiles`) in `out`.
+fn write_outputs(
+    out: &std::path::Path,
+    all: &[serde_json::Value],
+    films: &[Film],
+    tiles: &[(String, opencv::core::Mat)],
+) -> anyhow::Result<()> {
     write_atomic(
-        &args.out.join("scores.json"),
-        serde_json::to_string_pretty(&all)?.as_bytes(),
+        &out.join("scores.json"),
+        serde_json::to_string_pretty(all)?.as_bytes(),
     )?;
     write_atomic(
-        &args.out.join("summary.json"),
-        serde_json::to_string_pretty(&summary_json(&films))?.as_bytes(),
+        &out.join("summary.json"),
+        serde_json::to_string_pretty(&summary_json(films))?.as_bytes(),
     )?;
     if !tiles.is_empty() {
         let refs: Vec<(&str, &opencv::core::Mat)> =
@@ -150,13 +160,13 @@ pub fn run(args: SelfIdentifyArgs) -> anyhow::Result<()> {
             &refs,
             4,
         )?;
-        write_png(&args.out.join("self.png"), &sheet)?;
+        write_png(&out.join("self.png"), &sheet)?;
     }
     println!(
         "wrote {}, {} and {}",
-        args.out.join("summary.json").display(),
-        args.out.join("scores.json").display(),
-        args.out.join("self.png").display()
+        out.join("summary.json").display(),
+        out.join("scores.json").display(),
+        out.join("self.png").display()
     );
     Ok(())
 }

@@ -15,7 +15,7 @@ use experiments::data::collect::{
     Acted, ActionOutcome, CollectError, Episode, Eye, Frame, FrameInfo,
 };
 use experiments::data::frame::Phase;
-use experiments::data::repertoire::{Action, ActionKind, Arm, Lean};
+use experiments::data::repertoire::{Action, ActionKind, Arm, Lean, Toward};
 use experiments::data::world::{Opening, World, Worlds};
 use experiments::sim::scene::Shape;
 use experiments::sim::{SceneSpec, SimError};
@@ -147,6 +147,11 @@ impl Painted {
             return None;
         };
         let [x, y] = self.now.at[self.target()];
+        // The painted eyes stand where the scene puts the head.
+        let toward = match toward {
+            Toward::Point(p) => *p,
+            Toward::Eyes => [self.scene.view.position[0], self.scene.view.position[1]],
+        };
         let (dx, dy) = (toward[0] - x, toward[1] - y);
         let towards = if dx.hypot(dy) < 1e-9 {
             0.0
@@ -246,7 +251,7 @@ impl World for Painted {
         let mut back = push.clone();
         back.name = experiments::data::repertoire::BRING_BACK.into();
         if let ActionKind::Arm(arm) = &mut back.kind {
-            (arm.toward, arm.heading) = (self.home, 0.0);
+            (arm.toward, arm.heading) = (Toward::Point(self.home), 0.0);
         }
         Ok(self.foresee(&back)?.is_none().then_some(back))
     }

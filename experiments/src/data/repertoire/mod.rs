@@ -13,7 +13,7 @@ mod arm_action;
 mod leaning;
 mod looking;
 
-pub use arm_action::{bring_back, Arm, Waypoint, BRING_BACK, NEAR_HOME};
+pub use arm_action::{bring_back, Arm, Toward, Waypoint, BRING_BACK, NEAR_HOME};
 pub use leaning::Lean;
 pub use looking::Look;
 
@@ -337,6 +337,16 @@ mod tests {
                 "unknown field",
             ),
             ("[[action]]\nname = \"l\"\nkind = \"wave\"\n", "wave"),
+            (
+                "[[action]]\nname = \"p\"\nkind = \"arm\"\ntoward = \"ears\"\nspeed = 0.1\n\
+                 moved_at_least = 0.01\nwaypoint = []\n",
+                "a point [x, y] on the table (metres), or \"eyes\"",
+            ),
+            (
+                "[[action]]\nname = \"p\"\nkind = \"arm\"\ntoward = [1.0]\nspeed = 0.1\n\
+                 moved_at_least = 0.01\nwaypoint = []\n",
+                "invalid length 1",
+            ),
             (
                 "[[action]]\nname = \"p\"\nkind = \"arm\"\ntoward = [0.0, 0.0]\nspeed = 0.1\n\
                  moved_at_least = 0.01\nwaypoint = []\n",

@@ -7,7 +7,7 @@
 //! step on a lift whose waypoints the arm cannot reach, and when none can, [`bring_back`] pushes
 //! the target back towards its starting place, where the repertoire was made to work.
 
-use super::{Arm, Waypoint};
+use super::{Arm, Toward, Waypoint};
 use crate::data::repertoire::{target_position, Action, ActionKind};
 use crate::sim::grasping;
 use crate::sim::{arm, SceneSpec, SimError, Simulator};
@@ -121,7 +121,8 @@ pub(super) fn foresee(
     if let Some(why) = off_table(spec, &at) {
         return Ok(Some(why));
     }
-    let Some(frame) = ActionFrame::new(at, *toward, *heading, spec.half_width(&spec.target)) else {
+    let toward = toward.at(sim)?;
+    let Some(frame) = ActionFrame::new(at, toward, *heading, spec.half_width(&spec.target)) else {
         return Ok(Some(AT_TOWARD.into()));
     };
     let plan = grasping::look(sim, spec.target_label())?;
@@ -206,7 +207,7 @@ pub fn bring_back(
     let ActionKind::Arm(arm) = &mut back.kind else {
         return Ok(None);
     };
-    (arm.toward, arm.heading) = (home, 0.0);
+    (arm.toward, arm.heading) = (Toward::Point(home), 0.0);
     let at = target_position(sim, spec)?;
     if (at.x - home[0]).hypot(at.y - home[1]) < NEAR_HOME {
         return Ok(None);

@@ -11,8 +11,81 @@ mod motion;
 pub use feasibility::{bring_back, BRING_BACK, NEAR_HOME};
 
 use super::{ActionOutcome, Kind, Stage};
+use crate::perception::view::Eye;
 use crate::sim::{SceneSpec, SimError, Simulator};
 use serde::{Deserialize, Serialize};
+
+/// Where an arm action acts towards from the target: its frame's `x` axis points there.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Toward {
+    /// A point on the table, (x, y) in metres: `[x, y]` in the repertoire file.
+    Point([f64; 2]),
+    /// Where the eyes are when the action starts (the point on the table under the midpoint
+    /// of the two cameras): what the hand holds up goes before them, wherever the scene puts
+    /// the head and however it leans. `"eyes"` in the repertoire file.
+    Eyes,
+}
+
+impl Toward {
+    /// The point on the table it names now.
+    pub(crate) fn at(self, sim: &Simulator) -> Result<[f64; 2], SimError> {
+        match self {
+            Toward::Point(p) => Ok(p),
+            Toward::Eyes => {
+                let [left, right] = Eye::BOTH.map(|e| sim.camera_pose(e.camera()));
+                let (left, right) = (left?.0, right?.0);
+                Ok([(left[0] + right[0]) / 2.0, (left[1] + right[1]) / 2.0])
+            }
+        }
+    }
+}
+
+impl Serialize for Toward {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        match self {
+            Toward::Point(p) => p.serialize(s),
+            Toward::Eyes => s.serialize_str(EYES),
+        }
+    }
+}
+
+/// How the repertoire file names the eyes as a `toward`.
+const EYES: &str = "eyes";
+
+impl<'de> Deserialize<'de> for Toward {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Toward, D::Error> {
+        struct Visitor;
+        impl<'de> serde::de::Visitor<'de> for Visitor {
+            type Value = Toward;
+            fn expecting(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+                write!(f, "a point [x, y] on the table (metres), or \"{EYES}\"")
+            }
+            fn visit_str<E: serde::de::Error>(self, v: &str) -> Result<Toward, E> {
+                if v == EYES {
+                    Ok(Toward::Eyes)
+                } else {
+                    Err(E::invalid_value(serde::de::Unexpected::Str(v), &self))
+                }
+            }
+            fn visit_seq<A: serde::de::SeqAccess<'de>>(
+                self,
+                mut seq: A,
+            ) -> Result<Toward, A::Error> {
+                let mut point = [0.0; 2];
+                for (i, v) in point.iter_mut().enumerate() {
+                    *v = seq
+                        .next_element()?
+                        .ok_or_else(|| serde::de::Error::invalid_length(i, &self))?;
+                }
+                if seq.next_element::<serde::de::IgnoredAny>()?.is_some() {
+                    return Err(serde::de::Error::invalid_length(3, &self));
+                }
+                Ok(Toward::Point(point))
+            }
+        }
+        d.deserialize_any(Visitor)
+    }
+}
 
 /// A gripper waypoint in the target's action frame (see `actions.toml`).
 #[derive(Clone, Debug, Deserialize, Serialize)]
@@ -49,8 +122,8 @@ pub struct Waypoint {
 #[derive(Clone, Debug, Deserialize, Serialize)]
 #[serde(deny_unknown_fields)]
 pub struct Arm {
-    /// The point (x, y on the table, metres) the action acts towards from the target.
-    pub toward: [f64; 2],
+    /// Where the action acts towards from the target: a point on the table, or the eyes.
+    pub toward: Toward,
     /// Degrees the action frame is turned about the vertical from the direction towards
     /// `toward` (a repeat's new push direction).
     #[serde(default)]

@@ -120,7 +120,7 @@ fn where_to_act(
     }
     let Some(frame) = ActionFrame::new(
         before,
-        motion.toward,
+        motion.toward.at(sim)?,
         motion.heading,
         spec.half_width(&spec.target),
     ) else {
