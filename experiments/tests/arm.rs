@@ -1,7 +1,7 @@
 //! The arm: robosuite's Panda composed into a scene with MjSpec, moved to Cartesian targets by
 //! damped-least-squares inverse kinematics on MuJoCo's Jacobians.
 
-use experiments::data::collect::{run_episode, Eye};
+use experiments::data::collect::{run_episode, Episode, Eye, Frame};
 use experiments::data::labels::LabelSource;
 use experiments::data::repertoire::Repertoire;
 use experiments::sim::arm::ArmControl;
@@ -318,23 +318,35 @@ fn an_arm_action_on_a_target_off_the_table_fails_at_once() {
     assert!(push.detail.contains("off the table"), "{}", push.detail);
 }
 
+/// One `take_observe` in `spec` (seed 1), which must succeed.
+fn take_observe(spec: &SceneSpec) -> Episode {
+    let names: Vec<String> = ["take_observe"].map(String::from).to_vec();
+    let episode = run_episode(spec, &Repertoire::builtin(), &names, 1, None, |_| {}).unwrap();
+    let outcome = &episode.outcomes[0];
+    println!("take_observe: {}", outcome.detail);
+    assert!(outcome.succeeded, "{}", outcome.detail);
+    episode
+}
+
+/// The views an episode's `take_observe` captured while holding the target up.
+fn views_of(episode: &Episode) -> Vec<&Frame> {
+    episode
+        .frames
+        .iter()
+        .filter(|f| f.info.name.contains("_view"))
+        .collect()
+}
+
 #[test]
 fn take_observe_brings_the_mug_before_the_eyes_turns_it_and_puts_it_back() {
     // Lyubova's TakeObserve: grasp, up in front of the eyes, four views 45 degrees apart
     // (8 cm apart, so that each shows where it is now), back down where it was.
     let spec = arm_scene();
-    let names: Vec<String> = ["take_observe"].map(String::from).to_vec();
-    let episode = run_episode(&spec, &Repertoire::builtin(), &names, 1, None, |_| {}).unwrap();
+    let episode = take_observe(&spec);
     let outcome = &episode.outcomes[0];
-    println!("take_observe: {}", outcome.detail);
-    assert!(outcome.succeeded, "{}", outcome.detail);
     assert!(outcome.grasp.is_some());
     assert!(outcome.target_moved < 0.03, "put back where it was");
-    let views: Vec<_> = episode
-        .frames
-        .iter()
-        .filter(|f| f.info.name.contains("_view"))
-        .collect();
+    let views = views_of(&episode);
     // Four views in both eyes, then both eyes after it is put back; a before frame for each
     // view after the first (the one before it), and for the action.
     assert_eq!(views.len(), 8);
@@ -494,10 +506,7 @@ fn take_observe_holds_the_target_up_towards_wherever_the_eyes_are() {
     // (0, -0.55): the four views are taken with the target carried towards the eyes.
     let mut spec = arm_scene();
     spec.view.position = [0.2, -0.52, 0.5];
-    let names: Vec<String> = ["take_observe"].map(String::from).to_vec();
-    let episode = run_episode(&spec, &Repertoire::builtin(), &names, 1, None, |_| {}).unwrap();
-    let outcome = &episode.outcomes[0];
-    assert!(outcome.succeeded, "{}", outcome.detail);
+    let episode = take_observe(&spec);
     let before = episode
         .before
         .iter()
@@ -505,11 +514,7 @@ fn take_observe_holds_the_target_up_towards_wherever_the_eyes_are() {
         .expect("the action's before frame");
     let start = before.info.object_position(&spec.target).unwrap();
     let eyes = before.info.camera_position;
-    let views: Vec<_> = episode
-        .frames
-        .iter()
-        .filter(|f| f.info.name.contains("_view"))
-        .collect();
+    let views = views_of(&episode);
     assert_eq!(views.len(), 8);
     // The views' mean place (their ±4 cm steps across cancel).
     let (mut x, mut y) = (0.0, 0.0);

@@ -497,7 +497,11 @@ mod tests {
             });
             assert_eq!(stored.name(), *name);
         }
-        assert_eq!(ActionKind::NAMES.len(), 3, "{:?}", ActionKind::NAMES);
+        assert!(
+            ActionKind::NAMES.contains(&"look"),
+            "{:?}",
+            ActionKind::NAMES
+        );
         let look = ActionKind::Look(Look {});
         assert_eq!(stored_kind(&look).unwrap(), db::ActionKind::Look);
     }

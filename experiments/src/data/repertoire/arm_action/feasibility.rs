@@ -202,19 +202,21 @@ pub fn bring_back(
         return Ok(None);
     };
     let home = home.position;
-    let mut back = push.clone();
-    back.name = BRING_BACK.into();
-    let ActionKind::Arm(arm) = &mut back.kind else {
+    let ActionKind::Arm(push) = &push.kind else {
         return Ok(None);
     };
-    (arm.toward, arm.heading) = (Toward::Point(home), 0.0);
     let at = target_position(sim, spec)?;
     if (at.x - home[0]).hypot(at.y - home[1]) < NEAR_HOME {
         return Ok(None);
     }
-    // (`foresee` also says no in a scene without an arm.)
-    let ActionKind::Arm(arm) = &back.kind else {
-        return Ok(None);
+    let back = Arm {
+        toward: Toward::Point(home),
+        heading: 0.0,
+        ..push.clone()
     };
-    Ok(foresee(arm, sim, spec)?.is_none().then_some(back))
+    // (`foresee` also says no in a scene without an arm.)
+    Ok(foresee(&back, sim, spec)?.is_none().then(|| Action {
+        name: BRING_BACK.into(),
+        kind: ActionKind::Arm(back),
+    }))
 }
