@@ -122,6 +122,14 @@ pub struct Selection {
     /// knows the baselines; this crate does not).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub refit: Option<String>,
+    /// Copies of each held-out image, turned, scaled, mirrored and shifted, that were
+    /// scored with it (set by the caller, who made them; 0 when none were).
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub reposed_copies: usize,
+}
+
+fn is_zero(n: &usize) -> bool {
+    *n == 0
 }
 
 impl Selection {
@@ -421,6 +429,7 @@ impl<'s> Training<'s> {
                 Vec::new()
             },
             refit: None,
+            reposed_copies: 0,
         }
     }
 

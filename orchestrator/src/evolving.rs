@@ -44,6 +44,10 @@ pub struct EvolveSettings {
     /// Hold a quarter of the training images out to choose the detector on (otherwise the
     /// fittest program on all of them is the detector).
     pub holdout: bool,
+    /// Reposed copies (turned, scaled, mirrored and shifted) of every held-out image
+    /// scored with it, so that choosing sees views the training views' layout does not fit
+    /// (see [`experiments::data::augment::reposed`]; 0 for the held-out images alone).
+    pub holdout_variation: usize,
     pub checks: Checks,
     /// Island 0 starts from the best simple baseline (colour band or Otsu) as a genome.
     pub baseline_start: bool,
@@ -69,6 +73,7 @@ impl Default for EvolveSettings {
             time_budget_secs: None,
             augment: 3,
             holdout: true,
+            holdout_variation: 0,
             checks: Checks::default(),
             baseline_start: true,
             early_rejection: true,
@@ -107,7 +112,10 @@ pub struct TrainingImages {
     pub held_out: Vec<usize>,
     pub fit: Vec<Sample>,
     pub relit: Option<Vec<Sample>>,
+    /// The held-out images, followed by their reposed copies.
     pub holdout: Vec<Sample>,
+    /// Reposed copies of each held-out image in `holdout`.
+    pub reposed_copies: usize,
 }
 
 impl TrainingImages {
@@ -123,11 +131,30 @@ impl TrainingImages {
         };
         let fit_split = train.without(&held_out)?;
         let fit = fit_split.samples()?;
-        let holdout = held_out
+        let mut holdout: Vec<Sample> = held_out
             .iter()
             .map(|&i| Sample::new(&train.images[i].image, &train.images[i].mask))
             .collect::<Result<_, _>>()
             .context("a held-out image")?;
+        if settings.holdout_variation > 0 && !held_out.is_empty() {
+            let held = Split {
+                images: held_out
+                    .iter()
+                    .map(|&i| train.images[i].try_clone())
+                    .collect::<Result<_, _>>()?,
+            };
+            let copies = experiments::data::augment::reposed(
+                &held,
+                settings.holdout_variation,
+                settings.seed,
+            )?;
+            holdout.extend(copies.samples().context("a reposed held-out image")?);
+        }
+        let reposed_copies = if held_out.is_empty() {
+            0
+        } else {
+            settings.holdout_variation
+        };
         let relit = match settings.augment {
             0 => None,
             copies => Some(
@@ -140,6 +167,7 @@ impl TrainingImages {
             fit,
             relit,
             holdout,
+            reposed_copies,
         })
     }
 
@@ -183,6 +211,7 @@ impl TrainingImages {
     ) -> anyhow::Result<EvolvedDetector> {
         let (chosen, _) = training.chosen();
         let mut selection = training.selection();
+        selection.reposed_copies = self.reposed_copies;
         // The holdout chose the baseline over every evolved program: the detector is that
         // baseline fitted on every training image, as a user fitting a threshold would.
         let refitted = if selection.chose_start() {

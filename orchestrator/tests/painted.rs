@@ -58,11 +58,16 @@ const QUICK: &str = "[evolution]\nbaseline_generations = 20\ngenerations_per_act
 
 /// A spec named `name` on the painted block, with `body` after its name and scene.
 fn spec(dir: &Path, name: &str, body: &str) -> PathBuf {
+    spec_evolving(dir, name, body, "")
+}
+
+/// [`spec`] with `evolution` added to its `[evolution]` table.
+fn spec_evolving(dir: &Path, name: &str, body: &str, evolution: &str) -> PathBuf {
     std::fs::write(dir.join("painted_block.toml"), SCENE).unwrap();
     let path = dir.join(format!("{name}.toml"));
     std::fs::write(
         &path,
-        format!("name = \"{name}\"\nscene = \"painted_block.toml\"\n{body}\n{QUICK}"),
+        format!("name = \"{name}\"\nscene = \"painted_block.toml\"\n{body}\n{QUICK}{evolution}\n"),
     )
     .unwrap();
     path
@@ -107,8 +112,13 @@ fn results(db: &Database, job: i64) -> String {
 /// Submits `body` as a spec and runs its jobs in the painted world; returns the database and
 /// the jobs.
 fn run(dir: &Path, name: &str, body: &str) -> (Database, Vec<i64>) {
+    run_evolving(dir, name, body, "")
+}
+
+/// [`run`] with `evolution` added to the spec's `[evolution]` table.
+fn run_evolving(dir: &Path, name: &str, body: &str, evolution: &str) -> (Database, Vec<i64>) {
     let db = Database::open(dir.join(format!("{name}.db")).to_str().unwrap()).unwrap();
-    let jobs = queue::submit(&db, &spec(dir, name, body), &[])
+    let jobs = queue::submit(&db, &spec_evolving(dir, name, body, evolution), &[])
         .unwrap()
         .jobs;
     let said = Said::default();
@@ -233,6 +243,42 @@ fn the_control_only_looks_and_keeps_its_baseline() {
         ))
         .unwrap();
     assert_eq!(hashes.rows.len(), 1, "{:?}", hashes.rows);
+}
+
+#[test]
+fn reposed_copies_of_the_held_out_frames_join_the_judging_and_nothing_else() {
+    let dir = tempfile::tempdir().unwrap();
+    let body =
+        "budget = 2\nseed = 4\nstrategy = \"round_robin\"\nactions = [\"push\", \"lean_left\"]";
+    let (plain_db, plain) = run(dir.path(), "plain", body);
+    let (varied_db, varied) = run_evolving(dir.path(), "varied", body, "holdout_variation = 2");
+    let metric = |db: &Database, job: i64, step: i64, set: &str| -> Vec<String> {
+        let sql = format!(
+            "SELECT name, value FROM metrics WHERE job_id = {job} AND step = {step} \
+             AND eval_set = '{set}' ORDER BY target, name"
+        );
+        let rows = db.query(&sql).unwrap().rows;
+        rows.iter().map(|r| format!("{} {}", r[0], r[1])).collect()
+    };
+    let (p, v) = ((&plain_db, plain[0]), (&varied_db, varied[0]));
+    // The baseline has nothing held out: it is the same detector, scored the same.
+    assert_eq!(metric(p.0, p.1, 0, "train"), metric(v.0, v.1, 0, "train"));
+    assert_eq!(
+        metric(p.0, p.1, 0, "validation"),
+        metric(v.0, v.1, 0, "validation")
+    );
+    // After the first action the held-out frame is judged with its copies: other scores.
+    let (held_plain, held_varied) = (
+        metric(p.0, p.1, 1, "holdout"),
+        metric(v.0, v.1, 1, "holdout"),
+    );
+    assert!(!held_plain.is_empty() && held_plain.len() == held_varied.len());
+    assert_ne!(held_plain, held_varied);
+    // Copies are not frames: the robot stored the same frames.
+    assert_eq!(
+        p.0.frames(p.1).unwrap().len(),
+        v.0.frames(v.1).unwrap().len()
+    );
 }
 
 #[test]

@@ -46,6 +46,7 @@ def evolve(
     time_budget: Optional[float] = None,
     augment: int = 3,
     holdout: bool = True,
+    holdout_variation: int = 0,
     check_every: int = 50,
     holdout_tolerance: float = 0.005,
     baseline_start: bool = True,
@@ -80,6 +81,9 @@ def evolve(
         mutation: "point" (every gene redrawn with ``mutation_rate``) or "single_active".
         target_fitness: stop once training MCC reaches this.
         time_budget: stop after this many seconds of evolution.
+        holdout_variation: reposed copies (turned, scaled, mirrored, shifted) of every
+            held-out image scored with it, so that choosing sees views unlike the training
+            views' layout.
         check_every: score every island's parent on the held-out images this often.
         holdout_tolerance: candidates within this holdout MCC of the best count as equal, and
             the simplest of them is chosen.

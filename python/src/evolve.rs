@@ -56,7 +56,7 @@ fn write_stderr(py: Python<'_>, text: &str) {
     functions = "classic",
     islands = 4, migration_interval = 200, lambda_ = 4, mutation = "point",
     mutation_rate = 0.05, target_fitness = 1.0, time_budget = None, augment = 3,
-    holdout = true, check_every = 50, holdout_tolerance = 0.005, baseline_start = true,
+    holdout = true, holdout_variation = 0, check_every = 50, holdout_tolerance = 0.005, baseline_start = true,
     early_rejection = true, test_images = None, test_masks = None, progress = true,
     name = "evolved"
 ))]
@@ -79,6 +79,7 @@ pub fn evolve(
     time_budget: Option<f64>,
     augment: usize,
     holdout: bool,
+    holdout_variation: usize,
     check_every: u64,
     holdout_tolerance: f64,
     baseline_start: bool,
@@ -102,6 +103,7 @@ pub fn evolve(
         time_budget_secs: time_budget,
         augment,
         holdout,
+        holdout_variation,
         checks: cgp::Checks {
             every: check_every,
             tolerance: holdout_tolerance,
@@ -232,6 +234,7 @@ pub fn defaults(py: Python<'_>) -> PyResult<Bound<'_, PyDict>> {
     d.set_item("time_budget", s.time_budget_secs)?;
     d.set_item("augment", s.augment)?;
     d.set_item("holdout", s.holdout)?;
+    d.set_item("holdout_variation", s.holdout_variation)?;
     d.set_item("check_every", s.checks.every)?;
     d.set_item("holdout_tolerance", s.checks.tolerance)?;
     d.set_item("baseline_start", s.baseline_start)?;

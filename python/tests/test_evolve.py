@@ -95,6 +95,7 @@ def test_the_signature_s_defaults_are_the_cli_s(run_cli):
         "augment": "augment",
         "check_every": "check-every",
         "holdout_tolerance": "holdout-tolerance",
+        "holdout_variation": "holdout-variation",
     }
     for keyword, flag in flags.items():
         found = re.search(r"--" + flag + r" <[A-Z_]+>\n(?:.*\n)*?.*\[default: ([^\]]+)\]", help_text)

@@ -116,6 +116,11 @@ pub struct EvolveArgs {
     /// them out to choose the detector (and whether relit copies help) on.
     #[arg(long)]
     no_holdout: bool,
+    /// Also score candidates on this many reposed copies of every held-out image (turned up to
+    /// 10°, scaled up to 1.25× either way, mirrored, shifted up to a tenth), so that a
+    /// program that fits the training views' layout loses to one that finds the object.
+    #[arg(long, default_value_t = defaults().holdout_variation)]
+    holdout_variation: usize,
     /// Score every island's parent on the held-out images every this many generations.
     #[arg(long, default_value_t = defaults().checks.every)]
     check_every: u64,
@@ -162,6 +167,7 @@ impl EvolveArgs {
             time_budget_secs: self.time_budget,
             augment: self.augment,
             holdout: !self.no_holdout,
+            holdout_variation: self.holdout_variation,
             checks: cgp::Checks {
                 every: self.check_every,
                 tolerance: self.holdout_tolerance,
@@ -395,7 +401,10 @@ fn print_choice(detector: &cgp::EvolvedDetector, chosen: &cgp::Candidate) {
         chosen.fit_mcc,
         chosen
             .holdout_mcc
-            .map(|h| format!(", holdout MCC {h:.4}"))
+            .map(|h| match selection.reposed_copies {
+                0 => format!(", holdout MCC {h:.4}"),
+                n => format!(", holdout MCC {h:.4} (with {n} reposed copies of each)"),
+            })
             .unwrap_or_default(),
         cgp::Program::compile(best).len()
     );

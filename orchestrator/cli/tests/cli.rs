@@ -68,6 +68,55 @@ fn evolve_writes_a_detector_pictures_and_a_checkpoint() {
 }
 
 #[test]
+fn reposed_copies_of_the_held_out_images_only_judge_and_the_file_says_so() {
+    let dir = tempfile::tempdir().unwrap();
+    let run = |name: &str, variation: &str| {
+        let out = dir.path().join(name);
+        let o = evovis(&[
+            "evolve",
+            "--synthetic",
+            "--generations",
+            "60",
+            "--check-every",
+            "20",
+            "--holdout-variation",
+            variation,
+            "--out",
+            out.to_str().unwrap(),
+        ]);
+        assert!(o.status.success(), "{}", text(&o));
+        (detector(&out), text(&o))
+    };
+    let (plain, _) = run("plain", "0");
+    let (varied, printed) = run("varied", "2");
+    assert!(
+        printed.contains("with 2 reposed copies of each"),
+        "{printed}"
+    );
+    assert_eq!(varied["selection"]["reposed_copies"], 2);
+    assert!(plain["selection"].get("reposed_copies").is_none());
+    // They never enter fitness: evolution went exactly as without them, and only the
+    // candidates' holdout scores (the held-out images and now their copies) differ.
+    assert_eq!(plain["history"], varied["history"]);
+    let holdout = |d: &serde_json::Value| -> Vec<(f64, f64)> {
+        let candidates = d["selection"]["candidates"].as_array().unwrap();
+        candidates
+            .iter()
+            .map(|c| {
+                (
+                    c["fit_mcc"].as_f64().unwrap(),
+                    c["holdout_mcc"].as_f64().unwrap(),
+                )
+            })
+            .collect()
+    };
+    let (p, v) = (holdout(&plain), holdout(&varied));
+    assert_eq!(p.len(), v.len());
+    assert!(p.iter().zip(&v).all(|(a, b)| a.0 == b.0));
+    assert!(p.iter().zip(&v).any(|(a, b)| a.1 != b.1), "{p:?}");
+}
+
+#[test]
 fn a_resumed_run_ends_where_an_uninterrupted_one_does() {
     let dir = tempfile::tempdir().unwrap();
     let (whole, split) = (dir.path().join("whole"), dir.path().join("split"));

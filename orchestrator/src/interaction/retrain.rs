@@ -7,6 +7,7 @@ use super::{evolution_seed, JobError, Plan, Progress};
 use anyhow::Context;
 use cgp::{Checkpoint, EvolvedDetector, Genome, Sample, Scores};
 use db::{DetectorRecord, EvalSet, Metric, MetricName, Phase, StepRecord, StoredCheckpoint};
+use experiments::data::augment;
 
 /// Every score of `scores` on `set`, as metric rows of `target`.
 fn metrics<'a>(
@@ -49,7 +50,7 @@ pub(super) fn label(plan: &Plan, stored: &StoredFrames, step: usize) -> Result<L
     let spec = plan.cx.spec;
     let frames = stored.of_steps(0..=step as i64);
     let mut labelled = Vec::new();
-    for target in &spec.targets {
+    for (ti, target) in spec.targets.iter().enumerate() {
         let split = spec
             .labels
             .split(&plan.scene, target, spec.target_near, &frames)?;
@@ -61,7 +62,12 @@ pub(super) fn label(plan: &Plan, stored: &StoredFrames, step: usize) -> Result<L
             .into());
         }
         let robot = holdout::divide(split, step as i64, |name| stored.step_of(name))?;
-        let (train, held) = (robot.fit.samples()?, robot.holdout.samples()?);
+        let (train, mut held) = (robot.fit.samples()?, robot.holdout.samples()?);
+        if spec.evolution.holdout_variation > 0 && !held.is_empty() {
+            let seed = evolution_seed(spec.seed, ti, step);
+            let copies = augment::reposed(&robot.holdout, spec.evolution.holdout_variation, seed)?;
+            held.extend(copies.samples()?);
+        }
         labelled.push((robot, train, held));
     }
     plan.lap(Phase::Labels);
@@ -282,7 +288,7 @@ fn evolve_target(
     let fit: &[Sample] = if spec.evolution.augment == 0 {
         train
     } else {
-        let relit = experiments::data::augment::relit(&robot.fit, spec.evolution.augment, seed)?;
+        let relit = augment::relit(&robot.fit, spec.evolution.augment, seed)?;
         relit_samples = relit.samples()?;
         &relit_samples
     };

@@ -46,6 +46,16 @@ pub struct EvolutionSpec {
     /// (the baseline always runs its `baseline_generations`); none: it never stops early.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub patience: Option<u64>,
+    /// Reposed copies (turned, scaled, mirrored, shifted: see
+    /// [`experiments::data::augment::reposed`]) of each of the robot's held-out frames, judged
+    /// with them: a retrained detector then replaces its parent only if it also finds the target
+    /// in views whose layout no training frame shares. 0: the held-out frames alone.
+    #[serde(skip_serializing_if = "is_zero")]
+    pub holdout_variation: usize,
+}
+
+fn is_zero(n: &usize) -> bool {
+    *n == 0
 }
 
 impl Default for EvolutionSpec {
@@ -65,6 +75,7 @@ impl Default for EvolutionSpec {
             min_improvement: 0.01,
             restart_islands: 1,
             patience: None,
+            holdout_variation: 0,
         }
     }
 }
@@ -127,8 +138,12 @@ mod tests {
             plain.settings(10).shape.functions,
             cgp::FunctionSet::Classic
         );
-        // A classic spec is stored as it always was: the field is absent.
-        assert!(!serde_json::to_string(&plain).unwrap().contains("functions"));
+        // A classic spec is stored as it always was: the field is absent (and so is a holdout
+        // without reposed copies).
+        let stored = serde_json::to_string(&plain).unwrap();
+        assert!(!stored.contains("functions") && !stored.contains("holdout_variation"));
+        let varied: EvolutionSpec = toml::from_str("holdout_variation = 3").unwrap();
+        assert_eq!(varied.holdout_variation, 3);
         let wrong = toml::from_str::<EvolutionSpec>("functions = \"shapes\"").unwrap_err();
         assert!(wrong.to_string().contains("shapes"), "{wrong}");
     }
