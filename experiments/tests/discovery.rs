@@ -755,8 +755,13 @@ fn contact_and_release_are_found_in_a_scripted_poke_and_the_object_is_segmented(
         area, events, motion_masks, poke_mask, Event, EventSettings,
     };
     use opencv::prelude::*;
-    let settings = EventSettings::default();
+    // The script draws at its own scale (a 12-pixel actor moving 2 pixels a frame in a frame
+    // 96 wide): the settings are stated for frames of its width.
     let (frames, object_end) = scripted_poke();
+    let settings = EventSettings {
+        reference_width: frames[0].cols(),
+        ..EventSettings::default()
+    };
     let masks = motion_masks(&frames, &settings).unwrap();
     let areas: Vec<usize> = masks.iter().map(|m| area(m).unwrap()).collect();
     let found = events(&masks, &settings).unwrap();

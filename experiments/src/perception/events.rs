@@ -23,9 +23,14 @@ use opencv::core::{self, Mat, Point, Size, Vector};
 use opencv::imgproc;
 use opencv::prelude::*;
 
-/// The parameters of event detection, named as in the paper where it names them.
+/// The parameters of event detection, named as in the paper where it names them. Lengths and
+/// areas are in pixels of a frame [`EventSettings::reference_width`] wide; on frames of another
+/// width they scale with it ([`EventSettings::at_width`]), so that the same settings see the
+/// same events in a 128×128 eye as in a 320×240 one. Every function here takes them so stated.
 #[derive(Clone, Debug, PartialEq)]
 pub struct EventSettings {
+    /// Width of the frames the pixel lengths and areas below are stated for: 320.
+    pub reference_width: i32,
     /// Frames per second of the sequence.
     pub fps: f64,
     /// How much motion history a change is judged against: 0.5 s.
@@ -44,11 +49,15 @@ pub struct EventSettings {
     /// The side of the overlapping windows a poke's moving points are covered by (pixels); they
     /// step by half of it, so each pixel is in four.
     pub window: i32,
+    /// The side of the disc the actor's motion is widened by before it is taken out of a
+    /// poke's mask (pixels, odd).
+    pub actor_margin: i32,
 }
 
 impl Default for EventSettings {
     fn default() -> EventSettings {
         EventSettings {
+            reference_width: 320,
             fps: 25.0,
             history_seconds: 0.5,
             hold_frames: 2,
@@ -57,6 +66,29 @@ impl Default for EventSettings {
             reach: 5.0,
             min_area: 12,
             window: 32,
+            actor_margin: 9,
+        }
+    }
+}
+
+impl EventSettings {
+    /// These settings in pixels of frames `width` wide: every length times
+    /// `width / reference_width`, every area times its square (at least a pixel, a window at
+    /// least 2, the actor's margin odd); at the reference width they are these exactly.
+    pub fn at_width(&self, width: i32) -> EventSettings {
+        if width == self.reference_width || self.reference_width <= 0 {
+            return self.clone();
+        }
+        let scale = f64::from(width) / f64::from(self.reference_width);
+        let length = |l: i32| (f64::from(l) * scale).round() as i32;
+        EventSettings {
+            blur_sigma: self.blur_sigma * scale,
+            reach: self.reach * scale,
+            min_area: ((f64::from(self.min_area) * scale * scale).round() as i32).max(1),
+            window: length(self.window).max(2),
+            actor_margin: 2 * ((f64::from(self.actor_margin - 1) * scale / 2.0).round() as i32) + 1,
+            reference_width: width,
+            ..self.clone()
         }
     }
 }
@@ -70,6 +102,10 @@ pub enum Event {
 
 /// Each frame's motion mask (0/255) against the frame before it; the first frame's is empty.
 pub fn motion_masks(frames: &[Mat], settings: &EventSettings) -> opencv::Result<Vec<Mat>> {
+    let settings = &match frames.first() {
+        Some(f) => settings.at_width(f.cols()),
+        None => return Ok(Vec::new()),
+    };
     let mut blurred = Vec::with_capacity(frames.len());
     for frame in frames {
         let mut grey = Mat::default();
@@ -118,6 +154,10 @@ pub fn motion_masks(frames: &[Mat], settings: &EventSettings) -> opencv::Result<
 /// followed from frame to frame (what moves within `reach` of where it last moved), has
 /// nothing moving near it, now and in the next frame.
 pub fn events(masks: &[Mat], settings: &EventSettings) -> opencv::Result<Vec<Event>> {
+    let settings = &match masks.first() {
+        Some(m) => settings.at_width(m.cols()),
+        None => return Ok(Vec::new()),
+    };
     let history = ((settings.history_seconds * settings.fps).round() as usize).max(1);
     let areas: Vec<usize> = masks.iter().map(area).collect::<opencv::Result<_>>()?;
     let mut found = Vec::new();
@@ -210,6 +250,7 @@ pub fn poke_mask(
     settings: &EventSettings,
 ) -> opencv::Result<Mat> {
     let (rows, cols) = (masks[0].rows(), masks[0].cols());
+    let settings = &settings.at_width(cols);
     let mut swept = Mat::zeros(rows, cols, core::CV_8UC1)?.to_mat()?;
     if contact == 0 || contact >= release || release > masks.len() {
         return Mat::zeros(rows, cols, core::CV_8UC1)?.to_mat();
@@ -232,7 +273,7 @@ pub fn poke_mask(
     };
     let kernel = imgproc::get_structuring_element(
         imgproc::MORPH_ELLIPSE,
-        Size::new(9, 9),
+        Size::new(settings.actor_margin, settings.actor_margin),
         Point::new(-1, -1),
     )?;
     let mut widened = Mat::default();
@@ -315,4 +356,24 @@ fn hull_union(moving: &Mat, settings: &EventSettings) -> opencv::Result<Mat> {
         )?;
     }
     Ok(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::EventSettings;
+
+    #[test]
+    fn settings_scale_with_the_frame_width_and_are_exact_at_their_own() {
+        let stated = EventSettings::default();
+        assert_eq!(stated.at_width(320), stated);
+        let small = stated.at_width(128);
+        assert_eq!((small.reach, small.min_area, small.window), (2.0, 2, 13));
+        assert!((small.blur_sigma - 0.6).abs() < 1e-12 && small.actor_margin == 5);
+        assert_eq!(small.reference_width, 128);
+        // Scaled once is scaled: the small settings at their own width are themselves.
+        assert_eq!(small.at_width(128), small);
+        let large = stated.at_width(640);
+        assert_eq!((large.reach, large.min_area, large.window), (10.0, 48, 64));
+        assert_eq!(large.actor_margin, 17);
+    }
 }
