@@ -324,8 +324,6 @@ pub fn poke_mask(
 fn hull_union(moving: &Mat, settings: &EventSettings) -> opencv::Result<Mat> {
     let (rows, cols) = (moving.rows(), moving.cols());
     let mut out = Mat::zeros(rows, cols, core::CV_8UC1)?.to_mat()?;
-    let mut points = Vector::<Point>::new();
-    core::find_non_zero(moving, &mut points)?;
     let side = settings.window.max(2);
     let step = (side / 2).max(1);
     let mut hulls = Vector::<Vector<Point>>::new();
@@ -333,10 +331,19 @@ fn hull_union(moving: &Mat, settings: &EventSettings) -> opencv::Result<Mat> {
     while y < rows {
         let mut x = -step;
         while x < cols {
-            let inside: Vector<Point> = points
-                .iter()
-                .filter(|p| p.x >= x && p.x < x + side && p.y >= y && p.y < y + side)
-                .collect();
+            // The window's moving points, read from its part of the image (clipped to it), in
+            // the image's raster order.
+            let (x0, y0) = (x.max(0), y.max(0));
+            let (x1, y1) = ((x + side).min(cols), (y + side).min(rows));
+            let mut inside = Vector::<Point>::new();
+            if x1 > x0 && y1 > y0 {
+                let window = Mat::roi(moving, core::Rect::new(x0, y0, x1 - x0, y1 - y0))?;
+                core::find_non_zero(&window, &mut inside)?;
+                inside = inside
+                    .iter()
+                    .map(|p| Point::new(p.x + x0, p.y + y0))
+                    .collect();
+            }
             if inside.len() as i32 >= settings.min_area {
                 let mut hull = Vector::<Point>::new();
                 imgproc::convex_hull(&inside, &mut hull, false, true)?;
@@ -360,7 +367,75 @@ fn hull_union(moving: &Mat, settings: &EventSettings) -> opencv::Result<Mat> {
 
 #[cfg(test)]
 mod tests {
-    use super::EventSettings;
+    use super::*;
+    use rand::{Rng, SeedableRng};
+
+    /// The cover as the paper states it: every window's points picked from all the points.
+    fn hull_union_by_filtering(moving: &Mat, settings: &EventSettings) -> Mat {
+        let (rows, cols) = (moving.rows(), moving.cols());
+        let mut out = Mat::zeros(rows, cols, core::CV_8UC1)
+            .unwrap()
+            .to_mat()
+            .unwrap();
+        let mut points = Vector::<Point>::new();
+        core::find_non_zero(moving, &mut points).unwrap();
+        let (side, step) = (settings.window, settings.window / 2);
+        let mut y = -step;
+        while y < rows {
+            let mut x = -step;
+            while x < cols {
+                let inside: Vector<Point> = points
+                    .iter()
+                    .filter(|p| p.x >= x && p.x < x + side && p.y >= y && p.y < y + side)
+                    .collect();
+                if inside.len() as i32 >= settings.min_area {
+                    let mut hull = Vector::<Point>::new();
+                    imgproc::convex_hull(&inside, &mut hull, false, true).unwrap();
+                    imgproc::fill_convex_poly(
+                        &mut out,
+                        &hull,
+                        core::Scalar::all(255.0),
+                        imgproc::LINE_8,
+                        0,
+                    )
+                    .unwrap();
+                }
+                x += step;
+            }
+            y += step;
+        }
+        out
+    }
+
+    #[test]
+    fn the_cover_of_moving_points_is_the_papers_window_by_window() {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+        for (rows, cols, window) in [(48, 64, 13), (120, 160, 32), (37, 53, 8)] {
+            let settings = EventSettings {
+                window,
+                min_area: 3,
+                ..EventSettings::default()
+            };
+            let mut moving = Mat::zeros(rows, cols, core::CV_8UC1)
+                .unwrap()
+                .to_mat()
+                .unwrap();
+            for _ in 0..(rows * cols / 12) {
+                let (r, c) = (rng.random_range(0..rows), rng.random_range(0..cols));
+                *moving.at_2d_mut::<u8>(r, c).unwrap() = 255;
+            }
+            let ours = hull_union(&moving, &settings).unwrap();
+            let reference = hull_union_by_filtering(&moving, &settings);
+            let mut diff = Mat::default();
+            core::absdiff(&ours, &reference, &mut diff).unwrap();
+            assert_eq!(
+                core::count_non_zero(&diff).unwrap(),
+                0,
+                "{rows}x{cols}, window {window}"
+            );
+            assert!(core::count_non_zero(&ours).unwrap() > 0);
+        }
+    }
 
     #[test]
     fn settings_scale_with_the_frame_width_and_are_exact_at_their_own() {
