@@ -131,30 +131,17 @@ impl TrainingImages {
         };
         let fit_split = train.without(&held_out)?;
         let fit = fit_split.samples()?;
-        let mut holdout: Vec<Sample> = held_out
-            .iter()
-            .map(|&i| Sample::new(&train.images[i].image, &train.images[i].mask))
-            .collect::<Result<_, _>>()
-            .context("a held-out image")?;
-        if settings.holdout_variation > 0 && !held_out.is_empty() {
-            let held = Split {
-                images: held_out
-                    .iter()
-                    .map(|&i| train.images[i].try_clone())
-                    .collect::<Result<_, _>>()?,
-            };
-            let copies = experiments::data::augment::reposed(
-                &held,
-                settings.holdout_variation,
-                settings.seed,
-            )?;
-            holdout.extend(copies.samples().context("a reposed held-out image")?);
-        }
-        let reposed_copies = if held_out.is_empty() {
+        let held = train.only(&held_out)?;
+        let mut holdout = held.samples().context("a held-out image")?;
+        let reposed_copies = if held.is_empty() {
             0
         } else {
             settings.holdout_variation
         };
+        if reposed_copies > 0 {
+            let copies = experiments::data::augment::reposed(&held, reposed_copies, settings.seed)?;
+            holdout.extend(copies.samples().context("a reposed held-out image")?);
+        }
         let relit = match settings.augment {
             0 => None,
             copies => Some(

@@ -47,6 +47,15 @@ impl Split {
         Ok(Split { images })
     }
 
+    /// The images at `indices` only, in that order (say, those held out).
+    pub fn only(&self, indices: &[usize]) -> opencv::Result<Split> {
+        let images = indices
+            .iter()
+            .map(|&i| self.images[i].try_clone())
+            .collect::<opencv::Result<_>>()?;
+        Ok(Split { images })
+    }
+
     pub fn len(&self) -> usize {
         self.images.len()
     }

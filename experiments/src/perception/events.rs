@@ -80,12 +80,11 @@ impl EventSettings {
             return self.clone();
         }
         let scale = f64::from(width) / f64::from(self.reference_width);
-        let length = |l: i32| (f64::from(l) * scale).round() as i32;
         EventSettings {
             blur_sigma: self.blur_sigma * scale,
             reach: self.reach * scale,
             min_area: ((f64::from(self.min_area) * scale * scale).round() as i32).max(1),
-            window: length(self.window).max(2),
+            window: ((f64::from(self.window) * scale).round() as i32).max(2),
             actor_margin: 2 * ((f64::from(self.actor_margin - 1) * scale / 2.0).round() as i32) + 1,
             reference_width: width,
             ..self.clone()
