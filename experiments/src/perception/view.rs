@@ -61,36 +61,12 @@ impl View {
     /// The world point pixel (column, row) sees (its centre, at its depth); `None` outside
     /// the image or at the far plane.
     pub fn point_at(&self, column: i32, row: i32) -> Option<Point3<f64>> {
-        let (w, h) = (self.camera.width as i32, self.camera.height as i32);
-        if column < 0 || row < 0 || column >= w || row >= h {
-            return None;
-        }
-        let d = self.depth[(row * w + column) as usize] as f64;
-        if !(d > 0.0 && d < FAR) {
-            return None;
-        }
-        let c = &self.camera;
-        let local = Point3::new(
-            (column as f64 + 0.5 - c.cx) / c.fx * d,
-            (row as f64 + 0.5 - c.cy) / c.fy * d,
-            d,
-        );
-        Some(c.pose * local)
+        point_at(&self.camera, &self.depth, column, row)
     }
 
     /// Every `stride`-th pixel of every `stride`-th row as a world point.
     pub fn cloud(&self, stride: i32) -> Cloud {
-        let stride = stride.max(1);
-        let mut cloud = Cloud::default();
-        for row in (0..self.camera.height as i32).step_by(stride as usize) {
-            for column in (0..self.camera.width as i32).step_by(stride as usize) {
-                if let Some(p) = self.point_at(column, row) {
-                    cloud.points.push(p);
-                    cloud.pixels.push((column, row));
-                }
-            }
-        }
-        cloud
+        cloud(&self.camera, &self.depth, stride)
     }
 
     /// The label under each of `cloud`'s pixels (for scoring).
@@ -101,6 +77,44 @@ impl View {
             .map(|&(c, r)| self.labels.at_2d::<u8>(r, c).copied())
             .collect()
     }
+}
+
+/// The world point pixel (column, row) of a depth image (`depth`, metres, row by row, as
+/// `camera` saw it) sees; `None` outside the image or at the far plane. What a [`View`] does,
+/// for what needs no colour (a grasp's look, which so renders no colour frame: the slowest of
+/// an eye's three images).
+pub fn point_at(camera: &Camera, depth: &[f32], column: i32, row: i32) -> Option<Point3<f64>> {
+    let (w, h) = (camera.width as i32, camera.height as i32);
+    if column < 0 || row < 0 || column >= w || row >= h {
+        return None;
+    }
+    let d = depth[(row * w + column) as usize] as f64;
+    if !(d > 0.0 && d < FAR) {
+        return None;
+    }
+    let c = camera;
+    let local = Point3::new(
+        (column as f64 + 0.5 - c.cx) / c.fx * d,
+        (row as f64 + 0.5 - c.cy) / c.fy * d,
+        d,
+    );
+    Some(c.pose * local)
+}
+
+/// Every `stride`-th pixel of every `stride`-th row of a depth image as a world point (see
+/// [`point_at`]).
+pub fn cloud(camera: &Camera, depth: &[f32], stride: i32) -> Cloud {
+    let stride = stride.max(1);
+    let mut cloud = Cloud::default();
+    for row in (0..camera.height as i32).step_by(stride as usize) {
+        for column in (0..camera.width as i32).step_by(stride as usize) {
+            if let Some(p) = point_at(camera, depth, column, row) {
+                cloud.points.push(p);
+                cloud.pixels.push((column, row));
+            }
+        }
+    }
+    cloud
 }
 
 /// Depth at or past this (metres) is the renderer's far plane: nothing there.
