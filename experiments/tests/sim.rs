@@ -346,3 +346,39 @@ fn a_frame_keeps_its_depth_in_millimetres_and_sees_the_objects_where_they_are() 
         "{err}"
     );
 }
+
+#[test]
+fn both_eyes_rendered_side_by_side_are_what_each_renders_alone() {
+    // The second eye is rendered on a renderer of its own, on another thread: the images must
+    // be the ones the simulator's own renderer makes, bit for bit, colour, depth and labels,
+    // and stay so after the physics moves on (the helper reads the current state).
+    let mut spec = preset("sided_block");
+    spec.view.width = 96;
+    spec.view.height = 72;
+    let sim = simulator(&spec, 3);
+    for round in 0..2 {
+        sim.step(40).unwrap();
+        let cameras = ["left_eye", "right_eye", "left_eye"];
+        let together = sim.images(&cameras).unwrap();
+        assert_eq!(together.len(), 3);
+        for (seen, camera) in together.iter().zip(cameras) {
+            let alone = sim.rgb(camera).unwrap();
+            assert_eq!(
+                seen.image.data_bytes().unwrap(),
+                alone.data_bytes().unwrap(),
+                "round {round}, {camera}: colour"
+            );
+            assert_eq!(seen.depth, sim.depth(camera).unwrap(), "{camera}: depth");
+            assert_eq!(
+                seen.labels.data_bytes().unwrap(),
+                sim.labels(camera).unwrap().data_bytes().unwrap(),
+                "{camera}: labels"
+            );
+        }
+        assert_ne!(
+            together[0].image.data_bytes().unwrap(),
+            together[1].image.data_bytes().unwrap(),
+            "the eyes see from two places"
+        );
+    }
+}

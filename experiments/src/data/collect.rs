@@ -206,14 +206,10 @@ impl Session {
     fn capture(&self, stem: &str, action: &str, phase: Phase) -> Result<Vec<Frame>, CollectError> {
         let (sim, spec) = (&self.sim, &self.spec);
         let mut frames = Vec::new();
-        for eye in Eye::BOTH {
-            let image = sim.rgb(eye.camera())?;
-            let labels = sim.labels(eye.camera())?;
-            let depth = depth_millimetres(
-                &sim.depth(eye.camera())?,
-                sim.width as i32,
-                sim.height as i32,
-            )?;
+        let images = sim.images(&Eye::BOTH.map(|eye| eye.camera()))?;
+        for (eye, seen) in Eye::BOTH.into_iter().zip(images) {
+            let (image, labels) = (seen.image, seen.labels);
+            let depth = depth_millimetres(&seen.depth, sim.width as i32, sim.height as i32)?;
             let mask = mask_of(&labels, spec.target_label())?;
             let (camera_position, camera_orientation, fovy) = sim.camera_pose(eye.camera())?;
             let objects = spec

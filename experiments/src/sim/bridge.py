@@ -7,6 +7,7 @@ numpy lookup.
 import copy
 import hashlib
 import os
+from concurrent.futures import ThreadPoolExecutor
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
@@ -105,6 +106,55 @@ def compose_panda(scene, home):
     return model
 
 
+def render_rgb(renderer, data, camera):
+    renderer.disable_segmentation_rendering()
+    renderer.update_scene(data, camera)
+    return renderer.render().tobytes()
+
+
+def render_depth(renderer, data, camera):
+    # Distance along the camera's viewing axis, in metres, per pixel (float32, row-major):
+    # what a depth camera beside the eye would measure.
+    renderer.enable_depth_rendering()
+    renderer.update_scene(data, camera)
+    d = renderer.render()
+    renderer.disable_depth_rendering()
+    return np.ascontiguousarray(d, dtype=np.float32).tobytes()
+
+
+def render_labels(renderer, data, camera, geom_label):
+    renderer.enable_segmentation_rendering()
+    renderer.update_scene(data, camera)
+    seg = renderer.render()
+    renderer.disable_segmentation_rendering()
+    ids, types = seg[..., 0], seg[..., 1]
+    is_geom = (types == int(mujoco.mjtObj.mjOBJ_GEOM)) & (ids >= 0)
+    return np.where(is_geom, geom_label[np.where(is_geom, ids, -1)], 0).astype(np.uint8).tobytes()
+
+
+def render_all(renderer, data, camera, geom_label):
+    return (render_rgb(renderer, data, camera), render_depth(renderer, data, camera),
+            render_labels(renderer, data, camera, geom_label))
+
+
+class Helper:
+    """A second renderer on a thread of its own, so that two cameras render side by side: an
+    EGL context is current on one thread only, and MuJoCo lets go of Python's lock while it
+    renders. The software renderer's own threads leave a core half idle on one frame; two
+    frames at once keep both busy (the images are the same whichever renderer made them)."""
+
+    def __init__(self, model, height, width):
+        self.thread = ThreadPoolExecutor(max_workers=1, thread_name_prefix="evovis-render")
+        self.renderer = self.thread.submit(mujoco.Renderer, model, height, width)
+
+    def submit(self, f, *args):
+        return self.thread.submit(lambda: f(self.renderer.result(), *args))
+
+    def close(self):
+        self.thread.submit(lambda: self.renderer.result().close()).result()
+        self.thread.shutdown()
+
+
 class Sim:
     def __init__(self, xml, width, height, labelled_bodies, robot_home=None, assets=None):
         # `assets`: the files the model reads (meshes, textures) by the name it gives them.
@@ -122,6 +172,7 @@ class Sim:
                 self.data.qpos[adr] = robot_home[i]
                 self.data.ctrl[mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_ACTUATOR, f"arm/joint{i + 1}")] = robot_home[i]
         self.renderer = mujoco.Renderer(self.model, height, width)
+        self.helper = None
         # Label of every geom: the index (1-based) of the labelled body it belongs to, or of the
         # nearest labelled ancestor, so that a multi-geom object (or the robot) is one label.
         body_label = np.zeros(self.model.nbody, dtype=np.uint8)
@@ -154,9 +205,23 @@ class Sim:
         self.data.ctrl[i] = value
 
     def rgb(self, camera):
-        self.renderer.disable_segmentation_rendering()
-        self.renderer.update_scene(self.data, camera)
-        return self.renderer.render().tobytes()
+        return render_rgb(self.renderer, self.data, camera)
+
+    def images(self, cameras):
+        """(rgb, depth, labels) of each camera, as `rgb`, `depth` and `labels` give them: the
+        first on this thread's renderer, the second at the same time on the helper's (made at
+        the first call), any more after them."""
+        if len(cameras) < 2:
+            return [render_all(self.renderer, self.data, c, self.geom_label) for c in cameras]
+        if self.helper is None:
+            self.helper = Helper(self.model, self.renderer.height, self.renderer.width)
+        second = self.helper.submit(render_all, self.data, cameras[1], self.geom_label)
+        try:
+            first = render_all(self.renderer, self.data, cameras[0], self.geom_label)
+        finally:
+            second = second.result()
+        rest = [render_all(self.renderer, self.data, c, self.geom_label) for c in cameras[2:]]
+        return [first, second] + rest
 
     def quick_rgb(self, camera):
         # Colour without shadows or reflections: the software renderer spends most of a frame
@@ -176,22 +241,10 @@ class Sim:
                 flags[f] = v
 
     def depth(self, camera):
-        # Distance along the camera's viewing axis, in metres, per pixel (float32, row-major):
-        # what a depth camera beside the eye would measure.
-        self.renderer.enable_depth_rendering()
-        self.renderer.update_scene(self.data, camera)
-        d = self.renderer.render()
-        self.renderer.disable_depth_rendering()
-        return np.ascontiguousarray(d, dtype=np.float32).tobytes()
+        return render_depth(self.renderer, self.data, camera)
 
     def labels(self, camera):
-        self.renderer.enable_segmentation_rendering()
-        self.renderer.update_scene(self.data, camera)
-        seg = self.renderer.render()
-        self.renderer.disable_segmentation_rendering()
-        ids, types = seg[..., 0], seg[..., 1]
-        is_geom = (types == int(mujoco.mjtObj.mjOBJ_GEOM)) & (ids >= 0)
-        return np.where(is_geom, self.geom_label[np.where(is_geom, ids, -1)], 0).astype(np.uint8).tobytes()
+        return render_labels(self.renderer, self.data, camera, self.geom_label)
 
     def body_pose(self, body):
         i = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_BODY, body)
@@ -350,4 +403,7 @@ class Sim:
         return h.hexdigest()
 
     def close(self):
+        if self.helper is not None:
+            self.helper.close()
+            self.helper = None
         self.renderer.close()

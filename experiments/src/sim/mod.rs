@@ -14,13 +14,13 @@
 
 pub mod actors;
 pub mod arm;
+mod camera_images;
 pub mod grasping;
 pub mod mjcf;
 pub mod scene;
 pub mod user_mjcf;
 
 use opencv::core::Mat;
-use opencv::prelude::*;
 use pyo3::prelude::*;
 use pyo3::sync::PyOnceLock;
 use pyo3::types::{PyBytes, PyDict, PyModule};
@@ -30,6 +30,7 @@ use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
 
+pub use camera_images::Images;
 pub use mjcf::Placement;
 pub use scene::{SceneError, SceneSpec, Shape};
 
@@ -280,65 +281,6 @@ impl Simulator {
 
     pub fn set_control(&self, actuator: &str, value: f64) -> Result<(), SimError> {
         self.call(|s| s.call_method1("set_control", (actuator, value)).map(|_| ()))
-    }
-
-    fn image(&self, method: &str, camera: &str, channels: i32) -> Result<Mat, SimError> {
-        let bytes: Vec<u8> = self.call(|s| {
-            let b = s.call_method1(method, (camera,))?;
-            Ok(b.downcast::<PyBytes>()?.as_bytes().to_vec())
-        })?;
-        let expected = (self.width * self.height) as usize * channels as usize;
-        if bytes.len() != expected {
-            return Err(SimError::Bridge(format!(
-                "{method}({camera}) gave {} bytes, expected {expected}",
-                bytes.len()
-            )));
-        }
-        let flat = Mat::from_slice(&bytes)?;
-        Ok(flat.reshape(channels, self.height as i32)?.try_clone()?)
-    }
-
-    /// What a camera sees, as an 8-bit BGR image.
-    pub fn rgb(&self, camera: &str) -> Result<Mat, SimError> {
-        self.bgr("rgb", camera)
-    }
-
-    /// [`Simulator::rgb`] without shadows or reflections: several times faster in software,
-    /// for a film that needs where things are rather than how they are lit.
-    pub fn quick_rgb(&self, camera: &str) -> Result<Mat, SimError> {
-        self.bgr("quick_rgb", camera)
-    }
-
-    fn bgr(&self, method: &str, camera: &str) -> Result<Mat, SimError> {
-        let rgb = self.image(method, camera, 3)?;
-        let mut bgr = Mat::default();
-        opencv::imgproc::cvt_color(&rgb, &mut bgr, opencv::imgproc::COLOR_RGB2BGR, 0)?;
-        Ok(bgr)
-    }
-
-    /// Each pixel's depth along the camera's viewing axis, in metres, row by row: what a depth
-    /// camera at the eye would measure (Patten et al.'s robot had one).
-    pub fn depth(&self, camera: &str) -> Result<Vec<f32>, SimError> {
-        let bytes: Vec<u8> = self.call(|s| {
-            let b = s.call_method1("depth", (camera,))?;
-            Ok(b.downcast::<PyBytes>()?.as_bytes().to_vec())
-        })?;
-        let expected = (self.width * self.height) as usize * 4;
-        if bytes.len() != expected {
-            return Err(SimError::Bridge(format!(
-                "depth({camera}) gave {} bytes, expected {expected}",
-                bytes.len()
-            )));
-        }
-        Ok(bytes
-            .chunks_exact(4)
-            .map(|b| f32::from_ne_bytes([b[0], b[1], b[2], b[3]]))
-            .collect())
-    }
-
-    /// Exact per-pixel labels from segmentation rendering (see [`Simulator::new`]).
-    pub fn labels(&self, camera: &str) -> Result<Mat, SimError> {
-        self.image("labels", camera, 1)
     }
 
     /// Position (x, y, z) and orientation (w, x, y, z) of a body.
