@@ -4,8 +4,12 @@
 //! times (a) evovis' path — 10 physics steps, then an RGB frame into an OpenCV `Mat` and an exact
 //! label image — and (b) a loop written in Python with `mujoco` alone doing the same steps and
 //! renders, in the same process. It prints both rates and our overhead.
+//!
+//! Then, on `sided_block` with its arm at 320×240, it times a capture's rendering (colour,
+//! depth and labels of both eyes) one image at a time against `Simulator::images`, which
+//! renders the second eye on a renderer of its own beside the first, and prints the ratio.
 
-use experiments::sim::{SceneSpec, Simulator};
+use experiments::sim::{Placement, SceneSpec, Simulator};
 use pyo3::prelude::*;
 use std::ffi::CString;
 use std::time::Instant;
@@ -13,6 +17,57 @@ use std::time::Instant;
 const FRAMES: usize = 60;
 
 fn main() {
+    bare_loop();
+    side_by_side();
+}
+
+/// Captures per second of both eyes' three images, one at a time and side by side.
+fn side_by_side() {
+    let path = concat!(env!("CARGO_MANIFEST_DIR"), "/scenes/sided_block.toml");
+    let mut spec = SceneSpec::from_toml(&std::fs::read_to_string(path).unwrap(), path).unwrap();
+    spec.view.width = 320;
+    spec.view.height = 240;
+    let sim = Simulator::of_scene(&spec, 1, Placement::Training).unwrap();
+    sim.step(300).unwrap();
+    let eyes = ["left_eye", "right_eye"];
+    let captures = 10;
+    let one_at_a_time = || {
+        let t = Instant::now();
+        for _ in 0..captures {
+            for eye in eyes {
+                std::hint::black_box((
+                    sim.rgb(eye).unwrap(),
+                    sim.depth(eye).unwrap(),
+                    sim.labels(eye).unwrap(),
+                ));
+            }
+        }
+        captures as f64 / t.elapsed().as_secs_f64()
+    };
+    let together = || {
+        let t = Instant::now();
+        for _ in 0..captures {
+            std::hint::black_box(sim.images(&eyes).unwrap());
+        }
+        captures as f64 / t.elapsed().as_secs_f64()
+    };
+    together(); // the helper's renderer is made at the first call
+    let (mut alone, mut paired) = (0.0f64, 0.0f64);
+    for _ in 0..3 {
+        alone = alone.max(one_at_a_time());
+        paired = paired.max(together());
+    }
+    println!(
+        "\nsided_block with its arm, 320x240: both eyes' colour, depth and labels, captures/s"
+    );
+    println!(
+        "one image at a time {alone:.2}, side by side {paired:.2}: {:.2}x",
+        paired / alone
+    );
+}
+
+/// Our collection path against a bare loop of the bindings.
+fn bare_loop() {
     let path = concat!(env!("CARGO_MANIFEST_DIR"), "/scenes/three_objects.toml");
     let mut spec = SceneSpec::from_toml(&std::fs::read_to_string(path).unwrap(), path).unwrap();
     // The bare loop loads plain MJCF, so the comparison uses the scene without the arm.
