@@ -231,11 +231,12 @@ fn the_loop_runs_in_process_and_learns_what_it_did_not_train_on() {
 #[test]
 fn a_job_cancelled_mid_motion_stops_there_and_keeps_nothing_of_the_step() {
     let dir = tempfile::tempdir().unwrap();
-    // An arm motion that would take hours of wall time: a hundred slow legs through the air.
+    // An arm motion that would take hours of wall time: a hundred slow legs back and forth
+    // through the target, low enough that the robot does not foresee the hand passing over it.
     let legs: Vec<String> = (0..100)
         .map(|i| {
             let x = if i % 2 == 0 { -0.05 } else { 0.09 };
-            format!("  {{ position = [{x}, 0.0, 0.15], radius = -1.0, gripper = 0.0 }},")
+            format!("  {{ position = [{x}, 0.0, 0.05], radius = -1.0, gripper = 0.0 }},")
         })
         .collect();
     std::fs::write(
