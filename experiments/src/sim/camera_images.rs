@@ -18,12 +18,16 @@ pub struct Images {
 }
 
 impl Simulator {
-    fn image(&self, method: &str, camera: &str, channels: i32) -> Result<Mat, SimError> {
-        let bytes: Vec<u8> = self.call(|s| {
+    /// The bytes of the bridge's `method` image of `camera`.
+    fn bytes(&self, method: &str, camera: &str) -> Result<Vec<u8>, SimError> {
+        self.call(|s| {
             let b = s.call_method1(method, (camera,))?;
             Ok(b.downcast::<PyBytes>()?.as_bytes().to_vec())
-        })?;
-        self.mat_of(method, camera, bytes, channels)
+        })
+    }
+
+    fn image(&self, method: &str, camera: &str, channels: i32) -> Result<Mat, SimError> {
+        self.mat_of(method, camera, self.bytes(method, camera)?, channels)
     }
 
     /// `bytes`, a `method` image of `camera` with `channels` channels, as a matrix.
@@ -57,20 +61,13 @@ impl Simulator {
     }
 
     fn bgr(&self, method: &str, camera: &str) -> Result<Mat, SimError> {
-        let rgb = self.image(method, camera, 3)?;
-        let mut bgr = Mat::default();
-        opencv::imgproc::cvt_color(&rgb, &mut bgr, opencv::imgproc::COLOR_RGB2BGR, 0)?;
-        Ok(bgr)
+        bgr_of(&self.image(method, camera, 3)?)
     }
 
     /// Each pixel's depth along the camera's viewing axis, in metres, row by row: what a depth
     /// camera at the eye would measure (Patten et al.'s robot had one).
     pub fn depth(&self, camera: &str) -> Result<Vec<f32>, SimError> {
-        let bytes: Vec<u8> = self.call(|s| {
-            let b = s.call_method1("depth", (camera,))?;
-            Ok(b.downcast::<PyBytes>()?.as_bytes().to_vec())
-        })?;
-        self.depths_of(camera, bytes)
+        self.depths_of(camera, self.bytes("depth", camera)?)
     }
 
     /// `bytes`, a depth image of `camera`, as metres.
@@ -95,8 +92,8 @@ impl Simulator {
 
     /// What each of `cameras` sees now, colour, depth and labels, exactly as [`Simulator::rgb`],
     /// [`Simulator::depth`] and [`Simulator::labels`] give them; the first two cameras are
-    /// rendered side by side (the second on a renderer of its own), which keeps both cores busy
-    /// where one frame at a time leaves one half idle.
+    /// rendered side by side (the second on a renderer of its own): the software renderer's
+    /// own threads do not halve a frame's time, and two frames at once finish sooner.
     pub fn images(&self, cameras: &[&str]) -> Result<Vec<Images>, SimError> {
         let raw: Vec<(Vec<u8>, Vec<u8>, Vec<u8>)> = self.call(|s| {
             let all = s.call_method1("images", (cameras.to_vec(),))?;
@@ -122,15 +119,19 @@ impl Simulator {
         raw.into_iter()
             .zip(cameras)
             .map(|((rgb, depth, labels), camera)| {
-                let rgb = self.mat_of("rgb", camera, rgb, 3)?;
-                let mut image = Mat::default();
-                opencv::imgproc::cvt_color(&rgb, &mut image, opencv::imgproc::COLOR_RGB2BGR, 0)?;
                 Ok(Images {
-                    image,
+                    image: bgr_of(&self.mat_of("rgb", camera, rgb, 3)?)?,
                     depth: self.depths_of(camera, depth)?,
                     labels: self.mat_of("labels", camera, labels, 1)?,
                 })
             })
             .collect()
     }
+}
+
+/// An RGB image as BGR, OpenCV's order.
+fn bgr_of(rgb: &Mat) -> Result<Mat, SimError> {
+    let mut bgr = Mat::default();
+    opencv::imgproc::cvt_color(rgb, &mut bgr, opencv::imgproc::COLOR_RGB2BGR, 0)?;
+    Ok(bgr)
 }
