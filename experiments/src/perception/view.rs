@@ -71,10 +71,16 @@ impl View {
 
     /// The label under each of `cloud`'s pixels (for scoring).
     pub fn labels_at(&self, cloud: &Cloud) -> Result<Vec<u8>, opencv::Error> {
-        cloud
-            .pixels
+        cloud.labels_in(&self.labels)
+    }
+}
+
+impl Cloud {
+    /// The label under each of the cloud's pixels in `labels` (its view's label image).
+    pub fn labels_in(&self, labels: &Mat) -> Result<Vec<u8>, opencv::Error> {
+        self.pixels
             .iter()
-            .map(|&(c, r)| self.labels.at_2d::<u8>(r, c).copied())
+            .map(|&(c, r)| labels.at_2d::<u8>(r, c).copied())
             .collect()
     }
 }

@@ -139,9 +139,9 @@ def render_all(renderer, data, camera, geom_label):
 
 class Helper:
     """A second renderer on a thread of its own (an EGL context is current on one thread
-    only), so that two cameras render side by side. The software renderer's own threads leave
-    a core half idle on one frame; two frames at once on two renderers took 193 ms where one
-    after the other took 287 (the images are the same whichever renderer made them)."""
+    only), so that two cameras render side by side. The software renderer's own threads do not
+    halve a frame's time (139 ms of wall time for 270 ms of CPU); two frames at once on two
+    renderers took 193 ms where one after the other took 287 (the images are the same whichever renderer made them)."""
 
     def __init__(self, model, height, width):
         self.thread = ThreadPoolExecutor(max_workers=1, thread_name_prefix="evovis-render")

@@ -20,11 +20,9 @@
 //! is made firm (a weld to the hand: MuJoCo's friction alone lets small objects creep out over a
 //! long carry). After `max_corrections` the grasp has failed.
 
-use crate::perception::camera::Camera;
 use crate::perception::view::{cloud, Eye};
-use crate::sim::{arm::ArmControl, SimError, Simulator};
+use crate::sim::{arm::ArmControl, camera_of, SimError, Simulator};
 use nalgebra::{Matrix2, Point3, SymmetricEigen, Vector2, Vector3};
-use opencv::prelude::MatTraitConst;
 use opencv::{core, imgproc};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -212,16 +210,17 @@ impl GraspPlan {
 pub fn seen_points(sim: &Simulator, label: u8) -> Result<Vec<Point3<f64>>, SimError> {
     let mut points = Vec::new();
     for eye in Eye::BOTH {
-        // Depth and labels only: a colour frame would cost more than both together.
-        let (position, orientation, fovy) = sim.camera_pose(eye.camera())?;
-        let camera = Camera::from_mujoco(position, orientation, fovy, sim.width, sim.height);
-        let labels = sim.labels(eye.camera())?;
-        let cloud = cloud(&camera, &sim.depth(eye.camera())?, 2);
-        for (p, &(c, r)) in cloud.points.iter().zip(&cloud.pixels) {
-            if *labels.at_2d::<u8>(r, c).map_err(SimError::from)? == label {
-                points.push(*p);
-            }
-        }
+        // Depth and labels only (not `view_of`): a colour frame costs more than both together.
+        let cloud = cloud(&camera_of(sim, eye)?, &sim.depth(eye.camera())?, 2);
+        let labels = cloud.labels_in(&sim.labels(eye.camera())?)?;
+        points.extend(
+            cloud
+                .points
+                .iter()
+                .zip(&labels)
+                .filter(|(_, &l)| l == label)
+                .map(|(p, _)| *p),
+        );
     }
     Ok(points)
 }

@@ -477,12 +477,23 @@ pub fn has_content(image: &Mat) -> bool {
         && std[0] + std[1] + std[2] > 1.0
 }
 
+/// `eye` as a calibrated camera where it is now.
+pub(crate) fn camera_of(sim: &Simulator, eye: Eye) -> Result<Camera, SimError> {
+    let (position, orientation, fovy) = sim.camera_pose(eye.camera())?;
+    Ok(Camera::from_mujoco(
+        position,
+        orientation,
+        fovy,
+        sim.width,
+        sim.height,
+    ))
+}
+
 /// What `eye` sees in `sim` now, labels included.
 pub(crate) fn view_of(sim: &Simulator, eye: Eye) -> Result<View, SimError> {
-    let (position, orientation, fovy) = sim.camera_pose(eye.camera())?;
     Ok(View {
         eye,
-        camera: Camera::from_mujoco(position, orientation, fovy, sim.width, sim.height),
+        camera: camera_of(sim, eye)?,
         image: sim.rgb(eye.camera())?,
         depth: sim.depth(eye.camera())?,
         labels: sim.labels(eye.camera())?,
