@@ -173,6 +173,11 @@ class Sim:
             for i, adr in enumerate(self.arm_qpos):
                 self.data.qpos[adr] = robot_home[i]
                 self.data.ctrl[mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_ACTUATOR, f"arm/joint{i + 1}")] = robot_home[i]
+        # Looked up once: inverse kinematics asks for the gripper's pose and Jacobian tens of
+        # thousands of times a job, and the lookups cost more than MuJoCo's kinematics.
+        self.grip_site = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_SITE, GRIP_SITE)
+        self.arm_actuators = np.array([mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_ACTUATOR, f"arm/joint{i + 1}") for i in range(len(self.arm_qpos))], dtype=int)
+        self.jacobian = (np.zeros((3, self.model.nv)), np.zeros((3, self.model.nv)))
         self.renderer = mujoco.Renderer(self.model, height, width)
         self.helper = None
         # Label of every geom: the index (1-based) of the labelled body it belongs to, or of the
@@ -264,8 +269,7 @@ class Sim:
         return [float(self.data.qpos[a]) for a in self.arm_qpos]
 
     def set_arm_targets(self, q):
-        for i, v in enumerate(q):
-            self.data.ctrl[mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_ACTUATOR, f"arm/joint{i + 1}")] = v
+        self.data.ctrl[self.arm_actuators[: len(q)]] = q
 
     def set_gripper(self, opening):
         """Finger opening per finger, metres (0 closed, 0.04 open)."""
@@ -292,18 +296,13 @@ class Sim:
     def kinematics(self, q):
         """The gripper site's position (3), orientation (9) and 6×7 Jacobian (42) with the arm at
         joint angles `q` and everything else where it is, computed on the scratch state."""
-        d = self.scratch
+        d, i, (jacp, jacr) = self.scratch, self.grip_site, self.jacobian
         d.qpos[:] = self.data.qpos
-        for adr, v in zip(self.arm_qpos, q):
-            d.qpos[adr] = v
+        d.qpos[self.arm_qpos[: len(q)]] = q
         mujoco.mj_kinematics(self.model, d)
         mujoco.mj_comPos(self.model, d)
-        i = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_SITE, GRIP_SITE)
-        jacp = np.zeros((3, self.model.nv))
-        jacr = np.zeros((3, self.model.nv))
         mujoco.mj_jacSite(self.model, d, jacp, jacr, i)
-        jac = np.vstack([jacp, jacr])[:, self.arm_dof]
-        return list(d.site_xpos[i]) + list(d.site_xmat[i]) + jac.ravel().tolist()
+        return np.concatenate([d.site_xpos[i], d.site_xmat[i], jacp[:, self.arm_dof].ravel(), jacr[:, self.arm_dof].ravel()]).tolist()
 
     def contacts(self):
         """The bodies in contact now, as (body, body) name pairs."""
