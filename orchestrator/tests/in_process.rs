@@ -503,6 +503,75 @@ fn the_control_only_looks_and_the_report_pairs_strategies_by_seed() {
     );
 }
 
+/// Two jobs of one seed started at the same time (`--concurrency 2` on a one-seed experiment)
+/// render its validation views once: the later job waits for the earlier one's and copies them.
+#[test]
+fn two_jobs_of_a_seed_started_together_render_its_validation_views_once() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = write_spec(
+        dir.path(),
+        "together",
+        &format!(
+            "budget = 1\nactions = [\"lean_left\"]\n\
+             [sweep]\nstrategy = [\"static_only\", \"round_robin\"]\n{QUICK}"
+        ),
+    );
+    let db = Database::open(dir.path().join("together.db").to_str().unwrap()).unwrap();
+    let submitted = queue::submit(&db, &path, &[]).unwrap();
+    let [first, second] = submitted.jobs[..] else {
+        panic!("two jobs: {:?}", submitted.jobs)
+    };
+    let said = Said::default();
+    let store = Store::open("memory://").unwrap();
+    // Neither job starts before both are claimed, so the second starts while the first renders.
+    let both_claimed = std::sync::Barrier::new(2);
+    let run = |cx: &JobContext| {
+        both_claimed.wait();
+        interaction::run(cx)
+    };
+    let succeeded: usize = std::thread::scope(|s| {
+        let workers: Vec<_> = ["a", "b"]
+            .map(|name| {
+                let (db, store, said, run) = (&db, &store, &said, &run);
+                s.spawn(move || {
+                    worker::work_with(db, store, &WorkerSettings::new(name), said, run)
+                        .unwrap()
+                        .succeeded
+                })
+            })
+            .into_iter()
+            .collect();
+        workers.into_iter().map(|w| w.join().unwrap()).sum()
+    });
+    let text = said.text();
+    assert_eq!(succeeded, 2, "{text}");
+    assert!(
+        text.contains(&format!(
+            "job {second}: waiting for job {first}, which is rendering the same validation views"
+        )),
+        "{text}"
+    );
+    assert!(
+        text.contains(&format!(
+            "job {second}: the validation views rendered by job {first}"
+        )),
+        "{text}"
+    );
+    assert!(
+        !text.contains(&format!("job {first}: the validation views")),
+        "{text}"
+    );
+    let views = |job: i64| -> Vec<_> {
+        db.step_frames(job, db::FrameStep::Validation)
+            .unwrap()
+            .into_iter()
+            .map(|f| (f.name, f.image_png, f.labels_png, f.depth_png))
+            .collect()
+    };
+    assert!(!views(first).is_empty());
+    assert_eq!(views(second), views(first));
+}
+
 /// The preset built so that one view is not enough (`sided_block`: red only where the static
 /// view looks), at 120×90 so that a job takes about a minute.
 fn sided_scene(dir: &Path) {

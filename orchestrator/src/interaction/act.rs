@@ -31,40 +31,72 @@ fn validation_samples(
         .collect()
 }
 
-/// The validation views another job of the experiment already rendered for the same scene and
-/// seed, with the job's id: `validation_episode` is a function of the two, so every strategy's
-/// job of a seed would render the same views (a third of a `sided_block` job's time).
+/// The validation views another job of the experiment rendered for the same scene and seed,
+/// with the job's id: `validation_episode` is a function of the two, so every strategy's job of
+/// a seed would render the same views (a third of a `sided_block` job's time). If an earlier
+/// job of the seed is running and has not stored them yet, it is rendering them now (a job
+/// stores them before anything else): this one waits for them rather than render them beside
+/// it, as two jobs of one seed started together (`--concurrency 2`) did. Only an earlier job
+/// is waited for, so two jobs never wait for each other; one whose lease has run out (its
+/// worker gone) is not waited for.
 fn shared_validation(cx: &JobContext) -> Result<Option<(i64, Vec<db::FrameRecord>)>, JobError> {
-    let (job, spec) = (&cx.lease.job, cx.spec);
-    for other in cx.db.jobs_of(job.experiment_id)? {
-        if other.id == job.id {
-            continue;
+    let job = &cx.lease.job;
+    let mut said_waiting = false;
+    loop {
+        let mut rendering = None;
+        for other in cx.db.jobs_of(job.experiment_id)? {
+            if other.id == job.id || !same_validation(&other, cx.spec) {
+                continue;
+            }
+            let records = cx.db.step_frames(other.id, FrameStep::Validation)?;
+            if !records.is_empty() {
+                return Ok(Some((other.id, records)));
+            }
+            if other.id < job.id && other.state == db::JobState::Running {
+                rendering = rendering.or(other.lease_expires.map(|until| (other.id, until)));
+            }
         }
-        // A job whose spec no longer reads fails on its own; it shares nothing.
-        let Ok(o) = crate::spec::JobSpec::from_stored(&other.spec) else {
-            continue;
+        let Some((other, until)) = rendering else {
+            return Ok(None);
         };
-        if (
-            o.seed,
-            &o.scene_name,
-            &o.scene_toml,
-            &o.files,
-            &o.scene_files,
-        ) != (
-            spec.seed,
-            &spec.scene_name,
-            &spec.scene_toml,
-            &spec.files,
-            &spec.scene_files,
-        ) {
-            continue;
+        if until < cx.db.clock()? {
+            return Ok(None);
         }
-        let records = cx.db.step_frames(other.id, FrameStep::Validation)?;
-        if !records.is_empty() {
-            return Ok(Some((other.id, records)));
+        if !said_waiting {
+            cx.reporter.line(format!(
+                "job {}: waiting for job {other}, which is rendering the same validation views",
+                job.id
+            ));
+            said_waiting = true;
         }
+        cx.check_lease()?;
+        std::thread::sleep(SHARED_VIEWS_POLL);
     }
-    Ok(None)
+}
+
+/// How often a job waiting for another's validation views looks again.
+const SHARED_VIEWS_POLL: std::time::Duration = std::time::Duration::from_millis(200);
+
+/// Whether `other`'s validation views are the ones `spec`'s job would render: the same seed
+/// and scene, read from the same files. A job whose spec no longer reads fails on its own; it
+/// shares nothing.
+fn same_validation(other: &db::Job, spec: &crate::spec::JobSpec) -> bool {
+    let Ok(o) = crate::spec::JobSpec::from_stored(&other.spec) else {
+        return false;
+    };
+    (
+        o.seed,
+        &o.scene_name,
+        &o.scene_toml,
+        &o.files,
+        &o.scene_files,
+    ) == (
+        spec.seed,
+        &spec.scene_name,
+        &spec.scene_toml,
+        &spec.files,
+        &spec.scene_files,
+    )
 }
 
 /// The seed of the parameters of `action` taken for the `times`th time (1 for its first
