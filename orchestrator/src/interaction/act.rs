@@ -41,19 +41,27 @@ fn validation_samples(
 /// worker gone) is not waited for.
 fn shared_validation(cx: &JobContext) -> Result<Option<(i64, Vec<db::FrameRecord>)>, JobError> {
     let job = &cx.lease.job;
+    // Read once, not at every look while waiting: which jobs render the same views.
+    let peers: Vec<i64> = cx
+        .db
+        .jobs_of(job.experiment_id)?
+        .into_iter()
+        .filter(|other| other.id != job.id && same_validation(other, cx.spec))
+        .map(|other| other.id)
+        .collect();
     let mut said_waiting = false;
     loop {
         let mut rendering = None;
-        for other in cx.db.jobs_of(job.experiment_id)? {
-            if other.id == job.id || !same_validation(&other, cx.spec) {
-                continue;
-            }
-            let records = cx.db.step_frames(other.id, FrameStep::Validation)?;
+        for &other in &peers {
+            let records = cx.db.step_frames(other, FrameStep::Validation)?;
             if !records.is_empty() {
-                return Ok(Some((other.id, records)));
+                return Ok(Some((other, records)));
             }
-            if other.id < job.id && other.state == db::JobState::Running {
-                rendering = rendering.or(other.lease_expires.map(|until| (other.id, until)));
+            if other < job.id && rendering.is_none() {
+                let other = cx.db.job(other)?;
+                if other.state == db::JobState::Running {
+                    rendering = other.lease_expires.map(|until| (other.id, until));
+                }
             }
         }
         let Some((other, until)) = rendering else {
