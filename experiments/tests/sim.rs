@@ -132,6 +132,57 @@ fn bad_specs_name_the_field() {
         e.contains("validation: placements must lie in 1..=32"),
         "{e}"
     );
+
+    let e = error(&format!("{base}\n[view]\nshadow_size = 100\n"));
+    assert!(
+        e.contains("bad.toml")
+            && e.contains("view: shadow_size must lie in 256..=8192")
+            && e.contains("100"),
+        "{e}"
+    );
+}
+
+#[test]
+fn a_smaller_shadow_map_moves_only_the_shadows_edges() {
+    // The scene's shadow_size reaches the renderer: the same world at 1024 texels differs
+    // from MuJoCo's 4096 in some pixels, and only in few (the shadows' edges), while the
+    // labels (which draw no shadows) are the same.
+    let path = format!("{}/scenes/three_objects.toml", env!("CARGO_MANIFEST_DIR"));
+    let text = std::fs::read_to_string(&path).unwrap();
+    let coarse =
+        SceneSpec::from_toml(&format!("{text}\n[view]\nshadow_size = 1024\n"), &path).unwrap();
+    let fine = preset("three_objects");
+    assert_eq!(
+        (fine.view.shadow_size(), coarse.view.shadow_size()),
+        (4096, 1024)
+    );
+    let frames = |spec: &SceneSpec| {
+        let sim = simulator(spec, 1);
+        sim.step(50).unwrap();
+        let rgb = sim.rgb("left_eye").unwrap();
+        let labels = sim.labels("left_eye").unwrap();
+        (
+            rgb.data_bytes().unwrap().to_vec(),
+            labels.data_bytes().unwrap().to_vec(),
+        )
+    };
+    let ((fine_rgb, fine_labels), (coarse_rgb, coarse_labels)) = (frames(&fine), frames(&coarse));
+    assert_eq!(fine_labels, coarse_labels);
+    let pixels = fine_rgb.len() / 3;
+    let differing = fine_rgb
+        .chunks(3)
+        .zip(coarse_rgb.chunks(3))
+        .filter(|(a, b)| a != b)
+        .count();
+    println!("{differing} of {pixels} pixels differ");
+    assert!(
+        differing > 0,
+        "the shadow map's size did not reach the renderer"
+    );
+    assert!(
+        differing * 100 < pixels * 5,
+        "{differing} of {pixels} pixels differ: more than shadows' edges"
+    );
 }
 
 #[test]

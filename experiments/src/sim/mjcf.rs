@@ -180,7 +180,7 @@ impl SceneSpec {
             "  <option timestep=\"0.002\" cone=\"elliptic\" impratio=\"10\"/>"
         )
         .unwrap();
-        writeln!(x, "  <visual><global offwidth=\"{}\" offheight=\"{}\"/><quality shadowsize=\"4096\"/><map znear=\"0.01\"/><headlight ambient=\"0.25 0.25 0.25\" diffuse=\"0.1 0.1 0.1\"/></visual>", v.width.max(640), v.height.max(480)).unwrap();
+        writeln!(x, "  <visual><global offwidth=\"{}\" offheight=\"{}\"/><quality shadowsize=\"{}\"/><map znear=\"0.01\"/><headlight ambient=\"0.25 0.25 0.25\" diffuse=\"0.1 0.1 0.1\"/></visual>", v.width.max(640), v.height.max(480), v.shadow_size()).unwrap();
         x.push_str(&self.assets_mjcf());
         writeln!(x, "  <worldbody>").unwrap();
         for l in &self.light {

@@ -8,7 +8,7 @@
 use serde::{Deserialize, Serialize};
 
 pub use super::actors::{AgentSpec, RobotModel, RobotSpec};
-pub use super::user_mjcf::SceneFiles;
+pub use super::user_mjcf::{names_of, SceneFiles};
 
 /// A scene as written in a spec file.
 #[derive(Clone, Debug, Deserialize)]
@@ -75,6 +75,21 @@ pub struct ViewSpec {
     pub look_at: [f64; 3],
     pub baseline: f64,
     pub lean_degrees: f64,
+    /// Texels on a side of each light's shadow map (MuJoCo's `shadowsize`), 4096 when unset.
+    /// The software renderer spends most of a colour frame on these maps: 2048 renders one
+    /// about 2.7 times faster and moves shadows' edges by a texel (README, Speed). Only for
+    /// scenes evovis builds; a model of your own sets it in its file.
+    pub shadow_size: Option<u32>,
+}
+
+/// MuJoCo's own default, and what every scene rendered with before `shadow_size` existed.
+pub const DEFAULT_SHADOW_SIZE: u32 = 4096;
+
+impl ViewSpec {
+    /// The shadow maps' size this view renders with.
+    pub fn shadow_size(&self) -> u32 {
+        self.shadow_size.unwrap_or(DEFAULT_SHADOW_SIZE)
+    }
 }
 
 impl Default for ViewSpec {
@@ -87,6 +102,7 @@ impl Default for ViewSpec {
             look_at: [0.0, 0.0, 0.05],
             baseline: 0.06,
             lean_degrees: 12.0,
+            shadow_size: None,
         }
     }
 }
@@ -268,18 +284,6 @@ pub const PRESETS: &[(&str, &str)] = &[
     ("clutter_5", include_str!("../../scenes/clutter_5.toml")),
 ];
 
-/// The names of the files sent with a spec, for an error.
-pub fn names_of(sent: &std::collections::BTreeMap<String, String>) -> String {
-    if sent.is_empty() {
-        "none were sent".into()
-    } else {
-        sent.keys()
-            .map(|k| format!("`{k}`"))
-            .collect::<Vec<_>>()
-            .join(", ")
-    }
-}
-
 /// The text of a preset scene.
 pub fn preset(name: &str) -> Option<&'static str> {
     PRESETS.iter().find(|(n, _)| *n == name).map(|(_, t)| *t)
@@ -379,6 +383,19 @@ impl SceneSpec {
                 "view: width and height must lie in 16..=4096 and fovy in 1..179 (got {}x{}, {})",
                 v.width, v.height, v.fovy
             ));
+        }
+        if let Some(size) = v.shadow_size {
+            if spec.mjcf.is_some() {
+                return invalid(format!(
+                    "view: shadow_size ({size}) is for scenes evovis builds; a scene from your own \
+                     `mjcf` sets it in its file (<visual><quality shadowsize=\"{size}\"/>)"
+                ));
+            }
+            if !(256..=8192).contains(&size) {
+                return invalid(format!(
+                    "view: shadow_size must lie in 256..=8192 texels (got {size})"
+                ));
+            }
         }
         Ok(spec)
     }
@@ -523,49 +540,11 @@ fn load_mjcf(
     file: &str,
     files: SceneFiles,
 ) -> Result<(), String> {
-    let (full, xml) = match files {
-        SceneFiles::Disk => {
-            let full = std::path::Path::new(file)
-                .parent()
-                .unwrap_or(std::path::Path::new("."))
-                .join(path);
-            match std::fs::read_to_string(&full) {
-                Ok(xml) => (full, xml),
-                Err(e) => return Err(format!("mjcf `{}`: cannot read it: {e}", full.display())),
-            }
-        }
-        SceneFiles::Sent(sent) => match sent.get(path) {
-            Some(xml) => (std::path::PathBuf::from(path), xml.clone()),
-            None => {
-                return Err(format!(
-                    "mjcf `{path}`: not among the files sent with the spec ({}); a spec \
-                     sent to the service names no file on the server",
-                    names_of(sent)
-                ))
-            }
-        },
-    };
-    // Its includes become part of the text, from beside it (or from the files sent).
+    let (full, xml) = super::user_mjcf::read_expanded(path, file, files)?;
     let folder = full
         .parent()
         .map(std::path::Path::to_path_buf)
         .unwrap_or_default();
-    let mut read = |name: &str| -> Result<String, String> {
-        match files {
-            SceneFiles::Disk => std::fs::read_to_string(folder.join(name))
-                .map_err(|e| format!("cannot read {}: {e}", folder.join(name).display())),
-            SceneFiles::Sent(sent) => sent.get(name).cloned().ok_or_else(|| {
-                format!(
-                    "not among the files sent with the spec ({})",
-                    names_of(sent)
-                )
-            }),
-        }
-    };
-    let xml = match super::user_mjcf::expand_includes(&xml, &mut read) {
-        Ok(xml) => xml,
-        Err(e) => return Err(format!("mjcf `{}`: {e}", full.display())),
-    };
     let mut needed: Vec<String> = spec
         .object
         .iter()

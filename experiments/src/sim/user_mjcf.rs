@@ -199,6 +199,70 @@ pub(super) fn read_assets(
     Ok(assets)
 }
 
+/// The scene's own MJCF at `path` (beside the scene `file`, or among the files sent): where it
+/// was read from, and its text with its includes expanded.
+pub fn read_expanded(
+    path: &str,
+    file: &str,
+    files: SceneFiles,
+) -> Result<(std::path::PathBuf, String), String> {
+    let (full, xml) = match files {
+        SceneFiles::Disk => {
+            let full = std::path::Path::new(file)
+                .parent()
+                .unwrap_or(std::path::Path::new("."))
+                .join(path);
+            match std::fs::read_to_string(&full) {
+                Ok(xml) => (full, xml),
+                Err(e) => return Err(format!("mjcf `{}`: cannot read it: {e}", full.display())),
+            }
+        }
+        SceneFiles::Sent(sent) => match sent.get(path) {
+            Some(xml) => (std::path::PathBuf::from(path), xml.clone()),
+            None => {
+                return Err(format!(
+                    "mjcf `{path}`: not among the files sent with the spec ({}); a spec \
+                     sent to the service names no file on the server",
+                    names_of(sent)
+                ))
+            }
+        },
+    };
+    // Its includes become part of the text, from beside it (or from the files sent).
+    let folder = full
+        .parent()
+        .map(std::path::Path::to_path_buf)
+        .unwrap_or_default();
+    let mut read = |name: &str| -> Result<String, String> {
+        match files {
+            SceneFiles::Disk => std::fs::read_to_string(folder.join(name))
+                .map_err(|e| format!("cannot read {}: {e}", folder.join(name).display())),
+            SceneFiles::Sent(sent) => sent.get(name).cloned().ok_or_else(|| {
+                format!(
+                    "not among the files sent with the spec ({})",
+                    names_of(sent)
+                )
+            }),
+        }
+    };
+    match expand_includes(&xml, &mut read) {
+        Ok(xml) => Ok((full, xml)),
+        Err(e) => Err(format!("mjcf `{}`: {e}", full.display())),
+    }
+}
+
+/// The names of the files sent with a spec, for an error.
+pub fn names_of(sent: &std::collections::BTreeMap<String, String>) -> String {
+    if sent.is_empty() {
+        "none were sent".into()
+    } else {
+        sent.keys()
+            .map(|k| format!("`{k}`"))
+            .collect::<Vec<_>>()
+            .join(", ")
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::asset_files;
