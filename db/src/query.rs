@@ -41,6 +41,25 @@ pub struct Table {
     pub rows: Vec<Vec<Value>>,
 }
 
+impl Table {
+    /// The table as CSV: a header line, then a line per row, quoted where a cell needs it;
+    /// NULL an empty cell, reals in full (the shortest text that reads back as the same
+    /// number, where the table's text rounds them to four places), so that a result analysed
+    /// elsewhere is the one the database holds.
+    pub fn to_csv(&self) -> std::io::Result<String> {
+        let mut out = csv::Writer::from_writer(Vec::new());
+        out.write_record(&self.columns)?;
+        for row in &self.rows {
+            out.write_record(row.iter().map(|v| match v {
+                Value::Real(x) => x.to_string(),
+                other => other.to_string(),
+            }))?;
+        }
+        let bytes = out.into_inner().map_err(|e| e.into_error())?;
+        Ok(String::from_utf8_lossy(&bytes).into_owned())
+    }
+}
+
 /// Statements that could change something, refused before they reach the database (which is
 /// opened read-only as well, so this is for a clearer message, not the protection itself).
 fn writes(sql: &str) -> bool {
@@ -221,4 +240,28 @@ where
         .map(|r| (0..r.len()).map(|i| cell(r, i)).collect::<Result<Vec<_>>>())
         .collect::<Result<Vec<_>>>()?;
     Ok((Table { columns, rows }, truncated))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn csv_keeps_reals_in_full_and_quotes_what_needs_it() {
+        let table = Table {
+            columns: vec!["label".into(), "mcc".into(), "none".into(), "n".into()],
+            rows: vec![vec![
+                Value::Text("a, \"b\"".into()),
+                Value::Real(0.1 + 0.2),
+                Value::Null,
+                Value::Integer(7),
+            ]],
+        };
+        assert_eq!(
+            table.to_csv().unwrap(),
+            "label,mcc,none,n\n\"a, \"\"b\"\"\",0.30000000000000004,,7\n"
+        );
+        let back: f64 = "0.30000000000000004".parse().unwrap();
+        assert_eq!(back, 0.1 + 0.2);
+    }
 }

@@ -17,6 +17,8 @@
 //!   interquartile mean, the probability of improvement, Holm and the power formula;
 //!   [`verdicts`]: the learner's stability, failed actions, and which differences are results;
 //!   [`table`]: the plain-text tables they print.
+//! - [`finals`]: the report's paired comparison of jobs' finals, pooled from CSV files of
+//!   `job_results` (one question run in chunks, on several databases or sessions).
 //! - [`profile`]: where a job's time went, phase by phase, as the report and `evovis status`
 //!   print it.
 //! - [`views`]: pictures of what a job stored (frames with their training labels, a
@@ -31,6 +33,7 @@
 pub mod discovered_detectors;
 pub mod evolving;
 pub mod files;
+pub mod finals;
 pub mod interaction;
 pub mod linucb;
 pub mod profile;

@@ -233,7 +233,7 @@ impl Report {
         );
         out.push_str(&self.actions_text());
         out.push_str(&self.strategies_text());
-        out.push_str(&self.comparisons_text());
+        out.push_str(&comparisons_text(&self.comparisons));
         out.push_str(&self.verdicts.text());
         out.push_str(&format!(
             "\nwhere the jobs' time went: {}\n",
@@ -306,51 +306,52 @@ impl Report {
         out.push_str(&table(&columns, &rows));
         out
     }
+}
 
-    /// The final validation MCC of each strategy, paired by seed with the control's and random's.
-    fn comparisons_text(&self) -> String {
-        if self.comparisons.is_empty() {
-            return String::new();
-        }
-        let mut out = String::new();
-        out.push_str(&format!(
-            "\nfinal validation MCC, paired by seed: mean difference from the control \
-             ({CONTROL}) and from random, 95% bootstrap interval, pairs\n"
-        ));
-        let cell = |i: &Option<Interval>| i.map_or("-".to_string(), |i| i.to_string());
-        let rows: Vec<Vec<String>> = self
-            .comparisons
-            .iter()
-            .map(|c| {
-                vec![
-                    c.condition.clone(),
-                    // The ceiling reads the test: its row is no strategy's.
-                    if c.strategy == crate::strategy::Strategy::Hindsight.name() {
-                        format!("{} (ceiling)", c.strategy)
-                    } else {
-                        c.strategy.clone()
-                    },
-                    c.jobs.to_string(),
-                    format!("{:.3}", c.final_mcc),
-                    cell(&c.vs_control),
-                    cell(&c.vs_random),
-                ]
-            })
-            .collect();
-        out.push_str(&table(
-            &strings(&[
-                "condition",
-                "strategy",
-                "jobs",
-                "final",
-                &format!("vs {CONTROL}"),
-                "vs random",
-            ]),
-            &rows,
-        ));
-        out
+/// The final validation MCC of each strategy, paired by seed with the control's and random's.
+pub(crate) fn comparisons_text(comparisons: &[Comparison]) -> String {
+    if comparisons.is_empty() {
+        return String::new();
     }
+    let mut out = String::new();
+    out.push_str(&format!(
+        "\nfinal validation MCC, paired by seed: mean difference from the control \
+             ({CONTROL}) and from random, 95% bootstrap interval, pairs\n"
+    ));
+    let cell = |i: &Option<Interval>| i.map_or("-".to_string(), |i| i.to_string());
+    let rows: Vec<Vec<String>> = comparisons
+        .iter()
+        .map(|c| {
+            vec![
+                c.condition.clone(),
+                // The ceiling reads the test: its row is no strategy's.
+                if c.strategy == crate::strategy::Strategy::Hindsight.name() {
+                    format!("{} (ceiling)", c.strategy)
+                } else {
+                    c.strategy.clone()
+                },
+                c.jobs.to_string(),
+                format!("{:.3}", c.final_mcc),
+                cell(&c.vs_control),
+                cell(&c.vs_random),
+            ]
+        })
+        .collect();
+    out.push_str(&table(
+        &strings(&[
+            "condition",
+            "strategy",
+            "jobs",
+            "final",
+            &format!("vs {CONTROL}"),
+            "vs random",
+        ]),
+        &rows,
+    ));
+    out
+}
 
+impl Report {
     /// The charts as PNG files by name: `validation_mcc.png` (mean and band per strategy) and
     /// `fitness.png`.
     pub fn charts(&self) -> anyhow::Result<Vec<(&'static str, Vec<u8>)>> {
@@ -417,7 +418,7 @@ impl Report {
 /// Each strategy's final validation MCC (the last step of its succeeded jobs), paired with the
 /// control's and random's on the same scene, label source and seed.
 /// With several scenes or label sources, over all of them first, then within each.
-fn compare(jobs: &[Job], curves: &[db::ValidationPoint]) -> Vec<Comparison> {
+pub(crate) fn compare(jobs: &[Job], curves: &[db::ValidationPoint]) -> Vec<Comparison> {
     let mut last: BTreeMap<i64, (i64, f64)> = BTreeMap::new();
     for c in curves {
         let entry = last.entry(c.job_id).or_insert((c.step, c.mcc));
@@ -514,30 +515,7 @@ fn strings(cells: &[&str]) -> Vec<String> {
 pub(crate) mod tests {
     use super::*;
 
-    /// A succeeded job of `strategy` on `scene` with `labels` and `seed`, for tables' tests.
-    pub(crate) fn job(id: i64, scene: &str, labels: &str, strategy: &str, seed: i64) -> Job {
-        Job {
-            id,
-            experiment_id: 1,
-            label: String::new(),
-            scene: scene.into(),
-            strategy: strategy.into(),
-            label_source: labels.into(),
-            seed,
-            spec: String::new(),
-            priority: 0,
-            state: JobState::Succeeded,
-            attempts: 1,
-            max_attempts: 3,
-            epoch: 1,
-            lease_owner: None,
-            lease_expires: None,
-            progress: None,
-            error: None,
-            created_at: 0.0,
-            finished_at: None,
-        }
-    }
+    pub(crate) use crate::finals::succeeded_job as job;
 
     #[test]
     fn several_scenes_are_compared_over_all_and_within_each() {

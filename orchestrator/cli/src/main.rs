@@ -72,6 +72,8 @@ enum Command {
     Query(queue_commands::QueryArgs),
     /// Per-action and per-strategy tables of an experiment, with plots.
     Report(report_command::ReportArgs),
+    /// Pool jobs' finals from job_results CSV files (chunks of one question) and compare strategies.
+    Compare(report_command::CompareArgs),
     /// Serve the HTTP API (/api/v1) and the live dashboard over the results database.
     Serve(serve::ServeArgs),
     /// Write a generated tabletop dataset (a mug among distractors) in the dataset layout.
@@ -100,6 +102,7 @@ fn quiet_on_closed_output(command: &Command) {
         Command::Status(_)
             | Command::Query(_)
             | Command::Report(_)
+            | Command::Compare(_)
             | Command::Show(_)
             | Command::Export(_)
     ) {
@@ -134,6 +137,7 @@ fn main() -> ExitCode {
         Command::Run(args) => queue_commands::run(args),
         Command::Query(args) => queue_commands::query(args),
         Command::Report(args) => report_command::run(args),
+        Command::Compare(args) => report_command::compare(args),
         Command::Serve(args) => serve::run(args),
         Command::Generate {
             out,

@@ -439,31 +439,11 @@ pub fn query(args: QueryArgs) -> anyhow::Result<()> {
                 .collect();
             println!("{}", serde_json::to_string_pretty(&rows)?);
         }
-        Format::Csv => {
-            let mut out = csv_line(&table_.columns);
-            for r in &table_.rows {
-                out.push_str(&csv_line(&cells(r)));
-            }
-            print!("{out}");
-        }
+        Format::Csv => print!("{}", table_.to_csv()?),
         Format::Table => {
             let rows: Vec<Vec<String>> = table_.rows.iter().map(|r| cells(r)).collect();
             print!("{}", table(&table_.columns, &rows))
         }
     }
     Ok(())
-}
-
-fn csv_line(cells: &[String]) -> String {
-    let quoted: Vec<String> = cells
-        .iter()
-        .map(|c| {
-            if c.contains([',', '"', '\n']) {
-                format!("\"{}\"", c.replace('"', "\"\""))
-            } else {
-                c.clone()
-            }
-        })
-        .collect();
-    format!("{}\n", quoted.join(","))
 }

@@ -1,6 +1,8 @@
-//! `evovis report EXPERIMENT`: the report's tables printed, its charts written.
+//! `evovis report EXPERIMENT`: the report's tables printed, its charts written. `evovis compare
+//! FILES`: the report's paired comparison of finals, pooled from CSV files of `job_results`.
 
 use db::Database;
+use orchestrator::finals::Pool;
 use orchestrator::report::Report;
 use orchestrator::store::Store;
 use std::path::{Path, PathBuf};
@@ -45,5 +47,18 @@ pub fn print(db: &Database, experiment: &str, out: &Path, store: &Store) -> anyh
             .collect::<Vec<_>>()
             .join(", ")
     );
+    Ok(())
+}
+
+#[derive(clap::Args)]
+pub struct CompareArgs {
+    /// CSV files of job_results (`evovis query --format csv "SELECT * FROM job_results"`),
+    /// one per chunk of seeds; each job may appear in one of them only.
+    #[arg(required = true)]
+    files: Vec<PathBuf>,
+}
+
+pub fn compare(args: CompareArgs) -> anyhow::Result<()> {
+    print!("{}", Pool::read(&args.files)?.text());
     Ok(())
 }

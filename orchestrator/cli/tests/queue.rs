@@ -137,6 +137,87 @@ fn exports_are_kept(url: &str, dir: &Path, store: &Path, id: i64) {
     }
 }
 
+/// `job_results` written as CSV in two chunks (by strategy) and pooled by `evovis compare`
+/// print the report's paired comparison and reviewer's table (`report`: what `evovis run`
+/// printed), line for line; the CSV holds the finals in full, not as the table's rounding; a
+/// job pooled twice is refused with both places named.
+fn pooled_finals_compare_as_the_report_does(url: &str, dir: &Path, report: &str) {
+    let chunk = |name: &str, filter: &str| {
+        let o = evovis(&[
+            "query",
+            &format!("SELECT * FROM job_results WHERE {filter} ORDER BY job_id"),
+            "--db",
+            url,
+            "--format",
+            "csv",
+        ]);
+        assert!(o.status.success(), "{}", text(&o));
+        let path = dir.join(name);
+        std::fs::write(&path, &o.stdout).unwrap();
+        path
+    };
+    let a = chunk("a.csv", "strategy IN ('random', 'greedy')");
+    let b = chunk("b.csv", "strategy NOT IN ('random', 'greedy')");
+    let files = [a.to_str().unwrap(), b.to_str().unwrap()];
+    let o = evovis(&["compare", files[0], files[1]]);
+    let compared = text(&o);
+    assert!(o.status.success(), "{compared}");
+    let section = |from: &str, to: &str| {
+        let start = report
+            .find(from)
+            .unwrap_or_else(|| panic!("{from}: {report}"));
+        let end = start
+            + report[start..]
+                .find(to)
+                .unwrap_or_else(|| panic!("{to}: {report}"));
+        report[start..end].to_string()
+    };
+    for (from, to) in [
+        ("final validation MCC, paired by seed", "\nthe learner"),
+        (
+            "final validation MCC as a reviewer",
+            "\nwhere the jobs' time went",
+        ),
+    ] {
+        let part = section(from, to);
+        assert!(compared.contains(&part), "{part}\nnot in\n{compared}");
+    }
+    assert!(
+        compared.contains("5 jobs' finals from 2 files"),
+        "{compared}"
+    );
+    let db = Database::open_read_only(url).unwrap();
+    let finals = db
+        .query("SELECT final_mcc FROM job_results ORDER BY job_id")
+        .unwrap();
+    let written: Vec<f64> = std::fs::read_to_string(&a)
+        .unwrap()
+        .lines()
+        .chain(std::fs::read_to_string(&b).unwrap().lines().skip(1))
+        .skip(1)
+        .map(|l| l.rsplit(',').nth(1).unwrap().parse().unwrap())
+        .collect();
+    let mut held: Vec<f64> = finals
+        .rows
+        .iter()
+        .map(|r| match r[0] {
+            db::Value::Real(x) => x,
+            ref other => panic!("{other:?}"),
+        })
+        .collect();
+    let mut written_sorted = written.clone();
+    held.sort_by(f64::total_cmp);
+    written_sorted.sort_by(f64::total_cmp);
+    assert_eq!(written_sorted, held);
+    let o = evovis(&["compare", files[0], files[0]]);
+    assert!(!o.status.success());
+    assert!(
+        text(&o).contains("a.csv:2") && text(&o).contains("is already at"),
+        "{}",
+        text(&o)
+    );
+}
+
 #[test]
 fn every_strategy_runs_the_loop_end_to_end() {
     let dir = tempfile::tempdir().unwrap();
@@ -273,6 +354,7 @@ fn every_strategy_runs_the_loop_end_to_end() {
             csv.starts_with("job_id,strategy,final_mcc\n") && csv.lines().count() == 6,
             "{csv}"
         );
+        pooled_finals_compare_as_the_report_does(&url, dir.path(), &printed);
         let o = evovis(&["query", "DELETE FROM metrics", "--db", &url]);
         assert!(!o.status.success());
         assert!(text(&o).contains("read-only"), "{}", text(&o));

@@ -384,18 +384,6 @@ struct QueryForm {
     format: String,
 }
 
-fn csv_cell(v: &db::Value) -> String {
-    let text = match v {
-        db::Value::Real(x) => format!("{x}"),
-        other => other.to_string(),
-    };
-    if text.contains([',', '"', '\n']) {
-        format!("\"{}\"", text.replace('"', "\"\""))
-    } else {
-        text
-    }
-}
-
 async fn query_form(
     State(app): State<Shared>,
     headers: HeaderMap,
@@ -405,11 +393,11 @@ async fn query_form(
     let result = api::run_query(&app, &form.sql).await;
     if form.format == "csv" {
         let answer = result?;
-        let mut csv = answer.columns.join(",") + "\n";
-        for row in &answer.rows {
-            csv.push_str(&row.iter().map(csv_cell).collect::<Vec<_>>().join(","));
-            csv.push('\n');
-        }
+        let table = db::Table {
+            columns: answer.columns,
+            rows: answer.rows,
+        };
+        let csv = table.to_csv().map_err(anyhow::Error::from)?;
         return Ok((
             [
                 (header::CONTENT_TYPE, "text/csv; charset=utf-8"),
