@@ -665,3 +665,36 @@ fn a_query_whose_reader_goes_away_ends_quietly() {
         output.status
     );
 }
+
+/// The README's 200-seed comparison is what `evovis compare` prints of the file it names:
+/// the figures are the data's, not copied by hand.
+#[test]
+fn the_readme_s_pooled_comparison_is_the_kept_file_s() {
+    let root = concat!(env!("CARGO_MANIFEST_DIR"), "/../..");
+    let file = format!("{root}/docs/choosing_matters_greedy_random.csv");
+    let o = evovis(&["compare", &file]);
+    let printed = text(&o);
+    assert!(o.status.success(), "{printed}");
+    let readme = std::fs::read_to_string(format!("{root}/README.md")).unwrap();
+    let line = readme
+        .lines()
+        .find(|l| l.trim_start().starts_with("6       greedy     200"))
+        .expect("the README's 200-seed table");
+    // jobs, final, vs random with its interval, P(> random) with its interval, p
+    let cells: Vec<&str> = line
+        .split("  ")
+        .map(str::trim)
+        .filter(|c| !c.is_empty())
+        .collect();
+    assert_eq!(cells.len(), 7, "{line}");
+    for cell in &cells[2..] {
+        assert!(
+            printed.contains(cell),
+            "README's `{cell}` is not in\n{printed}"
+        );
+    }
+    assert!(
+        printed.contains("400 jobs' finals from 1 file (0 jobs"),
+        "{printed}"
+    );
+}
