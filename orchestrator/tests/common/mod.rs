@@ -33,7 +33,7 @@ pub struct S3Server {
     child: Option<Child>,
     root: PathBuf,
     pub port: u16,
-    /// The server's clock offset from this machine's, for `faketime -f` (`-20m`), if any.
+    /// The server's clock offset from this machine's, as libfaketime reads it (`-20m`), if any.
     clock: Option<String>,
 }
 
@@ -44,7 +44,7 @@ impl S3Server {
         S3Server::start_with_clock(root, what, None)
     }
 
-    /// [`S3Server::start`], its clock `offset` from this machine's (`faketime -f`, e.g.
+    /// [`S3Server::start`], its clock `offset` from this machine's (libfaketime's, e.g.
     /// `-20m`), so that this machine's clock is off the store's.
     pub fn start_with_clock(root: &Path, what: &str, offset: Option<&str>) -> Option<S3Server> {
         let Some(_) = s3s_fs() else {
@@ -111,15 +111,13 @@ impl S3Server {
     /// (Re)starts the server on the same port and folder, and waits until it accepts.
     pub fn restart(&mut self) {
         self.stop();
-        let mut command = match &self.clock {
-            // libfaketime, which ./setup installs.
-            Some(offset) => {
-                let mut c = Command::new("faketime");
-                c.args(["-f", offset]).arg(s3s_fs().unwrap());
-                c
-            }
-            None => Command::new(s3s_fs().unwrap()),
-        };
+        let mut command = Command::new(s3s_fs().unwrap());
+        if let Some(offset) = &self.clock {
+            // libfaketime (./setup installs it) in the server's own process: through the
+            // `faketime` wrapper, killing the wrapper left its child serving after the tests.
+            let library = hosts::faketime_library().expect("libfaketime (./setup installs it)");
+            command.env("LD_PRELOAD", library).env("FAKETIME", offset);
+        }
         let child = command
             .args(["--host", "127.0.0.1", "--port", &self.port.to_string()])
             .args(["--access-key", ACCESS_KEY, "--secret-key", SECRET_KEY])
@@ -127,7 +125,7 @@ impl S3Server {
             .stdout(Stdio::null())
             .stderr(Stdio::null())
             .spawn()
-            .expect("s3s-fs starts (under faketime, which ./setup installs, for a clock offset)");
+            .expect("s3s-fs starts");
         self.child = Some(child);
         let until = Instant::now() + Duration::from_secs(20);
         while TcpStream::connect(("127.0.0.1", self.port)).is_err() {
