@@ -145,7 +145,7 @@ fn bad_specs_name_the_field() {
 #[test]
 fn a_smaller_shadow_map_moves_only_the_shadows_edges() {
     // The scene's shadow_size reaches the renderer: the same world at 1024 texels differs
-    // from MuJoCo's 4096 in some pixels, and only in few (the shadows' edges), while the
+    // from the default 2048 in some pixels, and only in few (the shadows' edges), while the
     // labels (which draw no shadows) are the same.
     let path = format!("{}/scenes/three_objects.toml", env!("CARGO_MANIFEST_DIR"));
     let text = std::fs::read_to_string(&path).unwrap();
@@ -154,7 +154,7 @@ fn a_smaller_shadow_map_moves_only_the_shadows_edges() {
     let fine = preset("three_objects");
     assert_eq!(
         (fine.view.shadow_size(), coarse.view.shadow_size()),
-        (4096, 1024)
+        (2048, 1024)
     );
     let frames = |spec: &SceneSpec| {
         let sim = simulator(spec, 1);

@@ -592,7 +592,7 @@ fn acting_beats_looking_again_where_one_view_is_not_enough() {
         "name = \"acting\"\nscene = \"sided_scene.toml\"\nactions = [\"rotate\", \"push\"]\n\
          labels = \"oracle\"\nbudget = 3\n\
          [evolution]\nbaseline_generations = 200\ngenerations_per_action = 120\n\
-         [sweep]\nstrategy = [\"static_only\", \"round_robin\"]\nseed = [1, 2]\n",
+         [sweep]\nstrategy = [\"static_only\", \"round_robin\"]\nseed = [1, 2, 3, 4, 5, 6]\n",
     )
     .unwrap();
     let db = Database::open(dir.path().join("acting.db").to_str().unwrap()).unwrap();
@@ -600,7 +600,7 @@ fn acting_beats_looking_again_where_one_view_is_not_enough() {
     let said = Said::default();
     let store = Store::open("memory://").unwrap();
     let summary = worker::work(&db, &store, &WorkerSettings::new("test"), &said).unwrap();
-    assert_eq!(summary.succeeded, 4, "{}", said.text());
+    assert_eq!(summary.succeeded, 12, "{}", said.text());
 
     // The repeated rotation (step 3) is a new one: its recorded parameters differ from the
     // first's, and they read back as the action performed.
@@ -618,7 +618,10 @@ fn acting_beats_looking_again_where_one_view_is_not_enough() {
     }
 
     // Validation views (the block elsewhere, turned any way, some lying down, other lights)
-    // were never trained on: acting reaches a better detector of them than looking again.
+    // were never trained on: acting reaches a better detector of them than looking again, on
+    // the mean of six seeds and in most of them. Six, not two: a retraining still sometimes
+    // loses what the detector knew (one seed in six, at 2048 texels seed 1's round_robin ends
+    // at 0.23; at 4096 seed 6's control does), and two seeds then decide nothing.
     let report = Report::of(&db, "acting").unwrap();
     println!("{}", report.text());
     let row = |s: &str| report.comparisons.iter().find(|c| c.strategy == s).unwrap();
@@ -632,12 +635,30 @@ fn acting_beats_looking_again_where_one_view_is_not_enough() {
         gain.mean,
         gain.n
     );
-    assert_eq!(gain.n, 2);
+    assert_eq!(gain.n, 6);
     assert!(
         gain.mean > 0.05,
         "acting lifted final validation MCC by only {:+.3} over looking again",
         gain.mean
     );
+    // Each seed's finals, (control, round_robin).
+    let mut by_seed = std::collections::BTreeMap::<String, [f64; 2]>::new();
+    let finals = db
+        .query("SELECT seed, strategy, final_mcc FROM job_results")
+        .unwrap();
+    for row in &finals.rows {
+        let db::Value::Real(final_mcc) = row[2] else {
+            panic!("final_mcc {} is not a real", row[2]);
+        };
+        let slot = usize::from(row[1].to_string() == "round_robin");
+        by_seed.entry(row[0].to_string()).or_default()[slot] = final_mcc;
+    }
+    assert_eq!(by_seed.len(), 6);
+    let ahead = by_seed
+        .values()
+        .filter(|[control, acting]| acting > control)
+        .count();
+    assert!(ahead >= 4, "acting was ahead on only {ahead} of 6 seeds");
 }
 
 #[test]

@@ -2,7 +2,9 @@
 //! `sided_block` world at 80×60, one seed, the control and `round_robin` through a rotation, a
 //! push and a lean) gives the actions, genome hashes and metrics it gave when this test was
 //! written, bit for bit. Rearranging code (issue 34) must leave the digest as it is; a change
-//! that means to change results changes it, and its commit says so and why.
+//! that means to change results changes it, and its commit says so and why. Its scene keeps
+//! the 4096-texel shadow maps it was written with (the default became 2048 on 2026-12-24, a
+//! change of the images, not of the code's shape).
 
 mod common;
 
@@ -59,7 +61,7 @@ fn results_of(db: &Database, experiment: &str) -> String {
 fn a_fixed_small_experiment_gives_the_results_it_always_gave() {
     let dir = tempfile::tempdir().unwrap();
     let scene = format!(
-        "{}\n[view]\nwidth = 80\nheight = 60\n",
+        "{}\n[view]\nwidth = 80\nheight = 60\nshadow_size = 4096\n",
         experiments::sim::scene::preset("sided_block").unwrap()
     );
     std::fs::write(dir.path().join("small_block.toml"), scene).unwrap();

@@ -75,15 +75,18 @@ pub struct ViewSpec {
     pub look_at: [f64; 3],
     pub baseline: f64,
     pub lean_degrees: f64,
-    /// Texels on a side of each light's shadow map (MuJoCo's `shadowsize`), 4096 when unset.
-    /// The software renderer spends most of a colour frame on these maps: 2048 renders one
-    /// about 2.7 times faster and moves shadows' edges by a texel (README, Speed). Only for
-    /// scenes evovis builds; a model of your own sets it in its file.
+    /// Texels on a side of each light's shadow map (MuJoCo's `shadowsize`),
+    /// [`DEFAULT_SHADOW_SIZE`] when unset. The software renderer spends most of a colour frame
+    /// on these maps: 2048 renders one faster than MuJoCo's 4096 and moves shadows' edges by a
+    /// texel (README, Speed). Only for scenes evovis builds; a model of your own sets it in its
+    /// file.
     pub shadow_size: Option<u32>,
 }
 
-/// MuJoCo's own default, and what every scene rendered with before `shadow_size` existed.
-pub const DEFAULT_SHADOW_SIZE: u32 = 4096;
+/// Half of MuJoCo's own 4096 on a side: a quarter of the texels, for the same images but at
+/// shadows' edges. Every scene rendered at 4096 until 2026-12-24 (the README says which figures
+/// were measured so); `shadow_size = 4096` in a scene's `[view]` renders as then, bit for bit.
+pub const DEFAULT_SHADOW_SIZE: u32 = 2048;
 
 impl ViewSpec {
     /// The shadow maps' size this view renders with.
