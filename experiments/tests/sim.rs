@@ -433,3 +433,71 @@ fn both_eyes_rendered_side_by_side_are_what_each_renders_alone() {
         );
     }
 }
+
+#[test]
+fn renderers_on_the_kept_gl_contexts_draw_what_a_renderer_of_its_own_draws() {
+    // Every simulator draws on the process's two kept GL contexts (bridge.py's RenderThread),
+    // not on a context of its own as mujoco.Renderer does. Its colour, depth and labels must be
+    // what mujoco.Renderer makes of the same state, bit for bit, although another scene's
+    // renderers draw on the same contexts between its frames.
+    use pyo3::prelude::*;
+    use pyo3::types::PyBytes;
+    let mut scenes = vec![preset("sided_block"), preset("three_objects")];
+    for spec in &mut scenes {
+        spec.view.width = 96;
+        spec.view.height = 72;
+    }
+    // Starts the interpreter and loads the bridge (as `evovis_bridge`).
+    drop(simulator(&scenes[1], 1));
+    let script = c"
+import evovis_bridge as bridge, mujoco
+def frames(scenes, cameras):
+    sims = [bridge.Sim(xml, w, h, labelled, home, {}) for xml, w, h, labelled, home in scenes]
+    ours, theirs = [], []
+    for round in range(2):
+        for sim in sims:
+            sim.step(40)
+        for sim in sims:
+            for k, one in enumerate(sim.images(cameras)):
+                ours += [(f'{id(sim)} round {round} {cameras[k]} {what}', b) for what, b in zip(('colour', 'depth', 'labels'), one)]
+        for sim in sims:
+            own = mujoco.Renderer(sim.model, sim.renderer.height, sim.renderer.width)
+            for c in cameras:
+                theirs += bridge.render_all(own, sim.data, c, sim.geom_label)
+            own.close()
+    for sim in sims:
+        sim.close()
+    return ours, theirs
+";
+    Python::attach(|py| {
+        let module = PyModule::from_code(py, script, c"kept_contexts.py", c"kept_contexts")?;
+        let args: Vec<_> = scenes
+            .iter()
+            .map(|s| {
+                (
+                    s.to_mjcf_placed(2, Placement::Training),
+                    s.view.width,
+                    s.view.height,
+                    s.labelled_bodies(),
+                    s.robot_home().map(|h| h.to_vec()),
+                )
+            })
+            .collect();
+        let (ours, theirs): (Vec<(String, Py<PyBytes>)>, Vec<Py<PyBytes>>) = module
+            .getattr("frames")?
+            .call1((args, vec!["left_eye", "right_eye"]))?
+            .extract()?;
+        assert_eq!(ours.len(), 2 * 2 * 2 * 3);
+        assert_eq!(ours.len(), theirs.len());
+        for ((what, a), b) in ours.iter().zip(&theirs) {
+            assert!(
+                a.as_bytes(py) == b.as_bytes(py),
+                "{what}: differs from mujoco.Renderer's"
+            );
+        }
+        // Not trivially equal: the two scenes' first colour frames differ.
+        assert_ne!(ours[0].1.as_bytes(py), ours[6].1.as_bytes(py));
+        PyResult::Ok(())
+    })
+    .unwrap();
+}

@@ -7,12 +7,14 @@ numpy lookup.
 import copy
 import hashlib
 import os
+import threading
 from concurrent.futures import ThreadPoolExecutor
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
 import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
+from mujoco import _render, gl_context  # noqa: E402
 
 
 ARM_JOINTS = [f"arm/joint{i}" for i in range(1, 8)]
@@ -132,29 +134,105 @@ def render_labels(renderer, data, camera, geom_label):
     return np.where(is_geom, geom_label[np.where(is_geom, ids, -1)], 0).astype(np.uint8).tobytes()
 
 
+def render_quick_rgb(renderer, data, camera):
+    # Colour without shadows or reflections: the software renderer spends most of a frame
+    # on the lights' shadow maps, and a film of the robot watching itself needs
+    # where things are, not how they are lit.
+    renderer.disable_segmentation_rendering()
+    renderer.update_scene(data, camera)
+    flags = renderer.scene.flags
+    off = (mujoco.mjtRndFlag.mjRND_SHADOW, mujoco.mjtRndFlag.mjRND_REFLECTION)
+    saved = [flags[f] for f in off]
+    for f in off:
+        flags[f] = 0
+    try:
+        return renderer.render().tobytes()
+    finally:
+        for f, v in zip(off, saved):
+            flags[f] = v
+
+
 def render_all(renderer, data, camera, geom_label):
     return (render_rgb(renderer, data, camera), render_depth(renderer, data, camera),
             render_labels(renderer, data, camera, geom_label))
 
 
-class Helper:
-    """A second renderer on a thread of its own (an EGL context is current on one thread
-    only), so that two cameras render side by side. The software renderer's own threads do not
-    halve a frame's time (139 ms of wall time for 270 ms of CPU); two frames at once on two
-    renderers took 193 ms where one after the other took 287 (the images are the same whichever renderer made them)."""
+class RenderThread:
+    """A thread that keeps one GL context for the life of the process, on which simulators'
+    renderers are made and draw (a GL context is current on one thread only, hence the thread).
+    Mesa's software renderer compiles its shaders again for every new context: a renderer with
+    a context of its own cost 0.17 s to make and 0.12 s more on its first frame, one on a kept
+    context 0.04 s and nothing more, and a job makes a simulator per placement it renders."""
 
-    def __init__(self, model, height, width):
-        self.thread = ThreadPoolExecutor(max_workers=1, thread_name_prefix="evovis-render")
-        self.renderer = self.thread.submit(mujoco.Renderer, model, height, width)
+    # The context's own framebuffer is never drawn to (renderers draw into MuJoCo's offscreen
+    # buffer, sized by the model), so its size is the same for every scene.
+    SIZE = (640, 480)
+
+    def __init__(self, name):
+        self.pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix=name)
+        self.context = None
 
     def submit(self, f, *args):
-        return self.thread.submit(lambda: f(self.renderer.result(), *args))
+        def run():
+            if self.context is None:
+                self.context = gl_context.GLContext(*self.SIZE)
+                self.context.make_current()
+            return f(*args)
+        return self.pool.submit(run)
+
+    def call(self, f, *args):
+        return self.submit(f, *args).result()
+
+
+_render_threads = []
+_render_threads_lock = threading.Lock()
+
+
+def render_threads():
+    """The process's two render threads, made at the first call: a simulator's first eye
+    renders on the first, its second eye at the same time on the second. The software
+    renderer's own threads do not halve a frame's time (139 ms of wall time for 270 ms of
+    CPU); two frames at once on two contexts took 193 ms where one after the other took 287,
+    and the images are the same whichever context made them."""
+    with _render_threads_lock:
+        if not _render_threads:
+            _render_threads.extend([RenderThread("evovis-render"), RenderThread("evovis-render-2")])
+        return _render_threads
+
+
+class EyeRenderer(mujoco.Renderer):
+    """mujoco.Renderer on its render thread's kept GL context instead of a context of its own:
+    the same scene, the same drawing and the same decoding of depth and segmentation (the
+    parent's `render`), so the same bytes. Made, used and closed on that thread only."""
+
+    def __init__(self, model, height, width, context):
+        # What mujoco.Renderer.__init__ (3.3.7, pinned) does, but with `context`.
+        if width > model.vis.global_.offwidth or height > model.vis.global_.offheight:
+            raise ValueError(f"image {width}x{height} > the model's offscreen framebuffer "
+                             f"{model.vis.global_.offwidth}x{model.vis.global_.offheight}")
+        self._width = width
+        self._height = height
+        self._model = model
+        self._scene = mujoco.MjvScene(model=model, maxgeom=10000)
+        self._scene_option = mujoco.MjvOption()
+        self._rect = _render.MjrRect(0, 0, width, height)
+        self._gl_context = context
+        context.make_current()
+        self._mjr_context = _render.MjrContext(model, mujoco.mjtFontScale.mjFONTSCALE_150.value)
+        self._mjr_context.readDepthMap = mujoco.mjtDepthMap.mjDEPTH_ZEROFAR
+        self._depth_rendering = False
+        self._segmentation_rendering = False
+
+    def render(self, *, out=None):
+        # Several renderers share the context: each draws into and reads from its own
+        # offscreen buffer, bound here, not the one the last renderer left bound.
+        _render.mjr_setBuffer(mujoco.mjtFramebuffer.mjFB_OFFSCREEN.value, self._mjr_context)
+        return super().render(out=out)
 
     def close(self):
-        try:
-            self.thread.submit(lambda: self.renderer.result().close()).result()
-        finally:
-            self.thread.shutdown()
+        # The context is the thread's, not this renderer's: only the renderer's own GL objects go.
+        self._gl_context = None
+        super().close()
 
 
 class Sim:
@@ -178,7 +256,9 @@ class Sim:
         self.grip_site = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_SITE, GRIP_SITE)
         self.arm_actuators = np.array([mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_ACTUATOR, f"arm/joint{i + 1}") for i in range(len(self.arm_qpos))], dtype=int)
         self.jacobian = (np.zeros((3, self.model.nv)), np.zeros((3, self.model.nv)))
-        self.renderer = mujoco.Renderer(self.model, height, width)
+        self.threads = render_threads()
+        first = self.threads[0]
+        self.renderer = first.call(lambda: EyeRenderer(self.model, height, width, first.context))
         self.helper = None
         # Label of every geom: the index (1-based) of the labelled body it belongs to, or of the
         # nearest labelled ancestor, so that a multi-geom object (or the robot) is one label.
@@ -211,47 +291,39 @@ class Sim:
             raise KeyError(f"no actuator named {actuator!r}")
         self.data.ctrl[i] = value
 
+    def render(self, f, *args):
+        """`f(renderer, *args)` on the first render thread, with this simulator's renderer."""
+        return self.threads[0].call(f, self.renderer, *args)
+
     def rgb(self, camera):
-        return render_rgb(self.renderer, self.data, camera)
+        return self.render(render_rgb, self.data, camera)
 
     def images(self, cameras):
         """(rgb, depth, labels) of each camera, as `rgb`, `depth` and `labels` give them: the
-        first on this thread's renderer, the second at the same time on the helper's (made at
-        the first call), any more after them."""
+        first on the first render thread, the second at the same time on the second (its
+        renderer made at the first call), any more after them."""
         if len(cameras) < 2:
-            return [render_all(self.renderer, self.data, c, self.geom_label) for c in cameras]
+            return [self.render(render_all, self.data, c, self.geom_label) for c in cameras]
+        other = self.threads[1]
         if self.helper is None:
-            self.helper = Helper(self.model, self.renderer.height, self.renderer.width)
-        second = self.helper.submit(render_all, self.data, cameras[1], self.geom_label)
+            height, width = self.renderer.height, self.renderer.width
+            self.helper = other.call(lambda: EyeRenderer(self.model, height, width, other.context))
+        second = other.submit(render_all, self.helper, self.data, cameras[1], self.geom_label)
         try:
-            first = render_all(self.renderer, self.data, cameras[0], self.geom_label)
+            first = self.render(render_all, self.data, cameras[0], self.geom_label)
         finally:
             second = second.result()
-        rest = [render_all(self.renderer, self.data, c, self.geom_label) for c in cameras[2:]]
+        rest = [self.render(render_all, self.data, c, self.geom_label) for c in cameras[2:]]
         return [first, second] + rest
 
     def quick_rgb(self, camera):
-        # Colour without shadows or reflections: the software renderer spends most of a frame
-        # on the lights' 4096-texel shadow maps, and a film of the robot watching itself needs
-        # where things are, not how they are lit.
-        self.renderer.disable_segmentation_rendering()
-        self.renderer.update_scene(self.data, camera)
-        flags = self.renderer.scene.flags
-        off = (mujoco.mjtRndFlag.mjRND_SHADOW, mujoco.mjtRndFlag.mjRND_REFLECTION)
-        saved = [flags[f] for f in off]
-        for f in off:
-            flags[f] = 0
-        try:
-            return self.renderer.render().tobytes()
-        finally:
-            for f, v in zip(off, saved):
-                flags[f] = v
+        return self.render(render_quick_rgb, self.data, camera)
 
     def depth(self, camera):
-        return render_depth(self.renderer, self.data, camera)
+        return self.render(render_depth, self.data, camera)
 
     def labels(self, camera):
-        return render_labels(self.renderer, self.data, camera, self.geom_label)
+        return self.render(render_labels, self.data, camera, self.geom_label)
 
     def body_pose(self, body):
         i = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_BODY, body)
@@ -407,6 +479,6 @@ class Sim:
         helper, self.helper = self.helper, None
         try:
             if helper is not None:
-                helper.close()
+                self.threads[1].call(helper.close)
         finally:
-            self.renderer.close()
+            self.threads[0].call(self.renderer.close)

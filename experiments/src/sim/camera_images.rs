@@ -92,7 +92,7 @@ impl Simulator {
 
     /// What each of `cameras` sees now, colour, depth and labels, exactly as [`Simulator::rgb`],
     /// [`Simulator::depth`] and [`Simulator::labels`] give them; the first two cameras are
-    /// rendered side by side (the second on a renderer of its own): the software renderer's
+    /// rendered side by side (the second on the process's second render thread): the software renderer's
     /// own threads do not halve a frame's time, and two frames at once finish sooner.
     pub fn images(&self, cameras: &[&str]) -> Result<Vec<Images>, SimError> {
         let raw: Vec<(Vec<u8>, Vec<u8>, Vec<u8>)> = self.call(|s| {

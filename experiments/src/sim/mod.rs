@@ -445,7 +445,7 @@ impl Simulator {
 
 impl Drop for Simulator {
     fn drop(&mut self) {
-        // Free the GL context while Python is still there to do it.
+        // Free the renderers' GL objects while Python is still there to do it.
         let _ = self.call(|s| s.call_method0("close").map(|_| ()));
     }
 }
