@@ -278,6 +278,25 @@ class Sim:
         # A scratch state for inverse kinematics: poses and Jacobians of trial joint angles
         # without touching the simulation.
         self.scratch = mujoco.MjData(self.model)
+        # What `kinematics` reads and writes, looked up once: it is called about fifteen times a
+        # control tick, and taking MuJoCo's arrays afresh (each access makes a numpy view) and
+        # indexing them by lists cost more than the kinematics (37 µs a call against 7 µs of
+        # MuJoCo's; 16 µs with these). The arm's joints are one subtree, so their coordinates
+        # are consecutive and slices pick them (views that stay current); an arm whose are not
+        # is indexed afresh at each call. The values are the same either way.
+        def consecutive(indices):
+            if len(indices) and all(int(b) == int(a) + 1 for a, b in zip(indices, indices[1:])):
+                return slice(int(indices[0]), int(indices[-1]) + 1)
+            return np.asarray(indices, dtype=int)
+        self.arm_qpos_at = consecutive(self.arm_qpos)
+        arm_dof_at = consecutive(self.arm_dof)
+        i = self.grip_site
+        jacp, jacr = self.jacobian
+        self.arm_dof_at = arm_dof_at
+        jac_arm = (jacp[:, arm_dof_at], jacr[:, arm_dof_at]) if isinstance(arm_dof_at, slice) else None
+        self.kinematics_views = None if robot_home is None else (
+            self.scratch.qpos, self.scratch.site_xpos[i], self.scratch.site_xmat[i],
+            jac_arm, np.empty(3 + 9 + 2 * 3 * len(self.arm_dof)))
 
     def step(self, n):
         mujoco.mj_step(self.model, self.data, nstep=n)
@@ -368,13 +387,24 @@ class Sim:
     def kinematics(self, q):
         """The gripper site's position (3), orientation (9) and 6×7 Jacobian (42) with the arm at
         joint angles `q` and everything else where it is, computed on the scratch state."""
-        d, i, (jacp, jacr) = self.scratch, self.grip_site, self.jacobian
-        d.qpos[:] = self.data.qpos
-        d.qpos[self.arm_qpos[: len(q)]] = q
-        mujoco.mj_kinematics(self.model, d)
-        mujoco.mj_comPos(self.model, d)
-        mujoco.mj_jacSite(self.model, d, jacp, jacr, i)
-        return np.concatenate([d.site_xpos[i], d.site_xmat[i], jacp[:, self.arm_dof].ravel(), jacr[:, self.arm_dof].ravel()]).tolist()
+        m, d, i, (jacp, jacr) = self.model, self.scratch, self.grip_site, self.jacobian
+        if self.kinematics_views is None:
+            raise KeyError("the scene has no arm")
+        qpos, xpos, xmat, jac_arm, out = self.kinematics_views
+        if len(q) != len(self.arm_qpos):
+            raise ValueError(f"{len(q)} joint angles for an arm of {len(self.arm_qpos)} joints")
+        qpos[:] = self.data.qpos
+        qpos[self.arm_qpos_at] = q
+        mujoco.mj_kinematics(m, d)
+        mujoco.mj_comPos(m, d)
+        mujoco.mj_jacSite(m, d, jacp, jacr, i)
+        jacp_arm, jacr_arm = jac_arm or (jacp[:, self.arm_dof_at], jacr[:, self.arm_dof_at])
+        out[0:3] = xpos
+        out[3:12] = xmat
+        n = jacp_arm.size
+        out[12:12 + n] = jacp_arm.ravel()
+        out[12 + n:] = jacr_arm.ravel()
+        return out.tolist()
 
     def contacts(self):
         """The bodies in contact now, as (body, body) name pairs."""
