@@ -1,6 +1,7 @@
 //! The API in process, on SQLite and PostgreSQL: submitting (and a bad spec queueing nothing),
 //! refusing writes without the token, pagination, cancelling, read-only queries with limits,
-//! and the event stream delivering a step a worker finished, resumable by event id.
+//! the event stream delivering a step a worker finished, resumable by event id, and the query
+//! page's CSV download.
 
 mod common;
 
@@ -505,4 +506,65 @@ fn a_private_server_reads_only_for_callers_and_a_login_link_works_once() {
         .send()
         .unwrap();
     assert_eq!(r.status(), 401);
+}
+
+#[test]
+fn the_query_page_downloads_its_answer_as_csv() {
+    // The query page's "download CSV" button posts the form with `format=csv`, from a browser's
+    // session with the page's CSRF token: the answer comes back as a CSV attachment, quoted
+    // where a value needs it, and a query that fails says why instead of a file.
+    let dir = tempfile::tempdir().unwrap();
+    let url = format!("sqlite://{}", dir.path().join("csv.db").display());
+    let server = serve(&url, &dir.path().join("store"));
+    let base = server.base.clone();
+    let c = reqwest::blocking::Client::builder()
+        .redirect(reqwest::redirect::Policy::none())
+        .build()
+        .unwrap();
+    let r = c
+        .get(format!("{base}/login?code={}", server.auth.login_code()))
+        .send()
+        .unwrap();
+    assert_eq!(r.status(), 303);
+    let cookie = r.headers()["set-cookie"].to_str().unwrap();
+    let cookie = cookie.split(';').next().unwrap().to_string();
+    let csrf = server.auth.csrf().to_string();
+    let form = |sql: &str, format: &str, csrf: &str| {
+        c.post(format!("{base}/query"))
+            .header("cookie", &cookie)
+            .form(&[("sql", sql), ("csrf", csrf), ("format", format)])
+            .send()
+            .unwrap()
+    };
+
+    let sql = "SELECT 1 AS n, 'a, \"b\"' AS text, 0.123456 AS x UNION ALL SELECT 2, 'plain', NULL";
+    let r = form(sql, "csv", &csrf);
+    assert_eq!(r.status(), 200);
+    assert_eq!(r.headers()["content-type"], "text/csv; charset=utf-8");
+    assert_eq!(
+        r.headers()["content-disposition"],
+        "attachment; filename=\"query.csv\""
+    );
+    let body = r.text().unwrap();
+    let mut lines = body.lines();
+    assert_eq!(lines.next(), Some("n,text,x"), "{body}");
+    assert_eq!(lines.next(), Some("1,\"a, \"\"b\"\"\",0.123456"), "{body}");
+    // A NULL is an empty field; reals keep their full precision (the table shows four places).
+    assert_eq!(lines.next(), Some("2,plain,"), "{body}");
+    assert_eq!(lines.next(), None, "{body}");
+
+    // The same form as a table shows the answer on the page.
+    let r = form(sql, "table", &csrf);
+    assert_eq!(r.status(), 200);
+    assert!(r.text().unwrap().contains("plain"));
+
+    // A query that fails is an error that names the problem, not a file.
+    let r = form("SELECT * FROM no_such_table", "csv", &csrf);
+    assert_eq!(r.status(), 400);
+    assert!(r.headers().get("content-disposition").is_none());
+    assert!(r.text().unwrap().contains("no_such_table"));
+
+    // Without the page's CSRF token the session may not run it.
+    let r = form(sql, "csv", "not-the-csrf-token");
+    assert_eq!(r.status(), 403);
 }
