@@ -44,15 +44,17 @@ pub struct Pool {
     pub files: usize,
 }
 
-/// The columns a file must have (any others, and any order, are fine).
-const COLUMNS: [&str; 6] = [
-    "scene",
-    "label_source",
-    "strategy",
-    "seed",
-    "state",
-    "final_mcc",
-];
+/// The columns a file must have (any others, and any order, are fine): job_results' names.
+#[derive(Clone, Copy, strum::VariantArray, strum::IntoStaticStr)]
+#[strum(serialize_all = "snake_case")]
+enum Column {
+    Scene,
+    LabelSource,
+    Strategy,
+    Seed,
+    State,
+    FinalMcc,
+}
 
 impl Pool {
     /// Reads and pools `paths`, refusing a job that pairs as one already read.
@@ -161,13 +163,18 @@ fn read_file(path: &Path) -> anyhow::Result<(Vec<Final>, usize)> {
             format!(
                 "{name}: no column `{c}`; a file of finals has the columns of job_results \
                  (evovis query --format csv \"SELECT * FROM job_results\"), at least {}",
-                COLUMNS.join(", ")
+                <Column as strum::VariantArray>::VARIANTS
+                    .iter()
+                    .map(|&c| <&str>::from(c))
+                    .collect::<Vec<_>>()
+                    .join(", ")
             )
         })
     };
-    let at: Vec<usize> = COLUMNS
+    // Where each column is, in `Column`'s order.
+    let at: Vec<usize> = <Column as strum::VariantArray>::VARIANTS
         .iter()
-        .map(|c| column(c))
+        .map(|&c| column(c.into()))
         .collect::<Result<_, _>>()?;
     let mut finals = Vec::new();
     let mut left_out = 0;
@@ -175,29 +182,36 @@ fn read_file(path: &Path) -> anyhow::Result<(Vec<Final>, usize)> {
         let record = record.with_context(|| format!("{name}: not CSV"))?;
         let line = record.position().map_or(0, |p| p.line());
         let source = format!("{name}:{line}");
-        let cell = |i: usize| record.get(at[i]).unwrap_or("");
-        if cell(4) != JobState::Succeeded.to_string() {
+        let cell = |c: Column| record.get(at[c as usize]).unwrap_or("");
+        if cell(Column::State) != JobState::Succeeded.to_string() {
             left_out += 1;
             continue;
         }
-        let strategy = Strategy::of_stored(cell(2))
-            .with_context(|| format!("{source}: strategy `{}` is none evovis knows", cell(2)))?;
-        let seed = cell(3)
-            .parse()
-            .with_context(|| format!("{source}: seed `{}` is not a whole number", cell(3)))?;
-        let final_mcc: f64 = cell(5)
+        let strategy = Strategy::of_stored(cell(Column::Strategy)).with_context(|| {
+            format!(
+                "{source}: strategy `{}` is none evovis knows",
+                cell(Column::Strategy)
+            )
+        })?;
+        let seed = cell(Column::Seed).parse().with_context(|| {
+            format!(
+                "{source}: seed `{}` is not a whole number",
+                cell(Column::Seed)
+            )
+        })?;
+        let final_mcc: f64 = cell(Column::FinalMcc)
             .parse()
             .ok()
             .filter(|m: &f64| m.is_finite())
             .with_context(|| {
                 format!(
                     "{source}: final_mcc `{}` of a succeeded job is not a number",
-                    cell(5)
+                    cell(Column::FinalMcc)
                 )
             })?;
         finals.push(Final {
-            scene: cell(0).to_string(),
-            label_source: cell(1).to_string(),
+            scene: cell(Column::Scene).to_string(),
+            label_source: cell(Column::LabelSource).to_string(),
             strategy,
             seed,
             final_mcc,
