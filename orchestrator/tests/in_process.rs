@@ -641,22 +641,26 @@ fn acting_beats_looking_again_where_one_view_is_not_enough() {
         "acting lifted final validation MCC by only {:+.3} over looking again",
         gain.mean
     );
-    // Ahead on most seeds: the report's probability of improvement over the control (wins,
-    // and half the ties, over the pairs) is at least 4 in 6.
-    let improvement = report
-        .verdicts
-        .verdicts
-        .iter()
-        .find(|v| v.strategy == "round_robin")
-        .and_then(|v| v.vs_control)
-        .expect("round_robin paired with the control")
-        .improvement;
-    assert_eq!(improvement.n, 6);
-    assert!(
-        improvement.value >= 4.0 / 6.0,
-        "acting was ahead on only {:.0} of 6 seeds",
-        improvement.value * 6.0
-    );
+    // Ahead on most seeds: strictly, seed by seed (the report's probability of improvement
+    // counts a tie as half a win, and a tie here is acting keeping the baseline as the
+    // control does).
+    let mut by_seed = std::collections::BTreeMap::<String, [f64; 2]>::new();
+    let finals = db
+        .query("SELECT seed, strategy, final_mcc FROM job_results")
+        .unwrap();
+    for row in &finals.rows {
+        let db::Value::Real(final_mcc) = row[2] else {
+            panic!("final_mcc {} is not a real", row[2]);
+        };
+        let slot = usize::from(row[1].to_string() == "round_robin");
+        by_seed.entry(row[0].to_string()).or_default()[slot] = final_mcc;
+    }
+    assert_eq!(by_seed.len(), 6);
+    let ahead = by_seed
+        .values()
+        .filter(|[control, acting]| acting > control)
+        .count();
+    assert!(ahead >= 4, "acting was ahead on only {ahead} of 6 seeds");
 }
 
 #[test]
