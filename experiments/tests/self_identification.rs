@@ -3,7 +3,7 @@
 //! other agent wanders and pushes the box: the robot finds its own body from its joint angles,
 //! and does not take the agent for it.
 
-use experiments::papers::babbling::{film_babbling, identify, BabbleSettings};
+use experiments::papers::babbling::{film_babbling, identify, BabbleSettings, FilmLighting};
 use experiments::perception::self_identification::{
     mutual_information, EntityKind, SelfModel, SelfSettings, Vocabulary,
 };
@@ -105,6 +105,76 @@ fn a_square_the_joints_move_is_the_robot_and_one_that_wanders_is_not() {
     assert_eq!(kinds.get(&true), Some(&EntityKind::Agent), "{kinds:?}");
 }
 
+/// A box standing on a table that recedes from the eye, its front face at the depth of the
+/// table where it stands, shifted 3 pixels between two frames.
+fn box_on_a_table(shift: i32) -> (Mat, Vec<f32>) {
+    let (w, h) = (160, 120);
+    let table = |row: i32| 0.6 + 0.006 * row as f32;
+    let (x0, y0, size) = (60 + shift, 50, 20);
+    let mut image =
+        Mat::new_rows_cols_with_default(h, w, core::CV_8UC3, core::Scalar::all(170.0)).unwrap();
+    imgproc::rectangle(
+        &mut image,
+        core::Rect::new(x0, y0, size, size),
+        core::Scalar::new(160.0, 40.0, 60.0, 0.0),
+        -1,
+        imgproc::LINE_8,
+        0,
+    )
+    .unwrap();
+    let mut depth: Vec<f32> = (0..h).flat_map(|r| (0..w).map(move |_| table(r))).collect();
+    for r in y0..y0 + size {
+        for c in x0..x0 + size {
+            depth[(r * w + c) as usize] = table(y0 + size - 1);
+        }
+    }
+    (image, depth)
+}
+
+#[test]
+fn a_box_on_the_table_moves_as_a_region_of_its_own_only_where_creases_cut_it_from_the_table() {
+    let regions = |crease: Option<f64>| {
+        let mut model = SelfModel::new(SelfSettings {
+            crease,
+            ..SelfSettings::default()
+        });
+        let (before, depth) = box_on_a_table(0);
+        assert!(model
+            .observe(&before, &depth, &[0.0], 0.0)
+            .unwrap()
+            .is_empty());
+        let (after, depth) = box_on_a_table(3);
+        model.observe(&after, &depth, &[0.0], 0.04).unwrap()
+    };
+    // Without creases the box's face meets the table with no jump in depth: box and table are
+    // one surface, too large to be a thing that moves.
+    assert!(regions(None).is_empty());
+    let seen = regions(Some(0.004));
+    assert_eq!(seen.len(), 1, "one moving region, the box");
+    let mask = &seen[0].mask;
+    let inside =
+        core::count_non_zero(&Mat::roi(mask, core::Rect::new(62, 49, 22, 22)).unwrap()).unwrap();
+    let all = core::count_non_zero(mask).unwrap();
+    assert!(
+        all >= 300 && inside == all,
+        "{inside} of {all} pixels on the box"
+    );
+}
+
+#[test]
+fn a_small_sample_s_chance_information_is_taken_out() {
+    // Twenty frames, each configuration word met once: the cell is "explained" completely by
+    // the word, by chance alone.
+    let pairs: Vec<(usize, usize)> = (0..20).map(|i| (i % 5, i)).collect();
+    let info = mutual_information(&pairs);
+    assert!((info.share() - 1.0).abs() < 1e-9, "{info:?}");
+    assert!(info.corrected_share() < 0.05, "{info:?}");
+    // A thousand frames of a cell the word fixes keep nearly all of it.
+    let pairs: Vec<(usize, usize)> = (0..1000).map(|i| (i % 5, i % 5)).collect();
+    let info = mutual_information(&pairs);
+    assert!(info.corrected_share() > 0.99, "{info:?}");
+}
+
 fn scene() -> SceneSpec {
     let path = concat!(env!("CARGO_MANIFEST_DIR"), "/scenes/arm_and_agent.toml");
     SceneSpec::from_toml(&std::fs::read_to_string(path).unwrap(), path).unwrap()
@@ -113,8 +183,10 @@ fn scene() -> SceneSpec {
 #[test]
 fn the_robot_finds_its_arm_by_its_joints_and_not_the_other_agent() {
     let spec = scene();
+    // Plain: a third of a lit film's time, and what the README's long films are.
     let settings = BabbleSettings {
         moves: 24,
+        lighting: FilmLighting::Plain,
         ..BabbleSettings::default()
     };
     let frames = film_babbling(&spec, &settings, 1).unwrap();
@@ -131,6 +203,9 @@ fn the_robot_finds_its_arm_by_its_joints_and_not_the_other_agent() {
     );
     let (scores, _) = identify(&spec, &frames, &SelfSettings::default()).unwrap();
     println!("{scores:#?}");
+    // The agent pushes the box, more than once (a push moves it for a few frames).
+    let pushed = scores.object_moving_frames.get("box").copied().unwrap_or(0);
+    assert!(pushed >= 20, "the box moved in {pushed} frames");
     let after = scores.identified_after.expect("the robot identified");
     assert!(after < 10.0, "identified after {after:.1} s of motion");
     assert!(

@@ -43,6 +43,20 @@ pub struct BabbleSettings {
     pub eye: Eye,
     /// A glove: the robot's hand painted this colour (RGBA), or its own colours.
     pub glove: Option<[f64; 4]>,
+    pub lighting: FilmLighting,
+}
+
+/// How the film's colour frames are lit.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default, strum::IntoStaticStr, strum::EnumString)]
+#[strum(serialize_all = "snake_case")]
+pub enum FilmLighting {
+    /// Lit as every other capture: shadows and reflections ([`Simulator::rgb`]).
+    #[default]
+    Lit,
+    /// Without shadows or reflections ([`Simulator::quick_rgb`]): several times cheaper in
+    /// software, so a film can last minutes, as the paper's did. The arm's shadow is then no
+    /// moving region of its own.
+    Plain,
 }
 
 impl Default for BabbleSettings {
@@ -54,6 +68,7 @@ impl Default for BabbleSettings {
             agent_speed: 0.25,
             eye: Eye::LeftEye,
             glove: None,
+            lighting: FilmLighting::Lit,
         }
     }
 }
@@ -67,6 +82,9 @@ pub struct BabbleFrame {
     pub depth: Vec<f32>,
     pub joints: [f64; 7],
     pub labels: Mat,
+    /// The scene objects that moved more than a millimetre since the frame before (the
+    /// simulator's poses; for scoring only).
+    pub objects_moved: Vec<String>,
 }
 
 /// Grip targets the babbling goes between (metres): above the objects, on the arm's side of
@@ -113,6 +131,16 @@ pub fn film_babbling(
     let mut tick = 0usize;
     let mut control = ArmControl::new(sim)?;
     let mut at = postures.len();
+    let positions = |sim: &Simulator| -> Result<Vec<[f64; 3]>, SimError> {
+        spec.object
+            .iter()
+            .map(|o| {
+                let p = sim.body_pose(&format!("object:{}", o.name))?;
+                Ok([p[0], p[1], p[2]])
+            })
+            .collect()
+    };
+    let mut were = positions(sim)?;
     for _ in 0..settings.moves {
         let next = loop {
             let k = rng.random_range(0..postures.len());
@@ -130,12 +158,27 @@ pub fn film_babbling(
                 tick += 1;
                 if tick.is_multiple_of(2) {
                     let eye = settings.eye.camera();
+                    let now = positions(sim)?;
+                    let objects_moved = spec
+                        .object
+                        .iter()
+                        .zip(now.iter().zip(&were))
+                        .filter(|(_, (a, b))| {
+                            (0..3).map(|k| (a[k] - b[k]).powi(2)).sum::<f64>() > 1e-6
+                        })
+                        .map(|(o, _)| o.name.clone())
+                        .collect();
+                    were = now;
                     frames.push(BabbleFrame {
                         time: sim.time()? - start,
-                        image: sim.rgb(eye)?,
+                        image: match settings.lighting {
+                            FilmLighting::Lit => sim.rgb(eye)?,
+                            FilmLighting::Plain => sim.quick_rgb(eye)?,
+                        },
                         depth: sim.depth(eye)?,
                         joints: sim.arm_joints()?,
                         labels: sim.labels(eye)?,
+                        objects_moved,
                     });
                 }
                 Ok(ControlFlow::Continue(()))
@@ -168,7 +211,8 @@ impl Agent {
         if self.path.is_empty() {
             self.pause = rng.random_range(0..40);
             let z = self.at.z;
-            let on_side = |p: &[f64; 7]| (AGENT_X[0]..AGENT_X[1]).contains(&p[0]);
+            // An object just off the side (within 4 cm) can be pushed back onto it.
+            let on_side = |p: &[f64; 7]| (AGENT_X[0] - 0.04..AGENT_X[1]).contains(&p[0]);
             let mut objects = Vec::new();
             for o in &spec.object {
                 let p = sim.body_pose(&format!("object:{}", o.name))?;
@@ -177,13 +221,29 @@ impl Agent {
                 }
             }
             if !objects.is_empty() && rng.random_bool(0.35) {
-                // A push: from beside the object, through its centre and 4 cm on.
+                // A push: from beside the object, through its centre, until the object's centre
+                // is at a point of the agent's side 3-10 cm away, so that it stays there to be
+                // pushed again (pushed any way, it soon left the side and was never pushed
+                // again).
                 let (p, half) = objects[rng.random_range(0..objects.len())];
-                let angle = rng.random_range(0.0..std::f64::consts::TAU);
-                let d = Vector3::new(angle.cos(), angle.sin(), 0.0);
                 let centre = Vector3::new(p[0], p[1], z);
                 let reach = half + 0.03;
-                self.path = vec![centre - d * (reach + 0.05), centre + d * 0.04];
+                let towards = (0..20).find_map(|_| {
+                    let to = Vector3::new(
+                        rng.random_range(AGENT_X[0]..AGENT_X[1]),
+                        rng.random_range(AGENT_Y[0]..AGENT_Y[1]),
+                        z,
+                    );
+                    (0.03..0.10).contains(&(to - centre).norm()).then_some(to)
+                });
+                if let Some(to) = towards {
+                    // Over the objects to where the push starts (walked along the table, the
+                    // hand pushed whatever lay on its way there), down, and through.
+                    let d = (to - centre).normalize();
+                    let start = centre - d * (reach + 0.05);
+                    let up = Vector3::new(0.0, 0.0, 0.1);
+                    self.path = vec![self.at + up, start + up, start, to - d * reach];
+                }
             } else {
                 self.path = vec![Vector3::new(
                     rng.random_range(AGENT_X[0]..AGENT_X[1]),
@@ -244,6 +304,8 @@ pub struct SelfScores {
     /// Of the regions mostly an object's: the share taken for an object.
     pub object_as_object: f64,
     pub object_regions: usize,
+    /// Frames in which a scene object moved (the simulator's poses), per object.
+    pub object_moving_frames: std::collections::BTreeMap<String, usize>,
     /// From identification on, per frame in which the robot moved: the pixels taken for the
     /// robot's against its true pixels (precision, recall, IoU, means over frames), and the
     /// share of frames whose attributed pixels are at least 90% the robot's.
@@ -329,6 +391,9 @@ pub fn identify(
     let mut owners: std::collections::BTreeMap<usize, std::collections::BTreeMap<u8, usize>> =
         Default::default();
     for f in frames {
+        for o in &f.objects_moved {
+            *scores.object_moving_frames.entry(o.clone()).or_default() += 1;
+        }
         let seen = model.observe(&f.image, &f.depth, &f.joints, f.time)?;
         let labels = f.labels.data_bytes()?;
         let identified = scores.identified_after.is_some()

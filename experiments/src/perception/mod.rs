@@ -27,7 +27,9 @@
 //!   object's mask from the motion that starts at contact.
 //! - [`score`]: Patten's F1 of a segmentation against the true objects.
 //! - [`self_identification`] (Lyubova): which moving things are the robot's own body, from
-//!   the images and its joint angles (mutual information), and what the others are.
+//!   the images and its joint angles (mutual information), and what the others are;
+//!   [`configurations`] the counting it rests on (configuration words, mutual information
+//!   and what chance gives of it).
 //!
 //! Everything here is deterministic given its inputs and, where RANSAC draws, a seed. The
 //! settings are the papers' parameters under the names they use, documented where they are
@@ -35,6 +37,7 @@
 
 pub mod camera;
 pub mod clusters;
+pub mod configurations;
 pub mod events;
 pub mod graph;
 pub mod interactive;

@@ -16,6 +16,7 @@
 //! Nothing here reads the simulator's labels or knows the scene's objects (the tidy test
 //! holds it to discovery's rule): what is measured against them is in `babbling`.
 
+pub use crate::perception::configurations::{mutual_information, Information, Vocabulary};
 use opencv::core::{self, Mat};
 use opencv::imgproc;
 use opencv::prelude::*;
@@ -31,6 +32,9 @@ pub struct SelfSettings {
     pub word_distance: f64,
     /// An entity is the robot's when MI/H(L) exceeds this.
     pub self_share: f64,
+    /// Whether MI/H(L) is taken with the small sample's bias out
+    /// ([`Information::corrected_share`]).
+    pub sample_corrected: bool,
     /// Frames an entity must have moved in before it is given a kind.
     pub min_observations: usize,
     /// A handled object moves connected to another entity in more than this share of its
@@ -43,6 +47,12 @@ pub struct SelfSettings {
     /// Neighbouring pixels whose depth differs by more than this (metres) lie on different
     /// regions.
     pub depth_jump: f64,
+    /// Neighbouring pixels where the depth's second difference (the 3 × 3 Laplacian, metres)
+    /// exceeds this lie on different regions too: a crease, where an object's face meets the
+    /// table it stands on. Without it, an object on the table is one region with the table
+    /// (the depth is continuous where they touch), too large to be a moving thing. `None`: no
+    /// creases cut.
+    pub crease: Option<f64>,
     /// Regions smaller than this (pixels) are noise.
     pub min_area: usize,
     /// Regions larger than this share of the image are the table or the background.
@@ -64,11 +74,13 @@ impl Default for SelfSettings {
             grid: [12, 10],
             word_distance: 0.25,
             self_share: 0.4,
+            sample_corrected: false,
             min_observations: 50,
             object_connected: 0.5,
             object_alone: 0.3,
             motion_threshold: 20.0,
             depth_jump: 0.015,
+            crease: None,
             min_area: 30,
             max_area_share: 0.3,
             moved_share: 0.08,
@@ -86,95 +98,6 @@ pub enum SelfError {
     Size { got: String, wanted: String },
     #[error("joint angles: {got} given, but the first frame had {wanted}")]
     Joints { got: usize, wanted: usize },
-}
-
-/// The arm's configurations met so far: each word a vector of joint angles.
-#[derive(Clone, Debug, Default)]
-pub struct Vocabulary {
-    pub words: Vec<Vec<f64>>,
-}
-
-impl Vocabulary {
-    /// The word of `joints`: the nearest existing one, or a new one when that is farther than
-    /// `distance`.
-    pub fn word(&mut self, joints: &[f64], distance: f64) -> usize {
-        let nearest = self
-            .words
-            .iter()
-            .enumerate()
-            .map(|(i, w)| {
-                let d = w
-                    .iter()
-                    .zip(joints)
-                    .map(|(a, b)| (a - b) * (a - b))
-                    .sum::<f64>()
-                    .sqrt();
-                (i, d)
-            })
-            .min_by(|a, b| a.1.total_cmp(&b.1));
-        match nearest {
-            Some((i, d)) if d <= distance => i,
-            _ => {
-                self.words.push(joints.to_vec());
-                self.words.len() - 1
-            }
-        }
-    }
-}
-
-/// The information an entity's position carries about the arm's configuration, in bits.
-#[derive(Clone, Copy, Debug, Default, PartialEq)]
-pub struct Information {
-    /// H(L), the entropy of the entity's cell.
-    pub entropy: f64,
-    /// MI(L; A) = H(L) − H(L|A).
-    pub mutual: f64,
-}
-
-impl Information {
-    /// MI/H(L): 1 when the configuration fixes the cell, 0 when it says nothing of it; 0 for
-    /// an entity that was only ever in one cell (nothing to explain).
-    pub fn share(&self) -> f64 {
-        if self.entropy > 1e-12 {
-            self.mutual / self.entropy
-        } else {
-            0.0
-        }
-    }
-}
-
-/// MI between cell and configuration word over `pairs` of (cell, word), each one frame.
-pub fn mutual_information(pairs: &[(usize, usize)]) -> Information {
-    let n = pairs.len() as f64;
-    if pairs.is_empty() {
-        return Information::default();
-    }
-    let entropy_of = |counts: &mut dyn Iterator<Item = usize>, total: f64| -> f64 {
-        counts
-            .map(|c| {
-                let p = c as f64 / total;
-                -p * p.log2()
-            })
-            .sum()
-    };
-    let mut cells: BTreeMap<usize, usize> = BTreeMap::new();
-    let mut by_word: BTreeMap<usize, BTreeMap<usize, usize>> = BTreeMap::new();
-    for &(cell, word) in pairs {
-        *cells.entry(cell).or_default() += 1;
-        *by_word.entry(word).or_default().entry(cell).or_default() += 1;
-    }
-    let entropy = entropy_of(&mut cells.values().copied(), n);
-    let conditional: f64 = by_word
-        .values()
-        .map(|cells| {
-            let m: usize = cells.values().sum();
-            m as f64 / n * entropy_of(&mut cells.values().copied(), m as f64)
-        })
-        .sum();
-    Information {
-        entropy,
-        mutual: (entropy - conditional).max(0.0),
-    }
 }
 
 /// What an entity is taken to be.
@@ -219,7 +142,13 @@ impl Entity {
         if n < settings.min_observations {
             return EntityKind::Unknown;
         }
-        if self.information().share() > settings.self_share {
+        let information = self.information();
+        let share = if settings.sample_corrected {
+            information.corrected_share()
+        } else {
+            information.share()
+        };
+        if share > settings.self_share {
             return EntityKind::Robot;
         }
         let alone = self.alone as f64 / n as f64;
@@ -458,39 +387,12 @@ impl SelfModel {
         let s = &self.settings;
         let mut difference = Mat::default();
         core::absdiff(before, now, &mut difference)?;
-        let depth_mat = Mat::from_slice(depth)?.reshape(1, h)?.try_clone()?;
         let square = imgproc::get_structuring_element(
             imgproc::MORPH_RECT,
             core::Size::new(3, 3),
             core::Point::new(-1, -1),
         )?;
-        let mut jump = Mat::default();
-        imgproc::morphology_ex(
-            &depth_mat,
-            &mut jump,
-            imgproc::MORPH_GRADIENT,
-            &square,
-            core::Point::new(-1, -1),
-            1,
-            core::BORDER_REPLICATE,
-            imgproc::morphology_default_border_value()?,
-        )?;
-        let jumps = jump.data_typed::<f32>()?;
-        // Pixels inside a surface: no jump around them, and something there (not the far
-        // plane).
-        let inside: Vec<u8> = jumps
-            .iter()
-            .zip(depth)
-            .map(|(&j, &d)| {
-                if (j as f64) < s.depth_jump && d > 0.0 && (d as f64) < crate::perception::view::FAR
-                {
-                    255
-                } else {
-                    0
-                }
-            })
-            .collect();
-        let inside = Mat::from_slice(&inside)?.reshape(1, h)?.try_clone()?;
+        let inside = inside_surfaces(s, depth, h, &square)?;
         let mut components = Mat::default();
         let count = imgproc::connected_components(&inside, &mut components, 4, core::CV_32S)?;
         let ids = components.data_typed::<i32>()?;
@@ -532,6 +434,69 @@ impl SelfModel {
         }
         Ok(regions)
     }
+}
+
+/// The pixels inside a surface (255): no depth jump around them, no crease under them (where
+/// `settings` sets one), and something there (not the far plane). `depth` has `h` rows.
+fn inside_surfaces(
+    s: &SelfSettings,
+    depth: &[f32],
+    h: i32,
+    square: &Mat,
+) -> Result<Mat, opencv::Error> {
+    let depth_mat = Mat::from_slice(depth)?.reshape(1, h)?.try_clone()?;
+    let mut jump = Mat::default();
+    imgproc::morphology_ex(
+        &depth_mat,
+        &mut jump,
+        imgproc::MORPH_GRADIENT,
+        square,
+        core::Point::new(-1, -1),
+        1,
+        core::BORDER_REPLICATE,
+        imgproc::morphology_default_border_value()?,
+    )?;
+    let jumps = jump.data_typed::<f32>()?;
+    let mut second = Mat::default();
+    if s.crease.is_some() {
+        imgproc::laplacian(
+            &depth_mat,
+            &mut second,
+            core::CV_32F,
+            1,
+            1.0,
+            0.0,
+            core::BORDER_REPLICATE,
+        )?;
+    }
+    let creases: &[f32] = if s.crease.is_some() {
+        second.data_typed::<f32>()?
+    } else {
+        &[]
+    };
+    let creased = |i: usize| match s.crease {
+        Some(c) => (creases[i].abs() as f64) >= c,
+        None => false,
+    };
+    // Pixels inside a surface: no jump around them, and something there (not the far
+    // plane).
+    let inside: Vec<u8> = jumps
+        .iter()
+        .zip(depth)
+        .enumerate()
+        .map(|(i, (&j, &d))| {
+            if (j as f64) < s.depth_jump
+                && !creased(i)
+                && d > 0.0
+                && (d as f64) < crate::perception::view::FAR
+            {
+                255
+            } else {
+                0
+            }
+        })
+        .collect();
+    Mat::from_slice(&inside)?.reshape(1, h)?.try_clone()
 }
 
 /// The union of 0/255 `masks` (none: an empty mask of `rows` × `cols`).

@@ -4,12 +4,19 @@
 
 use anyhow::Context;
 use detectors::picture::image_grid;
-use experiments::papers::babbling::{film_babbling, identify, BabbleSettings, SelfScores};
+use experiments::papers::babbling::{
+    film_babbling, identify, BabbleSettings, FilmLighting, SelfScores,
+};
 use experiments::perception::self_identification::SelfSettings;
 use experiments::sim::SceneSpec;
 use indicatif::{ProgressBar, ProgressStyle};
 use orchestrator::files::{write_atomic, write_png};
 use std::path::PathBuf;
+
+/// The crease self-identification's films are cut at by default: 2 mm cut the arm's rounded
+/// links into slivers (robot regions taken for the robot 0.72 against 0.92 without creases on
+/// seed 1), 4 mm keeps them whole and separates the box from the table.
+const FILM_CREASE: f64 = 0.004;
 
 /// The robot's hand colours, as the paper's gloves.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum, strum::IntoStaticStr)]
@@ -49,6 +56,22 @@ pub struct SelfIdentifyArgs {
     /// arm's seven joints).
     #[arg(long, default_value_t = SelfSettings::default().word_distance)]
     word_distance: f64,
+    /// How the film is lit: lit (shadows and reflections, as every other capture) or plain
+    /// (without them: several times cheaper to render, for films of minutes).
+    #[arg(long, default_value = "lit")]
+    lighting: FilmLighting,
+    /// An entity is the robot's when MI/H(L) exceeds this (the paper's 0.4).
+    #[arg(long, default_value_t = SelfSettings::default().self_share)]
+    self_share: f64,
+    /// Take out of MI and H(L) what a sample of an entity's size gives by chance, before the
+    /// share is compared with --self-share (a thing seen in few frames otherwise looks
+    /// coupled to the arm's configurations).
+    #[arg(long)]
+    chance_corrected: bool,
+    /// Surfaces are cut where the depth's second difference exceeds this (metres; 0: not
+    /// at all), so that an object is not one region with the table it stands on.
+    #[arg(long, default_value_t = FILM_CREASE)]
+    crease: f64,
     /// The hand's colours (comma-separated): own, blue, pink.
     #[arg(long, value_enum, default_value = "own", value_delimiter = ',')]
     gloves: Vec<Glove>,
@@ -72,8 +95,21 @@ pub fn run(args: SelfIdentifyArgs) -> anyhow::Result<()> {
         args.word_distance > 0.0 && args.postures >= 2,
         "--word-distance must be positive and --postures at least 2"
     );
+    anyhow::ensure!(
+        args.self_share > 0.0 && args.self_share < 1.0,
+        "--self-share must lie between 0 and 1 (got {})",
+        args.self_share
+    );
+    anyhow::ensure!(
+        args.crease >= 0.0 && args.crease.is_finite(),
+        "--crease must be a depth in metres, 0 or more (got {})",
+        args.crease
+    );
     let settings = SelfSettings {
         word_distance: args.word_distance,
+        crease: (args.crease > 0.0).then_some(args.crease),
+        sample_corrected: args.chance_corrected,
+        self_share: args.self_share,
         ..SelfSettings::default()
     };
     let mut all: Vec<serde_json::Value> = Vec::new();
@@ -101,6 +137,7 @@ pub fn run(args: SelfIdentifyArgs) -> anyhow::Result<()> {
                 moves: args.moves,
                 postures: args.postures,
                 glove: glove.rgba(),
+                lighting: args.lighting,
                 ..BabbleSettings::default()
             };
             let frames = film_babbling(&spec, &babble, seed)?;
@@ -121,6 +158,10 @@ pub fn run(args: SelfIdentifyArgs) -> anyhow::Result<()> {
                 "moves": args.moves,
                 "postures": args.postures,
                 "word_distance": args.word_distance,
+                "crease": args.crease,
+                "self_share": args.self_share,
+                "chance_corrected": args.chance_corrected,
+                "lighting": <&str>::from(args.lighting),
                 "scores": scores_json(&scores),
             }));
             films.push(Film {
@@ -247,6 +288,7 @@ fn scores_json(s: &SelfScores) -> serde_json::Value {
         "agent_taken_for_agent": s.agent_as_agent,
         "object_regions": s.object_regions,
         "object_taken_for_object": s.object_as_object,
+        "object_moving_frames": s.object_moving_frames,
         "scored_frames": s.scored_frames,
         "precision": s.precision,
         "recall": s.recall,
