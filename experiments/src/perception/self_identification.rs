@@ -457,27 +457,28 @@ fn inside_surfaces(
         imgproc::morphology_default_border_value()?,
     )?;
     let jumps = jump.data_typed::<f32>()?;
-    let mut second = Mat::default();
-    if s.crease.is_some() {
-        imgproc::laplacian(
-            &depth_mat,
-            &mut second,
-            core::CV_32F,
-            1,
-            1.0,
-            0.0,
-            core::BORDER_REPLICATE,
-        )?;
-    }
-    let creases: &[f32] = if s.crease.is_some() {
-        second.data_typed::<f32>()?
-    } else {
-        &[]
+    // The crease test, where set: the depth's 3 × 3 Laplacian against the setting.
+    let second = match s.crease {
+        Some(c) => {
+            let mut second = Mat::default();
+            imgproc::laplacian(
+                &depth_mat,
+                &mut second,
+                core::CV_32F,
+                1,
+                1.0,
+                0.0,
+                core::BORDER_REPLICATE,
+            )?;
+            Some((c, second))
+        }
+        None => None,
     };
-    let creased = |i: usize| match s.crease {
-        Some(c) => (creases[i].abs() as f64) >= c,
-        None => false,
+    let creases = match &second {
+        Some((c, m)) => Some((*c, m.data_typed::<f32>()?)),
+        None => None,
     };
+    let creased = |i: usize| creases.is_some_and(|(c, v)| (v[i].abs() as f64) >= c);
     // Pixels inside a surface: no jump around them, and something there (not the far
     // plane).
     let inside: Vec<u8> = jumps

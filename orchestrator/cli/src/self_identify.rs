@@ -15,7 +15,7 @@ use std::path::PathBuf;
 
 /// The crease self-identification's films are cut at by default: 2 mm cut the arm's rounded
 /// links into slivers (robot regions taken for the robot 0.72 against 0.92 without creases on
-/// seed 1), 4 mm keeps them whole and separates the box from the table.
+/// a 20-move film of seed 1), 4 mm keeps them whole and separates the box from the table.
 const FILM_CREASE: f64 = 0.004;
 
 /// The robot's hand colours, as the paper's gloves.
