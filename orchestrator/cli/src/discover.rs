@@ -1,7 +1,7 @@
 //! `evovis discover`: Patten et al.'s experiment, discovery trials over clutter levels and push
 //! strategies (`experiments::papers::trials`), with a table of F1 after each push (means with 95%
-//! bootstrap intervals over seeds), the share of pushes that lost an object from view, and a
-//! chart per level.
+//! bootstrap intervals over seeds), the share of pushes that lost an object from view, a
+//! chart per level, and the strategies compared paired by seed (`discover_paired`).
 //!
 //! Trials are independent simulations, so `--concurrency N` runs them in N processes (one
 //! simulator each), every process taking every N-th trial; each appends its trials to a file
@@ -448,12 +448,27 @@ fn report(spec: &DiscoverySpec, trials: &[TrialRecord], out: &Path) -> anyhow::R
         )?;
         write_png(&out.join(format!("f1_{objects}_objects.png")), &chart)?;
     }
+    compared(spec, trials, out)?;
     learned_table(spec, trials);
     println!(
         "trials in {}/trials_*.jsonl, charts f1_N_objects.png",
         out.display()
     );
     Ok(())
+}
+
+/// The strategies compared paired by seed (`discover_paired`).
+fn compared(spec: &DiscoverySpec, trials: &[TrialRecord], out: &Path) -> anyhow::Result<()> {
+    let paired: Vec<crate::discover_paired::Trial> = trials
+        .iter()
+        .map(|t| crate::discover_paired::Trial {
+            objects: t.objects,
+            strategy: t.strategy,
+            seed: t.seed,
+            f1: &t.f1,
+        })
+        .collect();
+    crate::discover_paired::print(&spec.objects, &spec.strategies, spec.pushes, &paired, out)
 }
 
 /// Detectors of the discovered target against the oracle's, where trials learned.

@@ -10,6 +10,7 @@
 mod detect;
 mod discover;
 mod discover_checks;
+mod discover_paired;
 mod evaluate;
 mod evolve_command;
 mod grasp;

@@ -52,6 +52,12 @@ fn discover_runs_trials_in_two_processes_and_learns_from_discovered_labels() {
             .all(|v| (0.0..=1.0).contains(&v.as_f64().unwrap())));
     }
     assert!(out.join("f1_2_objects.png").exists());
+    // The strategies compared paired by seed, printed and in paired.json.
+    assert!(printed.contains("uncertainty − random"), "{printed}");
+    let paired: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("paired.json")).unwrap()).unwrap();
+    assert_eq!(paired[0]["what"], "2 objects");
+    assert_eq!(paired[0]["seeds"], 1);
 }
 
 #[test]
