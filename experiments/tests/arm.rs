@@ -2,7 +2,7 @@
 //! damped-least-squares inverse kinematics on MuJoCo's Jacobians.
 
 use experiments::data::collect::{run_episode, Episode, Eye, Frame};
-use experiments::data::labels::LabelSource;
+use experiments::data::labels::{LabelMemo, LabelSource};
 use experiments::data::repertoire::Repertoire;
 use experiments::sim::arm::ArmControl;
 use experiments::sim::{SceneSpec, Simulator};
@@ -159,7 +159,8 @@ fn a_push_moves_the_target_about_10_cm_and_motion_and_discovered_labels_find_it(
         println!("{}: motion label MCC {mcc:.3}", after.info.name);
         assert!(mcc > 0.5, "{}: motion label MCC {mcc:.3}", after.info.name);
         // The discovered label: the object discovery finds nearest where the scene file says
-        // the mug stands, from colour, depth and the push's motion alone.
+        // the mug stands, from colour, depth and the push's motion alone, made exact in the
+        // image by GrabCut (0.95 here; the segment's own pixels gave 0.75).
         let split = LabelSource::Discovered
             .split(&spec, "mug", Some([-0.05, 0.02]), &[before, after])
             .unwrap();
@@ -171,9 +172,92 @@ fn a_push_moves_the_target_about_10_cm_and_motion_and_discovered_labels_find_it(
             .mcc();
         println!("{}: discovered label MCC {mcc:.3}", after.info.name);
         assert!(
-            mcc > 0.6,
+            mcc > 0.85,
             "{}: discovered label MCC {mcc:.3}",
             after.info.name
+        );
+        // GrabCut's k-means draws from OpenCV's thread-local generator: the label is the same
+        // on a thread whose generator has been drawn from before.
+        let again = std::thread::scope(|s| {
+            s.spawn(|| {
+                let mut noise = opencv::core::Mat::new_rows_cols_with_default(
+                    7,
+                    7,
+                    opencv::core::CV_8UC1,
+                    opencv::core::Scalar::all(0.0),
+                )
+                .unwrap();
+                opencv::core::randu(
+                    &mut noise,
+                    &opencv::core::Scalar::all(0.0),
+                    &opencv::core::Scalar::all(255.0),
+                )
+                .unwrap();
+                LabelSource::Discovered
+                    .split(&spec, "mug", Some([-0.05, 0.02]), &[before, after])
+                    .unwrap()
+            })
+            .join()
+            .unwrap()
+        });
+        let mut differ = opencv::core::Mat::default();
+        opencv::core::bitwise_xor(
+            mask,
+            &again.images[0].mask,
+            &mut differ,
+            &opencv::core::no_array(),
+        )
+        .unwrap();
+        assert_eq!(opencv::core::count_non_zero(&differ).unwrap(), 0);
+    }
+    // Step by step, as the loop labels (each discovered label made once, from where the step
+    // before left off): the push's frames; then a try of the poke whose frame differs (a
+    // capture of the same name with other pixels); then every frame. The masks are those made
+    // at once, bit for bit.
+    let all: Vec<&Frame> = episode.frames.iter().chain(&episode.before).collect();
+    let near = Some([-0.05, 0.02]);
+    let at_once = LabelSource::Discovered
+        .split(&spec, "mug", near, &all)
+        .unwrap();
+    assert!(at_once.len() >= 3, "{} discovered labels", at_once.len());
+    let poke = &episode.frames[4];
+    assert!(poke.info.name.starts_with("002_poke"), "{}", poke.info.name);
+    let mut tried = poke
+        .renamed(poke.info.name.clone(), poke.info.phase)
+        .unwrap();
+    opencv::core::flip(&poke.image, &mut tried.image, 1).unwrap();
+    let upto_push: Vec<&Frame> = all
+        .iter()
+        .copied()
+        .filter(|f| !f.info.name.starts_with("002_"))
+        .collect();
+    let mut with_try = upto_push.clone();
+    with_try.push(&tried);
+    with_try.extend(
+        all.iter()
+            .copied()
+            .filter(|f| f.info.name.starts_with("002_poke_before")),
+    );
+    let mut memo = LabelMemo::default();
+    for frames in [&upto_push, &with_try] {
+        LabelSource::Discovered
+            .split_kept(&spec, "mug", near, frames, &mut memo)
+            .unwrap();
+    }
+    let stepwise = LabelSource::Discovered
+        .split_kept(&spec, "mug", near, &all, &mut memo)
+        .unwrap();
+    assert_eq!(stepwise.len(), at_once.len());
+    for (a, b) in at_once.images.iter().zip(&stepwise.images) {
+        let mut differ = opencv::core::Mat::default();
+        opencv::core::bitwise_xor(&a.mask, &b.mask, &mut differ, &opencv::core::no_array())
+            .unwrap();
+        assert_eq!(
+            (
+                a.name.as_str(),
+                opencv::core::count_non_zero(&differ).unwrap()
+            ),
+            (b.name.as_str(), 0)
         );
     }
 }

@@ -597,6 +597,70 @@ fn a_push_that_separates_two_touching_cubes_separates_their_segments() {
 }
 
 #[test]
+fn a_graph_carried_to_the_next_look_keeps_what_its_push_showed_and_a_second_push_builds_on_it() {
+    let mut rng = ChaCha8Rng::seed_from_u64(24);
+    let settings = GraphSettings::default();
+    let before = touching_cubes(&mut rng, Vector3::zeros());
+    let one_patch = |n: usize| vec![Some(0); n];
+    let graph = SegmentationGraph::new(&before.points, &one_patch(before.points.len()), settings);
+    // The first push takes cube 2 6 cm along x.
+    let shift = Vector3::new(0.06, 0.0, 0.0);
+    let moving = |s: &Scene, by: Vector3<f64>| -> (Vec<Option<Vector3<f64>>>, Vec<Point3<f64>>) {
+        let d = s
+            .object
+            .iter()
+            .map(|&o| Some(if o == 2 { by } else { Vector3::zeros() }));
+        let p = s
+            .points
+            .iter()
+            .zip(&s.object)
+            .map(|(p, &o)| if o == 2 { p + by } else { *p });
+        (d.collect(), p.collect())
+    };
+    let (displacement, points) = moving(&before, shift);
+    let after = Scene {
+        points,
+        object: before.object.clone(),
+    };
+    let patches = one_patch(after.points.len());
+    let pushed = graph.after_push(&displacement, &after.points, &patches);
+    // The next look sees the same scene: nothing moved, so every edge is carried over as it
+    // was, with no Bayes step (no new evidence).
+    let still = vec![Some(Vector3::zeros()); after.points.len()];
+    let carried = pushed.carried(&still, &after.points, &patches);
+    assert_eq!(carried.edges, pushed.edges);
+    // Where the flow lost every point, nothing is carried: a first look's edges.
+    let lost = pushed.carried(&vec![None; after.points.len()], &after.points, &patches);
+    let first_look = SegmentationGraph::new(&after.points, &patches, GraphSettings::default());
+    assert_eq!(lost.edges, first_look.edges);
+    // A second push (cube 2 on by 3 cm) from the carried graph holds each cube together more
+    // firmly than the same push from a first look of the separated cubes: the first push's
+    // evidence is kept.
+    let (displacement, points) = moving(&after, Vector3::new(0.03, 0.0, 0.0));
+    let patches = one_patch(points.len());
+    let remembered = carried.after_push(&displacement, &points, &patches);
+    let forgetting = first_look.after_push(&displacement, &points, &patches);
+    let truth: Vec<Option<u32>> = after.object.iter().map(|&o| Some(o)).collect();
+    let within = |g: &SegmentationGraph| {
+        let object = |n: usize| truth[g.nodes[n].points[0]];
+        let same: Vec<f64> = g
+            .edges
+            .iter()
+            .filter(|((a, b), _)| object(*a) == object(*b))
+            .map(|(_, &p)| p)
+            .collect();
+        same.iter().sum::<f64>() / same.len() as f64
+    };
+    assert!(
+        within(&remembered) > within(&forgetting) + 0.01,
+        "edges within a cube: {:.3} remembered, {:.3} from a first look",
+        within(&remembered),
+        within(&forgetting)
+    );
+    assert!(f1_score(&truth, &remembered.point_segments()).f1 > 0.95);
+}
+
+#[test]
 fn a_static_segmentation_that_splits_the_cubes_is_taken_at_half_weight() {
     let mut rng = ChaCha8Rng::seed_from_u64(22);
     let scene = touching_cubes(&mut rng, Vector3::zeros());

@@ -3,13 +3,19 @@
 //! position, no simulator label: the frames' colour and depth, the eye's calibration, and the
 //! motion between the capture just before an action and the one after it.
 //!
-//! One action is one push to Patten et al.'s segmentation graph: the view before it is the
-//! first look (its static segmentation the prior), the dense optical flow to the view after it
-//! the observed motion that updates every edge by Bayes, and the cut at 0.5 gives segments.
+//! One action is one push to Patten et al.'s segmentation graph: the view before it is a look
+//! (its static segmentation the prior at the eye's first action; later, the graph the eye had
+//! after its last action, carried over by the flow between the two views), the dense optical
+//! flow to the view after it the observed motion that updates every edge by Bayes, and the cut
+//! at 0.5 gives segments. So the evidence of every earlier action is kept, as over the pushes
+//! of one of Patten's trials.
+//!
 //! The label is the segment (of at least 20 points) whose centre on the table is nearest the
-//! stated point at the first action, then nearest where it was last found ([`follow`]). An
-//! action that moves nothing leaves the static segmentation, which is still
-//! a label: touching objects then come out as one, the failure acting is for.
+//! stated point at the first action, then nearest where it was last found ([`follow`]), its
+//! pixels made exact in the image by GrabCut ([`refined`]). An action that moves nothing
+//! leaves the graph as it was, which is still a label: touching objects then come out as one,
+//! the failure acting is for. The loop labels the frames so far at every step; [`Following`]
+//! makes each frame's label once.
 
 use crate::data::frame::{before_of, Frame};
 use crate::perception::interactive::{InteractiveSettings, Segmentation};
@@ -26,17 +32,31 @@ pub enum DiscoveredError {
     OpenCv(#[from] opencv::Error),
 }
 
+/// What an eye's discovery keeps from one action to the next: the segmentation of the view
+/// after the last action, with that view and its points, so that the next action's first look
+/// starts from its graph instead of from nothing (Patten's graph over a trial's pushes).
+#[derive(Clone)]
+pub struct Remembered {
+    segmentation: Segmentation,
+    view: View,
+    cloud: Cloud,
+}
+
 /// The mask (0/255) of the discovered object nearest `near` (x, y on the table, metres) in the
 /// frame `after` an action, from the frame `before` it (the same eye), with where that object
 /// is now; `None` when no discovered object qualifies (whole in view, on the table, within
-/// `REACH` of `near`). The table's RANSAC draws from a seed
-/// made of the frame's name, so the label is a function of the two frames alone.
+/// `REACH` of `near`). With `memory` (the eye's segmentation after its last action), the view
+/// before this action takes that graph's history over, matched by the flow between the two
+/// views, instead of starting from its static segmentation alone. Returns what to remember
+/// for the next action too. The table's RANSAC draws from a seed made of the frame's name, so
+/// the label is a function of the eye's frames up to it.
 fn discovered_mask(
     before: &Frame,
     after: &Frame,
     near: [f64; 2],
     settings: &InteractiveSettings,
-) -> Result<Option<(Mat, [f64; 2])>, DiscoveredError> {
+    memory: Option<&Remembered>,
+) -> Result<(Option<(Mat, [f64; 2])>, Remembered), DiscoveredError> {
     let view = |f: &Frame| {
         f.view()?
             .ok_or_else(|| DiscoveredError::NoDepth(f.info.name.clone()))
@@ -44,57 +64,164 @@ fn discovered_mask(
     let (first, then) = (view(before)?, view(after)?);
     let seed = name_seed(&after.info.name);
     let cloud = first.cloud(1);
-    let segmentation = Segmentation::first_look(cloud.points.clone(), settings.clone(), seed);
+    let segmentation = match memory {
+        Some(m) => {
+            let since = displacements(
+                &m.cloud,
+                &m.view,
+                &first,
+                &flow(&m.view.image, &first.image)?,
+            );
+            m.segmentation.carried(&since, cloud.points.clone(), seed)
+        }
+        None => Segmentation::first_look(cloud.points.clone(), settings.clone(), seed),
+    };
     let moved = displacements(&cloud, &first, &then, &flow(&first.image, &then.image)?);
     let then_cloud = then.cloud(1);
     let segmentation = segmentation.after_push(&moved, then_cloud.points.clone(), seed);
     let segments = segmentation.point_segments();
     let whole = whole_objects(&segmentation, &segments, &then_cloud, &then);
-    let Some((segment, centre)) =
-        target_segment_among(&segmentation, &segments, near, |s| whole.contains(&s))
-            .filter(|(_, c)| (c[0] - near[0]).hypot(c[1] - near[1]) <= REACH)
-    else {
-        return Ok(None);
+    let found = match target_segment_among(&segmentation, &segments, near, |s| whole.contains(&s))
+        .filter(|(_, c)| (c[0] - near[0]).hypot(c[1] - near[1]) <= REACH)
+    {
+        Some((segment, centre)) => {
+            let coarse = segment_mask(&then, &then_cloud, &segments, Some(segment))?;
+            let mask = refined(&then.image, &coarse, seed)?;
+            (opencv::core::count_non_zero(&mask)? > 0).then_some((mask, centre))
+        }
+        None => None,
     };
-    let mask = segment_mask(&then, &then_cloud, &segments, Some(segment))?;
-    Ok((opencv::core::count_non_zero(&mask)? > 0).then_some((mask, centre)))
+    let memory = Remembered {
+        segmentation,
+        view: then,
+        cloud: then_cloud,
+    };
+    Ok((found, memory))
 }
 
 /// Every after-capture's discovered mask among `frames` (captures after actions and just
 /// before them, in any order), by name, following the object from action to action as
 /// Patten's trials do: in each eye, the first action's label is the object nearest `near`,
 /// each later one the object nearest where that eye last found it (an object the actions
-/// moved away from the stated point is still the one learnt). Captures with no capture just
-/// before them (looks, leans) get none and leave the point where it was.
+/// moved away from the stated point is still the one learnt), and each action's graph starts
+/// from the eye's graph after the action before ([`Remembered`]), so that a second push of
+/// the same pile refines the first's segmentation. Captures with no capture just before them
+/// (looks, leans) get none and leave the point and the graph as they were.
 pub fn follow(
     frames: &[&Frame],
     near: [f64; 2],
     settings: &InteractiveSettings,
 ) -> Result<BTreeMap<String, Mat>, DiscoveredError> {
-    let mut afters: Vec<&Frame> = frames
-        .iter()
-        .copied()
-        .filter(|f| !f.info.is_before())
-        .collect();
-    afters.sort_by(|a, b| {
-        a.info
-            .time
-            .total_cmp(&b.info.time)
-            .then_with(|| a.info.name.cmp(&b.info.name))
-    });
-    let mut last: BTreeMap<&'static str, [f64; 2]> = BTreeMap::new();
-    let mut masks = BTreeMap::new();
-    for after in afters {
-        let Some(before) = before_of(&after.info, frames.iter().copied()) else {
-            continue;
-        };
-        let point = last.entry(after.info.eye.camera()).or_insert(near);
-        if let Some((mask, centre)) = discovered_mask(before, after, *point, settings)? {
-            *point = centre;
-            masks.insert(after.info.name.clone(), mask);
+    let mut following = Following::new(near, settings.clone());
+    following.update(frames)?;
+    Ok(following.masks)
+}
+
+/// [`follow`] over a growing set of frames, each frame's label made once: a label depends only
+/// on the frames up to it, so when a call's frames begin with those of the call before (the
+/// same captures, by name and content), only the new ones are taken in. The loop labels every
+/// frame so far at every step; without this, a job of nine actions made 45 labels per eye
+/// where 9 are new, and the discovered labels' share of a job was about half of it.
+pub struct Following {
+    near: [f64; 2],
+    settings: InteractiveSettings,
+    /// Each eye's point to follow and graph to go on from.
+    last: BTreeMap<&'static str, [f64; 2]>,
+    memories: BTreeMap<&'static str, Remembered>,
+    masks: BTreeMap<String, Mat>,
+    /// The after-captures taken in, in order: name, and a fingerprint of it and its before.
+    taken: Vec<(String, u64)>,
+}
+
+impl Following {
+    pub fn new(near: [f64; 2], settings: InteractiveSettings) -> Following {
+        Following {
+            near,
+            settings,
+            last: BTreeMap::new(),
+            memories: BTreeMap::new(),
+            masks: BTreeMap::new(),
+            taken: Vec::new(),
         }
     }
-    Ok(masks)
+
+    /// Whether this follows `near` with `settings`.
+    pub fn follows(&self, near: [f64; 2], settings: &InteractiveSettings) -> bool {
+        self.near == near && &self.settings == settings
+    }
+
+    /// Takes in `frames` (as [`follow`]), from where the last call left off when they begin
+    /// with its frames, else from the start; returns every mask of them, by name.
+    pub fn update(&mut self, frames: &[&Frame]) -> Result<&BTreeMap<String, Mat>, DiscoveredError> {
+        let mut afters: Vec<(&Frame, Option<&Frame>, u64)> = frames
+            .iter()
+            .copied()
+            .filter(|f| !f.info.is_before())
+            .map(|after| {
+                let before = before_of(&after.info, frames.iter().copied());
+                (after, before, fingerprint(after, before))
+            })
+            .collect();
+        afters.sort_by(|a, b| {
+            a.0.info
+                .time
+                .total_cmp(&b.0.info.time)
+                .then_with(|| a.0.info.name.cmp(&b.0.info.name))
+        });
+        let continues = self.taken.len() <= afters.len()
+            && self
+                .taken
+                .iter()
+                .zip(&afters)
+                .all(|((name, print), (after, _, p))| *name == after.info.name && print == p);
+        if !continues {
+            *self = Following::new(self.near, self.settings.clone());
+        }
+        let mut masks = std::mem::take(&mut self.masks);
+        for &(after, before, print) in &afters[self.taken.len()..] {
+            self.taken.push((after.info.name.clone(), print));
+            let Some(before) = before else {
+                continue;
+            };
+            let eye = after.info.eye.camera();
+            let point = self.last.entry(eye).or_insert(self.near);
+            let (found, memory) = discovered_mask(
+                before,
+                after,
+                *point,
+                &self.settings,
+                self.memories.get(eye),
+            )?;
+            self.memories.insert(eye, memory);
+            if let Some((mask, centre)) = found {
+                *point = centre;
+                masks.insert(after.info.name.clone(), mask);
+            }
+        }
+        self.masks = masks;
+        Ok(&self.masks)
+    }
+}
+
+/// A fingerprint of an after-capture and its before-capture (names, times, image and depth
+/// bytes): two captures of one name in two tries of a step differ in it.
+fn fingerprint(after: &Frame, before: Option<&Frame>) -> u64 {
+    use opencv::prelude::*;
+    use std::hash::{Hash, Hasher};
+    let mut h = std::collections::hash_map::DefaultHasher::new();
+    for f in std::iter::once(after).chain(before) {
+        f.info.name.hash(&mut h);
+        f.info.time.to_bits().hash(&mut h);
+        for m in std::iter::once(&f.image).chain(f.depth.as_ref()) {
+            // A view into a larger image has no contiguous bytes: a copy of it does.
+            let copy = (!m.is_continuous()).then(|| m.try_clone()).transpose();
+            match copy.as_ref().map(|c| c.as_ref().unwrap_or(m).data_bytes()) {
+                Ok(Ok(bytes)) => bytes.hash(&mut h),
+                _ => (m.rows(), m.cols(), m.typ()).hash(&mut h),
+            }
+        }
+    }
+    h.finish()
 }
 
 /// The segments that can be an object on the table seen whole: resting on the table (lowest
@@ -229,3 +356,76 @@ pub(crate) fn segment_mask(
     }
     Ok(mask)
 }
+
+/// A discovered segment's mask made exact in the image: GrabCut (Rother et al., 2004) from it.
+/// The segment's pixels are coarse: only points in voxels of three or more, closed by one
+/// pixel, and the table's fit takes the object's foot with the table; on `sided_block` they
+/// gave label MCC 0.67–0.88. So they seed GrabCut's colour models: the segment eroded by 2
+/// pixels is the object for certain, the segment itself probably, a band of
+/// [`REFINE_BAND`] pixels (at 320 wide) around it probably not, and the rest of the image
+/// not (a window around the band alone gave the background model too few of the table's
+/// shades and shadows: label MCC 0.66–0.98 where the whole image gave 0.92–0.99). GrabCut's k-means draws from OpenCV's thread-local generator, which
+/// is seeded from the frame's name first, so the mask is the same on any thread.
+fn refined(image: &Mat, mask: &Mat, seed: u64) -> Result<Mat, opencv::Error> {
+    use opencv::core::{self, Point, Rect, Scalar, Size};
+    use opencv::imgproc;
+    use opencv::prelude::*;
+    let disc = |side: i32| {
+        imgproc::get_structuring_element(
+            imgproc::MORPH_ELLIPSE,
+            Size::new(side, side),
+            Point::new(-1, -1),
+        )
+    };
+    let morph = |op: i32, side: i32| -> Result<Mat, opencv::Error> {
+        let mut out = Mat::default();
+        imgproc::morphology_ex(
+            mask,
+            &mut out,
+            op,
+            &disc(side)?,
+            Point::new(-1, -1),
+            1,
+            core::BORDER_CONSTANT,
+            imgproc::morphology_default_border_value()?,
+        )?;
+        Ok(out)
+    };
+    let band = (REFINE_BAND * mask.cols() / 320).max(2);
+    let near = morph(imgproc::MORPH_DILATE, 2 * band + 1)?;
+    let sure = morph(imgproc::MORPH_ERODE, 5)?;
+    if core::count_non_zero(&sure)? == 0 {
+        return mask.try_clone();
+    }
+    let mut classes = Mat::new_rows_cols_with_default(
+        mask.rows(),
+        mask.cols(),
+        core::CV_8UC1,
+        Scalar::all(f64::from(imgproc::GC_BGD)),
+    )?;
+    classes.set_to(&Scalar::all(f64::from(imgproc::GC_PR_BGD)), &near)?;
+    classes.set_to(&Scalar::all(f64::from(imgproc::GC_PR_FGD)), mask)?;
+    classes.set_to(&Scalar::all(f64::from(imgproc::GC_FGD)), &sure)?;
+    core::set_rng_seed(seed as i32)?;
+    let (mut background, mut foreground) = (Mat::default(), Mat::default());
+    imgproc::grab_cut(
+        image,
+        &mut classes,
+        Rect::default(),
+        &mut background,
+        &mut foreground,
+        REFINE_ITERATIONS,
+        imgproc::GC_INIT_WITH_MASK,
+    )?;
+    // GC_FGD (1) and GC_PR_FGD (3) are the odd classes.
+    let mut odd = Mat::default();
+    core::bitwise_and(&classes, &Scalar::all(1.0), &mut odd, &core::no_array())?;
+    let mut object = Mat::default();
+    core::compare(&odd, &Scalar::all(1.0), &mut object, core::CMP_EQ)?;
+    Ok(object)
+}
+
+/// The band around a discovered segment that GrabCut may take for the object (pixels of a
+/// frame 320 wide), and its iterations.
+const REFINE_BAND: i32 = 7;
+const REFINE_ITERATIONS: i32 = 5;

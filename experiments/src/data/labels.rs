@@ -18,6 +18,7 @@
 //!   Also only frames of actions that move things, and only frames with depth.
 
 use crate::data::dataset::{LabelledImage, Split};
+use crate::data::discovered::Following;
 use crate::data::frame::{before_of, mask_of, Frame};
 use crate::perception::interactive::InteractiveSettings;
 use crate::sim::SceneSpec;
@@ -120,6 +121,19 @@ impl LabelSource {
         near: Option<[f64; 2]>,
         frames: &[&Frame],
     ) -> Result<Split, LabelError> {
+        self.split_kept(spec, object, near, frames, &mut LabelMemo::default())
+    }
+
+    /// [`LabelSource::split`], keeping in `memo` what the next call over more of the same
+    /// frames can reuse (a discovered label, made once per frame: [`Following`]).
+    pub fn split_kept(
+        self,
+        spec: &SceneSpec,
+        object: &str,
+        near: Option<[f64; 2]>,
+        frames: &[&Frame],
+        memo: &mut LabelMemo,
+    ) -> Result<Split, LabelError> {
         let label = spec
             .label_of(object)
             .ok_or_else(|| LabelError::NoObject(object.to_string()))?;
@@ -156,13 +170,31 @@ impl LabelSource {
             }),
             LabelSource::Discovered => {
                 let near = near.ok_or(LabelError::NoPoint)?;
-                let mut masks =
-                    crate::data::discovered::follow(frames, near, &InteractiveSettings::default())?;
-                split_with(frames, |after, _| Ok(masks.remove(&after.info.name)))
+                let settings = InteractiveSettings::default();
+                let following = memo
+                    .0
+                    .entry(object.to_string())
+                    .or_insert_with(|| Following::new(near, settings.clone()));
+                if !following.follows(near, &settings) {
+                    *following = Following::new(near, settings);
+                }
+                let masks = following.update(frames)?;
+                split_with(frames, |after, _| {
+                    masks
+                        .get(&after.info.name)
+                        .map(|m| m.try_clone())
+                        .transpose()
+                        .map_err(Into::into)
+                })
             }
         }
     }
 }
+
+/// What labelling a growing set of frames keeps from one call to the next, per object: the
+/// discovered labels' [`Following`]. Other sources keep nothing.
+#[derive(Default)]
+pub struct LabelMemo(std::collections::BTreeMap<String, Following>);
 
 /// Every after-capture among `frames` with the mask `label` gives it (given the capture just
 /// before its action, if there is one), leaving out those it gives none: the one way labelled

@@ -228,7 +228,60 @@ impl SegmentationGraph {
             .enumerate()
             .map(|(i, n)| (n.voxel, i))
             .collect();
-        // Eq. 6: each old node with a motion lands on the new node nearest its moved centroid.
+        let history = self.landings(displacement, &next);
+        let pairs = next.adjacent_pairs();
+        let mut edges = BTreeMap::new();
+        for (a, b) in pairs {
+            let likelihood = next.weight(a, b);
+            let prior = match self.inherited(&history, a, b) {
+                Some(known) if known.is_empty() => 0.5,
+                Some(known) => known.iter().sum::<f64>() / known.len() as f64,
+                None => {
+                    let change = |n: usize| self.change(&next.nodes[n], &by_voxel);
+                    let least = change(a).min(change(b));
+                    if least > 0.5 {
+                        least
+                    } else {
+                        0.5
+                    }
+                }
+            };
+            edges.insert((a, b), bayes(prior, likelihood));
+        }
+        next.edges = edges;
+        next
+    }
+
+    /// The graph of a later view of the same scene with nothing pushed in between (the view
+    /// before the next action, after the arm went home): its nodes keep their history where
+    /// their points' motion takes them (eq. 6, as after a push), and an edge whose two nodes
+    /// both have one carries their probability over as it is. Nothing was pushed, so there is
+    /// no new evidence and no Bayes step. The other edges start from their weight, as at a
+    /// first look.
+    pub fn carried(
+        &self,
+        displacement: &[Option<Vector3<f64>>],
+        points: &[Point3<f64>],
+        patches: &[Option<usize>],
+    ) -> SegmentationGraph {
+        let mut next = SegmentationGraph::new(points, patches, self.settings.clone());
+        let history = self.landings(displacement, &next);
+        for (&(a, b), p) in next.edges.iter_mut() {
+            if let Some(known) = self.inherited(&history, a, b).filter(|k| !k.is_empty()) {
+                *p = known.iter().sum::<f64>() / known.len() as f64;
+            }
+        }
+        next
+    }
+
+    /// Eq. 6: each of this graph's nodes with a motion lands on the node of `next` nearest its
+    /// moved centroid (within two voxels); each of `next`'s nodes with the nodes that landed
+    /// on it.
+    fn landings(
+        &self,
+        displacement: &[Option<Vector3<f64>>],
+        next: &SegmentationGraph,
+    ) -> HashMap<usize, Vec<usize>> {
         let reach = 2.0 * self.settings.voxel;
         let mut history: HashMap<usize, Vec<usize>> = HashMap::new();
         for (i, node) in self.nodes.iter().enumerate() {
@@ -254,40 +307,28 @@ impl SegmentationGraph {
                 }
             }
         }
-        let pairs = next.adjacent_pairs();
-        let mut edges = BTreeMap::new();
-        for (a, b) in pairs {
-            let likelihood = next.weight(a, b);
-            let prior = match (history.get(&a), history.get(&b)) {
-                (Some(from_a), Some(from_b)) => {
-                    let known: Vec<f64> = from_a
+        history
+    }
+
+    /// The probabilities of this graph's edges between the nodes that landed on `a` and those
+    /// that landed on `b`; `None` when either has no history.
+    fn inherited(
+        &self,
+        history: &HashMap<usize, Vec<usize>>,
+        a: usize,
+        b: usize,
+    ) -> Option<Vec<f64>> {
+        let (from_a, from_b) = (history.get(&a)?, history.get(&b)?);
+        Some(
+            from_a
+                .iter()
+                .flat_map(|&i| {
+                    from_b
                         .iter()
-                        .flat_map(|&i| {
-                            from_b
-                                .iter()
-                                .filter_map(move |&j| self.probability(i, j).filter(|_| i != j))
-                        })
-                        .collect();
-                    if known.is_empty() {
-                        0.5
-                    } else {
-                        known.iter().sum::<f64>() / known.len() as f64
-                    }
-                }
-                _ => {
-                    let change = |n: usize| self.change(&next.nodes[n], &by_voxel);
-                    let least = change(a).min(change(b));
-                    if least > 0.5 {
-                        least
-                    } else {
-                        0.5
-                    }
-                }
-            };
-            edges.insert((a, b), bayes(prior, likelihood));
-        }
-        next.edges = edges;
-        next
+                        .filter_map(move |&j| self.probability(i, j).filter(|_| i != j))
+                })
+                .collect(),
+        )
     }
 
     /// Δ (eq. 7): how much a new node differs from the old node of its voxel (1: none there).

@@ -95,6 +95,32 @@ impl Segmentation {
         }
     }
 
+    /// A later view of the same scene with nothing pushed in between (the view before the
+    /// next push): the graph's history carried over to its points
+    /// ([`SegmentationGraph::carried`]); `displacement[k]` is how point k of *this* view moved
+    /// since (from the flow; none where it was lost).
+    pub fn carried(
+        &self,
+        displacement: &[Option<Vector3<f64>>],
+        points: Vec<Point3<f64>>,
+        seed: u64,
+    ) -> Segmentation {
+        let (table, objects, kept, patches) = prepare(&points, &self.settings, seed);
+        let moved: Vec<Option<Vector3<f64>>> = self
+            .objects
+            .iter()
+            .map(|&k| displacement.get(k).copied().flatten())
+            .collect();
+        let graph = self.graph.carried(&moved, &kept, &patches);
+        Segmentation {
+            settings: self.settings.clone(),
+            points,
+            objects,
+            graph,
+            table,
+        }
+    }
+
     /// Each of the view's points' segment (none for the table and for points in no node).
     pub fn point_segments(&self) -> Vec<Option<usize>> {
         let mut out = vec![None; self.points.len()];

@@ -219,6 +219,7 @@ pub(super) fn resume<'a>(
             checkpoints,
             validation,
             clock: Cell::new(Clock::since(start)),
+            labels: Default::default(),
         },
         Robot {
             world,

@@ -223,6 +223,9 @@ struct Plan<'a> {
     validation: Vec<Vec<Sample>>,
     /// Where the current step's time is going.
     clock: Cell<Clock>,
+    /// What labelling the job's frames keeps from one step to the next (each discovered
+    /// label made once).
+    labels: std::cell::RefCell<experiments::data::labels::LabelMemo>,
 }
 
 /// What a job changes as it runs: the training scene it acts in, and every frame it has

@@ -51,9 +51,13 @@ pub(super) fn label(plan: &Plan, stored: &StoredFrames, step: usize) -> Result<L
     let frames = stored.of_steps(0..=step as i64);
     let mut labelled = Vec::new();
     for (ti, target) in spec.targets.iter().enumerate() {
-        let split = spec
-            .labels
-            .split(&plan.scene, target, spec.target_near, &frames)?;
+        let split = spec.labels.split_kept(
+            &plan.scene,
+            target,
+            spec.target_near,
+            &frames,
+            &mut plan.labels.borrow_mut(),
+        )?;
         if split.is_empty() {
             return Err(anyhow::anyhow!(
                 "target `{target}`: no labelled frames by step {step} ({} labels)",
