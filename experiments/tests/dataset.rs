@@ -1,6 +1,6 @@
 //! Reading and writing the dataset layout, and the errors a user sees for a broken one.
 
-use experiments::data::synthetic::{dataset, Recipe};
+use experiments::data::synthetic::{dataset, Palette, Recipe};
 use experiments::{Dataset, DatasetError};
 use std::fs;
 
@@ -61,6 +61,33 @@ fn generation_is_reproducible_from_the_seed() {
         a.train.images[0].image.data_bytes().unwrap(),
         other.train.images[0].image.data_bytes().unwrap()
     );
+    // Every palette is a function of its seed, and every image has its target.
+    for palette in [
+        Palette::RedMug,
+        Palette::GreyOnGrey,
+        Palette::SameColour,
+        Palette::Textured,
+    ] {
+        let make = || {
+            let recipe = Recipe {
+                width: 80,
+                height: 60,
+                train: 2,
+                test: 1,
+                palette,
+            };
+            dataset(recipe, 3).unwrap()
+        };
+        let (x, y) = (make(), make());
+        for (p, q) in x.train.images.iter().zip(&y.train.images) {
+            assert_eq!(p.image.data_bytes().unwrap(), q.image.data_bytes().unwrap());
+            assert_eq!(p.mask.data_bytes().unwrap(), q.mask.data_bytes().unwrap());
+            assert!(
+                opencv::core::count_non_zero(&p.mask).unwrap() > 0,
+                "{palette:?}"
+            );
+        }
+    }
 }
 
 fn error_of(dir: &std::path::Path) -> String {

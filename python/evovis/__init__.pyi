@@ -203,7 +203,7 @@ class Dataset:
     @staticmethod
     def generated(*, seed: int = 0, width: int = 160, height: int = 120, palette: str = "red_mug") -> Dataset:
         """A generated tabletop scene (8 train, 12 test images), as ``evovis generate`` makes
-        it; palette "red_mug", "grey_on_grey" or "same_colour"."""
+        it; palette "red_mug", "grey_on_grey", "same_colour" or "textured"."""
     @property
     def name(self) -> str: ...
     @property

@@ -93,7 +93,7 @@ impl Dataset {
     }
 
     /// A generated tabletop scene (a mug among distractors; 8 train, 12 test images), as
-    /// `evovis generate` writes it: `palette` is "red_mug", "grey_on_grey" or "same_colour".
+    /// `evovis generate` writes it: `palette` is "red_mug", "grey_on_grey", "same_colour" or "textured".
     #[staticmethod]
     #[pyo3(signature = (*, seed = 0, width = 160, height = 120, palette = "red_mug"))]
     fn generated(
@@ -112,9 +112,10 @@ impl Dataset {
             "red_mug" | "red-mug" => Palette::RedMug,
             "grey_on_grey" | "grey-on-grey" => Palette::GreyOnGrey,
             "same_colour" | "same-colour" => Palette::SameColour,
+            "textured" => Palette::Textured,
             other => {
                 return Err(PyValueError::new_err(format!(
-                    "palette {other:?}: one of \"red_mug\", \"grey_on_grey\", \"same_colour\""
+                    "palette {other:?}: one of \"red_mug\", \"grey_on_grey\", \"same_colour\", \"textured\""
                 )))
             }
         };

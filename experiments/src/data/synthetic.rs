@@ -5,8 +5,9 @@
 //! red channel and a pink box its hue neighbourhood; the wood grain is textured; the light's
 //! strength and direction vary. As in the rendered datasets, `train/` has one lighting and
 //! `test/` other lightings and placements. Other palettes make other problems: grey on grey
-//! (one channel separates the mug) and same colour (only shape separates a can from a ball and
-//! boxes of its colour).
+//! (one channel separates the mug), same colour (only shape separates a can from a ball and
+//! boxes of its colour) and textured (the same can, ball and boxes striped in the two colours
+//! of a checked table: texture finds the objects, only shape the can).
 
 use crate::data::dataset::{Dataset, LabelledImage, Split};
 use opencv::core::{self, Mat, Point, Rect, Scalar, Size};
@@ -36,6 +37,11 @@ pub enum Palette {
     /// among a ball and two boxes of its exact colour. No channel or band tells it apart; its
     /// outline does (taller than wide, where the boxes are near square and the ball round).
     SameColour,
+    /// Texture and shape: the same layout as [`Palette::SameColour`] (a can among a ball and
+    /// two boxes), on a checked table of two colours, every object striped in the table's
+    /// same two colours. No colour tells anything apart; texture tells the objects from the
+    /// table, and only the outline the can from the other objects.
+    Textured,
 }
 
 impl Palette {
@@ -63,6 +69,14 @@ impl Palette {
                 [40.0, 35.0, 200.0],
                 [40.0, 35.0, 200.0],
                 [40.0, 35.0, 200.0],
+            ],
+            // The table's and the stripes' two colours, dark wood and pale cream.
+            Palette::Textured => [
+                [60.0, 90.0, 130.0],
+                [170.0, 200.0, 215.0],
+                [170.0, 200.0, 215.0],
+                [170.0, 200.0, 215.0],
+                [170.0, 200.0, 215.0],
             ],
         }
     }
@@ -113,6 +127,7 @@ pub fn dataset(recipe: Recipe, seed: u64) -> opencv::Result<Dataset> {
         Palette::RedMug => format!("synthetic-mug-{seed}"),
         Palette::GreyOnGrey => format!("synthetic-grey-{seed}"),
         Palette::SameColour => format!("synthetic-same-{seed}"),
+        Palette::Textured => format!("synthetic-textured-{seed}"),
     };
     Ok(Dataset {
         name,
@@ -134,7 +149,7 @@ pub fn scene(
     light: Light,
     index: usize,
 ) -> opencv::Result<LabelledImage> {
-    if recipe.palette == Palette::SameColour {
+    if matches!(recipe.palette, Palette::SameColour | Palette::Textured) {
         return same_colour_scene(rng, recipe, light, index);
     }
     let (w, h) = (recipe.width, recipe.height);
@@ -216,7 +231,8 @@ pub fn scene(
 
 /// [`Palette::SameColour`]'s scene: on the table a ball, two near-square boxes and the can,
 /// all of one colour, each placed where it does not touch another (so that every object is a
-/// region of its own); then light and sensor noise.
+/// region of its own); then light and sensor noise. [`Palette::Textured`]'s is the same
+/// layout on a checked table, its objects striped.
 fn same_colour_scene(
     rng: &mut ChaCha8Rng,
     recipe: &Recipe,
@@ -225,9 +241,22 @@ fn same_colour_scene(
 ) -> opencv::Result<LabelledImage> {
     let (w, h) = (recipe.width, recipe.height);
     let [wood, colour, ..] = recipe.palette.colours();
-    let colour = bgr(colour);
-    let mut image = table(rng, w, h, wood)?;
+    let stripes = colour;
+    let textured = recipe.palette == Palette::Textured;
     let unit = (h as f64 / 120.0).max(0.1);
+    let mut image = if textured {
+        checked_table(rng, w, h, unit, [wood, colour])?
+    } else {
+        table(rng, w, h, wood)?
+    };
+    // Textured objects are drawn as shapes here (255), then striped where they are.
+    let mut shapes = Mat::new_rows_cols_with_default(h, w, core::CV_8UC1, Scalar::all(0.0))?;
+    let canvas = if textured { &mut shapes } else { &mut image };
+    let colour = if textured {
+        Scalar::all(255.0)
+    } else {
+        bgr(colour)
+    };
     let size = |rng: &mut ChaCha8Rng, lo: f64, hi: f64| {
         ((rng.random_range(lo..hi) * unit).round() as i32).max(1)
     };
@@ -255,7 +284,7 @@ fn same_colour_scene(
     let r = size(rng, 9.0, 13.0);
     let ball = place(rng, 2 * r + 1, 2 * r + 1);
     imgproc::circle(
-        &mut image,
+        canvas,
         Point::new(ball.x + r, ball.y + r),
         r,
         colour,
@@ -272,7 +301,7 @@ fn same_colour_scene(
             (other, side)
         };
         let at = place(rng, bw, bh);
-        imgproc::rectangle(&mut image, at, colour, -1, LINE_8, 0)?;
+        imgproc::rectangle(canvas, at, colour, -1, LINE_8, 0)?;
     }
     // The can: a body twice as tall as wide or more, with elliptic ends.
     let mut mask = Mat::new_rows_cols_with_default(h, w, core::CV_8UC1, Scalar::all(0.0))?;
@@ -280,29 +309,11 @@ fn same_colour_scene(
     let cap = (half / 3).max(1);
     let at = place(rng, 2 * half + 1, tall + 2 * cap + 1);
     let (cx, top) = (at.x + half, at.y + cap);
-    for (target, c) in [(&mut image, colour), (&mut mask, Scalar::all(255.0))] {
-        imgproc::rectangle(
-            target,
-            Rect::new(cx - half, top, 2 * half + 1, tall),
-            c,
-            -1,
-            LINE_8,
-            0,
-        )?;
-        for y in [top, top + tall] {
-            imgproc::ellipse(
-                target,
-                Point::new(cx, y),
-                Size::new(half, cap),
-                0.0,
-                0.0,
-                360.0,
-                c,
-                -1,
-                LINE_8,
-                0,
-            )?;
-        }
+    for (target, c) in [(&mut *canvas, colour), (&mut mask, Scalar::all(255.0))] {
+        can(target, c, Point::new(cx, top), half, tall, cap)?;
+    }
+    if textured {
+        stripe(&mut image, &shapes, unit, [wood, stripes])?;
     }
     shade(&mut image, rng, light)?;
     Ok(LabelledImage {
@@ -310,6 +321,41 @@ fn same_colour_scene(
         image,
         mask,
     })
+}
+
+/// A standing can seen from the side, filled with `c`: a body `2 half + 1` wide and `tall`
+/// high from `top` (its centre's x and its top's y), with elliptic ends `cap` high.
+fn can(
+    target: &mut Mat,
+    c: Scalar,
+    top: Point,
+    half: i32,
+    tall: i32,
+    cap: i32,
+) -> opencv::Result<()> {
+    imgproc::rectangle(
+        target,
+        Rect::new(top.x - half, top.y, 2 * half + 1, tall),
+        c,
+        -1,
+        LINE_8,
+        0,
+    )?;
+    for y in [top.y, top.y + tall] {
+        imgproc::ellipse(
+            target,
+            Point::new(top.x, y),
+            Size::new(half, cap),
+            0.0,
+            0.0,
+            360.0,
+            c,
+            -1,
+            LINE_8,
+            0,
+        )?;
+    }
+    Ok(())
 }
 
 /// Wood: a base colour with grain stripes of random frequency and phase, and fine noise.
@@ -330,6 +376,52 @@ fn table(rng: &mut ChaCha8Rng, w: i32, h: i32, [b, g, r]: [f64; 3]) -> opencv::R
         }
     }
     Ok(m)
+}
+
+/// [`Palette::Textured`]'s table: squares of 8 pixels (at 120 high) in two colours, with
+/// fine noise.
+fn checked_table(
+    rng: &mut ChaCha8Rng,
+    w: i32,
+    h: i32,
+    unit: f64,
+    colours: [[f64; 3]; 2],
+) -> opencv::Result<Mat> {
+    let mut m = Mat::new_rows_cols_with_default(h, w, core::CV_8UC3, Scalar::all(0.0))?;
+    let square = (8.0 * unit).max(1.0);
+    let bytes = m.data_bytes_mut()?;
+    for y in 0..h {
+        for x in 0..w {
+            let which = ((x as f64 / square) as i64 + (y as f64 / square) as i64) % 2;
+            let v = 1.0 + rng.random_range(-0.08..0.08);
+            let i = 3 * (y * w + x) as usize;
+            for (k, c) in colours[which as usize].iter().enumerate() {
+                bytes[i + k] = (c * v).clamp(0.0, 255.0) as u8;
+            }
+        }
+    }
+    Ok(m)
+}
+
+/// Diagonal stripes 3 pixels wide (at 120 high) of the two colours wherever `shapes` is set.
+fn stripe(image: &mut Mat, shapes: &Mat, unit: f64, colours: [[f64; 3]; 2]) -> opencv::Result<()> {
+    let (w, h) = (image.cols(), image.rows());
+    let width = (3.0 * unit).max(1.0);
+    let inside = shapes.data_bytes()?.to_vec();
+    let bytes = image.data_bytes_mut()?;
+    for y in 0..h {
+        for x in 0..w {
+            let k = (y * w + x) as usize;
+            if inside[k] == 0 {
+                continue;
+            }
+            let which = (((x + y) as f64 / width) as i64 % 2) as usize;
+            for (c, v) in colours[which].iter().enumerate() {
+                bytes[3 * k + c] = *v as u8;
+            }
+        }
+    }
+    Ok(())
 }
 
 /// Light falling off along a direction, then sensor noise.

@@ -35,6 +35,9 @@ pub enum PaletteArg {
     GreyOnGrey,
     /// Shape alone: a can among a ball and boxes of its exact colour.
     SameColour,
+    /// Texture and shape: the same can, ball and boxes striped in the two colours of a
+    /// checked table.
+    Textured,
 }
 
 impl From<PaletteArg> for experiments::data::synthetic::Palette {
@@ -43,6 +46,7 @@ impl From<PaletteArg> for experiments::data::synthetic::Palette {
             PaletteArg::RedMug => experiments::data::synthetic::Palette::RedMug,
             PaletteArg::GreyOnGrey => experiments::data::synthetic::Palette::GreyOnGrey,
             PaletteArg::SameColour => experiments::data::synthetic::Palette::SameColour,
+            PaletteArg::Textured => experiments::data::synthetic::Palette::Textured,
         }
     }
 }

@@ -1,8 +1,8 @@
 //! Learning that has to beat a simple baseline: on a generated low-contrast scene (a grey-blue
 //! mug on a grey table among grey things, which one channel separates), the evolved detector
 //! is at least as good on the unseen test views as the best colour band trained on the same
-//! images, and its file says how it was chosen. On a scene where only shape tells the target
-//! apart, the shape-aware functions find it.
+//! images, and its file says how it was chosen. On scenes where only shape tells the target
+//! apart (same colour; texture on texture), the shape-aware functions find it.
 
 use detectors::baseline::ColourBand;
 use detectors::Detector;
@@ -73,34 +73,44 @@ fn on_a_low_contrast_scene_the_evolved_detector_is_at_least_the_band() {
     assert!(selection["chosen"]["holdout_mcc"].is_f64());
 }
 
+/// The shape set's test MCC on the generated dataset of `palette` (`--palette name`, evolution
+/// seed `seed`), and the best band's there; the file names the set, so that the run can be
+/// repeated.
+fn shape_set_and_band(palette: Palette, name: &str, seed: &str) -> (f64, f64, String) {
+    let (band, band_test) = best_band(palette);
+    let (d, log) = evolve_synthetic(&["--palette", name, "--functions", "shape", "--seed", seed]);
+    let evolved = d["test"]["mcc"].as_f64().unwrap();
+    eprintln!(
+        "{name}: test MCC on unseen views: shape set {evolved:.3}, {} {:.3}",
+        band.name(),
+        band_test.mcc()
+    );
+    assert_eq!(d["settings"]["functions"], "shape");
+    (evolved, band_test.mcc(), log)
+}
+
 #[test]
 fn on_a_same_colour_scene_the_shape_set_finds_the_can_that_no_band_can() {
     // The can, a ball and two boxes share one colour: no channel tells the can apart, so the
     // best band takes every object (test MCC about 0.5); its outline does.
-    let (band, band_test) = best_band(Palette::SameColour);
-    let (d, log) = evolve_synthetic(&[
-        "--palette",
-        "same-colour",
-        "--functions",
-        "shape",
-        "--seed",
-        "2",
-    ]);
-    let evolved = d["test"]["mcc"].as_f64().unwrap();
-    eprintln!(
-        "test MCC on unseen views: shape set {evolved:.3}, {} {:.3}",
-        band.name(),
-        band_test.mcc()
-    );
-    assert!(
-        band_test.mcc() < 0.7,
-        "the band separates the can: {:.3}",
-        band_test.mcc()
-    );
+    let (evolved, band, log) = shape_set_and_band(Palette::SameColour, "same-colour", "2");
+    assert!(band < 0.7, "the band separates the can: {band:.3}");
     assert!(
         evolved >= 0.9,
         "the shape set reached {evolved:.3} on the unseen views\n{log}"
     );
-    // The file names the set, so that the run can be repeated.
-    assert_eq!(d["settings"]["functions"], "shape");
+}
+
+#[test]
+fn on_a_textured_scene_the_shape_set_finds_the_striped_can_on_the_checked_table() {
+    // Every object is striped in the two colours of the checked table: no colour tells
+    // anything apart (the best band's test MCC is about 0.02), texture tells the objects from
+    // the table, and only the outline the can from the ball and the boxes.
+    let (evolved, band, log) = shape_set_and_band(Palette::Textured, "textured", "2");
+    assert!(band < 0.2, "the band: {band:.3}");
+    // 0.779 at these 1000 generations; 0.893 at the default 2000.
+    assert!(
+        evolved >= 0.7,
+        "the shape set reached {evolved:.3} on the unseen views\n{log}"
+    );
 }
