@@ -1,5 +1,6 @@
 //! `evovis discover` as a user runs it: a tiny discovery spec in two processes, its table, its
-//! trials file and chart, learning from the discovered labels; and a bad spec named.
+//! trials file and chart, learning from the discovered labels; a bad spec named; and the
+//! README's paired table printed again from the kept trials.
 
 mod common;
 use common::{evovis, text};
@@ -102,4 +103,46 @@ fn a_bad_discovery_spec_is_named() {
         printed.contains("bad.toml") && printed.contains("`end_early` = 5"),
         "{printed}"
     );
+}
+
+/// The README's paired comparison of `discovery_powered.toml` is what `discover --report`
+/// prints of the run's trials, kept in `docs/`: the figures are the data's, not copied by hand.
+#[test]
+fn the_readme_s_paired_patten_table_is_the_kept_trials() {
+    let root = concat!(env!("CARGO_MANIFEST_DIR"), "/../..");
+    let dir = tempfile::tempdir().unwrap();
+    std::fs::copy(
+        format!("{root}/docs/discovery_powered_trials.jsonl"),
+        dir.path().join("trials_0.jsonl"),
+    )
+    .unwrap();
+    let run = evovis(&[
+        "discover",
+        &format!("{root}/experiments/specs/discovery_powered.toml"),
+        "--out",
+        dir.path().to_str().unwrap(),
+        "--report",
+    ]);
+    let printed = text(&run);
+    assert!(run.status.success(), "{printed}");
+    let readme = std::fs::read_to_string(format!("{root}/README.md")).unwrap();
+    for row in ["2 objects", "4 objects", "5 objects", "declines 2→5"] {
+        let line = readme
+            .lines()
+            .find(|l| l.trim_start().starts_with(row) && l.contains('['))
+            .unwrap_or_else(|| panic!("the README's paired row `{row}`"));
+        let cells: Vec<&str> = line
+            .split("  ")
+            .map(str::trim)
+            .filter(|c| !c.is_empty())
+            .collect();
+        assert_eq!(cells.len(), 6, "{line}");
+        let ours = printed
+            .lines()
+            .find(|l| l.starts_with(row))
+            .unwrap_or_else(|| panic!("no `{row}` row in\n{printed}"));
+        for cell in &cells[1..] {
+            assert!(ours.contains(cell), "README's `{cell}` is not in `{ours}`");
+        }
+    }
 }
