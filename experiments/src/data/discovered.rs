@@ -159,9 +159,9 @@ impl Following {
             .filter(|f| !f.info.is_before())
             .map(|after| {
                 let before = before_of(&after.info, frames.iter().copied());
-                (after, before, fingerprint(after, before))
+                Ok((after, before, fingerprint(after, before)?))
             })
-            .collect();
+            .collect::<opencv::Result<_>>()?;
         afters.sort_by(|a, b| {
             a.0.info
                 .time
@@ -177,7 +177,6 @@ impl Following {
         if !continues {
             *self = Following::new(self.near, self.settings.clone());
         }
-        let mut masks = std::mem::take(&mut self.masks);
         for &(after, before, print) in &afters[self.taken.len()..] {
             self.taken.push((after.info.name.clone(), print));
             let Some(before) = before else {
@@ -195,17 +194,16 @@ impl Following {
             self.memories.insert(eye, memory);
             if let Some((mask, centre)) = found {
                 *point = centre;
-                masks.insert(after.info.name.clone(), mask);
+                self.masks.insert(after.info.name.clone(), mask);
             }
         }
-        self.masks = masks;
         Ok(&self.masks)
     }
 }
 
 /// A fingerprint of an after-capture and its before-capture (names, times, image and depth
 /// bytes): two captures of one name in two tries of a step differ in it.
-fn fingerprint(after: &Frame, before: Option<&Frame>) -> u64 {
+fn fingerprint(after: &Frame, before: Option<&Frame>) -> opencv::Result<u64> {
     use opencv::prelude::*;
     use std::hash::{Hash, Hasher};
     let mut h = std::collections::hash_map::DefaultHasher::new();
@@ -214,14 +212,17 @@ fn fingerprint(after: &Frame, before: Option<&Frame>) -> u64 {
         f.info.time.to_bits().hash(&mut h);
         for m in std::iter::once(&f.image).chain(f.depth.as_ref()) {
             // A view into a larger image has no contiguous bytes: a copy of it does.
-            let copy = (!m.is_continuous()).then(|| m.try_clone()).transpose();
-            match copy.as_ref().map(|c| c.as_ref().unwrap_or(m).data_bytes()) {
-                Ok(Ok(bytes)) => bytes.hash(&mut h),
-                _ => (m.rows(), m.cols(), m.typ()).hash(&mut h),
-            }
+            let copy;
+            let m = if m.is_continuous() {
+                m
+            } else {
+                copy = m.try_clone()?;
+                &copy
+            };
+            m.data_bytes()?.hash(&mut h);
         }
     }
-    h.finish()
+    Ok(h.finish())
 }
 
 /// The segments that can be an object on the table seen whole: resting on the table (lowest

@@ -79,31 +79,34 @@ impl Segmentation {
         points: Vec<Point3<f64>>,
         seed: u64,
     ) -> Segmentation {
-        let (table, objects, kept, patches) = prepare(&points, &self.settings, seed);
-        let moved: Vec<Option<Vector3<f64>>> = self
-            .objects
-            .iter()
-            .map(|&k| displacement.get(k).copied().flatten())
-            .collect();
-        let graph = self.graph.after_push(&moved, &kept, &patches);
-        Segmentation {
-            settings: self.settings.clone(),
-            points,
-            objects,
-            graph,
-            table,
-        }
+        self.next_view(displacement, points, seed, SegmentationGraph::after_push)
     }
 
     /// A later view of the same scene with nothing pushed in between (the view before the
     /// next push): the graph's history carried over to its points
-    /// ([`SegmentationGraph::carried`]); `displacement[k]` is how point k of *this* view moved
-    /// since (from the flow; none where it was lost).
+    /// ([`SegmentationGraph::carried`]); `displacement` as for [`Segmentation::after_push`].
     pub fn carried(
         &self,
         displacement: &[Option<Vector3<f64>>],
         points: Vec<Point3<f64>>,
         seed: u64,
+    ) -> Segmentation {
+        self.next_view(displacement, points, seed, SegmentationGraph::carried)
+    }
+
+    /// The next view's segmentation: its table removed, and `graph` (after a push, or carried)
+    /// from this one's with each of this view's points' motion.
+    fn next_view(
+        &self,
+        displacement: &[Option<Vector3<f64>>],
+        points: Vec<Point3<f64>>,
+        seed: u64,
+        graph: impl Fn(
+            &SegmentationGraph,
+            &[Option<Vector3<f64>>],
+            &[Point3<f64>],
+            &[Option<usize>],
+        ) -> SegmentationGraph,
     ) -> Segmentation {
         let (table, objects, kept, patches) = prepare(&points, &self.settings, seed);
         let moved: Vec<Option<Vector3<f64>>> = self
@@ -111,7 +114,7 @@ impl Segmentation {
             .iter()
             .map(|&k| displacement.get(k).copied().flatten())
             .collect();
-        let graph = self.graph.carried(&moved, &kept, &patches);
+        let graph = graph(&self.graph, &moved, &kept, &patches);
         Segmentation {
             settings: self.settings.clone(),
             points,
