@@ -141,16 +141,20 @@ model = "panda"
 mount = [-0.6, 0.0, 0.0]
 "#;
 
-/// Filming a push: frames at 25 a second and MuJoCo's contacts, the truth Arsenio's events
-/// are checked against. What the events make of this one film is printed, not asserted: their
-/// timing over many pushes is `evovis discover SPEC --events`'s table (see the README).
+/// Filming a push: frames at 25 a second, their depth, what the self-model takes for the
+/// robot's body in each, and MuJoCo's contacts, the truth Arsenio's events are checked
+/// against. What the events make of this one film is printed, not asserted: their timing over
+/// many pushes is `evovis discover SPEC --events`'s table (see the README).
 #[test]
 fn a_filmed_push_touches_the_box_in_its_middle_frames() {
-    use experiments::perception::events::{events, motion_masks, EventSettings};
+    use experiments::perception::actor_events::{depth_motion_masks, events_beside_body};
+    use experiments::perception::events::{area, events, motion_masks, EventSettings};
     use experiments::perception::push_strategy::Push;
+    use experiments::perception::self_identification::SelfSettings;
     use nalgebra::{Point3, Vector3};
     let spec = SceneSpec::from_toml(ONE_BOX, "one_box.toml").unwrap();
     let mut session = Session::new(&spec, 1).unwrap();
+    session.watch_self(SelfSettings::default());
     // At the box's -x face, coming down 3 cm before it and pushing 8 cm on.
     let push = Push {
         contact: Point3::new(-0.025, 0.0, 0.03),
@@ -178,9 +182,29 @@ fn a_filmed_push_touches_the_box_in_its_middle_frames() {
         ..EventSettings::default()
     };
     let seen = events(&motion_masks(&film.frames, &settings).unwrap(), &settings).unwrap();
+    // A depth and a body for every frame; the self-model has taken something for the body
+    // while the hand pushes (it learnt the arm on its way to the push).
+    assert_eq!((film.depths.len(), film.own_body.len()), (n, n));
+    let bodied = film.own_body[first..=last]
+        .iter()
+        .filter(|b| area(b).unwrap() > 0)
+        .count();
+    let width = film.frames[0].cols() as usize;
+    let beside = events_beside_body(
+        &depth_motion_masks(&film.depths, width, 0.004).unwrap(),
+        &film.own_body,
+        &settings,
+    )
+    .unwrap();
     eprintln!(
-        "filmed push: {n} frames, MuJoCo touching {first}..={last}; events seen {}: {seen:?}",
+        "filmed push: {n} frames, MuJoCo touching {first}..={last}; events seen {}: {seen:?}; \
+         in depth beside the body (a body in {bodied} of the touching frames): {beside:?}",
         seen.len()
+    );
+    assert!(
+        bodied * 2 > last + 1 - first,
+        "a body in {bodied} of {} touching frames",
+        last + 1 - first
     );
 }
 

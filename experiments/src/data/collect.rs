@@ -106,6 +106,11 @@ impl Session {
         self.watch = Some(Watch::start(&self.sim, settings));
     }
 
+    /// The robot's self-model, when the session watches itself ([`Session::watch_self`]).
+    pub fn watch(&self) -> Option<&Watch> {
+        self.watch.as_ref()
+    }
+
     /// Why `action` cannot work from here, if the robot can tell before trying (see
     /// [`repertoire::foresee`]); moves nothing.
     pub fn foresee(&self, action: &Action) -> Result<Option<String>, CollectError> {

@@ -18,6 +18,11 @@ use std::ops::ControlFlow;
 /// A push filmed: frames (BGR) at `fps` and, for each, whether the robot touched an object.
 pub struct Film {
     pub frames: Vec<Mat>,
+    /// Each frame's depth (metres along the viewing axis, row by row).
+    pub depths: Vec<Vec<f32>>,
+    /// Each frame's pixels the robot's self-model then took for its own body (0/255), when
+    /// the session watches itself ([`Session::watch_self`]); empty otherwise.
+    pub own_body: Vec<Mat>,
     pub touching: Vec<bool>,
     pub fps: f64,
 }
@@ -88,21 +93,35 @@ impl Session {
 
     /// Performs `push` filmed by `eye`: a frame every second control tick (25 a second of
     /// simulated time) from when the gripper starts down beside the contact until it has
-    /// lifted away, each with whether MuJoCo has the robot touching an object (the truth the
-    /// events seen in the frames are checked against).
+    /// lifted away, each with its depth, what the self-model then takes for the robot's body
+    /// (when the session watches itself), and whether MuJoCo has the robot touching an object
+    /// (the truth the events seen in the frames are checked against).
     pub fn film_push(&mut self, push: &Push, eye: Eye) -> Result<Film, CollectError> {
         let mut film = Film {
             frames: Vec::new(),
+            depths: Vec::new(),
+            own_body: Vec::new(),
             touching: Vec::new(),
             fps: 25.0,
         };
+        let watch = self.watch().cloned();
+        let mut unwatched = None;
         let mut tick = 0usize;
         self.push_watched(
             push,
             &mut |sim| {
                 tick += 1;
                 if tick.is_multiple_of(2) {
-                    film.frames.push(sim.rgb(eye.camera())?);
+                    let frame = sim.rgb(eye.camera())?;
+                    film.depths.push(sim.depth(eye.camera())?);
+                    if let Some(watch) = &watch {
+                        match watch.own_body(eye, &frame) {
+                            Ok(body) => film.own_body.push(body),
+                            // Told after the push (the film can only stop the physics).
+                            Err(e) => unwatched = unwatched.take().or(Some(e)),
+                        }
+                    }
+                    film.frames.push(frame);
                     let contacts = sim.contacts()?;
                     let robot = |b: &str| b.starts_with("arm/") || b == "robot";
                     let object = |b: &str| b.starts_with("object:");
@@ -116,7 +135,10 @@ impl Session {
             },
             None,
         )?;
-        Ok(film)
+        match unwatched {
+            Some(e) => Err(e.into()),
+            None => Ok(film),
+        }
     }
 
     /// A push with `watch` called after every control tick, and `monitor` along the push

@@ -1,12 +1,20 @@
 //! Arsenio's contact and release events checked against MuJoCo: a push chosen as Patten's
 //! uncertainty strategy would (at the generated pile's first look) is filmed at 25 frames a
 //! second (`Session::film_push`), the events are detected from the frames alone
-//! (`discovery::events`), and their frames are compared with those in which MuJoCo has the
-//! robot touching an object. MuJoCo's contact list only scores; the events never see it.
+//! (`perception::events`, or `perception::actor_events` in depth beside the self-model's
+//! body), and their frames are compared with those in which MuJoCo has the robot touching an
+//! object. MuJoCo's contact list only scores; the events never see it.
 
 use crate::papers::trials::{first_look, FirstLook, TrialError, TrialSettings};
+use crate::perception::actor_events::{depth_motion_masks, events_beside_body, EventsSeen};
 use crate::perception::events::{events, motion_masks, Event, EventSettings};
 use crate::perception::push_strategy::{choose, PushStrategy};
+use crate::perception::self_identification::SelfSettings;
+use opencv::prelude::*;
+
+/// A pixel's depth moved when it changed by more than this (metres) between frames: well
+/// above the renderer's depth noise, well below a 2 cm object's edge.
+const DEPTH_MOVED: f32 = 0.004;
 
 /// One filmed push and what the events made of it.
 #[derive(Clone, Debug, PartialEq)]
@@ -46,15 +54,28 @@ impl TouchTrial {
     }
 }
 
-/// Films the first push of a trial on the pile of `objects` from `seed`.
-pub fn run_touch_trial(objects: usize, seed: u64) -> Result<TouchTrial, TrialError> {
-    let settings = TrialSettings::default();
+/// Films the first push of a trial on the pile of `objects` from `seed`, by eyes at `eye_from`
+/// (the scene's default where none), its events seen as `seen` says. For [`EventsSeen::DepthBesideBody`] the robot watches itself from the first
+/// look on (its self-model learns its body from the arm's way to the push).
+pub fn run_touch_trial(
+    objects: usize,
+    seed: u64,
+    seen: EventsSeen,
+    eye_from: Option<[f64; 3]>,
+) -> Result<TouchTrial, TrialError> {
+    let settings = TrialSettings {
+        eye_from,
+        ..TrialSettings::default()
+    };
     let FirstLook {
         mut session,
         view,
         segmentation,
         ..
     } = first_look(objects, seed, &settings)?;
+    if seen == EventsSeen::DepthBesideBody {
+        session.watch_self(SelfSettings::default());
+    }
     let viewpoint = view.camera.pose.translation.vector.into();
     let mut trial = TouchTrial {
         objects,
@@ -84,9 +105,16 @@ pub fn run_touch_trial(objects: usize, seed: u64) -> Result<TouchTrial, TrialErr
         .iter()
         .position(|&t| t)
         .zip(film.touching.iter().rposition(|&t| t));
-    trial.events = events(
-        &motion_masks(&film.frames, &event_settings)?,
-        &event_settings,
-    )?;
+    trial.events = match seen {
+        EventsSeen::Brightness => events(
+            &motion_masks(&film.frames, &event_settings)?,
+            &event_settings,
+        )?,
+        EventsSeen::DepthBesideBody => {
+            let width = film.frames.first().map_or(0, |f| f.cols().max(0) as usize);
+            let masks = depth_motion_masks(&film.depths, width, DEPTH_MOVED)?;
+            events_beside_body(&masks, &film.own_body, &event_settings)?
+        }
+    };
     Ok(trial)
 }

@@ -8,6 +8,7 @@
 
 use crate::data::collect::{CollectError, Session};
 use crate::data::discovered::{segment_mask, target_segment};
+use crate::perception::actor_events::EventsSeen;
 use crate::perception::graph::PushEnd;
 use crate::perception::interactive::{InteractiveSettings, PushWatch, Segmentation};
 use crate::perception::push_strategy::{choose, Push, PushSettings, PushStrategy};
@@ -38,6 +39,15 @@ pub struct DiscoverySpec {
     /// (`discovery::graph::push_end`); without it every push goes its full length.
     #[serde(default)]
     pub end_early: Option<f64>,
+    /// What `--events` sees Arsenio's events in: `brightness` (the paper's, the default) or
+    /// `depth_beside_body` (depth motion, the self-model's body out of the contact test).
+    #[serde(default)]
+    pub events_seen: EventsSeen,
+    /// Where the head's eyes are (world, metres), still looking at the pile: the scene's
+    /// default, [0, -0.55, 0.5], when unset. The arm reaches from x = -0.6. For the trials
+    /// and `--events`; `--verify` keeps its own close look.
+    #[serde(default)]
+    pub eye_from: Option<[f64; 3]>,
 }
 
 fn one() -> u64 {
@@ -88,6 +98,14 @@ impl DiscoverySpec {
         }
         if spec.pushes > 10 {
             return Err(bad(format!("`pushes` = {} is more than 10", spec.pushes)));
+        }
+        if let Some(from) = spec.eye_from {
+            let near = (from[0].powi(2) + from[1].powi(2)).sqrt() < 0.2 && from[2] < 0.2;
+            if from.iter().any(|v| !v.is_finite()) || from[2] < 0.05 || near {
+                return Err(bad(format!(
+                    "`eye_from` = {from:?}: the eyes must be above the table (z ≥ 0.05 m) and not in the pile (0.2 m from its centre)"
+                )));
+            }
         }
         Ok(spec)
     }
@@ -196,6 +214,8 @@ pub struct TrialSettings {
     pub push: PushSettings,
     /// See [`DiscoverySpec::end_early`].
     pub end_early: Option<f64>,
+    /// See [`DiscoverySpec::eye_from`].
+    pub eye_from: Option<[f64; 3]>,
 }
 
 impl Default for TrialSettings {
@@ -208,6 +228,7 @@ impl Default for TrialSettings {
             segmentation: InteractiveSettings::default(),
             push: PushSettings::default(),
             end_early: None,
+            eye_from: None,
         }
     }
 }
@@ -287,7 +308,10 @@ pub(crate) fn first_look(
     seed: u64,
     settings: &TrialSettings,
 ) -> Result<FirstLook, TrialError> {
-    let spec = pile(objects, seed)?;
+    let mut spec = pile(objects, seed)?;
+    if let Some(from) = settings.eye_from {
+        spec.view.position = from;
+    }
     let session = Session::new(&spec, seed)?;
     let view = session.view(settings.eye)?;
     let cloud = view.cloud(settings.stride);

@@ -201,7 +201,7 @@ pub fn events(masks: &[Mat], settings: &EventSettings) -> opencv::Result<Vec<Eve
 }
 
 /// The pixels of `mask` farther than `reach` from every pixel of `others`.
-fn far_from(mask: &Mat, others: &[&Mat], reach: f64) -> opencv::Result<Mat> {
+pub(crate) fn far_from(mask: &Mat, others: &[&Mat], reach: f64) -> opencv::Result<Mat> {
     let mut union = others[0].try_clone()?;
     for other in &others[1..] {
         let mut u = Mat::default();
@@ -222,7 +222,7 @@ fn far_from(mask: &Mat, others: &[&Mat], reach: f64) -> opencv::Result<Mat> {
 }
 
 /// The pixels of `mask` within `reach` of a pixel of `of`.
-fn near(mask: &Mat, of: &Mat, reach: f64) -> opencv::Result<Mat> {
+pub(crate) fn near(mask: &Mat, of: &Mat, reach: f64) -> opencv::Result<Mat> {
     let far = far_from(mask, &[of], reach)?;
     let mut out = Mat::default();
     core::bitwise_xor(mask, &far, &mut out, &core::no_array())?;
@@ -230,9 +230,30 @@ fn near(mask: &Mat, of: &Mat, reach: f64) -> opencv::Result<Mat> {
 }
 
 /// How many pixels of `mask` are within `reach` of a pixel of `of`.
-fn near_to(mask: &Mat, of: &Mat, reach: f64) -> opencv::Result<usize> {
+pub(crate) fn near_to(mask: &Mat, of: &Mat, reach: f64) -> opencv::Result<usize> {
     let far = far_from(mask, &[of], reach)?;
     Ok(area(mask)? - area(&far)?)
+}
+
+/// `mask` widened by a disc of the actor's margin ([`EventSettings::actor_margin`], in
+/// `settings`' pixels): where the actor may be, give or take its blurred edge.
+pub(crate) fn widened_by_margin(mask: &Mat, settings: &EventSettings) -> opencv::Result<Mat> {
+    let kernel = imgproc::get_structuring_element(
+        imgproc::MORPH_ELLIPSE,
+        Size::new(settings.actor_margin, settings.actor_margin),
+        Point::new(-1, -1),
+    )?;
+    let mut widened = Mat::default();
+    imgproc::dilate(
+        mask,
+        &mut widened,
+        &kernel,
+        Point::new(-1, -1),
+        1,
+        core::BORDER_CONSTANT,
+        imgproc::morphology_default_border_value()?,
+    )?;
+    Ok(widened)
 }
 
 /// The moving pixels of a mask.
@@ -270,21 +291,7 @@ pub fn poke_mask(
         Some((a, b)) => (b.0 - a.0, b.1 - a.1),
         None => (0.0, 0.0),
     };
-    let kernel = imgproc::get_structuring_element(
-        imgproc::MORPH_ELLIPSE,
-        Size::new(settings.actor_margin, settings.actor_margin),
-        Point::new(-1, -1),
-    )?;
-    let mut widened = Mat::default();
-    imgproc::dilate(
-        actor,
-        &mut widened,
-        &kernel,
-        Point::new(-1, -1),
-        1,
-        core::BORDER_CONSTANT,
-        imgproc::morphology_default_border_value()?,
-    )?;
+    let widened = widened_by_margin(actor, settings)?;
     for (offset, mask) in masks[contact..release].iter().enumerate() {
         // Where the actor's motion is now: its template moved on at its velocity.
         let steps = (offset + 1) as f64;

@@ -25,6 +25,8 @@
 //!   splitting-plane and random strategies it was compared with.
 //! - [`events`] (Arsenio): contact and release from image motion alone, and the poked
 //!   object's mask from the motion that starts at contact.
+//! - [`actor_events`]: the same events seen in depth, with the self-model's pixels of the
+//!   robot's body kept out of the contact test.
 //! - [`score`]: Patten's F1 of a segmentation against the true objects.
 //! - [`self_identification`] (Lyubova): which moving things are the robot's own body, from
 //!   the images and its joint angles (mutual information), and what the others are;
@@ -35,6 +37,7 @@
 //! settings are the papers' parameters under the names they use, documented where they are
 //! defined, so an experiment can vary them and record them with its results.
 
+pub mod actor_events;
 pub mod camera;
 pub mod clusters;
 pub mod configurations;

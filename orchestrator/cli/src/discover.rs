@@ -243,6 +243,7 @@ fn run_trials(
     let settings = TrialSettings {
         pushes: spec.pushes,
         end_early: spec.end_early,
+        eye_from: spec.eye_from,
         ..TrialSettings::default()
     };
     let mut out = std::fs::OpenOptions::new()

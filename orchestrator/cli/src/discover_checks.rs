@@ -85,8 +85,10 @@ pub fn touches(spec: &DiscoverySpec, out: &std::path::Path) -> anyhow::Result<()
     use experiments::papers::touches::{run_touch_trial, TouchTrial};
     let bar = ProgressBar::new(spec.objects.len() as u64 * spec.seeds);
     println!(
-        "{}: Arsenio's events on the first uncertainty push, filmed at 25 fps, {} seeds a level",
-        spec.name, spec.seeds
+        "{}: Arsenio's events on the first uncertainty push, filmed at 25 fps, {} seeds a level, seen in {}",
+        spec.name,
+        spec.seeds,
+        <&str>::from(spec.events_seen)
     );
     println!(
         "{:>7}  {:>7}  {:>7}  {:>14}  {:>20}  {:>14}  {:>20}  {:>12}",
@@ -106,9 +108,9 @@ pub fn touches(spec: &DiscoverySpec, out: &std::path::Path) -> anyhow::Result<()
             let seed = spec.first_seed + k;
             bar.set_message(format!("{objects} objects, seed {seed}"));
             trials.push(
-                run_touch_trial(objects, seed).with_context(|| {
-                    format!("the filmed push of {objects} objects, seed {seed}")
-                })?,
+                run_touch_trial(objects, seed, spec.events_seen, spec.eye_from).with_context(
+                    || format!("the filmed push of {objects} objects, seed {seed}"),
+                )?,
             );
             bar.inc(1);
         }

@@ -103,6 +103,25 @@ fn a_bad_discovery_spec_is_named() {
         printed.contains("bad.toml") && printed.contains("`end_early` = 5"),
         "{printed}"
     );
+    for (line, named) in [
+        (
+            "eye_from = [0.0, 0.05, 0.1]",
+            "`eye_from` = [0.0, 0.05, 0.1]",
+        ),
+        ("events_seen = \"sonar\"", "sonar"),
+    ] {
+        std::fs::write(
+            &spec,
+            format!("name = \"bad\"\nobjects = [2]\nstrategies = [\"uncertainty\"]\nseeds = 1\n{line}\n"),
+        )
+        .unwrap();
+        let printed = text(&evovis(&["discover", spec.to_str().unwrap(), "--events"]));
+        assert!(
+            printed.contains("bad.toml") && printed.contains(named),
+            "{printed}"
+        );
+        assert!(!printed.contains("panicked"), "{printed}");
+    }
 }
 
 /// The README's paired comparison of `discovery_powered.toml` is what `discover --report`
