@@ -118,7 +118,9 @@ impl Session {
                         match watch.own_body(eye, &frame) {
                             Ok(body) => film.own_body.push(body),
                             // Told after the push (the film can only stop the physics).
-                            Err(e) => unwatched = unwatched.take().or(Some(e)),
+                            Err(e) => {
+                                unwatched.get_or_insert(e);
+                            }
                         }
                     }
                     film.frames.push(frame);

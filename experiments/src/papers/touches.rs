@@ -54,9 +54,10 @@ impl TouchTrial {
     }
 }
 
-/// Films the first push of a trial on the pile of `objects` from `seed`, by eyes at `eye_from`
-/// (the scene's default where none), its events seen as `seen` says. For [`EventsSeen::DepthBesideBody`] the robot watches itself from the first
-/// look on (its self-model learns its body from the arm's way to the push).
+/// Films the first push of a trial on the pile of `objects` from `seed`, by eyes at
+/// `eye_from` (the scene's default where none), its events seen as `seen` says. For
+/// [`EventsSeen::DepthBesideBody`] the robot watches itself from the first look on (its
+/// self-model learns its body on the arm's way to the push).
 pub fn run_touch_trial(
     objects: usize,
     seed: u64,
