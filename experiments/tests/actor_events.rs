@@ -13,8 +13,9 @@ const H: usize = 64;
 /// Depth frames and the body's pixels in each: the table at 1 m, the actor (12 × 12, 0.9 m)
 /// moving 2 px a frame, reaching the block (14 × 18, 0.95 m) in frame 15, pushing it in
 /// frames 16–23, resting against it in frames 24–33 and rising from frame 34; the arm's
-/// elbow (0.85 m) appears far from everything in frame 14 and moves with the actor.
-fn scripted_poke_in_depth() -> (Vec<Vec<f32>>, Vec<Mat>) {
+/// elbow (0.85 m) appears far from everything in frame 14 and moves with the actor. With
+/// `slide`, the actor slides down along the block's side in frames 24–27 before it rests.
+fn scripted_poke_in_depth(slide: bool) -> (Vec<Vec<f32>>, Vec<Mat>) {
     let (mut ax, mut ay, mut ox) = (0i32, 24i32, 42i32);
     let mut elbow: Option<i32> = None;
     let (mut depths, mut bodies) = (Vec::new(), Vec::new());
@@ -59,6 +60,8 @@ fn scripted_poke_in_depth() -> (Vec<Vec<f32>>, Vec<Mat>) {
                 (_, Some(ex)) => Some(ex + 2),
                 (_, None) => None,
             };
+        } else if slide && t < 27 {
+            ay += 2;
         } else if t >= 33 {
             ay -= 2;
         }
@@ -66,15 +69,19 @@ fn scripted_poke_in_depth() -> (Vec<Vec<f32>>, Vec<Mat>) {
     (depths, bodies)
 }
 
-#[test]
-fn contact_is_the_block_starting_to_move_and_release_the_hand_leaving_it() {
-    let (depths, bodies) = scripted_poke_in_depth();
-    let masks = depth_motion_masks(&depths, W, 0.004).unwrap();
-    // The script draws at its own scale: the settings are stated for frames of its width.
-    let settings = EventSettings {
+/// The settings at the script's own scale: stated for frames of its width.
+fn script_settings() -> EventSettings {
+    EventSettings {
         reference_width: W as i32,
         ..EventSettings::default()
-    };
+    }
+}
+
+#[test]
+fn contact_is_the_block_starting_to_move_and_release_the_hand_leaving_it() {
+    let (depths, bodies) = scripted_poke_in_depth(false);
+    let masks = depth_motion_masks(&depths, W, 0.004).unwrap();
+    let settings = script_settings();
     let found = events_beside_body(&masks, &bodies, &settings).unwrap();
     // Not the elbow swinging into view (frame 14), nor the block stopping under the hand
     // that rests on it (frame 24): the block's first motion, and the hand moving away.
@@ -101,8 +108,21 @@ fn contact_is_the_block_starting_to_move_and_release_the_hand_leaving_it() {
 }
 
 #[test]
+fn a_hand_that_slides_on_after_the_block_stops_has_not_let_go() {
+    let (depths, bodies) = scripted_poke_in_depth(true);
+    let masks = depth_motion_masks(&depths, W, 0.004).unwrap();
+    // The block stops in frame 24 while the hand slides on beside it: not a release then, but
+    // when the hand rises after resting.
+    let found = events_beside_body(&masks, &bodies, &script_settings()).unwrap();
+    assert_eq!(
+        found,
+        vec![Event::Contact { frame: 16 }, Event::Release { frame: 34 }]
+    );
+}
+
+#[test]
 fn depth_frames_of_the_wrong_size_are_refused_by_frame() {
-    let (mut depths, bodies) = scripted_poke_in_depth();
+    let (mut depths, bodies) = scripted_poke_in_depth(false);
     depths[5].pop();
     let e = depth_motion_masks(&depths, W, 0.004).unwrap_err();
     assert!(e.message.contains("frame 5"), "{}", e.message);

@@ -8,15 +8,19 @@
 //! second before the touch. And the arm's own edges move out of their history too. So here
 //!
 //! - motion is a change of *depth* ([`depth_motion_masks`]), which a shadow does not make;
-//! - a contact is the same test as Arsenio's (new motion away from all motion of the last
+//! - a contact is the same test as Arsenio's (new motion away from the motion of the last
 //!   0.5 s, going on next frame) on what moves *outside* the robot's own body, as its
 //!   self-model ([`SelfModel`](crate::perception::self_identification::SelfModel)) takes it,
-//!   widened by the actor's margin; nothing the simulator labels is read;
-//! - a release is the actor losing the object: after the touched object's motion (followed
-//!   from frame to frame, as Arsenio's) stops, the first frame in which something moves again
-//!   beside where it went (within three `reach`es), and goes on moving next frame. A hand that
-//!   stops with the object and rests on it has not let go; it does when it moves away. A hand
-//!   that moves on as the object stops lets go at once.
+//!   widened by the actor's margin, and against what moved outside it: the hand is beside what
+//!   it touches, so its own recent motion would hide the touch. Nothing the simulator labels
+//!   is read;
+//! - a release is the actor losing the object: once the touched object's motion (followed
+//!   from frame to frame, as Arsenio's) is lost, where it went grows with whatever moves
+//!   beside it (within three `reach`es: the object sliding on behind the hand, the hand
+//!   pushing on) until beside it goes quiet; the release is the first frame after that quiet
+//!   in which something moves beside it again, and goes on moving next frame. A hand that
+//!   stops with the object and rests on it has not let go; it does when it moves away. (A
+//!   hand that moves on as the object stops, with no quiet between, is not seen letting go.)
 
 use crate::perception::events::{
     area, far_from, near, near_to, widened_by_margin, Event, EventSettings,
@@ -112,14 +116,21 @@ pub fn events_beside_body(
     // The touched object's last motion while it moves, with all of its motion since the
     // contact (where it went); once it stopped, that.
     let mut object: Option<(Mat, Mat)> = None;
-    let mut rest: Option<Mat> = None;
+    // Where the object went once it is no longer followed, and whether beside it has been
+    // quiet since.
+    let mut rest: Option<(Mat, bool)> = None;
+    let beside = 3.0 * settings.reach;
+    let quiet = 2 * min;
     let mut k = history + 1;
     while k + 1 < masks.len() {
         if object.is_none() && rest.is_none() {
             // Arsenio's contact, on what moves beside the body: the actor moving all through
-            // the history, the new motion away from all of it.
+            // the history, the new motion away from all that moved beside the body in it.
             if areas[k - history..k].iter().all(|&a| a >= min) {
-                let before: Vec<&Mat> = masks[k - history..k].iter().collect();
+                // Judged against what moved beside the body too: the hand is next to what it
+                // touches, so all of its motion of the last 0.5 s would hide the touched
+                // object's first motion (10 of 20 pushes found no contact judged so).
+                let before: Vec<&Mat> = off_body[k - history..k].iter().collect();
                 let onset = far_from(&off_body[k], &before, settings.reach)?;
                 let goes_on = near_to(&off_body[k + 1], &onset, settings.reach)?;
                 if area(&onset)? >= min && goes_on >= min {
@@ -136,15 +147,25 @@ pub fn events_beside_body(
                 core::bitwise_or(swept, &following, &mut wider, &core::no_array())?;
                 object = Some((following, wider));
             } else if near_to(&off_body[k + 1], last, settings.reach)? < min {
-                rest = object.take().map(|(_, swept)| swept);
+                rest = object.take().map(|(_, swept)| (swept, false));
                 continue;
             }
-        } else if let Some(at) = &rest {
-            // The object at rest, and motion again beside where it went: the actor moving
-            // away from it.
-            let beside = 3.0 * settings.reach;
-            if near_to(&masks[k], at, beside)? >= min && near_to(&masks[k + 1], at, beside)? >= min
-            {
+        } else if let Some((at, quieted)) = &mut rest {
+            let going = near(&masks[k], at, beside)?;
+            let here = area(&going)?;
+            if !*quieted {
+                // Not followed is not at rest: the object may be sliding on behind the hand,
+                // the hand pushing on. Where it went grows with what moves beside it until
+                // beside it goes quiet (the hand resting on it, or gone).
+                if here < quiet {
+                    *quieted = true;
+                } else {
+                    let mut wider = Mat::default();
+                    core::bitwise_or(&*at, &going, &mut wider, &core::no_array())?;
+                    *at = wider;
+                }
+            } else if here >= quiet && near_to(&masks[k + 1], at, beside)? >= quiet {
+                // Quiet beside the object, then motion again: the hand moving away from it.
                 found.push(Event::Release { frame: k });
                 rest = None;
                 k += 2;
