@@ -1,179 +1,20 @@
 //! The job queue: submitting jobs, claiming them under a lease, renewing it, the fence every
 //! write of a job passes, and how an attempt ends.
 
+use crate::jobs::{AttemptOutcome, Job, JobState, Lease, NewJob, Outcome};
 use crate::{AsyncDatabase, Backend, DbError, Result};
-use serde::{Deserialize, Serialize};
 use sqlx::Row;
 
-/// Where a job is in its life. Stored as its snake_case name.
-#[derive(
-    Clone,
-    Copy,
-    Debug,
-    PartialEq,
-    Eq,
-    Hash,
-    PartialOrd,
-    Ord,
-    Serialize,
-    Deserialize,
-    strum::EnumString,
-    strum::IntoStaticStr,
-    strum::Display,
-)]
-#[serde(rename_all = "snake_case")]
-#[strum(serialize_all = "snake_case")]
-#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
-pub enum JobState {
-    Queued,
-    Running,
-    Succeeded,
-    Failed,
-    Cancelled,
+/// A [`Job`]'s columns, for a SELECT or a RETURNING.
+macro_rules! job_fields {
+    () => {
+        "id, experiment_id, label, scene, strategy, label_source, seed, spec, priority, state, \
+         attempts, max_attempts, epoch, lease_owner, lease_expires, progress, error, created_at, \
+         finished_at"
+    };
 }
 
-impl JobState {
-    pub fn as_str(self) -> &'static str {
-        self.into()
-    }
-    /// Queued or running: work remains.
-    pub fn is_open(self) -> bool {
-        matches!(self, JobState::Queued | JobState::Running)
-    }
-}
-
-/// How one attempt at a job ended. Stored as its snake_case name.
-#[derive(
-    Clone,
-    Copy,
-    Debug,
-    PartialEq,
-    Eq,
-    Serialize,
-    Deserialize,
-    strum::EnumString,
-    strum::IntoStaticStr,
-    strum::Display,
-)]
-#[serde(rename_all = "snake_case")]
-#[strum(serialize_all = "snake_case")]
-#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
-pub enum AttemptOutcome {
-    Succeeded,
-    Failed,
-    /// Failed, and the job was queued again.
-    Retry,
-    /// Its worker stopped renewing the lease, and another took the job over.
-    Lost,
-    Cancelled,
-    /// Its worker was asked to stop and handed the job back; the attempt does not count.
-    Released,
-}
-
-impl AttemptOutcome {
-    pub fn as_str(self) -> &'static str {
-        self.into()
-    }
-}
-
-/// A stored name that is not one of its enum's.
-#[derive(Debug, thiserror::Error)]
-#[error("`{value}` is not a {what}")]
-pub struct UnknownName {
-    what: &'static str,
-    value: String,
-}
-
-/// `TryFrom<String>` by the enum's stored names, for rows that carry the enum (`#[sqlx(try_from
-/// = "String")]`): a name that is not the enum's is an error naming it.
-macro_rules! stored_name {
-    ($($enum:ty: $what:literal),* $(,)?) => {$(
-        impl TryFrom<String> for $enum {
-            type Error = UnknownName;
-            fn try_from(value: String) -> std::result::Result<Self, UnknownName> {
-                value.parse().map_err(|_| UnknownName { what: $what, value })
-            }
-        }
-    )*};
-}
-
-stored_name!(
-    JobState: "job state",
-    AttemptOutcome: "attempt outcome",
-    crate::EvalSet: "set of frames scored",
-    crate::MetricName: "metric",
-    crate::ActionKind: "action kind",
-);
-
-/// A job as submitted.
-#[derive(Clone, Debug)]
-pub struct NewJob {
-    pub label: String,
-    pub scene: String,
-    pub strategy: String,
-    pub label_source: String,
-    pub seed: u64,
-    /// The job's own spec (JSON).
-    pub spec: String,
-    pub priority: i64,
-    pub max_attempts: i64,
-}
-
-/// A job as the queue holds it.
-#[derive(Clone, Debug, Serialize, sqlx::FromRow)]
-pub struct Job {
-    pub id: i64,
-    pub experiment_id: i64,
-    pub label: String,
-    pub scene: String,
-    pub strategy: String,
-    pub label_source: String,
-    pub seed: i64,
-    pub spec: String,
-    pub priority: i64,
-    #[sqlx(try_from = "String")]
-    pub state: JobState,
-    pub attempts: i64,
-    pub max_attempts: i64,
-    pub epoch: i64,
-    pub lease_owner: Option<String>,
-    pub lease_expires: Option<f64>,
-    pub progress: Option<String>,
-    pub error: Option<String>,
-    pub created_at: f64,
-    pub finished_at: Option<f64>,
-}
-
-/// The right to work on one job, for as long as the lease is renewed.
-#[derive(Clone, Debug)]
-pub struct Lease {
-    pub job: Job,
-    pub epoch: i64,
-    pub attempt_id: i64,
-    pub worker: String,
-    pub secs: f64,
-}
-
-/// How an attempt ended, as its worker reports it.
-#[derive(Clone, Debug)]
-pub enum Outcome {
-    Succeeded,
-    /// Failed with this error; retried after `backoff_secs` × 2^(attempts − 1) while attempts
-    /// remain.
-    Failed {
-        error: String,
-        backoff_secs: f64,
-    },
-    /// The job cannot run as stored (its spec does not read): failed for good, whatever
-    /// attempts remain.
-    Unrunnable {
-        error: String,
-    },
-}
-
-const JOB_COLUMNS: &str = "SELECT id, experiment_id, label, scene, strategy, label_source, seed, \
-     spec, priority, state, attempts, max_attempts, epoch, lease_owner, lease_expires, progress, \
-     error, created_at, finished_at FROM jobs";
+const JOB_COLUMNS: &str = concat!("SELECT ", job_fields!(), " FROM jobs");
 
 #[derive(sqlx::FromRow)]
 struct Candidate {
@@ -183,6 +24,8 @@ struct Candidate {
     max_attempts: i64,
     #[sqlx(try_from = "String")]
     state: JobState,
+    /// The database's clock when the candidate was chosen ([`now_sql`]).
+    now: f64,
 }
 
 #[derive(sqlx::FromRow)]
@@ -218,42 +61,76 @@ fn now_sql(backend: Backend) -> &'static str {
 /// Appends to the event log, in the transaction that changed the job: the job's state as that
 /// transaction leaves it (`step` for a finished step), at the database's time. On PostgreSQL
 /// the same transaction notifies listeners, so the notification arrives only once the event
-/// can be read. Two statements at most: a claim writes one, and every round trip counts when
-/// many workers claim.
+/// can be read. One statement: every round trip counts when many workers claim.
 pub(crate) async fn log_event(
     c: &mut sqlx::AnyConnection,
     backend: crate::Backend,
     job: i64,
     step: Option<i64>,
 ) -> Result<()> {
-    if backend == crate::Backend::Postgres {
-        // A reader follows the log by id, and concurrent transactions on PostgreSQL can commit
-        // id 11 before id 10. Writers do not take turns for it (one lock for every event made
-        // claims stop scaling past a few workers); instead the writer has a transaction id
-        // before it takes an event id, so a reader can tell which ids may still commit
-        // (`AsyncDatabase::events_after`). The notification is sent at the commit.
-        sqlx::query("SELECT pg_current_xact_id()::text AS x, pg_notify($1, '') AS n")
-            .bind(crate::service::CHANNEL)
-            .execute(&mut *c)
-            .await?;
-    }
-    let now = now_sql(backend);
-    let insert = match step {
-        None => format!(
-            "INSERT INTO events (job_id, experiment_id, kind, state, at) \
-             SELECT id, experiment_id, 'state', state, {now} FROM jobs WHERE id = $1"
-        ),
-        Some(_) => format!(
-            "INSERT INTO events (job_id, experiment_id, kind, state, step, at) \
-             SELECT id, experiment_id, 'step', state, $2, {now} FROM jobs WHERE id = $1"
-        ),
+    // A reader follows the log by id, and concurrent transactions on PostgreSQL can commit id
+    // 11 before id 10. Writers do not take turns for it (one lock for every event made claims
+    // stop scaling past a few workers); instead the writer has a transaction id before it takes
+    // an event id, so a reader can tell which ids may still commit
+    // (`AsyncDatabase::events_after`): `x` is read before the row that takes the id is made.
+    // The notification is sent at the commit.
+    let (columns, values) = match step {
+        None => ("", "'state', state"),
+        Some(_) => (", step", "'step', state, $2"),
     };
+    let (with, from) = match backend {
+        // The channel is the parameter after the job and the step.
+        crate::Backend::Postgres => (
+            format!(
+                "WITH x AS (SELECT pg_current_xact_id() AS x, pg_notify(${}, '') AS n) ",
+                if step.is_some() { 3 } else { 2 }
+            ),
+            "jobs, x",
+        ),
+        crate::Backend::Sqlite => (String::new(), "jobs"),
+    };
+    let now = now_sql(backend);
+    let insert = format!(
+        "{with}INSERT INTO events (job_id, experiment_id, kind, state{columns}, at) \
+         SELECT id, experiment_id, {values}, {now} FROM {from} WHERE id = $1"
+    );
     let mut q = sqlx::query(&insert).bind(job);
     if let Some(step) = step {
         q = q.bind(step);
     }
+    if backend == crate::Backend::Postgres {
+        q = q.bind(crate::service::CHANNEL);
+    }
     q.execute(&mut *c).await?;
     Ok(())
+}
+
+/// The statement that chooses a claim's job: the most urgent of each kind (queued and past its
+/// backoff; running with its lease expired), each read from `jobs_claim_order` rather than by
+/// sorting every claimable job, then the more urgent of the two, with the database's clock
+/// read in the same statement. On PostgreSQL a row another claim has locked is skipped, not
+/// waited for, so many workers claiming at once each take a different job; both halves' rows
+/// stay locked until the commit (the second is rarely there: an expired lease).
+fn candidate_sql(backend: Backend) -> String {
+    let skip_locked = match backend {
+        Backend::Postgres => " FOR UPDATE OF j SKIP LOCKED",
+        Backend::Sqlite => "",
+    };
+    let most_urgent = |kind: &str| {
+        format!(
+            "SELECT * FROM (SELECT j.id, j.epoch, j.attempts, j.max_attempts, j.state, \
+             j.priority FROM jobs j, c WHERE {kind} \
+             ORDER BY j.priority DESC, j.id LIMIT 1{skip_locked}) AS k"
+        )
+    };
+    format!(
+        "WITH c AS MATERIALIZED (SELECT {} AS t) \
+         SELECT u.id, u.epoch, u.attempts, u.max_attempts, u.state, c.t AS now \
+         FROM ({} UNION ALL {}) AS u, c ORDER BY u.priority DESC, u.id LIMIT 1",
+        now_sql(backend),
+        most_urgent("j.state = 'queued' AND j.not_before <= c.t"),
+        most_urgent("j.state = 'running' AND j.lease_expires < c.t"),
+    )
 }
 
 impl AsyncDatabase {
@@ -309,26 +186,14 @@ impl AsyncDatabase {
     pub async fn claim(&self, worker: &str, lease_secs: f64) -> Result<Option<Lease>> {
         loop {
             let mut tx = self.begin_write().await?;
-            let now = clock(&mut tx, self.backend()).await?;
-            // On PostgreSQL a row another claim has locked is skipped, not waited for, so
-            // many workers claiming at once each take a different job.
-            let skip_locked = match self.backend() {
-                Backend::Postgres => " FOR UPDATE SKIP LOCKED",
-                Backend::Sqlite => "",
-            };
-            let candidate = sqlx::query_as::<_, Candidate>(&format!(
-                "SELECT id, epoch, attempts, max_attempts, state FROM jobs \
-                 WHERE (state = 'queued' AND not_before <= $1) \
-                    OR (state = 'running' AND lease_expires < $1) \
-                 ORDER BY priority DESC, id LIMIT 1{skip_locked}"
-            ))
-            .bind(now)
-            .fetch_optional(&mut *tx)
-            .await?;
+            let candidate = sqlx::query_as::<_, Candidate>(&candidate_sql(self.backend()))
+                .fetch_optional(&mut *tx)
+                .await?;
             let Some(c) = candidate else {
                 tx.commit().await?;
                 return Ok(None);
             };
+            let now = c.now;
             if c.state == JobState::Running {
                 // The holder died (or stalled past its lease): its attempt is lost.
                 sqlx::query(
@@ -359,24 +224,26 @@ impl AsyncDatabase {
                     continue;
                 }
             }
-            let updated = sqlx::query(
+            // The job as the claim leaves it comes back with the update (no read after it).
+            let claimed = sqlx::query_as::<_, Job>(concat!(
                 "UPDATE jobs SET state = $1, epoch = epoch + 1, attempts = attempts + 1, \
                  lease_owner = $2, lease_expires = $3, heartbeat_at = $6 \
-                 WHERE id = $4 AND epoch = $5",
-            )
+                 WHERE id = $4 AND epoch = $5 RETURNING ",
+                job_fields!()
+            ))
             .bind(JobState::Running.as_str())
             .bind(worker)
             .bind(now + lease_secs)
             .bind(c.id)
             .bind(c.epoch)
             .bind(now)
-            .execute(&mut *tx)
+            .fetch_optional(&mut *tx)
             .await?;
-            if updated.rows_affected() != 1 {
+            let Some(job) = claimed else {
                 // Another worker (on PostgreSQL) claimed it first: look again.
                 tx.rollback().await?;
                 continue;
-            }
+            };
             let attempt_id: i64 = sqlx::query(
                 "INSERT INTO attempts (job_id, epoch, worker, started_at) \
                  VALUES ($1, $2, $3, $4) RETURNING id",
@@ -389,7 +256,6 @@ impl AsyncDatabase {
             .await?
             .try_get("id")?;
             log_event(&mut tx, self.backend(), c.id, None).await?;
-            let job = job_in(&mut tx, c.id).await?;
             tx.commit().await?;
             return Ok(Some(Lease {
                 job,
@@ -427,34 +293,42 @@ impl AsyncDatabase {
         &self,
         lease: &Lease,
     ) -> Result<sqlx::Transaction<'static, sqlx::Any>> {
+        Ok(self.fence_at(lease).await?.0)
+    }
+
+    /// [`fence`](Self::fence), with the database's clock at the renewal. The clock is read in
+    /// the renewal's statement (one round trip fewer): the renewal's own time comes back.
+    async fn fence_at(
+        &self,
+        lease: &Lease,
+    ) -> Result<(sqlx::Transaction<'static, sqlx::Any>, f64)> {
         let mut tx = self.begin_write().await?;
-        let now = clock(&mut tx, self.backend()).await?;
-        let fence = sqlx::query(
-            "UPDATE jobs SET lease_expires = $1, heartbeat_at = $4 \
-             WHERE id = $2 AND epoch = $3 AND state = 'running'",
-        )
-        .bind(now + lease.secs)
+        let renewed: Option<(f64,)> = sqlx::query_as(&format!(
+            "UPDATE jobs SET lease_expires = c.t + $1, heartbeat_at = c.t \
+             FROM (SELECT {} AS t) c \
+             WHERE id = $2 AND epoch = $3 AND state = 'running' RETURNING heartbeat_at",
+            now_sql(self.backend())
+        ))
+        .bind(lease.secs)
         .bind(lease.job.id)
         .bind(lease.epoch)
-        .bind(now)
-        .execute(&mut *tx)
+        .fetch_optional(&mut *tx)
         .await?;
-        if fence.rows_affected() != 1 {
+        let Some((now,)) = renewed else {
             tx.rollback().await?;
             return Err(DbError::LeaseLost {
                 job: lease.job.id,
                 epoch: lease.epoch,
             });
-        }
-        Ok(tx)
+        };
+        Ok((tx, now))
     }
 
     /// Ends the attempt: the job succeeds, is queued again with backoff, or fails for good.
     pub async fn finish(&self, lease: &Lease, outcome: &Outcome) -> Result<()> {
         let tried = lease.job.attempts;
         let attempts_left = tried < lease.job.max_attempts;
-        let mut tx = self.fence(lease).await?;
-        let now = clock(&mut tx, self.backend()).await?;
+        let (mut tx, now) = self.fence_at(lease).await?;
         let (state, attempt_outcome, error, not_before) = match outcome {
             Outcome::Succeeded => (JobState::Succeeded, AttemptOutcome::Succeeded, None, now),
             Outcome::Failed {
@@ -511,8 +385,7 @@ impl AsyncDatabase {
     /// [`release`](Self::release), saying why in the job's and the attempt's error (a worker
     /// that cannot do the job, for a fault of its own machine, gives it to another).
     pub async fn hand_back(&self, lease: &Lease, why: Option<&str>) -> Result<()> {
-        let mut tx = self.fence(lease).await?;
-        let now = clock(&mut tx, self.backend()).await?;
+        let (mut tx, now) = self.fence_at(lease).await?;
         sqlx::query(
             "UPDATE jobs SET state = $1, epoch = epoch + 1, attempts = attempts - 1, \
              not_before = $2, lease_owner = NULL, lease_expires = NULL, \
@@ -594,5 +467,66 @@ impl AsyncDatabase {
                 .fetch_all(&self.pool)
                 .await?,
         )
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A claim costs the same however many jobs are queued: each half of its choice reads its
+    /// first entry of `jobs_claim_order` (a `LIMIT 1` subquery), and the one sort is of the
+    /// two halves' candidates, as SQLite plans it. (The choice written as one `OR` reads the
+    /// same index, but sorts every claimable job.)
+    #[test]
+    fn a_claim_reads_the_claim_order_instead_of_sorting_the_queue() {
+        let dir = tempfile::tempdir().unwrap();
+        let url = format!("sqlite://{}", dir.path().join("plan.db").display());
+        // (id, parent, detail) of each step of the plan.
+        let plan: Vec<(i64, i64, String)> = tokio::runtime::Builder::new_current_thread()
+            .enable_all()
+            .build()
+            .unwrap()
+            .block_on(async {
+                let db = AsyncDatabase::open(&url).await.unwrap();
+                let sql = format!("EXPLAIN QUERY PLAN {}", candidate_sql(Backend::Sqlite));
+                let rows = sqlx::query(&sql).fetch_all(&db.pool).await.unwrap();
+                rows.iter()
+                    .map(|r| {
+                        use sqlx::Row;
+                        (r.get("id"), r.get("parent"), r.get("detail"))
+                    })
+                    .collect()
+            });
+        let parent_of = |id: i64| plan.iter().find(|p| p.0 == id).map(|p| p.1);
+        let in_a_half = |mut id: i64| {
+            while let Some(parent) = parent_of(id) {
+                let detail = plan.iter().find(|p| p.0 == parent).map(|p| p.2.as_str());
+                if detail == Some("CO-ROUTINE k") {
+                    return true;
+                }
+                id = parent;
+            }
+            false
+        };
+        // `j` is `jobs`.
+        let reads: Vec<_> = plan
+            .iter()
+            .filter(|p| p.2.starts_with("SCAN j") || p.2.starts_with("SEARCH j"))
+            .collect();
+        assert_eq!(reads.len(), 2, "{plan:#?}");
+        for read in &reads {
+            assert!(read.2.contains("USING INDEX jobs_claim_order"), "{plan:#?}");
+            assert!(in_a_half(read.0), "{plan:#?}");
+        }
+        let sorts: Vec<_> = plan
+            .iter()
+            .filter(|p| p.2.contains("TEMP B-TREE"))
+            .collect();
+        assert_eq!(sorts.len(), 1, "{plan:#?}");
+        assert!(
+            plan.iter().any(|p| p.1 == sorts[0].1 && p.2 == "SCAN u"),
+            "the sort is not of the halves' candidates: {plan:#?}"
+        );
     }
 }

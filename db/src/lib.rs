@@ -29,6 +29,7 @@
 
 pub mod connection;
 pub mod job_queue;
+pub mod jobs;
 pub mod phases;
 pub mod query;
 pub mod reports;
@@ -39,7 +40,7 @@ pub mod service;
 pub mod testing;
 
 pub use connection::{url_of, AsyncDatabase, Backend};
-pub use job_queue::{AttemptOutcome, Job, JobState, Lease, NewJob, Outcome};
+pub use jobs::{AttemptOutcome, Job, JobState, Lease, NewJob, Outcome};
 pub use phases::{Phase, PhaseTime};
 pub use query::{Table, Value};
 pub use reports::{ActionGain, ActionOutcomeRow, FitnessPoint, StateCount, ValidationPoint};

@@ -27,6 +27,11 @@ const MIGRATIONS: &[(i64, &str, &str)] = &[
         "detector_artifacts",
         include_str!("../migrations/0008_detector_artifacts.sql"),
     ),
+    (
+        9,
+        "claim_order",
+        include_str!("../migrations/0009_claim_order.sql"),
+    ),
 ];
 
 /// The two spellings that differ between the backends.

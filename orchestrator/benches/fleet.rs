@@ -1,7 +1,7 @@
 //! Figures for many machines: claim throughput (jobs/s with empty jobs) for 1, 4, 8 and 16 workers
-//! on PostgreSQL and 4 on SQLite, as ratios to one worker in the same run; and what the artifact
-//! store adds to a job (seconds and bytes per job) in a local folder and on S3 on loopback
-//! (s3s-fs), against the same jobs writing no object.
+//! on PostgreSQL (medians of rounds that alternate the counts) and 4 on SQLite, as ratios to one
+//! worker in the same run; and what the artifact store adds to a job (seconds and bytes per job)
+//! in a local folder and on S3 on loopback (s3s-fs), against the same jobs writing no object.
 //!
 //!     cargo bench -p orchestrator --bench fleet
 //!
@@ -112,15 +112,33 @@ fn main() {
         .ok();
     match &base {
         Some(base) => {
-            let mut one = None;
-            for workers in [1, 4, 8, 16] {
-                let scratch =
-                    ScratchPostgres::new(base, &format!("evovis_bench_claims_{workers}")).unwrap();
-                submit(&Database::open(&scratch.url).unwrap(), dir.path(), CLAIMS);
-                let rate = throughput(&scratch.url, &memory, workers, &empty);
-                let one = *one.get_or_insert(rate);
+            // The rounds alternate the worker counts, so that a slow spell of the machine (its
+            // disk's fsync sets one worker's pace) falls on every count alike; each count's
+            // figure is its median, and the ratios are of medians.
+            const ROUNDS: usize = 3;
+            let counts = [1, 4, 8, 16];
+            let mut rates = vec![Vec::new(); counts.len()];
+            for _ in 0..ROUNDS {
+                for (k, &workers) in counts.iter().enumerate() {
+                    let scratch =
+                        ScratchPostgres::new(base, &format!("evovis_bench_claims_{workers}"))
+                            .unwrap();
+                    submit(&Database::open(&scratch.url).unwrap(), dir.path(), CLAIMS);
+                    rates[k].push(throughput(&scratch.url, &memory, workers, &empty));
+                }
+            }
+            let median = |v: &mut Vec<f64>| {
+                v.sort_by(f64::total_cmp);
+                v[v.len() / 2]
+            };
+            let one = median(&mut rates[0]);
+            for (workers, v) in counts.iter().zip(&mut rates) {
+                let rate = median(v);
                 println!(
-                    "  PostgreSQL, {workers:>2} worker(s): {rate:>7.1} jobs/s ({:.2}x one worker)",
+                    "  PostgreSQL, {workers:>2} worker(s): {rate:>7.1} jobs/s, median of {ROUNDS} \
+                     ({:.0}-{:.0}) ({:.2}x one worker)",
+                    v[0],
+                    v[ROUNDS - 1],
                     rate / one
                 );
             }
