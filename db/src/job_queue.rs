@@ -492,10 +492,7 @@ mod tests {
                 let sql = format!("EXPLAIN QUERY PLAN {}", candidate_sql(Backend::Sqlite));
                 let rows = sqlx::query(&sql).fetch_all(&db.pool).await.unwrap();
                 rows.iter()
-                    .map(|r| {
-                        use sqlx::Row;
-                        (r.get("id"), r.get("parent"), r.get("detail"))
-                    })
+                    .map(|r| (r.get("id"), r.get("parent"), r.get("detail")))
                     .collect()
             });
         let parent_of = |id: i64| plan.iter().find(|p| p.0 == id).map(|p| p.1);
